@@ -1,0 +1,1 @@
+"""Par4 MCAP recording, replay, bag info, reports and offline re-processing."""

@@ -1,0 +1,1 @@
+"""Subcommands of `par4` (one module each, discovered by par4_bringup.cli)."""

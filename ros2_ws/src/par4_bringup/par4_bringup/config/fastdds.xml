@@ -1,0 +1,31 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!--
+  Fast DDS profile for every Par4 process (set by par4_bringup.ros_env).
+  The default shared-memory segment (about 0.5 MB) holds about one 640x480 mono8 image, so image
+  streams at 200 Hz and more lose messages with it; a 32 MB segment removes the losses.
+  UDPv4 stays enabled for tools in other containers or hosts.
+-->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>par4_shm</transport_id>
+        <type>SHM</type>
+        <segment_size>33554432</segment_size>
+      </transport_descriptor>
+      <transport_descriptor>
+        <transport_id>par4_udp</transport_id>
+        <type>UDPv4</type>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="par4_participant" is_default_profile="true">
+      <rtps>
+        <userTransports>
+          <transport_id>par4_shm</transport_id>
+          <transport_id>par4_udp</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>

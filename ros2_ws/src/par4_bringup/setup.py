@@ -1,0 +1,25 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "par4_bringup"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    package_data={package_name: ["config/*.yaml", "config/*.xml"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob(package_name + "/config/*")),
+        ("share/" + package_name + "/launch", glob("launch/*.py")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="Par4 maintainers",
+    maintainer_email="par4-maintainers@example.org",
+    description="Par4 bring-up: the par4 command, the demo launcher and the ROS launch file.",
+    license="Apache-2.0",
+    entry_points={"console_scripts": ["par4 = par4_bringup.cli:main"]},
+)

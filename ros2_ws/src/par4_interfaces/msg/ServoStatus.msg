@@ -1,0 +1,21 @@
+# State of the leg-edge visual servo (par4_servo), published every control cycle.
+
+uint8 STATE_IDLE=0         # no goal yet, or waiting for the first edges and joint states
+uint8 STATE_SERVOING=1     # V = -lambda N+ e is being commanded
+uint8 STATE_CONVERGED=2    # ||e|| below the threshold: zero velocity, holding
+uint8 STATE_HOLDING=3      # zero velocity for a recoverable cause (stale input, lost edges, singularity)
+uint8 STATE_FAULT=4        # zero velocity until the user acts (invalid goal, inconsistent model)
+
+std_msgs/Header header     # stamp of the LegEdges message this cycle answers
+uint8 state
+string reason              # why the servo is in this state (empty while servoing normally)
+string feature_space       # "camera" (normalised coordinates) or "pixel"
+float64[8] edge_error_sq   # e_ij^T e_ij, leg-major like LegEdges; 0 for edges not used
+bool[8] edge_used          # edge took part in N and e this cycle
+float64[24] error          # e = s x s*, 3 components per edge, leg-major
+float64 error_norm         # ||e|| over the edges used
+float64[4] twist           # V = (xdot, ydot, zdot [m/s], omega_z [rad/s]) of C4 in F_b
+float64[4] joint_velocities  # commanded qdot after saturation [rad/s]
+float64 condition_number   # cond(N) of the stacked N used this cycle (0 when not computed)
+float64 gain               # lambda used this cycle [1/s]
+float64 compute_time       # duration of the control step [s]

@@ -1,0 +1,1 @@
+"""Par4 simulator: joint states, synthetic camera images, ground truth."""

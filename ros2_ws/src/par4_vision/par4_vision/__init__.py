@@ -1,0 +1,1 @@
+"""Par4 leg-edge detection and tracking from camera images."""
