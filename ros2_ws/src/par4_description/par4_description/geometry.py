@@ -1,0 +1,270 @@
+"""Par4 geometry in the base frame F_b: arms, nacelle, leg ends, IGM and FGM.
+
+Conventions (model.md "Frames and nominal geometry", seed Sec. II and Figs. 2-4):
+q is ndarray(4) [rad]; a pose X is ndarray(4) (x, y, z, theta) of C4 in F_b [m, rad].
+Per-leg arrays have leading dimension 4 (leg i is index i-1); per-edge/per-leg-end arrays are
+(4, 2, ...) with the second index j-1 (A_i1 is ``A[:, 0]``, A_i2 is ``A[:, 1]``).
+Everything here is in F_b; the camera frame enters in :mod:`par4_description.camera`.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ._arrays import as_array
+
+if TYPE_CHECKING:
+    from .params import Par4Params, RobotParams
+
+__all__ = [
+    "UnreachablePoseError",
+    "FGMNotConvergedError",
+    "motor_points",
+    "motor_axes",
+    "arm_frames",
+    "arm_ends",
+    "nacelle_frame",
+    "ball_joint_centres",
+    "leg_ends",
+    "leg_directions",
+    "igm",
+    "fgm",
+    "fgm_residual",
+    "wrap_angle",
+    "in_workspace",
+    "random_poses",
+]
+
+
+class UnreachablePoseError(ValueError):
+    """The IGM has no real solution for a leg. ``leg`` is 1..4."""
+
+    def __init__(self, leg: int, message: str) -> None:
+        self.leg = leg
+        super().__init__(f"leg {leg}: {message}")
+
+
+class FGMNotConvergedError(RuntimeError):
+    """Newton's FGM iteration failed; ``iterations`` and ``residual`` [m] say how far it got."""
+
+    def __init__(self, message: str, iterations: int, residual: float) -> None:
+        self.iterations = iterations
+        self.residual = residual
+        super().__init__(f"FGM did not converge: {message} (after {iterations} iterations, residual {residual:.3e} m)")
+
+
+_EZ = np.array([0.0, 0.0, 1.0])
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def motor_points(robot: RobotParams) -> np.ndarray:
+    """Motor points P_i = Rb (cos alpha_i, sin alpha_i, 0) in F_b: -> (4, 3) [m]."""
+    a = robot.alpha
+    return robot.motor_radius * np.stack((np.cos(a), np.sin(a), np.zeros(4)), axis=-1)
+
+
+def motor_axes(robot: RobotParams) -> np.ndarray:
+    """Motor axes z_pi = (-sin alpha_i, cos alpha_i, 0) in F_b (seed Sec. II): -> (4, 3)."""
+    a = robot.alpha
+    return np.stack((-np.sin(a), np.cos(a), np.zeros(4)), axis=-1)
+
+
+def arm_frames(robot: RobotParams, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Arm frames F_pi in F_b (seed Sec. II): q (4,) -> (x_p, y_p, z_p), each (4, 3).
+
+    x_pi = (cos q cos a, cos q sin a, -sin q), z_pi = (-sin a, cos a, 0),
+    y_pi = z_pi x x_pi = d x_pi / d q_i = (-sin q cos a, -sin q sin a, -cos q).
+    """
+    q = as_array(q, (4,), "q")
+    a = robot.alpha
+    ca, sa, cq, sq = np.cos(a), np.sin(a), np.cos(q), np.sin(q)
+    x_p = np.stack((cq * ca, cq * sa, -sq), axis=-1)
+    y_p = np.stack((-sq * ca, -sq * sa, -cq), axis=-1)
+    z_p = np.stack((-sa, ca, np.zeros(4)), axis=-1)
+    return x_p, y_p, z_p
+
+
+def arm_ends(robot: RobotParams, q: np.ndarray) -> np.ndarray:
+    """Arm ends A_i = P_i + l x_pi in F_b (seed eq. 5): q (4,) -> (4, 3) [m]."""
+    x_p, _, _ = arm_frames(robot, q)
+    return motor_points(robot) + robot.arm_length * x_p
+
+
+def nacelle_frame(X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nacelle frame in F_b: X (4,) -> (x_e, y_e, z_e), each (3,).
+
+    y_e = (-sin th, cos th, 0), x_e = y_e x z_e = (cos th, sin th, 0), z_e = z_b.
+    """
+    X = as_array(X, (4,), "X")
+    c, s = np.cos(X[3]), np.sin(X[3])
+    return np.array([c, s, 0.0]), np.array([-s, c, 0.0]), _EZ.copy()
+
+
+def ball_joint_centres(robot: RobotParams, X: np.ndarray) -> np.ndarray:
+    """Fictive-leg ball-joint centres B_i in F_b: X (4,) -> (4, 3) [m].
+
+    B_i = C4 + eps_i h y_e + b_i, i.e. B_i = C1 + b_i for legs 1, 2 and C4 + b_i for 3, 4
+    (model.md; seed eq. 8 and Fig. 4).
+    """
+    X = as_array(X, (4,), "X")
+    y_e = np.array([-np.sin(X[3]), np.cos(X[3]), 0.0])
+    return X[:3] + robot.b + (robot.eps * robot.nacelle_rod)[:, None] * y_e
+
+
+def leg_ends(robot: RobotParams, q: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ends of the two legs of each forearm in F_b: -> (A_ij, B_ij), each (4, 2, 3) [m].
+
+    A_i1 = A_i - (H/2) z_pi, A_i2 = A_i + (H/2) z_pi, same for B_ij around B_i (model.md).
+    q and X are not checked for consistency: with q = igm(X), |B_ij - A_ij| = L.
+    """
+    _, _, z_p = arm_frames(robot, q)
+    half = 0.5 * robot.parallelogram_width * z_p  # (4, 3)
+    off = np.stack((-half, half), axis=1)  # (4, 2, 3)
+    A = arm_ends(robot, q)[:, None, :] + off
+    B = ball_joint_centres(robot, X)[:, None, :] + off
+    return A, B
+
+
+def leg_directions(robot: RobotParams, q: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Unit leg directions u_i = (B_i - A_i) / |B_i - A_i| in F_b (seed eq. 6): -> (4, 3)."""
+    d = ball_joint_centres(robot, X) - arm_ends(robot, q)
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def igm(robot: RobotParams, X: np.ndarray) -> np.ndarray:
+    """Inverse geometric model: X (4,) -> q (4,) [rad], branch of model.md.
+
+    With D = B_i - P_i, r = D.(cos a_i, sin a_i, 0), v = D_z, k = (D.D + l^2 - L^2) / (2 l),
+    rho = hypot(r, v), phi = atan2(v, r): |A_i - B_i| = L reads r cos q - v sin q = k, and
+    q_i = -phi - acos(k / rho) (arm elbows out, q ~ 40 deg at the start pose), wrapped to [-pi, pi).
+    Raises UnreachablePoseError naming the leg when |k / rho| > 1 (forearm too short or too long).
+    """
+    X = as_array(X, (4,), "X")
+    if not np.all(np.isfinite(X)):
+        raise ValueError(f"X: not finite: {X}")
+    arm, fore = robot.arm_length, robot.forearm_length
+    a = robot.alpha
+    D = ball_joint_centres(robot, X) - motor_points(robot)
+    r = D[:, 0] * np.cos(a) + D[:, 1] * np.sin(a)
+    v = D[:, 2]
+    k = (np.einsum("ij,ij->i", D, D) + arm * arm - fore * fore) / (2.0 * arm)
+    rho = np.hypot(r, v)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = k / rho
+    bad = ~(np.abs(ratio) <= 1.0)
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        dist = float(np.linalg.norm(D[i]))
+        why = "too far" if k[i] < 0 or rho[i] == 0 else "too close"
+        raise UnreachablePoseError(
+            i + 1,
+            f"pose {X.tolist()} unreachable: ball joint B_{i + 1} is {why} from the motor "
+            f"(|P B| = {dist:.4f} m, |k/rho| = {abs(float(ratio[i])):.4f} > 1)",
+        )
+    return wrap_angle(-np.arctan2(v, r) - np.arccos(ratio))
+
+
+def fgm_residual(robot: RobotParams, q: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Closure residual f_i = (|B_i - A_i|^2 - L^2) / (2 L) [m] (seed eq. 6): -> (4,)."""
+    d = ball_joint_centres(robot, X) - arm_ends(robot, q)
+    fore = robot.forearm_length
+    return (np.einsum("ij,ij->i", d, d) - fore * fore) / (2.0 * fore)
+
+
+def fgm(
+    robot: RobotParams,
+    q: np.ndarray,
+    X0: np.ndarray,
+    tol: float = 1e-12,
+    max_iter: int = 50,
+    check_branch: bool = True,
+) -> np.ndarray:
+    """Forward geometric model by Newton's method: q (4,), guess X0 (4,) -> X (4,).
+
+    Solves f(X) = 0 (:func:`fgm_residual`) with the geometry Jacobian
+    df_i/dX = (B_i - A_i)^T G_i / L, G_i = [I3 | -eps_i h x_e] (the numerator of D_inv, seed
+    eq. 13). Stops when max |f| < tol [m]. Raises FGMNotConvergedError on a singular Jacobian,
+    a non-finite or growing residual (divergence), too many iterations, or, with
+    ``check_branch``, a solution in another mode, never returned silently: |theta| >= 90 deg
+    (nacelle assembly mode with y_e . y_b <= 0, which the same q and IGM branch also admit), or a
+    pose whose IGM (chosen branch) does not give back q (working mode).
+    """
+    q = as_array(q, (4,), "q")
+    X = as_array(X0, (4,), "X0").copy()
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(X))):
+        raise ValueError("fgm: q and X0 must be finite")
+    A = arm_ends(robot, q)
+    b = robot.b  # (4, 3)
+    eps_h = robot.eps * robot.nacelle_rod
+    fore = robot.forearm_length
+    scale = robot.motor_radius + robot.arm_length + fore
+    J = np.empty((4, 4))
+    best = np.inf
+    growing = 0
+    res = np.inf
+    for it in range(max_iter + 1):
+        c, s = np.cos(X[3]), np.sin(X[3])
+        d = X[:3] + b + eps_h[:, None] * np.array([-s, c, 0.0]) - A  # B_i - A_i
+        f = (np.einsum("ij,ij->i", d, d) - fore * fore) / (2.0 * fore)
+        res = float(np.max(np.abs(f)))
+        if not np.isfinite(res):
+            raise FGMNotConvergedError("residual is not finite", it, res)
+        if res < tol:
+            break
+        if it == max_iter:
+            raise FGMNotConvergedError("too many iterations", it, res)
+        if res < best:
+            best, growing = res, 0
+        else:
+            growing += 1
+            if growing >= 5:
+                raise FGMNotConvergedError("diverging (residual grew 5 times in a row)", it, res)
+        J[:, :3] = d / fore
+        J[:, 3] = -eps_h * (d[:, 0] * c + d[:, 1] * s) / fore
+        cond = np.linalg.cond(J)
+        if not cond < 1e12:
+            raise FGMNotConvergedError(f"singular Jacobian (cond {cond:.2e})", it, res)
+        step = np.linalg.solve(J, f)
+        X -= step
+        if np.linalg.norm(X[:3]) > 10.0 * scale:
+            raise FGMNotConvergedError("diverging (pose left the reachable region)", it + 1, res)
+    X[3] = wrap_angle(X[3])
+    if check_branch:
+        if not abs(X[3]) < 0.5 * np.pi:
+            raise FGMNotConvergedError(
+                f"converged to another assembly mode of the nacelle X = {X.tolist()} (|theta| >= 90 deg: "
+                "the C1 part would pass through the C4 part)",
+                it,
+                res,
+            )
+        try:
+            q_back = igm(robot, X)
+        except UnreachablePoseError as exc:  # cannot happen for an exact solution; be explicit
+            raise FGMNotConvergedError(f"solution fails the IGM ({exc})", it, res) from None
+        dq = float(np.max(np.abs(wrap_angle(q_back - q))))
+        if dq > 1e-6:
+            raise FGMNotConvergedError(
+                f"converged to another assembly/working mode X = {X.tolist()} (IGM gives q off by {dq:.3g} rad)",
+                it,
+                res,
+            )
+    return X
+
+
+def in_workspace(params: Par4Params, X: np.ndarray) -> bool:
+    """True if X (4,) is inside the workspace box of the parameters (bounds included)."""
+    X = as_array(X, (4,), "X")
+    ws = params.workspace
+    return bool(np.all(X >= ws.lower) and np.all(X <= ws.upper))
+
+
+def random_poses(params: Par4Params, n: int, rng: np.random.Generator) -> np.ndarray:
+    """n poses drawn uniformly in the workspace box: -> (n, 4)."""
+    ws = params.workspace
+    return rng.uniform(ws.lower, ws.upper, size=(int(n), 4))
