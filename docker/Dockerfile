@@ -1,0 +1,24 @@
+# Par4 leg-observation visual servoing on the official ROS 2 Jazzy image.
+#   docker build -f docker/Dockerfile -t par4 .      (from the repository root)
+#   docker run --rm -v "$PWD/runs:/par4/runs" par4    (the demo; run folder in ./runs)
+# Not built in this project's CI (no Docker engine there): see README, "What was not tested".
+FROM ros:jazzy
+
+SHELL ["/bin/bash", "-o", "pipefail", "-c"]
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends \
+       python3-pip python3-numpy python3-opencv python3-yaml python3-matplotlib python3-zstandard \
+       python3-pytest ros-jazzy-std-srvs ros-jazzy-rmw-fastrtps-cpp ros-jazzy-rosbag2-storage-mcap \
+    && rm -rf /var/lib/apt/lists/*
+# The MCAP writer library and the peer bag reader used by the tests are not packaged for Ubuntu 24.04.
+RUN pip3 install --no-cache-dir --break-system-packages mcap==1.6.0 rosbags==0.11.9
+
+WORKDIR /par4
+COPY ros2_ws/src ros2_ws/src
+RUN source /opt/ros/jazzy/setup.bash \
+    && cd ros2_ws \
+    && colcon build --merge-install --cmake-args -DBUILD_TESTING=OFF
+
+COPY docker/entrypoint.sh /entrypoint.sh
+ENTRYPOINT ["/entrypoint.sh"]
+CMD ["ros2", "run", "par4_bringup", "par4", "demo", "--scenario", "general", "--output", "/par4/runs"]
