@@ -1,0 +1,45 @@
+"""`par4 demo`: the whole loop on a scenario, recorded to a bag, with a report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser(
+        "demo",
+        help="run sim, vision, servo and recorder on a scenario, record a bag and write a report",
+        description="Closed-loop visual servoing demo. Prints progress, stops when the servo reports "
+        "converged (or at --timeout, or on Ctrl-C, which stops the robot and keeps the bag).",
+    )
+    p.add_argument("--scenario", default="general", help="scenario of the parameter file: rotation | general")
+    p.add_argument("--goal", nargs=4, type=float, metavar=("X", "Y", "Z", "THETA_DEG"), help="any other goal pose")
+    p.add_argument("--start", nargs=4, type=float, metavar=("X", "Y", "Z", "THETA_DEG"), help="start pose")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--camera-rate", type=float, default=250.0, help="camera rate [Hz] (default 250)")
+    p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="image noise sigma [grey levels]")
+    p.add_argument("--feature-space", choices=("camera", "pixel"), default="camera")
+    p.add_argument("--timeout", type=float, default=120.0, help="wall-clock limit [s]")
+    p.add_argument("--params", default="", help="robot/camera parameter file (default: the packaged one)")
+    p.add_argument("--output", default="runs", help="folder for run folders (default: ./runs)")
+    p.add_argument("--no-report", action="store_true", help="do not write the report")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from par4_bringup.demo import DemoConfig, main_exit_code, run_demo
+    from par4_description.params import ParamError
+
+    config = DemoConfig(
+        scenario=args.scenario, goal=tuple(args.goal) if args.goal else None,
+        start=tuple(args.start) if args.start else None, mode=args.mode, camera_rate=args.camera_rate,
+        noise=args.noise, feature_space=args.feature_space, timeout=args.timeout, params_file=args.params,
+        output=args.output, report=not args.no_report, quiet=args.quiet,
+    )  # fmt: skip
+    try:
+        return main_exit_code(run_demo(config))
+    except (ParamError, ValueError, FileNotFoundError) as exc:
+        print(f"par4 demo: error: {exc}", file=sys.stderr)
+        return 2

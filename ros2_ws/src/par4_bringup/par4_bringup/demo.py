@@ -1,0 +1,303 @@
+"""The closed-loop demo: sim, vision, servo and recorder as separate processes on their own domain.
+
+`par4 demo` calls :func:`run_demo`. It starts the four nodes with the environment of
+:func:`par4_bringup.ros_env.ros_env`, watches ``servo/status`` and ``ground_truth/pose``, prints
+progress, stops when the servo reports converged (or at the timeout, or on Ctrl-C), shuts the
+processes down servo first (the simulator then holds the robot), the recorder last, and leaves a
+run folder::
+
+    runs/<time>-<scenario>/
+        bag/            rosbag2-style MCAP bag of every topic
+        logs/           one log per process
+        report/         figures and summary (par4 report)
+        run.json        scenario, goal, mode, node parameters, outcome
+        par4.yaml       the robot and camera parameter file used
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, ros_args
+from par4_bringup.ros_env import free_domain_id, ros_env
+from par4_description import names
+from par4_description.params import Par4Params, load_params
+
+STATE_NAMES = {0: "idle", 1: "servoing", 2: "converged", 3: "holding", 4: "fault"}
+
+
+@dataclass
+class DemoConfig:
+    """What `par4 demo` runs (command-line options)."""
+
+    scenario: str = "general"  # a key of the parameter file's `scenarios`, or "custom" with `goal`
+    goal: tuple[float, float, float, float] | None = None  # x, y, z [m], theta [deg]
+    start: tuple[float, float, float, float] | None = None  # None: the file's start_pose
+    mode: str = "lockstep"  # lockstep | realtime
+    camera_rate: float = 250.0  # Hz
+    noise: float = 0.0  # image noise sigma [grey levels]
+    feature_space: str = "camera"
+    timeout: float = 120.0  # wall-clock limit [s]
+    settle: float = 0.5  # keep running this long after `converged` [s of status time]
+    params_file: str = ""
+    output: str = "runs"
+    report: bool = True
+    record: bool = True
+    quiet: bool = False
+    domain_id: int | None = None
+    extra: dict[str, dict[str, object]] = field(default_factory=dict)  # node -> extra ROS parameters
+
+
+@dataclass
+class DemoResult:
+    run_dir: str
+    outcome: str  # converged | timeout | interrupted | failed
+    reason: str
+    sim_time: float  # status time from the first to the last status [s]
+    wall_time: float
+    final_error_norm: float | None
+    final_state: str
+    convergence_time: float | None  # status time at which `converged` was first reported [s]
+    position_error_mm: float | None  # |C4 - C4*| at the end (ground truth)
+    theta_error_deg: float | None
+    statuses: int
+    dead_processes: list[str]
+
+
+def _pose_deg(p: np.ndarray) -> list[float]:
+    return [float(p[0]), float(p[1]), float(p[2]), math.degrees(float(p[3]))]
+
+
+def resolve_goal(params: Par4Params, config: DemoConfig) -> np.ndarray:
+    """Goal pose (x, y, z, theta [rad]) from --goal or the scenario name."""
+    if config.goal is not None:
+        g = config.goal
+        return np.array([g[0], g[1], g[2], math.radians(g[3])])
+    if config.scenario not in params.scenarios:
+        known = ", ".join(sorted(params.scenarios))
+        raise ValueError(f"unknown scenario '{config.scenario}' (known: {known}; or give --goal x y z theta_deg)")
+    return np.asarray(params.scenarios[config.scenario], dtype=float)
+
+
+def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, goal: np.ndarray, bag: Path):
+    """The ROS parameters of each node for this run (written to run.json as they were used)."""
+    common: dict[str, object] = {"params_file": config.params_file} if config.params_file else {}
+    nodes: dict[str, dict[str, object]] = {
+        "sim": {
+            **common,
+            "mode": config.mode,
+            "camera_rate": config.camera_rate,
+            "initial_pose": _pose_deg(start),
+            "noise_sigma": config.noise,
+        },
+        "vision": {**common},
+        "servo": {**common, "goal_pose": _pose_deg(goal), "feature_space": config.feature_space},
+        "recorder": {"output_dir": str(bag)},
+    }
+    for name, extra in config.extra.items():
+        nodes.setdefault(name, {}).update(extra)
+    return nodes
+
+
+EXECUTABLES = {"recorder": "recorder_node", "servo": "servo_node", "vision": "vision_node", "sim": "sim_node"}
+
+
+class _Monitor:
+    """Subscribes to servo/status and ground_truth/pose in this process."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from geometry_msgs.msg import PoseStamped
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from par4_interfaces.msg import ServoStatus
+
+        self._rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("par4_demo_monitor", context=self.context)
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.lock = threading.Lock()
+        self.last_status = None
+        self.first_stamp: float | None = None
+        self.status_time = 0.0
+        self.count = 0
+        self.converged_at: float | None = None
+        self.pose: np.ndarray | None = None
+        self.node.create_subscription(ServoStatus, names.SERVO_STATUS, self._on_status, qos)
+        self.node.create_subscription(PoseStamped, names.GROUND_TRUTH_POSE, self._on_pose, qos)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while self._rclpy.ok(context=self.context):
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # context shut down while spinning
+                return
+
+    def _on_status(self, msg) -> None:
+        t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        with self.lock:
+            if self.first_stamp is None:
+                self.first_stamp = t
+            self.status_time = t - self.first_stamp
+            self.last_status = msg
+            self.count += 1
+            if msg.state == msg.STATE_CONVERGED and self.converged_at is None:
+                self.converged_at = self.status_time
+            elif msg.state == msg.STATE_SERVOING:
+                self.converged_at = None
+
+    def _on_pose(self, msg) -> None:
+        p, o = msg.pose.position, msg.pose.orientation
+        theta = 2.0 * math.atan2(o.z, o.w)
+        with self.lock:
+            self.pose = np.array([p.x, p.y, p.z, theta])
+
+    def close(self) -> None:
+        self._rclpy.try_shutdown(context=self.context)
+        self.thread.join(timeout=2.0)
+
+
+def run_demo(config: DemoConfig) -> DemoResult:
+    """Run one closed-loop demo and return what happened (see the module docstring)."""
+    params = load_params(config.params_file or None)
+    start = (
+        np.asarray(params.start_pose, dtype=float)
+        if config.start is None
+        else np.array([*config.start[:3], math.radians(config.start[3])])
+    )
+    goal = resolve_goal(params, config)
+    name = config.scenario if config.goal is None else "custom"
+    run_dir = Path(config.output) / f"{time.strftime('%Y%m%d-%H%M%S')}-{name}-{config.mode}"
+    run_dir.mkdir(parents=True, exist_ok=False)
+    logs, bag = run_dir / "logs", run_dir / "bag"
+    shutil.copyfile(params.source, run_dir / "par4.yaml")
+    domain = config.domain_id if config.domain_id is not None else free_domain_id()
+    env = ros_env(domain_id=domain)
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                                           "FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")})
+    nodes = node_parameters(config, params, start, goal, bag)
+    run_info = {
+        "scenario": name,
+        "start_pose": _pose_deg(start),
+        "goal_pose": _pose_deg(goal),
+        "config": asdict(config),
+        "domain_id": domain,
+        "nodes": nodes,
+    }
+    (run_dir / "run.json").write_text(json.dumps(run_info, indent=2))
+
+    say = (lambda *a: None) if config.quiet else (lambda *a: print(*a, flush=True))
+    say(f"par4 demo: {name} ({config.mode}, camera {config.camera_rate:g} Hz, noise {config.noise:g}), "
+        f"goal {np.round(_pose_deg(goal), 4).tolist()}, domain {domain}")
+    say(f"run folder: {run_dir}")
+
+    interrupted = threading.Event()
+    previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
+    monitor = _Monitor()
+    group = ProcessGroup()
+    t0 = time.monotonic()
+    outcome, reason = "timeout", f"no convergence within {config.timeout:g} s"
+    try:
+        order = ["recorder", "servo", "vision", "sim"] if config.record else ["servo", "vision", "sim"]
+        for node_name in order:
+            argv = [find_executable(EXECUTABLES[node_name]), *ros_args(nodes[node_name])]
+            group.add(NodeProcess(node_name, argv, env, logs))
+            if node_name == "recorder":
+                time.sleep(1.0)  # let it subscribe before the data starts
+        last_print = 0.0
+        while True:
+            now = time.monotonic() - t0
+            dead = group.dead()
+            if dead:
+                outcome, reason = "failed", "process exited: " + ", ".join(
+                    f"{n.name} ({n.returncode()}, see {n.log_path})" for n in dead)
+                break
+            if interrupted.is_set():
+                outcome, reason = "interrupted", "Ctrl-C"
+                break
+            with monitor.lock:
+                status, t_status, conv = monitor.last_status, monitor.status_time, monitor.converged_at
+            if conv is not None and t_status - conv >= config.settle:
+                outcome, reason = "converged", status.reason if status is not None else ""
+                break
+            if now > config.timeout:
+                break
+            if now - last_print >= 0.5:
+                last_print = now
+                if status is None:
+                    say(f"  wall {now:6.1f} s  waiting for the servo...")
+                else:
+                    say(f"  t {t_status:7.3f} s  ||e|| {status.error_norm:.3e}  "
+                        f"state {STATE_NAMES.get(status.state, status.state):9s} {status.reason}")
+            time.sleep(0.02)
+    finally:
+        stop_order = [n for name_ in ("servo", "vision", "sim", "recorder") for n in group.nodes if n.name == name_]
+        codes = group.stop(timeout=8.0, order=stop_order)
+        signal.signal(signal.SIGINT, previous)
+        with monitor.lock:
+            status, t_status, conv, count, pose = (monitor.last_status, monitor.status_time,
+                                                   monitor.converged_at, monitor.count, monitor.pose)
+        monitor.close()
+    wall = time.monotonic() - t0
+    pos_mm = th_deg = None
+    if pose is not None:
+        pos_mm = float(np.linalg.norm(pose[:3] - goal[:3]) * 1e3)
+        th_deg = float(abs(math.degrees(pose[3] - goal[3])))
+    result = DemoResult(
+        run_dir=str(run_dir), outcome=outcome, reason=reason, sim_time=t_status, wall_time=wall,
+        final_error_norm=None if status is None else float(status.error_norm),
+        final_state="none" if status is None else STATE_NAMES.get(status.state, str(status.state)),
+        convergence_time=conv, position_error_mm=pos_mm, theta_error_deg=th_deg, statuses=count,
+        dead_processes=[n for n, c in codes.items() if c not in (0, None, -signal.SIGINT, 130)],
+    )  # fmt: skip
+    run_info["result"] = asdict(result)
+    (run_dir / "run.json").write_text(json.dumps(run_info, indent=2))
+    if config.report and config.record and (bag.exists()):
+        report_dir = run_dir / "report"
+        cmd = [find_executable("par4"), "report", str(bag), "--output", str(report_dir),
+               "--goal", *[f"{v:.9g}" for v in _pose_deg(goal)]]  # fmt: skip
+        say("writing the report...")
+        done = subprocess.run(cmd, capture_output=True, text=True, env=env)
+        if done.returncode != 0:
+            say(f"report failed: {(done.stderr or done.stdout).strip().splitlines()[-1:]}")
+    say(format_result(result))
+    return result
+
+
+def format_result(r: DemoResult) -> str:
+    def f(v: float | None, fmt: str) -> str:
+        return "n/a" if v is None else format(v, fmt)
+
+    return "\n".join([
+        f"outcome: {r.outcome} ({r.reason})" if r.reason else f"outcome: {r.outcome}",
+        f"final ||e||: {f(r.final_error_norm, '.3e')}   state: {r.final_state}   statuses: {r.statuses}",
+        f"convergence time: {f(r.convergence_time, '.3f')} s   run time: {r.sim_time:.3f} s (status stamps), "
+        f"{r.wall_time:.1f} s wall",
+        f"final pose error (ground truth): {f(r.position_error_mm, '.4f')} mm, {f(r.theta_error_deg, '.5f')} deg",
+        f"run folder: {r.run_dir}  (bag/, report/, logs/, run.json)",
+    ])  # fmt: skip
+
+
+def main_exit_code(result: DemoResult) -> int:
+    return 0 if result.outcome == "converged" else 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main_exit_code(run_demo(DemoConfig())))
