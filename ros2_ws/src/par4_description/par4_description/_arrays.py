@@ -23,16 +23,26 @@ def as_points(a: Any, name: str, last: int = 3) -> np.ndarray:
     return arr
 
 
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
+_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
+# _SKEW_OF[j, 3 i + k] = eps_ijk, so that (a @ _SKEW_OF).reshape(..., 3, 3) = [a]x.
+_SKEW_OF = np.ascontiguousarray(_LEVI_CIVITA.transpose(1, 0, 2).reshape(3, 9))
+
+
+def skew_of(a: np.ndarray) -> np.ndarray:
+    """Skew-symmetric matrices [a]x of (..., 3) vectors -> (..., 3, 3) (no shape check)."""
+    return (a @ _SKEW_OF).reshape(a.shape[:-1] + (3, 3))
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product over the last axis (..., 3) x (..., 3) -> (..., 3), with broadcasting.
 
-    Written out because ``np.cross`` costs several microseconds of overhead per call.
+    Computed as [a]x b with matmul: a few times faster than ``np.cross`` on small arrays.
     """
-    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
-    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack((ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx), axis=-1)
+    return (skew_of(a) @ b[..., None])[..., 0]
 
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Dot product over the last axis, with broadcasting: (..., 3), (..., 3) -> (...)."""
-    return np.einsum("...k,...k->...", a, b)
+    """Dot product over the last axis, with broadcasting: (..., k), (..., k) -> (...)."""
+    return (a * b).sum(axis=-1)

@@ -65,14 +65,22 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
 
 def motor_points(robot: RobotParams) -> np.ndarray:
     """Motor points P_i = Rb (cos alpha_i, sin alpha_i, 0) in F_b: -> (4, 3) [m]."""
-    a = robot.alpha
-    return robot.motor_radius * np.stack((np.cos(a), np.sin(a), np.zeros(4)), axis=-1)
+    return robot.P.copy()
 
 
 def motor_axes(robot: RobotParams) -> np.ndarray:
     """Motor axes z_pi = (-sin alpha_i, cos alpha_i, 0) in F_b (seed Sec. II): -> (4, 3)."""
-    a = robot.alpha
-    return np.stack((-np.sin(a), np.cos(a), np.zeros(4)), axis=-1)
+    return robot.z_p.copy()
+
+
+_MINUS_EZ = np.array([0.0, 0.0, -1.0])
+
+
+def _arm_xy(robot: RobotParams, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x_pi and y_pi (4, 3) for a checked q (4,)."""
+    cq, sq = np.cos(q)[:, None], np.sin(q)[:, None]
+    rad = robot.radial
+    return cq * rad + sq * _MINUS_EZ, cq * _MINUS_EZ - sq * rad
 
 
 def arm_frames(robot: RobotParams, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -81,19 +89,14 @@ def arm_frames(robot: RobotParams, q: np.ndarray) -> tuple[np.ndarray, np.ndarra
     x_pi = (cos q cos a, cos q sin a, -sin q), z_pi = (-sin a, cos a, 0),
     y_pi = z_pi x x_pi = d x_pi / d q_i = (-sin q cos a, -sin q sin a, -cos q).
     """
-    q = as_array(q, (4,), "q")
-    a = robot.alpha
-    ca, sa, cq, sq = np.cos(a), np.sin(a), np.cos(q), np.sin(q)
-    x_p = np.stack((cq * ca, cq * sa, -sq), axis=-1)
-    y_p = np.stack((-sq * ca, -sq * sa, -cq), axis=-1)
-    z_p = np.stack((-sa, ca, np.zeros(4)), axis=-1)
-    return x_p, y_p, z_p
+    x_p, y_p = _arm_xy(robot, as_array(q, (4,), "q"))
+    return x_p, y_p, robot.z_p.copy()
 
 
 def arm_ends(robot: RobotParams, q: np.ndarray) -> np.ndarray:
     """Arm ends A_i = P_i + l x_pi in F_b (seed eq. 5): q (4,) -> (4, 3) [m]."""
-    x_p, _, _ = arm_frames(robot, q)
-    return motor_points(robot) + robot.arm_length * x_p
+    x_p, _ = _arm_xy(robot, as_array(q, (4,), "q"))
+    return robot.P + robot.arm_length * x_p
 
 
 def nacelle_frame(X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -114,7 +117,7 @@ def ball_joint_centres(robot: RobotParams, X: np.ndarray) -> np.ndarray:
     """
     X = as_array(X, (4,), "X")
     y_e = np.array([-np.sin(X[3]), np.cos(X[3]), 0.0])
-    return X[:3] + robot.b + (robot.eps * robot.nacelle_rod)[:, None] * y_e
+    return X[:3] + robot.b + robot.eps_h[:, None] * y_e
 
 
 def leg_ends(robot: RobotParams, q: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -123,8 +126,7 @@ def leg_ends(robot: RobotParams, q: np.ndarray, X: np.ndarray) -> tuple[np.ndarr
     A_i1 = A_i - (H/2) z_pi, A_i2 = A_i + (H/2) z_pi, same for B_ij around B_i (model.md).
     q and X are not checked for consistency: with q = igm(X), |B_ij - A_ij| = L.
     """
-    _, _, z_p = arm_frames(robot, q)
-    half = 0.5 * robot.parallelogram_width * z_p  # (4, 3)
+    half = 0.5 * robot.parallelogram_width * robot.z_p  # (4, 3)
     off = np.stack((-half, half), axis=1)  # (4, 2, 3)
     A = arm_ends(robot, q)[:, None, :] + off
     B = ball_joint_centres(robot, X)[:, None, :] + off
@@ -146,25 +148,24 @@ def igm(robot: RobotParams, X: np.ndarray) -> np.ndarray:
     Raises UnreachablePoseError naming the leg when |k / rho| > 1 (forearm too short or too long).
     """
     X = as_array(X, (4,), "X")
-    if not np.all(np.isfinite(X)):
+    if not np.isfinite(X).all():
         raise ValueError(f"X: not finite: {X}")
     arm, fore = robot.arm_length, robot.forearm_length
-    a = robot.alpha
-    D = ball_joint_centres(robot, X) - motor_points(robot)
-    r = D[:, 0] * np.cos(a) + D[:, 1] * np.sin(a)
+    D = ball_joint_centres(robot, X) - robot.P
+    r = (D * robot.radial).sum(axis=1)
     v = D[:, 2]
-    k = (np.einsum("ij,ij->i", D, D) + arm * arm - fore * fore) / (2.0 * arm)
+    k = ((D * D).sum(axis=1) + arm * arm - fore * fore) / (2.0 * arm)
     rho = np.hypot(r, v)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = k / rho
     bad = ~(np.abs(ratio) <= 1.0)
-    if np.any(bad):
+    if bad.any():
         i = int(np.argmax(bad))
         dist = float(np.linalg.norm(D[i]))
-        why = "too far" if k[i] < 0 or rho[i] == 0 else "too close"
+        why = "too close to" if ratio[i] < -1.0 else "too far from"  # the arm circle is out of the forearm sphere
         raise UnreachablePoseError(
             i + 1,
-            f"pose {X.tolist()} unreachable: ball joint B_{i + 1} is {why} from the motor "
+            f"pose {X.tolist()} unreachable: ball joint B_{i + 1} is {why} the motor "
             f"(|P B| = {dist:.4f} m, |k/rho| = {abs(float(ratio[i])):.4f} > 1)",
         )
     return wrap_angle(-np.arctan2(v, r) - np.arccos(ratio))
@@ -174,7 +175,7 @@ def fgm_residual(robot: RobotParams, q: np.ndarray, X: np.ndarray) -> np.ndarray
     """Closure residual f_i = (|B_i - A_i|^2 - L^2) / (2 L) [m] (seed eq. 6): -> (4,)."""
     d = ball_joint_centres(robot, X) - arm_ends(robot, q)
     fore = robot.forearm_length
-    return (np.einsum("ij,ij->i", d, d) - fore * fore) / (2.0 * fore)
+    return ((d * d).sum(axis=1) - fore * fore) / (2.0 * fore)
 
 
 def fgm(
@@ -201,7 +202,7 @@ def fgm(
         raise ValueError("fgm: q and X0 must be finite")
     A = arm_ends(robot, q)
     b = robot.b  # (4, 3)
-    eps_h = robot.eps * robot.nacelle_rod
+    eps_h = robot.eps_h
     fore = robot.forearm_length
     scale = robot.motor_radius + robot.arm_length + fore
     J = np.empty((4, 4))
@@ -211,7 +212,7 @@ def fgm(
     for it in range(max_iter + 1):
         c, s = np.cos(X[3]), np.sin(X[3])
         d = X[:3] + b + eps_h[:, None] * np.array([-s, c, 0.0]) - A  # B_i - A_i
-        f = (np.einsum("ij,ij->i", d, d) - fore * fore) / (2.0 * fore)
+        f = ((d * d).sum(axis=1) - fore * fore) / (2.0 * fore)
         res = float(np.max(np.abs(f)))
         if not np.isfinite(res):
             raise FGMNotConvergedError("residual is not finite", it, res)

@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ._arrays import as_array, cross
-from .geometry import arm_frames, motor_points
+from ._arrays import as_array, cross, skew_of
+from .geometry import _arm_xy
 
 if TYPE_CHECKING:
     from .params import Par4Params, RobotParams
@@ -42,11 +42,7 @@ def skew(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=float)
     if v.ndim < 1 or v.shape[-1] != 3:
         raise ValueError(f"v: expected shape (..., 3), got {v.shape}")
-    z = np.zeros(v.shape[:-1])
-    x, y, w = v[..., 0], v[..., 1], v[..., 2]
-    return np.stack(
-        (np.stack((z, -w, y), axis=-1), np.stack((w, z, -x), axis=-1), np.stack((-y, x, z), axis=-1)), axis=-2
-    )
+    return skew_of(v)
 
 
 def G_blocks(robot: RobotParams, x_e: np.ndarray) -> np.ndarray:
@@ -54,15 +50,40 @@ def G_blocks(robot: RobotParams, x_e: np.ndarray) -> np.ndarray:
 
     x_e (3,) in F_b -> (4, 3, 4).
     """
-    x_e = as_array(x_e, (3,), "x_e")
-    G = np.zeros((4, 3, 4))
-    G[:, :, :3] = _I3
-    G[:, :, 3] = -(robot.eps * robot.nacelle_rod)[:, None] * x_e
-    return G
+    return _G(robot, as_array(x_e, (3,), "x_e"))
 
 
 def _check_u(u_b: np.ndarray) -> np.ndarray:
     return as_array(u_b, (4, 3), "u_b")
+
+
+_G_TEMPLATE = np.zeros((4, 3, 4))
+_G_TEMPLATE[:, :, :3] = _I3
+
+
+def _G(robot: RobotParams, x_e: np.ndarray) -> np.ndarray:
+    G = _G_TEMPLATE.copy()
+    G[:, :, 3] = -robot.eps_h[:, None] * x_e
+    return G
+
+
+def _dinv(robot: RobotParams, q: np.ndarray, u: np.ndarray, x_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(D_inv (4, 4), y_p (4, 3)) for checked inputs, all in F_b (seed eq. 13)."""
+    _, y_p = _arm_xy(robot, q)
+    den = robot.arm_length * (y_p * u).sum(axis=1)
+    if not (np.abs(den) > 1e-12).all():
+        i = int(np.argmin(np.abs(den)))
+        raise ValueError(f"leg {i + 1}: serial singularity (arm and forearm aligned, l y_p.u = {den[i]:.3g})")
+    out = np.empty((4, 4))
+    out[:, :3] = u
+    out[:, 3] = -robot.eps_h * (u @ x_e)
+    out /= den[:, None]
+    return out, y_p
+
+
+def _m_from_dinv(robot: RobotParams, Dinv: np.ndarray, y_p: np.ndarray, x_e: np.ndarray) -> np.ndarray:
+    """M_i = (G_i - l y_pi D_inv,i) / L, the same as seed eq. (18) (seed eq. 12 with qdot = D_inv V)."""
+    return (_G(robot, x_e) - robot.arm_length * y_p[:, :, None] * Dinv[:, None, :]) / robot.forearm_length
 
 
 def D_inv(robot: RobotParams, q: np.ndarray, u_b: np.ndarray, x_e_b: np.ndarray) -> np.ndarray:
@@ -72,31 +93,21 @@ def D_inv(robot: RobotParams, q: np.ndarray, u_b: np.ndarray, x_e_b: np.ndarray)
     q (4,), u_b (4, 3) unit leg directions in F_b, x_e_b (3,) in F_b -> (4, 4).
     Raises ValueError at a serial singularity of a leg (y_pi^T u_i = 0).
     """
-    u = _check_u(u_b)
-    x_e = as_array(x_e_b, (3,), "x_e_b")
-    _, y_p, _ = arm_frames(robot, q)
-    den = robot.arm_length * np.einsum("ij,ij->i", y_p, u)
-    if not np.all(np.abs(den) > 1e-12):
-        i = int(np.argmin(np.abs(den)))
-        raise ValueError(f"leg {i + 1}: serial singularity (arm and forearm aligned, y_p.u = {den[i]:.3g})")
-    out = np.empty((4, 4))
-    out[:, :3] = u
-    out[:, 3] = -(robot.eps * robot.nacelle_rod) * (u @ x_e)
-    return out / den[:, None]
+    q = as_array(q, (4,), "q")
+    Dinv, _ = _dinv(robot, q, _check_u(u_b), as_array(x_e_b, (3,), "x_e_b"))
+    return Dinv
 
 
 def M_matrices(robot: RobotParams, q: np.ndarray, u_b: np.ndarray, x_e: np.ndarray) -> np.ndarray:
-    """Leg-direction Jacobians udot_i = M_i V in F_b (seed eqs. 16-18, the seed's (I3 - eps h x_e) is G_i).
+    """Leg-direction Jacobians udot_i = M_i V in F_b (seed eqs. 16-18; the seed's (I3 - eps h x_e) is G_i).
 
-    M_i = (1/L) (I3 - y_pi u_i^T / (y_pi^T u_i)) G_i. q (4,), u_b (4, 3), x_e (3,) in F_b -> (4, 3, 4).
-    In F_c: cM_i = cRb M_i.
+    M_i = (1/L) (I3 - y_pi u_i^T / (y_pi^T u_i)) G_i = (G_i - l y_pi D_inv,i) / L.
+    q (4,), u_b (4, 3), x_e (3,) in F_b -> (4, 3, 4). In F_c: cM_i = cRb M_i.
     """
-    u = _check_u(u_b)
-    _, y_p, _ = arm_frames(robot, q)
-    G = G_blocks(robot, x_e)
-    yu = np.einsum("ij,ij->i", y_p, u)
-    proj = _I3 - y_p[:, :, None] * (u / yu[:, None])[:, None, :]  # (4, 3, 3)
-    return np.einsum("iab,ibk->iak", proj, G) / robot.forearm_length
+    q = as_array(q, (4,), "q")
+    x_e = as_array(x_e, (3,), "x_e")
+    Dinv, y_p = _dinv(robot, q, _check_u(u_b), x_e)
+    return _m_from_dinv(robot, Dinv, y_p, x_e)
 
 
 def x_e_from_measurements(
@@ -104,20 +115,19 @@ def x_e_from_measurements(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Nacelle direction from the joints and the measured leg directions only (seed eqs. 19-22).
 
-    B_i1 = A_i1(q) + L u_i, C4 = B_41 + (H/2) z_p4 - b_4, C1 = B_11 + (H/2) z_p1 - b_1,
-    y_e = (C1 - C4) / |C1 - C4|, x_e = y_e x z_e. The FGM is never used.
+    B_i1 = A_i1(q) + L u_i (seed eqs. 21-22), C4 = B_41 + (H/2) z_p4 - b_4 (eq. 19),
+    C1 = B_11 + (H/2) z_p1 - b_1 (eq. 20), y_e = (C1 - C4) / |C1 - C4|, x_e = y_e x z_e.
+    The (H/2) z_p terms cancel: C_k = P_i + l x_pi + L u_i - b_i. x_e is normalised (a no-op on
+    exact data; with noisy u it is the unit horizontal vector). The FGM is never used.
     q (4,), u_b (4, 3) in F_b -> (x_e (3,), C4 (3,), C1 (3,)) in F_b.
     """
     u = _check_u(u_b)
-    x_p, _, z_p = arm_frames(robot, q)
-    half = 0.5 * robot.parallelogram_width
-    A_i1 = motor_points(robot) + robot.arm_length * x_p - half * z_p
-    B_i1 = A_i1 + robot.forearm_length * u  # seed eq. (21)-(22)
-    C4 = B_i1[3] + half * z_p[3] - robot.b[3]  # seed eq. (19)
-    C1 = B_i1[0] + half * z_p[0] - robot.b[0]  # seed eq. (20)
+    x_p, _ = _arm_xy(robot, as_array(q, (4,), "q"))
+    B = robot.P + robot.arm_length * x_p + robot.forearm_length * u - robot.b  # rows 0, 3: C1, C4
+    C1, C4 = B[0], B[3]
     d = C1 - C4
-    y_e = d / np.linalg.norm(d)
-    x_e = cross(y_e, _EZ)
+    x_e = np.array([d[1], -d[0], 0.0])  # (C1 - C4) x z_e, then normalised
+    x_e /= np.sqrt(x_e[0] * x_e[0] + x_e[1] * x_e[1])
     return x_e, C4, C1
 
 
@@ -137,23 +147,23 @@ def edge_interaction_camera(
     q (4,), A_c (4, 3) points A_i1 in F_c, u_c (4, 3), n_c (4, 2, 3), x_e_b (3,) in F_b -> (4, 2, 3, 4).
     R is rank one: R M = -r (n^T M) with r = u - w (A.u) / (A.w), which is what is computed.
     """
+    q = as_array(q, (4,), "q")
     A_c = as_array(A_c, (4, 3), "A_c")
     u_c = as_array(u_c, (4, 3), "u_c")
     n_c = as_array(n_c, (4, 2, 3), "n_c")
+    x_e = as_array(x_e_b, (3,), "x_e_b")
     robot = params.robot
     cRb = params.camera.cRb
-    u_b = u_c @ cRb  # bRc u_c, row-wise
-    Dinv = D_inv(robot, q, u_b, x_e_b)  # (4, 4)
-    M_c = np.einsum("ab,ibk->iak", cRb, M_matrices(robot, q, u_b, x_e_b))  # (4, 3, 4)
-    _, y_b, _ = arm_frames(robot, q)
+    Dinv, y_b = _dinv(robot, q, u_c @ cRb, x_e)  # u_b = bRc u_c, row-wise
+    M_c = cRb @ _m_from_dinv(robot, Dinv, y_b, x_e)  # (4, 3, 4)
     y_c = y_b @ cRb.T
     w = cross(u_c[:, None, :], n_c)  # (4, 2, 3)
-    Aw = np.einsum("ik,ijk->ij", A_c, w)
-    yn = np.einsum("ik,ijk->ij", y_c, n_c)
+    Aw = (w @ A_c[:, :, None])[..., 0]  # (4, 2)
+    yn = (n_c @ y_c[:, :, None])[..., 0]  # (4, 2)
     Q = (-robot.arm_length * yn / Aw)[..., None] * w  # (4, 2, 3)
-    Au = np.einsum("ik,ik->i", A_c, u_c)
+    Au = (A_c * u_c).sum(axis=1)  # (4,)
     r = u_c[:, None, :] - w * (Au[:, None] / Aw)[..., None]  # (4, 2, 3)
-    nM = np.einsum("ijb,ibk->ijk", n_c, M_c)  # (4, 2, 4)
+    nM = n_c @ M_c  # (4, 2, 4)
     return Q[..., None] * Dinv[:, None, None, :] - r[..., None] * nM[:, :, None, :]
 
 
@@ -161,17 +171,17 @@ def edge_interaction_pixel(params: Par4Params, cL: np.ndarray, n_c: np.ndarray) 
     """Pixel edge interaction matrices pL_i^j = pJ_c cL_i^j (seed eqs. 24-31).
 
     pJ_c = |K^T p_n| (I3 - p_n p_n^T) K^-T, p_n = K^-T c_n / |K^-T c_n| (and |K^T p_n| = 1 / |K^-T c_n|).
-    cL (4, 2, 3, 4), n_c (4, 2, 3) -> (4, 2, 3, 4).
+    cL (4, 2, 3, 4), n_c (4, 2, 3) unit -> (4, 2, 3, 4).
     """
     cL = as_array(cL, (4, 2, 3, 4), "cL")
     n_c = as_array(n_c, (4, 2, 3), "n_c")
     Kinv = params.camera.K_inv
     raw = n_c @ Kinv  # row-wise K^-T n
-    norm = np.sqrt(np.einsum("ijk,ijk->ij", raw, raw))
+    norm = np.sqrt((raw * raw).sum(axis=-1))  # (4, 2)
     p = raw / norm[..., None]
-    KL = np.einsum("ba,ijbk->ijak", Kinv, cL)  # K^-T cL
-    pKL = np.einsum("ija,ijak->ijk", p, KL)
-    return (KL - p[..., None] * pKL[:, :, None, :]) / norm[..., None, None]
+    KL = Kinv.T @ cL  # K^-T cL, (4, 2, 3, 4)
+    pKL = p[:, :, None, :] @ KL  # (4, 2, 1, 4)
+    return (KL - p[..., None] * pKL) / norm[..., None, None]
 
 
 def edge_error(s: np.ndarray, s_star: np.ndarray) -> np.ndarray:
@@ -188,8 +198,7 @@ def error_matrix_N(s_star: np.ndarray, L: np.ndarray) -> np.ndarray:
     """
     s_star = as_array(s_star, (4, 2, 3), "s_star")
     L = as_array(L, (4, 2, 3, 4), "L")
-    # -(s* x L[:, :, :, k]) for each column k
-    return -cross(s_star[:, :, None, :], np.swapaxes(L, -1, -2)).swapaxes(-1, -2)
+    return -(skew_of(s_star) @ L)
 
 
 def stack(a: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:

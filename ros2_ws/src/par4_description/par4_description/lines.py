@@ -61,7 +61,7 @@ def edge_normals(A_c: np.ndarray, u_c: np.ndarray, radius: float) -> np.ndarray:
     u_c = as_array(u_c, (4, 3), "u_c")
     n_vec = cross(A_c, u_c)
     n = np.sqrt(np.einsum("ij,ij->i", n_vec, n_vec))
-    if not np.all(n > radius):
+    if not (n > radius).all():
         i = int(np.argmin(n - radius))
         raise ValueError(
             f"leg {i + 1}: axis passes within R of the camera centre (n = {n[i]:.3g} m <= R = {radius:.3g} m)"

@@ -90,6 +90,28 @@ class RobotParams:
         return _readonly(np.array([1.0, 1.0, 0.0, 0.0]))
 
     @cached_property
+    def radial(self) -> np.ndarray:
+        """ndarray(4, 3): unit motor directions (cos alpha_i, sin alpha_i, 0) in F_b."""
+        a = self.alpha
+        return _readonly(np.stack((np.cos(a), np.sin(a), np.zeros(4)), axis=-1))
+
+    @cached_property
+    def P(self) -> np.ndarray:
+        """ndarray(4, 3): motor points P_i = Rb (cos alpha_i, sin alpha_i, 0) in F_b [m]."""
+        return _readonly(self.motor_radius * self.radial)
+
+    @cached_property
+    def z_p(self) -> np.ndarray:
+        """ndarray(4, 3): motor axes z_pi = (-sin alpha_i, cos alpha_i, 0) in F_b."""
+        a = self.alpha
+        return _readonly(np.stack((-np.sin(a), np.cos(a), np.zeros(4)), axis=-1))
+
+    @cached_property
+    def eps_h(self) -> np.ndarray:
+        """ndarray(4): eps_i h [m] (seed eq. 10)."""
+        return _readonly(self.eps * self.nacelle_rod)
+
+    @cached_property
     def b(self) -> np.ndarray:
         """ndarray(4, 3): offsets b_i of the fictive ball-joint centres B_i in F_b."""
         w, e = self.nacelle_half_width, self.nacelle_half_depth

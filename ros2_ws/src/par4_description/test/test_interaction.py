@@ -1,0 +1,192 @@
+"""Every Jacobian against central finite differences of the geometry (model.md "Differential models").
+
+Step h = 1e-6 on each component of X (m or rad), five-point central stencil; agreement
+||J - J_fd|| / ||J_fd|| < 1e-6 per leg (D_inv rows, M_i) or per edge (cL, pL, N), at the start pose
+and at 50 seeded random poses of the workspace, with the default camera and with a tilted one.
+(The three-point stencil's h^2 error alone reaches 3e-6 on pixel normals of lines that pass near the
+pixel origin, where p_n is strongly curved: model.md "Control"; the five-point one removes it.)
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from par4_description import geometry as g
+from par4_description import interaction as it
+from par4_description import lines
+from par4_description.camera import CameraModel
+
+H = 1e-6
+TOL = 1e-6
+
+
+def rel_err(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-300))
+
+
+def fd(f, X: np.ndarray) -> np.ndarray:
+    """Five-point central differences of f(X) (any shape) w.r.t. X (4,): -> f.shape + (4,).
+
+    df = (8 (f(X + h) - f(X - h)) - (f(X + 2h) - f(X - 2h))) / (12 h), error O(h^4).
+    """
+    cols = []
+    for k in range(4):
+        e = np.zeros(4)
+        e[k] = H
+        cols.append((8.0 * (f(X + e) - f(X - e)) - (f(X + 2 * e) - f(X - 2 * e))) / (12.0 * H))
+    return np.stack(cols, axis=-1)
+
+
+@pytest.fixture(params=["default", "tilted"])
+def any_params(request, params, tilted_params):
+    return params if request.param == "default" else tilted_params
+
+
+def analytic(p, X):
+    """The model's Jacobians from measurement-side quantities (q, edges), as the control uses them."""
+    r = p.robot
+    q = g.igm(r, X)
+    me = lines.model_edges(p, q, X)
+    u_c = lines.leg_direction_from_edges(me.n_c)
+    u_b = u_c @ p.camera.cRb
+    x_e, _, _ = it.x_e_from_measurements(r, q, u_b)
+    cL = it.edge_interaction_camera(p, q, me.A_c, u_c, me.n_c, x_e)
+    return {
+        "me": me,
+        "q": q,
+        "u_b": u_b,
+        "x_e": x_e,
+        "D_inv": it.D_inv(r, q, u_b, x_e),
+        "M": it.M_matrices(r, q, u_b, x_e),
+        "cL": cL,
+        "pL": it.edge_interaction_pixel(p, cL, me.n_c),
+    }
+
+
+def test_jacobians_against_finite_differences(any_params, poses):
+    p = any_params
+    r = p.robot
+    cam = CameraModel(p.camera)
+    worst = {"D_inv": 0.0, "M": 0.0, "cL": 0.0, "pL": 0.0}
+    for X in poses:
+        a = analytic(p, X)
+        J_q = fd(lambda Y: g.igm(r, Y), X)  # (4, 4)
+        J_u = fd(lambda Y: g.leg_directions(r, g.igm(r, Y), Y), X)  # (4, 3, 4)
+        J_nc = fd(lambda Y: lines.model_edges(p, None, Y, camera=cam).n_c, X)  # (4, 2, 3, 4)
+        J_np = fd(lambda Y: lines.model_edges(p, None, Y, camera=cam).n_p, X)
+        for i in range(4):
+            worst["D_inv"] = max(worst["D_inv"], rel_err(a["D_inv"][i], J_q[i]))
+            worst["M"] = max(worst["M"], rel_err(a["M"][i], J_u[i]))
+            for j in range(2):
+                worst["cL"] = max(worst["cL"], rel_err(a["cL"][i, j], J_nc[i, j]))
+                worst["pL"] = max(worst["pL"], rel_err(a["pL"][i, j], J_np[i, j]))
+    assert all(v < TOL for v in worst.values()), worst
+
+
+def test_G_blocks_give_the_ball_joint_velocities(params, poses):
+    r = params.robot
+    for X in poses[:10]:
+        x_e, _, _ = g.nacelle_frame(X)
+        J_B = fd(lambda Y: g.ball_joint_centres(r, Y), X)  # (4, 3, 4)
+        assert rel_err(it.G_blocks(r, x_e), J_B) < TOL
+
+
+def test_error_matrix_against_finite_differences(params, poses):
+    """edot = N V with e = s x s*, N = -[s*]x L, in both feature spaces (seed eqs. 43-46)."""
+    p = params
+    cam = CameraModel(p.camera)
+    s_star = lines.model_edges(p, None, p.scenarios["general"]).n_c
+    s_star_p = cam.pixel_line_from_camera(s_star)
+    for X in poses[:10]:
+        a = analytic(p, X)
+        for s_of, L, target in (("n_c", a["cL"], s_star), ("n_p", a["pL"], s_star_p)):
+            N = it.error_matrix_N(target, L)
+            J_e = fd(
+                lambda Y, s_of=s_of, target=target: it.edge_error(
+                    getattr(lines.model_edges(p, None, Y, camera=cam), s_of), target
+                ),
+                X,
+            )
+            for i, j in itertools.product(range(4), range(2)):
+                assert rel_err(N[i, j], J_e[i, j]) < TOL
+
+
+def test_x_e_from_measurements_matches_the_pose(any_params, poses):
+    r = any_params.robot
+    for X in poses:
+        a = analytic(any_params, X)
+        x_e, C4, C1 = it.x_e_from_measurements(r, a["q"], a["u_b"])
+        assert np.allclose(x_e, g.nacelle_frame(X)[0], atol=1e-12)
+        assert np.allclose(C4, X[:3], atol=1e-12)
+        assert np.allclose(C1, X[:3] + r.nacelle_rod * g.nacelle_frame(X)[1], atol=1e-12)
+
+
+def test_D_inv_rows_of_legs_3_4_ignore_rotation(params, poses):
+    w = np.array([0.0, 0.0, 0.0, 0.7])
+    for X in poses:
+        a = analytic(params, X)
+        assert np.allclose(a["D_inv"][2:] @ w, 0.0, atol=1e-15)
+        assert np.allclose(a["M"][2:] @ w, 0.0, atol=1e-15)
+        assert np.allclose(a["cL"][2:] @ w, 0.0, atol=1e-15)
+        assert np.all(np.abs(a["D_inv"][:2] @ w) > 1e-3)
+
+
+def test_M_equals_the_seed_form(params, poses):
+    """M_i = (1/L)(I3 - y u^T / (y^T u)) G_i (seed eq. 18) equals the code's (G_i - l y D_inv,i)/L."""
+    r = params.robot
+    for X in poses[:5]:
+        a = analytic(params, X)
+        _, y, _ = g.arm_frames(r, a["q"])
+        G = it.G_blocks(r, a["x_e"])
+        for i in range(4):
+            u = a["u_b"][i]
+            ref = (np.eye(3) - np.outer(y[i], u) / (y[i] @ u)) @ G[i] / r.forearm_length
+            assert np.allclose(a["M"][i], ref, atol=1e-14)
+
+
+def test_stack_order_and_mask():
+    e = np.arange(24.0).reshape(4, 2, 3)
+    L = np.arange(96.0).reshape(4, 2, 3, 4)
+    assert np.array_equal(it.stack(e), np.arange(24.0))
+    i, j, k = 2, 1, 2  # leg 3, edge 2, component z -> row 6 * 2 + 3 * 1 + 2 = 17
+    assert it.stack(e)[6 * i + 3 * j + k] == e[i, j, k]
+    assert it.stack(L).shape == (24, 4) and np.array_equal(it.stack(L)[17], L[i, j, k])
+    mask = np.ones((4, 2), bool)
+    mask[1, 0] = mask[3, 1] = False
+    se, sL = it.stack(e, mask), it.stack(L, mask)
+    assert se.shape == (18,) and sL.shape == (18, 4)
+    kept = [(a, b) for a in range(4) for b in range(2) if mask[a, b]]
+    assert np.array_equal(se, np.concatenate([e[a, b] for a, b in kept]))
+    assert np.array_equal(sL, np.concatenate([L[a, b] for a, b in kept]))
+    assert it.stack(e, np.zeros((4, 2), bool)).shape == (0,)
+    with pytest.raises(ValueError):
+        it.stack(e[:3])
+    with pytest.raises(ValueError):
+        it.stack(e, np.ones((4, 2)))
+
+
+def test_skew_and_error():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(4, 2, 3)), rng.normal(size=(4, 2, 3))
+    assert np.allclose(np.einsum("ijab,ijb->ija", it.skew(a), b), np.cross(a, b))
+    assert np.allclose(it.skew(a[0, 0]) + it.skew(a[0, 0]).T, 0.0)
+    assert np.allclose(it.edge_error(a, b), np.cross(a, b))
+    assert np.allclose(it.edge_error(a, a), 0.0)
+
+
+def test_wrong_shapes_raise(params):
+    r = params.robot
+    q = g.igm(r, params.start_pose)
+    with pytest.raises(ValueError, match="u_b"):
+        it.D_inv(r, q, np.zeros((3, 3)), np.array([1.0, 0, 0]))
+    with pytest.raises(ValueError, match="x_e"):
+        it.M_matrices(r, q, np.eye(4, 3), np.zeros(2))
+    with pytest.raises(ValueError, match="n_c"):
+        it.edge_interaction_camera(params, q, np.zeros((4, 3)), np.eye(4, 3), np.zeros((4, 3)), np.zeros(3))
+    with pytest.raises(ValueError, match="cL"):
+        it.edge_interaction_pixel(params, np.zeros((4, 2, 3)), np.zeros((4, 2, 3)))
+    with pytest.raises(ValueError, match="s_star"):
+        it.error_matrix_N(np.zeros((4, 3)), np.zeros((4, 2, 3, 4)))
