@@ -34,6 +34,7 @@ __all__ = [
     "fgm_residual",
     "wrap_angle",
     "in_workspace",
+    "leg_axis_distances",
     "random_poses",
 ]
 
@@ -265,7 +266,36 @@ def in_workspace(params: Par4Params, X: np.ndarray) -> bool:
     return bool(np.all(X >= ws.lower) and np.all(X <= ws.upper))
 
 
-def random_poses(params: Par4Params, n: int, rng: np.random.Generator) -> np.ndarray:
-    """n poses drawn uniformly in the workspace box: -> (n, 4)."""
+def leg_axis_distances(params: Par4Params, X: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
+    """Distances n_i = |O_c A_i1 x u_i| of the observed leg axes to the camera centre [m]: -> (4,).
+
+    The edges exist only for n_i > R and degrade as n_i -> R (sin(phi) = R / n, model.md "Edges").
+    q None: q = igm(X).
+    """
+    robot = params.robot
+    q = igm(robot, X) if q is None else q
+    A, B = leg_ends(robot, q, X)
+    u = B[:, 0] - A[:, 0]
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    return np.linalg.norm(np.cross(A[:, 0] - params.camera.btc, u), axis=1)
+
+
+def random_poses(params: Par4Params, n: int, rng: np.random.Generator, min_axis_distance: float = 0.0) -> np.ndarray:
+    """n poses drawn uniformly in the workspace box: -> (n, 4).
+
+    min_axis_distance [m] > 0 redraws the poses where a leg axis passes closer than that to the
+    camera centre (:func:`leg_axis_distances`): the nominal box holds a thin set of poses where the
+    axis of leg 1 or 2 goes through the camera centre and the edges degenerate. 0 (default): plain
+    uniform sampling.
+    """
     ws = params.workspace
-    return rng.uniform(ws.lower, ws.upper, size=(int(n), 4))
+    out = rng.uniform(ws.lower, ws.upper, size=(int(n), 4))
+    if min_axis_distance > 0.0:
+        for k in range(len(out)):
+            for _ in range(1000):
+                if leg_axis_distances(params, out[k]).min() >= min_axis_distance:
+                    break
+                out[k] = rng.uniform(ws.lower, ws.upper)
+            else:
+                raise ValueError(f"random_poses: no pose found with leg axes >= {min_axis_distance} m from the camera")
+    return out

@@ -101,8 +101,9 @@ def test_silhouette_points_lie_on_the_pixel_lines(any_params, poses):
 
 
 def test_visibility_and_distance_margins(params):
-    """model.md: over the workspace every leg end projects inside the image and each leg axis
-    passes well away from the camera centre (measured: >= 25 px and >= 3 R with these values)."""
+    """Over the workspace every leg end projects inside the image (measured: >= 25 px from the
+    border; model.md says 35 px) and, on these samples, each leg axis passes >= 3 R from the camera
+    centre (model.md says 10 R; see the next test for poses of the box where it is < R)."""
     rng = np.random.default_rng(11)
     ws = params.workspace
     corners = np.array(list(itertools.product(*zip(ws.lower, ws.upper, strict=True))))
@@ -156,3 +157,25 @@ def test_model_edges_flags_legs_out_of_view(params):
     narrow = load_params(overrides={"camera.width": 300, "camera.cx": 150.0})
     me = lines.model_edges(narrow, None, p.start_pose)
     assert not np.all(me.visible) and np.any(me.visible)
+
+
+def test_degenerate_poses_exist_inside_the_workspace(params):
+    """Found by sampling (1 pose in 40 000 of the box has a leg axis within R of the camera centre,
+    0.4 % within 10 R): the edges of leg 1 do not exist there and model_edges says so."""
+    X = np.array([0.14309911, 0.11982012, -0.90814016, -0.42895925])
+    assert g.in_workspace(params, X)
+    d = g.leg_axis_distances(params, X)
+    assert d[0] < params.robot.leg_radius and np.all(d[1:] > 50 * params.robot.leg_radius)
+    with pytest.raises(ValueError, match="leg 1: axis passes within R"):
+        lines.model_edges(params, None, X)
+    me = lines.model_edges(params, None, params.start_pose)
+    assert np.allclose(
+        g.leg_axis_distances(params, params.start_pose), np.linalg.norm(np.cross(me.A_c, me.u_c), axis=1)
+    )
+
+
+def test_random_poses_can_avoid_degenerate_poses(params):
+    rng = np.random.default_rng(4)
+    P = g.random_poses(params, 100, rng, min_axis_distance=10 * params.robot.leg_radius)
+    assert P.shape == (100, 4) and all(g.in_workspace(params, X) for X in P)
+    assert min(g.leg_axis_distances(params, X).min() for X in P) >= 10 * params.robot.leg_radius
