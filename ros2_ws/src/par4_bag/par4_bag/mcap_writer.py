@@ -1,0 +1,266 @@
+"""A rosbag2-compatible bag writer: one chunked, compressed MCAP file plus ``metadata.yaml`` (no rclpy).
+
+What ``ros2 bag`` (Jazzy, storage ``mcap``), rosbags and Foxglove expect, and what this writes:
+
+- header profile ``ros2``; one schema per type, named ``pkg/msg/Type``, encoding ``ros2msg``, data
+  the full definition text (:mod:`par4_bag.msgdefs`); one channel per topic, message encoding
+  ``cdr``, metadata ``offered_qos_profiles`` (a YAML string, rosbag2 version-9 layout: policy
+  names, durations as ``{sec, nsec}``) and ``topic_type_hash`` (RIHS01);
+- messages with ``log_time`` = receive time and ``publish_time`` = source time [ns since epoch];
+- on :meth:`BagWriter.close`, a metadata record ``rosbag2`` whose ``serialized_metadata`` is the
+  bag metadata with ``version: 9`` (rosbag2 picks the QoS string format from it), then the summary
+  (schemas, channels, statistics, chunk and metadata indexes) and ``metadata.yaml`` beside the file.
+
+The bag folder layout is rosbag2's: ``<bag>/metadata.yaml`` and ``<bag>/<bag name>_0.mcap``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+from mcap.writer import CompressionType, IndexType, Writer
+
+from par4_bag.msgdefs import MessageDefinition
+
+BAG_VERSION = 9
+ROS_DISTRO = "jazzy"
+LIBRARY = "par4_bag"
+COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+INFINITE_NS = 2**63 - 1  # RMW_DURATION_INFINITE: {sec: 9223372036, nsec: 854775807}
+
+
+class BagWriteError(RuntimeError):
+    """The bag cannot be created or written (folder exists, bad option, disk error)."""
+
+
+@dataclass
+class TopicRecord:
+    """A topic of the bag being written, with the counts :meth:`BagWriter.write` keeps."""
+
+    name: str
+    type_name: str
+    channel_id: int
+    qos_yaml: str
+    type_hash: str
+    count: int = 0
+    first_ns: int | None = None
+    last_ns: int | None = None
+
+
+@dataclass
+class BagStats:
+    message_count: int = 0
+    start_ns: int | None = None
+    end_ns: int | None = None
+    topics: dict[str, TopicRecord] = field(default_factory=dict)
+
+
+def duration_dict(ns: int) -> dict[str, int]:
+    """ns -> rosbag2 ``{sec, nsec}``; infinite stays ``{9223372036, 854775807}``."""
+    ns = max(0, min(int(ns), INFINITE_NS))
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def qos_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
+    """Offered QoS profiles -> the rosbag2 version-9 ``offered_qos_profiles`` string.
+
+    Each profile: history, depth, reliability, durability, liveliness (policy names such as
+    ``keep_last``, ``reliable``, ``volatile``, ``automatic``), deadline, lifespan,
+    liveliness_lease_duration [ns], avoid_ros_namespace_conventions. '' for no profile.
+    """
+    if not profiles:
+        return ""
+    out = []
+    for p in profiles:
+        out.append(
+            {
+                "history": str(p.get("history", "unknown")),
+                "depth": int(p.get("depth", 0)),
+                "reliability": str(p.get("reliability", "reliable")),
+                "durability": str(p.get("durability", "volatile")),
+                "deadline": duration_dict(p.get("deadline", INFINITE_NS)),
+                "lifespan": duration_dict(p.get("lifespan", INFINITE_NS)),
+                "liveliness": str(p.get("liveliness", "automatic")),
+                "liveliness_lease_duration": duration_dict(p.get("liveliness_lease_duration", INFINITE_NS)),
+                "avoid_ros_namespace_conventions": bool(p.get("avoid_ros_namespace_conventions", False)),
+            }
+        )
+    return yaml.safe_dump(out, sort_keys=False, default_flow_style=False)
+
+
+def bag_metadata(
+    file_name: str,
+    stats: BagStats,
+    custom_data: Mapping[str, str] | None = None,
+    ros_distro: str = ROS_DISTRO,
+) -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` mapping (version 9) of a one-file MCAP bag."""
+    start = stats.start_ns or 0
+    duration = (stats.end_ns - start) if stats.end_ns is not None and stats.start_ns is not None else 0
+    topics = [
+        {
+            "topic_metadata": {
+                "name": t.name,
+                "type": t.type_name,
+                "serialization_format": "cdr",
+                "offered_qos_profiles": t.qos_yaml,
+                "type_description_hash": t.type_hash,
+            },
+            "message_count": t.count,
+        }
+        for t in sorted(stats.topics.values(), key=lambda t: t.channel_id)
+    ]
+    return {
+        "version": BAG_VERSION,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": int(duration)},
+        "starting_time": {"nanoseconds_since_epoch": int(start)},
+        "message_count": stats.message_count,
+        "topics_with_message_count": topics,
+        "compression_format": "",  # chunk compression is inside the MCAP file (storage level)
+        "compression_mode": "",
+        "relative_file_paths": [file_name],
+        "files": [
+            {
+                "path": file_name,
+                "starting_time": {"nanoseconds_since_epoch": int(start)},
+                "duration": {"nanoseconds": int(duration)},
+                "message_count": stats.message_count,
+            }
+        ],
+        "custom_data": {str(k): str(v) for k, v in (custom_data or {}).items()},
+        "ros_distro": ros_distro,
+    }
+
+
+def write_metadata_yaml(bag_dir: Path, info: Mapping[str, Any]) -> Path:
+    """Write ``metadata.yaml`` (via a temporary file, so a reader never sees half of it)."""
+    path = bag_dir / "metadata.yaml"
+    tmp = bag_dir / ".metadata.yaml.tmp"
+    tmp.write_text(
+        yaml.safe_dump({"rosbag2_bagfile_information": dict(info)}, sort_keys=False, default_flow_style=False),
+        encoding="utf-8",
+    )
+    tmp.replace(path)
+    return path
+
+
+def mcap_file_name(bag_dir: Path) -> str:
+    """rosbag2's name for the first (only) file of a bag folder."""
+    return f"{bag_dir.name}_0.mcap"
+
+
+class BagWriter:
+    """Write one bag folder. Not thread-safe: one thread calls add_topic/write/flush/close.
+
+    compression: 'zstd', 'lz4' or 'none' (per chunk); chunk_size: uncompressed bytes per chunk.
+    """
+
+    def __init__(
+        self,
+        bag_dir: str | Path,
+        compression: str = "zstd",
+        chunk_size: int = 4 * 1024 * 1024,
+        custom_data: Mapping[str, str] | None = None,
+        overwrite: bool = False,
+    ) -> None:
+        if compression not in COMPRESSIONS:
+            raise BagWriteError(f"compression must be one of {sorted(COMPRESSIONS)}, not {compression!r}")
+        if chunk_size < 1024:
+            raise BagWriteError(f"chunk_size must be at least 1024 bytes, not {chunk_size}")
+        self.bag_dir = Path(bag_dir)
+        if self.bag_dir.exists() and any(self.bag_dir.iterdir()) and not overwrite:
+            raise BagWriteError(f"bag folder {self.bag_dir} exists and is not empty")
+        try:
+            self.bag_dir.mkdir(parents=True, exist_ok=True)
+            self.path = self.bag_dir / mcap_file_name(self.bag_dir)
+            self._stream = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise BagWriteError(f"cannot create {self.bag_dir}: {exc}") from None
+        self.compression = compression
+        self.custom_data: dict[str, str] = dict(custom_data or {})
+        self._writer = Writer(
+            self._stream,
+            chunk_size=chunk_size,
+            compression=COMPRESSIONS[compression],
+            index_types=IndexType.ALL,
+        )
+        self._writer.start(profile="ros2", library=LIBRARY)
+        self._schemas: dict[str, int] = {}
+        self.stats = BagStats()
+        self.closed = False
+
+    def add_topic(
+        self,
+        name: str,
+        definition: MessageDefinition,
+        qos_profiles: Sequence[Mapping[str, Any]] = (),
+    ) -> int:
+        """Register a topic (once) with its type's schema; return its channel id."""
+        if name in self.stats.topics:
+            return self.stats.topics[name].channel_id
+        type_name = definition.type_name
+        schema_id = self._schemas.get(type_name)
+        if schema_id is None:
+            schema_id = self._writer.register_schema(
+                name=type_name, encoding=definition.encoding, data=definition.text.encode("utf-8")
+            )
+            self._schemas[type_name] = schema_id
+        qos = qos_yaml(qos_profiles)
+        meta = {"offered_qos_profiles": qos, "topic_type_hash": definition.type_hash}
+        channel_id = self._writer.register_channel(
+            topic=name, message_encoding="cdr", schema_id=schema_id, metadata=meta
+        )
+        self.stats.topics[name] = TopicRecord(name, type_name, channel_id, qos, definition.type_hash)
+        return channel_id
+
+    def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None, sequence: int = 0) -> None:
+        """Append one serialized (CDR) message of a registered topic; times in ns since epoch."""
+        rec = self.stats.topics[topic]
+        self._writer.add_message(
+            channel_id=rec.channel_id,
+            log_time=log_time,
+            data=data,
+            publish_time=log_time if publish_time is None else publish_time,
+            sequence=sequence & 0xFFFFFFFF,
+        )
+        rec.count += 1
+        rec.first_ns = log_time if rec.first_ns is None else min(rec.first_ns, log_time)
+        rec.last_ns = log_time if rec.last_ns is None else max(rec.last_ns, log_time)
+        s = self.stats
+        s.message_count += 1
+        s.start_ns = log_time if s.start_ns is None else min(s.start_ns, log_time)
+        s.end_ns = log_time if s.end_ns is None else max(s.end_ns, log_time)
+
+    def flush(self) -> None:
+        """Close the chunk in progress and hand everything to the OS (survives a SIGKILL)."""
+        self._writer.flush()
+
+    def metadata(self) -> dict[str, Any]:
+        return bag_metadata(self.path.name, self.stats, self.custom_data)
+
+    def close(self, custom_data: Mapping[str, str] | None = None) -> dict[str, Any]:
+        """Finish the file (metadata record, summary, footer) and write ``metadata.yaml``."""
+        if self.closed:
+            return self.metadata()
+        self.custom_data.update({str(k): str(v) for k, v in (custom_data or {}).items()})
+        info = self.metadata()
+        self._writer.flush()  # the last chunk first, then the metadata record, then the summary
+        self._writer.add_metadata(
+            "rosbag2", {"serialized_metadata": yaml.safe_dump(info, sort_keys=False), "ROS_DISTRO": ROS_DISTRO}
+        )
+        self._writer.finish()
+        self._stream.close()
+        write_metadata_yaml(self.bag_dir, info)
+        self.closed = True
+        return info
+
+
+def custom_json(value: Any) -> str:
+    """Custom data values are strings: structured values are stored as compact JSON."""
+    return value if isinstance(value, str) else json.dumps(value, separators=(",", ":"), sort_keys=True)

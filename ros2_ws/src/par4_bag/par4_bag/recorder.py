@@ -1,0 +1,175 @@
+"""The recorder's core: counts what arrives, queues it, writes it from one thread (no rclpy).
+
+The subscription callbacks only call :meth:`TopicSink.__call__` (count, check the publisher's
+sequence number, append to a queue); a writer thread builds the chunks, compresses them and writes
+them, and closes a chunk at the latest ``flush_period`` after its first message, so a SIGKILL loses
+at most that much data plus the backlog. Drops it can see, per topic:
+
+- ``seq_gaps``: holes in the publisher's sequence numbers (only while the topic has one publisher;
+  these are messages the middleware never delivered);
+- ``overflow``: messages refused because the writer's backlog exceeded ``max_queue_bytes``.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from par4_bag.mcap_writer import BagWriter
+from par4_bag.msgdefs import MessageDefinition
+
+_STOP = object()
+
+
+@dataclass
+class TopicCounts:
+    received: int = 0
+    written: int = 0
+    bytes: int = 0
+    seq_gaps: int = 0
+    overflow: int = 0
+
+
+class TopicSink:
+    """The callable a raw subscription calls with (CDR bytes, message info dict)."""
+
+    __slots__ = ("name", "counts", "publishers", "_last_seq", "_rec")
+
+    def __init__(self, name: str, recorder: Recorder) -> None:
+        self.name = name
+        self.counts = TopicCounts()
+        self.publishers = 1
+        self._last_seq: int | None = None
+        self._rec = recorder
+
+    def __call__(self, data: bytes, info: Mapping[str, Any] | None = None) -> None:
+        c = self.counts
+        c.received += 1
+        now = time.time_ns()
+        log_time = pub_time = now
+        seq = 0
+        if info:
+            log_time = info.get("received_timestamp") or now
+            pub_time = info.get("source_timestamp") or log_time
+            s = info.get("publication_sequence_number")
+            if s is not None:
+                seq = s
+                last = self._last_seq
+                if last is not None and self.publishers == 1 and s > last + 1:
+                    c.seq_gaps += s - last - 1
+                self._last_seq = s
+        self._rec._enqueue(self, data, log_time, pub_time, seq)
+
+
+class Recorder:
+    """Queue and write messages of many topics into one :class:`BagWriter`."""
+
+    def __init__(
+        self,
+        writer: BagWriter,
+        flush_period: float = 0.2,
+        max_queue_bytes: int = 512 * 1024 * 1024,
+        on_error: Callable[[BaseException], None] | None = None,
+    ) -> None:
+        self.writer = writer
+        self.flush_period = float(flush_period)
+        self.max_queue_bytes = int(max_queue_bytes)
+        self.sinks: dict[str, TopicSink] = {}
+        self.error: BaseException | None = None
+        self._on_error = on_error
+        self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._pushed_bytes = 0  # written by the callbacks' thread only
+        self._written_bytes = 0  # written by the writer thread only
+        self._thread = threading.Thread(target=self._run, name="par4_bag_writer", daemon=True)
+        self._started = time.monotonic()
+        self._thread.start()
+
+    # --- called from the ROS side --------------------------------------------------------------
+    def add_topic(
+        self, name: str, definition: MessageDefinition, qos_profiles: Sequence[Mapping[str, Any]] = ()
+    ) -> TopicSink:
+        """Declare a topic (its channel is registered by the writer thread); return its sink."""
+        if name in self.sinks:
+            return self.sinks[name]
+        sink = TopicSink(name, self)
+        self.sinks[name] = sink
+        self._queue.put((None, (name, definition, list(qos_profiles))))
+        return sink
+
+    def _enqueue(self, sink: TopicSink, data: bytes, log_time: int, pub_time: int, seq: int) -> None:
+        size = len(data)
+        if self.error is not None or self._pushed_bytes - self._written_bytes + size > self.max_queue_bytes:
+            sink.counts.overflow += 1
+            return
+        self._pushed_bytes += size
+        self._queue.put((sink, (data, log_time, pub_time, seq)))
+
+    def backlog_bytes(self) -> int:
+        return max(0, self._pushed_bytes - self._written_bytes)
+
+    # --- the writer thread ---------------------------------------------------------------------
+    def _run(self) -> None:
+        writer, period = self.writer, self.flush_period
+        dirty_since: float | None = None
+        get = self._queue.get
+        while True:
+            timeout = period if dirty_since is None else max(0.0, dirty_since + period - time.monotonic())
+            try:
+                item = get(timeout=timeout)
+            except queue.Empty:
+                item = None
+            if item is _STOP:
+                break
+            try:
+                if item is not None:
+                    sink, payload = item
+                    if sink is None:
+                        name, definition, qos = payload
+                        writer.add_topic(name, definition, qos)
+                    else:
+                        data, log_time, pub_time, seq = payload
+                        writer.write(sink.name, data, log_time, pub_time, seq)
+                        sink.counts.written += 1
+                        sink.counts.bytes += len(data)
+                        self._written_bytes += len(data)
+                        if dirty_since is None:
+                            dirty_since = time.monotonic()
+                if dirty_since is not None and time.monotonic() - dirty_since >= period:
+                    writer.flush()
+                    dirty_since = None
+            except Exception as exc:  # disk full, closed file...: stop writing, keep counting
+                self.error = exc
+                if self._on_error is not None:
+                    self._on_error(exc)
+                break
+
+    def stop(self, custom_data: Mapping[str, str] | None = None) -> dict[str, Any]:
+        """Write what is queued, finish the file and ``metadata.yaml``; return the bag metadata."""
+        if self._thread.is_alive():
+            self._queue.put(_STOP)
+            self._thread.join()
+        extra = dict(custom_data or {})
+        extra["par4_recorder_counts"] = json.dumps(self.counts(), separators=(",", ":"), sort_keys=True)
+        return self.writer.close(extra)
+
+    # --- reporting -----------------------------------------------------------------------------
+    def counts(self) -> dict[str, dict[str, int]]:
+        return {name: asdict(s.counts) for name, s in sorted(self.sinks.items())}
+
+    def drops(self) -> int:
+        return sum(s.counts.seq_gaps + s.counts.overflow for s in self.sinks.values())
+
+    def table(self, elapsed: float | None = None) -> str:
+        """Per-topic counts as a Markdown table (received, written, rate, drops)."""
+        elapsed = time.monotonic() - self._started if elapsed is None else elapsed
+        rows = ["| topic | received | written | rate [Hz] | seq gaps | overflow |", "|---|---:|---:|---:|---:|---:|"]
+        for name, s in sorted(self.sinks.items()):
+            c = s.counts
+            rate = c.received / elapsed if elapsed > 0 else 0.0
+            rows.append(f"| {name} | {c.received} | {c.written} | {rate:.1f} | {c.seq_gaps} | {c.overflow} |")
+        return "\n".join(rows)

@@ -1,0 +1,246 @@
+"""The recorder node: subscribes (raw CDR, no deserialisation) to the topics it discovers, writes a bag.
+
+``recorder_node --ros-args -p output_dir:=runs/x/bag -p include_regex:='^/(camera|servo)/'`` (or
+``ros2 run par4_bag recorder_node ...``). Parameters: :mod:`par4_bag.recorder_params`. Every
+``discovery_period`` it lists the graph's topics and subscribes to each new one that matches, with
+the reliability and durability its publishers offer, and records their offered QoS.
+
+SIGINT, SIGTERM and SIGHUP finish the bag (summary, index, ``metadata.yaml``) and exit 0; the node
+installs its own handlers (rclpy's could interrupt the file while a record is being written). After
+a SIGKILL, ``par4 bag recover`` rebuilds the bag from the chunks already on disk.
+"""
+
+from __future__ import annotations
+
+import importlib
+import re
+import signal
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import rclpy
+import yaml
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rclpy.signals import SignalHandlerOptions
+
+from par4_bag import msgdefs
+from par4_bag.mcap_writer import BagWriteError, BagWriter
+from par4_bag.recorder import Recorder, TopicSink
+from par4_bag.recorder_params import SCHEMA, RecorderParamError, parse_custom_data, validate
+
+
+def message_class(type_name: str) -> Any:
+    """``pkg/msg/Type`` -> the Python message class; ImportError/AttributeError when missing."""
+    pkg, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+def _policy(enum: Any, value: Any) -> str:
+    try:
+        return enum(int(value)).name.lower()
+    except (ValueError, TypeError):
+        return "unknown"
+
+
+def qos_dict(q: QoSProfile) -> dict[str, Any]:
+    """An offered QoS profile (from the graph) as the writer's plain dict (durations in ns)."""
+    return {
+        "history": _policy(HistoryPolicy, q.history),
+        "depth": int(q.depth),
+        "reliability": _policy(ReliabilityPolicy, q.reliability),
+        "durability": _policy(DurabilityPolicy, q.durability),
+        "deadline": int(q.deadline.nanoseconds),
+        "lifespan": int(q.lifespan.nanoseconds),
+        "liveliness": _policy(LivelinessPolicy, q.liveliness),
+        "liveliness_lease_duration": int(q.liveliness_lease_duration.nanoseconds),
+        "avoid_ros_namespace_conventions": bool(q.avoid_ros_namespace_conventions),
+    }
+
+
+def request_qos(offers: list[dict[str, Any]], depth: int) -> QoSProfile:
+    """Reliable only if every publisher is, transient-local only if every publisher is (as rosbag2)."""
+    reliable = bool(offers) and all(o["reliability"] == "reliable" for o in offers)
+    latched = bool(offers) and all(o["durability"] == "transient_local" for o in offers)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def is_hidden(topic: str) -> bool:
+    return any(part.startswith("_") for part in topic.split("/") if part)
+
+
+def default_bag_dir() -> Path:
+    return Path.cwd() / datetime.now(UTC).strftime("par4_bag_%Y%m%d_%H%M%S")
+
+
+class RecorderNode(Node):
+    """Discovery, subscriptions and parameters; the writing is :class:`par4_bag.recorder.Recorder`."""
+
+    def __init__(self) -> None:
+        super().__init__("recorder")
+        # --- parameters (read-only: they fix the file being written) ----------------------------
+        for spec in SCHEMA:
+            self.declare_parameter(spec.name, spec.default, ParameterDescriptor(description=spec.description,
+                                                                               read_only=True))
+        self.cfg = validate({s.name: self.get_parameter(s.name).value for s in SCHEMA})
+        custom = parse_custom_data(self.cfg["custom_data"])
+        custom.update(self._model_custom_data())
+        self._include = re.compile(self.cfg["include_regex"]) if self.cfg["include_regex"] else None
+        self._exclude = re.compile(self.cfg["exclude_regex"]) if self.cfg["exclude_regex"] else None
+
+        # --- the bag ----------------------------------------------------------------------------
+        bag_dir = Path(self.cfg["output_dir"]) if self.cfg["output_dir"] else default_bag_dir()
+        writer = BagWriter(bag_dir, self.cfg["compression"], self.cfg["chunk_size"], custom_data=custom)
+        self.bag_dir = bag_dir
+        self.recorder = Recorder(
+            writer,
+            flush_period=self.cfg["flush_period"],
+            max_queue_bytes=int(self.cfg["max_queue_mb"] * 1024 * 1024),
+            on_error=lambda exc: self.get_logger().error(f"writing the bag failed, recording stops: {exc}"),
+        )
+        self._subs: dict[str, Any] = {}
+        self._skipped: set[str] = set()
+        self._t0 = time.monotonic()
+        self.get_logger().info(
+            f"recording to {writer.path} (compression {self.cfg['compression']}, chunk {self.cfg['chunk_size']} B)"
+        )
+        # --- timers -----------------------------------------------------------------------------
+        self.create_timer(self.cfg["discovery_period"], self.discover)
+        if self.cfg["stats_period"] > 0:
+            self.create_timer(self.cfg["stats_period"], self._log_counts)
+        self.discover()
+
+    def _model_custom_data(self) -> dict[str, str]:
+        """The robot/camera model in use, so reports and re-processing use the same one."""
+        try:
+            from par4_description.node_params import declare_model_parameters
+            from par4_description.params import params_to_dict
+        except ImportError:
+            return {}
+        params = declare_model_parameters(self)  # ParamError (naming the key) when invalid
+        return {"par4_params": yaml.safe_dump(params_to_dict(params), sort_keys=False)}
+
+    def wanted(self, topic: str) -> bool:
+        if not self.cfg["include_hidden"] and is_hidden(topic):
+            return False
+        if self._include is not None and not self._include.search(topic):
+            return False
+        return not (self._exclude is not None and self._exclude.search(topic))
+
+    def discover(self) -> None:
+        """Subscribe to each new matching topic that has a publisher; update publisher counts."""
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._skipped or not self.wanted(topic):
+                continue
+            pubs = self.get_publishers_info_by_topic(topic)
+            if topic in self._subs:
+                self.recorder.sinks[topic].publishers = max(1, len(pubs))
+                continue
+            if not pubs:
+                continue  # only subscribers so far: wait for a publisher (and its QoS)
+            if len(types) != 1:
+                self._skip(topic, f"has several types {types}")
+                continue
+            self._subscribe(topic, types[0], pubs)
+
+    def _skip(self, topic: str, why: str) -> None:
+        self._skipped.add(topic)
+        self.get_logger().warning(f"not recording {topic}: {why}")
+
+    def _subscribe(self, topic: str, type_name: str, pubs: list[Any]) -> None:
+        try:
+            cls = message_class(type_name)
+        except (ImportError, AttributeError, ValueError):
+            self._skip(topic, f"type {type_name} is not installed here")
+            return
+        definition = msgdefs.definition(type_name)
+        if not definition.encoding:
+            self.get_logger().warning(f"{topic}: no .msg text found for {type_name}; recorded without a schema text")
+        if not definition.type_hash and pubs[0].topic_type_hash:
+            definition = msgdefs.MessageDefinition(
+                definition.type_name, definition.encoding, definition.text, str(pubs[0].topic_type_hash)
+            )
+        offers = [qos_dict(p.qos_profile) for p in pubs]
+        sink: TopicSink = self.recorder.add_topic(topic, definition, offers)
+        sink.publishers = len(pubs)
+        qos = request_qos(offers, self.cfg["queue_depth"])
+        self._subs[topic] = self.create_subscription(cls, topic, sink, qos, raw=True)
+        self.get_logger().info(f"subscribed to {topic} [{type_name}] ({qos.reliability.name.lower()})")
+
+    def _log_counts(self) -> None:
+        c = self.recorder.counts()
+        total = sum(v["received"] for v in c.values())
+        drops = self.recorder.drops()
+        backlog = self.recorder.backlog_bytes() / 1e6
+        msg = f"{len(c)} topics, {total} messages, {drops} drops seen, backlog {backlog:.1f} MB"
+        (self.get_logger().warning if drops else self.get_logger().info)(msg)
+
+    def finish(self) -> dict[str, Any]:
+        """Finish the bag; log the per-topic table."""
+        elapsed = time.monotonic() - self._t0
+        info = self.recorder.stop()
+        self.get_logger().info(
+            f"bag closed: {self.bag_dir} ({info['message_count']} messages, {self.recorder.drops()} drops seen)\n"
+            + self.recorder.table(elapsed)
+        )
+        return info
+
+
+class _StopFlag:
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def __call__(self, signum: int, _frame: Any) -> None:
+        self.signum = signum
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = _StopFlag()
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, stop)
+    node: RecorderNode | None = None
+    code = 0
+    try:
+        node = RecorderNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while stop.signum is None and rclpy.ok() and node.recorder.error is None:
+            executor.spin_once(timeout_sec=0.1)
+        if node.recorder.error is not None:
+            code = 1
+    except (RecorderParamError, BagWriteError, ValueError) as exc:  # ParamError is a ValueError
+        print(f"recorder_node: error: {exc}", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            try:
+                node.finish()
+            except Exception as exc:  # the file could not be finished: say so, keep the exit code
+                print(f"recorder_node: error: could not finish the bag: {exc}", file=sys.stderr)
+                code = code or 1
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
