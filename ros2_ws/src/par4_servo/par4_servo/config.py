@@ -1,0 +1,123 @@
+"""Configuration of the control core (plain dataclass, validated; no ROS).
+
+The node's parameter schema (:mod:`par4_servo.node_params`) maps one to one onto these fields.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+__all__ = ["FEATURE_SPACES", "INTERACTIONS", "ServoConfig", "ConfigError", "adaptive_gain"]
+
+FEATURE_SPACES = ("camera", "pixel")
+INTERACTIONS = ("current", "desired", "mean")
+
+
+class ConfigError(ValueError):
+    """An invalid configuration value; ``key`` names the field."""
+
+    def __init__(self, key: str, message: str) -> None:
+        self.key = key
+        super().__init__(f"{key}: {message}")
+
+
+def adaptive_gain(x: float, gain_zero: float, gain_inf: float, gain_slope: float) -> float:
+    """ViSP's adaptive gain (vpAdaptiveGain): lambda(x) = (l0 - linf) exp(-l0' x / (l0 - linf)) + linf.
+
+    x = ||e|| >= 0; lambda(0) = gain_zero, lambda(inf) = gain_inf, d lambda / dx (0) = -gain_slope.
+    gain_zero == gain_inf gives the constant gain.
+    """
+    a = gain_zero - gain_inf
+    if a == 0.0:
+        return gain_inf
+    return a * math.exp(-gain_slope * x / a) + gain_inf
+
+
+@dataclass(frozen=True)
+class ServoConfig:
+    """Control-core options. Units: gains [1/s], velocities [rad/s], times [s], angles [rad].
+
+    feature_space: "camera" (normalised normals c_n, cL) or "pixel" (p_n, pL, as printed in the seed).
+    interaction: where N is evaluated: "current" features, "desired" features (constant per goal),
+    or "mean" ((L + L*) / 2, as ViSP's MEAN).
+    gain: constant lambda, used when adaptive is False.
+    adaptive: use :func:`adaptive_gain` on ||e_c|| (the camera-space error, whatever the feature space).
+    convergence_threshold: ||e_c|| below which the servo declares converged and holds; it resumes
+    above ``resume_factor`` times it.
+    max_joint_velocity: saturation; all four scaled by the same factor (direction kept).
+    joint_limits: (min, max) of every q_i [rad]; joint_limit_horizon: a command never brings a joint
+    past its limit within this time (the longest a command may be applied before the watchdog).
+    cond_slowdown, cond_halt: cond(N) where the command starts to be scaled down / is zero.
+    yu_slowdown, yu_halt: min_i |y_pi . u_i| (D_inv's denominator / l) where the same happens.
+    max_closure_error: a cycle is refused when the measured leg directions disagree with the joints
+    by more than this [m] (L |u_i - u_i(q, X_meas)| and ||C1 - C4| - h|).
+    unit_tolerance: |1 - |n|| allowed for a valid normal; spaces_tolerance: allowed |c_n - K^T p_n / |K^T p_n||.
+    """
+
+    feature_space: str = "camera"
+    interaction: str = "current"
+    gain: float = 1.0
+    adaptive: bool = False
+    gain_zero: float = 4.0
+    gain_inf: float = 1.0
+    gain_slope: float = 30.0
+    convergence_threshold: float = 1e-4
+    resume_factor: float = 2.0
+    max_joint_velocity: float = 1.0
+    joint_limits: tuple[float, float] = (math.radians(-20.0), math.radians(90.0))
+    joint_limit_horizon: float = 0.05
+    cond_slowdown: float = 1e3
+    cond_halt: float = 1e4
+    yu_slowdown: float = 0.1
+    yu_halt: float = 0.02
+    max_closure_error: float = 0.03
+    unit_tolerance: float = 1e-6
+    spaces_tolerance: float = 1e-6
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ConfigError(f.name, f"must be finite, got {v!r}")
+        if self.feature_space not in FEATURE_SPACES:
+            raise ConfigError("feature_space", f"one of {FEATURE_SPACES}, got {self.feature_space!r}")
+        if self.interaction not in INTERACTIONS:
+            raise ConfigError("interaction", f"one of {INTERACTIONS}, got {self.interaction!r}")
+        for key in ("gain", "gain_inf", "max_joint_velocity", "joint_limit_horizon", "convergence_threshold",
+                    "max_closure_error", "unit_tolerance", "spaces_tolerance"):
+            if not getattr(self, key) > 0.0:
+                raise ConfigError(key, f"must be > 0, got {getattr(self, key)!r}")
+        if not self.gain_zero >= self.gain_inf:
+            raise ConfigError("gain_zero", f"must be >= gain_inf ({self.gain_inf}), got {self.gain_zero}")
+        if not self.gain_slope >= 0.0:
+            raise ConfigError("gain_slope", f"must be >= 0, got {self.gain_slope}")
+        if not self.resume_factor >= 1.0:
+            raise ConfigError("resume_factor", f"must be >= 1, got {self.resume_factor}")
+        if not 1.0 <= self.cond_slowdown < self.cond_halt:
+            raise ConfigError("cond_slowdown", f"need 1 <= cond_slowdown < cond_halt, got {self.cond_slowdown}, "
+                              f"{self.cond_halt}")
+        if not 0.0 <= self.yu_halt < self.yu_slowdown <= 1.0:
+            raise ConfigError("yu_slowdown", f"need 0 <= yu_halt < yu_slowdown <= 1, got {self.yu_halt}, "
+                              f"{self.yu_slowdown}")
+        lo, hi = (float(v) for v in self.joint_limits)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise ConfigError("joint_limits", f"need finite min < max, got {self.joint_limits}")
+        object.__setattr__(self, "joint_limits", (lo, hi))
+
+    def lambda_of(self, x: float) -> float:
+        """The gain for an error norm x [1/s]."""
+        if not self.adaptive:
+            return self.gain
+        return adaptive_gain(x, self.gain_zero, self.gain_inf, self.gain_slope)
+
+    def with_(self, **changes: object) -> ServoConfig:
+        """A validated copy with some fields changed."""
+        return replace(self, **changes)
+
+    @property
+    def limits_array(self) -> np.ndarray:
+        """ndarray(2): joint limits (min, max) [rad]."""
+        return np.array(self.joint_limits)

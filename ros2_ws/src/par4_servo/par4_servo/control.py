@@ -1,0 +1,216 @@
+"""The control core: leg edges and joints -> joint velocities (seed eqs. 43-48, model.md "Control").
+
+    e_ij = s_ij x s*_ij                          (eq. 43, geodesic error, 3 per edge)
+    N_ij = -[s*_ij]x L_ij                        (eq. 46; L = cL (eq. 42) or pL (eq. 31))
+    V = -lambda N+ e                             (eq. 47, N (3m, 4) stacked over the m edges used)
+    qdot = D_inv V                               (eqs. 14, 48)
+
+s is the edge normal in the feature space (``camera``: c_n, ``pixel``: p_n). L is evaluated at the
+current features, at the desired ones, or as their mean (ViSP's CURRENT / DESIRED / MEAN). The leg
+geometry in L and D_inv comes from the measured edges and joints only (seed eqs. 19-22): the forward
+geometric model is never called. No ROS here: :mod:`par4_servo.servo_node` converts messages.
+
+Safety (moveit_servo style, :mod:`par4_servo.safety`): inputs refused (NaN, shapes, non-unit or
+inconsistent normals, edges inconsistent with the joints), edges marked invalid dropped from N while
+N keeps rank 4, slow-down then halt near singularities (cond(N), |y_p . u|), joint-velocity
+saturation keeping the direction, joint limits never passed. Every refusal commands zero.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from par4_description.interaction import D_inv, edge_error, error_matrix_N
+from par4_description.params import Par4Params
+
+from .config import ServoConfig
+from .features import EdgeInput, check_edges, check_joints, interaction_matrices, leg_geometry
+from .goal import Goal
+from .safety import joint_limit_scale, ramp_scale, saturation_scale
+from .status import Reason, ServoState, reason_text
+
+__all__ = ["ServoOutput", "Controller", "solve_twist"]
+
+_ZERO4 = np.zeros(4)
+_RANK_TOL = 1e-9  # s_min / s_max below this: N has numerical rank < 4
+
+
+@dataclass(frozen=True, eq=False)
+class ServoOutput:
+    """One control cycle.
+
+    state, reasons (tuple of Reason), detail (str); qdot (4,) commanded joint velocities [rad/s]
+    (zero unless SERVOING); twist (4,) V after the same scaling [m/s, rad/s]; error (4, 2, 3) e in
+    the feature space (0 for edges not used); used (4, 2) bool; error_norm ||e|| (feature space);
+    error_norm_camera ||e_c|| (camera space, the convergence and adaptive-gain argument);
+    cond: cond(N) (0 when not computed); gain: lambda [1/s]; scale: product of the safety scales.
+    """
+
+    state: ServoState
+    reasons: tuple[Reason, ...]
+    detail: str
+    qdot: np.ndarray
+    twist: np.ndarray
+    error: np.ndarray
+    used: np.ndarray
+    error_norm: float
+    error_norm_camera: float
+    cond: float
+    gain: float
+    scale: float
+
+    @property
+    def reason(self) -> str:
+        """The status' reason string."""
+        return reason_text(self.reasons, self.detail)
+
+    @property
+    def edge_error_sq(self) -> np.ndarray:
+        """(8,) e_ij^T e_ij, leg-major."""
+        return (self.error * self.error).sum(axis=-1).reshape(8)
+
+
+def solve_twist(N: np.ndarray, e: np.ndarray, gain: float) -> tuple[np.ndarray, float]:
+    """V = -gain N+ e and cond(N) for a full-column-rank N (3m, 4) (seed eq. 47).
+
+    Uses the symmetric eigen-decomposition of N^T N (4 x 4): N+ e = W diag(1/w) W^T N^T e,
+    cond(N) = sqrt(w_max / w_min). Returns (zeros, inf) when N^T N is numerically singular.
+    """
+    NtN = N.T @ N
+    w, W = np.linalg.eigh(NtN)
+    if not w[0] > (_RANK_TOL * _RANK_TOL) * w[3]:
+        return _ZERO4.copy(), float("inf")
+    V = -gain * (W @ ((W.T @ (N.T @ e)) / w))
+    return V, float(np.sqrt(w[3] / w[0]))
+
+
+class Controller:
+    """Stateful servo core: a goal, a configuration, the converged latch.
+
+    ``step(n_c, n_p, valid, q)`` takes one LegEdges (as arrays) and the joint positions paired with
+    it and returns a :class:`ServoOutput`. Staleness is the caller's (the node's watchdog); this class
+    has no notion of time except ``config.joint_limit_horizon``.
+    """
+
+    def __init__(self, params: Par4Params, config: ServoConfig | None = None, goal: Goal | None = None) -> None:
+        self.params = params
+        self.config = config if config is not None else ServoConfig()
+        self.goal = goal
+        self.converged = False
+        self.last: EdgeInput | None = None  # last accepted edges (for goal capture)
+        self.last_q: np.ndarray | None = None
+
+    def set_goal(self, goal: Goal | None) -> None:
+        """Replace the goal (None: idle); clears the converged latch."""
+        self.goal = goal
+        self.converged = False
+
+    def set_config(self, config: ServoConfig) -> None:
+        self.config = config
+        self.converged = False
+
+    # ----------------------------------------------------------------------------------------
+    def _out(self, state: ServoState, reasons, detail: str = "", **kw) -> ServoOutput:
+        base = dict(qdot=_ZERO4.copy(), twist=_ZERO4.copy(), error=np.zeros((4, 2, 3)),
+                    used=np.zeros((4, 2), dtype=bool), error_norm=0.0, error_norm_camera=0.0, cond=0.0,
+                    gain=0.0, scale=0.0)
+        base.update(kw)
+        return ServoOutput(state=state, reasons=tuple(reasons), detail=detail, **base)
+
+    def step(self, n_c: object, n_p: object, valid: object, q: object) -> ServoOutput:
+        """One control cycle (seed eqs. 43-48) with the safety filters; see the module docstring."""
+        cfg, params = self.config, self.params
+        edges, reason, detail = check_edges(params, n_c, n_p, valid, cfg.unit_tolerance, cfg.spaces_tolerance)
+        if edges is None:
+            return self._out(ServoState.HOLDING, [reason], detail)
+        qa, reason, detail = check_joints(q)
+        if qa is None:
+            return self._out(ServoState.HOLDING, [reason], detail)
+        geom, reason, detail = leg_geometry(params, qa, edges.n_c, edges.valid)
+        if geom is None:
+            return self._out(ServoState.HOLDING, [reason], detail)
+        if geom.closure_error > cfg.max_closure_error:
+            return self._out(ServoState.HOLDING, [Reason.INCONSISTENT_EDGES],
+                             f"{geom.closure_error * 1e3:.1f} mm > {cfg.max_closure_error * 1e3:.1f} mm")
+        self.last, self.last_q = edges, qa
+        goal = self.goal
+        if goal is None:
+            return self._out(ServoState.IDLE, [Reason.NO_GOAL])
+        space = cfg.feature_space
+        s, s_star = edges.normals(space), goal.s_star(space)
+        used = edges.valid & goal.edges.valid
+        if cfg.interaction != "current":
+            L_star = goal.L_star(space)
+            if L_star is None:
+                return self._out(ServoState.FAULT, [Reason.INVALID_GOAL],
+                                 f"interaction '{cfg.interaction}' needs the goal's joints (not known)")
+        reasons: list[Reason] = []
+        if not used.all():
+            reasons.append(Reason.EDGES_DROPPED)
+        try:
+            if cfg.interaction == "desired":
+                L = L_star
+            else:
+                L = interaction_matrices(params, geom, edges.n_c, used, space)
+                if cfg.interaction == "mean":
+                    L = 0.5 * (L + L_star)
+            e = np.where(used[..., None], edge_error(s, s_star), 0.0)
+            N = error_matrix_N(s_star, L)
+            Dinv = D_inv(params.robot, qa, geom.u_b, geom.x_e)
+        except ValueError as exc:
+            return self._out(ServoState.HOLDING, [Reason.MODEL_ERROR], str(exc))
+        Ns, es = N[used], e[used]  # (m, 3, 4), (m, 3)
+        Ns = Ns.reshape(-1, 4)
+        es = es.reshape(-1)
+        e_norm = float(np.sqrt(es @ es))
+        if space == "camera":
+            e_c_norm = e_norm
+        else:
+            ec = edge_error(edges.n_c, goal.edges.n_c)[used]
+            e_c_norm = float(np.sqrt((ec * ec).sum()))
+        info = dict(error=e, used=used, error_norm=e_norm, error_norm_camera=e_c_norm)
+        lam = cfg.lambda_of(e_c_norm)
+        if Ns.shape[0] < 4:
+            return self._out(ServoState.HOLDING, [*reasons, Reason.RANK_DEFICIENT], f"{int(used.sum())} edges",
+                             **info)
+        V, cond = solve_twist(Ns, es, lam)
+        info.update(cond=cond if np.isfinite(cond) else 0.0, gain=lam)
+        if not np.isfinite(cond):
+            why = Reason.RANK_DEFICIENT if not used.all() else Reason.HALT_FOR_SINGULARITY
+            return self._out(ServoState.HOLDING, [*reasons, why], "cond(N) = inf", **info)
+        # Convergence latch (on the camera-space error, whatever the feature space).
+        if self.converged and e_c_norm > cfg.resume_factor * cfg.convergence_threshold:
+            self.converged = False
+        if not self.converged and e_c_norm < cfg.convergence_threshold:
+            self.converged = True
+        if self.converged:
+            return self._out(ServoState.CONVERGED, [*reasons, Reason.CONVERGED], **info)
+        qdot = Dinv @ V
+        if not np.isfinite(qdot).all():
+            return self._out(ServoState.HOLDING, [*reasons, Reason.MODEL_ERROR], "qdot not finite", **info)
+        # Singularities: cond(N) and the serial singularity of each leg (D_inv's denominator).
+        # |y_pi . u_i| from D_inv's rows: |D_inv,i[:3]| = |u_i| / (l |y_pi . u_i|) (seed eq. 13).
+        yu_min = 1.0 / (params.robot.arm_length * float(np.sqrt((Dinv[:, :3] ** 2).sum(axis=1)).max()))
+        s_sing = min(ramp_scale(cond, cfg.cond_slowdown, cfg.cond_halt),
+                     ramp_scale(yu_min, cfg.yu_slowdown, cfg.yu_halt))
+        if s_sing <= 0.0:
+            return self._out(ServoState.HOLDING, [*reasons, Reason.HALT_FOR_SINGULARITY],
+                             f"cond(N) = {cond:.3g}, min |y_p.u| = {yu_min:.3g}", **info)
+        if s_sing < 1.0:
+            reasons.append(Reason.DECELERATE_FOR_SINGULARITY)
+        scale = s_sing
+        s_sat = saturation_scale(qdot * scale, cfg.max_joint_velocity)
+        if s_sat < 1.0:
+            reasons.append(Reason.VELOCITY_SATURATED)
+            scale *= s_sat
+        s_lim = joint_limit_scale(qa, qdot * scale, cfg.limits_array, cfg.joint_limit_horizon)
+        if s_lim <= 0.0:
+            return self._out(ServoState.HOLDING, [*reasons, Reason.HALT_FOR_JOINT_BOUND],
+                             f"q = {np.degrees(qa).round(2).tolist()} deg", **info)
+        if s_lim < 1.0:
+            reasons.append(Reason.DECELERATE_FOR_JOINT_BOUND)
+            scale *= s_lim
+        info.update(qdot=qdot * scale, twist=V * scale, scale=scale)
+        return self._out(ServoState.SERVOING, reasons, **info)

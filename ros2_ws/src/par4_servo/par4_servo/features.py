@@ -1,0 +1,178 @@
+"""Measured edges -> checked features, leg geometry and interaction matrices (seed eqs. 19-22, 24-42).
+
+Everything here calls the model library (:mod:`par4_description`); nothing re-derives it. Shapes
+follow LegEdges: per-edge arrays are (4, 2, ...) [leg, edge], leg-major. Edge normals of edges
+marked invalid are ignored (they may be zeros); every computation touching them is masked out.
+
+The leg geometry comes from the measurements only: u_i from the two edges of leg i
+(``leg_direction_from_edges``), x_e, C4 and C1 from q and u_1, u_4 (seed eqs. 19-22,
+``x_e_from_measurements``), and the axis points A_i1 from q. The forward geometric model is never
+called. A leg with a missing edge gets the direction its ball joint implies given the measured
+nacelle (``leg_axes(q, X_meas)``); legs 1 and 4 cannot be missing (they give x_e).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from par4_description.interaction import edge_interaction_camera, edge_interaction_pixel, x_e_from_measurements
+from par4_description.lines import leg_axes, leg_direction_from_edges
+from par4_description.params import Par4Params
+
+from .status import Reason
+
+__all__ = ["EdgeInput", "LegGeometry", "check_edges", "check_joints", "leg_geometry", "interaction_matrices"]
+
+
+@dataclass(frozen=True, eq=False)
+class EdgeInput:
+    """One LegEdges message as arrays: n_c (4, 2, 3) camera normals, n_p (4, 2, 3) pixel normals,
+    valid (4, 2) bool. Built with :func:`check_edges`."""
+
+    n_c: np.ndarray
+    n_p: np.ndarray
+    valid: np.ndarray
+
+    def normals(self, space: str) -> np.ndarray:
+        """The normals in the feature space "camera" or "pixel"."""
+        return self.n_c if space == "camera" else self.n_p
+
+
+def check_edges(
+    params: Par4Params,
+    n_c: object,
+    n_p: object,
+    valid: object,
+    unit_tolerance: float = 1e-6,
+    spaces_tolerance: float = 1e-6,
+) -> tuple[EdgeInput | None, Reason, str]:
+    """Validate raw edge arrays: -> (EdgeInput or None, reason, detail).
+
+    Refused (None): wrong shapes (MALFORMED_EDGES), any NaN/inf, valid or not (NON_FINITE_INPUT),
+    a valid normal with |1 - |n|| > unit_tolerance in either space (NON_UNIT_NORMAL), a valid edge
+    whose camera normal is not K^T p_n / |K^T p_n| within spaces_tolerance (SPACES_DISAGREE, seed eq. 2).
+    """
+    try:
+        a_c = np.asarray(n_c, dtype=float)
+        a_p = np.asarray(n_p, dtype=float)
+        ok = np.asarray(valid)
+    except (TypeError, ValueError) as exc:
+        return None, Reason.MALFORMED_EDGES, str(exc)
+    if a_c.shape != (4, 2, 3) or a_p.shape != (4, 2, 3) or ok.shape != (4, 2):
+        return None, Reason.MALFORMED_EDGES, f"shapes {a_c.shape}, {a_p.shape}, {ok.shape}"
+    ok = ok.astype(bool)
+    if not (np.isfinite(a_c).all() and np.isfinite(a_p).all()):
+        return None, Reason.NON_FINITE_INPUT, "edge normals"
+    sq_c = (a_c * a_c).sum(axis=-1)
+    sq_p = (a_p * a_p).sum(axis=-1)
+    # |n|^2 - 1 = (|n| - 1)(|n| + 1): compare with 2 tol (first order), exact enough for a tolerance.
+    bad = ok & ((np.abs(sq_c - 1.0) > 2.0 * unit_tolerance) | (np.abs(sq_p - 1.0) > 2.0 * unit_tolerance))
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        return None, Reason.NON_UNIT_NORMAL, (
+            f"leg {i + 1} edge {j + 1}: |c_n| = {np.sqrt(sq_c[i, j]):.9g}, |p_n| = {np.sqrt(sq_p[i, j]):.9g}"
+        )
+    back = a_p @ params.camera.K  # row-wise K^T p_n, parallel to c_n (same sign) when consistent
+    sq_b = (back * back).sum(axis=-1)
+    # |c_n - back/|back||^2 = 2 - 2 c_n.back/|back| for unit c_n.
+    gap2 = 2.0 - 2.0 * (a_c * back).sum(axis=-1) / np.sqrt(np.where(sq_b > 0.0, sq_b, 1.0))
+    bad = ok & ~(gap2 <= spaces_tolerance * spaces_tolerance)
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        gap = np.sqrt(max(float(gap2[i, j]), 0.0))
+        return None, Reason.SPACES_DISAGREE, f"leg {i + 1} edge {j + 1}: |c_n - K^T p_n / |K^T p_n|| = {gap:.3g}"
+    return EdgeInput(a_c, a_p, ok), Reason.NONE, ""
+
+
+def check_joints(q: object) -> tuple[np.ndarray | None, Reason, str]:
+    """Joint positions (4,) [rad], finite: -> (q or None, reason, detail)."""
+    try:
+        a = np.asarray(q, dtype=float)
+    except (TypeError, ValueError) as exc:
+        return None, Reason.MALFORMED_JOINTS, str(exc)
+    if a.shape != (4,):
+        return None, Reason.MALFORMED_JOINTS, f"shape {a.shape}"
+    if not np.isfinite(a).all():
+        return None, Reason.NON_FINITE_INPUT, f"joint positions {a.tolist()}"
+    return a, Reason.NONE, ""
+
+
+@dataclass(frozen=True, eq=False)
+class LegGeometry:
+    """Leg geometry from the joints and the edges (measurements only).
+
+    q (4,); u_c, u_b (4, 3) leg directions in F_c, F_b (measured, or implied for a leg with a lost
+    edge, see ``measured``); A_c (4, 3) axis points A_i1 in F_c; x_e (3,), C4 (3,), C1 (3,) in F_b
+    (seed eqs. 19-22); X_meas (4,) = (C4, theta = atan2(x_e));
+    measured (4,) bool: u_i from the two edges; closure_error [m]: max over measured legs of
+    L |u_i - u_i(q, X_meas)| and ||C1 - C4| - h|.
+    """
+
+    q: np.ndarray
+    u_c: np.ndarray
+    u_b: np.ndarray
+    A_c: np.ndarray
+    x_e: np.ndarray
+    C4: np.ndarray
+    C1: np.ndarray
+    X_meas: np.ndarray
+    measured: np.ndarray
+    closure_error: float
+
+
+def leg_geometry(params: Par4Params, q: np.ndarray, n_c: np.ndarray, valid: np.ndarray) -> tuple[
+    LegGeometry | None, Reason, str
+]:
+    """The leg geometry of a checked measurement: -> (LegGeometry or None, reason, detail).
+
+    None with NACELLE_UNMEASURED when an edge of leg 1 or 4 is missing, MODEL_ERROR when the model
+    cannot be evaluated (degenerate directions).
+    """
+    robot = params.robot
+    both = valid.all(axis=1)
+    if not (both[0] and both[3]):
+        missing = [str(i + 1) for i in (0, 3) if not both[i]]
+        return None, Reason.NACELLE_UNMEASURED, f"leg {', '.join(missing)} lost"
+    all_legs = bool(both.all())
+    u_c = leg_direction_from_edges(n_c if all_legs else np.where(valid[..., None], n_c, _SAFE_PAIR))
+    if not np.isfinite(u_c).all():
+        return None, Reason.MODEL_ERROR, "leg direction from parallel edges"
+    cRb = params.camera.cRb
+    u_b = u_c @ cRb  # bRc u_c, row-wise
+    x_e, C4, C1 = x_e_from_measurements(robot, q, u_b)
+    if not np.isfinite(x_e).all():
+        return None, Reason.MODEL_ERROR, "x_e: C1 and C4 coincide"
+    X_meas = np.array([C4[0], C4[1], C4[2], math.atan2(x_e[1], x_e[0])])
+    A_c, u_pred = leg_axes(params, q, X_meas)
+    dev = robot.forearm_length * np.sqrt(((u_c - u_pred) ** 2).sum(axis=1))
+    closure = max(float(np.max(np.where(both, dev, 0.0))), abs(float(np.linalg.norm(C1 - C4)) - robot.nacelle_rod))
+    if not all_legs:
+        u_c = np.where(both[:, None], u_c, u_pred)
+        u_b = u_c @ cRb
+    geom = LegGeometry(q=q, u_c=u_c, u_b=u_b, A_c=A_c, x_e=x_e, C4=C4, C1=C1, X_meas=X_meas,
+                       measured=both, closure_error=closure)
+    return geom, Reason.NONE, ""
+
+
+def interaction_matrices(params: Par4Params, geom: LegGeometry, n_c: np.ndarray, valid: np.ndarray,
+                         space: str) -> np.ndarray:
+    """Edge interaction matrices in the feature space: (4, 2, 3, 4), cL (seed eq. 42) or pL (eq. 31).
+
+    Rows of edges not in ``valid`` are zero (their normals are not used).
+    """
+    if valid.all():
+        L = edge_interaction_camera(params, geom.q, geom.A_c, geom.u_c, n_c, geom.x_e)
+        return edge_interaction_pixel(params, L, n_c) if space == "pixel" else L
+    n = np.where(valid[..., None], n_c, _SAFE_PAIR)
+    with np.errstate(divide="ignore", invalid="ignore"):  # rows of masked edges may divide by 0
+        L = edge_interaction_camera(params, geom.q, geom.A_c, geom.u_c, n, geom.x_e)
+        if space == "pixel":
+            L = edge_interaction_pixel(params, L, n)
+    return np.where(valid[..., None, None], L, 0.0)
+
+
+# Placeholder unit normals for masked edges (two orthogonal ones per leg: u = -z); rows discarded.
+_SAFE_PAIR = np.broadcast_to(np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), (4, 2, 3))

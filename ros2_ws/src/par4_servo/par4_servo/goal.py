@@ -1,0 +1,161 @@
+"""Desired edges s* (seed Sec. IV-D): from a desired pose, from recorded edges, or captured.
+
+A :class:`Goal` holds s* in both feature spaces, which edges it has, the joint positions q* of the
+desired configuration (known, estimated from the edges, or None) and, when q* is known, the
+interaction matrices at the desired features (for ``interaction: desired | mean``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from par4_description.geometry import UnreachablePoseError, igm
+from par4_description.lines import leg_axes, model_edges
+from par4_description.params import Par4Params
+
+from .features import EdgeInput, LegGeometry, check_edges, check_joints, interaction_matrices, leg_geometry
+from .status import Reason
+
+__all__ = ["Goal", "GoalError", "goal_from_pose", "goal_from_edges", "joints_from_edges"]
+
+
+class GoalError(ValueError):
+    """A goal that cannot be used; ``reason`` is a :class:`Reason`."""
+
+    def __init__(self, reason: Reason, message: str) -> None:
+        self.reason = reason
+        super().__init__(message)
+
+
+@dataclass(frozen=True, eq=False)
+class Goal:
+    """Desired edges. edges: EdgeInput (s* in both spaces and its valid mask); q: (4,) joints of the
+    desired configuration or None; q_estimated: q came from :func:`joints_from_edges`; pose: (4,) the
+    desired pose when the goal was given as one (display only, never used by the law); geometry and
+    L_camera / L_pixel (4, 2, 3, 4): the desired leg geometry and interaction matrices (None without q);
+    source: where it came from ("pose", "edges", "capture", a file name...)."""
+
+    edges: EdgeInput
+    q: np.ndarray | None
+    q_estimated: bool
+    pose: np.ndarray | None
+    geometry: LegGeometry | None
+    L_camera: np.ndarray | None
+    L_pixel: np.ndarray | None
+    source: str
+
+    def s_star(self, space: str) -> np.ndarray:
+        return self.edges.normals(space)
+
+    def L_star(self, space: str) -> np.ndarray | None:
+        return self.L_camera if space == "camera" else self.L_pixel
+
+
+def _desired_interaction(params: Par4Params, edges: EdgeInput, q: np.ndarray):
+    geom, reason, detail = leg_geometry(params, q, edges.n_c, edges.valid)
+    if geom is None:
+        return None, None, None, f"{reason.name}: {detail}"
+    Lc = interaction_matrices(params, geom, edges.n_c, edges.valid, "camera")
+    Lp = interaction_matrices(params, geom, edges.n_c, edges.valid, "pixel")
+    if not (np.isfinite(Lc).all() and np.isfinite(Lp).all()):
+        return None, None, None, "interaction matrices not finite at the goal"
+    return geom, Lc, Lp, ""
+
+
+def goal_from_pose(params: Par4Params, X: object, source: str = "pose") -> Goal:
+    """Goal from a desired pose X = (x, y, z [m], theta [rad]) of C4: s* = the model's edges at
+    (igm(X), X) (seed eqs. 1-5). Raises GoalError (INVALID_GOAL) if unreachable, degenerate or not
+    fully visible."""
+    Xa = np.asarray(X, dtype=float)
+    if Xa.shape != (4,) or not np.isfinite(Xa).all():
+        raise GoalError(Reason.INVALID_GOAL, f"goal pose must be 4 finite numbers, got {X!r}")
+    try:
+        q = igm(params.robot, Xa)
+        me = model_edges(params, q, Xa)
+    except (UnreachablePoseError, ValueError) as exc:
+        raise GoalError(Reason.INVALID_GOAL, f"goal pose {_pose_text(Xa)}: {exc}") from None
+    if not me.visible.all():
+        legs = ", ".join(str(i + 1) for i in np.flatnonzero(~me.visible))
+        raise GoalError(Reason.INVALID_GOAL, f"goal pose {_pose_text(Xa)}: leg {legs} not fully in the image")
+    edges = EdgeInput(me.n_c, me.n_p, np.ones((4, 2), dtype=bool))
+    geom, Lc, Lp, why = _desired_interaction(params, edges, q)
+    if geom is None:
+        raise GoalError(Reason.INVALID_GOAL, f"goal pose {_pose_text(Xa)}: {why}")
+    return Goal(edges, q, False, Xa.copy(), geom, Lc, Lp, source)
+
+
+def goal_from_edges(
+    params: Par4Params,
+    n_c: object,
+    n_p: object,
+    valid: object,
+    q: object | None = None,
+    source: str = "edges",
+    unit_tolerance: float = 1e-6,
+    spaces_tolerance: float = 1e-6,
+) -> Goal:
+    """Goal from recorded or captured edges ("teach by showing"), with the joints of that
+    configuration when known (q None: estimated by :func:`joints_from_edges`; edges of legs 1 and 4
+    are then needed for the desired interaction). Raises GoalError for edges that fail the checks of
+    :func:`par4_servo.features.check_edges`, or with fewer than 2 valid edges."""
+    edges, reason, detail = check_edges(params, n_c, n_p, valid, unit_tolerance, spaces_tolerance)
+    if edges is None:
+        raise GoalError(Reason.INVALID_GOAL, f"goal edges refused ({reason.name}): {detail}")
+    if edges.valid.sum() < 2:
+        raise GoalError(Reason.INVALID_GOAL, f"goal has {int(edges.valid.sum())} valid edges (N needs rank 4)")
+    estimated = q is None
+    if q is None:
+        qa = joints_from_edges(params, edges)
+    else:
+        qa, reason, detail = check_joints(q)
+        if qa is None:
+            raise GoalError(Reason.INVALID_GOAL, f"goal joints refused ({reason.name}): {detail}")
+    geom = Lc = Lp = None
+    if qa is not None:
+        geom, Lc, Lp, _ = _desired_interaction(params, edges, qa)
+    return Goal(edges, qa, estimated and qa is not None, None, geom, Lc, Lp, source)
+
+
+def joints_from_edges(params: Par4Params, edges: EdgeInput, max_residual: float = 1e-3) -> np.ndarray | None:
+    """Estimate the joint positions q from the two edges of each leg (for edge-only goals).
+
+    A_i1(q_i) lies on the leg axis, so on both edge planes: A . n^1 = A . n^2 = -R (seed eq. 4).
+    The difference n^1 - n^2 = 2 cos(phi) n_hat gives the well-conditioned equation n_hat . A(q) = 0:
+    with A(q) = a0 + a1 cos q + a2 sin q (A evaluated by the model at q = 0, pi/2, pi), it reads
+    b cos q + c sin q = -a, two roots; the sum equation (n^1 + n^2) . A = -2R picks one.
+    Returns None if an edge is missing, a leg has no root, or the best residual exceeds
+    ``max_residual`` [m].
+    """
+    if not edges.valid.all():
+        return None
+    X_any = params.start_pose
+    A = [leg_axes(params, np.full(4, v), X_any)[0] for v in (0.0, 0.5 * math.pi, math.pi)]  # (4, 3) each
+    a0 = 0.5 * (A[0] + A[2])
+    a1 = 0.5 * (A[0] - A[2])
+    a2 = A[1] - a0
+    n1, n2 = edges.n_c[:, 0], edges.n_c[:, 1]
+    d = n1 - n2
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    s = n1 + n2
+    radius = params.robot.leg_radius
+    q = np.empty(4)
+    for i in range(4):
+        a, b, c = d[i] @ a0[i], d[i] @ a1[i], d[i] @ a2[i]
+        rho = math.hypot(b, c)
+        if rho == 0.0 or abs(a / rho) > 1.0:
+            return None
+        phi = math.atan2(c, b)
+        roots = (phi + math.acos(-a / rho), phi - math.acos(-a / rho))
+        res = [abs(s[i] @ (a0[i] + a1[i] * math.cos(r) + a2[i] * math.sin(r)) + 2.0 * radius) for r in roots]
+        k = int(np.argmin(res))
+        if res[k] > max_residual:
+            return None
+        q[i] = math.remainder(roots[k], 2.0 * math.pi)
+    return q
+
+
+def _pose_text(X: np.ndarray) -> str:
+    return f"({X[0]:.4f}, {X[1]:.4f}, {X[2]:.4f} m, {math.degrees(X[3]):.2f} deg)"
