@@ -1,0 +1,132 @@
+"""Measure where the rendered silhouettes really are (for tests and benchmarks; numpy only).
+
+For each visible edge of an observed leg, the pixels of the anti-aliased band are read back from
+the image: a pixel of grey I over background grey I_bg next to a leg of edge grey I_e has coverage
+c = (I - I_bg) / (I_e - I_bg), and its centre lies at signed distance 0.5 - c from the silhouette
+along the edge normal (the renderer's coverage law, see :mod:`par4_sim.render`). Each such pixel
+thus gives one sub-pixel point of the 0.5-level crossing; a total-least-squares line through these
+points, re-estimated with its own normal, is compared with model.md's line over the visible
+segment. Only the image, the background and the leg grey are used to place the line; the model's
+line only selects the pixels near the edge (a band of ``band`` px) and is the reference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .render import Renderer, RenderResult
+
+__all__ = ["EdgeFit", "fit_rendered_edges"]
+
+# (normal, tangential) offsets [px] of the neighbours checked around each band pixel.
+_NEIGHBOURS = [(1.5, 0.0), (2.5, 0.0), (3.5, 0.0), (1.5, -2.0), (1.5, 2.0), (2.5, -3.0), (2.5, 3.0), (-2.0, 0.0)]
+
+
+@dataclass
+class EdgeFit:
+    """lines: (4, 2, 3) fitted pixel lines, (a, b) unit, leg interior negative (NaN if not fitted);
+    error_px: (4, 2) largest distance [px] from the model's line to the fitted one over the
+    trimmed visible segment (NaN if not fitted); samples: (4, 2) number of crossing points kept;
+    normal_angle_deg: (4, 2) angle between fitted and model normals [deg]."""
+
+    lines: np.ndarray
+    error_px: np.ndarray
+    samples: np.ndarray
+    normal_angle_deg: np.ndarray
+
+
+def _tls(points: np.ndarray, pixels: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """Total-least-squares line (a, b, c), (a, b) unit, through points (N, 2), oriented so that the
+    ``pixels`` (N, 2) with ``inside`` > 0 (coverage above 0.5) are on its negative side."""
+    m = points.mean(axis=0)
+    q = points - m
+    _, vecs = np.linalg.eigh(q.T @ q)
+    n = vecs[:, 0]
+    if np.sum(inside * ((pixels - m) @ n)) > 0.0:
+        n = -n
+    return np.array([n[0], n[1], -n @ m])
+
+
+def fit_rendered_edges(
+    image: np.ndarray,
+    result: RenderResult,
+    renderer: Renderer,
+    trim: float = 4.0,
+    band: float = 3.0,
+    min_samples: int = 20,
+    outlier_px: float = 0.03,
+    min_span: float = 0.6,
+) -> EdgeFit:
+    """Fit the rendered silhouette of every visible edge of ``result`` (see the module docstring).
+
+    image: (H, W) uint8 rendered without noise, blur, gain or offset. trim [px]: ignored at each
+    end of the visible segment (end caps, joints); band [px]: half-width of the pixel selection.
+    Crossing points farther than ``outlier_px`` (or 4 median residuals) from the line are dropped
+    (pixels where another solid's anti-aliased border touches the leg's); an edge is fitted only
+    if the kept points span ``min_span`` of the trimmed segment.
+    """
+    bg = renderer.background
+    i_edge = renderer.leg_edge_intensity
+    img = image.astype(np.float64)
+    H, W = img.shape
+    lines = np.full((4, 2, 3), np.nan)
+    err = np.full((4, 2), np.nan)
+    count = np.zeros((4, 2), dtype=int)
+    angle = np.full((4, 2), np.nan)
+    for i in range(4):
+        for j in range(2):
+            if not result.visible[i, j]:
+                continue
+            p_n = result.edges_pixel[i, j]
+            true = p_n / np.hypot(p_n[0], p_n[1])
+            p0, p1 = result.segments[i, j]
+            length = float(np.linalg.norm(p1 - p0))
+            if length <= 2.0 * trim + 5.0:
+                continue
+            t_hat = (p1 - p0) / length
+            lo = np.floor(np.minimum(p0, p1) - band - 1).astype(int)
+            hi = np.ceil(np.maximum(p0, p1) + band + 1).astype(int)
+            lo, hi = np.maximum(lo, 0), np.minimum(hi, [W - 1, H - 1])
+            uu, vv = np.meshgrid(np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1))
+            pts = np.column_stack((uu.ravel(), vv.ravel())).astype(float)
+            d_true = pts @ true[:2] + true[2]
+            s = (pts - p0) @ t_hat
+            sel = (np.abs(d_true) < band) & (s >= trim) & (s <= length - trim)
+            pts = pts[sel]
+            iu, iv = pts[:, 0].astype(int), pts[:, 1].astype(int)
+            c = (img[iv, iu] - bg[iv, iu]) / (i_edge - bg[iv, iu])
+            # Around the pixel, 1.5 to 3.5 px outside must be plain background and 2 px inside plain
+            # leg: no other solid's border runs under the anti-aliased band there.
+            n_out, t_dir = true[:2], np.array([-true[1], true[0]])
+            clean = np.ones(len(pts), dtype=bool)
+            for k_n, k_t in _NEIGHBOURS:
+                off = k_n * n_out + k_t * t_dir
+                ou = np.clip(np.rint(pts[:, 0] + off[0]), 0, W - 1).astype(int)
+                ov = np.clip(np.rint(pts[:, 1] + off[1]), 0, H - 1).astype(int)
+                if k_n > 0:
+                    clean &= np.abs(img[ov, ou] - bg[ov, ou]) < 1.5
+                else:
+                    clean &= img[ov, ou] >= i_edge - 1.0
+            ramp = clean & (c > 0.03) & (c < 0.97)
+            if np.count_nonzero(ramp) < min_samples:
+                continue
+            pts, c = pts[ramp], c[ramp]
+            keep = np.ones(len(pts), dtype=bool)
+            line = _tls(pts, pts, c - 0.5)
+            for _ in range(6):  # move each pixel centre to its 0.5 crossing along the fitted normal
+                cross = pts - (0.5 - c)[:, None] * line[:2]
+                line = _tls(cross[keep], pts[keep], (c - 0.5)[keep])
+                res = np.abs(cross @ line[:2] + line[2])
+                keep = res <= max(outlier_px, 4.0 * float(np.median(res[keep])))
+            along = (cross[keep] - p0) @ t_hat
+            if keep.sum() < min_samples or np.ptp(along) < min_span * (length - 2.0 * trim):
+                continue
+            lines[i, j] = line
+            count[i, j] = int(keep.sum())
+            ends = np.stack((p0 + trim * t_hat, p1 - trim * t_hat))
+            ends -= (ends @ true[:2] + true[2])[:, None] * true[:2]  # on the model's line
+            err[i, j] = float(np.max(np.abs(ends @ line[:2] + line[2])))
+            angle[i, j] = float(np.degrees(np.arccos(np.clip(line[:2] @ true[:2], -1.0, 1.0))))
+    return EdgeFit(lines=lines, error_px=err, samples=count, normal_angle_deg=angle)

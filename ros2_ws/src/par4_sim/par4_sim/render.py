@@ -1,0 +1,523 @@
+"""Synthetic camera images of the Par4 with sub-pixel-exact leg silhouettes (numpy + OpenCV, no ROS).
+
+What is drawn: the eight forearm legs (both legs of each parallelogram), the four arms, the elbow
+crossbars, the nacelle (two plates and the rod) and, optionally, a moving distractor, over a
+background with a mild gradient, in painter's order (far first, the camera looks up, +z_c up).
+
+Exactness. A cylinder seen by a pinhole camera is bounded by its two contour generators
+``A + R n^j + s u`` (the tangent planes through the camera centre, model.md "Edges of a leg"): in
+the image they are exactly the edge lines ``p_n^j`` of model.md, between the projected end
+points. Each solid is a convex polygon in the image (a cylinder: its two edge lines and the two
+chords through the projected ends of the contour generators), and the coverage of a pixel is
+``clip(0.5 - d, 0, 1)`` with d the largest signed distance [px] of the pixel centre to the
+polygon's sides (positive outside). The 0.5 level of the anti-aliased profile is therefore exactly
+on each line. Pixel (row r, column c) has its centre at (u, v) = (c, r), the convention of the
+camera model (cx = 320 for a 640 px wide image).
+
+Cylinders are shaded across their width (flat within ``Appearance.rim`` px of each edge, brighter
+in the middle). Only pixels near each solid are computed: every image row of a solid is split
+analytically into boundary pixels (anti-aliased) and interior pixels (coverage 1).
+
+Image pixel pipeline: solids over the background, then optional Gaussian blur (optics), gain and
+offset (illumination, optionally flickering with t), Gaussian noise (sensor), rounding to uint8.
+Noise comes from a pool drawn once from the seed; each frame takes a random window of it, so a
+renderer with a given seed produces the same sequence of images.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from par4_description.params import Par4Params
+
+from .scene import Appearance, RobotSolids, plate_outlines, robot_solids
+
+__all__ = ["RenderOptions", "RenderResult", "Renderer", "cylinder_edge_normals"]
+
+_KMAX = 6  # sides per convex polygon (padded with inactive sides)
+_INACTIVE = np.array([0.0, 0.0, -1e9])  # a side every pixel is far inside of
+
+
+@dataclass
+class RenderOptions:
+    """Image degradations. Grey levels are on the 0-255 scale.
+
+    noise_sigma: Gaussian sensor noise [grey levels]; blur_sigma: Gaussian blur [px] (0: none);
+    gain, offset: illumination, I' = gain I + offset; flicker_amplitude, flicker_period [s]: the
+    gain varies as gain (1 + a sin(2 pi t / period)); distractor: a light bar moving over the
+    image with t; seed: noise seed (None: not reproducible).
+    """
+
+    noise_sigma: float = 0.0
+    blur_sigma: float = 0.0
+    gain: float = 1.0
+    offset: float = 0.0
+    distractor: bool = False
+    seed: int | None = 0
+    flicker_amplitude: float = 0.0
+    flicker_period: float = 2.0
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first invalid field."""
+        checks = {
+            "noise_sigma": self.noise_sigma >= 0.0,
+            "blur_sigma": self.blur_sigma >= 0.0,
+            "gain": self.gain > 0.0,
+            "offset": math.isfinite(self.offset),
+            "flicker_amplitude": 0.0 <= self.flicker_amplitude < 1.0,
+            "flicker_period": self.flicker_period > 0.0,
+        }
+        for name, ok in checks.items():
+            value = getattr(self, name)
+            if not (ok and math.isfinite(value)):
+                raise ValueError(f"RenderOptions.{name}: invalid value {value!r}")
+
+
+@dataclass
+class RenderResult:
+    """One rendered frame and the ground truth of the observed legs i1 (model.md conventions).
+
+    image: (H, W) uint8; edges_pixel: (4, 2, 3) unit p_n^j; edges_camera: (4, 2, 3) unit c_n^j;
+    segments: (4, 2, 2, 2) per leg and edge the two end points (u, v) [px] of the longest visible
+    piece of the edge segment (NaN when nothing is visible); visible: (4, 2) bool, the edge is
+    inside the image and not occluded over at least half of its projected length;
+    visible_fraction: (4, 2) that fraction; t: the time the frame was drawn for [s].
+    """
+
+    image: np.ndarray
+    edges_pixel: np.ndarray
+    edges_camera: np.ndarray
+    segments: np.ndarray
+    visible: np.ndarray
+    visible_fraction: np.ndarray
+    t: float = 0.0
+
+
+def cylinder_edge_normals(A_c: np.ndarray, u_c: np.ndarray, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Edge normals of N cylinders (model.md "Edges of a leg", seed eq. 3 corrected).
+
+    A_c (N, 3) axis points, u_c (N, 3) unit directions, radius (N,) -> (n (N, 2, 3), valid (N,)).
+    ``n[:, 0]`` is n^1 (n^1 . n_hat > 0), ``n[:, 1]`` is n^2; A . n^j = -R. ``valid`` is False
+    where the axis passes within R of the camera centre (no edges; n is then NaN-free garbage).
+    """
+    n_vec = _cross(A_c, u_c)
+    n = np.linalg.norm(n_vec, axis=1)
+    valid = n > radius * (1.0 + 1e-9)
+    n_safe = np.where(valid, n, 1.0)
+    n_hat = n_vec / n_safe[:, None]
+    w = _cross(u_c, n_hat)
+    s = np.where(valid, radius / n_safe, 0.0)
+    c = np.sqrt(np.maximum(1.0 - s * s, 0.0))
+    cn, sw = c[:, None] * n_hat, s[:, None] * w
+    return np.stack((cn - sw, -cn - sw), axis=1), valid
+
+
+def _line_through(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Homogeneous pixel lines through point pairs (N, 2), (N, 2) -> (N, 3), (a, b) unit."""
+    ln = np.stack((p[:, 1] - q[:, 1], q[:, 0] - p[:, 0], p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]), axis=1)
+    return ln / np.maximum(np.hypot(ln[:, 0], ln[:, 1]), 1e-300)[:, None]
+
+
+def _orient(lines: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """Flip lines (N, 3) so that the pixels ``inside`` (N, 2) are on their negative side."""
+    side = lines[:, 0] * inside[:, 0] + lines[:, 1] * inside[:, 1] + lines[:, 2]
+    return np.where((side > 0.0)[:, None], -lines, lines)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product (N, 3) x (N, 3) (np.cross has a large per-call overhead)."""
+    return np.stack(
+        (
+            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
+        ),
+        axis=1,
+    )
+
+
+def _row_intervals(a: np.ndarray, e: np.ndarray, width: int) -> tuple[np.ndarray, ...]:
+    """Integer columns of each row where every side k has a_k u + e_k < 0.5 (coverage > 0): [lo, hi],
+    and where every side has a_k u + e_k <= -0.5 (coverage 1): [ilo, ihi].
+
+    a, e: (K, rows) side coefficients on each row. Bounds are clipped to [-3, width + 2].
+    """
+    pos, neg = a > 1e-12, a < -1e-12
+    flat = ~(pos | neg)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / a
+        b_out = (0.5 - e) * inv
+        b_in = b_out - inv
+    out = []
+    for bound, rhs_bad in ((b_out, (flat & (e >= 0.5)).any(axis=0)), (b_in, (flat & (e > -0.5)).any(axis=0))):
+        lo = np.where(neg, bound, -np.inf).max(axis=0)
+        hi = np.where(pos, bound, np.inf).min(axis=0)
+        lo[rhs_bad] = np.inf
+        out.append(np.ceil(np.clip(lo, -2.0, width + 2.0)).astype(np.int64))
+        out.append(np.floor(np.clip(hi, -3.0, width + 1.0)).astype(np.int64))
+    return tuple(out)
+
+
+def _layers(vmin: np.ndarray, vmax: np.ndarray) -> np.ndarray:
+    """Greedy layering of boxes (P, 2) taken in draw order: a box goes one layer above the highest
+    earlier box it overlaps. -> (P,) layer of each box."""
+    n = len(vmin)
+    over = (
+        (vmin[:, None, 0] <= vmax[None, :, 0])
+        & (vmin[None, :, 0] <= vmax[:, None, 0])
+        & (vmin[:, None, 1] <= vmax[None, :, 1])
+        & (vmin[None, :, 1] <= vmax[:, None, 1])
+    ).tolist()
+    layer = [0] * n
+    for p in range(n):
+        row = over[p]
+        layer[p] = 1 + max((layer[q] for q in range(p) if row[q]), default=-1)
+    return np.array(layer, dtype=np.int64)
+
+
+def _expand(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Integer runs [start, start + count) concatenated: (N,), (N,) -> (sum counts,)."""
+    total = int(counts.sum())
+    if total == 0:
+        return np.empty(0, dtype=np.int64)
+    first = np.cumsum(counts) - counts
+    return np.arange(total, dtype=np.int64) + np.repeat(starts - first, counts)
+
+
+class Renderer:
+    """Renders the Par4 seen by the fixed camera of ``params`` (see the module docstring).
+
+    ``render(q, X, t)``: q (4,) [rad], X (4,) pose of C4 (x, y, z [m], theta [rad]), t [s] moves
+    the distractor and the flicker. Raises ValueError on a wrong shape or a non-finite input.
+    """
+
+    def __init__(self, params: Par4Params, options: RenderOptions | None = None, appearance: Appearance | None = None):
+        self.params = params
+        self.options = options if options is not None else RenderOptions()
+        self.options.validate()
+        self.appearance = appearance if appearance is not None else Appearance()
+        cam = params.camera
+        self.width, self.height = int(cam.width), int(cam.height)
+        self._K = np.asarray(cam.K, dtype=float)
+        self._K_inv = np.asarray(cam.K_inv, dtype=float)
+        self._cRb = np.asarray(cam.cRb, dtype=float)
+        self._ctb = np.asarray(cam.ctb, dtype=float)
+        self._outlines = plate_outlines(params.robot, self.appearance.plate_margin)
+        self.background = self._make_background()
+        self._buffer = np.empty_like(self.background)
+        self.leg_edge_intensity = float(self.appearance.leg_edge)
+        a = self.appearance
+        # The 17 cylinders, in this order: legs i1 (4), legs i2 (4), arms (4), crossbars (4), rod (1).
+        self._cyl_radius = np.array([params.robot.leg_radius] * 8 + [a.arm_radius] * 4 + [a.crossbar_radius] * 4
+                                    + [a.rod_radius])  # fmt: skip
+        self._cyl_edge = np.array([a.leg_edge] * 8 + [a.arm_edge] * 4 + [a.crossbar_edge] * 4 + [a.rod_edge])
+        self._cyl_amp = np.array([a.leg_amp] * 8 + [a.arm_amp] * 4 + [a.crossbar_amp] * 4 + [a.rod_amp])
+        self.reset()
+
+    # -- setup --------------------------------------------------------------------------------
+    def reset(self, seed: int | None | str = "keep") -> None:
+        """Restart the noise sequence (from ``options.seed``, or from ``seed`` if given)."""
+        if seed != "keep":
+            self.options.seed = seed  # type: ignore[assignment]
+        self._rng = np.random.default_rng(self.options.seed)
+        self._pool: np.ndarray | None = None
+
+    def _make_background(self) -> np.ndarray:
+        """(H, W) float32: mean grey ``background`` with a gradient down (and half of it across)."""
+        a = self.appearance
+        v = np.linspace(-0.5, 0.5, self.height, dtype=np.float32)[:, None]
+        u = np.linspace(-0.5, 0.5, self.width, dtype=np.float32)[None, :]
+        return (a.background + a.background_gradient * v - 0.5 * a.background_gradient * u).astype(np.float32)
+
+    def _noise(self) -> np.ndarray:
+        n = self.width * self.height
+        if self._pool is None:
+            self._pool = self._rng.standard_normal(2 * n + 4096, dtype=np.float32)
+        off = int(self._rng.integers(0, len(self._pool) - n))
+        return self._pool[off : off + n].reshape(self.height, self.width)
+
+    # -- geometry -----------------------------------------------------------------------------
+    def _to_camera(self, p: np.ndarray) -> np.ndarray:
+        return p @ self._cRb.T + self._ctb
+
+    def _project(self, p_c: np.ndarray) -> np.ndarray:
+        z = p_c[..., 2:3]
+        h = p_c @ self._K.T
+        return h[..., :2] / np.where(z > 1e-9, z, np.nan)
+
+    def _cylinders(self, ends_b: np.ndarray, radius: np.ndarray):
+        """N cylinders (N, 2, 3) in F_b -> (lines (N, 4, 3), corners (N, 4, 2), n_c (N, 2, 3), ok (N,), z (N,))."""
+        e_c = self._to_camera(ends_b)
+        A, B = e_c[:, 0], e_c[:, 1]
+        d = B - A
+        u = d / np.linalg.norm(d, axis=1, keepdims=True)
+        n_c, valid = cylinder_edge_normals(A, u, radius)
+        r = radius[:, None]
+        pts = np.stack((A + r * n_c[:, 0], B + r * n_c[:, 0], B + r * n_c[:, 1], A + r * n_c[:, 1]), axis=1)
+        valid &= np.all(pts[..., 2] > 1e-6, axis=1)
+        corners = self._project(pts)  # (N, 4, 2): a1, b1, b2, a2
+        p_n = n_c @ self._K_inv  # row-wise K^-T n: pixel lines, interior negative (seed eq. 2)
+        edges = p_n / np.maximum(np.hypot(p_n[..., 0], p_n[..., 1]), 1e-300)[..., None]
+        end_a = _orient(_line_through(corners[:, 0], corners[:, 3]), corners[:, 1])
+        end_b = _orient(_line_through(corners[:, 1], corners[:, 2]), corners[:, 0])
+        lines = np.concatenate((edges, end_a[:, None], end_b[:, None]), axis=1)
+        valid &= np.all(np.isfinite(lines), axis=(1, 2)) & np.all(np.isfinite(corners), axis=(1, 2))
+        return lines, corners, n_c, valid, 0.5 * (A[:, 2] + B[:, 2])
+
+    def _polygon(self, verts_px: np.ndarray) -> np.ndarray:
+        """Convex polygon (V, 2) in pixels -> sides (V, 3), interior negative."""
+        lines = _line_through(verts_px, np.roll(verts_px, -1, axis=0))
+        return _orient(lines, np.broadcast_to(verts_px.mean(axis=0), verts_px.shape))
+
+    def _distractor(self, t: float) -> np.ndarray:
+        """Corners (4, 2) [px] of the moving bar at time t [s]."""
+        W, H = self.width, self.height
+        c = np.array(
+            [
+                W * (0.5 + 0.38 * math.sin(2 * math.pi * t / 5.0)),
+                H * (0.5 + 0.36 * math.sin(2 * math.pi * t / 3.7 + 1.0)),
+            ]
+        )
+        a = 2 * math.pi * t / 7.0
+        along = np.array([math.cos(a), math.sin(a)]) * (0.12 * W)
+        across = np.array([-math.sin(a), math.cos(a)]) * 7.0
+        return np.array([c - along - across, c + along - across, c + along + across, c - along + across])
+
+    # -- rendering ----------------------------------------------------------------------------
+    def render(self, q: np.ndarray, X: np.ndarray, t: float = 0.0) -> RenderResult:
+        q = np.asarray(q, dtype=float)
+        X = np.asarray(X, dtype=float)
+        if q.shape != (4,) or X.shape != (4,):
+            raise ValueError(f"render: expected q (4,) and X (4,), got {q.shape} and {X.shape}")
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(X)) and math.isfinite(t)):
+            raise ValueError("render: q, X and t must be finite")
+        solids = robot_solids(self.params, q, X, self.appearance, self._outlines)
+        prims, legs = self._primitives(solids, t)
+        order = np.argsort(-prims["depth"], kind="stable")  # far first
+        img = self._rasterise(prims, order)
+        rank = np.empty_like(order)
+        rank[order] = np.arange(len(order))
+        segments, fraction = self._visibility(prims, rank, legs)
+        img_u8 = self._finish(img, t)
+        return RenderResult(
+            image=img_u8,
+            edges_pixel=legs["p_n"],
+            edges_camera=legs["n_c"],
+            segments=segments,
+            visible=fraction >= 0.5,
+            visible_fraction=fraction,
+            t=float(t),
+        )
+
+    def _primitives(self, s: RobotSolids, t: float):
+        """All solids as convex pixel polygons: -> (prims dict, observed-leg data)."""
+        a = self.appearance
+        n_cyl = self._cyl_radius.shape[0]
+        ends = np.concatenate((s.legs[:, 0], s.legs[:, 1], s.arms, s.crossbars, s.rod[None]))  # (17, 2, 3)
+        lines, corners, n_c, ok, z = self._cylinders(ends, self._cyl_radius)
+        polys = []
+        for outline, grey in zip(s.plates, (a.plate_c4, a.plate_c1), strict=True):
+            pc = self._to_camera(outline)
+            if np.all(pc[:, 2] > 1e-6):
+                polys.append((self._project(pc), grey, float(pc[:, 2].mean())))
+        if self.options.distractor:
+            polys.append((self._distractor(t), a.distractor, 0.0))  # nearest of all
+        n = n_cyl + len(polys)
+        L = np.empty((n, _KMAX, 3))
+        L[:] = _INACTIVE
+        L[:n_cyl, :4] = lines
+        vmin = np.empty((n, 2))
+        vmax = np.empty((n, 2))
+        vmin[:n_cyl] = corners.min(axis=1)
+        vmax[:n_cyl] = corners.max(axis=1)
+        edge = np.empty(n)
+        amp = np.zeros(n)
+        depth = np.empty(n)
+        edge[:n_cyl], amp[:n_cyl], depth[:n_cyl] = self._cyl_edge, self._cyl_amp, z
+        valid = np.ones(n, dtype=bool)
+        valid[:n_cyl] = ok
+        for k, (px, grey, zz) in enumerate(polys):
+            m = n_cyl + k
+            L[m, : len(px)] = self._polygon(px)
+            vmin[m], vmax[m] = px.min(axis=0), px.max(axis=0)
+            edge[m], depth[m] = grey, zz
+        tag = np.zeros(n, dtype=np.int64)
+        tag[:8] = np.arange(1, 9)
+        keep = np.flatnonzero(valid)
+        prims = {"lines": L[keep], "vmin": vmin[keep], "vmax": vmax[keep], "edge": edge[keep], "amp": amp[keep],
+                 "depth": depth[keep], "tag": tag[keep]}  # fmt: skip
+        p_n = n_c[:4] @ self._K_inv
+        p_n /= np.sqrt(np.einsum("ijk,ijk->ij", p_n, p_n))[..., None]
+        legs = {"n_c": n_c[:4].copy(), "p_n": p_n, "corners": corners[:4], "ok": ok[:4]}
+        return prims, legs
+
+    def _rasterise(self, prims, order: np.ndarray) -> np.ndarray:
+        """Composite the primitives, drawn in ``order``, over the background: -> (H, W) float32.
+
+        Per image row of each primitive, the columns with coverage > 0 and those with coverage 1
+        follow analytically from its sides; only the pixels in between (the anti-aliased band) get
+        the per-side distance computation. Primitives whose boxes do not overlap share a layer and
+        are composited together; layers keep the painter's order of overlapping primitives.
+        """
+        W, H = self.width, self.height
+        lay = _layers(prims["vmin"][order] - 1.5, prims["vmax"][order] + 1.5)
+        perm = np.argsort(lay, kind="stable")
+        order, layer = order[perm], lay[perm]
+        vmin, vmax = prims["vmin"][order], prims["vmax"][order]
+        lines = prims["lines"][order]
+        edge, amp = prims["edge"][order], prims["amp"][order]
+        # Rows of each primitive: bounding box of its vertices, with a margin for the anti-aliasing.
+        r0 = np.clip(np.floor(vmin[:, 1]) - 3, 0, H).astype(np.int64)
+        r1 = np.clip(np.ceil(vmax[:, 1]) + 3, -1, H - 1).astype(np.int64)
+        cols_in = (vmax[:, 0] >= -3) & (vmin[:, 0] <= W + 2)
+        nrows = np.where(cols_in, np.maximum(r1 - r0 + 1, 0), 0)
+        v = _expand(r0, nrows)
+        LT = np.repeat(lines.transpose(2, 1, 0), nrows, axis=2)  # (3, K, rows)
+        a = LT[0]
+        e = LT[1] * v + LT[2]  # side k on row v: d = a u + e
+        lo, hi, ilo, ihi = _row_intervals(a, e, W)  # coverage > 0 on [lo, hi], = 1 on [ilo, ihi]
+        lo_c, hi_c = np.maximum(lo, 0), np.minimum(hi, W - 1)
+        inner = ilo <= ihi
+        left_end = np.where(inner, np.minimum(ilo - 1, hi_c), hi_c)
+        right_start = np.where(inner, np.maximum(ihi + 1, lo_c), W)
+        nl = np.maximum(left_end - lo_c + 1, 0)
+        nrt = np.maximum(hi_c - right_start + 1, 0)
+        i_lo = np.maximum(ilo, 0)
+        ni = np.where(inner, np.maximum(np.minimum(ihi, W - 1) - i_lo + 1, 0), 0)
+        row_off = v * W
+        edge_r, amp_r = np.repeat(edge, nrows), np.repeat(amp, nrows)
+        # Boundary pixels (float64: they carry the sub-pixel geometry), left then right run of each row.
+        nb = nl + nrt
+        ub = _expand(np.stack((lo_c, right_start), axis=1).ravel(), np.stack((nl, nrt), axis=1).ravel())
+        d = np.repeat(a, nb, axis=1) * ub + np.repeat(e, nb, axis=1)  # (K, nb)
+        cov = (0.5 - d.max(axis=0)).clip(0.0, 1.0).astype(np.float32)
+        grey_b = self._shade(d[0], d[1], np.repeat(edge_r, nb), np.repeat(amp_r, nb)).astype(np.float32)
+        idx_b = np.repeat(row_off, nb) + ub
+        # Interior pixels (coverage 1, float32 shading).
+        ui = _expand(i_lo, ni)
+        uf = ui.astype(np.float32)
+        a32, e32 = a[:2].astype(np.float32), e[:2].astype(np.float32)
+        d0 = np.repeat(a32[0], ni) * uf + np.repeat(e32[0], ni)
+        d1 = np.repeat(a32[1], ni) * uf + np.repeat(e32[1], ni)
+        grey_i = self._shade(d0, d1, np.repeat(edge_r.astype(np.float32), ni), np.repeat(amp_r.astype(np.float32), ni))
+        idx_i = np.repeat(row_off, ni) + ui
+        # Painter's order, one layer at a time: interior pixels replaced, boundary pixels blended.
+        n_layers = int(layer.max()) + 1 if len(layer) else 0
+        first_row = np.concatenate(([0], np.cumsum(np.bincount(layer, weights=nrows, minlength=n_layers)))).astype(
+            np.int64
+        )
+        cb = np.concatenate(([0], np.cumsum(nb)))[first_row]
+        ci = np.concatenate(([0], np.cumsum(ni)))[first_row]
+        img = self._buffer
+        np.copyto(img, self.background)
+        flat = img.reshape(-1)
+        for k in range(n_layers):
+            if ci[k + 1] > ci[k]:
+                flat[idx_i[ci[k] : ci[k + 1]]] = grey_i[ci[k] : ci[k + 1]]
+            if cb[k + 1] > cb[k]:
+                sl = slice(cb[k], cb[k + 1])
+                ib = idx_b[sl]
+                under = flat[ib]
+                flat[ib] = under + cov[sl] * (grey_b[sl] - under)
+        return img
+
+    def _shade(self, d0: np.ndarray, d1: np.ndarray, edge: np.ndarray, amp: np.ndarray) -> np.ndarray:
+        """Grey level across a cylinder from the signed distances to its two edges [px].
+
+        Flat (``edge``) within ``rim`` px of either edge, rising smoothly by ``amp`` to the middle.
+        """
+        rim = self.appearance.rim
+        r = np.maximum(d0, d1)
+        r *= -1.0  # distance to the nearer edge
+        half = d0 + d1
+        half *= -0.5
+        half -= rim
+        np.maximum(half, 1e-3, out=half)
+        r -= rim
+        r /= half
+        np.clip(r, 0.0, 1.0, out=r)
+        out = 2.0 - r
+        out *= r
+        out *= amp
+        out += edge
+        return out
+
+    def _visibility(self, prims, rank: np.ndarray, legs) -> tuple[np.ndarray, np.ndarray]:
+        """Visible pieces of the 8 edges of the observed legs: -> segments (4, 2, 2, 2), fraction (4, 2).
+
+        An edge is clipped to the image (pixel centres) and loses every piece inside the outline of
+        a solid drawn after its leg.
+        """
+        W, H = self.width, self.height
+        segments = np.full((4, 2, 2, 2), np.nan)
+        fraction = np.zeros((4, 2))
+        c = legs["corners"]  # (4, 4, 2): a1, b1, b2, a2
+        p0 = np.stack((c[:, 0], c[:, 3]), axis=1).reshape(8, 2)
+        p1 = np.stack((c[:, 1], c[:, 2]), axis=1).reshape(8, 2)
+        ok = np.repeat(legs["ok"], 2) & np.all(np.isfinite(p0) & np.isfinite(p1), axis=1)
+        p0, p1 = np.where(ok[:, None], p0, 0.0), np.where(ok[:, None], p1, 1.0)
+        image_sides = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, -(W - 1.0)], [0.0, -1.0, 0.0], [0.0, 1.0, -(H - 1.0)]])
+        s0, s1 = _clip_segments(image_sides[None], p0, p1)  # (8, 1)
+        o0, o1 = _clip_segments(prims["lines"], p0, p1)  # (8, P)
+        tag = prims["tag"]
+        me = np.array([np.flatnonzero(tag == i + 1)[0] if legs["ok"][i] else 0 for i in range(4)]).repeat(2)
+        hit = (o1 > o0) & (rank[None, :] > rank[me][:, None])
+        for k in np.flatnonzero(ok & (s1[:, 0] > s0[:, 0])):
+            pieces = [(float(s0[k, 0]), float(s1[k, 0]))]
+            for m in np.flatnonzero(hit[k]):
+                pieces = _subtract(pieces, float(o0[k, m]), float(o1[k, m]))
+            if not pieces:
+                continue
+            i, j = divmod(int(k), 2)
+            fraction[i, j] = sum(b - a for a, b in pieces)
+            a0, a1 = max(pieces, key=lambda ab: ab[1] - ab[0])
+            d = p1[k] - p0[k]
+            segments[i, j] = (p0[k] + a0 * d, p0[k] + a1 * d)
+        return segments, fraction
+
+    def _finish(self, img: np.ndarray, t: float) -> np.ndarray:
+        o = self.options
+        if o.blur_sigma > 0.0:
+            img = cv2.GaussianBlur(img, (0, 0), o.blur_sigma, borderType=cv2.BORDER_REPLICATE)
+        gain = o.gain * (1.0 + o.flicker_amplitude * math.sin(2.0 * math.pi * t / o.flicker_period))
+        if o.noise_sigma > 0.0:
+            img = cv2.scaleAdd(self._noise(), o.noise_sigma / gain, img)  # noise in output grey levels
+        if o.noise_sigma > 0.0 or o.offset < 0.0:
+            np.maximum(img, -o.offset / gain, out=img)  # no negative grey level (convertScaleAbs takes |.|)
+        return cv2.convertScaleAbs(img, alpha=gain, beta=o.offset)  # rounds and saturates to uint8
+
+
+def _clip_segments(polys: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Parameter intervals [s0, s1] of segments p0 + s (p1 - p0), s in [0, 1], inside convex polygons.
+
+    polys (F, K, 3) (interior negative), p0, p1 (S, 2) -> s0, s1 (S, F) (empty when s1 <= s0).
+    """
+    f0 = np.einsum("fkc,sc->sfk", polys[..., :2], p0) + polys[None, ..., 2]
+    f1 = np.einsum("fkc,sc->sfk", polys[..., :2], p1) + polys[None, ..., 2]
+    df = f1 - f0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = -f0 / df
+    lo = np.where(df < 0.0, s, -np.inf).max(axis=2)
+    hi = np.where(df > 0.0, s, np.inf).min(axis=2)
+    outside = ((df == 0.0) & (f0 >= 0.0)).any(axis=2)
+    lo = np.maximum(lo, 0.0)
+    hi = np.where(outside, -1.0, np.minimum(hi, 1.0))
+    return lo, hi
+
+
+def _subtract(pieces: list[tuple[float, float]], a: float, b: float) -> list[tuple[float, float]]:
+    """Intervals minus (a, b)."""
+    out = []
+    for p, q in pieces:
+        if b <= p or a >= q:
+            out.append((p, q))
+            continue
+        if a > p:
+            out.append((p, a))
+        if b < q:
+            out.append((b, q))
+    return out
