@@ -32,6 +32,7 @@ ROS_DISTRO = "jazzy"
 LIBRARY = "par4_bag"
 COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 INFINITE_NS = 2**63 - 1  # RMW_DURATION_INFINITE: {sec: 9223372036, nsec: 854775807}
+START_METADATA = "par4_custom_data"  # metadata record written at the start (recover reads it back)
 
 
 class BagWriteError(RuntimeError):
@@ -191,6 +192,9 @@ class BagWriter:
             index_types=IndexType.ALL,
         )
         self._writer.start(profile="ros2", library=LIBRARY)
+        if self.custom_data:  # known at the start: kept even if the recording is killed
+            self._writer.add_metadata(START_METADATA, dict(self.custom_data))
+        self._stream.flush()
         self._schemas: dict[str, int] = {}
         self.stats = BagStats()
         self.closed = False
@@ -202,21 +206,27 @@ class BagWriter:
         qos_profiles: Sequence[Mapping[str, Any]] = (),
     ) -> int:
         """Register a topic (once) with its type's schema; return its channel id."""
-        if name in self.stats.topics:
-            return self.stats.topics[name].channel_id
-        type_name = definition.type_name
-        schema_id = self._schemas.get(type_name)
-        if schema_id is None:
-            schema_id = self._writer.register_schema(
-                name=type_name, encoding=definition.encoding, data=definition.text.encode("utf-8")
-            )
-            self._schemas[type_name] = schema_id
         qos = qos_yaml(qos_profiles)
         meta = {"offered_qos_profiles": qos, "topic_type_hash": definition.type_hash}
+        return self.add_channel(name, definition.type_name, definition.encoding, definition.text.encode("utf-8"), meta)
+
+    def add_channel(
+        self, name: str, type_name: str, schema_encoding: str, schema_data: bytes, metadata: Mapping[str, str]
+    ) -> int:
+        """Register a topic from raw schema and channel-metadata fields (used by recovery)."""
+        if name in self.stats.topics:
+            return self.stats.topics[name].channel_id
+        schema_id = self._schemas.get(type_name)
+        if schema_id is None:
+            schema_id = self._writer.register_schema(name=type_name, encoding=schema_encoding, data=schema_data)
+            self._schemas[type_name] = schema_id
+        meta = {str(k): str(v) for k, v in metadata.items()}
         channel_id = self._writer.register_channel(
             topic=name, message_encoding="cdr", schema_id=schema_id, metadata=meta
         )
-        self.stats.topics[name] = TopicRecord(name, type_name, channel_id, qos, definition.type_hash)
+        self.stats.topics[name] = TopicRecord(
+            name, type_name, channel_id, meta.get("offered_qos_profiles", ""), meta.get("topic_type_hash", "")
+        )
         return channel_id
 
     def write(self, topic: str, data: bytes, log_time: int, publish_time: int | None = None, sequence: int = 0) -> None:

@@ -12,7 +12,6 @@ a SIGKILL, ``par4 bag recover`` rebuilds the bag from the chunks already on disk
 
 from __future__ import annotations
 
-import importlib
 import re
 import signal
 import sys
@@ -36,15 +35,10 @@ from rclpy.qos import (
 from rclpy.signals import SignalHandlerOptions
 
 from par4_bag import msgdefs
+from par4_bag.decode import message_class
 from par4_bag.mcap_writer import BagWriteError, BagWriter
 from par4_bag.recorder import Recorder, TopicSink
 from par4_bag.recorder_params import SCHEMA, RecorderParamError, parse_custom_data, validate
-
-
-def message_class(type_name: str) -> Any:
-    """``pkg/msg/Type`` -> the Python message class; ImportError/AttributeError when missing."""
-    pkg, kind, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
 def _policy(enum: Any, value: Any) -> str:
