@@ -58,13 +58,13 @@ class ServoConfig:
     """
 
     feature_space: str = "camera"
-    interaction: str = "current"
+    interaction: str = "mean"
     gain: float = 1.0
     adaptive: bool = False
     gain_zero: float = 4.0
     gain_inf: float = 1.0
     gain_slope: float = 30.0
-    convergence_threshold: float = 1e-4
+    convergence_threshold: float = 1e-5
     resume_factor: float = 2.0
     max_joint_velocity: float = 1.0
     joint_limits: tuple[float, float] = (math.radians(-20.0), math.radians(90.0))

@@ -98,13 +98,21 @@ class Controller:
         self.params = params
         self.config = config if config is not None else ServoConfig()
         self.goal = goal
+        self.fault: str | None = None  # set by reject_goal: FAULT until a valid goal is set
         self.converged = False
         self.last: EdgeInput | None = None  # last accepted edges (for goal capture)
         self.last_q: np.ndarray | None = None
 
     def set_goal(self, goal: Goal | None) -> None:
-        """Replace the goal (None: idle); clears the converged latch."""
+        """Replace the goal (None: idle); clears the converged latch and any fault."""
         self.goal = goal
+        self.fault = None
+        self.converged = False
+
+    def reject_goal(self, detail: str) -> None:
+        """An invalid goal was given: drop the goal, FAULT (zero velocity) until the next valid one."""
+        self.goal = None
+        self.fault = detail
         self.converged = False
 
     def set_config(self, config: ServoConfig) -> None:
@@ -112,7 +120,7 @@ class Controller:
         self.converged = False
 
     # ----------------------------------------------------------------------------------------
-    def _out(self, state: ServoState, reasons, detail: str = "", **kw) -> ServoOutput:
+    def output(self, state: ServoState, reasons, detail: str = "", **kw) -> ServoOutput:
         base = dict(qdot=_ZERO4.copy(), twist=_ZERO4.copy(), error=np.zeros((4, 2, 3)),
                     used=np.zeros((4, 2), dtype=bool), error_norm=0.0, error_norm_camera=0.0, cond=0.0,
                     gain=0.0, scale=0.0)
@@ -124,27 +132,29 @@ class Controller:
         cfg, params = self.config, self.params
         edges, reason, detail = check_edges(params, n_c, n_p, valid, cfg.unit_tolerance, cfg.spaces_tolerance)
         if edges is None:
-            return self._out(ServoState.HOLDING, [reason], detail)
+            return self.output(ServoState.HOLDING, [reason], detail)
         qa, reason, detail = check_joints(q)
         if qa is None:
-            return self._out(ServoState.HOLDING, [reason], detail)
+            return self.output(ServoState.HOLDING, [reason], detail)
         geom, reason, detail = leg_geometry(params, qa, edges.n_c, edges.valid)
         if geom is None:
-            return self._out(ServoState.HOLDING, [reason], detail)
+            return self.output(ServoState.HOLDING, [reason], detail)
         if geom.closure_error > cfg.max_closure_error:
-            return self._out(ServoState.HOLDING, [Reason.INCONSISTENT_EDGES],
+            return self.output(ServoState.HOLDING, [Reason.INCONSISTENT_EDGES],
                              f"{geom.closure_error * 1e3:.1f} mm > {cfg.max_closure_error * 1e3:.1f} mm")
         self.last, self.last_q = edges, qa
         goal = self.goal
         if goal is None:
-            return self._out(ServoState.IDLE, [Reason.NO_GOAL])
+            if self.fault is not None:
+                return self.output(ServoState.FAULT, [Reason.INVALID_GOAL], self.fault)
+            return self.output(ServoState.IDLE, [Reason.NO_GOAL])
         space = cfg.feature_space
         s, s_star = edges.normals(space), goal.s_star(space)
         used = edges.valid & goal.edges.valid
         if cfg.interaction != "current":
             L_star = goal.L_star(space)
             if L_star is None:
-                return self._out(ServoState.FAULT, [Reason.INVALID_GOAL],
+                return self.output(ServoState.FAULT, [Reason.INVALID_GOAL],
                                  f"interaction '{cfg.interaction}' needs the goal's joints (not known)")
         reasons: list[Reason] = []
         if not used.all():
@@ -160,7 +170,7 @@ class Controller:
             N = error_matrix_N(s_star, L)
             Dinv = D_inv(params.robot, qa, geom.u_b, geom.x_e)
         except ValueError as exc:
-            return self._out(ServoState.HOLDING, [Reason.MODEL_ERROR], str(exc))
+            return self.output(ServoState.HOLDING, [Reason.MODEL_ERROR], str(exc))
         Ns, es = N[used], e[used]  # (m, 3, 4), (m, 3)
         Ns = Ns.reshape(-1, 4)
         es = es.reshape(-1)
@@ -173,30 +183,30 @@ class Controller:
         info = dict(error=e, used=used, error_norm=e_norm, error_norm_camera=e_c_norm)
         lam = cfg.lambda_of(e_c_norm)
         if Ns.shape[0] < 4:
-            return self._out(ServoState.HOLDING, [*reasons, Reason.RANK_DEFICIENT], f"{int(used.sum())} edges",
+            return self.output(ServoState.HOLDING, [*reasons, Reason.RANK_DEFICIENT], f"{int(used.sum())} edges",
                              **info)
         V, cond = solve_twist(Ns, es, lam)
         info.update(cond=cond if np.isfinite(cond) else 0.0, gain=lam)
         if not np.isfinite(cond):
             why = Reason.RANK_DEFICIENT if not used.all() else Reason.HALT_FOR_SINGULARITY
-            return self._out(ServoState.HOLDING, [*reasons, why], "cond(N) = inf", **info)
+            return self.output(ServoState.HOLDING, [*reasons, why], "cond(N) = inf", **info)
         # Convergence latch (on the camera-space error, whatever the feature space).
         if self.converged and e_c_norm > cfg.resume_factor * cfg.convergence_threshold:
             self.converged = False
         if not self.converged and e_c_norm < cfg.convergence_threshold:
             self.converged = True
         if self.converged:
-            return self._out(ServoState.CONVERGED, [*reasons, Reason.CONVERGED], **info)
+            return self.output(ServoState.CONVERGED, [*reasons, Reason.CONVERGED], **info)
         qdot = Dinv @ V
         if not np.isfinite(qdot).all():
-            return self._out(ServoState.HOLDING, [*reasons, Reason.MODEL_ERROR], "qdot not finite", **info)
+            return self.output(ServoState.HOLDING, [*reasons, Reason.MODEL_ERROR], "qdot not finite", **info)
         # Singularities: cond(N) and the serial singularity of each leg (D_inv's denominator).
         # |y_pi . u_i| from D_inv's rows: |D_inv,i[:3]| = |u_i| / (l |y_pi . u_i|) (seed eq. 13).
         yu_min = 1.0 / (params.robot.arm_length * float(np.sqrt((Dinv[:, :3] ** 2).sum(axis=1)).max()))
         s_sing = min(ramp_scale(cond, cfg.cond_slowdown, cfg.cond_halt),
                      ramp_scale(yu_min, cfg.yu_slowdown, cfg.yu_halt))
         if s_sing <= 0.0:
-            return self._out(ServoState.HOLDING, [*reasons, Reason.HALT_FOR_SINGULARITY],
+            return self.output(ServoState.HOLDING, [*reasons, Reason.HALT_FOR_SINGULARITY],
                              f"cond(N) = {cond:.3g}, min |y_p.u| = {yu_min:.3g}", **info)
         if s_sing < 1.0:
             reasons.append(Reason.DECELERATE_FOR_SINGULARITY)
@@ -207,10 +217,10 @@ class Controller:
             scale *= s_sat
         s_lim = joint_limit_scale(qa, qdot * scale, cfg.limits_array, cfg.joint_limit_horizon)
         if s_lim <= 0.0:
-            return self._out(ServoState.HOLDING, [*reasons, Reason.HALT_FOR_JOINT_BOUND],
+            return self.output(ServoState.HOLDING, [*reasons, Reason.HALT_FOR_JOINT_BOUND],
                              f"q = {np.degrees(qa).round(2).tolist()} deg", **info)
         if s_lim < 1.0:
             reasons.append(Reason.DECELERATE_FOR_JOINT_BOUND)
             scale *= s_lim
         info.update(qdot=qdot * scale, twist=V * scale, scale=scale)
-        return self._out(ServoState.SERVOING, reasons, **info)
+        return self.output(ServoState.SERVOING, reasons, **info)

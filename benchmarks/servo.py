@@ -1,0 +1,277 @@
+"""Benchmark of the servo core (par4_servo): step time, the seed's scenarios, the convergence domain.
+
+    .venv/bin/python benchmarks/servo.py [--pairs 200] [--seed 1] [--skip-domain]
+
+Prints Markdown tables and writes benchmarks/results/servo.json. Everything uses ideal features
+(the model's edges at the true pose, no images) through :mod:`par4_servo.ideal_loop`: the joints
+integrate the commands, the true pose comes from the FGM in that simulation only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from collections import Counter
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from par4_description import load_params
+from par4_description.interaction import (
+    D_inv,
+    edge_error,
+    edge_interaction_camera,
+    edge_interaction_pixel,
+    error_matrix_N,
+    x_e_from_measurements,
+)
+from par4_description.lines import leg_axes, leg_direction_from_edges, model_edges
+from par4_servo.config import FEATURE_SPACES, INTERACTIONS, ServoConfig
+from par4_servo.control import Controller, solve_twist
+from par4_servo.features import check_edges
+from par4_servo.goal import goal_from_pose
+from par4_servo.ideal_loop import decay, leg_coupling, pose_error, random_pairs, run_ideal_loop
+
+RESULTS = Path(__file__).resolve().parent / "results" / "servo.json"
+CONFIGS = [(s, i) for s in FEATURE_SPACES for i in INTERACTIONS]
+DEFAULT = ServoConfig()
+
+
+def _timeit(f, n: int) -> dict[str, float]:
+    for _ in range(50):
+        f()
+    ts = np.empty(n)
+    for k in range(n):
+        t0 = time.perf_counter_ns()
+        f()
+        ts[k] = time.perf_counter_ns() - t0
+    return {"median_us": float(np.median(ts) / 1e3), "p90_us": float(np.percentile(ts, 90) / 1e3),
+            "min_us": float(ts.min() / 1e3)}
+
+
+def bench_step(params, n: int = 3000) -> tuple[dict, dict]:
+    """Controller.step (8 edges, N 24 x 4, pseudo-inverse, D_inv, all checks) at the general scenario's start."""
+    me = model_edges(params, None, params.start_pose)
+    valid = np.ones((4, 2), dtype=bool)
+    goal = goal_from_pose(params, params.scenarios["general"])
+    out = {}
+    for space, inter in CONFIGS:
+        c = Controller(params, DEFAULT.with_(feature_space=space, interaction=inter), goal)
+        out[f"{space}/{inter}"] = _timeit(lambda c=c: c.step(me.n_c, me.n_p, valid, me.q), n)
+    # The library calls a camera/current step makes, one by one.
+    q, n_c, robot, cRb = me.q, me.n_c, params.robot, params.camera.cRb
+    u_c = leg_direction_from_edges(n_c)
+    u_b = u_c @ cRb
+    x_e, C4, _ = x_e_from_measurements(robot, q, u_b)
+    X = np.array([*C4, math.atan2(x_e[1], x_e[0])])
+    A_c, _ = leg_axes(params, q, X)
+    cL = edge_interaction_camera(params, q, A_c, u_c, n_c, x_e)
+    s_star = goal.s_star("camera")
+    N = error_matrix_N(s_star, cL).reshape(24, 4)
+    e = edge_error(n_c, s_star).reshape(24)
+    parts = {
+        "check_edges (servo)": lambda: check_edges(params, me.n_c, me.n_p, valid),
+        "leg_direction_from_edges": lambda: leg_direction_from_edges(n_c),
+        "x_e_from_measurements": lambda: x_e_from_measurements(robot, q, u_b),
+        "leg_axes (A_i1 in F_c)": lambda: leg_axes(params, q, X),
+        "edge_interaction_camera": lambda: edge_interaction_camera(params, q, A_c, u_c, n_c, x_e),
+        "edge_interaction_pixel": lambda: edge_interaction_pixel(params, cL, n_c),
+        "edge_error": lambda: edge_error(n_c, s_star),
+        "error_matrix_N": lambda: error_matrix_N(s_star, cL),
+        "solve_twist (N+ e, cond)": lambda: solve_twist(N, e, 1.0),
+        "np.linalg.pinv(N) @ e": lambda: np.linalg.pinv(N) @ e,
+        "D_inv": lambda: D_inv(robot, q, u_b, x_e),
+    }
+    return out, {k: _timeit(f, n // 3)["median_us"] for k, f in parts.items()}
+
+
+def run_scenario(params, config: ServoConfig, scenario: str, dt: float, duration: float):
+    goal_X = params.scenarios[scenario]
+    c = Controller(params, config, goal_from_pose(params, goal_X))
+    return run_ideal_loop(params, c, params.start_pose, dt, duration), goal_X
+
+
+def bench_scenarios(params, dt: float) -> dict:
+    """Both seed scenarios, every (space, interaction), constant default gain, default threshold."""
+    res: dict = {}
+    for space, inter in CONFIGS:
+        cfg = DEFAULT.with_(feature_space=space, interaction=inter, adaptive=False)
+        for scenario in ("rotation", "general"):
+            r, goal_X = run_scenario(params, cfg, scenario, dt, 60.0)
+            pe, te = pose_error(r.X_final, goal_X)
+            d = decay(r)
+            row = {
+                "outcome": r.outcome[:120],
+                "time_to_converge_s": float(r.t[-1]) if r.outcome == "converged" else None,
+                "final_position_error_mm": pe * 1e3,
+                "final_theta_error_deg": math.degrees(te),
+                "peak_joint_velocity": float(np.abs(r.qdot).max()),
+                "max_cond": float(r.cond.max()),
+                "decay": None if d is None else {**asdict(d), "worst_relative_error": d.worst_relative_error(cfg.gain)},
+            }
+            if scenario == "rotation" and r.t.size > 1:
+                row["legs34"] = asdict(leg_coupling(r))
+            res.setdefault(f"{space}/{inter}", {})[scenario] = row
+    return res
+
+
+def bench_threshold(params, dt: float) -> dict:
+    """True pose error when ||e_c|| first drops below a few thresholds (camera/mean, both scenarios)."""
+    out: dict = {}
+    for scenario in ("rotation", "general"):
+        cfg = DEFAULT.with_(convergence_threshold=1e-8)
+        r, goal_X = run_scenario(params, cfg, scenario, dt, 60.0)
+        for thr in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7):
+            k = int(np.argmax(r.error_norm_camera < thr))
+            pe, te = pose_error(r.X[k], goal_X)
+            out.setdefault(scenario, {})[f"{thr:g}"] = {"position_mm": pe * 1e3, "theta_deg": math.degrees(te),
+                                                         "t_s": float(r.t[k])}
+    return out
+
+
+def bench_gains(params, dt: float) -> dict:
+    """Constant gains against ViSP's adaptive gain, default space and interaction."""
+    out: dict = {}
+    variants = {
+        "constant 1": DEFAULT.with_(adaptive=False, gain=1.0),
+        "constant 2": DEFAULT.with_(adaptive=False, gain=2.0),
+        "adaptive 4->1 (slope 30)": DEFAULT.with_(adaptive=True, gain_zero=4.0, gain_inf=1.0, gain_slope=30.0),
+    }
+    for name, cfg in variants.items():
+        for scenario in ("rotation", "general"):
+            r, goal_X = run_scenario(params, cfg, scenario, dt, 60.0)
+            pe, te = pose_error(r.X_final, goal_X)
+            out.setdefault(name, {})[scenario] = {
+                "outcome": r.outcome[:80], "time_to_converge_s": float(r.t[-1]),
+                "peak_joint_velocity": float(np.abs(r.qdot).max()),
+                "final_position_error_mm": pe * 1e3, "final_theta_error_deg": math.degrees(te),
+            }
+    return out
+
+
+def bench_domain(params, pairs: int, seed: int, dt: float) -> dict:
+    """Share of random (start, goal) pairs that converge, per (space, interaction).
+
+    "law": the seed's law alone (singularity halts moved out of the way: cond thresholds 1e7/1e8);
+    "default safety": the same with the default thresholds. Converged = declared by the servo and
+    the true pose within 0.1 mm and 0.01 deg of the goal.
+    """
+    pp = random_pairs(params, pairs, seed)
+    goals = [goal_from_pose(params, g) for _, g in pp]
+    out: dict = {}
+    runs = [(f"{s}/{i}", DEFAULT.with_(feature_space=s, interaction=i, cond_slowdown=1e7, cond_halt=1e8))
+            for s, i in CONFIGS]
+    runs.append(("camera/mean (default safety)", DEFAULT))
+    runs.append(("camera/mean adaptive 4->1", DEFAULT.with_(adaptive=True)))
+    for name, cfg in runs:
+        t0 = time.perf_counter()
+        ok, outcomes, max_cond = 0, Counter(), 0.0
+        for (X0, Xg), goal in zip(pp, goals, strict=True):
+            r = run_ideal_loop(params, Controller(params, cfg, goal), X0, dt, 60.0, stall_window=2.0)
+            pe, te = pose_error(r.X_final, Xg)
+            good = r.outcome == "converged" and pe < 1e-4 and te < math.radians(0.01)
+            ok += good
+            if good:
+                max_cond = max(max_cond, float(r.cond.max()))
+            key = r.outcome.split(" (")[0].split(": ")[0] if not good else "converged"
+            if r.outcome.startswith("held"):
+                key = "held: " + r.outcome.split(": ")[1][:40]
+            outcomes[key] += 1
+        out[name] = {"converged": ok, "pairs": pairs, "share": ok / pairs, "outcomes": dict(outcomes),
+                     "max_cond_converged": max_cond, "seconds": time.perf_counter() - t0}
+        print(f"  domain {name}: {ok}/{pairs} {dict(outcomes)}", file=sys.stderr, flush=True)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pairs", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--dt", type=float, default=0.004, help="control period of the scenarios [s] (250 Hz)")
+    ap.add_argument("--domain-dt", type=float, default=0.01, help="control period of the domain study [s]")
+    ap.add_argument("--skip-domain", action="store_true")
+    args = ap.parse_args(argv)
+    params = load_params()
+    res: dict = {
+        "machine": {"python": platform.python_version(), "numpy": np.__version__, "cpus": os.cpu_count(),
+                    "platform": platform.platform()},
+        "defaults": asdict(DEFAULT),
+        "dt": args.dt,
+    }
+    print("## Control step (Controller.step: checks, 8 edges, N 24x4, N+ e, D_inv, safety)\n")
+    step, parts = bench_step(params)
+    res["step_time"], res["step_parts_us"] = step, parts
+    print("| space/interaction | median [us] | p90 [us] | target [us] |\n|---|---|---|---|")
+    for k, v in step.items():
+        print(f"| {k} | {v['median_us']:.1f} | {v['p90_us']:.1f} | 100 |")
+    print("\n| part (camera/current) | median [us] |\n|---|---|")
+    for k, v in parts.items():
+        print(f"| {k} | {v:.1f} |")
+
+    print(f"\n## Seed scenarios, ideal features (constant gain {DEFAULT.gain}, dt {args.dt} s, threshold "
+          f"{DEFAULT.convergence_threshold:g})\n")
+    sc = bench_scenarios(params, args.dt)
+    res["scenarios"] = sc
+    print("| space/interaction | scenario | outcome | t conv [s] | decay rate [1/s] | worst rate err | "
+          "pos err [mm] | theta err [deg] | peak qdot [rad/s] |\n|---|---|---|---|---|---|---|---|---|")
+    for k, v in sc.items():
+        for s, row in v.items():
+            d = row["decay"]
+            print(f"| {k} | {s} | {row['outcome'][:30]} | {row['time_to_converge_s'] or float('nan'):.2f} | "
+                  f"{d['rate'] if d else float('nan'):.4f} | {d['worst_relative_error'] if d else float('nan'):.3f} | "
+                  f"{row['final_position_error_mm']:.2e} | {row['final_theta_error_deg']:.2e} | "
+                  f"{row['peak_joint_velocity']:.3f} |")
+    print("\n### Pure rotation: legs 3 and 4 (seed Figs. 7, 9)\n")
+    print("| space/interaction | peak e^T e legs 3,4 / legs 1,2 | peak qdot legs 3,4 / legs 1,2 | "
+          "C4 max dz [mm] | C4 max dxy [mm] |\n|---|---|---|---|---|")
+    for k, v in sc.items():
+        c = v["rotation"].get("legs34")
+        if c:
+            print(f"| {k} | {c['error_ratio']:.2e} | {c['qdot_ratio']:.3f} | {c['c4_dz'] * 1e3:.2f} | "
+                  f"{c['c4_dxy'] * 1e3:.2f} |")
+
+    print("\n## Pose error when ||e_c|| first drops below a threshold (camera/mean)\n")
+    thr = bench_threshold(params, args.dt)
+    res["threshold"] = thr
+    print("| scenario | threshold | pos err [mm] | theta err [deg] | t [s] |\n|---|---|---|---|---|")
+    for s, v in thr.items():
+        for t_, row in v.items():
+            print(f"| {s} | {t_} | {row['position_mm']:.2e} | {row['theta_deg']:.2e} | {row['t_s']:.2f} |")
+
+    print("\n## Gains (camera/mean)\n")
+    gains = bench_gains(params, args.dt)
+    res["gains"] = gains
+    print("| gain | scenario | t conv [s] | peak qdot [rad/s] | pos err [mm] | theta err [deg] |")
+    print("|---|---|---|---|---|---|")
+    for g, v in gains.items():
+        for s, row in v.items():
+            print(f"| {g} | {s} | {row['time_to_converge_s']:.2f} | {row['peak_joint_velocity']:.3f} | "
+                  f"{row['final_position_error_mm']:.2e} | {row['final_theta_error_deg']:.2e} |")
+
+    if not args.skip_domain:
+        print(f"\n## Convergence domain ({args.pairs} random (start, goal) pairs in the workspace, seed {args.seed}, "
+              f"dt {args.domain_dt} s)\n")
+        dom = bench_domain(params, args.pairs, args.seed, args.domain_dt)
+        res["domain"] = dom
+        print("| configuration | converged | share | other outcomes |\n|---|---|---|---|")
+        for k, v in dom.items():
+            other = ", ".join(f"{o}: {n}" for o, n in v["outcomes"].items() if o != "converged")
+            print(f"| {k} | {v['converged']}/{v['pairs']} | {100 * v['share']:.1f} % | {other} |")
+    elif RESULTS.exists():
+        old = json.loads(RESULTS.read_text())
+        if "domain" in old:
+            res["domain"] = old["domain"]
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(res, indent=2) + "\n")
+    print(f"\nwritten {RESULTS}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,135 @@
+"""Message <-> array conversions for the servo (message types only, no node, no executor).
+
+LegEdges carries 8 edges leg-major ((1,1), (1,2), ..., (4,2)); arrays are (4, 2, ...) [leg, edge].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from par4_description import names
+from par4_interfaces.msg import LegEdge, LegEdges, ServoStatus
+
+from .control import ServoOutput
+from .status import Reason
+
+__all__ = [
+    "edges_to_arrays",
+    "arrays_to_edges",
+    "joints_from_msg",
+    "pose_from_msg",
+    "stamp_ns",
+    "command_msg",
+    "status_msg",
+]
+
+
+def stamp_ns(stamp) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def edges_to_arrays(msg: LegEdges) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray] | None, Reason, str]:
+    """LegEdges -> ((n_c, n_p, valid), NONE, '') or (None, MALFORMED_EDGES, detail).
+
+    Needs exactly 8 edges labelled leg-major. Values are not checked here (see features.check_edges).
+    """
+    edges = msg.edges
+    if len(edges) != 8:
+        return None, Reason.MALFORMED_EDGES, f"{len(edges)} edges"
+    n_c = np.empty((4, 2, 3))
+    n_p = np.empty((4, 2, 3))
+    valid = np.empty((4, 2), dtype=bool)
+    for k, e in enumerate(edges):
+        i, j = divmod(k, 2)
+        if int(e.leg) != i + 1 or int(e.edge) != j + 1:
+            return None, Reason.MALFORMED_EDGES, f"entry {k} is leg {e.leg} edge {e.edge}, expected {i + 1}, {j + 1}"
+        n_c[i, j] = e.normal_camera
+        n_p[i, j] = e.normal_pixel
+        valid[i, j] = bool(e.valid)
+    return (n_c, n_p, valid), Reason.NONE, ""
+
+
+def arrays_to_edges(n_c: np.ndarray, n_p: np.ndarray, valid: np.ndarray, stamp=None,
+                    frame_id: str = names.CAMERA_FRAME) -> LegEdges:
+    """(4, 2, 3), (4, 2, 3), (4, 2) -> LegEdges (invalid edges get zero normals)."""
+    msg = LegEdges()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    for i in range(4):
+        for j in range(2):
+            ok = bool(valid[i, j])
+            e = LegEdge(leg=i + 1, edge=j + 1, valid=ok)
+            e.normal_camera = [float(v) for v in (n_c[i, j] if ok else (0.0, 0.0, 0.0))]
+            e.normal_pixel = [float(v) for v in (n_p[i, j] if ok else (0.0, 0.0, 0.0))]
+            msg.edges.append(e)
+    return msg
+
+
+def joints_from_msg(msg: JointState) -> tuple[np.ndarray | None, str]:
+    """JointState -> (q (4,) in the order of names.JOINT_NAMES, '') or (None, why).
+
+    Names may come in any order; all four must be there with a position. NaN is passed through
+    (the core refuses it with its own reason).
+    """
+    if len(msg.position) != len(msg.name):
+        return None, f"{len(msg.name)} names but {len(msg.position)} positions"
+    index = {n: k for k, n in enumerate(msg.name)}
+    missing = [n for n in names.JOINT_NAMES if n not in index]
+    if missing:
+        return None, f"missing joints {missing}"
+    return np.array([float(msg.position[index[n]]) for n in names.JOINT_NAMES]), ""
+
+
+def pose_from_msg(msg: PoseStamped) -> np.ndarray:
+    """PoseStamped of C4 -> (x, y, z, theta) with theta the yaw of the orientation [rad].
+
+    The orientation must be a rotation about z (the nacelle has one rotational dof); a tilted or
+    non-unit quaternion raises ValueError.
+    """
+    p, o = msg.pose.position, msg.pose.orientation
+    quat = np.array([o.x, o.y, o.z, o.w], dtype=float)
+    X = np.array([p.x, p.y, p.z], dtype=float)
+    if not (np.isfinite(quat).all() and np.isfinite(X).all()):
+        raise ValueError("goal pose has a NaN or infinite value")
+    norm = float(np.linalg.norm(quat))
+    if abs(norm - 1.0) > 1e-3:
+        raise ValueError(f"goal orientation is not a unit quaternion (|q| = {norm:.4g})")
+    if math.hypot(o.x, o.y) > 1e-3 * norm:
+        raise ValueError("goal orientation is not a rotation about z (theta = yaw only)")
+    theta = 2.0 * math.atan2(o.z, o.w)
+    return np.array([*X, math.remainder(theta, 2.0 * math.pi)])
+
+
+def command_msg(qdot: np.ndarray) -> Float64MultiArray:
+    """Four joint velocities [rad/s] (ros2_control forward-command convention)."""
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label="joints", size=4, stride=4)]
+    msg.data = [float(v) for v in qdot]
+    return msg
+
+
+def status_msg(out: ServoOutput, stamp, feature_space: str, compute_time: float) -> ServoStatus:
+    """ServoStatus of one cycle; joint_velocities are exactly ``out.qdot`` (what is commanded)."""
+    msg = ServoStatus()
+    msg.header.stamp = stamp
+    msg.header.frame_id = names.BASE_FRAME
+    msg.state = int(out.state)
+    msg.reason = out.reason
+    msg.feature_space = feature_space
+    msg.edge_error_sq = [float(v) for v in out.edge_error_sq]
+    msg.edge_used = [bool(v) for v in out.used.reshape(8)]
+    msg.error = [float(v) for v in out.error.reshape(24)]
+    msg.error_norm = float(out.error_norm)
+    msg.twist = [float(v) for v in out.twist]
+    msg.joint_velocities = [float(v) for v in out.qdot]
+    msg.condition_number = float(out.cond)
+    msg.gain = float(out.gain)
+    msg.compute_time = float(compute_time)
+    return msg

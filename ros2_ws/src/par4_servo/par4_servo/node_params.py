@@ -1,0 +1,164 @@
+"""The servo node's parameter schema: one place for name, default, units, validation (no rclpy).
+
+The robot/camera model (``params_file`` and every key of it, including ``joint_limits_deg``) is
+declared by :func:`par4_description.node_params.declare_model_parameters`; the entries below are
+the servo's own. :func:`servo_config` turns validated values into a :class:`ServoConfig`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from par4_description import names
+from par4_description.params import Par4Params
+
+from .config import FEATURE_SPACES, INTERACTIONS, ConfigError, ServoConfig
+
+__all__ = ["ParamSpec", "SCHEMA", "SCHEMA_BY_NAME", "check_value", "servo_config", "goal_pose_from_param"]
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One node parameter. kind: bool, int, float, str or "pose" (list of 4 numbers or empty)."""
+
+    name: str
+    default: Any
+    kind: Any
+    description: str
+    check: Callable[[Any], str | None] | None = None
+    read_only: bool = False
+    group: str = ""
+
+
+def _positive(v: Any) -> str | None:
+    return None if v > 0.0 and math.isfinite(v) else "must be finite and > 0"
+
+
+def _non_negative(v: Any) -> str | None:
+    return None if v >= 0.0 and math.isfinite(v) else "must be finite and >= 0"
+
+
+def _one_of(options: tuple[str, ...]) -> Callable[[Any], str | None]:
+    return lambda v: None if v in options else f"must be one of {', '.join(options)}"
+
+
+def _pose(v: Any) -> str | None:
+    if v is None or len(v) == 0:
+        return None
+    if len(v) != 4:
+        return "must be [] or [x, y, z, theta] (m, m, m, deg)"
+    if not all(isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) for a in v):
+        return "must hold 4 finite numbers"
+    return None
+
+
+SCHEMA: tuple[ParamSpec, ...] = (
+    # --- control law (seed eqs. 43-48) ---
+    ParamSpec("feature_space", "camera", str, "edge normals servoed: 'camera' (normalised c_n, cL) or 'pixel' "
+              "(p_n, pL as printed in the seed)", _one_of(FEATURE_SPACES), group="law"),
+    ParamSpec("interaction", "mean", str, "where N is evaluated: 'current' features (the seed's law), "
+              "'desired' features, or 'mean' ((L + L*)/2, ViSP MEAN)", _one_of(INTERACTIONS), group="law"),
+    # --- gain ---
+    ParamSpec("gain", 1.0, float, "constant gain lambda [1/s] (adaptive_gain false)", _positive, group="gain"),
+    ParamSpec("adaptive_gain", False, bool, "use ViSP's adaptive gain lambda(x) = (l0 - linf) exp(-l0' x / "
+              "(l0 - linf)) + linf on x = ||e_c||", group="gain"),
+    ParamSpec("gain_zero", 4.0, float, "adaptive gain at ||e|| = 0, l0 [1/s] (>= gain_inf)", _positive, group="gain"),
+    ParamSpec("gain_inf", 1.0, float, "adaptive gain at ||e|| -> inf, linf [1/s]", _positive, group="gain"),
+    ParamSpec("gain_slope", 30.0, float, "adaptive gain slope at ||e|| = 0, l0' [1/s per unit ||e||]",
+              _non_negative, group="gain"),
+    # --- convergence ---
+    ParamSpec("convergence_threshold", 1e-5, float, "||e_c|| (camera-space error, whatever feature_space) below "
+              "which the servo declares converged and holds [unitless]", _positive, group="convergence"),
+    ParamSpec("resume_factor", 2.0, float, "after convergence, servoing resumes when ||e_c|| exceeds "
+              "resume_factor * convergence_threshold", lambda v: None if v >= 1.0 else "must be >= 1",
+              group="convergence"),
+    # --- safety ---
+    ParamSpec("max_joint_velocity", 1.0, float, "joint-velocity saturation [rad/s]; all four joints scaled by the "
+              "same factor", _positive, group="safety"),
+    ParamSpec("joint_limit_horizon", 0.05, float, "a command never brings a joint past its limit "
+              "(joint_limits_deg of the params file) within this time [s]", _positive, group="safety"),
+    ParamSpec("watchdog_timeout", 0.05, float, "zero velocity (HOLDING) when leg edges or joint states were not "
+              "received for this long (node steady clock) [s]", _positive, group="safety"),
+    ParamSpec("watchdog_rate", 200.0, float, "rate of the watchdog timer [Hz]; its period must be below "
+              "watchdog_timeout", _positive, read_only=True, group="safety"),
+    ParamSpec("cond_slowdown", 1e3, float, "cond(N) above which the command is scaled down (linearly to 0 at "
+              "cond_halt) [unitless; values for camera space, pixel-space N reach 6e4 at valid goals]",
+              _positive, group="safety"),
+    ParamSpec("cond_halt", 1e4, float, "cond(N) at which the servo halts (HOLDING)", _positive, group="safety"),
+    ParamSpec("yu_slowdown", 0.1, float, "min_i |y_pi . u_i| (serial singularity of a leg, D_inv) below which the "
+              "command is scaled down [unitless, workspace minimum 0.73]", _positive, group="safety"),
+    ParamSpec("yu_halt", 0.02, float, "min_i |y_pi . u_i| at which the servo halts", _non_negative, group="safety"),
+    ParamSpec("max_closure_error", 0.03, float, "refuse edges whose leg directions disagree with the joints by "
+              "more than this [m] (L |u_i - u_i(q, X_meas)|, ||C1 - C4| - h|)", _positive, group="safety"),
+    ParamSpec("unit_tolerance", 1e-6, float, "allowed | |n| - 1 | of a valid edge normal", _positive, group="safety"),
+    ParamSpec("spaces_tolerance", 1e-6, float, "allowed |c_n - K^T p_n / |K^T p_n|| between the two normals "
+              "of an edge", _positive, group="safety"),
+    # --- goal ---
+    ParamSpec("goal_pose", [], "pose", "desired pose of C4 [x, y, z (m), theta (deg)]; s* = the model's edges "
+              "there; [] = no goal (idle)", _pose, group="goal"),
+    ParamSpec("goal_edges_file", "", str, "recorded goal: a bag (folder or .mcap) or a LegEdges YAML file; "
+              "'' = none (goal_pose wins when both are set)", group="goal"),
+    ParamSpec("goal_edges_topic", names.LEG_EDGES, str, "topic of the LegEdges in goal_edges_file (a bag)",
+              lambda v: None if v else "must not be empty", group="goal"),
+    ParamSpec("goal_edges_time", -1.0, float, "time of the goal edges in the bag [s from its start]; < 0: the "
+              "last message", lambda v: None if math.isfinite(v) else "must be finite", group="goal"),
+    # --- inputs ---
+    ParamSpec("joint_history", 200, int, "joint states kept to pair each edges message with the joint state "
+              "closest not after its stamp", lambda v: None if v >= 1 else "must be >= 1", read_only=True,
+              group="inputs"),
+)
+SCHEMA_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SCHEMA}
+
+
+def check_value(spec: ParamSpec, value: Any) -> tuple[Any, str | None]:
+    """Type-check and validate one value: -> (converted value, error or None)."""
+    kind = spec.kind
+    if kind == "pose":
+        if value is None:
+            value = []
+        if not isinstance(value, (list, tuple)) and not hasattr(value, "__len__"):
+            return value, "must be a list"
+        value = list(value)
+    elif kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return value, f"expected a number, got {type(value).__name__}"
+        value = float(value)
+    elif kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            return value, f"expected an integer, got {type(value).__name__}"
+    elif kind is bool:
+        if not isinstance(value, bool):
+            return value, f"expected a bool, got {type(value).__name__}"
+    elif kind is str and not isinstance(value, str):
+        return value, f"expected a string, got {type(value).__name__}"
+    err = spec.check(value) if spec.check is not None else None
+    return value, err
+
+
+def servo_config(values: Mapping[str, Any], params: Par4Params) -> ServoConfig:
+    """ServoConfig from the node's values (joint limits from the parameter file). Raises ConfigError."""
+    v = values
+    if not 1.0 / v["watchdog_rate"] < v["watchdog_timeout"]:
+        raise ConfigError("watchdog_rate", f"period 1/{v['watchdog_rate']} s must be below watchdog_timeout "
+                          f"{v['watchdog_timeout']} s")
+    return ServoConfig(
+        feature_space=v["feature_space"], interaction=v["interaction"], gain=v["gain"], adaptive=v["adaptive_gain"],
+        gain_zero=v["gain_zero"], gain_inf=v["gain_inf"], gain_slope=v["gain_slope"],
+        convergence_threshold=v["convergence_threshold"], resume_factor=v["resume_factor"],
+        max_joint_velocity=v["max_joint_velocity"],
+        joint_limits=(float(params.joint_limits[0]), float(params.joint_limits[1])),
+        joint_limit_horizon=v["joint_limit_horizon"], cond_slowdown=v["cond_slowdown"], cond_halt=v["cond_halt"],
+        yu_slowdown=v["yu_slowdown"], yu_halt=v["yu_halt"], max_closure_error=v["max_closure_error"],
+        unit_tolerance=v["unit_tolerance"], spaces_tolerance=v["spaces_tolerance"],
+    )
+
+
+def goal_pose_from_param(value: Any) -> list[float] | None:
+    """[x, y, z, theta_deg] -> [x, y, z, theta_rad]; [] -> None."""
+    if value is None or len(value) == 0:
+        return None
+    x, y, z, th = (float(a) for a in value)
+    return [x, y, z, math.radians(th)]

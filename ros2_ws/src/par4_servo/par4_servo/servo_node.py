@@ -1,0 +1,278 @@
+"""The servo node (thin): LegEdges + JointState in, joint velocities and ServoStatus out.
+
+Lockstep protocol (docs/CONTRIBUTING-helpers.md): every LegEdges message is answered with exactly
+one ``servo/commands`` and one ``servo/status`` whose stamp is the edges' stamp and whose
+joint_velocities are the command. The joint state used is the one whose stamp is the closest not
+after the edges' stamp. A watchdog timer (node steady clock) commands zero with status HOLDING when
+the edges or the joint states stop arriving. The algorithm is :class:`par4_servo.control.Controller`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import Any
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+from par4_description import names
+from par4_description.node_params import declare_model_parameters
+from par4_description.params import ParamError
+from par4_interfaces.msg import LegEdges, ServoStatus
+
+from .config import ConfigError
+from .control import Controller, ServoOutput
+from .goal import GoalError, goal_from_edges, goal_from_pose
+from .goal_io import GoalFileError, load_goal_edges
+from .messages import command_msg, edges_to_arrays, joints_from_msg, pose_from_msg, stamp_ns, status_msg
+from .node_params import SCHEMA, SCHEMA_BY_NAME, check_value, goal_pose_from_param, servo_config
+from .safety import Watchdog
+from .status import Reason, ServoState
+
+_ZERO4 = np.zeros(4)
+
+
+class ServoNode(Node):
+    """Leg-edge visual servo of Par4 (seed eqs. 43-48)."""
+
+    def __init__(self) -> None:
+        super().__init__("servo_node")
+        # --- parameters ---
+        self.model = declare_model_parameters(self)
+        self.values: dict[str, Any] = {}
+        for spec in SCHEMA:
+            desc = ParameterDescriptor(description=spec.description, read_only=spec.read_only,
+                                       dynamic_typing=spec.kind == "pose")
+            value = self.declare_parameter(spec.name, None if spec.kind == "pose" else spec.default, desc).value
+            value, err = check_value(spec, spec.default if value is None else value)
+            if err:
+                raise ConfigError(spec.name, err)
+            self.values[spec.name] = value
+        self.config = servo_config(self.values, self.model)
+        self.controller = Controller(self.model, self.config)
+        timeout = self.values["watchdog_timeout"]
+        self.watchdog = Watchdog(timeout, margin=1.0 / self.values["watchdog_rate"])
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.joints: deque[tuple[int, np.ndarray | None, str]] = deque(maxlen=self.values["joint_history"])
+        self.last_publish_ns: int | None = None
+        self.last_state: tuple[ServoState, str] | None = None
+        self._load_initial_goal()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        # --- QoS: reliable, depth >= 10 on every loop topic (lockstep protocol) ---
+        qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
+        qos_joints = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50)
+        # --- publishers, subscriptions, service, timer ---
+        self.pub_cmd = self.create_publisher(Float64MultiArray, names.SERVO_COMMANDS, qos)
+        self.pub_status = self.create_publisher(ServoStatus, names.SERVO_STATUS, qos)
+        self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, qos_joints)
+        self.create_subscription(LegEdges, names.LEG_EDGES, self._on_edges, qos)
+        self.create_subscription(LegEdges, names.SERVO_GOAL_EDGES, self._on_goal_edges, qos)
+        self.create_subscription(PoseStamped, names.SERVO_GOAL_POSE, self._on_goal_pose, qos)
+        self.create_service(Trigger, names.CAPTURE_GOAL, self._on_capture)
+        self.create_timer(1.0 / self.values["watchdog_rate"], self._on_watchdog)
+        self.get_logger().info(
+            f"servo ready: feature_space {self.config.feature_space}, interaction {self.config.interaction}, "
+            f"goal {'none' if self.controller.goal is None else self.controller.goal.source}"
+        )
+
+    # --- goals ----------------------------------------------------------------------------------
+    def _load_initial_goal(self) -> None:
+        pose = goal_pose_from_param(self.values["goal_pose"])
+        try:
+            if pose is not None:
+                self._set_goal(goal_from_pose(self.model, pose, source="goal_pose parameter"))
+            elif self.values["goal_edges_file"]:
+                self._set_goal(self._goal_from_file(self.values["goal_edges_file"]))
+        except (GoalError, GoalFileError) as exc:
+            self._reject(str(exc))
+
+    def _goal_from_file(self, path: str):
+        msg, q, what = load_goal_edges(path, self.values["goal_edges_topic"], self.values["goal_edges_time"])
+        arrays, reason, detail = edges_to_arrays(msg)
+        if arrays is None:
+            raise GoalError(Reason.INVALID_GOAL, f"goal file {what}: {detail}")
+        return goal_from_edges(self.model, *arrays, q=q, source=what, unit_tolerance=self.config.unit_tolerance,
+                               spaces_tolerance=self.config.spaces_tolerance)
+
+    def _set_goal(self, goal) -> None:
+        self.controller.set_goal(goal)
+        q = "" if goal.q is None else (" (q* estimated from the edges)" if goal.q_estimated else " (q* known)")
+        self.get_logger().info(f"new goal from {goal.source}{q}")
+
+    def _reject(self, why: str) -> None:
+        self.controller.reject_goal(why)
+        self.get_logger().error(f"goal refused: {why}")
+
+    def _on_goal_edges(self, msg: LegEdges) -> None:
+        arrays, _, detail = edges_to_arrays(msg)
+        try:
+            if arrays is None:
+                raise GoalError(Reason.INVALID_GOAL, f"goal edges malformed: {detail}")
+            self._set_goal(goal_from_edges(self.model, *arrays, source=names.SERVO_GOAL_EDGES,
+                                           unit_tolerance=self.config.unit_tolerance,
+                                           spaces_tolerance=self.config.spaces_tolerance))
+        except GoalError as exc:
+            self._reject(str(exc))
+
+    def _on_goal_pose(self, msg: PoseStamped) -> None:
+        try:
+            X = pose_from_msg(msg)
+            self._set_goal(goal_from_pose(self.model, X, source=names.SERVO_GOAL_POSE))
+        except (GoalError, ValueError) as exc:
+            self._reject(str(exc))
+
+    def _on_capture(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        now = self.steady.now().nanoseconds
+        edges, q = self.controller.last, self.controller.last_q
+        if edges is None or q is None:
+            response.success, response.message = False, "no consistent edges and joints received yet"
+        elif self.watchdog.edges_stale(now) or self.watchdog.joints_stale(now):
+            response.success, response.message = False, "edges or joint states are stale"
+        else:
+            try:
+                self._set_goal(goal_from_edges(self.model, edges.n_c, edges.n_p, edges.valid, q=q, source="capture"))
+                response.success = True
+                response.message = f"goal captured ({int(edges.valid.sum())} edges)"
+            except GoalError as exc:
+                response.success, response.message = False, str(exc)
+        return response
+
+    # --- parameters -----------------------------------------------------------------------------
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        new = dict(self.values)
+        for p in parameters:
+            spec = SCHEMA_BY_NAME.get(p.name)
+            if spec is None:
+                if p.name == "params_file" or "." in p.name or p.name.startswith("joint_limits"):
+                    return SetParametersResult(successful=False, reason=f"{p.name}: the model is read at start only")
+                continue
+            value, err = check_value(spec, p.value)
+            if err:
+                return SetParametersResult(successful=False, reason=f"{p.name}: {err}")
+            new[p.name] = value
+        try:
+            config = servo_config(new, self.model)
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        goal = None
+        try:
+            if new["goal_pose"] != self.values["goal_pose"] and goal_pose_from_param(new["goal_pose"]) is not None:
+                goal = goal_from_pose(self.model, goal_pose_from_param(new["goal_pose"]), source="goal_pose parameter")
+            elif new["goal_edges_file"] and any(new[k] != self.values[k] for k in
+                                                ("goal_edges_file", "goal_edges_topic", "goal_edges_time")):
+                goal = self._goal_from_file(new["goal_edges_file"])
+        except (GoalError, GoalFileError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.values, self.config = new, config
+        self.controller.set_config(config)
+        self.watchdog = _rearmed(self.watchdog, new["watchdog_timeout"], 1.0 / new["watchdog_rate"])
+        if goal is not None:
+            self._set_goal(goal)
+        return SetParametersResult(successful=True)
+
+    # --- inputs ---------------------------------------------------------------------------------
+    def _on_joints(self, msg: JointState) -> None:
+        self.watchdog.joints_received(self.steady.now().nanoseconds)
+        q, why = joints_from_msg(msg)
+        self.joints.append((stamp_ns(msg.header.stamp), q, why))
+
+    def _joint_state_for(self, t_ns: int) -> tuple[int, np.ndarray | None, str] | None:
+        best = None
+        for item in self.joints:  # stamps are not assumed sorted (several publishers, replays)
+            if item[0] <= t_ns and (best is None or item[0] >= best[0]):
+                best = item
+        return best
+
+    def _on_edges(self, msg: LegEdges) -> None:
+        now = self.steady.now().nanoseconds
+        self.watchdog.edges_received(now)
+        t0 = time.perf_counter()
+        out = self._compute(msg, now)
+        compute = time.perf_counter() - t0
+        self._publish(out, msg.header.stamp, compute, now)
+
+    def _compute(self, msg: LegEdges, now: int) -> ServoOutput:
+        c = self.controller
+        arrays, reason, detail = edges_to_arrays(msg)
+        if arrays is None:
+            return c.output(ServoState.HOLDING, [reason], detail)
+        t_edges = stamp_ns(msg.header.stamp)
+        js = self._joint_state_for(t_edges)
+        if js is None:
+            state = ServoState.IDLE if not self.joints else ServoState.HOLDING
+            return c.output(state, [Reason.NO_JOINT_STATE])
+        if self.watchdog.joints_stale(now):
+            return c.output(ServoState.HOLDING, [Reason.STALE_JOINTS])
+        age = (t_edges - js[0]) * 1e-9
+        if age > self.values["watchdog_timeout"]:
+            return c.output(ServoState.HOLDING, [Reason.STALE_JOINTS],
+                            f"joint state {age * 1e3:.1f} ms older than the edges")
+        if js[1] is None:
+            return c.output(ServoState.HOLDING, [Reason.MALFORMED_JOINTS], js[2])
+        return c.step(*arrays, js[1])
+
+    # --- outputs --------------------------------------------------------------------------------
+    def _publish(self, out: ServoOutput, stamp, compute: float, now: int) -> None:
+        qdot = out.qdot if np.isfinite(out.qdot).all() else _ZERO4  # never publish a NaN
+        self.pub_cmd.publish(command_msg(qdot))
+        self.pub_status.publish(status_msg(out, stamp, self.config.feature_space, compute))
+        self.last_publish_ns = now
+        key = (out.state, out.reason)
+        if key != self.last_state:
+            log = self.get_logger()
+            text = f"state {out.state.name}{': ' + out.reason if out.reason else ''}"
+            if out.state in (ServoState.HOLDING, ServoState.FAULT):
+                log.warning(text, throttle_duration_sec=1.0)
+            else:
+                log.info(text, throttle_duration_sec=1.0)
+            self.last_state = key
+
+    def _on_watchdog(self) -> None:
+        now = self.steady.now().nanoseconds
+        edges_stale, joints_stale = self.watchdog.edges_stale(now), self.watchdog.joints_stale(now)
+        if not (edges_stale or joints_stale):
+            return
+        if self.last_publish_ns is not None and now - self.last_publish_ns < self.watchdog.limit_ns:
+            return  # edges still answered (with zero, joints being stale): nothing to add
+        reasons = ([Reason.STALE_EDGES] if edges_stale else []) + ([Reason.STALE_JOINTS] if joints_stale else [])
+        out = self.controller.output(ServoState.HOLDING, reasons)
+        self._publish(out, self.get_clock().now().to_msg(), 0.0, now)
+
+
+def _rearmed(old: Watchdog, timeout: float, margin: float) -> Watchdog:
+    new = Watchdog(timeout, margin)
+    new.last_edges_ns, new.last_joints_ns = old.last_edges_ns, old.last_joints_ns
+    return new
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = ServoNode()
+        rclpy.spin(node)
+    except (ParamError, ConfigError) as exc:
+        import sys
+
+        print(f"servo_node: invalid parameter: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
