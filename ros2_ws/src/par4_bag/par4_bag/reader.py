@@ -328,7 +328,7 @@ class Bag:
         if content.complete:
             with content.path.open("rb") as f:
                 it = SeekingReader(f, validate_crcs=True).iter_messages(
-                    topics=list(wanted) if wanted is not None else None, start_time=start_ns, end_time=end_ns
+                    topics=list(wanted) if wanted is not None else None, starting_at=start_ns, ending_before=end_ns
                 )
                 while True:
                     try:
