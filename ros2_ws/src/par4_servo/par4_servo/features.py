@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from par4_description.geometry import fgm_residual as closure_residual
 from par4_description.interaction import edge_interaction_camera, edge_interaction_pixel, x_e_from_measurements
 from par4_description.lines import leg_axes, leg_direction_from_edges
 from par4_description.params import Par4Params
@@ -107,8 +108,8 @@ class LegGeometry:
     q (4,); u_c, u_b (4, 3) leg directions in F_c, F_b (measured, or implied for a leg with a lost
     edge, see ``measured``); A_c (4, 3) axis points A_i1 in F_c; x_e (3,), C4 (3,), C1 (3,) in F_b
     (seed eqs. 19-22); X_meas (4,) = (C4, theta = atan2(x_e));
-    measured (4,) bool: u_i from the two edges; closure_error [m]: max over measured legs of
-    L |u_i - u_i(q, X_meas)| and ||C1 - C4| - h|.
+    measured (4,) bool: u_i from the two edges; closure_error [m]: the largest of
+    L |u_i - u_i(q, X_meas)| (measured legs), ||B_i - A_i| - L| (all legs) and ||C1 - C4| - h|.
     """
 
     q: np.ndarray
@@ -147,8 +148,12 @@ def leg_geometry(params: Par4Params, q: np.ndarray, n_c: np.ndarray, valid: np.n
         return None, Reason.MODEL_ERROR, "x_e: C1 and C4 coincide"
     X_meas = np.array([C4[0], C4[1], C4[2], math.atan2(x_e[1], x_e[0])])
     A_c, u_pred = leg_axes(params, q, X_meas)
+    # Closure of each chain with the measured nacelle: direction (L |u_i - u_i(q, X_meas)|, legs
+    # with both edges) and length (|B_i - A_i| - L, seed eq. 6, every leg).
     dev = robot.forearm_length * np.sqrt(((u_c - u_pred) ** 2).sum(axis=1))
-    closure = max(float(np.max(np.where(both, dev, 0.0))), abs(float(np.linalg.norm(C1 - C4)) - robot.nacelle_rod))
+    length = np.abs(closure_residual(robot, q, X_meas))
+    closure = max(float(np.max(np.where(both, dev, 0.0))), float(length.max()),
+                  abs(float(np.linalg.norm(C1 - C4)) - robot.nacelle_rod))
     if not all_legs:
         u_c = np.where(both[:, None], u_c, u_pred)
         u_b = u_c @ cRb

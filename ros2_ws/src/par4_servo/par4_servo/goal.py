@@ -7,6 +7,7 @@ interaction matrices at the desired features (for ``interaction: desired | mean`
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -119,15 +120,17 @@ def goal_from_edges(
     return Goal(edges, qa, estimated and qa is not None, None, geom, Lc, Lp, source)
 
 
-def joints_from_edges(params: Par4Params, edges: EdgeInput, max_residual: float = 1e-3) -> np.ndarray | None:
-    """Estimate the joint positions q from the two edges of each leg (for edge-only goals).
+def joints_from_edges(params: Par4Params, edges: EdgeInput, max_closure: float = 1e-3) -> np.ndarray | None:
+    """Estimate the joint positions q from the edges (for edge-only goals).
 
     A_i1(q_i) lies on the leg axis, so on both edge planes: A . n^1 = A . n^2 = -R (seed eq. 4).
-    The difference n^1 - n^2 = 2 cos(phi) n_hat gives the well-conditioned equation n_hat . A(q) = 0:
-    with A(q) = a0 + a1 cos q + a2 sin q (A evaluated by the model at q = 0, pi/2, pi), it reads
-    b cos q + c sin q = -a, two roots; the sum equation (n^1 + n^2) . A = -2R picks one.
-    Returns None if an edge is missing, a leg has no root, or the best residual exceeds
-    ``max_residual`` [m].
+    The difference n^1 - n^2 = 2 cos(phi) n_hat gives n_hat . A(q) = 0: with A(q) = a0 + a1 cos q +
+    a2 sin q (A evaluated by the model at q = 0, pi/2, pi), b cos q + c sin q = -a has two roots.
+    Both may lie on the axis line (the arm circle crosses it twice, a few mm apart along the leg):
+    the edges of one leg cannot tell them apart, the closed chains can, so the combination of roots
+    with the smallest closure error (:func:`par4_servo.features.leg_geometry`) is kept.
+    Returns None if an edge is missing, a leg has no root, or the best closure error exceeds
+    ``max_closure`` [m].
     """
     if not edges.valid.all():
         return None
@@ -136,25 +139,23 @@ def joints_from_edges(params: Par4Params, edges: EdgeInput, max_residual: float 
     a0 = 0.5 * (A[0] + A[2])
     a1 = 0.5 * (A[0] - A[2])
     a2 = A[1] - a0
-    n1, n2 = edges.n_c[:, 0], edges.n_c[:, 1]
-    d = n1 - n2
+    d = edges.n_c[:, 0] - edges.n_c[:, 1]
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    s = n1 + n2
-    radius = params.robot.leg_radius
-    q = np.empty(4)
+    roots: list[tuple[float, ...]] = []
     for i in range(4):
         a, b, c = d[i] @ a0[i], d[i] @ a1[i], d[i] @ a2[i]
         rho = math.hypot(b, c)
         if rho == 0.0 or abs(a / rho) > 1.0:
             return None
-        phi = math.atan2(c, b)
-        roots = (phi + math.acos(-a / rho), phi - math.acos(-a / rho))
-        res = [abs(s[i] @ (a0[i] + a1[i] * math.cos(r) + a2[i] * math.sin(r)) + 2.0 * radius) for r in roots]
-        k = int(np.argmin(res))
-        if res[k] > max_residual:
-            return None
-        q[i] = math.remainder(roots[k], 2.0 * math.pi)
-    return q
+        phi, half = math.atan2(c, b), math.acos(-a / rho)
+        roots.append(tuple({math.remainder(phi + k * half, 2.0 * math.pi) for k in (1, -1)}))
+    best, best_err = None, math.inf
+    for combo in itertools.product(*roots):
+        q = np.array(combo)
+        geom, _, _ = leg_geometry(params, q, edges.n_c, edges.valid)
+        if geom is not None and geom.closure_error < best_err:
+            best, best_err = q, geom.closure_error
+    return best if best_err <= max_closure else None
 
 
 def _pose_text(X: np.ndarray) -> str:
