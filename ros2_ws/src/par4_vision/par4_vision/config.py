@@ -1,0 +1,93 @@
+"""Tuning of the leg-edge tracker: one frozen dataclass, units in the comments, validated."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+__all__ = ["TrackerConfig"]
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Tracker settings (defaults tuned on the nominal 640 x 480 renders, legs ~9-13 px wide).
+
+    Moving edges: ``samples_per_edge`` sites per edge, evenly spread over the predicted extent
+    minus ``end_margin`` (fraction of the length) at each end; each site searches the edge within
+    ``search_range`` px of its line, along the pixel row or column through it; the sub-pixel
+    centroid spans ``window_inner`` px towards the leg and ``window_outer`` px away from it (whole
+    pixels); the peak is weighted by a Gaussian of ``search_prior`` px around the line (nearest
+    edge preferred). A site is kept when its contrast (grey levels) is at least
+    max(``min_contrast``, ``relative_contrast`` x the median contrast of its edge).
+    Robust fit: ``irls_iterations`` Tukey iterations, scale floor ``scale_floor`` px. An edge is
+    valid with at least ``min_samples`` kept sites and an RMS residual <= ``max_residual`` px; a
+    leg is valid when both edges are and they enclose it: width within ``width_tolerance``
+    (relative) of the expected one and direction within ``max_angle_error_deg``.
+    Initialisation: ``init_samples`` sites along the predicted axis, the leg's light band searched
+    over +-``init_search_range`` px and +-``init_angle_range_deg`` (``init_angle_steps`` values);
+    the leg must be at least ``min_in_image`` (fraction of its length) inside the image.
+    ``max_prediction_gap`` px: a tracked edge farther than this from its prediction is re-initialised.
+    """
+
+    samples_per_edge: int = 64
+    search_range: float = 5.0  # [px]
+    window_inner: float = 1.0  # [px]
+    window_outer: float = 2.0  # [px]
+    search_prior: float = 2.5  # [px], 0: none
+    end_margin: float = 0.1  # [fraction of the edge length]
+    min_contrast: float = 20.0  # [grey levels]
+    relative_contrast: float = 0.5  # [-]
+    irls_iterations: int = 4
+    scale_floor: float = 0.15  # [px]
+    min_samples: int = 16
+    max_residual: float = 1.0  # [px]
+    width_tolerance: float = 0.35  # [-]
+    max_angle_error_deg: float = 3.0  # [deg]
+    init_samples: int = 32
+    init_search_range: float = 20.0  # [px]
+    init_angle_range_deg: float = 3.0  # [deg]
+    init_angle_steps: int = 7
+    min_in_image: float = 0.3  # [fraction of the leg length]
+    max_prediction_gap: float = 15.0  # [px]
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"tracker.{f.name}: expected a finite number, got {v!r}")
+        positive_int = ("samples_per_edge", "min_samples", "init_samples", "init_angle_steps")
+        for name in positive_int:
+            v = getattr(self, name)
+            if int(v) != v or v < 1:
+                raise ValueError(f"tracker.{name}: expected an integer >= 1, got {v!r}")
+        if self.irls_iterations < 0 or int(self.irls_iterations) != self.irls_iterations:
+            raise ValueError(f"tracker.irls_iterations: expected an integer >= 0, got {self.irls_iterations!r}")
+        positive = (
+            "search_range",
+            "window_inner",
+            "window_outer",
+            "min_contrast",
+            "scale_floor",
+            "max_residual",
+            "width_tolerance",
+            "max_angle_error_deg",
+            "init_search_range",
+            "max_prediction_gap",
+        )
+        for name in positive:
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"tracker.{name}: must be > 0, got {getattr(self, name)!r}")
+        for name in ("end_margin",):
+            if not 0.0 <= getattr(self, name) < 0.5:
+                raise ValueError(f"tracker.{name}: must be in [0, 0.5), got {getattr(self, name)!r}")
+        for name in ("relative_contrast", "min_in_image"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"tracker.{name}: must be in [0, 1], got {getattr(self, name)!r}")
+        if self.search_prior < 0.0:
+            raise ValueError(f"tracker.search_prior: must be >= 0, got {self.search_prior!r}")
+        if self.init_angle_range_deg < 0.0:
+            raise ValueError(f"tracker.init_angle_range_deg: must be >= 0, got {self.init_angle_range_deg!r}")
+        if self.min_samples > self.samples_per_edge:
+            raise ValueError(
+                f"tracker.min_samples: must be <= samples_per_edge ({self.samples_per_edge}), got {self.min_samples}"
+            )

@@ -1,0 +1,106 @@
+"""Batched robust line fits in the image: total least squares with Tukey IRLS (no Python loop over samples).
+
+A fit takes E edges at once, each with up to M samples: points ``(E, M, 2)`` [px] and a mask
+``(E, M)`` of the samples to use. For each edge the weighted total-least-squares line through the
+samples is the one through their weighted mean ``mu`` whose normal ``m`` is the minor axis of the
+weighted scatter matrix S = sum w (p - mu)(p - mu)^T (closed form of the 2x2 eigenproblem:
+the major axis angle is ``0.5 atan2(2 S_xy, S_xx - S_yy)``). The line is returned as the unit
+pixel line ``(m_x, m_y, -m . mu)``, i.e. p_n . (u, v, 1) = 0 (model.md "Pixel line").
+
+Robust weights: Tukey's biweight w(r) = (1 - (r / (c s))^2)^2 for |r| < c s, else 0, with
+c = 4.685 and the scale s = max(1.4826 MAD(r), s_min) (the floor keeps noise-free samples from
+being rejected for sub-pixel quantisation) -- the M-estimator of ViSP's vpMeLine/vpRobust.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["LineFit", "fit_lines"]
+
+TUKEY_C = 4.685
+MAD_TO_SIGMA = 1.4826
+
+
+@dataclass(frozen=True, eq=False)
+class LineFit:
+    """Result of :func:`fit_lines` for E edges.
+
+    lines: (E, 3) unit-normal pixel lines (m_x, m_y, c) with |(m_x, m_y)| = 1 (NaN-free; zeros where
+    fewer than 2 samples); inliers: (E, M) bool, samples with a non-zero final weight;
+    residual: (E,) RMS distance of the inliers to the line [px]; count: (E,) number of inliers;
+    scale: (E,) robust scale s of the last iteration [px].
+    """
+
+    lines: np.ndarray
+    inliers: np.ndarray
+    residual: np.ndarray
+    count: np.ndarray
+    scale: np.ndarray
+
+
+def _tls(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Weighted TLS from the moments m (E, 6) = sum w (1, x, y, x^2, y^2, x y).
+
+    -> (n_x, n_y, offset), each (E,): the line n . p = offset through the weighted mean, n the minor axis.
+    """
+    inv = 1.0 / np.maximum(m[:, 0], 1e-300)
+    mx, my = m[:, 1] * inv, m[:, 2] * inv
+    sxx_syy = (m[:, 3] - m[:, 4]) * inv - mx * mx + my * my
+    sxy = m[:, 5] * inv - mx * my
+    ang = 0.5 * np.arctan2(2.0 * sxy, sxx_syy)  # major axis direction
+    nx, ny = -np.sin(ang), np.cos(ang)
+    return nx, ny, nx * mx + ny * my
+
+
+def fit_lines(
+    points: np.ndarray,
+    mask: np.ndarray,
+    reference: np.ndarray | None = None,
+    iterations: int = 3,
+    scale_floor: float = 0.15,
+) -> LineFit:
+    """Robust TLS line of each edge's samples (Tukey IRLS, see the module docstring).
+
+    points (E, M, 2) [px] (any finite value where ``mask`` is False), mask (E, M) bool;
+    reference (E, 2) or (E, 3): if given, each fitted normal is flipped to make a positive dot
+    product with reference[:, :2] (keeps the side convention of the predicted edge);
+    iterations: IRLS iterations after the initial least-squares fit; scale_floor s_min [px].
+    Edges with fewer than 2 samples get a zero line and count 0. The moments are taken about each
+    edge's mean sample, so no precision is lost to the size of the image coordinates.
+    """
+    E, M = mask.shape
+    rows = np.arange(E)
+    w = mask.astype(float)
+    inv_n = 1.0 / np.maximum(w.sum(axis=1), 1.0)
+    ox = (w * points[..., 0]).sum(axis=1) * inv_n
+    oy = (w * points[..., 1]).sum(axis=1) * inv_n
+    x = points[..., 0] - ox[:, None]
+    y = points[..., 1] - oy[:, None]
+    feats = np.stack((np.ones_like(x), x, y, x * x, y * y, x * y), axis=-1)  # (E, M, 6)
+    nx, ny, off = _tls(np.matmul(w[:, None, :], feats)[:, 0])
+    r = x * nx[:, None] + y * ny[:, None] - off[:, None]
+    scale = np.full(E, scale_floor)
+    inl = mask
+    for _ in range(iterations):
+        srt = np.sort(np.where(inl, np.abs(r), np.inf), axis=1)
+        med = srt[rows, np.maximum((inl.sum(axis=1) - 1) // 2, 0)]
+        scale = np.maximum(MAD_TO_SIGMA * np.where(np.isfinite(med), med, 0.0), scale_floor)
+        z = r * (1.0 / (TUKEY_C * scale))[:, None]
+        inl = mask & (np.abs(z) < 1.0)
+        t = np.where(inl, 1.0 - z * z, 0.0)
+        nx, ny, off = _tls(np.matmul((t * t)[:, None, :], feats)[:, 0])
+        r = x * nx[:, None] + y * ny[:, None] - off[:, None]
+    count = inl.sum(axis=1)
+    if reference is not None:
+        ref = np.asarray(reference, dtype=float)
+        sgn = np.where(nx * ref[:, 0] + ny * ref[:, 1] < 0.0, -1.0, 1.0)
+        nx, ny, off, r = nx * sgn, ny * sgn, off * sgn, r * sgn[:, None]
+    ok = count >= 2
+    lines = np.stack((nx, ny, -(off + nx * ox + ny * oy)), axis=1)
+    lines = np.where(ok[:, None], lines, 0.0)
+    r_in = np.where(inl, r, 0.0)
+    residual = np.sqrt((r_in * r_in).sum(axis=1) / np.maximum(count, 1))
+    return LineFit(lines=lines, inliers=inl, residual=np.where(ok, residual, 0.0), count=count, scale=scale)

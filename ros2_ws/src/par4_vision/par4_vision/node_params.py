@@ -1,0 +1,118 @@
+"""The vision node's parameter schema, in one place (no rclpy import: the node turns it into descriptors).
+
+Besides these, the node declares ``params_file`` and every key of the robot/camera parameter file
+(:func:`par4_description.node_params.declare_model_parameters`). Tracker settings are exposed as
+``tracker.<field>`` of :class:`par4_vision.config.TrackerConfig` and validated by it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
+from typing import Any
+
+from .config import TrackerConfig
+
+__all__ = ["ParamSpec", "NODE_PARAMS", "TRACKER_PREFIX", "tracker_specs", "all_specs", "validate", "tracker_config"]
+
+TRACKER_PREFIX = "tracker."
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One ROS parameter: name, default (its type is the parameter's type), description with units."""
+
+    name: str
+    default: Any
+    description: str
+    check: Callable[[Any], str | None] | None = None  # returns an error message or None
+    read_only: bool = False
+
+
+def _positive(v: Any) -> str | None:
+    return None if isinstance(v, (int, float)) and math.isfinite(v) and v > 0 else f"must be > 0, got {v!r}"
+
+
+def _non_negative(v: Any) -> str | None:
+    return None if isinstance(v, (int, float)) and math.isfinite(v) and v >= 0 else f"must be >= 0, got {v!r}"
+
+
+def _depth(v: Any) -> str | None:
+    return None if isinstance(v, int) and 1 <= v <= 1000 else f"must be an integer in [1, 1000], got {v!r}"
+
+
+NODE_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("debug_image", False, "publish vision/debug_image (bgr8) with the edges drawn [bool]"),
+    ParamSpec("debug_samples", False, "draw the moving-edge sites in the debug image [bool]"),
+    ParamSpec(
+        "max_joint_state_age",
+        0.5,
+        "joint state older than this before the image stamp is not used for the prediction [s]",
+        _positive,
+    ),
+    ParamSpec(
+        "camera_info_timeout",
+        0.5,
+        "how long an image waits for the first camera_info before it is answered invalid [s]",
+        _non_negative,
+    ),
+    ParamSpec("qos_depth", 10, "depth of the reliable subscriptions and publishers [messages]", _depth, True),
+    ParamSpec("log_throttle", 2.0, "minimum period between two repeated warnings [s]", _positive),
+)
+
+_TRACKER_DOC = {
+    "samples_per_edge": "moving-edge sites per edge [count]",
+    "search_range": "search along the normal on each side of the predicted edge [px]",
+    "window_inner": "extent of the sub-pixel centroid window towards the leg [px]",
+    "window_outer": "extent of the sub-pixel centroid window away from the leg [px]",
+    "search_prior": "sigma of the preference for the edge nearest the origin along the normal (0: none) [px]",
+    "end_margin": "part of the edge left out at each end [fraction of its length]",
+    "min_contrast": "minimum edge contrast of a site and of the initial search [grey levels]",
+    "relative_contrast": "a site needs this fraction of its edge's median contrast [-]",
+    "irls_iterations": "Tukey IRLS iterations of the line fit [count]",
+    "scale_floor": "smallest robust scale of the fit residuals [px]",
+    "min_samples": "kept sites needed for a valid edge [count]",
+    "max_residual": "largest RMS fit residual of a valid edge [px]",
+    "width_tolerance": "allowed relative error of the leg width between its edges [-]",
+    "max_angle_error_deg": "allowed error of the angle between a leg's two edges [deg]",
+    "init_samples": "sites along the predicted axis of the initial search [count]",
+    "init_search_range": "initial search across the predicted axis, each side [px]",
+    "init_angle_range_deg": "initial search over the leg direction, each side [deg]",
+    "init_angle_steps": "directions tried by the initial search [count]",
+    "min_in_image": "fraction of the predicted leg inside the image to track it [-]",
+    "max_prediction_gap": "a tracked edge farther than this from its prediction is re-initialised [px]",
+}
+
+
+def tracker_specs() -> tuple[ParamSpec, ...]:
+    """``tracker.<field>`` parameters with the defaults of :class:`TrackerConfig`."""
+    default = TrackerConfig()
+    return tuple(
+        ParamSpec(TRACKER_PREFIX + f.name, getattr(default, f.name), _TRACKER_DOC[f.name])
+        for f in fields(TrackerConfig)
+    )
+
+
+def all_specs() -> tuple[ParamSpec, ...]:
+    return NODE_PARAMS + tracker_specs()
+
+
+def tracker_config(values: Mapping[str, Any]) -> TrackerConfig:
+    """TrackerConfig from {'tracker.<field>': value} (missing fields keep their defaults); ValueError if invalid."""
+    kw = {k[len(TRACKER_PREFIX) :]: v for k, v in values.items() if k.startswith(TRACKER_PREFIX)}
+    return TrackerConfig(**kw)
+
+
+def validate(values: Mapping[str, Any]) -> str | None:
+    """Check a full set of node parameter values; return an error message or None."""
+    for spec in NODE_PARAMS:
+        if spec.name in values and spec.check is not None:
+            err = spec.check(values[spec.name])
+            if err:
+                return f"{spec.name}: {err}"
+    try:
+        tracker_config(values)
+    except (ValueError, TypeError) as exc:
+        return str(exc)
+    return None

@@ -1,0 +1,132 @@
+"""Moving-edge sampling: intensity profiles across the edges and the sub-pixel edge in each.
+
+Pixel coordinates follow OpenCV and ROS CameraInfo: the centre of pixel (row i, column j) is
+(u, v) = (j, i).
+
+Tracking (:class:`SiteSearch`): each site of an edge is searched along the image row (when the
+edge's normal is closer to the u axis) or column through it, at whole pixels, so the profiles of
+all the sites of all the edges are one fancy-indexing gather with no interpolation (vpMeSite also
+reads whole pixels); the crossing found on that row is a point of the edge. Along the outward
+direction the intensity drops (the legs are lighter than what surrounds them), so the signed
+difference g_k = I_k - I_(k+1) peaks at the edge with the right polarity; the peak is weighted by a
+Gaussian of the distance to the origin line (``search_prior``), so that the edge nearest the
+prediction beats a stronger one a few pixels away (an arm's border seen behind the leg). The
+sub-pixel position is the centroid of g over a window around the peak, ``window_inner`` px
+towards the leg and ``window_outer`` px away from it:
+
+    s_edge = sum_k g_k (s_k + 1/2) / sum_k g_k,
+
+which telescopes into the "area" estimate s_a + sum_k (I_k - I_out) / (I_in - I_out): exact for a
+step blurred by any symmetric kernel (anti-aliasing, optics) when the window covers the
+transition and the levels are flat at its ends -- unlike a parabola through the peak, biased by up
+to 0.15 px for a one-pixel ramp. The window is asymmetric because a leg is a shaded cylinder,
+flat only within about a pixel of its silhouette and brighter towards its axis: a wide inner
+window pulls the estimate inwards (measured on the renders: a +-2 px window is biased by -0.25 px,
+1 px in and 2 px out by less than 0.05 px).
+
+Initialisation (:func:`gather_profiles`): profiles along arbitrary directions with bilinear
+interpolation, one ``cv2.remap`` call for all of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = ["EdgeSites", "SiteSearch", "gather_profiles", "in_bounds"]
+
+
+def gather_profiles(image: np.ndarray, origins: np.ndarray, directions: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Intensities at origins + s directions for every offset s: -> (N, K) float32.
+
+    image (H, W) float32; origins (N, 2) [px]; directions (N, 2) unit; offsets (K,) [px].
+    Points outside the image read 0 (check them with :func:`in_bounds`).
+    """
+    o = np.asarray(offsets, dtype=np.float32)
+    mx = (origins[:, 0:1] + directions[:, 0:1] * o).astype(np.float32)
+    my = (origins[:, 1:2] + directions[:, 1:2] * o).astype(np.float32)
+    return cv2.remap(image, mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+
+
+def in_bounds(points: np.ndarray, width: int, height: int, margin: float) -> np.ndarray:
+    """(..., 2) points -> (...) bool: at least ``margin`` px inside the pixel-centre box [0, W-1] x [0, H-1]."""
+    u, v = points[..., 0], points[..., 1]
+    return (u >= margin) & (u <= width - 1 - margin) & (v >= margin) & (v <= height - 1 - margin)
+
+
+@dataclass(frozen=True, eq=False)
+class EdgeSites:
+    """Edge points found at E x M sites: points (E, M, 2) [px], contrast (E, M) [grey levels],
+    found (E, M) bool (a peak of the right polarity within the search range), inside (E, M) bool
+    (the whole profile is inside the image)."""
+
+    points: np.ndarray
+    contrast: np.ndarray
+    found: np.ndarray
+    inside: np.ndarray
+
+
+class SiteSearch:
+    """Search of E edges x M sites along rows/columns (module docstring); constants built once.
+
+    search: |distance to the origin line| <= search [px] for the peak; window_inner,
+    window_outer: centroid window [px, rounded to whole pixels, >= 1]; prior_sigma [px] (0: none).
+    """
+
+    def __init__(self, search: float, window_inner: float, window_outer: float, prior_sigma: float = 0.0) -> None:
+        self.search = float(search)
+        self.sigma = float(prior_sigma)
+        self.w_in = max(1, int(round(window_inner)))
+        self.w_out = max(1, int(round(window_outer)))
+        # Along a row the distance to the line is |n_u| times the distance along the row, |n_u| >= 1/sqrt(2).
+        self.R = int(np.ceil(self.search * np.sqrt(2.0))) + max(self.w_in, self.w_out) + 1
+        if self.R > 100:
+            raise ValueError(f"SiteSearch: search range {search} px is too large")
+        self.k = np.arange(-self.R, self.R + 1)  # (K,) samples, along the outward direction
+        self.kd = self.k[:-1] + 0.5  # (K-1,) positions of the differences
+        j = np.arange(self.k.size - 1)
+        self.room = (j >= self.w_in) & (j < self.k.size - 1 - self.w_out)
+        self.window = np.arange(-self.w_in, self.w_out + 1)
+
+    def __call__(self, flat: np.ndarray, width: int, height: int, lines: np.ndarray, sites: np.ndarray) -> EdgeSites:
+        """flat: the (H, W) float32 image raveled; lines (E, 3) unit-normal (outward) pixel lines;
+        sites (E, M, 2) points on them [px] -> :class:`EdgeSites`."""
+        n0, n1 = lines[:, 0], lines[:, 1]
+        horiz = np.abs(n0) >= np.abs(n1)  # search along the row
+        na = np.where(horiz, n0, n1)
+        no = np.where(horiz, n1, n0)
+        a = np.abs(na)
+        sgn = np.where(na >= 0.0, 1.0, -1.0)
+        h2 = horiz[:, None]
+        sa = np.where(h2, sites[..., 0], sites[..., 1])  # along the search axis
+        so = np.where(h2, sites[..., 1], sites[..., 0])  # the row (or column) index
+        o = np.rint(so)
+        c0 = sa - (no / np.where(a > 0.0, na, 1.0))[:, None] * (o - so)  # origin line on that row
+        base = np.rint(c0)
+        lim_a = np.where(horiz, width, height)[:, None] - 1.0
+        lim_o = np.where(horiz, height, width)[:, None] - 1.0
+        reach = float(self.R)
+        inside = (base - reach >= 0.0) & (base + reach <= lim_a) & (o >= 0.0) & (o <= lim_o)
+        stride_a = np.where(horiz, 1, width)
+        stride_o = np.where(horiz, width, 1)
+        # Sites outside read a profile around the image centre (ignored): no index can leave the image.
+        safe = float((height // 2) * width + width // 2)
+        start = np.where(inside, base * stride_a[:, None] + o * stride_o[:, None], safe).astype(np.int64)
+        step = (sgn * stride_a).astype(np.int64)
+        prof = flat[start[..., None] + step[:, None, None] * self.k]  # (E, M, K)
+        g = prof[..., :-1] - prof[..., 1:]  # (E, M, K-1)
+        dn = self.kd[None, :] * a[:, None]  # distance of each difference to the origin line [px]
+        allowed = self.room[None, :] & (np.abs(dn) <= self.search)
+        prior = np.exp(-0.5 * (dn / self.sigma) ** 2) if self.sigma > 0.0 else 1.0
+        weight = np.where(allowed, prior, 0.0).astype(np.float32)
+        kstar = np.argmax(g * weight[:, None, :], axis=-1)  # (E, M)
+        iw = kstar[..., None] + self.window
+        gw = np.maximum(np.take_along_axis(g, iw, axis=-1), 0.0)  # only the right polarity counts
+        total = gw.sum(axis=-1)
+        found = inside & (total > 0.0) & (np.take_along_axis(g, kstar[..., None], axis=-1)[..., 0] > 0.0)
+        cen = (gw * iw).sum(axis=-1) / np.where(total > 0.0, total, 1.0) + (0.5 - reach)
+        along = base + sgn[:, None] * cen
+        pts = np.where(h2[..., None], np.stack((along, o), axis=-1), np.stack((o, along), axis=-1))
+        return EdgeSites(points=pts, contrast=total, found=found, inside=inside)

@@ -1,0 +1,401 @@
+"""Leg-edge tracker: from an image and the camera matrix, the 8 oriented, labelled edges of the legs.
+
+Pipeline per frame (ViSP moving edges in spirit, all edges batched in numpy, no rclpy):
+
+1. Search origin of each leg: the previous lines moved by the change of the prediction since the
+   previous frame (unchanged without a prediction). A leg not tracked, or farther than
+   ``max_prediction_gap`` px from its prediction, is (re)initialised: :func:`init_search` looks
+   for the leg's light band near the predicted axis.
+2. Moving edges: sites along each edge, an intensity profile along the outward normal, the
+   sub-pixel edge of the right polarity nearest the origin (:mod:`par4_vision.sampling`), contrast
+   thresholds.
+3. Robust TLS line fit per edge, Tukey IRLS (:mod:`par4_vision.linefit`).
+4. Leg check: both edges valid and enclosing the leg (each one's middle on the other's negative
+   side), width and angle between them close to the expected ones; orientation (interior
+   negative) and labels (edge 1: c_n . (a x b) > 0) per model.md; camera normals
+   c_n = K^T p_n / |K^T p_n| (seed eq. 2).
+
+Each edge is held as a unit-normal pixel line (n_x, n_y, c), |(n_x, n_y)| = 1, interior on the
+negative side, and its two "feet": the points of the line level with the axis ends A_i1, B_i1,
+between which the sites are spread. A leg that fails is reported invalid with a reason
+(:class:`EdgeStatus`) and re-initialised from the prediction (in the same frame when a
+prediction is given, else at the next frame that has one).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import TrackerConfig
+from .edges import EdgeSet, EdgeStatus, line_through
+from .init_search import init_search
+from .linefit import fit_lines
+from .prediction import Prediction
+from .sampling import SiteSearch
+
+__all__ = ["Tracker", "TrackerConfig", "prepare_image", "SampleState"]
+
+
+class SampleState:
+    """Values of EdgeSet.sample_state (why a site was dropped, as ViSP's vpMeSite states)."""
+
+    KEPT, OUTSIDE, NO_EDGE, LOW_CONTRAST, REJECTED, UNUSED = 0, 1, 2, 3, 4, 5
+
+
+def prepare_image(image: np.ndarray, width: int, height: int) -> tuple[np.ndarray | None, str]:
+    """A (H, W) grey image as float32, or (None, reason) when unusable (wrong shape or type)."""
+    a = np.asarray(image)
+    if a.ndim != 2:
+        return None, f"expected a single-channel (H, W) image, got shape {a.shape}"
+    if a.shape != (height, width):
+        return None, f"image is {a.shape[1]} x {a.shape[0]}, the camera is {width} x {height}"
+    if a.dtype == np.uint8:
+        return a.astype(np.float32), ""
+    if a.dtype == np.uint16:
+        return a.astype(np.float32) * np.float32(1.0 / 256.0), ""
+    if a.dtype in (np.float32, np.float64):
+        f = a.astype(np.float32)
+        if not np.all(np.isfinite(f)):
+            return None, "image has non-finite values"
+        return f, ""
+    return None, f"unsupported pixel type {a.dtype}"
+
+
+def _unit2(lines: np.ndarray) -> np.ndarray:
+    """Scale lines (..., 3) so that |(n_x, n_y)| = 1 (zero lines stay zero)."""
+    n = np.sqrt(lines[..., 0:1] ** 2 + lines[..., 1:2] ** 2)
+    return lines / np.where(n > 0.0, n, 1.0)
+
+
+def _feet(lines: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Feet of the axis ends on each edge: lines (L, 2, 3) unit, ends (L, 2, 2) -> (L, 2 edges, 2 ends, 2)."""
+    n = lines[:, :, None, :2]
+    d = (n * ends[:, None]).sum(axis=-1) + lines[:, :, None, 2]
+    return ends[:, None] - d[..., None] * n
+
+
+def _pair_angle(lines: np.ndarray) -> np.ndarray:
+    """(L, 2, 3) -> (L,) signed angle from edge 1's normal to minus edge 2's normal [rad]."""
+    a, b = lines[:, 0], lines[:, 1]
+    return np.arctan2(-(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), -(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]))
+
+
+def _width(lines: np.ndarray, feet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(L, 2, 3), (L, 2, 2, 2) -> width (L,), enclosed (L,) [px].
+
+    width: mean distance of each edge's middle from the other edge; enclosed: the smaller of the
+    two, positive when each middle is on the other's negative side (the edges enclose the leg)."""
+    mid = feet.mean(axis=2)  # (L, 2, 2)
+    d12 = (lines[:, 0, :2] * mid[:, 1]).sum(axis=1) + lines[:, 0, 2]
+    d21 = (lines[:, 1, :2] * mid[:, 0]).sum(axis=1) + lines[:, 1, 2]
+    return -0.5 * (d12 + d21), np.minimum(-d12, -d21)
+
+
+@dataclass
+class _Predicted:
+    """What the tracker uses of a Prediction, computed once per frame."""
+
+    lines: np.ndarray  # (4, 2, 3) unit 2D normals
+    ends: np.ndarray  # (4, 2, 2)
+    feet: np.ndarray  # (4, 2, 2, 2)
+    width: np.ndarray  # (4,) [px]
+    angle: np.ndarray  # (4,) [rad]
+    usable: np.ndarray  # (4,) bool: in front, mostly inside the image, non-degenerate
+
+
+@dataclass
+class _Pass:
+    """One moving-edges pass over E = 2L edges."""
+
+    lines: np.ndarray  # (E, 3)
+    feet: np.ndarray  # (E, 2, 2)
+    residual: np.ndarray  # (E,)
+    count: np.ndarray  # (E,)
+    samples: np.ndarray | None  # (E, M, 2), with diagnostics
+    state: np.ndarray | None  # (E, M), with diagnostics
+    segments: np.ndarray  # (E, 2, 2)
+
+
+class Tracker:
+    """Tracks the two edges of the four observed legs i1 (see the module docstring).
+
+    K: (3, 3) camera matrix; width, height: image size [px]; config: :class:`TrackerConfig`;
+    diagnostics: also return the sites and their states (EdgeSet.samples, sample_state), for
+    drawing and diagnosis (costs some time). Call :meth:`track` once per image, with the
+    prediction of that image when there is one.
+    """
+
+    def __init__(
+        self,
+        K: np.ndarray,
+        width: int,
+        height: int,
+        config: TrackerConfig | None = None,
+        diagnostics: bool = False,
+    ) -> None:
+        self.diagnostics = bool(diagnostics)
+        self.set_config(config if config is not None else TrackerConfig())
+        self.set_camera(K, width, height)
+        self.reset()
+
+    def set_config(self, config: TrackerConfig) -> None:
+        """Change the settings (keeps the tracked lines)."""
+        self.config = config
+        M = int(config.samples_per_edge)
+        self._t = np.linspace(config.end_margin, 1.0 - config.end_margin, M)
+        self._t_ends = self._t[[0, -1]]
+        self._search = SiteSearch(config.search_range, config.window_inner, config.window_outer, config.search_prior)
+
+    def set_camera(self, K: np.ndarray, width: int, height: int) -> None:
+        """Change the camera matrix or image size (keeps the tracked lines). ValueError if invalid."""
+        K = np.asarray(K, dtype=float)
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)) or not (K[0, 0] > 0 and K[1, 1] > 0 and K[2, 2] != 0):
+            raise ValueError(f"camera matrix: expected a finite 3x3 K with fx, fy > 0, got {np.asarray(K).tolist()}")
+        if int(width) < 64 or int(height) < 64:
+            raise ValueError(f"image size {width} x {height} is too small")
+        self.K = K / K[2, 2]
+        self.K_inv = np.linalg.inv(self.K)
+        self.width, self.height = int(width), int(height)
+
+    def reset(self) -> None:
+        """Forget the tracked lines: every leg is re-initialised from the next prediction."""
+        self._lines = np.zeros((4, 2, 3))
+        self._feet = np.zeros((4, 2, 2, 2))
+        self._tracking = np.zeros(4, dtype=bool)
+        self._exp_width = np.zeros(4)
+        self._exp_angle = np.zeros(4)
+        self._prev: _Predicted | None = None
+
+    @property
+    def tracking(self) -> np.ndarray:
+        """(4,) bool: legs currently tracked."""
+        return self._tracking.copy()
+
+    # ------------------------------------------------------------------------------------------
+    def track(self, image: np.ndarray, prediction: Prediction | None = None) -> EdgeSet:
+        """The 8 edges in ``image`` ((H, W) grey, uint8/uint16/float). Never raises on image content:
+        an unusable image gives 8 invalid edges with status BAD_IMAGE and resets the tracking."""
+        cfg = self.config
+        img, _why = prepare_image(image, self.width, self.height)
+        if img is None:
+            self._tracking[:] = False
+            return EdgeSet.invalid(EdgeStatus.BAD_IMAGE)
+        flat = img.reshape(-1)
+        tracked = self._tracking.copy()
+        lines, feet = self._lines, self._feet
+        exp_width, exp_angle = self._exp_width, self._exp_angle
+        status = np.full((4, 2), int(EdgeStatus.NO_PREDICTION), dtype=np.int64)
+        init = np.zeros(4, dtype=bool)
+        pred = self._predicted(prediction) if prediction is not None else None
+        if pred is not None:
+            exp_width, exp_angle = pred.width, pred.angle
+            if self._prev is not None and tracked.any():  # move with the prediction
+                feet = feet + (pred.feet - self._prev.feet)
+                lines = line_through(feet[..., 0, :], feet[..., 1, :], lines)
+            gap = np.abs((pred.lines[:, :, None, :2] * feet).sum(axis=-1) + pred.lines[:, :, None, 2]).max(axis=(1, 2))
+            init = pred.usable & ~(tracked & (gap <= cfg.max_prediction_gap))
+            tracked &= pred.usable & ~init
+            status[~pred.usable] = int(EdgeStatus.OUT_OF_IMAGE)
+        self._prev = pred
+        initialised = np.zeros(4, dtype=bool)
+        res: _Pass | None = None
+        for attempt in range(2):
+            if init.any() and pred is not None:
+                idx = np.flatnonzero(init)
+                o_lines, o_ends, found = init_search(img, pred.lines[idx], pred.ends[idx], cfg)
+                status[idx[~found]] = int(EdgeStatus.NOT_FOUND)
+                ok_idx = idx[found]
+                lines = lines.copy()
+                feet = feet.copy()
+                lines[ok_idx] = o_lines[found]
+                feet[ok_idx] = _feet(o_lines[found], o_ends[found])
+                initialised[idx] = True
+            fresh = init & initialised & (status[:, 0] != int(EdgeStatus.NOT_FOUND))
+            todo = tracked | fresh
+            if not todo.any():
+                break
+            new = self._moving_edges(flat, lines, feet)
+            if fresh.any():  # a second pass centres the freshly initialised sites on the edges found
+                new = _select(
+                    fresh, self._moving_edges(flat, new.lines.reshape(4, 2, 3), new.feet.reshape(4, 2, 2, 2)), new
+                )
+            res = new if res is None else _select(todo, new, res)
+            valid, st = self._check_legs(res, exp_width, exp_angle)
+            status = np.where(todo[:, None], st, status)
+            tracked = todo & valid[:, 0]
+            # A leg that was tracked (not just initialised) and failed is re-initialised at once.
+            init = (todo & ~tracked & ~initialised) if (pred is not None and attempt == 0) else np.zeros(4, dtype=bool)
+            init &= pred.usable if pred is not None else init
+            if not init.any():
+                break
+        if res is None:  # nothing was tracked
+            self._tracking = np.zeros(4, dtype=bool)
+            out = EdgeSet.invalid(EdgeStatus.NO_PREDICTION)
+            out.status = status
+            out.initialised = initialised
+            return out
+        ok = tracked
+        valid = np.repeat(ok[:, None], 2, axis=1)
+        out_lines = res.lines.reshape(4, 2, 3)
+        out_feet = res.feet.reshape(4, 2, 2, 2)
+        self._tracking = ok
+        self._lines = np.where(ok[:, None, None], out_lines, self._lines)
+        self._feet = np.where(ok[:, None, None, None], out_feet, self._feet)
+        if pred is None:
+            if ok.any():
+                w, _ = _width(out_lines, out_feet)
+                self._exp_width = np.where(ok, w, self._exp_width)
+                self._exp_angle = np.where(ok, _pair_angle(out_lines), self._exp_angle)
+        else:
+            self._exp_width, self._exp_angle = pred.width, pred.angle
+        p_n = out_lines / np.sqrt((out_lines * out_lines).sum(axis=-1, keepdims=True)).clip(1e-300)
+        c_n = p_n @ self.K
+        c_n /= np.sqrt((c_n * c_n).sum(axis=-1, keepdims=True)).clip(1e-300)
+        v3 = valid[..., None]
+        M = int(cfg.samples_per_edge)
+        out = EdgeSet(
+            normal_pixel=np.where(v3, p_n, 0.0),
+            normal_camera=np.where(v3, c_n, 0.0),
+            residual=res.residual.reshape(4, 2),
+            num_samples=res.count.reshape(4, 2),
+            valid=valid,
+            status=status,
+            segments=res.segments.reshape(4, 2, 2, 2),
+            initialised=initialised,
+            samples=None if res.samples is None else res.samples.reshape(4, 2, M, 2),
+            sample_state=None if res.state is None else res.state.reshape(4, 2, M),
+        )
+        return out if out.is_finite() else out.sanitised()
+
+    # ------------------------------------------------------------------------------------------
+    def _predicted(self, prediction: Prediction) -> _Predicted:
+        cfg = self.config
+        lines = _unit2(np.asarray(prediction.n_pixel, dtype=float))
+        ends = np.asarray(prediction.ends, dtype=float)
+        finite = np.all(np.isfinite(lines), axis=(1, 2)) & np.all(np.isfinite(ends), axis=(1, 2))
+        if not finite.all():
+            lines = np.where(finite[:, None, None], lines, 0.0)
+            ends = np.where(finite[:, None, None], ends, 0.0)
+        feet = _feet(lines, ends)
+        width, _ = _width(lines, feet)
+        # Fraction of the axis inside the image, with room for the profiles.
+        t = np.linspace(0.0, 1.0, 16)[None, :, None]
+        pts = ends[:, 0:1] + t * (ends[:, 1:2] - ends[:, 0:1])
+        m = cfg.search_range * 1.5 + cfg.window_outer + 2.0
+        u, v = pts[..., 0], pts[..., 1]
+        inside = ((u >= m) & (u <= self.width - 1 - m) & (v >= m) & (v <= self.height - 1 - m)).mean(axis=1)
+        length = np.sqrt(((ends[:, 1] - ends[:, 0]) ** 2).sum(axis=1))
+        usable = (
+            finite
+            & np.asarray(prediction.in_front, dtype=bool)
+            & (inside >= cfg.min_in_image)
+            & (width > 1.0)
+            & (length > 4.0 * width)
+        )
+        return _Predicted(lines=lines, ends=ends, feet=feet, width=width, angle=_pair_angle(lines), usable=usable)
+
+    def _moving_edges(self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray) -> _Pass:
+        """One pass over the 4 legs: lines (4, 2, 3), feet (4, 2, 2, 2) -> results over E = 8 edges."""
+        cfg = self.config
+        M, t = int(cfg.samples_per_edge), self._t
+        ln = _unit2(lines.reshape(8, 3))
+        ft = feet.reshape(8, 2, 2)
+        p0 = ft[:, 0]
+        sites = p0[:, None, :] + t[None, :, None] * (ft[:, 1] - p0)[:, None, :]  # (E, M, 2)
+        found = self._search(flat, self.width, self.height, ln, sites)
+        usable = found.found
+        contrast = found.contrast
+        srt = np.sort(np.where(usable, contrast, -np.inf), axis=1)  # usable ones last
+        nu = usable.sum(axis=1)
+        med = np.take_along_axis(srt, np.clip(M - 1 - nu // 2, 0, M - 1)[:, None], axis=1)[:, 0]
+        thr = np.maximum(cfg.min_contrast, cfg.relative_contrast * np.where(nu > 0, med, 0.0))
+        keep = usable & (contrast >= thr[:, None])
+        fit = fit_lines(
+            found.points, keep, reference=ln, iterations=int(cfg.irls_iterations), scale_floor=cfg.scale_floor
+        )
+        new = np.where((fit.count >= 2)[:, None], fit.lines, ln)
+        # New feet: the old feet projected on the new line; the sampled extent lies between them.
+        d = (new[:, None, :2] * ft).sum(axis=-1) + new[:, None, 2]
+        new_feet = ft - d[..., None] * new[:, None, :2]
+        f0 = new_feet[:, 0:1]
+        seg = f0 + self._t_ends[None, :, None] * (new_feet[:, 1:2] - f0)
+        state = samples = None
+        if self.diagnostics:
+            state = np.where(
+                fit.inliers,
+                SampleState.KEPT,
+                np.where(
+                    keep,
+                    SampleState.REJECTED,
+                    np.where(
+                        usable,
+                        SampleState.LOW_CONTRAST,
+                        np.where(found.inside, SampleState.NO_EDGE, SampleState.OUTSIDE),
+                    ),
+                ),
+            )
+            samples = found.points
+        return _Pass(
+            lines=new,
+            feet=new_feet,
+            residual=fit.residual,
+            count=fit.count,
+            samples=samples,
+            state=state,
+            segments=seg,
+        )
+
+    def _check_legs(self, res: _Pass, exp_width: np.ndarray, exp_angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per-edge then per-leg validity: -> valid (4, 2) bool (same for both edges), status (4, 2)."""
+        cfg = self.config
+        count = res.count.reshape(4, 2)
+        resid = res.residual.reshape(4, 2)
+        st = np.where(
+            count < cfg.min_samples,
+            int(EdgeStatus.TOO_FEW_SAMPLES),
+            np.where(resid > cfg.max_residual, int(EdgeStatus.RESIDUAL_TOO_LARGE), int(EdgeStatus.OK)),
+        )
+        edge_ok = st == int(EdgeStatus.OK)
+        both = edge_ok.all(axis=1)
+        lines = res.lines.reshape(4, 2, 3)
+        width, enclosed = _width(lines, res.feet.reshape(4, 2, 2, 2))
+        w_ok = np.abs(width - exp_width) <= cfg.width_tolerance * np.maximum(exp_width, 1.0)
+        da = np.abs(_pair_angle(lines) - exp_angle)
+        a_ok = da <= np.radians(cfg.max_angle_error_deg)
+        leg_ok = both & (enclosed > 0.0) & w_ok & a_ok & self._labels_ok(lines, res.feet.reshape(4, 2, 2, 2))
+        st = np.where((both & ~leg_ok)[:, None], int(EdgeStatus.INCONSISTENT), st)
+        st = np.where(edge_ok & ~both[:, None], int(EdgeStatus.OTHER_EDGE_LOST), st)
+        return np.repeat(leg_ok[:, None], 2, axis=1), st
+
+    def _labels_ok(self, lines: np.ndarray, feet: np.ndarray) -> np.ndarray:
+        """(4,) the label rule holds: c_n^1 . (a x b) > 0 > c_n^2 . (a x b) (model.md), a, b the axis ends.
+
+        The fits keep each edge's side and the prediction is labelled, so this only fails when an
+        edge was lost to a wrong structure; such a leg is reported inconsistent, never relabelled.
+        """
+        ends = feet.mean(axis=1)  # (4, 2, 2): axis ends, between the two edges
+        ones = np.ones((4, 2, 1))
+        h = np.concatenate((ends, ones), axis=-1) @ self.K_inv.T  # (4, 2, 3) normalised a, b
+        a, b = h[:, 0], h[:, 1]
+        axb = np.stack(
+            (
+                a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
+            ),
+            axis=-1,
+        )
+        sgn = ((lines @ self.K) * axb[:, None, :]).sum(axis=-1)  # (4, 2): c_n . (a x b) up to positive scales
+        return (sgn[:, 0] > 0.0) & (sgn[:, 1] < 0.0)
+
+
+def _select(mask: np.ndarray, a: _Pass, b: _Pass) -> _Pass:
+    """Per leg (mask (4,)): the results of ``a`` where True, of ``b`` elsewhere."""
+    e = np.repeat(mask, 2)
+    out = {}
+    for name in ("lines", "feet", "residual", "count", "samples", "state", "segments"):
+        x, y = getattr(a, name), getattr(b, name)
+        out[name] = None if x is None or y is None else np.where(e.reshape((8,) + (1,) * (x.ndim - 1)), x, y)
+    return _Pass(**out)
