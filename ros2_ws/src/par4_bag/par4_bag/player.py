@@ -41,6 +41,7 @@ class PlayOptions:
     remap: dict[str, str] = field(default_factory=dict)
     clock_hz: float = 0.0  # 0 = no /clock
     delay: float = 1.0  # [s] between creating the publishers and the first message (discovery)
+    wait_subscribers: float = 0.0  # [s] longest wait for a subscriber on every topic, after the delay
     keys: bool = True  # space bar toggles pause when stdin is a terminal
 
 
@@ -130,6 +131,9 @@ class Player:
 
             self.clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, QoSProfile(depth=10))
 
+    def all_subscribed(self) -> bool:
+        return all(p.get_subscription_count() > 0 for p in self.publishers.values())
+
     def request_toggle(self) -> None:
         self.toggle_requested = True
 
@@ -211,6 +215,12 @@ class Player:
             deadline = time.monotonic() + max(0.0, opts.delay)
             while time.monotonic() < deadline and not self.stop_requested:
                 time.sleep(0.02)
+            deadline = time.monotonic() + max(0.0, opts.wait_subscribers)
+            while time.monotonic() < deadline and not self.stop_requested and not self.all_subscribed():
+                time.sleep(0.02)
+            if opts.wait_subscribers > 0 and not self.all_subscribed():
+                lonely = [t for t, p in self.publishers.items() if p.get_subscription_count() == 0]
+                self.result.problems.append(f"no subscriber after {opts.wait_subscribers} s on {lonely}")
             clock = ReplayClock(bag_0, opts.rate)
             while not self.stop_requested:
                 clock.restart(bag_0)

@@ -157,7 +157,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=150)
     parser.add_argument("--rate", type=float, default=50.0)
     parser.add_argument("--wait", type=float, default=15.0, help="longest wait for the subscribers [s]")
+    parser.add_argument("--wait-for", default=",".join(TOPICS), help="topics (keys of TOPICS) to wait for")
     args = parser.parse_args(argv)
+    wait_for = [k for k in args.wait_for.split(",") if k]
 
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -173,9 +175,9 @@ def main(argv: list[str] | None = None) -> int:
             qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
         pubs[key] = node.create_publisher(message_class(type_name), name, qos)
     deadline = time.monotonic() + args.wait
-    while time.monotonic() < deadline and min(p.get_subscription_count() for p in pubs.values()) < 1:
+    while time.monotonic() < deadline and min(pubs[k].get_subscription_count() for k in wait_for) < 1:
         time.sleep(0.05)
-    missing = [TOPICS[k][0] for k, p in pubs.items() if p.get_subscription_count() < 1]
+    missing = [TOPICS[k][0] for k in wait_for if pubs[k].get_subscription_count() < 1]
     if missing:
         print(f"no subscriber on {missing} after {args.wait} s", file=sys.stderr)
         node.destroy_node()

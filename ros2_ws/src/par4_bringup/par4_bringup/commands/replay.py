@@ -28,6 +28,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="publish /clock with the bag time (default 100 Hz when given without a value)")
     p.add_argument("--delay", type=float, default=1.0, metavar="S",
                    help="wait S seconds after creating the publishers (discovery) [default 1]")
+    p.add_argument("--wait-subscribers", type=float, default=0.0, metavar="S",
+                   help="then wait up to S seconds for a subscriber on every replayed topic")
     p.add_argument("--no-keys", action="store_true", help="do not read the space bar from the terminal")
     p.add_argument("--stats-json", metavar="FILE", help="write counts and jitter as JSON")
     p.add_argument("--domain", type=int, default=None, help="ROS domain id (default: ROS_DOMAIN_ID)")
@@ -65,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
 
     opts = PlayOptions(rate=args.rate, loop=args.loop, start_offset=args.start_offset, duration=args.duration,
                        topics=args.topics, include=args.include, exclude=args.exclude, remap=remap,
-                       clock_hz=args.clock or 0.0, delay=args.delay, keys=not args.no_keys)
+                       clock_hz=args.clock or 0.0, delay=args.delay, keys=not args.no_keys,
+                       wait_subscribers=args.wait_subscribers)
     rclpy.init(args=[sys.argv[0]], signal_handler_options=SignalHandlerOptions.NO)  # our argv is not ROS's
     node = rclpy.create_node("par4_replay")
     try:
