@@ -15,8 +15,11 @@ on each line. Pixel (row r, column c) has its centre at (u, v) = (c, r), the con
 camera model (cx = 320 for a 640 px wide image).
 
 Cylinders are shaded across their width (flat within ``Appearance.rim`` px of each edge, brighter
-in the middle). Only pixels near each solid are computed: every image row of a solid is split
-analytically into boundary pixels (anti-aliased) and interior pixels (coverage 1).
+in the middle); plates and the distractor are flat. Only pixels near each solid are computed:
+every image row of a solid is split analytically into boundary pixels (anti-aliased, exact
+coverage) and interior pixels (coverage 1: shaded per pixel, or, for flat solids, filled by
+OpenCV inside the outline moved 1.5 px inwards, the rest of the band being computed exactly).
+Compositing is done on the uint8 image (each written pixel rounded once).
 
 Image pixel pipeline: solids over the background, then optional Gaussian blur (optics), gain and
 offset (illumination, optionally flickering with t), Gaussian noise (sensor), rounding to uint8.
@@ -40,6 +43,10 @@ __all__ = ["RenderOptions", "RenderResult", "Renderer", "cylinder_edge_normals"]
 
 _KMAX = 6  # sides per convex polygon (padded with inactive sides)
 _INACTIVE = np.array([0.0, 0.0, -1e9])  # a side every pixel is far inside of
+_FILL_INSET = 1.5  # [px] flat solids: OpenCV fills the outline moved this much inwards...
+_FILL_SAFE = 2.5  # [px] ...which surely covers the pixels this deep; the rest is computed exactly
+_FILL_SHIFT = 8  # fractional bits of the vertices given to cv2.fillConvexPoly
+_FILL_SCALE = float(1 << _FILL_SHIFT)
 
 
 @dataclass
@@ -140,9 +147,9 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
-def _row_intervals(a: np.ndarray, e: np.ndarray, width: int) -> tuple[np.ndarray, ...]:
+def _row_intervals(a: np.ndarray, e: np.ndarray, tau_in: np.ndarray, width: int) -> tuple[np.ndarray, ...]:
     """Integer columns of each row where every side k has a_k u + e_k < 0.5 (coverage > 0): [lo, hi],
-    and where every side has a_k u + e_k <= -0.5 (coverage 1): [ilo, ihi].
+    and where every side has a_k u + e_k <= tau_in (tau_in (rows,) <= -0.5): [ilo, ihi].
 
     a, e: (K, rows) side coefficients on each row. Bounds are clipped to [-3, width + 2].
     """
@@ -151,9 +158,9 @@ def _row_intervals(a: np.ndarray, e: np.ndarray, width: int) -> tuple[np.ndarray
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / a
         b_out = (0.5 - e) * inv
-        b_in = b_out - inv
+        b_in = b_out + (tau_in - 0.5) * inv
     out = []
-    for bound, rhs_bad in ((b_out, (flat & (e >= 0.5)).any(axis=0)), (b_in, (flat & (e > -0.5)).any(axis=0))):
+    for bound, rhs_bad in ((b_out, (flat & (e >= 0.5)).any(axis=0)), (b_in, (flat & (e > tau_in)).any(axis=0))):
         lo = np.where(neg, bound, -np.inf).max(axis=0)
         hi = np.where(pos, bound, np.inf).min(axis=0)
         lo[rhs_bad] = np.inf
@@ -162,20 +169,39 @@ def _row_intervals(a: np.ndarray, e: np.ndarray, width: int) -> tuple[np.ndarray
     return tuple(out)
 
 
+def _polygon_sides(verts: np.ndarray) -> np.ndarray:
+    """Sides (V, 3) of a convex polygon given by its vertices (V, 2) in pixels, interior negative."""
+    lines = _line_through(verts, np.roll(verts, -1, axis=0))
+    return _orient(lines, np.broadcast_to(verts.mean(axis=0), verts.shape))
+
+
+def _inset_polygon(sides: np.ndarray, inset: float) -> np.ndarray | None:
+    """Vertices (V, 2) of the convex polygon of cyclic ``sides`` (V, 3) moved ``inset`` px inwards,
+    or None when it vanishes (the polygon is thinner than 2 inset)."""
+    moved = sides.copy()
+    moved[:, 2] += inset
+    h = np.cross(np.roll(moved, 1, axis=0), moved)  # vertex k: sides k-1 and k
+    if np.any(np.abs(h[:, 2]) < 1e-12):
+        return None
+    pts = h[:, :2] / h[:, 2:3]
+    if np.any(pts @ moved[:, :2].T + moved[:, 2] > 1e-6):  # a vertex outside: the polygon flipped
+        return None
+    return pts
+
+
 def _layers(vmin: np.ndarray, vmax: np.ndarray) -> np.ndarray:
     """Greedy layering of boxes (P, 2) taken in draw order: a box goes one layer above the highest
     earlier box it overlaps. -> (P,) layer of each box."""
-    n = len(vmin)
     over = (
         (vmin[:, None, 0] <= vmax[None, :, 0])
         & (vmin[None, :, 0] <= vmax[:, None, 0])
         & (vmin[:, None, 1] <= vmax[None, :, 1])
         & (vmin[None, :, 1] <= vmax[:, None, 1])
-    ).tolist()
-    layer = [0] * n
-    for p in range(n):
-        row = over[p]
-        layer[p] = 1 + max((layer[q] for q in range(p) if row[q]), default=-1)
+    )
+    over = np.tril(over, -1)
+    layer = [0] * len(vmin)
+    for p, q in zip(*np.nonzero(over), strict=True):  # row-major: every q < p comes before p's use
+        layer[p] = max(layer[p], layer[q] + 1)
     return np.array(layer, dtype=np.int64)
 
 
@@ -207,13 +233,14 @@ class Renderer:
         self._cRb = np.asarray(cam.cRb, dtype=float)
         self._ctb = np.asarray(cam.ctb, dtype=float)
         self._outlines = plate_outlines(params.robot, self.appearance.plate_margin)
-        self.background = self._make_background()
-        self._buffer = np.empty_like(self.background)
+        self._background_u8 = self._make_background()
+        self.background = self._background_u8.astype(np.float32)  # (H, W) grey levels, for tests
         self.leg_edge_intensity = float(self.appearance.leg_edge)
         a = self.appearance
         # The 17 cylinders, in this order: legs i1 (4), legs i2 (4), arms (4), crossbars (4), rod (1).
-        self._cyl_radius = np.array([params.robot.leg_radius] * 8 + [a.arm_radius] * 4 + [a.crossbar_radius] * 4
-                                    + [a.rod_radius])  # fmt: skip
+        self._cyl_radius = np.array(
+            [params.robot.leg_radius] * 8 + [a.arm_radius] * 4 + [a.crossbar_radius] * 4 + [a.rod_radius]
+        )
         self._cyl_edge = np.array([a.leg_edge] * 8 + [a.arm_edge] * 4 + [a.crossbar_edge] * 4 + [a.rod_edge])
         self._cyl_amp = np.array([a.leg_amp] * 8 + [a.arm_amp] * 4 + [a.crossbar_amp] * 4 + [a.rod_amp])
         self.reset()
@@ -225,13 +252,15 @@ class Renderer:
             self.options.seed = seed  # type: ignore[assignment]
         self._rng = np.random.default_rng(self.options.seed)
         self._pool: np.ndarray | None = None
+        self._cache: tuple | None = None
 
     def _make_background(self) -> np.ndarray:
-        """(H, W) float32: mean grey ``background`` with a gradient down (and half of it across)."""
+        """(H, W) uint8: mean grey ``background`` with a gradient down (and half of it across)."""
         a = self.appearance
-        v = np.linspace(-0.5, 0.5, self.height, dtype=np.float32)[:, None]
-        u = np.linspace(-0.5, 0.5, self.width, dtype=np.float32)[None, :]
-        return (a.background + a.background_gradient * v - 0.5 * a.background_gradient * u).astype(np.float32)
+        v = np.linspace(-0.5, 0.5, self.height)[:, None]
+        u = np.linspace(-0.5, 0.5, self.width)[None, :]
+        bg = a.background + a.background_gradient * v - 0.5 * a.background_gradient * u
+        return np.clip(np.rint(bg), 0, 255).astype(np.uint8)
 
     def _noise(self) -> np.ndarray:
         n = self.width * self.height
@@ -268,11 +297,6 @@ class Renderer:
         valid &= np.all(np.isfinite(lines), axis=(1, 2)) & np.all(np.isfinite(corners), axis=(1, 2))
         return lines, corners, n_c, valid, 0.5 * (A[:, 2] + B[:, 2])
 
-    def _polygon(self, verts_px: np.ndarray) -> np.ndarray:
-        """Convex polygon (V, 2) in pixels -> sides (V, 3), interior negative."""
-        lines = _line_through(verts_px, np.roll(verts_px, -1, axis=0))
-        return _orient(lines, np.broadcast_to(verts_px.mean(axis=0), verts_px.shape))
-
     def _distractor(self, t: float) -> np.ndarray:
         """Corners (4, 2) [px] of the moving bar at time t [s]."""
         W, H = self.width, self.height
@@ -295,21 +319,28 @@ class Renderer:
             raise ValueError(f"render: expected q (4,) and X (4,), got {q.shape} and {X.shape}")
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(X)) and math.isfinite(t)):
             raise ValueError("render: q, X and t must be finite")
-        solids = robot_solids(self.params, q, X, self.appearance, self._outlines)
-        prims, legs = self._primitives(solids, t)
-        order = np.argsort(-prims["depth"], kind="stable")  # far first
-        img = self._rasterise(prims, order)
-        rank = np.empty_like(order)
-        rank[order] = np.arange(len(order))
-        segments, fraction = self._visibility(prims, rank, legs)
+        key = (q.tobytes(), X.tobytes(), float(t) if self.options.distractor else None)
+        if self._cache is not None and self._cache[0] == key:  # same scene as last frame: reuse it
+            _, img, legs, segments, fraction = self._cache
+        else:
+            solids = robot_solids(self.params, q, X, self.appearance, self._outlines)
+            prims, legs = self._primitives(solids, t)
+            order = np.argsort(-prims["depth"], kind="stable")  # far first
+            img = self._rasterise(prims, order)
+            rank = np.empty_like(order)
+            rank[order] = np.arange(len(order))
+            segments, fraction = self._visibility(prims, rank, legs)
+            self._cache = (key, img, legs, segments, fraction)
         img_u8 = self._finish(img, t)
+        if img_u8 is img:
+            img_u8 = img.copy()  # the cached composite stays private
         return RenderResult(
             image=img_u8,
-            edges_pixel=legs["p_n"],
-            edges_camera=legs["n_c"],
-            segments=segments,
+            edges_pixel=legs["p_n"].copy(),
+            edges_camera=legs["n_c"].copy(),
+            segments=segments.copy(),
             visible=fraction >= 0.5,
-            visible_fraction=fraction,
+            visible_fraction=fraction.copy(),
             t=float(t),
         )
 
@@ -319,21 +350,23 @@ class Renderer:
         n_cyl = self._cyl_radius.shape[0]
         ends = np.concatenate((s.legs[:, 0], s.legs[:, 1], s.arms, s.crossbars, s.rod[None]))  # (17, 2, 3)
         lines, corners, n_c, ok, z = self._cylinders(ends, self._cyl_radius)
-        polys = []
-        for outline, grey in zip(s.plates, (a.plate_c4, a.plate_c1), strict=True):
-            pc = self._to_camera(outline)
-            if np.all(pc[:, 2] > 1e-6):
-                polys.append((self._project(pc), grey, float(pc[:, 2].mean())))
+        polys = []  # flat convex polygons: (vertices (V, 2) px, grey, depth)
+        plates_c = self._to_camera(np.concatenate(s.plates))
+        if np.all(plates_c[:, 2] > 1e-6):
+            px = self._project(plates_c)
+            n0 = len(s.plates[0])
+            for sl, grey in ((slice(0, n0), a.plate_c4), (slice(n0, None), a.plate_c1)):
+                polys.append((px[sl], grey, float(plates_c[sl, 2].mean())))
         if self.options.distractor:
             polys.append((self._distractor(t), a.distractor, 0.0))  # nearest of all
         n = n_cyl + len(polys)
         L = np.empty((n, _KMAX, 3))
         L[:] = _INACTIVE
         L[:n_cyl, :4] = lines
-        vmin = np.empty((n, 2))
-        vmax = np.empty((n, 2))
-        vmin[:n_cyl] = corners.min(axis=1)
-        vmax[:n_cyl] = corners.max(axis=1)
+        verts = np.empty((n, _KMAX, 2))
+        verts[:n_cyl, :4] = corners
+        verts[:n_cyl, 4:] = corners[:, 3:4]
+        nverts = np.full(n, 4)
         edge = np.empty(n)
         amp = np.zeros(n)
         depth = np.empty(n)
@@ -342,21 +375,30 @@ class Renderer:
         valid[:n_cyl] = ok
         for k, (px, grey, zz) in enumerate(polys):
             m = n_cyl + k
-            L[m, : len(px)] = self._polygon(px)
-            vmin[m], vmax[m] = px.min(axis=0), px.max(axis=0)
-            edge[m], depth[m] = grey, zz
+            nv = len(px)
+            L[m, :nv] = _polygon_sides(px)
+            verts[m, :nv], verts[m, nv:] = px, px[-1]
+            nverts[m], edge[m], depth[m] = nv, grey, zz
+        valid &= np.isfinite(L).all(axis=(1, 2)) & np.isfinite(verts).all(axis=(1, 2))
         tag = np.zeros(n, dtype=np.int64)
         tag[:8] = np.arange(1, 9)
         keep = np.flatnonzero(valid)
-        prims = {"lines": L[keep], "vmin": vmin[keep], "vmax": vmax[keep], "edge": edge[keep], "amp": amp[keep],
-                 "depth": depth[keep], "tag": tag[keep]}  # fmt: skip
+        prims = {
+            "lines": L[keep],
+            "verts": verts[keep],
+            "nverts": nverts[keep],
+            "edge": edge[keep],
+            "amp": amp[keep],
+            "depth": depth[keep],
+            "tag": tag[keep],
+        }
         p_n = n_c[:4] @ self._K_inv
         p_n /= np.sqrt(np.einsum("ijk,ijk->ij", p_n, p_n))[..., None]
         legs = {"n_c": n_c[:4].copy(), "p_n": p_n, "corners": corners[:4], "ok": ok[:4]}
         return prims, legs
 
     def _rasterise(self, prims, order: np.ndarray) -> np.ndarray:
-        """Composite the primitives, drawn in ``order``, over the background: -> (H, W) float32.
+        """Composite the primitives, drawn in ``order``, over the background: -> (H, W) uint8.
 
         Per image row of each primitive, the columns with coverage > 0 and those with coverage 1
         follow analytically from its sides; only the pixels in between (the anti-aliased band) get
@@ -364,12 +406,22 @@ class Renderer:
         are composited together; layers keep the painter's order of overlapping primitives.
         """
         W, H = self.width, self.height
-        lay = _layers(prims["vmin"][order] - 1.5, prims["vmax"][order] + 1.5)
+        verts = prims["verts"][order]
+        vmin, vmax = verts.min(axis=1), verts.max(axis=1)
+        lay = _layers(vmin - 1.5, vmax + 1.5)
         perm = np.argsort(lay, kind="stable")
         order, layer = order[perm], lay[perm]
-        vmin, vmax = prims["vmin"][order], prims["vmax"][order]
+        verts, vmin, vmax = verts[perm], vmin[perm], vmax[perm]
         lines = prims["lines"][order]
         edge, amp = prims["edge"][order], prims["amp"][order]
+        # Flat solids: OpenCV fills their outline moved _FILL_INSET px inwards (when it exists).
+        fills = {}
+        for p in np.flatnonzero(amp == 0.0):
+            inset = _inset_polygon(lines[p, : prims["nverts"][order[p]]], _FILL_INSET)
+            if inset is not None:
+                fills[int(p)] = np.rint(inset * _FILL_SCALE).astype(np.int32)
+        filled = np.zeros(len(order), dtype=bool)
+        filled[list(fills)] = True
         # Rows of each primitive: bounding box of its vertices, with a margin for the anti-aliasing.
         r0 = np.clip(np.floor(vmin[:, 1]) - 3, 0, H).astype(np.int64)
         r1 = np.clip(np.ceil(vmax[:, 1]) + 3, -1, H - 1).astype(np.int64)
@@ -379,7 +431,10 @@ class Renderer:
         LT = np.repeat(lines.transpose(2, 1, 0), nrows, axis=2)  # (3, K, rows)
         a = LT[0]
         e = LT[1] * v + LT[2]  # side k on row v: d = a u + e
-        lo, hi, ilo, ihi = _row_intervals(a, e, W)  # coverage > 0 on [lo, hi], = 1 on [ilo, ihi]
+        filled_r = np.repeat(filled, nrows)
+        # coverage > 0 on [lo, hi]; inner run [ilo, ihi]: coverage 1 (drawn per pixel), or, for filled
+        # solids, d <= -_FILL_SAFE (surely filled by OpenCV)
+        lo, hi, ilo, ihi = _row_intervals(a, e, np.where(filled_r, -_FILL_SAFE, -0.5), W)
         lo_c, hi_c = np.maximum(lo, 0), np.minimum(hi, W - 1)
         inner = ilo <= ihi
         left_end = np.where(inner, np.minimum(ilo - 1, hi_c), hi_c)
@@ -387,7 +442,7 @@ class Renderer:
         nl = np.maximum(left_end - lo_c + 1, 0)
         nrt = np.maximum(hi_c - right_start + 1, 0)
         i_lo = np.maximum(ilo, 0)
-        ni = np.where(inner, np.maximum(np.minimum(ihi, W - 1) - i_lo + 1, 0), 0)
+        ni = np.where(inner & ~filled_r, np.maximum(np.minimum(ihi, W - 1) - i_lo + 1, 0), 0)
         row_off = v * W
         edge_r, amp_r = np.repeat(edge, nrows), np.repeat(amp, nrows)
         # Boundary pixels (float64: they carry the sub-pixel geometry), left then right run of each row.
@@ -397,32 +452,36 @@ class Renderer:
         cov = (0.5 - d.max(axis=0)).clip(0.0, 1.0).astype(np.float32)
         grey_b = self._shade(d[0], d[1], np.repeat(edge_r, nb), np.repeat(amp_r, nb)).astype(np.float32)
         idx_b = np.repeat(row_off, nb) + ub
-        # Interior pixels (coverage 1, float32 shading).
+        # Interior pixels of the shaded solids (coverage 1, float32 shading).
         ui = _expand(i_lo, ni)
         uf = ui.astype(np.float32)
         a32, e32 = a[:2].astype(np.float32), e[:2].astype(np.float32)
         d0 = np.repeat(a32[0], ni) * uf + np.repeat(e32[0], ni)
         d1 = np.repeat(a32[1], ni) * uf + np.repeat(e32[1], ni)
         grey_i = self._shade(d0, d1, np.repeat(edge_r.astype(np.float32), ni), np.repeat(amp_r.astype(np.float32), ni))
+        grey_i += 0.5
+        grey_i = grey_i.astype(np.uint8)
         idx_i = np.repeat(row_off, ni) + ui
-        # Painter's order, one layer at a time: interior pixels replaced, boundary pixels blended.
-        n_layers = int(layer.max()) + 1 if len(layer) else 0
-        first_row = np.concatenate(([0], np.cumsum(np.bincount(layer, weights=nrows, minlength=n_layers)))).astype(
-            np.int64
-        )
+        # Painter's order, one layer at a time: fills, interior pixels, then blended boundary pixels.
+        n_layers = int(layer[-1]) + 1 if len(layer) else 0
+        first = np.concatenate(([0], np.cumsum(np.bincount(layer, minlength=n_layers))))
+        first_row = np.concatenate(([0], np.cumsum(nrows)))[first]
         cb = np.concatenate(([0], np.cumsum(nb)))[first_row]
         ci = np.concatenate(([0], np.cumsum(ni)))[first_row]
-        img = self._buffer
-        np.copyto(img, self.background)
+        img = self._background_u8.copy()
         flat = img.reshape(-1)
         for k in range(n_layers):
+            for p in range(first[k], first[k + 1]):
+                if p in fills:
+                    cv2.fillConvexPoly(img, fills[p], int(round(edge[p])), cv2.LINE_8, _FILL_SHIFT)
             if ci[k + 1] > ci[k]:
                 flat[idx_i[ci[k] : ci[k + 1]]] = grey_i[ci[k] : ci[k + 1]]
             if cb[k + 1] > cb[k]:
                 sl = slice(cb[k], cb[k + 1])
                 ib = idx_b[sl]
-                under = flat[ib]
-                flat[ib] = under + cov[sl] * (grey_b[sl] - under)
+                under = flat[ib].astype(np.float32)
+                under += cov[sl] * (grey_b[sl] - under) + 0.5
+                flat[ib] = under.astype(np.uint8)
         return img
 
     def _shade(self, d0: np.ndarray, d1: np.ndarray, edge: np.ndarray, amp: np.ndarray) -> np.ndarray:
@@ -480,15 +539,19 @@ class Renderer:
         return segments, fraction
 
     def _finish(self, img: np.ndarray, t: float) -> np.ndarray:
+        """Blur, illumination and noise on the uint8 composite (nothing to do by default)."""
         o = self.options
-        if o.blur_sigma > 0.0:
-            img = cv2.GaussianBlur(img, (0, 0), o.blur_sigma, borderType=cv2.BORDER_REPLICATE)
         gain = o.gain * (1.0 + o.flicker_amplitude * math.sin(2.0 * math.pi * t / o.flicker_period))
+        if o.blur_sigma <= 0.0 and o.noise_sigma <= 0.0 and gain == 1.0 and o.offset == 0.0:
+            return img
+        f = img.astype(np.float32)
+        if o.blur_sigma > 0.0:
+            f = cv2.GaussianBlur(f, (0, 0), o.blur_sigma, borderType=cv2.BORDER_REPLICATE)
         if o.noise_sigma > 0.0:
-            img = cv2.scaleAdd(self._noise(), o.noise_sigma / gain, img)  # noise in output grey levels
+            f = cv2.scaleAdd(self._noise(), o.noise_sigma / gain, f)  # noise in output grey levels
         if o.noise_sigma > 0.0 or o.offset < 0.0:
-            np.maximum(img, -o.offset / gain, out=img)  # no negative grey level (convertScaleAbs takes |.|)
-        return cv2.convertScaleAbs(img, alpha=gain, beta=o.offset)  # rounds and saturates to uint8
+            np.maximum(f, -o.offset / gain, out=f)  # no negative grey level (convertScaleAbs takes |.|)
+        return cv2.convertScaleAbs(f, alpha=gain, beta=o.offset)  # rounds and saturates to uint8
 
 
 def _clip_segments(polys: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,235 @@
+"""The simulator node's parameters: one schema (name, default, unit, meaning, check), no rclpy here.
+
+The robot and camera model come from the parameter file (``params_file`` and its keys, declared by
+:func:`par4_description.node_params.declare_model_parameters`); the parameters below are the
+simulator's own. :func:`sim_config_from` turns the values into a checked :class:`SimNodeConfig`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from par4_description.params import Par4Params
+
+__all__ = ["ParamSpec", "SCHEMA", "RUNTIME", "SimNodeConfig", "check_value", "sim_config_from", "initial_pose"]
+
+MODES = ("realtime", "lockstep")
+
+
+def _positive(v: Any) -> str | None:
+    return None if _is_number(v) and v > 0.0 and math.isfinite(v) else "must be a finite number > 0"
+
+
+def _non_negative(v: Any) -> str | None:
+    return None if _is_number(v) and v >= 0.0 and math.isfinite(v) else "must be a finite number >= 0"
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _rate(limit: float) -> Callable[[Any], str | None]:
+    def check(v: Any) -> str | None:
+        return None if _is_number(v) and 0.0 < v <= limit else f"must be in (0, {limit:g}] Hz"
+
+    return check
+
+
+def _mode(v: Any) -> str | None:
+    return None if v in MODES else f"must be one of {', '.join(MODES)}"
+
+
+def _pose(v: Any) -> str | None:
+    if v is None or (isinstance(v, (list, tuple)) and len(v) == 0):
+        return None
+    if not isinstance(v, (list, tuple)) or len(v) != 4 or not all(_is_number(x) and math.isfinite(x) for x in v):
+        return "must be 4 finite numbers [x, y, z (m), theta (deg)] (or empty for the file's start_pose)"
+    return None
+
+
+def _string(v: Any) -> str | None:
+    return None if isinstance(v, str) else "must be a string"
+
+
+def _bool(v: Any) -> str | None:
+    return None if isinstance(v, bool) else "must be true or false"
+
+
+def _seed(v: Any) -> str | None:
+    return None if isinstance(v, int) and not isinstance(v, bool) and v >= -1 else "must be an integer >= -1"
+
+
+def _flicker(v: Any) -> str | None:
+    return None if _is_number(v) and 0.0 <= v < 1.0 else "must be in [0, 1)"
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One node parameter. ``default`` None: declared without a value, any type (checked here)."""
+
+    name: str
+    default: Any
+    description: str
+    check: Callable[[Any], str | None]
+
+
+SCHEMA: tuple[ParamSpec, ...] = (
+    # Mode and rates
+    ParamSpec(
+        "mode",
+        "realtime",
+        "realtime (wall clock, latest servo/commands) or lockstep (one servo/status per frame, deterministic)",
+        _mode,
+    ),
+    ParamSpec(
+        "joint_state_rate",
+        500.0,
+        "joint_states publication rate [Hz] (in lockstep: per simulated second)",
+        _rate(5000.0),
+    ),
+    ParamSpec(
+        "camera_rate",
+        100.0,
+        "camera image and camera_info rate [Hz] (lockstep: frame period 1/rate of simulated time)",
+        _rate(2000.0),
+    ),
+    ParamSpec("marker_rate", 10.0, "robot_markers rate [Hz] (wall clock)", _rate(100.0)),
+    # Initial state
+    ParamSpec(
+        "initial_pose", None, "initial pose of C4 [x, y, z (m), theta (deg)]; empty: the file's start_pose", _pose
+    ),
+    ParamSpec(
+        "initial_scenario",
+        "",
+        "name of a scenario of the parameter file (or 'start') used as the initial pose; '' = use initial_pose",
+        _string,
+    ),
+    # Robot limits and timing
+    ParamSpec("velocity_limit", 2.0, "largest |qdot_i| [rad/s]; the command is scaled down to it", _positive),
+    ParamSpec("acceleration_limit", 50.0, "largest |qddot_i| [rad/s^2]; velocity changes are scaled to it", _positive),
+    ParamSpec("command_timeout", 0.1, "realtime: zero velocity when no command came for this long [s]", _positive),
+    ParamSpec(
+        "lockstep_timeout",
+        1.0,
+        "lockstep: wait this long for the servo/status of a frame before warning and holding [s]",
+        _positive,
+    ),
+    ParamSpec("command_latency", 0.0, "a command acts this long after it is received [s]", _non_negative),
+    ParamSpec(
+        "encoder_noise", 0.0, "standard deviation of the noise on the published joint positions [rad]", _non_negative
+    ),
+    # Image
+    ParamSpec("noise_sigma", 0.0, "Gaussian image noise [grey levels]", _non_negative),
+    ParamSpec("blur_sigma", 0.0, "Gaussian image blur [px] (0: none)", _non_negative),
+    ParamSpec("image_gain", 1.0, "illumination gain (grey' = gain grey + offset)", _positive),
+    ParamSpec(
+        "image_offset",
+        0.0,
+        "illumination offset [grey levels]",
+        lambda v: None if _is_number(v) and math.isfinite(v) else "must be a finite number",
+    ),
+    ParamSpec("flicker_amplitude", 0.0, "relative gain oscillation, gain (1 + a sin(2 pi t / 2 s))", _flicker),
+    ParamSpec("distractor", False, "draw a light bar moving over the image", _bool),
+    ParamSpec("seed", 0, "seed of the image and encoder noise (-1: different every run)", _seed),
+    # Outputs
+    ParamSpec("publish_markers", True, "publish robot_markers for Foxglove / RViz", _bool),
+)
+
+# Parameters that may be changed while the node runs (the others are read-only).
+RUNTIME = frozenset(
+    {
+        "noise_sigma",
+        "blur_sigma",
+        "image_gain",
+        "image_offset",
+        "flicker_amplitude",
+        "distractor",
+        "publish_markers",
+        "velocity_limit",
+        "acceleration_limit",
+        "command_timeout",
+        "lockstep_timeout",
+    }
+)
+
+_BY_NAME = {p.name: p for p in SCHEMA}
+
+
+def check_value(name: str, value: Any) -> str | None:
+    """None if ``value`` is valid for parameter ``name``, else the reason (starting with the name)."""
+    spec = _BY_NAME.get(name)
+    if spec is None:
+        return None
+    if _is_number(value) and isinstance(spec.default, float):
+        value = float(value)
+    why = spec.check(value)
+    return None if why is None else f"{name}: {why} (got {value!r})"
+
+
+@dataclass(frozen=True)
+class SimNodeConfig:
+    """Checked values of :data:`SCHEMA` (units as there)."""
+
+    mode: str
+    joint_state_rate: float
+    camera_rate: float
+    marker_rate: float
+    initial_pose: tuple[float, ...] | None
+    initial_scenario: str
+    velocity_limit: float
+    acceleration_limit: float
+    command_timeout: float
+    lockstep_timeout: float
+    command_latency: float
+    encoder_noise: float
+    noise_sigma: float
+    blur_sigma: float
+    image_gain: float
+    image_offset: float
+    flicker_amplitude: float
+    distractor: bool
+    seed: int
+    publish_markers: bool
+
+    @property
+    def seed_or_none(self) -> int | None:
+        return None if self.seed < 0 else self.seed
+
+
+def sim_config_from(values: Mapping[str, Any]) -> SimNodeConfig:
+    """Check every value (missing ones take the default); raise ValueError with the first bad one."""
+    out: dict[str, Any] = {}
+    for spec in SCHEMA:
+        v = values.get(spec.name, spec.default)
+        why = check_value(spec.name, v)
+        if why is not None:
+            raise ValueError(why)
+        if _is_number(v) and isinstance(spec.default, float):
+            v = float(v)
+        if spec.name == "initial_pose":
+            v = None if v is None or len(v) == 0 else tuple(float(x) for x in v)
+        out[spec.name] = v
+    if out["initial_pose"] is not None and out["initial_scenario"]:
+        raise ValueError("initial_pose and initial_scenario are both set: give only one")
+    return SimNodeConfig(**out)
+
+
+def initial_pose(config: SimNodeConfig, params: Par4Params) -> np.ndarray:
+    """The initial pose (x, y, z [m], theta [rad]) the configuration asks for; ValueError if unknown."""
+    if config.initial_scenario:
+        name = config.initial_scenario
+        if name == "start":
+            return np.array(params.start_pose, dtype=float)
+        if name not in params.scenarios:
+            known = ", ".join(["start", *sorted(params.scenarios)])
+            raise ValueError(f"initial_scenario: unknown scenario '{name}' (known: {known})")
+        return np.array(params.scenarios[name], dtype=float)
+    if config.initial_pose is None:
+        return np.array(params.start_pose, dtype=float)
+    x, y, z, th = config.initial_pose
+    return np.array([x, y, z, math.radians(th)])

@@ -1,0 +1,374 @@
+"""The simulator node: ROS glue around :mod:`par4_sim.simulation` and :mod:`par4_sim.render`.
+
+Publishes joint_states, camera/image_raw + camera/camera_info (same stamp), ground_truth/pose and
+robot_markers; takes servo/commands (realtime) or servo/status (lockstep, see
+docs/CONTRIBUTING-helpers.md). Parameters: :mod:`par4_sim.node_params` and the model file keys.
+"""
+
+from __future__ import annotations
+
+import array
+import math
+import time
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import Marker, MarkerArray
+
+from par4_description import names
+from par4_description.node_params import declare_model_parameters
+from par4_interfaces.msg import ServoStatus
+from par4_sim import node_params
+from par4_sim.markers import ARROW, CUBE, CYLINDER, TRIANGLE_LIST, robot_marker_specs
+from par4_sim.render import Renderer, RenderOptions
+from par4_sim.scene import robot_solids
+from par4_sim.simulation import Lockstep, SimConfig, SimStatus, Simulation
+
+_MARKER_TYPES = {CYLINDER: Marker.CYLINDER, CUBE: Marker.CUBE, ARROW: Marker.ARROW, TRIANGLE_LIST: Marker.TRIANGLE_LIST}
+
+
+def _stamp(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _ns(stamp: Time) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class SimNode(Node):
+    """Par4 simulator (see the module docstring)."""
+
+    def __init__(self) -> None:
+        super().__init__("par4_sim")
+        # Parameters: the model file, then the simulator's own schema.
+        self.params = declare_model_parameters(self)
+        values = {}
+        for spec in node_params.SCHEMA:
+            desc = ParameterDescriptor(
+                description=spec.description,
+                read_only=spec.name not in node_params.RUNTIME,
+                dynamic_typing=spec.default is None,
+            )
+            try:
+                values[spec.name] = self.declare_parameter(spec.name, spec.default, desc).value
+            except Exception as exc:  # rclpy's InvalidParameterTypeException: 250 given for a double...
+                raise ValueError(f"{spec.name}: invalid value ({exc})") from None
+        self.cfg = node_params.sim_config_from(values)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        X0 = node_params.initial_pose(self.cfg, self.params)
+        self.lockstep_mode = self.cfg.mode == "lockstep"
+        self.sim = Simulation(self.params, X0, self._sim_config())
+        self.renderer = Renderer(self.params, self._render_options())
+        cam = self.params.camera
+        self.camera_info = CameraInfo(
+            width=cam.width,
+            height=cam.height,
+            distortion_model="plumb_bob",
+            d=[0.0] * 5,
+            k=[float(v) for v in np.asarray(cam.K).ravel()],
+            r=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p=[cam.fx, 0.0, cam.cx, 0.0, 0.0, cam.fy, cam.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        )
+        self.camera_info.header.frame_id = names.CAMERA_FRAME
+        self._image_msg = Image(height=cam.height, width=cam.width, encoding="mono8", is_bigendian=0, step=cam.width)
+        self._image_msg.header.frame_id = names.CAMERA_FRAME
+        # QoS: reliable, depth 10 for every stream (lockstep needs every message).
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.pub_js = self.create_publisher(JointState, names.JOINT_STATES, qos)
+        self.pub_image = self.create_publisher(Image, names.IMAGE, qos)
+        self.pub_info = self.create_publisher(CameraInfo, names.CAMERA_INFO, qos)
+        self.pub_pose = self.create_publisher(PoseStamped, names.GROUND_TRUTH_POSE, qos)
+        self.pub_markers = self.create_publisher(MarkerArray, names.ROBOT_MARKERS, QoSProfile(depth=2))
+        self.create_subscription(Float64MultiArray, names.SERVO_COMMANDS, self._on_command, qos)
+        self.create_subscription(ServoStatus, names.SERVO_STATUS, self._on_status, QoSProfile(depth=100))
+        self.t0_ns = self.get_clock().now().nanoseconds
+        self.frames = 0
+        self.joint_states = 0
+        self.ticks = 0
+        self._last_status = self.sim.status
+        self._last_log: dict[str, float] = {}
+        self._last_js_ns = -1
+        if self.lockstep_mode:
+            self.lockstep: Lockstep | None = None
+            self._wait_since = 0.0
+            self.create_timer(0.02, self._lockstep_watchdog)
+        else:
+            period = 1.0 / max(self.cfg.joint_state_rate, self.cfg.camera_rate)
+            self._js_period_ns = round(1e9 / self.cfg.joint_state_rate)
+            self._cam_period_ns = round(1e9 / self.cfg.camera_rate)
+            self._next_js_ns = self.t0_ns
+            self._next_cam_ns = self.t0_ns
+            self.create_timer(period, self._tick)
+        self.create_timer(1.0 / self.cfg.marker_rate, self._publish_markers)
+        self.get_logger().info(
+            f"par4 sim: {self.cfg.mode}, camera {self.cfg.camera_rate:g} Hz, joint states "
+            f"{self.cfg.joint_state_rate:g} Hz, start pose {np.round(X0[:3], 4).tolist()} m "
+            f"theta {math.degrees(X0[3]):.3f} deg, q {np.degrees(self.sim.q).round(3).tolist()} deg"
+        )
+
+    # -- configuration ------------------------------------------------------------------------
+    def _sim_config(self) -> SimConfig:
+        c = self.cfg
+        return SimConfig(
+            velocity_limit=c.velocity_limit,
+            acceleration_limit=c.acceleration_limit,
+            command_timeout=math.inf if self.lockstep_mode else c.command_timeout,
+            command_latency=c.command_latency,
+            encoder_noise=c.encoder_noise,
+            seed=None if c.seed_or_none is None else c.seed_or_none + 1,
+            max_step=1.0 / c.joint_state_rate,
+        )
+
+    def _render_options(self) -> RenderOptions:
+        c = self.cfg
+        return RenderOptions(
+            noise_sigma=c.noise_sigma,
+            blur_sigma=c.blur_sigma,
+            gain=c.image_gain,
+            offset=c.image_offset,
+            distractor=c.distractor,
+            seed=c.seed_or_none,
+            flicker_amplitude=c.flicker_amplitude,
+        )
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        changed = {}
+        for p in params:
+            if p.name in {s.name for s in node_params.SCHEMA}:
+                why = node_params.check_value(p.name, p.value)
+                if why is not None:
+                    return SetParametersResult(successful=False, reason=why)
+                changed[p.name] = p.value
+        if not changed:
+            return SetParametersResult(successful=True)
+        try:
+            new = node_params.sim_config_from({**self.cfg.__dict__, **changed})
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.cfg = new
+        o = self.renderer.options
+        r = self._render_options()
+        o.noise_sigma, o.blur_sigma, o.gain, o.offset = r.noise_sigma, r.blur_sigma, r.gain, r.offset
+        o.distractor, o.flicker_amplitude = r.distractor, r.flicker_amplitude
+        s = self.sim.config
+        s.velocity_limit, s.acceleration_limit = new.velocity_limit, new.acceleration_limit
+        if not self.lockstep_mode:
+            s.command_timeout = new.command_timeout
+        return SetParametersResult(successful=True)
+
+    # -- logging ------------------------------------------------------------------------------
+    def _throttled(self, key: str, level: str, text: str, period: float = 1.0) -> None:
+        now = time.monotonic()
+        if now - self._last_log.get(key, -math.inf) < period:
+            return
+        self._last_log[key] = now
+        log = self.get_logger()
+        # One call site per severity (rclpy refuses a call site whose severity changes).
+        if level == "error":
+            log.error(text)
+        elif level == "warning":
+            log.warning(text)
+        else:
+            log.info(text)
+
+    def _report(self) -> None:
+        s = self.sim.status
+        if s != self._last_status or s == SimStatus.FGM_FAILED:
+            if s == SimStatus.FGM_FAILED:
+                self._throttled("fgm", "error", self.sim.reason)
+            elif s == SimStatus.JOINT_LIMIT:
+                self._throttled("limit", "warning", self.sim.reason)
+            elif s == SimStatus.HOLD_NO_COMMAND and self._last_status == SimStatus.MOVING:
+                self._throttled("timeout", "warning", "command stream stopped: holding (zero velocity)")
+        self._last_status = s
+
+    # -- inputs -------------------------------------------------------------------------------
+    def _on_command(self, msg: Float64MultiArray) -> None:
+        if self.lockstep_mode:
+            return
+        t = (self.get_clock().now().nanoseconds - self.t0_ns) * 1e-9
+        self.sim.advance_to(t)
+        ok, reason = self.sim.command(list(msg.data), t)
+        if not ok:
+            self._throttled("bad", "warning", f"refused servo/commands ({reason}): holding (zero velocity)")
+
+    def _on_status(self, msg: ServoStatus) -> None:
+        if not self.lockstep_mode or self.lockstep is None:
+            return
+        if not self.lockstep.accept(_ns(msg.header.stamp)):
+            return
+        k = self.lockstep.k
+        ok, reason = self.sim.command(list(msg.joint_velocities), self.lockstep.sim_time(k))
+        if not ok:
+            self._throttled("bad", "warning", f"refused servo/status joint velocities ({reason}): holding")
+        self._lockstep_advance()
+
+    # -- realtime -----------------------------------------------------------------------------
+    def _tick(self) -> None:
+        self.ticks += 1
+        now_ns = self.get_clock().now().nanoseconds
+        self.sim.advance_to((now_ns - self.t0_ns) * 1e-9)
+        self._report()
+        cam_due = now_ns >= self._next_cam_ns - self._cam_period_ns // 2
+        js_due = now_ns >= self._next_js_ns - self._js_period_ns // 2
+        if js_due or cam_due:
+            self._publish_joint_state(now_ns)
+            self._next_js_ns = _next(self._next_js_ns, self._js_period_ns, now_ns)
+        if cam_due:
+            self._publish_frame(now_ns)
+            self._next_cam_ns = _next(self._next_cam_ns, self._cam_period_ns, now_ns)
+
+    # -- lockstep -----------------------------------------------------------------------------
+    def _lockstep_watchdog(self) -> None:
+        if self.lockstep is None:  # start once the vision and the servo are there
+            if self.pub_image.get_subscription_count() > 0 and self.count_publishers(names.SERVO_STATUS) > 0:
+                self.lockstep = Lockstep(
+                    self.cfg.camera_rate, self.get_clock().now().nanoseconds, self.cfg.joint_state_rate
+                )
+                self.t0_ns = self.lockstep.t0_ns
+                self.get_logger().info("lockstep: image subscriber and servo/status publisher found, frame 0")
+                self._lockstep_publish()
+            else:
+                self._throttled(
+                    "wait", "info", "lockstep: waiting for an image subscriber and a servo/status publisher", 5.0
+                )
+            return
+        if time.monotonic() - self._wait_since < self.cfg.lockstep_timeout:
+            return
+        ls = self.lockstep
+        ls.timeouts += 1
+        if ls.k == 0:  # the loop may not be connected yet: offer frame 0 again
+            self._throttled(
+                "ls0",
+                "warning",
+                f"lockstep: no servo/status for frame 0 after "
+                f"{self.cfg.lockstep_timeout:g} s: publishing frame 0 again",
+                2.0,
+            )
+            self._lockstep_publish()
+            return
+        self._throttled(
+            "ls",
+            "warning",
+            f"lockstep: no servo/status for frame {ls.k} after "
+            f"{self.cfg.lockstep_timeout:g} s: holding (zero velocity) and going on",
+            2.0,
+        )
+        ls.answered = True
+        self.sim.hold(ls.sim_time())
+        self._lockstep_advance()
+
+    def _lockstep_advance(self) -> None:
+        ls = self.lockstep
+        assert ls is not None
+        dt = ls.period / ls.substeps
+        for m in range(1, ls.substeps + 1):
+            self.sim.step(dt)
+            if m < ls.substeps:
+                self._publish_joint_state(ls.substep_stamp_ns(m))
+        self._report()
+        ls.next_frame()
+        self._lockstep_publish()
+
+    def _lockstep_publish(self) -> None:
+        ls = self.lockstep
+        assert ls is not None
+        stamp = ls.stamp_ns()
+        if stamp != self._last_js_ns:
+            self._publish_joint_state(stamp)
+        self._publish_frame(stamp)
+        self._wait_since = time.monotonic()
+
+    # -- outputs ------------------------------------------------------------------------------
+    def _publish_joint_state(self, stamp_ns: int) -> None:
+        msg = JointState(name=list(names.JOINT_NAMES))
+        msg.header.stamp = _stamp(stamp_ns)
+        msg.header.frame_id = names.BASE_FRAME
+        msg.position = [float(v) for v in self.sim.measured_q()]
+        msg.velocity = [float(v) for v in self.sim.qdot]
+        self.pub_js.publish(msg)
+        self.joint_states += 1
+        self._last_js_ns = stamp_ns
+
+    def _publish_frame(self, stamp_ns: int) -> None:
+        t = (stamp_ns - self.t0_ns) * 1e-9
+        res = self.renderer.render(self.sim.q, self.sim.X, t)
+        stamp = _stamp(stamp_ns)
+        img = self._image_msg
+        img.header.stamp = stamp
+        img.data = array.array("B", res.image.tobytes())
+        self.pub_image.publish(img)
+        self.camera_info.header.stamp = stamp
+        self.pub_info.publish(self.camera_info)
+        pose = PoseStamped()
+        pose.header.stamp = stamp
+        pose.header.frame_id = names.BASE_FRAME
+        X = self.sim.X
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in X[:3])
+        pose.pose.orientation.z, pose.pose.orientation.w = math.sin(0.5 * X[3]), math.cos(0.5 * X[3])
+        self.pub_pose.publish(pose)
+        self.frames += 1
+
+    def _publish_markers(self) -> None:
+        if not self.cfg.publish_markers:
+            return
+        solids = robot_solids(self.params, self.sim.q, self.sim.X, self.renderer.appearance)
+        stamp = self.get_clock().now().to_msg()
+        out = MarkerArray()
+        for spec in robot_marker_specs(self.params, solids, self.renderer.appearance):
+            m = Marker(ns=spec.ns, id=spec.id, type=_MARKER_TYPES[spec.kind], action=Marker.ADD)
+            m.header.stamp = stamp
+            m.header.frame_id = names.BASE_FRAME
+            m.pose.position.x, m.pose.position.y, m.pose.position.z = spec.position
+            o = m.pose.orientation
+            o.x, o.y, o.z, o.w = spec.orientation
+            m.scale.x, m.scale.y, m.scale.z = spec.scale
+            m.color.r, m.color.g, m.color.b, m.color.a = spec.color
+            m.points = [Point(x=p[0], y=p[1], z=p[2]) for p in spec.points]
+            out.markers.append(m)
+        self.pub_markers.publish(out)
+
+
+def _next(next_ns: int, period_ns: int, now_ns: int) -> int:
+    """Next due time: one period on, or re-synchronised to now if more than a period behind."""
+    nxt = next_ns + period_ns
+    return now_ns + period_ns if nxt < now_ns - period_ns // 2 else nxt
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    try:
+        node = SimNode()
+    except ValueError as exc:  # ParamError is a ValueError: bad parameter, unreachable initial pose...
+        rclpy.logging.get_logger("par4_sim").fatal(f"cannot start: {exc}")
+        rclpy.try_shutdown()
+        raise SystemExit(2) from None
+    t0 = time.monotonic()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:  # a publish interrupted by the shutdown of the context (SIGINT) is not an error
+        if rclpy.ok():
+            raise
+    finally:
+        # The context may already be shut down (SIGINT): plain print, not the ROS logger.
+        print(
+            f"[par4_sim] published {node.frames} frames and {node.joint_states} joint states in "
+            f"{time.monotonic() - t0:.1f} s" + (f" ({node.ticks} timer ticks)" if node.ticks else ""),
+            flush=True,
+        )
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

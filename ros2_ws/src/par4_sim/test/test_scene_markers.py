@@ -1,0 +1,70 @@
+"""Scene solids and markers: the nacelle plates hold the ball joints, markers point along their solids."""
+
+import numpy as np
+import pytest
+
+from par4_description import igm, load_params
+from par4_description.geometry import leg_ends
+from par4_sim.markers import CYLINDER, quaternion_about_z, quaternion_z_to, robot_marker_specs
+from par4_sim.scene import Appearance, convex_hull, offset_convex, robot_solids
+
+PARAMS = load_params()
+X = np.array([0.05, -0.03, -0.85, np.radians(15.0)])
+
+
+def rotate(qxyzw, v):
+    x, y, z, w = qxyzw
+    u = np.array([x, y, z])
+    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
+
+
+def test_convex_hull_and_offset():
+    square = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.5]], dtype=float)
+    hull = convex_hull(square)
+    assert len(hull) == 4
+    big = offset_convex(hull, 0.5)
+    np.testing.assert_allclose(np.sort(big[:, 0]), [-0.5, -0.5, 1.5, 1.5])
+
+
+def test_plates_hold_their_ball_joints():
+    q = igm(PARAMS.robot, X)
+    s = robot_solids(PARAMS, q, X)
+    _, B = leg_ends(PARAMS.robot, q, X)
+    for plate, legs in ((s.plates[0], (2, 3)), (s.plates[1], (0, 1))):
+        centre = plate.mean(axis=0)
+        for i in legs:
+            for j in range(2):
+                p = B[i, j]
+                assert abs(p[2] - plate[0, 2]) < 1e-12
+                # inside the outline: on the inner side of every edge (counter-clockwise polygon)
+                for k in range(len(plate)):
+                    a, b = plate[k, :2], plate[(k + 1) % len(plate), :2]
+                    cross = (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0])
+                    assert cross > 0.0, (i, j, k)
+        assert np.linalg.norm(centre[:2] - X[:2]) < 0.25
+
+
+def test_markers_cover_the_robot_and_cylinders_point_along_their_axis():
+    q = igm(PARAMS.robot, X)
+    s = robot_solids(PARAMS, q, X)
+    specs = robot_marker_specs(PARAMS, s)
+    by_ns = {}
+    for m in specs:
+        by_ns.setdefault(m.ns, []).append(m)
+    assert len(by_ns["legs"]) == 8 and len(by_ns["arms"]) == 4 and len(by_ns["nacelle"]) == 3
+    assert "camera" in by_ns
+    assert len({(m.ns, m.id) for m in specs}) == len(specs)
+    for m, (i, j) in zip(by_ns["legs"], [(i, j) for i in range(4) for j in range(2)], strict=True):
+        a, b = s.legs[i, j]
+        assert m.kind == CYLINDER
+        np.testing.assert_allclose(m.position, 0.5 * (a + b))
+        np.testing.assert_allclose(rotate(m.orientation, np.array([0.0, 0.0, 1.0])), (b - a) / np.linalg.norm(b - a),
+                                   atol=1e-12)  # fmt: skip
+        assert m.scale[2] == pytest.approx(PARAMS.robot.forearm_length)
+        assert m.scale[0] == pytest.approx(2 * PARAMS.robot.leg_radius)
+
+
+def test_quaternions():
+    np.testing.assert_allclose(rotate(quaternion_z_to(np.array([0, 0, -1.0])), np.array([0, 0, 1.0])), [0, 0, -1])
+    np.testing.assert_allclose(rotate(quaternion_about_z(np.pi / 2), np.array([1.0, 0, 0])), [0, 1, 0], atol=1e-12)
+    assert Appearance().leg_edge > Appearance().background + 100
