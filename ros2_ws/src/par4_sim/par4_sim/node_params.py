@@ -115,7 +115,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("command_timeout", 0.1, "realtime: zero velocity when no command came for this long [s]", _positive),
     ParamSpec(
         "lockstep_timeout",
-        1.0,
+        2.0,
         "lockstep: wait this long for the servo/status of a frame before warning and holding [s]",
         _positive,
     ),

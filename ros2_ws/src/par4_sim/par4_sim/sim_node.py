@@ -229,16 +229,24 @@ class SimNode(Node):
     # -- lockstep -----------------------------------------------------------------------------
     def _lockstep_watchdog(self) -> None:
         if self.lockstep is None:  # start once the vision and the servo are there
-            if self.pub_image.get_subscription_count() > 0 and self.count_publishers(names.SERVO_STATUS) > 0:
+            peers = (
+                self.pub_image.get_subscription_count() > 0
+                and self.pub_js.get_subscription_count() > 0
+                and self.count_publishers(names.SERVO_STATUS) > 0
+            )
+            if peers:
                 self.lockstep = Lockstep(
                     self.cfg.camera_rate, self.get_clock().now().nanoseconds, self.cfg.joint_state_rate
                 )
                 self.t0_ns = self.lockstep.t0_ns
-                self.get_logger().info("lockstep: image subscriber and servo/status publisher found, frame 0")
+                self.get_logger().info("lockstep: image, joint_states and servo/status peers found: frame 0")
                 self._lockstep_publish()
             else:
                 self._throttled(
-                    "wait", "info", "lockstep: waiting for an image subscriber and a servo/status publisher", 5.0
+                    "wait",
+                    "info",
+                    "lockstep: waiting for image and joint_states subscribers and a servo/status publisher",
+                    5.0,
                 )
             return
         if time.monotonic() - self._wait_since < self.cfg.lockstep_timeout:
@@ -284,6 +292,8 @@ class SimNode(Node):
         stamp = ls.stamp_ns()
         if stamp != self._last_js_ns:
             self._publish_joint_state(stamp)
+        else:  # frame offered again: the very same joint state (no new encoder noise)
+            self.pub_js.publish(self._last_js_msg)
         self._publish_frame(stamp)
         self._wait_since = time.monotonic()
 
@@ -296,7 +306,7 @@ class SimNode(Node):
         msg.velocity = [float(v) for v in self.sim.qdot]
         self.pub_js.publish(msg)
         self.joint_states += 1
-        self._last_js_ns = stamp_ns
+        self._last_js_ns, self._last_js_msg = stamp_ns, msg
 
     def _publish_frame(self, stamp_ns: int) -> None:
         t = (stamp_ns - self.t0_ns) * 1e-9

@@ -1,0 +1,139 @@
+"""Test and benchmark support: start sim_node as a process, and a probe node that records its topics.
+
+Imports rclpy and the message packages lazily (inside :class:`Probe`), so importing this module is
+cheap; it is not used by the simulator itself.
+"""
+
+from __future__ import annotations
+
+import threading
+import zlib
+from collections.abc import Callable
+
+import numpy as np
+
+from par4_bringup.processes import NodeProcess, find_executable, ros_args, wait_for
+from par4_bringup.ros_env import ros_env
+
+
+def ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class Probe:
+    """A node of its own context, spun in a thread, recording what the simulator publishes.
+
+    ``images``: (stamp_ns, crc32 of the pixels, height, width, encoding, step, len(data), frame_id);
+    ``joints``: (stamp_ns, position, velocity); ``infos``/``poses``: (stamp_ns, msg); ``markers``: counts.
+    ``on_image(stamp_ns, msg)`` and ``on_joint(stamp_ns, msg)`` hooks run in the spin thread.
+    """
+
+    def __init__(self, name: str = "sim_probe") -> None:
+        import rclpy
+        from geometry_msgs.msg import PoseStamped
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import CameraInfo, Image, JointState
+        from std_msgs.msg import Float64MultiArray
+        from visualization_msgs.msg import MarkerArray
+
+        from par4_description import names
+        from par4_interfaces.msg import ServoStatus
+
+        self._rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(name, context=self.context)
+        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.lock = threading.Lock()
+        self.images: list[tuple] = []
+        self.joints: list[tuple[int, np.ndarray, np.ndarray]] = []
+        self.infos: list[tuple[int, object]] = []
+        self.poses: list[tuple[int, object]] = []
+        self.markers: list[int] = []
+        self.on_image: Callable | None = None
+        self.on_joint: Callable | None = None
+        n = self.node
+        n.create_subscription(Image, names.IMAGE, self._image, qos)
+        n.create_subscription(JointState, names.JOINT_STATES, self._joint, qos)
+        n.create_subscription(CameraInfo, names.CAMERA_INFO, lambda m: self._keep(self.infos, m), qos)
+        n.create_subscription(PoseStamped, names.GROUND_TRUTH_POSE, lambda m: self._keep(self.poses, m), qos)
+        n.create_subscription(MarkerArray, names.ROBOT_MARKERS, lambda m: self.markers.append(len(m.markers)), 10)
+        self.commands = n.create_publisher(Float64MultiArray, names.SERVO_COMMANDS, qos)
+        self.status = n.create_publisher(ServoStatus, names.SERVO_STATUS, qos)
+        self.Float64MultiArray, self.ServoStatus = Float64MultiArray, ServoStatus
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(n)
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.executor.spin_once(timeout_sec=0.02)
+            except Exception:  # context shut down
+                return
+
+    def _keep(self, where: list, msg) -> None:
+        with self.lock:
+            where.append((ns(msg.header.stamp), msg))
+
+    def _image(self, msg) -> None:
+        t = ns(msg.header.stamp)
+        data = bytes(msg.data)
+        with self.lock:
+            self.images.append(
+                (t, zlib.crc32(data), msg.height, msg.width, msg.encoding, msg.step, len(data), msg.header.frame_id)
+            )
+        if self.on_image is not None:
+            self.on_image(t, msg)
+
+    def _joint(self, msg) -> None:
+        t = ns(msg.header.stamp)
+        with self.lock:
+            self.joints.append((t, np.array(msg.position), np.array(msg.velocity)))
+        if self.on_joint is not None:
+            self.on_joint(t, msg)
+
+    def send_command(self, values) -> None:
+        self.commands.publish(self.Float64MultiArray(data=[float(v) for v in values]))
+
+    def send_status(self, stamp_ns: int, velocities) -> None:
+        msg = self.ServoStatus()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        msg.state = msg.STATE_SERVOING
+        msg.joint_velocities = [float(v) for v in velocities]
+        self.status.publish(msg)
+        self.send_command(velocities)
+
+    def snapshot(self) -> tuple[list, list]:
+        with self.lock:
+            return list(self.images), list(self.joints)
+
+    def close(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=2.0)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+def start_sim(tmp_path, name: str = "sim", **parameters) -> NodeProcess:
+    argv = [find_executable("sim_node"), *ros_args(parameters)]
+    return NodeProcess(name, argv, env=ros_env(), log_dir=tmp_path).start()
+
+
+def wait_images(probe: Probe, n: int, timeout: float, proc: NodeProcess | None = None) -> bool:
+    def ready() -> bool:
+        if proc is not None and not proc.alive():
+            return True
+        with probe.lock:
+            return len(probe.images) >= n
+
+    return wait_for(ready, timeout) and (proc is None or proc.alive())
+
+
+def rate(stamps_ns: list[int]) -> float:
+    """Rate [Hz] from message stamps: (count - 1) / span."""
+    s = np.sort(np.asarray(stamps_ns, dtype=np.int64))
+    return (len(s) - 1) / ((s[-1] - s[0]) * 1e-9) if len(s) > 1 else 0.0

@@ -1,0 +1,117 @@
+"""sim_node as a process, realtime mode: every topic at its rate, commands integrated, limits, bad input."""
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from par4_bringup.processes import wait_for
+from par4_description import igm, load_params
+from par4_sim.testing import rate, start_sim, wait_images
+
+pytestmark = pytest.mark.ros
+PARAMS = load_params()
+
+
+def test_publishes_every_topic_at_its_rate(tmp_path, probe):
+    sim = start_sim(tmp_path, camera_rate=100.0, joint_state_rate=500.0, marker_rate=10.0)
+    try:
+        assert wait_images(probe, 5, 30.0, sim), sim.log_text()
+        time.sleep(3.0)
+        images, joints = probe.snapshot()
+        with probe.lock:
+            infos, poses, markers = list(probe.infos), list(probe.poses), list(probe.markers)
+    finally:
+        assert sim.stop() == 0, sim.log_text()
+    # Rates from the stamps (generous bounds: the machine is shared).
+    assert 60.0 < rate([i[0] for i in images]) < 101.0
+    assert 250.0 < rate([j[0] for j in joints]) < 505.0
+    assert len(markers) >= 15 and markers[-1] >= 4 + 4 + 8 + 3  # arms, crossbars, legs, nacelle...
+    # Image format, and camera_info / ground truth with the image's stamp.
+    t, _, h, w, enc, step, size, frame = images[-1]
+    assert (h, w, enc, step, size, frame) == (480, 640, "mono8", 640, 640 * 480, "par4_camera")
+    image_stamps = {i[0] for i in images}
+    assert len(image_stamps & {s for s, _ in infos}) >= len(images) - 2
+    assert len(image_stamps & {s for s, _ in poses}) >= len(images) - 2
+    info = infos[-1][1]
+    np.testing.assert_allclose(np.reshape(info.k, (3, 3)), PARAMS.camera.K)
+    assert (info.width, info.height, info.header.frame_id) == (640, 480, "par4_camera")
+    pose = poses[-1][1].pose
+    np.testing.assert_allclose([pose.position.x, pose.position.y, pose.position.z], PARAMS.start_pose[:3], atol=1e-9)
+    assert 2.0 * math.atan2(pose.orientation.z, pose.orientation.w) == pytest.approx(0.0, abs=1e-9)
+    # At rest at the start pose, every joint state is the IGM of the start pose (no encoder noise).
+    np.testing.assert_allclose(joints[-1][1], igm(PARAMS.robot, PARAMS.start_pose), atol=1e-12)
+    assert np.all(joints[-1][2] == 0.0)
+
+
+def _joints_between(probe, t0, t1):
+    _, joints = probe.snapshot()
+    return [j for j in joints if t0 <= j[0] <= t1]
+
+
+def _stream(probe, values, seconds, period=0.02):
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        probe.send_command(values)
+        time.sleep(period)
+
+
+def test_commands_limits_bad_input_and_timeout(tmp_path, probe):
+    sim = start_sim(tmp_path, velocity_limit=0.5, acceleration_limit=20.0, command_timeout=0.1, camera_rate=50.0)
+    try:
+        assert wait_images(probe, 3, 30.0, sim), sim.log_text()
+        now = lambda: probe.node.get_clock().now().nanoseconds  # noqa: E731
+
+        # 1. A command above the velocity limit (the nacelle going up, about qdot = D_inv (0, 0, 1, 0)):
+        #    scaled to 0.5 rad/s on the largest joint, direction kept.
+        t0 = now()
+        _stream(probe, [-2.0, -2.0, -1.6, -1.6], 0.8)
+        t1 = now()
+        js = _joints_between(probe, t0, t1)
+        v = np.array([j[2] for j in js])
+        assert np.max(np.abs(v)) <= 0.5 + 1e-12
+        np.testing.assert_allclose(v[-1], [-0.5, -0.5, -0.4, -0.4], atol=1e-12)
+        # q moved as the integral of the published velocities (trapezoids over the stamps)
+        stamps = np.array([j[0] for j in js]) * 1e-9
+        q = np.array([j[1] for j in js])
+        integral = np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(stamps)[:, None], axis=0)
+        np.testing.assert_allclose(q[-1] - q[0], integral, atol=2e-3)
+        assert q[0][0] - q[-1][0] > 0.25  # about 0.5 rad/s for most of the 0.8 s
+
+        # 2. Bad commands (NaN, wrong length): refused, the robot holds.
+        t2 = now()
+        for _ in range(10):
+            probe.send_command([math.nan, 0.0, 0.0, 0.0])
+            probe.send_command([0.1, 0.1, 0.1])
+            time.sleep(0.03)
+        t3 = now()
+        late = _joints_between(probe, t2 + 100_000_000, t3)  # after 0.1 s (stop within 0.5/20 = 25 ms)
+        assert late and all(np.all(j[2] == 0.0) for j in late)
+        assert np.ptp(np.array([j[1] for j in late]), axis=0).max() == 0.0
+        assert wait_for(lambda: "refused servo/commands" in sim.log_text(), 5.0), sim.log_text()
+
+        # 3. A valid stream that stops: zero velocity after the 0.1 s timeout.
+        _stream(probe, [0.3, 0.3, 0.3, 0.3], 0.5)
+        moving = _joints_between(probe, now() - 200_000_000, now())
+        assert moving and moving[-1][2][2] == pytest.approx(0.3)
+        t4 = now()
+        time.sleep(0.5)
+        after = _joints_between(probe, t4 + 200_000_000, now())  # 0.1 s timeout + 15 ms of deceleration
+        assert after and all(np.all(j[2] == 0.0) for j in after)
+        assert wait_for(lambda: "command stream stopped" in sim.log_text(), 5.0), sim.log_text()
+    finally:
+        assert sim.stop() == 0, sim.log_text()
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [({"camera_rate": -1.0}, "camera_rate"), ({"mode": "fast"}, "mode"),
+     ({"initial_pose": [0.0, 0.0, -3.0, 0.0]}, "unreachable"), ({"camera.fx": -5.0}, "camera.fx")],
+)  # fmt: skip
+def test_invalid_parameters_stop_the_node_with_a_clear_message(tmp_path, params, message):
+    sim = start_sim(tmp_path, **params)
+    assert wait_for(lambda: not sim.alive(), 30.0)
+    assert sim.stop() == 2
+    log = sim.log_text()
+    assert message in log and "Traceback" not in log, log
