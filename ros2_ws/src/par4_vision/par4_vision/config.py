@@ -37,7 +37,7 @@ class TrackerConfig:
     end_margin: float = 0.1  # [fraction of the edge length]
     min_contrast: float = 20.0  # [grey levels]
     relative_contrast: float = 0.5  # [-]
-    irls_iterations: int = 4
+    irls_iterations: int = 2
     scale_floor: float = 0.15  # [px]
     min_samples: int = 16
     max_residual: float = 1.0  # [px]

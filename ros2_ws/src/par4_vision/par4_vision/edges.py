@@ -37,6 +37,7 @@ class EdgeStatus(IntEnum):
     INCONSISTENT = 6  # the two edges do not enclose a leg of the expected width and direction
     BAD_IMAGE = 7  # wrong size/type, no camera matrix, or no contrast at all (e.g. all black)
     OTHER_EDGE_LOST = 8  # this edge was fine but the other edge of the leg was not
+    DEGENERATE = 9  # the leg is seen nearly end-on: too short for its width in the image
 
     @property
     def text(self) -> str:
@@ -53,6 +54,7 @@ _STATUS_TEXT = {
     EdgeStatus.INCONSISTENT: "edges do not enclose a leg of the expected width/direction",
     EdgeStatus.BAD_IMAGE: "unusable image",
     EdgeStatus.OTHER_EDGE_LOST: "other edge of the leg lost",
+    EdgeStatus.DEGENERATE: "leg seen nearly end-on (too short for its width)",
 }
 
 

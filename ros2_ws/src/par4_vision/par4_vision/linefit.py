@@ -61,13 +61,18 @@ def fit_lines(
     reference: np.ndarray | None = None,
     iterations: int = 3,
     scale_floor: float = 0.15,
+    initial: np.ndarray | None = None,
 ) -> LineFit:
     """Robust TLS line of each edge's samples (Tukey IRLS, see the module docstring).
 
     points (E, M, 2) [px] (any finite value where ``mask`` is False), mask (E, M) bool;
     reference (E, 2) or (E, 3): if given, each fitted normal is flipped to make a positive dot
     product with reference[:, :2] (keeps the side convention of the predicted edge);
-    iterations: IRLS iterations after the initial least-squares fit; scale_floor s_min [px].
+    iterations: IRLS iterations after the initial fit; scale_floor s_min [px];
+    initial (E, 3) unit-normal lines: when given (the search origin of each edge), the first robust
+    weights come from the samples' distances to it, less their median (a shift of the whole edge
+    costs nothing), instead of from a plain least-squares fit -- outliers a few pixels away (the
+    border of a part seen behind or in front of the leg) then cannot pull the first fit.
     Edges with fewer than 2 samples get a zero line and count 0. The moments are taken about each
     edge's mean sample, so no precision is lost to the size of the image coordinates.
     """
@@ -80,11 +85,17 @@ def fit_lines(
     x = points[..., 0] - ox[:, None]
     y = points[..., 1] - oy[:, None]
     feats = np.stack((np.ones_like(x), x, y, x * x, y * y, x * y), axis=-1)  # (E, M, 6)
-    nx, ny, off = _tls(np.matmul(w[:, None, :], feats)[:, 0])
-    r = x * nx[:, None] + y * ny[:, None] - off[:, None]
+    if initial is None:
+        nx, ny, off = _tls(np.matmul(w[:, None, :], feats)[:, 0])
+        r = x * nx[:, None] + y * ny[:, None] - off[:, None]
+    else:
+        init = np.asarray(initial, dtype=float)
+        r = points[..., 0] * init[:, 0:1] + points[..., 1] * init[:, 1:2] + init[:, 2:3]
+        srt = np.sort(np.where(mask, r, np.inf), axis=1)
+        r = r - np.where(mask.any(axis=1), srt[rows, np.maximum((mask.sum(axis=1) - 1) // 2, 0)], 0.0)[:, None]
     scale = np.full(E, scale_floor)
     inl = mask
-    for _ in range(iterations):
+    for _ in range(max(iterations, 1) if initial is not None else iterations):
         srt = np.sort(np.where(inl, np.abs(r), np.inf), axis=1)
         med = srt[rows, np.maximum((inl.sum(axis=1) - 1) // 2, 0)]
         scale = np.maximum(MAD_TO_SIGMA * np.where(np.isfinite(med), med, 0.0), scale_floor)

@@ -91,7 +91,7 @@ class SiteSearch:
         self.window = np.arange(-self.w_in, self.w_out + 1)
 
     def __call__(self, flat: np.ndarray, width: int, height: int, lines: np.ndarray, sites: np.ndarray) -> EdgeSites:
-        """flat: the (H, W) float32 image raveled; lines (E, 3) unit-normal (outward) pixel lines;
+        """flat: the (H, W) grey image raveled (any real type); lines (E, 3) unit-normal (outward) pixel lines;
         sites (E, M, 2) points on them [px] -> :class:`EdgeSites`."""
         n0, n1 = lines[:, 0], lines[:, 1]
         horiz = np.abs(n0) >= np.abs(n1)  # search along the row
@@ -115,18 +115,22 @@ class SiteSearch:
         safe = float((height // 2) * width + width // 2)
         start = np.where(inside, base * stride_a[:, None] + o * stride_o[:, None], safe).astype(np.int64)
         step = (sgn * stride_a).astype(np.int64)
-        prof = flat[start[..., None] + step[:, None, None] * self.k]  # (E, M, K)
+        prof = flat[start[..., None] + step[:, None, None] * self.k].astype(np.float32)  # (E, M, K)
         g = prof[..., :-1] - prof[..., 1:]  # (E, M, K-1)
         dn = self.kd[None, :] * a[:, None]  # distance of each difference to the origin line [px]
         allowed = self.room[None, :] & (np.abs(dn) <= self.search)
         prior = np.exp(-0.5 * (dn / self.sigma) ** 2) if self.sigma > 0.0 else 1.0
         weight = np.where(allowed, prior, 0.0).astype(np.float32)
-        kstar = np.argmax(g * weight[:, None, :], axis=-1)  # (E, M)
-        iw = kstar[..., None] + self.window
-        gw = np.maximum(np.take_along_axis(g, iw, axis=-1), 0.0)  # only the right polarity counts
-        total = gw.sum(axis=-1)
-        found = inside & (total > 0.0) & (np.take_along_axis(g, kstar[..., None], axis=-1)[..., 0] > 0.0)
-        cen = (gw * iw).sum(axis=-1) / np.where(total > 0.0, total, 1.0) + (0.5 - reach)
+        E, M = o.shape
+        kstar = np.argmax(g * weight[:, None, :], axis=-1).reshape(-1)  # (E M,)
+        iw = kstar[:, None] + self.window
+        gw = g.reshape(E * M, -1)[np.arange(E * M)[:, None], iw]  # (E M, window)
+        found = inside & (gw[:, self.w_in] > 0.0).reshape(E, M)
+        gw = np.maximum(gw, 0.0)  # only the right polarity counts
+        total = gw.sum(axis=1)
+        cen = ((gw * iw).sum(axis=1) / np.where(total > 0.0, total, 1.0)).reshape(E, M) + (0.5 - reach)
+        total = total.reshape(E, M)
+        found &= total > 0.0
         along = base + sgn[:, None] * cen
         pts = np.where(h2[..., None], np.stack((along, o), axis=-1), np.stack((o, along), axis=-1))
         return EdgeSites(points=pts, contrast=total, found=found, inside=inside)

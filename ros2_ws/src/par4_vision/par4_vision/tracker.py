@@ -45,14 +45,15 @@ class SampleState:
 
 
 def prepare_image(image: np.ndarray, width: int, height: int) -> tuple[np.ndarray | None, str]:
-    """A (H, W) grey image as float32, or (None, reason) when unusable (wrong shape or type)."""
+    """Check a grey image: -> (H, W) uint8 or float32 array (uint16 is scaled to 0-255 floats), or
+    (None, reason) when unusable (wrong shape or type, non-finite values)."""
     a = np.asarray(image)
     if a.ndim != 2:
         return None, f"expected a single-channel (H, W) image, got shape {a.shape}"
     if a.shape != (height, width):
         return None, f"image is {a.shape[1]} x {a.shape[0]}, the camera is {width} x {height}"
     if a.dtype == np.uint8:
-        return a.astype(np.float32), ""
+        return a, ""
     if a.dtype == np.uint16:
         return a.astype(np.float32) * np.float32(1.0 / 256.0), ""
     if a.dtype in (np.float32, np.float64):
@@ -102,7 +103,8 @@ class _Predicted:
     feet: np.ndarray  # (4, 2, 2, 2)
     width: np.ndarray  # (4,) [px]
     angle: np.ndarray  # (4,) [rad]
-    usable: np.ndarray  # (4,) bool: in front, mostly inside the image, non-degenerate
+    usable: np.ndarray  # (4,) bool: in front, mostly inside the image, not seen end-on
+    in_image: np.ndarray  # (4,) bool: in front and mostly inside the image
 
 
 @dataclass
@@ -197,14 +199,17 @@ class Tracker:
             gap = np.abs((pred.lines[:, :, None, :2] * feet).sum(axis=-1) + pred.lines[:, :, None, 2]).max(axis=(1, 2))
             init = pred.usable & ~(tracked & (gap <= cfg.max_prediction_gap))
             tracked &= pred.usable & ~init
-            status[~pred.usable] = int(EdgeStatus.OUT_OF_IMAGE)
+            status[~pred.usable] = int(EdgeStatus.DEGENERATE)
+            status[~pred.in_image] = int(EdgeStatus.OUT_OF_IMAGE)
         self._prev = pred
         initialised = np.zeros(4, dtype=bool)
         res: _Pass | None = None
         for attempt in range(2):
             if init.any() and pred is not None:
                 idx = np.flatnonzero(init)
-                o_lines, o_ends, found = init_search(img, pred.lines[idx], pred.ends[idx], cfg)
+                o_lines, o_ends, found = init_search(
+                    img.astype(np.float32, copy=False), pred.lines[idx], pred.ends[idx], cfg
+                )
                 status[idx[~found]] = int(EdgeStatus.NOT_FOUND)
                 ok_idx = idx[found]
                 lines = lines.copy()
@@ -287,14 +292,17 @@ class Tracker:
         u, v = pts[..., 0], pts[..., 1]
         inside = ((u >= m) & (u <= self.width - 1 - m) & (v >= m) & (v <= self.height - 1 - m)).mean(axis=1)
         length = np.sqrt(((ends[:, 1] - ends[:, 0]) ** 2).sum(axis=1))
-        usable = (
-            finite
-            & np.asarray(prediction.in_front, dtype=bool)
-            & (inside >= cfg.min_in_image)
-            & (width > 1.0)
-            & (length > 4.0 * width)
+        in_image = finite & np.asarray(prediction.in_front, dtype=bool) & (inside >= cfg.min_in_image)
+        elongated = (width > 1.0) & (length > 4.0 * width)
+        return _Predicted(
+            lines=lines,
+            ends=ends,
+            feet=feet,
+            width=width,
+            angle=_pair_angle(lines),
+            usable=in_image & elongated,
+            in_image=in_image,
         )
-        return _Predicted(lines=lines, ends=ends, feet=feet, width=width, angle=_pair_angle(lines), usable=usable)
 
     def _moving_edges(self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray) -> _Pass:
         """One pass over the 4 legs: lines (4, 2, 3), feet (4, 2, 2, 2) -> results over E = 8 edges."""
@@ -313,7 +321,12 @@ class Tracker:
         thr = np.maximum(cfg.min_contrast, cfg.relative_contrast * np.where(nu > 0, med, 0.0))
         keep = usable & (contrast >= thr[:, None])
         fit = fit_lines(
-            found.points, keep, reference=ln, iterations=int(cfg.irls_iterations), scale_floor=cfg.scale_floor
+            found.points,
+            keep,
+            reference=ln,
+            iterations=int(cfg.irls_iterations),
+            scale_floor=cfg.scale_floor,
+            initial=ln,
         )
         new = np.where((fit.count >= 2)[:, None], fit.lines, ln)
         # New feet: the old feet projected on the new line; the sampled extent lies between them.

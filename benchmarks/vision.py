@@ -1,0 +1,240 @@
+"""Leg-edge tracker benchmark (issue 4): accuracy against the renderer's truth, time per frame, assignment.
+
+    .venv/bin/python benchmarks/vision.py            # full run (a few minutes on a shared 2-core machine)
+    .venv/bin/python benchmarks/vision.py --quick    # fewer poses and frames
+
+1. Accuracy: random poses of the nominal workspace (leg axes >= 0.1 m from the camera centre,
+   seeded), rendered 640 x 480 with no noise and with Gaussian noise sigma = 8 grey levels. Per
+   pose the tracker starts from the prediction (the model's edges at the joints, pose by the FGM
+   from the start pose), then tracks 4 more renders of the same pose (fresh noise). Line error:
+   distance of the true edge from the fitted line over the visible segment, RMS over the segment
+   (renderer ground truth); the table gives the RMS over edges of that per-edge RMS, its 95th
+   percentile and the largest distance anywhere.
+2. Trajectories: the seed's two scenarios, poses interpolated linearly from params.start_pose to
+   params.scenarios['rotation'] and ['general'], tracked frame to frame with the prediction from
+   the joints (warm-started FGM, as in the vision node). Counts edges assigned to the wrong leg or
+   to the twin leg (nearer another silhouette than their own) and visible edges reported invalid.
+3. Time: tracker.track() alone (one thread: cv2.setNumThreads(1); numpy does not thread these
+   small arrays), per frame while tracking, and the (re)initialisation frames; the prediction
+   (FGM + model edges) separately. Wall-clock on this machine, shared with other work: see the
+   load average in the JSON.
+
+Writes benchmarks/results/vision.json and prints a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from par4_description.geometry import igm, random_poses
+from par4_description.params import default_params_path, load_params
+from par4_sim.render import Renderer, RenderOptions
+from par4_vision.evaluation import all_leg_edges, score_edges
+from par4_vision.prediction import PosePredictor, predict_from_joints
+from par4_vision.tracker import Tracker
+
+RESULTS = Path(__file__).resolve().parent / "results" / "vision.json"
+NOISE_LEVELS = (0.0, 8.0)
+
+
+def _stats_ms(samples: list[float]) -> dict[str, float]:
+    a = np.asarray(samples) * 1e3
+    if a.size == 0:
+        return {"n": 0}
+    return {
+        "n": int(a.size),
+        "median": float(np.median(a)),
+        "mean": float(a.mean()),
+        "p95": float(np.percentile(a, 95)),
+        "max": float(a.max()),
+    }
+
+
+def _line_stats(rms: list[float], mx: list[float]) -> dict[str, float]:
+    r = np.asarray(rms)
+    if r.size == 0:
+        return {"edges": 0}
+    return {
+        "edges": int(r.size),
+        "rms_px": float(np.sqrt(np.mean(r * r))),
+        "p95_px": float(np.percentile(r, 95)),
+        "worst_edge_rms_px": float(r.max()),
+        "max_px": float(np.max(mx)),
+    }
+
+
+def accuracy(params, n_poses: int, repeats: int, seed: int) -> dict:
+    """Section 1: random poses, init then tracking on fresh renders of the same pose."""
+    poses = random_poses(params, n_poses, np.random.default_rng(seed), min_axis_distance=0.1)
+    out = {}
+    for noise in NOISE_LEVELS:
+        renderer = Renderer(params, RenderOptions(noise_sigma=noise, seed=seed + 1))
+        init_rms, init_max, trk_rms, trk_max = [], [], [], []
+        t_init, t_track = [], []
+        visible = valid_init = valid_trk = visible_trk = wrong = 0
+        for X in poses:
+            q = igm(params.robot, X)
+            pred = predict_from_joints(params, q)
+            tracker = Tracker(params.camera.K, params.camera.width, params.camera.height)
+            all_edges = all_leg_edges(params, q, X)
+            for k in range(repeats + 1):
+                res = renderer.render(q, X)
+                t0 = time.perf_counter()
+                es = tracker.track(res.image, pred)
+                dt = time.perf_counter() - t0
+                sc = score_edges(es, res.edges_pixel, res.segments, res.visible, all_edges)
+                wrong += int(sc.wrong.sum())
+                ok = sc.scored & ~sc.wrong
+                if k == 0:
+                    t_init.append(dt)
+                    visible += int(res.visible.sum())
+                    valid_init += int(sc.scored.sum())
+                    init_rms += list(sc.rms[ok])
+                    init_max += list(sc.max[ok])
+                else:
+                    t_track.append(dt)
+                    visible_trk += int(res.visible.sum())
+                    valid_trk += int(sc.scored.sum())
+                    trk_rms += list(sc.rms[ok])
+                    trk_max += list(sc.max[ok])
+        out[f"noise_{noise:g}"] = {
+            "noise_sigma": noise,
+            "poses": len(poses),
+            "init": {**_line_stats(init_rms, init_max), "visible": visible, "valid": valid_init},
+            "tracking": {**_line_stats(trk_rms, trk_max), "visible": visible_trk, "valid": valid_trk},
+            "wrong_assignments": wrong,
+            "time_init_ms": _stats_ms(t_init),
+            "time_track_ms": _stats_ms(t_track),
+        }
+    return out
+
+
+def trajectories(params, frames: int, seed: int) -> dict:
+    """Section 2: the seed's scenarios tracked frame to frame with the node's prediction."""
+    out = {}
+    start = np.asarray(params.start_pose, dtype=float)
+    for name in ("rotation", "general"):
+        goal = np.asarray(params.scenarios[name], dtype=float)
+        s = np.linspace(0.0, 1.0, frames)
+        poses = start[None, :] + s[:, None] * (goal - start)[None, :]
+        for noise in NOISE_LEVELS:
+            renderer = Renderer(params, RenderOptions(noise_sigma=noise, seed=seed + 2))
+            tracker = Tracker(params.camera.K, params.camera.width, params.camera.height)
+            predictor = PosePredictor(params)
+            rms, mx, t_track, t_init, t_pred = [], [], [], [], []
+            wrong = invalid_visible = scored = visible = reinit = 0
+            for X in poses:
+                q = igm(params.robot, X)
+                res = renderer.render(q, X)
+                t0 = time.perf_counter()
+                pred = predictor.predict(q)
+                t1 = time.perf_counter()
+                es = tracker.track(res.image, pred)
+                t2 = time.perf_counter()
+                t_pred.append(t1 - t0)
+                (t_init if es.initialised.any() else t_track).append(t2 - t1)
+                reinit += int(es.initialised.sum())
+                sc = score_edges(es, res.edges_pixel, res.segments, res.visible, all_leg_edges(params, q, X))
+                wrong += int(sc.wrong.sum())
+                ok = sc.scored & ~sc.wrong
+                rms += list(sc.rms[ok])
+                mx += list(sc.max[ok])
+                scored += int(sc.scored.sum())
+                visible += int(res.visible.sum())
+                invalid_visible += int((res.visible & ~es.valid).sum())
+            out[f"{name}_noise_{noise:g}"] = {
+                "scenario": name,
+                "noise_sigma": noise,
+                "frames": frames,
+                "edges_visible": visible,
+                "edges_valid_and_visible": scored,
+                "visible_but_invalid": invalid_visible,
+                "wrong_assignments": wrong,
+                "leg_initialisations": reinit,
+                **_line_stats(rms, mx),
+                "time_track_ms": _stats_ms(t_track),
+                "time_init_ms": _stats_ms(t_init),
+                "time_prediction_ms": _stats_ms(t_pred),
+            }
+    return out
+
+
+def table(results: dict) -> str:
+    lines = [
+        "| run | noise | edges (valid/visible) | line RMS [px] | p95 [px] | max [px] | wrong leg "
+        "| track ms med/p95 | init ms med |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results["accuracy"].values():
+        for phase in ("init", "tracking"):
+            p = r[phase]
+            t = r["time_track_ms"] if phase == "tracking" else r["time_init_ms"]
+            tm = f"{t['median']:.3f}/{t['p95']:.3f}" if phase == "tracking" else "-"
+            ti = f"{r['time_init_ms']['median']:.2f}" if phase == "init" else "-"
+            lines.append(
+                f"| random poses, {phase} | {r['noise_sigma']:g} | {p['valid']}/{p['visible']} | {p['rms_px']:.3f} | "
+                f"{p['p95_px']:.3f} | {p['max_px']:.3f} | {r['wrong_assignments'] if phase == 'init' else ''} | "
+                f"{tm} | {ti} |"
+            )
+    for r in results["trajectories"].values():
+        t, ti = r["time_track_ms"], r["time_init_ms"]
+        init = f"{ti['median']:.2f}" if ti.get("n") else "-"
+        lines.append(
+            f"| {r['scenario']} trajectory ({r['frames']} frames) | {r['noise_sigma']:g} | "
+            f"{r['edges_valid_and_visible']}/{r['edges_visible']} | {r['rms_px']:.3f} | {r['p95_px']:.3f} | "
+            f"{r['max_px']:.3f} | {r['wrong_assignments']} | {t['median']:.3f}/{t['p95']:.3f} | {init} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="20 poses, 60 frames per trajectory")
+    ap.add_argument("--poses", type=int, default=100)
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=4)
+    ap.add_argument("--out", type=Path, default=RESULTS)
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.poses, args.frames = 20, 60
+    cv2.setNumThreads(1)
+    params = load_params(default_params_path())
+    t0 = time.time()
+    results = {
+        "benchmark": "vision",
+        "issue": 4,
+        "image": [params.camera.width, params.camera.height],
+        "targets": {"line_rms_px_no_noise": 0.1, "line_rms_px_noise_8": 0.25, "track_ms": 1.0, "wrong_assignments": 0},
+        "reference": "ViSP vpMeLine on similar images: about 0.5 px RMS, 1.2 px max (issue 4, not re-measured here)",
+        "accuracy": accuracy(params, args.poses, 4, args.seed),
+        "trajectories": trajectories(params, args.frames, args.seed),
+        "machine": {
+            "python": sys.version.split()[0],
+            "numpy": np.__version__,
+            "opencv": cv2.__version__,
+            "cpu": platform.processor() or platform.machine(),
+            "cores": os.cpu_count(),
+            "load_average": list(os.getloadavg()),
+            "cv2_threads": cv2.getNumThreads(),
+        },
+    }
+    results["duration_s"] = time.time() - t0
+    md = table(results)
+    print(md)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({**results, "table": md}, indent=2) + "\n", encoding="utf-8")
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
