@@ -1,0 +1,56 @@
+"""`par4 render`: the PNG is the renderer's image, the JSON holds the model's edges; bad input exits 2."""
+
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from par4_bringup.cli import main
+from par4_description import igm, load_params, model_edges
+from par4_sim.render import Renderer, RenderOptions
+
+PARAMS = load_params()
+
+
+def test_pose_writes_the_image_and_its_edges(tmp_path, capsys):
+    png = tmp_path / "out" / "frame.png"
+    assert main(["render", "--pose", "0.1", "-0.1", "-0.85", "20", "-o", str(png), "--noise", "2", "--seed", "4"]) == 0
+    assert "8/8 edges visible" in capsys.readouterr().out
+    X = np.array([0.1, -0.1, -0.85, math.radians(20.0)])
+    q = igm(PARAMS.robot, X)
+    image = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
+    expected = Renderer(PARAMS, RenderOptions(noise_sigma=2.0, seed=4)).render(q, X).image
+    assert image.dtype == np.uint8 and np.array_equal(image, expected)
+    doc = json.loads(png.with_suffix(".json").read_text())
+    me = model_edges(PARAMS, q, X)
+    assert doc["pose"]["theta_deg"] == pytest.approx(20.0)
+    np.testing.assert_allclose(doc["joints_deg"], np.degrees(q))
+    assert [(e["leg"], e["edge"]) for e in doc["edges"]] == [(i, j) for i in range(1, 5) for j in (1, 2)]
+    np.testing.assert_allclose([e["normal_pixel"] for e in doc["edges"]], me.n_p.reshape(8, 3), atol=1e-12)
+    np.testing.assert_allclose([e["normal_camera"] for e in doc["edges"]], me.n_c.reshape(8, 3), atol=1e-12)
+    assert all(e["visible"] and len(e["segment_px"]) == 2 for e in doc["edges"])
+
+
+def test_joints_in_degrees_give_the_fgm_pose(tmp_path):
+    X = np.array([0.02, 0.03, -0.88, math.radians(-10.0)])
+    q_deg = np.degrees(igm(PARAMS.robot, X))
+    png = tmp_path / "j.png"
+    edges = tmp_path / "edges.json"
+    assert main(["render", "--joints", *[f"{v:.12f}" for v in q_deg], "-o", str(png), "--edges", str(edges)]) == 0
+    doc = json.loads(edges.read_text())
+    p = doc["pose"]
+    np.testing.assert_allclose([p["x"], p["y"], p["z"], math.radians(p["theta_deg"])], X, atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["--pose", "0", "0", "-3", "0"], ["--joints", "40", "40", "45", "nan"], ["--scenario", "nowhere"],
+     ["--noise", "-1"], ["--joints", "90", "0", "90", "0"], ["-o", "frame.unknown"], ["--params", "/no/file.yaml"]],
+)  # fmt: skip
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["render", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("par4 render: error:") and "\n" not in err and "Traceback" not in err
