@@ -30,6 +30,7 @@ renderer with a given seed produces the same sequence of images.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -41,7 +42,6 @@ from .scene import Appearance, RobotSolids, plate_outlines, robot_solids
 
 __all__ = ["RenderOptions", "RenderResult", "Renderer", "cylinder_edge_normals"]
 
-_KMAX = 6  # sides per convex polygon (padded with inactive sides)
 _INACTIVE = np.array([0.0, 0.0, -1e9])  # a side every pixel is far inside of
 _FILL_INSET = 1.5  # [px] flat solids: OpenCV fills the outline moved this much inwards...
 _FILL_SAFE = 2.5  # [px] ...which surely covers the pixels this deep; the rest is computed exactly
@@ -84,7 +84,6 @@ class RenderOptions:
                 raise ValueError(f"RenderOptions.{name}: invalid value {value!r}")
 
 
-@dataclass
 class RenderResult:
     """One rendered frame and the ground truth of the observed legs i1 (model.md conventions).
 
@@ -93,15 +92,38 @@ class RenderResult:
     piece of the edge segment (NaN when nothing is visible); visible: (4, 2) bool, the edge is
     inside the image and not occluded over at least half of its projected length;
     visible_fraction: (4, 2) that fraction; t: the time the frame was drawn for [s].
+    ``segments``, ``visible`` and ``visible_fraction`` are computed on first use.
     """
 
-    image: np.ndarray
-    edges_pixel: np.ndarray
-    edges_camera: np.ndarray
-    segments: np.ndarray
-    visible: np.ndarray
-    visible_fraction: np.ndarray
-    t: float = 0.0
+    def __init__(self, image: np.ndarray, edges_pixel: np.ndarray, edges_camera: np.ndarray, t: float,
+                 visibility: Callable[[], tuple[np.ndarray, np.ndarray]]) -> None:  # fmt: skip
+        self.image = image
+        self.edges_pixel = edges_pixel
+        self.edges_camera = edges_camera
+        self.t = t
+        self._visibility = visibility
+        self._vis: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _get(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._vis is None:
+            segments, fraction = self._visibility()
+            self._vis = (segments.copy(), fraction.copy())
+        return self._vis
+
+    @property
+    def segments(self) -> np.ndarray:
+        return self._get()[0]
+
+    @property
+    def visible_fraction(self) -> np.ndarray:
+        return self._get()[1]
+
+    @property
+    def visible(self) -> np.ndarray:
+        return self._get()[1] >= 0.5
+
+    def __repr__(self) -> str:
+        return f"RenderResult(image={self.image.shape} uint8, t={self.t:g})"
 
 
 def cylinder_edge_normals(A_c: np.ndarray, u_c: np.ndarray, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -170,23 +192,42 @@ def _row_intervals(a: np.ndarray, e: np.ndarray, tau_in: np.ndarray, width: int)
 
 
 def _polygon_sides(verts: np.ndarray) -> np.ndarray:
-    """Sides (V, 3) of a convex polygon given by its vertices (V, 2) in pixels, interior negative."""
-    lines = _line_through(verts, np.roll(verts, -1, axis=0))
-    return _orient(lines, np.broadcast_to(verts.mean(axis=0), verts.shape))
+    """Sides (V, 3) of a convex polygon given by its vertices (V, 2) in pixels, interior negative.
+
+    Side k runs from vertex k to vertex k + 1 ((a, b) unit). Plain Python: V is small.
+    """
+    pts = verts.tolist()
+    n = len(pts)
+    cu, cv = sum(p[0] for p in pts) / n, sum(p[1] for p in pts) / n
+    out = []
+    for k in range(n):
+        (u0, v0), (u1, v1) = pts[k], pts[(k + 1) % n]
+        a, b = v0 - v1, u1 - u0
+        norm = math.hypot(a, b) or 1e-300
+        a, b = a / norm, b / norm
+        c = -(a * u0 + b * v0)
+        if a * cu + b * cv + c > 0.0:
+            a, b, c = -a, -b, -c
+        out.append((a, b, c))
+    return np.array(out)
 
 
 def _inset_polygon(sides: np.ndarray, inset: float) -> np.ndarray | None:
     """Vertices (V, 2) of the convex polygon of cyclic ``sides`` (V, 3) moved ``inset`` px inwards,
-    or None when it vanishes (the polygon is thinner than 2 inset)."""
-    moved = sides.copy()
-    moved[:, 2] += inset
-    h = np.cross(np.roll(moved, 1, axis=0), moved)  # vertex k: sides k-1 and k
-    if np.any(np.abs(h[:, 2]) < 1e-12):
-        return None
-    pts = h[:, :2] / h[:, 2:3]
-    if np.any(pts @ moved[:, :2].T + moved[:, 2] > 1e-6):  # a vertex outside: the polygon flipped
-        return None
-    return pts
+    or None when it vanishes (the polygon is thinner than 2 inset). Plain Python: V is small."""
+    s = [(a, b, c + inset) for a, b, c in sides.tolist()]
+    n = len(s)
+    pts = []
+    for k in range(n):  # vertex k: sides k - 1 and k
+        (ap, bp, cp), (a, b, c) = s[k - 1], s[k]
+        w = ap * b - bp * a
+        if abs(w) < 1e-12:
+            return None
+        pts.append(((bp * c - cp * b) / w, (cp * a - ap * c) / w))
+    for u, v in pts:  # a vertex outside: the polygon flipped
+        if any(a * u + b * v + c > 1e-6 for a, b, c in s):
+            return None
+    return np.array(pts)
 
 
 def _layers(vmin: np.ndarray, vmax: np.ndarray) -> np.ndarray:
@@ -320,29 +361,27 @@ class Renderer:
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(X)) and math.isfinite(t)):
             raise ValueError("render: q, X and t must be finite")
         key = (q.tobytes(), X.tobytes(), float(t) if self.options.distractor else None)
-        if self._cache is not None and self._cache[0] == key:  # same scene as last frame: reuse it
-            _, img, legs, segments, fraction = self._cache
-        else:
+        if self._cache is None or self._cache["key"] != key:
             solids = robot_solids(self.params, q, X, self.appearance, self._outlines)
             prims, legs = self._primitives(solids, t)
             order = np.argsort(-prims["depth"], kind="stable")  # far first
-            img = self._rasterise(prims, order)
-            rank = np.empty_like(order)
-            rank[order] = np.arange(len(order))
-            segments, fraction = self._visibility(prims, rank, legs)
-            self._cache = (key, img, legs, segments, fraction)
+            self._cache = {"key": key, "img": self._rasterise(prims, order), "legs": legs, "prims": prims,
+                           "order": order, "vis": None}  # fmt: skip
+        cache = self._cache
+        img = cache["img"]
         img_u8 = self._finish(img, t)
         if img_u8 is img:
             img_u8 = img.copy()  # the cached composite stays private
-        return RenderResult(
-            image=img_u8,
-            edges_pixel=legs["p_n"].copy(),
-            edges_camera=legs["n_c"].copy(),
-            segments=segments.copy(),
-            visible=fraction >= 0.5,
-            visible_fraction=fraction.copy(),
-            t=float(t),
-        )
+        return RenderResult(img_u8, cache["legs"]["p_n"].copy(), cache["legs"]["n_c"].copy(), float(t),
+                            lambda: self._cached_visibility(cache))  # fmt: skip
+
+    def _cached_visibility(self, cache: dict) -> tuple[np.ndarray, np.ndarray]:
+        if cache["vis"] is None:
+            order = cache["order"]
+            rank = np.empty_like(order)
+            rank[order] = np.arange(len(order))
+            cache["vis"] = self._visibility(cache["prims"], rank, cache["legs"])
+        return cache["vis"]
 
     def _primitives(self, s: RobotSolids, t: float):
         """All solids as convex pixel polygons: -> (prims dict, observed-leg data)."""
@@ -360,10 +399,11 @@ class Renderer:
         if self.options.distractor:
             polys.append((self._distractor(t), a.distractor, 0.0))  # nearest of all
         n = n_cyl + len(polys)
-        L = np.empty((n, _KMAX, 3))
+        kmax = max([4] + [len(px) for px, _, _ in polys])  # sides per polygon (padded with inactive sides)
+        L = np.empty((n, kmax, 3))
         L[:] = _INACTIVE
         L[:n_cyl, :4] = lines
-        verts = np.empty((n, _KMAX, 2))
+        verts = np.empty((n, kmax, 2))
         verts[:n_cyl, :4] = corners
         verts[:n_cyl, 4:] = corners[:, 3:4]
         nverts = np.full(n, 4)
