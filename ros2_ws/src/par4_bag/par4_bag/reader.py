@@ -26,7 +26,13 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 SQLITE_MAGIC = b"SQLite format 3\x00"
 # What a damaged or truncated file can raise inside the mcap library (and zstd/lz4 below it).
 READ_ERRORS: tuple[type[BaseException], ...] = (McapError, EOFError, OSError, ValueError, KeyError, IndexError,
-                                                 MemoryError, RuntimeError, AssertionError)
+                                                 MemoryError, RuntimeError, AssertionError, struct.error)
+try:
+    import zstandard
+
+    READ_ERRORS += (zstandard.ZstdError,)
+except ImportError:  # pragma: no cover
+    pass
 
 
 class BagError(Exception):

@@ -47,7 +47,7 @@ class TopicSink:
         self._last_seq: int | None = None
         self._rec = recorder
 
-    def __call__(self, data: bytes, info: Mapping[str, Any] | None = None) -> None:
+    def __call__(self, data: bytes, info: Mapping[str, Any] | None) -> None:  # no default: rclpy then passes info
         c = self.counts
         c.received += 1
         now = time.time_ns()

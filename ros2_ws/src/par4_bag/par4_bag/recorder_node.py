@@ -100,7 +100,8 @@ class RecorderNode(Node):
 
         # --- the bag ----------------------------------------------------------------------------
         bag_dir = Path(self.cfg["output_dir"]) if self.cfg["output_dir"] else default_bag_dir()
-        writer = BagWriter(bag_dir, self.cfg["compression"], self.cfg["chunk_size"], custom_data=custom)
+        writer = BagWriter(bag_dir, self.cfg["compression"], self.cfg["chunk_size"], custom_data=custom,
+                           compression_level=self.cfg["compression_level"])
         self.bag_dir = bag_dir
         self.recorder = Recorder(
             writer,
@@ -196,6 +197,24 @@ class RecorderNode(Node):
         return info
 
 
+def drain(executor: SingleThreadedExecutor, node: RecorderNode, limit: float = 3.0, quiet: float = 0.1) -> None:
+    """Take what the middleware already holds for us (a recorder behind its publishers) before
+    closing: spin until nothing arrived for ``quiet`` seconds, at most ``limit`` seconds."""
+
+    def received() -> int:
+        return sum(s.counts.received for s in node.recorder.sinks.values())
+
+    deadline = time.monotonic() + limit
+    last, idle_since = received(), time.monotonic()
+    while time.monotonic() < deadline and node.recorder.error is None and rclpy.ok():
+        executor.spin_once(timeout_sec=0.02)
+        now, count = time.monotonic(), received()
+        if count != last:
+            last, idle_since = count, now
+        elif now - idle_since > quiet:
+            return
+
+
 class _StopFlag:
     def __init__(self) -> None:
         self.signum: int | None = None
@@ -217,6 +236,7 @@ def main(args: list[str] | None = None) -> int:
         executor.add_node(node)
         while stop.signum is None and rclpy.ok() and node.recorder.error is None:
             executor.spin_once(timeout_sec=0.1)
+        drain(executor, node)
         if node.recorder.error is not None:
             code = 1
     except (RecorderParamError, BagWriteError, ValueError) as exc:  # ParamError is a ValueError

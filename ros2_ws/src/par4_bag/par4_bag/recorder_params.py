@@ -54,9 +54,11 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec(
         "compression",
         "zstd",
-        f"chunk compression, one of {sorted(COMPRESSIONS)}",
-        lambda v: None if v in COMPRESSIONS else f"must be one of {sorted(COMPRESSIONS)}",
+        f"chunk compression, one of {list(COMPRESSIONS)}",
+        lambda v: None if v in COMPRESSIONS else f"must be one of {list(COMPRESSIONS)}",
     ),
+    ParamSpec("compression_level", 1, "codec level (zstd -7..22: 1 = fast, 3 = the codec's default; lz4 0..16)",
+              lambda v: None if -7 <= v <= 22 else "must be in [-7, 22]"),
     ParamSpec("chunk_size", 4 * 1024 * 1024, "uncompressed chunk size [bytes], >= 1024",
               lambda v: None if v >= 1024 else "must be >= 1024 bytes"),
     ParamSpec("flush_period", 0.2, "longest time data waits in memory before it is written as a chunk [s]", _positive),

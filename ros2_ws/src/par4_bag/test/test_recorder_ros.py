@@ -97,6 +97,12 @@ def test_sigint_finishes_a_bag_the_peer_reads_and_the_report_uses(tmp_path):
                                                                    synthetic.WIDTH * synthetic.HEIGHT)
     assert n == summary.statistics.message_count and stamps == sorted(stamps) and len(set(stamps)) == FRAMES
 
+    # per-message info: the publisher's sequence numbers (consecutive) and source times (publish_time)
+    msgs = list(open_bag(bag).messages(topics=["/camera/image_raw"]))
+    seqs = [m.sequence for m in msgs]
+    assert seqs[0] >= 1 and seqs == list(range(seqs[0], seqs[0] + FRAMES))
+    assert all(0 < m.log_time - m.publish_time < 1_000_000_000 for m in msgs)
+
     # the report of the recorded run: every figure, the known decay rate
     result = make_report(open_bag(bag), tmp_path / "report")
     for name in FIGURES:

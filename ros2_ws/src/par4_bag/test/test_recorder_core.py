@@ -1,0 +1,70 @@
+"""The recorder core without ROS: counts, sequence gaps, backlog overflow, timed flush, stop."""
+
+import json
+
+from par4_bag.mcap_writer import BagWriter
+from par4_bag.msgdefs import definition
+from par4_bag.reader import open_bag
+from par4_bag.recorder import Recorder
+from par4_bag.recorder_params import RecorderParamError, parse_custom_data, validate
+from par4_bringup.processes import wait_for
+
+T0 = 1_700_000_000_000_000_000
+
+
+def info(seq, t):
+    return {"source_timestamp": t - 1000, "received_timestamp": t, "publication_sequence_number": seq,
+            "reception_sequence_number": None}
+
+
+def test_counts_gaps_and_times(tmp_path):
+    rec = Recorder(BagWriter(tmp_path / "b"), flush_period=0.05)
+    sink = rec.add_topic("/chatter", definition("std_msgs/msg/String"))
+    for seq in (1, 2, 3, 7, 8):  # 4, 5, 6 never arrived
+        sink(b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00", info(seq, T0 + seq))
+    sink.publishers = 2  # two publishers: their numbers interleave, no gap can be told
+    sink(b"\x00\x01\x00\x00\x02\x00\x00\x00b\x00", info(1, T0 + 20))
+    sink(b"\x00\x01\x00\x00\x02\x00\x00\x00c\x00", info(9, T0 + 21))
+    meta = rec.stop()
+    c = rec.counts()["/chatter"]
+    assert (c["received"], c["written"], c["seq_gaps"], c["overflow"]) == (7, 7, 3, 0)
+    assert rec.drops() == 3
+    assert json.loads(meta["custom_data"]["par4_recorder_counts"])["/chatter"]["seq_gaps"] == 3
+    msgs = list(open_bag(tmp_path / "b").messages())
+    assert [m.sequence for m in msgs] == [1, 2, 3, 7, 8, 1, 9]
+    assert all(m.log_time - m.publish_time == 1000 for m in msgs)
+    assert "| /chatter | 7 | 7 |" in rec.table(1.0)
+
+
+def test_backlog_overflow_is_counted_not_stored(tmp_path):
+    rec = Recorder(BagWriter(tmp_path / "b"), max_queue_bytes=1)  # nothing fits
+    sink = rec.add_topic("/chatter", definition("std_msgs/msg/String"))
+    sink(b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00", info(1, T0))
+    rec.stop()
+    assert rec.counts()["/chatter"]["overflow"] == 1 and rec.counts()["/chatter"]["written"] == 0
+
+
+def test_timed_flush_puts_a_quiet_topic_on_disk(tmp_path):
+    rec = Recorder(BagWriter(tmp_path / "b", chunk_size=1 << 24), flush_period=0.05)
+    sink = rec.add_topic("/chatter", definition("std_msgs/msg/String"))
+    path = tmp_path / "b" / "b_0.mcap"
+    size = path.stat().st_size
+    sink(b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00", info(1, T0))  # far below the chunk size
+    assert wait_for(lambda: path.stat().st_size > size, 5.0), "the chunk was not written by the timed flush"
+    damaged = open_bag(path)  # what a SIGKILL now would leave
+    assert not damaged.complete and damaged.topics["/chatter"].count == 1
+    rec.stop()
+
+
+def test_parameter_schema_validation():
+    cfg = validate({"compression": "lz4", "chunk_size": 2048, "flush_period": 1})
+    assert cfg["flush_period"] == 1.0 and cfg["include_regex"] == "" and cfg["compression_level"] == 1
+    for bad in ({"compression": "bz2"}, {"chunk_size": 10}, {"include_regex": "("}, {"flush_period": 0.0},
+                {"queue_depth": "10"}, {"custom_data": "novalue"}):
+        try:
+            validate(bad)
+        except RecorderParamError as exc:
+            assert next(iter(bad)) in str(exc)
+        else:
+            raise AssertionError(f"{bad} accepted")
+    assert parse_custom_data("goal=0 0 -0.85 20; run = demo ;") == {"goal": "0 0 -0.85 20", "run": "demo"}
