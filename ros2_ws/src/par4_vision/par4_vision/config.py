@@ -19,7 +19,9 @@ class TrackerConfig:
     pixels); the peak is weighted by a Gaussian of ``search_prior`` px around the line (nearest
     edge preferred). A site is kept when its contrast (grey levels) is at least
     max(``min_contrast``, ``relative_contrast`` x the median contrast of its edge).
-    Robust fit: ``irls_iterations`` Tukey iterations, scale floor ``scale_floor`` px. An edge is
+    Robust fit: a first line by consensus (the candidate through two sites with the most sites
+    within ``consensus_tolerance`` px), then ``irls_iterations`` Tukey iterations, scale floor
+    ``scale_floor`` px. An edge is
     valid with at least ``min_samples`` kept sites and an RMS residual <= ``max_residual`` px; a
     leg is valid when both edges are and they enclose it: width within ``width_tolerance``
     (relative) of the expected one and direction within ``max_angle_error_deg``.
@@ -38,6 +40,7 @@ class TrackerConfig:
     min_contrast: float = 20.0  # [grey levels]
     relative_contrast: float = 0.5  # [-]
     irls_iterations: int = 2
+    consensus_tolerance: float = 0.5  # [px]
     scale_floor: float = 0.15  # [px]
     min_samples: int = 16
     max_residual: float = 1.0  # [px]
@@ -68,6 +71,7 @@ class TrackerConfig:
             "window_outer",
             "min_contrast",
             "scale_floor",
+            "consensus_tolerance",
             "max_residual",
             "width_tolerance",
             "max_angle_error_deg",

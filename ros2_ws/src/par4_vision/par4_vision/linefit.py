@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LineFit", "fit_lines"]
+__all__ = ["LineFit", "fit_lines", "consensus_lines"]
 
 TUKEY_C = 4.685
 MAD_TO_SIGMA = 1.4826
@@ -53,6 +53,41 @@ def _tls(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     ang = 0.5 * np.arctan2(2.0 * sxy, sxx_syy)  # major axis direction
     nx, ny = -np.sin(ang), np.cos(ang)
     return nx, ny, nx * mx + ny * my
+
+
+# Pairs of ranks (as fractions of the kept samples, in order along the edge) defining the candidate
+# lines of :func:`consensus_lines`: every pair at least 0.3 apart among 7 evenly spread ranks.
+_Q = np.array([0.04, 0.18, 0.33, 0.5, 0.67, 0.82, 0.96])
+_PAIRS = np.array([(i, j) for i in range(7) for j in range(i + 1, 7) if _Q[j] - _Q[i] >= 0.3])
+
+
+def consensus_lines(points: np.ndarray, mask: np.ndarray, tol: float = 0.5) -> np.ndarray:
+    """A robust first line per edge: the best of a fixed set of candidates, RANSAC-like but deterministic.
+
+    The candidates join kept samples at set ranks along the edge (pairs of ``_Q``, 15 of them); the
+    one with the most samples within ``tol`` px wins. Robust to outliers gathered at one end (a
+    part seen in front of the leg's end) and to a rotated search origin. points (E, M, 2) ordered
+    along each edge, mask (E, M) -> lines (E, 3) with unit normals (zeros with fewer than 2 samples).
+    """
+    E, M = mask.shape
+    n_kept = mask.sum(axis=1)
+    order = np.argsort(~mask, axis=1, kind="stable")  # kept samples first, in their order
+    ranks = np.minimum((_Q[None, :] * n_kept[:, None]).astype(np.int64), np.maximum(n_kept - 1, 0)[:, None])
+    idx = np.take_along_axis(order, ranks, axis=1)  # (E, 7) sample index at each rank
+    rows = np.arange(E)[:, None]
+    p = points[rows, idx[:, _PAIRS[:, 0]]]  # (E, P, 2)
+    q = points[rows, idx[:, _PAIRS[:, 1]]]
+    d = q - p
+    norm = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
+    inv = 1.0 / np.where(norm > 0.0, norm, 1.0)
+    nx, ny = -d[..., 1] * inv, d[..., 0] * inv  # (E, P)
+    c = -(nx * p[..., 0] + ny * p[..., 1])
+    r = nx[..., None] * points[:, None, :, 0] + ny[..., None] * points[:, None, :, 1] + c[..., None]  # (E, P, M)
+    score = ((np.abs(r) < tol) & mask[:, None, :]).sum(axis=2) - (norm <= 0.0) * M
+    best = np.argmax(score, axis=1)
+    e = np.arange(E)
+    lines = np.stack((nx[e, best], ny[e, best], c[e, best]), axis=1)
+    return np.where((n_kept >= 2)[:, None], lines, 0.0)
 
 
 def fit_lines(

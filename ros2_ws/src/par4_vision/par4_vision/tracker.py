@@ -31,7 +31,7 @@ import numpy as np
 from .config import TrackerConfig
 from .edges import EdgeSet, EdgeStatus, line_through
 from .init_search import init_search
-from .linefit import fit_lines
+from .linefit import consensus_lines, fit_lines
 from .prediction import Prediction
 from .sampling import SiteSearch
 
@@ -326,7 +326,7 @@ class Tracker:
             reference=ln,
             iterations=int(cfg.irls_iterations),
             scale_floor=cfg.scale_floor,
-            initial=ln,
+            initial=consensus_lines(found.points, keep, tol=cfg.consensus_tolerance),
         )
         new = np.where((fit.count >= 2)[:, None], fit.lines, ln)
         # New feet: the old feet projected on the new line; the sampled extent lies between them.

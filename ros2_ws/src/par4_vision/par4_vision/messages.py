@@ -1,0 +1,139 @@
+"""Message conversions of the vision node (ROS message types only, no rclpy): checked, never raising.
+
+Each ``*_from_msg`` returns ``(value, "")`` or ``(None, reason)`` with a one-line reason for the log.
+"""
+
+from __future__ import annotations
+
+import array
+import math
+
+import numpy as np
+from sensor_msgs.msg import CameraInfo, Image, JointState
+
+from par4_description import names
+from par4_interfaces.msg import LegEdge, LegEdges
+
+from .edges import EdgeSet
+
+__all__ = [
+    "SUPPORTED_ENCODINGS",
+    "image_from_msg",
+    "camera_from_msg",
+    "joints_from_msg",
+    "edges_to_msg",
+    "bgr8_msg",
+    "stamp_ns",
+]
+
+SUPPORTED_ENCODINGS = ("mono8", "8UC1", "mono16", "16UC1", "bgr8", "rgb8")
+
+
+def stamp_ns(stamp) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def image_from_msg(msg: Image) -> tuple[np.ndarray | None, str]:
+    """sensor_msgs/Image -> (H, W) grey array (uint8, or uint16 for 16-bit) or (None, reason).
+
+    Accepts mono8/8UC1, mono16/16UC1 and bgr8/rgb8 (converted to grey); checks step and data size.
+    """
+    enc = msg.encoding
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    if enc not in SUPPORTED_ENCODINGS:
+        return None, f"unsupported image encoding '{enc}' (expected one of {', '.join(SUPPORTED_ENCODINGS)})"
+    if h <= 0 or w <= 0:
+        return None, f"empty image ({w} x {h})"
+    channels = 3 if enc in ("bgr8", "rgb8") else 1
+    depth = 2 if enc in ("mono16", "16UC1") else 1
+    row = w * channels * depth
+    if step < row:
+        return None, f"image step {step} is smaller than a row ({row} bytes for {w} px {enc})"
+    data = msg.data
+    n = len(data)
+    if n < step * h:
+        return None, f"image data has {n} bytes, expected {step * h} ({h} rows of {step})"
+    buf = np.frombuffer(data, dtype=np.uint8, count=step * h).reshape(h, step)[:, :row]
+    if depth == 2:
+        dt = np.dtype(">u2" if msg.is_bigendian else "<u2")
+        return np.ascontiguousarray(buf).view(dt).reshape(h, w).astype(np.uint16), ""
+    if channels == 3:
+        rgb = buf.reshape(h, w, 3).astype(np.float32)
+        r, g, b = (rgb[..., 0], rgb[..., 1], rgb[..., 2]) if enc == "rgb8" else (rgb[..., 2], rgb[..., 1], rgb[..., 0])
+        return np.clip(np.rint(0.299 * r + 0.587 * g + 0.114 * b), 0, 255).astype(np.uint8), ""
+    return buf if step == row else np.ascontiguousarray(buf), ""
+
+
+def camera_from_msg(msg: CameraInfo) -> tuple[tuple[np.ndarray, int, int] | None, str]:
+    """sensor_msgs/CameraInfo -> ((K (3, 3), width, height), "") or (None, reason)."""
+    k = np.asarray(msg.k, dtype=float)
+    if k.size != 9 or not np.all(np.isfinite(k)):
+        return None, "camera_info: K is not 9 finite numbers"
+    K = k.reshape(3, 3)
+    if not (K[0, 0] > 0.0 and K[1, 1] > 0.0 and K[2, 2] != 0.0):
+        return None, f"camera_info: K has no positive focal lengths ({K.ravel().tolist()})"
+    if int(msg.width) <= 0 or int(msg.height) <= 0:
+        return None, f"camera_info: empty image size {msg.width} x {msg.height}"
+    if any(abs(float(d)) > 1e-12 for d in msg.d):
+        # The project's camera has no distortion; a distorted camera is not handled (pinhole only).
+        return (K / K[2, 2], int(msg.width), int(msg.height)), "camera_info: distortion ignored (pinhole model only)"
+    return (K / K[2, 2], int(msg.width), int(msg.height)), ""
+
+
+def joints_from_msg(msg: JointState) -> tuple[np.ndarray | None, str]:
+    """sensor_msgs/JointState -> (q (4,) [rad], "") in names.JOINT_NAMES order, or (None, reason).
+
+    Without names, 4 positions are taken in that order.
+    """
+    pos = list(msg.position)
+    if msg.name:
+        index = {n: i for i, n in enumerate(msg.name)}
+        missing = [n for n in names.JOINT_NAMES if n not in index]
+        if missing:
+            return None, f"joint_states: missing joints {missing}"
+        if len(pos) < len(msg.name):
+            return None, f"joint_states: {len(pos)} positions for {len(msg.name)} names"
+        q = np.array([pos[index[n]] for n in names.JOINT_NAMES], dtype=float)
+    elif len(pos) == 4:
+        q = np.asarray(pos, dtype=float)
+    else:
+        return None, f"joint_states: no names and {len(pos)} positions"
+    if not np.all(np.isfinite(q)):
+        return None, "joint_states: non-finite positions"
+    return q, ""
+
+
+def _finite(v: float) -> float:
+    f = float(v)
+    return f if math.isfinite(f) else 0.0
+
+
+def edges_to_msg(edges: EdgeSet, header) -> LegEdges:
+    """EdgeSet -> LegEdges with ``header``, 8 entries leg-major; invalid edges zero; never a NaN."""
+    e = edges.sanitised()
+    out = LegEdges(header=header)
+    for i in range(4):
+        for j in range(2):
+            ok = bool(e.valid[i, j])
+            out.edges.append(
+                LegEdge(
+                    leg=i + 1,
+                    edge=j + 1,
+                    normal_pixel=[_finite(v) for v in e.normal_pixel[i, j]] if ok else [0.0, 0.0, 0.0],
+                    normal_camera=[_finite(v) for v in e.normal_camera[i, j]] if ok else [0.0, 0.0, 0.0],
+                    residual=_finite(e.residual[i, j]),
+                    num_samples=max(0, int(e.num_samples[i, j])),
+                    valid=ok,
+                )
+            )
+    return out
+
+
+def bgr8_msg(image: np.ndarray, header) -> Image:
+    """(H, W, 3) uint8 BGR array -> sensor_msgs/Image bgr8 with ``header``."""
+    h, w = image.shape[:2]
+    msg = Image(height=h, width=w, encoding="bgr8", is_bigendian=0, step=3 * w)
+    msg.header = header
+    msg.data = array.array("B", np.ascontiguousarray(image, dtype=np.uint8).tobytes())
+    return msg

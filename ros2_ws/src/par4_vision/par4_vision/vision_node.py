@@ -1,0 +1,237 @@
+"""The vision node (thin): images, camera_info and joint states in, the 8 leg edges out.
+
+Every image is answered with exactly one ``leg_edges`` message whose header is the image's
+header (lockstep protocol, docs/CONTRIBUTING-helpers.md), even when every edge is invalid: a bad
+image (encoding, size), no camera_info yet (after ``camera_info_timeout``), a failed prediction.
+The prediction uses the joint state whose stamp is the closest not after the image stamp, and
+the forward geometric model warm-started at the previous pose (vision side only). The algorithm
+is :class:`par4_vision.tracker.Tracker`; the parameter schema is :mod:`par4_vision.node_params`.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import deque
+from typing import Any
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image, JointState
+
+from par4_description import names
+from par4_description.geometry import FGMNotConvergedError
+from par4_description.node_params import declare_model_parameters
+from par4_description.params import ParamError
+from par4_interfaces.msg import LegEdges
+
+from .draw import draw_edges
+from .edges import EdgeSet, EdgeStatus
+from .messages import bgr8_msg, camera_from_msg, edges_to_msg, image_from_msg, joints_from_msg, stamp_ns
+from .node_params import TRACKER_PREFIX, all_specs, tracker_config, validate
+from .prediction import PosePredictor, Prediction, StampedBuffer
+from .tracker import Tracker
+
+
+class VisionNode(Node):
+    """Leg-edge detection and tracking of Par4 (seed Sec. III; model.md conventions)."""
+
+    def __init__(self) -> None:
+        super().__init__("vision_node")
+        # --- parameters ---
+        self.model = declare_model_parameters(self)
+        self.values: dict[str, Any] = {}
+        for spec in all_specs():
+            desc = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
+            try:
+                self.values[spec.name] = self.declare_parameter(spec.name, spec.default, desc).value
+            except Exception as exc:  # rclpy's InvalidParameterTypeException, e.g. 20 given for a double
+                raise ParamError(spec.name, f"invalid value ({exc})") from None
+        err = validate(self.values)
+        if err:
+            key, _, text = err.partition(": ")
+            raise ParamError(key, text or err)
+        cam = self.model.camera
+        self.tracker = Tracker(
+            cam.K, cam.width, cam.height, tracker_config(self.values), diagnostics=self.values["debug_samples"]
+        )
+        self.predictor = PosePredictor(self.model)
+        self.joints = StampedBuffer(capacity=200)
+        self.camera: tuple[np.ndarray, int, int] | None = None
+        self.pending: deque[tuple[float, Image]] = deque()  # images waiting for the first camera_info
+        self._last_log: dict[str, float] = {}
+        self.frames = 0
+        self.frames_all_invalid = 0
+        self.track_time = 0.0
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        # --- QoS: reliable, depth >= 10 on the loop topics (lockstep protocol) ---
+        depth = int(self.values["qos_depth"])
+        qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=depth)
+        qos_joints = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50)
+        # --- publishers, subscriptions, timer ---
+        self.pub_edges = self.create_publisher(LegEdges, names.LEG_EDGES, qos)
+        self.pub_debug = self.create_publisher(Image, names.VISION_DEBUG_IMAGE, QoSProfile(depth=2))
+        self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, qos_joints)
+        self.create_subscription(CameraInfo, names.CAMERA_INFO, self._on_camera_info, qos)
+        self.create_subscription(Image, names.IMAGE, self._on_image, qos)
+        self.create_timer(0.02, self._expire_pending)
+        self.get_logger().info(
+            f"par4 vision: camera {cam.width} x {cam.height}, {self.tracker.config.samples_per_edge} sites per edge, "
+            f"debug image {'on' if self.values['debug_image'] else 'off'}"
+        )
+
+    # -- parameters ---------------------------------------------------------------------------
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        new = dict(self.values)
+        for p in parameters:
+            if p.name not in self.values:  # params_file and the model's keys
+                return SetParametersResult(successful=False, reason=f"{p.name}: the model is read at start only")
+            new[p.name] = p.value
+        err = validate(new)
+        if err:
+            return SetParametersResult(successful=False, reason=err)
+        changed = {k for k in new if new[k] != self.values.get(k)}
+        self.values = new
+        if any(k.startswith(TRACKER_PREFIX) for k in changed):
+            self.tracker.set_config(tracker_config(new))
+        self.tracker.diagnostics = bool(new["debug_samples"])
+        return SetParametersResult(successful=True)
+
+    # -- logging ------------------------------------------------------------------------------
+    def _warn(self, key: str, text: str) -> None:
+        """Warn at most once per ``log_throttle`` seconds per kind of problem."""
+        now = time.monotonic()
+        if now - self._last_log.get(key, -1e9) >= float(self.values["log_throttle"]):
+            self._last_log[key] = now
+            self.get_logger().warn(text)
+
+    # -- inputs -------------------------------------------------------------------------------
+    def _on_joints(self, msg: JointState) -> None:
+        q, why = joints_from_msg(msg)
+        if q is None:
+            self._warn("joints", f"ignoring a joint state: {why}")
+            return
+        self.joints.add(stamp_ns(msg.header.stamp), q)
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        cam, why = camera_from_msg(msg)
+        if cam is None:
+            self._warn("camera_info", f"ignoring camera_info: {why}")
+            return
+        if why:
+            self._warn("camera_info_note", why)
+        K, w, h = cam
+        if self.camera is None or not (np.array_equal(K, self.camera[0]) and (w, h) == self.camera[1:]):
+            try:
+                self.tracker.set_camera(K, w, h)
+            except ValueError as exc:
+                self._warn("camera_info", f"ignoring camera_info: {exc}")
+                return
+            if not np.allclose(K, self.model.camera.K) or (w, h) != (self.model.camera.width, self.model.camera.height):
+                self._warn(
+                    "camera_mismatch",
+                    "camera_info differs from the parameter file's camera; the prediction uses the file, "
+                    "the edges' camera normals use camera_info",
+                )
+            self.camera = cam
+        while self.pending:
+            self._process(self.pending.popleft()[1])
+
+    def _on_image(self, msg: Image) -> None:
+        if self.camera is None:
+            self.pending.append((time.monotonic(), msg))
+            return
+        self._process(msg)
+
+    def _expire_pending(self) -> None:
+        limit = float(self.values["camera_info_timeout"])
+        now = time.monotonic()
+        while self.pending and (self.camera is None and now - self.pending[0][0] >= limit):
+            msg = self.pending.popleft()[1]
+            self._warn("no_camera_info", f"no camera_info received on {names.CAMERA_INFO}: edges published invalid")
+            self._publish(EdgeSet.invalid(EdgeStatus.BAD_IMAGE), msg, None)
+
+    # -- processing ---------------------------------------------------------------------------
+    def _prediction(self, stamp: int) -> Prediction | None:
+        found = self.joints.at_or_before(stamp)
+        if found is None:
+            self._warn("no_joints", f"no joint state at or before the image stamp on {names.JOINT_STATES}")
+            return None
+        t, q = found
+        age = (stamp - t) * 1e-9
+        if age > float(self.values["max_joint_state_age"]):
+            self._warn("old_joints", f"latest joint state is {age:.3f} s older than the image: no prediction")
+            return None
+        try:
+            return self.predictor.predict(q)
+        except (FGMNotConvergedError, ValueError) as exc:
+            self._warn("fgm", f"no prediction at q = {np.round(np.degrees(q), 3).tolist()} deg: {exc}")
+            self.predictor.last_pose = None
+            return None
+
+    def _process(self, msg: Image) -> None:
+        t0 = time.perf_counter()
+        img, why = image_from_msg(msg)
+        if img is None:
+            self._warn("image", f"bad image: {why}; edges published invalid")
+            self.tracker.reset()
+            self._publish(EdgeSet.invalid(EdgeStatus.BAD_IMAGE), msg, None)
+            return
+        if img.shape != (self.tracker.height, self.tracker.width):
+            self._warn(
+                "image_size",
+                f"image is {img.shape[1]} x {img.shape[0]}, camera_info says {self.tracker.width} x "
+                f"{self.tracker.height}: edges published invalid",
+            )
+            self.tracker.reset()
+            self._publish(EdgeSet.invalid(EdgeStatus.BAD_IMAGE), msg, None)
+            return
+        try:
+            edges = self.tracker.track(img, self._prediction(stamp_ns(msg.header.stamp)))
+        except Exception as exc:  # the node never dies on input: answer invalid and say why
+            self._warn("tracker", f"tracker failed ({type(exc).__name__}: {exc}): edges published invalid")
+            self.tracker.reset()
+            edges = EdgeSet.invalid(EdgeStatus.BAD_IMAGE)
+        self.track_time += time.perf_counter() - t0
+        if not edges.valid.any():
+            self._warn("all_invalid", f"no valid edge in the image ({EdgeStatus(int(edges.status.max())).text})")
+        self._publish(edges, msg, img)
+
+    def _publish(self, edges: EdgeSet, msg: Image, img: np.ndarray | None) -> None:
+        self.pub_edges.publish(edges_to_msg(edges, msg.header))
+        self.frames += 1
+        self.frames_all_invalid += int(not edges.valid.any())
+        if self.values["debug_image"] and img is not None:
+            grey = img if img.dtype == np.uint8 else np.clip(img / 256.0, 0, 255).astype(np.uint8)
+            self.pub_debug.publish(bgr8_msg(draw_edges(grey, edges, samples=self.values["debug_samples"]), msg.header))
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = VisionNode()
+        rclpy.spin(node)
+    except ParamError as exc:
+        print(f"vision_node: invalid parameter: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if node.frames:
+                print(
+                    f"[par4_vision] answered {node.frames} images ({node.frames_all_invalid} with no valid edge), "
+                    f"{1e3 * node.track_time / node.frames:.3f} ms per image",
+                    file=sys.stderr,
+                )
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

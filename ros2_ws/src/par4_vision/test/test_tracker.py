@@ -1,0 +1,282 @@
+"""The tracker on rendered images, against the renderer's ground truth.
+
+Targets of issue 4 asserted where they hold with margin on these seeded poses (the benchmark
+measures them on more): line error RMS <= 0.1 px without noise, <= 0.25 px with sigma = 8 noise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from par4_description.params import load_params
+from par4_sim.render import Renderer
+from par4_vision.config import TrackerConfig
+from par4_vision.edges import EdgeStatus
+from par4_vision.evaluation import score_edges
+from par4_vision.prediction import Prediction, predict_from_joints, predict_from_pose
+from par4_vision.tracker import Tracker
+
+
+def _tracker(params, **kw) -> Tracker:
+    return Tracker(params.camera.K, params.camera.width, params.camera.height, **kw)
+
+
+def _score(es, frame):
+    r = frame.res
+    return score_edges(es, r.edges_pixel, r.segments, r.visible, frame.all_edges)
+
+
+def _shifted(pred: Prediction, shift_px, angle_deg: float = 0.0) -> Prediction:
+    """The prediction moved in the image: rotated by angle about the middle of each leg, then shifted."""
+    lines = pred.n_pixel / np.linalg.norm(pred.n_pixel[..., :2], axis=-1, keepdims=True)
+    ends = pred.ends.copy()
+    a = np.radians(angle_deg)
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    out_l = np.empty_like(lines)
+    for i in range(4):
+        c = ends[i].mean(axis=0)
+        for j in range(2):
+            n = R @ lines[i, j, :2]
+            p = c - (lines[i, j, :2] @ c + lines[i, j, 2]) * lines[i, j, :2]  # a point of the line
+            p = c + R @ (p - c) + shift_px
+            out_l[i, j] = [n[0], n[1], -(n @ p)]
+        ends[i] = c + (ends[i] - c) @ R.T + shift_px
+    return dataclasses.replace(pred, n_pixel=out_l, ends=ends)
+
+
+@pytest.mark.parametrize("noise, target", [(False, 0.1), (True, 0.25)])
+def test_accuracy_against_ground_truth(params, scene, noise, target):
+    rms, worst = [], 0.0
+    for X in scene.poses(12):
+        f = scene.frame(X, noise)
+        tr = _tracker(params)
+        pred = predict_from_joints(params, f.q)  # the pose by the FGM from the start pose
+        es = tr.track(f.res.image, pred)
+        for _ in range(2):  # and while tracking (fresh noise each frame)
+            f2 = scene.frame(X, noise)
+            es = tr.track(f2.res.image, pred)
+        sc = _score(es, f2)
+        assert not sc.wrong.any()
+        # Every visible edge found (a leg seen nearly end-on could be refused, not these poses).
+        assert np.all(sc.scored == sc.visible), (X, es.status)
+        rms += list(sc.rms[sc.scored])
+        worst = max(worst, float(np.nanmax(sc.max)))
+    total = float(np.sqrt(np.mean(np.square(rms))))
+    assert total <= target * 0.8, total  # measured about 0.06 px (no noise) and 0.04 px (noise)
+    assert worst < 0.6
+
+
+def test_labels_orientation_and_camera_normals(params, scene):
+    f = scene.frame(params.scenarios["general"], noise=True)
+    tr = _tracker(params)
+    es = tr.track(f.res.image, predict_from_pose(params, f.X))
+    assert es.valid.all()
+    K = params.camera.K
+    for i in range(4):
+        for j in range(2):
+            p, t = es.normal_pixel[i, j], f.res.edges_pixel[i, j]
+            assert np.linalg.norm(p) == pytest.approx(1.0)
+            # Same side convention and label as the truth: the 2D normals agree (a swap of the two
+            # edges, or a flip, would make them opposite).
+            n2, t2 = p[:2] / np.linalg.norm(p[:2]), t[:2] / np.linalg.norm(t[:2])
+            assert n2 @ t2 > 0.9999
+            c = es.normal_camera[i, j]
+            assert np.allclose(c, K.T @ p / np.linalg.norm(K.T @ p))
+            assert c @ f.res.edges_camera[i, j] > 0.999999
+        # Interior on the negative side of both edges: the axis middle of the true leg.
+        mid = np.mean(f.res.segments[i], axis=(0, 1))
+        assert all(es.normal_pixel[i, j] @ np.append(mid, 1.0) < 0.0 for j in range(2))
+        # Label rule: c_n . (a x b) > 0 for edge 1 (a, b: normalised projections of A_i1, B_i1).
+        pred = predict_from_pose(params, f.X)
+        a, b = (np.linalg.inv(K) @ np.append(pred.ends[i, k], 1.0) for k in range(2))
+        assert es.normal_camera[i, 0] @ np.cross(a, b) > 0.0 > es.normal_camera[i, 1] @ np.cross(a, b)
+    assert np.all(es.status == int(EdgeStatus.OK)) and np.all(es.num_samples >= TrackerConfig().min_samples)
+    assert np.all((es.residual > 0.0) & (es.residual < 0.5))
+
+
+@pytest.mark.parametrize("shift, angle", [((12.0, 0.0), 0.0), ((0.0, -12.0), 2.0), ((9.0, 9.0), -2.5)])
+def test_initialisation_locks_onto_the_leg_despite_a_prediction_error(params, scene, shift, angle):
+    """Prediction 12 px and a few degrees off (a calibration error), twin legs ~40-60 px away."""
+    f = scene.frame(params.start_pose, noise=True)
+    pred = _shifted(predict_from_pose(params, f.X), np.array(shift), angle)
+    tr = _tracker(params, config=TrackerConfig(max_prediction_gap=30.0))
+    es = tr.track(f.res.image, pred)
+    sc = _score(es, f)
+    assert es.valid.all() and not sc.wrong.any(), es.status
+    assert np.nanmax(sc.rms) < 0.3
+    # It keeps tracking with the same (offset) prediction: no re-initialisation.
+    es = tr.track(scene.frame(params.start_pose, noise=True).res.image, pred)
+    assert es.valid.all() and not es.initialised.any()
+
+
+def test_no_twin_leg_over_the_seed_trajectories(params, scene):
+    start = np.asarray(params.start_pose)
+    for name in ("rotation", "general"):
+        goal = np.asarray(params.scenarios[name])
+        tr = _tracker(params)
+        from par4_vision.prediction import PosePredictor
+
+        predictor = PosePredictor(params)
+        for s in np.linspace(0.0, 1.0, 25):
+            f = scene.frame(start + s * (goal - start), noise=True)
+            es = tr.track(f.res.image, predictor.predict(f.q))
+            sc = _score(es, f)
+            assert not sc.wrong.any() and np.all(sc.scored == f.res.visible), (name, s, es.status)
+            assert np.nanmax(sc.rms) < 0.3
+
+
+def _paint_over_leg(image: np.ndarray, frame, leg: int, grey: int = 50) -> np.ndarray:
+    """The image with leg ``leg`` (0-based) and a 4 px margin painted over at the background grey."""
+    out = image.copy()
+    seg = frame.res.segments[leg]
+    ends = frame.res.edges_pixel[leg]
+    del ends
+    v, u = np.mgrid[0 : out.shape[0], 0 : out.shape[1]]
+    a, b = seg[:, 0].mean(axis=0), seg[:, 1].mean(axis=0)  # axis ends of the visible piece
+    d = b - a
+    t = ((u - a[0]) * d[0] + (v - a[1]) * d[1]) / (d @ d)
+    dist = np.abs((u - a[0]) * d[1] - (v - a[1]) * d[0]) / np.linalg.norm(d)
+    out[(t > -0.3) & (t < 1.3) & (dist < 12.0)] = grey
+    return out
+
+
+def test_a_hidden_leg_is_invalid_and_reinitialised_when_it_comes_back(params, scene):
+    f = scene.frame(params.start_pose, noise=True)
+    pred = predict_from_pose(params, f.X)
+    tr = _tracker(params)
+    assert tr.track(f.res.image, pred).valid.all()
+    hidden = _paint_over_leg(f.res.image, f, leg=1)
+    for _ in range(3):
+        es = tr.track(hidden, pred)
+        assert not es.valid[1].any() and es.valid[[0, 2, 3]].all()
+        assert set(es.status[1]) <= {int(s) for s in (EdgeStatus.NOT_FOUND, EdgeStatus.TOO_FEW_SAMPLES)}
+        assert not tr.tracking[1]
+        assert np.all(es.normal_pixel[1] == 0.0) and np.all(np.isfinite(es.residual))
+    back = tr.track(scene.frame(params.start_pose, noise=True).res.image, pred)
+    assert back.valid.all() and back.initialised[1] and not back.initialised[[0, 2, 3]].any()
+    sc = _score(back, f)
+    assert not sc.wrong.any() and np.nanmax(sc.rms) < 0.3
+
+
+def test_half_hidden_edge_does_not_give_a_wrong_line(params, scene):
+    """A bright bar painted across a leg (like the sim's distractor): the leg stays right or goes invalid."""
+    f = scene.frame(params.start_pose, noise=True)
+    pred = predict_from_pose(params, f.X)
+    tr = _tracker(params)
+    tr.track(f.res.image, pred)
+    img = f.res.image.copy()
+    seg = f.res.segments[0, 0]
+    c = seg.mean(axis=0).astype(int)
+    img[c[1] - 6 : c[1] + 6, c[0] - 40 : c[0] + 40] = 200
+    es = tr.track(img, pred)
+    sc = _score(es, f)
+    assert not sc.wrong.any()
+    assert np.all(np.where(sc.scored, sc.rms, 0.0) < 0.5)
+
+
+def test_tracking_without_prediction_and_no_init_without_one(params, scene):
+    f = scene.frame(params.start_pose)
+    tr = _tracker(params)
+    es = tr.track(f.res.image)  # nothing to start from
+    assert not es.valid.any() and np.all(es.status == int(EdgeStatus.NO_PREDICTION))
+    tr.track(f.res.image, predict_from_pose(params, f.X))
+    X = np.asarray(params.start_pose) + np.array([0.002, -0.001, 0.001, np.radians(0.3)])
+    for k in range(5):  # small motions, no prediction: plain frame-to-frame tracking
+        f2 = scene.frame(np.asarray(params.start_pose) + (k + 1) / 5 * (X - params.start_pose))
+        es = tr.track(f2.res.image)
+        sc = _score(es, f2)
+        assert es.valid.all() and not sc.wrong.any() and np.nanmax(sc.rms) < 0.2
+
+
+@pytest.mark.parametrize("cx", [-60.0, 60.0])
+def test_a_leg_outside_the_image_is_reported_invalid(cx):
+    """The principal point moved so that the robot is seen off-centre: some legs leave the image."""
+    from par4_description.geometry import igm
+    from par4_vision.evaluation import all_leg_edges
+
+    params = load_params(overrides={"camera.cx": cx})
+    X = np.asarray(params.start_pose)
+    q = igm(params.robot, X)
+    res = Renderer(params).render(q, X)
+    tr = Tracker(params.camera.K, params.camera.width, params.camera.height)
+    es = tr.track(res.image, predict_from_pose(params, X, q))
+    gone = res.visible_fraction.max(axis=1) < 0.05
+    assert gone.any(), "the test needs a leg outside the image"
+    for i in np.flatnonzero(gone):
+        assert not es.valid[i].any() and np.all(es.status[i] == int(EdgeStatus.OUT_OF_IMAGE))
+    # The others: mostly visible ones tracked, partly visible ones right or invalid, never wrong.
+    sc = score_edges(es, res.edges_pixel, res.segments, res.visible, all_leg_edges(params, q, X))
+    assert not sc.wrong.any() and np.all(np.where(sc.scored, sc.rms, 0.0) < 0.3)
+    assert np.all(es.valid[res.visible_fraction.min(axis=1) > 0.5])
+
+
+@pytest.mark.parametrize(
+    "image, reason",
+    [
+        (np.zeros((479, 640), np.uint8), "size"),
+        (np.zeros((480, 640, 3), np.uint8), "channels"),
+        (np.zeros((480, 640), np.int32), "type"),
+        (np.full((480, 640), np.nan, np.float32), "nan"),
+    ],
+)
+def test_bad_images_give_invalid_edges(params, scene, image, reason):
+    f = scene.frame(params.start_pose)
+    pred = predict_from_pose(params, f.X)
+    tr = _tracker(params)
+    assert tr.track(f.res.image, pred).valid.all()
+    es = tr.track(image, pred)
+    assert not es.valid.any() and np.all(es.status == int(EdgeStatus.BAD_IMAGE)), reason
+    assert np.all(es.normal_pixel == 0.0) and np.all(np.isfinite(es.residual))
+    assert not tr.tracking.any()
+    assert tr.track(f.res.image, pred).valid.all()  # and it recovers on the next good image
+
+
+@pytest.mark.parametrize("grey", [0, 255, 128])
+def test_uniform_frames_give_invalid_edges(params, scene, grey):
+    f = scene.frame(params.start_pose)
+    pred = predict_from_pose(params, f.X)
+    tr = _tracker(params)
+    tr.track(f.res.image, pred)
+    es = tr.track(np.full((480, 640), grey, np.uint8), pred)
+    assert not es.valid.any()
+    assert set(es.status.ravel()) <= {int(EdgeStatus.NOT_FOUND), int(EdgeStatus.TOO_FEW_SAMPLES)}
+    for arr in (es.normal_pixel, es.normal_camera, es.residual):
+        assert np.all(np.isfinite(arr))
+
+
+def test_other_image_types(params, scene):
+    f = scene.frame(params.start_pose, noise=True)
+    pred = predict_from_pose(params, f.X)
+    ref = _tracker(params).track(f.res.image, pred)
+    for img in (f.res.image.astype(np.uint16) * 256, f.res.image.astype(np.float32), f.res.image.astype(float)):
+        es = _tracker(params).track(img, pred)
+        assert es.valid.all()
+        assert np.allclose(es.normal_pixel, ref.normal_pixel, atol=1e-6)
+
+
+def test_diagnostics_report_the_sites(params, scene):
+    f = scene.frame(params.start_pose, noise=True)
+    tr = _tracker(params, diagnostics=True)
+    es = tr.track(f.res.image, predict_from_pose(params, f.X))
+    M = TrackerConfig().samples_per_edge
+    assert es.samples.shape == (4, 2, M, 2) and es.sample_state.shape == (4, 2, M)
+    assert np.all((es.sample_state == 0).sum(axis=-1) == es.num_samples)
+    assert _tracker(params).track(f.res.image, predict_from_pose(params, f.X)).samples is None
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="search_range"):
+        TrackerConfig(search_range=0.0)
+    with pytest.raises(ValueError, match="samples_per_edge"):
+        TrackerConfig(samples_per_edge=2.5)
+    with pytest.raises(ValueError, match="min_samples"):
+        TrackerConfig(samples_per_edge=10, min_samples=20)
+    with pytest.raises(ValueError, match="end_margin"):
+        TrackerConfig(end_margin=0.6)
+    with pytest.raises(ValueError, match="finite"):
+        TrackerConfig(max_residual=float("nan"))
+    with pytest.raises(ValueError, match="camera matrix"):
+        Tracker(np.eye(2), 640, 480)
