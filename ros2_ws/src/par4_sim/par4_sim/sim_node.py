@@ -124,7 +124,8 @@ class SimNode(Node):
             command_latency=c.command_latency,
             encoder_noise=c.encoder_noise,
             seed=None if c.seed_or_none is None else c.seed_or_none + 1,
-            max_step=1.0 / c.joint_state_rate,
+            # realtime: one FGM per timer tick is enough (exact for a constant velocity); lockstep: substeps
+            max_step=0.01,
         )
 
     def _render_options(self) -> RenderOptions:

@@ -7,6 +7,7 @@ cheap; it is not used by the simulator itself.
 from __future__ import annotations
 
 import threading
+import time
 import zlib
 from collections.abc import Callable
 
@@ -23,12 +24,13 @@ def ns(stamp) -> int:
 class Probe:
     """A node of its own context, spun in a thread, recording what the simulator publishes.
 
-    ``images``: (stamp_ns, crc32 of the pixels, height, width, encoding, step, len(data), frame_id);
+    ``images``: (stamp_ns, crc32 of the pixels, height, width, encoding, step, len(data), frame_id)
+    (with ``hash_images`` False only (stamp_ns, receive time [s]), cheaper at high rates);
     ``joints``: (stamp_ns, position, velocity); ``infos``/``poses``: (stamp_ns, msg); ``markers``: counts.
     ``on_image(stamp_ns, msg)`` and ``on_joint(stamp_ns, msg)`` hooks run in the spin thread.
     """
 
-    def __init__(self, name: str = "sim_probe") -> None:
+    def __init__(self, name: str = "sim_probe", hash_images: bool = True) -> None:
         import rclpy
         from geometry_msgs.msg import PoseStamped
         from rclpy.executors import SingleThreadedExecutor
@@ -53,6 +55,7 @@ class Probe:
         self.markers: list[int] = []
         self.on_image: Callable | None = None
         self.on_joint: Callable | None = None
+        self.hash_images = hash_images
         n = self.node
         n.create_subscription(Image, names.IMAGE, self._image, qos)
         n.create_subscription(JointState, names.JOINT_STATES, self._joint, qos)
@@ -81,6 +84,12 @@ class Probe:
 
     def _image(self, msg) -> None:
         t = ns(msg.header.stamp)
+        if not self.hash_images:
+            with self.lock:
+                self.images.append((t, time.monotonic()))
+            if self.on_image is not None:
+                self.on_image(t, msg)
+            return
         data = bytes(msg.data)
         with self.lock:
             self.images.append(

@@ -164,3 +164,20 @@ def test_bad_input_raises(q, X):
 def test_bad_options_are_refused(field):
     with pytest.raises(ValueError, match=field):
         Renderer(PARAMS, RenderOptions(**{field: -1.0}))
+
+
+def test_silhouettes_with_a_tilted_camera():
+    """A camera rolled, pitched and yawed (not looking straight up): the edges still lie on the model's lines."""
+    rpy = np.radians([12.0, -8.0, 25.0])
+    from par4_description.params import rpy_to_matrix
+
+    z_c = rpy_to_matrix(rpy)[:, 2]
+    position = np.array([0.0, 0.0, -0.55]) - 2.6 * z_c
+    tilted = load_params(overrides={"camera.rpy_deg": [12.0, -8.0, 25.0], "camera.position": position.tolist()})
+    for X in poses(3):
+        r, q, res = render(X, params=tilted)
+        me = model_edges(tilted, q, X)
+        np.testing.assert_allclose(res.edges_pixel, me.n_p, atol=1e-12)
+        fit = fit_rendered_edges(res.image, res, r)
+        assert np.sum(~np.isnan(fit.error_px)) >= 5
+        assert np.nanmax(fit.error_px) < 0.05

@@ -1,0 +1,251 @@
+"""Renderer speed and accuracy, and the camera rate the simulator node sustains on this machine.
+
+1. Render time per frame (``par4_sim.render.Renderer.render``) along a moving trajectory (a new
+   pose every frame, so nothing is reused), for: no degradation, noise, blur, noise + blur,
+   distractor. Wall-clock median / 90th percentile / minimum [ms].
+2. Silhouette accuracy: for seeded random workspace poses, the line fitted to the 0.5-level
+   crossings of each rendered observed edge (``par4_sim.edge_fit``) against model.md's line:
+   largest distance over the visible segment [px].
+3. The node: ``sim_node`` as a process in realtime mode at camera_rate 100 / 250 / 500 Hz
+   (joint states 500 Hz) while this process streams joint-velocity commands (the robot moves, so
+   every frame is rendered anew) and counts the images it receives. Rates from the received stamps
+   over the last seconds of each run; the node's own count from its exit line.
+4. Lockstep: frames per wall-clock second with an immediate fake servo in this process.
+
+    .venv/bin/python benchmarks/render_sim.py [--seconds 4] [--domain 31] [--frames 400]
+
+Prints a Markdown table and writes benchmarks/results/render_sim.json. The machine is shared:
+the load average at the start of each part is recorded with it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import re
+import threading
+import time
+from pathlib import Path
+from tempfile import TemporaryDirectory
+
+import numpy as np
+
+from par4_bringup.processes import wait_for
+from par4_bringup.ros_env import ros_env
+from par4_description import igm, load_params
+from par4_description.geometry import random_poses
+from par4_sim.edge_fit import fit_rendered_edges
+from par4_sim.render import Renderer, RenderOptions
+
+ROOT = Path(__file__).resolve().parent
+PARAMS = load_params()
+CASES = {
+    "clean": RenderOptions(),
+    "noise 3": RenderOptions(noise_sigma=3.0),
+    "blur 1 px": RenderOptions(blur_sigma=1.0),
+    "noise 3 + blur 1 px": RenderOptions(noise_sigma=3.0, blur_sigma=1.0),
+    "distractor": RenderOptions(distractor=True),
+}
+# Joint velocities that move the nacelle up (about D_inv (0, 0, 1, 0) at the start pose) [rad/s per m/s].
+UP = np.array([-3.065, -3.065, -2.975, -2.975])
+
+
+def load() -> float:
+    return os.getloadavg()[0]
+
+
+def trajectory(n: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """n poses along a smooth path through the workspace, and their joints."""
+    s = np.linspace(0.0, 2.0 * math.pi, n)
+    X = np.stack((0.08 * np.sin(s), 0.06 * np.sin(2 * s), -0.85 + 0.05 * np.cos(s), np.radians(15.0) * np.sin(s)), 1)
+    return list(X), [igm(PARAMS.robot, x) for x in X]
+
+
+def bench_render(frames: int) -> dict:
+    Xs, qs = trajectory(frames)
+    out = {"load_average": load(), "frames": frames, "cases": {}}
+    for name, opts in CASES.items():
+        r = Renderer(PARAMS, opts)
+        r.render(qs[-1], Xs[-1])  # warm up (and keep the first timed frame from hitting the cache)
+        times = []
+        for k, (q, X) in enumerate(zip(qs, Xs, strict=True)):
+            t0 = time.perf_counter()
+            r.render(q, X, 0.002 * k)
+            times.append(time.perf_counter() - t0)
+        ms = np.array(times) * 1e3
+        out["cases"][name] = {"median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)),
+                              "min_ms": float(ms.min())}  # fmt: skip
+    return out
+
+
+def bench_accuracy(n: int) -> dict:
+    r = Renderer(PARAMS)
+    errors, angles, fitted, visible = [], [], 0, 0
+    for X in [PARAMS.start_pose, *random_poses(PARAMS, n, np.random.default_rng(11))]:
+        X = np.asarray(X, dtype=float)
+        res = r.render(igm(PARAMS.robot, X), X)
+        fit = fit_rendered_edges(res.image, res, r)
+        ok = ~np.isnan(fit.error_px)
+        visible += int(res.visible.sum())
+        fitted += int(ok.sum())
+        errors += fit.error_px[ok].tolist()
+        angles += fit.normal_angle_deg[ok].tolist()
+    e = np.array(errors)
+    return {"poses": n + 1, "visible_edges": visible, "fitted_edges": fitted, "max_px": float(e.max()),
+            "p99_px": float(np.percentile(e, 99)), "median_px": float(np.median(e)),
+            "max_angle_deg": float(np.max(angles))}  # fmt: skip
+
+
+def bench_node(rate: float, seconds: float, log_dir: Path) -> dict:
+    from par4_sim.testing import Probe, start_sim
+
+    probe = Probe(f"bench_probe_{int(rate)}", hash_images=False)
+    start_load = load()
+    sim = start_sim(log_dir, f"sim_{int(rate)}", camera_rate=float(rate), joint_state_rate=500.0,
+                    velocity_limit=2.0, acceleration_limit=200.0)  # fmt: skip
+    stop = threading.Event()
+
+    def commands() -> None:  # the nacelle goes up and down by about 2 cm, 1 Hz
+        t0 = time.monotonic()
+        while not stop.is_set():
+            probe.send_command(0.12 * math.cos(2 * math.pi * (time.monotonic() - t0)) * UP)
+            time.sleep(0.01)
+
+    try:
+        if not wait_for(lambda: len(probe.snapshot()[0]) > 5 or not sim.alive(), 30.0) or not sim.alive():
+            raise RuntimeError(f"sim_node did not start: {sim.log_text()}")
+        feeder = threading.Thread(target=commands, daemon=True)
+        feeder.start()
+        time.sleep(seconds + 1.0)
+        images, joints = probe.snapshot()
+    finally:
+        stop.set()
+        sim.stop()
+        probe.close()
+    t_end = images[-1][0]
+    window = [t for t, _ in images if t >= t_end - seconds * 1e9]
+    js = [t for t, *_ in joints if t >= t_end - seconds * 1e9]
+    received = (len(window) - 1) / ((window[-1] - window[0]) * 1e-9)
+    gaps = np.diff(np.array(window)) * 1e-6
+    m = re.search(r"published (\d+) frames and (\d+) joint states in ([\d.]+) s", sim.log_text())
+    published = float(m.group(1)) / float(m.group(3)) if m else None
+    moved = np.ptp(np.array([j[1] for j in joints[-200:]]), axis=0).max() if joints else 0.0
+    js_hz = (len(js) - 1) / ((js[-1] - js[0]) * 1e-9) if len(js) > 1 else 0.0
+    return {"camera_rate": rate, "received_hz": received, "joint_states_hz": js_hz,
+            "published_hz_whole_run": published, "max_gap_ms": float(gaps.max()),
+            "p99_gap_ms": float(np.percentile(gaps, 99)), "robot_moved_rad": float(moved),
+            "load_average": start_load}  # fmt: skip
+
+
+def bench_lockstep(frames: int, rate: float, log_dir: Path) -> dict:
+    from par4_sim.testing import Probe, start_sim
+
+    probe = Probe("bench_lockstep_probe", hash_images=False)
+    q_goal = igm(PARAMS.robot, np.array([0.05, -0.05, -0.86, 0.0]))
+    latest: dict[int, np.ndarray] = {}
+    answered: list[int] = []
+    lock = threading.Lock()
+
+    def on_joint(t, msg) -> None:
+        with lock:
+            latest[t] = np.array(msg.position)
+        answer()
+
+    def on_image(t, msg) -> None:
+        with lock:
+            pending.append(t)
+        answer()
+
+    pending: list[int] = []
+
+    def answer() -> None:
+        with lock:
+            for t in [t for t in pending if t in latest]:
+                pending.remove(t)
+                answered.append(t)
+                probe.send_status(t, np.clip(3.0 * (q_goal - latest[t]), -1.0, 1.0))
+
+    probe.on_joint, probe.on_image = on_joint, on_image
+    start_load = load()
+    sim = start_sim(log_dir, "sim_lockstep", mode="lockstep", camera_rate=rate, joint_state_rate=500.0)
+    try:
+        if not wait_for(lambda: len(answered) > 10 or not sim.alive(), 30.0):
+            raise RuntimeError(f"lockstep did not start: {sim.log_text()}")
+        t0, n0 = time.monotonic(), len(answered)
+        wait_for(lambda: len(answered) >= n0 + frames or not sim.alive(), 120.0)
+        wall = time.monotonic() - t0
+        n = len(answered) - n0
+    finally:
+        sim.stop()
+        probe.close()
+    return {"camera_rate": rate, "frames": n, "wall_s": wall, "frames_per_wall_s": n / wall,
+            "load_average": start_load}  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=4.0, help="measured seconds per node run (default 4)")
+    ap.add_argument("--frames", type=int, default=400, help="frames per render case (default 400)")
+    ap.add_argument("--domain", type=int, default=int(os.environ.get("PAR4_TEST_DOMAIN_ID", 31)))
+    args = ap.parse_args()
+    os.environ.update(ros_env(domain_id=args.domain))
+    results: dict = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                                 "python": platform.python_version()}}  # fmt: skip
+    print("rendering...", flush=True)
+    results["render"] = bench_render(args.frames)
+    print("silhouette accuracy...", flush=True)
+    results["accuracy"] = bench_accuracy(40)
+    results["node"] = []
+    with TemporaryDirectory() as tmp:
+        for rate in (100.0, 250.0, 500.0):
+            print(f"sim_node at {rate:g} Hz...", flush=True)
+            results["node"].append(bench_node(rate, args.seconds, Path(tmp)))
+        print("lockstep...", flush=True)
+        results["lockstep"] = bench_lockstep(500, 500.0, Path(tmp))
+    sustained = [r["camera_rate"] for r in results["node"] if r["received_hz"] >= 0.95 * r["camera_rate"]]
+    results["max_sustained_camera_rate_hz"] = max(sustained) if sustained else None
+
+    r, a = results["render"], results["accuracy"]
+    lines = [
+        f"## Renderer (640x480, {r['frames']} frames along a moving path, load average {r['load_average']:.2f})",
+        "",
+        "| case | median [ms] | p90 [ms] | min [ms] |",
+        "|---|---|---|---|",
+    ]
+    lines += [f"| {k} | {v['median_ms']:.3f} | {v['p90_ms']:.3f} | {v['min_ms']:.3f} |" for k, v in r["cases"].items()]
+    lines += [
+        "",
+        f"Silhouette vs model.md line ({a['poses']} poses, {a['fitted_edges']} of {a['visible_edges']} visible "
+        f"edges clean enough to fit): max {a['max_px']:.4f} px, p99 {a['p99_px']:.4f} px, median "
+        f"{a['median_px']:.5f} px; normals within {a['max_angle_deg']:.4f} deg.",
+        "",
+        "## sim_node, realtime, robot moving (received by a subscriber in another process)",
+        "",
+        "| camera_rate [Hz] | received [Hz] | joint_states [Hz] | p99 gap [ms] | max gap [ms] | load avg |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {n['camera_rate']:g} | {n['received_hz']:.1f} | {n['joint_states_hz']:.1f} | {n['p99_gap_ms']:.2f} | "
+        f"{n['max_gap_ms']:.2f} | {n['load_average']:.2f} |"
+        for n in results["node"]
+    ]
+    ls = results["lockstep"]
+    lines += [
+        "",
+        "Highest camera rate sustained (received >= 95 % of the setting): "
+        f"{results['max_sustained_camera_rate_hz']} Hz.",
+        f"Lockstep with an immediate fake servo: {ls['frames_per_wall_s']:.1f} frames per wall-clock second "
+        f"({ls['frames']} frames, load average {ls['load_average']:.2f}).",
+    ]
+    print("\n".join(lines))
+    out = ROOT / "results" / "render_sim.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=2) + "\n")
+    print(f"\nwrote {out}")
+
+
+if __name__ == "__main__":
+    main()
