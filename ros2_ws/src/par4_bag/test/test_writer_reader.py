@@ -117,3 +117,21 @@ def test_writer_refuses_a_non_empty_folder_and_bad_options(tmp_path):
     with pytest.raises(BagWriteError, match="compression"):
         BagWriter(tmp_path / "y", compression="bz2")
     assert qos_yaml([]) == ""
+
+
+def test_we_read_a_bag_the_peer_wrote(tmp_path):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    String = store.types["std_msgs/msg/String"]
+    with Writer(tmp_path / "peer", version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection("/chatter", "std_msgs/msg/String", typestore=store)
+        for k in range(5):
+            w.write(conn, T0 + k, store.serialize_cdr(String(data=f"m{k}"), "std_msgs/msg/String"))
+    bag = open_bag(tmp_path / "peer")
+    assert bag.complete and bag.topics["/chatter"].count == 5
+    assert bag.topics["/chatter"].type_name == "std_msgs/msg/String"
+    from par4_bag.decode import deserialize
+
+    assert [deserialize("std_msgs/msg/String", m.data).data for m in bag.messages()] == [f"m{k}" for k in range(5)]
