@@ -177,7 +177,7 @@ class VisionNode(Node):
         t0 = time.perf_counter()
         img, why = image_from_msg(msg)
         if img is None:
-            self._warn("image", f"bad image: {why}; edges published invalid")
+            self._warn("image:" + " ".join(why.split()[:2]), f"bad image: {why}; edges published invalid")
             self.tracker.reset()
             self._publish(EdgeSet.invalid(EdgeStatus.BAD_IMAGE), msg, None)
             return

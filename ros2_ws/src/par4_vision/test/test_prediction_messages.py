@@ -1,0 +1,133 @@
+"""Prediction (FGM warm start, stamped buffer), node parameter schema, message conversions."""
+
+from __future__ import annotations
+
+import array
+
+import numpy as np
+import pytest
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import Header
+
+from par4_description import names
+from par4_description.geometry import FGMNotConvergedError, igm
+from par4_description.lines import model_edges
+from par4_vision.config import TrackerConfig
+from par4_vision.edges import EdgeSet, EdgeStatus
+from par4_vision.messages import camera_from_msg, edges_to_msg, image_from_msg, joints_from_msg
+from par4_vision.node_params import all_specs, tracker_config, validate
+from par4_vision.prediction import PosePredictor, StampedBuffer, predict_from_joints, predict_from_pose
+
+
+def test_prediction_from_joints_is_the_models_edges(params):
+    X = np.asarray(params.scenarios["general"])
+    q = igm(params.robot, X)
+    p = predict_from_joints(params, q)
+    m = model_edges(params, q, X)
+    assert np.allclose(p.X, X, atol=1e-9) and np.allclose(p.n_pixel, m.n_p, atol=1e-9)
+    assert np.allclose(p.ends, m.end_pixels) and p.in_front.all()
+    assert np.allclose(predict_from_pose(params, X).n_pixel, m.n_p)
+
+
+def test_pose_predictor_warm_starts_and_recovers(params):
+    pred = PosePredictor(params)
+    X = np.asarray(params.scenarios["rotation"])
+    p = pred.predict(igm(params.robot, X))
+    assert np.allclose(pred.last_pose, X, atol=1e-9) and np.allclose(p.X, X, atol=1e-9)
+    with pytest.raises(ValueError):
+        pred.predict(np.array([0.0, np.nan, 0.0, 0.0]))
+    with pytest.raises(FGMNotConvergedError):
+        pred.predict(np.radians([200.0, 200.0, 200.0, 200.0]))
+    pred.last_pose = np.array([0.5, 0.5, 0.0, 1.0])  # a bad warm start: the start pose is tried next
+    X2 = np.asarray(params.scenarios["general"])
+    assert np.allclose(pred.predict(igm(params.robot, X2)).X, X2, atol=1e-9)
+
+
+def test_stamped_buffer_gives_the_closest_not_after():
+    b = StampedBuffer(capacity=3)
+    assert b.at_or_before(10) is None
+    for t in (30, 10, 20):
+        b.add(t, f"v{t}")
+    assert b.at_or_before(25) == (20, "v20") and b.at_or_before(30) == (30, "v30")
+    assert b.at_or_before(9) is None
+    b.add(20, "new")  # same stamp: replaced
+    assert b.at_or_before(20) == (20, "new") and len(b) == 3
+    b.add(40, "v40")  # capacity: the oldest goes
+    assert b.at_or_before(15) is None and len(b) == 3
+
+
+def test_node_parameter_schema():
+    specs = {s.name: s for s in all_specs()}
+    assert specs["debug_image"].default is False  # off by default
+    for f in ("search_range", "min_contrast", "samples_per_edge", "max_residual"):
+        assert "tracker." + f in specs and "[" in specs["tracker." + f].description  # units in the text
+    values = {s.name: s.default for s in specs.values()}
+    assert validate(values) is None
+    assert tracker_config(values) == TrackerConfig()
+    assert "max_joint_state_age" in validate({**values, "max_joint_state_age": 0.0})
+    assert "qos_depth" in validate({**values, "qos_depth": 0})
+    assert "tracker.search_range" in validate({**values, "tracker.search_range": -2.0})
+
+
+def _image(pixels: np.ndarray, encoding: str, step: int | None = None, big: bool = False) -> Image:
+    h, w = pixels.shape[:2]
+    msg = Image(height=h, width=w, encoding=encoding, is_bigendian=int(big))
+    msg.step = pixels.strides[0] if step is None else step
+    msg.data = array.array("B", pixels.tobytes())
+    return msg
+
+
+def test_image_conversions():
+    rng = np.random.default_rng(0)
+    g = rng.integers(0, 256, (6, 8), dtype=np.uint8)
+    img, why = image_from_msg(_image(g, "mono8"))
+    assert why == "" and np.array_equal(img, g)
+    padded = np.zeros((6, 12), np.uint8)
+    padded[:, :8] = g
+    assert np.array_equal(image_from_msg(_image(padded, "mono8", step=12))[0][:, :8], g)
+    bgr = np.stack((g, g, g), axis=-1)
+    assert np.array_equal(image_from_msg(_image(bgr, "bgr8"))[0], g)
+    assert np.array_equal(image_from_msg(_image(bgr, "rgb8"))[0], g)
+    g16 = g.astype(np.uint16) * 256
+    assert np.array_equal(image_from_msg(_image(g16, "mono16"))[0], g16)
+    assert np.array_equal(image_from_msg(_image(g16.astype(">u2"), "mono16", big=True))[0], g16)
+    for msg, text in (
+        (_image(g.astype(np.float32), "32FC1"), "unsupported image encoding"),
+        (_image(g, "mono8", step=4), "step"),
+        (_image(np.zeros((0, 8), np.uint8), "mono8"), "empty"),
+    ):
+        out, why = image_from_msg(msg)
+        assert out is None and text in why
+    short = _image(g, "mono8")
+    short.data = array.array("B", g.tobytes()[:20])
+    assert "image data has 20 bytes" in image_from_msg(short)[1]
+
+
+def test_camera_info_and_joint_state_conversions(params):
+    info = CameraInfo(width=640, height=480, k=[float(v) for v in np.asarray(params.camera.K).ravel()])
+    (K, w, h), why = camera_from_msg(info)
+    assert why == "" and np.allclose(K, params.camera.K) and (w, h) == (640, 480)
+    assert camera_from_msg(CameraInfo(width=640, height=480))[0] is None  # K all zero
+    info.k[0] = float("nan")
+    assert "finite" in camera_from_msg(info)[1]
+    js = JointState(name=["q3", "q1", "q2", "q4", "extra"], position=[3.0, 1.0, 2.0, 4.0, 9.0])
+    q, why = joints_from_msg(js)
+    assert why == "" and list(q) == [1.0, 2.0, 3.0, 4.0]
+    assert joints_from_msg(JointState(position=[1.0, 2.0, 3.0, 4.0]))[0] is not None
+    assert "missing joints" in joints_from_msg(JointState(name=["q1"], position=[1.0]))[1]
+    assert (
+        "non-finite" in joints_from_msg(JointState(name=list(names.JOINT_NAMES), position=[0, 0, float("inf"), 0]))[1]
+    )
+
+
+def test_edges_message_never_carries_a_nan():
+    e = EdgeSet.invalid(EdgeStatus.OK)
+    e.valid[0, 0] = True
+    e.normal_pixel[0, 0] = [np.nan, 0.0, 1.0]
+    e.normal_pixel[1, 0] = [0.6, 0.8, 0.0]  # invalid edges publish zeros
+    e.residual[2, 1] = np.inf
+    msg = edges_to_msg(e, Header(frame_id="cam"))
+    assert msg.header.frame_id == "cam" and len(msg.edges) == 8
+    vals = np.array([[*x.normal_pixel, *x.normal_camera, x.residual] for x in msg.edges])
+    assert np.all(np.isfinite(vals))
+    assert not msg.edges[0].valid and list(msg.edges[2].normal_pixel) == [0.0, 0.0, 0.0]
