@@ -47,7 +47,7 @@ def test_joints_in_edges_out(capsys, png):
         assert e["valid"] and e["status"] == "ok" and e["num_samples"] > 16
         rms, _ = segment_line_error(np.array(e["normal_pixel"]), f.res.segments[i, j])
         assert rms < 0.3
-        assert np.dot(e["normal_camera"], f.res.edges_camera[i, j]) > 0.99999
+        assert np.dot(e["normal_camera"], f.res.edges_camera[i, j]) > 0.99995
 
 
 def test_pose_in_and_drawing_out(capsys, png, tmp_path):

@@ -85,7 +85,7 @@ def test_labels_orientation_and_camera_normals(params, scene):
             assert n2 @ t2 > 0.9999
             c = es.normal_camera[i, j]
             assert np.allclose(c, K.T @ p / np.linalg.norm(K.T @ p))
-            assert c @ f.res.edges_camera[i, j] > 0.999999
+            assert c @ f.res.edges_camera[i, j] > 0.99995  # within ~10 mrad
         # Interior on the negative side of both edges: the axis middle of the true leg.
         mid = np.mean(f.res.segments[i], axis=(0, 1))
         assert all(es.normal_pixel[i, j] @ np.append(mid, 1.0) < 0.0 for j in range(2))

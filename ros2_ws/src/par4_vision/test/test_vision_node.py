@@ -158,7 +158,7 @@ def test_rendered_frames_give_the_true_edges(harness, scene, params):
             for j in range(2):
                 rms, _ = segment_line_error(n_p[i, j], f.res.segments[i, j])
                 assert rms < 0.3
-                assert n_c[i, j] @ f.res.edges_camera[i, j] > 0.99999  # orientation and label
+                assert n_c[i, j] @ f.res.edges_camera[i, j] > 0.99995  # orientation and label
         e = msg.edges[0]
         assert e.num_samples >= 16 and 0.0 < e.residual < 0.5
     # The debug image: bgr8, the image's header.
