@@ -38,7 +38,7 @@ class TopicCounts:
 class TopicSink:
     """The callable a raw subscription calls with (CDR bytes, message info dict)."""
 
-    __slots__ = ("name", "counts", "publishers", "_last_seq", "_rec")
+    __slots__ = ("name", "counts", "publishers", "_last_seq", "_rec", "_deferred")
 
     def __init__(self, name: str, recorder: Recorder) -> None:
         self.name = name
@@ -46,8 +46,13 @@ class TopicSink:
         self.publishers = 1
         self._last_seq: int | None = None
         self._rec = recorder
+        self._deferred: tuple[MessageDefinition, Callable[[], Sequence[Mapping[str, Any]]]] | None = None
 
     def __call__(self, data: bytes, info: Mapping[str, Any] | None) -> None:  # no default: rclpy then passes info
+        if self._deferred is not None:  # a topic subscribed before it had a publisher: register it now
+            definition, offers = self._deferred
+            self._deferred = None
+            self._rec._queue.put((None, (self.name, definition, list(offers()))))
         c = self.counts
         c.received += 1
         now = time.time_ns()
@@ -91,14 +96,24 @@ class Recorder:
 
     # --- called from the ROS side --------------------------------------------------------------
     def add_topic(
-        self, name: str, definition: MessageDefinition, qos_profiles: Sequence[Mapping[str, Any]] = ()
+        self,
+        name: str,
+        definition: MessageDefinition,
+        qos_profiles: Sequence[Mapping[str, Any]] | Callable[[], Sequence[Mapping[str, Any]]] = (),
     ) -> TopicSink:
-        """Declare a topic (its channel is registered by the writer thread); return its sink."""
+        """Declare a topic (its channel is registered by the writer thread); return its sink.
+
+        ``qos_profiles`` may be a function: the channel is then registered when the first message
+        arrives, with the offers the function returns then (a topic subscribed before it had a
+        publisher has no offered QoS to record yet; a topic without messages gets no channel)."""
         if name in self.sinks:
             return self.sinks[name]
         sink = TopicSink(name, self)
         self.sinks[name] = sink
-        self._queue.put((None, (name, definition, list(qos_profiles))))
+        if callable(qos_profiles):
+            sink._deferred = (definition, qos_profiles)
+        else:
+            self._queue.put((None, (name, definition, list(qos_profiles))))
         return sink
 
     def _enqueue(self, sink: TopicSink, data: bytes, log_time: int, pub_time: int, seq: int) -> None:

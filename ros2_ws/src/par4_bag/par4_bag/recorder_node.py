@@ -38,7 +38,7 @@ from par4_bag import msgdefs
 from par4_bag.decode import message_class
 from par4_bag.mcap_writer import BagWriteError, BagWriter
 from par4_bag.recorder import Recorder, TopicSink
-from par4_bag.recorder_params import SCHEMA, RecorderParamError, parse_custom_data, validate
+from par4_bag.recorder_params import SCHEMA, RecorderParamError, parse_custom_data, parse_topics, validate
 
 
 def _policy(enum: Any, value: Any) -> str:
@@ -110,6 +110,7 @@ class RecorderNode(Node):
             on_error=lambda exc: self.get_logger().error(f"writing the bag failed, recording stops: {exc}"),
         )
         self._subs: dict[str, Any] = {}
+        self._types: dict[str, str] = {}  # preset topics whose publishers were not seen yet
         self._skipped: set[str] = set()
         self._t0 = time.monotonic()
         self.get_logger().info(
@@ -119,6 +120,8 @@ class RecorderNode(Node):
         self.create_timer(self.cfg["discovery_period"], self.discover)
         if self.cfg["stats_period"] > 0:
             self.create_timer(self.cfg["stats_period"], self._log_counts)
+        for topic, type_name in parse_topics(self.cfg["topics"]).items():
+            self._subscribe(topic, type_name, None)
         self.discover()
 
     def _model_custom_data(self) -> dict[str, str]:
@@ -146,6 +149,14 @@ class RecorderNode(Node):
             pubs = self.get_publishers_info_by_topic(topic)
             if topic in self._subs:
                 self.recorder.sinks[topic].publishers = max(1, len(pubs))
+                preset = self._types.pop(topic, None)
+                if preset is not None and types != [preset]:
+                    self.get_logger().error(f"{topic} is published as {types}, not {preset} as the 'topics' "
+                                            "parameter says: it is not recorded")
+                elif preset is not None and pubs and any(qos_dict(p.qos_profile)["reliability"] != "reliable"
+                                                         for p in pubs):
+                    self.get_logger().warning(f"{topic} has best-effort publishers: the preset reliable "
+                                              "subscription does not receive them")
                 continue
             if not pubs:
                 continue  # only subscribers so far: wait for a publisher (and its QoS)
@@ -158,7 +169,8 @@ class RecorderNode(Node):
         self._skipped.add(topic)
         self.get_logger().warning(f"not recording {topic}: {why}")
 
-    def _subscribe(self, topic: str, type_name: str, pubs: list[Any]) -> None:
+    def _subscribe(self, topic: str, type_name: str, pubs: list[Any] | None) -> None:
+        """Subscribe raw; ``pubs`` None: a preset topic, subscribed before it has publishers."""
         try:
             cls = message_class(type_name)
         except (ImportError, AttributeError, ValueError):
@@ -167,14 +179,21 @@ class RecorderNode(Node):
         definition = msgdefs.definition(type_name)
         if not definition.encoding:
             self.get_logger().warning(f"{topic}: no .msg text found for {type_name}; recorded without a schema text")
-        if not definition.type_hash and pubs[0].topic_type_hash:
-            definition = msgdefs.MessageDefinition(
-                definition.type_name, definition.encoding, definition.text, str(pubs[0].topic_type_hash)
-            )
-        offers = [qos_dict(p.qos_profile) for p in pubs]
-        sink: TopicSink = self.recorder.add_topic(topic, definition, offers)
-        sink.publishers = len(pubs)
-        qos = request_qos(offers, self.cfg["queue_depth"])
+        sink: TopicSink
+        if pubs is None:
+            offers: Any = lambda: [qos_dict(p.qos_profile) for p in self.get_publishers_info_by_topic(topic)]  # noqa: E731
+            qos = request_qos([{"reliability": "reliable", "durability": "volatile"}], self.cfg["queue_depth"])
+            sink = self.recorder.add_topic(topic, definition, offers)
+            self._types[topic] = type_name
+        else:
+            if not definition.type_hash and pubs[0].topic_type_hash:
+                definition = msgdefs.MessageDefinition(
+                    definition.type_name, definition.encoding, definition.text, str(pubs[0].topic_type_hash)
+                )
+            offers = [qos_dict(p.qos_profile) for p in pubs]
+            sink = self.recorder.add_topic(topic, definition, offers)
+            sink.publishers = len(pubs)
+            qos = request_qos(offers, self.cfg["queue_depth"])
         self._subs[topic] = self.create_subscription(cls, topic, sink, qos, raw=True)
         self.get_logger().info(f"subscribed to {topic} [{type_name}] ({qos.reliability.name.lower()})")
 

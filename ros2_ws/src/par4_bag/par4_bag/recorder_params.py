@@ -32,6 +32,14 @@ def _positive(value: Any) -> str | None:
     return None if value > 0 else "must be > 0"
 
 
+def _topics(value: Any) -> str | None:
+    try:
+        parse_topics(value)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
 def _custom(value: Any) -> str | None:
     try:
         parse_custom_data(value)
@@ -67,6 +75,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("include_regex", "", "record topics whose full name matches (re.search); '' = every topic", _regex),
     ParamSpec("exclude_regex", "", "never record topics whose full name matches (re.search); '' = none", _regex),
     ParamSpec("include_hidden", False, "also record hidden topics (a name part starting with '_')"),
+    ParamSpec("topics", "", "'name=pkg/msg/Type;...' subscribed at start, before any publisher exists (reliable, "
+              "volatile), so the first messages are not lost to discovery; others are still discovered", _topics),
     ParamSpec("discovery_period", 0.5, "period of the topic discovery that subscribes to new topics [s]", _positive),
     # --- subscriptions and backlog -------------------------------------------------------------
     ParamSpec("queue_depth", 100, "history depth of each subscription [messages], >= 1",
@@ -88,6 +98,20 @@ def parse_custom_data(text: str) -> dict[str, str]:
         if not sep or not key.strip():
             raise ValueError(f"custom_data entry {item!r} is not key=value")
         out[key.strip()] = value.strip()
+    return out
+
+
+def parse_topics(text: str) -> dict[str, str]:
+    """``'/a=pkg/msg/T; b=pkg/msg/U'`` -> {'/a': 'pkg/msg/T', '/b': 'pkg/msg/U'}; ValueError if malformed."""
+    out: dict[str, str] = {}
+    for item in (text or "").split(";"):
+        if not item.strip():
+            continue
+        name, sep, type_name = item.partition("=")
+        name, type_name = name.strip(), type_name.strip()
+        if not sep or not name or type_name.count("/") != 2:
+            raise ValueError(f"topics entry {item!r} is not name=pkg/msg/Type")
+        out[name if name.startswith("/") else "/" + name] = type_name
     return out
 
 

@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
             qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
         pubs[key] = node.create_publisher(message_class(type_name), name, qos)
     deadline = time.monotonic() + args.wait
-    while time.monotonic() < deadline and min(pubs[k].get_subscription_count() for k in wait_for) < 1:
+    while wait_for and time.monotonic() < deadline and min(pubs[k].get_subscription_count() for k in wait_for) < 1:
         time.sleep(0.05)
     missing = [TOPICS[k][0] for k in wait_for if pubs[k].get_subscription_count() < 1]
     if missing:

@@ -128,6 +128,24 @@ def test_sigterm_and_sighup_finish_the_bag_and_regexes_select(tmp_path, sig):
     assert {t.name: t.count for t in b.topics.values()} == {"/joint_states": 40, "/leg_edges": 40}
 
 
+def test_preset_topics_are_recorded_from_their_first_message(tmp_path):
+    bag = tmp_path / "bag"
+    presets = "/camera/image_raw=sensor_msgs/msg/Image; servo/status=par4_interfaces/msg/ServoStatus"
+    rec = recorder(tmp_path, bag, topics=presets, include_regex="^$")  # nothing else is discovered
+    try:
+        assert wait_for(lambda: rec.log_text().count("subscribed to") == 2, 20), rec.log_text()
+        # the publisher does not wait for subscribers: only the subscriptions made at start catch frame 0
+        pub = publisher(tmp_path, "--frames", "30", "--rate", "50", "--wait-for", "")
+        assert wait_for(lambda: not pub.alive(), 30) and pub.returncode() == 0, pub.log_text()
+        assert finish(rec, signal.SIGINT) == 0, rec.log_text()
+    finally:
+        rec.stop()
+    b = open_bag(bag)
+    assert {t.name: t.count for t in b.topics.values()} == {"/camera/image_raw": 30, "/servo/status": 30}
+    qos = yaml.safe_load(b.topics["/camera/image_raw"].qos)  # offers seen when the first message came
+    assert qos and qos[0]["reliability"] == "reliable"
+
+
 def test_sigkill_loses_at_most_the_last_second_and_recover_rebuilds(tmp_path):
     # UDP only for this test: a killed process leaves its shared-memory files behind
     profile = tmp_path / "udp.xml"
