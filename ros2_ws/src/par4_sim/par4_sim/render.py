@@ -483,25 +483,27 @@ class Renderer:
         nrt = np.maximum(hi_c - right_start + 1, 0)
         i_lo = np.maximum(ilo, 0)
         ni = np.where(inner & ~filled_r, np.maximum(np.minimum(ihi, W - 1) - i_lo + 1, 0), 0)
-        row_off = v * W
-        edge_r, amp_r = np.repeat(edge, nrows), np.repeat(amp, nrows)
+        K = a.shape[0]
+        # Per-row data, repeated once per pixel run: sides (a, e), grey levels (edge, amp), row offset.
+        rows = np.concatenate((a, e, np.repeat(np.stack((edge, amp)), nrows, axis=1), (v * W)[None]))
         # Boundary pixels (float64: they carry the sub-pixel geometry), left then right run of each row.
         nb = nl + nrt
         ub = _expand(np.stack((lo_c, right_start), axis=1).ravel(), np.stack((nl, nrt), axis=1).ravel())
-        d = np.repeat(a, nb, axis=1) * ub + np.repeat(e, nb, axis=1)  # (K, nb)
+        rb = np.repeat(rows, nb, axis=1)
+        d = rb[:K] * ub + rb[K : 2 * K]  # (K, nb)
         cov = (0.5 - d.max(axis=0)).clip(0.0, 1.0).astype(np.float32)
-        grey_b = self._shade(d[0], d[1], np.repeat(edge_r, nb), np.repeat(amp_r, nb)).astype(np.float32)
-        idx_b = np.repeat(row_off, nb) + ub
+        grey_b = self._shade(d[0], d[1], rb[2 * K], rb[2 * K + 1]).astype(np.float32)
+        idx_b = rb[2 * K + 2].astype(np.int64) + ub
         # Interior pixels of the shaded solids (coverage 1, float32 shading).
         ui = _expand(i_lo, ni)
+        ri = np.repeat(rows[[0, 1, K, K + 1, 2 * K, 2 * K + 1]].astype(np.float32), ni, axis=1)
         uf = ui.astype(np.float32)
-        a32, e32 = a[:2].astype(np.float32), e[:2].astype(np.float32)
-        d0 = np.repeat(a32[0], ni) * uf + np.repeat(e32[0], ni)
-        d1 = np.repeat(a32[1], ni) * uf + np.repeat(e32[1], ni)
-        grey_i = self._shade(d0, d1, np.repeat(edge_r.astype(np.float32), ni), np.repeat(amp_r.astype(np.float32), ni))
+        d0 = ri[0] * uf + ri[2]
+        d1 = ri[1] * uf + ri[3]
+        grey_i = self._shade(d0, d1, ri[4], ri[5])
         grey_i += 0.5
         grey_i = grey_i.astype(np.uint8)
-        idx_i = np.repeat(row_off, ni) + ui
+        idx_i = np.repeat(v * W, ni) + ui
         # Painter's order, one layer at a time: fills, interior pixels, then blended boundary pixels.
         n_layers = int(layer[-1]) + 1 if len(layer) else 0
         first = np.concatenate(([0], np.cumsum(np.bincount(layer, minlength=n_layers))))
