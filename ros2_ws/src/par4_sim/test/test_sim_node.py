@@ -115,3 +115,33 @@ def test_invalid_parameters_stop_the_node_with_a_clear_message(tmp_path, params,
     assert sim.stop() == 2
     log = sim.log_text()
     assert message in log and "Traceback" not in log, log
+
+
+def test_runtime_parameters_checked_and_applied(tmp_path, probe):
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    sim = start_sim(tmp_path, camera_rate=50.0)
+    try:
+        assert wait_images(probe, 3, 30.0, sim), sim.log_text()
+        client = AsyncParameterClient(probe.node, "par4_sim")
+        assert client.wait_for_services(10.0)
+
+        def set_(name, value):
+            future = client.set_parameters([Parameter(name, value=value)])
+            assert wait_for(future.done, 10.0)
+            return future.result().results[0]
+
+        still = probe.snapshot()[0][-1][1]
+        assert all(i[1] == still for i in probe.snapshot()[0][-3:])  # at rest, no noise: the same image
+        bad = set_("noise_sigma", -1.0)
+        assert not bad.successful and "noise_sigma" in bad.reason
+        ro = set_("camera_rate", 200.0)
+        assert not ro.successful  # read-only
+        assert set_("noise_sigma", 4.0).successful
+        n = len(probe.snapshot()[0])
+        assert wait_for(lambda: len(probe.snapshot()[0]) >= n + 5, 10.0)
+        noisy = [i[1] for i in probe.snapshot()[0][-3:]]
+        assert still not in noisy and len(set(noisy)) == 3  # noise now, a new draw every frame
+    finally:
+        assert sim.stop() == 0, sim.log_text()
