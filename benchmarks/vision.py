@@ -16,8 +16,9 @@
    to the twin leg (nearer another silhouette than their own) and visible edges reported invalid.
 3. Time: tracker.track() alone (one thread: cv2.setNumThreads(1); numpy does not thread these
    small arrays), per frame while tracking, and the (re)initialisation frames; the prediction
-   (FGM + model edges) separately. Wall-clock on this machine, shared with other work: see the
-   load average in the JSON.
+   (FGM + model edges) separately. Wall-clock (perf_counter) and CPU time of the thread
+   (thread_time: excludes the time the thread waits for a core); the machine is shared with
+   other work: see the load average in the JSON.
 
 Writes benchmarks/results/vision.json and prints a Markdown table.
 """
@@ -79,7 +80,7 @@ def accuracy(params, n_poses: int, repeats: int, seed: int) -> dict:
     for noise in NOISE_LEVELS:
         renderer = Renderer(params, RenderOptions(noise_sigma=noise, seed=seed + 1))
         init_rms, init_max, trk_rms, trk_max = [], [], [], []
-        t_init, t_track = [], []
+        t_init, t_track, c_init, c_track = [], [], [], []
         visible = valid_init = valid_trk = visible_trk = wrong = 0
         for X in poses:
             q = igm(params.robot, X)
@@ -88,20 +89,22 @@ def accuracy(params, n_poses: int, repeats: int, seed: int) -> dict:
             all_edges = all_leg_edges(params, q, X)
             for k in range(repeats + 1):
                 res = renderer.render(q, X)
-                t0 = time.perf_counter()
+                c0, t0 = time.thread_time(), time.perf_counter()
                 es = tracker.track(res.image, pred)
-                dt = time.perf_counter() - t0
+                dt, dc = time.perf_counter() - t0, time.thread_time() - c0
                 sc = score_edges(es, res.edges_pixel, res.segments, res.visible, all_edges)
                 wrong += int(sc.wrong.sum())
                 ok = sc.scored & ~sc.wrong
                 if k == 0:
                     t_init.append(dt)
+                    c_init.append(dc)
                     visible += int(res.visible.sum())
                     valid_init += int(sc.scored.sum())
                     init_rms += list(sc.rms[ok])
                     init_max += list(sc.max[ok])
                 else:
                     t_track.append(dt)
+                    c_track.append(dc)
                     visible_trk += int(res.visible.sum())
                     valid_trk += int(sc.scored.sum())
                     trk_rms += list(sc.rms[ok])
@@ -114,6 +117,8 @@ def accuracy(params, n_poses: int, repeats: int, seed: int) -> dict:
             "wrong_assignments": wrong,
             "time_init_ms": _stats_ms(t_init),
             "time_track_ms": _stats_ms(t_track),
+            "cpu_init_ms": _stats_ms(c_init),
+            "cpu_track_ms": _stats_ms(c_track),
         }
     return out
 
@@ -130,18 +135,19 @@ def trajectories(params, frames: int, seed: int) -> dict:
             renderer = Renderer(params, RenderOptions(noise_sigma=noise, seed=seed + 2))
             tracker = Tracker(params.camera.K, params.camera.width, params.camera.height)
             predictor = PosePredictor(params)
-            rms, mx, t_track, t_init, t_pred = [], [], [], [], []
+            rms, mx, t_track, t_init, t_pred, c_track, c_init = [], [], [], [], [], [], []
             wrong = invalid_visible = scored = visible = reinit = 0
             for X in poses:
                 q = igm(params.robot, X)
                 res = renderer.render(q, X)
                 t0 = time.perf_counter()
                 pred = predictor.predict(q)
-                t1 = time.perf_counter()
+                t1, c1 = time.perf_counter(), time.thread_time()
                 es = tracker.track(res.image, pred)
-                t2 = time.perf_counter()
+                t2, c2 = time.perf_counter(), time.thread_time()
                 t_pred.append(t1 - t0)
                 (t_init if es.initialised.any() else t_track).append(t2 - t1)
+                (c_init if es.initialised.any() else c_track).append(c2 - c1)
                 reinit += int(es.initialised.sum())
                 sc = score_edges(es, res.edges_pixel, res.segments, res.visible, all_leg_edges(params, q, X))
                 wrong += int(sc.wrong.sum())
@@ -164,6 +170,8 @@ def trajectories(params, frames: int, seed: int) -> dict:
                 "time_track_ms": _stats_ms(t_track),
                 "time_init_ms": _stats_ms(t_init),
                 "time_prediction_ms": _stats_ms(t_pred),
+                "cpu_track_ms": _stats_ms(c_track),
+                "cpu_init_ms": _stats_ms(c_init),
             }
     return out
 
@@ -171,14 +179,15 @@ def trajectories(params, frames: int, seed: int) -> dict:
 def table(results: dict) -> str:
     lines = [
         "| run | noise | edges (valid/visible) | line RMS [px] | p95 [px] | max [px] | wrong leg "
-        "| track ms med/p95 | init ms med |",
+        "| track ms med/p95 (CPU med) | init ms med |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results["accuracy"].values():
         for phase in ("init", "tracking"):
             p = r[phase]
             t = r["time_track_ms"] if phase == "tracking" else r["time_init_ms"]
-            tm = f"{t['median']:.3f}/{t['p95']:.3f}" if phase == "tracking" else "-"
+            ct = r["cpu_track_ms"]
+            tm = f"{t['median']:.3f}/{t['p95']:.3f} ({ct['median']:.3f})" if phase == "tracking" else "-"
             ti = f"{r['time_init_ms']['median']:.2f}" if phase == "init" else "-"
             lines.append(
                 f"| random poses, {phase} | {r['noise_sigma']:g} | {p['valid']}/{p['visible']} | {p['rms_px']:.3f} | "
@@ -191,7 +200,8 @@ def table(results: dict) -> str:
         lines.append(
             f"| {r['scenario']} trajectory ({r['frames']} frames) | {r['noise_sigma']:g} | "
             f"{r['edges_valid_and_visible']}/{r['edges_visible']} | {r['rms_px']:.3f} | {r['p95_px']:.3f} | "
-            f"{r['max_px']:.3f} | {r['wrong_assignments']} | {t['median']:.3f}/{t['p95']:.3f} | {init} |"
+            f"{r['max_px']:.3f} | {r['wrong_assignments']} | {t['median']:.3f}/{t['p95']:.3f} "
+            f"({r['cpu_track_ms']['median']:.3f}) | {init} |"
         )
     return "\n".join(lines)
 

@@ -19,9 +19,10 @@ class TrackerConfig:
     pixels); the peak is weighted by a Gaussian of ``search_prior`` px around the line (nearest
     edge preferred). A site is kept when its contrast (grey levels) is at least
     max(``min_contrast``, ``relative_contrast`` x the median contrast of its edge).
-    Robust fit: a first line by consensus (the candidate through two sites with the most sites
-    within ``consensus_tolerance`` px), then ``irls_iterations`` Tukey iterations, scale floor
-    ``scale_floor`` px. An edge is
+    Robust fit: the first weights from the sites' distances to the search origin, or, where their
+    robust scale exceeds ``consensus_trigger`` px, from a line by consensus (the candidate through
+    two sites with the most sites within ``consensus_tolerance`` px); then ``irls_iterations``
+    Tukey iterations, scale floor ``scale_floor`` px. An edge is
     valid with at least ``min_samples`` kept sites and an RMS residual <= ``max_residual`` px; a
     leg is valid when both edges are and they enclose it: width within ``width_tolerance``
     (relative) of the expected one and direction within ``max_angle_error_deg``.
@@ -41,6 +42,7 @@ class TrackerConfig:
     relative_contrast: float = 0.5  # [-]
     irls_iterations: int = 2
     consensus_tolerance: float = 0.5  # [px]
+    consensus_trigger: float = 0.3  # [px]
     scale_floor: float = 0.15  # [px]
     min_samples: int = 16
     max_residual: float = 1.0  # [px]
@@ -72,6 +74,7 @@ class TrackerConfig:
             "min_contrast",
             "scale_floor",
             "consensus_tolerance",
+            "consensus_trigger",
             "max_residual",
             "width_tolerance",
             "max_angle_error_deg",

@@ -97,6 +97,8 @@ def fit_lines(
     iterations: int = 3,
     scale_floor: float = 0.15,
     initial: np.ndarray | None = None,
+    consensus_above: float | None = None,
+    consensus_tol: float = 0.5,
 ) -> LineFit:
     """Robust TLS line of each edge's samples (Tukey IRLS, see the module docstring).
 
@@ -107,7 +109,10 @@ def fit_lines(
     initial (E, 3) unit-normal lines: when given (the search origin of each edge), the first robust
     weights come from the samples' distances to it, less their median (a shift of the whole edge
     costs nothing), instead of from a plain least-squares fit -- outliers a few pixels away (the
-    border of a part seen behind or in front of the leg) then cannot pull the first fit.
+    border of a part seen behind or in front of the leg) then cannot pull the first fit;
+    consensus_above [px]: the edges whose robust scale about ``initial`` exceeds it (a rotated
+    origin, outliers near half the samples) start from :func:`consensus_lines` (``consensus_tol``)
+    instead; without ``initial``, every edge starts from the consensus when this is given.
     Edges with fewer than 2 samples get a zero line and count 0. The moments are taken about each
     edge's mean sample, so no precision is lost to the size of the image coordinates.
     """
@@ -120,14 +125,27 @@ def fit_lines(
     x = points[..., 0] - ox[:, None]
     y = points[..., 1] - oy[:, None]
     feats = np.stack((np.ones_like(x), x, y, x * x, y * y, x * y), axis=-1)  # (E, M, 6)
-    if initial is None:
+    n_m = mask.sum(axis=1)
+    mid = np.maximum((n_m - 1) // 2, 0)
+    if initial is None and consensus_above is None:
         nx, ny, off = _tls(np.matmul(w[:, None, :], feats)[:, 0])
         r = x * nx[:, None] + y * ny[:, None] - off[:, None]
     else:
-        init = np.asarray(initial, dtype=float)
+        if initial is None:
+            init = consensus_lines(points, mask, consensus_tol)
+        else:
+            init = np.asarray(initial, dtype=float)
         r = points[..., 0] * init[:, 0:1] + points[..., 1] * init[:, 1:2] + init[:, 2:3]
         srt = np.sort(np.where(mask, r, np.inf), axis=1)
-        r = r - np.where(mask.any(axis=1), srt[rows, np.maximum((mask.sum(axis=1) - 1) // 2, 0)], 0.0)[:, None]
+        r = r - np.where(n_m > 0, srt[rows, mid], 0.0)[:, None]
+        if initial is not None and consensus_above is not None:
+            srt = np.sort(np.where(mask, np.abs(r), np.inf), axis=1)
+            bad = MAD_TO_SIGMA * np.where(n_m > 0, srt[rows, mid], 0.0) > consensus_above
+            if bad.any():
+                b = np.flatnonzero(bad)
+                cl = consensus_lines(points[b], mask[b], consensus_tol)
+                rb = points[b, :, 0] * cl[:, 0:1] + points[b, :, 1] * cl[:, 1:2] + cl[:, 2:3]
+                r[b] = np.where(mask[b], rb, 0.0)
     scale = np.full(E, scale_floor)
     inl = mask
     for _ in range(max(iterations, 1) if initial is not None else iterations):

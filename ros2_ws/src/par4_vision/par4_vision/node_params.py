@@ -73,6 +73,7 @@ _TRACKER_DOC = {
     "irls_iterations": "Tukey IRLS iterations of the line fit [count]",
     "scale_floor": "smallest robust scale of the fit residuals [px]",
     "consensus_tolerance": "inlier distance of the consensus start of the line fit [px]",
+    "consensus_trigger": "robust scale about the search origin above which the fit starts by consensus [px]",
     "min_samples": "kept sites needed for a valid edge [count]",
     "max_residual": "largest RMS fit residual of a valid edge [px]",
     "width_tolerance": "allowed relative error of the leg width between its edges [-]",

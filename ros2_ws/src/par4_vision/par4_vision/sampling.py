@@ -89,6 +89,9 @@ class SiteSearch:
         j = np.arange(self.k.size - 1)
         self.room = (j >= self.w_in) & (j < self.k.size - 1 - self.w_out)
         self.window = np.arange(-self.w_in, self.w_out + 1)
+        # Differences that can win for some edge direction (|n_along| >= 1/sqrt(2)): the argmax runs there.
+        can = self.room & (np.abs(self.kd) <= self.search * np.sqrt(2.0) + 1e-9)
+        self.lo, self.hi = int(np.argmax(can)), int(len(can) - np.argmax(can[::-1]))
 
     def __call__(self, flat: np.ndarray, width: int, height: int, lines: np.ndarray, sites: np.ndarray) -> EdgeSites:
         """flat: the (H, W) grey image raveled (any real type); lines (E, 3) unit-normal (outward) pixel lines;
@@ -120,9 +123,9 @@ class SiteSearch:
         dn = self.kd[None, :] * a[:, None]  # distance of each difference to the origin line [px]
         allowed = self.room[None, :] & (np.abs(dn) <= self.search)
         prior = np.exp(-0.5 * (dn / self.sigma) ** 2) if self.sigma > 0.0 else 1.0
-        weight = np.where(allowed, prior, 0.0).astype(np.float32)
+        weight = np.where(allowed, prior, 0.0).astype(np.float32)[:, self.lo : self.hi]
         E, M = o.shape
-        kstar = np.argmax(g * weight[:, None, :], axis=-1).reshape(-1)  # (E M,)
+        kstar = np.argmax(g[..., self.lo : self.hi] * weight[:, None, :], axis=-1).reshape(-1) + self.lo  # (E M,)
         iw = kstar[:, None] + self.window
         gw = g.reshape(E * M, -1)[np.arange(E * M)[:, None], iw]  # (E M, window)
         found = inside & (gw[:, self.w_in] > 0.0).reshape(E, M)

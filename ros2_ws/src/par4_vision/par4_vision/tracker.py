@@ -31,7 +31,7 @@ import numpy as np
 from .config import TrackerConfig
 from .edges import EdgeSet, EdgeStatus, line_through
 from .init_search import init_search
-from .linefit import consensus_lines, fit_lines
+from .linefit import fit_lines
 from .prediction import Prediction
 from .sampling import SiteSearch
 
@@ -227,7 +227,7 @@ class Tracker:
                     fresh, self._moving_edges(flat, new.lines.reshape(4, 2, 3), new.feet.reshape(4, 2, 2, 2)), new
                 )
             res = new if res is None else _select(todo, new, res)
-            valid, st = self._check_legs(res, exp_width, exp_angle)
+            valid, st = self._check_legs(res, exp_width, exp_angle, labels=initialised.any())
             status = np.where(todo[:, None], st, status)
             tracked = todo & valid[:, 0]
             # A leg that was tracked (not just initialised) and failed is re-initialised at once.
@@ -279,19 +279,24 @@ class Tracker:
         cfg = self.config
         lines = _unit2(np.asarray(prediction.n_pixel, dtype=float))
         ends = np.asarray(prediction.ends, dtype=float)
-        finite = np.all(np.isfinite(lines), axis=(1, 2)) & np.all(np.isfinite(ends), axis=(1, 2))
+        finite = np.isfinite(lines).all(axis=(1, 2)) & np.isfinite(ends).all(axis=(1, 2))
         if not finite.all():
             lines = np.where(finite[:, None, None], lines, 0.0)
             ends = np.where(finite[:, None, None], ends, 0.0)
         feet = _feet(lines, ends)
         width, _ = _width(lines, feet)
-        # Fraction of the axis inside the image, with room for the profiles.
-        t = np.linspace(0.0, 1.0, 16)[None, :, None]
-        pts = ends[:, 0:1] + t * (ends[:, 1:2] - ends[:, 0:1])
+        # Fraction of the axis inside the image, with room for the profiles (16 points; 1 when both
+        # ends are inside, the image being convex).
         m = cfg.search_range * 1.5 + cfg.window_outer + 2.0
-        u, v = pts[..., 0], pts[..., 1]
-        inside = ((u >= m) & (u <= self.width - 1 - m) & (v >= m) & (v <= self.height - 1 - m)).mean(axis=1)
-        length = np.sqrt(((ends[:, 1] - ends[:, 0]) ** 2).sum(axis=1))
+        lo, hi = np.array([m, m]), np.array([self.width - 1 - m, self.height - 1 - m])
+        ends_in = ((ends >= lo) & (ends <= hi)).all(axis=(1, 2))
+        inside = np.ones(4)
+        if not ends_in.all():
+            t = np.linspace(0.0, 1.0, 16)[None, :, None]
+            pts = ends[:, 0:1] + t * (ends[:, 1:2] - ends[:, 0:1])
+            inside = ((pts >= lo) & (pts <= hi)).all(axis=-1).mean(axis=1)
+        d = ends[:, 1] - ends[:, 0]
+        length = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
         in_image = finite & np.asarray(prediction.in_front, dtype=bool) & (inside >= cfg.min_in_image)
         elongated = (width > 1.0) & (length > 4.0 * width)
         return _Predicted(
@@ -326,7 +331,9 @@ class Tracker:
             reference=ln,
             iterations=int(cfg.irls_iterations),
             scale_floor=cfg.scale_floor,
-            initial=consensus_lines(found.points, keep, tol=cfg.consensus_tolerance),
+            initial=ln,
+            consensus_above=cfg.consensus_trigger,
+            consensus_tol=cfg.consensus_tolerance,
         )
         new = np.where((fit.count >= 2)[:, None], fit.lines, ln)
         # New feet: the old feet projected on the new line; the sampled extent lies between them.
@@ -360,8 +367,13 @@ class Tracker:
             segments=seg,
         )
 
-    def _check_legs(self, res: _Pass, exp_width: np.ndarray, exp_angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per-edge then per-leg validity: -> valid (4, 2) bool (same for both edges), status (4, 2)."""
+    def _check_legs(
+        self, res: _Pass, exp_width: np.ndarray, exp_angle: np.ndarray, labels: bool = True
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Per-edge then per-leg validity: -> valid (4, 2) bool (same for both edges), status (4, 2).
+
+        labels: also check the label rule (needed after an initialisation; a tracked leg keeps the
+        sides of its edges, the fits being oriented by the previous lines)."""
         cfg = self.config
         count = res.count.reshape(4, 2)
         resid = res.residual.reshape(4, 2)
@@ -377,7 +389,9 @@ class Tracker:
         w_ok = np.abs(width - exp_width) <= cfg.width_tolerance * np.maximum(exp_width, 1.0)
         da = np.abs(_pair_angle(lines) - exp_angle)
         a_ok = da <= np.radians(cfg.max_angle_error_deg)
-        leg_ok = both & (enclosed > 0.0) & w_ok & a_ok & self._labels_ok(lines, res.feet.reshape(4, 2, 2, 2))
+        leg_ok = both & (enclosed > 0.0) & w_ok & a_ok
+        if labels:
+            leg_ok &= self._labels_ok(lines, res.feet.reshape(4, 2, 2, 2))
         st = np.where((both & ~leg_ok)[:, None], int(EdgeStatus.INCONSISTENT), st)
         st = np.where(edge_ok & ~both[:, None], int(EdgeStatus.OTHER_EDGE_LOST), st)
         return np.repeat(leg_ok[:, None], 2, axis=1), st
