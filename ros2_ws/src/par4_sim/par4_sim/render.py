@@ -42,7 +42,7 @@ from .scene import Appearance, RobotSolids, plate_outlines, robot_solids
 
 __all__ = ["RenderOptions", "RenderResult", "Renderer", "cylinder_edge_normals"]
 
-_INACTIVE = np.array([0.0, 0.0, -1e9])  # a side every pixel is far inside of
+_INACTIVE = np.array([1e-12, 0.0, -1e9])  # a side every pixel is far inside of (a != 0, see _row_intervals)
 _FILL_INSET = 1.5  # [px] flat solids: OpenCV fills the outline moved this much inwards...
 _FILL_SAFE = 2.5  # [px] ...which surely covers the pixels this deep; the rest is computed exactly
 _FILL_SHIFT = 8  # fractional bits of the vertices given to cv2.fillConvexPoly
@@ -173,22 +173,20 @@ def _row_intervals(a: np.ndarray, e: np.ndarray, tau_in: np.ndarray, width: int)
     """Integer columns of each row where every side k has a_k u + e_k < 0.5 (coverage > 0): [lo, hi],
     and where every side has a_k u + e_k <= tau_in (tau_in (rows,) <= -0.5): [ilo, ihi].
 
-    a, e: (K, rows) side coefficients on each row. Bounds are clipped to [-3, width + 2].
+    a, e: (K, rows) side coefficients on each row, a != 0 (a horizontal side has a = +-1e-12, so
+    that it bounds u at +-1e12 px: no bound, or an empty row). Bounds are clipped to [-3, width + 2].
     """
-    pos, neg = a > 1e-12, a < -1e-12
-    flat = ~(pos | neg)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / a
-        b_out = (0.5 - e) * inv
-        b_in = b_out + (tau_in - 0.5) * inv
-    out = []
-    for bound, rhs_bad in ((b_out, (flat & (e >= 0.5)).any(axis=0)), (b_in, (flat & (e > tau_in)).any(axis=0))):
-        lo = np.where(neg, bound, -np.inf).max(axis=0)
-        hi = np.where(pos, bound, np.inf).min(axis=0)
-        lo[rhs_bad] = np.inf
-        out.append(np.ceil(np.clip(lo, -2.0, width + 2.0)).astype(np.int64))
-        out.append(np.floor(np.clip(hi, -3.0, width + 1.0)).astype(np.int64))
-    return tuple(out)
+    inv = 1.0 / a
+    b = np.empty((2, *a.shape))
+    np.multiply(0.5 - e, inv, out=b[0])  # a u + e = tau  <=>  u = (tau - e) / a
+    np.multiply(tau_in - 0.5, inv, out=b[1])
+    b[1] += b[0]
+    neg = a < 0.0
+    lo = np.where(neg, b, -np.inf).max(axis=1)  # (2, rows): sides with a < 0 bound u from below
+    hi = np.where(neg, np.inf, b).min(axis=1)
+    lo = np.ceil(np.clip(lo, -2.0, width + 2.0)).astype(np.int64)
+    hi = np.floor(np.clip(hi, -3.0, width + 1.0)).astype(np.int64)
+    return lo[0], hi[0], lo[1], hi[1]
 
 
 def _polygon_sides(verts: np.ndarray) -> np.ndarray:
@@ -420,6 +418,8 @@ class Renderer:
             verts[m, :nv], verts[m, nv:] = px, px[-1]
             nverts[m], edge[m], depth[m] = nv, grey, zz
         valid &= np.isfinite(L).all(axis=(1, 2)) & np.isfinite(verts).all(axis=(1, 2))
+        flat = np.abs(L[..., 0]) < 1e-12  # horizontal sides: a = +-1e-12 (see _row_intervals)
+        L[..., 0][flat] = 1e-12
         tag = np.zeros(n, dtype=np.int64)
         tag[:8] = np.arange(1, 9)
         keep = np.flatnonzero(valid)
