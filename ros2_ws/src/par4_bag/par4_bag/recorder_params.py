@@ -115,6 +115,26 @@ def parse_topics(text: str) -> dict[str, str]:
     return out
 
 
+def par4_topics(namespace: str = "") -> str:
+    """The ``topics`` value for a Par4 run: the loop's topics (par4_description.names) with their
+    types, to subscribe before the nodes start (``namespace`` e.g. '/robot1')."""
+    from par4_description import names
+
+    types = {
+        names.IMAGE: "sensor_msgs/msg/Image",
+        names.CAMERA_INFO: "sensor_msgs/msg/CameraInfo",
+        names.JOINT_STATES: "sensor_msgs/msg/JointState",
+        names.GROUND_TRUTH_POSE: "geometry_msgs/msg/PoseStamped",
+        names.LEG_EDGES: "par4_interfaces/msg/LegEdges",
+        names.SERVO_COMMANDS: "std_msgs/msg/Float64MultiArray",
+        names.SERVO_STATUS: "par4_interfaces/msg/ServoStatus",
+        names.SERVO_GOAL_EDGES: "par4_interfaces/msg/LegEdges",
+        names.SERVO_GOAL_POSE: "geometry_msgs/msg/PoseStamped",
+    }
+    prefix = namespace.rstrip("/")
+    return ";".join(f"{prefix}/{name}={type_name}" for name, type_name in types.items())
+
+
 def validate(values: Mapping[str, Any]) -> dict[str, Any]:
     """Check every value of the schema; return them by name. Raises RecorderParamError."""
     out: dict[str, Any] = {}

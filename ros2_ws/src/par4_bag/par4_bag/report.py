@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -81,6 +82,58 @@ class ReportError(ValueError):
     """The report cannot be made (bad goal, nothing usable in the bag)."""
 
 
+def load_model(bag: Bag, params_file: str | None = None) -> Any:
+    """The Par4Params of the run: ``params_file``, else the bag's ``par4_params`` (what the recorder
+    stored), else the packaged file; None when par4_description is not installed."""
+    try:
+        from par4_description.params import ParamError, load_params
+    except ImportError:
+        return None
+    try:
+        if params_file:
+            return load_params(params_file)
+        text = bag.custom_data.get("par4_params")
+        if text:
+            with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
+                f.write(text)
+            try:
+                return load_params(f.name)
+            finally:
+                Path(f.name).unlink(missing_ok=True)
+        return load_params()
+    except (ParamError, OSError) as exc:
+        raise ReportError(f"the robot/camera model cannot be loaded: {exc}") from None
+
+
+def model_edges_at(params: Any, X: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(edges (8, 4): p_n and visible, axis-end pixels (4, 2, 2)) of the model at pose X, or None."""
+    if params is None:
+        return None
+    try:
+        from par4_description.lines import model_edges
+
+        m = model_edges(params, None, np.asarray(X, dtype=float))
+    except Exception:  # unreachable or degenerate pose, or the model package missing: no overlay
+        return None
+    edges = np.zeros((8, 4))
+    edges[:, :3] = m.n_p.reshape(8, 3)
+    edges[:, 3] = np.repeat(m.visible, 2).astype(float)
+    return edges, np.asarray(m.end_pixels, dtype=float)
+
+
+def render_at(params: Any, X: np.ndarray) -> np.ndarray | None:
+    """The simulator's camera image at pose X (par4_sim's renderer), or None when unavailable."""
+    if params is None:
+        return None
+    try:
+        from par4_description.geometry import igm
+        from par4_sim.render import Renderer
+
+        return np.asarray(Renderer(params).render(igm(params.robot, X), np.asarray(X, dtype=float)).image)
+    except Exception:  # no simulator installed, or the goal is not reachable: no desired image
+        return None
+
+
 def find_topic(bag: Bag, relative: str, type_name: str) -> TopicInfo | None:
     """The bag topic named ``relative`` under the root or any namespace, with the expected type."""
     candidates = [t for t in bag.topics.values() if t.name == "/" + relative or t.name.endswith("/" + relative)]
@@ -114,6 +167,9 @@ class RunData:
     edges_by_stamp: dict[int, np.ndarray] = field(default_factory=dict)  # stamp -> (8, 4): p_n (3), valid
     goal_edges: np.ndarray | None = None  # (8, 4)
     goal_edges_stamp: int | None = None
+    goal_edges_source: str = ""
+    goal_ends: np.ndarray | None = None  # (4, 2, 2) axis-end pixels at the goal (model), for drawing
+    params: Any = None  # the robot/camera model (Par4Params) or None
     goal: np.ndarray | None = None  # x, y, z [m], theta [rad]
     goal_source: str = ""
     images: dict[str, tuple[int, np.ndarray]] = field(default_factory=dict)  # role -> (stamp, HxW[x3] uint8)
@@ -190,9 +246,10 @@ def _goal_from_files(bag: Bag) -> tuple[np.ndarray | None, str]:
     return None, ""
 
 
-def load_run(bag: Bag, goal: Sequence[float] | None = None) -> RunData:
+def load_run(bag: Bag, goal: Sequence[float] | None = None, params_file: str | None = None) -> RunData:
     """Decode what the report needs (images: only the stamps, plus the few drawn)."""
     run = RunData()
+    run.params = load_model(bag, params_file)
     found = {key: find_topic(bag, rel, TYPES[key]) for key, rel in TOPICS.items()}
     run.topics = {k: t.name for k, t in found.items() if t is not None}
     for key, rel in TOPICS.items():
@@ -251,6 +308,7 @@ def load_run(bag: Bag, goal: Sequence[float] | None = None) -> RunData:
         elif key == "goal_edges":
             run.goal_edges = _edges_array(msg)
             run.goal_edges_stamp = _stamp(msg.header)
+            run.goal_edges_source = m.topic
         elif key == "goal_pose":
             p = msg.pose
             goal_pose = np.array([p.position.x, p.position.y, p.position.z, _yaw(p.orientation)])
@@ -276,8 +334,22 @@ def load_run(bag: Bag, goal: Sequence[float] | None = None) -> RunData:
             run.goal, run.goal_source = goal_pose, run.topics["goal_pose"]
     starts = [a[0] for a in (run.image_stamp, run.status.stamp, run.pose.stamp) if a.size]
     run.t0 = int(min(starts)) if starts else int(bag.start_ns or 0)
+    if run.goal is not None:
+        at_goal = model_edges_at(run.params, run.goal)
+        if at_goal is not None:
+            run.goal_ends = at_goal[1]
+            if run.goal_edges is None:  # the servo's s* when the goal is a pose: the model's edges there
+                run.goal_edges, run.goal_edges_source = at_goal[0], "the model at the goal pose"
     _load_images(bag, run)
     return run
+
+
+def _pose_at(run: RunData, stamp: int) -> np.ndarray | None:
+    """The true pose whose stamp is the closest to ``stamp`` (for the extent of drawn edges)."""
+    if len(run.pose) == 0:
+        return None
+    i = int(np.argmin(np.abs(run.pose.stamp - stamp)))
+    return run.pose.values["xyzt"][i]
 
 
 def _load_images(bag: Bag, run: RunData) -> None:
@@ -285,7 +357,11 @@ def _load_images(bag: Bag, run: RunData) -> None:
     topic = run.topics.get("image")
     if topic is None or run.image_stamp.size == 0:
         return
-    wanted = {"initial": int(run.image_stamp[0]), "final": int(run.image_stamp[-1])}
+    first = int(run.image_stamp[0])
+    if run.edges_by_stamp:  # the first image with a detected edge (the tracker may start on frame 1)
+        first = next((int(s) for s in run.image_stamp if s in run.edges_by_stamp
+                      and run.edges_by_stamp[int(s)][:, 3].any()), first)
+    wanted = {"initial": first, "final": int(run.image_stamp[-1])}
     if run.goal_edges_stamp and np.any(run.image_stamp == run.goal_edges_stamp):
         wanted["desired"] = run.goal_edges_stamp
     want_stamps = set(wanted.values())
@@ -303,9 +379,25 @@ def _load_images(bag: Bag, run: RunData) -> None:
     for role, stamp in wanted.items():
         if stamp in got:
             run.images[role] = (stamp, got[stamp])
+    if "desired" not in run.images and run.goal is not None:
+        img = render_at(run.params, run.goal)
+        if img is not None:
+            run.images["desired"] = (-1, img)  # stamp -1: rendered, not recorded
 
 
 # --- analysis -------------------------------------------------------------------------------------
+def decay_window(t: np.ndarray, e: np.ndarray, servoing: np.ndarray) -> np.ndarray:
+    """The cycles of the exponential phase: SERVOING, from the start until ||e|| first falls to
+    max(1 % of its first value, 5 x the final noise floor (median of the last 10 %))."""
+    idx = np.flatnonzero(servoing & np.isfinite(e) & (e > 0))
+    if idx.size < 3:
+        return idx
+    floor = float(np.median(e[idx[-max(1, idx.size // 10):]]))
+    stop = max(0.01 * float(e[idx[0]]), 5.0 * floor)
+    below = np.flatnonzero(e[idx] <= stop)
+    return idx[: below[0] + 1] if below.size else idx
+
+
 def fit_decay(t: np.ndarray, e: np.ndarray) -> tuple[float, float] | None:
     """Least-squares fit of log e = a - rate t; returns (rate [1/s], log-residual RMS) or None."""
     ok = np.isfinite(e) & (e > 0)
@@ -390,8 +482,8 @@ def summarize(run: RunData, bag: Bag) -> dict[str, Any]:
     if len(st):
         t = (st.stamp - run.t0) / 1e9
         e = st.values["error_norm"]
-        servo = st.values["state"] == STATE_SERVOING
-        fit = fit_decay(t[servo], e[servo])
+        window = decay_window(t, e, st.values["state"] == STATE_SERVOING)
+        fit = fit_decay(t[window], e[window])
         below = np.nonzero(e <= 0.01 * e[0])[0] if e[0] > 0 else np.zeros(0, dtype=int)
         states, counts = np.unique(st.values["state"], return_counts=True)
         out["servo"] = {
@@ -400,6 +492,7 @@ def summarize(run: RunData, bag: Bag) -> dict[str, Any]:
             "final_error_norm": float(e[-1]),
             "decay_rate_fit_per_s": None if fit is None else fit[0],
             "decay_fit_log_rms": None if fit is None else fit[1],
+            "decay_fit_window_s": [float(t[window[0]]), float(t[window[-1]])] if window.size else None,
             "gain_median_per_s": float(np.median(st.values["gain"])),
             "time_to_1pct_s": float(t[below[0]] - t[0]) if below.size else None,
             "max_abs_joint_velocity_rad_s": float(np.max(np.abs(st.values["joint_velocities"]))),
@@ -453,7 +546,7 @@ def markdown(summary: dict[str, Any]) -> str:
             ("fitted decay rate [1/s]", s["decay_rate_fit_per_s"]),
             ("gain lambda (median) [1/s]", s["gain_median_per_s"]),
             ("time to ‖e‖ <= 1 % of initial [s]", s["time_to_1pct_s"]),
-            ("max |qdot| [rad/s]", s["max_abs_joint_velocity_rad_s"]),
+            ("max abs qdot [rad/s]", s["max_abs_joint_velocity_rad_s"]),
         ]
     p = summary.get("pose_error")
     if p:
@@ -507,14 +600,28 @@ def line_in_image(p: np.ndarray, width: int, height: int) -> tuple[np.ndarray, n
     return arr[[i, j], 0], arr[[i, j], 1]
 
 
-def _draw_edges(ax: Any, edges: np.ndarray | None, w: int, h: int, **style: Any) -> int:
+def _segment(p: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The piece of line p between the feet of the two axis-end pixels ``ends`` (2, 2) on it."""
+    n = p[:2] / np.linalg.norm(p[:2])
+    c = p[2] / np.linalg.norm(p[:2])
+    feet = ends - ((ends @ n) + c)[:, None] * n
+    return feet[:, 0], feet[:, 1]
+
+
+def _draw_edges(ax: Any, edges: np.ndarray | None, w: int, h: int, ends: np.ndarray | None = None,
+                **style: Any) -> int:
+    """Draw the valid edges: between the feet of the leg's axis ends when ``ends`` (4, 2, 2) is
+    known (the model at the true or goal pose), else across the whole image."""
     n = 0
     if edges is None:
         return n
-    for row in edges:
-        if row[3] < 0.5 or not np.all(np.isfinite(row[:3])) or not np.any(row[:3]):
+    for k, row in enumerate(edges):
+        if row[3] < 0.5 or not np.all(np.isfinite(row[:3])) or not np.any(row[:2]):
             continue
-        seg = line_in_image(row[:3], w, h)
+        if ends is not None and np.all(np.isfinite(ends[k // 2])):
+            seg = _segment(row[:3], ends[k // 2])
+        else:
+            seg = line_in_image(row[:3], w, h)
         if seg is not None:
             ax.plot(seg[0], seg[1], **style)
             n += 1
@@ -561,13 +668,13 @@ def write_figures(run: RunData, out_dir: Path) -> dict[str, str]:
     if len(st):
         e = st.values["error_norm"]
         ax.semilogy(t_st, np.where(e > 0, e, np.nan), label=r"$\|e\|$", lw=1.5)
-        servo = st.values["state"] == STATE_SERVOING
-        fit = fit_decay(t_st[servo], e[servo])
+        window = decay_window(t_st, e, st.values["state"] == STATE_SERVOING)
+        fit = fit_decay(t_st[window], e[window])
         if fit is not None:
-            ts = t_st[servo]
-            ok = e[servo] > 0
-            a = np.mean(np.log(e[servo][ok]) + fit[0] * ts[ok])
-            ax.semilogy(ts, np.exp(a - fit[0] * ts), "--", label=f"fit: rate {fit[0]:.3g} 1/s")
+            ts, es = t_st[window], e[window]
+            a = np.mean(np.log(es) + fit[0] * ts)
+            ax.semilogy(ts, np.exp(a - fit[0] * ts), "--", lw=2,
+                        label=f"fit over {ts[0]:.2f}-{ts[-1]:.2f} s: rate {fit[0]:.3g} 1/s")
         gain = float(np.median(st.values["gain"]))
         ax.set_title(f"Error norm (gain lambda median {gain:.3g} 1/s)")
         ax.set_xlabel("time [s]")
@@ -668,16 +775,21 @@ def write_figures(run: RunData, out_dir: Path) -> dict[str, str]:
             stamp, img = entry
             ax.imshow(img, cmap="gray" if img.ndim == 2 else None, vmin=0, vmax=255)
             h, w = img.shape[:2]
-            detected = run.edges_by_stamp.get(stamp)
-            nd = _draw_edges(ax, detected, w, h, color="lime", lw=1.2)
-            title = f"{role} (t = {(stamp - run.t0) / 1e9:.2f} s, {nd} edges detected)"
+            if stamp >= 0:
+                pose = _pose_at(run, stamp)
+                at = model_edges_at(run.params, pose) if pose is not None else None
+                nd = _draw_edges(ax, run.edges_by_stamp.get(stamp), w, h, None if at is None else at[1],
+                                 color="lime", lw=1.3, alpha=0.9)
+                title = f"{role} (t = {(stamp - run.t0) / 1e9:.2f} s, {nd} edges detected)"
+            else:
+                title = f"{role} (rendered at the goal pose)"
         else:
             w, h = size
             ax.imshow(np.full((h, w), 40, dtype=np.uint8), cmap="gray", vmin=0, vmax=255)
-            title = "desired edges (no desired image recorded)"
-        ng = _draw_edges(ax, run.goal_edges, w, h, color="red", lw=1.0, ls="--")
+            title = "desired (no image of the goal)"
+        ng = _draw_edges(ax, run.goal_edges, w, h, run.goal_ends, color="red", lw=1.0, ls="--", alpha=0.9)
         if run.goal_edges is None:
-            title += "; no servo/goal_edges"
+            title += "; no desired edges"
         elif ng == 0:
             title += "; no valid desired edge"
         ax.set_xlim(0, w)
@@ -685,6 +797,8 @@ def write_figures(run: RunData, out_dir: Path) -> dict[str, str]:
         ax.set_title(title, fontsize=9)
         ax.set_xticks([])
         ax.set_yticks([])
+    fig.suptitle("green: detected edges (leg_edges); red dashed: desired edges s* "
+                 f"({run.goal_edges_source or 'none'})", fontsize=9)
     save(fig, "images.png")
     return paths
 
@@ -698,11 +812,12 @@ class ReportResult:
     json_path: Path
 
 
-def make_report(bag: Bag, out_dir: str | Path, goal: Sequence[float] | None = None) -> ReportResult:
+def make_report(bag: Bag, out_dir: str | Path, goal: Sequence[float] | None = None,
+                params_file: str | None = None) -> ReportResult:
     """Decode the run, write the figures, ``summary.md`` and ``summary.json`` into ``out_dir``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    run = load_run(bag, goal)
+    run = load_run(bag, goal, params_file)
     figures = write_figures(run, out)
     summary = summarize(run, bag)
     summary["figures"] = {k: Path(v).name for k, v in figures.items()}

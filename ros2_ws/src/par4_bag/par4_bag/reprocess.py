@@ -22,7 +22,6 @@ import bisect
 import importlib
 import json
 import math
-import tempfile
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +31,7 @@ import numpy as np
 
 from par4_bag.decode import DecodeError, deserialize, header_stamp_ns
 from par4_bag.reader import Bag, BagMessage
-from par4_bag.report import TOPICS, TYPES, find_topic, image_array, parse_goal
+from par4_bag.report import TOPICS, TYPES, ReportError, find_topic, image_array, load_model, parse_goal
 
 
 class ReprocessError(ValueError):
@@ -62,28 +61,6 @@ class VisionStage(Protocol):
 
 class ServoStage(Protocol):
     def process(self, edges: EdgesResult, joints: np.ndarray | None, stamp_ns: int) -> ServoResult: ...
-
-
-def load_model(bag: Bag, params_file: str | None = None) -> Any:
-    """The Par4Params of the run: ``params_file``, else the bag's ``par4_params``, else the packaged file."""
-    try:
-        from par4_description.params import ParamError, load_params
-    except ImportError:
-        raise ReprocessError("par4_description is not installed: no robot/camera model") from None
-    try:
-        if params_file:
-            return load_params(params_file)
-        text = bag.custom_data.get("par4_params")
-        if text:
-            with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
-                f.write(text)
-            try:
-                return load_params(f.name)
-            finally:
-                Path(f.name).unlink(missing_ok=True)
-        return load_params()
-    except (ParamError, OSError) as exc:
-        raise ReprocessError(f"the robot/camera model cannot be loaded: {exc}") from None
 
 
 class TrackerStage:
@@ -405,7 +382,12 @@ def run(bag: Bag, stage_name: str, *, params_file: str | None = None, impl: str 
         options: Mapping[str, Any] | None = None, goal: list[float] | None = None,
         max_frames: int | None = None) -> Comparison:
     """Build the stage (default or ``impl``) and compare it with the recording."""
-    params = load_model(bag, params_file)
+    try:
+        params = load_model(bag, params_file)
+    except ReportError as exc:
+        raise ReprocessError(str(exc)) from None
+    if params is None:
+        raise ReprocessError("par4_description is not installed: no robot/camera model")
     if stage_name == "vision":
         stage = load_impl(impl)(params, bag, dict(options or {})) if impl else TrackerStage(params, bag, options)
         return reprocess_vision(bag, stage, params, max_frames)

@@ -68,3 +68,13 @@ def test_parameter_schema_validation():
         else:
             raise AssertionError(f"{bad} accepted")
     assert parse_custom_data("goal=0 0 -0.85 20; run = demo ;") == {"goal": "0 0 -0.85 20", "run": "demo"}
+
+
+def test_par4_preset_topics_parse():
+    from par4_bag.recorder_params import par4_topics, parse_topics
+
+    topics = parse_topics(par4_topics("/robot1/"))
+    assert topics["/robot1/camera/image_raw"] == "sensor_msgs/msg/Image"
+    assert topics["/robot1/servo/status"] == "par4_interfaces/msg/ServoStatus"
+    assert len(topics) == 9
+    assert validate({"topics": par4_topics()})["topics"] == par4_topics()
