@@ -205,7 +205,7 @@ def main() -> int:
     env = ros_env(domain_id=args.domain)
     cases = [("img250", 250.0, False), ("demo250", 250.0, True), ("img500", 500.0, False)]
     rows = []
-    with TemporaryDirectory(prefix="par4_bench_rec_", delete=os.environ.get("PAR4_BENCH_KEEP") is None) as tmp:
+    with TemporaryDirectory(prefix="par4_bench_rec_") as tmp:
         work = Path(tmp)
         for name, rate, demo in cases:
             rows.append(record_case(work, name, rate, args.seconds, demo, env))
