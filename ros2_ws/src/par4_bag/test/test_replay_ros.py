@@ -104,3 +104,26 @@ def test_rate_offset_duration_loop_and_bad_topics(tmp_path, original):
     p = replay(tmp_path, original, "--topics", "/nope", name="bad")
     assert wait_for(lambda: not p.alive(), 20) and p.stop() == 2
     assert "topics not in the bag: /nope" in p.log_text() and "Traceback" not in p.log_text()
+
+
+def test_a_type_not_installed_is_skipped_and_the_rest_replayed(tmp_path):
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from par4_bag.mcap_writer import BagWriter
+    from par4_bag.msgdefs import MessageDefinition, definition
+
+    w = BagWriter(tmp_path / "b")
+    w.add_topic("/chatter", definition("std_msgs/msg/String"))
+    w.add_topic("/alien", MessageDefinition("alien_msgs/msg/Thing", "", ""))
+    for k in range(3):
+        w.write("/chatter", serialize_message(String(data=str(k))), 1_000_000_000 + k * 1_000_000)
+        w.write("/alien", b"\x00\x01\x00\x00", 1_000_000_000 + k * 1_000_000 + 1)
+    w.close()
+    stats = tmp_path / "s.json"
+    p = replay(tmp_path, tmp_path / "b", "--delay", "0", "--stats-json", str(stats), name="alien")
+    assert wait_for(lambda: not p.alive(), 20) and p.stop() == 0, p.log_text()
+    doc = json.loads(stats.read_text())
+    assert doc["published"] == {"/chatter": 3}
+    assert "alien_msgs/msg/Thing is not installed" in doc["skipped"]["/alien"]
+    assert "warning: not replaying /alien" in p.log_text() and "Traceback" not in p.log_text()

@@ -95,3 +95,24 @@ def test_a_bag_without_the_run_topics_still_gives_every_figure(tmp_path):
     r = make_report(open_bag(tmp_path / "b"), tmp_path / "rep")
     assert sorted(r.figures) == sorted(FIGURES)
     assert any("servo/status" in n for n in r.summary["notes"])
+
+
+def test_undecodable_messages_are_counted_and_the_rest_reported(run_bag, tmp_path):
+    from par4_bag.mcap_writer import BagWriter
+    from par4_bag.msgdefs import definition
+
+    src = open_bag(run_bag)
+    w = BagWriter(tmp_path / "b")
+    for t in src.topics.values():
+        w.add_topic(t.name, definition(t.type_name))
+    n = 0
+    for m in src.messages():
+        data = m.data
+        if m.topic == "/servo/status":
+            n += 1
+            data = b"\x00\x01\x00\x00\xff" if n % 2 else data  # every other status is garbage
+        w.write(m.topic, data, m.log_time)
+    w.close()
+    r = make_report(open_bag(tmp_path / "b"), tmp_path / "rep")
+    assert any("could not be decoded" in n and "/servo/status" in n for n in r.summary["notes"])
+    assert r.summary["servo"]["cycles"] == 30 and sorted(r.figures) == sorted(FIGURES)
