@@ -146,6 +146,25 @@ def test_preset_topics_are_recorded_from_their_first_message(tmp_path):
     assert qos and qos[0]["reliability"] == "reliable"
 
 
+def test_par4_record_command(tmp_path):
+    bag = tmp_path / "bag"
+    argv = [sys.executable, "-m", "par4_bringup.cli", "record", "-o", str(bag), "--include", "[/]joint_states$",
+            "--compression", "lz4", "--custom-data", "goal=0 0 -0.9 0;note=it's"]
+    rec = NodeProcess("par4_record", argv, env=ros_env(), log_dir=tmp_path).start()
+    pub = publisher(tmp_path, "--frames", "20", "--rate", "50", "--wait-for", "joints")
+    try:
+        assert wait_for(lambda: not pub.alive(), 30) and pub.returncode() == 0, pub.log_text()
+        assert finish(rec, signal.SIGINT) == 0, rec.log_text()
+    finally:
+        pub.stop()
+        rec.stop()
+    b = open_bag(bag)
+    assert {t.name: t.count for t in b.topics.values()} == {"/joint_states": 20}
+    assert b.custom_data["goal"] == "0 0 -0.9 0" and b.custom_data["note"] == "it's"
+    with open(bag / "bag_0.mcap", "rb") as f:
+        assert {c.compression for c in make_reader(f).get_summary().chunk_indexes} == {"lz4"}
+
+
 def test_sigkill_loses_at_most_the_last_second_and_recover_rebuilds(tmp_path):
     # UDP only for this test: a killed process leaves its shared-memory files behind
     profile = tmp_path / "udp.xml"
