@@ -57,6 +57,12 @@ def load() -> float:
     return os.getloadavg()[0]
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process [s] (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def trajectory(n: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """n poses along a smooth path through the workspace, and their joints."""
     s = np.linspace(0.0, 2.0 * math.pi, n)
@@ -119,7 +125,10 @@ def bench_node(rate: float, seconds: float, log_dir: Path) -> dict:
             raise RuntimeError(f"sim_node did not start: {sim.log_text()}")
         feeder = threading.Thread(target=commands, daemon=True)
         feeder.start()
-        time.sleep(seconds + 1.0)
+        time.sleep(1.0)
+        c0, w0 = cpu_seconds(sim.pid), time.monotonic()
+        time.sleep(seconds)
+        cpu = (cpu_seconds(sim.pid) - c0) / (time.monotonic() - w0)
         images, joints = probe.snapshot()
     finally:
         stop.set()
@@ -137,6 +146,7 @@ def bench_node(rate: float, seconds: float, log_dir: Path) -> dict:
     return {"camera_rate": rate, "received_hz": received, "joint_states_hz": js_hz,
             "published_hz_whole_run": published, "max_gap_ms": float(gaps.max()),
             "p99_gap_ms": float(np.percentile(gaps, 99)), "robot_moved_rad": float(moved),
+            "sim_cpu_percent_of_one_core": 100.0 * cpu,
             "load_average": start_load}  # fmt: skip
 
 
@@ -224,12 +234,13 @@ def main() -> None:
         "",
         "## sim_node, realtime, robot moving (received by a subscriber in another process)",
         "",
-        "| camera_rate [Hz] | received [Hz] | joint_states [Hz] | p99 gap [ms] | max gap [ms] | load avg |",
-        "|---|---|---|---|---|---|",
+        "| camera_rate [Hz] | received [Hz] | joint_states [Hz] | p99 gap [ms] | max gap [ms] | sim CPU [% core] "
+        "| load avg |",
+        "|---|---|---|---|---|---|---|",
     ]
     lines += [
         f"| {n['camera_rate']:g} | {n['received_hz']:.1f} | {n['joint_states_hz']:.1f} | {n['p99_gap_ms']:.2f} | "
-        f"{n['max_gap_ms']:.2f} | {n['load_average']:.2f} |"
+        f"{n['max_gap_ms']:.2f} | {n['sim_cpu_percent_of_one_core']:.0f} | {n['load_average']:.2f} |"
         for n in results["node"]
     ]
     ls = results["lockstep"]

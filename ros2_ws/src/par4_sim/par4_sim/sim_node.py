@@ -16,7 +16,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -100,13 +100,12 @@ class SimNode(Node):
             self.lockstep: Lockstep | None = None
             self._wait_since = 0.0
             self.create_timer(0.02, self._lockstep_watchdog)
-        else:
-            period = 1.0 / max(self.cfg.joint_state_rate, self.cfg.camera_rate)
+        else:  # realtime: main() calls service() between callbacks, at the due times (no rcl timer:
+            # a timer whose callback overruns its period skips whole periods)
             self._js_period_ns = round(1e9 / self.cfg.joint_state_rate)
             self._cam_period_ns = round(1e9 / self.cfg.camera_rate)
             self._next_js_ns = self.t0_ns
             self._next_cam_ns = self.t0_ns
-            self.create_timer(period, self._tick)
         self.create_timer(1.0 / self.cfg.marker_rate, self._publish_markers)
         self.get_logger().info(
             f"par4 sim: {self.cfg.mode}, camera {self.cfg.camera_rate:g} Hz, joint states "
@@ -213,13 +212,25 @@ class SimNode(Node):
         self._lockstep_advance()
 
     # -- realtime -----------------------------------------------------------------------------
-    def _tick(self) -> None:
-        self.ticks += 1
+    def idle_timeout(self) -> float:
+        """Seconds main() may wait for callbacks before :meth:`service` has work to do."""
+        if self.lockstep_mode:
+            return 0.05
+        due = min(self._next_js_ns, self._next_cam_ns) - self.get_clock().now().nanoseconds
+        return min(max(due * 1e-9, 0.0), 0.05)
+
+    def service(self) -> None:
+        """Realtime: publish the joint state and camera frame that are due (nothing in lockstep)."""
+        if self.lockstep_mode:
+            return
         now_ns = self.get_clock().now().nanoseconds
+        cam_due = now_ns >= self._next_cam_ns - self._cam_period_ns // 20
+        js_due = now_ns >= self._next_js_ns - self._js_period_ns // 20
+        if not (js_due or cam_due):
+            return
+        self.ticks += 1
         self.sim.advance_to((now_ns - self.t0_ns) * 1e-9)
         self._report()
-        cam_due = now_ns >= self._next_cam_ns - self._cam_period_ns // 2
-        js_due = now_ns >= self._next_js_ns - self._js_period_ns // 2
         if js_due or cam_due:
             self._publish_joint_state(now_ns)
             self._next_js_ns = _next(self._next_js_ns, self._js_period_ns, now_ns)
@@ -363,8 +374,12 @@ def main(args: list[str] | None = None) -> None:
         rclpy.try_shutdown()
         raise SystemExit(2) from None
     t0 = time.monotonic()
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
     try:
-        rclpy.spin(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=node.idle_timeout())
+            node.service()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:  # a publish interrupted by the shutdown of the context (SIGINT) is not an error
