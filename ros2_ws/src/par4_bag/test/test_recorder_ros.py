@@ -194,6 +194,7 @@ def test_sigkill_loses_at_most_the_last_second_and_recover_rebuilds(tmp_path):
     b = open_bag(bag)
     assert b.complete
     last = max(m.log_time for m in b.messages())
+    print(f"last recovered message {(killed_at - last) / 1e6:.0f} ms before the kill")
     assert killed_at - last < 1_000_000_000, f"lost {(killed_at - last) / 1e9:.2f} s before the kill"
     # no hole: the recovered images are consecutive frames
     stamps = sorted(header_stamp_ns(m.data) for m in b.messages(topics=["/camera/image_raw"]))
