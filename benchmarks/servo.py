@@ -121,6 +121,43 @@ def bench_scenarios(params, dt: float) -> dict:
     return res
 
 
+def bench_rotation_why(params) -> dict:
+    """Why legs 3, 4 move under the seed's law in the pure rotation (measured, model only).
+
+    (1) Along the *pure* rotation path theta: 0 -> 20 deg, the error vector e = s x s* turns (angle
+    between e(theta) and e(0)); the law with N at the current features imposes edot = -lambda e, a
+    straight line in feature space, which the pure rotation cannot follow. (2) At the start, the
+    columns of N (edot per unit xdot, ydot, zdot, omega): legs 3, 4 barely see a translation of C4
+    along the optical axis z, so the least-squares twist adds z motion to straighten legs 1, 2's errors.
+    """
+    from par4_description.interaction import edge_error as err
+    from par4_description.interaction import error_matrix_N as nmat
+    from par4_servo.features import interaction_matrices, leg_geometry
+
+    X0, Xg = params.start_pose, params.scenarios["rotation"]
+    sg = model_edges(params, None, Xg)
+    me0 = model_edges(params, None, X0)
+    ones = np.ones((4, 2), dtype=bool)
+    geom, _, _ = leg_geometry(params, me0.q, me0.n_c, ones)
+    out: dict = {}
+    for space in FEATURE_SPACES:
+        s_star = sg.n_c if space == "camera" else sg.n_p
+        e0 = err(me0.n_c if space == "camera" else me0.n_p, s_star).reshape(24)
+        turn = {}
+        for th in (5.0, 10.0, 15.0, 18.0):
+            me = model_edges(params, None, np.array([*X0[:3], math.radians(th)]))
+            e = err(me.n_c if space == "camera" else me.n_p, s_star).reshape(24)
+            c = float(e @ e0 / np.linalg.norm(e) / np.linalg.norm(e0))
+            turn[f"{th:g}"] = math.degrees(math.acos(min(1.0, c)))
+        N = nmat(me0.n_c if space == "camera" else me0.n_p,
+                 interaction_matrices(params, geom, me0.n_c, ones, space))
+        n12 = np.linalg.norm(N[:2].reshape(-1, 4), axis=0)
+        n34 = np.linalg.norm(N[2:].reshape(-1, 4), axis=0)
+        out[space] = {"e_turn_deg_at_theta": turn, "N_column_norms_legs12": n12.tolist(),
+                      "N_column_norms_legs34": n34.tolist(), "legs34_z_over_xy": float(n34[2] / n34[:2].mean())}
+    return out
+
+
 def bench_threshold(params, dt: float) -> dict:
     """True pose error when ||e_c|| first drops below a few thresholds (camera/mean, both scenarios)."""
     out: dict = {}
@@ -235,6 +272,14 @@ def main(argv: list[str] | None = None) -> int:
         if c:
             print(f"| {k} | {c['error_ratio']:.2e} | {c['qdot_ratio']:.3f} | {c['c4_dz'] * 1e3:.2f} | "
                   f"{c['c4_dxy'] * 1e3:.2f} |")
+
+    why = bench_rotation_why(params)
+    res["rotation_why"] = why
+    print("\n| space | angle e(theta) / e(0) along the pure rotation at 5, 10, 15, 18 deg | "
+          "legs 3,4: |dN/dz| / |dN/dx,y| |\n|---|---|---|")
+    for sp, v in why.items():
+        turns = ", ".join(f"{a:.1f}" for a in v["e_turn_deg_at_theta"].values())
+        print(f"| {sp} | {turns} deg | {v['legs34_z_over_xy']:.3f} |")
 
     print("\n## Pose error when ||e_c|| first drops below a threshold (camera/mean)\n")
     thr = bench_threshold(params, args.dt)

@@ -18,6 +18,7 @@ saturation keeping the direction, joint limits never passed. Every refusal comma
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -141,7 +142,7 @@ class Controller:
             return self.output(ServoState.HOLDING, [reason], detail)
         if geom.closure_error > cfg.max_closure_error:
             return self.output(ServoState.HOLDING, [Reason.INCONSISTENT_EDGES],
-                             f"{geom.closure_error * 1e3:.1f} mm > {cfg.max_closure_error * 1e3:.1f} mm")
+                               f"{geom.closure_error * 1e3:.1f} mm > {cfg.max_closure_error * 1e3:.1f} mm")
         self.last, self.last_q = edges, qa
         goal = self.goal
         if goal is None:
@@ -151,44 +152,48 @@ class Controller:
         space = cfg.feature_space
         s, s_star = edges.normals(space), goal.s_star(space)
         used = edges.valid & goal.edges.valid
+        all_used = bool(used.all())
         if cfg.interaction != "current":
             L_star = goal.L_star(space)
             if L_star is None:
                 return self.output(ServoState.FAULT, [Reason.INVALID_GOAL],
                                  f"interaction '{cfg.interaction}' needs the goal's joints (not known)")
         reasons: list[Reason] = []
-        if not used.all():
+        if not all_used:
             reasons.append(Reason.EDGES_DROPPED)
         try:
             if cfg.interaction == "desired":
                 L = L_star
             else:
-                L = interaction_matrices(params, geom, edges.n_c, used, space)
+                L = interaction_matrices(params, geom, edges.n_c, used, space, all_used)
                 if cfg.interaction == "mean":
                     L = 0.5 * (L + L_star)
-            e = np.where(used[..., None], edge_error(s, s_star), 0.0)
+            e = edge_error(s, s_star)
             N = error_matrix_N(s_star, L)
             Dinv = D_inv(params.robot, qa, geom.u_b, geom.x_e)
         except ValueError as exc:
             return self.output(ServoState.HOLDING, [Reason.MODEL_ERROR], str(exc))
-        Ns, es = N[used], e[used]  # (m, 3, 4), (m, 3)
-        Ns = Ns.reshape(-1, 4)
-        es = es.reshape(-1)
-        e_norm = float(np.sqrt(es @ es))
+        if all_used:
+            Ns, es = N.reshape(24, 4), e.reshape(24)
+        else:
+            e = np.where(used[..., None], e, 0.0)
+            Ns, es = N[used].reshape(-1, 4), e[used].reshape(-1)
+        e_norm = math.sqrt(float(es @ es))
         if space == "camera":
             e_c_norm = e_norm
         else:
             ec = edge_error(edges.n_c, goal.edges.n_c)[used]
-            e_c_norm = float(np.sqrt((ec * ec).sum()))
+            e_c_norm = math.sqrt(float((ec * ec).sum()))
         info = dict(error=e, used=used, error_norm=e_norm, error_norm_camera=e_c_norm)
         lam = cfg.lambda_of(e_c_norm)
         if Ns.shape[0] < 4:
             return self.output(ServoState.HOLDING, [*reasons, Reason.RANK_DEFICIENT], f"{int(used.sum())} edges",
                              **info)
         V, cond = solve_twist(Ns, es, lam)
-        info.update(cond=cond if np.isfinite(cond) else 0.0, gain=lam)
-        if not np.isfinite(cond):
-            why = Reason.RANK_DEFICIENT if not used.all() else Reason.HALT_FOR_SINGULARITY
+        finite_cond = math.isfinite(cond)
+        info.update(cond=cond if finite_cond else 0.0, gain=lam)
+        if not finite_cond:
+            why = Reason.RANK_DEFICIENT if not all_used else Reason.HALT_FOR_SINGULARITY
             return self.output(ServoState.HOLDING, [*reasons, why], "cond(N) = inf", **info)
         # Convergence latch (on the camera-space error, whatever the feature space).
         if self.converged and e_c_norm > cfg.resume_factor * cfg.convergence_threshold:
@@ -198,11 +203,11 @@ class Controller:
         if self.converged:
             return self.output(ServoState.CONVERGED, [*reasons, Reason.CONVERGED], **info)
         qdot = Dinv @ V
-        if not np.isfinite(qdot).all():
+        if not math.isfinite(float(qdot.sum())):
             return self.output(ServoState.HOLDING, [*reasons, Reason.MODEL_ERROR], "qdot not finite", **info)
         # Singularities: cond(N) and the serial singularity of each leg (D_inv's denominator).
         # |y_pi . u_i| from D_inv's rows: |D_inv,i[:3]| = |u_i| / (l |y_pi . u_i|) (seed eq. 13).
-        yu_min = 1.0 / (params.robot.arm_length * float(np.sqrt((Dinv[:, :3] ** 2).sum(axis=1)).max()))
+        yu_min = 1.0 / (params.robot.arm_length * math.sqrt(float((Dinv[:, :3] ** 2).sum(axis=1).max())))
         s_sing = min(ramp_scale(cond, cfg.cond_slowdown, cfg.cond_halt),
                      ramp_scale(yu_min, cfg.yu_slowdown, cfg.yu_halt))
         if s_sing <= 0.0:
@@ -211,11 +216,11 @@ class Controller:
         if s_sing < 1.0:
             reasons.append(Reason.DECELERATE_FOR_SINGULARITY)
         scale = s_sing
-        s_sat = saturation_scale(qdot * scale, cfg.max_joint_velocity)
+        s_sat = saturation_scale(qdot, cfg.max_joint_velocity / scale)
         if s_sat < 1.0:
             reasons.append(Reason.VELOCITY_SATURATED)
             scale *= s_sat
-        s_lim = joint_limit_scale(qa, qdot * scale, cfg.limits_array, cfg.joint_limit_horizon)
+        s_lim = joint_limit_scale(qa, qdot * scale, cfg.joint_limits, cfg.joint_limit_horizon)
         if s_lim <= 0.0:
             return self.output(ServoState.HOLDING, [*reasons, Reason.HALT_FOR_JOINT_BOUND],
                              f"q = {np.degrees(qa).round(2).tolist()} deg", **info)

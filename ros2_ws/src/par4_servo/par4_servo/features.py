@@ -8,7 +8,7 @@ The leg geometry comes from the measurements only: u_i from the two edges of leg
 (``leg_direction_from_edges``), x_e, C4 and C1 from q and u_1, u_4 (seed eqs. 19-22,
 ``x_e_from_measurements``), and the axis points A_i1 from q. The forward geometric model is never
 called. A leg with a missing edge gets the direction its ball joint implies given the measured
-nacelle (``leg_axes(q, X_meas)``); legs 1 and 4 cannot be missing (they give x_e).
+nacelle (``leg_ends(q, X_meas)``); legs 1 and 4 cannot be missing (they give x_e).
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from par4_description.geometry import fgm_residual as closure_residual
+from par4_description.geometry import leg_ends
 from par4_description.interaction import edge_interaction_camera, edge_interaction_pixel, x_e_from_measurements
-from par4_description.lines import leg_axes, leg_direction_from_edges
+from par4_description.lines import leg_direction_from_edges
 from par4_description.params import Par4Params
 
 from .status import Reason
@@ -65,25 +65,27 @@ def check_edges(
     if a_c.shape != (4, 2, 3) or a_p.shape != (4, 2, 3) or ok.shape != (4, 2):
         return None, Reason.MALFORMED_EDGES, f"shapes {a_c.shape}, {a_p.shape}, {ok.shape}"
     ok = ok.astype(bool)
-    if not (np.isfinite(a_c).all() and np.isfinite(a_p).all()):
+    # Any NaN or inf makes the sum non-finite (unit-scale normals cannot overflow).
+    if not math.isfinite(float(a_c.sum() + a_p.sum())):
         return None, Reason.NON_FINITE_INPUT, "edge normals"
     sq_c = (a_c * a_c).sum(axis=-1)
     sq_p = (a_p * a_p).sum(axis=-1)
     # |n|^2 - 1 = (|n| - 1)(|n| + 1): compare with 2 tol (first order), exact enough for a tolerance.
-    bad = ok & ((np.abs(sq_c - 1.0) > 2.0 * unit_tolerance) | (np.abs(sq_p - 1.0) > 2.0 * unit_tolerance))
+    dev = np.maximum(np.abs(sq_c - 1.0), np.abs(sq_p - 1.0))
+    bad = ok & (dev > 2.0 * unit_tolerance)
     if bad.any():
         i, j = np.argwhere(bad)[0]
         return None, Reason.NON_UNIT_NORMAL, (
             f"leg {i + 1} edge {j + 1}: |c_n| = {np.sqrt(sq_c[i, j]):.9g}, |p_n| = {np.sqrt(sq_p[i, j]):.9g}"
         )
     back = a_p @ params.camera.K  # row-wise K^T p_n, parallel to c_n (same sign) when consistent
-    sq_b = (back * back).sum(axis=-1)
-    # |c_n - back/|back||^2 = 2 - 2 c_n.back/|back| for unit c_n.
-    gap2 = 2.0 - 2.0 * (a_c * back).sum(axis=-1) / np.sqrt(np.where(sq_b > 0.0, sq_b, 1.0))
-    bad = ok & ~(gap2 <= spaces_tolerance * spaces_tolerance)
+    # |c_n - back/|back||^2 = 2 - 2 c_n.back/|back| for unit c_n (invalid edges: 1 added to |back|^2
+    # only to keep the division finite; they are not looked at).
+    gap2 = 2.0 - 2.0 * (a_c * back).sum(axis=-1) / np.sqrt((back * back).sum(axis=-1) + ~ok)
+    bad = ok & (gap2 > spaces_tolerance * spaces_tolerance)
     if bad.any():
         i, j = np.argwhere(bad)[0]
-        gap = np.sqrt(max(float(gap2[i, j]), 0.0))
+        gap = math.sqrt(max(float(gap2[i, j]), 0.0))
         return None, Reason.SPACES_DISAGREE, f"leg {i + 1} edge {j + 1}: |c_n - K^T p_n / |K^T p_n|| = {gap:.3g}"
     return EdgeInput(a_c, a_p, ok), Reason.NONE, ""
 
@@ -96,7 +98,7 @@ def check_joints(q: object) -> tuple[np.ndarray | None, Reason, str]:
         return None, Reason.MALFORMED_JOINTS, str(exc)
     if a.shape != (4,):
         return None, Reason.MALFORMED_JOINTS, f"shape {a.shape}"
-    if not np.isfinite(a).all():
+    if not math.isfinite(float(a.sum())):
         return None, Reason.NON_FINITE_INPUT, f"joint positions {a.tolist()}"
     return a, Reason.NONE, ""
 
@@ -133,42 +135,47 @@ def leg_geometry(params: Par4Params, q: np.ndarray, n_c: np.ndarray, valid: np.n
     cannot be evaluated (degenerate directions).
     """
     robot = params.robot
-    both = valid.all(axis=1)
+    both = valid[:, 0] & valid[:, 1]
     if not (both[0] and both[3]):
         missing = [str(i + 1) for i in (0, 3) if not both[i]]
         return None, Reason.NACELLE_UNMEASURED, f"leg {', '.join(missing)} lost"
-    all_legs = bool(both.all())
+    all_legs = bool(valid.all())
     u_c = leg_direction_from_edges(n_c if all_legs else np.where(valid[..., None], n_c, _SAFE_PAIR))
-    if not np.isfinite(u_c).all():
+    if not math.isfinite(float(u_c.sum())):
         return None, Reason.MODEL_ERROR, "leg direction from parallel edges"
     cRb = params.camera.cRb
     u_b = u_c @ cRb  # bRc u_c, row-wise
     x_e, C4, C1 = x_e_from_measurements(robot, q, u_b)
-    if not np.isfinite(x_e).all():
+    if not math.isfinite(float(x_e.sum())):
         return None, Reason.MODEL_ERROR, "x_e: C1 and C4 coincide"
     X_meas = np.array([C4[0], C4[1], C4[2], math.atan2(x_e[1], x_e[0])])
-    A_c, u_pred = leg_axes(params, q, X_meas)
+    A, B = leg_ends(robot, q, X_meas)  # (4, 2, 3) in F_b; B from the measured nacelle
+    d = B[:, 0] - A[:, 0]
+    length = np.sqrt((d * d).sum(axis=1))
+    u_pred_b = d / length[:, None]
+    A_c = A[:, 0] @ cRb.T + params.camera.ctb
     # Closure of each chain with the measured nacelle: direction (L |u_i - u_i(q, X_meas)|, legs
     # with both edges) and length (|B_i - A_i| - L, seed eq. 6, every leg).
-    dev = robot.forearm_length * np.sqrt(((u_c - u_pred) ** 2).sum(axis=1))
-    length = np.abs(closure_residual(robot, q, X_meas))
-    closure = max(float(np.max(np.where(both, dev, 0.0))), float(length.max()),
-                  abs(float(np.linalg.norm(C1 - C4)) - robot.nacelle_rod))
+    dev = robot.forearm_length * np.sqrt(((u_b - u_pred_b) ** 2).sum(axis=1))
+    dev_max = float(dev.max() if all_legs else np.where(both, dev, 0.0).max())
+    closure = max(dev_max, float(np.abs(length - robot.forearm_length).max()),
+                  abs(math.dist(C1, C4) - robot.nacelle_rod))
     if not all_legs:
-        u_c = np.where(both[:, None], u_c, u_pred)
-        u_b = u_c @ cRb
+        u_b = np.where(both[:, None], u_b, u_pred_b)
+        u_c = u_b @ cRb.T
     geom = LegGeometry(q=q, u_c=u_c, u_b=u_b, A_c=A_c, x_e=x_e, C4=C4, C1=C1, X_meas=X_meas,
                        measured=both, closure_error=closure)
     return geom, Reason.NONE, ""
 
 
 def interaction_matrices(params: Par4Params, geom: LegGeometry, n_c: np.ndarray, valid: np.ndarray,
-                         space: str) -> np.ndarray:
+                         space: str, all_valid: bool | None = None) -> np.ndarray:
     """Edge interaction matrices in the feature space: (4, 2, 3, 4), cL (seed eq. 42) or pL (eq. 31).
 
-    Rows of edges not in ``valid`` are zero (their normals are not used).
+    Rows of edges not in ``valid`` are zero (their normals are not used). ``all_valid``: valid.all()
+    if the caller knows it.
     """
-    if valid.all():
+    if valid.all() if all_valid is None else all_valid:
         L = edge_interaction_camera(params, geom.q, geom.A_c, geom.u_c, n_c, geom.x_e)
         return edge_interaction_pixel(params, L, n_c) if space == "pixel" else L
     n = np.where(valid[..., None], n_c, _SAFE_PAIR)

@@ -34,13 +34,14 @@ def ramp_scale(value: float, slowdown: float, halt: float) -> float:
 
 def saturation_scale(qdot: np.ndarray, max_velocity: float) -> float:
     """Scale so that max |qdot_i| <= max_velocity (1 if already below)."""
-    peak = float(np.max(np.abs(qdot)))
+    peak = max(abs(v) for v in qdot.tolist())
     return 1.0 if peak <= max_velocity else max_velocity / peak
 
 
-def joint_limit_scale(q: np.ndarray, qdot: np.ndarray, limits: np.ndarray, horizon: float) -> float:
+def joint_limit_scale(q: np.ndarray, qdot: np.ndarray, limits, horizon: float) -> float:
     """Scale so that no joint moving towards a limit reaches it within ``horizon`` seconds.
 
+    limits: (min, max) [rad], the same for every joint.
     For qdot_i > 0 the bound is (q_max - q_i) / horizon, for qdot_i < 0 it is (q_i - q_min) / horizon;
     a joint at or past a limit and commanded further out gives 0 (halt). A joint outside its range
     may always move back in. Applied every cycle, the approach to a limit is at most exponential
@@ -48,7 +49,7 @@ def joint_limit_scale(q: np.ndarray, qdot: np.ndarray, limits: np.ndarray, horiz
     """
     lo, hi = float(limits[0]), float(limits[1])
     scale = 1.0
-    for qi, vi in zip(q, qdot, strict=True):
+    for qi, vi in zip(q.tolist(), qdot.tolist(), strict=True):
         if vi > 0.0:
             room = hi - qi
         elif vi < 0.0:

@@ -51,9 +51,14 @@ class ServoNode(Node):
         self.model = declare_model_parameters(self)
         self.values: dict[str, Any] = {}
         for spec in SCHEMA:
+            # Poses and numbers are typed by the schema, not by ROS: `-p gain:=2` (an integer) is fine.
+            dynamic = spec.kind in ("pose", float)
             desc = ParameterDescriptor(description=spec.description, read_only=spec.read_only,
-                                       dynamic_typing=spec.kind == "pose")
-            value = self.declare_parameter(spec.name, None if spec.kind == "pose" else spec.default, desc).value
+                                       dynamic_typing=dynamic)
+            try:
+                value = self.declare_parameter(spec.name, None if spec.kind == "pose" else spec.default, desc).value
+            except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
+                raise ConfigError(spec.name, f"invalid value ({exc})") from None
             value, err = check_value(spec, spec.default if value is None else value)
             if err:
                 raise ConfigError(spec.name, err)
