@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from par4_bag.recorder_params import par4_topics
 from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, ros_args
 from par4_bringup.ros_env import free_domain_id, ros_env
 from par4_description import names
@@ -104,7 +105,13 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
         },
         "vision": {**common},
         "servo": {**common, "goal_pose": _pose_deg(goal), "feature_space": config.feature_space},
-        "recorder": {"output_dir": str(bag)},
+        "recorder": {
+            **common,
+            "output_dir": str(bag),
+            # Subscribe before the other nodes start, so the bag holds the run from its first frame.
+            "topics": par4_topics(),
+            "custom_data": "goal=" + " ".join(f"{v:.9g}" for v in _pose_deg(goal)),
+        },
     }
     for name, extra in config.extra.items():
         nodes.setdefault(name, {}).update(extra)

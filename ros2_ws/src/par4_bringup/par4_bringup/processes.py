@@ -49,7 +49,7 @@ def _yaml_value(value: object) -> str:
     if isinstance(value, (list, tuple)):
         return "[" + ",".join(_yaml_value(v) for v in value) + "]"
     if isinstance(value, str):
-        return value if value else "''"
+        return "'" + value.replace("'", "''") + "'"  # YAML single-quoted: stays a string
     return repr(value)
 
 
