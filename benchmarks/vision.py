@@ -19,6 +19,8 @@
    (FGM + model edges) separately. Wall-clock (perf_counter) and CPU time of the thread
    (thread_time: excludes the time the thread waits for a core); the machine is shared with
    other work: see the load average in the JSON.
+4. Robustness (no target): the general trajectory with blur, gain/offset, flicker, the renderer's
+   moving distractor bar and stronger noise.
 
 Writes benchmarks/results/vision.json and prints a Markdown table.
 """
@@ -176,6 +178,50 @@ def trajectories(params, frames: int, seed: int) -> dict:
     return out
 
 
+DEGRADATIONS = {
+    "blur 1 px + noise 4": RenderOptions(blur_sigma=1.0, noise_sigma=4.0),
+    "blur 2 px": RenderOptions(blur_sigma=2.0),
+    "gain 0.6, offset 20, noise 8": RenderOptions(gain=0.6, offset=20.0, noise_sigma=8.0),
+    "flicker 30 %, noise 8": RenderOptions(flicker_amplitude=0.3, flicker_period=0.5, noise_sigma=8.0),
+    "moving distractor bar, noise 8": RenderOptions(distractor=True, noise_sigma=8.0),
+    "noise 16": RenderOptions(noise_sigma=16.0),
+}
+
+
+def robustness(params, frames: int, seed: int) -> dict:
+    """Section 4 (beyond the targets): the general trajectory under the renderer's other degradations."""
+    out = {}
+    start = np.asarray(params.start_pose, dtype=float)
+    goal = np.asarray(params.scenarios["general"], dtype=float)
+    for name, options in DEGRADATIONS.items():
+        options.seed = seed + 3
+        renderer = Renderer(params, options)
+        tracker = Tracker(params.camera.K, params.camera.width, params.camera.height)
+        predictor = PosePredictor(params)
+        rms, mx = [], []
+        wrong = invalid_visible = visible = 0
+        for k, s in enumerate(np.linspace(0.0, 1.0, frames)):
+            X = start + s * (goal - start)
+            q = igm(params.robot, X)
+            res = renderer.render(q, X, t=0.02 * k)
+            es = tracker.track(res.image, predictor.predict(q))
+            sc = score_edges(es, res.edges_pixel, res.segments, res.visible, all_leg_edges(params, q, X))
+            ok = sc.scored & ~sc.wrong
+            rms += list(sc.rms[ok])
+            mx += list(sc.max[ok])
+            wrong += int(sc.wrong.sum())
+            visible += int(res.visible.sum())
+            invalid_visible += int((res.visible & ~es.valid).sum())
+        out[name] = {
+            "frames": frames,
+            "edges_visible": visible,
+            "visible_but_invalid": invalid_visible,
+            "wrong_assignments": wrong,
+            **_line_stats(rms, mx),
+        }
+    return out
+
+
 def table(results: dict) -> str:
     lines = [
         "| run | noise | edges (valid/visible) | line RMS [px] | p95 [px] | max [px] | wrong leg "
@@ -203,6 +249,18 @@ def table(results: dict) -> str:
             f"{r['max_px']:.3f} | {r['wrong_assignments']} | {t['median']:.3f}/{t['p95']:.3f} "
             f"({r['cpu_track_ms']['median']:.3f}) | {init} |"
         )
+    if results.get("robustness"):
+        lines += [
+            "",
+            "| general trajectory, degraded image | edges invalid/visible | line RMS [px] | p95 [px] | max [px] "
+            "| wrong leg |",
+            "|---|---|---|---|---|---|",
+        ]
+        for name, r in results["robustness"].items():
+            lines.append(
+                f"| {name} | {r['visible_but_invalid']}/{r['edges_visible']} | {r['rms_px']:.3f} | "
+                f"{r['p95_px']:.3f} | {r['max_px']:.3f} | {r['wrong_assignments']} |"
+            )
     return "\n".join(lines)
 
 
@@ -227,6 +285,7 @@ def main(argv: list[str] | None = None) -> int:
         "reference": "ViSP vpMeLine on similar images: about 0.5 px RMS, 1.2 px max (issue 4, not re-measured here)",
         "accuracy": accuracy(params, args.poses, 4, args.seed),
         "trajectories": trajectories(params, args.frames, args.seed),
+        "robustness": robustness(params, max(args.frames // 2, 30), args.seed),
         "machine": {
             "python": sys.version.split()[0],
             "numpy": np.__version__,

@@ -7,6 +7,8 @@ from dataclasses import dataclass, fields
 
 __all__ = ["TrackerConfig"]
 
+_FLAGS = ("rim_refine",)
+
 
 @dataclass(frozen=True)
 class TrackerConfig:
@@ -37,6 +39,7 @@ class TrackerConfig:
     window_inner: float = 1.0  # [px]
     window_outer: float = 2.0  # [px]
     search_prior: float = 2.5  # [px], 0: none
+    rim_refine: bool = True
     end_margin: float = 0.1  # [fraction of the edge length]
     min_contrast: float = 20.0  # [grey levels]
     relative_contrast: float = 0.5  # [-]
@@ -58,6 +61,10 @@ class TrackerConfig:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
+            if f.name in _FLAGS:
+                if not isinstance(v, bool):
+                    raise ValueError(f"tracker.{f.name}: expected true or false, got {v!r}")
+                continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"tracker.{f.name}: expected a finite number, got {v!r}")
         positive_int = ("samples_per_edge", "min_samples", "init_samples", "init_angle_steps")

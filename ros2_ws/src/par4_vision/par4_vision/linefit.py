@@ -131,10 +131,7 @@ def fit_lines(
         nx, ny, off = _tls(np.matmul(w[:, None, :], feats)[:, 0])
         r = x * nx[:, None] + y * ny[:, None] - off[:, None]
     else:
-        if initial is None:
-            init = consensus_lines(points, mask, consensus_tol)
-        else:
-            init = np.asarray(initial, dtype=float)
+        init = consensus_lines(points, mask, consensus_tol) if initial is None else np.asarray(initial, dtype=float)
         r = points[..., 0] * init[:, 0:1] + points[..., 1] * init[:, 1:2] + init[:, 2:3]
         srt = np.sort(np.where(mask, r, np.inf), axis=1)
         r = r - np.where(n_m > 0, srt[rows, mid], 0.0)[:, None]

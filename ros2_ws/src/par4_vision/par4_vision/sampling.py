@@ -22,7 +22,16 @@ transition and the levels are flat at its ends -- unlike a parabola through the 
 to 0.15 px for a one-pixel ramp. The window is asymmetric because a leg is a shaded cylinder,
 flat only within about a pixel of its silhouette and brighter towards its axis: a wide inner
 window pulls the estimate inwards (measured on the renders: a +-2 px window is biased by -0.25 px,
-1 px in and 2 px out by less than 0.05 px).
+1 px in and 2 px out by -0.05 px on average, in a saw-tooth of the sub-pixel phase).
+
+Rim refinement (``rim_level`` given): with L the leg's grey level at its silhouette (measured per
+edge on the previous pass: the median of the samples 0.5-1 px inside the edge), the edge is where
+the coverage of the ramp pixels adds up, e = j_in + 1/2 + sum_m (I_m - I_out) / (L - I_out) over
+the W = 2 samples after the first whole-leg sample j_in, I_out the mean of the next two. Exact for
+an axis-aligned edge with the renderer's anti-aliasing (coverage = clip(1/2 - d, 0, 1), rim flat
+over 1 px), whatever the shading further in, and within a few hundredths of a pixel (varying with
+the phase) for oblique ones; used only where the outside is flat, the contrast like the edge's and the
+edge sharp (a blurred edge keeps the centroid, the formula assuming a one-pixel ramp).
 
 Initialisation (:func:`gather_profiles`): profiles along arbitrary directions with bilinear
 interpolation, one ``cv2.remap`` call for all of them.
@@ -66,6 +75,9 @@ class EdgeSites:
     contrast: np.ndarray
     found: np.ndarray
     inside: np.ndarray
+    rim_value: np.ndarray | None = None
+    rim_ok: np.ndarray | None = None
+    sharpness: np.ndarray | None = None
 
 
 class SiteSearch:
@@ -74,6 +86,11 @@ class SiteSearch:
     search: |distance to the origin line| <= search [px] for the peak; window_inner,
     window_outer: centroid window [px, rounded to whole pixels, >= 1]; prior_sigma [px] (0: none).
     """
+
+    # Sharpness (see __call__) above which an edge is a one-pixel ramp: the renders give 0.88-0.97
+    # (noise up to 16 grey levels), 0.83-0.86 with a 0.5 px blur, 0.72-0.77 with 0.7 px (where the
+    # refinement would be worse than the centroid: 0.09 px against 0.03 px RMS at 0.5 px).
+    SHARP = 0.875
 
     def __init__(self, search: float, window_inner: float, window_outer: float, prior_sigma: float = 0.0) -> None:
         self.search = float(search)
@@ -89,13 +106,31 @@ class SiteSearch:
         j = np.arange(self.k.size - 1)
         self.room = (j >= self.w_in) & (j < self.k.size - 1 - self.w_out)
         self.window = np.arange(-self.w_in, self.w_out + 1)
+        self.refine_window = 2  # samples summed by the rim-level refinement: the ramp (<= 1.42 px) follows j_in
+        self._offs = np.arange(self.refine_window + 3)[None, :]
+        self._rows_cache: dict[int, np.ndarray] = {}
         # Differences that can win for some edge direction (|n_along| >= 1/sqrt(2)): the argmax runs there.
         can = self.room & (np.abs(self.kd) <= self.search * np.sqrt(2.0) + 1e-9)
         self.lo, self.hi = int(np.argmax(can)), int(len(can) - np.argmax(can[::-1]))
 
-    def __call__(self, flat: np.ndarray, width: int, height: int, lines: np.ndarray, sites: np.ndarray) -> EdgeSites:
+    def _rows(self, n: int) -> np.ndarray:
+        r = self._rows_cache.get(n)
+        if r is None:
+            r = self._rows_cache[n] = np.arange(n)[:, None]
+        return r
+
+    def __call__(
+        self,
+        flat: np.ndarray,
+        width: int,
+        height: int,
+        lines: np.ndarray,
+        sites: np.ndarray,
+        rim_level: np.ndarray | None = None,
+    ) -> EdgeSites:
         """flat: the (H, W) grey image raveled (any real type); lines (E, 3) unit-normal (outward) pixel lines;
-        sites (E, M, 2) points on them [px] -> :class:`EdgeSites`."""
+        sites (E, M, 2) points on them [px]; rim_level (E,) grey level of each leg at its silhouette
+        (NaN: unknown), for the refinement of the module docstring -> :class:`EdgeSites`."""
         n0, n1 = lines[:, 0], lines[:, 1]
         horiz = np.abs(n0) >= np.abs(n1)  # search along the row
         na = np.where(horiz, n0, n1)
@@ -127,13 +162,45 @@ class SiteSearch:
         E, M = o.shape
         kstar = np.argmax(g[..., self.lo : self.hi] * weight[:, None, :], axis=-1).reshape(-1) + self.lo  # (E M,)
         iw = kstar[:, None] + self.window
-        gw = g.reshape(E * M, -1)[np.arange(E * M)[:, None], iw]  # (E M, window)
+        gw = g.reshape(E * M, -1)[self._rows(E * M), iw]  # (E M, window)
         found = inside & (gw[:, self.w_in] > 0.0).reshape(E, M)
         gw = np.maximum(gw, 0.0)  # only the right polarity counts
         total = gw.sum(axis=1)
         cen = ((gw * iw).sum(axis=1) / np.where(total > 0.0, total, 1.0)).reshape(E, M) + (0.5 - reach)
         total = total.reshape(E, M)
         found &= total > 0.0
+        # Sharpness of each edge: mean share of the contrast in the largest difference and its larger
+        # neighbour (a one-pixel ramp spans at most these two, whatever its phase; a blur spreads it).
+        top2 = gw[:, self.w_in] + np.maximum(gw[:, self.w_in - 1], gw[:, self.w_in + 1])
+        share = np.where(found, top2.reshape(E, M) / np.where(total > 0.0, total, 1.0), 0.0)
+        sharpness = share.sum(axis=1) / np.maximum(found.sum(axis=1), 1)
+        # The first whole-leg sample inside the edge (inside distance >= 1/2 px), then the ramp and
+        # the outside: one gather of j_in .. j_in + W + 2 for the rim-level refinement.
+        W = self.refine_window
+        K = self.k.size
+        j_in = np.clip(np.floor(reach + cen - 0.5 / np.maximum(a, 1e-6)[:, None]).astype(np.int64), 0, K - W - 3)
+        vals = prof.reshape(E * M, K)[self._rows(E * M), j_in.reshape(-1, 1) + self._offs].reshape(E, M, W + 3)
+        rim_value = vals[..., 0]
+        rim_ok = found & ((cen - (j_in - reach)) * a[:, None] <= 1.0)
+        if rim_level is not None:
+            # Area estimate with the rim level L and the local background I_out (2 samples past the
+            # ramp): e = (j_in + 1/2) + sum_m (I_m - I_out) / (L - I_out), m = j_in + 1 .. j_in + W,
+            # where the contrast is like the edge's and the outside is flat (not a part behind the leg).
+            i_out = 0.5 * (vals[..., W + 1] + vals[..., W + 2])
+            span = rim_level[:, None] - i_out
+            ok = found & (span > 0.25 * total) & (np.abs(vals[..., W + 1] - vals[..., W + 2]) < 0.1 * span)
+            ok &= (sharpness >= self.SHARP)[:, None]  # a one-pixel ramp (no blur), as the formula assumes
+            cov = (vals[..., 1 : W + 1] - i_out[..., None]) / np.where(ok, span, 1.0)[..., None]
+            refined = (j_in - reach + 0.5) + np.clip(cov, -0.5, 1.5).sum(axis=-1)
+            cen = np.where(ok, refined, cen)
         along = base + sgn[:, None] * cen
         pts = np.where(h2[..., None], np.stack((along, o), axis=-1), np.stack((o, along), axis=-1))
-        return EdgeSites(points=pts, contrast=total, found=found, inside=inside)
+        return EdgeSites(
+            points=pts,
+            contrast=total,
+            found=found,
+            inside=inside,
+            rim_value=rim_value,
+            rim_ok=rim_ok,
+            sharpness=sharpness,
+        )

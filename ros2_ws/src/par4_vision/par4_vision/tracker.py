@@ -118,6 +118,7 @@ class _Pass:
     samples: np.ndarray | None  # (E, M, 2), with diagnostics
     state: np.ndarray | None  # (E, M), with diagnostics
     segments: np.ndarray  # (E, 2, 2)
+    rim: np.ndarray  # (E,) grey level at the silhouette measured in this pass (NaN: none)
 
 
 class Tracker:
@@ -168,6 +169,7 @@ class Tracker:
         self._tracking = np.zeros(4, dtype=bool)
         self._exp_width = np.zeros(4)
         self._exp_angle = np.zeros(4)
+        self._rim = np.full((4, 2), np.nan)
         self._prev: _Predicted | None = None
 
     @property
@@ -221,11 +223,17 @@ class Tracker:
             todo = tracked | fresh
             if not todo.any():
                 break
-            new = self._moving_edges(flat, lines, feet)
+            rim = np.where(fresh[:, None], np.nan, self._rim).reshape(8) if cfg.rim_refine else None
+            if rim is not None and not np.isfinite(rim).any():
+                rim = None
+            new = self._moving_edges(flat, lines, feet, rim)
             if fresh.any():  # a second pass centres the freshly initialised sites on the edges found
-                new = _select(
-                    fresh, self._moving_edges(flat, new.lines.reshape(4, 2, 3), new.feet.reshape(4, 2, 2, 2)), new
-                )
+                rim2 = None
+                if cfg.rim_refine:
+                    rim2 = np.where(np.repeat(fresh, 2), new.rim, np.nan if rim is None else rim)
+                    rim2 = rim2 if np.isfinite(rim2).any() else None
+                again = self._moving_edges(flat, new.lines.reshape(4, 2, 3), new.feet.reshape(4, 2, 2, 2), rim2)
+                new = _select(fresh, again, new)
             res = new if res is None else _select(todo, new, res)
             valid, st = self._check_legs(res, exp_width, exp_angle, labels=initialised.any())
             status = np.where(todo[:, None], st, status)
@@ -248,6 +256,8 @@ class Tracker:
         self._tracking = ok
         self._lines = np.where(ok[:, None, None], out_lines, self._lines)
         self._feet = np.where(ok[:, None, None, None], out_feet, self._feet)
+        rim_new = res.rim.reshape(4, 2)
+        self._rim = np.where(ok[:, None], np.where(np.isfinite(rim_new), rim_new, self._rim), np.nan)
         if pred is None:
             if ok.any():
                 w, _ = _width(out_lines, out_feet)
@@ -309,15 +319,17 @@ class Tracker:
             in_image=in_image,
         )
 
-    def _moving_edges(self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray) -> _Pass:
-        """One pass over the 4 legs: lines (4, 2, 3), feet (4, 2, 2, 2) -> results over E = 8 edges."""
+    def _moving_edges(
+        self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray, rim: np.ndarray | None = None
+    ) -> _Pass:
+        """One pass over the 4 legs: lines (4, 2, 3), feet (4, 2, 2, 2), rim (8,) levels or None -> E = 8 edges."""
         cfg = self.config
         M, t = int(cfg.samples_per_edge), self._t
         ln = _unit2(lines.reshape(8, 3))
         ft = feet.reshape(8, 2, 2)
         p0 = ft[:, 0]
         sites = p0[:, None, :] + t[None, :, None] * (ft[:, 1] - p0)[:, None, :]  # (E, M, 2)
-        found = self._search(flat, self.width, self.height, ln, sites)
+        found = self._search(flat, self.width, self.height, ln, sites, rim)
         usable = found.found
         contrast = found.contrast
         srt = np.sort(np.where(usable, contrast, -np.inf), axis=1)  # usable ones last
@@ -357,6 +369,12 @@ class Tracker:
                 ),
             )
             samples = found.points
+        # The leg's grey level at its silhouette, for the next pass: median over the kept sites.
+        rim_ok = found.rim_ok & fit.inliers
+        n_rim = rim_ok.sum(axis=1)
+        srt = np.sort(np.where(rim_ok, found.rim_value, np.inf), axis=1)
+        rim_level = srt[np.arange(8), np.maximum((n_rim - 1) // 2, 0)]
+        rim_level = np.where(n_rim >= max(4, cfg.min_samples // 2), rim_level, np.nan)
         return _Pass(
             lines=new,
             feet=new_feet,
@@ -365,6 +383,7 @@ class Tracker:
             samples=samples,
             state=state,
             segments=seg,
+            rim=rim_level,
         )
 
     def _check_legs(
@@ -422,7 +441,7 @@ def _select(mask: np.ndarray, a: _Pass, b: _Pass) -> _Pass:
     """Per leg (mask (4,)): the results of ``a`` where True, of ``b`` elsewhere."""
     e = np.repeat(mask, 2)
     out = {}
-    for name in ("lines", "feet", "residual", "count", "samples", "state", "segments"):
+    for name in ("lines", "feet", "residual", "count", "samples", "state", "segments", "rim"):
         x, y = getattr(a, name), getattr(b, name)
         out[name] = None if x is None or y is None else np.where(e.reshape((8,) + (1,) * (x.ndim - 1)), x, y)
     return _Pass(**out)

@@ -115,3 +115,55 @@ def test_site_search_marks_sites_whose_profile_leaves_the_image():
     sites = np.array([[[2.0, 100.0], [320.0, 100.0], [637.0, 200.0]]])
     found = SiteSearch(5.0, 1.0, 2.0, 2.5)(img.reshape(-1), 640, 480, np.array([[1.0, 0.0, -2.0]]), sites)
     assert list(found.inside[0]) == [False, True, False]
+
+
+def _shaded_leg_image(n: np.ndarray, c: float, blur: float = 0.0) -> np.ndarray:
+    """The renderer's leg profile across the half-plane n . p + c < 0: coverage anti-aliasing, grey
+    178 within 1 px of the silhouette, then brighter inwards (+20 grey levels per px), background 50."""
+    import cv2
+
+    v, u = np.mgrid[0:480, 0:640].astype(float)
+    d = n[0] * u + n[1] * v + c
+    cov = np.clip(0.5 - d, 0.0, 1.0)
+    leg = 178.0 + 20.0 * np.clip(-d - 1.0, 0.0, 4.0)
+    img = (50.0 + cov * (leg - 50.0)).astype(np.float32)
+    return cv2.GaussianBlur(img, (0, 0), blur) if blur > 0 else img
+
+
+@pytest.mark.parametrize("angle_deg", [2.0, 7.0, 30.0, 43.0, 100.0, 187.0])
+def test_rim_refinement_removes_the_shading_bias(angle_deg):
+    """Edges a little off the pixel axes, so that the sites see every sub-pixel phase."""
+    a = np.radians(angle_deg)
+    n = np.array([np.cos(a), np.sin(a)])
+    centre = np.array([320.0, 240.0])
+    d = np.array([-n[1], n[0]])
+    search = SiteSearch(5.0, 1.0, 2.0, 2.5)
+    line = np.array([[n[0], n[1], -(n @ centre)]])
+    err_c, err_r = [], []
+    for phase in np.linspace(0.0, 1.0, 11)[:-1]:
+        c = -(n @ centre) - phase
+        img = _shaded_leg_image(n, c).reshape(-1)
+        sites = (centre[None, :] + np.linspace(-60, 60, 48)[:, None] * d[None, :])[None]
+        plain = search(img, 640, 480, line, sites)
+        refined = search(img, 640, 480, line, sites, rim_level=np.array([178.0]))
+        assert plain.found.all() and refined.found.all()
+        err_c += list(plain.points[0] @ n + c)
+        err_r += list(refined.points[0] @ n + c)
+        # The rim level measured on the image is the silhouette grey.
+        assert np.median(plain.rim_value[plain.rim_ok]) == pytest.approx(178.0, abs=1.0)
+        assert plain.sharpness[0] >= SiteSearch.SHARP
+    err_c, err_r = np.array(err_c), np.array(err_r)
+    assert err_c.mean() < -0.015  # the centroid is pulled inwards (negative side) by the shading
+    assert abs(err_r.mean()) < 0.01 and np.abs(err_r).max() < 0.1  # per site: the phase of oblique rows
+
+
+def test_rim_refinement_is_not_used_on_a_blurred_edge():
+    n = np.array([1.0, 0.0])
+    img = _shaded_leg_image(n, -320.3, blur=1.0).reshape(-1)
+    sites = np.stack((np.full(30, 320.3), np.linspace(150, 330, 30)), axis=1)[None]
+    search = SiteSearch(5.0, 1.0, 2.0, 2.5)
+    line = np.array([[1.0, 0.0, -320.3]])
+    plain = search(img, 640, 480, line, sites)
+    refined = search(img, 640, 480, line, sites, rim_level=np.array([178.0]))
+    assert plain.sharpness[0] < SiteSearch.SHARP
+    assert np.array_equal(plain.points, refined.points)
