@@ -158,6 +158,30 @@ def bench_rotation_why(params) -> dict:
     return out
 
 
+def bench_closure_noise(params, samples: int = 300) -> dict:
+    """Closure error (the consistency check, max_closure_error) under noise on the edge normals.
+
+    Each camera normal is perturbed by a Gaussian of sigma [rad] per component and renormalised
+    (sigma 1e-4 rad is about 0.1 px at f = 1000 px); general-scenario goal pose, true joints.
+    """
+    from par4_servo.features import leg_geometry
+
+    rng = np.random.default_rng(0)
+    me = model_edges(params, None, params.scenarios["general"])
+    ones = np.ones((4, 2), dtype=bool)
+    out = {}
+    for sigma in (1e-5, 3e-5, 1e-4, 3e-4):
+        errs = []
+        for _ in range(samples):
+            n = me.n_c + rng.normal(scale=sigma, size=me.n_c.shape)
+            n /= np.linalg.norm(n, axis=-1, keepdims=True)
+            errs.append(leg_geometry(params, me.q, n, ones)[0].closure_error)
+        errs = np.array(errs)
+        out[f"{sigma:g}"] = {"median_mm": float(np.median(errs) * 1e3), "p99_mm": float(np.percentile(errs, 99) * 1e3),
+                             "refused_share": float((errs > DEFAULT.max_closure_error).mean())}
+    return out
+
+
 def bench_threshold(params, dt: float) -> dict:
     """True pose error when ||e_c|| first drops below a few thresholds (camera/mean, both scenarios)."""
     out: dict = {}
@@ -288,6 +312,13 @@ def main(argv: list[str] | None = None) -> int:
     for s, v in thr.items():
         for t_, row in v.items():
             print(f"| {s} | {t_} | {row['position_mm']:.2e} | {row['theta_deg']:.2e} | {row['t_s']:.2f} |")
+
+    print(f"\n## Closure error under edge-normal noise (refused above {DEFAULT.max_closure_error * 1e3:g} mm)\n")
+    clo = bench_closure_noise(params)
+    res["closure_noise"] = clo
+    print("| sigma [rad] | median [mm] | p99 [mm] | refused |\n|---|---|---|---|")
+    for sig, row in clo.items():
+        print(f"| {sig} | {row['median_mm']:.1f} | {row['p99_mm']:.1f} | {100 * row['refused_share']:.1f} % |")
 
     print("\n## Gains (camera/mean)\n")
     gains = bench_gains(params, args.dt)

@@ -140,7 +140,7 @@ def leg_geometry(params: Par4Params, q: np.ndarray, n_c: np.ndarray, valid: np.n
         missing = [str(i + 1) for i in (0, 3) if not both[i]]
         return None, Reason.NACELLE_UNMEASURED, f"leg {', '.join(missing)} lost"
     all_legs = bool(valid.all())
-    u_c = leg_direction_from_edges(n_c if all_legs else np.where(valid[..., None], n_c, _SAFE_PAIR))
+    u_c = leg_direction_from_edges(n_c if all_legs else np.where(both[:, None, None], n_c, _SAFE_PAIR))
     if not math.isfinite(float(u_c.sum())):
         return None, Reason.MODEL_ERROR, "leg direction from parallel edges"
     cRb = params.camera.cRb

@@ -97,11 +97,13 @@ def goal_from_edges(
     source: str = "edges",
     unit_tolerance: float = 1e-6,
     spaces_tolerance: float = 1e-6,
+    max_closure: float = 0.03,
 ) -> Goal:
     """Goal from recorded or captured edges ("teach by showing"), with the joints of that
-    configuration when known (q None: estimated by :func:`joints_from_edges`; edges of legs 1 and 4
-    are then needed for the desired interaction). Raises GoalError for edges that fail the checks of
-    :func:`par4_servo.features.check_edges`, or with fewer than 2 valid edges."""
+    configuration when known (q None: estimated by :func:`joints_from_edges`, which needs all 8
+    edges; without q* the desired interaction is unknown). Raises GoalError for edges that fail the
+    checks of :func:`par4_servo.features.check_edges`, with fewer than 2 valid edges, or whose leg
+    directions do not close the chains with the given joints (closure error > ``max_closure`` [m])."""
     edges, reason, detail = check_edges(params, n_c, n_p, valid, unit_tolerance, spaces_tolerance)
     if edges is None:
         raise GoalError(Reason.INVALID_GOAL, f"goal edges refused ({reason.name}): {detail}")
@@ -117,6 +119,9 @@ def goal_from_edges(
     geom = Lc = Lp = None
     if qa is not None:
         geom, Lc, Lp, _ = _desired_interaction(params, edges, qa)
+        if geom is not None and geom.closure_error > max_closure:
+            raise GoalError(Reason.INVALID_GOAL, f"goal edges inconsistent with the goal joints (closure error "
+                            f"{geom.closure_error * 1e3:.1f} mm > {max_closure * 1e3:.1f} mm)")
     return Goal(edges, qa, estimated and qa is not None, None, geom, Lc, Lp, source)
 
 

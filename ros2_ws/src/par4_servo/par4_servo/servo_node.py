@@ -107,7 +107,8 @@ class ServoNode(Node):
         if arrays is None:
             raise GoalError(Reason.INVALID_GOAL, f"goal file {what}: {detail}")
         return goal_from_edges(self.model, *arrays, q=q, source=what, unit_tolerance=self.config.unit_tolerance,
-                               spaces_tolerance=self.config.spaces_tolerance)
+                               spaces_tolerance=self.config.spaces_tolerance,
+                               max_closure=self.config.max_closure_error)
 
     def _set_goal(self, goal) -> None:
         self.controller.set_goal(goal)

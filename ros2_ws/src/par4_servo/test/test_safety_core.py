@@ -279,6 +279,9 @@ def test_goal_edges_are_checked():
     one[0, 0] = True
     with pytest.raises(GoalError, match="valid edges"):
         goal_from_edges(PARAMS, GOAL.edges.n_c, GOAL.edges.n_p, one)
+    # Joints that do not close the chains with the goal edges.
+    with pytest.raises(GoalError, match="inconsistent"):
+        goal_from_edges(PARAMS, GOAL.edges.n_c, GOAL.edges.n_p, ALL, q=GOAL.q + np.radians([0, 0, 10.0, 0]))
     # Without legs 1 and 4 the desired interaction is unknown: 'mean' faults, 'current' servos.
     part = ALL.copy()
     part[0] = False
