@@ -96,6 +96,7 @@ class SimNode(Node):
         self._last_status = self.sim.status
         self._last_log: dict[str, float] = {}
         self._last_js_ns = -1
+        self._markers: MarkerArray | None = None
         if self.lockstep_mode:
             self.lockstep: Lockstep | None = None
             self._wait_since = 0.0
@@ -195,8 +196,7 @@ class SimNode(Node):
         if self.lockstep_mode:
             return
         t = (self.get_clock().now().nanoseconds - self.t0_ns) * 1e-9
-        self.sim.advance_to(t)
-        ok, reason = self.sim.command(list(msg.data), t)
+        ok, reason = self.sim.command(list(msg.data), max(t, self.sim.t))  # acts from t (advance_to splits)
         if not ok:
             self._throttled("bad", "warning", f"refused servo/commands ({reason}): holding (zero velocity)")
 
@@ -344,25 +344,30 @@ class SimNode(Node):
             return
         solids = robot_solids(self.params, self.sim.q, self.sim.X, self.renderer.appearance)
         stamp = self.get_clock().now().to_msg()
-        out = MarkerArray()
-        for spec in robot_marker_specs(self.params, solids, self.renderer.appearance):
-            m = Marker(ns=spec.ns, id=spec.id, type=_MARKER_TYPES[spec.kind], action=Marker.ADD)
+        specs = robot_marker_specs(self.params, solids, self.renderer.appearance)
+        if self._markers is None:  # built once (Marker() is slow), then updated in place
+            self._markers = MarkerArray()
+            for spec in specs:
+                m = Marker(ns=spec.ns, id=spec.id, type=_MARKER_TYPES[spec.kind], action=Marker.ADD)
+                m.header.frame_id = names.BASE_FRAME
+                m.color.r, m.color.g, m.color.b, m.color.a = spec.color
+                self._markers.markers.append(m)
+        for m, spec in zip(self._markers.markers, specs, strict=True):
             m.header.stamp = stamp
-            m.header.frame_id = names.BASE_FRAME
             m.pose.position.x, m.pose.position.y, m.pose.position.z = spec.position
             o = m.pose.orientation
             o.x, o.y, o.z, o.w = spec.orientation
             m.scale.x, m.scale.y, m.scale.z = spec.scale
-            m.color.r, m.color.g, m.color.b, m.color.a = spec.color
-            m.points = [Point(x=p[0], y=p[1], z=p[2]) for p in spec.points]
-            out.markers.append(m)
-        self.pub_markers.publish(out)
+            if spec.points:
+                m.points = [Point(x=p[0], y=p[1], z=p[2]) for p in spec.points]
+        self.pub_markers.publish(self._markers)
 
 
 def _next(next_ns: int, period_ns: int, now_ns: int) -> int:
-    """Next due time: one period on, or re-synchronised to now if more than a period behind."""
+    """Next due time: one period on (late publications catch up, keeping the mean rate), or
+    re-synchronised to now after falling more than 4 periods behind."""
     nxt = next_ns + period_ns
-    return now_ns + period_ns if nxt < now_ns - period_ns // 2 else nxt
+    return now_ns if nxt < now_ns - 4 * period_ns else nxt
 
 
 def main(args: list[str] | None = None) -> None:

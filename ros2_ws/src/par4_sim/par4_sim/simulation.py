@@ -22,7 +22,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from par4_description.geometry import FGMNotConvergedError, UnreachablePoseError, fgm, igm
+from par4_description.geometry import FGMNotConvergedError, UnreachablePoseError, fgm, igm, motor_points
 from par4_description.params import Par4Params
 
 __all__ = ["SimStatus", "STATUS_TEXT", "SimConfig", "Simulation", "Lockstep", "validate_command", "StepInfo"]
@@ -139,6 +139,12 @@ class Simulation:
         self._queue: deque[tuple[float, np.ndarray, SimStatus]] = deque()
         self._active: tuple[float, np.ndarray, SimStatus] | None = None
         self._rng = np.random.default_rng(self.config.seed)
+        r = self.robot
+        self._P = motor_points(r)
+        self._ca, self._sa = np.cos(r.alpha), np.sin(r.alpha)
+        self._b = np.asarray(r.b, dtype=float)
+        self._eps_h = np.asarray(r.eps, dtype=float) * r.nacelle_rod
+        self._L, self._L2, self._inv_2L = r.forearm_length, r.forearm_length**2, 0.5 / r.forearm_length
         self.steps = 0
         self.refused = 0
 
@@ -177,58 +183,116 @@ class Simulation:
         return v, SimStatus.MOVING
 
     # -- integration --------------------------------------------------------------------------
-    def step(self, dt: float) -> StepInfo:
-        """Advance by dt [s] (> 0) with the command acting at the start of the step."""
-        if not (dt > 0.0 and math.isfinite(dt)):
-            raise ValueError(f"step: dt must be > 0 and finite, got {dt!r}")
+    def _integrate(self, q: np.ndarray, qdot: np.ndarray, t: float, dt: float):
+        """One step of the joints only: -> (q, qdot, status, clamped) after dt, command at time t."""
         cfg = self.config
-        target, status = self._command_at(self.t)
+        target, status = self._command_at(t)
         peak = float(np.max(np.abs(target)))
         if peak > cfg.velocity_limit:
             target = target * (cfg.velocity_limit / peak)
-        change = target - self.qdot
+        change = target - qdot
         peak = float(np.max(np.abs(change)))
         if peak > cfg.acceleration_limit * dt:
             change = change * (cfg.acceleration_limit * dt / peak)
-        qdot = self.qdot + change
-        q_new = self.q + qdot * dt
+        qdot = qdot + change
+        q_new = q + qdot * dt
         clamped = (q_new < self.q_min) | (q_new > self.q_max)
         if np.any(clamped):
             q_new = np.clip(q_new, self.q_min, self.q_max)
             qdot = np.where(clamped, 0.0, qdot)
             if status == SimStatus.MOVING:
                 status = SimStatus.JOINT_LIMIT
-        reason = STATUS_TEXT[status]
-        if status == SimStatus.JOINT_LIMIT:
-            reason += ": " + ", ".join(f"q{i + 1}" for i in np.flatnonzero(clamped))
+        return q_new, qdot, status, clamped
+
+    def _commit(self, q_new, qdot, status, clamped, t_new: float, steps: int) -> StepInfo:
+        """Solve the FGM at q_new (warm start at the current pose) and take the new state, or stop."""
+        self.steps += steps
         try:
-            X_new = fgm(self.robot, q_new, self.X)
+            X_new = self._fgm(q_new)
         except (FGMNotConvergedError, ValueError) as exc:
             self.qdot = np.zeros(4)
-            self.t += dt
-            self.steps += 1
+            self.t = t_new
             self.status = SimStatus.FGM_FAILED
             self.reason = (
                 f"{STATUS_TEXT[SimStatus.FGM_FAILED]} q = {np.degrees(q_new).round(4).tolist()} deg ({exc}); "
                 f"holding at q = {np.degrees(self.q).round(4).tolist()} deg"
             )
             return StepInfo(self.status, self.reason, clamped)
-        self.q, self.qdot, self.X = q_new, qdot, X_new
-        self.t += dt
-        self.steps += 1
+        reason = STATUS_TEXT[status]
+        if status == SimStatus.JOINT_LIMIT:
+            reason += ": " + ", ".join(f"q{i + 1}" for i in np.flatnonzero(clamped))
+        self.q, self.qdot, self.X, self.t = q_new, qdot, X_new, t_new
         self.status, self.reason = status, reason
         return StepInfo(status, reason, clamped)
 
+    def _fgm(self, q: np.ndarray) -> np.ndarray:
+        """Forward geometric model at q, warm-started at the current pose.
+
+        A few Newton steps on the closure residual of :func:`par4_description.geometry.fgm` (the
+        same equations, without its per-iteration checks), accepted when they converge to 1e-12 m
+        with a small pose change; otherwise the library's checked ``fgm`` decides (and raises with
+        the reason when there is no solution in this assembly and working mode).
+        """
+        X = self.X.copy()
+        A = self._arm_ends(q)
+        for _ in range(6):
+            c, s = math.cos(X[3]), math.sin(X[3])
+            d = X[:3] + self._b - A
+            d[:, 0] -= self._eps_h * s
+            d[:, 1] += self._eps_h * c
+            f = (np.einsum("ij,ij->i", d, d) - self._L2) * self._inv_2L
+            if float(np.max(np.abs(f))) < 1e-12:
+                if float(np.max(np.abs(X - self.X))) < 0.05 and abs(X[3]) < 0.5 * math.pi:
+                    return X
+                break
+            J = np.empty((4, 4))
+            J[:, :3] = d
+            J[:, 3] = -self._eps_h * (d[:, 0] * c + d[:, 1] * s)
+            try:
+                X -= np.linalg.solve(J, f * self._L)
+            except np.linalg.LinAlgError:
+                break
+            if not np.all(np.isfinite(X)):
+                break
+        return fgm(self.robot, q, self.X)
+
+    def _arm_ends(self, q: np.ndarray) -> np.ndarray:
+        """A_i = P_i + l x_pi(q_i) in F_b (seed eq. 5): (4,) -> (4, 3)."""
+        cq, sq = np.cos(q), np.sin(q)
+        return self._P + self.robot.arm_length * np.stack((cq * self._ca, cq * self._sa, -sq), axis=1)
+
+    def step(self, dt: float) -> StepInfo:
+        """Advance by dt [s] (> 0) with the command acting at the start of the step."""
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"step: dt must be > 0 and finite, got {dt!r}")
+        q, qdot, status, clamped = self._integrate(self.q, self.qdot, self.t, dt)
+        return self._commit(q, qdot, status, clamped, self.t + dt, 1)
+
     def advance_to(self, t: float) -> StepInfo | None:
-        """Integrate up to time t in steps of at most ``config.max_step``; None if t <= now."""
-        span = float(t) - self.t
-        if not span > 1e-12:
+        """Integrate the joints up to time t, then solve the FGM once; None if t <= now.
+
+        The joints are integrated in steps of at most ``config.max_step``, split where a queued
+        command starts acting or the active one times out (so each acts exactly from its time).
+        If the FGM has no solution at the end, the robot stops at the state it had before.
+        """
+        t = float(t)
+        if not t - self.t > 1e-12:
             return None
-        n = max(1, math.ceil(span / self.config.max_step - 1e-9))
-        info = None
-        for _ in range(n):
-            info = self.step(span / n)
-        return info
+        q, qdot, tc = self.q, self.qdot, self.t
+        status, clamped, n = SimStatus.MOVING, np.zeros(4, dtype=bool), 0
+        while t - tc > 1e-12:
+            self._command_at(tc)  # activate what is due
+            end = min(t, tc + self.config.max_step)
+            if self._queue:
+                end = min(end, max(self._queue[0][0], tc + 1e-9))
+            if self._active is not None and self._active[2] == SimStatus.MOVING:
+                expiry = self._active[0] + self.config.command_timeout
+                if expiry > tc + 1e-9:
+                    end = min(end, expiry)
+            q, qdot, status, c = self._integrate(q, qdot, tc, end - tc)
+            clamped |= c
+            tc, n = end, n + 1
+        return self._commit(q, qdot, status, clamped, t, n)
 
     # -- measurements -------------------------------------------------------------------------
     def measured_q(self) -> np.ndarray:

@@ -167,3 +167,28 @@ def test_lockstep_bookkeeping():
     ls.next_frame()
     assert not ls.accept(ls.stamp_ns(0)) and ls.late == 1
     assert ls.accept(ls.stamp_ns()) and ls.sim_time() == pytest.approx(1 / 300)
+
+
+def test_advance_to_applies_each_command_from_its_time_with_one_fgm():
+    s = sim(acceleration_limit=math.inf, command_timeout=0.05, max_step=0.01)
+    q0 = s.q.copy()
+    v = np.array([0.2, 0.2, 0.2, 0.2])
+    s.command(v, 0.0123)  # arrives between two updates of the state
+    s.advance_to(0.03)
+    np.testing.assert_allclose(s.q, q0 + v * (0.03 - 0.0123), atol=1e-12)
+    s.advance_to(0.1)  # times out at 0.0623: moved for exactly 0.05 s in all
+    np.testing.assert_allclose(s.q, q0 + v * 0.05, atol=1e-12)
+    assert s.status == SimStatus.HOLD_NO_COMMAND
+    np.testing.assert_allclose(igm(PARAMS.robot, s.X), s.q, atol=1e-9)
+
+
+def test_fast_fgm_agrees_with_the_library():
+    from par4_description import fgm
+    from par4_description.geometry import random_poses
+
+    s = sim()
+    rng = np.random.default_rng(0)
+    for X in random_poses(PARAMS, 50, rng):
+        q = igm(PARAMS.robot, X)
+        s.X = X + rng.normal(0.0, 1e-3, 4)  # a warm start near the solution
+        np.testing.assert_allclose(s._fgm(q), fgm(PARAMS.robot, q, s.X), atol=1e-10)
