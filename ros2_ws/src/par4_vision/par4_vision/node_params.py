@@ -44,7 +44,7 @@ def _depth(v: Any) -> str | None:
 
 NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("debug_image", False, "publish vision/debug_image (bgr8) with the edges drawn [bool]"),
-    ParamSpec("debug_samples", False, "draw the moving-edge sites in the debug image [bool]"),
+    ParamSpec("debug_samples", False, "draw the moving-edge sites in the debug image (slower tracking) [bool]"),
     ParamSpec(
         "max_joint_state_age",
         0.5,
@@ -63,7 +63,7 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
 
 _TRACKER_DOC = {
     "samples_per_edge": "moving-edge sites per edge [count]",
-    "search_range": "search along the normal on each side of the predicted edge [px]",
+    "search_range": "largest distance of an edge from its search origin (previous or predicted line) [px]",
     "window_inner": "extent of the sub-pixel centroid window towards the leg [px]",
     "window_outer": "extent of the sub-pixel centroid window away from the leg [px]",
     "rim_refine": "refine each site with the leg's grey level at its silhouette, measured on the leg [bool]",

@@ -106,6 +106,7 @@ class SiteSearch:
         j = np.arange(self.k.size - 1)
         self.room = (j >= self.w_in) & (j < self.k.size - 1 - self.w_out)
         self.window = np.arange(-self.w_in, self.w_out + 1)
+        self.window_f = self.window.astype(np.float32)
         self.refine_window = 2  # samples summed by the rim-level refinement: the ramp (<= 1.42 px) follows j_in
         self._offs = np.arange(self.refine_window + 3)[None, :]
         self._rows_cache: dict[int, np.ndarray] = {}
@@ -160,41 +161,47 @@ class SiteSearch:
         prior = np.exp(-0.5 * (dn / self.sigma) ** 2) if self.sigma > 0.0 else 1.0
         weight = np.where(allowed, prior, 0.0).astype(np.float32)[:, self.lo : self.hi]
         E, M = o.shape
+        K = self.k.size
+        n_sites = E * M
         kstar = np.argmax(g[..., self.lo : self.hi] * weight[:, None, :], axis=-1).reshape(-1) + self.lo  # (E M,)
-        iw = kstar[:, None] + self.window
-        gw = g.reshape(E * M, -1)[self._rows(E * M), iw]  # (E M, window)
+        g_flat = g.reshape(-1)
+        gw = g_flat[(self._rows(n_sites) * (K - 1) + kstar[:, None]) + self.window]  # (E M, window)
         found = inside & (gw[:, self.w_in] > 0.0).reshape(E, M)
         gw = np.maximum(gw, 0.0)  # only the right polarity counts
         total = gw.sum(axis=1)
-        cen = ((gw * iw).sum(axis=1) / np.where(total > 0.0, total, 1.0)).reshape(E, M) + (0.5 - reach)
-        total = total.reshape(E, M)
-        found &= total > 0.0
+        safe_total = np.where(total > 0.0, total, 1.0)
+        cen = (kstar + (gw @ self.window_f) / safe_total).reshape(E, M) + (0.5 - reach)
         # Sharpness of each edge: mean share of the contrast in the largest difference and its larger
         # neighbour (a one-pixel ramp spans at most these two, whatever its phase; a blur spreads it).
         top2 = gw[:, self.w_in] + np.maximum(gw[:, self.w_in - 1], gw[:, self.w_in + 1])
-        share = np.where(found, top2.reshape(E, M) / np.where(total > 0.0, total, 1.0), 0.0)
+        total = total.reshape(E, M)
+        found &= total > 0.0
+        share = np.where(found, (top2 / safe_total).reshape(E, M), 0.0)
         sharpness = share.sum(axis=1) / np.maximum(found.sum(axis=1), 1)
         # The first whole-leg sample inside the edge (inside distance >= 1/2 px), then the ramp and
         # the outside: one gather of j_in .. j_in + W + 2 for the rim-level refinement.
         W = self.refine_window
-        K = self.k.size
-        j_in = np.clip(np.floor(reach + cen - 0.5 / np.maximum(a, 1e-6)[:, None]).astype(np.int64), 0, K - W - 3)
-        vals = prof.reshape(E * M, K)[self._rows(E * M), j_in.reshape(-1, 1) + self._offs].reshape(E, M, W + 3)
+        j_in = np.floor(reach + cen - 0.5 / np.maximum(a, 1e-6)[:, None]).astype(np.int64)
+        j_in = np.minimum(np.maximum(j_in, 0), K - W - 3)
+        vals = prof.reshape(-1)[(self._rows(n_sites) * K + j_in.reshape(-1, 1)) + self._offs].reshape(E, M, W + 3)
         rim_value = vals[..., 0]
         rim_ok = found & ((cen - (j_in - reach)) * a[:, None] <= 1.0)
         if rim_level is not None:
             # Area estimate with the rim level L and the local background I_out (2 samples past the
             # ramp): e = (j_in + 1/2) + sum_m (I_m - I_out) / (L - I_out), m = j_in + 1 .. j_in + W,
             # where the contrast is like the edge's and the outside is flat (not a part behind the leg).
-            i_out = 0.5 * (vals[..., W + 1] + vals[..., W + 2])
+            o1, o2 = vals[..., W + 1], vals[..., W + 2]
+            i_out = 0.5 * (o1 + o2)
             span = rim_level[:, None] - i_out
-            ok = found & (span > 0.25 * total) & (np.abs(vals[..., W + 1] - vals[..., W + 2]) < 0.1 * span)
+            ok = found & (span > 0.25 * total) & (np.abs(o1 - o2) < 0.1 * span)
             ok &= (sharpness >= self.SHARP)[:, None]  # a one-pixel ramp (no blur), as the formula assumes
-            cov = (vals[..., 1 : W + 1] - i_out[..., None]) / np.where(ok, span, 1.0)[..., None]
-            refined = (j_in - reach + 0.5) + np.clip(cov, -0.5, 1.5).sum(axis=-1)
+            cov = (vals[..., 1 : W + 1] - i_out[..., None]) * (1.0 / np.where(ok, span, 1.0))[..., None]
+            refined = (j_in - reach + 0.5) + np.minimum(np.maximum(cov, -0.5), 1.5).sum(axis=-1)
             cen = np.where(ok, refined, cen)
         along = base + sgn[:, None] * cen
-        pts = np.where(h2[..., None], np.stack((along, o), axis=-1), np.stack((o, along), axis=-1))
+        pts = np.empty((E, M, 2))
+        pts[..., 0] = np.where(h2, along, o)
+        pts[..., 1] = np.where(h2, o, along)
         return EdgeSites(
             points=pts,
             contrast=total,

@@ -210,6 +210,33 @@ def test_bad_images_are_answered_invalid_then_recovered(harness, scene, params, 
     }[kind] in log
 
 
+def _set_params(harness, **kw):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    client = harness.node.create_client(SetParameters, "/vision_node/set_parameters")
+    assert client.wait_for_service(10.0)
+    fut = client.call_async(
+        SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in kw.items()])
+    )
+    assert harness.spin_until(fut.done)
+    harness.node.destroy_client(client)
+    return fut.result().results[0]
+
+
+def test_parameters_at_run_time(harness, scene, params):
+    assert _set_params(harness, **{"tracker.min_samples": 20}).successful
+    assert not _set_params(harness, **{"tracker.min_samples": 1000}).successful  # > samples_per_edge
+    r = _set_params(harness, **{"camera.fx": 900.0})
+    assert not r.successful and "read at start only" in r.reason
+    assert _set_params(harness, debug_image=False).successful
+    n = len(harness.debug)
+    _, _, valid = _arrays(harness.frame(scene.frame(params.start_pose, noise=True)))
+    assert valid.all()
+    harness.spin(0.2)
+    assert len(harness.debug) == n  # no debug image any more
+
+
 def test_node_refuses_invalid_parameters(tmp_path):
     argv = [find_executable("vision_node"), *ros_args({"tracker.search_range": -1.0})]
     proc = NodeProcess("vision_bad", argv, env=ros_env(), log_dir=tmp_path).start()
