@@ -6,10 +6,12 @@ Pipeline per frame (ViSP moving edges in spirit, all edges batched in numpy, no 
    previous frame (unchanged without a prediction). A leg not tracked, or farther than
    ``max_prediction_gap`` px from its prediction, is (re)initialised: :func:`init_search` looks
    for the leg's light band near the predicted axis.
-2. Moving edges: sites along each edge, an intensity profile along the outward normal, the
-   sub-pixel edge of the right polarity nearest the origin (:mod:`par4_vision.sampling`), contrast
-   thresholds.
-3. Robust TLS line fit per edge, Tukey IRLS (:mod:`par4_vision.linefit`).
+2. Moving edges: sites along each edge, an intensity profile along the pixel row or column
+   through each, the sub-pixel edge of the right polarity nearest the origin, refined with the
+   leg's grey level at its silhouette measured on the previous pass (:mod:`par4_vision.sampling`),
+   contrast thresholds.
+3. Robust TLS line fit per edge, Tukey IRLS, first weights from the origin line or, where that is
+   poor, from a deterministic consensus line (:mod:`par4_vision.linefit`).
 4. Leg check: both edges valid and enclosing the leg (each one's middle on the other's negative
    side), width and angle between them close to the expected ones; orientation (interior
    negative) and labels (edge 1: c_n . (a x b) > 0) per model.md; camera normals
