@@ -61,6 +61,8 @@ def run(tmp_path, probe, name, frames=FRAMES, images=None, **extra):
     try:
         assert wait_for(lambda: len(probe.snapshot()[0]) >= images or not sim.alive(), 60.0), sim.log_text()
         assert sim.alive(), sim.log_text()
+        last = probe.snapshot()[0][images - 1][0]  # the joint state of the last frame may come after its image
+        assert wait_for(lambda: any(t == last for t, *_ in probe.snapshot()[1]), 10.0)
         imgs, joints = probe.snapshot()
         assert len(servo.answered) == frames
     finally:
