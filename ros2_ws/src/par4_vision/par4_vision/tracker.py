@@ -40,6 +40,9 @@ from .sampling import SiteSearch
 __all__ = ["Tracker", "TrackerConfig", "prepare_image", "SampleState"]
 
 
+_ROWS8 = np.arange(8)
+
+
 class SampleState:
     """Values of EdgeSet.sample_state (why a site was dropped, as ViSP's vpMeSite states)."""
 
@@ -336,7 +339,7 @@ class Tracker:
         contrast = found.contrast
         srt = np.sort(np.where(usable, contrast, -np.inf), axis=1)  # usable ones last
         nu = usable.sum(axis=1)
-        med = np.take_along_axis(srt, np.clip(M - 1 - nu // 2, 0, M - 1)[:, None], axis=1)[:, 0]
+        med = srt[_ROWS8, np.maximum(M - 1 - nu // 2, 0)]
         thr = np.maximum(cfg.min_contrast, cfg.relative_contrast * np.where(nu > 0, med, 0.0))
         keep = usable & (contrast >= thr[:, None])
         fit = fit_lines(
@@ -375,7 +378,7 @@ class Tracker:
         rim_ok = found.rim_ok & fit.inliers
         n_rim = rim_ok.sum(axis=1)
         srt = np.sort(np.where(rim_ok, found.rim_value, np.inf), axis=1)
-        rim_level = srt[np.arange(8), np.maximum((n_rim - 1) // 2, 0)]
+        rim_level = srt[_ROWS8, np.maximum((n_rim - 1) // 2, 0)]
         rim_level = np.where(n_rim >= max(4, cfg.min_samples // 2), rim_level, np.nan)
         return _Pass(
             lines=new,
