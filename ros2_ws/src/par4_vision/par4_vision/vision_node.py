@@ -175,7 +175,10 @@ class VisionNode(Node):
 
     def _process(self, msg: Image) -> None:
         t0 = time.perf_counter()
-        img, why = image_from_msg(msg)
+        try:
+            img, why = image_from_msg(msg)
+        except Exception as exc:  # a malformed message must not kill the node
+            img, why = None, f"unreadable image message ({type(exc).__name__}: {exc})"
         if img is None:
             self._warn("image:" + " ".join(why.split()[:2]), f"bad image: {why}; edges published invalid")
             self.tracker.reset()
@@ -206,8 +209,12 @@ class VisionNode(Node):
         self.frames += 1
         self.frames_all_invalid += int(not edges.valid.any())
         if self.values["debug_image"] and img is not None:
-            grey = img if img.dtype == np.uint8 else np.clip(img / 256.0, 0, 255).astype(np.uint8)
-            self.pub_debug.publish(bgr8_msg(draw_edges(grey, edges, samples=self.values["debug_samples"]), msg.header))
+            try:
+                grey = img if img.dtype == np.uint8 else np.clip(img / 256.0, 0, 255).astype(np.uint8)
+                drawn = draw_edges(grey, edges, samples=self.values["debug_samples"])
+                self.pub_debug.publish(bgr8_msg(drawn, msg.header))
+            except Exception as exc:  # the debug image is optional: never let it cost an answer
+                self._warn("debug_image", f"debug image not published ({type(exc).__name__}: {exc})")
 
 
 def main(args: list[str] | None = None) -> None:
