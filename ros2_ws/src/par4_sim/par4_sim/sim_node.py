@@ -304,9 +304,12 @@ class SimNode(Node):
         stamp = ls.stamp_ns()
         if stamp != self._last_js_ns:
             self._publish_joint_state(stamp)
-        else:  # frame offered again: the very same joint state (no new encoder noise)
+            self._publish_frame(stamp)
+        else:  # frame offered again: the very same messages (no new image or encoder noise draw)
             self.pub_js.publish(self._last_js_msg)
-        self._publish_frame(stamp)
+            self.pub_image.publish(self._image_msg)
+            self.pub_info.publish(self.camera_info)
+            self.pub_pose.publish(self._pose_msg)
         self._wait_since = time.monotonic()
 
     # -- outputs ------------------------------------------------------------------------------
@@ -330,7 +333,7 @@ class SimNode(Node):
         self.pub_image.publish(img)
         self.camera_info.header.stamp = stamp
         self.pub_info.publish(self.camera_info)
-        pose = PoseStamped()
+        pose = self._pose_msg = PoseStamped()
         pose.header.stamp = stamp
         pose.header.frame_id = names.BASE_FRAME
         X = self.sim.X

@@ -59,18 +59,29 @@ def run(tmp_path, probe, name, frames=FRAMES, images=None, **extra):
                   seed=3, lockstep_timeout=0.5)  # fmt: skip
     sim = start_sim(tmp_path, name, **{**params, **extra})
     try:
-        assert wait_for(lambda: len(probe.snapshot()[0]) >= images or not sim.alive(), 60.0), sim.log_text()
+        n_frames = lambda: len({i[0] for i in probe.snapshot()[0]})  # noqa: E731
+        assert wait_for(lambda: n_frames() >= images or not sim.alive(), 60.0), sim.log_text()
         assert sim.alive(), sim.log_text()
-        last = probe.snapshot()[0][images - 1][0]  # the joint state of the last frame may come after its image
+        last = _first_of_each_stamp(probe.snapshot()[0])[images - 1][0]  # its joint state may come after it
         assert wait_for(lambda: any(t == last for t, *_ in probe.snapshot()[1]), 10.0)
         imgs, joints = probe.snapshot()
         assert len(servo.answered) == frames
     finally:
         sim.stop()
+    imgs, joints = _first_of_each_stamp(imgs), _first_of_each_stamp(joints)  # frame 0 may be offered twice
     t0 = imgs[0][0]
     seen = [(t - t0, crc) for t, crc, *_ in imgs[:images]]
     js = [(t - t0, q.tolist(), v.tolist()) for t, q, v in joints if t - t0 <= seen[-1][0]]
     return seen, js, sim.log_text()
+
+
+def _first_of_each_stamp(items):
+    seen, out = set(), []
+    for item in items:
+        if item[0] not in seen:
+            seen.add(item[0])
+            out.append(item)
+    return out
 
 
 def test_lockstep_gives_the_same_trajectory_twice(tmp_path, probe):
