@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from par4_description import load_params
+from par4_description.geometry import leg_ends
 from par4_description.interaction import (
     D_inv,
     edge_error,
@@ -31,10 +32,10 @@ from par4_description.interaction import (
     error_matrix_N,
     x_e_from_measurements,
 )
-from par4_description.lines import leg_axes, leg_direction_from_edges, model_edges
+from par4_description.lines import leg_direction_from_edges, model_edges
 from par4_servo.config import FEATURE_SPACES, INTERACTIONS, ServoConfig
 from par4_servo.control import Controller, solve_twist
-from par4_servo.features import check_edges
+from par4_servo.features import check_edges, leg_geometry
 from par4_servo.goal import goal_from_pose
 from par4_servo.ideal_loop import decay, leg_coupling, pose_error, random_pairs, run_ideal_loop
 
@@ -64,22 +65,35 @@ def bench_step(params, n: int = 3000) -> tuple[dict, dict]:
     for space, inter in CONFIGS:
         c = Controller(params, DEFAULT.with_(feature_space=space, interaction=inter), goal)
         out[f"{space}/{inter}"] = _timeit(lambda c=c: c.step(me.n_c, me.n_p, valid, me.q), n)
-    # The library calls a camera/current step makes, one by one.
-    q, n_c, robot, cRb = me.q, me.n_c, params.robot, params.camera.cRb
+    # The library calls a camera/current step makes, one by one, and the bare law (no checks, no safety).
+    q, n_c, robot, cam = me.q, me.n_c, params.robot, params.camera
     u_c = leg_direction_from_edges(n_c)
-    u_b = u_c @ cRb
+    u_b = u_c @ cam.cRb
     x_e, C4, _ = x_e_from_measurements(robot, q, u_b)
     X = np.array([*C4, math.atan2(x_e[1], x_e[0])])
-    A_c, _ = leg_axes(params, q, X)
+    A, _ = leg_ends(robot, q, X)
+    A_c = A[:, 0] @ cam.cRb.T + cam.ctb
     cL = edge_interaction_camera(params, q, A_c, u_c, n_c, x_e)
     s_star = goal.s_star("camera")
     N = error_matrix_N(s_star, cL).reshape(24, 4)
     e = edge_error(n_c, s_star).reshape(24)
+
+    def bare_law():
+        u_c = leg_direction_from_edges(n_c)
+        u_b = u_c @ cam.cRb
+        x_e, C4, _ = x_e_from_measurements(robot, q, u_b)
+        A, _ = leg_ends(robot, q, np.array([C4[0], C4[1], C4[2], math.atan2(x_e[1], x_e[0])]))
+        cL = edge_interaction_camera(params, q, A[:, 0] @ cam.cRb.T + cam.ctb, u_c, n_c, x_e)
+        V, _ = solve_twist(error_matrix_N(s_star, cL).reshape(24, 4), edge_error(n_c, s_star).reshape(24), 1.0)
+        return D_inv(robot, q, u_b, x_e) @ V
+
+    out["bare law camera/current (library calls only)"] = _timeit(bare_law, n)
     parts = {
         "check_edges (servo)": lambda: check_edges(params, me.n_c, me.n_p, valid),
+        "leg_geometry (servo: u, x_e, leg_ends, closure)": lambda: leg_geometry(params, q, n_c, valid),
         "leg_direction_from_edges": lambda: leg_direction_from_edges(n_c),
         "x_e_from_measurements": lambda: x_e_from_measurements(robot, q, u_b),
-        "leg_axes (A_i1 in F_c)": lambda: leg_axes(params, q, X),
+        "leg_ends (A_i1, B_i1)": lambda: leg_ends(robot, q, X),
         "edge_interaction_camera": lambda: edge_interaction_camera(params, q, A_c, u_c, n_c, x_e),
         "edge_interaction_pixel": lambda: edge_interaction_pixel(params, cL, n_c),
         "edge_error": lambda: edge_error(n_c, s_star),
@@ -132,7 +146,7 @@ def bench_rotation_why(params) -> dict:
     """
     from par4_description.interaction import edge_error as err
     from par4_description.interaction import error_matrix_N as nmat
-    from par4_servo.features import interaction_matrices, leg_geometry
+    from par4_servo.features import interaction_matrices
 
     X0, Xg = params.start_pose, params.scenarios["rotation"]
     sg = model_edges(params, None, Xg)
@@ -164,8 +178,6 @@ def bench_closure_noise(params, samples: int = 300) -> dict:
     Each camera normal is perturbed by a Gaussian of sigma [rad] per component and renormalised
     (sigma 1e-4 rad is about 0.1 px at f = 1000 px); general-scenario goal pose, true joints.
     """
-    from par4_servo.features import leg_geometry
-
     rng = np.random.default_rng(0)
     me = model_edges(params, None, params.scenarios["general"])
     ones = np.ones((4, 2), dtype=bool)
@@ -268,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
     print("## Control step (Controller.step: checks, 8 edges, N 24x4, N+ e, D_inv, safety)\n")
     step, parts = bench_step(params)
     res["step_time"], res["step_parts_us"] = step, parts
-    print("| space/interaction | median [us] | p90 [us] | target [us] |\n|---|---|---|---|")
+    print("| step | median [us] | p90 [us] | target [us] |\n|---|---|---|---|")
     for k, v in step.items():
         print(f"| {k} | {v['median_us']:.1f} | {v['p90_us']:.1f} | 100 |")
     print("\n| part (camera/current) | median [us] |\n|---|---|")

@@ -53,7 +53,7 @@ class ServoConfig:
     cond_slowdown, cond_halt: cond(N) where the command starts to be scaled down / is zero.
     yu_slowdown, yu_halt: min_i |y_pi . u_i| (D_inv's denominator / l) where the same happens.
     max_closure_error: a cycle is refused when the measured leg directions disagree with the joints
-    by more than this [m] (L |u_i - u_i(q, X_meas)|, ||B_i - A_i| - L|, ||C1 - C4| - h|).
+    by more than this [m]: max_i |A_i1 B_i1(q, X_meas) - L u_i|, the mismatch of a ball joint.
     unit_tolerance: |1 - |n|| allowed for a valid normal; spaces_tolerance: allowed |c_n - K^T p_n / |K^T p_n||.
     """
 

@@ -110,8 +110,8 @@ class LegGeometry:
     q (4,); u_c, u_b (4, 3) leg directions in F_c, F_b (measured, or implied for a leg with a lost
     edge, see ``measured``); A_c (4, 3) axis points A_i1 in F_c; x_e (3,), C4 (3,), C1 (3,) in F_b
     (seed eqs. 19-22); X_meas (4,) = (C4, theta = atan2(x_e));
-    measured (4,) bool: u_i from the two edges; closure_error [m]: the largest of
-    L |u_i - u_i(q, X_meas)| (measured legs), ||B_i - A_i| - L| (all legs) and ||C1 - C4| - h|.
+    measured (4,) bool: u_i from the two edges; closure_error [m]: max_i |A_i1 B_i1(q, X_meas) - L u_i|
+    (legs with a lost edge: ||A_i1 B_i1| - L|).
     """
 
     q: np.ndarray
@@ -150,18 +150,20 @@ def leg_geometry(params: Par4Params, q: np.ndarray, n_c: np.ndarray, valid: np.n
         return None, Reason.MODEL_ERROR, "x_e: C1 and C4 coincide"
     X_meas = np.array([C4[0], C4[1], C4[2], math.atan2(x_e[1], x_e[0])])
     A, B = leg_ends(robot, q, X_meas)  # (4, 2, 3) in F_b; B from the measured nacelle
-    d = B[:, 0] - A[:, 0]
-    length = np.sqrt((d * d).sum(axis=1))
-    u_pred_b = d / length[:, None]
+    d = B[:, 0] - A[:, 0]  # A_i1 B_i1 implied by the joints and the measured nacelle
     A_c = A[:, 0] @ cRb.T + params.camera.ctb
-    # Closure of each chain with the measured nacelle: direction (L |u_i - u_i(q, X_meas)|, legs
-    # with both edges) and length (|B_i - A_i| - L, seed eq. 6, every leg).
-    dev = robot.forearm_length * np.sqrt(((u_b - u_pred_b) ** 2).sum(axis=1))
-    dev_max = float(dev.max() if all_legs else np.where(both, dev, 0.0).max())
-    closure = max(dev_max, float(np.abs(length - robot.forearm_length).max()),
-                  abs(math.dist(C1, C4) - robot.nacelle_rod))
-    if not all_legs:
-        u_b = np.where(both[:, None], u_b, u_pred_b)
+    # Closure of each chain (seed eq. 6): |A_i1 B_i1 - L u_i| [m], the ball-joint mismatch; it also
+    # holds ||C1 - C4| - h| (leg 1) and is 0 for leg 4 (which gives C4). A leg with a lost edge has
+    # no u_i: its length mismatch ||A_i1 B_i1| - L| only, and the implied direction replaces u_i.
+    if all_legs:
+        r = d - robot.forearm_length * u_b
+        closure = math.sqrt(float((r * r).sum(axis=1).max()))
+    else:
+        length = np.sqrt((d * d).sum(axis=1))
+        r = d - robot.forearm_length * u_b
+        mismatch = np.where(both, np.sqrt((r * r).sum(axis=1)), np.abs(length - robot.forearm_length))
+        closure = float(mismatch.max())
+        u_b = np.where(both[:, None], u_b, d / length[:, None])
         u_c = u_b @ cRb.T
     geom = LegGeometry(q=q, u_c=u_c, u_b=u_b, A_c=A_c, x_e=x_e, C4=C4, C1=C1, X_meas=X_meas,
                        measured=both, closure_error=closure)

@@ -92,7 +92,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "command is scaled down [unitless, workspace minimum 0.73]", _positive, group="safety"),
     ParamSpec("yu_halt", 0.02, float, "min_i |y_pi . u_i| at which the servo halts", _non_negative, group="safety"),
     ParamSpec("max_closure_error", 0.03, float, "refuse edges whose leg directions disagree with the joints by "
-              "more than this [m] (L |u_i - u_i(q, X_meas)|, ||B_i - A_i| - L|, ||C1 - C4| - h|)", _positive,
+              "more than this [m] (max_i |A_i1 B_i1(q, X_meas) - L u_i|: ball-joint mismatch)", _positive,
               group="safety"),
     ParamSpec("unit_tolerance", 1e-6, float, "allowed | |n| - 1 | of a valid edge normal", _positive, group="safety"),
     ParamSpec("spaces_tolerance", 1e-6, float, "allowed |c_n - K^T p_n / |K^T p_n|| between the two normals "
