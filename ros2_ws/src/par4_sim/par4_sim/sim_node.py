@@ -329,7 +329,9 @@ class SimNode(Node):
         stamp = _stamp(stamp_ns)
         img = self._image_msg
         img.header.stamp = stamp
-        img.data = array.array("B", res.image.tobytes())
+        data = array.array("B")
+        data.frombytes(res.image.data)  # one copy of the pixels
+        img.data = data
         self.pub_image.publish(img)
         self.camera_info.header.stamp = stamp
         self.pub_info.publish(self.camera_info)
