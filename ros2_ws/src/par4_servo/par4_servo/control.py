@@ -122,6 +122,8 @@ class Controller:
 
     # ----------------------------------------------------------------------------------------
     def output(self, state: ServoState, reasons, detail: str = "", **kw) -> ServoOutput:
+        """A ServoOutput with zero command unless ``kw`` says otherwise (the node uses it for its own
+        refusals: stale or unpaired inputs)."""
         base = dict(qdot=_ZERO4.copy(), twist=_ZERO4.copy(), error=np.zeros((4, 2, 3)),
                     used=np.zeros((4, 2), dtype=bool), error_norm=0.0, error_norm_camera=0.0, cond=0.0,
                     gain=0.0, scale=0.0)
@@ -140,7 +142,7 @@ class Controller:
         geom, reason, detail = leg_geometry(params, qa, edges.n_c, edges.valid)
         if geom is None:
             return self.output(ServoState.HOLDING, [reason], detail)
-        if geom.closure_error > cfg.max_closure_error:
+        if not geom.closure_error <= cfg.max_closure_error:  # NaN refused too
             return self.output(ServoState.HOLDING, [Reason.INCONSISTENT_EDGES],
                                f"{geom.closure_error * 1e3:.1f} mm > {cfg.max_closure_error * 1e3:.1f} mm")
         self.last, self.last_q = edges, qa
@@ -157,7 +159,7 @@ class Controller:
             L_star = goal.L_star(space)
             if L_star is None:
                 return self.output(ServoState.FAULT, [Reason.INVALID_GOAL],
-                                 f"interaction '{cfg.interaction}' needs the goal's joints (not known)")
+                                   f"interaction '{cfg.interaction}' needs the goal's joints (not known)")
         reasons: list[Reason] = []
         if not all_used:
             reasons.append(Reason.EDGES_DROPPED)
@@ -188,7 +190,7 @@ class Controller:
         lam = cfg.lambda_of(e_c_norm)
         if Ns.shape[0] < 4:
             return self.output(ServoState.HOLDING, [*reasons, Reason.RANK_DEFICIENT], f"{int(used.sum())} edges",
-                             **info)
+                               **info)
         V, cond = solve_twist(Ns, es, lam)
         finite_cond = math.isfinite(cond)
         info.update(cond=cond if finite_cond else 0.0, gain=lam)
@@ -212,7 +214,7 @@ class Controller:
                      ramp_scale(yu_min, cfg.yu_slowdown, cfg.yu_halt))
         if s_sing <= 0.0:
             return self.output(ServoState.HOLDING, [*reasons, Reason.HALT_FOR_SINGULARITY],
-                             f"cond(N) = {cond:.3g}, min |y_p.u| = {yu_min:.3g}", **info)
+                               f"cond(N) = {cond:.3g}, min |y_p.u| = {yu_min:.3g}", **info)
         if s_sing < 1.0:
             reasons.append(Reason.DECELERATE_FOR_SINGULARITY)
         scale = s_sing
@@ -223,7 +225,7 @@ class Controller:
         s_lim = joint_limit_scale(qa, qdot * scale, cfg.joint_limits, cfg.joint_limit_horizon)
         if s_lim <= 0.0:
             return self.output(ServoState.HOLDING, [*reasons, Reason.HALT_FOR_JOINT_BOUND],
-                             f"q = {np.degrees(qa).round(2).tolist()} deg", **info)
+                               f"q = {np.degrees(qa).round(2).tolist()} deg", **info)
         if s_lim < 1.0:
             reasons.append(Reason.DECELERATE_FOR_JOINT_BOUND)
             scale *= s_lim

@@ -159,9 +159,10 @@ class ServoNode(Node):
         for p in parameters:
             spec = SCHEMA_BY_NAME.get(p.name)
             if spec is None:
-                if p.name == "params_file" or "." in p.name or p.name.startswith("joint_limits"):
-                    return SetParametersResult(successful=False, reason=f"{p.name}: the model is read at start only")
-                continue
+                if p.name == "use_sim_time":
+                    continue
+                # params_file and the model's keys (camera.fx, joint_limits_deg, ...): read at start only.
+                return SetParametersResult(successful=False, reason=f"{p.name}: the model is read at start only")
             value, err = check_value(spec, p.value)
             if err:
                 return SetParametersResult(successful=False, reason=f"{p.name}: {err}")

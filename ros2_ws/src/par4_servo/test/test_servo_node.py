@@ -273,7 +273,8 @@ def test_singularity_and_saturation_parameters(fresh):
 
 def test_invalid_parameters_are_refused(fresh):
     for kw in ({"feature_space": "metres"}, {"gain": -1.0}, {"cond_halt": 5.0}, {"goal_pose": [0.0, 0.0]},
-               {"goal_pose": [0.0, 0.0, -5.0, 0.0]}, {"max_joint_velocity": "fast"}):
+               {"goal_pose": [0.0, 0.0, -5.0, 0.0]}, {"max_joint_velocity": "fast"}, {"camera.fx": 900.0},
+               {"joint_limits_deg": [-10.0, 10.0]}):
         result = fresh.set_params(**kw)
         assert not result.successful and result.reason, kw
     assert fresh.cycle().state == S.STATE_SERVOING  # nothing changed
