@@ -231,17 +231,16 @@ def bench_gains(params, dt: float) -> dict:
 def bench_domain(params, pairs: int, seed: int, dt: float) -> dict:
     """Share of random (start, goal) pairs that converge, per (space, interaction).
 
-    "law": the seed's law alone (singularity halts moved out of the way: cond thresholds 1e7/1e8);
-    "default safety": the same with the default thresholds. Converged = declared by the servo and
-    the true pose within 0.1 mm and 0.01 deg of the goal.
+    The six (space, interaction) runs: constant gain 1, singularity halts moved out of the way (cond
+    thresholds 1e7/1e8) to measure the law itself; then the default configuration as shipped.
+    Converged = declared by the servo and the true pose within 0.1 mm and 0.01 deg of the goal.
     """
     pp = random_pairs(params, pairs, seed)
     goals = [goal_from_pose(params, g) for _, g in pp]
     out: dict = {}
-    runs = [(f"{s}/{i}", DEFAULT.with_(feature_space=s, interaction=i, cond_slowdown=1e7, cond_halt=1e8))
-            for s, i in CONFIGS]
-    runs.append(("camera/mean (default safety)", DEFAULT))
-    runs.append(("camera/mean adaptive 4->1", DEFAULT.with_(adaptive=True)))
+    runs = [(f"{s}/{i}", DEFAULT.with_(feature_space=s, interaction=i, adaptive=False, cond_slowdown=1e7,
+                                       cond_halt=1e8)) for s, i in CONFIGS]
+    runs.append(("default: camera/mean, adaptive gain, default safety", DEFAULT))
     for name, cfg in runs:
         t0 = time.perf_counter()
         ok, outcomes, max_cond = 0, Counter(), 0.0

@@ -60,7 +60,7 @@ class ServoConfig:
     feature_space: str = "camera"
     interaction: str = "mean"
     gain: float = 1.0
-    adaptive: bool = False
+    adaptive: bool = True
     gain_zero: float = 4.0
     gain_inf: float = 1.0
     gain_slope: float = 30.0

@@ -63,7 +63,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "'desired' features, or 'mean' ((L + L*)/2, ViSP MEAN)", _one_of(INTERACTIONS), group="law"),
     # --- gain ---
     ParamSpec("gain", 1.0, float, "constant gain lambda [1/s] (adaptive_gain false)", _positive, group="gain"),
-    ParamSpec("adaptive_gain", False, bool, "use ViSP's adaptive gain lambda(x) = (l0 - linf) exp(-l0' x / "
+    ParamSpec("adaptive_gain", True, bool, "use ViSP's adaptive gain lambda(x) = (l0 - linf) exp(-l0' x / "
               "(l0 - linf)) + linf on x = ||e_c||", group="gain"),
     ParamSpec("gain_zero", 4.0, float, "adaptive gain at ||e|| = 0, l0 [1/s] (>= gain_inf)", _positive, group="gain"),
     ParamSpec("gain_inf", 1.0, float, "adaptive gain at ||e|| -> inf, linf [1/s]", _positive, group="gain"),

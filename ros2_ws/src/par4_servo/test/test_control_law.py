@@ -68,7 +68,7 @@ def test_twist_is_minus_lambda_pinv_N_e(space, interaction):
     """V = -lambda N+ e with N at the current / desired / mean features (eq. 47), N+ by numpy's SVD."""
     gain = 0.7
     goal = goal_from_pose(PARAMS, X_GOAL)
-    c = Controller(PARAMS, ServoConfig(feature_space=space, interaction=interaction, gain=gain,
+    c = Controller(PARAMS, ServoConfig(feature_space=space, interaction=interaction, gain=gain, adaptive=False,
                                        max_joint_velocity=100.0, cond_slowdown=1e8, cond_halt=1e9), goal)
     me = model_edges(PARAMS, None, X_CUR)
     out = c.step(me.n_c, me.n_p, ALL, me.q)

@@ -32,7 +32,8 @@ def test_seed_law_decays_exponentially_at_lambda(space, scenario):
     exp(-lambda t): the rate over the first 90 % of the decay stays within 5 % of lambda
     (the discrete-time bias alone is -ln(1 - lambda dt) / dt / lambda - 1 = 0.5 % here)."""
     gain = 1.0
-    r, goal_X = _run(scenario, feature_space=space, interaction="current", gain=gain, convergence_threshold=1e-6)
+    r, goal_X = _run(scenario, feature_space=space, interaction="current", gain=gain, adaptive=False,
+                     convergence_threshold=1e-6)
     assert r.outcome == "converged", r.outcome
     d = decay(r)
     assert d is not None and d.cycles > 100
