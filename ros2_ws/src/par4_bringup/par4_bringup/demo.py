@@ -52,6 +52,7 @@ class DemoConfig:
     feature_space: str = "camera"
     timeout: float = 120.0  # wall-clock limit [s]
     settle: float = 0.5  # keep running this long after `converged` [s of status time]
+    plateau: float = 1.0  # "settled": ||e|| has not improved by 2 % for this long [s of status time]
     params_file: str = ""
     output: str = "runs"
     report: bool = True
@@ -64,7 +65,7 @@ class DemoConfig:
 @dataclass
 class DemoResult:
     run_dir: str
-    outcome: str  # converged | timeout | interrupted | failed
+    outcome: str  # converged | settled | timeout | interrupted | failed
     reason: str
     sim_time: float  # status time from the first to the last status [s]
     wall_time: float
@@ -104,7 +105,14 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
             "noise_sigma": config.noise,
         },
         "vision": {**common},
-        "servo": {**common, "goal_pose": _pose_deg(goal), "feature_space": config.feature_space},
+        "servo": {
+            **common,
+            "goal_pose": _pose_deg(goal),
+            "feature_space": config.feature_space,
+            # Lockstep: the simulator waits for each answer, so edges may come > 50 ms apart in wall
+            # time while the robot is still; the watchdog then only needs to catch a dead vision.
+            **({"watchdog_timeout": 0.5} if config.mode == "lockstep" else {}),
+        },
         "recorder": {
             **common,
             "output_dir": str(bag),
@@ -142,6 +150,9 @@ class _Monitor:
         self.status_time = 0.0
         self.count = 0
         self.converged_at: float | None = None
+        self.initial_error: float | None = None
+        self.best_error = math.inf
+        self.best_at = 0.0  # status time of the last 2 % improvement of ||e||
         self.pose: np.ndarray | None = None
         self.node.create_subscription(ServoStatus, names.SERVO_STATUS, self._on_status, qos)
         self.node.create_subscription(PoseStamped, names.GROUND_TRUTH_POSE, self._on_pose, qos)
@@ -165,6 +176,11 @@ class _Monitor:
             self.status_time = t - self.first_stamp
             self.last_status = msg
             self.count += 1
+            if msg.state == msg.STATE_SERVOING:
+                if self.initial_error is None:
+                    self.initial_error = msg.error_norm
+                if msg.error_norm < 0.98 * self.best_error:
+                    self.best_error, self.best_at = msg.error_norm, self.status_time
             if msg.state == msg.STATE_CONVERGED and self.converged_at is None:
                 self.converged_at = self.status_time
             elif msg.state == msg.STATE_SERVOING:
@@ -241,8 +257,14 @@ def run_demo(config: DemoConfig) -> DemoResult:
                 break
             with monitor.lock:
                 status, t_status, conv = monitor.last_status, monitor.status_time, monitor.converged_at
+                e0, best, best_at = monitor.initial_error, monitor.best_error, monitor.best_at
             if conv is not None and t_status - conv >= config.settle:
                 outcome, reason = "converged", status.reason if status is not None else ""
+                break
+            if e0 is not None and best < 0.01 * e0 and t_status - best_at >= config.plateau:
+                # Through images ||e|| stops at the vision's error floor, above the servo's threshold.
+                outcome = "settled"
+                reason = f"||e|| at its floor: no 2 % decrease for {config.plateau:g} s (best {best:.3e})"
                 break
             if now > config.timeout:
                 break
@@ -303,7 +325,7 @@ def format_result(r: DemoResult) -> str:
 
 
 def main_exit_code(result: DemoResult) -> int:
-    return 0 if result.outcome == "converged" else 1
+    return 0 if result.outcome in ("converged", "settled") else 1
 
 
 if __name__ == "__main__":  # pragma: no cover
