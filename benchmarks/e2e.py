@@ -1,0 +1,377 @@
+"""End-to-end benchmark of the closed loop (issue 7): sim -> vision -> servo -> sim through images.
+
+    .venv/bin/python benchmarks/e2e.py [--quick] [--timeout 40] [--rates 100 250 350 500]
+
+Every run is one :func:`par4_bringup.demo.run_demo` (separate processes on their own domain, bag,
+report). Run folders are kept under ``runs/bench/e2e-<time>/`` (git-ignored).
+
+(a) lockstep, scenarios ``rotation`` and ``general`` (seed Sec. V), image noise sigma 0 and 8:
+    outcome, final C4 position and theta error (ground truth), convergence / settle time (status
+    time), peak |qdot|, final ||e|| (seed eq. 45-48: e -> 0 exponentially).
+(b) realtime, ``general``, camera at several rates: end-to-end latency from the image stamp to the
+    ``servo/commands`` message answering it, and dropped frames.
+
+Latency: each ``servo/status`` has the stamp of the image it answers (lockstep protocol, also kept in
+realtime) and is published right after its command with the same joint velocities; the command of
+a status is the last command published before it with identical values. Two clocks of the bag:
+``log`` = the command's receive time at the recorder (bag log time), ``pub`` = its DDS source
+timestamp (publish time at the servo). Both minus the image stamp (the sim stamps an image with the
+wall time just before rendering it), so rendering, transport, edge extraction and control are in.
+
+Drops (run tail excluded: the demo stops the servo first, then the vision and the sim):
+images without edges (stamp <= the last edges stamp), edges without a status (stamp <= the last
+status stamp), and images the sim did not produce on time (gaps in the image stamps).
+
+Prints a Markdown table and writes benchmarks/results/e2e.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import re
+import sys
+import threading
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from par4_bag.decode import DecodeError, deserialize, header_stamp_ns
+from par4_bag.reader import open_bag
+from par4_bag.report import STATE_SERVOING, TOPICS, TYPES, find_topic, frame_gaps
+from par4_bringup.demo import DemoConfig, run_demo
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results" / "e2e.json"
+TARGETS = {
+    "lockstep": {0.0: {"position_mm": 0.1, "theta_deg": 0.01}, 8.0: {"position_mm": 0.5, "theta_deg": 0.05}},
+    "realtime": {"median_ms": 3.0, "p99_ms": 6.0, "no_drop_rate_hz": 250.0, "goal_rate_hz": 500.0},
+}
+
+
+def _stats(x: np.ndarray) -> dict[str, float | int] | None:
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return None
+    return {"median_ms": float(np.median(x)), "p99_ms": float(np.percentile(x, 99)), "max_ms": float(x.max()),
+            "min_ms": float(x.min()), "count": int(x.size)}
+
+
+def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
+    """Latencies, drops and the settle time of one run, from its bag."""
+    bag = open_bag(bag_path)
+    found = {k: find_topic(bag, TOPICS[k], TYPES[k]) for k in ("image", "edges", "status", "commands")}
+    missing = [k for k, t in found.items() if t is None]
+    if missing:
+        return {"error": f"bag without {missing}"}
+    key_of = {t.name: k for k, t in found.items()}
+    images: list[int] = []
+    edges: list[int] = []
+    status: list[tuple[int, int, int, int, float, tuple[float, ...]]] = []  # stamp, log, pub, state, |e|, qdot
+    commands: list[tuple[int, int, tuple[float, ...]]] = []  # log, pub, data
+    for m in bag.messages(topics=list(key_of)):
+        key = key_of[m.topic]
+        if key in ("image", "edges"):
+            s = header_stamp_ns(m.data)
+            if s is not None:
+                (images if key == "image" else edges).append(s)
+            continue
+        try:
+            msg = deserialize(m.type_name, m.data)
+        except DecodeError:
+            continue
+        if key == "status":
+            st = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+            status.append((st, m.log_time, m.publish_time, int(msg.state), float(msg.error_norm),
+                           tuple(float(v) for v in msg.joint_velocities)))
+        else:
+            commands.append((m.log_time, m.publish_time, tuple(float(v) for v in msg.data)))
+    img = np.sort(np.asarray(images, dtype=np.int64))
+    edge_set = set(edges)
+    commands.sort(key=lambda c: c[1])
+    cmd_pub = np.asarray([c[1] for c in commands], dtype=np.int64)
+    # the window where the loop ran: first to last status answering an image (edges stamp = image stamp)
+    answering = sorted(s for s in status if s[0] in edge_set)
+    lo, hi = (answering[0][0], answering[-1][0]) if answering else (0, -1)
+    lat_log, lat_pub, lat_status, unmatched = [], [], [], 0
+    for st, log, pub, _state, _e, qd in answering:
+        lat_status.append((log - st) / 1e6)
+        i = int(np.searchsorted(cmd_pub, pub, side="right")) - 1
+        while i >= 0 and commands[i][2] != qd and pub - commands[i][1] < 50_000_000:
+            i -= 1
+        if i < 0 or commands[i][2] != qd:
+            unmatched += 1
+            continue
+        lat_log.append((commands[i][0] - st) / 1e6)
+        lat_pub.append((commands[i][1] - st) / 1e6)
+    status_stamps = {s[0] for s in status}
+    in_win = np.asarray(sorted(e for e in edge_set if lo <= e <= hi), dtype=np.int64)
+    # frames lost before the servo: gaps in the answered stamps, in nominal periods 1/rate (the sim
+    # stamps a frame with its wall time, so a late frame is a frame lost too)
+    edge_gaps = int(np.maximum(np.round(np.diff(in_win) * 1e-9 * rate) - 1, 0).sum()) if in_win.size > 1 else 0
+    dt, period, gaps = frame_gaps(img)
+    # settle time: the monitor's rule of run_demo (last 2 % improvement of ||e|| while SERVOING)
+    best, best_at = math.inf, None
+    for st, _log, _pub, state, e, _qd in answering:
+        if state == STATE_SERVOING and e < 0.98 * best:
+            best, best_at = e, (st - lo) / 1e9
+    qd_all = np.asarray([s[5] for s in status], dtype=float)
+    span_s = (img[-1] - img[0]) / 1e9 if img.size > 1 else 0.0
+    try:
+        rec = json.loads(bag.custom_data.get("par4_recorder_counts", "{}"))
+    except ValueError:
+        rec = {}
+    return {
+        "recorder_missed": {k: int(v.get("seq_gaps", 0)) + int(v.get("overflow", 0)) for k, v in rec.items()
+                            if any(k.endswith("/" + TOPICS[t]) for t in ("image", "edges", "status", "commands"))},
+        "latency_stamp_to_command_log": _stats(np.asarray(lat_log)),
+        "latency_stamp_to_command_pub": _stats(np.asarray(lat_pub)),
+        "latency_stamp_to_status_log": _stats(np.asarray(lat_status)),
+        "statuses_without_command": unmatched,
+        "loop_window_s": (hi - lo) / 1e9 if answering else 0.0,
+        "answered_frames": len(answering),
+        "answered_rate_hz": (len(answering) - 1) / ((hi - lo) / 1e9) if hi > lo else None,
+        "edge_stamp_gaps": int(edge_gaps),
+        "images": int(img.size),
+        "image_rate_hz": (img.size - 1) / span_s if span_s > 0 else None,
+        "image_period_s": period,
+        "sim_missed_frames": int(gaps),
+        "max_image_gap_ms": float(dt.max() * 1e3) if dt.size else None,
+        "images_without_edges": int(sum(1 for s in images if lo <= s <= hi and s not in edge_set)),
+        "edges_without_status": int(sum(1 for s in edges if lo <= s <= hi and s not in status_stamps)),
+        "tail_images_without_edges": int(sum(1 for s in images if s > hi and s not in edge_set)),
+        "tail_edges_without_status": int(sum(1 for s in edges if s > hi and s not in status_stamps)),
+        "settle_time_s": best_at,
+        "peak_abs_qdot_rad_s": float(np.abs(qd_all).max()) if qd_all.size else None,
+    }
+
+
+def cpu_busy(seconds: float = 1.0) -> float:
+    """Fraction of all cores busy over ``seconds`` (/proc/stat), NaN when unreadable."""
+    def read() -> tuple[int, int]:
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:]]
+        return sum(v), v[3] + v[4]  # total, idle + iowait
+    try:
+        t0, i0 = read()
+        time.sleep(seconds)
+        t1, i1 = read()
+    except (OSError, ValueError, IndexError):
+        return math.nan
+    return 1.0 - (i1 - i0) / max(t1 - t0, 1)
+
+
+def wait_idle(limit: float, max_wait: float) -> tuple[float, float]:
+    """Wait (at most ``max_wait`` s) until the cores are less than ``limit`` busy; (busy, waited s)."""
+    t0 = time.monotonic()
+    busy = cpu_busy()
+    while busy > limit and time.monotonic() - t0 < max_wait:
+        time.sleep(2.0)
+        busy = cpu_busy()
+    return busy, time.monotonic() - t0
+
+
+def patch_demo_monitor() -> None:
+    """Work-around (in this process only): the demo's monitor lock becomes re-entrant. The working copy
+    of demo.py calls ``monitor.plateau()`` (which takes ``monitor.lock``) inside ``with monitor.lock``:
+    with a plain Lock run_demo deadlocks and never reaches its timeout."""
+    from par4_bringup import demo
+
+    if getattr(demo._Monitor, "_bench_rlock", False):
+        return
+    original = demo._Monitor.__init__
+
+    def init(self) -> None:
+        original(self)
+        self.lock = threading.RLock()
+
+    demo._Monitor.__init__ = init
+    demo._Monitor._bench_rlock = True
+
+
+# The recorder's periodic count log switches severity at one call site (info -> warning at the first
+# drop), which rclpy refuses (ValueError: the recorder exits with code 2): counts only at the end.
+RECORDER_EXTRA = {"recorder": {"stats_period": 0.0}}
+
+
+def node_log_counts(logs: Path) -> dict[str, Any]:
+    """The end-of-run counts the sim and the vision print (frames published, images answered, ms per image)."""
+    out: dict[str, Any] = {}
+    pats = {"sim": r"published (\d+) frames and (\d+) joint states in ([\d.]+) s",
+            "vision": r"answered (\d+) images \((\d+) with no valid edge\), ([\d.]+) ms per image"}
+    keys = {"sim": ("frames", "joint_states", "seconds"), "vision": ("images", "all_invalid", "ms_per_image")}
+    for node, pat in pats.items():
+        try:
+            m = re.search(pat, (logs / f"{node}.log").read_text(errors="replace"))
+        except OSError:
+            m = None
+        if m:
+            out[node] = {k: float(v) for k, v in zip(keys[node], m.groups(), strict=True)}
+    return out
+
+
+def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, timeout: float,
+            idle: tuple[float, float] | None = None) -> dict[str, Any]:
+    busy, waited = wait_idle(*idle) if idle else (cpu_busy(), 0.0)
+    load = os.getloadavg()
+    t0 = time.monotonic()
+    cfg = DemoConfig(scenario=scenario, mode=mode, noise=noise, camera_rate=rate, timeout=timeout,
+                     output=str(out), quiet=True, extra=RECORDER_EXTRA)
+    res = run_demo(cfg)
+    row: dict[str, Any] = {"mode": mode, "scenario": scenario, "noise": noise, "camera_rate_hz": rate,
+                           "load_avg_1_5_15_at_start": list(load), "cpu_busy_before": busy,
+                           "waited_for_idle_s": waited, "bench_wall_s": time.monotonic() - t0,
+                           "result": asdict(res)}
+    run_dir = Path(res.run_dir)
+    summary = run_dir / "report" / "summary.json"
+    if summary.is_file():
+        s = json.loads(summary.read_text())
+        row["report"] = {k: s.get(k) for k in ("servo", "pose_error", "latency", "frames")}
+    if (run_dir / "bag").exists():
+        try:
+            row["bag"] = analyse_bag(run_dir / "bag", rate)
+        except Exception as exc:  # an unreadable bag is a result too
+            row["bag"] = {"error": f"{type(exc).__name__}: {exc}"}
+    row["node_logs"] = node_log_counts(run_dir / "logs")
+    print(f"  {mode} {scenario} noise {noise:g} {rate:g} Hz: {res.outcome}, "
+          f"{_f(res.position_error_mm, '.4f')} mm, {_f(res.theta_error_deg, '.5f')} deg, "
+          f"wall {res.wall_time:.1f} s, load {load[0]:.2f}, "
+          f"busy before {busy:.0%}", flush=True)
+    return row
+
+
+def _f(v: Any, fmt: str) -> str:
+    return "n/a" if v is None else format(v, fmt)
+
+
+def lockstep_row(r: dict[str, Any]) -> dict[str, Any]:
+    res, bag = r["result"], r.get("bag", {})
+    tgt = TARGETS["lockstep"][r["noise"]]
+    ok = (res["outcome"] in ("converged", "settled") and res["position_error_mm"] is not None
+          and res["position_error_mm"] < tgt["position_mm"] and res["theta_error_deg"] < tgt["theta_deg"])
+    t = res["convergence_time"] if res["convergence_time"] is not None else bag.get("settle_time_s")
+    return {"pass": bool(ok), "time_s": t, "target": tgt}
+
+
+def realtime_row(r: dict[str, Any]) -> dict[str, Any]:
+    bag = r.get("bag", {})
+    lat = bag.get("latency_stamp_to_command_log") or {}
+    drops = (bag.get("images_without_edges"), bag.get("edges_without_status"), bag.get("edge_stamp_gaps"))
+    no_drop = all(d == 0 for d in drops)
+    lat_ok = bool(lat) and lat["median_ms"] <= TARGETS["realtime"]["median_ms"] \
+        and lat["p99_ms"] <= TARGETS["realtime"]["p99_ms"]
+    return {"no_drop": no_drop, "latency_pass": lat_ok}
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    out = []
+    lock = [r for r in rows if r["mode"] == "lockstep"]
+    if lock:
+        out += ["### (a) lockstep, camera 250 Hz (ground-truth pose error at the end)", "",
+                "| scenario | noise | outcome | pos err [mm] | theta err [deg] | conv./settle t [s] | "
+                "peak abs qdot [rad/s] | final norm e | target | pass |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in lock:
+            res, ev = r["result"], r["eval"]
+            kind = "conv" if res["convergence_time"] is not None else "settle"
+            out.append(f"| {r['scenario']} | {r['noise']:g} | {res['outcome']} | {_f(res['position_error_mm'], '.4f')} "
+                       f"| {_f(res['theta_error_deg'], '.5f')} | {_f(ev['time_s'], '.3f')} ({kind}) "
+                       f"| {_f(r.get('bag', {}).get('peak_abs_qdot_rad_s'), '.4f')} "
+                       f"| {_f(res['final_error_norm'], '.3e')} "
+                       f"| < {ev['target']['position_mm']:g} mm, < {ev['target']['theta_deg']:g} deg "
+                       f"| {'PASS' if ev['pass'] else 'FAIL'} |")
+        out.append("")
+    rt = [r for r in rows if r["mode"] == "realtime"]
+    if rt:
+        out += ["### (b) realtime, general scenario: image stamp -> servo/commands, and drops", "",
+                "| camera [Hz] | answered [Hz] | outcome | pos err [mm] | lat. log med / p99 / max [ms] | "
+                "lat. pub med / p99 / max [ms] | img w/o edges | edges w/o status | frames lost (edge stamp gaps) | "
+                "rec. missed | CPU busy before | latency (<= 3 / 6 ms) | no drop |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in rt:
+            b, ev, res = r.get("bag", {}), r["eval"], r["result"]
+
+            def trio(s: dict | None) -> str:
+                return "n/a" if not s else f"{s['median_ms']:.2f} / {s['p99_ms']:.2f} / {s['max_ms']:.2f}"
+
+            out.append(f"| {r['camera_rate_hz']:g} | {_f(b.get('answered_rate_hz'), '.1f')} | {res['outcome']} "
+                       f"| {_f(res['position_error_mm'], '.3f')} | {trio(b.get('latency_stamp_to_command_log'))} "
+                       f"| {trio(b.get('latency_stamp_to_command_pub'))} | {b.get('images_without_edges')} "
+                       f"| {b.get('edges_without_status')} | {b.get('edge_stamp_gaps')} "
+                       f"| {sum(b.get('recorder_missed', {}).values())} | {r['cpu_busy_before']:.0%} "
+                       f"| {'PASS' if ev['latency_pass'] else 'FAIL'} | {'yes' if ev['no_drop'] else 'NO'} |")
+        out.append("")
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="smoke run: lockstep general noise 0, realtime 250 Hz")
+    ap.add_argument("--timeout", type=float, default=40.0, help="wall-clock limit of a realtime run [s]")
+    ap.add_argument("--lockstep-timeout", type=float, default=90.0, help="wall-clock limit of a lockstep run [s]")
+    ap.add_argument("--rates", type=float, nargs="+", default=[100.0, 250.0, 350.0, 500.0])
+    ap.add_argument("--idle", type=float, default=0.35,
+                    help="before a realtime run, wait until the cores are less than this busy (0..1)")
+    ap.add_argument("--max-wait", type=float, default=30.0, help="longest wait for --idle [s]")
+    ap.add_argument("--skip-lockstep", action="store_true")
+    ap.add_argument("--skip-realtime", action="store_true")
+    ap.add_argument("--output", default=str(RESULTS))
+    a = ap.parse_args(argv)
+    patch_demo_monitor()
+    out = ROOT / "runs" / "bench" / f"e2e-{time.strftime('%Y%m%d-%H%M%S')}"
+    out.mkdir(parents=True, exist_ok=True)
+    load0 = os.getloadavg()
+    print(f"e2e benchmark: runs under {out}; load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}", flush=True)
+    lock_cases = [("general", 0.0)] if a.quick else [(s, n) for s in ("rotation", "general") for n in (0.0, 8.0)]
+    rates = [250.0] if a.quick else a.rates
+    rows: list[dict[str, Any]] = []
+    if not a.skip_lockstep:
+        for scenario, noise in lock_cases:
+            r = one_run(out, "lockstep", scenario, noise, 250.0, a.lockstep_timeout)
+            r["eval"] = lockstep_row(r)
+            rows.append(r)
+    if not a.skip_realtime:
+        for rate in rates:
+            r = one_run(out, "realtime", "general", 0.0, rate, a.timeout, (a.idle, a.max_wait))
+            r["eval"] = realtime_row(r)
+            rows.append(r)
+    rt = [r for r in rows if r["mode"] == "realtime"]
+    sustained = [r["camera_rate_hz"] for r in rt if r["eval"]["no_drop"]]
+    highest = max(sustained) if sustained else None
+    all_below = highest is not None and all(r["eval"]["no_drop"] for r in rt if r["camera_rate_hz"] <= highest)
+    table = markdown(rows)
+    print("\n" + table)
+    if rt:
+        print(f"highest camera rate with no dropped frame: {_f(highest, 'g')} Hz"
+              f"{'' if all_below or highest is None else ' (a lower rate dropped frames)'}")
+    doc = {
+        "benchmark": "e2e",
+        "issue": 7,
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %z"),
+        "machine": {"platform": platform.platform(), "python": sys.version.split()[0], "cpus": os.cpu_count(),
+                    "load_avg_1_5_15_at_start": list(load0), "load_avg_1_5_15_at_end": list(os.getloadavg()),
+                    "note": "2 cores shared with other developers running tests at the same time"},
+        "quick": a.quick,
+        "runs_dir": str(out.relative_to(ROOT)),
+        "targets": {"lockstep": {f"noise_{k:g}": v for k, v in TARGETS["lockstep"].items()},
+                    "realtime": TARGETS["realtime"]},
+        "latency_definition": "image header stamp -> servo/commands answering it (matched through servo/status "
+                              "stamp + identical joint velocities); log = recorder receive time, pub = DDS source "
+                              "timestamp at the servo",
+        "highest_rate_no_drop_hz": highest,
+        "runs": rows,
+        "markdown": table,
+    }
+    Path(a.output).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.output).write_text(json.dumps(doc, indent=1, default=float))
+    print(f"wrote {a.output}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
