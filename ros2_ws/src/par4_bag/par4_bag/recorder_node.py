@@ -203,7 +203,11 @@ class RecorderNode(Node):
         drops = self.recorder.drops()
         backlog = self.recorder.backlog_bytes() / 1e6
         msg = f"{len(c)} topics, {total} messages, {drops} drops seen, backlog {backlog:.1f} MB"
-        (self.get_logger().warning if drops else self.get_logger().info)(msg)
+        # Two call sites: rclpy refuses a change of severity at one logging call site (ValueError).
+        if drops:
+            self.get_logger().warning(msg)
+        else:
+            self.get_logger().info(msg)
 
     def finish(self) -> dict[str, Any]:
         """Finish the bag; log the per-topic table."""

@@ -25,6 +25,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -52,7 +53,8 @@ class DemoConfig:
     feature_space: str = "camera"
     timeout: float = 120.0  # wall-clock limit [s]
     settle: float = 0.5  # keep running this long after `converged` [s of status time]
-    plateau: float = 1.0  # "settled": ||e|| has not improved by 2 % for this long [s of status time]
+    plateau: float = 1.0  # "settled": the median ||e|| of the last `plateau` seconds (status time) is
+    # within 5 % of the median of the `plateau` seconds before, and below 5 % of the initial ||e||
     params_file: str = ""
     output: str = "runs"
     report: bool = True
@@ -151,8 +153,7 @@ class _Monitor:
         self.count = 0
         self.converged_at: float | None = None
         self.initial_error: float | None = None
-        self.best_error = math.inf
-        self.best_at = 0.0  # status time of the last 2 % improvement of ||e||
+        self.history: deque[tuple[float, float]] = deque()  # (status time, ||e||) while servoing
         self.pose: np.ndarray | None = None
         self.node.create_subscription(ServoStatus, names.SERVO_STATUS, self._on_status, qos)
         self.node.create_subscription(PoseStamped, names.GROUND_TRUTH_POSE, self._on_pose, qos)
@@ -179,12 +180,27 @@ class _Monitor:
             if msg.state == msg.STATE_SERVOING:
                 if self.initial_error is None:
                     self.initial_error = msg.error_norm
-                if msg.error_norm < 0.98 * self.best_error:
-                    self.best_error, self.best_at = msg.error_norm, self.status_time
+                self.history.append((self.status_time, msg.error_norm))
             if msg.state == msg.STATE_CONVERGED and self.converged_at is None:
                 self.converged_at = self.status_time
             elif msg.state == msg.STATE_SERVOING:
                 self.converged_at = None
+
+    def plateau(self, window: float) -> float | None:
+        """Median ||e|| of the last window if it settled (see DemoConfig.plateau), else None."""
+        with self.lock:
+            if self.initial_error is None or not self.history:
+                return None
+            t_end = self.history[-1][0]
+            while self.history and self.history[0][0] < t_end - 2.0 * window:
+                self.history.popleft()
+            if t_end - self.history[0][0] < 1.9 * window:
+                return None
+            recent = [e for t, e in self.history if t >= t_end - window]
+            before = [e for t, e in self.history if t < t_end - window]
+            e0 = self.initial_error
+        now, prev = float(np.median(recent)), float(np.median(before))
+        return now if now < 0.05 * e0 and now > 0.95 * prev else None
 
     def _on_pose(self, msg) -> None:
         p, o = msg.pose.position, msg.pose.orientation
@@ -232,7 +248,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
     say(f"run folder: {run_dir}")
 
     interrupted = threading.Event()
-    previous = signal.signal(signal.SIGINT, lambda *_: interrupted.set())
+    previous = {sig: signal.signal(sig, lambda *_: interrupted.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     monitor = _Monitor()
     group = ProcessGroup()
     t0 = time.monotonic()
@@ -253,18 +269,18 @@ def run_demo(config: DemoConfig) -> DemoResult:
                     f"{n.name} ({n.returncode()}, see {n.log_path})" for n in dead)
                 break
             if interrupted.is_set():
-                outcome, reason = "interrupted", "Ctrl-C"
+                outcome, reason = "interrupted", "Ctrl-C or SIGTERM: robot stopped, bag kept"
                 break
             with monitor.lock:
                 status, t_status, conv = monitor.last_status, monitor.status_time, monitor.converged_at
-                e0, best, best_at = monitor.initial_error, monitor.best_error, monitor.best_at
             if conv is not None and t_status - conv >= config.settle:
                 outcome, reason = "converged", status.reason if status is not None else ""
                 break
-            if e0 is not None and best < 0.01 * e0 and t_status - best_at >= config.plateau:
+            floor = monitor.plateau(config.plateau)
+            if floor is not None:
                 # Through images ||e|| stops at the vision's error floor, above the servo's threshold.
                 outcome = "settled"
-                reason = f"||e|| at its floor: no 2 % decrease for {config.plateau:g} s (best {best:.3e})"
+                reason = f"||e|| at its floor ({floor:.3e}): < 5 % decrease over {config.plateau:g} s"
                 break
             if now > config.timeout:
                 break
@@ -279,7 +295,8 @@ def run_demo(config: DemoConfig) -> DemoResult:
     finally:
         stop_order = [n for name_ in ("servo", "vision", "sim", "recorder") for n in group.nodes if n.name == name_]
         codes = group.stop(timeout=8.0, order=stop_order)
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         with monitor.lock:
             status, t_status, conv, count, pose = (monitor.last_status, monitor.status_time,
                                                    monitor.converged_at, monitor.count, monitor.pose)

@@ -1,0 +1,200 @@
+"""The whole loop, as separate processes on real topics: sim -> vision -> servo -> sim.
+
+- both seed scenarios converge in lockstep through rendered images and the vision node;
+- in the pure rotation the edges of legs 3 and 4 (on the C4 part) stay near their goal;
+- killing the vision process makes the servo halt the robot within its watchdog time, and a
+  restarted vision node lets the run converge;
+- the bag of a run replays into a fresh servo node, which answers with the recorded commands.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from par4_bag.decode import deserialize
+from par4_bag.reader import open_bag
+from par4_bringup.demo import DemoConfig, run_demo
+from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
+from par4_bringup.ros_env import ros_env
+from par4_description import names
+from par4_interfaces.msg import LegEdges, ServoStatus
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def statuses(bag: Path) -> list[ServoStatus]:
+    b = open_bag(bag)
+    return [deserialize(m.type_name, m.data) for m in b.messages(["/" + names.SERVO_STATUS])]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict:
+    """One lockstep run per seed scenario (shared by the tests below)."""
+    out = tmp_path_factory.mktemp("runs")
+    return {
+        s: run_demo(DemoConfig(scenario=s, mode="lockstep", timeout=150.0, output=str(out), quiet=True, report=False))
+        for s in ("rotation", "general")
+    }
+
+
+@pytest.mark.parametrize("scenario", ["rotation", "general"])
+def test_seed_scenario_converges_through_the_vision_node(runs, scenario):
+    r = runs[scenario]
+    assert r.outcome in ("converged", "settled"), r
+    assert not r.dead_processes, r
+    # From 20 deg (and 150 mm in the general scenario) to the goal, measured on the ground truth.
+    assert r.position_error_mm < 1.0, r
+    assert r.theta_error_deg < 0.1, r
+    assert r.final_error_norm < 1e-3, r
+
+
+def test_rotation_leaves_the_edges_of_legs_3_and_4_near_their_goal(runs):
+    st = statuses(Path(runs["rotation"].run_dir) / "bag")
+    servoing = [s for s in st if s.state == ServoStatus.STATE_SERVOING]
+    assert len(servoing) > 50
+    e = np.array([s.edge_error_sq for s in servoing])  # (n, 8) leg-major
+    legs12, legs34 = e[:, :4].max(), e[:, 4:].max()
+    assert legs12 > 1e-4  # legs 1 and 2 start far from their goal
+    assert legs34 < 5e-3 * legs12, (legs12, legs34)
+
+
+class _Listener:
+    """Commands and statuses with their receive times, in this process."""
+
+    def __init__(self) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("par4_loop_test", context=self.context)
+        qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+        self.lock = threading.Lock()
+        self.commands: list[tuple[float, np.ndarray]] = []
+        self.edges: list[float] = []
+        self.status: list[ServoStatus] = []
+        self.joints: list[tuple[float, np.ndarray]] = []
+        self.node.create_subscription(Float64MultiArray, names.SERVO_COMMANDS, self._cmd, qos)
+        self.node.create_subscription(LegEdges, names.LEG_EDGES, self._edges, qos)
+        self.node.create_subscription(ServoStatus, names.SERVO_STATUS, self._status, qos)
+        self.node.create_subscription(JointState, names.JOINT_STATES, self._joints, qos)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while rclpy.ok(context=self.context):
+            try:
+                self.executor.spin_once(timeout_sec=0.02)
+            except Exception:
+                return
+
+    def _cmd(self, m) -> None:
+        with self.lock:
+            self.commands.append((time.monotonic(), np.array(m.data)))
+
+    def _edges(self, m) -> None:
+        with self.lock:
+            self.edges.append(time.monotonic())
+
+    def _status(self, m) -> None:
+        with self.lock:
+            self.status.append(m)
+
+    def _joints(self, m) -> None:
+        with self.lock:
+            self.joints.append((time.monotonic(), np.array(m.velocity)))
+
+    def close(self) -> None:
+        rclpy.try_shutdown(context=self.context)
+        self.thread.join(timeout=2.0)
+
+
+def _node(name: str, params: dict, log_dir: Path) -> NodeProcess:
+    exe = {"sim": "sim_node", "vision": "vision_node", "servo": "servo_node"}[name]
+    return NodeProcess(name, [find_executable(exe), *ros_args(params)], ros_env(), log_dir)
+
+
+def test_killed_vision_halts_the_robot_and_a_restarted_one_resumes(tmp_path):
+    watchdog = 0.05
+    goal = [0.1, -0.1, -0.85, 20.0]
+    listener = _Listener()
+    group = ProcessGroup()
+    try:
+        group.add(_node("servo", {"goal_pose": goal, "watchdog_timeout": watchdog}, tmp_path))
+        group.add(_node("vision", {}, tmp_path))
+        group.add(_node("sim", {"mode": "realtime", "camera_rate": 100.0}, tmp_path))
+
+        def moving() -> bool:
+            with listener.lock:
+                return sum(np.abs(c).max() > 1e-3 for _, c in listener.commands[-20:]) >= 10
+
+        assert wait_for(moving, timeout=60.0), [n.log_text()[-2000:] for n in group.nodes]
+        vision = next(n for n in group.nodes if n.name == "vision")
+        vision.send(signal.SIGKILL)
+        vision.proc.wait(timeout=5.0)
+        time.sleep(1.0)
+        with listener.lock:
+            last_edges = listener.edges[-1]
+            after = [(t, c) for t, c in listener.commands if t > last_edges]
+            joints_after = [v for t, v in listener.joints if t > last_edges + watchdog + 0.3]
+            held = [s for s in listener.status if s.state == ServoStatus.STATE_HOLDING]
+        first_zero = next(t for t, c in after if not c.any())
+        # The watchdog answers within its timeout (plus one timer period and delivery).
+        assert first_zero - last_edges < watchdog + 0.15, first_zero - last_edges
+        assert all(not c.any() for t, c in after if t >= first_zero), "the robot must stay halted"
+        assert joints_after and all(np.abs(v).max() < 1e-9 for v in joints_after[-10:]), "joints still moving"
+        assert any("edges" in s.reason for s in held), [s.reason for s in held[-3:]]
+
+        subprocess.run([find_executable("fastdds"), "shm", "clean"], capture_output=True, timeout=30)
+        group.add(_node("vision", {}, tmp_path))
+
+        def settled() -> bool:
+            with listener.lock:
+                recent = [s for s in listener.status[-50:] if s.state == ServoStatus.STATE_SERVOING]
+            return len(recent) >= 20 and max(s.error_norm for s in recent) < 1e-3
+
+        assert wait_for(settled, timeout=90.0, period=0.2), [n.log_text()[-2000:] for n in group.nodes]
+    finally:
+        group.stop(timeout=8.0)
+        listener.close()
+
+
+def test_bag_replays_into_a_fresh_servo_with_the_recorded_commands(runs, tmp_path):
+    run = runs["general"]
+    bag = Path(run.run_dir) / "bag"
+    recorded = {(s.header.stamp.sec, s.header.stamp.nanosec): np.array(s.joint_velocities) for s in statuses(bag)}
+    listener = _Listener()
+    servo = _node("servo", {"goal_pose": [0.1, -0.1, -0.85, 20.0], "watchdog_timeout": 0.5}, tmp_path).start()
+    try:
+        replay = subprocess.run(
+            [find_executable("par4"), "replay", str(bag), "--topics", "/" + names.JOINT_STATES, "/" + names.LEG_EDGES,
+             "--no-keys", "--wait-subscribers", "20"],
+            env=ros_env(), capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert replay.returncode == 0, replay.stderr[-2000:]
+        wait_for(lambda: False, timeout=1.0)
+    finally:
+        servo.stop()
+        listener.close()
+    with listener.lock:
+        answers = {(s.header.stamp.sec, s.header.stamp.nanosec): np.array(s.joint_velocities) for s in listener.status}
+    common = [k for k in answers if k in recorded]
+    assert len(common) > 0.9 * min(len(answers), len(recorded)), (len(common), len(answers), len(recorded))
+    same = [k for k in common if np.allclose(answers[k], recorded[k], rtol=1e-9, atol=1e-12)]
+    # Each command depends only on the edges and the joint state paired with them: replayed with
+    # the same pairing, the fresh servo must answer (almost) every frame exactly as recorded.
+    assert len(same) >= 0.98 * len(common), (len(same), len(common))
+    moving = [k for k in same if np.abs(recorded[k]).max() > 1e-3]
+    assert len(moving) > 100
+    assert math.isfinite(float(np.abs(np.array([answers[k] for k in common])).max()))
