@@ -1,0 +1,40 @@
+"""Sim, vision, servo and recorder on a real ROS 2 Jazzy install (`ros2 launch par4_bringup par4_demo.launch.py`).
+
+The same set as `par4 demo`, without its progress display and report. Arguments: mode
+(lockstep|realtime), camera_rate [Hz], noise [grey levels], bag (output folder). Node parameters,
+among them the goal (`servo_node.goal_pose`, the seed's general scenario): config/par4_nodes.yaml;
+robot and camera: par4_description's par4.yaml. Not run in this project's CI (no launch on PyPI).
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def generate_launch_description() -> LaunchDescription:
+    share = get_package_share_directory("par4_bringup")
+    nodes_yaml = os.path.join(share, "config", "par4_nodes.yaml")
+    fastdds = os.path.join(share, "config", "fastdds.xml")
+    mode = LaunchConfiguration("mode")
+    return LaunchDescription([
+        DeclareLaunchArgument("mode", default_value="lockstep"),
+        DeclareLaunchArgument("camera_rate", default_value="250.0"),
+        DeclareLaunchArgument("noise", default_value="0.0"),
+        DeclareLaunchArgument("bag", default_value="par4_bag"),
+        # Large shared-memory segment: the default one holds about one image (see README).
+        SetEnvironmentVariable("FASTDDS_DEFAULT_PROFILES_FILE", fastdds),
+        SetEnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE", fastdds),
+        Node(package="par4_bag", executable="recorder_node", name="recorder_node", output="screen",
+             parameters=[nodes_yaml, {"output_dir": LaunchConfiguration("bag")}]),
+        Node(package="par4_servo", executable="servo_node", name="servo_node", output="screen",
+             parameters=[nodes_yaml]),
+        Node(package="par4_vision", executable="vision_node", name="vision_node", output="screen",
+             parameters=[nodes_yaml]),
+        Node(package="par4_sim", executable="sim_node", name="sim_node", output="screen",
+             parameters=[nodes_yaml, {"mode": mode, "camera_rate": LaunchConfiguration("camera_rate"),
+                                      "noise_sigma": LaunchConfiguration("noise")}]),
+    ])  # fmt: skip
