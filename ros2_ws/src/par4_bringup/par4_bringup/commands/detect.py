@@ -18,6 +18,8 @@ import math
 import sys
 from typing import Any
 
+from par4_bringup.commands._common import parse_overrides
+
 
 def add_parser(subparsers: Any) -> None:
     p = subparsers.add_parser(
@@ -57,21 +59,6 @@ def _error(message: str) -> int:
     return 2
 
 
-def _overrides(items: list[str]) -> dict[str, Any]:
-    import yaml
-
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
-        try:
-            out[key.strip()] = yaml.safe_load(text)
-        except yaml.YAMLError:
-            raise ValueError(f"--set {key}: value {text!r} is not valid YAML") from None
-    return out
-
-
 def run(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
@@ -85,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     if args.iterations < 0:
         return _error("--iterations must be >= 0")
     try:
-        params = load_params(args.params, _overrides(args.set or []))
+        params = load_params(args.params, parse_overrides(args.set or []))
     except (ParamError, ValueError, OSError) as exc:
         return _error(f"bad parameters: {exc}")
     from pathlib import Path

@@ -15,6 +15,8 @@ import math
 import sys
 from typing import Any
 
+from par4_bringup.commands._common import parse_overrides
+
 
 def add_parser(subparsers: Any) -> None:
     p = subparsers.add_parser(
@@ -51,21 +53,6 @@ def add_parser(subparsers: Any) -> None:
 def _error(message: str) -> int:
     print(f"par4 model: error: {message}", file=sys.stderr)
     return 2
-
-
-def _overrides(items: list[str]) -> dict[str, Any]:
-    import yaml
-
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
-        try:
-            out[key.strip()] = yaml.safe_load(text)
-        except yaml.YAMLError:
-            raise ValueError(f"--set {key}: value {text!r} is not valid YAML") from None
-    return out
 
 
 def _num(v: Any) -> float | None:
@@ -143,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     from par4_description.params import ParamError, load_params
 
     try:
-        params = load_params(args.params, _overrides(getattr(args, "set", None) or []))
+        params = load_params(args.params, parse_overrides(getattr(args, "set", None) or []))
     except (ParamError, ValueError) as exc:
         return _error(f"bad parameters: {exc}")
     robot = params.robot
