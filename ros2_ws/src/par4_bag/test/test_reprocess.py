@@ -146,7 +146,7 @@ def test_servo_core_reproduces_its_own_recording(tmp_path):
     assert max(r["abs dqdot max [rad/s]"] for r in result.rows) < 1e-12
     assert any("goal from bag metadata" in n for n in result.notes)
     # a changed setting shows up in the comparison
-    changed = run(bag, "servo", options={"gain": 2.0})
+    changed = run(bag, "servo", options={"adaptive_gain": False, "gain": 2.0})
     assert max(r["abs dqdot max [rad/s]"] for r in changed.rows) > 1e-6
     # another implementation, by module:factory
     same = run(bag, "servo", impl="par4_bag.reprocess:ControllerStage")

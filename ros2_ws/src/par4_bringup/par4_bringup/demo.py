@@ -105,6 +105,9 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
             "camera_rate": config.camera_rate,
             "initial_pose": _pose_deg(start),
             "noise_sigma": config.noise,
+            # Lockstep: frame 0 waits for the recorder too, so the bag holds the whole run.
+            **({"min_image_subscribers": 2, "lockstep_start_delay": 1.0}
+               if config.record and config.mode == "lockstep" else {}),
         },
         "vision": {**common},
         "servo": {

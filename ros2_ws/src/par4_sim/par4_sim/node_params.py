@@ -64,6 +64,10 @@ def _seed(v: Any) -> str | None:
     return None if isinstance(v, int) and not isinstance(v, bool) and v >= -1 else "must be an integer >= -1"
 
 
+def _count(v: Any) -> str | None:
+    return None if isinstance(v, int) and not isinstance(v, bool) and v >= 1 else "must be an integer >= 1"
+
+
 def _flicker(v: Any) -> str | None:
     return None if _is_number(v) and 0.0 <= v < 1.0 else "must be in [0, 1)"
 
@@ -137,6 +141,12 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("distractor", False, "draw a light bar moving over the image", _bool),
     ParamSpec("seed", 0, "seed of the image and encoder noise (-1: different every run)", _seed),
     # Outputs
+    ParamSpec(
+        "min_image_subscribers", 1, "lockstep: frame 0 waits for this many image subscribers (vision, recorder)", _count
+    ),
+    ParamSpec(
+        "lockstep_start_delay", 0.0, "lockstep: then waits this long, for every subscriber to match [s]", _non_negative
+    ),
     ParamSpec("publish_markers", True, "publish robot_markers for Foxglove / RViz", _bool),
 )
 
@@ -194,6 +204,8 @@ class SimNodeConfig:
     flicker_amplitude: float
     distractor: bool
     seed: int
+    min_image_subscribers: int
+    lockstep_start_delay: float
     publish_markers: bool
 
     @property

@@ -62,6 +62,7 @@ class SimNode(Node):
             except Exception as exc:  # rclpy's InvalidParameterTypeException: 250 given for a double...
                 raise ValueError(f"{spec.name}: invalid value ({exc})") from None
         self.cfg = node_params.sim_config_from(values)
+        self._peers_since: float | None = None  # lockstep: when the peers were first all present
         self.add_on_set_parameters_callback(self._on_set_parameters)
         X0 = node_params.initial_pose(self.cfg, self.params)
         self.lockstep_mode = self.cfg.mode == "lockstep"
@@ -242,11 +243,13 @@ class SimNode(Node):
     def _lockstep_watchdog(self) -> None:
         if self.lockstep is None:  # start once the vision and the servo are there
             peers = (
-                self.pub_image.get_subscription_count() > 0
+                self.pub_image.get_subscription_count() >= self.cfg.min_image_subscribers
                 and self.pub_js.get_subscription_count() > 0
                 and self.count_publishers(names.SERVO_STATUS) > 0
             )
-            if peers:
+            if peers and self._peers_since is None:
+                self._peers_since = time.monotonic()
+            if peers and time.monotonic() - self._peers_since >= self.cfg.lockstep_start_delay:
                 self.lockstep = Lockstep(
                     self.cfg.camera_rate, self.get_clock().now().nanoseconds, self.cfg.joint_state_rate
                 )
