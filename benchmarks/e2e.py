@@ -34,7 +34,6 @@ import os
 import platform
 import re
 import sys
-import threading
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -177,27 +176,6 @@ def wait_idle(limit: float, max_wait: float) -> tuple[float, float]:
     return busy, time.monotonic() - t0
 
 
-def patch_demo_monitor() -> None:
-    """Work-around (in this process only): the demo's monitor lock becomes re-entrant. The working copy
-    of demo.py calls ``monitor.plateau()`` (which takes ``monitor.lock``) inside ``with monitor.lock``:
-    with a plain Lock run_demo deadlocks and never reaches its timeout."""
-    from par4_bringup import demo
-
-    if getattr(demo._Monitor, "_bench_rlock", False):
-        return
-    original = demo._Monitor.__init__
-
-    def init(self) -> None:
-        original(self)
-        self.lock = threading.RLock()
-
-    demo._Monitor.__init__ = init
-    demo._Monitor._bench_rlock = True
-
-
-# The recorder's periodic count log switches severity at one call site (info -> warning at the first
-# drop), which rclpy refuses (ValueError: the recorder exits with code 2): counts only at the end.
-RECORDER_EXTRA = {"recorder": {"stats_period": 0.0}}
 
 
 def node_log_counts(logs: Path) -> dict[str, Any]:
@@ -222,7 +200,7 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
     load = os.getloadavg()
     t0 = time.monotonic()
     cfg = DemoConfig(scenario=scenario, mode=mode, noise=noise, camera_rate=rate, timeout=timeout,
-                     output=str(out), quiet=True, extra=RECORDER_EXTRA)
+                     output=str(out), quiet=True)
     res = run_demo(cfg)
     row: dict[str, Any] = {"mode": mode, "scenario": scenario, "noise": noise, "camera_rate_hz": rate,
                            "load_avg_1_5_15_at_start": list(load), "cpu_busy_before": busy,
@@ -322,7 +300,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip-realtime", action="store_true")
     ap.add_argument("--output", default=str(RESULTS))
     a = ap.parse_args(argv)
-    patch_demo_monitor()
     out = ROOT / "runs" / "bench" / f"e2e-{time.strftime('%Y%m%d-%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
     load0 = os.getloadavg()

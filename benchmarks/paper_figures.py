@@ -39,16 +39,12 @@ DPI = 100
 
 
 def make_runs(out: Path) -> dict[str, str]:
-    from e2e import patch_demo_monitor  # benchmarks/ is sys.path[0] when run as a script
-
     from par4_bringup.demo import DemoConfig, run_demo
-
-    patch_demo_monitor()
 
     dirs = {}
     for scenario in NUMBERS:
         r = run_demo(DemoConfig(scenario=scenario, mode="lockstep", noise=0.0, output=str(out), quiet=True,
-                                timeout=90.0, extra={"recorder": {"stats_period": 0.0}}))
+                                timeout=90.0))
         print(f"  {scenario}: {r.outcome}, {r.position_error_mm} mm, {r.theta_error_deg} deg", flush=True)
         dirs[scenario] = r.run_dir
     return dirs
