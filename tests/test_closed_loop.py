@@ -209,3 +209,28 @@ def test_bag_replays_into_a_fresh_servo_with_the_recorded_commands(runs, tmp_pat
     moving = [k for k in same if np.abs(recorded[k]).max() > 1e-3]
     assert len(moving) > 100
     assert math.isfinite(float(np.abs(np.array([answers[k] for k in common])).max()))
+
+
+def test_ctrl_c_stops_the_demo_and_keeps_a_readable_bag(tmp_path):
+    demo = subprocess.Popen(
+        [find_executable("par4"), "demo", "--scenario", "general", "--output", str(tmp_path), "--no-report"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=ros_env(),
+    )  # fmt: skip
+    lines: list[str] = []
+    assert demo.stdout is not None
+    for line in demo.stdout:  # progress lines: wait until the servo is running
+        lines.append(line)
+        if "state servoing" in line:
+            break
+    demo.send_signal(signal.SIGINT)
+    rest, _ = demo.communicate(timeout=60)
+    out = "".join(lines) + rest
+    assert demo.returncode == 1, out
+    assert "outcome: interrupted" in out, out
+    (run_dir,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    bag = open_bag(run_dir / "bag")
+    assert (run_dir / "bag" / "metadata.yaml").is_file()
+    assert bag.topic("/" + names.SERVO_STATUS).count > 0 and bag.topic("/" + names.IMAGE).count > 0
+    # Every node was stopped: none is left on this run's domain.
+    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    assert str(run_dir) not in ps, ps
