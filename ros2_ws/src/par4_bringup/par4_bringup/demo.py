@@ -74,6 +74,7 @@ class DemoResult:
     final_error_norm: float | None
     final_state: str
     convergence_time: float | None  # status time at which `converged` was first reported [s]
+    settled_time: float | None  # status time at which `settled` was detected (plateau window end) [s]
     position_error_mm: float | None  # |C4 - C4*| at the end (ground truth)
     theta_error_deg: float | None
     statuses: int
@@ -256,6 +257,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
     group = ProcessGroup()
     t0 = time.monotonic()
     outcome, reason = "timeout", f"no convergence within {config.timeout:g} s"
+    settled_at: float | None = None
     try:
         order = ["recorder", "servo", "vision", "sim"] if config.record else ["servo", "vision", "sim"]
         for node_name in order:
@@ -282,7 +284,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
             floor = monitor.plateau(config.plateau)
             if floor is not None:
                 # Through images ||e|| stops at the vision's error floor, above the servo's threshold.
-                outcome = "settled"
+                outcome, settled_at = "settled", t_status
                 reason = f"||e|| at its floor ({floor:.3e}): < 5 % decrease over {config.plateau:g} s"
                 break
             if now > config.timeout:
@@ -293,7 +295,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
                     say(f"  wall {now:6.1f} s  waiting for the servo...")
                 else:
                     say(f"  t {t_status:7.3f} s  ||e|| {status.error_norm:.3e}  "
-                        f"state {STATE_NAMES.get(status.state, status.state):9s} {status.reason}")
+                        f"state {STATE_NAMES.get(status.state, status.state):9s} {status.reason}".rstrip())
             time.sleep(0.02)
     finally:
         stop_order = [n for name_ in ("servo", "vision", "sim", "recorder") for n in group.nodes if n.name == name_]
@@ -313,7 +315,8 @@ def run_demo(config: DemoConfig) -> DemoResult:
         run_dir=str(run_dir), outcome=outcome, reason=reason, sim_time=t_status, wall_time=wall,
         final_error_norm=None if status is None else float(status.error_norm),
         final_state="none" if status is None else STATE_NAMES.get(status.state, str(status.state)),
-        convergence_time=conv, position_error_mm=pos_mm, theta_error_deg=th_deg, statuses=count,
+        convergence_time=conv, settled_time=settled_at, position_error_mm=pos_mm, theta_error_deg=th_deg,
+        statuses=count,
         dead_processes=[n for n, c in codes.items() if c not in (0, None, -signal.SIGINT, 130)],
     )  # fmt: skip
     run_info["result"] = asdict(result)
@@ -337,8 +340,9 @@ def format_result(r: DemoResult) -> str:
     return "\n".join([
         f"outcome: {r.outcome} ({r.reason})" if r.reason else f"outcome: {r.outcome}",
         f"final ||e||: {f(r.final_error_norm, '.3e')}   state: {r.final_state}   statuses: {r.statuses}",
-        f"convergence time: {f(r.convergence_time, '.3f')} s   run time: {r.sim_time:.3f} s (status stamps), "
-        f"{r.wall_time:.1f} s wall",
+        (f"converged at {f(r.convergence_time, '.3f')} s" if r.settled_time is None
+         else f"settled (detected) at {r.settled_time:.3f} s")
+        + f"   run time: {r.sim_time:.3f} s (status stamps), {r.wall_time:.1f} s wall",
         f"final pose error (ground truth): {f(r.position_error_mm, '.4f')} mm, {f(r.theta_error_deg, '.5f')} deg",
         f"run folder: {r.run_dir}  (bag/, report/, logs/, run.json)",
     ])  # fmt: skip
