@@ -54,10 +54,20 @@ def test_seed_scenario_converges_through_the_vision_node(runs, scenario):
     r = runs[scenario]
     assert r.outcome in ("converged", "settled"), r
     assert not r.dead_processes, r
-    # From 20 deg (and 150 mm in the general scenario) to the goal, measured on the ground truth.
-    assert r.position_error_mm < 1.0, r
-    assert r.theta_error_deg < 0.1, r
+    # From 20 deg (and 150 mm in the general scenario) to the goal, measured on the ground truth
+    # (s* taught by showing: measured 0.008 mm / 0.003 deg and 0.05 mm / 0.006 deg).
+    assert r.position_error_mm < 0.1, r
+    assert r.theta_error_deg < 0.01, r
     assert r.final_error_norm < 1e-3, r
+
+
+def test_model_goal_stops_at_the_vision_bias(tmp_path):
+    """With s* from the model, the tracker's sub-pixel bias is not cancelled: the pose error stays
+    at a few tenths of a mm along the optical axis (measured 0.34 mm), but the loop still settles."""
+    r = run_demo(DemoConfig(scenario="general", goal_source="model", timeout=150.0, output=str(tmp_path),
+                            quiet=True, report=False))
+    assert r.outcome in ("converged", "settled"), r
+    assert r.position_error_mm < 1.0 and r.theta_error_deg < 0.1, r
 
 
 def test_rotation_leaves_the_edges_of_legs_3_and_4_near_their_goal(runs):
@@ -186,7 +196,8 @@ def test_bag_replays_into_a_fresh_servo_with_the_recorded_commands(runs, tmp_pat
     bag = Path(run.run_dir) / "bag"
     recorded = {(s.header.stamp.sec, s.header.stamp.nanosec): np.array(s.joint_velocities) for s in statuses(bag)}
     listener = _Listener()
-    servo = _node("servo", {"goal_pose": [0.1, -0.1, -0.85, 20.0], "watchdog_timeout": 0.5}, tmp_path).start()
+    goal = {"goal_edges_file": str(Path(run.run_dir) / "goal_edges.yaml"), "watchdog_timeout": 0.5}
+    servo = _node("servo", goal, tmp_path).start()
     try:
         replay = subprocess.run(
             [find_executable("par4"), "replay", str(bag), "--topics", "/" + names.JOINT_STATES, "/" + names.LEG_EDGES,

@@ -51,6 +51,7 @@ class DemoConfig:
     camera_rate: float = 250.0  # Hz
     noise: float = 0.0  # image noise sigma [grey levels]
     feature_space: str = "camera"
+    goal_source: str = "image"  # image: s* detected in the goal image (teach by showing); model: the model's edges
     timeout: float = 120.0  # wall-clock limit [s]
     settle: float = 0.5  # keep running this long after `converged` [s of status time]
     plateau: float = 1.0  # "settled": the median ||e|| of the last `plateau` seconds (status time) is
@@ -96,7 +97,49 @@ def resolve_goal(params: Par4Params, config: DemoConfig) -> np.ndarray:
     return np.asarray(params.scenarios[config.scenario], dtype=float)
 
 
-def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, goal: np.ndarray, bag: Path):
+def teach_goal(params: Par4Params, goal: np.ndarray, noise: float, path: Path) -> Path:
+    """Teach by showing: s* = the edges the tracker finds in the image rendered at the goal pose.
+
+    Written as a LegEdges YAML file (with q* = igm(goal)) for the servo's ``goal_edges_file``. The
+    tracker's small systematic sub-pixel bias is then the same in s and s*, and cancels.
+    """
+    import yaml
+
+    from par4_description.camera import CameraModel
+    from par4_description.geometry import igm
+    from par4_sim.render import Renderer, RenderOptions
+    from par4_vision.prediction import predict_from_pose
+    from par4_vision.tracker import Tracker
+
+    q = igm(params.robot, goal)
+    prediction = predict_from_pose(params, goal)
+    n_c = np.zeros((4, 2, 3))
+    frames = 1 if noise == 0.0 else 16  # with image noise, average the normals of several goal images
+    for k in range(frames):
+        image = Renderer(params, RenderOptions(noise_sigma=noise, seed=12345 + k)).render(q, goal).image
+        tracker = Tracker(params.camera.K, params.camera.width, params.camera.height)
+        for _ in range(3):  # initialise, then track the same image to the tracker's fixed point
+            edges = tracker.track(image, prediction)
+        if not edges.valid.all():
+            raise ValueError(f"teach by showing: only {int(edges.valid.sum())} of 8 edges found in the goal image")
+        n_c += edges.normal_camera
+    n_c /= np.linalg.norm(n_c, axis=-1, keepdims=True)
+    n_p = CameraModel(params.camera).pixel_line_from_camera(n_c)  # the same lines, exactly
+    doc = {
+        "joint_positions": [float(v) for v in q],
+        "edges": [
+            {"leg": i + 1, "edge": j + 1, "valid": True,
+             "normal_pixel": [float(v) for v in n_p[i, j]],
+             "normal_camera": [float(v) for v in n_c[i, j]]}
+            for i in range(4) for j in range(2)
+        ],
+    }  # fmt: skip
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, goal: np.ndarray, bag: Path,
+                    goal_file: Path | None = None):
     """The ROS parameters of each node for this run (written to run.json as they were used)."""
     common: dict[str, object] = {"params_file": config.params_file} if config.params_file else {}
     nodes: dict[str, dict[str, object]] = {
@@ -113,7 +156,7 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
         "vision": {**common},
         "servo": {
             **common,
-            "goal_pose": _pose_deg(goal),
+            **({"goal_edges_file": str(goal_file)} if goal_file is not None else {"goal_pose": _pose_deg(goal)}),
             "feature_space": config.feature_space,
             # Lockstep: the simulator waits for each answer, so edges may come > 50 ms apart in wall
             # time while the robot is still; the watchdog then only needs to catch a dead vision.
@@ -235,7 +278,12 @@ def run_demo(config: DemoConfig) -> DemoResult:
     env = ros_env(domain_id=domain)
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
                                            "FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")})
-    nodes = node_parameters(config, params, start, goal, bag)
+    if config.goal_source not in ("model", "image"):
+        raise ValueError(f"goal source must be 'model' or 'image', got '{config.goal_source}'")
+    goal_file = None
+    if config.goal_source == "image":
+        goal_file = teach_goal(params, goal, config.noise, run_dir / "goal_edges.yaml")
+    nodes = node_parameters(config, params, start, goal, bag, goal_file)
     run_info = {
         "scenario": name,
         "start_pose": _pose_deg(start),

@@ -228,6 +228,9 @@ def main(args: list[str] | None = None) -> None:
         raise SystemExit(2) from None
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # a callback's publish raced the shutdown of the context (SIGINT): a normal stop
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             if node.frames:

@@ -20,6 +20,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--camera-rate", type=float, default=250.0, help="camera rate [Hz] (default 250)")
     p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="image noise sigma [grey levels]")
     p.add_argument("--feature-space", choices=("camera", "pixel"), default="camera")
+    p.add_argument("--goal-source", choices=("model", "image"), default="image",
+                   help="desired edges: detected in the image at the goal (teach by showing, default) or the model's")
     p.add_argument("--timeout", type=float, default=120.0, help="wall-clock limit [s]")
     p.add_argument("--params", default="", help="robot/camera parameter file (default: the packaged one)")
     p.add_argument("--output", default="runs", help="folder for run folders (default: ./runs)")
@@ -35,7 +37,8 @@ def run(args: argparse.Namespace) -> int:
     config = DemoConfig(
         scenario=args.scenario, goal=tuple(args.goal) if args.goal else None,
         start=tuple(args.start) if args.start else None, mode=args.mode, camera_rate=args.camera_rate,
-        noise=args.noise, feature_space=args.feature_space, timeout=args.timeout, params_file=args.params,
+        noise=args.noise, feature_space=args.feature_space,
+        goal_source=args.goal_source, timeout=args.timeout, params_file=args.params,
         output=args.output, report=not args.no_report, quiet=args.quiet,
     )  # fmt: skip
     try:
