@@ -87,8 +87,10 @@ def test_the_bag_holds_the_run_from_its_first_frame(runs):
         m = next(iter(bag.messages([topic])))
         stamp = deserialize(m.type_name, m.data).header.stamp
         first[topic] = stamp.sec * 10**9 + stamp.nanosec
-    # Lockstep frame 0 waits for the recorder: the first image recorded is the first one answered.
-    assert first["/" + names.IMAGE] == first["/" + names.SERVO_STATUS], first
+    # Lockstep frame 0 waits for the recorder (and 2 s for every subscription to match): the bag
+    # starts with the run. DDS matching of the servo's status publisher with the recorder is not
+    # observable from here; allow 25 frames (0.1 s) of it (measured: 0, and 106 frames with 1 s).
+    assert 0 <= first["/" + names.SERVO_STATUS] - first["/" + names.IMAGE] <= 100_000_000, first
 
 
 class _Listener:
