@@ -7,6 +7,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from par4_bringup.commands._common import parse_overrides
+
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("reprocess", help="re-run the vision or control core over a bag and compare")
@@ -23,18 +25,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _settings(items: list[str]) -> dict[str, object]:
-    import yaml
-
-    out: dict[str, object] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set {item!r} is not KEY=VALUE")
-        out[key.strip()] = yaml.safe_load(value)
-    return out
-
-
 def run(args: argparse.Namespace) -> int:
     from par4_bag.reader import BagError, open_bag
     from par4_bag.report import ReportError
@@ -42,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from par4_bag.reprocess import run as reprocess
 
     try:
-        options = _settings(args.set)
+        options = parse_overrides(args.set)
         bag = open_bag(args.bag)
         result = reprocess(bag, args.stage, params_file=args.params_file, impl=args.impl, options=options,
                            goal=args.goal, max_frames=args.max_frames)
