@@ -164,22 +164,29 @@ def test_killed_vision_halts_the_robot_and_a_restarted_one_resumes(tmp_path):
 
         assert wait_for(moving, timeout=60.0), [n.log_text()[-2000:] for n in group.nodes]
         vision = next(n for n in group.nodes if n.name == "vision")
+        t_kill = time.monotonic()
         vision.send(signal.SIGKILL)
         vision.proc.wait(timeout=5.0)
+        # The killed process leaves its shared-memory segments: remove them (only dead ones go).
+        subprocess.run([find_executable("fastdds"), "shm", "clean"], capture_output=True, timeout=30)
         time.sleep(1.0)
         with listener.lock:
-            last_edges = listener.edges[-1]
+            # The last edges this listener saw (the kill time if its subscription has not matched yet).
+            last_edges = max([t for t in listener.edges if t <= t_kill + 0.05], default=t_kill)
             after = [(t, c) for t, c in listener.commands if t > last_edges]
-            joints_after = [v for t, v in listener.joints if t > last_edges + watchdog + 0.3]
             held = [s for s in listener.status if s.state == ServoStatus.STATE_HOLDING]
         first_zero = next(t for t, c in after if not c.any())
         # The watchdog answers within its timeout (plus one timer period and delivery).
         assert first_zero - last_edges < watchdog + 0.15, first_zero - last_edges
         assert all(not c.any() for t, c in after if t >= first_zero), "the robot must stay halted"
-        assert joints_after and all(np.abs(v).max() < 1e-9 for v in joints_after[-10:]), "joints still moving"
         assert any("edges" in s.reason for s in held), [s.reason for s in held[-3:]]
 
-        subprocess.run([find_executable("fastdds"), "shm", "clean"], capture_output=True, timeout=30)
+        def joints_still() -> bool:  # the simulator obeys: joint velocities at zero
+            with listener.lock:
+                later = [v for t, v in listener.joints if t > first_zero + 0.2]
+            return len(later) >= 10 and all(np.abs(v).max() < 1e-9 for v in later[-10:])
+
+        assert wait_for(joints_still, timeout=10.0), "joints still moving (or no joint_states)"
         group.add(_node("vision", {}, tmp_path))
 
         def settled() -> bool:
