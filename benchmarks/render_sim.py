@@ -108,7 +108,7 @@ def bench_accuracy(n: int) -> dict:
 def bench_node(rate: float, seconds: float, log_dir: Path) -> dict:
     from par4_sim.testing import Probe, start_sim
 
-    probe = Probe(f"bench_probe_{int(rate)}", hash_images=False)
+    probe = Probe(f"bench_probe_{int(rate)}", hash_images=False, light=True)
     start_load = load()
     sim = start_sim(log_dir, f"sim_{int(rate)}", camera_rate=float(rate), joint_state_rate=500.0,
                     velocity_limit=2.0, acceleration_limit=200.0)  # fmt: skip

@@ -351,7 +351,11 @@ class Renderer:
         return np.array([c - along - across, c + along - across, c + along + across, c - along + across])
 
     # -- rendering ----------------------------------------------------------------------------
-    def render(self, q: np.ndarray, X: np.ndarray, t: float = 0.0) -> RenderResult:
+    def render(self, q: np.ndarray, X: np.ndarray, t: float = 0.0, out: np.ndarray | None = None) -> RenderResult:
+        """Draw the frame; ``out``: an (H, W) uint8 C-contiguous array to draw into (then the result's image)."""
+        if out is not None and (out.shape != (self.height, self.width) or out.dtype != np.uint8
+                                or not out.flags.c_contiguous or not out.flags.writeable):  # fmt: skip
+            raise ValueError(f"render: out must be a writable C-contiguous ({self.height}, {self.width}) uint8 array")
         q = np.asarray(q, dtype=float)
         X = np.asarray(X, dtype=float)
         if q.shape != (4,) or X.shape != (4,):
@@ -367,9 +371,11 @@ class Renderer:
                            "order": order, "vis": None}  # fmt: skip
         cache = self._cache
         img = cache["img"]
-        img_u8 = self._finish(img, t)
-        if img_u8 is img:
-            img_u8 = img.copy()  # the cached composite stays private
+        img_u8 = self._finish(img, t, out)
+        if img_u8 is img:  # the cached composite stays private
+            img_u8 = img.copy() if out is None else out
+            if out is not None:
+                np.copyto(out, img)
         return RenderResult(img_u8, cache["legs"]["p_n"].copy(), cache["legs"]["n_c"].copy(), float(t),
                             lambda: self._cached_visibility(cache))  # fmt: skip
 
@@ -580,8 +586,9 @@ class Renderer:
             segments[i, j] = (p0[k] + a0 * d, p0[k] + a1 * d)
         return segments, fraction
 
-    def _finish(self, img: np.ndarray, t: float) -> np.ndarray:
-        """Blur, illumination and noise on the uint8 composite (nothing to do by default)."""
+    def _finish(self, img: np.ndarray, t: float, out: np.ndarray | None = None) -> np.ndarray:
+        """Blur, illumination and noise on the uint8 composite, into ``out`` if given (nothing to do by
+        default: then ``img`` itself is returned)."""
         o = self.options
         gain = o.gain * (1.0 + o.flicker_amplitude * math.sin(2.0 * math.pi * t / o.flicker_period))
         if o.blur_sigma <= 0.0 and o.noise_sigma <= 0.0 and gain == 1.0 and o.offset == 0.0:
@@ -593,7 +600,10 @@ class Renderer:
             f = cv2.scaleAdd(self._noise(), o.noise_sigma / gain, f)  # noise in output grey levels
         if o.noise_sigma > 0.0 or o.offset < 0.0:
             np.maximum(f, -o.offset / gain, out=f)  # no negative grey level (convertScaleAbs takes |.|)
-        return cv2.convertScaleAbs(f, alpha=gain, beta=o.offset)  # rounds and saturates to uint8
+        if out is None:
+            return cv2.convertScaleAbs(f, alpha=gain, beta=o.offset)  # rounds and saturates to uint8
+        cv2.convertScaleAbs(f, dst=out, alpha=gain, beta=o.offset)
+        return out
 
 
 def _clip_segments(polys: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

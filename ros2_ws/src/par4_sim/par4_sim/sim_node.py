@@ -3,12 +3,22 @@
 Publishes joint_states, camera/image_raw + camera/camera_info (same stamp), ground_truth/pose and
 robot_markers; takes servo/commands (realtime) or servo/status (lockstep, see
 docs/CONTRIBUTING-helpers.md). Parameters: :mod:`par4_sim.node_params` and the model file keys.
+
+Publish path (sized for a 500 Hz camera): every outgoing message is built once and updated in place;
+the renderer draws straight into the ``array.array('B')`` that is the Image's ``data`` (through a
+numpy view of its buffer), so the only copies of the pixels are rclpy's conversion to the C message
+(one memcpy through the buffer protocol) and the middleware's serialisation. In realtime mode the
+joint states and frames are published by a thread of their own at the due times, while the main
+thread spins the executor for the callbacks (commands, parameters, the marker timer): the
+executor's wait-set set-up (0.2-0.3 ms a spin in rclpy Jazzy) is then paid per callback, not per
+tick. The simulation state is shared between the two under a lock.
 """
 
 from __future__ import annotations
 
 import array
 import math
+import threading
 import time
 
 import numpy as np
@@ -35,8 +45,8 @@ from par4_sim.simulation import Lockstep, SimConfig, SimStatus, Simulation
 _MARKER_TYPES = {CYLINDER: Marker.CYLINDER, CUBE: Marker.CUBE, ARROW: Marker.ARROW, TRIANGLE_LIST: Marker.TRIANGLE_LIST}
 
 
-def _stamp(ns: int) -> Time:
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+def _set_stamp(stamp: Time, ns: int) -> None:
+    stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
 
 
 def _ns(stamp: Time) -> int:
@@ -81,6 +91,18 @@ class SimNode(Node):
         self.camera_info.header.frame_id = names.CAMERA_FRAME
         self._image_msg = Image(height=cam.height, width=cam.width, encoding="mono8", is_bigendian=0, step=cam.width)
         self._image_msg.header.frame_id = names.CAMERA_FRAME
+        self._image_msg.data = array.array("B", bytes(cam.width * cam.height))
+        # The renderer writes into this view of the message's own buffer (never resized, so it stays valid).
+        self._pixels = np.frombuffer(self._image_msg.data, dtype=np.uint8).reshape(cam.height, cam.width)
+        self._js_msg = JointState(name=list(names.JOINT_NAMES))
+        self._js_msg.header.frame_id = names.BASE_FRAME
+        self._pose_msg = PoseStamped()
+        self._pose_msg.header.frame_id = names.BASE_FRAME
+        self._lock = threading.Lock()  # the simulation and the renderer options (realtime: two threads)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._thread_error: BaseException | None = None
+        self._failed = self.create_guard_condition(self._raise_thread_error)  # wakes the executor
         # QoS: reliable, depth 10 for every stream (lockstep needs every message).
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.pub_js = self.create_publisher(JointState, names.JOINT_STATES, qos)
@@ -155,15 +177,16 @@ class SimNode(Node):
             new = node_params.sim_config_from({**self.cfg.__dict__, **changed})
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        self.cfg = new
-        o = self.renderer.options
-        r = self._render_options()
-        o.noise_sigma, o.blur_sigma, o.gain, o.offset = r.noise_sigma, r.blur_sigma, r.gain, r.offset
-        o.distractor, o.flicker_amplitude = r.distractor, r.flicker_amplitude
-        s = self.sim.config
-        s.velocity_limit, s.acceleration_limit = new.velocity_limit, new.acceleration_limit
-        if not self.lockstep_mode:
-            s.command_timeout = new.command_timeout
+        with self._lock:
+            self.cfg = new
+            o = self.renderer.options
+            r = self._render_options()
+            o.noise_sigma, o.blur_sigma, o.gain, o.offset = r.noise_sigma, r.blur_sigma, r.gain, r.offset
+            o.distractor, o.flicker_amplitude = r.distractor, r.flicker_amplitude
+            s = self.sim.config
+            s.velocity_limit, s.acceleration_limit = new.velocity_limit, new.acceleration_limit
+            if not self.lockstep_mode:
+                s.command_timeout = new.command_timeout
         return SetParametersResult(successful=True)
 
     # -- logging ------------------------------------------------------------------------------
@@ -196,8 +219,10 @@ class SimNode(Node):
     def _on_command(self, msg: Float64MultiArray) -> None:
         if self.lockstep_mode:
             return
-        t = (self.get_clock().now().nanoseconds - self.t0_ns) * 1e-9
-        ok, reason = self.sim.command(list(msg.data), max(t, self.sim.t))  # acts from t (advance_to splits)
+        values = list(msg.data)
+        with self._lock:
+            t = (self.get_clock().now().nanoseconds - self.t0_ns) * 1e-9
+            ok, reason = self.sim.command(values, max(t, self.sim.t))  # acts from t (advance_to splits)
         if not ok:
             self._throttled("bad", "warning", f"refused servo/commands ({reason}): holding (zero velocity)")
 
@@ -214,7 +239,7 @@ class SimNode(Node):
 
     # -- realtime -----------------------------------------------------------------------------
     def idle_timeout(self) -> float:
-        """Seconds main() may wait for callbacks before :meth:`service` has work to do."""
+        """Seconds until :meth:`service` has work to do (at most 0.05)."""
         if self.lockstep_mode:
             return 0.05
         due = min(self._next_js_ns, self._next_cam_ns) - self.get_clock().now().nanoseconds
@@ -224,20 +249,49 @@ class SimNode(Node):
         """Realtime: publish the joint state and camera frame that are due (nothing in lockstep)."""
         if self.lockstep_mode:
             return
-        now_ns = self.get_clock().now().nanoseconds
-        cam_due = now_ns >= self._next_cam_ns - self._cam_period_ns // 20
-        js_due = now_ns >= self._next_js_ns - self._js_period_ns // 20
-        if not (js_due or cam_due):
-            return
-        self.ticks += 1
-        self.sim.advance_to((now_ns - self.t0_ns) * 1e-9)
-        self._report()
-        if js_due or cam_due:
-            self._publish_joint_state(now_ns)
+        with self._lock:
+            now_ns = self.get_clock().now().nanoseconds
+            cam_due = now_ns >= self._next_cam_ns - self._cam_period_ns // 20
+            js_due = now_ns >= self._next_js_ns - self._js_period_ns // 20
+            if not (js_due or cam_due):
+                return
+            self.ticks += 1
+            self.sim.advance_to((now_ns - self.t0_ns) * 1e-9)
+            self._report()
+            self._publish_joint_state(now_ns)  # also with each frame: its joint state has its stamp
             self._next_js_ns = _next(self._next_js_ns, self._js_period_ns, now_ns)
-        if cam_due:
-            self._publish_frame(now_ns)
-            self._next_cam_ns = _next(self._next_cam_ns, self._cam_period_ns, now_ns)
+            if cam_due:
+                self._publish_frame(now_ns)
+                self._next_cam_ns = _next(self._next_cam_ns, self._cam_period_ns, now_ns)
+
+    def start_realtime(self) -> None:
+        """Realtime mode: start the thread that calls :meth:`service` at the due times."""
+        if self.lockstep_mode or self._thread is not None:
+            return
+        self._thread = threading.Thread(target=self._realtime_loop, name="par4_sim_publish", daemon=True)
+        self._thread.start()
+
+    def stop_realtime(self) -> None:
+        """Stop the publishing thread and wait for it."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+
+    def _realtime_loop(self) -> None:
+        try:
+            while not self._stop.is_set():
+                wait = self.idle_timeout()
+                if wait > 0.0 and self._stop.wait(wait):
+                    break
+                self.service()
+        except Exception as exc:  # a publish racing the context's shutdown (SIGINT) is a normal stop
+            if self.context.ok():
+                self._thread_error = exc
+                self._failed.trigger()  # re-raised in the executor's thread, out of main()'s spin
+
+    def _raise_thread_error(self) -> None:
+        if self._thread_error is not None:
+            raise RuntimeError(f"publishing thread failed: {self._thread_error!r}") from self._thread_error
 
     # -- lockstep -----------------------------------------------------------------------------
     def _lockstep_watchdog(self) -> None:
@@ -317,40 +371,37 @@ class SimNode(Node):
 
     # -- outputs ------------------------------------------------------------------------------
     def _publish_joint_state(self, stamp_ns: int) -> None:
-        msg = JointState(name=list(names.JOINT_NAMES))
-        msg.header.stamp = _stamp(stamp_ns)
-        msg.header.frame_id = names.BASE_FRAME
-        msg.position = [float(v) for v in self.sim.measured_q()]
-        msg.velocity = [float(v) for v in self.sim.qdot]
+        msg = self._js_msg  # built once (rclpy copies it into the C message at each publish)
+        _set_stamp(msg.header.stamp, stamp_ns)
+        msg.position = self.sim.measured_q().tolist()
+        msg.velocity = np.asarray(self.sim.qdot, dtype=float).tolist()
         self.pub_js.publish(msg)
         self.joint_states += 1
         self._last_js_ns, self._last_js_msg = stamp_ns, msg
 
     def _publish_frame(self, stamp_ns: int) -> None:
         t = (stamp_ns - self.t0_ns) * 1e-9
-        res = self.renderer.render(self.sim.q, self.sim.X, t)
-        stamp = _stamp(stamp_ns)
+        self.renderer.render(self.sim.q, self.sim.X, t, out=self._pixels)  # into the message's buffer
         img = self._image_msg
-        img.header.stamp = stamp
-        data = array.array("B")
-        data.frombytes(res.image.data)  # one copy of the pixels
-        img.data = data
+        _set_stamp(img.header.stamp, stamp_ns)
         self.pub_image.publish(img)
-        self.camera_info.header.stamp = stamp
+        _set_stamp(self.camera_info.header.stamp, stamp_ns)
         self.pub_info.publish(self.camera_info)
-        pose = self._pose_msg = PoseStamped()
-        pose.header.stamp = stamp
-        pose.header.frame_id = names.BASE_FRAME
-        X = self.sim.X
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in X[:3])
-        pose.pose.orientation.z, pose.pose.orientation.w = math.sin(0.5 * X[3]), math.cos(0.5 * X[3])
+        pose = self._pose_msg
+        _set_stamp(pose.header.stamp, stamp_ns)
+        x, y, z, theta = self.sim.X.tolist()
+        p = pose.pose.position
+        p.x, p.y, p.z = x, y, z
+        pose.pose.orientation.z, pose.pose.orientation.w = math.sin(0.5 * theta), math.cos(0.5 * theta)
         self.pub_pose.publish(pose)
         self.frames += 1
 
     def _publish_markers(self) -> None:
         if not self.cfg.publish_markers:
             return
-        solids = robot_solids(self.params, self.sim.q, self.sim.X, self.renderer.appearance)
+        with self._lock:
+            q, X = self.sim.q.copy(), self.sim.X.copy()
+        solids = robot_solids(self.params, q, X, self.renderer.appearance)
         stamp = self.get_clock().now().to_msg()
         specs = robot_marker_specs(self.params, solids, self.renderer.appearance)
         if self._markers is None:  # built once (Marker() is slow), then updated in place
@@ -390,15 +441,15 @@ def main(args: list[str] | None = None) -> None:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=node.idle_timeout())
-            node.service()
+        node.start_realtime()  # realtime: joint states and frames from their own thread
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:  # a publish interrupted by the shutdown of the context (SIGINT) is not an error
         if rclpy.ok():
             raise
     finally:
+        node.stop_realtime()
         # The context may already be shut down (SIGINT): plain print, not the ROS logger.
         print(
             f"[par4_sim] published {node.frames} frames and {node.joint_states} joint states in "

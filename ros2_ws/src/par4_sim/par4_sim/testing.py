@@ -6,6 +6,7 @@ cheap; it is not used by the simulator itself.
 
 from __future__ import annotations
 
+import struct
 import threading
 import time
 import zlib
@@ -25,12 +26,15 @@ class Probe:
     """A node of its own context, spun in a thread, recording what the simulator publishes.
 
     ``images``: (stamp_ns, crc32 of the pixels, height, width, encoding, step, len(data), frame_id)
-    (with ``hash_images`` False only (stamp_ns, receive time [s]), cheaper at high rates);
+    (with ``hash_images`` False only (stamp_ns, receive time [s]), cheaper at high rates; with ``light``
+    too, images are taken serialised (the stamp read from the CDR header, no conversion to Python)
+    and camera_info, ground-truth pose and markers are not subscribed to: a benchmark's probe then
+    costs little next to the simulator it measures);
     ``joints``: (stamp_ns, position, velocity); ``infos``/``poses``: (stamp_ns, msg); ``markers``: counts.
     ``on_image(stamp_ns, msg)`` and ``on_joint(stamp_ns, msg)`` hooks run in the spin thread.
     """
 
-    def __init__(self, name: str = "sim_probe", hash_images: bool = True) -> None:
+    def __init__(self, name: str = "sim_probe", hash_images: bool = True, light: bool = False) -> None:
         import rclpy
         from geometry_msgs.msg import PoseStamped
         from rclpy.executors import SingleThreadedExecutor
@@ -57,11 +61,15 @@ class Probe:
         self.on_joint: Callable | None = None
         self.hash_images = hash_images
         n = self.node
-        n.create_subscription(Image, names.IMAGE, self._image, qos)
+        if light:
+            n.create_subscription(Image, names.IMAGE, self._raw_image, qos, raw=True)
+        else:
+            n.create_subscription(Image, names.IMAGE, self._image, qos)
         n.create_subscription(JointState, names.JOINT_STATES, self._joint, qos)
-        n.create_subscription(CameraInfo, names.CAMERA_INFO, lambda m: self._keep(self.infos, m), qos)
-        n.create_subscription(PoseStamped, names.GROUND_TRUTH_POSE, lambda m: self._keep(self.poses, m), qos)
-        n.create_subscription(MarkerArray, names.ROBOT_MARKERS, lambda m: self.markers.append(len(m.markers)), 10)
+        if not light:
+            n.create_subscription(CameraInfo, names.CAMERA_INFO, lambda m: self._keep(self.infos, m), qos)
+            n.create_subscription(PoseStamped, names.GROUND_TRUTH_POSE, lambda m: self._keep(self.poses, m), qos)
+            n.create_subscription(MarkerArray, names.ROBOT_MARKERS, lambda m: self.markers.append(len(m.markers)), 10)
         self.commands = n.create_publisher(Float64MultiArray, names.SERVO_COMMANDS, qos)
         self.status = n.create_publisher(ServoStatus, names.SERVO_STATUS, qos)
         self.Float64MultiArray, self.ServoStatus = Float64MultiArray, ServoStatus
@@ -81,6 +89,12 @@ class Probe:
     def _keep(self, where: list, msg) -> None:
         with self.lock:
             where.append((ns(msg.header.stamp), msg))
+
+    def _raw_image(self, data: bytes) -> None:
+        # CDR: 4-byte encapsulation header, then header.stamp (int32 sec, uint32 nanosec), little-endian
+        sec, nanosec = struct.unpack_from("<iI", data, 4) if data[1] == 1 else struct.unpack_from(">iI", data, 4)
+        with self.lock:
+            self.images.append((sec * 1_000_000_000 + nanosec, time.monotonic()))
 
     def _image(self, msg) -> None:
         t = ns(msg.header.stamp)
