@@ -291,6 +291,9 @@ class Renderer:
             self.options.seed = seed  # type: ignore[assignment]
         self._rng = np.random.default_rng(self.options.seed)
         self._pool: np.ndarray | None = None
+        self._scaled_pool: np.ndarray | None = None
+        self._noise_scale: float | None = None
+        self._blur_kernel: tuple[float, np.ndarray] | None = None
         self._cache: tuple | None = None
 
     def _make_background(self) -> np.ndarray:
@@ -301,12 +304,20 @@ class Renderer:
         bg = a.background + a.background_gradient * v - 0.5 * a.background_gradient * u
         return np.clip(np.rint(bg), 0, 255).astype(np.uint8)
 
-    def _noise(self) -> np.ndarray:
-        n = self.width * self.height
+    def _noise_pool(self) -> np.ndarray:
+        """The pool of standard normal samples (float32), drawn from the seed on first use."""
         if self._pool is None:
-            self._pool = self._rng.standard_normal(2 * n + 4096, dtype=np.float32)
-        off = int(self._rng.integers(0, len(self._pool) - n))
-        return self._pool[off : off + n].reshape(self.height, self.width)
+            self._pool = self._rng.standard_normal(2 * self.width * self.height + 4096, dtype=np.float32)
+        return self._pool
+
+    def _noise_window(self, pool: np.ndarray) -> np.ndarray:
+        """(H, W) window of ``pool`` at an offset drawn from the seeded generator (one draw a frame)."""
+        n = self.width * self.height
+        off = int(self._rng.integers(0, len(pool) - n))
+        return pool[off : off + n].reshape(self.height, self.width)
+
+    def _noise(self) -> np.ndarray:
+        return self._noise_window(self._noise_pool())
 
     # -- geometry -----------------------------------------------------------------------------
     def _to_camera(self, p: np.ndarray) -> np.ndarray:
@@ -593,9 +604,27 @@ class Renderer:
         gain = o.gain * (1.0 + o.flicker_amplitude * math.sin(2.0 * math.pi * t / o.flicker_period))
         if o.blur_sigma <= 0.0 and o.noise_sigma <= 0.0 and gain == 1.0 and o.offset == 0.0:
             return img
-        f = img.astype(np.float32)
-        if o.blur_sigma > 0.0:
-            f = cv2.GaussianBlur(f, (0, 0), o.blur_sigma, borderType=cv2.BORDER_REPLICATE)
+        if o.blur_sigma > 0.0:  # separable Gaussian, uint8 in, float32 out (no rounding before the noise)
+            if self._blur_kernel is None or self._blur_kernel[0] != o.blur_sigma:
+                size = 2 * math.ceil(4.0 * o.blur_sigma) + 1
+                self._blur_kernel = (o.blur_sigma, cv2.getGaussianKernel(size, o.blur_sigma, cv2.CV_32F))
+            k = self._blur_kernel[1]
+            f = cv2.sepFilter2D(img, cv2.CV_32F, k, k, borderType=cv2.BORDER_REPLICATE)
+        else:
+            f = None
+        if gain == 1.0 and o.offset == 0.0:  # one pass: the sum, rounded and saturated to uint8
+            if o.noise_sigma <= 0.0:
+                return cv2.convertScaleAbs(f) if out is None else cv2.convertScaleAbs(f, dst=out)  # f >= 0
+            if self._noise_scale != o.noise_sigma:  # the pool, scaled once per sigma
+                self._scaled_pool = self._noise_pool() * np.float32(o.noise_sigma)
+                self._noise_scale = o.noise_sigma
+            noise = self._noise_window(self._scaled_pool)
+            src = img if f is None else f
+            if out is None:
+                return cv2.add(src, noise, dtype=cv2.CV_8U)
+            return cv2.add(src, noise, dst=out, dtype=cv2.CV_8U)
+        if f is None:
+            f = img.astype(np.float32)
         if o.noise_sigma > 0.0:
             f = cv2.scaleAdd(self._noise(), o.noise_sigma / gain, f)  # noise in output grey levels
         if o.noise_sigma > 0.0 or o.offset < 0.0:

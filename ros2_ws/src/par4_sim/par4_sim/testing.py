@@ -28,8 +28,9 @@ class Probe:
     ``images``: (stamp_ns, crc32 of the pixels, height, width, encoding, step, len(data), frame_id)
     (with ``hash_images`` False only (stamp_ns, receive time [s]), cheaper at high rates; with ``light``
     too, images are taken serialised (the stamp read from the CDR header, no conversion to Python)
-    and camera_info, ground-truth pose and markers are not subscribed to: a benchmark's probe then
-    costs little next to the simulator it measures);
+    and camera_info, ground-truth pose and markers are not subscribed to, and the probe spins rclpy's
+    C++ ``EventsExecutor`` (experimental in Jazzy) instead of the Python one: a benchmark's probe then
+    costs little next to the simulator it measures, on a machine whose cores they share);
     ``joints``: (stamp_ns, position, velocity); ``infos``/``poses``: (stamp_ns, msg); ``markers``: counts.
     ``on_image(stamp_ns, msg)`` and ``on_joint(stamp_ns, msg)`` hooks run in the spin thread.
     """
@@ -73,7 +74,12 @@ class Probe:
         self.commands = n.create_publisher(Float64MultiArray, names.SERVO_COMMANDS, qos)
         self.status = n.create_publisher(ServoStatus, names.SERVO_STATUS, qos)
         self.Float64MultiArray, self.ServoStatus = Float64MultiArray, ServoStatus
-        self.executor = SingleThreadedExecutor(context=self.context)
+        if light:
+            from rclpy.experimental import EventsExecutor
+
+            self.executor = EventsExecutor(context=self.context)
+        else:
+            self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(n)
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._spin, daemon=True)
