@@ -10,6 +10,7 @@ Stacking order (:func:`stack`): leg-major, then edge, then component: row 6 (i-1
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -27,6 +28,7 @@ __all__ = [
     "M_matrices",
     "x_e_from_measurements",
     "edge_interaction_camera",
+    "edge_interaction_camera_dinv",
     "edge_interaction_pixel",
     "edge_error",
     "error_matrix_N",
@@ -34,6 +36,7 @@ __all__ = [
 ]
 
 _I3 = np.eye(3)
+_ONES3 = np.ones(3)
 _EZ = np.array([0.0, 0.0, 1.0])
 
 
@@ -167,6 +170,77 @@ def edge_interaction_camera(
     return Q[..., None] * Dinv[:, None, None, :] - r[..., None] * nM[:, :, None, :]
 
 
+def edge_interaction_camera_dinv(
+    params: Par4Params,
+    q: np.ndarray,
+    A_c: np.ndarray,
+    u_c: np.ndarray,
+    n_c: np.ndarray,
+    x_e_b: np.ndarray,
+    y_b: np.ndarray | None = None,
+    u_b: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """cL_i^j (seed eqs. 32-42) and D_inv (seed eq. 13) together, batched over the 8 edges.
+
+    The same values as ``(edge_interaction_camera(params, q, A_c, u_c, n_c, x_e_b),
+    D_inv(params.robot, q, u_c @ cRb, x_e_b))`` to rounding, with D_inv computed once and M_i never
+    formed: with n_b = bRc n, n^T cM_i = (g - l (y_pi^T n_b) D_inv,i) / L where
+    g = n_b^T G_i = (n_b^T, -eps_i h n_b^T x_e) (seed eqs. 12, 18), so that
+
+        cL_i^j = l (y_pi^T n_b) (r / L - w / (A^T w)) D_inv,i - r g / L,   r = u - w (A^T u) / (A^T w).
+
+    Arguments as :func:`edge_interaction_camera`; y_b (4, 3): the arms' y_pi in F_b at q if the
+    caller has them (computed from q otherwise); u_b (4, 3): u_c @ cRb if the caller has it.
+    -> (cL (4, 2, 3, 4), D_inv (4, 4)).
+    Raises ValueError at a serial singularity of a leg, as :func:`D_inv`.
+    """
+    q = as_array(q, (4,), "q")
+    A_c = as_array(A_c, (4, 3), "A_c")
+    u_c = as_array(u_c, (4, 3), "u_c")
+    n_c = as_array(n_c, (4, 2, 3), "n_c")
+    x_e = as_array(x_e_b, (3,), "x_e_b")
+    robot = params.robot
+    cRb, cRb_over_L, lcRbT, neg_eps_h, neg_eps_h_over_L = _fused_constants(params)
+    y_b = _arm_xy(robot, q)[1] if y_b is None else as_array(y_b, (4, 3), "y_b")
+    u_b = u_c @ cRb if u_b is None else as_array(u_b, (4, 3), "u_b")
+    den = robot.arm_length * (u_b * y_b) @ _ONES3  # l y_pi^T u_i
+    d0, d1, d2, d3 = den.tolist()
+    if not (abs(d0) > 1e-12 and abs(d1) > 1e-12 and abs(d2) > 1e-12 and abs(d3) > 1e-12):  # NaN refused too
+        i = int(np.argmin(np.abs(den)))
+        raise ValueError(f"leg {i + 1}: serial singularity (arm and forearm aligned, l y_p.u = {den[i]:.3g})")
+    Dinv = np.empty((4, 4))
+    Dinv[:, :3] = u_b
+    np.multiply(neg_eps_h, u_b @ x_e, out=Dinv[:, 3])
+    Dinv /= den[:, None]
+    # One matmul gives, per edge: g / L = n_b^T G_i / L (4), l y_pi^T n_b, w = u x n^j = [-u]x^T n^j (3).
+    W = np.empty((4, 3, 8))
+    W[:, :, :3] = cRb_over_L
+    np.multiply(neg_eps_h_over_L, cRb @ x_e, out=W[:, :, 3])
+    W[:, :, 4] = y_b @ lcRbT
+    W[:, :, 5:] = skew_of(-u_c)
+    T = n_c @ W  # (4, 2, 8)
+    w = T[..., 5:]
+    ly = T[..., 4:5]  # l y_pi^T n
+    inv_Aw = 1.0 / (w @ A_c[:, :, None])  # (4, 2, 1)
+    # cL = r (l y^T n / L D_inv,i - g / L) - w (l y^T n / (A^T w)) D_inv,i = [r w] @ [c; d], batched.
+    rw = np.empty((4, 2, 3, 2))
+    rw[..., 1] = w
+    np.subtract(u_c[:, None, :], w * (((A_c * u_c) @ _ONES3)[:, None, None] * inv_Aw), out=rw[..., 0])
+    cd = np.empty((4, 2, 2, 4))
+    Di = Dinv[:, None, :]
+    np.subtract(ly * (1.0 / robot.forearm_length) * Di, T[..., :4], out=cd[:, :, 0])
+    np.multiply(ly * -inv_Aw, Di, out=cd[:, :, 1])
+    return rw @ cd, Dinv
+
+
+@functools.lru_cache(maxsize=16)
+def _fused_constants(params: Par4Params) -> tuple[np.ndarray, ...]:
+    """cRb, cRb / L, l cRb^T, -eps h (4,), -eps h / L (4, 1) for :func:`edge_interaction_camera_dinv`."""
+    robot, cRb = params.robot, params.camera.cRb
+    fore = robot.forearm_length
+    return cRb, cRb / fore, robot.arm_length * cRb.T, -robot.eps_h, (-robot.eps_h / fore)[:, None]
+
+
 def edge_interaction_pixel(params: Par4Params, cL: np.ndarray, n_c: np.ndarray) -> np.ndarray:
     """Pixel edge interaction matrices pL_i^j = pJ_c cL_i^j (seed eqs. 24-31).
 
@@ -177,11 +251,11 @@ def edge_interaction_pixel(params: Par4Params, cL: np.ndarray, n_c: np.ndarray) 
     n_c = as_array(n_c, (4, 2, 3), "n_c")
     Kinv = params.camera.K_inv
     raw = n_c @ Kinv  # row-wise K^-T n
-    norm = np.sqrt((raw * raw).sum(axis=-1))  # (4, 2)
-    p = raw / norm[..., None]
+    inv_norm = (1.0 / np.sqrt((raw * raw) @ _ONES3))[..., None]  # |K^T p_n| = 1 / |K^-T c_n|, (4, 2, 1)
+    p = raw * inv_norm
     KL = Kinv.T @ cL  # K^-T cL, (4, 2, 3, 4)
     pKL = p[:, :, None, :] @ KL  # (4, 2, 1, 4)
-    return (KL - p[..., None] * pKL) / norm[..., None, None]
+    return (KL - p[..., None] * pKL) * inv_norm[..., None]
 
 
 def edge_error(s: np.ndarray, s_star: np.ndarray) -> np.ndarray:

@@ -54,6 +54,7 @@ def analytic(p, X):
     u_b = u_c @ p.camera.cRb
     x_e, _, _ = it.x_e_from_measurements(r, q, u_b)
     cL = it.edge_interaction_camera(p, q, me.A_c, u_c, me.n_c, x_e)
+    cL_fused, D_inv_fused = it.edge_interaction_camera_dinv(p, q, me.A_c, u_c, me.n_c, x_e)
     return {
         "me": me,
         "q": q,
@@ -63,6 +64,9 @@ def analytic(p, X):
         "M": it.M_matrices(r, q, u_b, x_e),
         "cL": cL,
         "pL": it.edge_interaction_pixel(p, cL, me.n_c),
+        "cL_fused": cL_fused,
+        "D_inv_fused": D_inv_fused,
+        "pL_fused": it.edge_interaction_pixel(p, cL_fused, me.n_c),
     }
 
 
@@ -70,7 +74,7 @@ def test_jacobians_against_finite_differences(any_params, poses):
     p = any_params
     r = p.robot
     cam = CameraModel(p.camera)
-    worst = {"D_inv": 0.0, "M": 0.0, "cL": 0.0, "pL": 0.0}
+    worst = {"D_inv": 0.0, "M": 0.0, "cL": 0.0, "pL": 0.0, "D_inv_fused": 0.0, "cL_fused": 0.0, "pL_fused": 0.0}
     for X in poses:
         a = analytic(p, X)
         J_q = fd(lambda Y: g.igm(r, Y), X)  # (4, 4)
@@ -78,12 +82,55 @@ def test_jacobians_against_finite_differences(any_params, poses):
         J_nc = fd(lambda Y: lines.model_edges(p, None, Y, camera=cam).n_c, X)  # (4, 2, 3, 4)
         J_np = fd(lambda Y: lines.model_edges(p, None, Y, camera=cam).n_p, X)
         for i in range(4):
-            worst["D_inv"] = max(worst["D_inv"], rel_err(a["D_inv"][i], J_q[i]))
             worst["M"] = max(worst["M"], rel_err(a["M"][i], J_u[i]))
+            for k in ("D_inv", "D_inv_fused"):
+                worst[k] = max(worst[k], rel_err(a[k][i], J_q[i]))
             for j in range(2):
-                worst["cL"] = max(worst["cL"], rel_err(a["cL"][i, j], J_nc[i, j]))
-                worst["pL"] = max(worst["pL"], rel_err(a["pL"][i, j], J_np[i, j]))
+                for k, J in (("cL", J_nc), ("pL", J_np), ("cL_fused", J_nc), ("pL_fused", J_np)):
+                    worst[k] = max(worst[k], rel_err(a[k][i, j], J[i, j]))
     assert all(v < TOL for v in worst.values()), worst
+
+
+def test_fused_camera_interaction_equals_the_separate_functions(any_params, poses):
+    """edge_interaction_camera_dinv = (edge_interaction_camera, D_inv) to rounding (1e-12 relative
+    per edge / per leg), with and without the optional y_b and u_b, at noisy (inconsistent) inputs
+    as well as exact ones."""
+    p = any_params
+    r = p.robot
+    rng = np.random.default_rng(5)
+    for X in poses:
+        a = analytic(p, X)
+        q, me = a["q"], a["me"]
+        for noise in (0.0, 1e-3):
+            n_c = me.n_c + noise * rng.normal(size=me.n_c.shape)
+            n_c /= np.linalg.norm(n_c, axis=-1, keepdims=True)
+            u_c = lines.leg_direction_from_edges(n_c)
+            u_b = u_c @ p.camera.cRb
+            x_e, _, _ = it.x_e_from_measurements(r, q, u_b)
+            A_c = me.A_c + noise * rng.normal(size=(4, 3))
+            cL = it.edge_interaction_camera(p, q, A_c, u_c, n_c, x_e)
+            D = it.D_inv(r, q, u_b, x_e)
+            _, y_b, _ = g.arm_frames(r, q)
+            for extra in ((), (y_b,), (y_b, u_b)):
+                cL2, D2 = it.edge_interaction_camera_dinv(p, q, A_c, u_c, n_c, x_e, *extra)
+                for i in range(4):
+                    assert rel_err(D2[i], D[i]) < 1e-12
+                    for j in range(2):
+                        assert rel_err(cL2[i, j], cL[i, j]) < 1e-12
+
+
+def test_fused_camera_interaction_refuses_a_serial_singularity(params):
+    q = g.igm(params.robot, params.start_pose)
+    me = lines.model_edges(params, q, params.start_pose)
+    _, y_b, _ = g.arm_frames(params.robot, q)
+    u_b = y_b.copy()
+    u_b[1] = np.cross(y_b[1], params.robot.z_p[1])  # y_p2 . u_2 = 0
+    u_b /= np.linalg.norm(u_b, axis=1, keepdims=True)
+    u_c = u_b @ params.camera.cRb.T
+    with pytest.raises(ValueError, match="leg 2: serial singularity"):
+        it.edge_interaction_camera_dinv(params, q, me.A_c, u_c, me.n_c, np.array([1.0, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="leg 2: serial singularity"):
+        it.D_inv(params.robot, q, u_b, np.array([1.0, 0.0, 0.0]))
 
 
 def test_G_blocks_give_the_ball_joint_velocities(params, poses):
@@ -186,6 +233,11 @@ def test_wrong_shapes_raise(params):
         it.M_matrices(r, q, np.eye(4, 3), np.zeros(2))
     with pytest.raises(ValueError, match="n_c"):
         it.edge_interaction_camera(params, q, np.zeros((4, 3)), np.eye(4, 3), np.zeros((4, 3)), np.zeros(3))
+    with pytest.raises(ValueError, match="n_c"):
+        it.edge_interaction_camera_dinv(params, q, np.zeros((4, 3)), np.eye(4, 3), np.zeros((4, 3)), np.zeros(3))
+    with pytest.raises(ValueError, match="y_b"):
+        it.edge_interaction_camera_dinv(params, q, np.zeros((4, 3)), np.eye(4, 3), np.zeros((4, 2, 3)), np.zeros(3),
+                                        np.zeros(3))
     with pytest.raises(ValueError, match="cL"):
         it.edge_interaction_pixel(params, np.zeros((4, 2, 3)), np.zeros((4, 2, 3)))
     with pytest.raises(ValueError, match="s_star"):

@@ -23,11 +23,27 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from par4_description.interaction import D_inv, edge_error, error_matrix_N
+from par4_description.interaction import (
+    D_inv,
+    edge_error,
+    edge_interaction_camera_dinv,
+    edge_interaction_pixel,
+    error_matrix_N,
+    skew,
+)
 from par4_description.params import Par4Params
 
 from .config import ServoConfig
-from .features import EdgeInput, check_edges, check_joints, interaction_matrices, leg_geometry
+from .features import (
+    EdgeInput,
+    FastConstants,
+    check_edges,
+    check_edges_all,
+    check_joints,
+    interaction_matrices,
+    leg_geometry,
+    leg_geometry_all,
+)
 from .goal import Goal
 from .safety import joint_limit_scale, ramp_scale, saturation_scale
 from .status import Reason, ServoState, reason_text
@@ -36,6 +52,10 @@ __all__ = ["ServoOutput", "Controller", "solve_twist"]
 
 _ZERO4 = np.zeros(4)
 _RANK_TOL = 1e-9  # s_min / s_max below this: N has numerical rank < 4
+# np.linalg.eigh's kernel without its Python wrapper (a few us of a 4 x 4 solve); the same LAPACK
+# routine and result. Non-convergence gives NaN eigenvalues (then the rank test fails: hold), not
+# an exception. Falls back to np.linalg.eigh if numpy ever drops it.
+_eigh = getattr(getattr(np.linalg, "_umath_linalg", None), "eigh_lo", np.linalg.eigh)
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,11 +100,12 @@ def solve_twist(N: np.ndarray, e: np.ndarray, gain: float) -> tuple[np.ndarray, 
     cond(N) = sqrt(w_max / w_min). Returns (zeros, inf) when N^T N is numerically singular.
     """
     NtN = N.T @ N
-    w, W = np.linalg.eigh(NtN)
-    if not w[0] > (_RANK_TOL * _RANK_TOL) * w[3]:
+    w, W = _eigh(NtN)
+    w0, _, _, w3 = w.tolist()
+    if not w0 > (_RANK_TOL * _RANK_TOL) * w3:
         return _ZERO4.copy(), float("inf")
-    V = -gain * (W @ ((W.T @ (N.T @ e)) / w))
-    return V, float(np.sqrt(w[3] / w[0]))
+    V = W @ ((e @ N @ W) * (-gain / w))
+    return V, math.sqrt(w3 / w0)
 
 
 class Controller:
@@ -103,6 +124,9 @@ class Controller:
         self.converged = False
         self.last: EdgeInput | None = None  # last accepted edges (for goal capture)
         self.last_q: np.ndarray | None = None
+        self._const: FastConstants | None = None  # per params (nominal path)
+        self._prep: _Prepared | None = None  # per (goal, config) (nominal path)
+        self._prep_key: tuple | None = None
 
     def set_goal(self, goal: Goal | None) -> None:
         """Replace the goal (None: idle); clears the converged latch and any fault."""
@@ -131,7 +155,82 @@ class Controller:
         return ServoOutput(state=state, reasons=tuple(reasons), detail=detail, **base)
 
     def step(self, n_c: object, n_p: object, valid: object, q: object) -> ServoOutput:
-        """One control cycle (seed eqs. 43-48) with the safety filters; see the module docstring."""
+        """One control cycle (seed eqs. 43-48) with the safety filters; see the module docstring.
+
+        The nominal cycle (all 8 edges valid in the measurement and the goal, every check passed)
+        takes a batched path (:meth:`_step_nominal`); anything else, including every refusal, takes
+        the general one, which says why. Both give the same result to rounding.
+        """
+        out = self._step_nominal(n_c, n_p, valid, q)
+        return out if out is not None else self._step_general(n_c, n_p, valid, q)
+
+    # ----------------------------------------------------------------------------------------
+    def _prepared(self) -> _Prepared | None:
+        """The constants of the nominal path for the current params, goal and configuration (None:
+        no nominal path, e.g. no goal, a goal with missing edges, or no L* for desired / mean)."""
+        goal, cfg, params = self.goal, self.config, self.params
+        key = self._prep_key
+        if key is not None and key[0] is goal and key[1] is cfg and key[2] is params:
+            return self._prep
+        prep = None
+        if goal is not None and goal.edges.valid.all() and (cfg.interaction == "current"
+                                                            or goal.L_star(cfg.feature_space) is not None):
+            if self._const is None or self._const.params is not params:
+                self._const = FastConstants(params)
+            prep = _Prepared(self._const, goal, cfg)
+        self._prep_key, self._prep = (goal, cfg, params), prep
+        return prep
+
+    def _step_nominal(self, n_c: object, n_p: object, valid: object, q: object) -> ServoOutput | None:
+        """The cycle when all 8 edges are valid and consistent and the goal has all 8; None otherwise
+        (nothing changed: the caller runs :meth:`_step_general`).
+
+        Same quantities as the general path: checks (check_edges), leg geometry from the edges and
+        joints (seed eqs. 19-22), cL and D_inv in one pass (eqs. 13, 42), pL = pJ_c cL (eq. 31),
+        N = -[s*]x L (eq. 46) with -[s*]x and, for ``desired``, N itself precomputed per goal.
+        """
+        prep = self._prepared()
+        if prep is None:
+            return None
+        cfg = self.config
+        edges = check_edges_all(prep.const, n_c, n_p, valid, cfg.unit_tolerance, cfg.spaces_tolerance)
+        if edges is None:
+            return None
+        qa, _, _ = check_joints(q)
+        if qa is None:
+            return None
+        geom = leg_geometry_all(prep.const, qa, edges.n_c)
+        if geom is None or not geom[5] <= cfg.max_closure_error:
+            return None
+        u_c, u_b, A_c, x_e, y_b, _ = geom
+        params = self.params
+        try:
+            if prep.interaction == "desired":
+                N = prep.N_star
+                Dinv = D_inv(params.robot, qa, u_b, x_e)
+            else:
+                L, Dinv = edge_interaction_camera_dinv(params, qa, A_c, u_c, edges.n_c, x_e, y_b, u_b)
+                if prep.pixel:
+                    L = edge_interaction_pixel(params, L, edges.n_c)
+                if prep.interaction == "mean":
+                    L = 0.5 * (L + prep.L_star)
+                N = (prep.minus_skew @ L).reshape(24, 4)
+        except ValueError:
+            return None
+        self.last, self.last_q = edges, qa
+        s = edges.n_p if prep.pixel else edges.n_c
+        e = (prep.minus_skew @ s[..., None])[..., 0]  # s x s* = -[s*]x s (seed eq. 43)
+        es = e.reshape(24)
+        e_norm = math.sqrt(float(es @ es))
+        if prep.pixel:
+            ec = (prep.minus_skew_c @ edges.n_c[..., None]).reshape(24)
+            e_c_norm = math.sqrt(float(ec @ ec))
+        else:
+            e_c_norm = e_norm
+        return self._finish([], e, np.ones((4, 2), dtype=bool), True, N, es, e_norm, e_c_norm, Dinv, qa)
+
+    def _step_general(self, n_c: object, n_p: object, valid: object, q: object) -> ServoOutput:
+        """The cycle for any input: every check with its reason, dropped edges, missing goal joints."""
         cfg, params = self.config, self.params
         edges, reason, detail = check_edges(params, n_c, n_p, valid, cfg.unit_tolerance, cfg.spaces_tolerance)
         if edges is None:
@@ -186,6 +285,13 @@ class Controller:
         else:
             ec = edge_error(edges.n_c, goal.edges.n_c)[used]
             e_c_norm = math.sqrt(float((ec * ec).sum()))
+        return self._finish(reasons, e, used, all_used, Ns, es, e_norm, e_c_norm, Dinv, qa)
+
+    def _finish(self, reasons: list[Reason], e: np.ndarray, used: np.ndarray, all_used: bool, Ns: np.ndarray,
+                es: np.ndarray, e_norm: float, e_c_norm: float, Dinv: np.ndarray, qa: np.ndarray) -> ServoOutput:
+        """From N (3m, 4), e (3m,) and D_inv: V = -lambda N+ e (eq. 47), qdot = D_inv V (eq. 48), the
+        convergence latch and the safety filters."""
+        cfg, params = self.config, self.params
         info = dict(error=e, used=used, error_norm=e_norm, error_norm_camera=e_c_norm)
         lam = cfg.lambda_of(e_c_norm)
         if Ns.shape[0] < 4:
@@ -205,11 +311,11 @@ class Controller:
         if self.converged:
             return self.output(ServoState.CONVERGED, [*reasons, Reason.CONVERGED], **info)
         qdot = Dinv @ V
-        if not math.isfinite(float(qdot.sum())):
+        if not math.isfinite(sum(qdot.tolist())):
             return self.output(ServoState.HOLDING, [*reasons, Reason.MODEL_ERROR], "qdot not finite", **info)
         # Singularities: cond(N) and the serial singularity of each leg (D_inv's denominator).
-        # |y_pi . u_i| from D_inv's rows: |D_inv,i[:3]| = |u_i| / (l |y_pi . u_i|) (seed eq. 13).
-        yu_min = 1.0 / (params.robot.arm_length * math.sqrt(float((Dinv[:, :3] ** 2).sum(axis=1).max())))
+        # |y_p . u_i| from D_inv's rows: |D_inv,i[:3]| = |u_i| / (l |y_p . u_i|) (seed eq. 13).
+        yu_min = 1.0 / (params.robot.arm_length * math.sqrt(max(a * a + b * b + c * c for a, b, c, _ in Dinv.tolist())))
         s_sing = min(ramp_scale(cond, cfg.cond_slowdown, cfg.cond_halt),
                      ramp_scale(yu_min, cfg.yu_slowdown, cfg.yu_halt))
         if s_sing <= 0.0:
@@ -229,5 +335,22 @@ class Controller:
         if s_lim < 1.0:
             reasons.append(Reason.DECELERATE_FOR_JOINT_BOUND)
             scale *= s_lim
-        info.update(qdot=qdot * scale, twist=V * scale, scale=scale)
-        return self.output(ServoState.SERVOING, reasons, **info)
+        return ServoOutput(ServoState.SERVOING, tuple(reasons), "", qdot * scale, V * scale, e, used, e_norm,
+                           e_c_norm, info["cond"], lam, scale)
+
+
+class _Prepared:
+    """Per (goal, configuration) constants of the nominal path: -[s*]x in the feature space (and in
+    camera space for ||e_c||), L* for ``mean``, N* = -[s*]x L* (24, 4) for ``desired`` (seed eq. 46)."""
+
+    def __init__(self, const: FastConstants, goal: Goal, config: ServoConfig) -> None:
+        self.const, self.goal, self.config = const, goal, config
+        space = config.feature_space
+        self.pixel = space == "pixel"
+        self.interaction = config.interaction
+        self.minus_skew = -skew(goal.s_star(space))
+        self.minus_skew_c = -skew(goal.edges.n_c)
+        self.L_star = goal.L_star(space)
+        self.N_star = None
+        if self.interaction == "desired":
+            self.N_star = error_matrix_N(goal.s_star(space), self.L_star).reshape(24, 4)

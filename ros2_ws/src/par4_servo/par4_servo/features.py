@@ -20,12 +20,14 @@ import numpy as np
 
 from par4_description.geometry import leg_ends
 from par4_description.interaction import edge_interaction_camera, edge_interaction_pixel, x_e_from_measurements
+from par4_description.interaction import skew as _skew
 from par4_description.lines import leg_direction_from_edges
 from par4_description.params import Par4Params
 
 from .status import Reason
 
-__all__ = ["EdgeInput", "LegGeometry", "check_edges", "check_joints", "leg_geometry", "interaction_matrices"]
+__all__ = ["EdgeInput", "LegGeometry", "check_edges", "check_joints", "leg_geometry", "interaction_matrices",
+           "FastConstants", "check_edges_all", "leg_geometry_all"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -190,3 +192,103 @@ def interaction_matrices(params: Par4Params, geom: LegGeometry, n_c: np.ndarray,
 
 # Placeholder unit normals for masked edges (two orthogonal ones per leg: u = -z); rows discarded.
 _SAFE_PAIR = np.broadcast_to(np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), (4, 2, 3))
+
+
+# ---------------------------------------------------------------------------------------------
+# Fast path for the nominal cycle (all 8 edges valid): the same checks and the same leg geometry
+# as check_edges / leg_geometry, with the per-edge work batched in a few matmuls.
+
+_ONES3 = np.ones(3)
+_ONES6 = np.ones(6)
+
+
+class FastConstants:
+    """Per-parameters constants of :func:`check_edges_all` and :func:`leg_geometry_all`."""
+
+    def __init__(self, params: Par4Params) -> None:
+        robot, cam = params.robot, params.camera
+        self.params = params
+        K = cam.K
+        # Quadratic forms of z = (c_n, p_n) (6,): c.c, p.p, c.(K^T p), |K^T p|^2 (check_edges).
+        Q = np.zeros((4, 6, 6))
+        Q[0, :3, :3] = np.eye(3)
+        Q[1, 3:, 3:] = np.eye(3)
+        Q[2, :3, 3:] = 0.5 * K.T
+        Q[2, 3:, :3] = 0.5 * K
+        Q[3, 3:, 3:] = K @ K.T
+        self.quad = np.ascontiguousarray(Q.transpose(1, 0, 2).reshape(6, 24))
+        # [cos q_i, sin q_i] @ arm_basis[i] = (l x_pi, y_pi, l cRb x_pi, cRb y_pi) (seed Sec. II, eq. 5).
+        rad, mz = robot.radial, np.array([0.0, 0.0, -1.0])
+        basis = np.zeros((4, 2, 12))
+        basis[:, 0, 0:3], basis[:, 1, 0:3] = rad, mz  # x_p = cos q rad + sin q (-z)
+        basis[:, 0, 3:6], basis[:, 1, 3:6] = mz, -rad  # y_p = cos q (-z) - sin q rad
+        basis[:, :, 0:3] *= robot.arm_length
+        basis[:, :, 6:9] = basis[:, :, 0:3] @ cam.cRb.T
+        basis[:, :, 9:12] = basis[:, :, 3:6] @ cam.cRb.T
+        self.arm_basis = basis
+        # A_i1 = P_i - (H/2) z_pi + l x_pi, in F_c: A0_c + l cRb x_pi.
+        self.A0_c = (robot.P - 0.5 * robot.parallelogram_width * robot.z_p) @ cam.cRb.T + cam.ctb
+        self.P_minus_b = robot.P - robot.b
+        self.eps_h_list = robot.eps_h.tolist()
+
+
+def check_edges_all(
+    const: FastConstants, n_c: object, n_p: object, valid: object, unit_tolerance: float = 1e-6,
+    spaces_tolerance: float = 1e-6,
+) -> EdgeInput | None:
+    """:func:`check_edges` for the nominal case: an EdgeInput when all 8 edges are valid and pass
+    every check of check_edges (same tolerances, same formulas up to rounding), else None (then
+    call check_edges for the reason). NaN/inf anywhere make a quadratic form non-finite: None."""
+    try:
+        a_c = np.asarray(n_c, dtype=float)
+        a_p = np.asarray(n_p, dtype=float)
+        ok = np.asarray(valid)
+    except (TypeError, ValueError):
+        return None
+    if a_c.shape != (4, 2, 3) or a_p.shape != (4, 2, 3) or ok.shape != (4, 2) or not ok.all():
+        return None
+    z = np.concatenate((a_c, a_p), axis=-1).reshape(8, 6)
+    F = ((z @ const.quad).reshape(8, 4, 6) * z[:, None, :]) @ _ONES6  # (8, 4) c.c, p.p, c.K^T p, |K^T p|^2
+    tu, ts2 = 2.0 * unit_tolerance, spaces_tolerance * spaces_tolerance
+    for cc, pp, cb, bb in F.tolist():  # NaN fails every comparison
+        if not (abs(cc - 1.0) <= tu and abs(pp - 1.0) <= tu and bb > 0.0 and 2.0 - 2.0 * cb / math.sqrt(bb) <= ts2):
+            return None
+    return EdgeInput(a_c, a_p, np.ones((4, 2), dtype=bool))
+
+
+def leg_geometry_all(const: FastConstants, q: np.ndarray, n_c: np.ndarray) -> tuple | None:
+    """The leg geometry of :func:`leg_geometry` when all 8 edges are valid (seed eqs. 6, 19-22).
+
+    u_i = -(n^1 x n^2) / |n^1 x n^2|, x_e and C4 from legs 1 and 4, A_i1 from q; the closure of
+    chain i is |C4 + eps_i h y_e - (P_i + l x_pi + L u_i - b_i)| (= |B_i1 - A_i1 - L u_i|: the
+    parallelogram offsets cancel). -> (u_c, u_b, A_c, x_e, y_b, closure_error) with y_b (4, 3) the
+    arms' y_pi in F_b (for D_inv), or None when the model cannot be evaluated (then call
+    leg_geometry for the reason).
+    """
+    params = const.params
+    m = (_skew(n_c[:, 0]) @ n_c[:, 1, :, None])[..., 0]
+    u_c = m / -np.sqrt((m * m) @ _ONES3)[:, None]
+    u_b = u_c @ params.camera.cRb
+    cs = np.empty((4, 1, 2))
+    np.cos(q, out=cs[:, 0, 0])
+    np.sin(q, out=cs[:, 0, 1])
+    xy = (cs @ const.arm_basis)[:, 0]  # (4, 12): l x_p, y_p, l cRb x_p, cRb y_p
+    B = (const.P_minus_b + xy[:, 0:3] + params.robot.forearm_length * u_b).tolist()  # C1 row 0, C4 row 3
+    c1x, c1y, _ = B[0]
+    c4x, c4y, c4z = B[3]
+    d0, d1 = c1x - c4x, c1y - c4y
+    h = math.sqrt(d1 * d1 + d0 * d0)
+    if not (math.isfinite(h) and h > 0.0):
+        return None
+    ex, ey = d1 / h, -d0 / h
+    worst = total = 0.0
+    for (bx, by, bz), eh in zip(B, const.eps_h_list, strict=True):  # r = C4 + eps h y_e - B, y_e = (-ey, ex, 0)
+        rx, ry, rz = c4x - eh * ey - bx, c4y + eh * ex - by, c4z - bz
+        v = rx * rx + ry * ry + rz * rz
+        total += v
+        if v > worst:
+            worst = v
+    if not math.isfinite(total):  # parallel edges (u not finite) or a degenerate model
+        return None
+    closure = math.sqrt(worst)
+    return u_c, u_b, const.A0_c + xy[:, 6:9], np.array([ex, ey, 0.0]), xy[:, 3:6], closure

@@ -6,6 +6,8 @@ qdot (hence of the twist V = D qdot) is kept; 0 means halt.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = ["ramp_scale", "saturation_scale", "joint_limit_scale", "Watchdog"]
@@ -17,7 +19,7 @@ def ramp_scale(value: float, slowdown: float, halt: float) -> float:
     Works both ways: ``halt > slowdown`` (cond(N): larger is worse) or ``halt < slowdown``
     (|y_p . u|: smaller is worse). A NaN value gives 0.
     """
-    if not np.isfinite(value):
+    if not math.isfinite(value):
         return 0.0
     if halt > slowdown:
         if value <= slowdown:
