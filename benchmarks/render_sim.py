@@ -10,7 +10,13 @@
    (joint states 500 Hz) while this process streams joint-velocity commands (the robot moves, so
    every frame is rendered anew) and counts the images it receives. Rates from the received stamps
    over the last seconds of each run; the node's own count from its exit line.
+   The probe is light (images taken serialised, rclpy's C++ EventsExecutor; see
+   ``par4_sim.testing.Probe``): the two cores are shared by the simulator, the probe and others' work.
 4. Lockstep: frames per wall-clock second with an immediate fake servo in this process.
+5. Filling ``sensor_msgs/Image.data`` (uint8[]) with a 640x480 frame in rclpy Jazzy: assigning a
+   numpy array (the generated setter builds ``array.array('B', value)`` element by element), bytes,
+   an ``array.array('B')`` (one memcpy), and what the node does: ``np.copyto`` into a numpy view of the
+   message's own buffer. (At publish, rclpy copies the buffer into the C message with one memcpy.)
 
     .venv/bin/python benchmarks/render_sim.py [--seconds 4] [--domain 31] [--frames 400]
 
@@ -103,6 +109,35 @@ def bench_accuracy(n: int) -> dict:
     return {"poses": n + 1, "visible_edges": visible, "fitted_edges": fitted, "max_px": float(e.max()),
             "p99_px": float(np.percentile(e, 99)), "median_px": float(np.median(e)),
             "max_angle_deg": float(np.max(angles))}  # fmt: skip
+
+
+def bench_image_fill() -> dict:
+    import array
+
+    from sensor_msgs.msg import Image
+
+    img = np.random.default_rng(0).integers(0, 256, (480, 640), dtype=np.uint8)
+    msg = Image()
+    buf = array.array("B", img.tobytes())
+    msg.data = buf
+    view = np.frombuffer(msg.data, dtype=np.uint8).reshape(img.shape)
+    ways = {
+        "msg.data = ndarray": (lambda: setattr(msg, "data", img.reshape(-1)), 3),
+        "msg.data = bytes (tobytes)": (lambda: setattr(msg, "data", img.tobytes()), 200),
+        "msg.data = array.array('B')": (lambda: setattr(msg, "data", buf), 200),
+        "np.copyto(view of msg.data, image)": (lambda: np.copyto(view, img), 200),
+    }
+    out = {"load_average": load(), "cases": {}}
+    for name, (fn, n) in ways.items():
+        fn()
+        times = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        out["cases"][name] = {"median_us": float(np.median(times) * 1e6), "runs": n}
+    msg.data = buf
+    return out
 
 
 def bench_node(rate: float, seconds: float, log_dir: Path) -> dict:
@@ -208,6 +243,8 @@ def main() -> None:
     results["render"] = bench_render(args.frames)
     print("silhouette accuracy...", flush=True)
     results["accuracy"] = bench_accuracy(40)
+    print("Image.data fill...", flush=True)
+    results["image_fill"] = bench_image_fill()
     results["node"] = []
     with TemporaryDirectory() as tmp:
         for rate in (100.0, 250.0, 500.0):
@@ -243,6 +280,15 @@ def main() -> None:
         f"{n['max_gap_ms']:.2f} | {n['sim_cpu_percent_of_one_core']:.0f} | {n['load_average']:.2f} |"
         for n in results["node"]
     ]
+    f = results["image_fill"]
+    lines += [
+        "",
+        f"## Filling sensor_msgs/Image.data with a 640x480 frame (rclpy Jazzy, load average {f['load_average']:.2f})",
+        "",
+        "| way | median [us] |",
+        "|---|---|",
+    ]
+    lines += [f"| {k} | {v['median_us']:.1f} |" for k, v in f["cases"].items()]
     ls = results["lockstep"]
     lines += [
         "",

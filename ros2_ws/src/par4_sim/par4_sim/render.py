@@ -23,8 +23,14 @@ Compositing is done on the uint8 image (each written pixel rounded once).
 
 Image pixel pipeline: solids over the background, then optional Gaussian blur (optics), gain and
 offset (illumination, optionally flickering with t), Gaussian noise (sensor), rounding to uint8.
-Noise comes from a pool drawn once from the seed; each frame takes a random window of it, so a
-renderer with a given seed produces the same sequence of images.
+Noise is Gaussian with the configured sigma but not drawn per frame: a pool of 2 H W + 4096 standard
+normal samples is drawn once from the seed, and each frame takes the H x W window of it at an offset
+drawn from the same seeded generator, so a renderer with a given seed produces the same sequence of
+images. With the default illumination the pool is scaled by sigma once (per sigma value) and added
+to the composite in one OpenCV pass that rounds and saturates to uint8. Blur is a separable
+Gaussian (OpenCV, kernel radius 4 sigma) from the uint8 composite to float32, before the noise.
+``render(..., out=buffer)`` draws into a caller's uint8 array (the simulator node passes a view of
+its Image message's buffer).
 """
 
 from __future__ import annotations

@@ -58,6 +58,7 @@ class SimNode(Node):
 
     def __init__(self) -> None:
         super().__init__("par4_sim")
+        self._lock = threading.Lock()  # the simulation and the renderer options (realtime: two threads)
         # Parameters: the model file, then the simulator's own schema.
         self.params = declare_model_parameters(self)
         values = {}
@@ -98,7 +99,6 @@ class SimNode(Node):
         self._js_msg.header.frame_id = names.BASE_FRAME
         self._pose_msg = PoseStamped()
         self._pose_msg.header.frame_id = names.BASE_FRAME
-        self._lock = threading.Lock()  # the simulation and the renderer options (realtime: two threads)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._thread_error: BaseException | None = None
