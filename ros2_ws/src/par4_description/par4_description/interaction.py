@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ._arrays import as_array, cross, skew_of
+from ._arrays import _SKEW_OF, as_array, cross, skew_of
 from .geometry import _arm_xy
 
 if TYPE_CHECKING:
@@ -37,6 +37,7 @@ __all__ = [
 
 _I3 = np.eye(3)
 _ONES3 = np.ones(3)
+_MINUS_SKEW_OF = -_SKEW_OF  # (u @ _MINUS_SKEW_OF).reshape(..., 3, 3) = [-u]x
 _EZ = np.array([0.0, 0.0, 1.0])
 
 
@@ -200,10 +201,10 @@ def edge_interaction_camera_dinv(
     n_c = as_array(n_c, (4, 2, 3), "n_c")
     x_e = as_array(x_e_b, (3,), "x_e_b")
     robot = params.robot
-    cRb, cRb_over_L, lcRbT, neg_eps_h, neg_eps_h_over_L = _fused_constants(params)
+    cRb, cRb_over_L, lcRbT, neg_eps_h, neg_eps_h_over_L, arm3, inv_fore = _fused_constants(params)
     y_b = _arm_xy(robot, q)[1] if y_b is None else as_array(y_b, (4, 3), "y_b")
     u_b = u_c @ cRb if u_b is None else as_array(u_b, (4, 3), "u_b")
-    den = robot.arm_length * (u_b * y_b) @ _ONES3  # l y_pi^T u_i
+    den = (u_b * y_b) @ arm3  # l y_pi^T u_i
     d0, d1, d2, d3 = den.tolist()
     if not (abs(d0) > 1e-12 and abs(d1) > 1e-12 and abs(d2) > 1e-12 and abs(d3) > 1e-12):  # NaN refused too
         i = int(np.argmin(np.abs(den)))
@@ -217,28 +218,30 @@ def edge_interaction_camera_dinv(
     W[:, :, :3] = cRb_over_L
     np.multiply(neg_eps_h_over_L, cRb @ x_e, out=W[:, :, 3])
     W[:, :, 4] = y_b @ lcRbT
-    W[:, :, 5:] = skew_of(-u_c)
+    W[:, :, 5:] = (u_c @ _MINUS_SKEW_OF).reshape(4, 3, 3)  # [-u]x
     T = n_c @ W  # (4, 2, 8)
     w = T[..., 5:]
     ly = T[..., 4:5]  # l y_pi^T n
-    inv_Aw = 1.0 / (w @ A_c[:, :, None])  # (4, 2, 1)
+    neg_inv_Aw = -1.0 / (w @ A_c[:, :, None])  # (4, 2, 1)
     # cL = r (l y^T n / L D_inv,i - g / L) - w (l y^T n / (A^T w)) D_inv,i = [r w] @ [c; d], batched.
     rw = np.empty((4, 2, 3, 2))
     rw[..., 1] = w
-    np.subtract(u_c[:, None, :], w * (((A_c * u_c) @ _ONES3)[:, None, None] * inv_Aw), out=rw[..., 0])
+    np.add(u_c[:, None, :], w * (((A_c * u_c) @ _ONES3)[:, None, None] * neg_inv_Aw), out=rw[..., 0])
     cd = np.empty((4, 2, 2, 4))
     Di = Dinv[:, None, :]
-    np.subtract(ly * (1.0 / robot.forearm_length) * Di, T[..., :4], out=cd[:, :, 0])
-    np.multiply(ly * -inv_Aw, Di, out=cd[:, :, 1])
+    np.subtract((ly * inv_fore) * Di, T[..., :4], out=cd[:, :, 0])
+    np.multiply(ly * neg_inv_Aw, Di, out=cd[:, :, 1])
     return rw @ cd, Dinv
 
 
 @functools.lru_cache(maxsize=16)
 def _fused_constants(params: Par4Params) -> tuple[np.ndarray, ...]:
-    """cRb, cRb / L, l cRb^T, -eps h (4,), -eps h / L (4, 1) for :func:`edge_interaction_camera_dinv`."""
+    """cRb, cRb / L, l cRb^T, -eps h (4,), -eps h / L (4, 1), (l, l, l), 1 / L for
+    :func:`edge_interaction_camera_dinv`."""
     robot, cRb = params.robot, params.camera.cRb
-    fore = robot.forearm_length
-    return cRb, cRb / fore, robot.arm_length * cRb.T, -robot.eps_h, (-robot.eps_h / fore)[:, None]
+    fore, arm = robot.forearm_length, robot.arm_length
+    return (cRb, cRb / fore, arm * cRb.T, -robot.eps_h, (-robot.eps_h / fore)[:, None], np.full(3, arm),
+            1.0 / fore)
 
 
 def edge_interaction_pixel(params: Par4Params, cL: np.ndarray, n_c: np.ndarray) -> np.ndarray:

@@ -51,6 +51,7 @@ from .status import Reason, ServoState, reason_text
 __all__ = ["ServoOutput", "Controller", "solve_twist"]
 
 _ZERO4 = np.zeros(4)
+_ALL_EDGES = np.ones((4, 2), dtype=bool)
 _RANK_TOL = 1e-9  # s_min / s_max below this: N has numerical rank < 4
 # np.linalg.eigh's kernel without its Python wrapper (a few us of a 4 x 4 solve); the same LAPACK
 # routine and result. Non-convergence gives NaN eigenvalues (then the rank test fails: hold), not
@@ -227,7 +228,7 @@ class Controller:
             e_c_norm = math.sqrt(float(ec @ ec))
         else:
             e_c_norm = e_norm
-        return self._finish([], e, np.ones((4, 2), dtype=bool), True, N, es, e_norm, e_c_norm, Dinv, qa)
+        return self._finish([], e, _ALL_EDGES.copy(), True, N, es, e_norm, e_c_norm, Dinv, qa)
 
     def _step_general(self, n_c: object, n_p: object, valid: object, q: object) -> ServoOutput:
         """The cycle for any input: every check with its reason, dropped edges, missing goal joints."""

@@ -200,6 +200,7 @@ _SAFE_PAIR = np.broadcast_to(np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]), (4, 2
 
 _ONES3 = np.ones(3)
 _ONES6 = np.ones(6)
+_ALL_EDGES = np.ones((4, 2), dtype=bool)
 
 
 class FastConstants:
@@ -217,14 +218,13 @@ class FastConstants:
         Q[2, 3:, :3] = 0.5 * K
         Q[3, 3:, 3:] = K @ K.T
         self.quad = np.ascontiguousarray(Q.transpose(1, 0, 2).reshape(6, 24))
-        # [cos q_i, sin q_i] @ arm_basis[i] = (l x_pi, y_pi, l cRb x_pi, cRb y_pi) (seed Sec. II, eq. 5).
+        # [cos q_i, sin q_i] @ arm_basis[i] = (l x_pi, y_pi, l cRb x_pi) (seed Sec. II, eq. 5).
         rad, mz = robot.radial, np.array([0.0, 0.0, -1.0])
-        basis = np.zeros((4, 2, 12))
+        basis = np.zeros((4, 2, 9))
         basis[:, 0, 0:3], basis[:, 1, 0:3] = rad, mz  # x_p = cos q rad + sin q (-z)
         basis[:, 0, 3:6], basis[:, 1, 3:6] = mz, -rad  # y_p = cos q (-z) - sin q rad
         basis[:, :, 0:3] *= robot.arm_length
         basis[:, :, 6:9] = basis[:, :, 0:3] @ cam.cRb.T
-        basis[:, :, 9:12] = basis[:, :, 3:6] @ cam.cRb.T
         self.arm_basis = basis
         # A_i1 = P_i - (H/2) z_pi + l x_pi, in F_c: A0_c + l cRb x_pi.
         self.A0_c = (robot.P - 0.5 * robot.parallelogram_width * robot.z_p) @ cam.cRb.T + cam.ctb
@@ -237,8 +237,10 @@ def check_edges_all(
     spaces_tolerance: float = 1e-6,
 ) -> EdgeInput | None:
     """:func:`check_edges` for the nominal case: an EdgeInput when all 8 edges are valid and pass
-    every check of check_edges (same tolerances, same formulas up to rounding), else None (then
-    call check_edges for the reason). NaN/inf anywhere make a quadratic form non-finite: None."""
+    every check of check_edges (unit normals, c_n = K^T p_n / |K^T p_n| (seed eq. 2), same tolerances
+    and formulas up to rounding), else None (then call check_edges for the reason). The four
+    quadratic forms of each edge's z = (c_n, p_n) come from two matmuls; a NaN or inf anywhere makes
+    one of them non-finite, which fails the comparisons: None."""
     try:
         a_c = np.asarray(n_c, dtype=float)
         a_p = np.asarray(n_p, dtype=float)
@@ -253,26 +255,26 @@ def check_edges_all(
     for cc, pp, cb, bb in F.tolist():  # NaN fails every comparison
         if not (abs(cc - 1.0) <= tu and abs(pp - 1.0) <= tu and bb > 0.0 and 2.0 - 2.0 * cb / math.sqrt(bb) <= ts2):
             return None
-    return EdgeInput(a_c, a_p, np.ones((4, 2), dtype=bool))
+    return EdgeInput(a_c, a_p, _ALL_EDGES.copy())
 
 
 def leg_geometry_all(const: FastConstants, q: np.ndarray, n_c: np.ndarray) -> tuple | None:
     """The leg geometry of :func:`leg_geometry` when all 8 edges are valid (seed eqs. 6, 19-22).
 
-    u_i = -(n^1 x n^2) / |n^1 x n^2|, x_e and C4 from legs 1 and 4, A_i1 from q; the closure of
-    chain i is |C4 + eps_i h y_e - (P_i + l x_pi + L u_i - b_i)| (= |B_i1 - A_i1 - L u_i|: the
-    parallelogram offsets cancel). -> (u_c, u_b, A_c, x_e, y_b, closure_error) with y_b (4, 3) the
-    arms' y_pi in F_b (for D_inv), or None when the model cannot be evaluated (then call
-    leg_geometry for the reason).
+    u_i = -(n^1 x n^2) / |n^1 x n^2| (the labels of seed eq. 3), x_e and C4 from legs 1 and 4, A_i1
+    from q (eq. 5); the closure of chain i (eq. 6) is |C4 + eps_i h y_e - (P_i + l x_pi + L u_i - b_i)|
+    (= |B_i1 - A_i1 - L u_i|: the parallelogram offsets cancel).
+    -> (u_c, u_b, A_c, x_e, y_b, closure_error) with y_b (4, 3) the arms' y_pi in F_b (for D_inv),
+    or None when the model cannot be evaluated (then call leg_geometry for the reason).
     """
     params = const.params
-    m = (_skew(n_c[:, 0]) @ n_c[:, 1, :, None])[..., 0]
-    u_c = m / -np.sqrt((m * m) @ _ONES3)[:, None]
+    m = (_skew(n_c[:, 1]) @ n_c[:, 0, :, None])[..., 0]  # n^2 x n^1 = -(n^1 x n^2), exactly
+    u_c = m / np.sqrt((m * m) @ _ONES3)[:, None]
     u_b = u_c @ params.camera.cRb
     cs = np.empty((4, 1, 2))
     np.cos(q, out=cs[:, 0, 0])
     np.sin(q, out=cs[:, 0, 1])
-    xy = (cs @ const.arm_basis)[:, 0]  # (4, 12): l x_p, y_p, l cRb x_p, cRb y_p
+    xy = (cs @ const.arm_basis)[:, 0]  # (4, 9): l x_p, y_p, l cRb x_p
     B = (const.P_minus_b + xy[:, 0:3] + params.robot.forearm_length * u_b).tolist()  # C1 row 0, C4 row 3
     c1x, c1y, _ = B[0]
     c4x, c4y, c4z = B[3]

@@ -232,7 +232,7 @@ def test_fast_leg_geometry_equals_leg_geometry():
         u_c, u_b, A_c, x_e, y_b, closure = leg_geometry_all(const, q, n_c)
         for a, b in ((u_c, ref.u_c), (u_b, ref.u_b), (A_c, ref.A_c), (x_e, ref.x_e), (y_b, _y_p(q))):
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-13)
-        assert closure == pytest.approx(ref.closure_error, rel=1e-9, abs=1e-15)
+        assert closure == pytest.approx(ref.closure_error, rel=1e-9, abs=1e-12)  # [m]; exact data: rounding
     # Parallel edges: no leg direction; the general path reports why.
     n_c = CASES[0][1].copy()
     n_c[2] = [[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]
