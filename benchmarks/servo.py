@@ -23,19 +23,21 @@ from pathlib import Path
 import numpy as np
 
 from par4_description import load_params
-from par4_description.geometry import leg_ends
+from par4_description.geometry import arm_frames, leg_ends
 from par4_description.interaction import (
     D_inv,
     edge_error,
     edge_interaction_camera,
+    edge_interaction_camera_dinv,
     edge_interaction_pixel,
+    edge_interaction_pixel_dinv,
     error_matrix_N,
     x_e_from_measurements,
 )
 from par4_description.lines import leg_direction_from_edges, model_edges
 from par4_servo.config import FEATURE_SPACES, INTERACTIONS, ServoConfig
 from par4_servo.control import Controller, solve_twist
-from par4_servo.features import check_edges, leg_geometry
+from par4_servo.features import FastConstants, check_edges, check_edges_all, leg_geometry, leg_geometry_all
 from par4_servo.goal import goal_from_pose
 from par4_servo.ideal_loop import decay, leg_coupling, pose_error, random_pairs, run_ideal_loop
 
@@ -57,7 +59,11 @@ def _timeit(f, n: int) -> dict[str, float]:
 
 
 def bench_step(params, n: int = 3000) -> tuple[dict, dict]:
-    """Controller.step (8 edges, N 24 x 4, pseudo-inverse, D_inv, all checks) at the general scenario's start."""
+    """Controller.step (8 edges, N 24 x 4, pseudo-inverse, D_inv, all checks) at the general scenario's start.
+
+    A nominal cycle (all 8 edges valid) takes the controller's batched path; the general path (the
+    one dropped edges and refusals take) is timed too, and the parts of both.
+    """
     me = model_edges(params, None, params.start_pose)
     valid = np.ones((4, 2), dtype=bool)
     goal = goal_from_pose(params, params.scenarios["general"])
@@ -65,6 +71,9 @@ def bench_step(params, n: int = 3000) -> tuple[dict, dict]:
     for space, inter in CONFIGS:
         c = Controller(params, DEFAULT.with_(feature_space=space, interaction=inter), goal)
         out[f"{space}/{inter}"] = _timeit(lambda c=c: c.step(me.n_c, me.n_p, valid, me.q), n)
+    c = Controller(params, DEFAULT, goal)
+    out["general path camera/mean (Controller._step_general, 8 edges)"] = _timeit(
+        lambda: c._step_general(me.n_c, me.n_p, valid, me.q), n // 3)
     # The library calls a camera/current step makes, one by one, and the bare law (no checks, no safety).
     q, n_c, robot, cam = me.q, me.n_c, params.robot, params.camera
     u_c = leg_direction_from_edges(n_c)
@@ -88,7 +97,15 @@ def bench_step(params, n: int = 3000) -> tuple[dict, dict]:
         return D_inv(robot, q, u_b, x_e) @ V
 
     out["bare law camera/current (library calls only)"] = _timeit(bare_law, n)
+    const = FastConstants(params)
+    _, y_b, _ = arm_frames(robot, q)
     parts = {
+        "nominal: check_edges_all": lambda: check_edges_all(const, me.n_c, me.n_p, valid),
+        "nominal: leg_geometry_all (u, x_e, A_i1, closure)": lambda: leg_geometry_all(const, q, n_c),
+        "nominal: edge_interaction_camera_dinv (cL and D_inv)": lambda: edge_interaction_camera_dinv(
+            params, q, A_c, u_c, n_c, x_e, y_b, u_b),
+        "nominal: edge_interaction_pixel_dinv (pL and D_inv)": lambda: edge_interaction_pixel_dinv(
+            params, q, A_c, u_c, n_c, x_e, y_b, u_b),
         "check_edges (servo)": lambda: check_edges(params, me.n_c, me.n_p, valid),
         "leg_geometry (servo: u, x_e, leg_ends, closure)": lambda: leg_geometry(params, q, n_c, valid),
         "leg_direction_from_edges": lambda: leg_direction_from_edges(n_c),
@@ -282,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
     print("| step | median [us] | p90 [us] | target [us] |\n|---|---|---|---|")
     for k, v in step.items():
         print(f"| {k} | {v['median_us']:.1f} | {v['p90_us']:.1f} | 100 |")
-    print("\n| part (camera/current) | median [us] |\n|---|---|")
+    print("\n| part (camera/current; nominal: the batched path's calls) | median [us] |\n|---|---|")
     for k, v in parts.items():
         print(f"| {k} | {v:.1f} |")
 

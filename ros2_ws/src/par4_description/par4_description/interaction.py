@@ -30,6 +30,7 @@ __all__ = [
     "edge_interaction_camera",
     "edge_interaction_camera_dinv",
     "edge_interaction_pixel",
+    "edge_interaction_pixel_dinv",
     "edge_error",
     "error_matrix_N",
     "stack",
@@ -188,13 +189,43 @@ def edge_interaction_camera_dinv(
     formed: with n_b = bRc n, n^T cM_i = (g - l (y_pi^T n_b) D_inv,i) / L where
     g = n_b^T G_i = (n_b^T, -eps_i h n_b^T x_e) (seed eqs. 12, 18), so that
 
-        cL_i^j = l (y_pi^T n_b) (r / L - w / (A^T w)) D_inv,i - r g / L,   r = u - w (A^T u) / (A^T w).
+        cL_i^j = l (y_pi^T n_b) (r / L - w / (A^T w)) D_inv,i - r g / L,   r = u - w (A^T u) / (A^T w),
 
+    i.e. cL_i^j = [r w] [c; d] (3 x 2 times 2 x 4) with c = l (y_pi^T n_b) D_inv,i / L - g / L and
+    d = -l (y_pi^T n_b) D_inv,i / (A^T w).
     Arguments as :func:`edge_interaction_camera`; y_b (4, 3): the arms' y_pi in F_b at q if the
     caller has them (computed from q otherwise); u_b (4, 3): u_c @ cRb if the caller has it.
     -> (cL (4, 2, 3, 4), D_inv (4, 4)).
     Raises ValueError at a serial singularity of a leg, as :func:`D_inv`.
     """
+    rw, cd, Dinv = _camera_factors(params, q, A_c, u_c, n_c, x_e_b, y_b, u_b)
+    return rw @ cd, Dinv
+
+
+def edge_interaction_pixel_dinv(
+    params: Par4Params,
+    q: np.ndarray,
+    A_c: np.ndarray,
+    u_c: np.ndarray,
+    n_c: np.ndarray,
+    x_e_b: np.ndarray,
+    y_b: np.ndarray | None = None,
+    u_b: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """pL_i^j = pJ_c cL_i^j (seed eqs. 24-31) and D_inv (seed eq. 13) together.
+
+    The same values as ``(edge_interaction_pixel(params, cL, n_c), D_inv)`` with cL, D_inv from
+    :func:`edge_interaction_camera_dinv`, to rounding; pJ_c is applied to the 3 x 2 factor [r w]
+    of cL = [r w] [c; d], so cL itself is never formed. Same arguments.
+    -> (pL (4, 2, 3, 4), D_inv (4, 4)).
+    """
+    rw, cd, Dinv = _camera_factors(params, q, A_c, u_c, n_c, x_e_b, y_b, u_b)
+    return _pixel_jacobian_times(params, n_c, rw) @ cd, Dinv
+
+
+def _camera_factors(params, q, A_c, u_c, n_c, x_e_b, y_b, u_b) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """([r w] (4, 2, 3, 2), [c; d] (4, 2, 2, 4), D_inv (4, 4)): cL = [r w] @ [c; d] (see
+    :func:`edge_interaction_camera_dinv`), inputs checked here."""
     q = as_array(q, (4,), "q")
     A_c = as_array(A_c, (4, 3), "A_c")
     u_c = as_array(u_c, (4, 3), "u_c")
@@ -231,7 +262,18 @@ def edge_interaction_camera_dinv(
     Di = Dinv[:, None, :]
     np.subtract((ly * inv_fore) * Di, T[..., :4], out=cd[:, :, 0])
     np.multiply(ly * neg_inv_Aw, Di, out=cd[:, :, 1])
-    return rw @ cd, Dinv
+    return rw, cd, Dinv
+
+
+def _pixel_jacobian_times(params: Par4Params, n_c: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """pJ_c X for per-edge X (4, 2, 3, k), pJ_c = |K^T p_n| (I3 - p_n p_n^T) K^-T (seed eqs. 24-31),
+    p_n = K^-T c_n / |K^-T c_n| and |K^T p_n| = 1 / |K^-T c_n|."""
+    Kinv = params.camera.K_inv
+    raw = n_c @ Kinv  # row-wise K^-T n
+    inv_norm = (1.0 / np.sqrt((raw * raw) @ _ONES3))[..., None]  # (4, 2, 1)
+    p = raw * inv_norm
+    KX = Kinv.T @ X  # K^-T X, (4, 2, 3, k)
+    return (KX - p[..., None] * (p[:, :, None, :] @ KX)) * inv_norm[..., None]
 
 
 @functools.lru_cache(maxsize=16)
@@ -252,13 +294,7 @@ def edge_interaction_pixel(params: Par4Params, cL: np.ndarray, n_c: np.ndarray) 
     """
     cL = as_array(cL, (4, 2, 3, 4), "cL")
     n_c = as_array(n_c, (4, 2, 3), "n_c")
-    Kinv = params.camera.K_inv
-    raw = n_c @ Kinv  # row-wise K^-T n
-    inv_norm = (1.0 / np.sqrt((raw * raw) @ _ONES3))[..., None]  # |K^T p_n| = 1 / |K^-T c_n|, (4, 2, 1)
-    p = raw * inv_norm
-    KL = Kinv.T @ cL  # K^-T cL, (4, 2, 3, 4)
-    pKL = p[:, :, None, :] @ KL  # (4, 2, 1, 4)
-    return (KL - p[..., None] * pKL) * inv_norm[..., None]
+    return _pixel_jacobian_times(params, n_c, cL)
 
 
 def edge_error(s: np.ndarray, s_star: np.ndarray) -> np.ndarray:

@@ -55,6 +55,7 @@ def analytic(p, X):
     x_e, _, _ = it.x_e_from_measurements(r, q, u_b)
     cL = it.edge_interaction_camera(p, q, me.A_c, u_c, me.n_c, x_e)
     cL_fused, D_inv_fused = it.edge_interaction_camera_dinv(p, q, me.A_c, u_c, me.n_c, x_e)
+    pL_fused, D_inv_pixel = it.edge_interaction_pixel_dinv(p, q, me.A_c, u_c, me.n_c, x_e)
     return {
         "me": me,
         "q": q,
@@ -66,7 +67,8 @@ def analytic(p, X):
         "pL": it.edge_interaction_pixel(p, cL, me.n_c),
         "cL_fused": cL_fused,
         "D_inv_fused": D_inv_fused,
-        "pL_fused": it.edge_interaction_pixel(p, cL_fused, me.n_c),
+        "pL_fused": pL_fused,
+        "D_inv_pixel": D_inv_pixel,
     }
 
 
@@ -74,7 +76,8 @@ def test_jacobians_against_finite_differences(any_params, poses):
     p = any_params
     r = p.robot
     cam = CameraModel(p.camera)
-    worst = {"D_inv": 0.0, "M": 0.0, "cL": 0.0, "pL": 0.0, "D_inv_fused": 0.0, "cL_fused": 0.0, "pL_fused": 0.0}
+    worst = {"D_inv": 0.0, "M": 0.0, "cL": 0.0, "pL": 0.0, "D_inv_fused": 0.0, "cL_fused": 0.0, "pL_fused": 0.0,
+             "D_inv_pixel": 0.0}
     for X in poses:
         a = analytic(p, X)
         J_q = fd(lambda Y: g.igm(r, Y), X)  # (4, 4)
@@ -83,7 +86,7 @@ def test_jacobians_against_finite_differences(any_params, poses):
         J_np = fd(lambda Y: lines.model_edges(p, None, Y, camera=cam).n_p, X)
         for i in range(4):
             worst["M"] = max(worst["M"], rel_err(a["M"][i], J_u[i]))
-            for k in ("D_inv", "D_inv_fused"):
+            for k in ("D_inv", "D_inv_fused", "D_inv_pixel"):
                 worst[k] = max(worst[k], rel_err(a[k][i], J_q[i]))
             for j in range(2):
                 for k, J in (("cL", J_nc), ("pL", J_np), ("cL_fused", J_nc), ("pL_fused", J_np)):
@@ -91,10 +94,11 @@ def test_jacobians_against_finite_differences(any_params, poses):
     assert all(v < TOL for v in worst.values()), worst
 
 
-def test_fused_camera_interaction_equals_the_separate_functions(any_params, poses):
-    """edge_interaction_camera_dinv = (edge_interaction_camera, D_inv) to rounding (1e-12 relative
-    per edge / per leg), with and without the optional y_b and u_b, at noisy (inconsistent) inputs
-    as well as exact ones."""
+def test_fused_interactions_equal_the_separate_functions(any_params, poses):
+    """edge_interaction_camera_dinv = (edge_interaction_camera, D_inv) and edge_interaction_pixel_dinv
+    = (edge_interaction_pixel(edge_interaction_camera), D_inv) to rounding (1e-12 relative per edge /
+    per leg), with and without the optional y_b and u_b, at noisy (inconsistent) inputs as well as
+    exact ones."""
     p = any_params
     r = p.robot
     rng = np.random.default_rng(5)
@@ -109,14 +113,16 @@ def test_fused_camera_interaction_equals_the_separate_functions(any_params, pose
             x_e, _, _ = it.x_e_from_measurements(r, q, u_b)
             A_c = me.A_c + noise * rng.normal(size=(4, 3))
             cL = it.edge_interaction_camera(p, q, A_c, u_c, n_c, x_e)
+            pL = it.edge_interaction_pixel(p, cL, n_c)
             D = it.D_inv(r, q, u_b, x_e)
             _, y_b, _ = g.arm_frames(r, q)
             for extra in ((), (y_b,), (y_b, u_b)):
-                cL2, D2 = it.edge_interaction_camera_dinv(p, q, A_c, u_c, n_c, x_e, *extra)
-                for i in range(4):
-                    assert rel_err(D2[i], D[i]) < 1e-12
-                    for j in range(2):
-                        assert rel_err(cL2[i, j], cL[i, j]) < 1e-12
+                for fused, ref in ((it.edge_interaction_camera_dinv, cL), (it.edge_interaction_pixel_dinv, pL)):
+                    L2, D2 = fused(p, q, A_c, u_c, n_c, x_e, *extra)
+                    for i in range(4):
+                        assert rel_err(D2[i], D[i]) < 1e-12
+                        for j in range(2):
+                            assert rel_err(L2[i, j], ref[i, j]) < 1e-12
 
 
 def test_fused_camera_interaction_refuses_a_serial_singularity(params):
@@ -129,6 +135,8 @@ def test_fused_camera_interaction_refuses_a_serial_singularity(params):
     u_c = u_b @ params.camera.cRb.T
     with pytest.raises(ValueError, match="leg 2: serial singularity"):
         it.edge_interaction_camera_dinv(params, q, me.A_c, u_c, me.n_c, np.array([1.0, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="leg 2: serial singularity"):
+        it.edge_interaction_pixel_dinv(params, q, me.A_c, u_c, me.n_c, np.array([1.0, 0.0, 0.0]))
     with pytest.raises(ValueError, match="leg 2: serial singularity"):
         it.D_inv(params.robot, q, u_b, np.array([1.0, 0.0, 0.0]))
 

@@ -27,7 +27,7 @@ from par4_description.interaction import (
     D_inv,
     edge_error,
     edge_interaction_camera_dinv,
-    edge_interaction_pixel,
+    edge_interaction_pixel_dinv,
     error_matrix_N,
     skew,
 )
@@ -187,7 +187,7 @@ class Controller:
         (nothing changed: the caller runs :meth:`_step_general`).
 
         Same quantities as the general path: checks (check_edges), leg geometry from the edges and
-        joints (seed eqs. 19-22), cL and D_inv in one pass (eqs. 13, 42), pL = pJ_c cL (eq. 31),
+        joints (seed eqs. 19-22), cL (eq. 42) or pL = pJ_c cL (eq. 31) and D_inv (eq. 13) in one pass,
         N = -[s*]x L (eq. 46) with -[s*]x and, for ``desired``, N itself precomputed per goal.
         """
         prep = self._prepared()
@@ -210,9 +210,8 @@ class Controller:
                 N = prep.N_star
                 Dinv = D_inv(params.robot, qa, u_b, x_e)
             else:
-                L, Dinv = edge_interaction_camera_dinv(params, qa, A_c, u_c, edges.n_c, x_e, y_b, u_b)
-                if prep.pixel:
-                    L = edge_interaction_pixel(params, L, edges.n_c)
+                fused = edge_interaction_pixel_dinv if prep.pixel else edge_interaction_camera_dinv
+                L, Dinv = fused(params, qa, A_c, u_c, edges.n_c, x_e, y_b, u_b)
                 if prep.interaction == "mean":
                     L = 0.5 * (L + prep.L_star)
                 N = (prep.minus_skew @ L).reshape(24, 4)
@@ -329,20 +328,25 @@ class Controller:
         if s_sat < 1.0:
             reasons.append(Reason.VELOCITY_SATURATED)
             scale *= s_sat
-        s_lim = joint_limit_scale(qa, qdot * scale, cfg.joint_limits, cfg.joint_limit_horizon)
+        if scale != 1.0:  # (x * 1.0 is x: skip the copies in the common case)
+            qdot, V = qdot * scale, V * scale
+        s_lim = joint_limit_scale(qa, qdot, cfg.joint_limits, cfg.joint_limit_horizon)
         if s_lim <= 0.0:
             return self.output(ServoState.HOLDING, [*reasons, Reason.HALT_FOR_JOINT_BOUND],
                                f"q = {np.degrees(qa).round(2).tolist()} deg", **info)
         if s_lim < 1.0:
             reasons.append(Reason.DECELERATE_FOR_JOINT_BOUND)
             scale *= s_lim
-        return ServoOutput(ServoState.SERVOING, tuple(reasons), "", qdot * scale, V * scale, e, used, e_norm,
-                           e_c_norm, info["cond"], lam, scale)
+            qdot, V = qdot * s_lim, V * s_lim
+        return ServoOutput(ServoState.SERVOING, tuple(reasons), "", qdot, V, e, used, e_norm, e_c_norm, info["cond"],
+                           lam, scale)
 
 
 class _Prepared:
     """Per (goal, configuration) constants of the nominal path: -[s*]x in the feature space (and in
-    camera space for ||e_c||), L* for ``mean``, N* = -[s*]x L* (24, 4) for ``desired`` (seed eq. 46)."""
+    camera space for ||e_c||), L* for ``mean``, N* = -[s*]x L* (24, 4) for ``desired`` (seed eq. 46).
+    Rebuilt whenever the goal, configuration or parameter objects change (goals are not modified in
+    place)."""
 
     def __init__(self, const: FastConstants, goal: Goal, config: ServoConfig) -> None:
         self.const, self.goal, self.config = const, goal, config
