@@ -148,12 +148,18 @@ def cylinder_edge_normals(A_c: np.ndarray, u_c: np.ndarray, radius: np.ndarray) 
     s = np.where(valid, radius / n_safe, 0.0)
     c = np.sqrt(np.maximum(1.0 - s * s, 0.0))
     cn, sw = c[:, None] * n_hat, s[:, None] * w
-    return np.stack((cn - sw, -cn - sw), axis=1), valid
+    out = np.empty((len(cn), 2, 3))
+    np.subtract(cn, sw, out=out[:, 0])
+    np.subtract(-cn, sw, out=out[:, 1])
+    return out, valid
 
 
 def _line_through(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Homogeneous pixel lines through point pairs (N, 2), (N, 2) -> (N, 3), (a, b) unit."""
-    ln = np.stack((p[:, 1] - q[:, 1], q[:, 0] - p[:, 0], p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]), axis=1)
+    ln = np.empty((len(p), 3))
+    np.subtract(p[:, 1], q[:, 1], out=ln[:, 0])
+    np.subtract(q[:, 0], p[:, 0], out=ln[:, 1])
+    np.subtract(p[:, 0] * q[:, 1], p[:, 1] * q[:, 0], out=ln[:, 2])
     return ln / np.maximum(np.hypot(ln[:, 0], ln[:, 1]), 1e-300)[:, None]
 
 
@@ -165,14 +171,11 @@ def _orient(lines: np.ndarray, inside: np.ndarray) -> np.ndarray:
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product (N, 3) x (N, 3) (np.cross has a large per-call overhead)."""
-    return np.stack(
-        (
-            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
-            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
-        ),
-        axis=1,
-    )
+    out = np.empty((len(a), 3))
+    np.subtract(a[:, 1] * b[:, 2], a[:, 2] * b[:, 1], out=out[:, 0])
+    np.subtract(a[:, 2] * b[:, 0], a[:, 0] * b[:, 2], out=out[:, 1])
+    np.subtract(a[:, 0] * b[:, 1], a[:, 1] * b[:, 0], out=out[:, 2])
+    return out
 
 
 def _row_intervals(a: np.ndarray, e: np.ndarray, tau_in: np.ndarray, width: int) -> tuple[np.ndarray, ...]:
@@ -190,8 +193,8 @@ def _row_intervals(a: np.ndarray, e: np.ndarray, tau_in: np.ndarray, width: int)
     neg = a < 0.0
     lo = np.where(neg, b, -np.inf).max(axis=1)  # (2, rows): sides with a < 0 bound u from below
     hi = np.where(neg, np.inf, b).min(axis=1)
-    lo = np.ceil(np.clip(lo, -2.0, width + 2.0)).astype(np.int64)
-    hi = np.floor(np.clip(hi, -3.0, width + 1.0)).astype(np.int64)
+    lo = np.ceil(np.minimum(np.maximum(lo, -2.0), width + 2.0)).astype(np.int64)  # (ufuncs: np.clip is slower)
+    hi = np.floor(np.minimum(np.maximum(hi, -3.0), width + 1.0)).astype(np.int64)
     return lo[0], hi[0], lo[1], hi[1]
 
 
@@ -342,7 +345,12 @@ class Renderer:
         u = d / np.linalg.norm(d, axis=1, keepdims=True)
         n_c, valid = cylinder_edge_normals(A, u, radius)
         r = radius[:, None]
-        pts = np.stack((A + r * n_c[:, 0], B + r * n_c[:, 0], B + r * n_c[:, 1], A + r * n_c[:, 1]), axis=1)
+        rn0, rn1 = r * n_c[:, 0], r * n_c[:, 1]
+        pts = np.empty((len(A), 4, 3))
+        np.add(A, rn0, out=pts[:, 0])
+        np.add(B, rn0, out=pts[:, 1])
+        np.add(B, rn1, out=pts[:, 2])
+        np.add(A, rn1, out=pts[:, 3])
         valid &= np.all(pts[..., 2] > 1e-6, axis=1)
         corners = self._project(pts)  # (N, 4, 2): a1, b1, b2, a2
         p_n = n_c @ self._K_inv  # row-wise K^-T n: pixel lines, interior negative (seed eq. 2)
@@ -486,8 +494,8 @@ class Renderer:
         filled = np.zeros(len(order), dtype=bool)
         filled[list(fills)] = True
         # Rows of each primitive: bounding box of its vertices, with a margin for the anti-aliasing.
-        r0 = np.clip(np.floor(vmin[:, 1]) - 3, 0, H).astype(np.int64)
-        r1 = np.clip(np.ceil(vmax[:, 1]) + 3, -1, H - 1).astype(np.int64)
+        r0 = np.minimum(np.maximum(np.floor(vmin[:, 1]) - 3, 0), H).astype(np.int64)
+        r1 = np.minimum(np.maximum(np.ceil(vmax[:, 1]) + 3, -1), H - 1).astype(np.int64)
         cols_in = (vmax[:, 0] >= -3) & (vmin[:, 0] <= W + 2)
         nrows = np.where(cols_in, np.maximum(r1 - r0 + 1, 0), 0)
         v = _expand(r0, nrows)
@@ -508,13 +516,21 @@ class Renderer:
         ni = np.where(inner & ~filled_r, np.maximum(np.minimum(ihi, W - 1) - i_lo + 1, 0), 0)
         K = a.shape[0]
         # Per-row data, repeated once per pixel run: sides (a, e), grey levels (edge, amp), row offset.
-        rows = np.concatenate((a, e, np.repeat(np.stack((edge, amp)), nrows, axis=1), (v * W)[None]))
+        rows = np.empty((2 * K + 3, len(v)))
+        rows[:K], rows[K : 2 * K] = a, e
+        rows[2 * K], rows[2 * K + 1] = np.repeat(edge, nrows), np.repeat(amp, nrows)
+        np.multiply(v, W, out=rows[2 * K + 2])
         # Boundary pixels (float64: they carry the sub-pixel geometry), left then right run of each row.
         nb = nl + nrt
-        ub = _expand(np.stack((lo_c, right_start), axis=1).ravel(), np.stack((nl, nrt), axis=1).ravel())
+        runs = np.empty((2, len(v), 2), dtype=np.int64)  # (start, count) of the left and right run of each row
+        runs[0, :, 0], runs[0, :, 1], runs[1, :, 0], runs[1, :, 1] = lo_c, right_start, nl, nrt
+        ub = _expand(runs[0].reshape(-1), runs[1].reshape(-1))
         rb = np.repeat(rows, nb, axis=1)
         d = rb[:K] * ub + rb[K : 2 * K]  # (K, nb)
-        cov = (0.5 - d.max(axis=0)).clip(0.0, 1.0).astype(np.float32)
+        cov = np.subtract(0.5, d.max(axis=0))
+        np.maximum(cov, 0.0, out=cov)
+        np.minimum(cov, 1.0, out=cov)
+        cov = cov.astype(np.float32)
         grey_b = self._shade(d[0], d[1], rb[2 * K], rb[2 * K + 1]).astype(np.float32)
         idx_b = rb[2 * K + 2].astype(np.int64) + ub
         # Interior pixels of the shaded solids (coverage 1, float32 shading).
