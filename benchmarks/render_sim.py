@@ -9,7 +9,8 @@
 3. The node: ``sim_node`` as a process in realtime mode at camera_rate 100 / 250 / 500 Hz
    (joint states 500 Hz) while this process streams joint-velocity commands (the robot moves, so
    every frame is rendered anew) and counts the images it receives. Rates from the received stamps
-   over the last seconds of each run; the node's own count from its exit line.
+   over the last seconds of each run; the node's own count from its exit line; the simulator's CPU
+   time (all its threads, /proc) per received frame, which depends less on others' load than rates.
    The probe is light (images taken serialised, rclpy's C++ EventsExecutor; see
    ``par4_sim.testing.Probe``): the two cores are shared by the simulator, the probe and others' work.
 4. Lockstep: frames per wall-clock second with an immediate fake servo in this process.
@@ -182,6 +183,7 @@ def bench_node(rate: float, seconds: float, log_dir: Path) -> dict:
             "published_hz_whole_run": published, "max_gap_ms": float(gaps.max()),
             "p99_gap_ms": float(np.percentile(gaps, 99)), "robot_moved_rad": float(moved),
             "sim_cpu_percent_of_one_core": 100.0 * cpu,
+            "sim_cpu_ms_per_frame": 1e3 * cpu / received,
             "load_average": start_load}  # fmt: skip
 
 
@@ -272,12 +274,13 @@ def main() -> None:
         "## sim_node, realtime, robot moving (received by a subscriber in another process)",
         "",
         "| camera_rate [Hz] | received [Hz] | joint_states [Hz] | p99 gap [ms] | max gap [ms] | sim CPU [% core] "
-        "| load avg |",
-        "|---|---|---|---|---|---|---|",
+        "| sim CPU per frame [ms] | load avg |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     lines += [
         f"| {n['camera_rate']:g} | {n['received_hz']:.1f} | {n['joint_states_hz']:.1f} | {n['p99_gap_ms']:.2f} | "
-        f"{n['max_gap_ms']:.2f} | {n['sim_cpu_percent_of_one_core']:.0f} | {n['load_average']:.2f} |"
+        f"{n['max_gap_ms']:.2f} | {n['sim_cpu_percent_of_one_core']:.0f} | {n['sim_cpu_ms_per_frame']:.2f} | "
+        f"{n['load_average']:.2f} |"
         for n in results["node"]
     ]
     f = results["image_fill"]
