@@ -62,6 +62,7 @@ class DemoConfig:
     record: bool = True
     quiet: bool = False
     domain_id: int | None = None
+    recorder_niceness: int = 10  # the recorder yields the CPU to sim, vision and servo (2-core machines)
     extra: dict[str, dict[str, object]] = field(default_factory=dict)  # node -> extra ROS parameters
 
 
@@ -310,7 +311,8 @@ def run_demo(config: DemoConfig) -> DemoResult:
         order = ["recorder", "servo", "vision", "sim"] if config.record else ["servo", "vision", "sim"]
         for node_name in order:
             argv = [find_executable(EXECUTABLES[node_name]), *ros_args(nodes[node_name])]
-            group.add(NodeProcess(node_name, argv, env, logs))
+            nice = config.recorder_niceness if node_name == "recorder" else 0
+            group.add(NodeProcess(node_name, argv, env, logs, niceness=nice))
             if node_name == "recorder":
                 time.sleep(1.0)  # let it subscribe before the data starts
         last_print = 0.0

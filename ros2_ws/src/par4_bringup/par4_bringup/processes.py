@@ -54,7 +54,11 @@ def _yaml_value(value: object) -> str:
 
 
 class NodeProcess:
-    """One node in its own process, with its output in ``log_path``."""
+    """One node in its own process, with its output in ``log_path``.
+
+    ``niceness`` > 0 lowers the process's CPU priority (``nice``), for a node that must not take
+    CPU from the control loop on a small machine (the recorder in `par4 demo`).
+    """
 
     def __init__(
         self,
@@ -62,9 +66,11 @@ class NodeProcess:
         argv: list[str],
         env: Mapping[str, str] | None = None,
         log_dir: str | Path | None = None,
+        niceness: int = 0,
     ) -> None:
         self.name = name
         self.argv = argv
+        self.niceness = int(niceness)
         self.env = dict(os.environ if env is None else env)
         self.log_path = Path(log_dir) / f"{name}.log" if log_dir is not None else None
         self._log: IO[bytes] | None = None
@@ -75,8 +81,10 @@ class NodeProcess:
             self.log_path.parent.mkdir(parents=True, exist_ok=True)
             self._log = open(self.log_path, "ab")  # noqa: SIM115 - closed in stop()
         out = self._log if self._log is not None else subprocess.DEVNULL
+        nice = self.niceness
         self.proc = subprocess.Popen(
-            self.argv, env=self.env, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
+            self.argv, env=self.env, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            preexec_fn=(lambda: os.nice(nice)) if nice > 0 else None,
         )
         return self
 

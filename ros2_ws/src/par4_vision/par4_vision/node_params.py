@@ -58,6 +58,14 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
         _non_negative,
     ),
     ParamSpec("qos_depth", 10, "depth of the reliable subscriptions and publishers [messages]", _depth, True),
+    ParamSpec(
+        "image_queue_depth",
+        1,
+        "images held while one is processed; 1: the newest only, so an image the node could not take in time "
+        "is replaced by the next one instead of delaying every later answer [messages]",
+        _depth,
+        True,
+    ),
     ParamSpec("log_throttle", 2.0, "minimum period between two repeated warnings [s]", _positive),
 )
 

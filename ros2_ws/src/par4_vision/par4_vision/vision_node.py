@@ -68,16 +68,19 @@ class VisionNode(Node):
         self.frames_all_invalid = 0
         self.track_time = 0.0
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        # --- QoS: reliable, depth >= 10 on the loop topics (lockstep protocol) ---
+        # --- QoS: reliable on the loop topics (lockstep protocol); images: the newest (lockstep has
+        # one in flight; realtime answers the latest image rather than a queue of stale ones) ---
         depth = int(self.values["qos_depth"])
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=depth)
+        qos_image = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                               depth=int(self.values["image_queue_depth"]))
         qos_joints = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50)
         # --- publishers, subscriptions, timer ---
         self.pub_edges = self.create_publisher(LegEdges, names.LEG_EDGES, qos)
         self.pub_debug = self.create_publisher(Image, names.VISION_DEBUG_IMAGE, QoSProfile(depth=2))
         self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, qos_joints)
         self.create_subscription(CameraInfo, names.CAMERA_INFO, self._on_camera_info, qos)
-        self.create_subscription(Image, names.IMAGE, self._on_image, qos)
+        self.create_subscription(Image, names.IMAGE, self._on_image, qos_image)
         self.create_timer(0.02, self._expire_pending)
         self.get_logger().info(
             f"par4 vision: camera {cam.width} x {cam.height}, {self.tracker.config.samples_per_edge} sites per edge, "

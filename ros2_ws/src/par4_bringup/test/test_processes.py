@@ -1,0 +1,51 @@
+"""The small launcher of `par4 demo` and the tests (par4_bringup.processes)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+
+from par4_bringup.processes import NodeProcess, ros_args, wait_for
+
+_PRINT_NICE_THEN_WAIT = (
+    "import os, signal, sys, time\n"
+    "print(os.nice(0), flush=True)\n"
+    "signal.signal(signal.SIGINT, lambda *_: sys.exit(0))\n"
+    "time.sleep(30)\n"
+)
+
+
+def _run(niceness: int, tmp_path) -> tuple[str, int | None]:
+    p = NodeProcess(f"n{niceness}", [sys.executable, "-c", _PRINT_NICE_THEN_WAIT], os.environ, tmp_path,
+                    niceness=niceness).start()
+    try:
+        wait_for(lambda: bool(p.log_text().strip()) or not p.alive(), timeout=10.0)
+    finally:
+        code = p.stop(timeout=5.0)
+    return p.log_text().strip(), code
+
+
+def test_niceness_lowers_the_priority_of_the_started_process_only(tmp_path):
+    base = os.nice(0)
+    text, code = _run(7, tmp_path)
+    assert text == str(min(base + 7, 19))
+    assert code == 0  # stopped by SIGINT, exited cleanly
+    assert os.nice(0) == base  # the parent is untouched
+    text, _ = _run(0, tmp_path)
+    assert text == str(base)
+
+
+def test_stop_escalates_to_sigkill_for_a_process_that_ignores_sigint_and_sigterm(tmp_path):
+    code = "import signal, time\nfor s in (signal.SIGINT, signal.SIGTERM): signal.signal(s, signal.SIG_IGN)\n" \
+           "print('up', flush=True)\ntime.sleep(30)\n"
+    p = NodeProcess("stubborn", [sys.executable, "-c", code], os.environ, tmp_path).start()
+    assert wait_for(lambda: "up" in p.log_text(), timeout=10.0)
+    assert p.stop(timeout=0.5) == -signal.SIGKILL
+
+
+def test_ros_args_quote_strings_and_lists_for_yaml():
+    args = ros_args({"mode": "lockstep", "rate": 250.0, "pose": [0.0, 0.1], "flag": True, "s": "it's"})
+    assert args[0] == "--ros-args"
+    assert "mode:='lockstep'" in args and "rate:=250.0" in args and "pose:=[0.0,0.1]" in args
+    assert "flag:=true" in args and "s:='it''s'" in args
