@@ -14,11 +14,9 @@ from collections import deque
 from typing import Any
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -28,6 +26,7 @@ from std_srvs.srv import Trigger
 from par4_description import names
 from par4_description.node_params import declare_model_parameters
 from par4_description.params import ParamError
+from par4_description.ros_main import run_node
 from par4_interfaces.msg import LegEdges, ServoStatus
 
 from .config import ConfigError
@@ -263,25 +262,7 @@ def _rearmed(old: Watchdog, timeout: float, margin: float) -> Watchdog:
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ServoNode()
-        rclpy.spin(node)
-    except (ParamError, ConfigError) as exc:
-        import sys
-
-        print(f"servo_node: invalid parameter: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:  # a callback's publish raced the shutdown of the context (SIGINT): a normal stop
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(ServoNode, args, "servo_node", refused=(ParamError, ConfigError))
 
 
 if __name__ == "__main__":

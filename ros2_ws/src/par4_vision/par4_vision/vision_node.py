@@ -16,9 +16,7 @@ from collections import deque
 from typing import Any
 
 import numpy as np
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -27,6 +25,7 @@ from par4_description import names
 from par4_description.geometry import FGMNotConvergedError
 from par4_description.node_params import declare_model_parameters
 from par4_description.params import ParamError
+from par4_description.ros_main import run_node
 from par4_interfaces.msg import LegEdges
 
 from .draw import draw_edges
@@ -220,30 +219,17 @@ class VisionNode(Node):
                 self._warn("debug_image", f"debug image not published ({type(exc).__name__}: {exc})")
 
 
+def _print_counts(node: VisionNode) -> None:
+    if node.frames:
+        print(
+            f"[par4_vision] answered {node.frames} images ({node.frames_all_invalid} with no valid edge), "
+            f"{1e3 * node.track_time / node.frames:.3f} ms per image",
+            file=sys.stderr,
+        )
+
+
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = VisionNode()
-        rclpy.spin(node)
-    except ParamError as exc:
-        print(f"vision_node: invalid parameter: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:  # a callback's publish raced the shutdown of the context (SIGINT): a normal stop
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            if node.frames:
-                print(
-                    f"[par4_vision] answered {node.frames} images ({node.frames_all_invalid} with no valid edge), "
-                    f"{1e3 * node.track_time / node.frames:.3f} ms per image",
-                    file=sys.stderr,
-                )
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run_node(VisionNode, args, "vision_node", refused=(ParamError,), on_exit=_print_counts)
 
 
 if __name__ == "__main__":

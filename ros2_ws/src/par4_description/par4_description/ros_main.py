@@ -1,0 +1,50 @@
+"""The ``main()`` of a Par4 node: init, build, spin, stop cleanly (rclpy is imported when called).
+
+ros2/demos style: Ctrl-C (SIGINT) and an external shutdown end the spin quietly, a bad parameter
+is one line on stderr and exit code 2 (never a traceback), and the node is destroyed and the
+context shut down whatever happened.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from typing import Any
+
+__all__ = ["run_node"]
+
+
+def run_node(
+    make_node: Callable[[], Any],
+    args: list[str] | None,
+    name: str,
+    refused: tuple[type[BaseException], ...] = (),
+    on_exit: Callable[[Any], None] | None = None,
+) -> None:
+    """Run ``make_node()`` under ``rclpy.spin`` until shutdown.
+
+    ``refused``: exceptions of the node's construction that mean a bad parameter (exit 2).
+    ``on_exit(node)``: called before the node is destroyed (e.g. to print counters).
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = make_node()
+        rclpy.spin(node)
+    except refused as exc:
+        print(f"{name}: invalid parameter: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:  # a callback's publish raced the shutdown of the context (SIGINT): a normal stop
+        if rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            if on_exit is not None:
+                on_exit(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
