@@ -246,10 +246,11 @@ def _layers(vmin: np.ndarray, vmax: np.ndarray) -> np.ndarray:
         & (vmin[:, None, 1] <= vmax[None, :, 1])
         & (vmin[None, :, 1] <= vmax[:, None, 1])
     )
-    over = np.tril(over, -1)
+    rows, cols = np.nonzero(np.tril(over, -1))
     layer = [0] * len(vmin)
-    for p, q in zip(*np.nonzero(over), strict=True):  # row-major: every q < p comes before p's use
-        layer[p] = max(layer[p], layer[q] + 1)
+    for p, q in zip(rows.tolist(), cols.tolist(), strict=True):  # row-major: every q < p comes before p's use
+        if layer[q] >= layer[p]:
+            layer[p] = layer[q] + 1
     return np.array(layer, dtype=np.int64)
 
 
