@@ -2,7 +2,8 @@
 
 1. Render time per frame (``par4_sim.render.Renderer.render``) along a moving trajectory (a new
    pose every frame, so nothing is reused), for: no degradation, noise, blur, noise + blur,
-   distractor. Wall-clock median / 90th percentile / minimum [ms].
+   distractor, the cases interleaved frame by frame. Wall-clock median / 90th percentile / minimum
+   and median thread CPU time [ms].
 2. Silhouette accuracy: for seeded random workspace poses, the line fitted to the 0.5-level
    crossings of each rendered observed edge (``par4_sim.edge_fit``) against model.md's line:
    largest distance over the visible segment [px].
@@ -78,19 +79,25 @@ def trajectory(n: int) -> tuple[list[np.ndarray], list[np.ndarray]]:
 
 
 def bench_render(frames: int) -> dict:
+    """The cases interleaved frame by frame (a load spike hits every case alike); wall-clock and
+    thread CPU time per frame."""
     Xs, qs = trajectory(frames)
     out = {"load_average": load(), "frames": frames, "cases": {}}
-    for name, opts in CASES.items():
-        r = Renderer(PARAMS, opts)
+    renderers = {name: Renderer(PARAMS, opts) for name, opts in CASES.items()}
+    for r in renderers.values():
         r.render(qs[-1], Xs[-1])  # warm up (and keep the first timed frame from hitting the cache)
-        times = []
-        for k, (q, X) in enumerate(zip(qs, Xs, strict=True)):
-            t0 = time.perf_counter()
+    wall: dict[str, list[float]] = {name: [] for name in CASES}
+    cpu: dict[str, list[float]] = {name: [] for name in CASES}
+    for k, (q, X) in enumerate(zip(qs, Xs, strict=True)):
+        for name, r in renderers.items():
+            c0, t0 = time.thread_time(), time.perf_counter()
             r.render(q, X, 0.002 * k)
-            times.append(time.perf_counter() - t0)
-        ms = np.array(times) * 1e3
+            wall[name].append(time.perf_counter() - t0)
+            cpu[name].append(time.thread_time() - c0)
+    for name in CASES:
+        ms, cpu_ms = np.array(wall[name]) * 1e3, np.array(cpu[name]) * 1e3
         out["cases"][name] = {"median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)),
-                              "min_ms": float(ms.min())}  # fmt: skip
+                              "min_ms": float(ms.min()), "cpu_median_ms": float(np.median(cpu_ms))}  # fmt: skip
     return out
 
 
@@ -261,10 +268,13 @@ def main() -> None:
     lines = [
         f"## Renderer (640x480, {r['frames']} frames along a moving path, load average {r['load_average']:.2f})",
         "",
-        "| case | median [ms] | p90 [ms] | min [ms] |",
-        "|---|---|---|---|",
+        "| case | median [ms] | p90 [ms] | min [ms] | median thread CPU [ms] |",
+        "|---|---|---|---|---|",
     ]
-    lines += [f"| {k} | {v['median_ms']:.3f} | {v['p90_ms']:.3f} | {v['min_ms']:.3f} |" for k, v in r["cases"].items()]
+    lines += [
+        f"| {k} | {v['median_ms']:.3f} | {v['p90_ms']:.3f} | {v['min_ms']:.3f} | {v['cpu_median_ms']:.3f} |"
+        for k, v in r["cases"].items()
+    ]
     lines += [
         "",
         f"Silhouette vs model.md line ({a['poses']} poses, {a['fitted_edges']} of {a['visible_edges']} visible "
