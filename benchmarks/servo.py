@@ -58,6 +58,24 @@ def _timeit(f, n: int) -> dict[str, float]:
             "min_us": float(ts.min() / 1e3)}
 
 
+def _timeit_interleaved(fs: dict, n: int, rounds: int = 10) -> dict[str, dict[str, float]]:
+    """:func:`_timeit` of several functions in ``rounds`` alternating blocks (n samples each in all),
+    so that load from other processes on the shared machine falls on all of them alike."""
+    for f in fs.values():
+        for _ in range(50):
+            f()
+    ts = {k: [] for k in fs}
+    per = max(1, n // rounds)
+    for _ in range(rounds):
+        for k, f in fs.items():
+            for _ in range(per):
+                t0 = time.perf_counter_ns()
+                f()
+                ts[k].append(time.perf_counter_ns() - t0)
+    return {k: {"median_us": float(np.median(v) / 1e3), "p90_us": float(np.percentile(v, 90) / 1e3),
+                "min_us": float(np.min(v) / 1e3)} for k, v in ts.items()}
+
+
 def bench_step(params, n: int = 3000) -> tuple[dict, dict]:
     """Controller.step (8 edges, N 24 x 4, pseudo-inverse, D_inv, all checks) at the general scenario's start.
 
@@ -67,10 +85,11 @@ def bench_step(params, n: int = 3000) -> tuple[dict, dict]:
     me = model_edges(params, None, params.start_pose)
     valid = np.ones((4, 2), dtype=bool)
     goal = goal_from_pose(params, params.scenarios["general"])
-    out = {}
+    steps = {}
     for space, inter in CONFIGS:
         c = Controller(params, DEFAULT.with_(feature_space=space, interaction=inter), goal)
-        out[f"{space}/{inter}"] = _timeit(lambda c=c: c.step(me.n_c, me.n_p, valid, me.q), n)
+        steps[f"{space}/{inter}"] = lambda c=c: c.step(me.n_c, me.n_p, valid, me.q)
+    out = _timeit_interleaved(steps, n)
     c = Controller(params, DEFAULT, goal)
     out["general path camera/mean (Controller._step_general, 8 edges)"] = _timeit(
         lambda: c._step_general(me.n_c, me.n_p, valid, me.q), n // 3)
@@ -294,8 +313,12 @@ def main(argv: list[str] | None = None) -> int:
         "dt": args.dt,
     }
     print("## Control step (Controller.step: checks, 8 edges, N 24x4, N+ e, D_inv, safety)\n")
+    load_before = os.getloadavg()
     step, parts = bench_step(params)
     res["step_time"], res["step_parts_us"] = step, parts
+    res["step_load_average"] = {"before": list(load_before), "after": list(os.getloadavg())}
+    print(f"load average (1, 5, 15 min) before {load_before[0]:.2f}, {load_before[1]:.2f}, {load_before[2]:.2f}; "
+          f"after {res['step_load_average']['after'][0]:.2f} ({os.cpu_count()} CPUs)\n")
     print("| step | median [us] | p90 [us] | target [us] |\n|---|---|---|---|")
     for k, v in step.items():
         print(f"| {k} | {v['median_us']:.1f} | {v['p90_us']:.1f} | 100 |")

@@ -66,8 +66,11 @@ def reference_step(cfg: ServoConfig, goal, n_c, n_p, valid, q):
     e = np.where(used[..., None], edge_error(s, s_star), 0.0)
     N = error_matrix_N(s_star, L)[used].reshape(-1, 4)
     es = e[used].reshape(-1)
-    if N.shape[0] < 4 or np.linalg.matrix_rank(N) < 4:
+    if N.shape[0] < 4:
         return ServoState.HOLDING, (*reasons, Reason.RANK_DEFICIENT), zero, zero, e, 0.0
+    if np.linalg.matrix_rank(N) < 4:
+        why = Reason.HALT_FOR_SINGULARITY if used.all() else Reason.RANK_DEFICIENT
+        return ServoState.HOLDING, (*reasons, why), zero, zero, e, 0.0
     lam = cfg.lambda_of(float(np.linalg.norm(edge_error(edges.n_c, goal.edges.n_c)[used])))
     V = -lam * np.linalg.pinv(N) @ es
     cond = float(np.linalg.cond(N))
@@ -75,7 +78,7 @@ def reference_step(cfg: ServoConfig, goal, n_c, n_p, valid, q):
         return ServoState.CONVERGED, (*reasons, Reason.CONVERGED), zero, zero, e, cond
     Dinv = D_inv(PARAMS.robot, qa, geom.u_b, geom.x_e)
     qdot = Dinv @ V
-    yu_min = float(np.min(np.abs((geom.u_b * np.stack([_y_p(qa)])[0]).sum(axis=1))))
+    yu_min = float(np.min(np.abs((geom.u_b * _y_p(qa)).sum(axis=1))))  # min |y_pi . u_i| (seed eq. 13)
     s_sing = min(ramp_scale(cond, cfg.cond_slowdown, cfg.cond_halt), ramp_scale(yu_min, cfg.yu_slowdown, cfg.yu_halt))
     if s_sing <= 0.0:
         return ServoState.HOLDING, (*reasons, Reason.HALT_FOR_SINGULARITY), zero, zero, e, cond
