@@ -9,7 +9,9 @@ Everything here is in F_b; the camera frame enters in :mod:`par4_description.cam
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import functools
+import math
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -198,24 +200,43 @@ def fgm(
     pose whose IGM (chosen branch) does not give back q (working mode).
     """
     q = as_array(q, (4,), "q")
-    X = as_array(X0, (4,), "X0").copy()
+    X = as_array(X0, (4,), "X0")
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(X))):
         raise ValueError("fgm: q and X0 must be finite")
-    A = arm_ends(robot, q)
-    b = robot.b  # (4, 3)
-    eps_h = robot.eps_h
-    fore = robot.forearm_length
-    scale = robot.motor_radius + robot.arm_length + fore
+    # Scalar arithmetic: 4 legs are too few for numpy's per-call cost; only the 4x4 inverse uses it.
+    k = _fgm_constants(robot)
+    fore, arm = k.fore, k.arm
+    inv_fore = 1.0 / fore
+    half_inv = 0.5 * inv_fore
+    fore2 = fore * fore
+    q_l = q.tolist()
+    # base_i = b_i - A_i (arm ends, seed eq. 5), so that B_i - A_i = (x, y, z) + eps_i h y_e + base_i
+    base = []
+    for i in range(4):
+        cq, sq = math.cos(q_l[i]), math.sin(q_l[i])
+        bx, by, bz = k.b_minus_P[i]
+        rx, ry, rz = k.radial[i]
+        base.append((bx - arm * cq * rx, by - arm * cq * ry, bz - arm * cq * rz + arm * sq))
+    eh = k.eps_h
+    x, y, z, th = X.tolist()
     J = np.empty((4, 4))
-    best = np.inf
+    best = math.inf
     growing = 0
-    res = np.inf
+    res = math.inf
     for it in range(max_iter + 1):
-        c, s = np.cos(X[3]), np.sin(X[3])
-        d = X[:3] + b + eps_h[:, None] * np.array([-s, c, 0.0]) - A  # B_i - A_i
-        f = ((d * d).sum(axis=1) - fore * fore) / (2.0 * fore)
-        res = float(np.max(np.abs(f)))
-        if not np.isfinite(res):
+        c, s = math.cos(th), math.sin(th)
+        f = [0.0] * 4
+        rows = [None] * 4
+        for i in range(4):
+            bx, by, bz = base[i]
+            dx = x + bx - eh[i] * s
+            dy = y + by + eh[i] * c
+            dz = z + bz
+            f[i] = (dx * dx + dy * dy + dz * dz - fore2) * half_inv
+            rows[i] = (dx * inv_fore, dy * inv_fore, dz * inv_fore, -eh[i] * (dx * c + dy * s) * inv_fore)
+        res = max(abs(v) for v in f)
+        if not all(math.isfinite(v) for v in f):
+            res = math.nan if any(math.isnan(v) for v in f) else math.inf
             raise FGMNotConvergedError("residual is not finite", it, res)
         if res < tol:
             break
@@ -227,29 +248,30 @@ def fgm(
             growing += 1
             if growing >= 5:
                 raise FGMNotConvergedError("diverging (residual grew 5 times in a row)", it, res)
-        J[:, :3] = d / fore
-        J[:, 3] = -eps_h * (d[:, 0] * c + d[:, 1] * s) / fore
-        cond = np.linalg.cond(J)
-        if not cond < 1e12:
+        J[:] = rows
+        step, cond = _newton_step(J, f)
+        if step is None:
             raise FGMNotConvergedError(f"singular Jacobian (cond {cond:.2e})", it, res)
-        step = np.linalg.solve(J, f)
-        X -= step
-        if np.linalg.norm(X[:3]) > 10.0 * scale:
+        x, y, z, th = x - step[0], y - step[1], z - step[2], th - step[3]
+        if x * x + y * y + z * z > k.reach2:
             raise FGMNotConvergedError("diverging (pose left the reachable region)", it + 1, res)
-    X[3] = wrap_angle(X[3])
+    th = (th + math.pi) % (2.0 * math.pi) - math.pi  # wrap_angle
+    X = np.array((x, y, z, th))
     if check_branch:
-        if not abs(X[3]) < 0.5 * np.pi:
+        if not abs(th) < 0.5 * np.pi:
             raise FGMNotConvergedError(
                 f"converged to another assembly mode of the nacelle X = {X.tolist()} (|theta| >= 90 deg: "
                 "the C1 part would pass through the C4 part)",
                 it,
                 res,
             )
-        try:
-            q_back = igm(robot, X)
-        except UnreachablePoseError as exc:  # cannot happen for an exact solution; be explicit
-            raise FGMNotConvergedError(f"solution fails the IGM ({exc})", it, res) from None
-        dq = float(np.max(np.abs(wrap_angle(q_back - q))))
+        dq = _igm_mismatch(k, x, y, z, th, q_l)
+        if dq is None:
+            try:  # cannot happen for an exact solution; the IGM says which leg, be explicit
+                q_back = igm(robot, X)
+            except UnreachablePoseError as exc:
+                raise FGMNotConvergedError(f"solution fails the IGM ({exc})", it, res) from None
+            dq = float(np.max(np.abs(wrap_angle(q_back - q))))
         if dq > 1e-6:
             raise FGMNotConvergedError(
                 f"converged to another assembly/working mode X = {X.tolist()} (IGM gives q off by {dq:.3g} rad)",
@@ -257,6 +279,73 @@ def fgm(
                 res,
             )
     return X
+
+
+class _FGMConstants(NamedTuple):
+    """Per-robot constants of :func:`fgm` as Python floats."""
+
+    fore: float
+    arm: float
+    b_minus_P: tuple  # 4 x (3 floats): b_i - P_i
+    radial: tuple  # 4 x (3 floats)
+    eps_h: tuple  # 4 floats
+    reach2: float  # squared radius beyond which the iteration is diverging [m^2]
+
+
+@functools.lru_cache(maxsize=16)
+def _fgm_constants(robot: RobotParams) -> _FGMConstants:
+    fore = robot.forearm_length
+    return _FGMConstants(
+        fore=fore,
+        arm=robot.arm_length,
+        b_minus_P=tuple(map(tuple, (robot.b - robot.P).tolist())),
+        radial=tuple(map(tuple, robot.radial.tolist())),
+        eps_h=tuple(robot.eps_h.tolist()),
+        reach2=(10.0 * (robot.motor_radius + robot.arm_length + fore)) ** 2,
+    )
+
+
+def _newton_step(J: np.ndarray, f: list) -> tuple[list | None, float]:
+    """(J^-1 f, cond) or (None, cond) when cond(J) >= 1e12 (2-norm, as np.linalg.cond; NaN: not computed).
+
+    The inverse gives the Frobenius condition number, an upper bound of the 2-norm one: the SVD is
+    computed only when that bound is not already below the limit.
+    """
+    try:
+        J_inv = np.linalg.inv(J)
+    except np.linalg.LinAlgError:
+        J_inv = None
+    if J_inv is not None:
+        Ji = J_inv.tolist()
+        fro = sum(v * v for row in Ji for v in row) * float((J * J).sum())
+        if fro < 1e24:
+            return [r[0] * f[0] + r[1] * f[1] + r[2] * f[2] + r[3] * f[3] for r in Ji], math.nan
+    cond = float(np.linalg.cond(J))
+    if not cond < 1e12:
+        return None, cond
+    return (np.linalg.solve(J, np.asarray(f)) if J_inv is None else J_inv @ np.asarray(f)).tolist(), cond
+
+
+def _igm_mismatch(k: _FGMConstants, x: float, y: float, z: float, th: float, q: list) -> float | None:
+    """max_i |wrap(igm(X)_i - q_i)| for X = (x, y, z, th), as :func:`igm`; None when a leg is unreachable."""
+    arm, fore = k.arm, k.fore
+    c, s = math.cos(th), math.sin(th)
+    k0 = arm * arm - fore * fore
+    two_pi = 2.0 * math.pi
+    worst = 0.0
+    for i in range(4):
+        bx, by, bz = k.b_minus_P[i]
+        rx, ry, _ = k.radial[i]
+        dx = x + bx - k.eps_h[i] * s
+        dy = y + by + k.eps_h[i] * c
+        dz = z + bz
+        r = dx * rx + dy * ry
+        ratio = ((dx * dx + dy * dy + dz * dz + k0) / (2.0 * arm)) / math.hypot(r, dz)
+        if not abs(ratio) <= 1.0:
+            return None
+        dq = abs((-math.atan2(dz, r) - math.acos(ratio) - q[i] + math.pi) % two_pi - math.pi)
+        worst = max(worst, dq)
+    return worst
 
 
 def in_workspace(params: Par4Params, X: np.ndarray) -> bool:

@@ -161,3 +161,40 @@ def test_wrong_shapes_raise(params):
         g.leg_ends(r, np.zeros(4), np.zeros(5))
     with pytest.raises(ValueError):
         g.igm(r, np.array([0.0, 0.0, np.nan, 0.0]))
+
+
+def _reference_fgm(r, q, X0, tol=1e-12, max_iter=50):
+    """Plain numpy Newton on fgm_residual with the analytic Jacobian (no branch check)."""
+    X = np.asarray(X0, dtype=float).copy()
+    for _ in range(max_iter):
+        f = g.fgm_residual(r, q, X)
+        if np.max(np.abs(f)) < tol:
+            break
+        d = g.ball_joint_centres(r, X) - g.arm_ends(r, q)
+        x_e = np.array([np.cos(X[3]), np.sin(X[3]), 0.0])
+        J = np.hstack((d, -(r.eps_h * (d @ x_e))[:, None])) / r.forearm_length
+        X -= np.linalg.solve(J, f)
+    X[3] = g.wrap_angle(X[3])
+    return X
+
+
+def test_fgm_matches_a_plain_newton_iteration(params, poses):
+    """The scalar-arithmetic FGM gives the poses of a straightforward numpy Newton (to 1e-9), warm or cold."""
+    r = params.robot
+    rng = np.random.default_rng(7)
+    for X in poses[:20]:
+        q = g.igm(r, X)
+        for guess in (X + rng.normal(0.0, [0.003, 0.003, 0.003, 0.01]), params.start_pose):
+            assert np.allclose(g.fgm(r, q, guess), _reference_fgm(r, q, guess), atol=1e-9, rtol=0.0)
+
+
+def test_fgm_singular_jacobian_is_refused():
+    """The Newton step refuses a (numerically) singular Jacobian and solves a regular one."""
+    step, cond = g._newton_step(np.zeros((4, 4)), [1.0, 0.0, 0.0, 0.0])
+    assert step is None and not cond < 1e12
+    J = np.eye(4)
+    J[3] = J[2] * (1.0 + 1e-15)
+    step, cond = g._newton_step(J, [1.0, 0.0, 0.0, 0.0])
+    assert step is None and cond > 1e12
+    step, _ = g._newton_step(np.diag([1.0, 2.0, 4.0, 8.0]), [1.0, 1.0, 1.0, 1.0])
+    assert np.allclose(step, [1.0, 0.5, 0.25, 0.125])

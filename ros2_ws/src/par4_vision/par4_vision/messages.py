@@ -6,7 +6,6 @@ Each ``*_from_msg`` returns ``(value, "")`` or ``(None, reason)`` with a one-lin
 from __future__ import annotations
 
 import array
-import math
 
 import numpy as np
 from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -104,30 +103,42 @@ def joints_from_msg(msg: JointState) -> tuple[np.ndarray | None, str]:
     return q, ""
 
 
-def _finite(v: float) -> float:
-    f = float(v)
-    return f if math.isfinite(f) else 0.0
+_LEGS = (1, 1, 2, 2, 3, 3, 4, 4)
+_EDGE_NUMBERS = (1, 2, 1, 2, 1, 2, 1, 2)
 
 
 def edges_to_msg(edges: EdgeSet, header) -> LegEdges:
-    """EdgeSet -> LegEdges with ``header``, 8 entries leg-major; invalid edges zero; never a NaN."""
-    e = edges.sanitised()
-    out = LegEdges(header=header)
-    for i in range(4):
-        for j in range(2):
-            ok = bool(e.valid[i, j])
-            out.edges.append(
-                LegEdge(
-                    leg=i + 1,
-                    edge=j + 1,
-                    normal_pixel=[_finite(v) for v in e.normal_pixel[i, j]] if ok else [0.0, 0.0, 0.0],
-                    normal_camera=[_finite(v) for v in e.normal_camera[i, j]] if ok else [0.0, 0.0, 0.0],
-                    residual=_finite(e.residual[i, j]),
-                    num_samples=max(0, int(e.num_samples[i, j])),
-                    valid=ok,
-                )
+    """EdgeSet -> LegEdges with ``header``, 8 entries leg-major; invalid edges zero; never a NaN.
+
+    An edge whose normals or residual are not finite is published invalid (as EdgeSet.sanitised);
+    the normals are handed to the message as float64 rows (no per-element conversion).
+    """
+    npx = np.asarray(edges.normal_pixel, dtype=np.float64).reshape(8, 3)
+    ncm = np.asarray(edges.normal_camera, dtype=np.float64).reshape(8, 3)
+    res = np.asarray(edges.residual, dtype=np.float64).reshape(8)
+    fin = np.isfinite(np.concatenate((npx, ncm, res[:, None]), axis=1))
+    valid = np.asarray(edges.valid, dtype=bool).reshape(8) & fin.all(axis=1)
+    zero = ~valid[:, None]
+    npx = np.where(zero, 0.0, npx)
+    ncm = np.where(zero, 0.0, ncm)
+    r = np.where(fin[:, 6], res, 0.0).tolist()
+    ns = np.maximum(np.asarray(edges.num_samples, dtype=np.int64).reshape(8), 0).tolist()
+    ok = valid.tolist()
+    return LegEdges(
+        header=header,
+        edges=[
+            LegEdge(
+                leg=_LEGS[k],
+                edge=_EDGE_NUMBERS[k],
+                normal_pixel=npx[k],
+                normal_camera=ncm[k],
+                residual=r[k],
+                num_samples=ns[k],
+                valid=ok[k],
             )
-    return out
+            for k in range(8)
+        ],
+    )
 
 
 def bgr8_msg(image: np.ndarray, header) -> Image:

@@ -13,6 +13,7 @@ FGM), falling back to the start pose, and the edges from :func:`par4_description
 from __future__ import annotations
 
 import bisect
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,22 +81,101 @@ def predict_from_joints(
     raise error
 
 
+# _SKEW[j, 3 i + k] = eps_ijk: (a @ _SKEW).reshape(..., 3, 3) is [a]x, so cross(a, b) = [a]x b.
+_SKEW = np.zeros((3, 9))
+for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+    _SKEW[_j, 3 * _i + _k], _SKEW[_k, 3 * _i + _j] = 1.0, -1.0
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N, 3) arrays (a few numpy calls, unlike np.cross)."""
+    return ((a @ _SKEW).reshape(-1, 3, 3) @ b[:, :, None])[:, :, 0]
+
+
 class PosePredictor:
-    """Joint positions -> :class:`Prediction`, the FGM warm-started at the previous pose."""
+    """Joint positions -> :class:`Prediction`, the FGM warm-started at the previous pose.
+
+    The model's edges are computed here with the camera-frame constants folded in once (the same
+    quantities as :func:`predict_from_pose`, seed eqs. 1-5, to rounding); a call with the same q as
+    the previous one, from the pose it gave, returns the previous prediction.
+    """
 
     def __init__(self, params: Par4Params, camera: CameraModel | None = None) -> None:
         self.params = params
         self.camera = camera if camera is not None else CameraModel(params.camera)
         self.last_pose: np.ndarray | None = None
+        self._last: tuple[np.ndarray, Prediction] | None = None
+        r, cam = params.robot, self.camera
+        half = 0.5 * r.parallelogram_width * r.z_p  # A_i1 = A_i - half_i, B_i1 = B_i - half_i
+        cRb = np.asarray(cam.cRb, dtype=float)
+        self._cRb = cRb
+        self._A0 = (r.P - half) @ cRb.T + cam.ctb  # A_i1 in F_c at q = 0 without the arm: + l (c_q r_i - s_q e_z)
+        self._rad = r.arm_length * (r.radial @ cRb.T)
+        self._ez = r.arm_length * cRb[:, 2]
+        self._B0 = (r.b - half) @ cRb.T + cam.ctb  # B_i1 in F_c at X = 0: + cRb (x, y, z) + eps_i h cRb y_e
+        self._eh = r.eps_h[:, None].copy()
+        self._radius = float(r.leg_radius)
+        self._KT = np.asarray(cam.K, dtype=float).T.copy()
+        self._K_inv = np.asarray(cam.K_inv, dtype=float)
+        self._size = (float(cam.width), float(cam.height))
 
     def predict(self, q: np.ndarray) -> Prediction:
         """Raises FGMNotConvergedError, ValueError (non-finite q, degenerate edge)."""
         q = np.asarray(q, dtype=float)
         if q.shape != (4,) or not np.all(np.isfinite(q)):
             raise ValueError(f"joint positions must be 4 finite numbers, got {q.tolist()}")
-        p = predict_from_joints(self.params, q, self.last_pose, self.camera)
-        self.last_pose = p.X
-        return p
+        last = self._last
+        if last is not None and last[1].X is self.last_pose and np.array_equal(last[0], q):
+            return last[1]
+        guesses = [self.params.start_pose] if self.last_pose is None else [self.last_pose, self.params.start_pose]
+        error: FGMNotConvergedError | None = None
+        for X0 in guesses:
+            try:
+                X = fgm(self.params.robot, q, X0)
+            except FGMNotConvergedError as exc:
+                error = exc
+                continue
+            p = self._from_pose(q, X)
+            self.last_pose = p.X
+            self._last = (q.copy(), p)
+            return p
+        assert error is not None
+        raise error
+
+    def _from_pose(self, q: np.ndarray, X: np.ndarray) -> Prediction:
+        """:func:`predict_from_pose` at (q, X) with the constants of __init__ (falls back to it to raise)."""
+        th = float(X[3])
+        cq, sq = np.cos(q)[:, None], np.sin(q)[:, None]
+        ends = np.empty((4, 2, 3))
+        A, B = ends[:, 0], ends[:, 1]
+        np.add(self._A0, cq * self._rad, out=A)
+        A -= sq * self._ez
+        ye = self._cRb @ np.array((-math.sin(th), math.cos(th), 0.0))  # y_e in F_c
+        np.add(self._B0, self._cRb @ X[:3], out=B)
+        B += self._eh * ye
+        d = B - A
+        m = _cross(A, d)  # |d| n_vec: A x u = A x d / |d|
+        ones = np.ones(3)
+        mm, dd = (m * m) @ ones, (d * d) @ ones
+        R = self._radius
+        n2 = mm / dd  # n^2 (seed eq. 3)
+        if not (n2 > R * R).all():
+            return predict_from_pose(self.params, X, q, self.camera)  # raises the degenerate-edge error
+        # n^j up to the positive factor n: sqrt(n^2 - R^2) n_hat -+ R (u x n_hat), u x n_hat = d x m / (|d| |m|)
+        inv_m = 1.0 / np.sqrt(mm)
+        c_nh = (np.sqrt(n2 - R * R) * inv_m)[:, None] * m
+        s_w = (R * inv_m / np.sqrt(dd))[:, None] * _cross(d, m)
+        n_c = np.empty((4, 2, 3))
+        np.subtract(c_nh, s_w, out=n_c[:, 0])
+        np.negative(c_nh, out=n_c[:, 1])
+        n_c[:, 1] -= s_w
+        p = n_c @ self._K_inv  # p_n = K^-T c_n / |K^-T c_n| (seed eq. 2)
+        p /= np.sqrt((p * p) @ ones)[..., None]
+        h = ends @ self._KT  # (4, 2, 3) homogeneous pixels
+        front = ends[..., 2:3] > 0.0
+        px = h[..., :2] * (1.0 / np.where(front, h[..., 2:3], 1.0))
+        px = np.where(front & np.isfinite(px), px, 0.0)  # 0 behind the camera, as predict_from_pose
+        return Prediction(n_pixel=p, ends=px, in_front=front[:, :, 0].all(axis=1), X=X, q=q.copy())
 
 
 class StampedBuffer:

@@ -131,3 +131,41 @@ def test_edges_message_never_carries_a_nan():
     vals = np.array([[*x.normal_pixel, *x.normal_camera, x.residual] for x in msg.edges])
     assert np.all(np.isfinite(vals))
     assert not msg.edges[0].valid and list(msg.edges[2].normal_pixel) == [0.0, 0.0, 0.0]
+
+
+def test_pose_predictor_equals_predict_from_pose_and_reuses_a_repeated_q(params):
+    """The predictor's folded-constant edges are the model's (predict_from_pose); the same q from
+    the pose it gave returns the same prediction, a reset warm start recomputes it."""
+    pred = PosePredictor(params)
+    start, goal = np.asarray(params.start_pose), np.asarray(params.scenarios["general"])
+    for s in np.linspace(0.0, 1.0, 12):
+        X = start + s * (goal - start)
+        q = igm(params.robot, X)
+        p = pred.predict(q)
+        ref = predict_from_pose(params, p.X, q)
+        assert np.allclose(p.X, X, atol=1e-9)
+        assert np.allclose(p.n_pixel, ref.n_pixel, atol=1e-12, rtol=0.0)
+        assert np.allclose(p.ends, ref.ends, atol=1e-9, rtol=0.0) and np.array_equal(p.in_front, ref.in_front)
+    assert pred.predict(q.copy()) is p
+    pred.last_pose = None
+    again = pred.predict(q)
+    assert again is not p and np.allclose(again.n_pixel, p.n_pixel, atol=1e-12)
+
+
+def test_edges_message_fields_and_serialisation():
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from par4_interfaces.msg import LegEdges
+
+    e = EdgeSet.invalid(EdgeStatus.OK)
+    e.valid[1, 1] = True
+    e.normal_pixel[1, 1] = [0.6, 0.8, -3.0]
+    e.normal_camera[1, 1] = [0.0, 0.6, 0.8]
+    e.residual[1, 1] = 0.25
+    e.num_samples[1, 1] = 40
+    e.num_samples[0, 0] = -1  # never negative on the wire
+    msg = deserialize_message(serialize_message(edges_to_msg(e, Header(frame_id="cam"))), LegEdges)
+    got = [(x.leg, x.edge, x.valid, x.num_samples) for x in msg.edges]
+    assert got[:4] == [(1, 1, False, 0), (1, 2, False, 0), (2, 1, False, 0), (2, 2, True, 40)]
+    assert list(msg.edges[3].normal_pixel) == [0.6, 0.8, -3.0] and msg.edges[3].residual == 0.25
+    assert list(msg.edges[3].normal_camera) == [0.0, 0.6, 0.8]
