@@ -17,6 +17,10 @@ a status is the last command published before it with identical values. Two cloc
 ``log`` = the command's receive time at the recorder (bag log time), ``pub`` = its DDS source
 timestamp (publish time at the servo). Both minus the image stamp (the sim stamps an image with the
 wall time just before rendering it), so rendering, transport, edge extraction and control are in.
+The target is on ``pub`` (the command *published*); ``log`` adds the hop to the recorder, which runs
+at nice 10 in `par4 demo`. ``pub`` splits into three stages with the DDS publish times of the image
+and of the edges: sim (stamp -> image published: rendering), vision (-> edges published: transport
+and edge extraction), servo (-> command published: transport and control).
 
 Drops (run tail excluded: the demo stops the servo first, then the vision and the sim):
 images without edges (stamp <= the last edges stamp), edges without a status (stamp <= the last
@@ -72,6 +76,7 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
     key_of = {t.name: k for k, t in found.items()}
     images: list[int] = []
     edges: list[int] = []
+    pub_of: dict[str, dict[int, int]] = {"image": {}, "edges": {}}  # header stamp -> DDS publish time
     status: list[tuple[int, int, int, int, float, tuple[float, ...]]] = []  # stamp, log, pub, state, |e|, qdot
     commands: list[tuple[int, int, tuple[float, ...]]] = []  # log, pub, data
     for m in bag.messages(topics=list(key_of)):
@@ -80,6 +85,7 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
             s = header_stamp_ns(m.data)
             if s is not None:
                 (images if key == "image" else edges).append(s)
+                pub_of[key].setdefault(s, m.publish_time)
             continue
         try:
             msg = deserialize(m.type_name, m.data)
@@ -99,6 +105,7 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
     answering = sorted(s for s in status if s[0] in edge_set)
     lo, hi = (answering[0][0], answering[-1][0]) if answering else (0, -1)
     lat_log, lat_pub, lat_status, unmatched = [], [], [], 0
+    stage: dict[str, list[float]] = {"render": [], "vision": [], "servo": []}
     for st, log, pub, _state, _e, qd in answering:
         lat_status.append((log - st) / 1e6)
         i = int(np.searchsorted(cmd_pub, pub, side="right")) - 1
@@ -109,6 +116,11 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
             continue
         lat_log.append((commands[i][0] - st) / 1e6)
         lat_pub.append((commands[i][1] - st) / 1e6)
+        t_img, t_edges = pub_of["image"].get(st), pub_of["edges"].get(st)
+        if t_img is not None and t_edges is not None:
+            stage["render"].append((t_img - st) / 1e6)
+            stage["vision"].append((t_edges - t_img) / 1e6)
+            stage["servo"].append((commands[i][1] - t_edges) / 1e6)
     status_stamps = {s[0] for s in status}
     in_win = np.asarray(sorted(e for e in edge_set if lo <= e <= hi), dtype=np.int64)
     # frames lost before the servo: gaps in the answered stamps, in nominal periods 1/rate (the sim
@@ -132,6 +144,9 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
         "latency_stamp_to_command_log": _stats(np.asarray(lat_log)),
         "latency_stamp_to_command_pub": _stats(np.asarray(lat_pub)),
         "latency_stamp_to_status_log": _stats(np.asarray(lat_status)),
+        # the command latency in three stages (DDS publish times): stamp -> image published (sim:
+        # rendering), -> edges published (transport, vision), -> command published (transport, servo)
+        "latency_stages": {k: _stats(np.asarray(v)) for k, v in stage.items()},
         "statuses_without_command": unmatched,
         "loop_window_s": (hi - lo) / 1e9 if answering else 0.0,
         "answered_frames": len(answering),
@@ -239,7 +254,7 @@ def lockstep_row(r: dict[str, Any]) -> dict[str, Any]:
 
 def realtime_row(r: dict[str, Any]) -> dict[str, Any]:
     bag = r.get("bag", {})
-    lat = bag.get("latency_stamp_to_command_log") or {}
+    lat = bag.get("latency_stamp_to_command_pub") or {}  # target: image stamp -> command *published*
     drops = (bag.get("images_without_edges"), bag.get("edges_without_status"), bag.get("edge_stamp_gaps"))
     no_drop = all(d == 0 for d in drops)
     lat_ok = bool(lat) and lat["median_ms"] <= TARGETS["realtime"]["median_ms"] \
@@ -267,8 +282,9 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     rt = [r for r in rows if r["mode"] == "realtime"]
     if rt:
         out += ["### (b) realtime, general scenario: image stamp -> servo/commands, and drops", "",
-                "| camera [Hz] | answered [Hz] | outcome | pos err [mm] | lat. log med / p99 / max [ms] | "
-                "lat. pub med / p99 / max [ms] | img w/o edges | edges w/o status | frames lost (edge stamp gaps) | "
+                "| camera [Hz] | answered [Hz] | outcome | pos err [mm] | latency med / p99 / max [ms] | "
+                "stage medians sim / vision / servo [ms] | img w/o edges | edges w/o status | "
+                "frames lost (edge stamp gaps) | "
                 "rec. missed | CPU busy before | latency (<= 3 / 6 ms) | no drop |",
                 "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rt:
@@ -277,9 +293,11 @@ def markdown(rows: list[dict[str, Any]]) -> str:
             def trio(s: dict | None) -> str:
                 return "n/a" if not s else f"{s['median_ms']:.2f} / {s['p99_ms']:.2f} / {s['max_ms']:.2f}"
 
+            st = b.get("latency_stages") or {}
+            stages = " / ".join(_f((st.get(k) or {}).get("median_ms"), ".2f") for k in ("render", "vision", "servo"))
             out.append(f"| {r['camera_rate_hz']:g} | {_f(b.get('answered_rate_hz'), '.1f')} | {res['outcome']} "
-                       f"| {_f(res['position_error_mm'], '.3f')} | {trio(b.get('latency_stamp_to_command_log'))} "
-                       f"| {trio(b.get('latency_stamp_to_command_pub'))} | {b.get('images_without_edges')} "
+                       f"| {_f(res['position_error_mm'], '.3f')} | {trio(b.get('latency_stamp_to_command_pub'))} "
+                       f"| {stages} | {b.get('images_without_edges')} "
                        f"| {b.get('edges_without_status')} | {b.get('edge_stamp_gaps')} "
                        f"| {sum(b.get('recorder_missed', {}).values())} | {r['cpu_busy_before']:.0%} "
                        f"| {'PASS' if ev['latency_pass'] else 'FAIL'} | {'yes' if ev['no_drop'] else 'NO'} |")
@@ -339,7 +357,8 @@ def main(argv: list[str] | None = None) -> int:
                     "realtime": TARGETS["realtime"]},
         "latency_definition": "image header stamp -> servo/commands answering it (matched through servo/status "
                               "stamp + identical joint velocities); log = recorder receive time, pub = DDS source "
-                              "timestamp at the servo",
+                              "timestamp at the servo (the target's); stages: sim = stamp -> image pub, vision = "
+                              "-> edges pub, servo = -> command pub",
         "highest_rate_no_drop_hz": highest,
         "runs": rows,
         "markdown": table,
