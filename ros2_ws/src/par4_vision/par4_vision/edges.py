@@ -170,13 +170,18 @@ def foot(line: np.ndarray, points: np.ndarray) -> np.ndarray:
 def line_through(p0: np.ndarray, p1: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """Unit-normal lines (..., 3) through pixels p0, p1 (..., 2), normal on the side of reference[..., :2]."""
     d = p1 - p0
-    n = np.stack((-d[..., 1], d[..., 0]), axis=-1)
-    norm = np.linalg.norm(n, axis=-1, keepdims=True)
-    n = n / np.where(norm > 0.0, norm, 1.0)
-    flip = (n * reference[..., :2]).sum(axis=-1, keepdims=True) < 0.0
-    n = np.where(flip, -n, n)
-    c = -(n * p0).sum(axis=-1, keepdims=True)
-    return np.concatenate((n, c), axis=-1)
+    out = np.empty(d.shape[:-1] + (3,))
+    nx, ny = out[..., 0], out[..., 1]
+    np.negative(d[..., 1], out=nx)
+    ny[...] = d[..., 0]
+    norm = np.sqrt(nx * nx + ny * ny)
+    # one factor per line: 1/|n|, negated where the normal points away from the reference
+    f = np.where(nx * reference[..., 0] + ny * reference[..., 1] < 0.0, -1.0, 1.0)
+    f /= np.where(norm > 0.0, norm, 1.0)
+    nx *= f
+    ny *= f
+    out[..., 2] = -(nx * p0[..., 0] + ny * p0[..., 1])
+    return out
 
 
 def segment_line_error(line: np.ndarray, segment: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -154,7 +154,7 @@ class SiteSearch:
         safe = float((height // 2) * width + width // 2)
         start = np.where(inside, base * stride_a[:, None] + o * stride_o[:, None], safe).astype(np.int64)
         step = (sgn * stride_a).astype(np.int64)
-        prof = flat[start[..., None] + step[:, None, None] * self.k].astype(np.float32)  # (E, M, K)
+        prof = flat.take(start[..., None] + (step[:, None] * self.k)[:, None, :]).astype(np.float32)  # (E, M, K)
         g = prof[..., :-1] - prof[..., 1:]  # (E, M, K-1)
         dn = self.kd[None, :] * a[:, None]  # distance of each difference to the origin line [px]
         allowed = self.room[None, :] & (np.abs(dn) <= self.search)
@@ -163,7 +163,7 @@ class SiteSearch:
         E, M = o.shape
         K = self.k.size
         n_sites = E * M
-        kstar = np.argmax(g[..., self.lo : self.hi] * weight[:, None, :], axis=-1).reshape(-1) + self.lo  # (E M,)
+        kstar = (g[..., self.lo : self.hi] * weight[:, None, :]).reshape(E * M, -1).argmax(axis=1) + self.lo  # (E M,)
         g_flat = g.reshape(-1)
         gw = g_flat[(self._rows(n_sites) * (K - 1) + kstar[:, None]) + self.window]  # (E M, window)
         found = inside & (gw[:, self.w_in] > 0.0).reshape(E, M)
