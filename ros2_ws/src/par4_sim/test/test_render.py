@@ -124,6 +124,24 @@ def test_images_are_deterministic_for_a_seed():
     assert not np.array_equal(sequence(None)[0], sequence(None)[0])
 
 
+@pytest.mark.parametrize(
+    "opts", [{}, {"noise_sigma": 3.0}, {"blur_sigma": 1.0}, {"noise_sigma": 3.0, "blur_sigma": 1.0, "gain": 1.2}]
+)
+def test_rendering_into_a_buffer_gives_the_same_image(opts):
+    X = np.array([0.03, 0.02, -0.87, math.radians(-8.0)])
+    q = igm(PARAMS.robot, X)
+    a, b = Renderer(PARAMS, RenderOptions(seed=4, **opts)), Renderer(PARAMS, RenderOptions(seed=4, **opts))
+    out = np.zeros((PARAMS.camera.height, PARAMS.camera.width), dtype=np.uint8)
+    for t in (0.0, 0.01):  # twice: the second frame of the clean case comes from the cache
+        ref = a.render(q, X, t).image
+        res = b.render(q, X, t, out=out)
+        assert res.image is out and np.array_equal(out, ref)
+    with pytest.raises(ValueError, match="out must be"):
+        b.render(q, X, 0.0, out=np.zeros((480, 640), dtype=np.float32))
+    with pytest.raises(ValueError, match="out must be"):
+        b.render(q, X, 0.0, out=np.zeros((640, 480), dtype=np.uint8))
+
+
 def test_noise_has_the_requested_sigma():
     X = PARAMS.start_pose
     _, _, clean = render(X)
