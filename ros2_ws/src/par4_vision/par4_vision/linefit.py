@@ -41,18 +41,31 @@ class LineFit:
     scale: np.ndarray
 
 
-def _tls(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _tls(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Weighted TLS from the moments m (E, 6) = sum w (1, x, y, x^2, y^2, x y).
 
-    -> (n_x, n_y, offset), each (E,): the line n . p = offset through the weighted mean, n the minor axis.
+    -> (n (E, 2), offset (E,)): the line n . p = offset through the weighted mean, n the unit minor axis.
     """
-    inv = 1.0 / np.maximum(m[:, 0], 1e-300)
-    mx, my = m[:, 1] * inv, m[:, 2] * inv
-    sxx_syy = (m[:, 3] - m[:, 4]) * inv - mx * mx + my * my
-    sxy = m[:, 5] * inv - mx * my
+    mu = m[:, 1:] * (1.0 / np.maximum(m[:, 0], 1e-300))[:, None]  # (mx, my, <x^2>, <y^2>, <xy>)
+    mx, my = mu[:, 0], mu[:, 1]
+    sxx_syy = (mu[:, 2] - mu[:, 3]) - mx * mx + my * my
+    sxy = mu[:, 4] - mx * my
     ang = 0.5 * np.arctan2(2.0 * sxy, sxx_syy)  # major axis direction
-    nx, ny = -np.sin(ang), np.cos(ang)
-    return nx, ny, nx * mx + ny * my
+    n = np.empty((m.shape[0], 2))
+    np.sin(ang, out=n[:, 0])
+    np.negative(n[:, 0], out=n[:, 0])
+    np.cos(ang, out=n[:, 1])
+    return n, (n * mu[:, :2]).sum(axis=1)
+
+
+_ROWS: dict[int, np.ndarray] = {}
+
+
+def _rows(n: int) -> np.ndarray:
+    r = _ROWS.get(n)
+    if r is None:
+        r = _ROWS[n] = np.arange(n)
+    return r
 
 
 # Pairs of ranks (as fractions of the kept samples, in order along the edge) defining the candidate
@@ -117,24 +130,27 @@ def fit_lines(
     edge's mean sample, so no precision is lost to the size of the image coordinates.
     """
     E, M = mask.shape
-    rows = np.arange(E)
-    w = mask.astype(float)
-    inv_n = 1.0 / np.maximum(w.sum(axis=1), 1.0)
-    ox = (w * points[..., 0]).sum(axis=1) * inv_n
-    oy = (w * points[..., 1]).sum(axis=1) * inv_n
-    x = points[..., 0] - ox[:, None]
-    y = points[..., 1] - oy[:, None]
-    feats = np.stack((np.ones_like(x), x, y, x * x, y * y, x * y), axis=-1)  # (E, M, 6)
+    rows = _rows(E)
+    points = np.asarray(points, dtype=float)
     n_m = mask.sum(axis=1)
+    w = mask.astype(float)
+    o = np.matmul(w[:, None, :], points)[:, 0] * (1.0 / np.maximum(n_m, 1))[:, None]  # (E, 2) mean sample
+    xy = points - o[:, None, :]
+    # feats[:, k] = (1, x, y, x^2, y^2, x y) about the mean: the weighted moments are feats @ w.
+    feats = np.empty((E, 6, M))
+    feats[:, 0] = 1.0
+    feats[:, 1:3] = xy.transpose(0, 2, 1)
+    np.square(feats[:, 1:3], out=feats[:, 3:5])
+    np.multiply(feats[:, 1], feats[:, 2], out=feats[:, 5])
     mid = np.maximum((n_m - 1) // 2, 0)
     if initial is None and consensus_above is None:
-        nx, ny, off = _tls(np.matmul(w[:, None, :], feats)[:, 0])
-        r = x * nx[:, None] + y * ny[:, None] - off[:, None]
+        n, off = _tls(np.matmul(feats, w[:, :, None])[..., 0])
+        r = np.matmul(xy, n[:, :, None])[..., 0] - off[:, None]
     else:
         init = consensus_lines(points, mask, consensus_tol) if initial is None else np.asarray(initial, dtype=float)
-        r = points[..., 0] * init[:, 0:1] + points[..., 1] * init[:, 1:2] + init[:, 2:3]
+        r = np.matmul(points, init[:, :2, None])[..., 0] + init[:, 2:3]
         srt = np.sort(np.where(mask, r, np.inf), axis=1)
-        r = r - np.where(n_m > 0, srt[rows, mid], 0.0)[:, None]
+        r -= np.where(n_m > 0, srt[rows, mid], 0.0)[:, None]
         if initial is not None and consensus_above is not None:
             srt = np.sort(np.where(mask, np.abs(r), np.inf), axis=1)
             bad = MAD_TO_SIGMA * np.where(n_m > 0, srt[rows, mid], 0.0) > consensus_above
@@ -145,23 +161,31 @@ def fit_lines(
                 r[b] = np.where(mask[b], rb, 0.0)
     scale = np.full(E, scale_floor)
     inl = mask
+    n_in = n_m
     for _ in range(max(iterations, 1) if initial is not None else iterations):
-        srt = np.sort(np.where(inl, np.abs(r), np.inf), axis=1)
-        med = srt[rows, np.maximum((inl.sum(axis=1) - 1) // 2, 0)]
-        scale = np.maximum(MAD_TO_SIGMA * np.where(np.isfinite(med), med, 0.0), scale_floor)
+        ar = np.abs(r)
+        srt = np.sort(np.where(inl, ar, np.inf), axis=1)
+        med = srt[rows, np.maximum((n_in - 1) // 2, 0)]
+        scale = np.maximum(MAD_TO_SIGMA * np.where(med < np.inf, med, 0.0), scale_floor)
         z = r * (1.0 / (TUKEY_C * scale))[:, None]
         inl = mask & (np.abs(z) < 1.0)
+        n_in = inl.sum(axis=1)
         t = np.where(inl, 1.0 - z * z, 0.0)
-        nx, ny, off = _tls(np.matmul((t * t)[:, None, :], feats)[:, 0])
-        r = x * nx[:, None] + y * ny[:, None] - off[:, None]
-    count = inl.sum(axis=1)
+        t *= t
+        n, off = _tls(np.matmul(feats, t[:, :, None])[..., 0])
+        r = np.matmul(xy, n[:, :, None])[..., 0] - off[:, None]
+    count = n_in
     if reference is not None:
         ref = np.asarray(reference, dtype=float)
-        sgn = np.where(nx * ref[:, 0] + ny * ref[:, 1] < 0.0, -1.0, 1.0)
-        nx, ny, off, r = nx * sgn, ny * sgn, off * sgn, r * sgn[:, None]
+        sgn = np.where(n[:, 0] * ref[:, 0] + n[:, 1] * ref[:, 1] < 0.0, -1.0, 1.0)
+        n *= sgn[:, None]
+        off = off * sgn
+        r *= sgn[:, None]
     ok = count >= 2
-    lines = np.stack((nx, ny, -(off + nx * ox + ny * oy)), axis=1)
-    lines = np.where(ok[:, None], lines, 0.0)
+    lines = np.empty((E, 3))
+    lines[:, :2] = n
+    lines[:, 2] = -(off + (n * o).sum(axis=1))
+    lines[~ok] = 0.0
     r_in = np.where(inl, r, 0.0)
     residual = np.sqrt((r_in * r_in).sum(axis=1) / np.maximum(count, 1))
     return LineFit(lines=lines, inliers=inl, residual=np.where(ok, residual, 0.0), count=count, scale=scale)

@@ -102,11 +102,13 @@ class SiteSearch:
         if self.R > 100:
             raise ValueError(f"SiteSearch: search range {search} px is too large")
         self.k = np.arange(-self.R, self.R + 1)  # (K,) samples, along the outward direction
+        self._k32 = self.k.astype(np.int32)
         self.kd = self.k[:-1] + 0.5  # (K-1,) positions of the differences
         j = np.arange(self.k.size - 1)
         self.room = (j >= self.w_in) & (j < self.k.size - 1 - self.w_out)
         self.window = np.arange(-self.w_in, self.w_out + 1)
         self.window_f = self.window.astype(np.float32)
+        self._ones_w = np.ones(self.window.size, dtype=np.float32)
         self.refine_window = 2  # samples summed by the rim-level refinement: the ramp (<= 1.42 px) follows j_in
         self._offs = np.arange(self.refine_window + 3)[None, :]
         self._rows_cache: dict[int, np.ndarray] = {}
@@ -114,10 +116,11 @@ class SiteSearch:
         can = self.room & (np.abs(self.kd) <= self.search * np.sqrt(2.0) + 1e-9)
         self.lo, self.hi = int(np.argmax(can)), int(len(can) - np.argmax(can[::-1]))
 
-    def _rows(self, n: int) -> np.ndarray:
-        r = self._rows_cache.get(n)
+    def _rows(self, n: int, stride: int = 1) -> np.ndarray:
+        """(n, 1) column of stride * arange(n), cached."""
+        r = self._rows_cache.get((n, stride))
         if r is None:
-            r = self._rows_cache[n] = np.arange(n)[:, None]
+            r = self._rows_cache[(n, stride)] = np.arange(n)[:, None] * stride
         return r
 
     def __call__(
@@ -152,9 +155,10 @@ class SiteSearch:
         stride_o = np.where(horiz, width, 1)
         # Sites outside read a profile around the image centre (ignored): no index can leave the image.
         safe = float((height // 2) * width + width // 2)
-        start = np.where(inside, base * stride_a[:, None] + o * stride_o[:, None], safe).astype(np.int64)
-        step = (sgn * stride_a).astype(np.int64)
-        prof = flat.take(start[..., None] + (step[:, None] * self.k)[:, None, :]).astype(np.float32)  # (E, M, K)
+        # int32 indices (an image has far fewer than 2^31 pixels): half the memory traffic of int64
+        start = np.where(inside, base * stride_a[:, None] + o * stride_o[:, None], safe).astype(np.int32)
+        step = (sgn * stride_a).astype(np.int32)
+        prof = flat.take(start[..., None] + (step[:, None] * self._k32)[:, None, :]).astype(np.float32)  # (E, M, K)
         g = prof[..., :-1] - prof[..., 1:]  # (E, M, K-1)
         dn = self.kd[None, :] * a[:, None]  # distance of each difference to the origin line [px]
         allowed = self.room[None, :] & (np.abs(dn) <= self.search)
@@ -165,10 +169,10 @@ class SiteSearch:
         n_sites = E * M
         kstar = (g[..., self.lo : self.hi] * weight[:, None, :]).reshape(E * M, -1).argmax(axis=1) + self.lo  # (E M,)
         g_flat = g.reshape(-1)
-        gw = g_flat[(self._rows(n_sites) * (K - 1) + kstar[:, None]) + self.window]  # (E M, window)
+        gw = g_flat[(self._rows(n_sites, K - 1) + kstar[:, None]) + self.window]  # (E M, window)
         found = inside & (gw[:, self.w_in] > 0.0).reshape(E, M)
         gw = np.maximum(gw, 0.0)  # only the right polarity counts
-        total = gw.sum(axis=1)
+        total = gw @ self._ones_w  # sums of whole grey-level differences: exact in any order
         safe_total = np.where(total > 0.0, total, 1.0)
         cen = (kstar + (gw @ self.window_f) / safe_total).reshape(E, M) + (0.5 - reach)
         # Sharpness of each edge: mean share of the contrast in the largest difference and its larger
@@ -183,7 +187,7 @@ class SiteSearch:
         W = self.refine_window
         j_in = np.floor(reach + cen - 0.5 / np.maximum(a, 1e-6)[:, None]).astype(np.int64)
         j_in = np.minimum(np.maximum(j_in, 0), K - W - 3)
-        vals = prof.reshape(-1)[(self._rows(n_sites) * K + j_in.reshape(-1, 1)) + self._offs].reshape(E, M, W + 3)
+        vals = prof.reshape(-1)[(self._rows(n_sites, K) + j_in.reshape(-1, 1)) + self._offs].reshape(E, M, W + 3)
         rim_value = vals[..., 0]
         rim_ok = found & ((cen - (j_in - reach)) * a[:, None] <= 1.0)
         if rim_level is not None:
@@ -195,8 +199,14 @@ class SiteSearch:
             span = rim_level[:, None] - i_out
             ok = found & (span > 0.25 * total) & (np.abs(o1 - o2) < 0.1 * span)
             ok &= (sharpness >= self.SHARP)[:, None]  # a one-pixel ramp (no blur), as the formula assumes
-            cov = (vals[..., 1 : W + 1] - i_out[..., None]) * (1.0 / np.where(ok, span, 1.0))[..., None]
-            refined = (j_in - reach + 0.5) + np.minimum(np.maximum(cov, -0.5), 1.5).sum(axis=-1)
+            inv_span = 1.0 / np.where(ok, span, 1.0)
+            cov = 0.0
+            for m in range(1, W + 1):  # coverage of each ramp sample, clipped to [-0.5, 1.5]
+                c = (vals[..., m] - i_out) * inv_span
+                np.maximum(c, -0.5, out=c)
+                np.minimum(c, 1.5, out=c)
+                cov = cov + c
+            refined = (j_in - reach + 0.5) + cov
             cen = np.where(ok, refined, cen)
         along = base + sgn[:, None] * cen
         pts = np.empty((E, M, 2))

@@ -26,6 +26,7 @@ prediction is given, else at the next frame that has one).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -93,10 +94,10 @@ def _width(lines: np.ndarray, feet: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
     width: mean distance of each edge's middle from the other edge; enclosed: the smaller of the
     two, positive when each middle is on the other's negative side (the edges enclose the leg)."""
-    mid = feet.mean(axis=2)  # (L, 2, 2)
-    d12 = (lines[:, 0, :2] * mid[:, 1]).sum(axis=1) + lines[:, 0, 2]
-    d21 = (lines[:, 1, :2] * mid[:, 0]).sum(axis=1) + lines[:, 1, 2]
-    return -0.5 * (d12 + d21), np.minimum(-d12, -d21)
+    mid = 0.5 * (feet[:, :, 0] + feet[:, :, 1])  # (L, 2, 2) middle of each edge
+    # d[:, 0]: edge 1's line at edge 2's middle, d[:, 1]: edge 2's line at edge 1's middle
+    d = (lines[:, :, :2] * mid[:, ::-1]).sum(axis=-1) + lines[:, :, 2]
+    return -0.5 * (d[:, 0] + d[:, 1]), -d.max(axis=1)
 
 
 @dataclass
@@ -155,6 +156,7 @@ class Tracker:
         self._t = np.linspace(config.end_margin, 1.0 - config.end_margin, M)
         self._t_ends = self._t[[0, -1]]
         self._search = SiteSearch(config.search_range, config.window_inner, config.window_outer, config.search_prior)
+        self._pred_memo: tuple[Prediction, _Predicted] | None = None
 
     def set_camera(self, K: np.ndarray, width: int, height: int) -> None:
         """Change the camera matrix or image size (keeps the tracked lines). ValueError if invalid."""
@@ -165,7 +167,9 @@ class Tracker:
             raise ValueError(f"image size {width} x {height} is too small")
         self.K = K / K[2, 2]
         self.K_inv = np.linalg.inv(self.K)
+        self._K_inv_uv = np.ascontiguousarray(self.K_inv[:, :2].T)  # (2, 3): (u, v) @ it + K_inv[:, 2] = K^-1 (u, v, 1)
         self.width, self.height = int(width), int(height)
+        self._pred_memo = None
 
     def reset(self) -> None:
         """Forget the tracked lines: every leg is re-initialised from the next prediction."""
@@ -197,7 +201,11 @@ class Tracker:
         exp_width, exp_angle = self._exp_width, self._exp_angle
         status = np.full((4, 2), int(EdgeStatus.NO_PREDICTION), dtype=np.int64)
         init = np.zeros(4, dtype=bool)
-        pred = self._predicted(prediction) if prediction is not None else None
+        pred = None
+        if prediction is not None:  # the same Prediction object again (joints unchanged): same use of it
+            memo = self._pred_memo
+            pred = memo[1] if memo is not None and memo[0] is prediction else self._predicted(prediction)
+            self._pred_memo = (prediction, pred)
         if pred is not None:
             exp_width, exp_angle = pred.width, pred.angle
             if self._prev is not None and tracked.any():  # move with the prediction
@@ -407,17 +415,17 @@ class Tracker:
             np.where(resid > cfg.max_residual, int(EdgeStatus.RESIDUAL_TOO_LARGE), int(EdgeStatus.OK)),
         )
         edge_ok = st == int(EdgeStatus.OK)
-        both = edge_ok.all(axis=1)
+        both = edge_ok[:, 0] & edge_ok[:, 1]
         lines = res.lines.reshape(4, 2, 3)
-        width, enclosed = _width(lines, res.feet.reshape(4, 2, 2, 2))
-        w_ok = np.abs(width - exp_width) <= cfg.width_tolerance * np.maximum(exp_width, 1.0)
-        da = np.abs(_pair_angle(lines) - exp_angle)
-        a_ok = da <= np.radians(cfg.max_angle_error_deg)
-        leg_ok = both & (enclosed > 0.0) & w_ok & a_ok
+        feet = res.feet.reshape(4, 2, 2, 2)
+        width, enclosed = _width(lines, feet)
+        leg_ok = both & (enclosed > 0.0)
+        leg_ok &= np.abs(width - exp_width) <= cfg.width_tolerance * np.maximum(exp_width, 1.0)
+        leg_ok &= np.abs(_pair_angle(lines) - exp_angle) <= math.radians(cfg.max_angle_error_deg)
         if labels:
-            leg_ok &= self._labels_ok(lines, res.feet.reshape(4, 2, 2, 2))
-        st = np.where((both & ~leg_ok)[:, None], int(EdgeStatus.INCONSISTENT), st)
-        st = np.where(edge_ok & ~both[:, None], int(EdgeStatus.OTHER_EDGE_LOST), st)
+            leg_ok &= self._labels_ok(lines, feet)
+        st[both & ~leg_ok] = int(EdgeStatus.INCONSISTENT)
+        st[edge_ok & ~both[:, None]] = int(EdgeStatus.OTHER_EDGE_LOST)
         return np.repeat(leg_ok[:, None], 2, axis=1), st
 
     def _labels_ok(self, lines: np.ndarray, feet: np.ndarray) -> np.ndarray:
@@ -426,20 +434,17 @@ class Tracker:
         The fits keep each edge's side and the prediction is labelled, so this only fails when an
         edge was lost to a wrong structure; such a leg is reported inconsistent, never relabelled.
         """
-        ends = feet.mean(axis=1)  # (4, 2, 2): axis ends, between the two edges
-        ones = np.ones((4, 2, 1))
-        h = np.concatenate((ends, ones), axis=-1) @ self.K_inv.T  # (4, 2, 3) normalised a, b
-        a, b = h[:, 0], h[:, 1]
-        axb = np.stack(
-            (
-                a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
-                a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
-            ),
-            axis=-1,
-        )
-        sgn = ((lines @ self.K) * axb[:, None, :]).sum(axis=-1)  # (4, 2): c_n . (a x b) up to positive scales
+        ends = 0.5 * (feet[:, 0] + feet[:, 1])  # (4, 2, 2): axis ends, between the two edges
+        h = ends @ self._K_inv_uv + self.K_inv[:, 2]  # (4, 2, 3) normalised a, b: K^-1 (u, v, 1)
+        axb = ((h[:, 0] @ _SKEW).reshape(4, 3, 3) @ h[:, 1, :, None])[..., 0]  # (4, 3) a x b
+        sgn = ((lines @ self.K) @ axb[:, :, None])[..., 0]  # (4, 2): c_n . (a x b) up to positive scales
         return (sgn[:, 0] > 0.0) & (sgn[:, 1] < 0.0)
+
+
+# _SKEW[j, 3 i + k] = eps_ijk: (a @ _SKEW).reshape(..., 3, 3) is the cross-product matrix [a]x.
+_SKEW = np.zeros((3, 9))
+for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+    _SKEW[_j, 3 * _i + _k], _SKEW[_k, 3 * _i + _j] = 1.0, -1.0
 
 
 def _select(mask: np.ndarray, a: _Pass, b: _Pass) -> _Pass:

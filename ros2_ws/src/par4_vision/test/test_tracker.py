@@ -280,3 +280,20 @@ def test_config_validation():
         TrackerConfig(max_residual=float("nan"))
     with pytest.raises(ValueError, match="camera matrix"):
         Tracker(np.eye(2), 640, 480)
+
+
+def test_reused_prediction_object_tracks_like_a_fresh_copy(params, scene):
+    """The tracker keeps its per-prediction work for the same Prediction object (joints unchanged):
+    the edges are those of a fresh, equal prediction every frame."""
+    start, goal = np.asarray(params.start_pose), np.asarray(params.scenarios["rotation"])
+    frames = [scene.frame(start + s * (goal - start), noise=True) for s in (0.0, 0.0, 0.0, 0.02, 0.02)]
+    same, fresh = _tracker(params), _tracker(params)
+    pred = None
+    for k, f in enumerate(frames):
+        if k in (0, 3):
+            pred = predict_from_joints(params, f.q)
+        a = same.track(f.res.image, pred)
+        b = fresh.track(f.res.image, dataclasses.replace(pred))
+        for name in ("normal_pixel", "normal_camera", "residual", "num_samples", "valid", "status", "segments"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), name
+        assert a.valid.all()
