@@ -143,6 +143,7 @@ def fit_lines(
     np.square(feats[:, 1:3], out=feats[:, 3:5])
     np.multiply(feats[:, 1], feats[:, 2], out=feats[:, 5])
     mid = np.maximum((n_m - 1) // 2, 0)
+    med_first = None
     if initial is None and consensus_above is None:
         n, off = _tls(np.matmul(feats, w[:, :, None])[..., 0])
         r = np.matmul(xy, n[:, :, None])[..., 0] - off[:, None]
@@ -153,8 +154,10 @@ def fit_lines(
         r -= np.where(n_m > 0, srt[rows, mid], 0.0)[:, None]
         if initial is not None and consensus_above is not None:
             srt = np.sort(np.where(mask, np.abs(r), np.inf), axis=1)
-            bad = MAD_TO_SIGMA * np.where(n_m > 0, srt[rows, mid], 0.0) > consensus_above
+            med_first = srt[rows, mid]  # the first IRLS iteration's median |r| unless an edge restarts
+            bad = MAD_TO_SIGMA * np.where(n_m > 0, med_first, 0.0) > consensus_above
             if bad.any():
+                med_first = None
                 b = np.flatnonzero(bad)
                 cl = consensus_lines(points[b], mask[b], consensus_tol)
                 rb = points[b, :, 0] * cl[:, 0:1] + points[b, :, 1] * cl[:, 1:2] + cl[:, 2:3]
@@ -162,10 +165,11 @@ def fit_lines(
     scale = np.full(E, scale_floor)
     inl = mask
     n_in = n_m
-    for _ in range(max(iterations, 1) if initial is not None else iterations):
-        ar = np.abs(r)
-        srt = np.sort(np.where(inl, ar, np.inf), axis=1)
-        med = srt[rows, np.maximum((n_in - 1) // 2, 0)]
+    for it in range(max(iterations, 1) if initial is not None else iterations):
+        if it == 0 and med_first is not None:
+            med = med_first
+        else:
+            med = np.sort(np.where(inl, np.abs(r), np.inf), axis=1)[rows, np.maximum((n_in - 1) // 2, 0)]
         scale = np.maximum(MAD_TO_SIGMA * np.where(med < np.inf, med, 0.0), scale_floor)
         z = r * (1.0 / (TUKEY_C * scale))[:, None]
         inl = mask & (np.abs(z) < 1.0)
