@@ -27,6 +27,10 @@ TOPICS = [
     (names.SERVO_STATUS, "par4_interfaces/ServoStatus", "servo", "sim (lockstep), demo", "state, reason, e, V, qdot"),
     (names.SERVO_GOAL_EDGES, "par4_interfaces/LegEdges", "you", "servo", "new desired edges s*"),
     (names.SERVO_GOAL_POSE, "geometry_msgs/PoseStamped", "you", "servo", "new desired pose (s* from the model)"),
+    (names.SERVO_DESIRED_EDGES, "par4_interfaces/LegEdges", "servo", "recorder, reprocess",
+     "the s* in use: on each new goal (transient local), then every second"),
+    (names.SERVO_DESIRED_JOINTS, "sensor_msgs/JointState", "servo", "recorder, reprocess",
+     "its q* when known, same stamp"),
 ]
 
 

@@ -210,7 +210,7 @@ def test_bag_replays_into_a_fresh_servo_with_the_recorded_commands(runs, tmp_pat
     try:
         replay = subprocess.run(
             [find_executable("par4"), "replay", str(bag), "--topics", "/" + names.JOINT_STATES, "/" + names.LEG_EDGES,
-             "--no-keys", "--wait-subscribers", "20"],
+             "--no-keys", "--wait-subscribers", "20", "--rate", "0.5"],
             env=ros_env(), capture_output=True, text=True, timeout=300,
         )  # fmt: skip
         assert replay.returncode == 0, replay.stderr[-2000:]
@@ -229,6 +229,23 @@ def test_bag_replays_into_a_fresh_servo_with_the_recorded_commands(runs, tmp_pat
     moving = [k for k in same if np.abs(recorded[k]).max() > 1e-3]
     assert len(moving) > 100
     assert math.isfinite(float(np.abs(np.array([answers[k] for k in common])).max()))
+
+
+def test_the_bag_holds_the_goal_and_reprocessing_it_gives_the_recorded_commands(runs):
+    """The taught goal reaches the bag (servo/desired_edges and its q* on servo/desired_joints), and
+    `par4 reprocess --stage servo` with it gives the recorded commands."""
+    from par4_bag.reprocess import run as reprocess
+
+    run = runs["general"]
+    bag = open_bag(Path(run.run_dir) / "bag")
+    desired = [deserialize(m.type_name, m.data) for m in bag.messages(["/" + names.SERVO_DESIRED_EDGES])]
+    assert desired and all(d.edges == desired[0].edges for d in desired)
+    result = reprocess(bag, "servo")
+    assert any(names.SERVO_DESIRED_EDGES in n for n in result.notes), result.notes
+    assert result.matched > 100 and result.overall["state agrees [%]"] == 100.0
+    # As in the replay above: a frame whose joint state reached the live servo after its edges was
+    # paired with the one before; every other frame gives the very same command.
+    assert result.overall["same command (1e-9 rad/s) [%]"] >= 98.0, result.overall
 
 
 def test_ctrl_c_stops_the_demo_and_keeps_a_readable_bag(tmp_path):

@@ -130,6 +130,8 @@ def par4_topics(namespace: str = "") -> str:
         names.SERVO_STATUS: "par4_interfaces/msg/ServoStatus",
         names.SERVO_GOAL_EDGES: "par4_interfaces/msg/LegEdges",
         names.SERVO_GOAL_POSE: "geometry_msgs/msg/PoseStamped",
+        names.SERVO_DESIRED_EDGES: "par4_interfaces/msg/LegEdges",
+        names.SERVO_DESIRED_JOINTS: "sensor_msgs/msg/JointState",
     }
     prefix = namespace.rstrip("/")
     return ";".join(f"{prefix}/{name}={type_name}" for name, type_name in types.items())

@@ -59,12 +59,15 @@ try:
         "pose": _names.GROUND_TRUTH_POSE,
         "goal_edges": _names.SERVO_GOAL_EDGES,
         "goal_pose": _names.SERVO_GOAL_POSE,
+        "desired_edges": _names.SERVO_DESIRED_EDGES,
+        "desired_joints": _names.SERVO_DESIRED_JOINTS,
     }
 except ImportError:  # pragma: no cover - the workspace always has it
     TOPICS = {
         "image": "camera/image_raw", "edges": "leg_edges", "status": "servo/status",
         "commands": "servo/commands", "joints": "joint_states", "pose": "ground_truth/pose",
-        "goal_edges": "servo/goal_edges", "goal_pose": "servo/goal_pose",
+        "goal_edges": "servo/goal_edges", "goal_pose": "servo/goal_pose", "desired_edges": "servo/desired_edges",
+        "desired_joints": "servo/desired_joints",
     }
 TYPES = {
     "image": "sensor_msgs/msg/Image",
@@ -75,6 +78,8 @@ TYPES = {
     "pose": "geometry_msgs/msg/PoseStamped",
     "goal_edges": "par4_interfaces/msg/LegEdges",
     "goal_pose": "geometry_msgs/msg/PoseStamped",
+    "desired_edges": "par4_interfaces/msg/LegEdges",
+    "desired_joints": "sensor_msgs/msg/JointState",
 }
 
 

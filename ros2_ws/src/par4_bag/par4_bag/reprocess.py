@@ -10,10 +10,12 @@ compare what it gives now with what was recorded (``par4 reprocess BAG --stage v
 
 The stages are small Protocols; the defaults wrap :class:`par4_vision.tracker.Tracker` (with
 :class:`par4_vision.prediction.PosePredictor`) and :class:`par4_servo.control.Controller` (goal from
-``--goal``, else the recorded ``servo/goal_edges``, ``servo/goal_pose`` or the bag's ``goal``
-metadata). ``--impl module:factory`` runs another implementation: ``factory(params, bag, options)``
-returns an object with the stage's ``process`` method. The model (robot, camera) is the one the
-recorder stored in the bag (``par4_params``), else ``--params-file``, else the packaged one.
+``--goal``, else the last recorded ``servo/desired_edges`` (the s* the servo used, with its q* from
+``servo/desired_joints``), else
+``servo/goal_edges``, ``servo/goal_pose`` or the bag's ``goal`` metadata). ``--impl module:factory``
+runs another implementation: ``factory(params, bag, options)`` returns an object with the stage's
+``process`` method. The model (robot, camera) is the one the recorder stored in the bag
+(``par4_params``), else ``--params-file``, else the packaged one.
 """
 
 from __future__ import annotations
@@ -124,16 +126,19 @@ class ControllerStage:
               ) -> tuple[Any, str]:
         if goal is not None:
             return from_pose(params, parse_goal(goal), source="--goal"), "--goal"
-        topic = find_topic(bag, TOPICS["goal_edges"], TYPES["goal_edges"])
-        if topic is not None:
+        for key in ("desired_edges", "goal_edges"):
+            topic = find_topic(bag, TOPICS[key], TYPES[key])
+            if topic is None:
+                continue
             last = None
             for m in bag.messages(topics=[topic.name]):
                 last = m
             if last is not None:
                 msg = deserialize(last.type_name, last.data)
                 e = _edges(msg)
+                q = _desired_joints(bag, _stamp(msg.header)) if key == "desired_edges" else None
                 return from_edges(params, e.normal_camera.reshape(4, 2, 3), e.normal_pixel.reshape(4, 2, 3),
-                                  e.valid.reshape(4, 2), source=topic.name), topic.name
+                                  e.valid.reshape(4, 2), q=q, source=topic.name), topic.name
         topic = find_topic(bag, TOPICS["goal_pose"], TYPES["goal_pose"])
         if topic is not None:
             for m in bag.messages(topics=[topic.name]):
@@ -143,8 +148,8 @@ class ControllerStage:
                                  source=topic.name), topic.name
         if "goal" in bag.custom_data:
             return from_pose(params, parse_goal(bag.custom_data["goal"]), source="bag metadata"), "bag metadata"
-        raise ReprocessError("no goal: give --goal X Y Z THETA_DEG (the bag has no servo/goal_edges, "
-                             "servo/goal_pose or 'goal' metadata)")
+        raise ReprocessError("no goal: give --goal X Y Z THETA_DEG (the bag has no servo/desired_edges, "
+                             "servo/goal_edges, servo/goal_pose or 'goal' metadata)")
 
     def process(self, edges: EdgesResult, joints: np.ndarray | None, stamp_ns: int) -> ServoResult:
         from par4_servo.status import Reason, ServoState
@@ -181,6 +186,28 @@ def _stamp(header: Any) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
+_JOINT_NAMES = ("q1", "q2", "q3", "q4")
+
+
+def _positions(js: Any) -> np.ndarray | None:
+    """JointState -> (4,) positions in the order q1..q4, None when a joint is missing."""
+    index = {n: k for k, n in enumerate(js.name)}
+    if len(js.position) != len(js.name) or not all(n in index for n in _JOINT_NAMES):
+        return None
+    return np.array([js.position[index[n]] for n in _JOINT_NAMES], dtype=float)
+
+
+def _desired_joints(bag: Bag, stamp_ns: int) -> np.ndarray | None:
+    """The q* the servo published with its desired edges of ``stamp_ns`` (None if not recorded)."""
+    topic = find_topic(bag, TOPICS["desired_joints"], TYPES["desired_joints"])
+    if topic is None:
+        return None
+    for _m, js in _decoded(bag, topic.name, None):
+        if _stamp(js.header) == stamp_ns:
+            return _positions(js)
+    return None
+
+
 class JointHistory:
     """Joint positions by stamp; :meth:`at_or_before` pairs them as the nodes do."""
 
@@ -190,16 +217,11 @@ class JointHistory:
         topic = find_topic(bag, TOPICS["joints"], TYPES["joints"])
         if topic is None:
             return
-        order = ("q1", "q2", "q3", "q4")
         pairs = []
-        for m in bag.messages(topics=[topic.name]):
-            try:
-                js = deserialize(m.type_name, m.data)
-            except DecodeError:
-                continue
-            index = {n: k for k, n in enumerate(js.name)}
-            if all(n in index for n in order) and len(js.position) == len(js.name):
-                pairs.append((_stamp(js.header), np.array([js.position[index[n]] for n in order], dtype=float)))
+        for _m, js in _decoded(bag, topic.name, None):
+            q = _positions(js)
+            if q is not None:
+                pairs.append((_stamp(js.header), q))
         pairs.sort(key=lambda p: p[0])
         self.stamps = [p[0] for p in pairs]
         self.values = [p[1] for p in pairs]
@@ -371,8 +393,10 @@ def reprocess_servo(bag: Bag, stage: ServoStage, max_frames: int | None = None) 
         for k in range(4):
             out.rows.append({"joint": f"q{k + 1}", "abs dqdot median [rad/s]": float(np.median(d[:, k])),
                              "abs dqdot max [rad/s]": float(d[:, k].max())})
+    identical = sum(int(d.max() <= 1e-9) for d in dq)  # the same pairing and goal give the same command
     out.overall = {"cycles computed": n, "with recorded status": out.matched,
                    "state agrees [%]": 100.0 * same_state / out.matched if out.matched else None,
+                   "same command (1e-9 rad/s) [%]": 100.0 * identical / out.matched if out.matched else None,
                    "abs(‖e‖ now - ‖e‖ then) max": _stat(de)[1],
                    "relative ‖e‖ difference max": _stat(rel_e)[1]}
     return out

@@ -76,5 +76,6 @@ def test_par4_preset_topics_parse():
     topics = parse_topics(par4_topics("/robot1/"))
     assert topics["/robot1/camera/image_raw"] == "sensor_msgs/msg/Image"
     assert topics["/robot1/servo/status"] == "par4_interfaces/msg/ServoStatus"
-    assert len(topics) == 9
+    assert topics["/robot1/servo/desired_joints"] == "sensor_msgs/msg/JointState"
+    assert len(topics) == 11
     assert validate({"topics": par4_topics()})["topics"] == par4_topics()

@@ -143,11 +143,13 @@ def test_servo_core_reproduces_its_own_recording(tmp_path):
     result = run(bag, "servo")
     assert (result.frames, result.matched) == (12, 12)
     assert result.overall["state agrees [%]"] == 100.0
+    assert result.overall["same command (1e-9 rad/s) [%]"] == 100.0
     assert max(r["abs dqdot max [rad/s]"] for r in result.rows) < 1e-12
     assert any("goal from bag metadata" in n for n in result.notes)
     # a changed setting shows up in the comparison
     changed = run(bag, "servo", options={"adaptive_gain": False, "gain": 2.0})
     assert max(r["abs dqdot max [rad/s]"] for r in changed.rows) > 1e-6
+    assert changed.overall["same command (1e-9 rad/s) [%]"] < 100.0
     # another implementation, by module:factory
     same = run(bag, "servo", impl="par4_bag.reprocess:ControllerStage")
     assert max(r["abs dqdot max [rad/s]"] for r in same.rows) < 1e-12

@@ -12,6 +12,8 @@ SERVO_COMMANDS = "servo/commands"  # std_msgs/Float64MultiArray, 4 joint velocit
 SERVO_STATUS = "servo/status"  # par4_interfaces/ServoStatus, par4_servo
 SERVO_GOAL_EDGES = "servo/goal_edges"  # par4_interfaces/LegEdges: desired edges s*
 SERVO_GOAL_POSE = "servo/goal_pose"  # geometry_msgs/PoseStamped: desired pose, edges by the model
+SERVO_DESIRED_EDGES = "servo/desired_edges"  # par4_interfaces/LegEdges: the s* in use (bags hold the goal)
+SERVO_DESIRED_JOINTS = "servo/desired_joints"  # sensor_msgs/JointState: its q*, when known (same stamp)
 
 # Services.
 CAPTURE_GOAL = "~/capture_goal"  # std_srvs/Trigger on the servo node: current edges become s*

@@ -22,6 +22,7 @@ __all__ = [
     "edges_to_arrays",
     "arrays_to_edges",
     "joints_from_msg",
+    "joints_msg",
     "pose_from_msg",
     "stamp_ns",
     "command_msg",
@@ -85,6 +86,14 @@ def joints_from_msg(msg: JointState) -> tuple[np.ndarray | None, str]:
     if missing:
         return None, f"missing joints {missing}"
     return np.array([float(msg.position[index[n]]) for n in names.JOINT_NAMES]), ""
+
+
+def joints_msg(q: np.ndarray, stamp) -> JointState:
+    """(4,) joint positions [rad] -> JointState named names.JOINT_NAMES."""
+    msg = JointState(name=list(names.JOINT_NAMES), position=[float(v) for v in q])
+    msg.header.stamp = stamp
+    msg.header.frame_id = names.BASE_FRAME
+    return msg
 
 
 def pose_from_msg(msg: PoseStamped) -> np.ndarray:

@@ -18,7 +18,7 @@ from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -33,7 +33,16 @@ from .config import ConfigError
 from .control import Controller, ServoOutput
 from .goal import GoalError, goal_from_edges, goal_from_pose
 from .goal_io import GoalFileError, load_goal_edges
-from .messages import command_msg, edges_to_arrays, joints_from_msg, pose_from_msg, stamp_ns, status_msg
+from .messages import (
+    arrays_to_edges,
+    command_msg,
+    edges_to_arrays,
+    joints_from_msg,
+    joints_msg,
+    pose_from_msg,
+    stamp_ns,
+    status_msg,
+)
 from .node_params import SCHEMA, SCHEMA_BY_NAME, check_value, goal_pose_from_param, servo_config
 from .safety import Watchdog
 from .status import Reason, ServoState
@@ -70,6 +79,14 @@ class ServoNode(Node):
         self.joints: deque[tuple[int, np.ndarray | None, str]] = deque(maxlen=self.values["joint_history"])
         self.last_publish_ns: int | None = None
         self.last_state: tuple[ServoState, str] | None = None
+        # s* in use: transient local for late subscribers, and again every second for recorders that
+        # subscribed (volatile) before this node existed, so a bag always holds the goal.
+        latched = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pub_desired = self.create_publisher(LegEdges, names.SERVO_DESIRED_EDGES, latched)
+        self.pub_desired_q = self.create_publisher(JointState, names.SERVO_DESIRED_JOINTS, latched)
+        self.desired_msg: LegEdges | None = None
+        self.desired_q_msg: JointState | None = None
         self._load_initial_goal()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # --- QoS: reliable, depth >= 10 on every loop topic (lockstep protocol) ---
@@ -84,6 +101,7 @@ class ServoNode(Node):
         self.create_subscription(PoseStamped, names.SERVO_GOAL_POSE, self._on_goal_pose, qos)
         self.create_service(Trigger, names.CAPTURE_GOAL, self._on_capture)
         self.create_timer(1.0 / self.values["watchdog_rate"], self._on_watchdog)
+        self.create_timer(1.0, self._republish_desired)
         self.get_logger().info(
             f"servo ready: feature_space {self.config.feature_space}, interaction {self.config.interaction}, "
             f"goal {'none' if self.controller.goal is None else self.controller.goal.source}"
@@ -113,6 +131,18 @@ class ServoNode(Node):
         self.controller.set_goal(goal)
         q = "" if goal.q is None else (" (q* estimated from the edges)" if goal.q_estimated else " (q* known)")
         self.get_logger().info(f"new goal from {goal.source}{q}")
+        e, stamp = goal.edges, self.get_clock().now().to_msg()
+        self.desired_msg = arrays_to_edges(e.n_c, e.n_p, e.valid, stamp)
+        self.desired_q_msg = None if goal.q is None else joints_msg(goal.q, stamp)
+        self._republish_desired()
+
+    def _republish_desired(self) -> None:
+        """The goal in use (again: same messages, same stamp, the time it was set)."""
+        if self.desired_msg is None or self.controller.goal is None:
+            return
+        if self.desired_q_msg is not None:  # first, so a reader has q* when the edges come
+            self.pub_desired_q.publish(self.desired_q_msg)
+        self.pub_desired.publish(self.desired_msg)
 
     def _reject(self, why: str) -> None:
         self.controller.reject_goal(why)

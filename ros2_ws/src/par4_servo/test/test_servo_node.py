@@ -14,7 +14,7 @@ from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -23,7 +23,7 @@ from par4_bringup.processes import NodeProcess, find_executable, ros_args, wait_
 from par4_bringup.ros_env import ros_env
 from par4_description import load_params, model_edges, names
 from par4_interfaces.msg import LegEdges, ServoStatus
-from par4_servo.messages import arrays_to_edges
+from par4_servo.messages import arrays_to_edges, edges_to_arrays
 
 pytestmark = pytest.mark.ros
 PARAMS = load_params()
@@ -309,6 +309,23 @@ def test_goal_topics(fresh):
     fresh.spin(0.3)
     s = fresh.cycle()
     assert s.state == S.STATE_FAULT and "unreachable" in s.reason and _zero(s)
+
+
+def test_the_goal_in_use_is_published_for_late_subscribers(fresh):
+    """servo/desired_edges: transient local, so a subscriber that comes after the goal still gets it."""
+    g = model_edges(PARAMS, None, PARAMS.scenarios["rotation"])
+    fresh.pub_goal_edges.publish(arrays_to_edges(g.n_c, g.n_p, ALL))
+    fresh.spin(0.3)
+    got: list[LegEdges] = []
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    sub = fresh.node.create_subscription(LegEdges, names.SERVO_DESIRED_EDGES, got.append, latched)
+    try:
+        assert fresh.spin_until(lambda: bool(got), 10.0), "no servo/desired_edges"
+        arrays, _, _ = edges_to_arrays(got[-1])
+        assert arrays is not None and arrays[2].all()
+        assert np.allclose(arrays[0], g.n_c, atol=1e-12) and np.allclose(arrays[1], g.n_p, atol=1e-12)
+    finally:
+        fresh.node.destroy_subscription(sub)
 
 
 def test_joint_limit_and_startup_errors(ros, tmp_path):

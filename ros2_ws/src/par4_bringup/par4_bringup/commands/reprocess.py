@@ -17,7 +17,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a setting of the stage (vision: a TrackerConfig field, servo: a servo node parameter)")
     p.add_argument("--goal", nargs=4, type=float, metavar=("X", "Y", "Z", "THETA_DEG"),
-                   help="servo goal pose (default: the recorded servo/goal_edges, servo/goal_pose or metadata)")
+                   help="servo goal pose (default: the recorded servo/desired_edges, servo/goal_edges, "
+                   "servo/goal_pose or metadata)")
     p.add_argument("--params-file", help="robot/camera model (default: the one stored in the bag)")
     p.add_argument("--impl", metavar="MODULE:FACTORY", help="another implementation of the stage")
     p.add_argument("--max-frames", type=int, default=None, help="stop after this many images / edges")
