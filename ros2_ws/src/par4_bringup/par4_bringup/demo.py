@@ -62,7 +62,9 @@ class DemoConfig:
     record: bool = True
     quiet: bool = False
     domain_id: int | None = None
-    recorder_niceness: int = 10  # the recorder yields the CPU to sim, vision and servo (2-core machines)
+    # Realtime: the recorder (nice 10) yields the CPU to sim, vision and servo on a small machine. Not
+    # in lockstep, where the loop waits for itself only and a starved recorder would lose messages.
+    recorder_niceness: int | None = None  # None: 10 in realtime, 0 in lockstep
     extra: dict[str, dict[str, object]] = field(default_factory=dict)  # node -> extra ROS parameters
 
 
@@ -311,7 +313,10 @@ def run_demo(config: DemoConfig) -> DemoResult:
         order = ["recorder", "servo", "vision", "sim"] if config.record else ["servo", "vision", "sim"]
         for node_name in order:
             argv = [find_executable(EXECUTABLES[node_name]), *ros_args(nodes[node_name])]
-            nice = config.recorder_niceness if node_name == "recorder" else 0
+            nice = 0
+            if node_name == "recorder":
+                nice = config.recorder_niceness if config.recorder_niceness is not None else (
+                    10 if config.mode == "realtime" else 0)
             group.add(NodeProcess(node_name, argv, env, logs, niceness=nice))
             if node_name == "recorder":
                 time.sleep(1.0)  # let it subscribe before the data starts
