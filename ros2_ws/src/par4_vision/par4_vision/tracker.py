@@ -42,6 +42,7 @@ __all__ = ["Tracker", "TrackerConfig", "prepare_image", "SampleState"]
 
 
 _ROWS8 = np.arange(8)
+_ONES3 = np.ones(3)
 
 
 class SampleState:
@@ -157,6 +158,7 @@ class Tracker:
         self._t_ends = self._t[[0, -1]]
         self._search = SiteSearch(config.search_range, config.window_inner, config.window_outer, config.search_prior)
         self._pred_memo: tuple[Prediction, _Predicted] | None = None
+        self._box: tuple[np.ndarray, np.ndarray] | None = None  # (lo, hi) [px] of the profiles' room in the image
 
     def set_camera(self, K: np.ndarray, width: int, height: int) -> None:
         """Change the camera matrix or image size (keeps the tracked lines). ValueError if invalid."""
@@ -170,6 +172,7 @@ class Tracker:
         self._K_inv_uv = np.ascontiguousarray(self.K_inv[:, :2].T)  # (2, 3): (u, v) @ it + K_inv[:, 2] = K^-1 (u, v, 1)
         self.width, self.height = int(width), int(height)
         self._pred_memo = None
+        self._box = None
 
     def reset(self) -> None:
         """Forget the tracked lines: every leg is re-initialised from the next prediction."""
@@ -211,7 +214,7 @@ class Tracker:
             if self._prev is not None and tracked.any():  # move with the prediction
                 feet = feet + (pred.feet - self._prev.feet)
                 lines = line_through(feet[..., 0, :], feet[..., 1, :], lines)
-            gap = np.abs((pred.lines[:, :, None, :2] * feet).sum(axis=-1) + pred.lines[:, :, None, 2]).max(axis=(1, 2))
+            gap = np.abs((feet @ pred.lines[..., :2, None])[..., 0] + pred.lines[..., 2:3]).reshape(4, 4).max(axis=1)
             init = pred.usable & ~(tracked & (gap <= cfg.max_prediction_gap))
             tracked &= pred.usable & ~init
             status[~pred.usable] = int(EdgeStatus.DEGENERATE)
@@ -278,9 +281,9 @@ class Tracker:
                 self._exp_angle = np.where(ok, _pair_angle(out_lines), self._exp_angle)
         else:
             self._exp_width, self._exp_angle = pred.width, pred.angle
-        p_n = out_lines / np.sqrt((out_lines * out_lines).sum(axis=-1, keepdims=True)).clip(1e-300)
+        p_n = out_lines / np.maximum(np.sqrt((out_lines * out_lines) @ _ONES3), 1e-300)[..., None]
         c_n = p_n @ self.K
-        c_n /= np.sqrt((c_n * c_n).sum(axis=-1, keepdims=True)).clip(1e-300)
+        c_n /= np.maximum(np.sqrt((c_n * c_n) @ _ONES3), 1e-300)[..., None]
         v3 = valid[..., None]
         M = int(cfg.samples_per_edge)
         out = EdgeSet(
@@ -302,7 +305,7 @@ class Tracker:
         cfg = self.config
         lines = _unit2(np.asarray(prediction.n_pixel, dtype=float))
         ends = np.asarray(prediction.ends, dtype=float)
-        finite = np.isfinite(lines).all(axis=(1, 2)) & np.isfinite(ends).all(axis=(1, 2))
+        finite = np.isfinite(lines.reshape(4, 6)).all(axis=1) & np.isfinite(ends.reshape(4, 4)).all(axis=1)
         if not finite.all():
             lines = np.where(finite[:, None, None], lines, 0.0)
             ends = np.where(finite[:, None, None], ends, 0.0)
@@ -310,17 +313,18 @@ class Tracker:
         width, _ = _width(lines, feet)
         # Fraction of the axis inside the image, with room for the profiles (16 points; 1 when both
         # ends are inside, the image being convex).
-        m = cfg.search_range * 1.5 + cfg.window_outer + 2.0
-        lo, hi = np.array([m, m]), np.array([self.width - 1 - m, self.height - 1 - m])
-        ends_in = ((ends >= lo) & (ends <= hi)).all(axis=(1, 2))
-        inside = np.ones(4)
-        if not ends_in.all():
+        if self._box is None:
+            m = cfg.search_range * 1.5 + cfg.window_outer + 2.0
+            self._box = np.array([m, m]), np.array([self.width - 1 - m, self.height - 1 - m])
+        lo, hi = self._box
+        in_image = finite & np.asarray(prediction.in_front, dtype=bool)
+        if not ((ends >= lo) & (ends <= hi)).all():  # else inside = 1 >= min_in_image for every leg
             t = np.linspace(0.0, 1.0, 16)[None, :, None]
             pts = ends[:, 0:1] + t * (ends[:, 1:2] - ends[:, 0:1])
             inside = ((pts >= lo) & (pts <= hi)).all(axis=-1).mean(axis=1)
+            in_image &= inside >= cfg.min_in_image
         d = ends[:, 1] - ends[:, 0]
         length = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
-        in_image = finite & np.asarray(prediction.in_front, dtype=bool) & (inside >= cfg.min_in_image)
         elongated = (width > 1.0) & (length > 4.0 * width)
         return _Predicted(
             lines=lines,
