@@ -1,4 +1,4 @@
-"""Synthetic camera images of the Par4 with sub-pixel-exact leg silhouettes (numpy + OpenCV, no ROS).
+"""Synthetic camera images of the Par4 with sub-pixel-exact leg silhouettes (numpy, numba, OpenCV; no ROS).
 
 What is drawn: the eight forearm legs (both legs of each parallelogram), the four arms, the elbow
 crossbars, the nacelle (two plates and the rod) and, optionally, a moving distractor, over a
@@ -17,8 +17,8 @@ camera model (cx = 320 for a 640 px wide image).
 Cylinders are shaded across their width (flat within ``Appearance.rim`` px of each edge, brighter
 in the middle); plates and the distractor are flat. Only pixels near each solid are computed:
 every image row of a solid is split analytically into boundary pixels (anti-aliased, exact
-coverage) and interior pixels (coverage 1: shaded per pixel, or, for flat solids, filled by
-OpenCV inside the outline moved 1.5 px inwards, the rest of the band being computed exactly).
+coverage) and interior pixels (coverage 1, shaded per pixel). The geometry (solids as convex pixel
+polygons) is numpy; the rasterisation is one compiled kernel (``raster_kernels``, numba; issue 3).
 Compositing is done on the uint8 image (each written pixel rounded once).
 
 Image pixel pipeline: solids over the background, then optional Gaussian blur (optics), gain and
@@ -44,15 +44,12 @@ import numpy as np
 
 from par4_description.params import Par4Params
 
+from .raster_kernels import rasterise
 from .scene import Appearance, RobotSolids, plate_outlines, robot_solids
 
 __all__ = ["RenderOptions", "RenderResult", "Renderer", "cylinder_edge_normals"]
 
-_INACTIVE = np.array([1e-12, 0.0, -1e9])  # a side every pixel is far inside of (a != 0, see _row_intervals)
-_FILL_INSET = 1.5  # [px] flat solids: OpenCV fills the outline moved this much inwards...
-_FILL_SAFE = 2.5  # [px] ...which surely covers the pixels this deep; the rest is computed exactly
-_FILL_SHIFT = 8  # fractional bits of the vertices given to cv2.fillConvexPoly
-_FILL_SCALE = float(1 << _FILL_SHIFT)
+_INACTIVE = np.array([1e-12, 0.0, -1e9])  # a side every pixel is far inside of (a != 0, see raster_kernels)
 
 
 @dataclass
@@ -178,26 +175,6 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def _row_intervals(a: np.ndarray, e: np.ndarray, tau_in: np.ndarray, width: int) -> tuple[np.ndarray, ...]:
-    """Integer columns of each row where every side k has a_k u + e_k < 0.5 (coverage > 0): [lo, hi],
-    and where every side has a_k u + e_k <= tau_in (tau_in (rows,) <= -0.5): [ilo, ihi].
-
-    a, e: (K, rows) side coefficients on each row, a != 0 (a horizontal side has a = +-1e-12, so
-    that it bounds u at +-1e12 px: no bound, or an empty row). Bounds are clipped to [-3, width + 2].
-    """
-    inv = 1.0 / a
-    b = np.empty((2, *a.shape))
-    np.multiply(0.5 - e, inv, out=b[0])  # a u + e = tau  <=>  u = (tau - e) / a
-    np.multiply(tau_in - 0.5, inv, out=b[1])
-    b[1] += b[0]
-    neg = a < 0.0
-    lo = np.where(neg, b, -np.inf).max(axis=1)  # (2, rows): sides with a < 0 bound u from below
-    hi = np.where(neg, np.inf, b).min(axis=1)
-    lo = np.ceil(np.minimum(np.maximum(lo, -2.0), width + 2.0)).astype(np.int64)  # (ufuncs: np.clip is slower)
-    hi = np.floor(np.minimum(np.maximum(hi, -3.0), width + 1.0)).astype(np.int64)
-    return lo[0], hi[0], lo[1], hi[1]
-
-
 def _polygon_sides(verts: np.ndarray) -> np.ndarray:
     """Sides (V, 3) of a convex polygon given by its vertices (V, 2) in pixels, interior negative.
 
@@ -217,50 +194,6 @@ def _polygon_sides(verts: np.ndarray) -> np.ndarray:
             a, b, c = -a, -b, -c
         out.append((a, b, c))
     return np.array(out)
-
-
-def _inset_polygon(sides: np.ndarray, inset: float) -> np.ndarray | None:
-    """Vertices (V, 2) of the convex polygon of cyclic ``sides`` (V, 3) moved ``inset`` px inwards,
-    or None when it vanishes (the polygon is thinner than 2 inset). Plain Python: V is small."""
-    s = [(a, b, c + inset) for a, b, c in sides.tolist()]
-    n = len(s)
-    pts = []
-    for k in range(n):  # vertex k: sides k - 1 and k
-        (ap, bp, cp), (a, b, c) = s[k - 1], s[k]
-        w = ap * b - bp * a
-        if abs(w) < 1e-12:
-            return None
-        pts.append(((bp * c - cp * b) / w, (cp * a - ap * c) / w))
-    for u, v in pts:  # a vertex outside: the polygon flipped
-        if any(a * u + b * v + c > 1e-6 for a, b, c in s):
-            return None
-    return np.array(pts)
-
-
-def _layers(vmin: np.ndarray, vmax: np.ndarray) -> np.ndarray:
-    """Greedy layering of boxes (P, 2) taken in draw order: a box goes one layer above the highest
-    earlier box it overlaps. -> (P,) layer of each box."""
-    over = (
-        (vmin[:, None, 0] <= vmax[None, :, 0])
-        & (vmin[None, :, 0] <= vmax[:, None, 0])
-        & (vmin[:, None, 1] <= vmax[None, :, 1])
-        & (vmin[None, :, 1] <= vmax[:, None, 1])
-    )
-    rows, cols = np.nonzero(np.tril(over, -1))
-    layer = [0] * len(vmin)
-    for p, q in zip(rows.tolist(), cols.tolist(), strict=True):  # row-major: every q < p comes before p's use
-        if layer[q] >= layer[p]:
-            layer[p] = layer[q] + 1
-    return np.array(layer, dtype=np.int64)
-
-
-def _expand(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """Integer runs [start, start + count) concatenated: (N,), (N,) -> (sum counts,)."""
-    total = int(counts.sum())
-    if total == 0:
-        return np.empty(0, dtype=np.int64)
-    first = np.cumsum(counts) - counts
-    return np.arange(total, dtype=np.int64) + np.repeat(starts - first, counts)
 
 
 class Renderer:
@@ -436,7 +369,6 @@ class Renderer:
         verts = np.empty((n, kmax, 2))
         verts[:n_cyl, :4] = corners
         verts[:n_cyl, 4:] = corners[:, 3:4]
-        nverts = np.full(n, 4)
         edge = np.empty(n)
         amp = np.zeros(n)
         depth = np.empty(n)
@@ -448,9 +380,9 @@ class Renderer:
             nv = len(px)
             L[m, :nv] = _polygon_sides(px)
             verts[m, :nv], verts[m, nv:] = px, px[-1]
-            nverts[m], edge[m], depth[m] = nv, grey, zz
+            edge[m], depth[m] = grey, zz
         valid &= np.isfinite(L).all(axis=(1, 2)) & np.isfinite(verts).all(axis=(1, 2))
-        flat = np.abs(L[..., 0]) < 1e-12  # horizontal sides: a = +-1e-12 (see _row_intervals)
+        flat = np.abs(L[..., 0]) < 1e-12  # horizontal sides: a = +-1e-12 (see raster_kernels)
         L[..., 0][flat] = 1e-12
         tag = np.zeros(n, dtype=np.int64)
         tag[:8] = np.arange(1, 9)
@@ -458,7 +390,6 @@ class Renderer:
         prims = {
             "lines": L[keep],
             "verts": verts[keep],
-            "nverts": nverts[keep],
             "edge": edge[keep],
             "amp": amp[keep],
             "depth": depth[keep],
@@ -470,122 +401,15 @@ class Renderer:
         return prims, legs
 
     def _rasterise(self, prims, order: np.ndarray) -> np.ndarray:
-        """Composite the primitives, drawn in ``order``, over the background: -> (H, W) uint8.
+        """Composite the primitives, drawn in ``order`` (far first), over the background: -> (H, W) uint8.
 
-        Per image row of each primitive, the columns with coverage > 0 and those with coverage 1
-        follow analytically from its sides; only the pixels in between (the anti-aliased band) get
-        the per-side distance computation. Primitives whose boxes do not overlap share a layer and
-        are composited together; layers keep the painter's order of overlapping primitives.
+        One compiled kernel (``raster_kernels.rasterise``): per image row of each primitive, the columns
+        with coverage > 0 and those with coverage 1 follow analytically from its sides; only the pixels
+        in between (the anti-aliased band) get the per-side distance computation.
         """
-        W, H = self.width, self.height
-        verts = prims["verts"][order]
-        vmin, vmax = verts.min(axis=1), verts.max(axis=1)
-        lay = _layers(vmin - 1.5, vmax + 1.5)
-        perm = np.argsort(lay, kind="stable")
-        order, layer = order[perm], lay[perm]
-        verts, vmin, vmax = verts[perm], vmin[perm], vmax[perm]
-        lines = prims["lines"][order]
-        edge, amp = prims["edge"][order], prims["amp"][order]
-        # Flat solids: OpenCV fills their outline moved _FILL_INSET px inwards (when it exists).
-        fills = {}
-        for p in np.flatnonzero(amp == 0.0):
-            inset = _inset_polygon(lines[p, : prims["nverts"][order[p]]], _FILL_INSET)
-            if inset is not None:
-                fills[int(p)] = np.rint(inset * _FILL_SCALE).astype(np.int32)
-        filled = np.zeros(len(order), dtype=bool)
-        filled[list(fills)] = True
-        # Rows of each primitive: bounding box of its vertices, with a margin for the anti-aliasing.
-        r0 = np.minimum(np.maximum(np.floor(vmin[:, 1]) - 3, 0), H).astype(np.int64)
-        r1 = np.minimum(np.maximum(np.ceil(vmax[:, 1]) + 3, -1), H - 1).astype(np.int64)
-        cols_in = (vmax[:, 0] >= -3) & (vmin[:, 0] <= W + 2)
-        nrows = np.where(cols_in, np.maximum(r1 - r0 + 1, 0), 0)
-        v = _expand(r0, nrows)
-        LT = np.repeat(lines.transpose(2, 1, 0), nrows, axis=2)  # (3, K, rows)
-        a = LT[0]
-        e = LT[1] * v + LT[2]  # side k on row v: d = a u + e
-        filled_r = np.repeat(filled, nrows)
-        # coverage > 0 on [lo, hi]; inner run [ilo, ihi]: coverage 1 (drawn per pixel), or, for filled
-        # solids, d <= -_FILL_SAFE (surely filled by OpenCV)
-        lo, hi, ilo, ihi = _row_intervals(a, e, np.where(filled_r, -_FILL_SAFE, -0.5), W)
-        lo_c, hi_c = np.maximum(lo, 0), np.minimum(hi, W - 1)
-        inner = ilo <= ihi
-        left_end = np.where(inner, np.minimum(ilo - 1, hi_c), hi_c)
-        right_start = np.where(inner, np.maximum(ihi + 1, lo_c), W)
-        nl = np.maximum(left_end - lo_c + 1, 0)
-        nrt = np.maximum(hi_c - right_start + 1, 0)
-        i_lo = np.maximum(ilo, 0)
-        ni = np.where(inner & ~filled_r, np.maximum(np.minimum(ihi, W - 1) - i_lo + 1, 0), 0)
-        K = a.shape[0]
-        # Per-row data, repeated once per pixel run: sides (a, e), grey levels (edge, amp), row offset.
-        rows = np.empty((2 * K + 3, len(v)))
-        rows[:K], rows[K : 2 * K] = a, e
-        rows[2 * K], rows[2 * K + 1] = np.repeat(edge, nrows), np.repeat(amp, nrows)
-        np.multiply(v, W, out=rows[2 * K + 2])
-        # Boundary pixels (float64: they carry the sub-pixel geometry), left then right run of each row.
-        nb = nl + nrt
-        runs = np.empty((2, len(v), 2), dtype=np.int64)  # (start, count) of the left and right run of each row
-        runs[0, :, 0], runs[0, :, 1], runs[1, :, 0], runs[1, :, 1] = lo_c, right_start, nl, nrt
-        ub = _expand(runs[0].reshape(-1), runs[1].reshape(-1))
-        rb = np.repeat(rows, nb, axis=1)
-        d = rb[:K] * ub + rb[K : 2 * K]  # (K, nb)
-        cov = np.subtract(0.5, d.max(axis=0))
-        np.maximum(cov, 0.0, out=cov)
-        np.minimum(cov, 1.0, out=cov)
-        cov = cov.astype(np.float32)
-        grey_b = self._shade(d[0], d[1], rb[2 * K], rb[2 * K + 1]).astype(np.float32)
-        idx_b = rb[2 * K + 2].astype(np.int64) + ub
-        # Interior pixels of the shaded solids (coverage 1, float32 shading).
-        ui = _expand(i_lo, ni)
-        ri = np.repeat(rows[[0, 1, K, K + 1, 2 * K, 2 * K + 1]].astype(np.float32), ni, axis=1)
-        uf = ui.astype(np.float32)
-        d0 = ri[0] * uf + ri[2]
-        d1 = ri[1] * uf + ri[3]
-        grey_i = self._shade(d0, d1, ri[4], ri[5])
-        grey_i += 0.5
-        grey_i = grey_i.astype(np.uint8)
-        idx_i = np.repeat(v * W, ni) + ui
-        # Painter's order, one layer at a time: fills, interior pixels, then blended boundary pixels.
-        n_layers = int(layer[-1]) + 1 if len(layer) else 0
-        first = np.concatenate(([0], np.cumsum(np.bincount(layer, minlength=n_layers))))
-        first_row = np.concatenate(([0], np.cumsum(nrows)))[first]
-        cb = np.concatenate(([0], np.cumsum(nb)))[first_row]
-        ci = np.concatenate(([0], np.cumsum(ni)))[first_row]
         img = self._background_u8.copy()
-        flat = img.reshape(-1)
-        for k in range(n_layers):
-            for p in range(first[k], first[k + 1]):
-                if p in fills:
-                    cv2.fillConvexPoly(img, fills[p], int(round(edge[p])), cv2.LINE_8, _FILL_SHIFT)
-            if ci[k + 1] > ci[k]:
-                flat[idx_i[ci[k] : ci[k + 1]]] = grey_i[ci[k] : ci[k + 1]]
-            if cb[k + 1] > cb[k]:
-                sl = slice(cb[k], cb[k + 1])
-                ib = idx_b[sl]
-                under = flat[ib].astype(np.float32)
-                under += cov[sl] * (grey_b[sl] - under) + 0.5
-                flat[ib] = under.astype(np.uint8)
+        rasterise(img, prims["lines"], prims["verts"], prims["edge"], prims["amp"], order, float(self.appearance.rim))
         return img
-
-    def _shade(self, d0: np.ndarray, d1: np.ndarray, edge: np.ndarray, amp: np.ndarray) -> np.ndarray:
-        """Grey level across a cylinder from the signed distances to its two edges [px].
-
-        Flat (``edge``) within ``rim`` px of either edge, rising smoothly by ``amp`` to the middle.
-        """
-        rim = self.appearance.rim
-        r = np.maximum(d0, d1)
-        r *= -1.0  # distance to the nearer edge
-        half = d0 + d1
-        half *= -0.5
-        half -= rim
-        np.maximum(half, 1e-3, out=half)
-        r -= rim
-        r /= half
-        np.clip(r, 0.0, 1.0, out=r)
-        out = 2.0 - r
-        out *= r
-        out *= amp
-        out += edge
-        return out
 
     def _visibility(self, prims, rank: np.ndarray, legs) -> tuple[np.ndarray, np.ndarray]:
         """Visible pieces of the 8 edges of the observed legs: -> segments (4, 2, 2, 2), fraction (4, 2).
