@@ -153,7 +153,8 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
             "initial_pose": _pose_deg(start),
             "noise_sigma": config.noise,
             # Lockstep: frame 0 waits for the recorder too, so the bag holds the whole run.
-            **({"min_image_subscribers": 2, "lockstep_start_delay": 2.0}
+            # (servo/status: this node, the recorder and the demo's monitor)
+            **({"min_image_subscribers": 2, "min_status_subscribers": 3, "lockstep_start_delay": 2.0}
                if config.record and config.mode == "lockstep" else {}),
         },
         "vision": {**common},

@@ -145,6 +145,12 @@ SCHEMA: tuple[ParamSpec, ...] = (
         "min_image_subscribers", 1, "lockstep: frame 0 waits for this many image subscribers (vision, recorder)", _count
     ),
     ParamSpec(
+        "min_status_subscribers",
+        1,
+        "lockstep: and for this many servo/status subscribers (this node, recorder, demo monitor)",
+        _count,
+    ),
+    ParamSpec(
         "lockstep_start_delay", 0.0, "lockstep: then waits this long, for every subscriber to match [s]", _non_negative
     ),
     ParamSpec("publish_markers", True, "publish robot_markers for Foxglove / RViz", _bool),
@@ -205,6 +211,7 @@ class SimNodeConfig:
     distractor: bool
     seed: int
     min_image_subscribers: int
+    min_status_subscribers: int
     lockstep_start_delay: float
     publish_markers: bool
 

@@ -300,6 +300,7 @@ class SimNode(Node):
                 self.pub_image.get_subscription_count() >= self.cfg.min_image_subscribers
                 and self.pub_js.get_subscription_count() > 0
                 and self.count_publishers(names.SERVO_STATUS) > 0
+                and self.count_subscribers(names.SERVO_STATUS) >= self.cfg.min_status_subscribers
             )
             if peers and self._peers_since is None:
                 self._peers_since = time.monotonic()
