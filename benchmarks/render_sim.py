@@ -19,6 +19,9 @@
    numpy array (the generated setter builds ``array.array('B', value)`` element by element), bytes,
    an ``array.array('B')`` (one memcpy), and what the node does: ``np.copyto`` into a numpy view of the
    message's own buffer. (At publish, rclpy copies the buffer into the C message with one memcpy.)
+6. Start-up: a fresh process imports ``par4_sim.render`` and renders one frame; with an empty numba
+   cache (``NUMBA_CACHE_DIR`` = a new directory: the kernel is compiled) and again with that cache
+   (loaded). Import time and first-render time [ms].
 
     .venv/bin/python benchmarks/render_sim.py [--seconds 4] [--domain 31] [--frames 400]
 
@@ -34,6 +37,8 @@ import math
 import os
 import platform
 import re
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -117,6 +122,32 @@ def bench_accuracy(n: int) -> dict:
     return {"poses": n + 1, "visible_edges": visible, "fitted_edges": fitted, "max_px": float(e.max()),
             "p99_px": float(np.percentile(e, 99)), "median_px": float(np.median(e)),
             "max_angle_deg": float(np.max(angles))}  # fmt: skip
+
+
+_STARTUP = """
+import json, time
+t0 = time.perf_counter()
+from par4_sim.render import Renderer
+t1 = time.perf_counter()
+from par4_description import igm, load_params
+p = load_params()
+r = Renderer(p)
+t2 = time.perf_counter()
+r.render(igm(p.robot, p.start_pose), p.start_pose)
+t3 = time.perf_counter()
+print(json.dumps({"import_ms": 1e3 * (t1 - t0), "first_render_ms": 1e3 * (t3 - t2)}))
+"""
+
+
+def bench_startup() -> dict:
+    """Import and first render in fresh processes: numba compiles (empty cache), then loads the cache."""
+    out = {"load_average": load()}
+    with TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for name in ("empty cache (compiles)", "cache present (loads)"):
+            run = subprocess.run([sys.executable, "-c", _STARTUP], env=env, capture_output=True, text=True, check=True)
+            out[name] = json.loads(run.stdout.strip().splitlines()[-1])
+    return out
 
 
 def bench_image_fill() -> dict:
@@ -252,6 +283,8 @@ def main() -> None:
     results["render"] = bench_render(args.frames)
     print("silhouette accuracy...", flush=True)
     results["accuracy"] = bench_accuracy(40)
+    print("start-up...", flush=True)
+    results["startup"] = bench_startup()
     print("Image.data fill...", flush=True)
     results["image_fill"] = bench_image_fill()
     results["node"] = []
@@ -292,6 +325,17 @@ def main() -> None:
         f"{n['max_gap_ms']:.2f} | {n['sim_cpu_percent_of_one_core']:.0f} | {n['sim_cpu_ms_per_frame']:.2f} | "
         f"{n['load_average']:.2f} |"
         for n in results["node"]
+    ]
+    st = results["startup"]
+    lines += [
+        "",
+        f"## Start-up of a fresh process (load average {st['load_average']:.2f})",
+        "",
+        "| numba cache | import par4_sim.render [ms] | first render [ms] |",
+        "|---|---|---|",
+    ]
+    lines += [
+        f"| {k} | {v['import_ms']:.0f} | {v['first_render_ms']:.0f} |" for k, v in st.items() if k != "load_average"
     ]
     f = results["image_fill"]
     lines += [
