@@ -95,6 +95,10 @@ class SimNode(Node):
         self._image_msg.data = array.array("B", bytes(cam.width * cam.height))
         # The renderer writes into this view of the message's own buffer (never resized, so it stays valid).
         self._pixels = np.frombuffer(self._image_msg.data, dtype=np.uint8).reshape(cam.height, cam.width)
+        # Compile (or load from numba's cache) the rasteriser now, not when the first frame is due;
+        # reset() then restarts the noise sequence, so frame 0 is the frame 0 of a fresh renderer.
+        self.renderer.render(self.sim.q, self.sim.X, 0.0, out=self._pixels)
+        self.renderer.reset()
         self._js_msg = JointState(name=list(names.JOINT_NAMES))
         self._js_msg.header.frame_id = names.BASE_FRAME
         self._pose_msg = PoseStamped()
