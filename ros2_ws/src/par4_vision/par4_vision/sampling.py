@@ -4,13 +4,13 @@ Pixel coordinates follow OpenCV and ROS CameraInfo: the centre of pixel (row i, 
 (u, v) = (j, i).
 
 Tracking (:class:`SiteSearch`): each site of an edge is searched along the image row (when the
-edge's normal is closer to the u axis) or column through it, at whole pixels, so the profiles of
-all the sites of all the edges are one fancy-indexing gather with no interpolation (vpMeSite also
-reads whole pixels); the crossing found on that row is a point of the edge. Along the outward
-direction the intensity drops (the legs are lighter than what surrounds them), so the signed
-difference g_k = I_k - I_(k+1) peaks at the edge with the right polarity; the peak is weighted by a
-Gaussian of the distance to the origin line (``search_prior``), so that the edge nearest the
-prediction beats a stronger one a few pixels away (an arm's border seen behind the leg). The
+edge's normal is closer to the u axis) or column through it, at whole pixels, with no
+interpolation (vpMeSite also reads whole pixels; compiled: :mod:`par4_vision.kernels`); the
+crossing found on that row is a point of the edge. Along the outward direction the intensity
+drops (the legs are lighter than what surrounds them), so the signed difference
+g_k = I_k - I_(k+1) peaks at the edge with the right polarity; the peak is weighted by a Gaussian
+of the distance to the origin line (``search_prior``), so that the edge nearest the prediction
+beats a stronger one a few pixels away (an arm's border seen behind the leg). The
 sub-pixel position is the centroid of g over a window around the peak, ``window_inner`` px
 towards the leg and ``window_outer`` px away from it:
 
@@ -44,7 +44,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["EdgeSites", "SiteSearch", "gather_profiles", "in_bounds"]
+from .kernels import search_sites
+
+__all__ = ["EdgeSites", "SiteSearch", "gather_profiles", "in_bounds", "rim_args"]
 
 
 def gather_profiles(image: np.ndarray, origins: np.ndarray, directions: np.ndarray, offsets: np.ndarray) -> np.ndarray:
@@ -81,7 +83,8 @@ class EdgeSites:
 
 
 class SiteSearch:
-    """Search of E edges x M sites along rows/columns (module docstring); constants built once.
+    """Search of E edges x M sites along rows/columns (module docstring), compiled
+    (:func:`par4_vision.kernels.search_sites`).
 
     search: |distance to the origin line| <= search [px] for the peak; window_inner,
     window_outer: centroid window [px, rounded to whole pixels, >= 1]; prior_sigma [px] (0: none).
@@ -101,27 +104,11 @@ class SiteSearch:
         self.R = int(np.ceil(self.search * np.sqrt(2.0))) + max(self.w_in, self.w_out) + 1
         if self.R > 100:
             raise ValueError(f"SiteSearch: search range {search} px is too large")
-        self.k = np.arange(-self.R, self.R + 1)  # (K,) samples, along the outward direction
-        self._k32 = self.k.astype(np.int32)
-        self.kd = self.k[:-1] + 0.5  # (K-1,) positions of the differences
-        j = np.arange(self.k.size - 1)
-        self.room = (j >= self.w_in) & (j < self.k.size - 1 - self.w_out)
-        self.window = np.arange(-self.w_in, self.w_out + 1)
-        self.window_f = self.window.astype(np.float32)
-        self._ones_w = np.ones(self.window.size, dtype=np.float32)
         self.refine_window = 2  # samples summed by the rim-level refinement: the ramp (<= 1.42 px) follows j_in
-        self._offs = np.arange(self.refine_window + 3)[None, :]
-        self._rows_cache: dict[int, np.ndarray] = {}
-        # Differences that can win for some edge direction (|n_along| >= 1/sqrt(2)): the argmax runs there.
-        can = self.room & (np.abs(self.kd) <= self.search * np.sqrt(2.0) + 1e-9)
-        self.lo, self.hi = int(np.argmax(can)), int(len(can) - np.argmax(can[::-1]))
 
-    def _rows(self, n: int, stride: int = 1) -> np.ndarray:
-        """(n, 1) column of stride * arange(n), cached."""
-        r = self._rows_cache.get((n, stride))
-        if r is None:
-            r = self._rows_cache[(n, stride)] = np.arange(n)[:, None] * stride
-        return r
+    def args(self) -> tuple:
+        """The settings as the kernels take them (after ``rim, rim_f32``)."""
+        return self.search, self.sigma, self.w_in, self.w_out, self.R, float(self.SHARP), self.refine_window
 
     def __call__(
         self,
@@ -134,90 +121,32 @@ class SiteSearch:
     ) -> EdgeSites:
         """flat: the (H, W) grey image raveled (any real type); lines (E, 3) unit-normal (outward) pixel lines;
         sites (E, M, 2) points on them [px]; rim_level (E,) grey level of each leg at its silhouette
-        (NaN: unknown), for the refinement of the module docstring -> :class:`EdgeSites`."""
-        n0, n1 = lines[:, 0], lines[:, 1]
-        horiz = np.abs(n0) >= np.abs(n1)  # search along the row
-        na = np.where(horiz, n0, n1)
-        no = np.where(horiz, n1, n0)
-        a = np.abs(na)
-        sgn = np.where(na >= 0.0, 1.0, -1.0)
-        h2 = horiz[:, None]
-        sa = np.where(h2, sites[..., 0], sites[..., 1])  # along the search axis
-        so = np.where(h2, sites[..., 1], sites[..., 0])  # the row (or column) index
-        o = np.rint(so)
-        c0 = sa - (no / np.where(a > 0.0, na, 1.0))[:, None] * (o - so)  # origin line on that row
-        base = np.rint(c0)
-        lim_a = np.where(horiz, width, height)[:, None] - 1.0
-        lim_o = np.where(horiz, height, width)[:, None] - 1.0
-        reach = float(self.R)
-        inside = (base - reach >= 0.0) & (base + reach <= lim_a) & (o >= 0.0) & (o <= lim_o)
-        stride_a = np.where(horiz, 1, width)
-        stride_o = np.where(horiz, width, 1)
-        # Sites outside read a profile around the image centre (ignored): no index can leave the image.
-        safe = float((height // 2) * width + width // 2)
-        # int32 indices (an image has far fewer than 2^31 pixels): half the memory traffic of int64
-        start = np.where(inside, base * stride_a[:, None] + o * stride_o[:, None], safe).astype(np.int32)
-        step = (sgn * stride_a).astype(np.int32)
-        prof = flat.take(start[..., None] + (step[:, None] * self._k32)[:, None, :]).astype(np.float32)  # (E, M, K)
-        g = prof[..., :-1] - prof[..., 1:]  # (E, M, K-1)
-        dn = self.kd[None, :] * a[:, None]  # distance of each difference to the origin line [px]
-        allowed = self.room[None, :] & (np.abs(dn) <= self.search)
-        prior = np.exp(-0.5 * (dn / self.sigma) ** 2) if self.sigma > 0.0 else 1.0
-        weight = np.where(allowed, prior, 0.0).astype(np.float32)[:, self.lo : self.hi]
-        E, M = o.shape
-        K = self.k.size
-        n_sites = E * M
-        kstar = (g[..., self.lo : self.hi] * weight[:, None, :]).reshape(E * M, -1).argmax(axis=1) + self.lo  # (E M,)
-        g_flat = g.reshape(-1)
-        gw = g_flat[(self._rows(n_sites, K - 1) + kstar[:, None]) + self.window]  # (E M, window)
-        found = inside & (gw[:, self.w_in] > 0.0).reshape(E, M)
-        gw = np.maximum(gw, 0.0)  # only the right polarity counts
-        total = gw @ self._ones_w  # sums of whole grey-level differences: exact in any order
-        safe_total = np.where(total > 0.0, total, 1.0)
-        cen = (kstar + (gw @ self.window_f) / safe_total).reshape(E, M) + (0.5 - reach)
-        # Sharpness of each edge: mean share of the contrast in the largest difference and its larger
-        # neighbour (a one-pixel ramp spans at most these two, whatever its phase; a blur spreads it).
-        top2 = gw[:, self.w_in] + np.maximum(gw[:, self.w_in - 1], gw[:, self.w_in + 1])
-        total = total.reshape(E, M)
-        found &= total > 0.0
-        share = np.where(found, (top2 / safe_total).reshape(E, M), 0.0)
-        sharpness = share.sum(axis=1) / np.maximum(found.sum(axis=1), 1)
-        # The first whole-leg sample inside the edge (inside distance >= 1/2 px), then the ramp and
-        # the outside: one gather of j_in .. j_in + W + 2 for the rim-level refinement.
-        W = self.refine_window
-        j_in = np.floor(reach + cen - 0.5 / np.maximum(a, 1e-6)[:, None]).astype(np.int64)
-        j_in = np.minimum(np.maximum(j_in, 0), K - W - 3)
-        vals = prof.reshape(-1)[(self._rows(n_sites, K) + j_in.reshape(-1, 1)) + self._offs].reshape(E, M, W + 3)
-        rim_value = vals[..., 0]
-        rim_ok = found & ((cen - (j_in - reach)) * a[:, None] <= 1.0)
-        if rim_level is not None:
-            # Area estimate with the rim level L and the local background I_out (2 samples past the
-            # ramp): e = (j_in + 1/2) + sum_m (I_m - I_out) / (L - I_out), m = j_in + 1 .. j_in + W,
-            # where the contrast is like the edge's and the outside is flat (not a part behind the leg).
-            o1, o2 = vals[..., W + 1], vals[..., W + 2]
-            i_out = 0.5 * (o1 + o2)
-            span = rim_level[:, None] - i_out
-            ok = found & (span > 0.25 * total) & (np.abs(o1 - o2) < 0.1 * span)
-            ok &= (sharpness >= self.SHARP)[:, None]  # a one-pixel ramp (no blur), as the formula assumes
-            inv_span = 1.0 / np.where(ok, span, 1.0)
-            cov = 0.0
-            for m in range(1, W + 1):  # coverage of each ramp sample, clipped to [-0.5, 1.5]
-                c = (vals[..., m] - i_out) * inv_span
-                np.maximum(c, -0.5, out=c)
-                np.minimum(c, 1.5, out=c)
-                cov = cov + c
-            refined = (j_in - reach + 0.5) + cov
-            cen = np.where(ok, refined, cen)
-        along = base + sgn[:, None] * cen
-        pts = np.empty((E, M, 2))
-        pts[..., 0] = np.where(h2, along, o)
-        pts[..., 1] = np.where(h2, o, along)
+        (NaN: unknown), for the refinement of the module docstring -> :class:`EdgeSites`.
+
+        Per site: the profile's differences g_k (float32), the peak of g_k times the prior, the
+        centroid and contrast over the window, the sharpness of each edge, then the rim refinement
+        (in float32 when ``rim_level`` is float32, else float64, as the numpy expressions would)."""
+        flat = np.ascontiguousarray(flat).reshape(-1)
+        lines = np.ascontiguousarray(lines, dtype=np.float64)
+        sites = np.ascontiguousarray(sites, dtype=np.float64)
+        rim, rim_f32 = rim_args(rim_level, lines.shape[0])
+        pts, contrast, found, inside, rim_value, rim_ok, sharpness = search_sites(
+            flat, int(width), int(height), lines, sites, rim, rim_f32, *self.args()
+        )
         return EdgeSites(
             points=pts,
-            contrast=total,
+            contrast=contrast,
             found=found,
             inside=inside,
             rim_value=rim_value,
             rim_ok=rim_ok,
             sharpness=sharpness,
         )
+
+
+def rim_args(rim_level: np.ndarray | None, n: int) -> tuple[np.ndarray, bool]:
+    """rim_level (n,) or None -> (float64 levels, NaN where none; True when they were float32)."""
+    if rim_level is None:
+        return np.full(n, np.nan), False
+    r = np.asarray(rim_level)
+    return np.ascontiguousarray(r, dtype=np.float64).reshape(n), bool(r.dtype.kind == "f" and r.dtype.itemsize <= 4)

@@ -1,6 +1,7 @@
 """Leg-edge tracker: from an image and the camera matrix, the 8 oriented, labelled edges of the legs.
 
-Pipeline per frame (ViSP moving edges in spirit, all edges batched in numpy, no rclpy):
+Pipeline per frame (ViSP moving edges in spirit, no rclpy; steps 2-3 are one compiled pass,
+:func:`par4_vision.kernels.moving_edges`):
 
 1. Search origin of each leg: the previous lines moved by the change of the prediction since the
    previous frame (unchanged without a prediction). A leg not tracked, or farther than
@@ -32,17 +33,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import TrackerConfig
-from .edges import EdgeSet, EdgeStatus, line_through
+from .edges import EdgeSet, EdgeStatus
 from .init_search import init_search
-from .linefit import fit_lines
+from .kernels import check_legs, follow, moving_edges, predicted_geometry
 from .prediction import Prediction
-from .sampling import SiteSearch
+from .sampling import SiteSearch, rim_args
 
 __all__ = ["Tracker", "TrackerConfig", "prepare_image", "SampleState"]
 
 
-_ROWS8 = np.arange(8)
 _ONES3 = np.ones(3)
+_WARM = [False]  # the kernels have been compiled or loaded in this process
 
 
 class SampleState:
@@ -69,12 +70,6 @@ def prepare_image(image: np.ndarray, width: int, height: int) -> tuple[np.ndarra
             return None, "image has non-finite values"
         return f, ""
     return None, f"unsupported pixel type {a.dtype}"
-
-
-def _unit2(lines: np.ndarray) -> np.ndarray:
-    """Scale lines (..., 3) so that |(n_x, n_y)| = 1 (zero lines stay zero)."""
-    n = np.sqrt(lines[..., 0:1] ** 2 + lines[..., 1:2] ** 2)
-    return lines / np.where(n > 0.0, n, 1.0)
 
 
 def _feet(lines: np.ndarray, ends: np.ndarray) -> np.ndarray:
@@ -149,6 +144,21 @@ class Tracker:
         self.set_config(config if config is not None else TrackerConfig())
         self.set_camera(K, width, height)
         self.reset()
+        if not _WARM[0]:
+            self._warm_up()
+            _WARM[0] = True
+
+    def _warm_up(self) -> None:
+        """Compile (numba cache empty, several seconds) or load (tens of ms) the kernels for every image
+        type prepare_image gives, once per process: the first image is then not late."""
+        lines, feet = np.zeros((4, 2, 3)), np.zeros((4, 2, 2, 2))
+        ro = np.zeros(self.width * self.height, dtype=np.uint8)
+        ro.setflags(write=False)  # an image over a read-only message buffer
+        for flat in (np.zeros_like(ro), ro, np.zeros(ro.size, dtype=np.float32)):
+            res = self._moving_edges(flat, lines, feet, np.full(8, 100.0))
+        self._check_legs(res, np.ones(4), np.zeros(4), labels=True)
+        geo = predicted_geometry(lines, np.zeros((4, 2, 2)))
+        follow(lines, feet, geo[0], geo[2], feet, True)
 
     def set_config(self, config: TrackerConfig) -> None:
         """Change the settings (keeps the tracked lines)."""
@@ -157,6 +167,16 @@ class Tracker:
         self._t = np.linspace(config.end_margin, 1.0 - config.end_margin, M)
         self._t_ends = self._t[[0, -1]]
         self._search = SiteSearch(config.search_range, config.window_inner, config.window_outer, config.search_prior)
+        self._search_args = (
+            *self._search.args(),
+            float(config.min_contrast),
+            float(config.relative_contrast),
+            int(config.irls_iterations),
+            float(config.scale_floor),
+            float(config.consensus_trigger),
+            float(config.consensus_tolerance),
+            max(4, int(config.min_samples) // 2),
+        )
         self._pred_memo: tuple[Prediction, _Predicted] | None = None
         self._box: tuple[np.ndarray, np.ndarray] | None = None  # (lo, hi) [px] of the profiles' room in the image
 
@@ -169,7 +189,6 @@ class Tracker:
             raise ValueError(f"image size {width} x {height} is too small")
         self.K = K / K[2, 2]
         self.K_inv = np.linalg.inv(self.K)
-        self._K_inv_uv = np.ascontiguousarray(self.K_inv[:, :2].T)  # (2, 3): (u, v) @ it + K_inv[:, 2] = K^-1 (u, v, 1)
         self.width, self.height = int(width), int(height)
         self._pred_memo = None
         self._box = None
@@ -211,10 +230,9 @@ class Tracker:
             self._pred_memo = (prediction, pred)
         if pred is not None:
             exp_width, exp_angle = pred.width, pred.angle
-            if self._prev is not None and tracked.any():  # move with the prediction
-                feet = feet + (pred.feet - self._prev.feet)
-                lines = line_through(feet[..., 0, :], feet[..., 1, :], lines)
-            gap = np.abs((feet @ pred.lines[..., :2, None])[..., 0] + pred.lines[..., 2:3]).reshape(4, 4).max(axis=1)
+            move = self._prev is not None and bool(tracked.any())  # move with the prediction
+            prev_feet = self._prev.feet if move else pred.feet
+            lines, feet, gap = follow(lines, feet, pred.lines, pred.feet, prev_feet, move)
             init = pred.usable & ~(tracked & (gap <= cfg.max_prediction_gap))
             tracked &= pred.usable & ~init
             status[~pred.usable] = int(EdgeStatus.DEGENERATE)
@@ -303,14 +321,10 @@ class Tracker:
     # ------------------------------------------------------------------------------------------
     def _predicted(self, prediction: Prediction) -> _Predicted:
         cfg = self.config
-        lines = _unit2(np.asarray(prediction.n_pixel, dtype=float))
-        ends = np.asarray(prediction.ends, dtype=float)
-        finite = np.isfinite(lines.reshape(4, 6)).all(axis=1) & np.isfinite(ends.reshape(4, 4)).all(axis=1)
-        if not finite.all():
-            lines = np.where(finite[:, None, None], lines, 0.0)
-            ends = np.where(finite[:, None, None], ends, 0.0)
-        feet = _feet(lines, ends)
-        width, _ = _width(lines, feet)
+        lines, ends, feet, width, angle, length, finite = predicted_geometry(
+            np.ascontiguousarray(prediction.n_pixel, dtype=np.float64),
+            np.ascontiguousarray(prediction.ends, dtype=np.float64),
+        )
         # Fraction of the axis inside the image, with room for the profiles (16 points; 1 when both
         # ends are inside, the image being convex).
         if self._box is None:
@@ -323,15 +337,13 @@ class Tracker:
             pts = ends[:, 0:1] + t * (ends[:, 1:2] - ends[:, 0:1])
             inside = ((pts >= lo) & (pts <= hi)).all(axis=-1).mean(axis=1)
             in_image &= inside >= cfg.min_in_image
-        d = ends[:, 1] - ends[:, 0]
-        length = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
         elongated = (width > 1.0) & (length > 4.0 * width)
         return _Predicted(
             lines=lines,
             ends=ends,
             feet=feet,
             width=width,
-            angle=_pair_angle(lines),
+            angle=angle,
             usable=in_image & elongated,
             in_image=in_image,
         )
@@ -340,65 +352,26 @@ class Tracker:
         self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray, rim: np.ndarray | None = None
     ) -> _Pass:
         """One pass over the 4 legs: lines (4, 2, 3), feet (4, 2, 2, 2), rim (8,) levels or None -> E = 8 edges."""
-        cfg = self.config
-        M, t = int(cfg.samples_per_edge), self._t
-        ln = _unit2(lines.reshape(8, 3))
-        ft = feet.reshape(8, 2, 2)
-        p0 = ft[:, 0]
-        sites = p0[:, None, :] + t[None, :, None] * (ft[:, 1] - p0)[:, None, :]  # (E, M, 2)
-        found = self._search(flat, self.width, self.height, ln, sites, rim)
-        usable = found.found
-        contrast = found.contrast
-        srt = np.sort(np.where(usable, contrast, -np.inf), axis=1)  # usable ones last
-        nu = usable.sum(axis=1)
-        med = srt[_ROWS8, np.maximum(M - 1 - nu // 2, 0)]
-        thr = np.maximum(cfg.min_contrast, cfg.relative_contrast * np.where(nu > 0, med, 0.0))
-        keep = usable & (contrast >= thr[:, None])
-        fit = fit_lines(
-            found.points,
-            keep,
-            reference=ln,
-            iterations=int(cfg.irls_iterations),
-            scale_floor=cfg.scale_floor,
-            initial=ln,
-            consensus_above=cfg.consensus_trigger,
-            consensus_tol=cfg.consensus_tolerance,
+        rim_f, rim_f32 = rim_args(rim, 8)
+        new, new_feet, residual, count, pts, state, seg, rim_level = moving_edges(
+            flat,
+            self.width,
+            self.height,
+            np.ascontiguousarray(lines.reshape(8, 3)),
+            np.ascontiguousarray(feet.reshape(8, 2, 2)),
+            self._t,
+            self._t_ends,
+            rim_f,
+            rim_f32,
+            *self._search_args,
         )
-        new = np.where((fit.count >= 2)[:, None], fit.lines, ln)
-        # New feet: the old feet projected on the new line; the sampled extent lies between them.
-        d = (new[:, None, :2] * ft).sum(axis=-1) + new[:, None, 2]
-        new_feet = ft - d[..., None] * new[:, None, :2]
-        f0 = new_feet[:, 0:1]
-        seg = f0 + self._t_ends[None, :, None] * (new_feet[:, 1:2] - f0)
-        state = samples = None
-        if self.diagnostics:
-            state = np.where(
-                fit.inliers,
-                SampleState.KEPT,
-                np.where(
-                    keep,
-                    SampleState.REJECTED,
-                    np.where(
-                        usable,
-                        SampleState.LOW_CONTRAST,
-                        np.where(found.inside, SampleState.NO_EDGE, SampleState.OUTSIDE),
-                    ),
-                ),
-            )
-            samples = found.points
-        # The leg's grey level at its silhouette, for the next pass: median over the kept sites.
-        rim_ok = found.rim_ok & fit.inliers
-        n_rim = rim_ok.sum(axis=1)
-        srt = np.sort(np.where(rim_ok, found.rim_value, np.inf), axis=1)
-        rim_level = srt[_ROWS8, np.maximum((n_rim - 1) // 2, 0)]
-        rim_level = np.where(n_rim >= max(4, cfg.min_samples // 2), rim_level, np.nan)
         return _Pass(
             lines=new,
             feet=new_feet,
-            residual=fit.residual,
-            count=fit.count,
-            samples=samples,
-            state=state,
+            residual=residual,
+            count=count,
+            samples=pts if self.diagnostics else None,
+            state=state if self.diagnostics else None,
             segments=seg,
             rim=rim_level,
         )
@@ -411,44 +384,22 @@ class Tracker:
         labels: also check the label rule (needed after an initialisation; a tracked leg keeps the
         sides of its edges, the fits being oriented by the previous lines)."""
         cfg = self.config
-        count = res.count.reshape(4, 2)
-        resid = res.residual.reshape(4, 2)
-        st = np.where(
-            count < cfg.min_samples,
-            int(EdgeStatus.TOO_FEW_SAMPLES),
-            np.where(resid > cfg.max_residual, int(EdgeStatus.RESIDUAL_TOO_LARGE), int(EdgeStatus.OK)),
+        leg_ok, st = check_legs(
+            res.count.reshape(4, 2),
+            res.residual.reshape(4, 2),
+            res.lines.reshape(4, 2, 3),
+            res.feet.reshape(4, 2, 2, 2),
+            np.ascontiguousarray(exp_width, dtype=np.float64),
+            np.ascontiguousarray(exp_angle, dtype=np.float64),
+            bool(labels),
+            self.K,
+            self.K_inv,
+            int(cfg.min_samples),
+            float(cfg.max_residual),
+            float(cfg.width_tolerance),
+            math.radians(cfg.max_angle_error_deg),
         )
-        edge_ok = st == int(EdgeStatus.OK)
-        both = edge_ok[:, 0] & edge_ok[:, 1]
-        lines = res.lines.reshape(4, 2, 3)
-        feet = res.feet.reshape(4, 2, 2, 2)
-        width, enclosed = _width(lines, feet)
-        leg_ok = both & (enclosed > 0.0)
-        leg_ok &= np.abs(width - exp_width) <= cfg.width_tolerance * np.maximum(exp_width, 1.0)
-        leg_ok &= np.abs(_pair_angle(lines) - exp_angle) <= math.radians(cfg.max_angle_error_deg)
-        if labels:
-            leg_ok &= self._labels_ok(lines, feet)
-        st[both & ~leg_ok] = int(EdgeStatus.INCONSISTENT)
-        st[edge_ok & ~both[:, None]] = int(EdgeStatus.OTHER_EDGE_LOST)
         return np.repeat(leg_ok[:, None], 2, axis=1), st
-
-    def _labels_ok(self, lines: np.ndarray, feet: np.ndarray) -> np.ndarray:
-        """(4,) the label rule holds: c_n^1 . (a x b) > 0 > c_n^2 . (a x b) (model.md), a, b the axis ends.
-
-        The fits keep each edge's side and the prediction is labelled, so this only fails when an
-        edge was lost to a wrong structure; such a leg is reported inconsistent, never relabelled.
-        """
-        ends = 0.5 * (feet[:, 0] + feet[:, 1])  # (4, 2, 2): axis ends, between the two edges
-        h = ends @ self._K_inv_uv + self.K_inv[:, 2]  # (4, 2, 3) normalised a, b: K^-1 (u, v, 1)
-        axb = ((h[:, 0] @ _SKEW).reshape(4, 3, 3) @ h[:, 1, :, None])[..., 0]  # (4, 3) a x b
-        sgn = ((lines @ self.K) @ axb[:, :, None])[..., 0]  # (4, 2): c_n . (a x b) up to positive scales
-        return (sgn[:, 0] > 0.0) & (sgn[:, 1] < 0.0)
-
-
-# _SKEW[j, 3 i + k] = eps_ijk: (a @ _SKEW).reshape(..., 3, 3) is the cross-product matrix [a]x.
-_SKEW = np.zeros((3, 9))
-for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
-    _SKEW[_j, 3 * _i + _k], _SKEW[_k, 3 * _i + _j] = 1.0, -1.0
 
 
 def _select(mask: np.ndarray, a: _Pass, b: _Pass) -> _Pass:
