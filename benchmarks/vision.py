@@ -14,13 +14,17 @@
    params.scenarios['rotation'] and ['general'], tracked frame to frame with the prediction from
    the joints (warm-started FGM, as in the vision node). Counts edges assigned to the wrong leg or
    to the twin leg (nearer another silhouette than their own) and visible edges reported invalid.
-3. Time: tracker.track() alone (one thread: cv2.setNumThreads(1); numpy does not thread these
-   small arrays), per frame while tracking, and the (re)initialisation frames; the prediction
+3. Time: tracker.track() alone (one thread: cv2.setNumThreads(1); the moving-edges pass is a
+   compiled numba kernel, par4_vision.kernels, single-threaded), per frame while tracking, and the
+   (re)initialisation frames; the prediction
    (FGM + model edges) separately. Wall-clock (perf_counter) and CPU time of the thread
    (thread_time: excludes the time the thread waits for a core); the machine is shared with
    other work: see the load average in the JSON.
 4. Robustness (no target): the general trajectory with blur, gain/offset, flicker, the renderer's
    moving distractor bar and stronger noise.
+5. Start-up: in fresh processes, the Tracker constructor (it compiles, or loads from numba's
+   cache, the kernels) and the first track() call, with an empty cache (``NUMBA_CACHE_DIR`` = a
+   new directory) and again with that cache filled.
 
 Writes benchmarks/results/vision.json and prints a Markdown table.
 """
@@ -31,11 +35,14 @@ import argparse
 import json
 import os
 import platform
+import subprocess
 import sys
 import time
 from pathlib import Path
+from tempfile import TemporaryDirectory
 
 import cv2
+import numba
 import numpy as np
 
 from par4_description.geometry import igm, random_poses
@@ -222,6 +229,41 @@ def robustness(params, frames: int, seed: int) -> dict:
     return out
 
 
+_STARTUP = """
+import json, time
+import numpy as np
+from par4_description import igm, load_params
+from par4_sim.render import Renderer
+from par4_vision.prediction import predict_from_joints
+p = load_params()
+q = igm(p.robot, p.start_pose)
+image = Renderer(p).render(q, p.start_pose).image
+pred = predict_from_joints(p, q)
+t0 = time.perf_counter()
+from par4_vision.tracker import Tracker
+t1 = time.perf_counter()
+tracker = Tracker(p.camera.K, p.camera.width, p.camera.height)
+t2 = time.perf_counter()
+tracker.track(image, pred)
+t3 = time.perf_counter()
+tracker.track(image, pred)
+t4 = time.perf_counter()
+print(json.dumps({"import_ms": 1e3 * (t1 - t0), "constructor_ms": 1e3 * (t2 - t1),
+                  "first_track_ms": 1e3 * (t3 - t2), "second_track_ms": 1e3 * (t4 - t3)}))
+"""
+
+
+def startup() -> dict:
+    """Section 5: import, constructor (kernels compiled or loaded) and first track() in fresh processes."""
+    out = {"load_average": list(os.getloadavg())}
+    with TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for name in ("empty cache (compiles)", "cache present (loads)"):
+            run = subprocess.run([sys.executable, "-c", _STARTUP], env=env, capture_output=True, text=True, check=True)
+            out[name] = json.loads(run.stdout.strip().splitlines()[-1])
+    return out
+
+
 def table(results: dict) -> str:
     lines = [
         "| run | noise | edges (valid/visible) | line RMS [px] | p95 [px] | max [px] | wrong leg "
@@ -261,6 +303,18 @@ def table(results: dict) -> str:
                 f"| {name} | {r['visible_but_invalid']}/{r['edges_visible']} | {r['rms_px']:.3f} | "
                 f"{r['p95_px']:.3f} | {r['max_px']:.3f} | {r['wrong_assignments']} |"
             )
+    if results.get("startup"):
+        lines += [
+            "",
+            "| start-up (fresh process) | import ms | Tracker() ms | first track ms | second track ms |",
+            "|---|---|---|---|---|",
+        ]
+        for name, r in results["startup"].items():
+            if isinstance(r, dict):
+                lines.append(
+                    f"| {name} | {r['import_ms']:.0f} | {r['constructor_ms']:.0f} | {r['first_track_ms']:.1f} | "
+                    f"{r['second_track_ms']:.2f} |"
+                )
     return "\n".join(lines)
 
 
@@ -286,9 +340,11 @@ def main(argv: list[str] | None = None) -> int:
         "accuracy": accuracy(params, args.poses, 4, args.seed),
         "trajectories": trajectories(params, args.frames, args.seed),
         "robustness": robustness(params, max(args.frames // 2, 30), args.seed),
+        "startup": startup(),
         "machine": {
             "python": sys.version.split()[0],
             "numpy": np.__version__,
+            "numba": numba.__version__,
             "opencv": cv2.__version__,
             "cpu": platform.processor() or platform.machine(),
             "cores": os.cpu_count(),

@@ -38,6 +38,7 @@ __all__ = [
     "check_legs",
     "predicted_geometry",
     "follow",
+    "outputs",
 ]
 
 TUKEY_C = 4.685
@@ -505,8 +506,29 @@ def fit_edges(
 
 @njit(**_JIT)
 def moving_edges(
-    flat, width, height, lines, feet, t, t_ends, rim, rim_f32, search, sigma, w_in, w_out, R, sharp, W,
-    min_contrast, relative_contrast, iterations, scale_floor, cons_above, cons_tol, min_rim
+    flat,
+    width,
+    height,
+    lines,
+    feet,
+    t,
+    t_ends,
+    rim,
+    rim_f32,
+    search,
+    sigma,
+    w_in,
+    w_out,
+    R,
+    sharp,
+    W,
+    min_contrast,
+    relative_contrast,
+    iterations,
+    scale_floor,
+    cons_above,
+    cons_tol,
+    min_rim,
 ):
     """One moving-edges pass over E edges (Tracker._moving_edges): lines (E, 3), feet (E, 2, 2),
     t (M,) site fractions, t_ends (2,), rim (E,) (NaN: none) and the settings.
@@ -613,8 +635,19 @@ def _pair_angle_leg(lines, i):
 
 @njit(**_JIT)
 def check_legs(
-    count, residual, lines, feet, exp_width, exp_angle, labels, K, K_inv,
-    min_samples, max_residual, width_tolerance, max_angle
+    count,
+    residual,
+    lines,
+    feet,
+    exp_width,
+    exp_angle,
+    labels,
+    K,
+    K_inv,
+    min_samples,
+    max_residual,
+    width_tolerance,
+    max_angle,
 ):
     """Per-edge then per-leg validity (Tracker._check_legs): count, residual (L, 2), lines (L, 2, 3),
     feet (L, 2, 2, 2), expected width [px] and angle [rad] (L,), labels: check the label rule.
@@ -738,3 +771,41 @@ def follow(lines_in, feet_in, pred_lines, pred_feet, prev_feet, move):
                 if (j == 0 and e == 0) or (not np.isnan(gap[i]) and (d > gap[i] or np.isnan(d))):
                     gap[i] = d  # the largest, NaN if any is (as numpy's max)
     return lines, feet, gap
+
+
+@njit(**_JIT)
+def outputs(lines, feet, ok, rim_new, old_lines, old_feet, old_rim, residual, K):
+    """End of Tracker.track for L legs: the published normals of the legs ``ok`` (unit p_n and
+    c_n = K^T p_n / |K^T p_n|, seed eq. 2; zeros elsewhere) and the state kept for the next frame
+    (lines, feet where ok; rim levels where ok and measured, the previous ones where ok and not
+    measured, NaN elsewhere). -> p_n, c_n (L, 2, 3), lines, feet, rim (L, 2), finite: every
+    published number (normals, residuals) is finite."""
+    L = lines.shape[0]
+    p_n = np.zeros((L, 2, 3))
+    c_n = np.zeros((L, 2, 3))
+    new_lines = old_lines.copy()
+    new_feet = old_feet.copy()
+    rim = np.empty((L, 2))
+    finite = True
+    for i in range(L):
+        for j in range(2):
+            finite = finite and np.isfinite(residual[i, j])
+            if not ok[i]:
+                rim[i, j] = np.nan
+                continue
+            new_lines[i, j] = lines[i, j]
+            new_feet[i, j] = feet[i, j]
+            r = rim_new[i, j]
+            rim[i, j] = r if np.isfinite(r) else old_rim[i, j]
+            l0, l1, l2 = lines[i, j, 0], lines[i, j, 1], lines[i, j, 2]
+            n = max(np.sqrt(l0 * l0 + l1 * l1 + l2 * l2), 1e-300)
+            p0, p1, p2 = l0 / n, l1 / n, l2 / n
+            c0 = p0 * K[0, 0] + p1 * K[1, 0] + p2 * K[2, 0]
+            c1 = p0 * K[0, 1] + p1 * K[1, 1] + p2 * K[2, 1]
+            c2 = p0 * K[0, 2] + p1 * K[1, 2] + p2 * K[2, 2]
+            cn = max(np.sqrt(c0 * c0 + c1 * c1 + c2 * c2), 1e-300)
+            p_n[i, j, 0], p_n[i, j, 1], p_n[i, j, 2] = p0, p1, p2
+            c_n[i, j, 0], c_n[i, j, 1], c_n[i, j, 2] = c0 / cn, c1 / cn, c2 / cn
+            for c in range(3):
+                finite = finite and np.isfinite(p_n[i, j, c]) and np.isfinite(c_n[i, j, c])
+    return p_n, c_n, new_lines, new_feet, rim, finite

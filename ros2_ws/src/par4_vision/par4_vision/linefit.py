@@ -23,7 +23,6 @@ from .kernels import MAD_TO_SIGMA, TUKEY_C, consensus, fit_edges
 __all__ = ["LineFit", "fit_lines", "consensus_lines", "TUKEY_C", "MAD_TO_SIGMA"]
 
 
-
 @dataclass(frozen=True, eq=False)
 class LineFit:
     """Result of :func:`fit_lines` for E edges.

@@ -35,14 +35,13 @@ import numpy as np
 from .config import TrackerConfig
 from .edges import EdgeSet, EdgeStatus
 from .init_search import init_search
-from .kernels import check_legs, follow, moving_edges, predicted_geometry
+from .kernels import check_legs, follow, moving_edges, outputs, predicted_geometry
 from .prediction import Prediction
 from .sampling import SiteSearch, rim_args
 
 __all__ = ["Tracker", "TrackerConfig", "prepare_image", "SampleState"]
 
 
-_ONES3 = np.ones(3)
 _WARM = [False]  # the kernels have been compiled or loaded in this process
 
 
@@ -159,6 +158,8 @@ class Tracker:
         self._check_legs(res, np.ones(4), np.zeros(4), labels=True)
         geo = predicted_geometry(lines, np.zeros((4, 2, 2)))
         follow(lines, feet, geo[0], geo[2], feet, True)
+        rim = np.zeros((4, 2))
+        outputs(lines, feet, np.ones(4, dtype=bool), rim.astype(np.float32), lines, feet, rim, rim, self.K)
 
     def set_config(self, config: TrackerConfig) -> None:
         """Change the settings (keeps the tracked lines)."""
@@ -288,10 +289,10 @@ class Tracker:
         out_lines = res.lines.reshape(4, 2, 3)
         out_feet = res.feet.reshape(4, 2, 2, 2)
         self._tracking = ok
-        self._lines = np.where(ok[:, None, None], out_lines, self._lines)
-        self._feet = np.where(ok[:, None, None, None], out_feet, self._feet)
-        rim_new = res.rim.reshape(4, 2)
-        self._rim = np.where(ok[:, None], np.where(np.isfinite(rim_new), rim_new, self._rim), np.nan)
+        residual = res.residual.reshape(4, 2)
+        p_n, c_n, self._lines, self._feet, self._rim, finite = outputs(
+            out_lines, out_feet, ok, res.rim.reshape(4, 2), self._lines, self._feet, self._rim, residual, self.K
+        )
         if pred is None:
             if ok.any():
                 w, _ = _width(out_lines, out_feet)
@@ -299,15 +300,11 @@ class Tracker:
                 self._exp_angle = np.where(ok, _pair_angle(out_lines), self._exp_angle)
         else:
             self._exp_width, self._exp_angle = pred.width, pred.angle
-        p_n = out_lines / np.maximum(np.sqrt((out_lines * out_lines) @ _ONES3), 1e-300)[..., None]
-        c_n = p_n @ self.K
-        c_n /= np.maximum(np.sqrt((c_n * c_n) @ _ONES3), 1e-300)[..., None]
-        v3 = valid[..., None]
         M = int(cfg.samples_per_edge)
         out = EdgeSet(
-            normal_pixel=np.where(v3, p_n, 0.0),
-            normal_camera=np.where(v3, c_n, 0.0),
-            residual=res.residual.reshape(4, 2),
+            normal_pixel=p_n,
+            normal_camera=c_n,
+            residual=residual,
             num_samples=res.count.reshape(4, 2),
             valid=valid,
             status=status,
@@ -316,7 +313,7 @@ class Tracker:
             samples=None if res.samples is None else res.samples.reshape(4, 2, M, 2),
             sample_state=None if res.state is None else res.state.reshape(4, 2, M),
         )
-        return out if out.is_finite() else out.sanitised()
+        return out if finite else out.sanitised()
 
     # ------------------------------------------------------------------------------------------
     def _predicted(self, prediction: Prediction) -> _Predicted:

@@ -45,6 +45,8 @@ def _unit2(lines: np.ndarray) -> np.ndarray:
     """Scale lines (..., 3) so that |(n_x, n_y)| = 1 (zero lines stay zero)."""
     n = np.sqrt(lines[..., 0:1] ** 2 + lines[..., 1:2] ** 2)
     return lines / np.where(n > 0.0, n, 1.0)
+
+
 TOL = 1e-9  # [px] lines, feet, sample points; residuals [px]
 
 
