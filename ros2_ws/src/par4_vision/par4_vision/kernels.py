@@ -14,7 +14,8 @@ routines), so lines agree to ~1e-12 px. No fastmath (it would change the roundin
 ``error_model="numpy"`` (IEEE division, as numpy).
 
 Compilation: ``cache=True`` stores the machine code in ``__pycache__`` next to this file, so only
-the first process start after a change compiles (several seconds); later starts load it. When the
+the first process start after a change compiles (13-19 s on the 2-core machine; the Tracker
+constructor does it, once per process); later starts load it (about 50 ms). When the
 package directory is not writable (an installed, read-only package), set ``NUMBA_CACHE_DIR`` to
 a writable directory, or every process start compiles again.
 """

@@ -148,7 +148,7 @@ class Tracker:
             _WARM[0] = True
 
     def _warm_up(self) -> None:
-        """Compile (numba cache empty, several seconds) or load (tens of ms) the kernels for every image
+        """Compile (numba cache empty: 13-19 s here) or load (about 50 ms) the kernels for every image
         type prepare_image gives, once per process: the first image is then not late."""
         lines, feet = np.zeros((4, 2, 3)), np.zeros((4, 2, 2, 2))
         ro = np.zeros(self.width * self.height, dtype=np.uint8)
