@@ -19,6 +19,10 @@ COPY ros2_ws/src ros2_ws/src
 RUN source /opt/ros/jazzy/setup.bash \
     && cd ros2_ws \
     && colcon build --merge-install --cmake-args -DBUILD_TESTING=OFF
+# numba compiles the renderer's and the tracker's kernels once, here, into this cache.
+ENV NUMBA_CACHE_DIR=/par4/numba_cache
+RUN source /opt/ros/jazzy/setup.bash && source ros2_ws/install/setup.bash \
+    && python3 -m par4_bringup.warm_kernels
 
 COPY docker/entrypoint.sh /entrypoint.sh
 ENTRYPOINT ["/entrypoint.sh"]

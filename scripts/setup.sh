@@ -24,9 +24,16 @@ fingerprint() {
   ) | sha256sum | cut -d' ' -f1
 }
 
+# The numba kernels (renderer, tracker) compile once, 15-20 s on these machines, into numba's
+# cache next to their sources; do it here so no node start pays for it (about 1 s when cached).
+warm_kernels() {
+  "$VENV/bin/python" -m par4_bringup.warm_kernels || { log "error: the numba kernels do not compile"; exit 1; }
+}
+
 STAMP=$VENV/.par4-setup-stamp
 WANT=$(fingerprint)
 if [[ -f $STAMP && $(cat "$STAMP") == "$WANT" && -x $VENV/bin/par4 ]]; then
+  warm_kernels
   log "up to date ($VENV)"
   exit 0
 fi
@@ -106,5 +113,7 @@ done
 
 "$VENV/bin/python" -c 'import rclpy, par4_interfaces.msg, par4_description' \
   || { log "error: the environment does not import"; exit 1; }
+log "compiling the numba kernels (once; cached next to their sources)"
+warm_kernels
 echo "$WANT" >"$STAMP"
 log "ready: $VENV"
