@@ -210,7 +210,7 @@ def test_bag_replays_into_a_fresh_servo_with_the_recorded_commands(runs, tmp_pat
     try:
         replay = subprocess.run(
             [find_executable("par4"), "replay", str(bag), "--topics", "/" + names.JOINT_STATES, "/" + names.LEG_EDGES,
-             "--no-keys", "--wait-subscribers", "20", "--rate", "0.5"],
+             "--no-keys", "--wait-subscribers", "20", "--rate", "0.25"],
             env=ros_env(), capture_output=True, text=True, timeout=300,
         )  # fmt: skip
         assert replay.returncode == 0, replay.stderr[-2000:]
@@ -224,7 +224,9 @@ def test_bag_replays_into_a_fresh_servo_with_the_recorded_commands(runs, tmp_pat
     assert len(common) > 0.9 * min(len(answers), len(recorded)), (len(common), len(answers), len(recorded))
     same = [k for k in common if np.allclose(answers[k], recorded[k], rtol=1e-9, atol=1e-12)]
     # Each command depends only on the edges and the joint state paired with them: replayed with
-    # the same pairing, the fresh servo must answer (almost) every frame exactly as recorded.
+    # the same pairing, the fresh servo must answer (almost) every frame exactly as recorded. The
+    # replay runs at a quarter speed: two topics have no mutual order in DDS, and at full speed a
+    # joint state sometimes reached the fresh servo after the edges it belongs to.
     assert len(same) >= 0.98 * len(common), (len(same), len(common))
     moving = [k for k in same if np.abs(recorded[k]).max() > 1e-3]
     assert len(moving) > 100

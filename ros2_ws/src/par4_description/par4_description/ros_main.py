@@ -11,7 +11,26 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["run_node"]
+__all__ = ["run_node", "stopping"]
+
+
+def stopping(grace: float = 0.5) -> bool:
+    """True if the context is shut down, or is within ``grace`` seconds (SIGINT handling).
+
+    An exception out of the executor while a SIGINT is being handled (a publish or a take racing
+    the shutdown, e.g. rclpy's "Unable to convert call argument" from take_message) is a normal
+    stop; the context's ``ok()`` may turn false only a moment after the exception.
+    """
+    import time
+
+    import rclpy
+
+    deadline = time.monotonic() + grace
+    while rclpy.ok():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 def run_node(
@@ -39,8 +58,8 @@ def run_node(
         raise SystemExit(2) from None
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception:  # a callback's publish raced the shutdown of the context (SIGINT): a normal stop
-        if rclpy.ok():
+    except Exception:  # a publish or take raced the shutdown of the context (SIGINT): a normal stop
+        if not stopping():
             raise
     finally:
         if node is not None:

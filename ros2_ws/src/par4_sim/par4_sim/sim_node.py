@@ -35,6 +35,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from par4_description import names
 from par4_description.node_params import declare_model_parameters
+from par4_description.ros_main import stopping
 from par4_interfaces.msg import ServoStatus
 from par4_sim import node_params
 from par4_sim.markers import ARROW, CUBE, CYLINDER, TRIANGLE_LIST, robot_marker_specs
@@ -450,8 +451,8 @@ def main(args: list[str] | None = None) -> None:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception:  # a publish interrupted by the shutdown of the context (SIGINT) is not an error
-        if rclpy.ok():
+    except Exception:  # a publish or take interrupted by the shutdown of the context (SIGINT) is not an error
+        if not stopping():
             raise
     finally:
         node.stop_realtime()
