@@ -273,6 +273,9 @@ class SimNode(Node):
         """Realtime mode: start the thread that calls :meth:`service` at the due times."""
         if self.lockstep_mode or self._thread is not None:
             return
+        # The schedule starts now, not at construction: frames due while the node was being set
+        # up would otherwise come as a burst of catch-up frames a few ms apart.
+        self._next_js_ns = self._next_cam_ns = self.get_clock().now().nanoseconds
         self._thread = threading.Thread(target=self._realtime_loop, name="par4_sim_publish", daemon=True)
         self._thread.start()
 
