@@ -110,6 +110,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("joint_history", 200, int, "joint states kept to pair each edges message with the joint state "
               "closest not after its stamp", lambda v: None if v >= 1 else "must be >= 1", read_only=True,
               group="inputs"),
+    ParamSpec("joint_sync_timeout", 0.005, float, "edges newer than every joint state received wait this long "
+              "for a joint state stamped at or after them (topics have no mutual order); then the closest "
+              "before is used; 0: never wait [s]", _non_negative, group="inputs"),
 )
 SCHEMA_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SCHEMA}
 

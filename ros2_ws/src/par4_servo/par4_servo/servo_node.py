@@ -78,6 +78,8 @@ class ServoNode(Node):
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.joints: deque[tuple[int, np.ndarray | None, str]] = deque(maxlen=self.values["joint_history"])
         self.last_publish_ns: int | None = None
+        self._newest_joints_ns: int | None = None  # newest joint-state stamp received
+        self._pending: tuple[LegEdges, int] | None = None  # edges waiting for their joint state
         self.last_state: tuple[ServoState, str] | None = None
         # s* in use: transient local for late subscribers, and again every second for recorders that
         # subscribed (volatile) before this node existed, so a bag always holds the goal.
@@ -220,7 +222,11 @@ class ServoNode(Node):
     def _on_joints(self, msg: JointState) -> None:
         self.watchdog.joints_received(self.steady.now().nanoseconds)
         q, why = joints_from_msg(msg)
-        self.joints.append((stamp_ns(msg.header.stamp), q, why))
+        t = stamp_ns(msg.header.stamp)
+        self.joints.append((t, q, why))
+        self._newest_joints_ns = t if self._newest_joints_ns is None else max(self._newest_joints_ns, t)
+        if self._pending is not None and t >= stamp_ns(self._pending[0].header.stamp):
+            self._answer_pending()
 
     def _joint_state_for(self, t_ns: int) -> tuple[int, np.ndarray | None, str] | None:
         best = None
@@ -232,6 +238,24 @@ class ServoNode(Node):
     def _on_edges(self, msg: LegEdges) -> None:
         now = self.steady.now().nanoseconds
         self.watchdog.edges_received(now)
+        if self._pending is not None:  # newer edges: answer the waiting ones first, with what is there
+            self._answer_pending()
+        # Edges newer than every joint state: the joint state of their frame may still be on its way
+        # (two topics have no mutual order); wait for it, at most joint_sync_timeout (watchdog timer).
+        newest = self._newest_joints_ns
+        if self.values["joint_sync_timeout"] > 0.0 and newest is not None and newest < stamp_ns(msg.header.stamp):
+            self._pending = (msg, now)
+            return
+        self._answer(msg, now)
+
+    def _answer_pending(self) -> None:
+        assert self._pending is not None
+        msg, _ = self._pending
+        self._pending = None
+        self._answer(msg, self.steady.now().nanoseconds)
+
+    def _answer(self, msg: LegEdges, now: int) -> None:
+        """One command and one status for ``msg`` (lockstep protocol: every edges message)."""
         t0 = time.perf_counter()
         out = self._compute(msg, now)
         compute = time.perf_counter() - t0
@@ -275,6 +299,8 @@ class ServoNode(Node):
 
     def _on_watchdog(self) -> None:
         now = self.steady.now().nanoseconds
+        if self._pending is not None and now - self._pending[1] >= self.values["joint_sync_timeout"] * 1e9:
+            self._answer_pending()  # its joint state did not come: the closest before it is used
         edges_stale, joints_stale = self.watchdog.edges_stale(now), self.watchdog.joints_stale(now)
         if not (edges_stale or joints_stale):
             return

@@ -195,6 +195,30 @@ def test_uses_the_joint_state_closest_not_after_the_edges(fresh):
     assert s.state == S.STATE_SERVOING, s.reason  # with the wrong q the chains would not close
 
 
+def test_edges_wait_for_the_joint_state_of_their_frame(fresh):
+    """Edges that arrive before their frame's joint state wait for it (joint_sync_timeout); with no
+    wait they are paired with the joint state before, here one that does not fit them (HOLDING)."""
+
+    def late_joint_state(delay: float) -> ServoStatus:
+        fresh.t += 10_000_000
+        t = fresh.t
+        fresh.joints(START.q + 0.2, t - 2_000_000)  # the previous joint state: inconsistent with START
+        fresh.spin(0.05)
+        fresh.pub_edges.publish(fresh.edges_msg(t_ns=t))
+        fresh.spin(delay)
+        fresh.joints(START.q, t)  # the frame's own joint state, published after its edges
+        stamp = fresh.stamp(t)
+        assert fresh.spin_until(lambda: any(s.header.stamp == stamp for s in fresh.statuses)), "no answer"
+        return next(s for s in fresh.statuses if s.header.stamp == stamp)
+
+    assert fresh.set_params(joint_sync_timeout=1.0).successful
+    assert late_joint_state(0.05).state == S.STATE_SERVOING
+    assert fresh.set_params(joint_sync_timeout=0.0).successful
+    s = late_joint_state(0.3)
+    assert s.state == S.STATE_HOLDING and _zero(s), s.reason
+    assert fresh.set_params(joint_sync_timeout=0.005).successful
+
+
 def test_watchdog_commands_zero_when_edges_stop(fresh):
     assert fresh.set_params(watchdog_timeout=0.2).successful
     fresh.cycle()
