@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from ament_index_python.packages import get_package_prefix
 
-from par4_bringup.processes import NodeProcess
+from par4_bringup.processes import NodeProcess, wait_for
 from par4_bringup.ros_env import ros_env
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -86,10 +86,10 @@ def test_node_starts_the_way_ros2_run_finds_it(colcon_install, monkeypatch, tmp_
     args = ["--ros-args", "-p", f"output_dir:={tmp_path / 'bag'}"] if package == "par4_bag" else []
     node = NodeProcess(package, [str(exe), *args], built_env(colcon_install), tmp_path).start()
     try:
-        # A node that fails at start (import error, bad parameter) exits within this time.
-        assert node.proc.wait(timeout=4.0) is None
-    except subprocess.TimeoutExpired:
-        pass  # still running: it started
+        # Up when it logs (after its constructor: in a fresh install the numba kernels of the sim and
+        # the vision compile first, 15-20 s); a node that fails at start exits instead.
+        wait_for(lambda: "[INFO]" in node.log_text() or not node.alive(), timeout=120.0)
+        assert node.alive(), node.log_text()
     finally:
         node.send(signal.SIGINT)
         code = node.stop(timeout=10.0)
