@@ -37,14 +37,13 @@ import math
 import os
 import platform
 import re
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
 import numpy as np
+from fresh_start import startup_runs
 
 from par4_bringup.processes import wait_for
 from par4_bringup.ros_env import ros_env
@@ -141,13 +140,7 @@ print(json.dumps({"import_ms": 1e3 * (t1 - t0), "first_render_ms": 1e3 * (t3 - t
 
 def bench_startup() -> dict:
     """Import and first render in fresh processes: numba compiles (empty cache), then loads the cache."""
-    out = {"load_average": load()}
-    with TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        for name in ("empty cache (compiles)", "cache present (loads)"):
-            run = subprocess.run([sys.executable, "-c", _STARTUP], env=env, capture_output=True, text=True, check=True)
-            out[name] = json.loads(run.stdout.strip().splitlines()[-1])
-    return out
+    return {"load_average": load(), **startup_runs(_STARTUP)}
 
 
 def bench_image_fill() -> dict:

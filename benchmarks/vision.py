@@ -35,15 +35,14 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
-from tempfile import TemporaryDirectory
 
 import cv2
 import numba
 import numpy as np
+from fresh_start import startup_runs
 
 from par4_description.geometry import igm, random_poses
 from par4_description.params import default_params_path, load_params
@@ -255,13 +254,7 @@ print(json.dumps({"import_ms": 1e3 * (t1 - t0), "constructor_ms": 1e3 * (t2 - t1
 
 def startup() -> dict:
     """Section 5: import, constructor (kernels compiled or loaded) and first track() in fresh processes."""
-    out = {"load_average": list(os.getloadavg())}
-    with TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        for name in ("empty cache (compiles)", "cache present (loads)"):
-            run = subprocess.run([sys.executable, "-c", _STARTUP], env=env, capture_output=True, text=True, check=True)
-            out[name] = json.loads(run.stdout.strip().splitlines()[-1])
-    return out
+    return {"load_average": list(os.getloadavg()), **startup_runs(_STARTUP)}
 
 
 def table(results: dict) -> str:

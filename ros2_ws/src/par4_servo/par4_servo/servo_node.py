@@ -79,7 +79,7 @@ class ServoNode(Node):
         self.joints: deque[tuple[int, np.ndarray | None, str]] = deque(maxlen=self.values["joint_history"])
         self.last_publish_ns: int | None = None
         self._newest_joints_ns: int | None = None  # newest joint-state stamp received
-        self._pending: tuple[LegEdges, int] | None = None  # edges waiting for their joint state
+        self._pending: tuple[LegEdges, int, int] | None = None  # edges, their stamp, steady receive time
         self.last_state: tuple[ServoState, str] | None = None
         # s* in use: transient local for late subscribers, and again every second for recorders that
         # subscribed (volatile) before this node existed, so a bag always holds the goal.
@@ -225,7 +225,7 @@ class ServoNode(Node):
         t = stamp_ns(msg.header.stamp)
         self.joints.append((t, q, why))
         self._newest_joints_ns = t if self._newest_joints_ns is None else max(self._newest_joints_ns, t)
-        if self._pending is not None and t >= stamp_ns(self._pending[0].header.stamp):
+        if self._pending is not None and t >= self._pending[1]:
             self._answer_pending()
 
     def _joint_state_for(self, t_ns: int) -> tuple[int, np.ndarray | None, str] | None:
@@ -242,15 +242,15 @@ class ServoNode(Node):
             self._answer_pending()
         # Edges newer than every joint state: the joint state of their frame may still be on its way
         # (two topics have no mutual order); wait for it, at most joint_sync_timeout (watchdog timer).
-        newest = self._newest_joints_ns
-        if self.values["joint_sync_timeout"] > 0.0 and newest is not None and newest < stamp_ns(msg.header.stamp):
-            self._pending = (msg, now)
+        t_edges, newest = stamp_ns(msg.header.stamp), self._newest_joints_ns
+        if self.values["joint_sync_timeout"] > 0.0 and newest is not None and newest < t_edges:
+            self._pending = (msg, t_edges, now)
             return
         self._answer(msg, now)
 
     def _answer_pending(self) -> None:
         assert self._pending is not None
-        msg, _ = self._pending
+        msg = self._pending[0]
         self._pending = None
         self._answer(msg, self.steady.now().nanoseconds)
 
@@ -299,7 +299,7 @@ class ServoNode(Node):
 
     def _on_watchdog(self) -> None:
         now = self.steady.now().nanoseconds
-        if self._pending is not None and now - self._pending[1] >= self.values["joint_sync_timeout"] * 1e9:
+        if self._pending is not None and now - self._pending[2] >= self.values["joint_sync_timeout"] * 1e9:
             self._answer_pending()  # its joint state did not come: the closest before it is used
         edges_stale, joints_stale = self.watchdog.edges_stale(now), self.watchdog.joints_stale(now)
         if not (edges_stale or joints_stale):

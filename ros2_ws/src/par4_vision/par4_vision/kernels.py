@@ -323,6 +323,18 @@ def _lower_median(buf: np.ndarray, n: int) -> float:
 
 
 @njit(**_JIT)
+def _masked_median(values: np.ndarray, mask: np.ndarray, buf: np.ndarray, absolute: bool) -> float:
+    """Lower median of values[mask] (of their magnitudes if ``absolute``), buf as scratch; inf if
+    the mask is empty."""
+    k = 0
+    for m in range(mask.shape[0]):
+        if mask[m]:
+            buf[k] = abs(values[m]) if absolute else values[m]
+            k += 1
+    return _lower_median(buf, k)
+
+
+@njit(**_JIT)
 def _consensus_edge(pts, mask, tol, order):
     """Consensus line (l0, l1, l2) of one edge (linefit.consensus_lines); zeros with < 2 kept samples."""
     M = mask.shape[0]
@@ -440,22 +452,13 @@ def fit_edges(
                 l0, l1, l2 = initial[e, 0], initial[e, 1], initial[e, 2]
             else:
                 l0, l1, l2 = _consensus_edge(pe, me, cons_tol, order)
-            k = 0
             for m in range(M):
                 r[m] = (pe[m, 0] * l0 + pe[m, 1] * l1) + l2
-                if me[m]:
-                    buf[k] = r[m]
-                    k += 1
-            shift = _lower_median(buf, n_m) if n_m > 0 else 0.0
+            shift = _masked_median(r, me, buf, False) if n_m > 0 else 0.0
             for m in range(M):
                 r[m] -= shift
             if has_init and use_cons:
-                k = 0
-                for m in range(M):
-                    if me[m]:
-                        buf[k] = abs(r[m])
-                        k += 1
-                med_first = _lower_median(buf, n_m)
+                med_first = _masked_median(r, me, buf, True)
                 if MAD_TO_SIGMA * (med_first if n_m > 0 else 0.0) > cons_above:
                     med_first = -1.0  # a rotated origin: start from the consensus line instead
                     c0, c1, c2 = _consensus_edge(pe, me, cons_tol, order)
@@ -464,15 +467,7 @@ def fit_edges(
         scale = scale_floor
         n_in = n_m
         for it in range(n_iter):
-            if it == 0 and med_first >= 0.0:
-                med = med_first
-            else:
-                k = 0
-                for m in range(M):
-                    if inl[m]:
-                        buf[k] = abs(r[m])
-                        k += 1
-                med = _lower_median(buf, n_in)
+            med = med_first if it == 0 and med_first >= 0.0 else _masked_median(r, inl, buf, True)
             scale = max(MAD_TO_SIGMA * (med if med < np.inf else 0.0), scale_floor)
             inv = 1.0 / (TUKEY_C * scale)
             n_in = 0
