@@ -48,7 +48,7 @@ import numpy as np
 from par4_bag.decode import DecodeError, deserialize, header_stamp_ns
 from par4_bag.reader import open_bag
 from par4_bag.report import STATE_SERVOING, TOPICS, TYPES, find_topic, frame_gaps
-from par4_bringup.demo import DemoConfig, run_demo
+from par4_bringup.demo import LOOP_RT_PRIORITY, DemoConfig, run_demo
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "e2e.json"
@@ -104,6 +104,14 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
     # the window where the loop ran: first to last status answering an image (edges stamp = image stamp)
     answering = sorted(s for s in status if s[0] in edge_set)
     lo, hi = (answering[0][0], answering[-1][0]) if answering else (0, -1)
+    # and where the bag holds the images too (the recorder sometimes matches a publisher 1-2 s late:
+    # frames before that are missing from the bag, not lost by the loop)
+    if img.size:
+        lo = max(lo, int(img[0]))
+    first_status = min((s[0] for s in status), default=None)
+    n_window = sum(1 for s in answering if lo <= s[0] <= hi)
+    bag_late = {k: round((min(v) - first_status) / 1e9, 3) if v and first_status is not None else None
+                for k, v in (("image", images), ("edges", edges))}
     lat_log, lat_pub, lat_status, unmatched = [], [], [], 0
     stage: dict[str, list[float]] = {"render": [], "vision": [], "servo": []}
     for st, log, pub, _state, _e, qd in answering:
@@ -141,6 +149,7 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
     return {
         "recorder_missed": {k: int(v.get("seq_gaps", 0)) + int(v.get("overflow", 0)) for k, v in rec.items()
                             if any(k.endswith("/" + TOPICS[t]) for t in ("image", "edges", "status", "commands"))},
+        "bag_first_stamp_after_first_status_s": bag_late,
         "latency_stamp_to_command_log": _stats(np.asarray(lat_log)),
         "latency_stamp_to_command_pub": _stats(np.asarray(lat_pub)),
         "latency_stamp_to_status_log": _stats(np.asarray(lat_status)),
@@ -149,8 +158,8 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
         "latency_stages": {k: _stats(np.asarray(v)) for k, v in stage.items()},
         "statuses_without_command": unmatched,
         "loop_window_s": (hi - lo) / 1e9 if answering else 0.0,
-        "answered_frames": len(answering),
-        "answered_rate_hz": (len(answering) - 1) / ((hi - lo) / 1e9) if hi > lo else None,
+        "answered_frames": n_window,
+        "answered_rate_hz": (n_window - 1) / ((hi - lo) / 1e9) if hi > lo else None,
         "edge_stamp_gaps": int(edge_gaps),
         "images": int(img.size),
         "image_rate_hz": (img.size - 1) / span_s if span_s > 0 else None,
@@ -210,18 +219,25 @@ def node_log_counts(logs: Path) -> dict[str, Any]:
 
 
 def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, timeout: float,
-            idle: tuple[float, float] | None = None) -> dict[str, Any]:
+            idle: tuple[float, float] | None = None, rt_priority: int = LOOP_RT_PRIORITY) -> dict[str, Any]:
     busy, waited = wait_idle(*idle) if idle else (cpu_busy(), 0.0)
     load = os.getloadavg()
     t0 = time.monotonic()
     cfg = DemoConfig(scenario=scenario, mode=mode, noise=noise, camera_rate=rate, timeout=timeout,
-                     output=str(out), quiet=True)
+                     output=str(out), quiet=True, rt_priority=rt_priority)
     res = run_demo(cfg)
+    run_dir = Path(res.run_dir)
+    # what each loop node obtained: it logs "process at SCHED_FIFO N" (or why not)
+    logs = {n: (run_dir / "logs" / f"{n}.log") for n in ("sim", "vision", "servo")}
+    sched = {n: "SCHED_FIFO" if p.is_file() and "process at SCHED_FIFO" in p.read_text(errors="replace")
+             else "normal" for n, p in logs.items()}
+    fifo = [n for n, v in sched.items() if v == "SCHED_FIFO"]
+    loop_sched = f"FIFO {rt_priority}" if len(fifo) == 3 else "normal" if not fifo else "mixed: FIFO " + ", ".join(fifo)
     row: dict[str, Any] = {"mode": mode, "scenario": scenario, "noise": noise, "camera_rate_hz": rate,
+                           "rt_priority_asked": rt_priority, "scheduling": sched, "loop_sched": loop_sched,
                            "load_avg_1_5_15_at_start": list(load), "cpu_busy_before": busy,
                            "waited_for_idle_s": waited, "bench_wall_s": time.monotonic() - t0,
                            "result": asdict(res)}
-    run_dir = Path(res.run_dir)
     summary = run_dir / "report" / "summary.json"
     if summary.is_file():
         s = json.loads(summary.read_text())
@@ -232,7 +248,7 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
         except Exception as exc:  # an unreadable bag is a result too
             row["bag"] = {"error": f"{type(exc).__name__}: {exc}"}
     row["node_logs"] = node_log_counts(run_dir / "logs")
-    print(f"  {mode} {scenario} noise {noise:g} {rate:g} Hz: {res.outcome}, "
+    print(f"  {mode} {scenario} noise {noise:g} {rate:g} Hz ({row['loop_sched']}): {res.outcome}, "
           f"{_f(res.position_error_mm, '.4f')} mm, {_f(res.theta_error_deg, '.5f')} deg, "
           f"wall {res.wall_time:.1f} s, load {load[0]:.2f}, "
           f"busy before {busy:.0%}", flush=True)
@@ -282,11 +298,11 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     rt = [r for r in rows if r["mode"] == "realtime"]
     if rt:
         out += ["### (b) realtime, general scenario: image stamp -> servo/commands, and drops", "",
-                "| camera [Hz] | answered [Hz] | outcome | pos err [mm] | latency med / p99 / max [ms] | "
+                "| camera [Hz] | loop sched. | answered [Hz] | outcome | pos err [mm] | latency med / p99 / max [ms] | "
                 "stage medians sim / vision / servo [ms] | img w/o edges | edges w/o status | "
                 "frames lost (edge stamp gaps) | "
                 "rec. missed | CPU busy before | latency (<= 3 / 6 ms) | no drop |",
-                "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rt:
             b, ev, res = r.get("bag", {}), r["eval"], r["result"]
 
@@ -295,7 +311,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 
             st = b.get("latency_stages") or {}
             stages = " / ".join(_f((st.get(k) or {}).get("median_ms"), ".2f") for k in ("render", "vision", "servo"))
-            out.append(f"| {r['camera_rate_hz']:g} | {_f(b.get('answered_rate_hz'), '.1f')} | {res['outcome']} "
+            out.append(f"| {r['camera_rate_hz']:g} | {r.get('loop_sched', 'normal')} "
+                       f"| {_f(b.get('answered_rate_hz'), '.1f')} | {res['outcome']} "
                        f"| {_f(res['position_error_mm'], '.3f')} | {trio(b.get('latency_stamp_to_command_pub'))} "
                        f"| {stages} | {b.get('images_without_edges')} "
                        f"| {b.get('edges_without_status')} | {b.get('edge_stamp_gaps')} "
@@ -310,7 +327,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="smoke run: lockstep general noise 0, realtime 250 Hz")
     ap.add_argument("--timeout", type=float, default=40.0, help="wall-clock limit of a realtime run [s]")
     ap.add_argument("--lockstep-timeout", type=float, default=90.0, help="wall-clock limit of a lockstep run [s]")
-    ap.add_argument("--rates", type=float, nargs="+", default=[100.0, 250.0, 350.0, 500.0])
+    ap.add_argument("--rates", type=float, nargs="+", default=[100.0, 250.0, 350.0, 500.0],
+                    help="camera rates of the realtime runs, loop nodes at SCHED_FIFO (par4 demo's default)")
+    ap.add_argument("--rt-priority", type=int, default=LOOP_RT_PRIORITY)
+    ap.add_argument("--normal-rates", type=float, nargs="*", default=[100.0, 250.0],
+                    help="camera rates also run with normal scheduling (--rt-priority 0), for comparison")
     ap.add_argument("--idle", type=float, default=0.35,
                     help="before a realtime run, wait until the cores are less than this busy (0..1)")
     ap.add_argument("--max-wait", type=float, default=30.0, help="longest wait for --idle [s]")
@@ -331,11 +352,14 @@ def main(argv: list[str] | None = None) -> int:
             r["eval"] = lockstep_row(r)
             rows.append(r)
     if not a.skip_realtime:
-        for rate in rates:
-            r = one_run(out, "realtime", "general", 0.0, rate, a.timeout, (a.idle, a.max_wait))
+        runs = [(rate, a.rt_priority) for rate in rates]
+        runs += [(rate, 0) for rate in ([] if a.quick else a.normal_rates)]
+        for rate, prio in runs:
+            r = one_run(out, "realtime", "general", 0.0, rate, a.timeout, (a.idle, a.max_wait), prio)
             r["eval"] = realtime_row(r)
             rows.append(r)
-    rt = [r for r in rows if r["mode"] == "realtime"]
+    # the highest rate is the default configuration's (loop nodes at SCHED_FIFO when permitted)
+    rt = [r for r in rows if r["mode"] == "realtime" and r["rt_priority_asked"] == a.rt_priority]
     sustained = [r["camera_rate_hz"] for r in rt if r["eval"]["no_drop"]]
     highest = max(sustained) if sustained else None
     all_below = highest is not None and all(r["eval"]["no_drop"] for r in rt if r["camera_rate_hz"] <= highest)

@@ -11,6 +11,7 @@ from par4_bag import recorder_params
 from par4_description import names
 from par4_description.node_params import flatten
 from par4_description.params import default_params_path
+from par4_description.ros_main import REALTIME_PRIORITY
 from par4_servo import node_params as servo_params
 from par4_sim import node_params as sim_params
 from par4_vision import node_params as vision_params
@@ -52,6 +53,11 @@ def main() -> None:
     print("### Robot and camera (`par4_description/config/par4.yaml`, every node; `-p key:=value` overrides)\n")
     print(table([(f"`{k}`", v) for k, v in flatten({k: v for k, v in raw.items() if k != "scenarios"}).items()],
                 ("key", "nominal")))
+    print("\n### Every loop node (`sim_node`, `vision_node`, `servo_node`)\n")
+    print(table([(f"`{REALTIME_PRIORITY}`", 0, "SCHED_FIFO priority 1-99 of the node's process once started, "
+                  "middleware threads included (0 = normal scheduling; `par4 demo --mode realtime`: 10; "
+                  "without the permission the node logs why and keeps normal scheduling)")],
+                ("parameter", "default", "meaning")))
     for title, specs in [
         ("sim_node", sim_params.SCHEMA),
         ("vision_node", vision_params.all_specs()),

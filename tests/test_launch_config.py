@@ -8,6 +8,7 @@ import yaml
 from par4_bag import recorder_params
 from par4_description.node_params import flatten
 from par4_description.params import default_params_path
+from par4_description.ros_main import REALTIME_PRIORITY
 from par4_servo import node_params as servo_params
 from par4_sim import node_params as sim_params
 from par4_vision import node_params as vision_params
@@ -15,9 +16,9 @@ from par4_vision import node_params as vision_params
 BRINGUP = Path(__file__).resolve().parents[1] / "ros2_ws" / "src" / "par4_bringup"
 MODEL_KEYS = {"params_file", *flatten(yaml.safe_load(default_params_path().read_text()))}
 DECLARED = {
-    "sim_node": {s.name for s in sim_params.SCHEMA},
-    "vision_node": {s.name for s in vision_params.all_specs()},
-    "servo_node": {s.name for s in servo_params.SCHEMA},
+    "sim_node": {s.name for s in sim_params.SCHEMA} | {REALTIME_PRIORITY},
+    "vision_node": {s.name for s in vision_params.all_specs()} | {REALTIME_PRIORITY},
+    "servo_node": {s.name for s in servo_params.SCHEMA} | {REALTIME_PRIORITY},
     "recorder_node": {s.name for s in recorder_params.SCHEMA},
 }
 

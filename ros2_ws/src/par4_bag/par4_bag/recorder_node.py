@@ -39,6 +39,7 @@ from par4_bag.decode import message_class
 from par4_bag.mcap_writer import BagWriteError, BagWriter
 from par4_bag.recorder import Recorder, TopicSink
 from par4_bag.recorder_params import SCHEMA, RecorderParamError, parse_custom_data, parse_topics, validate
+from par4_description.ros_spin import DirectSpinner
 
 
 def _policy(enum: Any, value: Any) -> str:
@@ -220,7 +221,8 @@ class RecorderNode(Node):
         return info
 
 
-def drain(executor: SingleThreadedExecutor, node: RecorderNode, limit: float = 3.0, quiet: float = 0.1) -> None:
+def drain(executor: DirectSpinner | SingleThreadedExecutor, node: RecorderNode, limit: float = 3.0,
+          quiet: float = 0.1) -> None:
     """Take what the middleware already holds for us (a recorder behind its publishers) before
     closing: spin until nothing arrived for ``quiet`` seconds, at most ``limit`` seconds."""
 
@@ -255,11 +257,11 @@ def main(args: list[str] | None = None) -> int:
     code = 0
     try:
         node = RecorderNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        spinner = DirectSpinner(node)  # ~2000 messages/s in a 250 Hz demo: no per-message executor set-up
         while stop.signum is None and rclpy.ok() and node.recorder.error is None:
-            executor.spin_once(timeout_sec=0.1)
-        drain(executor, node)
+            spinner.spin_once(timeout_sec=0.1)
+        drain(spinner, node)
+        spinner.destroy()
         if node.recorder.error is not None:
             code = 1
     except (RecorderParamError, BagWriteError, ValueError) as exc:  # ParamError is a ValueError

@@ -36,7 +36,10 @@ from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, r
 from par4_bringup.ros_env import free_domain_id, ros_env
 from par4_description import names
 from par4_description.params import Par4Params, load_params
+from par4_description.ros_main import REALTIME_PRIORITY
+from par4_description.ros_spin import DirectSpinner
 
+LOOP_RT_PRIORITY = 10  # SCHED_FIFO priority of the loop nodes in realtime (ros2_control uses 50 for its loop)
 STATE_NAMES = {0: "idle", 1: "servoing", 2: "converged", 3: "holding", 4: "fault"}
 
 
@@ -65,6 +68,10 @@ class DemoConfig:
     # Realtime: the recorder (nice 10) yields the CPU to sim, vision and servo on a small machine. Not
     # in lockstep, where the loop waits for itself only and a starved recorder would lose messages.
     recorder_niceness: int | None = None  # None: 10 in realtime, 0 in lockstep
+    # Realtime: the spinning threads of sim, vision and servo ask for SCHED_FIFO at this priority
+    # (0: normal scheduling). On 2 cores the loop's latency was mostly waiting for a core behind the
+    # recorder and the monitor.
+    rt_priority: int = LOOP_RT_PRIORITY
     extra: dict[str, dict[str, object]] = field(default_factory=dict)  # node -> extra ROS parameters
 
 
@@ -174,6 +181,9 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
             "custom_data": "goal=" + " ".join(f"{v:.9g}" for v in _pose_deg(goal)),
         },
     }
+    if config.mode == "realtime" and config.rt_priority:
+        for name in ("sim", "vision", "servo"):
+            nodes[name][REALTIME_PRIORITY] = config.rt_priority
     for name, extra in config.extra.items():
         nodes.setdefault(name, {}).update(extra)
     return nodes
@@ -208,15 +218,14 @@ class _Monitor:
         self.pose: np.ndarray | None = None
         self.node.create_subscription(ServoStatus, names.SERVO_STATUS, self._on_status, qos)
         self.node.create_subscription(PoseStamped, names.GROUND_TRUTH_POSE, self._on_pose, qos)
-        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        self.spinner = DirectSpinner(self.node)  # a status and a pose per frame: the cheap path
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
 
     def _spin(self) -> None:
         while self._rclpy.ok(context=self.context):
             try:
-                self.executor.spin_once(timeout_sec=0.05)
+                self.spinner.spin_once(timeout_sec=0.05)
             except Exception:  # context shut down while spinning
                 return
 
@@ -262,6 +271,8 @@ class _Monitor:
     def close(self) -> None:
         self._rclpy.try_shutdown(context=self.context)
         self.thread.join(timeout=2.0)
+        if not self.thread.is_alive():
+            self.spinner.destroy()
 
 
 def run_demo(config: DemoConfig) -> DemoResult:
@@ -282,6 +293,8 @@ def run_demo(config: DemoConfig) -> DemoResult:
     env = ros_env(domain_id=domain)
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
                                            "FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")})
+    if not 0 <= config.rt_priority <= 99:
+        raise ValueError(f"rt priority must be in [0, 99], got {config.rt_priority}")
     if config.goal_source not in ("model", "image"):
         raise ValueError(f"goal source must be 'model' or 'image', got '{config.goal_source}'")
     goal_file = None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+from pathlib import Path
 
 from par4_bringup.processes import NodeProcess, ros_args, wait_for
 
@@ -49,3 +50,19 @@ def test_ros_args_quote_strings_and_lists_for_yaml():
     assert args[0] == "--ros-args"
     assert "mode:='lockstep'" in args and "rate:=250.0" in args and "pose:=[0.0,0.1]" in args
     assert "flag:=true" in args and "s:='it''s'" in args
+
+
+def test_demo_asks_sched_fifo_for_the_loop_nodes_in_realtime_only():
+    import numpy as np
+
+    from par4_bringup.demo import LOOP_RT_PRIORITY, DemoConfig, node_parameters
+    from par4_description.params import load_params
+    from par4_description.ros_main import REALTIME_PRIORITY
+
+    params, pose = load_params(), np.array([0.0, 0.0, -0.9, 0.0])
+    rt = node_parameters(DemoConfig(mode="realtime"), params, pose, pose, Path("bag"))
+    assert {n: p.get(REALTIME_PRIORITY) for n, p in rt.items()} == {
+        "sim": LOOP_RT_PRIORITY, "vision": LOOP_RT_PRIORITY, "servo": LOOP_RT_PRIORITY, "recorder": None}
+    off = node_parameters(DemoConfig(mode="realtime", rt_priority=0), params, pose, pose, Path("bag"))
+    lock = node_parameters(DemoConfig(mode="lockstep"), params, pose, pose, Path("bag"))
+    assert not any(REALTIME_PRIORITY in p for cfg in (off, lock) for p in cfg.values())

@@ -11,7 +11,71 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["run_node", "stopping"]
+from .params import ParamError
+
+__all__ = [
+    "REALTIME_PRIORITY", "declare_realtime_priority", "realtime_priority", "run_node", "set_process_realtime",
+    "stopping",
+]
+
+# ROS parameter of sim, vision and servo: SCHED_FIFO priority of the node's process (0 = normal
+# scheduling). Applied once the node is built, so its start-up work (numba kernels, parameter
+# files) runs with normal scheduling; the middleware's threads (Fast DDS delivers the messages
+# from its own threads) get it too: a frame crosses them at every hop.
+REALTIME_PRIORITY = "realtime_priority"
+
+
+def set_process_realtime(priority: int) -> str:
+    """Put every thread of this process (and the threads they start later) at SCHED_FIFO ``priority``.
+
+    Returns "" on success or the reason it was not done (not permitted without CAP_SYS_NICE or an
+    rtprio limit; not Linux). Never raises.
+    """
+    import contextlib
+    import os
+
+    if not (hasattr(os, "sched_setscheduler") and os.path.isdir("/proc/self/task")):
+        return "SCHED_FIFO is not available on this system"
+    param = os.sched_param(min(max(int(priority), 1), 99))
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, param)  # this thread first: it fails alone if not permitted
+        for tid in os.listdir("/proc/self/task"):
+            with contextlib.suppress(ProcessLookupError):  # a thread that just ended
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
+    except OSError as exc:
+        return f"SCHED_FIFO {priority} not permitted ({exc.strerror})"
+    return ""
+
+
+def declare_realtime_priority(node: Any) -> None:
+    """Declare :data:`REALTIME_PRIORITY` (read-only, default 0) in the node's constructor."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    desc = ParameterDescriptor(
+        description="SCHED_FIFO priority 1-99 of the node's process once started (0 = normal scheduling)",
+        read_only=True)
+    try:
+        value = node.declare_parameter(REALTIME_PRIORITY, 0, desc).value
+    except Exception as exc:  # rclpy's InvalidParameterTypeException: a string or a double given
+        raise ParamError(REALTIME_PRIORITY, f"must be an integer in [0, 99] ({exc})") from None
+    if not 0 <= value <= 99:
+        raise ParamError(REALTIME_PRIORITY, f"must be an integer in [0, 99], got {value}")
+
+
+def realtime_priority(node: Any) -> int:
+    """Apply the node's :data:`REALTIME_PRIORITY` to its process and log the outcome; return the
+    priority obtained (0: normal scheduling)."""
+    if not node.has_parameter(REALTIME_PRIORITY):
+        return 0
+    priority = int(node.get_parameter(REALTIME_PRIORITY).value)  # checked by declare_realtime_priority
+    if priority == 0:
+        return 0
+    why = set_process_realtime(priority)
+    if why:
+        node.get_logger().warning(f"{why}: normal scheduling")
+        return 0
+    node.get_logger().info(f"process at SCHED_FIFO {priority}")
+    return priority
 
 
 def stopping(grace: float = 0.5) -> bool:
@@ -40,7 +104,7 @@ def run_node(
     refused: tuple[type[BaseException], ...] = (),
     on_exit: Callable[[Any], None] | None = None,
 ) -> None:
-    """Run ``make_node()`` under ``rclpy.spin`` until shutdown.
+    """Run ``make_node()`` until shutdown, spun by :func:`par4_description.ros_spin.spin_direct`.
 
     ``refused``: exceptions of the node's construction that mean a bad parameter (exit 2).
     ``on_exit(node)``: called before the node is destroyed (e.g. to print counters).
@@ -48,11 +112,14 @@ def run_node(
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    from .ros_spin import spin_direct
+
     rclpy.init(args=args)
     node = None
     try:
         node = make_node()
-        rclpy.spin(node)
+        realtime_priority(node)
+        spin_direct(node)
     except refused as exc:
         print(f"{name}: invalid parameter: {exc}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -26,7 +26,7 @@ from std_srvs.srv import Trigger
 from par4_description import names
 from par4_description.node_params import declare_model_parameters
 from par4_description.params import ParamError
-from par4_description.ros_main import run_node
+from par4_description.ros_main import declare_realtime_priority, run_node
 from par4_interfaces.msg import LegEdges, ServoStatus
 
 from .config import ConfigError
@@ -57,6 +57,7 @@ class ServoNode(Node):
         super().__init__("servo_node")
         # --- parameters ---
         self.model = declare_model_parameters(self)
+        declare_realtime_priority(self)
         self.values: dict[str, Any] = {}
         for spec in SCHEMA:
             # Poses and numbers are typed by the schema, not by ROS: `-p gain:=2` (an integer) is fine.

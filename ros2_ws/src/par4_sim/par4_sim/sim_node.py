@@ -5,19 +5,18 @@ robot_markers; takes servo/commands (realtime) or servo/status (lockstep, see
 docs/CONTRIBUTING-helpers.md). Parameters: :mod:`par4_sim.node_params` and the model file keys.
 
 Publish path (sized for a 500 Hz camera): every outgoing message is built once and updated in place;
-the renderer draws straight into the ``array.array('B')`` that is the Image's ``data`` (through a
-numpy view of its buffer), so the only copies of the pixels are rclpy's conversion to the C message
-(one memcpy through the buffer protocol) and the middleware's serialisation. In realtime mode the
+the image goes out as its CDR bytes (:mod:`par4_description.image_cdr`, ``Publisher.publish(bytes)``):
+the renderer draws straight into the pixel part of that buffer and the stamp is patched in, so
+rclpy's Image conversion is skipped (the vision reads the same bytes in place). In realtime mode the
 joint states and frames are published by a thread of their own at the due times, while the main
-thread spins the executor for the callbacks (commands, parameters, the marker timer): the
-executor's wait-set set-up (0.2-0.3 ms a spin in rclpy Jazzy) is then paid per callback, not per
-tick. The simulation state is shared between the two under a lock.
+thread spins the node (:func:`par4_description.ros_spin.spin_direct`) for the callbacks (commands,
+parameters, the marker timer). The simulation state is shared between the two under a lock.
 """
 
 from __future__ import annotations
 
-import array
 import math
+import struct
 import threading
 import time
 
@@ -26,7 +25,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -34,8 +33,10 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from par4_description import names
+from par4_description.image_cdr import STAMP_OFFSET, encode_image_prefix
 from par4_description.node_params import declare_model_parameters
-from par4_description.ros_main import stopping
+from par4_description.ros_main import declare_realtime_priority, realtime_priority, stopping
+from par4_description.ros_spin import spin_direct
 from par4_interfaces.msg import ServoStatus
 from par4_sim import node_params
 from par4_sim.markers import ARROW, CUBE, CYLINDER, TRIANGLE_LIST, robot_marker_specs
@@ -62,6 +63,7 @@ class SimNode(Node):
         self._lock = threading.Lock()  # the simulation and the renderer options (realtime: two threads)
         # Parameters: the model file, then the simulator's own schema.
         self.params = declare_model_parameters(self)
+        declare_realtime_priority(self)
         values = {}
         for spec in node_params.SCHEMA:
             desc = ParameterDescriptor(
@@ -91,11 +93,11 @@ class SimNode(Node):
             p=[cam.fx, 0.0, cam.cx, 0.0, 0.0, cam.fy, cam.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
         )
         self.camera_info.header.frame_id = names.CAMERA_FRAME
-        self._image_msg = Image(height=cam.height, width=cam.width, encoding="mono8", is_bigendian=0, step=cam.width)
-        self._image_msg.header.frame_id = names.CAMERA_FRAME
-        self._image_msg.data = array.array("B", bytes(cam.width * cam.height))
-        # The renderer writes into this view of the message's own buffer (never resized, so it stays valid).
-        self._pixels = np.frombuffer(self._image_msg.data, dtype=np.uint8).reshape(cam.height, cam.width)
+        prefix = encode_image_prefix(names.CAMERA_FRAME, cam.height, cam.width, "mono8", cam.width)
+        self._image_cdr = bytearray(prefix + bytes(cam.width * cam.height))  # a whole CDR sensor_msgs/Image
+        self._image_bytes = bytes(self._image_cdr)  # the last one published (lockstep offers it again)
+        # The renderer writes into this view of the pixel bytes (the buffer is never resized).
+        self._pixels = np.frombuffer(self._image_cdr, dtype=np.uint8, offset=len(prefix)).reshape(cam.height, cam.width)
         # Compile (or load from numba's cache) the rasteriser now, not when the first frame is due;
         # reset() then restarts the noise sequence, so frame 0 is the frame 0 of a fresh renderer.
         self.renderer.render(self.sim.q, self.sim.X, 0.0, out=self._pixels)
@@ -115,8 +117,11 @@ class SimNode(Node):
         self.pub_info = self.create_publisher(CameraInfo, names.CAMERA_INFO, qos)
         self.pub_pose = self.create_publisher(PoseStamped, names.GROUND_TRUTH_POSE, qos)
         self.pub_markers = self.create_publisher(MarkerArray, names.ROBOT_MARKERS, QoSProfile(depth=2))
-        self.create_subscription(Float64MultiArray, names.SERVO_COMMANDS, self._on_command, qos)
-        self.create_subscription(ServoStatus, names.SERVO_STATUS, self._on_status, QoSProfile(depth=100))
+        # mode is read-only: take only the input of this mode (every message taken costs CPU at 250 Hz)
+        if self.lockstep_mode:
+            self.create_subscription(ServoStatus, names.SERVO_STATUS, self._on_status, QoSProfile(depth=100))
+        else:
+            self.create_subscription(Float64MultiArray, names.SERVO_COMMANDS, self._on_command, qos)
         self.t0_ns = self.get_clock().now().nanoseconds
         self.frames = 0
         self.joint_states = 0
@@ -373,7 +378,7 @@ class SimNode(Node):
             self._publish_frame(stamp)
         else:  # frame offered again: the very same messages (no new image or encoder noise draw)
             self.pub_js.publish(self._last_js_msg)
-            self.pub_image.publish(self._image_msg)
+            self.pub_image.publish(self._image_bytes)
             self.pub_info.publish(self.camera_info)
             self.pub_pose.publish(self._pose_msg)
         self._wait_since = time.monotonic()
@@ -390,10 +395,10 @@ class SimNode(Node):
 
     def _publish_frame(self, stamp_ns: int) -> None:
         t = (stamp_ns - self.t0_ns) * 1e-9
-        self.renderer.render(self.sim.q, self.sim.X, t, out=self._pixels)  # into the message's buffer
-        img = self._image_msg
-        _set_stamp(img.header.stamp, stamp_ns)
-        self.pub_image.publish(img)
+        self.renderer.render(self.sim.q, self.sim.X, t, out=self._pixels)  # into the message's bytes
+        struct.pack_into("<iI", self._image_cdr, STAMP_OFFSET, *divmod(stamp_ns, 1_000_000_000))
+        self._image_bytes = bytes(self._image_cdr)
+        self.pub_image.publish(self._image_bytes)
         _set_stamp(self.camera_info.header.stamp, stamp_ns)
         self.pub_info.publish(self.camera_info)
         pose = self._pose_msg
@@ -447,11 +452,10 @@ def main(args: list[str] | None = None) -> None:
         rclpy.try_shutdown()
         raise SystemExit(2) from None
     t0 = time.monotonic()
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
     try:
+        realtime_priority(node)  # SCHED_FIFO if asked: every thread, and the publishing thread started next
         node.start_realtime()  # realtime: joint states and frames from their own thread
-        executor.spin()
+        spin_direct(node)  # lockstep: each servo/status is answered without rclpy's per-spin set-up
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:  # a publish or take interrupted by the shutdown of the context (SIGINT) is not an error

@@ -6,17 +6,22 @@ Each ``*_from_msg`` returns ``(value, "")`` or ``(None, reason)`` with a one-lin
 from __future__ import annotations
 
 import array
+from dataclasses import dataclass
 
 import numpy as np
 from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import Header
 
 from par4_description import names
+from par4_description.image_cdr import decode_image
 from par4_interfaces.msg import LegEdge, LegEdges
 
 from .edges import EdgeSet
 
 __all__ = [
     "SUPPORTED_ENCODINGS",
+    "CdrImageMsg",
+    "image_msg_from_cdr",
     "image_from_msg",
     "camera_from_msg",
     "joints_from_msg",
@@ -33,7 +38,28 @@ def stamp_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def image_from_msg(msg: Image) -> tuple[np.ndarray | None, str]:
+@dataclass(frozen=True)
+class CdrImageMsg:
+    """An Image read from its CDR bytes: the fields of sensor_msgs/Image, ``data`` a view of the bytes."""
+
+    header: Header
+    height: int
+    width: int
+    encoding: str
+    is_bigendian: int
+    step: int
+    data: np.ndarray
+
+
+def image_msg_from_cdr(data: bytes) -> CdrImageMsg:
+    """CDR bytes of a sensor_msgs/Image -> :class:`CdrImageMsg` (no pixel copy); ImageCdrError."""
+    d = decode_image(data)
+    header = Header(frame_id=d.frame_id)
+    header.stamp.sec, header.stamp.nanosec = d.sec, d.nanosec
+    return CdrImageMsg(header, d.height, d.width, d.encoding, d.is_bigendian, d.step, d.data)
+
+
+def image_from_msg(msg: Image | CdrImageMsg) -> tuple[np.ndarray | None, str]:
     """sensor_msgs/Image -> (H, W) grey array (uint8, or uint16 for 16-bit) or (None, reason).
 
     Accepts mono8/8UC1, mono16/16UC1 and bgr8/rgb8 (converted to grey); checks step and data size.

@@ -19,18 +19,29 @@ import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from par4_description import names
 from par4_description.geometry import FGMNotConvergedError
+from par4_description.image_cdr import ImageCdrError
 from par4_description.node_params import declare_model_parameters
 from par4_description.params import ParamError
-from par4_description.ros_main import run_node
+from par4_description.ros_main import declare_realtime_priority, run_node
 from par4_interfaces.msg import LegEdges
 
 from .draw import draw_edges
 from .edges import EdgeSet, EdgeStatus
-from .messages import bgr8_msg, camera_from_msg, edges_to_msg, image_from_msg, joints_from_msg, stamp_ns
+from .messages import (
+    CdrImageMsg,
+    bgr8_msg,
+    camera_from_msg,
+    edges_to_msg,
+    image_from_msg,
+    image_msg_from_cdr,
+    joints_from_msg,
+    stamp_ns,
+)
 from .node_params import TRACKER_PREFIX, all_specs, tracker_config, validate
 from .prediction import PosePredictor, Prediction, StampedBuffer
 from .tracker import Tracker
@@ -43,6 +54,7 @@ class VisionNode(Node):
         super().__init__("vision_node")
         # --- parameters ---
         self.model = declare_model_parameters(self)
+        declare_realtime_priority(self)
         self.values: dict[str, Any] = {}
         for spec in all_specs():
             desc = ParameterDescriptor(description=spec.description, read_only=spec.read_only)
@@ -61,7 +73,7 @@ class VisionNode(Node):
         self.predictor = PosePredictor(self.model)
         self.joints = StampedBuffer(capacity=200)
         self.camera: tuple[np.ndarray, int, int] | None = None
-        self.pending: deque[tuple[float, Image]] = deque()  # images waiting for the first camera_info
+        self.pending: deque[tuple[float, Image | CdrImageMsg]] = deque()  # images waiting for the first camera_info
         self._last_log: dict[str, float] = {}
         self.frames = 0
         self.frames_all_invalid = 0
@@ -79,7 +91,9 @@ class VisionNode(Node):
         self.pub_debug = self.create_publisher(Image, names.VISION_DEBUG_IMAGE, QoSProfile(depth=2))
         self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, qos_joints)
         self.create_subscription(CameraInfo, names.CAMERA_INFO, self._on_camera_info, qos)
-        self.create_subscription(Image, names.IMAGE, self._on_image, qos_image)
+        # raw: the pixels are read in place from the CDR bytes (rclpy's Image conversion costs more
+        # than the tracking)
+        self.create_subscription(Image, names.IMAGE, self._on_image_cdr, qos_image, raw=True)
         self.create_timer(0.02, self._expire_pending)
         self.get_logger().info(
             f"par4 vision: camera {cam.width} x {cam.height}, {self.tracker.config.samples_per_edge} sites per edge, "
@@ -143,7 +157,18 @@ class VisionNode(Node):
         while self.pending:
             self._process(self.pending.popleft()[1])
 
-    def _on_image(self, msg: Image) -> None:
+    def _on_image_cdr(self, data: bytes) -> None:
+        try:
+            msg: Image | CdrImageMsg = image_msg_from_cdr(data)
+        except ImageCdrError as exc:  # not expected from a ROS publisher: let rclpy try to read it
+            try:
+                msg = deserialize_message(data, Image)
+            except Exception:
+                self._warn("image_cdr", f"dropping an image message that does not decode ({exc})")
+                return
+        self._on_image(msg)
+
+    def _on_image(self, msg: Image | CdrImageMsg) -> None:
         if self.camera is None:
             self.pending.append((time.monotonic(), msg))
             return
@@ -175,7 +200,7 @@ class VisionNode(Node):
             self.predictor.last_pose = None
             return None
 
-    def _process(self, msg: Image) -> None:
+    def _process(self, msg: Image | CdrImageMsg) -> None:
         t0 = time.perf_counter()
         try:
             img, why = image_from_msg(msg)
@@ -206,7 +231,7 @@ class VisionNode(Node):
             self._warn("all_invalid", f"no valid edge in the image ({EdgeStatus(int(edges.status.max())).text})")
         self._publish(edges, msg, img)
 
-    def _publish(self, edges: EdgeSet, msg: Image, img: np.ndarray | None) -> None:
+    def _publish(self, edges: EdgeSet, msg: Image | CdrImageMsg, img: np.ndarray | None) -> None:
         self.pub_edges.publish(edges_to_msg(edges, msg.header))
         self.frames += 1
         self.frames_all_invalid += int(not edges.valid.any())

@@ -210,6 +210,14 @@ def test_bad_images_are_answered_invalid_then_recovered(harness, scene, params, 
     }[kind] in log
 
 
+def test_bytes_that_are_no_image_are_dropped_with_a_warning(harness, scene, params):
+    harness.pub_image.publish(b"\x00\x01\x00\x00not an image")  # raw bytes on the image topic
+    harness.spin(0.2)
+    assert "does not decode" in harness.proc.log_text()
+    _, _, valid = _arrays(harness.frame(scene.frame(params.start_pose, noise=True)))  # still answering
+    assert valid.all()
+
+
 def _set_params(harness, **kw):
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter

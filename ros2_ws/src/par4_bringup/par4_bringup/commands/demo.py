@@ -22,6 +22,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--feature-space", choices=("camera", "pixel"), default="camera")
     p.add_argument("--goal-source", choices=("model", "image"), default="image",
                    help="desired edges: detected in the image at the goal (teach by showing, default) or the model's")
+    p.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                   help="realtime mode: SCHED_FIFO priority of sim, vision and servo (1-99; 0: normal "
+                        "scheduling; default 10, normal scheduling where not permitted)")
     p.add_argument("--timeout", type=float, default=120.0, help="wall-clock limit [s]")
     p.add_argument("--params", default="", help="robot/camera parameter file (default: the packaged one)")
     p.add_argument("--output", default="runs", help="folder for run folders (default: ./runs)")
@@ -31,7 +34,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from par4_bringup.demo import DemoConfig, main_exit_code, run_demo
+    from par4_bringup.demo import LOOP_RT_PRIORITY, DemoConfig, main_exit_code, run_demo
     from par4_description.params import ParamError
 
     config = DemoConfig(
@@ -40,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
         noise=args.noise, feature_space=args.feature_space,
         goal_source=args.goal_source, timeout=args.timeout, params_file=args.params,
         output=args.output, report=not args.no_report, quiet=args.quiet,
+        rt_priority=LOOP_RT_PRIORITY if args.rt_priority is None else args.rt_priority,
     )  # fmt: skip
     try:
         return main_exit_code(run_demo(config))

@@ -1,0 +1,138 @@
+"""Spin one node with its subscriptions on a direct path (rclpy is imported when called).
+
+``rclpy.spin`` rebuilds the wait set, the handle contexts and a task per callback on every
+message: about 0.15 ms of Python per message on the project's machine, once per hop of the loop
+(sim -> vision -> servo). :class:`DirectSpinner` waits on all the node's entities in one rcl wait
+set it keeps, and calls the callbacks of ready subscriptions straight away (take, then call: what
+the executor does, without the task machinery). Every other ready entity (timers, services such
+as the parameter services, clients, guard conditions, waitables such as QoS events) goes through
+an ordinary ``SingleThreadedExecutor.spin_once(0)``, so their semantics are rclpy's own.
+
+The direct path serves subscriptions whose callback is a plain function (of the message, or of
+the message and its info); a coroutine callback goes through the executor.
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any
+
+__all__ = ["DirectSpinner", "spin_direct"]
+
+
+class DirectSpinner:
+    """Spin ``node`` until its context shuts down (Ctrl-C raises KeyboardInterrupt as rclpy.spin)."""
+
+    def __init__(self, node: Any, executor: Any | None = None) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerGuardCondition
+
+        self.node = node
+        self.context = node.context
+        self.executor = executor or SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(node)
+        # woken by SIGINT like the executor's own wait (an external shutdown: within the timeout)
+        self._sigint_gc = SignalHandlerGuardCondition(self.context)
+        self._destroyed = False
+        self._layout: tuple | None = None
+        self._wait_set: Any = None
+        self._direct: dict[int, bool] = {}
+        self.direct_calls = 0
+        self.executor_calls = 0
+
+    def _rebuild(self, layout: tuple, subs: tuple, timers: tuple, services: tuple, clients: tuple,
+                 guards: tuple, waitables: tuple) -> None:
+        from rclpy import _rclpy_pybind11 as _rclpy
+        from rclpy.subscription import Subscription
+
+        counts = [len(subs), len(guards) + 1, len(timers), len(clients), len(services), 0]
+        for w in waitables:
+            e = w.get_num_entities()
+            for i, k in enumerate(("num_subscriptions", "num_guard_conditions", "num_timers", "num_clients",
+                                   "num_services", "num_events")):
+                counts[i] += getattr(e, k)
+        self._wait_set = _rclpy.WaitSet(*counts, self.context.handle)
+        # id -> whether the callback takes the message info too
+        self._direct = {
+            id(s): s._callback_type is Subscription.CallbackType.WithMessageInfo
+            for s in subs if not inspect.iscoroutinefunction(s.callback)
+        }
+        self._layout = layout
+
+    def spin_once(self, timeout_sec: float = 0.1) -> None:
+        """Wait at most ``timeout_sec`` for work, then do all the work that is ready."""
+        n = self.node
+        subs, timers, services, clients, guards, waitables = (
+            tuple(n.subscriptions), tuple(n.timers), tuple(n.services), tuple(n.clients), tuple(n.guards),
+            tuple(n.waitables))
+        layout = (len(subs), len(timers), len(services), len(clients), len(guards), tuple(map(id, waitables)))
+        if layout != self._layout:
+            self._rebuild(layout, subs, timers, services, clients, guards, waitables)
+        ws = self._wait_set
+        ws.clear_entities()
+        for s in subs:
+            ws.add_subscription(s.handle)
+        for t in timers:
+            ws.add_timer(t.handle)
+        for c in clients:
+            ws.add_client(c.handle)
+        for v in services:
+            ws.add_service(v.handle)
+        for g in guards:
+            ws.add_guard_condition(g.handle)
+        ws.add_guard_condition(self._sigint_gc.handle)
+        for w in waitables:
+            w.add_to_wait_set(ws)
+        ws.wait(int(timeout_sec * 1e9))
+        if not self.context.ok():
+            return
+        ready = ws.get_ready_entities("subscription")
+        other = False
+        for s in subs:
+            if s.handle.pointer in ready:
+                with_info = self._direct.get(id(s))
+                if with_info is not None:
+                    taken = s.handle.take_message(s.msg_type, s.raw)
+                    if taken is not None:
+                        self.direct_calls += 1
+                        if with_info:
+                            s.callback(*taken)
+                        else:
+                            s.callback(taken[0])
+                else:
+                    other = True
+        other = other or bool(ws.get_ready_entities("timer") or ws.get_ready_entities("service")
+                              or ws.get_ready_entities("client"))
+        guards_ready = ws.get_ready_entities("guard_condition")
+        for g in guards:
+            if g.handle.pointer in guards_ready:  # this wait took the trigger: hand it to the executor
+                g._executor_triggered = True
+                other = True
+        other = other or any(w.is_ready(ws) for w in waitables)
+        if other:
+            # One entity per call, as rclpy's spin_once; what is still ready wakes the next wait.
+            self.executor_calls += 1
+            self.executor.spin_once(timeout_sec=0)
+
+    def spin(self) -> None:
+        """Spin until the context shuts down."""
+        while self.context.ok():
+            self.spin_once()
+
+    def destroy(self) -> None:
+        """Release the guard conditions and the executor (the node stays)."""
+        if self._destroyed:
+            return
+        self._destroyed = True
+        self.executor.remove_node(self.node)
+        self._sigint_gc.destroy()
+        self.executor.shutdown(timeout_sec=0)
+
+
+def spin_direct(node: Any) -> None:
+    """``rclpy.spin(node)`` with the direct subscription path of :class:`DirectSpinner`."""
+    spinner = DirectSpinner(node)
+    try:
+        spinner.spin()
+    finally:
+        spinner.destroy()

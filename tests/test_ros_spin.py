@@ -1,0 +1,142 @@
+"""DirectSpinner (par4_description.ros_spin) serves everything rclpy.spin serves, and the real-time
+priority of the loop nodes (par4_description.ros_main)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+
+import pytest
+import rclpy
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from par4_description.ros_spin import DirectSpinner
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture()
+def context():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def test_subscriptions_timers_guards_and_services_are_served(context):
+    served = Node("spun", context=context)
+    served.declare_parameter("gain", 1.0)
+    plain, with_info, ticks, guard = [], [], [], []
+    served.create_subscription(String, "spin_test", lambda m: plain.append(m.data), 10)
+    served.create_subscription(String, "spin_test", lambda m, info: with_info.append((m.data, info)), 10)
+    served.create_timer(0.02, lambda: ticks.append(1))
+    gc = served.create_guard_condition(lambda: guard.append(1))
+    spinner = DirectSpinner(served)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            spinner.spin_once(0.05)
+
+    thread = threading.Thread(target=spin)
+    thread.start()
+    other = Node("driver", context=context)
+    pub = other.create_publisher(String, "spin_test", 10)
+    client = other.create_client(SetParameters, "/spun/set_parameters")
+    driver = SingleThreadedExecutor(context=context)
+    driver.add_node(other)
+    try:
+        deadline = time.monotonic() + 10.0
+        while pub.get_subscription_count() < 2 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert client.wait_for_service(timeout_sec=10.0)
+        for k in range(5):
+            pub.publish(String(data=f"m{k}"))
+        gc.trigger()
+        req = SetParameters.Request(parameters=[Parameter(
+            name="gain", value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=2.5))])
+        future = client.call_async(req)
+        deadline = time.monotonic() + 10.0
+        while not (future.done() and len(plain) == 5 and len(with_info) == 5 and guard and len(ticks) >= 5):
+            assert time.monotonic() < deadline, (plain, with_info, guard, ticks, future.done())
+            driver.spin_once(timeout_sec=0.02)
+    finally:
+        stop.set()
+        thread.join()
+    assert future.result().results[0].successful
+    assert served.get_parameter("gain").value == 2.5
+    assert plain == [f"m{k}" for k in range(5)]
+    assert [d for d, _ in with_info] == plain
+    assert all(info["source_timestamp"] > 0 for _, info in with_info)  # the message info is handed over
+    # both subscriptions are on the direct path (a message can also go through the executor when it
+    # serves a timer in the same wake-up: one entity per executor call)
+    assert spinner.direct_calls >= 5
+    assert spinner.executor_calls >= len(ticks) + 1  # timers, the guard and the service: rclpy's executor
+    spinner.destroy()
+    driver.shutdown()
+    served.destroy_node()
+    other.destroy_node()
+
+
+_PRIORITY_SCRIPT = textwrap.dedent("""
+    import os, sys, threading, rclpy
+    from rclpy.node import Node
+    from par4_description.ros_main import declare_realtime_priority, realtime_priority
+    from par4_description.params import ParamError
+    rclpy.init(args=["--ros-args", "-p", "realtime_priority:=" + sys.argv[1]])
+    node = Node("prio_test")
+    try:
+        declare_realtime_priority(node)
+    except ParamError as exc:
+        print("PARAM_ERROR", exc)
+        raise SystemExit(0)
+    got = realtime_priority(node)
+    later = threading.Thread(target=lambda: None)
+    later.start(); later.join()
+    child = []
+    t = threading.Thread(target=lambda: child.append(os.sched_getscheduler(0))); t.start(); t.join()
+    policies = {int(tid): os.sched_getscheduler(int(tid)) for tid in os.listdir("/proc/self/task")}
+    print("GOT", got, "THREADS", len(policies), "FIFO", sum(p == os.SCHED_FIFO for p in policies.values()),
+          "CHILD_FIFO", child[0] == os.SCHED_FIFO)
+""")
+
+
+def _run_priority(value: str) -> str:
+    out = subprocess.run([sys.executable, "-c", _PRIORITY_SCRIPT, value], capture_output=True, text=True,
+                         timeout=60, env=os.environ.copy())
+    assert out.returncode == 0, out.stderr
+    return out.stdout + out.stderr
+
+
+@pytest.mark.parametrize("value", ["-1", "100", "'high'", "2.5"])
+def test_realtime_priority_refuses_bad_values(value):
+    assert "PARAM_ERROR realtime_priority: must be an integer in [0, 99]" in _run_priority(value)
+
+
+def test_realtime_priority_zero_keeps_normal_scheduling():
+    out = _run_priority("0")
+    assert "GOT 0 " in out and " FIFO 0 " in out
+
+
+def test_realtime_priority_puts_every_thread_at_sched_fifo():
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except PermissionError:  # the node then logs why and keeps normal scheduling
+        out = _run_priority("5")
+        assert "GOT 0" in out and "not permitted" in out
+        return
+    out = _run_priority("5")
+    words = out.split()
+    threads, fifo = int(words[words.index("THREADS") + 1]), int(words[words.index("FIFO") + 1])
+    assert "GOT 5" in out and threads > 1 and fifo == threads, out  # the middleware's threads too
+    assert "CHILD_FIFO True" in out  # and a thread started afterwards
+    assert "process at SCHED_FIFO 5" in out
