@@ -301,10 +301,11 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                 "| camera [Hz] | loop sched. | answered [Hz] | outcome | pos err [mm] | latency med / p99 / max [ms] | "
                 "stage medians sim / vision / servo [ms] | img w/o edges | edges w/o status | "
                 "frames lost (edge stamp gaps) | "
-                "rec. missed | CPU busy before | latency (<= 3 / 6 ms) | no drop |",
-                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                "rec. missed | frames published / answered (node logs) | CPU busy before | latency (<= 3 / 6 ms) "
+                "| no drop |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rt:
-            b, ev, res = r.get("bag", {}), r["eval"], r["result"]
+            b, ev, res, logs = r.get("bag", {}), r["eval"], r["result"], r.get("node_logs", {})
 
             def trio(s: dict | None) -> str:
                 return "n/a" if not s else f"{s['median_ms']:.2f} / {s['p99_ms']:.2f} / {s['max_ms']:.2f}"
@@ -316,7 +317,10 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                        f"| {_f(res['position_error_mm'], '.3f')} | {trio(b.get('latency_stamp_to_command_pub'))} "
                        f"| {stages} | {b.get('images_without_edges')} "
                        f"| {b.get('edges_without_status')} | {b.get('edge_stamp_gaps')} "
-                       f"| {sum(b.get('recorder_missed', {}).values())} | {r['cpu_busy_before']:.0%} "
+                       f"| {sum(b.get('recorder_missed', {}).values())} "
+                       f"| {_f(logs.get('sim', {}).get('frames'), '.0f')} "
+                       f"/ {_f(logs.get('vision', {}).get('images'), '.0f')} "
+                       f"| {r['cpu_busy_before']:.0%} "
                        f"| {'PASS' if ev['latency_pass'] else 'FAIL'} | {'yes' if ev['no_drop'] else 'NO'} |")
         out.append("")
     return "\n".join(out)
