@@ -39,6 +39,7 @@ from par4_bag.decode import message_class
 from par4_bag.mcap_writer import BagWriteError, BagWriter
 from par4_bag.recorder import Recorder, TopicSink
 from par4_bag.recorder_params import SCHEMA, RecorderParamError, parse_custom_data, parse_topics, validate
+from par4_description.ros_main import freeze_startup_objects
 from par4_description.ros_spin import DirectSpinner
 
 
@@ -257,6 +258,7 @@ def main(args: list[str] | None = None) -> int:
     code = 0
     try:
         node = RecorderNode()
+        freeze_startup_objects()
         spinner = DirectSpinner(node)  # ~2000 messages/s in a 250 Hz demo: no per-message executor set-up
         while stop.signum is None and rclpy.ok() and node.recorder.error is None:
             spinner.spin_once(timeout_sec=0.1)

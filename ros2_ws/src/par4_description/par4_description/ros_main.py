@@ -14,8 +14,8 @@ from typing import Any
 from .params import ParamError
 
 __all__ = [
-    "REALTIME_PRIORITY", "declare_realtime_priority", "realtime_priority", "run_node", "set_process_realtime",
-    "stopping",
+    "REALTIME_PRIORITY", "declare_realtime_priority", "freeze_startup_objects", "realtime_priority", "run_node",
+    "set_process_realtime", "stopping",
 ]
 
 # ROS parameter of sim, vision and servo: SCHED_FIFO priority of the node's process (0 = normal
@@ -45,6 +45,19 @@ def set_process_realtime(priority: int) -> str:
     except OSError as exc:
         return f"SCHED_FIFO {priority} not permitted ({exc.strerror})"
     return ""
+
+
+def freeze_startup_objects() -> None:
+    """Collect once, then exclude every object alive now from Python's garbage collections.
+
+    A node holds ~120 000 long-lived objects after start-up (numba, rclpy, message classes): a full
+    collection over them takes ~30 ms here, a pause in the loop whenever it happens. Frozen, a full
+    collection only visits what was allocated since (``gc.freeze``).
+    """
+    import gc
+
+    gc.collect()
+    gc.freeze()
 
 
 def declare_realtime_priority(node: Any) -> None:
@@ -118,6 +131,7 @@ def run_node(
     node = None
     try:
         node = make_node()
+        freeze_startup_objects()
         realtime_priority(node)
         spin_direct(node)
     except refused as exc:

@@ -35,7 +35,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from par4_description import names
 from par4_description.image_cdr import STAMP_OFFSET, encode_image_prefix
 from par4_description.node_params import declare_model_parameters
-from par4_description.ros_main import declare_realtime_priority, realtime_priority, stopping
+from par4_description.ros_main import declare_realtime_priority, freeze_startup_objects, realtime_priority, stopping
 from par4_description.ros_spin import spin_direct
 from par4_interfaces.msg import ServoStatus
 from par4_sim import node_params
@@ -453,6 +453,7 @@ def main(args: list[str] | None = None) -> None:
         raise SystemExit(2) from None
     t0 = time.monotonic()
     try:
+        freeze_startup_objects()
         realtime_priority(node)  # SCHED_FIFO if asked: every thread, and the publishing thread started next
         node.start_realtime()  # realtime: joint states and frames from their own thread
         spin_direct(node)  # lockstep: each servo/status is answered without rclpy's per-spin set-up

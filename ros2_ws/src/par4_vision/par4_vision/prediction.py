@@ -199,6 +199,10 @@ class StampedBuffer:
         if len(self._stamps) > self.capacity:
             del self._stamps[0], self._values[0]
 
+    def newest_stamp(self) -> int:
+        """The largest stamp held (IndexError when empty)."""
+        return self._stamps[-1]
+
     def at_or_before(self, stamp_ns: int) -> tuple[int, object] | None:
         i = bisect.bisect_right(self._stamps, stamp_ns)
         if i == 0:

@@ -10,6 +10,7 @@ is :class:`par4_vision.tracker.Tracker`; the parameter schema is :mod:`par4_visi
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from collections import deque
@@ -72,6 +73,7 @@ class VisionNode(Node):
         )
         self.predictor = PosePredictor(self.model)
         self.joints = StampedBuffer(capacity=200)
+        self._image_stamps: tuple[int | None, int] = (None, 0)  # last image stamp, last period [ns]
         self.camera: tuple[np.ndarray, int, int] | None = None
         self.pending: deque[tuple[float, Image | CdrImageMsg]] = deque()  # images waiting for the first camera_info
         self._last_log: dict[str, float] = {}
@@ -131,7 +133,20 @@ class VisionNode(Node):
         if q is None:
             self._warn("joints", f"ignoring a joint state: {why}")
             return
-        self.joints.add(stamp_ns(msg.header.stamp), q)
+        t = stamp_ns(msg.header.stamp)
+        newest = len(self.joints) == 0 or t > self.joints.newest_stamp()
+        self.joints.add(t, q)
+        if newest and self._frame_due(t):
+            # The image of this stamp usually follows within a millisecond: predict now, off its
+            # path (PosePredictor keeps the last prediction; a failure is reported with the image).
+            with contextlib.suppress(FGMNotConvergedError, ValueError):
+                self.predictor.predict(q)
+
+    def _frame_due(self, t_ns: int) -> bool:
+        """Whether a joint state stamped ``t_ns`` is likely the next image's (three quarters of the
+        last image period or more after the last image): joint states come faster than images."""
+        last, period = self._image_stamps
+        return self.camera is not None and last is not None and period > 0 and t_ns - last >= 0.75 * period
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         cam, why = camera_from_msg(msg)
@@ -220,8 +235,12 @@ class VisionNode(Node):
             self.tracker.reset()
             self._publish(EdgeSet.invalid(EdgeStatus.BAD_IMAGE), msg, None)
             return
+        t_img = stamp_ns(msg.header.stamp)
+        last = self._image_stamps[0]
+        if last is None or t_img > last:
+            self._image_stamps = (t_img, t_img - last if last is not None else 0)
         try:
-            edges = self.tracker.track(img, self._prediction(stamp_ns(msg.header.stamp)))
+            edges = self.tracker.track(img, self._prediction(t_img))
         except Exception as exc:  # the node never dies on input: answer invalid and say why
             self._warn("tracker", f"tracker failed ({type(exc).__name__}: {exc}): edges published invalid")
             self.tracker.reset()

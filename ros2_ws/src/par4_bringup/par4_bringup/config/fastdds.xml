@@ -2,7 +2,10 @@
 <!--
   Fast DDS profile for every Par4 process (set by par4_bringup.ros_env).
   The default shared-memory segment (about 0.5 MB) holds about one 640x480 mono8 image, so image
-  streams at 200 Hz and more lose messages with it; a 32 MB segment removes the losses.
+  streams at 200 Hz and more lose messages with it; a 32 MB segment removed the losses. 128 MB: a
+  publisher's segment also holds the images its subscribers have not taken yet, and 32 MB (about
+  100 images) filled while the recorder caught up at start-up, stopping the simulator for 0.1-0.35 s
+  in 3 of 4 realtime runs (0 of 5 with 128 MB). The pages are only used as needed.
   UDPv4 stays enabled for tools in other containers or hosts.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
@@ -11,7 +14,7 @@
       <transport_descriptor>
         <transport_id>par4_shm</transport_id>
         <type>SHM</type>
-        <segment_size>33554432</segment_size>
+        <segment_size>134217728</segment_size>
       </transport_descriptor>
       <transport_descriptor>
         <transport_id>par4_udp</transport_id>
