@@ -334,6 +334,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rates", type=float, nargs="+", default=[100.0, 250.0, 350.0, 500.0],
                     help="camera rates of the realtime runs, loop nodes at SCHED_FIFO (par4 demo's default)")
     ap.add_argument("--rt-priority", type=int, default=LOOP_RT_PRIORITY)
+    ap.add_argument("--repeat", type=int, default=3, help="runs per camera rate with SCHED_FIFO (drops vary)")
     ap.add_argument("--normal-rates", type=float, nargs="*", default=[100.0, 250.0],
                     help="camera rates also run with normal scheduling (--rt-priority 0), for comparison")
     ap.add_argument("--idle", type=float, default=0.35,
@@ -356,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
             r["eval"] = lockstep_row(r)
             rows.append(r)
     if not a.skip_realtime:
-        runs = [(rate, a.rt_priority) for rate in rates]
+        runs = [(rate, a.rt_priority) for rate in rates for _ in range(a.repeat)]
         runs += [(rate, 0) for rate in ([] if a.quick else a.normal_rates)]
         for rate, prio in runs:
             r = one_run(out, "realtime", "general", 0.0, rate, a.timeout, (a.idle, a.max_wait), prio)
@@ -364,13 +365,20 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(r)
     # the highest rate is the default configuration's (loop nodes at SCHED_FIFO when permitted)
     rt = [r for r in rows if r["mode"] == "realtime" and r["rt_priority_asked"] == a.rt_priority]
-    sustained = [r["camera_rate_hz"] for r in rt if r["eval"]["no_drop"]]
+    # sustained: every repeat of that rate without a dropped frame
+    by_rate: dict[float, list[bool]] = {}
+    for r in rt:
+        by_rate.setdefault(r["camera_rate_hz"], []).append(r["eval"]["no_drop"])
+    sustained = [rate for rate, ok in by_rate.items() if all(ok)]
     highest = max(sustained) if sustained else None
-    all_below = highest is not None and all(r["eval"]["no_drop"] for r in rt if r["camera_rate_hz"] <= highest)
+    all_below = highest is not None and all(all(ok) for rate, ok in by_rate.items() if rate <= highest)
+    no_drop_runs = {f"{rate:g}": f"{sum(ok)} of {len(ok)}" for rate, ok in by_rate.items()}
+    print("runs without a dropped frame, by camera rate [Hz]: "
+          + ", ".join(f"{k}: {v}" for k, v in no_drop_runs.items()))
     table = markdown(rows)
     print("\n" + table)
     if rt:
-        print(f"highest camera rate with no dropped frame: {_f(highest, 'g')} Hz"
+        print(f"highest camera rate with no dropped frame in every run: {_f(highest, 'g')} Hz"
               f"{'' if all_below or highest is None else ' (a lower rate dropped frames)'}")
     doc = {
         "benchmark": "e2e",
@@ -388,6 +396,7 @@ def main(argv: list[str] | None = None) -> int:
                               "timestamp at the servo (the target's); stages: sim = stamp -> image pub, vision = "
                               "-> edges pub, servo = -> command pub",
         "highest_rate_no_drop_hz": highest,
+        "runs_without_drop_by_rate": no_drop_runs,
         "runs": rows,
         "markdown": table,
     }
