@@ -28,6 +28,15 @@
           <transport_id>par4_udp</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+          <discovery_config>
+            <!-- Participant announcements every 0.5 s (Fast DDS: 3 s). A process that joined
+                 while the others ran was sometimes matched by one of them 1.5-2.9 s late (a
+                 realtime bag then lacked the first seconds of that node's topics, in 3 of 6
+                 runs); with 0.5 s no topic started more than 0.5 s late in 20 runs. -->
+            <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+          </discovery_config>
+        </builtin>
       </rtps>
     </participant>
   </profiles>
