@@ -24,7 +24,9 @@ and edge extraction), servo (-> command published: transport and control).
 
 Drops (run tail excluded: the demo stops the servo first, then the vision and the sim):
 images without edges (stamp <= the last edges stamp), edges without a status (stamp <= the last
-status stamp), and images the sim did not produce on time (gaps in the image stamps).
+status stamp), and frames lost (the answered frames a 1/rate stream would have between the first
+and the last answered stamp, minus those there are). Late frames (answered-stamp gaps over 1.5
+periods: a frame late, the next on time) are counted apart; they are not drops.
 
 Prints a Markdown table and writes benchmarks/results/e2e.json.
 """
@@ -131,9 +133,14 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
             stage["servo"].append((commands[i][1] - t_edges) / 1e6)
     status_stamps = {s[0] for s in status}
     in_win = np.asarray(sorted(e for e in edge_set if lo <= e <= hi), dtype=np.int64)
-    # frames lost before the servo: gaps in the answered stamps, in nominal periods 1/rate (the sim
-    # stamps a frame with its wall time, so a late frame is a frame lost too)
-    edge_gaps = int(np.maximum(np.round(np.diff(in_win) * 1e-9 * rate) - 1, 0).sum()) if in_win.size > 1 else 0
+    # frames lost before the servo: answered frames a 1/rate stream would have in the window minus
+    # those there are; late: answered-stamp gaps over 1.5 periods (the sim stamps a frame with its
+    # wall time: a frame 2 ms late at 250 Hz, the next on time)
+    if in_win.size > 1:
+        frames_lost = max(int(round((in_win[-1] - in_win[0]) * 1e-9 * rate)) + 1 - int(in_win.size), 0)
+        late = int(np.sum(np.diff(in_win) * 1e-9 * rate > 1.5))
+    else:
+        frames_lost = late = 0
     dt, period, gaps = frame_gaps(img)
     # settle time: the monitor's rule of run_demo (last 2 % improvement of ||e|| while SERVOING)
     best, best_at = math.inf, None
@@ -160,7 +167,8 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
         "loop_window_s": (hi - lo) / 1e9 if answering else 0.0,
         "answered_frames": n_window,
         "answered_rate_hz": (n_window - 1) / ((hi - lo) / 1e9) if hi > lo else None,
-        "edge_stamp_gaps": int(edge_gaps),
+        "frames_lost": frames_lost,
+        "late_frames": late,
         "images": int(img.size),
         "image_rate_hz": (img.size - 1) / span_s if span_s > 0 else None,
         "image_period_s": period,
@@ -271,7 +279,7 @@ def lockstep_row(r: dict[str, Any]) -> dict[str, Any]:
 def realtime_row(r: dict[str, Any]) -> dict[str, Any]:
     bag = r.get("bag", {})
     lat = bag.get("latency_stamp_to_command_pub") or {}  # target: image stamp -> command *published*
-    drops = (bag.get("images_without_edges"), bag.get("edges_without_status"), bag.get("edge_stamp_gaps"))
+    drops = (bag.get("images_without_edges"), bag.get("edges_without_status"), bag.get("frames_lost"))
     no_drop = all(d == 0 for d in drops)
     lat_ok = bool(lat) and lat["median_ms"] <= TARGETS["realtime"]["median_ms"] \
         and lat["p99_ms"] <= TARGETS["realtime"]["p99_ms"]
@@ -300,7 +308,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
         out += ["### (b) realtime, general scenario: image stamp -> servo/commands, and drops", "",
                 "| camera [Hz] | loop sched. | answered [Hz] | outcome | pos err [mm] | latency med / p99 / max [ms] | "
                 "stage medians sim / vision / servo [ms] | img w/o edges | edges w/o status | "
-                "frames lost (edge stamp gaps) | "
+                "frames lost / late | "
                 "rec. missed | frames published / answered (node logs) | CPU busy before | latency (<= 3 / 6 ms) "
                 "| no drop |",
                 "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -316,7 +324,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                        f"| {_f(b.get('answered_rate_hz'), '.1f')} | {res['outcome']} "
                        f"| {_f(res['position_error_mm'], '.3f')} | {trio(b.get('latency_stamp_to_command_pub'))} "
                        f"| {stages} | {b.get('images_without_edges')} "
-                       f"| {b.get('edges_without_status')} | {b.get('edge_stamp_gaps')} "
+                       f"| {b.get('edges_without_status')} | {b.get('frames_lost')} / {b.get('late_frames')} "
                        f"| {sum(b.get('recorder_missed', {}).values())} "
                        f"| {_f(logs.get('sim', {}).get('frames'), '.0f')} "
                        f"/ {_f(logs.get('vision', {}).get('images'), '.0f')} "

@@ -416,15 +416,26 @@ def fit_decay(t: np.ndarray, e: np.ndarray) -> tuple[float, float] | None:
 
 
 def frame_gaps(stamps: np.ndarray) -> tuple[np.ndarray, float, int]:
-    """(dt [s] between sorted stamps, nominal period [s] = median dt, missing frames)."""
+    """(dt [s] between sorted stamps, nominal period [s] = median dt, missing frames).
+
+    Missing: the frames a periodic stream of that period would have between the first and the last
+    stamp, minus the stamps there are. A frame that comes late and the next one early is not a
+    missing frame (see :func:`late_frames`).
+    """
     if stamps.size < 2:
         return np.zeros(0), 0.0, 0
-    dt = np.diff(np.sort(stamps)) / 1e9
+    st = np.sort(stamps)
+    dt = np.diff(st) / 1e9
     period = float(np.median(dt))
     if period <= 0:
         return dt, period, 0
-    missing = int(np.sum(np.maximum(np.round(dt / period) - 1, 0)))
-    return dt, period, missing
+    expected = int(round((st[-1] - st[0]) / 1e9 / period)) + 1
+    return dt, period, max(expected - int(st.size), 0)
+
+
+def late_frames(dt: np.ndarray, period: float) -> int:
+    """Stamp gaps longer than 1.5 periods (a frame late, or missing)."""
+    return int(np.sum(dt > 1.5 * period)) if period > 0 else 0
 
 
 def _stats_ms(x: np.ndarray) -> dict[str, float]:
@@ -523,6 +534,7 @@ def summarize(run: RunData, bag: Bag) -> dict[str, Any]:
         "images": int(run.image_stamp.size),
         "period_s": period,
         "missing_frames": missing,
+        "late_frames": late_frames(dt, period),
         "images_without_edges": int(sum(1 for s in run.image_stamp.tolist() if s not in edges_stamps))
         if len(run.edges) else None,
         "edges_without_status": int(sum(1 for s in run.edges.stamp.tolist() if s not in status_stamps))
@@ -565,7 +577,8 @@ def markdown(summary: dict[str, Any]) -> str:
             rows.append((f"latency image -> {key} median / p99 / max [ms]",
                          f"{st['median_ms']:.3g} / {st['p99_ms']:.3g} / {st['max_ms']:.3g}"))
     f = summary["frames"]
-    rows += [("images", f["images"]), ("missing frames (stamp gaps)", f["missing_frames"]),
+    rows += [("images", f["images"]), ("missing frames (count)", f["missing_frames"]),
+             ("late frames (stamp gap > 1.5 periods)", f.get("late_frames")),
              ("images without edges", f["images_without_edges"]), ("edges without status", f["edges_without_status"])]
     def cell(x: Any) -> str:
         return _fmt(x).replace("|", "\\|")

@@ -9,7 +9,16 @@ import pytest
 
 from par4_bag import synthetic
 from par4_bag.reader import open_bag
-from par4_bag.report import FIGURES, ReportError, fit_decay, frame_gaps, line_in_image, make_report, parse_goal
+from par4_bag.report import (
+    FIGURES,
+    ReportError,
+    fit_decay,
+    frame_gaps,
+    late_frames,
+    line_in_image,
+    make_report,
+    parse_goal,
+)
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -44,7 +53,7 @@ def test_every_figure_and_both_tables(run_bag, tmp_path):
     t_end = 59 / 50
     assert pe["final_position_mm"] == pytest.approx(150.0 * math.exp(-2 * t_end), rel=1e-6)
     assert summary["frames"] == {"images": 60, "period_s": pytest.approx(0.02), "missing_frames": 0,
-                                 "images_without_edges": 0, "edges_without_status": 0}
+                                 "late_frames": 0, "images_without_edges": 0, "edges_without_status": 0}
 
 
 def test_goal_option_overrides_and_run_json(run_bag, tmp_path):
@@ -68,6 +77,15 @@ def test_frame_drops_are_counted(tmp_path):
     stamps = np.array([0, 20, 40, 100, 120, 180]) * 1_000_000  # 20 ms period, 2 + 2 frames missing
     dt, period, missing = frame_gaps(stamps)
     assert period == pytest.approx(0.02) and missing == 4
+    assert late_frames(dt, period) == 2
+
+
+def test_a_late_frame_is_not_a_missing_one():
+    stamps = np.array([0, 20, 40, 72, 80, 100, 120]) * 1_000_000  # frame 3 12 ms late, then on time
+    dt, period, missing = frame_gaps(stamps)
+    assert period == pytest.approx(0.02) and missing == 0 and late_frames(dt, period) == 1
+    dt, period, missing = frame_gaps(np.delete(stamps, 3))  # the same frame absent
+    assert missing == 1 and late_frames(dt, period) == 1
 
 
 def test_decay_fit_and_line_clipping():
