@@ -89,7 +89,7 @@ class DemoResult:
     position_error_mm: float | None  # |C4 - C4*| at the end (ground truth)
     theta_error_deg: float | None
     statuses: int
-    dead_processes: list[str]
+    dead_processes: list[str]  # 'name (exit code)' of the processes that did not stop cleanly
 
 
 def _pose_deg(p: np.ndarray) -> list[float]:
@@ -386,8 +386,9 @@ def run_demo(config: DemoConfig) -> DemoResult:
         final_state="none" if status is None else STATE_NAMES.get(status.state, str(status.state)),
         convergence_time=conv, settled_time=settled_at, position_error_mm=pos_mm, theta_error_deg=th_deg,
         statuses=count,
-        dead_processes=[n for n, c in codes.items() if c not in (0, None, -signal.SIGINT, 130)],
+        dead_processes=[f"{n} (exit {c})" for n, c in codes.items() if c not in (0, None, -signal.SIGINT, 130)],
     )  # fmt: skip
+    run_info["exit_codes"] = codes  # negative: killed by that signal (-2 SIGINT is a normal stop)
     run_info["result"] = asdict(result)
     (run_dir / "run.json").write_text(json.dumps(run_info, indent=2))
     if config.report and config.record and (bag.exists()):

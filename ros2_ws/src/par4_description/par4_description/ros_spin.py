@@ -83,7 +83,8 @@ class DirectSpinner:
         ws.add_guard_condition(self._sigint_gc.handle)
         for w in waitables:
             w.add_to_wait_set(ws)
-        ws.wait(int(timeout_sec * 1e9))
+        with self.context.handle:  # as rclpy's executor: the context is not destroyed under the wait
+            ws.wait(int(timeout_sec * 1e9))
         if not self.context.ok():
             return
         ready = ws.get_ready_entities("subscription")
@@ -124,6 +125,10 @@ class DirectSpinner:
         if self._destroyed:
             return
         self._destroyed = True
+        if self._wait_set is not None:  # finalised now, before the node's entities and the context
+            self._wait_set.destroy_when_not_in_use()
+            self._wait_set = None
+            self._layout = None
         self.executor.remove_node(self.node)
         self._sigint_gc.destroy()
         self.executor.shutdown(timeout_sec=0)
