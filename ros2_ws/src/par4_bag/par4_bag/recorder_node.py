@@ -23,7 +23,7 @@ from typing import Any
 import rclpy
 import yaml
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -222,8 +222,7 @@ class RecorderNode(Node):
         return info
 
 
-def drain(executor: DirectSpinner | SingleThreadedExecutor, node: RecorderNode, limit: float = 3.0,
-          quiet: float = 0.1) -> None:
+def drain(spinner: DirectSpinner, node: RecorderNode, limit: float = 3.0, quiet: float = 0.1) -> None:
     """Take what the middleware already holds for us (a recorder behind its publishers) before
     closing: spin until nothing arrived for ``quiet`` seconds, at most ``limit`` seconds."""
 
@@ -233,7 +232,7 @@ def drain(executor: DirectSpinner | SingleThreadedExecutor, node: RecorderNode, 
     deadline = time.monotonic() + limit
     last, idle_since = received(), time.monotonic()
     while time.monotonic() < deadline and node.recorder.error is None and rclpy.ok():
-        executor.spin_once(timeout_sec=0.02)
+        spinner.spin_once(timeout_sec=0.02)
         now, count = time.monotonic(), received()
         if count != last:
             last, idle_since = count, now

@@ -68,9 +68,9 @@ class DemoConfig:
     # Realtime: the recorder (nice 10) yields the CPU to sim, vision and servo on a small machine. Not
     # in lockstep, where the loop waits for itself only and a starved recorder would lose messages.
     recorder_niceness: int | None = None  # None: 10 in realtime, 0 in lockstep
-    # Realtime: the spinning threads of sim, vision and servo ask for SCHED_FIFO at this priority
-    # (0: normal scheduling). On 2 cores the loop's latency was mostly waiting for a core behind the
-    # recorder and the monitor.
+    # Realtime: sim, vision and servo put their processes at SCHED_FIFO with this priority once
+    # started (0: normal scheduling). On 2 cores the loop's latency was mostly waiting for a core
+    # behind the recorder and the monitor.
     rt_priority: int = LOOP_RT_PRIORITY
     extra: dict[str, dict[str, object]] = field(default_factory=dict)  # node -> extra ROS parameters
 

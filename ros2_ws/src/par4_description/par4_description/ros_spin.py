@@ -23,13 +23,13 @@ __all__ = ["DirectSpinner", "spin_direct"]
 class DirectSpinner:
     """Spin ``node`` until its context shuts down (Ctrl-C raises KeyboardInterrupt as rclpy.spin)."""
 
-    def __init__(self, node: Any, executor: Any | None = None) -> None:
+    def __init__(self, node: Any) -> None:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerGuardCondition
 
         self.node = node
         self.context = node.context
-        self.executor = executor or SingleThreadedExecutor(context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)  # everything but subscriptions
         self.executor.add_node(node)
         # woken by SIGINT like the executor's own wait (an external shutdown: within the timeout)
         self._sigint_gc = SignalHandlerGuardCondition(self.context)

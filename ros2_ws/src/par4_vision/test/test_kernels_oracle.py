@@ -213,16 +213,6 @@ def _rows(n: int) -> np.ndarray:
     return r
 
 
-_ROWS: dict[int, np.ndarray] = {}
-
-
-def _rows(n: int) -> np.ndarray:
-    r = _ROWS.get(n)
-    if r is None:
-        r = _ROWS[n] = np.arange(n)
-    return r
-
-
 _Q = np.array([0.04, 0.18, 0.33, 0.5, 0.67, 0.82, 0.96])
 _PAIRS = np.array([(i, j) for i in range(7) for j in range(i + 1, 7) if _Q[j] - _Q[i] >= 0.3])
 
