@@ -25,8 +25,9 @@ and edge extraction), servo (-> command published: transport and control).
 Drops (run tail excluded: the demo stops the servo first, then the vision and the sim):
 images without edges (stamp <= the last edges stamp), edges without a status (stamp <= the last
 status stamp), and frames lost (the answered frames a 1/rate stream would have between the first
-and the last answered stamp, minus those there are). Late frames (answered-stamp gaps over 1.5
-periods: a frame late, the next on time) are counted apart; they are not drops.
+and the last answered stamp, minus those there are). Late frames (published by the sim more than
+one period after their stamp: the process did not run in time, the frame is still answered) are
+counted apart; they are not drops.
 
 Prints a Markdown table and writes benchmarks/results/e2e.json.
 """
@@ -51,6 +52,9 @@ from par4_bag.decode import DecodeError, deserialize, header_stamp_ns
 from par4_bag.reader import open_bag
 from par4_bag.report import STATE_SERVOING, TOPICS, TYPES, find_topic, frame_gaps
 from par4_bringup.demo import LOOP_RT_PRIORITY, DemoConfig, run_demo
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from host_stalls import StallSampler  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "e2e.json"
@@ -134,13 +138,14 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
     status_stamps = {s[0] for s in status}
     in_win = np.asarray(sorted(e for e in edge_set if lo <= e <= hi), dtype=np.int64)
     # frames lost before the servo: answered frames a 1/rate stream would have in the window minus
-    # those there are; late: answered-stamp gaps over 1.5 periods (the sim stamps a frame with its
-    # wall time: a frame 2 ms late at 250 Hz, the next on time)
+    # those there are (the sim stamps a frame with the time it was due, on the 1/rate grid)
     if in_win.size > 1:
         frames_lost = max(int(round((in_win[-1] - in_win[0]) * 1e-9 * rate)) + 1 - int(in_win.size), 0)
-        late = int(np.sum(np.diff(in_win) * 1e-9 * rate > 1.5))
     else:
-        frames_lost = late = 0
+        frames_lost = 0
+    # late: frames the sim published more than one period after their stamp (it did not run in time;
+    # the frame is still answered, later)
+    late = sum(1 for st, pub in pub_of["image"].items() if lo <= st <= hi and (pub - st) * 1e-9 * rate > 1.0)
     dt, period, gaps = frame_gaps(img)
     # settle time: the monitor's rule of run_demo (last 2 % improvement of ||e|| while SERVOING)
     best, best_at = math.inf, None
@@ -211,29 +216,49 @@ def wait_idle(limit: float, max_wait: float) -> tuple[float, float]:
 
 
 def node_log_counts(logs: Path) -> dict[str, Any]:
-    """The end-of-run counts the sim and the vision print (frames published, images answered, ms per image)."""
+    """The end-of-run counts the nodes print: sim (frames published, skipped), vision (images answered,
+    ms per image, images lost before it), servo (edges answered, edges lost before it)."""
     out: dict[str, Any] = {}
-    pats = {"sim": r"published (\d+) frames and (\d+) joint states in ([\d.]+) s",
-            "vision": r"answered (\d+) images \((\d+) with no valid edge\), ([\d.]+) ms per image"}
-    keys = {"sim": ("frames", "joint_states", "seconds"), "vision": ("images", "all_invalid", "ms_per_image")}
-    for node, pat in pats.items():
+    pats = {"sim": (r"published (\d+) frames and (\d+) joint states in ([\d.]+) s",
+                    ("frames", "joint_states", "seconds")),
+            "sim_skip": (r"(\d+) frames skipped", ("frames_skipped",)),
+            "vision": (r"answered (\d+) images \((\d+) with no valid edge\), ([\d.]+) ms per image",
+                       ("images", "all_invalid", "ms_per_image")),
+            "vision_lost": (r"(\d+) images lost before the vision", ("images_lost",)),
+            "servo": (r"answered (\d+) edges messages, (\d+) lost before the servo", ("edges", "edges_lost"))}
+    for key, (pat, names) in pats.items():
+        node = key.split("_")[0]
         try:
             m = re.search(pat, (logs / f"{node}.log").read_text(errors="replace"))
         except OSError:
             m = None
         if m:
-            out[node] = {k: float(v) for k, v in zip(keys[node], m.groups(), strict=True)}
+            out.setdefault(node, {}).update({k: float(v) for k, v in zip(names, m.groups(), strict=True)})
     return out
 
 
+def loop_lost(logs: dict[str, Any]) -> int | None:
+    """Frames lost inside the loop by the nodes' own counts: skipped by the sim, lost before the vision
+    or (as edges) before the servo; None when a count is missing."""
+    try:
+        return int(logs["sim"]["frames_skipped"] + logs["vision"]["images_lost"] + logs["servo"]["edges_lost"])
+    except KeyError:
+        return None
+
+
 def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, timeout: float,
-            idle: tuple[float, float] | None = None, rt_priority: int = LOOP_RT_PRIORITY) -> dict[str, Any]:
+            idle: tuple[float, float] | None = None, rt_priority: int = LOOP_RT_PRIORITY,
+            stalls: bool = False) -> dict[str, Any]:
     busy, waited = wait_idle(*idle) if idle else (cpu_busy(), 0.0)
     load = os.getloadavg()
     t0 = time.monotonic()
     cfg = DemoConfig(scenario=scenario, mode=mode, noise=noise, camera_rate=rate, timeout=timeout,
                      output=str(out), quiet=True, rt_priority=rt_priority)
-    res = run_demo(cfg)
+    sampler = StallSampler().start() if stalls else None  # the host's own stalls during the run
+    try:
+        res = run_demo(cfg)
+    finally:
+        host = sampler.stop() if sampler else None
     run_dir = Path(res.run_dir)
     # what each loop node obtained: it logs "process at SCHED_FIFO N" (or why not)
     logs = {n: (run_dir / "logs" / f"{n}.log") for n in ("sim", "vision", "servo")}
@@ -246,6 +271,8 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
                            "load_avg_1_5_15_at_start": list(load), "cpu_busy_before": busy,
                            "waited_for_idle_s": waited, "bench_wall_s": time.monotonic() - t0,
                            "result": asdict(res)}
+    if host is not None:
+        row["host_stalls"] = host
     summary = run_dir / "report" / "summary.json"
     if summary.is_file():
         s = json.loads(summary.read_text())
@@ -279,11 +306,22 @@ def lockstep_row(r: dict[str, Any]) -> dict[str, Any]:
 def realtime_row(r: dict[str, Any]) -> dict[str, Any]:
     bag = r.get("bag", {})
     lat = bag.get("latency_stamp_to_command_pub") or {}  # target: image stamp -> command *published*
+    # drops: the nodes' own counts, and the bag's when it is complete (a recorder that missed messages
+    # of the loop's topics makes frames look lost that the loop answered)
     drops = (bag.get("images_without_edges"), bag.get("edges_without_status"), bag.get("frames_lost"))
-    no_drop = all(d == 0 for d in drops)
+    bag_complete = sum(bag.get("recorder_missed", {}).values()) == 0
+    no_drop = loop_lost(r.get("node_logs", {})) == 0 and (all(d == 0 for d in drops) or not bag_complete)
     lat_ok = bool(lat) and lat["median_ms"] <= TARGETS["realtime"]["median_ms"] \
         and lat["p99_ms"] <= TARGETS["realtime"]["p99_ms"]
     return {"no_drop": no_drop, "latency_pass": lat_ok}
+
+
+def host_cell(h: dict[str, Any] | None) -> str:
+    """Stalls over 4 ms summed over the CPUs, and the longest, of the sampler run alongside."""
+    if not h:
+        return "n/a"
+    cpus = h["per_cpu"].values()
+    return f"{sum(c['over_ms']['4'] for c in cpus)}, {max(c['max_ms'] for c in cpus):.0f}"
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
@@ -309,9 +347,10 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                 "| camera [Hz] | loop sched. | answered [Hz] | outcome | pos err [mm] | latency med / p99 / max [ms] | "
                 "stage medians sim / vision / servo [ms] | img w/o edges | edges w/o status | "
                 "frames lost / late | "
-                "rec. missed | frames published / answered (node logs) | CPU busy before | latency (<= 3 / 6 ms) "
-                "| no drop |",
-                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                "rec. missed | frames published / answered (node logs) | lost in the loop (node logs) | "
+                "host stalls > 4 ms, longest [ms] | "
+                "CPU busy before | latency (<= 3 / 6 ms) | no drop |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rt:
             b, ev, res, logs = r.get("bag", {}), r["eval"], r["result"], r.get("node_logs", {})
 
@@ -328,6 +367,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                        f"| {sum(b.get('recorder_missed', {}).values())} "
                        f"| {_f(logs.get('sim', {}).get('frames'), '.0f')} "
                        f"/ {_f(logs.get('vision', {}).get('images'), '.0f')} "
+                       f"| {_f(loop_lost(logs), 'd')} "
+                       f"| {host_cell(r.get('host_stalls'))} "
                        f"| {r['cpu_busy_before']:.0%} "
                        f"| {'PASS' if ev['latency_pass'] else 'FAIL'} | {'yes' if ev['no_drop'] else 'NO'} |")
         out.append("")
@@ -348,6 +389,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--idle", type=float, default=0.35,
                     help="before a realtime run, wait until the cores are less than this busy (0..1)")
     ap.add_argument("--max-wait", type=float, default=30.0, help="longest wait for --idle [s]")
+    ap.add_argument("--no-host-stalls", action="store_true",
+                    help="do not run benchmarks/host_stalls.py's 2 ms SCHED_FIFO 99 sleepers during realtime runs")
     ap.add_argument("--skip-lockstep", action="store_true")
     ap.add_argument("--skip-realtime", action="store_true")
     ap.add_argument("--output", default=str(RESULTS))
@@ -368,7 +411,8 @@ def main(argv: list[str] | None = None) -> int:
         runs = [(rate, a.rt_priority) for rate in rates for _ in range(a.repeat)]
         runs += [(rate, 0) for rate in ([] if a.quick else a.normal_rates)]
         for rate, prio in runs:
-            r = one_run(out, "realtime", "general", 0.0, rate, a.timeout, (a.idle, a.max_wait), prio)
+            r = one_run(out, "realtime", "general", 0.0, rate, a.timeout, (a.idle, a.max_wait), prio,
+                        stalls=not a.no_host_stalls)
             r["eval"] = realtime_row(r)
             rows.append(r)
     # the highest rate is the default configuration's (loop nodes at SCHED_FIFO when permitted)

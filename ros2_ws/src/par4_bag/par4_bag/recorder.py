@@ -22,6 +22,7 @@ from typing import Any
 
 from par4_bag.mcap_writer import BagWriter
 from par4_bag.msgdefs import MessageDefinition
+from par4_description.sequence import SequenceGaps
 
 _STOP = object()
 
@@ -38,15 +39,22 @@ class TopicCounts:
 class TopicSink:
     """The callable a raw subscription calls with (CDR bytes, message info dict)."""
 
-    __slots__ = ("name", "counts", "publishers", "_last_seq", "_rec", "_deferred")
+    __slots__ = ("name", "counts", "_gaps", "_rec", "_deferred")
 
     def __init__(self, name: str, recorder: Recorder) -> None:
         self.name = name
         self.counts = TopicCounts()
-        self.publishers = 1
-        self._last_seq: int | None = None
+        self._gaps = SequenceGaps()
         self._rec = recorder
         self._deferred: tuple[MessageDefinition, Callable[[], Sequence[Mapping[str, Any]]]] | None = None
+
+    @property
+    def publishers(self) -> int:
+        return self._gaps.publishers
+
+    @publishers.setter
+    def publishers(self, n: int) -> None:
+        self._gaps.publishers = n
 
     def __call__(self, data: bytes, info: Mapping[str, Any] | None) -> None:  # no default: rclpy then passes info
         if self._deferred is not None:  # a topic subscribed before it had a publisher: register it now
@@ -61,13 +69,8 @@ class TopicSink:
         if info:
             log_time = info.get("received_timestamp") or now
             pub_time = info.get("source_timestamp") or log_time
-            s = info.get("publication_sequence_number")
-            if s is not None:
-                seq = s
-                last = self._last_seq
-                if last is not None and self.publishers == 1 and s > last + 1:
-                    c.seq_gaps += s - last - 1
-                self._last_seq = s
+            seq = info.get("publication_sequence_number") or 0
+            c.seq_gaps += self._gaps.update_info(info)
         self._rec._enqueue(self, data, log_time, pub_time, seq)
 
 

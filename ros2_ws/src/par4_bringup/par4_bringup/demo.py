@@ -65,9 +65,11 @@ class DemoConfig:
     record: bool = True
     quiet: bool = False
     domain_id: int | None = None
-    # Realtime: the recorder (nice 10) yields the CPU to sim, vision and servo on a small machine. Not
-    # in lockstep, where the loop waits for itself only and a starved recorder would lose messages.
-    recorder_niceness: int | None = None  # None: 10 in realtime, 0 in lockstep
+    # Realtime with normal scheduling (rt_priority 0): the recorder (nice 10) yields the CPU to sim,
+    # vision and servo on a small machine. Not with SCHED_FIFO, which puts the loop first anyway (at
+    # nice 10 the recorder then also yielded to the monitor and lost up to 0.7 s of messages at the
+    # start in 2 of 3 runs), nor in lockstep, where the loop waits for itself only.
+    recorder_niceness: int | None = None  # None: 10 in realtime with rt_priority 0, else 0
     # Realtime: sim, vision and servo put their processes at SCHED_FIFO with this priority once
     # started (0: normal scheduling). On 2 cores the loop's latency was mostly waiting for a core
     # behind the recorder and the monitor.
@@ -330,7 +332,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
             nice = 0
             if node_name == "recorder":
                 nice = config.recorder_niceness if config.recorder_niceness is not None else (
-                    10 if config.mode == "realtime" else 0)
+                    10 if config.mode == "realtime" and config.rt_priority == 0 else 0)
             group.add(NodeProcess(node_name, argv, env, logs, niceness=nice))
             if node_name == "recorder":
                 time.sleep(1.0)  # let it subscribe before the data starts

@@ -9,6 +9,7 @@ the edges or the joint states stop arriving. The algorithm is :class:`par4_servo
 
 from __future__ import annotations
 
+import sys
 import time
 from collections import deque
 from typing import Any
@@ -27,6 +28,7 @@ from par4_description import names
 from par4_description.node_params import declare_model_parameters
 from par4_description.params import ParamError
 from par4_description.ros_main import declare_realtime_priority, run_node
+from par4_description.sequence import SequenceGaps
 from par4_interfaces.msg import LegEdges, ServoStatus
 
 from .config import ConfigError
@@ -79,6 +81,8 @@ class ServoNode(Node):
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.joints: deque[tuple[int, np.ndarray | None, str]] = deque(maxlen=self.values["joint_history"])
         self.last_publish_ns: int | None = None
+        self.answered = 0  # edges messages answered (one command and one status each)
+        self.edges_lost = SequenceGaps()  # edges messages the middleware never handed over
         self._newest_joints_ns: int | None = None  # newest joint-state stamp received
         self._pending: tuple[LegEdges, int, int] | None = None  # edges, their stamp, steady receive time
         self.last_state: tuple[ServoState, str] | None = None
@@ -99,12 +103,16 @@ class ServoNode(Node):
         self.pub_cmd = self.create_publisher(Float64MultiArray, names.SERVO_COMMANDS, qos)
         self.pub_status = self.create_publisher(ServoStatus, names.SERVO_STATUS, qos)
         self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, qos_joints)
-        self.create_subscription(LegEdges, names.LEG_EDGES, self._on_edges, qos)
+        # every edges message is answered: room for a burst of frames after a host stall (~30 at 250 Hz
+        # after the 150 ms stalls measured here)
+        qos_edges = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=64)
+        self.create_subscription(LegEdges, names.LEG_EDGES, self._on_edges, qos_edges)
         self.create_subscription(LegEdges, names.SERVO_GOAL_EDGES, self._on_goal_edges, qos)
         self.create_subscription(PoseStamped, names.SERVO_GOAL_POSE, self._on_goal_pose, qos)
         self.create_service(Trigger, names.CAPTURE_GOAL, self._on_capture)
         self.create_timer(1.0 / self.values["watchdog_rate"], self._on_watchdog)
         self.create_timer(1.0, self._republish_desired)
+        self.create_timer(1.0, self._count_edges_publishers)
         self.get_logger().info(
             f"servo ready: feature_space {self.config.feature_space}, interaction {self.config.interaction}, "
             f"goal {'none' if self.controller.goal is None else self.controller.goal.source}"
@@ -236,8 +244,16 @@ class ServoNode(Node):
                 best = item
         return best
 
-    def _on_edges(self, msg: LegEdges) -> None:
+    def _count_edges_publishers(self) -> None:
+        self.edges_lost.publishers = self.count_publishers(names.LEG_EDGES)
+
+    def _on_edges(self, msg: LegEdges, info: dict | None) -> None:  # no default: rclpy passes the info
         now = self.steady.now().nanoseconds
+        lost = self.edges_lost.update_info(info)
+        if lost:
+            self.get_logger().warning(
+                f"{lost} edges messages lost before the servo ({self.edges_lost.lost} in all; publisher "
+                "sequence gaps): its queue overflowed", throttle_duration_sec=1.0)
         self.watchdog.edges_received(now)
         if self._pending is not None:  # newer edges: answer the waiting ones first, with what is there
             self._answer_pending()
@@ -260,6 +276,7 @@ class ServoNode(Node):
         t0 = time.perf_counter()
         out = self._compute(msg, now)
         compute = time.perf_counter() - t0
+        self.answered += 1
         self._publish(out, msg.header.stamp, compute, now)
 
     def _compute(self, msg: LegEdges, now: int) -> ServoOutput:
@@ -318,8 +335,14 @@ def _rearmed(old: Watchdog, timeout: float, margin: float) -> Watchdog:
     return new
 
 
+def _print_counts(node: ServoNode) -> None:
+    if node.answered or node.edges_lost.lost:
+        print(f"[par4_servo] answered {node.answered} edges messages, {node.edges_lost.lost} lost before the "
+              "servo (sequence gaps)", file=sys.stderr)
+
+
 def main(args: list[str] | None = None) -> None:
-    run_node(ServoNode, args, "servo_node", refused=(ParamError, ConfigError))
+    run_node(ServoNode, args, "servo_node", refused=(ParamError, ConfigError), on_exit=_print_counts)
 
 
 if __name__ == "__main__":

@@ -8,7 +8,8 @@ Publish path (sized for a 500 Hz camera): every outgoing message is built once a
 the image goes out as its CDR bytes (:mod:`par4_description.image_cdr`, ``Publisher.publish(bytes)``):
 the renderer draws straight into the pixel part of that buffer and the stamp is patched in, so
 rclpy's Image conversion is skipped (the vision reads the same bytes in place). In realtime mode the
-joint states and frames are published by a thread of their own at the due times, while the main
+joint states and frames are published by a thread of their own at the due times, each stamped
+with its due time and simulated at it (hardware-timed encoders and camera), while the main
 thread spins the node (:func:`par4_description.ros_spin.spin_direct`) for the callbacks (commands,
 parameters, the marker timer). The simulation state is shared between the two under a lock.
 """
@@ -43,6 +44,10 @@ from par4_sim.markers import ARROW, CUBE, CYLINDER, TRIANGLE_LIST, robot_marker_
 from par4_sim.render import Renderer, RenderOptions
 from par4_sim.scene import robot_solids
 from par4_sim.simulation import Lockstep, SimConfig, SimStatus, Simulation
+
+CATCH_UP_LIMIT = 0.5
+"""[s] Realtime: how far behind its schedule the sim still produces every due frame (a camera's
+frame buffer); events due longer ago are skipped. Host stalls of 10-150 ms were measured here."""
 
 _MARKER_TYPES = {CYLINDER: Marker.CYLINDER, CUBE: Marker.CUBE, ARROW: Marker.ARROW, TRIANGLE_LIST: Marker.TRIANGLE_LIST}
 
@@ -126,6 +131,7 @@ class SimNode(Node):
         self.frames = 0
         self.joint_states = 0
         self.ticks = 0
+        self.frames_skipped = 0
         self._last_status = self.sim.status
         self._last_log: dict[str, float] = {}
         self._last_js_ns = -1
@@ -255,24 +261,49 @@ class SimNode(Node):
         due = min(self._next_js_ns, self._next_cam_ns) - self.get_clock().now().nanoseconds
         return min(max(due * 1e-9, 0.0), 0.05)
 
-    def service(self) -> None:
-        """Realtime: publish the joint state and camera frame that are due (nothing in lockstep)."""
+    def service(self) -> bool:
+        """Realtime: produce the next joint state (and frame) if due; -> whether one was due.
+
+        The encoders and the camera are hardware-timed: a joint state or a frame due at ``t`` is
+        the robot at ``t``, stamped ``t``, whenever the process gets to it. After a stall (the host
+        not running the process for a while) the due ones come out in a burst, in order, each one
+        simulated at its own time, as a camera's frame buffer delivers them; only beyond
+        :data:`CATCH_UP_LIMIT` behind are they skipped (counted in ``frames_skipped``, warned).
+        """
         if self.lockstep_mode:
-            return
-        with self._lock:
+            return False
+        with self._lock:  # one event per call: commands are taken between the events of a burst
             now_ns = self.get_clock().now().nanoseconds
-            cam_due = now_ns >= self._next_cam_ns - self._cam_period_ns // 20
-            js_due = now_ns >= self._next_js_ns - self._js_period_ns // 20
-            if not (js_due or cam_due):
-                return
+            due = min(self._next_js_ns, self._next_cam_ns)
+            if due > now_ns:
+                return False
+            if now_ns - due > CATCH_UP_LIMIT * 1e9:
+                self._skip_to(now_ns)
+                due = now_ns
             self.ticks += 1
-            self.sim.advance_to((now_ns - self.t0_ns) * 1e-9)
+            self.sim.advance_to((due - self.t0_ns) * 1e-9)
             self._report()
-            self._publish_joint_state(now_ns)  # also with each frame: its joint state has its stamp
-            self._next_js_ns = _next(self._next_js_ns, self._js_period_ns, now_ns)
-            if cam_due:
-                self._publish_frame(now_ns)
-                self._next_cam_ns = _next(self._next_cam_ns, self._cam_period_ns, now_ns)
+            self._publish_joint_state(due)  # also with each frame: its joint state has its stamp
+            if self._next_js_ns <= due:
+                self._next_js_ns += self._js_period_ns
+            if self._next_cam_ns <= due:
+                self._publish_frame(due)
+                self._next_cam_ns += self._cam_period_ns
+            return True
+
+    def _skip_to(self, now_ns: int) -> None:
+        """Give up the events due before ``now_ns`` (more than :data:`CATCH_UP_LIMIT` behind): the
+        schedule restarts at ``now_ns``."""
+        late_ms = (now_ns - min(self._next_js_ns, self._next_cam_ns)) * 1e-6
+        skipped = max((now_ns - self._next_cam_ns) // self._cam_period_ns, 0)
+        self.frames_skipped += skipped
+        self._throttled(
+            "skip",
+            "warning",
+            f"{late_ms:.0f} ms behind the camera schedule (over {CATCH_UP_LIMIT:g} s): {skipped} frames "
+            f"skipped ({self.frames_skipped} in all)",
+        )
+        self._next_cam_ns = self._next_js_ns = now_ns
 
     def start_realtime(self) -> None:
         """Realtime mode: start the thread that calls :meth:`service` at the due times."""
@@ -293,10 +324,11 @@ class SimNode(Node):
     def _realtime_loop(self) -> None:
         try:
             while not self._stop.is_set():
+                if self.service():
+                    continue  # the next one may be due too (a burst after a stall)
                 wait = self.idle_timeout()
                 if wait > 0.0 and self._stop.wait(wait):
                     break
-                self.service()
         except Exception as exc:  # a publish racing the context's shutdown (SIGINT) is a normal stop
             if self.context.ok():
                 self._thread_error = exc
@@ -436,13 +468,6 @@ class SimNode(Node):
         self.pub_markers.publish(self._markers)
 
 
-def _next(next_ns: int, period_ns: int, now_ns: int) -> int:
-    """Next due time: one period on (late publications catch up, keeping the mean rate), or
-    re-synchronised to now after falling more than 4 periods behind."""
-    nxt = next_ns + period_ns
-    return now_ns if nxt < now_ns - 4 * period_ns else nxt
-
-
 def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     try:
@@ -467,7 +492,8 @@ def main(args: list[str] | None = None) -> None:
         # The context may already be shut down (SIGINT): plain print, not the ROS logger.
         print(
             f"[par4_sim] published {node.frames} frames and {node.joint_states} joint states in "
-            f"{time.monotonic() - t0:.1f} s" + (f" ({node.ticks} timer ticks)" if node.ticks else ""),
+            f"{time.monotonic() - t0:.1f} s"
+            + (f" ({node.ticks} timer ticks, {node.frames_skipped} frames skipped)" if node.ticks else ""),
             flush=True,
         )
         node.destroy_node()

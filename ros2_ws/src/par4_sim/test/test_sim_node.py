@@ -150,3 +150,49 @@ def test_runtime_parameters_checked_and_applied(tmp_path, probe):
         assert still not in noisy and len(set(noisy)) == 3  # noise now, a new draw every frame
     finally:
         assert sim.stop() == 0, sim.log_text()
+
+
+def test_a_stalled_sim_delivers_every_frame_due_stamped_on_its_schedule(tmp_path):
+    """Hardware-timed camera: a process stopped for 0.2 s (a host stall) then publishes the frames due
+    meanwhile, each stamped on the 100 Hz grid; stopped for longer than CATCH_UP_LIMIT, it skips
+    the frames due then and says so."""
+    import signal
+
+    from par4_sim.sim_node import CATCH_UP_LIMIT
+    from par4_sim.testing import Probe
+
+    period = 10_000_000
+    probe = Probe(hash_images=False)
+    sim = start_sim(tmp_path, camera_rate=100.0, joint_state_rate=500.0)
+    try:
+        assert wait_images(probe, 20, 30.0, sim), sim.log_text()
+
+        def stall(seconds: float) -> tuple[float, float, float]:
+            """-> wall time at SIGSTOP, at SIGCONT, and monotonic time at SIGCONT (the probe's clock)"""
+            t0 = time.time()
+            sim.send(signal.SIGSTOP)
+            time.sleep(seconds)
+            sim.send(signal.SIGCONT)
+            return t0, time.time(), time.monotonic()
+
+        short = stall(0.2)
+        time.sleep(0.5)
+        images, joints = probe.snapshot()
+        stall(CATCH_UP_LIMIT + 0.4)
+        time.sleep(0.5)
+        after, _ = probe.snapshot()
+    finally:
+        assert sim.stop() == 0, sim.log_text()
+        probe.close()
+    stamps = np.array([i[0] for i in images])
+    assert np.all(np.diff(stamps) == period)  # through the short stall: none missing, all on the grid
+    js = np.array([j[0] for j in joints])
+    assert np.all(np.diff(js[js >= stamps[0]]) == period // 5)
+    assert set(stamps) <= set(js)  # each frame has the joint state of its stamp
+    # the frames taken during the stall came after it, together
+    during = [(s, r) for s, r in images if short[0] + 0.02 < s * 1e-9 < short[1] - 0.02]
+    assert len(during) >= 10 and all(r >= short[2] - 0.01 for _, r in during)
+    # the long stall: frames due more than CATCH_UP_LIMIT before the process ran again are skipped
+    gaps = np.diff(np.array([i[0] for i in after]))
+    assert gaps.max() > CATCH_UP_LIMIT * 1e9 and np.sum(gaps != period) == 1
+    assert "frames skipped" in sim.log_text()

@@ -60,9 +60,10 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("qos_depth", 10, "depth of the reliable subscriptions and publishers [messages]", _depth, True),
     ParamSpec(
         "image_queue_depth",
-        1,
-        "images held while one is processed; 1: the newest only, so an image the node could not take in time "
-        "is replaced by the next one instead of delaying every later answer [messages]",
+        32,
+        "images held while one is processed: every image is answered, in order, through a burst of up to this "
+        "many (the camera's frames after a stall of the host); 1: the newest only, an image not taken in time "
+        "is replaced by the next one and never delays later answers [messages]",
         _depth,
         True,
     ),

@@ -29,6 +29,7 @@ from par4_description.image_cdr import ImageCdrError
 from par4_description.node_params import declare_model_parameters
 from par4_description.params import ParamError
 from par4_description.ros_main import declare_realtime_priority, run_node
+from par4_description.sequence import SequenceGaps
 from par4_interfaces.msg import LegEdges
 
 from .draw import draw_edges
@@ -79,6 +80,7 @@ class VisionNode(Node):
         self._last_log: dict[str, float] = {}
         self.frames = 0
         self.frames_all_invalid = 0
+        self.images_lost = SequenceGaps()  # images the middleware never handed over (queue overflow)
         self.track_time = 0.0
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # --- QoS: reliable on the loop topics (lockstep protocol); images: the newest (lockstep has
@@ -97,6 +99,7 @@ class VisionNode(Node):
         # than the tracking)
         self.create_subscription(Image, names.IMAGE, self._on_image_cdr, qos_image, raw=True)
         self.create_timer(0.02, self._expire_pending)
+        self.create_timer(1.0, self._count_image_publishers)
         self.get_logger().info(
             f"par4 vision: camera {cam.width} x {cam.height}, {self.tracker.config.samples_per_edge} sites per edge, "
             f"debug image {'on' if self.values['debug_image'] else 'off'}"
@@ -172,7 +175,18 @@ class VisionNode(Node):
         while self.pending:
             self._process(self.pending.popleft()[1])
 
-    def _on_image_cdr(self, data: bytes) -> None:
+    def _count_image_publishers(self) -> None:
+        self.images_lost.publishers = self.count_publishers(names.IMAGE)
+
+    def _on_image_cdr(self, data: bytes, info: dict | None) -> None:  # no default: rclpy passes the info
+        lost = self.images_lost.update_info(info)
+        if lost:
+            self._warn(
+                "images_lost",
+                f"{lost} images lost before the vision ({self.images_lost.lost} in all; publisher sequence gaps): "
+                f"the node did not take them before its queue (image_queue_depth "
+                f"{self.values['image_queue_depth']}) overflowed",
+            )
         try:
             msg: Image | CdrImageMsg = image_msg_from_cdr(data)
         except ImageCdrError as exc:  # not expected from a ROS publisher: let rclpy try to read it
@@ -267,7 +281,8 @@ def _print_counts(node: VisionNode) -> None:
     if node.frames:
         print(
             f"[par4_vision] answered {node.frames} images ({node.frames_all_invalid} with no valid edge), "
-            f"{1e3 * node.track_time / node.frames:.3f} ms per image",
+            f"{1e3 * node.track_time / node.frames:.3f} ms per image, {node.images_lost.lost} images lost "
+            "before the vision (sequence gaps)",
             file=sys.stderr,
         )
 
