@@ -15,19 +15,26 @@ Latency: each ``servo/status`` has the stamp of the image it answers (lockstep p
 realtime) and is published right after its command with the same joint velocities; the command of
 a status is the last command published before it with identical values. Two clocks of the bag:
 ``log`` = the command's receive time at the recorder (bag log time), ``pub`` = its DDS source
-timestamp (publish time at the servo). Both minus the image stamp (the sim stamps an image with the
-wall time just before rendering it), so rendering, transport, edge extraction and control are in.
-The target is on ``pub`` (the command *published*); ``log`` adds the hop to the recorder, which runs
-at nice 10 in `par4 demo`. ``pub`` splits into three stages with the DDS publish times of the image
-and of the edges: sim (stamp -> image published: rendering), vision (-> edges published: transport
-and edge extraction), servo (-> command published: transport and control).
+timestamp (publish time at the servo). Both minus the image stamp (the time the frame was due: the
+sim is a hardware-timed camera), so waiting for the sim to run, rendering, transport, edge
+extraction and control are in. The target is on ``pub`` (the command *published*); ``log`` adds the
+hop to the recorder. ``pub`` splits into three stages with the DDS publish times of the image and of
+the edges: sim (stamp -> image published: rendering), vision (-> edges published: transport and
+edge extraction), servo (-> command published: transport and control). The loop's first START_S
+(0.5 s from the first answered frame: endpoints still matching, the vision holding images until
+the first camera_info) is left out of the statistics; its maximum is reported apart.
 
-Drops (run tail excluded: the demo stops the servo first, then the vision and the sim):
-images without edges (stamp <= the last edges stamp), edges without a status (stamp <= the last
-status stamp), and frames lost (the answered frames a 1/rate stream would have between the first
-and the last answered stamp, minus those there are). Late frames (published by the sim more than
-one period after their stamp: the process did not run in time, the frame is still answered) are
-counted apart; they are not drops.
+Drops, counted twice: by the nodes (frames the sim skipped, images lost before the vision and edges
+before the servo: holes in the publishers' sequence numbers), and from the bag (run tail excluded:
+the demo stops the servo first, then the vision and the sim): images without edges, edges without
+a status, and frames lost (the answered frames a 1/rate stream would have between the first and the
+last answered stamp, minus those there are). A run has no drop when the nodes count none and the bag
+shows none, unless the recorder missed messages of those topics (then the bag's holes are the
+recorder's). Late frames (published by the sim more than one period after their stamp: the process
+did not run in time, the frame is still answered) are counted apart; they are not drops.
+
+During each realtime run ``benchmarks/host_stalls.py``'s sleepers (SCHED_FIFO 99, one per CPU,
+every 2 ms) record how long the host itself stopped running a CPU (``--no-host-stalls``: off).
 
 Prints a Markdown table and writes benchmarks/results/e2e.json.
 """
@@ -58,6 +65,7 @@ from host_stalls import StallSampler  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "e2e.json"
+START_S = 0.5  # [s] from the first answered frame: the loop's start-up, latency reported apart
 TARGETS = {
     "lockstep": {0.0: {"position_mm": 0.1, "theta_deg": 0.01}, 8.0: {"position_mm": 0.5, "theta_deg": 0.05}},
     "realtime": {"median_ms": 3.0, "p99_ms": 6.0, "no_drop_rate_hz": 250.0, "goal_rate_hz": 500.0},
@@ -118,9 +126,15 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
     n_window = sum(1 for s in answering if lo <= s[0] <= hi)
     bag_late = {k: round((min(v) - first_status) / 1e9, 3) if v and first_status is not None else None
                 for k, v in (("image", images), ("edges", edges))}
-    lat_log, lat_pub, lat_status, unmatched = [], [], [], 0
+    lat_log, lat_pub, lat_status, lat_start, unmatched = [], [], [], [], 0
     stage: dict[str, list[float]] = {"render": [], "vision": [], "servo": []}
+    steady_from = answering[0][0] + int(START_S * 1e9) if answering else 0
     for st, log, pub, _state, _e, qd in answering:
+        if st < steady_from:  # start-up: latency reported apart (its maximum)
+            i = int(np.searchsorted(cmd_pub, pub, side="right")) - 1
+            if i >= 0:
+                lat_start.append((commands[i][1] - st) / 1e6)
+            continue
         lat_status.append((log - st) / 1e6)
         i = int(np.searchsorted(cmd_pub, pub, side="right")) - 1
         while i >= 0 and commands[i][2] != qd and pub - commands[i][1] < 50_000_000:
@@ -165,6 +179,9 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
         "latency_stamp_to_command_log": _stats(np.asarray(lat_log)),
         "latency_stamp_to_command_pub": _stats(np.asarray(lat_pub)),
         "latency_stamp_to_status_log": _stats(np.asarray(lat_status)),
+        # the first START_S of the loop (endpoints still being matched, e.g. the vision holding images
+        # until the first camera_info, then answering them in a burst): excluded above
+        "startup_latency_pub": _stats(np.asarray(lat_start)),
         # the command latency in three stages (DDS publish times): stamp -> image published (sim:
         # rendering), -> edges published (transport, vision), -> command published (transport, servo)
         "latency_stages": {k: _stats(np.asarray(v)) for k, v in stage.items()},
