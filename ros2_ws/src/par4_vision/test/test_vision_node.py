@@ -253,3 +253,57 @@ def test_node_refuses_invalid_parameters(tmp_path):
         time.sleep(0.1)
     code = proc.stop()
     assert code == 2 and "tracker.search_range" in proc.log_text()
+
+
+def test_images_lost_before_the_vision_are_counted(harness, scene, params, tmp_path):
+    """A burst faster than the node, with image_queue_depth 1: the images it never got are counted
+    (publisher sequence numbers), so answered + lost = published."""
+    import re
+    import struct
+
+    from par4_description.image_cdr import STAMP_OFFSET, encode_image_prefix
+
+    ns = "/lossy"
+    argv = [find_executable("vision_node"), "--ros-args", "-r", f"__ns:={ns}", "-p", "image_queue_depth:=1"]
+    proc = NodeProcess("vision_lossy", argv, env=ros_env(), log_dir=tmp_path).start()
+    node = harness.node
+    qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+    pub_image = node.create_publisher(Image, f"{ns}/{names.IMAGE}", qos)
+    pub_info = node.create_publisher(CameraInfo, f"{ns}/{names.CAMERA_INFO}", qos)
+    pub_joints = node.create_publisher(JointState, f"{ns}/{names.JOINT_STATES}", qos)
+    answers: list[LegEdges] = []
+    node.create_subscription(LegEdges, f"{ns}/{names.LEG_EDGES}", answers.append, qos)
+    try:
+        assert harness.spin_until(lambda: min(p.get_subscription_count() for p in (pub_image, pub_info, pub_joints))
+                                  > 0 and node.count_publishers(f"{ns}/{names.LEG_EDGES}") > 0, 20.0), proc.log_text()
+        cam = params.camera
+        frame = scene.frame(params.start_pose)
+        t = harness.t + 10**9
+        js = JointState(name=list(names.JOINT_NAMES), position=[float(v) for v in frame.q])
+        js.header.stamp = harness.stamp(t)
+        pub_joints.publish(js)
+        info = CameraInfo(width=cam.width, height=cam.height, distortion_model="plumb_bob", d=[0.0] * 5)
+        info.k = [float(v) for v in np.asarray(cam.K).ravel()]
+        info.header.stamp, info.header.frame_id = harness.stamp(t), names.CAMERA_FRAME
+        pub_info.publish(info)
+        harness.spin(0.5)  # camera_info and the joint state taken before the burst
+        data = bytearray(encode_image_prefix(names.CAMERA_FRAME, cam.height, cam.width, "mono8", cam.width)
+                         + frame.res.image.tobytes())
+        published = 121
+        for k in range(published):  # one first (answered: the count starts), then a burst back to back
+            struct.pack_into("<iI", data, STAMP_OFFSET, *divmod(t + 1000 * (k + 1), 10**9))
+            pub_image.publish(bytes(data))
+            if k == 0:
+                assert harness.spin_until(lambda: len(answers) == 1, 10.0), proc.log_text()
+        harness.spin_until(lambda: False, 2.0)
+    finally:
+        for e in (pub_image, pub_info, pub_joints):
+            node.destroy_publisher(e)
+        code = proc.stop()
+    log = proc.log_text()
+    assert code == 0, log
+    m = re.search(r"answered (\d+) images .* (\d+) images lost before the vision", log)
+    assert m, log
+    answered, lost = int(m.group(1)), int(m.group(2))
+    assert answered == len(answers) and lost > 0 and answered + lost == published, log
+    assert "images lost before the vision" in log.split("answered")[0]  # warned while running
