@@ -14,8 +14,8 @@ from typing import Any
 from .params import ParamError
 
 __all__ = [
-    "REALTIME_PRIORITY", "declare_realtime_priority", "freeze_startup_objects", "realtime_priority", "run_node",
-    "set_process_realtime", "stopping",
+    "REALTIME_PRIORITY", "declare_realtime_priority", "freeze_startup_objects", "init_ros", "realtime_priority",
+    "run_node", "set_process_realtime", "stopping",
 ]
 
 # ROS parameter of sim, vision and servo: SCHED_FIFO priority of the node's process (0 = normal
@@ -110,6 +110,33 @@ def stopping(grace: float = 0.5) -> bool:
     return True
 
 
+def _interrupt(signum: int, _frame: Any) -> None:
+    import signal
+
+    for sig in (signal.SIGINT, signal.SIGTERM):  # once: the node is stopping
+        signal.signal(sig, signal.SIG_IGN)
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def init_ros(args: list[str] | None) -> None:
+    """``rclpy.init`` without rclpy's signal handlers: SIGINT and SIGTERM raise KeyboardInterrupt in
+    the main thread (the first one; later ones are ignored while the node stops).
+
+    rclpy's SIGINT handler shuts the context down from a thread of its own, while the node may be
+    in a take or a publish: rclpy errors such as "Unable to convert call argument", and once in
+    about 40 realtime demo runs a SIGSEGV of the servo at exit (exit code -11). Here the main thread
+    leaves its spin (the spinners wait at most 0.1 s), destroys the node, then shuts the context down.
+    """
+    import signal
+
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _interrupt)
+
+
 def run_node(
     make_node: Callable[[], Any],
     args: list[str] | None,
@@ -127,7 +154,7 @@ def run_node(
 
     from .ros_spin import spin_direct
 
-    rclpy.init(args=args)
+    init_ros(args)
     node = None
     try:
         node = make_node()

@@ -36,7 +36,13 @@ from visualization_msgs.msg import Marker, MarkerArray
 from par4_description import names
 from par4_description.image_cdr import STAMP_OFFSET, encode_image_prefix
 from par4_description.node_params import declare_model_parameters
-from par4_description.ros_main import declare_realtime_priority, freeze_startup_objects, realtime_priority, stopping
+from par4_description.ros_main import (
+    declare_realtime_priority,
+    freeze_startup_objects,
+    init_ros,
+    realtime_priority,
+    stopping,
+)
 from par4_description.ros_spin import spin_direct
 from par4_interfaces.msg import ServoStatus
 from par4_sim import node_params
@@ -469,7 +475,7 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
+    init_ros(args)  # SIGINT -> KeyboardInterrupt here; the context is shut down after the thread stops
     try:
         node = SimNode()
     except ValueError as exc:  # ParamError is a ValueError: bad parameter, unreachable initial pose...
