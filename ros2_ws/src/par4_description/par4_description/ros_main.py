@@ -8,6 +8,7 @@ context shut down whatever happened.
 from __future__ import annotations
 
 import sys
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -15,7 +16,7 @@ from .params import ParamError
 
 __all__ = [
     "REALTIME_PRIORITY", "declare_realtime_priority", "freeze_startup_objects", "init_ros", "realtime_priority",
-    "run_node", "set_process_realtime", "stopping",
+    "run_node", "set_process_realtime", "stop_requested", "stopping",
 ]
 
 # ROS parameter of sim, vision and servo: SCHED_FIFO priority of the node's process (0 = normal
@@ -103,29 +104,37 @@ def stopping(grace: float = 0.5) -> bool:
     import rclpy
 
     deadline = time.monotonic() + grace
-    while rclpy.ok():
+    while rclpy.ok() and not _STOP.is_set():
         if time.monotonic() >= deadline:
             return False
         time.sleep(0.01)
     return True
 
 
-def _interrupt(signum: int, _frame: Any) -> None:
-    import signal
+_STOP = threading.Event()  # set by SIGINT / SIGTERM (init_ros): the main thread leaves its spin
 
-    for sig in (signal.SIGINT, signal.SIGTERM):  # once: the node is stopping
-        signal.signal(sig, signal.SIG_IGN)
-    raise KeyboardInterrupt(f"signal {signum}")
+
+def stop_requested() -> bool:
+    """True once SIGINT or SIGTERM came (after :func:`init_ros`)."""
+    return _STOP.is_set()
+
+
+def _on_signal(signum: int, _frame: Any) -> None:
+    if _STOP.is_set():  # the second one: the stop is taking too long, interrupt what runs
+        raise KeyboardInterrupt(f"signal {signum}")
+    _STOP.set()
 
 
 def init_ros(args: list[str] | None) -> None:
-    """``rclpy.init`` without rclpy's signal handlers: SIGINT and SIGTERM raise KeyboardInterrupt in
-    the main thread (the first one; later ones are ignored while the node stops).
+    """``rclpy.init`` without rclpy's signal handlers: SIGINT and SIGTERM set :func:`stop_requested`
+    (a second one raises KeyboardInterrupt), and the main thread leaves its spin within 0.1 s.
 
-    rclpy's SIGINT handler shuts the context down from a thread of its own, while the node may be
-    in a take or a publish: rclpy errors such as "Unable to convert call argument", and once in
-    about 40 realtime demo runs a SIGSEGV of the servo at exit (exit code -11). Here the main thread
-    leaves its spin (the spinners wait at most 0.1 s), destroys the node, then shuts the context down.
+    rclpy's SIGINT handler shuts the context down from a thread of its own while the node may be in
+    a take or a publish: rclpy errors such as "Unable to convert call argument", and once in about
+    40 realtime demo runs a SIGSEGV of the servo at exit (exit code -11). Here the main thread stops
+    spinning, destroys the node, then shuts the context down. (Raising KeyboardInterrupt at the first
+    signal is no better: raised inside a numba kernel it came out as a SystemError, which the
+    vision's guard around the tracker took for a tracker failure, and the node went on.)
     """
     import signal
 
@@ -134,7 +143,7 @@ def init_ros(args: list[str] | None) -> None:
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, _interrupt)
+        signal.signal(sig, _on_signal)
 
 
 def run_node(
@@ -160,7 +169,7 @@ def run_node(
         node = make_node()
         freeze_startup_objects()
         realtime_priority(node)
-        spin_direct(node)
+        spin_direct(node, until=stop_requested)
     except refused as exc:
         print(f"{name}: invalid parameter: {exc}", file=sys.stderr)
         raise SystemExit(2) from None

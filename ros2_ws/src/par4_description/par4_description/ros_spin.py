@@ -15,6 +15,7 @@ the message and its info); a coroutine callback goes through the executor.
 from __future__ import annotations
 
 import inspect
+from collections.abc import Callable
 from typing import Any
 
 __all__ = ["DirectSpinner", "spin_direct"]
@@ -115,9 +116,9 @@ class DirectSpinner:
             self.executor_calls += 1
             self.executor.spin_once(timeout_sec=0)
 
-    def spin(self) -> None:
-        """Spin until the context shuts down."""
-        while self.context.ok():
+    def spin(self, until: Callable[[], bool] | None = None) -> None:
+        """Spin until the context shuts down, or ``until()`` is true (checked at least every 0.1 s)."""
+        while self.context.ok() and not (until is not None and until()):
             self.spin_once()
 
     def destroy(self) -> None:
@@ -134,10 +135,11 @@ class DirectSpinner:
         self.executor.shutdown(timeout_sec=0)
 
 
-def spin_direct(node: Any) -> None:
-    """``rclpy.spin(node)`` with the direct subscription path of :class:`DirectSpinner`."""
+def spin_direct(node: Any, until: Callable[[], bool] | None = None) -> None:
+    """``rclpy.spin(node)`` with the direct subscription path of :class:`DirectSpinner` (``until``:
+    see :meth:`DirectSpinner.spin`)."""
     spinner = DirectSpinner(node)
     try:
-        spinner.spin()
+        spinner.spin(until)
     finally:
         spinner.destroy()

@@ -41,6 +41,7 @@ from par4_description.ros_main import (
     freeze_startup_objects,
     init_ros,
     realtime_priority,
+    stop_requested,
     stopping,
 )
 from par4_description.ros_spin import spin_direct
@@ -475,7 +476,7 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    init_ros(args)  # SIGINT -> KeyboardInterrupt here; the context is shut down after the thread stops
+    init_ros(args)  # SIGINT: the spin ends, then the publishing thread, the node, the context
     try:
         node = SimNode()
     except ValueError as exc:  # ParamError is a ValueError: bad parameter, unreachable initial pose...
@@ -487,7 +488,7 @@ def main(args: list[str] | None = None) -> None:
         freeze_startup_objects()
         realtime_priority(node)  # SCHED_FIFO if asked: every thread, and the publishing thread started next
         node.start_realtime()  # realtime: joint states and frames from their own thread
-        spin_direct(node)  # lockstep: each servo/status is answered without rclpy's per-spin set-up
+        spin_direct(node, until=stop_requested)  # lockstep: each servo/status answered without per-spin set-up
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:  # a publish or take interrupted by the shutdown of the context (SIGINT) is not an error
