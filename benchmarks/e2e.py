@@ -130,16 +130,16 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
     stage: dict[str, list[float]] = {"render": [], "vision": [], "servo": []}
     steady_from = answering[0][0] + int(START_S * 1e9) if answering else 0
     for st, log, pub, _state, _e, qd in answering:
-        if st < steady_from:  # start-up: latency reported apart (its maximum)
-            i = int(np.searchsorted(cmd_pub, pub, side="right")) - 1
-            if i >= 0:
-                lat_start.append((commands[i][1] - st) / 1e6)
-            continue
-        lat_status.append((log - st) / 1e6)
         i = int(np.searchsorted(cmd_pub, pub, side="right")) - 1
         while i >= 0 and commands[i][2] != qd and pub - commands[i][1] < 50_000_000:
             i -= 1
-        if i < 0 or commands[i][2] != qd:
+        matched = i >= 0 and commands[i][2] == qd
+        if st < steady_from:  # start-up: latency reported apart (its maximum)
+            if matched:
+                lat_start.append((commands[i][1] - st) / 1e6)
+            continue
+        lat_status.append((log - st) / 1e6)
+        if not matched:
             unmatched += 1
             continue
         lat_log.append((commands[i][0] - st) / 1e6)
