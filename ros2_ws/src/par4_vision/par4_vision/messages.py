@@ -13,6 +13,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Header
 
 from par4_description import names
+from par4_description.edges_cdr import encode_leg_edges
 from par4_description.image_cdr import decode_image
 from par4_interfaces.msg import LegEdge, LegEdges
 
@@ -26,6 +27,7 @@ __all__ = [
     "camera_from_msg",
     "joints_from_msg",
     "edges_to_msg",
+    "edges_to_cdr",
     "bgr8_msg",
     "stamp_ns",
 ]
@@ -133,12 +135,10 @@ _LEGS = (1, 1, 2, 2, 3, 3, 4, 4)
 _EDGE_NUMBERS = (1, 2, 1, 2, 1, 2, 1, 2)
 
 
-def edges_to_msg(edges: EdgeSet, header) -> LegEdges:
-    """EdgeSet -> LegEdges with ``header``, 8 entries leg-major; invalid edges zero; never a NaN.
-
-    An edge whose normals or residual are not finite is published invalid (as EdgeSet.sanitised);
-    the normals are handed to the message as float64 rows (no per-element conversion).
-    """
+def _sanitised(edges: EdgeSet) -> tuple[np.ndarray, np.ndarray, list[float], list[int], list[bool]]:
+    """(normal_pixel, normal_camera (8, 3) float64, residual, num_samples, valid) as published: an
+    edge whose normals or residual are not finite is invalid (as EdgeSet.sanitised), invalid
+    normals are zero, a non-finite residual is 0."""
     npx = np.asarray(edges.normal_pixel, dtype=np.float64).reshape(8, 3)
     ncm = np.asarray(edges.normal_camera, dtype=np.float64).reshape(8, 3)
     res = np.asarray(edges.residual, dtype=np.float64).reshape(8)
@@ -149,7 +149,16 @@ def edges_to_msg(edges: EdgeSet, header) -> LegEdges:
     ncm = np.where(zero, 0.0, ncm)
     r = np.where(fin[:, 6], res, 0.0).tolist()
     ns = np.maximum(np.asarray(edges.num_samples, dtype=np.int64).reshape(8), 0).tolist()
-    ok = valid.tolist()
+    return npx, ncm, r, ns, valid.tolist()
+
+
+def edges_to_msg(edges: EdgeSet, header) -> LegEdges:
+    """EdgeSet -> LegEdges with ``header``, 8 entries leg-major; invalid edges zero; never a NaN.
+
+    An edge whose normals or residual are not finite is published invalid (as EdgeSet.sanitised);
+    the normals are handed to the message as float64 rows (no per-element conversion).
+    """
+    npx, ncm, r, ns, ok = _sanitised(edges)
     return LegEdges(
         header=header,
         edges=[
@@ -165,6 +174,13 @@ def edges_to_msg(edges: EdgeSet, header) -> LegEdges:
             for k in range(8)
         ],
     )
+
+
+def edges_to_cdr(edges: EdgeSet, header) -> bytes:
+    """The CDR bytes of ``edges_to_msg(edges, header)`` (:mod:`par4_description.edges_cdr`), for
+    ``Publisher.publish``: the same message at a fifth of the cost."""
+    npx, ncm, r, ns, ok = _sanitised(edges)
+    return encode_leg_edges(int(header.stamp.sec), int(header.stamp.nanosec), header.frame_id, npx, ncm, r, ns, ok)
 
 
 def bgr8_msg(image: np.ndarray, header) -> Image:

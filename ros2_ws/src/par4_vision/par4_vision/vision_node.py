@@ -38,7 +38,7 @@ from .messages import (
     CdrImageMsg,
     bgr8_msg,
     camera_from_msg,
-    edges_to_msg,
+    edges_to_cdr,
     image_from_msg,
     image_msg_from_cdr,
     joints_from_msg,
@@ -265,7 +265,7 @@ class VisionNode(Node):
         self._publish(edges, msg, img)
 
     def _publish(self, edges: EdgeSet, msg: Image | CdrImageMsg, img: np.ndarray | None) -> None:
-        self.pub_edges.publish(edges_to_msg(edges, msg.header))
+        self.pub_edges.publish(edges_to_cdr(edges, msg.header))  # the LegEdges message's CDR bytes
         self.frames += 1
         self.frames_all_invalid += int(not edges.valid.any())
         if self.values["debug_image"] and img is not None:

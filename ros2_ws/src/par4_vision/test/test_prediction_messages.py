@@ -169,3 +169,30 @@ def test_edges_message_fields_and_serialisation():
     assert got[:4] == [(1, 1, False, 0), (1, 2, False, 0), (2, 1, False, 0), (2, 2, True, 40)]
     assert list(msg.edges[3].normal_pixel) == [0.6, 0.8, -3.0] and msg.edges[3].residual == 0.25
     assert list(msg.edges[3].normal_camera) == [0.0, 0.6, 0.8]
+
+
+@pytest.mark.parametrize("frame_id", ["par4_camera", "", "cam"])
+def test_edges_cdr_is_rclpys_serialisation_of_the_message(frame_id):
+    """edges_to_cdr == serialize_message(edges_to_msg) byte for byte (NaN, invalid, odd frame ids)."""
+    from builtin_interfaces.msg import Time
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from par4_interfaces.msg import LegEdges
+    from par4_vision.messages import edges_to_cdr
+
+    rng = np.random.default_rng(3)
+    for trial in range(20):
+        e = EdgeSet.invalid(EdgeStatus.BAD_IMAGE)
+        e.normal_pixel = rng.normal(size=(4, 2, 3))
+        e.normal_camera = rng.normal(size=(4, 2, 3))
+        e.residual = rng.uniform(0, 1, size=(4, 2))
+        e.num_samples = rng.integers(0, 65, size=(4, 2))
+        e.valid = rng.uniform(size=(4, 2)) < 0.7
+        if trial % 3 == 0:
+            e.normal_camera[1, 0, 2] = np.nan  # published invalid, zeros
+            e.residual[2, 1] = np.inf
+        header = Header(stamp=Time(sec=1_700_000_000 + trial, nanosec=123_456_789 * (trial % 8)), frame_id=frame_id)
+        data = edges_to_cdr(e, header)
+        assert data == serialize_message(edges_to_msg(e, header))
+        back = deserialize_message(data, LegEdges)
+        assert back.header.frame_id == frame_id and len(back.edges) == 8
