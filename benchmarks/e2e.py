@@ -46,7 +46,6 @@ import json
 import math
 import os
 import platform
-import re
 import sys
 import time
 from dataclasses import asdict
@@ -59,6 +58,7 @@ from par4_bag.decode import DecodeError, deserialize, header_stamp_ns
 from par4_bag.reader import open_bag
 from par4_bag.report import STATE_SERVOING, TOPICS, TYPES, find_topic, frame_gaps
 from par4_bringup.demo import LOOP_RT_PRIORITY, DemoConfig, run_demo
+from par4_bringup.node_logs import loop_lost, node_log_counts
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from host_stalls import StallSampler  # noqa: E402
@@ -230,37 +230,6 @@ def wait_idle(limit: float, max_wait: float) -> tuple[float, float]:
     return busy, time.monotonic() - t0
 
 
-
-
-def node_log_counts(logs: Path) -> dict[str, Any]:
-    """The end-of-run counts the nodes print: sim (frames published, skipped), vision (images answered,
-    ms per image, images lost before it), servo (edges answered, edges lost before it)."""
-    out: dict[str, Any] = {}
-    pats = {"sim": (r"published (\d+) frames and (\d+) joint states in ([\d.]+) s",
-                    ("frames", "joint_states", "seconds")),
-            "sim_skip": (r"(\d+) frames skipped", ("frames_skipped",)),
-            "vision": (r"answered (\d+) images \((\d+) with no valid edge\), ([\d.]+) ms per image",
-                       ("images", "all_invalid", "ms_per_image")),
-            "vision_lost": (r"(\d+) images lost before the vision", ("images_lost",)),
-            "servo": (r"answered (\d+) edges messages, (\d+) lost before the servo", ("edges", "edges_lost"))}
-    for key, (pat, names) in pats.items():
-        node = key.split("_")[0]
-        try:
-            m = re.search(pat, (logs / f"{node}.log").read_text(errors="replace"))
-        except OSError:
-            m = None
-        if m:
-            out.setdefault(node, {}).update({k: float(v) for k, v in zip(names, m.groups(), strict=True)})
-    return out
-
-
-def loop_lost(logs: dict[str, Any]) -> int | None:
-    """Frames lost inside the loop by the nodes' own counts: skipped by the sim, lost before the vision
-    or (as edges) before the servo; None when a count is missing."""
-    try:
-        return int(logs["sim"]["frames_skipped"] + logs["vision"]["images_lost"] + logs["servo"]["edges_lost"])
-    except KeyError:
-        return None
 
 
 def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, timeout: float,

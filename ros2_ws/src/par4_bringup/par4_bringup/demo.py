@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from par4_bag.recorder_params import par4_topics
+from par4_bringup.node_logs import loop_lost, node_log_counts
 from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, ros_args
 from par4_bringup.ros_env import free_domain_id, ros_env
 from par4_description import names
@@ -92,6 +93,10 @@ class DemoResult:
     theta_error_deg: float | None
     statuses: int
     dead_processes: list[str]  # 'name (exit code)' of the processes that did not stop cleanly
+    # realtime: frames the loop lost by its nodes' own counts (sim skipped + lost before the vision +
+    # edges lost before the servo), None if a count is missing; and the counts
+    frames_lost_in_loop: int | None = None
+    node_counts: dict = field(default_factory=dict)
 
 
 def _pose_deg(p: np.ndarray) -> list[float]:
@@ -389,7 +394,9 @@ def run_demo(config: DemoConfig) -> DemoResult:
         convergence_time=conv, settled_time=settled_at, position_error_mm=pos_mm, theta_error_deg=th_deg,
         statuses=count,
         dead_processes=[f"{n} (exit {c})" for n, c in codes.items() if c not in (0, None, -signal.SIGINT, 130)],
+        node_counts=node_log_counts(logs),
     )  # fmt: skip
+    result.frames_lost_in_loop = loop_lost(result.node_counts)
     run_info["exit_codes"] = codes  # negative: killed by that signal (-2 SIGINT is a normal stop)
     run_info["result"] = asdict(result)
     (run_dir / "run.json").write_text(json.dumps(run_info, indent=2))
@@ -416,6 +423,10 @@ def format_result(r: DemoResult) -> str:
          else f"settled (detected) at {r.settled_time:.3f} s")
         + f"   run time: {r.sim_time:.3f} s (status stamps), {r.wall_time:.1f} s wall",
         f"final pose error (ground truth): {f(r.position_error_mm, '.4f')} mm, {f(r.theta_error_deg, '.5f')} deg",
+        f"frames lost in the loop (the nodes' counts): {f(r.frames_lost_in_loop, 'd')}"
+        + (f"  (sim skipped {n['sim'].get('frames_skipped', 0):.0f}, lost before the vision "
+           f"{n['vision'].get('images_lost', 0):.0f}, before the servo {n['servo'].get('edges_lost', 0):.0f})"
+           if (n := r.node_counts) and r.frames_lost_in_loop is not None else ""),
         f"run folder: {r.run_dir}  (bag/, report/, logs/, run.json)",
     ])  # fmt: skip
 

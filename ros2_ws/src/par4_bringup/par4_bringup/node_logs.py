@@ -1,0 +1,47 @@
+"""The counts the loop's nodes print when they stop, read back from their log files.
+
+sim: ``published F frames and J joint states in T s (... N frames skipped)``; vision: ``answered N
+images (K with no valid edge), X ms per image, L images lost before the vision``; servo: ``answered
+N edges messages, L lost before the servo``. Lost = holes in the publisher's sequence numbers
+(:mod:`par4_description.sequence`), skipped = frames the sim gave up after a stall.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+__all__ = ["loop_lost", "node_log_counts"]
+
+_PATTERNS = {
+    "sim": (r"published (\d+) frames and (\d+) joint states in ([\d.]+) s", ("frames", "joint_states", "seconds")),
+    "sim_skip": (r"joint states in [\d.]+ s.*?, (\d+) frames skipped", ("frames_skipped",)),  # the exit line
+    "vision": (r"answered (\d+) images \((\d+) with no valid edge\), ([\d.]+) ms per image",
+               ("images", "all_invalid", "ms_per_image")),
+    "vision_lost": (r"ms per image, (\d+) images lost before the vision", ("images_lost",)),  # the exit line
+    "servo": (r"answered (\d+) edges messages, (\d+) lost before the servo", ("edges", "edges_lost")),
+}
+
+
+def node_log_counts(logs: Path) -> dict[str, dict[str, float]]:
+    """{node: {count: value}} from ``logs/<node>.log`` (a node or count missing: left out)."""
+    out: dict[str, dict[str, float]] = {}
+    for key, (pattern, names) in _PATTERNS.items():
+        node = key.split("_")[0]
+        try:
+            m = re.search(pattern, (Path(logs) / f"{node}.log").read_text(errors="replace"))
+        except OSError:
+            m = None
+        if m:
+            out.setdefault(node, {}).update({k: float(v) for k, v in zip(names, m.groups(), strict=True)})
+    return out
+
+
+def loop_lost(counts: dict[str, Any]) -> int | None:
+    """Frames lost inside the loop: skipped by the sim, lost before the vision, or (as edges) before
+    the servo; None when a node's count is missing (it did not stop cleanly)."""
+    try:
+        return int(counts["sim"]["frames_skipped"] + counts["vision"]["images_lost"] + counts["servo"]["edges_lost"])
+    except KeyError:
+        return None
