@@ -22,7 +22,9 @@ hop to the recorder. ``pub`` splits into three stages with the DDS publish times
 the edges: sim (stamp -> image published: rendering), vision (-> edges published: transport and
 edge extraction), servo (-> command published: transport and control). The loop's first START_S
 (0.5 s from the first answered frame: endpoints still matching, the vision holding images until
-the first camera_info) is left out of the statistics; its maximum is reported apart.
+the first camera_info) is left out of the statistics; its maximum is reported apart. A run's
+latency is judged only when the bag kept MIN_LATENCY_COVERAGE (80 %) of its frames: above 250 Hz
+the recorder starves and the few frames left say little.
 
 Drops, counted twice: by the nodes (frames the sim skipped, images lost before the vision and edges
 before the servo: holes in the publishers' sequence numbers), and from the bag (run tail excluded:
@@ -66,6 +68,7 @@ from host_stalls import StallSampler  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "e2e.json"
 START_S = 0.5  # [s] from the first answered frame: the loop's start-up, latency reported apart
+MIN_LATENCY_COVERAGE = 0.8  # a run's latency is judged only if the bag kept this share of its frames
 TARGETS = {
     "lockstep": {0.0: {"position_mm": 0.1, "theta_deg": 0.01}, 8.0: {"position_mm": 0.5, "theta_deg": 0.05}},
     "realtime": {"median_ms": 3.0, "p99_ms": 6.0, "no_drop_rate_hz": 250.0, "goal_rate_hz": 500.0},
@@ -297,9 +300,20 @@ def realtime_row(r: dict[str, Any]) -> dict[str, Any]:
     drops = (bag.get("images_without_edges"), bag.get("edges_without_status"), bag.get("frames_lost"))
     bag_complete = sum(bag.get("recorder_missed", {}).values()) == 0
     no_drop = loop_lost(r.get("node_logs", {})) == 0 and (all(d == 0 for d in drops) or not bag_complete)
-    lat_ok = bool(lat) and lat["median_ms"] <= TARGETS["realtime"]["median_ms"] \
+    # the latency stands for the run only if the bag kept most of its frames (the recorder starves
+    # above 250 Hz): measured frames / the frames of the steady window at the camera rate
+    window = max(float(bag.get("loop_window_s") or 0.0) - START_S, 0.0)
+    coverage = lat.get("count", 0) / (r["camera_rate_hz"] * window) if window > 0 else 0.0
+    measured = coverage >= MIN_LATENCY_COVERAGE
+    lat_ok = bool(lat) and measured and lat["median_ms"] <= TARGETS["realtime"]["median_ms"] \
         and lat["p99_ms"] <= TARGETS["realtime"]["p99_ms"]
-    return {"no_drop": no_drop, "latency_pass": lat_ok}
+    return {"no_drop": no_drop, "latency_pass": lat_ok, "latency_coverage": coverage, "latency_measured": measured}
+
+
+def latency_cell(ev: dict[str, Any]) -> str:
+    if not ev.get("latency_measured", True):
+        return f"n/a (bag kept {ev['latency_coverage']:.0%} of the frames)"
+    return "PASS" if ev["latency_pass"] else "FAIL"
 
 
 def host_cell(h: dict[str, Any] | None) -> str:
@@ -356,7 +370,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                        f"| {_f(loop_lost(logs), 'd')} "
                        f"| {host_cell(r.get('host_stalls'))} "
                        f"| {r['cpu_busy_before']:.0%} "
-                       f"| {'PASS' if ev['latency_pass'] else 'FAIL'} | {'yes' if ev['no_drop'] else 'NO'} |")
+                       f"| {latency_cell(ev)} | {'yes' if ev['no_drop'] else 'NO'} |")
         out.append("")
     return "\n".join(out)
 
