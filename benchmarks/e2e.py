@@ -9,7 +9,9 @@ report). Run folders are kept under ``runs/bench/e2e-<time>/`` (git-ignored).
     outcome, final C4 position and theta error (ground truth), convergence / settle time (status
     time), peak |qdot|, final ||e|| (seed eq. 45-48: e -> 0 exponentially).
 (b) realtime, ``general``, camera at several rates: end-to-end latency from the image stamp to the
-    ``servo/commands`` message answering it, and dropped frames.
+    ``servo/commands`` message answering it, and dropped frames; and one run at 250 Hz held for
+    ``--hold-seconds`` (60): the loop converges then holds at the goal, so its p99 is over ~15 000
+    frames instead of ~1 300 (where one host stall of 50 ms is already 1 %).
 
 Latency: each ``servo/status`` has the stamp of the image it answers (lockstep protocol, also kept in
 realtime) and is published right after its command with the same joint velocities; the command of
@@ -237,12 +239,15 @@ def wait_idle(limit: float, max_wait: float) -> tuple[float, float]:
 
 def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, timeout: float,
             idle: tuple[float, float] | None = None, rt_priority: int = LOOP_RT_PRIORITY,
-            stalls: bool = False) -> dict[str, Any]:
+            stalls: bool = False, hold: bool = False) -> dict[str, Any]:
     busy, waited = wait_idle(*idle) if idle else (cpu_busy(), 0.0)
     load = os.getloadavg()
     t0 = time.monotonic()
+    # hold: never "settled" (the plateau test needs longer than the run), so the loop runs, holding
+    # at the goal once there, until the timeout
     cfg = DemoConfig(scenario=scenario, mode=mode, noise=noise, camera_rate=rate, timeout=timeout,
-                     output=str(out), quiet=True, rt_priority=rt_priority)
+                     output=str(out), quiet=True, rt_priority=rt_priority,
+                     **({"plateau": 10.0 * timeout} if hold else {}))
     sampler = StallSampler().start() if stalls else None  # the host's own stalls during the run
     try:
         res = run_demo(cfg)
@@ -255,7 +260,7 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
              else "normal" for n, p in logs.items()}
     fifo = [n for n, v in sched.items() if v == "SCHED_FIFO"]
     loop_sched = f"FIFO {rt_priority}" if len(fifo) == 3 else "normal" if not fifo else "mixed: FIFO " + ", ".join(fifo)
-    row: dict[str, Any] = {"mode": mode, "scenario": scenario, "noise": noise, "camera_rate_hz": rate,
+    row: dict[str, Any] = {"mode": mode, "scenario": scenario, "noise": noise, "camera_rate_hz": rate, "hold": hold,
                            "rt_priority_asked": rt_priority, "scheduling": sched, "loop_sched": loop_sched,
                            "load_avg_1_5_15_at_start": list(load), "cpu_busy_before": busy,
                            "waited_for_idle_s": waited, "bench_wall_s": time.monotonic() - t0,
@@ -359,7 +364,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 
             st = b.get("latency_stages") or {}
             stages = " / ".join(_f((st.get(k) or {}).get("median_ms"), ".2f") for k in ("render", "vision", "servo"))
-            out.append(f"| {r['camera_rate_hz']:g} | {r.get('loop_sched', 'normal')} "
+            held = f" (held, {r['result']['wall_time']:.0f} s)" if r.get("hold") else ""
+            out.append(f"| {r['camera_rate_hz']:g}{held} | {r.get('loop_sched', 'normal')} "
                        f"| {_f(b.get('answered_rate_hz'), '.1f')} | {res['outcome']} "
                        f"| {_f(res['position_error_mm'], '.3f')} | {trio(b.get('latency_stamp_to_command_pub'))} "
                        f"| {stages} | {b.get('images_without_edges')} "
@@ -389,6 +395,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--idle", type=float, default=0.35,
                     help="before a realtime run, wait until the cores are less than this busy (0..1)")
     ap.add_argument("--max-wait", type=float, default=30.0, help="longest wait for --idle [s]")
+    ap.add_argument("--hold-seconds", type=float, default=60.0,
+                    help="also one realtime run at 250 Hz this long (0: none): after converging the loop holds at the "
+                         "goal (p99 over more frames)")
     ap.add_argument("--no-host-stalls", action="store_true",
                     help="do not run benchmarks/host_stalls.py's 2 ms SCHED_FIFO 99 sleepers during realtime runs")
     ap.add_argument("--skip-lockstep", action="store_true")
@@ -413,6 +422,11 @@ def main(argv: list[str] | None = None) -> int:
         for rate, prio in runs:
             r = one_run(out, "realtime", "general", 0.0, rate, a.timeout, (a.idle, a.max_wait), prio,
                         stalls=not a.no_host_stalls)
+            r["eval"] = realtime_row(r)
+            rows.append(r)
+        if a.hold_seconds > 0 and not a.quick:
+            r = one_run(out, "realtime", "general", 0.0, 250.0, a.hold_seconds, (a.idle, a.max_wait),
+                        a.rt_priority, stalls=not a.no_host_stalls, hold=True)
             r["eval"] = realtime_row(r)
             rows.append(r)
     # the highest rate is the default configuration's (loop nodes at SCHED_FIFO when permitted)
