@@ -23,8 +23,8 @@ extraction and control are in. The target is on ``pub`` (the command *published*
 hop to the recorder. ``pub`` splits into three stages with the DDS publish times of the image and of
 the edges: sim (stamp -> image published: rendering), vision (-> edges published: transport and
 edge extraction), servo (-> command published: transport and control). The loop's first START_S
-(0.5 s from the first answered frame: endpoints still matching, the vision holding images until
-the first camera_info) is left out of the statistics; its maximum is reported apart. A run's
+(0.5 s from the first answered frame: endpoints still matching at different times, the tracker's
+first detection) is left out of the statistics; its maximum is reported apart. A run's
 latency is judged only when the bag kept MIN_LATENCY_COVERAGE (80 %) of its frames: above 250 Hz
 the recorder starves and the few frames left say little.
 
@@ -184,8 +184,8 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
         "latency_stamp_to_command_log": _stats(np.asarray(lat_log)),
         "latency_stamp_to_command_pub": _stats(np.asarray(lat_pub)),
         "latency_stamp_to_status_log": _stats(np.asarray(lat_status)),
-        # the first START_S of the loop (endpoints still being matched, e.g. the vision holding images
-        # until the first camera_info, then answering them in a burst): excluded above
+        # the first START_S of the loop (endpoints still being matched, the first detection): excluded
+        # above
         "startup_latency_pub": _stats(np.asarray(lat_start)),
         # the command latency in three stages (DDS publish times): stamp -> image published (sim:
         # rendering), -> edges published (transport, vision), -> command published (transport, servo)
