@@ -22,7 +22,9 @@ __all__ = ["DirectSpinner", "spin_direct"]
 
 
 class DirectSpinner:
-    """Spin ``node`` until its context shuts down (Ctrl-C raises KeyboardInterrupt as rclpy.spin)."""
+    """Spin ``node`` until its context shuts down or ``until()`` (see :meth:`spin`); with rclpy's
+    signal handlers Ctrl-C raises KeyboardInterrupt as in rclpy.spin (the nodes use
+    :func:`par4_description.ros_main.init_ros` instead: a stop flag)."""
 
     def __init__(self, node: Any) -> None:
         from rclpy.executors import SingleThreadedExecutor
