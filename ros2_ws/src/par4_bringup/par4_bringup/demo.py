@@ -68,8 +68,8 @@ class DemoConfig:
     domain_id: int | None = None
     # Realtime with normal scheduling (rt_priority 0): the recorder (nice 10) yields the CPU to sim,
     # vision and servo on a small machine. Not with SCHED_FIFO, which puts the loop first anyway (at
-    # nice 10 the recorder then also yielded to the monitor and lost up to 0.7 s of messages at the
-    # start in 2 of 3 runs), nor in lockstep, where the loop waits for itself only.
+    # nice 10 the recorder then also yielded to the monitor and missed 60-90 messages of each loop
+    # topic at the start in 2 of 3 runs at 250 Hz), nor in lockstep, where the loop waits for itself.
     recorder_niceness: int | None = None  # None: 10 in realtime with rt_priority 0, else 0
     # Realtime: sim, vision and servo put their processes at SCHED_FIFO with this priority once
     # started (0: normal scheduling). On 2 cores the loop's latency was mostly waiting for a core
@@ -93,8 +93,8 @@ class DemoResult:
     theta_error_deg: float | None
     statuses: int
     dead_processes: list[str]  # 'name (exit code)' of the processes that did not stop cleanly
-    # realtime: frames the loop lost by its nodes' own counts (sim skipped + lost before the vision +
-    # edges lost before the servo), None if a count is missing; and the counts
+    # frames the loop lost by its nodes' own counts (sim skipped + images lost before the vision +
+    # edges lost before the servo), None if a count is missing; and the counts (par4_bringup.node_logs)
     frames_lost_in_loop: int | None = None
     node_counts: dict = field(default_factory=dict)
 
@@ -387,6 +387,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
     if pose is not None:
         pos_mm = float(np.linalg.norm(pose[:3] - goal[:3]) * 1e3)
         th_deg = float(abs(math.degrees(pose[3] - goal[3])))
+    counts = node_log_counts(logs)  # the nodes' exit lines (they have all stopped)
     result = DemoResult(
         run_dir=str(run_dir), outcome=outcome, reason=reason, sim_time=t_status, wall_time=wall,
         final_error_norm=None if status is None else float(status.error_norm),
@@ -394,9 +395,8 @@ def run_demo(config: DemoConfig) -> DemoResult:
         convergence_time=conv, settled_time=settled_at, position_error_mm=pos_mm, theta_error_deg=th_deg,
         statuses=count,
         dead_processes=[f"{n} (exit {c})" for n, c in codes.items() if c not in (0, None, -signal.SIGINT, 130)],
-        node_counts=node_log_counts(logs),
+        frames_lost_in_loop=loop_lost(counts), node_counts=counts,
     )  # fmt: skip
-    result.frames_lost_in_loop = loop_lost(result.node_counts)
     run_info["exit_codes"] = codes  # negative: killed by that signal (-2 SIGINT is a normal stop)
     run_info["result"] = asdict(result)
     (run_dir / "run.json").write_text(json.dumps(run_info, indent=2))

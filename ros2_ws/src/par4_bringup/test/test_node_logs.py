@@ -6,7 +6,8 @@ from par4_bringup.node_logs import loop_lost, node_log_counts
 def test_exit_lines_are_read_and_warnings_ignored(tmp_path):
     (tmp_path / "sim.log").write_text(
         "[WARN] [1.0] [par4_sim]: 600 ms behind the camera schedule (over 0.5 s): 150 frames skipped (150 in all)\n"
-        "[par4_sim] published 1663 frames and 3325 joint states in 6.7 s (3325 timer ticks), 150 frames skipped\n")
+        "[par4_sim] published 1663 frames and 3325 joint states in 6.7 s (3325 publishing events), "
+        "150 frames skipped\n")
     (tmp_path / "vision.log").write_text(
         "[WARN] [1.0] [vision_node]: 3 images lost before the vision (3 in all; publisher sequence gaps): ...\n"
         "[par4_vision] answered 1577 images (2 with no valid edge), 0.295 ms per image, 19 images lost before "

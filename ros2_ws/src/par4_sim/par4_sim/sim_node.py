@@ -499,7 +499,7 @@ def main(args: list[str] | None = None) -> None:
         # The context may already be shut down (SIGINT): plain print, not the ROS logger.
         print(
             f"[par4_sim] published {node.frames} frames and {node.joint_states} joint states in "
-            f"{time.monotonic() - t0:.1f} s" + (f" ({node.ticks} timer ticks)" if node.ticks else "")
+            f"{time.monotonic() - t0:.1f} s" + (f" ({node.ticks} publishing events)" if node.ticks else "")
             + f", {node.frames_skipped} frames skipped",
             flush=True,
         )

@@ -83,8 +83,8 @@ class VisionNode(Node):
         self.images_lost = SequenceGaps()  # images the middleware never handed over (queue overflow)
         self.track_time = 0.0
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        # --- QoS: reliable on the loop topics (lockstep protocol); images: the newest (lockstep has
-        # one in flight; realtime answers the latest image rather than a queue of stale ones) ---
+        # --- QoS: reliable on the loop topics (lockstep protocol); images: image_queue_depth of them
+        # (lockstep has one in flight; realtime answers each frame of a burst after a stall) ---
         depth = int(self.values["qos_depth"])
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=depth)
         qos_image = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
