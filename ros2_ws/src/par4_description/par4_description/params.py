@@ -120,9 +120,11 @@ class RobotParams:
 
 @dataclass(frozen=True)
 class CameraParams:
-    """Pinhole camera, no distortion, fixed in F_b.
+    """Pinhole camera fixed in F_b, with optional ``plumb_bob`` lens distortion.
 
     ``position`` is btc [m]; ``rpy`` (roll, pitch, yaw) [rad] gives bRc = Rz Ry Rx.
+    ``distortion`` is (k1, k2, p1, p2, k3), the layout of sensor_msgs/CameraInfo ``D`` for
+    ``plumb_bob`` (OpenCV's): all zero means an ideal pinhole.
     """
 
     width: int
@@ -133,6 +135,17 @@ class CameraParams:
     cy: float
     position: tuple[float, float, float]
     rpy: tuple[float, float, float]
+    distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+    @property
+    def has_distortion(self) -> bool:
+        """True when any distortion coefficient is non-zero."""
+        return any(d != 0.0 for d in self.distortion)
+
+    @cached_property
+    def D(self) -> np.ndarray:
+        """ndarray(5): plumb_bob coefficients (k1, k2, p1, p2, k3)."""
+        return _readonly(np.array(self.distortion, dtype=float))
 
     @cached_property
     def K(self) -> np.ndarray:
@@ -272,6 +285,17 @@ def _scenarios(value: Any, key: str) -> dict[str, tuple[float, ...]]:
     return out
 
 
+@dataclass(frozen=True)
+class _Optional:
+    """A schema leaf that may be absent from the file; ``default`` (file units) is used then."""
+
+    check: _Checker
+    default: Any
+
+    def __call__(self, value: Any, key: str) -> Any:
+        return self.check(value, key)
+
+
 _SCHEMA: dict[str, Any] = {
     "robot": {
         "motor_radius": _positive,
@@ -295,6 +319,7 @@ _SCHEMA: dict[str, Any] = {
         "cy": _number,
         "position": _vector(3),
         "rpy_deg": _vector(3),
+        "distortion": _Optional(_vector(5), [0.0, 0.0, 0.0, 0.0, 0.0]),
     },
     "workspace": {
         "x": _interval,
@@ -317,6 +342,9 @@ def _check(schema: Mapping[str, Any], raw: Any, prefix: str) -> dict[str, Any]:
     out = {}
     for k, sub in schema.items():
         if k not in raw:
+            if isinstance(sub, _Optional):
+                out[k] = sub(sub.default, f"{prefix}{k}")
+                continue
             raise ParamError(f"{prefix}{k}", "missing key")
         if isinstance(sub, dict):
             out[k] = _check(sub, raw[k], f"{prefix}{k}.")
@@ -384,6 +412,7 @@ def _build(checked: dict[str, Any], source: Path | None) -> Par4Params:
         cy=c["cy"],
         position=c["position"],
         rpy=tuple(math.radians(a) for a in c["rpy_deg"]),
+        distortion=c["distortion"],
     )
     w = checked["workspace"]
     workspace = Workspace(
@@ -466,6 +495,7 @@ def params_to_dict(p: Par4Params) -> dict[str, Any]:
             "cy": c.cy,
             "position": [float(v) for v in c.position],
             "rpy_deg": [math.degrees(a) for a in c.rpy],
+            "distortion": [float(v) for v in c.distortion],
         },
         "workspace": {
             "x": list(w.x),

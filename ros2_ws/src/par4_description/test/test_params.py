@@ -172,3 +172,22 @@ def test_dataclasses_are_frozen(params):
         params.start_pose[0] = 1.0
     with pytest.raises(ValueError):
         params.camera.K[0, 0] = 1.0
+
+
+def test_camera_distortion_is_optional_and_validated(tmp_path):
+    from par4_description.params import ParamError, load_params, params_to_dict
+
+    assert load_params().camera.distortion == (0.0, 0.0, 0.0, 0.0, 0.0)
+    assert not load_params().camera.has_distortion
+    p = load_params(overrides={"camera.distortion": [-0.05, 0.01, 0.001, -0.002, 0.0]})
+    assert p.camera.has_distortion and p.camera.D[0] == -0.05
+    raw = params_to_dict(p)
+    assert raw["camera"]["distortion"] == [-0.05, 0.01, 0.001, -0.002, 0.0]
+    del raw["camera"]["distortion"]  # a file written before the key existed
+    f = tmp_path / "old.yaml"
+    f.write_text(yaml.safe_dump(raw))
+    assert load_params(f).camera.distortion == (0.0,) * 5
+    with pytest.raises(ParamError, match=r"^camera\.distortion"):
+        load_params(overrides={"camera.distortion": [0.0, 0.0]})
+    with pytest.raises(ParamError, match=r"^camera\.distortion\[1\]"):
+        load_params(overrides={"camera.distortion": [0.0, float("nan"), 0.0, 0.0, 0.0]})

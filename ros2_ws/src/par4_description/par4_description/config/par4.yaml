@@ -22,6 +22,7 @@ camera:
   cy: 240.0                      # [px]
   position: [0.0, 0.0, -2.5]     # origin of F_c in F_b (btc) [m]
   rpy_deg: [0.0, 0.0, 0.0]       # orientation of F_c in F_b (bRc = Rz(yaw) Ry(pitch) Rx(roll)) [deg]
+  distortion: [0.0, 0.0, 0.0, 0.0, 0.0]  # plumb_bob k1 k2 p1 p2 k3 (CameraInfo D); optional, zeros = pinhole
 workspace:                       # box of poses of C4 used for sampling and checks
   x: [-0.15, 0.15]               # [m]
   y: [-0.15, 0.15]               # [m]
