@@ -7,9 +7,16 @@ What ``ros2 bag`` (Jazzy, storage ``mcap``), rosbags and Foxglove expect, and wh
   ``cdr``, metadata ``offered_qos_profiles`` (a YAML string, rosbag2 version-9 layout: policy
   names, durations as ``{sec, nsec}``) and ``topic_type_hash`` (RIHS01);
 - messages with ``log_time`` = receive time and ``publish_time`` = source time [ns since epoch];
-- on :meth:`BagWriter.close`, a metadata record ``rosbag2`` whose ``serialized_metadata`` is the
-  bag metadata with ``version: 9`` (rosbag2 picks the QoS string format from it), then the summary
-  (schemas, channels, statistics, chunk and metadata indexes) and ``metadata.yaml`` beside the file.
+- on :meth:`BagWriter.close`, a metadata record ``rosbag2`` whose only key ``serialized_metadata``
+  is the bag metadata (version 9), then the summary (schemas, channels, statistics, chunk and
+  metadata indexes) and ``metadata.yaml`` beside the file.
+
+The bag metadata is laid out as rosbag2 Jazzy's ``YAML::convert<BagMetadata>::encode``
+(``rosbag2_storage/include/rosbag2_storage/yaml.hpp``, ``src/rosbag2_storage/qos.cpp``): at
+version 9 each topic's ``offered_qos_profiles`` is a YAML *sequence* of QoS maps (only the channel
+metadata keeps the string), an empty ``custom_data`` is null. rosbag2 decodes version 9 that way
+and refuses a string there (the layout of version 8 and earlier, which par4 wrote before):
+:func:`legacy_qos_layout` spots such a bag, ``par4 bag recover`` rewrites it.
 
 The bag folder layout is rosbag2's: ``<bag>/metadata.yaml`` and ``<bag>/<bag name>_0.mcap``.
 """
@@ -260,7 +267,8 @@ def duration_dict(ns: int) -> dict[str, int]:
 
 
 def qos_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
-    """Offered QoS profiles -> the rosbag2 version-9 ``offered_qos_profiles`` string.
+    """Offered QoS profiles -> the channel's ``offered_qos_profiles`` string (rosbag2's
+    ``serialize_rclcpp_qos_vector`` at version 9: the YAML dump of :func:`qos_maps`).
 
     Each profile: history, depth, reliability, durability, liveliness (policy names such as
     ``keep_last``, ``reliable``, ``volatile``, ``automatic``), deadline, lifespan,
@@ -268,6 +276,32 @@ def qos_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
     """
     if not profiles:
         return ""
+    return yaml.safe_dump(qos_maps(profiles), sort_keys=False, default_flow_style=False)
+
+
+def qos_list(channel_qos: str) -> list[dict[str, Any]]:
+    """A channel's ``offered_qos_profiles`` string -> the version-9 sequence for the bag metadata."""
+    if not channel_qos.strip():
+        return []
+    doc = yaml.safe_load(channel_qos)
+    if not isinstance(doc, list) or not all(isinstance(p, dict) for p in doc):
+        raise BagWriteError(f"offered_qos_profiles is not a sequence of QoS maps: {channel_qos[:80]!r}")
+    return doc
+
+
+def legacy_qos_layout(info: Mapping[str, Any]) -> bool:
+    """True for a version-9 bag metadata mapping with an ``offered_qos_profiles`` string (rosbag2
+    refuses it; par4 wrote that before)."""
+    if int(info.get("version", 0) or 0) < 9:
+        return False
+    for t in info.get("topics_with_message_count") or []:
+        if isinstance((t.get("topic_metadata") or {}).get("offered_qos_profiles"), str):
+            return True
+    return False
+
+
+def qos_maps(profiles: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Offered QoS profiles -> rosbag2's version-9 QoS maps (``convert<rclcpp::QoS>::encode``)."""
     out = []
     for p in profiles:
         out.append(
@@ -283,7 +317,7 @@ def qos_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
                 "avoid_ros_namespace_conventions": bool(p.get("avoid_ros_namespace_conventions", False)),
             }
         )
-    return yaml.safe_dump(out, sort_keys=False, default_flow_style=False)
+    return out
 
 
 def bag_metadata(
@@ -301,7 +335,7 @@ def bag_metadata(
                 "name": t.name,
                 "type": t.type_name,
                 "serialization_format": "cdr",
-                "offered_qos_profiles": t.qos_yaml,
+                "offered_qos_profiles": qos_list(t.qos_yaml),
                 "type_description_hash": t.type_hash,
             },
             "message_count": t.count,
@@ -326,7 +360,8 @@ def bag_metadata(
                 "message_count": stats.message_count,
             }
         ],
-        "custom_data": {str(k): str(v) for k, v in (custom_data or {}).items()},
+        # rosbag2 encodes an empty map as a null node
+        "custom_data": {str(k): str(v) for k, v in custom_data.items()} if custom_data else None,
         "ros_distro": ros_distro,
     }
 
@@ -452,7 +487,7 @@ class BagWriter:
         info = self.metadata()
         self._writer.flush()  # the last chunk first, then the metadata record, then the summary
         self._writer.add_metadata(
-            "rosbag2", {"serialized_metadata": yaml.safe_dump(info, sort_keys=False), "ROS_DISTRO": ROS_DISTRO}
+            "rosbag2", {"serialized_metadata": yaml.safe_dump(info, sort_keys=False, default_flow_style=False)}
         )
         self._writer.finish()
         self._stream.close()

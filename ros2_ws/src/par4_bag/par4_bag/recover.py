@@ -48,7 +48,8 @@ def recover(path: str | Path, output: str | Path | None = None, compression: str
     bag_dir, mcap_path = _locate(Path(path))
     _check_magic(mcap_path)
     bag = open_bag(mcap_path)
-    if bag.complete and output is None:
+    legacy = _legacy_layout(bag)
+    if bag.complete and output is None and not legacy:
         if (bag_dir / "metadata.yaml").exists() and bag.metadata is not None:
             return RecoverResult(bag_dir, "nothing", bag.message_count, len(bag.topics))
         _rebuild_metadata_yaml(bag_dir, mcap_path)
@@ -84,12 +85,14 @@ def recover(path: str | Path, output: str | Path | None = None, compression: str
             n += 1
         elif isinstance(record, Metadata) and record.name == START_METADATA:
             custom.update(record.metadata)
+        elif isinstance(record, Metadata) and record.name == "rosbag2" and legacy:
+            custom.update(_record_custom_data(record.metadata))
     custom["par4_recovered_from"] = mcap_path.name
     writer.close(custom)
     if output is not None:
         return RecoverResult(out_dir, "recovered", n, len(channels), problems)
     # in place: keep the damaged file, put the new one under the original name
-    kept = mcap_path.with_name(mcap_path.name + ".truncated")
+    kept = mcap_path.with_name(mcap_path.name + (".v9-qos-string" if legacy and bag.complete else ".truncated"))
     mcap_path.replace(kept)
     (out_dir / writer.path.name).replace(mcap_path)
     info = writer.metadata()
@@ -119,3 +122,31 @@ def _rebuild_metadata_yaml(bag_dir: Path, mcap_path: Path) -> None:
                 info = dict(yaml.safe_load(record["serialized_metadata"]))
     info["relative_file_paths"] = [mcap_path.name]
     write_metadata_yaml(bag_dir, info)
+
+
+def _legacy_layout(bag: object) -> bool:
+    """A complete bag whose metadata.yaml or ``rosbag2`` record has version 9 with QoS strings
+    (rosbag2 Jazzy refuses it): it is rewritten whole, the old file kept as ``.v9-qos-string``."""
+    import yaml
+
+    from par4_bag.mcap_writer import legacy_qos_layout
+
+    if bag.metadata is not None and legacy_qos_layout(bag.metadata):
+        return True
+    for content in bag._content:
+        text = (content.metadata.get("rosbag2") or {}).get("serialized_metadata")
+        if text:
+            with contextlib.suppress(yaml.YAMLError, TypeError, ValueError, AttributeError):
+                if legacy_qos_layout(yaml.safe_load(text) or {}):
+                    return True
+    return False
+
+
+def _record_custom_data(record: dict[str, str]) -> dict[str, str]:
+    """``custom_data`` of a ``rosbag2`` metadata record (empty when unreadable)."""
+    import yaml
+
+    with contextlib.suppress(yaml.YAMLError, TypeError, ValueError, AttributeError):
+        doc = yaml.safe_load(record.get("serialized_metadata", "")) or {}
+        return {str(k): str(v) for k, v in (doc.get("custom_data") or {}).items()}
+    return {}

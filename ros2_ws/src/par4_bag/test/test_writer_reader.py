@@ -90,7 +90,8 @@ def test_metadata_yaml_is_consistent_with_the_file(tmp_path):
     assert info["custom_data"] == {"goal": "0 0 -0.85 20", "note": "sample"}
     topics = {t["topic_metadata"]["name"]: t for t in info["topics_with_message_count"]}
     assert topics["/leg_edges"]["topic_metadata"]["type"] == "par4_interfaces/msg/LegEdges"
-    assert isinstance(topics["/leg_edges"]["topic_metadata"]["offered_qos_profiles"], str)
+    qos = topics["/leg_edges"]["topic_metadata"]["offered_qos_profiles"]  # version 9: a sequence of maps
+    assert qos == yaml.safe_load(qos_yaml(QOS)) and qos[0]["reliability"] == "best_effort"
     with open(bag / "b_0.mcap", "rb") as f:
         stats = make_reader(f).get_summary().statistics
     assert (stats.message_count, stats.message_start_time) == (info["message_count"], T0)
