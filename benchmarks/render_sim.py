@@ -45,10 +45,10 @@ from tempfile import TemporaryDirectory
 import numpy as np
 from fresh_start import startup_runs
 
-from par4_bringup.processes import wait_for
-from par4_bringup.ros_env import ros_env
 from par4_description import igm, load_params
 from par4_description.geometry import random_poses
+from par4_description.processes import wait_for
+from par4_description.ros_env import ros_env
 from par4_sim.edge_fit import fit_rendered_edges
 from par4_sim.render import Renderer, RenderOptions
 

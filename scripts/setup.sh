@@ -18,7 +18,7 @@ log() { printf '[setup] %s\n' "$*" >&2; }
 fingerprint() {
   (
     cd "$ROOT"
-    cat requirements.txt scripts/setup.sh
+    cat requirements.txt scripts/setup.sh scripts/install_data_files.py
     find ros2_ws/src/par4_interfaces -type f | sort | xargs cat
     for p in "${PKGS[@]}"; do cat "ros2_ws/src/$p/setup.py" "ros2_ws/src/$p/package.xml"; done
   ) | sha256sum | cut -d' ' -f1
@@ -102,10 +102,10 @@ for p in "${PKGS[@]}"; do args+=(-e "$ROOT/ros2_ws/src/$p"); done
 
 # setup.cfg puts each executable in lib/<package>/ (where `ros2 run` looks); register the
 # packages in the venv's ament index and put the executables on the venv's PATH as well.
+# Their data_files (package.xml, ament index marker, share/<pkg>/config and launch) are linked
+# where colcon installs them (an editable install leaves them out).
+"$VENV/bin/python" "$ROOT/scripts/install_data_files.py" "$VENV" "$ROOT/ros2_ws/src" "${PKGS[@]}"
 for p in "${PKGS[@]}"; do
-  mkdir -p "$VENV/share/ament_index/resource_index/packages" "$VENV/share/$p"
-  touch "$VENV/share/ament_index/resource_index/packages/$p"
-  ln -sf "$ROOT/ros2_ws/src/$p/package.xml" "$VENV/share/$p/package.xml"
   for exe in "$VENV/lib/$p"/*; do
     [[ -f $exe ]] && ln -sf "$exe" "$VENV/bin/$(basename "$exe")"
   done

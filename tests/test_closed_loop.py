@@ -26,9 +26,9 @@ from std_msgs.msg import Float64MultiArray
 from par4_bag.decode import deserialize
 from par4_bag.reader import open_bag
 from par4_bringup.demo import DemoConfig, run_demo
-from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
-from par4_bringup.ros_env import ros_env
 from par4_description import names
+from par4_description.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
+from par4_description.ros_env import ros_env
 from par4_interfaces.msg import LegEdges, ServoStatus
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -236,7 +236,7 @@ def test_bag_replays_into_a_fresh_servo_with_the_recorded_commands(runs, tmp_pat
 def test_the_bag_holds_the_goal_and_reprocessing_it_gives_the_recorded_commands(runs):
     """The taught goal reaches the bag (servo/desired_edges and its q* on servo/desired_joints), and
     `par4 reprocess --stage servo` with it gives the recorded commands."""
-    from par4_bag.reprocess import run as reprocess
+    from par4_bringup.reprocess import run as reprocess
 
     run = runs["general"]
     bag = open_bag(Path(run.run_dir) / "bag")

@@ -8,8 +8,8 @@ import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 
-from par4_bringup.processes import NodeProcess, wait_for
-from par4_bringup.ros_env import ros_env
+from par4_description.processes import NodeProcess, wait_for
+from par4_description.ros_env import ros_env
 from par4_interfaces.msg import LegEdge, LegEdges, ServoStatus
 
 

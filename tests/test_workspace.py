@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 from ament_index_python.packages import get_package_prefix
 
-from par4_bringup.processes import NodeProcess, wait_for
-from par4_bringup.ros_env import ros_env
+from par4_description.processes import NodeProcess, wait_for
+from par4_description.ros_env import ros_env
 
 ROOT = Path(__file__).resolve().parents[1]
 VENV = Path(sys.prefix)

@@ -3,13 +3,16 @@
 <package format="3">
   <name>par4_description</name>
   <version>0.1.0</version>
-  <description>Par4 geometry, parameters, kinematics and interaction matrices (numpy, no ROS).</description>
+  <description>Par4 robot and camera model: parameters, geometry (IGM, FGM, D_inv), leg-edge interaction matrices, frame and topic names, node process helpers.</description>
   <maintainer email="par4-maintainers@example.org">Par4 maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-opencv</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -3,11 +3,13 @@
 <package format="3">
   <name>par4_vision</name>
   <version>0.1.0</version>
-  <description>Par4 leg-edge detection and tracking from camera images.</description>
+  <description>Par4 vision: tracks the two edges of each observed leg in the camera image and publishes them.</description>
   <maintainer email="par4-maintainers@example.org">Par4 maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>par4_interfaces</exec_depend>
   <exec_depend>par4_description</exec_depend>
@@ -15,6 +17,8 @@
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>builtin_interfaces</test_depend>
+  <test_depend>par4_sim</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

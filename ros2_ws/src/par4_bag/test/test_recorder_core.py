@@ -7,7 +7,7 @@ from par4_bag.msgdefs import definition
 from par4_bag.reader import open_bag
 from par4_bag.recorder import Recorder
 from par4_bag.recorder_params import RecorderParamError, parse_custom_data, validate
-from par4_bringup.processes import wait_for
+from par4_description.processes import wait_for
 
 T0 = 1_700_000_000_000_000_000
 

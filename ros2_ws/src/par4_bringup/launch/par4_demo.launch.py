@@ -18,7 +18,7 @@ from launch_ros.actions import Node
 def generate_launch_description() -> LaunchDescription:
     share = get_package_share_directory("par4_bringup")
     nodes_yaml = os.path.join(share, "config", "par4_nodes.yaml")
-    fastdds = os.path.join(share, "config", "fastdds.xml")
+    fastdds = os.path.join(get_package_share_directory("par4_description"), "config", "fastdds.xml")
     mode = LaunchConfiguration("mode")
     return LaunchDescription([
         DeclareLaunchArgument("mode", default_value="lockstep"),

@@ -1,4 +1,4 @@
-"""The small launcher of `par4 demo` and the tests (par4_bringup.processes)."""
+"""The small launcher of `par4 demo` and the tests (par4_description.processes)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import signal
 import sys
 from pathlib import Path
 
-from par4_bringup.processes import NodeProcess, ros_args, wait_for
+from par4_description.processes import NodeProcess, ros_args, wait_for
 
 _PRINT_NICE_THEN_WAIT = (
     "import os, signal, sys, time\n"

@@ -6,8 +6,8 @@ import time
 import numpy as np
 import pytest
 
-from par4_bringup.processes import wait_for
 from par4_description import igm, load_params
+from par4_description.processes import wait_for
 from par4_sim.testing import rate, start_sim, wait_images
 
 pytestmark = pytest.mark.ros

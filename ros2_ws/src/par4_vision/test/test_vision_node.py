@@ -17,9 +17,9 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
-from par4_bringup.processes import NodeProcess, find_executable, ros_args
-from par4_bringup.ros_env import ros_env
 from par4_description import names
+from par4_description.processes import NodeProcess, find_executable, ros_args
+from par4_description.ros_env import ros_env
 from par4_interfaces.msg import LegEdges
 from par4_vision.edges import segment_line_error
 

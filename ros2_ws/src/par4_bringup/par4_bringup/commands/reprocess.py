@@ -29,8 +29,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from par4_bag.reader import BagError, open_bag
     from par4_bag.report import ReportError
-    from par4_bag.reprocess import ReprocessError, write_outputs
-    from par4_bag.reprocess import run as reprocess
+    from par4_bringup.reprocess import ReprocessError, write_outputs
+    from par4_bringup.reprocess import run as reprocess
 
     try:
         options = parse_overrides(args.set)

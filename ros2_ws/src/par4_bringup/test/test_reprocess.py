@@ -13,7 +13,7 @@ from par4_bag import synthetic
 from par4_bag.mcap_writer import BagWriter
 from par4_bag.msgdefs import definition
 from par4_bag.reader import open_bag
-from par4_bag.reprocess import (
+from par4_bringup.reprocess import (
     EdgesResult,
     ReprocessError,
     ServoResult,
@@ -151,7 +151,7 @@ def test_servo_core_reproduces_its_own_recording(tmp_path):
     assert max(r["abs dqdot max [rad/s]"] for r in changed.rows) > 1e-6
     assert changed.overall["same command (1e-9 rad/s) [%]"] < 100.0
     # another implementation, by module:factory
-    same = run(bag, "servo", impl="par4_bag.reprocess:ControllerStage")
+    same = run(bag, "servo", impl="par4_bringup.reprocess:ControllerStage")
     assert max(r["abs dqdot max [rad/s]"] for r in same.rows) < 1e-12
     with pytest.raises(ReprocessError, match="unknown servo parameters"):
         run(bag, "servo", options={"no_such": 1})
