@@ -1,6 +1,7 @@
 # Par4 leg-observation visual servoing on the official ROS 2 Jazzy image.
 #   docker build -f docker/Dockerfile -t par4 .      (from the repository root)
-#   docker run --rm -v "$PWD/runs:/par4/runs" par4    (the demo; run folder in ./runs)
+#   docker run --rm --shm-size=512m -v "$PWD/runs:/par4/runs" par4    (the demo; run folder in ./runs;
+#   --shm-size: Fast DDS's 128 MB shared-memory segment does not fit Docker's default 64 MB /dev/shm)
 # Not built in this project's CI (no Docker engine there): see README, "What was not tested".
 FROM ros:jazzy
 

@@ -24,7 +24,8 @@ TOPICS = [
     (names.ROBOT_MARKERS, "visualization_msgs/MarkerArray", "sim", "Foxglove, RViz", "arms, 8 legs, nacelle, camera"),
     (names.LEG_EDGES, "par4_interfaces/LegEdges", "vision", "servo", "8 edges, stamped with their image"),
     (names.VISION_DEBUG_IMAGE, "sensor_msgs/Image", "vision", "you", "bgr8, edges drawn (debug_image:=true)"),
-    (names.SERVO_COMMANDS, "std_msgs/Float64MultiArray", "servo", "sim", "4 joint velocities [rad/s]"),
+    (names.SERVO_COMMANDS, "std_msgs/Float64MultiArray", "servo", "sim (or a driver)",
+     "data = qdot of q1..q4 [rad/s], one per leg_edges; stop the motors when they stop (par4_servo README)"),
     (names.SERVO_STATUS, "par4_interfaces/ServoStatus", "servo", "sim (lockstep), demo", "state, reason, e, V, qdot"),
     (names.SERVO_GOAL_EDGES, "par4_interfaces/LegEdges", "you", "servo", "new desired edges s*"),
     (names.SERVO_GOAL_POSE, "geometry_msgs/PoseStamped", "you", "servo", "new desired pose (s* from the model)"),
@@ -32,6 +33,12 @@ TOPICS = [
      "the s* in use: on each new goal (transient local), then every second"),
     (names.SERVO_DESIRED_JOINTS, "sensor_msgs/JointState", "servo", "recorder, reprocess",
      "its q* when known, same stamp"),
+    (names.TF_STATIC, "tf2_msgs/TFMessage", "sim (or static_tf_node)", "Foxglove, RViz, tf2",
+     f"{names.BASE_FRAME} -> {names.CAMERA_FRAME} (the parameter file's camera pose), transient local"),
+    (names.TF, "tf2_msgs/TFMessage", "sim", "Foxglove, RViz, tf2",
+     f"{names.BASE_FRAME} -> {names.NACELLE_FRAME}, par4_arm_1..4 (ground truth, each frame's stamp)"),
+    (names.CLOCK, "rosgraph_msgs/Clock", "sim (lockstep)", "every node (use_sim_time)",
+     "the simulated time: each frame's stamp before its messages"),
 ]
 
 

@@ -19,7 +19,7 @@ fingerprint() {
   (
     cd "$ROOT"
     cat requirements.txt scripts/setup.sh scripts/install_data_files.py
-    find ros2_ws/src/par4_interfaces -type f | sort | xargs cat
+    find ros2_ws/src/par4_interfaces scripts/compat -type f | sort | xargs cat
     for p in "${PKGS[@]}"; do cat "ros2_ws/src/$p/setup.py" "ros2_ws/src/$p/package.xml"; done
   ) | sha256sum | cut -d' ' -f1
 }
@@ -83,12 +83,15 @@ fi
 # Installing into the venv puts the libraries in $VENV/lib, which the wheels' bootstrapper adds
 # to LD_LIBRARY_PATH, so plain `python` and console scripts find them with no sourcing.
 mkdir -p "$BUILD"
-log "building par4_interfaces (colcon)"
+# tf2_msgs (the /tf and /tf_static type) has no wheel: its TFMessage is built here when missing.
+interfaces=(src/par4_interfaces)
+"$VENV/bin/python" -c 'import tf2_msgs.msg' 2>/dev/null || interfaces+=("$ROOT/scripts/compat/tf2_msgs")
+log "building ${interfaces[*]##*/} (colcon)"
 (
   export PATH=$VENV/bin:$PATH AMENT_PREFIX_PATH=$VENV CMAKE_PREFIX_PATH=$VENV
   cd "$ROOT/ros2_ws"
   "$VENV/bin/colcon" --log-base "$BUILD/log" build --merge-install \
-    --base-paths src/par4_interfaces --build-base "$BUILD/colcon" --install-base "$VENV" \
+    --base-paths "${interfaces[@]}" --build-base "$BUILD/colcon" --install-base "$VENV" \
     --cmake-args -DBUILD_TESTING=OFF -DPython3_EXECUTABLE="$VENV/bin/python" >"$BUILD/colcon.out" 2>&1 \
     || { tail -40 "$BUILD/colcon.out" >&2; log "error: colcon build failed (full log: $BUILD/colcon.out)"; exit 1; }
 )
@@ -111,7 +114,7 @@ for p in "${PKGS[@]}"; do
   done
 done
 
-"$VENV/bin/python" -c 'import rclpy, par4_interfaces.msg, par4_description' \
+"$VENV/bin/python" -c 'import rclpy, par4_interfaces.msg, tf2_msgs.msg, par4_description' \
   || { log "error: the environment does not import"; exit 1; }
 log "compiling the numba kernels (once; cached next to their sources)"
 warm_kernels

@@ -177,8 +177,11 @@ def test_the_venv_holds_what_colcon_installs(pkg):
             assert target.read_bytes() == (SRC / pkg / f).read_bytes()
 
 
-def test_the_launch_file_is_installed():
-    from ament_index_python.packages import get_package_share_directory  # noqa: PLC0415
+def test_the_launch_file_is_installed(monkeypatch):
+    """Found the way ``ros2 launch`` finds it: the ament index of the prefix (the venv)."""
+    from ament_index_python.packages import get_package_share_directory
+
+    monkeypatch.setenv("AMENT_PREFIX_PATH", sys.prefix)
 
     share = Path(get_package_share_directory("par4_bringup"))
     assert (share / "launch" / "par4_demo.launch.py").exists()

@@ -14,6 +14,9 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- recorded by default (par4_topics): their types are loaded by name -->
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>par4_interfaces</exec_depend>
   <exec_depend>par4_description</exec_depend>
   <exec_depend>par4_sim</exec_depend>

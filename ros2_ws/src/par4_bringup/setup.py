@@ -21,5 +21,9 @@ setup(
     maintainer_email="par4-maintainers@example.org",
     description="Par4 bring-up: the par4 command, the demo launcher and the ROS launch file.",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["par4 = par4_bringup.cli:main"]},
+    entry_points={"console_scripts": [
+        "par4 = par4_bringup.cli:main",
+        "static_tf_node = par4_bringup.static_tf:main",
+        "view_node = par4_bringup.view_node:main",
+    ]},
 )

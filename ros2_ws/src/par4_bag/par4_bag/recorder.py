@@ -71,6 +71,8 @@ class TopicSink:
             pub_time = info.get("source_timestamp") or log_time
             seq = info.get("publication_sequence_number") or 0
             c.seq_gaps += self._gaps.update_info(info)
+        if self._rec.clock is not None:  # use_sim_time: the ROS clock (0 until the first /clock)
+            log_time = self._rec.clock() or log_time
         self._rec._enqueue(self, data, log_time, pub_time, seq)
 
 
@@ -88,6 +90,9 @@ class Recorder:
         self.flush_period = float(flush_period)
         self.max_queue_bytes = int(max_queue_bytes)
         self.sinks: dict[str, TopicSink] = {}
+        self.clock: Callable[[], int] | None = None  # log time source [ns]; None: the receive time
+        # topic, CDR -> [(topic, definition, CDR)] written after it, same times (bag annotations)
+        self.derive: Callable[[str, bytes], list[tuple[str, MessageDefinition, bytes]]] | None = None
         self.error: BaseException | None = None
         self._on_error = on_error
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
@@ -152,6 +157,8 @@ class Recorder:
                     else:
                         data, log_time, pub_time, seq = payload
                         writer.write(sink.name, data, log_time, pub_time, seq)
+                        if self.derive is not None:
+                            self._write_derived(sink.name, data, log_time, pub_time)
                         sink.counts.written += 1
                         sink.counts.bytes += len(data)
                         self._written_bytes += len(data)
@@ -165,6 +172,15 @@ class Recorder:
                 if self._on_error is not None:
                     self._on_error(exc)
                 break
+
+    def _write_derived(self, topic: str, data: bytes, log_time: int, pub_time: int) -> None:
+        try:
+            derived = self.derive(topic, data)
+        except Exception:  # a message the derivation cannot read is recorded as it is, nothing more
+            return
+        for name, definition, out in derived:
+            self.writer.add_topic(name, definition)
+            self.writer.write(name, out, log_time, pub_time)
 
     def stop(self, custom_data: Mapping[str, str] | None = None) -> dict[str, Any]:
         """Write what is queued, finish the file and ``metadata.yaml``; return the bag metadata."""

@@ -124,7 +124,24 @@ class RecorderNode(Node):
             self.create_timer(self.cfg["stats_period"], self._log_counts)
         for topic, type_name in parse_topics(self.cfg["topics"]).items():
             self._subscribe(topic, type_name, None)
+        self._use_sim_time()
+        self._annotate()
         self.discover()
+
+    def _annotate(self) -> None:
+        """Bags get vision/edge_annotations (foxglove_msgs/ImageAnnotations) from leg_edges, for Foxglove."""
+        if self.cfg["edge_annotations"]:
+            from par4_bag.annotations import EdgeAnnotator
+
+            self.recorder.derive = EdgeAnnotator()
+
+    def _use_sim_time(self) -> None:
+        """With ``use_sim_time`` (lockstep runs) each message's log time is the ROS clock when it
+        was received, as ``ros2 bag record --use-sim-time`` does; before the first /clock, the
+        receive time."""
+        if self.get_parameter("use_sim_time").value:
+            clock = self.get_clock()
+            self.recorder.clock = lambda: clock.now().nanoseconds
 
     def _model_custom_data(self) -> dict[str, str]:
         """The robot/camera model in use, so reports and re-processing use the same one."""
@@ -184,7 +201,9 @@ class RecorderNode(Node):
         sink: TopicSink
         if pubs is None:
             offers: Any = lambda: [qos_dict(p.qos_profile) for p in self.get_publishers_info_by_topic(topic)]  # noqa: E731
-            qos = request_qos([{"reliability": "reliable", "durability": "volatile"}], self.cfg["queue_depth"])
+            # /tf_static is latched by convention: a volatile subscriber would miss what was sent before
+            durability = "transient_local" if topic == "/tf_static" else "volatile"
+            qos = request_qos([{"reliability": "reliable", "durability": durability}], self.cfg["queue_depth"])
             sink = self.recorder.add_topic(topic, definition, offers)
             self._types[topic] = type_name
         else:

@@ -85,6 +85,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
               _positive),
     ParamSpec("stats_period", 5.0, "period of the per-topic count log [s]; 0 = only at the end",
               lambda v: None if v >= 0 else "must be >= 0"),
+    ParamSpec("edge_annotations", True, "also write vision/edge_annotations (foxglove_msgs/ImageAnnotations: the "
+              "detected and desired edges, one per leg_edges message) for Foxglove's image panel"),
 )
 
 
@@ -132,9 +134,13 @@ def par4_topics(namespace: str = "") -> str:
         names.SERVO_GOAL_POSE: "geometry_msgs/msg/PoseStamped",
         names.SERVO_DESIRED_EDGES: "par4_interfaces/msg/LegEdges",
         names.SERVO_DESIRED_JOINTS: "sensor_msgs/msg/JointState",
+        names.ROBOT_MARKERS: "visualization_msgs/msg/MarkerArray",
     }
     prefix = namespace.rstrip("/")
-    return ";".join(f"{prefix}/{name}={type_name}" for name, type_name in types.items())
+    absolute = {names.TF: "tf2_msgs/msg/TFMessage", names.TF_STATIC: "tf2_msgs/msg/TFMessage",
+                names.CLOCK: "rosgraph_msgs/msg/Clock"}  # not under a namespace
+    return ";".join([f"{prefix}/{name}={type_name}" for name, type_name in types.items()]
+                    + [f"{name}={type_name}" for name, type_name in absolute.items()])
 
 
 def validate(values: Mapping[str, Any]) -> dict[str, Any]:

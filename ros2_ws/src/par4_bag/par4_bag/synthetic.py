@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from par4_description import names
+
 WIDTH, HEIGHT = 320, 240
 GAIN = 2.0  # [1/s]
 GOAL = (0.1, -0.1, -0.85, 20.0)  # x y z [m] theta [deg]
@@ -66,7 +68,7 @@ def render(lines: list[np.ndarray]) -> np.ndarray:
 
 def _stamp(msg_header: Any, ns: int) -> None:
     msg_header.stamp.sec, msg_header.stamp.nanosec = divmod(ns, 1_000_000_000)
-    msg_header.frame_id = "par4_camera"
+    msg_header.frame_id = names.CAMERA_FRAME
 
 
 def _edges_msg(lines: list[np.ndarray], ns: int) -> Any:
@@ -118,7 +120,7 @@ def frame(k: int, rate: float, t0_ns: int) -> Iterator[tuple[str, Any]]:
 
     pose = PoseStamped()
     _stamp(pose.header, ns)
-    pose.header.frame_id = "par4_base"
+    pose.header.frame_id = names.BASE_FRAME
     x, y, z, th = (g + s * (a - g) for a, g in zip(START, GOAL, strict=True))
     pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, z
     half = math.radians(th) / 2

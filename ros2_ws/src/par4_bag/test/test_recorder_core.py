@@ -77,5 +77,9 @@ def test_par4_preset_topics_parse():
     assert topics["/robot1/camera/image_raw"] == "sensor_msgs/msg/Image"
     assert topics["/robot1/servo/status"] == "par4_interfaces/msg/ServoStatus"
     assert topics["/robot1/servo/desired_joints"] == "sensor_msgs/msg/JointState"
-    assert len(topics) == 11
+    assert topics["/robot1/robot_markers"] == "visualization_msgs/msg/MarkerArray"
+    # TF and the clock keep their absolute names under a namespace (tf2 and rclpy look there)
+    assert topics["/tf"] == topics["/tf_static"] == "tf2_msgs/msg/TFMessage"
+    assert topics["/clock"] == "rosgraph_msgs/msg/Clock"
+    assert len(topics) == 15
     assert validate({"topics": par4_topics()})["topics"] == par4_topics()

@@ -11,7 +11,7 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
-from launch.substitutions import LaunchConfiguration
+from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
 
@@ -20,6 +20,8 @@ def generate_launch_description() -> LaunchDescription:
     nodes_yaml = os.path.join(share, "config", "par4_nodes.yaml")
     fastdds = os.path.join(get_package_share_directory("par4_description"), "config", "fastdds.xml")
     mode = LaunchConfiguration("mode")
+    # lockstep: the simulator publishes /clock and the other nodes run on it (realtime: wall clock)
+    sim_time = {"use_sim_time": PythonExpression(["'", mode, "' == 'lockstep'"])}
     return LaunchDescription([
         DeclareLaunchArgument("mode", default_value="lockstep"),
         DeclareLaunchArgument("camera_rate", default_value="250.0"),
@@ -29,11 +31,11 @@ def generate_launch_description() -> LaunchDescription:
         SetEnvironmentVariable("FASTDDS_DEFAULT_PROFILES_FILE", fastdds),
         SetEnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE", fastdds),
         Node(package="par4_bag", executable="recorder_node", name="recorder_node", output="screen",
-             parameters=[nodes_yaml, {"output_dir": LaunchConfiguration("bag")}]),
+             parameters=[nodes_yaml, sim_time, {"output_dir": LaunchConfiguration("bag")}]),
         Node(package="par4_servo", executable="servo_node", name="servo_node", output="screen",
-             parameters=[nodes_yaml]),
+             parameters=[nodes_yaml, sim_time]),
         Node(package="par4_vision", executable="vision_node", name="vision_node", output="screen",
-             parameters=[nodes_yaml]),
+             parameters=[nodes_yaml, sim_time]),
         Node(package="par4_sim", executable="sim_node", name="sim_node", output="screen",
              parameters=[nodes_yaml, {"mode": mode, "camera_rate": LaunchConfiguration("camera_rate"),
                                       "noise_sigma": LaunchConfiguration("noise")}]),

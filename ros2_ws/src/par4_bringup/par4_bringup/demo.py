@@ -76,6 +76,7 @@ class DemoConfig:
     # behind the recorder and the monitor.
     rt_priority: int = LOOP_RT_PRIORITY
     extra: dict[str, dict[str, object]] = field(default_factory=dict)  # node -> extra ROS parameters
+    view_port: int | None = None  # serve the loop to Foxglove on this port (view_node); None: no view
 
 
 @dataclass
@@ -188,6 +189,12 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
             "custom_data": "goal=" + " ".join(f"{v:.9g}" for v in _pose_deg(goal)),
         },
     }
+    if config.view_port is not None:
+        nodes["view"] = {"port": config.view_port}
+    if config.mode == "lockstep":  # the simulator's /clock: every stamp and log time on one clock
+        for name in ("vision", "servo", "recorder", "view"):
+            if name in nodes:
+                nodes[name]["use_sim_time"] = True
     if config.mode == "realtime" and config.rt_priority:
         for name in ("sim", "vision", "servo"):
             nodes[name][REALTIME_PRIORITY] = config.rt_priority
@@ -196,7 +203,8 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
     return nodes
 
 
-EXECUTABLES = {"recorder": "recorder_node", "servo": "servo_node", "vision": "vision_node", "sim": "sim_node"}
+EXECUTABLES = {"recorder": "recorder_node", "servo": "servo_node", "vision": "vision_node", "sim": "sim_node",
+               "view": "view_node"}
 
 
 class _Monitor:
@@ -332,6 +340,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
     settled_at: float | None = None
     try:
         order = ["recorder", "servo", "vision", "sim"] if config.record else ["servo", "vision", "sim"]
+        order = (["view"] if "view" in nodes else []) + order
         for node_name in order:
             argv = [find_executable(EXECUTABLES[node_name]), *ros_args(nodes[node_name])]
             nice = 0

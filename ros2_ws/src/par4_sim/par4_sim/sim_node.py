@@ -24,13 +24,15 @@ import time
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, PoseStamped
+from geometry_msgs.msg import Point, PoseStamped, TransformStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64MultiArray
+from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
 from par4_description import names
@@ -45,6 +47,7 @@ from par4_description.ros_main import (
     stopping,
 )
 from par4_description.ros_spin import spin_direct
+from par4_description.tf import Transform, camera_transform, robot_transforms, tf_message_cdr
 from par4_interfaces.msg import ServoStatus
 from par4_sim import node_params
 from par4_sim.markers import ARROW, CUBE, CYLINDER, TRIANGLE_LIST, robot_marker_specs
@@ -129,6 +132,7 @@ class SimNode(Node):
         self.pub_info = self.create_publisher(CameraInfo, names.CAMERA_INFO, qos)
         self.pub_pose = self.create_publisher(PoseStamped, names.GROUND_TRUTH_POSE, qos)
         self.pub_markers = self.create_publisher(MarkerArray, names.ROBOT_MARKERS, QoSProfile(depth=2))
+        self._init_tf_and_clock()
         # mode is read-only: take only the input of this mode (every message taken costs CPU at 250 Hz)
         if self.lockstep_mode:
             self.create_subscription(ServoStatus, names.SERVO_STATUS, self._on_status, QoSProfile(depth=100))
@@ -348,6 +352,7 @@ class SimNode(Node):
     # -- lockstep -----------------------------------------------------------------------------
     def _lockstep_watchdog(self) -> None:
         if self.lockstep is None:  # start once the vision and the servo are there
+            self._publish_clock(self.get_clock().now().nanoseconds)  # until frame 0: the wall clock
             peers = (
                 self.pub_image.get_subscription_count() >= self.cfg.min_image_subscribers
                 and self.pub_js.get_subscription_count() > 0
@@ -428,6 +433,7 @@ class SimNode(Node):
         _set_stamp(msg.header.stamp, stamp_ns)
         msg.position = self.sim.measured_q().tolist()
         msg.velocity = np.asarray(self.sim.qdot, dtype=float).tolist()
+        self._publish_clock(stamp_ns)  # lockstep: the clock first, so no node sees a stamp ahead of its time
         self.pub_js.publish(msg)
         self.joint_states += 1
         self._last_js_ns, self._last_js_msg = stamp_ns, msg
@@ -447,6 +453,7 @@ class SimNode(Node):
         p.x, p.y, p.z = x, y, z
         pose.pose.orientation.z, pose.pose.orientation.w = math.sin(0.5 * theta), math.cos(0.5 * theta)
         self.pub_pose.publish(pose)
+        self._publish_tf(stamp_ns)
         self.frames += 1
 
     def _publish_markers(self) -> None:
@@ -455,7 +462,7 @@ class SimNode(Node):
         with self._lock:
             q, X = self.sim.q.copy(), self.sim.X.copy()
         solids = robot_solids(self.params, q, X, self.renderer.appearance)
-        stamp = self.get_clock().now().to_msg()
+        stamp = self._state_stamp()
         specs = robot_marker_specs(self.params, solids, self.renderer.appearance)
         if self._markers is None:  # built once (Marker() is slow), then updated in place
             self._markers = MarkerArray()
@@ -473,6 +480,52 @@ class SimNode(Node):
             if spec.points:
                 m.points = [Point(x=p[0], y=p[1], z=p[2]) for p in spec.points]
         self.pub_markers.publish(self._markers)
+
+    # -- TF and /clock ------------------------------------------------------------------------
+    def _init_tf_and_clock(self) -> None:
+        """/tf_static (the camera pose of this node's parameters, latched), /tf (ground truth at
+        each frame) and, in lockstep, /clock (the simulated time every other node then runs on)."""
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.pub_tf_static = self.create_publisher(TFMessage, names.TF_STATIC, latched)
+        self.pub_tf = self.create_publisher(TFMessage, names.TF, QoSProfile(depth=100))
+        self.pub_clock = self.create_publisher(Clock, names.CLOCK, QoSProfile(depth=10)) if self.lockstep_mode else None
+        self._clock_msg, self._clock_ns = Clock(), -1
+        static = TFMessage(transforms=[_transform_msg(camera_transform(self.params.camera))])
+        _set_stamp(static.transforms[0].header.stamp, self.get_clock().now().nanoseconds)
+        self.pub_tf_static.publish(static)
+
+    def _publish_clock(self, stamp_ns: int) -> None:
+        if self.pub_clock is None or stamp_ns <= self._clock_ns:
+            return
+        self._clock_ns = stamp_ns
+        _set_stamp(self._clock_msg.clock, stamp_ns)
+        self.pub_clock.publish(self._clock_msg)
+
+    def _publish_tf(self, stamp_ns: int) -> None:
+        """The ground truth as CDR bytes (closed-form transforms, no message conversion)."""
+        self.pub_tf.publish(tf_message_cdr(stamp_ns, robot_transforms(self.params.robot, self.sim.q, self.sim.X)))
+
+    def _state_stamp(self) -> Time:
+        """The stamp of the state the simulation is in (its last joint state), else the last /clock,
+        else now."""
+        ns = self._last_js_ns if self._last_js_ns >= 0 else self._clock_ns
+        stamp = Time()
+        _set_stamp(stamp, ns if ns >= 0 else self.get_clock().now().nanoseconds)
+        return stamp
+
+
+def _fill_transform(msg: TransformStamped, t: Transform) -> None:
+    msg.header.frame_id, msg.child_frame_id = t.parent, t.child
+    v, r = msg.transform.translation, msg.transform.rotation
+    v.x, v.y, v.z = t.translation
+    r.x, r.y, r.z, r.w = t.rotation
+
+
+def _transform_msg(t: Transform) -> TransformStamped:
+    msg = TransformStamped()
+    _fill_transform(msg, t)
+    return msg
 
 
 def main(args: list[str] | None = None) -> None:

@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 
-from par4_description import igm, load_params
+from par4_description import igm, load_params, names
 from par4_description.processes import wait_for
 from par4_sim.testing import rate, start_sim, wait_images
 
@@ -30,13 +30,13 @@ def test_publishes_every_topic_at_its_rate(tmp_path, probe):
     assert len(markers) >= 15 and markers[-1] >= 4 + 4 + 8 + 3  # arms, crossbars, legs, nacelle...
     # Image format, and camera_info / ground truth with the image's stamp.
     t, _, h, w, enc, step, size, frame = images[-1]
-    assert (h, w, enc, step, size, frame) == (480, 640, "mono8", 640, 640 * 480, "par4_camera")
+    assert (h, w, enc, step, size, frame) == (480, 640, "mono8", 640, 640 * 480, names.CAMERA_FRAME)
     image_stamps = {i[0] for i in images}
     assert len(image_stamps & {s for s, _ in infos}) >= len(images) - 2
     assert len(image_stamps & {s for s, _ in poses}) >= len(images) - 2
     info = infos[-1][1]
     np.testing.assert_allclose(np.reshape(info.k, (3, 3)), PARAMS.camera.K)
-    assert (info.width, info.height, info.header.frame_id) == (640, 480, "par4_camera")
+    assert (info.width, info.height, info.header.frame_id) == (640, 480, names.CAMERA_FRAME)
     pose = poses[-1][1].pose
     np.testing.assert_allclose([pose.position.x, pose.position.y, pose.position.z], PARAMS.start_pose[:3], atol=1e-9)
     assert 2.0 * math.atan2(pose.orientation.z, pose.orientation.w) == pytest.approx(0.0, abs=1e-9)

@@ -17,6 +17,7 @@ from .config import TrackerConfig
 __all__ = ["ParamSpec", "NODE_PARAMS", "TRACKER_PREFIX", "tracker_specs", "all_specs", "validate", "tracker_config"]
 
 TRACKER_PREFIX = "tracker."
+IMAGE_QOS = ("reliable", "sensor_data")
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,15 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
         True,
     ),
     ParamSpec("log_throttle", 2.0, "minimum period between two repeated warnings [s]", _positive),
+    ParamSpec(
+        "image_qos",
+        "reliable",
+        "QoS of the image subscription: 'reliable' (the simulator; lockstep needs every frame) or "
+        "'sensor_data' (best effort, as camera drivers publish with rclpy's qos_profile_sensor_data: it "
+        "also receives from a reliable publisher, but a frame lost on the way is not resent)",
+        lambda v: None if v in IMAGE_QOS else f"must be one of {list(IMAGE_QOS)}, got {v!r}",
+        True,
+    ),
 )
 
 _TRACKER_DOC = {

@@ -89,6 +89,8 @@ class VisionNode(Node):
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=depth)
         qos_image = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                                depth=int(self.values["image_queue_depth"]))
+        if self.values["image_qos"] == "sensor_data":  # a best-effort camera driver (qos_profile_sensor_data)
+            qos_image.reliability = ReliabilityPolicy.BEST_EFFORT
         qos_joints = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50)
         # --- publishers, subscriptions, timer ---
         self.pub_edges = self.create_publisher(LegEdges, names.LEG_EDGES, qos)

@@ -1,0 +1,51 @@
+"""``par4 view BAG``: a recorded run served to Foxglove as the live view serves a running one."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from par4_bag.decode import DecodeError, deserialize
+from par4_bag.reader import open_bag
+from par4_bringup.foxglove_view import LoopView
+from par4_description import names
+
+
+def handlers(view: LoopView) -> dict[str, Callable[[str, bytes], None]]:
+    """Bag topic -> what to do with a message of it (type name, CDR bytes)."""
+    def decoded(fn: Callable) -> Callable[[str, bytes], None]:
+        return lambda type_name, data: fn(deserialize(type_name, data))
+
+    return {
+        "/" + names.IMAGE: lambda _t, data: view.image_cdr(data),
+        "/" + names.LEG_EDGES: decoded(view.edges),
+        "/" + names.SERVO_DESIRED_EDGES: decoded(lambda m: view.edges(m, desired=True)),
+        "/" + names.SERVO_STATUS: decoded(view.status),
+        "/" + names.ROBOT_MARKERS: decoded(view.markers),
+        names.TF: decoded(view.tf),
+        names.TF_STATIC: decoded(view.tf),
+    }
+
+
+def play(bag_path: str | Path, view: LoopView, speed: float = 1.0, stop: Callable[[], bool] = lambda: False) -> int:
+    """Send the bag's messages to ``view`` at ``speed`` times their recorded pace (0: as fast as
+    possible); return how many were sent. Undecodable messages are skipped."""
+    bag = open_bag(bag_path)
+    table = handlers(view)
+    wall0 = time.monotonic()
+    t0 = bag.start_ns or 0
+    sent = 0
+    for m in bag.messages(topics=[t for t in table if t in bag.topics]):
+        if stop():
+            break
+        if speed > 0:
+            delay = (m.log_time - t0) * 1e-9 / speed - (time.monotonic() - wall0)
+            if delay > 0:
+                time.sleep(delay)
+        try:
+            table[m.topic](m.type_name, m.data)
+        except DecodeError:
+            continue
+        sent += 1
+    return sent
