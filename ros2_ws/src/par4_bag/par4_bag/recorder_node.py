@@ -133,7 +133,8 @@ class RecorderNode(Node):
         if self.cfg["edge_annotations"]:
             from par4_bag.annotations import EdgeAnnotator
 
-            self.recorder.derive = EdgeAnnotator()
+            annotate = EdgeAnnotator()  # sees every recorded message; writes what the regexes let through
+            self.recorder.derive = lambda topic, data: [d for d in annotate(topic, data) if self.wanted(d[0])]
 
     def _use_sim_time(self) -> None:
         """With ``use_sim_time`` (lockstep runs) each message's log time is the ROS clock when it

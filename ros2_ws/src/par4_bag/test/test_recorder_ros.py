@@ -72,6 +72,7 @@ def test_sigint_finishes_a_bag_the_peer_reads_and_the_report_uses(tmp_path):
         assert reader.get_header().profile == "ros2"
         counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
     expected = {name: FRAMES for key, (name, _t) in synthetic.TOPICS.items() if key != "goal_edges"}
+    expected["/vision/edge_annotations"] = FRAMES  # derived by the recorder, one per leg_edges message
     assert {k: v for k, v in counts.items() if k != "/servo/goal_edges"} == expected
     assert counts["/servo/goal_edges"] == 1  # published once, before the frames (reliable, transient local)
 
