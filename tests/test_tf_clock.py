@@ -139,6 +139,7 @@ def test_tf_puts_the_forearm_markers_on_the_detected_edges(msgs):
                     on_model = a - d * (p_model @ np.append(a, 1.0)) / np.hypot(*p_model[:2])
                     worst = max(worst, abs(p_det @ np.append(on_model, 1.0)) / np.hypot(*p_det[:2]))
                     compared += 1
+    print(f"markers through TF onto the detected edges: worst {worst:.3f} px over {compared} edge ends")
     assert compared >= 8 * 10, compared
     assert worst < 0.5, worst
 
@@ -164,5 +165,7 @@ def test_lockstep_stamps_and_log_times_are_on_the_clock(msgs):
         # on the wall clock it grew with the run (12 s in a 22 s bag). It must not grow here.
         assert lag.min() >= -period - 1, (topic, lag.min())
         assert np.median(lag) <= period and lag.max() <= 0.5e9, (topic, np.median(lag), lag.max())
+        print(f"{topic}: log time - stamp median {np.median(lag) / period:.1f}, p99 "
+              f"{np.percentile(lag, 99) / period:.1f}, max {lag.max() / period:.1f} frames")
         tail = lag[len(lag) * 4 // 5:]
         assert np.median(tail) <= 2 * period, (topic, np.median(tail) / period)

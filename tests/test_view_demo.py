@@ -1,0 +1,70 @@
+"""`par4 demo --view`: a lockstep run served to a Foxglove WebSocket client while it runs (localhost)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from par4_bringup.demo import DemoConfig, run_demo
+from par4_bringup.foxglove_view import TOPICS
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+VIEW_TEST = Path(__file__).resolve().parents[1] / "ros2_ws/src/par4_bringup/test/test_view.py"
+
+
+def _view_test_module():
+    spec = importlib.util.spec_from_file_location("par4_view_test", VIEW_TEST)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_demo_view_serves_the_run_to_a_client(tmp_path):
+    vt = _view_test_module()
+    port = free_port()
+    box: dict = {}
+
+    def client() -> None:
+        end = time.monotonic() + 60
+        while time.monotonic() < end and "client" not in box:
+            try:
+                box["client"] = vt.Client(port)
+            except OSError:
+                time.sleep(0.2)
+
+    thread = threading.Thread(target=client, daemon=True)
+    thread.start()
+    result = run_demo(DemoConfig(scenario="rotation", mode="lockstep", timeout=150.0, output=str(tmp_path),
+                                 quiet=True, report=False, view_port=port))
+    thread.join(timeout=5)
+    c = box.get("client")
+    assert c is not None, "no connection to the view"
+    c.close()
+    assert result.outcome in ("converged", "settled"), result
+    got = c.messages
+    frames = result.statuses  # one status per frame in lockstep
+    images, states = got.get(TOPICS["image"], []), got.get(TOPICS["servo"], [])
+    # the client connects while the nodes start: it may miss the first frames, not the run
+    print(f"view: {len(images)} images, {len(states)} states, {len(got.get(TOPICS['annotations'], []))} "
+          f"annotations received for {frames} frames in {result.wall_time:.1f} s")
+    assert len(images) >= 0.8 * frames and len(states) >= 0.8 * frames, (len(images), len(states), frames)
+    assert {vt.check_image(p) for _t, p in images[:5]} == {(640, 480)}
+    assert len(got[TOPICS["annotations"]]) >= 0.8 * frames
+    assert any(vt.annotation_lines(p) for _t, p in got[TOPICS["annotations"]][-5:])
+    last = json.loads(states[-1][1])
+    assert last["state"] in ("CONVERGED", "SERVOING", "HOLDING") and last["error_norm"] < 1e-2
+    assert got.get(TOPICS["tf"]) and got.get(TOPICS["markers"])
