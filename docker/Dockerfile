@@ -9,11 +9,14 @@ SHELL ["/bin/bash", "-o", "pipefail", "-c"]
 RUN apt-get update \
     && apt-get install -y --no-install-recommends \
        python3-pip python3-numpy python3-opencv python3-yaml python3-matplotlib python3-zstandard \
-       python3-pytest ros-jazzy-std-srvs ros-jazzy-rmw-fastrtps-cpp ros-jazzy-rosbag2-storage-mcap \
+       python3-pytest python3-websockets ros-jazzy-std-srvs ros-jazzy-rmw-fastrtps-cpp ros-jazzy-rosbag2-storage-mcap \
+       ros-jazzy-foxglove-msgs \
     && rm -rf /var/lib/apt/lists/*
 # The MCAP writer library and the peer bag reader used by the tests are not packaged for Ubuntu 24.04;
 # numba (the renderer's compiled rasterisation) is pinned to the version it was checked with.
-RUN pip3 install --no-cache-dir --break-system-packages mcap==1.6.0 rosbags==0.11.9 numba==0.68.1 llvmlite==0.50.0
+# foxglove-sdk: the live view's WebSocket server (par4 demo --view, par4 view BAG).
+RUN pip3 install --no-cache-dir --break-system-packages mcap==1.6.0 rosbags==0.11.9 numba==0.68.1 llvmlite==0.50.0 \
+    foxglove-sdk==0.30.3
 
 WORKDIR /par4
 COPY ros2_ws/src ros2_ws/src
