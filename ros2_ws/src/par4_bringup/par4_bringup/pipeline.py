@@ -1,0 +1,258 @@
+"""The lockstep loop in one process, without ROS: the nodes' cores in the nodes' order.
+
+For benchmarks that need hundreds of closed-loop runs through images (convergence domain,
+robustness to calibration errors). Frame k, as in the lockstep protocol: the simulated robot
+reports its encoders q_k and is rendered at its true state; the vision core (prediction from the
+joints with the model, then the tracker) extracts the 8 edges; the control core answers with qdot_k;
+the robot integrates one camera period (``substeps`` steps, as the sim node does) and frame k + 1
+follows. The same classes and parameter defaults as the nodes: :class:`par4_sim.simulation.Simulation`
+and :class:`par4_sim.render.Renderer` on the *world*, :class:`par4_vision.prediction.PosePredictor`,
+:class:`par4_vision.tracker.Tracker` and :class:`par4_servo.control.Controller` on the *model*.
+
+``world`` is what the robot and camera really are; ``model`` is what the vision and the servo
+believe (the same object for a perfectly calibrated system). Only the simulation, the renderer and
+the ground truth read ``world``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from par4_description.geometry import wrap_angle
+from par4_description.params import Par4Params
+from par4_servo.control import Controller, ServoOutput
+from par4_servo.goal import Goal, goal_from_edges, goal_from_pose
+from par4_servo.node_params import SCHEMA as SERVO_SCHEMA
+from par4_servo.node_params import servo_config
+from par4_servo.status import ServoState
+from par4_sim.node_params import SimNodeConfig, sim_config_from
+from par4_sim.render import Renderer, RenderOptions
+from par4_sim.simulation import Lockstep, SimConfig, Simulation
+from par4_vision.node_params import tracker_config
+from par4_vision.prediction import PosePredictor
+from par4_vision.tracker import Tracker
+
+__all__ = ["PipelineConfig", "PipelineRun", "Pipeline", "teach_goal", "model_goal", "run_pipeline"]
+
+TEACH_SEED = 12345  # noise seed of the first goal image (the demo's teach_goal uses the same)
+
+
+@dataclass
+class PipelineConfig:
+    """One run's settings: node parameters over the nodes' defaults. ``sim`` and ``servo`` take the
+    names of those nodes' parameters (``par4_sim.node_params``, ``par4_servo.node_params``),
+    ``tracker`` the vision's tracker settings without the ``tracker.`` prefix.
+
+    camera_rate [Hz] and noise (image noise sigma [grey levels]) are the sim's ``camera_rate`` and
+    ``noise_sigma``; duration: longest run [s of simulated time]; settle: keep going this long after
+    the servo first says converged [s].
+    """
+
+    camera_rate: float = 250.0
+    noise: float = 0.0
+    duration: float = 30.0
+    settle: float = 0.5
+    sim: dict[str, Any] = field(default_factory=dict)
+    servo: dict[str, Any] = field(default_factory=dict)
+    tracker: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class PipelineRun:
+    """What one run recorded, one row per frame (before that frame's command is integrated).
+
+    t (n,) [s]; X (n, 4) true pose in the world; q (n, 4) true joints; q_meas (n, 4) encoders;
+    qdot (n, 4) commands; error_norm (n,); state (n,) ServoState values; valid (n, 8) edges the
+    vision reported valid; used (n, 8) edges the servo used; reasons: the distinct status reasons
+    in order; outcome: "converged", "stopped: <why>" (the ``stop`` hook), "timeout" or
+    "failed: <why>"; X_final: the true pose after the last integration.
+    """
+
+    t: np.ndarray
+    X: np.ndarray
+    q: np.ndarray
+    q_meas: np.ndarray
+    qdot: np.ndarray
+    error_norm: np.ndarray
+    state: np.ndarray
+    valid: np.ndarray
+    used: np.ndarray
+    reasons: list[str]
+    outcome: str
+    X_final: np.ndarray
+
+    def pose_error(self, X_goal: np.ndarray) -> tuple[float, float]:
+        """(|C4 - C4*| [m], |theta - theta*| [rad]) of the final true pose."""
+        X, g = self.X_final, np.asarray(X_goal, dtype=float)
+        return float(np.linalg.norm(X[:3] - g[:3])), float(abs(wrap_angle(X[3] - g[3])))
+
+
+def _servo_values(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    values = {s.name: s.default for s in SERVO_SCHEMA}
+    unknown = sorted(set(overrides) - set(values))
+    if unknown:
+        raise ValueError(f"unknown servo parameters {unknown}")
+    values.update(overrides)
+    return values
+
+
+def make_tracker(model: Par4Params, settings: Mapping[str, Any] | None = None) -> Tracker:
+    """The vision node's tracker: the model's camera, the node's default settings plus ``settings``."""
+    cam = model.camera
+    config = tracker_config({f"tracker.{k}": v for k, v in dict(settings or {}).items()})
+    return Tracker(cam.K, cam.width, cam.height, config)
+
+
+def teach_goal(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: float = 0.0,
+               tracker: Mapping[str, Any] | None = None, unit_tolerance: float | None = None) -> Goal:
+    """Teach by showing in the world: the robot stands at ``X_goal`` in the world, the vision (on
+    the model) finds the edges in the world's image, and they become s* with q* the encoders there.
+
+    With image noise the normals of 16 images are averaged (as the demo's file-based teaching).
+    """
+    X_goal = np.asarray(X_goal, dtype=float)
+    sim = Simulation(world, X_goal, SimConfig())
+    q_meas = sim.measured_q()
+    prediction = PosePredictor(model).predict(q_meas)
+    frames = 1 if noise == 0.0 else 16
+    n_c = np.zeros((4, 2, 3))
+    for k in range(frames):
+        image = Renderer(world, RenderOptions(noise_sigma=noise, seed=TEACH_SEED + k)).render(sim.q, sim.X).image
+        trk = make_tracker(model, tracker)
+        for _ in range(3):  # initialise, then track the same image to the tracker's fixed point
+            edges = trk.track(image, prediction)
+        if not edges.valid.all():
+            raise ValueError(f"teach by showing: only {int(edges.valid.sum())} of 8 edges found in the goal image")
+        n_c += edges.normal_camera
+    n_c /= np.linalg.norm(n_c, axis=-1, keepdims=True)
+    from par4_description.camera import CameraModel
+
+    n_p = CameraModel(model.camera).pixel_line_from_camera(n_c)
+    kw = {} if unit_tolerance is None else {"unit_tolerance": unit_tolerance}
+    return goal_from_edges(model, n_c, n_p, np.ones((4, 2), dtype=bool), q=q_meas, source="taught in the world", **kw)
+
+
+def model_goal(model: Par4Params, X_goal: np.ndarray) -> Goal:
+    """s* computed by the model at ``X_goal`` (the seed's way; exact only for a calibrated model)."""
+    return goal_from_pose(model, np.asarray(X_goal, dtype=float), source="model")
+
+
+def _sim_config(c: SimNodeConfig) -> SimConfig:
+    """The simulated robot of a lockstep sim node (as ``SimNode._sim_config``)."""
+    return SimConfig(velocity_limit=c.velocity_limit, acceleration_limit=c.acceleration_limit, command_timeout=math.inf,
+                     command_latency=c.command_latency, encoder_noise=c.encoder_noise,
+                     seed=None if c.seed_or_none is None else c.seed_or_none + 1, max_step=0.01)
+
+
+def _render_options(c: SimNodeConfig) -> RenderOptions:
+    """The sim node's image options (as ``SimNode._render_options``)."""
+    return RenderOptions(noise_sigma=c.noise_sigma, blur_sigma=c.blur_sigma, gain=c.image_gain, offset=c.image_offset,
+                         distractor=c.distractor, seed=c.seed_or_none, flicker_amplitude=c.flicker_amplitude)
+
+
+class Pipeline:
+    """The loop's state: the world's robot and camera, the model's vision and servo (see the module docstring)."""
+
+    def __init__(self, model: Par4Params, X_start: np.ndarray, goal: Goal, world: Par4Params | None = None,
+                 config: PipelineConfig | None = None) -> None:
+        self.model = model
+        self.world = world if world is not None else model
+        self.config = config if config is not None else PipelineConfig()
+        c = self.config
+        node = sim_config_from({**c.sim, "mode": "lockstep", "camera_rate": c.camera_rate, "noise_sigma": c.noise})
+        self.sim = Simulation(self.world, np.asarray(X_start, dtype=float), _sim_config(node))
+        self.renderer = Renderer(self.world, _render_options(node))
+        self.predictor = PosePredictor(model)
+        self.tracker = make_tracker(model, c.tracker)
+        self.controller = Controller(model, servo_config(_servo_values(c.servo), model))
+        self.controller.set_goal(goal)
+        self.substeps = Lockstep(node.camera_rate, 0, node.joint_state_rate).substeps
+        self.period = 1.0 / c.camera_rate
+        self.k = 0
+
+    def frame(self) -> tuple[np.ndarray, Any, ServoOutput]:
+        """Frame k: encoders, image, edges, command. -> (q_meas, EdgeSet, ServoOutput); nothing integrated yet."""
+        t = self.k * self.period
+        q_meas = self.sim.measured_q()
+        image = self.renderer.render(self.sim.q, self.sim.X, t).image
+        try:
+            prediction = self.predictor.predict(q_meas)
+        except ValueError:  # FGMNotConvergedError too: the vision tracks without a prediction
+            self.predictor.last_pose = None
+            prediction = None
+        edges = self.tracker.track(image, prediction)
+        out = self.controller.step(edges.normal_camera, edges.normal_pixel, edges.valid, q_meas)
+        return q_meas, edges, out
+
+    def advance(self, qdot: np.ndarray) -> None:
+        """Take the frame's command and integrate one camera period (the sim node's substeps)."""
+        self.sim.command(qdot, self.k * self.period)
+        dt = self.period / self.substeps
+        for _ in range(self.substeps):
+            self.sim.step(dt)
+        self.k += 1
+
+
+StopHook = Callable[[float, ServoOutput], str | None]
+
+
+def run_pipeline(model: Par4Params, X_start: np.ndarray, goal: Goal, world: Par4Params | None = None,
+                 config: PipelineConfig | None = None, stop: StopHook | None = None) -> PipelineRun:
+    """Run the loop from ``X_start`` (true pose in the world) until the servo has said converged for
+    ``config.settle`` s, ``stop(t, output)`` returns a reason, or ``config.duration`` has passed."""
+    p = Pipeline(model, X_start, goal, world, config)
+    c = p.config
+    rows: dict[str, list] = {k: [] for k in ("t", "X", "q", "qm", "qdot", "en", "state", "valid", "used")}
+    reasons: list[str] = []
+    outcome = "timeout"
+    converged_at: float | None = None
+    n = int(math.ceil(c.duration * c.camera_rate)) + 1
+    for _ in range(n):
+        t = p.k * p.period
+        X, q = p.sim.X.copy(), p.sim.q.copy()
+        try:
+            q_meas, edges, out = p.frame()
+        except ValueError as exc:  # the renderer refuses a state it cannot draw
+            outcome = f"failed: {exc}"
+            break
+        rows["t"].append(t)
+        rows["X"].append(X)
+        rows["q"].append(q)
+        rows["qm"].append(q_meas)
+        rows["qdot"].append(out.qdot)
+        rows["en"].append(out.error_norm)
+        rows["state"].append(int(out.state))
+        rows["valid"].append(np.asarray(edges.valid, dtype=bool).reshape(8))
+        rows["used"].append(np.asarray(out.used, dtype=bool).reshape(8))
+        if out.reason and (not reasons or reasons[-1] != out.reason):
+            reasons.append(out.reason)
+        if out.state == ServoState.CONVERGED:
+            converged_at = t if converged_at is None else converged_at
+            if t - converged_at >= c.settle - 1e-9:
+                outcome = "converged"
+                break
+        why = stop(t, out) if stop is not None else None
+        if why:
+            outcome = f"stopped: {why}"
+            break
+        p.advance(out.qdot)
+    if outcome == "timeout" and converged_at is not None:
+        outcome = "converged"
+
+    def arr(key: str, width: int) -> np.ndarray:
+        a = np.array(rows[key], dtype=float)
+        return a.reshape(-1, width) if width > 1 else a.reshape(-1)
+
+    return PipelineRun(
+        t=arr("t", 1), X=arr("X", 4), q=arr("q", 4), q_meas=arr("qm", 4), qdot=arr("qdot", 4),
+        error_norm=arr("en", 1), state=np.array(rows["state"], dtype=int),
+        valid=np.array(rows["valid"], dtype=bool).reshape(-1, 8),
+        used=np.array(rows["used"], dtype=bool).reshape(-1, 8),
+        reasons=reasons, outcome=outcome, X_final=p.sim.X.copy(),
+    )
+
