@@ -1,0 +1,61 @@
+"""par4 doctor: the stage timings and the rate budget."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from par4_bringup.cli import main
+from par4_bringup.doctor import (
+    MACHINE_SHARE,
+    PROCESS_SHARE,
+    STAGES,
+    StageCost,
+    assess,
+    machine_info,
+    measure_stage_costs,
+)
+
+
+def costs(**mean_ms: float) -> dict[str, StageCost]:
+    return {s: StageCost(s, mean_ms.get(s, 0.1), mean_ms.get(s, 0.1), mean_ms.get(s, 0.1), 10) for s in STAGES}
+
+
+def test_the_machine_budget_limits_a_loop_of_small_stages():
+    a = assess(costs(render=1.0, track=1.0, control=0.5, record=0.5), 250.0, cores=2)
+    assert a.highest_rate == pytest.approx(MACHINE_SHARE * 2 * 1000.0 / 3.0)
+    assert a.fits == (250.0 <= a.highest_rate)
+    assert "2 cores" in a.limit
+
+
+def test_one_slow_stage_limits_the_rate_by_its_process():
+    a = assess(costs(render=10.0), 100.0, cores=64)
+    assert a.highest_rate == pytest.approx(PROCESS_SHARE * 1000.0 / 10.0)
+    assert not a.fits and "sim's render" in a.limit
+    assert "does NOT fit" in a.text()
+
+
+def test_a_bad_rate_is_refused():
+    for bad in (0.0, -5.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="camera rate"):
+            assess(costs(), bad)
+
+
+def test_stage_costs_are_measured_on_the_loop():
+    c = measure_stage_costs(frames=20)
+    assert set(c) == set(STAGES)
+    for s in c.values():
+        assert s.frames == 20 and 0.0 < s.median_ms <= s.p90_ms and s.mean_ms > 0.0
+    info = machine_info()
+    assert info["cores"] >= 1 and info["cpu_model"]
+
+
+def test_cli_writes_json_and_exits_by_the_verdict(tmp_path, capsys):
+    out = tmp_path / "doctor.json"
+    rc = main(["doctor", "--frames", "20", "--rate", "1e6", "--json", str(out)])
+    assert rc == 1  # no machine holds a megahertz camera
+    d = json.loads(out.read_text())
+    assert d["fits"] is False and d["rate"] == 1e6 and set(d["stages"]) == set(STAGES)
+    assert "highest rate that fits" in capsys.readouterr().out
+    assert main(["doctor", "--rate", "0"]) == 2
