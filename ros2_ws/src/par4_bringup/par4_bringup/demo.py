@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from par4_bag.recorder_params import par4_topics
-from par4_bringup.node_logs import loop_lost, node_log_counts
+from par4_bringup.node_logs import loop_lost, loop_skipped, node_log_counts
 from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, ros_args
 from par4_bringup.ros_env import free_domain_id, ros_env
 from par4_description import names
@@ -41,6 +41,9 @@ from par4_description.ros_main import REALTIME_PRIORITY
 from par4_description.ros_spin import DirectSpinner
 
 LOOP_RT_PRIORITY = 10  # SCHED_FIFO priority of the loop nodes in realtime (ros2_control uses 50 for its loop)
+# Realtime: the vision skips images older than this (the servo's realtime watchdog: an older frame
+# could not make a command), so a vision behind the camera answers the newest frames.
+REALTIME_MAX_IMAGE_AGE = 0.05  # [s]
 STATE_NAMES = {0: "idle", 1: "servoing", 2: "converged", 3: "holding", 4: "fault"}
 
 
@@ -171,7 +174,7 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
             **({"min_image_subscribers": 2, "min_status_subscribers": 3, "lockstep_start_delay": 2.0}
                if config.record and config.mode == "lockstep" else {}),
         },
-        "vision": {**common},
+        "vision": {**common, **({"max_image_age": REALTIME_MAX_IMAGE_AGE} if config.mode == "realtime" else {})},
         "servo": {
             **common,
             **({"goal_edges_file": str(goal_file)} if goal_file is not None else {"goal_pose": _pose_deg(goal)}),
@@ -426,7 +429,8 @@ def format_result(r: DemoResult) -> str:
         f"frames lost in the loop (the nodes' counts): {f(r.frames_lost_in_loop, 'd')}"
         + (f"  (sim skipped {n['sim'].get('frames_skipped', 0):.0f}, lost before the vision "
            f"{n['vision'].get('images_lost', 0):.0f}, before the servo {n['servo'].get('edges_lost', 0):.0f})"
-           if (n := r.node_counts) and r.frames_lost_in_loop is not None else ""),
+           if (n := r.node_counts) and r.frames_lost_in_loop is not None else "")
+        + (f"; skipped by the vision as too old: {loop_skipped(r.node_counts)}" if loop_skipped(r.node_counts) else ""),
         f"run folder: {r.run_dir}  (bag/, report/, logs/, run.json)",
     ])  # fmt: skip
 

@@ -1,9 +1,10 @@
 """The counts the loop's nodes print when they stop, read back from their log files.
 
 sim: ``published F frames and J joint states in T s (... N frames skipped)``; vision: ``answered N
-images (K with no valid edge), X ms per image, L images lost before the vision``; servo: ``answered
-N edges messages, L lost before the servo``. Lost = holes in the publisher's sequence numbers
-(:mod:`par4_description.sequence`), skipped = frames the sim gave up after a stall.
+images (K with no valid edge), X ms per image, L images lost before the vision (...), S skipped as
+older than max_image_age``; servo: ``answered N edges messages, L lost before the servo``. Lost =
+holes in the publisher's sequence numbers (:mod:`par4_description.sequence`); skipped = frames the
+sim gave up after a stall, or images the vision found too old to answer (realtime, behind).
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-__all__ = ["loop_lost", "node_log_counts"]
+__all__ = ["loop_lost", "loop_skipped", "node_log_counts"]
 
 _PATTERNS = {
     "sim": (r"published (\d+) frames and (\d+) joint states in ([\d.]+) s", ("frames", "joint_states", "seconds")),
@@ -20,6 +21,7 @@ _PATTERNS = {
     "vision": (r"answered (\d+) images \((\d+) with no valid edge\), ([\d.]+) ms per image",
                ("images", "all_invalid", "ms_per_image")),
     "vision_lost": (r"ms per image, (\d+) images lost before the vision", ("images_lost",)),  # the exit line
+    "vision_skip": (r"(\d+) skipped as older than max_image_age", ("images_skipped",)),
     "servo": (r"answered (\d+) edges messages, (\d+) lost before the servo", ("edges", "edges_lost")),
 }
 
@@ -45,3 +47,8 @@ def loop_lost(counts: dict[str, Any]) -> int | None:
         return int(counts["sim"]["frames_skipped"] + counts["vision"]["images_lost"] + counts["servo"]["edges_lost"])
     except KeyError:
         return None
+
+
+def loop_skipped(counts: dict[str, Any]) -> int:
+    """Images the vision skipped as too old (realtime, the vision behind the camera); 0 if not counted."""
+    return int(counts.get("vision", {}).get("images_skipped", 0))

@@ -67,6 +67,14 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
         _depth,
         True,
     ),
+    ParamSpec(
+        "max_image_age",
+        0.0,
+        "realtime: an image older than this by its stamp against the node's clock when the vision gets to "
+        "it is skipped (counted, not answered), so a vision that falls behind answers the newest frames and "
+        "its latency stays bounded; 0: answer every image (lockstep, bag replays) [s]",
+        _non_negative,
+    ),
     ParamSpec("log_throttle", 2.0, "minimum period between two repeated warnings [s]", _positive),
 )
 

@@ -81,6 +81,7 @@ class VisionNode(Node):
         self.frames = 0
         self.frames_all_invalid = 0
         self.images_lost = SequenceGaps()  # images the middleware never handed over (queue overflow)
+        self.images_skipped = 0  # images older than max_image_age when taken (not answered)
         self.track_time = 0.0
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # --- QoS: reliable on the loop topics (lockstep protocol); images: image_queue_depth of them
@@ -197,7 +198,22 @@ class VisionNode(Node):
                 return
         self._on_image(msg)
 
+    def _too_old(self, msg: Image | CdrImageMsg) -> bool:
+        """Realtime: whether the image is older than ``max_image_age`` (then skipped and counted)."""
+        limit = float(self.values["max_image_age"])
+        if limit <= 0.0:
+            return False
+        age = (self.get_clock().now().nanoseconds - stamp_ns(msg.header.stamp)) * 1e-9
+        if age <= limit:
+            return False
+        self.images_skipped += 1
+        self._warn("image_age", f"skipping images older than max_image_age ({1e3 * limit:.0f} ms; this one "
+                                f"{1e3 * age:.1f} ms): the vision is behind the camera ({self.images_skipped} in all)")
+        return True
+
     def _on_image(self, msg: Image | CdrImageMsg) -> None:
+        if self._too_old(msg):
+            return
         if self.camera is None:
             self.pending.append((time.monotonic(), msg))
             return
@@ -282,7 +298,7 @@ def _print_counts(node: VisionNode) -> None:
         print(
             f"[par4_vision] answered {node.frames} images ({node.frames_all_invalid} with no valid edge), "
             f"{1e3 * node.track_time / node.frames:.3f} ms per image, {node.images_lost.lost} images lost "
-            "before the vision (sequence gaps)",
+            f"before the vision (sequence gaps), {node.images_skipped} skipped as older than max_image_age",
             file=sys.stderr,
         )
 

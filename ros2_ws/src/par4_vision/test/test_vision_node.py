@@ -307,3 +307,32 @@ def test_images_lost_before_the_vision_are_counted(harness, scene, params, tmp_p
     answered, lost = int(m.group(1)), int(m.group(2))
     assert answered == len(answers) and lost > 0 and answered + lost == published, log
     assert "images lost before the vision" in log.split("answered")[0]  # warned while running
+
+
+def test_images_older_than_max_image_age_are_skipped_and_counted(harness, scene, params):
+    """Realtime: a vision that is behind skips what is too old to command with, and answers the rest."""
+    f = scene.frame(params.start_pose)
+    assert _set_params(harness, max_image_age=0.05).successful
+    assert not _set_params(harness, max_image_age=-1.0).successful
+    try:
+        now = time.time_ns()
+        harness.joints(f.q, now - 10**9)
+        harness.spin(0.02)
+        harness.image(f.res.image, now - 10**9)  # one second old when it arrives: skipped
+        harness.camera_info(now - 10**9)
+        harness.spin(0.3)
+        assert not any(e.header.stamp == harness.stamp(now - 10**9) for e in harness.edges)
+        assert "older than max_image_age" in harness.proc.log_text()
+        fresh = time.time_ns()
+        harness.joints(f.q, fresh)
+        harness.spin(0.01)
+        harness.image(f.res.image, fresh)
+        harness.camera_info(fresh)
+        _, _, valid = _arrays(harness.answer(fresh))  # a fresh frame is answered
+        assert valid.all()
+    finally:
+        assert _set_params(harness, max_image_age=0.0).successful
+    old = harness.t - 5 * 10**9  # 0 = answer every image, whatever its age (lockstep, replays)
+    harness.t = old
+    _, _, valid = _arrays(harness.frame(f))
+    assert valid.all()

@@ -9,6 +9,7 @@ sim_node:
 vision_node:
   ros__parameters:
     debug_image: false
+    max_image_age: 0.0                      # lockstep: answer every image; use 0.05 in realtime mode
 servo_node:
   ros__parameters:
     goal_pose: [0.1, -0.1, -0.85, 20.0]     # the seed's general scenario; rotation: [0.0, 0.0, -0.9, 20.0]
