@@ -233,3 +233,27 @@ def test_view_node_serves_live_topics(tmp_path, params):
     assert {check_image(p) for _t, p in got[TOPICS["image"]]} == {(params.camera.width, params.camera.height)}
     assert len(got[TOPICS["annotations"]]) == n and len(got[TOPICS["servo"]]) == n
     assert [t for t, _p in got[TOPICS["servo"]]] == [t0 + k * 20_000_000 for k in range(n)]
+
+
+def test_the_par4_view_command_serves_a_bag(tmp_path):
+    import subprocess
+    import sys
+
+    bag_dir = synthetic.write_bag(tmp_path / "b", frames=20)
+    proc = subprocess.Popen([sys.executable, "-m", "par4_bringup.cli", "view", str(bag_dir), "--port", "0",
+                             "--speed", "0", "--wait", "3"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    try:
+        line = proc.stdout.readline()
+        assert "ws://127.0.0.1:" in line, line
+        client = Client(int(line.split("ws://127.0.0.1:")[1].split()[0]))
+        client.wait_subscribed(len(TOPICS))
+        assert proc.wait(timeout=60) == 0
+        time.sleep(0.2)
+        client.close()
+        assert len(client.messages[TOPICS["image"]]) == 20 and len(client.messages[TOPICS["annotations"]]) == 20
+    finally:
+        proc.kill()
+    bad = subprocess.run([sys.executable, "-m", "par4_bringup.cli", "view", str(tmp_path / "nothing")],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "par4 view: error" in bad.stderr
