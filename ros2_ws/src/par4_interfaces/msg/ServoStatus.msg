@@ -15,7 +15,9 @@ bool[8] edge_used          # edge took part in N and e this cycle
 float64[24] error          # e = s x s*, 3 components per edge, leg-major
 float64 error_norm         # ||e|| over the edges used
 float64[4] twist           # V = (xdot, ydot, zdot [m/s], omega_z [rad/s]) of C4 in F_b
-float64[4] joint_velocities  # commanded qdot after saturation [rad/s]
+float64[4] joint_velocities  # commanded qdot after saturation [rad/s], joints q1..q4 in this order: the
+                            # data of servo/commands (a driver stops the motors when those stop:
+                            # par4_servo README, "Command contract")
 float64 condition_number   # cond(N) of the stacked N used this cycle (0 when not computed)
 float64 gain               # lambda used this cycle [1/s]
 float64 compute_time       # duration of the control step [s]
