@@ -87,7 +87,7 @@ class TrackerStage:
         prediction = None
         if joints is not None:
             try:
-                prediction = self.predictor.predict(joints)
+                prediction = self.predictor.predict(self.predictor.params.joints_from_encoders(joints))
             except ValueError:  # FGMNotConvergedError is a ValueError too
                 self.predictor.last_pose = None
         e = self.tracker.track(image, prediction)
@@ -159,7 +159,7 @@ class ControllerStage:
             out = c.output(ServoState.HOLDING, [Reason.NO_JOINT_STATE])
         else:
             out = c.step(edges.normal_camera.reshape(4, 2, 3), edges.normal_pixel.reshape(4, 2, 3),
-                         edges.valid.reshape(4, 2), joints)
+                         edges.valid.reshape(4, 2), c.params.joints_from_encoders(joints))  # as the nodes
         return ServoResult(np.asarray(out.qdot, dtype=float), float(out.error_norm), int(out.state))
 
 

@@ -67,7 +67,7 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
 
 
 def motor_points(robot: RobotParams) -> np.ndarray:
-    """Motor points P_i = Rb (cos alpha_i, sin alpha_i, 0) in F_b: -> (4, 3) [m]."""
+    """Motor points P_i in F_b (symmetric: Rb (cos alpha_i, sin alpha_i, 0)): -> (4, 3) [m]."""
     return robot.P.copy()
 
 
@@ -97,9 +97,9 @@ def arm_frames(robot: RobotParams, q: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def arm_ends(robot: RobotParams, q: np.ndarray) -> np.ndarray:
-    """Arm ends A_i = P_i + l x_pi in F_b (seed eq. 5): q (4,) -> (4, 3) [m]."""
+    """Arm ends A_i = P_i + l_i x_pi in F_b (seed eq. 5): q (4,) -> (4, 3) [m]."""
     x_p, _ = _arm_xy(robot, as_array(q, (4,), "q"))
-    return robot.P + robot.arm_length * x_p
+    return robot.P + robot.arm_lengths[:, None] * x_p
 
 
 def nacelle_frame(X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -126,10 +126,10 @@ def ball_joint_centres(robot: RobotParams, X: np.ndarray) -> np.ndarray:
 def leg_ends(robot: RobotParams, q: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Ends of the two legs of each forearm in F_b: -> (A_ij, B_ij), each (4, 2, 3) [m].
 
-    A_i1 = A_i - (H/2) z_pi, A_i2 = A_i + (H/2) z_pi, same for B_ij around B_i (model.md).
-    q and X are not checked for consistency: with q = igm(X), |B_ij - A_ij| = L.
+    A_i1 = A_i - (H_i/2) z_pi, A_i2 = A_i + (H_i/2) z_pi, same for B_ij around B_i (model.md).
+    q and X are not checked for consistency: with q = igm(X), |B_ij - A_ij| = L_i.
     """
-    half = 0.5 * robot.parallelogram_width * robot.z_p  # (4, 3)
+    half = (0.5 * robot.parallelogram_widths)[:, None] * robot.z_p  # (4, 3)
     off = np.stack((-half, half), axis=1)  # (4, 2, 3)
     A = arm_ends(robot, q)[:, None, :] + off
     B = ball_joint_centres(robot, X)[:, None, :] + off
@@ -145,15 +145,15 @@ def leg_directions(robot: RobotParams, q: np.ndarray, X: np.ndarray) -> np.ndarr
 def igm(robot: RobotParams, X: np.ndarray) -> np.ndarray:
     """Inverse geometric model: X (4,) -> q (4,) [rad], branch of model.md.
 
-    With D = B_i - P_i, r = D.(cos a_i, sin a_i, 0), v = D_z, k = (D.D + l^2 - L^2) / (2 l),
-    rho = hypot(r, v), phi = atan2(v, r): |A_i - B_i| = L reads r cos q - v sin q = k, and
+    With D = B_i - P_i, r = D.(cos a_i, sin a_i, 0), v = D_z, k = (D.D + l_i^2 - L_i^2) / (2 l_i),
+    rho = hypot(r, v), phi = atan2(v, r): |A_i - B_i| = L_i reads r cos q - v sin q = k, and
     q_i = -phi - acos(k / rho) (arm elbows out, q ~ 40 deg at the start pose), wrapped to [-pi, pi).
     Raises UnreachablePoseError naming the leg when |k / rho| > 1 (forearm too short or too long).
     """
     X = as_array(X, (4,), "X")
     if not np.isfinite(X).all():
         raise ValueError(f"X: not finite: {X}")
-    arm, fore = robot.arm_length, robot.forearm_length
+    arm, fore = robot.arm_lengths, robot.forearm_lengths
     D = ball_joint_centres(robot, X) - robot.P
     r = (D * robot.radial).sum(axis=1)
     v = D[:, 2]
@@ -175,9 +175,9 @@ def igm(robot: RobotParams, X: np.ndarray) -> np.ndarray:
 
 
 def fgm_residual(robot: RobotParams, q: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """Closure residual f_i = (|B_i - A_i|^2 - L^2) / (2 L) [m] (seed eq. 6): -> (4,)."""
+    """Closure residual f_i = (|B_i - A_i|^2 - L_i^2) / (2 L_i) [m] (seed eq. 6): -> (4,)."""
     d = ball_joint_centres(robot, X) - arm_ends(robot, q)
-    fore = robot.forearm_length
+    fore = robot.forearm_lengths
     return ((d * d).sum(axis=1) - fore * fore) / (2.0 * fore)
 
 
@@ -192,7 +192,7 @@ def fgm(
     """Forward geometric model by Newton's method: q (4,), guess X0 (4,) -> X (4,).
 
     Solves f(X) = 0 (:func:`fgm_residual`) with the geometry Jacobian
-    df_i/dX = (B_i - A_i)^T G_i / L, G_i = [I3 | -eps_i h x_e] (the numerator of D_inv, seed
+    df_i/dX = (B_i - A_i)^T G_i / L_i, G_i = [I3 | -eps_i h x_e] (the numerator of D_inv, seed
     eq. 13). Stops when max |f| < tol [m]. Raises FGMNotConvergedError on a singular Jacobian,
     a non-finite or growing residual (divergence), too many iterations, or, with
     ``check_branch``, a solution in another mode, never returned silently: |theta| >= 90 deg
@@ -205,10 +205,9 @@ def fgm(
         raise ValueError("fgm: q and X0 must be finite")
     # Scalar arithmetic: 4 legs are too few for numpy's per-call cost; only the 4x4 inverse uses it.
     k = _fgm_constants(robot)
-    fore, arm = k.fore, k.arm
-    inv_fore = 1.0 / fore
-    half_inv = 0.5 * inv_fore
-    fore2 = fore * fore
+    inv_fore = [1.0 / f for f in k.fore]
+    half_inv = [0.5 * v for v in inv_fore]
+    fore2 = [f * f for f in k.fore]
     q_l = q.tolist()
     # base_i = b_i - A_i (arm ends, seed eq. 5), so that B_i - A_i = (x, y, z) + eps_i h y_e + base_i
     base = []
@@ -216,6 +215,7 @@ def fgm(
         cq, sq = math.cos(q_l[i]), math.sin(q_l[i])
         bx, by, bz = k.b_minus_P[i]
         rx, ry, rz = k.radial[i]
+        arm = k.arm[i]
         base.append((bx - arm * cq * rx, by - arm * cq * ry, bz - arm * cq * rz + arm * sq))
     eh = k.eps_h
     x, y, z, th = X.tolist()
@@ -232,8 +232,9 @@ def fgm(
             dx = x + bx - eh[i] * s
             dy = y + by + eh[i] * c
             dz = z + bz
-            f[i] = (dx * dx + dy * dy + dz * dz - fore2) * half_inv
-            rows[i] = (dx * inv_fore, dy * inv_fore, dz * inv_fore, -eh[i] * (dx * c + dy * s) * inv_fore)
+            f[i] = (dx * dx + dy * dy + dz * dz - fore2[i]) * half_inv[i]
+            g = inv_fore[i]
+            rows[i] = (dx * g, dy * g, dz * g, -eh[i] * (dx * c + dy * s) * g)
         res = max(abs(v) for v in f)
         if not all(math.isfinite(v) for v in f):
             res = math.nan if any(math.isnan(v) for v in f) else math.inf
@@ -284,8 +285,8 @@ def fgm(
 class _FGMConstants(NamedTuple):
     """Per-robot constants of :func:`fgm` as Python floats."""
 
-    fore: float
-    arm: float
+    fore: tuple  # 4 floats: L_i
+    arm: tuple  # 4 floats: l_i
     b_minus_P: tuple  # 4 x (3 floats): b_i - P_i
     radial: tuple  # 4 x (3 floats)
     eps_h: tuple  # 4 floats
@@ -294,14 +295,14 @@ class _FGMConstants(NamedTuple):
 
 @functools.lru_cache(maxsize=16)
 def _fgm_constants(robot: RobotParams) -> _FGMConstants:
-    fore = robot.forearm_length
+    reach = float(np.max(np.linalg.norm(robot.P, axis=1) + robot.arm_lengths + robot.forearm_lengths))
     return _FGMConstants(
-        fore=fore,
-        arm=robot.arm_length,
+        fore=tuple(robot.forearm_lengths.tolist()),
+        arm=tuple(robot.arm_lengths.tolist()),
         b_minus_P=tuple(map(tuple, (robot.b - robot.P).tolist())),
         radial=tuple(map(tuple, robot.radial.tolist())),
         eps_h=tuple(robot.eps_h.tolist()),
-        reach2=(10.0 * (robot.motor_radius + robot.arm_length + fore)) ** 2,
+        reach2=(10.0 * reach) ** 2,
     )
 
 
@@ -328,12 +329,12 @@ def _newton_step(J: np.ndarray, f: list) -> tuple[list | None, float]:
 
 def _igm_mismatch(k: _FGMConstants, x: float, y: float, z: float, th: float, q: list) -> float | None:
     """max_i |wrap(igm(X)_i - q_i)| for X = (x, y, z, th), as :func:`igm`; None when a leg is unreachable."""
-    arm, fore = k.arm, k.fore
     c, s = math.cos(th), math.sin(th)
-    k0 = arm * arm - fore * fore
     two_pi = 2.0 * math.pi
     worst = 0.0
     for i in range(4):
+        arm, fore = k.arm[i], k.fore[i]
+        k0 = arm * arm - fore * fore
         bx, by, bz = k.b_minus_P[i]
         rx, ry, _ = k.radial[i]
         dx = x + bx - k.eps_h[i] * s

@@ -75,7 +75,7 @@ def _G(robot: RobotParams, x_e: np.ndarray) -> np.ndarray:
 def _dinv(robot: RobotParams, q: np.ndarray, u: np.ndarray, x_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(D_inv (4, 4), y_p (4, 3)) for checked inputs, all in F_b (seed eq. 13)."""
     _, y_p = _arm_xy(robot, q)
-    den = robot.arm_length * (y_p * u).sum(axis=1)
+    den = robot.arm_lengths * (y_p * u).sum(axis=1)
     if not (np.abs(den) > 1e-12).all():
         i = int(np.argmin(np.abs(den)))
         raise ValueError(f"leg {i + 1}: serial singularity (arm and forearm aligned, l y_p.u = {den[i]:.3g})")
@@ -87,14 +87,15 @@ def _dinv(robot: RobotParams, q: np.ndarray, u: np.ndarray, x_e: np.ndarray) -> 
 
 
 def _m_from_dinv(robot: RobotParams, Dinv: np.ndarray, y_p: np.ndarray, x_e: np.ndarray) -> np.ndarray:
-    """M_i = (G_i - l y_pi D_inv,i) / L, the same as seed eq. (18) (seed eq. 12 with qdot = D_inv V)."""
-    return (_G(robot, x_e) - robot.arm_length * y_p[:, :, None] * Dinv[:, None, :]) / robot.forearm_length
+    """M_i = (G_i - l_i y_pi D_inv,i) / L_i, the same as seed eq. (18) (seed eq. 12 with qdot = D_inv V)."""
+    l_i, L_i = robot.arm_lengths[:, None, None], robot.forearm_lengths[:, None, None]
+    return (_G(robot, x_e) - l_i * y_p[:, :, None] * Dinv[:, None, :]) / L_i
 
 
 def D_inv(robot: RobotParams, q: np.ndarray, u_b: np.ndarray, x_e_b: np.ndarray) -> np.ndarray:
     """Differential inverse kinematic model qdot = D_inv V (seed eqs. 13-15).
 
-    Row i: u_i^T G_i / (l y_pi^T u_i) = (u_i^T, -eps_i h u_i^T x_e) / (l y_pi^T u_i).
+    Row i: u_i^T G_i / (l_i y_pi^T u_i) = (u_i^T, -eps_i h u_i^T x_e) / (l_i y_pi^T u_i).
     q (4,), u_b (4, 3) unit leg directions in F_b, x_e_b (3,) in F_b -> (4, 4).
     Raises ValueError at a serial singularity of a leg (y_pi^T u_i = 0).
     """
@@ -106,7 +107,7 @@ def D_inv(robot: RobotParams, q: np.ndarray, u_b: np.ndarray, x_e_b: np.ndarray)
 def M_matrices(robot: RobotParams, q: np.ndarray, u_b: np.ndarray, x_e: np.ndarray) -> np.ndarray:
     """Leg-direction Jacobians udot_i = M_i V in F_b (seed eqs. 16-18; the seed's (I3 - eps h x_e) is G_i).
 
-    M_i = (1/L) (I3 - y_pi u_i^T / (y_pi^T u_i)) G_i = (G_i - l y_pi D_inv,i) / L.
+    M_i = (1/L_i) (I3 - y_pi u_i^T / (y_pi^T u_i)) G_i = (G_i - l_i y_pi D_inv,i) / L_i.
     q (4,), u_b (4, 3), x_e (3,) in F_b -> (4, 3, 4). In F_c: cM_i = cRb M_i.
     """
     q = as_array(q, (4,), "q")
@@ -120,15 +121,15 @@ def x_e_from_measurements(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Nacelle direction from the joints and the measured leg directions only (seed eqs. 19-22).
 
-    B_i1 = A_i1(q) + L u_i (seed eqs. 21-22), C4 = B_41 + (H/2) z_p4 - b_4 (eq. 19),
-    C1 = B_11 + (H/2) z_p1 - b_1 (eq. 20), y_e = (C1 - C4) / |C1 - C4|, x_e = y_e x z_e.
-    The (H/2) z_p terms cancel: C_k = P_i + l x_pi + L u_i - b_i. x_e is normalised (a no-op on
+    B_i1 = A_i1(q) + L_i u_i (seed eqs. 21-22), C4 = B_41 + (H_4/2) z_p4 - b_4 (eq. 19),
+    C1 = B_11 + (H_1/2) z_p1 - b_1 (eq. 20), y_e = (C1 - C4) / |C1 - C4|, x_e = y_e x z_e.
+    The (H_i/2) z_p terms cancel: C_k = P_i + l_i x_pi + L_i u_i - b_i. x_e is normalised (a no-op on
     exact data; with noisy u it is the unit horizontal vector). The FGM is never used.
     q (4,), u_b (4, 3) in F_b -> (x_e (3,), C4 (3,), C1 (3,)) in F_b.
     """
     u = _check_u(u_b)
     x_p, _ = _arm_xy(robot, as_array(q, (4,), "q"))
-    B = robot.P + robot.arm_length * x_p + robot.forearm_length * u - robot.b  # rows 0, 3: C1, C4
+    B = robot.P + robot.arm_lengths[:, None] * x_p + robot.forearm_lengths[:, None] * u - robot.b  # rows 0, 3: C1, C4
     C1, C4 = B[0], B[3]
     d = C1 - C4
     x_e = np.array([d[1], -d[0], 0.0])  # (C1 - C4) x z_e, then normalised
@@ -147,7 +148,7 @@ def edge_interaction_camera(
     """Edge interaction matrices c_n^j dot = cL_i^j V (seed eqs. 32-42, as in model.md).
 
     With w = u_i x n^j (all in F_c):
-    Q = -l w (y_pi^T n^j) / (A_i1^T w), R = -(I3 - w A_i1^T / (A_i1^T w)) u_i n^jT,
+    Q = -l_i w (y_pi^T n^j) / (A_i1^T w), R = -(I3 - w A_i1^T / (A_i1^T w)) u_i n^jT,
     cL_i^j = Q D_inv,i + R cRb M_i.
     q (4,), A_c (4, 3) points A_i1 in F_c, u_c (4, 3), n_c (4, 2, 3), x_e_b (3,) in F_b -> (4, 2, 3, 4).
     R is rank one: R M = -r (n^T M) with r = u - w (A.u) / (A.w), which is what is computed.
@@ -165,7 +166,7 @@ def edge_interaction_camera(
     w = cross(u_c[:, None, :], n_c)  # (4, 2, 3)
     Aw = (w @ A_c[:, :, None])[..., 0]  # (4, 2)
     yn = (n_c @ y_c[:, :, None])[..., 0]  # (4, 2)
-    Q = (-robot.arm_length * yn / Aw)[..., None] * w  # (4, 2, 3)
+    Q = (-robot.arm_lengths[:, None] * yn / Aw)[..., None] * w  # (4, 2, 3)
     Au = (A_c * u_c).sum(axis=1)  # (4,)
     r = u_c[:, None, :] - w * (Au[:, None] / Aw)[..., None]  # (4, 2, 3)
     nM = n_c @ M_c  # (4, 2, 4)
@@ -186,13 +187,13 @@ def edge_interaction_camera_dinv(
 
     The same values as ``(edge_interaction_camera(params, q, A_c, u_c, n_c, x_e_b),
     D_inv(params.robot, q, u_c @ cRb, x_e_b))`` to rounding, with D_inv computed once and M_i never
-    formed: with n_b = bRc n, n^T cM_i = (g - l (y_pi^T n_b) D_inv,i) / L where
+    formed: with n_b = bRc n, n^T cM_i = (g - l_i (y_pi^T n_b) D_inv,i) / L_i where
     g = n_b^T G_i = (n_b^T, -eps_i h n_b^T x_e) (seed eqs. 12, 18), so that
 
-        cL_i^j = l (y_pi^T n_b) (r / L - w / (A^T w)) D_inv,i - r g / L,   r = u - w (A^T u) / (A^T w),
+        cL_i^j = l_i (y_pi^T n_b) (r / L_i - w / (A^T w)) D_inv,i - r g / L_i,   r = u - w (A^T u) / (A^T w),
 
-    i.e. cL_i^j = [r w] [c; d] (3 x 2 times 2 x 4) with c = l (y_pi^T n_b) D_inv,i / L - g / L and
-    d = -l (y_pi^T n_b) D_inv,i / (A^T w).
+    i.e. cL_i^j = [r w] [c; d] (3 x 2 times 2 x 4) with c = l_i (y_pi^T n_b) D_inv,i / L_i - g / L_i and
+    d = -l_i (y_pi^T n_b) D_inv,i / (A^T w).
     Arguments as :func:`edge_interaction_camera`; y_b (4, 3): the arms' y_pi in F_b at q if the
     caller has them (computed from q otherwise); u_b (4, 3): u_c @ cRb if the caller has it.
     -> (cL (4, 2, 3, 4), D_inv (4, 4)).
@@ -232,10 +233,10 @@ def _camera_factors(params, q, A_c, u_c, n_c, x_e_b, y_b, u_b) -> tuple[np.ndarr
     n_c = as_array(n_c, (4, 2, 3), "n_c")
     x_e = as_array(x_e_b, (3,), "x_e_b")
     robot = params.robot
-    cRb, cRb_over_L, lcRbT, neg_eps_h, neg_eps_h_over_L, arm3, inv_fore = _fused_constants(params)
+    cRb, cRb_over_L, lcRbT, neg_eps_h, neg_eps_h_over_L, arm, inv_fore = _fused_constants(params)
     y_b = _arm_xy(robot, q)[1] if y_b is None else as_array(y_b, (4, 3), "y_b")
     u_b = u_c @ cRb if u_b is None else as_array(u_b, (4, 3), "u_b")
-    den = (u_b * y_b) @ arm3  # l y_pi^T u_i
+    den = ((u_b * y_b) @ _ONES3) * arm  # l_i y_pi^T u_i
     d0, d1, d2, d3 = den.tolist()
     if not (abs(d0) > 1e-12 and abs(d1) > 1e-12 and abs(d2) > 1e-12 and abs(d3) > 1e-12):  # NaN refused too
         i = int(np.argmin(np.abs(den)))
@@ -244,17 +245,17 @@ def _camera_factors(params, q, A_c, u_c, n_c, x_e_b, y_b, u_b) -> tuple[np.ndarr
     Dinv[:, :3] = u_b
     np.multiply(neg_eps_h, u_b @ x_e, out=Dinv[:, 3])
     Dinv /= den[:, None]
-    # One matmul gives, per edge: g / L = n_b^T G_i / L (4), l y_pi^T n_b, w = u x n^j = [-u]x^T n^j (3).
+    # One matmul gives, per edge: g / L_i = n_b^T G_i / L_i (4), l_i y_pi^T n_b, w = u x n^j = [-u]x^T n^j (3).
     W = np.empty((4, 3, 8))
     W[:, :, :3] = cRb_over_L
     np.multiply(neg_eps_h_over_L, cRb @ x_e, out=W[:, :, 3])
-    W[:, :, 4] = y_b @ lcRbT
+    W[:, :, 4] = (y_b[:, None, :] @ lcRbT)[:, 0]
     W[:, :, 5:] = (u_c @ _MINUS_SKEW_OF).reshape(4, 3, 3)  # [-u]x
     T = n_c @ W  # (4, 2, 8)
     w = T[..., 5:]
     ly = T[..., 4:5]  # l y_pi^T n
     neg_inv_Aw = -1.0 / (w @ A_c[:, :, None])  # (4, 2, 1)
-    # cL = r (l y^T n / L D_inv,i - g / L) - w (l y^T n / (A^T w)) D_inv,i = [r w] @ [c; d], batched.
+    # cL = r (l_i y^T n / L_i D_inv,i - g / L_i) - w (l_i y^T n / (A^T w)) D_inv,i = [r w] @ [c; d], batched.
     rw = np.empty((4, 2, 3, 2))
     rw[..., 1] = w
     np.add(u_c[:, None, :], w * (((A_c * u_c) @ _ONES3)[:, None, None] * neg_inv_Aw), out=rw[..., 0])
@@ -278,12 +279,12 @@ def _pixel_jacobian_times(params: Par4Params, n_c: np.ndarray, X: np.ndarray) ->
 
 @functools.lru_cache(maxsize=16)
 def _fused_constants(params: Par4Params) -> tuple[np.ndarray, ...]:
-    """cRb, cRb / L, l cRb^T, -eps h (4,), -eps h / L (4, 1), (l, l, l), 1 / L for
-    :func:`edge_interaction_camera_dinv`."""
+    """cRb, cRb / L_i (4, 3, 3), l_i cRb^T (4, 3, 3), -eps h (4,), -eps h / L_i (4, 1), l_i (4,),
+    1 / L_i (4, 1, 1) for :func:`edge_interaction_camera_dinv`."""
     robot, cRb = params.robot, params.camera.cRb
-    fore, arm = robot.forearm_length, robot.arm_length
-    return (cRb, cRb / fore, arm * cRb.T, -robot.eps_h, (-robot.eps_h / fore)[:, None], np.full(3, arm),
-            1.0 / fore)
+    fore, arm = robot.forearm_lengths, robot.arm_lengths
+    return (cRb, cRb[None] / fore[:, None, None], arm[:, None, None] * cRb.T[None], -robot.eps_h,
+            (-robot.eps_h / fore)[:, None], arm.copy(), (1.0 / fore)[:, None, None])
 
 
 def edge_interaction_pixel(params: Par4Params, cL: np.ndarray, n_c: np.ndarray) -> np.ndarray:

@@ -3,7 +3,7 @@
 Every node reads the same YAML file (``params_file``, '' = the packaged one) and declares each of
 its leaf keys as a ROS parameter with the file's value as default, so ``-p camera.fx:=900.0`` or a
 ROS params file overrides one value without copying the file. Lists stay lists (``camera.position``);
-scenarios are not exposed (they are goals, not the robot).
+scenarios are not exposed (they are goals, not the robot), nor ``robot.legs`` (a list of mappings).
 """
 
 from __future__ import annotations
@@ -54,6 +54,8 @@ def declare_model_parameters(node: _NodeLike) -> Par4Params:
     raw = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
     overrides: dict[str, Any] = {}
     for key, default in flatten({k: v for k, v in raw.items() if k not in _NOT_EXPOSED}).items():
+        if isinstance(default, list) and any(isinstance(v, (dict, list)) or v is None for v in default):
+            continue  # robot.legs: a list of mappings has no ROS parameter type (edit the file)
         default = [float(v) for v in default] if isinstance(default, list) else default
         try:
             node.declare_parameter(key, default)

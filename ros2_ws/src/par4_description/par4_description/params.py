@@ -11,6 +11,7 @@ F_b, so that a point maps as ``p_b = bRc p_c + btc`` and ``p_c = cRb p_b + ctb``
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -24,11 +25,13 @@ import yaml
 
 __all__ = [
     "ParamError",
+    "LegParams",
     "RobotParams",
     "CameraParams",
     "Workspace",
     "Par4Params",
     "load_params",
+    "params_from_dict",
     "default_params_path",
     "params_to_dict",
     "rpy_to_matrix",
@@ -61,11 +64,49 @@ def rpy_to_matrix(rpy: Any) -> np.ndarray:
     return rz @ ry @ rx
 
 
+LEG_KEYS = (
+    "motor_point",
+    "motor_axis_angle_deg",
+    "arm_length",
+    "forearm_length",
+    "parallelogram_width",
+    "nacelle_point",
+)
+"""Keys of one entry of the optional ``robot.legs`` list (each may be absent: the symmetric value)."""
+
+
+@dataclass(frozen=True)
+class LegParams:
+    """One leg's own geometry where it differs from the symmetric robot (None: the symmetric value).
+
+    motor_point: P_i in F_b [m]; motor_axis_angle: alpha_i [rad], the arm turns in the vertical
+    plane of (cos alpha_i, sin alpha_i, 0) about z_pi = (-sin alpha_i, cos alpha_i, 0); arm_length
+    l_i, forearm_length L_i, parallelogram_width H_i [m]; nacelle_point: b_i in F_b [m], the offset
+    of B_i from C1 (legs 1, 2) or C4 (legs 3, 4) (model.md "A world unlike the model").
+    """
+
+    motor_point: tuple[float, float, float] | None = None
+    motor_axis_angle: float | None = None
+    arm_length: float | None = None
+    forearm_length: float | None = None
+    parallelogram_width: float | None = None
+    nacelle_point: tuple[float, float, float] | None = None
+
+    @property
+    def is_empty(self) -> bool:
+        """True when the leg overrides nothing."""
+        return all(getattr(self, f) is None for f in self.__dataclass_fields__)
+
+
 @dataclass(frozen=True)
 class RobotParams:
     """Par4 geometry (model.md "Frames and nominal geometry"; seed Figs. 2-4).
 
-    Lengths in metres, ``motor_angle_offset`` (alpha_1) in radians.
+    Lengths in metres, ``motor_angle_offset`` (alpha_1) in radians. The scalar fields describe the
+    symmetric robot; ``legs`` (empty, or 4 :class:`LegParams`) overrides them leg by leg. Every
+    formula of the library reads the per-leg arrays (``P``, ``alpha``, ``radial``, ``z_p``,
+    ``arm_lengths``, ``forearm_lengths``, ``parallelogram_widths``, ``b``), which hold the
+    symmetric values where a leg overrides nothing.
     """
 
     motor_radius: float  # Rb
@@ -78,11 +119,45 @@ class RobotParams:
     nacelle_half_width: float  # w
     nacelle_half_depth: float  # e
     kappa: float  # beta = kappa theta
+    legs: tuple[LegParams, ...] = ()  # () or 4 per-leg overrides
+
+    def __post_init__(self) -> None:
+        if len(self.legs) not in (0, 4):
+            raise ValueError(f"RobotParams.legs: expected 0 or 4 LegParams, got {len(self.legs)}")
+
+    @property
+    def symmetric(self) -> bool:
+        """True when no leg overrides the symmetric geometry."""
+        return all(leg.is_empty for leg in self.legs)
+
+    def _per_leg(self, name: str, symmetric: np.ndarray) -> np.ndarray:
+        """The symmetric per-leg array with each leg's ``name`` override put in (read-only)."""
+        out = np.array(symmetric, dtype=float)
+        for i, leg in enumerate(self.legs):
+            v = getattr(leg, name)
+            if v is not None:
+                out[i] = v
+        return _readonly(out)
 
     @cached_property
     def alpha(self) -> np.ndarray:
-        """ndarray(4): motor directions alpha_i = alpha_1 + (i-1) pi/2 [rad]."""
-        return _readonly(self.motor_angle_offset + np.arange(4) * (np.pi / 2.0))
+        """ndarray(4): motor axis angles alpha_i [rad]; symmetric: alpha_1 + (i-1) pi/2."""
+        return self._per_leg("motor_axis_angle", self.motor_angle_offset + np.arange(4) * (np.pi / 2.0))
+
+    @cached_property
+    def arm_lengths(self) -> np.ndarray:
+        """ndarray(4): arm lengths l_i [m]."""
+        return self._per_leg("arm_length", np.full(4, self.arm_length))
+
+    @cached_property
+    def forearm_lengths(self) -> np.ndarray:
+        """ndarray(4): forearm (leg) lengths L_i [m]."""
+        return self._per_leg("forearm_length", np.full(4, self.forearm_length))
+
+    @cached_property
+    def parallelogram_widths(self) -> np.ndarray:
+        """ndarray(4): parallelogram widths H_i [m]."""
+        return self._per_leg("parallelogram_width", np.full(4, self.parallelogram_width))
 
     @cached_property
     def eps(self) -> np.ndarray:
@@ -97,8 +172,11 @@ class RobotParams:
 
     @cached_property
     def P(self) -> np.ndarray:
-        """ndarray(4, 3): motor points P_i = Rb (cos alpha_i, sin alpha_i, 0) in F_b [m]."""
-        return _readonly(self.motor_radius * self.radial)
+        """ndarray(4, 3): motor points P_i in F_b [m]; symmetric: Rb (cos alpha_i, sin alpha_i, 0)
+        with the symmetric alpha_i (a leg's own axis angle does not move its motor point)."""
+        a = self.motor_angle_offset + np.arange(4) * (np.pi / 2.0)
+        sym = self.motor_radius * np.stack((np.cos(a), np.sin(a), np.zeros(4)), axis=-1)
+        return self._per_leg("motor_point", sym)
 
     @cached_property
     def z_p(self) -> np.ndarray:
@@ -113,9 +191,10 @@ class RobotParams:
 
     @cached_property
     def b(self) -> np.ndarray:
-        """ndarray(4, 3): offsets b_i of the fictive ball-joint centres B_i in F_b."""
+        """ndarray(4, 3): offsets b_i of the fictive ball-joint centres B_i in F_b; symmetric:
+        b_1 = (w, e, 0), b_2 = (-w, e, 0), b_3 = (-w, -e, 0), b_4 = (w, -e, 0)."""
         w, e = self.nacelle_half_width, self.nacelle_half_depth
-        return _readonly(np.array([[w, e, 0.0], [-w, e, 0.0], [-w, -e, 0.0], [w, -e, 0.0]]))
+        return self._per_leg("nacelle_point", np.array([[w, e, 0.0], [-w, e, 0.0], [-w, -e, 0.0], [w, -e, 0.0]]))
 
 
 @dataclass(frozen=True)
@@ -211,7 +290,8 @@ class Par4Params:
     """Everything in the parameter file. Angles in radians.
 
     joint_limits: ndarray(2) (min, max) of each q_i; start_pose: ndarray(4) (x, y, z, theta);
-    scenarios: name -> ndarray(4); source: the file read (None if built in memory).
+    scenarios: name -> ndarray(4); source: the file read (None if built in memory);
+    joint_offsets: ndarray(4) encoder offsets dq_i [rad] (:meth:`joints_from_encoders`).
     """
 
     robot: RobotParams
@@ -221,6 +301,18 @@ class Par4Params:
     start_pose: np.ndarray
     scenarios: dict[str, np.ndarray] = field(default_factory=dict)
     source: Path | None = None
+    joint_offsets: np.ndarray = field(default_factory=lambda: _readonly(np.zeros(4)))
+
+    # The encoder convention, stated once: the true joint angle is the reading plus the offset,
+    # q_i = q_i(read) + dq_i (model.md "A world unlike the model"). In a world file dq are the
+    # robot's true offsets (the simulator reports q - dq); in a model file, what the model believes.
+    def joints_from_encoders(self, q_read: np.ndarray) -> np.ndarray:
+        """Joint angles q = q_read + dq from encoder readings: (4,) -> (4,) [rad]."""
+        return np.asarray(q_read, dtype=float) + self.joint_offsets
+
+    def encoders_from_joints(self, q: np.ndarray) -> np.ndarray:
+        """Encoder readings q_read = q - dq of joint angles: (4,) -> (4,) [rad]."""
+        return np.asarray(q, dtype=float) - self.joint_offsets
 
 
 # --------------------------------------------------------------------------------------------
@@ -285,6 +377,41 @@ def _scenarios(value: Any, key: str) -> dict[str, tuple[float, ...]]:
     return out
 
 
+def _point(value: Any, key: str) -> tuple[float, ...]:
+    return _vector(3)(value, key)
+
+
+_LEG_SCHEMA: dict[str, _Checker] = {
+    "motor_point": _point,
+    "motor_axis_angle_deg": _number,
+    "arm_length": _positive,
+    "forearm_length": _positive,
+    "parallelogram_width": _positive,
+    "nacelle_point": _point,
+}
+
+
+def _legs(value: Any, key: str) -> tuple[dict[str, Any], ...] | None:
+    """``robot.legs``: None (absent: symmetric) or a list of 4 mappings with keys of LEG_KEYS."""
+    if value is None:
+        return None
+    if not isinstance(value, (list, tuple)) or len(value) != 4:
+        got = f"{len(value)} entries" if isinstance(value, (list, tuple)) else type(value).__name__
+        raise ParamError(key, f"expected a list of 4 mappings (legs 1..4), got {got}")
+    out = []
+    for i, leg in enumerate(value):
+        where = f"{key}[{i}]"
+        if leg is None:
+            leg = {}
+        if not isinstance(leg, Mapping):
+            raise ParamError(where, f"expected a mapping of {', '.join(LEG_KEYS)}, got {type(leg).__name__}")
+        for k in leg:
+            if k not in _LEG_SCHEMA:
+                raise ParamError(f"{where}.{k}", f"unknown key (known: {', '.join(LEG_KEYS)})")
+        out.append({k: _LEG_SCHEMA[k](v, f"{where}.{k}") for k, v in leg.items()})
+    return tuple(out)
+
+
 @dataclass(frozen=True)
 class _Optional:
     """A schema leaf that may be absent from the file; ``default`` (file units) is used then."""
@@ -308,8 +435,10 @@ _SCHEMA: dict[str, Any] = {
         "nacelle_half_width": _positive,
         "nacelle_half_depth": _positive,
         "kappa": _number,
+        "legs": _Optional(_legs, None),
     },
     "joint_limits_deg": _interval,
+    "joint_offsets_deg": _Optional(_vector(4), [0.0, 0.0, 0.0, 0.0]),
     "camera": {
         "width": _positive_int,
         "height": _positive_int,
@@ -401,6 +530,7 @@ def _build(checked: dict[str, Any], source: Path | None) -> Par4Params:
         nacelle_half_width=r["nacelle_half_width"],
         nacelle_half_depth=r["nacelle_half_depth"],
         kappa=r["kappa"],
+        legs=_leg_params(r["legs"]),
     )
     c = checked["camera"]
     camera = CameraParams(
@@ -422,7 +552,7 @@ def _build(checked: dict[str, Any], source: Path | None) -> Par4Params:
     def pose(v: tuple[float, ...]) -> np.ndarray:
         return _readonly(np.array([v[0], v[1], v[2], math.radians(v[3])]))
 
-    return Par4Params(
+    params = Par4Params(
         robot=robot,
         camera=camera,
         joint_limits=_readonly(np.radians(np.array(checked["joint_limits_deg"]))),
@@ -430,7 +560,35 @@ def _build(checked: dict[str, Any], source: Path | None) -> Par4Params:
         start_pose=pose(checked["start_pose"]),
         scenarios={name: pose(v) for name, v in checked["scenarios"].items()},
         source=source,
+        joint_offsets=_readonly(np.radians(np.array(checked["joint_offsets_deg"]))),
     )
+    _check_closure(params)
+    return params
+
+
+def _leg_params(legs: tuple[dict[str, Any], ...] | None) -> tuple[LegParams, ...]:
+    if legs is None:
+        return ()
+    out = []
+    for leg in legs:
+        kw = {k: v for k, v in leg.items() if k != "motor_axis_angle_deg"}
+        if "motor_axis_angle_deg" in leg:
+            kw["motor_axis_angle"] = math.radians(leg["motor_axis_angle_deg"])
+        out.append(LegParams(**kw))
+    return tuple(out)
+
+
+def _check_closure(params: Par4Params) -> None:
+    """Every leg must close (the IGM has a solution, seed eq. 6) at the start pose: a ParamError
+    names ``robot.legs[i]`` when leg i+1 has its own geometry, else ``robot``."""
+    from .geometry import UnreachablePoseError, igm  # geometry imports this module
+
+    try:
+        igm(params.robot, params.start_pose)
+    except UnreachablePoseError as exc:
+        leg = exc.leg - 1
+        own = params.robot.legs and not params.robot.legs[leg].is_empty
+        raise ParamError(f"robot.legs[{leg}]" if own else "robot", f"cannot close at start_pose ({exc})") from None
 
 
 def load_params(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> Par4Params:
@@ -462,20 +620,27 @@ def load_params(path: str | Path | None = None, overrides: Mapping[str, Any] | N
     return _build(_check(_SCHEMA, raw, ""), p.resolve())
 
 
+def params_from_dict(raw: Mapping[str, Any], source: Path | None = None) -> Par4Params:
+    """Validate a mapping in the file's layout and units (as :func:`load_params` does a file's)."""
+    return _build(_check(_SCHEMA, copy.deepcopy(dict(raw)), ""), source)
+
+
 def params_to_dict(p: Par4Params) -> dict[str, Any]:
     """The parameters in the file's layout and units (metres, degrees): JSON/YAML-ready.
 
-    ``load_params`` of a YAML dump of this dict gives back the same parameters.
+    ``load_params`` of a YAML dump of this dict gives back the same parameters. Angles are
+    rounded to 1e-12 deg, so that an angle read from a file (a few digits) is written back as it
+    was, not as the nearest float to degrees(radians(value)).
     """
     r, c, w = p.robot, p.camera, p.workspace
 
     def pose(v: np.ndarray) -> list[float]:
-        return [float(v[0]), float(v[1]), float(v[2]), math.degrees(float(v[3]))]
+        return [float(v[0]), float(v[1]), float(v[2]), _deg(float(v[3]))]
 
     return {
         "robot": {
             "motor_radius": r.motor_radius,
-            "motor_angle_offset_deg": math.degrees(r.motor_angle_offset),
+            "motor_angle_offset_deg": _deg(r.motor_angle_offset),
             "arm_length": r.arm_length,
             "forearm_length": r.forearm_length,
             "parallelogram_width": r.parallelogram_width,
@@ -484,8 +649,10 @@ def params_to_dict(p: Par4Params) -> dict[str, Any]:
             "nacelle_half_width": r.nacelle_half_width,
             "nacelle_half_depth": r.nacelle_half_depth,
             "kappa": r.kappa,
+            **({"legs": [_leg_to_dict(leg) for leg in r.legs]} if not r.symmetric else {}),
         },
-        "joint_limits_deg": [math.degrees(float(a)) for a in p.joint_limits],
+        "joint_limits_deg": [_deg(float(a)) for a in p.joint_limits],
+        "joint_offsets_deg": [_deg(float(a)) for a in p.joint_offsets],
         "camera": {
             "width": c.width,
             "height": c.height,
@@ -494,15 +661,32 @@ def params_to_dict(p: Par4Params) -> dict[str, Any]:
             "cx": c.cx,
             "cy": c.cy,
             "position": [float(v) for v in c.position],
-            "rpy_deg": [math.degrees(a) for a in c.rpy],
+            "rpy_deg": [_deg(a) for a in c.rpy],
             "distortion": [float(v) for v in c.distortion],
         },
         "workspace": {
             "x": list(w.x),
             "y": list(w.y),
             "z": list(w.z),
-            "theta_deg": [math.degrees(a) for a in w.theta],
+            "theta_deg": [_deg(a) for a in w.theta],
         },
         "start_pose": pose(p.start_pose),
         "scenarios": {name: pose(v) for name, v in p.scenarios.items()},
     }
+
+
+def _leg_to_dict(leg: LegParams) -> dict[str, Any]:
+    """One ``robot.legs`` entry in file units, only the keys the leg overrides."""
+    out: dict[str, Any] = {}
+    for k in LEG_KEYS:
+        name = "motor_axis_angle" if k == "motor_axis_angle_deg" else k
+        v = getattr(leg, name)
+        if v is None:
+            continue
+        out[k] = _deg(v) if name == "motor_axis_angle" else (list(v) if isinstance(v, tuple) else v)
+    return out
+
+
+def _deg(a: float) -> float:
+    """An angle [rad] in degrees, rounded to 1e-12 deg (see :func:`params_to_dict`)."""
+    return round(math.degrees(float(a)), 12)

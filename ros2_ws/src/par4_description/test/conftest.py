@@ -33,6 +33,18 @@ def tilted_params() -> Par4Params:
     return load_params(overrides=tilted_camera_overrides())
 
 
+PERLEG_SEEDS = (11, 12, 13)
+
+
+@pytest.fixture(scope="session")
+def perleg_worlds(params: Par4Params) -> list[Par4Params]:
+    """Per-leg geometries drawn around the default file (par4 world's default magnitudes: +-5 mm on
+    every length and point coordinate, +-0.5 deg on the motor axes, camera +-1 deg / +-10 mm)."""
+    from par4_description.world import draw_world
+
+    return [draw_world(params, seed) for seed in PERLEG_SEEDS]
+
+
 @pytest.fixture(scope="session")
 def poses(params: Par4Params) -> np.ndarray:
     """The start pose followed by N_RANDOM poses drawn in the workspace (seeded)."""

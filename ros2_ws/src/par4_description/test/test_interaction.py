@@ -2,7 +2,9 @@
 
 Step h = 1e-6 on each component of X (m or rad), five-point central stencil; agreement
 ||J - J_fd|| / ||J_fd|| < 1e-6 per leg (D_inv rows, M_i) or per edge (cL, pL, N), at the start pose
-and at 50 seeded random poses of the workspace, with the default camera and with a tilted one.
+and at 50 seeded random poses of the workspace, with the default camera, with a tilted one, and on
+three drawn per-leg geometries (each leg its own P_i, alpha_i, l_i, L_i, H_i, b_i; camera off by
+up to 1 deg / 10 mm).
 (The three-point stencil's h^2 error alone reaches 3e-6 on pixel normals of lines that pass near the
 pixel origin, where p_n is strongly curved: model.md "Control"; the five-point one removes it.)
 """
@@ -40,8 +42,11 @@ def fd(f, X: np.ndarray) -> np.ndarray:
     return np.stack(cols, axis=-1)
 
 
-@pytest.fixture(params=["default", "tilted"])
-def any_params(request, params, tilted_params):
+@pytest.fixture(params=["default", "tilted", "perleg0", "perleg1", "perleg2"])
+def any_params(request, params, tilted_params, perleg_worlds):
+    """The default file, a tilted camera, and three drawn per-leg geometries (conftest.perleg_worlds)."""
+    if request.param.startswith("perleg"):
+        return perleg_worlds[int(request.param[-1])]
     return params if request.param == "default" else tilted_params
 
 

@@ -12,8 +12,11 @@ from par4_description import lines
 from par4_description.camera import CameraModel
 
 
-@pytest.fixture(params=["default", "tilted"])
-def any_params(request, params, tilted_params):
+@pytest.fixture(params=["default", "tilted", "perleg0", "perleg1", "perleg2"])
+def any_params(request, params, tilted_params, perleg_worlds):
+    """The default file, a tilted camera, and three drawn per-leg geometries (conftest.perleg_worlds)."""
+    if request.param.startswith("perleg"):
+        return perleg_worlds[int(request.param[-1])]
     return params if request.param == "default" else tilted_params
 
 

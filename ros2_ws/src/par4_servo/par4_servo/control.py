@@ -314,8 +314,9 @@ class Controller:
         if not math.isfinite(sum(qdot.tolist())):
             return self.output(ServoState.HOLDING, [*reasons, Reason.MODEL_ERROR], "qdot not finite", **info)
         # Singularities: cond(N) and the serial singularity of each leg (D_inv's denominator).
-        # |y_p . u_i| from D_inv's rows: |D_inv,i[:3]| = |u_i| / (l |y_p . u_i|) (seed eq. 13).
-        yu_min = 1.0 / (params.robot.arm_length * math.sqrt(max(a * a + b * b + c * c for a, b, c, _ in Dinv.tolist())))
+        # |y_p . u_i| from D_inv's rows: |D_inv,i[:3]| = |u_i| / (l_i |y_p . u_i|) (seed eq. 13).
+        yu_min = min(1.0 / (l_i * math.sqrt(a * a + b * b + c * c))
+                     for l_i, (a, b, c, _) in zip(params.robot.arm_lengths.tolist(), Dinv.tolist(), strict=True))
         s_sing = min(ramp_scale(cond, cfg.cond_slowdown, cfg.cond_halt),
                      ramp_scale(yu_min, cfg.yu_slowdown, cfg.yu_halt))
         if s_sing <= 0.0:

@@ -157,13 +157,14 @@ def leg_geometry(params: Par4Params, q: np.ndarray, n_c: np.ndarray, valid: np.n
     # Closure of each chain (seed eq. 6): |A_i1 B_i1 - L u_i| [m], the ball-joint mismatch; it also
     # holds ||C1 - C4| - h| (leg 1) and is 0 for leg 4 (which gives C4). A leg with a lost edge has
     # no u_i: its length mismatch ||A_i1 B_i1| - L| only, and the implied direction replaces u_i.
+    fore = robot.forearm_lengths[:, None]  # L_i
     if all_legs:
-        r = d - robot.forearm_length * u_b
+        r = d - fore * u_b
         closure = math.sqrt(float((r * r).sum(axis=1).max()))
     else:
         length = np.sqrt((d * d).sum(axis=1))
-        r = d - robot.forearm_length * u_b
-        mismatch = np.where(both, np.sqrt((r * r).sum(axis=1)), np.abs(length - robot.forearm_length))
+        r = d - fore * u_b
+        mismatch = np.where(both, np.sqrt((r * r).sum(axis=1)), np.abs(length - robot.forearm_lengths))
         closure = float(mismatch.max())
         u_b = np.where(both[:, None], u_b, d / length[:, None])
         u_c = u_b @ cRb.T
@@ -218,16 +219,17 @@ class FastConstants:
         Q[2, 3:, :3] = 0.5 * K
         Q[3, 3:, 3:] = K @ K.T
         self.quad = np.ascontiguousarray(Q.transpose(1, 0, 2).reshape(6, 24))
-        # [cos q_i, sin q_i] @ arm_basis[i] = (l x_pi, y_pi, l cRb x_pi) (seed Sec. II, eq. 5).
+        # [cos q_i, sin q_i] @ arm_basis[i] = (l_i x_pi, y_pi, l_i cRb x_pi) (seed Sec. II, eq. 5).
         rad, mz = robot.radial, np.array([0.0, 0.0, -1.0])
         basis = np.zeros((4, 2, 9))
         basis[:, 0, 0:3], basis[:, 1, 0:3] = rad, mz  # x_p = cos q rad + sin q (-z)
         basis[:, 0, 3:6], basis[:, 1, 3:6] = mz, -rad  # y_p = cos q (-z) - sin q rad
-        basis[:, :, 0:3] *= robot.arm_length
+        basis[:, :, 0:3] *= robot.arm_lengths[:, None, None]
         basis[:, :, 6:9] = basis[:, :, 0:3] @ cam.cRb.T
         self.arm_basis = basis
-        # A_i1 = P_i - (H/2) z_pi + l x_pi, in F_c: A0_c + l cRb x_pi.
-        self.A0_c = (robot.P - 0.5 * robot.parallelogram_width * robot.z_p) @ cam.cRb.T + cam.ctb
+        # A_i1 = P_i - (H_i/2) z_pi + l_i x_pi, in F_c: A0_c + l_i cRb x_pi.
+        self.A0_c = (robot.P - (0.5 * robot.parallelogram_widths)[:, None] * robot.z_p) @ cam.cRb.T + cam.ctb
+        self.fore_b = robot.forearm_lengths[:, None].copy()  # L_i
         self.P_minus_b = robot.P - robot.b
         self.eps_h_list = robot.eps_h.tolist()
 
@@ -275,7 +277,7 @@ def leg_geometry_all(const: FastConstants, q: np.ndarray, n_c: np.ndarray) -> tu
     np.cos(q, out=cs[:, 0, 0])
     np.sin(q, out=cs[:, 0, 1])
     xy = (cs @ const.arm_basis)[:, 0]  # (4, 9): l x_p, y_p, l cRb x_p
-    B = (const.P_minus_b + xy[:, 0:3] + params.robot.forearm_length * u_b).tolist()  # C1 row 0, C4 row 3
+    B = (const.P_minus_b + xy[:, 0:3] + const.fore_b * u_b).tolist()  # C1 row 0, C4 row 3
     c1x, c1y, _ = B[0]
     c4x, c4y, c4z = B[3]
     d0, d1 = c1x - c4x, c1y - c4y

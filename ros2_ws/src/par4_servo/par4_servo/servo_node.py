@@ -231,6 +231,8 @@ class ServoNode(Node):
     def _on_joints(self, msg: JointState) -> None:
         self.watchdog.joints_received(self.steady.now().nanoseconds)
         q, why = joints_from_msg(msg)
+        if q is not None:  # encoder readings -> joint angles (the model's joint_offsets_deg)
+            q = self.model.joints_from_encoders(q)
         t = stamp_ns(msg.header.stamp)
         self.joints.append((t, q, why))
         self._newest_joints_ns = t if self._newest_joints_ns is None else max(self._newest_joints_ns, t)

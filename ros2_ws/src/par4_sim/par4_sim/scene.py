@@ -105,9 +105,9 @@ def plate_outlines(robot: RobotParams, margin: float) -> tuple[np.ndarray, np.nd
 
     Each part translates without rotating (b_i and z_pi are fixed in F_b), so its outline relative
     to its centre is constant: the convex hull of its centre and its four ball joints
-    B_ij - C = b_i -/+ (H/2) z_pi, moved out by ``margin``.
+    B_ij - C = b_i -/+ (H_i/2) z_pi, moved out by ``margin``.
     """
-    half = 0.5 * robot.parallelogram_width * motor_axes(robot)  # (4, 3)
+    half = (0.5 * robot.parallelogram_widths)[:, None] * motor_axes(robot)  # (4, 3)
     out = []
     for legs in ((2, 3), (0, 1)):  # C4 part holds legs 3, 4; C1 part legs 1, 2
         pts = [np.zeros(2)]

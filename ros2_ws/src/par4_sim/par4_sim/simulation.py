@@ -144,7 +144,7 @@ class Simulation:
         self._ca, self._sa = np.cos(r.alpha), np.sin(r.alpha)
         self._b = np.asarray(r.b, dtype=float)
         self._eps_h = np.asarray(r.eps, dtype=float) * r.nacelle_rod
-        self._L, self._L2, self._inv_2L = r.forearm_length, r.forearm_length**2, 0.5 / r.forearm_length
+        self._L, self._L2, self._inv_2L = r.forearm_lengths, r.forearm_lengths**2, 0.5 / r.forearm_lengths
         self.steps = 0
         self.refused = 0
 
@@ -257,9 +257,9 @@ class Simulation:
         return fgm(self.robot, q, self.X)
 
     def _arm_ends(self, q: np.ndarray) -> np.ndarray:
-        """A_i = P_i + l x_pi(q_i) in F_b (seed eq. 5): (4,) -> (4, 3)."""
+        """A_i = P_i + l_i x_pi(q_i) in F_b (seed eq. 5): (4,) -> (4, 3)."""
         cq, sq = np.cos(q), np.sin(q)
-        return self._P + self.robot.arm_length * np.stack((cq * self._ca, cq * self._sa, -sq), axis=1)
+        return self._P + self.robot.arm_lengths[:, None] * np.stack((cq * self._ca, cq * self._sa, -sq), axis=1)
 
     def step(self, dt: float) -> StepInfo:
         """Advance by dt [s] (> 0) with the command acting at the start of the step."""

@@ -106,12 +106,12 @@ class PosePredictor:
         self.last_pose: np.ndarray | None = None
         self._last: tuple[np.ndarray, Prediction] | None = None
         r, cam = params.robot, self.camera
-        half = 0.5 * r.parallelogram_width * r.z_p  # A_i1 = A_i - half_i, B_i1 = B_i - half_i
+        half = (0.5 * r.parallelogram_widths)[:, None] * r.z_p  # A_i1 = A_i - half_i, B_i1 = B_i - half_i
         cRb = np.asarray(cam.cRb, dtype=float)
         self._cRb = cRb
-        self._A0 = (r.P - half) @ cRb.T + cam.ctb  # A_i1 in F_c at q = 0 without the arm: + l (c_q r_i - s_q e_z)
-        self._rad = r.arm_length * (r.radial @ cRb.T)
-        self._ez = r.arm_length * cRb[:, 2]
+        self._A0 = (r.P - half) @ cRb.T + cam.ctb  # A_i1 in F_c at q = 0 without the arm: + l_i (c_q r_i - s_q e_z)
+        self._rad = r.arm_lengths[:, None] * (r.radial @ cRb.T)  # l_i
+        self._ez = r.arm_lengths[:, None] * cRb[:, 2]
         self._B0 = (r.b - half) @ cRb.T + cam.ctb  # B_i1 in F_c at X = 0: + cRb (x, y, z) + eps_i h cRb y_e
         self._eh = r.eps_h[:, None].copy()
         self._radius = float(r.leg_radius)

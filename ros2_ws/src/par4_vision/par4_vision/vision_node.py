@@ -136,6 +136,7 @@ class VisionNode(Node):
         if q is None:
             self._warn("joints", f"ignoring a joint state: {why}")
             return
+        q = self.model.joints_from_encoders(q)  # encoder readings -> joint angles (joint_offsets_deg)
         t = stamp_ns(msg.header.stamp)
         newest = len(self.joints) == 0 or t > self.joints.newest_stamp()
         self.joints.add(t, q)

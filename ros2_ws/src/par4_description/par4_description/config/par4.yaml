@@ -12,7 +12,11 @@ robot:
   nacelle_half_width: 0.05       # w [m], b_1 = (w, e, 0)
   nacelle_half_depth: 0.05       # e [m]
   kappa: 4.0                     # end-effector rotation beta = kappa theta (display only)
+  # legs:                        # optional, 4 entries (legs 1..4); each key overrides the symmetric value:
+  # - {motor_point: [x, y, z], motor_axis_angle_deg: a, arm_length: l, forearm_length: L,
+  #    parallelogram_width: H, nacelle_point: [x, y, z]}   # P_i, alpha_i, l_i, L_i, H_i, b_i [m, deg]
 joint_limits_deg: [-20.0, 90.0]  # [min, max] of every q_i [deg]; the workspace box needs [-6.1, 77.6]
+joint_offsets_deg: [0.0, 0.0, 0.0, 0.0]  # encoder offsets dq_i [deg]: true q_i = reading + dq_i; optional
 camera:
   width: 640                     # [px]
   height: 480                    # [px]
