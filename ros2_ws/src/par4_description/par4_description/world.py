@@ -46,38 +46,37 @@ class WorldMagnitudes:
 
 
 def _perturbed_dict(model: Par4Params, rng: np.random.Generator, m: WorldMagnitudes) -> dict:
-    def u(half: float, n: int | None = None):
-        return rng.uniform(-half, half, n) if n is not None else float(rng.uniform(-half, half))
-
-    def mm(v):  # metres to 0.1 um, degrees and px to 1e-6 (a readable file; far below any effect)
-        return [round(float(x), 7) for x in v] if np.ndim(v) else round(float(v), 7)
-
-    def deg(v):
-        return [round(float(x), 6) for x in v] if np.ndim(v) else round(float(v), 6)
+    def pert(base, half: float, digits: int):
+        """base + U(-half, half), rounded to ``digits`` decimals (a readable file; 0.1 um and 1e-6 deg
+        are far below any effect); the model's value itself when half is 0. Every quantity draws
+        whatever its magnitude, so a world drawn with one magnitude set to 0 is otherwise the same."""
+        b = np.asarray(base, dtype=float)
+        v = rng.uniform(-1.0, 1.0, b.shape) * half
+        if half == 0.0:
+            return b.tolist()
+        return np.round(b + v, digits).tolist()
 
     d = params_to_dict(model)
     r = model.robot
     legs = []
     for i in range(4):
         legs.append({
-            "motor_point": mm(r.P[i] + u(m.point, 3)),
-            "motor_axis_angle_deg": deg(math.degrees(float(r.alpha[i])) + u(m.axis_angle_deg)),
-            "arm_length": mm(r.arm_lengths[i] + u(m.length)),
-            "forearm_length": mm(r.forearm_lengths[i] + u(m.length)),
-            "parallelogram_width": mm(r.parallelogram_widths[i] + u(m.length)),
-            "nacelle_point": mm(r.b[i] + u(m.point, 3)),
+            "motor_point": pert(r.P[i], m.point, 7),
+            "motor_axis_angle_deg": pert(math.degrees(float(r.alpha[i])), m.axis_angle_deg, 6),
+            "arm_length": pert(r.arm_lengths[i], m.length, 7),
+            "forearm_length": pert(r.forearm_lengths[i], m.length, 7),
+            "parallelogram_width": pert(r.parallelogram_widths[i], m.length, 7),
+            "nacelle_point": pert(r.b[i], m.point, 7),
         })
     d["robot"]["legs"] = legs
-    d["robot"]["nacelle_rod"] = mm(r.nacelle_rod + u(m.length))
-    d["joint_offsets_deg"] = deg(np.degrees(model.joint_offsets) + u(m.joint_offset_deg, 4))
+    d["robot"]["nacelle_rod"] = pert(r.nacelle_rod, m.length, 7)
+    d["joint_offsets_deg"] = pert(d["joint_offsets_deg"], m.joint_offset_deg, 6)
     c = d["camera"]
-    c["position"] = mm(np.asarray(c["position"]) + u(m.camera_position, 3))
-    c["rpy_deg"] = deg(np.asarray(c["rpy_deg"]) + u(m.camera_angle_deg, 3))
-    c["fx"], c["fy"] = deg(c["fx"] + u(m.focal_px)), deg(c["fy"] + u(m.focal_px))
-    c["cx"], c["cy"] = deg(c["cx"] + u(m.principal_px)), deg(c["cy"] + u(m.principal_px))
-    dist = list(c["distortion"])
-    dist[0] = deg(dist[0] + u(m.k1))
-    c["distortion"] = dist
+    c["position"] = pert(c["position"], m.camera_position, 7)
+    c["rpy_deg"] = pert(c["rpy_deg"], m.camera_angle_deg, 6)
+    c["fx"], c["fy"] = pert(c["fx"], m.focal_px, 6), pert(c["fy"], m.focal_px, 6)
+    c["cx"], c["cy"] = pert(c["cx"], m.principal_px, 6), pert(c["cy"], m.principal_px, 6)
+    c["distortion"] = [pert(c["distortion"][0], m.k1, 6), *c["distortion"][1:]]
     return d
 
 
@@ -121,7 +120,8 @@ def world_header(model_file: str | Path, seed: int, magnitudes: WorldMagnitudes)
     m = magnitudes
     return "\n".join([
         "# Par4 world: the robot and camera the simulator stands for (not the model the servo uses).",
-        f"# Drawn by `par4 world` from {model_file} with seed {seed} (numpy default_rng), uniform errors:",
+        f"# Drawn by `par4 world` with seed {seed} (numpy default_rng) from the model {model_file}",
+        "# with independent uniform errors in [-m, m]:",
         f"#   lengths l_i L_i H_i h +-{m.length * 1e3:g} mm, points P_i b_i +-{m.point * 1e3:g} mm per coordinate,",
         f"#   motor axis angles +-{m.axis_angle_deg:g} deg, joint encoder offsets +-{m.joint_offset_deg:g} deg,",
         f"#   camera +-{m.camera_angle_deg:g} deg (roll, pitch, yaw), +-{m.camera_position * 1e3:g} mm per coordinate,",
