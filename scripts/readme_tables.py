@@ -17,9 +17,11 @@ from par4_sim import node_params as sim_params
 from par4_vision import node_params as vision_params
 
 TOPICS = [
-    (names.JOINT_STATES, "sensor_msgs/JointState", "sim", "vision, servo", "q1..q4 position [rad], velocity [rad/s]"),
+    (names.JOINT_STATES, "sensor_msgs/JointState", "sim", "vision, servo",
+     "q1..q4 encoder reading [rad] (true q - joint_offsets), velocity [rad/s]"),
     (names.IMAGE, "sensor_msgs/Image", "sim", "vision", "mono8 640x480 camera image"),
-    (names.CAMERA_INFO, "sensor_msgs/CameraInfo", "sim", "vision", "K of the parameter file, same stamp as the image"),
+    (names.CAMERA_INFO, "sensor_msgs/CameraInfo", "sim", "vision",
+     "K and plumb_bob D of the world, same stamp as the image"),
     (names.GROUND_TRUTH_POSE, "geometry_msgs/PoseStamped", "sim", "demo, report", "true C4 pose, theta as yaw"),
     (names.ROBOT_MARKERS, "visualization_msgs/MarkerArray", "sim", "Foxglove, RViz", "arms, 8 legs, nacelle, camera"),
     (names.LEG_EDGES, "par4_interfaces/LegEdges", "vision", "servo", "8 edges, stamped with their image"),

@@ -14,9 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from par4_description.params import Par4Params
+from par4_description.params import Par4Params, load_params
 
-__all__ = ["ParamSpec", "SCHEMA", "RUNTIME", "SimNodeConfig", "check_value", "sim_config_from", "initial_pose"]
+__all__ = ["ParamSpec", "SCHEMA", "RUNTIME", "SimNodeConfig", "check_value", "sim_config_from", "initial_pose",
+           "load_world"]
 
 MODES = ("realtime", "lockstep")
 
@@ -103,6 +104,14 @@ SCHEMA: tuple[ParamSpec, ...] = (
         _rate(2000.0),
     ),
     ParamSpec("marker_rate", 10.0, "robot_markers rate [Hz] (wall clock)", _rate(100.0)),
+    # The world: the robot and camera simulated
+    ParamSpec(
+        "world_file",
+        "",
+        "parameter file of the simulated robot and camera (e.g. from par4 world): rendering, joint states "
+        "(encoder offsets), camera_info, ground truth; '' = the model (params_file and its keys)",
+        _string,
+    ),
     # Initial state
     ParamSpec(
         "initial_pose", None, "initial pose of C4 [x, y, z (m), theta (deg)]; empty: the file's start_pose", _pose
@@ -197,6 +206,7 @@ class SimNodeConfig:
     marker_rate: float
     initial_pose: tuple[float, ...] | None
     initial_scenario: str
+    world_file: str
     velocity_limit: float
     acceleration_limit: float
     command_timeout: float
@@ -252,3 +262,12 @@ def initial_pose(config: SimNodeConfig, params: Par4Params) -> np.ndarray:
         return np.array(params.start_pose, dtype=float)
     x, y, z, th = config.initial_pose
     return np.array([x, y, z, math.radians(th)])
+
+
+def load_world(config: SimNodeConfig, model: Par4Params) -> Par4Params:
+    """The simulated robot and camera: ``world_file`` (read as it is: the model's ROS parameter
+    overrides are the model's), or the model itself when it is ''. Raises ParamError naming the
+    file or key."""
+    if not config.world_file:
+        return model
+    return load_params(config.world_file)

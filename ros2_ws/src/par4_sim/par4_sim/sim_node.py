@@ -3,6 +3,9 @@
 Publishes joint_states, camera/image_raw + camera/camera_info (same stamp), ground_truth/pose and
 robot_markers; takes servo/commands (realtime) or servo/status (lockstep, see
 docs/CONTRIBUTING-helpers.md). Parameters: :mod:`par4_sim.node_params` and the model file keys.
+The robot and camera simulated are the world (``world_file``, default the model): the images, the
+joint states (encoder readings q - dq, :meth:`par4_description.params.Par4Params.encoders_from_joints`),
+camera_info (K and plumb_bob D) and the ground truth are the world's.
 
 Publish path (sized for a 500 Hz camera): every outgoing message is built once and updated in place;
 the image goes out as its CDR bytes (:mod:`par4_description.image_cdr`, ``Publisher.publish(bytes)``):
@@ -88,6 +91,9 @@ class SimNode(Node):
             except Exception as exc:  # rclpy's InvalidParameterTypeException: 250 given for a double...
                 raise ValueError(f"{spec.name}: invalid value ({exc})") from None
         self.cfg = node_params.sim_config_from(values)
+        # The world (robot and camera simulated): everything this node simulates, renders and
+        # publishes comes from it; the model file is the world when no world_file is given.
+        self.params = node_params.load_world(self.cfg, self.params)
         self._peers_since: float | None = None  # lockstep: when the peers were first all present
         self.add_on_set_parameters_callback(self._on_set_parameters)
         X0 = node_params.initial_pose(self.cfg, self.params)
@@ -99,7 +105,7 @@ class SimNode(Node):
             width=cam.width,
             height=cam.height,
             distortion_model="plumb_bob",
-            d=[0.0] * 5,
+            d=[float(v) for v in cam.D],
             k=[float(v) for v in np.asarray(cam.K).ravel()],
             r=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
             p=[cam.fx, 0.0, cam.cx, 0.0, 0.0, cam.fy, cam.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
@@ -155,7 +161,8 @@ class SimNode(Node):
             self._next_cam_ns = self.t0_ns
         self.create_timer(1.0 / self.cfg.marker_rate, self._publish_markers)
         self.get_logger().info(
-            f"par4 sim: {self.cfg.mode}, camera {self.cfg.camera_rate:g} Hz, joint states "
+            f"par4 sim: world {self.cfg.world_file or 'the model file'}, {self.cfg.mode}, "
+            f"camera {self.cfg.camera_rate:g} Hz, joint states "
             f"{self.cfg.joint_state_rate:g} Hz, start pose {np.round(X0[:3], 4).tolist()} m "
             f"theta {math.degrees(X0[3]):.3f} deg, q {np.degrees(self.sim.q).round(3).tolist()} deg"
         )

@@ -107,7 +107,8 @@ def validate_command(values: Sequence[float] | np.ndarray) -> tuple[np.ndarray |
 class Simulation:
     """The true state of the simulated robot (see the module docstring).
 
-    params: the model; X0 (4,): initial pose (x, y, z [m], theta [rad]); config: limits and timing.
+    params: the simulated robot (the world); X0 (4,): initial pose (x, y, z [m], theta [rad]);
+    config: limits and timing. ``q`` is the true joint state; :meth:`measured_q` what the encoders read.
     Raises ValueError if X0 is unreachable or its joints are outside the limits.
     """
 
@@ -296,10 +297,12 @@ class Simulation:
 
     # -- measurements -------------------------------------------------------------------------
     def measured_q(self) -> np.ndarray:
-        """Encoder reading: q plus Gaussian noise of ``config.encoder_noise`` [rad] (a new draw per call)."""
+        """Encoder reading: q - dq (the parameters' joint_offsets, ``Par4Params.encoders_from_joints``)
+        plus Gaussian noise of ``config.encoder_noise`` [rad] (a new draw per call)."""
+        q = self.params.encoders_from_joints(self.q)
         if self.config.encoder_noise > 0.0:
-            return self.q + self._rng.normal(0.0, self.config.encoder_noise, 4)
-        return self.q.copy()
+            return q + self._rng.normal(0.0, self.config.encoder_noise, 4)
+        return q
 
 
 class Lockstep:
