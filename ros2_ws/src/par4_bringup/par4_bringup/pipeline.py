@@ -66,7 +66,8 @@ class PipelineConfig:
 class PipelineRun:
     """What one run recorded, one row per frame (before that frame's command is integrated).
 
-    t (n,) [s]; X (n, 4) true pose in the world; q (n, 4) true joints; q_meas (n, 4) encoders;
+    t (n,) [s]; X (n, 4) true pose in the world; q (n, 4) true joints; q_meas (n, 4) the encoders as
+    the model reads them (reading + the model's joint_offsets);
     qdot (n, 4) commands; error_norm (n,); state (n,) ServoState values; valid (n, 8) edges the
     vision reported valid; used (n, 8) edges the servo used; reasons: the distinct status reasons
     in order; outcome: "converged", "stopped: <why>" (the ``stop`` hook), "timeout" or
@@ -117,7 +118,7 @@ def teach_goal(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: 
     """
     X_goal = np.asarray(X_goal, dtype=float)
     sim = Simulation(world, X_goal, SimConfig())
-    q_meas = sim.measured_q()
+    q_meas = model.joints_from_encoders(sim.measured_q())  # as the nodes read the encoders
     prediction = PosePredictor(model).predict(q_meas)
     frames = 1 if noise == 0.0 else 16
     n_c = np.zeros((4, 2, 3))
@@ -178,7 +179,7 @@ class Pipeline:
     def frame(self) -> tuple[np.ndarray, Any, ServoOutput]:
         """Frame k: encoders, image, edges, command. -> (q_meas, EdgeSet, ServoOutput); nothing integrated yet."""
         t = self.k * self.period
-        q_meas = self.sim.measured_q()
+        q_meas = self.model.joints_from_encoders(self.sim.measured_q())  # the encoders as the nodes read them
         image = self.renderer.render(self.sim.q, self.sim.X, t).image
         try:
             prediction = self.predictor.predict(q_meas)

@@ -1,0 +1,275 @@
+"""Robustness to calibration errors (issue 13): a world unlike the model, through images and the vision.
+
+    .venv/bin/python benchmarks/robustness.py                       # 20 worlds x 3 goals, k1 +-0.05 and k1 = 0
+    .venv/bin/python benchmarks/robustness.py --worlds 4 --goals 0  # quicker
+
+Worlds: ``par4_description.world.draw_world`` around the packaged model with seeds 1..N at the
+default magnitudes of ``par4 world`` (+-5 mm on every length and point coordinate, +-0.5 deg motor
+axes and joint encoder offsets, camera +-1 deg / +-10 mm, k1 in +-0.05), and the same draws with
+k1 = 0 (the vision does not undistort yet, so a world with k1 != 0 adds a lens error the model
+cannot represent). The vision and the servo use the nominal model throughout. Goals: the seed's
+general scenario and ``--goals`` random poses of the workspace per world (leg axes >= 10 R from
+the camera centre), all from the start pose. Final pose error in the world, for each goal, of
+
+(a) joint-space control: the encoders are driven to q* = IGM_model(goal) (the model's readings,
+    q_read = q* - dq_model); the world robot then stands at FGM_world(q_read + dq_world): pure maths;
+(b) leg-edge servoing to a goal taught in the world: the world robot placed at the goal pose, its
+    image tracked by the vision (on the model) gives s* (``par4_bringup.pipeline.teach_goal``);
+(c) leg-edge servoing to s* computed by the model at the goal pose (``model_goal``).
+
+(b) and (c) run ``par4_bringup.pipeline`` (sim + renderer on the world, tracker + controller on the
+model, the nodes' defaults, lockstep at 250 Hz) until the servo says converged for 0.5 s, or
+||e|| has settled (median over 1 s within 5 % of the second before and below 5 % of the initial
+||e||, as ``par4 demo``), or ``--duration`` s. The same with ideal features (the world's edges at
+the true state, no image: the reference of model.md) is given beside them. Two worker processes.
+
+Writes benchmarks/results/robustness.json (every run, the CPU, clock and load) and prints tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing
+import os
+import platform
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+from par4_bringup.pipeline import PipelineConfig, model_goal, run_pipeline, teach_goal
+from par4_description.camera import CameraModel
+from par4_description.geometry import FGMNotConvergedError, fgm, igm, random_poses, wrap_angle
+from par4_description.lines import model_edges
+from par4_description.params import Par4Params, load_params
+from par4_description.world import WorldMagnitudes, draw_world
+from par4_servo.control import Controller
+from par4_servo.goal import goal_from_edges
+from par4_servo.node_params import SCHEMA as SERVO_SCHEMA
+from par4_servo.node_params import servo_config
+from par4_servo.status import ServoState
+from par4_sim.simulation import SimConfig, Simulation
+
+RESULTS = Path(__file__).resolve().parent / "results" / "robustness.json"
+TARGET_MM, TARGET_DEG = 0.1, 0.01  # case (b), every world
+CAMERA_RATE = 250.0
+
+
+class Settled:
+    """Stop hook: ||e|| at its floor (the demo's rule), median over ``window`` s within 5 % of the
+    ``window`` s before and below 5 % of the first servoing ||e||."""
+
+    def __init__(self, window: float = 1.0) -> None:
+        self.window = window
+        self.hist: list[tuple[float, float]] = []
+        self.e0: float | None = None
+
+    def __call__(self, t: float, out) -> str | None:
+        if out.state != ServoState.SERVOING:
+            return None
+        e = float(out.error_norm)
+        self.e0 = e if self.e0 is None else self.e0
+        self.hist.append((t, e))
+        if t - self.hist[0][0] < 2.0 * self.window:
+            return None
+        recent = [v for s, v in self.hist if s >= t - self.window]
+        before = [v for s, v in self.hist if t - 2.0 * self.window <= s < t - self.window]
+        now, prev = float(np.median(recent)), float(np.median(before))
+        if now < 0.05 * self.e0 and now > 0.95 * prev:
+            return f"settled at ||e|| {now:.2e}"
+        return None
+
+
+def pose_error(X: np.ndarray, goal: np.ndarray) -> tuple[float, float]:
+    """(|C4 - C4*| [mm], |theta - theta*| [deg])."""
+    return float(np.linalg.norm(X[:3] - goal[:3]) * 1e3), float(abs(math.degrees(wrap_angle(X[3] - goal[3]))))
+
+
+def joint_space(world: Par4Params, model: Par4Params, goal: np.ndarray) -> dict:
+    """(a): the encoders at the model's readings of IGM_model(goal); the world stands at its FGM."""
+    q_read = model.encoders_from_joints(igm(model.robot, goal))
+    try:
+        X = fgm(world.robot, world.joints_from_encoders(q_read), goal)
+    except FGMNotConvergedError as exc:
+        return {"outcome": f"failed: {exc}"}
+    mm, deg = pose_error(X, goal)
+    return {"outcome": "exact", "error_mm": mm, "error_deg": deg}
+
+
+def ideal_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bool, duration: float) -> dict:
+    """(b) or (c) with ideal features: the world's image lines at the true state (pinhole, lens
+    distortion removed exactly), read by the model's K; the robot is the sim's (limits, FGM)."""
+    cam_w, cam_m = CameraModel(world.camera), CameraModel(model.camera)
+    valid = np.ones((4, 2), dtype=bool)
+
+    def features(q: np.ndarray, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n_p = model_edges(world, q, X, camera=cam_w).n_p
+        return cam_m.camera_line_from_pixel(n_p), n_p
+
+    def model_q(q: np.ndarray) -> np.ndarray:
+        return model.joints_from_encoders(world.encoders_from_joints(q))
+
+    if taught:
+        qg = igm(world.robot, goal)
+        n_c, n_p = features(qg, goal)
+        g = goal_from_edges(model, n_c, n_p, valid, q=model_q(qg), source="taught (ideal)")
+    else:
+        g = model_goal(model, goal)
+    ctl = Controller(model, servo_config({p.name: p.default for p in SERVO_SCHEMA}, model))  # the node's defaults
+    ctl.set_goal(g)
+    sim = Simulation(world, model.start_pose, SimConfig(command_timeout=math.inf, max_step=0.01))
+    stop, dt, outcome = Settled(), 1.0 / CAMERA_RATE, "timeout"
+    converged_at = None
+    for k in range(int(duration * CAMERA_RATE)):
+        n_c, n_p = features(sim.q, sim.X)
+        out = ctl.step(n_c, n_p, valid, model_q(sim.q))
+        t = k * dt
+        if out.state == ServoState.CONVERGED:
+            converged_at = t if converged_at is None else converged_at
+            if t - converged_at >= 0.5:
+                outcome = "converged"
+                break
+        why = stop(t, out)
+        if why:
+            outcome = f"stopped: {why}"
+            break
+        sim.command(out.qdot, sim.t)
+        sim.step(dt)
+    mm, deg = pose_error(sim.X, goal)
+    return {"outcome": outcome, "error_mm": mm, "error_deg": deg, "time_s": sim.t}
+
+
+def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bool, duration: float) -> dict:
+    """(b) or (c) through rendered images and the vision (par4_bringup.pipeline)."""
+    t0 = time.perf_counter()
+    try:
+        g = teach_goal(world, model, goal) if taught else model_goal(model, goal)
+    except ValueError as exc:
+        return {"outcome": f"failed: {exc}"}
+    run = run_pipeline(model, model.start_pose, g, world=world,
+                       config=PipelineConfig(camera_rate=CAMERA_RATE, duration=duration), stop=Settled())
+    mm, deg = pose_error(run.X_final, goal)
+    held = int(np.sum(run.state == int(ServoState.HOLDING)))
+    return {"outcome": run.outcome, "error_mm": mm, "error_deg": deg, "time_s": float(run.t[-1]) if len(run.t) else 0.0,
+            "frames": len(run.t), "frames_holding": held, "final_error_norm": float(run.error_norm[-1]),
+            "reasons": run.reasons[-4:], "wall_s": time.perf_counter() - t0}
+
+
+def task(args: tuple) -> dict:
+    seed, k1, goal_index, goal, duration = args
+    model = load_params()
+    world = draw_world(model, seed, WorldMagnitudes(k1=k1))
+    row = {"world_seed": seed, "k1_magnitude": k1, "k1": world.camera.distortion[0], "goal_index": goal_index,
+           "goal": [float(goal[0]), float(goal[1]), float(goal[2]), math.degrees(float(goal[3]))]}
+    row["a_joint_space"] = joint_space(world, model, goal)
+    row["b_ideal"] = ideal_run(world, model, goal, True, duration)
+    row["c_ideal"] = ideal_run(world, model, goal, False, duration)
+    row["b_images"] = image_run(world, model, goal, True, duration)
+    row["c_images"] = image_run(world, model, goal, False, duration)
+    return row
+
+
+def goals_for(model: Par4Params, seed: int, n_random: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(1000 + seed)
+    extra = random_poses(model, n_random, rng, min_axis_distance=10 * model.robot.leg_radius) if n_random else []
+    return [np.asarray(model.scenarios["general"], dtype=float), *extra]
+
+
+def _cpu() -> dict:
+    out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+    info = {k.strip(): v.strip() for k, _, v in (line.partition(":") for line in out.splitlines())}
+    mhz = [float(line.split(":")[1]) for line in Path("/proc/cpuinfo").read_text().splitlines()
+           if line.startswith("cpu MHz")]
+    return {"model": info.get("Model name"), "cpus": os.cpu_count(), "mhz": mhz,
+            "python": platform.python_version(), "platform": platform.platform()}
+
+
+def summarise(rows: list[dict], key: str) -> dict:
+    ok = [r[key] for r in rows if "error_mm" in r[key]]
+    if not ok:
+        return {"runs": len(rows), "measured": 0}
+    mm = np.array([v["error_mm"] for v in ok])
+    deg = np.array([v["error_deg"] for v in ok])
+    return {"runs": len(rows), "measured": len(ok),
+            "outcomes": {o: sum(1 for r in rows if r[key]["outcome"].split(":")[0] == o)
+                         for o in sorted({r[key]["outcome"].split(":")[0] for r in rows})},
+            "mm_median": float(np.median(mm)), "mm_max": float(mm.max()),
+            "deg_median": float(np.median(deg)), "deg_max": float(deg.max()),
+            "within_target": int(np.sum((mm <= TARGET_MM) & (deg <= TARGET_DEG)))}
+
+
+CASES = (("a_joint_space", "(a) joint space, q* = IGM_model"), ("b_ideal", "(b) taught in the world, ideal features"),
+         ("b_images", "(b) taught in the world, images + vision"), ("c_ideal", "(c) model goal, ideal features"),
+         ("c_images", "(c) model goal, images + vision"))
+
+
+def table(variants: dict) -> str:
+    lines = ["| worlds | case | runs | outcomes | error median / max [mm] | median / max [deg] "
+             "| within 0.1 mm, 0.01 deg |",
+             "|---|---|---|---|---|---|---|"]
+    for name, v in variants.items():
+        for key, label in CASES:
+            s = v["summary"][key]
+            if not s.get("measured"):
+                lines.append(f"| {name} | {label} | {s['runs']} | none measured | | | |")
+                continue
+            outs = ", ".join(f"{k} {n}" for k, n in s["outcomes"].items())
+            lines.append(f"| {name} | {label} | {s['runs']} | {outs} | {s['mm_median']:.4g} / {s['mm_max']:.4g} | "
+                         f"{s['deg_median']:.4g} / {s['deg_max']:.4g} | {s['within_target']} of {s['measured']} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--worlds", type=int, default=20, help="worlds drawn (seeds 1..N)")
+    ap.add_argument("--goals", type=int, default=2, help="random goals per world, besides the general scenario")
+    ap.add_argument("--k1", type=float, nargs="+", default=[0.05, 0.0], help="k1 magnitudes to run (one set each)")
+    ap.add_argument("--duration", type=float, default=10.0, help="longest run [s of simulated time]")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--output", type=Path, default=RESULTS)
+    args = ap.parse_args(argv)
+    model = load_params()
+    load0, t0 = os.getloadavg(), time.time()
+    variants = {}
+    for k1 in args.k1:
+        tasks = [(seed, k1, gi, g, args.duration) for seed in range(1, args.worlds + 1)
+                 for gi, g in enumerate(goals_for(model, seed, args.goals))]
+        started = time.time()
+        with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
+            rows = []
+            for row in pool.imap_unordered(task, tasks):
+                rows.append(row)
+                b, c = row["b_images"], row["c_images"]
+                print(f"k1 +-{k1:g} world {row['world_seed']:2d} goal {row['goal_index']}: "
+                      f"(a) {row['a_joint_space'].get('error_mm', float('nan')):.3f} mm  "
+                      f"(b) {b.get('error_mm', float('nan')):.4f} mm {b.get('error_deg', float('nan')):.4f} deg "
+                      f"{b['outcome'][:30]}  (c) {c.get('error_mm', float('nan')):.2f} mm "
+                      f"{c.get('error_deg', float('nan')):.3f} deg", flush=True)
+        rows.sort(key=lambda r: (r["world_seed"], r["goal_index"]))
+        name = f"k1 +-{k1:g}" if k1 else "k1 = 0"
+        variants[name] = {"k1_magnitude": k1, "wall_s": time.time() - started, "rows": rows,
+                          "summary": {key: summarise(rows, key) for key, _ in CASES}}
+    res = {
+        "benchmark": "robustness to calibration errors (issue 13)",
+        "machine": _cpu(),
+        "load_avg_1_5_15_at_start": list(load0), "load_avg_1_5_15_at_end": list(os.getloadavg()),
+        "wall_s": time.time() - t0,
+        "config": {"worlds": args.worlds, "random_goals_per_world": args.goals, "duration_s": args.duration,
+                   "camera_rate_hz": CAMERA_RATE, "workers": args.workers,
+                   "magnitudes": {k: v for k, v in WorldMagnitudes().__dict__.items() if k != "k1"},
+                   "target_b": {"mm": TARGET_MM, "deg": TARGET_DEG}},
+        "variants": variants,
+    }
+    args.output.parent.mkdir(parents=True, exist_ok=True)
+    args.output.write_text(json.dumps(res, indent=1))
+    print()
+    print(table(variants))
+    print(f"\nCPU {res['machine']['model']}, load {load0[0]:.1f} -> {os.getloadavg()[0]:.1f}; wrote {args.output}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
