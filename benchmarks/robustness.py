@@ -21,9 +21,15 @@ the camera centre), all from the start pose. Final pose error in the world, for 
 model, the nodes' defaults, lockstep at 250 Hz) until the servo says converged for 0.5 s, or
 ||e|| has settled (median over 1 s within 5 % of the second before and below 5 % of the initial
 ||e||, as ``par4 demo``), or ``--duration`` s. The same with ideal features (the world's edges at
-the true state, no image: the reference of model.md) is given beside them. Two worker processes.
+the true state, no image: the reference of model.md) is given beside them. The servo runs with its
+node defaults but ``max_closure_error`` (``--max-closure-error``, 0.1 m): its default 0.03 m
+refuses the edges of some drawn worlds all the way (the leg directions seen by a camera 1 deg off
+disagree with the model's joints by more than 30 mm) and the robot holds; the ideal-feature rows
+"servo defaults" count how often. Two worker processes. Which k1 a world has matters only once
+the renderer draws lens distortion; without it, k1 +-0.05 and k1 = 0 worlds give the same images.
 
-Writes benchmarks/results/robustness.json (every run, the CPU, clock and load) and prints tables.
+Writes benchmarks/results/robustness.json (every run, the CPU, clock and load; rewritten after each
+run with ``"complete": false`` until the end) and prints tables.
 """
 
 from __future__ import annotations
@@ -99,7 +105,8 @@ def joint_space(world: Par4Params, model: Par4Params, goal: np.ndarray) -> dict:
     return {"outcome": "exact", "error_mm": mm, "error_deg": deg}
 
 
-def ideal_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bool, duration: float) -> dict:
+def ideal_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bool, duration: float,
+              servo: dict | None = None) -> dict:
     """(b) or (c) with ideal features: the world's image lines at the true state (pinhole, lens
     distortion removed exactly), read by the model's K; the robot is the sim's (limits, FGM)."""
     cam_w, cam_m = CameraModel(world.camera), CameraModel(model.camera)
@@ -118,15 +125,19 @@ def ideal_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
         g = goal_from_edges(model, n_c, n_p, valid, q=model_q(qg), source="taught (ideal)")
     else:
         g = model_goal(model, goal)
-    ctl = Controller(model, servo_config({p.name: p.default for p in SERVO_SCHEMA}, model))  # the node's defaults
+    values = {p.name: p.default for p in SERVO_SCHEMA}  # the node's defaults
+    values.update(servo or {})
+    ctl = Controller(model, servo_config(values, model))
     ctl.set_goal(g)
     sim = Simulation(world, model.start_pose, SimConfig(command_timeout=math.inf, max_step=0.01))
     stop, dt, outcome = Settled(), 1.0 / CAMERA_RATE, "timeout"
+    held = 0
     converged_at = None
     for k in range(int(duration * CAMERA_RATE)):
         n_c, n_p = features(sim.q, sim.X)
         out = ctl.step(n_c, n_p, valid, model_q(sim.q))
         t = k * dt
+        held += out.state == ServoState.HOLDING
         if out.state == ServoState.CONVERGED:
             converged_at = t if converged_at is None else converged_at
             if t - converged_at >= 0.5:
@@ -139,10 +150,12 @@ def ideal_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
         sim.command(out.qdot, sim.t)
         sim.step(dt)
     mm, deg = pose_error(sim.X, goal)
-    return {"outcome": outcome, "error_mm": mm, "error_deg": deg, "time_s": sim.t}
+    return {"outcome": outcome, "error_mm": mm, "error_deg": deg, "time_s": sim.t, "frames_holding": int(held),
+            "reasons": [out.reason]}
 
 
-def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bool, duration: float) -> dict:
+def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bool, duration: float,
+              servo: dict | None = None) -> dict:
     """(b) or (c) through rendered images and the vision (par4_bringup.pipeline)."""
     t0 = time.perf_counter()
     try:
@@ -150,7 +163,8 @@ def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
     except ValueError as exc:
         return {"outcome": f"failed: {exc}"}
     run = run_pipeline(model, model.start_pose, g, world=world,
-                       config=PipelineConfig(camera_rate=CAMERA_RATE, duration=duration), stop=Settled())
+                       config=PipelineConfig(camera_rate=CAMERA_RATE, duration=duration, servo=dict(servo or {})),
+                       stop=Settled())
     mm, deg = pose_error(run.X_final, goal)
     held = int(np.sum(run.state == int(ServoState.HOLDING)))
     return {"outcome": run.outcome, "error_mm": mm, "error_deg": deg, "time_s": float(run.t[-1]) if len(run.t) else 0.0,
@@ -159,16 +173,18 @@ def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
 
 
 def task(args: tuple) -> dict:
-    seed, k1, goal_index, goal, duration = args
+    seed, k1, goal_index, goal, duration, servo = args
     model = load_params()
     world = draw_world(model, seed, WorldMagnitudes(k1=k1))
     row = {"world_seed": seed, "k1_magnitude": k1, "k1": world.camera.distortion[0], "goal_index": goal_index,
            "goal": [float(goal[0]), float(goal[1]), float(goal[2]), math.degrees(float(goal[3]))]}
     row["a_joint_space"] = joint_space(world, model, goal)
-    row["b_ideal"] = ideal_run(world, model, goal, True, duration)
-    row["c_ideal"] = ideal_run(world, model, goal, False, duration)
-    row["b_images"] = image_run(world, model, goal, True, duration)
-    row["c_images"] = image_run(world, model, goal, False, duration)
+    row["b_ideal_defaults"] = ideal_run(world, model, goal, True, duration)
+    row["c_ideal_defaults"] = ideal_run(world, model, goal, False, duration)
+    row["b_ideal"] = ideal_run(world, model, goal, True, duration, servo)
+    row["c_ideal"] = ideal_run(world, model, goal, False, duration, servo)
+    row["b_images"] = image_run(world, model, goal, True, duration, servo)
+    row["c_images"] = image_run(world, model, goal, False, duration, servo)
     return row
 
 
@@ -201,7 +217,10 @@ def summarise(rows: list[dict], key: str) -> dict:
             "within_target": int(np.sum((mm <= TARGET_MM) & (deg <= TARGET_DEG)))}
 
 
-CASES = (("a_joint_space", "(a) joint space, q* = IGM_model"), ("b_ideal", "(b) taught in the world, ideal features"),
+CASES = (("a_joint_space", "(a) joint space, q* = IGM_model"),
+         ("b_ideal_defaults", "(b) taught in the world, ideal features, servo defaults"),
+         ("c_ideal_defaults", "(c) model goal, ideal features, servo defaults"),
+         ("b_ideal", "(b) taught in the world, ideal features"),
          ("b_images", "(b) taught in the world, images + vision"), ("c_ideal", "(c) model goal, ideal features"),
          ("c_images", "(c) model goal, images + vision"))
 
@@ -229,19 +248,46 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--k1", type=float, nargs="+", default=[0.05, 0.0], help="k1 magnitudes to run (one set each)")
     ap.add_argument("--duration", type=float, default=10.0, help="longest run [s of simulated time]")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--max-closure-error", type=float, default=0.1, metavar="M",
+                    help="the servo's max_closure_error [m] for the runs (its default 0.03 refuses some drawn "
+                         "worlds: the '... servo defaults' rows say how many)")
     ap.add_argument("--output", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
     model = load_params()
     load0, t0 = os.getloadavg(), time.time()
-    variants = {}
+    variants: dict = {}
+
+    def result(complete: bool) -> dict:
+        return {
+            "benchmark": "robustness to calibration errors (issue 13)",
+            "complete": complete,
+            "machine": _cpu(),
+            "load_avg_1_5_15_at_start": list(load0), "load_avg_1_5_15_now": list(os.getloadavg()),
+            "wall_s": time.time() - t0,
+            "config": {"worlds": args.worlds, "random_goals_per_world": args.goals, "duration_s": args.duration,
+                       "servo_overrides": {"max_closure_error": args.max_closure_error},
+                       "camera_rate_hz": CAMERA_RATE, "workers": args.workers,
+                       "magnitudes": {k: v for k, v in WorldMagnitudes().__dict__.items() if k != "k1"},
+                       "target_b": {"mm": TARGET_MM, "deg": TARGET_DEG}},
+            "variants": variants,
+        }
+
+    args.output.parent.mkdir(parents=True, exist_ok=True)
     for k1 in args.k1:
-        tasks = [(seed, k1, gi, g, args.duration) for seed in range(1, args.worlds + 1)
-                 for gi, g in enumerate(goals_for(model, seed, args.goals))]
+        servo = {"max_closure_error": args.max_closure_error}
+        goals = {seed: goals_for(model, seed, args.goals) for seed in range(1, args.worlds + 1)}
+        # every world's general scenario first, then the random goals (a partial run still covers every world)
+        tasks = [(seed, k1, gi, goals[seed][gi], args.duration, servo)
+                 for gi in range(args.goals + 1) for seed in range(1, args.worlds + 1)]
         started = time.time()
+        name = f"k1 +-{k1:g}" if k1 else "k1 = 0"
         with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
             rows = []
             for row in pool.imap_unordered(task, tasks):
                 rows.append(row)
+                variants[name] = {"k1_magnitude": k1, "wall_s": time.time() - started, "rows": rows,
+                                  "summary": {key: summarise(rows, key) for key, _ in CASES}}
+                args.output.write_text(json.dumps(result(False), indent=1))  # partial results as they come
                 b, c = row["b_images"], row["c_images"]
                 print(f"k1 +-{k1:g} world {row['world_seed']:2d} goal {row['goal_index']}: "
                       f"(a) {row['a_joint_space'].get('error_mm', float('nan')):.3f} mm  "
@@ -249,21 +295,7 @@ def main(argv: list[str] | None = None) -> int:
                       f"{b['outcome'][:30]}  (c) {c.get('error_mm', float('nan')):.2f} mm "
                       f"{c.get('error_deg', float('nan')):.3f} deg", flush=True)
         rows.sort(key=lambda r: (r["world_seed"], r["goal_index"]))
-        name = f"k1 +-{k1:g}" if k1 else "k1 = 0"
-        variants[name] = {"k1_magnitude": k1, "wall_s": time.time() - started, "rows": rows,
-                          "summary": {key: summarise(rows, key) for key, _ in CASES}}
-    res = {
-        "benchmark": "robustness to calibration errors (issue 13)",
-        "machine": _cpu(),
-        "load_avg_1_5_15_at_start": list(load0), "load_avg_1_5_15_at_end": list(os.getloadavg()),
-        "wall_s": time.time() - t0,
-        "config": {"worlds": args.worlds, "random_goals_per_world": args.goals, "duration_s": args.duration,
-                   "camera_rate_hz": CAMERA_RATE, "workers": args.workers,
-                   "magnitudes": {k: v for k, v in WorldMagnitudes().__dict__.items() if k != "k1"},
-                   "target_b": {"mm": TARGET_MM, "deg": TARGET_DEG}},
-        "variants": variants,
-    }
-    args.output.parent.mkdir(parents=True, exist_ok=True)
+    res = result(True)
     args.output.write_text(json.dumps(res, indent=1))
     print()
     print(table(variants))

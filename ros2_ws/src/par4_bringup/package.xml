@@ -13,6 +13,7 @@
   <exec_depend>par4_vision</exec_depend>
   <exec_depend>par4_servo</exec_depend>
   <exec_depend>par4_bag</exec_depend>
+  <exec_depend>std_srvs</exec_depend>  <!-- par4 demo --teach: the servo's capture_goal -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -10,8 +10,9 @@ run folder::
         bag/            rosbag2-style MCAP bag of every topic
         logs/           one log per process
         report/         figures and summary (par4 report)
-        run.json        scenario, goal, mode, node parameters, outcome
-        par4.yaml       the robot and camera parameter file used
+        run.json        scenario, goal, mode, node parameters, outcome, world and model files
+        par4.yaml       the robot and camera parameter file used (the model)
+        world.yaml      the world simulated, with --world or --world-seed
 """
 
 from __future__ import annotations
@@ -76,6 +77,14 @@ class DemoConfig:
     # behind the recorder and the monitor.
     rt_priority: int = LOOP_RT_PRIORITY
     extra: dict[str, dict[str, object]] = field(default_factory=dict)  # node -> extra ROS parameters
+    # The world (robot and camera simulated, the sim's world_file): a parameter file, or a draw of
+    # `par4 world` with this seed written into the run folder; neither: the world is the model.
+    world_file: str = ""
+    world_seed: int | None = None
+    # Teach by showing through the nodes in the world (par4_bringup.world_teach): "pose" (the world
+    # robot at the goal pose) or "joint" (at the model's IGM of the goal). None: "pose" with a world,
+    # else the goal image rendered in-process from the model (teach_goal).
+    teach: str | None = None
 
 
 @dataclass
@@ -292,10 +301,12 @@ def run_demo(config: DemoConfig) -> DemoResult:
     )
     goal = resolve_goal(params, config)
     name = config.scenario if config.goal is None else "custom"
+    teach = _check_world_options(config)
     run_dir = Path(config.output) / f"{time.strftime('%Y%m%d-%H%M%S')}-{name}-{config.mode}"
     run_dir.mkdir(parents=True, exist_ok=False)
     logs, bag = run_dir / "logs", run_dir / "bag"
     shutil.copyfile(params.source, run_dir / "par4.yaml")
+    world_path = _world_into(config, params, run_dir)
     domain = config.domain_id if config.domain_id is not None else free_domain_id()
     env = ros_env(domain_id=domain)
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
@@ -304,10 +315,18 @@ def run_demo(config: DemoConfig) -> DemoResult:
         raise ValueError(f"rt priority must be in [0, 99], got {config.rt_priority}")
     if config.goal_source not in ("model", "image"):
         raise ValueError(f"goal source must be 'model' or 'image', got '{config.goal_source}'")
+    say = (lambda *a: None) if config.quiet else (lambda *a: print(*a, flush=True))
     goal_file = None
-    if config.goal_source == "image":
+    world_goal = goal  # where the robot stood when taught, in the world: what the final error is against
+    if config.goal_source == "image" and teach is None:
         goal_file = teach_goal(params, goal, config.noise, run_dir / "goal_edges.yaml")
+    elif config.goal_source == "image":
+        say(f"teaching in the world ({teach}): the world robot at the goal, the servo's capture_goal...")
+        taught = teach_through_nodes(config, params, world_path, goal, teach, run_dir, env, say)
+        goal_file, world_goal = taught.goal_file, taught.pose
     nodes = node_parameters(config, params, start, goal, bag, goal_file)
+    if world_path is not None:
+        nodes["sim"]["world_file"] = str(world_path)
     run_info = {
         "scenario": name,
         "start_pose": _pose_deg(start),
@@ -315,10 +334,13 @@ def run_demo(config: DemoConfig) -> DemoResult:
         "config": asdict(config),
         "domain_id": domain,
         "nodes": nodes,
+        "world": {"world_file": None if world_path is None else str(world_path),
+                  "world_drawn_from_seed": config.world_seed, "world_given": config.world_file or None,
+                  "model_file": str(params.source), "teach": teach if config.goal_source == "image" else None,
+                  "world_goal_pose": _pose_deg(world_goal)},
     }
     (run_dir / "run.json").write_text(json.dumps(run_info, indent=2))
 
-    say = (lambda *a: None) if config.quiet else (lambda *a: print(*a, flush=True))
     say(f"par4 demo: {name} ({config.mode}, camera {config.camera_rate:g} Hz, noise {config.noise:g}), "
         f"goal {np.round(_pose_deg(goal), 4).tolist()}, domain {domain}")
     say(f"run folder: {run_dir}")
@@ -384,9 +406,9 @@ def run_demo(config: DemoConfig) -> DemoResult:
         monitor.close()
     wall = time.monotonic() - t0
     pos_mm = th_deg = None
-    if pose is not None:
-        pos_mm = float(np.linalg.norm(pose[:3] - goal[:3]) * 1e3)
-        th_deg = float(abs(math.degrees(pose[3] - goal[3])))
+    if pose is not None:  # in the world, against the world goal (the goal pose unless taught at joints)
+        pos_mm = float(np.linalg.norm(pose[:3] - world_goal[:3]) * 1e3)
+        th_deg = float(abs(math.degrees(pose[3] - world_goal[3])))
     counts = node_log_counts(logs)  # the nodes' exit lines (they have all stopped)
     result = DemoResult(
         run_dir=str(run_dir), outcome=outcome, reason=reason, sim_time=t_status, wall_time=wall,
@@ -403,13 +425,69 @@ def run_demo(config: DemoConfig) -> DemoResult:
     if config.report and config.record and (bag.exists()):
         report_dir = run_dir / "report"
         cmd = [find_executable("par4"), "report", str(bag), "--output", str(report_dir),
-               "--goal", *[f"{v:.9g}" for v in _pose_deg(goal)]]  # fmt: skip
+               "--goal", *[f"{v:.9g}" for v in _pose_deg(world_goal)]]  # fmt: skip
         say("writing the report...")
         done = subprocess.run(cmd, capture_output=True, text=True, env=env)
         if done.returncode != 0:
             say(f"report failed: {(done.stderr or done.stdout).strip().splitlines()[-1:]}")
+    if world_path is not None or teach is not None:
+        say(f"world: {world_path or params.source}   model: {params.source}   world goal "
+            f"{np.round(_pose_deg(world_goal), 6).tolist()} (the pose error below is against it)")
     say(format_result(result))
     return result
+
+
+TEACH_MODES = ("pose", "joint")
+
+
+def _check_world_options(config: DemoConfig) -> str | None:
+    """The teach mode in use (None: the in-process teach_goal); ValueError on conflicting options."""
+    if config.world_file and config.world_seed is not None:
+        raise ValueError("give --world FILE or --world-seed N, not both")
+    if config.teach is not None and config.teach not in TEACH_MODES:
+        raise ValueError(f"teach must be one of {', '.join(TEACH_MODES)}, got '{config.teach}'")
+    if config.world_file:
+        load_params(config.world_file)  # refuse a bad world file now, naming the key
+    has_world = bool(config.world_file) or config.world_seed is not None
+    return config.teach if config.teach is not None else ("pose" if has_world else None)
+
+
+def _world_into(config: DemoConfig, model: Par4Params, run_dir: Path) -> Path | None:
+    """The world file of the run, in the run folder (world.yaml): a copy of --world, or a draw of
+    --world-seed (par4 world's default magnitudes); None when the world is the model."""
+    from par4_description.world import WorldMagnitudes, draw_world, world_header, write_world
+
+    path = run_dir / "world.yaml"
+    if config.world_file:
+        shutil.copyfile(config.world_file, path)
+        return path
+    if config.world_seed is not None:
+        mags = WorldMagnitudes()
+        world = draw_world(model, config.world_seed, mags)
+        return write_world(path, world, world_header(model.source, config.world_seed, mags))
+    return None
+
+
+def teach_through_nodes(config: DemoConfig, model: Par4Params, world_path: Path | None, goal: np.ndarray,
+                        teach: str, run_dir: Path, env: dict[str, str], say):
+    """Teach by showing in the world with the sim, vision and servo nodes (par4_bringup.world_teach)."""
+    from par4_bringup.world_teach import TeachError, teach_in_world
+    from par4_description.geometry import igm
+
+    common: dict[str, object] = {"params_file": config.params_file} if config.params_file else {}
+    where: dict[str, object]
+    if teach == "pose":
+        where = {"initial_pose": _pose_deg(goal)}
+    else:  # the encoder readings joint-space control would command: the model's IGM of the goal
+        q_read = model.encoders_from_joints(igm(model.robot, goal))
+        where = {"initial_joints": [math.degrees(float(v)) for v in q_read]}
+    sim = {**common, **({"world_file": str(world_path)} if world_path is not None else {}), "mode": "realtime",
+           "camera_rate": 50.0, "noise_sigma": config.noise, "publish_markers": False, **where}
+    nodes = {"sim": sim, "vision": {**common}, "servo": {**common}}
+    try:
+        return teach_in_world(model, nodes, env, run_dir / "logs", run_dir / "goal_edges.yaml", config.noise, say)
+    except TeachError as exc:
+        raise ValueError(f"teach by showing in the world: {exc}") from None
 
 
 def format_result(r: DemoResult) -> str:

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from par4_description.geometry import FGMNotConvergedError, fgm
 from par4_description.params import Par4Params, load_params
 
 __all__ = ["ParamSpec", "SCHEMA", "RUNTIME", "SimNodeConfig", "check_value", "sim_config_from", "initial_pose",
@@ -50,6 +51,14 @@ def _pose(v: Any) -> str | None:
         return None
     if not isinstance(v, (list, tuple)) or len(v) != 4 or not all(_is_number(x) and math.isfinite(x) for x in v):
         return "must be 4 finite numbers [x, y, z (m), theta (deg)] (or empty for the file's start_pose)"
+    return None
+
+
+def _joints(v: Any) -> str | None:
+    if v is None or (isinstance(v, (list, tuple)) and len(v) == 0):
+        return None
+    if not isinstance(v, (list, tuple)) or len(v) != 4 or not all(_is_number(x) and math.isfinite(x) for x in v):
+        return "must be 4 finite numbers [q1..q4 (deg)] (or empty)"
     return None
 
 
@@ -121,6 +130,12 @@ SCHEMA: tuple[ParamSpec, ...] = (
         "",
         "name of a scenario of the parameter file (or 'start') used as the initial pose; '' = use initial_pose",
         _string,
+    ),
+    ParamSpec(
+        "initial_joints",
+        None,
+        "initial encoder readings q1..q4 [deg] (the pose: the world's FGM from start_pose); empty: initial_pose",
+        _joints,
     ),
     # Robot limits and timing
     ParamSpec("velocity_limit", 2.0, "largest |qdot_i| [rad/s]; the command is scaled down to it", _positive),
@@ -206,6 +221,7 @@ class SimNodeConfig:
     marker_rate: float
     initial_pose: tuple[float, ...] | None
     initial_scenario: str
+    initial_joints: tuple[float, ...] | None
     world_file: str
     velocity_limit: float
     acceleration_limit: float
@@ -240,16 +256,24 @@ def sim_config_from(values: Mapping[str, Any]) -> SimNodeConfig:
             raise ValueError(why)
         if _is_number(v) and isinstance(spec.default, float):
             v = float(v)
-        if spec.name == "initial_pose":
+        if spec.name in ("initial_pose", "initial_joints"):
             v = None if v is None or len(v) == 0 else tuple(float(x) for x in v)
         out[spec.name] = v
-    if out["initial_pose"] is not None and out["initial_scenario"]:
-        raise ValueError("initial_pose and initial_scenario are both set: give only one")
+    given = [k for k in ("initial_pose", "initial_scenario", "initial_joints") if out[k]]
+    if len(given) > 1:
+        raise ValueError(f"{' and '.join(given)} are {'both' if len(given) == 2 else 'all'} set: give only one")
     return SimNodeConfig(**out)
 
 
 def initial_pose(config: SimNodeConfig, params: Par4Params) -> np.ndarray:
-    """The initial pose (x, y, z [m], theta [rad]) the configuration asks for; ValueError if unknown."""
+    """The initial pose (x, y, z [m], theta [rad]) the configuration asks for; ValueError if unknown
+    (or, for ``initial_joints``, when the FGM has no solution at those joints)."""
+    if config.initial_joints is not None:
+        q = params.joints_from_encoders(np.radians(np.array(config.initial_joints)))
+        try:
+            return fgm(params.robot, q, params.start_pose)
+        except FGMNotConvergedError as exc:
+            raise ValueError(f"initial_joints {list(config.initial_joints)} deg: {exc}") from None
     if config.initial_scenario:
         name = config.initial_scenario
         if name == "start":

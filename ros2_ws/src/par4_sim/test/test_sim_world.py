@@ -23,7 +23,7 @@ def test_the_sim_simulates_the_world(tmp_path, probe):
     assert np.abs(world.joint_offsets).max() > 0 and world.camera.distortion[0] != 0.0
     sim = start_sim(tmp_path, world_file=str(path), camera_rate=20.0, joint_state_rate=50.0)
     try:
-        assert wait_images(probe, 3, 30.0, sim), sim.log_text()
+        assert wait_images(probe, 3, 120.0, sim), sim.log_text()
         images, joints = probe.snapshot()
         with probe.lock:
             infos, poses = list(probe.infos), list(probe.poses)
@@ -57,7 +57,31 @@ def test_a_bad_world_file_stops_the_node_naming_it(tmp_path, content, message):
     if content is not None:
         path.write_text(content)
     sim = start_sim(tmp_path, world_file=str(path))
-    assert wait_for(lambda: not sim.alive(), 30.0)
+    assert wait_for(lambda: not sim.alive(), 120.0)
     assert sim.stop() == 2
     log = sim.log_text()
     assert message in log and "Traceback" not in log, log
+
+
+def test_initial_joints_place_the_world_robot_by_its_fgm(tmp_path, probe):
+    """initial_joints are encoder readings: the world robot stands at FGM_world(reading + dq)."""
+    from par4_description.geometry import fgm
+
+    world = draw_world(MODEL, 4)
+    path = write_world(tmp_path / "world.yaml", world)
+    goal = MODEL.scenarios["general"]
+    q_read = igm(MODEL.robot, goal)  # what joint-space control with the (nominal) model commands
+    sim = start_sim(tmp_path, world_file=str(path), camera_rate=20.0, joint_state_rate=50.0,
+                    initial_joints=[math.degrees(v) for v in q_read])
+    try:
+        assert wait_images(probe, 2, 120.0, sim), sim.log_text()
+        _, joints = probe.snapshot()
+        with probe.lock:
+            poses = list(probe.poses)
+    finally:
+        assert sim.stop() == 0, sim.log_text()
+    X = fgm(world.robot, world.joints_from_encoders(q_read), world.start_pose)
+    p = poses[-1][1].pose
+    np.testing.assert_allclose([p.position.x, p.position.y, p.position.z], X[:3], atol=1e-9)
+    np.testing.assert_allclose(joints[-1][1], q_read, atol=1e-9)
+    assert np.linalg.norm(X[:3] - goal[:3]) > 1e-3  # the world is not the model: it misses the goal

@@ -27,6 +27,13 @@ def add_parser(subparsers) -> None:
                         "scheduling; default 10, normal scheduling where not permitted)")
     p.add_argument("--timeout", type=float, default=120.0, help="wall-clock limit [s]")
     p.add_argument("--params", default="", help="robot/camera parameter file (default: the packaged one)")
+    p.add_argument("--world", default="", metavar="FILE",
+                   help="parameter file of the simulated robot and camera (e.g. from par4 world); default: the model")
+    p.add_argument("--world-seed", type=int, default=None, metavar="N",
+                   help="draw the world with par4 world's default magnitudes and seed N into the run folder")
+    p.add_argument("--teach", choices=("pose", "joint"), default=None,
+                   help="teach by showing in the world through the servo's capture_goal, the robot placed at "
+                        "the goal pose (pose, the default with a world) or at the model's IGM of it (joint)")
     p.add_argument("--output", default="runs", help="folder for run folders (default: ./runs)")
     p.add_argument("--no-report", action="store_true", help="do not write the report")
     p.add_argument("--quiet", action="store_true")
@@ -44,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
         goal_source=args.goal_source, timeout=args.timeout, params_file=args.params,
         output=args.output, report=not args.no_report, quiet=args.quiet,
         rt_priority=LOOP_RT_PRIORITY if args.rt_priority is None else args.rt_priority,
+        world_file=args.world, world_seed=args.world_seed, teach=args.teach,
     )  # fmt: skip
     try:
         return main_exit_code(run_demo(config))
