@@ -178,13 +178,20 @@ def task(args: tuple) -> dict:
     world = draw_world(model, seed, WorldMagnitudes(k1=k1))
     row = {"world_seed": seed, "k1_magnitude": k1, "k1": world.camera.distortion[0], "goal_index": goal_index,
            "goal": [float(goal[0]), float(goal[1]), float(goal[2]), math.degrees(float(goal[3]))]}
-    row["a_joint_space"] = joint_space(world, model, goal)
-    row["b_ideal_defaults"] = ideal_run(world, model, goal, True, duration)
-    row["c_ideal_defaults"] = ideal_run(world, model, goal, False, duration)
-    row["b_ideal"] = ideal_run(world, model, goal, True, duration, servo)
-    row["c_ideal"] = ideal_run(world, model, goal, False, duration, servo)
-    row["b_images"] = image_run(world, model, goal, True, duration, servo)
-    row["c_images"] = image_run(world, model, goal, False, duration, servo)
+    runs = {
+        "a_joint_space": lambda: joint_space(world, model, goal),
+        "b_ideal_defaults": lambda: ideal_run(world, model, goal, True, duration),
+        "c_ideal_defaults": lambda: ideal_run(world, model, goal, False, duration),
+        "b_ideal": lambda: ideal_run(world, model, goal, True, duration, servo),
+        "c_ideal": lambda: ideal_run(world, model, goal, False, duration, servo),
+        "b_images": lambda: image_run(world, model, goal, True, duration, servo),
+        "c_images": lambda: image_run(world, model, goal, False, duration, servo),
+    }
+    for key, run in runs.items():
+        try:
+            row[key] = run()
+        except Exception as exc:  # e.g. a goal the servo refuses (GoalError): recorded, the study goes on
+            row[key] = {"outcome": f"failed: {type(exc).__name__}: {exc}"}
     return row
 
 
@@ -252,7 +259,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="the servo's max_closure_error [m] for the runs (its default 0.03 refuses some drawn "
                          "worlds: the '... servo defaults' rows say how many)")
     ap.add_argument("--output", type=Path, default=RESULTS)
+    ap.add_argument("--resume", action="store_true", help="keep the runs already in --output, do the others")
+    ap.add_argument("--table", type=Path, default=None, metavar="JSON",
+                    help="only print the tables of a results file (also a partial one)")
     args = ap.parse_args(argv)
+    if args.table is not None:
+        print(table(json.loads(args.table.read_text())["variants"]))
+        return 0
     model = load_params()
     load0, t0 = os.getloadavg(), time.time()
     variants: dict = {}
@@ -273,6 +286,7 @@ def main(argv: list[str] | None = None) -> int:
         }
 
     args.output.parent.mkdir(parents=True, exist_ok=True)
+    done: dict = json.loads(args.output.read_text())["variants"] if args.resume and args.output.exists() else {}
     for k1 in args.k1:
         servo = {"max_closure_error": args.max_closure_error}
         goals = {seed: goals_for(model, seed, args.goals) for seed in range(1, args.worlds + 1)}
@@ -281,8 +295,10 @@ def main(argv: list[str] | None = None) -> int:
                  for gi in range(args.goals + 1) for seed in range(1, args.worlds + 1)]
         started = time.time()
         name = f"k1 +-{k1:g}" if k1 else "k1 = 0"
+        rows = list(done.get(name, {}).get("rows", []))
+        have = {(r["world_seed"], r["goal_index"]) for r in rows}
+        tasks = [t for t in tasks if (t[0], t[2]) not in have]
         with multiprocessing.get_context("spawn").Pool(args.workers) as pool:
-            rows = []
             for row in pool.imap_unordered(task, tasks):
                 rows.append(row)
                 variants[name] = {"k1_magnitude": k1, "wall_s": time.time() - started, "rows": rows,

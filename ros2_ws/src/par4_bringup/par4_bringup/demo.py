@@ -472,20 +472,23 @@ def teach_through_nodes(config: DemoConfig, model: Par4Params, world_path: Path 
                         teach: str, run_dir: Path, env: dict[str, str], say):
     """Teach by showing in the world with the sim, vision and servo nodes (par4_bringup.world_teach)."""
     from par4_bringup.world_teach import TeachError, teach_in_world
-    from par4_description.geometry import igm
+    from par4_description.geometry import fgm, igm
 
     common: dict[str, object] = {"params_file": config.params_file} if config.params_file else {}
     where: dict[str, object]
     if teach == "pose":
-        where = {"initial_pose": _pose_deg(goal)}
+        where, expected = {"initial_pose": _pose_deg(goal)}, goal
     else:  # the encoder readings joint-space control would command: the model's IGM of the goal
         q_read = model.encoders_from_joints(igm(model.robot, goal))
         where = {"initial_joints": [math.degrees(float(v)) for v in q_read]}
+        world = model if world_path is None else load_params(world_path)
+        expected = fgm(world.robot, world.joints_from_encoders(q_read), world.start_pose)  # as the sim does
     sim = {**common, **({"world_file": str(world_path)} if world_path is not None else {}), "mode": "realtime",
            "camera_rate": 50.0, "noise_sigma": config.noise, "publish_markers": False, **where}
     nodes = {"sim": sim, "vision": {**common}, "servo": {**common}}
     try:
-        return teach_in_world(model, nodes, env, run_dir / "logs", run_dir / "goal_edges.yaml", config.noise, say)
+        return teach_in_world(model, nodes, env, run_dir / "logs", run_dir / "goal_edges.yaml", config.noise, say,
+                              expected_pose=expected)
     except TeachError as exc:
         raise ValueError(f"teach by showing in the world: {exc}") from None
 

@@ -136,11 +136,14 @@ class _Teacher:
 
 
 def teach_in_world(model: Par4Params, nodes: dict[str, dict[str, object]], env: dict[str, str], logs: Path,
-                   goal_file: Path, noise: float, say: Callable[..., None], timeout: float = 90.0) -> TaughtGoal:
+                   goal_file: Path, noise: float, say: Callable[..., None], expected_pose: np.ndarray,
+                   timeout: float = 90.0) -> TaughtGoal:
     """Run sim (on the world, standing still where ``nodes['sim']`` puts it), vision and servo,
     capture the goal through the servo, write ``goal_file`` and stop the nodes (module docstring).
 
-    nodes: ROS parameters of "sim", "vision", "servo" for this session. Raises TeachError.
+    nodes: ROS parameters of "sim", "vision", "servo" for this session; expected_pose (4,): where
+    that sim puts the robot. The ground truth must be that pose (1e-6 m, 1e-6 rad) through the
+    capture: anything else is another robot on the same ROS domain. Raises TeachError.
     """
     from par4_description.camera import CameraModel
 
@@ -182,6 +185,11 @@ def teach_in_world(model: Par4Params, nodes: dict[str, dict[str, object]], env: 
         n_c /= np.linalg.norm(n_c, axis=-1, keepdims=True)
         n_p = CameraModel(model.camera).pixel_line_from_camera(n_c)  # the model's K, as the servo does
         pose = teacher.pose.copy()
+        off = np.abs(pose - np.asarray(expected_pose, dtype=float))
+        if not (off[:3].max() < 1e-6 and off[3] < 1e-6):
+            raise TeachError(f"the ground truth {np.round(pose, 6).tolist()} is not the robot placed for teaching "
+                             f"({np.round(expected_pose, 6).tolist()}): another simulator on ROS domain "
+                             f"{env.get('ROS_DOMAIN_ID')}? Run again (another domain is drawn)")
     finally:
         teacher.close()
         group.stop(timeout=8.0)
