@@ -26,6 +26,7 @@
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>std_srvs</exec_depend>  <!-- par4 demo --teach: the servo's capture_goal -->
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-websockets</test_depend>
 
