@@ -2,8 +2,10 @@
 
 1. Render time per frame (``par4_sim.render.Renderer.render``) along a moving trajectory (a new
    pose every frame, so nothing is reused), for: no degradation, noise, blur, noise + blur,
-   distractor, the cases interleaved frame by frame. Wall-clock median / 90th percentile / minimum
-   and median thread CPU time [ms].
+   distractor, lens distortion (k1 = -0.05, and a strong lens), the cases interleaved frame by
+   frame. Wall-clock median / 90th percentile / minimum and median thread CPU time [ms].
+   ``--render-only`` runs just this part (no node, nothing realtime) and writes
+   benchmarks/results/render_cases.json.
 2. Silhouette accuracy: for seeded random workspace poses, the line fitted to the 0.5-level
    crossings of each rendered observed edge (``par4_sim.edge_fit``) against model.md's line:
    largest distance over the visible segment [px].
@@ -23,7 +25,7 @@
    cache (``NUMBA_CACHE_DIR`` = a new directory: the kernel is compiled) and again with that cache
    (loaded). Import time and first-render time [ms].
 
-    .venv/bin/python benchmarks/render_sim.py [--seconds 4] [--domain 31] [--frames 400]
+    .venv/bin/python benchmarks/render_sim.py [--seconds 4] [--domain 31] [--frames 400] [--render-only]
 
 Prints a Markdown table and writes benchmarks/results/render_sim.json. The machine is shared:
 the load average at the start of each part is recorded with it.
@@ -54,12 +56,16 @@ from par4_sim.render import Renderer, RenderOptions
 
 ROOT = Path(__file__).resolve().parent
 PARAMS = load_params()
-CASES = {
-    "clean": RenderOptions(),
-    "noise 3": RenderOptions(noise_sigma=3.0),
-    "blur 1 px": RenderOptions(blur_sigma=1.0),
-    "noise 3 + blur 1 px": RenderOptions(noise_sigma=3.0, blur_sigma=1.0),
-    "distractor": RenderOptions(distractor=True),
+LENS_K1 = load_params(overrides={"camera.distortion": [-0.05, 0.0, 0.0, 0.0, 0.0]})
+LENS_STRONG = load_params(overrides={"camera.distortion": [-0.3, 0.1, 0.002, -0.001, 0.02]})
+CASES = {  # name: a fresh renderer
+    "clean": lambda: Renderer(PARAMS, RenderOptions()),
+    "noise 3": lambda: Renderer(PARAMS, RenderOptions(noise_sigma=3.0)),
+    "blur 1 px": lambda: Renderer(PARAMS, RenderOptions(blur_sigma=1.0)),
+    "noise 3 + blur 1 px": lambda: Renderer(PARAMS, RenderOptions(noise_sigma=3.0, blur_sigma=1.0)),
+    "distractor": lambda: Renderer(PARAMS, RenderOptions(distractor=True)),
+    "lens k1 -0.05": lambda: Renderer(LENS_K1),
+    "lens k1 -0.3 k2 0.1 p1 p2 k3": lambda: Renderer(LENS_STRONG),
 }
 # Joint velocities that move the nacelle up (about D_inv (0, 0, 1, 0) at the start pose) [rad/s per m/s].
 UP = np.array([-3.065, -3.065, -2.975, -2.975])
@@ -87,7 +93,7 @@ def bench_render(frames: int) -> dict:
     thread CPU time per frame."""
     Xs, qs = trajectory(frames)
     out = {"load_average": load(), "frames": frames, "cases": {}}
-    renderers = {name: Renderer(PARAMS, opts) for name, opts in CASES.items()}
+    renderers = {name: make() for name, make in CASES.items()}
     for r in renderers.values():
         r.render(qs[-1], Xs[-1])  # warm up (and keep the first timed frame from hitting the cache)
     wall: dict[str, list[float]] = {name: [] for name in CASES}
@@ -263,17 +269,55 @@ def bench_lockstep(frames: int, rate: float, log_dir: Path) -> dict:
             "load_average": start_load}  # fmt: skip
 
 
+def cpu_model() -> str:
+    """The CPU model name (``lscpu``'s "Model name", from /proc/cpuinfo)."""
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor() or "unknown"
+
+
+def cpu_mhz() -> float | None:
+    """The current clock of CPU 0 [MHz] (/proc/cpuinfo)."""
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("cpu MHz"):
+            return float(line.split(":", 1)[1])
+    return None
+
+
+def render_table(results: dict) -> list[str]:
+    r, m = results["render"], results["machine"]
+    lines = [
+        f"## Renderer (640x480, {r['frames']} frames along a moving path, load average {r['load_average']:.2f}, "
+        f"{m['cpu_model']} at {m['cpu_mhz']} MHz, {m['cpus']} CPUs)",
+        "",
+        "| case | median [ms] | p90 [ms] | min [ms] | median thread CPU [ms] |",
+        "|---|---|---|---|---|",
+    ]
+    return lines + [
+        f"| {k} | {v['median_ms']:.3f} | {v['p90_ms']:.3f} | {v['min_ms']:.3f} | {v['cpu_median_ms']:.3f} |"
+        for k, v in r["cases"].items()
+    ]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=4.0, help="measured seconds per node run (default 4)")
     ap.add_argument("--frames", type=int, default=400, help="frames per render case (default 400)")
     ap.add_argument("--domain", type=int, default=int(os.environ.get("PAR4_TEST_DOMAIN_ID", 31)))
+    ap.add_argument("--render-only", action="store_true", help="only the render time per case (part 1)")
     args = ap.parse_args()
     os.environ.update(ros_env(domain_id=args.domain))
-    results: dict = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
-                                 "python": platform.python_version()}}  # fmt: skip
+    results: dict = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "cpu_model": cpu_model(),
+                                 "cpu_mhz": cpu_mhz(), "python": platform.python_version()}}  # fmt: skip
     print("rendering...", flush=True)
     results["render"] = bench_render(args.frames)
+    if args.render_only:
+        print("\n".join(render_table(results)))
+        out = ROOT / "results" / "render_cases.json"
+        out.write_text(json.dumps(results, indent=2) + "\n")
+        print(f"\nwrote {out}")
+        return
     print("silhouette accuracy...", flush=True)
     results["accuracy"] = bench_accuracy(40)
     print("start-up...", flush=True)
@@ -290,17 +334,8 @@ def main() -> None:
     sustained = [r["camera_rate"] for r in results["node"] if r["received_hz"] >= 0.95 * r["camera_rate"]]
     results["max_sustained_camera_rate_hz"] = max(sustained) if sustained else None
 
-    r, a = results["render"], results["accuracy"]
-    lines = [
-        f"## Renderer (640x480, {r['frames']} frames along a moving path, load average {r['load_average']:.2f})",
-        "",
-        "| case | median [ms] | p90 [ms] | min [ms] | median thread CPU [ms] |",
-        "|---|---|---|---|---|",
-    ]
-    lines += [
-        f"| {k} | {v['median_ms']:.3f} | {v['p90_ms']:.3f} | {v['min_ms']:.3f} | {v['cpu_median_ms']:.3f} |"
-        for k, v in r["cases"].items()
-    ]
+    a = results["accuracy"]
+    lines = render_table(results)
     lines += [
         "",
         f"Silhouette vs model.md line ({a['poses']} poses, {a['fitted_edges']} of {a['visible_edges']} visible "

@@ -8,6 +8,10 @@ thus gives one sub-pixel point of the 0.5-level crossing; a total-least-squares 
 points, re-estimated with its own normal, is compared with model.md's line over the visible
 segment. Only the image, the background and the leg grey are used to place the line; the model's
 line only selects the pixels near the edge (a band of ``band`` px) and is the reference.
+
+Through a lens (the camera has distortion) the silhouette is curved in the image: each band
+pixel's crossing point is found the same way along the local image normal of the edge, taken back
+to undistorted pixel coordinates through the lens map, and the line is fitted there.
 """
 
 from __future__ import annotations
@@ -67,6 +71,8 @@ def fit_rendered_edges(
     (pixels where another solid's anti-aliased border touches the leg's); an edge is fitted only
     if the kept points span ``min_span`` of the trimmed segment.
     """
+    if renderer._lens is not None:
+        return _fit_through_lens(image, result, renderer, trim, band, min_samples, outlier_px, min_span)
     bg = renderer.background
     i_edge = renderer.leg_edge_intensity
     img = image.astype(np.float64)
@@ -127,6 +133,81 @@ def fit_rendered_edges(
             count[i, j] = int(keep.sum())
             ends = np.stack((p0 + trim * t_hat, p1 - trim * t_hat))
             ends -= (ends @ true[:2] + true[2])[:, None] * true[:2]  # on the model's line
+            err[i, j] = float(np.max(np.abs(ends @ line[:2] + line[2])))
+            angle[i, j] = float(np.degrees(np.arccos(np.clip(line[:2] @ true[:2], -1.0, 1.0))))
+    return EdgeFit(lines=lines, error_px=err, samples=count, normal_angle_deg=angle)
+
+
+def _fit_through_lens(image: np.ndarray, result: RenderResult, renderer: Renderer, trim: float, band: float,
+                      min_samples: int, outlier_px: float, min_span: float) -> EdgeFit:  # fmt: skip
+    """:func:`fit_rendered_edges` for a camera with distortion (see the module docstring)."""
+    from .lens import distort_pixels
+
+    lens = renderer._lens
+    assert lens is not None
+    bg = renderer.background
+    i_edge = renderer.leg_edge_intensity
+    img = image.astype(np.float64)
+    H, W = img.shape
+    und, jac = lens.undistorted, lens.jac.reshape(H, W, 2, 2)
+    lines = np.full((4, 2, 3), np.nan)
+    err = np.full((4, 2), np.nan)
+    count = np.zeros((4, 2), dtype=int)
+    angle = np.full((4, 2), np.nan)
+    for i in range(4):
+        for j in range(2):
+            if not result.visible[i, j]:
+                continue
+            p_n = result.edges_pixel[i, j]
+            true = p_n / np.hypot(p_n[0], p_n[1])
+            p0, p1 = result.segments[i, j]
+            length = float(np.linalg.norm(p1 - p0))
+            if length <= 2.0 * trim + 5.0:
+                continue
+            t_hat = (p1 - p0) / length
+            path = distort_pixels(renderer.params.camera, p0 + np.linspace(0.0, 1.0, 64)[:, None] * (p1 - p0))
+            lo = np.maximum(np.floor(path.min(axis=0) - band - 1).astype(int), 0)
+            hi = np.minimum(np.ceil(path.max(axis=0) + band + 1).astype(int), [W - 1, H - 1])
+            vv, uu = np.mgrid[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1]
+            iu, iv = uu.ravel(), vv.ravel()
+            P_u = und[iv, iu]  # undistorted positions of the pixel centres
+            J = jac[iv, iu]  # (N, 2, 2) d(undistorted)/d(image)
+            g = np.einsum("nki,k->ni", J, true[:2])  # J^T n: gradient of the line function in the image
+            scale = np.linalg.norm(g, axis=1)
+            n_img = g / scale[:, None]
+            d_img = (P_u @ true[:2] + true[2]) / scale
+            s = (P_u - p0) @ t_hat
+            sel = (np.abs(d_img) < band) & (s >= trim) & (s <= length - trim)
+            iu, iv, P_u, J, n_img = iu[sel], iv[sel], P_u[sel], J[sel], n_img[sel]
+            c = (img[iv, iu] - bg[iv, iu]) / (i_edge - bg[iv, iu])
+            t_img = np.stack((-n_img[:, 1], n_img[:, 0]), axis=1)
+            clean = np.ones(len(iu), dtype=bool)
+            for k_n, k_t in _NEIGHBOURS:
+                off = k_n * n_img + k_t * t_img
+                ou = np.clip(np.rint(iu + off[:, 0]), 0, W - 1).astype(int)
+                ov = np.clip(np.rint(iv + off[:, 1]), 0, H - 1).astype(int)
+                if k_n > 0:
+                    clean &= np.abs(img[ov, ou] - bg[ov, ou]) < 1.5
+                else:
+                    clean &= img[ov, ou] >= i_edge - 1.0
+            ramp = clean & (c > 0.03) & (c < 0.97)
+            if np.count_nonzero(ramp) < min_samples:
+                continue
+            c, P_u, J, n_img = c[ramp], P_u[ramp], J[ramp], n_img[ramp]
+            # the crossing is (0.5 - c) px inwards along the image normal; J takes that step back through the lens
+            cross = P_u - (0.5 - c)[:, None] * np.einsum("nij,nj->ni", J, n_img)
+            keep = np.ones(len(cross), dtype=bool)
+            for _ in range(6):
+                line = _tls(cross[keep], P_u[keep], (c - 0.5)[keep])
+                res = np.abs(cross @ line[:2] + line[2])
+                keep = res <= max(outlier_px, 4.0 * float(np.median(res[keep])))
+            along = (cross[keep] - p0) @ t_hat
+            if keep.sum() < min_samples or np.ptp(along) < min_span * (length - 2.0 * trim):
+                continue
+            lines[i, j] = line
+            count[i, j] = int(keep.sum())
+            ends = np.stack((p0 + trim * t_hat, p1 - trim * t_hat))
+            ends -= (ends @ true[:2] + true[2])[:, None] * true[:2]
             err[i, j] = float(np.max(np.abs(ends @ line[:2] + line[2])))
             angle[i, j] = float(np.degrees(np.arccos(np.clip(line[:2] @ true[:2], -1.0, 1.0))))
     return EdgeFit(lines=lines, error_px=err, samples=count, normal_angle_deg=angle)

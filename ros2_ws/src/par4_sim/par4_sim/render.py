@@ -21,6 +21,15 @@ coverage) and interior pixels (coverage 1, shaded per pixel). The geometry (soli
 polygons) is numpy; the rasterisation is one compiled kernel (``raster_kernels``, numba; issue 3).
 Compositing is done on the uint8 image (each written pixel rounded once).
 
+Lens distortion. When the camera has ``plumb_bob`` distortion (``camera.distortion``), each pixel
+takes the undistorted scene at the pixel centre's undistorted position (:mod:`par4_sim.lens`): the
+silhouettes, straight lines in undistorted coordinates, curve in the image, and the coverage is
+``clip(0.5 - d, 0, 1)`` with d the distance to the sides scaled to image pixels by the lens
+Jacobian, so the 0.5 level lies on each model line mapped through the lens (to first order in
+d, within about 1e-3 px). Every pixel in a row span around the distorted outline is computed
+(``raster_kernels.rasterise_distorted``); the background stays in image coordinates. The ground
+truth (``edges_pixel``, ``segments``) stays in undistorted pixel coordinates: the model's lines.
+
 Image pixel pipeline: solids over the background, then optional Gaussian blur (optics), gain and
 offset (illumination, optionally flickering with t), Gaussian noise (sensor), rounding to uint8.
 Noise is Gaussian with the configured sigma but not drawn per frame: a pool of 2 H W + 4096 standard
@@ -44,7 +53,8 @@ import numpy as np
 
 from par4_description.params import Par4Params
 
-from .raster_kernels import rasterise
+from .lens import LensMap, distort_pixels, lens_map
+from .raster_kernels import lens_outlines, rasterise, rasterise_distorted
 from .scene import Appearance, RobotSolids, plate_outlines, robot_solids
 
 __all__ = ["RenderOptions", "RenderResult", "Renderer", "cylinder_edge_normals"]
@@ -215,6 +225,7 @@ class Renderer:
         self._cRb = np.asarray(cam.cRb, dtype=float)
         self._ctb = np.asarray(cam.ctb, dtype=float)
         self._outlines = plate_outlines(params.robot, self.appearance.plate_margin)
+        self._lens: LensMap | None = lens_map(cam) if cam.has_distortion else None
         self._background_u8 = self._make_background()
         self.background = self._background_u8.astype(np.float32)  # (H, W) grey levels, for tests
         self.leg_edge_intensity = float(self.appearance.leg_edge)
@@ -408,14 +419,43 @@ class Renderer:
         in between (the anti-aliased band) get the per-side distance computation.
         """
         img = self._background_u8.copy()
-        rasterise(img, prims["lines"], prims["verts"], prims["edge"], prims["amp"], order, float(self.appearance.rim))
+        lam, (light_s, light_c) = np.zeros(len(prims["edge"])), (0.0, 1.0)
+        rim = float(self.appearance.rim)
+        if self._lens is None:
+            rasterise(img, prims["lines"], prims["verts"], prims["edge"], prims["amp"], order, rim, lam, light_s,
+                      light_c)  # fmt: skip
+            return img
+        cam = self.params.camera
+        outline = lens_outlines(prims["verts"], np.array(self._lens.box), np.array([cam.fx, cam.fy, cam.cx, cam.cy]),
+                                np.asarray(cam.D, dtype=float), 3.0)  # fmt: skip
+        rasterise_distorted(img, prims["lines"], outline, prims["edge"], prims["amp"], order, rim, lam, light_s,
+                            light_c, self._lens.undistorted, self._lens.jac)  # fmt: skip
         return img
+
+    def _image_intervals(self, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Parameter intervals [s0, s1] of segments p0 + s (p1 - p0) (S, 2) [undistorted px] whose image
+        (through the lens) is inside the image: -> s0, s1 (S, 1). Sampled every 0.5 px or less, the
+        ends refined by linear interpolation of the distance to the image border."""
+        W, H = self.width, self.height
+        s0, s1 = np.zeros((len(p0), 1)), np.full((len(p0), 1), -1.0)
+        for k in range(len(p0)):
+            n = int(min(max(2.0 * np.hypot(*(p1[k] - p0[k])), 8.0), 8000.0))
+            s = np.linspace(0.0, 1.0, n + 1)
+            uv = distort_pixels(self.params.camera, p0[k] + s[:, None] * (p1[k] - p0[k]))
+            m = np.minimum(np.minimum(uv[:, 0], W - 1.0 - uv[:, 0]), np.minimum(uv[:, 1], H - 1.0 - uv[:, 1]))
+            inside = np.flatnonzero(m >= 0.0)
+            if len(inside) == 0:
+                continue
+            i, j = inside[0], inside[-1]
+            s0[k] = s[i] if i == 0 else s[i] - m[i] / (m[i] - m[i - 1]) * (s[i] - s[i - 1])
+            s1[k] = s[j] if j == n else s[j] + m[j] / (m[j] - m[j + 1]) * (s[j + 1] - s[j])
+        return s0, s1
 
     def _visibility(self, prims, rank: np.ndarray, legs) -> tuple[np.ndarray, np.ndarray]:
         """Visible pieces of the 8 edges of the observed legs: -> segments (4, 2, 2, 2), fraction (4, 2).
 
-        An edge is clipped to the image (pixel centres) and loses every piece inside the outline of
-        a solid drawn after its leg.
+        An edge is clipped to the image (pixel centres; through the lens when there is one) and loses
+        every piece inside the outline of a solid drawn after its leg.
         """
         W, H = self.width, self.height
         segments = np.full((4, 2, 2, 2), np.nan)
@@ -426,7 +466,10 @@ class Renderer:
         ok = np.repeat(legs["ok"], 2) & np.all(np.isfinite(p0) & np.isfinite(p1), axis=1)
         p0, p1 = np.where(ok[:, None], p0, 0.0), np.where(ok[:, None], p1, 1.0)
         image_sides = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, -(W - 1.0)], [0.0, -1.0, 0.0], [0.0, 1.0, -(H - 1.0)]])
-        s0, s1 = _clip_segments(image_sides[None], p0, p1)  # (8, 1)
+        if self._lens is None:
+            s0, s1 = _clip_segments(image_sides[None], p0, p1)  # (8, 1)
+        else:
+            s0, s1 = self._image_intervals(p0, p1)
         o0, o1 = _clip_segments(prims["lines"], p0, p1)  # (8, P)
         tag = prims["tag"]
         me = np.array([np.flatnonzero(tag == i + 1)[0] if legs["ok"][i] else 0 for i in range(4)]).repeat(2)

@@ -119,8 +119,11 @@ def run(args: argparse.Namespace) -> int:
             "seed": args.seed,
         },  # fmt: skip
         "params_file": str(params.source) if params.source else None,
+        "distortion": list(params.camera.distortion),
         "conventions": "model.md: p_n . (u, v, 1) = 0 for a pixel (u, v) on the edge, pixel centres at integer "
-        "(u, v); the leg interior is on the negative side; edge 1 has n . n_hat > 0; leg i is its observed leg i1",
+        "(u, v); the leg interior is on the negative side; edge 1 has n . n_hat > 0; leg i is its observed leg i1; "
+        "with lens distortion, normals and segments are in undistorted pixel coordinates (the image shows them "
+        "through the plumb_bob lens of 'distortion')",
         "edges": edges,
     }
     try:
