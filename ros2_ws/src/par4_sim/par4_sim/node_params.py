@@ -16,6 +16,8 @@ import numpy as np
 
 from par4_description.params import Par4Params
 
+from .image_options import ImageOptions, check_image_option
+
 __all__ = ["ParamSpec", "SCHEMA", "RUNTIME", "SimNodeConfig", "check_value", "sim_config_from", "initial_pose"]
 
 MODES = ("realtime", "lockstep")
@@ -156,6 +158,48 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("publish_markers", True, "publish robot_markers for Foxglove / RViz", _bool),
 )
 
+
+
+def _image_check(name: str) -> Callable[[Any], str | None]:
+    def check(v: Any) -> str | None:
+        return check_image_option(name, list(v) if isinstance(v, (list, tuple)) else v)
+
+    return check
+
+
+# Harder images (par4_sim.image_options.ImageOptions: the same names; all off by default).
+_IMAGE = (
+    ("shading", "Lambertian shading across each cylinder, 0 (none) to 1 (grey (1-s) + s cos at the silhouette)"),
+    ("light_angle", "angle of the light from the line of sight, towards each cylinder's edge 2 [deg]"),
+    ("background_texture", "standard deviation of a fixed random background texture [grey levels] (0: none)"),
+    ("background_texture_scale", "feature size of the background texture (Gaussian filter sigma) [px]"),
+    ("background_gradient", "extra background change across the image [grey levels] (0: none)"),
+    ("background_gradient_angle", "direction of that change (0: left to right, 90: top to bottom) [deg]"),
+    ("motion_blur_exposure", "exposure time of motion blur at the robot's joint velocities [s] (0: none)"),
+    ("motion_blur_samples", "renders averaged over the exposure"),
+    ("lighting_drift_gain", "slow lighting change: gain (1 + a sin(2 pi t / period)) (0: none)"),
+    ("lighting_drift_offset", "slow lighting change: offset b sin(2 pi t / period) [grey levels]"),
+    ("lighting_drift_period", "period of the lighting drift [s]"),
+    ("occluder", "object fixed over the image: none, disc or rect (covered edges become invisible)"),
+    ("occluder_center", "occluder centre [u, v] [px]"),
+    ("occluder_size", "occluder [width, height] [px] (disc: diameter = width)"),
+    ("occluder_angle", "rotation of the rect occluder [deg]"),
+    ("occluder_grey", "grey level of the occluder [0-255]"),
+)
+_IMAGE_DEFAULTS = ImageOptions()
+IMAGE_SCHEMA: tuple[ParamSpec, ...] = tuple(
+    ParamSpec(
+        name,
+        list(getattr(_IMAGE_DEFAULTS, name)) if isinstance(getattr(_IMAGE_DEFAULTS, name), tuple)
+        else getattr(_IMAGE_DEFAULTS, name),
+        text,
+        _image_check(name),
+    )  # fmt: skip
+    for name, text in _IMAGE
+)
+IMAGE_NAMES = frozenset(name for name, _ in _IMAGE)
+SCHEMA = SCHEMA + IMAGE_SCHEMA
+
 # Parameters that may be changed while the node runs (the others are read-only).
 RUNTIME = frozenset(
     {
@@ -171,6 +215,7 @@ RUNTIME = frozenset(
         "command_timeout",
         "lockstep_timeout",
     }
+    | IMAGE_NAMES
 )
 
 _BY_NAME = {p.name: p for p in SCHEMA}
@@ -214,6 +259,7 @@ class SimNodeConfig:
     min_status_subscribers: int
     lockstep_start_delay: float
     publish_markers: bool
+    image: ImageOptions = ImageOptions()  # the IMAGE_SCHEMA values (texture_seed: seed)
 
     @property
     def seed_or_none(self) -> int | None:
@@ -223,7 +269,20 @@ class SimNodeConfig:
 def sim_config_from(values: Mapping[str, Any]) -> SimNodeConfig:
     """Check every value (missing ones take the default); raise ValueError with the first bad one."""
     out: dict[str, Any] = {}
+    image = values.get("image", _IMAGE_DEFAULTS)  # SimNodeConfig.__dict__ holds the image options as one record
+    image_values: dict[str, Any] = {}
     for spec in SCHEMA:
+        if spec.name in IMAGE_NAMES:
+            v = values.get(spec.name, getattr(image, spec.name))
+            why = check_value(spec.name, v)
+            if why is not None:
+                raise ValueError(why)
+            if isinstance(v, (list, tuple)):
+                v = tuple(float(x) for x in v)
+            elif isinstance(spec.default, float):
+                v = float(v)
+            image_values[spec.name] = v
+            continue
         v = values.get(spec.name, spec.default)
         why = check_value(spec.name, v)
         if why is not None:
@@ -235,7 +294,8 @@ def sim_config_from(values: Mapping[str, Any]) -> SimNodeConfig:
         out[spec.name] = v
     if out["initial_pose"] is not None and out["initial_scenario"]:
         raise ValueError("initial_pose and initial_scenario are both set: give only one")
-    return SimNodeConfig(**out)
+    seed = None if out["seed"] < 0 else out["seed"]
+    return SimNodeConfig(**out, image=ImageOptions(**image_values, texture_seed=seed))
 
 
 def initial_pose(config: SimNodeConfig, params: Par4Params) -> np.ndarray:

@@ -30,7 +30,13 @@ d, within about 1e-3 px). Every pixel in a row span around the distorted outline
 (``raster_kernels.rasterise_distorted``); the background stays in image coordinates. The ground
 truth (``edges_pixel``, ``segments``) stays in undistorted pixel coordinates: the model's lines.
 
-Image pixel pipeline: solids over the background, then optional Gaussian blur (optics), gain and
+Harder images (:class:`par4_sim.image_options.ImageOptions`, all off by default): Lambertian shading
+across the cylinders (in the kernels), a textured or graded background, motion blur (the mean of
+renders over the exposure at the joint velocities), an occluder drawn over the robot, and a slow
+lighting drift (with the illumination below).
+
+Image pixel pipeline: solids over the background (averaged over the exposure with motion blur),
+the occluder, then optional Gaussian blur (optics), gain and
 offset (illumination, optionally flickering with t), Gaussian noise (sensor), rounding to uint8.
 Noise is Gaussian with the configured sigma but not drawn per frame: a pool of 2 H W + 4096 standard
 normal samples is drawn once from the seed, and each frame takes the H x W window of it at an offset
@@ -51,13 +57,15 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from par4_description.geometry import FGMNotConvergedError, fgm, igm
 from par4_description.params import Par4Params
 
+from .image_options import ImageOptions, background_extra, occluder_distance
 from .lens import LensMap, distort_pixels, lens_map
 from .raster_kernels import lens_outlines, rasterise, rasterise_distorted
 from .scene import Appearance, RobotSolids, plate_outlines, robot_solids
 
-__all__ = ["RenderOptions", "RenderResult", "Renderer", "cylinder_edge_normals"]
+__all__ = ["ImageOptions", "RenderOptions", "RenderResult", "Renderer", "cylinder_edge_normals", "render"]
 
 _INACTIVE = np.array([1e-12, 0.0, -1e9])  # a side every pixel is far inside of (a != 0, see raster_kernels)
 
@@ -209,12 +217,16 @@ def _polygon_sides(verts: np.ndarray) -> np.ndarray:
 class Renderer:
     """Renders the Par4 seen by the fixed camera of ``params`` (see the module docstring).
 
-    ``render(q, X, t)``: q (4,) [rad], X (4,) pose of C4 (x, y, z [m], theta [rad]), t [s] moves
-    the distractor and the flicker. Raises ValueError on a wrong shape or a non-finite input.
+    ``render(q, X, t, qdot=...)``: q (4,) [rad], X (4,) pose of C4 (x, y, z [m], theta [rad]), t [s]
+    moves the distractor, the flicker and the lighting drift, qdot (4,) [rad/s] the joint velocities
+    (motion blur). ``image``: the harder-image options (:class:`ImageOptions`; ``set_image`` changes
+    them). Raises ValueError on a wrong shape or a non-finite input.
     """
 
-    def __init__(self, params: Par4Params, options: RenderOptions | None = None, appearance: Appearance | None = None):
+    def __init__(self, params: Par4Params, options: RenderOptions | None = None, appearance: Appearance | None = None,
+                 image: ImageOptions | None = None):  # fmt: skip
         self.params = params
+        self.image = image if image is not None else ImageOptions()
         self.options = options if options is not None else RenderOptions()
         self.options.validate()
         self.appearance = appearance if appearance is not None else Appearance()
@@ -250,12 +262,23 @@ class Renderer:
         self._blur_kernel: tuple[float, np.ndarray] | None = None
         self._cache: tuple | None = None
 
+    def set_image(self, image: ImageOptions) -> None:
+        """Change the harder-image options (the background is redrawn; the noise sequence goes on)."""
+        self.image = image
+        self._background_u8 = self._make_background()
+        self.background = self._background_u8.astype(np.float32)
+        self._cache = None
+
     def _make_background(self) -> np.ndarray:
-        """(H, W) uint8: mean grey ``background`` with a gradient down (and half of it across)."""
+        """(H, W) uint8: mean grey ``background`` with a gradient down (and half of it across), plus
+        the texture and gradient of the image options."""
         a = self.appearance
         v = np.linspace(-0.5, 0.5, self.height)[:, None]
         u = np.linspace(-0.5, 0.5, self.width)[None, :]
         bg = a.background + a.background_gradient * v - 0.5 * a.background_gradient * u
+        extra = background_extra(self.image, self.width, self.height)
+        if extra is not None:
+            bg = bg + extra
         return np.clip(np.rint(bg), 0, 255).astype(np.uint8)
 
     def _noise_pool(self) -> np.ndarray:
@@ -321,8 +344,10 @@ class Renderer:
         return np.array([c - along - across, c + along - across, c + along + across, c - along + across])
 
     # -- rendering ----------------------------------------------------------------------------
-    def render(self, q: np.ndarray, X: np.ndarray, t: float = 0.0, out: np.ndarray | None = None) -> RenderResult:
-        """Draw the frame; ``out``: an (H, W) uint8 C-contiguous array to draw into (then the result's image)."""
+    def render(self, q: np.ndarray, X: np.ndarray, t: float = 0.0, out: np.ndarray | None = None,
+               qdot: np.ndarray | None = None) -> RenderResult:  # fmt: skip
+        """Draw the frame; ``out``: an (H, W) uint8 C-contiguous array to draw into (then the result's
+        image); ``qdot`` (4,) [rad/s]: joint velocities, used by motion blur (None: the robot is still)."""
         if out is not None and (out.shape != (self.height, self.width) or out.dtype != np.uint8
                                 or not out.flags.c_contiguous or not out.flags.writeable):  # fmt: skip
             raise ValueError(f"render: out must be a writable C-contiguous ({self.height}, {self.width}) uint8 array")
@@ -332,13 +357,22 @@ class Renderer:
             raise ValueError(f"render: expected q (4,) and X (4,), got {q.shape} and {X.shape}")
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(X)) and math.isfinite(t)):
             raise ValueError("render: q, X and t must be finite")
-        key = (q.tobytes(), X.tobytes(), float(t) if self.options.distractor else None)
+        blur = self.image.motion_blur_exposure > 0.0 and qdot is not None
+        if blur:
+            qdot = np.asarray(qdot, dtype=float)
+            if qdot.shape != (4,) or not np.all(np.isfinite(qdot)):
+                raise ValueError(f"render: expected a finite qdot (4,), got {qdot.shape}")
+            blur = bool(np.any(qdot != 0.0))
+        key = (q.tobytes(), X.tobytes(), float(t) if self.options.distractor else None,
+               qdot.tobytes() if blur else None)  # fmt: skip
         if self._cache is None or self._cache["key"] != key:
             solids = robot_solids(self.params, q, X, self.appearance, self._outlines)
             prims, legs = self._primitives(solids, t)
             order = np.argsort(-prims["depth"], kind="stable")  # far first
-            self._cache = {"key": key, "img": self._rasterise(prims, order), "legs": legs, "prims": prims,
-                           "order": order, "vis": None}  # fmt: skip
+            img = self._exposure(q, X, qdot, t) if blur else self._rasterise(prims, order)
+            if self.image.occluder != "none":
+                self._draw_occluder(img)
+            self._cache = {"key": key, "img": img, "legs": legs, "prims": prims, "order": order, "vis": None}
         cache = self._cache
         img = cache["img"]
         img_u8 = self._finish(img, t, out)
@@ -397,6 +431,8 @@ class Renderer:
         L[..., 0][flat] = 1e-12
         tag = np.zeros(n, dtype=np.int64)
         tag[:8] = np.arange(1, 9)
+        cyl = np.zeros(n, dtype=bool)
+        cyl[:n_cyl] = True
         keep = np.flatnonzero(valid)
         prims = {
             "lines": L[keep],
@@ -405,6 +441,7 @@ class Renderer:
             "amp": amp[keep],
             "depth": depth[keep],
             "tag": tag[keep],
+            "cylinder": cyl[keep],
         }
         p_n = n_c[:4] @ self._K_inv
         p_n /= np.sqrt(np.einsum("ijk,ijk->ij", p_n, p_n))[..., None]
@@ -419,7 +456,9 @@ class Renderer:
         in between (the anti-aliased band) get the per-side distance computation.
         """
         img = self._background_u8.copy()
-        lam, (light_s, light_c) = np.zeros(len(prims["edge"])), (0.0, 1.0)
+        lam = np.where(prims["cylinder"], self.image.shading, 0.0)
+        a = math.radians(self.image.light_angle)
+        light_s, light_c = math.sin(a), math.cos(a)
         rim = float(self.appearance.rim)
         if self._lens is None:
             rasterise(img, prims["lines"], prims["verts"], prims["edge"], prims["amp"], order, rim, lam, light_s,
@@ -431,6 +470,67 @@ class Renderer:
         rasterise_distorted(img, prims["lines"], outline, prims["edge"], prims["amp"], order, rim, lam, light_s,
                             light_c, self._lens.undistorted, self._lens.jac)  # fmt: skip
         return img
+
+    def _exposure(self, q: np.ndarray, X: np.ndarray, qdot: np.ndarray, t: float) -> np.ndarray:
+        """Motion blur: the mean of ``motion_blur_samples`` composites at q + qdot s, s evenly over the
+        exposure centred on the frame (poses by the FGM from X; a sample whose FGM fails is left out)."""
+        o = self.image
+        n = o.motion_blur_samples
+        acc = np.zeros((self.height, self.width), dtype=np.uint16)  # 64 x 255 fits
+        used = 0
+        for k in range(n):
+            s = o.motion_blur_exposure * ((k + 0.5) / n - 0.5)
+            q_k = q + qdot * s
+            try:
+                X_k = fgm(self.params.robot, q_k, X)
+            except (FGMNotConvergedError, ValueError):
+                continue
+            prims, _ = self._primitives(robot_solids(self.params, q_k, X_k, self.appearance, self._outlines), t)
+            acc += self._rasterise(prims, np.argsort(-prims["depth"], kind="stable"))
+            used += 1
+        if used == 0:  # every sample failed: the still image of the frame
+            prims, _ = self._primitives(robot_solids(self.params, q, X, self.appearance, self._outlines), t)
+            return self._rasterise(prims, np.argsort(-prims["depth"], kind="stable"))
+        return ((acc + used // 2) // used).astype(np.uint8)
+
+    def _draw_occluder(self, img: np.ndarray) -> None:
+        """The occluder over ``img`` (in place), anti-aliased: coverage ``clip(0.5 - d, 0, 1)``."""
+        o = self.image
+        r = 0.5 * math.hypot(*o.occluder_size) + 2.0
+        cu, cv = o.occluder_center
+        u0, u1 = max(int(math.floor(cu - r)), 0), min(int(math.ceil(cu + r)), self.width - 1)
+        v0, v1 = max(int(math.floor(cv - r)), 0), min(int(math.ceil(cv + r)), self.height - 1)
+        if u0 > u1 or v0 > v1:
+            return
+        vv, uu = np.mgrid[v0 : v1 + 1, u0 : u1 + 1]
+        cov = np.clip(0.5 - occluder_distance(o, np.stack((uu, vv), axis=-1)), 0.0, 1.0).astype(np.float32)
+        under = img[v0 : v1 + 1, u0 : u1 + 1].astype(np.float32)
+        img[v0 : v1 + 1, u0 : u1 + 1] = (under + cov * (np.float32(o.occluder_grey) - under) + 0.5).astype(np.uint8)
+
+    def _occluded(self, p0: np.ndarray, p1: np.ndarray) -> list[tuple[float, float]]:
+        """Parameter intervals of the segment p0 + s (p1 - p0) [undistorted px] behind the occluder
+        (its image through the lens more than half covered), sampled every 0.5 px or less."""
+        n = int(min(max(2.0 * np.hypot(*(p1 - p0)), 8.0), 8000.0))
+        s = np.linspace(0.0, 1.0, n + 1)
+        uv = p0 + s[:, None] * (p1 - p0)
+        if self._lens is not None:
+            uv = distort_pixels(self.params.camera, uv)
+        d = occluder_distance(self.image, uv)
+        inside = d < 0.0
+        out = []
+        k = 0
+        while k <= n:
+            if not inside[k]:
+                k += 1
+                continue
+            j = k
+            while j < n and inside[j + 1]:
+                j += 1
+            a = s[k] if k == 0 else s[k] - d[k] / (d[k] - d[k - 1]) * (s[k] - s[k - 1])
+            b = s[j] if j == n else s[j] + d[j] / (d[j] - d[j + 1]) * (s[j + 1] - s[j])
+            out.append((float(a), float(b)))
+            k = j + 1
+        return out
 
     def _image_intervals(self, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Parameter intervals [s0, s1] of segments p0 + s (p1 - p0) (S, 2) [undistorted px] whose image
@@ -478,6 +578,9 @@ class Renderer:
             pieces = [(float(s0[k, 0]), float(s1[k, 0]))]
             for m in np.flatnonzero(hit[k]):
                 pieces = _subtract(pieces, float(o0[k, m]), float(o1[k, m]))
+            if self.image.occluder != "none":
+                for a, b in self._occluded(p0[k], p1[k]):
+                    pieces = _subtract(pieces, a, b)
             if not pieces:
                 continue
             i, j = divmod(int(k), 2)
@@ -492,7 +595,11 @@ class Renderer:
         default: then ``img`` itself is returned)."""
         o = self.options
         gain = o.gain * (1.0 + o.flicker_amplitude * math.sin(2.0 * math.pi * t / o.flicker_period))
-        if o.blur_sigma <= 0.0 and o.noise_sigma <= 0.0 and gain == 1.0 and o.offset == 0.0:
+        offset = o.offset
+        if self.image.drift:
+            g_drift, o_drift = self.image.lighting(t)
+            gain, offset = gain * g_drift, offset + o_drift
+        if o.blur_sigma <= 0.0 and o.noise_sigma <= 0.0 and gain == 1.0 and offset == 0.0:
             return img
         if o.blur_sigma > 0.0:  # separable Gaussian, uint8 in, float32 out (no rounding before the noise)
             if self._blur_kernel is None or self._blur_kernel[0] != o.blur_sigma:
@@ -502,7 +609,7 @@ class Renderer:
             f = cv2.sepFilter2D(img, cv2.CV_32F, k, k, borderType=cv2.BORDER_REPLICATE)
         else:
             f = None
-        if gain == 1.0 and o.offset == 0.0:  # one pass: the sum, rounded and saturated to uint8
+        if gain == 1.0 and offset == 0.0:  # one pass: the sum, rounded and saturated to uint8
             if o.noise_sigma <= 0.0:
                 return cv2.convertScaleAbs(f) if out is None else cv2.convertScaleAbs(f, dst=out)  # f >= 0
             if self._noise_scale != o.noise_sigma:  # the pool, scaled once per sigma
@@ -517,12 +624,29 @@ class Renderer:
             f = img.astype(np.float32)
         if o.noise_sigma > 0.0:
             f = cv2.scaleAdd(self._noise(), o.noise_sigma / gain, f)  # noise in output grey levels
-        if o.noise_sigma > 0.0 or o.offset < 0.0:
-            np.maximum(f, -o.offset / gain, out=f)  # no negative grey level (convertScaleAbs takes |.|)
+        if o.noise_sigma > 0.0 or offset < 0.0:
+            np.maximum(f, -offset / gain, out=f)  # no negative grey level (convertScaleAbs takes |.|)
         if out is None:
-            return cv2.convertScaleAbs(f, alpha=gain, beta=o.offset)  # rounds and saturates to uint8
-        cv2.convertScaleAbs(f, dst=out, alpha=gain, beta=o.offset)
+            return cv2.convertScaleAbs(f, alpha=gain, beta=offset)  # rounds and saturates to uint8
+        cv2.convertScaleAbs(f, dst=out, alpha=gain, beta=offset)
         return out
+
+
+def render(params: Par4Params, X: np.ndarray | None = None, q: np.ndarray | None = None,
+           image: ImageOptions | None = None, options: RenderOptions | None = None, t: float = 0.0,
+           qdot: np.ndarray | None = None, appearance: Appearance | None = None) -> RenderResult:  # fmt: skip
+    """One frame with fresh renderer state: the pose X (4,) (q by the IGM) or the joints q (4,) [rad]
+    (X by the FGM from the start pose), or both; ``image``, ``options``: the harder-image and sensor
+    options; t [s]; qdot (4,) [rad/s] for motion blur. For a sequence of frames (a noise sequence, or
+    speed: the background and lens are set up once) keep a :class:`Renderer` instead.
+    """
+    if X is None and q is None:
+        raise ValueError("render: give the pose X or the joints q")
+    if X is None:
+        X = fgm(params.robot, np.asarray(q, dtype=float), np.asarray(params.start_pose, dtype=float))
+    if q is None:
+        q = igm(params.robot, np.asarray(X, dtype=float))
+    return Renderer(params, options, appearance, image).render(q, X, t, qdot=qdot)
 
 
 def _clip_segments(polys: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -93,7 +93,7 @@ class SimNode(Node):
         X0 = node_params.initial_pose(self.cfg, self.params)
         self.lockstep_mode = self.cfg.mode == "lockstep"
         self.sim = Simulation(self.params, X0, self._sim_config())
-        self.renderer = Renderer(self.params, self._render_options())
+        self.renderer = Renderer(self.params, self._render_options(), image=self.cfg.image)
         cam = self.params.camera
         self.camera_info = CameraInfo(
             width=cam.width,
@@ -206,6 +206,8 @@ class SimNode(Node):
             r = self._render_options()
             o.noise_sigma, o.blur_sigma, o.gain, o.offset = r.noise_sigma, r.blur_sigma, r.gain, r.offset
             o.distractor, o.flicker_amplitude = r.distractor, r.flicker_amplitude
+            if new.image != self.renderer.image:
+                self.renderer.set_image(new.image)
             s = self.sim.config
             s.velocity_limit, s.acceleration_limit = new.velocity_limit, new.acceleration_limit
             if not self.lockstep_mode:
@@ -434,7 +436,7 @@ class SimNode(Node):
 
     def _publish_frame(self, stamp_ns: int) -> None:
         t = (stamp_ns - self.t0_ns) * 1e-9
-        self.renderer.render(self.sim.q, self.sim.X, t, out=self._pixels)  # into the message's bytes
+        self.renderer.render(self.sim.q, self.sim.X, t, out=self._pixels, qdot=self.sim.qdot)  # into the message
         struct.pack_into("<iI", self._image_cdr, STAMP_OFFSET, *divmod(stamp_ns, 1_000_000_000))
         self._image_bytes = bytes(self._image_cdr)
         self.pub_image.publish(self._image_bytes)

@@ -5,6 +5,17 @@ from __future__ import annotations
 import argparse
 import sys
 
+# --flag: ImageOptions field (par4_sim.image_options; the sim_node parameter of the same name)
+IMAGE_FLAGS = {
+    "shading": "shading", "light_angle": "light_angle", "texture": "background_texture",
+    "texture_scale": "background_texture_scale", "gradient": "background_gradient",
+    "gradient_angle": "background_gradient_angle", "motion_blur": "motion_blur_exposure",
+    "motion_samples": "motion_blur_samples", "drift_gain": "lighting_drift_gain",
+    "drift_offset": "lighting_drift_offset", "drift_period": "lighting_drift_period", "occluder": "occluder",
+    "occluder_center": "occluder_center", "occluder_size": "occluder_size", "occluder_angle": "occluder_angle",
+    "occluder_grey": "occluder_grey",
+}  # fmt: skip
+
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
@@ -28,7 +39,26 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--offset", type=float, default=0.0, help="illumination offset [grey levels]")
     p.add_argument("--distractor", action="store_true", help="draw the moving distractor (at --time)")
     p.add_argument("--time", type=float, default=0.0, metavar="S", help="time [s] for the distractor (default 0)")
-    p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="noise and background texture seed (default 0)")
+    h = p.add_argument_group("harder images (par4_sim.image_options; all off by default)")
+    h.add_argument("--shading", type=float, metavar="S", help="Lambertian shading across the cylinders, 0-1")
+    h.add_argument("--light-angle", type=float, metavar="DEG", help="light angle from the line of sight [deg]")
+    h.add_argument("--texture", type=float, metavar="SIGMA", help="background texture std [grey levels]")
+    h.add_argument("--texture-scale", type=float, metavar="PX", help="background texture feature size [px]")
+    h.add_argument("--gradient", type=float, metavar="GREY", help="extra background gradient [grey levels]")
+    h.add_argument("--gradient-angle", type=float, metavar="DEG", help="its direction (0: left to right) [deg]")
+    h.add_argument("--motion-blur", type=float, metavar="S", help="exposure [s] at --joint-velocities")
+    h.add_argument("--motion-samples", type=int, metavar="N", help="renders averaged over the exposure (8)")
+    h.add_argument("--joint-velocities", nargs=4, type=float, metavar=("QD1", "QD2", "QD3", "QD4"),
+                   help="joint velocities [deg/s] for --motion-blur (default: still)")  # fmt: skip
+    h.add_argument("--drift-gain", type=float, metavar="A", help="lighting drift: gain (1 + A sin(2 pi t / T))")
+    h.add_argument("--drift-offset", type=float, metavar="B", help="lighting drift: offset B sin(2 pi t / T)")
+    h.add_argument("--drift-period", type=float, metavar="T", help="lighting drift period [s] (60)")
+    h.add_argument("--occluder", choices=("none", "disc", "rect"), help="object over the image")
+    h.add_argument("--occluder-center", nargs=2, type=float, metavar=("U", "V"), help="its centre [px]")
+    h.add_argument("--occluder-size", nargs=2, type=float, metavar=("W", "H"), help="its size [px] (disc: W)")
+    h.add_argument("--occluder-angle", type=float, metavar="DEG", help="rect rotation [deg]")
+    h.add_argument("--occluder-grey", type=float, metavar="G", help="its grey level (30)")
     p.add_argument("--params", default="", help="robot/camera parameter file (default: the packaged one)")
     p.set_defaults(func=run)
 
@@ -41,6 +71,7 @@ def _error(message: str) -> int:
 def run(args: argparse.Namespace) -> int:
     import json
     import math
+    from dataclasses import asdict
     from pathlib import Path
 
     import cv2
@@ -48,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
 
     from par4_description.geometry import FGMNotConvergedError, UnreachablePoseError, fgm, igm
     from par4_description.params import ParamError, load_params
+    from par4_sim.image_options import ImageOptions, check_image_option
     from par4_sim.render import Renderer, RenderOptions
 
     try:
@@ -75,10 +107,23 @@ def run(args: argparse.Namespace) -> int:
         return _error(f"pose not reachable: {exc}")
     except FGMNotConvergedError as exc:
         return _error(f"no pose for these joints: {exc}")
+    image_values = {}
+    for flag, field in IMAGE_FLAGS.items():
+        v = getattr(args, flag)
+        if v is None:
+            continue
+        why = check_image_option(field, v)
+        if why is not None:
+            return _error(f"--{flag.replace('_', '-')}: {why} (got {v!r})")
+        image_values[field] = v
+    qdot = None if args.joint_velocities is None else np.radians(np.array(args.joint_velocities, dtype=float))
+    if qdot is not None and not np.all(np.isfinite(qdot)):
+        return _error("--joint-velocities: every number must be finite")
+    image = ImageOptions(**image_values, texture_seed=args.seed if args.seed >= 0 else None)
     try:
         options = RenderOptions(noise_sigma=args.noise, blur_sigma=args.blur, gain=args.gain, offset=args.offset,
                                 distractor=args.distractor, seed=args.seed)  # fmt: skip
-        res = Renderer(params, options).render(q, X, args.time)
+        res = Renderer(params, options, image=image).render(q, X, args.time, qdot=qdot)
     except ValueError as exc:
         return _error(str(exc))
     out = Path(args.output)
@@ -117,6 +162,8 @@ def run(args: argparse.Namespace) -> int:
             "distractor": bool(args.distractor),
             "time": args.time,
             "seed": args.seed,
+            "image": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(image).items()},
+            "joint_velocities_deg_s": None if qdot is None else list(args.joint_velocities),
         },  # fmt: skip
         "params_file": str(params.source) if params.source else None,
         "distortion": list(params.camera.distortion),
