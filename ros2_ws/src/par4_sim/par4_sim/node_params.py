@@ -141,7 +141,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ),
     ParamSpec("flicker_amplitude", 0.0, "relative gain oscillation, gain (1 + a sin(2 pi t / 2 s))", _flicker),
     ParamSpec("distractor", False, "draw a light bar moving over the image", _bool),
-    ParamSpec("seed", 0, "seed of the image and encoder noise (-1: different every run)", _seed),
+    ParamSpec(
+        "seed", 0, "seed of the image noise, background texture and encoder noise (-1: different every run)", _seed
+    ),
     # Outputs
     ParamSpec(
         "min_image_subscribers", 1, "lockstep: frame 0 waits for this many image subscribers (vision, recorder)", _count

@@ -54,3 +54,43 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, monkeypatch):
     assert main(["render", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("par4 render: error:") and "\n" not in err and "Traceback" not in err
+
+
+def test_image_option_flags_draw_the_image_options(tmp_path):
+    from par4_sim.image_options import ImageOptions
+
+    png = tmp_path / "hard.png"
+    argv = ["render", "--pose", "0.05", "-0.03", "-0.85", "10", "-o", str(png), "--seed", "3", "--shading", "0.5",
+            "--light-angle", "20", "--texture", "6", "--texture-scale", "3", "--gradient", "30",
+            "--motion-blur", "0.01", "--motion-samples", "4", "--joint-velocities", "40", "40", "-40", "-40",
+            "--drift-gain", "0.2",
+            "--drift-period", "4", "--time", "1", "--occluder", "disc", "--occluder-center", "250", "150",
+            "--occluder-size", "30", "30", "--occluder-grey", "220"]  # fmt: skip
+    assert main(argv) == 0
+    X = np.array([0.05, -0.03, -0.85, math.radians(10.0)])
+    image = ImageOptions(shading=0.5, light_angle=20.0, background_texture=6.0, background_texture_scale=3.0,
+                         background_gradient=30.0, motion_blur_exposure=0.01, motion_blur_samples=4,
+                         lighting_drift_gain=0.2, lighting_drift_period=4.0, occluder="disc",
+                         occluder_center=(250.0, 150.0), occluder_size=(30.0, 30.0), occluder_grey=220.0,
+                         texture_seed=3)  # fmt: skip
+    expected = Renderer(PARAMS, RenderOptions(seed=3), image=image).render(
+        igm(PARAMS.robot, X), X, 1.0, qdot=np.radians([40.0, 40.0, -40.0, -40.0])
+    )
+    assert np.array_equal(cv2.imread(str(png), cv2.IMREAD_UNCHANGED), expected.image)
+    assert not np.array_equal(expected.image, Renderer(PARAMS).render(igm(PARAMS.robot, X), X).image)
+    doc = json.loads(png.with_suffix(".json").read_text())
+    assert doc["options"]["image"]["occluder_center"] == [250.0, 150.0] and doc["options"]["image"]["shading"] == 0.5
+    assert doc["options"]["joint_velocities_deg_s"] == [40.0, 40.0, -40.0, -40.0]
+
+
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [(["--shading", "2"], "--shading"), (["--occluder-size", "0", "4"], "--occluder-size"),
+     (["--motion-samples", "1"], "--motion-samples"), (["--drift-gain", "nan"], "--drift-gain"),
+     (["--joint-velocities", "1", "inf", "0", "0"], "--joint-velocities"), (["--light-angle", "120"], "--light-angle")],
+)  # fmt: skip
+def test_bad_image_option_flags_name_the_flag(tmp_path, capsys, argv, flag, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["render", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"par4 render: error: {flag}") and "\n" not in err, err
