@@ -2,10 +2,11 @@
 
 1. Render time per frame (``par4_sim.render.Renderer.render``) along a moving trajectory (a new
    pose every frame, so nothing is reused), for: no degradation, noise, blur, noise + blur,
-   distractor, lens distortion (k1 = -0.05, and a strong lens), the cases interleaved frame by
-   frame. Wall-clock median / 90th percentile / minimum and median thread CPU time [ms].
-   ``--render-only`` runs just this part (no node, nothing realtime) and writes
-   benchmarks/results/render_cases.json.
+   distractor, lens distortion (k1 = -0.05, and a strong lens), each harder-image option
+   (``par4_sim.image_options.ImageOptions``; motion blur at the path's joint velocities), the cases
+   interleaved frame by frame. Wall-clock median / 90th percentile / minimum and median thread CPU time [ms].
+   ``--render-only`` runs just this part and part 2 through the two lenses (no node, nothing
+   realtime) and writes benchmarks/results/render_cases.json.
 2. Silhouette accuracy: for seeded random workspace poses, the line fitted to the 0.5-level
    crossings of each rendered observed edge (``par4_sim.edge_fit``) against model.md's line:
    largest distance over the visible segment [px].
@@ -52,12 +53,17 @@ from par4_bringup.ros_env import ros_env
 from par4_description import igm, load_params
 from par4_description.geometry import random_poses
 from par4_sim.edge_fit import fit_rendered_edges
+from par4_sim.image_options import ImageOptions
 from par4_sim.render import Renderer, RenderOptions
 
 ROOT = Path(__file__).resolve().parent
 PARAMS = load_params()
 LENS_K1 = load_params(overrides={"camera.distortion": [-0.05, 0.0, 0.0, 0.0, 0.0]})
 LENS_STRONG = load_params(overrides={"camera.distortion": [-0.3, 0.1, 0.002, -0.001, 0.02]})
+EVERY_OPTION = ImageOptions(shading=0.6, light_angle=30.0, background_texture=8.0, background_gradient=40.0,
+                            motion_blur_exposure=0.004, lighting_drift_gain=0.3, lighting_drift_offset=10.0,
+                            lighting_drift_period=0.5, occluder="disc", occluder_center=(250.0, 150.0))  # fmt: skip
+LENSES = {"k1 -0.05": LENS_K1, "k1 -0.3 k2 0.1 p1 0.002 p2 -0.001 k3 0.02": LENS_STRONG}
 CASES = {  # name: a fresh renderer
     "clean": lambda: Renderer(PARAMS, RenderOptions()),
     "noise 3": lambda: Renderer(PARAMS, RenderOptions(noise_sigma=3.0)),
@@ -66,6 +72,17 @@ CASES = {  # name: a fresh renderer
     "distractor": lambda: Renderer(PARAMS, RenderOptions(distractor=True)),
     "lens k1 -0.05": lambda: Renderer(LENS_K1),
     "lens k1 -0.3 k2 0.1 p1 p2 k3": lambda: Renderer(LENS_STRONG),
+    "shading 0.6, light 30 deg": lambda: Renderer(PARAMS, image=ImageOptions(shading=0.6, light_angle=30.0)),
+    "background texture 8 + gradient 40": lambda: Renderer(
+        PARAMS, image=ImageOptions(background_texture=8.0, background_gradient=40.0)
+    ),
+    "motion blur 4 ms, 8 samples": lambda: Renderer(PARAMS, image=ImageOptions(motion_blur_exposure=0.004)),
+    "lighting drift 0.3 / 10": lambda: Renderer(
+        PARAMS, image=ImageOptions(lighting_drift_gain=0.3, lighting_drift_offset=10.0, lighting_drift_period=0.5)
+    ),
+    "occluder disc 40 px": lambda: Renderer(PARAMS, image=ImageOptions(occluder="disc", occluder_center=(250, 150))),
+    "every image option + noise 2, blur 1": lambda: Renderer(PARAMS, RenderOptions(noise_sigma=2.0, blur_sigma=1.0),
+                                                             image=EVERY_OPTION),  # fmt: skip
 }
 # Joint velocities that move the nacelle up (about D_inv (0, 0, 1, 0) at the start pose) [rad/s per m/s].
 UP = np.array([-3.065, -3.065, -2.975, -2.975])
@@ -99,9 +116,10 @@ def bench_render(frames: int) -> dict:
     wall: dict[str, list[float]] = {name: [] for name in CASES}
     cpu: dict[str, list[float]] = {name: [] for name in CASES}
     for k, (q, X) in enumerate(zip(qs, Xs, strict=True)):
+        qdot = (qs[min(k + 1, frames - 1)] - qs[max(k - 1, 0)]) / (0.002 * (min(k + 1, frames - 1) - max(k - 1, 0)))
         for name, r in renderers.items():
             c0, t0 = time.thread_time(), time.perf_counter()
-            r.render(q, X, 0.002 * k)
+            r.render(q, X, 0.002 * k, qdot=qdot)  # the path at 2 ms a frame
             wall[name].append(time.perf_counter() - t0)
             cpu[name].append(time.thread_time() - c0)
     for name in CASES:
@@ -111,12 +129,12 @@ def bench_render(frames: int) -> dict:
     return out
 
 
-def bench_accuracy(n: int) -> dict:
-    r = Renderer(PARAMS)
+def bench_accuracy(n: int, params=PARAMS) -> dict:
+    r = Renderer(params)
     errors, angles, fitted, visible = [], [], 0, 0
     for X in [PARAMS.start_pose, *random_poses(PARAMS, n, np.random.default_rng(11))]:
         X = np.asarray(X, dtype=float)
-        res = r.render(igm(PARAMS.robot, X), X)
+        res = r.render(igm(params.robot, X), X)
         fit = fit_rendered_edges(res.image, res, r)
         ok = ~np.isnan(fit.error_px)
         visible += int(res.visible.sum())
@@ -313,7 +331,12 @@ def main() -> None:
     print("rendering...", flush=True)
     results["render"] = bench_render(args.frames)
     if args.render_only:
-        print("\n".join(render_table(results)))
+        results["accuracy_lens"] = {name: bench_accuracy(40, p) for name, p in LENSES.items()}
+        lines = render_table(results) + ["", "Silhouettes through the lens, re-undistorted, vs model.md's lines:", ""]
+        lines += [f"- {name}: {a['fitted_edges']} of {a['visible_edges']} visible edges fitted ({a['poses']} poses), "
+                  f"max {a['max_px']:.4f} px, p99 {a['p99_px']:.4f} px, median {a['median_px']:.5f} px; normals "
+                  f"within {a['max_angle_deg']:.4f} deg" for name, a in results["accuracy_lens"].items()]  # fmt: skip
+        print("\n".join(lines))
         out = ROOT / "results" / "render_cases.json"
         out.write_text(json.dumps(results, indent=2) + "\n")
         print(f"\nwrote {out}")
