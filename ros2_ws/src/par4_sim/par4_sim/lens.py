@@ -32,12 +32,14 @@ class LensMap:
     undistorted: (H, W, 2) undistorted pixel position (u, v) of each pixel centre (row r, column c
     is at (c, r)); jac: (H, W, 4) J_g = d(u, v)/d(u_d, v_d) there, row-major (j00, j01, j10, j11);
     box: (u_min, v_min, u_max, v_max), a box in undistorted pixels holding the image's undistorted
-    region with a margin of 4 px.
+    region with a margin of 4 px; smax: the largest singular value of J_g over the image (a bound
+    on how much the lens stretches a distance, for the kernel's early decisions).
     """
 
     undistorted: np.ndarray
     jac: np.ndarray
     box: tuple[float, float, float, float]
+    smax: float
 
 
 def _to_normalised(cam: CameraParams, uv: np.ndarray) -> np.ndarray:
@@ -93,7 +95,11 @@ def _lens_map(key: tuple) -> LensMap:
     jb = distort_jacobian(_to_normalised(cam, np.stack((gu, gv), axis=-1)), cam.D)
     if not np.all(jb[..., 0, 0] * jb[..., 1, 1] - jb[..., 0, 1] * jb[..., 1, 0] > 1e-3):
         raise ValueError(f"camera.distortion: {list(D)} folds the image near its border (lens Jacobian not invertible)")
+    # largest singular value of each 2x2 J_g: sqrt((|J|_F^2 + sqrt(|J|_F^4 - 4 det^2)) / 2)
+    fro2 = np.sum(jac * jac, axis=-1)
+    det_g = 1.0 / det
+    smax = float(np.sqrt(0.5 * (fro2 + np.sqrt(np.maximum(fro2 * fro2 - 4.0 * det_g * det_g, 0.0)))).max())
     und.setflags(write=False)
     jac.setflags(write=False)
-    return LensMap(undistorted=und, jac=np.ascontiguousarray(jac), box=(float(lo[0]), float(lo[1]), float(hi[0]),
-                                                                        float(hi[1])))  # fmt: skip
+    box = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+    return LensMap(undistorted=und, jac=np.ascontiguousarray(jac), box=box, smax=smax * (1.0 + 1e-9))

@@ -146,13 +146,14 @@ _MARGIN = 2.0  # [px] around a solid's outline samples: the anti-aliased band an
 @njit(cache=True, nogil=True, error_model="numpy")
 def rasterise_distorted(img: np.ndarray, lines: np.ndarray, outline: np.ndarray, edge: np.ndarray, amp: np.ndarray,
                         order: np.ndarray, rim: float, lam: np.ndarray, light_s: float, light_c: float,
-                        und: np.ndarray, jac: np.ndarray) -> None:  # fmt: skip
+                        und: np.ndarray, jac: np.ndarray, smax: float) -> None:  # fmt: skip
     """``rasterise`` through a lens: each pixel samples the scene at its undistorted position.
 
     lines, edge, amp, order, rim, lam, light as ``rasterise`` (sides in undistorted pixels);
     outline (P, S, 2): points [image px] along each solid's distorted outline, closed, at most a
     few px apart (padding repeats a point; NaN points are skipped); und (H, W, 2) and jac (H, W, 4):
-    the undistorted position of each pixel centre and J_g there (``par4_sim.lens.LensMap``). The
+    the undistorted position of each pixel centre and J_g there, smax: the largest singular value of
+    J_g over the image (``par4_sim.lens.LensMap``). The
     distance to side k in image px is (a u + b v + c) / |J_g^T (a, b)| at the undistorted (u, v),
     the coverage ``clip(0.5 - max_k d_k, 0, 1)``; shading and blending as ``rasterise``, in float64.
     """
@@ -162,6 +163,7 @@ def rasterise_distorted(img: np.ndarray, lines: np.ndarray, outline: np.ndarray,
     lo = np.empty(H)
     hi = np.empty(H)
     d = np.empty(K)
+    half_smax = 0.5 * smax
     for p in order:
         lo[:] = math.inf
         hi[:] = -math.inf
@@ -186,14 +188,25 @@ def rasterise_distorted(img: np.ndarray, lines: np.ndarray, outline: np.ndarray,
             c1 = int(min(math.floor(hi[v]), W - 1.0))
             for u in range(c0, c1 + 1):
                 x, y = und[v, u, 0], und[v, u, 1]
-                j00, j01, j10, j11 = jac[v, u, 0], jac[v, u, 1], jac[v, u, 2], jac[v, u, 3]
-                dmax = -math.inf
+                # unscaled distances first: with s_k = |J_g^T (a_k, b_k)| <= s_max, d_u >= s_max / 2 is
+                # surely outside and max d_u <= -s_max / 2 surely inside (coverage 1)
+                du_max = -math.inf
                 for k in range(K):
+                    d[k] = lines[p, k, 0] * x + lines[p, k, 1] * y + lines[p, k, 2]
+                    du_max = max(du_max, d[k])
+                if du_max >= half_smax:
+                    continue
+                j00, j01, j10, j11 = jac[v, u, 0], jac[v, u, 1], jac[v, u, 2], jac[v, u, 3]
+                inner = du_max <= -half_smax
+                dmax = -math.inf
+                for k in range(2 if inner else K):
                     a, b = lines[p, k, 0], lines[p, k, 1]
                     gx, gy = j00 * a + j10 * b, j01 * a + j11 * b
-                    d[k] = (a * x + b * y + lines[p, k, 2]) / math.sqrt(gx * gx + gy * gy)
+                    d[k] /= math.sqrt(gx * gx + gy * gy)
                     dmax = max(dmax, d[k])
-                if dmax >= 0.5:
+                if inner:
+                    dmax = -math.inf  # coverage 1 (d[0], d[1] scaled for the shading)
+                elif dmax >= 0.5:
                     continue
                 g = _shade64(d[0], d[1], g_edge, g_amp, rim)
                 if g_lam > 0.0:

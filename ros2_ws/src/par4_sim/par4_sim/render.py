@@ -468,7 +468,7 @@ class Renderer:
         outline = lens_outlines(prims["verts"], np.array(self._lens.box), np.array([cam.fx, cam.fy, cam.cx, cam.cy]),
                                 np.asarray(cam.D, dtype=float), 3.0)  # fmt: skip
         rasterise_distorted(img, prims["lines"], outline, prims["edge"], prims["amp"], order, rim, lam, light_s,
-                            light_c, self._lens.undistorted, self._lens.jac)  # fmt: skip
+                            light_c, self._lens.undistorted, self._lens.jac, self._lens.smax)  # fmt: skip
         return img
 
     def _exposure(self, q: np.ndarray, X: np.ndarray, qdot: np.ndarray, t: float) -> np.ndarray:

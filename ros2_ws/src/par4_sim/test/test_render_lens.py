@@ -117,3 +117,27 @@ def test_edges_leaving_the_image_end_on_its_border_through_the_lens():
 def test_a_folding_lens_is_refused_naming_the_key(D):
     with pytest.raises(ValueError, match="camera.distortion"):
         Renderer(lens_params(D))
+
+
+def test_image_options_through_the_lens():
+    """Shading and motion blur work through the lens kernel too; with them off the lens image is unchanged."""
+    from par4_sim.image_options import ImageOptions
+
+    params = lens_params(LENSES["k1 -0.05"])
+    X = np.asarray(PARAMS.start_pose, dtype=float)
+    q = igm(params.robot, X)
+    plain = Renderer(params).render(q, X)
+    off = Renderer(params, image=ImageOptions(light_angle=40.0, motion_blur_samples=3)).render(q, X, qdot=np.ones(4))
+    assert np.array_equal(off.image, plain.image)
+    shaded = Renderer(params, image=ImageOptions(shading=0.6)).render(q, X)
+    inside = []
+    for i in range(4):
+        for j in range(2):
+            n = plain.edges_pixel[i, j] / np.hypot(*plain.edges_pixel[i, j, :2])
+            p0, p1 = plain.segments[i, j]
+            uv = distort_pixels(params.camera, p0 + np.linspace(0.3, 0.7, 10)[:, None] * (p1 - p0) - 1.5 * n[:2])
+            rc = np.rint(uv[:, ::-1]).astype(int)
+            inside.append(shaded.image[rc[:, 0], rc[:, 1]] / plain.image[rc[:, 0], rc[:, 1]])
+    assert np.median(inside) < 0.9  # darker towards the silhouettes
+    blurred = Renderer(params, image=ImageOptions(motion_blur_exposure=0.01)).render(q, X, qdot=np.ones(4))
+    assert np.count_nonzero(blurred.image != plain.image) > 1000
