@@ -17,7 +17,10 @@ def main() -> None:
     from par4_vision.tracker import Tracker
 
     params = load_params(None)
-    Renderer(params).render(igm(params.robot, params.start_pose), params.start_pose)
+    q = igm(params.robot, params.start_pose)
+    Renderer(params).render(q, params.start_pose)
+    lens = load_params(None, overrides={"camera.distortion": [-0.05, 0.0, 0.0, 0.0, 0.0]})
+    Renderer(lens).render(q, params.start_pose)  # the lens kernels
     Tracker(params.camera.K, params.camera.width, params.camera.height)  # its constructor compiles
 
 
