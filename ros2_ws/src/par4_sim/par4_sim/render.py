@@ -26,9 +26,10 @@ takes the undistorted scene at the pixel centre's undistorted position (:mod:`pa
 silhouettes, straight lines in undistorted coordinates, curve in the image, and the coverage is
 ``clip(0.5 - d, 0, 1)`` with d the distance to the sides scaled to image pixels by the lens
 Jacobian, so the 0.5 level lies on each model line mapped through the lens (to first order in
-d, within about 1e-3 px). Every pixel in a row span around the distorted outline is computed
-(``raster_kernels.rasterise_distorted``); the background stays in image coordinates. The ground
-truth (``edges_pixel``, ``segments``) stays in undistorted pixel coordinates: the model's lines.
+d: read back and re-undistorted, within 0.004 px, benchmarks/render_sim.py). Every pixel in a row
+span around the distorted outline is computed (``raster_kernels.rasterise_distorted``); the
+background stays in image coordinates. The ground truth (``edges_pixel``, ``segments``) stays in
+undistorted pixel coordinates: the model's lines.
 
 Harder images (:class:`par4_sim.image_options.ImageOptions`, all off by default): Lambertian shading
 across the cylinders (in the kernels), a textured or graded background, motion blur (the mean of

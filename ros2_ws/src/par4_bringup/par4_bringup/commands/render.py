@@ -38,7 +38,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--gain", type=float, default=1.0, help="illumination gain (default 1)")
     p.add_argument("--offset", type=float, default=0.0, help="illumination offset [grey levels]")
     p.add_argument("--distractor", action="store_true", help="draw the moving distractor (at --time)")
-    p.add_argument("--time", type=float, default=0.0, metavar="S", help="time [s] for the distractor (default 0)")
+    p.add_argument("--time", type=float, default=0.0, metavar="S",
+                   help="time [s] of the frame: distractor, flicker, lighting drift (default 0)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="noise and background texture seed (default 0)")
     h = p.add_argument_group("harder images (par4_sim.image_options; all off by default)")
     h.add_argument("--shading", type=float, metavar="S", help="Lambertian shading across the cylinders, 0-1")
