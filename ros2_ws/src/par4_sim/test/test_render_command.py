@@ -94,3 +94,30 @@ def test_bad_image_option_flags_name_the_flag(tmp_path, capsys, argv, flag, monk
     assert main(["render", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"par4 render: error: {flag}") and "\n" not in err, err
+
+
+def test_a_parameter_file_with_a_lens_renders_through_it(tmp_path):
+    from par4_description.params import default_params_path
+
+    text = default_params_path().read_text()
+    assert "distortion: [0.0, 0.0, 0.0, 0.0, 0.0]" in text
+    lens_file = tmp_path / "lens.yaml"
+    lens_file.write_text(
+        text.replace("distortion: [0.0, 0.0, 0.0, 0.0, 0.0]", "distortion: [-0.2, 0.0, 0.0, 0.0, 0.0]")
+    )
+    png = tmp_path / "lens.png"
+    assert main(["render", "--params", str(lens_file), "-o", str(png)]) == 0
+    lens = load_params(lens_file)
+    X = np.asarray(PARAMS.start_pose, dtype=float)
+    expected = Renderer(lens).render(igm(lens.robot, X), X).image
+    image = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
+    assert np.array_equal(image, expected) and not np.array_equal(
+        image, Renderer(PARAMS).render(igm(PARAMS.robot, X), X).image
+    )
+    doc = json.loads(png.with_suffix(".json").read_text())
+    assert doc["distortion"] == [-0.2, 0.0, 0.0, 0.0, 0.0]
+    np.testing.assert_allclose(
+        [e["normal_pixel"] for e in doc["edges"]],
+        model_edges(lens, igm(lens.robot, X), X).n_p.reshape(8, 3),
+        atol=1e-12,
+    )
