@@ -6,7 +6,8 @@
    (``par4_sim.image_options.ImageOptions``; motion blur at the path's joint velocities), the cases
    interleaved frame by frame. Wall-clock median / 90th percentile / minimum and median thread CPU time [ms].
    ``--render-only`` runs just this part and part 2 through the two lenses (no node, nothing
-   realtime) and writes benchmarks/results/render_cases.json.
+   realtime), writes benchmarks/results/render_cases.json and docs/figures/image_options.png (a
+   crop of each case's frame, labelled).
 2. Silhouette accuracy: for seeded random workspace poses, the line fitted to the 0.5-level
    crossings of each rendered observed edge (``par4_sim.edge_fit``) against model.md's line:
    largest distance over the visible segment [px].
@@ -287,6 +288,45 @@ def bench_lockstep(frames: int, rate: float, log_dir: Path) -> dict:
             "load_average": start_load}  # fmt: skip
 
 
+GALLERY = {  # name: (renderer, nacelle speed along x_b [m/s])
+    "clean": (lambda: Renderer(PARAMS), 0.0),
+    "lens k1 -0.3 k2 0.1 p1 p2 k3": (lambda: Renderer(LENS_STRONG), 0.0),
+    "shading 0.6, light 30 deg": (lambda: Renderer(PARAMS, image=ImageOptions(shading=0.6, light_angle=30.0)), 0.0),
+    "texture 8 + gradient 40": (
+        lambda: Renderer(PARAMS, image=ImageOptions(background_texture=8.0, background_gradient=40.0)), 0.0
+    ),
+    "motion blur 20 ms, nacelle 0.3 m/s along x": (
+        lambda: Renderer(PARAMS, image=ImageOptions(motion_blur_exposure=0.02)), 0.3
+    ),
+    "lighting drift 0.3 / 10, at its peak": (lambda: Renderer(PARAMS, image=ImageOptions(
+        lighting_drift_gain=0.3, lighting_drift_offset=10.0, lighting_drift_period=4.0)), 0.0),
+    "occluder disc 40 px": (lambda: Renderer(PARAMS, image=ImageOptions(occluder="disc",
+                                                                        occluder_center=(250, 150))), 0.0),
+    "all, + noise 2, blur 1 px": (lambda: Renderer(PARAMS, RenderOptions(noise_sigma=2.0, blur_sigma=1.0),
+                                                   image=EVERY_OPTION), 0.3),
+}  # fmt: skip
+
+
+def gallery(path: Path) -> None:
+    """One frame per :data:`GALLERY` case at t = 1 s (pose X below), half size, labelled, 4 columns."""
+    import cv2
+
+    X = np.array([0.05, -0.03, -0.85, math.radians(10.0)])
+    q = igm(PARAMS.robot, X)
+    tiles = []
+    dx = np.array([1e-4, 0.0, 0.0, 0.0])
+    along_x = (igm(PARAMS.robot, X + dx) - igm(PARAMS.robot, X - dx)) / 2e-4  # joint velocities per m/s along x_b
+    for name, (make, speed) in GALLERY.items():
+        img = make().render(q, X, 1.0, qdot=speed * along_x).image
+        img = cv2.cvtColor(cv2.resize(img, (320, 240), interpolation=cv2.INTER_AREA), cv2.COLOR_GRAY2BGR)
+        cv2.rectangle(img, (0, 0), (319, 18), (0, 0, 0), -1)
+        cv2.putText(img, name, (4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+        tiles.append(img)
+    rows = [np.hstack(tiles[k : k + 4]) for k in range(0, len(tiles), 4)]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), np.vstack(rows), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+
+
 def cpu_model() -> str:
     """The CPU model name (``lscpu``'s "Model name", from /proc/cpuinfo)."""
     for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -331,6 +371,7 @@ def main() -> None:
     print("rendering...", flush=True)
     results["render"] = bench_render(args.frames)
     if args.render_only:
+        gallery(ROOT.parent / "docs" / "figures" / "image_options.png")
         results["accuracy_lens"] = {name: bench_accuracy(40, p) for name, p in LENSES.items()}
         lines = render_table(results) + ["", "Silhouettes through the lens, re-undistorted, vs model.md's lines:", ""]
         lines += [f"- {name}: {a['fitted_edges']} of {a['visible_edges']} visible edges fitted ({a['poses']} poses), "
