@@ -113,7 +113,9 @@ class RenderResult:
     segments: (4, 2, 2, 2) per leg and edge the two end points (u, v) [px] of the longest visible
     piece of the edge segment (NaN when nothing is visible); visible: (4, 2) bool, the edge is
     inside the image and not occluded over at least half of its projected length;
-    visible_fraction: (4, 2) that fraction; t: the time the frame was drawn for [s].
+    visible_fraction: (4, 2) that fraction (the occluder of the image options hides too); t: the time
+    the frame was drawn for [s]. With lens distortion, ``edges_pixel`` and ``segments`` are in
+    undistorted pixel coordinates (``par4_sim.lens.distort_pixels`` maps points into the image).
     ``segments``, ``visible`` and ``visible_fraction`` are computed on first use.
     """
 
