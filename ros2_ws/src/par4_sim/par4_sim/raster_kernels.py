@@ -117,12 +117,17 @@ def rasterise(img: np.ndarray, lines: np.ndarray, verts: np.ndarray, edge: np.nd
             # coverage 1: shaded in float32, rounded
             if inner:
                 e0_32, e1_32 = np.float32(e[0]), np.float32(e[1])
-                for u in range(max(ilo_i, 0), min(ihi_i, W - 1) + 1):
-                    uf = np.float32(u)
-                    g = _shade32(a0_32 * uf + e0_32, a1_32 * uf + e1_32, e32_edge, e32_amp, rim32)
-                    if g_lam > 0.0:
+                if g_lam > 0.0:  # a loop of its own: the plain one below stays simple (vectorised)
+                    for u in range(max(ilo_i, 0), min(ihi_i, W - 1) + 1):
+                        uf = np.float32(u)
+                        g = _shade32(a0_32 * uf + e0_32, a1_32 * uf + e1_32, e32_edge, e32_amp, rim32)
                         g *= np.float32(_lambert(a[0] * u + e[0], a[1] * u + e[1], g_lam, light_s, light_c))
-                    img[v, u] = np.uint8(g + _F32_HALF)
+                        img[v, u] = np.uint8(g + _F32_HALF)
+                else:
+                    for u in range(max(ilo_i, 0), min(ihi_i, W - 1) + 1):
+                        uf = np.float32(u)
+                        g = _shade32(a0_32 * uf + e0_32, a1_32 * uf + e1_32, e32_edge, e32_amp, rim32)
+                        img[v, u] = np.uint8(g + _F32_HALF)
             # the anti-aliased band: exact coverage (float64), blended in float32 over what is below
             for run in range(2):
                 u_start, u_end = (lo_c, left_end) if run == 0 else (right_start, hi_c)
