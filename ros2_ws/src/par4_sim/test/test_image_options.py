@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from par4_description import igm, load_params
-from par4_description.geometry import fgm
+from par4_description.geometry import fgm, random_poses
 from par4_sim.image_options import ImageOptions, background_extra
 from par4_sim.node_params import IMAGE_NAMES, RUNTIME, SCHEMA, check_value, sim_config_from
 from par4_sim.render import Renderer, RenderOptions, render
@@ -222,3 +222,32 @@ def test_sim_parameters_build_the_options_and_keep_them_on_change():
     # the node applies a change with sim_config_from({**cfg.__dict__, **changed}): the rest is kept
     d = sim_config_from({**c.__dict__, "light_angle": 30.0})
     assert d.image == dataclasses.replace(c.image, light_angle=30.0)
+
+
+def test_random_combinations_render_through_either_camera():
+    """Seeded random option sets (every option, valid ranges, occluders partly or wholly outside the
+    image), pinhole and lens, random poses and speeds: an image, fractions in [0, 1], no exception."""
+    rng = np.random.default_rng(17)
+    lens = load_params(overrides={"camera.distortion": [-0.1, 0.02, 0.001, -0.001, 0.0]})
+    for k, X in enumerate(random_poses(PARAMS, 16, rng)):
+        image = ImageOptions(
+            shading=float(rng.uniform(0, 1)), light_angle=float(rng.uniform(-90, 90)),
+            background_texture=float(rng.choice([0.0, rng.uniform(0, 30)])),
+            background_texture_scale=float(rng.uniform(0.5, 20)), background_gradient=float(rng.uniform(-80, 80)),
+            background_gradient_angle=float(rng.uniform(-360, 360)),
+            motion_blur_exposure=float(rng.choice([0.0, rng.uniform(0, 0.03)])),
+            motion_blur_samples=int(rng.integers(2, 6)), lighting_drift_gain=float(rng.uniform(0, 0.9)),
+            lighting_drift_offset=float(rng.uniform(-50, 50)), lighting_drift_period=float(rng.uniform(0.1, 100)),
+            occluder=str(rng.choice(["none", "disc", "rect"])),
+            occluder_center=(float(rng.uniform(-100, 740)), float(rng.uniform(-100, 580))),
+            occluder_size=(float(rng.uniform(0.5, 300)), float(rng.uniform(0.5, 300))),
+            occluder_angle=float(rng.uniform(-180, 180)), occluder_grey=float(rng.uniform(0, 255)),
+            texture_seed=int(rng.integers(0, 1000)),
+        )  # fmt: skip
+        params = lens if k % 2 else PARAMS
+        q = igm(params.robot, X)
+        res = Renderer(params, RenderOptions(noise_sigma=float(rng.uniform(0, 5)), seed=k), image=image).render(
+            q, X, float(rng.uniform(0, 10)), qdot=rng.uniform(-2, 2, 4)
+        )
+        assert res.image.shape == (480, 640) and res.image.dtype == np.uint8
+        assert np.all((res.visible_fraction >= 0.0) & (res.visible_fraction <= 1.0 + 1e-9))
