@@ -71,7 +71,7 @@ def fit_rendered_edges(
     (pixels where another solid's anti-aliased border touches the leg's); an edge is fitted only
     if the kept points span ``min_span`` of the trimmed segment.
     """
-    if renderer._lens is not None:
+    if renderer.lens is not None:
         return _fit_through_lens(image, result, renderer, trim, band, min_samples, outlier_px, min_span)
     bg = renderer.background
     i_edge = renderer.leg_edge_intensity
@@ -143,7 +143,7 @@ def _fit_through_lens(image: np.ndarray, result: RenderResult, renderer: Rendere
     """:func:`fit_rendered_edges` for a camera with distortion (see the module docstring)."""
     from .lens import distort_pixels
 
-    lens = renderer._lens
+    lens = renderer.lens
     assert lens is not None
     bg = renderer.background
     i_edge = renderer.leg_edge_intensity

@@ -265,6 +265,11 @@ class Renderer:
         self._blur_kernel: tuple[float, np.ndarray] | None = None
         self._cache: tuple | None = None
 
+    @property
+    def lens(self) -> LensMap | None:
+        """The camera's per-pixel lens map (None for a pinhole camera)."""
+        return self._lens
+
     def set_image(self, image: ImageOptions) -> None:
         """Change the harder-image options (the background is redrawn; the noise sequence goes on)."""
         self.image = image
