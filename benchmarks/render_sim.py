@@ -2,8 +2,12 @@
 
 1. Render time per frame (``par4_sim.render.Renderer.render``) along a moving trajectory (a new
    pose every frame, so nothing is reused), for: no degradation, noise, blur, noise + blur,
-   distractor, the cases interleaved frame by frame. Wall-clock median / 90th percentile / minimum
-   and median thread CPU time [ms].
+   distractor, lens distortion (k1 = -0.05, and a strong lens), each harder-image option
+   (``par4_sim.image_options.ImageOptions``; motion blur at the path's joint velocities), the cases
+   interleaved frame by frame. Wall-clock median / 90th percentile / minimum and median thread CPU time [ms].
+   ``--render-only`` runs just this part and part 2 through the two lenses (no node, nothing
+   realtime), writes benchmarks/results/render_cases.json and docs/figures/image_options.png (a
+   crop of each case's frame, labelled).
 2. Silhouette accuracy: for seeded random workspace poses, the line fitted to the 0.5-level
    crossings of each rendered observed edge (``par4_sim.edge_fit``) against model.md's line:
    largest distance over the visible segment [px].
@@ -23,7 +27,7 @@
    cache (``NUMBA_CACHE_DIR`` = a new directory: the kernel is compiled) and again with that cache
    (loaded). Import time and first-render time [ms].
 
-    .venv/bin/python benchmarks/render_sim.py [--seconds 4] [--domain 31] [--frames 400]
+    .venv/bin/python benchmarks/render_sim.py [--seconds 4] [--domain 31] [--frames 400] [--render-only]
 
 Prints a Markdown table and writes benchmarks/results/render_sim.json. The machine is shared:
 the load average at the start of each part is recorded with it.
@@ -50,16 +54,36 @@ from par4_description.geometry import random_poses
 from par4_description.processes import wait_for
 from par4_description.ros_env import ros_env
 from par4_sim.edge_fit import fit_rendered_edges
+from par4_sim.image_options import ImageOptions
 from par4_sim.render import Renderer, RenderOptions
 
 ROOT = Path(__file__).resolve().parent
 PARAMS = load_params()
-CASES = {
-    "clean": RenderOptions(),
-    "noise 3": RenderOptions(noise_sigma=3.0),
-    "blur 1 px": RenderOptions(blur_sigma=1.0),
-    "noise 3 + blur 1 px": RenderOptions(noise_sigma=3.0, blur_sigma=1.0),
-    "distractor": RenderOptions(distractor=True),
+LENS_K1 = load_params(overrides={"camera.distortion": [-0.05, 0.0, 0.0, 0.0, 0.0]})
+LENS_STRONG = load_params(overrides={"camera.distortion": [-0.3, 0.1, 0.002, -0.001, 0.02]})
+EVERY_OPTION = ImageOptions(shading=0.6, light_angle=30.0, background_texture=8.0, background_gradient=40.0,
+                            motion_blur_exposure=0.004, lighting_drift_gain=0.3, lighting_drift_offset=10.0,
+                            lighting_drift_period=0.5, occluder="disc", occluder_center=(250.0, 150.0))  # fmt: skip
+LENSES = {"k1 -0.05": LENS_K1, "k1 -0.3 k2 0.1 p1 0.002 p2 -0.001 k3 0.02": LENS_STRONG}
+CASES = {  # name: a fresh renderer
+    "clean": lambda: Renderer(PARAMS, RenderOptions()),
+    "noise 3": lambda: Renderer(PARAMS, RenderOptions(noise_sigma=3.0)),
+    "blur 1 px": lambda: Renderer(PARAMS, RenderOptions(blur_sigma=1.0)),
+    "noise 3 + blur 1 px": lambda: Renderer(PARAMS, RenderOptions(noise_sigma=3.0, blur_sigma=1.0)),
+    "distractor": lambda: Renderer(PARAMS, RenderOptions(distractor=True)),
+    "lens k1 -0.05": lambda: Renderer(LENS_K1),
+    "lens k1 -0.3 k2 0.1 p1 p2 k3": lambda: Renderer(LENS_STRONG),
+    "shading 0.6, light 30 deg": lambda: Renderer(PARAMS, image=ImageOptions(shading=0.6, light_angle=30.0)),
+    "background texture 8 + gradient 40": lambda: Renderer(
+        PARAMS, image=ImageOptions(background_texture=8.0, background_gradient=40.0)
+    ),
+    "motion blur 4 ms, 8 samples": lambda: Renderer(PARAMS, image=ImageOptions(motion_blur_exposure=0.004)),
+    "lighting drift 0.3 / 10": lambda: Renderer(
+        PARAMS, image=ImageOptions(lighting_drift_gain=0.3, lighting_drift_offset=10.0, lighting_drift_period=0.5)
+    ),
+    "occluder disc 40 px": lambda: Renderer(PARAMS, image=ImageOptions(occluder="disc", occluder_center=(250, 150))),
+    "every image option + noise 2, blur 1": lambda: Renderer(PARAMS, RenderOptions(noise_sigma=2.0, blur_sigma=1.0),
+                                                             image=EVERY_OPTION),  # fmt: skip
 }
 # Joint velocities that move the nacelle up (about D_inv (0, 0, 1, 0) at the start pose) [rad/s per m/s].
 UP = np.array([-3.065, -3.065, -2.975, -2.975])
@@ -87,15 +111,16 @@ def bench_render(frames: int) -> dict:
     thread CPU time per frame."""
     Xs, qs = trajectory(frames)
     out = {"load_average": load(), "frames": frames, "cases": {}}
-    renderers = {name: Renderer(PARAMS, opts) for name, opts in CASES.items()}
+    renderers = {name: make() for name, make in CASES.items()}
     for r in renderers.values():
         r.render(qs[-1], Xs[-1])  # warm up (and keep the first timed frame from hitting the cache)
     wall: dict[str, list[float]] = {name: [] for name in CASES}
     cpu: dict[str, list[float]] = {name: [] for name in CASES}
     for k, (q, X) in enumerate(zip(qs, Xs, strict=True)):
+        qdot = (qs[min(k + 1, frames - 1)] - qs[max(k - 1, 0)]) / (0.002 * (min(k + 1, frames - 1) - max(k - 1, 0)))
         for name, r in renderers.items():
             c0, t0 = time.thread_time(), time.perf_counter()
-            r.render(q, X, 0.002 * k)
+            r.render(q, X, 0.002 * k, qdot=qdot)  # the path at 2 ms a frame
             wall[name].append(time.perf_counter() - t0)
             cpu[name].append(time.thread_time() - c0)
     for name in CASES:
@@ -105,12 +130,12 @@ def bench_render(frames: int) -> dict:
     return out
 
 
-def bench_accuracy(n: int) -> dict:
-    r = Renderer(PARAMS)
+def bench_accuracy(n: int, params=PARAMS) -> dict:
+    r = Renderer(params)
     errors, angles, fitted, visible = [], [], 0, 0
     for X in [PARAMS.start_pose, *random_poses(PARAMS, n, np.random.default_rng(11))]:
         X = np.asarray(X, dtype=float)
-        res = r.render(igm(PARAMS.robot, X), X)
+        res = r.render(igm(params.robot, X), X)
         fit = fit_rendered_edges(res.image, res, r)
         ok = ~np.isnan(fit.error_px)
         visible += int(res.visible.sum())
@@ -263,17 +288,100 @@ def bench_lockstep(frames: int, rate: float, log_dir: Path) -> dict:
             "load_average": start_load}  # fmt: skip
 
 
+GALLERY = {  # name: (renderer, nacelle speed along x_b [m/s])
+    "clean": (lambda: Renderer(PARAMS), 0.0),
+    "lens k1 -0.3 k2 0.1 p1 p2 k3": (lambda: Renderer(LENS_STRONG), 0.0),
+    "shading 0.6, light 30 deg": (lambda: Renderer(PARAMS, image=ImageOptions(shading=0.6, light_angle=30.0)), 0.0),
+    "texture 8 + gradient 40": (
+        lambda: Renderer(PARAMS, image=ImageOptions(background_texture=8.0, background_gradient=40.0)), 0.0
+    ),
+    "motion blur 20 ms, nacelle 0.3 m/s along x": (
+        lambda: Renderer(PARAMS, image=ImageOptions(motion_blur_exposure=0.02)), 0.3
+    ),
+    "lighting drift 0.3 / 10, at its peak": (lambda: Renderer(PARAMS, image=ImageOptions(
+        lighting_drift_gain=0.3, lighting_drift_offset=10.0, lighting_drift_period=4.0)), 0.0),
+    "occluder disc 40 px": (lambda: Renderer(PARAMS, image=ImageOptions(occluder="disc",
+                                                                        occluder_center=(250, 150))), 0.0),
+    "all, + noise 2, blur 1 px": (lambda: Renderer(PARAMS, RenderOptions(noise_sigma=2.0, blur_sigma=1.0),
+                                                   image=EVERY_OPTION), 0.3),
+}  # fmt: skip
+
+
+def gallery(path: Path) -> None:
+    """One frame per :data:`GALLERY` case at t = 1 s (pose X below), half size, labelled, 4 columns."""
+    import cv2
+
+    X = np.array([0.05, -0.03, -0.85, math.radians(10.0)])
+    q = igm(PARAMS.robot, X)
+    tiles = []
+    dx = np.array([1e-4, 0.0, 0.0, 0.0])
+    along_x = (igm(PARAMS.robot, X + dx) - igm(PARAMS.robot, X - dx)) / 2e-4  # joint velocities per m/s along x_b
+    for name, (make, speed) in GALLERY.items():
+        img = make().render(q, X, 1.0, qdot=speed * along_x).image
+        img = cv2.cvtColor(cv2.resize(img, (320, 240), interpolation=cv2.INTER_AREA), cv2.COLOR_GRAY2BGR)
+        cv2.rectangle(img, (0, 0), (319, 18), (0, 0, 0), -1)
+        cv2.putText(img, name, (4, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+        tiles.append(img)
+    rows = [np.hstack(tiles[k : k + 4]) for k in range(0, len(tiles), 4)]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), np.vstack(rows), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+
+
+def cpu_model() -> str:
+    """The CPU model name (``lscpu``'s "Model name", from /proc/cpuinfo)."""
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor() or "unknown"
+
+
+def cpu_mhz() -> float | None:
+    """The current clock of CPU 0 [MHz] (/proc/cpuinfo)."""
+    for line in Path("/proc/cpuinfo").read_text().splitlines():
+        if line.startswith("cpu MHz"):
+            return float(line.split(":", 1)[1])
+    return None
+
+
+def render_table(results: dict) -> list[str]:
+    r, m = results["render"], results["machine"]
+    lines = [
+        f"## Renderer (640x480, {r['frames']} frames along a moving path, load average {r['load_average']:.2f}, "
+        f"{m['cpu_model']} at {m['cpu_mhz']} MHz, {m['cpus']} CPUs)",
+        "",
+        "| case | median [ms] | p90 [ms] | min [ms] | median thread CPU [ms] |",
+        "|---|---|---|---|---|",
+    ]
+    return lines + [
+        f"| {k} | {v['median_ms']:.3f} | {v['p90_ms']:.3f} | {v['min_ms']:.3f} | {v['cpu_median_ms']:.3f} |"
+        for k, v in r["cases"].items()
+    ]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=4.0, help="measured seconds per node run (default 4)")
     ap.add_argument("--frames", type=int, default=400, help="frames per render case (default 400)")
     ap.add_argument("--domain", type=int, default=int(os.environ.get("PAR4_TEST_DOMAIN_ID", 31)))
+    ap.add_argument("--render-only", action="store_true", help="only the render time per case (part 1)")
     args = ap.parse_args()
     os.environ.update(ros_env(domain_id=args.domain))
-    results: dict = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
-                                 "python": platform.python_version()}}  # fmt: skip
+    results: dict = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "cpu_model": cpu_model(),
+                                 "cpu_mhz": cpu_mhz(), "python": platform.python_version()}}  # fmt: skip
     print("rendering...", flush=True)
     results["render"] = bench_render(args.frames)
+    if args.render_only:
+        gallery(ROOT.parent / "docs" / "figures" / "image_options.png")
+        results["accuracy_lens"] = {name: bench_accuracy(40, p) for name, p in LENSES.items()}
+        lines = render_table(results) + ["", "Silhouettes through the lens, re-undistorted, vs model.md's lines:", ""]
+        lines += [f"- {name}: {a['fitted_edges']} of {a['visible_edges']} visible edges fitted ({a['poses']} poses), "
+                  f"max {a['max_px']:.4f} px, p99 {a['p99_px']:.4f} px, median {a['median_px']:.5f} px; normals "
+                  f"within {a['max_angle_deg']:.4f} deg" for name, a in results["accuracy_lens"].items()]  # fmt: skip
+        print("\n".join(lines))
+        out = ROOT / "results" / "render_cases.json"
+        out.write_text(json.dumps(results, indent=2) + "\n")
+        print(f"\nwrote {out}")
+        return
     print("silhouette accuracy...", flush=True)
     results["accuracy"] = bench_accuracy(40)
     print("start-up...", flush=True)
@@ -290,17 +398,8 @@ def main() -> None:
     sustained = [r["camera_rate"] for r in results["node"] if r["received_hz"] >= 0.95 * r["camera_rate"]]
     results["max_sustained_camera_rate_hz"] = max(sustained) if sustained else None
 
-    r, a = results["render"], results["accuracy"]
-    lines = [
-        f"## Renderer (640x480, {r['frames']} frames along a moving path, load average {r['load_average']:.2f})",
-        "",
-        "| case | median [ms] | p90 [ms] | min [ms] | median thread CPU [ms] |",
-        "|---|---|---|---|---|",
-    ]
-    lines += [
-        f"| {k} | {v['median_ms']:.3f} | {v['p90_ms']:.3f} | {v['min_ms']:.3f} | {v['cpu_median_ms']:.3f} |"
-        for k, v in r["cases"].items()
-    ]
+    a = results["accuracy"]
+    lines = render_table(results)
     lines += [
         "",
         f"Silhouette vs model.md line ({a['poses']} poses, {a['fitted_edges']} of {a['visible_edges']} visible "
