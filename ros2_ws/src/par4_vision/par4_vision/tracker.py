@@ -233,7 +233,7 @@ class Tracker:
             exp_width, exp_angle = pred.width, pred.angle
             move = self._prev is not None and bool(tracked.any())  # move with the prediction
             prev_feet = self._prev.feet if move else pred.feet
-            lines, feet, gap = follow(lines, feet, pred.lines, pred.feet, prev_feet, move)
+            lines, feet, gap = self._follow(lines, feet, pred, prev_feet, move)
             init = pred.usable & ~(tracked & (gap <= cfg.max_prediction_gap))
             tracked &= pred.usable & ~init
             status[~pred.usable] = int(EdgeStatus.DEGENERATE)
@@ -290,9 +290,7 @@ class Tracker:
         out_feet = res.feet.reshape(4, 2, 2, 2)
         self._tracking = ok
         residual = res.residual.reshape(4, 2)
-        p_n, c_n, self._lines, self._feet, self._rim, finite = outputs(
-            out_lines, out_feet, ok, res.rim.reshape(4, 2), self._lines, self._feet, self._rim, residual, self.K
-        )
+        p_n, c_n, finite = self._outputs(out_lines, out_feet, ok, res.rim.reshape(4, 2), residual)
         if pred is None:
             if ok.any():
                 w, _ = _width(out_lines, out_feet)
@@ -344,6 +342,22 @@ class Tracker:
             usable=in_image & elongated,
             in_image=in_image,
         )
+
+    def _follow(
+        self, lines: np.ndarray, feet: np.ndarray, pred: _Predicted, prev_feet: np.ndarray, move: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Step 1, the search origin: -> lines (4, 2, 3), feet (4, 2, 2, 2), gap (4,) [px] (kernels.follow)."""
+        return follow(lines, feet, pred.lines, pred.feet, prev_feet, move)
+
+    def _outputs(
+        self, lines: np.ndarray, feet: np.ndarray, ok: np.ndarray, rim: np.ndarray, residual: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The published normals p_n, c_n (4, 2, 3) of the legs ``ok`` and whether every published
+        number is finite; keeps the lines, feet and rim levels for the next frame (kernels.outputs)."""
+        p_n, c_n, self._lines, self._feet, self._rim, finite = outputs(
+            lines, feet, ok, rim, self._lines, self._feet, self._rim, residual, self.K
+        )
+        return p_n, c_n, finite
 
     def _moving_edges(
         self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray, rim: np.ndarray | None = None

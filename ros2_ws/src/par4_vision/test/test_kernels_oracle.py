@@ -19,7 +19,6 @@ from par4_description.geometry import igm
 from par4_sim.render import Renderer, RenderOptions
 from par4_vision.config import TrackerConfig
 from par4_vision.edges import EdgeSet, EdgeStatus, line_through
-from par4_vision.init_search import init_search
 from par4_vision.linefit import LineFit, consensus_lines, fit_lines
 from par4_vision.prediction import PosePredictor, Prediction, predict_from_joints
 from par4_vision.sampling import EdgeSites, SiteSearch
@@ -30,9 +29,7 @@ from par4_vision.tracker import (
     _pair_angle,
     _Pass,
     _Predicted,
-    _select,
     _width,
-    prepare_image,
 )
 
 TUKEY_C = 4.685
@@ -347,115 +344,25 @@ class _NpTracker(Tracker):
             config.search_range, config.window_inner, config.window_outer, config.search_prior
         )
 
-    def track(self, image: np.ndarray, prediction: Prediction | None = None) -> EdgeSet:
-        """The 8 edges in ``image`` ((H, W) grey, uint8/uint16/float). Never raises on image content:
-        an unusable image gives 8 invalid edges with status BAD_IMAGE and resets the tracking."""
-        cfg = self.config
-        img, _why = prepare_image(image, self.width, self.height)
-        if img is None:
-            self._tracking[:] = False
-            return EdgeSet.invalid(EdgeStatus.BAD_IMAGE)
-        flat = img.reshape(-1)
-        tracked = self._tracking.copy()
-        lines, feet = self._lines, self._feet
-        exp_width, exp_angle = self._exp_width, self._exp_angle
-        status = np.full((4, 2), int(EdgeStatus.NO_PREDICTION), dtype=np.int64)
-        init = np.zeros(4, dtype=bool)
-        pred = None
-        if prediction is not None:  # the same Prediction object again (joints unchanged): same use of it
-            memo = self._pred_memo
-            pred = memo[1] if memo is not None and memo[0] is prediction else self._predicted(prediction)
-            self._pred_memo = (prediction, pred)
-        if pred is not None:
-            exp_width, exp_angle = pred.width, pred.angle
-            if self._prev is not None and tracked.any():  # move with the prediction
-                feet = feet + (pred.feet - self._prev.feet)
-                lines = line_through(feet[..., 0, :], feet[..., 1, :], lines)
-            gap = np.abs((feet @ pred.lines[..., :2, None])[..., 0] + pred.lines[..., 2:3]).reshape(4, 4).max(axis=1)
-            init = pred.usable & ~(tracked & (gap <= cfg.max_prediction_gap))
-            tracked &= pred.usable & ~init
-            status[~pred.usable] = int(EdgeStatus.DEGENERATE)
-            status[~pred.in_image] = int(EdgeStatus.OUT_OF_IMAGE)
-        self._prev = pred
-        initialised = np.zeros(4, dtype=bool)
-        res: _Pass | None = None
-        for attempt in range(2):
-            if init.any() and pred is not None:
-                idx = np.flatnonzero(init)
-                o_lines, o_ends, found = init_search(
-                    img.astype(np.float32, copy=False), pred.lines[idx], pred.ends[idx], cfg
-                )
-                status[idx[~found]] = int(EdgeStatus.NOT_FOUND)
-                ok_idx = idx[found]
-                lines = lines.copy()
-                feet = feet.copy()
-                lines[ok_idx] = o_lines[found]
-                feet[ok_idx] = _feet(o_lines[found], o_ends[found])
-                initialised[idx] = True
-            fresh = init & initialised & (status[:, 0] != int(EdgeStatus.NOT_FOUND))
-            todo = tracked | fresh
-            if not todo.any():
-                break
-            rim = np.where(fresh[:, None], np.nan, self._rim).reshape(8) if cfg.rim_refine else None
-            if rim is not None and not np.isfinite(rim).any():
-                rim = None
-            new = self._moving_edges(flat, lines, feet, rim)
-            if fresh.any():  # a second pass centres the freshly initialised sites on the edges found
-                rim2 = None
-                if cfg.rim_refine:
-                    rim2 = np.where(np.repeat(fresh, 2), new.rim, np.nan if rim is None else rim)
-                    rim2 = rim2 if np.isfinite(rim2).any() else None
-                again = self._moving_edges(flat, new.lines.reshape(4, 2, 3), new.feet.reshape(4, 2, 2, 2), rim2)
-                new = _select(fresh, again, new)
-            res = new if res is None else _select(todo, new, res)
-            valid, st = self._check_legs(res, exp_width, exp_angle, labels=initialised.any())
-            status = np.where(todo[:, None], st, status)
-            tracked = todo & valid[:, 0]
-            # A leg that was tracked (not just initialised) and failed is re-initialised at once.
-            init = (todo & ~tracked & ~initialised) if (pred is not None and attempt == 0) else np.zeros(4, dtype=bool)
-            init &= pred.usable if pred is not None else init
-            if not init.any():
-                break
-        if res is None:  # nothing was tracked
-            self._tracking = np.zeros(4, dtype=bool)
-            out = EdgeSet.invalid(EdgeStatus.NO_PREDICTION)
-            out.status = status
-            out.initialised = initialised
-            return out
-        ok = tracked
+    def _follow(self, lines, feet, pred, prev_feet, move):
+        if move:  # move with the prediction
+            feet = feet + (pred.feet - prev_feet)
+            lines = line_through(feet[..., 0, :], feet[..., 1, :], lines)
+        gap = np.abs((feet @ pred.lines[..., :2, None])[..., 0] + pred.lines[..., 2:3]).reshape(4, 4).max(axis=1)
+        return lines, feet, gap
+
+    def _outputs(self, lines, feet, ok, rim_new, residual):
         valid = np.repeat(ok[:, None], 2, axis=1)
-        out_lines = res.lines.reshape(4, 2, 3)
-        out_feet = res.feet.reshape(4, 2, 2, 2)
-        self._tracking = ok
-        self._lines = np.where(ok[:, None, None], out_lines, self._lines)
-        self._feet = np.where(ok[:, None, None, None], out_feet, self._feet)
-        rim_new = res.rim.reshape(4, 2)
+        self._lines = np.where(ok[:, None, None], lines, self._lines)
+        self._feet = np.where(ok[:, None, None, None], feet, self._feet)
         self._rim = np.where(ok[:, None], np.where(np.isfinite(rim_new), rim_new, self._rim), np.nan)
-        if pred is None:
-            if ok.any():
-                w, _ = _width(out_lines, out_feet)
-                self._exp_width = np.where(ok, w, self._exp_width)
-                self._exp_angle = np.where(ok, _pair_angle(out_lines), self._exp_angle)
-        else:
-            self._exp_width, self._exp_angle = pred.width, pred.angle
-        p_n = out_lines / np.maximum(np.sqrt((out_lines * out_lines) @ _ONES3), 1e-300)[..., None]
+        p_n = lines / np.maximum(np.sqrt((lines * lines) @ _ONES3), 1e-300)[..., None]
         c_n = p_n @ self.K
         c_n /= np.maximum(np.sqrt((c_n * c_n) @ _ONES3), 1e-300)[..., None]
         v3 = valid[..., None]
-        M = int(cfg.samples_per_edge)
-        out = EdgeSet(
-            normal_pixel=np.where(v3, p_n, 0.0),
-            normal_camera=np.where(v3, c_n, 0.0),
-            residual=res.residual.reshape(4, 2),
-            num_samples=res.count.reshape(4, 2),
-            valid=valid,
-            status=status,
-            segments=res.segments.reshape(4, 2, 2, 2),
-            initialised=initialised,
-            samples=None if res.samples is None else res.samples.reshape(4, 2, M, 2),
-            sample_state=None if res.state is None else res.state.reshape(4, 2, M),
-        )
-        return out if out.is_finite() else out.sanitised()
+        p_n, c_n = np.where(v3, p_n, 0.0), np.where(v3, c_n, 0.0)
+        finite = bool(np.isfinite(p_n).all() and np.isfinite(c_n).all() and np.isfinite(residual).all())
+        return p_n, c_n, finite
 
     def _predicted(self, prediction: Prediction) -> _Predicted:
         cfg = self.config
