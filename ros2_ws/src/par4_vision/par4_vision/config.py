@@ -21,10 +21,12 @@ class TrackerConfig:
     pixels); the peak is weighted by a Gaussian of ``search_prior`` px around the line (nearest
     edge preferred). A site is kept when its contrast (grey levels) is at least
     max(``min_contrast``, ``relative_contrast`` x the median contrast of its edge).
-    Robust fit: the first weights from the sites' distances to the search origin, or, where their
-    robust scale exceeds ``consensus_trigger`` px, from a line by consensus (the candidate through
-    two sites with the most sites within ``consensus_tolerance`` px); then ``irls_iterations``
-    Tukey iterations, scale floor ``scale_floor`` px. An edge is
+    Robust fit: the first weights from a line by consensus (the candidate through two sites with
+    the most sites within ``consensus_tolerance`` px; ``consensus_trigger`` px: the robust scale
+    about the search origin above which a fit started from the origin switches to the consensus,
+    for :func:`par4_vision.linefit.fit_lines` callers), then ``irls_iterations`` Tukey iterations
+    (enough for the fit to forget its start: the lines then vary smoothly with the image), scale
+    floor ``scale_floor`` px. An edge is
     valid with at least ``min_samples`` kept sites and an RMS residual <= ``max_residual`` px; a
     leg is valid when both edges are and they enclose it: width within ``width_tolerance``
     (relative) of the expected one and direction within ``max_angle_error_deg``.
@@ -43,7 +45,7 @@ class TrackerConfig:
     end_margin: float = 0.1  # [fraction of the edge length]
     min_contrast: float = 20.0  # [grey levels]
     relative_contrast: float = 0.5  # [-]
-    irls_iterations: int = 2
+    irls_iterations: int = 5
     consensus_tolerance: float = 0.5  # [px]
     consensus_trigger: float = 0.3  # [px]
     scale_floor: float = 0.15  # [px]

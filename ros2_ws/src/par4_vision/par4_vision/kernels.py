@@ -39,6 +39,7 @@ __all__ = [
     "check_legs",
     "predicted_geometry",
     "follow",
+    "anchor_feet",
     "outputs",
 ]
 
@@ -215,6 +216,12 @@ def search_sites(flat, width, height, lines, sites, rim, rim_f32, search, sigma,
                 if v > best:
                     best = v
                     ks = j
+            # Then up the unweighted differences to their local peak: the prior chooses between
+            # separate edges, never the pixel of the peak (else the window would follow the origin).
+            while ks + 1 < hi and weight[ks + 1] > _F0 and g[ks + 1] > g[ks]:
+                ks += 1
+            while ks - 1 >= lo and weight[ks - 1] > _F0 and g[ks - 1] > g[ks]:
+                ks -= 1
             fnd = ins and g[ks] > _F0
             total = _F0
             num = _F0
@@ -511,6 +518,7 @@ def moving_edges(
     t_ends,
     rim,
     rim_f32,
+    from_origin,
     search,
     sigma,
     w_in,
@@ -527,7 +535,9 @@ def moving_edges(
     min_rim,
 ):
     """One moving-edges pass over E edges (Tracker._moving_edges): lines (E, 3), feet (E, 2, 2),
-    t (M,) site fractions, t_ends (2,), rim (E,) (NaN: none) and the settings.
+    t (M,) site fractions, t_ends (2,), rim (E,) (NaN: none), from_origin: the first robust weights
+    from the sites' distances to the search origin (else from the consensus line, a function of the
+    sites alone) and the settings.
 
     -> lines (E, 3), feet (E, 2, 2), residual (E,), count (E,), points (E, M, 2), state (E, M),
     segments (E, 2, 2), rim level (E,) f32 (NaN: not measured).
@@ -563,7 +573,7 @@ def moving_edges(
         for m in range(M):
             keep[e, m] = usable[e, m] and contrast[e, m] >= thr
     fl, inl, residual, count, _scale = fit_edges(
-        pts, keep, ln, True, iterations, scale_floor, ln, True, True, cons_above, cons_tol
+        pts, keep, ln, True, iterations, scale_floor, ln, from_origin, True, cons_above, cons_tol
     )
     new = np.empty((E, 3))
     new_feet = np.empty((E, 2, 2))
@@ -767,6 +777,29 @@ def follow(lines_in, feet_in, pred_lines, pred_feet, prev_feet, move):
                 if (j == 0 and e == 0) or (not np.isnan(gap[i]) and (d > gap[i] or np.isnan(d))):
                     gap[i] = d  # the largest, NaN if any is (as numpy's max)
     return lines, feet, gap
+
+
+@njit(**_JIT)
+def anchor_feet(lines, pred_feet):
+    """Feet of each edge on its search-origin line placed from the prediction (Tracker._anchor):
+    lines (L, 2, 3) unit 2-D normals, pred_feet (L, 2, 2, 2) -> (L, 2, 2, 2), each predicted foot
+    moved along the search direction of its edge (the pixel row when |n_u| >= |n_v|, as
+    search_sites, else the column) onto the line. The sites' rows (columns) then come from the
+    prediction alone, not from where earlier frames left the feet."""
+    L = lines.shape[0]
+    feet = np.empty((L, 2, 2, 2))
+    for i in range(L):
+        for j in range(2):
+            n0, n1, c = lines[i, j, 0], lines[i, j, 1], lines[i, j, 2]
+            horiz = abs(n0) >= abs(n1)
+            for e in range(2):
+                u, v = pred_feet[i, j, e, 0], pred_feet[i, j, e, 1]
+                if horiz:
+                    u = -(n1 * v + c) / (n0 if n0 != 0.0 else 1.0)
+                else:
+                    v = -(n0 * u + c) / (n1 if n1 != 0.0 else 1.0)
+                feet[i, j, e, 0], feet[i, j, e, 1] = u, v
+    return feet
 
 
 @njit(**_JIT)

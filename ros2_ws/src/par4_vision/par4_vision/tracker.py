@@ -35,7 +35,7 @@ import numpy as np
 from .config import TrackerConfig
 from .edges import EdgeSet, EdgeStatus
 from .init_search import init_search
-from .kernels import check_legs, follow, moving_edges, outputs, predicted_geometry
+from .kernels import anchor_feet, check_legs, follow, moving_edges, outputs, predicted_geometry
 from .prediction import Prediction
 from .sampling import SiteSearch, rim_args
 
@@ -158,6 +158,7 @@ class Tracker:
         self._check_legs(res, np.ones(4), np.zeros(4), labels=True)
         geo = predicted_geometry(lines, np.zeros((4, 2, 2)))
         follow(lines, feet, geo[0], geo[2], feet, True)
+        anchor_feet(lines, feet)
         rim = np.zeros((4, 2))
         outputs(lines, feet, np.ones(4, dtype=bool), rim.astype(np.float32), lines, feet, rim, rim, self.K)
 
@@ -258,17 +259,20 @@ class Tracker:
             todo = tracked | fresh
             if not todo.any():
                 break
-            rim = np.where(fresh[:, None], np.nan, self._rim).reshape(8) if cfg.rim_refine else None
-            if rim is not None and not np.isfinite(rim).any():
-                rim = None
-            new = self._moving_edges(flat, lines, feet, rim)
-            if fresh.any():  # a second pass centres the freshly initialised sites on the edges found
-                rim2 = None
-                if cfg.rim_refine:
-                    rim2 = np.where(np.repeat(fresh, 2), new.rim, np.nan if rim is None else rim)
-                    rim2 = rim2 if np.isfinite(rim2).any() else None
-                again = self._moving_edges(flat, new.lines.reshape(4, 2, 3), new.feet.reshape(4, 2, 2, 2), rim2)
-                new = _select(fresh, again, new)
+            # Two passes, each fit started from the consensus of its sites (a function of the sites
+            # alone): the first without rim refinement, the second from the first's lines with the
+            # rim levels the first measured on this image. The lines are then a function of the image
+            # and the prediction (the sites are placed from it, _anchor), not of the search origin
+            # nor of the levels of earlier frames (issue 19: a goal taught from a fresh start must
+            # be the goal reached after any approach).
+            new = self._moving_edges(flat, lines, self._anchor(lines, feet, pred), None, from_origin=False)
+            rim2 = None
+            if cfg.rim_refine:
+                rim2 = np.where(np.isfinite(new.rim), new.rim, self._rim.reshape(8))
+                rim2 = rim2 if np.isfinite(rim2).any() else None
+            lines2 = new.lines.reshape(4, 2, 3)
+            feet2 = self._anchor(lines2, new.feet.reshape(4, 2, 2, 2), pred)
+            new = self._moving_edges(flat, lines2, feet2, rim2, from_origin=False)
             res = new if res is None else _select(todo, new, res)
             valid, st = self._check_legs(res, exp_width, exp_angle, labels=initialised.any())
             status = np.where(todo[:, None], st, status)
@@ -349,6 +353,14 @@ class Tracker:
         """Step 1, the search origin: -> lines (4, 2, 3), feet (4, 2, 2, 2), gap (4,) [px] (kernels.follow)."""
         return follow(lines, feet, pred.lines, pred.feet, prev_feet, move)
 
+    def _anchor(self, lines: np.ndarray, feet: np.ndarray, pred: _Predicted | None) -> np.ndarray:
+        """The feet the sites are spread between: with a prediction, its feet moved onto each edge's
+        search-origin line along the edge's search direction (kernels.anchor_feet), so that the image
+        rows or columns searched depend on the image and the prediction only, not on the history of
+        the tracking (a site moved by one row gives another sub-pixel phase, and on a short or
+        partly occluded edge another line); without one, ``feet`` (carried from frame to frame)."""
+        return feet if pred is None else anchor_feet(np.ascontiguousarray(lines), pred.feet)
+
     def _outputs(
         self, lines: np.ndarray, feet: np.ndarray, ok: np.ndarray, rim: np.ndarray, residual: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -360,9 +372,15 @@ class Tracker:
         return p_n, c_n, finite
 
     def _moving_edges(
-        self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray, rim: np.ndarray | None = None
+        self,
+        flat: np.ndarray,
+        lines: np.ndarray,
+        feet: np.ndarray,
+        rim: np.ndarray | None = None,
+        from_origin: bool = True,
     ) -> _Pass:
-        """One pass over the 4 legs: lines (4, 2, 3), feet (4, 2, 2, 2), rim (8,) levels or None -> E = 8 edges."""
+        """One pass over the 4 legs: lines (4, 2, 3), feet (4, 2, 2, 2), rim (8,) levels or None,
+        from_origin: first robust weights from the search origin (else from a consensus) -> E = 8 edges."""
         rim_f, rim_f32 = rim_args(rim, 8)
         new, new_feet, residual, count, pts, state, seg, rim_level = moving_edges(
             flat,
@@ -374,6 +392,7 @@ class Tracker:
             self._t_ends,
             rim_f,
             rim_f32,
+            bool(from_origin),
             *self._search_args,
         )
         return _Pass(

@@ -129,6 +129,17 @@ class _NpSiteSearch:
         n_sites = E * M
         kstar = (g[..., self.lo : self.hi] * weight[:, None, :]).reshape(E * M, -1).argmax(axis=1) + self.lo  # (E M,)
         g_flat = g.reshape(-1)
+        row = self._rows(n_sites, K - 1)[:, 0]
+        w_all = np.repeat(np.pad(weight, ((0, 0), (self.lo, K - 1 - self.hi))), M, axis=0)  # (E M, K-1)
+        for step in (1, -1):  # up the unweighted differences to their local peak
+            while True:
+                nxt = kstar + step
+                ok = (nxt >= self.lo) & (nxt < self.hi)
+                nxt_c = np.clip(nxt, self.lo, self.hi - 1)
+                up = ok & (w_all[np.arange(n_sites), nxt_c] > 0.0) & (g_flat[row + nxt_c] > g_flat[row + kstar])
+                if not up.any():
+                    break
+                kstar = np.where(up, nxt, kstar)
         gw = g_flat[(self._rows(n_sites, K - 1) + kstar[:, None]) + self.window]  # (E M, window)
         found = inside & (gw[:, self.w_in] > 0.0).reshape(E, M)
         gw = np.maximum(gw, 0.0)  # only the right polarity counts
@@ -351,6 +362,17 @@ class _NpTracker(Tracker):
         gap = np.abs((feet @ pred.lines[..., :2, None])[..., 0] + pred.lines[..., 2:3]).reshape(4, 4).max(axis=1)
         return lines, feet, gap
 
+    def _anchor(self, lines, feet, pred):
+        if pred is None:
+            return feet
+        horiz = np.abs(lines[..., 0]) >= np.abs(lines[..., 1])  # (4, 2)
+        n0, n1, c = (lines[..., k, None] for k in range(3))
+        u, v = pred.feet[..., 0], pred.feet[..., 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u_on = -(n1 * v + c) / np.where(n0 != 0.0, n0, 1.0)
+            v_on = -(n0 * u + c) / np.where(n1 != 0.0, n1, 1.0)
+        return np.stack((np.where(horiz[..., None], u_on, u), np.where(horiz[..., None], v, v_on)), axis=-1)
+
     def _outputs(self, lines, feet, ok, rim_new, residual):
         valid = np.repeat(ok[:, None], 2, axis=1)
         self._lines = np.where(ok[:, None, None], lines, self._lines)
@@ -400,7 +422,8 @@ class _NpTracker(Tracker):
         )
 
     def _moving_edges(
-        self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray, rim: np.ndarray | None = None
+        self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray, rim: np.ndarray | None = None,
+        from_origin: bool = True,
     ) -> _Pass:
         """One pass over the 4 legs: lines (4, 2, 3), feet (4, 2, 2, 2), rim (8,) levels or None -> E = 8 edges."""
         cfg = self.config
@@ -424,7 +447,7 @@ class _NpTracker(Tracker):
             reference=ln,
             iterations=int(cfg.irls_iterations),
             scale_floor=cfg.scale_floor,
-            initial=ln,
+            initial=ln if from_origin else None,
             consensus_above=cfg.consensus_trigger,
             consensus_tol=cfg.consensus_tolerance,
         )

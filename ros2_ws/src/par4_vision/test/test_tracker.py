@@ -11,12 +11,13 @@ import dataclasses
 import numpy as np
 import pytest
 
+from par4_description.geometry import igm
 from par4_description.params import load_params
-from par4_sim.render import Renderer
+from par4_sim.render import Renderer, RenderOptions
 from par4_vision.config import TrackerConfig
 from par4_vision.edges import EdgeStatus
 from par4_vision.evaluation import score_edges
-from par4_vision.prediction import Prediction, predict_from_joints, predict_from_pose
+from par4_vision.prediction import PosePredictor, Prediction, predict_from_joints, predict_from_pose
 from par4_vision.tracker import Tracker
 
 
@@ -297,3 +298,44 @@ def test_reused_prediction_object_tracks_like_a_fresh_copy(params, scene):
         for name in ("normal_pixel", "normal_camera", "residual", "num_samples", "valid", "status", "segments"):
             assert np.array_equal(getattr(a, name), getattr(b, name)), name
         assert a.valid.all()
+
+
+def _line_gap(a, b, segments) -> np.ndarray:
+    """(4, 2) largest distance between the lines a and b (pixel (4, 2, 3)) over ``segments`` [px]."""
+    out = np.zeros((4, 2))
+    for i in range(4):
+        for j in range(2):
+            pts = np.concatenate((segments[i, j], np.ones((2, 1))), axis=1)
+            la = a[i, j] / np.linalg.norm(a[i, j, :2])
+            lb = b[i, j] / np.linalg.norm(b[i, j, :2])
+            out[i, j] = np.abs(pts @ la - pts @ lb).max()
+    return out
+
+
+@pytest.mark.parametrize("noise, tol", [(0.0, 0.01), (8.0, 0.05)])
+def test_lines_do_not_depend_on_the_approach(params, scene, noise, tol):
+    """Issue 19: after any approach, the lines found in an image are those of a fresh
+    initialisation on the same image, within 0.01 px without noise (a goal taught from a fresh
+    start is then the goal reached). Random goals, each approached from a random start over 40
+    frames. With sigma 8 noise a site can still pick another peak from another search origin: 1 edge
+    in 252 measured beyond 0.01 px (0.015 px)."""
+    rng = np.random.default_rng(19)
+    renderer = Renderer(params, RenderOptions(noise_sigma=noise, seed=19))
+    predictor = PosePredictor(params)
+    worst = 0.0
+    for goal in scene.poses(6, seed=19):
+        start = goal + np.r_[rng.uniform(-0.03, 0.03, 3), np.radians(rng.uniform(-8.0, 8.0))]
+        tr = _tracker(params)
+        for s in np.linspace(0.0, 1.0, 40):
+            X = start + (1.0 - (1.0 - s) ** 2) * (goal - start)
+            q = igm(params.robot, X)
+            tracked = tr.track(renderer.render(q, X).image, predictor.predict(q))
+        q = igm(params.robot, goal)
+        image = renderer.render(q, goal).image
+        tracked = tr.track(image, predictor.predict(q))
+        fresh = _tracker(params).track(image, predict_from_joints(params, q))
+        assert np.array_equal(tracked.valid, fresh.valid)
+        assert fresh.valid.sum() >= 6
+        gap = _line_gap(tracked.normal_pixel, fresh.normal_pixel, fresh.segments)[fresh.valid]
+        worst = max(worst, float(gap.max(initial=0.0)))
+    assert worst <= tol, worst
