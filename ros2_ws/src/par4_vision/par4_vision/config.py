@@ -34,6 +34,12 @@ class TrackerConfig:
     over +-``init_search_range`` px and +-``init_angle_range_deg`` (``init_angle_steps`` values);
     the leg must be at least ``min_in_image`` (fraction of its length) inside the image.
     ``max_prediction_gap`` px: a tracked edge farther than this from its prediction is re-initialised.
+    Against the joints (a prediction from joints, :mod:`par4_vision.consistency`): a leg whose edges
+    pass farther than ``max_arm_error`` m from the arm end A_i1 (|A . c_n + R|), or whose leg
+    direction misses the ball joint by more than ``max_closure_error`` m (|A + L u - B|), is invalid
+    and re-initialised. The defaults leave room for calibration errors (a camera 1 deg and 10 mm off
+    moves A by up to about 38 mm in F_c and turns u by 1 deg, 14 mm at B) and stay below the servo's
+    refusal (closure 30 mm).
     """
 
     samples_per_edge: int = 64
@@ -59,6 +65,8 @@ class TrackerConfig:
     init_angle_steps: int = 7
     min_in_image: float = 0.3  # [fraction of the leg length]
     max_prediction_gap: float = 15.0  # [px]
+    max_arm_error: float = 0.04  # [m]
+    max_closure_error: float = 0.02  # [m]
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -89,6 +97,8 @@ class TrackerConfig:
             "max_angle_error_deg",
             "init_search_range",
             "max_prediction_gap",
+            "max_arm_error",
+            "max_closure_error",
         )
         for name in positive:
             if not getattr(self, name) > 0.0:

@@ -38,6 +38,7 @@ class EdgeStatus(IntEnum):
     BAD_IMAGE = 7  # wrong size/type, no camera matrix, or no contrast at all (e.g. all black)
     OTHER_EDGE_LOST = 8  # this edge was fine but the other edge of the leg was not
     DEGENERATE = 9  # the leg is seen nearly end-on: too short for its width in the image
+    JOINTS_DISAGREE = 10  # the pair of edges does not fit the leg the joints predict (arm end, closure)
 
     @property
     def text(self) -> str:
@@ -55,6 +56,7 @@ _STATUS_TEXT = {
     EdgeStatus.BAD_IMAGE: "unusable image",
     EdgeStatus.OTHER_EDGE_LOST: "other edge of the leg lost",
     EdgeStatus.DEGENERATE: "leg seen nearly end-on (too short for its width)",
+    EdgeStatus.JOINTS_DISAGREE: "edges disagree with the joints (arm end or leg direction): re-initialised",
 }
 
 

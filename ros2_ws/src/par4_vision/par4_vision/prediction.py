@@ -32,7 +32,9 @@ class Prediction:
 
     n_pixel: (4, 2, 3) unit pixel edge normals [leg, edge]; ends: (4, 2, 2) pixels of (A_i1, B_i1);
     in_front: (4,) both axis ends in front of the camera; X: (4,) pose used (x, y, z [m], theta [rad])
-    or None; q: (4,) joints used [rad] or None.
+    or None; q: (4,) joints used [rad] or None; axis_ends: (4, 2, 3) (A_i1, B_i1) in F_c [m] and
+    radius: the leg radius R [m], for the tracker's check of the edges against the joints
+    (:mod:`par4_vision.consistency`; None: not checked).
     """
 
     n_pixel: np.ndarray
@@ -40,6 +42,8 @@ class Prediction:
     in_front: np.ndarray
     X: np.ndarray | None = None
     q: np.ndarray | None = None
+    axis_ends: np.ndarray | None = None
+    radius: float = 0.0
 
     def __post_init__(self) -> None:
         if np.shape(self.n_pixel) != (4, 2, 3) or np.shape(self.ends) != (4, 2, 2) or np.shape(self.in_front) != (4,):
@@ -57,7 +61,8 @@ def predict_from_pose(
     ends_c = np.stack((m.A_c, m.B_c), axis=1)
     in_front = np.all(ends_c[..., 2] > 0.0, axis=1)
     ends = np.where(np.isfinite(m.end_pixels), m.end_pixels, 0.0)
-    return Prediction(n_pixel=m.n_p, ends=ends, in_front=in_front, X=m.X.copy(), q=m.q.copy())
+    return Prediction(n_pixel=m.n_p, ends=ends, in_front=in_front, X=m.X.copy(), q=m.q.copy(), axis_ends=ends_c,
+                      radius=float(params.robot.leg_radius))
 
 
 def predict_from_joints(
@@ -175,7 +180,8 @@ class PosePredictor:
         front = ends[..., 2:3] > 0.0
         px = h[..., :2] * (1.0 / np.where(front, h[..., 2:3], 1.0))
         px = np.where(front & np.isfinite(px), px, 0.0)  # 0 behind the camera, as predict_from_pose
-        return Prediction(n_pixel=p, ends=px, in_front=front[:, :, 0].all(axis=1), X=X, q=q.copy())
+        return Prediction(n_pixel=p, ends=px, in_front=front[:, :, 0].all(axis=1), X=X, q=q.copy(), axis_ends=ends,
+                          radius=self._radius)
 
 
 class StampedBuffer:

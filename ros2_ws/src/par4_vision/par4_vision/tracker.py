@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import TrackerConfig
+from .consistency import camera_normals, joint_consistency
 from .edges import EdgeSet, EdgeStatus
 from .init_search import init_search
 from .kernels import anchor_feet, check_legs, follow, moving_edges, outputs, predicted_geometry
@@ -275,6 +276,10 @@ class Tracker:
             new = self._moving_edges(flat, lines2, feet2, rim2, from_origin=False)
             res = new if res is None else _select(todo, new, res)
             valid, st = self._check_legs(res, exp_width, exp_angle, labels=initialised.any())
+            bad = self._joints_disagree(res, todo & valid[:, 0], prediction)
+            if bad.any():
+                valid[bad] = False
+                st[bad] = int(EdgeStatus.JOINTS_DISAGREE)
             status = np.where(todo[:, None], st, status)
             tracked = todo & valid[:, 0]
             # A leg that was tracked (not just initialised) and failed is re-initialised at once.
@@ -352,6 +357,18 @@ class Tracker:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Step 1, the search origin: -> lines (4, 2, 3), feet (4, 2, 2, 2), gap (4,) [px] (kernels.follow)."""
         return follow(lines, feet, pred.lines, pred.feet, prev_feet, move)
+
+    def _joints_disagree(self, res: _Pass, legs: np.ndarray, prediction: Prediction | None) -> np.ndarray:
+        """(4,) bool: the legs ``legs`` whose pair of edges does not fit the leg the joints predict
+        (arm end or closure beyond the configured errors, :mod:`par4_vision.consistency`); none
+        without a prediction that carries the axis ends."""
+        if prediction is None or prediction.axis_ends is None or not legs.any():
+            return np.zeros(4, dtype=bool)
+        c_n = camera_normals(res.lines.reshape(4, 2, 3), self.K)
+        arm, closure = joint_consistency(c_n, np.asarray(prediction.axis_ends, dtype=float), prediction.radius)
+        cfg = self.config
+        fits = (arm <= cfg.max_arm_error) & (closure <= cfg.max_closure_error)  # NaN fails
+        return legs & ~fits
 
     def _anchor(self, lines: np.ndarray, feet: np.ndarray, pred: _Predicted | None) -> np.ndarray:
         """The feet the sites are spread between: with a prediction, its feet moved onto each edge's
