@@ -39,7 +39,9 @@ class TrackerConfig:
     direction misses the ball joint by more than ``max_closure_error`` m (|A + L u - B|), is invalid
     and re-initialised. The defaults leave room for calibration errors (a camera 1 deg and 10 mm off
     moves A by up to about 38 mm in F_c and turns u by 1 deg, 14 mm at B) and stay below the servo's
-    refusal (closure 30 mm).
+    refusal (closure 30 mm). Measured on the leg (60 poses, sigma 8 noise): arm end at most 1.4 mm,
+    closure median 5 mm, 99th percentile 25 mm (the direction from two nearly parallel planes is
+    noisy), so about 1 % of the legs fail the closure with that noise and are re-initialised.
     """
 
     samples_per_edge: int = 64
@@ -54,7 +56,7 @@ class TrackerConfig:
     irls_iterations: int = 5
     consensus_tolerance: float = 0.5  # [px]
     consensus_trigger: float = 0.3  # [px]
-    scale_floor: float = 0.15  # [px]
+    scale_floor: float = 0.07  # [px]
     min_samples: int = 16
     max_residual: float = 1.0  # [px]
     width_tolerance: float = 0.35  # [-]
@@ -66,7 +68,7 @@ class TrackerConfig:
     min_in_image: float = 0.3  # [fraction of the leg length]
     max_prediction_gap: float = 15.0  # [px]
     max_arm_error: float = 0.04  # [m]
-    max_closure_error: float = 0.02  # [m]
+    max_closure_error: float = 0.025  # [m]
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -223,9 +223,21 @@ def search_sites(flat, width, height, lines, sites, rim, rim_f32, search, sigma,
             while ks - 1 >= lo and weight[ks - 1] > _F0 and g[ks - 1] > g[ks]:
                 ks -= 1
             fnd = ins and g[ks] > _F0
+            # The window stops where the differences rise again: the next edge (a border of a part
+            # behind the leg, its twin) is not this edge's ramp.
+            a_in = w_in
+            for w in range(1, w_in + 1):
+                if g[ks - w] > g[ks - w + 1]:
+                    a_in = w - 1
+                    break
+            a_out = w_out
+            for w in range(1, w_out + 1):
+                if g[ks + w] > g[ks + w - 1]:
+                    a_out = w - 1
+                    break
             total = _F0
             num = _F0
-            for w in range(-w_in, w_out + 1):
+            for w in range(-a_in, a_out + 1):
                 v = max(g[ks + w], _F0)  # only the right polarity counts
                 total += v
                 num += v * np.float32(w)

@@ -22,7 +22,11 @@ transition and the levels are flat at its ends -- unlike a parabola through the 
 to 0.15 px for a one-pixel ramp. The window is asymmetric because a leg is a shaded cylinder,
 flat only within about a pixel of its silhouette and brighter towards its axis: a wide inner
 window pulls the estimate inwards (measured on the renders: a +-2 px window is biased by -0.25 px,
-1 px in and 2 px out by -0.05 px on average, in a saw-tooth of the sub-pixel phase).
+1 px in and 2 px out by -0.05 px on average, in a saw-tooth of the sub-pixel phase). The window
+stops where the differences rise again on either side: a second edge within two pixels (the
+border of the twin leg or an arm behind the leg) is not part of this one's ramp. The peak is the
+local maximum of the unweighted differences reached from the prior-weighted one, so the window's
+place depends on the image, not on the search origin.
 
 Rim refinement (``rim_level`` given): with L the leg's grey level at its silhouette (measured per
 edge on the previous pass: the median of the samples 0.5-1 px inside the edge), the edge is where

@@ -142,13 +142,19 @@ class _NpSiteSearch:
                 kstar = np.where(up, nxt, kstar)
         gw = g_flat[(self._rows(n_sites, K - 1) + kstar[:, None]) + self.window]  # (E M, window)
         found = inside & (gw[:, self.w_in] > 0.0).reshape(E, M)
-        gw = np.maximum(gw, 0.0)  # only the right polarity counts
+        # the window stops where the differences rise again (the next edge)
+        wi = self.w_in
+        rise_out = np.cumsum(gw[:, wi + 1 :] > gw[:, wi:-1], axis=1) > 0  # (E M, w_out)
+        rise_in = np.cumsum(gw[:, :wi][:, ::-1] > gw[:, 1 : wi + 1][:, ::-1], axis=1) > 0  # (E M, w_in), w = 1..
+        cut = np.concatenate((rise_in[:, ::-1], np.zeros((n_sites, 1), dtype=bool), rise_out), axis=1)
+        g_raw = np.maximum(gw, 0.0)
+        gw = np.where(cut, np.float32(0.0), g_raw)  # only the right polarity counts
         total = gw @ self._ones_w  # sums of whole grey-level differences: exact in any order
         safe_total = np.where(total > 0.0, total, 1.0)
         cen = (kstar + (gw @ self.window_f) / safe_total).reshape(E, M) + (0.5 - reach)
         # Sharpness of each edge: mean share of the contrast in the largest difference and its larger
         # neighbour (a one-pixel ramp spans at most these two, whatever its phase; a blur spreads it).
-        top2 = gw[:, self.w_in] + np.maximum(gw[:, self.w_in - 1], gw[:, self.w_in + 1])
+        top2 = g_raw[:, self.w_in] + np.maximum(g_raw[:, self.w_in - 1], g_raw[:, self.w_in + 1])
         total = total.reshape(E, M)
         found &= total > 0.0
         share = np.where(found, (top2 / safe_total).reshape(E, M), 0.0)

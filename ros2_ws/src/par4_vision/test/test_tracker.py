@@ -61,8 +61,11 @@ def test_accuracy_against_ground_truth(params, scene, noise, target):
             es = tr.track(f2.res.image, pred)
         sc = _score(es, f2)
         assert not sc.wrong.any()
-        # Every visible edge found (a leg seen nearly end-on could be refused, not these poses).
-        assert np.all(sc.scored == sc.visible), (X, es.status)
+        # Every visible edge found (a leg seen nearly end-on could be refused, not these poses),
+        # but for a leg whose direction the noise turned beyond the closure check (about 1 %)
+        dropped = sc.visible & ~sc.scored
+        assert np.all(es.status[dropped] == int(EdgeStatus.JOINTS_DISAGREE)), (X, es.status)
+        assert dropped.sum() <= (2 if noise else 0), (X, es.status)
         rms += list(sc.rms[sc.scored])
         worst = max(worst, float(np.nanmax(sc.max)))
     total = float(np.sqrt(np.mean(np.square(rms))))
@@ -121,12 +124,19 @@ def test_no_twin_leg_over_the_seed_trajectories(params, scene):
         from par4_vision.prediction import PosePredictor
 
         predictor = PosePredictor(params)
+        lost = 0
         for s in np.linspace(0.0, 1.0, 25):
             f = scene.frame(start + s * (goal - start), noise=True)
             es = tr.track(f.res.image, predictor.predict(f.q))
             sc = _score(es, f)
-            assert not sc.wrong.any() and np.all(sc.scored == f.res.visible), (name, s, es.status)
+            # a visible leg may be dropped only by the closure check (noise turns the leg direction
+            # from its edges; about 1 % of the legs at sigma 8), never be wrong
+            dropped = f.res.visible & ~sc.scored
+            assert not sc.wrong.any(), (name, s, es.status)
+            assert np.all(es.status[dropped] == int(EdgeStatus.JOINTS_DISAGREE)), (name, s, es.status)
+            lost += int(dropped.sum())
             assert np.nanmax(sc.rms) < 0.3
+        assert lost <= 4, lost
 
 
 def _paint_over_leg(image: np.ndarray, frame, leg: int, grey: int = 50) -> np.ndarray:
@@ -339,3 +349,53 @@ def test_lines_do_not_depend_on_the_approach(params, scene, noise, tol):
         gap = _line_gap(tracked.normal_pixel, fresh.normal_pixel, fresh.segments)[fresh.valid]
         worst = max(worst, float(gap.max(initial=0.0)))
     assert worst <= tol, worst
+
+
+def test_edges_on_the_leg_fit_the_joints(params, scene):
+    """On the leg the edges pass R from the arm end and close the chain: measured within the
+    defaults (arm end 0.5 mm, closure 17 mm at most here, noise sigma 8; 40 and 25 mm allowed)."""
+    from par4_vision.consistency import camera_normals, joint_consistency
+
+    arms, closures = [], []
+    for X in scene.poses(10, seed=5):
+        f = scene.frame(X, noise=True)
+        pred = predict_from_joints(params, f.q)
+        es = _tracker(params).track(f.res.image, pred)
+        assert es.valid.all(), es.status
+        arm, closure = joint_consistency(camera_normals(es.normal_pixel, params.camera.K), pred.axis_ends, pred.radius)
+        arms.append(arm.max())
+        closures.append(closure.max())
+        # the model's own edges fit exactly (seed eqs. 4, 6)
+        arm0, closure0 = joint_consistency(
+            camera_normals(pred.n_pixel, params.camera.K), pred.axis_ends, pred.radius
+        )
+        assert arm0.max() < 1e-9 and closure0.max() < 1e-9
+    cfg = TrackerConfig()
+    assert max(arms) < 0.005 and max(closures) < cfg.max_closure_error, (max(arms), max(closures))
+
+
+def test_a_lock_on_the_twin_leg_is_never_published_valid(params, scene):
+    """Issue 19: the image prediction put on the twin leg i2 (the tracker then locks onto it: same
+    width and direction in the image) while the joints say leg i1 -> the pair of edges misses the arm
+    end by about H = 0.1 m, and the leg is reported JOINTS_DISAGREE, never valid."""
+    from par4_description.camera import CameraModel
+    from par4_description.geometry import leg_ends
+
+    X = np.asarray(params.start_pose, dtype=float)
+    f = scene.frame(X)
+    pred = predict_from_joints(params, f.q)
+    A, B = leg_ends(params.robot, f.q, X)
+    cam = CameraModel(params.camera)
+    twin_ends = cam.project(cam.to_camera(np.stack((A[:, 1], B[:, 1]), axis=1)))
+    twin = dataclasses.replace(pred, n_pixel=f.all_edges[:, 1], ends=twin_ends)
+    tr = _tracker(params, diagnostics=False)
+    for _ in range(3):
+        es = tr.track(f.res.image, twin)
+        assert not es.valid.any(), es.status
+        assert (es.status == int(EdgeStatus.JOINTS_DISAGREE)).all(), es.status
+    # without the axis ends (no joint check) the same prediction gives valid edges on the twins:
+    # what the check prevents
+    es = _tracker(params).track(f.res.image, dataclasses.replace(twin, axis_ends=None))
+    assert es.valid.sum() >= 6
+    # and with the right prediction the legs come back at once
+    assert tr.track(f.res.image, pred).valid.all()
