@@ -36,6 +36,7 @@ __all__ = [
     "fit_edges",
     "consensus",
     "moving_edges",
+    "finish_pass",
     "check_legs",
     "predicted_geometry",
     "follow",
@@ -520,24 +521,17 @@ def fit_edges(
 
 
 @njit(**_JIT)
-def moving_edges(
-    flat,
-    width,
-    height,
-    lines,
+def finish_pass(
+    pts,
+    contrast,
+    usable,
+    inside,
+    rim_value,
+    rim_ok,
+    ln,
     feet,
-    t,
     t_ends,
-    rim,
-    rim_f32,
     from_origin,
-    search,
-    sigma,
-    w_in,
-    w_out,
-    R,
-    sharp,
-    W,
     min_contrast,
     relative_contrast,
     iterations,
@@ -546,29 +540,11 @@ def moving_edges(
     cons_tol,
     min_rim,
 ):
-    """One moving-edges pass over E edges (Tracker._moving_edges): lines (E, 3), feet (E, 2, 2),
-    t (M,) site fractions, t_ends (2,), rim (E,) (NaN: none), from_origin: the first robust weights
-    from the sites' distances to the search origin (else from the consensus line, a function of the
-    sites alone) and the settings.
-
-    -> lines (E, 3), feet (E, 2, 2), residual (E,), count (E,), points (E, M, 2), state (E, M),
-    segments (E, 2, 2), rim level (E,) f32 (NaN: not measured).
-    """
-    E = lines.shape[0]
-    M = t.shape[0]
-    ln = np.empty((E, 3))
-    sites = np.empty((E, M, 2))
-    for e in range(E):
-        nn = np.sqrt(lines[e, 0] * lines[e, 0] + lines[e, 1] * lines[e, 1])
-        d = nn if nn > 0.0 else 1.0
-        for i in range(3):
-            ln[e, i] = lines[e, i] / d
-        for m in range(M):
-            for i in range(2):
-                sites[e, m, i] = feet[e, 0, i] + t[m] * (feet[e, 1, i] - feet[e, 0, i])
-    pts, contrast, usable, inside, rim_value, rim_ok, _sh = search_sites(
-        flat, width, height, ln, sites, rim, rim_f32, search, sigma, w_in, w_out, R, sharp, W
-    )
+    """The rest of a moving-edges pass after the site search (moving_edges; also called on its own
+    with the points undistorted, Tracker._moving_edges with lens distortion): contrast threshold,
+    robust fit, new feet, sample states, rim level. pts (E, M, 2) and the search's outputs, ln (E, 3)
+    unit origin lines, feet (E, 2, 2) -> the outputs of moving_edges."""
+    E, M = usable.shape
     # Contrast threshold: the larger of min_contrast and relative_contrast x the median usable contrast.
     keep = np.empty((E, M), dtype=np.bool_)
     buf = np.empty(M, dtype=np.float32)
@@ -626,6 +602,62 @@ def moving_edges(
         else:
             level[e] = np.float32(np.nan)
     return new, new_feet, residual, count, pts, state, seg, level
+
+
+@njit(**_JIT)
+def moving_edges(
+    flat,
+    width,
+    height,
+    lines,
+    feet,
+    t,
+    t_ends,
+    rim,
+    rim_f32,
+    from_origin,
+    search,
+    sigma,
+    w_in,
+    w_out,
+    R,
+    sharp,
+    W,
+    min_contrast,
+    relative_contrast,
+    iterations,
+    scale_floor,
+    cons_above,
+    cons_tol,
+    min_rim,
+):
+    """One moving-edges pass over E edges (Tracker._moving_edges): lines (E, 3), feet (E, 2, 2),
+    t (M,) site fractions, t_ends (2,), rim (E,) (NaN: none), from_origin: the first robust weights
+    from the sites' distances to the search origin (else from the consensus line, a function of the
+    sites alone) and the settings.
+
+    -> lines (E, 3), feet (E, 2, 2), residual (E,), count (E,), points (E, M, 2), state (E, M),
+    segments (E, 2, 2), rim level (E,) f32 (NaN: not measured).
+    """
+    E = lines.shape[0]
+    M = t.shape[0]
+    ln = np.empty((E, 3))
+    sites = np.empty((E, M, 2))
+    for e in range(E):
+        nn = np.sqrt(lines[e, 0] * lines[e, 0] + lines[e, 1] * lines[e, 1])
+        d = nn if nn > 0.0 else 1.0
+        for i in range(3):
+            ln[e, i] = lines[e, i] / d
+        for m in range(M):
+            for i in range(2):
+                sites[e, m, i] = feet[e, 0, i] + t[m] * (feet[e, 1, i] - feet[e, 0, i])
+    pts, contrast, usable, inside, rim_value, rim_ok, _sh = search_sites(
+        flat, width, height, ln, sites, rim, rim_f32, search, sigma, w_in, w_out, R, sharp, W
+    )
+    return finish_pass(
+        pts, contrast, usable, inside, rim_value, rim_ok, ln, feet, t_ends, from_origin, min_contrast,
+        relative_contrast, iterations, scale_floor, cons_above, cons_tol, min_rim,
+    )
 
 
 @njit(**_JIT)

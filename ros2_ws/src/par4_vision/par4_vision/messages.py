@@ -25,6 +25,7 @@ __all__ = [
     "image_msg_from_cdr",
     "image_from_msg",
     "camera_from_msg",
+    "distortion_from_msg",
     "joints_from_msg",
     "edges_to_msg",
     "edges_to_cdr",
@@ -102,10 +103,21 @@ def camera_from_msg(msg: CameraInfo) -> tuple[tuple[np.ndarray, int, int] | None
         return None, f"camera_info: K has no positive focal lengths ({K.ravel().tolist()})"
     if int(msg.width) <= 0 or int(msg.height) <= 0:
         return None, f"camera_info: empty image size {msg.width} x {msg.height}"
-    if any(abs(float(d)) > 1e-12 for d in msg.d):
-        # The project's camera has no distortion; a distorted camera is not handled (pinhole only).
-        return (K / K[2, 2], int(msg.width), int(msg.height)), "camera_info: distortion ignored (pinhole model only)"
     return (K / K[2, 2], int(msg.width), int(msg.height)), ""
+
+
+def distortion_from_msg(msg: CameraInfo) -> tuple[np.ndarray | None, str]:
+    """The lens distortion of a CameraInfo: -> (D (5,) plumb_bob k1 k2 p1 p2 k3, "") -- zeros when D
+    is empty or all zero, whatever the model name -- or (None, reason) for another model or bad values."""
+    d = np.asarray(msg.d, dtype=float).reshape(-1)
+    if d.size == 0 or (np.all(np.isfinite(d)) and not np.any(d)):
+        return np.zeros(5), ""
+    model = str(msg.distortion_model)
+    if model != "plumb_bob":
+        return None, f"camera_info: distortion model {model!r} is not handled (plumb_bob only)"
+    if d.size != 5 or not np.all(np.isfinite(d)):
+        return None, f"camera_info: plumb_bob D must be 5 finite numbers, got {d.tolist()}"
+    return d, ""
 
 
 def joints_from_msg(msg: JointState) -> tuple[np.ndarray | None, str]:

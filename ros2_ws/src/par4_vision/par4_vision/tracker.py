@@ -32,11 +32,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from par4_description.distortion import distort, undistort
+
 from .config import TrackerConfig
 from .consistency import camera_normals, joint_consistency
 from .edges import EdgeSet, EdgeStatus
 from .init_search import init_search
-from .kernels import anchor_feet, check_legs, follow, moving_edges, outputs, predicted_geometry
+from .kernels import (
+    anchor_feet,
+    check_legs,
+    finish_pass,
+    follow,
+    moving_edges,
+    outputs,
+    predicted_geometry,
+    search_sites,
+)
 from .prediction import Prediction
 from .sampling import SiteSearch, rim_args
 
@@ -139,10 +150,11 @@ class Tracker:
         height: int,
         config: TrackerConfig | None = None,
         diagnostics: bool = False,
+        distortion: np.ndarray | None = None,
     ) -> None:
         self.diagnostics = bool(diagnostics)
         self.set_config(config if config is not None else TrackerConfig())
-        self.set_camera(K, width, height)
+        self.set_camera(K, width, height, distortion)
         self.reset()
         if not _WARM[0]:
             self._warm_up()
@@ -183,8 +195,15 @@ class Tracker:
         self._pred_memo: tuple[Prediction, _Predicted] | None = None
         self._box: tuple[np.ndarray, np.ndarray] | None = None  # (lo, hi) [px] of the profiles' room in the image
 
-    def set_camera(self, K: np.ndarray, width: int, height: int) -> None:
-        """Change the camera matrix or image size (keeps the tracked lines). ValueError if invalid."""
+    def set_camera(self, K: np.ndarray, width: int, height: int, distortion: np.ndarray | None = None) -> None:
+        """Change the camera matrix, image size or lens distortion (``plumb_bob`` k1 k2 p1 p2 k3, the
+        CameraInfo D; None or zeros: none). Keeps the tracked lines. ValueError if invalid."""
+        D = None
+        if distortion is not None:
+            D = np.asarray(distortion, dtype=float).reshape(-1)
+            if D.size != 5 or not np.all(np.isfinite(D)):
+                raise ValueError(f"distortion: expected 5 finite plumb_bob coefficients, got {D.tolist()}")
+            D = D if np.any(D != 0.0) else None
         K = np.asarray(K, dtype=float)
         if K.shape != (3, 3) or not np.all(np.isfinite(K)) or not (K[0, 0] > 0 and K[1, 1] > 0 and K[2, 2] != 0):
             raise ValueError(f"camera matrix: expected a finite 3x3 K with fx, fy > 0, got {np.asarray(K).tolist()}")
@@ -193,6 +212,7 @@ class Tracker:
         self.K = K / K[2, 2]
         self.K_inv = np.linalg.inv(self.K)
         self.width, self.height = int(width), int(height)
+        self.distortion = D
         self._pred_memo = None
         self._box = None
 
@@ -399,6 +419,8 @@ class Tracker:
         """One pass over the 4 legs: lines (4, 2, 3), feet (4, 2, 2, 2), rim (8,) levels or None,
         from_origin: first robust weights from the search origin (else from a consensus) -> E = 8 edges."""
         rim_f, rim_f32 = rim_args(rim, 8)
+        if self.distortion is not None:
+            return self._moving_edges_distorted(flat, lines, feet, rim_f, rim_f32, from_origin)
         new, new_feet, residual, count, pts, state, seg, rim_level = moving_edges(
             flat,
             self.width,
@@ -422,6 +444,50 @@ class Tracker:
             segments=seg,
             rim=rim_level,
         )
+
+    def _moving_edges_distorted(
+        self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray, rim: np.ndarray, rim_f32: bool, from_origin: bool
+    ) -> _Pass:
+        """A pass through a distorting lens: the lines and feet are in undistorted pixels (where a
+        cylinder's silhouette is straight), the sites are searched in the image at their distorted
+        places, the edge points found are undistorted and fitted there (model.md, "A world unlike
+        the model"). The search direction is the undistorted line's normal: the lens turns it by
+        well under a degree over a leg, which the row/column search does not notice."""
+        ln = np.ascontiguousarray(lines.reshape(8, 3), dtype=np.float64)
+        ln = ln / np.maximum(np.hypot(ln[:, 0], ln[:, 1]), 1e-300)[:, None]
+        ft = np.ascontiguousarray(feet.reshape(8, 2, 2), dtype=np.float64)
+        sites = ft[:, :1] + self._t[None, :, None] * (ft[:, 1:] - ft[:, :1])  # (8, M, 2) undistorted
+        sites_d = self._distort_pixels(sites)
+        pts_d, contrast, found, inside, rim_value, rim_ok, _sh = search_sites(
+            flat, self.width, self.height, ln, np.ascontiguousarray(sites_d), rim, rim_f32, *self._search.args()
+        )
+        pts = self._undistort_pixels(pts_d)
+        ok = np.isfinite(pts).all(axis=-1)
+        pts = np.where(ok[..., None], pts, sites)
+        new, new_feet, residual, count, pts, state, seg, rim_level = finish_pass(
+            np.ascontiguousarray(pts), contrast, found & ok, inside, rim_value, rim_ok & ok, ln, ft, self._t_ends,
+            bool(from_origin), *self._search_args[7:],
+        )
+        return _Pass(
+            lines=new,
+            feet=new_feet,
+            residual=residual,
+            count=count,
+            samples=pts if self.diagnostics else None,
+            state=state if self.diagnostics else None,
+            segments=seg,
+            rim=rim_level,
+        )
+
+    def _distort_pixels(self, uv: np.ndarray) -> np.ndarray:
+        """Undistorted pixels (..., 2) -> where the lens puts them in the image (par4_description.distortion)."""
+        xy = (uv @ self.K_inv[:2, :2].T) + self.K_inv[:2, 2]
+        return distort(xy, self.distortion) @ self.K[:2, :2].T + self.K[:2, 2]
+
+    def _undistort_pixels(self, uv: np.ndarray) -> np.ndarray:
+        """Image pixels (..., 2) -> undistorted pixels (NaN where the inversion fails)."""
+        xy = (uv @ self.K_inv[:2, :2].T) + self.K_inv[:2, 2]
+        return undistort(xy, self.distortion) @ self.K[:2, :2].T + self.K[:2, 2]
 
     def _check_legs(
         self, res: _Pass, exp_width: np.ndarray, exp_angle: np.ndarray, labels: bool = True

@@ -38,6 +38,7 @@ from .messages import (
     CdrImageMsg,
     bgr8_msg,
     camera_from_msg,
+    distortion_from_msg,
     edges_to_cdr,
     image_from_msg,
     image_msg_from_cdr,
@@ -70,12 +71,17 @@ class VisionNode(Node):
             raise ParamError(key, text or err)
         cam = self.model.camera
         self.tracker = Tracker(
-            cam.K, cam.width, cam.height, tracker_config(self.values), diagnostics=self.values["debug_samples"]
+            cam.K,
+            cam.width,
+            cam.height,
+            tracker_config(self.values),
+            diagnostics=self.values["debug_samples"],
+            distortion=cam.D if cam.has_distortion else None,
         )
         self.predictor = PosePredictor(self.model)
         self.joints = StampedBuffer(capacity=200)
         self._image_stamps: tuple[int | None, int] = (None, 0)  # last image stamp, last period [ns]
-        self.camera: tuple[np.ndarray, int, int] | None = None
+        self.camera: tuple[np.ndarray, int, int, np.ndarray] | None = None  # K, width, height, D
         self.pending: deque[tuple[float, Image | CdrImageMsg]] = deque()  # images waiting for the first camera_info
         self._last_log: dict[str, float] = {}
         self.frames = 0
@@ -159,18 +165,27 @@ class VisionNode(Node):
             return
         if why:
             self._warn("camera_info_note", why)
+        D, why = distortion_from_msg(msg)
+        if D is None:
+            self._warn("camera_info", f"ignoring camera_info: {why}")
+            return
         K, w, h = cam
-        if self.camera is None or not (np.array_equal(K, self.camera[0]) and (w, h) == self.camera[1:]):
+        cam = (K, w, h, D)
+        if self.camera is None or not (
+            np.array_equal(K, self.camera[0]) and (w, h) == self.camera[1:3] and np.array_equal(D, self.camera[3])
+        ):
             try:
-                self.tracker.set_camera(K, w, h)
+                self.tracker.set_camera(K, w, h, D)
             except ValueError as exc:
                 self._warn("camera_info", f"ignoring camera_info: {exc}")
                 return
-            if not np.allclose(K, self.model.camera.K) or (w, h) != (self.model.camera.width, self.model.camera.height):
+            model = self.model.camera
+            if (not np.allclose(K, model.K) or (w, h) != (model.width, model.height)
+                    or not np.allclose(D, model.D)):  # fmt: skip
                 self._warn(
                     "camera_mismatch",
                     "camera_info differs from the parameter file's camera; the prediction uses the file, "
-                    "the edges' camera normals use camera_info",
+                    "the edges' camera normals and the lens distortion use camera_info",
                 )
             self.camera = cam
         while self.pending:

@@ -14,7 +14,7 @@ from par4_description.geometry import FGMNotConvergedError, igm
 from par4_description.lines import model_edges
 from par4_vision.config import TrackerConfig
 from par4_vision.edges import EdgeSet, EdgeStatus
-from par4_vision.messages import camera_from_msg, edges_to_msg, image_from_msg, joints_from_msg
+from par4_vision.messages import camera_from_msg, distortion_from_msg, edges_to_msg, image_from_msg, joints_from_msg
 from par4_vision.node_params import all_specs, tracker_config, validate
 from par4_vision.prediction import PosePredictor, StampedBuffer, predict_from_joints, predict_from_pose
 
@@ -110,6 +110,15 @@ def test_camera_info_and_joint_state_conversions(params):
     assert camera_from_msg(CameraInfo(width=640, height=480))[0] is None  # K all zero
     info.k[0] = float("nan")
     assert "finite" in camera_from_msg(info)[1]
+    # lens distortion: plumb_bob accepted, zeros or empty D mean none, other models refused with the reason
+    D, why = distortion_from_msg(CameraInfo(distortion_model="plumb_bob", d=[-0.05, 0.01, 0.001, 0.0, 0.0]))
+    assert why == "" and np.allclose(D, [-0.05, 0.01, 0.001, 0.0, 0.0])
+    assert not np.any(distortion_from_msg(CameraInfo())[0])
+    assert not np.any(distortion_from_msg(CameraInfo(distortion_model="equidistant", d=[0.0] * 4))[0])
+    D, why = distortion_from_msg(CameraInfo(distortion_model="rational_polynomial", d=[0.1] + [0.0] * 7))
+    assert D is None and "plumb_bob only" in why
+    D, why = distortion_from_msg(CameraInfo(distortion_model="plumb_bob", d=[float("nan")] + [0.0] * 4))
+    assert D is None and "finite" in why
     js = JointState(name=["q3", "q1", "q2", "q4", "extra"], position=[3.0, 1.0, 2.0, 4.0, 9.0])
     q, why = joints_from_msg(js)
     assert why == "" and list(q) == [1.0, 2.0, 3.0, 4.0]

@@ -399,3 +399,57 @@ def test_a_lock_on_the_twin_leg_is_never_published_valid(params, scene):
     assert es.valid.sum() >= 6
     # and with the right prediction the legs come back at once
     assert tr.track(f.res.image, pred).valid.all()
+
+
+class _Lens:
+    """Images through a plumb_bob lens D: rendered S times finer with the pinhole renderer, warped by
+    the distortion there (cv2.remap at the undistorted place of every distorted pixel), then averaged
+    down S x S (anti-aliased like the renderer's own edges)."""
+
+    def __init__(self, params, D, S: int = 4) -> None:
+        from par4_description.distortion import undistort
+
+        cam = params.camera
+        K = np.asarray(cam.K)
+        big = load_params(overrides={
+            "camera.width": cam.width * S, "camera.height": cam.height * S, "camera.fx": K[0, 0] * S,
+            "camera.fy": K[1, 1] * S, "camera.cx": K[0, 2] * S + (S - 1) / 2, "camera.cy": K[1, 2] * S + (S - 1) / 2,
+        })
+        Kb = np.asarray(big.camera.K)
+        self.renderer = Renderer(big, RenderOptions(noise_sigma=0.0))
+        self.size = (cam.width, cam.height)
+        v, u = np.mgrid[0 : cam.height * S, 0 : cam.width * S].astype(float)
+        und = undistort(np.stack(((u - Kb[0, 2]) / Kb[0, 0], (v - Kb[1, 2]) / Kb[1, 1]), axis=-1), D)
+        self.mx = (und[..., 0] * Kb[0, 0] + Kb[0, 2]).astype(np.float32)
+        self.my = (und[..., 1] * Kb[1, 1] + Kb[1, 2]).astype(np.float32)
+
+    def render(self, q, X) -> np.ndarray:
+        import cv2
+
+        image = cv2.remap(self.renderer.render(q, X).image, self.mx, self.my, cv2.INTER_LINEAR)
+        return cv2.resize(image, self.size, interpolation=cv2.INTER_AREA)
+
+
+def test_lens_distortion_is_undone_before_the_fit(params, scene):
+    """Issue 13: k1 = -0.05 in the world and the model: line error RMS within 0.1 px (measured
+    0.029 px on 15 poses, 0.031 px for the same renders without distortion); the vision ignoring the
+    distortion is off by 0.14 px RMS, 0.54 px at worst. Published normals are the undistorted lines."""
+    D = np.array([-0.05, 0.0, 0.0, 0.0, 0.0])
+    rms_with, rms_without = [], []
+    lens = _Lens(params, D)
+    for X in scene.poses(4, seed=8):
+        f = scene.frame(X)
+        image = lens.render(f.q, X)
+        pred = predict_from_joints(params, f.q)
+        for D_model, out in ((D, rms_with), (None, rms_without)):
+            tr = _tracker(params, distortion=D_model)
+            tr.track(image, pred)
+            es = tr.track(image, pred)
+            sc = _score(es, f)
+            assert not sc.wrong.any() and np.all(sc.scored == sc.visible), es.status
+            out += list(sc.rms[sc.scored])
+    with_d, without_d = (float(np.sqrt(np.mean(np.square(r)))) for r in (rms_with, rms_without))
+    assert with_d < 0.06, with_d
+    assert without_d > 2.0 * with_d, (with_d, without_d)
+    with pytest.raises(ValueError, match="plumb_bob"):
+        _tracker(params, distortion=[0.1, 0.0])
