@@ -1,9 +1,11 @@
 """Issue 19's pairs where the vision failed the servo, through images (in-process lockstep pipeline).
 
 The wrong-feature pair: the servo refused every frame from 2.2 s on (closure 30.3 mm > 30 mm: the
-leg direction of leg 3 from its edges, 0.16 px off next to the twin leg behind it, turned 2.2 deg)
-and stopped 12.9 mm from the goal. The vision now checks each leg against the joints
-(par4_vision.consistency), drops such a leg while it fails, and the servo goes on with the others.
+leg direction of leg 3 from its edges, 0.16 px off where the twin leg behind it touches its edge,
+turned 2.2 deg) and stopped 12.9 mm from the goal. Two changes meet it: the edge locator's window
+stops at the twin's border (the run then converges even without the check below), and each leg is
+checked against the joints (par4_vision.consistency: a leg that would make the servo refuse is
+dropped and re-initialised while it fails, the servo goes on with the others).
 """
 
 from __future__ import annotations

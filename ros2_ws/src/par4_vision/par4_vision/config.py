@@ -41,7 +41,8 @@ class TrackerConfig:
     moves A by up to about 38 mm in F_c and turns u by 1 deg, 14 mm at B) and stay below the servo's
     refusal (closure 30 mm). Measured on the leg (60 poses, sigma 8 noise): arm end at most 1.4 mm,
     closure median 5 mm, 99th percentile 25 mm (the direction from two nearly parallel planes is
-    noisy), so about 1 % of the legs fail the closure with that noise and are re-initialised.
+    noisy), so about 1 % of the legs fail the closure with that noise and are re-initialised; under a
+    1 px Gaussian blur closures of 30-49 mm were measured on 6 of 40 legs (frames the servo refuses).
     """
 
     samples_per_edge: int = 64
@@ -68,7 +69,7 @@ class TrackerConfig:
     min_in_image: float = 0.3  # [fraction of the leg length]
     max_prediction_gap: float = 15.0  # [px]
     max_arm_error: float = 0.04  # [m]
-    max_closure_error: float = 0.025  # [m]
+    max_closure_error: float = 0.028  # [m]
 
     def __post_init__(self) -> None:
         for f in fields(self):
