@@ -28,17 +28,17 @@ __all__ = ["joint_consistency", "camera_normals"]
 def camera_normals(lines: np.ndarray, K: np.ndarray) -> np.ndarray:
     """Pixel lines (..., 3) -> unit camera normals c_n = K^T p_n / |K^T p_n| (seed eq. 2), same sign."""
     c = lines @ K
-    return c / np.maximum(np.linalg.norm(c, axis=-1, keepdims=True), 1e-300)
+    return c / np.maximum(np.sqrt((c * c).sum(axis=-1, keepdims=True)), 1e-300)
 
 
 def joint_consistency(c_n: np.ndarray, axis_ends: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """c_n (L, 2, 3) oriented unit edge normals, axis_ends (L, 2, 3) (A_i1, B_i1) in F_c [m],
-    radius R [m] -> (arm_error (L,), closure_error (L,)) [m], NaN where not defined (parallel edges)."""
+    """c_n (L, 2, 3) oriented unit edge normals of legs whose two edges are distinct (the tracker's
+    leg check), axis_ends (L, 2, 3) (A_i1, B_i1) in F_c [m], radius R [m] -> (arm_error (L,),
+    closure_error (L,)) [m]."""
     A, B = axis_ends[:, 0], axis_ends[:, 1]
-    arm = np.abs(np.einsum("lk,ljk->lj", A, c_n) + radius).max(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        u = leg_direction_from_edges(c_n)
+    arm = np.abs((A[:, None, :] * c_n).sum(axis=-1) + radius).max(axis=1)
+    u = leg_direction_from_edges(c_n)
     d = B - A
-    length = np.linalg.norm(d, axis=1)
-    closure = np.linalg.norm(A + length[:, None] * u - B, axis=1)
-    return arm, closure
+    length = np.sqrt((d * d).sum(axis=1))
+    r = (length[:, None] * u) - d
+    return arm, np.sqrt((r * r).sum(axis=1))
