@@ -384,11 +384,14 @@ class Tracker:
         without a prediction that carries the axis ends."""
         if prediction is None or prediction.axis_ends is None or not legs.any():
             return np.zeros(4, dtype=bool)
-        c_n = camera_normals(res.lines.reshape(4, 2, 3), self.K)
-        arm, closure = joint_consistency(c_n, np.asarray(prediction.axis_ends, dtype=float), prediction.radius)
+        idx = np.flatnonzero(legs)  # legs that passed the leg check: two distinct edges
+        c_n = camera_normals(res.lines.reshape(4, 2, 3)[idx], self.K)
+        axis_ends = np.asarray(prediction.axis_ends, dtype=float)[idx]
+        arm, closure = joint_consistency(c_n, axis_ends, prediction.radius)
         cfg = self.config
-        fits = (arm <= cfg.max_arm_error) & (closure <= cfg.max_closure_error)  # NaN fails
-        return legs & ~fits
+        bad = np.zeros(4, dtype=bool)
+        bad[idx] = ~((arm <= cfg.max_arm_error) & (closure <= cfg.max_closure_error))  # NaN fails
+        return bad
 
     def _anchor(self, lines: np.ndarray, feet: np.ndarray, pred: _Predicted | None) -> np.ndarray:
         """The feet the sites are spread between: with a prediction, its feet moved onto each edge's

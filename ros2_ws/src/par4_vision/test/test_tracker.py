@@ -315,6 +315,8 @@ def _line_gap(a, b, segments) -> np.ndarray:
     out = np.zeros((4, 2))
     for i in range(4):
         for j in range(2):
+            if not (np.any(a[i, j, :2]) and np.any(b[i, j, :2])):  # an invalid edge (zeros): not compared
+                continue
             pts = np.concatenate((segments[i, j], np.ones((2, 1))), axis=1)
             la = a[i, j] / np.linalg.norm(a[i, j, :2])
             lb = b[i, j] / np.linalg.norm(b[i, j, :2])
