@@ -32,7 +32,10 @@ class TrackerConfig:
     (relative) of the expected one and direction within ``max_angle_error_deg``.
     Initialisation: ``init_samples`` sites along the predicted axis, the leg's light band searched
     over +-``init_search_range`` px and +-``init_angle_range_deg`` (``init_angle_steps`` values);
-    the leg must be at least ``min_in_image`` (fraction of its length) inside the image.
+    the leg must be at least ``min_in_image`` (fraction of its length) inside the image, and its
+    image at least ``min_elongation`` times as long as it is wide (else DEGENERATE, seen end-on;
+    measured on the 30-52 px legs of 25 nominal poses, sigma 8: 20 of 22 edges >= 30 px valid at
+    0.094 px RMS, 0.21 px at worst, none wrong; with 4 -- the former rule -- 18).
     ``max_prediction_gap`` px: a tracked edge farther than this from its prediction is re-initialised.
     Against the joints (a prediction from joints, :mod:`par4_vision.consistency`): a leg whose edges
     pass farther than ``max_arm_error`` m from the arm end A_i1 (|A . c_n + R|), or whose leg
@@ -67,6 +70,7 @@ class TrackerConfig:
     init_angle_range_deg: float = 3.0  # [deg]
     init_angle_steps: int = 7
     min_in_image: float = 0.3  # [fraction of the leg length]
+    min_elongation: float = 2.0  # [-]
     max_prediction_gap: float = 15.0  # [px]
     max_arm_error: float = 0.04  # [m]
     max_closure_error: float = 0.028  # [m]
@@ -102,6 +106,7 @@ class TrackerConfig:
             "max_prediction_gap",
             "max_arm_error",
             "max_closure_error",
+            "min_elongation",
         )
         for name in positive:
             if not getattr(self, name) > 0.0:

@@ -101,6 +101,7 @@ _TRACKER_DOC = {
     "init_angle_range_deg": "initial search over the leg direction, each side [deg]",
     "init_angle_steps": "directions tried by the initial search [count]",
     "min_in_image": "fraction of the predicted leg inside the image to track it [-]",
+    "min_elongation": "a leg whose image is shorter than this times its width is seen end-on, not tracked [-]",
     "max_prediction_gap": "a tracked edge farther than this from its prediction is re-initialised [px]",
     "max_arm_error": "a leg whose edges pass farther than this from the arm end the joints give is invalid [m]",
     "max_closure_error": "a leg whose direction from its edges misses the predicted ball joint by more is invalid [m]",

@@ -361,7 +361,7 @@ class Tracker:
             pts = ends[:, 0:1] + t * (ends[:, 1:2] - ends[:, 0:1])
             inside = ((pts >= lo) & (pts <= hi)).all(axis=-1).mean(axis=1)
             in_image &= inside >= cfg.min_in_image
-        elongated = (width > 1.0) & (length > 4.0 * width)
+        elongated = (width > 1.0) & (length > cfg.min_elongation * width)
         return _Predicted(
             lines=lines,
             ends=ends,

@@ -416,7 +416,7 @@ class _NpTracker(Tracker):
             in_image &= inside >= cfg.min_in_image
         d = ends[:, 1] - ends[:, 0]
         length = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
-        elongated = (width > 1.0) & (length > 4.0 * width)
+        elongated = (width > 1.0) & (length > cfg.min_elongation * width)
         return _Predicted(
             lines=lines,
             ends=ends,

@@ -455,3 +455,36 @@ def test_lens_distortion_is_undone_before_the_fit(params, scene):
     assert without_d > 2.0 * with_d, (with_d, without_d)
     with pytest.raises(ValueError, match="plumb_bob"):
         _tracker(params, distortion=[0.1, 0.0])
+
+
+def test_legs_seen_nearly_end_on_are_tracked(params, scene):
+    """Issue 13: forearms whose image is 30-52 px long (4 times their width or less, all reported
+    DEGENERATE by the former rule): every edge visible over at least 30 px is valid within 0.3 px or
+    invalid, never wrong (measured: 20 of 22 valid, 0.094 px RMS, 0.21 px at worst)."""
+    from par4_description.geometry import random_poses
+
+    found = 0
+    valid = 0
+    for X in random_poses(params, 3000, np.random.default_rng(1), min_axis_distance=0.1):
+        length = np.linalg.norm(np.diff(predict_from_pose(params, X).ends, axis=1)[:, 0], axis=1)
+        short = (length < 52.0) & (length > 30.0)
+        if not short.any():
+            continue
+        f = scene.frame(X, noise=True)
+        pred = predict_from_joints(params, f.q)
+        tr = _tracker(params)
+        tr.track(f.res.image, pred)
+        es = tr.track(scene.frame(X, noise=True).res.image, pred)
+        sc = _score(es, f)
+        seg = np.linalg.norm(f.res.segments[:, :, 1] - f.res.segments[:, :, 0], axis=-1)
+        for i in np.flatnonzero(short):
+            for j in range(2):
+                if f.res.visible[i, j] and seg[i, j] >= 30.0:
+                    found += 1
+                    assert not sc.wrong[i, j]
+                    if es.valid[i, j]:
+                        valid += 1
+                        assert sc.max[i, j] < 0.3, (X, i, j, sc.max[i, j])
+        if found >= 12:
+            break
+    assert found >= 12 and valid >= 0.8 * found, (found, valid)
