@@ -21,17 +21,31 @@ class TrackerConfig:
     pixels); the peak is weighted by a Gaussian of ``search_prior`` px around the line (nearest
     edge preferred). A site is kept when its contrast (grey levels) is at least
     max(``min_contrast``, ``relative_contrast`` x the median contrast of its edge).
-    Robust fit: the first weights from the sites' distances to the search origin, or, where their
-    robust scale exceeds ``consensus_trigger`` px, from a line by consensus (the candidate through
-    two sites with the most sites within ``consensus_tolerance`` px); then ``irls_iterations``
-    Tukey iterations, scale floor ``scale_floor`` px. An edge is
+    Robust fit: the first weights from a line by consensus (the candidate through two sites with
+    the most sites within ``consensus_tolerance`` px; ``consensus_trigger`` px: the robust scale
+    about the search origin above which a fit started from the origin switches to the consensus,
+    for :func:`par4_vision.linefit.fit_lines` callers), then ``irls_iterations`` Tukey iterations
+    (enough for the fit to forget its start: the lines then vary smoothly with the image), scale
+    floor ``scale_floor`` px. An edge is
     valid with at least ``min_samples`` kept sites and an RMS residual <= ``max_residual`` px; a
     leg is valid when both edges are and they enclose it: width within ``width_tolerance``
     (relative) of the expected one and direction within ``max_angle_error_deg``.
     Initialisation: ``init_samples`` sites along the predicted axis, the leg's light band searched
     over +-``init_search_range`` px and +-``init_angle_range_deg`` (``init_angle_steps`` values);
-    the leg must be at least ``min_in_image`` (fraction of its length) inside the image.
+    the leg must be at least ``min_in_image`` (fraction of its length) inside the image, and its
+    image at least ``min_elongation`` times as long as it is wide (else DEGENERATE, seen end-on;
+    measured on the 30-52 px legs of 25 nominal poses, sigma 8: 20 of 22 edges >= 30 px valid at
+    0.094 px RMS, 0.21 px at worst, none wrong; with 4 -- the former rule -- 18).
     ``max_prediction_gap`` px: a tracked edge farther than this from its prediction is re-initialised.
+    Against the joints (a prediction from joints, :mod:`par4_vision.consistency`): a leg whose edges
+    pass farther than ``max_arm_error`` m from the arm end A_i1 (|A . c_n + R|), or whose leg
+    direction misses the ball joint by more than ``max_closure_error`` m (|A + L u - B|), is invalid
+    and re-initialised. The defaults leave room for calibration errors (a camera 1 deg and 10 mm off
+    moves A by up to about 38 mm in F_c and turns u by 1 deg, 14 mm at B) and stay below the servo's
+    refusal (closure 30 mm). Measured on the leg (60 poses, sigma 8 noise): arm end at most 1.4 mm,
+    closure median 5 mm, 99th percentile 25 mm (the direction from two nearly parallel planes is
+    noisy), so about 1 % of the legs fail the closure with that noise and are re-initialised; under a
+    1 px Gaussian blur closures of 30-49 mm were measured on 6 of 40 legs (frames the servo refuses).
     """
 
     samples_per_edge: int = 64
@@ -43,10 +57,10 @@ class TrackerConfig:
     end_margin: float = 0.1  # [fraction of the edge length]
     min_contrast: float = 20.0  # [grey levels]
     relative_contrast: float = 0.5  # [-]
-    irls_iterations: int = 2
+    irls_iterations: int = 5
     consensus_tolerance: float = 0.5  # [px]
     consensus_trigger: float = 0.3  # [px]
-    scale_floor: float = 0.15  # [px]
+    scale_floor: float = 0.07  # [px]
     min_samples: int = 16
     max_residual: float = 1.0  # [px]
     width_tolerance: float = 0.35  # [-]
@@ -56,7 +70,10 @@ class TrackerConfig:
     init_angle_range_deg: float = 3.0  # [deg]
     init_angle_steps: int = 7
     min_in_image: float = 0.3  # [fraction of the leg length]
+    min_elongation: float = 2.0  # [-]
     max_prediction_gap: float = 15.0  # [px]
+    max_arm_error: float = 0.04  # [m]
+    max_closure_error: float = 0.028  # [m]
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -87,6 +104,9 @@ class TrackerConfig:
             "max_angle_error_deg",
             "init_search_range",
             "max_prediction_gap",
+            "max_arm_error",
+            "max_closure_error",
+            "min_elongation",
         )
         for name in positive:
             if not getattr(self, name) > 0.0:

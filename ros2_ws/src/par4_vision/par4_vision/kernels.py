@@ -36,9 +36,11 @@ __all__ = [
     "fit_edges",
     "consensus",
     "moving_edges",
+    "finish_pass",
     "check_legs",
     "predicted_geometry",
     "follow",
+    "anchor_feet",
     "outputs",
 ]
 
@@ -215,10 +217,28 @@ def search_sites(flat, width, height, lines, sites, rim, rim_f32, search, sigma,
                 if v > best:
                     best = v
                     ks = j
+            # Then up the unweighted differences to their local peak: the prior chooses between
+            # separate edges, never the pixel of the peak (else the window would follow the origin).
+            while ks + 1 < hi and weight[ks + 1] > _F0 and g[ks + 1] > g[ks]:
+                ks += 1
+            while ks - 1 >= lo and weight[ks - 1] > _F0 and g[ks - 1] > g[ks]:
+                ks -= 1
             fnd = ins and g[ks] > _F0
+            # The window stops where the differences rise again: the next edge (a border of a part
+            # behind the leg, its twin) is not this edge's ramp.
+            a_in = w_in
+            for w in range(1, w_in + 1):
+                if g[ks - w] > g[ks - w + 1]:
+                    a_in = w - 1
+                    break
+            a_out = w_out
+            for w in range(1, w_out + 1):
+                if g[ks + w] > g[ks + w - 1]:
+                    a_out = w - 1
+                    break
             total = _F0
             num = _F0
-            for w in range(-w_in, w_out + 1):
+            for w in range(-a_in, a_out + 1):
                 v = max(g[ks + w], _F0)  # only the right polarity counts
                 total += v
                 num += v * np.float32(w)
@@ -501,23 +521,17 @@ def fit_edges(
 
 
 @njit(**_JIT)
-def moving_edges(
-    flat,
-    width,
-    height,
-    lines,
+def finish_pass(
+    pts,
+    contrast,
+    usable,
+    inside,
+    rim_value,
+    rim_ok,
+    ln,
     feet,
-    t,
     t_ends,
-    rim,
-    rim_f32,
-    search,
-    sigma,
-    w_in,
-    w_out,
-    R,
-    sharp,
-    W,
+    from_origin,
     min_contrast,
     relative_contrast,
     iterations,
@@ -526,27 +540,11 @@ def moving_edges(
     cons_tol,
     min_rim,
 ):
-    """One moving-edges pass over E edges (Tracker._moving_edges): lines (E, 3), feet (E, 2, 2),
-    t (M,) site fractions, t_ends (2,), rim (E,) (NaN: none) and the settings.
-
-    -> lines (E, 3), feet (E, 2, 2), residual (E,), count (E,), points (E, M, 2), state (E, M),
-    segments (E, 2, 2), rim level (E,) f32 (NaN: not measured).
-    """
-    E = lines.shape[0]
-    M = t.shape[0]
-    ln = np.empty((E, 3))
-    sites = np.empty((E, M, 2))
-    for e in range(E):
-        nn = np.sqrt(lines[e, 0] * lines[e, 0] + lines[e, 1] * lines[e, 1])
-        d = nn if nn > 0.0 else 1.0
-        for i in range(3):
-            ln[e, i] = lines[e, i] / d
-        for m in range(M):
-            for i in range(2):
-                sites[e, m, i] = feet[e, 0, i] + t[m] * (feet[e, 1, i] - feet[e, 0, i])
-    pts, contrast, usable, inside, rim_value, rim_ok, _sh = search_sites(
-        flat, width, height, ln, sites, rim, rim_f32, search, sigma, w_in, w_out, R, sharp, W
-    )
+    """The rest of a moving-edges pass after the site search (moving_edges; also called on its own
+    with the points undistorted, Tracker._moving_edges with lens distortion): contrast threshold,
+    robust fit, new feet, sample states, rim level. pts (E, M, 2) and the search's outputs, ln (E, 3)
+    unit origin lines, feet (E, 2, 2) -> the outputs of moving_edges."""
+    E, M = usable.shape
     # Contrast threshold: the larger of min_contrast and relative_contrast x the median usable contrast.
     keep = np.empty((E, M), dtype=np.bool_)
     buf = np.empty(M, dtype=np.float32)
@@ -563,7 +561,7 @@ def moving_edges(
         for m in range(M):
             keep[e, m] = usable[e, m] and contrast[e, m] >= thr
     fl, inl, residual, count, _scale = fit_edges(
-        pts, keep, ln, True, iterations, scale_floor, ln, True, True, cons_above, cons_tol
+        pts, keep, ln, True, iterations, scale_floor, ln, from_origin, True, cons_above, cons_tol
     )
     new = np.empty((E, 3))
     new_feet = np.empty((E, 2, 2))
@@ -604,6 +602,62 @@ def moving_edges(
         else:
             level[e] = np.float32(np.nan)
     return new, new_feet, residual, count, pts, state, seg, level
+
+
+@njit(**_JIT)
+def moving_edges(
+    flat,
+    width,
+    height,
+    lines,
+    feet,
+    t,
+    t_ends,
+    rim,
+    rim_f32,
+    from_origin,
+    search,
+    sigma,
+    w_in,
+    w_out,
+    R,
+    sharp,
+    W,
+    min_contrast,
+    relative_contrast,
+    iterations,
+    scale_floor,
+    cons_above,
+    cons_tol,
+    min_rim,
+):
+    """One moving-edges pass over E edges (Tracker._moving_edges): lines (E, 3), feet (E, 2, 2),
+    t (M,) site fractions, t_ends (2,), rim (E,) (NaN: none), from_origin: the first robust weights
+    from the sites' distances to the search origin (else from the consensus line, a function of the
+    sites alone) and the settings.
+
+    -> lines (E, 3), feet (E, 2, 2), residual (E,), count (E,), points (E, M, 2), state (E, M),
+    segments (E, 2, 2), rim level (E,) f32 (NaN: not measured).
+    """
+    E = lines.shape[0]
+    M = t.shape[0]
+    ln = np.empty((E, 3))
+    sites = np.empty((E, M, 2))
+    for e in range(E):
+        nn = np.sqrt(lines[e, 0] * lines[e, 0] + lines[e, 1] * lines[e, 1])
+        d = nn if nn > 0.0 else 1.0
+        for i in range(3):
+            ln[e, i] = lines[e, i] / d
+        for m in range(M):
+            for i in range(2):
+                sites[e, m, i] = feet[e, 0, i] + t[m] * (feet[e, 1, i] - feet[e, 0, i])
+    pts, contrast, usable, inside, rim_value, rim_ok, _sh = search_sites(
+        flat, width, height, ln, sites, rim, rim_f32, search, sigma, w_in, w_out, R, sharp, W
+    )
+    return finish_pass(
+        pts, contrast, usable, inside, rim_value, rim_ok, ln, feet, t_ends, from_origin, min_contrast,
+        relative_contrast, iterations, scale_floor, cons_above, cons_tol, min_rim,
+    )
 
 
 @njit(**_JIT)
@@ -767,6 +821,29 @@ def follow(lines_in, feet_in, pred_lines, pred_feet, prev_feet, move):
                 if (j == 0 and e == 0) or (not np.isnan(gap[i]) and (d > gap[i] or np.isnan(d))):
                     gap[i] = d  # the largest, NaN if any is (as numpy's max)
     return lines, feet, gap
+
+
+@njit(**_JIT)
+def anchor_feet(lines, pred_feet):
+    """Feet of each edge on its search-origin line placed from the prediction (Tracker._anchor):
+    lines (L, 2, 3) unit 2-D normals, pred_feet (L, 2, 2, 2) -> (L, 2, 2, 2), each predicted foot
+    moved along the search direction of its edge (the pixel row when |n_u| >= |n_v|, as
+    search_sites, else the column) onto the line. The sites' rows (columns) then come from the
+    prediction alone, not from where earlier frames left the feet."""
+    L = lines.shape[0]
+    feet = np.empty((L, 2, 2, 2))
+    for i in range(L):
+        for j in range(2):
+            n0, n1, c = lines[i, j, 0], lines[i, j, 1], lines[i, j, 2]
+            horiz = abs(n0) >= abs(n1)
+            for e in range(2):
+                u, v = pred_feet[i, j, e, 0], pred_feet[i, j, e, 1]
+                if horiz:
+                    u = -(n1 * v + c) / (n0 if n0 != 0.0 else 1.0)
+                else:
+                    v = -(n0 * u + c) / (n1 if n1 != 0.0 else 1.0)
+                feet[i, j, e, 0], feet[i, j, e, 1] = u, v
+    return feet
 
 
 @njit(**_JIT)

@@ -32,10 +32,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from par4_description.distortion import distort, undistort
+
 from .config import TrackerConfig
+from .consistency import camera_normals, joint_consistency
 from .edges import EdgeSet, EdgeStatus
 from .init_search import init_search
-from .kernels import check_legs, follow, moving_edges, outputs, predicted_geometry
+from .kernels import (
+    anchor_feet,
+    check_legs,
+    finish_pass,
+    follow,
+    moving_edges,
+    outputs,
+    predicted_geometry,
+    search_sites,
+)
 from .prediction import Prediction
 from .sampling import SiteSearch, rim_args
 
@@ -138,10 +150,11 @@ class Tracker:
         height: int,
         config: TrackerConfig | None = None,
         diagnostics: bool = False,
+        distortion: np.ndarray | None = None,
     ) -> None:
         self.diagnostics = bool(diagnostics)
         self.set_config(config if config is not None else TrackerConfig())
-        self.set_camera(K, width, height)
+        self.set_camera(K, width, height, distortion)
         self.reset()
         if not _WARM[0]:
             self._warm_up()
@@ -158,6 +171,7 @@ class Tracker:
         self._check_legs(res, np.ones(4), np.zeros(4), labels=True)
         geo = predicted_geometry(lines, np.zeros((4, 2, 2)))
         follow(lines, feet, geo[0], geo[2], feet, True)
+        anchor_feet(lines, feet)
         rim = np.zeros((4, 2))
         outputs(lines, feet, np.ones(4, dtype=bool), rim.astype(np.float32), lines, feet, rim, rim, self.K)
 
@@ -181,8 +195,15 @@ class Tracker:
         self._pred_memo: tuple[Prediction, _Predicted] | None = None
         self._box: tuple[np.ndarray, np.ndarray] | None = None  # (lo, hi) [px] of the profiles' room in the image
 
-    def set_camera(self, K: np.ndarray, width: int, height: int) -> None:
-        """Change the camera matrix or image size (keeps the tracked lines). ValueError if invalid."""
+    def set_camera(self, K: np.ndarray, width: int, height: int, distortion: np.ndarray | None = None) -> None:
+        """Change the camera matrix, image size or lens distortion (``plumb_bob`` k1 k2 p1 p2 k3, the
+        CameraInfo D; None or zeros: none). Keeps the tracked lines. ValueError if invalid."""
+        D = None
+        if distortion is not None:
+            D = np.asarray(distortion, dtype=float).reshape(-1)
+            if D.size != 5 or not np.all(np.isfinite(D)):
+                raise ValueError(f"distortion: expected 5 finite plumb_bob coefficients, got {D.tolist()}")
+            D = D if np.any(D != 0.0) else None
         K = np.asarray(K, dtype=float)
         if K.shape != (3, 3) or not np.all(np.isfinite(K)) or not (K[0, 0] > 0 and K[1, 1] > 0 and K[2, 2] != 0):
             raise ValueError(f"camera matrix: expected a finite 3x3 K with fx, fy > 0, got {np.asarray(K).tolist()}")
@@ -191,6 +212,7 @@ class Tracker:
         self.K = K / K[2, 2]
         self.K_inv = np.linalg.inv(self.K)
         self.width, self.height = int(width), int(height)
+        self.distortion = D
         self._pred_memo = None
         self._box = None
 
@@ -233,7 +255,7 @@ class Tracker:
             exp_width, exp_angle = pred.width, pred.angle
             move = self._prev is not None and bool(tracked.any())  # move with the prediction
             prev_feet = self._prev.feet if move else pred.feet
-            lines, feet, gap = follow(lines, feet, pred.lines, pred.feet, prev_feet, move)
+            lines, feet, gap = self._follow(lines, feet, pred, prev_feet, move)
             init = pred.usable & ~(tracked & (gap <= cfg.max_prediction_gap))
             tracked &= pred.usable & ~init
             status[~pred.usable] = int(EdgeStatus.DEGENERATE)
@@ -258,19 +280,26 @@ class Tracker:
             todo = tracked | fresh
             if not todo.any():
                 break
-            rim = np.where(fresh[:, None], np.nan, self._rim).reshape(8) if cfg.rim_refine else None
-            if rim is not None and not np.isfinite(rim).any():
-                rim = None
-            new = self._moving_edges(flat, lines, feet, rim)
-            if fresh.any():  # a second pass centres the freshly initialised sites on the edges found
-                rim2 = None
-                if cfg.rim_refine:
-                    rim2 = np.where(np.repeat(fresh, 2), new.rim, np.nan if rim is None else rim)
-                    rim2 = rim2 if np.isfinite(rim2).any() else None
-                again = self._moving_edges(flat, new.lines.reshape(4, 2, 3), new.feet.reshape(4, 2, 2, 2), rim2)
-                new = _select(fresh, again, new)
+            # Two passes, each fit started from the consensus of its sites (a function of the sites
+            # alone): the first without rim refinement, the second from the first's lines with the
+            # rim levels the first measured on this image. The lines are then a function of the image
+            # and the prediction (the sites are placed from it, _anchor), not of the search origin
+            # nor of the levels of earlier frames (issue 19: a goal taught from a fresh start must
+            # be the goal reached after any approach).
+            new = self._moving_edges(flat, lines, self._anchor(lines, feet, pred), None, from_origin=False)
+            rim2 = None
+            if cfg.rim_refine:
+                rim2 = np.where(np.isfinite(new.rim), new.rim, self._rim.reshape(8))
+                rim2 = rim2 if np.isfinite(rim2).any() else None
+            lines2 = new.lines.reshape(4, 2, 3)
+            feet2 = self._anchor(lines2, new.feet.reshape(4, 2, 2, 2), pred)
+            new = self._moving_edges(flat, lines2, feet2, rim2, from_origin=False)
             res = new if res is None else _select(todo, new, res)
             valid, st = self._check_legs(res, exp_width, exp_angle, labels=initialised.any())
+            bad = self._joints_disagree(res, todo & valid[:, 0], prediction)
+            if bad.any():
+                valid[bad] = False
+                st[bad] = int(EdgeStatus.JOINTS_DISAGREE)
             status = np.where(todo[:, None], st, status)
             tracked = todo & valid[:, 0]
             # A leg that was tracked (not just initialised) and failed is re-initialised at once.
@@ -290,9 +319,7 @@ class Tracker:
         out_feet = res.feet.reshape(4, 2, 2, 2)
         self._tracking = ok
         residual = res.residual.reshape(4, 2)
-        p_n, c_n, self._lines, self._feet, self._rim, finite = outputs(
-            out_lines, out_feet, ok, res.rim.reshape(4, 2), self._lines, self._feet, self._rim, residual, self.K
-        )
+        p_n, c_n, finite = self._outputs(out_lines, out_feet, ok, res.rim.reshape(4, 2), residual)
         if pred is None:
             if ok.any():
                 w, _ = _width(out_lines, out_feet)
@@ -334,7 +361,7 @@ class Tracker:
             pts = ends[:, 0:1] + t * (ends[:, 1:2] - ends[:, 0:1])
             inside = ((pts >= lo) & (pts <= hi)).all(axis=-1).mean(axis=1)
             in_image &= inside >= cfg.min_in_image
-        elongated = (width > 1.0) & (length > 4.0 * width)
+        elongated = (width > 1.0) & (length > cfg.min_elongation * width)
         return _Predicted(
             lines=lines,
             ends=ends,
@@ -345,11 +372,58 @@ class Tracker:
             in_image=in_image,
         )
 
+    def _follow(
+        self, lines: np.ndarray, feet: np.ndarray, pred: _Predicted, prev_feet: np.ndarray, move: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Step 1, the search origin: -> lines (4, 2, 3), feet (4, 2, 2, 2), gap (4,) [px] (kernels.follow)."""
+        return follow(lines, feet, pred.lines, pred.feet, prev_feet, move)
+
+    def _joints_disagree(self, res: _Pass, legs: np.ndarray, prediction: Prediction | None) -> np.ndarray:
+        """(4,) bool: the legs ``legs`` whose pair of edges does not fit the leg the joints predict
+        (arm end or closure beyond the configured errors, :mod:`par4_vision.consistency`); none
+        without a prediction that carries the axis ends."""
+        if prediction is None or prediction.axis_ends is None or not legs.any():
+            return np.zeros(4, dtype=bool)
+        idx = np.flatnonzero(legs)  # legs that passed the leg check: two distinct edges
+        c_n = camera_normals(res.lines.reshape(4, 2, 3)[idx], self.K)
+        axis_ends = np.asarray(prediction.axis_ends, dtype=float)[idx]
+        arm, closure = joint_consistency(c_n, axis_ends, prediction.radius)
+        cfg = self.config
+        bad = np.zeros(4, dtype=bool)
+        bad[idx] = ~((arm <= cfg.max_arm_error) & (closure <= cfg.max_closure_error))  # NaN fails
+        return bad
+
+    def _anchor(self, lines: np.ndarray, feet: np.ndarray, pred: _Predicted | None) -> np.ndarray:
+        """The feet the sites are spread between: with a prediction, its feet moved onto each edge's
+        search-origin line along the edge's search direction (kernels.anchor_feet), so that the image
+        rows or columns searched depend on the image and the prediction only, not on the history of
+        the tracking (a site moved by one row gives another sub-pixel phase, and on a short or
+        partly occluded edge another line); without one, ``feet`` (carried from frame to frame)."""
+        return feet if pred is None else anchor_feet(np.ascontiguousarray(lines), pred.feet)
+
+    def _outputs(
+        self, lines: np.ndarray, feet: np.ndarray, ok: np.ndarray, rim: np.ndarray, residual: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The published normals p_n, c_n (4, 2, 3) of the legs ``ok`` and whether every published
+        number is finite; keeps the lines, feet and rim levels for the next frame (kernels.outputs)."""
+        p_n, c_n, self._lines, self._feet, self._rim, finite = outputs(
+            lines, feet, ok, rim, self._lines, self._feet, self._rim, residual, self.K
+        )
+        return p_n, c_n, finite
+
     def _moving_edges(
-        self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray, rim: np.ndarray | None = None
+        self,
+        flat: np.ndarray,
+        lines: np.ndarray,
+        feet: np.ndarray,
+        rim: np.ndarray | None = None,
+        from_origin: bool = True,
     ) -> _Pass:
-        """One pass over the 4 legs: lines (4, 2, 3), feet (4, 2, 2, 2), rim (8,) levels or None -> E = 8 edges."""
+        """One pass over the 4 legs: lines (4, 2, 3), feet (4, 2, 2, 2), rim (8,) levels or None,
+        from_origin: first robust weights from the search origin (else from a consensus) -> E = 8 edges."""
         rim_f, rim_f32 = rim_args(rim, 8)
+        if self.distortion is not None:
+            return self._moving_edges_distorted(flat, lines, feet, rim_f, rim_f32, from_origin)
         new, new_feet, residual, count, pts, state, seg, rim_level = moving_edges(
             flat,
             self.width,
@@ -360,6 +434,7 @@ class Tracker:
             self._t_ends,
             rim_f,
             rim_f32,
+            bool(from_origin),
             *self._search_args,
         )
         return _Pass(
@@ -372,6 +447,50 @@ class Tracker:
             segments=seg,
             rim=rim_level,
         )
+
+    def _moving_edges_distorted(
+        self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray, rim: np.ndarray, rim_f32: bool, from_origin: bool
+    ) -> _Pass:
+        """A pass through a distorting lens: the lines and feet are in undistorted pixels (where a
+        cylinder's silhouette is straight), the sites are searched in the image at their distorted
+        places, the edge points found are undistorted and fitted there (model.md, "A world unlike
+        the model"). The search direction is the undistorted line's normal: the lens turns it by
+        well under a degree over a leg, which the row/column search does not notice."""
+        ln = np.ascontiguousarray(lines.reshape(8, 3), dtype=np.float64)
+        ln = ln / np.maximum(np.hypot(ln[:, 0], ln[:, 1]), 1e-300)[:, None]
+        ft = np.ascontiguousarray(feet.reshape(8, 2, 2), dtype=np.float64)
+        sites = ft[:, :1] + self._t[None, :, None] * (ft[:, 1:] - ft[:, :1])  # (8, M, 2) undistorted
+        sites_d = self._distort_pixels(sites)
+        pts_d, contrast, found, inside, rim_value, rim_ok, _sh = search_sites(
+            flat, self.width, self.height, ln, np.ascontiguousarray(sites_d), rim, rim_f32, *self._search.args()
+        )
+        pts = self._undistort_pixels(pts_d)
+        ok = np.isfinite(pts).all(axis=-1)
+        pts = np.where(ok[..., None], pts, sites)
+        new, new_feet, residual, count, pts, state, seg, rim_level = finish_pass(
+            np.ascontiguousarray(pts), contrast, found & ok, inside, rim_value, rim_ok & ok, ln, ft, self._t_ends,
+            bool(from_origin), *self._search_args[7:],
+        )
+        return _Pass(
+            lines=new,
+            feet=new_feet,
+            residual=residual,
+            count=count,
+            samples=pts if self.diagnostics else None,
+            state=state if self.diagnostics else None,
+            segments=seg,
+            rim=rim_level,
+        )
+
+    def _distort_pixels(self, uv: np.ndarray) -> np.ndarray:
+        """Undistorted pixels (..., 2) -> where the lens puts them in the image (par4_description.distortion)."""
+        xy = (uv @ self.K_inv[:2, :2].T) + self.K_inv[:2, 2]
+        return distort(xy, self.distortion) @ self.K[:2, :2].T + self.K[:2, 2]
+
+    def _undistort_pixels(self, uv: np.ndarray) -> np.ndarray:
+        """Image pixels (..., 2) -> undistorted pixels (NaN where the inversion fails)."""
+        xy = (uv @ self.K_inv[:2, :2].T) + self.K_inv[:2, 2]
+        return undistort(xy, self.distortion) @ self.K[:2, :2].T + self.K[:2, 2]
 
     def _check_legs(
         self, res: _Pass, exp_width: np.ndarray, exp_angle: np.ndarray, labels: bool = True

@@ -19,7 +19,6 @@ from par4_description.geometry import igm
 from par4_sim.render import Renderer, RenderOptions
 from par4_vision.config import TrackerConfig
 from par4_vision.edges import EdgeSet, EdgeStatus, line_through
-from par4_vision.init_search import init_search
 from par4_vision.linefit import LineFit, consensus_lines, fit_lines
 from par4_vision.prediction import PosePredictor, Prediction, predict_from_joints
 from par4_vision.sampling import EdgeSites, SiteSearch
@@ -30,9 +29,7 @@ from par4_vision.tracker import (
     _pair_angle,
     _Pass,
     _Predicted,
-    _select,
     _width,
-    prepare_image,
 )
 
 TUKEY_C = 4.685
@@ -132,15 +129,32 @@ class _NpSiteSearch:
         n_sites = E * M
         kstar = (g[..., self.lo : self.hi] * weight[:, None, :]).reshape(E * M, -1).argmax(axis=1) + self.lo  # (E M,)
         g_flat = g.reshape(-1)
+        row = self._rows(n_sites, K - 1)[:, 0]
+        w_all = np.repeat(np.pad(weight, ((0, 0), (self.lo, K - 1 - self.hi))), M, axis=0)  # (E M, K-1)
+        for step in (1, -1):  # up the unweighted differences to their local peak
+            while True:
+                nxt = kstar + step
+                ok = (nxt >= self.lo) & (nxt < self.hi)
+                nxt_c = np.clip(nxt, self.lo, self.hi - 1)
+                up = ok & (w_all[np.arange(n_sites), nxt_c] > 0.0) & (g_flat[row + nxt_c] > g_flat[row + kstar])
+                if not up.any():
+                    break
+                kstar = np.where(up, nxt, kstar)
         gw = g_flat[(self._rows(n_sites, K - 1) + kstar[:, None]) + self.window]  # (E M, window)
         found = inside & (gw[:, self.w_in] > 0.0).reshape(E, M)
-        gw = np.maximum(gw, 0.0)  # only the right polarity counts
+        # the window stops where the differences rise again (the next edge)
+        wi = self.w_in
+        rise_out = np.cumsum(gw[:, wi + 1 :] > gw[:, wi:-1], axis=1) > 0  # (E M, w_out)
+        rise_in = np.cumsum(gw[:, :wi][:, ::-1] > gw[:, 1 : wi + 1][:, ::-1], axis=1) > 0  # (E M, w_in), w = 1..
+        cut = np.concatenate((rise_in[:, ::-1], np.zeros((n_sites, 1), dtype=bool), rise_out), axis=1)
+        g_raw = np.maximum(gw, 0.0)
+        gw = np.where(cut, np.float32(0.0), g_raw)  # only the right polarity counts
         total = gw @ self._ones_w  # sums of whole grey-level differences: exact in any order
         safe_total = np.where(total > 0.0, total, 1.0)
         cen = (kstar + (gw @ self.window_f) / safe_total).reshape(E, M) + (0.5 - reach)
         # Sharpness of each edge: mean share of the contrast in the largest difference and its larger
         # neighbour (a one-pixel ramp spans at most these two, whatever its phase; a blur spreads it).
-        top2 = gw[:, self.w_in] + np.maximum(gw[:, self.w_in - 1], gw[:, self.w_in + 1])
+        top2 = g_raw[:, self.w_in] + np.maximum(g_raw[:, self.w_in - 1], g_raw[:, self.w_in + 1])
         total = total.reshape(E, M)
         found &= total > 0.0
         share = np.where(found, (top2 / safe_total).reshape(E, M), 0.0)
@@ -347,115 +361,36 @@ class _NpTracker(Tracker):
             config.search_range, config.window_inner, config.window_outer, config.search_prior
         )
 
-    def track(self, image: np.ndarray, prediction: Prediction | None = None) -> EdgeSet:
-        """The 8 edges in ``image`` ((H, W) grey, uint8/uint16/float). Never raises on image content:
-        an unusable image gives 8 invalid edges with status BAD_IMAGE and resets the tracking."""
-        cfg = self.config
-        img, _why = prepare_image(image, self.width, self.height)
-        if img is None:
-            self._tracking[:] = False
-            return EdgeSet.invalid(EdgeStatus.BAD_IMAGE)
-        flat = img.reshape(-1)
-        tracked = self._tracking.copy()
-        lines, feet = self._lines, self._feet
-        exp_width, exp_angle = self._exp_width, self._exp_angle
-        status = np.full((4, 2), int(EdgeStatus.NO_PREDICTION), dtype=np.int64)
-        init = np.zeros(4, dtype=bool)
-        pred = None
-        if prediction is not None:  # the same Prediction object again (joints unchanged): same use of it
-            memo = self._pred_memo
-            pred = memo[1] if memo is not None and memo[0] is prediction else self._predicted(prediction)
-            self._pred_memo = (prediction, pred)
-        if pred is not None:
-            exp_width, exp_angle = pred.width, pred.angle
-            if self._prev is not None and tracked.any():  # move with the prediction
-                feet = feet + (pred.feet - self._prev.feet)
-                lines = line_through(feet[..., 0, :], feet[..., 1, :], lines)
-            gap = np.abs((feet @ pred.lines[..., :2, None])[..., 0] + pred.lines[..., 2:3]).reshape(4, 4).max(axis=1)
-            init = pred.usable & ~(tracked & (gap <= cfg.max_prediction_gap))
-            tracked &= pred.usable & ~init
-            status[~pred.usable] = int(EdgeStatus.DEGENERATE)
-            status[~pred.in_image] = int(EdgeStatus.OUT_OF_IMAGE)
-        self._prev = pred
-        initialised = np.zeros(4, dtype=bool)
-        res: _Pass | None = None
-        for attempt in range(2):
-            if init.any() and pred is not None:
-                idx = np.flatnonzero(init)
-                o_lines, o_ends, found = init_search(
-                    img.astype(np.float32, copy=False), pred.lines[idx], pred.ends[idx], cfg
-                )
-                status[idx[~found]] = int(EdgeStatus.NOT_FOUND)
-                ok_idx = idx[found]
-                lines = lines.copy()
-                feet = feet.copy()
-                lines[ok_idx] = o_lines[found]
-                feet[ok_idx] = _feet(o_lines[found], o_ends[found])
-                initialised[idx] = True
-            fresh = init & initialised & (status[:, 0] != int(EdgeStatus.NOT_FOUND))
-            todo = tracked | fresh
-            if not todo.any():
-                break
-            rim = np.where(fresh[:, None], np.nan, self._rim).reshape(8) if cfg.rim_refine else None
-            if rim is not None and not np.isfinite(rim).any():
-                rim = None
-            new = self._moving_edges(flat, lines, feet, rim)
-            if fresh.any():  # a second pass centres the freshly initialised sites on the edges found
-                rim2 = None
-                if cfg.rim_refine:
-                    rim2 = np.where(np.repeat(fresh, 2), new.rim, np.nan if rim is None else rim)
-                    rim2 = rim2 if np.isfinite(rim2).any() else None
-                again = self._moving_edges(flat, new.lines.reshape(4, 2, 3), new.feet.reshape(4, 2, 2, 2), rim2)
-                new = _select(fresh, again, new)
-            res = new if res is None else _select(todo, new, res)
-            valid, st = self._check_legs(res, exp_width, exp_angle, labels=initialised.any())
-            status = np.where(todo[:, None], st, status)
-            tracked = todo & valid[:, 0]
-            # A leg that was tracked (not just initialised) and failed is re-initialised at once.
-            init = (todo & ~tracked & ~initialised) if (pred is not None and attempt == 0) else np.zeros(4, dtype=bool)
-            init &= pred.usable if pred is not None else init
-            if not init.any():
-                break
-        if res is None:  # nothing was tracked
-            self._tracking = np.zeros(4, dtype=bool)
-            out = EdgeSet.invalid(EdgeStatus.NO_PREDICTION)
-            out.status = status
-            out.initialised = initialised
-            return out
-        ok = tracked
-        valid = np.repeat(ok[:, None], 2, axis=1)
-        out_lines = res.lines.reshape(4, 2, 3)
-        out_feet = res.feet.reshape(4, 2, 2, 2)
-        self._tracking = ok
-        self._lines = np.where(ok[:, None, None], out_lines, self._lines)
-        self._feet = np.where(ok[:, None, None, None], out_feet, self._feet)
-        rim_new = res.rim.reshape(4, 2)
-        self._rim = np.where(ok[:, None], np.where(np.isfinite(rim_new), rim_new, self._rim), np.nan)
+    def _follow(self, lines, feet, pred, prev_feet, move):
+        if move:  # move with the prediction
+            feet = feet + (pred.feet - prev_feet)
+            lines = line_through(feet[..., 0, :], feet[..., 1, :], lines)
+        gap = np.abs((feet @ pred.lines[..., :2, None])[..., 0] + pred.lines[..., 2:3]).reshape(4, 4).max(axis=1)
+        return lines, feet, gap
+
+    def _anchor(self, lines, feet, pred):
         if pred is None:
-            if ok.any():
-                w, _ = _width(out_lines, out_feet)
-                self._exp_width = np.where(ok, w, self._exp_width)
-                self._exp_angle = np.where(ok, _pair_angle(out_lines), self._exp_angle)
-        else:
-            self._exp_width, self._exp_angle = pred.width, pred.angle
-        p_n = out_lines / np.maximum(np.sqrt((out_lines * out_lines) @ _ONES3), 1e-300)[..., None]
+            return feet
+        horiz = np.abs(lines[..., 0]) >= np.abs(lines[..., 1])  # (4, 2)
+        n0, n1, c = (lines[..., k, None] for k in range(3))
+        u, v = pred.feet[..., 0], pred.feet[..., 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u_on = -(n1 * v + c) / np.where(n0 != 0.0, n0, 1.0)
+            v_on = -(n0 * u + c) / np.where(n1 != 0.0, n1, 1.0)
+        return np.stack((np.where(horiz[..., None], u_on, u), np.where(horiz[..., None], v, v_on)), axis=-1)
+
+    def _outputs(self, lines, feet, ok, rim_new, residual):
+        valid = np.repeat(ok[:, None], 2, axis=1)
+        self._lines = np.where(ok[:, None, None], lines, self._lines)
+        self._feet = np.where(ok[:, None, None, None], feet, self._feet)
+        self._rim = np.where(ok[:, None], np.where(np.isfinite(rim_new), rim_new, self._rim), np.nan)
+        p_n = lines / np.maximum(np.sqrt((lines * lines) @ _ONES3), 1e-300)[..., None]
         c_n = p_n @ self.K
         c_n /= np.maximum(np.sqrt((c_n * c_n) @ _ONES3), 1e-300)[..., None]
         v3 = valid[..., None]
-        M = int(cfg.samples_per_edge)
-        out = EdgeSet(
-            normal_pixel=np.where(v3, p_n, 0.0),
-            normal_camera=np.where(v3, c_n, 0.0),
-            residual=res.residual.reshape(4, 2),
-            num_samples=res.count.reshape(4, 2),
-            valid=valid,
-            status=status,
-            segments=res.segments.reshape(4, 2, 2, 2),
-            initialised=initialised,
-            samples=None if res.samples is None else res.samples.reshape(4, 2, M, 2),
-            sample_state=None if res.state is None else res.state.reshape(4, 2, M),
-        )
-        return out if out.is_finite() else out.sanitised()
+        p_n, c_n = np.where(v3, p_n, 0.0), np.where(v3, c_n, 0.0)
+        finite = bool(np.isfinite(p_n).all() and np.isfinite(c_n).all() and np.isfinite(residual).all())
+        return p_n, c_n, finite
 
     def _predicted(self, prediction: Prediction) -> _Predicted:
         cfg = self.config
@@ -481,7 +416,7 @@ class _NpTracker(Tracker):
             in_image &= inside >= cfg.min_in_image
         d = ends[:, 1] - ends[:, 0]
         length = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
-        elongated = (width > 1.0) & (length > 4.0 * width)
+        elongated = (width > 1.0) & (length > cfg.min_elongation * width)
         return _Predicted(
             lines=lines,
             ends=ends,
@@ -493,7 +428,8 @@ class _NpTracker(Tracker):
         )
 
     def _moving_edges(
-        self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray, rim: np.ndarray | None = None
+        self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray, rim: np.ndarray | None = None,
+        from_origin: bool = True,
     ) -> _Pass:
         """One pass over the 4 legs: lines (4, 2, 3), feet (4, 2, 2, 2), rim (8,) levels or None -> E = 8 edges."""
         cfg = self.config
@@ -517,7 +453,7 @@ class _NpTracker(Tracker):
             reference=ln,
             iterations=int(cfg.irls_iterations),
             scale_floor=cfg.scale_floor,
-            initial=ln,
+            initial=ln if from_origin else None,
             consensus_above=cfg.consensus_trigger,
             consensus_tol=cfg.consensus_tolerance,
         )

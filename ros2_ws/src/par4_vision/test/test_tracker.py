@@ -11,12 +11,13 @@ import dataclasses
 import numpy as np
 import pytest
 
+from par4_description.geometry import igm
 from par4_description.params import load_params
-from par4_sim.render import Renderer
+from par4_sim.render import Renderer, RenderOptions
 from par4_vision.config import TrackerConfig
 from par4_vision.edges import EdgeStatus
 from par4_vision.evaluation import score_edges
-from par4_vision.prediction import Prediction, predict_from_joints, predict_from_pose
+from par4_vision.prediction import PosePredictor, Prediction, predict_from_joints, predict_from_pose
 from par4_vision.tracker import Tracker
 
 
@@ -60,8 +61,11 @@ def test_accuracy_against_ground_truth(params, scene, noise, target):
             es = tr.track(f2.res.image, pred)
         sc = _score(es, f2)
         assert not sc.wrong.any()
-        # Every visible edge found (a leg seen nearly end-on could be refused, not these poses).
-        assert np.all(sc.scored == sc.visible), (X, es.status)
+        # Every visible edge found (a leg seen nearly end-on could be refused, not these poses),
+        # but for a leg whose direction the noise turned beyond the closure check (about 1 %)
+        dropped = sc.visible & ~sc.scored
+        assert np.all(es.status[dropped] == int(EdgeStatus.JOINTS_DISAGREE)), (X, es.status)
+        assert dropped.sum() <= (2 if noise else 0), (X, es.status)
         rms += list(sc.rms[sc.scored])
         worst = max(worst, float(np.nanmax(sc.max)))
     total = float(np.sqrt(np.mean(np.square(rms))))
@@ -120,12 +124,19 @@ def test_no_twin_leg_over_the_seed_trajectories(params, scene):
         from par4_vision.prediction import PosePredictor
 
         predictor = PosePredictor(params)
+        lost = 0
         for s in np.linspace(0.0, 1.0, 25):
             f = scene.frame(start + s * (goal - start), noise=True)
             es = tr.track(f.res.image, predictor.predict(f.q))
             sc = _score(es, f)
-            assert not sc.wrong.any() and np.all(sc.scored == f.res.visible), (name, s, es.status)
+            # a visible leg may be dropped only by the closure check (noise turns the leg direction
+            # from its edges; about 1 % of the legs at sigma 8), never be wrong
+            dropped = f.res.visible & ~sc.scored
+            assert not sc.wrong.any(), (name, s, es.status)
+            assert np.all(es.status[dropped] == int(EdgeStatus.JOINTS_DISAGREE)), (name, s, es.status)
+            lost += int(dropped.sum())
             assert np.nanmax(sc.rms) < 0.3
+        assert lost <= 4, lost
 
 
 def _paint_over_leg(image: np.ndarray, frame, leg: int, grey: int = 50) -> np.ndarray:
@@ -297,3 +308,183 @@ def test_reused_prediction_object_tracks_like_a_fresh_copy(params, scene):
         for name in ("normal_pixel", "normal_camera", "residual", "num_samples", "valid", "status", "segments"):
             assert np.array_equal(getattr(a, name), getattr(b, name)), name
         assert a.valid.all()
+
+
+def _line_gap(a, b, segments) -> np.ndarray:
+    """(4, 2) largest distance between the lines a and b (pixel (4, 2, 3)) over ``segments`` [px]."""
+    out = np.zeros((4, 2))
+    for i in range(4):
+        for j in range(2):
+            if not (np.any(a[i, j, :2]) and np.any(b[i, j, :2])):  # an invalid edge (zeros): not compared
+                continue
+            pts = np.concatenate((segments[i, j], np.ones((2, 1))), axis=1)
+            la = a[i, j] / np.linalg.norm(a[i, j, :2])
+            lb = b[i, j] / np.linalg.norm(b[i, j, :2])
+            out[i, j] = np.abs(pts @ la - pts @ lb).max()
+    return out
+
+
+@pytest.mark.parametrize("noise, tol", [(0.0, 0.01), (8.0, 0.05)])
+def test_lines_do_not_depend_on_the_approach(params, scene, noise, tol):
+    """Issue 19: after any approach, the lines found in an image are those of a fresh
+    initialisation on the same image, within 0.01 px without noise (a goal taught from a fresh
+    start is then the goal reached). Random goals, each approached from a random start over 40
+    frames. With sigma 8 noise a site can still pick another peak from another search origin: 1 edge
+    in 252 measured beyond 0.01 px (0.015 px)."""
+    rng = np.random.default_rng(19)
+    renderer = Renderer(params, RenderOptions(noise_sigma=noise, seed=19))
+    predictor = PosePredictor(params)
+    worst = 0.0
+    for goal in scene.poses(6, seed=19):
+        start = goal + np.r_[rng.uniform(-0.03, 0.03, 3), np.radians(rng.uniform(-8.0, 8.0))]
+        tr = _tracker(params)
+        for s in np.linspace(0.0, 1.0, 40):
+            X = start + (1.0 - (1.0 - s) ** 2) * (goal - start)
+            q = igm(params.robot, X)
+            tracked = tr.track(renderer.render(q, X).image, predictor.predict(q))
+        q = igm(params.robot, goal)
+        image = renderer.render(q, goal).image
+        tracked = tr.track(image, predictor.predict(q))
+        fresh = _tracker(params).track(image, predict_from_joints(params, q))
+        assert np.array_equal(tracked.valid, fresh.valid)
+        assert fresh.valid.sum() >= 6
+        gap = _line_gap(tracked.normal_pixel, fresh.normal_pixel, fresh.segments)[fresh.valid]
+        worst = max(worst, float(gap.max(initial=0.0)))
+    assert worst <= tol, worst
+
+
+def test_edges_on_the_leg_fit_the_joints(params, scene):
+    """On the leg the edges pass R from the arm end and close the chain: measured within the
+    defaults (arm end 0.5 mm, closure 17 mm at most here, noise sigma 8; 40 and 25 mm allowed)."""
+    from par4_vision.consistency import camera_normals, joint_consistency
+
+    arms, closures = [], []
+    for X in scene.poses(10, seed=5):
+        f = scene.frame(X, noise=True)
+        pred = predict_from_joints(params, f.q)
+        es = _tracker(params).track(f.res.image, pred)
+        assert es.valid.all(), es.status
+        arm, closure = joint_consistency(camera_normals(es.normal_pixel, params.camera.K), pred.axis_ends, pred.radius)
+        arms.append(arm.max())
+        closures.append(closure.max())
+        # the model's own edges fit exactly (seed eqs. 4, 6)
+        arm0, closure0 = joint_consistency(
+            camera_normals(pred.n_pixel, params.camera.K), pred.axis_ends, pred.radius
+        )
+        assert arm0.max() < 1e-9 and closure0.max() < 1e-9
+    cfg = TrackerConfig()
+    assert max(arms) < 0.005 and max(closures) < cfg.max_closure_error, (max(arms), max(closures))
+
+
+def test_a_lock_on_the_twin_leg_is_never_published_valid(params, scene):
+    """Issue 19: the image prediction put on the twin leg i2 (the tracker then locks onto it: same
+    width and direction in the image) while the joints say leg i1 -> the pair of edges misses the arm
+    end by about H = 0.1 m, and the leg is reported JOINTS_DISAGREE, never valid."""
+    from par4_description.camera import CameraModel
+    from par4_description.geometry import leg_ends
+
+    X = np.asarray(params.start_pose, dtype=float)
+    f = scene.frame(X)
+    pred = predict_from_joints(params, f.q)
+    A, B = leg_ends(params.robot, f.q, X)
+    cam = CameraModel(params.camera)
+    twin_ends = cam.project(cam.to_camera(np.stack((A[:, 1], B[:, 1]), axis=1)))
+    twin = dataclasses.replace(pred, n_pixel=f.all_edges[:, 1], ends=twin_ends)
+    tr = _tracker(params, diagnostics=False)
+    for _ in range(3):
+        es = tr.track(f.res.image, twin)
+        assert not es.valid.any(), es.status
+        assert (es.status == int(EdgeStatus.JOINTS_DISAGREE)).all(), es.status
+    # without the axis ends (no joint check) the same prediction gives valid edges on the twins:
+    # what the check prevents
+    es = _tracker(params).track(f.res.image, dataclasses.replace(twin, axis_ends=None))
+    assert es.valid.sum() >= 6
+    # and with the right prediction the legs come back at once
+    assert tr.track(f.res.image, pred).valid.all()
+
+
+class _Lens:
+    """Images through a plumb_bob lens D: rendered S times finer with the pinhole renderer, warped by
+    the distortion there (cv2.remap at the undistorted place of every distorted pixel), then averaged
+    down S x S (anti-aliased like the renderer's own edges)."""
+
+    def __init__(self, params, D, S: int = 4) -> None:
+        from par4_description.distortion import undistort
+
+        cam = params.camera
+        K = np.asarray(cam.K)
+        big = load_params(overrides={
+            "camera.width": cam.width * S, "camera.height": cam.height * S, "camera.fx": K[0, 0] * S,
+            "camera.fy": K[1, 1] * S, "camera.cx": K[0, 2] * S + (S - 1) / 2, "camera.cy": K[1, 2] * S + (S - 1) / 2,
+        })
+        Kb = np.asarray(big.camera.K)
+        self.renderer = Renderer(big, RenderOptions(noise_sigma=0.0))
+        self.size = (cam.width, cam.height)
+        v, u = np.mgrid[0 : cam.height * S, 0 : cam.width * S].astype(float)
+        und = undistort(np.stack(((u - Kb[0, 2]) / Kb[0, 0], (v - Kb[1, 2]) / Kb[1, 1]), axis=-1), D)
+        self.mx = (und[..., 0] * Kb[0, 0] + Kb[0, 2]).astype(np.float32)
+        self.my = (und[..., 1] * Kb[1, 1] + Kb[1, 2]).astype(np.float32)
+
+    def render(self, q, X) -> np.ndarray:
+        import cv2
+
+        image = cv2.remap(self.renderer.render(q, X).image, self.mx, self.my, cv2.INTER_LINEAR)
+        return cv2.resize(image, self.size, interpolation=cv2.INTER_AREA)
+
+
+def test_lens_distortion_is_undone_before_the_fit(params, scene):
+    """Issue 13: k1 = -0.05 in the world and the model: line error RMS within 0.1 px (measured
+    0.029 px on 15 poses, 0.031 px for the same renders without distortion); the vision ignoring the
+    distortion is off by 0.14 px RMS, 0.54 px at worst. Published normals are the undistorted lines."""
+    D = np.array([-0.05, 0.0, 0.0, 0.0, 0.0])
+    rms_with, rms_without = [], []
+    lens = _Lens(params, D)
+    for X in scene.poses(4, seed=8):
+        f = scene.frame(X)
+        image = lens.render(f.q, X)
+        pred = predict_from_joints(params, f.q)
+        for D_model, out in ((D, rms_with), (None, rms_without)):
+            tr = _tracker(params, distortion=D_model)
+            tr.track(image, pred)
+            es = tr.track(image, pred)
+            sc = _score(es, f)
+            assert not sc.wrong.any() and np.all(sc.scored == sc.visible), es.status
+            out += list(sc.rms[sc.scored])
+    with_d, without_d = (float(np.sqrt(np.mean(np.square(r)))) for r in (rms_with, rms_without))
+    assert with_d < 0.06, with_d
+    assert without_d > 2.0 * with_d, (with_d, without_d)
+    with pytest.raises(ValueError, match="plumb_bob"):
+        _tracker(params, distortion=[0.1, 0.0])
+
+
+def test_legs_seen_nearly_end_on_are_tracked(params, scene):
+    """Issue 13: forearms whose image is 30-52 px long (4 times their width or less, all reported
+    DEGENERATE by the former rule): every edge visible over at least 30 px is valid within 0.3 px or
+    invalid, never wrong (measured: 20 of 22 valid, 0.094 px RMS, 0.21 px at worst)."""
+    from par4_description.geometry import random_poses
+
+    found = 0
+    valid = 0
+    for X in random_poses(params, 3000, np.random.default_rng(1), min_axis_distance=0.1):
+        length = np.linalg.norm(np.diff(predict_from_pose(params, X).ends, axis=1)[:, 0], axis=1)
+        short = (length < 52.0) & (length > 30.0)
+        if not short.any():
+            continue
+        f = scene.frame(X, noise=True)
+        pred = predict_from_joints(params, f.q)
+        tr = _tracker(params)
+        tr.track(f.res.image, pred)
+        es = tr.track(scene.frame(X, noise=True).res.image, pred)
+        sc = _score(es, f)
+        seg = np.linalg.norm(f.res.segments[:, :, 1] - f.res.segments[:, :, 0], axis=-1)
+        for i in np.flatnonzero(short):
+            for j in range(2):
+                if f.res.visible[i, j] and seg[i, j] >= 30.0:
+                    found += 1
+                    assert not sc.wrong[i, j]
+                    if es.valid[i, j]:
+                        valid += 1
+                        assert sc.max[i, j] < 0.3, (X, i, j, sc.max[i, j])
+        if found >= 12:
+            break
+    assert found >= 12 and valid >= 0.8 * found, (found, valid)
