@@ -243,11 +243,9 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
     busy, waited = wait_idle(*idle) if idle else (cpu_busy(), 0.0)
     load = os.getloadavg()
     t0 = time.monotonic()
-    # hold: never "settled" (the plateau test needs longer than the run), so the loop runs, holding
-    # at the goal once there, until the timeout
+    # hold: the loop runs, holding at the goal once there, until the timeout
     cfg = DemoConfig(scenario=scenario, mode=mode, noise=noise, camera_rate=rate, timeout=timeout,
-                     output=str(out), quiet=True, rt_priority=rt_priority,
-                     **({"plateau": 10.0 * timeout} if hold else {}))
+                     output=str(out), quiet=True, rt_priority=rt_priority, stop_at_goal=not hold)
     sampler = StallSampler().start() if stalls else None  # the host's own stalls during the run
     try:
         res = run_demo(cfg)

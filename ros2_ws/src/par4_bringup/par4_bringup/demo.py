@@ -2,9 +2,10 @@
 
 `par4 demo` calls :func:`run_demo`. It starts the four nodes with the environment of
 :func:`par4_bringup.ros_env.ros_env`, watches ``servo/status`` and ``ground_truth/pose``, prints
-progress, stops when the servo reports converged (or at the timeout, or on Ctrl-C), shuts the
-processes down servo first (the simulator then holds the robot), the recorder last, and leaves a
-run folder::
+progress, stops on the servo's outcome (:class:`OutcomeWatch`: converged or settled, the goal
+reached; stalled, or holding longer than ``hold_limit``, a failure with the servo's reason), at
+the timeout, or on Ctrl-C, shuts the processes down servo first (the simulator then holds the
+robot), the recorder last, and leaves a run folder::
 
     runs/<time>-<scenario>/
         bag/            rosbag2-style MCAP bag of every topic
@@ -25,7 +26,6 @@ import subprocess
 import sys
 import threading
 import time
-from collections import deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -41,7 +41,8 @@ from par4_description.ros_main import REALTIME_PRIORITY
 from par4_description.ros_spin import DirectSpinner
 
 LOOP_RT_PRIORITY = 10  # SCHED_FIFO priority of the loop nodes in realtime (ros2_control uses 50 for its loop)
-STATE_NAMES = {0: "idle", 1: "servoing", 2: "converged", 3: "holding", 4: "fault"}
+STATE_NAMES = {0: "idle", 1: "servoing", 2: "converged", 3: "holding", 4: "fault", 5: "settled", 6: "stalled"}
+REACHED = ("converged", "settled")  # outcomes with the goal reached (exit code 0)
 
 
 @dataclass
@@ -57,9 +58,9 @@ class DemoConfig:
     feature_space: str = "camera"
     goal_source: str = "image"  # image: s* detected in the goal image (teach by showing); model: the model's edges
     timeout: float = 120.0  # wall-clock limit [s]
-    settle: float = 0.5  # keep running this long after `converged` [s of status time]
-    plateau: float = 1.0  # "settled": the median ||e|| of the last `plateau` seconds (status time) is
-    # within 5 % of the median of the `plateau` seconds before, and below 5 % of the initial ||e||
+    settle: float = 0.5  # the servo's converged / settled / stalled must hold this long [s of status time]
+    hold_limit: float = 2.0  # holding (or fault) longer than this is a failure [s of status time]
+    stop_at_goal: bool = True  # False: run to the timeout (outcome: the servo's state at the end)
     params_file: str = ""
     output: str = "runs"
     report: bool = True
@@ -81,14 +82,14 @@ class DemoConfig:
 @dataclass
 class DemoResult:
     run_dir: str
-    outcome: str  # converged | settled | timeout | interrupted | failed
+    outcome: str  # converged | settled (goal reached) | stalled | held | timeout | interrupted | failed
     reason: str
     sim_time: float  # status time from the first to the last status [s]
     wall_time: float
     final_error_norm: float | None
     final_state: str
     convergence_time: float | None  # status time at which `converged` was first reported [s]
-    settled_time: float | None  # status time at which `settled` was detected (plateau window end) [s]
+    settled_time: float | None  # status time at which the servo first reported settled [s]
     position_error_mm: float | None  # |C4 - C4*| at the end (ground truth)
     theta_error_deg: float | None
     statuses: int
@@ -97,6 +98,7 @@ class DemoResult:
     # edges lost before the servo), None if a count is missing; and the counts (par4_bringup.node_logs)
     frames_lost_in_loop: int | None = None
     node_counts: dict = field(default_factory=dict)
+    goal_reached: bool = False  # outcome converged or settled (the servo's word)
 
 
 def _pose_deg(p: np.ndarray) -> list[float]:
@@ -199,10 +201,53 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
 EXECUTABLES = {"recorder": "recorder_node", "servo": "servo_node", "vision": "vision_node", "sim": "sim_node"}
 
 
+class OutcomeWatch:
+    """The run's outcome from the servo's states (status time t [s]); no ROS.
+
+    The servo decides (``par4_servo.outcome``): CONVERGED, SETTLED or STALLED reported without a
+    break for ``settle`` s end the run as converged, settled (the goal reached) or stalled;
+    HOLDING or FAULT for longer than ``hold_limit`` s ends it as held, with the servo's reason.
+    ``stop_at_goal`` False: converged and settled do not end the run.
+    """
+
+    FINAL = {2: "converged", 5: "settled", 6: "stalled"}  # ServoStatus.STATE_* -> outcome
+    HELD = (3, 4)  # STATE_HOLDING, STATE_FAULT
+
+    def __init__(self, settle: float, hold_limit: float, stop_at_goal: bool = True) -> None:
+        self.settle, self.hold_limit, self.stop_at_goal = settle, hold_limit, stop_at_goal
+        self.result: tuple[str, str] | None = None  # (outcome, reason) once decided
+        self.converged_at: float | None = None  # first report of each [s]
+        self.settled_at: float | None = None
+        self._state: int | None = None
+        self._since = 0.0
+
+    def update(self, t: float, state: int, reason: str) -> tuple[str, str] | None:
+        if state != self._state:
+            self._state, self._since = state, t
+        if state == 2 and self.converged_at is None:
+            self.converged_at = t
+        if state == 5 and self.settled_at is None:
+            self.settled_at = t
+        held = t - self._since
+        if self.result is None:
+            outcome = self.FINAL.get(state)
+            if outcome is not None and held >= self.settle and (self.stop_at_goal or outcome == "stalled"):
+                self.result = (outcome, reason)
+            elif state in self.HELD and held > self.hold_limit:
+                what = "fault" if state == 4 else "holding"
+                self.result = ("held", f"servo {what} for {held:.2f} s (limit {self.hold_limit:g} s): {reason}")
+        return self.result
+
+    def at_end(self) -> tuple[str, str] | None:
+        """The outcome of a run that ran out its time without a decision (stop_at_goal False)."""
+        outcome = self.FINAL.get(self._state) if self._state is not None else None
+        return (outcome, "the servo's state at the end of the run") if outcome in REACHED else None
+
+
 class _Monitor:
     """Subscribes to servo/status and ground_truth/pose in this process."""
 
-    def __init__(self) -> None:
+    def __init__(self, watch: OutcomeWatch) -> None:
         import rclpy
         from geometry_msgs.msg import PoseStamped
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -219,9 +264,7 @@ class _Monitor:
         self.first_stamp: float | None = None
         self.status_time = 0.0
         self.count = 0
-        self.converged_at: float | None = None
-        self.initial_error: float | None = None
-        self.history: deque[tuple[float, float]] = deque()  # (status time, ||e||) while servoing
+        self.watch = watch
         self.pose: np.ndarray | None = None
         self.node.create_subscription(ServoStatus, names.SERVO_STATUS, self._on_status, qos)
         self.node.create_subscription(PoseStamped, names.GROUND_TRUTH_POSE, self._on_pose, qos)
@@ -244,30 +287,7 @@ class _Monitor:
             self.status_time = t - self.first_stamp
             self.last_status = msg
             self.count += 1
-            if msg.state == msg.STATE_SERVOING:
-                if self.initial_error is None:
-                    self.initial_error = msg.error_norm
-                self.history.append((self.status_time, msg.error_norm))
-            if msg.state == msg.STATE_CONVERGED and self.converged_at is None:
-                self.converged_at = self.status_time
-            elif msg.state == msg.STATE_SERVOING:
-                self.converged_at = None
-
-    def plateau(self, window: float) -> float | None:
-        """Median ||e|| of the last window if it settled (see DemoConfig.plateau), else None."""
-        with self.lock:
-            if self.initial_error is None or not self.history:
-                return None
-            t_end = self.history[-1][0]
-            while self.history and self.history[0][0] < t_end - 2.0 * window:
-                self.history.popleft()
-            if t_end - self.history[0][0] < 1.9 * window:
-                return None
-            recent = [e for t, e in self.history if t >= t_end - window]
-            before = [e for t, e in self.history if t < t_end - window]
-            e0 = self.initial_error
-        now, prev = float(np.median(recent)), float(np.median(before))
-        return now if now < 0.05 * e0 and now > 0.95 * prev else None
+            self.watch.update(self.status_time, int(msg.state), msg.reason)
 
     def _on_pose(self, msg) -> None:
         p, o = msg.pose.position, msg.pose.orientation
@@ -325,11 +345,11 @@ def run_demo(config: DemoConfig) -> DemoResult:
 
     interrupted = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: interrupted.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    monitor = _Monitor()
+    watch = OutcomeWatch(config.settle, config.hold_limit, config.stop_at_goal)
+    monitor = _Monitor(watch)
     group = ProcessGroup()
     t0 = time.monotonic()
-    outcome, reason = "timeout", f"no convergence within {config.timeout:g} s"
-    settled_at: float | None = None
+    outcome, reason = "timeout", f"goal not reached within {config.timeout:g} s"
     try:
         order = ["recorder", "servo", "vision", "sim"] if config.record else ["servo", "vision", "sim"]
         for node_name in order:
@@ -353,17 +373,15 @@ def run_demo(config: DemoConfig) -> DemoResult:
                 outcome, reason = "interrupted", "Ctrl-C or SIGTERM: robot stopped, bag kept"
                 break
             with monitor.lock:
-                status, t_status, conv = monitor.last_status, monitor.status_time, monitor.converged_at
-            if conv is not None and t_status - conv >= config.settle:
-                outcome, reason = "converged", status.reason if status is not None else ""
-                break
-            floor = monitor.plateau(config.plateau)
-            if floor is not None:
-                # Through images ||e|| stops at the vision's error floor, above the servo's threshold.
-                outcome, settled_at = "settled", t_status
-                reason = f"||e|| at its floor ({floor:.3e}): < 5 % decrease over {config.plateau:g} s"
+                status, t_status, decided = monitor.last_status, monitor.status_time, watch.result
+            if decided is not None:
+                outcome, reason = decided
                 break
             if now > config.timeout:
+                with monitor.lock:
+                    end = watch.at_end()
+                if end is not None:
+                    outcome, reason = end
                 break
             if now - last_print >= 0.5:
                 last_print = now
@@ -380,7 +398,8 @@ def run_demo(config: DemoConfig) -> DemoResult:
             signal.signal(sig, handler)
         with monitor.lock:
             status, t_status, conv, count, pose = (monitor.last_status, monitor.status_time,
-                                                   monitor.converged_at, monitor.count, monitor.pose)
+                                                   watch.converged_at, monitor.count, monitor.pose)
+            settled_at = watch.settled_at
         monitor.close()
     wall = time.monotonic() - t0
     pos_mm = th_deg = None
@@ -395,7 +414,7 @@ def run_demo(config: DemoConfig) -> DemoResult:
         convergence_time=conv, settled_time=settled_at, position_error_mm=pos_mm, theta_error_deg=th_deg,
         statuses=count,
         dead_processes=[f"{n} (exit {c})" for n, c in codes.items() if c not in (0, None, -signal.SIGINT, 130)],
-        frames_lost_in_loop=loop_lost(counts), node_counts=counts,
+        frames_lost_in_loop=loop_lost(counts), node_counts=counts, goal_reached=outcome in REACHED,
     )  # fmt: skip
     run_info["exit_codes"] = codes  # negative: killed by that signal (-2 SIGINT is a normal stop)
     run_info["result"] = asdict(result)
@@ -418,9 +437,10 @@ def format_result(r: DemoResult) -> str:
 
     return "\n".join([
         f"outcome: {r.outcome} ({r.reason})" if r.reason else f"outcome: {r.outcome}",
-        f"final ||e||: {f(r.final_error_norm, '.3e')}   state: {r.final_state}   statuses: {r.statuses}",
+        f"goal reached: {'yes' if r.goal_reached else 'no'}   final ||e||: {f(r.final_error_norm, '.3e')}   "
+        f"state: {r.final_state}   statuses: {r.statuses}",
         (f"converged at {f(r.convergence_time, '.3f')} s" if r.settled_time is None
-         else f"settled (detected) at {r.settled_time:.3f} s")
+         else f"settled (the servo) at {r.settled_time:.3f} s")
         + f"   run time: {r.sim_time:.3f} s (status stamps), {r.wall_time:.1f} s wall",
         f"final pose error (ground truth): {f(r.position_error_mm, '.4f')} mm, {f(r.theta_error_deg, '.5f')} deg",
         f"frames lost in the loop (the nodes' counts): {f(r.frames_lost_in_loop, 'd')}"
@@ -432,7 +452,9 @@ def format_result(r: DemoResult) -> str:
 
 
 def main_exit_code(result: DemoResult) -> int:
-    return 0 if result.outcome in ("converged", "settled") else 1
+    """0: the goal reached (converged or settled); 1: not reached (stalled, held, timeout, failed,
+    interrupted). `par4 demo` gives 2 for bad arguments."""
+    return 0 if result.outcome in REACHED else 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -20,6 +20,7 @@ from .status import Reason
 
 __all__ = [
     "edges_to_arrays",
+    "edges_quality",
     "arrays_to_edges",
     "joints_from_msg",
     "joints_msg",
@@ -54,6 +55,13 @@ def edges_to_arrays(msg: LegEdges) -> tuple[tuple[np.ndarray, np.ndarray, np.nda
         n_p[i, j] = e.normal_pixel
         valid[i, j] = bool(e.valid)
     return (n_c, n_p, valid), Reason.NONE, ""
+
+
+def edges_quality(msg: LegEdges) -> tuple[np.ndarray, np.ndarray]:
+    """LegEdges with 8 edges -> (residual (4, 2) [px], num_samples (4, 2)), leg-major."""
+    residual = np.array([float(e.residual) for e in msg.edges]).reshape(4, 2)
+    samples = np.array([int(e.num_samples) for e in msg.edges]).reshape(4, 2)
+    return residual, samples
 
 
 def arrays_to_edges(n_c: np.ndarray, n_p: np.ndarray, valid: np.ndarray, stamp=None,

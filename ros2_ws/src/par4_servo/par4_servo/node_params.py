@@ -16,8 +16,10 @@ from par4_description import names
 from par4_description.params import Par4Params
 
 from .config import FEATURE_SPACES, INTERACTIONS, ConfigError, ServoConfig
+from .outcome import OutcomeConfig
 
-__all__ = ["ParamSpec", "SCHEMA", "SCHEMA_BY_NAME", "check_value", "servo_config", "goal_pose_from_param"]
+__all__ = ["ParamSpec", "SCHEMA", "SCHEMA_BY_NAME", "check_value", "servo_config", "goal_pose_from_param",
+           "outcome_config"]
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,21 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("joint_sync_timeout", 0.005, float, "edges newer than every joint state received wait this long "
               "for a joint state stamped at or after them (topics have no mutual order); then the closest "
               "before is used; 0: never wait [s]", _non_negative, group="inputs"),
+    # --- outcome (par4_servo.outcome: SETTLED / STALLED) ---
+    ParamSpec("outcome_window", 1.0, float, "||e_c|| has stopped falling when the median of the last window fell "
+              "by less than outcome_min_decrease from the window before [s of edges stamps]", _positive,
+              group="outcome"),
+    ParamSpec("outcome_min_decrease", 0.05, float, "fraction ||e_c|| must fall per outcome_window to count as "
+              "falling", lambda v: None if 0.0 < v < 1.0 else "must be in (0, 1)", group="outcome"),
+    ParamSpec("settle_noise_factor", 2.0, float, "SETTLED when ||e_c|| stopped falling at or below this multiple "
+              "of the floor the image noise explains (else STALLED)",
+              lambda v: None if 1.0 <= v < math.inf else "must be finite and >= 1", group="outcome"),
+    ParamSpec("settle_bias_share", 0.1, float, "share of the tracker's deterministic line error (of the size its "
+              "fit residuals give) that does not cancel between s and s* taken from an image",
+              lambda v: None if 0.0 <= v <= 1.0 else "must be in [0, 1]", group="outcome"),
+    ParamSpec("edge_sample_span", 0.8, float, "fraction of a leg's image length the vision spreads an edge's "
+              "samples over (the vision's 1 - 2 end_margin)", lambda v: None if 0.0 < v <= 1.0 else
+              "must be in (0, 1]", group="outcome"),
 )
 SCHEMA_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SCHEMA}
 
@@ -158,6 +175,13 @@ def servo_config(values: Mapping[str, Any], params: Par4Params) -> ServoConfig:
         yu_slowdown=v["yu_slowdown"], yu_halt=v["yu_halt"], max_closure_error=v["max_closure_error"],
         unit_tolerance=v["unit_tolerance"], spaces_tolerance=v["spaces_tolerance"],
     )
+
+
+def outcome_config(values: Mapping[str, Any]) -> OutcomeConfig:
+    """OutcomeConfig from the node's values (validated by the schema)."""
+    return OutcomeConfig(window=values["outcome_window"], min_decrease=values["outcome_min_decrease"],
+                         noise_factor=values["settle_noise_factor"], bias_share=values["settle_bias_share"],
+                         span=values["edge_sample_span"])
 
 
 def goal_pose_from_param(value: Any) -> list[float] | None:

@@ -38,6 +38,7 @@ from .goal_io import GoalFileError, load_goal_edges
 from .messages import (
     arrays_to_edges,
     command_msg,
+    edges_quality,
     edges_to_arrays,
     joints_from_msg,
     joints_msg,
@@ -45,7 +46,8 @@ from .messages import (
     stamp_ns,
     status_msg,
 )
-from .node_params import SCHEMA, SCHEMA_BY_NAME, check_value, goal_pose_from_param, servo_config
+from .node_params import SCHEMA, SCHEMA_BY_NAME, check_value, goal_pose_from_param, outcome_config, servo_config
+from .outcome import OutcomeMonitor
 from .safety import Watchdog
 from .status import Reason, ServoState
 
@@ -76,6 +78,7 @@ class ServoNode(Node):
             self.values[spec.name] = value
         self.config = servo_config(self.values, self.model)
         self.controller = Controller(self.model, self.config)
+        self.outcome = OutcomeMonitor(self.model, outcome_config(self.values))  # SETTLED / STALLED
         timeout = self.values["watchdog_timeout"]
         self.watchdog = Watchdog(timeout, margin=1.0 / self.values["watchdog_rate"])
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -140,6 +143,7 @@ class ServoNode(Node):
 
     def _set_goal(self, goal) -> None:
         self.controller.set_goal(goal)
+        self.outcome.reset(goal_measured=goal.pose is None)  # s* from an image, or the model's
         q = "" if goal.q is None else (" (q* estimated from the edges)" if goal.q_estimated else " (q* known)")
         self.get_logger().info(f"new goal from {goal.source}{q}")
         e, stamp = goal.edges, self.get_clock().now().to_msg()
@@ -222,6 +226,7 @@ class ServoNode(Node):
             return SetParametersResult(successful=False, reason=str(exc))
         self.values, self.config = new, config
         self.controller.set_config(config)
+        self.outcome.reset(config=outcome_config(new))
         self.watchdog = _rearmed(self.watchdog, new["watchdog_timeout"], 1.0 / new["watchdog_rate"])
         if goal is not None:
             self._set_goal(goal)
@@ -275,6 +280,13 @@ class ServoNode(Node):
         """One command and one status for ``msg`` (lockstep protocol: every edges message)."""
         t0 = time.perf_counter()
         out = self._compute(msg, now)
+        if out.state == ServoState.SERVOING:  # (then the controller's last edges are this message's)
+            c = self.controller
+            residual, samples = edges_quality(msg)
+            out = self.outcome.update(stamp_ns(msg.header.stamp) * 1e-9, out, q=c.last_q, n_c=c.last.n_c,
+                                      n_p=c.last.n_p, residual=residual, num_samples=samples)
+        else:
+            out = self.outcome.update(0.0, out)
         compute = time.perf_counter() - t0
         self.answered += 1
         self._publish(out, msg.header.stamp, compute, now)

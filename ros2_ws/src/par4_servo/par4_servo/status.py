@@ -21,6 +21,8 @@ class ServoState(IntEnum):
     CONVERGED = 2  # ||e|| below the threshold: zero velocity, holding
     HOLDING = 3  # zero velocity for a recoverable cause
     FAULT = 4  # zero velocity until the user acts (invalid goal)
+    SETTLED = 5  # ||e|| stopped falling at the floor the image noise explains (the law keeps running)
+    STALLED = 6  # ||e|| stopped falling above that floor: the goal is not being reached (the law keeps running)
 
 
 class Reason(IntEnum):
@@ -48,6 +50,8 @@ class Reason(IntEnum):
     CONVERGED = 19
     INVALID_GOAL = 20
     MODEL_ERROR = 21
+    SETTLED = 22
+    STALLED = 23
 
 
 REASON_TEXT: dict[Reason, str] = {
@@ -73,6 +77,8 @@ REASON_TEXT: dict[Reason, str] = {
     Reason.CONVERGED: "||e|| below convergence_threshold",
     Reason.INVALID_GOAL: "goal invalid",
     Reason.MODEL_ERROR: "the model could not be evaluated at the measured configuration",
+    Reason.SETTLED: "||e|| stopped falling at the floor the image noise explains",
+    Reason.STALLED: "||e|| stopped falling above the floor the image noise explains",
 }
 
 

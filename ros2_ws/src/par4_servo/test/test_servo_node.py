@@ -162,7 +162,7 @@ def servo(ros, tmp_path_factory):
 def fresh(servo):
     """Default safety parameters and the goal back before each test."""
     assert servo.set_params(max_joint_velocity=1.0, cond_slowdown=1e3, cond_halt=1e4, watchdog_timeout=1.0,
-                            goal_pose=[0.0, 0.0, -0.8, 0.0]).successful
+                            outcome_window=1.0, goal_pose=[0.0, 0.0, -0.8, 0.0]).successful
     assert servo.set_params(goal_pose=GOAL_DEG).successful
     return servo
 
@@ -386,3 +386,31 @@ def test_goal_edges_file_parameter(fresh, tmp_path):
     assert fresh.cycle().state == S.STATE_SERVOING
     assert not fresh.set_params(goal_edges_file=str(tmp_path / "missing.yaml")).successful
     assert fresh.set_params(goal_edges_file="").successful
+
+
+def test_stalled_far_from_the_goal_and_settled_at_the_noise_floor(fresh):
+    """The servo names the outcome (par4_servo.outcome), with a 0.1 s window so 0.2 s of stamps (20
+    frames) decide. The same edges far from the goal: ||e|| does not fall and the edges do not move
+    (floor 0): STALLED, the law still commanding. Edges jittering by 1e-4 per frame around the goal
+    (s* from the model): ||e|| ~ sqrt(8) 1e-4 is what that noise explains: SETTLED."""
+    assert fresh.set_params(outcome_window=0.1).successful
+    statuses = [fresh.cycle() for _ in range(30)]
+    states = [s.state for s in statuses]
+    assert states[0] == S.STATE_SERVOING and states[-1] == S.STATE_STALLED, states
+    k = states.index(S.STATE_STALLED)
+    assert 18 <= k <= 22, states  # 2 windows of 10 ms frames
+    last = statuses[-1]
+    assert "stopped falling above" in last.reason and not _zero(last), last.reason
+    goal = model_edges(PARAMS, None, GOAL_X)
+    rng = np.random.default_rng(0)
+    K_inv_T = np.linalg.inv(PARAMS.camera.K).T
+    for _ in range(30):
+        d = rng.normal(scale=1e-4 / math.sqrt(2.0), size=(4, 2, 3))
+        d -= (d * goal.n_c).sum(axis=-1, keepdims=True) * goal.n_c
+        n_c = goal.n_c + d
+        n_c /= np.linalg.norm(n_c, axis=-1, keepdims=True)
+        n_p = n_c @ K_inv_T.T  # the same lines in pixels (c_n = K^T p_n / |K^T p_n|)
+        n_p /= np.linalg.norm(n_p, axis=-1, keepdims=True)
+        s = fresh.cycle(me=goal, n_c=n_c, n_p=n_p)
+    assert s.state == S.STATE_SETTLED, (s.state, s.reason, s.error_norm)
+    assert "at the floor the image noise explains" in s.reason

@@ -1,0 +1,215 @@
+"""The servo's outcome: has ||e|| stopped falling, and is the level where it stopped explained by noise?
+
+A servo through images rarely gets ||e_c|| below ``convergence_threshold`` (CONVERGED): the
+measured edges are noisy, so ||e_c|| falls to a floor. :class:`OutcomeMonitor` watches the
+SERVOING cycles and tells the two ways ||e_c|| stops falling apart:
+
+- SETTLED: ||e_c|| stopped falling at a level no higher than ``noise_factor`` times the floor the
+  image noise explains (:mod:`par4_servo.edge_noise`, from the edges' fit residuals and sample
+  counts): the goal is reached as well as the images allow;
+- STALLED: ||e_c|| stopped falling above it (a local minimum, a feature tracked on the wrong line,
+  a bias): the goal is not being reached. The reason gives the level, the floor and the edges
+  furthest above their own noise.
+
+"Stopped falling": over the last ``2 window`` seconds of SERVOING cycles, the median ||e_c|| of
+the last ``window`` fell by less than ``min_decrease`` (a fraction) from the median of the one
+before. Once SETTLED, the state holds while the last window's median stays within the limit; once
+STALLED, until ||e_c|| falls by ``min_decrease`` below the level it stalled at (or settles). Any
+other state (CONVERGED, HOLDING, ...) passes through and starts the watch again. The command is
+the law's in both states: the monitor only names what the servo is doing. No ROS here; time is
+the edges' stamps [s].
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections import deque
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from par4_description.params import Par4Params
+
+from .control import ServoOutput
+from .edge_noise import edge_normal_sigma, expected_error_floor
+from .status import Reason, ServoState
+
+__all__ = ["OutcomeConfig", "OutcomeMonitor", "plateau"]
+
+
+@dataclass(frozen=True)
+class OutcomeConfig:
+    """window [s]; min_decrease (0, 1); noise_factor >= 1: SETTLED up to this multiple of the
+    expected floor; bias_share [0, 1]: share of the tracker's deterministic line error that does
+    not cancel between s and s* taken from an image; span (0, 1]: fraction of a leg's image length
+    the vision's samples cover (:mod:`par4_servo.edge_noise`)."""
+
+    window: float = 1.0
+    min_decrease: float = 0.05
+    noise_factor: float = 2.0
+    bias_share: float = 0.1
+    span: float = 0.8
+
+    def __post_init__(self) -> None:
+        if not (self.window > 0.0 and math.isfinite(self.window)):
+            raise ValueError(f"outcome window must be finite and > 0, got {self.window!r}")
+        if not 0.0 < self.min_decrease < 1.0:
+            raise ValueError(f"outcome min_decrease must be in (0, 1), got {self.min_decrease!r}")
+        if not (self.noise_factor >= 1.0 and math.isfinite(self.noise_factor)):
+            raise ValueError(f"outcome noise_factor must be finite and >= 1, got {self.noise_factor!r}")
+        if not 0.0 <= self.bias_share <= 1.0:
+            raise ValueError(f"outcome bias_share must be in [0, 1], got {self.bias_share!r}")
+        if not 0.0 < self.span <= 1.0:
+            raise ValueError(f"outcome span must be in (0, 1], got {self.span!r}")
+
+
+def plateau(times: np.ndarray, values: np.ndarray, window: float, min_decrease: float) -> float | None:
+    """Median of the last ``window`` of ``values`` if it fell by less than ``min_decrease`` from
+    the median of the window before (the series must cover 2 windows), else None."""
+    if times.size < 4 or times[-1] - times[0] < 2.0 * window - 1.5 * float(times[-1] - times[-2]):
+        return None
+    split = times[-1] - window
+    recent, before = values[times > split], values[times <= split]
+    if recent.size == 0 or before.size == 0:
+        return None
+    now, prev = float(np.median(recent)), float(np.median(before))
+    return now if now > (1.0 - min_decrease) * prev else None
+
+
+class OutcomeMonitor:
+    """SETTLED / STALLED from the history of ||e_c|| (module docstring).
+
+    ``update(t, out, ...)`` takes each cycle's :class:`ServoOutput` with the measurement it came
+    from and returns it, or a copy with the state SETTLED or STALLED and its reason. ``reset``
+    when the goal or the configuration changes. ``floor``: the last expected floor computed.
+    """
+
+    def __init__(self, params: Par4Params, config: OutcomeConfig | None = None, goal_measured: bool = True) -> None:
+        self.params = params
+        self.config = config if config is not None else OutcomeConfig()
+        self.goal_measured = goal_measured
+        self._t: deque[float] = deque()
+        self._e: deque[float] = deque()
+        self._dsq: deque[np.ndarray] = deque()  # (4, 2) squared change of c_n since the cycle before
+        self._prev: np.ndarray | None = None
+        self.reset()
+
+    def reset(self, goal_measured: bool | None = None, config: OutcomeConfig | None = None) -> None:
+        """Forget the history (new goal: s* measured in an image or from the model; new config)."""
+        if goal_measured is not None:
+            self.goal_measured = goal_measured
+        if config is not None:
+            self.config = config
+        self._t.clear()
+        self._e.clear()
+        self._dsq.clear()
+        self._prev = None
+        self._state = ServoState.SERVOING
+        self._level = math.inf  # ||e_c|| where it stalled
+        self._detail = ""
+        self.floor: float | None = None
+        self._sigma: np.ndarray | None = None  # (4, 2) the fit spread behind it
+        self._sigma_t: np.ndarray | None = None  # (4, 2) the random part
+        self._floor_t = -math.inf  # when it was computed [s]
+
+    def update(self, t: float, out: ServoOutput, q: np.ndarray | None = None, n_c: np.ndarray | None = None,
+               n_p: np.ndarray | None = None, residual: np.ndarray | None = None,
+               num_samples: np.ndarray | None = None) -> ServoOutput:
+        """The cycle's output, renamed SETTLED or STALLED when ||e_c|| stopped falling.
+
+        t: the edges' stamp [s]; q, n_c, n_p, residual [px], num_samples (4, 2): the measurement
+        the cycle used (:mod:`par4_servo.edge_noise`). Without n_c the random part of the floor is
+        unknown, without residuals the deterministic one (each taken as 0).
+        """
+        if out.state != ServoState.SERVOING or not math.isfinite(t):
+            if self._t:
+                self.reset()
+            return out
+        cfg = self.config
+        if self._t and t <= self._t[-1]:  # time went back (a replay restarted): start again
+            self.reset()
+        self._t.append(t)
+        self._e.append(out.error_norm_camera)
+        if n_c is not None:
+            n_c = np.asarray(n_c, dtype=float)
+            d = np.full((4, 2), np.nan) if self._prev is None else np.where(
+                out.used, ((n_c - self._prev) ** 2).sum(axis=-1), np.nan)
+            self._prev = n_c.copy()
+        else:
+            d = np.full((4, 2), np.nan)
+        self._dsq.append(d)
+        while self._t and self._t[0] < t - 2.0 * cfg.window - 1e-9:
+            self._t.popleft()
+            self._e.popleft()
+            self._dsq.popleft()
+        times, values = np.fromiter(self._t, float), np.fromiter(self._e, float)
+        meas = (q, n_c, n_p, residual, num_samples)
+        if self._state != ServoState.SERVOING:
+            now = float(np.median(values[times > t - cfg.window]))
+            if self._state == ServoState.STALLED and now >= (1.0 - cfg.min_decrease) * self._level:
+                if not self._settles(t, now, out, meas):
+                    return self._renamed(out, ServoState.STALLED)
+                return self._renamed(out, ServoState.SETTLED)
+            if self._state == ServoState.SETTLED and self.floor is not None and now <= cfg.noise_factor * self.floor:
+                return self._renamed(out, ServoState.SETTLED)
+            self._state = ServoState.SERVOING
+        level = plateau(times, values, cfg.window, cfg.min_decrease)
+        if level is None:
+            return out
+        if self._settles(t, level, out, meas):
+            return self._renamed(out, ServoState.SETTLED)
+        self._state, self._level = ServoState.STALLED, level
+        self._detail = self._stall_text(level, out)
+        return self._renamed(out, ServoState.STALLED)
+
+    # --------------------------------------------------------------------------------------
+    def _settles(self, t: float, level: float, out: ServoOutput, meas: tuple) -> bool:
+        cfg = self.config
+        if self.floor is None or t - self._floor_t >= 0.25 * cfg.window:  # a few times per window at most
+            q, n_c, n_p, residual, num_samples = meas
+            sigma = None
+            if not any(v is None for v in meas):
+                sigma = edge_normal_sigma(self.params, q, n_c, n_p, out.used, residual, num_samples, cfg.span)
+            recent = np.array(self._dsq)[-max(2, int(0.5 * len(self._dsq))):]  # the last window
+            with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN edges: unknown, 0
+                sigma_t = np.sqrt(np.nan_to_num(np.nanmedian(recent, axis=0)) / (2.0 * math.log(2.0)))
+            self._sigma, self._sigma_t, self._floor_t = sigma, sigma_t, t
+            self.floor = expected_error_floor(sigma_t, np.zeros((4, 2)) if sigma is None else sigma, out.used,
+                                              self.goal_measured, cfg.bias_share)
+        if level <= cfg.noise_factor * self.floor:
+            self._state, self._detail = ServoState.SETTLED, (
+                f"{level:.3e} (< {100 * cfg.min_decrease:g} % decrease over {cfg.window:g} s), floor "
+                f"{self.floor:.3e} expected from the edges' frame-to-frame noise and fit residuals "
+                f"(limit {cfg.noise_factor:g} x)")
+            return True
+        return False
+
+    def _stall_text(self, level: float, out: ServoOutput) -> str:
+        cfg = self.config
+        head = (f"{level:.3e} (< {100 * cfg.min_decrease:g} % decrease over {cfg.window:g} s), above "
+                f"{cfg.noise_factor:g} x the floor {self.floor:.3e} expected from the edges' frame-to-frame noise "
+                "and fit residuals")
+        if self._sigma is None:
+            head += " (no fit residuals)"
+        if out.error_norm != out.error_norm_camera:  # pixel feature space: per-edge e_c not at hand
+            return head
+        e_c = np.sqrt(out.edge_error_sq.reshape(4, 2))
+        sig_t = self._sigma_t if self._sigma_t is not None else np.zeros((4, 2))
+        sig = self._sigma if self._sigma is not None else np.zeros((4, 2))
+        share = cfg.bias_share if self.goal_measured else 1.0
+        expect = np.sqrt((2.0 if self.goal_measured else 1.0) * (sig_t ** 2 + (share * sig) ** 2))
+        excess = np.where(out.used, e_c / np.maximum(expect, 1e-300), 0.0)
+        worst = [k for k in np.argsort(-excess, axis=None)[:3] if out.used.flat[k]]
+        parts = [f"({k // 2 + 1},{k % 2 + 1}) {e_c.flat[k]:.2g} vs {expect.flat[k]:.2g}" for k in worst]
+        return head + "; edges furthest above their noise, |e_ij| vs expected: " + ", ".join(parts)
+
+    def _renamed(self, out: ServoOutput, state: ServoState) -> ServoOutput:
+        reason = Reason.SETTLED if state == ServoState.SETTLED else Reason.STALLED
+        detail = f"||e_c|| {self._detail}" if self._detail else ""
+        return replace(out, state=state, reasons=(*out.reasons, reason), detail=_join(out.detail, detail))
+
+
+def _join(a: str, b: str) -> str:
+    return f"{a}; {b}" if a and b else a or b

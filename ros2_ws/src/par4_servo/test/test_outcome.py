@@ -1,0 +1,163 @@
+"""Outcome monitor (SETTLED / STALLED) and the edge noise model behind its floor."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from par4_description import load_params, model_edges
+from par4_description.lines import leg_axes
+from par4_servo.control import Controller
+from par4_servo.edge_noise import edge_normal_sigma, expected_error_floor
+from par4_servo.outcome import OutcomeConfig, OutcomeMonitor, plateau
+from par4_servo.status import ServoState
+
+PARAMS = load_params()
+X = PARAMS.scenarios["general"]
+ME = model_edges(PARAMS, None, X)
+ALL = np.ones((4, 2), dtype=bool)
+DT = 0.004  # 250 Hz
+
+
+def _out(e: float, state: ServoState = ServoState.SERVOING):
+    c = Controller(PARAMS)
+    return c.output(state, [], error_norm=e, error_norm_camera=e, used=ALL.copy(),
+                    error=np.full((4, 2, 3), e / math.sqrt(24.0)))
+
+
+def _tangent_noise(rng: np.random.Generator, n_c: np.ndarray, sigma: float) -> np.ndarray:
+    """n_c moved by an isotropic 2-D Gaussian in each normal's tangent plane, E |d|^2 = sigma^2."""
+    d = rng.normal(scale=sigma / math.sqrt(2.0), size=n_c.shape)
+    d -= (d * n_c).sum(axis=-1, keepdims=True) * n_c
+    m = n_c + d
+    return m / np.linalg.norm(m, axis=-1, keepdims=True)
+
+
+def _run(monitor: OutcomeMonitor, errors, noise: float = 0.0, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    states = []
+    for k, e in enumerate(errors):
+        n_c = _tangent_noise(rng, ME.n_c, noise) if noise else ME.n_c
+        out = monitor.update(k * DT, _out(e), q=ME.q, n_c=n_c, n_p=ME.n_p, residual=np.zeros((4, 2)),
+                             num_samples=np.full((4, 2), 64))
+        states.append(out)
+    return states
+
+
+def test_plateau_above_the_noise_floor_is_stalled():
+    # ||e|| decays at 4/s towards 6.5e-4 (the issue's plateau) with noise-free edges: the floor the
+    # images explain is 0 (no frame-to-frame change, zero residuals), so it stalls.
+    t = np.arange(0.0, 6.0, DT)
+    outs = _run(OutcomeMonitor(PARAMS), 6.5e-4 + 0.5 * np.exp(-4.0 * t))
+    states = [o.state for o in outs]
+    # falling by more than 5 % per second until 0.5 exp(-4 t) < ~0.05 x 6.5e-4 x ... (t ~ 2.4 s), then
+    # one more 2 s window before the medians compare
+    first = states.index(ServoState.STALLED)
+    assert 2.0 < first * DT < 4.5, first * DT
+    assert all(s == ServoState.SERVOING for s in states[:first])
+    assert all(s == ServoState.STALLED for s in states[first:])
+    reason = outs[-1].reason
+    assert "stopped falling above" in reason and "6.5" in reason and "floor 0.000e+00" in reason, reason
+    assert np.allclose(outs[-1].qdot, outs[-1].qdot)  # the command is passed through unchanged
+
+
+def test_decay_to_the_noise_floor_is_settled():
+    # Each edge normal jitters by sigma = 1e-4 per frame; s* taken from an image: the expected floor is
+    # sqrt(8 edges x 2 x sigma^2) = 4e-4. ||e|| falls to it.
+    sigma = 1e-4
+    floor = math.sqrt(16.0) * sigma
+    t = np.arange(0.0, 6.0, DT)
+    mon = OutcomeMonitor(PARAMS, OutcomeConfig(bias_share=0.0))
+    outs = _run(mon, np.hypot(floor, 0.5 * np.exp(-4.0 * t)), noise=sigma)
+    states = [o.state for o in outs]
+    first = states.index(ServoState.SETTLED)
+    assert 2.0 < first * DT < 4.5, first * DT
+    assert ServoState.STALLED not in states
+    assert all(s == ServoState.SETTLED for s in states[first:])
+    assert mon.floor == pytest.approx(floor, rel=0.25)
+    assert "at the floor the image noise explains" in outs[-1].reason
+
+
+def test_the_same_plateau_with_that_noise_is_stalled_when_far_above_it():
+    sigma = 1e-4  # floor 4e-4, limit 8e-4: a plateau at 3e-3 is far above
+    t = np.arange(0.0, 6.0, DT)
+    outs = _run(OutcomeMonitor(PARAMS, OutcomeConfig(bias_share=0.0)), 3e-3 + 0.5 * np.exp(-4.0 * t), noise=sigma)
+    assert outs[-1].state == ServoState.STALLED
+    assert "edges furthest above their noise" in outs[-1].reason
+
+
+def test_falling_error_stays_servoing_and_other_states_reset():
+    t = np.arange(0.0, 6.0, DT)
+    mon = OutcomeMonitor(PARAMS)
+    outs = _run(mon, 0.5 * np.exp(-1.0 * t))  # 63 % per second: never a plateau
+    assert all(o.state == ServoState.SERVOING for o in outs)
+    mon.reset()
+    outs = _run(mon, np.full(t.size, 1e-3))
+    assert outs[-1].state == ServoState.STALLED
+    held = mon.update(t[-1] + DT, _out(1e-3, ServoState.HOLDING))
+    assert held.state == ServoState.HOLDING  # passed through
+    again = mon.update(t[-1] + 2 * DT, _out(1e-3), n_c=ME.n_c)
+    assert again.state == ServoState.SERVOING  # the watch starts again
+
+
+def test_stalled_recovers_when_the_error_falls_again():
+    t = np.arange(0.0, 4.0, DT)
+    e = np.where(t < 3.0, 1e-3, 1e-3 * np.exp(-4.0 * (t - 3.0)))
+    outs = _run(OutcomeMonitor(PARAMS), e)
+    assert ServoState.STALLED in [o.state for o in outs]
+    assert outs[-1].state == ServoState.SERVOING
+
+
+def test_plateau_needs_two_windows():
+    t = np.arange(0.0, 1.5, DT)
+    assert plateau(t, np.ones(t.size), 1.0, 0.05) is None
+    t = np.arange(0.0, 2.0 + DT / 2, DT)
+    assert plateau(t, np.ones(t.size), 1.0, 0.05) == 1.0
+    assert plateau(t, np.exp(-t), 1.0, 0.05) is None
+
+
+def test_edge_normal_sigma_matches_monte_carlo_line_fits():
+    """The closed form (edge_noise docstring) against least-squares lines through noisy points."""
+    rng = np.random.default_rng(1)
+    K = PARAMS.camera.K
+    A_c, u_c = leg_axes(PARAMS, ME.q, X)
+    B_c = A_c + PARAMS.robot.forearm_length * u_c
+    n, noise, span = 64, 0.3, 0.8
+    residual = np.full((4, 2), noise * math.sqrt((n - 2) / n))
+    predicted = edge_normal_sigma(PARAMS, ME.q, ME.n_c, ME.n_p, ALL, residual, np.full((4, 2), n), span)
+    assert predicted is not None and (predicted > 0).all()
+    for i, j in [(0, 0), (1, 1), (3, 0)]:
+        p = ME.n_p[i, j] / np.linalg.norm(ME.n_p[i, j, :2])
+        normal = p[:2]
+        ends = np.stack((A_c[i], B_c[i])) @ K.T
+        ends = ends[:, :2] / ends[:, 2:]
+        foot = ends - ((ends @ normal) + p[2])[:, None] * normal  # the segment's ends on the line
+        s = np.linspace(0.5 - span / 2, 0.5 + span / 2, n)
+        pts0 = foot[0] + s[:, None] * (foot[1] - foot[0])
+        errs = []
+        for _ in range(400):
+            pts = pts0 + rng.normal(scale=noise, size=n)[:, None] * normal
+            c = pts.mean(axis=0)
+            _, _, vt = np.linalg.svd(pts - c)
+            nl = vt[1]
+            line = np.array([nl[0], nl[1], -nl @ c])
+            line *= np.sign(line[:2] @ normal)
+            kp = K.T @ line  # seed eq. 2
+            nc = kp / np.linalg.norm(kp)
+            errs.append(np.linalg.norm(nc - ME.n_c[i, j]))
+        rms = math.sqrt(float(np.mean(np.square(errs))))
+        assert rms == pytest.approx(predicted[i, j], rel=0.15), (i, j, rms, predicted[i, j])
+
+
+def test_expected_floor_counts_a_measured_goal_twice():
+    sig_t = np.full((4, 2), 1e-4)
+    sig = np.full((4, 2), 1e-3)
+    # model goal: nothing cancels: 8 x (1e-8 + 1e-6)
+    assert expected_error_floor(sig_t, sig, ALL, False, 0.1) == pytest.approx(math.sqrt(8 * (1e-8 + 1e-6)))
+    # measured goal: s and s*, the deterministic part cancels but for 10 %: 2 x 8 x (1e-8 + 1e-8)
+    assert expected_error_floor(sig_t, sig, ALL, True, 0.1) == pytest.approx(math.sqrt(16 * 2e-8))
+    used = ALL.copy()
+    used[2] = False
+    assert expected_error_floor(sig_t, sig, used, True, 0.1) == pytest.approx(math.sqrt(12 * 2e-8))
