@@ -26,7 +26,11 @@ changes from frame to frame: per edge, half the squared change of c_n between co
 (its median over a window / ln 2: exact for an isotropic 2-D Gaussian, low by at most a third
 when one direction dominates), measured by the monitor. The deterministic part (sub-pixel
 rendering and sampling effects) is common to s and s* when s* was taken from an image at the
-goal and cancels there but for a share ``bias_share`` of it. For a small dc_n orthogonal to c_n,
+goal and cancels there but for a share ``bias_share`` of it. Its default, 0.025, is measured: in
+noise-free lockstep runs through images, runs that ended within 0.1 mm / 0.01 deg of the goal
+stopped at ||e_c|| of 0.015-0.038 times the fit-spread floor below (share 1), runs that missed it at
+0.074-0.107 times (one at 0.035 missed by 0.006 deg); with the default factor 2 the limit is 0.05
+times. For a small dc_n orthogonal to c_n,
 |e_ij| = |s_ij x s*_ij| = |dc_n| (seed eq. 43), so
 
     floor^2 = sum_ij (1 + g) (sigma_t,ij^2 + (bias_share sigma_ij)^2)

@@ -124,7 +124,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("settle_noise_factor", 2.0, float, "SETTLED when ||e_c|| stopped falling at or below this multiple "
               "of the floor the image noise explains (else STALLED)",
               lambda v: None if 1.0 <= v < math.inf else "must be finite and >= 1", group="outcome"),
-    ParamSpec("settle_bias_share", 0.1, float, "share of the tracker's deterministic line error (of the size its "
+    ParamSpec("settle_bias_share", 0.025, float, "share of the tracker's deterministic line error (of the size its "
               "fit residuals give) that does not cancel between s and s* taken from an image",
               lambda v: None if 0.0 <= v <= 1.0 else "must be in [0, 1]", group="outcome"),
     ParamSpec("edge_sample_span", 0.8, float, "fraction of a leg's image length the vision spreads an edge's "

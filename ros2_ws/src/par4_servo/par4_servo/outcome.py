@@ -48,7 +48,7 @@ class OutcomeConfig:
     window: float = 1.0
     min_decrease: float = 0.05
     noise_factor: float = 2.0
-    bias_share: float = 0.1
+    bias_share: float = 0.025
     span: float = 0.8
 
     def __post_init__(self) -> None:
