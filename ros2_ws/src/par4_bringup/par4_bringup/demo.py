@@ -2,7 +2,7 @@
 
 `par4 demo` calls :func:`run_demo`. It starts the four nodes with the environment of
 :func:`par4_bringup.ros_env.ros_env`, watches ``servo/status`` and ``ground_truth/pose``, prints
-progress, stops on the servo's outcome (:class:`OutcomeWatch`: converged or settled, the goal
+progress, stops on the servo's outcome (:class:`par4_bringup.outcome_watch.OutcomeWatch`: converged or settled, the goal
 reached; stalled, or holding longer than ``hold_limit``, a failure with the servo's reason), at
 the timeout, or on Ctrl-C, shuts the processes down servo first (the simulator then holds the
 robot), the recorder last, and leaves a run folder::
@@ -33,6 +33,7 @@ import numpy as np
 
 from par4_bag.recorder_params import par4_topics
 from par4_bringup.node_logs import loop_lost, node_log_counts
+from par4_bringup.outcome_watch import REACHED, OutcomeWatch
 from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, ros_args
 from par4_bringup.ros_env import free_domain_id, ros_env
 from par4_description import names
@@ -42,7 +43,6 @@ from par4_description.ros_spin import DirectSpinner
 
 LOOP_RT_PRIORITY = 10  # SCHED_FIFO priority of the loop nodes in realtime (ros2_control uses 50 for its loop)
 STATE_NAMES = {0: "idle", 1: "servoing", 2: "converged", 3: "holding", 4: "fault", 5: "settled", 6: "stalled"}
-REACHED = ("converged", "settled")  # outcomes with the goal reached (exit code 0)
 
 
 @dataclass
@@ -199,49 +199,6 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
 
 
 EXECUTABLES = {"recorder": "recorder_node", "servo": "servo_node", "vision": "vision_node", "sim": "sim_node"}
-
-
-class OutcomeWatch:
-    """The run's outcome from the servo's states (status time t [s]); no ROS.
-
-    The servo decides (``par4_servo.outcome``): CONVERGED, SETTLED or STALLED reported without a
-    break for ``settle`` s end the run as converged, settled (the goal reached) or stalled;
-    HOLDING or FAULT for longer than ``hold_limit`` s ends it as held, with the servo's reason.
-    ``stop_at_goal`` False: converged and settled do not end the run.
-    """
-
-    FINAL = {2: "converged", 5: "settled", 6: "stalled"}  # ServoStatus.STATE_* -> outcome
-    HELD = (3, 4)  # STATE_HOLDING, STATE_FAULT
-
-    def __init__(self, settle: float, hold_limit: float, stop_at_goal: bool = True) -> None:
-        self.settle, self.hold_limit, self.stop_at_goal = settle, hold_limit, stop_at_goal
-        self.result: tuple[str, str] | None = None  # (outcome, reason) once decided
-        self.converged_at: float | None = None  # first report of each [s]
-        self.settled_at: float | None = None
-        self._state: int | None = None
-        self._since = 0.0
-
-    def update(self, t: float, state: int, reason: str) -> tuple[str, str] | None:
-        if state != self._state:
-            self._state, self._since = state, t
-        if state == 2 and self.converged_at is None:
-            self.converged_at = t
-        if state == 5 and self.settled_at is None:
-            self.settled_at = t
-        held = t - self._since
-        if self.result is None:
-            outcome = self.FINAL.get(state)
-            if outcome is not None and held >= self.settle and (self.stop_at_goal or outcome == "stalled"):
-                self.result = (outcome, reason)
-            elif state in self.HELD and held > self.hold_limit:
-                what = "fault" if state == 4 else "holding"
-                self.result = ("held", f"servo {what} for {held:.2f} s (limit {self.hold_limit:g} s): {reason}")
-        return self.result
-
-    def at_end(self) -> tuple[str, str] | None:
-        """The outcome of a run that ran out its time without a decision (stop_at_goal False)."""
-        outcome = self.FINAL.get(self._state) if self._state is not None else None
-        return (outcome, "the servo's state at the end of the run") if outcome in REACHED else None
 
 
 class _Monitor:

@@ -7,7 +7,9 @@ joints with the model, then the tracker) extracts the 8 edges; the control core 
 the robot integrates one camera period (``substeps`` steps, as the sim node does) and frame k + 1
 follows. The same classes and parameter defaults as the nodes: :class:`par4_sim.simulation.Simulation`
 and :class:`par4_sim.render.Renderer` on the *world*, :class:`par4_vision.prediction.PosePredictor`,
-:class:`par4_vision.tracker.Tracker` and :class:`par4_servo.control.Controller` on the *model*.
+:class:`par4_vision.tracker.Tracker`, :class:`par4_servo.control.Controller` and the servo node's
+:class:`par4_servo.outcome.OutcomeMonitor` (SETTLED / STALLED) on the *model*; the run ends as
+`par4 demo` ends (:class:`par4_bringup.outcome_watch.OutcomeWatch`).
 
 ``world`` is what the robot and camera really are; ``model`` is what the vision and the servo
 believe (the same object for a perfectly calibrated system). Only the simulation, the renderer and
@@ -28,14 +30,16 @@ from par4_description.params import Par4Params
 from par4_servo.control import Controller, ServoOutput
 from par4_servo.goal import Goal, goal_from_edges, goal_from_pose
 from par4_servo.node_params import SCHEMA as SERVO_SCHEMA
-from par4_servo.node_params import servo_config
-from par4_servo.status import ServoState
+from par4_servo.node_params import outcome_config, servo_config
+from par4_servo.outcome import OutcomeMonitor
 from par4_sim.node_params import SimNodeConfig, sim_config_from
 from par4_sim.render import Renderer, RenderOptions
 from par4_sim.simulation import Lockstep, SimConfig, Simulation
 from par4_vision.node_params import tracker_config
 from par4_vision.prediction import PosePredictor
 from par4_vision.tracker import Tracker
+
+from .outcome_watch import OutcomeWatch
 
 __all__ = ["PipelineConfig", "PipelineRun", "Pipeline", "teach_goal", "model_goal", "run_pipeline"]
 
@@ -49,14 +53,16 @@ class PipelineConfig:
     ``tracker`` the vision's tracker settings without the ``tracker.`` prefix.
 
     camera_rate [Hz] and noise (image noise sigma [grey levels]) are the sim's ``camera_rate`` and
-    ``noise_sigma``; duration: longest run [s of simulated time]; settle: keep going this long after
-    the servo first says converged [s].
+    ``noise_sigma``; duration: longest run [s of simulated time]; settle: the servo's converged,
+    settled or stalled must hold this long to end the run [s]; hold_limit: holding (or fault) longer
+    than this ends it as held [s] (the demo's ``settle`` and ``hold_limit``).
     """
 
     camera_rate: float = 250.0
     noise: float = 0.0
     duration: float = 30.0
     settle: float = 0.5
+    hold_limit: float = 2.0
     sim: dict[str, Any] = field(default_factory=dict)
     servo: dict[str, Any] = field(default_factory=dict)
     tracker: dict[str, Any] = field(default_factory=dict)
@@ -69,8 +75,11 @@ class PipelineRun:
     t (n,) [s]; X (n, 4) true pose in the world; q (n, 4) true joints; q_meas (n, 4) encoders;
     qdot (n, 4) commands; error_norm (n,); state (n,) ServoState values; valid (n, 8) edges the
     vision reported valid; used (n, 8) edges the servo used; reasons: the distinct status reasons
-    in order; outcome: "converged", "stopped: <why>" (the ``stop`` hook), "timeout" or
-    "failed: <why>"; X_final: the true pose after the last integration.
+    in order; outcome: as `par4 demo`'s ("converged", "settled", "stalled", "held"), "stopped: <why>"
+    (the ``stop`` hook), "timeout" or "failed: <why>"; X_final: the true pose after the last
+    integration; reason: the servo's reason behind the outcome; sim_status (n,): the simulated
+    robot's SimStatus after each frame's integration (joint limit, FGM failure); cond (n,) cond(N);
+    q_final: true joints at the end; edges_final: the vision's last EdgeSet.
     """
 
     t: np.ndarray
@@ -85,6 +94,11 @@ class PipelineRun:
     reasons: list[str]
     outcome: str
     X_final: np.ndarray
+    reason: str = ""
+    sim_status: np.ndarray | None = None
+    cond: np.ndarray | None = None
+    q_final: np.ndarray | None = None
+    edges_final: Any = None
 
     def pose_error(self, X_goal: np.ndarray) -> tuple[float, float]:
         """(|C4 - C4*| [m], |theta - theta*| [rad]) of the final true pose."""
@@ -171,6 +185,7 @@ class Pipeline:
         self.tracker = make_tracker(model, c.tracker)
         self.controller = Controller(model, servo_config(_servo_values(c.servo), model))
         self.controller.set_goal(goal)
+        self.outcome = OutcomeMonitor(model, outcome_config(_servo_values(c.servo)), goal_measured=goal.pose is None)
         self.substeps = Lockstep(node.camera_rate, 0, node.joint_state_rate).substeps
         self.period = 1.0 / c.camera_rate
         self.k = 0
@@ -187,15 +202,19 @@ class Pipeline:
             prediction = None
         edges = self.tracker.track(image, prediction)
         out = self.controller.step(edges.normal_camera, edges.normal_pixel, edges.valid, q_meas)
+        out = self.outcome.observe(t, out, self.controller, edges.residual, edges.num_samples)  # as the node
         return q_meas, edges, out
 
-    def advance(self, qdot: np.ndarray) -> None:
-        """Take the frame's command and integrate one camera period (the sim node's substeps)."""
+    def advance(self, qdot: np.ndarray) -> Any:
+        """Take the frame's command and integrate one camera period (the sim node's substeps).
+        -> the last substep's StepInfo (status, reason)."""
         self.sim.command(qdot, self.k * self.period)
         dt = self.period / self.substeps
+        info = None
         for _ in range(self.substeps):
-            self.sim.step(dt)
+            info = self.sim.step(dt)
         self.k += 1
+        return info
 
 
 StopHook = Callable[[float, ServoOutput], str | None]
@@ -203,14 +222,17 @@ StopHook = Callable[[float, ServoOutput], str | None]
 
 def run_pipeline(model: Par4Params, X_start: np.ndarray, goal: Goal, world: Par4Params | None = None,
                  config: PipelineConfig | None = None, stop: StopHook | None = None) -> PipelineRun:
-    """Run the loop from ``X_start`` (true pose in the world) until the servo has said converged for
-    ``config.settle`` s, ``stop(t, output)`` returns a reason, or ``config.duration`` has passed."""
+    """Run the loop from ``X_start`` (true pose in the world) until the run's outcome is decided as
+    `par4 demo` decides it (converged, settled or stalled for ``config.settle`` s, holding longer than
+    ``config.hold_limit``), ``stop(t, output)`` returns a reason, or ``config.duration`` has passed."""
     p = Pipeline(model, X_start, goal, world, config)
     c = p.config
-    rows: dict[str, list] = {k: [] for k in ("t", "X", "q", "qm", "qdot", "en", "state", "valid", "used")}
+    rows: dict[str, list] = {k: [] for k in ("t", "X", "q", "qm", "qdot", "en", "state", "valid", "used", "sim",
+                                             "cond")}
     reasons: list[str] = []
-    outcome = "timeout"
-    converged_at: float | None = None
+    outcome, reason = "timeout", ""
+    watch = OutcomeWatch(c.settle, c.hold_limit)
+    edges = None
     n = int(math.ceil(c.duration * c.camera_rate)) + 1
     for _ in range(n):
         t = p.k * p.period
@@ -229,20 +251,27 @@ def run_pipeline(model: Par4Params, X_start: np.ndarray, goal: Goal, world: Par4
         rows["state"].append(int(out.state))
         rows["valid"].append(np.asarray(edges.valid, dtype=bool).reshape(8))
         rows["used"].append(np.asarray(out.used, dtype=bool).reshape(8))
+        rows["cond"].append(out.cond)
         if out.reason and (not reasons or reasons[-1] != out.reason):
             reasons.append(out.reason)
-        if out.state == ServoState.CONVERGED:
-            converged_at = t if converged_at is None else converged_at
-            if t - converged_at >= c.settle - 1e-9:
-                outcome = "converged"
-                break
+        decided = watch.update(t + 1e-9, int(out.state), out.reason)
+        if decided is not None:
+            rows["sim"].append(int(p.sim.status))
+            outcome, reason = decided
+            break
         why = stop(t, out) if stop is not None else None
         if why:
+            rows["sim"].append(int(p.sim.status))
             outcome = f"stopped: {why}"
             break
-        p.advance(out.qdot)
-    if outcome == "timeout" and converged_at is not None:
-        outcome = "converged"
+        info = p.advance(out.qdot)
+        rows["sim"].append(int(info.status) if info is not None else int(p.sim.status))
+    if outcome == "timeout":
+        end = watch.at_end()
+        if end is not None:
+            outcome, reason = end
+        elif reasons:
+            reason = reasons[-1]
 
     def arr(key: str, width: int) -> np.ndarray:
         a = np.array(rows[key], dtype=float)
@@ -253,6 +282,7 @@ def run_pipeline(model: Par4Params, X_start: np.ndarray, goal: Goal, world: Par4
         error_norm=arr("en", 1), state=np.array(rows["state"], dtype=int),
         valid=np.array(rows["valid"], dtype=bool).reshape(-1, 8),
         used=np.array(rows["used"], dtype=bool).reshape(-1, 8),
-        reasons=reasons, outcome=outcome, X_final=p.sim.X.copy(),
+        reasons=reasons, outcome=outcome, X_final=p.sim.X.copy(), reason=reason,
+        sim_status=np.array(rows["sim"], dtype=int), cond=arr("cond", 1), q_final=p.sim.q.copy(), edges_final=edges,
     )
 

@@ -13,11 +13,11 @@ SERVOING cycles and tells the two ways ||e_c|| stops falling apart:
 
 "Stopped falling": over the last ``2 window`` seconds of SERVOING cycles, the median ||e_c|| of
 the last ``window`` fell by less than ``min_decrease`` (a fraction) from the median of the one
-before. Once SETTLED, the state holds while the last window's median stays within the limit; once
-STALLED, until ||e_c|| falls by ``min_decrease`` below the level it stalled at (or settles). Any
-other state (CONVERGED, HOLDING, ...) passes through and starts the watch again. The command is
-the law's in both states: the monitor only names what the servo is doing. No ROS here; time is
-the edges' stamps [s].
+before (taken 20 times per window). Once SETTLED, the state holds while the last window's median
+stays within the limit; once STALLED, until ||e_c|| falls by ``min_decrease`` below the level it
+stalled at (or settles). Any other state (CONVERGED, HOLDING, ...) passes through and starts the
+watch again. The command is the law's in both states: the monitor only names what the servo is
+doing. No ROS here; time is the edges' stamps [s].
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import numpy as np
 
 from par4_description.params import Par4Params
 
-from .control import ServoOutput
+from .control import Controller, ServoOutput
 from .edge_noise import edge_normal_sigma, expected_error_floor
 from .status import Reason, ServoState
 
@@ -112,6 +112,7 @@ class OutcomeMonitor:
         self._sigma: np.ndarray | None = None  # (4, 2) the fit spread behind it
         self._sigma_t: np.ndarray | None = None  # (4, 2) the random part
         self._floor_t = -math.inf  # when it was computed [s]
+        self._next_check = -math.inf  # next cycle that takes the medians [s]
 
     def update(self, t: float, out: ServoOutput, q: np.ndarray | None = None, n_c: np.ndarray | None = None,
                n_p: np.ndarray | None = None, residual: np.ndarray | None = None,
@@ -143,6 +144,9 @@ class OutcomeMonitor:
             self._t.popleft()
             self._e.popleft()
             self._dsq.popleft()
+        if t < self._next_check:  # the medians are taken 20 times per window: cheap cycles between
+            return out if self._state == ServoState.SERVOING else self._renamed(out, self._state)
+        self._next_check = t + 0.05 * cfg.window
         times, values = np.fromiter(self._t, float), np.fromiter(self._e, float)
         meas = (q, n_c, n_p, residual, num_samples)
         if self._state != ServoState.SERVOING:
@@ -162,6 +166,15 @@ class OutcomeMonitor:
         self._state, self._level = ServoState.STALLED, level
         self._detail = self._stall_text(level, out)
         return self._renamed(out, ServoState.STALLED)
+
+    def observe(self, t: float, out: ServoOutput, controller: Controller, residual: np.ndarray | None = None,
+                num_samples: np.ndarray | None = None) -> ServoOutput:
+        """:meth:`update` after ``controller.step``: a SERVOING cycle's measurement is the
+        controller's last accepted edges and joints (what the servo node and the pipeline call)."""
+        edges, q = controller.last, controller.last_q
+        if out.state != ServoState.SERVOING or edges is None:
+            return self.update(t, out)
+        return self.update(t, out, q=q, n_c=edges.n_c, n_p=edges.n_p, residual=residual, num_samples=num_samples)
 
     # --------------------------------------------------------------------------------------
     def _settles(self, t: float, level: float, out: ServoOutput, meas: tuple) -> bool:

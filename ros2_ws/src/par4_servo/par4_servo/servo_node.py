@@ -280,11 +280,8 @@ class ServoNode(Node):
         """One command and one status for ``msg`` (lockstep protocol: every edges message)."""
         t0 = time.perf_counter()
         out = self._compute(msg, now)
-        if out.state == ServoState.SERVOING:  # (then the controller's last edges are this message's)
-            c = self.controller
-            residual, samples = edges_quality(msg)
-            out = self.outcome.update(stamp_ns(msg.header.stamp) * 1e-9, out, q=c.last_q, n_c=c.last.n_c,
-                                      n_p=c.last.n_p, residual=residual, num_samples=samples)
+        if out.state == ServoState.SERVOING:  # SETTLED / STALLED (par4_servo.outcome)
+            out = self.outcome.observe(stamp_ns(msg.header.stamp) * 1e-9, out, self.controller, *edges_quality(msg))
         else:
             out = self.outcome.update(0.0, out)
         compute = time.perf_counter() - t0
