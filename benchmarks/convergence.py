@@ -8,9 +8,10 @@ in one process (:func:`par4_bringup.pipeline.run_pipeline`: the nodes' cores and
 servo's outcome monitor, the demo's stopping rules) for at most ``--duration`` s of simulated time
 and ``--wall-timeout`` s of wall time. A pair is *reached* when the servo ends converged or
 settled and the true pose is within the tolerance (0.1 mm / 0.01 deg noise-free, 0.5 mm / 0.05 deg
-with noise). Every other run gets one class (:func:`classify`, first that applies): goal not
-taught, left the workspace, joint limit, singularity, lost legs, wrong lock, stall, held,
-timeout, off target (the servo said converged or settled but the pose is outside the tolerance).
+with noise). Every other run gets flags and one class (:func:`classify`, the first flag in this
+order): goal not taught, off target (the servo said converged or settled but the pose is outside
+the tolerance), wrong lock (refused as inconsistent with the joints, or a final edge more than 1 px
+from the true one), lost legs, joint limit, singularity, left the workspace, stall, held, timeout.
 ``--ideal``: the same pairs with ideal features (:func:`par4_servo.ideal_loop.run_ideal_loop`, the
 default servo configuration), the domain of ``benchmarks/servo.py``. ``--check-nodes N``: the
 first N pairs also through ``par4 demo`` (four processes, lockstep), outcome and final pose error
@@ -43,8 +44,9 @@ ROOT = Path(__file__).resolve().parents[1]
 TOLERANCE = {0.0: (0.1, 0.01)}  # noise sigma -> (mm, deg); any other sigma: NOISY_TOLERANCE
 NOISY_TOLERANCE = (0.5, 0.05)
 WRONG_LOCK_PX = 1.0  # a valid edge farther than this from the true line (at its end points) is on something else
-CLASSES = ("reached", "goal not taught", "left the workspace", "joint limit", "singularity", "lost legs",
-           "wrong lock", "stall", "held", "timeout", "off target", "failed")
+# A run's class: the first of its flags in this order (the outcome first, then the likeliest cause)
+CLASSES = ("reached", "goal not taught", "off target", "wrong lock", "lost legs", "joint limit", "singularity",
+           "left the workspace", "stall", "held", "timeout", "failed")
 
 
 def tolerance(noise: float) -> tuple[float, float]:
@@ -102,9 +104,15 @@ def classify(run, world, reached: bool, off_px: np.ndarray | None) -> tuple[str,
         flags.append("off target")
     if run.outcome.startswith("failed"):
         flags.append("failed")
+    return primary(flags), flags
+
+
+def primary(flags: list[str]) -> str:
+    """The class of a run from its flags (the first in CLASSES)."""
+    if not flags:
+        return "reached"
     order = {c: k for k, c in enumerate(CLASSES)}
-    main = min(flags, key=lambda f: order[f]) if flags else "failed"
-    return main, flags
+    return min(flags, key=lambda f: order.get(f, len(order)))
 
 
 class _WallTimeoutError(Exception):
@@ -217,6 +225,8 @@ def machine() -> dict[str, Any]:
 
 def summarise(rows: list[dict[str, Any]], noise: float) -> dict[str, Any]:
     n = len(rows)
+    for r in rows:  # (the class from the flags, so that a results file can be summarised again)
+        r["cls"] = primary(r["flags"])
     classes = Counter(r["cls"] for r in rows)
     reached = classes.get("reached", 0)
     servo_said = Counter(r["outcome"] for r in rows)
@@ -232,6 +242,42 @@ def summarise(rows: list[dict[str, Any]], noise: float) -> dict[str, Any]:
             "wall_s_median": float(np.median([r.get("wall_s", 0.0) for r in rows])) if rows else 0.0}
 
 
+def markdown(results: dict[str, Any]) -> str:
+    """The results file as the tables of docs/results.md (one row per label and noise)."""
+    lines = ["| run | image noise | pairs | reached (servo says so, pose within tolerance) | pose within tolerance | "
+             "failures by class | servo said reached but outside | ideal features, same pairs | CPU, commit |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for label, entry in results.items():
+        ideal = entry.get("ideal_features")
+        m = entry.get("machine", {})
+        for key, block in entry.items():
+            if not key.startswith("noise "):
+                continue
+            s = summarise(block["runs"], float(key[6:]))  # classes from the flags
+            tol = s["tolerance"]
+            fails = ", ".join(f"{c} {s['classes'][c]}" for c in CLASSES if c != "reached" and s["classes"].get(c))
+            ideal_txt = f"{ideal['reached']}/{ideal['pairs']} ({100 * ideal['share']:.1f} %)" if ideal else "-"
+            lines.append(f"| {label} | {key[6:]} | {s['pairs']} | {s['reached']} ({100 * s['share']:.1f} %) within "
+                         f"{tol[0]:g} mm / {tol[1]:g} deg | {s['within_tolerance']} ({100 * s['within_share']:.1f} %) "
+                         f"| {fails or 'none'} | {s['said_reached_but_outside']} | {ideal_txt} | "
+                         f"{m.get('cpu_model', '?')}, {m.get('commit', '?')} |")
+    checks = [(label, key, c) for label, entry in results.items() for key, block in entry.items()
+              if key.startswith("noise ") for c in block.get("nodes_vs_pipeline", [])]
+    if checks:
+        lines += ["", "| run | pair | par4 demo (nodes): outcome, mm, deg | pipeline: outcome, mm, deg |",
+                  "|---|---|---|---|"]
+        for label, key, c in checks:
+            n, p = c["nodes"], c["pipeline"]
+            lines.append(f"| {label}, {key} | {c['index']} | {n['outcome']}, {_num(n['position_error_mm'])}, "
+                         f"{_num(n['theta_error_deg'])} | {p['outcome']}, {_num(p['position_error_mm'])}, "
+                         f"{_num(p['theta_error_deg'])} |")
+    return "\n".join(lines)
+
+
+def _num(v: Any) -> str:
+    return "n/a" if v is None else f"{v:.4f}"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=200)
@@ -244,7 +290,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--check-nodes", type=int, default=0, metavar="N")
     ap.add_argument("--ideal", action="store_true", help="also the ideal-feature domain on the same pairs")
     ap.add_argument("--output", type=Path, default=RESULTS)
+    ap.add_argument("--markdown", action="store_true", help="only print the tables of the results file")
     args = ap.parse_args(argv)
+    if args.markdown:
+        print(markdown(json.loads(args.output.read_text())))
+        return 0
 
     from par4_description.params import load_params
     from par4_servo.ideal_loop import random_pairs
