@@ -282,6 +282,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=200)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--first", type=int, default=None, metavar="N",
+                    help="run only the first N of the --pairs pairs (the same pairs as a full run)")
     ap.add_argument("--noise", type=float, nargs="+", default=[0.0])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--duration", type=float, default=30.0, help="longest run [s of simulated time]")
@@ -300,15 +302,15 @@ def main(argv: list[str] | None = None) -> int:
     from par4_servo.ideal_loop import random_pairs
 
     params = load_params()
-    pairs = random_pairs(params, args.pairs, args.seed)
+    pairs = random_pairs(params, args.pairs, args.seed)[: args.first]
     results: dict[str, Any] = json.loads(args.output.read_text()) if args.output.exists() else {}
     entry = results.setdefault(args.label, {})
     entry["machine"] = machine()
-    entry["settings"] = {"pairs": args.pairs, "seed": args.seed, "duration_s": args.duration,
+    entry["settings"] = {"pairs": args.pairs, "first": args.first, "seed": args.seed, "duration_s": args.duration,
                          "wall_timeout_s": args.wall_timeout, "workers": args.workers, "camera_rate_hz": 250.0,
                          "wrong_lock_px": WRONG_LOCK_PX}
-    print(f"# Convergence through images ({args.pairs} pairs, seed {args.seed}, {entry['machine']['cpu_model']}, "
-          f"commit {entry['machine']['commit']})\n")
+    print(f"# Convergence through images ({len(pairs)} of {args.pairs} pairs, seed {args.seed}, "
+          f"{entry['machine']['cpu_model']}, commit {entry['machine']['commit']})\n")
     for noise in args.noise:
         tasks = [{"index": k, "start": s.tolist(), "goal": g.tolist(), "noise": noise, "duration": args.duration,
                   "wall_timeout": args.wall_timeout} for k, (s, g) in enumerate(pairs)]
