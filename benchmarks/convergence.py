@@ -328,7 +328,8 @@ def main(argv: list[str] | None = None) -> int:
         summary = summarise(rows, noise)
         summary["wall_s"] = time.perf_counter() - t0
         summary["load_average_after"] = list(os.getloadavg())
-        block: dict[str, Any] = {"summary": summary, "runs": rows}
+        block: dict[str, Any] = {"summary": summary, "settings": dict(entry["settings"]),
+                                 "machine": dict(entry["machine"]), "runs": rows}
         if args.check_nodes:
             block["nodes_vs_pipeline"] = check_nodes(rows, args.check_nodes, noise)
         entry[f"noise {noise:g}"] = block
