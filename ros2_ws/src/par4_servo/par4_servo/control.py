@@ -33,6 +33,7 @@ from par4_description.interaction import (
 )
 from par4_description.params import Par4Params
 
+from .checks import axis_points_camera, edges_off_side
 from .config import ServoConfig
 from .features import (
     EdgeInput,
@@ -205,6 +206,8 @@ class Controller:
             return None
         u_c, u_b, A_c, x_e, y_b, _ = geom
         params = self.params
+        if edges_off_side(A_c, edges.n_c, _ALL_EDGES, params.robot.leg_radius).any():
+            return None
         try:
             if prep.interaction == "desired":
                 N = prep.N_star
@@ -238,11 +241,12 @@ class Controller:
         qa, reason, detail = check_joints(q)
         if qa is None:
             return self.output(ServoState.HOLDING, [reason], detail)
+        edges, side, side_detail = _drop_off_side(params, edges, qa)
         geom, reason, detail = leg_geometry(params, qa, edges.n_c, edges.valid)
         if geom is None:
-            return self.output(ServoState.HOLDING, [reason], detail)
+            return self.output(ServoState.HOLDING, [*side, reason], _joined(side_detail, detail))
         if not geom.closure_error <= cfg.max_closure_error:  # NaN refused too
-            return self.output(ServoState.HOLDING, [Reason.INCONSISTENT_EDGES],
+            return self.output(ServoState.HOLDING, [*side, Reason.INCONSISTENT_EDGES],
                                f"{geom.closure_error * 1e3:.1f} mm > {cfg.max_closure_error * 1e3:.1f} mm")
         self.last, self.last_q = edges, qa
         goal = self.goal
@@ -259,7 +263,7 @@ class Controller:
             if L_star is None:
                 return self.output(ServoState.FAULT, [Reason.INVALID_GOAL],
                                    f"interaction '{cfg.interaction}' needs the goal's joints (not known)")
-        reasons: list[Reason] = []
+        reasons: list[Reason] = list(side)
         if not all_used:
             reasons.append(Reason.EDGES_DROPPED)
         try:
@@ -340,6 +344,20 @@ class Controller:
             qdot, V = qdot * s_lim, V * s_lim
         return ServoOutput(ServoState.SERVOING, tuple(reasons), "", qdot, V, e, used, e_norm, e_c_norm, info["cond"],
                            lam, scale)
+
+
+def _drop_off_side(params: Par4Params, edges: EdgeInput, q: np.ndarray) -> tuple[EdgeInput, list[Reason], str]:
+    """Edges on the wrong side of their leg given the joints (:func:`par4_servo.checks.edges_off_side`)
+    marked invalid: -> (edges kept, [EDGES_OFF_SIDE] or [], which ones)."""
+    bad = edges_off_side(axis_points_camera(params, q), edges.n_c, edges.valid, params.robot.leg_radius)
+    if not bad.any():
+        return edges, [], ""
+    which = ", ".join(f"leg {i + 1} edge {j + 1}" for i, j in np.argwhere(bad))
+    return EdgeInput(edges.n_c, edges.n_p, edges.valid & ~bad), [Reason.EDGES_OFF_SIDE], f"off side: {which}"
+
+
+def _joined(*details: str) -> str:
+    return "; ".join(d for d in details if d)
 
 
 class _Prepared:

@@ -17,6 +17,7 @@ from par4_description.geometry import UnreachablePoseError, igm
 from par4_description.lines import leg_axes, model_edges
 from par4_description.params import Par4Params
 
+from .checks import axis_points_camera, edges_off_side
 from .features import EdgeInput, LegGeometry, check_edges, check_joints, interaction_matrices, leg_geometry
 from .status import Reason
 
@@ -118,6 +119,11 @@ def goal_from_edges(
             raise GoalError(Reason.INVALID_GOAL, f"goal joints refused ({reason.name}): {detail}")
     geom = Lc = Lp = None
     if qa is not None:
+        off = edges_off_side(axis_points_camera(params, qa), edges.n_c, edges.valid, params.robot.leg_radius)
+        if off.any():
+            which = ", ".join(f"leg {i + 1} edge {j + 1}" for i, j in np.argwhere(off))
+            raise GoalError(Reason.INVALID_GOAL, f"goal edges on the wrong side of their legs given the goal joints "
+                            f"(A_i1 . n != -R): {which}")
         geom, Lc, Lp, _ = _desired_interaction(params, edges, qa)
         if geom is not None and geom.closure_error > max_closure:
             raise GoalError(Reason.INVALID_GOAL, f"goal edges inconsistent with the goal joints (closure error "

@@ -37,6 +37,8 @@ class Reason(IntEnum):
     NON_UNIT_NORMAL = 8
     SPACES_DISAGREE = 9
     INCONSISTENT_EDGES = 10
+    # safety checks against the robot (par4_servo.checks): values from 30
+    EDGES_OFF_SIDE = 30
     EDGES_DROPPED = 11
     RANK_DEFICIENT = 12
     NACELLE_UNMEASURED = 13
@@ -62,6 +64,7 @@ REASON_TEXT: dict[Reason, str] = {
     Reason.NON_UNIT_NORMAL: "an edge normal marked valid is not a unit vector",
     Reason.SPACES_DISAGREE: "normal_camera and normal_pixel of an edge are not the same line (c_n = K^T p_n)",
     Reason.INCONSISTENT_EDGES: "leg directions from the edges are inconsistent with the joints (closure error)",
+    Reason.EDGES_OFF_SIDE: "edge on the wrong side of its leg (A_i1 . n != -R from the joints): not used",
     Reason.EDGES_DROPPED: "some edges invalid or lost: they dropped out of N",
     Reason.RANK_DEFICIENT: "too few valid edges: N has rank < 4",
     Reason.NACELLE_UNMEASURED: "leg 1 or leg 4 not measured: x_e (seed eqs. 19-22) needs both",

@@ -1,0 +1,92 @@
+"""Safety checks of the servo's inputs against the robot (no ROS): edges against the joints, the
+age of the edges, goals against the workspace and the joint limits.
+
+Edges against the joints (model.md "Edges of a leg"): the axis of leg i passes through A_i1(q),
+known from the joints alone (seed eq. 5), and each edge plane is tangent to the leg's cylinder with
+the interior on its negative side: ``A_i1 . n^j = -R`` (camera frame). A normal that passes every
+other check (unit, the two spaces agreeing, the chains closing: negating all 8 keeps all of those)
+but lies on the wrong side of its leg gives ``A . n = +R``.
+
+The test is made on what the model's errors hardly move. With an error dA on A_i1 (a world unlike
+the model: a few mm of geometry, a degree of camera rotation, 40 mm at 2.3 m),
+``dA . n^j`` can reach |dA| for each edge, but the mean of the two edges of a leg,
+``m_i = (A . n^1 + A . n^2) / 2``, moves by ``dA . (n^1 + n^2) / 2 = -sin(phi) dA . (u x n_hat)``,
+at most (R / n) |dA| with n ~ 2.3 m (R / n ~ 0.004). So a leg with both edges passes when
+``|m_i + R| <= R / 2``: all signs flipped give m_i = +R, one flipped gives 0, both refused with a
+margin of R / 2 that an error of A up to n / 2 (a metre) cannot use up. A lone valid edge (its twin
+lost) has no such partner: it passes when ``|A . n + R| <= R`` (on the interior side, within the
+cylinder's diameter), which errors of A below R keep.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from par4_description.geometry import UnreachablePoseError, arm_ends, igm, in_workspace
+from par4_description.params import Par4Params
+
+__all__ = ["axis_points_camera", "edges_off_side", "edges_age", "goal_pose_problem", "goal_joints_problem"]
+
+
+def axis_points_camera(params: Par4Params, q: np.ndarray) -> np.ndarray:
+    """A_i1 = A_i - (H/2) z_pi in the camera frame from the joints only (seed eq. 5): q (4,) -> (4, 3) [m]."""
+    robot, cam = params.robot, params.camera
+    A_b = arm_ends(robot, q) - 0.5 * robot.parallelogram_width * robot.z_p
+    return A_b @ cam.cRb.T + cam.ctb
+
+
+def edges_off_side(A_c: np.ndarray, n_c: np.ndarray, valid: np.ndarray, R: float) -> np.ndarray:
+    """Edges marked valid that are not on their leg's cylinder the right way round: (4, 2) bool.
+
+    A_c (4, 3) axis points A_i1 in F_c; n_c (4, 2, 3) camera normals; valid (4, 2); R the leg radius
+    [m]. See the module docstring for the relation (A . n = -R) and the tolerances (R / 2 on the
+    mean of a leg's two edges, R on a lone edge). A NaN makes the edge bad.
+    """
+    d = (n_c * A_c[:, None, :]).sum(axis=-1) + R  # (4, 2): A . n^j + R, 0 on the model
+    both = valid[:, 0] & valid[:, 1]
+    pair_ok = np.abs(0.5 * (d[:, 0] + d[:, 1])) <= 0.5 * R
+    lone_ok = np.abs(d) <= R
+    ok = np.where(both[:, None], pair_ok[:, None], lone_ok)
+    return valid & ~ok
+
+
+def edges_age(t_edges_ns: int, now_ns: int | None) -> float:
+    """Age [s] of edges stamped ``t_edges_ns`` at the clock reading ``now_ns`` (None: unknown, 0).
+
+    Negative when the edges are stamped after now (the caller's pairing with joint states refuses
+    those that are far ahead).
+    """
+    return 0.0 if now_ns is None else (now_ns - t_edges_ns) * 1e-9
+
+
+def goal_joints_problem(params: Par4Params, q: np.ndarray) -> str | None:
+    """Why the joints q (4,) [rad] cannot be a goal (outside joint_limits_deg), or None."""
+    lo, hi = (float(v) for v in params.joint_limits)
+    bad = [i for i, v in enumerate(q.tolist()) if not lo <= v <= hi]
+    if not bad:
+        return None
+    where = ", ".join(f"q{i + 1} = {math.degrees(q[i]):.2f} deg" for i in bad)
+    return f"{where} outside the joint limits [{math.degrees(lo):.1f}, {math.degrees(hi):.1f}] deg"
+
+
+def goal_pose_problem(params: Par4Params, X: np.ndarray) -> str | None:
+    """Why the pose X = (x, y, z [m], theta [rad]) cannot be a goal, or None: outside the workspace
+    box of the parameter file, unreachable, or joints outside the joint limits."""
+    X = np.asarray(X, dtype=float)
+    if X.shape != (4,) or not np.isfinite(X).all():
+        return f"pose must be 4 finite numbers, got {X.tolist()}"
+    if not in_workspace(params, X):
+        ws = params.workspace
+        names = ("x", "y", "z", "theta")
+        lo, hi, val = ws.lower.copy(), ws.upper.copy(), X.copy()
+        lo[3], hi[3], val[3] = (math.degrees(v) for v in (lo[3], hi[3], val[3]))
+        out = [f"{n} = {v:g} not in [{a:g}, {b:g}]{' deg' if n == 'theta' else ' m'}"
+               for n, v, a, b in zip(names, val, lo, hi, strict=True) if not a <= v <= b]
+        return "outside the workspace: " + ", ".join(out)
+    try:
+        q = igm(params.robot, X)
+    except (UnreachablePoseError, ValueError) as exc:
+        return f"unreachable ({exc})"
+    return goal_joints_problem(params, q)
