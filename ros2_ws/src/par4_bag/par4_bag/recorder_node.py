@@ -39,6 +39,7 @@ from par4_bag.decode import message_class
 from par4_bag.mcap_writer import BagWriteError, BagWriter
 from par4_bag.recorder import Recorder, TopicSink
 from par4_bag.recorder_params import SCHEMA, RecorderParamError, parse_custom_data, parse_topics, validate
+from par4_description.param_guard import install_parameter_guard
 from par4_description.ros_main import freeze_startup_objects
 from par4_description.ros_spin import DirectSpinner
 
@@ -94,6 +95,7 @@ class RecorderNode(Node):
         for spec in SCHEMA:
             self.declare_parameter(spec.name, spec.default, ParameterDescriptor(description=spec.description,
                                                                                read_only=True))
+        install_parameter_guard(self)  # NOT_SET refused (rclpy would undeclare a parameter)
         self.cfg = validate({s.name: self.get_parameter(s.name).value for s in SCHEMA})
         custom = parse_custom_data(self.cfg["custom_data"])
         custom.update(self._model_custom_data())

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -21,6 +21,9 @@ from typing import Any
 
 import numpy as np
 import yaml
+
+from par4_description.hardware_limits import DEFAULTS as HARDWARE_DEFAULTS
+from par4_description.hardware_limits import HardwareLimits
 
 __all__ = [
     "ParamError",
@@ -221,6 +224,7 @@ class Par4Params:
     start_pose: np.ndarray
     scenarios: dict[str, np.ndarray] = field(default_factory=dict)
     source: Path | None = None
+    hardware_limits: HardwareLimits = field(default_factory=HardwareLimits)
 
 
 # --------------------------------------------------------------------------------------------
@@ -329,6 +333,7 @@ _SCHEMA: dict[str, Any] = {
     },
     "start_pose": _vector(4),
     "scenarios": _scenarios,
+    "hardware_limits": {k: _Optional(_positive, v) for k, v in HARDWARE_DEFAULTS.items()},  # section optional
 }
 
 
@@ -344,6 +349,9 @@ def _check(schema: Mapping[str, Any], raw: Any, prefix: str) -> dict[str, Any]:
         if k not in raw:
             if isinstance(sub, _Optional):
                 out[k] = sub(sub.default, f"{prefix}{k}")
+                continue
+            if isinstance(sub, dict) and all(isinstance(v, _Optional) for v in sub.values()):
+                out[k] = _check(sub, {}, f"{prefix}{k}.")  # a section of optional keys may be absent
                 continue
             raise ParamError(f"{prefix}{k}", "missing key")
         if isinstance(sub, dict):
@@ -430,6 +438,7 @@ def _build(checked: dict[str, Any], source: Path | None) -> Par4Params:
         start_pose=pose(checked["start_pose"]),
         scenarios={name: pose(v) for name, v in checked["scenarios"].items()},
         source=source,
+        hardware_limits=HardwareLimits(**checked["hardware_limits"]),
     )
 
 
@@ -505,4 +514,5 @@ def params_to_dict(p: Par4Params) -> dict[str, Any]:
         },
         "start_pose": pose(p.start_pose),
         "scenarios": {name: pose(v) for name, v in p.scenarios.items()},
+        "hardware_limits": asdict(p.hardware_limits),
     }

@@ -21,13 +21,23 @@ cylinder's diameter), which errors of A below R keep.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
 from par4_description.geometry import UnreachablePoseError, arm_ends, igm, in_workspace
+from par4_description.hardware_limits import bound_problem
 from par4_description.params import Par4Params
 
-__all__ = ["axis_points_camera", "edges_off_side", "edges_age", "goal_pose_problem", "goal_joints_problem"]
+from .config import ConfigError
+
+__all__ = ["axis_points_camera", "edges_off_side", "edges_age", "goal_pose_problem", "goal_joints_problem",
+           "EDGE_CLOCKS", "SAFETY_BOUNDED", "check_hardware_bounds"]
+
+EDGE_CLOCKS = ("joints", "ros")
+# servo parameters bounded by the robot file's hardware_limits (par4_description.hardware_limits)
+SAFETY_BOUNDED = ("max_joint_velocity", "watchdog_timeout", "unit_tolerance", "spaces_tolerance", "max_closure_error")
 
 
 def axis_points_camera(params: Par4Params, q: np.ndarray) -> np.ndarray:
@@ -90,3 +100,11 @@ def goal_pose_problem(params: Par4Params, X: np.ndarray) -> str | None:
     except (UnreachablePoseError, ValueError) as exc:
         return f"unreachable ({exc})"
     return goal_joints_problem(params, q)
+
+
+def check_hardware_bounds(values: Mapping[str, Any], params: Par4Params) -> None:
+    """Raise ConfigError for a servo safety parameter beyond the robot file's hardware_limits."""
+    for name in SAFETY_BOUNDED:
+        why = bound_problem(params.hardware_limits, name, values[name])
+        if why is not None:
+            raise ConfigError(name, why)

@@ -17,7 +17,7 @@ from par4_description.geometry import UnreachablePoseError, igm
 from par4_description.lines import leg_axes, model_edges
 from par4_description.params import Par4Params
 
-from .checks import axis_points_camera, edges_off_side
+from .checks import axis_points_camera, edges_off_side, goal_joints_problem, goal_pose_problem
 from .features import EdgeInput, LegGeometry, check_edges, check_joints, interaction_matrices, leg_geometry
 from .status import Reason
 
@@ -74,6 +74,9 @@ def goal_from_pose(params: Par4Params, X: object, source: str = "pose") -> Goal:
     Xa = np.asarray(X, dtype=float)
     if Xa.shape != (4,) or not np.isfinite(Xa).all():
         raise GoalError(Reason.INVALID_GOAL, f"goal pose must be 4 finite numbers, got {X!r}")
+    why = goal_pose_problem(params, Xa)
+    if why is not None:
+        raise GoalError(Reason.INVALID_GOAL, f"goal pose {_pose_text(Xa)}: {why}")
     try:
         q = igm(params.robot, Xa)
         me = model_edges(params, q, Xa)
@@ -118,6 +121,8 @@ def goal_from_edges(
         if qa is None:
             raise GoalError(Reason.INVALID_GOAL, f"goal joints refused ({reason.name}): {detail}")
     geom = Lc = Lp = None
+    if qa is not None and (why := goal_joints_problem(params, qa)) is not None:
+        raise GoalError(Reason.INVALID_GOAL, f"goal joints: {why}")
     if qa is not None:
         off = edges_off_side(axis_points_camera(params, qa), edges.n_c, edges.valid, params.robot.leg_radius)
         if off.any():

@@ -13,8 +13,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from par4_description import names
+from par4_description.param_guard import LOCK_DESCRIPTION, LOCK_PARAMETER
 from par4_description.params import Par4Params
 
+from .checks import EDGE_CLOCKS, check_hardware_bounds
 from .config import FEATURE_SPACES, INTERACTIONS, ConfigError, ServoConfig
 
 __all__ = ["ParamSpec", "SCHEMA", "SCHEMA_BY_NAME", "check_value", "servo_config", "goal_pose_from_param"]
@@ -97,6 +99,11 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("unit_tolerance", 1e-6, float, "allowed | |n| - 1 | of a valid edge normal", _positive, group="safety"),
     ParamSpec("spaces_tolerance", 1e-6, float, "allowed |c_n - K^T p_n / |K^T p_n|| between the two normals "
               "of an edge", _positive, group="safety"),
+    ParamSpec("edge_clock", "joints", str, "clock the edges' age is read on (edges older than watchdog_timeout by "
+              "their stamp are never used): 'joints' (the newest joint-state stamp: the robot's clock, the sim's in "
+              "lockstep) or 'ros' (the node's clock: wall, or /clock with use_sim_time)",
+              _one_of(EDGE_CLOCKS), group="safety"),
+    ParamSpec(LOCK_PARAMETER, False, bool, LOCK_DESCRIPTION, read_only=True, group="safety"),
     # --- goal ---
     ParamSpec("goal_pose", [], "pose", "desired pose of C4 [x, y, z (m), theta (deg)]; s* = the model's edges "
               "there; [] = no goal (idle)", _pose, group="goal"),
@@ -148,6 +155,7 @@ def servo_config(values: Mapping[str, Any], params: Par4Params) -> ServoConfig:
     if not 1.0 / v["watchdog_rate"] < v["watchdog_timeout"]:
         raise ConfigError("watchdog_rate", f"period 1/{v['watchdog_rate']} s must be below watchdog_timeout "
                           f"{v['watchdog_timeout']} s")
+    check_hardware_bounds(v, params)
     return ServoConfig(
         feature_space=v["feature_space"], interaction=v["interaction"], gain=v["gain"], adaptive=v["adaptive_gain"],
         gain_zero=v["gain_zero"], gain_inf=v["gain_inf"], gain_slope=v["gain_slope"],

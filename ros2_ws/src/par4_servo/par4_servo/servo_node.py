@@ -26,11 +26,13 @@ from std_srvs.srv import Trigger
 
 from par4_description import names
 from par4_description.node_params import declare_model_parameters
+from par4_description.param_guard import LOCK_PARAMETER, unset_or_locked
 from par4_description.params import ParamError
 from par4_description.ros_main import declare_realtime_priority, run_node
 from par4_description.sequence import SequenceGaps
 from par4_interfaces.msg import LegEdges, ServoStatus
 
+from .checks import edges_age
 from .config import ConfigError
 from .control import Controller, ServoOutput
 from .goal import GoalError, goal_from_edges, goal_from_pose
@@ -74,6 +76,7 @@ class ServoNode(Node):
             if err:
                 raise ConfigError(spec.name, err)
             self.values[spec.name] = value
+        self._locked = tuple(s.name for s in SCHEMA if s.group == "safety") if self.values[LOCK_PARAMETER] else ()
         self.config = servo_config(self.values, self.model)
         self.controller = Controller(self.model, self.config)
         timeout = self.values["watchdog_timeout"]
@@ -195,6 +198,9 @@ class ServoNode(Node):
 
     # --- parameters -----------------------------------------------------------------------------
     def _on_set_parameters(self, parameters) -> SetParametersResult:
+        refused = unset_or_locked(parameters, self._locked)
+        if refused is not None:
+            return SetParametersResult(successful=False, reason=refused)
         new = dict(self.values)
         for p in parameters:
             spec = SCHEMA_BY_NAME.get(p.name)
@@ -285,6 +291,9 @@ class ServoNode(Node):
         if arrays is None:
             return c.output(ServoState.HOLDING, [reason], detail)
         t_edges = stamp_ns(msg.header.stamp)
+        age = edges_age(t_edges, self._edge_clock_ns())
+        if age > self.values["watchdog_timeout"]:
+            return c.output(ServoState.HOLDING, [Reason.STALE_EDGES], f"edges {age * 1e3:.1f} ms old by their stamp")
         js = self._joint_state_for(t_edges)
         if js is None:
             state = ServoState.IDLE if not self.joints else ServoState.HOLDING
@@ -298,6 +307,12 @@ class ServoNode(Node):
         if js[1] is None:
             return c.output(ServoState.HOLDING, [Reason.MALFORMED_JOINTS], js[2])
         return c.step(*arrays, js[1])
+
+    def _edge_clock_ns(self) -> int | None:
+        """Now on the clock the edges' age is read on (``edge_clock``); None before any joint state."""
+        if self.values["edge_clock"] == "ros":
+            return self.get_clock().now().nanoseconds
+        return self._newest_joints_ns
 
     # --- outputs --------------------------------------------------------------------------------
     def _publish(self, out: ServoOutput, stamp, compute: float, now: int) -> None:

@@ -56,7 +56,7 @@ REASON_TEXT: dict[Reason, str] = {
     Reason.NONE: "",
     Reason.NO_GOAL: "no goal (set goal_pose, publish servo/goal_edges or servo/goal_pose, or call ~/capture_goal)",
     Reason.NO_JOINT_STATE: "no joint state at or before the edges' stamp",
-    Reason.STALE_EDGES: "leg edges stale (none received within watchdog_timeout)",
+    Reason.STALE_EDGES: "leg edges stale (none received within watchdog_timeout, or older than it by their stamp)",
     Reason.STALE_JOINTS: "joint states stale (none received within watchdog_timeout, or too old for the edges)",
     Reason.MALFORMED_EDGES: "edges message malformed (need 8 edges, leg-major, legs 1..4, edges 1..2)",
     Reason.MALFORMED_JOINTS: "joint state malformed (needs positions of q1..q4)",

@@ -146,9 +146,10 @@ def ros():
 
 @pytest.fixture(scope="module")
 def servo(ros, tmp_path_factory):
-    """One servo process for most tests (watchdog 1 s so a loaded machine does not trip it; the
-    watchdog tests lower it)."""
-    proc = start_servo(tmp_path_factory.mktemp("servo"), watchdog_timeout=1.0)
+    """One servo process for most tests (watchdog 1 s so a loaded machine does not trip it, on a robot
+    file that allows it; the watchdog tests lower it)."""
+    proc = start_servo(tmp_path_factory.mktemp("servo"), watchdog_timeout=1.0,
+                       **{"hardware_limits.max_command_timeout": 1.0})
     tester = Harness()
     try:
         assert tester.ready(), proc.log_text()
@@ -328,11 +329,11 @@ def test_goal_topics(fresh):
     fresh.pub_goal_pose.publish(pose)
     fresh.spin(0.3)
     assert fresh.cycle(me=model_edges(PARAMS, None, GOAL_X)).state == S.STATE_CONVERGED
-    pose.pose.position.z = -5.0  # unreachable: FAULT until a valid goal
+    pose.pose.position.z = -5.0  # outside the workspace: FAULT until a valid goal
     fresh.pub_goal_pose.publish(pose)
     fresh.spin(0.3)
     s = fresh.cycle()
-    assert s.state == S.STATE_FAULT and "unreachable" in s.reason and _zero(s)
+    assert s.state == S.STATE_FAULT and "outside the workspace" in s.reason and _zero(s)
 
 
 def test_the_goal_in_use_is_published_for_late_subscribers(fresh):
@@ -353,8 +354,8 @@ def test_the_goal_in_use_is_published_for_late_subscribers(fresh):
 
 
 def test_joint_limit_and_startup_errors(ros, tmp_path):
-    """A node whose joint limit is the current q of a joint the goal drives upwards halts; a node with
-    an invalid parameter exits with code 2 and one clear line."""
+    """A node whose joint limit is the current q of a joint the goal drives upwards refuses the goal; a
+    node with an invalid parameter exits with code 2 and one clear line."""
     bad = start_servo(tmp_path, name="bad", namespace="/bad", feature_space="metres")
     assert wait_for(lambda: not bad.alive(), 20.0)
     assert bad.returncode() == 2 and "feature_space" in bad.log_text()
@@ -365,8 +366,9 @@ def test_joint_limit_and_startup_errors(ros, tmp_path):
                        joint_limits_deg=[-20.0, limit_deg])
     try:
         assert tester.ready(), proc.log_text()
-        s = tester.cycle()
-        assert s.state == S.STATE_HOLDING and "joint limit" in s.reason and _zero(s), (s.reason, proc.log_text())
+        s = tester.cycle()  # the goal's q2 (40.6 deg) is beyond that limit: refused (the halt: test_safety_core)
+        assert s.state == S.STATE_FAULT and "outside the joint limits" in s.reason and _zero(s), (s.reason,
+                                                                                                 proc.log_text())
     finally:
         tester.node.destroy_node()
         proc.stop()

@@ -14,9 +14,12 @@ from typing import Any
 
 import numpy as np
 
+from par4_description.hardware_limits import bound_problem
+from par4_description.param_guard import LOCK_DESCRIPTION, LOCK_PARAMETER
 from par4_description.params import Par4Params
 
-__all__ = ["ParamSpec", "SCHEMA", "RUNTIME", "SimNodeConfig", "check_value", "sim_config_from", "initial_pose"]
+__all__ = ["ParamSpec", "SCHEMA", "RUNTIME", "SimNodeConfig", "check_value", "sim_config_from", "initial_pose",
+           "SAFETY", "hardware_problem"]
 
 MODES = ("realtime", "lockstep")
 
@@ -114,9 +117,11 @@ SCHEMA: tuple[ParamSpec, ...] = (
         _string,
     ),
     # Robot limits and timing
-    ParamSpec("velocity_limit", 2.0, "largest |qdot_i| [rad/s]; the command is scaled down to it", _positive),
+    ParamSpec("velocity_limit", 2.0, "largest |qdot_i| [rad/s] (at most hardware_limits.max_joint_velocity); a "
+              "command beyond it is refused (zero velocity, counted)", _positive),
     ParamSpec("acceleration_limit", 50.0, "largest |qddot_i| [rad/s^2]; velocity changes are scaled to it", _positive),
-    ParamSpec("command_timeout", 0.1, "realtime: zero velocity when no command came for this long [s]", _positive),
+    ParamSpec("command_timeout", 0.1, "realtime: zero velocity when no command came for this long [s] (at most "
+              "hardware_limits.max_command_timeout)", _positive),
     ParamSpec(
         "lockstep_timeout",
         2.0,
@@ -127,6 +132,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec(
         "encoder_noise", 0.0, "standard deviation of the noise on the published joint positions [rad]", _non_negative
     ),
+    ParamSpec(LOCK_PARAMETER, False, LOCK_DESCRIPTION + " (velocity_limit, acceleration_limit, command_timeout, "
+              "lockstep_timeout)", _bool),
     # Image
     ParamSpec("noise_sigma", 0.0, "Gaussian image noise [grey levels]", _non_negative),
     ParamSpec("blur_sigma", 0.0, "Gaussian image blur [px] (0: none)", _non_negative),
@@ -203,6 +210,7 @@ class SimNodeConfig:
     lockstep_timeout: float
     command_latency: float
     encoder_noise: float
+    lock_safety_parameters: bool
     noise_sigma: float
     blur_sigma: float
     image_gain: float
@@ -236,6 +244,19 @@ def sim_config_from(values: Mapping[str, Any]) -> SimNodeConfig:
     if out["initial_pose"] is not None and out["initial_scenario"]:
         raise ValueError("initial_pose and initial_scenario are both set: give only one")
     return SimNodeConfig(**out)
+
+
+# Safety parameters: bounded by the robot file's hardware_limits, read-only with lock_safety_parameters.
+SAFETY = ("velocity_limit", "acceleration_limit", "command_timeout", "lockstep_timeout")
+
+
+def hardware_problem(config: SimNodeConfig, params: Par4Params) -> str | None:
+    """Why ``config`` goes beyond the robot file's hardware_limits (velocity_limit, command_timeout), or None."""
+    for name in SAFETY:
+        why = bound_problem(params.hardware_limits, name, getattr(config, name))
+        if why is not None:
+            return f"{name}: {why}"
+    return None
 
 
 def initial_pose(config: SimNodeConfig, params: Par4Params) -> np.ndarray:

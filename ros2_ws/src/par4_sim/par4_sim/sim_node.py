@@ -36,6 +36,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from par4_description import names
 from par4_description.image_cdr import STAMP_OFFSET, encode_image_prefix
 from par4_description.node_params import declare_model_parameters
+from par4_description.param_guard import unset_or_locked
 from par4_description.ros_main import (
     declare_realtime_priority,
     freeze_startup_objects,
@@ -88,6 +89,10 @@ class SimNode(Node):
             except Exception as exc:  # rclpy's InvalidParameterTypeException: 250 given for a double...
                 raise ValueError(f"{spec.name}: invalid value ({exc})") from None
         self.cfg = node_params.sim_config_from(values)
+        beyond = node_params.hardware_problem(self.cfg, self.params)
+        if beyond is not None:
+            raise ValueError(beyond)
+        self._locked = node_params.SAFETY if self.cfg.lock_safety_parameters else ()
         self._peers_since: float | None = None  # lockstep: when the peers were first all present
         self.add_on_set_parameters_callback(self._on_set_parameters)
         X0 = node_params.initial_pose(self.cfg, self.params)
@@ -187,6 +192,9 @@ class SimNode(Node):
         )
 
     def _on_set_parameters(self, params) -> SetParametersResult:
+        refused = unset_or_locked(params, self._locked)
+        if refused is not None:
+            return SetParametersResult(successful=False, reason=refused)
         changed = {}
         for p in params:
             if p.name in {s.name for s in node_params.SCHEMA}:
@@ -200,6 +208,9 @@ class SimNode(Node):
             new = node_params.sim_config_from({**self.cfg.__dict__, **changed})
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        beyond = node_params.hardware_problem(new, self.params)
+        if beyond is not None:
+            return SetParametersResult(successful=False, reason=beyond)
         with self._lock:
             self.cfg = new
             o = self.renderer.options
@@ -503,6 +514,9 @@ def main(args: list[str] | None = None) -> None:
             + f", {node.frames_skipped} frames skipped",
             flush=True,
         )
+        if node.sim.refused:
+            print(f"[par4_sim] refused {node.sim.refused} commands (NaN, wrong size or beyond velocity_limit): "
+                  "zero velocity each time", flush=True)
         node.destroy_node()
         rclpy.try_shutdown()
 

@@ -1,8 +1,9 @@
 """The simulated Par4: true joint state, limits, integration, FGM truth, command timing (no ROS).
 
 :class:`Simulation` holds the true state (q, qdot, X) and advances it: the active joint-velocity
-command (after an optional latency, dropped after a timeout) is scaled to the velocity limit,
-the change of velocity to the acceleration limit (both by a common factor, so the direction of
+command (after an optional latency, dropped after a timeout; one beyond the velocity limit is
+refused, not scaled: zero velocity, counted) is kept within the velocity limit (lowered at run
+time), the change of velocity to the acceleration limit (both by a common factor, so the direction of
 the joint motion is kept), q is integrated (``q += qdot dt``), clamped to the joint limits (the
 joint stops there), and the pose follows from the FGM warm-started at the previous pose. A q the
 FGM cannot solve is refused: the robot stops at the last valid state (status FGM_FAILED).
@@ -90,8 +91,10 @@ class StepInfo:
     clamped: np.ndarray  # (4,) bool
 
 
-def validate_command(values: Sequence[float] | np.ndarray) -> tuple[np.ndarray | None, str]:
-    """A joint-velocity command as ndarray(4) [rad/s], or (None, reason) when it must be refused."""
+def validate_command(values: Sequence[float] | np.ndarray, limit: float = math.inf) -> tuple[np.ndarray | None, str]:
+    """A joint-velocity command as ndarray(4) [rad/s], or (None, reason) when it must be refused:
+    not 4 finite numbers, or beyond the velocity ``limit`` [rad/s] (refused, not scaled: a command
+    the robot cannot follow says the commander is wrong; 1e-9 relative allowed for rounding)."""
     try:
         v = np.asarray(values, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
@@ -101,6 +104,9 @@ def validate_command(values: Sequence[float] | np.ndarray) -> tuple[np.ndarray |
     if not np.all(np.isfinite(v)):
         bad = [f"q{i + 1}={v[i]}" for i in range(4) if not math.isfinite(v[i])]
         return None, "non-finite joint velocity: " + ", ".join(bad)
+    over = [f"q{i + 1}={v[i]:g}" for i in range(4) if abs(v[i]) > limit * (1.0 + 1e-9)]
+    if over:
+        return None, f"beyond the velocity limit {limit:g} rad/s: " + ", ".join(over)
     return v, ""
 
 
@@ -152,11 +158,11 @@ class Simulation:
     def command(self, values: Sequence[float] | np.ndarray, t: float | None = None) -> tuple[bool, str]:
         """Receive a joint-velocity command at time t (default: now). -> (accepted, reason).
 
-        A refused command (wrong length, NaN, inf) replaces the active command by zero velocity
-        at once (the robot holds until a valid command arrives).
+        A refused command (wrong length, NaN, inf, beyond velocity_limit) replaces the active command
+        by zero velocity at once (the robot holds until a valid command arrives); ``refused`` counts them.
         """
         t = self.t if t is None else float(t)
-        v, reason = validate_command(values)
+        v, reason = validate_command(values, self.config.velocity_limit)
         if v is None:
             self.refused += 1
             self.hold(t, SimStatus.HOLD_BAD_COMMAND)

@@ -63,10 +63,9 @@ def test_commands_limits_bad_input_and_timeout(tmp_path, probe):
         assert wait_images(probe, 3, 30.0, sim), sim.log_text()
         now = lambda: probe.node.get_clock().now().nanoseconds  # noqa: E731
 
-        # 1. A command above the velocity limit (the nacelle going up, about qdot = D_inv (0, 0, 1, 0)):
-        #    scaled to 0.5 rad/s on the largest joint, direction kept.
+        # 1. A command at the velocity limit (the nacelle going up, about qdot = D_inv (0, 0, 1, 0)).
         t0 = now()
-        _stream(probe, [-2.0, -2.0, -1.6, -1.6], 0.8)
+        _stream(probe, [-0.5, -0.5, -0.4, -0.4], 0.8)
         t1 = now()
         js = _joints_between(probe, t0, t1)
         v = np.array([j[2] for j in js])
@@ -84,11 +83,12 @@ def test_commands_limits_bad_input_and_timeout(tmp_path, probe):
         np.testing.assert_allclose(q[i2] - q[i1], v[-1] * (stamps[i2] - stamps[i1]), atol=1e-6)
         assert q[0][0] - q[-1][0] > 0.2  # about 0.5 rad/s for most of the 0.8 s
 
-        # 2. Bad commands (NaN, wrong length): refused, the robot holds.
+        # 2. Bad commands (NaN, wrong length, beyond the velocity limit): refused, the robot holds.
         t2 = now()
         for _ in range(10):
             probe.send_command([math.nan, 0.0, 0.0, 0.0])
             probe.send_command([0.1, 0.1, 0.1])
+            probe.send_command([-2.0, -2.0, -1.6, -1.6])
             time.sleep(0.03)
         t3 = now()
         late = _joints_between(probe, t2 + 100_000_000, t3)  # after 0.1 s (stop within 0.5/20 = 25 ms)

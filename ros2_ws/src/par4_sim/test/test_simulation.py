@@ -37,9 +37,25 @@ def test_constant_command_is_integrated_exactly():
     assert s.status == SimStatus.MOVING
 
 
-def test_velocity_limit_scales_the_whole_command():
+def test_command_beyond_the_velocity_limit_is_refused_not_clamped():
     s = sim(velocity_limit=1.0, acceleration_limit=math.inf)
+    s.command([0.5, 0.5, 0.0, 0.0])
+    s.step(DT)
+    np.testing.assert_allclose(s.qdot, [0.5, 0.5, 0.0, 0.0])
+    for bad in ([0.8, 2.0, -1.0, 0.0], [1e300, 0.0, 0.0, 0.0], [0.0, 0.0, -1.5, 0.0]):
+        ok, why = s.command(bad)
+        assert not ok and "beyond the velocity limit 1 rad/s" in why, why
+        s.step(DT)
+        assert not s.qdot.any() and s.status == SimStatus.HOLD_BAD_COMMAND
+    assert s.refused == 3
+    ok, _ = s.command([1.0, -1.0, 0.0, 0.0])  # at the limit: accepted
+    assert ok
+
+
+def test_velocity_limit_lowered_at_run_time_scales_the_active_command():
+    s = sim(velocity_limit=2.0, acceleration_limit=math.inf)
     s.command([0.8, 2.0, -1.0, 0.0])
+    s.config.velocity_limit = 1.0
     s.step(DT)
     # largest component 2.0 -> 1.0: factor 1/2 on all, direction kept
     np.testing.assert_allclose(s.qdot, [0.4, 1.0, -0.5, 0.0])

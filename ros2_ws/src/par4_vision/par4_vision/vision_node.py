@@ -27,6 +27,7 @@ from par4_description import names
 from par4_description.geometry import FGMNotConvergedError
 from par4_description.image_cdr import ImageCdrError
 from par4_description.node_params import declare_model_parameters
+from par4_description.param_guard import unset_or_locked
 from par4_description.params import ParamError
 from par4_description.ros_main import declare_realtime_priority, run_node
 from par4_description.sequence import SequenceGaps
@@ -107,6 +108,9 @@ class VisionNode(Node):
 
     # -- parameters ---------------------------------------------------------------------------
     def _on_set_parameters(self, parameters) -> SetParametersResult:
+        refused = unset_or_locked(parameters)  # NOT_SET: rclpy would undeclare the parameter
+        if refused is not None:
+            return SetParametersResult(successful=False, reason=refused)
         new = dict(self.values)
         for p in parameters:
             if p.name not in self.values:  # params_file and the model's keys
