@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from par4_bag.recorder_params import par4_topics
+from par4_bringup.demo_args import check_demo_config, make_run_dir
 from par4_bringup.node_logs import loop_lost, node_log_counts
 from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, ros_args
 from par4_bringup.ros_env import free_domain_id, ros_env
@@ -292,21 +293,21 @@ def run_demo(config: DemoConfig) -> DemoResult:
     )
     goal = resolve_goal(params, config)
     name = config.scenario if config.goal is None else "custom"
-    run_dir = Path(config.output) / f"{time.strftime('%Y%m%d-%H%M%S')}-{name}-{config.mode}"
-    run_dir.mkdir(parents=True, exist_ok=False)
+    check_demo_config(config, params, start, goal)  # before any folder or process
+    run_dir = make_run_dir(config.output, name, config.mode)
     logs, bag = run_dir / "logs", run_dir / "bag"
     shutil.copyfile(params.source, run_dir / "par4.yaml")
     domain = config.domain_id if config.domain_id is not None else free_domain_id()
     env = ros_env(domain_id=domain)
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
                                            "FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")})
-    if not 0 <= config.rt_priority <= 99:
-        raise ValueError(f"rt priority must be in [0, 99], got {config.rt_priority}")
-    if config.goal_source not in ("model", "image"):
-        raise ValueError(f"goal source must be 'model' or 'image', got '{config.goal_source}'")
     goal_file = None
     if config.goal_source == "image":
-        goal_file = teach_goal(params, goal, config.noise, run_dir / "goal_edges.yaml")
+        try:
+            goal_file = teach_goal(params, goal, config.noise, run_dir / "goal_edges.yaml")
+        except ValueError:
+            shutil.rmtree(run_dir, ignore_errors=True)  # nothing started: leave nothing behind
+            raise
     nodes = node_parameters(config, params, start, goal, bag, goal_file)
     run_info = {
         "scenario": name,

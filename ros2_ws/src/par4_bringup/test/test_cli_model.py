@@ -87,9 +87,11 @@ def test_errors_are_one_line_exit_2(capsys, argv, words):
     assert err.count("\n") == 1 and "Traceback" not in err
 
 
-def test_non_finite_values_are_json_null(capsys):
-    # a camera between the motors and the nacelle: the leg ends B_i1 are behind it
-    rc, out, _ = run(capsys, "--set", "camera.position=[0, 0, -0.5]")
-    assert rc == 0
-    d = json.loads(out)  # strict JSON: no NaN
-    assert d["leg_end_pixels"][0]["B_i1"] == [None, None] and d["leg_end_pixels"][0]["visible"] is False
+def test_a_camera_that_cannot_see_the_robot_is_refused(capsys):
+    # between the motors and the nacelle (the leg ends B_i1 behind it), above the robot looking up,
+    # an absurd image size: one line naming the key, exit 2, before anything is computed
+    for setting, words in (("camera.position=[0, 0, -0.5]", "behind the camera"),
+                           ("camera.position=[0, 0, 2.5]", "behind the camera"),
+                           ("camera.width=1000000000", "camera.width: 1000000000 px is beyond 16384 px")):
+        rc, out, err = run(capsys, "--set", setting)
+        assert rc == 2 and out == "" and words in err and err.count("\n") == 1, (setting, err)

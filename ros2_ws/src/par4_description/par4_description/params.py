@@ -468,7 +468,13 @@ def load_params(path: str | Path | None = None, overrides: Mapping[str, Any] | N
         raise ParamError("<top level>", f"{p}: expected a mapping, got {type(raw).__name__}")
     if overrides:
         _apply_overrides(raw, overrides)
-    return _build(_check(_SCHEMA, raw, ""), p.resolve())
+    params = _build(_check(_SCHEMA, raw, ""), p.resolve())
+    from par4_description.camera_check import camera_problem  # geometry imports this module
+
+    problem = camera_problem(params)
+    if problem is not None:
+        raise ParamError(*problem)
+    return params
 
 
 def params_to_dict(p: Par4Params) -> dict[str, Any]:

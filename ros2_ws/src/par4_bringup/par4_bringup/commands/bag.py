@@ -46,12 +46,13 @@ def run_info(args: argparse.Namespace) -> int:
 
 
 def run_recover(args: argparse.Namespace) -> int:
+    from par4_bag.mcap_writer import BagWriteError
     from par4_bag.reader import BagError
     from par4_bag.recover import recover
 
     try:
         result = recover(args.bag, args.output, args.compression)
-    except BagError as exc:
+    except (BagError, BagWriteError) as exc:
         return _error(str(exc))
     except OSError as exc:
         return _error(f"cannot write the recovered bag: {exc}")

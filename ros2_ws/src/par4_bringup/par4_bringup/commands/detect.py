@@ -71,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.iterations < 0:
         return _error("--iterations must be >= 0")
+    if args.draw is not None and not _image_writable(cv2, args.draw):
+        return _error(f"--draw '{args.draw}': not an image format OpenCV writes (use .png, .jpg, .bmp, ...)")
     try:
         params = load_params(args.params, parse_overrides(args.set or []))
     except (ParamError, ValueError, OSError) as exc:
@@ -122,8 +124,20 @@ def run(args: argparse.Namespace) -> int:
     }
     if args.draw:
         out = draw_edges(image if image.dtype == np.uint8 else (image / 256).astype(np.uint8), edges)
-        if not cv2.imwrite(args.draw, out):
+        try:
+            written = cv2.imwrite(args.draw, out)
+        except cv2.error:
+            written = False
+        if not written:
             return _error(f"cannot write '{args.draw}'")
         report["drawing"] = args.draw
     print(json.dumps(report, indent=2, allow_nan=False))
     return 0
+
+
+def _image_writable(cv2, path: str) -> bool:
+    """OpenCV has a writer for the file's extension (cv2.imwrite raises cv2.error otherwise)."""
+    try:
+        return bool(cv2.haveImageWriter(path))
+    except cv2.error:
+        return False
