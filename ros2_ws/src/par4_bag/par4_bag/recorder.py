@@ -2,8 +2,12 @@
 
 The subscription callbacks only call :meth:`TopicSink.__call__` (count, check the publisher's
 sequence number, append to a queue); a writer thread builds the chunks, compresses them and writes
-them, and closes a chunk at the latest ``flush_period`` after its first message, so a SIGKILL loses
-at most that much data plus the backlog. Drops it can see, per topic:
+them. A chunk is written out (to the OS: a SIGKILL of this process then loses nothing of it) once its
+first message was *received* half a ``flush_period`` ago, by its receive time, so the time a message
+spent in the backlog counts too; flushes are at least ``flush_period / 8`` apart, so a writer behind
+its input catches up in chunks rather than one message at a time. :attr:`Recorder.max_flush_delay`
+is the longest a message waited between its reception and the disk: what a SIGKILL can lose, with
+what the middleware had not handed over yet. Drops it can see, per topic:
 
 - ``seq_gaps``: holes in the publisher's sequence numbers (only while the topic has one publisher;
   these are messages the middleware never delivered);
@@ -91,6 +95,8 @@ class Recorder:
         self.error: BaseException | None = None
         self._on_error = on_error
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self.max_flush_delay = 0.0  # [s] longest reception -> disk of a message (writer thread)
+        self.flushes = 0
         self._pushed_bytes = 0  # written by the callbacks' thread only
         self._written_bytes = 0  # written by the writer thread only
         self._thread = threading.Thread(target=self._run, name="par4_bag_writer", daemon=True)
@@ -132,11 +138,18 @@ class Recorder:
 
     # --- the writer thread ---------------------------------------------------------------------
     def _run(self) -> None:
-        writer, period = self.writer, self.flush_period
-        dirty_since: float | None = None
+        writer = self.writer
+        due_ns = int(self.flush_period * 0.5e9)  # a chunk goes out once its first message is this old
+        gap = self.flush_period / 8.0  # [s] between two flushes at least
+        first_ns: int | None = None  # receive time (system clock) of the chunk's first message
+        last_flush = time.monotonic() - gap
         get = self._queue.get
         while True:
-            timeout = period if dirty_since is None else max(0.0, dirty_since + period - time.monotonic())
+            if first_ns is None:
+                timeout = self.flush_period
+            else:
+                wait_due = (first_ns + due_ns - time.time_ns()) * 1e-9
+                timeout = max(0.0, wait_due, last_flush + gap - time.monotonic())
             try:
                 item = get(timeout=timeout)
             except queue.Empty:
@@ -155,11 +168,14 @@ class Recorder:
                         sink.counts.written += 1
                         sink.counts.bytes += len(data)
                         self._written_bytes += len(data)
-                        if dirty_since is None:
-                            dirty_since = time.monotonic()
-                if dirty_since is not None and time.monotonic() - dirty_since >= period:
+                        if first_ns is None or log_time < first_ns:
+                            first_ns = log_time
+                if (first_ns is not None and time.time_ns() - first_ns >= due_ns
+                        and time.monotonic() - last_flush >= gap):
                     writer.flush()
-                    dirty_since = None
+                    self.max_flush_delay = max(self.max_flush_delay, (time.time_ns() - first_ns) * 1e-9)
+                    self.flushes += 1
+                    first_ns, last_flush = None, time.monotonic()
             except Exception as exc:  # disk full, closed file...: stop writing, keep counting
                 self.error = exc
                 if self._on_error is not None:

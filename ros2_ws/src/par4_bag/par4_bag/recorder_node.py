@@ -218,7 +218,8 @@ class RecorderNode(Node):
         elapsed = time.monotonic() - self._t0
         info = self.recorder.stop()
         self.get_logger().info(
-            f"bag closed: {self.bag_dir} ({info['message_count']} messages, {self.recorder.drops()} drops seen)\n"
+            f"bag closed: {self.bag_dir} ({info['message_count']} messages, {self.recorder.drops()} drops seen, "
+            f"longest reception to disk {self.recorder.max_flush_delay * 1e3:.0f} ms)\n"
             + self.recorder.table(elapsed)
         )
         return info

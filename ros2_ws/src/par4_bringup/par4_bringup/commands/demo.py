@@ -46,7 +46,18 @@ def run(args: argparse.Namespace) -> int:
         rt_priority=LOOP_RT_PRIORITY if args.rt_priority is None else args.rt_priority,
     )  # fmt: skip
     try:
-        return main_exit_code(run_demo(config))
+        result = run_demo(config)
     except (ParamError, ValueError, FileNotFoundError) as exc:
         print(f"par4 demo: error: {exc}", file=sys.stderr)
         return 2
+    return _with_bag_check(result.run_dir, main_exit_code(result))
+
+
+def _with_bag_check(run_dir: str, code: int) -> int:
+    """Print each problem of the run's bag on a prominent line; exit code 3 when only the bag failed."""
+    from par4_bringup.bag_health import BAG_INCOMPLETE_EXIT, bag_problems
+
+    problems = bag_problems(run_dir)
+    for p in problems:
+        print(f"par4 demo: BAG INCOMPLETE: {p}", file=sys.stderr)
+    return code or (BAG_INCOMPLETE_EXIT if problems else 0)
