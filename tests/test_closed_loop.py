@@ -205,7 +205,8 @@ def test_bag_replays_into_a_fresh_servo_with_the_recorded_commands(runs, tmp_pat
     bag = Path(run.run_dir) / "bag"
     recorded = {(s.header.stamp.sec, s.header.stamp.nanosec): np.array(s.joint_velocities) for s in statuses(bag)}
     listener = _Listener()
-    goal = {"goal_edges_file": str(Path(run.run_dir) / "goal_edges.yaml"), "watchdog_timeout": 0.5}
+    goal = {"goal_edges_file": str(Path(run.run_dir) / "goal_edges.yaml"), "watchdog_timeout": 0.5,
+            "edge_clock": "joints"}  # the bag's stamps: the edges' age by the replayed joint states
     servo = _node("servo", goal, tmp_path).start()
     try:
         replay = subprocess.run(

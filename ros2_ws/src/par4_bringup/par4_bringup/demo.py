@@ -180,6 +180,8 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
             # Lockstep: the simulator waits for each answer, so edges may come > 50 ms apart in wall
             # time while the robot is still; the watchdog then only needs to catch a dead vision.
             **({"watchdog_timeout": 0.5} if config.mode == "lockstep" else {}),
+            # lockstep stamps are the sim's clock (start + simulated time), behind the wall clock
+            **({"edge_clock": "joints"} if config.mode == "lockstep" else {}),
         },
         "recorder": {
             **common,

@@ -99,10 +99,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("unit_tolerance", 1e-6, float, "allowed | |n| - 1 | of a valid edge normal", _positive, group="safety"),
     ParamSpec("spaces_tolerance", 1e-6, float, "allowed |c_n - K^T p_n / |K^T p_n|| between the two normals "
               "of an edge", _positive, group="safety"),
-    ParamSpec("edge_clock", "joints", str, "clock the edges' age is read on (edges older than watchdog_timeout by "
-              "their stamp are never used): 'joints' (the newest joint-state stamp: the robot's clock, the sim's in "
-              "lockstep) or 'ros' (the node's clock: wall, or /clock with use_sim_time)",
-              _one_of(EDGE_CLOCKS), group="safety"),
+    ParamSpec("edge_clock", "ros", str, "clock the edges' age is read on (edges older than watchdog_timeout by "
+              "their stamp are never used): 'ros' (the node's clock: wall, or /clock with use_sim_time) or "
+              "'joints' (the newest joint-state stamp: the sim's clock in lockstep, where it stands still while "
+              "the sim waits; replays)", _one_of(EDGE_CLOCKS), group="safety"),
     ParamSpec(LOCK_PARAMETER, False, bool, LOCK_DESCRIPTION, read_only=True, group="safety"),
     # --- goal ---
     ParamSpec("goal_pose", [], "pose", "desired pose of C4 [x, y, z (m), theta (deg)]; s* = the model's edges "

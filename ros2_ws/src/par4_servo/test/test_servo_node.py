@@ -133,7 +133,9 @@ class Harness:
 
 def start_servo(tmp_path, name: str = "servo", namespace: str | None = None, **params) -> NodeProcess:
     remap = {"__ns": namespace} if namespace else None
-    argv = [find_executable("servo_node"), *ros_args({"goal_pose": GOAL_DEG, **params}, remap=remap)]
+    # the harness's stamps are its own clock (2023): the edges' age is read on its joint states
+    argv = [find_executable("servo_node"), *ros_args({"goal_pose": GOAL_DEG, "edge_clock": "joints", **params},
+                                                     remap=remap)]
     return NodeProcess(name, argv, env=ros_env(), log_dir=tmp_path).start()
 
 

@@ -1,0 +1,355 @@
+"""The safety campaign's numbers: bad inputs tried and commands issued on them, faults injected into
+short realtime runs (kill, stop, restart each node and the recorder), with and without a load
+generator on both cores.
+
+    .venv/bin/python benchmarks/faults.py [--fuzz 300] [--skip-runs] [--only NAME]
+
+Part 1 (cores, no ROS): every kind of :mod:`par4_servo.adversarial` input ``--fuzz`` times into the
+servo's control core, random commands into the simulator, random values into the servo's
+parameter schema, random mutations of the parameter file into its loader; counted: inputs tried,
+commands issued (non-zero qdot, or a refused-looking command accepted), exceptions other than the
+documented refusal.
+
+Part 2 (processes, realtime, camera 100 Hz, normal scheduling): sim, vision, servo (watchdog 50 ms)
+and the recorder on their own domain; once the robot moves, one fault; then:
+- watchdog latency: last edges message seen here -> first zero command seen here (vision killed);
+- stale commands: non-zero commands whose frame was older than watchdog + 50 ms when seen here;
+- robot stopped: the sim's joint velocities zero after the fault (the sim's own command_timeout);
+- survived: every process not hit by the fault still running at the end, none died on input;
+- resumed: non-zero commands again after a restart;
+- data lost: recorder SIGKILLed, then ``par4 bag recover``: kill time - last recovered message.
+"load" runs add two busy-looping processes (one per core) from before the nodes start to the end.
+
+Prints Markdown tables and writes benchmarks/results/faults.json with the CPU model and load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import platform
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results" / "faults.json"
+WATCHDOG = 0.05
+GOAL = [0.1, -0.1, -0.85, 20.0]
+
+
+# --- part 1: cores ---------------------------------------------------------------------------------
+def fuzz_cores(n: int, seed: int = 0) -> list[dict[str, Any]]:
+    import yaml
+
+    from par4_description.params import ParamError, default_params_path, load_params
+    from par4_servo.adversarial import KINDS, _nominal, bad_input
+    from par4_servo.config import ConfigError, ServoConfig
+    from par4_servo.control import Controller
+    from par4_servo.goal import goal_from_pose
+    from par4_servo.node_params import SCHEMA, check_value, servo_config
+    from par4_sim.simulation import validate_command
+
+    params = load_params()
+    goal = goal_from_pose(params, params.scenarios["general"])
+    rng = np.random.default_rng(seed)
+    rows = []
+    for kind, (_, must_be_zero) in sorted(KINDS.items()):
+        tried = moved = errors = 0
+        for _ in range(n):
+            seed_k = int(rng.integers(0, 2**63))
+            n_c, n_p, valid, q = bad_input(params, kind, np.random.default_rng(seed_k))
+            tried += 1
+            try:
+                out = Controller(params, ServoConfig(), goal).step(n_c, n_p, valid, q)
+            except Exception:
+                errors += 1
+                continue
+            if must_be_zero:
+                moved += int(out.qdot.any())
+            else:  # one leg flipped: a command that used a flipped edge counts
+                before, _ = _nominal(params, np.random.default_rng(seed_k))
+                moved += int((out.used & ((n_c * before.n_c).sum(-1) < 0)).any() and out.qdot.any())
+        rows.append({"input": f"servo core: {kind}", "tried": tried, "commands": moved, "exceptions": errors})
+    # simulator: random commands (NaN, inf, huge, wrong sizes, beyond the limit)
+    tried = accepted_bad = errors = 0
+    limit = 2.0
+    for _ in range(n * 4):
+        size = int(rng.choice([0, 1, 3, 4, 4, 4, 5, 8]))
+        v = rng.choice([np.nan, np.inf, -np.inf, 1e300, 3.0, -5.0, 0.5], size=size) * rng.uniform(0.5, 1.5, size)
+        tried += 1
+        try:
+            ok = validate_command(v, limit)[0] is not None
+        except Exception:
+            errors += 1
+            continue
+        bad = size != 4 or not np.isfinite(v).all() or np.abs(v).max() > limit
+        accepted_bad += int(ok and bad)
+    rows.append({"input": "sim: joint-velocity commands", "tried": tried, "commands": accepted_bad,
+                 "exceptions": errors})
+    # servo parameters: random values; accepted beyond the hardware limits counts as a failure
+    hw = params.hardware_limits
+    tried = beyond = errors = 0
+    choices = [math.nan, math.inf, -1.0, 0.0, 1e-9, 0.3, 1.0, 10.0, 1e9, 1e308, "x", True, [1.0], None]
+    for _ in range(n * 4):
+        spec = SCHEMA[int(rng.integers(0, len(SCHEMA)))]
+        raw = choices[int(rng.integers(0, len(choices)))]
+        values = {s.name: s.default for s in SCHEMA}
+        tried += 1
+        try:
+            value, err = check_value(spec, raw)
+            if err is not None:
+                continue
+            values[spec.name] = value
+            cfg = servo_config(values, params)
+        except ConfigError:
+            continue
+        except Exception:
+            errors += 1
+            continue
+        beyond += int(cfg.max_joint_velocity > hw.max_joint_velocity
+                      or values["watchdog_timeout"] > hw.max_command_timeout
+                      or cfg.unit_tolerance > hw.max_unit_tolerance or cfg.max_closure_error > hw.max_closure_error)
+    rows.append({"input": "servo parameters (values)", "tried": tried, "commands": beyond, "exceptions": errors})
+    # parameter files: one leaf replaced by a random value, or a key dropped
+    base = yaml.safe_load(default_params_path().read_text())
+    leaves = [(sec, k) for sec, v in base.items() if isinstance(v, dict) for k in v] + [(k, None) for k in base]
+    tried = errors = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "p.yaml"
+        for _ in range(n * 2):
+            doc = yaml.safe_load(default_params_path().read_text())
+            sec, key = leaves[int(rng.integers(0, len(leaves)))]
+            value = [math.nan, -1.0, 0, 1e9, "x", [], [1.0, 2.0], None, {"a": 1}][int(rng.integers(0, 9))]
+            if key is None:
+                doc.pop(sec) if rng.random() < 0.5 else doc.__setitem__(sec, value)
+            else:
+                doc[sec][key] = value
+            path.write_text(yaml.safe_dump(doc))
+            tried += 1
+            try:
+                load_params(path)
+            except ParamError:
+                pass
+            except Exception:
+                errors += 1
+    rows.append({"input": "parameter files (one key broken)", "tried": tried, "commands": None, "exceptions": errors})
+    return rows
+
+
+# --- part 2: processes -----------------------------------------------------------------------------
+class Listener:
+    """servo/status, servo/commands, leg_edges and joint_states with their receive times (wall)."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+
+        from par4_description import names
+        from par4_interfaces.msg import LegEdges, ServoStatus
+
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("par4_faults", context=self.context)
+        qos = QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE)
+        self.lock = threading.Lock()
+        self.status: list[tuple[float, Any]] = []
+        self.commands: list[tuple[float, np.ndarray]] = []
+        self.edges: list[float] = []
+        self.joints: list[tuple[float, np.ndarray]] = []
+        self.node.create_subscription(ServoStatus, names.SERVO_STATUS, lambda m: self._add(self.status, m), qos)
+        self.node.create_subscription(Float64MultiArray, names.SERVO_COMMANDS,
+                                      lambda m: self._add(self.commands, np.array(m.data)), qos)
+        self.node.create_subscription(LegEdges, names.LEG_EDGES, lambda m: self._add(self.edges, None), qos)
+        self.node.create_subscription(JointState, names.JOINT_STATES,
+                                      lambda m: self._add(self.joints, np.array(m.velocity)), qos)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _add(self, where: list, item: Any) -> None:
+        with self.lock:
+            where.append(time.time() if item is None else (time.time(), item))
+
+    def _spin(self) -> None:
+        while self.rclpy.ok(context=self.context):
+            try:
+                self.executor.spin_once(timeout_sec=0.02)
+            except Exception:
+                return
+
+    def moving(self) -> bool:
+        with self.lock:
+            return sum(np.abs(c).max() > 1e-3 for _, c in self.commands[-20:]) >= 10
+
+    def close(self) -> None:
+        self.rclpy.try_shutdown(context=self.context)
+        self.thread.join(timeout=2.0)
+
+
+def _stamp(s: Any) -> float:
+    return s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec
+
+
+def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path) -> dict[str, Any]:
+    """One short realtime run with one fault; see the module docstring for what is measured."""
+    from par4_bag.reader import open_bag
+    from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
+    from par4_bringup.ros_env import free_domain_id, ros_env
+
+    domain = free_domain_id()
+    env = ros_env(domain_id=domain)
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    logs = tmp / name
+    bag = logs / "bag"
+    params = {
+        "servo": {"goal_pose": GOAL, "watchdog_timeout": WATCHDOG},
+        "vision": {},
+        "sim": {"mode": "realtime", "camera_rate": 100.0},
+        "recorder": {"output_dir": str(bag), "include_regex": "^/(camera/image_raw|servo/status|joint_states)$",
+                     "stats_period": 0.0},
+    }
+    exe = {"sim": "sim_node", "vision": "vision_node", "servo": "servo_node", "recorder": "recorder_node"}
+
+    def node(n: str) -> NodeProcess:
+        return NodeProcess(n, [find_executable(exe[n]), *ros_args(params[n])], env, logs)
+
+    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)] if load else []
+    listener = Listener()
+    group = ProcessGroup()
+    row: dict[str, Any] = {"run": name, "fault": fault, "target": target, "load": load}
+    try:
+        for n in ("recorder", "servo", "vision", "sim"):
+            group.add(node(n))
+        if not wait_for(listener.moving, timeout=90.0):
+            row["error"] = "the robot never moved"
+            return row
+        time.sleep(1.0)
+        victim = next(p for p in group.nodes if p.name == target)
+        t_fault = time.time()
+        if fault == "kill":
+            victim.send(signal.SIGKILL)
+        elif fault == "stop":
+            victim.send(signal.SIGSTOP)
+            time.sleep(0.3)
+            victim.send(signal.SIGCONT)
+        time.sleep(1.5)
+        if fault == "kill" and target != "recorder":  # restart it: the loop must resume
+            victim.proc.wait(timeout=5.0)
+            t_restart = time.time()
+            group.add(node(target))
+            row["resumed"] = wait_for(lambda: any(t > t_restart and np.abs(c).max() > 1e-3
+                                                  for t, c in list(listener.commands)), timeout=60.0)
+        time.sleep(0.5)
+        with listener.lock:
+            status, commands = list(listener.status), list(listener.commands)
+            edges, joints = list(listener.edges), list(listener.joints)
+        stale = [t - _stamp(s) for t, s in status if any(s.joint_velocities) and t - _stamp(s) > WATCHDOG + 0.05]
+        row["stale_commands"] = len(stale)
+        row["worst_stale_ms"] = round(max(stale) * 1e3, 1) if stale else 0.0
+        if target == "vision" and fault == "kill":
+            last_edges = max([t for t in edges if t <= t_fault + 0.05], default=t_fault)
+            first_zero = next((t for t, c in commands if t > last_edges and not c.any()), None)
+            row["watchdog_ms"] = None if first_zero is None else round((first_zero - last_edges) * 1e3, 1)
+            still = next((t for t, v in joints if t > last_edges and v.size and not v.any()), None)
+            row["robot_stopped_ms"] = None if still is None else round((still - last_edges) * 1e3, 1)
+        if target in ("servo", "vision") and fault in ("kill", "stop"):
+            zero_v = [t for t, v in joints if t > t_fault and v.size and not v.any()]
+            row["robot_held"] = bool(zero_v)
+        survivors = [p for p in group.nodes if p is not victim and p.proc is not None]
+        row["survived"] = all(p.alive() for p in survivors)
+        if target == "recorder":
+            victim.proc.wait(timeout=5.0)
+            p = subprocess.run([sys.executable, "-m", "par4_bringup.cli", "bag", "recover", str(bag)],
+                               capture_output=True, text=True, timeout=120)
+            row["recover_exit"] = p.returncode
+            if p.returncode == 0:
+                b = open_bag(bag)
+                last = max(m.log_time for m in b.messages()) * 1e-9
+                row["data_lost_ms"] = round((t_fault - last) * 1e3, 1)
+                row["messages_kept"] = b.message_count
+        return row
+    finally:
+        group.stop(timeout=8.0)
+        listener.close()
+        for b in burners:
+            b.kill()
+            b.wait()
+        subprocess.run([find_executable("fastdds"), "shm", "clean"], capture_output=True, timeout=30)
+
+
+RUNS = [  # name, fault, target, load
+    ("vision-kill", "kill", "vision", False),
+    ("vision-kill-load", "kill", "vision", True),
+    ("vision-stop", "stop", "vision", False),
+    ("vision-stop-load", "stop", "vision", True),
+    ("servo-kill", "kill", "servo", False),
+    ("sim-stop", "stop", "sim", False),
+    ("sim-kill", "kill", "sim", False),
+    ("recorder-kill-load", "kill", "recorder", True),
+]
+
+
+def _machine() -> dict[str, Any]:
+    model = ""
+    with contextlib.suppress(StopIteration, OSError):
+        model = next(line.split(":", 1)[1].strip() for line in subprocess.run(
+            ["lscpu"], capture_output=True, text=True).stdout.splitlines() if line.startswith("Model name"))
+    return {"cpu": model or platform.processor(), "cpus": os.cpu_count(), "load_avg": list(os.getloadavg()),
+            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--fuzz", type=int, default=300, help="inputs per kind (part 1)")
+    ap.add_argument("--skip-runs", action="store_true", help="part 1 only")
+    ap.add_argument("--only", default="", help="run only the part-2 runs whose name contains this")
+    args = ap.parse_args()
+    result: dict[str, Any] = {"machine_before": _machine()}
+    t0 = time.monotonic()
+    result["fuzz"] = fuzz_cores(args.fuzz)
+    result["fuzz_seconds"] = round(time.monotonic() - t0, 1)
+    print("| input | tried | commands issued | exceptions |\n|---|---:|---:|---:|")
+    for r in result["fuzz"]:
+        issued = "-" if r["commands"] is None else r["commands"]
+        print(f"| {r['input']} | {r['tried']} | {issued} | {r['exceptions']} |")
+    runs = []
+    if not args.skip_runs:
+        with tempfile.TemporaryDirectory() as tmp:
+            for name, fault, target, load in RUNS:
+                if args.only and args.only not in name:
+                    continue
+                row = run_fault(name, fault, target, load, Path(tmp))
+                row["load_avg_after"] = list(os.getloadavg())
+                print(json.dumps(row), flush=True)
+                runs.append(row)
+    result["runs"] = runs
+    result["machine_after"] = _machine()
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(result, indent=2))
+    if runs:
+        keys = ["run", "survived", "stale_commands", "watchdog_ms", "robot_stopped_ms", "robot_held", "resumed",
+                "data_lost_ms", "error"]
+        print("\n| " + " | ".join(keys) + " |\n|" + "---|" * len(keys))
+        for r in runs:
+            print("| " + " | ".join(str(r.get(k, "")) for k in keys) + " |")
+    print(f"\nwritten {RESULTS.relative_to(ROOT)}")
+
+
+if __name__ == "__main__":
+    main()
