@@ -7,6 +7,8 @@ import importlib.util
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
 
@@ -98,3 +100,34 @@ def test_locked_safety_parameters_and_out_of_bounds_start(ros, tmp_path):
     bad = start_servo(tmp_path, name="beyond", namespace="/beyond", max_joint_velocity=10.0)
     assert wait_for(lambda: not bad.alive(), 20.0)
     assert bad.returncode() == 2 and "hardware_limits.max_joint_velocity" in bad.log_text(), bad.log_text()
+
+
+@pytest.fixture(scope="module")
+def fuzzed(ros, tmp_path_factory):
+    proc, t = _servo(tmp_path_factory.mktemp("fuzz"), "fuzzed")
+    try:
+        yield t
+    finally:
+        t.node.destroy_node()
+        assert proc.stop() == 0, proc.log_text()  # it survived every input
+
+
+def _kinds():
+    from par4_servo.adversarial import KINDS
+
+    return sorted(k for k, (_, zero) in KINDS.items() if zero and k != "wrong_shapes")  # a message has 8 x 3
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(kind=st.sampled_from(_kinds()), seed=st.integers(0, 2**32 - 1))
+def test_adversarial_messages_into_a_running_servo_never_command(fuzzed, kind, seed):
+    import numpy as np
+
+    from par4_description import load_params
+    from par4_servo.adversarial import bad_input
+
+    n_c, n_p, valid, q = bad_input(load_params(), kind, np.random.default_rng(seed))
+    if np.shape(q) != (4,):
+        return
+    s = fuzzed.cycle(q=q, n_c=n_c, n_p=n_p, valid=valid)
+    assert s.state != S.STATE_SERVOING and not any(s.joint_velocities), (kind, s.reason)
