@@ -12,8 +12,10 @@ documented refusal.
 
 Part 2 (processes, realtime, camera 100 Hz, normal scheduling): sim, vision, servo (watchdog 50 ms)
 and the recorder on their own domain; once the robot moves, one fault; then:
-- watchdog latency: last edges message seen here -> first zero command seen here (vision killed);
-- stale commands: non-zero commands whose frame was older than watchdog + 50 ms when seen here;
+- watchdog latency: last edges message sent by the vision -> first zero command sent by the servo
+  (vision killed), on the DDS source timestamps (the publishers' wall clock, not this process's);
+- stale commands: non-zero commands whose frame was older than watchdog + 50 ms when the servo sent
+  them;
 - robot stopped: the sim's joint velocities zero after the fault (the sim's own command_timeout);
 - survived: every process not hit by the fault still running at the end, none died on input;
 - resumed: non-zero commands again after a restart;
@@ -170,20 +172,23 @@ class Listener:
         self.commands: list[tuple[float, np.ndarray]] = []
         self.edges: list[float] = []
         self.joints: list[tuple[float, np.ndarray]] = []
-        self.node.create_subscription(ServoStatus, names.SERVO_STATUS, lambda m: self._add(self.status, m), qos)
+        self.node.create_subscription(ServoStatus, names.SERVO_STATUS, lambda m, i: self._add(self.status, m, i), qos)
         self.node.create_subscription(Float64MultiArray, names.SERVO_COMMANDS,
-                                      lambda m: self._add(self.commands, np.array(m.data)), qos)
-        self.node.create_subscription(LegEdges, names.LEG_EDGES, lambda m: self._add(self.edges, None), qos)
+                                      lambda m, i: self._add(self.commands, np.array(m.data), i), qos)
+        self.node.create_subscription(LegEdges, names.LEG_EDGES, lambda m, i: self._add(self.edges, None, i), qos)
         self.node.create_subscription(JointState, names.JOINT_STATES,
-                                      lambda m: self._add(self.joints, np.array(m.velocity)), qos)
+                                      lambda m, i: self._add(self.joints, np.array(m.velocity), i), qos)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
 
-    def _add(self, where: list, item: Any) -> None:
+    def _add(self, where: list, item: Any, info: Any) -> None:
+        """Times are the publishers' send times (DDS source timestamps, the host's wall clock), not
+        this process's: its own delays under load are not measured."""
+        t = (info.get("source_timestamp") or time.time_ns()) * 1e-9
         with self.lock:
-            where.append(time.time() if item is None else (time.time(), item))
+            where.append(t if item is None else (t, item))
 
     def _spin(self) -> None:
         while self.rclpy.ok(context=self.context):
@@ -205,7 +210,7 @@ def _stamp(s: Any) -> float:
     return s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec
 
 
-def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path) -> dict[str, Any]:
+def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int = 0) -> dict[str, Any]:
     """One short realtime run with one fault; see the module docstring for what is measured."""
     from par4_bag.reader import open_bag
     from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
@@ -225,19 +230,31 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path) -> dict
                      "stats_period": 0.0},
     }
     exe = {"sim": "sim_node", "vision": "vision_node", "servo": "servo_node", "recorder": "recorder_node"}
+    if rt:  # as `par4 demo --mode realtime` does: the loop nodes at SCHED_FIFO, the recorder not
+        for n in ("sim", "vision", "servo"):
+            params[n]["realtime_priority"] = rt
 
     def node(n: str) -> NodeProcess:
         return NodeProcess(n, [find_executable(exe[n]), *ros_args(params[n])], env, logs)
 
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)] if load else []
+    if rt:  # the measuring process at the loop's priority too, or its own delays would be measured;
+        # reset on fork: the processes it starts get normal scheduling (the nodes set their own)
+        with contextlib.suppress(PermissionError, AttributeError, OSError):
+            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(rt))
     listener = Listener()
     group = ProcessGroup()
-    row: dict[str, Any] = {"run": name, "fault": fault, "target": target, "load": load}
+    row: dict[str, Any] = {"run": name, "fault": fault, "target": target, "load": load, "rt_priority": rt}
     try:
         for n in ("recorder", "servo", "vision", "sim"):
             group.add(node(n))
-        if not wait_for(listener.moving, timeout=90.0):
-            row["error"] = "the robot never moved"
+        if target == "recorder":  # its loss does not need a moving robot: data on disk is enough
+            mcap = bag / "bag_0.mcap"
+            ready = wait_for(lambda: mcap.exists() and mcap.stat().st_size > 200_000, timeout=90.0)
+        else:
+            ready = wait_for(listener.moving, timeout=90.0)
+        if not ready:
+            row["error"] = "the robot never moved" if target != "recorder" else "no data recorded"
             return row
         time.sleep(1.0)
         victim = next(p for p in group.nodes if p.name == target)
@@ -290,7 +307,53 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path) -> dict
         for b in burners:
             b.kill()
             b.wait()
+        with contextlib.suppress(PermissionError, AttributeError, OSError):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
         subprocess.run([find_executable("fastdds"), "shm", "clean"], capture_output=True, timeout=30)
+
+
+def recorder_kill_tries(n: int, tmp: Path, flush_period: float = 0.2) -> list[float]:
+    """``n`` times: the recorder on the synthetic run (images 320x240 at 250 Hz, joints, status) with
+    two busy loops, SIGKILLed after 1.5 s, ``par4 bag recover``: -> kill time - last message [s]."""
+    from par4_bag.reader import open_bag
+    from par4_bringup.processes import NodeProcess, find_executable, ros_args, wait_for
+    from par4_bringup.ros_env import free_domain_id, ros_env
+
+    losses = []
+    for k in range(n):
+        env = ros_env(domain_id=free_domain_id())
+        d = tmp / f"rec{k}"
+        bag = d / "bag"
+        params = {"output_dir": str(bag), "include_regex": "^/(camera/image_raw|servo/status|joint_states)$",
+                  "stats_period": 0.0, "flush_period": flush_period}
+        burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+        rec = NodeProcess("recorder", [find_executable("recorder_node"), *ros_args(params)], env, d).start()
+        pub = NodeProcess("publisher", [sys.executable, "-m", "par4_bag.synthetic", "--frames", "3000", "--rate",
+                                        "250", "--wait-for", "image,status"], env, d).start()
+        try:
+            mcap = bag / "bag_0.mcap"
+            if not wait_for(lambda mcap=mcap: mcap.exists() and mcap.stat().st_size > 50_000, 60):
+                losses.append(math.nan)
+                continue
+            time.sleep(1.5)
+            rec.send(signal.SIGKILL)
+            killed = time.time_ns()
+            wait_for(lambda rec=rec: not rec.alive(), 10)
+        finally:
+            for b in burners:
+                b.kill()
+                b.wait()
+            pub.stop()
+            rec.stop()
+        p = subprocess.run([sys.executable, "-m", "par4_bringup.cli", "bag", "recover", str(bag)],
+                           capture_output=True, text=True, timeout=120)
+        if p.returncode != 0:
+            losses.append(math.nan)
+            continue
+        last = max(m.log_time for m in open_bag(bag).messages())
+        losses.append((killed - last) * 1e-9)
+        print(f"recorder SIGKILL {k + 1}/{n}: last message {losses[-1] * 1e3:.0f} ms before the kill", flush=True)
+    return losses
 
 
 RUNS = [  # name, fault, target, load
@@ -319,6 +382,8 @@ def main() -> None:
     ap.add_argument("--fuzz", type=int, default=300, help="inputs per kind (part 1)")
     ap.add_argument("--skip-runs", action="store_true", help="part 1 only")
     ap.add_argument("--only", default="", help="run only the part-2 runs whose name contains this")
+    ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of sim, vision, servo (0: normal)")
+    ap.add_argument("--recorder-kills", type=int, default=10, help="recorder SIGKILL tries under load (0: none)")
     args = ap.parse_args()
     result: dict[str, Any] = {"machine_before": _machine()}
     t0 = time.monotonic()
@@ -334,21 +399,33 @@ def main() -> None:
             for name, fault, target, load in RUNS:
                 if args.only and args.only not in name:
                     continue
-                row = run_fault(name, fault, target, load, Path(tmp))
+                row = run_fault(name, fault, target, load, Path(tmp), args.rt_priority)
                 row["load_avg_after"] = list(os.getloadavg())
                 print(json.dumps(row), flush=True)
                 runs.append(row)
     result["runs"] = runs
+    if args.recorder_kills and not args.skip_runs:
+        with tempfile.TemporaryDirectory() as tmp:
+            losses = recorder_kill_tries(args.recorder_kills, Path(tmp))
+        ok = [x for x in losses if math.isfinite(x)]
+        result["recorder_kills"] = {"flush_period": 0.2, "losses_ms": [round(x * 1e3, 1) for x in losses],
+                                    "within_flush_period": sum(x <= 0.2 for x in ok), "tries": len(losses),
+                                    "load_avg": list(os.getloadavg())}
+        print(f"recorder SIGKILL under load: within 0.2 s in {result['recorder_kills']['within_flush_period']} of "
+              f"{len(losses)}, losses {result['recorder_kills']['losses_ms']} ms")
     result["machine_after"] = _machine()
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=2))
+    out = RESULTS if not args.rt_priority else RESULTS.with_name(f"faults_rt{args.rt_priority}.json")
+    if args.only:
+        out = out.with_name(out.stem + f"_{args.only}.json")
+    out.write_text(json.dumps(result, indent=2))
     if runs:
         keys = ["run", "survived", "stale_commands", "watchdog_ms", "robot_stopped_ms", "robot_held", "resumed",
                 "data_lost_ms", "error"]
         print("\n| " + " | ".join(keys) + " |\n|" + "---|" * len(keys))
         for r in runs:
             print("| " + " | ".join(str(r.get(k, "")) for k in keys) + " |")
-    print(f"\nwritten {RESULTS.relative_to(ROOT)}")
+    print(f"\nwritten {out.relative_to(ROOT)}")
 
 
 if __name__ == "__main__":
