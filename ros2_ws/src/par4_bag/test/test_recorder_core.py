@@ -79,3 +79,25 @@ def test_par4_preset_topics_parse():
     assert topics["/robot1/servo/desired_joints"] == "sensor_msgs/msg/JointState"
     assert len(topics) == 11
     assert validate({"topics": par4_topics()})["topics"] == par4_topics()
+
+
+def test_a_write_failure_stops_writing_says_so_and_counts_the_rest(tmp_path):
+    """A full disk: the writer's error is kept and reported once; later messages are counted as lost."""
+    import errno
+    import time
+
+    writer = BagWriter(tmp_path / "b")
+    errors = []
+    rec = Recorder(writer, flush_period=0.05, on_error=errors.append)
+
+    def full(*_args, **_kw):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    writer.write = full
+    sink = rec.add_topic("/chatter", definition("std_msgs/msg/String"))
+    now = time.time_ns()
+    sink(b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00", info(1, now))
+    assert wait_for(lambda: rec.error is not None, 5.0)
+    sink(b"\x00\x01\x00\x00\x02\x00\x00\x00b\x00", info(2, now + 1))
+    assert len(errors) == 1 and "No space left" in str(errors[0])
+    assert rec.counts()["/chatter"]["overflow"] == 1 and rec.drops() == 1
