@@ -312,7 +312,7 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
         subprocess.run([find_executable("fastdds"), "shm", "clean"], capture_output=True, timeout=30)
 
 
-def recorder_kill_tries(n: int, tmp: Path, flush_period: float = 0.2) -> list[float]:
+def recorder_kill_tries(n: int, tmp: Path, flush_period: float = 0.2, rt: int = 0) -> list[float]:
     """``n`` times: the recorder on the synthetic run (images 320x240 at 250 Hz, joints, status) with
     two busy loops, SIGKILLed after 1.5 s, ``par4 bag recover``: -> kill time - last message [s]."""
     from par4_bag.reader import open_bag
@@ -325,7 +325,7 @@ def recorder_kill_tries(n: int, tmp: Path, flush_period: float = 0.2) -> list[fl
         d = tmp / f"rec{k}"
         bag = d / "bag"
         params = {"output_dir": str(bag), "include_regex": "^/(camera/image_raw|servo/status|joint_states)$",
-                  "stats_period": 0.0, "flush_period": flush_period}
+                  "stats_period": 0.0, "flush_period": flush_period, "realtime_priority": rt}
         burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
         rec = NodeProcess("recorder", [find_executable("recorder_node"), *ros_args(params)], env, d).start()
         pub = NodeProcess("publisher", [sys.executable, "-m", "par4_bag.synthetic", "--frames", "3000", "--rate",
@@ -384,6 +384,7 @@ def main() -> None:
     ap.add_argument("--only", default="", help="run only the part-2 runs whose name contains this")
     ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of sim, vision, servo (0: normal)")
     ap.add_argument("--recorder-kills", type=int, default=10, help="recorder SIGKILL tries under load (0: none)")
+    ap.add_argument("--recorder-rt", type=int, default=0, help="the recorder's SCHED_FIFO priority in those tries")
     args = ap.parse_args()
     result: dict[str, Any] = {"machine_before": _machine()}
     t0 = time.monotonic()
@@ -406,9 +407,10 @@ def main() -> None:
     result["runs"] = runs
     if args.recorder_kills and not args.skip_runs:
         with tempfile.TemporaryDirectory() as tmp:
-            losses = recorder_kill_tries(args.recorder_kills, Path(tmp))
+            losses = recorder_kill_tries(args.recorder_kills, Path(tmp), rt=args.recorder_rt)
         ok = [x for x in losses if math.isfinite(x)]
-        result["recorder_kills"] = {"flush_period": 0.2, "losses_ms": [round(x * 1e3, 1) for x in losses],
+        result["recorder_kills"] = {"flush_period": 0.2, "recorder_rt_priority": args.recorder_rt,
+                                    "losses_ms": [round(x * 1e3, 1) for x in losses],
                                     "within_flush_period": sum(x <= 0.2 for x in ok), "tries": len(losses),
                                     "load_avg": list(os.getloadavg())}
         print(f"recorder SIGKILL under load: within 0.2 s in {result['recorder_kills']['within_flush_period']} of "
@@ -416,8 +418,10 @@ def main() -> None:
     result["machine_after"] = _machine()
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     out = RESULTS if not args.rt_priority else RESULTS.with_name(f"faults_rt{args.rt_priority}.json")
+    if args.recorder_rt:
+        out = out.with_name(out.stem + f"_recorder_rt{args.recorder_rt}.json")
     if args.only:
-        out = out.with_name(out.stem + f"_{args.only}.json")
+        out = out.with_name(out.stem + f"_{args.only}.json") if args.only != "none" else out
     out.write_text(json.dumps(result, indent=2))
     if runs:
         keys = ["run", "survived", "stale_commands", "watchdog_ms", "robot_stopped_ms", "robot_held", "resumed",

@@ -40,7 +40,7 @@ from par4_bag.mcap_writer import BagWriteError, BagWriter
 from par4_bag.recorder import Recorder, TopicSink
 from par4_bag.recorder_params import SCHEMA, RecorderParamError, parse_custom_data, parse_topics, validate
 from par4_description.param_guard import install_parameter_guard
-from par4_description.ros_main import freeze_startup_objects
+from par4_description.ros_main import declare_realtime_priority, freeze_startup_objects, realtime_priority
 from par4_description.ros_spin import DirectSpinner
 
 
@@ -96,6 +96,9 @@ class RecorderNode(Node):
             self.declare_parameter(spec.name, spec.default, ParameterDescriptor(description=spec.description,
                                                                                read_only=True))
         install_parameter_guard(self)  # NOT_SET refused (rclpy would undeclare a parameter)
+        # SCHED_FIFO below the loop's (e.g. 5 under a loop at 10) keeps what a SIGKILL can lose within
+        # flush_period on a loaded machine: at normal scheduling a starved recorder receives late.
+        declare_realtime_priority(self)
         self.cfg = validate({s.name: self.get_parameter(s.name).value for s in SCHEMA})
         custom = parse_custom_data(self.cfg["custom_data"])
         custom.update(self._model_custom_data())
@@ -260,6 +263,7 @@ def main(args: list[str] | None = None) -> int:
     code = 0
     try:
         node = RecorderNode()
+        realtime_priority(node)
         freeze_startup_objects()
         spinner = DirectSpinner(node)  # ~2000 messages/s in a 250 Hz demo: no per-message executor set-up
         while stop.signum is None and rclpy.ok() and node.recorder.error is None:
