@@ -53,10 +53,12 @@ def main() -> None:
     print("### Robot and camera (`par4_description/config/par4.yaml`, every node; `-p key:=value` overrides)\n")
     print(table([(f"`{k}`", v) for k, v in flatten({k: v for k, v in raw.items() if k != "scenarios"}).items()],
                 ("key", "nominal")))
-    print("\n### Every loop node (`sim_node`, `vision_node`, `servo_node`)\n")
+    print("\n### Every loop node (`sim_node`, `vision_node`, `servo_node`) and `recorder_node`\n")
     print(table([(f"`{REALTIME_PRIORITY}`", 0, "SCHED_FIFO priority 1-99 of the node's process once started, "
-                  "middleware threads included (0 = normal scheduling; `par4 demo --mode realtime`: 10; "
-                  "without the permission the node logs why and keeps normal scheduling)")],
+                  "middleware threads included (0 = normal scheduling; `par4 demo --mode realtime`: 10 for the "
+                  "loop nodes, 0 for the recorder; a recorder below the loop keeps its SIGKILL loss within "
+                  "flush_period on a loaded machine; without the permission the node logs why and keeps "
+                  "normal scheduling)")],
                 ("parameter", "default", "meaning")))
     for title, specs in [
         ("sim_node", sim_params.SCHEMA),

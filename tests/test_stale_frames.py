@@ -81,7 +81,12 @@ def test_vision_stopped_300_ms_gives_no_command_from_old_frames(tmp_path):
         vision.send(signal.SIGSTOP)
         time.sleep(0.3)
         vision.send(signal.SIGCONT)
-        time.sleep(1.5)
+
+        def resumed() -> bool:  # after the old frames: commands again (on a loaded machine, a while)
+            with listener.lock:
+                return any(any(s.joint_velocities) for t, s in listener.got if t > t_stop + 0.5)
+
+        moved_again = wait_for(resumed, timeout=30.0)
         with listener.lock:
             got = list(listener.got)
         # The frames stamped while the vision was stopped were answered late, and refused.
@@ -95,7 +100,7 @@ def test_vision_stopped_300_ms_gives_no_command_from_old_frames(tmp_path):
         late_moves = [(round(_age(t, s) * 1e3, 1), s.reason) for t, s in got
                       if any(s.joint_velocities) and _age(t, s) > watchdog + 0.05]
         assert not late_moves, late_moves[:5]
-        assert any(any(s.joint_velocities) for t, s in got if t > t_stop + 0.5), "the loop did not resume"
+        assert moved_again, "the loop did not resume"
     finally:
         group.stop(timeout=8.0)
         listener.close()
