@@ -21,7 +21,7 @@ TOPICS = [
      "q1..q4 encoder reading [rad] (true q - joint_offsets), velocity [rad/s]"),
     (names.IMAGE, "sensor_msgs/Image", "sim", "vision", "mono8 640x480 camera image"),
     (names.CAMERA_INFO, "sensor_msgs/CameraInfo", "sim", "vision",
-     "K and plumb_bob D of the world, same stamp as the image"),
+     "K and plumb_bob D of the model (the calibration a driver publishes), same stamp as the image"),
     (names.GROUND_TRUTH_POSE, "geometry_msgs/PoseStamped", "sim", "demo, report", "true C4 pose, theta as yaw"),
     (names.ROBOT_MARKERS, "visualization_msgs/MarkerArray", "sim", "Foxglove, RViz", "arms, 8 legs, nacelle, camera"),
     (names.LEG_EDGES, "par4_interfaces/LegEdges", "vision", "servo", "8 edges, stamped with their image"),
@@ -62,10 +62,12 @@ def main() -> None:
     print("### Robot and camera (`par4_description/config/par4.yaml`, every node; `-p key:=value` overrides)\n")
     print(table([(f"`{k}`", v) for k, v in flatten({k: v for k, v in raw.items() if k != "scenarios"}).items()],
                 ("key", "nominal")))
-    print("\n### Every loop node (`sim_node`, `vision_node`, `servo_node`)\n")
+    print("\n### Every loop node (`sim_node`, `vision_node`, `servo_node`) and `recorder_node`\n")
     print(table([(f"`{REALTIME_PRIORITY}`", 0, "SCHED_FIFO priority 1-99 of the node's process once started, "
-                  "middleware threads included (0 = normal scheduling; `par4 demo --mode realtime`: 10; "
-                  "without the permission the node logs why and keeps normal scheduling)")],
+                  "middleware threads included (0 = normal scheduling; `par4 demo --mode realtime`: 10 for the "
+                  "loop nodes, 0 for the recorder; a recorder below the loop keeps its SIGKILL loss within "
+                  "flush_period on a loaded machine; without the permission the node logs why and keeps "
+                  "normal scheduling)")],
                 ("parameter", "default", "meaning")))
     for title, specs in [
         ("sim_node", sim_params.SCHEMA),

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from par4_bag.recorder_params import par4_topics
+from par4_bringup.demo_args import check_demo_config, make_run_dir
 from par4_bringup.node_logs import loop_lost, loop_skipped, node_log_counts
 from par4_bringup.outcome_watch import REACHED, OutcomeWatch
 from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, ros_args
@@ -194,6 +195,8 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
             # Lockstep: the simulator waits for each answer, so edges may come > 50 ms apart in wall
             # time while the robot is still; the watchdog then only needs to catch a dead vision.
             **({"watchdog_timeout": 0.5} if config.mode == "lockstep" else {}),
+            # lockstep stamps are the sim's clock (start + simulated time), behind the wall clock
+            **({"edge_clock": "joints"} if config.mode == "lockstep" else {}),
         },
         "recorder": {
             **common,
@@ -290,8 +293,8 @@ def run_demo(config: DemoConfig) -> DemoResult:
     goal = resolve_goal(params, config)
     name = config.scenario if config.goal is None else "custom"
     teach = _check_world_options(config)
-    run_dir = Path(config.output) / f"{time.strftime('%Y%m%d-%H%M%S')}-{name}-{config.mode}"
-    run_dir.mkdir(parents=True, exist_ok=False)
+    check_demo_config(config, params, start, goal)  # before any folder or process
+    run_dir = make_run_dir(config.output, name, config.mode)
     logs, bag = run_dir / "logs", run_dir / "bag"
     shutil.copyfile(params.source, run_dir / "par4.yaml")
     world_path = _world_into(config, params, run_dir)
@@ -299,19 +302,20 @@ def run_demo(config: DemoConfig) -> DemoResult:
     env = ros_env(domain_id=domain)
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
                                            "FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")})
-    if not 0 <= config.rt_priority <= 99:
-        raise ValueError(f"rt priority must be in [0, 99], got {config.rt_priority}")
-    if config.goal_source not in ("model", "image"):
-        raise ValueError(f"goal source must be 'model' or 'image', got '{config.goal_source}'")
     say = (lambda *a: None) if config.quiet else (lambda *a: print(*a, flush=True))
     goal_file = None
     world_goal = goal  # where the robot stood when taught, in the world: what the final error is against
-    if config.goal_source == "image" and teach is None:
-        goal_file = teach_goal(params, goal, config.noise, run_dir / "goal_edges.yaml")
-    elif config.goal_source == "image":
-        say(f"teaching in the world ({teach}): the world robot at the goal, the servo's capture_goal...")
-        taught = teach_through_nodes(config, params, world_path, goal, teach, run_dir, env, say)
-        goal_file, world_goal = taught.goal_file, taught.pose
+    if config.goal_source == "image":
+        try:
+            if teach is None:
+                goal_file = teach_goal(params, goal, config.noise, run_dir / "goal_edges.yaml")
+            else:
+                say(f"teaching in the world ({teach}): the world robot at the goal, the servo's capture_goal...")
+                taught = teach_through_nodes(config, params, world_path, goal, teach, run_dir, env, say)
+                goal_file, world_goal = taught.goal_file, taught.pose
+        except ValueError:
+            shutil.rmtree(run_dir, ignore_errors=True)  # the run did not start: leave nothing behind
+            raise
     nodes = node_parameters(config, params, start, goal, bag, goal_file)
     if world_path is not None:
         nodes["sim"]["world_file"] = str(world_path)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -22,6 +22,9 @@ from typing import Any
 
 import numpy as np
 import yaml
+
+from par4_description.hardware_limits import DEFAULTS as HARDWARE_DEFAULTS
+from par4_description.hardware_limits import HardwareLimits
 
 __all__ = [
     "ParamError",
@@ -301,6 +304,7 @@ class Par4Params:
     start_pose: np.ndarray
     scenarios: dict[str, np.ndarray] = field(default_factory=dict)
     source: Path | None = None
+    hardware_limits: HardwareLimits = field(default_factory=HardwareLimits)
     joint_offsets: np.ndarray = field(default_factory=lambda: _readonly(np.zeros(4)))
 
     # The encoder convention, stated once: the true joint angle is the reading plus the offset,
@@ -458,6 +462,7 @@ _SCHEMA: dict[str, Any] = {
     },
     "start_pose": _vector(4),
     "scenarios": _scenarios,
+    "hardware_limits": {k: _Optional(_positive, v) for k, v in HARDWARE_DEFAULTS.items()},  # section optional
 }
 
 
@@ -473,6 +478,9 @@ def _check(schema: Mapping[str, Any], raw: Any, prefix: str) -> dict[str, Any]:
         if k not in raw:
             if isinstance(sub, _Optional):
                 out[k] = sub(sub.default, f"{prefix}{k}")
+                continue
+            if isinstance(sub, dict) and all(isinstance(v, _Optional) for v in sub.values()):
+                out[k] = _check(sub, {}, f"{prefix}{k}.")  # a section of optional keys may be absent
                 continue
             raise ParamError(f"{prefix}{k}", "missing key")
         if isinstance(sub, dict):
@@ -561,6 +569,7 @@ def _build(checked: dict[str, Any], source: Path | None) -> Par4Params:
         scenarios={name: pose(v) for name, v in checked["scenarios"].items()},
         source=source,
         joint_offsets=_readonly(np.radians(np.array(checked["joint_offsets_deg"]))),
+        hardware_limits=HardwareLimits(**checked["hardware_limits"]),
     )
     _check_closure(params)
     return params
@@ -617,7 +626,13 @@ def load_params(path: str | Path | None = None, overrides: Mapping[str, Any] | N
         raise ParamError("<top level>", f"{p}: expected a mapping, got {type(raw).__name__}")
     if overrides:
         _apply_overrides(raw, overrides)
-    return _build(_check(_SCHEMA, raw, ""), p.resolve())
+    params = _build(_check(_SCHEMA, raw, ""), p.resolve())
+    from par4_description.camera_check import camera_problem  # geometry imports this module
+
+    problem = camera_problem(params)
+    if problem is not None:
+        raise ParamError(*problem)
+    return params
 
 
 def params_from_dict(raw: Mapping[str, Any], source: Path | None = None) -> Par4Params:
@@ -672,6 +687,7 @@ def params_to_dict(p: Par4Params) -> dict[str, Any]:
         },
         "start_pose": pose(p.start_pose),
         "scenarios": {name: pose(v) for name, v in p.scenarios.items()},
+        "hardware_limits": asdict(p.hardware_limits),
     }
 
 

@@ -4,8 +4,9 @@ Publishes joint_states, camera/image_raw + camera/camera_info (same stamp), grou
 robot_markers; takes servo/commands (realtime) or servo/status (lockstep, see
 docs/CONTRIBUTING-helpers.md). Parameters: :mod:`par4_sim.node_params` and the model file keys.
 The robot and camera simulated are the world (``world_file``, default the model): the images, the
-joint states (encoder readings q - dq, :meth:`par4_description.params.Par4Params.encoders_from_joints`),
-camera_info (K and plumb_bob D) and the ground truth are the world's.
+joint states (encoder readings q - dq, :meth:`par4_description.params.Par4Params.encoders_from_joints`)
+and the ground truth are the world's; camera_info (K and plumb_bob D) is the model's camera, the
+calibration a camera driver would publish.
 
 Publish path (sized for a 500 Hz camera): every outgoing message is built once and updated in place;
 the image goes out as its CDR bytes (:mod:`par4_description.image_cdr`, ``Publisher.publish(bytes)``):
@@ -41,6 +42,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from par4_description import names
 from par4_description.image_cdr import STAMP_OFFSET, encode_image_prefix
 from par4_description.node_params import declare_model_parameters
+from par4_description.param_guard import unset_or_locked
 from par4_description.ros_main import (
     declare_realtime_priority,
     freeze_startup_objects,
@@ -94,16 +96,23 @@ class SimNode(Node):
             except Exception as exc:  # rclpy's InvalidParameterTypeException: 250 given for a double...
                 raise ValueError(f"{spec.name}: invalid value ({exc})") from None
         self.cfg = node_params.sim_config_from(values)
-        # The world (robot and camera simulated): everything this node simulates, renders and
-        # publishes comes from it; the model file is the world when no world_file is given.
-        self.params = node_params.load_world(self.cfg, self.params)
+        beyond = node_params.hardware_problem(self.cfg, self.params)
+        if beyond is not None:
+            raise ValueError(beyond)
+        self._locked = node_params.SAFETY if self.cfg.lock_safety_parameters else ()
+        # The world (robot and camera simulated): what this node simulates, renders, reports by its
+        # encoders and gives as ground truth comes from it; the model file is the world when no
+        # world_file is given. camera_info is the model's camera: the calibration a camera driver
+        # publishes, so intrinsics or a lens the model lacks are calibration errors like the others.
+        self.model = self.params
+        self.params = node_params.load_world(self.cfg, self.model)
         self._peers_since: float | None = None  # lockstep: when the peers were first all present
         self.add_on_set_parameters_callback(self._on_set_parameters)
         X0 = node_params.initial_pose(self.cfg, self.params)
         self.lockstep_mode = self.cfg.mode == "lockstep"
         self.sim = Simulation(self.params, X0, self._sim_config())
         self.renderer = Renderer(self.params, self._render_options(), image=self.cfg.image)
-        cam = self.params.camera
+        cam = self.model.camera
         self.camera_info = CameraInfo(
             width=cam.width,
             height=cam.height,
@@ -114,6 +123,7 @@ class SimNode(Node):
             p=[cam.fx, 0.0, cam.cx, 0.0, 0.0, cam.fy, cam.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
         )
         self.camera_info.header.frame_id = names.CAMERA_FRAME
+        cam = self.params.camera  # the world's sensor makes the image
         prefix = encode_image_prefix(names.CAMERA_FRAME, cam.height, cam.width, "mono8", cam.width)
         self._image_cdr = bytearray(prefix + bytes(cam.width * cam.height))  # a whole CDR sensor_msgs/Image
         self._image_bytes = bytes(self._image_cdr)  # the last one published (lockstep offers it again)
@@ -198,6 +208,9 @@ class SimNode(Node):
         )
 
     def _on_set_parameters(self, params) -> SetParametersResult:
+        refused = unset_or_locked(params, self._locked)
+        if refused is not None:
+            return SetParametersResult(successful=False, reason=refused)
         changed = {}
         for p in params:
             if p.name in {s.name for s in node_params.SCHEMA}:
@@ -211,6 +224,9 @@ class SimNode(Node):
             new = node_params.sim_config_from({**self.cfg.__dict__, **changed})
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        beyond = node_params.hardware_problem(new, self.params)
+        if beyond is not None:
+            return SetParametersResult(successful=False, reason=beyond)
         with self._lock:
             self.cfg = new
             o = self.renderer.options
@@ -565,6 +581,9 @@ def main(args: list[str] | None = None) -> None:
             + f", {node.frames_skipped} frames skipped",
             flush=True,
         )
+        if node.sim.refused:
+            print(f"[par4_sim] refused {node.sim.refused} commands (NaN, wrong size or beyond velocity_limit): "
+                  "zero velocity each time", flush=True)
         node.destroy_node()
         rclpy.try_shutdown()
 

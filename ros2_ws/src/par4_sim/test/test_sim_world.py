@@ -34,11 +34,12 @@ def test_the_sim_simulates_the_world(tmp_path, probe):
     # joint states: the encoder readings of the world's joints, q_read = q - dq
     np.testing.assert_allclose(joints[-1][1], q_true - world.joint_offsets, atol=1e-12)
     assert np.abs(q_true - igm(MODEL.robot, X0)).max() > 1e-3  # (the model's IGM would be another q)
-    # camera_info: the world's K and plumb_bob D
+    # camera_info: the model's K and plumb_bob D (the calibration a driver publishes), not the world's
     info = infos[-1][1]
     assert info.distortion_model == "plumb_bob"
-    np.testing.assert_allclose(np.reshape(info.k, (3, 3)), world.camera.K)
-    np.testing.assert_allclose(info.d, world.camera.D)
+    np.testing.assert_allclose(np.reshape(info.k, (3, 3)), MODEL.camera.K)
+    np.testing.assert_allclose(info.d, MODEL.camera.D)
+    assert world.camera.D[0] != MODEL.camera.D[0]  # the world's lens is a calibration error, not told
     # ground truth: the start pose in the world
     p = poses[-1][1].pose
     np.testing.assert_allclose([p.position.x, p.position.y, p.position.z], X0[:3], atol=1e-9)
