@@ -138,26 +138,9 @@ def teach_goal(params: Par4Params, goal: np.ndarray, noise: float, path: Path) -
     """
     import yaml
 
-    from par4_description.camera import CameraModel
-    from par4_description.geometry import igm
-    from par4_sim.render import Renderer, RenderOptions
-    from par4_vision.prediction import predict_from_pose
-    from par4_vision.tracker import Tracker
+    from par4_bringup.pipeline import taught_edges
 
-    q = igm(params.robot, goal)
-    prediction = predict_from_pose(params, goal)
-    n_c = np.zeros((4, 2, 3))
-    frames = 1 if noise == 0.0 else 16  # with image noise, average the normals of several goal images
-    for k in range(frames):
-        image = Renderer(params, RenderOptions(noise_sigma=noise, seed=12345 + k)).render(q, goal).image
-        tracker = Tracker(params.camera.K, params.camera.width, params.camera.height)
-        for _ in range(3):  # initialise, then track the same image to the tracker's fixed point
-            edges = tracker.track(image, prediction)
-        if not edges.valid.all():
-            raise ValueError(f"teach by showing: only {int(edges.valid.sum())} of 8 edges found in the goal image")
-        n_c += edges.normal_camera
-    n_c /= np.linalg.norm(n_c, axis=-1, keepdims=True)
-    n_p = CameraModel(params.camera).pixel_line_from_camera(n_c)  # the same lines, exactly
+    n_c, n_p, q = taught_edges(params, params, goal, noise)
     doc = {
         "joint_positions": [float(v) for v in q],
         "edges": [

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from par4_description.camera import CameraModel
 from par4_description.geometry import wrap_angle
 from par4_description.params import Par4Params
 from par4_servo.control import Controller, ServoOutput
@@ -32,7 +33,7 @@ from par4_servo.goal import Goal, goal_from_edges, goal_from_pose
 from par4_servo.node_params import SCHEMA as SERVO_SCHEMA
 from par4_servo.node_params import outcome_config, servo_config
 from par4_servo.outcome import OutcomeMonitor
-from par4_sim.node_params import SimNodeConfig, sim_config_from
+from par4_sim.node_params import render_options, sim_config, sim_config_from
 from par4_sim.render import Renderer, RenderOptions
 from par4_sim.simulation import Lockstep, SimConfig, Simulation
 from par4_vision.node_params import tracker_config
@@ -41,7 +42,7 @@ from par4_vision.tracker import Tracker
 
 from .outcome_watch import OutcomeWatch
 
-__all__ = ["PipelineConfig", "PipelineRun", "Pipeline", "teach_goal", "model_goal", "run_pipeline"]
+__all__ = ["PipelineConfig", "PipelineRun", "Pipeline", "taught_edges", "teach_goal", "model_goal", "run_pipeline"]
 
 TEACH_SEED = 12345  # noise seed of the first goal image (the demo's teach_goal uses the same)
 
@@ -120,15 +121,16 @@ def make_tracker(model: Par4Params, settings: Mapping[str, Any] | None = None) -
     """The vision node's tracker: the model's camera, the node's default settings plus ``settings``."""
     cam = model.camera
     config = tracker_config({f"tracker.{k}": v for k, v in dict(settings or {}).items()})
-    return Tracker(cam.K, cam.width, cam.height, config)
+    return Tracker(cam.K, cam.width, cam.height, config, distortion=cam.D if cam.has_distortion else None)
 
 
-def teach_goal(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: float = 0.0,
-               tracker: Mapping[str, Any] | None = None, unit_tolerance: float | None = None) -> Goal:
-    """Teach by showing in the world: the robot stands at ``X_goal`` in the world, the vision (on
-    the model) finds the edges in the world's image, and they become s* with q* the encoders there.
+def taught_edges(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: float = 0.0,
+                 tracker: Mapping[str, Any] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Teach by showing in the world: the robot stands at ``X_goal`` in the world and the vision (on
+    the model) finds the edges in the world's image. -> (n_c, n_p (4, 2, 3), q*: the joints as the
+    model reads the encoders there). The tracker's sub-pixel bias is then the same in s and s*.
 
-    With image noise the normals of 16 images are averaged (as the demo's file-based teaching).
+    With image noise the normals of 16 images are averaged. Raises ValueError if an edge is not found.
     """
     X_goal = np.asarray(X_goal, dtype=float)
     sim = Simulation(world, X_goal, SimConfig())
@@ -145,29 +147,21 @@ def teach_goal(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: 
             raise ValueError(f"teach by showing: only {int(edges.valid.sum())} of 8 edges found in the goal image")
         n_c += edges.normal_camera
     n_c /= np.linalg.norm(n_c, axis=-1, keepdims=True)
-    from par4_description.camera import CameraModel
+    n_p = CameraModel(model.camera).pixel_line_from_camera(n_c)  # the same lines, exactly
+    return n_c, n_p, q_meas
 
-    n_p = CameraModel(model.camera).pixel_line_from_camera(n_c)
+
+def teach_goal(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: float = 0.0,
+               tracker: Mapping[str, Any] | None = None, unit_tolerance: float | None = None) -> Goal:
+    """The servo's goal from :func:`taught_edges`."""
+    n_c, n_p, q = taught_edges(world, model, X_goal, noise, tracker)
     kw = {} if unit_tolerance is None else {"unit_tolerance": unit_tolerance}
-    return goal_from_edges(model, n_c, n_p, np.ones((4, 2), dtype=bool), q=q_meas, source="taught in the world", **kw)
+    return goal_from_edges(model, n_c, n_p, np.ones((4, 2), dtype=bool), q=q, source="taught in the world", **kw)
 
 
 def model_goal(model: Par4Params, X_goal: np.ndarray) -> Goal:
     """s* computed by the model at ``X_goal`` (the seed's way; exact only for a calibrated model)."""
     return goal_from_pose(model, np.asarray(X_goal, dtype=float), source="model")
-
-
-def _sim_config(c: SimNodeConfig) -> SimConfig:
-    """The simulated robot of a lockstep sim node (as ``SimNode._sim_config``)."""
-    return SimConfig(velocity_limit=c.velocity_limit, acceleration_limit=c.acceleration_limit, command_timeout=math.inf,
-                     command_latency=c.command_latency, encoder_noise=c.encoder_noise,
-                     seed=None if c.seed_or_none is None else c.seed_or_none + 1, max_step=0.01)
-
-
-def _render_options(c: SimNodeConfig) -> RenderOptions:
-    """The sim node's image options (as ``SimNode._render_options``)."""
-    return RenderOptions(noise_sigma=c.noise_sigma, blur_sigma=c.blur_sigma, gain=c.image_gain, offset=c.image_offset,
-                         distractor=c.distractor, seed=c.seed_or_none, flicker_amplitude=c.flicker_amplitude)
 
 
 class Pipeline:
@@ -180,8 +174,8 @@ class Pipeline:
         self.config = config if config is not None else PipelineConfig()
         c = self.config
         node = sim_config_from({**c.sim, "mode": "lockstep", "camera_rate": c.camera_rate, "noise_sigma": c.noise})
-        self.sim = Simulation(self.world, np.asarray(X_start, dtype=float), _sim_config(node))
-        self.renderer = Renderer(self.world, _render_options(node))
+        self.sim = Simulation(self.world, np.asarray(X_start, dtype=float), sim_config(node))
+        self.renderer = Renderer(self.world, render_options(node), image=node.image)
         self.predictor = PosePredictor(model)
         self.tracker = make_tracker(model, c.tracker)
         self.controller = Controller(model, servo_config(_servo_values(c.servo), model))

@@ -80,7 +80,7 @@ class TrackerStage:
             config = tracker_config({f"tracker.{k}": v for k, v in dict(options or {}).items()})
         except (TypeError, ValueError) as exc:
             raise ReprocessError(f"tracker settings: {exc}") from None
-        self.tracker = Tracker(cam.K, cam.width, cam.height, config)
+        self.tracker = Tracker(cam.K, cam.width, cam.height, config, distortion=cam.D if cam.has_distortion else None)
         self.predictor = PosePredictor(params)
 
     def process(self, image: np.ndarray, stamp_ns: int, joints: np.ndarray | None) -> EdgesResult:

@@ -20,9 +20,11 @@ from par4_description.param_guard import LOCK_DESCRIPTION, LOCK_PARAMETER
 from par4_description.params import Par4Params, load_params
 
 from .image_options import ImageOptions, check_image_option
+from .render import RenderOptions
+from .simulation import SimConfig
 
 __all__ = ["ParamSpec", "SCHEMA", "RUNTIME", "SimNodeConfig", "check_value", "sim_config_from", "initial_pose",
-           "load_world", "SAFETY", "hardware_problem"]
+           "load_world", "SAFETY", "hardware_problem", "sim_config", "render_options"]
 
 MODES = ("realtime", "lockstep")
 
@@ -336,6 +338,26 @@ def sim_config_from(values: Mapping[str, Any]) -> SimNodeConfig:
 
 # Safety parameters: bounded by the robot file's hardware_limits, read-only with lock_safety_parameters.
 SAFETY = ("velocity_limit", "acceleration_limit", "command_timeout", "lockstep_timeout")
+
+
+def sim_config(c: SimNodeConfig) -> SimConfig:
+    """The simulated robot of a sim node with configuration ``c`` (lockstep: commands never time out)."""
+    return SimConfig(
+        velocity_limit=c.velocity_limit,
+        acceleration_limit=c.acceleration_limit,
+        command_timeout=math.inf if c.mode == "lockstep" else c.command_timeout,
+        command_latency=c.command_latency,
+        encoder_noise=c.encoder_noise,
+        seed=None if c.seed_or_none is None else c.seed_or_none + 1,
+        # realtime: one FGM per timer tick is enough (exact for a constant velocity); lockstep: substeps
+        max_step=0.01,
+    )
+
+
+def render_options(c: SimNodeConfig) -> RenderOptions:
+    """The renderer's noise and illumination options of a sim node with configuration ``c``."""
+    return RenderOptions(noise_sigma=c.noise_sigma, blur_sigma=c.blur_sigma, gain=c.image_gain, offset=c.image_offset,
+                         distractor=c.distractor, seed=c.seed_or_none, flicker_amplitude=c.flicker_amplitude)
 
 
 def hardware_problem(config: SimNodeConfig, params: Par4Params) -> str | None:

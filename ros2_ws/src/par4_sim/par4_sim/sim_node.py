@@ -183,29 +183,10 @@ class SimNode(Node):
 
     # -- configuration ------------------------------------------------------------------------
     def _sim_config(self) -> SimConfig:
-        c = self.cfg
-        return SimConfig(
-            velocity_limit=c.velocity_limit,
-            acceleration_limit=c.acceleration_limit,
-            command_timeout=math.inf if self.lockstep_mode else c.command_timeout,
-            command_latency=c.command_latency,
-            encoder_noise=c.encoder_noise,
-            seed=None if c.seed_or_none is None else c.seed_or_none + 1,
-            # realtime: one FGM per timer tick is enough (exact for a constant velocity); lockstep: substeps
-            max_step=0.01,
-        )
+        return node_params.sim_config(self.cfg)
 
     def _render_options(self) -> RenderOptions:
-        c = self.cfg
-        return RenderOptions(
-            noise_sigma=c.noise_sigma,
-            blur_sigma=c.blur_sigma,
-            gain=c.image_gain,
-            offset=c.image_offset,
-            distractor=c.distractor,
-            seed=c.seed_or_none,
-            flicker_amplitude=c.flicker_amplitude,
-        )
+        return node_params.render_options(self.cfg)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         refused = unset_or_locked(params, self._locked)
