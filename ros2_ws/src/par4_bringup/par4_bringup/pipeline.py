@@ -167,7 +167,7 @@ class Pipeline:
         c = self.config
         node = sim_config_from({**c.sim, "mode": "lockstep", "camera_rate": c.camera_rate, "noise_sigma": c.noise})
         self.sim = Simulation(self.world, np.asarray(X_start, dtype=float), _sim_config(node))
-        self.renderer = Renderer(self.world, _render_options(node))
+        self.renderer = Renderer(self.world, _render_options(node), image=node.image)  # as the sim node
         self.predictor = PosePredictor(model)
         self.tracker = make_tracker(model, c.tracker)
         self.controller = Controller(model, servo_config(_servo_values(c.servo), model))
@@ -180,7 +180,7 @@ class Pipeline:
         """Frame k: encoders, image, edges, command. -> (q_meas, EdgeSet, ServoOutput); nothing integrated yet."""
         t = self.k * self.period
         q_meas = self.model.joints_from_encoders(self.sim.measured_q())  # the encoders as the nodes read them
-        image = self.renderer.render(self.sim.q, self.sim.X, t).image
+        image = self.renderer.render(self.sim.q, self.sim.X, t, qdot=self.sim.qdot).image
         try:
             prediction = self.predictor.predict(q_meas)
         except ValueError:  # FGMNotConvergedError too: the vision tracks without a prediction
