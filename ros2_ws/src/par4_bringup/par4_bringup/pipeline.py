@@ -189,7 +189,7 @@ class Pipeline:
         """Frame k: encoders, image, edges, command. -> (q_meas, EdgeSet, ServoOutput); nothing integrated yet."""
         t = self.k * self.period
         q_meas = self.model.joints_from_encoders(self.sim.measured_q())  # the encoders as the nodes read them
-        image = self.renderer.render(self.sim.q, self.sim.X, t).image
+        image = self.renderer.render(self.sim.q, self.sim.X, t, qdot=self.sim.qdot).image
         try:
             prediction = self.predictor.predict(q_meas)
         except ValueError:  # FGMNotConvergedError too: the vision tracks without a prediction
