@@ -188,12 +188,30 @@ def salvage_records(path: Path, problems: list[str], chunks: bool = True) -> Ite
         data = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
         try:
             yield from _walk(data, path.name, problems, chunks)
+            if not chunks and (start := summary_start(data)) is not None:
+                # The summary repeats every schema and channel: read it where the footer says it
+                # is, even when damage before it stopped the walk (its losses are the walk's, said once).
+                yield from _walk(data, path.name, [], chunks, start)
         finally:
             data.close()
 
 
-def _walk(data: mmap.mmap, name: str, problems: list[str], chunks: bool = True) -> Iterator[Any]:
-    n, pos = len(data), len(_MAGIC)
+def summary_start(data: mmap.mmap | bytes) -> int | None:
+    """Where the summary section begins, by the footer (the last record, before the closing magic),
+    or None when the file has no intact footer pointing inside it."""
+    n = len(data)
+    pos = n - len(_MAGIC) - 29  # footer: opcode, length 20, summary_start, summary_offset_start, crc
+    if pos < len(_MAGIC) or bytes(data[n - len(_MAGIC):]) != _MAGIC or data[pos] != _FOOTER:
+        return None
+    if struct.unpack_from("<Q", data, pos + 1)[0] != 20:
+        return None
+    start = struct.unpack_from("<Q", data, pos + 9)[0]
+    return start if len(_MAGIC) < start < pos else None
+
+
+def _walk(data: mmap.mmap, name: str, problems: list[str], chunks: bool = True, start: int | None = None
+          ) -> Iterator[Any]:
+    n, pos = len(data), len(_MAGIC) if start is None else start
     while pos + 9 <= n:
         op = data[pos]
         length = struct.unpack_from("<Q", data, pos + 1)[0]
