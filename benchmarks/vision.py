@@ -55,6 +55,17 @@ RESULTS = Path(__file__).resolve().parent / "results" / "vision.json"
 NOISE_LEVELS = (0.0, 8.0)
 
 
+def _cpu_model() -> str:
+    """The CPU model as ``lscpu`` prints it ("Model name"), from /proc/cpuinfo; "" when unknown."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return ""
+
+
 def _stats_ms(samples: list[float]) -> dict[str, float]:
     a = np.asarray(samples) * 1e3
     if a.size == 0:
@@ -340,6 +351,7 @@ def main(argv: list[str] | None = None) -> int:
             "numba": numba.__version__,
             "opencv": cv2.__version__,
             "cpu": platform.processor() or platform.machine(),
+            "cpu_model": _cpu_model(),
             "cores": os.cpu_count(),
             "load_average": list(os.getloadavg()),
             "cv2_threads": cv2.getNumThreads(),
