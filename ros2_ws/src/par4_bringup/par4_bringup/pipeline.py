@@ -105,7 +105,7 @@ def make_tracker(model: Par4Params, settings: Mapping[str, Any] | None = None) -
     """The vision node's tracker: the model's camera, the node's default settings plus ``settings``."""
     cam = model.camera
     config = tracker_config({f"tracker.{k}": v for k, v in dict(settings or {}).items()})
-    return Tracker(cam.K, cam.width, cam.height, config)
+    return Tracker(cam.K, cam.width, cam.height, config, distortion=cam.D if cam.has_distortion else None)
 
 
 def teach_goal(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: float = 0.0,

@@ -166,6 +166,12 @@ class Tracker:
         lines, feet = np.zeros((4, 2, 3)), np.zeros((4, 2, 2, 2))
         ro = np.zeros(self.width * self.height, dtype=np.uint8)
         ro.setflags(write=False)  # an image over a read-only message buffer
+        lens, self.distortion = self.distortion, np.array([1e-3, 0.0, 0.0, 0.0, 0.0])  # and the lens path
+        try:
+            for flat in (np.zeros_like(ro), ro, np.zeros(ro.size, dtype=np.float32)):
+                self._moving_edges(flat, lines, feet, np.full(8, 100.0))
+        finally:
+            self.distortion = lens
         for flat in (np.zeros_like(ro), ro, np.zeros(ro.size, dtype=np.float32)):
             res = self._moving_edges(flat, lines, feet, np.full(8, 100.0))
         self._check_legs(res, np.ones(4), np.zeros(4), labels=True)

@@ -101,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
         return _error(f"forward geometric model failed: {exc}")
     except ValueError as exc:
         return _error(f"cannot predict the edges: {exc}")
-    tracker = Tracker(cam.K, cam.width, cam.height, diagnostics=args.draw is not None)
+    tracker = Tracker(cam.K, cam.width, cam.height, diagnostics=args.draw is not None,
+                      distortion=cam.D if cam.has_distortion else None)
     edges = tracker.track(image, prediction)
     for _ in range(args.iterations):
         edges = tracker.track(image, prediction)
