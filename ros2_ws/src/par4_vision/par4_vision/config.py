@@ -38,13 +38,14 @@ class TrackerConfig:
     0.094 px RMS, 0.21 px at worst, none wrong; with 4 -- the former rule -- 18).
     ``max_prediction_gap`` px: a tracked edge farther than this from its prediction is re-initialised.
     Against the joints (a prediction from joints, :mod:`par4_vision.consistency`): a leg whose edges
-    pass farther than ``max_arm_error`` m from the arm end A_i1 (|A . c_n + R|), or whose leg
-    direction misses the ball joint by more than ``max_closure_error`` m (|A + L u - B|), is invalid
-    and re-initialised. The defaults leave room for calibration errors (a camera 1 deg and 10 mm off
-    moves A by up to about 38 mm in F_c and turns u by 1 deg, 14 mm at B) and stay below the servo's
+    pass farther than ``max_arm_error`` m from the arm end A_i1 (|A . c_n + R|: on another feature)
+    is invalid and re-initialised; one whose leg direction misses the ball joint by more than
+    ``max_closure_error`` m (|A + L u - B|) is invalid and kept tracked (its edges are at the leg).
+    The defaults leave room for calibration errors (a camera 1 deg and 10 mm off moves A by up to
+    about 38 mm in F_c and turns u by 1 deg, 14 mm at B) and stay below the servo's
     refusal (closure 30 mm). Measured on the leg (60 poses, sigma 8 noise): arm end at most 1.4 mm,
     closure median 5 mm, 99th percentile 25 mm (the direction from two nearly parallel planes is
-    noisy), so about 1 % of the legs fail the closure with that noise and are re-initialised; under a
+    noisy), so about 1 % of the legs fail the closure with that noise and are not published; under a
     1 px Gaussian blur closures of 30-49 mm were measured on 6 of 40 legs (frames the servo refuses).
     """
 

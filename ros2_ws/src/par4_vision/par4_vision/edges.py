@@ -56,7 +56,7 @@ _STATUS_TEXT = {
     EdgeStatus.BAD_IMAGE: "unusable image",
     EdgeStatus.OTHER_EDGE_LOST: "other edge of the leg lost",
     EdgeStatus.DEGENERATE: "leg seen nearly end-on (too short for its width)",
-    EdgeStatus.JOINTS_DISAGREE: "edges disagree with the joints (arm end or leg direction): re-initialised",
+    EdgeStatus.JOINTS_DISAGREE: "edges disagree with the joints (off the arm end, or the leg direction)",
 }
 
 

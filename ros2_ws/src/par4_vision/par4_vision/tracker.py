@@ -268,6 +268,7 @@ class Tracker:
             status[~pred.in_image] = int(EdgeStatus.OUT_OF_IMAGE)
         self._prev = pred
         initialised = np.zeros(4, dtype=bool)
+        unpublished = np.zeros(4, dtype=bool)  # tracked legs reported invalid (closure check)
         res: _Pass | None = None
         for attempt in range(2):
             if init.any() and pred is not None:
@@ -302,12 +303,16 @@ class Tracker:
             new = self._moving_edges(flat, lines2, feet2, rim2, from_origin=False)
             res = new if res is None else _select(todo, new, res)
             valid, st = self._check_legs(res, exp_width, exp_angle, labels=initialised.any())
-            bad = self._joints_disagree(res, todo & valid[:, 0], prediction)
+            off_arm, off_closure = self._joints_disagree(res, todo & valid[:, 0], prediction)
+            bad = off_arm | off_closure
             if bad.any():
                 valid[bad] = False
                 st[bad] = int(EdgeStatus.JOINTS_DISAGREE)
             status = np.where(todo[:, None], st, status)
-            tracked = todo & valid[:, 0]
+            # Edges at the arm end but with a poor direction (closure only) are on the leg: reported
+            # invalid, still tracked (a re-initialisation would find the same edges).
+            unpublished = np.where(todo, off_closure & ~off_arm, unpublished)
+            tracked = todo & (valid[:, 0] | unpublished)
             # A leg that was tracked (not just initialised) and failed is re-initialised at once.
             init = (todo & ~tracked & ~initialised) if (pred is not None and attempt == 0) else np.zeros(4, dtype=bool)
             init &= pred.usable if pred is not None else init
@@ -320,12 +325,14 @@ class Tracker:
             out.initialised = initialised
             return out
         ok = tracked
-        valid = np.repeat(ok[:, None], 2, axis=1)
+        valid = np.repeat((ok & ~unpublished)[:, None], 2, axis=1)
         out_lines = res.lines.reshape(4, 2, 3)
         out_feet = res.feet.reshape(4, 2, 2, 2)
         self._tracking = ok
         residual = res.residual.reshape(4, 2)
         p_n, c_n, finite = self._outputs(out_lines, out_feet, ok, res.rim.reshape(4, 2), residual)
+        if unpublished.any():
+            p_n, c_n = np.where(valid[..., None], p_n, 0.0), np.where(valid[..., None], c_n, 0.0)
         if pred is None:
             if ok.any():
                 w, _ = _width(out_lines, out_feet)
@@ -384,20 +391,25 @@ class Tracker:
         """Step 1, the search origin: -> lines (4, 2, 3), feet (4, 2, 2, 2), gap (4,) [px] (kernels.follow)."""
         return follow(lines, feet, pred.lines, pred.feet, prev_feet, move)
 
-    def _joints_disagree(self, res: _Pass, legs: np.ndarray, prediction: Prediction | None) -> np.ndarray:
-        """(4,) bool: the legs ``legs`` whose pair of edges does not fit the leg the joints predict
-        (arm end or closure beyond the configured errors, :mod:`par4_vision.consistency`); none
-        without a prediction that carries the axis ends."""
+    def _joints_disagree(
+        self, res: _Pass, legs: np.ndarray, prediction: Prediction | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(4,) bool each: the legs ``legs`` whose pair of edges misses the arm end the joints give
+        (then on another feature: re-initialised), and those at the arm end whose direction misses
+        the ball joint (closure) beyond the configured errors (:mod:`par4_vision.consistency`);
+        none without a prediction that carries the axis ends."""
+        none = np.zeros(4, dtype=bool)
         if prediction is None or prediction.axis_ends is None or not legs.any():
-            return np.zeros(4, dtype=bool)
+            return none, none
         idx = np.flatnonzero(legs)  # legs that passed the leg check: two distinct edges
         c_n = camera_normals(res.lines.reshape(4, 2, 3)[idx], self.K)
         axis_ends = np.asarray(prediction.axis_ends, dtype=float)[idx]
         arm, closure = joint_consistency(c_n, axis_ends, prediction.radius)
         cfg = self.config
-        bad = np.zeros(4, dtype=bool)
-        bad[idx] = ~((arm <= cfg.max_arm_error) & (closure <= cfg.max_closure_error))  # NaN fails
-        return bad
+        off_arm, off_closure = none.copy(), none.copy()
+        off_arm[idx] = ~(arm <= cfg.max_arm_error)  # NaN fails
+        off_closure[idx] = ~(closure <= cfg.max_closure_error) & ~off_arm[idx]
+        return off_arm, off_closure
 
     def _anchor(self, lines: np.ndarray, feet: np.ndarray, pred: _Predicted | None) -> np.ndarray:
         """The feet the sites are spread between: with a prediction, its feet moved onto each edge's

@@ -488,3 +488,24 @@ def test_legs_seen_nearly_end_on_are_tracked(params, scene):
         if found >= 12:
             break
     assert found >= 12 and valid >= 0.8 * found, (found, valid)
+
+
+def test_a_leg_whose_direction_misses_the_ball_joint_is_not_published_but_kept(params, scene):
+    """Closure check alone (edges at the arm end, direction off): the leg is invalid with
+    JOINTS_DISAGREE but stays tracked, not re-initialised frame after frame (the same edges would
+    be found)."""
+    f = scene.frame(params.start_pose)
+    pred = predict_from_joints(params, f.q)
+    ends = pred.axis_ends.copy()
+    ends[2, 1] += 0.05 * np.cross(ends[2, 1] - ends[2, 0], ends[2, 0]) / np.linalg.norm(
+        np.cross(ends[2, 1] - ends[2, 0], ends[2, 0])
+    )  # B_31 moved 50 mm across the leg's plane
+    off = dataclasses.replace(pred, axis_ends=ends)
+    tr = _tracker(params)
+    for k in range(3):
+        es = tr.track(f.res.image, off)
+        assert (es.status[2] == int(EdgeStatus.JOINTS_DISAGREE)).all() and not es.valid[2].any(), es.status
+        assert not es.normal_pixel[2].any()
+        assert es.valid[[0, 1, 3]].all()
+        assert tr.tracking[2] and (k == 0 or not es.initialised[2])
+    assert tr.track(f.res.image, pred).valid.all()
