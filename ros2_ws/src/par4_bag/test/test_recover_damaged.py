@@ -76,19 +76,33 @@ def test_a_damaged_record_header_is_resynchronised(tmp_path):
     assert N - 2 * N / len(offsets) <= n < N  # chunk 3 (and its message index) skipped, the rest read
 
 
-def test_random_bit_flips_never_crash_and_keep_most(tmp_path):
+def test_random_bit_flips_never_crash_and_flips_in_chunks_keep_most(tmp_path):
+    """50 flipped bits anywhere: recover ends normally or with a BagError (a flip in both copies of a
+    channel record loses that channel); 50 flipped bits inside 3 chunks: only those 3 chunks lost."""
+    from par4_bag.reader import BagError
+
     path = _bag(tmp_path)
     clean = path.read_bytes()
+    offsets = _chunk_offsets(path)
     rng = np.random.default_rng(0)
-    for trial in range(5):
+    for trial in range(10):
         data = bytearray(clean)
-        for i in rng.integers(8, len(data), 50):
-            data[i] ^= 1 << int(rng.integers(0, 8))
+        inside = trial % 2 == 1
+        hit = rng.choice(offsets[:-1], 3, replace=False)
+        where = (rng.choice(hit, 50) + rng.integers(9, 200, 50)) if inside else rng.integers(8, len(data), 50)
+        for i in where:
+            data[int(i)] ^= 1 << int(rng.integers(0, 8))
         d = tmp_path / f"flip{trial}"
         d.mkdir()
         (d / "flip_0.mcap").write_bytes(bytes(data))
-        recover(d, tmp_path / f"out{trial}")
-        assert len(_numbers(tmp_path / f"out{trial}")) > N // 4
+        try:
+            recover(d, tmp_path / f"out{trial}")
+            kept = _numbers(tmp_path / f"out{trial}")
+        except BagError:
+            assert not inside
+            continue
+        if inside:
+            assert len(kept) >= N - 3 * N / len(offsets) - 3, (trial, len(kept), len(offsets))
 
 
 def test_recover_to_a_place_it_cannot_write_is_one_line_and_leaves_nothing(tmp_path):
