@@ -26,7 +26,8 @@
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
-  <exec_depend>std_srvs</exec_depend>  <!-- par4 demo --teach: the servo's capture_goal -->
+  <!-- std_srvs: the servo's capture_goal, for teaching a goal in par4 demo (option teach) -->
+  <exec_depend>std_srvs</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-websockets</test_depend>
 
