@@ -3,7 +3,7 @@
 Modules: :mod:`.params` (the one parameter file), :mod:`.geometry` (frames, IGM, FGM),
 :mod:`.camera` (pinhole model, image lines), :mod:`.lines` (leg axes and cylinder edges),
 :mod:`.interaction` (D_inv, M_i, edge interaction matrices, errors). The model is
-shared/docs/model.md; equation numbers cite the seed paper (Dallej, Andreff, Martinet,
+docs/model.md; equation numbers cite the seed paper (Dallej, Andreff, Martinet,
 "Visual Servoing of Par4 using Leg Observation").
 """
 

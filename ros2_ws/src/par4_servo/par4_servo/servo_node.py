@@ -1,6 +1,6 @@
 """The servo node (thin): LegEdges + JointState in, joint velocities and ServoStatus out.
 
-Lockstep protocol (docs/CONTRIBUTING-helpers.md): every LegEdges message is answered with exactly
+Lockstep protocol (docs/architecture.md): every LegEdges message is answered with exactly
 one ``servo/commands`` and one ``servo/status`` whose stamp is the edges' stamp and whose
 joint_velocities are the command. The joint state used is the one whose stamp is the closest not
 after the edges' stamp. A watchdog timer (node steady clock) commands zero with status HOLDING when

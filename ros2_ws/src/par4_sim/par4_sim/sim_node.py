@@ -2,7 +2,7 @@
 
 Publishes joint_states, camera/image_raw + camera/camera_info (same stamp), ground_truth/pose and
 robot_markers; takes servo/commands (realtime) or servo/status (lockstep, see
-docs/CONTRIBUTING-helpers.md). Parameters: :mod:`par4_sim.node_params` and the model file keys.
+docs/architecture.md). Parameters: :mod:`par4_sim.node_params` and the model file keys.
 The robot and camera simulated are the world (``world_file``, default the model): the images, the
 joint states (encoder readings q - dq, :meth:`par4_description.params.Par4Params.encoders_from_joints`)
 and the ground truth are the world's; camera_info (K and plumb_bob D) is the model's camera, the

@@ -8,7 +8,7 @@ the joint motion is kept), q is integrated (``q += qdot dt``), clamped to the jo
 joint stops there), and the pose follows from the FGM warm-started at the previous pose. A q the
 FGM cannot solve is refused: the robot stops at the last valid state (status FGM_FAILED).
 
-:class:`Lockstep` keeps the frame bookkeeping of the lockstep protocol (docs/CONTRIBUTING-helpers.md):
+:class:`Lockstep` keeps the frame bookkeeping of the lockstep protocol (docs/architecture.md):
 frame k has stamp t_0 + k / camera_rate (integer nanoseconds) and waits for the servo status with
 that stamp. Times here are seconds of simulation time unless named ``*_ns``.
 """

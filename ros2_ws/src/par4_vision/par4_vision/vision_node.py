@@ -1,7 +1,7 @@
 """The vision node (thin): images, camera_info and joint states in, the 8 leg edges out.
 
 Every image is answered with exactly one ``leg_edges`` message whose header is the image's
-header (lockstep protocol, docs/CONTRIBUTING-helpers.md), even when every edge is invalid: a bad
+header (lockstep protocol, docs/architecture.md), even when every edge is invalid: a bad
 image (encoding, size), no camera_info yet (after ``camera_info_timeout``), a failed prediction.
 The prediction uses the joint state whose stamp is the closest not after the image stamp, and
 the forward geometric model warm-started at the previous pose (vision side only). The algorithm

@@ -1,5 +1,5 @@
 # Par4 robot and camera: the project's one parameter file.
-# Geometry and conventions: shared/docs/model.md ("Frames and nominal geometry").
+# Geometry and conventions: docs/model.md ("Frames and nominal geometry").
 # Every value may be overridden with a dotted key, e.g. camera.fx (par4_description.params.load_params).
 robot:
   motor_radius: 0.25             # Rb [m], P_i = Rb (cos alpha_i, sin alpha_i, 0)
