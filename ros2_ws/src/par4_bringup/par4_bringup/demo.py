@@ -154,6 +154,22 @@ def teach_goal(params: Par4Params, goal: np.ndarray, noise: float, path: Path) -
     return path
 
 
+def check_rate(config: DemoConfig, params: Par4Params, say) -> dict:
+    """Realtime: time the loop's stages here (``par4 doctor``) and say, before any node starts,
+    whether the camera rate fits this machine; a rate that does not is said loudly (frames will be
+    skipped) but run as asked."""
+    from par4_bringup.doctor import assess, measure_stage_costs, report
+
+    costs = measure_stage_costs(params, noise=config.noise, frames=100)
+    a = assess(costs, config.camera_rate)
+    work = " + ".join(f"{c.name} {c.mean_ms:.2f}" for c in costs.values())
+    say(f"rate check: {a.text()} [ms of CPU per frame: {work}]")
+    if not a.fits:
+        say(f"WARNING: expect skipped frames at {config.camera_rate:g} Hz; --camera-rate "
+            f"{10 * math.floor(a.highest_rate / 10):.0f} fits this machine")
+    return report(costs, a)
+
+
 def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, goal: np.ndarray, bag: Path,
                     goal_file: Path | None = None):
     """The ROS parameters of each node for this run (written to run.json as they were used)."""
@@ -314,6 +330,8 @@ def run_demo(config: DemoConfig) -> DemoResult:
                   "model_file": str(params.source), "teach": teach if config.goal_source == "image" else None,
                   "world_goal_pose": _pose_deg(world_goal)},
     }
+    if config.mode == "realtime":
+        run_info["rate_check"] = check_rate(config, params, say)
     (run_dir / "run.json").write_text(json.dumps(run_info, indent=2))
 
     say(f"par4 demo: {name} ({config.mode}, camera {config.camera_rate:g} Hz, noise {config.noise:g}), "

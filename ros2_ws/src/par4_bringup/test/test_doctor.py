@@ -59,3 +59,16 @@ def test_cli_writes_json_and_exits_by_the_verdict(tmp_path, capsys):
     assert d["fits"] is False and d["rate"] == 1e6 and set(d["stages"]) == set(STAGES)
     assert "highest rate that fits" in capsys.readouterr().out
     assert main(["doctor", "--rate", "0"]) == 2
+
+
+def test_the_realtime_demo_says_before_starting_when_its_rate_does_not_fit():
+    from par4_bringup.demo import DemoConfig, check_rate
+    from par4_description.params import load_params
+
+    lines: list[str] = []
+    out = check_rate(DemoConfig(mode="realtime", camera_rate=1e6), load_params(), lines.append)
+    assert out["fits"] is False and out["highest_rate"] < 1e6
+    assert lines[0].startswith("rate check: camera 1e+06 Hz does NOT fit") and lines[1].startswith("WARNING")
+    lines.clear()
+    assert check_rate(DemoConfig(mode="realtime", camera_rate=1.0), load_params(), lines.append)["fits"]
+    assert len(lines) == 1 and "fits on this machine" in lines[0]
