@@ -136,22 +136,11 @@ def teach_goal(params: Par4Params, goal: np.ndarray, noise: float, path: Path) -
     Written as a LegEdges YAML file (with q* = igm(goal)) for the servo's ``goal_edges_file``. The
     tracker's small systematic sub-pixel bias is then the same in s and s*, and cancels.
     """
-    import yaml
-
     from par4_bringup.pipeline import taught_edges
+    from par4_bringup.world_teach import write_goal_file
 
     n_c, n_p, q = taught_edges(params, params, goal, noise)
-    doc = {
-        "joint_positions": [float(v) for v in q],
-        "edges": [
-            {"leg": i + 1, "edge": j + 1, "valid": True,
-             "normal_pixel": [float(v) for v in n_p[i, j]],
-             "normal_camera": [float(v) for v in n_c[i, j]]}
-            for i in range(4) for j in range(2)
-        ],
-    }  # fmt: skip
-    path.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return path
+    return write_goal_file(path, n_c, n_p, q)
 
 
 def check_rate(config: DemoConfig, params: Par4Params, say) -> dict:
