@@ -11,7 +11,8 @@ settled and the true pose is within the tolerance (0.1 mm / 0.01 deg noise-free,
 with noise). Every other run gets flags and one class (:func:`classify`, the first flag in this
 order): goal not taught, off target (the servo said converged or settled but the pose is outside
 the tolerance), wrong lock (refused as inconsistent with the joints, or a final edge more than 1 px
-from the true one), lost legs, joint limit, singularity, left the workspace, stall, held, timeout.
+from the true one), lost legs, joint limit, singularity, stall, left the workspace (at some frame),
+held, timeout.
 ``--ideal``: the same pairs with ideal features (:func:`par4_servo.ideal_loop.run_ideal_loop`, the
 default servo configuration), the domain of ``benchmarks/servo.py``. ``--check-nodes N``: the
 first N pairs also through ``par4 demo`` (four processes, lockstep), outcome and final pose error
@@ -46,7 +47,7 @@ NOISY_TOLERANCE = (0.5, 0.05)
 WRONG_LOCK_PX = 1.0  # a valid edge farther than this from the true line (at its end points) is on something else
 # A run's class: the first of its flags in this order (the outcome first, then the likeliest cause)
 CLASSES = ("reached", "goal not taught", "off target", "wrong lock", "lost legs", "joint limit", "singularity",
-           "left the workspace", "stall", "held", "timeout", "failed")
+           "stall", "left the workspace", "held", "timeout", "failed")
 
 
 def tolerance(noise: float) -> tuple[float, float]:

@@ -40,4 +40,5 @@ def test_classes():
     out[100:, 0] = 0.5  # far outside the box
     cls, flags = conv.classify(_run("timeout", X=out), PARAMS, False, None)
     assert cls == "left the workspace" and "timeout" in flags
+    assert conv.classify(_run("stalled", X=out), PARAMS, False, None)[0] == "stall"
     assert conv.classify(_run("timeout"), PARAMS, False, None)[0] == "timeout"
