@@ -12,6 +12,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-opencv</test_depend>
   <test_depend>geometry_msgs</test_depend>
   <test_depend>tf2_msgs</test_depend>

@@ -463,6 +463,7 @@ def test_legs_seen_nearly_end_on_are_tracked(params, scene):
     invalid, never wrong (measured: 20 of 22 valid, 0.094 px RMS, 0.21 px at worst)."""
     from par4_description.geometry import random_poses
 
+    scene.noisy.reset(seed=2)  # the same noise draws whatever ran before (the scene is shared)
     found = 0
     valid = 0
     for X in random_poses(params, 3000, np.random.default_rng(1), min_axis_distance=0.1):
