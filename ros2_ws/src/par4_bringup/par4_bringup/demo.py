@@ -47,6 +47,14 @@ LOOP_RT_PRIORITY = 10  # SCHED_FIFO priority of the loop nodes in realtime (ros2
 # Realtime: the vision skips images older than this (the servo's realtime watchdog: an older frame
 # could not make a command), so a vision behind the camera answers the newest frames.
 REALTIME_MAX_IMAGE_AGE = 0.05  # [s]
+# A world unlike the model: the model is not calibrated to it, so the checks of the edges against
+# the joints must allow its errors (at `par4 world`'s default magnitudes the true edges were up to
+# 62 mm from the predicted arm end and the leg directions up to 45 mm from closing; the defaults are
+# for a calibrated model, par4_vision.config.TrackerConfig).
+WORLD_CHECKS: dict[str, dict[str, object]] = {
+    "vision": {"tracker.max_arm_error": 0.075, "tracker.max_closure_error": 0.07},
+    "servo": {"max_closure_error": 0.07},
+}
 STATE_NAMES = {0: "idle", 1: "servoing", 2: "converged", 3: "holding", 4: "fault", 5: "settled", 6: "stalled"}
 
 
@@ -307,6 +315,8 @@ def run_demo(config: DemoConfig) -> DemoResult:
     nodes = node_parameters(config, params, start, goal, bag, goal_file)
     if world_path is not None:
         nodes["sim"]["world_file"] = str(world_path)
+        for node_name, values in WORLD_CHECKS.items():
+            nodes[node_name] = {**values, **nodes[node_name]}  # explicit extra parameters still win
     run_info = {
         "scenario": name,
         "start_pose": _pose_deg(start),
@@ -467,7 +477,7 @@ def teach_through_nodes(config: DemoConfig, model: Par4Params, world_path: Path 
         expected = fgm(world.robot, world.joints_from_encoders(q_read), world.start_pose)  # as the sim does
     sim = {**common, **({"world_file": str(world_path)} if world_path is not None else {}), "mode": "realtime",
            "camera_rate": 50.0, "noise_sigma": config.noise, "publish_markers": False, **where}
-    nodes = {"sim": sim, "vision": {**common}, "servo": {**common}}
+    nodes = {"sim": sim, "vision": {**common, **WORLD_CHECKS["vision"]}, "servo": {**common, **WORLD_CHECKS["servo"]}}
     try:
         return teach_in_world(model, nodes, env, run_dir / "logs", run_dir / "goal_edges.yaml", config.noise, say,
                               expected_pose=expected)

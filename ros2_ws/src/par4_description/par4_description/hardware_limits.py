@@ -19,7 +19,7 @@ DEFAULTS: dict[str, float] = {
     "max_joint_velocity": 2.0,  # [rad/s] top speed of the motors
     "max_command_timeout": 0.5,  # [s] longest time the robot may act on one command or one frame
     "max_unit_tolerance": 1e-3,  # largest | |n| - 1 | of an edge normal accepted
-    "max_closure_error": 0.05,  # [m] largest ball-joint mismatch accepted between edges and joints
+    "max_closure_error": 0.1,  # [m] largest ball-joint mismatch accepted between edges and joints
 }
 
 

@@ -193,7 +193,8 @@ class ServoNode(Node):
             response.success, response.message = False, "edges or joint states are stale"
         else:
             try:
-                self._set_goal(goal_from_edges(self.model, edges.n_c, edges.n_p, edges.valid, q=q, source="capture"))
+                self._set_goal(goal_from_edges(self.model, edges.n_c, edges.n_p, edges.valid, q=q, source="capture",
+                                               max_closure=self.config.max_closure_error))
                 response.success = True
                 response.message = f"goal captured ({int(edges.valid.sum())} edges)"
             except GoalError as exc:

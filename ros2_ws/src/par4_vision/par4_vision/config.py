@@ -41,12 +41,11 @@ class TrackerConfig:
     pass farther than ``max_arm_error`` m from the arm end A_i1 (|A . c_n + R|: on another feature)
     is invalid and re-initialised; one whose leg direction misses the ball joint by more than
     ``max_closure_error`` m (|A + L u - B|) is invalid and kept tracked (its edges are at the leg).
-    The defaults leave room for calibration errors (a camera 1 deg and 10 mm off moves A by up to
-    about 38 mm in F_c and turns u by 1 deg, 14 mm at B) and stay below the servo's
-    refusal (closure 30 mm). Measured on the leg (60 poses, sigma 8 noise): arm end at most 1.4 mm,
-    closure median 5 mm, 99th percentile 25 mm (the direction from two nearly parallel planes is
-    noisy), so about 1 % of the legs fail the closure with that noise and are not published; under a
-    1 px Gaussian blur closures of 30-49 mm were measured on 6 of 40 legs (frames the servo refuses).
+    The defaults are for a calibrated model: with sigma 8 noise the arm end is within 1.4 mm and the
+    closure median 5 mm (99th percentile 25 mm), the twin leg of a parallelogram H = 100 mm away.
+    A model that is not calibrated to the robot needs them wider: on the true edges of 20 worlds
+    drawn at `par4 world`'s default magnitudes (100 poses) the arm end was up to 62 mm and the
+    closure up to 45 mm off (``par4 demo --world`` sets 0.075 and 0.07 m, WORLD_CHECKS).
     """
 
     samples_per_edge: int = 64

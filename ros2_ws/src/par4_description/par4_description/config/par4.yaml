@@ -40,4 +40,4 @@ hardware_limits:                     # what the robot can take: safety parameter
   max_joint_velocity: 2.0            # [rad/s] motors' top speed (servo max_joint_velocity, sim velocity_limit)
   max_command_timeout: 0.5           # [s] longest on one command or frame (servo watchdog_timeout, sim command_timeout)
   max_unit_tolerance: 1.0e-3         # largest | |n| - 1 | accepted (servo unit_tolerance, spaces_tolerance)
-  max_closure_error: 0.05            # [m] largest ball-joint mismatch accepted (servo max_closure_error)
+  max_closure_error: 0.1             # [m] largest ball-joint mismatch accepted (servo max_closure_error)
