@@ -455,16 +455,13 @@ class Tracker:
             bool(from_origin),
             *self._search_args,
         )
-        return _Pass(
-            lines=new,
-            feet=new_feet,
-            residual=residual,
-            count=count,
-            samples=pts if self.diagnostics else None,
-            state=state if self.diagnostics else None,
-            segments=seg,
-            rim=rim_level,
-        )
+        return self._pass(new, new_feet, residual, count, pts, state, seg, rim_level)
+
+    def _pass(self, lines, feet, residual, count, pts, state, segments, rim) -> _Pass:
+        """A pass's outputs (the sample points and states kept for diagnostics only)."""
+        return _Pass(lines=lines, feet=feet, residual=residual, count=count,
+                     samples=pts if self.diagnostics else None, state=state if self.diagnostics else None,
+                     segments=segments, rim=rim)
 
     def _moving_edges_distorted(
         self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray, rim: np.ndarray, rim_f32: bool, from_origin: bool
@@ -489,16 +486,7 @@ class Tracker:
             np.ascontiguousarray(pts), contrast, found & ok, inside, rim_value, rim_ok & ok, ln, ft, self._t_ends,
             bool(from_origin), *self._search_args[7:],
         )
-        return _Pass(
-            lines=new,
-            feet=new_feet,
-            residual=residual,
-            count=count,
-            samples=pts if self.diagnostics else None,
-            state=state if self.diagnostics else None,
-            segments=seg,
-            rim=rim_level,
-        )
+        return self._pass(new, new_feet, residual, count, pts, state, seg, rim_level)
 
     def _distort_pixels(self, uv: np.ndarray) -> np.ndarray:
         """Undistorted pixels (..., 2) -> where the lens puts them in the image (par4_description.distortion)."""
