@@ -78,6 +78,16 @@ def request_qos(offers: list[dict[str, Any]], depth: int) -> QoSProfile:
     )
 
 
+# Every node publishes on these: the sequence numbers of writers that come and go interleave
+# between two publisher counts, so holes in them are not losses.
+SHARED_TOPICS = frozenset({"/parameter_events", "/rosout"})
+
+
+def _writers(topic: str, publishers: int) -> int:
+    """The publisher count the topic's loss count uses (several: holes are not counted)."""
+    return max(2, publishers) if topic in SHARED_TOPICS else max(1, publishers)
+
+
 def is_hidden(topic: str) -> bool:
     return any(part.startswith("_") for part in topic.split("/") if part)
 
@@ -173,7 +183,7 @@ class RecorderNode(Node):
                 continue
             pubs = self.get_publishers_info_by_topic(topic)
             if topic in self._subs:
-                self.recorder.sinks[topic].publishers = max(1, len(pubs))
+                self.recorder.sinks[topic].publishers = _writers(topic, len(pubs))
                 preset = self._types.pop(topic, None)
                 if preset is not None and types != [preset]:
                     self.get_logger().error(f"{topic} is published as {types}, not {preset} as the 'topics' "
@@ -219,7 +229,7 @@ class RecorderNode(Node):
                 )
             offers = [qos_dict(p.qos_profile) for p in pubs]
             sink = self.recorder.add_topic(topic, definition, offers)
-            sink.publishers = len(pubs)
+            sink.publishers = _writers(topic, len(pubs))
             qos = request_qos(offers, self.cfg["queue_depth"])
         self._subs[topic] = self.create_subscription(cls, topic, sink, qos, raw=True)
         self.get_logger().info(f"subscribed to {topic} [{type_name}] ({qos.reliability.name.lower()})")

@@ -105,3 +105,10 @@ def test_a_write_failure_stops_writing_says_so_and_counts_the_rest(tmp_path):
     sink(b"\x00\x01\x00\x00\x02\x00\x00\x00b\x00", info(2, now + 1))
     assert len(errors) == 1 and "No space left" in str(errors[0])
     assert rec.counts()["/chatter"]["overflow"] == 1 and rec.drops() == 1
+
+
+def test_holes_on_topics_every_node_publishes_are_not_losses():
+    from par4_bag.recorder_node import _writers
+
+    assert _writers("/parameter_events", 1) >= 2 and _writers("/rosout", 0) >= 2  # interleaved writers
+    assert _writers("/leg_edges", 1) == 1 and _writers("/leg_edges", 0) == 1 and _writers("/tf", 3) == 3
