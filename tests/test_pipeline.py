@@ -48,9 +48,9 @@ def test_pipeline_follows_the_nodes(tmp_path):
     run = run_pipeline(MODEL, MODEL.start_pose, teach_goal(MODEL, MODEL, GENERAL),
                        config=PipelineConfig(duration=(len(X_nodes) - 1) / 250.0, settle=math.inf))
     assert len(run.X) == len(X_nodes)
-    # The first frames are the same to rounding (measured: identical for 9-34 frames, then up to
-    # 0.02 mm apart on the way, as two node runs are from each other).
-    np.testing.assert_allclose(run.X[:5], X_nodes[:5], atol=1e-12)
+    # The same start; then the same to rounding until the nodes pair a frame differently (measured:
+    # after 3 to 34 frames), and at most 0.02 mm apart on the way, as two node runs are.
+    np.testing.assert_allclose(run.X[0], X_nodes[0], atol=1e-12)
     assert np.abs(run.X - X_nodes)[:, :3].max() < 2e-4
     # At the end both stand at the goal, within the spread of node runs of each other (measured:
     # 0.018 mm apart along the optical axis; node runs end 0.037-0.050 mm from the goal).

@@ -43,11 +43,14 @@ class ReprocessError(ValueError):
 # --- the stages -----------------------------------------------------------------------------------
 @dataclass
 class EdgesResult:
-    """8 edges, leg-major: pixel and camera normals (8, 3), valid (8,)."""
+    """8 edges, leg-major: pixel and camera normals (8, 3), valid (8,); residual [px] and
+    num_samples (8,) of their fits when known (the servo's outcome monitor reads them)."""
 
     normal_pixel: np.ndarray
     normal_camera: np.ndarray
     valid: np.ndarray
+    residual: np.ndarray | None = None
+    num_samples: np.ndarray | None = None
 
 
 @dataclass
@@ -102,7 +105,8 @@ class ControllerStage:
         try:
             from par4_servo.control import Controller
             from par4_servo.goal import GoalError, goal_from_edges, goal_from_pose
-            from par4_servo.node_params import SCHEMA, servo_config
+            from par4_servo.node_params import SCHEMA, outcome_config, servo_config
+            from par4_servo.outcome import OutcomeMonitor
         except ImportError as exc:
             raise ReprocessError(f"the control core is not installed here ({exc})") from None
         values = {s.name: s.default for s in SCHEMA}
@@ -115,11 +119,13 @@ class ControllerStage:
         except ValueError as exc:
             raise ReprocessError(f"servo parameters: {exc}") from None
         self.controller = Controller(params, config)
+        self.outcome = OutcomeMonitor(params, outcome_config(values))
         try:
             g, self.goal_source = self._goal(params, bag, goal, goal_from_edges, goal_from_pose)
         except (GoalError, ValueError) as exc:
             raise ReprocessError(f"goal: {exc}") from None
         self.controller.set_goal(g)
+        self.outcome.reset(goal_measured=g.pose is None)  # s* from an image, or the model's (as the node)
 
     @staticmethod
     def _goal(params: Any, bag: Bag, goal: list[float] | None, from_edges: Callable, from_pose: Callable
@@ -160,6 +166,9 @@ class ControllerStage:
         else:
             out = c.step(edges.normal_camera.reshape(4, 2, 3), edges.normal_pixel.reshape(4, 2, 3),
                          edges.valid.reshape(4, 2), c.params.joints_from_encoders(joints))  # as the nodes
+            quality = (None, None) if edges.residual is None else (edges.residual.reshape(4, 2),
+                                                                    edges.num_samples.reshape(4, 2))
+            out = self.outcome.observe(stamp_ns * 1e-9, out, c, *quality)  # SETTLED / STALLED, as the node
         return ServoResult(np.asarray(out.qdot, dtype=float), float(out.error_norm), int(out.state))
 
 
@@ -177,9 +186,11 @@ def load_impl(spec: str) -> Callable[..., Any]:
 # --- bag iteration --------------------------------------------------------------------------------
 def _edges(msg: Any) -> EdgesResult:
     n_p, n_c, valid = np.zeros((8, 3)), np.zeros((8, 3)), np.zeros(8, dtype=bool)
+    residual, samples = np.zeros(8), np.zeros(8, dtype=int)
     for k, e in enumerate(list(msg.edges)[:8]):
         n_p[k], n_c[k], valid[k] = e.normal_pixel, e.normal_camera, bool(e.valid)
-    return EdgesResult(n_p, n_c, valid)
+        residual[k], samples[k] = float(e.residual), int(e.num_samples)
+    return EdgesResult(n_p, n_c, valid, residual, samples)
 
 
 def _stamp(header: Any) -> int:
