@@ -29,7 +29,8 @@ def matched(tmp_path, image_qos: str | None, publisher_qos: QoSProfile) -> tuple
         pub = node.create_publisher(Image, names.IMAGE, publisher_qos)
         topic = node.resolve_topic_name(names.IMAGE)
         end = time.monotonic() + 20.0
-        while time.monotonic() < end and not node.get_subscriptions_info_by_topic(topic):
+        # exactly one subscriber: the node of an earlier call may stay in the graph a moment after it stopped
+        while time.monotonic() < end and len(node.get_subscriptions_info_by_topic(topic)) != 1:
             time.sleep(0.05)
         subs = node.get_subscriptions_info_by_topic(topic)
         assert subs, "the vision node did not subscribe to the image"
