@@ -141,7 +141,7 @@ def teach_in_world(model: Par4Params, nodes: dict[str, dict[str, object]], env: 
     """Run sim (on the world, standing still where ``nodes['sim']`` puts it), vision and servo,
     capture the goal through the servo, write ``goal_file`` and stop the nodes (module docstring).
 
-    nodes: ROS parameters of "sim", "vision", "servo" for this session; expected_pose (4,): where
+    nodes: ROS parameters of "sim", "vision", "servo" for this teaching run; expected_pose (4,): where
     that sim puts the robot. The ground truth must be that pose (1e-6 m, 1e-6 rad) through the
     capture: anything else is another robot on the same ROS domain. Raises TeachError.
     """
