@@ -135,8 +135,8 @@ def test_preset_topics_are_recorded_from_their_first_message(tmp_path):
     rec = recorder(tmp_path, bag, topics=presets, include_regex="^$")  # nothing else is discovered
     try:
         assert wait_for(lambda: rec.log_text().count("subscribed to") == 2, 20), rec.log_text()
-        # the publisher does not wait for subscribers: only the subscriptions made at start catch frame 0
-        pub = publisher(tmp_path, "--frames", "30", "--rate", "50", "--wait-for", "")
+        # nothing is discovered, so the publisher's wait for a match is met only by the preset subscriptions
+        pub = publisher(tmp_path, "--frames", "30", "--rate", "50", "--wait-for", "image,status")
         assert wait_for(lambda: not pub.alive(), 30) and pub.returncode() == 0, pub.log_text()
         assert finish(rec, signal.SIGINT) == 0, rec.log_text()
     finally:

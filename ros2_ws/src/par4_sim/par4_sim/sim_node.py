@@ -141,19 +141,26 @@ class SimNode(Node):
         self._thread: threading.Thread | None = None
         self._thread_error: BaseException | None = None
         self._failed = self.create_guard_condition(self._raise_thread_error)  # wakes the executor
-        # QoS: reliable, depth 10 for every stream (lockstep needs every message).
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.pub_js = self.create_publisher(JointState, names.JOINT_STATES, qos)
-        self.pub_image = self.create_publisher(Image, names.IMAGE, qos)
-        self.pub_info = self.create_publisher(CameraInfo, names.CAMERA_INFO, qos)
-        self.pub_pose = self.create_publisher(PoseStamped, names.GROUND_TRUTH_POSE, qos)
+        # QoS: reliable (lockstep needs every message), a history that holds the burst published
+        # after a stall of CATCH_UP_LIMIT: a reliable writer drops its oldest unacknowledged sample
+        # when its history is full, so a shorter one loses messages the schedule delivers late.
+        def reliable(rate: float) -> QoSProfile:
+            return QoSProfile(depth=max(10, math.ceil(CATCH_UP_LIMIT * rate) + 2),
+                              reliability=ReliabilityPolicy.RELIABLE)
+
+        camera_qos = reliable(self.cfg.camera_rate)
+        self.pub_js = self.create_publisher(JointState, names.JOINT_STATES, reliable(self.cfg.joint_state_rate))
+        self.pub_image = self.create_publisher(Image, names.IMAGE, camera_qos)
+        self.pub_info = self.create_publisher(CameraInfo, names.CAMERA_INFO, camera_qos)
+        self.pub_pose = self.create_publisher(PoseStamped, names.GROUND_TRUTH_POSE, camera_qos)
         self.pub_markers = self.create_publisher(MarkerArray, names.ROBOT_MARKERS, QoSProfile(depth=2))
         self._init_tf_and_clock()
         # mode is read-only: take only the input of this mode (every message taken costs CPU at 250 Hz)
         if self.lockstep_mode:
             self.create_subscription(ServoStatus, names.SERVO_STATUS, self._on_status, QoSProfile(depth=100))
         else:
-            self.create_subscription(Float64MultiArray, names.SERVO_COMMANDS, self._on_command, qos)
+            self.create_subscription(Float64MultiArray, names.SERVO_COMMANDS, self._on_command,
+                                     QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.t0_ns = self.get_clock().now().nanoseconds
         self.frames = 0
         self.joint_states = 0

@@ -51,7 +51,8 @@ class Probe:
         self.context = rclpy.Context()
         rclpy.init(context=self.context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         self.node = rclpy.create_node(name, context=self.context)
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        # deep enough for the burst a sim publishes after a stall (CATCH_UP_LIMIT at 500 Hz joint states)
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.lock = threading.Lock()
         self.images: list[tuple] = []
         self.joints: list[tuple[int, np.ndarray, np.ndarray]] = []

@@ -177,7 +177,10 @@ def test_a_stalled_sim_delivers_every_frame_due_stamped_on_its_schedule(tmp_path
 
         short = stall(0.2)
         time.sleep(0.5)
-        images, joints = probe.snapshot()
+        images, _ = probe.snapshot()
+        # the probe's executor takes the burst of joint states after a stall more slowly than the images
+        assert wait_for(lambda: probe.snapshot()[1][-1][0] >= images[-1][0], 10.0)
+        _, joints = probe.snapshot()
         stall(CATCH_UP_LIMIT + 0.4)
         time.sleep(0.5)
         after, _ = probe.snapshot()

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import time
+import uuid
 
 import pytest
 import rclpy
@@ -20,17 +21,18 @@ pytestmark = pytest.mark.ros
 def matched(tmp_path, image_qos: str | None, publisher_qos: QoSProfile) -> tuple[int, str]:
     """(subscriptions the publisher matched, the vision's image subscription reliability)."""
     params = {} if image_qos is None else {"image_qos": image_qos}
-    argv = [find_executable("vision_node"), *ros_args(params)]
+    # a namespace of its own: a vision of an earlier test can stay in the graph until its lease ends
+    namespace = f"/qos_{uuid.uuid4().hex[:8]}"
+    argv = [find_executable("vision_node"), *ros_args(params, remap={"__ns": namespace})]
     proc = NodeProcess("vision", argv, env=ros_env(), log_dir=tmp_path).start()
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
-        node = rclpy.create_node("camera_driver", context=context)
+        node = rclpy.create_node("camera_driver", namespace=namespace, context=context)
         pub = node.create_publisher(Image, names.IMAGE, publisher_qos)
         topic = node.resolve_topic_name(names.IMAGE)
         end = time.monotonic() + 20.0
-        # exactly one subscriber: the node of an earlier call may stay in the graph a moment after it stopped
-        while time.monotonic() < end and len(node.get_subscriptions_info_by_topic(topic)) != 1:
+        while time.monotonic() < end and not node.get_subscriptions_info_by_topic(topic):
             time.sleep(0.05)
         subs = node.get_subscriptions_info_by_topic(topic)
         assert subs, "the vision node did not subscribe to the image"
