@@ -37,6 +37,11 @@ shows none, unless the recorder missed messages of those topics (then the bag's 
 recorder's). Late frames (published by the sim more than one period after their stamp: the process
 did not run in time, the frame is still answered) are counted apart; they are not drops.
 
+(c) ``--view``: the realtime runs again with the live view served (``par4 demo --view``) to a
+Foxglove WebSocket client (``par4_bringup.view_client``) subscribed to every channel: the loop's
+latency and drops with the view beside those without, and what the client got (images per second
+against the camera rate, image stamp -> client receive time).
+
 During each realtime run ``benchmarks/host_stalls.py``'s sleepers (SCHED_FIFO 99, one per CPU,
 every 2 ms) record how long the host itself stopped running a CPU (``--no-host-stalls``: off).
 
@@ -49,8 +54,9 @@ import argparse
 import json
 import math
 import os
-import platform
+import socket
 import sys
+import threading
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -62,6 +68,8 @@ from par4_bag.decode import DecodeError, deserialize, header_stamp_ns
 from par4_bag.reader import open_bag
 from par4_bag.report import STATE_SERVOING, TOPICS, TYPES, find_topic, frame_gaps
 from par4_bringup.demo import LOOP_RT_PRIORITY, DemoConfig, run_demo
+from par4_bringup.doctor import machine_info
+from par4_bringup.foxglove_view import TOPICS as VIEW_TOPICS
 from par4_bringup.node_logs import loop_lost, node_log_counts
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -237,20 +245,60 @@ def wait_idle(limit: float, max_wait: float) -> tuple[float, float]:
 
 
 
+class ViewWatcher:
+    """A Foxglove client that connects to a demo's view as soon as it serves and keeps what it gets."""
+
+    def __init__(self) -> None:
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            self.port = sock.getsockname()[1]
+        self.client = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._connect, daemon=True)
+        self._thread.start()
+
+    def _connect(self) -> None:
+        from par4_bringup.view_client import Client
+
+        while not self._stop.is_set() and self.client is None:
+            try:
+                self.client = Client(self.port)
+            except OSError:
+                time.sleep(0.2)
+
+    def stop(self) -> dict[str, Any]:
+        """What the client received: counts, image rate in the loop, image stamp -> receive time."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        if self.client is None:
+            return {"connected": False}
+        self.client.close()
+        got, arrivals = self.client.messages, self.client.arrivals
+        stamps = np.asarray([t for t, _p in got.get(VIEW_TOPICS["image"], [])], dtype=np.int64)
+        recv = np.asarray(arrivals.get(VIEW_TOPICS["image"], []), dtype=np.int64)
+        span = (stamps[-1] - stamps[0]) / 1e9 if stamps.size > 1 else 0.0
+        return {"connected": True, "counts": {k: len(v) for k, v in got.items()},
+                "image_rate_hz": (stamps.size - 1) / span if span > 0 else None,
+                "image_stamp_to_client": _stats((recv - stamps) / 1e6) if stamps.size else None}
+
+
 def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, timeout: float,
             idle: tuple[float, float] | None = None, rt_priority: int = LOOP_RT_PRIORITY,
-            stalls: bool = False, hold: bool = False) -> dict[str, Any]:
+            stalls: bool = False, hold: bool = False, view: bool = False) -> dict[str, Any]:
     busy, waited = wait_idle(*idle) if idle else (cpu_busy(), 0.0)
     load = os.getloadavg()
     t0 = time.monotonic()
+    watcher = ViewWatcher() if view else None
     # hold: the loop runs, holding at the goal once there, until the timeout
     cfg = DemoConfig(scenario=scenario, mode=mode, noise=noise, camera_rate=rate, timeout=timeout,
-                     output=str(out), quiet=True, rt_priority=rt_priority, stop_at_goal=not hold)
+                     output=str(out), quiet=True, rt_priority=rt_priority, stop_at_goal=not hold,
+                     view_port=watcher.port if watcher else None)
     sampler = StallSampler().start() if stalls else None  # the host's own stalls during the run
     try:
         res = run_demo(cfg)
     finally:
         host = sampler.stop() if sampler else None
+        seen = watcher.stop() if watcher else None
     run_dir = Path(res.run_dir)
     # what each loop node obtained: it logs "process at SCHED_FIFO N" (or why not)
     logs = {n: (run_dir / "logs" / f"{n}.log") for n in ("sim", "vision", "servo")}
@@ -262,7 +310,9 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
                            "rt_priority_asked": rt_priority, "scheduling": sched, "loop_sched": loop_sched,
                            "load_avg_1_5_15_at_start": list(load), "cpu_busy_before": busy,
                            "waited_for_idle_s": waited, "bench_wall_s": time.monotonic() - t0,
-                           "result": asdict(res)}
+                           "result": asdict(res), "view": view}
+    if seen is not None:
+        row["view_client"] = seen
     if host is not None:
         row["host_stalls"] = host
     summary = run_dir / "report" / "summary.json"
@@ -275,7 +325,8 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
         except Exception as exc:  # an unreadable bag is a result too
             row["bag"] = {"error": f"{type(exc).__name__}: {exc}"}
     row["node_logs"] = node_log_counts(run_dir / "logs")
-    print(f"  {mode} {scenario} noise {noise:g} {rate:g} Hz ({row['loop_sched']}): {res.outcome}, "
+    print(f"  {mode} {scenario} noise {noise:g} {rate:g} Hz ({row['loop_sched']}{', view' if view else ''}): "
+          f"{res.outcome}, "
           f"{_f(res.position_error_mm, '.4f')} mm, {_f(res.theta_error_deg, '.5f')} deg, "
           f"wall {res.wall_time:.1f} s, load {load[0]:.2f}, "
           f"busy before {busy:.0%}", flush=True)
@@ -363,6 +414,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
             st = b.get("latency_stages") or {}
             stages = " / ".join(_f((st.get(k) or {}).get("median_ms"), ".2f") for k in ("render", "vision", "servo"))
             held = f" (held, {r['result']['wall_time']:.0f} s)" if r.get("hold") else ""
+            held += " + view" if r.get("view") else ""
             out.append(f"| {r['camera_rate_hz']:g}{held} | {r.get('loop_sched', 'normal')} "
                        f"| {_f(b.get('answered_rate_hz'), '.1f')} | {res['outcome']} "
                        f"| {_f(res['position_error_mm'], '.3f')} | {trio(b.get('latency_stamp_to_command_pub'))} "
@@ -375,6 +427,20 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                        f"| {host_cell(r.get('host_stalls'))} "
                        f"| {r['cpu_busy_before']:.0%} "
                        f"| {latency_cell(ev)} | {'yes' if ev['no_drop'] else 'NO'} |")
+        out.append("")
+    viewed = [r for r in rt if r.get("view")]
+    if viewed:
+        out += ["### (c) the live view's client during the realtime runs with --view", "",
+                "| camera [Hz] | connected | images received | image rate at the client [Hz] | "
+                "image stamp -> client median / p99 / max [ms] | annotations | servo states |",
+                "|---|---|---|---|---|---|---|"]
+        for r in viewed:
+            v = r.get("view_client", {})
+            c, lat = v.get("counts", {}), v.get("image_stamp_to_client")
+            trio = "n/a" if not lat else f"{lat['median_ms']:.1f} / {lat['p99_ms']:.1f} / {lat['max_ms']:.1f}"
+            out.append(f"| {r['camera_rate_hz']:g} | {'yes' if v.get('connected') else 'NO'} "
+                       f"| {c.get(VIEW_TOPICS['image'], 0)} | {_f(v.get('image_rate_hz'), '.1f')} | {trio} "
+                       f"| {c.get(VIEW_TOPICS['annotations'], 0)} | {c.get(VIEW_TOPICS['servo'], 0)} |")
         out.append("")
     return "\n".join(out)
 
@@ -398,6 +464,8 @@ def main(argv: list[str] | None = None) -> int:
                          "goal (p99 over more frames)")
     ap.add_argument("--no-host-stalls", action="store_true",
                     help="do not run benchmarks/host_stalls.py's 2 ms SCHED_FIFO 99 sleepers during realtime runs")
+    ap.add_argument("--view", action="store_true",
+                    help="the realtime runs at SCHED_FIFO again with the live view served to a client")
     ap.add_argument("--skip-lockstep", action="store_true")
     ap.add_argument("--skip-realtime", action="store_true")
     ap.add_argument("--output", default=str(RESULTS))
@@ -405,7 +473,9 @@ def main(argv: list[str] | None = None) -> int:
     out = ROOT / "runs" / "bench" / f"e2e-{time.strftime('%Y%m%d-%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
     load0 = os.getloadavg()
-    print(f"e2e benchmark: runs under {out}; load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}", flush=True)
+    m = machine_info()
+    print(f"e2e benchmark: runs under {out}; {m['cpu_model']} ({_f(m['cpu_mhz'], '.0f')} MHz, {m['cores']} cores), "
+          f"load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}", flush=True)
     lock_cases = [("general", 0.0)] if a.quick else [(s, n) for s in ("rotation", "general") for n in (0.0, 8.0)]
     rates = [250.0] if a.quick else a.rates
     rows: list[dict[str, Any]] = []
@@ -415,11 +485,12 @@ def main(argv: list[str] | None = None) -> int:
             r["eval"] = lockstep_row(r)
             rows.append(r)
     if not a.skip_realtime:
-        runs = [(rate, a.rt_priority) for rate in rates for _ in range(a.repeat)]
-        runs += [(rate, 0) for rate in ([] if a.quick else a.normal_rates)]
-        for rate, prio in runs:
+        runs = [(rate, a.rt_priority, False) for rate in rates for _ in range(a.repeat)]
+        runs += [(rate, a.rt_priority, True) for rate in (rates if a.view else []) for _ in range(a.repeat)]
+        runs += [(rate, 0, False) for rate in ([] if a.quick else a.normal_rates)]
+        for rate, prio, view in runs:
             r = one_run(out, "realtime", "general", 0.0, rate, a.timeout, (a.idle, a.max_wait), prio,
-                        stalls=not a.no_host_stalls)
+                        stalls=not a.no_host_stalls, view=view)
             r["eval"] = realtime_row(r)
             rows.append(r)
         if a.hold_seconds > 0 and not a.quick:
@@ -428,7 +499,8 @@ def main(argv: list[str] | None = None) -> int:
             r["eval"] = realtime_row(r)
             rows.append(r)
     # the highest rate is the default configuration's (loop nodes at SCHED_FIFO when permitted)
-    rt = [r for r in rows if r["mode"] == "realtime" and r["rt_priority_asked"] == a.rt_priority]
+    rt = [r for r in rows if r["mode"] == "realtime" and r["rt_priority_asked"] == a.rt_priority
+          and not r.get("view")]
     # sustained: every repeat of that rate without a dropped frame
     by_rate: dict[float, list[bool]] = {}
     for r in rt:
@@ -448,9 +520,8 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "e2e",
         "issue": 7,
         "date": time.strftime("%Y-%m-%d %H:%M:%S %z"),
-        "machine": {"platform": platform.platform(), "python": sys.version.split()[0], "cpus": os.cpu_count(),
-                    "load_avg_1_5_15_at_start": list(load0), "load_avg_1_5_15_at_end": list(os.getloadavg()),
-                    "note": "2 cores shared with other developers running tests at the same time"},
+        "machine": {**machine_info(), "load_avg_1_5_15_at_start": list(load0),
+                    "load_avg_1_5_15_at_end": list(os.getloadavg())},
         "quick": a.quick,
         "runs_dir": str(out.relative_to(ROOT)),
         "targets": {"lockstep": {f"noise_{k:g}": v for k, v in TARGETS["lockstep"].items()},

@@ -255,6 +255,7 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
             ready = wait_for(listener.moving, timeout=90.0)
         if not ready:
             row["error"] = "the robot never moved" if target != "recorder" else "no data recorded"
+            row["log_tails"] = {p.name: p.log_text().splitlines()[-4:] for p in group.nodes}
             return row
         time.sleep(1.0)
         victim = next(p for p in group.nodes if p.name == target)

@@ -14,6 +14,7 @@ import pytest
 
 from par4_bringup.demo import DemoConfig, run_demo
 from par4_bringup.foxglove_view import TOPICS
+from par4_bringup.view_client import Client
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 VIEW_TEST = Path(__file__).resolve().parents[1] / "ros2_ws/src/par4_bringup/test/test_view.py"
@@ -42,7 +43,7 @@ def test_demo_view_serves_the_run_to_a_client(tmp_path):
         end = time.monotonic() + 60
         while time.monotonic() < end and "client" not in box:
             try:
-                box["client"] = vt.Client(port)
+                box["client"] = Client(port)
             except OSError:
                 time.sleep(0.2)
 

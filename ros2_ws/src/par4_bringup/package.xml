@@ -29,7 +29,7 @@
   <!-- std_srvs: the servo's capture_goal, for teaching a goal in par4 demo (option teach) -->
   <exec_depend>std_srvs</exec_depend>
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-websockets</test_depend>
+  <exec_depend>python3-websockets</exec_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import struct
-import threading
 import time
 from pathlib import Path
 
@@ -13,97 +12,17 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from websockets.sync.client import connect
 
 from par4_bag import synthetic
 from par4_bag.reader import open_bag
 from par4_bringup.foxglove_view import TOPICS, LoopView
 from par4_bringup.view_bag import play
+from par4_bringup.view_client import Client, protobuf_fields
 from par4_description import names
 from par4_description.processes import NodeProcess, find_executable, ros_args
 from par4_description.ros_env import ros_env
 
 LAYOUT = Path(__file__).resolve().parents[4] / "docs" / "foxglove" / "par4_layout.json"
-
-
-def protobuf_fields(data: bytes) -> dict[int, list]:
-    """Protocol-buffer wire format -> {field number: [values]} (varints as int, the rest as bytes)."""
-    out: dict[int, list] = {}
-    i = 0
-    while i < len(data):
-        key, i = _varint(data, i)
-        field, wire = key >> 3, key & 7
-        if wire == 0:
-            value, i = _varint(data, i)
-        elif wire == 1:
-            value, i = data[i:i + 8], i + 8
-        elif wire == 2:
-            n, i = _varint(data, i)
-            value, i = data[i:i + n], i + n
-        elif wire == 5:
-            value, i = data[i:i + 4], i + 4
-        else:
-            raise ValueError(f"wire type {wire}")
-        out.setdefault(field, []).append(value)
-    return out
-
-
-def _varint(data: bytes, i: int) -> tuple[int, int]:
-    shift = value = 0
-    while True:
-        b = data[i]
-        i += 1
-        value |= (b & 0x7F) << shift
-        shift += 7
-        if not b & 0x80:
-            return value, i
-
-
-class Client:
-    """A Foxglove WebSocket client: subscribes to every advertised channel, keeps what arrives."""
-
-    def __init__(self, port: int) -> None:
-        self.ws = connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=10, legacy=True)
-        self.channels: dict[int, dict] = {}
-        self.messages: dict[str, list[tuple[int, bytes]]] = {}
-        self._subs: dict[int, str] = {}
-        self._stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                m = self.ws.recv(timeout=0.2)
-            except TimeoutError:
-                continue
-            except Exception:
-                return
-            if isinstance(m, str):
-                d = json.loads(m)
-                if d["op"] == "advertise":
-                    subs = []
-                    for c in d["channels"]:
-                        sid = len(self._subs) + 1
-                        self.channels[c["id"]] = c
-                        self._subs[sid] = c["topic"]
-                        subs.append({"id": sid, "channelId": c["id"]})
-                    self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-            elif m[0] == 1:  # message data: opcode, subscription id, log time, payload
-                _op, sid, t = struct.unpack_from("<BIQ", m)
-                self.messages.setdefault(self._subs[sid], []).append((t, bytes(m[13:])))
-
-    def wait_subscribed(self, n: int, timeout: float = 10.0) -> None:
-        end = time.monotonic() + timeout
-        while len(self._subs) < n and time.monotonic() < end:
-            time.sleep(0.05)
-        assert len(self._subs) >= n, self.channels
-        time.sleep(0.3)  # the server handles the subscribe message
-
-    def close(self) -> None:
-        self._stop.set()
-        self.thread.join(timeout=2)
-        self.ws.close()
 
 
 def check_image(payload: bytes) -> tuple[int, int]:

@@ -1,0 +1,97 @@
+"""A Foxglove WebSocket client (protocol ``foxglove.sdk.v1``) that subscribes to every channel a
+server advertises and keeps what arrives: how the tests and ``benchmarks/e2e.py --view`` see the
+live view as a user's Foxglove app would. Needs ``websockets``."""
+
+from __future__ import annotations
+
+import json
+import struct
+import threading
+import time
+
+from websockets.sync.client import connect
+
+
+def protobuf_fields(data: bytes) -> dict[int, list]:
+    """Protocol-buffer wire format -> {field number: [values]} (varints as int, the rest as bytes)."""
+    out: dict[int, list] = {}
+    i = 0
+    while i < len(data):
+        key, i = _varint(data, i)
+        field, wire = key >> 3, key & 7
+        if wire == 0:
+            value, i = _varint(data, i)
+        elif wire == 1:
+            value, i = data[i:i + 8], i + 8
+        elif wire == 2:
+            n, i = _varint(data, i)
+            value, i = data[i:i + n], i + n
+        elif wire == 5:
+            value, i = data[i:i + 4], i + 4
+        else:
+            raise ValueError(f"wire type {wire}")
+        out.setdefault(field, []).append(value)
+    return out
+
+
+def _varint(data: bytes, i: int) -> tuple[int, int]:
+    shift = value = 0
+    while True:
+        b = data[i]
+        i += 1
+        value |= (b & 0x7F) << shift
+        shift += 7
+        if not b & 0x80:
+            return value, i
+
+
+class Client:
+    """A Foxglove WebSocket client: subscribes to every advertised channel, keeps what arrives."""
+
+    def __init__(self, port: int) -> None:
+        self.ws = connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=10, legacy=True)
+        self.channels: dict[int, dict] = {}
+        self.messages: dict[str, list[tuple[int, bytes]]] = {}  # topic -> (log time, payload)
+        self.arrivals: dict[str, list[int]] = {}  # topic -> wall-clock receive times [ns]
+        self._subs: dict[int, str] = {}
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                m = self.ws.recv(timeout=0.2)
+            except TimeoutError:
+                continue
+            except Exception:
+                return
+            if isinstance(m, str):
+                d = json.loads(m)
+                if d["op"] == "advertise":
+                    subs = []
+                    for c in d["channels"]:
+                        sid = len(self._subs) + 1
+                        self.channels[c["id"]] = c
+                        self._subs[sid] = c["topic"]
+                        subs.append({"id": sid, "channelId": c["id"]})
+                    self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            elif m[0] == 1:  # message data: opcode, subscription id, log time, payload
+                _op, sid, t = struct.unpack_from("<BIQ", m)
+                topic = self._subs[sid]
+                self.messages.setdefault(topic, []).append((t, bytes(m[13:])))
+                self.arrivals.setdefault(topic, []).append(time.time_ns())
+
+    def wait_subscribed(self, n: int, timeout: float = 10.0) -> None:
+        """Wait until ``n`` channels are advertised and subscribed to."""
+        end = time.monotonic() + timeout
+        while len(self._subs) < n and time.monotonic() < end:
+            time.sleep(0.05)
+        if len(self._subs) < n:
+            raise TimeoutError(f"{len(self._subs)} of {n} channels advertised: {sorted(self._subs.values())}")
+        time.sleep(0.3)  # the server handles the subscribe message
+
+    def close(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=2)
+        self.ws.close()
