@@ -44,9 +44,11 @@ from par4_description.ros_main import REALTIME_PRIORITY
 from par4_description.ros_spin import DirectSpinner
 
 LOOP_RT_PRIORITY = 10  # SCHED_FIFO priority of the loop nodes in realtime (ros2_control uses 50 for its loop)
-# Realtime: the vision skips images older than this (the servo's realtime watchdog: an older frame
-# could not make a command), so a vision behind the camera answers the newest frames.
-REALTIME_MAX_IMAGE_AGE = 0.05  # [s]
+# Realtime: the vision skips images older than this, so a vision behind the camera answers the
+# newest frames. Below the servo's watchdog_timeout (0.05 s by stamp): edges of an image taken at
+# that age would be stale by the time they are tracked and sent, and refused; 20 ms is left for
+# tracking, transport and control.
+REALTIME_MAX_IMAGE_AGE = 0.03  # [s]
 # A world unlike the model: the model is not calibrated to it, so the checks of the edges against
 # the joints must allow its errors (at `par4 world`'s default magnitudes the true edges were up to
 # 62 mm from the predicted arm end and the leg directions up to 45 mm from closing; the defaults are
