@@ -5,7 +5,7 @@ Set before any test imports rclpy, and inherited by every node process a test st
 
 import os
 
-from par4_description.ros_env import free_domain_id, ros_env
+from par4_runtime.ros_env import free_domain_id, ros_env
 
 _domain = int(os.environ.get("PAR4_TEST_DOMAIN_ID", 0)) or free_domain_id()
 os.environ.update(ros_env(domain_id=_domain))

@@ -56,10 +56,10 @@ def fuzz_cores(n: int, seed: int = 0) -> list[dict[str, Any]]:
 
     from par4_description.params import ParamError, default_params_path, load_params
     from par4_servo.adversarial import KINDS, _nominal, bad_input
-    from par4_servo.config import ConfigError, ServoConfig
+    from par4_servo.config import ServoConfig
     from par4_servo.control import Controller
     from par4_servo.goal import goal_from_pose
-    from par4_servo.node_params import SCHEMA, check_value, servo_config
+    from par4_servo.node_params import SCHEMA, servo_config
     from par4_sim.simulation import validate_command
 
     params = load_params()
@@ -109,12 +109,12 @@ def fuzz_cores(n: int, seed: int = 0) -> list[dict[str, Any]]:
         values = {s.name: s.default for s in SCHEMA}
         tried += 1
         try:
-            value, err = check_value(spec, raw)
+            value, err = spec.problem(raw)
             if err is not None:
                 continue
             values[spec.name] = value
             cfg = servo_config(values, params)
-        except ConfigError:
+        except ParamError:
             continue
         except Exception:
             errors += 1
@@ -213,8 +213,8 @@ def _stamp(s: Any) -> float:
 def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int = 0) -> dict[str, Any]:
     """One short realtime run with one fault; see the module docstring for what is measured."""
     from par4_bag.reader import open_bag
-    from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
-    from par4_bringup.ros_env import free_domain_id, ros_env
+    from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
+    from par4_runtime.ros_env import free_domain_id, ros_env
 
     domain = free_domain_id()
     env = ros_env(domain_id=domain)
@@ -317,8 +317,8 @@ def recorder_kill_tries(n: int, tmp: Path, flush_period: float = 0.2, rt: int = 
     """``n`` times: the recorder on the synthetic run (images 320x240 at 250 Hz, joints, status) with
     two busy loops, SIGKILLed after 1.5 s, ``par4 bag recover``: -> kill time - last message [s]."""
     from par4_bag.reader import open_bag
-    from par4_bringup.processes import NodeProcess, find_executable, ros_args, wait_for
-    from par4_bringup.ros_env import free_domain_id, ros_env
+    from par4_runtime.processes import NodeProcess, find_executable, ros_args, wait_for
+    from par4_runtime.ros_env import free_domain_id, ros_env
 
     losses = []
     for k in range(n):

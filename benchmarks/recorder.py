@@ -27,8 +27,8 @@ from pathlib import Path
 from tempfile import TemporaryDirectory
 
 from par4_bag.reader import open_bag
-from par4_description.processes import NodeProcess, find_executable, ros_args, wait_for
-from par4_description.ros_env import ros_env
+from par4_runtime.processes import NodeProcess, find_executable, ros_args, wait_for
+from par4_runtime.ros_env import ros_env
 
 ROOT = Path(__file__).resolve().parent
 PUBLISHER = textwrap.dedent(

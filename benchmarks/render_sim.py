@@ -51,8 +51,8 @@ from fresh_start import startup_runs
 
 from par4_description import igm, load_params
 from par4_description.geometry import random_poses
-from par4_description.processes import wait_for
-from par4_description.ros_env import ros_env
+from par4_runtime.processes import wait_for
+from par4_runtime.ros_env import ros_env
 from par4_sim.edge_fit import fit_rendered_edges
 from par4_sim.image_options import ImageOptions
 from par4_sim.render import Renderer, RenderOptions

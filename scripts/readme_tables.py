@@ -9,9 +9,9 @@ import yaml
 
 from par4_bag import recorder_params
 from par4_description import names
-from par4_description.node_params import flatten
 from par4_description.params import default_params_path
-from par4_description.ros_main import REALTIME_PRIORITY
+from par4_runtime.node_params import flatten
+from par4_runtime.ros_main import REALTIME_PRIORITY
 from par4_servo import node_params as servo_params
 from par4_sim import node_params as sim_params
 from par4_vision import node_params as vision_params

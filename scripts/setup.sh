@@ -10,7 +10,7 @@ set -euo pipefail
 ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 VENV=${PAR4_VENV:-$ROOT/.venv}
 BUILD=$ROOT/build
-PKGS=(par4_description par4_sim par4_vision par4_servo par4_bag par4_bringup)
+PKGS=(par4_description par4_runtime par4_sim par4_vision par4_servo par4_bag par4_bringup)
 
 log() { printf '[setup] %s\n' "$*" >&2; }
 
@@ -114,7 +114,7 @@ for p in "${PKGS[@]}"; do
   done
 done
 
-"$VENV/bin/python" -c 'import rclpy, par4_interfaces.msg, tf2_msgs.msg, par4_description' \
+"$VENV/bin/python" -c 'import rclpy, par4_interfaces.msg, tf2_msgs.msg, par4_description, par4_runtime' \
   || { log "error: the environment does not import"; exit 1; }
 log "compiling the numba kernels (once; cached next to their sources)"
 warm_kernels

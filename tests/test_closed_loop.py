@@ -27,9 +27,9 @@ from par4_bag.decode import deserialize
 from par4_bag.reader import open_bag
 from par4_bringup.demo import DemoConfig, run_demo
 from par4_description import names
-from par4_description.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
-from par4_description.ros_env import ros_env
 from par4_interfaces.msg import LegEdges, ServoStatus
+from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
+from par4_runtime.ros_env import ros_env
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

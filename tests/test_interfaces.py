@@ -8,9 +8,9 @@ import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 
-from par4_description.processes import NodeProcess, wait_for
-from par4_description.ros_env import ros_env
 from par4_interfaces.msg import LegEdge, LegEdges, ServoStatus
+from par4_runtime.processes import NodeProcess, wait_for
+from par4_runtime.ros_env import ros_env
 
 
 def make_edges(seq: int) -> LegEdges:

@@ -185,4 +185,4 @@ def test_the_launch_file_is_installed(monkeypatch):
 
     share = Path(get_package_share_directory("par4_bringup"))
     assert (share / "launch" / "par4_demo.launch.py").exists()
-    assert (Path(get_package_share_directory("par4_description")) / "config" / "fastdds.xml").exists()
+    assert (Path(get_package_share_directory("par4_runtime")) / "config" / "fastdds.xml").exists()

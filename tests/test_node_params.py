@@ -4,8 +4,8 @@ import pytest
 import rclpy
 from rclpy.parameter import Parameter
 
-from par4_description.node_params import declare_model_parameters, flatten
 from par4_description.params import ParamError, load_params
+from par4_runtime.node_params import declare_model_parameters, flatten
 
 
 @pytest.fixture

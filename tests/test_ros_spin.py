@@ -1,5 +1,5 @@
-"""DirectSpinner (par4_description.ros_spin) serves everything rclpy.spin serves, and the real-time
-priority of the loop nodes (par4_description.ros_main)."""
+"""DirectSpinner (par4_runtime.ros_spin) serves everything rclpy.spin serves, and the real-time
+priority of the loop nodes (par4_runtime.ros_main)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from par4_description.ros_spin import DirectSpinner
+from par4_runtime.ros_spin import DirectSpinner
 
 pytestmark = pytest.mark.ros
 
@@ -31,7 +31,11 @@ def context():
     rclpy.try_shutdown(context=ctx)
 
 
-def test_subscriptions_timers_guards_and_services_are_served(context):
+@pytest.mark.parametrize("public", [False, True], ids=["direct", "public-executor"])
+def test_subscriptions_timers_guards_and_services_are_served(context, monkeypatch, public):
+    """Also with the public executor only (the fallback where rclpy's private wait set is missing)."""
+    if public:
+        monkeypatch.setenv("PAR4_PUBLIC_EXECUTOR", "1")
     served = Node("spun", context=context)
     served.declare_parameter("gain", 1.0)
     plain, with_info, ticks, guard = [], [], [], []
@@ -40,6 +44,7 @@ def test_subscriptions_timers_guards_and_services_are_served(context):
     served.create_timer(0.02, lambda: ticks.append(1))
     gc = served.create_guard_condition(lambda: guard.append(1))
     spinner = DirectSpinner(served)
+    assert spinner.direct is not public
     stop = threading.Event()
 
     def spin() -> None:
@@ -78,7 +83,7 @@ def test_subscriptions_timers_guards_and_services_are_served(context):
     assert all(info["source_timestamp"] > 0 for _, info in with_info)  # the message info is handed over
     # both subscriptions are on the direct path (a message can also go through the executor when it
     # serves a timer in the same wake-up: one entity per executor call)
-    assert spinner.direct_calls >= 5
+    assert spinner.direct_calls >= 5 if not public else spinner.direct_calls == 0
     assert spinner.executor_calls >= len(ticks) + 1  # timers, the guard and the service: rclpy's executor
     spinner.destroy()
     driver.shutdown()
@@ -89,7 +94,7 @@ def test_subscriptions_timers_guards_and_services_are_served(context):
 _PRIORITY_SCRIPT = textwrap.dedent("""
     import os, sys, threading, rclpy
     from rclpy.node import Node
-    from par4_description.ros_main import declare_realtime_priority, realtime_priority
+    from par4_runtime.ros_main import declare_realtime_priority, realtime_priority
     from par4_description.params import ParamError
     rclpy.init(args=["--ros-args", "-p", "realtime_priority:=" + sys.argv[1]])
     node = Node("prio_test")

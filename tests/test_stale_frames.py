@@ -13,10 +13,10 @@ import pytest
 import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
-from par4_bringup.ros_env import ros_env
 from par4_description import names
 from par4_interfaces.msg import ServoStatus
+from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
+from par4_runtime.ros_env import ros_env
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 from ament_index_python.packages import get_package_prefix
 
-from par4_description.processes import NodeProcess, wait_for
-from par4_description.ros_env import ros_env
+from par4_runtime.processes import NodeProcess, wait_for
+from par4_runtime.ros_env import ros_env
 
 ROOT = Path(__file__).resolve().parents[1]
 VENV = Path(sys.prefix)
@@ -57,7 +57,7 @@ def built_env(install: Path) -> dict[str, str]:
 @pytest.mark.slow
 def test_every_package_is_installed_in_the_ament_index(colcon_install, monkeypatch):
     monkeypatch.setenv("AMENT_PREFIX_PATH", f"{colcon_install}:{VENV}")
-    for package in [*EXECUTABLES, "par4_description", "par4_interfaces"]:
+    for package in [*EXECUTABLES, "par4_description", "par4_runtime", "par4_interfaces"]:
         assert Path(get_package_prefix(package)) == colcon_install, package
     assert (colcon_install / "share" / "par4_interfaces" / "msg" / "LegEdges.msg").is_file()
     config = colcon_install / "share" / "par4_description" / "config" / "par4.yaml"

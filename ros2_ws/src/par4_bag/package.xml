@@ -19,6 +19,7 @@
   <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>par4_interfaces</exec_depend>
   <exec_depend>par4_description</exec_depend>
+  <exec_depend>par4_runtime</exec_depend>
   <exec_depend>par4_sim</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

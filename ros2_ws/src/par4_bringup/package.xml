@@ -16,6 +16,7 @@
   <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>par4_interfaces</exec_depend>
   <exec_depend>par4_description</exec_depend>
+  <exec_depend>par4_runtime</exec_depend>
   <exec_depend>par4_sim</exec_depend>
   <exec_depend>par4_vision</exec_depend>
   <exec_depend>par4_servo</exec_depend>

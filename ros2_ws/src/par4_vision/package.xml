@@ -13,6 +13,7 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>par4_interfaces</exec_depend>
   <exec_depend>par4_description</exec_depend>
+  <exec_depend>par4_runtime</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-numba</exec_depend>

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from par4_bag.msgdefs import SEPARATOR, MessageDefinition
-from par4_description.cdr import CdrWriter
+from par4_runtime.cdr import CdrWriter
 
 TYPE_NAME = "foxglove_msgs/msg/ImageAnnotations"
 _MSGS = {

@@ -26,7 +26,7 @@ from typing import Any
 
 from par4_bag.mcap_writer import BagWriter
 from par4_bag.msgdefs import MessageDefinition
-from par4_description.sequence import SequenceGaps
+from par4_runtime.sequence import SequenceGaps
 
 _STOP = object()
 

@@ -13,7 +13,6 @@ a SIGKILL, ``par4 bag recover`` rebuilds the bag from the chunks already on disk
 from __future__ import annotations
 
 import re
-import signal
 import sys
 import time
 from datetime import UTC, datetime
@@ -23,7 +22,6 @@ from typing import Any
 import rclpy
 import yaml
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -32,16 +30,15 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
-from rclpy.signals import SignalHandlerOptions
 
 from par4_bag import msgdefs
 from par4_bag.decode import message_class
 from par4_bag.mcap_writer import BagWriteError, BagWriter
 from par4_bag.recorder import Recorder, TopicSink
-from par4_bag.recorder_params import SCHEMA, RecorderParamError, parse_custom_data, parse_topics, validate
-from par4_description.param_guard import install_parameter_guard
-from par4_description.ros_main import declare_realtime_priority, freeze_startup_objects, realtime_priority
-from par4_description.ros_spin import DirectSpinner
+from par4_bag.recorder_params import SCHEMA, parse_custom_data, parse_topics, validate
+from par4_runtime.param_guard import install_parameter_guard
+from par4_runtime.ros_main import declare_realtime_priority, run_node, stop_requested
+from par4_runtime.ros_spin import DirectSpinner
 
 
 def _policy(enum: Any, value: Any) -> str:
@@ -162,8 +159,8 @@ class RecorderNode(Node):
     def _model_custom_data(self) -> dict[str, str]:
         """The robot/camera model in use, so reports and re-processing use the same one."""
         try:
-            from par4_description.node_params import declare_model_parameters
             from par4_description.params import params_to_dict
+            from par4_runtime.node_params import declare_model_parameters
         except ImportError:
             return {}
         params = declare_model_parameters(self)  # ParamError (naming the key) when invalid
@@ -276,47 +273,32 @@ def drain(spinner: DirectSpinner, node: RecorderNode, limit: float = 3.0, quiet:
             return
 
 
-class _StopFlag:
-    def __init__(self) -> None:
-        self.signum: int | None = None
+def _record(node: RecorderNode) -> int:
+    """Spin until a signal, a shutdown or a write error, then take what is still on its way; -> 1 on
+    a write error."""
+    spinner = DirectSpinner(node)  # ~2000 messages/s in a 250 Hz demo: no per-message executor set-up
+    try:
+        while not stop_requested() and rclpy.ok() and node.recorder.error is None:
+            spinner.spin_once(timeout_sec=0.1)
+        drain(spinner, node)
+    finally:
+        spinner.destroy()
+    return 1 if node.recorder.error is not None else 0
 
-    def __call__(self, signum: int, _frame: Any) -> None:
-        self.signum = signum
+
+def _finish(node: RecorderNode) -> int:
+    try:
+        node.finish()
+    except Exception as exc:  # the file could not be finished: say so, exit 1
+        print(f"recorder_node: error: could not finish the bag: {exc}", file=sys.stderr)
+        return 1
+    return 0
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = _StopFlag()
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, stop)
-    node: RecorderNode | None = None
-    code = 0
-    try:
-        node = RecorderNode()
-        realtime_priority(node)
-        freeze_startup_objects()
-        spinner = DirectSpinner(node)  # ~2000 messages/s in a 250 Hz demo: no per-message executor set-up
-        while stop.signum is None and rclpy.ok() and node.recorder.error is None:
-            spinner.spin_once(timeout_sec=0.1)
-        drain(spinner, node)
-        spinner.destroy()
-        if node.recorder.error is not None:
-            code = 1
-    except (RecorderParamError, BagWriteError, ValueError) as exc:  # ParamError is a ValueError
-        print(f"recorder_node: error: {exc}", file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            try:
-                node.finish()
-            except Exception as exc:  # the file could not be finished: say so, keep the exit code
-                print(f"recorder_node: error: could not finish the bag: {exc}", file=sys.stderr)
-                code = code or 1
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    # patient: SIGINT, SIGTERM and SIGHUP finish the bag; no second signal interrupts the writing
+    return run_node(RecorderNode, args, "recorder_node", refused=(ValueError, BagWriteError), spin=_record,
+                    on_exit=_finish, patient=True)
 
 
 if __name__ == "__main__":

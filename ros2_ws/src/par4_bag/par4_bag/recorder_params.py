@@ -1,23 +1,17 @@
 """The recorder node's parameters: one schema (name, default, units, validation), no rclpy.
 
 The node declares every entry read-only (they fix the file being written) and refuses to start,
-with the message of :class:`RecorderParamError`, when a value is invalid.
+with the ParamError naming the parameter, when a value is invalid.
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
 from typing import Any
 
 from par4_bag.mcap_writer import COMPRESSIONS
-
-
-class RecorderParamError(ValueError):
-    def __init__(self, name: str, message: str) -> None:
-        self.name = name
-        super().__init__(f"parameter '{name}': {message}")
+from par4_runtime.param_spec import ParamSpec, positive, validate_all
 
 
 def _regex(value: Any) -> str | None:
@@ -26,10 +20,6 @@ def _regex(value: Any) -> str | None:
     except re.error as exc:
         return f"not a valid regular expression ({exc})"
     return None
-
-
-def _positive(value: Any) -> str | None:
-    return None if value > 0 else "must be > 0"
 
 
 def _topics(value: Any) -> str | None:
@@ -48,14 +38,6 @@ def _custom(value: Any) -> str | None:
     return None
 
 
-@dataclass(frozen=True)
-class ParamSpec:
-    name: str
-    default: Any
-    description: str
-    check: Callable[[Any], str | None] | None = None
-
-
 SCHEMA: tuple[ParamSpec, ...] = (
     # --- output -------------------------------------------------------------------------------
     ParamSpec("output_dir", "", "bag folder to create (must be absent or empty); '' = ./par4_bag_<UTC date_time>"),
@@ -69,7 +51,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
               lambda v: None if -7 <= v <= 22 else "must be in [-7, 22]"),
     ParamSpec("chunk_size", 4 * 1024 * 1024, "uncompressed chunk size [bytes], >= 1024",
               lambda v: None if v >= 1024 else "must be >= 1024 bytes"),
-    ParamSpec("flush_period", 0.2, "longest time data waits in memory before it is written as a chunk [s]", _positive),
+    ParamSpec("flush_period", 0.2, "longest time data waits in memory before it is written as a chunk [s]", positive),
     ParamSpec("custom_data", "", "'key=value;key=value' stored in the bag metadata (e.g. goal=0 0 -0.85 20)", _custom),
     # --- topic selection -----------------------------------------------------------------------
     ParamSpec("include_regex", "", "record topics whose full name matches (re.search); '' = every topic", _regex),
@@ -77,12 +59,12 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("include_hidden", False, "also record hidden topics (a name part starting with '_')"),
     ParamSpec("topics", "", "'name=pkg/msg/Type;...' subscribed at start, before any publisher exists (reliable, "
               "volatile), so the first messages are not lost to discovery; others are still discovered", _topics),
-    ParamSpec("discovery_period", 0.5, "period of the topic discovery that subscribes to new topics [s]", _positive),
+    ParamSpec("discovery_period", 0.5, "period of the topic discovery that subscribes to new topics [s]", positive),
     # --- subscriptions and backlog -------------------------------------------------------------
     ParamSpec("queue_depth", 100, "history depth of each subscription [messages], >= 1",
               lambda v: None if v >= 1 else "must be >= 1"),
     ParamSpec("max_queue_mb", 512.0, "writer backlog above which new messages are dropped and counted [MB]",
-              _positive),
+              positive),
     ParamSpec("stats_period", 5.0, "period of the per-topic count log [s]; 0 = only at the end",
               lambda v: None if v >= 0 else "must be >= 0"),
     ParamSpec("edge_annotations", True, "also write vision/edge_annotations (foxglove_msgs/ImageAnnotations: the "
@@ -144,15 +126,6 @@ def par4_topics(namespace: str = "") -> str:
 
 
 def validate(values: Mapping[str, Any]) -> dict[str, Any]:
-    """Check every value of the schema; return them by name. Raises RecorderParamError."""
-    out: dict[str, Any] = {}
-    for spec in SCHEMA:
-        value = values.get(spec.name, spec.default)
-        if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        if type(value) is not type(spec.default):
-            raise RecorderParamError(spec.name, f"expected {type(spec.default).__name__}, got {value!r}")
-        if spec.check is not None and (problem := spec.check(value)) is not None:
-            raise RecorderParamError(spec.name, f"{problem} (got {value!r})")
-        out[spec.name] = value
-    return out
+    """Check every value of the schema (a missing one takes the default); return them by name.
+    Raises ParamError naming the parameter."""
+    return validate_all(SCHEMA, values)

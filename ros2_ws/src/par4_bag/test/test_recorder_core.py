@@ -6,8 +6,9 @@ from par4_bag.mcap_writer import BagWriter
 from par4_bag.msgdefs import definition
 from par4_bag.reader import open_bag
 from par4_bag.recorder import Recorder
-from par4_bag.recorder_params import RecorderParamError, parse_custom_data, validate
-from par4_description.processes import wait_for
+from par4_bag.recorder_params import parse_custom_data, validate
+from par4_description.params import ParamError
+from par4_runtime.processes import wait_for
 
 T0 = 1_700_000_000_000_000_000
 
@@ -63,7 +64,7 @@ def test_parameter_schema_validation():
                 {"queue_depth": "10"}, {"custom_data": "novalue"}):
         try:
             validate(bad)
-        except RecorderParamError as exc:
+        except ParamError as exc:
             assert next(iter(bad)) in str(exc)
         else:
             raise AssertionError(f"{bad} accepted")

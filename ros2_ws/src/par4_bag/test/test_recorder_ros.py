@@ -17,8 +17,8 @@ from par4_bag.decode import header_stamp_ns
 from par4_bag.reader import open_bag
 from par4_bag.recover import recover
 from par4_bag.report import FIGURES, make_report
-from par4_description.processes import NodeProcess, find_executable, ros_args, wait_for
-from par4_description.ros_env import ros_env
+from par4_runtime.processes import NodeProcess, find_executable, ros_args, wait_for
+from par4_runtime.ros_env import ros_env
 
 pytestmark = pytest.mark.ros
 FRAMES = 100

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from par4_bag.reader import open_bag
-from par4_description.processes import wait_for
-from par4_description.ros_env import ros_env
+from par4_runtime.processes import wait_for
+from par4_runtime.ros_env import ros_env
 
 pytestmark = pytest.mark.ros
 

@@ -11,8 +11,8 @@ import pytest
 from par4_bag import synthetic
 from par4_bag.decode import deserialize
 from par4_bag.reader import open_bag
-from par4_description.processes import NodeProcess, find_executable, ros_args, wait_for
-from par4_description.ros_env import ros_env
+from par4_runtime.processes import NodeProcess, find_executable, ros_args, wait_for
+from par4_runtime.ros_env import ros_env
 
 pytestmark = pytest.mark.ros
 FRAMES, RATE = 150, 50.0

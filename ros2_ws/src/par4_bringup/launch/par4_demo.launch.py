@@ -18,7 +18,7 @@ from launch_ros.actions import Node
 def generate_launch_description() -> LaunchDescription:
     share = get_package_share_directory("par4_bringup")
     nodes_yaml = os.path.join(share, "config", "par4_nodes.yaml")
-    fastdds = os.path.join(get_package_share_directory("par4_description"), "config", "fastdds.xml")
+    fastdds = os.path.join(get_package_share_directory("par4_runtime"), "config", "fastdds.xml")
     mode = LaunchConfiguration("mode")
     # lockstep: the simulator publishes /clock and the other nodes run on it (realtime: wall clock)
     sim_time = {"use_sim_time": PythonExpression(["'", mode, "' == 'lockstep'"])}

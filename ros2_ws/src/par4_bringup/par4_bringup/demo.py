@@ -1,7 +1,7 @@
 """The closed-loop demo: sim, vision, servo and recorder as separate processes on their own domain.
 
 `par4 demo` calls :func:`run_demo`. It starts the four nodes with the environment of
-:func:`par4_bringup.ros_env.ros_env`, watches ``servo/status`` and ``ground_truth/pose``, prints
+:func:`par4_runtime.ros_env.ros_env`, watches ``servo/status`` and ``ground_truth/pose``, prints
 progress, stops on the servo's outcome (:class:`par4_bringup.outcome_watch.OutcomeWatch`: converged or settled, the goal
 reached; stalled, or holding longer than ``hold_limit``, a failure with the servo's reason), at
 the timeout, or on Ctrl-C, shuts the processes down servo first (the simulator then holds the
@@ -36,12 +36,13 @@ from par4_bag.recorder_params import par4_topics
 from par4_bringup.demo_args import check_demo_config, make_run_dir
 from par4_bringup.node_logs import loop_lost, loop_skipped, node_log_counts
 from par4_bringup.outcome_watch import REACHED, OutcomeWatch
-from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, ros_args
-from par4_bringup.ros_env import free_domain_id, ros_env
 from par4_description import names
 from par4_description.params import Par4Params, load_params
-from par4_description.ros_main import REALTIME_PRIORITY
-from par4_description.ros_spin import DirectSpinner
+from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, ros_args
+from par4_runtime.ros_env import free_domain_id, ros_env
+from par4_runtime.ros_main import REALTIME_PRIORITY
+from par4_runtime.ros_spin import DirectSpinner
+from par4_runtime.stamps import stamp_ns
 
 LOOP_RT_PRIORITY = 10  # SCHED_FIFO priority of the loop nodes in realtime (ros2_control uses 50 for its loop)
 # Realtime: the vision skips images older than this, so a vision behind the camera answers the
@@ -258,7 +259,7 @@ class _Monitor:
                 return
 
     def _on_status(self, msg) -> None:
-        t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        t = stamp_ns(msg.header.stamp) * 1e-9
         with self.lock:
             if self.first_stamp is None:
                 self.first_stamp = t

@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from par4_bag.annotations import clip_line
-from par4_description.image_cdr import decode_image
+from par4_runtime.image_cdr import decode_image
+from par4_runtime.stamps import NS_PER_S, stamp_ns
 
 DETECTED_COLOR = (0.1, 0.9, 0.2, 1.0)
 DESIRED_COLOR = (1.0, 0.6, 0.1, 1.0)
@@ -40,10 +41,6 @@ SERVO_SCHEMA = {
 }
 TOPICS = {"image": "/camera/image", "annotations": "/camera/edge_annotations", "servo": "/par4/servo",
           "markers": "/par4/markers", "tf": "/tf"}
-
-
-def stamp_ns(header: Any) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
 class LoopView:
@@ -86,7 +83,7 @@ class LoopView:
         from foxglove.messages import RawImage, Timestamp
 
         img = decode_image(data)
-        t = img.sec * 1_000_000_000 + img.nanosec
+        t = img.stamp_ns
         self.size = (img.width, img.height)
         self.image_ch.log(RawImage(timestamp=Timestamp(img.sec, img.nanosec), frame_id=img.frame_id, width=img.width,
                                    height=img.height, encoding=img.encoding, step=img.step, data=img.data.tobytes()),
@@ -100,12 +97,12 @@ class LoopView:
             self._desired = lines
             return
         self._detected = lines
-        self._annotate(stamp_ns(msg.header))
+        self._annotate(stamp_ns(msg.header.stamp))
 
     def _annotate(self, t: int) -> None:
         from foxglove.messages import Color, ImageAnnotations, Point2, PointsAnnotation, PointsAnnotationType, Timestamp
 
-        ts = Timestamp(*divmod(t, 1_000_000_000))
+        ts = Timestamp(*divmod(t, NS_PER_S))
         points = []
         for lines, color in ((self._desired, DESIRED_COLOR), (self._detected, DETECTED_COLOR)):
             ends = [seg for p in lines if (seg := clip_line(p, *self.size)) is not None]
@@ -118,7 +115,7 @@ class LoopView:
         self.logged += 1
 
     def status(self, msg: Any) -> None:
-        t = stamp_ns(msg.header)
+        t = stamp_ns(msg.header.stamp)
         self.servo_ch.log(json.dumps({
             "state": STATE_NAMES.get(int(msg.state), str(msg.state)),
             "reason": str(msg.reason),
@@ -145,7 +142,7 @@ class LoopView:
         for m in msg.markers:
             if m.type not in (m.CYLINDER, m.CUBE):
                 continue
-            t = max(t, stamp_ns(m.header))
+            t = max(t, stamp_ns(m.header.stamp))
             pose = Pose(position=Vector3(x=m.pose.position.x, y=m.pose.position.y, z=m.pose.position.z),
                         orientation=Quaternion(x=m.pose.orientation.x, y=m.pose.orientation.y,
                                                z=m.pose.orientation.z, w=m.pose.orientation.w))
@@ -154,7 +151,7 @@ class LoopView:
             prim = ({"cylinders": [CylinderPrimitive(pose=pose, size=size, bottom_scale=1.0, top_scale=1.0,
                                                      color=color)]}
                     if m.type == m.CYLINDER else {"cubes": [CubePrimitive(pose=pose, size=size, color=color)]})
-            entities.append(SceneEntity(timestamp=Timestamp(*divmod(stamp_ns(m.header), 1_000_000_000)),
+            entities.append(SceneEntity(timestamp=Timestamp(*divmod(stamp_ns(m.header.stamp), NS_PER_S)),
                                         frame_id=m.header.frame_id, id=f"{m.ns}/{m.id}", **prim))
         self.markers_ch.log(SceneUpdate(entities=entities), log_time=t or None)
         self.logged += 1
@@ -164,9 +161,9 @@ class LoopView:
 
         out, t = [], 0
         for ts in msg.transforms:
-            t = max(t, stamp_ns(ts.header))
+            t = max(t, stamp_ns(ts.header.stamp))
             v, q = ts.transform.translation, ts.transform.rotation
-            out.append(FrameTransform(timestamp=Timestamp(*divmod(stamp_ns(ts.header), 1_000_000_000)),
+            out.append(FrameTransform(timestamp=Timestamp(*divmod(stamp_ns(ts.header.stamp), NS_PER_S)),
                                       parent_frame_id=ts.header.frame_id, child_frame_id=ts.child_frame_id,
                                       translation=Vector3(x=v.x, y=v.y, z=v.z),
                                       rotation=Quaternion(x=q.x, y=q.y, z=q.z, w=q.w)))

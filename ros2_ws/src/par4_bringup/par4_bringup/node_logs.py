@@ -3,7 +3,7 @@
 sim: ``published F frames and J joint states in T s (... N frames skipped)``; vision: ``answered N
 images (K with no valid edge), X ms per image, L images lost before the vision (...), S skipped as
 older than max_image_age``; servo: ``answered N edges messages, L lost before the servo``. Lost =
-holes in the publisher's sequence numbers (:mod:`par4_description.sequence`); skipped = frames the
+holes in the publisher's sequence numbers (:mod:`par4_runtime.sequence`); skipped = frames the
 sim gave up after a stall, or images the vision found too old to answer (realtime, behind).
 """
 

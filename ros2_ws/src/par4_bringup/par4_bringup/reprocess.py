@@ -20,7 +20,6 @@ runs another implementation: ``factory(params, bag, options)`` returns an object
 
 from __future__ import annotations
 
-import bisect
 import importlib
 import json
 import math
@@ -34,6 +33,8 @@ import numpy as np
 from par4_bag.decode import DecodeError, deserialize, header_stamp_ns
 from par4_bag.reader import Bag, BagMessage
 from par4_bag.report import TOPICS, TYPES, ReportError, find_topic, image_array, load_model, parse_goal
+from par4_runtime.joint_states import joints_from_msg
+from par4_runtime.stamps import StampedBuffer, stamp_ns
 
 
 class ReprocessError(ValueError):
@@ -142,7 +143,7 @@ class ControllerStage:
             if last is not None:
                 msg = deserialize(last.type_name, last.data)
                 e = _edges(msg)
-                q = _desired_joints(bag, _stamp(msg.header)) if key == "desired_edges" else None
+                q = _desired_joints(bag, stamp_ns(msg.header.stamp)) if key == "desired_edges" else None
                 return from_edges(params, e.normal_camera.reshape(4, 2, 3), e.normal_pixel.reshape(4, 2, 3),
                                   e.valid.reshape(4, 2), q=q, source=topic.name), topic.name
         topic = find_topic(bag, TOPICS["goal_pose"], TYPES["goal_pose"])
@@ -193,53 +194,34 @@ def _edges(msg: Any) -> EdgesResult:
     return EdgesResult(n_p, n_c, valid, residual, samples)
 
 
-def _stamp(header: Any) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-
-
-_JOINT_NAMES = ("q1", "q2", "q3", "q4")
-
-
-def _positions(js: Any) -> np.ndarray | None:
-    """JointState -> (4,) positions in the order q1..q4, None when a joint is missing."""
-    index = {n: k for k, n in enumerate(js.name)}
-    if len(js.position) != len(js.name) or not all(n in index for n in _JOINT_NAMES):
-        return None
-    return np.array([js.position[index[n]] for n in _JOINT_NAMES], dtype=float)
-
-
-def _desired_joints(bag: Bag, stamp_ns: int) -> np.ndarray | None:
-    """The q* the servo published with its desired edges of ``stamp_ns`` (None if not recorded)."""
+def _desired_joints(bag: Bag, stamp: int) -> np.ndarray | None:
+    """The q* the servo published with its desired edges of ``stamp`` [ns] (None if not recorded)."""
     topic = find_topic(bag, TOPICS["desired_joints"], TYPES["desired_joints"])
     if topic is None:
         return None
     for _m, js in _decoded(bag, topic.name, None):
-        if _stamp(js.header) == stamp_ns:
-            return _positions(js)
+        if stamp_ns(js.header.stamp) == stamp:
+            return joints_from_msg(js)[0]
     return None
 
 
-class JointHistory:
-    """Joint positions by stamp; :meth:`at_or_before` pairs them as the nodes do."""
+def _joint_history(bag: Bag) -> StampedBuffer:
+    """The bag's joint positions by stamp (refused joint states left out, as the nodes ignore them)."""
+    history = StampedBuffer(capacity=None)
+    topic = find_topic(bag, TOPICS["joints"], TYPES["joints"])
+    if topic is None:
+        return history
+    for _m, js in _decoded(bag, topic.name, None):
+        q, _why = joints_from_msg(js)
+        if q is not None:
+            history.add(stamp_ns(js.header.stamp), q)
+    return history
 
-    def __init__(self, bag: Bag) -> None:
-        self.stamps: list[int] = []
-        self.values: list[np.ndarray] = []
-        topic = find_topic(bag, TOPICS["joints"], TYPES["joints"])
-        if topic is None:
-            return
-        pairs = []
-        for _m, js in _decoded(bag, topic.name, None):
-            q = _positions(js)
-            if q is not None:
-                pairs.append((_stamp(js.header), q))
-        pairs.sort(key=lambda p: p[0])
-        self.stamps = [p[0] for p in pairs]
-        self.values = [p[1] for p in pairs]
 
-    def at_or_before(self, stamp: int) -> np.ndarray | None:
-        i = bisect.bisect_right(self.stamps, stamp)
-        return self.values[i - 1] if i else None
+def _joints_at(history: StampedBuffer, stamp: int) -> np.ndarray | None:
+    """The joint positions whose stamp is the closest not after ``stamp`` (as the nodes pair them)."""
+    found = history.at_or_before(stamp)
+    return None if found is None else found[1]
 
 
 def _decoded(bag: Bag, topic: str, limit: int | None) -> Iterator[tuple[BagMessage, Any]]:
@@ -312,10 +294,10 @@ def reprocess_vision(bag: Bag, stage: VisionStage, params: Any, max_frames: int 
     out = Comparison("vision")
     if edges_topic is not None:
         for _m, msg in _decoded(bag, edges_topic.name, None):
-            recorded[_stamp(msg.header)] = _edges(msg)
+            recorded[stamp_ns(msg.header.stamp)] = _edges(msg)
     else:
         out.notes.append(f"no recorded {TOPICS['edges']}: nothing to compare with")
-    joints = JointHistory(bag)
+    joints = _joint_history(bag)
     centre = (params.camera.width / 2.0, params.camera.height / 2.0)
     agree = [0] * 8
     both = [0] * 8
@@ -334,7 +316,7 @@ def reprocess_vision(bag: Bag, stage: VisionStage, params: Any, max_frames: int 
             out.notes.append(f"image at {stamp} skipped: {exc}")
             continue
         img = img if img.ndim == 2 else img.mean(axis=2).astype(np.uint8)
-        result = stage.process(img, stamp, joints.at_or_before(stamp))
+        result = stage.process(img, stamp, _joints_at(joints, stamp))
         n += 1
         old = recorded.get(stamp)
         if old is None:
@@ -375,19 +357,19 @@ def reprocess_servo(bag: Bag, stage: ServoStage, max_frames: int | None = None) 
     status_topic = find_topic(bag, TOPICS["status"], TYPES["status"])
     if status_topic is not None:
         for _m, msg in _decoded(bag, status_topic.name, None):
-            recorded[_stamp(msg.header)] = ServoResult(np.asarray(msg.joint_velocities, dtype=float),
+            recorded[stamp_ns(msg.header.stamp)] = ServoResult(np.asarray(msg.joint_velocities, dtype=float),
                                                        float(msg.error_norm), int(msg.state))
     else:
         out.notes.append(f"no recorded {TOPICS['status']}: nothing to compare with")
-    joints = JointHistory(bag)
+    joints = _joint_history(bag)
     dq: list[np.ndarray] = []
     de: list[float] = []
     rel_e: list[float] = []
     same_state = 0
     n = 0
     for _m, msg in _decoded(bag, edges_topic.name, max_frames):
-        stamp = _stamp(msg.header)
-        result = stage.process(_edges(msg), joints.at_or_before(stamp), stamp)
+        stamp = stamp_ns(msg.header.stamp)
+        result = stage.process(_edges(msg), _joints_at(joints, stamp), stamp)
         n += 1
         old = recorded.get(stamp)
         if old is None:

@@ -8,16 +8,17 @@ it: the simulator publishes the world's camera pose on /tf_static itself.
 
 from __future__ import annotations
 
+import sys
+
 from geometry_msgs.msg import TransformStamped
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from tf2_msgs.msg import TFMessage
 
 from par4_description import names
-from par4_description.node_params import declare_model_parameters
-from par4_description.params import ParamError
-from par4_description.ros_main import declare_realtime_priority, run_node
 from par4_description.tf import camera_transform
+from par4_runtime.node_params import declare_model_parameters
+from par4_runtime.ros_main import declare_realtime_priority, run_node
 
 
 class StaticTfNode(Node):
@@ -41,9 +42,9 @@ class StaticTfNode(Node):
         self.get_logger().info(f"/tf_static {t.parent} -> {t.child}: t {t.translation} m, q {t.rotation}")
 
 
-def main(args: list[str] | None = None) -> None:
-    run_node(StaticTfNode, args, "static_tf_node", refused=(ParamError, ValueError))
+def main(args: list[str] | None = None) -> int:
+    return run_node(StaticTfNode, args, "static_tf_node", refused=(ValueError,))
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -8,6 +8,8 @@ and converted in this process, so a slow viewer drops frames here and never hold
 
 from __future__ import annotations
 
+import sys
+
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -17,8 +19,8 @@ from visualization_msgs.msg import MarkerArray
 
 from par4_bringup.foxglove_view import LoopView
 from par4_description import names
-from par4_description.ros_main import declare_realtime_priority, run_node
 from par4_interfaces.msg import LegEdges, ServoStatus
+from par4_runtime.ros_main import declare_realtime_priority, run_node
 
 
 class ViewNode(Node):
@@ -60,9 +62,9 @@ class ViewNode(Node):
         super().destroy_node()
 
 
-def main(args: list[str] | None = None) -> None:
-    run_node(ViewNode, args, "view_node", refused=(ValueError,))
+def main(args: list[str] | None = None) -> int:
+    return run_node(ViewNode, args, "view_node", refused=(ValueError,))
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from par4_bringup.processes import NodeProcess, ProcessGroup, find_executable, ros_args
 from par4_description import names
 from par4_description.params import Par4Params
+from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, ros_args
 
 __all__ = ["TaughtGoal", "TeachError", "teach_in_world", "write_goal_file"]
 

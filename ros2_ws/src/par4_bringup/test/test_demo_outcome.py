@@ -10,7 +10,7 @@ import pytest
 
 from par4_bringup.demo import DemoResult, main_exit_code
 from par4_bringup.outcome_watch import OutcomeWatch
-from par4_bringup.processes import find_executable
+from par4_runtime.processes import find_executable
 
 SERVOING, CONVERGED, HOLDING, FAULT, SETTLED, STALLED = 1, 2, 3, 4, 5, 6
 DT = 0.004

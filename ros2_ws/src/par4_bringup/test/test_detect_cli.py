@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from par4_bringup.commands import detect as cmd
-from par4_description.processes import find_executable
+from par4_runtime.processes import find_executable
 from par4_vision.edges import segment_line_error
 
 

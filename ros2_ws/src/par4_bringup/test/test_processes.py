@@ -1,4 +1,4 @@
-"""The small launcher of `par4 demo` and the tests (par4_description.processes)."""
+"""The small launcher of `par4 demo` and the tests (par4_runtime.processes)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import signal
 import sys
 from pathlib import Path
 
-from par4_description.processes import NodeProcess, ros_args, wait_for
+from par4_runtime.processes import NodeProcess, ros_args, wait_for
 
 _PRINT_NICE_THEN_WAIT = (
     "import os, signal, sys, time\n"
@@ -57,7 +57,7 @@ def test_demo_asks_sched_fifo_for_the_loop_nodes_in_realtime_only():
 
     from par4_bringup.demo import LOOP_RT_PRIORITY, DemoConfig, node_parameters
     from par4_description.params import load_params
-    from par4_description.ros_main import REALTIME_PRIORITY
+    from par4_runtime.ros_main import REALTIME_PRIORITY
 
     params, pose = load_params(), np.array([0.0, 0.0, -0.9, 0.0])
     rt = node_parameters(DemoConfig(mode="realtime"), params, pose, pose, Path("bag"))

@@ -11,9 +11,9 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from tf2_msgs.msg import TFMessage
 
 from par4_description import names
-from par4_description.processes import NodeProcess, find_executable, ros_args
-from par4_description.ros_env import ros_env
 from par4_description.tf import Transform, camera_transform
+from par4_runtime.processes import NodeProcess, find_executable, ros_args
+from par4_runtime.ros_env import ros_env
 
 pytestmark = pytest.mark.ros
 

@@ -19,8 +19,8 @@ from par4_bringup.foxglove_view import TOPICS, LoopView
 from par4_bringup.view_bag import play
 from par4_bringup.view_client import Client, protobuf_fields
 from par4_description import names
-from par4_description.processes import NodeProcess, find_executable, ros_args
-from par4_description.ros_env import ros_env
+from par4_runtime.processes import NodeProcess, find_executable, ros_args
+from par4_runtime.ros_env import ros_env
 
 LAYOUT = Path(__file__).resolve().parents[4] / "docs" / "foxglove" / "par4_layout.json"
 
@@ -98,8 +98,8 @@ def test_the_layout_opens_what_the_view_serves():
 def test_view_node_serves_live_topics(tmp_path, params):
     from sensor_msgs.msg import Image
 
-    from par4_description.image_cdr import STAMP_OFFSET, encode_image_prefix
     from par4_interfaces.msg import LegEdge, LegEdges, ServoStatus
+    from par4_runtime.image_cdr import STAMP_OFFSET, encode_image_prefix
 
     argv = [find_executable("view_node"), *ros_args({"port": 0})]
     proc = NodeProcess("view", argv, env=ros_env(), log_dir=tmp_path).start()

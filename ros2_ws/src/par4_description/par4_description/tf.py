@@ -17,7 +17,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from par4_description import names
-from par4_description.cdr import CdrWriter
 from par4_description.params import CameraParams, RobotParams
 
 
@@ -104,21 +103,6 @@ def robot_transforms(robot: RobotParams, q: np.ndarray, X: np.ndarray) -> list[T
         P = robot.P[i]
         out.append(Transform(names.BASE_FRAME, frame, (float(P[0]), float(P[1]), float(P[2])), rot))
     return out
-
-
-def tf_message_cdr(stamp_ns: int, transforms: list[Transform]) -> bytes:
-    """CDR bytes of a tf2_msgs/TFMessage, every transform stamped ``stamp_ns`` (rclpy's
-    serialisation costs ~0.3 ms for 5 transforms; this a few tens of us)."""
-    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    w = CdrWriter()
-    w.put("I", len(transforms))
-    for t in transforms:
-        w.put("iI", sec, nsec)
-        w.string(t.parent)
-        w.string(t.child)
-        w.put("ddd", *t.translation)
-        w.put("dddd", *t.rotation)
-    return w.bytes()
 
 
 def _slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:

@@ -28,9 +28,7 @@ import numpy as np
 
 from par4_description.geometry import UnreachablePoseError, arm_ends, igm, in_workspace
 from par4_description.hardware_limits import bound_problem
-from par4_description.params import Par4Params
-
-from .config import ConfigError
+from par4_description.params import Par4Params, ParamError
 
 __all__ = ["axis_points_camera", "edges_off_side", "edges_age", "goal_pose_problem", "goal_joints_problem",
            "EDGE_CLOCKS", "SAFETY_BOUNDED", "check_hardware_bounds"]
@@ -103,8 +101,8 @@ def goal_pose_problem(params: Par4Params, X: np.ndarray) -> str | None:
 
 
 def check_hardware_bounds(values: Mapping[str, Any], params: Par4Params) -> None:
-    """Raise ConfigError for a servo safety parameter beyond the robot file's hardware_limits."""
+    """Raise ParamError for a servo safety parameter beyond the robot file's hardware_limits."""
     for name in SAFETY_BOUNDED:
         why = bound_problem(params.hardware_limits, name, values[name])
         if why is not None:
-            raise ConfigError(name, why)
+            raise ParamError(name, why)

@@ -10,18 +10,12 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-__all__ = ["FEATURE_SPACES", "INTERACTIONS", "ServoConfig", "ConfigError", "adaptive_gain"]
+from par4_description.params import ParamError
+
+__all__ = ["FEATURE_SPACES", "INTERACTIONS", "ServoConfig", "adaptive_gain"]
 
 FEATURE_SPACES = ("camera", "pixel")
 INTERACTIONS = ("current", "desired", "mean")
-
-
-class ConfigError(ValueError):
-    """An invalid configuration value; ``key`` names the field."""
-
-    def __init__(self, key: str, message: str) -> None:
-        self.key = key
-        super().__init__(f"{key}: {message}")
 
 
 def adaptive_gain(x: float, gain_zero: float, gain_inf: float, gain_slope: float) -> float:
@@ -81,30 +75,30 @@ class ServoConfig:
         for f in fields(self):
             v = getattr(self, f.name)
             if isinstance(v, float) and not math.isfinite(v):
-                raise ConfigError(f.name, f"must be finite, got {v!r}")
+                raise ParamError(f.name, f"must be finite, got {v!r}")
         if self.feature_space not in FEATURE_SPACES:
-            raise ConfigError("feature_space", f"one of {FEATURE_SPACES}, got {self.feature_space!r}")
+            raise ParamError("feature_space", f"one of {FEATURE_SPACES}, got {self.feature_space!r}")
         if self.interaction not in INTERACTIONS:
-            raise ConfigError("interaction", f"one of {INTERACTIONS}, got {self.interaction!r}")
+            raise ParamError("interaction", f"one of {INTERACTIONS}, got {self.interaction!r}")
         for key in ("gain", "gain_inf", "max_joint_velocity", "joint_limit_horizon", "convergence_threshold",
                     "max_closure_error", "unit_tolerance", "spaces_tolerance"):
             if not getattr(self, key) > 0.0:
-                raise ConfigError(key, f"must be > 0, got {getattr(self, key)!r}")
+                raise ParamError(key, f"must be > 0, got {getattr(self, key)!r}")
         if not self.gain_zero >= self.gain_inf:
-            raise ConfigError("gain_zero", f"must be >= gain_inf ({self.gain_inf}), got {self.gain_zero}")
+            raise ParamError("gain_zero", f"must be >= gain_inf ({self.gain_inf}), got {self.gain_zero}")
         if not self.gain_slope >= 0.0:
-            raise ConfigError("gain_slope", f"must be >= 0, got {self.gain_slope}")
+            raise ParamError("gain_slope", f"must be >= 0, got {self.gain_slope}")
         if not self.resume_factor >= 1.0:
-            raise ConfigError("resume_factor", f"must be >= 1, got {self.resume_factor}")
+            raise ParamError("resume_factor", f"must be >= 1, got {self.resume_factor}")
         if not 1.0 <= self.cond_slowdown < self.cond_halt:
-            raise ConfigError("cond_slowdown", f"need 1 <= cond_slowdown < cond_halt, got {self.cond_slowdown}, "
+            raise ParamError("cond_slowdown", f"need 1 <= cond_slowdown < cond_halt, got {self.cond_slowdown}, "
                               f"{self.cond_halt}")
         if not 0.0 <= self.yu_halt < self.yu_slowdown <= 1.0:
-            raise ConfigError("yu_slowdown", f"need 0 <= yu_halt < yu_slowdown <= 1, got {self.yu_halt}, "
+            raise ParamError("yu_slowdown", f"need 0 <= yu_halt < yu_slowdown <= 1, got {self.yu_halt}, "
                               f"{self.yu_slowdown}")
         lo, hi = (float(v) for v in self.joint_limits)
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-            raise ConfigError("joint_limits", f"need finite min < max, got {self.joint_limits}")
+            raise ParamError("joint_limits", f"need finite min < max, got {self.joint_limits}")
         object.__setattr__(self, "joint_limits", (lo, hi))
 
     def lambda_of(self, x: float) -> float:

@@ -20,8 +20,8 @@ from sensor_msgs.msg import JointState
 
 from par4_description import names
 from par4_interfaces.msg import LegEdge, LegEdges
-
-from .messages import joints_from_msg, stamp_ns
+from par4_runtime.joint_states import joints_from_msg
+from par4_runtime.stamps import StampedBuffer, stamp_ns
 
 __all__ = ["GoalFileError", "load_goal_edges"]
 
@@ -88,12 +88,11 @@ def _from_bag(p: Path, topic: str, time: float) -> tuple[LegEdges, np.ndarray | 
         q = None
         js_topics = [t for t in bag.topics if t.lstrip("/") == names.JOINT_STATES]
         if js_topics:
-            t_edges, best = stamp_ns(edges.header.stamp), None
+            joints = StampedBuffer(capacity=None)
             for m in bag.messages(js_topics):
                 js = deserialize_message(m.data, JointState)
-                t = stamp_ns(js.header.stamp)
-                if t <= t_edges and (best is None or t >= best[0]):
-                    best = (t, js)
+                joints.add(stamp_ns(js.header.stamp), js)
+            best = joints.at_or_before(stamp_ns(edges.header.stamp))
             if best is not None:
                 q, _ = joints_from_msg(best[1])
     except BagError as exc:

@@ -22,18 +22,11 @@ __all__ = [
     "edges_to_arrays",
     "edges_quality",
     "arrays_to_edges",
-    "joints_from_msg",
     "joints_msg",
     "pose_from_msg",
-    "stamp_ns",
     "command_msg",
     "status_msg",
 ]
-
-
-def stamp_ns(stamp) -> int:
-    """builtin_interfaces/Time -> integer nanoseconds."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def edges_to_arrays(msg: LegEdges) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray] | None, Reason, str]:
@@ -79,21 +72,6 @@ def arrays_to_edges(n_c: np.ndarray, n_p: np.ndarray, valid: np.ndarray, stamp=N
             e.normal_pixel = [float(v) for v in (n_p[i, j] if ok else (0.0, 0.0, 0.0))]
             msg.edges.append(e)
     return msg
-
-
-def joints_from_msg(msg: JointState) -> tuple[np.ndarray | None, str]:
-    """JointState -> (q (4,) in the order of names.JOINT_NAMES, '') or (None, why).
-
-    Names may come in any order; all four must be there with a position. NaN is passed through
-    (the core refuses it with its own reason).
-    """
-    if len(msg.position) != len(msg.name):
-        return None, f"{len(msg.name)} names but {len(msg.position)} positions"
-    index = {n: k for k, n in enumerate(msg.name)}
-    missing = [n for n in names.JOINT_NAMES if n not in index]
-    if missing:
-        return None, f"missing joints {missing}"
-    return np.array([float(msg.position[index[n]]) for n in names.JOINT_NAMES]), ""
 
 
 def joints_msg(q: np.ndarray, stamp) -> JointState:

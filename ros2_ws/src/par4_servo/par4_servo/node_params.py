@@ -1,52 +1,28 @@
 """The servo node's parameter schema: one place for name, default, units, validation (no rclpy).
 
 The robot/camera model (``params_file`` and every key of it, including ``joint_limits_deg``) is
-declared by :func:`par4_description.node_params.declare_model_parameters`; the entries below are
+declared by :func:`par4_runtime.node_params.declare_model_parameters`; the entries below are
 the servo's own. :func:`servo_config` turns validated values into a :class:`ServoConfig`.
+Each entry is a :class:`par4_runtime.param_spec.ParamSpec` (its type is its default's: a float
+parameter takes an integer, ``goal_pose`` is a list); a bad value is a ParamError naming it.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
 from typing import Any
 
 from par4_description import names
-from par4_description.param_guard import LOCK_DESCRIPTION, LOCK_PARAMETER
-from par4_description.params import Par4Params
+from par4_description.params import Par4Params, ParamError
+from par4_runtime.param_guard import LOCK_DESCRIPTION, LOCK_PARAMETER
+from par4_runtime.param_spec import ParamSpec, non_negative, one_of, positive
 
 from .checks import EDGE_CLOCKS, check_hardware_bounds
-from .config import FEATURE_SPACES, INTERACTIONS, ConfigError, ServoConfig
+from .config import FEATURE_SPACES, INTERACTIONS, ServoConfig
 from .outcome import OutcomeConfig
 
-__all__ = ["ParamSpec", "SCHEMA", "SCHEMA_BY_NAME", "check_value", "servo_config", "goal_pose_from_param",
-           "outcome_config"]
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    """One node parameter. kind: bool, int, float, str or "pose" (list of 4 numbers or empty)."""
-
-    name: str
-    default: Any
-    kind: Any
-    description: str
-    check: Callable[[Any], str | None] | None = None
-    read_only: bool = False
-    group: str = ""
-
-
-def _positive(v: Any) -> str | None:
-    return None if v > 0.0 and math.isfinite(v) else "must be finite and > 0"
-
-
-def _non_negative(v: Any) -> str | None:
-    return None if v >= 0.0 and math.isfinite(v) else "must be finite and >= 0"
-
-
-def _one_of(options: tuple[str, ...]) -> Callable[[Any], str | None]:
-    return lambda v: None if v in options else f"must be one of {', '.join(options)}"
+__all__ = ["SCHEMA", "SCHEMA_BY_NAME", "servo_config", "goal_pose_from_param", "outcome_config"]
 
 
 def _pose(v: Any) -> str | None:
@@ -61,116 +37,91 @@ def _pose(v: Any) -> str | None:
 
 SCHEMA: tuple[ParamSpec, ...] = (
     # --- control law (seed eqs. 43-48) ---
-    ParamSpec("feature_space", "camera", str, "edge normals servoed: 'camera' (normalised c_n, cL) or 'pixel' "
-              "(p_n, pL as printed in the seed)", _one_of(FEATURE_SPACES), group="law"),
-    ParamSpec("interaction", "mean", str, "where N is evaluated: 'current' features (the seed's law), "
-              "'desired' features, or 'mean' ((L + L*)/2, ViSP MEAN)", _one_of(INTERACTIONS), group="law"),
+    ParamSpec("feature_space", "camera", "edge normals servoed: 'camera' (normalised c_n, cL) or 'pixel' "
+              "(p_n, pL as printed in the seed)", one_of(FEATURE_SPACES), group="law"),
+    ParamSpec("interaction", "mean", "where N is evaluated: 'current' features (the seed's law), "
+              "'desired' features, or 'mean' ((L + L*)/2, ViSP MEAN)", one_of(INTERACTIONS), group="law"),
     # --- gain ---
-    ParamSpec("gain", 1.0, float, "constant gain lambda [1/s] (adaptive_gain false)", _positive, group="gain"),
-    ParamSpec("adaptive_gain", True, bool, "use ViSP's adaptive gain lambda(x) = (l0 - linf) exp(-l0' x / "
+    ParamSpec("gain", 1.0, "constant gain lambda [1/s] (adaptive_gain false)", positive, group="gain"),
+    ParamSpec("adaptive_gain", True, "use ViSP's adaptive gain lambda(x) = (l0 - linf) exp(-l0' x / "
               "(l0 - linf)) + linf on x = ||e_c||", group="gain"),
-    ParamSpec("gain_zero", 4.0, float, "adaptive gain at ||e|| = 0, l0 [1/s] (>= gain_inf)", _positive, group="gain"),
-    ParamSpec("gain_inf", 1.0, float, "adaptive gain at ||e|| -> inf, linf [1/s]", _positive, group="gain"),
-    ParamSpec("gain_slope", 30.0, float, "adaptive gain slope at ||e|| = 0, l0' [1/s per unit ||e||]",
-              _non_negative, group="gain"),
+    ParamSpec("gain_zero", 4.0, "adaptive gain at ||e|| = 0, l0 [1/s] (>= gain_inf)", positive, group="gain"),
+    ParamSpec("gain_inf", 1.0, "adaptive gain at ||e|| -> inf, linf [1/s]", positive, group="gain"),
+    ParamSpec("gain_slope", 30.0, "adaptive gain slope at ||e|| = 0, l0' [1/s per unit ||e||]",
+              non_negative, group="gain"),
     # --- convergence ---
-    ParamSpec("convergence_threshold", 1e-5, float, "||e_c|| (camera-space error, whatever feature_space) below "
-              "which the servo declares converged and holds [unitless]", _positive, group="convergence"),
-    ParamSpec("resume_factor", 2.0, float, "after convergence, servoing resumes when ||e_c|| exceeds "
+    ParamSpec("convergence_threshold", 1e-5, "||e_c|| (camera-space error, whatever feature_space) below "
+              "which the servo declares converged and holds [unitless]", positive, group="convergence"),
+    ParamSpec("resume_factor", 2.0, "after convergence, servoing resumes when ||e_c|| exceeds "
               "resume_factor * convergence_threshold", lambda v: None if v >= 1.0 else "must be >= 1",
               group="convergence"),
     # --- safety ---
-    ParamSpec("max_joint_velocity", 1.0, float, "joint-velocity saturation [rad/s]; all four joints scaled by the "
-              "same factor", _positive, group="safety"),
-    ParamSpec("joint_limit_horizon", 0.05, float, "a command never brings a joint past its limit "
-              "(joint_limits_deg of the params file) within this time [s]", _positive, group="safety"),
-    ParamSpec("watchdog_timeout", 0.05, float, "zero velocity (HOLDING) when leg edges or joint states were not "
-              "received for this long (node steady clock) [s]", _positive, group="safety"),
-    ParamSpec("watchdog_rate", 200.0, float, "rate of the watchdog timer [Hz]; its period must be below "
-              "watchdog_timeout", _positive, read_only=True, group="safety"),
-    ParamSpec("cond_slowdown", 1e3, float, "cond(N) above which the command is scaled down (linearly to 0 at "
+    ParamSpec("max_joint_velocity", 1.0, "joint-velocity saturation [rad/s]; all four joints scaled by the "
+              "same factor", positive, group="safety"),
+    ParamSpec("joint_limit_horizon", 0.05, "a command never brings a joint past its limit "
+              "(joint_limits_deg of the params file) within this time [s]", positive, group="safety"),
+    ParamSpec("watchdog_timeout", 0.05, "zero velocity (HOLDING) when leg edges or joint states were not "
+              "received for this long (node steady clock) [s]", positive, group="safety"),
+    ParamSpec("watchdog_rate", 200.0, "rate of the watchdog timer [Hz]; its period must be below "
+              "watchdog_timeout", positive, read_only=True, group="safety"),
+    ParamSpec("cond_slowdown", 1e3, "cond(N) above which the command is scaled down (linearly to 0 at "
               "cond_halt) [unitless; values for camera space, pixel-space N reach 6e4 at valid goals]",
-              _positive, group="safety"),
-    ParamSpec("cond_halt", 1e4, float, "cond(N) at which the servo halts (HOLDING)", _positive, group="safety"),
-    ParamSpec("yu_slowdown", 0.1, float, "min_i |y_pi . u_i| (serial singularity of a leg, D_inv) below which the "
-              "command is scaled down [unitless, workspace minimum 0.73]", _positive, group="safety"),
-    ParamSpec("yu_halt", 0.02, float, "min_i |y_pi . u_i| at which the servo halts", _non_negative, group="safety"),
-    ParamSpec("max_closure_error", 0.03, float, "refuse edges whose leg directions disagree with the joints by "
-              "more than this [m] (max_i |A_i1 B_i1(q, X_meas) - L u_i|: ball-joint mismatch)", _positive,
+              positive, group="safety"),
+    ParamSpec("cond_halt", 1e4, "cond(N) at which the servo halts (HOLDING)", positive, group="safety"),
+    ParamSpec("yu_slowdown", 0.1, "min_i |y_pi . u_i| (serial singularity of a leg, D_inv) below which the "
+              "command is scaled down [unitless, workspace minimum 0.73]", positive, group="safety"),
+    ParamSpec("yu_halt", 0.02, "min_i |y_pi . u_i| at which the servo halts", non_negative, group="safety"),
+    ParamSpec("max_closure_error", 0.03, "refuse edges whose leg directions disagree with the joints by "
+              "more than this [m] (max_i |A_i1 B_i1(q, X_meas) - L u_i|: ball-joint mismatch)", positive,
               group="safety"),
-    ParamSpec("unit_tolerance", 1e-6, float, "allowed | |n| - 1 | of a valid edge normal", _positive, group="safety"),
-    ParamSpec("spaces_tolerance", 1e-6, float, "allowed |c_n - K^T p_n / |K^T p_n|| between the two normals "
-              "of an edge", _positive, group="safety"),
-    ParamSpec("edge_clock", "ros", str, "clock the edges' age is read on (edges older than watchdog_timeout by "
+    ParamSpec("unit_tolerance", 1e-6, "allowed | |n| - 1 | of a valid edge normal", positive, group="safety"),
+    ParamSpec("spaces_tolerance", 1e-6, "allowed |c_n - K^T p_n / |K^T p_n|| between the two normals "
+              "of an edge", positive, group="safety"),
+    ParamSpec("edge_clock", "ros", "clock the edges' age is read on (edges older than watchdog_timeout by "
               "their stamp are never used): 'ros' (the node's clock: wall, or /clock with use_sim_time) or "
               "'joints' (the newest joint-state stamp: the sim's clock in lockstep, where it stands still while "
-              "the sim waits; replays)", _one_of(EDGE_CLOCKS), group="safety"),
-    ParamSpec(LOCK_PARAMETER, False, bool, LOCK_DESCRIPTION, read_only=True, group="safety"),
+              "the sim waits; replays)", one_of(EDGE_CLOCKS), group="safety"),
+    ParamSpec(LOCK_PARAMETER, False, LOCK_DESCRIPTION, read_only=True, group="safety"),
     # --- goal ---
-    ParamSpec("goal_pose", [], "pose", "desired pose of C4 [x, y, z (m), theta (deg)]; s* = the model's edges "
+    ParamSpec("goal_pose", [], "desired pose of C4 [x, y, z (m), theta (deg)]; s* = the model's edges "
               "there; [] = no goal (idle)", _pose, group="goal"),
-    ParamSpec("goal_edges_file", "", str, "recorded goal: a bag (folder or .mcap) or a LegEdges YAML file; "
+    ParamSpec("goal_edges_file", "", "recorded goal: a bag (folder or .mcap) or a LegEdges YAML file; "
               "'' = none (goal_pose wins when both are set)", group="goal"),
-    ParamSpec("goal_edges_topic", names.LEG_EDGES, str, "topic of the LegEdges in goal_edges_file (a bag)",
+    ParamSpec("goal_edges_topic", names.LEG_EDGES, "topic of the LegEdges in goal_edges_file (a bag)",
               lambda v: None if v else "must not be empty", group="goal"),
-    ParamSpec("goal_edges_time", -1.0, float, "time of the goal edges in the bag [s from its start]; < 0: the "
+    ParamSpec("goal_edges_time", -1.0, "time of the goal edges in the bag [s from its start]; < 0: the "
               "last message", lambda v: None if math.isfinite(v) else "must be finite", group="goal"),
     # --- inputs ---
-    ParamSpec("joint_history", 200, int, "joint states kept to pair each edges message with the joint state "
+    ParamSpec("joint_history", 200, "joint states kept to pair each edges message with the joint state "
               "closest not after its stamp", lambda v: None if v >= 1 else "must be >= 1", read_only=True,
               group="inputs"),
-    ParamSpec("joint_sync_timeout", 0.005, float, "edges newer than every joint state received wait this long "
+    ParamSpec("joint_sync_timeout", 0.005, "edges newer than every joint state received wait this long "
               "for a joint state stamped at or after them (topics have no mutual order); then the closest "
-              "before is used; 0: never wait [s]", _non_negative, group="inputs"),
+              "before is used; 0: never wait [s]", non_negative, group="inputs"),
     # --- outcome (par4_servo.outcome: SETTLED / STALLED) ---
-    ParamSpec("outcome_window", 1.0, float, "||e_c|| has stopped falling when the median of the last window fell "
-              "by less than outcome_min_decrease from the window before [s of edges stamps]", _positive,
+    ParamSpec("outcome_window", 1.0, "||e_c|| has stopped falling when the median of the last window fell "
+              "by less than outcome_min_decrease from the window before [s of edges stamps]", positive,
               group="outcome"),
-    ParamSpec("outcome_min_decrease", 0.05, float, "fraction ||e_c|| must fall per outcome_window to count as "
+    ParamSpec("outcome_min_decrease", 0.05, "fraction ||e_c|| must fall per outcome_window to count as "
               "falling", lambda v: None if 0.0 < v < 1.0 else "must be in (0, 1)", group="outcome"),
-    ParamSpec("settle_noise_factor", 2.0, float, "SETTLED when ||e_c|| stopped falling at or below this multiple "
+    ParamSpec("settle_noise_factor", 2.0, "SETTLED when ||e_c|| stopped falling at or below this multiple "
               "of the floor the image noise explains (else STALLED)",
               lambda v: None if 1.0 <= v < math.inf else "must be finite and >= 1", group="outcome"),
-    ParamSpec("settle_bias_share", 0.025, float, "share of the tracker's deterministic line error (of the size its "
+    ParamSpec("settle_bias_share", 0.025, "share of the tracker's deterministic line error (of the size its "
               "fit residuals give) that does not cancel between s and s* taken from an image",
               lambda v: None if 0.0 <= v <= 1.0 else "must be in [0, 1]", group="outcome"),
-    ParamSpec("edge_sample_span", 0.8, float, "fraction of a leg's image length the vision spreads an edge's "
+    ParamSpec("edge_sample_span", 0.8, "fraction of a leg's image length the vision spreads an edge's "
               "samples over (the vision's 1 - 2 end_margin)", lambda v: None if 0.0 < v <= 1.0 else
               "must be in (0, 1]", group="outcome"),
 )
 SCHEMA_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SCHEMA}
 
 
-def check_value(spec: ParamSpec, value: Any) -> tuple[Any, str | None]:
-    """Type-check and validate one value: -> (converted value, error or None)."""
-    kind = spec.kind
-    if kind == "pose":
-        if value is None:
-            value = []
-        if not isinstance(value, (list, tuple)) and not hasattr(value, "__len__"):
-            return value, "must be a list"
-        value = list(value)
-    elif kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            return value, f"expected a number, got {type(value).__name__}"
-        value = float(value)
-    elif kind is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            return value, f"expected an integer, got {type(value).__name__}"
-    elif kind is bool:
-        if not isinstance(value, bool):
-            return value, f"expected a bool, got {type(value).__name__}"
-    elif kind is str and not isinstance(value, str):
-        return value, f"expected a string, got {type(value).__name__}"
-    err = spec.check(value) if spec.check is not None else None
-    return value, err
-
-
 def servo_config(values: Mapping[str, Any], params: Par4Params) -> ServoConfig:
-    """ServoConfig from the node's values (joint limits from the parameter file). Raises ConfigError."""
+    """ServoConfig from the node's values (joint limits from the parameter file). Raises ParamError."""
     v = values
     if not 1.0 / v["watchdog_rate"] < v["watchdog_timeout"]:
-        raise ConfigError("watchdog_rate", f"period 1/{v['watchdog_rate']} s must be below watchdog_timeout "
+        raise ParamError("watchdog_rate", f"period 1/{v['watchdog_rate']} s must be below watchdog_timeout "
                           f"{v['watchdog_timeout']} s")
     check_hardware_bounds(v, params)
     return ServoConfig(

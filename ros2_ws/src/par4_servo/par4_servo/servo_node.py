@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import sys
 import time
-from collections import deque
 from typing import Any
 
 import numpy as np
@@ -25,15 +24,16 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from par4_description import names
-from par4_description.node_params import declare_model_parameters
-from par4_description.param_guard import LOCK_PARAMETER, unset_or_locked
 from par4_description.params import ParamError
-from par4_description.ros_main import declare_realtime_priority, run_node
-from par4_description.sequence import SequenceGaps
 from par4_interfaces.msg import LegEdges, ServoStatus
+from par4_runtime.joint_states import NON_FINITE, joints_from_msg
+from par4_runtime.node_params import declare_model_parameters
+from par4_runtime.param_guard import LOCK_PARAMETER, unset_or_locked
+from par4_runtime.ros_main import declare_realtime_priority, run_node
+from par4_runtime.sequence import SequenceGaps
+from par4_runtime.stamps import StampedBuffer, stamp_ns
 
 from .checks import edges_age
-from .config import ConfigError
 from .control import Controller, ServoOutput
 from .goal import GoalError, goal_from_edges, goal_from_pose
 from .goal_io import GoalFileError, load_goal_edges
@@ -42,13 +42,11 @@ from .messages import (
     command_msg,
     edges_quality,
     edges_to_arrays,
-    joints_from_msg,
     joints_msg,
     pose_from_msg,
-    stamp_ns,
     status_msg,
 )
-from .node_params import SCHEMA, SCHEMA_BY_NAME, check_value, goal_pose_from_param, outcome_config, servo_config
+from .node_params import SCHEMA, SCHEMA_BY_NAME, goal_pose_from_param, outcome_config, servo_config
 from .outcome import OutcomeMonitor
 from .safety import Watchdog
 from .status import Reason, ServoState
@@ -67,17 +65,14 @@ class ServoNode(Node):
         self.values: dict[str, Any] = {}
         for spec in SCHEMA:
             # Poses and numbers are typed by the schema, not by ROS: `-p gain:=2` (an integer) is fine.
-            dynamic = spec.kind in ("pose", float)
+            dynamic = spec.type in (list, float)
             desc = ParameterDescriptor(description=spec.description, read_only=spec.read_only,
                                        dynamic_typing=dynamic)
             try:
-                value = self.declare_parameter(spec.name, None if spec.kind == "pose" else spec.default, desc).value
+                value = self.declare_parameter(spec.name, None if spec.type is list else spec.default, desc).value
             except Exception as exc:  # rclpy's InvalidParameterTypeException and friends
-                raise ConfigError(spec.name, f"invalid value ({exc})") from None
-            value, err = check_value(spec, spec.default if value is None else value)
-            if err:
-                raise ConfigError(spec.name, err)
-            self.values[spec.name] = value
+                raise ParamError(spec.name, f"invalid value ({exc})") from None
+            self.values[spec.name] = spec.validate(spec.default if value is None else value)
         self._locked = tuple(s.name for s in SCHEMA if s.group == "safety") if self.values[LOCK_PARAMETER] else ()
         self.config = servo_config(self.values, self.model)
         self.controller = Controller(self.model, self.config)
@@ -85,7 +80,8 @@ class ServoNode(Node):
         timeout = self.values["watchdog_timeout"]
         self.watchdog = Watchdog(timeout, margin=1.0 / self.values["watchdog_rate"])
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.joints: deque[tuple[int, np.ndarray | None, str]] = deque(maxlen=self.values["joint_history"])
+        # stamp -> (q or None, why refused): a refused joint state is the pairing's answer too (HOLDING)
+        self.joints = StampedBuffer(capacity=self.values["joint_history"])
         self.last_publish_ns: int | None = None
         self.answered = 0  # edges messages answered (one command and one status each)
         self.edges_lost = SequenceGaps()  # edges messages the middleware never handed over
@@ -214,13 +210,13 @@ class ServoNode(Node):
                     continue
                 # params_file and the model's keys (camera.fx, joint_limits_deg, ...): read at start only.
                 return SetParametersResult(successful=False, reason=f"{p.name}: the model is read at start only")
-            value, err = check_value(spec, p.value)
+            value, err = spec.problem(p.value)
             if err:
                 return SetParametersResult(successful=False, reason=f"{p.name}: {err}")
             new[p.name] = value
         try:
             config = servo_config(new, self.model)
-        except ConfigError as exc:
+        except ParamError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         goal = None
         try:
@@ -246,17 +242,14 @@ class ServoNode(Node):
         if q is not None:  # encoder readings -> joint angles (the model's joint_offsets_deg)
             q = self.model.joints_from_encoders(q)
         t = stamp_ns(msg.header.stamp)
-        self.joints.append((t, q, why))
+        self.joints.add(t, (q, why))
         self._newest_joints_ns = t if self._newest_joints_ns is None else max(self._newest_joints_ns, t)
         if self._pending is not None and t >= self._pending[1]:
             self._answer_pending()
 
     def _joint_state_for(self, t_ns: int) -> tuple[int, np.ndarray | None, str] | None:
-        best = None
-        for item in self.joints:  # stamps are not assumed sorted (several publishers, replays)
-            if item[0] <= t_ns and (best is None or item[0] >= best[0]):
-                best = item
-        return best
+        found = self.joints.at_or_before(t_ns)
+        return None if found is None else (found[0], *found[1])
 
     def _count_edges_publishers(self) -> None:
         self.edges_lost.publishers = self.count_publishers(names.LEG_EDGES)
@@ -317,7 +310,8 @@ class ServoNode(Node):
             return c.output(ServoState.HOLDING, [Reason.STALE_JOINTS],
                             f"joint state {age * 1e3:.1f} ms older than the edges")
         if js[1] is None:
-            return c.output(ServoState.HOLDING, [Reason.MALFORMED_JOINTS], js[2])
+            why = Reason.NON_FINITE_INPUT if js[2].startswith(NON_FINITE) else Reason.MALFORMED_JOINTS
+            return c.output(ServoState.HOLDING, [why], js[2])
         return c.step(*arrays, js[1])
 
     def _edge_clock_ns(self) -> int | None:
@@ -368,9 +362,9 @@ def _print_counts(node: ServoNode) -> None:
               "servo (sequence gaps)", file=sys.stderr)
 
 
-def main(args: list[str] | None = None) -> None:
-    run_node(ServoNode, args, "servo_node", refused=(ParamError, ConfigError), on_exit=_print_counts)
+def main(args: list[str] | None = None) -> int:
+    return run_node(ServoNode, args, "servo_node", on_exit=_print_counts)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

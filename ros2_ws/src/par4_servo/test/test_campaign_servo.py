@@ -4,7 +4,7 @@ Properties: ``Controller.step`` never raises on any input; its command is always
 max_joint_velocity; on every bad input of :mod:`par4_servo.adversarial` it is zero (or, for one
 flipped leg, that leg's edges are not used); random LegEdges messages convert or are refused with a
 reason; random parameter values give a config within the robot file's hardware limits or a
-ConfigError naming the parameter.
+ParamError naming the parameter.
 """
 
 from __future__ import annotations
@@ -17,13 +17,14 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from par4_description import load_params, model_edges
+from par4_description.params import ParamError
 from par4_interfaces.msg import LegEdge, LegEdges
 from par4_servo.adversarial import KINDS, _nominal, bad_input
-from par4_servo.config import ConfigError, ServoConfig
+from par4_servo.config import ServoConfig
 from par4_servo.control import Controller
 from par4_servo.goal import GoalError, goal_from_pose
 from par4_servo.messages import edges_to_arrays
-from par4_servo.node_params import SCHEMA, check_value, servo_config
+from par4_servo.node_params import SCHEMA, servo_config
 from par4_servo.status import ServoState
 
 PARAMS = load_params()
@@ -109,12 +110,12 @@ values = st.one_of(floats, st.integers(-10**20, 10**20), st.booleans(), st.text(
 def test_random_parameter_values_are_refused_or_within_the_hardware_limits(data):
     vals = {s.name: s.default for s in SCHEMA}
     for spec in data.draw(st.lists(st.sampled_from(SCHEMA), max_size=4)):
-        value, err = check_value(spec, data.draw(values))
+        value, err = spec.problem(data.draw(values))
         if err is None:
             vals[spec.name] = value
     try:
         config = servo_config(vals, PARAMS)
-    except ConfigError as exc:
+    except ParamError as exc:
         assert str(exc)
         return
     hw = PARAMS.hardware_limits

@@ -10,8 +10,9 @@ import pytest
 from par4_description import load_params, model_edges
 from par4_description.geometry import igm
 from par4_description.interaction import edge_error, error_matrix_N
+from par4_description.params import ParamError
 from par4_interfaces.msg import ServoStatus
-from par4_servo.config import ConfigError, ServoConfig, adaptive_gain
+from par4_servo.config import ServoConfig, adaptive_gain
 from par4_servo.control import Controller, solve_twist
 from par4_servo.features import interaction_matrices, leg_geometry
 from par4_servo.goal import goal_from_pose
@@ -117,5 +118,5 @@ def test_state_values_match_the_message():
     {"gain_zero": 0.5, "gain_inf": 1.0}, {"joint_limits": (1.0, 0.0)}, {"resume_factor": 0.5},
 ])
 def test_config_refuses_invalid_values(changes):
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParamError):
         ServoConfig(**changes)

@@ -12,7 +12,7 @@ from par4_bag.mcap_writer import BagWriter
 from par4_bag.msgdefs import definition
 from par4_description import load_params, model_edges, names
 from par4_servo.goal_io import GoalFileError, load_goal_edges
-from par4_servo.messages import arrays_to_edges, edges_to_arrays, joints_from_msg, pose_from_msg
+from par4_servo.messages import arrays_to_edges, edges_to_arrays, pose_from_msg
 
 PARAMS = load_params()
 ALL = np.ones((4, 2), dtype=bool)
@@ -105,10 +105,6 @@ def test_message_conversions():
     assert edges_to_arrays(msg)[0] is None
     del msg.edges[7]
     assert edges_to_arrays(msg)[0] is None
-    js = JointState(name=["q3", "q1", "q4", "q2"], position=[3.0, 1.0, 4.0, 2.0])
-    assert joints_from_msg(js)[0].tolist() == [1.0, 2.0, 3.0, 4.0]
-    assert joints_from_msg(JointState(name=["q1", "q2", "q3"], position=[0.0] * 3))[0] is None
-    assert joints_from_msg(JointState(name=list(names.JOINT_NAMES), position=[0.0] * 3))[0] is None
 
 
 def test_pose_from_msg_yaw_only():

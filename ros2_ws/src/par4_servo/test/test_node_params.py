@@ -7,8 +7,9 @@ import math
 import pytest
 
 from par4_description import load_params
-from par4_servo.config import ConfigError, ServoConfig
-from par4_servo.node_params import SCHEMA, SCHEMA_BY_NAME, check_value, goal_pose_from_param, servo_config
+from par4_description.params import ParamError
+from par4_servo.config import ServoConfig
+from par4_servo.node_params import SCHEMA, SCHEMA_BY_NAME, goal_pose_from_param, servo_config
 
 PARAMS = load_params()
 DEFAULTS = {s.name: s.default for s in SCHEMA}
@@ -26,7 +27,7 @@ def test_every_entry_has_a_description_with_units_or_meaning():
     assert len({s.name for s in SCHEMA}) == len(SCHEMA)
     for s in SCHEMA:
         assert len(s.description) > 20, s.name
-        value, err = check_value(s, s.default)
+        value, err = s.problem(s.default)
         assert err is None, (s.name, err)
 
 
@@ -36,21 +37,21 @@ def test_every_entry_has_a_description_with_units_or_meaning():
     ("joint_history", 0), ("joint_history", 2.5), ("adaptive_gain", 1), ("resume_factor", 0.5),
 ])
 def test_bad_values_are_refused(name, value):
-    _, err = check_value(SCHEMA_BY_NAME[name], value)
+    _, err = SCHEMA_BY_NAME[name].problem(value)
     assert err
 
 
 def test_values_that_only_fail_together():
     v = dict(DEFAULTS, cond_slowdown=1e5)  # above cond_halt
-    with pytest.raises(ConfigError, match="cond_slowdown"):
+    with pytest.raises(ParamError, match="cond_slowdown"):
         servo_config(v, PARAMS)
     v = dict(DEFAULTS, watchdog_rate=10.0)  # period 0.1 s > watchdog_timeout 0.05 s
-    with pytest.raises(ConfigError, match="watchdog_rate"):
+    with pytest.raises(ParamError, match="watchdog_rate"):
         servo_config(v, PARAMS)
 
 
 def test_goal_pose_units():
     assert goal_pose_from_param([]) is None and goal_pose_from_param(None) is None
     assert goal_pose_from_param([0.1, -0.1, -0.85, 20]) == pytest.approx([0.1, -0.1, -0.85, math.radians(20.0)])
-    value, err = check_value(SCHEMA_BY_NAME["gain"], 2)  # an integer is accepted as a number
+    value, err = SCHEMA_BY_NAME["gain"].problem(2)  # an integer is accepted as a number
     assert err is None and value == 2.0 and isinstance(value, float)

@@ -20,9 +20,9 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from par4_description import load_params, model_edges, names
-from par4_description.processes import NodeProcess, find_executable, ros_args, wait_for
-from par4_description.ros_env import ros_env
 from par4_interfaces.msg import LegEdges, ServoStatus
+from par4_runtime.processes import NodeProcess, find_executable, ros_args, wait_for
+from par4_runtime.ros_env import ros_env
 from par4_servo.messages import arrays_to_edges, edges_to_arrays
 
 pytestmark = pytest.mark.ros

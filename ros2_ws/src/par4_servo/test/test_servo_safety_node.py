@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.parameter import Parameter
 
-from par4_description.processes import wait_for
+from par4_runtime.processes import wait_for
 
 pytestmark = pytest.mark.ros
 

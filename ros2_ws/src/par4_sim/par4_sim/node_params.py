@@ -1,7 +1,7 @@
 """The simulator node's parameters: one schema (name, default, unit, meaning, check), no rclpy here.
 
 The robot and camera model come from the parameter file (``params_file`` and its keys, declared by
-:func:`par4_description.node_params.declare_model_parameters`); the parameters below are the
+:func:`par4_runtime.node_params.declare_model_parameters`); the parameters below are the
 simulator's own. :func:`sim_config_from` turns the values into a checked :class:`SimNodeConfig`.
 """
 
@@ -16,34 +16,23 @@ import numpy as np
 
 from par4_description.geometry import FGMNotConvergedError, fgm
 from par4_description.hardware_limits import bound_problem
-from par4_description.param_guard import LOCK_DESCRIPTION, LOCK_PARAMETER
-from par4_description.params import Par4Params, load_params
+from par4_description.params import Par4Params, ParamError, load_params
+from par4_runtime.param_guard import LOCK_DESCRIPTION, LOCK_PARAMETER
+from par4_runtime.param_spec import ParamSpec, is_number, non_negative, positive
 
 from .image_options import ImageOptions, check_image_option
 from .render import RenderOptions
 from .simulation import SimConfig
 
-__all__ = ["ParamSpec", "SCHEMA", "RUNTIME", "SimNodeConfig", "check_value", "sim_config_from", "initial_pose",
+__all__ = ["SCHEMA", "RUNTIME", "SimNodeConfig", "check_value", "sim_config_from", "initial_pose",
            "load_world", "SAFETY", "hardware_problem", "sim_config", "render_options"]
 
 MODES = ("realtime", "lockstep")
 
 
-def _positive(v: Any) -> str | None:
-    return None if _is_number(v) and v > 0.0 and math.isfinite(v) else "must be a finite number > 0"
-
-
-def _non_negative(v: Any) -> str | None:
-    return None if _is_number(v) and v >= 0.0 and math.isfinite(v) else "must be a finite number >= 0"
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
 def _rate(limit: float) -> Callable[[Any], str | None]:
     def check(v: Any) -> str | None:
-        return None if _is_number(v) and 0.0 < v <= limit else f"must be in (0, {limit:g}] Hz"
+        return None if is_number(v) and 0.0 < v <= limit else f"must be in (0, {limit:g}] Hz"
 
     return check
 
@@ -55,7 +44,7 @@ def _mode(v: Any) -> str | None:
 def _pose(v: Any) -> str | None:
     if v is None or (isinstance(v, (list, tuple)) and len(v) == 0):
         return None
-    if not isinstance(v, (list, tuple)) or len(v) != 4 or not all(_is_number(x) and math.isfinite(x) for x in v):
+    if not isinstance(v, (list, tuple)) or len(v) != 4 or not all(is_number(x) and math.isfinite(x) for x in v):
         return "must be 4 finite numbers [x, y, z (m), theta (deg)] (or empty for the file's start_pose)"
     return None
 
@@ -63,7 +52,7 @@ def _pose(v: Any) -> str | None:
 def _joints(v: Any) -> str | None:
     if v is None or (isinstance(v, (list, tuple)) and len(v) == 0):
         return None
-    if not isinstance(v, (list, tuple)) or len(v) != 4 or not all(_is_number(x) and math.isfinite(x) for x in v):
+    if not isinstance(v, (list, tuple)) or len(v) != 4 or not all(is_number(x) and math.isfinite(x) for x in v):
         return "must be 4 finite numbers [q1..q4 (deg)] (or empty)"
     return None
 
@@ -85,17 +74,7 @@ def _count(v: Any) -> str | None:
 
 
 def _flicker(v: Any) -> str | None:
-    return None if _is_number(v) and 0.0 <= v < 1.0 else "must be in [0, 1)"
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    """One node parameter. ``default`` None: declared without a value, any type (checked here)."""
-
-    name: str
-    default: Any
-    description: str
-    check: Callable[[Any], str | None]
+    return None if is_number(v) and 0.0 <= v < 1.0 else "must be in [0, 1)"
 
 
 SCHEMA: tuple[ParamSpec, ...] = (
@@ -145,31 +124,31 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ),
     # Robot limits and timing
     ParamSpec("velocity_limit", 2.0, "largest |qdot_i| [rad/s] (at most hardware_limits.max_joint_velocity); a "
-              "command beyond it is refused (zero velocity, counted)", _positive),
-    ParamSpec("acceleration_limit", 50.0, "largest |qddot_i| [rad/s^2]; velocity changes are scaled to it", _positive),
+              "command beyond it is refused (zero velocity, counted)", positive),
+    ParamSpec("acceleration_limit", 50.0, "largest |qddot_i| [rad/s^2]; velocity changes are scaled to it", positive),
     ParamSpec("command_timeout", 0.1, "realtime: zero velocity when no command came for this long [s] (at most "
-              "hardware_limits.max_command_timeout)", _positive),
+              "hardware_limits.max_command_timeout)", positive),
     ParamSpec(
         "lockstep_timeout",
         2.0,
         "lockstep: wait this long for the servo/status of a frame before warning and holding [s]",
-        _positive,
+        positive,
     ),
-    ParamSpec("command_latency", 0.0, "a command acts this long after it is received [s]", _non_negative),
+    ParamSpec("command_latency", 0.0, "a command acts this long after it is received [s]", non_negative),
     ParamSpec(
-        "encoder_noise", 0.0, "standard deviation of the noise on the published joint positions [rad]", _non_negative
+        "encoder_noise", 0.0, "standard deviation of the noise on the published joint positions [rad]", non_negative
     ),
     ParamSpec(LOCK_PARAMETER, False, LOCK_DESCRIPTION + " (velocity_limit, acceleration_limit, command_timeout, "
               "lockstep_timeout)", _bool),
     # Image
-    ParamSpec("noise_sigma", 0.0, "Gaussian image noise [grey levels]", _non_negative),
-    ParamSpec("blur_sigma", 0.0, "Gaussian image blur [px] (0: none)", _non_negative),
-    ParamSpec("image_gain", 1.0, "illumination gain (grey' = gain grey + offset)", _positive),
+    ParamSpec("noise_sigma", 0.0, "Gaussian image noise [grey levels]", non_negative),
+    ParamSpec("blur_sigma", 0.0, "Gaussian image blur [px] (0: none)", non_negative),
+    ParamSpec("image_gain", 1.0, "illumination gain (grey' = gain grey + offset)", positive),
     ParamSpec(
         "image_offset",
         0.0,
         "illumination offset [grey levels]",
-        lambda v: None if _is_number(v) and math.isfinite(v) else "must be a finite number",
+        lambda v: None if is_number(v) and math.isfinite(v) else "must be a finite number",
     ),
     ParamSpec("flicker_amplitude", 0.0, "relative gain oscillation, gain (1 + a sin(2 pi t / 2 s))", _flicker),
     ParamSpec("distractor", False, "draw a light bar moving over the image", _bool),
@@ -187,7 +166,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
         _count,
     ),
     ParamSpec(
-        "lockstep_start_delay", 0.0, "lockstep: then waits this long, for every subscriber to match [s]", _non_negative
+        "lockstep_start_delay", 0.0, "lockstep: then waits this long, for every subscriber to match [s]", non_negative
     ),
     ParamSpec("publish_markers", True, "publish robot_markers for Foxglove / RViz", _bool),
 )
@@ -260,10 +239,8 @@ def check_value(name: str, value: Any) -> str | None:
     spec = _BY_NAME.get(name)
     if spec is None:
         return None
-    if _is_number(value) and isinstance(spec.default, float):
-        value = float(value)
-    why = spec.check(value)
-    return None if why is None else f"{name}: {why} (got {value!r})"
+    converted, why = spec.problem(value)
+    return None if why is None else f"{name}: {why} (got {converted!r})"
 
 
 @dataclass(frozen=True)
@@ -304,34 +281,23 @@ class SimNodeConfig:
 
 
 def sim_config_from(values: Mapping[str, Any]) -> SimNodeConfig:
-    """Check every value (missing ones take the default); raise ValueError with the first bad one."""
+    """Check every value (missing ones take the default); raise ParamError with the first bad one."""
     out: dict[str, Any] = {}
     image = values.get("image", _IMAGE_DEFAULTS)  # SimNodeConfig.__dict__ holds the image options as one record
     image_values: dict[str, Any] = {}
     for spec in SCHEMA:
         if spec.name in IMAGE_NAMES:
-            v = values.get(spec.name, getattr(image, spec.name))
-            why = check_value(spec.name, v)
-            if why is not None:
-                raise ValueError(why)
-            if isinstance(v, (list, tuple)):
-                v = tuple(float(x) for x in v)
-            elif isinstance(spec.default, float):
-                v = float(v)
-            image_values[spec.name] = v
+            v = spec.validate(values.get(spec.name, getattr(image, spec.name)))
+            image_values[spec.name] = tuple(float(x) for x in v) if isinstance(v, list) else v
             continue
-        v = values.get(spec.name, spec.default)
-        why = check_value(spec.name, v)
-        if why is not None:
-            raise ValueError(why)
-        if _is_number(v) and isinstance(spec.default, float):
-            v = float(v)
+        v = spec.validate(values.get(spec.name, spec.default))
         if spec.name in ("initial_pose", "initial_joints"):
             v = None if v is None or len(v) == 0 else tuple(float(x) for x in v)
         out[spec.name] = v
     given = [k for k in ("initial_pose", "initial_scenario", "initial_joints") if out[k]]
     if len(given) > 1:
-        raise ValueError(f"{' and '.join(given)} are {'both' if len(given) == 2 else 'all'} set: give only one")
+        both = "both" if len(given) == 2 else "all"
+        raise ParamError(given[0], f"{' and '.join(given)} are {both} set: give only one")
     seed = None if out["seed"] < 0 else out["seed"]
     return SimNodeConfig(**out, image=ImageOptions(**image_values, texture_seed=seed))
 

@@ -9,12 +9,12 @@ and the ground truth are the world's; camera_info (K and plumb_bob D) is the mod
 calibration a camera driver would publish.
 
 Publish path (sized for a 500 Hz camera): every outgoing message is built once and updated in place;
-the image goes out as its CDR bytes (:mod:`par4_description.image_cdr`, ``Publisher.publish(bytes)``):
+the image goes out as its CDR bytes (:mod:`par4_runtime.image_cdr`, ``Publisher.publish(bytes)``):
 the renderer draws straight into the pixel part of that buffer and the stamp is patched in, so
 rclpy's Image conversion is skipped (the vision reads the same bytes in place). In realtime mode the
 joint states and frames are published by a thread of their own at the due times, each stamped
 with its due time and simulated at it (hardware-timed encoders and camera), while the main
-thread spins the node (:func:`par4_description.ros_spin.spin_direct`) for the callbacks (commands,
+thread spins the node (:func:`par4_runtime.ros_main.run_node`) for the callbacks (commands,
 parameters, the marker timer). The simulation state is shared between the two under a lock.
 """
 
@@ -22,15 +22,14 @@ from __future__ import annotations
 
 import math
 import struct
+import sys
 import threading
 import time
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, PoseStamped, TransformStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -40,20 +39,15 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
 from par4_description import names
-from par4_description.image_cdr import STAMP_OFFSET, encode_image_prefix
-from par4_description.node_params import declare_model_parameters
-from par4_description.param_guard import unset_or_locked
-from par4_description.ros_main import (
-    declare_realtime_priority,
-    freeze_startup_objects,
-    init_ros,
-    realtime_priority,
-    stop_requested,
-    stopping,
-)
-from par4_description.ros_spin import spin_direct
-from par4_description.tf import Transform, camera_transform, robot_transforms, tf_message_cdr
+from par4_description.params import ParamError
+from par4_description.tf import Transform, camera_transform, robot_transforms
 from par4_interfaces.msg import ServoStatus
+from par4_runtime.cdr import tf_message_cdr
+from par4_runtime.image_cdr import STAMP_OFFSET, encode_image_prefix
+from par4_runtime.node_params import declare_model_parameters
+from par4_runtime.param_guard import unset_or_locked
+from par4_runtime.ros_main import declare_realtime_priority, run_node
+from par4_runtime.stamps import NS_PER_S, set_stamp, stamp_ns
 from par4_sim import node_params
 from par4_sim.markers import ARROW, CUBE, CYLINDER, TRIANGLE_LIST, robot_marker_specs
 from par4_sim.render import Renderer, RenderOptions
@@ -65,14 +59,6 @@ CATCH_UP_LIMIT = 0.5
 frame buffer); events due longer ago are skipped. Host stalls of 10-150 ms were measured here."""
 
 _MARKER_TYPES = {CYLINDER: Marker.CYLINDER, CUBE: Marker.CUBE, ARROW: Marker.ARROW, TRIANGLE_LIST: Marker.TRIANGLE_LIST}
-
-
-def _set_stamp(stamp: Time, ns: int) -> None:
-    stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
-
-
-def _ns(stamp: Time) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 class SimNode(Node):
@@ -94,7 +80,7 @@ class SimNode(Node):
             try:
                 values[spec.name] = self.declare_parameter(spec.name, spec.default, desc).value
             except Exception as exc:  # rclpy's InvalidParameterTypeException: 250 given for a double...
-                raise ValueError(f"{spec.name}: invalid value ({exc})") from None
+                raise ParamError(spec.name, f"invalid value ({exc})") from None
         self.cfg = node_params.sim_config_from(values)
         beyond = node_params.hardware_problem(self.cfg, self.params)
         if beyond is not None:
@@ -163,6 +149,7 @@ class SimNode(Node):
                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.t0_ns = self.get_clock().now().nanoseconds
         self.frames = 0
+        self.started_at = time.monotonic()  # reset when it starts publishing (main)
         self.joint_states = 0
         self.ticks = 0
         self.frames_skipped = 0
@@ -269,7 +256,7 @@ class SimNode(Node):
     def _on_status(self, msg: ServoStatus) -> None:
         if not self.lockstep_mode or self.lockstep is None:
             return
-        if not self.lockstep.accept(_ns(msg.header.stamp)):
+        if not self.lockstep.accept(stamp_ns(msg.header.stamp)):
             return
         k = self.lockstep.k
         ok, reason = self.sim.command(list(msg.joint_velocities), self.lockstep.sim_time(k))
@@ -443,7 +430,7 @@ class SimNode(Node):
     # -- outputs ------------------------------------------------------------------------------
     def _publish_joint_state(self, stamp_ns: int) -> None:
         msg = self._js_msg  # built once (rclpy copies it into the C message at each publish)
-        _set_stamp(msg.header.stamp, stamp_ns)
+        set_stamp(msg.header.stamp, stamp_ns)
         msg.position = self.sim.measured_q().tolist()
         msg.velocity = np.asarray(self.sim.qdot, dtype=float).tolist()
         self._publish_clock(stamp_ns)  # lockstep: the clock first, so no node sees a stamp ahead of its time
@@ -454,13 +441,13 @@ class SimNode(Node):
     def _publish_frame(self, stamp_ns: int) -> None:
         t = (stamp_ns - self.t0_ns) * 1e-9
         self.renderer.render(self.sim.q, self.sim.X, t, out=self._pixels, qdot=self.sim.qdot)  # into the message
-        struct.pack_into("<iI", self._image_cdr, STAMP_OFFSET, *divmod(stamp_ns, 1_000_000_000))
+        struct.pack_into("<iI", self._image_cdr, STAMP_OFFSET, *divmod(stamp_ns, NS_PER_S))
         self._image_bytes = bytes(self._image_cdr)
         self.pub_image.publish(self._image_bytes)
-        _set_stamp(self.camera_info.header.stamp, stamp_ns)
+        set_stamp(self.camera_info.header.stamp, stamp_ns)
         self.pub_info.publish(self.camera_info)
         pose = self._pose_msg
-        _set_stamp(pose.header.stamp, stamp_ns)
+        set_stamp(pose.header.stamp, stamp_ns)
         x, y, z, theta = self.sim.X.tolist()
         p = pose.pose.position
         p.x, p.y, p.z = x, y, z
@@ -505,14 +492,14 @@ class SimNode(Node):
         self.pub_clock = self.create_publisher(Clock, names.CLOCK, QoSProfile(depth=10)) if self.lockstep_mode else None
         self._clock_msg, self._clock_ns = Clock(), -1
         static = TFMessage(transforms=[_transform_msg(camera_transform(self.params.camera))])
-        _set_stamp(static.transforms[0].header.stamp, self.get_clock().now().nanoseconds)
+        set_stamp(static.transforms[0].header.stamp, self.get_clock().now().nanoseconds)
         self.pub_tf_static.publish(static)
 
     def _publish_clock(self, stamp_ns: int) -> None:
         if self.pub_clock is None or stamp_ns <= self._clock_ns:
             return
         self._clock_ns = stamp_ns
-        _set_stamp(self._clock_msg.clock, stamp_ns)
+        set_stamp(self._clock_msg.clock, stamp_ns)
         self.pub_clock.publish(self._clock_msg)
 
     def _publish_tf(self, stamp_ns: int) -> None:
@@ -524,7 +511,7 @@ class SimNode(Node):
         else now."""
         ns = self._last_js_ns if self._last_js_ns >= 0 else self._clock_ns
         stamp = Time()
-        _set_stamp(stamp, ns if ns >= 0 else self.get_clock().now().nanoseconds)
+        set_stamp(stamp, ns if ns >= 0 else self.get_clock().now().nanoseconds)
         return stamp
 
 
@@ -541,40 +528,29 @@ def _transform_msg(t: Transform) -> TransformStamped:
     return msg
 
 
-def main(args: list[str] | None = None) -> None:
-    init_ros(args)  # SIGINT: the spin ends, then the publishing thread, the node, the context
-    try:
-        node = SimNode()
-    except ValueError as exc:  # ParamError is a ValueError: bad parameter, unreachable initial pose...
-        rclpy.logging.get_logger("par4_sim").fatal(f"cannot start: {exc}")
-        rclpy.try_shutdown()
-        raise SystemExit(2) from None
-    t0 = time.monotonic()
-    try:
-        freeze_startup_objects()
-        realtime_priority(node)  # SCHED_FIFO if asked: every thread, and the publishing thread started next
-        node.start_realtime()  # realtime: joint states and frames from their own thread
-        spin_direct(node, until=stop_requested)  # lockstep: each servo/status answered without per-spin set-up
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:  # a publish or take interrupted by the shutdown of the context (SIGINT) is not an error
-        if not stopping():
-            raise
-    finally:
-        node.stop_realtime()
-        # The context may already be shut down (SIGINT): plain print, not the ROS logger.
-        print(
-            f"[par4_sim] published {node.frames} frames and {node.joint_states} joint states in "
-            f"{time.monotonic() - t0:.1f} s" + (f" ({node.ticks} publishing events)" if node.ticks else "")
-            + f", {node.frames_skipped} frames skipped",
-            flush=True,
-        )
-        if node.sim.refused:
-            print(f"[par4_sim] refused {node.sim.refused} commands (NaN, wrong size or beyond velocity_limit): "
-                  "zero velocity each time", flush=True)
-        node.destroy_node()
-        rclpy.try_shutdown()
+def _start(node: SimNode) -> None:
+    node.started_at = time.monotonic()
+    node.start_realtime()  # realtime: joint states and frames from their own thread (at the node's priority)
+
+
+def _finish(node: SimNode) -> None:
+    node.stop_realtime()
+    # The context may already be shut down (SIGINT): plain print, not the ROS logger.
+    print(
+        f"[par4_sim] published {node.frames} frames and {node.joint_states} joint states in "
+        f"{time.monotonic() - node.started_at:.1f} s" + (f" ({node.ticks} publishing events)" if node.ticks else "")
+        + f", {node.frames_skipped} frames skipped",
+        flush=True,
+    )
+    if node.sim.refused:
+        print(f"[par4_sim] refused {node.sim.refused} commands (NaN, wrong size or beyond velocity_limit): "
+              "zero velocity each time", flush=True)
+
+
+def main(args: list[str] | None = None) -> int:
+    # ValueError: a bad parameter (ParamError), an unreachable initial pose (FGMNotConvergedError)...
+    return run_node(SimNode, args, "sim_node", refused=(ValueError,), start=_start, on_exit=_finish)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

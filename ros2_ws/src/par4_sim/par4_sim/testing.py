@@ -14,8 +14,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from par4_description.processes import NodeProcess, find_executable, ros_args, wait_for
-from par4_description.ros_env import ros_env
+from par4_runtime.processes import NodeProcess, find_executable, ros_args, wait_for
+from par4_runtime.ros_env import ros_env
 
 
 def ns(stamp) -> int:

@@ -5,7 +5,7 @@ import threading
 import numpy as np
 
 from par4_description import igm, load_params
-from par4_description.processes import wait_for
+from par4_runtime.processes import wait_for
 from par4_sim.image_options import ImageOptions
 from par4_sim.render import Renderer
 from par4_sim.testing import start_sim, wait_images

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from par4_description import igm, load_params
-from par4_description.processes import wait_for
+from par4_runtime.processes import wait_for
 from par4_sim.testing import Probe, start_sim
 
 pytestmark = pytest.mark.ros

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from par4_description import igm, load_params, names
-from par4_description.processes import wait_for
+from par4_runtime.processes import wait_for
 from par4_sim.testing import rate, start_sim, wait_images
 
 pytestmark = pytest.mark.ros

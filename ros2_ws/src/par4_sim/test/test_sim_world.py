@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from par4_description import igm, load_params
-from par4_description.processes import wait_for
 from par4_description.world import WorldMagnitudes, draw_world, world_header, write_world
+from par4_runtime.processes import wait_for
 from par4_sim.render import Renderer, RenderOptions
 from par4_sim.testing import start_sim, wait_images
 

@@ -9,13 +9,12 @@ import array
 from dataclasses import dataclass
 
 import numpy as np
-from sensor_msgs.msg import CameraInfo, Image, JointState
+from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
-from par4_description import names
-from par4_description.edges_cdr import encode_leg_edges
-from par4_description.image_cdr import decode_image
 from par4_interfaces.msg import LegEdge, LegEdges
+from par4_runtime.edges_cdr import encode_leg_edges
+from par4_runtime.image_cdr import decode_image
 
 from .edges import EdgeSet
 
@@ -26,19 +25,12 @@ __all__ = [
     "image_from_msg",
     "camera_from_msg",
     "distortion_from_msg",
-    "joints_from_msg",
     "edges_to_msg",
     "edges_to_cdr",
     "bgr8_msg",
-    "stamp_ns",
 ]
 
 SUPPORTED_ENCODINGS = ("mono8", "8UC1", "mono16", "16UC1", "bgr8", "rgb8")
-
-
-def stamp_ns(stamp) -> int:
-    """builtin_interfaces/Time -> integer nanoseconds."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 @dataclass(frozen=True)
@@ -120,29 +112,6 @@ def distortion_from_msg(msg: CameraInfo) -> tuple[np.ndarray | None, str]:
     return d, ""
 
 
-def joints_from_msg(msg: JointState) -> tuple[np.ndarray | None, str]:
-    """sensor_msgs/JointState -> (q (4,) [rad], "") in names.JOINT_NAMES order, or (None, reason).
-
-    Without names, 4 positions are taken in that order.
-    """
-    pos = list(msg.position)
-    if msg.name:
-        index = {n: i for i, n in enumerate(msg.name)}
-        missing = [n for n in names.JOINT_NAMES if n not in index]
-        if missing:
-            return None, f"joint_states: missing joints {missing}"
-        if len(pos) < len(msg.name):
-            return None, f"joint_states: {len(pos)} positions for {len(msg.name)} names"
-        q = np.array([pos[index[n]] for n in names.JOINT_NAMES], dtype=float)
-    elif len(pos) == 4:
-        q = np.asarray(pos, dtype=float)
-    else:
-        return None, f"joint_states: no names and {len(pos)} positions"
-    if not np.all(np.isfinite(q)):
-        return None, "joint_states: non-finite positions"
-    return q, ""
-
-
 _LEGS = (1, 1, 2, 2, 3, 3, 4, 4)
 _EDGE_NUMBERS = (1, 2, 1, 2, 1, 2, 1, 2)
 
@@ -189,7 +158,7 @@ def edges_to_msg(edges: EdgeSet, header) -> LegEdges:
 
 
 def edges_to_cdr(edges: EdgeSet, header) -> bytes:
-    """The CDR bytes of ``edges_to_msg(edges, header)`` (:mod:`par4_description.edges_cdr`), for
+    """The CDR bytes of ``edges_to_msg(edges, header)`` (:mod:`par4_runtime.edges_cdr`), for
     ``Publisher.publish``: the same message at a fifth of the cost."""
     npx, ncm, r, ns, ok = _sanitised(edges)
     return encode_leg_edges(int(header.stamp.sec), int(header.stamp.nanosec), header.frame_id, npx, ncm, r, ns, ok)

@@ -1,46 +1,28 @@
 """The vision node's parameter schema, in one place (no rclpy import: the node turns it into descriptors).
 
 Besides these, the node declares ``params_file`` and every key of the robot/camera parameter file
-(:func:`par4_description.node_params.declare_model_parameters`). Tracker settings are exposed as
+(:func:`par4_runtime.node_params.declare_model_parameters`). Tracker settings are exposed as
 ``tracker.<field>`` of :class:`par4_vision.config.TrackerConfig` and validated by it.
 """
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields
+from collections.abc import Mapping
+from dataclasses import fields
 from typing import Any
+
+from par4_runtime.param_spec import ParamSpec, non_negative, one_of, positive
 
 from .config import TrackerConfig
 
-__all__ = ["ParamSpec", "NODE_PARAMS", "TRACKER_PREFIX", "tracker_specs", "all_specs", "validate", "tracker_config"]
+__all__ = ["NODE_PARAMS", "TRACKER_PREFIX", "tracker_specs", "all_specs", "validate", "tracker_config"]
 
 TRACKER_PREFIX = "tracker."
 IMAGE_QOS = ("reliable", "sensor_data")
 
 
-@dataclass(frozen=True)
-class ParamSpec:
-    """One ROS parameter: name, default (its type is the parameter's type), description with units."""
-
-    name: str
-    default: Any
-    description: str
-    check: Callable[[Any], str | None] | None = None  # returns an error message or None
-    read_only: bool = False
-
-
-def _positive(v: Any) -> str | None:
-    return None if isinstance(v, (int, float)) and math.isfinite(v) and v > 0 else f"must be > 0, got {v!r}"
-
-
-def _non_negative(v: Any) -> str | None:
-    return None if isinstance(v, (int, float)) and math.isfinite(v) and v >= 0 else f"must be >= 0, got {v!r}"
-
-
 def _depth(v: Any) -> str | None:
-    return None if isinstance(v, int) and 1 <= v <= 1000 else f"must be an integer in [1, 1000], got {v!r}"
+    return None if 1 <= v <= 1000 else "must be an integer in [1, 1000]"
 
 
 NODE_PARAMS: tuple[ParamSpec, ...] = (
@@ -50,15 +32,15 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
         "max_joint_state_age",
         0.5,
         "joint state older than this before the image stamp is not used for the prediction [s]",
-        _positive,
+        positive,
     ),
     ParamSpec(
         "camera_info_timeout",
         0.5,
         "how long an image waits for the first camera_info before it is answered invalid [s]",
-        _non_negative,
+        non_negative,
     ),
-    ParamSpec("qos_depth", 10, "depth of the reliable subscriptions and publishers [messages]", _depth, True),
+    ParamSpec("qos_depth", 10, "depth of the reliable subscriptions and publishers [messages]", _depth, read_only=True),
     ParamSpec(
         "image_queue_depth",
         32,
@@ -66,7 +48,7 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
         "many (the camera's frames after a stall of the host); 1: the newest only, an image not taken in time "
         "is replaced by the next one and never delays later answers [messages]",
         _depth,
-        True,
+        read_only=True,
     ),
     ParamSpec(
         "max_image_age",
@@ -74,17 +56,17 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
         "realtime: an image older than this by its stamp against the node's clock when the vision gets to "
         "it is skipped (counted, not answered), so a vision that falls behind answers the newest frames and "
         "its latency stays bounded; 0: answer every image (lockstep, bag replays) [s]",
-        _non_negative,
+        non_negative,
     ),
-    ParamSpec("log_throttle", 2.0, "minimum period between two repeated warnings [s]", _positive),
+    ParamSpec("log_throttle", 2.0, "minimum period between two repeated warnings [s]", positive),
     ParamSpec(
         "image_qos",
         "reliable",
         "QoS of the image subscription: 'reliable' (the simulator; lockstep needs every frame) or "
         "'sensor_data' (best effort, as camera drivers publish with rclpy's qos_profile_sensor_data: it "
         "also receives from a reliable publisher, but a frame lost on the way is not resent)",
-        lambda v: None if v in IMAGE_QOS else f"must be one of {list(IMAGE_QOS)}, got {v!r}",
-        True,
+        one_of(IMAGE_QOS),
+        read_only=True,
     ),
 )
 
@@ -140,10 +122,10 @@ def tracker_config(values: Mapping[str, Any]) -> TrackerConfig:
 def validate(values: Mapping[str, Any]) -> str | None:
     """Check a full set of node parameter values; return an error message or None."""
     for spec in NODE_PARAMS:
-        if spec.name in values and spec.check is not None:
-            err = spec.check(values[spec.name])
+        if spec.name in values:
+            _, err = spec.problem(values[spec.name])
             if err:
-                return f"{spec.name}: {err}"
+                return f"{spec.name}: {err} (got {values[spec.name]!r})"
     try:
         tracker_config(values)
     except (ValueError, TypeError) as exc:

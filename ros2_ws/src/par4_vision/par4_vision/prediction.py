@@ -12,7 +12,6 @@ FGM), falling back to the start pose, and the edges from :func:`par4_description
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass
 
@@ -23,7 +22,7 @@ from par4_description.geometry import FGMNotConvergedError, fgm
 from par4_description.lines import model_edges
 from par4_description.params import Par4Params
 
-__all__ = ["Prediction", "predict_from_pose", "predict_from_joints", "PosePredictor", "StampedBuffer"]
+__all__ = ["Prediction", "predict_from_pose", "predict_from_joints", "PosePredictor"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -182,35 +181,3 @@ class PosePredictor:
         px = np.where(front & np.isfinite(px), px, 0.0)  # 0 behind the camera, as predict_from_pose
         return Prediction(n_pixel=p, ends=px, in_front=front[:, :, 0].all(axis=1), X=X, q=q.copy(), axis_ends=ends,
                           radius=self._radius)
-
-
-class StampedBuffer:
-    """A short buffer of (stamp [ns], value); :meth:`at_or_before` gives the closest not after a stamp."""
-
-    def __init__(self, capacity: int = 200) -> None:
-        self.capacity = int(capacity)
-        self._stamps: list[int] = []
-        self._values: list[object] = []
-
-    def __len__(self) -> int:
-        return len(self._stamps)
-
-    def add(self, stamp_ns: int, value: object) -> None:
-        i = bisect.bisect_right(self._stamps, stamp_ns)
-        if i > 0 and self._stamps[i - 1] == stamp_ns:  # same stamp: the newer message wins
-            self._values[i - 1] = value
-            return
-        self._stamps.insert(i, stamp_ns)
-        self._values.insert(i, value)
-        if len(self._stamps) > self.capacity:
-            del self._stamps[0], self._values[0]
-
-    def newest_stamp(self) -> int:
-        """The largest stamp held (IndexError when empty)."""
-        return self._stamps[-1]
-
-    def at_or_before(self, stamp_ns: int) -> tuple[int, object] | None:
-        i = bisect.bisect_right(self._stamps, stamp_ns)
-        if i == 0:
-            return None
-        return self._stamps[i - 1], self._values[i - 1]

@@ -25,13 +25,15 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from par4_description import names
 from par4_description.geometry import FGMNotConvergedError
-from par4_description.image_cdr import ImageCdrError
-from par4_description.node_params import declare_model_parameters
-from par4_description.param_guard import unset_or_locked
 from par4_description.params import ParamError
-from par4_description.ros_main import declare_realtime_priority, run_node
-from par4_description.sequence import SequenceGaps
 from par4_interfaces.msg import LegEdges
+from par4_runtime.image_cdr import ImageCdrError
+from par4_runtime.joint_states import joints_from_msg
+from par4_runtime.node_params import declare_model_parameters
+from par4_runtime.param_guard import unset_or_locked
+from par4_runtime.ros_main import declare_realtime_priority, run_node
+from par4_runtime.sequence import SequenceGaps
+from par4_runtime.stamps import StampedBuffer, stamp_ns
 
 from .draw import draw_edges
 from .edges import EdgeSet, EdgeStatus
@@ -43,11 +45,9 @@ from .messages import (
     edges_to_cdr,
     image_from_msg,
     image_msg_from_cdr,
-    joints_from_msg,
-    stamp_ns,
 )
 from .node_params import TRACKER_PREFIX, all_specs, tracker_config, validate
-from .prediction import PosePredictor, Prediction, StampedBuffer
+from .prediction import PosePredictor, Prediction
 from .tracker import Tracker
 
 
@@ -325,9 +325,9 @@ def _print_counts(node: VisionNode) -> None:
         )
 
 
-def main(args: list[str] | None = None) -> None:
-    run_node(VisionNode, args, "vision_node", refused=(ParamError,), on_exit=_print_counts)
+def main(args: list[str] | None = None) -> int:
+    return run_node(VisionNode, args, "vision_node", on_exit=_print_counts)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

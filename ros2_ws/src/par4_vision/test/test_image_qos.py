@@ -12,8 +12,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Image
 
 from par4_description import names
-from par4_description.processes import NodeProcess, find_executable, ros_args
-from par4_description.ros_env import ros_env
+from par4_runtime.processes import NodeProcess, find_executable, ros_args
+from par4_runtime.ros_env import ros_env
 
 pytestmark = pytest.mark.ros
 

@@ -1,4 +1,4 @@
-"""Prediction (FGM warm start, stamped buffer), node parameter schema, message conversions."""
+"""Prediction (FGM warm start), node parameter schema, message conversions."""
 
 from __future__ import annotations
 
@@ -6,17 +6,16 @@ import array
 
 import numpy as np
 import pytest
-from sensor_msgs.msg import CameraInfo, Image, JointState
+from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
-from par4_description import names
 from par4_description.geometry import FGMNotConvergedError, igm
 from par4_description.lines import model_edges
 from par4_vision.config import TrackerConfig
 from par4_vision.edges import EdgeSet, EdgeStatus
-from par4_vision.messages import camera_from_msg, distortion_from_msg, edges_to_msg, image_from_msg, joints_from_msg
+from par4_vision.messages import camera_from_msg, distortion_from_msg, edges_to_msg, image_from_msg
 from par4_vision.node_params import all_specs, tracker_config, validate
-from par4_vision.prediction import PosePredictor, StampedBuffer, predict_from_joints, predict_from_pose
+from par4_vision.prediction import PosePredictor, predict_from_joints, predict_from_pose
 
 
 def test_prediction_from_joints_is_the_models_edges(params):
@@ -41,19 +40,6 @@ def test_pose_predictor_warm_starts_and_recovers(params):
     pred.last_pose = np.array([0.5, 0.5, 0.0, 1.0])  # a bad warm start: the start pose is tried next
     X2 = np.asarray(params.scenarios["general"])
     assert np.allclose(pred.predict(igm(params.robot, X2)).X, X2, atol=1e-9)
-
-
-def test_stamped_buffer_gives_the_closest_not_after():
-    b = StampedBuffer(capacity=3)
-    assert b.at_or_before(10) is None
-    for t in (30, 10, 20):
-        b.add(t, f"v{t}")
-    assert b.at_or_before(25) == (20, "v20") and b.at_or_before(30) == (30, "v30")
-    assert b.at_or_before(9) is None
-    b.add(20, "new")  # same stamp: replaced
-    assert b.at_or_before(20) == (20, "new") and len(b) == 3
-    b.add(40, "v40")  # capacity: the oldest goes
-    assert b.at_or_before(15) is None and len(b) == 3
 
 
 def test_node_parameter_schema():
@@ -119,14 +105,6 @@ def test_camera_info_and_joint_state_conversions(params):
     assert D is None and "plumb_bob only" in why
     D, why = distortion_from_msg(CameraInfo(distortion_model="plumb_bob", d=[float("nan")] + [0.0] * 4))
     assert D is None and "finite" in why
-    js = JointState(name=["q3", "q1", "q2", "q4", "extra"], position=[3.0, 1.0, 2.0, 4.0, 9.0])
-    q, why = joints_from_msg(js)
-    assert why == "" and list(q) == [1.0, 2.0, 3.0, 4.0]
-    assert joints_from_msg(JointState(position=[1.0, 2.0, 3.0, 4.0]))[0] is not None
-    assert "missing joints" in joints_from_msg(JointState(name=["q1"], position=[1.0]))[1]
-    assert (
-        "non-finite" in joints_from_msg(JointState(name=list(names.JOINT_NAMES), position=[0, 0, float("inf"), 0]))[1]
-    )
 
 
 def test_edges_message_never_carries_a_nan():

@@ -18,9 +18,9 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from par4_description import names
-from par4_description.processes import NodeProcess, find_executable, ros_args
-from par4_description.ros_env import ros_env
 from par4_interfaces.msg import LegEdges
+from par4_runtime.processes import NodeProcess, find_executable, ros_args
+from par4_runtime.ros_env import ros_env
 from par4_vision.edges import segment_line_error
 
 pytestmark = pytest.mark.ros
@@ -261,7 +261,7 @@ def test_images_lost_before_the_vision_are_counted(harness, scene, params, tmp_p
     import re
     import struct
 
-    from par4_description.image_cdr import STAMP_OFFSET, encode_image_prefix
+    from par4_runtime.image_cdr import STAMP_OFFSET, encode_image_prefix
 
     ns = "/lossy"
     argv = [find_executable("vision_node"), "--ros-args", "-r", f"__ns:={ns}", "-p", "image_queue_depth:=1"]

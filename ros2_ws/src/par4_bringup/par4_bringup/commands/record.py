@@ -56,7 +56,7 @@ def recorder_ros_args(params: dict[str, object]) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     import os
 
-    from par4_bringup.ros_env import ros_env
+    from par4_runtime.ros_env import ros_env
 
     os.environ.update(ros_env(domain_id=args.domain))
     from par4_bag import recorder_node

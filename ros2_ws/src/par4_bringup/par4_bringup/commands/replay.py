@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     except (BagError, SelectionError) as exc:
         return _error(str(exc))
 
-    from par4_bringup.ros_env import ros_env
+    from par4_runtime.ros_env import ros_env
 
     os.environ.update(ros_env(domain_id=args.domain))
     import rclpy

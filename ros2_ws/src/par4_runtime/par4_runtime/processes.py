@@ -1,7 +1,7 @@
 """Start and stop Par4 nodes as separate processes (the launcher of `par4 demo` and the tests).
 
 There is no `ros2 launch` on a PyPI install, so the project brings this small one: each node is
-its console script, started with the environment of :func:`par4_description.ros_env.ros_env`, its
+its console script, started with the environment of :func:`par4_runtime.ros_env.ros_env`, its
 output in a log file, stopped with SIGINT, then SIGTERM, then SIGKILL.
 """
 

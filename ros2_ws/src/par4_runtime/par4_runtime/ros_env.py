@@ -7,7 +7,7 @@ import random
 from importlib.resources import files
 from pathlib import Path
 
-FASTDDS_PROFILE = Path(str(files("par4_description") / "config" / "fastdds.xml"))
+FASTDDS_PROFILE = Path(str(files("par4_runtime") / "config" / "fastdds.xml"))
 
 
 def ros_env(domain_id: int | None = None, base: dict[str, str] | None = None) -> dict[str, str]:

@@ -7,7 +7,7 @@ import struct
 import numpy as np
 import pytest
 
-from par4_description.image_cdr import STAMP_OFFSET, ImageCdrError, decode_image, encode_image_prefix
+from par4_runtime.image_cdr import STAMP_OFFSET, ImageCdrError, decode_image, encode_image_prefix
 
 serialization = pytest.importorskip("rclpy.serialization")
 sensor_msgs = pytest.importorskip("sensor_msgs.msg")

@@ -6,7 +6,7 @@ the vision publishes them (``Publisher.publish(bytes)``). Checked byte for byte 
 ``rclpy.serialization.serialize_message`` in the tests.
 
 Layout (XCDR1, little-endian, aligned from the end of the 4-byte encapsulation header, as in
-:mod:`par4_description.image_cdr`): ``header`` (stamp int32 + uint32, frame_id string), ``edges``
+:mod:`par4_runtime.image_cdr`): ``header`` (stamp int32 + uint32, frame_id string), ``edges``
 (uint32 count, then per edge: ``leg`` uint8, ``edge`` uint8, ``normal_pixel`` and
 ``normal_camera`` float64[3] and ``residual`` float64 on an 8-byte boundary, ``num_samples``
 uint32, ``valid`` bool).

@@ -1,8 +1,9 @@
-"""The ``main()`` of a Par4 node: init, build, spin, stop cleanly (rclpy is imported when called).
+"""The ``main()`` of every Par4 node: init, build, spin, stop cleanly (rclpy is imported when called).
 
-ros2/demos style: Ctrl-C (SIGINT) and an external shutdown end the spin quietly, a bad parameter
-is one line on stderr and exit code 2 (never a traceback), and the node is destroyed and the
-context shut down whatever happened.
+ros2/demos style: Ctrl-C (SIGINT), SIGTERM and an external shutdown end the spin quietly, a bad
+parameter is one line on stderr and exit code 2 (never a traceback), and the node is destroyed
+and the context shut down whatever happened. A node's ``main`` is
+``return run_node(TheNode, args, "the_node", ...)``.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
-from .params import ParamError
+from par4_description.params import ParamError
 
 __all__ = [
     "REALTIME_PRIORITY", "declare_realtime_priority", "freeze_startup_objects", "init_ros", "realtime_priority",
@@ -112,6 +113,7 @@ def stopping(grace: float = 0.5) -> bool:
 
 
 _STOP = threading.Event()  # set by SIGINT / SIGTERM (init_ros): the main thread leaves its spin
+_PATIENT = False  # init_ros(patient=True): a second signal does not interrupt either
 
 
 def stop_requested() -> bool:
@@ -120,59 +122,80 @@ def stop_requested() -> bool:
 
 
 def _on_signal(signum: int, _frame: Any) -> None:
-    if _STOP.is_set():  # the second one: the stop is taking too long, interrupt what runs
+    if _STOP.is_set() and not _PATIENT:  # the second one: the stop is taking too long, interrupt what runs
         raise KeyboardInterrupt(f"signal {signum}")
     _STOP.set()
 
 
-def init_ros(args: list[str] | None) -> None:
+def init_ros(args: list[str] | None, patient: bool = False) -> None:
     """``rclpy.init`` without rclpy's signal handlers: SIGINT and SIGTERM set :func:`stop_requested`
     (a second one raises KeyboardInterrupt), and the main thread leaves its spin within 0.1 s.
 
     rclpy's SIGINT handler shuts the context down from a thread of its own while the node may be in
-    a take or a publish: rclpy errors such as "Unable to convert call argument", and once in about
-    40 realtime demo runs a SIGSEGV of the servo at exit (exit code -11). Here the main thread stops
-    spinning, destroys the node, then shuts the context down. (Raising KeyboardInterrupt at the first
-    signal is no better: raised inside a numba kernel it came out as a SystemError, which the
-    vision's guard around the tracker took for a tracker failure, and the node went on.)
+    a take or a publish: rclpy errors such as "Unable to convert call argument", or a SIGSEGV of the
+    node at exit. Here the main thread stops spinning, destroys the node, then shuts the context
+    down. The first signal does not raise either: a KeyboardInterrupt raised inside a numba kernel
+    comes out as a SystemError, which a node's guard around its core takes for a failure of the core.
+
+    ``patient`` (the recorder): SIGHUP stops too, and every further signal only sets the flag again,
+    so a bag being finished is never interrupted half-written.
     """
     import signal
 
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
+    global _PATIENT
+    _PATIENT = patient
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in (signal.SIGINT, signal.SIGTERM, *((signal.SIGHUP,) if patient else ())):
         signal.signal(sig, _on_signal)
+
+
+def _spin(node: Any) -> None:
+    from .ros_spin import spin_direct
+
+    spin_direct(node, until=stop_requested)
 
 
 def run_node(
     make_node: Callable[[], Any],
     args: list[str] | None,
     name: str,
-    refused: tuple[type[BaseException], ...] = (),
-    on_exit: Callable[[Any], None] | None = None,
-) -> None:
-    """Run ``make_node()`` until shutdown, spun by :func:`par4_description.ros_spin.spin_direct`.
+    refused: tuple[type[BaseException], ...] = (ParamError,),
+    *,
+    start: Callable[[Any], None] | None = None,
+    spin: Callable[[Any], int | None] | None = None,
+    on_exit: Callable[[Any], int | None] | None = None,
+    patient: bool = False,
+) -> int:
+    """The whole ``main()`` of a node: run ``make_node()`` until a signal or a shutdown; -> the exit code.
 
-    ``refused``: exceptions of the node's construction that mean a bad parameter (exit 2).
-    ``on_exit(node)``: called before the node is destroyed (e.g. to print counters).
+    ``refused``: exceptions that mean the node cannot run as configured (a bad parameter, a bag
+    that cannot be written): one line on stderr and exit code 2, never a traceback.
+    ``start(node)``: called once the node is built and prioritised (threads it starts inherit
+    the priority). ``spin(node)``: runs the node until :func:`stop_requested` (default: the direct
+    spinner); it may return an exit code. ``on_exit(node)``: called before the node is destroyed
+    (counters, finishing files); an exit code it returns is used when nothing failed before.
+    ``patient``: see :func:`init_ros`.
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    from .ros_spin import spin_direct
-
-    init_ros(args)
+    init_ros(args, patient=patient)
     node = None
+    code = 0
     try:
         node = make_node()
         freeze_startup_objects()
         realtime_priority(node)
-        spin_direct(node, until=stop_requested)
+        if start is not None:
+            start(node)
+        code = (spin or _spin)(node) or 0
     except refused as exc:
-        print(f"{name}: invalid parameter: {exc}", file=sys.stderr)
-        raise SystemExit(2) from None
+        what = "invalid parameter" if isinstance(exc, ParamError) else "error"
+        print(f"{name}: {what}: {exc}", file=sys.stderr)
+        code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:  # a publish or take raced the shutdown of the context (SIGINT): a normal stop
@@ -180,7 +203,8 @@ def run_node(
             raise
     finally:
         if node is not None:
-            if on_exit is not None:
-                on_exit(node)
+            late = on_exit(node) if on_exit is not None else None
+            code = code or (late or 0)
             node.destroy_node()
         rclpy.try_shutdown()
+    return code

@@ -1,6 +1,6 @@
 """SequenceGaps: holes in a publisher's sequence numbers."""
 
-from par4_description.sequence import SequenceGaps
+from par4_runtime.sequence import SequenceGaps
 
 
 def test_counts_holes_of_one_publisher():

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from rclpy.parameter import Parameter
 
-from par4_description.param_guard import LOCK_PARAMETER, unset_or_locked
+from par4_runtime.param_guard import LOCK_PARAMETER, unset_or_locked
 
 
 def test_not_set_is_refused_and_locked_names_too():

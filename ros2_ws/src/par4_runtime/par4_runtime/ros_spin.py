@@ -10,6 +10,11 @@ an ordinary ``SingleThreadedExecutor.spin_once(0)``, so their semantics are rclp
 
 The direct path serves subscriptions whose callback is a plain function (of the message, or of
 the message and its info); a coroutine callback goes through the executor.
+
+rclpy has no public wait set: the direct path needs rclpy's private ``_rclpy_pybind11.WaitSet``
+(the executor's own), reached only through :func:`_wait_set_class`. Where it is missing (another
+rclpy) or ``PAR4_PUBLIC_EXECUTOR=1`` is set, every entity goes through the public executor: the
+same semantics, the per-message cost of ``rclpy.spin``.
 """
 
 from __future__ import annotations
@@ -21,10 +26,23 @@ from typing import Any
 __all__ = ["DirectSpinner", "spin_direct"]
 
 
+def _wait_set_class() -> Any:
+    """rclpy's private WaitSet class, or None: use the public executor only."""
+    import os
+
+    if os.environ.get("PAR4_PUBLIC_EXECUTOR", "") not in ("", "0"):
+        return None
+    try:
+        from rclpy import _rclpy_pybind11
+    except ImportError:
+        return None
+    return getattr(_rclpy_pybind11, "WaitSet", None)
+
+
 class DirectSpinner:
     """Spin ``node`` until its context shuts down or ``until()`` (see :meth:`spin`); with rclpy's
     signal handlers Ctrl-C raises KeyboardInterrupt as in rclpy.spin (the nodes use
-    :func:`par4_description.ros_main.init_ros` instead: a stop flag)."""
+    :func:`par4_runtime.ros_main.init_ros` instead: a stop flag)."""
 
     def __init__(self, node: Any) -> None:
         from rclpy.executors import SingleThreadedExecutor
@@ -42,10 +60,11 @@ class DirectSpinner:
         self._direct: dict[int, bool] = {}
         self.direct_calls = 0
         self.executor_calls = 0
+        self._WaitSet = _wait_set_class()
+        self.direct = self._WaitSet is not None  # False: everything through the public executor
 
     def _rebuild(self, layout: tuple, subs: tuple, timers: tuple, services: tuple, clients: tuple,
                  guards: tuple, waitables: tuple) -> None:
-        from rclpy import _rclpy_pybind11 as _rclpy
         from rclpy.subscription import Subscription
 
         counts = [len(subs), len(guards) + 1, len(timers), len(clients), len(services), 0]
@@ -54,7 +73,7 @@ class DirectSpinner:
             for i, k in enumerate(("num_subscriptions", "num_guard_conditions", "num_timers", "num_clients",
                                    "num_services", "num_events")):
                 counts[i] += getattr(e, k)
-        self._wait_set = _rclpy.WaitSet(*counts, self.context.handle)
+        self._wait_set = self._WaitSet(*counts, self.context.handle)
         # id -> whether the callback takes the message info too
         self._direct = {
             id(s): s._callback_type is Subscription.CallbackType.WithMessageInfo
@@ -64,6 +83,10 @@ class DirectSpinner:
 
     def spin_once(self, timeout_sec: float = 0.1) -> None:
         """Wait at most ``timeout_sec`` for work, then do all the work that is ready."""
+        if not self.direct:
+            self.executor_calls += 1
+            self.executor.spin_once(timeout_sec=timeout_sec)
+            return
         n = self.node
         subs, timers, services, clients, guards, waitables = (
             tuple(n.subscriptions), tuple(n.timers), tuple(n.services), tuple(n.clients), tuple(n.guards),

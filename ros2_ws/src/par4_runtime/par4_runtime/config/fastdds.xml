@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  Fast DDS profile for every Par4 process (set by par4_bringup.ros_env).
+  Fast DDS profile for every Par4 process (set by par4_runtime.ros_env).
   The default shared-memory segment (about 0.5 MB) holds about one 640x480 mono8 image, so image
   streams at 200 Hz and more lose messages with it; a 32 MB segment removed the losses. 128 MB: a
   publisher's segment also holds the images its subscribers have not taken yet, and 32 MB (about
