@@ -5,9 +5,10 @@
 ``discovery_period`` it lists the graph's topics and subscribes to each new one that matches, with
 the reliability and durability its publishers offer, and records their offered QoS.
 
-SIGINT, SIGTERM and SIGHUP finish the bag (summary, index, ``metadata.yaml``) and exit 0; the node
-installs its own handlers (rclpy's could interrupt the file while a record is being written). After
-a SIGKILL, ``par4 bag recover`` rebuilds the bag from the chunks already on disk.
+SIGINT, SIGTERM and SIGHUP finish the bag (summary, index, ``metadata.yaml``) and exit 0: the node
+runs through :func:`par4_runtime.ros_main.run_node` in its patient mode, where no signal interrupts
+the file while a record is being written. After a SIGKILL, ``par4 bag recover`` rebuilds the bag
+from the chunks already on disk.
 """
 
 from __future__ import annotations
