@@ -71,6 +71,7 @@ from par4_bringup.demo import LOOP_RT_PRIORITY, DemoConfig, run_demo
 from par4_bringup.doctor import machine_info
 from par4_bringup.foxglove_view import TOPICS as VIEW_TOPICS
 from par4_bringup.node_logs import loop_lost, node_log_counts
+from par4_runtime.stamps import stamp_ns
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from host_stalls import StallSampler  # noqa: E402
@@ -119,7 +120,7 @@ def analyse_bag(bag_path: Path, rate: float) -> dict[str, Any]:
         except DecodeError:
             continue
         if key == "status":
-            st = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+            st = stamp_ns(msg.header.stamp)
             status.append((st, m.log_time, m.publish_time, int(msg.state), float(msg.error_norm),
                            tuple(float(v) for v in msg.joint_velocities)))
         else:

@@ -44,6 +44,8 @@ from typing import Any
 
 import numpy as np
 
+from par4_runtime.stamps import stamp_ns
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "faults.json"
 WATCHDOG = 0.05
@@ -207,7 +209,7 @@ class Listener:
 
 
 def _stamp(s: Any) -> float:
-    return s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec
+    return stamp_ns(s.header.stamp) * 1e-9
 
 
 def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int = 0) -> dict[str, Any]:

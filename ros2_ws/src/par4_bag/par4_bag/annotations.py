@@ -20,6 +20,7 @@ import numpy as np
 
 from par4_bag.msgdefs import SEPARATOR, MessageDefinition
 from par4_runtime.cdr import CdrWriter
+from par4_runtime.stamps import stamp_ns
 
 TYPE_NAME = "foxglove_msgs/msg/ImageAnnotations"
 _MSGS = {
@@ -114,7 +115,7 @@ class EdgeAnnotator:
 
         msg = deserialize_message(data, LegEdges)
         lines = np.array([e.normal_pixel for e in msg.edges if e.valid], dtype=float).reshape(-1, 3)
-        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, lines
+        return stamp_ns(msg.header.stamp), lines
 
     def __call__(self, topic: str, data: bytes) -> list[tuple[str, MessageDefinition, bytes]]:
         """What the recorder writes after a message of ``topic`` (same log time)."""

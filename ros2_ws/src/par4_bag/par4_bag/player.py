@@ -140,8 +140,10 @@ class Player:
     def _publish_clock(self, t_ns: int) -> None:
         from rosgraph_msgs.msg import Clock
 
+        from par4_runtime.stamps import set_stamp
+
         msg = Clock()
-        msg.clock.sec, msg.clock.nanosec = divmod(max(0, t_ns), 1_000_000_000)
+        set_stamp(msg.clock, max(0, t_ns))
         self.clock_pub.publish(msg)
         self.result.clock_messages += 1
 

@@ -33,6 +33,7 @@ import numpy as np
 
 from par4_bag.decode import DecodeError, deserialize, header_stamp_ns
 from par4_bag.reader import Bag, TopicInfo
+from par4_runtime.stamps import stamp_ns
 
 FIGURES = (
     "edge_error_sq.png",
@@ -195,10 +196,6 @@ def _yaw(q: Any) -> float:
     return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
 
 
-def _stamp(header: Any) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-
-
 def image_array(msg: Any) -> np.ndarray:
     """sensor_msgs/Image (mono8, rgb8, bgr8, mono16) -> uint8 array for display."""
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
@@ -283,7 +280,7 @@ def load_run(bag: Bag, goal: Sequence[float] | None = None, params_file: str | N
             continue
         if key == "status":
             add(key, "log", m.log_time)
-            add(key, "stamp", _stamp(msg.header))
+            add(key, "stamp", stamp_ns(msg.header.stamp))
             add(key, "state", int(msg.state))
             add(key, "error_norm", float(msg.error_norm))
             add(key, "edge_error_sq", np.asarray(msg.edge_error_sq, dtype=float))
@@ -293,26 +290,26 @@ def load_run(bag: Bag, goal: Sequence[float] | None = None, params_file: str | N
             add(key, "condition_number", float(msg.condition_number))
         elif key == "edges":
             add(key, "log", m.log_time)
-            add(key, "stamp", _stamp(msg.header))
-            run.edges_by_stamp[_stamp(msg.header)] = _edges_array(msg)
+            add(key, "stamp", stamp_ns(msg.header.stamp))
+            run.edges_by_stamp[stamp_ns(msg.header.stamp)] = _edges_array(msg)
         elif key == "commands":
             add(key, "log", m.log_time)
             add(key, "stamp", m.log_time)
             add(key, "data", np.asarray(list(msg.data)[:4] + [0.0] * (4 - min(4, len(msg.data))), dtype=float))
         elif key == "joints":
             add(key, "log", m.log_time)
-            add(key, "stamp", _stamp(msg.header))
+            add(key, "stamp", stamp_ns(msg.header.stamp))
             vel = list(msg.velocity)
             add(key, "velocity", np.asarray((vel + [math.nan] * 4)[:4], dtype=float))
             add(key, "position", np.asarray((list(msg.position) + [math.nan] * 4)[:4], dtype=float))
         elif key == "pose":
             p = msg.pose
             add(key, "log", m.log_time)
-            add(key, "stamp", _stamp(msg.header))
+            add(key, "stamp", stamp_ns(msg.header.stamp))
             add(key, "xyzt", np.array([p.position.x, p.position.y, p.position.z, _yaw(p.orientation)]))
         elif key == "goal_edges":
             run.goal_edges = _edges_array(msg)
-            run.goal_edges_stamp = _stamp(msg.header)
+            run.goal_edges_stamp = stamp_ns(msg.header.stamp)
             run.goal_edges_source = m.topic
         elif key == "goal_pose":
             p = msg.pose

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from par4_description import names
+from par4_runtime.stamps import set_stamp
 
 WIDTH, HEIGHT = 320, 240
 GAIN = 2.0  # [1/s]
@@ -67,7 +68,7 @@ def render(lines: list[np.ndarray]) -> np.ndarray:
 
 
 def _stamp(msg_header: Any, ns: int) -> None:
-    msg_header.stamp.sec, msg_header.stamp.nanosec = divmod(ns, 1_000_000_000)
+    set_stamp(msg_header.stamp, ns)
     msg_header.frame_id = names.CAMERA_FRAME
 
 

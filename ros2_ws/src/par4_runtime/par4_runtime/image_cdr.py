@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .stamps import stamp_ns
+
 __all__ = ["CdrImage", "ImageCdrError", "decode_image", "encode_image_prefix", "STAMP_OFFSET"]
 
 STAMP_OFFSET = 4  # bytes: header.stamp (sec, nanosec) right after the encapsulation header
@@ -44,7 +46,7 @@ class CdrImage:
 
     @property
     def stamp_ns(self) -> int:
-        return self.sec * 1_000_000_000 + self.nanosec
+        return stamp_ns(self)
 
 
 class _Reader:

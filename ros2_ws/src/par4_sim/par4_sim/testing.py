@@ -16,10 +16,7 @@ import numpy as np
 
 from par4_runtime.processes import NodeProcess, find_executable, ros_args, wait_for
 from par4_runtime.ros_env import ros_env
-
-
-def ns(stamp) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
+from par4_runtime.stamps import NS_PER_S, set_stamp, stamp_ns
 
 
 class Probe:
@@ -95,16 +92,16 @@ class Probe:
 
     def _keep(self, where: list, msg) -> None:
         with self.lock:
-            where.append((ns(msg.header.stamp), msg))
+            where.append((stamp_ns(msg.header.stamp), msg))
 
     def _raw_image(self, data: bytes) -> None:
         # CDR: 4-byte encapsulation header, then header.stamp (int32 sec, uint32 nanosec), little-endian
         sec, nanosec = struct.unpack_from("<iI", data, 4) if data[1] == 1 else struct.unpack_from(">iI", data, 4)
         with self.lock:
-            self.images.append((sec * 1_000_000_000 + nanosec, time.monotonic()))
+            self.images.append((sec * NS_PER_S + nanosec, time.monotonic()))
 
     def _image(self, msg) -> None:
-        t = ns(msg.header.stamp)
+        t = stamp_ns(msg.header.stamp)
         if not self.hash_images:
             with self.lock:
                 self.images.append((t, time.monotonic()))
@@ -120,7 +117,7 @@ class Probe:
             self.on_image(t, msg)
 
     def _joint(self, msg) -> None:
-        t = ns(msg.header.stamp)
+        t = stamp_ns(msg.header.stamp)
         with self.lock:
             self.joints.append((t, np.array(msg.position), np.array(msg.velocity)))
         if self.on_joint is not None:
@@ -131,7 +128,7 @@ class Probe:
 
     def send_status(self, stamp_ns: int, velocities) -> None:
         msg = self.ServoStatus()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        set_stamp(msg.header.stamp, stamp_ns)
         msg.state = msg.STATE_SERVOING
         msg.joint_velocities = [float(v) for v in velocities]
         self.status.publish(msg)
