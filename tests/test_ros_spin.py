@@ -145,3 +145,66 @@ def test_realtime_priority_puts_every_thread_at_sched_fifo():
     assert "GOT 5" in out and threads > 1 and fifo == threads, out  # the middleware's threads too
     assert "CHILD_FIFO True" in out  # and a thread started afterwards
     assert "process at SCHED_FIFO 5" in out
+
+
+_RUN_SCRIPT = textwrap.dedent("""
+    import sys, time
+    from rclpy.node import Node
+    from par4_description.params import ParamError
+    from par4_runtime.ros_main import run_node
+
+    mode = sys.argv[1]
+
+    def make():
+        if mode == "bad":
+            raise ParamError("gain", "must be finite and > 0 (got -1.0)")
+        return Node("run_node_test")
+
+    def start(node):
+        print("STARTED", flush=True)
+
+    def on_exit(node):
+        print("EXITING", flush=True)
+        time.sleep(1.0)  # a second signal arrives meanwhile
+        print("FINISHED", flush=True)
+        return 1 if mode == "late" else None
+
+    sys.exit(run_node(make, [], "run_node_test", start=start, on_exit=on_exit, patient=mode == "patient"))
+""")
+
+
+def _run_until_started(mode: str) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-c", _RUN_SCRIPT, mode], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    if mode != "bad":
+        assert proc.stdout.readline().strip() == "STARTED"
+        time.sleep(0.3)  # spinning
+    return proc
+
+
+@pytest.mark.parametrize(("mode", "second_signal_interrupts"), [("plain", True), ("patient", False)])
+def test_run_node_stops_on_the_first_signal_and_a_second_interrupts_unless_patient(mode, second_signal_interrupts):
+    import signal
+
+    proc = _run_until_started(mode)
+    proc.send_signal(signal.SIGINT)
+    assert proc.stdout.readline().strip() == "EXITING"  # the spin ended, on_exit runs before the node goes
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=30)
+    if second_signal_interrupts:
+        assert "FINISHED" not in out and proc.returncode != 0, (out, err)
+    else:
+        assert "FINISHED" in out and proc.returncode == 0, (out, err)
+
+
+def test_run_node_exit_codes():
+    import signal
+
+    bad = _run_until_started("bad")
+    out, err = bad.communicate(timeout=30)
+    assert bad.returncode == 2 and err.strip() == "run_node_test: invalid parameter: gain: must be finite and > 0 " \
+        "(got -1.0)" and "Traceback" not in err
+    late = _run_until_started("late")
+    late.send_signal(signal.SIGINT)
+    out, err = late.communicate(timeout=30)
+    assert late.returncode == 1 and "FINISHED" in out, (out, err)  # on_exit's code when nothing failed before
