@@ -46,6 +46,9 @@ def test_publishes_every_topic_at_its_rate(tmp_path, probe):
 
 
 def _joints_between(probe, t0, t1):
+    """The joint states stamped in [t0, t1], once the probe has one stamped after t1: a loaded host
+    delivers them late (stamped on their schedule), and the window would be cut short."""
+    wait_for(lambda: any(j[0] > t1 for j in probe.snapshot()[1][-5:]), 5.0)
     _, joints = probe.snapshot()
     return [j for j in joints if t0 <= j[0] <= t1]
 
