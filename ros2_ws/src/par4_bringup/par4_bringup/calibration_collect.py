@@ -1,0 +1,142 @@
+"""Configurations for calibration and their in-process collection (no ROS).
+
+Configurations (:func:`select_configurations`): candidate poses drawn uniformly in the workspace box
+(leg axes at least 10 R from the camera centre, joints within the limits, every observed leg in the
+image), turned into joint angles by the model's IGM; from them, M are chosen greedily for
+identifiability (D-optimal): each step adds the candidate that most increases log det of the
+information matrix J^T J of the gauge-free, observable parameters (scaled to 1 mm, 1 mrad),
+J from ideal edge points of the model at the candidate (:func:`par4_description.calibration.ideal_observations`).
+The start pose is always the first. The choice uses the model only: it is made before any data.
+
+Collection (:func:`collect_in_process`): the robot is driven to each configuration's encoder
+readings as the model reads them (q_read = q - dq_model); the world robot then stands at
+FGM_world(q_read + dq_world); its image is rendered in the world (par4_sim.render) and tracked by
+the vision's tracker on the model (par4_vision.tracker, the node's settings, the prediction from the
+joints), three times on the still image as the demo's teaching does; the kept edge sites of the
+valid edges are recorded in raw image pixels.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from par4_description.calibration import SCALE, Observations, Problem, ideal_observations
+from par4_description.distortion import distort
+from par4_description.geometry import UnreachablePoseError, igm, random_poses
+from par4_description.lines import model_edges
+from par4_description.params import Par4Params
+
+__all__ = ["candidate_configurations", "select_configurations", "collect_in_process"]
+
+
+def candidate_configurations(model: Par4Params, n: int, seed: int = 0, min_edge_px: float = 60.0) -> np.ndarray:
+    """n candidate joint configurations (n, 4) [rad] (the model's joint angles), see the module docstring."""
+    rng = np.random.default_rng(seed)
+    lo, hi = model.joint_limits
+    out = []
+    tries = 0
+    while len(out) < n:
+        tries += 1
+        if tries > 50 * n:
+            raise ValueError(f"only {len(out)} usable candidate configurations in {tries} draws")
+        X = random_poses(model, 1, rng, min_axis_distance=10.0 * model.robot.leg_radius)[0]
+        try:
+            q = igm(model.robot, X)
+            e = model_edges(model, q, X)
+        except (UnreachablePoseError, ValueError):
+            continue
+        if np.any(q < lo) or np.any(q > hi) or not e.visible.all():
+            continue
+        if np.min(np.linalg.norm(e.end_pixels[:, 1] - e.end_pixels[:, 0], axis=1)) < min_edge_px:
+            continue
+        out.append(q)
+    return np.array(out)
+
+
+def select_configurations(model: Par4Params, m: int = 30, candidates: int = 300, seed: int = 0,
+                          estimate_k1: bool = False) -> np.ndarray:
+    """M joint configurations (M, 4) [rad] chosen for identifiability (module docstring)."""
+    q0 = igm(model.robot, model.start_pose)
+    cand = np.concatenate((q0[None], candidate_configurations(model, candidates, seed)))
+    obs = ideal_observations(model, model, cand, points_per_edge=4)
+    prob = Problem(obs, model, estimate_k1=estimate_k1)
+    ident = prob.identify(prob.v0)
+    J = (prob.jacobian(prob.v0, ident.free) * SCALE[ident.free]) @ ident.basis
+    r = J.shape[1]
+    info = np.zeros((len(cand), r, r))
+    np.add.at(info, obs.config, J[:, :, None] * J[:, None, :])
+    chosen = [0]
+    F = info[0].copy()
+    reg = 1e-6 * np.trace(info.sum(axis=0)) / r * np.eye(r)
+    while len(chosen) < min(m, len(cand)):
+        best, best_k = -np.inf, -1
+        for k in range(len(cand)):
+            if k in chosen:
+                continue
+            sign, logdet = np.linalg.slogdet(F + info[k] + reg)
+            if sign > 0 and logdet > best:
+                best, best_k = logdet, k
+        chosen.append(best_k)
+        F += info[best_k]
+    return cand[chosen]
+
+
+def collect_in_process(world: Par4Params, model: Par4Params, q_model: np.ndarray, noise: float = 0.0,
+                       seed: int = 0, tracker: Mapping[str, Any] | None = None,
+                       progress: Callable[[int, int, str], None] | None = None) -> Observations:
+    """Render and track each configuration (module docstring): -> Observations with the true poses."""
+    from par4_description.geometry import fgm
+    from par4_sim.render import Renderer, RenderOptions
+    from par4_sim.simulation import SimConfig, Simulation
+    from par4_vision.node_params import tracker_config
+    from par4_vision.prediction import PosePredictor
+    from par4_vision.tracker import SampleState, Tracker
+
+    cam = model.camera
+    D = cam.D if cam.has_distortion else None
+    config = tracker_config({f"tracker.{k}": v for k, v in dict(tracker or {}).items()})
+    K, K_inv = cam.K, cam.K_inv
+    qs, pts, cfg, legs, edges, Xs = [], [], [], [], [], []
+    X = world.start_pose
+    predictor = PosePredictor(model)
+    M = len(q_model)
+    for k, qm in enumerate(np.asarray(q_model, dtype=float)):
+        q_read = model.encoders_from_joints(qm)  # the readings the model commands
+        X = fgm(world.robot, world.joints_from_encoders(q_read), X)
+        sim = Simulation(world, X, SimConfig())
+        q_meas = model.joints_from_encoders(sim.measured_q())
+        image = Renderer(world, RenderOptions(noise_sigma=noise, seed=seed + k)).render(sim.q, sim.X).image
+        trk = Tracker(K, cam.width, cam.height, config, diagnostics=True, distortion=D)
+        try:
+            prediction = predictor.predict(q_meas)
+        except ValueError:
+            prediction = None
+        for _ in range(3):
+            e = trk.track(image, prediction)
+        n_valid = 0
+        for i in range(4):
+            for j in range(2):
+                if not e.valid[i, j]:
+                    continue
+                keep = e.sample_state[i, j] == SampleState.KEPT
+                uv = e.samples[i, j][keep]
+                if D is not None:  # the tracker's points are undistorted with the model's lens: back to raw
+                    xy = uv @ K_inv[:2, :2].T + K_inv[:2, 2]
+                    uv = distort(xy, D) @ K[:2, :2].T + K[:2, 2]
+                pts.append(uv)
+                cfg += [k] * len(uv)
+                legs += [i] * len(uv)
+                edges += [j] * len(uv)
+                n_valid += 1
+        qs.append(sim.measured_q())
+        Xs.append(sim.X.copy())
+        if progress:
+            progress(k + 1, M, f"{n_valid} of 8 edges")
+    return Observations(
+        q_read=np.array(qs), points=np.concatenate(pts) if pts else np.zeros((0, 2)),
+        config=np.array(cfg, dtype=int), leg=np.array(legs, dtype=int), edge=np.array(edges, dtype=int),
+        X_true=np.array(Xs), meta={"source": "in-process render + tracker", "noise_sigma": noise, "seed": seed},
+    )
