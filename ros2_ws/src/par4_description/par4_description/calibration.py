@@ -350,7 +350,7 @@ class Observations:
             raise CalibrationError(f"{where}: point labels out of range")
 
 
-def check_data(obs: Observations, min_configs: int = 8, min_points: int = 8) -> None:
+def check_data(obs: Observations, min_configs: int = 8, min_points: int = 3) -> None:
     """Refuse data that cannot calibrate, naming why: fewer than ``min_configs`` configurations, all
     at (nearly) one pose, or a leg seen (with at least ``min_points`` points on both edges) in fewer
     than ``min_configs`` configurations."""
@@ -751,7 +751,9 @@ def solve(obs: Observations, model: Par4Params, estimate_k1: bool = False, fixed
 
     res = least_squares(fun, np.zeros(Nb.shape[1]), jac=jac, method="trf", loss=loss, f_scale=f_scale,
                         x_scale=1.0, max_nfev=max_iterations, xtol=1e-12, ftol=1e-12, gtol=1e-12)
-    v = full(res.x)
+    # The linear gauge constraints hold P_i and b_i; the convention is stated on P_i1 and b_i1, which also
+    # move with alpha_i: one exact change of frame (no image, no reading changes) puts the result in it.
+    v = to_gauge(full(res.x), v0)
     r1 = prob.residual(v)
     # Identifiability and standard deviations at the solution
     J = (prob.jacobian(v, free) * Sf) @ Nb

@@ -1,0 +1,246 @@
+"""`par4 calibrate`: calibrate the robot and the camera from leg edges (collect, solve, check).
+
+    par4 calibrate collect --world world7.yaml -o obs.npz          (30 configurations, D-optimal)
+    par4 calibrate collect --world world7.yaml --selection random --configs 10 --seed 1 -o held.npz
+    par4 calibrate solve obs.npz -o calibrated.yaml [--k1] [--figure residuals.png] [--report r.json]
+    par4 calibrate check held.npz --params calibrated.yaml [--world world7.yaml]
+
+collect renders the world and tracks it with the model's vision in this process (the sim's
+renderer and the vision's tracker, par4_bringup.calibration_collect), configuration k of M, and
+writes the observations (encoder readings, the tracked edge points in raw pixels, the true poses)
+to an .npz file. solve estimates the observable parameters (par4_description.calibration) and
+writes a parameter file of the packaged layout; check prints the edge residuals of held-out data
+under the start model and under a calibrated file and, given the world, each parameter's error.
+Errors: one line on stderr, exit 2, nothing half-written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "calibrate",
+        help="calibrate robot and camera from leg edges: collect observations, solve, check",
+        description="Calibration from leg observation: collect edge observations over configurations chosen "
+        "for identifiability, estimate the observable parameters by robust least squares, check on held-out data.",
+    )
+    sub = p.add_subparsers(dest="calibrate_command", metavar="STEP")
+    c = sub.add_parser("collect", help="drive through configurations, record joints and tracked edges")
+    c.add_argument("--world", metavar="FILE", required=True, help="parameter file of the simulated robot and camera")
+    c.add_argument("--params", metavar="FILE", default=None, help="the model (default: the packaged par4.yaml)")
+    c.add_argument("--output", "-o", metavar="FILE", required=True, help="observation file to write (.npz)")
+    c.add_argument("--configs", type=int, default=30, metavar="M", help="number of configurations (default 30)")
+    c.add_argument("--configs-file", metavar="FILE", default=None,
+                   help="joint configurations to use instead, one per line: q1 q2 q3 q4 [deg] (the model's angles)")
+    c.add_argument("--selection", choices=("dopt", "random"), default="dopt",
+                   help="dopt: greedy D-optimal from random candidates (default); random: the candidates as drawn")
+    c.add_argument("--candidates", type=int, default=300, help="candidate configurations for dopt (default 300)")
+    c.add_argument("--seed", type=int, default=0, help="seed of the candidates and the image noise (default 0)")
+    c.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="image noise sigma [grey levels]")
+    c.add_argument("--k1", action="store_true", help="choose the configurations for estimating k1 as well")
+    c.set_defaults(func=run_collect)
+    s = sub.add_parser("solve", help="estimate the observable parameters, write a calibrated parameter file")
+    s.add_argument("data", metavar="BAG", help="observation file from `par4 calibrate collect`")
+    s.add_argument("--params", metavar="FILE", default=None, help="start model (default: the packaged par4.yaml)")
+    s.add_argument("--output", "-o", metavar="FILE", required=True, help="calibrated parameter file to write")
+    s.add_argument("--k1", action="store_true", help="estimate the radial distortion k1 as well")
+    s.add_argument("--fix", action="append", default=[], metavar="NAME",
+                   help="hold a parameter at the model's value (e.g. h, dq1, camera.z; repeatable)")
+    s.add_argument("--loss", default="huber", choices=("linear", "huber", "soft_l1", "cauchy", "arctan"),
+                   help="robust loss of least_squares (default huber)")
+    s.add_argument("--f-scale", type=float, default=1.0, help="the loss's inlier scale [px] (default 1)")
+    s.add_argument("--figure", metavar="PNG", default=None, help="write a figure of the residuals before and after")
+    s.add_argument("--report", metavar="JSON", default=None, help="write the identifiability and solve report")
+    s.add_argument("--quiet", action="store_true", help="no progress display")
+    s.set_defaults(func=run_solve)
+    k = sub.add_parser("check", help="edge residuals of held-out data before and after; parameter errors in the sim")
+    k.add_argument("data", metavar="BAG", help="observation file (held out: not the one solved on)")
+    k.add_argument("--params", metavar="FILE", required=True, help="calibrated parameter file")
+    k.add_argument("--before", metavar="FILE", default=None, help="the model before (default: the packaged par4.yaml)")
+    k.add_argument("--world", metavar="FILE", default=None, help="the world (sim): print each parameter's error")
+    k.add_argument("--json", action="store_true", help="print JSON instead of text")
+    k.set_defaults(func=run_check)
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def _error(message: str) -> int:
+    print(f"par4 calibrate: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _load(path: str | None):
+    from par4_description.params import load_params
+
+    return load_params(path)
+
+
+def run_collect(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from par4_bringup.calibration_collect import candidate_configurations, collect_in_process, select_configurations
+    from par4_description.calibration import CalibrationError
+    from par4_description.params import ParamError
+
+    try:
+        model, world = _load(args.params), _load(args.world)
+        if args.configs < 1:
+            raise ValueError(f"--configs must be >= 1, got {args.configs}")
+        if args.configs_file:
+            try:
+                q = np.radians(np.loadtxt(args.configs_file, ndmin=2))
+            except (OSError, ValueError) as exc:
+                raise ValueError(f"{args.configs_file}: cannot read configurations ({exc})") from None
+            if q.shape[1:] != (4,) or not np.isfinite(q).all():
+                raise ValueError(f"{args.configs_file}: expected rows of 4 joint angles [deg], got shape {q.shape}")
+        elif args.selection == "random":
+            q = candidate_configurations(model, args.configs, args.seed)
+        else:
+            print(f"choosing {args.configs} configurations from {args.candidates} candidates (D-optimal) ...",
+                  flush=True)
+            q = select_configurations(model, args.configs, args.candidates, args.seed, estimate_k1=args.k1)
+
+        def progress(k: int, m: int, what: str) -> None:
+            print(f"configuration {k} of {m}: {what}", flush=True)
+
+        obs = collect_in_process(world, model, q, noise=args.noise, seed=args.seed, progress=progress)
+        obs.meta.update({"world": str(args.world), "model": str(args.params or "packaged par4.yaml"),
+                         "selection": "file" if args.configs_file else args.selection})
+        if len(obs.points) == 0:
+            raise CalibrationError("no edge was found in any configuration")
+        tmp = args.output + ".tmp"
+        obs.save(tmp)
+        import os
+
+        os.replace(tmp, args.output)
+    except (ParamError, ValueError, OSError) as exc:
+        return _error(str(exc))
+    print(f"wrote {args.output}: {obs.num_configs} configurations, {len(obs.points)} edge points")
+    return 0
+
+
+def _figure(path: str, sol: Any, obs: Any) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    hi = max(1e-3, float(np.percentile(np.abs(sol.residual_before), 99)))
+    ax[0].hist(sol.residual_before, bins=80, range=(-hi, hi), alpha=0.6, label=f"before ({sol.rms_before:.3f} px RMS)")
+    ax[0].hist(sol.residual_after, bins=80, range=(-hi, hi), alpha=0.6, label=f"after ({sol.rms_after:.4f} px RMS)")
+    ax[0].set_xlabel("edge point residual [px]")
+    ax[0].set_ylabel("points")
+    ax[0].legend()
+    M = obs.num_configs
+    rb, ra = np.zeros(M), np.zeros(M)
+    cnt = np.bincount(obs.config, minlength=M).clip(min=1)
+    np.add.at(rb, obs.config, sol.residual_before ** 2)
+    np.add.at(ra, obs.config, sol.residual_after ** 2)
+    x = np.arange(1, M + 1)
+    ax[1].bar(x - 0.2, np.sqrt(rb / cnt), 0.4, label="before")
+    ax[1].bar(x + 0.2, np.sqrt(ra / cnt), 0.4, label="after")
+    ax[1].set_yscale("log")
+    ax[1].set_xlabel("configuration")
+    ax[1].set_ylabel("RMS residual [px]")
+    ax[1].legend()
+    fig.suptitle("par4 calibrate solve: edge residuals before and after")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def run_solve(args: argparse.Namespace) -> int:
+    from par4_description.calibration import (
+        ANGLES,
+        IDX,
+        CalibrationError,
+        Observations,
+        calibration_header,
+        solve,
+        write_calibrated,
+    )
+    from par4_description.params import ParamError, default_params_path
+
+    log = None if args.quiet else (lambda m: print(m, flush=True))
+    try:
+        model = _load(args.params)
+        obs = Observations.load(args.data)
+        sol = solve(obs, model, estimate_k1=args.k1, fixed=tuple(args.fix), loss=args.loss, f_scale=args.f_scale,
+                    log=log)
+        header = calibration_header(sol, args.data, str(args.params or default_params_path()))
+        write_calibrated(args.output, sol, header)
+        if args.report:
+            with open(args.report, "w", encoding="utf-8") as f:
+                json.dump(sol.report(), f, indent=1)
+        if args.figure:
+            _figure(args.figure, sol, obs)
+    except (ParamError, CalibrationError, ValueError, OSError) as exc:
+        return _error(str(exc))
+    if log:
+        s = sol.ident.singular_values
+        log(f"singular values (px per mm / mrad): {s[0]:.3g} .. {s[-1]:.3g}, condition number {sol.ident.condition:.3g}")
+        held = [u["fixed"] for u in sol.ident.unobservable]
+        log(f"not observable, held at the model's values: {', '.join(held) or 'none'}")
+        for name in ("camera.x", "camera.roll", "P1.x", "l1", "L1", "dq1", "h", "k1"):
+            if name in sol.std:
+                unit = "deg" if IDX[name] in ANGLES else ("" if name == "k1" else "mm")
+                val = sol.std[name] * (180.0 / math.pi if unit == "deg" else (1e3 if unit == "mm" else 1.0))
+                log(f"  std {name}: {val:.3g} {unit}")
+    print(f"wrote {args.output}")
+    return 0
+
+
+def run_check(args: argparse.Namespace) -> int:
+    from par4_description.calibration import (
+        CalibrationError,
+        Observations,
+        effective_errors,
+        error_summary,
+        residual_stats,
+        vector_from_params,
+    )
+    from par4_description.params import ParamError
+
+    try:
+        obs = Observations.load(args.data)
+        before, after = _load(args.before), _load(args.params)
+        sb, sa = residual_stats(obs, before), residual_stats(obs, after)
+        out: dict[str, Any] = {
+            "configurations": obs.num_configs, "points": len(obs.points),
+            "before": {k: sb[k] for k in ("point_rms_px", "line_rms_px", "line_max_px")},
+            "after": {k: sa[k] for k in ("point_rms_px", "line_rms_px", "line_max_px")},
+        }
+        if args.world:
+            world = _load(args.world)
+            vw, v0 = vector_from_params(world), vector_from_params(before)
+            eb = effective_errors(vector_from_params(before), vw, v0)
+            ea = effective_errors(vector_from_params(after), vw, v0)
+            out["errors_before"], out["errors_after"] = error_summary(eb), error_summary(ea)
+            out["errors_after_each"] = ea
+    except (ParamError, CalibrationError, ValueError, OSError) as exc:
+        return _error(str(exc))
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    print(f"{obs.num_configs} held-out configurations, {len(obs.points)} edge points")
+    print("| | point RMS [px] | line RMS [px] | line max [px] |\n|---|---|---|---|")
+    for k in ("before", "after"):
+        r = out[k]
+        print(f"| {k} | {r['point_rms_px']:.4f} | {r['line_rms_px']:.4f} | {r['line_max_px']:.4f} |")
+    if "errors_after" in out:
+        print("\nworst error against the world (gauge of the model; P_i1, b_i1 are the observed legs' points):")
+        print("| | lengths, points [mm] | camera [mm] | camera [deg] | motor axes [deg] | joint offsets [deg] | k1 |")
+        print("|---|---|---|---|---|---|---|")
+        for k in ("before", "after"):
+            e = out[f"errors_{k}"]
+            print(f"| {k} | {e['lengths_points_mm']:.4f} | {e['camera_position_mm']:.4f} | {e['camera_angle_deg']:.5f} "
+                  f"| {e['axis_angle_deg']:.5f} | {e['joint_offset_deg']:.5f} | {e['k1']:.2g} |")
+        print("\neach parameter after [mm, deg]: " + ", ".join(f"{k} {v:+.4f}" for k, v in out["errors_after_each"].items()))
+    return 0
