@@ -173,9 +173,9 @@ def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
 
 
 def task(args: tuple) -> dict:
-    seed, k1, goal_index, goal, duration, servo = args
-    model = load_params()
-    world = draw_world(model, seed, WorldMagnitudes(k1=k1))
+    seed, k1, goal_index, goal, duration, servo, params_file = args
+    model = load_params(params_file)  # what the vision and the servo believe (--params)
+    world = draw_world(load_params(), seed, WorldMagnitudes(k1=k1))  # drawn around the packaged model
     row = {"world_seed": seed, "k1_magnitude": k1, "k1": world.camera.distortion[0], "goal_index": goal_index,
            "goal": [float(goal[0]), float(goal[1]), float(goal[2]), math.degrees(float(goal[3]))]}
     runs = {
@@ -258,6 +258,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-closure-error", type=float, default=0.1, metavar="M",
                     help="the servo's max_closure_error [m] for the runs (its default 0.03 refuses some drawn "
                          "worlds: the '... servo defaults' rows say how many)")
+    ap.add_argument("--params", default=None, metavar="FILE",
+                    help="the model the vision and the servo use (default: the packaged one; e.g. a file of "
+                         "par4 calibrate solve); the worlds are drawn around the packaged model")
     ap.add_argument("--output", type=Path, default=RESULTS)
     ap.add_argument("--resume", action="store_true", help="keep the runs already in --output, do the others")
     ap.add_argument("--table", type=Path, default=None, metavar="JSON",
@@ -266,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.table is not None:
         print(table(json.loads(args.table.read_text())["variants"]))
         return 0
-    model = load_params()
+    model = load_params(args.params)
     load0, t0 = os.getloadavg(), time.time()
     variants: dict = {}
 
@@ -277,7 +280,8 @@ def main(argv: list[str] | None = None) -> int:
             "machine": _cpu(),
             "load_avg_1_5_15_at_start": list(load0), "load_avg_1_5_15_now": list(os.getloadavg()),
             "wall_s": time.time() - t0,
-            "config": {"worlds": args.worlds, "random_goals_per_world": args.goals, "duration_s": args.duration,
+            "config": {"worlds": args.worlds, "model": args.params or "packaged",
+                       "random_goals_per_world": args.goals, "duration_s": args.duration,
                        "servo_overrides": {"max_closure_error": args.max_closure_error},
                        "camera_rate_hz": CAMERA_RATE, "workers": args.workers,
                        "magnitudes": {k: v for k, v in WorldMagnitudes().__dict__.items() if k != "k1"},
@@ -291,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
         servo = {"max_closure_error": args.max_closure_error}
         goals = {seed: goals_for(model, seed, args.goals) for seed in range(1, args.worlds + 1)}
         # every world's general scenario first, then the random goals (a partial run still covers every world)
-        tasks = [(seed, k1, gi, goals[seed][gi], args.duration, servo)
+        tasks = [(seed, k1, gi, goals[seed][gi], args.duration, servo, args.params)
                  for gi in range(args.goals + 1) for seed in range(1, args.worlds + 1)]
         started = time.time()
         name = f"k1 +-{k1:g}" if k1 else "k1 = 0"

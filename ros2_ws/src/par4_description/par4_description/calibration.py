@@ -99,7 +99,8 @@ def _leg(i: int, k: int) -> int:
 
 def matrix_to_rpy(R: np.ndarray) -> np.ndarray:
     """Inverse of :func:`par4_description.params.rpy_to_matrix` (|pitch| < 90 deg): -> (roll, pitch, yaw)."""
-    return np.array([math.atan2(R[2, 1], R[2, 2]), math.asin(max(-1.0, min(1.0, -R[2, 0]))), math.atan2(R[1, 0], R[0, 0])])
+    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+    return np.array([math.atan2(R[2, 1], R[2, 2]), pitch, math.atan2(R[1, 0], R[0, 0])])
 
 
 def vector_from_params(p: Par4Params) -> np.ndarray:
@@ -329,7 +330,8 @@ class Observations:
         except FileNotFoundError:
             raise CalibrationError(f"{p}: no such file") from None
         except Exception as exc:  # zip, pickle, key or JSON errors: a corrupt file
-            raise CalibrationError(f"{p}: unreadable or corrupt observation file ({type(exc).__name__}: {exc})") from None
+            why = f"{type(exc).__name__}: {exc}"
+            raise CalibrationError(f"{p}: unreadable or corrupt observation file ({why})") from None
         obs.validate(str(p))
         return obs
 
@@ -552,10 +554,7 @@ class Problem:
     def points_undistorted(self, k1: complex | float) -> np.ndarray:
         """Homogeneous undistorted normalised points (N, 3) with this k1."""
         D = np.array([k1, *self.D[1:]], dtype=np.result_type(k1, float))
-        if not np.any(D):
-            xy = self.xy_d.astype(D.dtype)
-        else:
-            xy = _undistort(self.xy_d, D)
+        xy = self.xy_d.astype(D.dtype) if not np.any(D) else _undistort(self.xy_d, D)
         return np.concatenate((xy, np.ones((len(xy), 1), dtype=xy.dtype)), axis=1)
 
     def _distance(self, n: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -869,9 +868,11 @@ def calibration_header(sol: Solution, data_file: str, model_file: str) -> str:
     unobs = ", ".join(u["fixed"] for u in sol.ident.unobservable) or "none"
     return "\n".join([
         "# Par4 model calibrated from leg edges by `par4 calibrate solve` (par4_description.calibration).",
-        f"# Data: {data_file} ({sol.num_configs} configurations, {sol.num_points} edge points); start model: {model_file}.",
+        f"# Data: {data_file} ({sol.num_configs} configurations, {sol.num_points} edge points);",
+        f"# start model: {model_file}.",
         "# Least squares on the image distance [px] of the detected edge points to the predicted silhouette",
-        f"# lines (scipy least_squares, trf, robust loss): RMS {sol.rms_before:.4f} px before, {sol.rms_after:.4f} px after,",
+        f"# lines (scipy least_squares, trf, robust loss): RMS {sol.rms_before:.4f} px before, "
+        f"{sol.rms_after:.4f} px after,",
         f"# {sol.iterations} iterations, {sol.seconds:.1f} s; condition number {sol.ident.condition:.3g}.",
         "# Gauge: F_b and C4 placed so that the centroid and mean azimuth of the observed legs' motor points and",
         "# the centroid of their nacelle points are those of the start model.",

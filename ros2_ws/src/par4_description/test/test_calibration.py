@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from par4_description import calibration as C
+from par4_description import calibration as cal
 from par4_description.geometry import igm, random_poses
 from par4_description.params import load_params
 from par4_description.world import draw_world
@@ -28,30 +28,30 @@ def configs(model, n, seed=0):
 
 @pytest.fixture(scope="module")
 def solved(model, world):
-    obs = C.ideal_observations(world, model, configs(model, 16), points_per_edge=6)
-    return obs, C.solve(obs, model, estimate_k1=True)
+    obs = cal.ideal_observations(world, model, configs(model, 16), points_per_edge=6)
+    return obs, cal.solve(obs, model, estimate_k1=True)
 
 
 def test_jacobian_matches_central_differences(model, world):
-    obs = C.ideal_observations(world, model, configs(model, 4, seed=3), points_per_edge=3)
-    prob = C.Problem(obs, model, estimate_k1=True)
-    v = prob.v0 + np.random.default_rng(1).normal(0.0, 1e-3, C.NP) * (C.SCALE / 1e-3)  # away from the model
+    obs = cal.ideal_observations(world, model, configs(model, 4, seed=3), points_per_edge=3)
+    prob = cal.Problem(obs, model, estimate_k1=True)
+    v = prob.v0 + np.random.default_rng(1).normal(0.0, 1e-3, cal.NP) * (cal.SCALE / 1e-3)  # away from the model
     J = prob.jacobian(v)
-    for k in range(C.NP):
+    for k in range(cal.NP):
         h = 1e-6
         vp, vm = v.copy(), v.copy()
         vp[k] += h
         vm[k] -= h
         fd = (prob.residual(vp, update=False) - prob.residual(vm, update=False)) / (2 * h)
         scale = max(1.0, float(np.max(np.abs(fd))))
-        assert np.max(np.abs(J[:, k] - fd)) < 1e-5 * scale, C.NAMES[k]
+        assert np.max(np.abs(J[:, k] - fd)) < 1e-5 * scale, cal.NAMES[k]
 
 
 def test_recovers_a_perturbed_world_from_noise_free_edges(model, world, solved):
     obs, sol = solved
     assert sol.rms_before > 1.0
     assert sol.rms_after < 1e-4
-    err = C.error_summary(C.effective_errors(sol.v, C.vector_from_params(world), C.vector_from_params(model)))
+    err = cal.error_summary(cal.effective_errors(sol.v, cal.vector_from_params(world), cal.vector_from_params(model)))
     assert err["lengths_points_mm"] < 0.1
     assert err["camera_position_mm"] < 0.1
     assert err["camera_angle_deg"] < 0.01
@@ -73,64 +73,64 @@ def test_unobservable_widths_are_reported_and_held(model, solved):
 
 
 def test_gauge_change_is_invisible(model, world):
-    obs = C.ideal_observations(world, model, configs(model, 5, seed=2), points_per_edge=4)
-    g = C.gauge_params(world, model)
-    assert not np.allclose(C.vector_from_params(g), C.vector_from_params(world))
-    prob = C.Problem(obs, g)
+    obs = cal.ideal_observations(world, model, configs(model, 5, seed=2), points_per_edge=4)
+    g = cal.gauge_params(world, model)
+    assert not np.allclose(cal.vector_from_params(g), cal.vector_from_params(world))
+    prob = cal.Problem(obs, g)
     assert np.max(np.abs(prob.residual(prob.v0))) < 1e-7
 
 
 def test_calibrated_file_loads(tmp_path, model, solved):
     _, sol = solved
-    path = C.write_calibrated(tmp_path / "cal.yaml", sol, C.calibration_header(sol, "obs.npz", "par4.yaml"))
+    path = cal.write_calibrated(tmp_path / "cal.yaml", sol, cal.calibration_header(sol, "obs.npz", "par4.yaml"))
     text = path.read_text()
     assert text.startswith("# Par4 model calibrated")
     p = load_params(path)
-    assert np.allclose(C.vector_from_params(p), sol.v, atol=1e-9)
+    assert np.allclose(cal.vector_from_params(p), sol.v, atol=1e-9)
 
 
 def test_too_few_configurations(model, world):
-    obs = C.ideal_observations(world, model, configs(model, 4), points_per_edge=4)
-    with pytest.raises(C.CalibrationError, match="too few configurations: 4"):
-        C.solve(obs, model)
+    obs = cal.ideal_observations(world, model, configs(model, 4), points_per_edge=4)
+    with pytest.raises(cal.CalibrationError, match="too few configurations: 4"):
+        cal.solve(obs, model)
 
 
 def test_all_at_one_pose(model, world):
     q = np.repeat(configs(model, 1), 12, axis=0)
-    obs = C.ideal_observations(world, model, q, points_per_edge=4)
-    with pytest.raises(C.CalibrationError, match="all 12 are at one pose"):
-        C.solve(obs, model)
+    obs = cal.ideal_observations(world, model, q, points_per_edge=4)
+    with pytest.raises(cal.CalibrationError, match="all 12 are at one pose"):
+        cal.solve(obs, model)
 
 
 def test_leg_never_seen(model, world):
-    obs = C.ideal_observations(world, model, configs(model, 10), points_per_edge=4)
+    obs = cal.ideal_observations(world, model, configs(model, 10), points_per_edge=4)
     keep = obs.leg != 2
-    obs = C.Observations(obs.q_read, obs.points[keep], obs.config[keep], obs.leg[keep], obs.edge[keep])
-    with pytest.raises(C.CalibrationError, match="leg 3 is never seen"):
-        C.solve(obs, model)
+    obs = cal.Observations(obs.q_read, obs.points[keep], obs.config[keep], obs.leg[keep], obs.edge[keep])
+    with pytest.raises(cal.CalibrationError, match="leg 3 is never seen"):
+        cal.solve(obs, model)
 
 
 def test_corrupt_and_empty_files(tmp_path, model, world):
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip file at all")
-    with pytest.raises(C.CalibrationError, match="corrupt"):
-        C.Observations.load(bad)
-    with pytest.raises(C.CalibrationError, match="no such file"):
-        C.Observations.load(tmp_path / "missing.npz")
-    empty = C.Observations(np.zeros((0, 4)), np.zeros((0, 2)), np.zeros(0, int), np.zeros(0, int), np.zeros(0, int))
-    with pytest.raises(C.CalibrationError, match="empty"):
-        empty.save(tmp_path / "empty.npz") and C.Observations.load(tmp_path / "empty.npz")
-        C.Observations.load(tmp_path / "empty.npz")
-    obs = C.ideal_observations(world, model, configs(model, 2), points_per_edge=3)
+    with pytest.raises(cal.CalibrationError, match="corrupt"):
+        cal.Observations.load(bad)
+    with pytest.raises(cal.CalibrationError, match="no such file"):
+        cal.Observations.load(tmp_path / "missing.npz")
+    empty = cal.Observations(np.zeros((0, 4)), np.zeros((0, 2)), np.zeros(0, int), np.zeros(0, int), np.zeros(0, int))
+    with pytest.raises(cal.CalibrationError, match="empty"):
+        empty.save(tmp_path / "empty.npz") and cal.Observations.load(tmp_path / "empty.npz")
+        cal.Observations.load(tmp_path / "empty.npz")
+    obs = cal.ideal_observations(world, model, configs(model, 2), points_per_edge=3)
     obs.save(tmp_path / "ok.npz")
-    back = C.Observations.load(tmp_path / "ok.npz")
+    back = cal.Observations.load(tmp_path / "ok.npz")
     assert np.array_equal(back.points, obs.points) and np.array_equal(back.X_true, obs.X_true)
     (tmp_path / "trunc.npz").write_bytes((tmp_path / "ok.npz").read_bytes()[:200])
-    with pytest.raises(C.CalibrationError, match="corrupt"):
-        C.Observations.load(tmp_path / "trunc.npz")
+    with pytest.raises(cal.CalibrationError, match="corrupt"):
+        cal.Observations.load(tmp_path / "trunc.npz")
 
 
 def test_unknown_fixed_parameter(model, world):
-    obs = C.ideal_observations(world, model, configs(model, 2), points_per_edge=3)
-    with pytest.raises(C.CalibrationError, match="unknown parameter 'bogus'"):
-        C.Problem(obs, model, fixed=("bogus",))
+    obs = cal.ideal_observations(world, model, configs(model, 2), points_per_edge=3)
+    with pytest.raises(cal.CalibrationError, match="unknown parameter 'bogus'"):
+        cal.Problem(obs, model, fixed=("bogus",))

@@ -185,7 +185,8 @@ def run_solve(args: argparse.Namespace) -> int:
         return _error(str(exc))
     if log:
         s = sol.ident.singular_values
-        log(f"singular values (px per mm / mrad): {s[0]:.3g} .. {s[-1]:.3g}, condition number {sol.ident.condition:.3g}")
+        log(f"singular values (px per mm / mrad): {s[0]:.3g} .. {s[-1]:.3g}, "
+            f"condition number {sol.ident.condition:.3g}")
         held = [u["fixed"] for u in sol.ident.unobservable]
         log(f"not observable, held at the model's values: {', '.join(held) or 'none'}")
         for name in ("camera.x", "camera.roll", "P1.x", "l1", "L1", "dq1", "h", "k1"):
@@ -242,5 +243,6 @@ def run_check(args: argparse.Namespace) -> int:
             e = out[f"errors_{k}"]
             print(f"| {k} | {e['lengths_points_mm']:.4f} | {e['camera_position_mm']:.4f} | {e['camera_angle_deg']:.5f} "
                   f"| {e['axis_angle_deg']:.5f} | {e['joint_offset_deg']:.5f} | {e['k1']:.2g} |")
-        print("\neach parameter after [mm, deg]: " + ", ".join(f"{k} {v:+.4f}" for k, v in out["errors_after_each"].items()))
+        each = ", ".join(f"{k} {v:+.4f}" for k, v in out["errors_after_each"].items())
+        print("\neach parameter after [mm, deg]: " + each)
     return 0
