@@ -13,7 +13,10 @@ readings as the model reads them (q_read = q - dq_model); the world robot then s
 FGM_world(q_read + dq_world); its image is rendered in the world (par4_sim.render) and tracked by
 the vision's tracker on the model (par4_vision.tracker, the node's settings, the prediction from the
 joints), three times on the still image as the demo's teaching does; the kept edge sites of the
-valid edges are recorded in raw image pixels.
+valid edges are recorded in raw image pixels. The tracker's check of the edges against the joints
+(``max_arm_error``, ``max_closure_error``) is opened to 1 m (:data:`COLLECT_TRACKER`): it judges the
+edges by the model, which is what is being calibrated (at the default magnitudes it refused a
+quarter of the legs of world 1).
 """
 
 from __future__ import annotations
@@ -29,7 +32,9 @@ from par4_description.geometry import UnreachablePoseError, igm, random_poses
 from par4_description.lines import model_edges
 from par4_description.params import Par4Params
 
-__all__ = ["candidate_configurations", "select_configurations", "collect_in_process"]
+__all__ = ["COLLECT_TRACKER", "candidate_configurations", "select_configurations", "collect_in_process"]
+
+COLLECT_TRACKER = {"max_arm_error": 1.0, "max_closure_error": 1.0}  # tracker settings over the node's defaults
 
 
 def candidate_configurations(model: Par4Params, n: int, seed: int = 0, min_edge_px: float = 60.0) -> np.ndarray:
@@ -97,7 +102,8 @@ def collect_in_process(world: Par4Params, model: Par4Params, q_model: np.ndarray
 
     cam = model.camera
     D = cam.D if cam.has_distortion else None
-    config = tracker_config({f"tracker.{k}": v for k, v in dict(tracker or {}).items()})
+    settings = {**COLLECT_TRACKER, **dict(tracker or {})}
+    config = tracker_config({f"tracker.{k}": v for k, v in settings.items()})
     K, K_inv = cam.K, cam.K_inv
     qs, pts, cfg, legs, edges, Xs = [], [], [], [], [], []
     X = world.start_pose
