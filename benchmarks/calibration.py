@@ -37,17 +37,20 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):  # before numpy: see single_threaded_blas
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from par4_bringup.calibration_collect import candidate_configurations, collect_in_process, select_configurations
-from par4_bringup.doctor import machine_info
-from par4_bringup.pipeline import PipelineConfig, model_goal, run_pipeline
-from par4_description import calibration as cal
-from par4_description.geometry import FGMNotConvergedError, fgm, igm, wrap_angle
-from par4_description.params import Par4Params, load_params
-from par4_description.world import draw_world
+from par4_bringup.calibration_collect import candidate_configurations, collect_in_process, select_configurations  # noqa: E402
+from par4_bringup.doctor import machine_info  # noqa: E402
+from par4_bringup.pipeline import PipelineConfig, model_goal, run_pipeline  # noqa: E402
+from par4_description import calibration as cal  # noqa: E402
+from par4_description.geometry import FGMNotConvergedError, fgm, igm, wrap_angle  # noqa: E402
+from par4_description.params import Par4Params, load_params  # noqa: E402
+from par4_description.world import draw_world  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "calibration.json"
 TARGETS = {"residual_px_noise0": 0.05, "residual_px_sigma8": 0.1, "lengths_points_mm": 0.1,

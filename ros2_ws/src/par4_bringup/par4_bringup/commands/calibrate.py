@@ -64,6 +64,9 @@ def add_parser(subparsers: Any) -> None:
     k.add_argument("--params", metavar="FILE", required=True, help="calibrated parameter file")
     k.add_argument("--before", metavar="FILE", default=None, help="the model before (default: the packaged par4.yaml)")
     k.add_argument("--world", metavar="FILE", default=None, help="the world (sim): print each parameter's error")
+    k.add_argument("--gauged-world", metavar="FILE", default=None,
+                   help="with --world: write the world expressed in the calibration's gauge (the same robot; its "
+                        "F_b and C4 placed by the calibration's convention), to compare goals given in numbers")
     k.add_argument("--json", action="store_true", help="print JSON instead of text")
     k.set_defaults(func=run_check)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
@@ -134,18 +137,20 @@ def _figure(path: str, sol: Any, obs: Any) -> None:
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     hi = max(1e-3, float(np.percentile(np.abs(sol.residual_before), 99)))
     ax[0].hist(sol.residual_before, bins=80, range=(-hi, hi), alpha=0.6, label=f"before ({sol.rms_before:.3f} px RMS)")
-    ax[0].hist(sol.residual_after, bins=80, range=(-hi, hi), alpha=0.6, label=f"after ({sol.rms_after:.4f} px RMS)")
+    ax[0].hist(sol.residual_after[sol.used], bins=80, range=(-hi, hi), alpha=0.6,
+               label=f"after ({sol.rms_after:.4f} px RMS)")
     ax[0].set_xlabel("edge point residual [px]")
     ax[0].set_ylabel("points")
     ax[0].legend()
     M = obs.num_configs
     rb, ra = np.zeros(M), np.zeros(M)
     cnt = np.bincount(obs.config, minlength=M).clip(min=1)
+    cnt_used = np.bincount(obs.config[sol.used], minlength=M).clip(min=1)
     np.add.at(rb, obs.config, sol.residual_before ** 2)
-    np.add.at(ra, obs.config, sol.residual_after ** 2)
+    np.add.at(ra, obs.config[sol.used], sol.residual_after[sol.used] ** 2)
     x = np.arange(1, M + 1)
     ax[1].bar(x - 0.2, np.sqrt(rb / cnt), 0.4, label="before")
-    ax[1].bar(x + 0.2, np.sqrt(ra / cnt), 0.4, label="after")
+    ax[1].bar(x + 0.2, np.sqrt(ra / cnt_used), 0.4, label="after (edges used)")
     ax[1].set_yscale("log")
     ax[1].set_xlabel("configuration")
     ax[1].set_ylabel("RMS residual [px]")
@@ -156,7 +161,18 @@ def _figure(path: str, sol: Any, obs: Any) -> None:
     plt.close(fig)
 
 
+def single_threaded_blas() -> None:
+    """One BLAS thread for this process, when numpy is not loaded yet: least_squares' SVD of the
+    13000 x 41 Jacobian takes 0.1 s on one thread and 1.2 s on two contended ones (2-core host)."""
+    import os
+
+    if "numpy" not in sys.modules:
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
+
+
 def run_solve(args: argparse.Namespace) -> int:
+    single_threaded_blas()
     from par4_description.calibration import (
         ANGLES,
         IDX,
@@ -225,6 +241,16 @@ def run_check(args: argparse.Namespace) -> int:
             ea = effective_errors(vector_from_params(after), vw, v0)
             out["errors_before"], out["errors_after"] = error_summary(eb), error_summary(ea)
             out["errors_after_each"] = ea
+            if args.gauged_world:
+                from par4_description.calibration import gauge_params
+                from par4_description.world import write_world
+
+                ref = args.before or "the packaged model"
+                header = (f"# The world {args.world} expressed in the calibration gauge of {ref} "
+                          "(par4 calibrate check): the same robot and camera, F_b and C4 moved.\n")
+                write_world(args.gauged_world, gauge_params(world, before), header)
+        elif args.gauged_world:
+            raise ValueError("--gauged-world needs --world")
     except (ParamError, CalibrationError, ValueError, OSError) as exc:
         return _error(str(exc))
     if args.json:
