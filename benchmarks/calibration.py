@@ -97,7 +97,11 @@ def one_world(seed: int, model: Par4Params, q_sel: np.ndarray, q_held: np.ndarra
         held = collect_in_process(world, model, q_held, noise=noise, seed=seed * 100 + 50)
         t_collect = time.perf_counter() - t0
         sol = cal.solve(obs, model, estimate_k1=True)
-        sb, sa = cal.residual_stats(held, model), cal.residual_stats(held, sol.params)
+        # held-out edges the tracker took on the wrong bar (over 1 px under the calibrated model, the
+        # solve's rule) are left out of before and after alike, and counted
+        out = cal.outlier_edges(held, sol.params)
+        sb, sa = cal.residual_stats(held, model, out), cal.residual_stats(held, sol.params, out)
+        n_out = len(set(((held.config * 4 + held.leg) * 2 + held.edge)[out].tolist()))
         err_b = cal.error_summary(cal.effective_errors(v0, vw, v0))
         err_a_each = cal.effective_errors(sol.v, vw, v0)
         err_a = cal.error_summary(err_a_each)
@@ -109,6 +113,7 @@ def one_world(seed: int, model: Par4Params, q_sel: np.ndarray, q_held: np.ndarra
             "fit_rms_before_px": sol.rms_before, "fit_rms_after_px": sol.rms_after,
             "held_point_rms_before_px": sb["point_rms_px"], "held_point_rms_after_px": sa["point_rms_px"],
             "held_line_rms_before_px": sb["line_rms_px"], "held_line_rms_after_px": sa["line_rms_px"],
+            "held_edges_left_out": n_out, "rejected_edges": len(sol.rejected),
             "errors_before": err_b, "errors_after": err_a, "errors_after_each": err_a_each,
             "condition_number": sol.ident.condition, "unobservable": [u["fixed"] for u in sol.ident.unobservable],
             "std_max": {"mm": max(v for k, v in rep["std"].items() if cal.IDX[k] not in cal.ANGLES and k != "k1"),
@@ -116,7 +121,8 @@ def one_world(seed: int, model: Par4Params, q_sel: np.ndarray, q_held: np.ndarra
         }
         row["noise"][str(noise)] = r
         log(f"world {seed} noise {noise:g}: held-out line RMS {sb['line_rms_px']:.3f} -> {sa['line_rms_px']:.4f} px, "
-            f"point RMS {sb['point_rms_px']:.3f} -> {sa['point_rms_px']:.4f} px; worst errors {err_a}; "
+            f"point RMS {sb['point_rms_px']:.3f} -> {sa['point_rms_px']:.4f} px ({n_out} held-out edges left out, "
+            f"{len(sol.rejected)} dropped in the solve); worst errors {err_a}; "
             f"solve {sol.seconds:.1f} s ({sol.iterations} it)")
         if noise == 0.0:
             cal0 = sol.params

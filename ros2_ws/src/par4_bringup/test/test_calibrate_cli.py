@@ -29,7 +29,7 @@ def calibrated(tmp_path_factory):
     d = tmp_path_factory.mktemp("cal")
     write_world(d / "world.yaml", draw_world(load_params(), 2))
     w = str(d / "world.yaml")
-    assert run(cmd, "calibrate", "collect", "--world", w, "--selection", "random", "--configs", "12",
+    assert run(cmd, "calibrate", "collect", "--world", w, "--configs", "14", "--candidates", "80", "--k1",
                "-o", str(d / "obs.npz")) == 0
     assert run(cmd, "calibrate", "collect", "--world", w, "--selection", "random", "--configs", "4", "--seed", "9",
                "-o", str(d / "held.npz")) == 0
@@ -50,7 +50,8 @@ def test_collect_solve_check(calibrated, capsys):
                "--world", str(d / "world.yaml"), "--gauged-world", str(d / "gw.yaml"), "--json") == 0
     out = json.loads(capsys.readouterr().out)
     assert out["before"]["line_rms_px"] > 1.0 and out["after"]["line_rms_px"] < 0.1
-    # renders: the tracker's own sub-pixel bias limits the parameters (docs/results.md gives the figures)
+    # renders, 14 configurations: the tracker's sub-pixel bias limits the parameters (docs/results.md: 30)
+    print(out["errors_before"], out["errors_after"])
     assert out["errors_after"]["lengths_points_mm"] < 0.25 * out["errors_before"]["lengths_points_mm"]
     assert out["errors_after"]["joint_offset_deg"] < 0.25 * out["errors_before"]["joint_offset_deg"]
     load_params(d / "gw.yaml")

@@ -826,10 +826,24 @@ def solve(obs: Observations, model: Par4Params, estimate_k1: bool = False, fixed
     return out
 
 
-def residual_stats(obs: Observations, params: Par4Params) -> dict[str, Any]:
+def outlier_edges(obs: Observations, params: Par4Params, reject_px: float = 1.0) -> np.ndarray:
+    """(N,) bool: points of the edges whose RMS residual under ``params`` exceeds ``reject_px`` (the
+    rule of :func:`solve`: under a calibrated model these are edges tracked on the wrong bar)."""
+    prob = Problem(obs, params)
+    r = prob.residual(prob.v0)
+    bad = [(c * 4 + i) * 2 + j for (c, i, j), v in edge_rms(obs, r).items() if v > reject_px]
+    return np.isin((obs.config * 4 + obs.leg) * 2 + obs.edge, bad)
+
+
+def residual_stats(obs: Observations, params: Par4Params, exclude: np.ndarray | None = None) -> dict[str, Any]:
     """Residuals of the observations under ``params``: RMS over points [px], and per edge the RMS
     over its segment of the distance between the line fitted to its points and the predicted line
-    (the line error, what the tracker's own accuracy is measured in)."""
+    (the line error, what the tracker's own accuracy is measured in). ``exclude`` (N,) bool: points
+    left out (e.g. :func:`outlier_edges` of the calibrated model, for before and after alike)."""
+    if exclude is not None and exclude.any():
+        keep = ~exclude
+        obs = Observations(obs.q_read, obs.points[keep], obs.config[keep], obs.leg[keep], obs.edge[keep],
+                           obs.X_true, obs.meta)
     prob = Problem(obs, params)
     v = prob.v0
     r = prob.residual(v)

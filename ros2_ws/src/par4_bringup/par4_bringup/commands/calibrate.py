@@ -220,6 +220,7 @@ def run_check(args: argparse.Namespace) -> int:
         Observations,
         effective_errors,
         error_summary,
+        outlier_edges,
         residual_stats,
         vector_from_params,
     )
@@ -228,9 +229,10 @@ def run_check(args: argparse.Namespace) -> int:
     try:
         obs = Observations.load(args.data)
         before, after = _load(args.before), _load(args.params)
-        sb, sa = residual_stats(obs, before), residual_stats(obs, after)
+        bad = outlier_edges(obs, after)  # edges on the wrong bar (over 1 px after): out of both, counted
+        sb, sa = residual_stats(obs, before, bad), residual_stats(obs, after, bad)
         out: dict[str, Any] = {
-            "configurations": obs.num_configs, "points": len(obs.points),
+            "configurations": obs.num_configs, "points": len(obs.points), "points_left_out": int(bad.sum()),
             "before": {k: sb[k] for k in ("point_rms_px", "line_rms_px", "line_max_px")},
             "after": {k: sa[k] for k in ("point_rms_px", "line_rms_px", "line_max_px")},
         }
@@ -256,7 +258,8 @@ def run_check(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
-    print(f"{obs.num_configs} held-out configurations, {len(obs.points)} edge points")
+    print(f"{obs.num_configs} held-out configurations, {len(obs.points)} edge points "
+          f"({out['points_left_out']} left out: edges over 1 px RMS under --params, a tracker on the wrong bar)")
     print("| | point RMS [px] | line RMS [px] | line max [px] |\n|---|---|---|---|")
     for k in ("before", "after"):
         r = out[k]
