@@ -35,9 +35,10 @@ from par4_description.interaction import (
     x_e_from_measurements,
 )
 from par4_description.lines import leg_direction_from_edges, model_edges
+from par4_description.measured import arm_terms, measured_legs
 from par4_servo.config import FEATURE_SPACES, INTERACTIONS, ServoConfig
 from par4_servo.control import Controller, solve_twist
-from par4_servo.features import FastConstants, check_edges, check_edges_all, leg_geometry, leg_geometry_all
+from par4_servo.features import check_edges, interaction, leg_geometry
 from par4_servo.goal import goal_from_pose
 from par4_servo.ideal_loop import decay, leg_coupling, pose_error, random_pairs, run_ideal_loop
 
@@ -79,8 +80,8 @@ def _timeit_interleaved(fs: dict, n: int, rounds: int = 10) -> dict[str, dict[st
 def bench_step(params, n: int = 3000) -> tuple[dict, dict]:
     """Controller.step (8 edges, N 24 x 4, pseudo-inverse, D_inv, all checks) at the general scenario's start.
 
-    A nominal cycle (all 8 edges valid) takes the controller's batched path; the general path (the
-    one dropped edges and refusals take) is timed too, and the parts of both.
+    Every cycle runs the same pipeline; a cycle with one edge dropped is timed too, and the parts
+    (the stages' functions, and the plain model functions the batched ones stand for).
     """
     me = model_edges(params, None, params.start_pose)
     valid = np.ones((4, 2), dtype=bool)
@@ -91,8 +92,10 @@ def bench_step(params, n: int = 3000) -> tuple[dict, dict]:
         steps[f"{space}/{inter}"] = lambda c=c: c.step(me.n_c, me.n_p, valid, me.q)
     out = _timeit_interleaved(steps, n)
     c = Controller(params, DEFAULT, goal)
-    out["general path camera/mean (Controller._step_general, 8 edges)"] = _timeit(
-        lambda: c._step_general(me.n_c, me.n_p, valid, me.q), n // 3)
+    dropped = valid.copy()
+    dropped[1, 0] = False
+    out["camera/mean, leg 2 edge 1 dropped (7 edges)"] = _timeit(lambda: c.step(me.n_c, me.n_p, dropped, me.q),
+                                                                 n // 3)
     # The library calls a camera/current step makes, one by one, and the bare law (no checks, no safety).
     q, n_c, robot, cam = me.q, me.n_c, params.robot, params.camera
     u_c = leg_direction_from_edges(n_c)
@@ -116,17 +119,20 @@ def bench_step(params, n: int = 3000) -> tuple[dict, dict]:
         return D_inv(robot, q, u_b, x_e) @ V
 
     out["bare law camera/current (library calls only)"] = _timeit(bare_law, n)
-    const = FastConstants(params)
     _, y_b, _ = arm_frames(robot, q)
+    arms = arm_terms(params, q)
+    geom, _, _ = leg_geometry(params, q, n_c, valid, arms)
     parts = {
-        "nominal: check_edges_all": lambda: check_edges_all(const, me.n_c, me.n_p, valid),
-        "nominal: leg_geometry_all (u, x_e, A_i1, closure)": lambda: leg_geometry_all(const, q, n_c),
-        "nominal: edge_interaction_camera_dinv (cL and D_inv)": lambda: edge_interaction_camera_dinv(
-            params, q, A_c, u_c, n_c, x_e, y_b, u_b),
-        "nominal: edge_interaction_pixel_dinv (pL and D_inv)": lambda: edge_interaction_pixel_dinv(
-            params, q, A_c, u_c, n_c, x_e, y_b, u_b),
-        "check_edges (servo)": lambda: check_edges(params, me.n_c, me.n_p, valid),
-        "leg_geometry (servo: u, x_e, leg_ends, closure)": lambda: leg_geometry(params, q, n_c, valid),
+        "stage check: check_edges": lambda: check_edges(params, me.n_c, me.n_p, valid),
+        "stage check: arm_terms (batched)": lambda: arm_terms(params, q),
+        "stage geometry: leg_geometry (measured_legs, batched)": lambda: leg_geometry(params, q, n_c, valid, arms),
+        "measured_legs (batched u, x_e, closure)": lambda: measured_legs(params, arms, n_c),
+        "stage L: interaction camera (cL and D_inv, batched)": lambda: interaction(params, geom, n_c, valid, "camera",
+                                                                                  True),
+        "stage L: interaction pixel (pL and D_inv, batched)": lambda: interaction(params, geom, n_c, valid, "pixel",
+                                                                                 True),
+        "edge_interaction_camera_dinv": lambda: edge_interaction_camera_dinv(params, q, A_c, u_c, n_c, x_e, y_b, u_b),
+        "edge_interaction_pixel_dinv": lambda: edge_interaction_pixel_dinv(params, q, A_c, u_c, n_c, x_e, y_b, u_b),
         "leg_direction_from_edges": lambda: leg_direction_from_edges(n_c),
         "x_e_from_measurements": lambda: x_e_from_measurements(robot, q, u_b),
         "leg_ends (A_i1, B_i1)": lambda: leg_ends(robot, q, X),
@@ -322,7 +328,7 @@ def main(argv: list[str] | None = None) -> int:
     print("| step | median [us] | p90 [us] | target [us] |\n|---|---|---|---|")
     for k, v in step.items():
         print(f"| {k} | {v['median_us']:.1f} | {v['p90_us']:.1f} | 100 |")
-    print("\n| part (camera/current; nominal: the batched path's calls) | median [us] |\n|---|---|")
+    print("\n| part (camera/current: the stages' calls, then the plain model functions) | median [us] |\n|---|---|")
     for k, v in parts.items():
         print(f"| {k} | {v:.1f} |")
 

@@ -10,6 +10,13 @@ current features, at the desired ones, or as their mean (ViSP's CURRENT / DESIRE
 geometry in L and D_inv comes from the measured edges and joints only (seed eqs. 19-22): the forward
 geometric model is never called. No ROS here: :mod:`par4_servo.servo_node` converts messages.
 
+``Controller.step`` is one pipeline of named stages, for every input (all 8 edges or fewer, any
+refusal): check (:func:`check_edges`, :func:`check_joints`, edges against the joints), geometry
+(:func:`leg_geometry`), L and D_inv (:func:`interaction`), N and e, solve (:func:`solve_twist`),
+filters. It is fast because its pieces are: the batched forms of the model's maths live beside
+their plain versions in :mod:`par4_description` (``measured``, ``interaction.*_dinv``), which the
+tests hold them equal to.
+
 Safety (moveit_servo style, :mod:`par4_servo.safety`): inputs refused (NaN, shapes, non-unit or
 inconsistent normals, edges inconsistent with the joints), edges marked invalid dropped from N while
 N keeps rank 4, slow-down then halt near singularities (cond(N), |y_p . u|), joint-velocity
@@ -20,31 +27,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from par4_description.interaction import (
-    D_inv,
-    edge_error,
-    edge_interaction_camera_dinv,
-    edge_interaction_pixel_dinv,
-    error_matrix_N,
-    skew,
-)
+from par4_description.interaction import D_inv, skew
+from par4_description.measured import ArmTerms, arm_terms
 from par4_description.params import Par4Params
 
-from .checks import axis_points_camera, edges_off_side
+from .checks import edges_off_side
 from .config import ServoConfig
-from .features import (
-    EdgeInput,
-    FastConstants,
-    check_edges,
-    check_edges_all,
-    check_joints,
-    interaction_matrices,
-    leg_geometry,
-    leg_geometry_all,
-)
+from .features import EdgeInput, LegGeometry, check_edges, check_joints, interaction, leg_geometry
 from .goal import Goal
 from .safety import joint_limit_scale, ramp_scale, saturation_scale
 from .status import Reason, ServoState, reason_text
@@ -52,7 +45,6 @@ from .status import Reason, ServoState, reason_text
 __all__ = ["ServoOutput", "Controller", "solve_twist"]
 
 _ZERO4 = np.zeros(4)
-_ALL_EDGES = np.ones((4, 2), dtype=bool)
 _RANK_TOL = 1e-9  # s_min / s_max below this: N has numerical rank < 4
 # np.linalg.eigh's kernel without its Python wrapper (a few us of a 4 x 4 solve); the same LAPACK
 # routine and result. Non-convergence gives NaN eigenvalues (then the rank test fails: hold), not
@@ -126,8 +118,7 @@ class Controller:
         self.converged = False
         self.last: EdgeInput | None = None  # last accepted edges (for goal capture)
         self.last_q: np.ndarray | None = None
-        self._const: FastConstants | None = None  # per params (nominal path)
-        self._prep: _Prepared | None = None  # per (goal, config) (nominal path)
+        self._prep: _GoalTerms | None = None  # per (goal, config)
         self._prep_key: tuple | None = None
 
     def set_goal(self, goal: Goal | None) -> None:
@@ -159,149 +150,128 @@ class Controller:
     def step(self, n_c: object, n_p: object, valid: object, q: object) -> ServoOutput:
         """One control cycle (seed eqs. 43-48) with the safety filters; see the module docstring.
 
-        The nominal cycle (all 8 edges valid in the measurement and the goal, every check passed)
-        takes a batched path (:meth:`_step_nominal`); anything else, including every refusal, takes
-        the general one, which says why. Both give the same result to rounding.
+        One pipeline of named stages, each a function of the stage before; a stage that refuses ends
+        the cycle with zero velocity and its reason (:class:`_Stop`).
         """
-        out = self._step_nominal(n_c, n_p, valid, q)
-        return out if out is not None else self._step_general(n_c, n_p, valid, q)
-
-    # ----------------------------------------------------------------------------------------
-    def _prepared(self) -> _Prepared | None:
-        """The constants of the nominal path for the current params, goal and configuration (None:
-        no nominal path, e.g. no goal, a goal with missing edges, or no L* for desired / mean)."""
-        goal, cfg, params = self.goal, self.config, self.params
-        key = self._prep_key
-        if key is not None and key[0] is goal and key[1] is cfg and key[2] is params:
-            return self._prep
-        prep = None
-        if goal is not None and goal.edges.valid.all() and (cfg.interaction == "current"
-                                                            or goal.L_star(cfg.feature_space) is not None):
-            if self._const is None or self._const.params is not params:
-                self._const = FastConstants(params)
-            prep = _Prepared(self._const, goal, cfg)
-        self._prep_key, self._prep = (goal, cfg, params), prep
-        return prep
-
-    def _step_nominal(self, n_c: object, n_p: object, valid: object, q: object) -> ServoOutput | None:
-        """The cycle when all 8 edges are valid and consistent and the goal has all 8; None otherwise
-        (nothing changed: the caller runs :meth:`_step_general`).
-
-        Same quantities as the general path: checks (check_edges), leg geometry from the edges and
-        joints (seed eqs. 19-22), cL (eq. 42) or pL = pJ_c cL (eq. 31) and D_inv (eq. 13) in one pass,
-        N = -[s*]x L (eq. 46) with -[s*]x and, for ``desired``, N itself precomputed per goal.
-        """
-        prep = self._prepared()
-        if prep is None:
-            return None
-        cfg = self.config
-        edges = check_edges_all(prep.const, n_c, n_p, valid, cfg.unit_tolerance, cfg.spaces_tolerance)
-        if edges is None:
-            return None
-        qa, _, _ = check_joints(q)
-        if qa is None:
-            return None
-        geom = leg_geometry_all(prep.const, qa, edges.n_c)
-        if geom is None or not geom[5] <= cfg.max_closure_error:
-            return None
-        u_c, u_b, A_c, x_e, y_b, _ = geom
-        params = self.params
-        if edges_off_side(A_c, edges.n_c, _ALL_EDGES, params.robot.leg_radius).any():
-            return None
         try:
-            if prep.interaction == "desired":
-                N = prep.N_star
-                Dinv = D_inv(params.robot, qa, u_b, x_e)
-            else:
-                fused = edge_interaction_pixel_dinv if prep.pixel else edge_interaction_camera_dinv
-                L, Dinv = fused(params, qa, A_c, u_c, edges.n_c, x_e, y_b, u_b)
-                if prep.interaction == "mean":
-                    L = 0.5 * (L + prep.L_star)
-                N = (prep.minus_skew @ L).reshape(24, 4)
-        except ValueError:
-            return None
-        self.last, self.last_q = edges, qa
-        s = edges.n_p if prep.pixel else edges.n_c
-        e = (prep.minus_skew @ s[..., None])[..., 0]  # s x s* = -[s*]x s (seed eq. 43)
-        es = e.reshape(24)
-        e_norm = math.sqrt(float(es @ es))
-        if prep.pixel:
-            ec = (prep.minus_skew_c @ edges.n_c[..., None]).reshape(24)
-            e_c_norm = math.sqrt(float(ec @ ec))
-        else:
-            e_c_norm = e_norm
-        return self._finish([], e, _ALL_EDGES.copy(), True, N, es, e_norm, e_c_norm, Dinv, qa)
+            meas = self._check(n_c, n_p, valid, q)  # edges, joints, edges against the joints
+            geom = self._geometry(meas)  # leg geometry from the measurements (seed eqs. 19-22)
+            prep = self._goal_terms()  # s*, L*, N* of the goal in use
+            law = self._interaction(meas, geom, prep)  # L (eqs. 31, 42) and D_inv (eq. 13)
+            err = self._error(meas, law, prep)  # e = s x s*, N = -[s*]x L (eqs. 43-46)
+            return self._filters(meas, law, err, self._solve(err))  # V = -lambda N+ e (eq. 47), safety
+        except _Stop as stop:
+            return stop.output
 
-    def _step_general(self, n_c: object, n_p: object, valid: object, q: object) -> ServoOutput:
-        """The cycle for any input: every check with its reason, dropped edges, missing goal joints."""
+    # --- stages -------------------------------------------------------------------------------
+    def _stop(self, state: ServoState, reasons, detail: str = "", **kw) -> _Stop:
+        return _Stop(self.output(state, reasons, detail, **kw))
+
+    def _check(self, n_c: object, n_p: object, valid: object, q: object) -> _Measurement:
+        """The inputs refused or accepted (:func:`check_edges`, :func:`check_joints`); edges on the
+        wrong side of their leg given the joints (:func:`edges_off_side`) dropped, with their reason."""
         cfg, params = self.config, self.params
         edges, reason, detail = check_edges(params, n_c, n_p, valid, cfg.unit_tolerance, cfg.spaces_tolerance)
         if edges is None:
-            return self.output(ServoState.HOLDING, [reason], detail)
+            raise self._stop(ServoState.HOLDING, [reason], detail)
         qa, reason, detail = check_joints(q)
         if qa is None:
-            return self.output(ServoState.HOLDING, [reason], detail)
-        edges, side, side_detail = _drop_off_side(params, edges, qa)
-        geom, reason, detail = leg_geometry(params, qa, edges.n_c, edges.valid)
+            raise self._stop(ServoState.HOLDING, [reason], detail)
+        arms = arm_terms(params, qa)
+        bad = edges_off_side(arms.A_c, edges.n_c, edges.valid, params.robot.leg_radius)
+        if not bad.any():
+            return _Measurement(edges, qa, arms, [], "")
+        which = ", ".join(f"leg {i + 1} edge {j + 1}" for i, j in np.argwhere(bad))
+        kept = EdgeInput(edges.n_c, edges.n_p, edges.valid & ~bad)
+        return _Measurement(kept, qa, arms, [Reason.EDGES_OFF_SIDE], f"off side: {which}")
+
+    def _geometry(self, meas: _Measurement) -> LegGeometry:
+        """:func:`leg_geometry` and its closure check; the accepted measurement is kept (goal capture)."""
+        cfg = self.config
+        edges = meas.edges
+        geom, reason, detail = leg_geometry(self.params, meas.q, edges.n_c, edges.valid, meas.arms)
         if geom is None:
-            return self.output(ServoState.HOLDING, [*side, reason], _joined(side_detail, detail))
+            raise self._stop(ServoState.HOLDING, [*meas.reasons, reason], _joined(meas.detail, detail))
         if not geom.closure_error <= cfg.max_closure_error:  # NaN refused too
-            return self.output(ServoState.HOLDING, [*side, Reason.INCONSISTENT_EDGES],
-                               f"{geom.closure_error * 1e3:.1f} mm > {cfg.max_closure_error * 1e3:.1f} mm")
-        self.last, self.last_q = edges, qa
-        goal = self.goal
+            raise self._stop(ServoState.HOLDING, [*meas.reasons, Reason.INCONSISTENT_EDGES],
+                             f"{geom.closure_error * 1e3:.1f} mm > {cfg.max_closure_error * 1e3:.1f} mm")
+        self.last, self.last_q = edges, meas.q
+        return geom
+
+    def _goal_terms(self) -> _GoalTerms:
+        """The goal's constants for the configuration (cached per goal, configuration and parameters);
+        IDLE without a goal, FAULT after an invalid one or without the L* the interaction needs."""
+        goal, cfg = self.goal, self.config
         if goal is None:
             if self.fault is not None:
-                return self.output(ServoState.FAULT, [Reason.INVALID_GOAL], self.fault)
-            return self.output(ServoState.IDLE, [Reason.NO_GOAL])
-        space = cfg.feature_space
-        s, s_star = edges.normals(space), goal.s_star(space)
-        used = edges.valid & goal.edges.valid
+                raise self._stop(ServoState.FAULT, [Reason.INVALID_GOAL], self.fault)
+            raise self._stop(ServoState.IDLE, [Reason.NO_GOAL])
+        key = self._prep_key
+        if key is None or key[0] is not goal or key[1] is not cfg:
+            self._prep, self._prep_key = _GoalTerms(goal, cfg), (goal, cfg)
+        prep = self._prep
+        if cfg.interaction != "current" and prep.L_star is None:
+            raise self._stop(ServoState.FAULT, [Reason.INVALID_GOAL],
+                             f"interaction '{cfg.interaction}' needs the goal's joints (not known)")
+        return prep
+
+    def _interaction(self, meas: _Measurement, geom: LegGeometry, prep: _GoalTerms) -> _Law:
+        """L at the current, desired or mean features (ViSP's CURRENT / DESIRED / MEAN) and D_inv, over
+        the edges used (measured and in the goal)."""
+        params, edges = self.params, meas.edges
+        used = edges.valid & prep.valid
         all_used = bool(used.all())
-        if cfg.interaction != "current":
-            L_star = goal.L_star(space)
-            if L_star is None:
-                return self.output(ServoState.FAULT, [Reason.INVALID_GOAL],
-                                   f"interaction '{cfg.interaction}' needs the goal's joints (not known)")
-        reasons: list[Reason] = list(side)
-        if not all_used:
-            reasons.append(Reason.EDGES_DROPPED)
         try:
-            if cfg.interaction == "desired":
-                L = L_star
-            else:
-                L = interaction_matrices(params, geom, edges.n_c, used, space, all_used)
-                if cfg.interaction == "mean":
-                    L = 0.5 * (L + L_star)
-            e = edge_error(s, s_star)
-            N = error_matrix_N(s_star, L)
-            Dinv = D_inv(params.robot, qa, geom.u_b, geom.x_e)
+            if prep.interaction == "desired":
+                return _Law(None, D_inv(params.robot, meas.q, geom.u_b, geom.x_e), used, all_used)
+            L, Dinv = interaction(params, geom, edges.n_c, used, prep.space, all_used)
         except ValueError as exc:
-            return self.output(ServoState.HOLDING, [Reason.MODEL_ERROR], str(exc))
-        if all_used:
+            raise self._stop(ServoState.HOLDING, [Reason.MODEL_ERROR], str(exc)) from None
+        if prep.interaction == "mean":
+            L = 0.5 * (L + prep.L_star)
+        return _Law(L, Dinv, used, all_used)
+
+    def _error(self, meas: _Measurement, law: _Law, prep: _GoalTerms) -> _ErrorTerms:
+        """e_ij = s_ij x s*_ij = -[s*]x s (seed eq. 43) and N_ij = -[s*]x L_ij (eq. 46), stacked over the
+        edges used: N (3m, 4), e (3m,); ||e|| and ||e_c|| (camera space, whatever the feature space)."""
+        edges = meas.edges
+        s = edges.n_p if prep.pixel else edges.n_c
+        e = (prep.minus_skew @ s[..., None])[..., 0]
+        N = prep.N_star if law.L is None else prep.minus_skew @ law.L  # (4, 2, 3, 4)
+        used = law.used
+        if law.all_used:
             Ns, es = N.reshape(24, 4), e.reshape(24)
         else:
             e = np.where(used[..., None], e, 0.0)
             Ns, es = N[used].reshape(-1, 4), e[used].reshape(-1)
         e_norm = math.sqrt(float(es @ es))
-        if space == "camera":
-            e_c_norm = e_norm
+        if prep.pixel:
+            ec = (prep.minus_skew_c @ edges.n_c[..., None])[used].reshape(-1)
+            e_c_norm = math.sqrt(float(ec @ ec))
         else:
-            ec = edge_error(edges.n_c, goal.edges.n_c)[used]
-            e_c_norm = math.sqrt(float((ec * ec).sum()))
-        return self._finish(reasons, e, used, all_used, Ns, es, e_norm, e_c_norm, Dinv, qa)
+            e_c_norm = e_norm
+        reasons = list(meas.reasons) if law.all_used else [*meas.reasons, Reason.EDGES_DROPPED]
+        return _ErrorTerms(e, Ns, es, e_norm, e_c_norm, reasons)
 
-    def _finish(self, reasons: list[Reason], e: np.ndarray, used: np.ndarray, all_used: bool, Ns: np.ndarray,
-                es: np.ndarray, e_norm: float, e_c_norm: float, Dinv: np.ndarray, qa: np.ndarray) -> ServoOutput:
-        """From N (3m, 4), e (3m,) and D_inv: V = -lambda N+ e (eq. 47), qdot = D_inv V (eq. 48), the
-        convergence latch and the safety filters."""
+    def _solve(self, err: _ErrorTerms) -> _Twist:
+        """V = -lambda N+ e and cond(N) (seed eq. 47), lambda from ||e_c|| (adaptive gain)."""
+        lam = self.config.lambda_of(err.e_c_norm)
+        if err.N.shape[0] < 4:
+            return _Twist(None, 0.0, lam)
+        V, cond = solve_twist(err.N, err.e, lam)
+        return _Twist(V, cond, lam)
+
+    def _filters(self, meas: _Measurement, law: _Law, err: _ErrorTerms, sol: _Twist) -> ServoOutput:
+        """qdot = D_inv V (seed eq. 48), the convergence latch and the safety filters: rank, singularity
+        slow-down and halt, velocity saturation keeping the direction, joint limits."""
+        reasons, e, used, all_used, Dinv, qa = err.reasons, err.e_full, law.used, law.all_used, law.D_inv, meas.q
+        e_norm, e_c_norm, cond, lam = err.e_norm, err.e_c_norm, sol.cond, sol.gain
         cfg, params = self.config, self.params
         info = dict(error=e, used=used, error_norm=e_norm, error_norm_camera=e_c_norm)
-        lam = cfg.lambda_of(e_c_norm)
-        if Ns.shape[0] < 4:
+        if sol.V is None:
             return self.output(ServoState.HOLDING, [*reasons, Reason.RANK_DEFICIENT], f"{int(used.sum())} edges",
                                **info)
-        V, cond = solve_twist(Ns, es, lam)
+        V = sol.V
         finite_cond = math.isfinite(cond)
         info.update(cond=cond if finite_cond else 0.0, gain=lam)
         if not finite_cond:
@@ -347,34 +317,69 @@ class Controller:
                            lam, scale)
 
 
-def _drop_off_side(params: Par4Params, edges: EdgeInput, q: np.ndarray) -> tuple[EdgeInput, list[Reason], str]:
-    """Edges on the wrong side of their leg given the joints (:func:`par4_servo.checks.edges_off_side`)
-    marked invalid: -> (edges kept, [EDGES_OFF_SIDE] or [], which ones)."""
-    bad = edges_off_side(axis_points_camera(params, q), edges.n_c, edges.valid, params.robot.leg_radius)
-    if not bad.any():
-        return edges, [], ""
-    which = ", ".join(f"leg {i + 1} edge {j + 1}" for i, j in np.argwhere(bad))
-    return EdgeInput(edges.n_c, edges.n_p, edges.valid & ~bad), [Reason.EDGES_OFF_SIDE], f"off side: {which}"
-
-
 def _joined(*details: str) -> str:
     return "; ".join(d for d in details if d)
 
 
-class _Prepared:
-    """Per (goal, configuration) constants of the nominal path: -[s*]x in the feature space (and in
-    camera space for ||e_c||), L* for ``mean``, N* = -[s*]x L* (24, 4) for ``desired`` (seed eq. 46).
-    Rebuilt whenever the goal, configuration or parameter objects change (goals are not modified in
-    place)."""
+class _Stop(Exception):  # noqa: N818 (a stage's refusal, not an error)
+    """A stage ended the cycle: ``output`` (zero velocity, the reason)."""
 
-    def __init__(self, const: FastConstants, goal: Goal, config: ServoConfig) -> None:
-        self.const, self.goal, self.config = const, goal, config
+    def __init__(self, output: ServoOutput) -> None:
+        self.output = output
+
+
+class _Measurement(NamedTuple):
+    """Stage "check": the accepted edges (off-side ones marked invalid), the joints q (4,), the arms at
+    q, and the reasons and detail so far."""
+
+    edges: EdgeInput
+    q: np.ndarray
+    arms: ArmTerms
+    reasons: list
+    detail: str
+
+
+class _Law(NamedTuple):
+    """Stage "L": L (4, 2, 3, 4) in the feature space (None for ``desired``: N* is the goal's), D_inv
+    (4, 4), the edges used (4, 2) and whether that is all 8."""
+
+    L: np.ndarray | None
+    D_inv: np.ndarray
+    used: np.ndarray
+    all_used: bool
+
+
+class _ErrorTerms(NamedTuple):
+    """Stage "N and e": e_full (4, 2, 3) (0 for edges not used), N (3m, 4), e (3m,), ||e||, ||e_c||,
+    the reasons so far."""
+
+    e_full: np.ndarray
+    N: np.ndarray
+    e: np.ndarray
+    e_norm: float
+    e_c_norm: float
+    reasons: list
+
+
+class _Twist(NamedTuple):
+    """Stage "solve": V (4,) (None: fewer than 4 rows, rank < 4), cond(N) (inf: singular), lambda."""
+
+    V: np.ndarray | None
+    cond: float
+    gain: float
+
+
+class _GoalTerms:
+    """Per (goal, configuration) constants: -[s*]x in the feature space (and in camera space for
+    ||e_c||), the goal's valid edges, L* for ``desired`` / ``mean``, N* = -[s*]x L* for ``desired``
+    (seed eq. 46). Rebuilt whenever the goal or configuration objects change (goals are not modified
+    in place)."""
+
+    def __init__(self, goal: Goal, config: ServoConfig) -> None:
         space = config.feature_space
-        self.pixel = space == "pixel"
-        self.interaction = config.interaction
+        self.space, self.pixel, self.interaction = space, space == "pixel", config.interaction
+        self.valid = goal.edges.valid
         self.minus_skew = -skew(goal.s_star(space))
         self.minus_skew_c = -skew(goal.edges.n_c)
         self.L_star = goal.L_star(space)
-        self.N_star = None
-        if self.interaction == "desired":
-            self.N_star = error_matrix_N(goal.s_star(space), self.L_star).reshape(24, 4)
+        self.N_star = None if self.L_star is None else self.minus_skew @ self.L_star

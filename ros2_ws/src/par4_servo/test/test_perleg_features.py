@@ -1,4 +1,4 @@
-"""The servo's fast leg geometry and control step on per-leg geometries (drawn worlds used as models)."""
+"""The servo's leg geometry and control step on per-leg geometries (drawn worlds used as models)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from par4_description.lines import model_edges
 from par4_description.world import draw_world
 from par4_servo.config import ServoConfig
 from par4_servo.control import Controller
-from par4_servo.features import FastConstants, leg_geometry, leg_geometry_all
+from par4_servo.features import leg_geometry
 from par4_servo.goal import goal_from_pose
 
 ALL = np.ones((4, 2), dtype=bool)
@@ -19,18 +19,16 @@ NOMINAL = load_params()
 
 
 @pytest.mark.parametrize("seed", [21, 22])
-def test_fast_leg_geometry_equals_leg_geometry_per_leg(seed):
+def test_leg_geometry_per_leg_recovers_the_pose(seed):
     p = draw_world(NOMINAL, seed)
-    const = FastConstants(p)
     for X in random_poses(p, 10, np.random.default_rng(seed)):
         me = model_edges(p, None, X)
-        ref, _, _ = leg_geometry(p, me.q, me.n_c, ALL)
-        u_c, u_b, A_c, x_e, y_b, closure = leg_geometry_all(const, me.q, me.n_c)
-        y_ref = arm_frames(p.robot, me.q)[1]
-        for a, b in ((u_c, ref.u_c), (u_b, ref.u_b), (A_c, ref.A_c), (x_e, ref.x_e), (y_b, y_ref)):
-            np.testing.assert_allclose(a, b, rtol=0, atol=1e-13)
-        assert np.allclose(ref.X_meas, X, atol=1e-10)  # x_e and C4 from the measurements, per-leg (seed eqs. 19-22)
-        assert closure < 1e-12 and ref.closure_error < 1e-12
+        geom, _, _ = leg_geometry(p, me.q, me.n_c, ALL)
+        np.testing.assert_allclose(geom.u_c, me.u_c, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(geom.A_c, me.A_c, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(geom.y_b, arm_frames(p.robot, me.q)[1], rtol=0, atol=1e-13)
+        assert np.allclose(geom.X_meas, X, atol=1e-10)  # x_e and C4 from the measurements, per-leg (seed eqs. 19-22)
+        assert geom.closure_error < 1e-12
 
 
 def test_ideal_servo_converges_with_a_per_leg_model():

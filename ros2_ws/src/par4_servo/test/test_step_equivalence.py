@@ -1,5 +1,6 @@
-"""Controller.step (batched nominal path + general path) against a reference cycle built from the
-plain library functions only, as the step was first written (seed eqs. 13, 19-22, 31, 42-48).
+"""Controller.step against a reference cycle built from the plain model functions of
+par4_description only (seed eqs. 13, 19-22, 31, 42-48): no function of par4_servo.features and none
+of the batched forms (par4_description.measured, interaction.*_dinv) the controller runs on.
 
 Random start poses with noisy edges, random goals, all six (space, interaction) configurations,
 masks with dropped edges (including legs 1 / 4), configurations that trigger the singularity
@@ -10,26 +11,26 @@ qdot, twist, error, cond as the reference, to rounding.
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
 
 from par4_description import load_params
 from par4_description.camera import CameraModel
-from par4_description.geometry import random_poses
-from par4_description.interaction import D_inv, edge_error, error_matrix_N
-from par4_description.lines import model_edges
+from par4_description.geometry import leg_ends, random_poses
+from par4_description.interaction import (
+    D_inv,
+    edge_error,
+    edge_interaction_camera,
+    edge_interaction_pixel,
+    error_matrix_N,
+    x_e_from_measurements,
+)
+from par4_description.lines import leg_direction_from_edges, model_edges
 from par4_servo.config import FEATURE_SPACES, INTERACTIONS, ServoConfig
 from par4_servo.control import Controller
-from par4_servo.features import (
-    FastConstants,
-    check_edges,
-    check_edges_all,
-    check_joints,
-    interaction_matrices,
-    leg_geometry,
-    leg_geometry_all,
-)
+from par4_servo.features import check_edges, leg_geometry
 from par4_servo.goal import goal_from_pose
 from par4_servo.safety import joint_limit_scale, ramp_scale, saturation_scale
 from par4_servo.status import Reason, ServoState
@@ -37,28 +38,68 @@ from par4_servo.status import Reason, ServoState
 PARAMS = load_params()
 CAM = CameraModel(PARAMS.camera)
 ALL = np.ones((4, 2), dtype=bool)
+SAFE_PAIR = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def reference_check(n_c, n_p, valid, unit_tol: float = 1e-6, spaces_tol: float = 1e-6) -> Reason:
+    """The edge checks written out with numpy: NaN anywhere, |n| != 1, c_n != K^T p_n / |K^T p_n| (seed eq. 2)."""
+    if not (np.isfinite(n_c).all() and np.isfinite(n_p).all()):
+        return Reason.NON_FINITE_INPUT
+    if (valid & ((np.abs(np.linalg.norm(n_c, axis=-1) - 1.0) > unit_tol)
+                 | (np.abs(np.linalg.norm(n_p, axis=-1) - 1.0) > unit_tol))).any():
+        return Reason.NON_UNIT_NORMAL
+    with np.errstate(all="ignore"):
+        gap = np.linalg.norm(n_c - CAM.camera_line_from_pixel(n_p), axis=-1)
+    if (valid & ~(gap <= spaces_tol)).any():
+        return Reason.SPACES_DISAGREE
+    return Reason.NONE
+
+
+def reference_geometry(q, n_c, valid):
+    """(A_c, u_c, u_b, x_e, closure) from the joints and the edges (seed eqs. 5-6, 19-22), or a Reason."""
+    robot, cam = PARAMS.robot, PARAMS.camera
+    both = valid.all(axis=1)
+    if not (both[0] and both[3]):
+        return Reason.NACELLE_UNMEASURED
+    u_c = leg_direction_from_edges(np.where(both[:, None, None], n_c, SAFE_PAIR))
+    u_b = u_c @ cam.cRb
+    x_e, C4, _ = x_e_from_measurements(robot, q, u_b)
+    A, B = leg_ends(robot, q, np.array([*C4, math.atan2(x_e[1], x_e[0])]))
+    d = B[:, 0] - A[:, 0]
+    length = np.linalg.norm(d, axis=1)
+    closure = np.where(both, np.linalg.norm(d - robot.forearm_lengths[:, None] * u_b, axis=1),
+                       np.abs(length - robot.forearm_lengths)).max()
+    u_b = np.where(both[:, None], u_b, d / length[:, None])
+    return A[:, 0] @ cam.cRb.T + cam.ctb, u_b @ cam.cRb.T, u_b, x_e, closure
+
+
+def reference_L(q, A_c, u_c, x_e, n_c, used, space):
+    n = np.where(used[..., None], n_c, SAFE_PAIR)
+    with np.errstate(all="ignore"):
+        L = edge_interaction_camera(PARAMS, q, A_c, u_c, n, x_e)
+        if space == "pixel":
+            L = edge_interaction_pixel(PARAMS, L, n)
+    return np.where(used[..., None, None], L, 0.0)
 
 
 def reference_step(cfg: ServoConfig, goal, n_c, n_p, valid, q):
-    """One cycle from the library functions, N+ by numpy's SVD pseudo-inverse, cond by np.linalg.cond:
+    """One cycle from the plain functions, N+ by numpy's SVD pseudo-inverse, cond by np.linalg.cond:
     -> (state, reasons, qdot, twist, error, cond). Fresh controller (not converged)."""
     zero = np.zeros(4)
-    edges, reason, _ = check_edges(PARAMS, n_c, n_p, valid, cfg.unit_tolerance, cfg.spaces_tolerance)
-    if edges is None:
+    reason = reference_check(n_c, n_p, valid, cfg.unit_tolerance, cfg.spaces_tolerance)
+    if reason != Reason.NONE:
         return ServoState.HOLDING, (reason,), zero, zero, None, 0.0
-    qa, reason, _ = check_joints(q)
-    if qa is None:
-        return ServoState.HOLDING, (reason,), zero, zero, None, 0.0
-    geom, reason, _ = leg_geometry(PARAMS, qa, edges.n_c, edges.valid)
-    if geom is None:
-        return ServoState.HOLDING, (reason,), zero, zero, None, 0.0
-    if not geom.closure_error <= cfg.max_closure_error:
+    geom = reference_geometry(q, n_c, valid)
+    if isinstance(geom, Reason):
+        return ServoState.HOLDING, (geom,), zero, zero, None, 0.0
+    A_c, u_c, u_b, x_e, closure = geom
+    if not closure <= cfg.max_closure_error:
         return ServoState.HOLDING, (Reason.INCONSISTENT_EDGES,), zero, zero, None, 0.0
     space = cfg.feature_space
-    s, s_star = edges.normals(space), goal.s_star(space)
-    used = edges.valid & goal.edges.valid
+    s, s_star = (n_c, goal.edges.n_c) if space == "camera" else (n_p, goal.edges.n_p)
+    used = valid & goal.edges.valid
     reasons = [] if used.all() else [Reason.EDGES_DROPPED]
-    L = interaction_matrices(PARAMS, geom, edges.n_c, used, space)
+    L = reference_L(q, A_c, u_c, x_e, n_c, used, space)
     if cfg.interaction == "desired":
         L = goal.L_star(space)
     elif cfg.interaction == "mean":
@@ -71,14 +112,14 @@ def reference_step(cfg: ServoConfig, goal, n_c, n_p, valid, q):
     if np.linalg.matrix_rank(N) < 4:
         why = Reason.HALT_FOR_SINGULARITY if used.all() else Reason.RANK_DEFICIENT
         return ServoState.HOLDING, (*reasons, why), zero, zero, e, 0.0
-    lam = cfg.lambda_of(float(np.linalg.norm(edge_error(edges.n_c, goal.edges.n_c)[used])))
+    lam = cfg.lambda_of(float(np.linalg.norm(edge_error(n_c, goal.edges.n_c)[used])))
     V = -lam * np.linalg.pinv(N) @ es
     cond = float(np.linalg.cond(N))
-    if float(np.linalg.norm(edge_error(edges.n_c, goal.edges.n_c)[used])) < cfg.convergence_threshold:
+    if float(np.linalg.norm(edge_error(n_c, goal.edges.n_c)[used])) < cfg.convergence_threshold:
         return ServoState.CONVERGED, (*reasons, Reason.CONVERGED), zero, zero, e, cond
-    Dinv = D_inv(PARAMS.robot, qa, geom.u_b, geom.x_e)
+    Dinv = D_inv(PARAMS.robot, q, u_b, x_e)
     qdot = Dinv @ V
-    yu_min = float(np.min(np.abs((geom.u_b * _y_p(qa)).sum(axis=1))))  # min |y_pi . u_i| (seed eq. 13)
+    yu_min = float(np.min(np.abs((u_b * _y_p(q)).sum(axis=1))))  # min |y_pi . u_i| (seed eq. 13)
     s_sing = min(ramp_scale(cond, cfg.cond_slowdown, cfg.cond_halt), ramp_scale(yu_min, cfg.yu_slowdown, cfg.yu_halt))
     if s_sing <= 0.0:
         return ServoState.HOLDING, (*reasons, Reason.HALT_FOR_SINGULARITY), zero, zero, e, cond
@@ -89,7 +130,7 @@ def reference_step(cfg: ServoConfig, goal, n_c, n_p, valid, q):
     if s_sat < 1.0:
         reasons.append(Reason.VELOCITY_SATURATED)
         scale *= s_sat
-    s_lim = joint_limit_scale(qa, qdot * scale, cfg.joint_limits, cfg.joint_limit_horizon)
+    s_lim = joint_limit_scale(q, qdot * scale, cfg.joint_limits, cfg.joint_limit_horizon)
     if s_lim <= 0.0:
         return ServoState.HOLDING, (*reasons, Reason.HALT_FOR_JOINT_BOUND), zero, zero, e, cond
     if s_lim < 1.0:
@@ -173,23 +214,6 @@ def test_step_equals_the_reference(space, interaction, variant):
     assert len(states) >= 2  # the cases reach more than one outcome
 
 
-def test_nominal_path_is_taken_and_agrees_with_the_general_one():
-    """The batched path serves every all-valid consistent cycle, and gives the general path's output."""
-    for space, interaction in itertools.product(FEATURE_SPACES, INTERACTIONS):
-        cfg = ServoConfig(feature_space=space, interaction=interaction)
-        for goal, n_c, n_p, q, _ in VALID_CASES[1::2]:
-            a = Controller(PARAMS, cfg, goal)._step_nominal(n_c, n_p, ALL, q)
-            b = Controller(PARAMS, cfg, goal)._step_general(n_c, n_p, ALL, q)
-            assert a is not None
-            assert (a.state, a.reasons) == (b.state, b.reasons)
-            for f in ("qdot", "twist", "error"):
-                x, y = getattr(a, f), getattr(b, f)
-                np.testing.assert_allclose(x, y, rtol=0, atol=1e-9 * max(1e-12, float(np.abs(y).max())))
-            assert a.cond == pytest.approx(b.cond, rel=1e-9) and a.gain == pytest.approx(b.gain, rel=1e-12)
-            assert a.error_norm == pytest.approx(b.error_norm, rel=1e-12)
-            assert a.error_norm_camera == pytest.approx(b.error_norm_camera, rel=1e-12)
-
-
 def test_converged_and_latched_the_same_way():
     goal = goal_from_pose(PARAMS, PARAMS.scenarios["general"])
     me = model_edges(PARAMS, None, PARAMS.scenarios["general"])
@@ -199,12 +223,13 @@ def test_converged_and_latched_the_same_way():
         assert out.state == ServoState.CONVERGED and c.converged and not out.qdot.any()
 
 
-def test_fast_checks_accept_exactly_what_check_edges_accepts():
-    """check_edges_all returns edges only when check_edges accepts them with every edge valid."""
-    const = FastConstants(PARAMS)
+def test_check_edges_refuses_what_the_plain_checks_refuse():
+    """check_edges (quadratic forms of (c_n, p_n) in two matmuls) against the numpy checks, around
+    the unit and spaces tolerances, with NaN, inf and zero normals, with every edge valid or one not."""
     rng = np.random.default_rng(2)
     me = model_edges(PARAMS, None, PARAMS.start_pose)
-    for _ in range(200):
+    kinds = set()
+    for _ in range(300):
         n_c, n_p = me.n_c.copy(), me.n_p.copy()
         kind = rng.integers(6)
         i, j, k = rng.integers(4), rng.integers(2), rng.integers(3)
@@ -220,25 +245,22 @@ def test_fast_checks_accept_exactly_what_check_edges_accepts():
             (n_c if rng.integers(2) else n_p)[i, j, k] = rng.choice([np.nan, np.inf, -np.inf])
         elif kind == 4:
             n_p[i, j] = 0.0
-        ref, _, _ = check_edges(PARAMS, n_c, n_p, ALL)
+        valid = ALL.copy()
+        if rng.integers(3) == 0:
+            valid[i, j] = False  # the spoilt edge marked invalid: only NaN still refuses it
         with np.errstate(all="ignore"):
-            fast = check_edges_all(const, n_c, n_p, ALL)
-        assert (fast is None) == (ref is None), kind
-    assert check_edges_all(const, me.n_c, me.n_p, ~np.eye(4, 2, dtype=bool)) is None  # an invalid edge
-    assert check_edges_all(const, me.n_c[:3], me.n_p, ALL) is None
+            edges, reason, _ = check_edges(PARAMS, n_c, n_p, valid)
+        ref = reference_check(n_c, n_p, valid)
+        assert reason == ref and (edges is None) == (ref != Reason.NONE), (kind, valid.all())
+        kinds.add(ref)
+    assert kinds == {Reason.NONE, Reason.NON_FINITE_INPUT, Reason.NON_UNIT_NORMAL, Reason.SPACES_DISAGREE}
+    assert check_edges(PARAMS, me.n_c[:3], me.n_p, ALL)[1] == Reason.MALFORMED_EDGES
 
 
-def test_fast_leg_geometry_equals_leg_geometry():
-    const = FastConstants(PARAMS)
-    for _, n_c, _, q, _ in VALID_CASES:
-        ref, _, _ = leg_geometry(PARAMS, q, n_c, ALL)
-        u_c, u_b, A_c, x_e, y_b, closure = leg_geometry_all(const, q, n_c)
-        for a, b in ((u_c, ref.u_c), (u_b, ref.u_b), (A_c, ref.A_c), (x_e, ref.x_e), (y_b, _y_p(q))):
-            np.testing.assert_allclose(a, b, rtol=0, atol=1e-13)
-        assert closure == pytest.approx(ref.closure_error, rel=1e-9, abs=1e-12)  # [m]; exact data: rounding
-    # Parallel edges: no leg direction; the general path reports why.
-    n_c = CASES[0][1].copy()
+def test_parallel_edges_are_a_model_error():
+    """Two equal edge normals give no leg direction: the geometry stage says why."""
+    n_c, q = CASES[0][1].copy(), CASES[0][3]
     n_c[2] = [[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]
     with np.errstate(all="ignore"):
-        assert leg_geometry_all(const, CASES[0][3], n_c) is None
-        assert leg_geometry(PARAMS, CASES[0][3], n_c, ALL)[1] == Reason.MODEL_ERROR
+        geom, reason, _ = leg_geometry(PARAMS, q, n_c, ALL)
+    assert geom is None and reason == Reason.MODEL_ERROR
