@@ -66,7 +66,8 @@ import numpy as np
 
 from par4_bag.decode import DecodeError, deserialize, header_stamp_ns
 from par4_bag.reader import open_bag
-from par4_bag.report import STATE_SERVOING, TOPICS, TYPES, find_topic, frame_gaps
+from par4_bag.report_load import STATE_SERVOING, TOPICS, TYPES, find_topic
+from par4_bag.report_stats import frame_gaps
 from par4_bringup.demo import LOOP_RT_PRIORITY, DemoConfig, run_demo
 from par4_bringup.doctor import machine_info
 from par4_bringup.foxglove_view import TOPICS as VIEW_TOPICS

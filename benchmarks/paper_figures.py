@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from par4_bag.reader import open_bag
-from par4_bag.report import EDGE_LABELS, _draw_edges, _pose_at, load_run, model_edges_at
+from par4_bag.report_figures import EDGE_LABELS, draw_edges
+from par4_bag.report_load import load_run, model_edges_at, pose_at
 
 ROOT = Path(__file__).resolve().parents[1]
 FIG_DIR = ROOT / "docs" / "figures"
@@ -120,13 +121,13 @@ def fig_images(run: Any, scenario: str, path: Path) -> dict[str, int]:
         h, w = img.shape[:2]
         ax.imshow(img, cmap="gray" if img.ndim == 2 else None, vmin=0, vmax=255)
         if role == "initial":
-            pose = _pose_at(run, stamp)
+            pose = pose_at(run, stamp)
             at = model_edges_at(run.params, pose) if pose is not None else None
-            drawn["detected"] = _draw_edges(ax, run.edges_by_stamp.get(stamp), w, h, None if at is None else at[1],
+            drawn["detected"] = draw_edges(ax, run.edges_by_stamp.get(stamp), w, h, None if at is None else at[1],
                                             color="lime", lw=1.4)
             title = f"initial (recorded): {drawn['detected']} detected edges (green)"
         else:
-            drawn["desired"] = _draw_edges(ax, run.goal_edges, w, h, run.goal_ends, color="red", lw=1.4, ls="--")
+            drawn["desired"] = draw_edges(ax, run.goal_edges, w, h, run.goal_ends, color="red", lw=1.4, ls="--")
             title = f"desired (rendered at the goal): {drawn['desired']} desired edges (red)"
         ax.set_xlim(0, w)
         ax.set_ylim(h, 0)

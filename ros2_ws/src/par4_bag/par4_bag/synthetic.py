@@ -27,14 +27,14 @@ WIDTH, HEIGHT = 320, 240
 GAIN = 2.0  # [1/s]
 GOAL = (0.1, -0.1, -0.85, 20.0)  # x y z [m] theta [deg]
 START = (0.0, 0.0, -0.9, 0.0)
-TOPICS = {
-    "image": ("/camera/image_raw", "sensor_msgs/msg/Image"),
-    "joints": ("/joint_states", "sensor_msgs/msg/JointState"),
-    "edges": ("/leg_edges", "par4_interfaces/msg/LegEdges"),
-    "status": ("/servo/status", "par4_interfaces/msg/ServoStatus"),
-    "commands": ("/servo/commands", "std_msgs/msg/Float64MultiArray"),
-    "pose": ("/ground_truth/pose", "geometry_msgs/msg/PoseStamped"),
-    "goal_edges": ("/servo/goal_edges", "par4_interfaces/msg/LegEdges"),
+TOPICS = {  # key -> (topic, type); desired_edges: the s* the servo publishes (transient local)
+    "image": ("/" + names.IMAGE, "sensor_msgs/msg/Image"),
+    "joints": ("/" + names.JOINT_STATES, "sensor_msgs/msg/JointState"),
+    "edges": ("/" + names.LEG_EDGES, "par4_interfaces/msg/LegEdges"),
+    "status": ("/" + names.SERVO_STATUS, "par4_interfaces/msg/ServoStatus"),
+    "commands": ("/" + names.SERVO_COMMANDS, "std_msgs/msg/Float64MultiArray"),
+    "pose": ("/" + names.GROUND_TRUTH_POSE, "geometry_msgs/msg/PoseStamped"),
+    "desired_edges": ("/" + names.SERVO_DESIRED_EDGES, "par4_interfaces/msg/LegEdges"),
 }
 
 
@@ -56,7 +56,7 @@ def edges_at(s: float) -> list[np.ndarray]:
 def render(lines: list[np.ndarray]) -> np.ndarray:
     import cv2
 
-    from par4_bag.report import line_in_image
+    from par4_bag.report_figures import line_in_image
 
     img = np.full((HEIGHT, WIDTH), 30, dtype=np.uint8)
     for p in lines:
@@ -129,7 +129,7 @@ def frame(k: int, rate: float, t0_ns: int) -> Iterator[tuple[str, Any]]:
     yield "pose", pose
 
 
-def goal_edges_msg() -> Any:
+def desired_edges_msg() -> Any:
     """s* computed from the goal pose (stamp 0: it belongs to no camera image)."""
     return _edges_msg(edges_at(0.0), 0)
 
@@ -145,7 +145,7 @@ def write_bag(path: str | Path, frames: int = 60, rate: float = 50.0, t0_ns: int
     for name, type_name in TOPICS.values():
         w.add_topic(name, definition(type_name), [{"history": "keep_last", "depth": 10, "reliability": "reliable",
                                                    "durability": "volatile"}])
-    w.write(TOPICS["goal_edges"][0], serialize_message(goal_edges_msg()), t0_ns)
+    w.write(TOPICS["desired_edges"][0], serialize_message(desired_edges_msg()), t0_ns)
     for k in range(frames):
         ns = t0_ns + int(round(k / rate * 1e9))
         for i, (key, msg) in enumerate(frame(k, rate, t0_ns)):
@@ -174,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
     pubs = {}
     for key, (name, type_name) in TOPICS.items():
         qos = QoSProfile(depth=100)
-        if key == "goal_edges":
+        if key == "desired_edges":
             qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
         pubs[key] = node.create_publisher(message_class(type_name), name, qos)
     deadline = time.monotonic() + args.wait
@@ -188,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     time.sleep(0.3)
     t0_ns = time.time_ns()
-    pubs["goal_edges"].publish(goal_edges_msg())
+    pubs["desired_edges"].publish(desired_edges_msg())
     start = time.monotonic()
     for k in range(args.frames):
         for key, msg in frame(k, args.rate, t0_ns):

@@ -71,10 +71,11 @@ def test_sigint_finishes_a_bag_the_peer_reads_and_the_report_uses(tmp_path):
         summary = reader.get_summary()
         assert reader.get_header().profile == "ros2"
         counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
-    expected = {name: FRAMES for key, (name, _t) in synthetic.TOPICS.items() if key != "goal_edges"}
+    expected = {name: FRAMES for key, (name, _t) in synthetic.TOPICS.items() if key != "desired_edges"}
     expected["/vision/edge_annotations"] = FRAMES  # derived by the recorder, one per leg_edges message
-    assert {k: v for k, v in counts.items() if k != "/servo/goal_edges"} == expected
-    assert counts["/servo/goal_edges"] == 1  # published once, before the frames (reliable, transient local)
+    desired = synthetic.TOPICS["desired_edges"][0]
+    assert {k: v for k, v in counts.items() if k != desired} == expected
+    assert counts[desired] == 1  # published once, before the frames (reliable, transient local)
 
     # metadata.yaml matches the file
     info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]

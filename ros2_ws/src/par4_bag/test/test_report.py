@@ -9,16 +9,11 @@ import pytest
 
 from par4_bag import synthetic
 from par4_bag.reader import open_bag
-from par4_bag.report import (
-    FIGURES,
-    ReportError,
-    fit_decay,
-    frame_gaps,
-    late_frames,
-    line_in_image,
-    make_report,
-    parse_goal,
-)
+from par4_bag.report import FIGURES, ReportError, make_report
+from par4_bag.report_figures import line_in_image
+from par4_bag.report_load import load_run, parse_goal
+from par4_bag.report_stats import fit_decay, frame_gaps, late_frames
+from par4_description import names
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -54,6 +49,14 @@ def test_every_figure_and_both_tables(run_bag, tmp_path):
     assert pe["final_position_mm"] == pytest.approx(150.0 * math.exp(-2 * t_end), rel=1e-6)
     assert summary["frames"] == {"images": 60, "period_s": pytest.approx(0.02), "missing_frames": 0,
                                  "late_frames": 0, "images_without_edges": 0, "edges_without_status": 0}
+
+
+def test_the_goal_the_servo_published_is_found_in_the_bag(run_bag):
+    """s* comes from servo/desired_edges (what the servo publishes), not from the model at the goal."""
+    run = load_run(open_bag(run_bag))
+    assert run.goal_edges_source == "/" + names.SERVO_DESIRED_EDGES
+    np.testing.assert_array_equal(run.goal_edges[:, :3], np.array(synthetic.edges_at(0.0)))
+    assert not [n for n in run.notes if "desired_edges" in n or "goal_edges" in n]
 
 
 def test_goal_option_overrides_and_run_json(run_bag, tmp_path):

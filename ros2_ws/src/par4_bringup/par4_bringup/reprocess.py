@@ -32,7 +32,7 @@ import numpy as np
 
 from par4_bag.decode import DecodeError, deserialize, header_stamp_ns
 from par4_bag.reader import Bag, BagMessage
-from par4_bag.report import TOPICS, TYPES, ReportError, find_topic, image_array, load_model, parse_goal
+from par4_bag.report_load import TOPICS, TYPES, ReportError, find_topic, image_array, load_model, parse_goal
 from par4_runtime.joint_states import joints_from_msg
 from par4_runtime.stamps import StampedBuffer, stamp_ns
 
