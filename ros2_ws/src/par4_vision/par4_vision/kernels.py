@@ -23,6 +23,7 @@ a writable directory, or every process start compiles again.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -30,6 +31,9 @@ from numba import njit
 from .edges import EdgeStatus
 
 __all__ = [
+    "SearchSettings",
+    "FitSettings",
+    "PassSettings",
     "TUKEY_C",
     "MAD_TO_SIGMA",
     "search_sites",
@@ -46,6 +50,40 @@ __all__ = [
 
 TUKEY_C = 4.685
 MAD_TO_SIGMA = 1.4826
+
+
+class SearchSettings(NamedTuple):
+    """The site search's settings (:func:`search_sites`), named as the tracker's parameters
+    (:class:`par4_vision.config.TrackerConfig`) or, for those derived from them, as
+    :class:`par4_vision.sampling.SiteSearch` computes them. Build it there, with these exact types:
+    numba compiles one version per record type."""
+
+    search_range: float  # |distance to the origin line| <= this for the peak [px]
+    search_prior: float  # Gaussian weight of the peak around the origin line [px], 0: none
+    window_inner: int  # centroid window towards the leg [whole px, >= 1]
+    window_outer: int  # and away from it [whole px, >= 1]
+    profile_reach: int  # the profile runs over +-profile_reach px along the row or column
+    sharpness_threshold: float  # an edge sharper than this is refined with the rim level
+    refine_window: int  # samples summed by the rim-level refinement
+
+
+class FitSettings(NamedTuple):
+    """The rest of a pass's settings (:func:`finish_pass`): contrast threshold, robust fit, rim level."""
+
+    min_contrast: float  # [grey levels]
+    relative_contrast: float  # x the median contrast of the edge's usable sites
+    irls_iterations: int  # Tukey iterations
+    scale_floor: float  # lower bound of the robust scale [px]
+    consensus_trigger: float  # robust scale of the origin line above which the consensus line starts the fit [px]
+    consensus_tolerance: float  # [px]
+    min_rim_samples: int  # kept sites needed to measure the rim level (max(4, min_samples // 2))
+
+
+class PassSettings(NamedTuple):
+    """One moving-edges pass's settings (:func:`moving_edges`)."""
+
+    search: SearchSettings
+    fit: FitSettings
 
 # Pairs of ranks (as fractions of the kept samples, in order along the edge) defining the candidate
 # lines of the consensus: every pair at least 0.3 apart among 7 evenly spread ranks (15 pairs).
@@ -140,13 +178,17 @@ def _pairwise_sum_f32(a: np.ndarray, n: int) -> np.float32:
 
 
 @njit(**_JIT)
-def search_sites(flat, width, height, lines, sites, rim, rim_f32, search, sigma, w_in, w_out, R, sharp, W):
+def search_sites(flat, width, height, lines, sites, rim, rim_f32, settings):
     """Sub-pixel edge at every site (SiteSearch.__call__); rim (E,) float64, NaN: no refinement;
-    rim_f32: the rim levels are float32 (the refinement then runs in float32, as numpy would).
+    rim_f32: the rim levels are float32 (the refinement then runs in float32, as numpy would);
+    settings: :class:`SearchSettings`.
 
     -> points (E, M, 2), contrast (E, M) f32, found, inside (E, M) bool, rim_value (E, M) f32,
     rim_ok (E, M) bool, sharpness (E,).
     """
+    search, sigma = settings.search_range, settings.search_prior
+    w_in, w_out, R = settings.window_inner, settings.window_outer, settings.profile_reach
+    sharp, W = settings.sharpness_threshold, settings.refine_window
     E, M = sites.shape[0], sites.shape[1]
     K = 2 * R + 1
     reach = float(R)
@@ -532,18 +574,14 @@ def finish_pass(
     feet,
     t_ends,
     from_origin,
-    min_contrast,
-    relative_contrast,
-    iterations,
-    scale_floor,
-    cons_above,
-    cons_tol,
-    min_rim,
+    settings,
 ):
     """The rest of a moving-edges pass after the site search (moving_edges; also called on its own
     with the points undistorted, Tracker._moving_edges with lens distortion): contrast threshold,
     robust fit, new feet, sample states, rim level. pts (E, M, 2) and the search's outputs, ln (E, 3)
-    unit origin lines, feet (E, 2, 2) -> the outputs of moving_edges."""
+    unit origin lines, feet (E, 2, 2), settings: :class:`FitSettings` -> the outputs of moving_edges."""
+    min_contrast, relative_contrast = settings.min_contrast, settings.relative_contrast
+    min_rim = settings.min_rim_samples
     E, M = usable.shape
     # Contrast threshold: the larger of min_contrast and relative_contrast x the median usable contrast.
     keep = np.empty((E, M), dtype=np.bool_)
@@ -561,7 +599,8 @@ def finish_pass(
         for m in range(M):
             keep[e, m] = usable[e, m] and contrast[e, m] >= thr
     fl, inl, residual, count, _scale = fit_edges(
-        pts, keep, ln, True, iterations, scale_floor, ln, from_origin, True, cons_above, cons_tol
+        pts, keep, ln, True, settings.irls_iterations, settings.scale_floor, ln, from_origin, True,
+        settings.consensus_trigger, settings.consensus_tolerance,
     )
     new = np.empty((E, 3))
     new_feet = np.empty((E, 2, 2))
@@ -616,25 +655,12 @@ def moving_edges(
     rim,
     rim_f32,
     from_origin,
-    search,
-    sigma,
-    w_in,
-    w_out,
-    R,
-    sharp,
-    W,
-    min_contrast,
-    relative_contrast,
-    iterations,
-    scale_floor,
-    cons_above,
-    cons_tol,
-    min_rim,
+    settings,
 ):
     """One moving-edges pass over E edges (Tracker._moving_edges): lines (E, 3), feet (E, 2, 2),
     t (M,) site fractions, t_ends (2,), rim (E,) (NaN: none), from_origin: the first robust weights
     from the sites' distances to the search origin (else from the consensus line, a function of the
-    sites alone) and the settings.
+    sites alone) and the settings (:class:`PassSettings`).
 
     -> lines (E, 3), feet (E, 2, 2), residual (E,), count (E,), points (E, M, 2), state (E, M),
     segments (E, 2, 2), rim level (E,) f32 (NaN: not measured).
@@ -652,12 +678,9 @@ def moving_edges(
             for i in range(2):
                 sites[e, m, i] = feet[e, 0, i] + t[m] * (feet[e, 1, i] - feet[e, 0, i])
     pts, contrast, usable, inside, rim_value, rim_ok, _sh = search_sites(
-        flat, width, height, ln, sites, rim, rim_f32, search, sigma, w_in, w_out, R, sharp, W
+        flat, width, height, ln, sites, rim, rim_f32, settings.search
     )
-    return finish_pass(
-        pts, contrast, usable, inside, rim_value, rim_ok, ln, feet, t_ends, from_origin, min_contrast,
-        relative_contrast, iterations, scale_floor, cons_above, cons_tol, min_rim,
-    )
+    return finish_pass(pts, contrast, usable, inside, rim_value, rim_ok, ln, feet, t_ends, from_origin, settings.fit)
 
 
 @njit(**_JIT)

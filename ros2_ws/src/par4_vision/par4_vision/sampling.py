@@ -48,7 +48,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .kernels import search_sites
+from .kernels import SearchSettings, search_sites
 
 __all__ = ["EdgeSites", "SiteSearch", "gather_profiles", "in_bounds", "rim_args"]
 
@@ -110,9 +110,11 @@ class SiteSearch:
             raise ValueError(f"SiteSearch: search range {search} px is too large")
         self.refine_window = 2  # samples summed by the rim-level refinement: the ramp (<= 1.42 px) follows j_in
 
-    def args(self) -> tuple:
-        """The settings as the kernels take them (after ``rim, rim_f32``)."""
-        return self.search, self.sigma, self.w_in, self.w_out, self.R, float(self.SHARP), self.refine_window
+    def settings(self) -> SearchSettings:
+        """The settings as the kernels take them."""
+        return SearchSettings(search_range=self.search, search_prior=self.sigma, window_inner=self.w_in,
+                              window_outer=self.w_out, profile_reach=self.R, sharpness_threshold=float(self.SHARP),
+                              refine_window=self.refine_window)
 
     def __call__(
         self,
@@ -135,7 +137,7 @@ class SiteSearch:
         sites = np.ascontiguousarray(sites, dtype=np.float64)
         rim, rim_f32 = rim_args(rim_level, lines.shape[0])
         pts, contrast, found, inside, rim_value, rim_ok, sharpness = search_sites(
-            flat, int(width), int(height), lines, sites, rim, rim_f32, *self.args()
+            flat, int(width), int(height), lines, sites, rim, rim_f32, self.settings()
         )
         return EdgeSites(
             points=pts,

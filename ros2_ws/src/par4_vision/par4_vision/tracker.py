@@ -39,6 +39,8 @@ from .consistency import camera_normals, joint_consistency
 from .edges import EdgeSet, EdgeStatus
 from .init_search import init_search
 from .kernels import (
+    FitSettings,
+    PassSettings,
     anchor_feet,
     check_legs,
     finish_pass,
@@ -188,15 +190,17 @@ class Tracker:
         self._t = np.linspace(config.end_margin, 1.0 - config.end_margin, M)
         self._t_ends = self._t[[0, -1]]
         self._search = SiteSearch(config.search_range, config.window_inner, config.window_outer, config.search_prior)
-        self._search_args = (
-            *self._search.args(),
-            float(config.min_contrast),
-            float(config.relative_contrast),
-            int(config.irls_iterations),
-            float(config.scale_floor),
-            float(config.consensus_trigger),
-            float(config.consensus_tolerance),
-            max(4, int(config.min_samples) // 2),
+        self._settings = PassSettings(
+            search=self._search.settings(),
+            fit=FitSettings(
+                min_contrast=float(config.min_contrast),
+                relative_contrast=float(config.relative_contrast),
+                irls_iterations=int(config.irls_iterations),
+                scale_floor=float(config.scale_floor),
+                consensus_trigger=float(config.consensus_trigger),
+                consensus_tolerance=float(config.consensus_tolerance),
+                min_rim_samples=max(4, int(config.min_samples) // 2),
+            ),
         )
         self._pred_memo: tuple[Prediction, _Predicted] | None = None
         self._box: tuple[np.ndarray, np.ndarray] | None = None  # (lo, hi) [px] of the profiles' room in the image
@@ -358,10 +362,7 @@ class Tracker:
     # ------------------------------------------------------------------------------------------
     def _predicted(self, prediction: Prediction) -> _Predicted:
         cfg = self.config
-        lines, ends, feet, width, angle, length, finite = predicted_geometry(
-            np.ascontiguousarray(prediction.n_pixel, dtype=np.float64),
-            np.ascontiguousarray(prediction.ends, dtype=np.float64),
-        )
+        lines, ends, feet, width, angle, length, finite = self._prediction_geometry(prediction)
         # Fraction of the axis inside the image, with room for the profiles (16 points; 1 when both
         # ends are inside, the image being convex).
         if self._box is None:
@@ -383,6 +384,15 @@ class Tracker:
             angle=angle,
             usable=in_image & elongated,
             in_image=in_image,
+        )
+
+    def _prediction_geometry(self, prediction: Prediction) -> tuple:
+        """The predicted edges as the tracker holds lines (kernels.predicted_geometry): -> unit lines
+        (4, 2, 3), axis ends (4, 2, 2), feet (4, 2, 2, 2), width (4,) [px], angle (4,) [rad], length
+        (4,) [px], finite (4,) bool (a non-finite leg's lines and ends are zeros)."""
+        return predicted_geometry(
+            np.ascontiguousarray(prediction.n_pixel, dtype=np.float64),
+            np.ascontiguousarray(prediction.ends, dtype=np.float64),
         )
 
     def _follow(
@@ -453,7 +463,7 @@ class Tracker:
             rim_f,
             rim_f32,
             bool(from_origin),
-            *self._search_args,
+            self._settings,
         )
         return self._pass(new, new_feet, residual, count, pts, state, seg, rim_level)
 
@@ -477,14 +487,14 @@ class Tracker:
         sites = ft[:, :1] + self._t[None, :, None] * (ft[:, 1:] - ft[:, :1])  # (8, M, 2) undistorted
         sites_d = self._distort_pixels(sites)
         pts_d, contrast, found, inside, rim_value, rim_ok, _sh = search_sites(
-            flat, self.width, self.height, ln, np.ascontiguousarray(sites_d), rim, rim_f32, *self._search.args()
+            flat, self.width, self.height, ln, np.ascontiguousarray(sites_d), rim, rim_f32, self._settings.search
         )
         pts = self._undistort_pixels(pts_d)
         ok = np.isfinite(pts).all(axis=-1)
         pts = np.where(ok[..., None], pts, sites)
         new, new_feet, residual, count, pts, state, seg, rim_level = finish_pass(
             np.ascontiguousarray(pts), contrast, found & ok, inside, rim_value, rim_ok & ok, ln, ft, self._t_ends,
-            bool(from_origin), *self._search_args[7:],
+            bool(from_origin), self._settings.fit,
         )
         return self._pass(new, new_feet, residual, count, pts, state, seg, rim_level)
 

@@ -1,10 +1,12 @@
 """The compiled tracker (par4_vision.kernels) against the numpy implementation it replaced.
 
-The numpy site search, line fit and moving-edges pass are kept here, unchanged, as the oracle: the
-same statuses, valid flags, sample counts and sample states, lines and residuals equal to
-rounding (the kernels sum float64 moments in another order than BLAS), over rendered frames at
-random poses, along the seed trajectories, with noise, blur, occlusion, a shifted prediction, a
-uint16 image and a black frame.
+The numpy site search, line fit and moving-edges pass are kept here as the oracle; ``_NpTracker``
+is the library's Tracker (its ``track`` and the logic around the kernels) with each kernel-backed
+method replaced by its numpy version, built from the library's plain helpers (``_feet``,
+``_width``, ``_pair_angle``, ``line_through``). Checked: the same statuses, valid flags, sample
+counts and sample states, lines and residuals equal to rounding (the kernels sum float64 moments
+in another order than BLAS), over rendered frames at random poses, along the seed trajectories,
+with noise, blur, occlusion, a shifted prediction, a uint16 image and a black frame.
 """
 
 from __future__ import annotations
@@ -28,7 +30,6 @@ from par4_vision.tracker import (
     _feet,
     _pair_angle,
     _Pass,
-    _Predicted,
     _width,
 )
 
@@ -392,8 +393,7 @@ class _NpTracker(Tracker):
         finite = bool(np.isfinite(p_n).all() and np.isfinite(c_n).all() and np.isfinite(residual).all())
         return p_n, c_n, finite
 
-    def _predicted(self, prediction: Prediction) -> _Predicted:
-        cfg = self.config
+    def _prediction_geometry(self, prediction: Prediction) -> tuple:
         lines = _unit2(np.asarray(prediction.n_pixel, dtype=float))
         ends = np.asarray(prediction.ends, dtype=float)
         finite = np.isfinite(lines.reshape(4, 6)).all(axis=1) & np.isfinite(ends.reshape(4, 4)).all(axis=1)
@@ -402,30 +402,8 @@ class _NpTracker(Tracker):
             ends = np.where(finite[:, None, None], ends, 0.0)
         feet = _feet(lines, ends)
         width, _ = _width(lines, feet)
-        # Fraction of the axis inside the image, with room for the profiles (16 points; 1 when both
-        # ends are inside, the image being convex).
-        if self._box is None:
-            m = cfg.search_range * 1.5 + cfg.window_outer + 2.0
-            self._box = np.array([m, m]), np.array([self.width - 1 - m, self.height - 1 - m])
-        lo, hi = self._box
-        in_image = finite & np.asarray(prediction.in_front, dtype=bool)
-        if not ((ends >= lo) & (ends <= hi)).all():  # else inside = 1 >= min_in_image for every leg
-            t = np.linspace(0.0, 1.0, 16)[None, :, None]
-            pts = ends[:, 0:1] + t * (ends[:, 1:2] - ends[:, 0:1])
-            inside = ((pts >= lo) & (pts <= hi)).all(axis=-1).mean(axis=1)
-            in_image &= inside >= cfg.min_in_image
         d = ends[:, 1] - ends[:, 0]
-        length = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
-        elongated = (width > 1.0) & (length > cfg.min_elongation * width)
-        return _Predicted(
-            lines=lines,
-            ends=ends,
-            feet=feet,
-            width=width,
-            angle=_pair_angle(lines),
-            usable=in_image & elongated,
-            in_image=in_image,
-        )
+        return lines, ends, feet, width, _pair_angle(lines), np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2), finite
 
     def _moving_edges(
         self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray, rim: np.ndarray | None = None,
