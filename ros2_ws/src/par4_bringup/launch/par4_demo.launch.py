@@ -2,8 +2,10 @@
 
 The same set as `par4 demo`, without its progress display and report. Arguments: mode
 (lockstep|realtime), camera_rate [Hz], noise [grey levels], bag (output folder). Node parameters,
-among them the goal (`servo_node.goal_pose`, the seed's general scenario): config/par4_nodes.yaml;
-robot and camera: par4_description's par4.yaml. Not run in this project's CI (no launch on PyPI).
+among them the goal (`servo_node.goal_pose`, the seed's general scenario): config/par4_nodes.yaml,
+then config/par4_nodes_<mode>.yaml, the two files `par4 demo` starts from too
+(par4_bringup.node_config); robot and camera: par4_description's par4.yaml. Not run in this
+project's CI (no launch on PyPI).
 """
 
 import os
@@ -11,7 +13,7 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
-from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 
 
@@ -20,8 +22,9 @@ def generate_launch_description() -> LaunchDescription:
     nodes_yaml = os.path.join(share, "config", "par4_nodes.yaml")
     fastdds = os.path.join(get_package_share_directory("par4_runtime"), "config", "fastdds.xml")
     mode = LaunchConfiguration("mode")
-    # lockstep: the simulator publishes /clock and the other nodes run on it (realtime: wall clock)
-    sim_time = {"use_sim_time": PythonExpression(["'", mode, "' == 'lockstep'"])}
+    # what the mode needs (lockstep: the other nodes on the simulator's /clock, the servo's watchdog)
+    mode_yaml = PathJoinSubstitution([share, "config", ["par4_nodes_", mode, ".yaml"]])
+    files = [nodes_yaml, mode_yaml]
     return LaunchDescription([
         DeclareLaunchArgument("mode", default_value="lockstep"),
         DeclareLaunchArgument("camera_rate", default_value="250.0"),
@@ -31,12 +34,12 @@ def generate_launch_description() -> LaunchDescription:
         SetEnvironmentVariable("FASTDDS_DEFAULT_PROFILES_FILE", fastdds),
         SetEnvironmentVariable("FASTRTPS_DEFAULT_PROFILES_FILE", fastdds),
         Node(package="par4_bag", executable="recorder_node", name="recorder_node", output="screen",
-             parameters=[nodes_yaml, sim_time, {"output_dir": LaunchConfiguration("bag")}]),
+             parameters=[*files, {"output_dir": LaunchConfiguration("bag")}]),
         Node(package="par4_servo", executable="servo_node", name="servo_node", output="screen",
-             parameters=[nodes_yaml, sim_time]),
+             parameters=files),
         Node(package="par4_vision", executable="vision_node", name="vision_node", output="screen",
-             parameters=[nodes_yaml, sim_time]),
+             parameters=files),
         Node(package="par4_sim", executable="sim_node", name="sim_node", output="screen",
-             parameters=[nodes_yaml, {"mode": mode, "camera_rate": LaunchConfiguration("camera_rate"),
+             parameters=[*files, {"mode": mode, "camera_rate": LaunchConfiguration("camera_rate"),
                                       "noise_sigma": LaunchConfiguration("noise")}]),
     ])  # fmt: skip

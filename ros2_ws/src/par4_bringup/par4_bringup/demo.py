@@ -34,6 +34,7 @@ import numpy as np
 
 from par4_bag.recorder_params import par4_topics
 from par4_bringup.demo_args import check_demo_config, make_run_dir
+from par4_bringup.node_config import load_node_parameters
 from par4_bringup.node_logs import loop_lost, loop_skipped, node_log_counts
 from par4_bringup.outcome_watch import REACHED, OutcomeWatch
 from par4_description import names
@@ -45,11 +46,6 @@ from par4_runtime.ros_spin import DirectSpinner
 from par4_runtime.stamps import stamp_ns
 
 LOOP_RT_PRIORITY = 10  # SCHED_FIFO priority of the loop nodes in realtime (ros2_control uses 50 for its loop)
-# Realtime: the vision skips images older than this, so a vision behind the camera answers the
-# newest frames. Below the servo's watchdog_timeout (0.05 s by stamp): edges of an image taken at
-# that age would be stale by the time they are tracked and sent, and refused; 20 ms is left for
-# tracking, transport and control.
-REALTIME_MAX_IMAGE_AGE = 0.03  # [s]
 # A world unlike the model: the model is not calibrated to it, so the checks of the edges against
 # the joints must allow its errors (at `par4 world`'s default magnitudes the true edges were up to
 # 62 mm from the predicted arm end and the leg directions up to 45 mm from closing; the defaults are
@@ -172,45 +168,35 @@ def check_rate(config: DemoConfig, params: Par4Params, say) -> dict:
 
 def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, goal: np.ndarray, bag: Path,
                     goal_file: Path | None = None):
-    """The ROS parameters of each node for this run (written to run.json as they were used)."""
+    """The ROS parameters of each node for this run (written to run.json as they were used): the files
+    the launch file uses (:func:`par4_bringup.node_config.load_node_parameters`), then this run's
+    options as explicit overrides."""
+    nodes = load_node_parameters(config.mode)
     common: dict[str, object] = {"params_file": config.params_file} if config.params_file else {}
-    nodes: dict[str, dict[str, object]] = {
-        "sim": {
-            **common,
-            "mode": config.mode,
-            "camera_rate": config.camera_rate,
-            "initial_pose": _pose_deg(start),
-            "noise_sigma": config.noise,
-            # Lockstep: frame 0 waits for the recorder too, so the bag holds the whole run.
-            # (servo/status: this node, the recorder and the demo's monitor)
-            **({"min_image_subscribers": 2, "min_status_subscribers": 3, "lockstep_start_delay": 2.0}
-               if config.record and config.mode == "lockstep" else {}),
-        },
-        "vision": {**common, **({"max_image_age": REALTIME_MAX_IMAGE_AGE} if config.mode == "realtime" else {})},
-        "servo": {
-            **common,
-            **({"goal_edges_file": str(goal_file)} if goal_file is not None else {"goal_pose": _pose_deg(goal)}),
-            "feature_space": config.feature_space,
-            # Lockstep: the simulator waits for each answer, so edges may come > 50 ms apart in wall
-            # time while the robot is still; the watchdog then only needs to catch a dead vision.
-            **({"watchdog_timeout": 0.5} if config.mode == "lockstep" else {}),
-            # lockstep stamps are the sim's clock (start + simulated time), behind the wall clock
-            **({"edge_clock": "joints"} if config.mode == "lockstep" else {}),
-        },
-        "recorder": {
-            **common,
-            "output_dir": str(bag),
-            # Subscribe before the other nodes start, so the bag holds the run from its first frame.
-            "topics": par4_topics(),
-            "custom_data": "goal=" + " ".join(f"{v:.9g}" for v in _pose_deg(goal)),
-        },
-    }
+    for values in nodes.values():
+        values.update(common)
+    nodes["sim"].update(camera_rate=config.camera_rate, initial_pose=_pose_deg(start), noise_sigma=config.noise)
+    if config.mode == "lockstep":
+        if config.record:  # servo/status: the files' subscribers and this process's monitor
+            nodes["sim"]["min_status_subscribers"] = int(nodes["sim"].get("min_status_subscribers", 1)) + 1
+        else:  # no recorder to wait for
+            nodes["sim"].update(min_image_subscribers=1, min_status_subscribers=1, lockstep_start_delay=0.0)
+    servo = nodes["servo"]
+    if goal_file is not None:
+        servo.pop("goal_pose", None)  # a goal pose would win over the file
+        servo["goal_edges_file"] = str(goal_file)
+    else:
+        servo["goal_pose"] = _pose_deg(goal)
+    servo["feature_space"] = config.feature_space
+    nodes["recorder"].update(
+        output_dir=str(bag),
+        topics=par4_topics(),  # subscribe before the other nodes start: the bag holds the run from frame 0
+        custom_data="goal=" + " ".join(f"{v:.9g}" for v in _pose_deg(goal)),
+    )
     if config.view_port is not None:
         nodes["view"] = {"port": config.view_port}
-    if config.mode == "lockstep":  # the simulator's /clock: every stamp and log time on one clock
-        for name in ("vision", "servo", "recorder", "view"):
-            if name in nodes:
-                nodes[name]["use_sim_time"] = True
+        if config.mode == "lockstep":  # the simulator's /clock, as the files give the other nodes
+            nodes["view"]["use_sim_time"] = True
     if config.mode == "realtime" and config.rt_priority:
         for name in ("sim", "vision", "servo"):
             nodes[name][REALTIME_PRIORITY] = config.rt_priority

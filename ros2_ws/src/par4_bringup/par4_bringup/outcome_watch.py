@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from par4_servo.status import ServoState
+
 __all__ = ["REACHED", "OutcomeWatch"]
 
 REACHED = ("converged", "settled")  # outcomes with the goal reached (`par4 demo` exit code 0)
@@ -16,8 +18,8 @@ class OutcomeWatch:
     ``stop_at_goal`` False: converged and settled do not end the run.
     """
 
-    FINAL = {2: "converged", 5: "settled", 6: "stalled"}  # ServoStatus.STATE_* -> outcome
-    HELD = (3, 4)  # STATE_HOLDING, STATE_FAULT
+    FINAL = {ServoState.CONVERGED: "converged", ServoState.SETTLED: "settled", ServoState.STALLED: "stalled"}
+    HELD = (ServoState.HOLDING, ServoState.FAULT)
 
     def __init__(self, settle: float, hold_limit: float, stop_at_goal: bool = True) -> None:
         self.settle, self.hold_limit, self.stop_at_goal = settle, hold_limit, stop_at_goal
@@ -30,9 +32,9 @@ class OutcomeWatch:
     def update(self, t: float, state: int, reason: str) -> tuple[str, str] | None:
         if state != self._state:
             self._state, self._since = state, t
-        if state == 2 and self.converged_at is None:
+        if state == ServoState.CONVERGED and self.converged_at is None:
             self.converged_at = t
-        if state == 5 and self.settled_at is None:
+        if state == ServoState.SETTLED and self.settled_at is None:
             self.settled_at = t
         held = t - self._since
         if self.result is None:
@@ -40,7 +42,7 @@ class OutcomeWatch:
             if outcome is not None and held >= self.settle and (self.stop_at_goal or outcome == "stalled"):
                 self.result = (outcome, reason)
             elif state in self.HELD and held > self.hold_limit:
-                what = "fault" if state == 4 else "holding"
+                what = "fault" if state == ServoState.FAULT else "holding"
                 self.result = ("held", f"servo {what} for {held:.2f} s (limit {self.hold_limit:g} s): {reason}")
         return self.result
 

@@ -9,7 +9,7 @@ Layout (XCDR1, little-endian, aligned from the end of the 4-byte encapsulation h
 :mod:`par4_runtime.image_cdr`): ``header`` (stamp int32 + uint32, frame_id string), ``edges``
 (uint32 count, then per edge: ``leg`` uint8, ``edge`` uint8, ``normal_pixel`` and
 ``normal_camera`` float64[3] and ``residual`` float64 on an 8-byte boundary, ``num_samples``
-uint32, ``valid`` bool).
+uint32, ``valid`` bool, ``status`` uint8).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ __all__ = ["encode_leg_edges"]
 
 _LEGS = (1, 1, 2, 2, 3, 3, 4, 4)
 _EDGE_NUMBERS = (1, 2, 1, 2, 1, 2, 1, 2)
-_ROW = struct.Struct("<7dI?")  # normal_pixel, normal_camera, residual, num_samples, valid
+_ROW = struct.Struct("<7dI?B")  # normal_pixel, normal_camera, residual, num_samples, valid, status
 
 
 def _template(frame_id: str) -> tuple[bytearray, tuple[int, ...]]:
@@ -59,8 +59,10 @@ def encode_leg_edges(
     residual: Sequence[float],
     num_samples: Sequence[int],
     valid: Sequence[bool],
+    status: Sequence[int] = (0,) * 8,
 ) -> bytes:
-    """A CDR LegEdges: 8 edges leg-major ((1,1), (1,2), ..., (4,2)); normals (8, 3) float64."""
+    """A CDR LegEdges: 8 edges leg-major ((1,1), (1,2), ..., (4,2)); normals (8, 3) float64; status:
+    the LegEdge.STATUS_* code of each edge."""
     if frame_id not in _TEMPLATES:
         _TEMPLATES[frame_id] = _template(frame_id)
     template, rows = _TEMPLATES[frame_id]
@@ -68,5 +70,5 @@ def encode_leg_edges(
     struct.pack_into("<iI", buf, 4, sec, nanosec)
     npx, ncm = normal_pixel.tolist(), normal_camera.tolist()
     for k, at in enumerate(rows):
-        _ROW.pack_into(buf, at, *npx[k], *ncm[k], residual[k], num_samples[k], valid[k])
+        _ROW.pack_into(buf, at, *npx[k], *ncm[k], residual[k], num_samples[k], valid[k], status[k])
     return bytes(buf)

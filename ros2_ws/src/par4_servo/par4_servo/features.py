@@ -162,23 +162,25 @@ def leg_geometry(params: Par4Params, q: np.ndarray, n_c: np.ndarray, valid: np.n
     evaluated (degenerate directions).
     """
     both = valid[:, 0] & valid[:, 1]
-    b0, _, _, b3 = both.tolist()
-    if not (b0 and b3):
-        missing = [str(i + 1) for i, b in ((0, b0), (3, b3)) if not b]
+    legs_measured = both.tolist()
+    if not (legs_measured[0] and legs_measured[3]):
+        missing = [str(i + 1) for i in (0, 3) if not legs_measured[i]]
         return None, Reason.NACELLE_UNMEASURED, f"leg {', '.join(missing)} lost"
     arms = arm_terms(params, q) if arms is None else arms
-    legs = measured_legs(params, arms, n_c, both)
-    if not math.isfinite(float(legs.u_c[both].sum())):
+    legs = measured_legs(params, arms, n_c, None if all(legs_measured) else both)
+    u_c, x_e = legs.u_c, legs.x_e
+    finite_u = math.isfinite(float(u_c.sum()))
+    if not finite_u and not np.isfinite(u_c[both]).all():
         return None, Reason.MODEL_ERROR, "leg direction from parallel edges"
-    x_e = legs.x_e
-    if not math.isfinite(float(x_e.sum())):
+    ex, ey, _ = x_e.tolist()
+    if not (math.isfinite(ex) and math.isfinite(ey)):
         return None, Reason.MODEL_ERROR, "x_e: C1 and C4 coincide"
-    if not math.isfinite(float(legs.u_c.sum())):
+    if not finite_u:
         return None, Reason.MODEL_ERROR, "leg direction implied by the nacelle"
     C4 = legs.C4
-    X_meas = np.array([C4[0], C4[1], C4[2], math.atan2(x_e[1], x_e[0])])
-    geom = LegGeometry(q, legs.u_c, legs.u_b, arms.A_c, x_e, C4, legs.C1, X_meas, arms.y_b, legs.measured,
-                       float(legs.closure.max()))
+    X_meas = np.array([C4[0], C4[1], C4[2], math.atan2(ey, ex)])
+    geom = LegGeometry(q, u_c, legs.u_b, arms.A_c, x_e, C4, legs.C1, X_meas, arms.y_b, legs.measured,
+                       legs.worst_closure)
     return geom, Reason.NONE, ""
 
 

@@ -117,6 +117,7 @@ def status_msg(out: ServoOutput, stamp, feature_space: str, compute_time: float)
     msg.header.frame_id = names.BASE_FRAME
     msg.state = int(out.state)
     msg.reason = out.reason
+    msg.reasons = [int(r) for r in out.reasons]
     msg.feature_space = feature_space
     msg.edge_error_sq = [float(v) for v in out.edge_error_sq]
     msg.edge_used = [bool(v) for v in out.used.reshape(8)]

@@ -105,9 +105,12 @@ def test_adaptive_gain_is_vispa_formula():
     assert adaptive_gain(0.3, 2.0, 2.0, 5.0) == 2.0
 
 
-def test_state_values_match_the_message():
+def test_state_and_reason_values_match_the_message():
     for s in ServoState:
         assert getattr(ServoStatus, f"STATE_{s.name}") == s.value
+    for r in Reason:
+        assert getattr(ServoStatus, f"REASON_{r.name}") == r.value
+    assert {k for k in dir(ServoStatus) if k.startswith("REASON_")} == {f"REASON_{r.name}" for r in Reason}
     assert set(REASON_TEXT) == set(Reason)
     assert all(REASON_TEXT[r] for r in Reason if r != Reason.NONE)
 

@@ -16,7 +16,7 @@ from par4_interfaces.msg import LegEdge, LegEdges
 from par4_runtime.edges_cdr import encode_leg_edges
 from par4_runtime.image_cdr import decode_image
 
-from .edges import EdgeSet
+from .edges import EdgeSet, EdgeStatus
 
 __all__ = [
     "SUPPORTED_ENCODINGS",
@@ -116,10 +116,10 @@ _LEGS = (1, 1, 2, 2, 3, 3, 4, 4)
 _EDGE_NUMBERS = (1, 2, 1, 2, 1, 2, 1, 2)
 
 
-def _sanitised(edges: EdgeSet) -> tuple[np.ndarray, np.ndarray, list[float], list[int], list[bool]]:
-    """(normal_pixel, normal_camera (8, 3) float64, residual, num_samples, valid) as published: an
-    edge whose normals or residual are not finite is invalid (as EdgeSet.sanitised), invalid
-    normals are zero, a non-finite residual is 0."""
+def _sanitised(edges: EdgeSet) -> tuple[np.ndarray, np.ndarray, list[float], list[int], list[bool], list[int]]:
+    """(normal_pixel, normal_camera (8, 3) float64, residual, num_samples, valid, status) as published:
+    an edge whose normals or residual are not finite is invalid with status BAD_IMAGE (as
+    EdgeSet.sanitised), invalid normals are zero, a non-finite residual is 0."""
     npx = np.asarray(edges.normal_pixel, dtype=np.float64).reshape(8, 3)
     ncm = np.asarray(edges.normal_camera, dtype=np.float64).reshape(8, 3)
     res = np.asarray(edges.residual, dtype=np.float64).reshape(8)
@@ -130,7 +130,9 @@ def _sanitised(edges: EdgeSet) -> tuple[np.ndarray, np.ndarray, list[float], lis
     ncm = np.where(zero, 0.0, ncm)
     r = np.where(fin[:, 6], res, 0.0).tolist()
     ns = np.maximum(np.asarray(edges.num_samples, dtype=np.int64).reshape(8), 0).tolist()
-    return npx, ncm, r, ns, valid.tolist()
+    claimed = np.asarray(edges.valid, dtype=bool).reshape(8)
+    status = np.where(claimed & ~valid, int(EdgeStatus.BAD_IMAGE), np.asarray(edges.status).reshape(8))
+    return npx, ncm, r, ns, valid.tolist(), status.tolist()
 
 
 def edges_to_msg(edges: EdgeSet, header) -> LegEdges:
@@ -139,7 +141,7 @@ def edges_to_msg(edges: EdgeSet, header) -> LegEdges:
     An edge whose normals or residual are not finite is published invalid (as EdgeSet.sanitised);
     the normals are handed to the message as float64 rows (no per-element conversion).
     """
-    npx, ncm, r, ns, ok = _sanitised(edges)
+    npx, ncm, r, ns, ok, status = _sanitised(edges)
     return LegEdges(
         header=header,
         edges=[
@@ -151,6 +153,7 @@ def edges_to_msg(edges: EdgeSet, header) -> LegEdges:
                 residual=r[k],
                 num_samples=ns[k],
                 valid=ok[k],
+                status=status[k],
             )
             for k in range(8)
         ],
@@ -160,8 +163,9 @@ def edges_to_msg(edges: EdgeSet, header) -> LegEdges:
 def edges_to_cdr(edges: EdgeSet, header) -> bytes:
     """The CDR bytes of ``edges_to_msg(edges, header)`` (:mod:`par4_runtime.edges_cdr`), for
     ``Publisher.publish``: the same message at a fifth of the cost."""
-    npx, ncm, r, ns, ok = _sanitised(edges)
-    return encode_leg_edges(int(header.stamp.sec), int(header.stamp.nanosec), header.frame_id, npx, ncm, r, ns, ok)
+    npx, ncm, r, ns, ok, status = _sanitised(edges)
+    return encode_leg_edges(int(header.stamp.sec), int(header.stamp.nanosec), header.frame_id, npx, ncm, r, ns, ok,
+                            status)
 
 
 def bgr8_msg(image: np.ndarray, header) -> Image:

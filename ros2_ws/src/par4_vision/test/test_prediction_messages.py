@@ -11,6 +11,7 @@ from std_msgs.msg import Header
 
 from par4_description.geometry import FGMNotConvergedError, igm
 from par4_description.lines import model_edges
+from par4_interfaces.msg import LegEdge
 from par4_vision.config import TrackerConfig
 from par4_vision.edges import EdgeSet, EdgeStatus
 from par4_vision.messages import camera_from_msg, distortion_from_msg, edges_to_msg, image_from_msg
@@ -118,6 +119,13 @@ def test_edges_message_never_carries_a_nan():
     vals = np.array([[*x.normal_pixel, *x.normal_camera, x.residual] for x in msg.edges])
     assert np.all(np.isfinite(vals))
     assert not msg.edges[0].valid and list(msg.edges[2].normal_pixel) == [0.0, 0.0, 0.0]
+    assert msg.edges[0].status == LegEdge.STATUS_BAD_IMAGE  # claimed valid, not finite: refused with a code
+
+
+def test_edge_status_values_match_the_message():
+    for s in EdgeStatus:
+        assert getattr(LegEdge, f"STATUS_{s.name}") == s.value
+    assert {k for k in dir(LegEdge) if k.startswith("STATUS_")} == {f"STATUS_{s.name}" for s in EdgeStatus}
 
 
 def test_pose_predictor_equals_predict_from_pose_and_reuses_a_repeated_q(params):
@@ -151,11 +159,13 @@ def test_edges_message_fields_and_serialisation():
     e.residual[1, 1] = 0.25
     e.num_samples[1, 1] = 40
     e.num_samples[0, 0] = -1  # never negative on the wire
+    e.status[0, 1] = int(EdgeStatus.NOT_FOUND)
     msg = deserialize_message(serialize_message(edges_to_msg(e, Header(frame_id="cam"))), LegEdges)
     got = [(x.leg, x.edge, x.valid, x.num_samples) for x in msg.edges]
     assert got[:4] == [(1, 1, False, 0), (1, 2, False, 0), (2, 1, False, 0), (2, 2, True, 40)]
     assert list(msg.edges[3].normal_pixel) == [0.6, 0.8, -3.0] and msg.edges[3].residual == 0.25
     assert list(msg.edges[3].normal_camera) == [0.0, 0.6, 0.8]
+    assert [x.status for x in msg.edges[:4]] == [LegEdge.STATUS_OK, LegEdge.STATUS_NOT_FOUND, 0, 0]
 
 
 @pytest.mark.parametrize("frame_id", ["par4_camera", "", "cam"])
@@ -175,6 +185,7 @@ def test_edges_cdr_is_rclpys_serialisation_of_the_message(frame_id):
         e.residual = rng.uniform(0, 1, size=(4, 2))
         e.num_samples = rng.integers(0, 65, size=(4, 2))
         e.valid = rng.uniform(size=(4, 2)) < 0.7
+        e.status = np.where(e.valid, 0, rng.integers(1, 11, size=(4, 2)))
         if trial % 3 == 0:
             e.normal_camera[1, 0, 2] = np.nan  # published invalid, zeros
             e.residual[2, 1] = np.inf
@@ -183,3 +194,5 @@ def test_edges_cdr_is_rclpys_serialisation_of_the_message(frame_id):
         assert data == serialize_message(edges_to_msg(e, header))
         back = deserialize_message(data, LegEdges)
         assert back.header.frame_id == frame_id and len(back.edges) == 8
+        sane = e.sanitised()  # an edge claimed valid with a NaN: BAD_IMAGE
+        assert [x.status for x in back.edges] == sane.status.reshape(8).tolist()
