@@ -50,8 +50,8 @@ class MeasuredLegs(NamedTuple):
     u_c, u_b (4, 3): leg directions in F_c, F_b (for a leg not ``measured``, the direction its ball
     joint implies given the measured nacelle); x_e (3,), C4 (3,), C1 (3,) in F_b (seed eqs. 19-22);
     measured (4,) bool: u_i from the leg's two edges; closure (4,) [m]: |A_i1 B_i1(q, nacelle) - L_i u_i|
-    for a measured leg, ||A_i1 B_i1| - L_i| otherwise (seed eq. 6). NaN x_e: C1 and C4 coincide;
-    non-finite u: parallel edges.
+    for a measured leg, ||A_i1 B_i1| - L_i| otherwise (seed eq. 6), worst_closure its largest (NaN
+    when one is). NaN x_e: C1 and C4 coincide; non-finite u: parallel edges.
     """
 
     u_c: np.ndarray
@@ -61,8 +61,11 @@ class MeasuredLegs(NamedTuple):
     C1: np.ndarray
     measured: np.ndarray
     closure: np.ndarray
+    worst_closure: float
 
 
+_ALL_MEASURED = np.ones(4, dtype=bool)
+_ALL_MEASURED.flags.writeable = False
 @functools.lru_cache(maxsize=16)
 def _constants(params: Par4Params) -> tuple:
     """Per-parameters constants: arm basis (4, 2, 9) with [cos q_i, sin q_i] @ basis[i] =
@@ -94,7 +97,7 @@ def measured_legs(params: Par4Params, arms: ArmTerms, n_c: np.ndarray, measured:
     """Leg geometry from the arms at q and the camera edge normals n_c (4, 2, 3) (seed eqs. 6, 19-22).
 
     u_i = -(n^1 x n^2) / |n^1 x n^2| (the labels of seed eq. 3) for the legs ``measured`` (4,) bool
-    (None: all; legs 1 and 4 must be, they give the nacelle); C_k = P_i + l_i x_pi + L_i u_i - b_i
+    (None: all four; legs 1 and 4 must be, they give the nacelle); C_k = P_i + l_i x_pi + L_i u_i - b_i
     (k = 1 from leg 1, k = 4 from leg 4), x_e = (C1 - C4) x z_e / |...|; the ball joint of leg i at
     the measured nacelle, C4 + eps_i h y_e + b_i, closes the chain with the residual
     |C4 + eps_i h y_e - (P_i + l_i x_pi + L_i u_i - b_i)| (the parallelogram offsets cancel).
@@ -102,7 +105,7 @@ def measured_legs(params: Par4Params, arms: ArmTerms, n_c: np.ndarray, measured:
     """
     _, _, fore, P_minus_b, eps_h = _constants(params)
     cRb = params.camera.cRb
-    all_legs = measured is None or bool(measured.all())
+    all_legs = measured is None
     n = n_c if all_legs else np.where(measured[:, None, None], n_c, _SAFE_PAIR)
     m = (skew_of(n[:, 1]) @ n[:, 0, :, None])[..., 0]  # n^2 x n^1 = -(n^1 x n^2), exactly
     u_c = m / np.sqrt((m * m) @ _ONES3)[:, None]
@@ -119,7 +122,7 @@ def measured_legs(params: Par4Params, arms: ArmTerms, n_c: np.ndarray, measured:
         for i, ((bx, by, bz), eh) in enumerate(zip(B, eps_h, strict=True)):
             rx, ry, rz = c4x - eh * ey - bx, c4y + eh * ex - by, c4z - bz
             closure[i] = math.sqrt(rx * rx + ry * ry + rz * rz)
-        ok = np.ones(4, dtype=bool)
+        ok = _ALL_MEASURED
     else:
         ok = np.asarray(measured, dtype=bool)
         L = fore[:, 0].tolist()
@@ -135,5 +138,7 @@ def measured_legs(params: Par4Params, arms: ArmTerms, n_c: np.ndarray, measured:
                 implied[i] = (dx / length, dy / length, dz / length) if length > 0.0 else (math.nan,) * 3
         u_b = implied
         u_c = u_b @ cRb.T
+    c0, c1, c2, c3 = closure
+    worst = max(c0, c1, c2, c3) if c0 == c0 and c1 == c1 and c2 == c2 and c3 == c3 else math.nan  # NaN: c != c
     return MeasuredLegs(u_c, u_b, np.array([ex, ey, 0.0]), np.array([c4x, c4y, c4z]), np.array([c1x, c1y, c1z]),
-                        ok, np.array(closure))
+                        ok, np.array(closure), worst)
