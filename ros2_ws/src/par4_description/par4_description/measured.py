@@ -49,7 +49,7 @@ class MeasuredLegs(NamedTuple):
 
     u_c, u_b (4, 3): leg directions in F_c, F_b (for a leg not ``measured``, the direction its ball
     joint implies given the measured nacelle); x_e (3,), C4 (3,), C1 (3,) in F_b (seed eqs. 19-22);
-    measured (4,) bool: u_i from the leg's two edges; closure (4,) [m]: |A_i1 B_i1(q, nacelle) - L_i u_i|
+    measured (4,) bool: u_i from the leg's two edges; closure (4 floats) [m]: |A_i1 B_i1(q, nacelle) - L_i u_i|
     for a measured leg, ||A_i1 B_i1| - L_i| otherwise (seed eq. 6), worst_closure its largest (NaN
     when one is). NaN x_e: C1 and C4 coincide; non-finite u: parallel edges.
     """
@@ -60,7 +60,7 @@ class MeasuredLegs(NamedTuple):
     C4: np.ndarray
     C1: np.ndarray
     measured: np.ndarray
-    closure: np.ndarray
+    closure: tuple[float, float, float, float]
     worst_closure: float
 
 
@@ -111,8 +111,9 @@ def measured_legs(params: Par4Params, arms: ArmTerms, n_c: np.ndarray, measured:
     u_c = m / np.sqrt((m * m) @ _ONES3)[:, None]
     u_b = u_c @ cRb
     base = P_minus_b + arms.l_x_b  # P_i + l_i x_pi - b_i
-    B = (base + fore * u_b).tolist()  # C1 row 0, C4 row 3 when the legs close
-    c1x, c1y, c1z = B[0]
+    B_arr = base + fore * u_b  # C1 row 0, C4 row 3 when the legs close
+    B = B_arr.tolist()
+    c1x, c1y, _ = B[0]
     c4x, c4y, c4z = B[3]
     d0, d1 = c1x - c4x, c1y - c4y
     h = math.sqrt(d1 * d1 + d0 * d0)
@@ -134,11 +135,13 @@ def measured_legs(params: Par4Params, arms: ArmTerms, n_c: np.ndarray, measured:
             else:  # A_i1 B_i1 the joints and the measured nacelle imply: only its length is checked
                 dx, dy, dz = c4x - eh * ey - px, c4y + eh * ex - py, c4z - pz
                 length = math.sqrt(dx * dx + dy * dy + dz * dz)
-                closure[i] = abs(length - L[i])
-                implied[i] = (dx / length, dy / length, dz / length) if length > 0.0 else (math.nan,) * 3
+                if length > 0.0:
+                    closure[i] = abs(length - L[i])
+                    implied[i] = (dx / length, dy / length, dz / length)
+                else:
+                    closure[i], implied[i] = math.nan, (math.nan,) * 3
         u_b = implied
         u_c = u_b @ cRb.T
     c0, c1, c2, c3 = closure
     worst = max(c0, c1, c2, c3) if c0 == c0 and c1 == c1 and c2 == c2 and c3 == c3 else math.nan  # NaN: c != c
-    return MeasuredLegs(u_c, u_b, np.array([ex, ey, 0.0]), np.array([c4x, c4y, c4z]), np.array([c1x, c1y, c1z]),
-                        ok, np.array(closure), worst)
+    return MeasuredLegs(u_c, u_b, np.array([ex, ey, 0.0]), B_arr[3], B_arr[0], ok, tuple(closure), worst)

@@ -30,8 +30,8 @@ from par4_description.geometry import UnreachablePoseError, arm_ends, igm, in_wo
 from par4_description.hardware_limits import bound_problem
 from par4_description.params import Par4Params, ParamError
 
-__all__ = ["axis_points_camera", "edges_off_side", "edges_age", "goal_pose_problem", "goal_joints_problem",
-           "EDGE_CLOCKS", "SAFETY_BOUNDED", "check_hardware_bounds"]
+__all__ = ["axis_points_camera", "edges_off_side", "off_side_pairs", "edges_age", "goal_pose_problem",
+           "goal_joints_problem", "EDGE_CLOCKS", "SAFETY_BOUNDED", "check_hardware_bounds"]
 
 EDGE_CLOCKS = ("joints", "ros")
 # servo parameters bounded by the robot file's hardware_limits (par4_description.hardware_limits)
@@ -52,12 +52,21 @@ def edges_off_side(A_c: np.ndarray, n_c: np.ndarray, valid: np.ndarray, R: float
     [m]. See the module docstring for the relation (A . n = -R) and the tolerances (R / 2 on the
     mean of a leg's two edges, R on a lone edge). A NaN makes the edge bad.
     """
-    d = (n_c * A_c[:, None, :]).sum(axis=-1) + R  # (4, 2): A . n^j + R, 0 on the model
-    both = valid[:, 0] & valid[:, 1]
-    pair_ok = np.abs(0.5 * (d[:, 0] + d[:, 1])) <= 0.5 * R
-    lone_ok = np.abs(d) <= R
-    ok = np.where(both[:, None], pair_ok[:, None], lone_ok)
-    return valid & ~ok
+    return np.array(off_side_pairs(A_c, n_c, valid.tolist(), R), dtype=bool)
+
+
+def off_side_pairs(A_c: np.ndarray, n_c: np.ndarray, valid: list, R: float) -> list[tuple[bool, bool]]:
+    """:func:`edges_off_side` as a list of 4 (edge 1, edge 2) pairs of bools, from ``valid`` as a list
+    (``valid.tolist()``): the form the control step tests without further numpy calls."""
+    d = ((n_c @ A_c[:, :, None])[..., 0] + R).tolist()  # (4, 2): A . n^j + R, 0 on the model
+    bad = []
+    for (d1, d2), (v1, v2) in zip(d, valid, strict=True):  # four legs: a loop over floats
+        if v1 and v2:
+            off = not abs(0.5 * (d1 + d2)) <= 0.5 * R
+            bad.append((off, off))
+        else:
+            bad.append((v1 and not abs(d1) <= R, v2 and not abs(d2) <= R))
+    return bad
 
 
 def edges_age(t_edges_ns: int, now_ns: int | None) -> float:

@@ -35,7 +35,7 @@ from par4_description.interaction import D_inv, skew
 from par4_description.measured import ArmTerms, arm_terms
 from par4_description.params import Par4Params
 
-from .checks import edges_off_side
+from .checks import off_side_pairs
 from .config import ServoConfig
 from .features import EdgeInput, LegGeometry, check_edges, check_joints, interaction, leg_geometry
 from .goal import Goal
@@ -178,18 +178,20 @@ class Controller:
         if qa is None:
             raise self._stop(ServoState.HOLDING, [reason], detail)
         arms = arm_terms(params, qa)
-        bad = edges_off_side(arms.A_c, edges.n_c, edges.valid, params.robot.leg_radius)
-        if not bad.any():
-            return _Measurement(edges, qa, arms, [], "")
-        which = ", ".join(f"leg {i + 1} edge {j + 1}" for i, j in np.argwhere(bad))
-        kept = EdgeInput(edges.n_c, edges.n_p, edges.valid & ~bad)
-        return _Measurement(kept, qa, arms, [Reason.EDGES_OFF_SIDE], f"off side: {which}")
+        valid_pairs = edges.valid.tolist()
+        bad = off_side_pairs(arms.A_c, edges.n_c, valid_pairs, params.robot.leg_radius)
+        if not any(b1 or b2 for b1, b2 in bad):
+            return _Measurement(edges, qa, arms, all(v1 and v2 for v1, v2 in valid_pairs), [], "")
+        which = ", ".join(f"leg {i + 1} edge {j + 1}" for i, (b1, b2) in enumerate(bad) for j, b in enumerate((b1, b2))
+                          if b)
+        kept = EdgeInput(edges.n_c, edges.n_p, edges.valid & ~np.array(bad, dtype=bool))
+        return _Measurement(kept, qa, arms, False, [Reason.EDGES_OFF_SIDE], f"off side: {which}")
 
     def _geometry(self, meas: _Measurement) -> LegGeometry:
         """:func:`leg_geometry` and its closure check; the accepted measurement is kept (goal capture)."""
         cfg = self.config
         edges = meas.edges
-        geom, reason, detail = leg_geometry(self.params, meas.q, edges.n_c, edges.valid, meas.arms)
+        geom, reason, detail = leg_geometry(self.params, meas.q, edges.n_c, edges.valid, meas.arms, meas.all_valid)
         if geom is None:
             raise self._stop(ServoState.HOLDING, [*meas.reasons, reason], _joined(meas.detail, detail))
         if not geom.closure_error <= cfg.max_closure_error:  # NaN refused too
@@ -219,8 +221,11 @@ class Controller:
         """L at the current, desired or mean features (ViSP's CURRENT / DESIRED / MEAN) and D_inv, over
         the edges used (measured and in the goal)."""
         params, edges = self.params, meas.edges
-        used = edges.valid & prep.valid
-        all_used = bool(used.all())
+        if prep.all_valid:
+            used, all_used = edges.valid, meas.all_valid
+        else:
+            used = edges.valid & prep.valid
+            all_used = bool(used.all())
         try:
             if prep.interaction == "desired":
                 return _Law(None, D_inv(params.robot, meas.q, geom.u_b, geom.x_e), used, all_used)
@@ -246,7 +251,8 @@ class Controller:
             Ns, es = N[used].reshape(-1, 4), e[used].reshape(-1)
         e_norm = math.sqrt(float(es @ es))
         if prep.pixel:
-            ec = (prep.minus_skew_c @ edges.n_c[..., None])[used].reshape(-1)
+            ec = prep.minus_skew_c @ edges.n_c[..., None]
+            ec = ec.reshape(24) if law.all_used else ec[used].reshape(-1)
             e_c_norm = math.sqrt(float(ec @ ec))
         else:
             e_c_norm = e_norm
@@ -330,11 +336,12 @@ class _Stop(Exception):  # noqa: N818 (a stage's refusal, not an error)
 
 class _Measurement(NamedTuple):
     """Stage "check": the accepted edges (off-side ones marked invalid), the joints q (4,), the arms at
-    q, and the reasons and detail so far."""
+    q, whether all 8 edges are valid, and the reasons and detail so far."""
 
     edges: EdgeInput
     q: np.ndarray
     arms: ArmTerms
+    all_valid: bool
     reasons: list
     detail: str
 
@@ -379,6 +386,7 @@ class _GoalTerms:
         space = config.feature_space
         self.space, self.pixel, self.interaction = space, space == "pixel", config.interaction
         self.valid = goal.edges.valid
+        self.all_valid = bool(self.valid.all())
         self.minus_skew = -skew(goal.s_star(space))
         self.minus_skew_c = -skew(goal.edges.n_c)
         self.L_star = goal.L_star(space)

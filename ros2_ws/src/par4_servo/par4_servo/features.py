@@ -69,35 +69,39 @@ def check_edges(
     if a_c.shape != (4, 2, 3) or a_p.shape != (4, 2, 3) or ok.shape != (4, 2):
         return None, Reason.MALFORMED_EDGES, f"shapes {a_c.shape}, {a_p.shape}, {ok.shape}"
     ok = ok.astype(bool)
-    # Any NaN or inf makes the sum non-finite (unit-scale normals cannot overflow).
-    if not math.isfinite(float(a_c.sum() + a_p.sum())):
-        return None, Reason.NON_FINITE_INPUT, "edge normals"
     # Per edge, the quadratic forms of z = (c_n, p_n): c.c, p.p, c.(K^T p), |K^T p|^2, in two matmuls;
     # |n|^2 - 1 = (|n| - 1)(|n| + 1) is compared with 2 tol (first order, exact enough for a tolerance),
-    # |c_n - K^T p / |K^T p||^2 = 2 - 2 c.(K^T p) / |K^T p| for unit c_n with tol^2.
+    # |c_n - K^T p / |K^T p||^2 = 2 - 2 c.(K^T p) / |K^T p| for unit c_n with tol^2. Any NaN or inf,
+    # valid edge or not, makes the sum of the c.c and p.p non-finite (unit-scale normals cannot overflow).
     z = np.concatenate((a_c, a_p), axis=-1).reshape(8, 6)
-    forms = ((z @ _edge_forms(params)).reshape(8, 4, 6) * z[:, None, :]) @ _ONES6
+    forms = (((z @ _edge_forms(params)).reshape(8, 4, 6) * z[:, None, :]) @ _ONES6).tolist()
+    used = ok.reshape(8).tolist()
     tu, ts2 = 2.0 * unit_tolerance, spaces_tolerance * spaces_tolerance
-    non_unit = disagree = -1
-    for k, ((cc, pp, cb, bb), used) in enumerate(zip(forms.tolist(), ok.reshape(8).tolist(), strict=True)):
-        if not used:
-            continue
-        if non_unit < 0 and not (abs(cc - 1.0) <= tu and abs(pp - 1.0) <= tu):
-            non_unit = k
-        if disagree < 0 and not (bb > 0.0 and 2.0 - 2.0 * cb / math.sqrt(bb) <= ts2):
-            disagree = k
-    if non_unit >= 0:
-        i, j = divmod(non_unit, 2)
-        cc, pp = forms[non_unit, 0], forms[non_unit, 1]
-        return None, Reason.NON_UNIT_NORMAL, (
-            f"leg {i + 1} edge {j + 1}: |c_n| = {math.sqrt(cc):.9g}, |p_n| = {math.sqrt(pp):.9g}"
-        )
-    if disagree >= 0:
-        i, j = divmod(disagree, 2)
-        _, _, cb, bb = forms[disagree].tolist()
-        gap = math.sqrt(max(2.0 - 2.0 * cb / math.sqrt(bb), 0.0)) if bb > 0.0 else math.inf
-        return None, Reason.SPACES_DISAGREE, f"leg {i + 1} edge {j + 1}: |c_n - K^T p_n / |K^T p_n|| = {gap:.3g}"
+    total, refused = 0.0, False
+    for (cc, pp, cb, bb), u in zip(forms, used, strict=True):  # NaN fails every comparison
+        total += cc + pp
+        if u and not (abs(cc - 1.0) <= tu and abs(pp - 1.0) <= tu and bb > 0.0
+                      and 2.0 - 2.0 * cb / math.sqrt(bb) <= ts2):
+            refused = True
+    if refused or not math.isfinite(total):
+        return (None, *_refusal(forms, used, tu, ts2, math.isfinite(total)))
     return EdgeInput(a_c, a_p, ok), Reason.NONE, ""
+
+
+def _refusal(forms: list, used: list, tu: float, ts2: float, finite: bool) -> tuple[Reason, str]:
+    """Why :func:`check_edges` refuses: NaN / inf anywhere, else the first edge (leg-major) with a
+    non-unit normal, else the first whose two spaces disagree."""
+    if not finite:
+        return Reason.NON_FINITE_INPUT, "edge normals"
+    for k, ((cc, pp, _, _), u) in enumerate(zip(forms, used, strict=True)):
+        if u and not (abs(cc - 1.0) <= tu and abs(pp - 1.0) <= tu):
+            return Reason.NON_UNIT_NORMAL, (
+                f"leg {k // 2 + 1} edge {k % 2 + 1}: |c_n| = {math.sqrt(cc):.9g}, |p_n| = {math.sqrt(pp):.9g}")
+    k = next(k for k, ((_, _, cb, bb), u) in enumerate(zip(forms, used, strict=True))
+             if u and not (bb > 0.0 and 2.0 - 2.0 * cb / math.sqrt(bb) <= ts2))
+    _, _, cb, bb = forms[k]
+    gap = math.sqrt(max(2.0 - 2.0 * cb / math.sqrt(bb), 0.0)) if bb > 0.0 else math.inf
+    return Reason.SPACES_DISAGREE, f"leg {k // 2 + 1} edge {k % 2 + 1}: |c_n - K^T p_n / |K^T p_n|| = {gap:.3g}"
 
 
 _ONES6 = np.ones(6)
@@ -134,9 +138,8 @@ class LegGeometry(NamedTuple):
 
     q (4,); u_c, u_b (4, 3) leg directions in F_c, F_b (measured, or implied for a leg with a lost
     edge, see ``measured``); A_c (4, 3) axis points A_i1 in F_c; x_e (3,), C4 (3,), C1 (3,) in F_b
-    (seed eqs. 19-22); X_meas (4,) = (C4, theta = atan2(x_e)); y_b (4, 3) the arms' y_pi in F_b;
-    measured (4,) bool: u_i from the two edges; closure_error [m]: max_i |A_i1 B_i1(q, X_meas) - L u_i|
-    (legs with a lost edge: ||A_i1 B_i1| - L|).
+    (seed eqs. 19-22); y_b (4, 3) the arms' y_pi in F_b; measured (4,) bool: u_i from the two edges;
+    closure_error [m]: max_i |A_i1 B_i1(q, X_meas) - L u_i| (legs with a lost edge: ||A_i1 B_i1| - L|).
     """
 
     q: np.ndarray
@@ -146,41 +149,43 @@ class LegGeometry(NamedTuple):
     x_e: np.ndarray
     C4: np.ndarray
     C1: np.ndarray
-    X_meas: np.ndarray
     y_b: np.ndarray
     measured: np.ndarray
     closure_error: float
 
+    @property
+    def X_meas(self) -> np.ndarray:
+        """(4,) the measured pose (C4, theta = atan2(x_e))."""
+        C4, x_e = self.C4, self.x_e
+        return np.array([C4[0], C4[1], C4[2], math.atan2(x_e[1], x_e[0])])
+
 
 def leg_geometry(params: Par4Params, q: np.ndarray, n_c: np.ndarray, valid: np.ndarray,
-                 arms: ArmTerms | None = None) -> tuple[LegGeometry | None, Reason, str]:
+                 arms: ArmTerms | None = None, all_valid: bool | None = None) -> tuple[LegGeometry | None, Reason, str]:
     """The leg geometry of a checked measurement: -> (LegGeometry or None, reason, detail).
 
     :func:`par4_description.measured.measured_legs` (seed eqs. 6, 19-22); ``arms``: its
-    :func:`~par4_description.measured.arm_terms` at q if the caller has them. None with
-    NACELLE_UNMEASURED when an edge of leg 1 or 4 is missing, MODEL_ERROR when the model cannot be
-    evaluated (degenerate directions).
+    :func:`~par4_description.measured.arm_terms` at q, ``all_valid``: valid.all(), if the caller has
+    them. None with NACELLE_UNMEASURED when an edge of leg 1 or 4 is missing, MODEL_ERROR when the
+    model cannot be evaluated (degenerate directions).
     """
-    both = valid[:, 0] & valid[:, 1]
-    legs_measured = both.tolist()
-    if not (legs_measured[0] and legs_measured[3]):
-        missing = [str(i + 1) for i in (0, 3) if not legs_measured[i]]
-        return None, Reason.NACELLE_UNMEASURED, f"leg {', '.join(missing)} lost"
     arms = arm_terms(params, q) if arms is None else arms
-    legs = measured_legs(params, arms, n_c, None if all(legs_measured) else both)
-    u_c, x_e = legs.u_c, legs.x_e
-    finite_u = math.isfinite(float(u_c.sum()))
-    if not finite_u and not np.isfinite(u_c[both]).all():
-        return None, Reason.MODEL_ERROR, "leg direction from parallel edges"
-    ex, ey, _ = x_e.tolist()
-    if not (math.isfinite(ex) and math.isfinite(ey)):
-        return None, Reason.MODEL_ERROR, "x_e: C1 and C4 coincide"
-    if not finite_u:
+    if valid.all() if all_valid is None else all_valid:
+        legs = measured_legs(params, arms, n_c)
+    else:
+        both = valid[:, 0] & valid[:, 1]
+        if not (both[0] and both[3]):
+            missing = [str(i + 1) for i in (0, 3) if not both[i]]
+            return None, Reason.NACELLE_UNMEASURED, f"leg {', '.join(missing)} lost"
+        legs = measured_legs(params, arms, n_c, both)
+    closure = legs.worst_closure
+    if closure != closure:  # NaN: a direction or x_e could not be evaluated
+        if not np.isfinite(legs.u_c[legs.measured]).all():
+            return None, Reason.MODEL_ERROR, "leg direction from parallel edges"
+        if not np.isfinite(legs.x_e).all():
+            return None, Reason.MODEL_ERROR, "x_e: C1 and C4 coincide"
         return None, Reason.MODEL_ERROR, "leg direction implied by the nacelle"
-    C4 = legs.C4
-    X_meas = np.array([C4[0], C4[1], C4[2], math.atan2(ey, ex)])
-    geom = LegGeometry(q, u_c, legs.u_b, arms.A_c, x_e, C4, legs.C1, X_meas, arms.y_b, legs.measured,
-                       legs.worst_closure)
+    geom = LegGeometry(q, legs.u_c, legs.u_b, arms.A_c, legs.x_e, legs.C4, legs.C1, arms.y_b, legs.measured, closure)
     return geom, Reason.NONE, ""
 
 
