@@ -201,7 +201,7 @@ class Controller:
         return geom
 
     def _goal_terms(self) -> _GoalTerms:
-        """The goal's constants for the configuration (cached per goal, configuration and parameters);
+        """The goal's constants for the configuration (cached per goal and configuration objects);
         IDLE without a goal, FAULT after an invalid one or without the L* the interaction needs."""
         goal, cfg = self.goal, self.config
         if goal is None:
