@@ -298,7 +298,8 @@ def load_run(bag: Bag, goal: Sequence[float] | None = None, params_file: str | N
     for key in ("desired_edges", "goal_edges"):
         if key in goal_msgs:
             msg, topic = goal_msgs[key]
-            run.goal_edges, run.goal_edges_stamp, run.goal_edges_source = _edges_array(msg), stamp_ns(msg.header.stamp), topic
+            run.goal_edges, run.goal_edges_stamp = _edges_array(msg), stamp_ns(msg.header.stamp)
+            run.goal_edges_source = topic
             break
     if image_raw:
         arr = np.asarray(image_raw, dtype=np.int64)
