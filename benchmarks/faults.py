@@ -10,7 +10,8 @@ parameter schema, random mutations of the parameter file into its loader; counte
 commands issued (non-zero qdot, or a refused-looking command accepted), exceptions other than the
 documented refusal.
 
-Part 2 (processes, realtime, camera 100 Hz, normal scheduling): sim, vision, servo (watchdog 50 ms)
+Part 2 (processes, realtime, camera ``--camera-rate`` (100 Hz), ``--rt-priority`` (normal scheduling)):
+sim, vision, servo (watchdog 50 ms)
 and the recorder on their own domain; once the robot moves, one fault; then:
 - watchdog latency: last edges message sent by the vision -> first zero command sent by the servo
   (vision killed), on the DDS source timestamps (the publishers' wall clock, not this process's);
@@ -212,9 +213,11 @@ def _stamp(s: Any) -> float:
     return stamp_ns(s.header.stamp) * 1e-9
 
 
-def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int = 0) -> dict[str, Any]:
+def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int = 0,
+              camera_rate: float = 100.0) -> dict[str, Any]:
     """One short realtime run with one fault; see the module docstring for what is measured."""
     from par4_bag.reader import open_bag
+    from par4_bringup.node_config import load_node_parameters
     from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
     from par4_runtime.ros_env import free_domain_id, ros_env
 
@@ -226,8 +229,9 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
     bag = logs / "bag"
     params = {
         "servo": {"goal_pose": GOAL, "watchdog_timeout": WATCHDOG},
-        "vision": {},
-        "sim": {"mode": "realtime", "camera_rate": 100.0},
+        # as `par4 demo --mode realtime` runs it: images too old to command with are skipped
+        "vision": {"max_image_age": load_node_parameters("realtime")["vision"]["max_image_age"]},
+        "sim": {"mode": "realtime", "camera_rate": camera_rate},
         "recorder": {"output_dir": str(bag), "include_regex": "^/(camera/image_raw|servo/status|joint_states)$",
                      "stats_period": 0.0},
     }
@@ -246,7 +250,8 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
             os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(rt))
     listener = Listener()
     group = ProcessGroup()
-    row: dict[str, Any] = {"run": name, "fault": fault, "target": target, "load": load, "rt_priority": rt}
+    row: dict[str, Any] = {"run": name, "fault": fault, "target": target, "load": load, "rt_priority": rt,
+                           "camera_rate_hz": camera_rate}
     try:
         for n in ("recorder", "servo", "vision", "sim"):
             group.add(node(n))
@@ -385,6 +390,7 @@ def main() -> None:
     ap.add_argument("--fuzz", type=int, default=300, help="inputs per kind (part 1)")
     ap.add_argument("--skip-runs", action="store_true", help="part 1 only")
     ap.add_argument("--only", default="", help="run only the part-2 runs whose name contains this")
+    ap.add_argument("--camera-rate", type=float, default=100.0, help="camera rate of the part-2 runs [Hz]")
     ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of sim, vision, servo (0: normal)")
     ap.add_argument("--recorder-kills", type=int, default=10, help="recorder SIGKILL tries under load (0: none)")
     ap.add_argument("--recorder-rt", type=int, default=0, help="the recorder's SCHED_FIFO priority in those tries")
@@ -403,7 +409,7 @@ def main() -> None:
             for name, fault, target, load in RUNS:
                 if args.only and args.only not in name:
                     continue
-                row = run_fault(name, fault, target, load, Path(tmp), args.rt_priority)
+                row = run_fault(name, fault, target, load, Path(tmp), args.rt_priority, args.camera_rate)
                 row["load_avg_after"] = list(os.getloadavg())
                 print(json.dumps(row), flush=True)
                 runs.append(row)

@@ -140,8 +140,12 @@ class ProcessGroup:
         return [n for n in self.nodes if not n.alive()]
 
     def stop(self, timeout: float = 5.0, order: Iterable[NodeProcess] | None = None) -> dict[str, int | None]:
+        """Stop the nodes of ``order`` in that order (default: the reverse of their start), then every
+        other node of the group: none is left running -> {name: exit code}."""
+        first = list(order) if order is not None else list(reversed(self.nodes))
+        rest = [n for n in reversed(self.nodes) if all(n is not m for m in first)]
         codes = {}
-        for node in order if order is not None else reversed(self.nodes):
+        for node in first + rest:
             codes[node.name] = node.stop(timeout)
         return codes
 
