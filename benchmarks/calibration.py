@@ -44,11 +44,12 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from robustness import joint_space, pose_error  # noqa: E402  (the same measures as the robustness benchmark)
+
 from par4_bringup.calibration_collect import candidate_configurations, collect_in_process, select_configurations  # noqa: E402
 from par4_bringup.doctor import machine_info  # noqa: E402
 from par4_bringup.pipeline import PipelineConfig, model_goal, run_pipeline  # noqa: E402
 from par4_description import calibration as cal  # noqa: E402
-from par4_description.geometry import FGMNotConvergedError, fgm, igm, wrap_angle  # noqa: E402
 from par4_description.params import Par4Params, load_params  # noqa: E402
 from par4_description.world import draw_world  # noqa: E402
 
@@ -56,20 +57,6 @@ RESULTS = Path(__file__).resolve().parent / "results" / "calibration.json"
 TARGETS = {"residual_px_noise0": 0.05, "residual_px_sigma8": 0.1, "lengths_points_mm": 0.1,
            "camera_angle_deg": 0.01, "joint_offset_deg": 0.005, "servo_mm": 0.5, "servo_deg": 0.05,
            "joint_space_mm": 0.5, "solve_s": 60.0}
-
-
-def pose_error(X: np.ndarray, goal: np.ndarray) -> tuple[float, float]:
-    return float(np.linalg.norm(X[:3] - goal[:3]) * 1e3), float(abs(math.degrees(wrap_angle(X[3] - goal[3]))))
-
-
-def joint_space(world: Par4Params, model: Par4Params, goal: np.ndarray) -> dict:
-    q_read = model.encoders_from_joints(igm(model.robot, goal))
-    try:
-        X = fgm(world.robot, world.joints_from_encoders(q_read), goal)
-    except FGMNotConvergedError as exc:
-        return {"outcome": f"failed: {exc}"}
-    mm, deg = pose_error(X, goal)
-    return {"outcome": "exact", "error_mm": mm, "error_deg": deg}
 
 
 def servo(world: Par4Params, model: Par4Params, goal: np.ndarray, duration: float) -> dict:
