@@ -80,13 +80,13 @@ class DemoConfig:
     quiet: bool = False
     domain_id: int | None = None
     # Realtime with normal scheduling (rt_priority 0): the recorder (nice 10) yields the CPU to sim,
-    # vision and servo on a small machine. Not with SCHED_FIFO, which puts the loop first anyway (at
-    # nice 10 the recorder then also yielded to the monitor and missed 60-90 messages of each loop
-    # topic at the start in 2 of 3 runs at 250 Hz), nor in lockstep, where the loop waits for itself.
+    # vision and servo on a small machine. Not with SCHED_FIFO, which puts the loop first anyway; a
+    # niced recorder would then also yield to the monitor and lose messages at the start. Not in
+    # lockstep either, where the loop waits for itself.
     recorder_niceness: int | None = None  # None: 10 in realtime with rt_priority 0, else 0
     # Realtime: sim, vision and servo put their processes at SCHED_FIFO with this priority once
-    # started (0: normal scheduling). On 2 cores the loop's latency was mostly waiting for a core
-    # behind the recorder and the monitor.
+    # started (0: normal scheduling), so that on 2 cores they do not wait for a core behind the
+    # recorder and the monitor.
     rt_priority: int = LOOP_RT_PRIORITY
     extra: dict[str, dict[str, object]] = field(default_factory=dict)  # node -> extra ROS parameters
     view_port: int | None = None  # serve the loop to Foxglove on this port (view_node); None: no view

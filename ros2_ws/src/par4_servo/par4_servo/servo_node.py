@@ -105,8 +105,8 @@ class ServoNode(Node):
         self.pub_cmd = self.create_publisher(Float64MultiArray, names.SERVO_COMMANDS, qos)
         self.pub_status = self.create_publisher(ServoStatus, names.SERVO_STATUS, qos)
         self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, qos_joints)
-        # every edges message is answered: room for a burst of frames after a host stall (~30 at 250 Hz
-        # after the 150 ms stalls measured here)
+        # every edges message is answered: room for the burst of frames after a host stall (a 150 ms
+        # stall is about 40 frames at 250 Hz)
         qos_edges = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=64)
         self.create_subscription(LegEdges, names.LEG_EDGES, self._on_edges, qos_edges)
         self.create_subscription(LegEdges, names.SERVO_GOAL_EDGES, self._on_goal_edges, qos)

@@ -56,7 +56,8 @@ from par4_sim.simulation import Lockstep, SimConfig, SimStatus, Simulation
 
 CATCH_UP_LIMIT = 0.5
 """[s] Realtime: how far behind its schedule the sim still produces every due frame (a camera's
-frame buffer); events due longer ago are skipped. Host stalls of 10-150 ms were measured here."""
+frame buffer); events due longer ago are skipped. Well above the 10-150 ms host stalls of this
+project's virtual machines (benchmarks/host_stalls.py)."""
 
 _MARKER_TYPES = {CYLINDER: Marker.CYLINDER, CUBE: Marker.CUBE, ARROW: Marker.ARROW, TRIANGLE_LIST: Marker.TRIANGLE_LIST}
 
