@@ -280,6 +280,8 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
             group.add(node(target))
             row["resumed"] = wait_for(lambda: any(t > t_restart and np.abs(c).max() > 1e-3
                                                   for t, c in list(listener.commands)), timeout=60.0)
+            if not row["resumed"]:
+                row["log_tails"] = {p.name: p.log_text().splitlines()[-4:] for p in group.nodes if p.proc}
         time.sleep(0.5)
         with listener.lock:
             status, commands = list(listener.status), list(listener.commands)
