@@ -2,32 +2,18 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import socket
-import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 
 from par4_bringup.demo import DemoConfig, run_demo
 from par4_bringup.foxglove_view import TOPICS
-from par4_bringup.view_client import Client
+from par4_bringup.view_client import Client, annotation_lines, check_image
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
-VIEW_TEST = Path(__file__).resolve().parents[1] / "ros2_ws/src/par4_bringup/test/test_view.py"
-
-
-def _view_test_module():
-    spec = importlib.util.spec_from_file_location("par4_view_test", VIEW_TEST)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -35,7 +21,6 @@ def free_port() -> int:
 
 
 def test_demo_view_serves_the_run_to_a_client(tmp_path):
-    vt = _view_test_module()
     port = free_port()
     box: dict = {}
 
@@ -63,9 +48,9 @@ def test_demo_view_serves_the_run_to_a_client(tmp_path):
     print(f"view: {len(images)} images, {len(states)} states, {len(got.get(TOPICS['annotations'], []))} "
           f"annotations received for {frames} frames in {result.wall_time:.1f} s")
     assert len(images) >= 0.8 * frames and len(states) >= 0.8 * frames, (len(images), len(states), frames)
-    assert {vt.check_image(p) for _t, p in images[:5]} == {(640, 480)}
+    assert {check_image(p) for _t, p in images[:5]} == {(640, 480)}
     assert len(got[TOPICS["annotations"]]) >= 0.8 * frames
-    assert any(vt.annotation_lines(p) for _t, p in got[TOPICS["annotations"]][-5:])
+    assert any(annotation_lines(p) for _t, p in got[TOPICS["annotations"]][-5:])
     last = json.loads(states[-1][1])
     assert last["state"] in ("CONVERGED", "SERVOING", "HOLDING") and last["error_norm"] < 1e-2
     assert got.get(TOPICS["tf"]) and got.get(TOPICS["markers"])

@@ -9,6 +9,7 @@ import struct
 import threading
 import time
 
+import numpy as np
 from websockets.sync.client import connect
 
 
@@ -95,3 +96,25 @@ class Client:
         self._stop.set()
         self.thread.join(timeout=2)
         self.ws.close()
+
+
+def check_image(payload: bytes) -> tuple[int, int]:
+    """(width, height) of a foxglove.RawImage payload; ValueError unless mono8 with its pixels."""
+    f = protobuf_fields(payload)
+    width, height = (v if isinstance(v, int) else struct.unpack("<I", v)[0] for v in (f[2][0], f[3][0]))
+    if f[4][0] != b"mono8" or len(f[6][0]) != width * height:
+        raise ValueError(f"not a {width}x{height} mono8 image")
+    return width, height
+
+
+def annotation_lines(payload: bytes) -> list[np.ndarray]:
+    """The LineList point sets of a foxglove.ImageAnnotations payload, each (n, 2) pixels."""
+    out = []
+    for pa in protobuf_fields(payload).get(2, []):
+        fields = protobuf_fields(pa)
+        if fields[2][0] != 4:
+            raise ValueError(f"points annotation of type {fields[2][0]}, not LINE_LIST (4)")
+        pts = [protobuf_fields(p) for p in fields.get(3, [])]
+        # proto3 leaves out fields at their default: a coordinate 0.0 is absent
+        out.append(np.array([[struct.unpack("<d", p[k][0])[0] if k in p else 0.0 for k in (1, 2)] for p in pts]))
+    return out

@@ -17,31 +17,12 @@ from par4_bag import synthetic
 from par4_bag.reader import open_bag
 from par4_bringup.foxglove_view import TOPICS, LoopView
 from par4_bringup.view_bag import play
-from par4_bringup.view_client import Client, protobuf_fields
+from par4_bringup.view_client import Client, annotation_lines, check_image
 from par4_description import names
 from par4_runtime.processes import NodeProcess, find_executable, ros_args
 from par4_runtime.ros_env import ros_env
 
 LAYOUT = Path(__file__).resolve().parents[4] / "docs" / "foxglove" / "par4_layout.json"
-
-
-def check_image(payload: bytes) -> tuple[int, int]:
-    f = protobuf_fields(payload)
-    width, height = (v if isinstance(v, int) else struct.unpack("<I", v)[0] for v in (f[2][0], f[3][0]))
-    assert f[4][0] == b"mono8" and len(f[6][0]) == width * height
-    return width, height
-
-
-def annotation_lines(payload: bytes) -> list[np.ndarray]:
-    """The LineList point sets of an ImageAnnotations message, each (n, 2) pixels."""
-    out = []
-    for pa in protobuf_fields(payload).get(2, []):
-        fields = protobuf_fields(pa)
-        assert fields[2][0] == 4  # LINE_LIST
-        pts = [protobuf_fields(p) for p in fields.get(3, [])]
-        # proto3 leaves out fields at their default: a coordinate 0.0 is absent
-        out.append(np.array([[struct.unpack("<d", p[k][0])[0] if k in p else 0.0 for k in (1, 2)] for p in pts]))
-    return out
 
 
 def test_a_bag_is_served_and_decoded(tmp_path):
