@@ -14,19 +14,23 @@ _FLAGS = ("rim_refine",)
 class TrackerConfig:
     """Tracker settings (defaults tuned on the nominal 640 x 480 renders, legs ~9-13 px wide).
 
-    Moving edges: ``samples_per_edge`` sites per edge, evenly spread over the predicted extent
-    minus ``end_margin`` (fraction of the length) at each end; each site searches the edge within
+    Moving edges: up to ``samples_per_edge`` sites per edge, on the whole pixel rows (columns)
+    across the predicted extent minus ``end_margin`` (fraction of the length) at each end, faded
+    over one row at the ends (:func:`par4_vision.kernels.row_sites`); each site searches the edge within
     ``search_range`` px of its line, along the pixel row or column through it; the sub-pixel
     centroid spans ``window_inner`` px towards the leg and ``window_outer`` px away from it (whole
     pixels); the peak is weighted by a Gaussian of ``search_prior`` px around the line (nearest
     edge preferred). A site is kept when its contrast (grey levels) is at least
-    max(``min_contrast``, ``relative_contrast`` x the median contrast of its edge).
+    max(``min_contrast``, ``relative_contrast`` x the median contrast of its edge), its weight in
+    the fit rising from 0 there to 1 at 1.5 times it.
     Robust fit: the first weights from a line by consensus (the candidate through two sites with
     the most sites within ``consensus_tolerance`` px; ``consensus_trigger`` px: the robust scale
     about the search origin above which a fit started from the origin switches to the consensus,
     for :func:`par4_vision.linefit.fit_lines` callers), then ``irls_iterations`` Tukey iterations
     (enough for the fit to forget its start: the lines then vary smoothly with the image), scale
-    floor ``scale_floor`` px. An edge is
+    floor ``scale_floor`` px (noise-free, the scale is the floor: Tukey then rejects sites more
+    than 4.685 x it off the line, those that a part behind the leg pulls, whose share changes with
+    the pose; 0.07 px kept sites 0.37 px off, 0.02 px keeps 0.09 px). An edge is
     valid with at least ``min_samples`` kept sites and an RMS residual <= ``max_residual`` px; a
     leg is valid when both edges are and they enclose it: width within ``width_tolerance``
     (relative) of the expected one and direction within ``max_angle_error_deg``.
@@ -60,7 +64,7 @@ class TrackerConfig:
     irls_iterations: int = 5
     consensus_tolerance: float = 0.5  # [px]
     consensus_trigger: float = 0.3  # [px]
-    scale_floor: float = 0.07  # [px]
+    scale_floor: float = 0.02  # [px]
     min_samples: int = 16
     max_residual: float = 1.0  # [px]
     width_tolerance: float = 0.35  # [-]
