@@ -9,7 +9,9 @@ servo's outcome monitor, the demo's stopping rules) for at most ``--duration`` s
 and ``--wall-timeout`` s of wall time. A pair is *reached* when the servo ends converged or
 settled and the true pose is within the tolerance (0.1 mm / 0.01 deg noise-free, 0.5 mm / 0.05 deg
 with noise). Every other run gets flags and one class (:func:`classify`, the first flag in this
-order): goal not taught, off target (the servo said converged or settled but the pose is outside
+order): goal not taught (leg 1 or 4 not found in the goal image: x_e cannot be measured there, the
+goal is outside the domain; a goal without leg 2 or 3 is taught with the other legs), off target
+(the servo said converged or settled but the pose is outside
 the tolerance), wrong lock (refused as inconsistent with the joints, or a final edge more than 1 px
 from the true one), lost legs, joint limit, singularity, stall, left the workspace (at some frame),
 held, timeout.
@@ -234,7 +236,9 @@ def summarise(rows: list[dict[str, Any]], noise: float) -> dict[str, Any]:
     # The servo's word against the truth: reached-said (converged / settled) vs within the tolerance.
     said = [r for r in rows if r["outcome"] in ("converged", "settled")]
     within = sum(1 for r in rows if r.get("within_tolerance"))
+    taught = n - classes.get("goal not taught", 0)  # goals the servo can be given (legs 1 and 4 seen)
     return {"pairs": n, "reached": reached, "share": reached / n if n else 0.0, "tolerance": tolerance(noise),
+            "taught": taught, "share_of_taught": reached / taught if taught else 0.0,
             "within_tolerance": within, "within_share": within / n if n else 0.0,
             "classes": dict(classes), "servo_outcomes": dict(servo_said),
             "said_reached_but_outside": sum(1 for r in said if not r.get("within_tolerance")),
@@ -337,7 +341,8 @@ def main(argv: list[str] | None = None) -> int:
         tol = tolerance(noise)
         print(f"## Noise sigma {noise:g}: {summary['reached']}/{summary['pairs']} ({100 * summary['share']:.1f} %) "
               f"reached (the servo says converged or settled, the pose within {tol[0]:g} mm / {tol[1]:g} deg); "
-              f"pose within it: {summary['within_tolerance']} ({100 * summary['within_share']:.1f} %)\n")
+              f"pose within it: {summary['within_tolerance']} ({100 * summary['within_share']:.1f} %); "
+              f"of the {summary['taught']} goals taught: {100 * summary['share_of_taught']:.1f} %\n")
         print("| class | runs |\n|---|---|")
         for c in CLASSES:
             if summary["classes"].get(c):

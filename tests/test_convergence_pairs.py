@@ -2,7 +2,8 @@
 
 Pair A stopped 0.56 mm / 0.96 deg from the goal on edges the tracker found on other lines than
 at the goal, and was called "settled"; pair B held for 26 s after the vision locked on something
-other than a leg (closure error 30.5 mm). Both must reach the goal within 0.1 mm / 0.01 deg, and the
+other than a leg (closure error 30.5 mm); pair C's goal image does not show leg 2 (the goal was
+refused, now taught with the 6 edges found). Both must reach the goal within 0.1 mm / 0.01 deg, and the
 servo's word must match the truth: converged or settled exactly when the pose is within it.
 """
 
@@ -21,6 +22,8 @@ MODEL = load_params()
 PAIRS = {
     "A": ((-0.047, 0.014, -0.838, -29.737), (0.026, 0.098, -0.939, 7.729)),
     "B": ((0.109, -0.091, -0.778, -4.562), (-0.053, -0.104, -0.815, 16.924)),
+    # pair 170 of the benchmark: leg 2 is not found in the goal image, the goal is taught with 6 edges
+    "C": ((0.1007, 0.13, -0.8608, 13.805), (-0.1189, 0.1404, -0.8676, -1.476)),
 }
 _RUNS: dict[str, tuple] = {}
 
@@ -57,3 +60,15 @@ def test_the_pair_reaches_its_goal(name):
     run, pos_mm, th_deg = _run(name)
     assert run.outcome in REACHED, (run.outcome, run.reason, pos_mm, th_deg)
     assert pos_mm < 0.1 and th_deg < 0.01, (run.outcome, pos_mm, th_deg)
+
+
+def test_a_goal_without_leg_2_is_taught_with_the_other_legs():
+    goal = teach_goal(MODEL, MODEL, _pose(PAIRS["C"][1]))
+    assert goal.edges.valid.sum(axis=1).tolist() == [2, 0, 2, 2]
+    assert goal.L_camera is not None and np.isfinite(goal.L_camera[goal.edges.valid]).all()
+
+
+def test_a_goal_without_leg_1_is_refused_with_the_reason():
+    """Leg 1 seen end-on at the goal (pair 27 of the benchmark): x_e cannot be measured there."""
+    with pytest.raises(ValueError, match=r"leg 1 not found .*x_e needs legs 1 and 4"):
+        teach_goal(MODEL, MODEL, _pose((0.1266, 0.0844, -0.9262, -17.041)))

@@ -146,8 +146,8 @@ def teach_goal(params: Par4Params, goal: np.ndarray, noise: float, path: Path) -
     from par4_bringup.pipeline import taught_edges
     from par4_bringup.world_teach import write_goal_file
 
-    n_c, n_p, q = taught_edges(params, params, goal, noise)
-    return write_goal_file(path, n_c, n_p, q)
+    n_c, n_p, q, valid = taught_edges(params, params, goal, noise)
+    return write_goal_file(path, n_c, n_p, q, valid)
 
 
 def check_rate(config: DemoConfig, params: Par4Params, say) -> dict:

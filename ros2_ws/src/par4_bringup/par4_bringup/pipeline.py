@@ -36,13 +36,15 @@ from par4_servo.outcome import OutcomeMonitor
 from par4_sim.node_params import render_options, sim_config, sim_config_from
 from par4_sim.render import Renderer, RenderOptions
 from par4_sim.simulation import Lockstep, SimConfig, Simulation
+from par4_vision.edges import EdgeStatus
 from par4_vision.node_params import tracker_config
 from par4_vision.prediction import PosePredictor
 from par4_vision.tracker import Tracker
 
 from .outcome_watch import OutcomeWatch
 
-__all__ = ["PipelineConfig", "PipelineRun", "Pipeline", "taught_edges", "teach_goal", "model_goal", "run_pipeline"]
+__all__ = ["NACELLE_LEGS", "PipelineConfig", "PipelineRun", "Pipeline", "taught_edges", "teach_goal", "model_goal",
+           "run_pipeline"]
 
 TEACH_SEED = 12345  # noise seed of the first goal image (the demo's teach_goal uses the same)
 
@@ -124,39 +126,55 @@ def make_tracker(model: Par4Params, settings: Mapping[str, Any] | None = None) -
     return Tracker(cam.K, cam.width, cam.height, config, distortion=cam.D if cam.has_distortion else None)
 
 
+NACELLE_LEGS = (0, 3)  # legs 1 and 4: x_e is measured from them (seed eqs. 19-22), a goal needs both
+
+
 def taught_edges(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: float = 0.0,
-                 tracker: Mapping[str, Any] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 tracker: Mapping[str, Any] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Teach by showing in the world: the robot stands at ``X_goal`` in the world and the vision (on
     the model) finds the edges in the world's image. -> (n_c, n_p (4, 2, 3), q*: the joints as the
-    model reads the encoders there). The tracker's sub-pixel bias is then the same in s and s*.
+    model reads the encoders there, valid (4, 2)). The tracker's sub-pixel bias is then the same in
+    s and s*.
 
-    With image noise the normals of 16 images are averaged. Raises ValueError if an edge is not found.
+    A leg the vision does not find at the goal (seen end-on, out of the image) is left out of s*:
+    the servo works with the other legs' edges, but it needs legs 1 and 4 (x_e, seed eqs. 19-22).
+    With image noise the normals of 16 images are averaged (a leg is kept when it is found in every
+    one). Raises ValueError when leg 1 or 4 is not found.
     """
     X_goal = np.asarray(X_goal, dtype=float)
     sim = Simulation(world, X_goal, SimConfig())
-    q_meas = model.joints_from_encoders(sim.measured_q())  # as the nodes read the encoders
+    q_meas = model.joints_from_encoders(sim.measured_q())  # as the nodes read them
     prediction = PosePredictor(model).predict(q_meas)
     frames = 1 if noise == 0.0 else 16
     n_c = np.zeros((4, 2, 3))
+    valid = np.ones((4, 2), dtype=bool)
     for k in range(frames):
         image = Renderer(world, RenderOptions(noise_sigma=noise, seed=TEACH_SEED + k)).render(sim.q, sim.X).image
         trk = make_tracker(model, tracker)
         for _ in range(3):  # initialise, then track the same image to the tracker's fixed point
             edges = trk.track(image, prediction)
-        if not edges.valid.all():
-            raise ValueError(f"teach by showing: only {int(edges.valid.sum())} of 8 edges found in the goal image")
-        n_c += edges.normal_camera
-    n_c /= np.linalg.norm(n_c, axis=-1, keepdims=True)
-    n_p = CameraModel(model.camera).pixel_line_from_camera(n_c)  # the same lines, exactly
-    return n_c, n_p, q_meas
+        valid &= edges.valid
+        missing = [i + 1 for i in NACELLE_LEGS if not valid[i].all()]
+        if missing:
+            why = "; ".join(f"leg {i}: {EdgeStatus(int(edges.status[i - 1].max())).text}" for i in missing)
+            raise ValueError(f"teach by showing: leg {' and '.join(map(str, missing))} not found in the goal image "
+                             f"({why}); x_e needs legs 1 and 4 (seed eqs. 19-22)")
+        n_c += np.where(edges.valid[..., None], edges.normal_camera, 0.0)
+    n_c = np.where(valid[..., None], n_c, 0.0)
+    norm = np.linalg.norm(n_c, axis=-1, keepdims=True)
+    n_c = np.where(valid[..., None], n_c / np.where(norm > 0.0, norm, 1.0), 0.0)
+    n_p = np.where(valid[..., None], CameraModel(model.camera).pixel_line_from_camera(
+        np.where(valid[..., None], n_c, np.array([0.0, 0.0, 1.0]))), 0.0)  # the same lines, exactly
+    return n_c, n_p, q_meas, valid
 
 
 def teach_goal(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: float = 0.0,
                tracker: Mapping[str, Any] | None = None, unit_tolerance: float | None = None) -> Goal:
     """The servo's goal from :func:`taught_edges`."""
-    n_c, n_p, q = taught_edges(world, model, X_goal, noise, tracker)
+    n_c, n_p, q, valid = taught_edges(world, model, X_goal, noise, tracker)
     kw = {} if unit_tolerance is None else {"unit_tolerance": unit_tolerance}
-    return goal_from_edges(model, n_c, n_p, np.ones((4, 2), dtype=bool), q=q, source="taught in the world", **kw)
+    return goal_from_edges(model, n_c, n_p, valid, q=q, source="taught in the world", **kw)
 
 
 def model_goal(model: Par4Params, X_goal: np.ndarray) -> Goal:

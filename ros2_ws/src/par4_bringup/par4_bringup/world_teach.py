@@ -46,14 +46,17 @@ class TaughtGoal:
     captures: int
 
 
-def write_goal_file(path: Path, n_c: np.ndarray, n_p: np.ndarray, q: np.ndarray | None) -> Path:
-    """Write s* (4, 2, 3) in both spaces and q* as the LegEdges YAML ``goal_edges_file`` reads."""
+def write_goal_file(path: Path, n_c: np.ndarray, n_p: np.ndarray, q: np.ndarray | None,
+                    valid: np.ndarray | None = None) -> Path:
+    """Write s* (4, 2, 3) in both spaces, which edges are valid (None: all) and q* as the LegEdges
+    YAML ``goal_edges_file`` reads."""
+    ok = np.ones((4, 2), dtype=bool) if valid is None else np.asarray(valid, dtype=bool).reshape(4, 2)
     import yaml
 
     doc = {
         **({"joint_positions": [float(v) for v in q]} if q is not None else {}),
         "edges": [
-            {"leg": i + 1, "edge": j + 1, "valid": True,
+            {"leg": i + 1, "edge": j + 1, "valid": bool(ok[i, j]),
              "normal_pixel": [float(v) for v in n_p[i, j]],
              "normal_camera": [float(v) for v in n_c[i, j]]}
             for i in range(4) for j in range(2)
