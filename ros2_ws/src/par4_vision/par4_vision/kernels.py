@@ -99,9 +99,7 @@ _F_MHALF = np.float32(-0.5)
 _F_3HALF = np.float32(1.5)
 
 # State of a site (EdgeSet.sample_state; tracker.SampleState)
-_KEPT, _OUTSIDE, _NO_EDGE, _LOW_CONTRAST, _REJECTED, _UNUSED = 0, 1, 2, 3, 4, 5
-_FAR = -1.0e4  # where a site left unused is put: outside any image, so that it is never searched
-CONTRAST_RAMP = 1.5  # a site's fit weight reaches 1 at this multiple of the contrast threshold (finish_pass)
+_KEPT, _OUTSIDE, _NO_EDGE, _LOW_CONTRAST, _REJECTED = 0, 1, 2, 3, 4
 
 _ST_OK = int(EdgeStatus.OK)
 _ST_FEW = int(EdgeStatus.TOO_FEW_SAMPLES)
@@ -467,12 +465,10 @@ def _tls(x, y, t):
 
 @njit(**_JIT)
 def fit_edges(
-    points, mask, reference, has_ref, iterations, scale_floor, initial, has_init, use_cons, cons_above, cons_tol,
-    prior,
+    points, mask, reference, has_ref, iterations, scale_floor, initial, has_init, use_cons, cons_above, cons_tol
 ):
     """Robust TLS lines of E edges (linefit.fit_lines); reference, initial: (E, >=2), (E, 3), used
-    when has_ref / has_init; use_cons: consensus_above given (value cons_above); prior (E, M) weights
-    in [0, 1] multiplying Tukey's (the MAD scale and the counts ignore them).
+    when has_ref / has_init; use_cons: consensus_above given (value cons_above).
 
     -> lines (E, 3), inliers (E, M) bool, residual (E,), count (E,) int64, scale (E,).
     """
@@ -507,7 +503,7 @@ def fit_edges(
             x[m] = pe[m, 0] - ox
             y[m] = pe[m, 1] - oy
             inl[m] = me[m]
-            t[m] = prior[e, m] if me[m] else 0.0
+            t[m] = 1.0 if me[m] else 0.0
         med_first = -1.0
         if not has_init and not use_cons:
             n0, n1, off = _tls(x, y, t)
@@ -544,7 +540,7 @@ def fit_edges(
                 if ok:
                     n_in += 1
                     w = 1.0 - z * z
-                    t[m] = w * w * prior[e, m]
+                    t[m] = w * w
                 else:
                     t[m] = 0.0
             n0, n1, off = _tls(x, y, t)
@@ -579,24 +575,16 @@ def finish_pass(
     t_ends,
     from_origin,
     settings,
-    site_weight,
 ):
     """The rest of a moving-edges pass after the site search (moving_edges; also called on its own
     with the points undistorted, Tracker._moving_edges with lens distortion): contrast threshold,
     robust fit, new feet, sample states, rim level. pts (E, M, 2) and the search's outputs, ln (E, 3)
-    unit origin lines, feet (E, 2, 2), settings: :class:`FitSettings`, site_weight (E, M) in [0, 1]
-    (:func:`row_sites`) -> the outputs of moving_edges.
-
-    A site's weight in the fit rises linearly from 0 at the contrast threshold to 1 at
-    ``CONTRAST_RAMP`` times it: sites where a part behind the leg lowers the contrast are also
-    the ones whose edge is pulled by it, and one of them crossing a hard threshold as the pose
-    moves by a micrometre would turn the line by up to 1e-3 rad."""
+    unit origin lines, feet (E, 2, 2), settings: :class:`FitSettings` -> the outputs of moving_edges."""
     min_contrast, relative_contrast = settings.min_contrast, settings.relative_contrast
     min_rim = settings.min_rim_samples
     E, M = usable.shape
     # Contrast threshold: the larger of min_contrast and relative_contrast x the median usable contrast.
     keep = np.empty((E, M), dtype=np.bool_)
-    prior = np.empty((E, M))
     buf = np.empty(M, dtype=np.float32)
     mc = np.float32(min_contrast)
     rc = np.float32(relative_contrast)
@@ -608,13 +596,11 @@ def finish_pass(
                 nu += 1
         med = _kth(buf, nu, nu - 1 - nu // 2) if nu > 0 else _F0
         thr = max(mc, rc * med)
-        span = max(float(thr) * (CONTRAST_RAMP - 1.0), 1e-6)
         for m in range(M):
             keep[e, m] = usable[e, m] and contrast[e, m] >= thr
-            prior[e, m] = site_weight[e, m] * min(max((float(contrast[e, m]) - float(thr)) / span, 0.0), 1.0)
     fl, inl, residual, count, _scale = fit_edges(
         pts, keep, ln, True, settings.irls_iterations, settings.scale_floor, ln, from_origin, True,
-        settings.consensus_trigger, settings.consensus_tolerance, prior,
+        settings.consensus_trigger, settings.consensus_tolerance,
     )
     new = np.empty((E, 3))
     new_feet = np.empty((E, 2, 2))
@@ -682,77 +668,19 @@ def moving_edges(
     E = lines.shape[0]
     M = t.shape[0]
     ln = np.empty((E, 3))
+    sites = np.empty((E, M, 2))
     for e in range(E):
         nn = np.sqrt(lines[e, 0] * lines[e, 0] + lines[e, 1] * lines[e, 1])
         d = nn if nn > 0.0 else 1.0
         for i in range(3):
             ln[e, i] = lines[e, i] / d
-    sites, n_used, weight = row_sites(ln, feet, t[0], t[M - 1], M)
+        for m in range(M):
+            for i in range(2):
+                sites[e, m, i] = feet[e, 0, i] + t[m] * (feet[e, 1, i] - feet[e, 0, i])
     pts, contrast, usable, inside, rim_value, rim_ok, _sh = search_sites(
         flat, width, height, ln, sites, rim, rim_f32, settings.search
     )
-    out = finish_pass(pts, contrast, usable, inside, rim_value, rim_ok, ln, feet, t_ends, from_origin, settings.fit,
-                      weight)
-    state = out[5]
-    for e in range(E):
-        for m in range(n_used[e], M):
-            state[e, m] = _UNUSED
-    return out
-
-
-@njit(**_JIT)
-def row_sites(ln, feet, t0, t1, M):
-    """The sites of each edge on whole image rows (columns for an edge searched along columns):
-    every row between the feet's fractions t0 and t1 (every ``ceil(n / M)``-th one of the rows that
-    are multiples of it when n rows do not fit in M), each row ``M // n`` times, on the origin line
-    ``ln``; the rest of the M sites unused (put outside the image). Each row's weight is 1 but
-    within one row (stride) of the ends, where it falls linearly to 0 one row (stride) beyond them.
-
-    The rows searched and their weights are then a continuous function of the prediction: sites
-    spread at fractions of the predicted extent would move from row to row as the prediction
-    moves, each move changing which rows count twice and the line by up to 1e-4 rad on a 40 px
-    edge, a jump the servo meets near its goal as a local minimum of ||e||.
-    -> sites (E, M, 2), used (E,) number of sites in use (the first ones), weight (E, M)."""
-    E = ln.shape[0]
-    sites = np.full((E, M, 2), _FAR)
-    used = np.zeros(E, dtype=np.int64)
-    weight = np.zeros((E, M))
-    for e in range(E):
-        n0, n1, c = ln[e, 0], ln[e, 1], ln[e, 2]
-        horiz = abs(n0) >= abs(n1)  # searched along rows (as search_sites): the sites step over rows
-        io = 1 if horiz else 0  # the coordinate that steps
-        na = n0 if horiz else n1
-        no = n1 if horiz else n0
-        if na == 0.0:
-            continue
-        a0 = feet[e, 0, io] + t0 * (feet[e, 1, io] - feet[e, 0, io])
-        a1 = feet[e, 0, io] + t1 * (feet[e, 1, io] - feet[e, 0, io])
-        if not (np.isfinite(a0) and np.isfinite(a1)):
-            continue
-        step = 1.0 if a1 >= a0 else -1.0  # from foot 0 towards foot 1
-        lo, hi = min(a0, a1), max(a0, a1)
-        if hi - lo > 100000.0:
-            continue
-        stride = 1
-        while math.ceil(hi / stride) - math.floor(lo / stride) + 1 > M:
-            stride += 1
-        first = math.floor(lo / stride) * stride  # one row (stride) beyond each end, faded to 0 there
-        last = math.ceil(hi / stride) * stride
-        n = int((last - first) // stride) + 1
-        k = max(M // n, 1)
-        m = 0
-        for r in range(n):
-            row = (first + r * stride) if step > 0.0 else (last - r * stride)
-            w = min(max(min(row - lo, hi - row) / stride + 1.0, 0.0), 1.0)
-            along = -(no * row + c) / na  # the origin line on that row
-            for _ in range(k):
-                if m < M:
-                    sites[e, m, io] = row
-                    sites[e, m, 1 - io] = along
-                    weight[e, m] = w
-                    m += 1
-        used[e] = m
-    return sites, used, weight
+    return finish_pass(pts, contrast, usable, inside, rim_value, rim_ok, ln, feet, t_ends, from_origin, settings.fit)
 
 
 @njit(**_JIT)

@@ -63,7 +63,6 @@ def fit_lines(
     initial: np.ndarray | None = None,
     consensus_above: float | None = None,
     consensus_tol: float = 0.5,
-    weights: np.ndarray | None = None,
 ) -> LineFit:
     """Robust TLS line of each edge's samples (Tukey IRLS, see the module docstring).
 
@@ -79,7 +78,6 @@ def fit_lines(
     origin, outliers near half the samples) start from :func:`consensus_lines` (``consensus_tol``)
     instead; without ``initial``, every edge starts from the consensus when this is given (at least
     one IRLS iteration is then run whatever ``iterations``).
-    weights (E, M) in [0, 1]: prior weights of the samples, multiplying Tukey's (None: ones).
     Edges with fewer than 2 samples get a zero line and count 0. The moments are taken about each
     edge's mean sample, so no precision is lost to the size of the image coordinates.
     """
@@ -89,7 +87,6 @@ def fit_lines(
     dummy = np.zeros((E, 3))
     ref = dummy if reference is None else np.ascontiguousarray(reference, dtype=np.float64)
     ini = dummy if initial is None else np.ascontiguousarray(initial, dtype=np.float64)
-    prior = np.ones((E, M)) if weights is None else np.ascontiguousarray(weights, dtype=np.float64).reshape(E, M)
     lines, inliers, residual, count, scale = fit_edges(
         pts,
         msk,
@@ -102,6 +99,5 @@ def fit_lines(
         consensus_above is not None,
         float(np.inf if consensus_above is None else consensus_above),
         float(consensus_tol),
-        prior,
     )
     return LineFit(lines=lines, inliers=inliers, residual=residual, count=count, scale=scale)

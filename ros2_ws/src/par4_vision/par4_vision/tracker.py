@@ -494,7 +494,7 @@ class Tracker:
         pts = np.where(ok[..., None], pts, sites)
         new, new_feet, residual, count, pts, state, seg, rim_level = finish_pass(
             np.ascontiguousarray(pts), contrast, found & ok, inside, rim_value, rim_ok & ok, ln, ft, self._t_ends,
-            bool(from_origin), self._settings.fit, np.ones(ok.shape),
+            bool(from_origin), self._settings.fit,
         )
         return self._pass(new, new_feet, residual, count, pts, state, seg, rim_level)
 

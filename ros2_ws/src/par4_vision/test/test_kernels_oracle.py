@@ -21,7 +21,6 @@ from par4_description.geometry import igm
 from par4_sim.render import Renderer, RenderOptions
 from par4_vision.config import TrackerConfig
 from par4_vision.edges import EdgeSet, EdgeStatus, line_through
-from par4_vision.kernels import CONTRAST_RAMP
 from par4_vision.linefit import LineFit, consensus_lines, fit_lines
 from par4_vision.prediction import PosePredictor, Prediction, predict_from_joints
 from par4_vision.sampling import EdgeSites, SiteSearch
@@ -38,39 +37,6 @@ TUKEY_C = 4.685
 MAD_TO_SIGMA = 1.4826
 _ROWS8 = np.arange(8)
 _ONES3 = np.ones(3)
-
-
-def _np_row_sites(ln: np.ndarray, feet: np.ndarray, t0: float, t1: float, M: int):
-    """kernels.row_sites in numpy: the whole rows (columns) from one row (stride) before the feet's
-    fraction t0 to one after t1, multiples of the smallest stride that fits them in M, each M // n
-    times, on the line ln, weighted 1 inside but within a row (stride) of the ends, 0 one beyond."""
-    E = ln.shape[0]
-    sites = np.full((E, M, 2), -1.0e4)
-    used = np.zeros(E, dtype=np.int64)
-    weight = np.zeros((E, M))
-    for e in range(E):
-        n0, n1, c = ln[e]
-        horiz = abs(n0) >= abs(n1)
-        io = 1 if horiz else 0
-        na, no = (n0, n1) if horiz else (n1, n0)
-        a0 = feet[e, 0, io] + t0 * (feet[e, 1, io] - feet[e, 0, io])
-        a1 = feet[e, 0, io] + t1 * (feet[e, 1, io] - feet[e, 0, io])
-        if na == 0.0 or not np.isfinite([a0, a1]).all():
-            continue
-        lo, hi = min(a0, a1), max(a0, a1)
-        if hi - lo > 100000.0:
-            continue
-        stride = next(s for s in range(1, 100001) if math.ceil(hi / s) - math.floor(lo / s) + 1 <= M)
-        rows = np.arange(math.floor(lo / stride), math.ceil(hi / stride) + 1, dtype=float) * stride
-        rows = rows if a1 >= a0 else rows[::-1]
-        w = np.clip(np.minimum(rows - lo, hi - rows) / stride + 1.0, 0.0, 1.0)
-        k = max(M // rows.size, 1)
-        rows, w = np.repeat(rows, k)[:M], np.repeat(w, k)[:M]
-        sites[e, : rows.size, io] = rows
-        sites[e, : rows.size, 1 - io] = -(no * rows + c) / na
-        weight[e, : rows.size] = w
-        used[e] = rows.size
-    return sites, used, weight
 
 
 def _unit2(lines: np.ndarray) -> np.ndarray:
@@ -304,7 +270,6 @@ def _np_fit_lines(
     initial: np.ndarray | None = None,
     consensus_above: float | None = None,
     consensus_tol: float = 0.5,
-    weights: np.ndarray | None = None,
 ) -> LineFit:
     """Robust TLS line of each edge's samples (Tukey IRLS, see the module docstring).
 
@@ -337,9 +302,8 @@ def _np_fit_lines(
     np.multiply(feats[:, 1], feats[:, 2], out=feats[:, 5])
     mid = np.maximum((n_m - 1) // 2, 0)
     med_first = None
-    prior = np.ones((E, M)) if weights is None else np.asarray(weights, dtype=float)
     if initial is None and consensus_above is None:
-        n, off = _tls(np.matmul(feats, (w * prior)[:, :, None])[..., 0])
+        n, off = _tls(np.matmul(feats, w[:, :, None])[..., 0])
         r = np.matmul(xy, n[:, :, None])[..., 0] - off[:, None]
     else:
         init = _np_consensus_lines(points, mask, consensus_tol) if initial is None else np.asarray(initial, dtype=float)
@@ -370,7 +334,6 @@ def _np_fit_lines(
         n_in = inl.sum(axis=1)
         t = np.where(inl, 1.0 - z * z, 0.0)
         t *= t
-        t *= prior
         n, off = _tls(np.matmul(feats, t[:, :, None])[..., 0])
         r = np.matmul(xy, n[:, :, None])[..., 0] - off[:, None]
     count = n_in
@@ -452,7 +415,8 @@ class _NpTracker(Tracker):
         M, t = int(cfg.samples_per_edge), self._t
         ln = _unit2(lines.reshape(8, 3))
         ft = feet.reshape(8, 2, 2)
-        sites, n_used, row_weight = _np_row_sites(ln, ft, t[0], t[-1], M)
+        p0 = ft[:, 0]
+        sites = p0[:, None, :] + t[None, :, None] * (ft[:, 1] - p0)[:, None, :]  # (E, M, 2)
         found = search(flat, self.width, self.height, ln, sites, rim)
         usable = found.found
         contrast = found.contrast
@@ -461,9 +425,6 @@ class _NpTracker(Tracker):
         med = srt[_ROWS8, np.maximum(M - 1 - nu // 2, 0)]
         thr = np.maximum(cfg.min_contrast, cfg.relative_contrast * np.where(nu > 0, med, 0.0))
         keep = usable & (contrast >= thr[:, None])
-        thr64 = np.asarray(thr, dtype=np.float64)  # the kernel's ramp is in float64
-        span = np.maximum(thr64 * (CONTRAST_RAMP - 1.0), 1e-6)
-        prior = row_weight * np.clip((contrast.astype(np.float64) - thr64[:, None]) / span[:, None], 0.0, 1.0)
         fit = _np_fit_lines(
             found.points,
             keep,
@@ -473,7 +434,6 @@ class _NpTracker(Tracker):
             initial=ln if from_origin else None,
             consensus_above=cfg.consensus_trigger,
             consensus_tol=cfg.consensus_tolerance,
-            weights=prior,
         )
         new = np.where((fit.count >= 2)[:, None], fit.lines, ln)
         # New feet: the old feet projected on the new line; the sampled extent lies between them.
@@ -496,7 +456,6 @@ class _NpTracker(Tracker):
                     ),
                 ),
             )
-            state = np.where(np.arange(M)[None, :] < n_used[:, None], state, SampleState.UNUSED)
             samples = found.points
         # The leg's grey level at its silhouette, for the next pass: median over the kept sites.
         rim_ok = found.rim_ok & fit.inliers
