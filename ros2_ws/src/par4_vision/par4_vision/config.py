@@ -14,15 +14,13 @@ _FLAGS = ("rim_refine",)
 class TrackerConfig:
     """Tracker settings (defaults tuned on the nominal 640 x 480 renders, legs ~9-13 px wide).
 
-    Moving edges: up to ``samples_per_edge`` sites per edge, on the whole pixel rows (columns)
-    across the predicted extent minus ``end_margin`` (fraction of the length) at each end, faded
-    over one row at the ends (:func:`par4_vision.kernels.row_sites`); each site searches the edge within
+    Moving edges: ``samples_per_edge`` sites per edge, evenly spread over the predicted extent
+    minus ``end_margin`` (fraction of the length) at each end; each site searches the edge within
     ``search_range`` px of its line, along the pixel row or column through it; the sub-pixel
     centroid spans ``window_inner`` px towards the leg and ``window_outer`` px away from it (whole
     pixels); the peak is weighted by a Gaussian of ``search_prior`` px around the line (nearest
     edge preferred). A site is kept when its contrast (grey levels) is at least
-    max(``min_contrast``, ``relative_contrast`` x the median contrast of its edge), its weight in
-    the fit rising from 0 there to 1 at 1.5 times it.
+    max(``min_contrast``, ``relative_contrast`` x the median contrast of its edge).
     Robust fit: the first weights from a line by consensus (the candidate through two sites with
     the most sites within ``consensus_tolerance`` px; ``consensus_trigger`` px: the robust scale
     about the search origin above which a fit started from the origin switches to the consensus,
