@@ -355,21 +355,16 @@ def test_lines_do_not_depend_on_the_approach(params, scene, noise, tol):
 
 def test_edges_on_the_leg_fit_the_joints(params, scene):
     """On the leg the edges pass R from the arm end and close the chain: measured within the
-    defaults (noise sigma 8, 40 poses: arm end within 1.4 mm, closure median 5 mm, 99th percentile
-    21 mm, at most 28 mm; 40 and 28 mm allowed), so that at most one leg in 40 is refused as
-    JOINTS_DISAGREE (1 in 160 on 40 other poses) and none is refused for another reason."""
+    defaults (arm end 0.5 mm, closure 17 mm at most here, noise sigma 8; 40 and 25 mm allowed)."""
     from par4_vision.consistency import camera_normals, joint_consistency
 
-    arms, closures, refused = [], [], 0
+    arms, closures = [], []
     for X in scene.poses(10, seed=5):
         f = scene.frame(X, noise=True)
         pred = predict_from_joints(params, f.q)
         es = _tracker(params).track(f.res.image, pred)
-        ok = es.valid[:, 0]
-        assert ((es.status == int(EdgeStatus.OK)) | (es.status == int(EdgeStatus.JOINTS_DISAGREE))).all(), es.status
-        refused += int((~ok).sum())
-        arm, closure = joint_consistency(camera_normals(es.normal_pixel[ok], params.camera.K), pred.axis_ends[ok],
-                                         pred.radius)
+        assert es.valid.all(), es.status
+        arm, closure = joint_consistency(camera_normals(es.normal_pixel, params.camera.K), pred.axis_ends, pred.radius)
         arms.append(arm.max())
         closures.append(closure.max())
         # the model's own edges fit exactly (seed eqs. 4, 6)
@@ -378,8 +373,7 @@ def test_edges_on_the_leg_fit_the_joints(params, scene):
         )
         assert arm0.max() < 1e-9 and closure0.max() < 1e-9
     cfg = TrackerConfig()
-    assert refused <= 1 and max(arms) < 0.005 and max(closures) < cfg.max_closure_error, (refused, max(arms),
-                                                                                            max(closures))
+    assert max(arms) < 0.005 and max(closures) < cfg.max_closure_error, (max(arms), max(closures))
 
 
 def test_a_lock_on_the_twin_leg_is_never_published_valid(params, scene):
