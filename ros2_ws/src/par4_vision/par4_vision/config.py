@@ -26,9 +26,7 @@ class TrackerConfig:
     about the search origin above which a fit started from the origin switches to the consensus,
     for :func:`par4_vision.linefit.fit_lines` callers), then ``irls_iterations`` Tukey iterations
     (enough for the fit to forget its start: the lines then vary smoothly with the image), scale
-    floor ``scale_floor`` px (noise-free, the scale is the floor: Tukey then rejects sites more
-    than 4.685 x it off the line, those that a part behind the leg pulls, whose share changes with
-    the pose; 0.07 px kept sites 0.37 px off, 0.02 px keeps 0.09 px). An edge is
+    floor ``scale_floor`` px. An edge is
     valid with at least ``min_samples`` kept sites and an RMS residual <= ``max_residual`` px; a
     leg is valid when both edges are and they enclose it: width within ``width_tolerance``
     (relative) of the expected one and direction within ``max_angle_error_deg``.
@@ -62,7 +60,7 @@ class TrackerConfig:
     irls_iterations: int = 5
     consensus_tolerance: float = 0.5  # [px]
     consensus_trigger: float = 0.3  # [px]
-    scale_floor: float = 0.02  # [px]
+    scale_floor: float = 0.07  # [px]
     min_samples: int = 16
     max_residual: float = 1.0  # [px]
     width_tolerance: float = 0.35  # [-]
