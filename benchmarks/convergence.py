@@ -20,8 +20,10 @@ default servo configuration), the domain of ``benchmarks/servo.py``. ``--check-n
 first N pairs also through ``par4 demo`` (four processes, lockstep), outcome and final pose error
 beside the pipeline's.
 
-Prints Markdown tables and merges its results into benchmarks/results/convergence.json under
-``<label>/noise <sigma>`` (with the CPU model, load and the commit).
+Prints Markdown tables and merges its results into benchmarks/results/convergence.json (or
+``--output``) under ``<label>/noise <sigma>`` (with the CPU model, load and the commit), rewritten
+after every run (``"complete": false`` until the last). Each worker compiles or loads the kernels
+before its first run starts its wall-clock limit.
 """
 
 from __future__ import annotations
@@ -126,6 +128,21 @@ def _alarm(*_: Any) -> None:
     raise _WallTimeoutError
 
 
+_WARM = [False]  # this worker has compiled or loaded the kernels
+
+
+def _warm_up(params) -> None:
+    """Compile or load the renderer's and the tracker's kernels once per worker, outside the
+    wall-clock limit of a run (with an empty numba cache this takes minutes on a loaded machine)."""
+    from par4_bringup.pipeline import make_tracker
+    from par4_sim.render import Renderer, RenderOptions
+    from par4_sim.simulation import SimConfig, Simulation
+
+    sim = Simulation(params, params.start_pose, SimConfig())
+    make_tracker(params).track(Renderer(params, RenderOptions()).render(sim.q, sim.X).image)
+    _WARM[0] = True
+
+
 def run_pair(task: dict[str, Any]) -> dict[str, Any]:
     """One pair through the pipeline (in a worker process)."""
     from par4_bringup.outcome_watch import REACHED
@@ -133,6 +150,8 @@ def run_pair(task: dict[str, Any]) -> dict[str, Any]:
     from par4_description.params import load_params
 
     params = load_params()
+    if not _WARM[0]:
+        _warm_up(params)
     X0, Xg = np.array(task["start"]), np.array(task["goal"])
     noise, (tol_mm, tol_deg) = task["noise"], tolerance(task["noise"])
     row: dict[str, Any] = {"index": task["index"], "start": _pose_deg(X0), "goal": _pose_deg(Xg), "noise": noise}
@@ -324,6 +343,12 @@ def main(argv: list[str] | None = None) -> int:
         with mp.get_context("fork").Pool(args.workers, maxtasksperchild=20) as pool:
             for row in pool.imap_unordered(run_pair, tasks):
                 rows.append(row)
+                # the runs so far, so that an interrupted benchmark keeps them ("complete": false)
+                entry[f"noise {noise:g}"] = {"complete": False, "settings": dict(entry["settings"]),
+                                             "machine": dict(entry["machine"]),
+                                             "runs": sorted(rows, key=lambda r: r["index"])}
+                args.output.parent.mkdir(parents=True, exist_ok=True)
+                args.output.write_text(json.dumps(results, indent=1) + "\n")
                 if row["cls"] != "reached":
                     print(f"  pair {row['index']}: {row['cls']} ({row['outcome']}, "
                           f"{row.get('position_error_mm') or float('nan'):.3f} mm, "
@@ -333,7 +358,7 @@ def main(argv: list[str] | None = None) -> int:
         summary = summarise(rows, noise)
         summary["wall_s"] = time.perf_counter() - t0
         summary["load_average_after"] = list(os.getloadavg())
-        block: dict[str, Any] = {"summary": summary, "settings": dict(entry["settings"]),
+        block: dict[str, Any] = {"complete": True, "summary": summary, "settings": dict(entry["settings"]),
                                  "machine": dict(entry["machine"]), "runs": rows}
         if args.check_nodes:
             block["nodes_vs_pipeline"] = check_nodes(rows, args.check_nodes, noise)
