@@ -78,8 +78,9 @@ def edge_offsets_px(world, q: np.ndarray, X: np.ndarray, edges) -> np.ndarray:
     return out
 
 
-def classify(run, world, reached: bool, off_px: np.ndarray | None) -> tuple[str, list[str]]:
-    """(class, every flag that holds) of one pipeline run (see the module docstring)."""
+def classify(run, world, reached: bool, off_px: np.ndarray | None, goal_edges: int = 8) -> tuple[str, list[str]]:
+    """(class, every flag that holds) of one pipeline run (see the module docstring); goal_edges: the
+    edges s* has (a goal taught without a leg: that leg's edges are not missed)."""
     from par4_description.geometry import in_workspace
     from par4_sim.simulation import SimStatus
 
@@ -94,7 +95,7 @@ def classify(run, world, reached: bool, off_px: np.ndarray | None) -> tuple[str,
     if "at a singularity" in text or "fgm" in text:
         flags.append("singularity")
     last = run.t >= run.t[-1] - 1.0
-    if (run.valid[last].sum(axis=1) < 8).mean() > 0.5 or "rank < 4" in text or "not measured" in text:
+    if (run.valid[last].sum(axis=1) < goal_edges).mean() > 0.5 or "rank < 4" in text or "not measured" in text:
         flags.append("lost legs")
     if (off_px is not None and np.nanmax(np.nan_to_num(off_px, nan=0.0)) > WRONG_LOCK_PX) \
             or "inconsistent with the joints" in run.reason.lower():
@@ -182,7 +183,7 @@ def run_pair(task: dict[str, Any]) -> dict[str, Any]:
             off = edge_offsets_px(params, run.q_final, run.X_final, run.edges_final)
         except ValueError:
             off = None
-    cls, flags = classify(run, params, reached, off)
+    cls, flags = classify(run, params, reached, off, int(np.asarray(goal.edges.valid).sum()))
     row.update(outcome=run.outcome, reason=run.reason[:300], cls=cls, flags=flags, position_error_mm=pos_mm,
                theta_error_deg=th_deg, within_tolerance=bool(pos_mm < tol_mm and th_deg < tol_deg),
                sim_time_s=float(run.t[-1]), frames=int(run.t.size), final_error_norm=float(run.error_norm[-1]),

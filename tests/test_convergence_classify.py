@@ -35,6 +35,8 @@ def test_classes():
     assert conv.classify(_run("stalled"), PARAMS, False, np.full((4, 2), 0.05))[0] == "stall"
     assert conv.classify(_run("held", "too few valid edges: N has rank < 4", valid=2), PARAMS, False, None)[0] == \
         "lost legs"
+    assert conv.classify(_run("stalled", valid=6), PARAMS, False, None)[0] == "lost legs"
+    assert conv.classify(_run("stalled", valid=6), PARAMS, False, None, goal_edges=6)[0] == "stall"  # taught with 6
     assert conv.classify(_run("timeout", sim=SimStatus.JOINT_LIMIT), PARAMS, False, None)[0] == "joint limit"
     out = np.tile(PARAMS.start_pose, (500, 1))
     out[100:, 0] = 0.5  # far outside the box
