@@ -1,4 +1,4 @@
-"""Compile the numba kernels (renderer, tracker) into numba's cache, once per install.
+"""Compile the numba kernels (renderer, simulator, tracker) into numba's cache, once per install.
 
     python -m par4_bringup.warm_kernels
 
@@ -14,6 +14,7 @@ def main() -> None:
     from par4_description import load_params
     from par4_description.geometry import igm
     from par4_sim.render import Renderer
+    from par4_sim.simulation import Simulation
     from par4_vision.tracker import Tracker
 
     params = load_params(None)
@@ -21,6 +22,7 @@ def main() -> None:
     Renderer(params).render(q, params.start_pose)
     lens = load_params(None, overrides={"camera.distortion": [-0.05, 0.0, 0.0, 0.0, 0.0]})
     Renderer(lens).render(q, params.start_pose)  # the lens kernels
+    Simulation(params, params.start_pose)  # its constructor loads the Newton kernel
     Tracker(params.camera.K, params.camera.width, params.camera.height)  # its constructor compiles
 
 

@@ -26,6 +26,8 @@ import numpy as np
 from par4_description.geometry import FGMNotConvergedError, UnreachablePoseError, fgm, igm, motor_points
 from par4_description.params import Par4Params
 
+from .sim_kernels import closure_newton
+
 __all__ = ["SimStatus", "STATUS_TEXT", "SimConfig", "Simulation", "Lockstep", "validate_command", "StepInfo"]
 
 
@@ -154,6 +156,7 @@ class Simulation:
         self._L, self._L2, self._inv_2L = r.forearm_lengths, r.forearm_lengths**2, 0.5 / r.forearm_lengths
         self.steps = 0
         self.refused = 0
+        self._fgm(q0)  # loads (or compiles) the kernel now, not at the first step
 
     # -- commands -----------------------------------------------------------------------------
     def command(self, values: Sequence[float] | np.ndarray, t: float | None = None) -> tuple[bool, str]:
@@ -236,31 +239,18 @@ class Simulation:
         """Forward geometric model at q, warm-started at the current pose.
 
         A few Newton steps on the closure residual of :func:`par4_description.geometry.fgm` (the
-        same equations, without its per-iteration checks), accepted when they converge to 1e-12 m
-        with a small pose change; otherwise the library's checked ``fgm`` decides (and raises with
+        same equations, without its per-iteration checks; compiled: :func:`par4_sim.sim_kernels.closure_newton`),
+        accepted when they converge to 1e-12 m with a small pose change; otherwise the library's
+        checked ``fgm`` decides (and raises with
         the reason when there is no solution in this assembly and working mode).
         """
-        X = self.X.copy()
-        A = self._arm_ends(q)
-        for _ in range(6):
-            c, s = math.cos(X[3]), math.sin(X[3])
-            d = X[:3] + self._b - A
-            d[:, 0] -= self._eps_h * s
-            d[:, 1] += self._eps_h * c
-            f = (np.einsum("ij,ij->i", d, d) - self._L2) * self._inv_2L
-            if float(np.max(np.abs(f))) < 1e-12:
-                if float(np.max(np.abs(X - self.X))) < 0.05 and abs(X[3]) < 0.5 * math.pi:
-                    return X
-                break
-            J = np.empty((4, 4))
-            J[:, :3] = d
-            J[:, 3] = -self._eps_h * (d[:, 0] * c + d[:, 1] * s)
-            try:
-                X -= np.linalg.solve(J, f * self._L)
-            except np.linalg.LinAlgError:
-                break
-            if not np.all(np.isfinite(X)):
-                break
+        try:
+            X, converged = closure_newton(self.X, self._arm_ends(q), self._b, self._eps_h, self._L, self._L2,
+                                          self._inv_2L, 6)
+        except np.linalg.LinAlgError:
+            converged = False
+        if converged and float(np.max(np.abs(X - self.X))) < 0.05 and abs(X[3]) < 0.5 * math.pi:
+            return X
         return fgm(self.robot, q, self.X)
 
     def _arm_ends(self, q: np.ndarray) -> np.ndarray:
