@@ -12,15 +12,16 @@ FGM), falling back to the start pose, and the edges from :func:`par4_description
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from par4_description.camera import CameraModel
-from par4_description.geometry import FGMNotConvergedError, fgm
+from par4_description.geometry import FGMNotConvergedError, fgm, igm
 from par4_description.lines import model_edges
 from par4_description.params import Par4Params
+
+from .predict_kernels import edges_at_pose, fgm_newton
 
 __all__ = ["Prediction", "predict_from_pose", "predict_from_joints", "PosePredictor"]
 
@@ -85,23 +86,13 @@ def predict_from_joints(
     raise error
 
 
-# _SKEW[j, 3 i + k] = eps_ijk: (a @ _SKEW).reshape(..., 3, 3) is [a]x, so cross(a, b) = [a]x b.
-_SKEW = np.zeros((3, 9))
-for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
-    _SKEW[_j, 3 * _i + _k], _SKEW[_k, 3 * _i + _j] = 1.0, -1.0
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (N, 3) arrays (a few numpy calls, unlike np.cross)."""
-    return ((a @ _SKEW).reshape(-1, 3, 3) @ b[:, :, None])[:, :, 0]
-
-
 class PosePredictor:
     """Joint positions -> :class:`Prediction`, the FGM warm-started at the previous pose.
 
     The model's edges are computed here with the camera-frame constants folded in once (the same
-    quantities as :func:`predict_from_pose`, seed eqs. 1-5, to rounding); a call with the same q as
-    the previous one, from the pose it gave, returns the previous prediction.
+    quantities as :func:`predict_from_pose`, seed eqs. 1-5, to rounding), and the FGM's Newton steps
+    and the edges are compiled (:mod:`par4_vision.predict_kernels`); a call with the same q as the
+    previous one, from the pose it gave, returns the previous prediction.
     """
 
     def __init__(self, params: Par4Params, camera: CameraModel | None = None) -> None:
@@ -117,11 +108,20 @@ class PosePredictor:
         self._rad = r.arm_lengths[:, None] * (r.radial @ cRb.T)  # l_i
         self._ez = r.arm_lengths[:, None] * cRb[:, 2]
         self._B0 = (r.b - half) @ cRb.T + cam.ctb  # B_i1 in F_c at X = 0: + cRb (x, y, z) + eps_i h cRb y_e
-        self._eh = r.eps_h[:, None].copy()
         self._radius = float(r.leg_radius)
         self._KT = np.asarray(cam.K, dtype=float).T.copy()
         self._K_inv = np.asarray(cam.K_inv, dtype=float)
         self._size = (float(cam.width), float(cam.height))
+        self._eh = np.ascontiguousarray(r.eps_h, dtype=float)
+        fore = np.asarray(r.forearm_lengths, dtype=float)
+        # fgm's constants, as par4_description.geometry.fgm computes them
+        self._fgm_k = (fore * fore, 0.5 * (1.0 / fore), 1.0 / fore)
+        self._b_minus_P = np.asarray(r.b - r.P, dtype=float)
+        reach = float(np.max(np.linalg.norm(r.P, axis=1) + r.arm_lengths + r.forearm_lengths))
+        self._reach2 = (10.0 * reach) ** 2
+        X0 = np.asarray(params.start_pose, dtype=float)
+        q0 = igm(r, X0)
+        self._from_pose(q0, self._root(q0, X0))  # loads (or compiles) the kernels now, not at the first image
 
     def predict(self, q: np.ndarray) -> Prediction:
         """Raises FGMNotConvergedError, ValueError (non-finite q, degenerate edge)."""
@@ -135,7 +135,7 @@ class PosePredictor:
         error: FGMNotConvergedError | None = None
         for X0 in guesses:
             try:
-                X = fgm(self.params.robot, q, X0)
+                X = fgm(self.params.robot, q, self._root(q, X0))
             except FGMNotConvergedError as exc:
                 error = exc
                 continue
@@ -146,38 +146,26 @@ class PosePredictor:
         assert error is not None
         raise error
 
+    def _root(self, q: np.ndarray, X0: np.ndarray) -> np.ndarray:
+        """The FGM's root from X0 by the compiled Newton steps (:func:`fgm_newton`), or X0 itself when
+        they do not end plainly: ``fgm`` started there then accepts the root at once (and checks it),
+        or iterates from X0 as it always did."""
+        r = self.params.robot
+        cq, sq = np.cos(q), np.sin(q)
+        arm = r.arm_lengths
+        base = self._b_minus_P - (arm * cq)[:, None] * r.radial  # b_i - A_i (seed eq. 5), as fgm's
+        base[:, 2] += arm * sq
+        try:
+            X, ok = fgm_newton(base, self._eh, *self._fgm_k, np.asarray(X0, dtype=float), 1e-12, 50, self._reach2)
+        except np.linalg.LinAlgError:
+            return X0
+        return X if ok else X0
+
     def _from_pose(self, q: np.ndarray, X: np.ndarray) -> Prediction:
-        """:func:`predict_from_pose` at (q, X) with the constants of __init__ (falls back to it to raise)."""
-        th = float(X[3])
-        cq, sq = np.cos(q)[:, None], np.sin(q)[:, None]
-        ends = np.empty((4, 2, 3))
-        A, B = ends[:, 0], ends[:, 1]
-        np.add(self._A0, cq * self._rad, out=A)
-        A -= sq * self._ez
-        ye = self._cRb @ np.array((-math.sin(th), math.cos(th), 0.0))  # y_e in F_c
-        np.add(self._B0, self._cRb @ X[:3], out=B)
-        B += self._eh * ye
-        d = B - A
-        m = _cross(A, d)  # |d| n_vec: A x u = A x d / |d|
-        ones = np.ones(3)
-        mm, dd = (m * m) @ ones, (d * d) @ ones
-        R = self._radius
-        n2 = mm / dd  # n^2 (seed eq. 3)
-        if not (n2 > R * R).all():
+        """:func:`predict_from_pose` at (q, X) with the constants of __init__ (compiled:
+        :func:`edges_at_pose`; falls back to predict_from_pose to raise)."""
+        p, px, front, ends, ok = edges_at_pose(q, X, self._A0, self._rad, self._ez, self._cRb, self._B0, self._eh,
+                                               self._radius, self._K_inv, self._KT)
+        if not ok:
             return predict_from_pose(self.params, X, q, self.camera)  # raises the degenerate-edge error
-        # n^j up to the positive factor n: sqrt(n^2 - R^2) n_hat -+ R (u x n_hat), u x n_hat = d x m / (|d| |m|)
-        inv_m = 1.0 / np.sqrt(mm)
-        c_nh = (np.sqrt(n2 - R * R) * inv_m)[:, None] * m
-        s_w = (R * inv_m / np.sqrt(dd))[:, None] * _cross(d, m)
-        n_c = np.empty((4, 2, 3))
-        np.subtract(c_nh, s_w, out=n_c[:, 0])
-        np.negative(c_nh, out=n_c[:, 1])
-        n_c[:, 1] -= s_w
-        p = n_c @ self._K_inv  # p_n = K^-T c_n / |K^-T c_n| (seed eq. 2)
-        p /= np.sqrt((p * p) @ ones)[..., None]
-        h = ends @ self._KT  # (4, 2, 3) homogeneous pixels
-        front = ends[..., 2:3] > 0.0
-        px = h[..., :2] * (1.0 / np.where(front, h[..., 2:3], 1.0))
-        px = np.where(front & np.isfinite(px), px, 0.0)  # 0 behind the camera, as predict_from_pose
-        return Prediction(n_pixel=p, ends=px, in_front=front[:, :, 0].all(axis=1), X=X, q=q.copy(), axis_ends=ends,
-                          radius=self._radius)
+        return Prediction(n_pixel=p, ends=px, in_front=front, X=X, q=q.copy(), axis_ends=ends, radius=self._radius)

@@ -35,7 +35,6 @@ import numpy as np
 from par4_description.distortion import distort, undistort
 
 from .config import TrackerConfig
-from .consistency import camera_normals, joint_consistency
 from .edges import EdgeSet, EdgeStatus
 from .init_search import init_search
 from .kernels import (
@@ -50,6 +49,7 @@ from .kernels import (
     predicted_geometry,
     search_sites,
 )
+from .predict_kernels import joint_errors
 from .prediction import Prediction
 from .sampling import SiteSearch, rim_args
 
@@ -411,14 +411,12 @@ class Tracker:
         none = np.zeros(4, dtype=bool)
         if prediction is None or prediction.axis_ends is None or not legs.any():
             return none, none
-        idx = np.flatnonzero(legs)  # legs that passed the leg check: two distinct edges
-        c_n = camera_normals(res.lines.reshape(4, 2, 3)[idx], self.K)
-        axis_ends = np.asarray(prediction.axis_ends, dtype=float)[idx]
-        arm, closure = joint_consistency(c_n, axis_ends, prediction.radius)
+        # legs that passed the leg check (two distinct edges), compiled (predict_kernels.joint_errors)
+        ends = np.ascontiguousarray(prediction.axis_ends, dtype=np.float64)
+        arm, closure = joint_errors(res.lines.reshape(4, 2, 3), self.K, ends, float(prediction.radius), legs)
         cfg = self.config
-        off_arm, off_closure = none.copy(), none.copy()
-        off_arm[idx] = ~(arm <= cfg.max_arm_error)  # NaN fails
-        off_closure[idx] = ~(closure <= cfg.max_closure_error) & ~off_arm[idx]
+        off_arm = legs & ~(arm <= cfg.max_arm_error)  # NaN fails
+        off_closure = legs & ~(closure <= cfg.max_closure_error) & ~off_arm
         return off_arm, off_closure
 
     def _anchor(self, lines: np.ndarray, feet: np.ndarray, pred: _Predicted | None) -> np.ndarray:
