@@ -1,17 +1,26 @@
-"""What camera rate this machine can hold: each stage of the loop timed here, then a budget.
+"""What camera rate this machine can hold: each process's per-frame path timed here, then a budget.
 
-The realtime loop is four processes that work on every frame: the sim renders it, the vision
-tracks it, the servo answers it, the recorder writes it. Each stage is timed in this process on
-frames of a short closed-loop approach (the cores the nodes run, :mod:`par4_bringup.pipeline`),
-and the rate is judged with a budget: at rate f, a process must spend at most ``PROCESS_SHARE`` of
-a camera period on its stage, and the four stages together at most ``MACHINE_SHARE`` of the
-machine's cores. The rest of each period is message transport (serialisation, DDS, wake-ups), the
-operating system and the host's own stalls, which these timings do not include.
+The realtime loop is four processes that work on every frame: the sim simulates the robot to the
+frame (its joint states) and renders and publishes it, the vision decodes, predicts, tracks and
+publishes the edges, the servo decodes them, steps the controller and publishes its answer, the
+recorder writes it all. Each piece is timed in this process with the thread's CPU clock on frames of
+a short closed-loop approach (the cores the nodes run, :mod:`par4_bringup.pipeline`, and the nodes'
+message conversions: CDR decode and encode, ``serialize_message`` for what a node publishes as a
+message), and the rate is judged with a budget: at rate f, a process must spend at most
+``PROCESS_SHARE`` of a camera period on its pieces, and all of them together at most
+``MACHINE_SHARE`` of the machine's cores. The rest is what these timings do not hold: the DDS writes
+and reads, wake-ups, the operating system, the other processes' cache pressure and the host's stalls.
 
-The two shares are set from end-to-end runs (``benchmarks/e2e.py``) on this project's 2-core
-machine, whose stage costs this module measured: the loop held 250 Hz without a lost frame and
-lost frames at 350 Hz in 2 of 3 runs (README, "Latency and rate in real time"); shares of 0.5 put
-the limit between the two (stage costs measured on an AMD EPYC at 2.0 GHz: 3.3 ms a frame in all).
+The two shares come from end-to-end runs on this project's 2-core AMD EPYC (2.0 GHz) and the same
+pieces timed on the same frames (``benchmarks/frame_cost.py``, docs/results.md "CPU per frame"),
+with the recorder at about 0.6 ms a frame: the code of 2026-12-13 held 250 Hz without a lost frame
+at 3.83 ms a frame for sim, vision and servo (all four: 0.55 of the two cores; the sim, the largest,
+0.51 of a period); the code of 2026-12-16, at 4.70 ms (0.67 of the cores, the sim 0.55), answered
+34-58 % of the frames at 250 Hz; at 350 Hz the 2026-12-13 code lost frames (0.78 of the cores, the
+sim 0.72). ``MACHINE_SHARE`` 0.58 and ``PROCESS_SHARE`` 0.6 give each of those runs its verdict, the
+held one with a 5 % margin (about the run-to-run scatter of these timings on a quiet host). Thread
+CPU time grows when the host is busy (other guests on the cores, cache pressure): measured on a
+loaded machine the verdict errs on the safe side.
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ import io
 import math
 import os
 import platform
+import struct
 import time
 from dataclasses import asdict, dataclass
 
@@ -27,12 +37,13 @@ import numpy as np
 
 from par4_description.params import Par4Params
 
-__all__ = ["StageCost", "Assessment", "machine_info", "measure_stage_costs", "assess"]
+__all__ = ["StageCost", "Assessment", "machine_info", "measure_stage_costs", "process_costs", "assess"]
 
-PROCESS_SHARE = 0.5  # largest share of a camera period one process may spend on its stage
-MACHINE_SHARE = 0.5  # largest share of all cores the four stages together may take
-STAGES = ("render", "track", "control", "record")
-PROCESS_OF = {"render": "sim", "track": "vision", "control": "servo", "record": "recorder"}
+PROCESS_SHARE = 0.6  # largest share of a camera period one process may spend on its pieces
+MACHINE_SHARE = 0.58  # largest share of all cores the four processes' pieces together may take
+STAGES = ("simulate", "render", "publish", "track", "control", "record")
+PROCESS_OF = {"simulate": "sim", "render": "sim", "publish": "sim", "track": "vision", "control": "servo",
+              "record": "recorder"}
 
 
 @dataclass(frozen=True)
@@ -91,21 +102,38 @@ def _cost(name: str, ms: np.ndarray) -> StageCost:
 
 def measure_stage_costs(params: Par4Params | None = None, noise: float = 0.0, frames: int = 150,
                         compression: str = "zstd") -> dict[str, StageCost]:
-    """Time render, track (prediction included), control and record on ``frames`` frames of the
-    general scenario's approach, taught goal, image noise ``noise`` (the numba kernels compile
-    first if their cache is empty; that is not timed)."""
+    """Time each process's per-frame path on ``frames`` frames of the general scenario's approach,
+    taught goal, image noise ``noise`` (the numba kernels compile first if their cache is empty; that
+    is not timed): simulate (the joint states of a period), render, publish (the sim's frame
+    messages: image bytes, camera_info, pose, /tf, two joint states), track (image decode, prediction,
+    tracking, edges encode), control (edges decode, the controller and outcome, status and command
+    encode), record (the bag's share of a frame)."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import CameraInfo, JointState
+
     from par4_bag.mcap_writer import McapFile
     from par4_bringup.pipeline import Pipeline, PipelineConfig, teach_goal
     from par4_description.params import load_params
+    from par4_description.tf import robot_transforms
+    from par4_interfaces.msg import LegEdges
+    from par4_runtime.cdr import tf_message_cdr
+    from par4_runtime.image_cdr import STAMP_OFFSET, encode_image_prefix
+    from par4_servo.messages import command_msg, edges_quality, edges_to_arrays, status_msg
+    from par4_servo.status import ServoState
+    from par4_vision.messages import edges_to_cdr, image_from_msg, image_msg_from_cdr
 
     params = params if params is not None else load_params()
     goal_pose = params.scenarios.get("general", params.start_pose)
     pipe = Pipeline(params, params.start_pose, teach_goal(params, params, goal_pose),
                     config=PipelineConfig(noise=noise))
-    for _ in range(5):  # warm: kernels loaded, tracker initialised
-        _, _, out = pipe.frame()
-        pipe.advance(out.qdot)
-    buf = np.empty((params.camera.height, params.camera.width), dtype=np.uint8)
+    cam = params.camera
+    prefix = encode_image_prefix("camera_optical", cam.height, cam.width, "mono8", cam.width)
+    cdr = bytearray(prefix + bytes(cam.width * cam.height))
+    buf = np.frombuffer(cdr, dtype=np.uint8, offset=len(prefix)).reshape(cam.height, cam.width)
+    info = CameraInfo(width=cam.width, height=cam.height, distortion_model="plumb_bob", d=[float(v) for v in cam.D],
+                      k=[float(v) for v in np.asarray(cam.K).ravel()])
+    js, pose = JointState(name=["q1", "q2", "q3", "q4"]), PoseStamped()
     mcap = McapFile(io.BytesIO(), compression=compression)
     mcap.start("ros2", "par4 doctor")
     schema = mcap.register_schema("sensor_msgs/msg/Image", "ros2msg", b"")
@@ -113,44 +141,84 @@ def measure_stage_costs(params: Par4Params | None = None, noise: float = 0.0, fr
     small = mcap.register_channel("joint_states", "cdr", 0, {})
     times = {s: np.empty(frames) for s in STAGES}
     sim, c = pipe.sim, pipe.config
-    for k in range(frames):
-        t = (pipe.k) / c.camera_rate
+    out = None
+    for k in range(-5, frames):  # 5 frames to warm (kernels loaded, tracker initialised)
+        t = pipe.k / c.camera_rate
+        stamp_ns = 1_000_000_000 + round(t * 1e9)
+        sec, nsec = divmod(stamp_ns, 1_000_000_000)
         t0 = time.thread_time()
-        pipe.renderer.render(sim.q, sim.X, t, out=buf)
+        if out is not None:
+            pipe.advance(out.qdot)
+        q_enc = sim.measured_q()
         t1 = time.thread_time()
-        q = sim.measured_q()
+        pipe.renderer.render(sim.q, sim.X, t, out=buf, qdot=sim.qdot)
+        t2 = time.thread_time()
+        struct.pack_into("<iI", cdr, STAMP_OFFSET, sec, nsec)
+        data = bytes(cdr)
+        for m in (info, js, pose):
+            m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+        serialize_message(info)
+        x, y, z, th = sim.X.tolist()
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, z
+        pose.pose.orientation.z, pose.pose.orientation.w = math.sin(0.5 * th), math.cos(0.5 * th)
+        serialize_message(pose)
+        tf_message_cdr(stamp_ns, robot_transforms(params.robot, sim.q, sim.X))
+        for _ in range(2):
+            js.position, js.velocity = q_enc.tolist(), sim.qdot.tolist()
+            serialize_message(js)
+        t3 = time.thread_time()
+        msg = image_msg_from_cdr(data)
+        img, _ = image_from_msg(msg)
+        q = params.joints_from_encoders(q_enc)
         try:
             prediction = pipe.predictor.predict(q)
         except ValueError:
-            prediction = None
-        edges = pipe.tracker.track(buf, prediction)
-        t2 = time.thread_time()
-        out = pipe.controller.step(edges.normal_camera, edges.normal_pixel, edges.valid, q)
-        t3 = time.thread_time()
-        data = buf.tobytes()
-        mcap.add_message(channel, k, data, k)
+            pipe.predictor.last_pose, prediction = None, None
+        edges = pipe.tracker.track(img, prediction)
+        wire = edges_to_cdr(edges, msg.header)
+        t4 = time.thread_time()
+        em = deserialize_message(wire, LegEdges)
+        arrays, _, _ = edges_to_arrays(em)
+        out = pipe.controller.step(*arrays, q)
+        if out.state == ServoState.SERVOING:
+            out = pipe.outcome.observe(t, out, pipe.controller, *edges_quality(em))
+        serialize_message(command_msg(out.qdot))
+        serialize_message(status_msg(out, em.header.stamp, pipe.controller.config.feature_space, 1e-4))
+        t5 = time.thread_time()
+        mcap.add_message(channel, k + 5, data, stamp_ns)
         for _ in range(5):  # joint states (2), edges, status, command: small next to the image
-            mcap.add_message(small, k, data[:600], k)
+            mcap.add_message(small, k + 5, data[:600], stamp_ns)
         if k % 12 == 11:  # a 4 MB chunk holds about 13 images
             mcap.flush_chunk()
-        t4 = time.thread_time()
-        for name, dt in zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
-            times[name][k] = dt * 1e3
-        pipe.advance(out.qdot)
+        t6 = time.thread_time()
+        if k >= 0:
+            for name, dt in zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5), strict=True):
+                times[name][k] = dt * 1e3
     return {s: _cost(s, times[s]) for s in STAGES}
 
 
+def process_costs(costs: dict[str, StageCost]) -> dict[str, float]:
+    """Mean CPU per frame of each process [ms]: the sum of its pieces."""
+    out: dict[str, float] = {}
+    for c in costs.values():
+        p = PROCESS_OF[c.name]
+        out[p] = out.get(p, 0.0) + c.mean_ms
+    return out
+
+
 def assess(costs: dict[str, StageCost], rate: float, cores: int | None = None) -> Assessment:
-    """The budget of the module docstring on the stages' mean costs."""
+    """The budget of the module docstring on the pieces' mean costs, summed per process."""
     if not (rate > 0.0 and math.isfinite(rate)):
         raise ValueError(f"camera rate must be a positive number of Hz, got {rate!r}")
     cores = int(cores or os.cpu_count() or 1)
-    worst = max(costs.values(), key=lambda c: c.mean_ms)
-    per_process = PROCESS_SHARE * 1e3 / worst.mean_ms
-    total_ms = sum(c.mean_ms for c in costs.values())
+    per = process_costs(costs)
+    worst = max(per, key=per.get)
+    per_process = PROCESS_SHARE * 1e3 / per[worst]
+    total_ms = sum(per.values())
     whole = MACHINE_SHARE * cores * 1e3 / total_ms
     if per_process <= whole:
-        highest, limit = per_process, f"the {PROCESS_OF[worst.name]}'s {worst.name} ({worst.mean_ms:.2f} ms)"
+        pieces = " + ".join(f"{c.name} {c.mean_ms:.2f}" for c in costs.values() if PROCESS_OF[c.name] == worst)
+        highest, limit = per_process, f"the {worst} ({per[worst]:.2f} ms: {pieces})"
     else:
         highest, limit = whole, f"{cores} cores for {total_ms:.2f} ms of work per frame"
     return Assessment(rate=rate, fits=rate <= highest, highest_rate=highest, limit=limit, cores=cores)

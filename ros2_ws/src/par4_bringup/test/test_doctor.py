@@ -15,6 +15,7 @@ from par4_bringup.doctor import (
     assess,
     machine_info,
     measure_stage_costs,
+    process_costs,
 )
 
 
@@ -24,16 +25,38 @@ def costs(**mean_ms: float) -> dict[str, StageCost]:
 
 def test_the_machine_budget_limits_a_loop_of_small_stages():
     a = assess(costs(render=1.0, track=1.0, control=0.5, record=0.5), 250.0, cores=2)
-    assert a.highest_rate == pytest.approx(MACHINE_SHARE * 2 * 1000.0 / 3.0)
+    assert a.highest_rate == pytest.approx(MACHINE_SHARE * 2 * 1000.0 / 3.2)  # simulate, publish: 0.1 each
     assert a.fits == (250.0 <= a.highest_rate)
     assert "2 cores" in a.limit
 
 
+def test_a_process_is_budgeted_on_all_its_pieces():
+    """The sim's simulate, render and publish are one process: their sum limits it."""
+    a = assess(costs(simulate=3.0, render=3.0, publish=3.0), 30.0, cores=64)
+    assert process_costs(costs(simulate=3.0, render=3.0, publish=3.0))["sim"] == pytest.approx(9.0)
+    assert a.highest_rate == pytest.approx(PROCESS_SHARE * 1000.0 / 9.0)
+    assert a.fits and "the sim (9.00 ms" in a.limit
+    assert not assess(costs(simulate=3.0, render=3.0, publish=3.0), 70.0, cores=64).fits
+
+
 def test_one_slow_stage_limits_the_rate_by_its_process():
-    a = assess(costs(render=10.0), 100.0, cores=64)
+    a = assess(costs(track=10.0), 100.0, cores=64)
     assert a.highest_rate == pytest.approx(PROCESS_SHARE * 1000.0 / 10.0)
-    assert not a.fits and "sim's render" in a.limit
+    assert not a.fits and "the vision" in a.limit
     assert "does NOT fit" in a.text()
+
+
+# Per-frame CPU [ms] measured by benchmarks/frame_cost.py on the 2-core AMD EPYC (2.0 GHz) where the
+# realtime loop was run end to end (the shares' calibration, par4_bringup.doctor's docstring).
+HELD_250 = {"simulate": 0.72, "render": 1.11, "publish": 0.22, "track": 1.02, "control": 0.77, "record": 0.6}
+LOST_250 = {"simulate": 0.74, "render": 1.13, "publish": 0.35, "track": 1.52, "control": 0.95, "record": 0.6}
+
+
+def test_the_verdict_matches_the_runs_the_shares_come_from():
+    assert assess(costs(**HELD_250), 250.0, cores=2).fits  # 2026-12-13: no frame lost at 250 Hz
+    assert not assess(costs(**LOST_250), 250.0, cores=2).fits  # 2026-12-16: 34-58 % of the frames answered
+    assert not assess(costs(**HELD_250), 350.0, cores=2).fits  # 2026-12-13: frames lost at 350 Hz
+    assert not assess(costs(**HELD_250), 250.0, cores=1).fits  # one core would not do
 
 
 def test_a_bad_rate_is_refused():

@@ -1,4 +1,4 @@
-"""`par4 doctor`: time each stage of the loop on this machine and say which camera rate it holds."""
+"""`par4 doctor`: time each node's per-frame path on this machine and say which camera rate it holds."""
 
 from __future__ import annotations
 
@@ -9,10 +9,11 @@ import sys
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "doctor",
-        help="time render, track, control and record here; say whether a camera rate fits this machine",
-        description="Times the loop's four stages (the sim's render, the vision's tracking, the servo's "
-        "control step, the recorder's write) on frames of a closed-loop approach, in this process, "
-        "and says whether --rate fits this machine and which rate is the highest that does "
+        help="time each node's per-frame path here; say whether a camera rate fits this machine",
+        description="Times the per-frame path of the loop's four processes (the sim's simulate, render "
+        "and publish, the vision's decode, prediction, tracking and encode, the servo's decode, control "
+        "and encode, the recorder's write) on frames of a closed-loop approach, in this process, and "
+        "says whether --rate fits this machine and which rate is the highest that does "
         "(par4_bringup.doctor explains the budget). Exit code 0 when the rate fits, 1 when it does not.",
     )
     p.add_argument("--rate", type=float, default=250.0, help="camera rate to judge [Hz] (default 250)")
