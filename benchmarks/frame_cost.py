@@ -10,9 +10,10 @@ thread's CPU clock (``time.thread_time_ns``: time the process was preempted is n
   (the image bytes, camera_info, ground-truth pose and /tf serialised as they are published);
 - vision: ``decode`` (Image CDR -> array), ``predict`` (joints -> prediction), ``track``,
   ``encode`` (LegEdges CDR);
-- servo: ``decode`` (LegEdges CDR -> message -> arrays, as its subscription and ``edges_to_arrays``),
-  ``step`` (``Controller.step``, plus the outcome monitor where there is one), ``encode``
-  (ServoStatus and the command, built and serialised).
+- servo: ``decode`` (LegEdges CDR -> arrays: in place where the tree has ``received_edges_from_cdr``,
+  else through rclpy's message and ``edges_to_arrays``), ``step`` (``Controller.step``, plus the
+  outcome monitor where there is one), ``encode`` (ServoStatus and the command: CDR bytes where the
+  tree writes them, else built and serialised).
 
 Serialising with ``rclpy.serialization.serialize_message`` stands for the conversion ``publish``
 does (Python message -> C -> CDR); the DDS write itself is not in these numbers.
@@ -205,18 +206,28 @@ class Frames:
                 wire = self.ser(vm.edges_to_msg(edges, msg.header))
             # --- servo ---
             t7b = now()
-            em = self.deser(wire, self.LegEdges)
-            arrays, _, _ = sm.edges_to_arrays(em)
+            if hasattr(sm, "received_edges_from_cdr"):  # the node's raw subscription
+                r = sm.received_edges_from_cdr(wire)
+                arrays, header, quality = r.arrays, r.header, (r.residual, r.num_samples)
+            else:  # rclpy's LegEdges message
+                em = self.deser(wire, self.LegEdges)
+                arrays, _, _ = sm.edges_to_arrays(em)
+                header = em.header
+                quality = sm.edges_quality(em) if hasattr(sm, "edges_quality") else None
             t8 = now()
             res = self.controller.step(*arrays, q)
             if self.outcome is not None:
-                if int(res.state) == 1 and hasattr(sm, "edges_quality"):
-                    res = self.outcome.observe(stamp_ns * 1e-9, res, self.controller, *sm.edges_quality(em))
+                if int(res.state) == 1 and quality is not None:
+                    res = self.outcome.observe(stamp_ns * 1e-9, res, self.controller, *quality)
                 else:
                     res = self.outcome.update(0.0, res)
             t9 = now()
-            self.ser(sm.command_msg(res.qdot))
-            self.ser(sm.status_msg(res, em.header.stamp, self.feature_space, 1e-4))
+            if hasattr(sm, "status_cdr"):  # published as CDR bytes
+                sm.command_cdr(res.qdot)
+                sm.status_cdr(res, header.stamp, self.feature_space, 1e-4)
+            else:
+                self.ser(sm.command_msg(res.qdot))
+                self.ser(sm.status_msg(res, header.stamp, self.feature_space, 1e-4))
             t10 = now()
             self.status_ok[res.state.name] = self.status_ok.get(res.state.name, 0) + 1
             ts = (ts0, t0, t1, t2, t3, t4, t5, t6, t7, t8 - (t7b - t7), t9 - (t7b - t7), t10 - (t7b - t7))

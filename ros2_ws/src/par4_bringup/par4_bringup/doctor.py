@@ -109,17 +109,16 @@ def measure_stage_costs(params: Par4Params | None = None, noise: float = 0.0, fr
     tracking, edges encode), control (edges decode, the controller and outcome, status and command
     encode), record (the bag's share of a frame)."""
     from geometry_msgs.msg import PoseStamped
-    from rclpy.serialization import deserialize_message, serialize_message
+    from rclpy.serialization import serialize_message
     from sensor_msgs.msg import CameraInfo, JointState
 
     from par4_bag.mcap_writer import McapFile
     from par4_bringup.pipeline import Pipeline, PipelineConfig, teach_goal
     from par4_description.params import load_params
     from par4_description.tf import robot_transforms
-    from par4_interfaces.msg import LegEdges
     from par4_runtime.cdr import tf_message_cdr
     from par4_runtime.image_cdr import STAMP_OFFSET, encode_image_prefix
-    from par4_servo.messages import command_msg, edges_quality, edges_to_arrays, status_msg
+    from par4_servo.messages import command_cdr, received_edges_from_cdr, status_cdr
     from par4_servo.status import ServoState
     from par4_vision.messages import edges_to_cdr, image_from_msg, image_msg_from_cdr
 
@@ -177,13 +176,12 @@ def measure_stage_costs(params: Par4Params | None = None, noise: float = 0.0, fr
         edges = pipe.tracker.track(img, prediction)
         wire = edges_to_cdr(edges, msg.header)
         t4 = time.thread_time()
-        em = deserialize_message(wire, LegEdges)
-        arrays, _, _ = edges_to_arrays(em)
-        out = pipe.controller.step(*arrays, q)
+        em = received_edges_from_cdr(wire)
+        out = pipe.controller.step(*em.arrays, q)
         if out.state == ServoState.SERVOING:
-            out = pipe.outcome.observe(t, out, pipe.controller, *edges_quality(em))
-        serialize_message(command_msg(out.qdot))
-        serialize_message(status_msg(out, em.header.stamp, pipe.controller.config.feature_space, 1e-4))
+            out = pipe.outcome.observe(t, out, pipe.controller, em.residual, em.num_samples)
+        command_cdr(out.qdot)
+        status_cdr(out, em.header.stamp, pipe.controller.config.feature_space, 1e-4)
         t5 = time.thread_time()
         mcap.add_message(channel, k + 5, data, stamp_ns)
         for _ in range(5):  # joint states (2), edges, status, command: small next to the image

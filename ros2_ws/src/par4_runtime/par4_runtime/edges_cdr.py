@@ -72,3 +72,45 @@ def encode_leg_edges(
     for k, at in enumerate(rows):
         _ROW.pack_into(buf, at, *npx[k], *ncm[k], residual[k], num_samples[k], valid[k], status[k])
     return bytes(buf)
+
+
+class EdgesCdrError(ValueError):
+    """The bytes are not the 8-edge, leg-major LegEdges :func:`decode_leg_edges` reads (the caller
+    then reads them the general way, rclpy's ``deserialize_message``)."""
+
+
+# One edge from its normals on: 7 float64, num_samples, valid, status, then the next edge's leg and
+# edge numbers and the padding to its 8-byte boundary: 64 bytes from one edge's normals to the next's.
+_EDGE_DTYPE = np.dtype([("normal_pixel", "<f8", (3,)), ("normal_camera", "<f8", (3,)), ("residual", "<f8"),
+                        ("num_samples", "<u4"), ("valid", "u1"), ("status", "u1"), ("next_leg", "u1"),
+                        ("next_edge", "u1")])
+_STRIDE = 64
+_LEGS_ARR = np.array(_LEGS, dtype=np.uint8)
+_EDGES_ARR = np.array(_EDGE_NUMBERS, dtype=np.uint8)
+
+
+def decode_leg_edges(data: bytes) -> tuple[int, int, str, np.ndarray]:
+    """CDR bytes of a LegEdges with 8 edges labelled leg-major (what the vision publishes) ->
+    (sec, nanosec, frame_id, edges): edges a (8,) structured array (``normal_pixel``,
+    ``normal_camera`` (3,) float64, ``residual``, ``num_samples``, ``valid``, ``status``), a copy.
+    EdgesCdrError for anything else (another count or order of edges, short or malformed bytes)."""
+    n = len(data)
+    if n < 16 or data[:4] != b"\x00\x01\x00\x00":
+        raise EdgesCdrError("not little-endian CDR")
+    sec, nanosec, length = struct.unpack_from("<iII", data, 4)
+    at = 16 + length  # after the frame_id's bytes
+    at += -(at - 4) % 4
+    if length == 0 or at + 4 > n or data[15 + length] != 0:
+        raise EdgesCdrError("bad frame_id")
+    frame_id = bytes(data[16 : 15 + length]).decode("utf-8", errors="replace")
+    (count,) = struct.unpack_from("<I", data, at)
+    first = at + 4 + 2
+    first += -(first - 4) % 8
+    if count != 8 or n != first + 7 * _STRIDE + _STRIDE - 2:
+        raise EdgesCdrError(f"{count} edges, {n} bytes")
+    legs = np.frombuffer(data, dtype=np.uint8, count=2, offset=at + 4)
+    edges = np.frombuffer(bytes(data[first:]) + b"\x00\x00", dtype=_EDGE_DTYPE, count=8)
+    if legs[0] != 1 or legs[1] != 1 or not (np.array_equal(edges["next_leg"][:7], _LEGS_ARR[1:])
+                                            and np.array_equal(edges["next_edge"][:7], _EDGES_ARR[1:])):
+        raise EdgesCdrError("edges not in leg-major order")
+    return sec, nanosec, frame_id, edges

@@ -1,6 +1,10 @@
 """Message <-> array conversions for the servo (message types only, no node, no executor).
 
 LegEdges carries 8 edges leg-major ((1,1), (1,2), ..., (4,2)); arrays are (4, 2, ...) [leg, edge].
+The node's per-frame path reads LegEdges from its CDR bytes (:func:`received_edges_from_cdr`,
+rclpy's message only for what is not the vision's 8-edge layout) and writes its status and command as
+CDR bytes (:func:`status_cdr`, :func:`command_cdr`): the same messages as :func:`status_msg` and
+:func:`command_msg` without rclpy's conversions, which cost more than the control step.
 """
 
 from __future__ import annotations
@@ -9,11 +13,14 @@ import math
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray, Header, MultiArrayDimension
 
 from par4_description import names
 from par4_interfaces.msg import LegEdge, LegEdges, ServoStatus
+from par4_runtime.cdr import float64_multiarray_cdr, servo_status_cdr
+from par4_runtime.edges_cdr import EdgesCdrError, decode_leg_edges
 
 from .control import ServoOutput
 from .status import Reason
@@ -26,7 +33,46 @@ __all__ = [
     "pose_from_msg",
     "command_msg",
     "status_msg",
+    "status_cdr",
+    "command_cdr",
+    "ReceivedEdges",
+    "received_edges",
+    "received_edges_from_cdr",
 ]
+
+
+class ReceivedEdges:
+    """One LegEdges as the servo uses it: header, arrays ((n_c, n_p, valid) or None when malformed,
+    with reason and detail as :func:`edges_to_arrays`), residual and num_samples (4, 2) or None."""
+
+    __slots__ = ("header", "arrays", "reason", "detail", "residual", "num_samples")
+
+    def __init__(self, header, arrays, reason: Reason, detail: str, residual, num_samples) -> None:
+        self.header, self.arrays, self.reason, self.detail = header, arrays, reason, detail
+        self.residual, self.num_samples = residual, num_samples
+
+
+def received_edges(msg: LegEdges) -> ReceivedEdges:
+    """From a LegEdges message (:func:`edges_to_arrays`, :func:`edges_quality`)."""
+    arrays, reason, detail = edges_to_arrays(msg)
+    residual, samples = edges_quality(msg) if arrays is not None else (None, None)
+    return ReceivedEdges(msg.header, arrays, reason, detail, residual, samples)
+
+
+def received_edges_from_cdr(data: bytes) -> ReceivedEdges:
+    """From the CDR bytes of a LegEdges: the vision's 8 leg-major edges read in place
+    (:func:`par4_runtime.edges_cdr.decode_leg_edges`), anything else through rclpy's message
+    (ValueError and friends when the bytes do not decode at all)."""
+    try:
+        sec, nanosec, frame_id, e = decode_leg_edges(data)
+    except EdgesCdrError:
+        return received_edges(deserialize_message(data, LegEdges))
+    header = Header(frame_id=frame_id)
+    header.stamp.sec, header.stamp.nanosec = sec, nanosec
+    arrays = (np.ascontiguousarray(e["normal_camera"]).reshape(4, 2, 3),
+              np.ascontiguousarray(e["normal_pixel"]).reshape(4, 2, 3), e["valid"].reshape(4, 2) != 0)
+    return ReceivedEdges(header, arrays, Reason.NONE, "", np.ascontiguousarray(e["residual"]).reshape(4, 2),
+                         e["num_samples"].reshape(4, 2).astype(np.int64))
 
 
 def edges_to_arrays(msg: LegEdges) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray] | None, Reason, str]:
@@ -129,3 +175,17 @@ def status_msg(out: ServoOutput, stamp, feature_space: str, compute_time: float)
     msg.gain = float(out.gain)
     msg.compute_time = float(compute_time)
     return msg
+
+
+def command_cdr(qdot: np.ndarray) -> bytes:
+    """The CDR bytes of :func:`command_msg` (qdot)."""
+    return float64_multiarray_cdr("joints", [float(v) for v in qdot])
+
+
+def status_cdr(out: ServoOutput, stamp, feature_space: str, compute_time: float) -> bytes:
+    """The CDR bytes of :func:`status_msg` (out, stamp, feature_space, compute_time)."""
+    return servo_status_cdr(
+        int(stamp.sec), int(stamp.nanosec), names.BASE_FRAME, int(out.state), out.reason, feature_space,
+        out.edge_error_sq.tolist(), out.used.reshape(8).tolist(), out.error.reshape(24).tolist(),
+        float(out.error_norm), [float(v) for v in out.twist], [float(v) for v in out.qdot], float(out.cond),
+        float(out.gain), float(compute_time), [int(r) for r in out.reasons])

@@ -38,13 +38,14 @@ from .control import Controller, ServoOutput
 from .goal import GoalError, goal_from_edges, goal_from_pose
 from .goal_io import GoalFileError, load_goal_edges
 from .messages import (
+    ReceivedEdges,
     arrays_to_edges,
-    command_msg,
-    edges_quality,
+    command_cdr,
     edges_to_arrays,
     joints_msg,
     pose_from_msg,
-    status_msg,
+    received_edges_from_cdr,
+    status_cdr,
 )
 from .node_params import SCHEMA, SCHEMA_BY_NAME, goal_pose_from_param, outcome_config, servo_config
 from .outcome import OutcomeMonitor
@@ -86,7 +87,7 @@ class ServoNode(Node):
         self.answered = 0  # edges messages answered (one command and one status each)
         self.edges_lost = SequenceGaps()  # edges messages the middleware never handed over
         self._newest_joints_ns: int | None = None  # newest joint-state stamp received
-        self._pending: tuple[LegEdges, int, int] | None = None  # edges, their stamp, steady receive time
+        self._pending: tuple[ReceivedEdges, int, int] | None = None  # edges, their stamp, steady receive time
         self.last_state: tuple[ServoState, str] | None = None
         # s* in use: transient local for late subscribers, and again every second for recorders that
         # subscribed (volatile) before this node existed, so a bag always holds the goal.
@@ -108,7 +109,9 @@ class ServoNode(Node):
         # every edges message is answered: room for the burst of frames after a host stall (a 150 ms
         # stall is about 40 frames at 250 Hz)
         qos_edges = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=64)
-        self.create_subscription(LegEdges, names.LEG_EDGES, self._on_edges, qos_edges)
+        # raw: the edges are read from their CDR bytes (rclpy's LegEdges conversion costs about as much
+        # as the control step)
+        self.create_subscription(LegEdges, names.LEG_EDGES, self._on_edges_cdr, qos_edges, raw=True)
         self.create_subscription(LegEdges, names.SERVO_GOAL_EDGES, self._on_goal_edges, qos)
         self.create_subscription(PoseStamped, names.SERVO_GOAL_POSE, self._on_goal_pose, qos)
         self.create_service(Trigger, names.CAPTURE_GOAL, self._on_capture)
@@ -254,7 +257,16 @@ class ServoNode(Node):
     def _count_edges_publishers(self) -> None:
         self.edges_lost.publishers = self.count_publishers(names.LEG_EDGES)
 
-    def _on_edges(self, msg: LegEdges, info: dict | None) -> None:  # no default: rclpy passes the info
+    def _on_edges_cdr(self, data: bytes, info: dict | None) -> None:  # no default: rclpy passes the info
+        try:
+            edges = received_edges_from_cdr(data)
+        except Exception as exc:  # bytes that are no LegEdges at all: not from a ROS publisher
+            self.get_logger().warning(f"dropping an edges message that does not decode ({exc})",
+                                      throttle_duration_sec=1.0)
+            return
+        self._on_edges(edges, info)
+
+    def _on_edges(self, msg: ReceivedEdges, info: dict | None) -> None:
         now = self.steady.now().nanoseconds
         lost = self.edges_lost.update_info(info)
         if lost:
@@ -278,23 +290,24 @@ class ServoNode(Node):
         self._pending = None
         self._answer(msg, self.steady.now().nanoseconds)
 
-    def _answer(self, msg: LegEdges, now: int) -> None:
+    def _answer(self, msg: ReceivedEdges, now: int) -> None:
         """One command and one status for ``msg`` (lockstep protocol: every edges message)."""
         t0 = time.perf_counter()
         out = self._compute(msg, now)
         if out.state == ServoState.SERVOING:  # SETTLED / STALLED (par4_servo.outcome)
-            out = self.outcome.observe(stamp_ns(msg.header.stamp) * 1e-9, out, self.controller, *edges_quality(msg))
+            out = self.outcome.observe(stamp_ns(msg.header.stamp) * 1e-9, out, self.controller, msg.residual,
+                                       msg.num_samples)
         else:
             out = self.outcome.update(0.0, out)
         compute = time.perf_counter() - t0
         self.answered += 1
         self._publish(out, msg.header.stamp, compute, now)
 
-    def _compute(self, msg: LegEdges, now: int) -> ServoOutput:
+    def _compute(self, msg: ReceivedEdges, now: int) -> ServoOutput:
         c = self.controller
-        arrays, reason, detail = edges_to_arrays(msg)
+        arrays = msg.arrays
         if arrays is None:
-            return c.output(ServoState.HOLDING, [reason], detail)
+            return c.output(ServoState.HOLDING, [msg.reason], msg.detail)
         t_edges = stamp_ns(msg.header.stamp)
         age = edges_age(t_edges, self._edge_clock_ns())
         if age > self.values["watchdog_timeout"]:
@@ -323,8 +336,8 @@ class ServoNode(Node):
     # --- outputs --------------------------------------------------------------------------------
     def _publish(self, out: ServoOutput, stamp, compute: float, now: int) -> None:
         qdot = out.qdot if np.isfinite(out.qdot).all() else _ZERO4  # never publish a NaN
-        self.pub_cmd.publish(command_msg(qdot))
-        self.pub_status.publish(status_msg(out, stamp, self.config.feature_space, compute))
+        self.pub_cmd.publish(command_cdr(qdot))  # CDR bytes: the messages of command_msg and status_msg
+        self.pub_status.publish(status_cdr(out, stamp, self.config.feature_space, compute))
         self.last_publish_ns = now
         key = (out.state, out.reason)
         if key != self.last_state:
