@@ -6,8 +6,9 @@ thread's CPU clock (``time.thread_time_ns``: time the process was preempted is n
 
 - sim: ``simulate`` (the command taken, the robot advanced to the two joint-state times of a frame
   at 500 Hz, each ending in the forward geometric model), ``render`` (into the Image CDR buffer),
-  ``joint states`` (fill and serialise the two joint states of a frame at 500 Hz), ``frame msgs``
-  (the image bytes, camera_info, ground-truth pose and /tf serialised as they are published);
+  ``joint states`` (the two joint states of a frame at 500 Hz), ``frame msgs`` (the image bytes,
+  camera_info, ground-truth pose and /tf), as the tree publishes them (CDR templates where it has
+  ``par4_sim.frame_messages``, else messages serialised);
 - vision: ``decode`` (Image CDR -> array), ``predict`` (joints -> prediction), ``track``,
   ``encode`` (LegEdges CDR);
 - servo: ``decode`` (LegEdges CDR -> arrays: in place where the tree has ``received_edges_from_cdr``,
@@ -135,6 +136,12 @@ class Frames:
         except ImportError:
             pass
         self.status_ok = {}
+        try:  # the node's per-frame messages as CDR templates
+            from par4_sim.frame_messages import FrameMessages
+
+            self.msgs = FrameMessages(self.info, p.robot, self.q[0], self.X[0])
+        except ImportError:
+            self.msgs = None
         self.rewire = False
         try:
             self.deser(vmsg.edges_to_cdr(self.tracker.track(self.pixels), self._header()), LegEdges)
@@ -169,7 +176,11 @@ class Frames:
             except TypeError:
                 self.renderer.render(q, X, k / 250.0, out=self.pixels)
             t1 = now()
+            m = self.msgs
             for _ in range(2):
+                if m is not None:
+                    m.joint_state(stamp_ns, q, qdot)
+                    continue
                 self.js.header.stamp.sec, self.js.header.stamp.nanosec = sec, nsec
                 self.js.position = q.tolist()
                 self.js.velocity = np.asarray(qdot, dtype=float).tolist()
@@ -179,15 +190,20 @@ class Frames:
 
             struct.pack_into("<iI", self.cdr, self.STAMP_OFFSET, sec, nsec)
             data = bytes(self.cdr)
-            self.info.header.stamp.sec, self.info.header.stamp.nanosec = sec, nsec
-            self.ser(self.info)
-            self.pose.header.stamp.sec, self.pose.header.stamp.nanosec = sec, nsec
-            x, y, z, th = X.tolist()
-            self.pose.pose.position.x, self.pose.pose.position.y, self.pose.pose.position.z = x, y, z
-            self.pose.pose.orientation.z, self.pose.pose.orientation.w = math.sin(0.5 * th), math.cos(0.5 * th)
-            self.ser(self.pose)
-            if self.tf is not None:
-                self.tf[1](stamp_ns, self.tf[0](self.params.robot, q, X))
+            if m is not None:
+                m.camera_info(stamp_ns)
+                m.pose(stamp_ns, X)
+                m.tf(stamp_ns, q, X)
+            else:
+                self.info.header.stamp.sec, self.info.header.stamp.nanosec = sec, nsec
+                self.ser(self.info)
+                self.pose.header.stamp.sec, self.pose.header.stamp.nanosec = sec, nsec
+                x, y, z, th = X.tolist()
+                self.pose.pose.position.x, self.pose.pose.position.y, self.pose.pose.position.z = x, y, z
+                self.pose.pose.orientation.z, self.pose.pose.orientation.w = math.sin(0.5 * th), math.cos(0.5 * th)
+                self.ser(self.pose)
+                if self.tf is not None:
+                    self.tf[1](stamp_ns, self.tf[0](self.params.robot, q, X))
             t3 = now()
             # --- vision ---
             msg = vm.image_msg_from_cdr(data)

@@ -5,11 +5,11 @@ frame (its joint states) and renders and publishes it, the vision decodes, predi
 publishes the edges, the servo decodes them, steps the controller and publishes its answer, the
 recorder writes it all. Each piece is timed in this process with the thread's CPU clock on frames of
 a short closed-loop approach (the cores the nodes run, :mod:`par4_bringup.pipeline`, and the nodes'
-message conversions: CDR decode and encode, ``serialize_message`` for what a node publishes as a
-message), and the rate is judged with a budget: at rate f, a process must spend at most
-``PROCESS_SHARE`` of a camera period on its pieces, and all of them together at most
-``MACHINE_SHARE`` of the machine's cores. The rest is what these timings do not hold: the DDS writes
-and reads, wake-ups, the operating system, the other processes' cache pressure and the host's stalls.
+message paths: the CDR decodes and encodes they run), and the rate is judged with a budget: at
+rate f, a process must spend at most ``PROCESS_SHARE`` of a camera period on its pieces, and all
+of them together at most ``MACHINE_SHARE`` of the machine's cores. The rest is what these timings
+do not hold: the DDS writes and reads, wake-ups, the operating system, the other processes' cache
+pressure and the host's stalls.
 
 The two shares come from end-to-end runs on this project's 2-core AMD EPYC (2.0 GHz) and the same
 pieces timed on the same frames (``benchmarks/frame_cost.py``, docs/results.md "CPU per frame"),
@@ -108,18 +108,15 @@ def measure_stage_costs(params: Par4Params | None = None, noise: float = 0.0, fr
     messages: image bytes, camera_info, pose, /tf, two joint states), track (image decode, prediction,
     tracking, edges encode), control (edges decode, the controller and outcome, status and command
     encode), record (the bag's share of a frame)."""
-    from geometry_msgs.msg import PoseStamped
-    from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import CameraInfo, JointState
+    from sensor_msgs.msg import CameraInfo
 
     from par4_bag.mcap_writer import McapFile
     from par4_bringup.pipeline import Pipeline, PipelineConfig, teach_goal
     from par4_description.params import load_params
-    from par4_description.tf import robot_transforms
-    from par4_runtime.cdr import tf_message_cdr
     from par4_runtime.image_cdr import STAMP_OFFSET, encode_image_prefix
     from par4_servo.messages import command_cdr, received_edges_from_cdr, status_cdr
     from par4_servo.status import ServoState
+    from par4_sim.frame_messages import FrameMessages
     from par4_vision.messages import edges_to_cdr, image_from_msg, image_msg_from_cdr
 
     params = params if params is not None else load_params()
@@ -132,7 +129,7 @@ def measure_stage_costs(params: Par4Params | None = None, noise: float = 0.0, fr
     buf = np.frombuffer(cdr, dtype=np.uint8, offset=len(prefix)).reshape(cam.height, cam.width)
     info = CameraInfo(width=cam.width, height=cam.height, distortion_model="plumb_bob", d=[float(v) for v in cam.D],
                       k=[float(v) for v in np.asarray(cam.K).ravel()])
-    js, pose = JointState(name=["q1", "q2", "q3", "q4"]), PoseStamped()
+    msgs = FrameMessages(info, params.robot, pipe.sim.q, pipe.sim.X)
     mcap = McapFile(io.BytesIO(), compression=compression)
     mcap.start("ros2", "par4 doctor")
     schema = mcap.register_schema("sensor_msgs/msg/Image", "ros2msg", b"")
@@ -154,17 +151,11 @@ def measure_stage_costs(params: Par4Params | None = None, noise: float = 0.0, fr
         t2 = time.thread_time()
         struct.pack_into("<iI", cdr, STAMP_OFFSET, sec, nsec)
         data = bytes(cdr)
-        for m in (info, js, pose):
-            m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
-        serialize_message(info)
-        x, y, z, th = sim.X.tolist()
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, z
-        pose.pose.orientation.z, pose.pose.orientation.w = math.sin(0.5 * th), math.cos(0.5 * th)
-        serialize_message(pose)
-        tf_message_cdr(stamp_ns, robot_transforms(params.robot, sim.q, sim.X))
+        msgs.camera_info(stamp_ns)
+        msgs.pose(stamp_ns, sim.X)
+        msgs.tf(stamp_ns, sim.q, sim.X)
         for _ in range(2):
-            js.position, js.velocity = q_enc.tolist(), sim.qdot.tolist()
-            serialize_message(js)
+            msgs.joint_state(stamp_ns, q_enc, sim.qdot)
         t3 = time.thread_time()
         msg = image_msg_from_cdr(data)
         img, _ = image_from_msg(msg)

@@ -40,15 +40,15 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from par4_description import names
 from par4_description.params import ParamError
-from par4_description.tf import Transform, camera_transform, robot_transforms
+from par4_description.tf import Transform, camera_transform
 from par4_interfaces.msg import ServoStatus
-from par4_runtime.cdr import tf_message_cdr
 from par4_runtime.image_cdr import STAMP_OFFSET, encode_image_prefix
 from par4_runtime.node_params import declare_model_parameters
 from par4_runtime.param_guard import unset_or_locked
 from par4_runtime.ros_main import declare_realtime_priority, run_node
 from par4_runtime.stamps import NS_PER_S, set_stamp, stamp_ns
 from par4_sim import node_params
+from par4_sim.frame_messages import FrameMessages
 from par4_sim.markers import ARROW, CUBE, CYLINDER, TRIANGLE_LIST, robot_marker_specs
 from par4_sim.render import Renderer, RenderOptions
 from par4_sim.scene import robot_solids
@@ -120,10 +120,9 @@ class SimNode(Node):
         # reset() then restarts the noise sequence, so frame 0 is the frame 0 of a fresh renderer.
         self.renderer.render(self.sim.q, self.sim.X, 0.0, out=self._pixels)
         self.renderer.reset()
-        self._js_msg = JointState(name=list(names.JOINT_NAMES))
-        self._js_msg.header.frame_id = names.BASE_FRAME
-        self._pose_msg = PoseStamped()
-        self._pose_msg.header.frame_id = names.BASE_FRAME
+        # camera_info, joint states, pose and /tf as CDR bytes (serialised once, patched per publish)
+        self._msgs = FrameMessages(self.camera_info, self.params.robot, self.sim.q, self.sim.X)
+        self._info_bytes = self._js_bytes = self._pose_bytes = b""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._thread_error: BaseException | None = None
@@ -422,22 +421,19 @@ class SimNode(Node):
             self._publish_joint_state(stamp)
             self._publish_frame(stamp)
         else:  # frame offered again: the very same messages (no new image or encoder noise draw)
-            self.pub_js.publish(self._last_js_msg)
+            self.pub_js.publish(self._js_bytes)
             self.pub_image.publish(self._image_bytes)
-            self.pub_info.publish(self.camera_info)
-            self.pub_pose.publish(self._pose_msg)
+            self.pub_info.publish(self._info_bytes)
+            self.pub_pose.publish(self._pose_bytes)
         self._wait_since = time.monotonic()
 
     # -- outputs ------------------------------------------------------------------------------
     def _publish_joint_state(self, stamp_ns: int) -> None:
-        msg = self._js_msg  # built once (rclpy copies it into the C message at each publish)
-        set_stamp(msg.header.stamp, stamp_ns)
-        msg.position = self.sim.measured_q().tolist()
-        msg.velocity = np.asarray(self.sim.qdot, dtype=float).tolist()
+        self._js_bytes = self._msgs.joint_state(stamp_ns, self.sim.measured_q(), self.sim.qdot)
         self._publish_clock(stamp_ns)  # lockstep: the clock first, so no node sees a stamp ahead of its time
-        self.pub_js.publish(msg)
+        self.pub_js.publish(self._js_bytes)
         self.joint_states += 1
-        self._last_js_ns, self._last_js_msg = stamp_ns, msg
+        self._last_js_ns = stamp_ns
 
     def _publish_frame(self, stamp_ns: int) -> None:
         t = (stamp_ns - self.t0_ns) * 1e-9
@@ -445,15 +441,10 @@ class SimNode(Node):
         struct.pack_into("<iI", self._image_cdr, STAMP_OFFSET, *divmod(stamp_ns, NS_PER_S))
         self._image_bytes = bytes(self._image_cdr)
         self.pub_image.publish(self._image_bytes)
-        set_stamp(self.camera_info.header.stamp, stamp_ns)
-        self.pub_info.publish(self.camera_info)
-        pose = self._pose_msg
-        set_stamp(pose.header.stamp, stamp_ns)
-        x, y, z, theta = self.sim.X.tolist()
-        p = pose.pose.position
-        p.x, p.y, p.z = x, y, z
-        pose.pose.orientation.z, pose.pose.orientation.w = math.sin(0.5 * theta), math.cos(0.5 * theta)
-        self.pub_pose.publish(pose)
+        self._info_bytes = self._msgs.camera_info(stamp_ns)
+        self.pub_info.publish(self._info_bytes)
+        self._pose_bytes = self._msgs.pose(stamp_ns, self.sim.X)
+        self.pub_pose.publish(self._pose_bytes)
         self._publish_tf(stamp_ns)
         self.frames += 1
 
@@ -505,7 +496,7 @@ class SimNode(Node):
 
     def _publish_tf(self, stamp_ns: int) -> None:
         """The ground truth as CDR bytes (closed-form transforms, no message conversion)."""
-        self.pub_tf.publish(tf_message_cdr(stamp_ns, robot_transforms(self.params.robot, self.sim.q, self.sim.X)))
+        self.pub_tf.publish(self._msgs.tf(stamp_ns, self.sim.q, self.sim.X))
 
     def _state_stamp(self) -> Time:
         """The stamp of the state the simulation is in (its last joint state), else the last /clock,
