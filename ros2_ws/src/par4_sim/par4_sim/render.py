@@ -65,6 +65,7 @@ from .image_options import ImageOptions, background_extra, occluder_distance
 from .lens import LensMap, distort_pixels, lens_map
 from .raster_kernels import lens_outlines, rasterise, rasterise_distorted
 from .scene import Appearance, RobotSolids, plate_outlines, robot_solids
+from .sim_kernels import cylinder_outlines
 
 __all__ = ["ImageOptions", "RenderOptions", "RenderResult", "Renderer", "cylinder_edge_normals", "render"]
 
@@ -170,21 +171,6 @@ def cylinder_edge_normals(A_c: np.ndarray, u_c: np.ndarray, radius: np.ndarray) 
     np.subtract(cn, sw, out=out[:, 0])
     np.subtract(-cn, sw, out=out[:, 1])
     return out, valid
-
-
-def _line_through(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Homogeneous pixel lines through point pairs (N, 2), (N, 2) -> (N, 3), (a, b) unit."""
-    ln = np.empty((len(p), 3))
-    np.subtract(p[:, 1], q[:, 1], out=ln[:, 0])
-    np.subtract(q[:, 0], p[:, 0], out=ln[:, 1])
-    np.subtract(p[:, 0] * q[:, 1], p[:, 1] * q[:, 0], out=ln[:, 2])
-    return ln / np.maximum(np.hypot(ln[:, 0], ln[:, 1]), 1e-300)[:, None]
-
-
-def _orient(lines: np.ndarray, inside: np.ndarray) -> np.ndarray:
-    """Flip lines (N, 3) so that the pixels ``inside`` (N, 2) are on their negative side."""
-    side = lines[:, 0] * inside[:, 0] + lines[:, 1] * inside[:, 1] + lines[:, 2]
-    return np.where((side > 0.0)[:, None], -lines, lines)
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -314,28 +300,10 @@ class Renderer:
         return h[..., :2] / np.where(z > 1e-9, z, np.nan)
 
     def _cylinders(self, ends_b: np.ndarray, radius: np.ndarray):
-        """N cylinders (N, 2, 3) in F_b -> (lines (N, 4, 3), corners (N, 4, 2), n_c (N, 2, 3), ok (N,), z (N,))."""
-        e_c = self._to_camera(ends_b)
-        A, B = e_c[:, 0], e_c[:, 1]
-        d = B - A
-        u = d / np.linalg.norm(d, axis=1, keepdims=True)
-        n_c, valid = cylinder_edge_normals(A, u, radius)
-        r = radius[:, None]
-        rn0, rn1 = r * n_c[:, 0], r * n_c[:, 1]
-        pts = np.empty((len(A), 4, 3))
-        np.add(A, rn0, out=pts[:, 0])
-        np.add(B, rn0, out=pts[:, 1])
-        np.add(B, rn1, out=pts[:, 2])
-        np.add(A, rn1, out=pts[:, 3])
-        valid &= np.all(pts[..., 2] > 1e-6, axis=1)
-        corners = self._project(pts)  # (N, 4, 2): a1, b1, b2, a2
-        p_n = n_c @ self._K_inv  # row-wise K^-T n: pixel lines, interior negative (seed eq. 2)
-        edges = p_n / np.maximum(np.hypot(p_n[..., 0], p_n[..., 1]), 1e-300)[..., None]
-        end_a = _orient(_line_through(corners[:, 0], corners[:, 3]), corners[:, 1])
-        end_b = _orient(_line_through(corners[:, 1], corners[:, 2]), corners[:, 0])
-        lines = np.concatenate((edges, end_a[:, None], end_b[:, None]), axis=1)
-        valid &= np.all(np.isfinite(lines), axis=(1, 2)) & np.all(np.isfinite(corners), axis=(1, 2))
-        return lines, corners, n_c, valid, 0.5 * (A[:, 2] + B[:, 2])
+        """N cylinders (N, 2, 3) in F_b -> (lines (N, 4, 3), corners (N, 4, 2), n_c (N, 2, 3), ok (N,), z (N,))
+        (compiled: :func:`par4_sim.sim_kernels.cylinder_outlines`; edges by :func:`cylinder_edge_normals`'s rule)."""
+        return cylinder_outlines(np.ascontiguousarray(ends_b, dtype=np.float64), radius, self._cRb, self._ctb, self._K,
+                                 self._K_inv)
 
     def _distractor(self, t: float) -> np.ndarray:
         """Corners (4, 2) [px] of the moving bar at time t [s]."""

@@ -59,3 +59,80 @@ def closure_newton(X0, A, b, eps_h, L, L2, inv_2L, max_steps):
         if not finite:
             return X, False
     return X, False
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def cylinder_outlines(ends_b, radius, cRb, ctb, K, K_inv):
+    """Renderer._cylinders compiled: N cylinders (ends_b (N, 2, 3) in F_b, radius (N,)) seen by the
+    camera (cRb, ctb, K, K_inv) -> lines (N, 4, 3) (edge 1, edge 2, end at A, end at B; pixel lines,
+    interior negative), corners (N, 4, 2) (a1, b1, b2, a2), n_c (N, 2, 3) (seed eq. 3), valid (N,),
+    z (N,) mean depth of the axis ends. The same operations as the numpy form, element by element."""
+    N = ends_b.shape[0]
+    lines = np.empty((N, 4, 3))
+    corners = np.empty((N, 4, 2))
+    n_c = np.empty((N, 2, 3))
+    valid = np.empty(N, dtype=np.bool_)
+    z = np.empty(N)
+    e = np.empty((2, 3))
+    pts = np.empty((4, 3))
+    for i in range(N):
+        for j in range(2):
+            for k in range(3):
+                e[j, k] = ((ends_b[i, j, 0] * cRb[k, 0] + ends_b[i, j, 1] * cRb[k, 1]) + ends_b[i, j, 2] * cRb[k, 2]) \
+                    + ctb[k]
+        a0, a1, a2 = e[0, 0], e[0, 1], e[0, 2]
+        d0, d1, d2 = e[1, 0] - a0, e[1, 1] - a1, e[1, 2] - a2
+        dn = math.sqrt((d0 * d0 + d1 * d1) + d2 * d2)
+        u0, u1, u2 = d0 / dn, d1 / dn, d2 / dn
+        # cylinder_edge_normals
+        m0, m1, m2 = a1 * u2 - a2 * u1, a2 * u0 - a0 * u2, a0 * u1 - a1 * u0
+        n = math.sqrt((m0 * m0 + m1 * m1) + m2 * m2)
+        R = radius[i]
+        ok = n > R * (1.0 + 1e-9)
+        n_safe = n if ok else 1.0
+        h0, h1, h2 = m0 / n_safe, m1 / n_safe, m2 / n_safe
+        w0, w1, w2 = u1 * h2 - u2 * h1, u2 * h0 - u0 * h2, u0 * h1 - u1 * h0
+        s = R / n_safe if ok else 0.0
+        c = math.sqrt(max(1.0 - s * s, 0.0))
+        cn0, cn1, cn2 = c * h0, c * h1, c * h2
+        sw0, sw1, sw2 = s * w0, s * w1, s * w2
+        n_c[i, 0, 0], n_c[i, 0, 1], n_c[i, 0, 2] = cn0 - sw0, cn1 - sw1, cn2 - sw2
+        n_c[i, 1, 0], n_c[i, 1, 1], n_c[i, 1, 2] = -cn0 - sw0, -cn1 - sw1, -cn2 - sw2
+        for k in range(3):
+            rn0, rn1 = R * n_c[i, 0, k], R * n_c[i, 1, k]
+            pts[0, k] = e[0, k] + rn0
+            pts[1, k] = e[1, k] + rn0
+            pts[2, k] = e[1, k] + rn1
+            pts[3, k] = e[0, k] + rn1
+        for p in range(4):
+            ok = ok and pts[p, 2] > 1e-6
+            hz = pts[p, 2]
+            inv_z = hz if hz > 1e-9 else math.nan
+            hx = (pts[p, 0] * K[0, 0] + pts[p, 1] * K[0, 1]) + pts[p, 2] * K[0, 2]
+            hy = (pts[p, 0] * K[1, 0] + pts[p, 1] * K[1, 1]) + pts[p, 2] * K[1, 2]
+            corners[i, p, 0] = hx / inv_z
+            corners[i, p, 1] = hy / inv_z
+        for j in range(2):
+            q0 = (n_c[i, j, 0] * K_inv[0, 0] + n_c[i, j, 1] * K_inv[1, 0]) + n_c[i, j, 2] * K_inv[2, 0]
+            q1 = (n_c[i, j, 0] * K_inv[0, 1] + n_c[i, j, 1] * K_inv[1, 1]) + n_c[i, j, 2] * K_inv[2, 1]
+            q2 = (n_c[i, j, 0] * K_inv[0, 2] + n_c[i, j, 1] * K_inv[1, 2]) + n_c[i, j, 2] * K_inv[2, 2]
+            hn = max(np.hypot(q0, q1), 1e-300)
+            lines[i, j, 0], lines[i, j, 1], lines[i, j, 2] = q0 / hn, q1 / hn, q2 / hn
+        for j, (pa, pb, inside) in enumerate(((0, 3, 1), (1, 2, 0))):
+            px, py = corners[i, pa, 0], corners[i, pa, 1]
+            qx, qy = corners[i, pb, 0], corners[i, pb, 1]
+            l0, l1, l2 = py - qy, qx - px, px * qy - py * qx
+            hn = max(np.hypot(l0, l1), 1e-300)
+            l0, l1, l2 = l0 / hn, l1 / hn, l2 / hn
+            side = (l0 * corners[i, inside, 0] + l1 * corners[i, inside, 1]) + l2
+            if side > 0.0:
+                l0, l1, l2 = -l0, -l1, -l2
+            lines[i, 2 + j, 0], lines[i, 2 + j, 1], lines[i, 2 + j, 2] = l0, l1, l2
+        for j in range(4):
+            for k in range(3):
+                ok = ok and math.isfinite(lines[i, j, k])
+            for k in range(2):
+                ok = ok and math.isfinite(corners[i, j, k])
+        valid[i] = ok
+        z[i] = 0.5 * (e[0, 2] + e[1, 2])
+    return lines, corners, n_c, valid, z
