@@ -26,7 +26,8 @@ SYSTEM_KEYS = {
     "hypothesis": "python3-hypothesis", "websockets": "python3-websockets",
 }
 # Python import -> PyPI name, for libraries rosdep has no key for (stated in a package.xml comment).
-PIP_ONLY = {"mcap": "mcap", "zstandard": "zstandard", "lz4": "lz4", "rosbags": "rosbags", "foxglove": "foxglove-sdk"}
+PIP_ONLY = {"mcap": "mcap", "mcap_ros2": "mcap-ros2-support", "zstandard": "zstandard", "lz4": "lz4",
+            "rosbags": "rosbags", "foxglove": "foxglove-sdk"}
 
 
 def known_keys() -> set[str]:

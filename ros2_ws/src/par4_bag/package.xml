@@ -7,7 +7,7 @@
   <maintainer email="par4-maintainers@example.org">Par4 maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <!-- pip-only (no rosdep key; see the README): mcap (PyPI mcap: the MCAP records), zstandard (PyPI zstandard: chunk compression), lz4 (PyPI lz4: the optional lz4 chunk compression, installed with mcap); tests: rosbags (PyPI rosbags: a peer bag reader) -->
+  <!-- pip-only (no rosdep key; see the README): mcap (PyPI mcap: the MCAP records), mcap-ros2-support (PyPI mcap-ros2-support: decodes a bag by its own schema when it differs from the installed type), zstandard (PyPI zstandard: chunk compression), lz4 (PyPI lz4: the optional lz4 chunk compression, installed with mcap); tests: rosbags (PyPI rosbags: a peer bag reader) -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -2,7 +2,10 @@
 
 Timing and selection are :mod:`par4_bag.schedule`; this module owns the publishers. Each topic is
 republished with its recorded type and the reliability/durability its publishers offered; the
-CDR bytes go out unchanged (``Publisher.publish(bytes)``), so the headers keep their stamps.
+CDR bytes go out unchanged (``Publisher.publish(bytes)``), so the headers keep their stamps. A topic
+whose bag schema lays its fields out otherwise than the installed type (a bag recorded before a
+field was added) is re-encoded in the installed layout by the reader thread
+(:func:`par4_bag.decode.transcode`), so a subscriber of the installed type reads it right.
 """
 
 from __future__ import annotations
@@ -16,13 +19,13 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from par4_bag.decode import message_class
+from par4_bag.decode import DecodeError, message_class, same_layout, transcode
 from par4_bag.reader import Bag, BagMessage
 from par4_bag.schedule import JitterStats, ReplayClock, qos_settings, select_topics
 
@@ -116,6 +119,7 @@ class Player:
             names.remove(CLOCK_TOPIC)
             self.result.skipped[CLOCK_TOPIC] = "recorded /clock replaced by --clock"
         self.publishers: dict[str, Any] = {}
+        self.transcoded: set[str] = set()  # topics re-encoded in the installed layout
         for name in names:
             info = bag.topics[name]
             try:
@@ -125,6 +129,8 @@ class Player:
                 continue
             out = options.remap.get(name, name)
             self.publishers[name] = node.create_publisher(cls, out, replay_qos(info.qos))
+            if not same_layout(info.type_name, info.definition if info.schema_encoding == "ros2msg" else ""):
+                self.transcoded.add(name)
         self.clock_pub = None
         if options.clock_hz > 0:
             from rosgraph_msgs.msg import Clock
@@ -178,6 +184,12 @@ class Player:
         def read() -> None:
             try:
                 for m in self.bag.messages(topics=list(self.publishers), start_ns=bag_0, end_ns=end):
+                    if m.topic in self.transcoded:
+                        try:
+                            m = replace(m, data=transcode(m))
+                        except DecodeError as exc:
+                            self.result.problems.append(f"{m.topic}: a message at {m.log_time} not replayed ({exc})")
+                            continue
                     while not cancel.is_set():
                         try:
                             q.put(m, timeout=0.1)

@@ -60,6 +60,7 @@ class BagMessage:
     publish_time: int
     sequence: int
     data: bytes
+    definition: str = ""  # the channel's ros2msg schema text ('' when it has none): see par4_bag.decode
 
 
 @dataclass
@@ -329,7 +330,7 @@ class Bag:
     def _file_messages(
         self, content: _FileContent, wanted: set[str] | None, start_ns: int | None, end_ns: int | None
     ) -> Iterator[BagMessage]:
-        types = {cid: (ch.topic, content.schemas[ch.schema_id].name if ch.schema_id in content.schemas else "")
+        types = {cid: (ch.topic, *_schema_of(content.schemas.get(ch.schema_id)))
                  for cid, ch in content.channels.items()}
         if content.complete:
             with content.path.open("rb") as f:
@@ -344,19 +345,29 @@ class Bag:
                     except READ_ERRORS as exc:
                         self.problems.append(f"{content.path.name}: damaged chunk, reading stopped ({exc})")
                         return
-                    yield BagMessage(channel.topic, types.get(msg.channel_id, ("", ""))[1], msg.log_time,
-                                     msg.publish_time, msg.sequence, msg.data)
+                    _topic, type_name, text = types.get(msg.channel_id, ("", "", ""))
+                    yield BagMessage(channel.topic, type_name, msg.log_time, msg.publish_time, msg.sequence, msg.data,
+                                     text)
             return
         for record in _stream_records(content.path, []):
             if not isinstance(record, Message) or record.channel_id not in types:
                 continue
-            topic, type_name = types[record.channel_id]
+            topic, type_name, text = types[record.channel_id]
             if wanted is not None and topic not in wanted:
                 continue
             t = record.log_time
             if (start_ns is not None and t < start_ns) or (end_ns is not None and t >= end_ns):
                 continue
-            yield BagMessage(topic, type_name, record.log_time, record.publish_time, record.sequence, record.data)
+            yield BagMessage(topic, type_name, record.log_time, record.publish_time, record.sequence, record.data,
+                             text)
+
+
+def _schema_of(schema: Schema | None) -> tuple[str, str]:
+    """(type name, ros2msg text) of a schema record; the text is '' for another encoding."""
+    if schema is None:
+        return "", ""
+    text = schema.data.decode("utf-8", "replace") if schema.encoding == "ros2msg" else ""
+    return schema.name, text
 
 
 def open_bag(path: str | Path) -> Bag:

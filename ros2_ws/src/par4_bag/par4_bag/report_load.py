@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from par4_bag.decode import DecodeError, deserialize, header_stamp_ns
+from par4_bag.decode import DecodeError, decode, header_stamp_ns
 from par4_bag.reader import Bag, TopicInfo
 from par4_description import names
 from par4_runtime.stamps import stamp_ns
@@ -249,7 +249,7 @@ def load_run(bag: Bag, goal: Sequence[float] | None = None, params_file: str | N
                 image_raw.append((m.log_time, stamp))
             continue
         try:
-            msg = deserialize(m.type_name, m.data)
+            msg = decode(m)
         except DecodeError:
             run.decode_errors[m.topic] = run.decode_errors.get(m.topic, 0) + 1
             continue
@@ -353,7 +353,7 @@ def _load_images(bag: Bag, run: RunData) -> None:
         if stamp not in want_stamps or stamp in got:
             continue
         try:
-            got[stamp] = image_array(deserialize(m.type_name, m.data))
+            got[stamp] = image_array(decode(m))
         except DecodeError as exc:
             run.notes.append(f"image at {stamp}: {exc}")
         if len(got) == len(want_stamps):

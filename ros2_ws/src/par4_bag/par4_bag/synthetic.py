@@ -134,22 +134,37 @@ def desired_edges_msg() -> Any:
     return _edges_msg(edges_at(0.0), 0)
 
 
-def write_bag(path: str | Path, frames: int = 60, rate: float = 50.0, t0_ns: int = 1_700_000_000_000_000_000) -> Path:
-    """The run written directly into a bag (log time = stamp + 1 ms per message in the frame)."""
+def write_bag(path: str | Path, frames: int = 60, rate: float = 50.0, t0_ns: int = 1_700_000_000_000_000_000,
+              old_layout: bool = False) -> Path:
+    """The run written directly into a bag (log time = stamp + 1 ms per message in the frame).
+
+    ``old_layout``: LegEdges and ServoStatus with the schema and CDR of the interfaces before
+    ``LegEdge.status`` and ``ServoStatus.reasons`` (:mod:`par4_bag.old_layout`), as a bag recorded
+    then holds them."""
     from rclpy.serialization import serialize_message
 
     from par4_bag.mcap_writer import BagWriter
-    from par4_bag.msgdefs import definition
+    from par4_bag.msgdefs import MessageDefinition, definition
 
+    encode: dict[str, Any] = {}
     w = BagWriter(path, custom_data={"goal": " ".join(str(v) for v in GOAL)})
     for name, type_name in TOPICS.values():
-        w.add_topic(name, definition(type_name), [{"history": "keep_last", "depth": 10, "reliability": "reliable",
-                                                   "durability": "volatile"}])
-    w.write(TOPICS["desired_edges"][0], serialize_message(desired_edges_msg()), t0_ns)
+        schema = definition(type_name)
+        encode[name] = serialize_message
+        if old_layout:
+            from par4_bag import old_layout as old
+
+            if type_name in old.TYPES:
+                schema = MessageDefinition(type_name, "ros2msg", old.old_definition(type_name))
+                encode[name] = old.old_cdr
+        w.add_topic(name, schema, [{"history": "keep_last", "depth": 10, "reliability": "reliable",
+                                    "durability": "volatile"}])
+    desired = TOPICS["desired_edges"][0]
+    w.write(desired, encode[desired](desired_edges_msg()), t0_ns)
     for k in range(frames):
         ns = t0_ns + int(round(k / rate * 1e9))
         for i, (key, msg) in enumerate(frame(k, rate, t0_ns)):
-            w.write(TOPICS[key][0], serialize_message(msg), ns + (i + 1) * 1_000_000)
+            w.write(TOPICS[key][0], encode[TOPICS[key][0]](msg), ns + (i + 1) * 1_000_000)
     w.close()
     return Path(path)
 

@@ -127,3 +127,30 @@ def test_a_type_not_installed_is_skipped_and_the_rest_replayed(tmp_path):
     assert doc["published"] == {"/chatter": 3}
     assert "alien_msgs/msg/Thing is not installed" in doc["skipped"]["/alien"]
     assert "warning: not replaying /alien" in p.log_text() and "Traceback" not in p.log_text()
+
+
+def test_an_old_bag_is_replayed_in_the_installed_layout(tmp_path, original):
+    """A bag recorded before LegEdge.status and ServoStatus.reasons: the player re-encodes those topics,
+    so a recorder subscribed with the installed types gets every message, as the new bag gives it."""
+    old = synthetic.write_bag(tmp_path / "old", frames=FRAMES, rate=RATE, old_layout=True)
+    out = tmp_path / "replayed"
+    rec_argv = [find_executable("recorder_node"), *ros_args(
+        {"output_dir": str(out), "include_regex": "^/(leg_edges|servo/status)$", "stats_period": 0.0})]
+    rec = NodeProcess("recorder", rec_argv, env=ros_env(), log_dir=tmp_path).start()
+    player = replay(tmp_path, old, "--topics", "/leg_edges", "/servo/status", "--rate", "4", "--delay", "0.2",
+                    "--wait-subscribers", "20", name="old")
+    try:
+        assert wait_for(lambda: not player.alive(), 60), player.log_text()
+        assert player.returncode() == 0, player.log_text()
+        time.sleep(0.5)
+        rec.send(signal.SIGINT)
+        assert wait_for(lambda: not rec.alive(), 15)
+    finally:
+        player.stop()
+        rec.stop()
+    got, new = open_bag(out), open_bag(original)
+    assert "uint8 status" in got.topic("/leg_edges").definition  # recorded with the installed schema
+    for topic in ("/leg_edges", "/servo/status"):
+        a = [deserialize(m.type_name, m.data) for m in new.messages(topics=[topic])]
+        b = [deserialize(m.type_name, m.data) for m in got.messages(topics=[topic])]  # the installed class
+        assert b == a, topic

@@ -30,7 +30,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from par4_bag.decode import DecodeError, deserialize, header_stamp_ns
+from par4_bag.decode import DecodeError, decode, header_stamp_ns
 from par4_bag.reader import Bag, BagMessage
 from par4_bag.report_load import TOPICS, TYPES, ReportError, find_topic, image_array, load_model, parse_goal
 from par4_runtime.joint_states import joints_from_msg
@@ -141,7 +141,7 @@ class ControllerStage:
             for m in bag.messages(topics=[topic.name]):
                 last = m
             if last is not None:
-                msg = deserialize(last.type_name, last.data)
+                msg = decode(last)
                 e = _edges(msg)
                 q = _desired_joints(bag, stamp_ns(msg.header.stamp)) if key == "desired_edges" else None
                 return from_edges(params, e.normal_camera.reshape(4, 2, 3), e.normal_pixel.reshape(4, 2, 3),
@@ -149,7 +149,7 @@ class ControllerStage:
         topic = find_topic(bag, TOPICS["goal_pose"], TYPES["goal_pose"])
         if topic is not None:
             for m in bag.messages(topics=[topic.name]):
-                p = deserialize(m.type_name, m.data).pose
+                p = decode(m).pose
                 th = 2.0 * math.atan2(p.orientation.z, p.orientation.w)
                 return from_pose(params, np.array([p.position.x, p.position.y, p.position.z, th]),
                                  source=topic.name), topic.name
@@ -230,7 +230,7 @@ def _decoded(bag: Bag, topic: str, limit: int | None) -> Iterator[tuple[BagMessa
         if limit is not None and n >= limit:
             return
         try:
-            yield m, deserialize(m.type_name, m.data)
+            yield m, decode(m)
         except DecodeError:
             continue
         n += 1
@@ -311,7 +311,7 @@ def reprocess_vision(bag: Bag, stage: VisionStage, params: Any, max_frames: int 
             break
         stamp = header_stamp_ns(m.data)
         try:
-            img = image_array(deserialize(m.type_name, m.data))
+            img = image_array(decode(m))
         except DecodeError as exc:
             out.notes.append(f"image at {stamp} skipped: {exc}")
             continue

@@ -15,8 +15,6 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState
 
 from par4_description import names
 from par4_interfaces.msg import LegEdge, LegEdges
@@ -69,6 +67,7 @@ def _from_yaml(p: Path) -> tuple[LegEdges, np.ndarray | None, str]:
 
 
 def _from_bag(p: Path, topic: str, time: float) -> tuple[LegEdges, np.ndarray | None, str]:
+    from par4_bag.decode import DecodeError, deserialize  # by the bag's schema where it differs
     from par4_bag.reader import BagError, open_bag  # the project's bag reader (no rclpy)
 
     try:
@@ -84,18 +83,21 @@ def _from_bag(p: Path, topic: str, time: float) -> tuple[LegEdges, np.ndarray | 
             chosen = m
         if chosen is None:
             raise GoalFileError(f"goal bag {p}: no LegEdges on {topic} at or before t = {time} s")
-        edges = deserialize_message(chosen.data, LegEdges)
+        edges = deserialize(chosen.type_name or "par4_interfaces/msg/LegEdges", chosen.data, chosen.definition)
         q = None
         js_topics = [t for t in bag.topics if t.lstrip("/") == names.JOINT_STATES]
         if js_topics:
             joints = StampedBuffer(capacity=None)
             for m in bag.messages(js_topics):
-                js = deserialize_message(m.data, JointState)
+                try:
+                    js = deserialize(m.type_name or "sensor_msgs/msg/JointState", m.data, m.definition)
+                except DecodeError:
+                    continue  # one unreadable joint state loses that sample, not the goal
                 joints.add(stamp_ns(js.header.stamp), js)
             best = joints.at_or_before(stamp_ns(edges.header.stamp))
             if best is not None:
                 q, _ = joints_from_msg(best[1])
-    except BagError as exc:
+    except (BagError, DecodeError) as exc:
         raise GoalFileError(f"goal bag: {exc}") from None
     when = "last" if time < 0 else f"t = {time} s"
     return edges, q, f"{p.name} ({topic}, {when})"
