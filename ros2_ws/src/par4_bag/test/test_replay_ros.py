@@ -28,11 +28,23 @@ def replay(tmp_path, bag, *args, name="replay"):
     return NodeProcess(name, argv, env=ros_env(), log_dir=tmp_path).start()
 
 
+def recorder(tmp_path, out, **params):
+    argv = [find_executable("recorder_node"), *ros_args({"output_dir": str(out), "stats_period": 0.0, **params})]
+    return NodeProcess("recorder", argv, env=ros_env(), log_dir=tmp_path).start()
+
+
+def finish(player, rec, timeout):
+    """Wait for the player to end (exit 0), then stop the recorder so that it closes its bag."""
+    assert wait_for(lambda: not player.alive(), timeout), player.log_text()
+    assert player.returncode() == 0, player.log_text()
+    time.sleep(0.5)
+    rec.send(signal.SIGINT)
+    assert wait_for(lambda: not rec.alive(), 15)
+
+
 def test_replay_reproduces_the_stream(tmp_path, original):
     out = tmp_path / "replayed"
-    rec_argv = [find_executable("recorder_node"), *ros_args(
-        {"output_dir": str(out), "exclude_regex": "^/(rosout|parameter_events)$", "stats_period": 0.0})]
-    rec = NodeProcess("recorder", rec_argv, env=ros_env(), log_dir=tmp_path).start()
+    rec = recorder(tmp_path, out, exclude_regex="^/(rosout|parameter_events)$")
     stats = tmp_path / "stats.json"
     player = replay(tmp_path, original, "--remap", "/joint_states:=/js_replayed", "--clock", "20",
                     "--delay", "0.2", "--wait-subscribers", "20", "--stats-json", str(stats))
@@ -42,11 +54,7 @@ def test_replay_reproduces_the_stream(tmp_path, original):
         player.send(signal.SIGUSR1)  # pause 1 s
         time.sleep(1.0)
         player.send(signal.SIGUSR1)
-        assert wait_for(lambda: not player.alive(), 30), player.log_text()
-        assert player.returncode() == 0, player.log_text()
-        time.sleep(0.5)
-        rec.send(signal.SIGINT)
-        assert wait_for(lambda: not rec.alive(), 15)
+        finish(player, rec, 30)
     finally:
         player.stop()
         rec.stop()
@@ -134,17 +142,11 @@ def test_an_old_bag_is_replayed_in_the_installed_layout(tmp_path, original):
     so a recorder subscribed with the installed types gets every message, as the new bag gives it."""
     old = synthetic.write_bag(tmp_path / "old", frames=FRAMES, rate=RATE, old_layout=True)
     out = tmp_path / "replayed"
-    rec_argv = [find_executable("recorder_node"), *ros_args(
-        {"output_dir": str(out), "include_regex": "^/(leg_edges|servo/status)$", "stats_period": 0.0})]
-    rec = NodeProcess("recorder", rec_argv, env=ros_env(), log_dir=tmp_path).start()
+    rec = recorder(tmp_path, out, include_regex="^/(leg_edges|servo/status)$")
     player = replay(tmp_path, old, "--topics", "/leg_edges", "/servo/status", "--rate", "4", "--delay", "0.2",
                     "--wait-subscribers", "20", name="old")
     try:
-        assert wait_for(lambda: not player.alive(), 60), player.log_text()
-        assert player.returncode() == 0, player.log_text()
-        time.sleep(0.5)
-        rec.send(signal.SIGINT)
-        assert wait_for(lambda: not rec.alive(), 15)
+        finish(player, rec, 60)
     finally:
         player.stop()
         rec.stop()
