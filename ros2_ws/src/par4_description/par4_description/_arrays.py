@@ -7,6 +7,12 @@ from typing import Any
 import numpy as np
 
 
+def readonly(a: np.ndarray) -> np.ndarray:
+    """``a`` made read-only (in place) and returned: the records' arrays are shared, never written."""
+    a.setflags(write=False)
+    return a
+
+
 def as_array(a: Any, shape: tuple[int, ...], name: str) -> np.ndarray:
     """``a`` as a float ndarray of exactly ``shape``; ValueError otherwise."""
     arr = np.asarray(a, dtype=float)
