@@ -6,20 +6,19 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from par4_bag.decode import DecodeError, decode
-from par4_bag.reader import BagMessage, open_bag
+from par4_bag.decode import DecodeError, deserialize, transcode
+from par4_bag.reader import open_bag
 from par4_bringup.foxglove_view import LoopView
 from par4_description import names
 
 
-def handlers(view: LoopView) -> dict[str, Callable[[BagMessage], None]]:
-    """Bag topic -> what to do with a message of it (decoded by the bag's schema where it differs
-    from the installed one, :func:`par4_bag.decode.decode`)."""
-    def decoded(fn: Callable) -> Callable[[BagMessage], None]:
-        return lambda m: fn(decode(m))
+def handlers(view: LoopView) -> dict[str, Callable[[str, bytes], None]]:
+    """Bag topic -> what to do with a message of it (type name, CDR bytes)."""
+    def decoded(fn: Callable) -> Callable[[str, bytes], None]:
+        return lambda type_name, data: fn(deserialize(type_name, data))
 
     return {
-        "/" + names.IMAGE: lambda m: view.image_cdr(m.data),
+        "/" + names.IMAGE: lambda _t, data: view.image_cdr(data),
         "/" + names.LEG_EDGES: decoded(view.edges),
         "/" + names.SERVO_DESIRED_EDGES: decoded(lambda m: view.edges(m, desired=True)),
         "/" + names.SERVO_STATUS: decoded(view.status),
@@ -31,7 +30,8 @@ def handlers(view: LoopView) -> dict[str, Callable[[BagMessage], None]]:
 
 def play(bag_path: str | Path, view: LoopView, speed: float = 1.0, stop: Callable[[], bool] = lambda: False) -> int:
     """Send the bag's messages to ``view`` at ``speed`` times their recorded pace (0: as fast as
-    possible); return how many were sent. Undecodable messages are skipped."""
+    possible); return how many were sent. Undecodable messages are skipped. A topic recorded with an
+    older layout of its type is re-encoded in the installed one first (:func:`par4_bag.decode.transcode`)."""
     bag = open_bag(bag_path)
     table = handlers(view)
     wall0 = time.monotonic()
@@ -45,7 +45,7 @@ def play(bag_path: str | Path, view: LoopView, speed: float = 1.0, stop: Callabl
             if delay > 0:
                 time.sleep(delay)
         try:
-            table[m.topic](m)
+            table[m.topic](m.type_name, transcode(m))
         except DecodeError:
             continue
         sent += 1
