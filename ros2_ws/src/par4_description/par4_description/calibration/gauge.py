@@ -11,8 +11,6 @@ import numpy as np
 from ..params import Par4Params, rpy_to_matrix
 from .parameters import IDX, K1, NP, _leg, matrix_to_rpy, params_from_vector, vector_from_params
 
-# Gauge
-
 
 def _z_p(alpha: np.ndarray) -> np.ndarray:
     return np.stack((-np.sin(alpha), np.cos(alpha), np.zeros_like(alpha)), axis=-1)

@@ -12,9 +12,6 @@ from .parameters import IDX
 EPS_LEG = np.array([1.0, 1.0, 0.0, 0.0])
 
 
-# The forward model, vectorised over a batch of parameter vectors (complex-safe for the complex step)
-
-
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack((a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
                      a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],

@@ -13,8 +13,6 @@ from ..geometry import fgm
 from ..params import Par4Params
 from .parameters import CalibrationError
 
-# Observations
-
 
 @dataclass
 class Observations:

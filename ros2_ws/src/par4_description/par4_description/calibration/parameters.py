@@ -35,10 +35,6 @@ def _leg(i: int, k: int) -> int:
     return 6 + 10 * i + k
 
 
-
-# Parameters <-> vector
-
-
 def matrix_to_rpy(R: np.ndarray) -> np.ndarray:
     """Inverse of :func:`par4_description.params.rpy_to_matrix` (|pitch| < 90 deg): -> (roll, pitch, yaw)."""
     pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
