@@ -15,8 +15,9 @@ RUN apt-get update \
 # The MCAP writer library and the peer bag reader used by the tests are not packaged for Ubuntu 24.04;
 # numba (the renderer's compiled rasterisation) is pinned to the version it was checked with.
 # foxglove-sdk: the live view's WebSocket server (par4 demo --view, par4 view BAG).
-RUN pip3 install --no-cache-dir --break-system-packages mcap==1.6.0 rosbags==0.11.9 numba==0.68.1 llvmlite==0.50.0 \
-    foxglove-sdk==0.30.3
+# mcap-ros2-support: bags of an older message layout, decoded by the schema stored in them.
+RUN pip3 install --no-cache-dir --break-system-packages mcap==1.6.0 mcap-ros2-support==0.6.0 rosbags==0.11.9 \
+    numba==0.68.1 llvmlite==0.50.0 foxglove-sdk==0.30.3
 
 WORKDIR /par4
 COPY ros2_ws/src ros2_ws/src
