@@ -111,21 +111,29 @@ def same_layout(type_name: str, definition: str) -> bool:
 # --- decoding by the bag's schema ------------------------------------------------------------------
 @lru_cache(maxsize=64)
 def _schema_decoder(type_name: str, definition: str) -> Callable[[bytes], Any]:
-    """The dynamic decoder (``mcap_ros2``) of the bag's schema text; DecodeError when it cannot be built."""
+    """The dynamic decoder (``mcap_ros2``) of the bag's schema text. When it cannot be built, a
+    decoder that raises DecodeError saying why (kept, so a bad schema is parsed once per topic)."""
+    why = ""
     try:
         from mcap.records import Schema
         from mcap_ros2.decoder import DecoderFactory
     except ImportError:
-        raise DecodeError(f"the bag's schema of {type_name} differs from the installed one and mcap_ros2 "
-                          "(mcap-ros2-support) is not installed to decode by it") from None
-    try:
-        decoder = DecoderFactory().decoder_for("cdr", Schema(id=1, name=type_name, encoding="ros2msg",
-                                                             data=definition.encode("utf-8")))
-    except Exception as exc:  # the vendored rosidl parser raises several types on a bad schema
-        raise DecodeError(f"the bag's schema of {type_name} does not parse ({type(exc).__name__}: {exc})") from None
-    if decoder is None:
-        raise DecodeError(f"no decoder for the bag's schema of {type_name}")
-    return decoder
+        why = (f"the bag's schema of {type_name} differs from the installed one and mcap_ros2 "
+               "(mcap-ros2-support) is not installed to decode by it")
+    else:
+        try:
+            decoder = DecoderFactory().decoder_for("cdr", Schema(id=1, name=type_name, encoding="ros2msg",
+                                                                 data=definition.encode("utf-8")))
+            if decoder is not None:
+                return decoder
+            why = f"no decoder for the bag's schema of {type_name}"
+        except Exception as exc:  # the vendored rosidl parser raises several types on a bad schema
+            why = f"the bag's schema of {type_name} does not parse ({type(exc).__name__}: {exc})"
+
+    def refuse(data: bytes) -> Any:
+        raise DecodeError(why)
+
+    return refuse
 
 
 def _nested_class(field_type: str) -> Any:
@@ -185,6 +193,8 @@ def deserialize(type_name: str, data: bytes, definition: str = "") -> Any:
         decoder = _schema_decoder(type_name, definition)
         try:
             src = decoder(bytes(data))
+        except DecodeError:
+            raise
         except Exception as exc:  # struct.error, IndexError, UnicodeDecodeError... on bad bytes
             raise DecodeError(f"bytes do not decode as {type_name} by the bag's schema ({type(exc).__name__})") \
                 from None
