@@ -136,3 +136,16 @@ def cylinder_outlines(ends_b, radius, cRb, ctb, K, K_inv):
         valid[i] = ok
         z[i] = 0.5 * (e[0, 2] + e[1, 2])
     return lines, corners, n_c, valid, z
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def arm_ends(cq, sq, P, arm, ca, sa):
+    """A_i = P_i + l_i x_pi(q_i) in F_b (seed eq. 5), x_pi = (cos q cos a, cos q sin a, -sin q), from
+    cos q, sin q (4,) (numpy's, as the caller takes them), P (4, 3), l (4,), cos a, sin a (4,): the
+    numpy form's operations element by element -> (4, 3)."""
+    A = np.empty((4, 3))
+    for i in range(4):
+        A[i, 0] = P[i, 0] + arm[i] * (cq[i] * ca[i])
+        A[i, 1] = P[i, 1] + arm[i] * (cq[i] * sa[i])
+        A[i, 2] = P[i, 2] + arm[i] * (-sq[i])
+    return A

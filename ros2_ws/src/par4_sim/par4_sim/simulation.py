@@ -26,7 +26,7 @@ import numpy as np
 from par4_description.geometry import FGMNotConvergedError, UnreachablePoseError, fgm, igm, motor_points
 from par4_description.params import Par4Params
 
-from .sim_kernels import closure_newton
+from .sim_kernels import arm_ends, closure_newton
 
 __all__ = ["SimStatus", "STATUS_TEXT", "SimConfig", "Simulation", "Lockstep", "validate_command", "StepInfo"]
 
@@ -151,6 +151,7 @@ class Simulation:
         r = self.robot
         self._P = motor_points(r)
         self._ca, self._sa = np.cos(r.alpha), np.sin(r.alpha)
+        self._arm = np.asarray(r.arm_lengths, dtype=float)
         self._b = np.asarray(r.b, dtype=float)
         self._eps_h = np.asarray(r.eps, dtype=float) * r.nacelle_rod
         self._L, self._L2, self._inv_2L = r.forearm_lengths, r.forearm_lengths**2, 0.5 / r.forearm_lengths
@@ -255,8 +256,7 @@ class Simulation:
 
     def _arm_ends(self, q: np.ndarray) -> np.ndarray:
         """A_i = P_i + l_i x_pi(q_i) in F_b (seed eq. 5): (4,) -> (4, 3)."""
-        cq, sq = np.cos(q), np.sin(q)
-        return self._P + self.robot.arm_lengths[:, None] * np.stack((cq * self._ca, cq * self._sa, -sq), axis=1)
+        return arm_ends(np.cos(q), np.sin(q), self._P, self._arm, self._ca, self._sa)  # compiled (sim_kernels)
 
     def step(self, dt: float) -> StepInfo:
         """Advance by dt [s] (> 0) with the command acting at the start of the step."""

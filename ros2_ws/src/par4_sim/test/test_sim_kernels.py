@@ -70,3 +70,13 @@ def test_simulation_fgm_unchanged_on_a_path():
         s.command([0.3, -0.2, 0.25, -0.1], k * 0.002)
         s.advance_to((k + 1) * 0.002)
         np.testing.assert_allclose(igm(PARAMS.robot, s.X), s.q, atol=1e-9)
+
+
+def test_arm_ends_kernel_equals_the_numpy_form():
+    s = Simulation(PARAMS, PARAMS.start_pose)
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        q = rng.uniform(-1.5, 1.5, 4)
+        cq, sq = np.cos(q), np.sin(q)
+        want = s._P + PARAMS.robot.arm_lengths[:, None] * np.stack((cq * s._ca, cq * s._sa, -sq), axis=1)
+        assert np.array_equal(s._arm_ends(q), want)
