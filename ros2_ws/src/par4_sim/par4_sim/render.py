@@ -65,7 +65,7 @@ from .image_options import ImageOptions, background_extra, occluder_distance
 from .lens import LensMap, distort_pixels, lens_map
 from .raster_kernels import lens_outlines, rasterise, rasterise_distorted
 from .scene import Appearance, RobotSolids, plate_outlines, robot_solids
-from .sim_kernels import cylinder_outlines
+from .sim_kernels import cylinder_outlines, solid_axes
 
 __all__ = ["ImageOptions", "RenderOptions", "RenderResult", "Renderer", "cylinder_edge_normals", "render"]
 
@@ -226,6 +226,9 @@ class Renderer:
         self._cRb = np.asarray(cam.cRb, dtype=float)
         self._ctb = np.asarray(cam.ctb, dtype=float)
         self._outlines = plate_outlines(params.robot, self.appearance.plate_margin)
+        r = params.robot
+        self._solid_k = tuple(np.ascontiguousarray(a, dtype=float) for a in (
+            r.P, r.arm_lengths, r.radial, (0.5 * r.parallelogram_widths)[:, None] * r.z_p, r.b, r.eps_h))
         self._lens: LensMap | None = lens_map(cam) if cam.has_distortion else None
         self._background_u8 = self._make_background()
         self.background = self._background_u8.astype(np.float32)  # (H, W) grey levels, for tests
@@ -299,6 +302,17 @@ class Renderer:
         h = p_c @ self._K.T
         return h[..., :2] / np.where(z > 1e-9, z, np.nan)
 
+    def _solids(self, q: np.ndarray, X: np.ndarray) -> RobotSolids:
+        """:func:`par4_sim.scene.robot_solids` at (q, X), its segments compiled
+        (:func:`par4_sim.sim_kernels.solid_axes`, the same numbers)."""
+        r = self.params.robot
+        th = X[3]
+        legs, arms, crossbars, rod, c1 = solid_axes(np.cos(q), np.sin(q), np.sin(th), np.cos(th), X, *self._solid_k,
+                                                    float(r.nacelle_rod), float(self.appearance.rod_drop))
+        c4 = X[:3]
+        return RobotSolids(legs=legs, arms=arms, crossbars=crossbars, rod=rod,
+                           plates=(self._outlines[0] + c4, self._outlines[1] + c1), tool_angle=float(r.kappa * X[3]))
+
     def _cylinders(self, ends_b: np.ndarray, radius: np.ndarray):
         """N cylinders (N, 2, 3) in F_b -> (lines (N, 4, 3), corners (N, 4, 2), n_c (N, 2, 3), ok (N,), z (N,))
         (compiled: :func:`par4_sim.sim_kernels.cylinder_outlines`; edges by :func:`cylinder_edge_normals`'s rule)."""
@@ -342,7 +356,7 @@ class Renderer:
         key = (q.tobytes(), X.tobytes(), float(t) if self.options.distractor else None,
                qdot.tobytes() if blur else None)  # fmt: skip
         if self._cache is None or self._cache["key"] != key:
-            solids = robot_solids(self.params, q, X, self.appearance, self._outlines)
+            solids = self._solids(q, X)
             prims, legs = self._primitives(solids, t)
             order = np.argsort(-prims["depth"], kind="stable")  # far first
             img = self._exposure(q, X, qdot, t) if blur else self._rasterise(prims, order)

@@ -149,3 +149,40 @@ def arm_ends(cq, sq, P, arm, ca, sa):
         A[i, 1] = P[i, 1] + arm[i] * (cq[i] * sa[i])
         A[i, 2] = P[i, 2] + arm[i] * (-sq[i])
     return A
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def solid_axes(cq, sq, s_th, c_th, X, P, arm, radial, half, b, eh, rod_length, rod_drop):
+    """:func:`par4_sim.scene.robot_solids`'s segments compiled: from cos q, sin q (4,), sin theta,
+    cos theta (numpy's, as the caller takes them), X (4,), the robot's P, radial, half = (H_i/2) z_pi,
+    b (4, 3), l, eps_i h (4,), the rod's length h and drop -> legs (4, 2, 2, 3) (A_ij, B_ij), arms
+    (4, 2, 3) (P_i, A_i), crossbars (4, 2, 3) (A_i1, A_i2), rod (2, 3), C1 (3,) (seed eq. 5, model.md;
+    par4_description.geometry.leg_ends' operations element by element)."""
+    legs = np.empty((4, 2, 2, 3))
+    arms = np.empty((4, 2, 3))
+    crossbars = np.empty((4, 2, 3))
+    y0, y1 = -s_th, c_th
+    for i in range(4):
+        x0 = cq[i] * radial[i, 0] + sq[i] * 0.0
+        x1 = cq[i] * radial[i, 1] + sq[i] * 0.0
+        x2 = cq[i] * radial[i, 2] + sq[i] * -1.0
+        a0, a1, a2 = P[i, 0] + arm[i] * x0, P[i, 1] + arm[i] * x1, P[i, 2] + arm[i] * x2
+        B0 = (X[0] + b[i, 0]) + eh[i] * y0
+        B1 = (X[1] + b[i, 1]) + eh[i] * y1
+        B2 = (X[2] + b[i, 2]) + eh[i] * 0.0
+        arms[i, 0, 0], arms[i, 0, 1], arms[i, 0, 2] = P[i, 0], P[i, 1], P[i, 2]
+        arms[i, 1, 0], arms[i, 1, 1], arms[i, 1, 2] = a0, a1, a2
+        for j in range(2):
+            sgn = -1.0 if j == 0 else 1.0
+            o0, o1, o2 = sgn * half[i, 0], sgn * half[i, 1], sgn * half[i, 2]
+            legs[i, j, 0, 0], legs[i, j, 0, 1], legs[i, j, 0, 2] = a0 + o0, a1 + o1, a2 + o2
+            legs[i, j, 1, 0], legs[i, j, 1, 1], legs[i, j, 1, 2] = B0 + o0, B1 + o1, B2 + o2
+            crossbars[i, j, 0], crossbars[i, j, 1], crossbars[i, j, 2] = a0 + o0, a1 + o1, a2 + o2
+    c1 = np.empty(3)
+    c1[0] = X[0] + rod_length * -s_th
+    c1[1] = X[1] + rod_length * c_th
+    c1[2] = X[2] + rod_length * 0.0
+    rod = np.empty((2, 3))
+    rod[0, 0], rod[0, 1], rod[0, 2] = X[0] - 0.0, X[1] - 0.0, X[2] - rod_drop
+    rod[1, 0], rod[1, 1], rod[1, 2] = c1[0] - 0.0, c1[1] - 0.0, c1[2] - rod_drop
+    return legs, arms, crossbars, rod, c1

@@ -1,5 +1,6 @@
-"""The renderer's compiled cylinder outlines (par4_sim.sim_kernels.cylinder_outlines) against the numpy
-form they replace (kept here as the oracle), and the images drawn with either: equal pixel for pixel."""
+"""The renderer's compiled geometry (par4_sim.sim_kernels.cylinder_outlines, solid_axes) against the
+numpy forms they replace (the cylinders' kept here as the oracle, scene.robot_solids), and the images
+drawn with either: equal pixel for pixel."""
 
 import numpy as np
 import pytest
@@ -78,8 +79,21 @@ def test_images_are_those_of_the_numpy_form(options, monkeypatch):
     fast = Renderer(PARAMS, RenderOptions(**vars(options)))
     slow = Renderer(PARAMS, RenderOptions(**vars(options)))
     monkeypatch.setattr(slow, "_cylinders", lambda ends, radius: numpy_cylinders(slow, ends, radius))
+    monkeypatch.setattr(slow, "_solids", lambda q, X: robot_solids(PARAMS, q, X, slow.appearance, slow._outlines))
     for X in poses:
         q = igm(PARAMS.robot, X)
         a, b = fast.render(q, X), slow.render(q, X)
         assert np.array_equal(a.image, b.image)
         np.testing.assert_allclose(a.edges_pixel, b.edges_pixel, rtol=0.0, atol=1e-12)
+
+
+def test_solids_equal_robot_solids():
+    r = Renderer(PARAMS)
+    rng = np.random.default_rng(10)
+    for X in random_poses(PARAMS, 60, rng):
+        q = igm(PARAMS.robot, X)
+        got, want = r._solids(q, X), robot_solids(PARAMS, q, X, r.appearance, r._outlines)
+        for name in ("legs", "arms", "crossbars", "rod"):
+            assert np.array_equal(getattr(got, name), getattr(want, name)), name
+        assert all(np.array_equal(a, b) for a, b in zip(got.plates, want.plates, strict=True))
+        assert got.tool_angle == want.tool_angle
