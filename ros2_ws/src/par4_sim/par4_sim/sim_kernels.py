@@ -1,12 +1,17 @@
-"""The simulator's per-step forward geometric model as a compiled numba kernel.
+"""The simulator's per-step and per-frame geometry as compiled numba kernels.
 
-:meth:`par4_sim.simulation.Simulation._fgm` solves the closure of the four chains at the new
-joints, warm-started at the current pose, once per joint state (500 Hz): a few Newton steps on
-4 x 4 systems, where numpy's per-call cost was most of the simulator's time per frame.
-:func:`closure_newton` takes the same steps with the same floating-point operations (residual
-f_i = (|B_i - A_i|^2 - L_i^2) / (2 L_i), seed eq. 6; Jacobian rows (B_i - A_i, -eps_i h (B_i - A_i) . x_e),
-LAPACK's LU solve) and says whether they converged; the caller keeps the acceptance rule and the
-library's checked ``fgm`` as the fallback. ``test_sim_kernels.py`` holds it against the numpy steps.
+Each is a few dozen operations on 4 legs or 17 cylinders, run at 250-500 Hz, where numpy's
+per-call cost would be most of the simulator's time per frame; each takes the operations of the
+numpy form it replaces, element by element, and its test holds it against that form
+(``test_sim_kernels.py``, ``test_render_geometry_kernel.py``):
+
+- :func:`closure_newton`: the Newton steps of :meth:`par4_sim.simulation.Simulation._fgm` (the
+  closure of the four chains at the new joints, warm-started at the current pose: residual
+  f_i = (|B_i - A_i|^2 - L_i^2) / (2 L_i), seed eq. 6; Jacobian rows (B_i - A_i,
+  -eps_i h (B_i - A_i) . x_e); LAPACK's LU solve), saying whether they converged; the caller keeps the
+  acceptance rule and the library's checked ``fgm`` as the fallback; :func:`arm_ends` its A_i;
+- :func:`cylinder_outlines`: ``Renderer._cylinders`` (the pixel outline of each cylinder);
+- :func:`solid_axes`: the segments of :func:`par4_sim.scene.robot_solids`.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["closure_newton"]
+__all__ = ["closure_newton", "arm_ends", "cylinder_outlines", "solid_axes"]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")

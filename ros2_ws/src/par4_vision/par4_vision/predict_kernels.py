@@ -2,7 +2,7 @@
 
 :class:`par4_vision.prediction.PosePredictor` runs once per image: a warm-started forward geometric
 model, then the model's edges at the pose. Both are a few dozen operations on 4 legs, where numpy's
-and Python's per-call cost was most of the prediction's time.
+and Python's per-call cost would be most of the prediction's time.
 
 - :func:`fgm_newton`: the Newton steps of :func:`par4_description.geometry.fgm` (same residual and
   Jacobian, seed eqs. 6 and 13, same stopping rule). It only finds the root; the library's ``fgm``,
