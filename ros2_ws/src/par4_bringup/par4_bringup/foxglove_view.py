@@ -2,13 +2,22 @@
 
 :class:`LoopView` turns the loop's messages into Foxglove channels of one server (localhost):
 
-- ``/camera/image`` (foxglove.RawImage): camera/image_raw, from its CDR bytes (mono8);
+- ``/camera/image`` (foxglove.RawImage): camera/image_raw, from its CDR bytes, as the
+  :class:`ImagePolicy` says (every image at full size by default, else one in ``every`` and/or
+  each side divided by ``scale``): the protobuf is written here around the pixels of the CDR
+  buffer (:func:`raw_image_payload`), one copy, no re-encoding;
 - ``/camera/edge_annotations`` (foxglove.ImageAnnotations): the edges of leg_edges (detected,
   green) and of servo/desired_edges (desired, orange) as lines clipped to the image;
 - ``/par4/servo`` (JSON ``par4.ServoState``: state, reason, error_norm, joint_velocities[4],
   twist[4]): servo/status (plots: ``/par4/servo.error_norm``, ``/par4/servo.joint_velocities[0]``);
 - ``/par4/markers`` (foxglove.SceneUpdate): robot_markers (cylinders and cubes);
-- ``/tf`` (foxglove.FrameTransforms): /tf and /tf_static.
+- ``/tf`` (foxglove.FrameTransforms): /tf and /tf_static;
+- ``/par4/view`` (JSON ``par4.ViewStats``, about once a second): what this view received, sent,
+  skipped by its image policy and lost before it, per input (:class:`ViewStats`).
+
+Nothing is converted for a channel no client subscribes to. The SDK queues at most
+``message_backlog`` messages per client and drops the oldest beyond (the client's count against
+``/par4/view``'s ``sent`` shows those).
 
 Every message is logged with its stamp as log time, so Foxglove's timeline is the loop's clock.
 ``docs/foxglove/par4_layout.json`` opens these in an image panel (annotations on), two plots, a 3D
@@ -18,12 +27,15 @@ panel and a state panel.
 from __future__ import annotations
 
 import json
+import struct
+import time
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
 from par4_bag.annotations import clip_line
-from par4_runtime.image_cdr import decode_image
+from par4_runtime.image_cdr import CdrImage, decode_image
 from par4_runtime.stamps import NS_PER_S, stamp_ns
 
 DETECTED_COLOR = (0.1, 0.9, 0.2, 1.0)
@@ -40,64 +52,202 @@ SERVO_SCHEMA = {
     },
 }
 TOPICS = {"image": "/camera/image", "annotations": "/camera/edge_annotations", "servo": "/par4/servo",
-          "markers": "/par4/markers", "tf": "/tf"}
+          "markers": "/par4/markers", "tf": "/tf", "stats": "/par4/view"}
+INPUTS = ("image", "edges", "desired_edges", "status", "markers", "tf")  # the streams ViewStats counts
+STATS_PERIOD_NS = NS_PER_S  # /par4/view about once a second (monotonic clock)
+MESSAGE_BACKLOG = 64  # messages queued per client by the SDK (its default 1024 is ~300 MB of images)
+# bytes per pixel of the sensor_msgs/image_encodings the view can downscale
+BYTES_PER_PIXEL = {"mono8": 1, "8UC1": 1, "mono16": 2, "16UC1": 2, "rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4}
+
+
+@dataclass(frozen=True)
+class ImagePolicy:
+    """Which camera images the view sends, and how large: one in ``every`` (1: all), each side
+    divided by ``scale`` (1: full size; 2: every other row and column, a quarter of the bytes).
+    The small streams (edges, servo state, markers, TF) always go at their full rate."""
+
+    every: int = 1
+    scale: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("every", "scale"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"image {name} must be an integer >= 1, got {v!r}")
+
+
+@dataclass
+class StreamCount:
+    """One input stream of the view: received; sent to the server; skipped by the image policy;
+    unwatched (no client subscribed, nothing converted); lost before the view (holes in the
+    publisher's sequence numbers, counted by the node)."""
+
+    received: int = 0
+    sent: int = 0
+    skipped: int = 0
+    unwatched: int = 0
+    lost: int = 0
+
+
+@dataclass
+class ViewStats:
+    streams: dict[str, StreamCount] = field(default_factory=lambda: {k: StreamCount() for k in INPUTS})
+
+    def as_dict(self) -> dict[str, dict[str, int]]:
+        return {k: asdict(v) for k, v in self.streams.items()}
+
+    def line(self) -> str:
+        """One log line: ``image 812 received, 812 sent, 0 skipped, 0 unwatched, 3 lost; ...``."""
+        return "; ".join(f"{k} " + ", ".join(f"{v} {n}" for n, v in asdict(c).items())
+                         for k, c in self.streams.items())
+
+
+def _varint(n: int) -> bytes:
+    n &= (1 << 64) - 1  # negative int64: two's complement, as protobuf writes it
+    out = bytearray()
+    while n > 0x7F:
+        out.append((n & 0x7F) | 0x80)
+        n >>= 7
+    out.append(n)
+    return bytes(out)
+
+
+def _bytes_field(number: int, value: bytes) -> bytes:
+    return bytes([number << 3 | 2]) + _varint(len(value)) + value
+
+
+def _pixels(img: CdrImage, scale: int) -> tuple[np.ndarray, int, int, int]:
+    """(pixels, width, height, step) of ``img`` with each side divided by ``scale`` (a view of the
+    CDR buffer at scale 1, else a copy of every ``scale``-th row and column)."""
+    if scale == 1:
+        return img.data, img.width, img.height, img.step
+    bpp = BYTES_PER_PIXEL.get(img.encoding)
+    if bpp is None:
+        raise ValueError(f"cannot downscale an image of encoding {img.encoding!r}")
+    if img.step < img.width * bpp or img.data.size < img.step * img.height:
+        raise ValueError(f"{img.width}x{img.height} {img.encoding} image with step {img.step} "
+                         f"and {img.data.size} bytes")
+    rows = img.data[:img.step * img.height].reshape(img.height, img.step)[::scale, :img.width * bpp]
+    small = np.ascontiguousarray(rows.reshape(rows.shape[0], img.width, bpp)[:, ::scale])
+    return small, small.shape[1], small.shape[0], small.shape[1] * bpp
+
+
+def raw_image_payload(img: CdrImage, scale: int = 1) -> bytes:
+    """The protobuf bytes of a foxglove.RawImage of ``img`` (fields 1-7 of RawImage.proto:
+    timestamp, width, height, encoding, step, data, frame_id), written around its pixels: one
+    copy of them (a view of the CDR buffer), none at all through SDK message objects."""
+    pixels, width, height, step = _pixels(img, scale)
+    stamp = b"\x08" + _varint(img.sec) + b"\x10" + _varint(img.nanosec)
+    head = b"".join((
+        _bytes_field(1, stamp),
+        b"\x15", struct.pack("<I", width), b"\x1d", struct.pack("<I", height),
+        _bytes_field(4, img.encoding.encode()),
+        b"\x2d", struct.pack("<I", step),
+        _bytes_field(7, img.frame_id.encode()),
+        b"\x32", _varint(pixels.size),
+    ))
+    return b"".join((head, memoryview(pixels).cast("B")))
 
 
 class LoopView:
     """A Foxglove WebSocket server on ``host:port`` (0: any free port) with the loop's channels."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8765, name: str = "par4",
-                 playback_range: tuple[int, int] | None = None) -> None:
+                 playback_range: tuple[int, int] | None = None, policy: ImagePolicy | None = None,
+                 message_backlog: int = MESSAGE_BACKLOG) -> None:
         import foxglove
-        from foxglove.channels import (
-            FrameTransformsChannel,
-            ImageAnnotationsChannel,
-            RawImageChannel,
-            SceneUpdateChannel,
-        )
+        from foxglove.channels import FrameTransformsChannel, ImageAnnotationsChannel, SceneUpdateChannel
+        from foxglove.messages import RawImage
 
+        if isinstance(message_backlog, bool) or not isinstance(message_backlog, int) or message_backlog < 1:
+            raise ValueError(f"message_backlog must be an integer >= 1, got {message_backlog!r}")
+        self.policy = policy or ImagePolicy()
         self._fg = foxglove
         self.context = foxglove.Context()
         self.server = foxglove.start_server(name=name, host=host, port=port, context=self.context,
-                                            playback_time_range=playback_range)
-        self.image_ch = RawImageChannel(TOPICS["image"], context=self.context)
+                                            playback_time_range=playback_range,
+                                            message_backlog_size=message_backlog)
+        self.image_ch = foxglove.Channel(TOPICS["image"], schema=RawImage.get_schema(), message_encoding="protobuf",
+                                         context=self.context)
         self.annotations_ch = ImageAnnotationsChannel(TOPICS["annotations"], context=self.context)
         schema = foxglove.Schema(name="par4.ServoState", encoding="jsonschema", data=json.dumps(SERVO_SCHEMA).encode())
         self.servo_ch = foxglove.Channel(TOPICS["servo"], schema=schema, message_encoding="json", context=self.context)
         self.markers_ch = SceneUpdateChannel(TOPICS["markers"], context=self.context)
         self.tf_ch = FrameTransformsChannel(TOPICS["tf"], context=self.context)
+        self.stats_ch = foxglove.Channel(TOPICS["stats"], message_encoding="json", context=self.context)
         self.size = (640, 480)
         self._detected: list[Any] = []
         self._desired: list[Any] = []
-        self.logged = 0
+        self.stats = ViewStats()
+        self._images_seen = 0
+        self._last_t = 0
+        self._stats_due = time.monotonic_ns() + STATS_PERIOD_NS
+
+    @property
+    def logged(self) -> int:
+        """Messages sent to the server (every input stream)."""
+        return sum(c.sent for c in self.stats.streams.values())
 
     @property
     def port(self) -> int:
         return self.server.port
 
     def stop(self) -> None:
+        self.publish_stats()
         self.server.stop()
+
+    def publish_stats(self) -> None:
+        """Log the counts on ``/par4/view`` (at the last input's stamp)."""
+        self.stats_ch.log(json.dumps(self.stats.as_dict()), log_time=self._last_t or None)
+        self._stats_due = time.monotonic_ns() + STATS_PERIOD_NS
+
+    def _count(self, stream: str, sent: bool, t: int | None = None) -> None:
+        c = self.stats.streams[stream]
+        c.received += 1
+        if sent:
+            c.sent += 1
+        else:
+            c.unwatched += 1
+        if t:
+            self._last_t = t
+        if time.monotonic_ns() >= self._stats_due:
+            self.publish_stats()
+
+    def lost(self, stream: str, n: int) -> None:
+        """``n`` messages of ``stream`` lost before the view (the node's sequence-number count)."""
+        self.stats.streams[stream].lost += n
 
     # --- inputs ---------------------------------------------------------------------------------
     def image_cdr(self, data: bytes) -> None:
-        from foxglove.messages import RawImage, Timestamp
-
+        """A camera/image_raw message as its CDR bytes: sent as the :class:`ImagePolicy` says."""
         img = decode_image(data)
         t = img.stamp_ns
         self.size = (img.width, img.height)
-        self.image_ch.log(RawImage(timestamp=Timestamp(img.sec, img.nanosec), frame_id=img.frame_id, width=img.width,
-                                   height=img.height, encoding=img.encoding, step=img.step, data=img.data.tobytes()),
-                          log_time=t)
-        self.logged += 1
+        k, self._images_seen = self._images_seen, self._images_seen + 1
+        if k % self.policy.every:
+            self.stats.streams["image"].received += 1
+            self.stats.streams["image"].skipped += 1
+            self._last_t = t
+            return
+        watched = self.image_ch.has_sinks()
+        if watched:
+            self.image_ch.log(raw_image_payload(img, self.policy.scale), log_time=t)
+        self._count("image", watched, t)
 
     def edges(self, msg: Any, desired: bool = False) -> None:
-        """A LegEdges message: the detected edges (leg_edges) or the desired ones (servo/desired_edges)."""
+        """A LegEdges message: the detected edges (leg_edges, sent as annotations) or the desired
+        ones (servo/desired_edges, kept: drawn with every later annotation)."""
         lines = [np.asarray(e.normal_pixel, dtype=float) for e in msg.edges if e.valid]
+        t = stamp_ns(msg.header.stamp)
         if desired:
             self._desired = lines
+            self._count("desired_edges", True)
             return
         self._detected = lines
-        self._annotate(stamp_ns(msg.header.stamp))
+        watched = self.annotations_ch.has_sinks()
+        if watched:
+            self._annotate(t)
+        self._count("edges", watched, t)
 
     def _annotate(self, t: int) -> None:
         from foxglove.messages import Color, ImageAnnotations, Point2, PointsAnnotation, PointsAnnotationType, Timestamp
@@ -112,18 +262,19 @@ class LoopView:
                     points=[Point2(x=u, y=v) for seg in ends for (u, v) in seg],
                     outline_color=Color(r=color[0], g=color[1], b=color[2], a=color[3]), thickness=2.0))
         self.annotations_ch.log(ImageAnnotations(points=points), log_time=t)
-        self.logged += 1
 
     def status(self, msg: Any) -> None:
         t = stamp_ns(msg.header.stamp)
-        self.servo_ch.log(json.dumps({
-            "state": STATE_NAMES.get(int(msg.state), str(msg.state)),
-            "reason": str(msg.reason),
-            "error_norm": float(msg.error_norm),
-            "joint_velocities": [float(v) for v in msg.joint_velocities],
-            "twist": [float(v) for v in msg.twist],
-        }), log_time=t)
-        self.logged += 1
+        watched = self.servo_ch.has_sinks()
+        if watched:
+            self.servo_ch.log(json.dumps({
+                "state": STATE_NAMES.get(int(msg.state), str(msg.state)),
+                "reason": str(msg.reason),
+                "error_norm": float(msg.error_norm),
+                "joint_velocities": [float(v) for v in msg.joint_velocities],
+                "twist": [float(v) for v in msg.twist],
+            }), log_time=t)
+        self._count("status", watched, t)
 
     def markers(self, msg: Any) -> None:
         from foxglove.messages import (
@@ -138,6 +289,9 @@ class LoopView:
             Vector3,
         )
 
+        if not self.markers_ch.has_sinks():
+            self._count("markers", False)
+            return
         entities, t = [], 0
         for m in msg.markers:
             if m.type not in (m.CYLINDER, m.CUBE):
@@ -154,11 +308,14 @@ class LoopView:
             entities.append(SceneEntity(timestamp=Timestamp(*divmod(stamp_ns(m.header.stamp), NS_PER_S)),
                                         frame_id=m.header.frame_id, id=f"{m.ns}/{m.id}", **prim))
         self.markers_ch.log(SceneUpdate(entities=entities), log_time=t or None)
-        self.logged += 1
+        self._count("markers", True, t)
 
     def tf(self, msg: Any) -> None:
         from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3
 
+        if not self.tf_ch.has_sinks():
+            self._count("tf", False)
+            return
         out, t = [], 0
         for ts in msg.transforms:
             t = max(t, stamp_ns(ts.header.stamp))
@@ -168,4 +325,4 @@ class LoopView:
                                       translation=Vector3(x=v.x, y=v.y, z=v.z),
                                       rotation=Quaternion(x=q.x, y=q.y, z=q.z, w=q.w)))
         self.tf_ch.log(FrameTransforms(transforms=out), log_time=t or None)
-        self.logged += 1
+        self._count("tf", True, t)

@@ -2,13 +2,24 @@
 
 ``ros2 run par4_bringup view_node --ros-args -p port:=8765`` (or ``par4 demo --view``), then open
 ``ws://localhost:8765`` in Foxglove with the layout ``docs/foxglove/par4_layout.json``. The server
-listens on 127.0.0.1 only (``host`` to change it). Images are taken best effort with a queue of 2
-and converted in this process, so a slow viewer drops frames here and never holds the loop back.
+listens on 127.0.0.1 only (``host`` to change it).
+
+The view must never slow the loop, nor the recorder beside it: the whole process (every thread,
+the SDK's server threads included) runs at ``niceness`` (10: below the recorder and the loop);
+images are taken best effort with a queue of 2 (``KEEP_LAST``: a view behind the camera loses the
+oldest, counted from the publisher's sequence numbers) and go out as the image policy says
+(``image_every``, ``image_scale``); the SDK queues at most ``message_backlog`` messages per client,
+dropping the oldest. What was received, sent, skipped and lost goes on ``/par4/view`` once a
+second and into the log at exit (``view: image N received, N sent, ...``).
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 import sys
+from collections.abc import Callable
+from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -17,39 +28,76 @@ from sensor_msgs.msg import Image
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
-from par4_bringup.foxglove_view import LoopView
+from par4_bringup.foxglove_view import MESSAGE_BACKLOG, ImagePolicy, LoopView
 from par4_description import names
 from par4_interfaces.msg import LegEdges, ServoStatus
 from par4_runtime.ros_main import declare_realtime_priority, run_node
+from par4_runtime.sequence import SequenceGaps
+
+VIEW_NICENESS = 10  # below the recorder (0) and the loop (SCHED_FIFO or 0)
+
+
+def set_niceness(value: int) -> str:
+    """Set every thread of this process (and those they start later) to nice ``value`` (Linux:
+    the nice value is per thread). Returns "" or why it was not done; never raises."""
+    if not os.path.isdir("/proc/self/task"):
+        return "no /proc/self/task: niceness left as it is"
+    try:
+        for tid in os.listdir("/proc/self/task"):
+            with contextlib.suppress(ProcessLookupError):  # a thread that just ended
+                os.setpriority(os.PRIO_PROCESS, int(tid), value)
+    except OSError as exc:  # lowering the niceness needs CAP_SYS_NICE
+        return f"nice {value} not permitted ({exc.strerror})"
+    return ""
+
+
+def _int_param(node: Node, name: str, default: int, low: int, high: int, description: str) -> int:
+    value = node.declare_parameter(name, default, ParameterDescriptor(description=description,
+                                                                      read_only=True)).value
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+    return value
 
 
 class ViewNode(Node):
     def __init__(self) -> None:
         super().__init__("par4_view")
-        port = self.declare_parameter("port", 8765, ParameterDescriptor(
-            description="Foxglove WebSocket port (0: any free one, logged)", read_only=True)).value
+        port = _int_param(self, "port", 8765, 0, 65535, "Foxglove WebSocket port (0: any free one, logged)")
         host = self.declare_parameter("host", "127.0.0.1", ParameterDescriptor(
             description="address the server listens on", read_only=True)).value
+        nice = _int_param(self, "niceness", VIEW_NICENESS, -20, 19,
+                          "nice value of the whole view process (10: the loop and the recorder go first)")
+        policy = ImagePolicy(
+            every=_int_param(self, "image_every", 1, 1, 1000, "send one camera image in this many (1: all)"),
+            scale=_int_param(self, "image_scale", 1, 1, 16,
+                             "divide each side of the images sent by this (1: full size)"))
+        backlog = _int_param(self, "message_backlog", MESSAGE_BACKLOG, 1, 100000,
+                             "messages the server queues per client, the oldest dropped beyond")
         declare_realtime_priority(self)
-        if not isinstance(port, int) or not 0 <= port <= 65535:
-            raise ValueError(f"port must be an integer in [0, 65535], got {port!r}")
-        self.view = LoopView(host=str(host), port=port)
+        why = set_niceness(nice)  # before the server's threads start: they inherit it
+        if why:
+            self.get_logger().warning(why)
+        self.view = LoopView(host=str(host), port=port, policy=policy, message_backlog=backlog)
+        self.gaps = {k: SequenceGaps() for k in ("image", "edges", "status")}
         images = QoSProfile(depth=2, reliability=ReliabilityPolicy.BEST_EFFORT)
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(Image, names.IMAGE, self._guard(self.view.image_cdr), images, raw=True)
-        self.create_subscription(LegEdges, names.LEG_EDGES, self._guard(self.view.edges), reliable)
+        self.create_subscription(Image, names.IMAGE, self._counted("image", self.view.image_cdr), images, raw=True)
+        self.create_subscription(LegEdges, names.LEG_EDGES, self._counted("edges", self.view.edges), reliable)
         self.create_subscription(LegEdges, names.SERVO_DESIRED_EDGES, self._guard(lambda m: self.view.edges(m, True)),
                                  latched)
-        self.create_subscription(ServoStatus, names.SERVO_STATUS, self._guard(self.view.status), reliable)
+        self.create_subscription(ServoStatus, names.SERVO_STATUS, self._counted("status", self.view.status), reliable)
         self.create_subscription(MarkerArray, names.ROBOT_MARKERS, self._guard(self.view.markers), QoSProfile(depth=2))
         self.create_subscription(TFMessage, names.TF, self._guard(self.view.tf), QoSProfile(depth=100))
         self.create_subscription(TFMessage, names.TF_STATIC, self._guard(self.view.tf), latched)
+        self.create_timer(1.0, self.view.publish_stats)  # also when no input comes
+        self.get_logger().info(f"images: one in {policy.every}, 1/{policy.scale} of each side; nice {nice}; "
+                               f"at most {backlog} messages queued per client")
         self.get_logger().info(f"Foxglove WebSocket server on ws://{host}:{self.view.port}")
 
-    def _guard(self, fn):
-        def call(msg) -> None:
+    def _guard(self, fn: Callable[[Any], None]) -> Callable[[Any], None]:
+        def call(msg: Any) -> None:
             try:
                 fn(msg)
             except Exception as exc:  # a malformed message is dropped from the view, never kills it
@@ -57,8 +105,22 @@ class ViewNode(Node):
                                           throttle_duration_sec=2.0)
         return call
 
+    def _counted(self, stream: str, fn: Callable[[Any], None]) -> Callable[[Any, Any], None]:
+        """The callback of ``stream``, with the messages lost before it counted (sequence holes)."""
+        guarded, gaps = self._guard(fn), self.gaps[stream]
+        topic = {"image": names.IMAGE, "edges": names.LEG_EDGES, "status": names.SERVO_STATUS}[stream]
+
+        def call(msg: Any, info: Any) -> None:  # no default: rclpy passes the info
+            gaps.publishers = self.count_publishers(topic) if gaps.last is None else gaps.publishers
+            lost = gaps.update_info(info)
+            if lost:
+                self.view.lost(stream, lost)
+            guarded(msg)
+        return call
+
     def destroy_node(self) -> None:
         self.view.stop()
+        print(f"[par4_view] view: {self.view.stats.line()}", file=sys.stderr, flush=True)
         super().destroy_node()
 
 
