@@ -264,24 +264,30 @@ class ViewWatcher:
 
         while not self._stop.is_set() and self.client is None:
             try:
-                self.client = Client(self.port)
+                self.client = Client(self.port, keep=5)  # counts and times of all, payloads of the last 5
             except OSError:
                 time.sleep(0.2)
 
     def stop(self) -> dict[str, Any]:
-        """What the client received: counts, image rate in the loop, image stamp -> receive time."""
+        """What the client received: counts, image rate in the loop, image stamp -> receive time, and
+        the view's own counts (its last /par4/view: received, sent, skipped, lost before it)."""
+        from par4_bringup.view_client import check_image
+
         self._stop.set()
         self._thread.join(timeout=5.0)
         if self.client is None:
             return {"connected": False}
         self.client.close()
-        got, arrivals = self.client.messages, self.client.arrivals
-        stamps = np.asarray([t for t, _p in got.get(VIEW_TOPICS["image"], [])], dtype=np.int64)
-        recv = np.asarray(arrivals.get(VIEW_TOPICS["image"], []), dtype=np.int64)
+        c = self.client
+        stamps = np.asarray(c.log_times.get(VIEW_TOPICS["image"], []), dtype=np.int64)
+        recv = np.asarray(c.arrivals.get(VIEW_TOPICS["image"], []), dtype=np.int64)
         span = (stamps[-1] - stamps[0]) / 1e9 if stamps.size > 1 else 0.0
-        return {"connected": True, "counts": {k: len(v) for k, v in got.items()},
+        images = c.messages.get(VIEW_TOPICS["image"], [])
+        return {"connected": True, "counts": {k: len(v) for k, v in c.log_times.items()},
+                "image_size": list(check_image(images[-1][1])) if images else None,
                 "image_rate_hz": (stamps.size - 1) / span if span > 0 else None,
-                "image_stamp_to_client": _stats((recv - stamps) / 1e6) if stamps.size else None}
+                "image_stamp_to_client": _stats((recv - stamps) / 1e6) if stamps.size else None,
+                "view_stats": c.view_stats}
 
 
 def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, timeout: float,

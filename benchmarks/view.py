@@ -54,7 +54,12 @@ PUBLISHER = textwrap.dedent(
     from rclpy.qos import QoSProfile
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import Image
+    from tf2_msgs.msg import TFMessage
+    from visualization_msgs.msg import Marker, MarkerArray
+    from par4_description.params import load_params
+    from par4_description.tf import robot_transforms
     from par4_interfaces.msg import LegEdge, LegEdges, ServoStatus
+    from par4_runtime.cdr import tf_message_cdr
     from par4_runtime.image_cdr import STAMP_OFFSET, encode_image_prefix
 
     rate, seconds, demo, subs = float(sys.argv[1]), float(sys.argv[2]), sys.argv[3] == "1", int(sys.argv[4])
@@ -65,13 +70,18 @@ PUBLISHER = textwrap.dedent(
     if demo:
         pubs["edges"] = node.create_publisher(LegEdges, "leg_edges", qos)
         pubs["status"] = node.create_publisher(ServoStatus, "servo/status", qos)
+        pubs["tf"] = node.create_publisher(TFMessage, "/tf", QoSProfile(depth=100))
+        pubs["markers"] = node.create_publisher(MarkerArray, "robot_markers", QoSProfile(depth=2))
+    robot = load_params(None).robot
+    markers = MarkerArray(markers=[Marker(ns="leg", id=i, type=Marker.CYLINDER if i % 2 else Marker.CUBE)
+                                   for i in range(16)])
     rng = np.random.default_rng(0)
     prefix = encode_image_prefix("par4_camera_optical_frame", 480, 640, "mono8", 640)
     frames = [bytearray(prefix + rng.integers(0, 255, 640 * 480, dtype=np.uint8).tobytes()) for _ in range(8)]
     edges = LegEdges(edges=[LegEdge(leg=i // 2 + 1, edge=i % 2 + 1, normal_pixel=[0.6, -0.8, 40.0 * i + 10],
                                     valid=True) for i in range(8)])
     deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and min(p.get_subscription_count() for p in pubs.values()) < subs:
+    while time.monotonic() < deadline and pubs["image"].get_subscription_count() < subs:
         time.sleep(0.05)
     time.sleep(1.0)
     sent = {k: 0 for k in pubs}
@@ -88,6 +98,10 @@ PUBLISHER = textwrap.dedent(
             pubs["edges"].publish(edges); sent["edges"] += 1
             st = ServoStatus(state=1, error_norm=1.0 / (k + 1)); st.header = edges.header
             pubs["status"].publish(st); sent["status"] += 1
+            pubs["tf"].publish(tf_message_cdr(ns, robot_transforms(robot, np.zeros(4), np.array([0, 0, -0.9, 0.0]))))
+            sent["tf"] += 1
+            if k % max(1, round(rate / 10)) == 0:  # the sim's marker_rate, 10 Hz
+                pubs["markers"].publish(markers); sent["markers"] += 1
         delay = t_start + (k + 1) / rate - time.monotonic()
         if delay > 0:
             time.sleep(delay)
@@ -246,14 +260,17 @@ def small_messages(view: Any, n: int = 200) -> dict[str, float]:
     status = ServoStatus(state=1, error_norm=0.5, joint_velocities=[0.1] * 4, twist=[0.0] * 4)
     markers = MarkerArray(markers=[Marker(ns="leg", id=i, type=Marker.CYLINDER if i % 2 else Marker.CUBE)
                                    for i in range(16)])
-    cases = {"tf (5 transforms)": (TFMessage, tf, view.tf), "leg_edges -> annotations": (
+    cases = {"tf (5 transforms)": (TFMessage, tf, view.tf_cdr), "leg_edges -> annotations": (
         LegEdges, serialize_message(edges), view.edges), "servo/status -> JSON": (
         ServoStatus, serialize_message(status), view.status), "robot_markers (16) -> SceneUpdate": (
-        MarkerArray, serialize_message(markers), view.markers)}
+        MarkerArray, serialize_message(markers), view.markers_cdr)}
     out = {}
     for name, (cls, data, fn) in cases.items():
-        msg = deserialize_message(data, cls)
-        out[f"{name}: rclpy deserialise"] = per_call_us(lambda cls=cls, data=data: deserialize_message(data, cls), n)
+        raw = fn in (view.tf_cdr, view.markers_cdr)  # forwarded as CDR: the node takes them raw
+        msg = data if raw else deserialize_message(data, cls)
+        if not raw:
+            out[f"{name}: rclpy deserialise"] = per_call_us(
+                lambda cls=cls, data=data: deserialize_message(data, cls), n)
         out[f"{name}: view + log"] = per_call_us(lambda fn=fn, msg=msg: fn(msg), n)
     return out
 
@@ -307,26 +324,32 @@ def ros_take(work: Path, rate: float, seconds: float, env: dict[str, str]) -> di
 
 
 def node_case(work: Path, rate: float, seconds: float, env: dict[str, str], params: dict[str, Any],
-              recorder: bool, view: bool = True) -> dict[str, Any]:
+              recorder: bool, view: bool = True, view_exe: str = "") -> dict[str, Any]:
     """Publisher -> view_node (+ client) [+ recorder_node]: CPU per process, counts."""
     from par4_bringup.foxglove_view import TOPICS
 
     name = "_".join(f"{k}{v}" for k, v in params.items()) or "default"
+    bag = work / unique(f"bag_{name}_{rate:g}_")
     procs: dict[str, NodeProcess] = {}
     try:
         if view:
-            procs["view"] = NodeProcess(unique(f"view_{name}"), [find_executable("view_node"),
+            procs["view"] = NodeProcess(unique(f"view_{name}"), [view_exe or find_executable("view_node"),
                                                          *ros_args({"port": 0, **params})], env=env,
                                         log_dir=work).start()
             assert wait_for(lambda: "ws://" in procs["view"].log_text() or not procs["view"].alive(), 30)
             port = int(next(ln for ln in procs["view"].log_text().splitlines() if "ws://" in ln)
                        .rsplit(":", 1)[1])
-            procs["client"] = start_client(work, port, len(TOPICS), seconds + 6.0, env)
+            # another view_node (--view-exe) may not serve /par4/view
+            procs["client"] = start_client(work, port, len(TOPICS) - int(bool(view_exe)), seconds + 6.0, env)
         if recorder:
-            procs["recorder"] = NodeProcess(unique(f"rec_{name}"), [find_executable("recorder_node"), *ros_args({
-                "output_dir": str(work / f"bag_{name}_{rate:g}_{int(view)}"),
-                "topics": ["/camera/image_raw", "/leg_edges", "/servo/status"], "stats_period": 0.0})],
-                env=env, log_dir=work).start()
+            from par4_bag.recorder_params import par4_topics
+            from par4_bringup.node_config import load_node_parameters
+
+            rec = {**load_node_parameters("realtime")["recorder"], "output_dir": str(bag), "topics": par4_topics(),
+                   "stats_period": 0.0}  # as par4 demo runs it
+            procs["recorder"] = NodeProcess(unique(f"rec_{name}"), [find_executable("recorder_node"), *ros_args(rec)],
+                                            env=env, log_dir=work).start()
+            assert wait_for(lambda: "subscribed to" in procs["recorder"].log_text(), 30), procs["recorder"].log_text()
         script = work / "publisher.py"
         script.write_text(PUBLISHER)
         subs = int(view) + int(recorder)
@@ -348,7 +371,7 @@ def node_case(work: Path, rate: float, seconds: float, env: dict[str, str], para
     finally:
         for p in procs.values():
             p.stop()
-    out: dict[str, Any] = {"rate_hz": rate, "params": params, "recorder": recorder, "view": view,
+    out: dict[str, Any] = {"rate_hz": rate, "params": params, "recorder": recorder, "view": view, "view_exe": view_exe,
                            "cpu_percent_of_a_core": cpu,
                            "sent": json.loads(_line(pub.log_text(), "RESULT") or "{}").get("sent")}
     if "client" in procs:
@@ -357,7 +380,7 @@ def node_case(work: Path, rate: float, seconds: float, env: dict[str, str], para
     if recorder:
         from par4_bag.reader import open_bag
 
-        b = open_bag(work / f"bag_{name}_{rate:g}_{int(view)}")
+        b = open_bag(bag)
         counts = json.loads(b.custom_data.get("par4_recorder_counts", "{}"))
         out["recorder_missed"] = sum(c["seq_gaps"] + c["overflow"] for c in counts.values())
         out["recorded"] = {t: b.topics[t].count for t in b.topics}
@@ -374,6 +397,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--recorder", action="store_true", help="(b) with a recorder_node beside, and without the view")
     ap.add_argument("--policies", nargs="*", default=["", "image_every=2", "image_scale=2"],
                     help="view_node parameters of the (b) cases, 'k=v,k=v' ('' = defaults)")
+    ap.add_argument("--view-exe", default="", help="(b) this view_node executable instead (e.g. another "
+                    "checkout's, to compare)")
     ap.add_argument("--domain", type=int, default=int(os.environ.get("PAR4_TEST_DOMAIN_ID", 0)) or 23)
     ap.add_argument("--output", default=str(RESULTS))
     a = ap.parse_args(argv)
@@ -394,7 +419,7 @@ def main(argv: list[str] | None = None) -> int:
             for r in a.rates:
                 for pol in a.policies:
                     params = {k: int(v) for k, v in (kv.split("=") for kv in pol.split(",") if kv)}
-                    cases.append(node_case(work, r, a.seconds, env, params, a.recorder))
+                    cases.append(node_case(work, r, a.seconds, env, params, a.recorder, view_exe=a.view_exe))
                     print(f"  node case {r:g} Hz {params}: {cases[-1]['cpu_percent_of_a_core']}", flush=True)
                 if a.recorder:
                     cases.append(node_case(work, r, a.seconds, env, {}, True, view=False))
@@ -429,7 +454,8 @@ def markdown(doc: dict[str, Any]) -> str:
             cl = c.get("client", {})
             vs = (cl.get("view_stats") or {}).get("image", {})
             counts = cl.get("counts", {})
-            out.append(f"| {c['rate_hz']:g} | {c['params'] or 'defaults'} | {'yes' if c['recorder'] else 'no'} "
+            other = f" ({c['view_exe']})" if c.get("view_exe") and c["view"] else ""
+            out.append(f"| {c['rate_hz']:g} | {c['params'] or 'defaults'}{other} | {'yes' if c['recorder'] else 'no'} "
                        f"{'' if c['view'] else '(no view)'} | "
                        + " / ".join(f"{cpu[k]:.0f}" if k in cpu else "-" for k in ("view", "client", "recorder"))
                        + f" | {vs.get('sent', '-')} / {counts.get('/camera/image', '-')} "

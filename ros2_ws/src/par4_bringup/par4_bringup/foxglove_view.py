@@ -10,8 +10,9 @@
   green) and of servo/desired_edges (desired, orange) as lines clipped to the image;
 - ``/par4/servo`` (JSON ``par4.ServoState``: state, reason, error_norm, joint_velocities[4],
   twist[4]): servo/status (plots: ``/par4/servo.error_norm``, ``/par4/servo.joint_velocities[0]``);
-- ``/par4/markers`` (foxglove.SceneUpdate): robot_markers (cylinders and cubes);
-- ``/tf`` (foxglove.FrameTransforms): /tf and /tf_static;
+- ``/par4/markers`` (visualization_msgs/msg/MarkerArray, ROS 2 CDR) and ``/tf``
+  (tf2_msgs/msg/TFMessage, CDR: /tf and /tf_static, the last static one again to each new
+  subscriber): the messages' own CDR bytes, forwarded without decoding (Foxglove reads both);
 - ``/par4/view`` (JSON ``par4.ViewStats``, about once a second): what this view received, sent,
   skipped by its image policy and lost before it, per input (:class:`ViewStats`).
 
@@ -156,24 +157,34 @@ class LoopView:
                  playback_range: tuple[int, int] | None = None, policy: ImagePolicy | None = None,
                  message_backlog: int = MESSAGE_BACKLOG) -> None:
         import foxglove
-        from foxglove.channels import FrameTransformsChannel, ImageAnnotationsChannel, SceneUpdateChannel
+        from foxglove.channels import ImageAnnotationsChannel
         from foxglove.messages import RawImage
+        from foxglove.websocket import ServerListener
 
         if isinstance(message_backlog, bool) or not isinstance(message_backlog, int) or message_backlog < 1:
             raise ValueError(f"message_backlog must be an integer >= 1, got {message_backlog!r}")
         self.policy = policy or ImagePolicy()
         self._fg = foxglove
         self.context = foxglove.Context()
+        view = self
+
+        class Listener(ServerListener):
+            def on_subscribe(self, client: Any, channel: Any) -> None:
+                view._on_subscribe(channel.id)
+
+        self._static_tf: bytes | None = None
         self.server = foxglove.start_server(name=name, host=host, port=port, context=self.context,
-                                            playback_time_range=playback_range,
+                                            playback_time_range=playback_range, server_listener=Listener(),
                                             message_backlog_size=message_backlog)
         self.image_ch = foxglove.Channel(TOPICS["image"], schema=RawImage.get_schema(), message_encoding="protobuf",
                                          context=self.context)
         self.annotations_ch = ImageAnnotationsChannel(TOPICS["annotations"], context=self.context)
         schema = foxglove.Schema(name="par4.ServoState", encoding="jsonschema", data=json.dumps(SERVO_SCHEMA).encode())
         self.servo_ch = foxglove.Channel(TOPICS["servo"], schema=schema, message_encoding="json", context=self.context)
-        self.markers_ch = SceneUpdateChannel(TOPICS["markers"], context=self.context)
-        self.tf_ch = FrameTransformsChannel(TOPICS["tf"], context=self.context)
+        self.markers_ch = foxglove.Channel(TOPICS["markers"], schema=ros2_schema("visualization_msgs/msg/MarkerArray"),
+                                           message_encoding="cdr", context=self.context)
+        self.tf_ch = foxglove.Channel(TOPICS["tf"], schema=ros2_schema("tf2_msgs/msg/TFMessage"),
+                                      message_encoding="cdr", context=self.context)
         self.stats_ch = foxglove.Channel(TOPICS["stats"], message_encoding="json", context=self.context)
         self.size = (640, 480)
         self._detected: list[Any] = []
@@ -276,53 +287,44 @@ class LoopView:
             }), log_time=t)
         self._count("status", watched, t)
 
-    def markers(self, msg: Any) -> None:
-        from foxglove.messages import (
-            Color,
-            CubePrimitive,
-            CylinderPrimitive,
-            Pose,
-            Quaternion,
-            SceneEntity,
-            SceneUpdate,
-            Timestamp,
-            Vector3,
-        )
+    def markers_cdr(self, data: bytes) -> None:
+        """robot_markers (visualization_msgs/MarkerArray) as its CDR bytes, forwarded as they are."""
+        self._forward(self.markers_ch, "markers", data)
 
-        if not self.markers_ch.has_sinks():
-            self._count("markers", False)
-            return
-        entities, t = [], 0
-        for m in msg.markers:
-            if m.type not in (m.CYLINDER, m.CUBE):
-                continue
-            t = max(t, stamp_ns(m.header.stamp))
-            pose = Pose(position=Vector3(x=m.pose.position.x, y=m.pose.position.y, z=m.pose.position.z),
-                        orientation=Quaternion(x=m.pose.orientation.x, y=m.pose.orientation.y,
-                                               z=m.pose.orientation.z, w=m.pose.orientation.w))
-            size = Vector3(x=m.scale.x, y=m.scale.y, z=m.scale.z)
-            color = Color(r=m.color.r, g=m.color.g, b=m.color.b, a=m.color.a)
-            prim = ({"cylinders": [CylinderPrimitive(pose=pose, size=size, bottom_scale=1.0, top_scale=1.0,
-                                                     color=color)]}
-                    if m.type == m.CYLINDER else {"cubes": [CubePrimitive(pose=pose, size=size, color=color)]})
-            entities.append(SceneEntity(timestamp=Timestamp(*divmod(stamp_ns(m.header.stamp), NS_PER_S)),
-                                        frame_id=m.header.frame_id, id=f"{m.ns}/{m.id}", **prim))
-        self.markers_ch.log(SceneUpdate(entities=entities), log_time=t or None)
-        self._count("markers", True, t)
+    def tf_cdr(self, data: bytes, static: bool = False) -> None:
+        """/tf or /tf_static (tf2_msgs/TFMessage) as its CDR bytes, forwarded as they are; the last
+        /tf_static is sent again to every client that subscribes later (it is latched in ROS)."""
+        if static:
+            self._static_tf = bytes(data)
+        self._forward(self.tf_ch, "tf", data)
 
-    def tf(self, msg: Any) -> None:
-        from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3
+    def _forward(self, channel: Any, stream: str, data: bytes) -> None:
+        t = first_stamp_cdr(data)
+        watched = channel.has_sinks()
+        if watched:
+            channel.log(bytes(data), log_time=t)
+        self._count(stream, watched, t)
 
-        if not self.tf_ch.has_sinks():
-            self._count("tf", False)
-            return
-        out, t = [], 0
-        for ts in msg.transforms:
-            t = max(t, stamp_ns(ts.header.stamp))
-            v, q = ts.transform.translation, ts.transform.rotation
-            out.append(FrameTransform(timestamp=Timestamp(*divmod(stamp_ns(ts.header.stamp), NS_PER_S)),
-                                      parent_frame_id=ts.header.frame_id, child_frame_id=ts.child_frame_id,
-                                      translation=Vector3(x=v.x, y=v.y, z=v.z),
-                                      rotation=Quaternion(x=q.x, y=q.y, z=q.z, w=q.w)))
-        self.tf_ch.log(FrameTransforms(transforms=out), log_time=t or None)
-        self._count("tf", True, t)
+    def _on_subscribe(self, channel_id: int) -> None:
+        if channel_id == self.tf_ch.id() and self._static_tf is not None:
+            self.tf_ch.log(self._static_tf, log_time=first_stamp_cdr(self._static_tf))
+
+
+def first_stamp_cdr(data: bytes) -> int | None:
+    """The stamp [ns] of the first element of a CDR message that starts with a sequence of stamped
+    messages (tf2_msgs/TFMessage, visualization_msgs/MarkerArray), None if it is empty or short."""
+    if len(data) < 16 or data[1] not in (0, 1):
+        return None
+    e = "<" if data[1] == 1 else ">"
+    n, sec, nanosec = struct.unpack_from(e + "IiI", data, 4)
+    return sec * NS_PER_S + nanosec if n else None
+
+
+def ros2_schema(type_name: str) -> Any:
+    """The foxglove.Schema of a ROS 2 message type (ros2msg text, as rosbag2 writes it in MCAP)."""
+    import foxglove
+
+    from par4_bag.msgdefs import definition
+
+    d = definition(type_name)
+    return foxglove.Schema(name=type_name, encoding=d.encoding, data=d.text.encode())

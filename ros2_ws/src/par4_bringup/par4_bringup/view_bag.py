@@ -22,9 +22,9 @@ def handlers(view: LoopView) -> dict[str, Callable[[str, bytes], None]]:
         "/" + names.LEG_EDGES: decoded(view.edges),
         "/" + names.SERVO_DESIRED_EDGES: decoded(lambda m: view.edges(m, desired=True)),
         "/" + names.SERVO_STATUS: decoded(view.status),
-        "/" + names.ROBOT_MARKERS: decoded(view.markers),
-        names.TF: decoded(view.tf),
-        names.TF_STATIC: decoded(view.tf),
+        "/" + names.ROBOT_MARKERS: lambda _t, data: view.markers_cdr(data),
+        names.TF: lambda _t, data: view.tf_cdr(data),
+        names.TF_STATIC: lambda _t, data: view.tf_cdr(data, static=True),
     }
 
 

@@ -8,6 +8,7 @@ import json
 import struct
 import threading
 import time
+from collections import deque
 
 import numpy as np
 from websockets.sync.client import connect
@@ -46,14 +47,24 @@ def _varint(data: bytes, i: int) -> tuple[int, int]:
             return value, i
 
 
-class Client:
-    """A Foxglove WebSocket client: subscribes to every advertised channel, keeps what arrives."""
+STATS_TOPIC = "/par4/view"  # the view's own counts (par4_bringup.foxglove_view.TOPICS["stats"])
 
-    def __init__(self, port: int) -> None:
-        self.ws = connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=10, legacy=True)
+
+class Client:
+    """A Foxglove WebSocket client: subscribes to every advertised channel, keeps what arrives.
+
+    Every message's log time and arrival time are kept; its payload too, or only the last ``keep``
+    per topic (a long run's images would otherwise fill the memory)."""
+
+    def __init__(self, port: int, keep: int | None = None) -> None:
+        self.ws = connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], open_timeout=10, legacy=True,
+                          max_size=None)
         self.channels: dict[int, dict] = {}
-        self.messages: dict[str, list[tuple[int, bytes]]] = {}  # topic -> (log time, payload)
+        self.keep = keep
+        self.messages: dict[str, deque[tuple[int, bytes]]] = {}  # topic -> (log time, payload)
+        self.log_times: dict[str, list[int]] = {}  # topic -> log times [ns], every message
         self.arrivals: dict[str, list[int]] = {}  # topic -> wall-clock receive times [ns]
+        self.view_stats: dict | None = None  # the last /par4/view message: what the view sent and lost
         self._subs: dict[int, str] = {}
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
@@ -79,9 +90,24 @@ class Client:
                     self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
             elif m[0] == 1:  # message data: opcode, subscription id, log time, payload
                 _op, sid, t = struct.unpack_from("<BIQ", m)
+                now = time.time_ns()
                 topic = self._subs[sid]
-                self.messages.setdefault(topic, []).append((t, bytes(m[13:])))
-                self.arrivals.setdefault(topic, []).append(time.time_ns())
+                payload = bytes(m[13:])
+                if topic not in self.messages:
+                    self.messages[topic] = deque(maxlen=self.keep)
+                    self.log_times[topic], self.arrivals[topic] = [], []
+                self.messages[topic].append((t, payload))
+                self.log_times[topic].append(t)
+                self.arrivals[topic].append(now)
+                if topic == STATS_TOPIC:
+                    self.view_stats = json.loads(payload)
+
+    def channels_by_topic(self) -> dict[str, dict]:
+        """The advertised channels (topic, encoding, schemaName, schema, ...) by topic."""
+        return {c["topic"]: c for c in self.channels.values()}
+
+    def count(self, topic: str) -> int:
+        return len(self.log_times.get(topic, ()))
 
     def wait_subscribed(self, n: int, timeout: float = 10.0) -> None:
         """Wait until ``n`` channels are advertised and subscribed to."""

@@ -88,9 +88,12 @@ class ViewNode(Node):
         self.create_subscription(LegEdges, names.SERVO_DESIRED_EDGES, self._guard(lambda m: self.view.edges(m, True)),
                                  latched)
         self.create_subscription(ServoStatus, names.SERVO_STATUS, self._counted("status", self.view.status), reliable)
-        self.create_subscription(MarkerArray, names.ROBOT_MARKERS, self._guard(self.view.markers), QoSProfile(depth=2))
-        self.create_subscription(TFMessage, names.TF, self._guard(self.view.tf), QoSProfile(depth=100))
-        self.create_subscription(TFMessage, names.TF_STATIC, self._guard(self.view.tf), latched)
+        # markers and TF go on as their CDR bytes (no decoding here)
+        self.create_subscription(MarkerArray, names.ROBOT_MARKERS, self._guard(self.view.markers_cdr),
+                                 QoSProfile(depth=2), raw=True)
+        self.create_subscription(TFMessage, names.TF, self._guard(self.view.tf_cdr), QoSProfile(depth=100), raw=True)
+        self.create_subscription(TFMessage, names.TF_STATIC, self._guard(lambda d: self.view.tf_cdr(d, static=True)),
+                                 latched, raw=True)
         self.create_timer(1.0, self.view.publish_stats)  # also when no input comes
         self.get_logger().info(f"images: one in {policy.every}, 1/{policy.scale} of each side; nice {nice}; "
                                f"at most {backlog} messages queued per client")

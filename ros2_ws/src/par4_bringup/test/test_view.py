@@ -33,6 +33,7 @@ def test_a_bag_is_served_and_decoded(tmp_path):
     try:
         client.wait_subscribed(len(TOPICS))
         sent = play(bag_dir, view, speed=0)
+        view.publish_stats()
         time.sleep(1.0)
     finally:
         client.close()
@@ -54,6 +55,122 @@ def test_a_bag_is_served_and_decoded(tmp_path):
     assert e[-1] < e[0]  # the synthetic run converges
     image_times = [t for t, _p in images]
     assert image_times == sorted(image_times) and image_times[0] >= bag.start_ns
+    # what the view says it sent is what the client got (the last /par4/view, at stop)
+    stats = client.view_stats
+    assert stats["image"] == {"received": 40, "sent": 40, "skipped": 0, "unwatched": 0, "lost": 0}
+    assert stats["status"]["sent"] == len(states) and stats["edges"]["sent"] == len(lines)
+
+
+def test_tf_and_markers_go_on_as_their_cdr_and_static_tf_reaches_a_late_client(params):
+    from rclpy.serialization import deserialize_message, serialize_message
+    from tf2_msgs.msg import TFMessage
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from par4_description.tf import camera_transform, robot_transforms
+    from par4_runtime.cdr import tf_message_cdr
+
+    t0 = 1_700_000_000 * 10**9 + 5
+    static = tf_message_cdr(t0, [camera_transform(params.camera)])
+    view = LoopView(port=0)
+    client = None
+    try:
+        view.tf_cdr(static, static=True)  # before any client: latched in ROS, kept here
+        client = Client(view.port)
+        client.wait_subscribed(len(TOPICS))
+        moving = [tf_message_cdr(t0 + k * 4_000_000, robot_transforms(params.robot, np.zeros(4),
+                                                                        np.array([0.0, 0.0, -0.9, 0.1 * k])))
+                  for k in range(5)]
+        for data in moving:
+            view.tf_cdr(data)
+        markers = MarkerArray(markers=[Marker(ns="leg", id=i, type=Marker.CYLINDER) for i in range(3)])
+        markers.markers[0].header.stamp.sec, markers.markers[0].header.stamp.nanosec = 1_700_000_001, 7
+        view.markers_cdr(serialize_message(markers))
+        time.sleep(0.5)
+    finally:
+        if client is not None:
+            client.close()
+        view.stop()
+    tf = client.messages[TOPICS["tf"]]
+    assert [p for _t, p in tf] == [static, *moving]  # the bytes as they came
+    for t, p in tf:
+        h = deserialize_message(p, TFMessage).transforms[0].header
+        assert t == h.stamp.sec * 10**9 + h.stamp.nanosec
+    assert deserialize_message(tf[0][1], TFMessage).transforms[0].child_frame_id == names.CAMERA_FRAME
+    (t, p), = client.messages[TOPICS["markers"]]
+    assert t == 1_700_000_001 * 10**9 + 7 and len(deserialize_message(p, MarkerArray).markers) == 3
+    assert client.channels_by_topic()[TOPICS["tf"]]["schemaName"] == "tf2_msgs/msg/TFMessage"
+    assert client.channels_by_topic()[TOPICS["tf"]]["encoding"] == "cdr"
+
+
+def _cdr_image(width: int = 64, height: int = 48, encoding: str = "mono8", bpp: int = 1, pad: int = 0):
+    from par4_runtime.image_cdr import STAMP_OFFSET, decode_image, encode_image_prefix
+
+    step = width * bpp + pad
+    prefix = bytearray(encode_image_prefix(names.CAMERA_FRAME, height, width, encoding, step))
+    struct.pack_into("<iI", prefix, STAMP_OFFSET, 1_700_000_123, 456_789)
+    pixels = np.random.default_rng(3).integers(0, 255, step * height, dtype=np.uint8)
+    return decode_image(bytes(prefix) + pixels.tobytes()), pixels.reshape(height, step)
+
+
+def test_raw_image_payload_is_the_sdks_raw_image():
+    from foxglove.messages import RawImage, Timestamp
+
+    from par4_bringup.foxglove_view import raw_image_payload
+    from par4_bringup.view_client import protobuf_fields
+
+    img, _ = _cdr_image(pad=3)
+    sdk = RawImage(timestamp=Timestamp(img.sec, img.nanosec), frame_id=img.frame_id, width=img.width,
+                   height=img.height, encoding=img.encoding, step=img.step, data=img.data.tobytes()).encode()
+    assert protobuf_fields(raw_image_payload(img)) == protobuf_fields(sdk)
+
+
+@pytest.mark.parametrize(("encoding", "bpp"), [("mono8", 1), ("rgb8", 3), ("mono16", 2)])
+def test_a_downscaled_image_keeps_every_other_row_and_column(encoding, bpp):
+    from par4_bringup.foxglove_view import raw_image_payload
+    from par4_bringup.view_client import protobuf_fields
+
+    img, rows = _cdr_image(width=65, height=47, encoding=encoding, bpp=bpp, pad=2)
+    f = protobuf_fields(raw_image_payload(img, scale=2))
+    width, height, step = (struct.unpack("<I", f[k][0])[0] for k in (2, 3, 5))
+    assert (width, height, step) == (33, 24, 33 * bpp)
+    expect = rows[::2, :65 * bpp].reshape(24, 65, bpp)[:, ::2]
+    assert f[6][0] == expect.tobytes() and f[4][0] == encoding.encode()
+
+
+def test_a_bad_image_policy_or_encoding_is_refused():
+    from par4_bringup.foxglove_view import ImagePolicy, raw_image_payload
+
+    for bad in ({"every": 0}, {"scale": 1.5}, {"every": True}):
+        with pytest.raises(ValueError, match="must be an integer >= 1"):
+            ImagePolicy(**bad)
+    img, _ = _cdr_image(encoding="yuv422", bpp=2)
+    with pytest.raises(ValueError, match="cannot downscale"):
+        raw_image_payload(img, scale=2)
+    assert len(raw_image_payload(img)) > img.data.size  # sent at full size as it is
+
+
+def test_the_image_policy_sends_one_in_every_and_counts_the_rest():
+    from par4_bringup.foxglove_view import ImagePolicy
+
+    img, _ = _cdr_image()
+    data = bytes(img.data.base) if img.data.base is not None else None
+    view = LoopView(port=0, policy=ImagePolicy(every=3, scale=2))
+    try:
+        for _ in range(5):  # no client yet: nothing converted, counted as unwatched or skipped
+            view.image_cdr(data)
+        client = Client(view.port)
+        client.wait_subscribed(len(TOPICS))
+        for _ in range(9):
+            view.image_cdr(data)
+        time.sleep(0.5)
+    finally:
+        view.stop()
+        time.sleep(0.3)
+        client.close()
+    c = view.stats.streams["image"]
+    assert (c.received, c.sent, c.skipped, c.unwatched, c.lost) == (14, 3, 9, 2, 0)
+    assert client.count(TOPICS["image"]) == 3
+    assert {check_image(p) for _t, p in client.messages[TOPICS["image"]]} == {(32, 24)}
 
 
 def test_the_layout_opens_what_the_view_serves():
@@ -82,7 +199,8 @@ def test_view_node_serves_live_topics(tmp_path, params):
     from par4_interfaces.msg import LegEdge, LegEdges, ServoStatus
     from par4_runtime.image_cdr import STAMP_OFFSET, encode_image_prefix
 
-    argv = [find_executable("view_node"), *ros_args({"port": 0})]
+    # one image in 2; a backlog no test load can fill, so that the client gets all the view sends
+    argv = [find_executable("view_node"), *ros_args({"port": 0, "image_every": 2, "message_backlog": 100000})]
     proc = NodeProcess("view", argv, env=ros_env(), log_dir=tmp_path).start()
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -122,19 +240,29 @@ def test_view_node_serves_live_topics(tmp_path, params):
             status.header = msg.header
             pub_status.publish(status)
             time.sleep(0.02)
-        time.sleep(1.0)
+        end = time.monotonic() + 20  # the view's counts come once a second
+        while time.monotonic() < end and (client.view_stats or {}).get("status", {}).get("received", 0) < n:
+            time.sleep(0.1)
+        time.sleep(1.2)  # one more /par4/view: every image the view took is in it
     finally:
         if client is not None:
             client.close()
         rclpy.shutdown(context=context)
         proc.stop()
-    got = client.messages
-    # best effort, queue 2: under load the view drops images (measured 31 of 50 at a load of 27), it
-    # must not hold anything back; every one it gets is served whole
-    assert len(got.get(TOPICS["image"], [])) >= n // 4
+    got, stats = client.messages, client.view_stats
+    assert stats is not None, proc.log_text()
+    # best effort, queue 2: under load the view loses images (counted from the sequence numbers);
+    # of those it takes, it sends one in 2, and the client gets each one it sends, whole
+    im = stats["image"]
+    assert im["received"] >= 1 and im["received"] + im["lost"] <= n
+    assert im["sent"] == (im["received"] + 1) // 2 and im["skipped"] == im["received"] - im["sent"]
+    assert client.count(TOPICS["image"]) == im["sent"]
     assert {check_image(p) for _t, p in got[TOPICS["image"]]} == {(params.camera.width, params.camera.height)}
-    assert len(got[TOPICS["annotations"]]) == n and len(got[TOPICS["servo"]]) == n
+    # the small messages go at the full rate (reliable)
+    assert stats["status"]["received"] == stats["status"]["sent"] == n and stats["edges"]["sent"] == n
+    assert client.count(TOPICS["annotations"]) == n and client.count(TOPICS["servo"]) == n
     assert [t for t, _p in got[TOPICS["servo"]]] == [t0 + k * 20_000_000 for k in range(n)]
+    assert "view: image " in proc.log_text() and f"status {n} received, {n} sent" in proc.log_text()
 
 
 def test_the_par4_view_command_serves_a_bag(tmp_path):
