@@ -71,6 +71,7 @@ from par4_bag.report_stats import frame_gaps
 from par4_bringup.demo import LOOP_RT_PRIORITY, DemoConfig, run_demo
 from par4_bringup.doctor import machine_info
 from par4_bringup.foxglove_view import TOPICS as VIEW_TOPICS
+from par4_bringup.foxglove_view import VIEW_NICENESS
 from par4_bringup.node_logs import loop_lost, node_log_counts
 from par4_runtime.stamps import stamp_ns
 
@@ -262,6 +263,9 @@ class ViewWatcher:
     def _connect(self) -> None:
         from par4_bringup.view_client import Client
 
+        # the client below the recorder as the view is (VIEW_NICENESS): a viewer must not cost the
+        # bag; its threads (this one's children) inherit the nice value
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), VIEW_NICENESS)
         while not self._stop.is_set() and self.client is None:
             try:
                 self.client = Client(self.port, keep=5)  # counts and times of all, payloads of the last 5
@@ -439,16 +443,21 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     viewed = [r for r in rt if r.get("view")]
     if viewed:
         out += ["### (c) the live view's client during the realtime runs with --view", "",
-                "| camera [Hz] | connected | images received | image rate at the client [Hz] | "
-                "image stamp -> client median / p99 / max [ms] | annotations | servo states |",
-                "|---|---|---|---|---|---|---|"]
+                "| camera [Hz] | connected | images: view received / sent / skipped / lost before it | "
+                "client received (size) | image rate at the client [Hz] | "
+                "image stamp -> client median / p99 / max [ms] | annotations | servo states (view lost) |",
+                "|---|---|---|---|---|---|---|---|"]
         for r in viewed:
             v = r.get("view_client", {})
             c, lat = v.get("counts", {}), v.get("image_stamp_to_client")
+            im, st = (v.get("view_stats") or {}).get("image", {}), (v.get("view_stats") or {}).get("status", {})
             trio = "n/a" if not lat else f"{lat['median_ms']:.1f} / {lat['p99_ms']:.1f} / {lat['max_ms']:.1f}"
-            out.append(f"| {r['camera_rate_hz']:g} | {'yes' if v.get('connected') else 'NO'} "
-                       f"| {c.get(VIEW_TOPICS['image'], 0)} | {_f(v.get('image_rate_hz'), '.1f')} | {trio} "
-                       f"| {c.get(VIEW_TOPICS['annotations'], 0)} | {c.get(VIEW_TOPICS['servo'], 0)} |")
+            size = "x".join(map(str, v["image_size"])) if v.get("image_size") else "-"
+            view = " / ".join(str(im.get(k, "-")) for k in ("received", "sent", "skipped", "lost"))
+            out.append(f"| {r['camera_rate_hz']:g} | {'yes' if v.get('connected') else 'NO'} | {view} "
+                       f"| {c.get(VIEW_TOPICS['image'], 0)} ({size}) | {_f(v.get('image_rate_hz'), '.1f')} | {trio} "
+                       f"| {c.get(VIEW_TOPICS['annotations'], 0)} | {c.get(VIEW_TOPICS['servo'], 0)} "
+                       f"({st.get('lost', '-')}) |")
         out.append("")
     return "\n".join(out)
 

@@ -90,6 +90,10 @@ class DemoConfig:
     rt_priority: int = LOOP_RT_PRIORITY
     extra: dict[str, dict[str, object]] = field(default_factory=dict)  # node -> extra ROS parameters
     view_port: int | None = None  # serve the loop to Foxglove on this port (view_node); None: no view
+    # the view's images: one in view_image_every (None: 1 up to 100 Hz, ceil(rate / 100) above, as
+    # full images at 250 Hz do not fit beside the loop on 2 cores), each side / view_image_scale
+    view_image_every: int | None = None
+    view_image_scale: int = 1
     # The world (robot and camera simulated, the sim's world_file): a parameter file, or a draw of
     # `par4 world` with this seed written into the run folder; neither: the world is the model.
     world_file: str = ""
@@ -194,7 +198,8 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
         custom_data="goal=" + " ".join(f"{v:.9g}" for v in _pose_deg(goal)),
     )
     if config.view_port is not None:
-        nodes["view"] = {"port": config.view_port}
+        nodes["view"] = {"port": config.view_port, "image_every": view_image_every(config),
+                         "image_scale": config.view_image_scale}
         if config.mode == "lockstep":  # the simulator's /clock, as the files give the other nodes
             nodes["view"]["use_sim_time"] = True
     if config.mode == "realtime" and config.rt_priority:
@@ -204,6 +209,15 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
         nodes.setdefault(name, {}).update(extra)
     return nodes
 
+
+def view_image_every(config: DemoConfig) -> int:
+    """One image in how many the view sends (:attr:`DemoConfig.view_image_every`)."""
+    if config.view_image_every is not None:
+        return config.view_image_every
+    return max(1, math.ceil(config.camera_rate / VIEW_FULL_RATE - 1e-9))
+
+
+VIEW_FULL_RATE = 100.0  # Hz: camera rates up to this send every image to the view by default
 
 EXECUTABLES = {"recorder": "recorder_node", "servo": "servo_node", "vision": "vision_node", "sim": "sim_node",
                "view": "view_node"}

@@ -44,6 +44,10 @@ def check_demo_config(config: Any, params: Par4Params, start: np.ndarray, goal: 
         raise ValueError(f"goal source must be 'model' or 'image', got '{config.goal_source}'")
     if not 0 <= config.rt_priority <= 99:
         raise ValueError(f"rt priority must be in [0, 99], got {config.rt_priority}")
+    for option, value, high in (("--view-image-every", config.view_image_every, 1000),
+                                ("--view-image-scale", config.view_image_scale, 16)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= high):
+            raise ValueError(f"{option} must be an integer in [1, {high}], got {value!r}")
     for what, X in (("goal", goal), ("start", start)):
         why = goal_pose_problem(params, X)
         if why is not None:

@@ -56,6 +56,7 @@ TOPICS = {"image": "/camera/image", "annotations": "/camera/edge_annotations", "
           "markers": "/par4/markers", "tf": "/tf", "stats": "/par4/view"}
 INPUTS = ("image", "edges", "desired_edges", "status", "markers", "tf")  # the streams ViewStats counts
 STATS_PERIOD_NS = NS_PER_S  # /par4/view about once a second (monotonic clock)
+VIEW_NICENESS = 10  # the view node's nice value: below the recorder (0) and the loop (SCHED_FIFO or 0)
 MESSAGE_BACKLOG = 64  # messages queued per client by the SDK (its default 1024 is ~300 MB of images)
 # bytes per pixel of the sensor_msgs/image_encodings the view can downscale
 BYTES_PER_PIXEL = {"mono8": 1, "8UC1": 1, "mono16": 2, "16UC1": 2, "rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4}

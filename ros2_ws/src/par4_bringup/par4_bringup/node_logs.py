@@ -4,7 +4,9 @@ sim: ``published F frames and J joint states in T s (... N frames skipped)``; vi
 images (K with no valid edge), X ms per image, L images lost before the vision (...), S skipped as
 older than max_image_age``; servo: ``answered N edges messages, L lost before the servo``. Lost =
 holes in the publisher's sequence numbers (:mod:`par4_runtime.sequence`); skipped = frames the
-sim gave up after a stall, or images the vision found too old to answer (realtime, behind).
+sim gave up after a stall, or images the vision found too old to answer (realtime, behind). view
+(the live view, :mod:`par4_bringup.view_node`): ``view: image R received, S sent, K skipped, U
+unwatched, L lost; ...`` (skipped by its image policy, lost before it).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ _PATTERNS = {
     "vision_lost": (r"ms per image, (\d+) images lost before the vision", ("images_lost",)),  # the exit line
     "vision_skip": (r"(\d+) skipped as older than max_image_age", ("images_skipped",)),
     "servo": (r"answered (\d+) edges messages, (\d+) lost before the servo", ("edges", "edges_lost")),
+    "view": (r"view: image (\d+) received, (\d+) sent, (\d+) skipped, (\d+) unwatched, (\d+) lost",
+             ("images_received", "images_sent", "images_skipped", "images_unwatched", "images_lost")),
 }
 
 

@@ -28,13 +28,11 @@ from sensor_msgs.msg import Image
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
-from par4_bringup.foxglove_view import MESSAGE_BACKLOG, ImagePolicy, LoopView
+from par4_bringup.foxglove_view import MESSAGE_BACKLOG, VIEW_NICENESS, ImagePolicy, LoopView
 from par4_description import names
 from par4_interfaces.msg import LegEdges, ServoStatus
 from par4_runtime.ros_main import declare_realtime_priority, run_node
 from par4_runtime.sequence import SequenceGaps
-
-VIEW_NICENESS = 10  # below the recorder (0) and the loop (SCHED_FIFO or 0)
 
 
 def set_niceness(value: int) -> str:

@@ -28,3 +28,12 @@ def test_a_node_without_its_exit_line_gives_no_total(tmp_path):
     (tmp_path / "vision.log").write_text("killed\n")
     c = node_log_counts(tmp_path)
     assert "vision" not in c and loop_lost(c) is None
+
+
+def test_the_views_exit_line_is_read(tmp_path):
+    (tmp_path / "view.log").write_text(
+        "[INFO] [par4_view]: Foxglove WebSocket server on ws://127.0.0.1:8765\n"
+        "[par4_view] view: image 812 received, 271 sent, 541 skipped, 0 unwatched, 9 lost; "
+        "edges 820 received, 820 sent, 0 skipped, 0 unwatched, 1 lost\n")
+    assert node_log_counts(tmp_path)["view"] == {"images_received": 812, "images_sent": 271, "images_skipped": 541,
+                                                 "images_unwatched": 0, "images_lost": 9}

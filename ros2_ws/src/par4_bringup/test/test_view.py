@@ -287,3 +287,21 @@ def test_the_par4_view_command_serves_a_bag(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "par4_bringup.cli", "view", str(tmp_path / "nothing")],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "par4 view: error" in bad.stderr
+
+
+def test_the_demo_view_sends_every_image_up_to_100_hz_and_one_in_n_above(params):
+    from par4_bringup.demo import DemoConfig, node_parameters
+    from par4_bringup.demo_args import check_demo_config
+
+    pose = np.asarray(params.start_pose, dtype=float)
+
+    def view(**kw):
+        return node_parameters(DemoConfig(mode="realtime", view_port=0, **kw), params, pose, pose, Path("b"))["view"]
+
+    assert view(camera_rate=100.0)["image_every"] == 1 and view(camera_rate=100.0)["image_scale"] == 1
+    assert view(camera_rate=150.0)["image_every"] == 2 and view(camera_rate=250.0)["image_every"] == 3
+    assert view(camera_rate=250.0, view_image_every=1, view_image_scale=2) | {"port": 0} == {
+        "port": 0, "image_every": 1, "image_scale": 2}
+    for bad in ({"view_image_every": 0}, {"view_image_scale": 17}, {"view_image_scale": 1.5}):
+        with pytest.raises(ValueError, match="--view-image-"):
+            check_demo_config(DemoConfig(**bad), params, pose, pose)

@@ -40,6 +40,11 @@ def add_parser(subparsers) -> None:
     p.add_argument("--view", action="store_true",
                    help="serve the loop to Foxglove (WebSocket on 127.0.0.1, see --view-port) while it runs")
     p.add_argument("--view-port", type=int, default=8765, help="port of the --view server (default 8765)")
+    p.add_argument("--view-image-every", type=int, default=None, metavar="N",
+                   help="--view sends one camera image in N (default: every image up to 100 Hz, "
+                        "ceil(rate / 100) above); the small messages always at the full rate")
+    p.add_argument("--view-image-scale", type=int, default=1, metavar="N",
+                   help="--view divides each side of the images it sends by N (default 1: full size)")
     p.set_defaults(func=run)
 
 
@@ -58,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     if args.view:
         config.view_port = args.view_port
+        config.view_image_every, config.view_image_scale = args.view_image_every, args.view_image_scale
     try:
         result = run_demo(config)
     except (ParamError, ValueError, FileNotFoundError) as exc:

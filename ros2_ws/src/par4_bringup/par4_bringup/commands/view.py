@@ -19,6 +19,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--loop", action="store_true", help="play again from the start until Ctrl-C")
     p.add_argument("--wait", type=float, default=0.0, metavar="S",
                    help="seconds to wait for a client before playing (default 0)")
+    p.add_argument("--image-every", type=int, default=1, metavar="N", help="send one camera image in N (default 1)")
+    p.add_argument("--image-scale", type=int, default=1, metavar="N",
+                   help="divide each side of the images sent by N (default 1: full size)")
     p.set_defaults(func=run)
 
 
@@ -26,11 +29,16 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from par4_bag.reader import BagError, open_bag
-    from par4_bringup.foxglove_view import LoopView
+    from par4_bringup.foxglove_view import ImagePolicy, LoopView
     from par4_bringup.view_bag import play
 
     if args.speed < 0 or not 0 <= args.port <= 65535:
         print("par4 view: error: --speed must be >= 0 and --port in [0, 65535]", file=sys.stderr)
+        return 2
+    try:
+        policy = ImagePolicy(every=args.image_every, scale=args.image_scale)
+    except ValueError as exc:
+        print(f"par4 view: error: {exc}", file=sys.stderr)
         return 2
     try:
         bag = open_bag(args.bag)
@@ -38,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"par4 view: error: {exc}", file=sys.stderr)
         return 2
     try:
-        view = LoopView(port=args.port, playback_range=(bag.start_ns or 0, bag.end_ns or 0))
+        view = LoopView(port=args.port, playback_range=(bag.start_ns or 0, bag.end_ns or 0), policy=policy)
     except Exception as exc:  # the port is taken, for one
         print(f"par4 view: error: cannot start the server on port {args.port}: {exc}", file=sys.stderr)
         return 2
