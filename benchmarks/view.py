@@ -360,7 +360,9 @@ def node_case(work: Path, rate: float, seconds: float, env: dict[str, str], para
         cpu0, w0 = {k: cpu_seconds(procs[k].pid) for k in watch}, time.monotonic()
         assert wait_for(lambda: "END" in pub.log_text() or not pub.alive(), seconds * 4 + 30), pub.log_text()
         time.sleep(0.5)
-        cpu = {k: 100.0 * (cpu_seconds(procs[k].pid) - cpu0[k]) / (time.monotonic() - w0) for k in watch}
+        window = time.monotonic() - w0
+        cpu_s = {k: cpu_seconds(procs[k].pid) - cpu0[k] for k in watch}
+        cpu = {k: 100.0 * v / window for k, v in cpu_s.items()}
         assert wait_for(lambda: "RESULT" in pub.log_text() or not pub.alive(), 20), pub.log_text()
         if "client" in procs:
             assert wait_for(lambda: "RESULT" in procs["client"].log_text() or not procs["client"].alive(), 30)
@@ -372,7 +374,8 @@ def node_case(work: Path, rate: float, seconds: float, env: dict[str, str], para
         for p in procs.values():
             p.stop()
     out: dict[str, Any] = {"rate_hz": rate, "params": params, "recorder": recorder, "view": view, "view_exe": view_exe,
-                           "cpu_percent_of_a_core": cpu,
+                           "cpu_percent_of_a_core": cpu, "cpu_ms_per_frame": {
+                               k: 1e3 * v / (rate * seconds) for k, v in cpu_s.items()},
                            "sent": json.loads(_line(pub.log_text(), "RESULT") or "{}").get("sent")}
     if "client" in procs:
         out["client"] = json.loads(_line(procs["client"].log_text(), "RESULT") or "{}")
@@ -430,6 +433,10 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _fmt(v: float | None) -> str:
+    return "-" if v is None else f"{v:.2f}"
+
+
 def markdown(doc: dict[str, Any]) -> str:
     out = []
     if "conversion_us" in doc:
@@ -447,8 +454,9 @@ def markdown(doc: dict[str, Any]) -> str:
         out.append("")
     if "nodes" in doc:
         out += ["| rate [Hz] | view params | recorder | CPU view / client / recorder [% of a core] | "
-                "images sent by the view / received by the client | states received | recorder missed |",
-                "|---|---|---|---|---|---|---|"]
+                "view CPU per frame [ms] | images sent by the view / received by the client | states received | "
+                "recorder missed |",
+                "|---|---|---|---|---|---|---|---|"]
         for c in doc["nodes"]:
             cpu = c["cpu_percent_of_a_core"]
             cl = c.get("client", {})
@@ -458,6 +466,7 @@ def markdown(doc: dict[str, Any]) -> str:
             out.append(f"| {c['rate_hz']:g} | {c['params'] or 'defaults'}{other} | {'yes' if c['recorder'] else 'no'} "
                        f"{'' if c['view'] else '(no view)'} | "
                        + " / ".join(f"{cpu[k]:.0f}" if k in cpu else "-" for k in ("view", "client", "recorder"))
+                       + f" | {_fmt(c.get('cpu_ms_per_frame', {}).get('view'))}"
                        + f" | {vs.get('sent', '-')} / {counts.get('/camera/image', '-')} "
                        f"of {(c['sent'] or {}).get('image')}"
                        f" | {counts.get('/par4/servo', '-')} | {c.get('recorder_missed', '-')} |")

@@ -90,8 +90,9 @@ class DemoConfig:
     rt_priority: int = LOOP_RT_PRIORITY
     extra: dict[str, dict[str, object]] = field(default_factory=dict)  # node -> extra ROS parameters
     view_port: int | None = None  # serve the loop to Foxglove on this port (view_node); None: no view
-    # the view's images: one in view_image_every (None: 1 up to 100 Hz, ceil(rate / 100) above, as
-    # full images at 250 Hz do not fit beside the loop on 2 cores), each side / view_image_scale
+    # the view's images: one in view_image_every (None: 1 in lockstep, which runs at the pace it can;
+    # realtime: 1 up to 100 Hz, ceil(rate / 100) above, as full images at 250 Hz do not fit beside
+    # the loop on 2 cores), each side / view_image_scale
     view_image_every: int | None = None
     view_image_scale: int = 1
     # The world (robot and camera simulated, the sim's world_file): a parameter file, or a draw of
@@ -214,10 +215,12 @@ def view_image_every(config: DemoConfig) -> int:
     """One image in how many the view sends (:attr:`DemoConfig.view_image_every`)."""
     if config.view_image_every is not None:
         return config.view_image_every
+    if config.mode != "realtime":
+        return 1
     return max(1, math.ceil(config.camera_rate / VIEW_FULL_RATE - 1e-9))
 
 
-VIEW_FULL_RATE = 100.0  # Hz: camera rates up to this send every image to the view by default
+VIEW_FULL_RATE = 100.0  # Hz: realtime camera rates up to this send every image to the view by default
 
 EXECUTABLES = {"recorder": "recorder_node", "servo": "servo_node", "vision": "vision_node", "sim": "sim_node",
                "view": "view_node"}

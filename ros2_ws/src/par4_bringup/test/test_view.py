@@ -289,7 +289,7 @@ def test_the_par4_view_command_serves_a_bag(tmp_path):
     assert bad.returncode == 2 and "par4 view: error" in bad.stderr
 
 
-def test_the_demo_view_sends_every_image_up_to_100_hz_and_one_in_n_above(params):
+def test_the_demo_view_sends_every_image_up_to_100_hz_and_one_in_n_above_in_realtime(params):
     from par4_bringup.demo import DemoConfig, node_parameters
     from par4_bringup.demo_args import check_demo_config
 
@@ -300,6 +300,8 @@ def test_the_demo_view_sends_every_image_up_to_100_hz_and_one_in_n_above(params)
 
     assert view(camera_rate=100.0)["image_every"] == 1 and view(camera_rate=100.0)["image_scale"] == 1
     assert view(camera_rate=150.0)["image_every"] == 2 and view(camera_rate=250.0)["image_every"] == 3
+    lockstep = node_parameters(DemoConfig(mode="lockstep", view_port=0), params, pose, pose, Path("b"))["view"]
+    assert lockstep["image_every"] == 1  # lockstep runs at the pace it can: every image
     assert view(camera_rate=250.0, view_image_every=1, view_image_scale=2) | {"port": 0} == {
         "port": 0, "image_every": 1, "image_scale": 2}
     for bad in ({"view_image_every": 0}, {"view_image_scale": 17}, {"view_image_scale": 1.5}):

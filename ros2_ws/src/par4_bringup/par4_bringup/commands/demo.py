@@ -41,8 +41,8 @@ def add_parser(subparsers) -> None:
                    help="serve the loop to Foxglove (WebSocket on 127.0.0.1, see --view-port) while it runs")
     p.add_argument("--view-port", type=int, default=8765, help="port of the --view server (default 8765)")
     p.add_argument("--view-image-every", type=int, default=None, metavar="N",
-                   help="--view sends one camera image in N (default: every image up to 100 Hz, "
-                        "ceil(rate / 100) above); the small messages always at the full rate")
+                   help="--view sends one camera image in N (default: every image in lockstep and up to "
+                        "100 Hz in realtime, ceil(rate / 100) above); the small messages always at the full rate")
     p.add_argument("--view-image-scale", type=int, default=1, metavar="N",
                    help="--view divides each side of the images it sends by N (default 1: full size)")
     p.set_defaults(func=run)
