@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import signal
 import struct
 import sys
@@ -148,6 +149,21 @@ def unique(name: str) -> str:
     """A process name of its own (its log file in the work folder is read for its results)."""
     _RUNS[0] += 1
     return f"{name}{_RUNS[0]}"
+
+
+def thread_cpu(pid: int) -> dict[str, float]:
+    """CPU seconds of each thread of ``pid``, summed by thread name (the main thread as 'main')."""
+    out: dict[str, float] = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            text = Path(f"/proc/{pid}/task/{tid}/stat").read_text()
+        except OSError:
+            continue
+        name = "main" if tid == str(pid) else text.split("(", 1)[1].rsplit(")", 1)[0]
+        name = re.sub(r"[-_.#]?\d+$", "", name) or name  # worker-3 -> worker
+        f = text.rsplit(")", 1)[1].split()
+        out[name] = out.get(name, 0.0) + (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+    return out
 
 
 def cpu_seconds(pid: int) -> float:
@@ -358,9 +374,12 @@ def node_case(work: Path, rate: float, seconds: float, env: dict[str, str], para
         assert wait_for(lambda: "START" in pub.log_text() or not pub.alive(), 60), pub.log_text()
         watch = [k for k in ("view", "client", "recorder") if k in procs]
         cpu0, w0 = {k: cpu_seconds(procs[k].pid) for k in watch}, time.monotonic()
+        threads0 = thread_cpu(procs["view"].pid) if view else {}
         assert wait_for(lambda: "END" in pub.log_text() or not pub.alive(), seconds * 4 + 30), pub.log_text()
         time.sleep(0.5)
         window = time.monotonic() - w0
+        threads = {k: 1e3 * (v - threads0.get(k, 0.0)) / (rate * seconds)
+                   for k, v in (thread_cpu(procs["view"].pid) if view else {}).items()}
         cpu_s = {k: cpu_seconds(procs[k].pid) - cpu0[k] for k in watch}
         cpu = {k: 100.0 * v / window for k, v in cpu_s.items()}
         assert wait_for(lambda: "RESULT" in pub.log_text() or not pub.alive(), 20), pub.log_text()
@@ -376,6 +395,7 @@ def node_case(work: Path, rate: float, seconds: float, env: dict[str, str], para
     out: dict[str, Any] = {"rate_hz": rate, "params": params, "recorder": recorder, "view": view, "view_exe": view_exe,
                            "cpu_percent_of_a_core": cpu, "cpu_ms_per_frame": {
                                k: 1e3 * v / (rate * seconds) for k, v in cpu_s.items()},
+                           "view_threads_ms_per_frame": {k: v for k, v in threads.items() if v > 0},
                            "sent": json.loads(_line(pub.log_text(), "RESULT") or "{}").get("sent")}
     if "client" in procs:
         out["client"] = json.loads(_line(procs["client"].log_text(), "RESULT") or "{}")
@@ -460,7 +480,8 @@ def markdown(doc: dict[str, Any]) -> str:
         for c in doc["nodes"]:
             cpu = c["cpu_percent_of_a_core"]
             cl = c.get("client", {})
-            vs = (cl.get("view_stats") or {}).get("image", {})
+            m = re.search(r"view: image (\d+) received, (\d+) sent", c.get("view_log") or "")
+            vs = {"sent": m.group(2)} if m else {}  # the view's count at exit
             counts = cl.get("counts", {})
             other = f" ({c['view_exe']})" if c.get("view_exe") and c["view"] else ""
             out.append(f"| {c['rate_hz']:g} | {c['params'] or 'defaults'}{other} | {'yes' if c['recorder'] else 'no'} "
