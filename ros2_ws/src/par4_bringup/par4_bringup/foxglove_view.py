@@ -6,8 +6,9 @@
   :class:`ImagePolicy` says (every image at full size by default, else one in ``every`` and/or
   each side divided by ``scale``): the protobuf is written here around the pixels of the CDR
   buffer (:func:`raw_image_payload`), one copy, no re-encoding;
-- ``/camera/edge_annotations`` (foxglove.ImageAnnotations): the edges of leg_edges (detected,
-  green) and of servo/desired_edges (desired, orange) as lines clipped to the image;
+- ``/camera/edge_annotations`` (foxglove.ImageAnnotations, written here: :func:`annotations_payload`):
+  the edges of leg_edges (detected, green) and of servo/desired_edges (desired, orange) as lines
+  clipped to the image;
 - ``/par4/servo`` (JSON ``par4.ServoState``: state, reason, error_norm, joint_velocities[4],
   twist[4]): servo/status (plots: ``/par4/servo.error_norm``, ``/par4/servo.joint_velocities[0]``);
 - ``/par4/markers`` (visualization_msgs/msg/MarkerArray, ROS 2 CDR) and ``/tf``
@@ -151,6 +152,26 @@ def raw_image_payload(img: CdrImage, scale: int = 1) -> bytes:
     return b"".join((head, memoryview(pixels).cast("B")))
 
 
+_LINE_LIST = 4  # foxglove.PointsAnnotationType.LINE_LIST
+
+
+def annotations_payload(t_ns: int, groups: list[tuple[np.ndarray, tuple[float, float, float, float]]],
+                        thickness: float = 2.0) -> bytes:
+    """The protobuf bytes of a foxglove.ImageAnnotations with one LINE_LIST PointsAnnotation per
+    group (points (2k, 2) pixels: k segments, colour RGBA), stamped ``t_ns`` (ImageAnnotations.proto:
+    points = 2; PointsAnnotation: timestamp 1, type 2, points 3, outline_color 4, thickness 7;
+    Point2: x 1, y 2; Color: r, g, b, a 1-4)."""
+    sec, nanosec = divmod(int(t_ns), NS_PER_S)
+    stamp = _bytes_field(1, b"\x08" + _varint(sec) + b"\x10" + _varint(nanosec))
+    tail = struct.pack("<Bd", 7 << 3 | 1, thickness)
+    out = []
+    for pts, color in groups:
+        points = b"".join(_bytes_field(3, struct.pack("<BdBd", 1 << 3 | 1, u, 2 << 3 | 1, v)) for u, v in pts.tolist())
+        rgba = _bytes_field(4, struct.pack("<BdBdBdBd", 9, color[0], 17, color[1], 25, color[2], 33, color[3]))
+        out.append(_bytes_field(2, b"".join((stamp, bytes((2 << 3, _LINE_LIST)), points, rgba, tail))))
+    return b"".join(out)
+
+
 class LoopView:
     """A Foxglove WebSocket server on ``host:port`` (0: any free port) with the loop's channels."""
 
@@ -158,8 +179,7 @@ class LoopView:
                  playback_range: tuple[int, int] | None = None, policy: ImagePolicy | None = None,
                  message_backlog: int = MESSAGE_BACKLOG) -> None:
         import foxglove
-        from foxglove.channels import ImageAnnotationsChannel
-        from foxglove.messages import RawImage
+        from foxglove.messages import ImageAnnotations, RawImage
         from foxglove.websocket import ServerListener
 
         if isinstance(message_backlog, bool) or not isinstance(message_backlog, int) or message_backlog < 1:
@@ -179,7 +199,8 @@ class LoopView:
                                             message_backlog_size=message_backlog)
         self.image_ch = foxglove.Channel(TOPICS["image"], schema=RawImage.get_schema(), message_encoding="protobuf",
                                          context=self.context)
-        self.annotations_ch = ImageAnnotationsChannel(TOPICS["annotations"], context=self.context)
+        self.annotations_ch = foxglove.Channel(TOPICS["annotations"], schema=ImageAnnotations.get_schema(),
+                                               message_encoding="protobuf", context=self.context)
         schema = foxglove.Schema(name="par4.ServoState", encoding="jsonschema", data=json.dumps(SERVO_SCHEMA).encode())
         self.servo_ch = foxglove.Channel(TOPICS["servo"], schema=schema, message_encoding="json", context=self.context)
         self.markers_ch = foxglove.Channel(TOPICS["markers"], schema=ros2_schema("visualization_msgs/msg/MarkerArray"),
@@ -262,18 +283,12 @@ class LoopView:
         self._count("edges", watched, t)
 
     def _annotate(self, t: int) -> None:
-        from foxglove.messages import Color, ImageAnnotations, Point2, PointsAnnotation, PointsAnnotationType, Timestamp
-
-        ts = Timestamp(*divmod(t, NS_PER_S))
-        points = []
+        groups = []
         for lines, color in ((self._desired, DESIRED_COLOR), (self._detected, DETECTED_COLOR)):
             ends = [seg for p in lines if (seg := clip_line(p, *self.size)) is not None]
             if ends:
-                points.append(PointsAnnotation(
-                    timestamp=ts, type=PointsAnnotationType.LineList,
-                    points=[Point2(x=u, y=v) for seg in ends for (u, v) in seg],
-                    outline_color=Color(r=color[0], g=color[1], b=color[2], a=color[3]), thickness=2.0))
-        self.annotations_ch.log(ImageAnnotations(points=points), log_time=t)
+                groups.append((np.asarray(ends, dtype=float).reshape(-1, 2), color))
+        self.annotations_ch.log(annotations_payload(t, groups), log_time=t)
 
     def status(self, msg: Any) -> None:
         t = stamp_ns(msg.header.stamp)

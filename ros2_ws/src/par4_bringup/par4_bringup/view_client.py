@@ -61,7 +61,8 @@ class Client:
                           max_size=None)
         self.channels: dict[int, dict] = {}
         self.keep = keep
-        self.messages: dict[str, deque[tuple[int, bytes]]] = {}  # topic -> (log time, payload)
+        # topic -> (log time, payload): a list, or a deque of the last ``keep``
+        self.messages: dict[str, list[tuple[int, bytes]] | deque[tuple[int, bytes]]] = {}
         self.log_times: dict[str, list[int]] = {}  # topic -> log times [ns], every message
         self.arrivals: dict[str, list[int]] = {}  # topic -> wall-clock receive times [ns]
         self.view_stats: dict | None = None  # the last /par4/view message: what the view sent and lost
@@ -94,7 +95,7 @@ class Client:
                 topic = self._subs[sid]
                 payload = bytes(m[13:])
                 if topic not in self.messages:
-                    self.messages[topic] = deque(maxlen=self.keep)
+                    self.messages[topic] = [] if self.keep is None else deque(maxlen=self.keep)
                     self.log_times[topic], self.arrivals[topic] = [], []
                 self.messages[topic].append((t, payload))
                 self.log_times[topic].append(t)

@@ -5,12 +5,13 @@
 listens on 127.0.0.1 only (``host`` to change it).
 
 The view must never slow the loop, nor the recorder beside it: the whole process (every thread,
-the SDK's server threads included) runs at ``niceness`` (10: below the recorder and the loop);
-images are taken best effort with a queue of 2 (``KEEP_LAST``: a view behind the camera loses the
-oldest, counted from the publisher's sequence numbers) and go out as the image policy says
-(``image_every``, ``image_scale``); the SDK queues at most ``message_backlog`` messages per client,
-dropping the oldest. What was received, sent, skipped and lost goes on ``/par4/view`` once a
-second and into the log at exit (``view: image N received, N sent, ...``).
+the SDK's server threads included) runs at ``niceness`` (10: below the recorder and the loop).
+Images are taken best effort with a queue of 2 and sent as the image policy says
+(``image_every``, ``image_scale``); the small messages are taken reliable with a queue of 100.
+Both queues are ``KEEP_LAST``: a view behind loses the oldest (counted from the publisher's
+sequence numbers) and never holds a publisher back. The SDK queues at most ``message_backlog``
+messages per client, dropping the oldest. What was received, sent, skipped and lost goes on
+``/par4/view`` once a second and into the log at exit (``view: image N received, N sent, ...``).
 """
 
 from __future__ import annotations
@@ -78,7 +79,8 @@ class ViewNode(Node):
         self.view = LoopView(host=str(host), port=port, policy=policy, message_backlog=backlog)
         self.gaps = {k: SequenceGaps() for k in ("image", "edges", "status")}
         images = QoSProfile(depth=2, reliability=ReliabilityPolicy.BEST_EFFORT)
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        # the small messages wait for a busy view up to 100 deep (0.4 s at 250 Hz), bounded all the same
+        reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(Image, names.IMAGE, self._counted("image", self.view.image_cdr), images, raw=True)

@@ -124,6 +124,28 @@ def test_raw_image_payload_is_the_sdks_raw_image():
     assert protobuf_fields(raw_image_payload(img)) == protobuf_fields(sdk)
 
 
+def test_annotations_payload_decodes_as_the_sdks_image_annotations():
+    from foxglove.messages import Color, ImageAnnotations, Point2, PointsAnnotation, PointsAnnotationType, Timestamp
+
+    from par4_bringup.foxglove_view import annotations_payload
+    from par4_bringup.view_client import protobuf_fields
+
+    pts = np.array([[0.0, 10.5], [639.0, 400.25], [3.0, 0.0], [100.0, 479.0]])
+    groups = [(pts, (0.1, 0.9, 0.2, 1.0)), (pts[:2], (1.0, 0.6, 0.1, 1.0))]
+    t = 1_700_000_000 * 10**9 + 123
+    mine = annotations_payload(t, groups)
+    sdk = ImageAnnotations(points=[PointsAnnotation(
+        timestamp=Timestamp(*divmod(t, 10**9)), type=PointsAnnotationType.LineList,
+        points=[Point2(x=u, y=v) for u, v in p.tolist()], outline_color=Color(r=c[0], g=c[1], b=c[2], a=c[3]),
+        thickness=2.0) for p, c in groups]).encode()
+    assert [a.tolist() for a in annotation_lines(mine)] == [a.tolist() for a in annotation_lines(sdk)] == [
+        pts.tolist(), pts[:2].tolist()]
+    for a, b in zip(protobuf_fields(mine)[2], protobuf_fields(sdk)[2], strict=True):
+        fa, fb = protobuf_fields(a), protobuf_fields(b)
+        # the same stamp, type, colour and thickness (the SDK leaves a 0.0 coordinate out: proto3)
+        assert {k: fa[k] for k in (1, 2, 4, 7)} == {k: fb[k] for k in (1, 2, 4, 7)} and set(fa) == set(fb)
+
+
 @pytest.mark.parametrize(("encoding", "bpp"), [("mono8", 1), ("rgb8", 3), ("mono16", 2)])
 def test_a_downscaled_image_keeps_every_other_row_and_column(encoding, bpp):
     from par4_bringup.foxglove_view import raw_image_payload
