@@ -293,8 +293,8 @@ def test_the_par4_view_command_serves_a_bag(tmp_path):
 
     bag_dir = synthetic.write_bag(tmp_path / "b", frames=20)
     proc = subprocess.Popen([sys.executable, "-m", "par4_bringup.cli", "view", str(bag_dir), "--port", "0",
-                             "--speed", "0", "--wait", "3"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+                             "--speed", "0", "--wait", "3", "--image-every", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         line = proc.stdout.readline()
         assert "ws://127.0.0.1:" in line, line
@@ -303,12 +303,16 @@ def test_the_par4_view_command_serves_a_bag(tmp_path):
         assert proc.wait(timeout=60) == 0
         time.sleep(0.2)
         client.close()
-        assert len(client.messages[TOPICS["image"]]) == 20 and len(client.messages[TOPICS["annotations"]]) == 20
+        # one image in 2, every annotation
+        assert len(client.messages[TOPICS["image"]]) == 10 and len(client.messages[TOPICS["annotations"]]) == 20
     finally:
         proc.kill()
     bad = subprocess.run([sys.executable, "-m", "par4_bringup.cli", "view", str(tmp_path / "nothing")],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "par4 view: error" in bad.stderr
+    bad = subprocess.run([sys.executable, "-m", "par4_bringup.cli", "view", str(bag_dir), "--image-scale", "0"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "image scale must be an integer >= 1" in bad.stderr
 
 
 def test_the_demo_view_sends_every_image_up_to_100_hz_and_one_in_n_above_in_realtime(params):
