@@ -153,22 +153,24 @@ def raw_image_payload(img: CdrImage, scale: int = 1) -> bytes:
 
 
 _LINE_LIST = 4  # foxglove.PointsAnnotationType.LINE_LIST
+_POINT2 = struct.Struct("<BBBdBd")  # PointsAnnotation.points (3): a Point2 of 18 bytes, x (1), y (2)
+_COLOR = struct.Struct("<BBBdBdBdBd")  # PointsAnnotation.outline_color (4): r, g, b, a (1-4)
+Segment = tuple[tuple[float, float], tuple[float, float]]
 
 
-def annotations_payload(t_ns: int, groups: list[tuple[np.ndarray, tuple[float, float, float, float]]],
+def annotations_payload(t_ns: int, groups: list[tuple[list[Segment], tuple[float, float, float, float]]],
                         thickness: float = 2.0) -> bytes:
     """The protobuf bytes of a foxglove.ImageAnnotations with one LINE_LIST PointsAnnotation per
-    group (points (2k, 2) pixels: k segments, colour RGBA), stamped ``t_ns`` (ImageAnnotations.proto:
-    points = 2; PointsAnnotation: timestamp 1, type 2, points 3, outline_color 4, thickness 7;
-    Point2: x 1, y 2; Color: r, g, b, a 1-4)."""
+    group (segments in pixels, colour RGBA), stamped ``t_ns`` (ImageAnnotations.proto: points = 2;
+    PointsAnnotation: timestamp 1, type 2, points 3, outline_color 4, thickness 7)."""
     sec, nanosec = divmod(int(t_ns), NS_PER_S)
-    stamp = _bytes_field(1, b"\x08" + _varint(sec) + b"\x10" + _varint(nanosec))
+    head = _bytes_field(1, b"\x08" + _varint(sec) + b"\x10" + _varint(nanosec)) + bytes((2 << 3, _LINE_LIST))
     tail = struct.pack("<Bd", 7 << 3 | 1, thickness)
     out = []
-    for pts, color in groups:
-        points = b"".join(_bytes_field(3, struct.pack("<BdBd", 1 << 3 | 1, u, 2 << 3 | 1, v)) for u, v in pts.tolist())
-        rgba = _bytes_field(4, struct.pack("<BdBdBdBd", 9, color[0], 17, color[1], 25, color[2], 33, color[3]))
-        out.append(_bytes_field(2, b"".join((stamp, bytes((2 << 3, _LINE_LIST)), points, rgba, tail))))
+    for segments, (r, g, b, a) in groups:
+        points = b"".join(_POINT2.pack(0x1A, 18, 0x09, u, 0x11, v) for seg in segments for (u, v) in seg)
+        body = b"".join((head, points, _COLOR.pack(0x22, 36, 0x09, r, 0x11, g, 0x19, b, 0x21, a), tail))
+        out.append(_bytes_field(2, body))
     return b"".join(out)
 
 
@@ -211,6 +213,7 @@ class LoopView:
         self.size = (640, 480)
         self._detected: list[Any] = []
         self._desired: list[Any] = []
+        self._desired_clipped: tuple[tuple[int, int], list[Segment]] = ((0, 0), [])
         self.stats = ViewStats()
         self._images_seen = 0
         self._last_t = 0
@@ -270,10 +273,11 @@ class LoopView:
     def edges(self, msg: Any, desired: bool = False) -> None:
         """A LegEdges message: the detected edges (leg_edges, sent as annotations) or the desired
         ones (servo/desired_edges, kept: drawn with every later annotation)."""
-        lines = [np.asarray(e.normal_pixel, dtype=float) for e in msg.edges if e.valid]
+        lines = [[float(v) for v in e.normal_pixel] for e in msg.edges if e.valid]
         t = stamp_ns(msg.header.stamp)
         if desired:
             self._desired = lines
+            self._desired_clipped = ((0, 0), [])
             self._count("desired_edges", True)
             return
         self._detected = lines
@@ -283,11 +287,10 @@ class LoopView:
         self._count("edges", watched, t)
 
     def _annotate(self, t: int) -> None:
-        groups = []
-        for lines, color in ((self._desired, DESIRED_COLOR), (self._detected, DETECTED_COLOR)):
-            ends = [seg for p in lines if (seg := clip_line(p, *self.size)) is not None]
-            if ends:
-                groups.append((np.asarray(ends, dtype=float).reshape(-1, 2), color))
+        if self._desired_clipped[0] != self.size:  # the desired edges change rarely: clipped once
+            self._desired_clipped = (self.size, _clip(self._desired, self.size))
+        groups = [(ends, color) for ends, color in ((self._desired_clipped[1], DESIRED_COLOR),
+                                                    (_clip(self._detected, self.size), DETECTED_COLOR)) if ends]
         self.annotations_ch.log(annotations_payload(t, groups), log_time=t)
 
     def status(self, msg: Any) -> None:
@@ -324,6 +327,10 @@ class LoopView:
     def _on_subscribe(self, channel_id: int) -> None:
         if channel_id == self.tf_ch.id() and self._static_tf is not None:
             self.tf_ch.log(self._static_tf, log_time=first_stamp_cdr(self._static_tf))
+
+
+def _clip(lines: list[Any], size: tuple[int, int]) -> list[Segment]:
+    return [seg for p in lines if (seg := clip_line(p, *size)) is not None]
 
 
 def first_stamp_cdr(data: bytes) -> int | None:

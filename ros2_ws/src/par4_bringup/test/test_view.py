@@ -133,7 +133,8 @@ def test_annotations_payload_decodes_as_the_sdks_image_annotations():
     pts = np.array([[0.0, 10.5], [639.0, 400.25], [3.0, 0.0], [100.0, 479.0]])
     groups = [(pts, (0.1, 0.9, 0.2, 1.0)), (pts[:2], (1.0, 0.6, 0.1, 1.0))]
     t = 1_700_000_000 * 10**9 + 123
-    mine = annotations_payload(t, groups)
+    mine = annotations_payload(t, [([tuple(map(tuple, g[i:i + 2])) for i in range(0, len(g), 2)], c)
+                                   for g, c in ((p.tolist(), c) for p, c in groups)])
     sdk = ImageAnnotations(points=[PointsAnnotation(
         timestamp=Timestamp(*divmod(t, 10**9)), type=PointsAnnotationType.LineList,
         points=[Point2(x=u, y=v) for u, v in p.tolist()], outline_color=Color(r=c[0], g=c[1], b=c[2], a=c[3]),
