@@ -276,9 +276,10 @@ def small_messages(view: Any, n: int = 200) -> dict[str, float]:
     status = ServoStatus(state=1, error_norm=0.5, joint_velocities=[0.1] * 4, twist=[0.0] * 4)
     markers = MarkerArray(markers=[Marker(ns="leg", id=i, type=Marker.CYLINDER if i % 2 else Marker.CUBE)
                                    for i in range(16)])
-    cases = {"tf (5 transforms)": (TFMessage, tf, view.tf_cdr), "leg_edges -> annotations": (
+    view.edges(edges, desired=True)  # as in a run: the desired edges drawn with the detected ones
+    cases = {"tf (5 transforms), forwarded CDR": (TFMessage, tf, view.tf_cdr), "leg_edges -> annotations": (
         LegEdges, serialize_message(edges), view.edges), "servo/status -> JSON": (
-        ServoStatus, serialize_message(status), view.status), "robot_markers (16) -> SceneUpdate": (
+        ServoStatus, serialize_message(status), view.status), "robot_markers (16), forwarded CDR": (
         MarkerArray, serialize_message(markers), view.markers_cdr)}
     out = {}
     for name, (cls, data, fn) in cases.items():
