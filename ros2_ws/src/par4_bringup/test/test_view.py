@@ -239,6 +239,10 @@ def test_view_node_serves_live_topics(tmp_path, params):
         assert port, proc.log_text()
         client = Client(port)
         client.wait_subscribed(len(TOPICS))
+        # every thread of the view (DDS's, the server's, Python's) at nice 10, below the loop and the recorder
+        tasks = Path(f"/proc/{proc.pid}/task")
+        nice = {int((t / "stat").read_text().rsplit(")", 1)[1].split()[16]) for t in tasks.iterdir()}
+        assert nice == {10} and len(list(tasks.iterdir())) > 3, nice
         node = rclpy.create_node("loop_stand_in", context=context)
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         pub_image = node.create_publisher(Image, names.IMAGE, qos)
