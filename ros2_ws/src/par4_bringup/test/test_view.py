@@ -292,6 +292,63 @@ def test_view_node_serves_live_topics(tmp_path, params):
     assert "view: image " in proc.log_text() and f"status {n} received, {n} sent" in proc.log_text()
 
 
+@pytest.mark.ros
+def test_a_stopped_view_holds_no_publisher_back_and_counts_what_it_lost(tmp_path):
+    import signal
+
+    from par4_interfaces.msg import ServoStatus
+
+    proc = NodeProcess("view", [find_executable("view_node"), *ros_args({"port": 0})], env=ros_env(),
+                       log_dir=tmp_path).start()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    client = None
+    t0 = 1_700_000_000 * 10**9
+
+    def until(cond, timeout=30.0) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not cond():
+            time.sleep(0.05)
+        return cond()
+
+    try:
+        assert until(lambda: "ws://" in proc.log_text() or not proc.alive()), proc.log_text()
+        client = Client(int(next(ln for ln in proc.log_text().splitlines() if "ws://" in ln).rsplit(":", 1)[1]))
+        client.wait_subscribed(len(TOPICS))
+        node = rclpy.create_node("loop_stand_in", context=context)
+        pub = node.create_publisher(ServoStatus, names.SERVO_STATUS, QoSProfile(depth=10))
+        assert until(lambda: pub.get_subscription_count() > 0)
+
+        def publish(k: int) -> None:
+            msg = ServoStatus(state=1, error_norm=1.0)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t0 + k, 10**9)
+            pub.publish(msg)
+
+        publish(0)
+        assert until(lambda: client.count(TOPICS["servo"]) == 1)
+        proc.send(signal.SIGSTOP)  # the view takes nothing now
+        try:
+            for k in range(1, 400):  # reliable, KEEP_LAST: returns although the reader is stopped
+                publish(k)
+        finally:
+            proc.send(signal.SIGCONT)
+        publish(400)
+        assert until(lambda: t0 + 400 in client.log_times.get(TOPICS["servo"], ()), 60), proc.log_text()
+        assert until(lambda: (st := (client.view_stats or {}).get("status", {})).get("received", 0)
+                     + st.get("lost", 0) == 401, 10), client.view_stats
+    finally:
+        if client is not None:
+            client.close()
+        rclpy.shutdown(context=context)
+        proc.stop()
+    st = client.view_stats["status"]
+    print(f"view status counts: {st}")
+    # the queue kept the newest, the rest was lost before the view and counted
+    assert 0 < st["lost"] < 400 and st["received"] == st["sent"] == client.count(TOPICS["servo"])
+    times = client.log_times[TOPICS["servo"]]
+    assert times == sorted(times) and times[0] == t0 and times[-1] == t0 + 400
+
+
 def test_the_par4_view_command_serves_a_bag(tmp_path):
     import subprocess
     import sys
