@@ -187,7 +187,6 @@ class LoopView:
         if isinstance(message_backlog, bool) or not isinstance(message_backlog, int) or message_backlog < 1:
             raise ValueError(f"message_backlog must be an integer >= 1, got {message_backlog!r}")
         self.policy = policy or ImagePolicy()
-        self._fg = foxglove
         self.context = foxglove.Context()
         view = self
 
@@ -218,11 +217,6 @@ class LoopView:
         self._images_seen = 0
         self._last_t = 0
         self._stats_due = time.monotonic_ns() + STATS_PERIOD_NS
-
-    @property
-    def logged(self) -> int:
-        """Messages sent to the server (every input stream)."""
-        return sum(c.sent for c in self.stats.streams.values())
 
     @property
     def port(self) -> int:
