@@ -32,7 +32,8 @@ from par4_description.geometry import UnreachablePoseError, igm, random_poses
 from par4_description.lines import model_edges
 from par4_description.params import Par4Params
 
-__all__ = ["COLLECT_TRACKER", "candidate_configurations", "select_configurations", "collect_in_process"]
+__all__ = ["COLLECT_TRACKER", "ObservationRecorder", "candidate_configurations", "select_configurations",
+           "collect_in_process"]
 
 COLLECT_TRACKER = {"max_arm_error": 1.0, "max_closure_error": 1.0}  # tracker settings over the node's defaults
 
@@ -89,35 +90,43 @@ def select_configurations(model: Par4Params, m: int = 30, candidates: int = 300,
     return cand[chosen]
 
 
-def collect_in_process(world: Par4Params, model: Par4Params, q_model: np.ndarray, noise: float = 0.0,
-                       seed: int = 0, tracker: Mapping[str, Any] | None = None,
-                       progress: Callable[[int, int, str], None] | None = None) -> Observations:
-    """Render and track each configuration (module docstring): -> Observations with the true poses."""
-    from par4_description.geometry import fgm
-    from par4_sim.render import Renderer, RenderOptions
-    from par4_sim.simulation import SimConfig, Simulation
-    from par4_vision.node_params import tracker_config
-    from par4_vision.prediction import PosePredictor
-    from par4_vision.tracker import SampleState, Tracker
+class ObservationRecorder:
+    """Tracks still images of the configurations and gathers the :class:`Observations` (one rule
+    for the in-process and the ROS collection): the vision's tracker on the model, the prediction
+    from the encoder readings, three passes on the still image, the kept sites of the valid edges
+    in raw image pixels (module docstring)."""
 
-    cam = model.camera
-    D = cam.D if cam.has_distortion else None
-    settings = {**COLLECT_TRACKER, **dict(tracker or {})}
-    config = tracker_config({f"tracker.{k}": v for k, v in settings.items()})
-    K, K_inv = cam.K, cam.K_inv
-    qs, pts, cfg, legs, edges, Xs = [], [], [], [], [], []
-    X = world.start_pose
-    predictor = PosePredictor(model)
-    M = len(q_model)
-    for k, qm in enumerate(np.asarray(q_model, dtype=float)):
-        q_read = model.encoders_from_joints(qm)  # the readings the model commands
-        X = fgm(world.robot, world.joints_from_encoders(q_read), X)
-        sim = Simulation(world, X, SimConfig())
-        q_meas = model.joints_from_encoders(sim.measured_q())
-        image = Renderer(world, RenderOptions(noise_sigma=noise, seed=seed + k)).render(sim.q, sim.X).image
-        trk = Tracker(K, cam.width, cam.height, config, diagnostics=True, distortion=D)
+    def __init__(self, model: Par4Params, tracker: Mapping[str, Any] | None = None) -> None:
+        from par4_vision.node_params import tracker_config
+        from par4_vision.prediction import PosePredictor
+
+        self.model = model
+        cam = model.camera
+        self._D = cam.D if cam.has_distortion else None
+        settings = {**COLLECT_TRACKER, **dict(tracker or {})}
+        self._config = tracker_config({f"tracker.{k}": v for k, v in settings.items()})
+        self._predictor = PosePredictor(model)
+        self._qs: list[np.ndarray] = []
+        self._Xs: list[np.ndarray | None] = []
+        self._pts: list[np.ndarray] = []
+        self._cfg: list[int] = []
+        self._legs: list[int] = []
+        self._edges: list[int] = []
+
+    def add(self, image: np.ndarray, q_read: np.ndarray, X_true: np.ndarray | None = None) -> int:
+        """Track one still image (H, W) uint8 taken at the encoder readings q_read (4,) [rad]; X_true:
+        the true pose (simulation) or None -> the number of valid edges (0..8)."""
+        from par4_vision.tracker import SampleState, Tracker
+
+        cam = self.model.camera
+        K, K_inv, D = cam.K, cam.K_inv, self._D
+        if image.shape != (cam.height, cam.width):
+            raise ValueError(f"image of {image.shape[1]} x {image.shape[0]} px, the model's camera is "
+                             f"{cam.width} x {cam.height}")
+        k = len(self._qs)
+        trk = Tracker(K, cam.width, cam.height, self._config, diagnostics=True, distortion=D)
         try:
-            prediction = predictor.predict(q_meas)
+            prediction = self._predictor.predict(self.model.joints_from_encoders(np.asarray(q_read, dtype=float)))
         except ValueError:
             prediction = None
         for _ in range(3):
@@ -132,17 +141,43 @@ def collect_in_process(world: Par4Params, model: Par4Params, q_model: np.ndarray
                 if D is not None:  # the tracker's points are undistorted with the model's lens: back to raw
                     xy = uv @ K_inv[:2, :2].T + K_inv[:2, 2]
                     uv = distort(xy, D) @ K[:2, :2].T + K[:2, 2]
-                pts.append(uv)
-                cfg += [k] * len(uv)
-                legs += [i] * len(uv)
-                edges += [j] * len(uv)
+                self._pts.append(uv)
+                self._cfg += [k] * len(uv)
+                self._legs += [i] * len(uv)
+                self._edges += [j] * len(uv)
                 n_valid += 1
-        qs.append(sim.measured_q())
-        Xs.append(sim.X.copy())
+        self._qs.append(np.array(q_read, dtype=float))
+        self._Xs.append(None if X_true is None else np.array(X_true, dtype=float))
+        return n_valid
+
+    def observations(self, meta: Mapping[str, Any]) -> Observations:
+        """The configurations added so far (X_true only when every one has it)."""
+        has_X = bool(self._Xs) and all(x is not None for x in self._Xs)
+        return Observations(
+            q_read=np.array(self._qs).reshape(-1, 4),
+            points=np.concatenate(self._pts) if self._pts else np.zeros((0, 2)),
+            config=np.array(self._cfg, dtype=int), leg=np.array(self._legs, dtype=int),
+            edge=np.array(self._edges, dtype=int), X_true=np.array(self._Xs) if has_X else None, meta=dict(meta),
+        )
+
+
+def collect_in_process(world: Par4Params, model: Par4Params, q_model: np.ndarray, noise: float = 0.0,
+                       seed: int = 0, tracker: Mapping[str, Any] | None = None,
+                       progress: Callable[[int, int, str], None] | None = None) -> Observations:
+    """Render and track each configuration (module docstring): -> Observations with the true poses."""
+    from par4_description.geometry import fgm
+    from par4_sim.render import Renderer, RenderOptions
+    from par4_sim.simulation import SimConfig, Simulation
+
+    recorder = ObservationRecorder(model, tracker)
+    X = world.start_pose
+    M = len(q_model)
+    for k, qm in enumerate(np.asarray(q_model, dtype=float)):
+        q_read = model.encoders_from_joints(qm)  # the readings the model commands
+        X = fgm(world.robot, world.joints_from_encoders(q_read), X)
+        sim = Simulation(world, X, SimConfig())
+        image = Renderer(world, RenderOptions(noise_sigma=noise, seed=seed + k)).render(sim.q, sim.X).image
+        n_valid = recorder.add(image, sim.measured_q(), sim.X)
         if progress:
             progress(k + 1, M, f"{n_valid} of 8 edges")
-    return Observations(
-        q_read=np.array(qs), points=np.concatenate(pts) if pts else np.zeros((0, 2)),
-        config=np.array(cfg, dtype=int), leg=np.array(legs, dtype=int), edge=np.array(edges, dtype=int),
-        X_true=np.array(Xs), meta={"source": "in-process render + tracker", "noise_sigma": noise, "seed": seed},
-    )
+    return recorder.observations({"source": "in-process render + tracker", "noise_sigma": noise, "seed": seed})

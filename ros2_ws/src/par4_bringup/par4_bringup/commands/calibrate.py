@@ -2,15 +2,19 @@
 
     par4 calibrate collect --world world7.yaml -o obs.npz          (30 configurations, D-optimal)
     par4 calibrate collect --world world7.yaml --selection random --configs 10 --seed 1 -o held.npz
+    par4 calibrate collect --ros --world world7.yaml -o obs.npz    (the simulator driven over ROS)
+    par4 calibrate collect --ros --params robot.yaml -o obs.npz    (the robot publishing the topics)
     par4 calibrate solve obs.npz -o calibrated.yaml [--k1] [--figure residuals.png] [--report r.json]
     par4 calibrate check held.npz --params calibrated.yaml [--world world7.yaml]
 
 collect renders the world and tracks it with the model's vision in this process (the sim's
 renderer and the vision's tracker, par4_bringup.calibration_collect), configuration k of M, and
 writes the observations (encoder readings, the tracked edge points in raw pixels, the true poses)
-to an .npz file. solve estimates the observable parameters (par4_description.calibration) and
-writes a parameter file of the packaged layout; check prints the edge residuals of held-out data
-under the start model and under a calibrated file and, given the world, each parameter's error.
+to an .npz file; with --ros it drives the robot (or the simulator started on --world) over
+servo/commands and tracks the still images it receives (par4_bringup.calibration_collect_ros).
+solve estimates the observable parameters (par4_description.calibration) and writes a parameter
+file of the packaged layout; check prints the edge residuals of held-out data under the start
+model and under a calibrated file and, given the world, each parameter's error.
 Errors: one line on stderr, exit 2, nothing half-written.
 """
 
@@ -32,7 +36,9 @@ def add_parser(subparsers: Any) -> None:
     )
     sub = p.add_subparsers(dest="calibrate_command", metavar="STEP")
     c = sub.add_parser("collect", help="drive through configurations, record joints and tracked edges")
-    c.add_argument("--world", metavar="FILE", required=True, help="parameter file of the simulated robot and camera")
+    c.add_argument("--world", metavar="FILE", default=None,
+                   help="parameter file of the simulated robot and camera (required without --ros; with --ros the "
+                        "simulator is started on it, without it the robot publishing the topics is driven)")
     c.add_argument("--params", metavar="FILE", default=None, help="the model (default: the packaged par4.yaml)")
     c.add_argument("--output", "-o", metavar="FILE", required=True, help="observation file to write (.npz)")
     c.add_argument("--configs", type=int, default=30, metavar="M", help="number of configurations (default 30)")
@@ -44,6 +50,17 @@ def add_parser(subparsers: Any) -> None:
     c.add_argument("--seed", type=int, default=0, help="seed of the candidates and the image noise (default 0)")
     c.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="image noise sigma [grey levels]")
     c.add_argument("--k1", action="store_true", help="choose the configurations for estimating k1 as well")
+    c.add_argument("--ros", action="store_true",
+                   help="collect over ROS topics: drive the robot by servo/commands, take joint_states and "
+                        "camera/image_raw (par4_bringup.calibration_collect_ros)")
+    c.add_argument("--settle", type=float, default=0.5, metavar="S",
+                   help="--ros: hold each configuration still this long before the image [s] (default 0.5)")
+    c.add_argument("--max-velocity", type=float, default=0.5, metavar="RAD_S",
+                   help="--ros: largest joint velocity commanded [rad/s] (default 0.5)")
+    c.add_argument("--camera-rate", type=float, default=10.0, metavar="HZ",
+                   help="--ros --world: the simulator's camera rate [Hz] (default 10)")
+    c.add_argument("--config-timeout", type=float, default=120.0, metavar="S",
+                   help="--ros: reach and hold one configuration within this [s] (default 120)")
     c.set_defaults(func=run_collect)
     s = sub.add_parser("solve", help="estimate the observable parameters, write a calibrated parameter file")
     s.add_argument("data", metavar="BAG", help="observation file from `par4 calibrate collect`")
@@ -91,7 +108,10 @@ def run_collect(args: argparse.Namespace) -> int:
     from par4_description.params import ParamError
 
     try:
-        model, world = _load(args.params), _load(args.world)
+        if args.world is None and not args.ros:
+            raise ValueError("--world FILE is needed (or --ros, to drive the robot publishing the topics)")
+        model = _load(args.params)
+        world = _load(args.world) if args.world else None
         if args.configs < 1:
             raise ValueError(f"--configs must be >= 1, got {args.configs}")
         if args.configs_file:
@@ -111,7 +131,10 @@ def run_collect(args: argparse.Namespace) -> int:
         def progress(k: int, m: int, what: str) -> None:
             print(f"configuration {k} of {m}: {what}", flush=True)
 
-        obs = collect_in_process(world, model, q, noise=args.noise, seed=args.seed, progress=progress)
+        if args.ros:
+            obs = _collect_ros(args, model, q, progress)
+        else:
+            obs = collect_in_process(world, model, q, noise=args.noise, seed=args.seed, progress=progress)
         obs.meta.update({"world": str(args.world), "model": str(args.params or "packaged par4.yaml"),
                          "selection": "file" if args.configs_file else args.selection})
         if len(obs.points) == 0:
@@ -121,10 +144,26 @@ def run_collect(args: argparse.Namespace) -> int:
         import os
 
         os.replace(tmp, args.output)
-    except (ParamError, ValueError, OSError) as exc:
+    except (ParamError, CalibrationError, ValueError, OSError, RuntimeError) as exc:
         return _error(str(exc))
+    except KeyboardInterrupt:
+        return _error("interrupted: the robot was sent zero velocity, nothing written")
     print(f"wrote {args.output}: {obs.num_configs} configurations, {len(obs.points)} edge points")
     return 0
+
+
+def _collect_ros(args: argparse.Namespace, model: Any, q: Any, progress: Any) -> Any:
+    from par4_bringup.calibration_collect_mover import MoverSettings
+    from par4_bringup.calibration_collect_ros import RosCollectConfig, collect_over_ros
+
+    mover = MoverSettings(max_velocity=args.max_velocity, settle_time=args.settle)
+    config = RosCollectConfig(mover=mover, world_file=args.world, params_file=args.params,
+                              camera_rate=args.camera_rate, config_timeout=args.config_timeout,
+                              sim={"noise_sigma": args.noise, "seed": args.seed} if args.world else {})
+    where = f"the simulator on {args.world}" if args.world else "the robot on the ROS topics"
+    print(f"driving {where} through {len(q)} configurations (at most {args.max_velocity:g} rad/s, "
+          f"held {args.settle:g} s) ...", flush=True)
+    return collect_over_ros(model, q, config, progress=progress)
 
 
 def _figure(path: str, sol: Any, obs: Any) -> None:

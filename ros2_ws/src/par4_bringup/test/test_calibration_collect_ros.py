@@ -1,0 +1,102 @@
+"""`par4 calibrate collect --ros`: the simulator (a perturbed world, realtime at a low camera rate) driven
+through M = 3 configurations over servo/commands gives the observations of the in-process collection
+at the readings reached, and no command published exceeds the mover's velocity bound."""
+
+from __future__ import annotations
+
+import os
+import threading
+
+import numpy as np
+import pytest
+
+from par4_bringup.calibration_collect import collect_in_process, select_configurations
+from par4_bringup.calibration_collect_mover import MoverSettings
+from par4_bringup.calibration_collect_ros import CollectError, RosCollectConfig, collect_over_ros
+from par4_description import names
+from par4_description.params import load_params
+from par4_description.world import draw_world, write_world
+
+POINT_TOL_PX = 1e-3  # same image, same tracker: only the FGM's convergence (1e-12 m) differs
+
+
+class _Listener:
+    """Every servo/commands message, seen from another node (reliable, as the simulator subscribes)."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from std_msgs.msg import Float64MultiArray
+
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("calibrate_test_listener", context=self.context)
+        self.commands: list[list[float]] = []
+        self.node.create_subscription(Float64MultiArray, names.SERVO_COMMANDS,
+                                      lambda m: self.commands.append(list(m.data)),
+                                      QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while self.rclpy.ok(context=self.context):
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # shut down while spinning
+                return
+
+    def close(self) -> None:
+        self.rclpy.try_shutdown(context=self.context)
+        self.thread.join(timeout=2.0)
+
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+
+def test_ros_collection_equals_in_process_and_is_bounded(tmp_path):
+    model = load_params()
+    world = draw_world(model, 2)
+    path = write_world(tmp_path / "world.yaml", world)
+    q = select_configurations(model, 3, candidates=20, seed=1)
+    bound = 0.4
+    listener = _Listener()
+    seen: list[np.ndarray] = []
+    progress: list[tuple[int, int]] = []
+    try:
+        config = RosCollectConfig(mover=MoverSettings(max_velocity=bound, settle_time=0.3), world_file=str(path),
+                                  log_dir=str(tmp_path / "logs"), domain_id=int(os.environ["ROS_DOMAIN_ID"]),
+                                  camera_rate=10.0)
+        obs = collect_over_ros(model, q, config, progress=lambda k, m, _: progress.append((k, m)),
+                               on_command=seen.append)
+    finally:
+        listener.close()
+    assert progress == [(1, 3), (2, 3), (3, 3)]
+    # the robot stopped at each target (the mover's tolerance) and the readings are what the sim measured
+    targets = np.array([model.encoders_from_joints(qm) for qm in q])
+    assert np.max(np.abs(obs.q_read - targets)) <= MoverSettings().tolerance
+    ref = collect_in_process(world, model, np.array([model.joints_from_encoders(r) for r in obs.q_read]))
+    np.testing.assert_allclose(obs.q_read, ref.q_read, atol=1e-12)
+    np.testing.assert_allclose(obs.X_true, ref.X_true, atol=1e-6)  # the pose message: float64, quaternion
+    assert len(obs.points) == len(ref.points) > 3 * 8 * 10
+    for a in ("config", "leg", "edge"):
+        np.testing.assert_array_equal(getattr(obs, a), getattr(ref, a))
+    err = np.abs(obs.points - ref.points).max()
+    print(f"largest point difference ROS vs in-process: {err:.2e} px; {len(listener.commands)} commands")
+    assert err <= POINT_TOL_PX
+    # bounded: what was published (as another node received it) and what the driver sent
+    assert len(listener.commands) > 50 and len(seen) >= len(listener.commands) - 5
+    assert np.max(np.abs(np.array(listener.commands))) <= bound
+    assert np.max(np.abs(np.array(seen))) <= bound
+    assert not np.any(seen[-1])  # it stopped with zero velocity
+
+
+def test_no_robot_is_a_clear_error():
+    """No one publishes the topics: a CollectError naming them."""
+    model = load_params()
+    q = select_configurations(model, 1, 5)
+    with pytest.raises(CollectError, match="nothing on joint_states, camera/image_raw"):
+        collect_over_ros(model, q, RosCollectConfig(start_timeout=1.0))
