@@ -5,6 +5,7 @@ at the readings reached, and no command published exceeds the mover's velocity b
 from __future__ import annotations
 
 import os
+import signal
 import threading
 
 import numpy as np
@@ -100,3 +101,41 @@ def test_no_robot_is_a_clear_error():
     q = select_configurations(model, 1, 5)
     with pytest.raises(CollectError, match="nothing on joint_states, camera/image_raw"):
         collect_over_ros(model, q, RosCollectConfig(start_timeout=1.0))
+
+
+def test_stale_joint_states_stop_the_robot_and_end_the_collection(tmp_path):
+    """The robot path (no world: the test starts the simulator as a robot's driver would run): once it
+    moves, the simulator is frozen (SIGSTOP): the driver sends zero velocity from then on and gives
+    up with a CollectError naming joint_states."""
+    from par4_runtime.processes import NodeProcess, find_executable, ros_args
+
+    model = load_params()
+    q = select_configurations(model, 2, candidates=10, seed=2)
+    sim = NodeProcess("sim", [find_executable("sim_node"), *ros_args(
+        {"mode": "realtime", "camera_rate": 10.0, "joint_state_rate": 100.0, "publish_markers": False})],
+        os.environ, tmp_path).start()
+    moving = 0
+    seen: list[np.ndarray] = []
+    frozen_at: list[int] = []  # the index in seen of the first command after the freeze
+
+    def on_command(qdot: np.ndarray) -> None:
+        nonlocal moving
+        seen.append(qdot)
+        if np.any(qdot):
+            moving += 1
+            if moving == 20:
+                sim.send(signal.SIGSTOP)
+                frozen_at.append(len(seen))
+
+    try:
+        # the first configuration is the start pose (held, not moved to): the freeze comes on the way to the second
+        with pytest.raises(CollectError, match="no joint_states for 2 s at configuration 2 of 2"):
+            collect_over_ros(model, q, RosCollectConfig(give_up_after=2.0, start_timeout=60.0), on_command=on_command)
+    finally:
+        sim.send(signal.SIGCONT)
+        sim.stop()
+    after = seen[frozen_at[0]:]
+    # the commands in flight when the readings stopped, then zero only (from stale_after on)
+    zeros_from = next(k for k, v in enumerate(after) if not np.any(v))
+    assert zeros_from <= 0.3 * 100 + 5  # at most stale_after of joint states (100 Hz) before the zeros
+    assert len(after) - zeros_from >= 20 and not any(np.any(v) for v in after[zeros_from:])
