@@ -139,3 +139,33 @@ def test_stale_joint_states_stop_the_robot_and_end_the_collection(tmp_path):
     zeros_from = next(k for k, v in enumerate(after) if not np.any(v))
     assert zeros_from <= 0.3 * 100 + 5  # at most stale_after of joint states (100 Hz) before the zeros
     assert len(after) - zeros_from >= 20 and not any(np.any(v) for v in after[zeros_from:])
+
+
+def test_cli_collect_ros_with_world(tmp_path, capsys, monkeypatch):
+    """`par4 calibrate collect --ros --world`: progress k of M, an observation file solve can read."""
+    import argparse
+
+    import par4_runtime.ros_env
+    from par4_bringup.commands import calibrate as cmd
+    from par4_description.calibration import Observations
+
+    monkeypatch.setattr(par4_runtime.ros_env, "free_domain_id", lambda: int(os.environ["ROS_DOMAIN_ID"]))
+    monkeypatch.chdir(tmp_path)  # the simulator's log folder
+    write_world(tmp_path / "world.yaml", draw_world(load_params(), 3))
+
+    def run(*argv: str) -> int:
+        parser = argparse.ArgumentParser(prog="par4")
+        cmd.add_parser(parser.add_subparsers(dest="command"))
+        args = parser.parse_args(["calibrate", "collect", *argv])
+        return args.func(args)
+
+    assert run("--ros", "--world", str(tmp_path / "world.yaml"), "--selection", "random", "--configs", "2",
+               "--seed", "4", "--settle", "0.2", "-o", str(tmp_path / "obs.npz")) == 0
+    out = capsys.readouterr().out
+    assert "configuration 1 of 2: " in out and "configuration 2 of 2: " in out, out
+    obs = Observations.load(tmp_path / "obs.npz")
+    assert obs.num_configs == 2 and len(obs.points) > 0 and obs.meta["source"] == "ROS topics + tracker"
+    assert (tmp_path / "calibrate_logs" / "calibrate_sim.log").exists()
+    assert run("-o", str(tmp_path / "x.npz")) == 2  # neither --world nor --ros
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--world FILE is needed (or --ros" in err[0] and not (tmp_path / "x.npz").exists()
