@@ -22,6 +22,7 @@ quarter of the legs of world 1).
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -96,7 +97,7 @@ class ObservationRecorder:
     from the encoder readings, three passes on the still image, the kept sites of the valid edges
     in raw image pixels (module docstring)."""
 
-    def __init__(self, model: Par4Params, tracker: Mapping[str, Any] | None = None) -> None:
+    def __init__(self, model: Par4Params, tracker: Mapping[str, Any] | None = None, keep_images: bool = False) -> None:
         from par4_vision.node_params import tracker_config
         from par4_vision.prediction import PosePredictor
 
@@ -112,6 +113,7 @@ class ObservationRecorder:
         self._cfg: list[int] = []
         self._legs: list[int] = []
         self._edges: list[int] = []
+        self._images: list[np.ndarray] | None = [] if keep_images else None
 
     def add(self, image: np.ndarray, q_read: np.ndarray, X_true: np.ndarray | None = None) -> int:
         """Track one still image (H, W) uint8 taken at the encoder readings q_read (4,) [rad]; X_true:
@@ -147,8 +149,22 @@ class ObservationRecorder:
                 self._edges += [j] * len(uv)
                 n_valid += 1
         self._qs.append(np.array(q_read, dtype=float))
+        if self._images is not None:
+            self._images.append(np.array(image, dtype=np.uint8))
         self._Xs.append(None if X_true is None else np.array(X_true, dtype=float))
         return n_valid
+
+    def save_images(self, path: str | Path) -> Path:
+        """Write the still images tracked (made with ``keep_images``) as .npz: images (M, H, W) uint8,
+        q_read (M, 4) [rad], the readings each was tracked with (``add`` again to re-track)."""
+        if self._images is None:
+            raise ValueError("the recorder was made without keep_images")
+        p = Path(path)
+        with open(p, "wb") as f:
+            np.savez_compressed(f, images=np.array(self._images).reshape(-1, self.model.camera.height,
+                                                                          self.model.camera.width),
+                                q_read=np.array(self._qs).reshape(-1, 4))
+        return p
 
     def observations(self, meta: Mapping[str, Any]) -> Observations:
         """The configurations added so far (X_true only when every one has it)."""
@@ -163,13 +179,15 @@ class ObservationRecorder:
 
 def collect_in_process(world: Par4Params, model: Par4Params, q_model: np.ndarray, noise: float = 0.0,
                        seed: int = 0, tracker: Mapping[str, Any] | None = None,
-                       progress: Callable[[int, int, str], None] | None = None) -> Observations:
-    """Render and track each configuration (module docstring): -> Observations with the true poses."""
+                       progress: Callable[[int, int, str], None] | None = None,
+                       images: str | Path | None = None) -> Observations:
+    """Render and track each configuration (module docstring): -> Observations with the true poses.
+    images: also write the still images there (:meth:`ObservationRecorder.save_images`)."""
     from par4_description.geometry import fgm
     from par4_sim.render import Renderer, RenderOptions
     from par4_sim.simulation import SimConfig, Simulation
 
-    recorder = ObservationRecorder(model, tracker)
+    recorder = ObservationRecorder(model, tracker, keep_images=images is not None)
     X = world.start_pose
     M = len(q_model)
     for k, qm in enumerate(np.asarray(q_model, dtype=float)):
@@ -180,4 +198,6 @@ def collect_in_process(world: Par4Params, model: Par4Params, q_model: np.ndarray
         n_valid = recorder.add(image, sim.measured_q(), sim.X)
         if progress:
             progress(k + 1, M, f"{n_valid} of 8 edges")
+    if images is not None:
+        recorder.save_images(images)
     return recorder.observations({"source": "in-process render + tracker", "noise_sigma": noise, "seed": seed})

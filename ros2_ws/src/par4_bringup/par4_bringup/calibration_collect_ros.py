@@ -179,10 +179,12 @@ def _start_sim(config: RosCollectConfig, log_dir: Path):
 
 def collect_over_ros(model: Par4Params, q_model: np.ndarray, config: RosCollectConfig | None = None,
                      tracker: dict | None = None, progress: Callable[[int, int, str], None] | None = None,
-                     on_command: Callable[[np.ndarray], None] | None = None) -> Observations:
+                     on_command: Callable[[np.ndarray], None] | None = None,
+                     images: str | Path | None = None) -> Observations:
     """Drive through the model's joint configurations q_model (M, 4) [rad] and track each still
     image (module docstring) -> Observations (X_true when a ground truth pose is published).
-    on_command: called with every command published. Raises CollectError."""
+    on_command: called with every command published; images: also write the still images there
+    (:meth:`~par4_bringup.calibration_collect.ObservationRecorder.save_images`). Raises CollectError."""
     config = config or RosCollectConfig()
     q_model = np.asarray(q_model, dtype=float)
     lo, hi = model.joint_limits
@@ -198,7 +200,7 @@ def collect_over_ros(model: Par4Params, q_model: np.ndarray, config: RosCollectC
         log_dir = Path(config.log_dir) if config.log_dir else Path(os.getcwd()) / "calibrate_logs"
         group = _start_sim(config, log_dir)
     driver = _Driver()
-    recorder = ObservationRecorder(model, tracker)
+    recorder = ObservationRecorder(model, tracker, keep_images=images is not None)
     M = len(q_model)
 
     def send(qdot: np.ndarray) -> None:
@@ -270,8 +272,8 @@ def collect_over_ros(model: Par4Params, q_model: np.ndarray, config: RosCollectC
                         mover.set_target(target)  # it moved during the hold: hold again
                 driver.spin(0.01)
         obs = recorder.observations({"source": "ROS topics + tracker", "world": config.world_file or "robot topics"})
-        if obs.X_true is not None and len(obs.X_true) != M:
-            obs.X_true = None
+        if images is not None:
+            recorder.save_images(images)
         return obs
     finally:
         try:

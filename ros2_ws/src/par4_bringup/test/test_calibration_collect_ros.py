@@ -11,7 +11,7 @@ import threading
 import numpy as np
 import pytest
 
-from par4_bringup.calibration_collect import collect_in_process, select_configurations
+from par4_bringup.calibration_collect import ObservationRecorder, collect_in_process, select_configurations
 from par4_bringup.calibration_collect_mover import MoverSettings
 from par4_bringup.calibration_collect_ros import CollectError, RosCollectConfig, collect_over_ros
 from par4_description import names
@@ -160,12 +160,23 @@ def test_cli_collect_ros_with_world(tmp_path, capsys, monkeypatch):
         return args.func(args)
 
     assert run("--ros", "--world", str(tmp_path / "world.yaml"), "--selection", "random", "--configs", "2",
-               "--seed", "4", "--settle", "0.2", "-o", str(tmp_path / "obs.npz")) == 0
+               "--seed", "4", "--settle", "0.2", "--images", str(tmp_path / "img.npz"),
+               "-o", str(tmp_path / "obs.npz")) == 0
     out = capsys.readouterr().out
     assert "configuration 1 of 2: " in out and "configuration 2 of 2: " in out, out
     obs = Observations.load(tmp_path / "obs.npz")
     assert obs.num_configs == 2 and len(obs.points) > 0 and obs.meta["source"] == "ROS topics + tracker"
     assert (tmp_path / "calibrate_logs" / "calibrate_sim.log").exists()
+    # the still images kept re-track to the same observations
+    model = load_params()
+    with np.load(tmp_path / "img.npz") as z:
+        images, q_read = z["images"], z["q_read"]
+    assert images.shape == (2, model.camera.height, model.camera.width) and images.dtype == np.uint8
+    np.testing.assert_array_equal(q_read, obs.q_read)
+    again = ObservationRecorder(model)
+    for image, q in zip(images, q_read, strict=True):
+        again.add(image, q)
+    np.testing.assert_array_equal(again.observations({}).points, obs.points)
     assert run("-o", str(tmp_path / "x.npz")) == 2  # neither --world nor --ros
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--world FILE is needed (or --ros" in err[0] and not (tmp_path / "x.npz").exists()

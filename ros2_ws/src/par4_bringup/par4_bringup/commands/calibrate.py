@@ -50,6 +50,8 @@ def add_parser(subparsers: Any) -> None:
     c.add_argument("--seed", type=int, default=0, help="seed of the candidates and the image noise (default 0)")
     c.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="image noise sigma [grey levels]")
     c.add_argument("--k1", action="store_true", help="choose the configurations for estimating k1 as well")
+    c.add_argument("--images", metavar="FILE", default=None,
+                   help="also write the still images tracked, with their joint readings (.npz: images, q_read)")
     c.add_argument("--ros", action="store_true",
                    help="collect over ROS topics: drive the robot by servo/commands, take joint_states and "
                         "camera/image_raw (par4_bringup.calibration_collect_ros)")
@@ -134,7 +136,8 @@ def run_collect(args: argparse.Namespace) -> int:
         if args.ros:
             obs = _collect_ros(args, model, q, progress)
         else:
-            obs = collect_in_process(world, model, q, noise=args.noise, seed=args.seed, progress=progress)
+            obs = collect_in_process(world, model, q, noise=args.noise, seed=args.seed, progress=progress,
+                                     images=args.images)
         obs.meta.update({"world": str(args.world), "model": str(args.params or "packaged par4.yaml"),
                          "selection": "file" if args.configs_file else args.selection})
         if len(obs.points) == 0:
@@ -163,7 +166,7 @@ def _collect_ros(args: argparse.Namespace, model: Any, q: Any, progress: Any) ->
     where = f"the simulator on {args.world}" if args.world else "the robot on the ROS topics"
     print(f"driving {where} through {len(q)} configurations (at most {args.max_velocity:g} rad/s, "
           f"held {args.settle:g} s) ...", flush=True)
-    return collect_over_ros(model, q, config, progress=progress)
+    return collect_over_ros(model, q, config, progress=progress, images=args.images)
 
 
 def _figure(path: str, sol: Any, obs: Any) -> None:
