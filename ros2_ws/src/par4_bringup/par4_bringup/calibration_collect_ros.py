@@ -115,7 +115,10 @@ class _Driver:
         self.commands_sent = 0
 
     def _stamp(self, header) -> float:
-        return self._stamp_ns(header.stamp) * 1e-9
+        """The message's stamp [s]; an unstamped message (0) gets its receive time, on the host's
+        monotonic clock (then every topic should be unstamped, or the hold and the image disagree)."""
+        ns = self._stamp_ns(header.stamp)
+        return ns * 1e-9 if ns > 0 else time.monotonic()
 
     def _on_joints(self, msg) -> None:
         q, why = self._joints_from_msg(msg)

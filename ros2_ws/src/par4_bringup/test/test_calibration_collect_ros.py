@@ -180,3 +180,35 @@ def test_cli_collect_ros_with_world(tmp_path, capsys, monkeypatch):
     assert run("-o", str(tmp_path / "x.npz")) == 2  # neither --world nor --ros
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--world FILE is needed (or --ros" in err[0] and not (tmp_path / "x.npz").exists()
+
+
+def test_sigterm_mid_move_sends_zero_velocity_and_writes_nothing(tmp_path):
+    """`par4 calibrate collect --ros` (a process, no --world: the robot on this domain is the
+    simulator the test starts) stopped by SIGTERM while the robot moves: exit 2 with one line, the
+    last command another node received is zero velocity, no observation file."""
+    import subprocess
+    import time
+
+    from par4_runtime.processes import NodeProcess, find_executable, ros_args, wait_for
+
+    sim = NodeProcess("sim", [find_executable("sim_node"), *ros_args(
+        {"mode": "realtime", "camera_rate": 10.0, "joint_state_rate": 100.0, "publish_markers": False})],
+        os.environ, tmp_path).start()
+    listener = _Listener()
+    out = tmp_path / "obs.npz"
+    try:
+        cli = subprocess.Popen([find_executable("par4"), "calibrate", "collect", "--ros", "--selection", "random",
+                                "--configs", "3", "--seed", "5", "-o", str(out)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert wait_for(lambda: sum(1 for c in listener.commands if any(c)) >= 20, timeout=120.0), \
+            "the robot never moved"
+        cli.send_signal(signal.SIGTERM)
+        _, err = cli.communicate(timeout=30.0)
+        time.sleep(0.5)  # the last commands reach the listener
+    finally:
+        listener.close()
+        sim.stop()
+    assert cli.returncode == 2, err
+    lines = [ln for ln in err.strip().splitlines() if ln.startswith("par4 calibrate")]
+    assert lines == ["par4 calibrate: error: interrupted: the robot was sent zero velocity, nothing written"], err
+    assert not any(listener.commands[-1]) and not out.exists()

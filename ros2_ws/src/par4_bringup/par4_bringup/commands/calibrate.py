@@ -166,7 +166,17 @@ def _collect_ros(args: argparse.Namespace, model: Any, q: Any, progress: Any) ->
     where = f"the simulator on {args.world}" if args.world else "the robot on the ROS topics"
     print(f"driving {where} through {len(q)} configurations (at most {args.max_velocity:g} rad/s, "
           f"held {args.settle:g} s) ...", flush=True)
-    return collect_over_ros(model, q, config, progress=progress, images=args.images)
+
+    def on_term(*_: Any) -> None:
+        raise KeyboardInterrupt  # as Ctrl-C: the driver sends zero velocity on the way out
+
+    import signal
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        return collect_over_ros(model, q, config, progress=progress, images=args.images)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _figure(path: str, sol: Any, obs: Any) -> None:
