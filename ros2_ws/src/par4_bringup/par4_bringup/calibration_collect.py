@@ -116,8 +116,8 @@ class ObservationRecorder:
         self._images: list[np.ndarray] | None = [] if keep_images else None
 
     def add(self, image: np.ndarray, q_read: np.ndarray, X_true: np.ndarray | None = None) -> int:
-        """Track one still image (H, W) uint8 taken at the encoder readings q_read (4,) [rad]; X_true:
-        the true pose (simulation) or None -> the number of valid edges (0..8)."""
+        """Track one still image (H, W) grey (uint8 or uint16) taken at the encoder readings q_read (4,)
+        [rad]; X_true: the true pose (simulation) or None -> the number of valid edges (0..8)."""
         from par4_vision.tracker import SampleState, Tracker
 
         cam = self.model.camera
@@ -150,12 +150,12 @@ class ObservationRecorder:
                 n_valid += 1
         self._qs.append(np.array(q_read, dtype=float))
         if self._images is not None:
-            self._images.append(np.array(image, dtype=np.uint8))
+            self._images.append(np.array(image))
         self._Xs.append(None if X_true is None else np.array(X_true, dtype=float))
         return n_valid
 
     def save_images(self, path: str | Path) -> Path:
-        """Write the still images tracked (made with ``keep_images``) as .npz: images (M, H, W) uint8,
+        """Write the still images tracked (made with ``keep_images``) as .npz: images (M, H, W) grey,
         q_read (M, 4) [rad], the readings each was tracked with (``add`` again to re-track)."""
         if self._images is None:
             raise ValueError("the recorder was made without keep_images")

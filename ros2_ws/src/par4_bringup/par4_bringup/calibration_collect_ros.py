@@ -37,10 +37,7 @@ from par4_description import names
 from par4_description.calibration import Observations
 from par4_description.params import Par4Params
 
-__all__ = ["CollectError", "RosCollectConfig", "collect_over_ros", "image_from_msg"]
-
-IMAGE_ENCODINGS = ("mono8", "8UC1")
-
+__all__ = ["CollectError", "RosCollectConfig", "collect_over_ros"]
 
 class CollectError(RuntimeError):
     """The ROS collection stopped (one sentence: which configuration and why)."""
@@ -68,17 +65,6 @@ class RosCollectConfig:
     domain_id: int | None = None  # with world_file: None draws a free domain; without: the environment's
 
 
-def image_from_msg(msg) -> tuple[np.ndarray | None, str]:
-    """sensor_msgs/Image mono8 -> ((H, W) uint8, "") or (None, why)."""
-    if msg.encoding not in IMAGE_ENCODINGS:
-        return None, f"image encoding '{msg.encoding}' (needs one of {', '.join(IMAGE_ENCODINGS)})"
-    h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    data = np.frombuffer(bytes(msg.data), dtype=np.uint8)
-    if step < w or len(data) < h * step:
-        return None, f"image of {w} x {h} px with step {step} but {len(data)} bytes"
-    return data[: h * step].reshape(h, step)[:, :w].copy(), ""
-
-
 class _Driver:
     """The client node: latest joint state, image and ground truth; publishes the commands."""
 
@@ -92,8 +78,10 @@ class _Driver:
 
         from par4_runtime.joint_states import joints_from_msg
         from par4_runtime.stamps import stamp_ns
+        from par4_vision.messages import image_from_msg
 
         self._rclpy, self._joints_from_msg, self._stamp_ns = rclpy, joints_from_msg, stamp_ns
+        self._image_from_msg = image_from_msg  # the vision node's rule: mono8/16, bgr8, rgb8 -> grey
         self.Float64MultiArray = Float64MultiArray
         self.context = rclpy.Context()
         rclpy.init(context=self.context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -129,11 +117,11 @@ class _Driver:
         self.last_joint_wall = time.monotonic()
 
     def _on_image(self, msg) -> None:
-        img, why = image_from_msg(msg)
+        img, why = self._image_from_msg(msg)
         if img is None:
             self.image_refused = why
             return
-        self.image = (self._stamp(msg.header), img)
+        self.image = (self._stamp(msg.header), np.array(img))  # its own pixels, not a view of the message
 
     def _on_pose(self, msg) -> None:
         p, o = msg.pose.position, msg.pose.orientation

@@ -73,3 +73,4 @@ def test_bad_input_refused():
         m.set_target(np.zeros(3))
     with pytest.raises(ValueError, match="max_velocity"):
         MoverSettings(max_velocity=0.0)
+
