@@ -251,7 +251,7 @@ def collect_over_ros(model: Par4Params, q_model: np.ndarray, config: RosCollectC
                     last_step = now
                     if step.still:
                         still_at, q_still = t, q
-                        shot = _take_still(driver, mover, still_at, q_still, send, config, deadline, check_sim)
+                        shot = _take_still(driver, still_at, q_still, send, config, deadline, check_sim)
                         if shot is not None:
                             q_rec, image, image_stamp = shot
                             pose = _pose_at(driver, image_stamp)
@@ -274,8 +274,7 @@ def collect_over_ros(model: Par4Params, q_model: np.ndarray, config: RosCollectC
                 group.stop(timeout=8.0)
 
 
-
-def _take_still(driver: _Driver, mover: JointMover, still_at: float, q_still: np.ndarray,
+def _take_still(driver: _Driver, still_at: float, q_still: np.ndarray,
                 send: Callable[[np.ndarray], None], config: RosCollectConfig, deadline: float,
                 check_sim: Callable[[], None]) -> tuple[np.ndarray, np.ndarray, float] | None:
     """Hold (zero velocity on every joint state) until an image stamped after ``still_at`` comes ->
