@@ -217,51 +217,12 @@ def collect_over_ros(model: Par4Params, q_model: np.ndarray, config: RosCollectC
         mover = JointMover(config.mover)
         for k, qm in enumerate(q_model):
             target = model.encoders_from_joints(qm)
-            mover.set_target(target)
-            deadline = time.monotonic() + config.config_timeout
-            last_step = -math.inf
-            stale_since: float | None = None
-            mover_err = np.full(4, np.nan)
-            while True:
-                check_sim()
-                now = time.monotonic()
-                if now > deadline:
-                    raise CollectError(f"configuration {k + 1} of {M} not reached and held within "
-                                       f"{config.config_timeout:g} s (error {np.abs(mover_err).max():.3g} rad)")
-                if driver.last_joint_wall is None or now - driver.last_joint_wall > config.stale_after:
-                    if stale_since is None:
-                        stale_since = now
-                        mover.stop()
-                    if now - stale_since > config.give_up_after:
-                        why = f" (refused: {driver.refused})" if driver.refused else ""
-                        raise CollectError(f"no joint_states for {config.give_up_after:g} s at configuration "
-                                           f"{k + 1} of {M}{why}")
-                    if now - last_step >= 0.05:
-                        send(np.zeros(4))
-                        last_step = now
-                    driver.spin(0.01)
-                    continue
-                stale_since = None
-                if driver.joint is not None and now - last_step >= 0.005:
-                    t, q = driver.joint
-                    driver.joint = None
-                    step = mover.step(q, t)
-                    mover_err = step.error
-                    send(step.qdot)
-                    last_step = now
-                    if step.still:
-                        still_at, q_still = t, q
-                        shot = _take_still(driver, still_at, q_still, send, config, deadline, check_sim)
-                        if shot is not None:
-                            q_rec, image, image_stamp = shot
-                            pose = _pose_at(driver, image_stamp)
-                            n_valid = recorder.add(image, q_rec, pose)
-                            if progress:
-                                err = np.degrees(np.abs(q_rec - target).max())
-                                progress(k + 1, M, f"{n_valid} of 8 edges (reached within {err:.4f} deg)")
-                            break
-                        mover.set_target(target)  # it moved during the hold: hold again
-                driver.spin(0.01)
+            q_rec, image, image_stamp = _reach_and_hold(driver, mover, target, f"configuration {k + 1} of {M}",
+                                                        config, send, check_sim)
+            n_valid = recorder.add(image, q_rec, _pose_at(driver, image_stamp))
+            if progress:
+                err = np.degrees(np.abs(q_rec - target).max())
+                progress(k + 1, M, f"{n_valid} of 8 edges (reached within {err:.4f} deg)")
         obs = recorder.observations({"source": "ROS topics + tracker", "world": config.world_file or "robot topics"})
         if images is not None:
             recorder.save_images(images)
@@ -272,6 +233,50 @@ def collect_over_ros(model: Par4Params, q_model: np.ndarray, config: RosCollectC
         finally:
             if group is not None:
                 group.stop(timeout=8.0)
+
+
+def _reach_and_hold(driver: _Driver, mover: JointMover, target: np.ndarray, where: str, config: RosCollectConfig,
+                    send: Callable[[np.ndarray], None],
+                    check_sim: Callable[[], None]) -> tuple[np.ndarray, np.ndarray, float]:
+    """Drive to ``target`` (a command per joint state, zero velocity while the readings are stale),
+    hold still, take the image -> (readings, image, its stamp [s]); CollectError naming ``where``."""
+    mover.set_target(target)
+    deadline = time.monotonic() + config.config_timeout
+    last_step = -math.inf
+    stale_since: float | None = None
+    error = np.full(4, np.nan)
+    while True:
+        check_sim()
+        now = time.monotonic()
+        if now > deadline:
+            raise CollectError(f"{where} not reached and held within {config.config_timeout:g} s "
+                               f"(error {np.abs(error).max():.3g} rad)")
+        if driver.last_joint_wall is None or now - driver.last_joint_wall > config.stale_after:
+            if stale_since is None:
+                stale_since = now
+                mover.stop()
+            if now - stale_since > config.give_up_after:
+                why = f" (refused: {driver.refused})" if driver.refused else ""
+                raise CollectError(f"no joint_states for {config.give_up_after:g} s at {where}{why}")
+            if now - last_step >= 0.05:
+                send(np.zeros(4))
+                last_step = now
+            driver.spin(0.01)
+            continue
+        stale_since = None
+        if driver.joint is not None and now - last_step >= 0.005:
+            t, q = driver.joint
+            driver.joint = None
+            step = mover.step(q, t)
+            error = step.error
+            send(step.qdot)
+            last_step = now
+            if step.still:
+                shot = _take_still(driver, t, q, send, config, deadline, check_sim)
+                if shot is not None:
+                    return shot
+                mover.set_target(target)  # it moved during the hold: hold again
+        driver.spin(0.01)
 
 
 def _take_still(driver: _Driver, still_at: float, q_still: np.ndarray,
