@@ -186,12 +186,17 @@ def collect_over_ros(model: Par4Params, q_model: np.ndarray, config: RosCollectC
     if config.mover.max_velocity > limit:
         raise CollectError(f"max velocity {config.mover.max_velocity:g} rad/s is over the robot's "
                            f"hardware_limits.max_joint_velocity {limit:g} rad/s")
+    recorder = ObservationRecorder(model, tracker, keep_images=images is not None)  # bad settings: before any process
     group = None
     if config.world_file:
         log_dir = Path(config.log_dir) if config.log_dir else Path(os.getcwd()) / "calibrate_logs"
         group = _start_sim(config, log_dir)
-    driver = _Driver()
-    recorder = ObservationRecorder(model, tracker, keep_images=images is not None)
+    try:
+        driver = _Driver()
+    except BaseException:
+        if group is not None:
+            group.stop(timeout=8.0)
+        raise
     M = len(q_model)
 
     def send(qdot: np.ndarray) -> None:
