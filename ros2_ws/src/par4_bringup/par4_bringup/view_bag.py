@@ -6,7 +6,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from par4_bag.decode import DecodeError, deserialize
+from par4_bag.decode import DecodeError, deserialize, transcode
 from par4_bag.reader import open_bag
 from par4_bringup.foxglove_view import LoopView
 from par4_description import names
@@ -22,15 +22,16 @@ def handlers(view: LoopView) -> dict[str, Callable[[str, bytes], None]]:
         "/" + names.LEG_EDGES: decoded(view.edges),
         "/" + names.SERVO_DESIRED_EDGES: decoded(lambda m: view.edges(m, desired=True)),
         "/" + names.SERVO_STATUS: decoded(view.status),
-        "/" + names.ROBOT_MARKERS: decoded(view.markers),
-        names.TF: decoded(view.tf),
-        names.TF_STATIC: decoded(view.tf),
+        "/" + names.ROBOT_MARKERS: lambda _t, data: view.markers_cdr(data),
+        names.TF: lambda _t, data: view.tf_cdr(data),
+        names.TF_STATIC: lambda _t, data: view.tf_cdr(data, static=True),
     }
 
 
 def play(bag_path: str | Path, view: LoopView, speed: float = 1.0, stop: Callable[[], bool] = lambda: False) -> int:
     """Send the bag's messages to ``view`` at ``speed`` times their recorded pace (0: as fast as
-    possible); return how many were sent. Undecodable messages are skipped."""
+    possible); return how many were sent. Undecodable messages are skipped. A topic recorded with an
+    older layout of its type is re-encoded in the installed one first (:func:`par4_bag.decode.transcode`)."""
     bag = open_bag(bag_path)
     table = handlers(view)
     wall0 = time.monotonic()
@@ -44,7 +45,7 @@ def play(bag_path: str | Path, view: LoopView, speed: float = 1.0, stop: Callabl
             if delay > 0:
                 time.sleep(delay)
         try:
-            table[m.topic](m.type_name, m.data)
+            table[m.topic](m.type_name, transcode(m))
         except DecodeError:
             continue
         sent += 1

@@ -33,6 +33,7 @@ def test_a_bag_is_served_and_decoded(tmp_path):
     try:
         client.wait_subscribed(len(TOPICS))
         sent = play(bag_dir, view, speed=0)
+        view.publish_stats()
         time.sleep(1.0)
     finally:
         client.close()
@@ -54,6 +55,145 @@ def test_a_bag_is_served_and_decoded(tmp_path):
     assert e[-1] < e[0]  # the synthetic run converges
     image_times = [t for t, _p in images]
     assert image_times == sorted(image_times) and image_times[0] >= bag.start_ns
+    # what the view says it sent is what the client got (the last /par4/view, at stop)
+    stats = client.view_stats
+    assert stats["image"] == {"received": 40, "sent": 40, "skipped": 0, "unwatched": 0, "lost": 0}
+    assert stats["status"]["sent"] == len(states) and stats["edges"]["sent"] == len(lines)
+
+
+def test_tf_and_markers_go_on_as_their_cdr_and_static_tf_reaches_a_late_client(params):
+    from rclpy.serialization import deserialize_message, serialize_message
+    from tf2_msgs.msg import TFMessage
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from par4_description.tf import camera_transform, robot_transforms
+    from par4_runtime.cdr import tf_message_cdr
+
+    t0 = 1_700_000_000 * 10**9 + 5
+    static = tf_message_cdr(t0, [camera_transform(params.camera)])
+    view = LoopView(port=0)
+    client = None
+    try:
+        view.tf_cdr(static, static=True)  # before any client: latched in ROS, kept here
+        client = Client(view.port)
+        client.wait_subscribed(len(TOPICS))
+        moving = [tf_message_cdr(t0 + k * 4_000_000, robot_transforms(params.robot, np.zeros(4),
+                                                                        np.array([0.0, 0.0, -0.9, 0.1 * k])))
+                  for k in range(5)]
+        for data in moving:
+            view.tf_cdr(data)
+        markers = MarkerArray(markers=[Marker(ns="leg", id=i, type=Marker.CYLINDER) for i in range(3)])
+        markers.markers[0].header.stamp.sec, markers.markers[0].header.stamp.nanosec = 1_700_000_001, 7
+        view.markers_cdr(serialize_message(markers))
+        time.sleep(0.5)
+    finally:
+        if client is not None:
+            client.close()
+        view.stop()
+    tf = client.messages[TOPICS["tf"]]
+    assert [p for _t, p in tf] == [static, *moving]  # the bytes as they came
+    for t, p in tf:
+        h = deserialize_message(p, TFMessage).transforms[0].header
+        assert t == h.stamp.sec * 10**9 + h.stamp.nanosec
+    assert deserialize_message(tf[0][1], TFMessage).transforms[0].child_frame_id == names.CAMERA_FRAME
+    (t, p), = client.messages[TOPICS["markers"]]
+    assert t == 1_700_000_001 * 10**9 + 7 and len(deserialize_message(p, MarkerArray).markers) == 3
+    assert client.channels_by_topic()[TOPICS["tf"]]["schemaName"] == "tf2_msgs/msg/TFMessage"
+    assert client.channels_by_topic()[TOPICS["tf"]]["encoding"] == "cdr"
+
+
+def _cdr_image(width: int = 64, height: int = 48, encoding: str = "mono8", bpp: int = 1, pad: int = 0):
+    from par4_runtime.image_cdr import STAMP_OFFSET, decode_image, encode_image_prefix
+
+    step = width * bpp + pad
+    prefix = bytearray(encode_image_prefix(names.CAMERA_FRAME, height, width, encoding, step))
+    struct.pack_into("<iI", prefix, STAMP_OFFSET, 1_700_000_123, 456_789)
+    pixels = np.random.default_rng(3).integers(0, 255, step * height, dtype=np.uint8)
+    return decode_image(bytes(prefix) + pixels.tobytes()), pixels.reshape(height, step)
+
+
+def test_raw_image_payload_is_the_sdks_raw_image():
+    from foxglove.messages import RawImage, Timestamp
+
+    from par4_bringup.foxglove_view import raw_image_payload
+    from par4_bringup.view_client import protobuf_fields
+
+    img, _ = _cdr_image(pad=3)
+    sdk = RawImage(timestamp=Timestamp(img.sec, img.nanosec), frame_id=img.frame_id, width=img.width,
+                   height=img.height, encoding=img.encoding, step=img.step, data=img.data.tobytes()).encode()
+    assert protobuf_fields(raw_image_payload(img)) == protobuf_fields(sdk)
+
+
+def test_annotations_payload_decodes_as_the_sdks_image_annotations():
+    from foxglove.messages import Color, ImageAnnotations, Point2, PointsAnnotation, PointsAnnotationType, Timestamp
+
+    from par4_bringup.foxglove_view import annotations_payload
+    from par4_bringup.view_client import protobuf_fields
+
+    pts = np.array([[0.0, 10.5], [639.0, 400.25], [3.0, 0.0], [100.0, 479.0]])
+    groups = [(pts, (0.1, 0.9, 0.2, 1.0)), (pts[:2], (1.0, 0.6, 0.1, 1.0))]
+    t = 1_700_000_000 * 10**9 + 123
+    mine = annotations_payload(t, [([tuple(map(tuple, g[i:i + 2])) for i in range(0, len(g), 2)], c)
+                                   for g, c in ((p.tolist(), c) for p, c in groups)])
+    sdk = ImageAnnotations(points=[PointsAnnotation(
+        timestamp=Timestamp(*divmod(t, 10**9)), type=PointsAnnotationType.LineList,
+        points=[Point2(x=u, y=v) for u, v in p.tolist()], outline_color=Color(r=c[0], g=c[1], b=c[2], a=c[3]),
+        thickness=2.0) for p, c in groups]).encode()
+    assert [a.tolist() for a in annotation_lines(mine)] == [a.tolist() for a in annotation_lines(sdk)] == [
+        pts.tolist(), pts[:2].tolist()]
+    for a, b in zip(protobuf_fields(mine)[2], protobuf_fields(sdk)[2], strict=True):
+        fa, fb = protobuf_fields(a), protobuf_fields(b)
+        # the same stamp, type, colour and thickness (the SDK leaves a 0.0 coordinate out: proto3)
+        assert {k: fa[k] for k in (1, 2, 4, 7)} == {k: fb[k] for k in (1, 2, 4, 7)} and set(fa) == set(fb)
+
+
+@pytest.mark.parametrize(("encoding", "bpp"), [("mono8", 1), ("rgb8", 3), ("mono16", 2)])
+def test_a_downscaled_image_keeps_every_other_row_and_column(encoding, bpp):
+    from par4_bringup.foxglove_view import raw_image_payload
+    from par4_bringup.view_client import protobuf_fields
+
+    img, rows = _cdr_image(width=65, height=47, encoding=encoding, bpp=bpp, pad=2)
+    f = protobuf_fields(raw_image_payload(img, scale=2))
+    width, height, step = (struct.unpack("<I", f[k][0])[0] for k in (2, 3, 5))
+    assert (width, height, step) == (33, 24, 33 * bpp)
+    expect = rows[::2, :65 * bpp].reshape(24, 65, bpp)[:, ::2]
+    assert f[6][0] == expect.tobytes() and f[4][0] == encoding.encode()
+
+
+def test_a_bad_image_policy_or_encoding_is_refused():
+    from par4_bringup.foxglove_view import ImagePolicy, raw_image_payload
+
+    for bad in ({"every": 0}, {"scale": 1.5}, {"every": True}):
+        with pytest.raises(ValueError, match="must be an integer >= 1"):
+            ImagePolicy(**bad)
+    img, _ = _cdr_image(encoding="yuv422", bpp=2)
+    with pytest.raises(ValueError, match="cannot downscale"):
+        raw_image_payload(img, scale=2)
+    assert len(raw_image_payload(img)) > img.data.size  # sent at full size as it is
+
+
+def test_the_image_policy_sends_one_in_every_and_counts_the_rest():
+    from par4_bringup.foxglove_view import ImagePolicy
+
+    img, _ = _cdr_image()
+    data = bytes(img.data.base) if img.data.base is not None else None
+    view = LoopView(port=0, policy=ImagePolicy(every=3, scale=2))
+    try:
+        for _ in range(5):  # no client yet: nothing converted, counted as unwatched or skipped
+            view.image_cdr(data)
+        client = Client(view.port)
+        client.wait_subscribed(len(TOPICS))
+        for _ in range(9):
+            view.image_cdr(data)
+        time.sleep(0.5)
+    finally:
+        view.stop()
+        time.sleep(0.3)
+        client.close()
+    c = view.stats.streams["image"]
+    assert (c.received, c.sent, c.skipped, c.unwatched, c.lost) == (14, 3, 9, 2, 0)
+    assert client.count(TOPICS["image"]) == 3
+    assert {check_image(p) for _t, p in client.messages[TOPICS["image"]]} == {(32, 24)}
 
 
 def test_the_layout_opens_what_the_view_serves():
@@ -82,7 +222,8 @@ def test_view_node_serves_live_topics(tmp_path, params):
     from par4_interfaces.msg import LegEdge, LegEdges, ServoStatus
     from par4_runtime.image_cdr import STAMP_OFFSET, encode_image_prefix
 
-    argv = [find_executable("view_node"), *ros_args({"port": 0})]
+    # one image in 2; a backlog no test load can fill, so that the client gets all the view sends
+    argv = [find_executable("view_node"), *ros_args({"port": 0, "image_every": 2, "message_backlog": 100000})]
     proc = NodeProcess("view", argv, env=ros_env(), log_dir=tmp_path).start()
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -98,6 +239,10 @@ def test_view_node_serves_live_topics(tmp_path, params):
         assert port, proc.log_text()
         client = Client(port)
         client.wait_subscribed(len(TOPICS))
+        # every thread of the view (DDS's, the server's, Python's) at nice 10, below the loop and the recorder
+        tasks = Path(f"/proc/{proc.pid}/task")
+        nice = {int((t / "stat").read_text().rsplit(")", 1)[1].split()[16]) for t in tasks.iterdir()}
+        assert nice == {10} and len(list(tasks.iterdir())) > 3, nice
         node = rclpy.create_node("loop_stand_in", context=context)
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         pub_image = node.create_publisher(Image, names.IMAGE, qos)
@@ -122,19 +267,86 @@ def test_view_node_serves_live_topics(tmp_path, params):
             status.header = msg.header
             pub_status.publish(status)
             time.sleep(0.02)
-        time.sleep(1.0)
+        end = time.monotonic() + 20  # the view's counts come once a second
+        while time.monotonic() < end and (client.view_stats or {}).get("status", {}).get("received", 0) < n:
+            time.sleep(0.1)
+        time.sleep(1.2)  # one more /par4/view: every image the view took is in it
     finally:
         if client is not None:
             client.close()
         rclpy.shutdown(context=context)
         proc.stop()
-    got = client.messages
-    # best effort, queue 2: under load the view drops images (measured 31 of 50 at a load of 27), it
-    # must not hold anything back; every one it gets is served whole
-    assert len(got.get(TOPICS["image"], [])) >= n // 4
+    got, stats = client.messages, client.view_stats
+    assert stats is not None, proc.log_text()
+    # best effort, queue 2: under load the view loses images (counted from the sequence numbers);
+    # of those it takes, it sends one in 2, and the client gets each one it sends, whole
+    im = stats["image"]
+    assert im["received"] >= 1 and im["received"] + im["lost"] <= n
+    assert im["sent"] == (im["received"] + 1) // 2 and im["skipped"] == im["received"] - im["sent"]
+    assert client.count(TOPICS["image"]) == im["sent"]
     assert {check_image(p) for _t, p in got[TOPICS["image"]]} == {(params.camera.width, params.camera.height)}
-    assert len(got[TOPICS["annotations"]]) == n and len(got[TOPICS["servo"]]) == n
+    # the small messages go at the full rate (reliable)
+    assert stats["status"]["received"] == stats["status"]["sent"] == n and stats["edges"]["sent"] == n
+    assert client.count(TOPICS["annotations"]) == n and client.count(TOPICS["servo"]) == n
     assert [t for t, _p in got[TOPICS["servo"]]] == [t0 + k * 20_000_000 for k in range(n)]
+    assert "view: image " in proc.log_text() and f"status {n} received, {n} sent" in proc.log_text()
+
+
+@pytest.mark.ros
+def test_a_stopped_view_holds_no_publisher_back_and_counts_what_it_lost(tmp_path):
+    import signal
+
+    from par4_interfaces.msg import ServoStatus
+
+    proc = NodeProcess("view", [find_executable("view_node"), *ros_args({"port": 0})], env=ros_env(),
+                       log_dir=tmp_path).start()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    client = None
+    t0 = 1_700_000_000 * 10**9
+
+    def until(cond, timeout=30.0) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not cond():
+            time.sleep(0.05)
+        return cond()
+
+    try:
+        assert until(lambda: "ws://" in proc.log_text() or not proc.alive()), proc.log_text()
+        client = Client(int(next(ln for ln in proc.log_text().splitlines() if "ws://" in ln).rsplit(":", 1)[1]))
+        client.wait_subscribed(len(TOPICS))
+        node = rclpy.create_node("loop_stand_in", context=context)
+        pub = node.create_publisher(ServoStatus, names.SERVO_STATUS, QoSProfile(depth=10))
+        assert until(lambda: pub.get_subscription_count() > 0)
+
+        def publish(k: int) -> None:
+            msg = ServoStatus(state=1, error_norm=1.0)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t0 + k, 10**9)
+            pub.publish(msg)
+
+        publish(0)
+        assert until(lambda: client.count(TOPICS["servo"]) == 1)
+        proc.send(signal.SIGSTOP)  # the view takes nothing now
+        try:
+            for k in range(1, 400):  # reliable, KEEP_LAST: returns although the reader is stopped
+                publish(k)
+        finally:
+            proc.send(signal.SIGCONT)
+        publish(400)
+        assert until(lambda: t0 + 400 in client.log_times.get(TOPICS["servo"], ()), 60), proc.log_text()
+        assert until(lambda: (st := (client.view_stats or {}).get("status", {})).get("received", 0)
+                     + st.get("lost", 0) == 401, 10), client.view_stats
+    finally:
+        if client is not None:
+            client.close()
+        rclpy.shutdown(context=context)
+        proc.stop()
+    st = client.view_stats["status"]
+    print(f"view status counts: {st}")
+    # the queue kept the newest, the rest was lost before the view and counted
+    assert 0 < st["lost"] < 400 and st["received"] == st["sent"] == client.count(TOPICS["servo"])
+    times = client.log_times[TOPICS["servo"]]
+    assert times == sorted(times) and times[0] == t0 and times[-1] == t0 + 400
 
 
 def test_the_par4_view_command_serves_a_bag(tmp_path):
@@ -143,8 +355,8 @@ def test_the_par4_view_command_serves_a_bag(tmp_path):
 
     bag_dir = synthetic.write_bag(tmp_path / "b", frames=20)
     proc = subprocess.Popen([sys.executable, "-m", "par4_bringup.cli", "view", str(bag_dir), "--port", "0",
-                             "--speed", "0", "--wait", "3"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+                             "--speed", "0", "--wait", "3", "--image-every", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         line = proc.stdout.readline()
         assert "ws://127.0.0.1:" in line, line
@@ -153,9 +365,33 @@ def test_the_par4_view_command_serves_a_bag(tmp_path):
         assert proc.wait(timeout=60) == 0
         time.sleep(0.2)
         client.close()
-        assert len(client.messages[TOPICS["image"]]) == 20 and len(client.messages[TOPICS["annotations"]]) == 20
+        # one image in 2, every annotation
+        assert len(client.messages[TOPICS["image"]]) == 10 and len(client.messages[TOPICS["annotations"]]) == 20
     finally:
         proc.kill()
     bad = subprocess.run([sys.executable, "-m", "par4_bringup.cli", "view", str(tmp_path / "nothing")],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "par4 view: error" in bad.stderr
+    bad = subprocess.run([sys.executable, "-m", "par4_bringup.cli", "view", str(bag_dir), "--image-scale", "0"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "image scale must be an integer >= 1" in bad.stderr
+
+
+def test_the_demo_view_sends_every_image_up_to_100_hz_and_one_in_n_above_in_realtime(params):
+    from par4_bringup.demo import DemoConfig, node_parameters
+    from par4_bringup.demo_args import check_demo_config
+
+    pose = np.asarray(params.start_pose, dtype=float)
+
+    def view(**kw):
+        return node_parameters(DemoConfig(mode="realtime", view_port=0, **kw), params, pose, pose, Path("b"))["view"]
+
+    assert view(camera_rate=100.0)["image_every"] == 1 and view(camera_rate=100.0)["image_scale"] == 1
+    assert view(camera_rate=150.0)["image_every"] == 2 and view(camera_rate=250.0)["image_every"] == 3
+    lockstep = node_parameters(DemoConfig(mode="lockstep", view_port=0), params, pose, pose, Path("b"))["view"]
+    assert lockstep["image_every"] == 1  # lockstep runs at the pace it can: every image
+    assert view(camera_rate=250.0, view_image_every=1, view_image_scale=2) | {"port": 0} == {
+        "port": 0, "image_every": 1, "image_scale": 2}
+    for bad in ({"view_image_every": 0}, {"view_image_scale": 17}, {"view_image_scale": 1.5}):
+        with pytest.raises(ValueError, match="--view-image-"):
+            check_demo_config(DemoConfig(**bad), params, pose, pose)
