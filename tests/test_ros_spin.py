@@ -14,8 +14,10 @@ import pytest
 import rclpy
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
 from par4_runtime.ros_spin import DirectSpinner
@@ -83,12 +85,39 @@ def test_subscriptions_timers_guards_and_services_are_served(context, monkeypatc
     assert all(info["source_timestamp"] > 0 for _, info in with_info)  # the message info is handed over
     # both subscriptions are on the direct path (a message can also go through the executor when it
     # serves a timer in the same wake-up: one entity per executor call)
-    assert spinner.direct_calls >= 5 if not public else spinner.direct_calls == 0
-    assert spinner.executor_calls >= len(ticks) + 1  # timers, the guard and the service: rclpy's executor
+    # the timer on the direct path too; the guard and the service through rclpy's executor
+    assert spinner.direct_calls >= 5 + len(ticks) if not public else spinner.direct_calls == 0
+    assert spinner.executor_calls >= 2
     spinner.destroy()
     driver.shutdown()
     served.destroy_node()
     other.destroy_node()
+
+
+@pytest.mark.parametrize("public", [False, True], ids=["direct", "public-executor"])
+def test_qos_events_are_served(context, monkeypatch, public):
+    """The waitables (QoS event handlers) are left out of the direct wait set but still served, by
+    the executor within WAITABLE_PERIOD: a best-effort publisher meets a reliable subscription."""
+    if public:
+        monkeypatch.setenv("PAR4_PUBLIC_EXECUTOR", "1")
+    served = Node("spun_events", context=context)
+    incompatible = []
+    served.create_subscription(
+        String, "spin_events", lambda m: None, QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE),
+        event_callbacks=SubscriptionEventCallbacks(incompatible_qos=incompatible.append))
+    spinner = DirectSpinner(served)
+    other = Node("events_driver", context=context)
+    other.create_publisher(String, "spin_events", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    try:
+        deadline = time.monotonic() + 10.0
+        while not incompatible:
+            assert time.monotonic() < deadline, "the incompatible-QoS event was never served"
+            spinner.spin_once(0.05)
+    finally:
+        spinner.destroy()
+        served.destroy_node()
+        other.destroy_node()
+    assert incompatible[0].total_count >= 1
 
 
 _PRIORITY_SCRIPT = textwrap.dedent("""

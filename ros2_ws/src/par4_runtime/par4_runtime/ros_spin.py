@@ -4,9 +4,17 @@
 message: about 0.15 ms of Python per message on the project's machine, once per hop of the loop
 (sim -> vision -> servo). :class:`DirectSpinner` waits on all the node's entities in one rcl wait
 set it keeps, and calls the callbacks of ready subscriptions straight away (take, then call: what
-the executor does, without the task machinery). Every other ready entity (timers, services such
-as the parameter services, clients, guard conditions, waitables such as QoS events) goes through
-an ordinary ``SingleThreadedExecutor.spin_once(0)``, so their semantics are rclpy's own.
+the executor does, without the task machinery), and so of ready timers (rearm, then call; a
+servo's 200 Hz watchdog through the executor cost a fifth of a core). Every other ready entity
+(services such as the parameter services, clients, guard conditions, waitables such as QoS
+events, coroutine callbacks) goes through an ordinary ``SingleThreadedExecutor.spin_once(0)``, so
+their semantics are rclpy's own.
+
+Waitables (here: the QoS event handlers rclpy gives every publisher and subscription, about 20 per
+node) are not in the direct wait set: adding them and asking each whether it is ready cost about
+0.25 ms per wake-up, a quarter of a core at the loop's message rates. They are served by the
+executor every :data:`WAITABLE_PERIOD` instead, so a QoS event (incompatible QoS, lost messages)
+is reported at most that late.
 
 The direct path serves subscriptions whose callback is a plain function (of the message, or of
 the message and its info); a coroutine callback goes through the executor.
@@ -20,10 +28,13 @@ same semantics, the per-message cost of ``rclpy.spin``.
 from __future__ import annotations
 
 import inspect
+import time
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["DirectSpinner", "spin_direct"]
+__all__ = ["WAITABLE_PERIOD", "DirectSpinner", "spin_direct"]
+
+WAITABLE_PERIOD = 0.1  # [s] how often the direct path hands the waitables (QoS events) to the executor
 
 
 def _wait_set_class() -> Any:
@@ -58,6 +69,7 @@ class DirectSpinner:
         self._layout: tuple | None = None
         self._wait_set: Any = None
         self._direct: dict[int, bool] = {}
+        self._next_waitables = 0.0  # time.monotonic() at which the executor serves the waitables next
         self.direct_calls = 0
         self.executor_calls = 0
         self._WaitSet = _wait_set_class()
@@ -107,8 +119,10 @@ class DirectSpinner:
         for g in guards:
             ws.add_guard_condition(g.handle)
         ws.add_guard_condition(self._sigint_gc.handle)
-        for w in waitables:
-            w.add_to_wait_set(ws)
+        now = time.monotonic()
+        serve_waitables = bool(waitables) and now >= self._next_waitables
+        if waitables:
+            timeout_sec = min(timeout_sec, max(self._next_waitables - now, 0.0))
         with self.context.handle:  # as rclpy's executor: the context is not destroyed under the wait
             ws.wait(int(timeout_sec * 1e9))
         if not self.context.ok():
@@ -128,14 +142,26 @@ class DirectSpinner:
                             s.callback(taken[0])
                 else:
                     other = True
-        other = other or bool(ws.get_ready_entities("timer") or ws.get_ready_entities("service")
-                              or ws.get_ready_entities("client"))
+        ready_timers = ws.get_ready_entities("timer")
+        if ready_timers:
+            for t in timers:
+                if t.handle.pointer in ready_timers:
+                    if inspect.iscoroutinefunction(t.callback):
+                        other = True
+                        continue
+                    with t.handle:  # as the executor's _take_timer: rearm, then call
+                        t.handle.call_timer()
+                    self.direct_calls += 1
+                    t.callback()
+        other = other or bool(ws.get_ready_entities("service") or ws.get_ready_entities("client"))
         guards_ready = ws.get_ready_entities("guard_condition")
         for g in guards:
             if g.handle.pointer in guards_ready:  # this wait took the trigger: hand it to the executor
                 g._executor_triggered = True
                 other = True
-        other = other or any(w.is_ready(ws) for w in waitables)
+        if serve_waitables:
+            self._next_waitables = time.monotonic() + WAITABLE_PERIOD
+            other = True
         if other:
             # One entity per call, as rclpy's spin_once; what is still ready wakes the next wait.
             self.executor_calls += 1
