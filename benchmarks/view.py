@@ -57,6 +57,7 @@ PUBLISHER = textwrap.dedent(
     from sensor_msgs.msg import Image
     from tf2_msgs.msg import TFMessage
     from visualization_msgs.msg import Marker, MarkerArray
+    from par4_description import names
     from par4_description.params import load_params
     from par4_description.tf import robot_transforms
     from par4_interfaces.msg import LegEdge, LegEdges, ServoStatus
@@ -67,12 +68,12 @@ PUBLISHER = textwrap.dedent(
     rclpy.init(args=[])
     node = rclpy.create_node("view_bench_publisher")
     qos = QoSProfile(depth=10)
-    pubs = {"image": node.create_publisher(Image, "camera/image_raw", qos)}
+    pubs = {"image": node.create_publisher(Image, names.IMAGE, qos)}
     if demo:
-        pubs["edges"] = node.create_publisher(LegEdges, "leg_edges", qos)
-        pubs["status"] = node.create_publisher(ServoStatus, "servo/status", qos)
-        pubs["tf"] = node.create_publisher(TFMessage, "/tf", QoSProfile(depth=100))
-        pubs["markers"] = node.create_publisher(MarkerArray, "robot_markers", QoSProfile(depth=2))
+        pubs["edges"] = node.create_publisher(LegEdges, names.LEG_EDGES, qos)
+        pubs["status"] = node.create_publisher(ServoStatus, names.SERVO_STATUS, qos)
+        pubs["tf"] = node.create_publisher(TFMessage, names.TF, QoSProfile(depth=100))
+        pubs["markers"] = node.create_publisher(MarkerArray, names.ROBOT_MARKERS, QoSProfile(depth=2))
     robot = load_params(None).robot
     markers = MarkerArray(markers=[Marker(ns="leg", id=i, type=Marker.CYLINDER if i % 2 else Marker.CUBE)
                                    for i in range(16)])
@@ -300,6 +301,7 @@ def ros_take(work: Path, rate: float, seconds: float, env: dict[str, str]) -> di
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image
 
+    from par4_description import names
     from par4_runtime.ros_spin import DirectSpinner
 
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE") if k in env})
@@ -309,7 +311,7 @@ def ros_take(work: Path, rate: float, seconds: float, env: dict[str, str]) -> di
     rclpy.init(context=context)
     node = rclpy.create_node("view_bench_take", context=context)
     n = [0]
-    node.create_subscription(Image, "camera/image_raw", lambda _m: n.__setitem__(0, n[0] + 1),
+    node.create_subscription(Image, names.IMAGE, lambda _m: n.__setitem__(0, n[0] + 1),
                              QoSProfile(depth=2, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
     spinner = DirectSpinner(node)
     cpu = [0]

@@ -69,6 +69,7 @@ class DirectSpinner:
         self._layout: tuple | None = None
         self._wait_set: Any = None
         self._direct: dict[int, bool] = {}
+        self._direct_timers: set[int] = set()
         self._next_waitables = 0.0  # time.monotonic() at which the executor serves the waitables next
         self.direct_calls = 0
         self.executor_calls = 0
@@ -91,6 +92,7 @@ class DirectSpinner:
             id(s): s._callback_type is Subscription.CallbackType.WithMessageInfo
             for s in subs if not inspect.iscoroutinefunction(s.callback)
         }
+        self._direct_timers = {id(t) for t in timers if not inspect.iscoroutinefunction(t.callback)}
         self._layout = layout
 
     def spin_once(self, timeout_sec: float = 0.1) -> None:
@@ -146,7 +148,7 @@ class DirectSpinner:
         if ready_timers:
             for t in timers:
                 if t.handle.pointer in ready_timers:
-                    if inspect.iscoroutinefunction(t.callback):
+                    if id(t) not in self._direct_timers:  # a coroutine: the executor's task machinery
                         other = True
                         continue
                     with t.handle:  # as the executor's _take_timer: rearm, then call
