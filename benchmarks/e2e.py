@@ -72,11 +72,12 @@ from par4_bringup.demo import LOOP_RT_PRIORITY, DemoConfig, run_demo
 from par4_bringup.doctor import machine_info
 from par4_bringup.foxglove_view import TOPICS as VIEW_TOPICS
 from par4_bringup.foxglove_view import VIEW_NICENESS
-from par4_bringup.node_logs import loop_lost, node_log_counts
+from par4_bringup.node_logs import loop_lost, loop_skipped, node_log_counts
 from par4_runtime.stamps import stamp_ns
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from host_stalls import StallSampler  # noqa: E402
+from node_cpu import NodeCpu  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "e2e.json"
@@ -306,11 +307,13 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
                      output=str(out), quiet=True, rt_priority=rt_priority, stop_at_goal=not hold,
                      view_port=watcher.port if watcher else None)
     sampler = StallSampler().start() if stalls else None  # the host's own stalls during the run
+    cpu = NodeCpu(warmup=2.0).start() if mode == "realtime" else None  # what each node's process takes
     try:
         res = run_demo(cfg)
     finally:
         host = sampler.stop() if sampler else None
         seen = watcher.stop() if watcher else None
+        node_cpu = cpu.stop() if cpu else None
     run_dir = Path(res.run_dir)
     # what each loop node obtained: it logs "process at SCHED_FIFO N" (or why not)
     logs = {n: (run_dir / "logs" / f"{n}.log") for n in ("sim", "vision", "servo")}
@@ -327,6 +330,8 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
         row["view_client"] = seen
     if host is not None:
         row["host_stalls"] = host
+    if node_cpu is not None:
+        row["node_cpu"] = node_cpu
     summary = run_dir / "report" / "summary.json"
     if summary.is_file():
         s = json.loads(summary.read_text())
@@ -390,6 +395,15 @@ def host_cell(h: dict[str, Any] | None) -> str:
     return f"{sum(c['over_ms']['4'] for c in cpus)}, {max(c['max_ms'] for c in cpus):.0f}"
 
 
+def cpu_cell(c: dict[str, Any] | None) -> str:
+    """Each loop node's share of a core during the run (``benchmarks/node_cpu.py``)."""
+    share = (c or {}).get("cpu_share") or {}
+    if not share:
+        return "n/a"
+    return " / ".join(_f(100 * share[n] if n in share else None, ".0f")
+                      for n in ("sim_node", "vision_node", "servo_node", "recorder_node"))
+
+
 def markdown(rows: list[dict[str, Any]]) -> str:
     out = []
     lock = [r for r in rows if r["mode"] == "lockstep"]
@@ -413,10 +427,11 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                 "| camera [Hz] | loop sched. | answered [Hz] | outcome | pos err [mm] | latency med / p99 / max [ms] | "
                 "stage medians sim / vision / servo [ms] | img w/o edges | edges w/o status | "
                 "frames lost / late | "
-                "rec. missed | frames published / answered (node logs) | lost in the loop (node logs) | "
+                "rec. missed | frames published / answered / skipped (node logs) | lost in the loop (node logs) | "
                 "host stalls > 4 ms, longest [ms] | "
-                "CPU busy before | latency (<= 3 / 6 ms) | no drop |",
-                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+                "CPU busy before | node CPU sim / vision / servo / recorder [% of a core] | latency (<= 3 / 6 ms) | "
+                "no drop |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for r in rt:
             b, ev, res, logs = r.get("bag", {}), r["eval"], r["result"], r.get("node_logs", {})
 
@@ -434,10 +449,11 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                        f"| {b.get('edges_without_status')} | {b.get('frames_lost')} / {b.get('late_frames')} "
                        f"| {sum(b.get('recorder_missed', {}).values())} "
                        f"| {_f(logs.get('sim', {}).get('frames'), '.0f')} "
-                       f"/ {_f(logs.get('vision', {}).get('images'), '.0f')} "
+                       f"/ {_f(logs.get('vision', {}).get('images'), '.0f')} / {loop_skipped(logs)} "
                        f"| {_f(loop_lost(logs), 'd')} "
                        f"| {host_cell(r.get('host_stalls'))} "
                        f"| {r['cpu_busy_before']:.0%} "
+                       f"| {cpu_cell(r.get('node_cpu'))} "
                        f"| {latency_cell(ev)} | {'yes' if ev['no_drop'] else 'NO'} |")
         out.append("")
     viewed = [r for r in rt if r.get("view")]

@@ -66,6 +66,9 @@ class DemoConfig:
     start: tuple[float, float, float, float] | None = None  # None: the file's start_pose
     mode: str = "lockstep"  # lockstep | realtime
     camera_rate: float = 250.0  # Hz
+    # realtime: camera_rate is replaced by the highest rate the rate check says this machine holds
+    # (in steps of 10 Hz, at most camera_rate): the command's default when no rate is given
+    auto_rate: bool = False
     noise: float = 0.0  # image noise sigma [grey levels]
     feature_space: str = "camera"
     goal_source: str = "image"  # image: s* detected in the goal image (teach by showing); model: the model's edges
@@ -158,10 +161,16 @@ def teach_goal(params: Par4Params, goal: np.ndarray, noise: float, path: Path) -
 def check_rate(config: DemoConfig, params: Par4Params, say) -> dict:
     """Realtime: time the loop's stages here (``par4 doctor``) and say, before any node starts,
     whether the camera rate fits this machine; a rate that does not is said loudly (frames will be
-    skipped) but run as asked."""
+    skipped) but run as asked. ``config.auto_rate``: ``config.camera_rate`` becomes the highest
+    rate that fits (10 Hz steps, 10 Hz at least, at most the rate it was)."""
     from par4_bringup.doctor import assess, measure_stage_costs, report
 
     costs = measure_stage_costs(params, noise=config.noise, frames=100)
+    if config.auto_rate:
+        highest = assess(costs, config.camera_rate).highest_rate
+        config.camera_rate = float(min(config.camera_rate, max(10.0, 10 * math.floor(highest / 10))))
+        say(f"rate check: camera {config.camera_rate:g} Hz, the highest this machine holds by the budget "
+            f"(--camera-rate to choose)")
     a = assess(costs, config.camera_rate)
     work = " + ".join(f"{c.name} {c.mean_ms:.2f}" for c in costs.values())
     say(f"rate check: {a.text()} [ms of CPU per frame: {work}]")
@@ -284,6 +293,10 @@ class _Monitor:
             self.spinner.destroy()
 
 
+def _say(config: DemoConfig):
+    return (lambda *a: None) if config.quiet else (lambda *a: print(*a, flush=True))
+
+
 def run_demo(config: DemoConfig) -> DemoResult:
     """Run one closed-loop demo and return what happened (see the module docstring)."""
     params = load_params(config.params_file or None)
@@ -296,6 +309,8 @@ def run_demo(config: DemoConfig) -> DemoResult:
     name = config.scenario if config.goal is None else "custom"
     teach = _check_world_options(config)
     check_demo_config(config, params, start, goal)  # before any folder or process
+    say = _say(config)
+    rate_check = check_rate(config, params, say) if config.mode == "realtime" else None
     run_dir = make_run_dir(config.output, name, config.mode)
     logs, bag = run_dir / "logs", run_dir / "bag"
     shutil.copyfile(params.source, run_dir / "par4.yaml")
@@ -304,7 +319,6 @@ def run_demo(config: DemoConfig) -> DemoResult:
     env = ros_env(domain_id=domain)
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
                                            "FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")})
-    say = (lambda *a: None) if config.quiet else (lambda *a: print(*a, flush=True))
     goal_file = None
     world_goal = goal  # where the robot stood when taught, in the world: what the final error is against
     if config.goal_source == "image":
@@ -335,8 +349,8 @@ def run_demo(config: DemoConfig) -> DemoResult:
                   "model_file": str(params.source), "teach": teach if config.goal_source == "image" else None,
                   "world_goal_pose": _pose_deg(world_goal)},
     }
-    if config.mode == "realtime":
-        run_info["rate_check"] = check_rate(config, params, say)
+    if rate_check is not None:
+        run_info["rate_check"] = rate_check
     (run_dir / "run.json").write_text(json.dumps(run_info, indent=2))
 
     say(f"par4 demo: {name} ({config.mode}, camera {config.camera_rate:g} Hz, noise {config.noise:g}), "
@@ -507,7 +521,8 @@ def format_result(r: DemoResult) -> str:
         + (f"  (sim skipped {n['sim'].get('frames_skipped', 0):.0f}, lost before the vision "
            f"{n['vision'].get('images_lost', 0):.0f}, before the servo {n['servo'].get('edges_lost', 0):.0f})"
            if (n := r.node_counts) and r.frames_lost_in_loop is not None else "")
-        + (f"; skipped by the vision as too old: {loop_skipped(r.node_counts)}" if loop_skipped(r.node_counts) else ""),
+        + (f"; skipped, a node behind (too old, or a newer one waiting): {loop_skipped(r.node_counts)}"
+           if loop_skipped(r.node_counts) else ""),
         f"run folder: {r.run_dir}  (bag/, report/, logs/, run.json)",
     ])  # fmt: skip
 

@@ -2,9 +2,11 @@
 
 sim: ``published F frames and J joint states in T s (... N frames skipped)``; vision: ``answered N
 images (K with no valid edge), X ms per image, L images lost before the vision (...), S skipped as
-older than max_image_age``; servo: ``answered N edges messages, L lost before the servo``. Lost =
-holes in the publisher's sequence numbers (:mod:`par4_runtime.sequence`); skipped = frames the
-sim gave up after a stall, or images the vision found too old to answer (realtime, behind). view
+older than max_image_age, R skipped for a newer image``; servo: ``answered N edges messages, L lost
+before the servo (...), R skipped for newer edges``. Lost = holes in the publisher's sequence
+numbers (:mod:`par4_runtime.sequence`); skipped = frames the sim gave up after a stall, images the
+vision found too old to answer, or images and edges a newer one replaced in a node's queue
+(realtime, a node behind: ``queue_policy newest``). view
 (the live view, :mod:`par4_bringup.view_node`): ``view: image R received, S sent, K skipped, U
 unwatched, L lost; ...`` (skipped by its image policy, lost before it).
 """
@@ -24,7 +26,9 @@ _PATTERNS = {
                ("images", "all_invalid", "ms_per_image")),
     "vision_lost": (r"ms per image, (\d+) images lost before the vision", ("images_lost",)),  # the exit line
     "vision_skip": (r"(\d+) skipped as older than max_image_age", ("images_skipped",)),
+    "vision_newer": (r"(\d+) skipped for a newer image", ("images_superseded",)),
     "servo": (r"answered (\d+) edges messages, (\d+) lost before the servo", ("edges", "edges_lost")),
+    "servo_skip": (r"(\d+) skipped for newer edges", ("edges_skipped",)),
     "view": (r"view: image (\d+) received, (\d+) sent, (\d+) skipped, (\d+) unwatched, (\d+) lost",
              ("images_received", "images_sent", "images_skipped", "images_unwatched", "images_lost")),
 }
@@ -54,5 +58,7 @@ def loop_lost(counts: dict[str, Any]) -> int | None:
 
 
 def loop_skipped(counts: dict[str, Any]) -> int:
-    """Images the vision skipped as too old (realtime, the vision behind the camera); 0 if not counted."""
-    return int(counts.get("vision", {}).get("images_skipped", 0))
+    """Frames the vision or the servo skipped, counted (realtime, a node behind: too old, or a newer
+    one waiting); 0 if not counted."""
+    vision, servo = counts.get("vision", {}), counts.get("servo", {})
+    return int(vision.get("images_skipped", 0) + vision.get("images_superseded", 0) + servo.get("edges_skipped", 0))

@@ -11,16 +11,18 @@ def test_exit_lines_are_read_and_warnings_ignored(tmp_path):
     (tmp_path / "vision.log").write_text(
         "[WARN] [1.0] [vision_node]: 3 images lost before the vision (3 in all; publisher sequence gaps): ...\n"
         "[par4_vision] answered 1577 images (2 with no valid edge), 0.295 ms per image, 19 images lost before "
-        "the vision (sequence gaps), 7 skipped as older than max_image_age\n")
+        "the vision (sequence gaps), 7 skipped as older than max_image_age, 11 skipped for a newer image\n")
     (tmp_path / "servo.log").write_text(
         "[WARN] [1.0] [servo_node]: 4 edges messages lost before the servo (4 in all; ...): its queue overflowed\n"
-        "[par4_servo] answered 1546 edges messages, 5 lost before the servo (sequence gaps)\n")
+        "[par4_servo] answered 1546 edges messages, 5 lost before the servo (sequence gaps), 3 skipped for newer "
+        "edges\n")
     c = node_log_counts(tmp_path)
     assert c["sim"] == {"frames": 1663, "joint_states": 3325, "seconds": 6.7, "frames_skipped": 150}
     assert c["vision"]["images_lost"] == 19 and c["vision"]["images"] == 1577
-    assert c["servo"] == {"edges": 1546, "edges_lost": 5}
+    assert c["servo"] == {"edges": 1546, "edges_lost": 5, "edges_skipped": 3}
+    assert c["vision"]["images_superseded"] == 11
     assert loop_lost(c) == 150 + 19 + 5
-    assert loop_skipped(c) == 7 and loop_skipped({}) == 0
+    assert loop_skipped(c) == 7 + 11 + 3 and loop_skipped({}) == 0
 
 
 def test_a_node_without_its_exit_line_gives_no_total(tmp_path):

@@ -158,6 +158,28 @@ def _spin(node: Any) -> None:
     spin_direct(node, until=stop_requested)
 
 
+PROFILE_ENV = "PAR4_PROFILE_DIR"  # a folder: each node writes <name>.prof (cProfile) of its spin there
+
+
+def _profiled(spin: Callable[[Any], int | None], node: Any, name: str) -> int | None:
+    """``spin(node)``, under cProfile when ``$PAR4_PROFILE_DIR`` is set (where a node's CPU goes as
+    it runs: ``python -m pstats DIR/<name>.prof``)."""
+    import os
+
+    folder = os.environ.get(PROFILE_ENV, "")
+    if not folder:
+        return spin(node)
+    import cProfile
+    from pathlib import Path
+
+    prof = cProfile.Profile()
+    try:
+        return prof.runcall(spin, node)
+    finally:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        prof.dump_stats(str(Path(folder) / f"{name}.prof"))
+
+
 def run_node(
     make_node: Callable[[], Any],
     args: list[str] | None,
@@ -191,7 +213,7 @@ def run_node(
         realtime_priority(node)
         if start is not None:
             start(node)
-        code = (spin or _spin)(node) or 0
+        code = _profiled(spin or _spin, node, name) or 0
     except refused as exc:
         what = "invalid parameter" if isinstance(exc, ParamError) else "error"
         print(f"{name}: {what}: {exc}", file=sys.stderr)

@@ -32,7 +32,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["WAITABLE_PERIOD", "DirectSpinner", "spin_direct"]
+__all__ = ["WAITABLE_PERIOD", "DirectSpinner", "spin_direct", "take_queued"]
 
 WAITABLE_PERIOD = 0.1  # [s] how often the direct path hands the waitables (QoS events) to the executor
 
@@ -196,3 +196,16 @@ def spin_direct(node: Any, until: Callable[[], bool] | None = None) -> None:
         spinner.spin(until)
     finally:
         spinner.destroy()
+
+
+def take_queued(subscription: Any) -> list[tuple[Any, Any]]:
+    """Every message waiting in ``subscription``'s queue, oldest first, as (message, info) pairs
+    (the message as the subscription takes it: raw bytes or a message object), taken as rclpy's
+    executor takes one; [] when none waits. For a node that answers the newest of a backlog."""
+    out = []
+    while True:
+        with subscription.handle:
+            taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+        if taken is None:
+            return out
+        out.append(taken)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 from builtin_interfaces.msg import Time
@@ -64,3 +65,48 @@ def test_unbounded_buffer_keeps_everything():
     for t in range(1000, 0, -1):
         b.add(t, t)
     assert len(b) == 1000 and b.at_or_before(1) == (1, 1) and b.at_or_before(10**9) == (1000, 1000)
+
+
+def test_joint_states_read_from_cdr_follow_the_same_rule():
+    """JointStateCdr (raw bytes, names compared with the last accepted) answers as joints_from_msg,
+    also when the names change, are reordered, or a message after an accepted one is bad."""
+    import numpy as np
+    from rclpy.serialization import serialize_message
+
+    from par4_runtime.joint_states import JointStateCdr
+
+    cases = [
+        JointState(name=list(names.JOINT_NAMES), position=[1.0, 2.0, 3.0, 4.0], velocity=[0.5] * 4),
+        JointState(name=list(names.JOINT_NAMES), position=[1.5, 2.0, 3.0, 4.0]),  # same names: cached order
+        JointState(name=list(names.JOINT_NAMES), position=[0.0, math.nan, 0.0, 0.0]),  # NaN after an accepted one
+        JointState(name=list(names.JOINT_NAMES), position=[0.0] * 3),  # same names, too few positions
+        JointState(name=["q3", "q1", "q2", "q4", "extra"], position=[3.0, 1.0, 2.0, 4.0, 9.0]),
+        JointState(name=["q3", "q1", "q2", "q4", "extra"], position=[3.0, 1.0, 2.0, math.inf, 9.0]),
+        JointState(name=["q1", "q2", "q1", "q4", "q3"], position=[1.0, 2.0, 3.0, 4.0, 5.0]),  # a repeated name
+        JointState(position=[1.0, 2.0, 3.0, 4.0]),
+        JointState(position=[1.0, 2.0, 3.0]),
+        JointState(name=["q1", "q2", "q3"], position=[0.0] * 3),
+        JointState(name=list(names.JOINT_NAMES), position=[4.0, 3.0, 2.0, 1.0]),
+    ]
+    reader = JointStateCdr()
+    for k, msg in enumerate(cases * 2):
+        msg.header.stamp = set_stamp(Time(), 1_797_000_000_000_000_000 + k)
+        msg.header.frame_id = "f" * (k % 5)  # the names start at every alignment
+        t, q, why = reader.read(serialize_message(msg))
+        q_ref, why_ref = joints_from_msg(msg)
+        assert t == stamp_ns(msg.header.stamp) and why == why_ref, (k, why, why_ref)
+        assert (q is None and q_ref is None) or np.array_equal(q, q_ref), (k, q, q_ref)
+
+
+def test_joint_state_bytes_that_are_no_joint_state_raise_the_reader_error():
+    from rclpy.serialization import serialize_message
+
+    from par4_runtime.joint_states import JointStateCdr, JointStateCdrError
+
+    data = serialize_message(JointState(name=list(names.JOINT_NAMES), position=[1.0, 2.0, 3.0, 4.0]))
+    reader = JointStateCdr()
+    for _ in range(2):  # the second time with the names cached
+        for n in range(len(data)):
+            with contextlib.suppress(JointStateCdrError):  # every other exception type fails the test
+                reader.read(data[:n])
+        reader.read(data)

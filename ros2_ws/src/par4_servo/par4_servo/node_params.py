@@ -22,7 +22,9 @@ from .checks import EDGE_CLOCKS, check_hardware_bounds
 from .config import FEATURE_SPACES, INTERACTIONS, ServoConfig
 from .outcome import OutcomeConfig
 
-__all__ = ["SCHEMA", "SCHEMA_BY_NAME", "servo_config", "goal_pose_from_param", "outcome_config"]
+QUEUE_POLICIES = ("every", "newest")
+
+__all__ = ["QUEUE_POLICIES", "SCHEMA", "SCHEMA_BY_NAME", "servo_config", "goal_pose_from_param", "outcome_config"]
 
 
 def _pose(v: Any) -> str | None:
@@ -98,6 +100,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("joint_sync_timeout", 0.005, "edges newer than every joint state received wait this long "
               "for a joint state stamped at or after them (topics have no mutual order); then the closest "
               "before is used; 0: never wait [s]", non_negative, group="inputs"),
+    ParamSpec("queue_policy", "every", "'every': each edges message is answered, in order (lockstep "
+              "protocol); 'newest' (realtime): the servo takes every edges message waiting and answers the "
+              "newest only, the others counted as skipped", one_of(QUEUE_POLICIES), group="inputs"),
     # --- outcome (par4_servo.outcome: SETTLED / STALLED) ---
     ParamSpec("outcome_window", 1.0, "||e_c|| has stopped falling when the median of the last window fell "
               "by less than outcome_min_decrease from the window before [s of edges stamps]", positive,

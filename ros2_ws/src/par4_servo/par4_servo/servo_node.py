@@ -19,6 +19,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -26,10 +27,11 @@ from std_srvs.srv import Trigger
 from par4_description import names
 from par4_description.params import ParamError
 from par4_interfaces.msg import LegEdges, ServoStatus
-from par4_runtime.joint_states import NON_FINITE, joints_from_msg
+from par4_runtime.joint_states import NON_FINITE, JointStateCdr, JointStateCdrError, joints_from_msg
 from par4_runtime.node_params import declare_model_parameters
 from par4_runtime.param_guard import LOCK_PARAMETER, unset_or_locked
 from par4_runtime.ros_main import declare_realtime_priority, run_node
+from par4_runtime.ros_spin import take_queued
 from par4_runtime.sequence import SequenceGaps
 from par4_runtime.stamps import StampedBuffer, stamp_ns
 
@@ -86,6 +88,8 @@ class ServoNode(Node):
         self.last_publish_ns: int | None = None
         self.answered = 0  # edges messages answered (one command and one status each)
         self.edges_lost = SequenceGaps()  # edges messages the middleware never handed over
+        self.edges_skipped = 0  # edges messages skipped for newer ones (queue_policy newest)
+        self._joint_reader = JointStateCdr()
         self._newest_joints_ns: int | None = None  # newest joint-state stamp received
         self._pending: tuple[ReceivedEdges, int, int] | None = None  # edges, their stamp, steady receive time
         self.last_state: tuple[ServoState, str] | None = None
@@ -105,13 +109,16 @@ class ServoNode(Node):
         # --- publishers, subscriptions, service, timer ---
         self.pub_cmd = self.create_publisher(Float64MultiArray, names.SERVO_COMMANDS, qos)
         self.pub_status = self.create_publisher(ServoStatus, names.SERVO_STATUS, qos)
-        self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, qos_joints)
+        # raw: stamp and positions read in place (rclpy's JointState conversion, at twice the camera
+        # rate, cost more than the rest of a joint state's path)
+        self.sub_joints = self.create_subscription(JointState, names.JOINT_STATES, self._on_joints_cdr, qos_joints,
+                                                   raw=True)
         # every edges message is answered: room for the burst of frames after a host stall (a 150 ms
         # stall is about 40 frames at 250 Hz)
         qos_edges = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=64)
         # raw: the edges are read from their CDR bytes (rclpy's LegEdges conversion costs about as much
         # as the control step)
-        self.create_subscription(LegEdges, names.LEG_EDGES, self._on_edges_cdr, qos_edges, raw=True)
+        self.sub_edges = self.create_subscription(LegEdges, names.LEG_EDGES, self._on_edges_cdr, qos_edges, raw=True)
         self.create_subscription(LegEdges, names.SERVO_GOAL_EDGES, self._on_goal_edges, qos)
         self.create_subscription(PoseStamped, names.SERVO_GOAL_POSE, self._on_goal_pose, qos)
         self.create_service(Trigger, names.CAPTURE_GOAL, self._on_capture)
@@ -239,12 +246,23 @@ class ServoNode(Node):
         return SetParametersResult(successful=True)
 
     # --- inputs ---------------------------------------------------------------------------------
-    def _on_joints(self, msg: JointState) -> None:
+    def _on_joints_cdr(self, data: bytes) -> None:
+        try:
+            t, q, why = self._joint_reader.read(data)
+        except JointStateCdrError as exc:  # not from a ROS publisher: let rclpy try to read it
+            try:
+                msg = deserialize_message(data, JointState)
+            except Exception:
+                self.get_logger().warning(f"dropping a joint state that does not decode ({exc})",
+                                          throttle_duration_sec=1.0)
+                return
+            (q, why), t = joints_from_msg(msg), stamp_ns(msg.header.stamp)
+        self._on_joints(t, q, why)
+
+    def _on_joints(self, t: int, q: np.ndarray | None, why: str) -> None:
         self.watchdog.joints_received(self.steady.now().nanoseconds)
-        q, why = joints_from_msg(msg)
         if q is not None:  # encoder readings -> joint angles (the model's joint_offsets_deg)
             q = self.model.joints_from_encoders(q)
-        t = stamp_ns(msg.header.stamp)
         self.joints.add(t, (q, why))
         self._newest_joints_ns = t if self._newest_joints_ns is None else max(self._newest_joints_ns, t)
         if self._pending is not None and t >= self._pending[1]:
@@ -258,6 +276,19 @@ class ServoNode(Node):
         self.edges_lost.publishers = self.count_publishers(names.LEG_EDGES)
 
     def _on_edges_cdr(self, data: bytes, info: dict | None) -> None:  # no default: rclpy passes the info
+        if self.values["queue_policy"] == "newest":
+            # Realtime: the newest edges waiting are answered, those they replace counted; then the
+            # joint states waiting, so that the pairing has the one of the edges' stamp.
+            replaced = 0
+            for newer, newer_info in take_queued(self.sub_edges):
+                self._count_lost(info)
+                data, info, replaced = newer, newer_info, replaced + 1
+            if replaced:
+                self.edges_skipped += replaced
+                self.get_logger().warning(f"skipping {replaced} edges messages for newer ones: the servo is behind "
+                                          f"the vision ({self.edges_skipped} in all)", throttle_duration_sec=1.0)
+            for js, _ in take_queued(self.sub_joints):
+                self._on_joints_cdr(js)
         try:
             edges = received_edges_from_cdr(data)
         except Exception as exc:  # bytes that are no LegEdges at all: not from a ROS publisher
@@ -266,13 +297,16 @@ class ServoNode(Node):
             return
         self._on_edges(edges, info)
 
-    def _on_edges(self, msg: ReceivedEdges, info: dict | None) -> None:
-        now = self.steady.now().nanoseconds
+    def _count_lost(self, info: dict | None) -> None:
         lost = self.edges_lost.update_info(info)
         if lost:
             self.get_logger().warning(
                 f"{lost} edges messages lost before the servo ({self.edges_lost.lost} in all; publisher "
                 "sequence gaps): its queue overflowed", throttle_duration_sec=1.0)
+
+    def _on_edges(self, msg: ReceivedEdges, info: dict | None) -> None:
+        now = self.steady.now().nanoseconds
+        self._count_lost(info)
         self.watchdog.edges_received(now)
         if self._pending is not None:  # newer edges: answer the waiting ones first, with what is there
             self._answer_pending()
@@ -372,7 +406,7 @@ def _rearmed(old: Watchdog, timeout: float, margin: float) -> Watchdog:
 def _print_counts(node: ServoNode) -> None:
     if node.answered or node.edges_lost.lost:
         print(f"[par4_servo] answered {node.answered} edges messages, {node.edges_lost.lost} lost before the "
-              "servo (sequence gaps)", file=sys.stderr)
+              f"servo (sequence gaps), {node.edges_skipped} skipped for newer edges", file=sys.stderr)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -19,6 +19,7 @@ __all__ = ["NODE_PARAMS", "TRACKER_PREFIX", "tracker_specs", "all_specs", "valid
 
 TRACKER_PREFIX = "tracker."
 IMAGE_QOS = ("reliable", "sensor_data")
+QUEUE_POLICIES = ("every", "newest")
 
 
 def _depth(v: Any) -> str | None:
@@ -56,6 +57,22 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
         "realtime: an image older than this by its stamp against the node's clock when the vision gets to "
         "it is skipped (counted, not answered), so a vision that falls behind answers the newest frames and "
         "its latency stays bounded; 0: answer every image (lockstep, bag replays) [s]",
+        non_negative,
+    ),
+    ParamSpec(
+        "queue_policy",
+        "every",
+        "'every': each image is answered, in order (lockstep, bag replays); 'newest' (realtime): when the "
+        "vision gets to an image it takes every image waiting and answers the newest only, the others "
+        "counted as skipped, so its answers lag the camera by at most about one image's processing "
+        "when it cannot keep up",
+        one_of(QUEUE_POLICIES),
+    ),
+    ParamSpec(
+        "max_image_age_periods",
+        0.0,
+        "realtime: also skip (counted) an image older than this many camera periods (the period measured "
+        "from the image stamps), the smaller bound of the two applying; 0: off [periods]",
         non_negative,
     ),
     ParamSpec("log_throttle", 2.0, "minimum period between two repeated warnings [s]", positive),

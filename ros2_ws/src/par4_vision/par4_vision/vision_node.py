@@ -11,6 +11,7 @@ is :class:`par4_vision.tracker.Tracker`; the parameter schema is :mod:`par4_visi
 from __future__ import annotations
 
 import contextlib
+import struct
 import sys
 import time
 from collections import deque
@@ -28,10 +29,11 @@ from par4_description.geometry import FGMNotConvergedError
 from par4_description.params import ParamError
 from par4_interfaces.msg import LegEdges
 from par4_runtime.image_cdr import ImageCdrError
-from par4_runtime.joint_states import joints_from_msg
+from par4_runtime.joint_states import JointStateCdr, JointStateCdrError, joints_from_msg
 from par4_runtime.node_params import declare_model_parameters
 from par4_runtime.param_guard import unset_or_locked
 from par4_runtime.ros_main import declare_realtime_priority, run_node
+from par4_runtime.ros_spin import take_queued
 from par4_runtime.sequence import SequenceGaps
 from par4_runtime.stamps import StampedBuffer, stamp_ns
 
@@ -89,6 +91,11 @@ class VisionNode(Node):
         self.frames_all_invalid = 0
         self.images_lost = SequenceGaps()  # images the middleware never handed over (queue overflow)
         self.images_skipped = 0  # images older than max_image_age when taken (not answered)
+        self.images_superseded = 0  # images skipped for a newer one (queue_policy newest)
+        self._joint_reader = JointStateCdr()
+        self._camera_info_key: bytes | None = None  # camera_info bytes after the stamp, last decoded
+        self._camera_info_why = ""  # why that one was refused ("" accepted)
+        self._taken: tuple[int | None, int] = (None, 0)  # stamp of the last image taken, the last period [ns]
         self.track_time = 0.0
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # --- QoS: reliable on the loop topics (lockstep protocol); images: image_queue_depth of them
@@ -103,11 +110,14 @@ class VisionNode(Node):
         # --- publishers, subscriptions, timer ---
         self.pub_edges = self.create_publisher(LegEdges, names.LEG_EDGES, qos)
         self.pub_debug = self.create_publisher(Image, names.VISION_DEBUG_IMAGE, QoSProfile(depth=2))
-        self.create_subscription(JointState, names.JOINT_STATES, self._on_joints, qos_joints)
-        self.create_subscription(CameraInfo, names.CAMERA_INFO, self._on_camera_info, qos)
-        # raw: the pixels are read in place from the CDR bytes (rclpy's Image conversion costs more
+        # raw, the three: rclpy's conversions cost more than the node's use of the messages (joint
+        # states at twice the camera rate: stamp and positions read in place; camera_info decoded
+        # only when its bytes change; the image's pixels read in place, its conversion costs more
         # than the tracking)
-        self.create_subscription(Image, names.IMAGE, self._on_image_cdr, qos_image, raw=True)
+        self.sub_joints = self.create_subscription(JointState, names.JOINT_STATES, self._on_joints_cdr, qos_joints,
+                                                   raw=True)
+        self.create_subscription(CameraInfo, names.CAMERA_INFO, self._on_camera_info_cdr, qos, raw=True)
+        self.sub_image = self.create_subscription(Image, names.IMAGE, self._on_image_cdr, qos_image, raw=True)
         self.create_timer(0.02, self._expire_pending)
         self.create_timer(1.0, self._count_image_publishers)
         self.get_logger().info(
@@ -144,13 +154,23 @@ class VisionNode(Node):
             self.get_logger().warn(text)
 
     # -- inputs -------------------------------------------------------------------------------
-    def _on_joints(self, msg: JointState) -> None:
-        q, why = joints_from_msg(msg)
+    def _on_joints_cdr(self, data: bytes) -> None:
+        try:
+            t, q, why = self._joint_reader.read(data)
+        except JointStateCdrError as exc:  # not from a ROS publisher: let rclpy try to read it
+            try:
+                msg = deserialize_message(data, JointState)
+            except Exception:
+                self._warn("joints", f"ignoring a joint state that does not decode ({exc})")
+                return
+            (q, why), t = joints_from_msg(msg), stamp_ns(msg.header.stamp)
         if q is None:
             self._warn("joints", f"ignoring a joint state: {why}")
             return
+        self._on_joints(t, q)
+
+    def _on_joints(self, t: int, q: np.ndarray) -> None:
         q = self.model.joints_from_encoders(q)  # encoder readings -> joint angles (joint_offsets_deg)
-        t = stamp_ns(msg.header.stamp)
         newest = len(self.joints) == 0 or t > self.joints.newest_stamp()
         self.joints.add(t, q)
         if newest and self._frame_due(t):
@@ -165,17 +185,37 @@ class VisionNode(Node):
         last, period = self._image_stamps
         return self.camera is not None and last is not None and period > 0 and t_ns - last >= 0.75 * period
 
-    def _on_camera_info(self, msg: CameraInfo) -> None:
+    def _on_camera_info_cdr(self, data: bytes) -> None:
+        # A camera's calibration rarely changes: decoded (rclpy) only when the bytes after the stamp
+        # differ from the last ones; the same bytes get the same answer.
+        key = bytes(memoryview(data)[12:])
+        if key != self._camera_info_key:
+            try:
+                msg = deserialize_message(data, CameraInfo)
+            except Exception as exc:
+                self._warn("camera_info", f"ignoring a camera_info that does not decode ({type(exc).__name__})")
+                return
+            self._camera_info_key = key
+            self._camera_info_why = self._on_camera_info(msg)
+        elif self._camera_info_why:
+            self._warn("camera_info", f"ignoring camera_info: {self._camera_info_why}")
+        if self._camera_info_why:
+            return
+        while self.pending:
+            self._process(self.pending.popleft()[1])
+
+    def _on_camera_info(self, msg: CameraInfo) -> str:
+        """Take a new camera_info; -> why it is refused ("" taken)."""
         cam, why = camera_from_msg(msg)
         if cam is None:
             self._warn("camera_info", f"ignoring camera_info: {why}")
-            return
+            return why
         if why:
             self._warn("camera_info_note", why)
         D, why = distortion_from_msg(msg)
         if D is None:
             self._warn("camera_info", f"ignoring camera_info: {why}")
-            return
+            return why
         K, w, h = cam
         cam = (K, w, h, D)
         if self.camera is None or not (
@@ -185,7 +225,7 @@ class VisionNode(Node):
                 self.tracker.set_camera(K, w, h, D)
             except ValueError as exc:
                 self._warn("camera_info", f"ignoring camera_info: {exc}")
-                return
+                return str(exc)
             model = self.model.camera
             if (not np.allclose(K, model.K) or (w, h) != (model.width, model.height)
                     or not np.allclose(D, model.D)):  # fmt: skip
@@ -195,21 +235,28 @@ class VisionNode(Node):
                     "the edges' camera normals and the lens distortion use camera_info",
                 )
             self.camera = cam
-        while self.pending:
-            self._process(self.pending.popleft()[1])
+        return ""
 
     def _count_image_publishers(self) -> None:
         self.images_lost.publishers = self.count_publishers(names.IMAGE)
 
     def _on_image_cdr(self, data: bytes, info: dict | None) -> None:  # no default: rclpy passes the info
-        lost = self.images_lost.update_info(info)
-        if lost:
-            self._warn(
-                "images_lost",
-                f"{lost} images lost before the vision ({self.images_lost.lost} in all; publisher sequence gaps): "
-                f"the node did not take them before its queue (image_queue_depth "
-                f"{self.values['image_queue_depth']}) overflowed",
-            )
+        self._count_lost(info)
+        if self.values["queue_policy"] == "newest":
+            # Realtime: the newest image waiting is answered, those it replaces are counted; then the
+            # joint states waiting, so that the prediction has the one of the image's stamp.
+            replaced = 0
+            for newer, newer_info in take_queued(self.sub_image):
+                self._count_lost(newer_info)
+                self._note_period(data)
+                data, replaced = newer, replaced + 1
+            if replaced:
+                self.images_superseded += replaced
+                self._warn("image_newer", f"skipping {replaced} images for a newer one: the vision is behind the "
+                                          f"camera ({self.images_superseded} in all)")
+            for js, _ in take_queued(self.sub_joints):
+                self._on_joints_cdr(js)
+        self._note_period(data)
         try:
             msg: Image | CdrImageMsg = image_msg_from_cdr(data)
         except ImageCdrError as exc:  # not expected from a ROS publisher: let rclpy try to read it
@@ -220,16 +267,39 @@ class VisionNode(Node):
                 return
         self._on_image(msg)
 
+    def _note_period(self, data: bytes) -> None:
+        """The camera period from the stamps of consecutive images taken (for max_image_age_periods)."""
+        if len(data) < 12 or data[1] != 1:  # not little-endian CDR: no period (the age bound in seconds applies)
+            return
+        sec, nsec = _STAMP.unpack_from(data, 4)
+        t, (last, period) = sec * 1_000_000_000 + nsec, self._taken
+        if last is not None and 0 < t - last <= 1_000_000_000:
+            period = t - last
+        self._taken = (t, period)
+
+    def _count_lost(self, info: dict | None) -> None:
+        lost = self.images_lost.update_info(info)
+        if lost:
+            self._warn(
+                "images_lost",
+                f"{lost} images lost before the vision ({self.images_lost.lost} in all; publisher sequence gaps): "
+                f"the node did not take them before its queue (image_queue_depth "
+                f"{self.values['image_queue_depth']}) overflowed",
+            )
+
     def _too_old(self, msg: Image | CdrImageMsg) -> bool:
         """Realtime: whether the image is older than ``max_image_age`` (then skipped and counted)."""
         limit = float(self.values["max_image_age"])
+        periods, period = float(self.values["max_image_age_periods"]), self._taken[1]
+        if periods > 0.0 and period > 0:
+            limit = min(limit, periods * period * 1e-9) if limit > 0.0 else periods * period * 1e-9
         if limit <= 0.0:
             return False
         age = (self.get_clock().now().nanoseconds - stamp_ns(msg.header.stamp)) * 1e-9
         if age <= limit:
             return False
         self.images_skipped += 1
-        self._warn("image_age", f"skipping images older than max_image_age ({1e3 * limit:.0f} ms; this one "
+        self._warn("image_age", f"skipping images older than max_image_age ({1e3 * limit:.1f} ms; this one "
                                 f"{1e3 * age:.1f} ms): the vision is behind the camera ({self.images_skipped} in all)")
         return True
 
@@ -315,12 +385,16 @@ class VisionNode(Node):
                 self._warn("debug_image", f"debug image not published ({type(exc).__name__}: {exc})")
 
 
+_STAMP = struct.Struct("<iI")  # header.stamp after the encapsulation header (little-endian, as ROS writes it)
+
+
 def _print_counts(node: VisionNode) -> None:
     if node.frames:
         print(
             f"[par4_vision] answered {node.frames} images ({node.frames_all_invalid} with no valid edge), "
             f"{1e3 * node.track_time / node.frames:.3f} ms per image, {node.images_lost.lost} images lost "
-            f"before the vision (sequence gaps), {node.images_skipped} skipped as older than max_image_age",
+            f"before the vision (sequence gaps), {node.images_skipped} skipped as older than max_image_age, "
+            f"{node.images_superseded} skipped for a newer image",
             file=sys.stderr,
         )
 

@@ -17,7 +17,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--goal", nargs=4, type=float, metavar=("X", "Y", "Z", "THETA_DEG"), help="any other goal pose")
     p.add_argument("--start", nargs=4, type=float, metavar=("X", "Y", "Z", "THETA_DEG"), help="start pose")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
-    p.add_argument("--camera-rate", type=float, default=250.0, help="camera rate [Hz] (default 250)")
+    p.add_argument("--camera-rate", type=float, default=None,
+                   help="camera rate [Hz] (default: 250 in lockstep; in realtime the highest rate this machine "
+                        "holds by par4 doctor's budget, at most 250)")
     p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="image noise sigma [grey levels]")
     p.add_argument("--feature-space", choices=("camera", "pixel"), default="camera")
     p.add_argument("--goal-source", choices=("model", "image"), default="image",
@@ -54,7 +56,9 @@ def run(args: argparse.Namespace) -> int:
 
     config = DemoConfig(
         scenario=args.scenario, goal=tuple(args.goal) if args.goal else None,
-        start=tuple(args.start) if args.start else None, mode=args.mode, camera_rate=args.camera_rate,
+        start=tuple(args.start) if args.start else None, mode=args.mode,
+        camera_rate=250.0 if args.camera_rate is None else args.camera_rate,
+        auto_rate=args.camera_rate is None and args.mode == "realtime",
         noise=args.noise, feature_space=args.feature_space,
         goal_source=args.goal_source, timeout=args.timeout, params_file=args.params,
         output=args.output, report=not args.no_report, quiet=args.quiet,

@@ -10,8 +10,14 @@ vision_node:
     # stale by the time they are tracked and sent, and refused; 20 ms is left for tracking,
     # transport and control.
     max_image_age: 0.03
+    # A vision behind the camera answers the newest image waiting (the others counted as skipped),
+    # and skips one older than 2 camera periods: its answers stay within about 3 periods of the
+    # camera (tracking and control take the third) whatever the backlog.
+    queue_policy: newest
+    max_image_age_periods: 2.0
 servo_node:
   ros__parameters:
+    queue_policy: newest  # a servo behind the vision answers the newest edges waiting
     watchdog_timeout: 0.05
     edge_clock: ros
 recorder_node:
