@@ -1,0 +1,55 @@
+"""A servo that falls behind the vision (realtime, ``queue_policy newest``): stopped with SIGSTOP
+while edges keep coming, it answers the newest edges when it runs again and counts the others."""
+
+from __future__ import annotations
+
+import re
+import signal
+
+import pytest
+import rclpy
+
+from par4_runtime.stamps import stamp_ns
+
+from .test_servo_node import START, Harness, start_servo
+
+pytestmark = pytest.mark.ros
+STALLED = 8  # edges messages published while the servo is stopped
+
+
+def test_a_servo_behind_answers_the_newest_edges_and_counts_the_skipped(tmp_path):
+    rclpy.init()
+    proc = start_servo(tmp_path, queue_policy="newest", watchdog_timeout=1.0,
+                       **{"hardware_limits.max_command_timeout": 1.0})
+    h = Harness()
+    try:
+        assert h.ready(), proc.log_text()
+        h.cycle()
+        before = len(h.statuses)
+        proc.send(signal.SIGSTOP)
+        try:
+            stalled = []
+            for _ in range(STALLED):
+                h.t += 4_000_000
+                h.joints(START.q, h.t - 1_000_000)
+                h.pub_edges.publish(h.edges_msg(t_ns=h.t))
+                stalled.append(h.t)
+            h.spin(0.2)
+        finally:
+            proc.send(signal.SIGCONT)
+        assert h.spin_until(lambda: any(stamp_ns(s.header.stamp) == stalled[-1] for s in h.statuses), 60.0), \
+            proc.log_text()
+        h.spin(0.3)
+        after = [stamp_ns(s.header.stamp) for s in h.statuses[before:] if stamp_ns(s.header.stamp) in stalled]
+    finally:
+        h.node.destroy_node()
+        rclpy.try_shutdown()
+        code = proc.stop()
+    log = proc.log_text()
+    assert code == 0, log
+    m = re.search(r"answered (\d+) edges messages, (\d+) lost before the servo .*, (\d+) skipped for newer edges", log)
+    assert m, log
+    lost, skipped = int(m.group(2)), int(m.group(3))
+    assert after[-1] == stalled[-1] and after == sorted(after) and lost == 0, (after, stalled)
+    assert len(after) + skipped == STALLED and skipped >= 1, (after, skipped)
+    assert "for newer ones" in log.split("answered")[0]
