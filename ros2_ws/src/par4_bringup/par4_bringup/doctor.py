@@ -5,22 +5,23 @@ frame (its joint states) and renders and publishes it, the vision decodes, predi
 publishes the edges, the servo decodes them, steps the controller and publishes its answer, the
 recorder writes it all. Each piece is timed in this process with the thread's CPU clock on frames of
 a short closed-loop approach (the cores the nodes run, :mod:`par4_bringup.pipeline`, and the nodes'
-message paths: the CDR decodes and encodes they run), and the rate is judged with a budget: at
-rate f, a process must spend at most ``PROCESS_SHARE`` of a camera period on its pieces, and all
-of them together at most ``MACHINE_SHARE`` of the machine's cores. The rest is what these timings
-do not hold: the DDS writes and reads, wake-ups, the operating system, the other processes' cache
-pressure and the host's stalls.
+message paths: the CDR decodes and encodes they run), and the rate is judged with a budget on what
+the processes cost as they run.
 
-The two shares come from end-to-end runs on this project's 2-core AMD EPYC (2.0 GHz) and the same
-pieces timed on the same frames (``benchmarks/frame_cost.py``, docs/results.md "CPU per frame"),
-with the recorder at about 0.6 ms a frame: the code of 2026-12-13 held 250 Hz without a lost frame
-at 3.83 ms a frame for sim, vision and servo (all four: 0.55 of the two cores; the sim, the largest,
-0.51 of a period); the code of 2026-12-16, at 4.70 ms (0.67 of the cores, the sim 0.55), answered
-34-58 % of the frames at 250 Hz; at 350 Hz the 2026-12-13 code lost frames (0.78 of the cores, the
-sim 0.72). ``MACHINE_SHARE`` 0.58 and ``PROCESS_SHARE`` 0.6 give each of those runs its verdict, the
-held one with a 5 % margin (about the run-to-run scatter of these timings on a quiet host). Thread
-CPU time grows when the host is busy (other guests on the cores, cache pressure): measured on a
-loaded machine the verdict errs on the safe side.
+A process running the loop costs more than its pieces: the middleware's threads, rclpy's takes and
+wake-ups, the joint states at twice the camera rate, its timers and publishes. ``RUN_FACTOR`` is,
+per process, its CPU per frame while the realtime loop runs (``benchmarks/node_cpu.py``:
+``/proc/<pid>/stat`` over the run) over the pieces' CPU per frame timed here, both measured on
+this project's 2-core AMD EPYC (2.0 GHz) (docs/results.md, "Realtime on any machine": sim 66 %,
+vision 63 %, servo 59 % of a core at 250 Hz against pieces of 1.06, 1.11 and 0.67 ms; the
+recorder 25-28 % at 100 Hz against 0.67 ms); those costs scale with the machine as the pieces do,
+so the ratio carries over to first order. At
+rate f, a process may take at most ``PROCESS_SHARE`` of a core, and all of them together at most
+``MACHINE_SHARE`` of the machine's cores (SCHED_FIFO tasks are throttled by the kernel at 95 % of
+the CPU, ``sched_rt_runtime_us``; the rest is for the operating system and the host's stalls). The
+shares give the runs of ``benchmarks/e2e.py`` on that machine their verdicts (the rates held
+without a lost frame fit, the others do not). Thread CPU time grows when the host is busy (other
+guests on the cores, cache pressure): measured on a loaded machine the verdict errs on the safe side.
 """
 
 from __future__ import annotations
@@ -37,10 +38,12 @@ import numpy as np
 
 from par4_description.params import Par4Params
 
-__all__ = ["StageCost", "Assessment", "machine_info", "measure_stage_costs", "process_costs", "assess"]
+__all__ = ["StageCost", "Assessment", "machine_info", "measure_stage_costs", "process_costs", "run_costs", "assess"]
 
-PROCESS_SHARE = 0.6  # largest share of a camera period one process may spend on its pieces
-MACHINE_SHARE = 0.58  # largest share of all cores the four processes' pieces together may take
+PROCESS_SHARE = 0.7  # largest share of one core one process may take as it runs
+MACHINE_SHARE = 0.7  # largest share of all cores the four processes together may take as they run
+# CPU per frame of each process as it runs, over its pieces' (the module docstring)
+RUN_FACTOR = {"sim": 2.5, "vision": 2.3, "servo": 3.5, "recorder": 4.0}
 STAGES = ("simulate", "render", "publish", "track", "control", "record")
 PROCESS_OF = {"simulate": "sim", "render": "sim", "publish": "sim", "track": "vision", "control": "servo",
               "record": "recorder"}
@@ -70,7 +73,7 @@ class Assessment:
     cores: int
 
     def text(self) -> str:
-        verdict = "fits" if self.fits else "does NOT fit: expect lost frames"
+        verdict = "fits" if self.fits else "does NOT fit: expect skipped frames"
         return (f"camera {self.rate:g} Hz {verdict} on this machine; highest rate that fits: "
                 f"{self.highest_rate:.0f} Hz (limited by {self.limit})")
 
@@ -195,26 +198,34 @@ def process_costs(costs: dict[str, StageCost]) -> dict[str, float]:
     return out
 
 
+def run_costs(costs: dict[str, StageCost]) -> dict[str, float]:
+    """CPU per frame of each process as it runs [ms]: its pieces' times ``RUN_FACTOR``."""
+    return {p: v * RUN_FACTOR[p] for p, v in process_costs(costs).items()}
+
+
 def assess(costs: dict[str, StageCost], rate: float, cores: int | None = None) -> Assessment:
-    """The budget of the module docstring on the pieces' mean costs, summed per process."""
+    """The budget of the module docstring on the processes' costs as they run."""
     if not (rate > 0.0 and math.isfinite(rate)):
         raise ValueError(f"camera rate must be a positive number of Hz, got {rate!r}")
     cores = int(cores or os.cpu_count() or 1)
-    per = process_costs(costs)
+    per = run_costs(costs)
     worst = max(per, key=per.get)
     per_process = PROCESS_SHARE * 1e3 / per[worst]
     total_ms = sum(per.values())
     whole = MACHINE_SHARE * cores * 1e3 / total_ms
     if per_process <= whole:
         pieces = " + ".join(f"{c.name} {c.mean_ms:.2f}" for c in costs.values() if PROCESS_OF[c.name] == worst)
-        highest, limit = per_process, f"the {worst} ({per[worst]:.2f} ms: {pieces})"
+        highest = per_process
+        limit = f"the {worst}: {per[worst]:.2f} ms per frame as it runs ({RUN_FACTOR[worst]:g} x {pieces})"
     else:
-        highest, limit = whole, f"{cores} cores for {total_ms:.2f} ms of work per frame"
+        highest = whole
+        limit = f"{cores} core{'s' if cores > 1 else ''} for {total_ms:.2f} ms per frame as the processes run"
     return Assessment(rate=rate, fits=rate <= highest, highest_rate=highest, limit=limit, cores=cores)
 
 
 def report(costs: dict[str, StageCost], assessment: Assessment) -> dict[str, object]:
     """JSON-ready: the machine, each stage, the verdict."""
     return {"machine": machine_info(), "stages": {k: asdict(v) for k, v in costs.items()},
-            "process_share": PROCESS_SHARE, "machine_share": MACHINE_SHARE, **asdict(assessment),
+            "process_share": PROCESS_SHARE, "machine_share": MACHINE_SHARE, "run_factor": RUN_FACTOR,
+            "run_costs_ms": run_costs(costs), **asdict(assessment),
             "verdict": assessment.text()}

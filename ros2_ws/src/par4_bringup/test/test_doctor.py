@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
@@ -10,12 +11,14 @@ from par4_bringup.cli import main
 from par4_bringup.doctor import (
     MACHINE_SHARE,
     PROCESS_SHARE,
+    RUN_FACTOR,
     STAGES,
     StageCost,
     assess,
     machine_info,
     measure_stage_costs,
     process_costs,
+    run_costs,
 )
 
 
@@ -24,8 +27,12 @@ def costs(**mean_ms: float) -> dict[str, StageCost]:
 
 
 def test_the_machine_budget_limits_a_loop_of_small_stages():
-    a = assess(costs(render=1.0, track=1.0, control=0.5, record=0.5), 250.0, cores=2)
-    assert a.highest_rate == pytest.approx(MACHINE_SHARE * 2 * 1000.0 / 3.2)  # simulate, publish: 0.1 each
+    c = costs(render=1.0, track=1.0, control=0.5, record=0.5)  # simulate, publish: 0.1 each
+    a = assess(c, 250.0, cores=2)
+    f = RUN_FACTOR
+    run = 1.2 * f["sim"] + 1.0 * f["vision"] + 0.5 * f["servo"] + 0.5 * f["recorder"]
+    assert sum(run_costs(c).values()) == pytest.approx(run)
+    assert a.highest_rate == pytest.approx(MACHINE_SHARE * 2 * 1000.0 / run)
     assert a.fits == (250.0 <= a.highest_rate)
     assert "2 cores" in a.limit
 
@@ -34,29 +41,29 @@ def test_a_process_is_budgeted_on_all_its_pieces():
     """The sim's simulate, render and publish are one process: their sum limits it."""
     a = assess(costs(simulate=3.0, render=3.0, publish=3.0), 30.0, cores=64)
     assert process_costs(costs(simulate=3.0, render=3.0, publish=3.0))["sim"] == pytest.approx(9.0)
-    assert a.highest_rate == pytest.approx(PROCESS_SHARE * 1000.0 / 9.0)
-    assert a.fits and "the sim (9.00 ms" in a.limit
+    assert a.highest_rate == pytest.approx(PROCESS_SHARE * 1000.0 / (9.0 * RUN_FACTOR["sim"]))
+    assert a.fits and "the sim:" in a.limit
     assert not assess(costs(simulate=3.0, render=3.0, publish=3.0), 70.0, cores=64).fits
 
 
 def test_one_slow_stage_limits_the_rate_by_its_process():
     a = assess(costs(track=10.0), 100.0, cores=64)
-    assert a.highest_rate == pytest.approx(PROCESS_SHARE * 1000.0 / 10.0)
+    assert a.highest_rate == pytest.approx(PROCESS_SHARE * 1000.0 / (10.0 * RUN_FACTOR["vision"]))
     assert not a.fits and "the vision" in a.limit
     assert "does NOT fit" in a.text()
 
 
-# Per-frame CPU [ms] measured by benchmarks/frame_cost.py on the 2-core AMD EPYC (2.0 GHz) where the
-# realtime loop was run end to end (the shares' calibration, par4_bringup.doctor's docstring).
-HELD_250 = {"simulate": 0.72, "render": 1.11, "publish": 0.22, "track": 1.02, "control": 0.77, "record": 0.6}
-LOST_250 = {"simulate": 0.74, "render": 1.13, "publish": 0.35, "track": 1.52, "control": 0.95, "record": 0.6}
+# Per-frame CPU [ms] of the pieces (benchmarks/frame_cost.py, par4 doctor) on the 2-core AMD EPYC (2.0 GHz)
+# where the realtime loop was run end to end (the calibration, par4_bringup.doctor's docstring): there
+# 100 Hz held every frame, 150 Hz answered 91 % of them, 250 Hz 80-90 %.
+MEASURED = {"simulate": 0.30, "render": 0.62, "publish": 0.14, "track": 1.11, "control": 0.67, "record": 0.67}
 
 
 def test_the_verdict_matches_the_runs_the_shares_come_from():
-    assert assess(costs(**HELD_250), 250.0, cores=2).fits  # 2026-12-13: no frame lost at 250 Hz
-    assert not assess(costs(**LOST_250), 250.0, cores=2).fits  # 2026-12-16: 34-58 % of the frames answered
-    assert not assess(costs(**HELD_250), 350.0, cores=2).fits  # 2026-12-13: frames lost at 350 Hz
-    assert not assess(costs(**HELD_250), 250.0, cores=1).fits  # one core would not do
+    assert assess(costs(**MEASURED), 100.0, cores=2).fits
+    assert not assess(costs(**MEASURED), 150.0, cores=2).fits
+    assert not assess(costs(**MEASURED), 250.0, cores=2).fits
+    assert not assess(costs(**MEASURED), 100.0, cores=1).fits  # one core would not do
 
 
 def test_a_bad_rate_is_refused():
@@ -95,3 +102,17 @@ def test_the_realtime_demo_says_before_starting_when_its_rate_does_not_fit():
     lines.clear()
     assert check_rate(DemoConfig(mode="realtime", camera_rate=1.0), load_params(), lines.append)["fits"]
     assert len(lines) == 1 and "fits on this machine" in lines[0]
+
+
+def test_the_realtime_demo_without_a_rate_takes_the_highest_that_fits():
+    from par4_bringup.demo import DemoConfig, check_rate
+    from par4_description.params import load_params
+
+    lines: list[str] = []
+    config = DemoConfig(mode="realtime", camera_rate=1e6, auto_rate=True)
+    out = check_rate(config, load_params(), lines.append)
+    assert config.camera_rate == max(10.0, 10 * math.floor(out["highest_rate"] / 10))
+    assert out["rate"] == config.camera_rate
+    assert "the highest this machine holds" in lines[0] and (out["fits"] or config.camera_rate == 10.0)
+    config = DemoConfig(mode="realtime", camera_rate=20.0, auto_rate=True)  # never above the rate given
+    assert check_rate(config, load_params(), lines.append)["rate"] <= 20.0
