@@ -12,15 +12,16 @@ A process running the loop costs more than its pieces: the middleware's threads,
 wake-ups, the joint states at twice the camera rate, its timers and publishes. ``RUN_FACTOR`` is,
 per process, its CPU per frame while the realtime loop runs (``benchmarks/node_cpu.py``:
 ``/proc/<pid>/stat`` over the run) over the pieces' CPU per frame timed here, both measured on
-this project's 2-core AMD EPYC (2.0 GHz) (docs/results.md, "Realtime on any machine": sim 66 %,
-vision 63 %, servo 59 % of a core at 250 Hz against pieces of 1.06, 1.11 and 0.67 ms; the
-recorder 25-28 % at 100 Hz against 0.67 ms); those costs scale with the machine as the pieces do,
-so the ratio carries over to first order. At
+this project's 2-core AMD EPYC (2.0 GHz) at 100 Hz (docs/results.md, "Realtime on any machine":
+sim 50 %, vision 42 %, servo 40 %, recorder 35 % of a core, against pieces of 1.37, 1.39, 0.86 and
+0.66 ms timed here at the same load); those costs scale with the machine as the pieces do, so the
+ratio carries over to first order. At
 rate f, a process may take at most ``PROCESS_SHARE`` of a core, and all of them together at most
 ``MACHINE_SHARE`` of the machine's cores (SCHED_FIFO tasks are throttled by the kernel at 95 % of
 the CPU, ``sched_rt_runtime_us``; the rest is for the operating system and the host's stalls). The
-shares give the runs of ``benchmarks/e2e.py`` on that machine their verdicts (the rates held
-without a lost frame fit, the others do not). Thread CPU time grows when the host is busy (other
+shares give the runs of ``benchmarks/e2e.py`` on that machine their verdicts: 100 Hz, held (the
+four processes took 1.67 of the 2 cores), fits; 150 Hz and above, where the vision skipped frames,
+do not. Thread CPU time grows when the host is busy (other
 guests on the cores, cache pressure): measured on a loaded machine the verdict errs on the safe side.
 """
 
@@ -40,10 +41,10 @@ from par4_description.params import Par4Params
 
 __all__ = ["StageCost", "Assessment", "machine_info", "measure_stage_costs", "process_costs", "run_costs", "assess"]
 
-PROCESS_SHARE = 0.7  # largest share of one core one process may take as it runs
-MACHINE_SHARE = 0.7  # largest share of all cores the four processes together may take as they run
+PROCESS_SHARE = 0.85  # largest share of one core one process may take as it runs
+MACHINE_SHARE = 0.85  # largest share of all cores the four processes together may take as they run
 # CPU per frame of each process as it runs, over its pieces' (the module docstring)
-RUN_FACTOR = {"sim": 2.5, "vision": 2.3, "servo": 3.5, "recorder": 4.0}
+RUN_FACTOR = {"sim": 3.6, "vision": 3.0, "servo": 4.6, "recorder": 5.3}
 STAGES = ("simulate", "render", "publish", "track", "control", "record")
 PROCESS_OF = {"simulate": "sim", "render": "sim", "publish": "sim", "track": "vision", "control": "servo",
               "record": "recorder"}

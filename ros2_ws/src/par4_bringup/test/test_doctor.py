@@ -39,11 +39,12 @@ def test_the_machine_budget_limits_a_loop_of_small_stages():
 
 def test_a_process_is_budgeted_on_all_its_pieces():
     """The sim's simulate, render and publish are one process: their sum limits it."""
-    a = assess(costs(simulate=3.0, render=3.0, publish=3.0), 30.0, cores=64)
+    highest = PROCESS_SHARE * 1000.0 / (9.0 * RUN_FACTOR["sim"])
+    a = assess(costs(simulate=3.0, render=3.0, publish=3.0), 0.9 * highest, cores=64)
     assert process_costs(costs(simulate=3.0, render=3.0, publish=3.0))["sim"] == pytest.approx(9.0)
-    assert a.highest_rate == pytest.approx(PROCESS_SHARE * 1000.0 / (9.0 * RUN_FACTOR["sim"]))
+    assert a.highest_rate == pytest.approx(highest)
     assert a.fits and "the sim:" in a.limit
-    assert not assess(costs(simulate=3.0, render=3.0, publish=3.0), 70.0, cores=64).fits
+    assert not assess(costs(simulate=3.0, render=3.0, publish=3.0), 1.1 * highest, cores=64).fits
 
 
 def test_one_slow_stage_limits_the_rate_by_its_process():
@@ -54,8 +55,8 @@ def test_one_slow_stage_limits_the_rate_by_its_process():
 
 
 # Per-frame CPU [ms] of the pieces (benchmarks/frame_cost.py, par4 doctor) on the 2-core AMD EPYC (2.0 GHz)
-# where the realtime loop was run end to end (the calibration, par4_bringup.doctor's docstring): there
-# 100 Hz held every frame, 150 Hz answered 91 % of them, 250 Hz 80-90 %.
+# where the realtime loop was run end to end (the calibration, par4_bringup.doctor's docstring), on a
+# quiet machine: there 100 Hz held every frame, 150-250 Hz had the vision skip frames.
 MEASURED = {"simulate": 0.30, "render": 0.62, "publish": 0.14, "track": 1.11, "control": 0.67, "record": 0.67}
 
 
