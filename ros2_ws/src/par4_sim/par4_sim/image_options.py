@@ -38,7 +38,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-__all__ = ["ImageOptions", "OCCLUDERS", "check_image_option", "background_extra", "occluder_distance"]
+__all__ = ["ImageOptions", "OCCLUDERS", "check_image_option", "background_extra", "occluder_distance", "draw_occluder"]
 
 OCCLUDERS = ("none", "disc", "rect")
 
@@ -164,3 +164,19 @@ def occluder_distance(image: ImageOptions, uv: np.ndarray) -> np.ndarray:
     x = d[..., 0] * math.cos(a) + d[..., 1] * math.sin(a)
     y = -d[..., 0] * math.sin(a) + d[..., 1] * math.cos(a)
     return np.maximum(np.abs(x) - 0.5 * image.occluder_size[0], np.abs(y) - 0.5 * image.occluder_size[1])
+
+
+def draw_occluder(image: ImageOptions, img: np.ndarray) -> None:
+    """The occluder of ``image`` over the uint8 image ``img`` (in place), anti-aliased: coverage
+    ``clip(0.5 - d, 0, 1)`` with d :func:`occluder_distance`."""
+    height, width = img.shape
+    r = 0.5 * math.hypot(*image.occluder_size) + 2.0
+    cu, cv = image.occluder_center
+    u0, u1 = max(int(math.floor(cu - r)), 0), min(int(math.ceil(cu + r)), width - 1)
+    v0, v1 = max(int(math.floor(cv - r)), 0), min(int(math.ceil(cv + r)), height - 1)
+    if u0 > u1 or v0 > v1:
+        return
+    vv, uu = np.mgrid[v0 : v1 + 1, u0 : u1 + 1]
+    cov = np.clip(0.5 - occluder_distance(image, np.stack((uu, vv), axis=-1)), 0.0, 1.0).astype(np.float32)
+    under = img[v0 : v1 + 1, u0 : u1 + 1].astype(np.float32)
+    img[v0 : v1 + 1, u0 : u1 + 1] = (under + cov * (np.float32(image.occluder_grey) - under) + 0.5).astype(np.uint8)
