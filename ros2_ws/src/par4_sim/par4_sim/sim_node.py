@@ -8,58 +8,43 @@ joint states (encoder readings q - dq, :meth:`par4_description.params.Par4Params
 and the ground truth are the world's; camera_info (K and plumb_bob D) is the model's camera, the
 calibration a camera driver would publish.
 
-Publish path (sized for a 500 Hz camera): every outgoing message is built once and updated in place;
-the image goes out as its CDR bytes (:mod:`par4_runtime.image_cdr`, ``Publisher.publish(bytes)``):
-the renderer draws straight into the pixel part of that buffer and the stamp is patched in, so
-rclpy's Image conversion is skipped (the vision reads the same bytes in place). In realtime mode the
-joint states and frames are published by a thread of their own at the due times, each stamped
-with its due time and simulated at it (hardware-timed encoders and camera), while the main
-thread spins the node (:func:`par4_runtime.ros_main.run_node`) for the callbacks (commands,
-parameters, the marker timer). The simulation state is shared between the two under a lock.
+What is published and how (messages built once, the image as CDR bytes the renderer draws into):
+:class:`par4_sim.sim_outputs.SimOutputs`; the parameters at start and at run time:
+:mod:`par4_sim.sim_parameters`. In realtime mode the joint states and frames are published by a
+thread of their own at the due times, each stamped with its due time and simulated at it
+(hardware-timed encoders and camera), while the main thread spins the node
+(:func:`par4_runtime.ros_main.run_node`) for the callbacks (commands, parameters, the marker
+timer). The simulation state is shared between the two under a lock.
 """
 
 from __future__ import annotations
 
 import math
-import struct
 import sys
 import threading
 import time
 
 import numpy as np
-from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, PoseStamped, TransformStamped
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import CameraInfo, Image, JointState
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
-from tf2_msgs.msg import TFMessage
-from visualization_msgs.msg import Marker, MarkerArray
 
 from par4_description import names
-from par4_description.params import ParamError
-from par4_description.tf import Transform, camera_transform
 from par4_interfaces.msg import ServoStatus
-from par4_runtime.image_cdr import STAMP_OFFSET, encode_image_prefix
 from par4_runtime.node_params import declare_model_parameters
-from par4_runtime.param_guard import unset_or_locked
 from par4_runtime.ros_main import declare_realtime_priority, run_node
-from par4_runtime.stamps import NS_PER_S, set_stamp, stamp_ns
+from par4_runtime.stamps import stamp_ns
 from par4_sim import node_params
-from par4_sim.frame_messages import FrameMessages
-from par4_sim.markers import ARROW, CUBE, CYLINDER, TRIANGLE_LIST, robot_marker_specs
 from par4_sim.render import Renderer, RenderOptions
-from par4_sim.scene import robot_solids
+from par4_sim.sim_outputs import SimOutputs
+from par4_sim.sim_parameters import apply_config, changed_config, declare_sim_parameters
 from par4_sim.simulation import Lockstep, SimConfig, SimStatus, Simulation
 
 CATCH_UP_LIMIT = 0.5
 """[s] Realtime: how far behind its schedule the sim still produces every due frame (a camera's
 frame buffer); events due longer ago are skipped. Well above the 10-150 ms host stalls of this
 project's virtual machines (benchmarks/host_stalls.py)."""
-
-_MARKER_TYPES = {CYLINDER: Marker.CYLINDER, CUBE: Marker.CUBE, ARROW: Marker.ARROW, TRIANGLE_LIST: Marker.TRIANGLE_LIST}
 
 
 class SimNode(Node):
@@ -71,18 +56,7 @@ class SimNode(Node):
         # Parameters: the model file, then the simulator's own schema.
         self.params = declare_model_parameters(self)
         declare_realtime_priority(self)
-        values = {}
-        for spec in node_params.SCHEMA:
-            desc = ParameterDescriptor(
-                description=spec.description,
-                read_only=spec.name not in node_params.RUNTIME,
-                dynamic_typing=spec.default is None,
-            )
-            try:
-                values[spec.name] = self.declare_parameter(spec.name, spec.default, desc).value
-            except Exception as exc:  # rclpy's InvalidParameterTypeException: 250 given for a double...
-                raise ParamError(spec.name, f"invalid value ({exc})") from None
-        self.cfg = node_params.sim_config_from(values)
+        self.cfg = declare_sim_parameters(self)
         beyond = node_params.hardware_problem(self.cfg, self.params)
         if beyond is not None:
             raise ValueError(beyond)
@@ -99,48 +73,16 @@ class SimNode(Node):
         self.lockstep_mode = self.cfg.mode == "lockstep"
         self.sim = Simulation(self.params, X0, self._sim_config())
         self.renderer = Renderer(self.params, self._render_options(), image=self.cfg.image)
-        cam = self.model.camera
-        self.camera_info = CameraInfo(
-            width=cam.width,
-            height=cam.height,
-            distortion_model="plumb_bob",
-            d=[float(v) for v in cam.D],
-            k=[float(v) for v in np.asarray(cam.K).ravel()],
-            r=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p=[cam.fx, 0.0, cam.cx, 0.0, 0.0, cam.fy, cam.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
-        )
-        self.camera_info.header.frame_id = names.CAMERA_FRAME
-        cam = self.params.camera  # the world's sensor makes the image
-        prefix = encode_image_prefix(names.CAMERA_FRAME, cam.height, cam.width, "mono8", cam.width)
-        self._image_cdr = bytearray(prefix + bytes(cam.width * cam.height))  # a whole CDR sensor_msgs/Image
-        self._image_bytes = bytes(self._image_cdr)  # the last one published (lockstep offers it again)
-        # The renderer writes into this view of the pixel bytes (the buffer is never resized).
-        self._pixels = np.frombuffer(self._image_cdr, dtype=np.uint8, offset=len(prefix)).reshape(cam.height, cam.width)
+        self.out = SimOutputs(self, self.params, self.model.camera, self.renderer, self.cfg.camera_rate,
+                              self.cfg.joint_state_rate, CATCH_UP_LIMIT, self.lockstep_mode, self.sim.q, self.sim.X)
         # Compile (or load from numba's cache) the rasteriser now, not when the first frame is due;
         # reset() then restarts the noise sequence, so frame 0 is the frame 0 of a fresh renderer.
-        self.renderer.render(self.sim.q, self.sim.X, 0.0, out=self._pixels)
+        self.renderer.render(self.sim.q, self.sim.X, 0.0, out=self.out.pixels)
         self.renderer.reset()
-        # camera_info, joint states, pose and /tf as CDR bytes (serialised once, patched per publish)
-        self._msgs = FrameMessages(self.camera_info, self.params.robot, self.sim.q, self.sim.X)
-        self._info_bytes = self._js_bytes = self._pose_bytes = b""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._thread_error: BaseException | None = None
         self._failed = self.create_guard_condition(self._raise_thread_error)  # wakes the executor
-        # QoS: reliable (lockstep needs every message), a history that holds the burst published
-        # after a stall of CATCH_UP_LIMIT: a reliable writer drops its oldest unacknowledged sample
-        # when its history is full, so a shorter one loses messages the schedule delivers late.
-        def reliable(rate: float) -> QoSProfile:
-            return QoSProfile(depth=max(10, math.ceil(CATCH_UP_LIMIT * rate) + 2),
-                              reliability=ReliabilityPolicy.RELIABLE)
-
-        camera_qos = reliable(self.cfg.camera_rate)
-        self.pub_js = self.create_publisher(JointState, names.JOINT_STATES, reliable(self.cfg.joint_state_rate))
-        self.pub_image = self.create_publisher(Image, names.IMAGE, camera_qos)
-        self.pub_info = self.create_publisher(CameraInfo, names.CAMERA_INFO, camera_qos)
-        self.pub_pose = self.create_publisher(PoseStamped, names.GROUND_TRUTH_POSE, camera_qos)
-        self.pub_markers = self.create_publisher(MarkerArray, names.ROBOT_MARKERS, QoSProfile(depth=2))
-        self._init_tf_and_clock()
         # mode is read-only: take only the input of this mode (every message taken costs CPU at 250 Hz)
         if self.lockstep_mode:
             self.create_subscription(ServoStatus, names.SERVO_STATUS, self._on_status, QoSProfile(depth=100))
@@ -148,21 +90,17 @@ class SimNode(Node):
             self.create_subscription(Float64MultiArray, names.SERVO_COMMANDS, self._on_command,
                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.t0_ns = self.get_clock().now().nanoseconds
-        self.frames = 0
         self.started_at = time.monotonic()  # reset when it starts publishing (main)
-        self.joint_states = 0
         self.ticks = 0
         self.frames_skipped = 0
         self._last_status = self.sim.status
         self._last_log: dict[str, float] = {}
-        self._last_js_ns = -1
-        self._markers: MarkerArray | None = None
         if self.lockstep_mode:
             self.lockstep: Lockstep | None = None
             self._wait_since = 0.0
             self.create_timer(0.02, self._lockstep_watchdog)
-        else:  # realtime: main() calls service() between callbacks, at the due times (no rcl timer:
-            # a timer whose callback overruns its period skips whole periods)
+        else:  # realtime: the publishing thread calls service() at the due times (no rcl timer: a
+            # timer whose callback overruns its period skips whole periods)
             self._js_period_ns = round(1e9 / self.cfg.joint_state_rate)
             self._cam_period_ns = round(1e9 / self.cfg.camera_rate)
             self._next_js_ns = self.t0_ns
@@ -183,38 +121,12 @@ class SimNode(Node):
         return node_params.render_options(self.cfg)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        refused = unset_or_locked(params, self._locked)
-        if refused is not None:
-            return SetParametersResult(successful=False, reason=refused)
-        changed = {}
-        for p in params:
-            if p.name in {s.name for s in node_params.SCHEMA}:
-                why = node_params.check_value(p.name, p.value)
-                if why is not None:
-                    return SetParametersResult(successful=False, reason=why)
-                changed[p.name] = p.value
-        if not changed:
-            return SetParametersResult(successful=True)
-        try:
-            new = node_params.sim_config_from({**self.cfg.__dict__, **changed})
-        except ValueError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        beyond = node_params.hardware_problem(new, self.params)
-        if beyond is not None:
-            return SetParametersResult(successful=False, reason=beyond)
-        with self._lock:
-            self.cfg = new
-            o = self.renderer.options
-            r = self._render_options()
-            o.noise_sigma, o.blur_sigma, o.gain, o.offset = r.noise_sigma, r.blur_sigma, r.gain, r.offset
-            o.distractor, o.flicker_amplitude = r.distractor, r.flicker_amplitude
-            if new.image != self.renderer.image:
-                self.renderer.set_image(new.image)
-            s = self.sim.config
-            s.velocity_limit, s.acceleration_limit = new.velocity_limit, new.acceleration_limit
-            if not self.lockstep_mode:
-                s.command_timeout = new.command_timeout
-        return SetParametersResult(successful=True)
+        new, refused = changed_config(self.cfg, params, self.params, self._locked)
+        if new is not None:
+            with self._lock:
+                self.cfg = new
+                apply_config(new, self.renderer, self.sim, self.lockstep_mode)
+        return SetParametersResult(successful=refused is None, reason=refused or "")
 
     # -- logging ------------------------------------------------------------------------------
     def _throttled(self, key: str, level: str, text: str, period: float = 1.0) -> None:
@@ -352,10 +264,10 @@ class SimNode(Node):
     # -- lockstep -----------------------------------------------------------------------------
     def _lockstep_watchdog(self) -> None:
         if self.lockstep is None:  # start once the vision and the servo are there
-            self._publish_clock(self.get_clock().now().nanoseconds)  # until frame 0: the wall clock
+            self.out.clock(self.get_clock().now().nanoseconds)  # until frame 0: the wall clock
             peers = (
-                self.pub_image.get_subscription_count() >= self.cfg.min_image_subscribers
-                and self.pub_js.get_subscription_count() > 0
+                self.out.pub_image.get_subscription_count() >= self.cfg.min_image_subscribers
+                and self.out.pub_js.get_subscription_count() > 0
                 and self.count_publishers(names.SERVO_STATUS) > 0
                 and self.count_subscribers(names.SERVO_STATUS) >= self.cfg.min_status_subscribers
             )
@@ -417,107 +329,26 @@ class SimNode(Node):
         ls = self.lockstep
         assert ls is not None
         stamp = ls.stamp_ns()
-        if stamp != self._last_js_ns:
+        if stamp != self.out.last_js_ns:
             self._publish_joint_state(stamp)
             self._publish_frame(stamp)
-        else:  # frame offered again: the very same messages (no new image or encoder noise draw)
-            self.pub_js.publish(self._js_bytes)
-            self.pub_image.publish(self._image_bytes)
-            self.pub_info.publish(self._info_bytes)
-            self.pub_pose.publish(self._pose_bytes)
+        else:  # frame offered again
+            self.out.repeat()
         self._wait_since = time.monotonic()
 
     # -- outputs ------------------------------------------------------------------------------
     def _publish_joint_state(self, stamp_ns: int) -> None:
-        self._js_bytes = self._msgs.joint_state(stamp_ns, self.sim.measured_q(), self.sim.qdot)
-        self._publish_clock(stamp_ns)  # lockstep: the clock first, so no node sees a stamp ahead of its time
-        self.pub_js.publish(self._js_bytes)
-        self.joint_states += 1
-        self._last_js_ns = stamp_ns
+        self.out.joint_state(stamp_ns, self.sim.measured_q(), self.sim.qdot)
 
     def _publish_frame(self, stamp_ns: int) -> None:
-        t = (stamp_ns - self.t0_ns) * 1e-9
-        self.renderer.render(self.sim.q, self.sim.X, t, out=self._pixels, qdot=self.sim.qdot)  # into the message
-        struct.pack_into("<iI", self._image_cdr, STAMP_OFFSET, *divmod(stamp_ns, NS_PER_S))
-        self._image_bytes = bytes(self._image_cdr)
-        self.pub_image.publish(self._image_bytes)
-        self._info_bytes = self._msgs.camera_info(stamp_ns)
-        self.pub_info.publish(self._info_bytes)
-        self._pose_bytes = self._msgs.pose(stamp_ns, self.sim.X)
-        self.pub_pose.publish(self._pose_bytes)
-        self._publish_tf(stamp_ns)
-        self.frames += 1
+        self.out.frame(stamp_ns, (stamp_ns - self.t0_ns) * 1e-9, self.sim.q, self.sim.X, self.sim.qdot)
 
     def _publish_markers(self) -> None:
         if not self.cfg.publish_markers:
             return
         with self._lock:
             q, X = self.sim.q.copy(), self.sim.X.copy()
-        solids = robot_solids(self.params, q, X, self.renderer.appearance)
-        stamp = self._state_stamp()
-        specs = robot_marker_specs(self.params, solids, self.renderer.appearance)
-        if self._markers is None:  # built once (Marker() is slow), then updated in place
-            self._markers = MarkerArray()
-            for spec in specs:
-                m = Marker(ns=spec.ns, id=spec.id, type=_MARKER_TYPES[spec.kind], action=Marker.ADD)
-                m.header.frame_id = names.BASE_FRAME
-                m.color.r, m.color.g, m.color.b, m.color.a = spec.color
-                self._markers.markers.append(m)
-        for m, spec in zip(self._markers.markers, specs, strict=True):
-            m.header.stamp = stamp
-            m.pose.position.x, m.pose.position.y, m.pose.position.z = spec.position
-            o = m.pose.orientation
-            o.x, o.y, o.z, o.w = spec.orientation
-            m.scale.x, m.scale.y, m.scale.z = spec.scale
-            if spec.points:
-                m.points = [Point(x=p[0], y=p[1], z=p[2]) for p in spec.points]
-        self.pub_markers.publish(self._markers)
-
-    # -- TF and /clock ------------------------------------------------------------------------
-    def _init_tf_and_clock(self) -> None:
-        """/tf_static (the camera pose of this node's parameters, latched), /tf (ground truth at
-        each frame) and, in lockstep, /clock (the simulated time every other node then runs on)."""
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.pub_tf_static = self.create_publisher(TFMessage, names.TF_STATIC, latched)
-        self.pub_tf = self.create_publisher(TFMessage, names.TF, QoSProfile(depth=100))
-        self.pub_clock = self.create_publisher(Clock, names.CLOCK, QoSProfile(depth=10)) if self.lockstep_mode else None
-        self._clock_msg, self._clock_ns = Clock(), -1
-        static = TFMessage(transforms=[_transform_msg(camera_transform(self.params.camera))])
-        set_stamp(static.transforms[0].header.stamp, self.get_clock().now().nanoseconds)
-        self.pub_tf_static.publish(static)
-
-    def _publish_clock(self, stamp_ns: int) -> None:
-        if self.pub_clock is None or stamp_ns <= self._clock_ns:
-            return
-        self._clock_ns = stamp_ns
-        set_stamp(self._clock_msg.clock, stamp_ns)
-        self.pub_clock.publish(self._clock_msg)
-
-    def _publish_tf(self, stamp_ns: int) -> None:
-        """The ground truth as CDR bytes (closed-form transforms, no message conversion)."""
-        self.pub_tf.publish(self._msgs.tf(stamp_ns, self.sim.q, self.sim.X))
-
-    def _state_stamp(self) -> Time:
-        """The stamp of the state the simulation is in (its last joint state), else the last /clock,
-        else now."""
-        ns = self._last_js_ns if self._last_js_ns >= 0 else self._clock_ns
-        stamp = Time()
-        set_stamp(stamp, ns if ns >= 0 else self.get_clock().now().nanoseconds)
-        return stamp
-
-
-def _fill_transform(msg: TransformStamped, t: Transform) -> None:
-    msg.header.frame_id, msg.child_frame_id = t.parent, t.child
-    v, r = msg.transform.translation, msg.transform.rotation
-    v.x, v.y, v.z = t.translation
-    r.x, r.y, r.z, r.w = t.rotation
-
-
-def _transform_msg(t: Transform) -> TransformStamped:
-    msg = TransformStamped()
-    _fill_transform(msg, t)
-    return msg
+        self.out.markers(q, X)
 
 
 def _start(node: SimNode) -> None:
@@ -529,7 +360,7 @@ def _finish(node: SimNode) -> None:
     node.stop_realtime()
     # The context may already be shut down (SIGINT): plain print, not the ROS logger.
     print(
-        f"[par4_sim] published {node.frames} frames and {node.joint_states} joint states in "
+        f"[par4_sim] published {node.out.frames} frames and {node.out.joint_states} joint states in "
         f"{time.monotonic() - node.started_at:.1f} s" + (f" ({node.ticks} publishing events)" if node.ticks else "")
         + f", {node.frames_skipped} frames skipped",
         flush=True,
