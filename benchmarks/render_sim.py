@@ -31,6 +31,9 @@
 
 Prints a Markdown table and writes benchmarks/results/render_sim.json. The machine is shared:
 the load average at the start of each part is recorded with it.
+
+One file of about 450 lines on purpose: the six parts are one function each over the same
+parameters, machine record and results file, and docs/results.md cites them by part.
 """
 
 from __future__ import annotations

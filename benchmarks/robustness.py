@@ -6,10 +6,11 @@
 Worlds: ``par4_description.world.draw_world`` around the packaged model with seeds 1..N at the
 default magnitudes of ``par4 world`` (+-5 mm on every length and point coordinate, +-0.5 deg motor
 axes and joint encoder offsets, camera +-1 deg / +-10 mm, k1 in +-0.05), and the same draws with
-k1 = 0 (the vision does not undistort yet, so a world with k1 != 0 adds a lens error the model
-cannot represent). The vision and the servo use the nominal model throughout. Goals: the seed's
-general scenario and ``--goals`` random poses of the workspace per world (leg axes >= 10 R from
-the camera centre), all from the start pose. Final pose error in the world, for each goal, of
+k1 = 0 (the nominal model has no lens, so the vision does not undistort: a world with k1 != 0
+adds a lens error the model cannot represent). The vision and the servo use the nominal model
+throughout. Goals: the seed's general scenario and ``--goals`` random poses of the workspace per
+world (leg axes >= 10 R from the camera centre), all from the start pose. Final pose error in the
+world, for each goal, of
 
 (a) joint-space control: the encoders are driven to q* = IGM_model(goal) (the model's readings,
     q_read = q* - dq_model); the world robot then stands at FGM_world(q_read + dq_world): pure maths;
@@ -25,8 +26,8 @@ the true state, no image: the reference of model.md) is given beside them. The s
 node defaults but ``max_closure_error`` (``--max-closure-error``, 0.1 m): its default 0.03 m
 refuses the edges of some drawn worlds all the way (the leg directions seen by a camera 1 deg off
 disagree with the model's joints by more than 30 mm) and the robot holds; the ideal-feature rows
-"servo defaults" count how often. Two worker processes. Which k1 a world has matters only once
-the renderer draws lens distortion; without it, k1 +-0.05 and k1 = 0 worlds give the same images.
+"servo defaults" count how often. Two worker processes. The renderer draws each world's lens
+(``camera.distortion``), so the k1 +-0.05 and k1 = 0 worlds give different images.
 
 Writes benchmarks/results/robustness.json (every run, the CPU, clock and load; rewritten after each
 run with ``"complete": false`` until the end) and prints tables.

@@ -5,6 +5,9 @@
 Prints Markdown tables and writes benchmarks/results/servo.json. Everything uses ideal features
 (the model's edges at the true pose, no images) through :mod:`par4_servo.ideal_loop`: the joints
 integrate the commands, the true pose comes from the FGM in that simulation only.
+
+One file of about 400 lines on purpose: each study is one function over the same ideal-feature
+loop and configurations, and ``main`` prints their tables in the order docs/results.md cites them.
 """
 
 from __future__ import annotations
@@ -13,7 +16,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import sys
 import time
 from collections import Counter
@@ -22,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from par4_bringup.doctor import machine_info
 from par4_description import load_params
 from par4_description.geometry import arm_frames, leg_ends
 from par4_description.interaction import (
@@ -48,33 +51,29 @@ DEFAULT = ServoConfig()
 
 
 def _timeit(f, n: int) -> dict[str, float]:
-    for _ in range(50):
-        f()
-    ts = np.empty(n)
-    for k in range(n):
-        t0 = time.perf_counter_ns()
-        f()
-        ts[k] = time.perf_counter_ns() - t0
-    return {"median_us": float(np.median(ts) / 1e3), "p90_us": float(np.percentile(ts, 90) / 1e3),
-            "min_us": float(ts.min() / 1e3)}
+    return _timeit_interleaved({"f": f}, n, rounds=1)["f"]
 
 
 def _timeit_interleaved(fs: dict, n: int, rounds: int = 10) -> dict[str, dict[str, float]]:
-    """:func:`_timeit` of several functions in ``rounds`` alternating blocks (n samples each in all),
-    so that load from other processes on the shared machine falls on all of them alike."""
+    """Wall and thread CPU time of several functions in ``rounds`` alternating blocks (n samples each
+    in all), so that load from other processes on the shared machine falls on all of them alike; the
+    thread CPU time leaves out the time the thread waited for a core."""
     for f in fs.values():
         for _ in range(50):
             f()
-    ts = {k: [] for k in fs}
+    wall: dict[str, list[int]] = {k: [] for k in fs}
+    cpu: dict[str, list[int]] = {k: [] for k in fs}
     per = max(1, n // rounds)
     for _ in range(rounds):
         for k, f in fs.items():
             for _ in range(per):
-                t0 = time.perf_counter_ns()
+                c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
                 f()
-                ts[k].append(time.perf_counter_ns() - t0)
+                wall[k].append(time.perf_counter_ns() - t0)
+                cpu[k].append(time.thread_time_ns() - c0)
     return {k: {"median_us": float(np.median(v) / 1e3), "p90_us": float(np.percentile(v, 90) / 1e3),
-                "min_us": float(np.min(v) / 1e3)} for k, v in ts.items()}
+                "min_us": float(np.min(v) / 1e3), "cpu_median_us": float(np.median(cpu[k]) / 1e3),
+                "cpu_p90_us": float(np.percentile(cpu[k], 90) / 1e3)} for k, v in wall.items()}
 
 
 def bench_step(params, n: int = 3000) -> tuple[dict, dict]:
@@ -313,8 +312,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     params = load_params()
     res: dict = {
-        "machine": {"python": platform.python_version(), "numpy": np.__version__, "cpus": os.cpu_count(),
-                    "platform": platform.platform()},
+        "machine": {**machine_info(), "numpy": np.__version__},
         "defaults": asdict(DEFAULT),
         "dt": args.dt,
     }
@@ -323,11 +321,13 @@ def main(argv: list[str] | None = None) -> int:
     step, parts = bench_step(params)
     res["step_time"], res["step_parts_us"] = step, parts
     res["step_load_average"] = {"before": list(load_before), "after": list(os.getloadavg())}
-    print(f"load average (1, 5, 15 min) before {load_before[0]:.2f}, {load_before[1]:.2f}, {load_before[2]:.2f}; "
-          f"after {res['step_load_average']['after'][0]:.2f} ({os.cpu_count()} CPUs)\n")
-    print("| step | median [us] | p90 [us] | target [us] |\n|---|---|---|---|")
+    m = res["machine"]
+    print(f"{m['cpu_model']} at {m['cpu_mhz']} MHz, {m['cores']} cores; load average (1, 5, 15 min) before "
+          f"{load_before[0]:.2f}, {load_before[1]:.2f}, {load_before[2]:.2f}; after "
+          f"{res['step_load_average']['after'][0]:.2f}\n")
+    print("| step | median [us] | p90 [us] | median thread CPU [us] | target [us] |\n|---|---|---|---|---|")
     for k, v in step.items():
-        print(f"| {k} | {v['median_us']:.1f} | {v['p90_us']:.1f} | 100 |")
+        print(f"| {k} | {v['median_us']:.1f} | {v['p90_us']:.1f} | {v['cpu_median_us']:.1f} | 100 |")
     print("\n| part (camera/current: the stages' calls, then the plain model functions) | median [us] |\n|---|---|")
     for k, v in parts.items():
         print(f"| {k} | {v:.1f} |")

@@ -7,7 +7,7 @@
     system time):
     - ROS take: a publisher process sends the CDR images at the rate; this process takes them raw
       (best effort, queue 2, the view node's subscription) with the direct spinner;
-    - CDR -> CdrImage (``decode_image``); the former conversion through the SDK's message objects
+    - CDR -> CdrImage (``decode_image``); the conversion through the SDK's message objects
       (``RawImage(data=tobytes())`` + protobuf encoding, for reference); the view's
       ``raw_image_payload`` (full size, and 1/2 per side);
     - the SDK's log call with a client subscribed, and the SDK's server threads (this process's
@@ -20,6 +20,9 @@
     got, what the recorder missed.
 
 Prints Markdown tables and writes benchmarks/results/view.json (with the CPU, clock and load).
+
+One file of about 500 lines on purpose: (a) and (b) share the publisher process, the CDR frames
+and the client, and both tables go into the one results file docs/results.md quotes.
 """
 
 from __future__ import annotations

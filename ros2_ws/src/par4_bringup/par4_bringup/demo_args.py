@@ -1,4 +1,5 @@
-"""`par4 demo`'s arguments checked before anything is started or written, and its run folder.
+"""`par4 demo`'s arguments: what a run is (:class:`DemoConfig`), checked before anything is started
+or written, the poses it names, and its run folder.
 
 A demo with a bad argument is one line and exit code 2 with no run folder left behind and no node
 started: :func:`check_demo_config` refuses what the nodes would refuse later (the sim's camera-rate
@@ -10,21 +11,113 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from par4_description.params import Par4Params
+from par4_description.params import Par4Params, load_params
 
-__all__ = ["check_demo_config", "make_run_dir"]
+__all__ = ["DemoConfig", "LOOP_RT_PRIORITY", "TEACH_MODES", "check_demo_config", "make_run_dir", "pose_deg",
+           "resolve_goal", "start_pose", "teach_mode"]
+
+LOOP_RT_PRIORITY = 10  # SCHED_FIFO priority of the loop nodes in realtime (ros2_control uses 50 for its loop)
+
+
+@dataclass
+class DemoConfig:
+    """What `par4 demo` runs (command-line options)."""
+
+    scenario: str = "general"  # a key of the parameter file's `scenarios`, or "custom" with `goal`
+    goal: tuple[float, float, float, float] | None = None  # x, y, z [m], theta [deg]
+    start: tuple[float, float, float, float] | None = None  # None: the file's start_pose
+    mode: str = "lockstep"  # lockstep | realtime
+    camera_rate: float = 250.0  # Hz
+    noise: float = 0.0  # image noise sigma [grey levels]
+    feature_space: str = "camera"
+    goal_source: str = "image"  # image: s* detected in the goal image (teach by showing); model: the model's edges
+    timeout: float = 120.0  # wall-clock limit [s]
+    settle: float = 0.5  # the servo's converged / settled / stalled must hold this long [s of status time]
+    hold_limit: float = 2.0  # holding (or fault) longer than this is a failure [s of status time]
+    stop_at_goal: bool = True  # False: run to the timeout (outcome: the servo's state at the end)
+    params_file: str = ""
+    output: str = "runs"
+    report: bool = True
+    record: bool = True
+    quiet: bool = False
+    domain_id: int | None = None
+    # Realtime with normal scheduling (rt_priority 0): the recorder (nice 10) yields the CPU to sim,
+    # vision and servo on a small machine. Not with SCHED_FIFO, which puts the loop first anyway; a
+    # niced recorder would then also yield to the monitor and lose messages at the start. Not in
+    # lockstep either, where the loop waits for itself.
+    recorder_niceness: int | None = None  # None: 10 in realtime with rt_priority 0, else 0
+    # Realtime: sim, vision and servo put their processes at SCHED_FIFO with this priority once
+    # started (0: normal scheduling), so that on 2 cores they do not wait for a core behind the
+    # recorder and the monitor.
+    rt_priority: int = LOOP_RT_PRIORITY
+    extra: dict[str, dict[str, object]] = field(default_factory=dict)  # node -> extra ROS parameters
+    view_port: int | None = None  # serve the loop to Foxglove on this port (view_node); None: no view
+    # the view's images: one in view_image_every (None: 1 in lockstep, which runs at the pace it can;
+    # realtime: 1 up to 100 Hz, ceil(rate / 100) above, as full images at 250 Hz do not fit beside
+    # the loop on 2 cores), each side / view_image_scale
+    view_image_every: int | None = None
+    view_image_scale: int = 1
+    # The world (robot and camera simulated, the sim's world_file): a parameter file, or a draw of
+    # `par4 world` with this seed written into the run folder; neither: the world is the model.
+    world_file: str = ""
+    world_seed: int | None = None
+    # Teach by showing through the nodes in the world (par4_bringup.world_teach): "pose" (the world
+    # robot at the goal pose) or "joint" (at the model's IGM of the goal). None: "pose" with a world,
+    # else the goal image rendered in-process from the model (teach_goal).
+    teach: str | None = None
+
+
+def pose_deg(p: np.ndarray) -> list[float]:
+    """(x, y, z [m], theta [rad]) -> [x, y, z, theta [deg]], as options and parameters give poses."""
+    return [float(p[0]), float(p[1]), float(p[2]), math.degrees(float(p[3]))]
+
+
+def start_pose(params: Par4Params, config: DemoConfig) -> np.ndarray:
+    """Start pose (x, y, z, theta [rad]) from --start or the file's start_pose."""
+    if config.start is None:
+        return np.asarray(params.start_pose, dtype=float)
+    return np.array([*config.start[:3], math.radians(config.start[3])])
+
+
+def resolve_goal(params: Par4Params, config: DemoConfig) -> np.ndarray:
+    """Goal pose (x, y, z, theta [rad]) from --goal or the scenario name."""
+    if config.goal is not None:
+        g = config.goal
+        return np.array([g[0], g[1], g[2], math.radians(g[3])])
+    if config.scenario not in params.scenarios:
+        known = ", ".join(sorted(params.scenarios))
+        raise ValueError(f"unknown scenario '{config.scenario}' (known: {known}; or give --goal x y z theta_deg)")
+    return np.asarray(params.scenarios[config.scenario], dtype=float)
+
+
+TEACH_MODES = ("pose", "joint")
+
+
+def teach_mode(config: DemoConfig) -> str | None:
+    """The teach mode in use (None: the in-process teach_goal); ValueError on conflicting options."""
+    if config.world_file and config.world_seed is not None:
+        raise ValueError("give --world FILE or --world-seed N, not both")
+    if config.teach is not None and config.teach not in TEACH_MODES:
+        raise ValueError(f"teach must be one of {', '.join(TEACH_MODES)}, got '{config.teach}'")
+    if config.world_file:
+        load_params(config.world_file)  # refuse a bad world file now, naming the key
+    has_world = bool(config.world_file) or config.world_seed is not None
+    return config.teach if config.teach is not None else ("pose" if has_world else None)
+
+
 
 
 def _finite(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def check_demo_config(config: Any, params: Par4Params, start: np.ndarray, goal: np.ndarray) -> None:
+def check_demo_config(config: DemoConfig, params: Par4Params, start: np.ndarray, goal: np.ndarray) -> None:
     """Raise ValueError (one line, naming the option) for a DemoConfig the run would fail on."""
     from par4_servo.checks import goal_pose_problem
     from par4_sim import node_params as sim_params
