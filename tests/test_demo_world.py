@@ -18,11 +18,12 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
 def test_lockstep_demo_in_a_perturbed_world_reaches_the_goal_taught_in_it(tmp_path):
-    """World 1 of the robustness study without lens distortion (the renderer draws none yet): the
-    model is nominal, the world differs by up to 5 mm / 0.5 deg per leg, 0.5 deg per encoder and
-    1 deg / 10 mm of camera pose. Joint-space control with that model misses the goal by 14 mm
-    (benchmarks/robustness.py); servoing to a goal taught in the world reaches it (measured here:
-    0.018 mm, 0.0001 deg). Not every drawn world meets 0.1 mm / 0.01 deg: see docs/results.md."""
+    """World 1 of the robustness study with k1 = 0 (the nominal model has no lens to undistort
+    with): the model is nominal, the world differs by up to 5 mm / 0.5 deg per leg, 0.5 deg per
+    encoder and 1 deg / 10 mm of camera pose. Joint-space control with that model misses the goal
+    by 14 mm (benchmarks/robustness.py); servoing to a goal taught in the world reaches it within
+    0.1 mm / 0.01 deg (docs/results.md: 0.0167 mm, 0.00073 deg). Not every drawn world does: see
+    docs/results.md, "Robustness to calibration errors"."""
     model = load_params()
     world = draw_world(model, 1, WorldMagnitudes(k1=0.0))
     path = write_world(tmp_path / "world1.yaml", world, world_header(default_params_path(), 1, WorldMagnitudes(k1=0.0)))

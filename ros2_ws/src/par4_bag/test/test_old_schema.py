@@ -64,7 +64,7 @@ def test_old_bytes_decode_by_the_bag_schema_with_defaults(key):
         msg.reasons = [ServoStatus.REASON_STALE_EDGES, ServoStatus.REASON_EDGES_DROPPED]
     type_name = old_layout.TYPES[key == "status"]
     old = old_layout.old_cdr(msg)
-    # the installed class cannot read the shorter layout: this is the regression
+    # the installed class cannot read the shorter layout: what decoding by the bag's schema is for
     with pytest.raises(Exception):  # noqa: B017 - rclpy raises its own RMWError
         deserialize_message(old, type(msg))
     got = deserialize(type_name, old, old_layout.old_definition(type_name))

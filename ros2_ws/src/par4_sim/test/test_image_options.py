@@ -1,4 +1,5 @@
-"""Harder images (ImageOptions): each option changes the image as it says, off is today's image, bad values refused."""
+"""Harder images (ImageOptions): each option changes the image as it says, off is the plain image, bad values
+refused."""
 
 import dataclasses
 import math
@@ -30,14 +31,14 @@ def edge_point(res, i, j, inward=0.0, s=0.5):
     return int(round(p[1])), int(round(p[0]))
 
 
-# Every option off, but with its other fields moved away from their defaults: still today's image.
+# Every option off, but with its other fields moved away from their defaults: still the plain image.
 OFF = ImageOptions(light_angle=30.0, background_texture_scale=20.0, background_gradient_angle=45.0,
                    motion_blur_samples=3, lighting_drift_period=3.0, occluder_center=(100.0, 100.0),
                    occluder_size=(80.0, 10.0), occluder_angle=20.0, occluder_grey=250.0, texture_seed=7)  # fmt: skip
 
 
 @pytest.mark.parametrize("opts", [{}, {"noise_sigma": 3.0, "blur_sigma": 0.8, "seed": 2}, {"distractor": True}])
-def test_every_option_off_is_todays_image_bit_for_bit(opts):
+def test_every_option_off_is_the_plain_image_bit_for_bit(opts):
     for image in (None, ImageOptions(), OFF):
         a, b = Renderer(PARAMS, RenderOptions(**opts), image=image), Renderer(PARAMS, RenderOptions(**opts))
         for k, X in enumerate(poses()):

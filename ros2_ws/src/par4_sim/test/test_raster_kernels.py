@@ -1,7 +1,7 @@
-"""The compiled rasteriser (``par4_sim.raster_kernels``) against the numpy rasteriser it replaced.
+"""The compiled rasteriser (``par4_sim.raster_kernels``) against an independent numpy rasteriser.
 
-The reference below is the previous ``Renderer._rasterise`` (vectorised numpy, boxes composited in
-layers, flat solids filled by OpenCV), kept here only as the test's oracle. Images must be equal
+The reference below rasterises the same primitives another way (vectorised numpy, boxes composited
+in layers, flat solids filled by OpenCV); it is the test's oracle only. Images must be equal
 pixel for pixel, with every option (noise, blur, illumination, distractor), for several cameras.
 """
 
@@ -91,7 +91,7 @@ def _shade(d0, d1, edge, amp, rim):
 
 
 def reference_rasterise(renderer: Renderer, prims, order):
-    """The previous numpy ``Renderer._rasterise`` (as of commit 75d8ae2), unchanged in substance."""
+    """``Renderer._rasterise`` in numpy: the test's oracle for the compiled kernel."""
     W, H = renderer.width, renderer.height
     rim = renderer.appearance.rim
     nverts_all = (prims["lines"][..., 2] != -1e9).sum(axis=1)  # padding sides are (1e-12, 0, -1e9)
