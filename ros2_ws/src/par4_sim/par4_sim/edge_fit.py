@@ -71,12 +71,8 @@ def fit_rendered_edges(
     (pixels where another solid's anti-aliased border touches the leg's); an edge is fitted only
     if the kept points span ``min_span`` of the trimmed segment.
     """
-    if renderer.lens is not None:
-        return _fit_through_lens(image, result, renderer, trim, band, min_samples, outlier_px, min_span)
-    bg = renderer.background
-    i_edge = renderer.leg_edge_intensity
-    img = image.astype(np.float64)
-    H, W = img.shape
+    frame = _Frame(image.astype(np.float64), renderer)
+    crossings = _pinhole_crossings if renderer.lens is None else _lens_crossings
     lines = np.full((4, 2, 3), np.nan)
     err = np.full((4, 2), np.nan)
     count = np.zeros((4, 2), dtype=int)
@@ -91,123 +87,132 @@ def fit_rendered_edges(
             length = float(np.linalg.norm(p1 - p0))
             if length <= 2.0 * trim + 5.0:
                 continue
-            t_hat = (p1 - p0) / length
-            lo = np.floor(np.minimum(p0, p1) - band - 1).astype(int)
-            hi = np.ceil(np.maximum(p0, p1) + band + 1).astype(int)
-            lo, hi = np.maximum(lo, 0), np.minimum(hi, [W - 1, H - 1])
-            uu, vv = np.meshgrid(np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1))
-            pts = np.column_stack((uu.ravel(), vv.ravel())).astype(float)
-            d_true = pts @ true[:2] + true[2]
-            s = (pts - p0) @ t_hat
-            sel = (np.abs(d_true) < band) & (s >= trim) & (s <= length - trim)
-            pts = pts[sel]
-            iu, iv = pts[:, 0].astype(int), pts[:, 1].astype(int)
-            c = (img[iv, iu] - bg[iv, iu]) / (i_edge - bg[iv, iu])
-            # Around the pixel, 1.5 to 3.5 px outside must be plain background and 2 px inside plain
-            # leg: no other solid's border runs under the anti-aliased band there.
-            n_out, t_dir = true[:2], np.array([-true[1], true[0]])
-            clean = np.ones(len(pts), dtype=bool)
-            for k_n, k_t in _NEIGHBOURS:
-                off = k_n * n_out + k_t * t_dir
-                ou = np.clip(np.rint(pts[:, 0] + off[0]), 0, W - 1).astype(int)
-                ov = np.clip(np.rint(pts[:, 1] + off[1]), 0, H - 1).astype(int)
-                if k_n > 0:
-                    clean &= np.abs(img[ov, ou] - bg[ov, ou]) < 1.5
-                else:
-                    clean &= img[ov, ou] >= i_edge - 1.0
-            ramp = clean & (c > 0.03) & (c < 0.97)
-            if np.count_nonzero(ramp) < min_samples:
+            seg = _Segment(true, p0, p1, length, (p1 - p0) / length, trim, band)
+            found = crossings(frame, seg, min_samples, outlier_px)
+            if found is None:
                 continue
-            pts, c = pts[ramp], c[ramp]
-            keep = np.ones(len(pts), dtype=bool)
-            line = _tls(pts, pts, c - 0.5)
-            for _ in range(6):  # move each pixel centre to its 0.5 crossing along the fitted normal
-                cross = pts - (0.5 - c)[:, None] * line[:2]
-                line = _tls(cross[keep], pts[keep], (c - 0.5)[keep])
-                res = np.abs(cross @ line[:2] + line[2])
-                keep = res <= max(outlier_px, 4.0 * float(np.median(res[keep])))
-            along = (cross[keep] - p0) @ t_hat
-            if keep.sum() < min_samples or np.ptp(along) < min_span * (length - 2.0 * trim):
+            line, cross = found
+            along = (cross - p0) @ seg.t_hat
+            if len(cross) < min_samples or np.ptp(along) < min_span * (length - 2.0 * trim):
                 continue
             lines[i, j] = line
-            count[i, j] = int(keep.sum())
-            ends = np.stack((p0 + trim * t_hat, p1 - trim * t_hat))
+            count[i, j] = len(cross)
+            ends = np.stack((p0 + trim * seg.t_hat, p1 - trim * seg.t_hat))
             ends -= (ends @ true[:2] + true[2])[:, None] * true[:2]  # on the model's line
             err[i, j] = float(np.max(np.abs(ends @ line[:2] + line[2])))
             angle[i, j] = float(np.degrees(np.arccos(np.clip(line[:2] @ true[:2], -1.0, 1.0))))
     return EdgeFit(lines=lines, error_px=err, samples=count, normal_angle_deg=angle)
 
 
-def _fit_through_lens(image: np.ndarray, result: RenderResult, renderer: Renderer, trim: float, band: float,
-                      min_samples: int, outlier_px: float, min_span: float) -> EdgeFit:  # fmt: skip
-    """:func:`fit_rendered_edges` for a camera with distortion (see the module docstring)."""
+@dataclass
+class _Frame:
+    """The image as float64 and what the coverage law needs of the renderer."""
+
+    img: np.ndarray
+    renderer: Renderer
+
+    def __post_init__(self) -> None:
+        self.bg = self.renderer.background
+        self.i_edge = self.renderer.leg_edge_intensity
+        self.H, self.W = self.img.shape
+
+    def coverage(self, iu: np.ndarray, iv: np.ndarray) -> np.ndarray:
+        bg = self.bg[iv, iu]
+        return (self.img[iv, iu] - bg) / (self.i_edge - bg)
+
+    def ramp(self, iu: np.ndarray, iv: np.ndarray, n: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """The band pixels (u, v) whose coverage c is on the ramp and whose neighbours, along the
+        image normal n ((2,) or (N, 2)), are plain background 1.5 to 3.5 px outside and plain leg 2 px
+        inside: no other solid's border runs under the anti-aliased band there."""
+        t = np.stack((-n[..., 1], n[..., 0]), axis=-1)
+        clean = np.ones(len(iu), dtype=bool)
+        for k_n, k_t in _NEIGHBOURS:
+            off = k_n * n + k_t * t
+            ou = np.clip(np.rint(iu + off[..., 0]), 0, self.W - 1).astype(int)
+            ov = np.clip(np.rint(iv + off[..., 1]), 0, self.H - 1).astype(int)
+            if k_n > 0:
+                clean &= np.abs(self.img[ov, ou] - self.bg[ov, ou]) < 1.5
+            else:
+                clean &= self.img[ov, ou] >= self.i_edge - 1.0
+        return clean & (c > 0.03) & (c < 0.97)
+
+
+@dataclass
+class _Segment:
+    """A visible edge: its model line ``true`` (unit normal), ends, length, direction; the trim
+    at each end and the half-width of the band [px]."""
+
+    true: np.ndarray
+    p0: np.ndarray
+    p1: np.ndarray
+    length: float
+    t_hat: np.ndarray
+    trim: float
+    band: float
+
+    def selected(self, d: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Within ``band`` of the line (signed distances d) and between the trimmed ends."""
+        s = (points - self.p0) @ self.t_hat
+        return (np.abs(d) < self.band) & (s >= self.trim) & (s <= self.length - self.trim)
+
+
+def _pinhole_crossings(f: _Frame, seg: _Segment, min_samples: int,
+                       outlier_px: float) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
+    """The fitted line and the kept 0.5-crossings of one edge of a pinhole image (None: too few)."""
+    true, p0, p1, band = seg.true, seg.p0, seg.p1, seg.band
+    lo = np.floor(np.minimum(p0, p1) - band - 1).astype(int)
+    hi = np.ceil(np.maximum(p0, p1) + band + 1).astype(int)
+    lo, hi = np.maximum(lo, 0), np.minimum(hi, [f.W - 1, f.H - 1])
+    uu, vv = np.meshgrid(np.arange(lo[0], hi[0] + 1), np.arange(lo[1], hi[1] + 1))
+    pts = np.column_stack((uu.ravel(), vv.ravel())).astype(float)
+    pts = pts[seg.selected(pts @ true[:2] + true[2], pts)]
+    iu, iv = pts[:, 0].astype(int), pts[:, 1].astype(int)
+    c = f.coverage(iu, iv)
+    ramp = f.ramp(pts[:, 0], pts[:, 1], true[:2], c)
+    if np.count_nonzero(ramp) < min_samples:
+        return None
+    pts, c = pts[ramp], c[ramp]
+    keep = np.ones(len(pts), dtype=bool)
+    line = _tls(pts, pts, c - 0.5)
+    for _ in range(6):  # move each pixel centre to its 0.5 crossing along the fitted normal
+        cross = pts - (0.5 - c)[:, None] * line[:2]
+        line = _tls(cross[keep], pts[keep], (c - 0.5)[keep])
+        res = np.abs(cross @ line[:2] + line[2])
+        keep = res <= max(outlier_px, 4.0 * float(np.median(res[keep])))
+    return line, cross[keep]
+
+
+def _lens_crossings(f: _Frame, seg: _Segment, min_samples: int,
+                    outlier_px: float) -> tuple[np.ndarray, np.ndarray] | None:  # fmt: skip
+    """:func:`_pinhole_crossings` through the lens: each crossing found along the local image normal,
+    taken back to undistorted pixels (see the module docstring)."""
     from .lens import distort_pixels
 
-    lens = renderer.lens
+    lens = f.renderer.lens
     assert lens is not None
-    bg = renderer.background
-    i_edge = renderer.leg_edge_intensity
-    img = image.astype(np.float64)
-    H, W = img.shape
-    und, jac = lens.undistorted, lens.jac.reshape(H, W, 2, 2)
-    lines = np.full((4, 2, 3), np.nan)
-    err = np.full((4, 2), np.nan)
-    count = np.zeros((4, 2), dtype=int)
-    angle = np.full((4, 2), np.nan)
-    for i in range(4):
-        for j in range(2):
-            if not result.visible[i, j]:
-                continue
-            p_n = result.edges_pixel[i, j]
-            true = p_n / np.hypot(p_n[0], p_n[1])
-            p0, p1 = result.segments[i, j]
-            length = float(np.linalg.norm(p1 - p0))
-            if length <= 2.0 * trim + 5.0:
-                continue
-            t_hat = (p1 - p0) / length
-            path = distort_pixels(renderer.params.camera, p0 + np.linspace(0.0, 1.0, 64)[:, None] * (p1 - p0))
-            lo = np.maximum(np.floor(path.min(axis=0) - band - 1).astype(int), 0)
-            hi = np.minimum(np.ceil(path.max(axis=0) + band + 1).astype(int), [W - 1, H - 1])
-            vv, uu = np.mgrid[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1]
-            iu, iv = uu.ravel(), vv.ravel()
-            P_u = und[iv, iu]  # undistorted positions of the pixel centres
-            J = jac[iv, iu]  # (N, 2, 2) d(undistorted)/d(image)
-            g = np.einsum("nki,k->ni", J, true[:2])  # J^T n: gradient of the line function in the image
-            scale = np.linalg.norm(g, axis=1)
-            n_img = g / scale[:, None]
-            d_img = (P_u @ true[:2] + true[2]) / scale
-            s = (P_u - p0) @ t_hat
-            sel = (np.abs(d_img) < band) & (s >= trim) & (s <= length - trim)
-            iu, iv, P_u, J, n_img = iu[sel], iv[sel], P_u[sel], J[sel], n_img[sel]
-            c = (img[iv, iu] - bg[iv, iu]) / (i_edge - bg[iv, iu])
-            t_img = np.stack((-n_img[:, 1], n_img[:, 0]), axis=1)
-            clean = np.ones(len(iu), dtype=bool)
-            for k_n, k_t in _NEIGHBOURS:
-                off = k_n * n_img + k_t * t_img
-                ou = np.clip(np.rint(iu + off[:, 0]), 0, W - 1).astype(int)
-                ov = np.clip(np.rint(iv + off[:, 1]), 0, H - 1).astype(int)
-                if k_n > 0:
-                    clean &= np.abs(img[ov, ou] - bg[ov, ou]) < 1.5
-                else:
-                    clean &= img[ov, ou] >= i_edge - 1.0
-            ramp = clean & (c > 0.03) & (c < 0.97)
-            if np.count_nonzero(ramp) < min_samples:
-                continue
-            c, P_u, J, n_img = c[ramp], P_u[ramp], J[ramp], n_img[ramp]
-            # the crossing is (0.5 - c) px inwards along the image normal; J takes that step back through the lens
-            cross = P_u - (0.5 - c)[:, None] * np.einsum("nij,nj->ni", J, n_img)
-            keep = np.ones(len(cross), dtype=bool)
-            for _ in range(6):
-                line = _tls(cross[keep], P_u[keep], (c - 0.5)[keep])
-                res = np.abs(cross @ line[:2] + line[2])
-                keep = res <= max(outlier_px, 4.0 * float(np.median(res[keep])))
-            along = (cross[keep] - p0) @ t_hat
-            if keep.sum() < min_samples or np.ptp(along) < min_span * (length - 2.0 * trim):
-                continue
-            lines[i, j] = line
-            count[i, j] = int(keep.sum())
-            ends = np.stack((p0 + trim * t_hat, p1 - trim * t_hat))
-            ends -= (ends @ true[:2] + true[2])[:, None] * true[:2]
-            err[i, j] = float(np.max(np.abs(ends @ line[:2] + line[2])))
-            angle[i, j] = float(np.degrees(np.arccos(np.clip(line[:2] @ true[:2], -1.0, 1.0))))
-    return EdgeFit(lines=lines, error_px=err, samples=count, normal_angle_deg=angle)
+    true, p0, p1, band = seg.true, seg.p0, seg.p1, seg.band
+    path = distort_pixels(f.renderer.params.camera, p0 + np.linspace(0.0, 1.0, 64)[:, None] * (p1 - p0))
+    lo = np.maximum(np.floor(path.min(axis=0) - band - 1).astype(int), 0)
+    hi = np.minimum(np.ceil(path.max(axis=0) + band + 1).astype(int), [f.W - 1, f.H - 1])
+    vv, uu = np.mgrid[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1]
+    iu, iv = uu.ravel(), vv.ravel()
+    P_u = lens.undistorted[iv, iu]  # undistorted positions of the pixel centres
+    J = lens.jac.reshape(f.H, f.W, 2, 2)[iv, iu]  # (N, 2, 2) d(undistorted)/d(image)
+    g = np.einsum("nki,k->ni", J, true[:2])  # J^T n: gradient of the line function in the image
+    scale = np.linalg.norm(g, axis=1)
+    n_img = g / scale[:, None]
+    sel = seg.selected((P_u @ true[:2] + true[2]) / scale, P_u)
+    iu, iv, P_u, J, n_img = iu[sel], iv[sel], P_u[sel], J[sel], n_img[sel]
+    c = f.coverage(iu, iv)
+    ramp = f.ramp(iu, iv, n_img, c)
+    if np.count_nonzero(ramp) < min_samples:
+        return None
+    c, P_u, J, n_img = c[ramp], P_u[ramp], J[ramp], n_img[ramp]
+    # the crossing is (0.5 - c) px inwards along the image normal; J takes that step back through the lens
+    cross = P_u - (0.5 - c)[:, None] * np.einsum("nij,nj->ni", J, n_img)
+    keep = np.ones(len(cross), dtype=bool)
+    for _ in range(6):
+        line = _tls(cross[keep], P_u[keep], (c - 0.5)[keep])
+        res = np.abs(cross @ line[:2] + line[2])
+        keep = res <= max(outlier_px, 4.0 * float(np.median(res[keep])))
+    return line, cross[keep]

@@ -41,20 +41,21 @@ def _mode(v: Any) -> str | None:
     return None if v in MODES else f"must be one of {', '.join(MODES)}"
 
 
-def _pose(v: Any) -> str | None:
-    if v is None or (isinstance(v, (list, tuple)) and len(v) == 0):
+def _four_or_empty(what: str) -> Callable[[Any], str | None]:
+    """A check of 4 finite numbers, or none (None or an empty list); ``what`` names them."""
+
+    def check(v: Any) -> str | None:
+        if v is None or (isinstance(v, (list, tuple)) and len(v) == 0):
+            return None
+        if not isinstance(v, (list, tuple)) or len(v) != 4 or not all(is_number(x) and math.isfinite(x) for x in v):
+            return f"must be 4 finite numbers {what}"
         return None
-    if not isinstance(v, (list, tuple)) or len(v) != 4 or not all(is_number(x) and math.isfinite(x) for x in v):
-        return "must be 4 finite numbers [x, y, z (m), theta (deg)] (or empty for the file's start_pose)"
-    return None
+
+    return check
 
 
-def _joints(v: Any) -> str | None:
-    if v is None or (isinstance(v, (list, tuple)) and len(v) == 0):
-        return None
-    if not isinstance(v, (list, tuple)) or len(v) != 4 or not all(is_number(x) and math.isfinite(x) for x in v):
-        return "must be 4 finite numbers [q1..q4 (deg)] (or empty)"
-    return None
+_pose = _four_or_empty("[x, y, z (m), theta (deg)] (or empty for the file's start_pose)")
+_joints = _four_or_empty("[q1..q4 (deg)] (or empty)")
 
 
 def _string(v: Any) -> str | None:
