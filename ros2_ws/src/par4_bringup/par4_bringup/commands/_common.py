@@ -2,7 +2,20 @@
 
 from __future__ import annotations
 
+import argparse
 from typing import Any
+
+
+def add_model_arguments(p: argparse.ArgumentParser) -> None:
+    """``--params FILE`` and ``--set KEY=VALUE`` (repeatable): the model a subcommand loads."""
+    p.add_argument("--params", metavar="FILE", default=None, help="parameter file (default: the packaged par4.yaml)")
+    p.add_argument(
+        "--set",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help="override a robot/camera parameter, dotted key and YAML value, e.g. camera.fx=900 (repeatable)",
+    )
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:

@@ -18,7 +18,7 @@ import math
 import sys
 from typing import Any
 
-from par4_bringup.commands._common import parse_overrides
+from par4_bringup.commands._common import add_model_arguments, parse_overrides
 
 
 def add_parser(subparsers: Any) -> None:
@@ -36,14 +36,7 @@ def add_parser(subparsers: Any) -> None:
         "--pose", nargs=4, type=float, metavar=("X", "Y", "Z", "THETA_DEG"), help="pose of C4: x y z [m], theta [deg]"
     )
     p.add_argument("--draw", metavar="OUT.png", default=None, help="write the image with the detected edges drawn")
-    p.add_argument("--params", metavar="FILE", default=None, help="parameter file (default: the packaged par4.yaml)")
-    p.add_argument(
-        "--set",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        help="override a robot/camera parameter, dotted key and YAML value (repeatable)",
-    )
+    add_model_arguments(p)
     p.add_argument(
         "--iterations",
         type=int,

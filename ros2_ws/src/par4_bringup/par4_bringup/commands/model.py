@@ -15,7 +15,7 @@ import math
 import sys
 from typing import Any
 
-from par4_bringup.commands._common import parse_overrides
+from par4_bringup.commands._common import add_model_arguments, parse_overrides
 
 
 def add_parser(subparsers: Any) -> None:
@@ -39,14 +39,7 @@ def add_parser(subparsers: Any) -> None:
         metavar=("Q1", "Q2", "Q3", "Q4"),
         help="joint angles [deg]; the pose is found by the FGM from the start pose",
     )
-    p.add_argument("--params", metavar="FILE", default=None, help="parameter file (default: the packaged par4.yaml)")
-    p.add_argument(
-        "--set",
-        metavar="KEY=VALUE",
-        action="append",
-        default=[],
-        help="override a parameter, dotted key and YAML value, e.g. camera.fx=900 (repeatable)",
-    )
+    add_model_arguments(p)
     p.set_defaults(func=run)
 
 
