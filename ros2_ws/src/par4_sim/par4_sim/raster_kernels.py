@@ -1,4 +1,4 @@
-"""The renderer's rasterisation as one compiled numba kernel (issue 3: a 500 Hz camera).
+"""The renderer's rasterisation as one compiled numba kernel (fast enough for a 500 Hz camera).
 
 ``rasterise`` composites convex pixel polygons, in painter's order, onto a uint8 image: for every
 image row of a solid, the columns with coverage > 0 and those with coverage 1 follow analytically
