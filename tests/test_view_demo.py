@@ -25,10 +25,10 @@ def free_port() -> int:
 def test_demo_view_serves_the_run_to_a_client(tmp_path):
     port = free_port()
     box: dict = {}
+    done = threading.Event()
 
-    def client() -> None:
-        end = time.monotonic() + 60
-        while time.monotonic() < end and "client" not in box:
+    def client() -> None:  # until the view is up, however long the nodes take to start on a loaded machine
+        while not done.is_set() and "client" not in box:
             try:
                 box["client"] = Client(port)
             except OSError:
@@ -36,8 +36,11 @@ def test_demo_view_serves_the_run_to_a_client(tmp_path):
 
     thread = threading.Thread(target=client, daemon=True)
     thread.start()
-    result = run_demo(DemoConfig(scenario="rotation", mode="lockstep", timeout=150.0, output=str(tmp_path),
-                                 quiet=True, report=False, view_port=port))
+    try:
+        result = run_demo(DemoConfig(scenario="rotation", mode="lockstep", timeout=150.0, output=str(tmp_path),
+                                     quiet=True, report=False, view_port=port))
+    finally:
+        done.set()
     thread.join(timeout=5)
     c = box.get("client")
     assert c is not None, "no connection to the view"
