@@ -19,6 +19,7 @@ The bag folder layout is rosbag2's: ``<bag>/metadata.yaml`` and ``<bag>/<bag nam
 
 from __future__ import annotations
 
+import contextlib
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -87,13 +88,17 @@ class BagWriter:
         self.compression = compression
         self.custom_data: dict[str, str] = dict(custom_data or {})
         self._writer = McapFile(self._stream, compression, compression_level, chunk_size)
-        self._writer.start(profile="ros2", library=LIBRARY)
-        if self.custom_data:  # known at the start: kept even if the recording is killed
-            self._writer.add_metadata(START_METADATA, dict(self.custom_data))
-        self._stream.flush()
+        self.closed = False
+        try:
+            self._writer.start(profile="ros2", library=LIBRARY)
+            if self.custom_data:  # known at the start: kept even if the recording is killed
+                self._writer.add_metadata(START_METADATA, dict(self.custom_data))
+            self._stream.flush()
+        except OSError as exc:  # a full disk from the start
+            self.abandon()
+            raise BagWriteError(f"cannot write {self.path}: {exc}") from None
         self._schemas: dict[str, int] = {}
         self.stats = BagStats()
-        self.closed = False
 
     def add_topic(
         self,
@@ -146,6 +151,13 @@ class BagWriter:
     def flush(self) -> None:
         """Close the chunk in progress and hand everything to the OS (survives a SIGKILL)."""
         self._writer.flush()
+
+    def abandon(self) -> None:
+        """Close the file as it is, after a write error (no summary, no ``metadata.yaml``)."""
+        if not self.closed:
+            self.closed = True
+            with contextlib.suppress(OSError):  # its flush may fail again; the file is closed all the same
+                self._stream.close()
 
     def metadata(self) -> dict[str, Any]:
         return bag_metadata(self.path.name, self.stats, self.custom_data)

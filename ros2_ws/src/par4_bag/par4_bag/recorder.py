@@ -24,7 +24,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from par4_bag.mcap_writer import BagWriter
+from par4_bag.mcap_writer import BagWriteError, BagWriter
 from par4_bag.msgdefs import MessageDefinition
 from par4_runtime.sequence import SequenceGaps
 
@@ -102,6 +102,11 @@ class Recorder:
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self.max_flush_delay = 0.0  # [s] longest reception -> disk of a message (writer thread)
         self.flushes = 0
+        # what a failed write leaves: the messages of the chunks handed to the OS before it
+        self.on_disk = 0  # messages
+        self.on_disk_end_ns: int | None = None  # newest log time among them
+        self._written = 0
+        self._written_end_ns: int | None = None
         self._pushed_bytes = 0  # written by the callbacks' thread only
         self._written_bytes = 0  # written by the writer thread only
         self._thread = threading.Thread(target=self._run, name="par4_bag_writer", daemon=True)
@@ -175,11 +180,15 @@ class Recorder:
                         sink.counts.written += 1
                         sink.counts.bytes += len(data)
                         self._written_bytes += len(data)
+                        self._written += 1
+                        if self._written_end_ns is None or log_time > self._written_end_ns:
+                            self._written_end_ns = log_time
                         if first_ns is None or log_time < first_ns:
                             first_ns = log_time
                 if (first_ns is not None and time.time_ns() - first_ns >= due_ns
                         and time.monotonic() - last_flush >= gap):
                     writer.flush()
+                    self.on_disk, self.on_disk_end_ns = self._written, self._written_end_ns
                     self.max_flush_delay = max(self.max_flush_delay, (time.time_ns() - first_ns) * 1e-9)
                     self.flushes += 1
                     first_ns, last_flush = None, time.monotonic()
@@ -199,10 +208,19 @@ class Recorder:
             self.writer.write(name, out, log_time, pub_time)
 
     def stop(self, custom_data: Mapping[str, str] | None = None) -> dict[str, Any]:
-        """Write what is queued, finish the file and ``metadata.yaml``; return the bag metadata."""
+        """Write what is queued, finish the file and ``metadata.yaml``; return the bag metadata.
+
+        After a write error the file is closed as it is (its complete chunks readable, `par4 bag
+        recover` rebuilds it) and :class:`BagWriteError` raised: a summary written after a chunk
+        that was cut short would index bytes that are not there."""
         if self._thread.is_alive():
             self._queue.put(_STOP)
             self._thread.join()
+        if self.error is not None:
+            self.writer.abandon()
+            received = sum(c.counts.received for c in self.sinks.values())
+            raise BagWriteError(f"write error ({self.error}): {self.on_disk} messages on disk, the "
+                                f"{received - self.on_disk} received after them not recorded")
         extra = dict(custom_data or {})
         extra["par4_recorder_counts"] = json.dumps(self.counts(), separators=(",", ":"), sort_keys=True)
         return self.writer.close(extra)

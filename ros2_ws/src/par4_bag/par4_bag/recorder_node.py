@@ -13,6 +13,7 @@ from the chunks already on disk.
 
 from __future__ import annotations
 
+import errno
 import re
 import sys
 import time
@@ -122,7 +123,7 @@ class RecorderNode(Node):
             writer,
             flush_period=self.cfg["flush_period"],
             max_queue_bytes=int(self.cfg["max_queue_mb"] * 1024 * 1024),
-            on_error=lambda exc: self.get_logger().error(f"writing the bag failed, recording stops: {exc}"),
+            on_error=self._write_failed,
         )
         self._subs: dict[str, Any] = {}
         self._types: dict[str, str] = {}  # preset topics whose publishers were not seen yet
@@ -140,6 +141,17 @@ class RecorderNode(Node):
         self._use_sim_time()
         self._annotate()
         self.discover()
+
+    def _write_failed(self, exc: BaseException) -> None:
+        """The writer thread's error (a full disk...): one line saying what is kept and what to do."""
+        r = self.recorder
+        full = isinstance(exc, OSError) and exc.errno == errno.ENOSPC
+        until = "" if r.on_disk_end_ns is None else " up to " + _utc(r.on_disk_end_ns)
+        where = " -o <a folder on another disk>" if full else ""
+        self.get_logger().error(
+            f"writing the bag failed, recording stops: {exc}{' (the disk is full)' if full else ''}; "
+            f"{r.on_disk} messages{until} are on disk in {r.writer.path}, later ones are not recorded; "
+            f"`par4 bag recover {self.bag_dir}{where}` rebuilds the bag")
 
     def _annotate(self) -> None:
         """Bags get vision/edge_annotations (foxglove_msgs/ImageAnnotations) from leg_edges, for Foxglove."""
@@ -256,6 +268,10 @@ class RecorderNode(Node):
         return info
 
 
+def _utc(t_ns: int) -> str:
+    return datetime.fromtimestamp(t_ns * 1e-9, UTC).strftime("%H:%M:%S.%f")[:-3] + " UTC"
+
+
 def drain(spinner: DirectSpinner, node: RecorderNode, limit: float = 3.0, quiet: float = 0.1) -> None:
     """Take what the middleware already holds for us (a recorder behind its publishers) before
     closing: spin until nothing arrived for ``quiet`` seconds, at most ``limit`` seconds."""
@@ -291,7 +307,8 @@ def _finish(node: RecorderNode) -> int:
     try:
         node.finish()
     except Exception as exc:  # the file could not be finished: say so, exit 1
-        print(f"recorder_node: error: could not finish the bag: {exc}", file=sys.stderr)
+        print(f"recorder_node: error: the bag {node.bag_dir} is not finished: {exc}\n"
+              + node.recorder.table(time.monotonic() - node._t0), file=sys.stderr)
         return 1
     return 0
 

@@ -72,10 +72,13 @@ def recover(path: str | Path, output: str | Path | None = None, compression: str
         shutil.rmtree(out_dir)
     problems: list[str] = []
     custom: dict[str, str] = {}
-    writer = BagWriter(out_dir, compression=compression)
+    writer: BagWriter | None = None
     try:
+        writer = BagWriter(out_dir, compression=compression)
         n, channels = _copy(mcap_path, writer, problems, custom, legacy)
     except BaseException:
+        if writer is not None:
+            writer.abandon()
         shutil.rmtree(out_dir, ignore_errors=True)  # a failed recovery leaves nothing half-written
         raise
     if output is not None:

@@ -2,7 +2,9 @@
 
 import json
 
-from par4_bag.mcap_writer import BagWriter
+import pytest
+
+from par4_bag.mcap_writer import BagWriteError, BagWriter
 from par4_bag.msgdefs import definition
 from par4_bag.reader import open_bag
 from par4_bag.recorder import Recorder
@@ -106,6 +108,10 @@ def test_a_write_failure_stops_writing_says_so_and_counts_the_rest(tmp_path):
     sink(b"\x00\x01\x00\x00\x02\x00\x00\x00b\x00", info(2, now + 1))
     assert len(errors) == 1 and "No space left" in str(errors[0])
     assert rec.counts()["/chatter"]["overflow"] == 1 and rec.drops() == 1
+    # no summary after a failed write (it would index a chunk cut short): a clear error, counts in it
+    with pytest.raises(BagWriteError, match=r"0 messages on disk, the 2 received after them not recorded"):
+        rec.stop()
+    assert writer.closed
 
 
 def test_holes_on_topics_every_node_publishes_are_not_losses():

@@ -44,3 +44,26 @@ def test_drops_failures_and_unfinished_bags_are_reported(tmp_path, capsys):
     assert any("par4 bag recover" in p for p in bag_problems(killed))
     (tmp_path / "d").mkdir()
     assert bag_problems(_run(tmp_path / "d", "", metadata=False, record=False)) == []
+
+
+def test_a_full_disk_is_said_once_with_the_recover_command(tmp_path, monkeypatch, capsys):
+    import shutil
+    from collections import namedtuple
+
+    line = ("[ERROR] [2.0] [recorder]: writing the bag failed, recording stops: [Errno 28] No space left on device "
+            "(the disk is full); 752 messages up to 04:02:05.441 UTC are on disk in runs/x/bag/bag_0.mcap, later ones "
+            "are not recorded; `par4 bag recover runs/x/bag -o <a folder on another disk>` rebuilds the bag\n"
+            "recorder_node: error: the bag runs/x/bag is not finished: write error ([Errno 28] No space left on "
+            "device): 752 messages on disk, the 21 received after them not recorded\n")
+    (tmp_path / "a").mkdir()
+    run = _run(tmp_path / "a", line, code=1, metadata=False)
+    assert _with_bag_check(str(run), 0) == BAG_INCOMPLETE_EXIT
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and "752 messages up to" in err[0] and "-o <a folder on another disk>" in err[0]
+    # the log itself lost to the full disk: the free space says it
+    Usage = namedtuple("Usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda _p: Usage(1 << 20, 1 << 20, 0))
+    (tmp_path / "b").mkdir()
+    problems = bag_problems(_run(tmp_path / "b", "", code=1, metadata=False))
+    assert problems == [f"the bag was not finished (no metadata.yaml; its disk is full, 0 kB free): `par4 bag "
+                        f"recover {tmp_path / 'b' / 'bag'} -o <a folder on another disk>`"]
