@@ -34,6 +34,7 @@ import json
 import math
 import os
 import platform
+import re
 import signal
 import subprocess
 import sys
@@ -49,6 +50,7 @@ from par4_runtime.stamps import stamp_ns
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "faults.json"
+LAW_STATES = (1, 2, 5, 6)  # ServoStatus SERVOING, CONVERGED, SETTLED, STALLED: the control law commands
 WATCHDOG = 0.05
 GOAL = [0.1, -0.1, -0.85, 20.0]
 
@@ -213,8 +215,17 @@ def _stamp(s: Any) -> float:
     return stamp_ns(s.header.stamp) * 1e-9
 
 
+def _states(status: list[tuple[float, Any]]) -> dict[str, int]:
+    """How many statuses of each state and reason (what the servo said while waiting)."""
+    out: dict[str, int] = {}
+    for _, st in status:
+        key = f"{st.state}: {st.reason[:70]}"
+        out[key] = out.get(key, 0) + 1
+    return out
+
+
 def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int = 0,
-              camera_rate: float = 100.0) -> dict[str, Any]:
+              camera_rate: float = 100.0, restart: bool = True, move_timeout: float = 90.0) -> dict[str, Any]:
     """One short realtime run with one fault; see the module docstring for what is measured."""
     from par4_bag.reader import open_bag
     from par4_bringup.node_config import load_node_parameters
@@ -259,13 +270,19 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
             mcap = bag / "bag_0.mcap"
             ready = wait_for(lambda: mcap.exists() and mcap.stat().st_size > 200_000, timeout=90.0)
         else:
-            ready = wait_for(listener.moving, timeout=90.0)
+            ready = wait_for(listener.moving, timeout=move_timeout)
         if not ready:
             row["error"] = "the robot never moved" if target != "recorder" else "no data recorded"
+            with listener.lock:
+                row["states"] = _states(list(listener.status))
+                row["edges_received"] = len(listener.edges)
             row["log_tails"] = {p.name: p.log_text().splitlines()[-4:] for p in group.nodes}
             return row
-        time.sleep(1.0)
+        # a restarted servo or vision must find the goal still far: the fault comes soon after the start
+        time.sleep(0.3 if restart and fault == "kill" and target in ("servo", "vision") else 1.0)
         victim = next(p for p in group.nodes if p.name == target)
+        with listener.lock:
+            row["e_at_fault"] = round(listener.status[-1][1].error_norm, 4) if listener.status else None
         t_fault = time.time()
         if fault == "kill":
             victim.send(signal.SIGKILL)
@@ -274,14 +291,30 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
             time.sleep(0.3)
             victim.send(signal.SIGCONT)
         time.sleep(1.5)
-        if fault == "kill" and target != "recorder":  # restart it: the loop must resume
+        if fault == "kill" and target != "recorder" and restart:  # restart it: the loop must resume
             victim.proc.wait(timeout=5.0)
             t_restart = time.time()
             group.add(node(target))
-            row["resumed"] = wait_for(lambda: any(t > t_restart and np.abs(c).max() > 1e-3
-                                                  for t, c in list(listener.commands)), timeout=60.0)
+            # resumed: the law commands again (SERVOING or one of its outcomes), and the robot moves
+            row["resumed"] = wait_for(lambda: any(t > t_restart and s.state in LAW_STATES
+                                                  for t, s in list(listener.status)), timeout=60.0)
+            moved = wait_for(lambda: any(t > t_restart and np.abs(c).max() > 1e-3
+                                         for t, c in list(listener.commands)), timeout=5.0 if row["resumed"] else 0.0)
+            with listener.lock:
+                after = [(t, s) for t, s in listener.status if t > t_restart]
+                first_move = next((t for t, c in listener.commands if t > t_restart and np.abs(c).max() > 1e-3), None)
+            first_law = next(((t, s) for t, s in after if s.state in LAW_STATES), None)
+            row["resume_s"] = None if first_law is None else round(first_law[0] - t_restart, 2)
+            row["e_at_resume"] = None if first_law is None else round(first_law[1].error_norm, 4)
+            row["moved_after_restart"] = moved
+            new_node = group.nodes[-1]
+            stamps = [float(m.group(1)) for m in re.finditer(r"^\[\w+\] \[(\d+\.\d+)\]", new_node.log_text(), re.M)]
+            stamps = [x for x in stamps if x > t_restart]  # its log file is the killed node's, appended
+            row["restarted_first_log_s"] = round(stamps[0] - t_restart, 2) if stamps else None
+            row["move_s"] = None if first_move is None else round(first_move - t_restart, 2)
+            row["states_after_restart"] = _states(after)  # what the servo said, to tell why it waits
             if not row["resumed"]:
-                row["log_tails"] = {p.name: p.log_text().splitlines()[-4:] for p in group.nodes if p.proc}
+                row["log_tails"] = {p.name: p.log_text().splitlines()[-6:] for p in group.nodes if p.proc}
         time.sleep(0.5)
         with listener.lock:
             status, commands = list(listener.status), list(listener.commands)
@@ -295,6 +328,8 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
             row["watchdog_ms"] = None if first_zero is None else round((first_zero - last_edges) * 1e3, 1)
             still = next((t for t, v in joints if t > last_edges and v.size and not v.any()), None)
             row["robot_stopped_ms"] = None if still is None else round((still - last_edges) * 1e3, 1)
+            late = [t for t, c in commands if t > last_edges and c.any()]  # non-zero after the last edges
+            row["last_nonzero_after_edges_ms"] = round((max(late) - last_edges) * 1e3, 1) if late else None
         if target in ("servo", "vision") and fault in ("kill", "stop"):
             zero_v = [t for t, v in joints if t > t_fault and v.size and not v.any()]
             row["robot_held"] = bool(zero_v)
@@ -366,6 +401,98 @@ def recorder_kill_tries(n: int, tmp: Path, flush_period: float = 0.2, rt: int = 
     return losses
 
 
+def watchdog_tries(n: int, rt: int, camera_rate: float) -> dict[str, Any]:
+    """``n`` vision SIGKILLs without and ``n`` with two busy loops (no restart): last edges sent ->
+    first zero command, -> robot stopped, per try; what the servo said when the robot never moved."""
+    out: dict[str, Any] = {"camera_rate_hz": camera_rate, "rt_priority": rt}
+    for load in (False, True):
+        rows = []
+        with tempfile.TemporaryDirectory() as tmp:
+            for k in range(n):
+                row = run_fault(f"watchdog-{'load' if load else 'quiet'}-{k}", "kill", "vision", load, Path(tmp), rt,
+                                camera_rate, restart=False, move_timeout=60.0)
+                row["load_avg_after"] = list(os.getloadavg())
+                print(json.dumps(row), flush=True)
+                rows.append(row)
+        ok = [r for r in rows if r.get("watchdog_ms") is not None]
+        out["load" if load else "quiet"] = {
+            "tries": n, "moved": len(ok), "watchdog_ms": [r["watchdog_ms"] for r in ok],
+            "robot_stopped_ms": [r.get("robot_stopped_ms") for r in ok],
+            "within_50ms": sum(r["watchdog_ms"] <= 50.0 for r in ok), "stale_commands": sum(
+                r.get("stale_commands", 0) for r in rows), "rows": rows}
+    return out
+
+
+def full_disk_runs(tmp: Path) -> list[dict[str, Any]]:
+    """A real ENOSPC (a tmpfs of a few hundred kB, :mod:`par4_bag.small_disk`) under (a) the recorder
+    node recording the synthetic run, (b) ``par4 demo --mode realtime`` whose run folder is on it.
+
+    (a): the recorder's exit code and its line, the messages it says are on disk against those
+    ``par4 bag recover -o <elsewhere>`` gets back (and holes in their sequence numbers), the in-place
+    recover's exit code (no room: one line, exit 2); (b): the demo's exit code, its BAG INCOMPLETE
+    lines, any traceback."""
+
+    from par4_bag.reader import open_bag
+    from par4_bag.small_disk import SmallDiskError, small_disk
+    from par4_runtime.processes import NodeProcess, find_executable, ros_args, wait_for
+    from par4_runtime.ros_env import free_domain_id, ros_env
+
+    rows: list[dict[str, Any]] = []
+    env = ros_env(domain_id=free_domain_id())
+    row: dict[str, Any] = {"run": "full-disk-recorder", "disk_kb": 400}
+    try:
+        with small_disk(tmp / "disk_a", 400) as disk:
+            bag = disk / "bag"
+            params = {"output_dir": str(bag), "include_regex": "^/(camera/image_raw|servo/status|joint_states)$",
+                      "stats_period": 0.0}
+            rec = NodeProcess("recorder", [find_executable("recorder_node"), *ros_args(params)], env, tmp).start()
+            pub = NodeProcess("publisher", [sys.executable, "-m", "par4_bag.synthetic", "--frames", "3000", "--rate",
+                                            "250", "--wait-for", "image,status"], env, tmp).start()
+            try:
+                row["recorder_stopped_itself"] = wait_for(lambda: not rec.alive(), 90)
+            finally:
+                pub.stop()
+            row["recorder_exit"] = rec.stop()
+            log = rec.log_text()
+            line = next((x for x in log.splitlines() if "writing the bag failed" in x), "")
+            row["recorder_line"] = line.split("]: ", 1)[-1]
+            m = re.search(r"; (\d+) messages", line)
+            row["said_on_disk"] = int(m.group(1)) if m else None
+            row["traceback"] = "Traceback" in log
+            p = subprocess.run([sys.executable, "-m", "par4_bringup.cli", "bag", "recover", str(bag)],
+                               capture_output=True, text=True, timeout=120)
+            row["recover_in_place_exit"] = p.returncode
+            row["recover_in_place_line"] = p.stderr.strip().splitlines()[-1] if p.stderr.strip() else ""
+            row["left_on_disk"] = sorted(x.name for x in bag.iterdir())
+            out = tmp / "recovered_a"
+            p = subprocess.run([sys.executable, "-m", "par4_bringup.cli", "bag", "recover", str(bag), "-o", str(out)],
+                               capture_output=True, text=True, timeout=120)
+            row["recover_elsewhere_exit"] = p.returncode
+            if p.returncode == 0:
+                seqs: dict[str, list[int]] = {}
+                for msg in open_bag(out).messages():
+                    seqs.setdefault(msg.topic, []).append(msg.sequence)
+                row["recovered"] = sum(len(v) for v in seqs.values())
+                row["holes"] = sum(max(v) - min(v) + 1 - len(v) for v in seqs.values())
+        rows.append(row)
+        row = {"run": "full-disk-demo", "disk_kb": 1024}
+        with small_disk(tmp / "disk_b", 1024) as disk:
+            t0 = time.monotonic()
+            p = subprocess.run([sys.executable, "-m", "par4_bringup.cli", "demo", "--mode", "realtime", "--output",
+                                str(disk), "--timeout", "60", "--no-report"],
+                               capture_output=True, text=True, timeout=300, env=env)
+            row["seconds"] = round(time.monotonic() - t0, 1)
+            row["demo_exit"] = p.returncode
+            row["bag_incomplete_lines"] = [x for x in p.stderr.splitlines() if "BAG INCOMPLETE" in x]
+            row["outcome_line"] = next((x for x in (p.stdout + p.stderr).splitlines() if "outcome" in x), "")
+            row["traceback"] = "Traceback" in p.stdout + p.stderr
+        rows.append(row)
+    except SmallDiskError as exc:
+        row["error"] = str(exc)
+        rows.append(row)
+    return rows
+
+
 RUNS = [  # name, fault, target, load
     ("vision-kill", "kill", "vision", False),
     ("vision-kill-load", "kill", "vision", True),
@@ -383,8 +510,10 @@ def _machine() -> dict[str, Any]:
     with contextlib.suppress(StopIteration, OSError):
         model = next(line.split(":", 1)[1].strip() for line in subprocess.run(
             ["lscpu"], capture_output=True, text=True).stdout.splitlines() if line.startswith("Model name"))
+    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
+                            text=True).stdout.strip()
     return {"cpu": model or platform.processor(), "cpus": os.cpu_count(), "load_avg": list(os.getloadavg()),
-            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "commit": commit}
 
 
 def main() -> None:
@@ -394,28 +523,56 @@ def main() -> None:
     ap.add_argument("--only", default="", help="run only the part-2 runs whose name contains this")
     ap.add_argument("--camera-rate", type=float, default=100.0, help="camera rate of the part-2 runs [Hz]")
     ap.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of sim, vision, servo (0: normal)")
+    ap.add_argument("--restarts", type=int, default=1, help="servo and vision SIGKILL + restart runs, each this often")
+    ap.add_argument("--watchdog-tries", type=int, default=0,
+                    help="vision SIGKILL (no restart) this many times without and with two busy loops: the watchdog")
+    ap.add_argument("--watchdog-rate", type=float, default=250.0, help="camera rate of those tries [Hz]")
     ap.add_argument("--recorder-kills", type=int, default=10, help="recorder SIGKILL tries under load (0: none)")
     ap.add_argument("--recorder-rt", type=int, default=0, help="the recorder's SCHED_FIFO priority in those tries")
+    ap.add_argument("--no-full-disk", action="store_true", help="skip the full-disk runs")
+    ap.add_argument("-o", "--output", default="", help="results file (default benchmarks/results/faults*.json)")
     args = ap.parse_args()
-    result: dict[str, Any] = {"machine_before": _machine()}
+    out = Path(args.output) if args.output else RESULTS
+    if not args.output and args.rt_priority:
+        out = RESULTS.with_name(f"faults_rt{args.rt_priority}.json")
+    result: dict[str, Any] = {"machine_before": _machine(), "argv": sys.argv[1:]}
+
+    def save() -> None:  # after each part: a run cut short keeps what it measured
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=2))
+
     t0 = time.monotonic()
     result["fuzz"] = fuzz_cores(args.fuzz)
     result["fuzz_seconds"] = round(time.monotonic() - t0, 1)
+    save()
     print("| input | tried | commands issued | exceptions |\n|---|---:|---:|---:|")
     for r in result["fuzz"]:
         issued = "-" if r["commands"] is None else r["commands"]
         print(f"| {r['input']} | {r['tried']} | {issued} | {r['exceptions']} |")
-    runs = []
+    runs: list[dict[str, Any]] = []
+    result["runs"] = runs
     if not args.skip_runs:
         with tempfile.TemporaryDirectory() as tmp:
             for name, fault, target, load in RUNS:
                 if args.only and args.only not in name:
                     continue
-                row = run_fault(name, fault, target, load, Path(tmp), args.rt_priority, args.camera_rate)
-                row["load_avg_after"] = list(os.getloadavg())
-                print(json.dumps(row), flush=True)
-                runs.append(row)
-    result["runs"] = runs
+                repeat = args.restarts if (fault, load) == ("kill", False) and target in ("servo", "vision") else 1
+                for k in range(repeat):
+                    row = run_fault(f"{name}-{k}" if repeat > 1 else name, fault, target, load, Path(tmp),
+                                    args.rt_priority, args.camera_rate)
+                    row["load_avg_after"] = list(os.getloadavg())
+                    print(json.dumps(row), flush=True)
+                    runs.append(row)
+                    save()
+    if args.watchdog_tries and not args.skip_runs:
+        result["watchdog"] = watchdog_tries(args.watchdog_tries, args.rt_priority, args.watchdog_rate)
+        save()
+    if not args.skip_runs and not args.no_full_disk and (not args.only or args.only in "full-disk"):
+        with tempfile.TemporaryDirectory() as tmp:
+            result["full_disk"] = full_disk_runs(Path(tmp))
+        for r in result["full_disk"]:
+            print(json.dumps(r), flush=True)
+        save()
     if args.recorder_kills and not args.skip_runs:
         with tempfile.TemporaryDirectory() as tmp:
             losses = recorder_kill_tries(args.recorder_kills, Path(tmp), rt=args.recorder_rt)
@@ -427,20 +584,14 @@ def main() -> None:
         print(f"recorder SIGKILL under load: within 0.2 s in {result['recorder_kills']['within_flush_period']} of "
               f"{len(losses)}, losses {result['recorder_kills']['losses_ms']} ms")
     result["machine_after"] = _machine()
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    out = RESULTS if not args.rt_priority else RESULTS.with_name(f"faults_rt{args.rt_priority}.json")
-    if args.recorder_rt:
-        out = out.with_name(out.stem + f"_recorder_rt{args.recorder_rt}.json")
-    if args.only:
-        out = out.with_name(out.stem + f"_{args.only}.json") if args.only != "none" else out
-    out.write_text(json.dumps(result, indent=2))
+    save()
     if runs:
         keys = ["run", "survived", "stale_commands", "watchdog_ms", "robot_stopped_ms", "robot_held", "resumed",
-                "data_lost_ms", "error"]
+                "resume_s", "data_lost_ms", "error"]
         print("\n| " + " | ".join(keys) + " |\n|" + "---|" * len(keys))
         for r in runs:
             print("| " + " | ".join(str(r.get(k, "")) for k in keys) + " |")
-    print(f"\nwritten {out.relative_to(ROOT)}")
+    print(f"\nwritten {out}")
 
 
 if __name__ == "__main__":
