@@ -225,7 +225,8 @@ def _states(status: list[tuple[float, Any]]) -> dict[str, int]:
 
 
 def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int = 0,
-              camera_rate: float = 100.0, restart: bool = True, move_timeout: float = 90.0) -> dict[str, Any]:
+              camera_rate: float = 100.0, restart: bool = True, move_timeout: float = 90.0,
+              servo_rt: int = 0) -> dict[str, Any]:
     """One short realtime run with one fault; see the module docstring for what is measured."""
     from par4_bag.reader import open_bag
     from par4_bringup.node_config import load_node_parameters
@@ -250,6 +251,7 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
     if rt:  # as `par4 demo --mode realtime` does: the loop nodes at SCHED_FIFO, the recorder not
         for n in ("sim", "vision", "servo"):
             params[n]["realtime_priority"] = rt
+        params["servo"]["realtime_priority"] = servo_rt or rt
 
     def node(n: str) -> NodeProcess:
         return NodeProcess(n, [find_executable(exe[n]), *ros_args(params[n])], env, logs)
@@ -293,6 +295,9 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
         time.sleep(1.5)
         if fault == "kill" and target != "recorder" and restart:  # restart it: the loop must resume
             victim.proc.wait(timeout=5.0)
+            # a SIGKILLed participant leaves its shared-memory port files: without this a restarted
+            # node can fail to open its port and stay unheard (seen once in 5); only dead ones go
+            subprocess.run([find_executable("fastdds"), "shm", "clean"], capture_output=True, timeout=60)
             t_restart = time.time()
             group.add(node(target))
             # resumed: the law commands again (SERVOING or one of its outcomes), and the robot moves
@@ -401,16 +406,17 @@ def recorder_kill_tries(n: int, tmp: Path, flush_period: float = 0.2, rt: int = 
     return losses
 
 
-def watchdog_tries(n: int, rt: int, camera_rate: float) -> dict[str, Any]:
+def watchdog_tries(n: int, rt: int, camera_rate: float, servo_rt: int = 0, loads: tuple[bool, ...] = (False, True)
+                   ) -> dict[str, Any]:
     """``n`` vision SIGKILLs without and ``n`` with two busy loops (no restart): last edges sent ->
     first zero command, -> robot stopped, per try; what the servo said when the robot never moved."""
-    out: dict[str, Any] = {"camera_rate_hz": camera_rate, "rt_priority": rt}
-    for load in (False, True):
+    out: dict[str, Any] = {"camera_rate_hz": camera_rate, "rt_priority": rt, "servo_rt_priority": servo_rt or rt}
+    for load in loads:
         rows = []
         with tempfile.TemporaryDirectory() as tmp:
             for k in range(n):
                 row = run_fault(f"watchdog-{'load' if load else 'quiet'}-{k}", "kill", "vision", load, Path(tmp), rt,
-                                camera_rate, restart=False, move_timeout=60.0)
+                                camera_rate, restart=False, move_timeout=60.0, servo_rt=servo_rt)
                 row["load_avg_after"] = list(os.getloadavg())
                 print(json.dumps(row), flush=True)
                 rows.append(row)
@@ -527,6 +533,8 @@ def main() -> None:
     ap.add_argument("--watchdog-tries", type=int, default=0,
                     help="vision SIGKILL (no restart) this many times without and with two busy loops: the watchdog")
     ap.add_argument("--watchdog-rate", type=float, default=250.0, help="camera rate of those tries [Hz]")
+    ap.add_argument("--watchdog-loads", default="quiet,load", help="which of those sets: quiet, load or both")
+    ap.add_argument("--servo-rt", type=int, default=0, help="the servo's SCHED_FIFO priority (0: --rt-priority)")
     ap.add_argument("--recorder-kills", type=int, default=10, help="recorder SIGKILL tries under load (0: none)")
     ap.add_argument("--recorder-rt", type=int, default=0, help="the recorder's SCHED_FIFO priority in those tries")
     ap.add_argument("--no-full-disk", action="store_true", help="skip the full-disk runs")
@@ -565,7 +573,9 @@ def main() -> None:
                     runs.append(row)
                     save()
     if args.watchdog_tries and not args.skip_runs:
-        result["watchdog"] = watchdog_tries(args.watchdog_tries, args.rt_priority, args.watchdog_rate)
+        loads = tuple(x == "load" for x in args.watchdog_loads.split(","))
+        result["watchdog"] = watchdog_tries(args.watchdog_tries, args.rt_priority, args.watchdog_rate,
+                                            args.servo_rt, loads)
         save()
     if not args.skip_runs and not args.no_full_disk and (not args.only or args.only in "full-disk"):
         with tempfile.TemporaryDirectory() as tmp:
