@@ -22,8 +22,13 @@ and the recorder on their own domain; once the robot moves, one fault; then:
 - resumed: non-zero commands again after a restart;
 - data lost: recorder SIGKILLed, then ``par4 bag recover``: kill time - last recovered message.
 "load" runs add two busy-looping processes (one per core) from before the nodes start to the end.
+``--restarts N``: the servo and vision kills N times each; resumed = a status of the law again
+(SERVOING or its outcomes) from the restarted node, with the time to it and to its first log line.
+``--watchdog-tries N``: N vision kills (no restart) at ``--watchdog-rate`` without and with the busy
+loops. Full disk: :func:`full_disk_runs`. Recorder kills under load: :func:`recorder_kill_tries`.
 
-Prints Markdown tables and writes benchmarks/results/faults.json with the CPU model and load.
+Prints Markdown tables and writes benchmarks/results/faults*.json (``-o``) with the CPU model, the
+load and the commit, after each part.
 """
 
 from __future__ import annotations
