@@ -55,6 +55,7 @@ from par4_runtime.stamps import stamp_ns
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "faults.json"
+LISTENER_RT = 0  # SCHED_FIFO priority of this measuring process in part 2 (0: the loop's); --listener-rt
 LAW_STATES = (1, 2, 5, 6)  # ServoStatus SERVOING, CONVERGED, SETTLED, STALLED: the control law commands
 WATCHDOG = 0.05
 GOAL = [0.1, -0.1, -0.85, 20.0]
@@ -265,7 +266,7 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
     if rt:  # the measuring process at the loop's priority too, or its own delays would be measured;
         # reset on fork: the processes it starts get normal scheduling (the nodes set their own)
         with contextlib.suppress(PermissionError, AttributeError, OSError):
-            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(rt))
+            os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(LISTENER_RT or rt))
     listener = Listener()
     group = ProcessGroup()
     row: dict[str, Any] = {"run": name, "fault": fault, "target": target, "load": load, "rt_priority": rt,
@@ -540,11 +541,16 @@ def main() -> None:
     ap.add_argument("--watchdog-rate", type=float, default=250.0, help="camera rate of those tries [Hz]")
     ap.add_argument("--watchdog-loads", default="quiet,load", help="which of those sets: quiet, load or both")
     ap.add_argument("--servo-rt", type=int, default=0, help="the servo's SCHED_FIFO priority (0: --rt-priority)")
+    ap.add_argument("--listener-rt", type=int, default=0,
+                    help="this measuring process's SCHED_FIFO priority (0: --rt-priority); above the loop, it "
+                         "receives on time when the loop takes both cores")
     ap.add_argument("--recorder-kills", type=int, default=10, help="recorder SIGKILL tries under load (0: none)")
     ap.add_argument("--recorder-rt", type=int, default=0, help="the recorder's SCHED_FIFO priority in those tries")
     ap.add_argument("--no-full-disk", action="store_true", help="skip the full-disk runs")
     ap.add_argument("-o", "--output", default="", help="results file (default benchmarks/results/faults*.json)")
     args = ap.parse_args()
+    global LISTENER_RT
+    LISTENER_RT = args.listener_rt
     out = Path(args.output) if args.output else RESULTS
     if not args.output and args.rt_priority:
         out = RESULTS.with_name(f"faults_rt{args.rt_priority}.json")
