@@ -20,7 +20,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from par4_runtime.ros_spin import DirectSpinner
+from par4_runtime.ros_spin import DirectSpinner, take_on_demand, take_queued
 
 pytestmark = pytest.mark.ros
 
@@ -118,6 +118,54 @@ def test_qos_events_are_served(context, monkeypatch, public):
         served.destroy_node()
         other.destroy_node()
     assert incompatible[0].total_count >= 1
+
+
+@pytest.mark.parametrize("public", [False, True], ids=["direct", "public-executor"])
+def test_on_demand_subscription_waits_in_its_queue_until_taken(context, monkeypatch, public):
+    """A subscription marked take_on_demand is not called by the direct path (no wake-up for it), nor
+    by the executor: its messages wait, in order, for take_queued; unmarked, the spinner calls it again."""
+    if public:
+        monkeypatch.setenv("PAR4_PUBLIC_EXECUTOR", "1")
+    served = Node("spun_on_demand", context=context)
+    called, ticks = [], []
+    qos = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
+    sub = served.create_subscription(String, "spin_on_demand", lambda m: called.append(m.data), qos)
+    served.create_timer(0.01, lambda: ticks.append(1))
+    take_on_demand(sub)
+    spinner = DirectSpinner(served)
+    assert spinner.direct is not public
+    other = Node("on_demand_driver", context=context)
+    pub = other.create_publisher(String, "spin_on_demand", qos)
+    try:
+        deadline = time.monotonic() + 10.0
+        while pub.get_subscription_count() < 1:
+            assert time.monotonic() < deadline, "no match"
+            spinner.spin_once(0.01)
+        for i in range(5):
+            pub.publish(String(data=str(i)))
+        t_end = time.monotonic() + 0.5
+        while time.monotonic() < t_end:
+            spinner.spin_once(0.01)
+        assert ticks, "the timer was not served"
+        assert called == []
+        deadline = time.monotonic() + 10.0
+        taken: list[str] = []
+        while len(taken) < 5:
+            assert time.monotonic() < deadline, f"only {taken} taken"
+            taken += [m.data for m, _ in take_queued(sub)]
+            spinner.spin_once(0.01)
+        assert taken == ["0", "1", "2", "3", "4"]
+        take_on_demand(sub, False)
+        pub.publish(String(data="5"))
+        deadline = time.monotonic() + 10.0
+        while not called:
+            assert time.monotonic() < deadline, "the subscription was not served once unmarked"
+            spinner.spin_once(0.05)
+        assert called == ["5"]
+    finally:
+        spinner.destroy()
+        served.destroy_node()
+        other.destroy_node()
 
 
 _PRIORITY_SCRIPT = textwrap.dedent("""

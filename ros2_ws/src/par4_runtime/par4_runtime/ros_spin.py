@@ -17,7 +17,10 @@ executor every :data:`WAITABLE_PERIOD` instead, so a QoS event (incompatible QoS
 is reported at most that late.
 
 The direct path serves subscriptions whose callback is a plain function (of the message, or of
-the message and its info); a coroutine callback goes through the executor.
+the message and its info); a coroutine callback goes through the executor. A subscription marked
+with :func:`take_on_demand` is left out of the direct wait set: its messages wait in its queue
+until the node takes them with :func:`take_queued` (a node that needs the joint states only when
+an image comes need not wake up for each of them).
 
 rclpy has no public wait set: the direct path needs rclpy's private ``_rclpy_pybind11.WaitSet``
 (the executor's own), reached only through :func:`_wait_set_class`. Where it is missing (another
@@ -32,9 +35,41 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["WAITABLE_PERIOD", "DirectSpinner", "spin_direct", "take_queued"]
+__all__ = ["WAITABLE_PERIOD", "DirectSpinner", "spin_direct", "take_on_demand", "take_queued"]
 
 WAITABLE_PERIOD = 0.1  # [s] how often the direct path hands the waitables (QoS events) to the executor
+ON_DEMAND = "_par4_on_demand"  # attribute of a subscription the direct path does not wait on
+
+
+_held_group: Any = None
+
+
+def take_on_demand(subscription: Any, on: bool = True) -> None:
+    """Leave ``subscription`` out of every wait (``on``), or put it back: its messages then wait in
+    its queue for :func:`take_queued`. The executor (the public path, and the direct path's calls
+    for services and QoS events) is kept off it by a callback group that never executes."""
+    global _held_group
+    if _held_group is None:
+        from rclpy.callback_groups import CallbackGroup
+
+        class _Held(CallbackGroup):
+            def can_execute(self, entity: Any) -> bool:
+                return False
+
+            def beginning_execution(self, entity: Any) -> bool:
+                return False
+
+            def ending_execution(self, entity: Any) -> None:
+                pass
+
+        _held_group = _Held()
+    held = getattr(subscription, ON_DEMAND, False)
+    if on and not held:
+        subscription._par4_callback_group = subscription.callback_group
+        subscription.callback_group = _held_group
+    elif held and not on:
+        subscription.callback_group = subscription._par4_callback_group
+    setattr(subscription, ON_DEMAND, bool(on))
 
 
 def _wait_set_class() -> Any:
@@ -111,7 +146,8 @@ class DirectSpinner:
         ws = self._wait_set
         ws.clear_entities()
         for s in subs:
-            ws.add_subscription(s.handle)
+            if not getattr(s, ON_DEMAND, False):
+                ws.add_subscription(s.handle)
         for t in timers:
             ws.add_timer(t.handle)
         for c in clients:

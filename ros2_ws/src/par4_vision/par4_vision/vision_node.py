@@ -33,7 +33,7 @@ from par4_runtime.joint_states import JointStateCdr, JointStateCdrError, joints_
 from par4_runtime.node_params import declare_model_parameters
 from par4_runtime.param_guard import unset_or_locked
 from par4_runtime.ros_main import declare_realtime_priority, run_node
-from par4_runtime.ros_spin import take_queued
+from par4_runtime.ros_spin import take_on_demand, take_queued
 from par4_runtime.sequence import SequenceGaps
 from par4_runtime.stamps import StampedBuffer, stamp_ns
 
@@ -116,6 +116,9 @@ class VisionNode(Node):
         # than the tracking)
         self.sub_joints = self.create_subscription(JointState, names.JOINT_STATES, self._on_joints_cdr, qos_joints,
                                                    raw=True)
+        # queue_policy newest takes the joint states waiting when an image comes: no wake-up for each
+        # (they come at twice the camera rate and cost more to be woken for than to read)
+        take_on_demand(self.sub_joints, self.values["queue_policy"] == "newest")
         self.create_subscription(CameraInfo, names.CAMERA_INFO, self._on_camera_info_cdr, qos, raw=True)
         self.sub_image = self.create_subscription(Image, names.IMAGE, self._on_image_cdr, qos_image, raw=True)
         self.create_timer(0.02, self._expire_pending)
@@ -143,6 +146,7 @@ class VisionNode(Node):
         if any(k.startswith(TRACKER_PREFIX) for k in changed):
             self.tracker.set_config(tracker_config(new))
         self.tracker.diagnostics = bool(new["debug_samples"])
+        take_on_demand(self.sub_joints, new["queue_policy"] == "newest")
         return SetParametersResult(successful=True)
 
     # -- logging ------------------------------------------------------------------------------
