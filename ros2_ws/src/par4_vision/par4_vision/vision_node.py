@@ -116,11 +116,13 @@ class VisionNode(Node):
         # than the tracking)
         self.sub_joints = self.create_subscription(JointState, names.JOINT_STATES, self._on_joints_cdr, qos_joints,
                                                    raw=True)
-        # queue_policy newest takes the joint states waiting when an image comes: no wake-up for each
-        # (they come at twice the camera rate and cost more to be woken for than to read)
-        take_on_demand(self.sub_joints, self.values["queue_policy"] == "newest")
-        self.create_subscription(CameraInfo, names.CAMERA_INFO, self._on_camera_info_cdr, qos, raw=True)
+        self.sub_camera_info = self.create_subscription(CameraInfo, names.CAMERA_INFO, self._on_camera_info_cdr, qos,
+                                                        raw=True)
         self.sub_image = self.create_subscription(Image, names.IMAGE, self._on_image_cdr, qos_image, raw=True)
+        # queue_policy newest takes the joint states and camera_info waiting when an image comes: no
+        # wake-up for each (joint states come at twice the camera rate, camera_info with every image;
+        # being woken for one costs more than reading it)
+        self._take_on_demand(self.values["queue_policy"] == "newest")
         self.create_timer(0.02, self._expire_pending)
         self.create_timer(1.0, self._count_image_publishers)
         self.get_logger().info(
@@ -146,8 +148,12 @@ class VisionNode(Node):
         if any(k.startswith(TRACKER_PREFIX) for k in changed):
             self.tracker.set_config(tracker_config(new))
         self.tracker.diagnostics = bool(new["debug_samples"])
-        take_on_demand(self.sub_joints, new["queue_policy"] == "newest")
+        self._take_on_demand(new["queue_policy"] == "newest")
         return SetParametersResult(successful=True)
+
+    def _take_on_demand(self, on: bool) -> None:
+        take_on_demand(self.sub_joints, on)
+        take_on_demand(self.sub_camera_info, on)
 
     # -- logging ------------------------------------------------------------------------------
     def _warn(self, key: str, text: str) -> None:
@@ -258,6 +264,8 @@ class VisionNode(Node):
                 self.images_superseded += replaced
                 self._warn("image_newer", f"skipping {replaced} images for a newer one: the vision is behind the "
                                           f"camera ({self.images_superseded} in all)")
+            for info_bytes, _ in take_queued(self.sub_camera_info):
+                self._on_camera_info_cdr(info_bytes)
             for js, _ in take_queued(self.sub_joints):
                 self._on_joints_cdr(js)
         self._note_period(data)
