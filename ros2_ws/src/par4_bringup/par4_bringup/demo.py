@@ -73,13 +73,15 @@ def run_demo(config: DemoConfig) -> DemoResult:
     name = config.scenario if config.goal is None else "custom"
     teach = teach_mode(config)
     check_demo_config(config, params, start, goal)  # before any folder or process
+    say = (lambda *a: None) if config.quiet else (lambda *a: print(*a, flush=True))
+    # realtime: the rate is decided (auto_rate) before anything uses it
+    rate_check = check_rate(config, params, say) if config.mode == "realtime" else None
     run_dir = make_run_dir(config.output, name, config.mode)
     shutil.copyfile(params.source, run_dir / "par4.yaml")
     world_path = _world_into(config, params, run_dir)
     domain = config.domain_id if config.domain_id is not None else free_domain_id()
     env = ros_env(domain_id=domain)
     os.environ.update({k: env[k] for k in _ENV_KEYS})
-    say = (lambda *a: None) if config.quiet else (lambda *a: print(*a, flush=True))
     goal_file, world_goal = _goal_file(config, params, goal, teach, world_path, run_dir, env, say)
     nodes = node_parameters(config, params, start, goal, run_dir / "bag", goal_file)
     if world_path is not None:
@@ -98,8 +100,8 @@ def run_demo(config: DemoConfig) -> DemoResult:
                   "model_file": str(params.source), "teach": teach if config.goal_source == "image" else None,
                   "world_goal_pose": pose_deg(world_goal)},
     }
-    if config.mode == "realtime":
-        run_info["rate_check"] = check_rate(config, params, say)
+    if rate_check is not None:
+        run_info["rate_check"] = rate_check
     (run_dir / "run.json").write_text(json.dumps(run_info, indent=2))
     say(f"par4 demo: {name} ({config.mode}, camera {config.camera_rate:g} Hz, noise {config.noise:g}), "
         f"goal {np.round(pose_deg(goal), 4).tolist()}, domain {domain}")
@@ -188,10 +190,16 @@ def teach_goal(params: Par4Params, goal: np.ndarray, noise: float, path: Path) -
 def check_rate(config: DemoConfig, params: Par4Params, say) -> dict:
     """Realtime: time the loop's stages here (``par4 doctor``) and say, before any node starts,
     whether the camera rate fits this machine; a rate that does not is said loudly (frames will be
-    skipped) but run as asked."""
+    skipped) but run as asked. ``config.auto_rate``: ``config.camera_rate`` becomes the highest
+    rate that fits (10 Hz steps, 10 Hz at least, at most the rate it was)."""
     from par4_bringup.doctor import assess, measure_stage_costs, report
 
     costs = measure_stage_costs(params, noise=config.noise, frames=100)
+    if config.auto_rate:
+        highest = assess(costs, config.camera_rate).highest_rate
+        config.camera_rate = float(min(config.camera_rate, max(10.0, 10 * math.floor(highest / 10))))
+        say(f"rate check: camera {config.camera_rate:g} Hz, the highest this machine holds by the budget "
+            f"(--camera-rate to choose)")
     a = assess(costs, config.camera_rate)
     work = " + ".join(f"{c.name} {c.mean_ms:.2f}" for c in costs.values())
     say(f"rate check: {a.text()} [ms of CPU per frame: {work}]")

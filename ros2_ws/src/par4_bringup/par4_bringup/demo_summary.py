@@ -79,7 +79,8 @@ def format_result(r: DemoResult) -> str:
         + (f"  (sim skipped {n['sim'].get('frames_skipped', 0):.0f}, lost before the vision "
            f"{n['vision'].get('images_lost', 0):.0f}, before the servo {n['servo'].get('edges_lost', 0):.0f})"
            if (n := r.node_counts) and r.frames_lost_in_loop is not None else "")
-        + (f"; skipped by the vision as too old: {loop_skipped(r.node_counts)}" if loop_skipped(r.node_counts) else ""),
+        + (f"; skipped, a node behind (too old, or a newer one waiting): {loop_skipped(r.node_counts)}"
+           if loop_skipped(r.node_counts) else ""),
         f"run folder: {r.run_dir}  (bag/, report/, logs/, run.json)",
     ])  # fmt: skip
 
