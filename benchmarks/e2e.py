@@ -1,5 +1,7 @@
 """End-to-end benchmark of the closed loop (issue 7): sim -> vision -> servo -> sim through images.
 
+(One file over 400 lines: a user runs it alone, ``--quick``, to measure their machine.)
+
     .venv/bin/python benchmarks/e2e.py [--quick] [--timeout 40] [--rates 100 250 350 500]
 
 Every run is one :func:`par4_bringup.demo.run_demo` (separate processes on their own domain, bag,

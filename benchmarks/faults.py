@@ -1,6 +1,6 @@
 """The safety campaign's numbers: bad inputs tried and commands issued on them, faults injected into
 short realtime runs (kill, stop, restart each node and the recorder), with and without a load
-generator on both cores.
+generator on both cores. (One file over 400 lines: the campaign is run and read as one.)
 
     .venv/bin/python benchmarks/faults.py [--fuzz 300] [--skip-runs] [--only NAME]
 

@@ -5,6 +5,9 @@ one ``servo/commands`` and one ``servo/status`` whose stamp is the edges' stamp 
 joint_velocities are the command. The joint state used is the one whose stamp is the closest not
 after the edges' stamp. A watchdog timer (node steady clock) commands zero with status HOLDING when
 the edges or the joint states stop arriving. The algorithm is :class:`par4_servo.control.Controller`.
+
+One module of about 400 lines: one node class whose callbacks (goal, parameters, joint states,
+edges, watchdog) share its state; the control law, the checks and the schema are in the core.
 """
 
 from __future__ import annotations

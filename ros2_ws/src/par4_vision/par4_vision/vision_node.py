@@ -6,6 +6,8 @@ image (encoding, size), no camera_info yet (after ``camera_info_timeout``), a fa
 The prediction uses the joint state whose stamp is the closest not after the image stamp, and
 the forward geometric model warm-started at the previous pose (vision side only). The algorithm
 is :class:`par4_vision.tracker.Tracker`; the parameter schema is :mod:`par4_vision.node_params`.
+One module of about 400 lines: one node class whose callbacks (parameters, joint states,
+camera_info, images) share its state.
 """
 
 from __future__ import annotations

@@ -30,10 +30,9 @@
         <useBuiltinTransports>false</useBuiltinTransports>
         <builtin>
           <discovery_config>
-            <!-- Participant announcements every 0.5 s (Fast DDS: 3 s). A process that joined
-                 while the others ran was sometimes matched by one of them 1.5-2.9 s late (a
-                 realtime bag then lacked the first seconds of that node's topics, in 3 of 6
-                 runs); with 0.5 s no topic started more than 0.5 s late in 20 runs. -->
+            <!-- Participant announcements every 0.5 s (Fast DDS: 3 s): a process that joins
+                 while the others run is matched within about 0.5 s, so a realtime bag holds a
+                 late node's topics from its first half second. -->
             <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
           </discovery_config>
         </builtin>
