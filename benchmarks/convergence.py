@@ -161,12 +161,13 @@ def run_pair(task: dict[str, Any]) -> dict[str, Any]:
     signal.alarm(int(task["wall_timeout"]))
     try:
         try:
-            goal = teach_goal(params, params, Xg, noise)
+            goal = teach_goal(params, params, Xg, noise, tracker=task.get("tracker"))
         except ValueError as exc:
             row.update(outcome="goal not taught", reason=str(exc)[:200], cls="goal not taught",
                        flags=["goal not taught"], position_error_mm=None, theta_error_deg=None)
             return row
-        run = run_pipeline(params, X0, goal, config=PipelineConfig(noise=noise, duration=task["duration"]))
+        run = run_pipeline(params, X0, goal, config=PipelineConfig(noise=noise, duration=task["duration"],
+                                                                   tracker=dict(task.get("tracker") or {})))
     except _WallTimeoutError:
         row.update(outcome="timeout", reason=f"wall-clock limit {task['wall_timeout']} s", cls="timeout",
                    flags=["timeout"], position_error_mm=None, theta_error_deg=None,
@@ -299,6 +300,15 @@ def markdown(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _setting(kv: str) -> tuple[str, Any]:
+    """'key=value' -> (key, value as JSON: true, 3.5, ...; else the string)."""
+    key, _, value = kv.partition("=")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
 def _num(v: Any) -> str:
     return "n/a" if v is None else f"{v:.4f}"
 
@@ -309,6 +319,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--first", type=int, default=None, metavar="N",
                     help="run only the first N of the --pairs pairs (the same pairs as a full run)")
+    ap.add_argument("--indices", type=int, nargs="+", default=None, metavar="K",
+                    help="run only these pairs (indices among the --pairs pairs)")
+    ap.add_argument("--tracker", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="tracker settings for the vision (e.g. refine=true), the node's tracker.<KEY>")
     ap.add_argument("--noise", type=float, nargs="+", default=[0.0])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--duration", type=float, default=30.0, help="longest run [s of simulated time]")
@@ -328,17 +342,20 @@ def main(argv: list[str] | None = None) -> int:
 
     params = load_params()
     pairs = random_pairs(params, args.pairs, args.seed)[: args.first]
+    indices = list(range(len(pairs))) if args.indices is None else [k for k in args.indices if k < len(pairs)]
+    tracker = dict(_setting(kv) for kv in args.tracker)
     results: dict[str, Any] = json.loads(args.output.read_text()) if args.output.exists() else {}
     entry = results.setdefault(args.label, {})
     entry["machine"] = machine()
     entry["settings"] = {"pairs": args.pairs, "first": args.first, "seed": args.seed, "duration_s": args.duration,
                          "wall_timeout_s": args.wall_timeout, "workers": args.workers, "camera_rate_hz": 250.0,
-                         "wrong_lock_px": WRONG_LOCK_PX}
+                         "wrong_lock_px": WRONG_LOCK_PX, "indices": args.indices, "tracker": tracker}
     print(f"# Convergence through images ({len(pairs)} of {args.pairs} pairs, seed {args.seed}, "
           f"{entry['machine']['cpu_model']}, commit {entry['machine']['commit']})\n")
     for noise in args.noise:
         tasks = [{"index": k, "start": s.tolist(), "goal": g.tolist(), "noise": noise, "duration": args.duration,
-                  "wall_timeout": args.wall_timeout} for k, (s, g) in enumerate(pairs)]
+                  "wall_timeout": args.wall_timeout, "tracker": tracker}
+                 for k, (s, g) in enumerate(pairs) if k in indices]
         t0 = time.perf_counter()
         rows: list[dict[str, Any]] = []
         with mp.get_context("fork").Pool(args.workers, maxtasksperchild=20) as pool:

@@ -22,7 +22,12 @@
    other work: see the load average in the JSON.
 4. Robustness (no target): the general trajectory with blur, gain/offset, flicker, the renderer's
    moving distractor bar and stronger noise.
-5. Start-up: in fresh processes, the Tracker constructor (it compiles, or loads from numba's
+5. Refinement (``TrackerConfig.refine``, :mod:`par4_vision.refine`): the same renders tracked with
+   and without the coverage refinement, noise-free, sigma 2 and 8, Gaussian blur 1 px, and the
+   cylinders' shading without a flat rim (silhouette grey 120, +100 at the middle: the edge profile
+   is no longer a step); line error RMS, p95, max, mean signed offset (outward +), invalid visible
+   edges, and the thread CPU time of ``track()`` per frame. ``--only-refine`` runs this part alone.
+6. Start-up: in fresh processes, the Tracker constructor (it compiles, or loads from numba's
    cache, the kernels) and the first track() call, with an empty cache (``NUMBA_CACHE_DIR`` = a
    new directory) and again with that cache filled.
 
@@ -47,6 +52,9 @@ from fresh_start import startup_runs
 from par4_description.geometry import igm, random_poses
 from par4_description.params import default_params_path, load_params
 from par4_sim.render import Renderer, RenderOptions
+from par4_sim.scene import Appearance
+from par4_vision.config import TrackerConfig
+from par4_vision.edges import segment_line_error
 from par4_vision.evaluation import all_leg_edges, score_edges
 from par4_vision.prediction import PosePredictor, predict_from_joints
 from par4_vision.tracker import Tracker
@@ -239,6 +247,61 @@ def robustness(params, frames: int, seed: int) -> dict:
     return out
 
 
+REFINE_CASES = {
+    "noise-free": (RenderOptions(), None),
+    "noise 2": (RenderOptions(noise_sigma=2.0), None),
+    "noise 8": (RenderOptions(noise_sigma=8.0), None),
+    "blur 1 px + noise 2": (RenderOptions(blur_sigma=1.0, noise_sigma=2.0), None),
+    "shading without rim + noise 2": (RenderOptions(noise_sigma=2.0),
+                                      Appearance(rim=0.0, leg_edge=120.0, leg_amp=100.0)),
+}
+
+
+def refine_comparison(params, n_poses: int, seed: int) -> dict:
+    """Section 5: the same renders tracked without and with the coverage refinement."""
+    poses = random_poses(params, n_poses, np.random.default_rng(seed + 5), min_axis_distance=0.1)
+    out: dict = {}
+    for case, (options, appearance) in REFINE_CASES.items():
+        options.seed = seed + 6
+        renderer = Renderer(params, options, appearance)
+        trackers = {name: Tracker(params.camera.K, params.camera.width, params.camera.height,
+                                  TrackerConfig(refine=name == "refine")) for name in ("passes", "refine")}  # fmt: skip
+        rms: dict = {k: [] for k in trackers}
+        mx: dict = {k: [] for k in trackers}
+        offset: dict = {k: [] for k in trackers}
+        invalid = dict.fromkeys(trackers, 0)
+        cpu: dict = {k: [] for k in trackers}
+        for X in poses:
+            q = igm(params.robot, X)
+            pred = predict_from_joints(params, q)
+            frames = [renderer.render(q, X) for _ in range(3)]  # initialise, then track two more
+            for name, tracker in trackers.items():
+                tracker.reset()
+                for k, res in enumerate(frames):
+                    c0 = time.thread_time()
+                    es = tracker.track(res.image, pred)
+                    if k:
+                        cpu[name].append(time.thread_time() - c0)
+                for i in range(4):
+                    for j in range(2):
+                        if not res.visible[i, j]:
+                            continue
+                        if not es.valid[i, j]:
+                            invalid[name] += 1
+                            continue
+                        line = es.normal_pixel[i, j] / np.hypot(*es.normal_pixel[i, j, :2])
+                        seg = res.segments[i, j]
+                        r, m = segment_line_error(line, seg)
+                        rms[name].append(r)
+                        mx[name].append(m)
+                        pts = np.linspace(seg[0], seg[1], 11)
+                        offset[name].append(-float(np.mean(pts @ line[:2] + line[2])))
+        out[case] = {name: {**_line_stats(rms[name], mx[name]), "mean_offset_px": float(np.mean(offset[name])),
+                            "visible_but_invalid": invalid[name], "cpu_track_ms": _stats_ms(cpu[name])}
+                     for name in trackers}  # fmt: skip
+    return out
+
+
 _STARTUP = """
 import json, time
 import numpy as np
@@ -307,6 +370,19 @@ def table(results: dict) -> str:
                 f"| {name} | {r['visible_but_invalid']}/{r['edges_visible']} | {r['rms_px']:.3f} | "
                 f"{r['p95_px']:.3f} | {r['max_px']:.3f} | {r['wrong_assignments']} |"
             )
+    if results.get("refine"):
+        lines += [
+            "",
+            "| image | tracker | line RMS [px] | p95 [px] | max [px] | mean offset (outward +) [px] "
+            "| visible invalid | track CPU ms med |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for case, by in results["refine"].items():
+            for name, r in by.items():
+                lines.append(
+                    f"| {case} | {name} | {r['rms_px']:.4f} | {r['p95_px']:.4f} | {r['max_px']:.3f} | "
+                    f"{r['mean_offset_px']:+.4f} | {r['visible_but_invalid']} | {r['cpu_track_ms']['median']:.3f} |"
+                )
     if results.get("startup"):
         lines += [
             "",
@@ -329,12 +405,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--seed", type=int, default=4)
     ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--only-refine", action="store_true", help="only section 5 (refinement), --poses poses")
     args = ap.parse_args(argv)
     if args.quick:
         args.poses, args.frames = 20, 60
     cv2.setNumThreads(1)
     params = load_params(default_params_path())
     t0 = time.time()
+    if args.only_refine:
+        results = {"benchmark": "vision, refinement", "accuracy": {}, "trajectories": {},
+                   "refine": refine_comparison(params, args.poses, args.seed),
+                   "machine": {"cpu_model": _cpu_model(), "cores": os.cpu_count(),
+                               "load_average": list(os.getloadavg())}}  # fmt: skip
+        results["duration_s"] = time.time() - t0
+        md = table(results)
+        print(md)
+        out = args.out.with_name("vision_refine.json") if args.out == RESULTS else args.out
+        out.write_text(json.dumps({**results, "table": md}, indent=2) + "\n", encoding="utf-8")
+        print(f"\nwrote {out}")
+        return 0
     results = {
         "benchmark": "vision",
         "issue": 4,
@@ -344,6 +433,7 @@ def main(argv: list[str] | None = None) -> int:
         "accuracy": accuracy(params, args.poses, 4, args.seed),
         "trajectories": trajectories(params, args.frames, args.seed),
         "robustness": robustness(params, max(args.frames // 2, 30), args.seed),
+        "refine": refine_comparison(params, max(args.poses // 4, 10), args.seed),
         "startup": startup(),
         "machine": {
             "python": sys.version.split()[0],

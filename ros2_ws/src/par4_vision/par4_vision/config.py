@@ -7,7 +7,7 @@ from dataclasses import dataclass, fields
 
 __all__ = ["TrackerConfig"]
 
-_FLAGS = ("rim_refine",)
+_FLAGS = ("rim_refine", "refine")
 
 
 @dataclass(frozen=True)
@@ -54,6 +54,7 @@ class TrackerConfig:
     window_outer: float = 2.0  # [px]
     search_prior: float = 2.5  # [px], 0: none
     rim_refine: bool = True
+    refine: bool = False  # coverage refinement of each line after the passes (par4_vision.refine)
     end_margin: float = 0.1  # [fraction of the edge length]
     min_contrast: float = 20.0  # [grey levels]
     relative_contrast: float = 0.5  # [-]

@@ -51,6 +51,7 @@ from .kernels import (
 )
 from .predict_kernels import joint_errors
 from .prediction import Prediction
+from .refine import DEFAULT_REFINE, refine_lines
 from .sampling import SiteSearch, rim_args
 
 __all__ = ["Tracker", "TrackerConfig", "prepare_image", "SampleState"]
@@ -176,6 +177,7 @@ class Tracker:
             self.distortion = lens
         for flat in (np.zeros_like(ro), ro, np.zeros(ro.size, dtype=np.float32)):
             res = self._moving_edges(flat, lines, feet, np.full(8, 100.0))
+            refine_lines(flat, self.width, self.height, res.lines, res.segments, np.ones(8, dtype=bool), DEFAULT_REFINE)
         self._check_legs(res, np.ones(4), np.zeros(4), labels=True)
         geo = predicted_geometry(lines, np.zeros((4, 2, 2)))
         follow(lines, feet, geo[0], geo[2], feet, True)
@@ -305,6 +307,8 @@ class Tracker:
             lines2 = new.lines.reshape(4, 2, 3)
             feet2 = self._anchor(lines2, new.feet.reshape(4, 2, 2, 2), pred)
             new = self._moving_edges(flat, lines2, feet2, rim2, from_origin=False)
+            if cfg.refine and self.distortion is None:
+                new = self._refine(flat, new, todo)
             res = new if res is None else _select(todo, new, res)
             valid, st = self._check_legs(res, exp_width, exp_angle, labels=initialised.any())
             off_arm, off_closure = self._joints_disagree(res, todo & valid[:, 0], prediction)
@@ -360,6 +364,21 @@ class Tracker:
         return out if finite else out.sanitised()
 
     # ------------------------------------------------------------------------------------------
+    def _refine(self, flat: np.ndarray, res: _Pass, legs: np.ndarray) -> _Pass:
+        """The pass with the lines of the legs ``legs`` refined by coverage integration
+        (:mod:`par4_vision.refine`), their feet and segments moved onto the refined lines."""
+        lines = np.ascontiguousarray(res.lines, dtype=np.float64)
+        segs = np.ascontiguousarray(res.segments, dtype=np.float64)
+        new, _refined, _w, _rms = refine_lines(flat, self.width, self.height, lines, segs, np.repeat(legs, 2),
+                                               DEFAULT_REFINE)  # fmt: skip
+
+        def onto(p: np.ndarray) -> np.ndarray:
+            d = np.einsum("ek,ejk->ej", new[:, :2], p) + new[:, 2:3]
+            return p - d[..., None] * new[:, None, :2]
+
+        return _Pass(lines=new, feet=onto(res.feet), residual=res.residual, count=res.count, samples=res.samples,
+                     state=res.state, segments=onto(res.segments), rim=res.rim)
+
     def _predicted(self, prediction: Prediction) -> _Predicted:
         cfg = self.config
         lines, ends, feet, width, angle, length, finite = self._prediction_geometry(prediction)
