@@ -113,7 +113,7 @@ def test_flat_image_and_short_segment_keep_the_input_line():
 
 def test_tracker_with_refinement_on_renders(params, scene):
     """Noise-free renders: with ``refine`` the line error RMS stays within 0.03 px and no edge is
-    lost (measured 0.020 px against 0.017 px without, benchmarks/vision.py)."""
+    lost (benchmarks/vision.py --only-refine: 0.013 px, 0.016 px without)."""
     tr = Tracker(params.camera.K, params.camera.width, params.camera.height, TrackerConfig(refine=True))
     rms = []
     for X in scene.poses(6):
