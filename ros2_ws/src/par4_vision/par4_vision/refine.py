@@ -75,7 +75,7 @@ DEFAULT_REFINE = RefineSettings(
     iterations=4,
     min_rows=8.0,
     min_contrast=20.0,
-    max_shift=0.1,
+    max_shift=0.05,
     robust_floor=0.3,
     robust_cap=1.0,
 )
@@ -111,7 +111,12 @@ def _refine_one(flat, width, height, line, seg, s):
     H_in = s.inner_window / a
     H_out = s.outer_window / a
     reach = max(s.inner_reach, s.inner_window) / a
-    far = max(reach, H_out, H_in) + 1.0
+    u_lo = max(reach, H_in) + 0.5  # pixels with -u_lo < u < u_hi carry weight (u: along the row, outwards)
+    u_hi = H_out + 0.5
+    P = int(u_lo + u_hi) + 3
+    band_u = s.band / a
+    inner_u = s.inner_band / a
+    last_u = (s.outer_window - 1.0) / a
     R = r1 - r0 + 1
     L = s.level_rows
     wt = np.zeros(R)  # taper (and inside the image)
@@ -124,37 +129,52 @@ def _refine_one(flat, width, height, line, seg, s):
     res = np.zeros(R)
     buf = np.zeros(R)
     xs = np.zeros(R)
+    xst = np.zeros(R)
+    U = np.zeros((R, P))  # the row's pixels: u and grey level
+    V = np.zeros((R, P))
+    npx = np.zeros(R, dtype=np.int64)
     la, lo_, lc = na, no, c0  # current line in (along, other) coordinates: la x + lo y + lc = 0
     weight_sum = 0.0
     rms = 0.0
     for _it in range(s.iterations):
-        # 1. each row's level sums, outside and inside
+        # 1. each row's pixels and level sums, outside and inside
         for r in range(R):
             o = float(r0 + r)
             t = (o - o_lo) / span
             w_t = min(min(t, 1.0 - t) / s.taper, 1.0) if s.taper > 0.0 else 1.0
             xstar = -(lo_ * o + lc) / la
-            k0 = int(math.floor(xstar - far))
-            k1 = int(math.ceil(xstar + far))
+            xst[r] = xstar
+            if sgn > 0.0:
+                k0 = int(math.ceil(xstar - u_lo))
+                k1 = int(math.floor(xstar + u_hi))
+            else:
+                k0 = int(math.ceil(xstar - u_hi))
+                k1 = int(math.floor(xstar + u_lo))
             so_w[r] = so_v[r] = si_w[r] = si_v[r] = 0.0
-            if not w_t > 0.0 or k0 < 0 or k1 > lim_a:
+            npx[r] = 0
+            if not w_t > 0.0 or k0 < 0 or k1 > lim_a or k1 - k0 + 1 > P:
                 wt[r] = 0.0
                 continue
             wt[r] = w_t
             base = int(o) * stride_o
+            m = 0
             for k in range(k0, k1 + 1):
                 u = sgn * (k - xstar)
-                d = a * u
-                if d >= s.band:
-                    om = min(max(H_out + 0.5 - u, 0.0), 1.0)
+                v = float(flat[base + k * stride_a])
+                U[r, m] = u
+                V[r, m] = v
+                m += 1
+                if u >= band_u:
+                    om = min(u_hi - u, 1.0)
                     if om > 0.0:
                         so_w[r] += om
-                        so_v[r] += om * float(flat[base + k * stride_a])
-                elif d <= -s.inner_band:
-                    om = min(max(u + reach + 0.5, 0.0), 1.0)
+                        so_v[r] += om * v
+                elif u <= -inner_u:
+                    om = min(u + reach + 0.5, 1.0)
                     if om > 0.0:
                         si_w[r] += om
-                        si_v[r] += om * float(flat[base + k * stride_a])
+                        si_v[r] += om * v
+            npx[r] = m
         # 2. per row: levels smoothed along the edge, coverage sum, flatness, crossing
         for r in range(R):
             wrow[r] = 0.0
@@ -174,29 +194,23 @@ def _refine_one(flat, width, height, line, seg, s):
             span_i = i_in - i_out
             if not span_i >= s.min_contrast:
                 continue
-            o = float(r0 + r)
-            xstar = -(lo_ * o + lc) / la
-            k0 = int(math.floor(xstar - far))
-            k1 = int(math.ceil(xstar + far))
-            base = int(o) * stride_o
             S = 0.0
             e_out = w_out = e_in = w_in = 0.0
-            for k in range(k0, k1 + 1):
-                u = sgn * (k - xstar)
-                d = a * u
-                v = float(flat[base + k * stride_a])
-                om = min(max(H_out + 0.5 - u, 0.0), 1.0) * min(max(u + H_in + 0.5, 0.0), 1.0)
-                if om > 0.0:
-                    S += om * (v - i_out) / span_i
+            for m in range(npx[r]):
+                u = U[r, m]
+                v = V[r, m]
+                om = min(max(u_hi - u, 0.0), 1.0) * min(max(u + H_in + 0.5, 0.0), 1.0)
+                S += om * (v - i_out)
                 # flatness: the window's last pixel outside, the level pixels inside
-                if d >= s.outer_window - 1.0:
-                    om = min(max(H_out + 0.5 - u, 0.0), 1.0)
+                if u >= last_u:
+                    om = min(max(u_hi - u, 0.0), 1.0)
                     e_out += om * (v - i_out)
                     w_out += om
-                elif d <= -s.inner_band:
+                elif u <= -inner_u:
                     om = min(max(u + reach + 0.5, 0.0), 1.0)
                     e_in += om * (v - i_in)
                     w_in += om
+            S /= span_i
             dev = 0.0
             if w_out > 0.0:
                 dev = max(dev, abs(e_out / w_out))
@@ -205,7 +219,7 @@ def _refine_one(flat, width, height, line, seg, s):
             tol = s.flat_tolerance
             wrow[r] = wt[r] * min(max((2.0 * tol - dev) / tol, 0.0), 1.0)
             u_e = S - H_in  # along the row from the current line, positive outwards
-            xs[r] = xstar + sgn * u_e
+            xs[r] = xst[r] + sgn * u_e
             res[r] = a * u_e
         # 3. robust weights about the current line (Tukey)
         nb = 0
