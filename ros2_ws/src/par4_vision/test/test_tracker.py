@@ -324,20 +324,21 @@ def _line_gap(a, b, segments) -> np.ndarray:
     return out
 
 
-@pytest.mark.parametrize("noise, tol", [(0.0, 0.01), (8.0, 0.05)])
-def test_lines_do_not_depend_on_the_approach(params, scene, noise, tol):
+@pytest.mark.parametrize("noise, tol, refine", [(0.0, 0.01, False), (8.0, 0.05, False), (0.0, 0.01, True)])
+def test_lines_do_not_depend_on_the_approach(params, scene, noise, tol, refine):
     """Issue 19: after any approach, the lines found in an image are those of a fresh
     initialisation on the same image, within 0.01 px without noise (a goal taught from a fresh
     start is then the goal reached). Random goals, each approached from a random start over 40
     frames. With sigma 8 noise a site can still pick another peak from another search origin: 1 edge
-    in 252 measured beyond 0.01 px (0.015 px)."""
+    in 252 measured beyond 0.01 px (0.015 px). The same with the coverage refinement (``refine``)."""
+    config = TrackerConfig(refine=refine)
     rng = np.random.default_rng(19)
     renderer = Renderer(params, RenderOptions(noise_sigma=noise, seed=19))
     predictor = PosePredictor(params)
     worst = 0.0
     for goal in scene.poses(6, seed=19):
         start = goal + np.r_[rng.uniform(-0.03, 0.03, 3), np.radians(rng.uniform(-8.0, 8.0))]
-        tr = _tracker(params)
+        tr = _tracker(params, config=config)
         for s in np.linspace(0.0, 1.0, 40):
             X = start + (1.0 - (1.0 - s) ** 2) * (goal - start)
             q = igm(params.robot, X)
@@ -345,7 +346,7 @@ def test_lines_do_not_depend_on_the_approach(params, scene, noise, tol):
         q = igm(params.robot, goal)
         image = renderer.render(q, goal).image
         tracked = tr.track(image, predictor.predict(q))
-        fresh = _tracker(params).track(image, predict_from_joints(params, q))
+        fresh = _tracker(params, config=config).track(image, predict_from_joints(params, q))
         assert np.array_equal(tracked.valid, fresh.valid)
         assert fresh.valid.sum() >= 6
         gap = _line_gap(tracked.normal_pixel, fresh.normal_pixel, fresh.segments)[fresh.valid]
