@@ -37,9 +37,9 @@ class TrackerConfig:
     measured on the 30-52 px legs of 25 nominal poses, sigma 8: 20 of 22 edges >= 30 px valid at
     0.094 px RMS, 0.21 px at worst, none wrong; with 4 -- the former rule -- 18).
     ``refine``: each line refined after the passes by coverage integration along the pixel rows or
-    columns it crosses (:mod:`par4_vision.refine`); off by default until measured on the whole
-    convergence benchmark (on 41 of its pairs: 30 reached with it, 20 without; docs/results.md,
-    "Line refinement by coverage integration").
+    columns it crosses (:mod:`par4_vision.refine`); off by default: on 97 pairs of the convergence
+    benchmark it reaches 13 of the 47 that fail without it and loses 5 of 50 that reach without it,
+    about even over the whole benchmark (docs/results.md, "Line refinement by coverage integration").
     ``max_prediction_gap`` px: a tracked edge farther than this from its prediction is re-initialised.
     Against the joints (a prediction from joints, :mod:`par4_vision.consistency`): a leg whose edges
     pass farther than ``max_arm_error`` m from the arm end A_i1 (|A . c_n + R|: on another feature)
