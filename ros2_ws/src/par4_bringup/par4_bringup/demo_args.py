@@ -34,6 +34,9 @@ class DemoConfig:
     start: tuple[float, float, float, float] | None = None  # None: the file's start_pose
     mode: str = "lockstep"  # lockstep | realtime
     camera_rate: float = 250.0  # Hz
+    # realtime: camera_rate is replaced by the highest rate the rate check says this machine holds
+    # (in steps of 10 Hz, at most camera_rate): the command's default when no rate is given
+    auto_rate: bool = False
     noise: float = 0.0  # image noise sigma [grey levels]
     feature_space: str = "camera"
     goal_source: str = "image"  # image: s* detected in the goal image (teach by showing); model: the model's edges
