@@ -7,7 +7,7 @@ from dataclasses import dataclass, fields
 
 __all__ = ["TrackerConfig"]
 
-_FLAGS = ("rim_refine",)
+_FLAGS = ("rim_refine", "refine")
 
 
 @dataclass(frozen=True)
@@ -36,6 +36,10 @@ class TrackerConfig:
     image at least ``min_elongation`` times as long as it is wide (else DEGENERATE, seen end-on;
     measured on the 30-52 px legs of 25 nominal poses, sigma 8: 20 of 22 edges >= 30 px valid at
     0.094 px RMS, 0.21 px at worst, none wrong; with 4 -- the former rule -- 18).
+    ``refine``: each line refined after the passes by coverage integration along the pixel rows or
+    columns it crosses (:mod:`par4_vision.refine`); off by default: on 97 pairs of the convergence
+    benchmark it reaches 13 of the 47 that fail without it and loses 5 of 50 that reach without it,
+    about even over the whole benchmark (docs/results.md, "Line refinement by coverage integration").
     ``max_prediction_gap`` px: a tracked edge farther than this from its prediction is re-initialised.
     Against the joints (a prediction from joints, :mod:`par4_vision.consistency`): a leg whose edges
     pass farther than ``max_arm_error`` m from the arm end A_i1 (|A . c_n + R|: on another feature)
@@ -54,6 +58,7 @@ class TrackerConfig:
     window_outer: float = 2.0  # [px]
     search_prior: float = 2.5  # [px], 0: none
     rim_refine: bool = True
+    refine: bool = False  # coverage refinement of each line after the passes (par4_vision.refine)
     end_margin: float = 0.1  # [fraction of the edge length]
     min_contrast: float = 20.0  # [grey levels]
     relative_contrast: float = 0.5  # [-]
