@@ -1,9 +1,8 @@
-"""Two (start, goal) pairs that once missed the goal through images (issue 19), through the pipeline.
+"""Three hard (start, goal) pairs through images (issue 19), through the pipeline.
 
-Pair A stopped 0.56 mm / 0.96 deg from the goal on edges the tracker found on other lines than
-at the goal, and was called "settled"; pair B held for 26 s after the vision locked on something
-other than a leg (closure error 30.5 mm); pair C's goal image does not show leg 2 (the goal was
-refused, now taught with the 6 edges found). Both must reach the goal within 0.1 mm / 0.01 deg, and the
+Pair A ends near a pose where leg 1 (80 px long) is crossed by an arm; pair B passes where a
+twin leg touches leg 3 (a lock on it would be refused by the joints check); pair C's goal image
+does not show leg 2 (taught with the 6 edges found). Both must reach the goal within 0.1 mm / 0.01 deg, and the
 servo's word must match the truth: converged or settled exactly when the pose is within it.
 """
 
@@ -57,7 +56,7 @@ def test_the_servos_outcome_matches_the_truth(name):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", [
     pytest.param("A", marks=pytest.mark.xfail(strict=False, reason=(
-        "main with the vision work merged still stalls at ||e|| 1.0e-3, 0.92 mm / 2.0 deg: leg 1 is 80 px long and "
+        "stalls at ||e|| 1.0e-3, 0.92 mm / 2.0 deg: leg 1 is 80 px long and "
         "crossed by an arm, its line changes by ~0.05 px between neighbouring poses (docs/results.md, Vision)"))),
     "B",
     pytest.param("C", marks=_C_SHORT),

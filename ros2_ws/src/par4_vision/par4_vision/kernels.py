@@ -5,13 +5,17 @@
 ``moving_edges`` one whole pass of the tracker over its 8 edges (sites, search, contrast
 threshold, fit, new feet, rim level) calling the same functions; the Python modules are thin
 wrappers around them (their docstrings give the maths). The loops do, site by site, the
-floating-point operations of the vectorised numpy version they replace, in the same types
+floating-point operations of the vectorised numpy oracle of ``test_kernels_oracle``, in the same types
 (float32 profiles, differences, centroids and -- when the rim level is float32 -- rim
 refinement; float64 geometry and fit) and, where the result depends on it, in the same order
 (numpy's pairwise float32 sum for the sharpness). Sums of float64 moments and the float64
 ``sin``/``cos``/``exp`` may differ from numpy's in the last bits (numpy uses BLAS and SIMD
 routines), so lines agree to ~1e-12 px. No fastmath (it would change the rounding),
 ``error_model="numpy"`` (IEEE division, as numpy).
+
+One module over 400 lines: ``moving_edges`` calls ``search_sites``, ``fit_edges`` and the pass's
+other steps, and the leg checks share their helpers; numba compiles and caches them together, and
+the oracle test holds them to the numpy rules above as one set.
 
 Compilation: ``cache=True`` stores the machine code in ``__pycache__`` next to this file, so only
 the first process start after a change compiles (13-19 s on the 2-core machine; the Tracker

@@ -23,6 +23,10 @@ negative side, and its two "feet": the points of the line level with the axis en
 between which the sites are spread. A leg that fails is reported invalid with a reason
 (:class:`EdgeStatus`) and re-initialised from the prediction (in the same frame when a
 prediction is given, else at the next frame that has one).
+
+One module over 400 lines: :class:`Tracker` is one per-frame pipeline over the tracker's state
+(lines, feet, rim levels, the lens maps); its compiled steps are in :mod:`par4_vision.kernels`
+and :mod:`par4_vision.refine`.
 """
 
 from __future__ import annotations

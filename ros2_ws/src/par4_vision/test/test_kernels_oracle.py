@@ -1,4 +1,4 @@
-"""The compiled tracker (par4_vision.kernels) against the numpy implementation it replaced.
+"""The compiled tracker (par4_vision.kernels) against a numpy implementation of the same steps.
 
 The numpy site search, line fit and moving-edges pass are kept here as the oracle; ``_NpTracker``
 is the library's Tracker (its ``track`` and the logic around the kernels) with each kernel-backed
@@ -49,7 +49,7 @@ TOL = 1e-9  # [px] lines, feet, sample points; residuals [px]
 
 
 # ---------------------------------------------------------------------------------------------
-# The numpy implementation (oracle), as it was before the kernels.
+# The numpy implementation (oracle) of the kernels' steps.
 class _NpSiteSearch:
     SHARP = SiteSearch.SHARP
 

@@ -460,7 +460,7 @@ def test_lens_distortion_is_undone_before_the_fit(params, scene):
 
 def test_legs_seen_nearly_end_on_are_tracked(params, scene):
     """Issue 13: forearms whose image is 30-52 px long (4 times their width or less, all reported
-    DEGENERATE by the former rule): every edge visible over at least 30 px is valid within 0.3 px or
+    short enough to be taken for degenerate): every edge visible over at least 30 px is valid within 0.3 px or
     invalid, never wrong (measured: 20 of 22 valid, 0.094 px RMS, 0.21 px at worst)."""
     from par4_description.geometry import random_poses
 
