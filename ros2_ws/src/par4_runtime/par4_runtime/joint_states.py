@@ -15,7 +15,9 @@ import numpy as np
 
 from par4_description import names
 
-__all__ = ["NON_FINITE", "JointStateCdr", "JointStateCdrError", "joints_from_msg"]
+from .stamps import stamp_ns
+
+__all__ = ["NON_FINITE", "JointStateCdr", "JointStateCdrError", "joints_from_msg", "read_joint_state"]
 
 NON_FINITE = "NaN or infinite position"  # how a refusal for a non-finite value starts
 
@@ -147,3 +149,21 @@ def _strings(buf: memoryview, at: int, e: str) -> tuple[list[str], int]:
         at += length
         out.append(raw[:-1].decode("utf-8", "replace") if length and raw[-1] == 0 else raw.decode("utf-8", "replace"))
     return out, at
+
+
+def read_joint_state(reader: JointStateCdr, data: bytes) -> tuple[int, np.ndarray | None, str]:
+    """A raw-taken joint state -> (stamp [ns], q or None, why refused): by ``reader``, or by rclpy
+    when the bytes are not the CDR layout it reads (another publisher's encoding). Raises
+    JointStateCdrError, naming why, when neither can read them."""
+    try:
+        return reader.read(data)
+    except JointStateCdrError as exc:
+        from rclpy.serialization import deserialize_message
+        from sensor_msgs.msg import JointState
+
+        try:
+            msg = deserialize_message(data, JointState)
+        except Exception:
+            raise exc from None
+        q, why = joints_from_msg(msg)
+        return stamp_ns(msg.header.stamp), q, why

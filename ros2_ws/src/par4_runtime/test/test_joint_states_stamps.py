@@ -110,3 +110,17 @@ def test_joint_state_bytes_that_are_no_joint_state_raise_the_reader_error():
             with contextlib.suppress(JointStateCdrError):  # every other exception type fails the test
                 reader.read(data[:n])
         reader.read(data)
+
+
+def test_read_joint_state_reads_what_the_reader_reads_and_names_bytes_nobody_reads():
+    import pytest
+    from rclpy.serialization import serialize_message
+
+    from par4_runtime.joint_states import JointStateCdr, JointStateCdrError, read_joint_state
+
+    msg = JointState(name=list(names.JOINT_NAMES), position=[1.0, 2.0, 3.0, 4.0])
+    msg.header.stamp = set_stamp(Time(), 1_797_000_000_123_456_789)
+    t, q, why = read_joint_state(JointStateCdr(), serialize_message(msg))
+    assert t == 1_797_000_000_123_456_789 and list(q) == [1.0, 2.0, 3.0, 4.0] and why == ""
+    with pytest.raises(JointStateCdrError, match="encapsulation"):
+        read_joint_state(JointStateCdr(), b"\x07" * 40)

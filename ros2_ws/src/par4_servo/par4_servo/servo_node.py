@@ -22,7 +22,6 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -30,7 +29,7 @@ from std_srvs.srv import Trigger
 from par4_description import names
 from par4_description.params import ParamError
 from par4_interfaces.msg import LegEdges, ServoStatus
-from par4_runtime.joint_states import NON_FINITE, JointStateCdr, JointStateCdrError, joints_from_msg
+from par4_runtime.joint_states import NON_FINITE, JointStateCdr, JointStateCdrError, read_joint_state
 from par4_runtime.node_params import declare_model_parameters
 from par4_runtime.param_guard import LOCK_PARAMETER, unset_or_locked
 from par4_runtime.ros_main import declare_realtime_priority, run_node
@@ -251,15 +250,11 @@ class ServoNode(Node):
     # --- inputs ---------------------------------------------------------------------------------
     def _on_joints_cdr(self, data: bytes) -> None:
         try:
-            t, q, why = self._joint_reader.read(data)
-        except JointStateCdrError as exc:  # not from a ROS publisher: let rclpy try to read it
-            try:
-                msg = deserialize_message(data, JointState)
-            except Exception:
-                self.get_logger().warning(f"dropping a joint state that does not decode ({exc})",
-                                          throttle_duration_sec=1.0)
-                return
-            (q, why), t = joints_from_msg(msg), stamp_ns(msg.header.stamp)
+            t, q, why = read_joint_state(self._joint_reader, data)
+        except JointStateCdrError as exc:
+            self.get_logger().warning(f"dropping a joint state that does not decode ({exc})",
+                                      throttle_duration_sec=1.0)
+            return
         self._on_joints(t, q, why)
 
     def _on_joints(self, t: int, q: np.ndarray | None, why: str) -> None:

@@ -31,7 +31,7 @@ from par4_description.geometry import FGMNotConvergedError
 from par4_description.params import ParamError
 from par4_interfaces.msg import LegEdges
 from par4_runtime.image_cdr import ImageCdrError
-from par4_runtime.joint_states import JointStateCdr, JointStateCdrError, joints_from_msg
+from par4_runtime.joint_states import JointStateCdr, JointStateCdrError, read_joint_state
 from par4_runtime.node_params import declare_model_parameters
 from par4_runtime.param_guard import unset_or_locked
 from par4_runtime.ros_main import declare_realtime_priority, run_node
@@ -168,14 +168,10 @@ class VisionNode(Node):
     # -- inputs -------------------------------------------------------------------------------
     def _on_joints_cdr(self, data: bytes) -> None:
         try:
-            t, q, why = self._joint_reader.read(data)
-        except JointStateCdrError as exc:  # not from a ROS publisher: let rclpy try to read it
-            try:
-                msg = deserialize_message(data, JointState)
-            except Exception:
-                self._warn("joints", f"ignoring a joint state that does not decode ({exc})")
-                return
-            (q, why), t = joints_from_msg(msg), stamp_ns(msg.header.stamp)
+            t, q, why = read_joint_state(self._joint_reader, data)
+        except JointStateCdrError as exc:
+            self._warn("joints", f"ignoring a joint state that does not decode ({exc})")
+            return
         if q is None:
             self._warn("joints", f"ignoring a joint state: {why}")
             return
