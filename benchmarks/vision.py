@@ -3,6 +3,8 @@
     .venv/bin/python benchmarks/vision.py            # full run (a few minutes on a shared 2-core machine)
     .venv/bin/python benchmarks/vision.py --quick    # fewer poses and frames
 
+One file of about 450 lines on purpose: its parts share the renders, the trackers and the tables.
+
 1. Accuracy: random poses of the nominal workspace (leg axes >= 0.1 m from the camera centre,
    seeded), rendered 640 x 480 with no noise and with Gaussian noise sigma = 8 grey levels. Per
    pose the tracker starts from the prediction (the model's edges at the joints, pose by the FGM

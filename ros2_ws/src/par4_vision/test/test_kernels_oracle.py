@@ -1,5 +1,8 @@
 """The compiled tracker (par4_vision.kernels) against a numpy implementation of the same steps.
 
+(About 700 lines: the numpy oracle of every kernel lives here, beside the tests that hold the
+kernels to it.)
+
 The numpy site search, line fit and moving-edges pass are kept here as the oracle; ``_NpTracker``
 is the library's Tracker (its ``track`` and the logic around the kernels) with each kernel-backed
 method replaced by its numpy version, built from the library's plain helpers (``_feet``,

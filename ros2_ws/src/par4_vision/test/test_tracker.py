@@ -1,4 +1,5 @@
-"""The tracker on rendered images, against the renderer's ground truth.
+"""The tracker on rendered images, against the renderer's ground truth (one file of about 500
+lines: every test shares the rendered scenes of its fixtures).
 
 Targets of issue 4 asserted where they hold with margin on these seeded poses (the benchmark
 measures them on more): line error RMS <= 0.1 px without noise, <= 0.25 px with sigma = 8 noise.
