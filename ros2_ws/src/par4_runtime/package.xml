@@ -12,8 +12,8 @@
   <exec_depend>par4_description</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
   <test_depend>python3-pytest</test_depend>
-  <test_depend>sensor_msgs</test_depend>
   <test_depend>builtin_interfaces</test_depend>
   <test_depend>geometry_msgs</test_depend>
   <test_depend>tf2_msgs</test_depend>
