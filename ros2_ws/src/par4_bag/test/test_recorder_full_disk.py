@@ -4,6 +4,7 @@ rebuilds the bag elsewhere; a disk full from the start is a one-line refusal."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from collections import defaultdict
@@ -26,7 +27,9 @@ def disk(tmp_path):
         with small_disk(tmp_path / "disk", 400) as d:
             yield d
     except SmallDiskError as exc:
-        pytest.skip(str(exc))
+        if os.geteuid() == 0:  # root can mount a tmpfs: a failure here is a failure, not a skip
+            raise
+        pytest.skip(f"a full disk needs a small tmpfs, which only root can mount: {exc}")
 
 
 def _fill(path):
