@@ -53,6 +53,7 @@ from fresh_start import startup_runs
 
 from par4_description.geometry import igm, random_poses
 from par4_description.params import default_params_path, load_params
+from par4_sim.image_options import ImageOptions
 from par4_sim.render import Renderer, RenderOptions
 from par4_sim.scene import Appearance
 from par4_vision.config import TrackerConfig
@@ -74,6 +75,15 @@ def _cpu_model() -> str:
     except OSError:
         pass
     return ""
+
+
+def _clock_mhz() -> list[float]:
+    """Each core's clock [MHz] from /proc/cpuinfo."""
+    try:
+        return [float(ln.split(":", 1)[1]) for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                if ln.lower().startswith("cpu mhz")]  # fmt: skip
+    except (OSError, ValueError):
+        return []
 
 
 def _stats_ms(samples: list[float]) -> dict[str, float]:
@@ -304,6 +314,152 @@ def refine_comparison(params, n_poses: int, seed: int) -> dict:
     return out
 
 
+_RIMLESS = Appearance(rim=0.0, leg_edge=120.0, leg_amp=100.0)  # shading without a flat rim
+_LENS = {"camera.distortion": [-0.05, 0.0, 0.0, 0.0, 0.0]}
+
+
+def _harder_cases() -> dict:
+    """Section 6's images: name -> (RenderOptions, Appearance or None, ImageOptions or None, model overrides)."""
+    n2 = {"noise_sigma": 2.0}
+    return {
+        "noise-free": (RenderOptions(), None, None, None),
+        "noise 2": (RenderOptions(**n2), None, None, None),
+        "noise 8": (RenderOptions(noise_sigma=8.0), None, None, None),
+        "blur 1 px": (RenderOptions(blur_sigma=1.0, **n2), None, None, None),
+        "shading 0.6": (RenderOptions(**n2), None, ImageOptions(shading=0.6), None),
+        "shading 0.6, light 30 deg": (RenderOptions(**n2), None, ImageOptions(shading=0.6, light_angle=30.0), None),
+        "blur 1 px + shading 0.6": (RenderOptions(blur_sigma=1.0, **n2), None, ImageOptions(shading=0.6), None),
+        "shading without rim": (RenderOptions(**n2), _RIMLESS, None, None),
+        "blur 1 px + shading without rim": (RenderOptions(blur_sigma=1.0, **n2), _RIMLESS, None, None),
+        "textured background": (RenderOptions(**n2), None,
+                                ImageOptions(background_texture=8.0, background_gradient=40.0), None),  # fmt: skip
+        "lens k1 -0.05": (RenderOptions(**n2), None, None, _LENS),
+        "occluder disc 40 px": (RenderOptions(**n2), None, "occluder", None),
+    }
+
+
+def _occluder_on_a_leg(res_free, rng: np.random.Generator) -> ImageOptions:
+    """A 40 px disc over part of a visible edge of this render (centre 0-15 px off the edge's middle)."""
+    vis = np.argwhere(res_free.visible)
+    i, j = vis[rng.integers(len(vis))] if len(vis) else (0, 0)
+    seg = res_free.segments[i, j]
+    c = seg[0] + rng.uniform(0.3, 0.7) * (seg[1] - seg[0]) + rng.uniform(-15.0, 15.0, 2)
+    return ImageOptions(occluder="disc", occluder_center=(float(c[0]), float(c[1])), occluder_size=(40.0, 40.0))
+
+
+def harder_images(params, n_poses: int, seed: int, configs: dict | None = None, only: list[str] | None = None) -> dict:
+    """Section 6: the harder-image options at noise sigma 2 (and the plain images, sigma 0 and 8), random
+    poses, each initialised then tracked on two more frames; line error on the visible segment, mean
+    signed offset (outward +), visible edges invalid, valid edges beyond 0.3 px (an occluded edge must
+    be within 0.3 px or invalid), wrong leg, track() thread CPU per frame."""
+    configs = configs or {"tracker": TrackerConfig()}
+    poses = random_poses(params, n_poses, np.random.default_rng(seed + 7), min_axis_distance=0.1)
+    out: dict = {}
+    for case, (options, appearance, image, overrides) in _harder_cases().items():
+        if only and case not in only:
+            continue
+        p = load_params(default_params_path(), overrides=overrides) if overrides else params
+        options.seed = seed + 8
+        occluder = image == "occluder"
+        renderer = Renderer(p, options, appearance, None if occluder else image)
+        D = p.camera.distortion if p.camera.has_distortion else None
+        trackers = {n: Tracker(p.camera.K, p.camera.width, p.camera.height, c, distortion=D)
+                    for n, c in configs.items()}  # fmt: skip
+        acc = {n: {"rms": [], "max": [], "offset": [], "invalid": 0, "beyond": 0, "wrong": 0, "cpu": [], "visible": 0}
+               for n in trackers}  # fmt: skip
+        rng = np.random.default_rng(seed + 9)
+        for X in poses:
+            q = igm(p.robot, X)
+            pred = predict_from_joints(p, q)
+            if occluder:
+                opts = _occluder_on_a_leg(renderer.render(q, X), rng)
+                frames = [Renderer(p, options, appearance, opts).render(q, X) for _ in range(3)]
+            else:
+                frames = [renderer.render(q, X) for _ in range(3)]
+            all_edges = all_leg_edges(p, q, X)
+            for name, tracker in trackers.items():
+                a = acc[name]
+                tracker.reset()
+                for k, res in enumerate(frames):
+                    c0 = time.thread_time()
+                    es = tracker.track(res.image, pred)
+                    if k:
+                        a["cpu"].append(time.thread_time() - c0)
+                sc = score_edges(es, res.edges_pixel, res.segments, res.visible, all_edges)
+                a["wrong"] += int(sc.wrong.sum())
+                a["visible"] += int(res.visible.sum())
+                a["invalid"] += int((res.visible & ~es.valid).sum())
+                for i, j in np.argwhere(sc.scored & ~sc.wrong):
+                    line = es.normal_pixel[i, j] / np.hypot(*es.normal_pixel[i, j, :2])
+                    seg = res.segments[i, j]
+                    a["rms"].append(float(sc.rms[i, j]))
+                    a["max"].append(float(sc.max[i, j]))
+                    a["beyond"] += int(sc.max[i, j] > 0.3)
+                    pts = np.linspace(seg[0], seg[1], 11)
+                    a["offset"].append(-float(np.mean(pts @ line[:2] + line[2])))
+        out[case] = {n: {**_line_stats(a["rms"], a["max"]), "mean_offset_px": float(np.mean(a["offset"])),
+                         "edges_visible": a["visible"], "visible_but_invalid": a["invalid"],
+                         "valid_beyond_0.3_px": a["beyond"], "wrong_assignments": a["wrong"],
+                         "cpu_track_ms": _stats_ms(a["cpu"])} for n, a in acc.items()}  # fmt: skip
+    return out
+
+
+END_ON_BANDS = ((30.0, 40.0), (40.0, 52.0))  # visible length of an edge [px]
+END_ON_AXIS = 60.0  # candidate forearms: image of the axis shorter than this [px]
+
+
+def end_on(params, n_poses: int, seed: int, noises=(0.0, 2.0, 8.0)) -> dict:
+    """Section 7: forearms seen nearly end-on: random poses with a forearm whose axis image is under
+    END_ON_AXIS px (``n_poses`` of them), each edge of those legs binned by the length of its visible
+    segment (END_ON_BANDS, the issue's "30-40 px"); its status after an initialisation and two
+    tracked frames, the line error of the valid ones, wrong leg."""
+    from par4_vision.edges import EdgeStatus
+
+    rng = np.random.default_rng(seed + 10)
+    cases = []
+    for X in random_poses(params, 20000, rng, min_axis_distance=0.1):
+        q = igm(params.robot, X)
+        pred = predict_from_joints(params, q)
+        length = np.linalg.norm(pred.ends[:, 1] - pred.ends[:, 0], axis=-1)
+        legs = np.flatnonzero(length < END_ON_AXIS)
+        if legs.size:
+            cases.append((X, q, pred, legs))
+        if len(cases) >= n_poses:
+            break
+    out: dict = {}
+    for noise in noises:
+        renderer = Renderer(params, RenderOptions(noise_sigma=noise, seed=seed + 11))
+        acc = {b: {"rms": [], "max": [], "n": 0, "valid": 0, "wrong": 0, "statuses": {}} for b in END_ON_BANDS}
+        for X, q, pred, legs in cases:
+            tracker = Tracker(params.camera.K, params.camera.width, params.camera.height)
+            for _ in range(3):
+                res = renderer.render(q, X)
+                es = tracker.track(res.image, pred)
+            sc = score_edges(es, res.edges_pixel, res.segments, res.visible, all_leg_edges(params, q, X))
+            seg = np.linalg.norm(res.segments[:, :, 1] - res.segments[:, :, 0], axis=-1)
+            for i in legs:
+                for j in range(2):
+                    band = [b for b in END_ON_BANDS if res.visible[i, j] and b[0] <= seg[i, j] < b[1]]
+                    if not band:
+                        continue
+                    a = acc[band[0]]
+                    a["n"] += 1
+                    name = EdgeStatus(int(es.status[i, j])).name.lower()
+                    a["statuses"][name] = a["statuses"].get(name, 0) + 1
+                    a["wrong"] += int(sc.wrong[i, j])
+                    if sc.scored[i, j] and not sc.wrong[i, j]:
+                        a["valid"] += 1
+                        a["rms"].append(float(sc.rms[i, j]))
+                        a["max"].append(float(sc.max[i, j]))
+        for b, a in acc.items():
+            out[f"{b[0]:g}-{b[1]:g} px, noise {noise:g}"] = {
+                "band_px": list(b), "noise_sigma": noise, "poses": len(cases), "edges_visible": a["n"],
+                "valid": a["valid"], "statuses": a["statuses"], "wrong_assignments": a["wrong"],
+                "beyond_0.3_px": int(np.sum(np.asarray(a["max"]) > 0.3)), **_line_stats(a["rms"], a["max"]),
+            }
+    return out
+
+
 _STARTUP = """
 import json, time
 import numpy as np
@@ -385,6 +541,36 @@ def table(results: dict) -> str:
                     f"| {case} | {name} | {r['rms_px']:.4f} | {r['p95_px']:.4f} | {r['max_px']:.3f} | "
                     f"{r['mean_offset_px']:+.4f} | {r['visible_but_invalid']} | {r['cpu_track_ms']['median']:.3f} |"
                 )
+    if results.get("harder"):
+        lines += [
+            "",
+            "| image (noise 2 unless said) | tracker | line RMS [px] | p95 [px] | max [px] "
+            "| mean offset (outward +) [px] | visible invalid | valid beyond 0.3 px | wrong leg | track CPU ms med |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for case, by in results["harder"].items():
+            for name, r in by.items():
+                if not r.get("edges"):
+                    lines.append(f"| {case} | {name} | - | - | - | - | {r['visible_but_invalid']}/{r['edges_visible']} "
+                                 f"| - | {r['wrong_assignments']} | - |")  # fmt: skip
+                    continue
+                lines.append(
+                    f"| {case} | {name} | {r['rms_px']:.4f} | {r['p95_px']:.4f} | {r['max_px']:.3f} | "
+                    f"{r['mean_offset_px']:+.4f} | {r['visible_but_invalid']}/{r['edges_visible']} | "
+                    f"{r['valid_beyond_0.3_px']} | {r['wrong_assignments']} | {r['cpu_track_ms']['median']:.3f} |"
+                )
+    if results.get("end_on"):
+        lines += [
+            "",
+            "| visible edge length, noise | edges | valid | statuses | line RMS [px] | max [px] "
+            "| valid beyond 0.3 px | wrong leg |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for name, r in results["end_on"].items():
+            st = ", ".join(f"{k} {v}" for k, v in sorted(r["statuses"].items()))
+            rms = f"{r['rms_px']:.3f} | {r['max_px']:.3f}" if r.get("edges") else "- | -"
+            lines.append(f"| {name} | {r['edges_visible']} | {r['valid']} | {st} | {rms} | {r['beyond_0.3_px']} "
+                         f"| {r['wrong_assignments']} |")  # fmt: skip
     if results.get("startup"):
         lines += [
             "",
@@ -400,6 +586,20 @@ def table(results: dict) -> str:
     return "\n".join(lines)
 
 
+def _configs(variants: list[str]) -> dict:
+    """``--variant`` strings -> {name: TrackerConfig}, the default tracker first."""
+    out = {"tracker": TrackerConfig()}
+    for v in variants:
+        kw = {}
+        for item in v.split(","):
+            k, val = item.split("=", 1)
+            kw[k.strip()] = {"true": True, "false": False}.get(val.strip().lower())
+            if kw[k.strip()] is None:
+                kw[k.strip()] = float(val) if "." in val else int(val)
+        out[v] = TrackerConfig(**kw)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="20 poses, 60 frames per trajectory")
@@ -408,12 +608,43 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=4)
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--only-refine", action="store_true", help="only section 5 (refinement), --poses poses")
+    ap.add_argument("--only-harder", action="store_true",
+                    help="only section 6 (harder images), --poses poses; writes results/vision_harder.json")
+    ap.add_argument("--only-end-on", type=int, default=0, metavar="N",
+                    help="only section 7 (forearms seen nearly end-on), N poses")
+    ap.add_argument("--cases", nargs="+", default=None, metavar="NAME", help="section 6: only these images")
+    ap.add_argument("--variant", action="append", default=[], metavar="FIELD=VALUE[,FIELD=VALUE]",
+                    help="section 6: also a tracker with these TrackerConfig fields (true/false or a number)")
     args = ap.parse_args(argv)
     if args.quick:
         args.poses, args.frames = 20, 60
     cv2.setNumThreads(1)
     params = load_params(default_params_path())
     t0 = time.time()
+    machine = {"cpu_model": _cpu_model(), "cores": os.cpu_count(), "clock_mhz": _clock_mhz(),
+               "load_average_start": list(os.getloadavg())}  # fmt: skip
+    if args.only_end_on:
+        results = {"benchmark": "vision, legs seen nearly end-on", "accuracy": {}, "trajectories": {},
+                   "end_on": end_on(params, args.only_end_on, args.seed), "machine": machine}
+        results["duration_s"] = time.time() - t0
+        md = table(results)
+        print(md)
+        out = args.out.with_name("vision_end_on.json") if args.out == RESULTS else args.out
+        out.write_text(json.dumps({**results, "table": md}, indent=2) + "\n", encoding="utf-8")
+        print(f"\nwrote {out}")
+        return 0
+    if args.only_harder:
+        results = {"benchmark": "vision, harder images", "accuracy": {}, "trajectories": {},
+                   "harder": harder_images(params, args.poses, args.seed, _configs(args.variant), args.cases),
+                   "machine": machine}  # fmt: skip
+        results["machine"]["load_average_end"] = list(os.getloadavg())
+        results["duration_s"] = time.time() - t0
+        md = table(results)
+        print(md)
+        out = args.out.with_name("vision_harder.json") if args.out == RESULTS else args.out
+        out.write_text(json.dumps({**results, "table": md}, indent=2) + "\n", encoding="utf-8")
+        print(f"\nwrote {out}")
+        return 0
     if args.only_refine:
         results = {"benchmark": "vision, refinement", "accuracy": {}, "trajectories": {},
                    "refine": refine_comparison(params, args.poses, args.seed),
@@ -436,6 +667,8 @@ def main(argv: list[str] | None = None) -> int:
         "trajectories": trajectories(params, args.frames, args.seed),
         "robustness": robustness(params, max(args.frames // 2, 30), args.seed),
         "refine": refine_comparison(params, max(args.poses // 4, 10), args.seed),
+        "harder": harder_images(params, max(args.poses // 4, 10), args.seed),
+        "end_on": end_on(params, max(args.poses // 5, 10), args.seed),
         "startup": startup(),
         "machine": {
             "python": sys.version.split()[0],

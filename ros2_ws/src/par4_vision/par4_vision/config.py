@@ -7,7 +7,7 @@ from dataclasses import dataclass, fields
 
 __all__ = ["TrackerConfig"]
 
-_FLAGS = ("rim_refine", "refine")
+_FLAGS = ("rim_refine", "rim_slope", "refine")
 
 
 @dataclass(frozen=True)
@@ -36,6 +36,11 @@ class TrackerConfig:
     image at least ``min_elongation`` times as long as it is wide (else DEGENERATE, seen end-on;
     measured on the 30-52 px legs of 25 nominal poses, sigma 8: 20 of 22 edges >= 30 px valid at
     0.094 px RMS, 0.21 px at worst, none wrong; with 4 -- the former rule -- 18).
+    ``rim_slope``: on a leg whose grey level rises steeply from its silhouette towards its axis (a
+    shaded cylinder without a flat rim), the rim refinement takes the level at each anti-aliased
+    sample from that rise, measured on the leg (:mod:`par4_vision.sampling`); a flat rim (the default
+    renders) is unchanged. Shading without a flat rim at sigma 2: mean offset -0.10 px (was -0.21),
+    the renderer's ``shading`` 0.6: -0.20 px (was -0.38) (docs/results.md, "Edge locator").
     ``refine``: each line refined after the passes by coverage integration along the pixel rows or
     columns it crosses (:mod:`par4_vision.refine`); off by default: on 97 pairs of the convergence
     benchmark it reaches 13 of the 47 that fail without it and loses 5 of 50 that reach without it,
@@ -58,6 +63,7 @@ class TrackerConfig:
     window_outer: float = 2.0  # [px]
     search_prior: float = 2.5  # [px], 0: none
     rim_refine: bool = True
+    rim_slope: bool = True
     refine: bool = False  # coverage refinement of each line after the passes (par4_vision.refine)
     end_margin: float = 0.1  # [fraction of the edge length]
     min_contrast: float = 20.0  # [grey levels]

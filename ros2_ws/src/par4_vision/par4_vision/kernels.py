@@ -69,6 +69,7 @@ class SearchSettings(NamedTuple):
     profile_reach: int  # the profile runs over +-profile_reach px along the row or column
     sharpness_threshold: float  # an edge sharper than this is refined with the rim level
     refine_window: int  # samples summed by the rim-level refinement
+    rim_slope: bool  # the rim level follows the leg's shading slope towards the silhouette
 
 
 class FitSettings(NamedTuple):
@@ -212,6 +213,14 @@ def search_sites(flat, width, height, lines, sites, rim, rim_f32, settings):
     j_in_m = np.empty(M, dtype=np.int64)
     vals = np.empty((M, W + 3), dtype=np.float32)
     share = np.empty(M, dtype=np.float32)
+    inner = np.empty(M, dtype=np.float32)  # the sample inside the first whole-leg one
+    inner2 = np.empty(M, dtype=np.float32)  # and the next one
+    g3 = np.empty((M, 3), dtype=np.float32)  # the differences at the peak and beside it, >= 0
+    has_in = np.empty(M, dtype=np.bool_)  # the centroid window took the inner difference
+    buf_q = np.empty(M)
+    buf_s = np.empty(M)
+    buf_c = np.empty(M)
+    buf_d = np.empty(M)
     # Differences that can win for some edge direction (|n_along| >= 1/sqrt(2)): the argmax runs there.
     lim = search * np.sqrt(2.0) + 1e-9
     lo, hi = -1, -1
@@ -293,11 +302,17 @@ def search_sites(flat, width, height, lines, sites, rim, rim_f32, settings):
             top2 = max(g[ks], _F0) + max(max(g[ks - 1], _F0), max(g[ks + 1], _F0))
             fnd = fnd and total > _F0
             share[m] = top2 / safe_total if fnd else _F0
+            g3[m, 0] = max(g[ks - 1], _F0)
+            g3[m, 1] = max(g[ks], _F0)
+            g3[m, 2] = max(g[ks + 1], _F0)
+            has_in[m] = a_in >= 1
             n_found += fnd
             ji = int(np.floor(reach + c - 0.5 / max(a, 1e-6)))
-            ji = min(max(ji, 0), K - W - 3)
+            ji = min(max(ji, 2), K - W - 3)
             for i in range(W + 3):
                 vals[m, i] = prof[ji + i]
+            inner[m] = prof[ji - 1]
+            inner2[m] = prof[ji - 2]
             rim_value[e, m] = vals[m, 0]
             rim_ok[e, m] = fnd and (c - (ji - reach)) * a <= 1.0
             contrast[e, m] = total
@@ -307,12 +322,36 @@ def search_sites(flat, width, height, lines, sites, rim, rim_f32, settings):
             base_m[m] = base
             o_m[m] = o
             j_in_m[m] = ji
+        beta, gamma, dbar = _shading_slope(found[e], contrast[e], vals[:, 0], inner, inner2, cen, j_in_m, reach, a,
+                                           buf_s, buf_c, buf_d, buf_q) if settings.rim_slope else (0.0, 0.0, 0.0)
+        if beta > 0.0:
+            # Sharpness with the shading's rise inside the peak taken out (it is no blur).
+            rise = np.float32(beta * a)
+            for m in range(M):
+                if found[e, m]:
+                    gi = max(g3[m, 0] - rise, _F0)
+                    total = contrast[e, m] - (g3[m, 0] - gi if has_in[m] else _F0)
+                    share[m] = (g3[m, 1] + max(gi, g3[m, 2])) / max(total, np.float32(1e-6))
         sh = float(_pairwise_sum_f32(share, M)) / max(n_found, 1)
         sharpness[e] = sh
         level = rim[e]
+        if beta > 0.0 and sh >= sharp and not np.isnan(level):
+            # dbar from the refined edges, not the centroids (biased inwards by the shading): a fixed
+            # point of the edge's sites together.
+            for _ in range(2):
+                n = 0
+                for m in range(M):
+                    if found[e, m]:
+                        r = _sloped_rim(vals[m], cen[m], j_in_m[m], reach, a, level, beta, gamma, dbar,
+                                        float(contrast[e, m]), W, cen[m])
+                        buf_d[n] = (r - (j_in_m[m] - reach)) * a
+                        n += 1
+                dbar = _kth(buf_d, n, (n - 1) // 2) if n > 0 else dbar
         for m in range(M):
             c = cen[m]
-            if found[e, m] and sh >= sharp and not np.isnan(level):
+            if beta > 0.0 and found[e, m] and sh >= sharp and not np.isnan(level):
+                c = _sloped_rim(vals[m], c, j_in_m[m], reach, a, level, beta, gamma, dbar, float(contrast[e, m]), W, c)
+            elif found[e, m] and sh >= sharp and not np.isnan(level):
                 o1, o2 = vals[m, W + 1], vals[m, W + 2]
                 i_out = _F_HALF * (o1 + o2)
                 total = contrast[e, m]
@@ -342,6 +381,65 @@ def search_sites(flat, width, height, lines, sites, rim, rim_f32, settings):
                 pts[e, m, 0] = o_m[m]
                 pts[e, m, 1] = along
     return pts, contrast, found, inside, rim_value, rim_ok, sharpness
+
+
+# Shading slope (grey levels per px along the normal, over the edge's contrast) from which the rim
+# level follows it, in full from twice that: the renderer's plain legs rise by about 0.1 of the
+# contrast over the pixel after their 1 px flat rim (a flat rim, no correction: their lines are
+# unchanged), shaded cylinders without a flat rim by 0.3-0.6.
+SLOPE_ONSET = 0.15
+
+
+@njit(**_JIT)
+def _shading_slope(found, contrast, rim_value, inner, inner2, cen, j_in, reach, a, buf_s, buf_c, buf_d, buf_q):
+    """Per edge, the leg's grey level towards its axis near the silhouette, G(d) = level + beta (d - dbar)
+    + gamma (d - dbar)^2 / 2 at depth d [px along the normal], from the medians over the found sites
+    of the first and second differences of the first whole-leg sample and the two inside it; dbar the
+    median depth of that first sample below the centroids. -> (beta, gamma, dbar), each scaled by
+    the onset factor (SLOPE_ONSET), all zero for a flat rim; gamma <= 0 (a concave or straight rise)."""
+    n = 0
+    for m in range(found.shape[0]):
+        if found[m]:
+            buf_s[n] = float(inner[m] - rim_value[m]) / max(a, 1e-6)
+            buf_q[n] = float((inner2[m] - inner[m]) - (inner[m] - rim_value[m])) / max(a * a, 1e-6)
+            buf_c[n] = float(contrast[m])
+            buf_d[n] = (cen[m] - (j_in[m] - reach)) * a
+            n += 1
+    if n < 4:
+        return 0.0, 0.0, 0.0
+    b = _kth(buf_s, n, (n - 1) // 2)
+    cm = _kth(buf_c, n, (n - 1) // 2)
+    f = min(max((b / max(cm, 1.0) - SLOPE_ONSET) / SLOPE_ONSET, 0.0), 1.0)
+    if f == 0.0:
+        return 0.0, 0.0, 0.0
+    q = min(_kth(buf_q, n, (n - 1) // 2), 0.0)  # concave (or straight) towards the axis
+    dbar = _kth(buf_d, n, (n - 1) // 2)
+    # b is the slope half a sample inside dbar: at dbar it is b - q a / 2
+    return f * (b - 0.5 * q * a), f * q, dbar
+
+
+@njit(**_JIT)
+def _sloped_rim(vals, c, ji, reach, a, level, beta, gamma, dbar, total, W, fallback):
+    """Rim refinement (search_sites) with the leg's grey level at each ramp sample's centre following
+    the shading (_shading_slope's G at max(d, 0), d the sample's depth inside the current estimate
+    [px along the normal]: the renderer shades an anti-aliased pixel by the level at its centre), two
+    fixed-point iterations from the centroid c; ``fallback`` when the outside is not flat or the
+    contrast unlike the edge's (as the flat-rim refinement)."""
+    o1, o2 = float(vals[W + 1]), float(vals[W + 2])
+    i_out = 0.5 * (o1 + o2)
+    l0 = level - beta * dbar + 0.5 * gamma * dbar * dbar
+    if not (l0 - i_out > 0.25 * total and abs(o1 - o2) < 0.1 * (l0 - i_out)):
+        return fallback
+    e = c
+    for _ in range(2):
+        cov = 0.0
+        for i in range(1, W + 1):
+            d = max((e - (ji + i - reach)) * a, 0.0)
+            span = max(l0 + (beta - gamma * dbar) * d + 0.5 * gamma * d * d - i_out, 1.0)
+            cc = (float(vals[i]) - i_out) / span
+            cov += min(max(cc, -0.5), 1.5)
+        e = (ji - reach + 0.5) + cov
+    return e
 
 
 @njit(**_JIT)

@@ -37,6 +37,18 @@ over 1 px), whatever the shading further in, and within a few hundredths of a pi
 the phase) for oblique ones; used only where the outside is flat, the contrast like the edge's and the
 edge sharp (a blurred edge keeps the centroid, the formula assuming a one-pixel ramp).
 
+Shaded legs (``rim_slope``): a cylinder shaded without a flat rim is darkest at its silhouette and
+rises steeply inwards, so the whole-leg sample's level is brighter than the level the anti-aliased
+pixel was shaded with, and the area estimate sits inwards (-0.2 px on such renders). Per edge the
+rise is measured from the first whole-leg sample and the two inside it (medians over the sites of
+the first and second differences: G(d) = L + beta (d - d0) + gamma (d - d0)^2 / 2 at depth d along
+the normal, d0 the median depth of that sample); where beta exceeds 0.15 of the edge's contrast
+(fully from 0.3; the default renders rise by about 0.1 after their 1 px flat rim and are unchanged)
+each ramp sample's coverage is taken against G at its centre's depth (the renderer shades an
+anti-aliased pixel by the level there), two fixed-point iterations per site, d0 itself from the
+refined edges (twice); the sharpness discounts the rise inside the peak. A fit of G to the leg's
+profile beyond the blur would be needed for blurred shaded edges (they keep the centroid).
+
 Initialisation (:func:`gather_profiles`): profiles along arbitrary directions with bilinear
 interpolation, one ``cv2.remap`` call for all of them.
 """
@@ -99,8 +111,10 @@ class SiteSearch:
     # refinement would be worse than the centroid: 0.09 px against 0.03 px RMS at 0.5 px).
     SHARP = 0.875
 
-    def __init__(self, search: float, window_inner: float, window_outer: float, prior_sigma: float = 0.0) -> None:
+    def __init__(self, search: float, window_inner: float, window_outer: float, prior_sigma: float = 0.0,
+                 rim_slope: bool = True) -> None:  # fmt: skip
         self.search = float(search)
+        self.rim_slope = bool(rim_slope)
         self.sigma = float(prior_sigma)
         self.w_in = max(1, int(round(window_inner)))
         self.w_out = max(1, int(round(window_outer)))
@@ -114,7 +128,7 @@ class SiteSearch:
         """The settings as the kernels take them."""
         return SearchSettings(search_range=self.search, search_prior=self.sigma, window_inner=self.w_in,
                               window_outer=self.w_out, profile_reach=self.R, sharpness_threshold=float(self.SHARP),
-                              refine_window=self.refine_window)
+                              refine_window=self.refine_window, rim_slope=self.rim_slope)
 
     def __call__(
         self,

@@ -195,7 +195,8 @@ class Tracker:
         M = int(config.samples_per_edge)
         self._t = np.linspace(config.end_margin, 1.0 - config.end_margin, M)
         self._t_ends = self._t[[0, -1]]
-        self._search = SiteSearch(config.search_range, config.window_inner, config.window_outer, config.search_prior)
+        self._search = SiteSearch(config.search_range, config.window_inner, config.window_outer, config.search_prior,
+                                  config.rim_slope)
         self._settings = PassSettings(
             search=self._search.settings(),
             fit=FitSettings(

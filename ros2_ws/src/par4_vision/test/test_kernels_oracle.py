@@ -21,7 +21,9 @@ import numpy as np
 import pytest
 
 from par4_description.geometry import igm
+from par4_sim.image_options import ImageOptions
 from par4_sim.render import Renderer, RenderOptions
+from par4_sim.scene import Appearance
 from par4_vision.config import TrackerConfig
 from par4_vision.edges import EdgeSet, EdgeStatus, line_through
 from par4_vision.linefit import LineFit, consensus_lines, fit_lines
@@ -56,9 +58,11 @@ TOL = 1e-9  # [px] lines, feet, sample points; residuals [px]
 class _NpSiteSearch:
     SHARP = SiteSearch.SHARP
 
-    def __init__(self, search: float, window_inner: float, window_outer: float, prior_sigma: float = 0.0) -> None:
+    def __init__(self, search: float, window_inner: float, window_outer: float, prior_sigma: float = 0.0,
+                 rim_slope: bool = True) -> None:  # fmt: skip
         self.search = float(search)
         self.sigma = float(prior_sigma)
+        self.rim_slope = bool(rim_slope)
         self.w_in = max(1, int(round(window_inner)))
         self.w_out = max(1, int(round(window_outer)))
         # Along a row the distance to the line is |n_u| times the distance along the row, |n_u| >= 1/sqrt(2).
@@ -74,11 +78,73 @@ class _NpSiteSearch:
         self.window_f = self.window.astype(np.float32)
         self._ones_w = np.ones(self.window.size, dtype=np.float32)
         self.refine_window = 2  # samples summed by the rim-level refinement: the ramp (<= 1.42 px) follows j_in
-        self._offs = np.arange(self.refine_window + 3)[None, :]
+        self._offs = np.arange(self.refine_window + 5)[None, :]
         self._rows_cache: dict[int, np.ndarray] = {}
         # Differences that can win for some edge direction (|n_along| >= 1/sqrt(2)): the argmax runs there.
         can = self.room & (np.abs(self.kd) <= self.search * np.sqrt(2.0) + 1e-9)
         self.lo, self.hi = int(np.argmax(can)), int(len(can) - np.argmax(can[::-1]))
+
+    def _slope_model(self, rim_value, inner, inner2, cen, j_in, a, found, total) -> dict:
+        """kernels._shading_slope: {edge: (beta, gamma, dbar)} for the edges with beta > 0."""
+        reach, out = float(self.R), {}
+        for e in range(cen.shape[0]):
+            f_e = found[e]
+            n = int(f_e.sum())
+            if n < 4:
+                continue
+            ae = float(a[e])
+            lower = (n - 1) // 2
+            rise = (inner[e][f_e] - rim_value[e][f_e]).astype(np.float64) / max(ae, 1e-6)
+            curv = ((inner2[e][f_e] - inner[e][f_e]) - (inner[e][f_e] - rim_value[e][f_e])).astype(np.float64)
+            b = float(np.sort(rise)[lower])
+            cm = float(np.sort(total[e][f_e].astype(np.float64))[lower])
+            frac = min(max((b / max(cm, 1.0) - 0.15) / 0.15, 0.0), 1.0)
+            if frac == 0.0:
+                continue
+            q = min(float(np.sort(curv / max(ae * ae, 1e-6))[lower]), 0.0)
+            dbar = float(np.sort((cen[e][f_e] - (j_in[e][f_e] - reach)) * ae)[lower])
+            beta = frac * (b - 0.5 * q * ae)
+            if beta > 0.0:
+                out[e] = (beta, frac * q, dbar)
+        return out
+
+    def _sloped(self, model, vals, cen, j_in, a, found, total, sharpness, rim_level) -> dict:
+        """Rim refinement of the edges whose leg is shaded towards its silhouette (kernels._sloped_rim),
+        site by site in float64: {edge: new centroids (M,)}."""
+        reach, W, out = float(self.R), self.refine_window, {}
+        for e, (beta, gamma, dbar) in model.items():
+            f_e = found[e]
+            n = int(f_e.sum())
+            level = float(rim_level[e])
+            if not sharpness[e] >= self.SHARP or math.isnan(level):
+                continue
+            ae = float(a[e])
+            lower = (n - 1) // 2
+
+            def refine(m: int, dbar: float, e=e, ae=ae, level=level, beta=beta, gamma=gamma) -> float:
+                v = [float(x) for x in vals[e, m]]
+                i_out = 0.5 * (v[W + 1] + v[W + 2])
+                l0 = level - beta * dbar + 0.5 * gamma * dbar * dbar
+                c = float(cen[e, m])
+                if not (l0 - i_out > 0.25 * float(total[e, m]) and abs(v[W + 1] - v[W + 2]) < 0.1 * (l0 - i_out)):
+                    return c
+                for _ in range(2):
+                    cov = 0.0
+                    for i in range(1, W + 1):
+                        d = max((c - (j_in[e, m] + i - reach)) * ae, 0.0)
+                        span = max(l0 + (beta - gamma * dbar) * d + 0.5 * gamma * d * d - i_out, 1.0)
+                        cov += min(max((v[i] - i_out) / span, -0.5), 1.5)
+                    c = (j_in[e, m] - reach + 0.5) + cov
+                return c
+
+            sites = np.flatnonzero(f_e)
+            for _ in range(2):
+                dbar = float(np.sort([(refine(m, dbar) - (j_in[e, m] - reach)) * ae for m in sites])[lower])
+            new = cen[e].copy()
+            for m in sites:
+                new[m] = refine(m, dbar)
+            out[e] = new
+        return out
 
     def _rows(self, n: int, stride: int = 1) -> np.ndarray:
         """(n, 1) column of stride * arange(n), cached."""
@@ -167,10 +233,18 @@ class _NpSiteSearch:
         # the outside: one gather of j_in .. j_in + W + 2 for the rim-level refinement.
         W = self.refine_window
         j_in = np.floor(reach + cen - 0.5 / np.maximum(a, 1e-6)[:, None]).astype(np.int64)
-        j_in = np.minimum(np.maximum(j_in, 0), K - W - 3)
-        vals = prof.reshape(-1)[(self._rows(n_sites, K) + j_in.reshape(-1, 1)) + self._offs].reshape(E, M, W + 3)
+        j_in = np.minimum(np.maximum(j_in, 2), K - W - 3)
+        vals = prof.reshape(-1)[(self._rows(n_sites, K) + j_in.reshape(-1, 1)) + self._offs - 2].reshape(E, M, W + 5)
+        inner2, inner, vals = vals[..., 0], vals[..., 1], vals[..., 2:]
         rim_value = vals[..., 0]
         rim_ok = found & ((cen - (j_in - reach)) * a[:, None] <= 1.0)
+        model = self._slope_model(rim_value, inner, inner2, cen, j_in, a, found, total) if self.rim_slope else {}
+        for e, (beta, _, _) in model.items():  # the shading's rise inside the peak is no blur
+            g_in, g_pk, g_out = (g_raw[:, wi + k].reshape(E, M)[e] for k in (-1, 0, 1))
+            gi = np.maximum(g_in - np.float32(beta * a[e]), np.float32(0.0))
+            tot = total[e] - np.where(~cut[:, wi - 1].reshape(E, M)[e], g_in - gi, np.float32(0.0))
+            share[e] = np.where(found[e], (g_pk + np.maximum(gi, g_out)) / np.maximum(tot, np.float32(1e-6)), 0.0)
+            sharpness[e] = share[e].sum() / max(int(found[e].sum()), 1)
         if rim_level is not None:
             # Area estimate with the rim level L and the local background I_out (2 samples past the
             # ramp): e = (j_in + 1/2) + sum_m (I_m - I_out) / (L - I_out), m = j_in + 1 .. j_in + W,
@@ -188,7 +262,10 @@ class _NpSiteSearch:
                 np.minimum(c, 1.5, out=c)
                 cov = cov + c
             refined = (j_in - reach + 0.5) + cov
+            sloped = self._sloped(model, vals, cen, j_in, a, found, total, sharpness, rim_level)
             cen = np.where(ok, refined, cen)
+            for e, c_e in sloped.items():
+                cen[e] = c_e
         along = base + sgn[:, None] * cen
         pts = np.empty((E, M, 2))
         pts[..., 0] = np.where(h2, along, o)
@@ -362,7 +439,7 @@ class _NpTracker(Tracker):
     def set_config(self, config: TrackerConfig) -> None:
         super().set_config(config)
         self._np_search = _NpSiteSearch(
-            config.search_range, config.window_inner, config.window_outer, config.search_prior
+            config.search_range, config.window_inner, config.window_outer, config.search_prior, config.rim_slope
         )
 
     def _follow(self, lines, feet, pred, prev_feet, move):
@@ -626,6 +703,30 @@ def test_trajectories_match_the_numpy_tracker(params, diff):
                 _both(trackers, diff, np.zeros_like(image), pred)
                 _both(trackers, diff, image, None)
             _both(trackers, diff, image, pred)
+
+
+@pytest.mark.parametrize("shaded", ["no flat rim", "lambert"])
+def test_shaded_legs_match_the_numpy_tracker(params, scene, diff, shaded):
+    """Legs shaded towards their silhouettes take the sloped rim level (kernels._shading_slope): the
+    same there, and the lines differ from those of a flat rim level (the path is taken)."""
+    appearance = Appearance(rim=0.0, leg_edge=120.0, leg_amp=100.0) if shaded == "no flat rim" else None
+    image_options = ImageOptions(shading=0.6) if shaded == "lambert" else None
+    renderer = Renderer(params, RenderOptions(noise_sigma=2.0, seed=8), appearance, image_options)
+    flat = Tracker(params.camera.K, params.camera.width, params.camera.height, TrackerConfig(rim_slope=False))
+    moved = 0.0
+    for X in scene.poses(6, seed=51):
+        q = igm(params.robot, X)
+        pred = predict_from_joints(params, q)
+        trackers = _pair(params)
+        flat.reset()
+        for _ in range(3):
+            image = renderer.render(q, X).image
+            a = _both(trackers, diff, image, pred)
+            b = flat.track(image, pred)
+        both = a.valid & b.valid
+        la, lb = (_unit2(e.normal_pixel[both]) for e in (a, b))
+        moved = max(moved, float(np.max(np.abs(la[:, 2] - lb[:, 2]), initial=0.0)))
+    assert moved > 0.02
 
 
 def _shifted(pred: Prediction, shift) -> Prediction:
