@@ -22,7 +22,9 @@ world, for each goal, of
 model, the nodes' defaults, lockstep at 250 Hz) until the servo says converged for 0.5 s, or
 ||e|| has settled (median over 1 s within 5 % of the second before and below 5 % of the initial
 ||e||, as ``par4 demo``), or ``--duration`` s. The same with ideal features (the world's edges at
-the true state, no image: the reference of model.md) is given beside them. The servo runs with its
+the true state, no image: the reference of model.md) is given beside them. The vision's checks of
+the edges against the joints are those of ``par4 demo --world`` (``WORLD_CHECKS``: arm end 0.075 m,
+closure 0.07 m; the defaults are for a calibrated model). The servo runs with its
 node defaults but ``max_closure_error`` (``--max-closure-error``, 0.1 m): its default 0.03 m
 refuses the edges of some drawn worlds all the way (the leg directions seen by a camera 1 deg off
 disagree with the model's joints by more than 30 mm) and the robot holds; the ideal-feature rows
@@ -47,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from par4_bringup.demo_nodes import WORLD_CHECKS
 from par4_bringup.pipeline import PipelineConfig, model_goal, run_pipeline, teach_goal
 from par4_description.camera import CameraModel
 from par4_description.geometry import FGMNotConvergedError, fgm, igm, random_poses, wrap_angle
@@ -155,17 +158,22 @@ def ideal_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
             "reasons": [out.reason]}
 
 
+# The vision's checks of the edges against the joints as `par4 demo --world` sets them: the defaults
+# are for a calibrated model and refuse the true edges of some drawn worlds.
+VISION_CHECKS = {k.removeprefix("tracker."): v for k, v in WORLD_CHECKS["vision"].items()}
+
+
 def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bool, duration: float,
-              servo: dict | None = None) -> dict:
+              servo: dict | None = None, tracker: dict | None = None) -> dict:
     """(b) or (c) through rendered images and the vision (par4_bringup.pipeline)."""
     t0 = time.perf_counter()
+    tracker = dict(VISION_CHECKS if tracker is None else tracker)
     try:
-        g = teach_goal(world, model, goal) if taught else model_goal(model, goal)
+        g = teach_goal(world, model, goal, tracker=tracker) if taught else model_goal(model, goal)
     except ValueError as exc:
         return {"outcome": f"failed: {exc}"}
-    run = run_pipeline(model, model.start_pose, g, world=world,
-                       config=PipelineConfig(camera_rate=CAMERA_RATE, duration=duration, servo=dict(servo or {})),
-                       stop=Settled())
+    cfg = PipelineConfig(camera_rate=CAMERA_RATE, duration=duration, servo=dict(servo or {}), tracker=tracker)
+    run = run_pipeline(model, model.start_pose, g, world=world, config=cfg, stop=Settled())
     mm, deg = pose_error(run.X_final, goal)
     held = int(np.sum(run.state == int(ServoState.HOLDING)))
     return {"outcome": run.outcome, "error_mm": mm, "error_deg": deg, "time_s": float(run.t[-1]) if len(run.t) else 0.0,
@@ -284,6 +292,7 @@ def main(argv: list[str] | None = None) -> int:
             "config": {"worlds": args.worlds, "model": args.params or "packaged",
                        "random_goals_per_world": args.goals, "duration_s": args.duration,
                        "servo_overrides": {"max_closure_error": args.max_closure_error},
+                       "vision_overrides": VISION_CHECKS,
                        "camera_rate_hz": CAMERA_RATE, "workers": args.workers,
                        "magnitudes": {k: v for k, v in WorldMagnitudes().__dict__.items() if k != "k1"},
                        "target_b": {"mm": TARGET_MM, "deg": TARGET_DEG}},
