@@ -167,3 +167,53 @@ def test_rim_refinement_is_not_used_on_a_blurred_edge():
     refined = search(img, 640, 480, line, sites, rim_level=np.array([178.0]))
     assert plain.sharpness[0] < SiteSearch.SHARP
     assert np.array_equal(plain.points, refined.points)
+
+
+def _rimless_leg_image(n: np.ndarray, c: float, rise: float = 40.0) -> np.ndarray:
+    """A leg shaded without a flat rim across the half-plane n . p + c < 0: grey 120 at the silhouette,
+    ``rise`` grey levels brighter per px inwards (over 4 px), each pixel shaded by the level at its
+    centre's depth and anti-aliased by coverage (as the renderer), background 50."""
+    v, u = np.mgrid[0:480, 0:640].astype(float)
+    d = n[0] * u + n[1] * v + c
+    cov = np.clip(0.5 - d, 0.0, 1.0)
+    leg = 120.0 + rise * np.clip(-d, 0.0, 4.0)
+    return (50.0 + cov * (leg - 50.0)).astype(np.float32)
+
+
+@pytest.mark.parametrize("angle_deg", [3.0, 17.0, 38.0, 100.0, 200.0])
+def test_rim_level_follows_a_leg_shaded_without_a_flat_rim(angle_deg):
+    """The flat rim level puts such an edge inwards; with the rise measured on the leg (rim_slope) the
+    edge is found within a few hundredths of a pixel on average over the sub-pixel phases."""
+    a = np.radians(angle_deg)
+    n = np.array([np.cos(a), np.sin(a)])
+    centre = np.array([320.0, 240.0])
+    d = np.array([-n[1], n[0]])
+    line = np.array([[n[0], n[1], -(n @ centre)]])
+    sites = (centre[None, :] + np.linspace(-60, 60, 48)[:, None] * d[None, :])[None]
+    err = {True: [], False: []}
+    for phase in np.linspace(0.0, 1.0, 8, endpoint=False):
+        c = -(n @ centre) - phase
+        img = _rimless_leg_image(n, c).reshape(-1)
+        for slope in (True, False):
+            search = SiteSearch(5.0, 1.0, 2.0, 2.5, rim_slope=slope)
+            first = search(img, 640, 480, line, sites)  # the rim level as the tracker measures it
+            level = np.array([np.median(first.rim_value[first.rim_ok])])
+            found = search(img, 640, 480, line, sites, rim_level=level)
+            assert found.found.all()
+            err[slope] += list(found.points[0] @ n + c)
+    flat, sloped = np.mean(err[False]), np.mean(err[True])
+    assert flat < -0.1, flat  # inwards
+    assert abs(sloped) < 0.05, sloped
+
+
+def test_rim_level_of_a_flat_rim_is_not_sloped():
+    """The default renders' profile (1 px flat rim, then +20 grey levels per px): the same points with
+    and without rim_slope."""
+    n = np.array([np.cos(0.3), np.sin(0.3)])
+    centre = np.array([320.0, 240.0])
+    line = np.array([[n[0], n[1], -(n @ centre)]])
+    sites = (centre[None, :] + np.linspace(-60, 60, 48)[:, None] * np.array([-n[1], n[0]])[None, :])[None]
+    img = _shaded_leg_image(n, -(n @ centre) - 0.3).reshape(-1)
+    on, off = (SiteSearch(5.0, 1.0, 2.0, 2.5, rim_slope=s)(img, 640, 480, line, sites, rim_level=np.array([178.0]))
+               for s in (True, False))  # fmt: skip
+    assert np.array_equal(on.points, off.points) and np.array_equal(on.sharpness, off.sharpness)
