@@ -264,7 +264,7 @@ class ViewWatcher:
         self._thread.start()
 
     def _connect(self) -> None:
-        from par4_bringup.view_client import Client
+        from par4_bringup.view_socket_client import SocketClient as Client
 
         # the client below the recorder as the view is (VIEW_NICENESS): a viewer must not cost the
         # bag; its threads (this one's children) inherit the nice value
@@ -294,7 +294,7 @@ class ViewWatcher:
                 "image_size": list(check_image(images[-1][1])) if images else None,
                 "image_rate_hz": (stamps.size - 1) / span if span > 0 else None,
                 "image_stamp_to_client": _stats((recv - stamps) / 1e6) if stamps.size else None,
-                "view_stats": c.view_stats}
+                "view_stats": c.view_stats, "client_cpu_s": c.cpu_s, "client_error": c.error}
 
 
 def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, timeout: float,

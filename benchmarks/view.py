@@ -7,12 +7,13 @@
     system time):
     - ROS take: a publisher process sends the CDR images at the rate; this process takes them raw
       (best effort, queue 2, the view node's subscription) with the direct spinner;
-    - CDR -> CdrImage (``decode_image``); the conversion through the SDK's message objects
-      (``RawImage(data=tobytes())`` + protobuf encoding, for reference); the view's
-      ``raw_image_payload`` (full size, and 1/2 per side);
+    - CDR -> CdrImage (``decode_image``, the check of an image forwarded as its CDR); the
+      conversion through the SDK's message objects (``RawImage(data=tobytes())`` + protobuf
+      encoding, for reference); ``scaled_image_cdr`` (1/2 per side);
     - the SDK's log call with a client subscribed, and the SDK's server threads (this process's
       CPU minus the logging thread's) sending to a client in another process; that client's CPU
-      (``par4_bringup.view_client``, protobuf decoding left out).
+      (``--client``: ``socket``, :mod:`par4_bringup.view_socket_client`, or ``websockets``,
+      :mod:`par4_bringup.view_client`).
 (b) Processes: a publisher sends images, leg_edges and servo/status at the rate to a
     ``view_node`` (its default policy, and one image in 2, and 1/2 size), a client subscribed to
     every channel, and (``--recorder``) a ``recorder_node`` beside them: CPU of each process in %
@@ -120,9 +121,12 @@ CLIENT = textwrap.dedent(
     """
     import json, sys, time
     import numpy as np
-    from par4_bringup.view_client import Client
-    port, n_channels, seconds = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
-    c = Client(port)
+    port, n_channels, seconds, kind = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]), sys.argv[4]
+    if kind == "socket":
+        from par4_bringup.view_socket_client import SocketClient as Client
+    else:
+        from par4_bringup.view_client import Client
+    c = Client(port, keep=5)
     c.wait_subscribed(n_channels)
     print("SUBSCRIBED", flush=True)
     cpu0 = time.process_time()
@@ -134,14 +138,13 @@ CLIENT = textwrap.dedent(
     got = c.messages
     img = "/camera/image"
     lat = (np.asarray(c.arrivals.get(img, []), dtype=np.int64)
-           - np.asarray([t for t, _ in got.get(img, [])], dtype=np.int64)) / 1e6
-    stats = got.get("/par4/view", [])
+           - np.asarray(c.log_times.get(img, []), dtype=np.int64)) / 1e6
     print("RESULT " + json.dumps({
-        "counts": {k: len(v) for k, v in got.items()}, "cpu_s": cpu,
-        "image_bytes": len(got[img][0][1]) if got.get(img) else 0,
+        "client": kind, "counts": {k: len(v) for k, v in c.log_times.items()}, "cpu_s": cpu,
+        "image_bytes": len(got[img][-1][1]) if got.get(img) else 0,
         "stamp_to_client_ms": {"median": float(np.median(lat)), "p99": float(np.percentile(lat, 99))}
         if lat.size else None,
-        "view_stats": json.loads(stats[-1][1]) if stats else None}), flush=True)
+        "view_stats": c.view_stats}), flush=True)
     """
 )
 
@@ -197,7 +200,7 @@ def conversion_stages(n: int) -> dict[str, float]:
     """CPU per image [us] of the pure stages (no server, no client)."""
     from foxglove.messages import RawImage, Timestamp
 
-    from par4_bringup.foxglove_view import raw_image_payload
+    from par4_bringup.view_cdr import scaled_image_cdr
 
     data = cdr_frame(np.random.default_rng(0))
     img = decode_image(data)
@@ -210,16 +213,18 @@ def conversion_stages(n: int) -> dict[str, float]:
     return {
         "decode_image (CDR -> CdrImage)": per_call_us(lambda: decode_image(data), n),
         "former: RawImage(data=tobytes()) + encode": per_call_us(sdk_object, n),
-        "raw_image_payload, full size": per_call_us(lambda: raw_image_payload(img), n),
-        "raw_image_payload, 1/2 per side": per_call_us(lambda: raw_image_payload(img, 2), n),
+        "scaled_image_cdr, 1/2 per side": per_call_us(lambda: scaled_image_cdr(img, 2), n),
     }
+
+
+CLIENT_KIND = ["socket"]  # --client
 
 
 def start_client(work: Path, port: int, n_channels: int, seconds: float, env: dict[str, str]) -> NodeProcess:
     script = work / "client.py"
     script.write_text(CLIENT)
-    client = NodeProcess(unique("client"), [sys.executable, str(script), str(port), str(n_channels), str(seconds)],
-                         env=env, log_dir=work).start()
+    client = NodeProcess(unique("client"), [sys.executable, str(script), str(port), str(n_channels), str(seconds),
+                                            CLIENT_KIND[0]], env=env, log_dir=work).start()
     assert wait_for(lambda: "SUBSCRIBED" in client.log_text() or not client.alive(), 30), client.log_text()
     return client
 
@@ -255,7 +260,7 @@ def server_and_client(work: Path, rate: float, seconds: float, env: dict[str, st
     received = got.get("counts", {}).get(TOPICS["image"], 0)
     loop_cpu = log_cpu / 1e9
     return {"rate_hz": rate, "images": n, "received": received,
-            "view image_cdr (decode + payload + log) [us]": log_cpu / n / 1e3,
+            "view image_cdr (check + log) [us]": log_cpu / n / 1e3,
             "SDK server threads [us]": max(proc_cpu - loop_cpu, 0.0) / n * 1e6,
             "client process [us per image received]": ccpu / max(received, 1) * 1e6,
             "stamp_to_client_ms": got.get("stamp_to_client_ms"), "small_messages_us": small}
@@ -282,17 +287,15 @@ def small_messages(view: Any, n: int = 200) -> dict[str, float]:
                                    for i in range(16)])
     view.edges(edges, desired=True)  # as in a run: the desired edges drawn with the detected ones
     cases = {"tf (5 transforms), forwarded CDR": (TFMessage, tf, view.tf_cdr), "leg_edges -> annotations": (
-        LegEdges, serialize_message(edges), view.edges), "servo/status -> JSON": (
-        ServoStatus, serialize_message(status), view.status), "robot_markers (16), forwarded CDR": (
+        LegEdges, serialize_message(edges), view.edges_cdr), "servo/status -> JSON": (
+        ServoStatus, serialize_message(status), view.status_cdr), "robot_markers (16), forwarded CDR": (
         MarkerArray, serialize_message(markers), view.markers_cdr)}
     out = {}
     for name, (cls, data, fn) in cases.items():
-        raw = fn in (view.tf_cdr, view.markers_cdr)  # forwarded as CDR: the node takes them raw
-        msg = data if raw else deserialize_message(data, cls)
-        if not raw:
-            out[f"{name}: rclpy deserialise"] = per_call_us(
+        if cls in (LegEdges, ServoStatus):  # what reading them as rclpy objects would cost instead
+            out[f"{name}: rclpy deserialise (not used)"] = per_call_us(
                 lambda cls=cls, data=data: deserialize_message(data, cls), n)
-        out[f"{name}: view + log"] = per_call_us(lambda fn=fn, msg=msg: fn(msg), n)
+        out[f"{name}: view from CDR + log"] = per_call_us(lambda fn=fn, data=data: fn(data), n)
     return out
 
 
@@ -428,15 +431,18 @@ def main(argv: list[str] | None = None) -> int:
                     help="view_node parameters of the (b) cases, 'k=v,k=v' ('' = defaults)")
     ap.add_argument("--view-exe", default="", help="(b) this view_node executable instead (e.g. another "
                     "checkout's, to compare)")
+    ap.add_argument("--client", choices=("socket", "websockets"), default="socket",
+                    help="the client process: the lean socket client or the websockets one")
     ap.add_argument("--domain", type=int, default=int(os.environ.get("PAR4_TEST_DOMAIN_ID", 0)) or 23)
     ap.add_argument("--output", default=str(RESULTS))
     a = ap.parse_args(argv)
     env = ros_env(domain_id=a.domain)
+    CLIENT_KIND[0] = a.client
     m = machine_info()
     print(f"view benchmark: {m['cpu_model']} ({m['cpu_mhz']} MHz, {m['cores']} cores), load {m['load_average']}",
           flush=True)
     doc: dict[str, Any] = {"benchmark": "view", "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
-                           "machine": m}
+                           "machine": m, "client": a.client}
     with TemporaryDirectory(prefix="par4_bench_view_") as tmp:
         work = Path(tmp)
         if not a.skip_stages:
@@ -472,7 +478,7 @@ def markdown(doc: dict[str, Any]) -> str:
             out.append(f"| ROS take at {r['rate_hz']:g} Hz (best effort, queue 2, raw; {r['taken']} of "
                        f"{r['sent']} taken) | {r['ROS take (spin + take, raw) [us]']:.0f} |")
         for r in doc["server_client"]:
-            for k in ("view image_cdr (decode + payload + log) [us]", "SDK server threads [us]",
+            for k in ("view image_cdr (check + log) [us]", "SDK server threads [us]",
                       "client process [us per image received]"):
                 out.append(f"| {k.rsplit(' [', 1)[0]} at {r['rate_hz']:g} Hz ({r['received']} of {r['images']} "
                            f"received) | {r[k]:.0f} |")

@@ -2,10 +2,10 @@
 
 :class:`LoopView` turns the loop's messages into Foxglove channels of one server (localhost):
 
-- ``/camera/image`` (foxglove.RawImage): camera/image_raw, from its CDR bytes, as the
+- ``/camera/image`` (sensor_msgs/msg/Image, ROS 2 CDR): camera/image_raw as the
   :class:`ImagePolicy` says (every image at full size by default, else one in ``every`` and/or
-  each side divided by ``scale``): the protobuf is written here around the pixels of the CDR
-  buffer (:func:`raw_image_payload`), one copy, no re-encoding;
+  each side divided by ``scale``): at full size the message's own CDR bytes, forwarded as they
+  came (no Python copy, no re-encoding: Foxglove decodes CDR with the ros2msg schema itself);
 - ``/camera/edge_annotations`` (foxglove.ImageAnnotations, written here: :func:`annotations_payload`):
   the edges of leg_edges (detected, green) and of servo/desired_edges (desired, orange) as lines
   clipped to the image;
@@ -34,15 +34,15 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-import numpy as np
-
 from par4_bag.annotations import clip_line
-from par4_runtime.image_cdr import CdrImage, decode_image
+from par4_bringup.view_cdr import scaled_image_cdr, servo_status_fields
+from par4_runtime.edges_cdr import decode_leg_edges
+from par4_runtime.image_cdr import decode_image
 from par4_runtime.stamps import NS_PER_S, stamp_ns
 
 DETECTED_COLOR = (0.1, 0.9, 0.2, 1.0)
 DESIRED_COLOR = (1.0, 0.6, 0.1, 1.0)
-STATE_NAMES = {0: "IDLE", 1: "SERVOING", 2: "CONVERGED", 3: "HOLDING", 4: "FAULT"}
+STATE_NAMES = {0: "IDLE", 1: "SERVOING", 2: "CONVERGED", 3: "HOLDING", 4: "FAULT", 5: "SETTLED", 6: "STALLED"}
 SERVO_SCHEMA = {
     "type": "object",
     "properties": {
@@ -59,8 +59,6 @@ INPUTS = ("image", "edges", "desired_edges", "status", "markers", "tf")  # the s
 STATS_PERIOD_NS = NS_PER_S  # /par4/view about once a second (monotonic clock)
 VIEW_NICENESS = 10  # the view node's nice value: below the recorder (0) and the loop (SCHED_FIFO or 0)
 MESSAGE_BACKLOG = 64  # messages queued per client by the SDK (its default 1024 is ~300 MB of images)
-# bytes per pixel of the sensor_msgs/image_encodings the view can downscale
-BYTES_PER_PIXEL = {"mono8": 1, "8UC1": 1, "mono16": 2, "16UC1": 2, "rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4}
 
 
 @dataclass(frozen=True)
@@ -119,39 +117,6 @@ def _bytes_field(number: int, value: bytes) -> bytes:
     return bytes([number << 3 | 2]) + _varint(len(value)) + value
 
 
-def _pixels(img: CdrImage, scale: int) -> tuple[np.ndarray, int, int, int]:
-    """(pixels, width, height, step) of ``img`` with each side divided by ``scale`` (a view of the
-    CDR buffer at scale 1, else a copy of every ``scale``-th row and column)."""
-    if scale == 1:
-        return img.data, img.width, img.height, img.step
-    bpp = BYTES_PER_PIXEL.get(img.encoding)
-    if bpp is None:
-        raise ValueError(f"cannot downscale an image of encoding {img.encoding!r}")
-    if img.step < img.width * bpp or img.data.size < img.step * img.height:
-        raise ValueError(f"{img.width}x{img.height} {img.encoding} image with step {img.step} "
-                         f"and {img.data.size} bytes")
-    rows = img.data[:img.step * img.height].reshape(img.height, img.step)[::scale, :img.width * bpp]
-    small = np.ascontiguousarray(rows.reshape(rows.shape[0], img.width, bpp)[:, ::scale])
-    return small, small.shape[1], small.shape[0], small.shape[1] * bpp
-
-
-def raw_image_payload(img: CdrImage, scale: int = 1) -> bytes:
-    """The protobuf bytes of a foxglove.RawImage of ``img`` (fields 1-7 of RawImage.proto:
-    timestamp, width, height, encoding, step, data, frame_id), written around its pixels: one
-    copy of them (a view of the CDR buffer), none at all through SDK message objects."""
-    pixels, width, height, step = _pixels(img, scale)
-    stamp = b"\x08" + _varint(img.sec) + b"\x10" + _varint(img.nanosec)
-    head = b"".join((
-        _bytes_field(1, stamp),
-        b"\x15", struct.pack("<I", width), b"\x1d", struct.pack("<I", height),
-        _bytes_field(4, img.encoding.encode()),
-        b"\x2d", struct.pack("<I", step),
-        _bytes_field(7, img.frame_id.encode()),
-        b"\x32", _varint(pixels.size),
-    ))
-    return b"".join((head, memoryview(pixels).cast("B")))
-
-
 _LINE_LIST = 4  # foxglove.PointsAnnotationType.LINE_LIST
 _POINT2 = struct.Struct("<BBBdBd")  # PointsAnnotation.points (3): a Point2 of 18 bytes, x (1), y (2)
 _COLOR = struct.Struct("<BBBdBdBdBd")  # PointsAnnotation.outline_color (4): r, g, b, a (1-4)
@@ -181,7 +146,7 @@ class LoopView:
                  playback_range: tuple[int, int] | None = None, policy: ImagePolicy | None = None,
                  message_backlog: int = MESSAGE_BACKLOG) -> None:
         import foxglove
-        from foxglove.messages import ImageAnnotations, RawImage
+        from foxglove.messages import ImageAnnotations
         from foxglove.websocket import ServerListener
 
         if isinstance(message_backlog, bool) or not isinstance(message_backlog, int) or message_backlog < 1:
@@ -198,8 +163,8 @@ class LoopView:
         self.server = foxglove.start_server(name=name, host=host, port=port, context=self.context,
                                             playback_time_range=playback_range, server_listener=Listener(),
                                             message_backlog_size=message_backlog)
-        self.image_ch = foxglove.Channel(TOPICS["image"], schema=RawImage.get_schema(), message_encoding="protobuf",
-                                         context=self.context)
+        self.image_ch = foxglove.Channel(TOPICS["image"], schema=ros2_schema("sensor_msgs/msg/Image"),
+                                         message_encoding="cdr", context=self.context)
         self.annotations_ch = foxglove.Channel(TOPICS["annotations"], schema=ImageAnnotations.get_schema(),
                                                message_encoding="protobuf", context=self.context)
         schema = foxglove.Schema(name="par4.ServoState", encoding="jsonschema", data=json.dumps(SERVO_SCHEMA).encode())
@@ -249,8 +214,9 @@ class LoopView:
 
     # --- inputs ---------------------------------------------------------------------------------
     def image_cdr(self, data: bytes) -> None:
-        """A camera/image_raw message as its CDR bytes: sent as the :class:`ImagePolicy` says."""
-        img = decode_image(data)
+        """A camera/image_raw message as its CDR bytes: sent as the :class:`ImagePolicy` says (at
+        full size these very bytes: read, never copied here)."""
+        img = decode_image(data)  # checks the layout; the pixels stay in ``data``
         t = img.stamp_ns
         self.size = (img.width, img.height)
         k, self._images_seen = self._images_seen, self._images_seen + 1
@@ -261,14 +227,26 @@ class LoopView:
             return
         watched = self.image_ch.has_sinks()
         if watched:
-            self.image_ch.log(raw_image_payload(img, self.policy.scale), log_time=t)
+            scale = self.policy.scale
+            payload = scaled_image_cdr(img, scale) if scale > 1 else data if isinstance(data, bytes) else bytes(data)
+            self.image_ch.log(payload, log_time=t)
         self._count("image", watched, t)
 
     def edges(self, msg: Any, desired: bool = False) -> None:
         """A LegEdges message: the detected edges (leg_edges, sent as annotations) or the desired
         ones (servo/desired_edges, kept: drawn with every later annotation)."""
-        lines = [[float(v) for v in e.normal_pixel] for e in msg.edges if e.valid]
-        t = stamp_ns(msg.header.stamp)
+        self.edge_lines([[float(v) for v in e.normal_pixel] for e in msg.edges if e.valid],
+                        stamp_ns(msg.header.stamp), desired)
+
+    def edges_cdr(self, data: bytes, desired: bool = False) -> None:
+        """A LegEdges message as its CDR bytes, 8 edges leg-major as the vision publishes it
+        (:func:`par4_runtime.edges_cdr.decode_leg_edges`; its EdgesCdrError for any other: then
+        decode the message and call :meth:`edges`)."""
+        sec, nanosec, _frame, e = decode_leg_edges(data)
+        self.edge_lines(e["normal_pixel"][e["valid"] != 0].tolist(), sec * NS_PER_S + nanosec, desired)
+
+    def edge_lines(self, lines: list[list[float]], t: int, desired: bool = False) -> None:
+        """Edge lines (a, b, c: a u + b v + c = 0 in pixels) of a LegEdges stamped ``t`` [ns]."""
         if desired:
             self._desired = lines
             self._desired_clipped = ((0, 0), [])
@@ -288,15 +266,25 @@ class LoopView:
         self.annotations_ch.log(annotations_payload(t, groups), log_time=t)
 
     def status(self, msg: Any) -> None:
-        t = stamp_ns(msg.header.stamp)
+        """A ServoStatus message (object)."""
+        self._status(stamp_ns(msg.header.stamp), int(msg.state), str(msg.reason), float(msg.error_norm),
+                     msg.twist, msg.joint_velocities)
+
+    def status_cdr(self, data: bytes) -> None:
+        """A ServoStatus as its CDR bytes (:func:`par4_bringup.view_cdr.servo_status_fields`,
+        whose ServoCdrError says it is none)."""
+        sec, nanosec, state, reason, error_norm, twist, qdot = servo_status_fields(data)
+        self._status(sec * NS_PER_S + nanosec, state, reason, error_norm, twist, qdot)
+
+    def _status(self, t: int, state: int, reason: str, error_norm: float, twist: Any, qdot: Any) -> None:
         watched = self.servo_ch.has_sinks()
         if watched:
             self.servo_ch.log(json.dumps({
-                "state": STATE_NAMES.get(int(msg.state), str(msg.state)),
-                "reason": str(msg.reason),
-                "error_norm": float(msg.error_norm),
-                "joint_velocities": [float(v) for v in msg.joint_velocities],
-                "twist": [float(v) for v in msg.twist],
+                "state": STATE_NAMES.get(state, str(state)),
+                "reason": reason,
+                "error_norm": float(error_norm),
+                "joint_velocities": [float(v) for v in qdot],
+                "twist": [float(v) for v in twist],
             }), log_time=t)
         self._count("status", watched, t)
 

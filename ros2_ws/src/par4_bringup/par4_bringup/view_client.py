@@ -13,6 +13,8 @@ from collections import deque
 import numpy as np
 from websockets.sync.client import connect
 
+from par4_runtime.image_cdr import decode_image
+
 
 def protobuf_fields(data: bytes) -> dict[int, list]:
     """Protocol-buffer wire format -> {field number: [values]} (varints as int, the rest as bytes)."""
@@ -126,12 +128,12 @@ class Client:
 
 
 def check_image(payload: bytes) -> tuple[int, int]:
-    """(width, height) of a foxglove.RawImage payload; ValueError unless mono8 with its pixels."""
-    f = protobuf_fields(payload)
-    width, height = (v if isinstance(v, int) else struct.unpack("<I", v)[0] for v in (f[2][0], f[3][0]))
-    if f[4][0] != b"mono8" or len(f[6][0]) != width * height:
-        raise ValueError(f"not a {width}x{height} mono8 image")
-    return width, height
+    """(width, height) of a ``/camera/image`` payload (CDR sensor_msgs/Image); ValueError unless
+    mono8 with its pixels."""
+    img = decode_image(payload)
+    if img.encoding != "mono8" or img.step != img.width or img.data.size != img.width * img.height:
+        raise ValueError(f"not a {img.width}x{img.height} mono8 image")
+    return img.width, img.height
 
 
 def annotation_lines(payload: bytes) -> list[np.ndarray]:

@@ -25,13 +25,16 @@ from typing import Any
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from par4_bringup.foxglove_view import MESSAGE_BACKLOG, VIEW_NICENESS, ImagePolicy, LoopView
+from par4_bringup.view_cdr import ServoCdrError
 from par4_description import names
 from par4_interfaces.msg import LegEdges, ServoStatus
+from par4_runtime.edges_cdr import EdgesCdrError
 from par4_runtime.ros_main import declare_realtime_priority, run_node
 from par4_runtime.sequence import SequenceGaps
 
@@ -84,10 +87,13 @@ class ViewNode(Node):
         latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(Image, names.IMAGE, self._counted("image", self.view.image_cdr), images, raw=True)
-        self.create_subscription(LegEdges, names.LEG_EDGES, self._counted("edges", self.view.edges), reliable)
-        self.create_subscription(LegEdges, names.SERVO_DESIRED_EDGES, self._guard(lambda m: self.view.edges(m, True)),
-                                 latched)
-        self.create_subscription(ServoStatus, names.SERVO_STATUS, self._counted("status", self.view.status), reliable)
+        # the small messages are read from their CDR bytes too (rclpy's message objects cost more than
+        # the view's own work), through rclpy's deserialisation only when they have another layout
+        self.create_subscription(LegEdges, names.LEG_EDGES, self._counted("edges", self._edges), reliable, raw=True)
+        self.create_subscription(LegEdges, names.SERVO_DESIRED_EDGES, self._guard(lambda d: self._edges(d, True)),
+                                 latched, raw=True)
+        self.create_subscription(ServoStatus, names.SERVO_STATUS, self._counted("status", self._status), reliable,
+                                 raw=True)
         # markers and TF go on as their CDR bytes (no decoding here)
         self.create_subscription(MarkerArray, names.ROBOT_MARKERS, self._guard(self.view.markers_cdr),
                                  QoSProfile(depth=2), raw=True)
@@ -98,6 +104,18 @@ class ViewNode(Node):
         self.get_logger().info(f"images: one in {policy.every}, 1/{policy.scale} of each side; nice {nice}; "
                                f"at most {backlog} messages queued per client")
         self.get_logger().info(f"Foxglove WebSocket server on ws://{host}:{self.view.port}")
+
+    def _edges(self, data: bytes, desired: bool = False) -> None:
+        try:
+            self.view.edges_cdr(data, desired)
+        except EdgesCdrError:  # not the vision's 8 edges leg-major: any valid LegEdges all the same
+            self.view.edges(deserialize_message(data, LegEdges), desired)
+
+    def _status(self, data: bytes) -> None:
+        try:
+            self.view.status_cdr(data)
+        except ServoCdrError:
+            self.view.status(deserialize_message(data, ServoStatus))
 
     def _guard(self, fn: Callable[[Any], None]) -> Callable[[Any], None]:
         def call(msg: Any) -> None:

@@ -112,16 +112,29 @@ def _cdr_image(width: int = 64, height: int = 48, encoding: str = "mono8", bpp: 
     return decode_image(bytes(prefix) + pixels.tobytes()), pixels.reshape(height, step)
 
 
-def test_raw_image_payload_is_the_sdks_raw_image():
-    from foxglove.messages import RawImage, Timestamp
+def test_a_full_size_image_goes_on_as_its_own_cdr_bytes_on_a_ros2msg_channel():
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Image
 
-    from par4_bringup.foxglove_view import raw_image_payload
-    from par4_bringup.view_client import protobuf_fields
-
-    img, _ = _cdr_image(pad=3)
-    sdk = RawImage(timestamp=Timestamp(img.sec, img.nanosec), frame_id=img.frame_id, width=img.width,
-                   height=img.height, encoding=img.encoding, step=img.step, data=img.data.tobytes()).encode()
-    assert protobuf_fields(raw_image_payload(img)) == protobuf_fields(sdk)
+    img, rows = _cdr_image(pad=3)
+    data = bytes(img.data.base)
+    view = LoopView(port=0)
+    try:
+        client = Client(view.port)
+        client.wait_subscribed(len(TOPICS))
+        view.image_cdr(data)
+        time.sleep(0.5)
+    finally:
+        client.close()
+        view.stop()
+    (t, payload), = client.messages[TOPICS["image"]]
+    assert payload == data and t == img.stamp_ns
+    ch = client.channels_by_topic()[TOPICS["image"]]
+    assert (ch["encoding"], ch["schemaName"], ch["schemaEncoding"]) == ("cdr", "sensor_msgs/msg/Image", "ros2msg")
+    assert "uint8[] data" in ch["schema"]  # Foxglove decodes the CDR with this definition
+    m = deserialize_message(payload, Image)
+    assert (m.width, m.height, m.step, m.encoding, m.header.frame_id) == (64, 48, 67, "mono8", names.CAMERA_FRAME)
+    assert bytes(m.data) == rows.tobytes()
 
 
 def test_annotations_payload_decodes_as_the_sdks_image_annotations():
@@ -149,27 +162,92 @@ def test_annotations_payload_decodes_as_the_sdks_image_annotations():
 
 @pytest.mark.parametrize(("encoding", "bpp"), [("mono8", 1), ("rgb8", 3), ("mono16", 2)])
 def test_a_downscaled_image_keeps_every_other_row_and_column(encoding, bpp):
-    from par4_bringup.foxglove_view import raw_image_payload
-    from par4_bringup.view_client import protobuf_fields
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Image
+
+    from par4_bringup.view_cdr import scaled_image_cdr
 
     img, rows = _cdr_image(width=65, height=47, encoding=encoding, bpp=bpp, pad=2)
-    f = protobuf_fields(raw_image_payload(img, scale=2))
-    width, height, step = (struct.unpack("<I", f[k][0])[0] for k in (2, 3, 5))
-    assert (width, height, step) == (33, 24, 33 * bpp)
+    m = deserialize_message(scaled_image_cdr(img, scale=2), Image)
+    assert (m.width, m.height, m.step, m.encoding) == (33, 24, 33 * bpp, encoding)
+    assert (m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id) == (img.sec, img.nanosec, img.frame_id)
     expect = rows[::2, :65 * bpp].reshape(24, 65, bpp)[:, ::2]
-    assert f[6][0] == expect.tobytes() and f[4][0] == encoding.encode()
+    assert bytes(m.data) == expect.tobytes()
 
 
 def test_a_bad_image_policy_or_encoding_is_refused():
-    from par4_bringup.foxglove_view import ImagePolicy, raw_image_payload
+    from par4_bringup.foxglove_view import ImagePolicy
+    from par4_bringup.view_cdr import scaled_image_cdr
 
     for bad in ({"every": 0}, {"scale": 1.5}, {"every": True}):
         with pytest.raises(ValueError, match="must be an integer >= 1"):
             ImagePolicy(**bad)
     img, _ = _cdr_image(encoding="yuv422", bpp=2)
     with pytest.raises(ValueError, match="cannot downscale"):
-        raw_image_payload(img, scale=2)
-    assert len(raw_image_payload(img)) > img.data.size  # sent at full size as it is
+        scaled_image_cdr(img, scale=2)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_servo_status_read_from_its_cdr_is_rclpys(seed):
+    from rclpy.serialization import serialize_message
+
+    from par4_bringup.view_cdr import servo_status_fields
+    from par4_interfaces.msg import ServoStatus
+
+    rng = np.random.default_rng(seed)
+    # strings of every length mod 4 and mod 8, so that each alignment after them is exercised
+    m = ServoStatus(state=int(rng.integers(0, 7)), reason="r" * int(rng.integers(0, 9)),
+                    feature_space="pixel"[:int(rng.integers(0, 6))], error_norm=float(rng.normal()),
+                    twist=rng.normal(size=4).tolist(), joint_velocities=rng.normal(size=4).tolist(),
+                    edge_error_sq=rng.random(8).tolist(), edge_used=[bool(b) for b in rng.integers(0, 2, 8)],
+                    error=rng.normal(size=24).tolist(), condition_number=3.0, reasons=[1, 2][:seed % 3])
+    m.header.frame_id = "f" * int(rng.integers(0, 7))
+    m.header.stamp.sec, m.header.stamp.nanosec = 1_700_000_000 + seed, 999_999_999 - seed
+    sec, nanosec, state, reason, e, twist, qdot = servo_status_fields(serialize_message(m))
+    assert (sec, nanosec, state, reason) == (m.header.stamp.sec, m.header.stamp.nanosec, m.state, m.reason)
+    assert e == m.error_norm and list(twist) == list(m.twist) and list(qdot) == list(m.joint_velocities)
+
+
+def test_a_malformed_servo_status_is_refused():
+    from rclpy.serialization import serialize_message
+
+    from par4_bringup.view_cdr import ServoCdrError, servo_status_fields
+    from par4_interfaces.msg import ServoStatus
+
+    good = serialize_message(ServoStatus(reason="x" * 50))
+    for bad in (b"", b"\x00\x00\x00\x00" + good[4:], good[:40], good[:-29]):
+        with pytest.raises(ServoCdrError):
+            servo_status_fields(bad)
+
+
+def test_edges_read_from_their_cdr_draw_what_the_message_objects_draw():
+    from rclpy.serialization import serialize_message
+
+    from par4_interfaces.msg import LegEdge, LegEdges
+    from par4_runtime.edges_cdr import EdgesCdrError
+
+    msg = LegEdges(edges=[LegEdge(leg=i // 2 + 1, edge=i % 2 + 1, normal_pixel=[0.6, -0.8, 40.0 * i + 10],
+                                  valid=i != 3) for i in range(8)])
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1_700_000_000, 5
+    desired = LegEdges(edges=[LegEdge(leg=i // 2 + 1, edge=i % 2 + 1, normal_pixel=[0.0, 1.0, -30.0 * i - 5],
+                                      valid=True) for i in range(8)])
+    view = LoopView(port=0)
+    try:
+        client = Client(view.port)
+        client.wait_subscribed(len(TOPICS))
+        view.edges(desired, desired=True)
+        view.edges(msg)
+        view.edges_cdr(serialize_message(desired), desired=True)
+        view.edges_cdr(serialize_message(msg))
+        with pytest.raises(EdgesCdrError):  # 2 edges: not what the vision publishes (the node decodes it then)
+            view.edges_cdr(serialize_message(LegEdges(edges=msg.edges[:2])))
+        time.sleep(0.5)
+    finally:
+        client.close()
+        view.stop()
+    (t0, objects), (t1, cdr) = client.messages[TOPICS["annotations"]]
+    assert t0 == t1 == 1_700_000_000 * 10**9 + 5 and cdr == objects
+    assert [len(ls) for ls in annotation_lines(cdr)] == [16, 14]  # desired 8, detected 7 valid: 2 points each
 
 
 def test_the_image_policy_sends_one_in_every_and_counts_the_rest():
