@@ -119,8 +119,10 @@ PUBLISHER = textwrap.dedent(
 )
 CLIENT = textwrap.dedent(
     """
-    import json, sys, time
+    import json, signal, sys, time
     import numpy as np
+    stop = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(1))  # the benchmark's "done": report now
     port, n_channels, seconds, kind = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]), sys.argv[4]
     if kind == "socket":
         from par4_bringup.view_socket_client import SocketClient as Client
@@ -131,7 +133,7 @@ CLIENT = textwrap.dedent(
     print("SUBSCRIBED", flush=True)
     cpu0 = time.process_time()
     end = time.monotonic() + seconds
-    while time.monotonic() < end and c.thread.is_alive():
+    while time.monotonic() < end and c.thread.is_alive() and not stop:
         time.sleep(0.1)
     cpu = time.process_time() - cpu0
     c.close()
@@ -144,7 +146,7 @@ CLIENT = textwrap.dedent(
         "image_bytes": len(got[img][-1][1]) if got.get(img) else 0,
         "stamp_to_client_ms": {"median": float(np.median(lat)), "p99": float(np.percentile(lat, 99))}
         if lat.size else None,
-        "view_stats": c.view_stats}), flush=True)
+        "view_stats": c.view_stats, "error": getattr(c, "error", None)}), flush=True)
     """
 )
 
@@ -253,6 +255,7 @@ def server_and_client(work: Path, rate: float, seconds: float, env: dict[str, st
     proc_cpu = time.process_time() - p0
     small = small_messages(view)
     ccpu = cpu_seconds(client.pid) - ccpu0
+    client.send(signal.SIGINT)
     assert wait_for(lambda: "RESULT" in client.log_text() or not client.alive(), seconds + 30), client.log_text()
     view.stop()
     got = json.loads(_line(client.log_text(), "RESULT") or "{}")
@@ -365,7 +368,8 @@ def node_case(work: Path, rate: float, seconds: float, env: dict[str, str], para
             port = int(next(ln for ln in procs["view"].log_text().splitlines() if "ws://" in ln)
                        .rsplit(":", 1)[1])
             # another view_node (--view-exe) may not serve /par4/view
-            procs["client"] = start_client(work, port, len(TOPICS) - int(bool(view_exe)), seconds + 6.0, env)
+            # the client stays until the run is over (SIGINT below), however long the others take to start
+            procs["client"] = start_client(work, port, len(TOPICS) - int(bool(view_exe)), 600.0, env)
         if recorder:
             from par4_bag.recorder_params import par4_topics
             from par4_bringup.node_config import load_node_parameters
@@ -393,6 +397,7 @@ def node_case(work: Path, rate: float, seconds: float, env: dict[str, str], para
         cpu = {k: 100.0 * v / window for k, v in cpu_s.items()}
         assert wait_for(lambda: "RESULT" in pub.log_text() or not pub.alive(), 20), pub.log_text()
         if "client" in procs:
+            procs["client"].send(signal.SIGINT)
             assert wait_for(lambda: "RESULT" in procs["client"].log_text() or not procs["client"].alive(), 30)
         for k in ("recorder", "view"):
             if k in procs:

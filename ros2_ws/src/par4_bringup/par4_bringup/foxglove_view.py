@@ -58,6 +58,8 @@ TOPICS = {"image": "/camera/image", "annotations": "/camera/edge_annotations", "
 INPUTS = ("image", "edges", "desired_edges", "status", "markers", "tf")  # the streams ViewStats counts
 STATS_PERIOD_NS = NS_PER_S  # /par4/view about once a second (monotonic clock)
 VIEW_NICENESS = 10  # the view node's nice value: below the recorder (0) and the loop (SCHED_FIFO or 0)
+BATCH_PERIOD = 0.02  # [s] the view node takes and sends what came this often (one wake-up of the server per burst)
+IMAGE_QUEUE = 8  # images the view node's queue holds (best effort, KEEP_LAST): 400 Hz in one batch period
 MESSAGE_BACKLOG = 64  # messages queued per client by the SDK (its default 1024 is ~300 MB of images)
 
 

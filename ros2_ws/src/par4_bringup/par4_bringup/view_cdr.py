@@ -17,11 +17,25 @@ import numpy as np
 
 from par4_runtime.image_cdr import STAMP_OFFSET, CdrImage, encode_image_prefix
 
-__all__ = ["ServoCdrError", "servo_status_fields", "scaled_image_cdr", "BYTES_PER_PIXEL"]
+__all__ = ["ServoCdrError", "servo_status_fields", "scaled_image_cdr", "trimmed_leg_edges", "BYTES_PER_PIXEL"]
 
 # bytes per pixel of the sensor_msgs/image_encodings the view can downscale
 BYTES_PER_PIXEL = {"mono8": 1, "8UC1": 1, "mono16": 2, "16UC1": 2, "rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4}
 _FIXED = struct.Struct("<8d8B24d9d")  # edge_error_sq, edge_used, error, error_norm, twist, joint_velocities
+
+
+def trimmed_leg_edges(data: bytes) -> bytes:
+    """The CDR bytes of a LegEdges of 8 edges without trailing padding: Fast DDS pads a message
+    object it serialises to a multiple of 4 bytes (leaving the encapsulation options at zero), which
+    :func:`par4_runtime.edges_cdr.decode_leg_edges` refuses; the vision's own bytes have none."""
+    if len(data) < 16:
+        return data
+    at = 16 + int.from_bytes(data[12:16], "little")  # after header.frame_id
+    at += -(at - 4) % 4
+    first = at + 6  # the edge count, then the first edge's leg and edge numbers
+    first += -(first - 4) % 8
+    end = first + 8 * 64 - 2  # 8 edges of 64 bytes from one's normals to the next's, the last 2 short
+    return data[:end] if end < len(data) <= end + 3 else data
 
 
 class ServoCdrError(ValueError):

@@ -30,12 +30,13 @@ from sensor_msgs.msg import Image
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
-from par4_bringup.foxglove_view import MESSAGE_BACKLOG, VIEW_NICENESS, ImagePolicy, LoopView
-from par4_bringup.view_cdr import ServoCdrError
+from par4_bringup.foxglove_view import BATCH_PERIOD, IMAGE_QUEUE, MESSAGE_BACKLOG, VIEW_NICENESS, ImagePolicy, LoopView
+from par4_bringup.view_cdr import ServoCdrError, trimmed_leg_edges
 from par4_description import names
 from par4_interfaces.msg import LegEdges, ServoStatus
 from par4_runtime.edges_cdr import EdgesCdrError
 from par4_runtime.ros_main import declare_realtime_priority, run_node
+from par4_runtime.ros_spin import take_on_demand, take_queued
 from par4_runtime.sequence import SequenceGaps
 
 
@@ -51,6 +52,14 @@ def set_niceness(value: int) -> str:
     except OSError as exc:  # lowering the niceness needs CAP_SYS_NICE
         return f"nice {value} not permitted ({exc.strerror})"
     return ""
+
+
+def _float_param(node: Node, name: str, default: float, low: float, high: float, description: str) -> float:
+    value = node.declare_parameter(name, default, ParameterDescriptor(description=description,
+                                                                      read_only=True)).value
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+        raise ValueError(f"{name} must be a number in [{low}, {high}], got {value!r}")
+    return float(value)
 
 
 def _int_param(node: Node, name: str, default: int, low: int, high: int, description: str) -> int:
@@ -81,33 +90,53 @@ class ViewNode(Node):
             self.get_logger().warning(why)
         self.view = LoopView(host=str(host), port=port, policy=policy, message_backlog=backlog)
         self.gaps = {k: SequenceGaps() for k in ("image", "edges", "status")}
-        images = QoSProfile(depth=2, reliability=ReliabilityPolicy.BEST_EFFORT)
-        # the small messages wait for a busy view up to 100 deep (0.4 s at 250 Hz), bounded all the same
+        period = _float_param(self, "batch_period", BATCH_PERIOD, 0.001, 1.0,
+                              "how often the view takes what came and sends it, in one burst [s]")
+        # the queues hold what comes in one batch period at the rates the loop runs (images: 400 Hz
+        # at 20 ms), and are KEEP_LAST: a view behind loses the oldest, never holds a publisher back
+        images = QoSProfile(depth=IMAGE_QUEUE, reliability=ReliabilityPolicy.BEST_EFFORT)
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(Image, names.IMAGE, self._counted("image", self.view.image_cdr), images, raw=True)
-        # the small messages are read from their CDR bytes too (rclpy's message objects cost more than
-        # the view's own work), through rclpy's deserialisation only when they have another layout
-        self.create_subscription(LegEdges, names.LEG_EDGES, self._counted("edges", self._edges), reliable, raw=True)
-        self.create_subscription(LegEdges, names.SERVO_DESIRED_EDGES, self._guard(lambda d: self._edges(d, True)),
-                                 latched, raw=True)
-        self.create_subscription(ServoStatus, names.SERVO_STATUS, self._counted("status", self._status), reliable,
-                                 raw=True)
-        # markers and TF go on as their CDR bytes (no decoding here)
-        self.create_subscription(MarkerArray, names.ROBOT_MARKERS, self._guard(self.view.markers_cdr),
-                                 QoSProfile(depth=2), raw=True)
-        self.create_subscription(TFMessage, names.TF, self._guard(self.view.tf_cdr), QoSProfile(depth=100), raw=True)
-        self.create_subscription(TFMessage, names.TF_STATIC, self._guard(lambda d: self.view.tf_cdr(d, static=True)),
-                                 latched, raw=True)
+        # Everything is read from its CDR bytes (rclpy's message objects cost more than the view's own
+        # work; leg_edges and servo/status through rclpy's deserialisation only when they have another
+        # layout), markers and TF forwarded as they are. The inputs are not waited on one by one: every
+        # batch_period the view takes all that came and sends it in one burst, so that the SDK's server
+        # thread (and the client) wake once per burst instead of once per message, which is what a
+        # message costs most on a virtual machine (docs/results.md, "Live view").
+        self._inputs: list[tuple[Any, Callable[..., None], bool]] = []
+        self._input(Image, names.IMAGE, self._counted("image", self.view.image_cdr), images, with_info=True)
+        self._input(TFMessage, names.TF, self._guard(self.view.tf_cdr), QoSProfile(depth=100))
+        self._input(TFMessage, names.TF_STATIC, self._guard(lambda d: self.view.tf_cdr(d, static=True)), latched)
+        self._input(LegEdges, names.SERVO_DESIRED_EDGES, self._guard(lambda d: self._edges(d, True)), latched)
+        self._input(LegEdges, names.LEG_EDGES, self._counted("edges", self._edges), reliable, with_info=True)
+        self._input(ServoStatus, names.SERVO_STATUS, self._counted("status", self._status), reliable, with_info=True)
+        self._input(MarkerArray, names.ROBOT_MARKERS, self._guard(self.view.markers_cdr), QoSProfile(depth=2))
+        self.create_timer(period, self._batch)
         self.create_timer(1.0, self.view.publish_stats)  # also when no input comes
         self.get_logger().info(f"images: one in {policy.every}, 1/{policy.scale} of each side; nice {nice}; "
-                               f"at most {backlog} messages queued per client")
+                               f"sent every {period * 1e3:g} ms; at most {backlog} messages queued per client")
         self.get_logger().info(f"Foxglove WebSocket server on ws://{host}:{self.view.port}")
+
+    def _input(self, msg_type: Any, topic: str, fn: Callable[..., None], qos: QoSProfile,
+               with_info: bool = False) -> None:
+        """A raw subscription taken only by :meth:`_batch`: ``fn(data)`` (``fn(data, info)``)."""
+        sub = self.create_subscription(msg_type, topic, lambda _m: None, qos, raw=True)
+        take_on_demand(sub)
+        self._inputs.append((sub, fn, with_info))
+
+    def _batch(self) -> None:
+        """Take every message that came since the last batch, oldest first per input, and send it."""
+        for sub, fn, with_info in self._inputs:
+            for data, info in take_queued(sub):
+                if with_info:
+                    fn(data, info)
+                else:
+                    fn(data)
 
     def _edges(self, data: bytes, desired: bool = False) -> None:
         try:
-            self.view.edges_cdr(data, desired)
+            self.view.edges_cdr(trimmed_leg_edges(data), desired)
         except EdgesCdrError:  # not the vision's 8 edges leg-major: any valid LegEdges all the same
             self.view.edges(deserialize_message(data, LegEdges), desired)
 
@@ -131,13 +160,13 @@ class ViewNode(Node):
         guarded, gaps = self._guard(fn), self.gaps[stream]
         topic = {"image": names.IMAGE, "edges": names.LEG_EDGES, "status": names.SERVO_STATUS}[stream]
 
-        def call(msg: Any, info: Any) -> None:  # no default: rclpy passes the info
+        def counted(msg: Any, info: Any) -> None:
             gaps.publishers = self.count_publishers(topic) if gaps.last is None else gaps.publishers
             lost = gaps.update_info(info)
             if lost:
                 self.view.lost(stream, lost)
             guarded(msg)
-        return call
+        return counted
 
     def destroy_node(self) -> None:
         self.view.stop()

@@ -220,6 +220,25 @@ def test_a_malformed_servo_status_is_refused():
             servo_status_fields(bad)
 
 
+@pytest.mark.parametrize("frame_id", ["", "c", "cam", "par4_camera_optical_frame"])
+def test_the_padding_fast_dds_appends_to_a_leg_edges_is_trimmed(frame_id):
+    from rclpy.serialization import serialize_message
+
+    from par4_bringup.view_cdr import trimmed_leg_edges
+    from par4_interfaces.msg import LegEdge, LegEdges
+    from par4_runtime.edges_cdr import decode_leg_edges
+
+    msg = LegEdges(edges=[LegEdge(leg=i // 2 + 1, edge=i % 2 + 1, normal_pixel=[0.6, -0.8, float(i)], valid=True)
+                          for i in range(8)])
+    msg.header.frame_id = frame_id
+    data = serialize_message(msg)
+    pad = -len(data) % 4  # what a message object published over DDS carries (seen 538 -> 540 bytes)
+    for extra in {pad, 0}:
+        got = trimmed_leg_edges(data + bytes(extra))
+        assert got == data and decode_leg_edges(got)[3]["normal_pixel"][:, 2].tolist() == list(range(8))
+    assert trimmed_leg_edges(data + bytes(4)) == data + bytes(4)  # not padding: refused by the decoder
+
+
 def test_edges_read_from_their_cdr_draw_what_the_message_objects_draw():
     from rclpy.serialization import serialize_message
 
@@ -246,6 +265,7 @@ def test_edges_read_from_their_cdr_draw_what_the_message_objects_draw():
         client.close()
         view.stop()
     (t0, objects), (t1, cdr) = client.messages[TOPICS["annotations"]]
+    assert t0 == t1
     assert t0 == t1 == 1_700_000_000 * 10**9 + 5 and cdr == objects
     assert [len(ls) for ls in annotation_lines(cdr)] == [16, 14]  # desired 8, detected 7 valid: 2 points each
 
