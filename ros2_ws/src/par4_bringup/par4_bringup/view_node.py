@@ -6,10 +6,12 @@ listens on 127.0.0.1 only (``host`` to change it).
 
 The view must never slow the loop, nor the recorder beside it: the whole process (every thread,
 the SDK's server threads included) runs at ``niceness`` (10: below the recorder and the loop).
-Images are taken best effort with a queue of 2 and sent as the image policy says
+Images are taken best effort with a queue of 8 and sent as the image policy says
 (``image_every``, ``image_scale``); the small messages are taken reliable with a queue of 100.
-Both queues are ``KEEP_LAST``: a view behind loses the oldest (counted from the publisher's
-sequence numbers) and never holds a publisher back. The SDK queues at most ``message_backlog``
+Every queue is ``KEEP_LAST``: a view behind loses the oldest (counted from the publisher's
+sequence numbers) and never holds a publisher back. Nothing is taken message by message: every
+``batch_period`` (20 ms) the node takes all that came and sends it in one burst, every message
+read from its CDR bytes (no rclpy message objects on the way). The SDK queues at most ``message_backlog``
 messages per client, dropping the oldest. What was received, sent, skipped and lost goes on
 ``/par4/view`` once a second and into the log at exit (``view: image N received, N sent, ...``).
 """

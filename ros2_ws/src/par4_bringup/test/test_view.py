@@ -220,6 +220,23 @@ def test_a_malformed_servo_status_is_refused():
             servo_status_fields(bad)
 
 
+def test_clip_segment_gives_the_segment_clip_line_gives():
+    from par4_bag.annotations import clip_line
+    from par4_bringup.foxglove_view import clip_segment
+
+    rng = np.random.default_rng(7)
+    lines = [(*n, -(n @ rng.uniform([-50, -50], [690, 530]))) for n in rng.normal(size=(500, 2))]
+    lines += [(1.0, 0.0, -320.0), (0.0, 1.0, -240.0), (1.0, -1.0, 0.0), (1.0, 1.0, 10.0), (0.0, 1.0, 0.0)]
+    clipped = 0
+    for a, b, c in lines:
+        mine, ref = clip_segment(a, b, c, 640.0, 480.0), clip_line((a, b, c), 640, 480)
+        assert (mine is None) == (ref is None), (a, b, c)
+        if ref is not None:
+            clipped += 1
+            assert np.allclose(sorted(mine), sorted(ref), atol=1e-9), (a, b, c, mine, ref)
+    assert clipped > 300
+
+
 @pytest.mark.parametrize("frame_id", ["", "c", "cam", "par4_camera_optical_frame"])
 def test_the_padding_fast_dds_appends_to_a_leg_edges_is_trimmed(frame_id):
     from rclpy.serialization import serialize_message
@@ -376,7 +393,7 @@ def test_view_node_serves_live_topics(tmp_path, params):
         proc.stop()
     got, stats = client.messages, client.view_stats
     assert stats is not None, proc.log_text()
-    # best effort, queue 2: under load the view loses images (counted from the sequence numbers);
+    # best effort, queue 8: under load the view loses images (counted from the sequence numbers);
     # of those it takes, it sends one in 2, and the client gets each one it sends, whole
     im = stats["image"]
     assert im["received"] >= 1 and im["received"] + im["lost"] <= n
@@ -388,6 +405,16 @@ def test_view_node_serves_live_topics(tmp_path, params):
     assert client.count(TOPICS["annotations"]) == n and client.count(TOPICS["servo"]) == n
     assert [t for t, _p in got[TOPICS["servo"]]] == [t0 + k * 20_000_000 for k in range(n)]
     assert "view: image " in proc.log_text() and f"status {n} received, {n} sent" in proc.log_text()
+
+
+@pytest.mark.ros
+def test_a_bad_batch_period_is_refused():
+    import subprocess
+
+    for bad in (0.0, 2.0):
+        r = subprocess.run([find_executable("view_node"), *ros_args({"port": 0, "batch_period": bad})],
+                           env=ros_env(), capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and "batch_period must be a number in [0.001, 1.0]" in r.stderr, r.stderr
 
 
 @pytest.mark.ros
