@@ -254,7 +254,8 @@ def wait_idle(limit: float, max_wait: float) -> tuple[float, float]:
 class ViewWatcher:
     """A Foxglove client that connects to a demo's view as soon as it serves and keeps what it gets."""
 
-    def __init__(self) -> None:
+    def __init__(self, niceness: int = VIEW_NICENESS) -> None:
+        self.niceness = niceness
         with socket.socket() as sock:
             sock.bind(("127.0.0.1", 0))
             self.port = sock.getsockname()[1]
@@ -268,7 +269,7 @@ class ViewWatcher:
 
         # the client below the recorder as the view is (VIEW_NICENESS): a viewer must not cost the
         # bag; its threads (this one's children) inherit the nice value
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), VIEW_NICENESS)
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), self.niceness)
         while not self._stop.is_set() and self.client is None:
             try:
                 self.client = Client(self.port, keep=5)  # counts and times of all, payloads of the last 5
@@ -299,15 +300,17 @@ class ViewWatcher:
 
 def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, timeout: float,
             idle: tuple[float, float] | None = None, rt_priority: int = LOOP_RT_PRIORITY,
-            stalls: bool = False, hold: bool = False, view: bool = False) -> dict[str, Any]:
+            stalls: bool = False, hold: bool = False, view: bool = False,
+            view_params: dict[str, Any] | None = None) -> dict[str, Any]:
     busy, waited = wait_idle(*idle) if idle else (cpu_busy(), 0.0)
     load = os.getloadavg()
     t0 = time.monotonic()
-    watcher = ViewWatcher() if view else None
+    view_params = view_params or {}
+    watcher = ViewWatcher(int(view_params.get("niceness", VIEW_NICENESS))) if view else None
     # hold: the loop runs, holding at the goal once there, until the timeout
     cfg = DemoConfig(scenario=scenario, mode=mode, noise=noise, camera_rate=rate, timeout=timeout,
                      output=str(out), quiet=True, rt_priority=rt_priority, stop_at_goal=not hold,
-                     view_port=watcher.port if watcher else None)
+                     view_port=watcher.port if watcher else None, extra={"view": view_params} if view_params else {})
     sampler = StallSampler().start() if stalls else None  # the host's own stalls during the run
     cpu = NodeCpu(warmup=2.0).start() if mode == "realtime" else None  # what each node's process takes
     try:
@@ -327,7 +330,7 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
                            "rt_priority_asked": rt_priority, "scheduling": sched, "loop_sched": loop_sched,
                            "load_avg_1_5_15_at_start": list(load), "cpu_busy_before": busy,
                            "waited_for_idle_s": waited, "bench_wall_s": time.monotonic() - t0,
-                           "result": asdict(res), "view": view}
+                           "result": asdict(res), "view": view, "view_params": view_params}
     if seen is not None:
         row["view_client"] = seen
     if host is not None:
@@ -501,6 +504,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="do not run benchmarks/host_stalls.py's 2 ms SCHED_FIFO 99 sleepers during realtime runs")
     ap.add_argument("--view", action="store_true",
                     help="the realtime runs at SCHED_FIFO again with the live view served to a client")
+    ap.add_argument("--view-param", action="append", default=[], metavar="NAME=VALUE",
+                    help="a view_node parameter for the --view runs (e.g. niceness=0; the client takes the same nice)")
+    ap.add_argument("--view-only", action="store_true", help="with --view: only the runs with the view")
     ap.add_argument("--skip-lockstep", action="store_true")
     ap.add_argument("--skip-realtime", action="store_true")
     ap.add_argument("--output", default=str(RESULTS))
@@ -519,13 +525,14 @@ def main(argv: list[str] | None = None) -> int:
             r = one_run(out, "lockstep", scenario, noise, 250.0, a.lockstep_timeout)
             r["eval"] = lockstep_row(r)
             rows.append(r)
+    view_params = {k: json.loads(v) for k, _, v in (p.partition("=") for p in a.view_param)}
     if not a.skip_realtime:
-        runs = [(rate, a.rt_priority, False) for rate in rates for _ in range(a.repeat)]
+        runs = [] if a.view_only else [(rate, a.rt_priority, False) for rate in rates for _ in range(a.repeat)]
         runs += [(rate, a.rt_priority, True) for rate in (rates if a.view else []) for _ in range(a.repeat)]
         runs += [(rate, 0, False) for rate in ([] if a.quick else a.normal_rates)]
         for rate, prio, view in runs:
             r = one_run(out, "realtime", "general", 0.0, rate, a.timeout, (a.idle, a.max_wait), prio,
-                        stalls=not a.no_host_stalls, view=view)
+                        stalls=not a.no_host_stalls, view=view, view_params=view_params)
             r["eval"] = realtime_row(r)
             rows.append(r)
         if a.hold_seconds > 0 and not a.quick:
