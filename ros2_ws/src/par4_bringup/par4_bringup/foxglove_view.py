@@ -34,8 +34,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from par4_bringup.view_cdr import scaled_image_cdr, servo_status_fields
-from par4_runtime.edges_cdr import decode_leg_edges
+from par4_bringup.view_cdr import leg_edge_lines, scaled_image_cdr, servo_status_fields
 from par4_runtime.image_cdr import decode_image
 from par4_runtime.stamps import NS_PER_S, stamp_ns
 
@@ -57,8 +56,8 @@ TOPICS = {"image": "/camera/image", "annotations": "/camera/edge_annotations", "
 INPUTS = ("image", "edges", "desired_edges", "status", "markers", "tf")  # the streams ViewStats counts
 STATS_PERIOD_NS = NS_PER_S  # /par4/view about once a second (monotonic clock)
 VIEW_NICENESS = 10  # the view node's nice value: below the recorder (0) and the loop (SCHED_FIFO or 0)
-BATCH_PERIOD = 0.02  # [s] the view node takes and sends what came this often (one wake-up of the server per burst)
-IMAGE_QUEUE = 8  # images the view node's queue holds (best effort, KEEP_LAST): 400 Hz in one batch period
+BATCH_PERIOD = 0.01  # [s] the view node takes and sends what came this often (one wake-up of the server per burst)
+IMAGE_QUEUE = 3  # images the view node's queue holds (best effort, KEEP_LAST): a view behind sends the newest
 MESSAGE_BACKLOG = 64  # messages queued per client by the SDK (its default 1024 is ~300 MB of images)
 
 
@@ -241,10 +240,10 @@ class LoopView:
 
     def edges_cdr(self, data: bytes, desired: bool = False) -> None:
         """A LegEdges message as its CDR bytes, 8 edges leg-major as the vision publishes it
-        (:func:`par4_runtime.edges_cdr.decode_leg_edges`; its EdgesCdrError for any other: then
-        decode the message and call :meth:`edges`)."""
-        sec, nanosec, _frame, e = decode_leg_edges(data)
-        self.edge_lines(e["normal_pixel"][e["valid"] != 0].tolist(), sec * NS_PER_S + nanosec, desired)
+        (:func:`par4_bringup.view_cdr.leg_edge_lines`; EdgesCdrError for any other: then decode
+        the message and call :meth:`edges`)."""
+        sec, nanosec, lines = leg_edge_lines(data)
+        self.edge_lines(lines, sec * NS_PER_S + nanosec, desired)
 
     def edge_lines(self, lines: list[list[float]], t: int, desired: bool = False) -> None:
         """Edge lines (a, b, c: a u + b v + c = 0 in pixels) of a LegEdges stamped ``t`` [ns]."""

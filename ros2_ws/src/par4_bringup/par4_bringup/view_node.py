@@ -6,11 +6,11 @@ listens on 127.0.0.1 only (``host`` to change it).
 
 The view must never slow the loop, nor the recorder beside it: the whole process (every thread,
 the SDK's server threads included) runs at ``niceness`` (10: below the recorder and the loop).
-Images are taken best effort with a queue of 8 and sent as the image policy says
+Images are taken best effort with a queue of 3 and sent as the image policy says
 (``image_every``, ``image_scale``); the small messages are taken reliable with a queue of 100.
 Every queue is ``KEEP_LAST``: a view behind loses the oldest (counted from the publisher's
 sequence numbers) and never holds a publisher back. Nothing is taken message by message: every
-``batch_period`` (20 ms) the node takes all that came and sends it in one burst, every message
+``batch_period`` (10 ms) the node takes all that came and sends it in one burst, every message
 read from its CDR bytes (no rclpy message objects on the way). The SDK queues at most ``message_backlog``
 messages per client, dropping the oldest. What was received, sent, skipped and lost goes on
 ``/par4/view`` once a second and into the log at exit (``view: image N received, N sent, ...``).
@@ -33,7 +33,7 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from par4_bringup.foxglove_view import BATCH_PERIOD, IMAGE_QUEUE, MESSAGE_BACKLOG, VIEW_NICENESS, ImagePolicy, LoopView
-from par4_bringup.view_cdr import ServoCdrError, trimmed_leg_edges
+from par4_bringup.view_cdr import ServoCdrError
 from par4_description import names
 from par4_interfaces.msg import LegEdges, ServoStatus
 from par4_runtime.edges_cdr import EdgesCdrError
@@ -94,8 +94,9 @@ class ViewNode(Node):
         self.gaps = {k: SequenceGaps() for k in ("image", "edges", "status")}
         period = _float_param(self, "batch_period", BATCH_PERIOD, 0.001, 1.0,
                               "how often the view takes what came and sends it, in one burst [s]")
-        # the queues hold what comes in one batch period at the rates the loop runs (images: 400 Hz
-        # at 20 ms), and are KEEP_LAST: a view behind loses the oldest, never holds a publisher back
+        # KEEP_LAST queues: a view behind loses the oldest, never holds a publisher back; the image
+        # queue holds one batch period at 250 Hz, so that a view short of CPU sends the newest images
+        # (at the rate it can) rather than old ones late
         images = QoSProfile(depth=IMAGE_QUEUE, reliability=ReliabilityPolicy.BEST_EFFORT)
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -138,7 +139,7 @@ class ViewNode(Node):
 
     def _edges(self, data: bytes, desired: bool = False) -> None:
         try:
-            self.view.edges_cdr(trimmed_leg_edges(data), desired)
+            self.view.edges_cdr(data, desired)
         except EdgesCdrError:  # not the vision's 8 edges leg-major: any valid LegEdges all the same
             self.view.edges(deserialize_message(data, LegEdges), desired)
 

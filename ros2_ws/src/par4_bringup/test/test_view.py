@@ -238,22 +238,32 @@ def test_clip_segment_gives_the_segment_clip_line_gives():
 
 
 @pytest.mark.parametrize("frame_id", ["", "c", "cam", "par4_camera_optical_frame"])
-def test_the_padding_fast_dds_appends_to_a_leg_edges_is_trimmed(frame_id):
+def test_leg_edge_lines_reads_what_rclpy_wrote_padded_or_not(frame_id):
     from rclpy.serialization import serialize_message
 
-    from par4_bringup.view_cdr import trimmed_leg_edges
+    from par4_bringup.view_cdr import leg_edge_lines
     from par4_interfaces.msg import LegEdge, LegEdges
-    from par4_runtime.edges_cdr import decode_leg_edges
+    from par4_runtime.edges_cdr import EdgesCdrError
 
-    msg = LegEdges(edges=[LegEdge(leg=i // 2 + 1, edge=i % 2 + 1, normal_pixel=[0.6, -0.8, float(i)], valid=True)
-                          for i in range(8)])
+    rng = np.random.default_rng(len(frame_id))
+    normals = rng.normal(size=(8, 3))
+    valid = [True, False, True, True, False, True, True, True]
+    msg = LegEdges(edges=[LegEdge(leg=i // 2 + 1, edge=i % 2 + 1, normal_pixel=normals[i].tolist(),
+                                  normal_camera=rng.normal(size=3).tolist(), residual=0.5, num_samples=9 + i,
+                                  valid=valid[i], status=i) for i in range(8)])
     msg.header.frame_id = frame_id
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1_700_000_001, 42
     data = serialize_message(msg)
-    pad = -len(data) % 4  # what a message object published over DDS carries (seen 538 -> 540 bytes)
-    for extra in {pad, 0}:
-        got = trimmed_leg_edges(data + bytes(extra))
-        assert got == data and decode_leg_edges(got)[3]["normal_pixel"][:, 2].tolist() == list(range(8))
-    assert trimmed_leg_edges(data + bytes(4)) == data + bytes(4)  # not padding: refused by the decoder
+    # a message object published over DDS carries padding to 4 bytes (seen: 538 -> 540 bytes)
+    for tail in {bytes(-len(data) % 4), b""}:
+        sec, nanosec, lines = leg_edge_lines(data + tail)
+        assert (sec, nanosec) == (1_700_000_001, 42)
+        assert lines == [tuple(normals[i]) for i in range(8) if valid[i]]
+    swapped = LegEdges(edges=[msg.edges[1], msg.edges[0], *msg.edges[2:]])
+    seven = serialize_message(LegEdges(edges=msg.edges[:7]))
+    for bad in (data + bytes(4), data[:-3], serialize_message(swapped), seven, b"\x00\x00" + data[2:]):
+        with pytest.raises(EdgesCdrError):
+            leg_edge_lines(bad)
 
 
 def test_edges_read_from_their_cdr_draw_what_the_message_objects_draw():
