@@ -14,6 +14,8 @@
       CPU minus the logging thread's) sending to a client in another process; that client's CPU
       (``--client``: ``socket``, :mod:`par4_bringup.view_socket_client`, or ``websockets``,
       :mod:`par4_bringup.view_client`).
+    - ``Channel.log`` of a 1 KB and a 307 KB message, one call every 10 ms and in a burst: what a
+      message costs in the wake-ups of the SDK's server thread.
 (b) Processes: a publisher sends images, leg_edges and servo/status at the rate to a
     ``view_node`` (its default policy, and one image in 2, and 1/2 size), a client subscribed to
     every channel, and (``--recorder``) a ``recorder_node`` beside them: CPU of each process in %
@@ -269,6 +271,38 @@ def server_and_client(work: Path, rate: float, seconds: float, env: dict[str, st
             "stamp_to_client_ms": got.get("stamp_to_client_ms"), "small_messages_us": small}
 
 
+def log_probe(work: Path, env: dict[str, str], n: int = 300) -> dict[str, dict[str, float]]:
+    """CPU per ``Channel.log`` call [us] (the calling thread's, and this process's: the SDK's server
+    threads too) of a 1 KB and a 307 KB message with a client subscribed, one call every 10 ms (the
+    server asleep between them) and in a burst: what a message costs in wake-ups."""
+    from par4_bringup.foxglove_view import TOPICS, LoopView
+
+    view = LoopView(port=0)
+    client = start_client(work, view.port, len(TOPICS), 600.0, env)
+    out = {}
+    try:
+        for size in (1000, W * H):
+            data = [bytes(np.random.default_rng(k).integers(0, 255, size, dtype=np.uint8)) for k in range(8)]
+            for pace in (0.01, 0.0):
+                log = 0
+                p0 = time.process_time()
+                for k in range(n):
+                    c0 = time.thread_time_ns()
+                    view.image_ch.log(data[k % 8], log_time=k + 1)
+                    log += time.thread_time_ns() - c0
+                    if pace:
+                        time.sleep(pace)
+                time.sleep(0.3)
+                out[f"{size} B, {'every 10 ms' if pace else 'burst'}"] = {
+                    "log call": log / n / 1e3, "process": (time.process_time() - p0) / n * 1e6}
+    finally:
+        client.send(signal.SIGINT)
+        wait_for(lambda: not client.alive(), 20)
+        client.stop()
+        view.stop()
+    return out
+
+
 def small_messages(view: Any, n: int = 200) -> dict[str, float]:
     """CPU per message [us] of the small inputs (client subscribed): rclpy's deserialisation, the
     view's conversion and log call."""
@@ -452,6 +486,7 @@ def main(argv: list[str] | None = None) -> int:
         work = Path(tmp)
         if not a.skip_stages:
             doc["conversion_us"] = conversion_stages(a.calls)
+            doc["log_probe_us"] = log_probe(work, env)
             doc["ros_take"] = [ros_take(work, r, a.seconds, env) for r in a.rates]
             doc["server_client"] = [server_and_client(work, r, a.seconds, env) for r in a.rates]
         if not a.skip_nodes:
@@ -488,6 +523,10 @@ def markdown(doc: dict[str, Any]) -> str:
                 out.append(f"| {k.rsplit(' [', 1)[0]} at {r['rate_hz']:g} Hz ({r['received']} of {r['images']} "
                            f"received) | {r[k]:.0f} |")
         out += [f"| {k} | {v:.0f} |" for k, v in doc["server_client"][0]["small_messages_us"].items()]
+        out.append("")
+    if "log_probe_us" in doc:
+        out += ["| Channel.log with a client, per call | log call [us] | process [us] |", "|---|---:|---:|"]
+        out += [f"| {k} | {v['log call']:.0f} | {v['process']:.0f} |" for k, v in doc["log_probe_us"].items()]
         out.append("")
     if "nodes" in doc:
         out += ["| rate [Hz] | view params | recorder | CPU view / client / recorder [% of a core] | "

@@ -191,6 +191,7 @@ class SocketClient:
     def close(self) -> None:
         self._closing = True
         with contextlib.suppress(OSError):  # already closed by the server
+            self._send(_CLOSE, struct.pack(">H", 1000))  # a normal closure (RFC 6455 7.4.1)
             self.sock.shutdown(socket.SHUT_RDWR)
         self.thread.join(timeout=2)
         self._reader.close()
