@@ -433,8 +433,10 @@ def test_a_stopped_view_holds_no_publisher_back_and_counts_what_it_lost(tmp_path
 
     from par4_interfaces.msg import ServoStatus
 
-    proc = NodeProcess("view", [find_executable("view_node"), *ros_args({"port": 0})], env=ros_env(),
-                       log_dir=tmp_path).start()
+    # the queued messages go out in one burst after SIGCONT: a backlog that holds them all, so that
+    # the client gets every one the view sent (the SDK drops the oldest beyond it)
+    proc = NodeProcess("view", [find_executable("view_node"), *ros_args({"port": 0, "message_backlog": 100000})],
+                       env=ros_env(), log_dir=tmp_path).start()
     context = rclpy.Context()
     rclpy.init(context=context)
     client = None
