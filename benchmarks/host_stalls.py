@@ -1,6 +1,7 @@
 """How long this machine stops running a process that wants to run: the floor under any realtime loop.
 
     .venv/bin/python benchmarks/host_stalls.py [--seconds 120]
+    .venv/bin/python benchmarks/host_stalls.py --seconds 10 --hog-cpu 1 [--cfs-busy] [-o FILE]
 
 One sleeper process per CPU, pinned to it, SCHED_FIFO 99 (the highest; normal scheduling where
 not permitted), wakes every 2 ms on an absolute schedule and records how late it woke. Nothing of
@@ -12,12 +13,20 @@ counted as one stall of the whole machine.
 :class:`StallSampler` runs the same sleepers in the background of another benchmark
 (``benchmarks/e2e.py`` records the stalls during each realtime run).
 
+``--hog-cpu N`` adds a SCHED_FIFO 1 process spinning on CPU N for the whole run (and with
+``--cfs-busy`` a busy loop at normal scheduling pinned there, work the spinner starves): the
+sleeper of CPU N preempts the spinner, so what stops it then is the kernel limiting realtime
+tasks as a class: RT throttling (``/proc/sys/kernel/sched_rt_runtime_us`` of every
+``sched_rt_period_us``, -1 = off) or the fair server's reserve for normal tasks. The file's value
+is recorded with the result; this script never writes it.
+
 Prints a Markdown table and writes benchmarks/results/host_stalls.json.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import multiprocessing as mp
 import os
@@ -32,6 +41,27 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "host_stalls.json"
 PERIOD_NS = 2_000_000
 THRESHOLDS_MS = (2.0, 4.0, 8.0, 16.0, 50.0)
+
+
+def _spin(cpu: int, seconds: float, priority: int) -> None:
+    """Spin on ``cpu`` for ``seconds`` (SCHED_FIFO ``priority``; 0 = normal scheduling)."""
+    os.sched_setaffinity(0, {cpu})
+    if priority:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        pass
+
+
+def rt_settings() -> dict[str, Any]:
+    """The kernel's limits on realtime tasks as this run saw them."""
+    out: dict[str, Any] = {}
+    for name in ("sched_rt_runtime_us", "sched_rt_period_us"):
+        with contextlib.suppress(OSError, ValueError):
+            out[name] = int(Path(f"/proc/sys/kernel/{name}").read_text())
+    with contextlib.suppress(OSError):
+        out["kernel"] = platform.release()
+    return out
 
 
 def _sleeper(cpu: int, seconds: float, min_late_ns: int, stop, out: mp.Queue) -> None:
@@ -144,24 +174,40 @@ def table(summary: dict[str, Any]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=120.0)
+    ap.add_argument("--hog-cpu", type=int, default=-1, help="a SCHED_FIFO 1 spinner on this CPU (-1: none)")
+    ap.add_argument("--cfs-busy", action="store_true", help="and a normal busy loop pinned to that CPU")
+    ap.add_argument("-o", "--output", default=str(RESULTS), help="results file")
     args = ap.parse_args()
     load = os.getloadavg()
+    hogs: list[mp.Process] = []
+    if args.hog_cpu >= 0:
+        ctx = mp.get_context("fork")
+        hogs = [ctx.Process(target=_spin, args=(args.hog_cpu, args.seconds + 1.0, 1), daemon=True)]
+        if args.cfs_busy:
+            hogs.append(ctx.Process(target=_spin, args=(args.hog_cpu, args.seconds + 1.0, 0), daemon=True))
     sampler = StallSampler(max_seconds=args.seconds).start()
+    for h in hogs:
+        h.start()
     summary = sampler.stop(wait=True)
+    for h in hogs:
+        h.join()
     summary.update({
         "benchmark": "host_stalls",
         "date": time.strftime("%Y-%m-%d %H:%M:%S %z"),
         "machine": {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
-                    "load_avg_1_5_15_at_start": list(load)},
+                    "load_avg_1_5_15_at_start": list(load), "load_avg_1_5_15_at_end": list(os.getloadavg())},
+        "rt_limits": rt_settings(),
+        "hog": {"cpu": args.hog_cpu, "priority": "SCHED_FIFO 1", "cfs_busy": args.cfs_busy} if hogs else None,
     })
     print(f"Host stalls over {args.seconds:g} s, {PERIOD_NS / 1e6:g} ms sleepers "
           f"(load average at start {load[0]:.2f}):\n")
     print(table(summary))
     print(f"\nstalls of both CPUs at once (over 1 ms): {summary['stalls_of_both_cpus_over_1ms']}")
     print("longest:", ", ".join(f"{e['late_ms']} ms (cpu{e['cpu']}, {e['at_s']} s)" for e in summary["longest"][:5]))
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(summary, indent=1) + "\n")
-    print(f"\nwrote {RESULTS.relative_to(ROOT)}")
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(summary, indent=1) + "\n")
+    print(f"\nwrote {out}")
 
 
 if __name__ == "__main__":
