@@ -11,10 +11,14 @@ commands issued (non-zero qdot, or a refused-looking command accepted), exceptio
 documented refusal.
 
 Part 2 (processes, realtime, camera ``--camera-rate`` (100 Hz), ``--rt-priority`` (normal scheduling)):
-sim, vision, servo (watchdog 50 ms)
-and the recorder on their own domain; once the robot moves, one fault; then:
-- watchdog latency: last edges message sent by the vision -> first zero command sent by the servo
-  (vision killed), on the DDS source timestamps (the publishers' wall clock, not this process's);
+sim, vision, servo (watchdog 50 ms; the servo ``--servo-rt``,
+by default ``par4 demo``'s rule: 10 above the sim and the vision) and the recorder on their own
+domain; once the robot moves, one fault; then:
+- watchdog latency (vision killed), from the run's bag in the nodes' own times
+  (``benchmarks/watchdog_bag.py``): the last frame the control law answered (its status's stamp)
+  -> the servo's first zero command (its status stamp) and -> the sim's first joint state with
+  zero velocity; the recorder (SCHED_FIFO 5 in the watchdog tries, below the loop) records the
+  small topics only there;
 - stale commands: non-zero commands whose frame was older than watchdog + 50 ms when the servo sent
   them;
 - robot stopped: the sim's joint velocities zero after the fault (the sim's own command_timeout);
@@ -52,6 +56,9 @@ from typing import Any
 import numpy as np
 
 from par4_runtime.stamps import stamp_ns
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from watchdog_bag import watchdog_from_bag  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "faults.json"
@@ -164,7 +171,8 @@ def fuzz_cores(n: int, seed: int = 0) -> list[dict[str, Any]]:
 class Listener:
     """servo/status, servo/commands, leg_edges and joint_states with their receive times (wall)."""
 
-    def __init__(self) -> None:
+    def __init__(self, light: bool = False) -> None:
+        """``light``: statuses and commands only (what tells that the robot moves)."""
         import rclpy
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
@@ -186,9 +194,11 @@ class Listener:
         self.node.create_subscription(ServoStatus, names.SERVO_STATUS, lambda m, i: self._add(self.status, m, i), qos)
         self.node.create_subscription(Float64MultiArray, names.SERVO_COMMANDS,
                                       lambda m, i: self._add(self.commands, np.array(m.data), i), qos)
-        self.node.create_subscription(LegEdges, names.LEG_EDGES, lambda m, i: self._add(self.edges, None, i), qos)
-        self.node.create_subscription(JointState, names.JOINT_STATES,
-                                      lambda m, i: self._add(self.joints, np.array(m.velocity), i), qos)
+        if not light:
+            self.node.create_subscription(LegEdges, names.LEG_EDGES, lambda m, i: self._add(self.edges, None, i),
+                                          qos)
+            self.node.create_subscription(JointState, names.JOINT_STATES,
+                                          lambda m, i: self._add(self.joints, np.array(m.velocity), i), qos)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -232,9 +242,14 @@ def _states(status: list[tuple[float, Any]]) -> dict[str, int]:
 
 def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int = 0,
               camera_rate: float = 100.0, restart: bool = True, move_timeout: float = 90.0,
-              servo_rt: int = 0) -> dict[str, Any]:
-    """One short realtime run with one fault; see the module docstring for what is measured."""
+              servo_rt: int = 0, watchdog_only: bool = False) -> dict[str, Any]:
+    """One short realtime run with one fault; see the module docstring for what is measured.
+
+    ``watchdog_only``: the bag holds the small topics only (the recorder at SCHED_FIFO 5 when the
+    loop is realtime, so that it keeps them all), this process listens to the servo only and at
+    normal scheduling: it starts the fault, the bag measures."""
     from par4_bag.reader import open_bag
+    from par4_bringup.demo_args import servo_rt_priority
     from par4_bringup.node_config import load_node_parameters
     from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
     from par4_runtime.ros_env import free_domain_id, ros_env
@@ -250,26 +265,30 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
         # as `par4 demo --mode realtime` runs it: images too old to command with are skipped
         "vision": {"max_image_age": load_node_parameters("realtime")["vision"]["max_image_age"]},
         "sim": {"mode": "realtime", "camera_rate": camera_rate},
-        "recorder": {"output_dir": str(bag), "include_regex": "^/(camera/image_raw|servo/status|joint_states)$",
-                     "stats_period": 0.0},
+        "recorder": {"output_dir": str(bag), "stats_period": 0.0, "include_regex":
+                     "^/(servo/status|servo/commands|leg_edges|joint_states)$" if watchdog_only else
+                     "^/(camera/image_raw|servo/status|servo/commands|leg_edges|joint_states)$"},
     }
     exe = {"sim": "sim_node", "vision": "vision_node", "servo": "servo_node", "recorder": "recorder_node"}
     if rt:  # as `par4 demo --mode realtime` does: the loop nodes at SCHED_FIFO, the recorder not
         for n in ("sim", "vision", "servo"):
             params[n]["realtime_priority"] = rt
-        params["servo"]["realtime_priority"] = servo_rt or rt
+        params["servo"]["realtime_priority"] = servo_rt or servo_rt_priority(rt)
+        if watchdog_only:
+            params["recorder"].update(realtime_priority=5, queue_depth=1000)
 
     def node(n: str) -> NodeProcess:
         return NodeProcess(n, [find_executable(exe[n]), *ros_args(params[n])], env, logs)
 
     burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)] if load else []
-    if rt:  # the measuring process at the loop's priority too, or its own delays would be measured;
-        # reset on fork: the processes it starts get normal scheduling (the nodes set their own)
+    if rt and not watchdog_only:  # the measuring process at the loop's priority too, or its own delays
+        # would be measured; reset on fork: the processes it starts get normal scheduling (the nodes set their own)
         with contextlib.suppress(PermissionError, AttributeError, OSError):
             os.sched_setscheduler(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(LISTENER_RT or rt))
-    listener = Listener()
+    listener = Listener(light=watchdog_only)
     group = ProcessGroup()
     row: dict[str, Any] = {"run": name, "fault": fault, "target": target, "load": load, "rt_priority": rt,
+                           "servo_rt_priority": params["servo"].get("realtime_priority", 0),
                            "camera_rate_hz": camera_rate}
     try:
         for n in ("recorder", "servo", "vision", "sim"):
@@ -328,23 +347,29 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
                 row["log_tails"] = {p.name: p.log_text().splitlines()[-6:] for p in group.nodes if p.proc}
         time.sleep(0.5)
         with listener.lock:
-            status, commands = list(listener.status), list(listener.commands)
-            edges, joints = list(listener.edges), list(listener.joints)
+            status, joints = list(listener.status), list(listener.joints)
         stale = [t - _stamp(s) for t, s in status if any(s.joint_velocities) and t - _stamp(s) > WATCHDOG + 0.05]
         row["stale_commands"] = len(stale)
         row["worst_stale_ms"] = round(max(stale) * 1e3, 1) if stale else 0.0
+        if watchdog_only:  # this process listened at normal scheduling: the bag's count is the one
+            row["stale_commands_listener"] = row.pop("stale_commands")
         if target == "vision" and fault == "kill":
-            last_edges = max([t for t in edges if t <= t_fault + 0.05], default=t_fault)
-            first_zero = next((t for t, c in commands if t > last_edges and not c.any()), None)
-            row["watchdog_ms"] = None if first_zero is None else round((first_zero - last_edges) * 1e3, 1)
-            still = next((t for t, v in joints if t > last_edges and v.size and not v.any()), None)
-            row["robot_stopped_ms"] = None if still is None else round((still - last_edges) * 1e3, 1)
-            late = [t for t, c in commands if t > last_edges and c.any()]  # non-zero after the last edges
-            row["last_nonzero_after_edges_ms"] = round((max(late) - last_edges) * 1e3, 1) if late else None
+            # the nodes' own stamps in the bag (watchdog_bag): the recorder finishes it first
+            rec = next(p for p in group.nodes if p.name == "recorder")
+            row["recorder_exit"] = rec.stop(timeout=15.0)
+            bag_row = watchdog_from_bag(bag, int(t_fault * 1e9), WATCHDOG)
+            row["bag"] = bag_row
+            row["watchdog_ms"] = bag_row.get("watchdog_ms")
+            row["robot_stopped_ms"] = bag_row.get("robot_stopped_ms")
+            # the stale check over the whole run in the nodes' times: non-zero commands sent more than
+            # the watchdog time after their frame's stamp
+            row["stale_commands_bag"] = bag_row.get("stale_commands")
         if target in ("servo", "vision") and fault in ("kill", "stop"):
             zero_v = [t for t, v in joints if t > t_fault and v.size and not v.any()]
-            row["robot_held"] = bool(zero_v)
-        survivors = [p for p in group.nodes if p is not victim and p.proc is not None]
+            row["robot_held"] = bool(zero_v) or row.get("robot_stopped_ms") is not None
+        # the recorder stopped above to finish the bag is no casualty
+        survivors = [p for p in group.nodes if p is not victim and p.proc is not None
+                     and not (p.name == "recorder" and "recorder_exit" in row)]
         row["survived"] = all(p.alive() for p in survivors)
         if target == "recorder":
             victim.proc.wait(timeout=5.0)
@@ -414,15 +439,19 @@ def recorder_kill_tries(n: int, tmp: Path, flush_period: float = 0.2, rt: int = 
 
 def watchdog_tries(n: int, rt: int, camera_rate: float, servo_rt: int = 0, loads: tuple[bool, ...] = (False, True)
                    ) -> dict[str, Any]:
-    """``n`` vision SIGKILLs without and ``n`` with two busy loops (no restart): last edges sent ->
-    first zero command, -> robot stopped, per try; what the servo said when the robot never moved."""
-    out: dict[str, Any] = {"camera_rate_hz": camera_rate, "rt_priority": rt, "servo_rt_priority": servo_rt or rt}
+    """``n`` vision SIGKILLs without and ``n`` with two busy loops (no restart), measured from the
+    bag (``watchdog_only``): last frame answered -> first zero command, -> robot stopped, per try;
+    what the servo said when the robot never moved."""
+    from par4_bringup.demo_args import servo_rt_priority
+
+    out: dict[str, Any] = {"camera_rate_hz": camera_rate, "rt_priority": rt,
+                           "servo_rt_priority": servo_rt or servo_rt_priority(rt)}
     for load in loads:
         rows = []
         with tempfile.TemporaryDirectory() as tmp:
             for k in range(n):
                 row = run_fault(f"watchdog-{'load' if load else 'quiet'}-{k}", "kill", "vision", load, Path(tmp), rt,
-                                camera_rate, restart=False, move_timeout=60.0, servo_rt=servo_rt)
+                                camera_rate, restart=False, move_timeout=60.0, servo_rt=servo_rt, watchdog_only=True)
                 row["load_avg_after"] = list(os.getloadavg())
                 print(json.dumps(row), flush=True)
                 rows.append(row)
@@ -430,8 +459,11 @@ def watchdog_tries(n: int, rt: int, camera_rate: float, servo_rt: int = 0, loads
         out["load" if load else "quiet"] = {
             "tries": n, "moved": len(ok), "watchdog_ms": [r["watchdog_ms"] for r in ok],
             "robot_stopped_ms": [r.get("robot_stopped_ms") for r in ok],
-            "within_50ms": sum(r["watchdog_ms"] <= 50.0 for r in ok), "stale_commands": sum(
-                r.get("stale_commands", 0) for r in rows), "rows": rows}
+            "within_50ms": sum(r["watchdog_ms"] <= 50.0 for r in ok),
+            "robot_stopped_within_ms": {str(b): sum((r.get("robot_stopped_ms") or math.inf) <= b for r in ok)
+                                        for b in (50, 60, 100)},
+            "status_holes": sum(bool(r["bag"].get("status_hole")) for r in ok),
+            "stale_commands": sum(r.get("stale_commands_bag") or 0 for r in rows), "rows": rows}
     return out
 
 
@@ -540,7 +572,8 @@ def main() -> None:
                     help="vision SIGKILL (no restart) this many times without and with two busy loops: the watchdog")
     ap.add_argument("--watchdog-rate", type=float, default=250.0, help="camera rate of those tries [Hz]")
     ap.add_argument("--watchdog-loads", default="quiet,load", help="which of those sets: quiet, load or both")
-    ap.add_argument("--servo-rt", type=int, default=0, help="the servo's SCHED_FIFO priority (0: --rt-priority)")
+    ap.add_argument("--servo-rt", type=int, default=0,
+                    help="the servo's SCHED_FIFO priority (0: par4 demo's, 10 above --rt-priority)")
     ap.add_argument("--listener-rt", type=int, default=0,
                     help="this measuring process's SCHED_FIFO priority (0: --rt-priority); above the loop, it "
                          "receives on time when the loop takes both cores")

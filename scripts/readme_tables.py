@@ -65,7 +65,8 @@ def main() -> None:
     print("\n### Every loop node (`sim_node`, `vision_node`, `servo_node`) and `recorder_node`\n")
     print(table([(f"`{REALTIME_PRIORITY}`", 0, "SCHED_FIFO priority 1-99 of the node's process once started, "
                   "middleware threads included (0 = normal scheduling; `par4 demo --mode realtime`: 10 for the "
-                  "loop nodes, 0 for the recorder; a recorder below the loop keeps its SIGKILL loss within "
+                  "sim and the vision, 20 for the servo (its watchdog timer preempts them), 0 for the "
+                  "recorder; a recorder below the loop keeps its SIGKILL loss within "
                   "flush_period on a loaded machine; without the permission the node logs why and keeps "
                   "normal scheduling)")],
                 ("parameter", "default", "meaning")))

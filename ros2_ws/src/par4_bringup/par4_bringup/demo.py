@@ -35,6 +35,7 @@ import numpy as np
 
 from par4_bringup.demo_args import (
     LOOP_RT_PRIORITY,
+    SERVO_RT_ABOVE_LOOP,
     DemoConfig,
     check_demo_config,
     make_run_dir,
@@ -59,8 +60,8 @@ from par4_description.params import Par4Params, load_params
 from par4_runtime.processes import ProcessGroup
 from par4_runtime.ros_env import free_domain_id, ros_env
 
-__all__ = ["LOOP_RT_PRIORITY", "DemoConfig", "DemoResult", "check_rate", "main_exit_code", "node_parameters",
-           "resolve_goal", "run_demo", "teach_goal"]
+__all__ = ["LOOP_RT_PRIORITY", "SERVO_RT_ABOVE_LOOP", "DemoConfig", "DemoResult", "check_rate", "main_exit_code",
+           "node_parameters", "resolve_goal", "run_demo", "teach_goal"]
 
 _ENV_KEYS = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_DEFAULT_PROFILES_FILE",
              "FASTRTPS_DEFAULT_PROFILES_FILE")

@@ -19,10 +19,18 @@ import numpy as np
 
 from par4_description.params import Par4Params, load_params
 
-__all__ = ["DemoConfig", "LOOP_RT_PRIORITY", "TEACH_MODES", "check_demo_config", "make_run_dir", "pose_deg",
-           "resolve_goal", "start_pose", "teach_mode"]
+__all__ = ["DemoConfig", "LOOP_RT_PRIORITY", "SERVO_RT_ABOVE_LOOP", "TEACH_MODES", "check_demo_config",
+           "make_run_dir", "pose_deg", "resolve_goal", "servo_rt_priority", "start_pose", "teach_mode"]
 
 LOOP_RT_PRIORITY = 10  # SCHED_FIFO priority of the loop nodes in realtime (ros2_control uses 50 for its loop)
+SERVO_RT_ABOVE_LOOP = 10  # the servo's SCHED_FIFO priority above the sim's and the vision's
+
+
+def servo_rt_priority(loop: int) -> int:
+    """The servo's SCHED_FIFO priority when the sim and the vision run at ``loop`` (0: normal
+    scheduling for all): above them, so that its watchdog timer, the safety path, runs when they
+    keep both cores busy (a SCHED_FIFO task is not preempted by one of its own priority). At most 99."""
+    return 0 if loop <= 0 else min(99, loop + SERVO_RT_ABOVE_LOOP)
 
 
 @dataclass

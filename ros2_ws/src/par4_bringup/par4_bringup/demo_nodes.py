@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from par4_bag.recorder_params import par4_topics
-from par4_bringup.demo_args import DemoConfig, pose_deg
+from par4_bringup.demo_args import DemoConfig, pose_deg, servo_rt_priority
 from par4_bringup.demo_summary import STATE_NAMES
 from par4_bringup.node_config import load_node_parameters
 from par4_bringup.outcome_watch import OutcomeWatch
@@ -66,8 +66,9 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
         if config.mode == "lockstep":  # the simulator's /clock, as the files give the other nodes
             nodes["view"]["use_sim_time"] = True
     if config.mode == "realtime" and config.rt_priority:
-        for name in ("sim", "vision", "servo"):
+        for name in ("sim", "vision"):
             nodes[name][REALTIME_PRIORITY] = config.rt_priority
+        nodes["servo"][REALTIME_PRIORITY] = servo_rt_priority(config.rt_priority)
     for name, extra in config.extra.items():
         nodes.setdefault(name, {}).update(extra)
     return nodes

@@ -55,14 +55,18 @@ def test_ros_args_quote_strings_and_lists_for_yaml():
 def test_demo_asks_sched_fifo_for_the_loop_nodes_in_realtime_only():
     import numpy as np
 
-    from par4_bringup.demo import LOOP_RT_PRIORITY, DemoConfig, node_parameters
+    from par4_bringup.demo import LOOP_RT_PRIORITY, SERVO_RT_ABOVE_LOOP, DemoConfig, node_parameters
     from par4_description.params import load_params
     from par4_runtime.ros_main import REALTIME_PRIORITY
 
     params, pose = load_params(), np.array([0.0, 0.0, -0.9, 0.0])
     rt = node_parameters(DemoConfig(mode="realtime"), params, pose, pose, Path("bag"))
+    # the servo above the sim and the vision: its watchdog timer preempts them
     assert {n: p.get(REALTIME_PRIORITY) for n, p in rt.items()} == {
-        "sim": LOOP_RT_PRIORITY, "vision": LOOP_RT_PRIORITY, "servo": LOOP_RT_PRIORITY, "recorder": None}
+        "sim": LOOP_RT_PRIORITY, "vision": LOOP_RT_PRIORITY, "servo": LOOP_RT_PRIORITY + SERVO_RT_ABOVE_LOOP,
+        "recorder": None}
+    top = node_parameters(DemoConfig(mode="realtime", rt_priority=95), params, pose, pose, Path("bag"))
+    assert top["servo"][REALTIME_PRIORITY] == 99 and top["vision"][REALTIME_PRIORITY] == 95
     off = node_parameters(DemoConfig(mode="realtime", rt_priority=0), params, pose, pose, Path("bag"))
     lock = node_parameters(DemoConfig(mode="lockstep"), params, pose, pose, Path("bag"))
     assert not any(REALTIME_PRIORITY in p for cfg in (off, lock) for p in cfg.values())

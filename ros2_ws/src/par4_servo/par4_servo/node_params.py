@@ -63,7 +63,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("joint_limit_horizon", 0.05, "a command never brings a joint past its limit "
               "(joint_limits_deg of the params file) within this time [s]", positive, group="safety"),
     ParamSpec("watchdog_timeout", 0.05, "zero velocity (HOLDING) when leg edges or joint states were not "
-              "received for this long (node steady clock) [s]", positive, group="safety"),
+              "received for this long (node steady clock), or the newest edges' stamp is this old (edge_clock) "
+              "[s]", positive, group="safety"),
     ParamSpec("watchdog_rate", 200.0, "rate of the watchdog timer [Hz]; its period must be below "
               "watchdog_timeout", positive, read_only=True, group="safety"),
     ParamSpec("cond_slowdown", 1e3, "cond(N) above which the command is scaled down (linearly to 0 at "

@@ -65,10 +65,13 @@ def joint_limit_scale(q: np.ndarray, qdot: np.ndarray, limits, horizon: float) -
 
 
 class Watchdog:
-    """Staleness of the inputs, from receive times on a steady clock [ns].
+    """Staleness of the inputs, from receive times on a steady clock [ns] and from the edges' stamps.
 
     ``stale`` is true when an input was received once and nothing newer came for ``timeout`` minus
     ``margin`` (the margin is the watchdog timer's period, so the zero goes out within ``timeout``).
+    The edges are also stale when, given ``clock_ns`` (now on the clock their stamps are on), the
+    newest stamp received is older than that: the zero then goes out within ``timeout`` of the last
+    frame's stamp (the time its image was taken), not of its late arrival.
     Inputs never received are not stale (the servo is then idle, waiting).
     """
 
@@ -78,15 +81,23 @@ class Watchdog:
         self.limit_ns = int((timeout - margin) * 1e9)
         self.last_edges_ns: int | None = None
         self.last_joints_ns: int | None = None
+        self.newest_edges_stamp_ns: int | None = None
 
-    def edges_received(self, now_ns: int) -> None:
+    def edges_received(self, now_ns: int, stamp_ns: int | None = None) -> None:
         self.last_edges_ns = now_ns
+        if stamp_ns is not None and (self.newest_edges_stamp_ns is None or stamp_ns > self.newest_edges_stamp_ns):
+            self.newest_edges_stamp_ns = stamp_ns
 
     def joints_received(self, now_ns: int) -> None:
         self.last_joints_ns = now_ns
 
-    def edges_stale(self, now_ns: int) -> bool:
-        return self.last_edges_ns is not None and now_ns - self.last_edges_ns > self.limit_ns
+    def edges_stale(self, now_ns: int, clock_ns: int | None = None) -> bool:
+        if self.last_edges_ns is None:
+            return False
+        if now_ns - self.last_edges_ns > self.limit_ns:
+            return True
+        stamp = self.newest_edges_stamp_ns
+        return clock_ns is not None and stamp is not None and clock_ns - stamp > self.limit_ns
 
     def joints_stale(self, now_ns: int) -> bool:
         return self.last_joints_ns is not None and now_ns - self.last_joints_ns > self.limit_ns

@@ -4,7 +4,10 @@ Lockstep protocol (docs/architecture.md): every LegEdges message is answered wit
 one ``servo/commands`` and one ``servo/status`` whose stamp is the edges' stamp and whose
 joint_velocities are the command. The joint state used is the one whose stamp is the closest not
 after the edges' stamp. A watchdog timer (node steady clock) commands zero with status HOLDING when
-the edges or the joint states stop arriving. The algorithm is :class:`par4_servo.control.Controller`.
+the edges or the joint states stop arriving, or when the newest edges' stamp is older than the
+watchdog time on the ``edge_clock``: the zero goes out within ``watchdog_timeout`` of the last
+frame's stamp if the timer runs on time (in realtime the servo's SCHED_FIFO priority is above the
+sim's and the vision's for that). The algorithm is :class:`par4_servo.control.Controller`.
 
 One module of about 400 lines: one node class whose callbacks (goal, parameters, joint states,
 edges, watchdog) share its state; the control law, the checks and the schema are in the core.
@@ -88,6 +91,7 @@ class ServoNode(Node):
         # stamp -> (q or None, why refused): a refused joint state is the pairing's answer too (HOLDING)
         self.joints = StampedBuffer(capacity=self.values["joint_history"])
         self.last_publish_ns: int | None = None
+        self.last_publish_moving = False  # the last command published was not zero
         self.answered = 0  # edges messages answered (one command and one status each)
         self.edges_lost = SequenceGaps()  # edges messages the middleware never handed over
         self.edges_skipped = 0  # edges messages skipped for newer ones (queue_policy newest)
@@ -305,7 +309,7 @@ class ServoNode(Node):
     def _on_edges(self, msg: ReceivedEdges, info: dict | None) -> None:
         now = self.steady.now().nanoseconds
         self._count_lost(info)
-        self.watchdog.edges_received(now)
+        self.watchdog.edges_received(now, stamp_ns(msg.header.stamp))
         if self._pending is not None:  # newer edges: answer the waiting ones first, with what is there
             self._answer_pending()
         # Edges newer than every joint state: the joint state of their frame may still be on its way
@@ -371,6 +375,7 @@ class ServoNode(Node):
         self.pub_cmd.publish(command_cdr(qdot))  # CDR bytes: the messages of command_msg and status_msg
         self.pub_status.publish(status_cdr(out, stamp, self.config.feature_space, compute))
         self.last_publish_ns = now
+        self.last_publish_moving = bool(qdot.any())
         key = (out.state, out.reason)
         if key != self.last_state:
             log = self.get_logger()
@@ -385,11 +390,13 @@ class ServoNode(Node):
         now = self.steady.now().nanoseconds
         if self._pending is not None and now - self._pending[2] >= self.values["joint_sync_timeout"] * 1e9:
             self._answer_pending()  # its joint state did not come: the closest before it is used
-        edges_stale, joints_stale = self.watchdog.edges_stale(now), self.watchdog.joints_stale(now)
+        edges_stale = self.watchdog.edges_stale(now, self._edge_clock_ns())
+        joints_stale = self.watchdog.joints_stale(now)
         if not (edges_stale or joints_stale):
             return
-        if self.last_publish_ns is not None and now - self.last_publish_ns < self.watchdog.limit_ns:
-            return  # edges still answered (with zero, joints being stale): nothing to add
+        if (not self.last_publish_moving and self.last_publish_ns is not None
+                and now - self.last_publish_ns < self.watchdog.limit_ns):
+            return  # a zero went out within the limit (edges still answered, with zero): nothing to add
         reasons = ([Reason.STALE_EDGES] if edges_stale else []) + ([Reason.STALE_JOINTS] if joints_stale else [])
         out = self.controller.output(ServoState.HOLDING, reasons)
         self._publish(out, self.get_clock().now().to_msg(), 0.0, now)
@@ -398,6 +405,7 @@ class ServoNode(Node):
 def _rearmed(old: Watchdog, timeout: float, margin: float) -> Watchdog:
     new = Watchdog(timeout, margin)
     new.last_edges_ns, new.last_joints_ns = old.last_edges_ns, old.last_joints_ns
+    new.newest_edges_stamp_ns = old.newest_edges_stamp_ns
     return new
 
 

@@ -223,6 +223,18 @@ def test_watchdog_staleness():
         Watchdog(0.05, margin=0.05)
 
 
+def test_watchdog_counts_from_the_newest_edges_stamp_when_given_the_clock():
+    """Edges that arrive late (their stamp 30 ms before their arrival) are stale 45 ms after their
+    stamp, not after their arrival; without the clock only the arrival counts."""
+    w = Watchdog(0.05, margin=0.005)
+    w.edges_received(30_000_000, stamp_ns=0)  # received at 30 ms, stamped 0 (same time base here)
+    assert not w.edges_stale(40_000_000, clock_ns=40_000_000)
+    assert w.edges_stale(46_000_000, clock_ns=46_000_000)  # 46 ms after the stamp
+    assert not w.edges_stale(46_000_000)  # 16 ms after the arrival
+    w.edges_received(31_000_000, stamp_ns=-10_000_000)  # an older stamp does not move it back
+    assert w.newest_edges_stamp_ns == 0
+
+
 # --- convergence and goals ----------------------------------------------------------------------
 def test_converged_latches_and_resumes():
     c = Controller(PARAMS, ServoConfig(convergence_threshold=1e-5), GOAL)

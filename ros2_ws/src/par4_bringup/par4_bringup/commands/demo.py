@@ -25,8 +25,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--goal-source", choices=("model", "image"), default="image",
                    help="desired edges: detected in the image at the goal (teach by showing, default) or the model's")
     p.add_argument("--rt-priority", type=int, default=None, metavar="N",
-                   help="realtime mode: SCHED_FIFO priority of sim, vision and servo (1-99; 0: normal "
-                        "scheduling; default 10, normal scheduling where not permitted)")
+                   help="realtime mode: SCHED_FIFO priority of sim and vision (1-99; 0: normal "
+                        "scheduling; default 10, normal scheduling where not permitted); the servo runs 10 "
+                        "above them (at most 99), so that its watchdog runs while they are busy")
     p.add_argument("--timeout", type=float, default=120.0, help="wall-clock limit [s]")
     p.add_argument("--params", default="", help="robot/camera parameter file (default: the packaged one)")
     p.add_argument("--world", default="", metavar="FILE",

@@ -1,0 +1,119 @@
+"""The servo's watchdog read from a run's bag, in the nodes' own times (no listening process).
+
+    .venv/bin/python benchmarks/watchdog_bag.py BAG [--after UNIX_S]
+
+A run whose vision stops (``benchmarks/faults.py`` kills it) ends its edges; the servo's watchdog
+timer must then publish a zero command. From the bag, with the stamps the nodes wrote:
+
+- ``last_good``: the last ``servo/status`` of the control law (SERVOING or one of its outcomes)
+  before it, its header stamp being the stamp of the edges (of the image) it answered;
+- ``first_zero``: the first status sent after the fault out of the control law (HOLDING: zero
+  joint velocities; the watchdog's has the servo's clock at its publish as stamp), and the first
+  zero ``servo/commands`` after the last non-zero one (its DDS source time: when the servo sent it);
+- ``robot_stopped``: the first ``joint_states`` of the sim with zero velocity after the last good
+  frame (stamped with its due time);
+- ``last_edges``: the newest ``leg_edges`` stamp and when the vision sent it.
+
+Every time is relative to the last good frame's stamp, the servo's guarantee being stated against
+it: ``watchdog_ms`` = first zero status stamp - last good stamp. ``status_hole`` says whether the
+recorder missed statuses between the two (publisher sequence numbers), then ``last_good`` may be
+older than the servo's real last one (the watchdog is then overstated, never understated).
+``stale_commands``: non-zero statuses published more than the watchdog time after their frame's
+stamp (DDS source time - stamp), over the whole bag.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from par4_bag.decode import deserialize, header_stamp_ns
+from par4_bag.reader import open_bag
+
+LAW_STATES = (1, 2, 5, 6)  # ServoStatus SERVOING, CONVERGED, SETTLED, STALLED: the control law answers
+TOPICS = ("/servo/status", "/servo/commands", "/leg_edges", "/joint_states")
+
+
+def _ms(ns: int | None) -> float | None:
+    return None if ns is None else round(ns * 1e-6, 2)
+
+
+def watchdog_from_bag(bag: Path | str, after_ns: int = 0, watchdog_s: float = 0.05) -> dict[str, Any]:
+    """The watchdog's times in ``bag`` for the first hold sent after ``after_ns`` (wall clock [ns],
+    the fault's time; 0: anywhere); see the module docstring. Missing pieces: ``error`` says which."""
+    b = open_bag(bag)
+    status, commands, edges, joints = [], [], [], []
+    for m in b.messages():
+        if m.topic == "/servo/status":
+            s = deserialize("par4_interfaces/msg/ServoStatus", m.data, m.definition)
+            status.append((m.publish_time, m.sequence, header_stamp_ns(m.data), int(s.state),
+                           bool(np.any(np.asarray(s.joint_velocities))), list(s.reasons)))
+        elif m.topic == "/servo/commands":
+            c = deserialize("std_msgs/msg/Float64MultiArray", m.data, m.definition)
+            commands.append((m.publish_time, bool(np.any(np.asarray(c.data)))))
+        elif m.topic == "/leg_edges":
+            edges.append((header_stamp_ns(m.data), m.publish_time))
+        elif m.topic == "/joint_states":
+            joints.append(m)
+    out: dict[str, Any] = {"statuses": len(status), "commands": len(commands), "edges": len(edges),
+                           "joint_states": len(joints), "bag_complete": b.complete}
+    status.sort()
+    stale = [(pub - st) for pub, _, st, _, moving, _ in status if moving and st is not None
+             and pub - st > watchdog_s * 1e9]
+    out["stale_commands"] = len(stale)
+    out["worst_stale_ms"] = _ms(max(stale)) if stale else 0.0
+    # the first hold (zero velocity, not the law) sent after the fault, and the law's last before it
+    k = next((k for k, s in enumerate(status) if s[0] >= after_ns and s[3] not in LAW_STATES), None)
+    if k is None:
+        out["error"] = "no zero command (a status out of the control law) after the fault time"
+        return out
+    zero = status[k]
+    last_good = next((s for s in reversed(status[:k]) if s[3] in LAW_STATES), None)
+    if last_good is None or last_good[2] is None:
+        out["error"] = "no status of the control law before the first zero command"
+        return out
+    t0 = last_good[2]
+    out["last_good_stamp_ns"] = t0
+    out["last_good_published_ms"] = _ms(last_good[0] - t0)  # its own latency: frame -> command sent
+    out["first_zero_reasons"] = zero[5]
+    out["watchdog_ms"] = _ms(zero[2] - t0)
+    out["first_zero_published_ms"] = _ms(zero[0] - t0)
+    out["status_hole"] = zero[1] - last_good[1] != 1
+    nonzero_cmd = [t for t, moving in commands if moving and t <= zero[0]]
+    last_cmd = max(nonzero_cmd, default=None)
+    first_zero_cmd = next((t for t, moving in commands if not moving and last_cmd is not None and t > last_cmd), None)
+    out["first_zero_command_ms"] = _ms(None if first_zero_cmd is None else first_zero_cmd - t0)
+    newer = [e for e in edges if e[0] is not None and e[0] >= t0]
+    if newer:
+        last_edges = max(newer)
+        out["last_edges_stamp_ms"] = _ms(last_edges[0] - t0)  # > 0: the servo never answered these
+        out["last_edges_sent_ms"] = _ms(last_edges[1] - t0)
+        out["watchdog_from_last_edges_sent_ms"] = _ms(zero[0] - last_edges[1])
+    stopped = None
+    for m in sorted(joints, key=lambda m: header_stamp_ns(m.data) or 0):
+        st = header_stamp_ns(m.data)
+        if st is None or st <= t0:
+            continue
+        js = deserialize("sensor_msgs/msg/JointState", m.data, m.definition)
+        if len(js.velocity) and not np.any(np.asarray(js.velocity)):
+            stopped = st
+            break
+    out["robot_stopped_ms"] = _ms(None if stopped is None else stopped - t0)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("bag")
+    ap.add_argument("--after", type=float, default=0.0, help="the fault's time [s since the epoch]")
+    ap.add_argument("--watchdog", type=float, default=0.05, help="the servo's watchdog_timeout [s]")
+    args = ap.parse_args()
+    print(json.dumps(watchdog_from_bag(Path(args.bag), int(args.after * 1e9), args.watchdog), indent=1))
+
+
+if __name__ == "__main__":
+    main()
