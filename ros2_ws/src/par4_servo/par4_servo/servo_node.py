@@ -335,9 +335,22 @@ class ServoNode(Node):
                                        msg.num_samples)
         else:
             out = self.outcome.update(0.0, out)
+        out = self._sent_fresh(out, stamp_ns(msg.header.stamp))
         compute = time.perf_counter() - t0
         self.answered += 1
         self._publish(out, msg.header.stamp, compute, now)
+
+    def _sent_fresh(self, out: ServoOutput, t_edges: int) -> ServoOutput:
+        """A motion is sent only while its edges are younger than watchdog_timeout by their stamp:
+        checked again right before the publish, since the process may have been stopped after the
+        check in :meth:`_compute` (a host stall, the kernel's limits on realtime tasks)."""
+        if not out.qdot.any():
+            return out
+        age = edges_age(t_edges, self._edge_clock_ns())
+        if age <= self.values["watchdog_timeout"]:
+            return out
+        return self.controller.output(ServoState.HOLDING, [Reason.STALE_EDGES],
+                                      f"edges {age * 1e3:.1f} ms old by their stamp when the command was ready")
 
     def _compute(self, msg: ReceivedEdges, now: int) -> ServoOutput:
         c = self.controller

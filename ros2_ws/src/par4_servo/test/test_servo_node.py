@@ -223,11 +223,19 @@ def test_edges_wait_for_the_joint_state_of_their_frame(fresh):
 
 
 def test_watchdog_commands_zero_when_edges_stop(fresh):
+    """The edges stop, the joint states go on (every 10 ms of their clock and of the wall clock)."""
     assert fresh.set_params(watchdog_timeout=0.2).successful
     fresh.cycle()
     t_last = time.monotonic()
     n, m = len(fresh.statuses), len(fresh.commands)
-    assert fresh.spin_until(lambda: any(s.state == S.STATE_HOLDING for s in fresh.statuses[n:]), 5.0)
+
+    def holding() -> bool:
+        fresh.t += 10_000_000
+        fresh.joints(START.q, fresh.t)
+        fresh.spin(0.01)
+        return any(s.state == S.STATE_HOLDING for s in fresh.statuses[n:])
+
+    assert fresh.spin_until(holding, 5.0)
     waited = time.monotonic() - t_last
     s = next(s for s in fresh.statuses[n:] if s.state == S.STATE_HOLDING)
     assert "edges stale" in s.reason and _zero(s)
