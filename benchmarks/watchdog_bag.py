@@ -15,11 +15,14 @@ timer must then publish a zero command. From the bag, with the stamps the nodes 
 - ``last_edges``: the newest ``leg_edges`` stamp and when the vision sent it.
 
 Every time is relative to the last good frame's stamp, the servo's guarantee being stated against
-it: ``watchdog_ms`` = first zero status stamp - last good stamp. ``status_hole`` says whether the
+it: ``watchdog_ms`` = when the servo sent its first zero (the status's DDS source time) - last good
+stamp. ``first_zero_stamp_ms`` is that status's stamp: the servo's clock for the watchdog timer's
+zero, but the stamp of the edges it refused for a zero answering (too old) edges. ``status_hole`` says whether the
 recorder missed statuses between the two (publisher sequence numbers), then ``last_good`` may be
 older than the servo's real last one (the watchdog is then overstated, never understated).
 ``stale_commands``: non-zero statuses published more than the watchdog time after their frame's
-stamp (DDS source time - stamp), over the whole bag.
+stamp (DDS source time - stamp), over the whole bag; the status is sent right after its command,
+so this counts a command late by at most the time between the two publishes.
 """
 
 from __future__ import annotations
@@ -80,8 +83,8 @@ def watchdog_from_bag(bag: Path | str, after_ns: int = 0, watchdog_s: float = 0.
     out["last_good_stamp_ns"] = t0
     out["last_good_published_ms"] = _ms(last_good[0] - t0)  # its own latency: frame -> command sent
     out["first_zero_reasons"] = zero[5]
-    out["watchdog_ms"] = _ms(zero[2] - t0)
-    out["first_zero_published_ms"] = _ms(zero[0] - t0)
+    out["watchdog_ms"] = _ms(zero[0] - t0)
+    out["first_zero_stamp_ms"] = _ms(zero[2] - t0)
     out["status_hole"] = zero[1] - last_good[1] != 1
     nonzero_cmd = [t for t, moving in commands if moving and t <= zero[0]]
     last_cmd = max(nonzero_cmd, default=None)
