@@ -103,7 +103,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "before is used; 0: never wait [s]", non_negative, group="inputs"),
     ParamSpec("queue_policy", "every", "'every': each edges message is answered, in order (lockstep "
               "protocol); 'newest' (realtime): the servo takes every edges message waiting and answers the "
-              "newest only, the others counted as skipped", one_of(QUEUE_POLICIES), group="inputs"),
+              "newest only, the others counted as skipped; the joint states are taken with the edges and at "
+              "each watchdog tick, not each by a wake-up", one_of(QUEUE_POLICIES), group="inputs"),
     # --- outcome (par4_servo.outcome: SETTLED / STALLED) ---
     ParamSpec("outcome_window", 1.0, "||e_c|| has stopped falling when the median of the last window fell "
               "by less than outcome_min_decrease from the window before [s of edges stamps]", positive,

@@ -36,7 +36,7 @@ from par4_runtime.joint_states import NON_FINITE, JointStateCdr, JointStateCdrEr
 from par4_runtime.node_params import declare_model_parameters
 from par4_runtime.param_guard import LOCK_PARAMETER, unset_or_locked
 from par4_runtime.ros_main import declare_realtime_priority, run_node
-from par4_runtime.ros_spin import take_queued
+from par4_runtime.ros_spin import take_on_demand, take_queued
 from par4_runtime.sequence import SequenceGaps
 from par4_runtime.stamps import StampedBuffer, stamp_ns
 
@@ -128,6 +128,8 @@ class ServoNode(Node):
         self.create_subscription(LegEdges, names.SERVO_GOAL_EDGES, self._on_goal_edges, qos)
         self.create_subscription(PoseStamped, names.SERVO_GOAL_POSE, self._on_goal_pose, qos)
         self.create_service(Trigger, names.CAPTURE_GOAL, self._on_capture)
+        self._joints_on_demand = False
+        self._take_joints_on_demand(self.values["queue_policy"] == "newest")
         self.create_timer(1.0 / self.values["watchdog_rate"], self._on_watchdog)
         self.create_timer(1.0, self._republish_desired)
         self.create_timer(1.0, self._count_edges_publishers)
@@ -247,11 +249,24 @@ class ServoNode(Node):
         self.controller.set_config(config)
         self.outcome.reset(config=outcome_config(new))
         self.watchdog = _rearmed(self.watchdog, new["watchdog_timeout"], 1.0 / new["watchdog_rate"])
+        self._take_joints_on_demand(new["queue_policy"] == "newest")
         if goal is not None:
             self._set_goal(goal)
         return SetParametersResult(successful=True)
 
     # --- inputs ---------------------------------------------------------------------------------
+    def _take_joints_on_demand(self, on: bool) -> None:
+        """queue_policy newest: the joint states wait in their queue and are taken when edges come
+        and at each watchdog tick, not each by a wake-up of its own (they come at twice the camera
+        rate or more, and a wake-up costs more than reading one); while edges wait for the joint
+        state of their frame (joint_sync_timeout) its arrival wakes the node."""
+        self._joints_on_demand = on
+        take_on_demand(self.sub_joints, on and self._pending is None)
+
+    def _take_joints(self) -> None:
+        for js, _ in take_queued(self.sub_joints):
+            self._on_joints_cdr(js)
+
     def _on_joints_cdr(self, data: bytes) -> None:
         try:
             t, q, why = read_joint_state(self._joint_reader, data)
@@ -289,8 +304,7 @@ class ServoNode(Node):
                 self.edges_skipped += replaced
                 self.get_logger().warning(f"skipping {replaced} edges messages for newer ones: the servo is behind "
                                           f"the vision ({self.edges_skipped} in all)", throttle_duration_sec=1.0)
-            for js, _ in take_queued(self.sub_joints):
-                self._on_joints_cdr(js)
+            self._take_joints()
         try:
             edges = received_edges_from_cdr(data)
         except Exception as exc:  # bytes that are no LegEdges at all: not from a ROS publisher
@@ -317,6 +331,8 @@ class ServoNode(Node):
         t_edges, newest = stamp_ns(msg.header.stamp), self._newest_joints_ns
         if self.values["joint_sync_timeout"] > 0.0 and newest is not None and newest < t_edges:
             self._pending = (msg, t_edges, now)
+            if self._joints_on_demand:  # the frame's joint state wakes the node
+                take_on_demand(self.sub_joints, False)
             return
         self._answer(msg, now)
 
@@ -324,6 +340,8 @@ class ServoNode(Node):
         assert self._pending is not None
         msg = self._pending[0]
         self._pending = None
+        if self._joints_on_demand:
+            take_on_demand(self.sub_joints, True)
         self._answer(msg, self.steady.now().nanoseconds)
 
     def _answer(self, msg: ReceivedEdges, now: int) -> None:
@@ -400,6 +418,8 @@ class ServoNode(Node):
             self.last_state = key
 
     def _on_watchdog(self) -> None:
+        if self._joints_on_demand:  # the joint states' own staleness, and the buffer, kept current
+            self._take_joints()
         now = self.steady.now().nanoseconds
         if self._pending is not None and now - self._pending[2] >= self.values["joint_sync_timeout"] * 1e9:
             self._answer_pending()  # its joint state did not come: the closest before it is used

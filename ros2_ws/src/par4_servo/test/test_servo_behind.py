@@ -53,3 +53,43 @@ def test_a_servo_behind_answers_the_newest_edges_and_counts_the_skipped(tmp_path
     assert after[-1] == stalled[-1] and after == sorted(after) and lost == 0, (after, stalled)
     assert len(after) + skipped == STALLED and skipped >= 1, (after, skipped)
     assert "for newer ones" in log.split("answered")[0]
+
+
+def test_newest_pairs_each_edges_with_their_frames_joint_state_and_tells_which_input_stopped(tmp_path):
+    """``queue_policy newest`` takes the joint states when edges come and at each watchdog tick: a
+    joint state published after its edges still pairs with them, and when the edges stop while the
+    joint states go on, the hold names the edges only."""
+    rclpy.init()
+    proc = start_servo(tmp_path, queue_policy="newest", watchdog_timeout=1.0,
+                       **{"hardware_limits.max_command_timeout": 1.0})
+    h = Harness()
+    try:
+        assert h.ready(), proc.log_text()
+        assert h.set_params(watchdog_timeout=0.2, joint_sync_timeout=1.0).successful
+        h.t += 10_000_000
+        t = h.t
+        h.joints(START.q + 0.2, t - 2_000_000)  # the frame before: does not fit the edges
+        h.spin(0.05)
+        h.pub_edges.publish(h.edges_msg(t_ns=t))
+        h.spin(0.05)
+        h.joints(START.q, t)  # the frame's own, after its edges
+        assert h.spin_until(lambda: any(stamp_ns(s.header.stamp) == t for s in h.statuses)), proc.log_text()
+        s = next(s for s in h.statuses if stamp_ns(s.header.stamp) == t)
+        assert s.state == s.STATE_SERVOING, s.reason
+        assert h.set_params(joint_sync_timeout=0.005).successful
+        assert h.cycle().state == s.STATE_SERVOING  # edges and joint state last received together
+        n = len(h.statuses)
+
+        def held() -> bool:
+            h.t += 10_000_000
+            h.joints(START.q, h.t)
+            h.spin(0.01)
+            return any(x.state == x.STATE_HOLDING for x in h.statuses[n:])
+
+        assert h.spin_until(held, 5.0), proc.log_text()
+        hold = next(x for x in h.statuses[n:] if x.state == x.STATE_HOLDING)
+        assert "edges stale" in hold.reason and "joint states stale" not in hold.reason, hold.reason
+    finally:
+        h.node.destroy_node()
+        rclpy.try_shutdown()
+        assert proc.stop() == 0, proc.log_text()
