@@ -63,7 +63,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("joint_limit_horizon", 0.05, "a command never brings a joint past its limit "
               "(joint_limits_deg of the params file) within this time [s]", positive, group="safety"),
     ParamSpec("watchdog_timeout", 0.05, "zero velocity (HOLDING) when leg edges or joint states were not "
-              "received for this long (node steady clock) [s]", positive, group="safety"),
+              "received for this long (node steady clock), or the newest edges' stamp is this old (edge_clock) "
+              "[s]", positive, group="safety"),
     ParamSpec("watchdog_rate", 200.0, "rate of the watchdog timer [Hz]; its period must be below "
               "watchdog_timeout", positive, read_only=True, group="safety"),
     ParamSpec("cond_slowdown", 1e3, "cond(N) above which the command is scaled down (linearly to 0 at "
@@ -102,7 +103,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "before is used; 0: never wait [s]", non_negative, group="inputs"),
     ParamSpec("queue_policy", "every", "'every': each edges message is answered, in order (lockstep "
               "protocol); 'newest' (realtime): the servo takes every edges message waiting and answers the "
-              "newest only, the others counted as skipped", one_of(QUEUE_POLICIES), group="inputs"),
+              "newest only, the others counted as skipped; the joint states are taken with the edges and at "
+              "each watchdog tick, not each by a wake-up", one_of(QUEUE_POLICIES), group="inputs"),
     # --- outcome (par4_servo.outcome: SETTLED / STALLED) ---
     ParamSpec("outcome_window", 1.0, "||e_c|| has stopped falling when the median of the last window fell "
               "by less than outcome_min_decrease from the window before [s of edges stamps]", positive,
