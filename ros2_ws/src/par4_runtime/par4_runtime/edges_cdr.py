@@ -106,10 +106,12 @@ def decode_leg_edges(data: bytes) -> tuple[int, int, str, np.ndarray]:
     (count,) = struct.unpack_from("<I", data, at)
     first = at + 4 + 2
     first += -(first - 4) % 8
-    if count != 8 or n != first + 7 * _STRIDE + _STRIDE - 2:
+    end = first + 8 * _STRIDE - 2
+    # Fast DDS pads a message object it serialises (rclpy's publish) to a multiple of 4 bytes
+    if count != 8 or n not in (end, end + (-end % 4)):
         raise EdgesCdrError(f"{count} edges, {n} bytes")
     legs = np.frombuffer(data, dtype=np.uint8, count=2, offset=at + 4)
-    edges = np.frombuffer(bytes(data[first:]) + b"\x00\x00", dtype=_EDGE_DTYPE, count=8)
+    edges = np.frombuffer(bytes(data[first:end]) + b"\x00\x00", dtype=_EDGE_DTYPE, count=8)
     if legs[0] != 1 or legs[1] != 1 or not (np.array_equal(edges["next_leg"][:7], _LEGS_ARR[1:])
                                             and np.array_equal(edges["next_edge"][:7], _EDGES_ARR[1:])):
         raise EdgesCdrError("edges not in leg-major order")

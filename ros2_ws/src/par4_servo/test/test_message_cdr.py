@@ -70,9 +70,22 @@ def test_other_leg_edges_go_through_rclpy():
         decode_leg_edges(data)
     assert received_edges_from_cdr(data).arrays is None
     good, _ = _edges()
-    for bad in (good[:-1], good + b"\x00", b"\x00\x00\x00\x00" + good[4:], good[:10]):
+    for bad in (good[:-1], good + b"\x00", good + b"\x00" * 4, b"\x00\x00\x00\x00" + good[4:], good[:10]):
         with pytest.raises(EdgesCdrError):
             decode_leg_edges(bad)
+
+
+def test_padded_leg_edges_read_in_place():
+    """Fast DDS pads a LegEdges that rclpy serialises to a multiple of 4 bytes: the fast path reads it."""
+    good, _ = _edges()
+    padded = good + b"\x00" * (-len(good) % 4)
+    assert len(padded) > len(good)
+    assert decode_leg_edges(padded)[3].tobytes() == decode_leg_edges(good)[3].tobytes()
+    msg = arrays_to_edges(RNG.normal(size=(4, 2, 3)), RNG.normal(size=(4, 2, 3)), np.ones((4, 2), dtype=bool))
+    data = serialize_message(msg)
+    _, _, _, e = decode_leg_edges(data)  # no EdgesCdrError: not the rclpy fallback
+    (c, p, v), _, _ = edges_to_arrays(msg)
+    assert np.array_equal(e["normal_camera"].reshape(4, 2, 3), c) and np.array_equal(e["valid"].reshape(4, 2) != 0, v)
 
 
 def _outputs(params):
