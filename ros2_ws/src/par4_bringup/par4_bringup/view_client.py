@@ -52,7 +52,33 @@ def _varint(data: bytes, i: int) -> tuple[int, int]:
 STATS_TOPIC = "/par4/view"  # the view's own counts (par4_bringup.foxglove_view.TOPICS["stats"])
 
 
-class Client:
+class ClientQueries:
+    """What a test or benchmark asks of a client (this module's and ``view_socket_client``'s): both
+    keep ``channels`` (id -> advertised channel), ``_subs`` (subscription id -> topic) and
+    ``log_times`` (topic -> log times received)."""
+
+    channels: dict[int, dict]
+    _subs: dict[int, str]
+    log_times: dict[str, list]
+
+    def channels_by_topic(self) -> dict[str, dict]:
+        """The advertised channels (topic, encoding, schemaName, schema, ...) by topic."""
+        return {c["topic"]: c for c in self.channels.values()}
+
+    def count(self, topic: str) -> int:
+        return len(self.log_times.get(topic, ()))
+
+    def wait_subscribed(self, n: int, timeout: float = 10.0) -> None:
+        """Wait until ``n`` channels are advertised and subscribed to."""
+        end = time.monotonic() + timeout
+        while len(self._subs) < n and time.monotonic() < end:
+            time.sleep(0.05)
+        if len(self._subs) < n:
+            raise TimeoutError(f"{len(self._subs)} of {n} channels advertised: {sorted(self._subs.values())}")
+        time.sleep(0.3)  # the server handles the subscribe message
+
+
+class Client(ClientQueries):
     """A Foxglove WebSocket client: subscribes to every advertised channel, keeps what arrives.
 
     Every message's log time and arrival time are kept; its payload too, or only the last ``keep``
@@ -104,22 +130,6 @@ class Client:
                 self.arrivals[topic].append(now)
                 if topic == STATS_TOPIC:
                     self.view_stats = json.loads(payload)
-
-    def channels_by_topic(self) -> dict[str, dict]:
-        """The advertised channels (topic, encoding, schemaName, schema, ...) by topic."""
-        return {c["topic"]: c for c in self.channels.values()}
-
-    def count(self, topic: str) -> int:
-        return len(self.log_times.get(topic, ()))
-
-    def wait_subscribed(self, n: int, timeout: float = 10.0) -> None:
-        """Wait until ``n`` channels are advertised and subscribed to."""
-        end = time.monotonic() + timeout
-        while len(self._subs) < n and time.monotonic() < end:
-            time.sleep(0.05)
-        if len(self._subs) < n:
-            raise TimeoutError(f"{len(self._subs)} of {n} channels advertised: {sorted(self._subs.values())}")
-        time.sleep(0.3)  # the server handles the subscribe message
 
     def close(self) -> None:
         self._stop.set()

@@ -23,14 +23,14 @@ import threading
 import time
 from collections import deque
 
-from par4_bringup.view_client import STATS_TOPIC
+from par4_bringup.view_client import STATS_TOPIC, ClientQueries
 
 _GUID = b"258EAFA5-E914-47DA-95CA-C5AB0DC85B11"  # RFC 6455, section 1.3
 _TEXT, _BINARY, _CLOSE, _PING, _PONG = 0x1, 0x2, 0x8, 0x9, 0xA
 _MESSAGE_DATA = 1  # foxglove.sdk.v1 binary opcode: subscription id u32, log time u64, payload
 
 
-class SocketClient:
+class SocketClient(ClientQueries):
     """Subscribes to every channel the server advertises; keeps counts, times, the last payloads."""
 
     def __init__(self, port: int, keep: int | None = None, host: str = "127.0.0.1", timeout: float = 10.0) -> None:
@@ -171,22 +171,6 @@ class SocketClient:
             self._subs[sid] = c["topic"]
             subs.append({"id": sid, "channelId": c["id"]})
         self._send(_TEXT, json.dumps({"op": "subscribe", "subscriptions": subs}).encode())
-
-    # --- as view_client.Client ----------------------------------------------------------------
-    def channels_by_topic(self) -> dict[str, dict]:
-        return {c["topic"]: c for c in self.channels.values()}
-
-    def count(self, topic: str) -> int:
-        return len(self.log_times.get(topic, ()))
-
-    def wait_subscribed(self, n: int, timeout: float = 10.0) -> None:
-        """Wait until ``n`` channels are advertised and subscribed to."""
-        end = time.monotonic() + timeout
-        while len(self._subs) < n and time.monotonic() < end:
-            time.sleep(0.05)
-        if len(self._subs) < n:
-            raise TimeoutError(f"{len(self._subs)} of {n} channels advertised: {sorted(self._subs.values())}")
-        time.sleep(0.3)  # the server handles the subscribe message
 
     def close(self) -> None:
         self._closing = True
