@@ -189,7 +189,7 @@ def run_pair(task: dict[str, Any]) -> dict[str, Any]:
                theta_error_deg=th_deg, within_tolerance=bool(pos_mm < tol_mm and th_deg < tol_deg),
                sim_time_s=float(run.t[-1]), frames=int(run.t.size), final_error_norm=float(run.error_norm[-1]),
                max_edge_offset_px=None if off is None else float(np.nanmax(np.nan_to_num(off, nan=0.0))),
-               wall_s=time.perf_counter() - t0)
+               outcome_stats=run.outcome_stats, wall_s=time.perf_counter() - t0)
     return row
 
 

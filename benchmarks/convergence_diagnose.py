@@ -88,7 +88,7 @@ def diagnose(params, index: int, X0: np.ndarray, Xg: np.ndarray, probe: int = 11
         if p.k % 25 == 0:
             tn = _true_nc(params, q, X)
             B.append((t, _err(edges.normal_camera, tn) * edges.valid, pose_error(X, Xg)))
-        d = watch.update(t + 1e-9, int(o.state), o.reason)
+        d = watch.update(t + 1e-9, int(o.state), o.reason, o.reasons)
         if d is not None:
             outcome = d[0]
             break

@@ -131,7 +131,7 @@ class DemoMonitor:
             self.status_time = t - self.first_stamp
             self.last_status = msg
             self.count += 1
-            self.watch.update(self.status_time, int(msg.state), msg.reason)
+            self.watch.update(self.status_time, int(msg.state), msg.reason, msg.reasons)
 
     def _on_pose(self, msg) -> None:
         p, o = msg.pose.position, msg.pose.orientation

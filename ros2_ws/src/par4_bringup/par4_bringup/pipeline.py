@@ -83,7 +83,10 @@ class PipelineRun:
     (the ``stop`` hook), "timeout" or "failed: <why>"; X_final: the true pose after the last
     integration; reason: the servo's reason behind the outcome; sim_status (n,): the simulated
     robot's SimStatus after each frame's integration (joint limit, FGM failure); cond (n,) cond(N);
-    q_final: true joints at the end; edges_final: the vision's last EdgeSet.
+    q_final: true joints at the end; edges_final: the vision's last EdgeSet; outcome_stats: the
+    servo's outcome monitor at the end (level it stalled at, its floors, the largest per-edge spread
+    of c_n) and the median pose correction the law asked for over the last second (|V| / lambda:
+    ``step_mm``, ``step_deg``; what the remaining error is worth as a pose).
     """
 
     t: np.ndarray
@@ -103,6 +106,7 @@ class PipelineRun:
     cond: np.ndarray | None = None
     q_final: np.ndarray | None = None
     edges_final: Any = None
+    outcome_stats: dict[str, float | None] = field(default_factory=dict)
 
     def pose_error(self, X_goal: np.ndarray) -> tuple[float, float]:
         """(|C4 - C4*| [m], |theta - theta*| [rad]) of the final true pose."""
@@ -139,28 +143,35 @@ def taught_edges(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise
 
     A leg the vision does not find at the goal (seen end-on, out of the image) is left out of s*:
     the servo works with the other legs' edges, but it needs legs 1 and 4 (x_e, seed eqs. 19-22).
-    With image noise the normals of 16 images are averaged (a leg is kept when it is found in every
-    one). Raises ValueError when leg 1 or 4 is not found.
+    With image noise the normals of 16 images are averaged over the images where the leg is found
+    (it is kept when found in at least 12: a leg refused on a single noisy image is still taught).
+    Raises ValueError when leg 1 or 4 is not kept.
     """
     X_goal = np.asarray(X_goal, dtype=float)
     sim = Simulation(world, X_goal, SimConfig())
     q_meas = model.joints_from_encoders(sim.measured_q())  # as the nodes read them
     prediction = PosePredictor(model).predict(q_meas)
     frames = 1 if noise == 0.0 else 16
+    need = 1 if noise == 0.0 else 12
     n_c = np.zeros((4, 2, 3))
-    valid = np.ones((4, 2), dtype=bool)
+    found = np.zeros((4, 2), dtype=int)
+    why: dict[int, str] = {}
     for k in range(frames):
         image = Renderer(world, RenderOptions(noise_sigma=noise, seed=TEACH_SEED + k)).render(sim.q, sim.X).image
         trk = make_tracker(model, tracker)
         for _ in range(3):  # initialise, then track the same image to the tracker's fixed point
             edges = trk.track(image, prediction)
-        valid &= edges.valid
-        missing = [i + 1 for i in NACELLE_LEGS if not valid[i].all()]
+        found += edges.valid
+        for i in np.flatnonzero(~edges.valid.all(axis=1)):
+            why.setdefault(int(i) + 1, EdgeStatus(int(edges.status[i].max())).text)
+        missing = [i + 1 for i in NACELLE_LEGS if found[i].min() + (frames - 1 - k) < need]
         if missing:
-            why = "; ".join(f"leg {i}: {EdgeStatus(int(edges.status[i - 1].max())).text}" for i in missing)
-            raise ValueError(f"teach by showing: leg {' and '.join(map(str, missing))} not found in the goal image "
-                             f"({why}); x_e needs legs 1 and 4 (seed eqs. 19-22)")
+            text = "; ".join(f"leg {i}: {why[i]}" for i in missing)
+            seen = "" if frames == 1 else f" (in fewer than {need} of {frames} images)"
+            raise ValueError(f"teach by showing: leg {' and '.join(map(str, missing))} not found in the goal "
+                             f"image{seen} ({text}); x_e needs legs 1 and 4 (seed eqs. 19-22)")
         n_c += np.where(edges.valid[..., None], edges.normal_camera, 0.0)
+    valid = found >= need
     n_c = np.where(valid[..., None], n_c, 0.0)
     norm = np.linalg.norm(n_c, axis=-1, keepdims=True)
     n_c = np.where(valid[..., None], n_c / np.where(norm > 0.0, norm, 1.0), 0.0)
@@ -245,6 +256,7 @@ def run_pipeline(model: Par4Params, X_start: np.ndarray, goal: Goal, world: Par4
     reasons: list[str] = []
     outcome, reason = "timeout", ""
     watch = OutcomeWatch(c.settle, c.hold_limit)
+    steps: list[tuple[float, float]] = []  # |V_xyz| / lambda [m], |omega| / lambda [rad] of SERVOING frames
     edges = None
     n = int(math.ceil(c.duration * c.camera_rate)) + 1
     for _ in range(n):
@@ -265,9 +277,11 @@ def run_pipeline(model: Par4Params, X_start: np.ndarray, goal: Goal, world: Par4
         rows["valid"].append(np.asarray(edges.valid, dtype=bool).reshape(8))
         rows["used"].append(np.asarray(out.used, dtype=bool).reshape(8))
         rows["cond"].append(out.cond)
+        if out.gain > 0.0:
+            steps.append((float(np.linalg.norm(out.twist[:3])) / out.gain, abs(float(out.twist[3])) / out.gain))
         if out.reason and (not reasons or reasons[-1] != out.reason):
             reasons.append(out.reason)
-        decided = watch.update(t + 1e-9, int(out.state), out.reason)
+        decided = watch.update(t + 1e-9, int(out.state), out.reason, out.reasons)
         if decided is not None:
             rows["sim"].append(int(p.sim.status))
             outcome, reason = decided
@@ -290,7 +304,13 @@ def run_pipeline(model: Par4Params, X_start: np.ndarray, goal: Goal, world: Par4
         a = np.array(rows[key], dtype=float)
         return a.reshape(-1, width) if width > 1 else a.reshape(-1)
 
+    mon = p.outcome
+    last = np.array(steps[-int(c.camera_rate):]) if steps else np.full((1, 2), np.nan)
+    stats = {"level": mon.plateau_level, "floor": mon.floor,
+             "floor_spread": mon.floor_spread, "spread_max": float(mon.spread.max()),
+             "step_mm": float(np.median(last[:, 0])) * 1e3, "step_deg": math.degrees(float(np.median(last[:, 1])))}
     return PipelineRun(
+        outcome_stats=stats,
         t=arr("t", 1), X=arr("X", 4), q=arr("q", 4), q_meas=arr("qm", 4), qdot=arr("qdot", 4),
         error_norm=arr("en", 1), state=np.array(rows["state"], dtype=int),
         valid=np.array(rows["valid"], dtype=bool).reshape(-1, 8),

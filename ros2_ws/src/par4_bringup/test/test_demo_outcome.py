@@ -16,12 +16,13 @@ SERVOING, CONVERGED, HOLDING, FAULT, SETTLED, STALLED = 1, 2, 3, 4, 5, 6
 DT = 0.004
 
 
-def _feed(watch: OutcomeWatch, states: list[tuple[int, float]], reason: str = "why") -> tuple[str, str] | None:
+def _feed(watch: OutcomeWatch, states: list[tuple[int, float]], reason: str = "why",
+          reasons: tuple[int, ...] = ()) -> tuple[str, str] | None:
     """Feed (state, seconds) runs at 250 Hz, going on from the last call; return the first decision."""
     for state, seconds in states:
         for _ in range(round(seconds / DT)):
             _CLOCK[id(watch)] = t = _CLOCK.get(id(watch), 0.0) + DT
-            result = watch.update(t, state, reason)
+            result = watch.update(t, state, reason, reasons)
             if result is not None:
                 return result
     return None
@@ -50,6 +51,25 @@ def test_holding_longer_than_the_bound_is_a_failure_with_the_reason(state):
     assert _feed(w, [(SERVOING, 1.0), (state, 1.9), (SERVOING, 0.1), (state, 1.9)]) is None
     outcome, reason = _feed(w, [(state, 0.2)], reason="leg edges stale")
     assert outcome == "held" and "leg edges stale" in reason and "limit 2 s" in reason, reason
+
+
+def test_the_servos_stall_hold_ends_the_run_as_stalled():
+    """HOLDING with reason STALLED (the servo's stall hold) continues the stall: the run ends as
+    stalled after settle s of both, with the reason, not as held after hold_limit."""
+    w = OutcomeWatch(settle=0.5, hold_limit=0.2)
+    assert _feed(w, [(SERVOING, 1.0), (STALLED, 0.3)]) is None
+    outcome, reason = _feed(w, [(HOLDING, 0.3)], reason="holding: ||e_c|| stalled at 1e-3", reasons=(23,))
+    assert outcome == "stalled" and "stalled at" in reason, (outcome, reason)
+    w = OutcomeWatch(settle=0.5, hold_limit=0.2)  # another HOLDING reason is a hold
+    assert _feed(w, [(HOLDING, 0.3)], reasons=(3,))[0] == "held"
+
+
+def test_single_refused_frames_inside_a_final_state_are_not_a_break():
+    w = OutcomeWatch(settle=0.5, hold_limit=2.0, max_refused=2)
+    assert _feed(w, [(SETTLED, 0.3), (HOLDING, 2 * DT), (SETTLED, 0.1)]) is None
+    assert _feed(w, [(SETTLED, 0.1)]) == ("settled", "why")  # 0.5 s since the first SETTLED
+    w = OutcomeWatch(settle=0.5, hold_limit=2.0, max_refused=2)
+    assert _feed(w, [(SETTLED, 0.3), (HOLDING, 3 * DT), (SETTLED, 0.3)]) is None  # 3 refused: a break
 
 
 def test_without_stop_at_goal_only_a_stall_ends_the_run():

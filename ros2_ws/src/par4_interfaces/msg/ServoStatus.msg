@@ -3,12 +3,14 @@
 uint8 STATE_IDLE=0         # no goal yet, or waiting for the first edges and joint states
 uint8 STATE_SERVOING=1     # V = -lambda N+ e is being commanded
 uint8 STATE_CONVERGED=2    # ||e|| below the threshold: zero velocity, holding
-uint8 STATE_HOLDING=3      # zero velocity for a recoverable cause (stale input, lost edges, singularity)
+uint8 STATE_HOLDING=3      # zero velocity for a recoverable cause (stale input, lost edges, singularity,
+                           # a stall that lasted stall_hold_time: reason STALLED)
 uint8 STATE_FAULT=4        # zero velocity until the user acts (invalid goal, inconsistent model)
 uint8 STATE_SETTLED=5      # ||e|| stopped falling at the floor the image noise explains: the goal is reached
                            # as well as the images allow (the law keeps commanding; reason gives the numbers)
 uint8 STATE_STALLED=6      # ||e|| stopped falling above that floor: the goal is not being reached (the law
-                           # keeps commanding; reason gives the level, the floor and the worst edges)
+                           # keeps commanding for stall_hold_time, then HOLDING with reason STALLED; reason
+                           # gives the level, the floor and the worst edges)
 
 # Reason codes (par4_servo.status.Reason), listed in `reasons`; `reason` is their text and details.
 uint8 REASON_NONE=0

@@ -118,6 +118,13 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("edge_sample_span", 0.8, "fraction of a leg's image length the vision spreads an edge's "
               "samples over (the vision's 1 - 2 end_margin)", lambda v: None if 0.0 < v <= 1.0 else
               "must be in (0, 1]", group="outcome"),
+    ParamSpec("outcome_max_refused", 2, "consecutive refused cycles (HOLDING: a leg invalid on one noisy "
+              "image) that do not restart the outcome watch [count]",
+              lambda v: None if v >= 0 else "must be >= 0", group="outcome"),
+    ParamSpec("stall_hold_time", 2.0, "STALLED for this long: zero velocity, HOLDING with reason STALLED "
+              "(level and duration in the reason) until a new goal, a parameter change, or ||e_c|| rising to "
+              "twice the stalled level (median over outcome_window) [s of edges stamps]; 0: hold at once",
+              lambda v: None if 0.0 <= v < math.inf else "must be finite and >= 0", group="outcome"),
 )
 SCHEMA_BY_NAME: dict[str, ParamSpec] = {s.name: s for s in SCHEMA}
 
@@ -145,7 +152,8 @@ def outcome_config(values: Mapping[str, Any]) -> OutcomeConfig:
     """OutcomeConfig from the node's values (validated by the schema)."""
     return OutcomeConfig(window=values["outcome_window"], min_decrease=values["outcome_min_decrease"],
                          noise_factor=values["settle_noise_factor"], bias_share=values["settle_bias_share"],
-                         span=values["edge_sample_span"])
+                         span=values["edge_sample_span"], stall_hold=values["stall_hold_time"],
+                         max_refused=values["outcome_max_refused"])
 
 
 def goal_pose_from_param(value: Any) -> list[float] | None:

@@ -16,8 +16,17 @@ the last ``window`` fell by less than ``min_decrease`` (a fraction) from the med
 before (taken 20 times per window). Once SETTLED, the state holds while the last window's median
 stays within the limit; once STALLED, until ||e_c|| falls by ``min_decrease`` below the level it
 stalled at (or settles). Any other state (CONVERGED, HOLDING, ...) passes through and starts the
-watch again. The command is the law's in both states: the monitor only names what the servo is
-doing. No ROS here; time is the edges' stamps [s].
+watch again, except up to ``max_refused`` consecutive HOLDING cycles (frames the servo refused:
+a leg invalid on one noisy image), which pass through without ending the watch. The command is
+the law's in both states: the monitor only names what the servo is doing, until STALLED has
+lasted ``stall_hold`` s.
+
+Stall hold: then the servo holds (HOLDING, reason STALLED, zero velocity; the detail gives the level
+and how long it stalled), since commanding on would only dither where ||e_c|| does not fall. The
+hold is latched: it outlasts frames the servo refuses (they pass through, zero velocity as well),
+and only a new goal or configuration (:meth:`OutcomeMonitor.reset`), CONVERGED, or ||e_c|| rising
+to ``STALL_RELEASE`` times the level it stalled at (median over a window: the robot was moved, the
+scene changed) releases it, and the law commands again. No ROS here; time is the edges' stamps [s].
 """
 
 from __future__ import annotations
@@ -35,7 +44,9 @@ from .control import Controller, ServoOutput
 from .edge_noise import edge_normal_sigma, expected_error_floor
 from .status import Reason, ServoState
 
-__all__ = ["OutcomeConfig", "OutcomeMonitor", "plateau"]
+__all__ = ["STALL_RELEASE", "OutcomeConfig", "OutcomeMonitor", "plateau"]
+
+STALL_RELEASE = 2.0  # ||e_c|| over the stall level that releases a stall hold (window median)
 
 
 @dataclass(frozen=True)
@@ -43,13 +54,17 @@ class OutcomeConfig:
     """window [s]; min_decrease (0, 1); noise_factor >= 1: SETTLED up to this multiple of the
     expected floor; bias_share [0, 1]: share of the tracker's deterministic line error that does
     not cancel between s and s* taken from an image; span (0, 1]: fraction of a leg's image length
-    the vision's samples cover (:mod:`par4_servo.edge_noise`)."""
+    the vision's samples cover (:mod:`par4_servo.edge_noise`); stall_hold >= 0 [s]: STALLED for this
+    long holds the robot; max_refused >= 0: consecutive refused (HOLDING) cycles that do not end
+    the watch (module docstring)."""
 
     window: float = 1.0
     min_decrease: float = 0.05
     noise_factor: float = 2.0
     bias_share: float = 0.025
     span: float = 0.8
+    stall_hold: float = 2.0
+    max_refused: int = 2
 
     def __post_init__(self) -> None:
         if not (self.window > 0.0 and math.isfinite(self.window)):
@@ -62,6 +77,10 @@ class OutcomeConfig:
             raise ValueError(f"outcome bias_share must be in [0, 1], got {self.bias_share!r}")
         if not 0.0 < self.span <= 1.0:
             raise ValueError(f"outcome span must be in (0, 1], got {self.span!r}")
+        if not (self.stall_hold >= 0.0 and math.isfinite(self.stall_hold)):
+            raise ValueError(f"outcome stall_hold must be finite and >= 0, got {self.stall_hold!r}")
+        if isinstance(self.max_refused, bool) or int(self.max_refused) != self.max_refused or self.max_refused < 0:
+            raise ValueError(f"outcome max_refused must be an integer >= 0, got {self.max_refused!r}")
 
 
 def plateau(times: np.ndarray, values: np.ndarray, window: float, min_decrease: float) -> float | None:
@@ -81,8 +100,10 @@ class OutcomeMonitor:
     """SETTLED / STALLED from the history of ||e_c|| (module docstring).
 
     ``update(t, out, ...)`` takes each cycle's :class:`ServoOutput` with the measurement it came
-    from and returns it, or a copy with the state SETTLED or STALLED and its reason. ``reset``
-    when the goal or the configuration changes. ``floor``: the last expected floor computed.
+    from and returns it, or a copy with the state SETTLED or STALLED and its reason, or, once a
+    stall has lasted ``stall_hold``, HOLDING (reason STALLED) with zero velocity. ``reset`` when
+    the goal or the configuration changes (it releases a stall hold). ``floor``: the last expected
+    floor computed; ``holding``: whether a stall hold is on.
     """
 
     def __init__(self, params: Par4Params, config: OutcomeConfig | None = None, goal_measured: bool = True) -> None:
@@ -92,6 +113,7 @@ class OutcomeMonitor:
         self._t: deque[float] = deque()
         self._e: deque[float] = deque()
         self._dsq: deque[np.ndarray] = deque()  # (4, 2) squared change of c_n since the cycle before
+        self._nc: deque[np.ndarray] = deque()  # (4, 2, 3) c_n of the cycle (NaN: edge not used)
         self._prev: np.ndarray | None = None
         self.reset()
 
@@ -104,30 +126,96 @@ class OutcomeMonitor:
         self._t.clear()
         self._e.clear()
         self._dsq.clear()
+        self._nc.clear()
         self._prev = None
+        self._hold: tuple[float, str] | None = None  # stall hold: (level it stalled at, detail)
+        self._held: deque[tuple[float, float]] = deque()  # (t, ||e_c||) while held: the release test
+        self._stalled_at = math.inf  # stamp of the first STALLED cycle of the current stall [s]
+        self._refused = 0  # consecutive refused cycles passed through without ending the watch
         self._state = ServoState.SERVOING
         self._level = math.inf  # ||e_c|| where it stalled
         self._detail = ""
         self.floor: float | None = None
+        self.plateau_level: float | None = None  # ||e_c|| of the last plateau judged (settled or stalled)
+        self.spread = np.zeros((4, 2))  # RMS of c_n about its mean over the last window, per edge
+        self.floor_spread: float | None = None  # the floor with that spread for the random part
         self._sigma: np.ndarray | None = None  # (4, 2) the fit spread behind it
         self._sigma_t: np.ndarray | None = None  # (4, 2) the random part
         self._floor_t = -math.inf  # when it was computed [s]
         self._next_check = -math.inf  # next cycle that takes the medians [s]
 
+    @property
+    def holding(self) -> bool:
+        return self._hold is not None
+
+    @property
+    def level(self) -> float | None:
+        """||e_c|| where it last stopped falling (None before)."""
+        return self._level if math.isfinite(self._level) else None
+
     def update(self, t: float, out: ServoOutput, q: np.ndarray | None = None, n_c: np.ndarray | None = None,
                n_p: np.ndarray | None = None, residual: np.ndarray | None = None,
                num_samples: np.ndarray | None = None) -> ServoOutput:
-        """The cycle's output, renamed SETTLED or STALLED when ||e_c|| stopped falling.
+        """The cycle's output, renamed SETTLED or STALLED when ||e_c|| stopped falling, HOLDING
+        (reason STALLED, zero velocity) once it has been STALLED for ``stall_hold`` s.
 
         t: the edges' stamp [s]; q, n_c, n_p, residual [px], num_samples (4, 2): the measurement
         the cycle used (:mod:`par4_servo.edge_noise`). Without n_c the random part of the floor is
         unknown, without residuals the deterministic one (each taken as 0).
         """
+        if self._hold is not None:
+            return self._holding(t, out)
+        res = self._watch(t, out, q, n_c, n_p, residual, num_samples)
+        if self._refused:  # a refused cycle inside the watch: the stall (if any) goes on
+            return res
+        if res.state != ServoState.STALLED:
+            self._stalled_at = math.inf
+            return res
+        self._stalled_at = min(self._stalled_at, t)
+        stalled_for = t - self._stalled_at
+        if stalled_for < self.config.stall_hold:
+            return res
+        self._hold = (self._level, (
+            f"holding: ||e_c|| stalled at {self._level:.3e} for {stalled_for:.2f} s (stall_hold_time "
+            f"{self.config.stall_hold:g} s); a new goal or ||e_c|| above {STALL_RELEASE:g} x that level releases "
+            f"it; ||e_c|| {self._detail}"))
+        self._held.clear()
+        return self._holding(t, out)
+
+    def _holding(self, t: float, out: ServoOutput) -> ServoOutput:
+        """A stall hold's cycle: zero velocity unless CONVERGED or a rise of ||e_c|| releases it."""
+        assert self._hold is not None
+        level, detail = self._hold
+        if out.state == ServoState.CONVERGED:
+            self.reset()
+            return out
+        if out.state != ServoState.SERVOING or not math.isfinite(t):
+            return out  # a refusal: zero velocity already, the hold stays
+        if self._held and t <= self._held[-1][0]:  # time went back (a replay restarted)
+            self.reset()
+            return out
+        self._held.append((t, out.error_norm_camera))
+        while self._held[0][0] < t - self.config.window - 1e-9:
+            self._held.popleft()
+        covered = self._held[-1][0] - self._held[0][0] >= 0.5 * self.config.window  # not on a single frame
+        if covered and float(np.median([e for _, e in self._held])) >= STALL_RELEASE * level:
+            self.reset()
+            return out
+        return replace(out, state=ServoState.HOLDING, reasons=(Reason.STALLED,), detail=detail,
+                       qdot=np.zeros(4), twist=np.zeros(4), scale=0.0)
+
+    def _watch(self, t: float, out: ServoOutput, q: np.ndarray | None, n_c: np.ndarray | None,
+               n_p: np.ndarray | None, residual: np.ndarray | None, num_samples: np.ndarray | None) -> ServoOutput:
+        """SETTLED / STALLED naming (module docstring), before the stall hold."""
+        cfg = self.config
         if out.state != ServoState.SERVOING or not math.isfinite(t):
             if self._t:
+                if out.state == ServoState.HOLDING and self._refused < cfg.max_refused:
+                    self._refused += 1
+                    return out
                 self.reset()
             return out
-        cfg = self.config
+        self._refused = 0
         if self._t and t <= self._t[-1]:  # time went back (a replay restarted): start again
             self.reset()
         self._t.append(t)
@@ -137,13 +225,16 @@ class OutcomeMonitor:
             d = np.full((4, 2), np.nan) if self._prev is None else np.where(
                 out.used, ((n_c - self._prev) ** 2).sum(axis=-1), np.nan)
             self._prev = n_c.copy()
+            self._nc.append(np.where(np.asarray(out.used)[..., None], n_c, np.nan))
         else:
             d = np.full((4, 2), np.nan)
+            self._nc.append(np.full((4, 2, 3), np.nan))
         self._dsq.append(d)
         while self._t and self._t[0] < t - 2.0 * cfg.window - 1e-9:
             self._t.popleft()
             self._e.popleft()
             self._dsq.popleft()
+            self._nc.popleft()
         if t < self._next_check:  # the medians are taken 20 times per window: cheap cycles between
             return out if self._state == ServoState.SERVOING else self._renamed(out, self._state)
         self._next_check = t + 0.05 * cfg.window
@@ -179,6 +270,7 @@ class OutcomeMonitor:
     # --------------------------------------------------------------------------------------
     def _settles(self, t: float, level: float, out: ServoOutput, meas: tuple) -> bool:
         cfg = self.config
+        self.plateau_level = level
         if self.floor is None or t - self._floor_t >= 0.25 * cfg.window:  # a few times per window at most
             q, n_c, n_p, residual, num_samples = meas
             sigma = None
@@ -191,6 +283,10 @@ class OutcomeMonitor:
             self._sigma, self._sigma_t, self._floor_t = sigma, sigma_t, t
             self.floor = expected_error_floor(sigma_t, np.zeros((4, 2)) if sigma is None else sigma, out.used,
                                               self.goal_measured, cfg.bias_share)
+            self.spread = _spread(np.array(self._nc)[-max(2, int(0.5 * len(self._nc))):])
+            self.floor_spread = expected_error_floor(np.maximum(sigma_t, self.spread),
+                                                     np.zeros((4, 2)) if sigma is None else sigma, out.used,
+                                                     self.goal_measured, cfg.bias_share)
         if level <= cfg.noise_factor * self.floor:
             self._state, self._detail = ServoState.SETTLED, (
                 f"{level:.3e} (< {100 * cfg.min_decrease:g} % decrease over {cfg.window:g} s), floor "
@@ -222,6 +318,15 @@ class OutcomeMonitor:
         reason = Reason.SETTLED if state == ServoState.SETTLED else Reason.STALLED
         detail = f"||e_c|| {self._detail}" if self._detail else ""
         return replace(out, state=state, reasons=(*out.reasons, reason), detail=_join(out.detail, detail))
+
+
+def _spread(n_c: np.ndarray) -> np.ndarray:
+    """(T, 4, 2, 3) c_n over a window (NaN: not used) -> (4, 2) RMS distance from their mean."""
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # edges never used: 0
+        mean = np.nanmean(n_c, axis=0)
+        dev = ((n_c - mean) ** 2).sum(axis=-1)
+        return np.sqrt(np.nan_to_num(np.nanmean(np.where(np.isnan(n_c[..., 0]), np.nan, dev), axis=0)))
 
 
 def _join(a: str, b: str) -> str:

@@ -326,11 +326,11 @@ class ServoNode(Node):
         """One command and one status for ``msg`` (lockstep protocol: every edges message)."""
         t0 = time.perf_counter()
         out = self._compute(msg, now)
-        if out.state == ServoState.SERVOING:  # SETTLED / STALLED (par4_servo.outcome)
-            out = self.outcome.observe(stamp_ns(msg.header.stamp) * 1e-9, out, self.controller, msg.residual,
-                                       msg.num_samples)
+        t_edges = stamp_ns(msg.header.stamp) * 1e-9
+        if out.state == ServoState.SERVOING:  # SETTLED / STALLED, the stall hold (par4_servo.outcome)
+            out = self.outcome.observe(t_edges, out, self.controller, msg.residual, msg.num_samples)
         else:
-            out = self.outcome.update(0.0, out)
+            out = self.outcome.update(t_edges, out)
         compute = time.perf_counter() - t0
         self.answered += 1
         self._publish(out, msg.header.stamp, compute, now)

@@ -19,10 +19,10 @@ class ServoState(IntEnum):
     IDLE = 0  # no goal yet, or waiting for the first edges and joint states
     SERVOING = 1  # V = -lambda N+ e is being commanded
     CONVERGED = 2  # ||e|| below the threshold: zero velocity, holding
-    HOLDING = 3  # zero velocity for a recoverable cause
+    HOLDING = 3  # zero velocity for a recoverable cause (stale input, lost edges, singularity, a stall)
     FAULT = 4  # zero velocity until the user acts (invalid goal)
     SETTLED = 5  # ||e|| stopped falling at the floor the image noise explains (the law keeps running)
-    STALLED = 6  # ||e|| stopped falling above that floor: the goal is not being reached (the law keeps running)
+    STALLED = 6  # ||e|| stopped falling above that floor (the law keeps running until stall_hold_time, then HOLDING)
 
 
 class Reason(IntEnum):

@@ -11,8 +11,8 @@ from par4_description import load_params, model_edges
 from par4_description.lines import leg_axes
 from par4_servo.control import Controller
 from par4_servo.edge_noise import edge_normal_sigma, expected_error_floor
-from par4_servo.outcome import OutcomeConfig, OutcomeMonitor, plateau
-from par4_servo.status import ServoState
+from par4_servo.outcome import STALL_RELEASE, OutcomeConfig, OutcomeMonitor, plateau
+from par4_servo.status import Reason, ServoState
 
 PARAMS = load_params()
 X = PARAMS.scenarios["general"]
@@ -23,8 +23,9 @@ DT = 0.004  # 250 Hz
 
 def _out(e: float, state: ServoState = ServoState.SERVOING):
     c = Controller(PARAMS)
+    moving = np.full(4, 0.1) if state == ServoState.SERVOING else np.zeros(4)  # the law's command
     return c.output(state, [], error_norm=e, error_norm_camera=e, used=ALL.copy(),
-                    error=np.full((4, 2, 3), e / math.sqrt(24.0)))
+                    error=np.full((4, 2, 3), e / math.sqrt(24.0)), qdot=moving, twist=moving.copy())
 
 
 def _tangent_noise(rng: np.random.Generator, n_c: np.ndarray, sigma: float) -> np.ndarray:
@@ -50,7 +51,7 @@ def test_plateau_above_the_noise_floor_is_stalled():
     # ||e|| decays at 4/s towards 6.5e-4 (the issue's plateau) with noise-free edges: the floor the
     # images explain is 0 (no frame-to-frame change, zero residuals), so it stalls.
     t = np.arange(0.0, 6.0, DT)
-    outs = _run(OutcomeMonitor(PARAMS), 6.5e-4 + 0.5 * np.exp(-4.0 * t))
+    outs = _run(OutcomeMonitor(PARAMS, OutcomeConfig(stall_hold=10.0)), 6.5e-4 + 0.5 * np.exp(-4.0 * t))
     states = [o.state for o in outs]
     # falling by more than 5 % per second until 0.5 exp(-4 t) < ~0.05 x 6.5e-4 x ... (t ~ 2.4 s), then
     # one more 2 s window before the medians compare
@@ -60,7 +61,7 @@ def test_plateau_above_the_noise_floor_is_stalled():
     assert all(s == ServoState.STALLED for s in states[first:])
     reason = outs[-1].reason
     assert "stopped falling above" in reason and "6.5" in reason and "floor 0.000e+00" in reason, reason
-    assert np.allclose(outs[-1].qdot, outs[-1].qdot)  # the command is passed through unchanged
+    assert np.allclose(outs[-1].qdot, 0.1)  # the command is passed through unchanged (before the stall hold)
 
 
 def test_decay_to_the_noise_floor_is_settled():
@@ -83,14 +84,15 @@ def test_decay_to_the_noise_floor_is_settled():
 def test_the_same_plateau_with_that_noise_is_stalled_when_far_above_it():
     sigma = 1e-4  # floor 4e-4, limit 8e-4: a plateau at 3e-3 is far above
     t = np.arange(0.0, 6.0, DT)
-    outs = _run(OutcomeMonitor(PARAMS, OutcomeConfig(bias_share=0.0)), 3e-3 + 0.5 * np.exp(-4.0 * t), noise=sigma)
+    outs = _run(OutcomeMonitor(PARAMS, OutcomeConfig(bias_share=0.0, stall_hold=10.0)), 3e-3 + 0.5 * np.exp(-4.0 * t),
+                noise=sigma)
     assert outs[-1].state == ServoState.STALLED
     assert "edges furthest above their noise" in outs[-1].reason
 
 
 def test_falling_error_stays_servoing_and_other_states_reset():
     t = np.arange(0.0, 6.0, DT)
-    mon = OutcomeMonitor(PARAMS)
+    mon = OutcomeMonitor(PARAMS, OutcomeConfig(stall_hold=10.0, max_refused=0))
     outs = _run(mon, 0.5 * np.exp(-1.0 * t))  # 63 % per second: never a plateau
     assert all(o.state == ServoState.SERVOING for o in outs)
     mon.reset()
@@ -161,3 +163,80 @@ def test_expected_floor_counts_a_measured_goal_twice():
     used = ALL.copy()
     used[2] = False
     assert expected_error_floor(sig_t, sig, used, True, 0.1) == pytest.approx(math.sqrt(12 * 2e-8))
+
+
+def _stall_then(mon: OutcomeMonitor, t0: float, errors, state: ServoState = ServoState.SERVOING):
+    outs = []
+    for k, e in enumerate(errors):
+        outs.append(mon.update(t0 + k * DT, _out(e, state), q=ME.q, n_c=ME.n_c, n_p=ME.n_p,
+                               residual=np.zeros((4, 2)), num_samples=np.full((4, 2), 64)))
+    return outs
+
+
+def test_a_stall_holds_the_robot_after_stall_hold():
+    t = np.arange(0.0, 5.0, DT)
+    mon = OutcomeMonitor(PARAMS, OutcomeConfig(stall_hold=0.5))
+    outs = _run(mon, np.full(t.size, 1e-3))
+    states = [o.state for o in outs]
+    k, h = states.index(ServoState.STALLED), states.index(ServoState.HOLDING)
+    assert (h - k) * DT == pytest.approx(0.5, abs=1.5 * DT)
+    assert all(s == ServoState.STALLED for s in states[k:h]) and all(s == ServoState.HOLDING for s in states[h:])
+    assert np.allclose(outs[h - 1].qdot, 0.1)  # STALLED: the law's command
+    held = outs[-1]
+    assert mon.holding and np.all(held.qdot == 0.0) and np.all(held.twist == 0.0)
+    assert held.reasons == (Reason.STALLED,)
+    assert "stalled at 1.000e-03 for 0.50 s (stall_hold_time 0.5 s)" in held.reason, held.reason
+    assert held.error_norm_camera == pytest.approx(1e-3)  # the status still shows the error
+
+
+def test_a_stall_hold_outlasts_refusals_and_a_new_goal_releases_it():
+    t = np.arange(0.0, 4.0, DT)
+    mon = OutcomeMonitor(PARAMS, OutcomeConfig(stall_hold=0.2))
+    _run(mon, np.full(t.size, 1e-3))
+    assert mon.holding
+    refused = mon.update(t[-1] + DT, _out(1e-3, ServoState.HOLDING))
+    assert refused.state == ServoState.HOLDING and refused.reasons == ()  # passed through, zero velocity
+    again = _stall_then(mon, t[-1] + 2 * DT, [1e-3] * 5)
+    assert all(o.state == ServoState.HOLDING and o.reasons == (Reason.STALLED,) for o in again)
+    mon.reset(goal_measured=True)  # a new goal
+    assert not mon.holding
+    assert _stall_then(mon, t[-1] + 10 * DT, [1e-3])[0].state == ServoState.SERVOING
+
+
+def test_a_rising_error_or_convergence_releases_a_stall_hold():
+    t = np.arange(0.0, 4.0, DT)
+    mon = OutcomeMonitor(PARAMS, OutcomeConfig(stall_hold=0.2))
+    _run(mon, np.full(t.size, 1e-3))
+    assert mon.holding
+    spike = _stall_then(mon, t[-1] + DT, [1e-3] * 50 + [5e-3] * 10)  # 40 ms: a spike, not a rise
+    assert all(o.state == ServoState.HOLDING for o in spike)
+    moved = _stall_then(mon, t[-1] + 61 * DT, [STALL_RELEASE * 1.5e-3] * 200)  # the robot was pushed
+    states = [o.state for o in moved]
+    r = states.index(ServoState.SERVOING)
+    assert 0.2 < r * DT < 0.8, r * DT  # once the window's median has risen
+    assert not mon.holding and np.allclose(moved[r].qdot, 0.1)
+    mon2 = OutcomeMonitor(PARAMS, OutcomeConfig(stall_hold=0.2))
+    _run(mon2, np.full(t.size, 1e-3))
+    assert mon2.holding
+    assert mon2.update(t[-1] + DT, _out(1e-6, ServoState.CONVERGED)).state == ServoState.CONVERGED
+    assert not mon2.holding
+
+
+@pytest.mark.parametrize("value", [-1.0, math.inf, math.nan])
+def test_stall_hold_must_be_finite_and_not_negative(value):
+    with pytest.raises(ValueError, match="stall_hold"):
+        OutcomeConfig(stall_hold=value)
+
+
+def test_single_refused_frames_do_not_restart_the_watch():
+    """Up to max_refused consecutive HOLDING cycles (a leg invalid on one noisy image) pass through
+    without ending the watch; one more ends it."""
+    t = np.arange(0.0, 3.0, DT)
+    mon = OutcomeMonitor(PARAMS, OutcomeConfig(stall_hold=10.0, max_refused=2))
+    assert _run(mon, np.full(t.size, 1e-3))[-1].state == ServoState.STALLED
+    for k in range(2):
+        assert mon.update(t[-1] + (k + 1) * DT, _out(1e-3, ServoState.HOLDING)).state == ServoState.HOLDING
+    assert _stall_then(mon, t[-1] + 3 * DT, [1e-3])[0].state == ServoState.STALLED
+    for k in range(3):
+        mon.update(t[-1] + (k + 4) * DT, _out(1e-3, ServoState.HOLDING))
+    assert _stall_then(mon, t[-1] + 7 * DT, [1e-3])[0].state == ServoState.SERVOING  # the watch starts again

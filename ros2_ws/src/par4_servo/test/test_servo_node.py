@@ -165,7 +165,7 @@ def servo(ros, tmp_path_factory):
 def fresh(servo):
     """Default safety parameters and the goal back before each test."""
     assert servo.set_params(max_joint_velocity=1.0, cond_slowdown=1e3, cond_halt=1e4, watchdog_timeout=1.0,
-                            outcome_window=1.0, goal_pose=[0.0, 0.0, -0.8, 0.0]).successful
+                            outcome_window=1.0, stall_hold_time=2.0, goal_pose=[0.0, 0.0, -0.8, 0.0]).successful
     assert servo.set_params(goal_pose=GOAL_DEG).successful
     return servo
 
@@ -418,3 +418,26 @@ def test_stalled_far_from_the_goal_and_settled_at_the_noise_floor(fresh):
         s = fresh.cycle(me=goal, n_c=n_c, n_p=n_p)
     assert s.state == S.STATE_SETTLED, (s.state, s.reason, s.error_norm)
     assert "at the floor the image noise explains" in s.reason
+
+
+def test_a_stall_holds_the_robot_until_a_new_goal(fresh):
+    """STALLED for stall_hold_time: zero velocity, HOLDING with reason STALLED (its level and how long
+    in the reason); a refused frame in between does not release it, a new goal does."""
+    assert fresh.set_params(outcome_window=0.1, stall_hold_time=0.05).successful
+    statuses = [fresh.cycle() for _ in range(40)]
+    states = [s.state for s in statuses]
+    k = states.index(S.STATE_STALLED)
+    assert not _zero(statuses[k]), "the law commands while STALLED"
+    h = states.index(S.STATE_HOLDING)
+    assert 4 <= h - k <= 7, states  # 0.05 s of 10 ms frames
+    assert all(s == S.STATE_HOLDING for s in states[h:]), states
+    held = statuses[-1]
+    assert _zero(held) and list(held.reasons) == [S.REASON_STALLED], (held.reasons, held.joint_velocities)
+    assert "holding: ||e_c|| stalled at" in held.reason and "for 0.0" in held.reason, held.reason
+    lost = fresh.cycle(valid=np.array([[False, False], [True, True], [True, True], [True, True]]))
+    assert lost.state == S.STATE_HOLDING and S.REASON_STALLED not in list(lost.reasons), lost.reason
+    again = fresh.cycle()
+    assert again.state == S.STATE_HOLDING and list(again.reasons) == [S.REASON_STALLED] and _zero(again)
+    assert fresh.set_params(goal_pose=[0.0, 0.0, -0.8, 0.0]).successful  # a new goal releases it
+    after = fresh.cycle()
+    assert after.state == S.STATE_SERVOING and not _zero(after), (after.state, after.reason)
