@@ -44,7 +44,9 @@ class TrackerConfig:
     Against the joints (a prediction from joints, :mod:`par4_vision.consistency`): a leg whose edges
     pass farther than ``max_arm_error`` m from the arm end A_i1 (|A . c_n + R|: on another feature)
     is invalid and re-initialised; one whose leg direction misses the ball joint by more than
-    ``max_closure_error`` m (|A + L u - B|) is invalid and kept tracked (its edges are at the leg).
+    ``max_closure_error`` m (|A + L u - B|) and by more than ``closure_sigmas`` times what its
+    edges' fit spread explains (:func:`par4_vision.consistency.closure_sigma`; 0: the fixed limit
+    alone) is invalid and kept tracked (its edges are at the leg).
     The defaults are for a calibrated model: with sigma 8 noise the arm end is within 1.4 mm and the
     closure median 5 mm (99th percentile 25 mm), the twin leg of a parallelogram H = 100 mm away.
     A model that is not calibrated to the robot needs them wider: on the true edges of 20 worlds
@@ -79,6 +81,7 @@ class TrackerConfig:
     max_prediction_gap: float = 15.0  # [px]
     max_arm_error: float = 0.04  # [m]
     max_closure_error: float = 0.028  # [m]
+    closure_sigmas: float = 6.0  # [-] (0: the fixed limit alone)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -122,6 +125,8 @@ class TrackerConfig:
         for name in ("relative_contrast", "min_in_image"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"tracker.{name}: must be in [0, 1], got {getattr(self, name)!r}")
+        if self.closure_sigmas < 0.0:
+            raise ValueError(f"tracker.closure_sigmas: must be >= 0, got {self.closure_sigmas!r}")
         if self.search_prior < 0.0:
             raise ValueError(f"tracker.search_prior: must be >= 0, got {self.search_prior!r}")
         if self.init_angle_range_deg < 0.0:

@@ -39,6 +39,7 @@ import numpy as np
 from par4_description.distortion import distort, undistort
 
 from .config import TrackerConfig
+from .consistency import closure_sigma
 from .edges import EdgeSet, EdgeStatus
 from .init_search import init_search
 from .kernels import (
@@ -440,6 +441,10 @@ class Tracker:
         cfg = self.config
         off_arm = legs & ~(arm <= cfg.max_arm_error)  # NaN fails
         off_closure = legs & ~(closure <= cfg.max_closure_error) & ~off_arm
+        if off_closure.any() and cfg.closure_sigmas > 0.0:  # beyond the fixed limit: noise of this frame?
+            sigma = closure_sigma(res.lines.reshape(4, 2, 3), res.segments.reshape(4, 2, 2, 2),
+                                  res.residual.reshape(4, 2), res.count.reshape(4, 2), self.K, ends)
+            off_closure &= ~(closure <= cfg.closure_sigmas * sigma)
         return off_arm, off_closure
 
     def _anchor(self, lines: np.ndarray, feet: np.ndarray, pred: _Predicted | None) -> np.ndarray:

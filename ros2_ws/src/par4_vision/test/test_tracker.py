@@ -357,9 +357,11 @@ def test_lines_do_not_depend_on_the_approach(params, scene, noise, tol, refine):
 
 def test_edges_on_the_leg_fit_the_joints(params, scene):
     """On the leg the edges pass R from the arm end and close the chain: measured within the
-    defaults (arm end 0.5 mm, closure 17 mm at most here, noise sigma 8; 40 and 25 mm allowed)."""
-    from par4_vision.consistency import camera_normals, joint_consistency
+    defaults (arm end 0.5 mm, 40 mm allowed; closure median about 10 mm, at most 28 mm or what the
+    noise of the frame explains, noise sigma 8)."""
+    from par4_vision.consistency import camera_normals, closure_sigma, joint_consistency
 
+    cfg = TrackerConfig()
     arms, closures = [], []
     for X in scene.poses(10, seed=5):
         f = scene.frame(X, noise=True)
@@ -369,13 +371,15 @@ def test_edges_on_the_leg_fit_the_joints(params, scene):
         arm, closure = joint_consistency(camera_normals(es.normal_pixel, params.camera.K), pred.axis_ends, pred.radius)
         arms.append(arm.max())
         closures.append(closure.max())
+        sigma = closure_sigma(es.normal_pixel, es.segments, es.residual, es.num_samples, params.camera.K,
+                              pred.axis_ends)
+        assert np.all(closure <= np.maximum(cfg.max_closure_error, cfg.closure_sigmas * sigma)), (closure, sigma)
         # the model's own edges fit exactly (seed eqs. 4, 6)
         arm0, closure0 = joint_consistency(
             camera_normals(pred.n_pixel, params.camera.K), pred.axis_ends, pred.radius
         )
         assert arm0.max() < 1e-9 and closure0.max() < 1e-9
-    cfg = TrackerConfig()
-    assert max(arms) < 0.005 and max(closures) < cfg.max_closure_error, (max(arms), max(closures))
+    assert max(arms) < 0.005 and np.median(closures) < 0.015, (max(arms), closures)
 
 
 def test_a_lock_on_the_twin_leg_is_never_published_valid(params, scene):
