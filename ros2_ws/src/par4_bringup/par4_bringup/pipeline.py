@@ -47,6 +47,7 @@ __all__ = ["NACELLE_LEGS", "PipelineConfig", "PipelineRun", "Pipeline", "taught_
            "run_pipeline"]
 
 TEACH_SEED = 12345  # noise seed of the first goal image (the demo's teach_goal uses the same)
+TEACH_FRAMES = 16  # goal images averaged with image noise
 
 
 @dataclass
@@ -84,8 +85,8 @@ class PipelineRun:
     integration; reason: the servo's reason behind the outcome; sim_status (n,): the simulated
     robot's SimStatus after each frame's integration (joint limit, FGM failure); cond (n,) cond(N);
     q_final: true joints at the end; edges_final: the vision's last EdgeSet; outcome_stats: the
-    servo's outcome monitor at the end (level it stalled at, its floors, the largest per-edge spread
-    of c_n) and the median pose correction the law asked for over the last second (|V| / lambda:
+    servo's outcome monitor at the end (the level of the last plateau judged, the floor) and the
+    median pose correction the law asked for over the last second (|V| / lambda:
     ``step_mm``, ``step_deg``; what the remaining error is worth as a pose).
     """
 
@@ -134,7 +135,7 @@ NACELLE_LEGS = (0, 3)  # legs 1 and 4: x_e is measured from them (seed eqs. 19-2
 
 
 def taught_edges(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: float = 0.0,
-                 tracker: Mapping[str, Any] | None = None
+                 tracker: Mapping[str, Any] | None = None, frames: int = TEACH_FRAMES
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Teach by showing in the world: the robot stands at ``X_goal`` in the world and the vision (on
     the model) finds the edges in the world's image. -> (n_c, n_p (4, 2, 3), q*: the joints as the
@@ -143,16 +144,17 @@ def taught_edges(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise
 
     A leg the vision does not find at the goal (seen end-on, out of the image) is left out of s*:
     the servo works with the other legs' edges, but it needs legs 1 and 4 (x_e, seed eqs. 19-22).
-    With image noise the normals of 16 images are averaged over the images where the leg is found
-    (it is kept when found in at least 12: a leg refused on a single noisy image is still taught).
+    With image noise the normals of ``frames`` images are averaged over the images where the leg is
+    found (it is kept when found in at least 3/4 of them: a leg refused on a single noisy image is
+    still taught).
     Raises ValueError when leg 1 or 4 is not kept.
     """
     X_goal = np.asarray(X_goal, dtype=float)
     sim = Simulation(world, X_goal, SimConfig())
     q_meas = model.joints_from_encoders(sim.measured_q())  # as the nodes read them
     prediction = PosePredictor(model).predict(q_meas)
-    frames = 1 if noise == 0.0 else 16
-    need = 1 if noise == 0.0 else 12
+    frames = 1 if noise == 0.0 else int(frames)
+    need = 1 if noise == 0.0 else int(math.ceil(0.75 * frames))
     n_c = np.zeros((4, 2, 3))
     found = np.zeros((4, 2), dtype=int)
     why: dict[int, str] = {}
@@ -181,9 +183,10 @@ def taught_edges(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise
 
 
 def teach_goal(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: float = 0.0,
-               tracker: Mapping[str, Any] | None = None, unit_tolerance: float | None = None) -> Goal:
+               tracker: Mapping[str, Any] | None = None, unit_tolerance: float | None = None,
+               frames: int = TEACH_FRAMES) -> Goal:
     """The servo's goal from :func:`taught_edges`."""
-    n_c, n_p, q, valid = taught_edges(world, model, X_goal, noise, tracker)
+    n_c, n_p, q, valid = taught_edges(world, model, X_goal, noise, tracker, frames)
     kw = {} if unit_tolerance is None else {"unit_tolerance": unit_tolerance}
     return goal_from_edges(model, n_c, n_p, valid, q=q, source="taught in the world", **kw)
 
@@ -306,9 +309,8 @@ def run_pipeline(model: Par4Params, X_start: np.ndarray, goal: Goal, world: Par4
 
     mon = p.outcome
     last = np.array(steps[-int(c.camera_rate):]) if steps else np.full((1, 2), np.nan)
-    stats = {"level": mon.plateau_level, "floor": mon.floor,
-             "floor_spread": mon.floor_spread, "spread_max": float(mon.spread.max()),
-             "step_mm": float(np.median(last[:, 0])) * 1e3, "step_deg": math.degrees(float(np.median(last[:, 1])))}
+    stats = {"level": mon.plateau_level, "floor": mon.floor, "step_mm": float(np.median(last[:, 0])) * 1e3,
+             "step_deg": math.degrees(float(np.median(last[:, 1])))}
     return PipelineRun(
         outcome_stats=stats,
         t=arr("t", 1), X=arr("X", 4), q=arr("q", 4), q_meas=arr("qm", 4), qdot=arr("qdot", 4),

@@ -113,7 +113,6 @@ class OutcomeMonitor:
         self._t: deque[float] = deque()
         self._e: deque[float] = deque()
         self._dsq: deque[np.ndarray] = deque()  # (4, 2) squared change of c_n since the cycle before
-        self._nc: deque[np.ndarray] = deque()  # (4, 2, 3) c_n of the cycle (NaN: edge not used)
         self._prev: np.ndarray | None = None
         self.reset()
 
@@ -126,7 +125,6 @@ class OutcomeMonitor:
         self._t.clear()
         self._e.clear()
         self._dsq.clear()
-        self._nc.clear()
         self._prev = None
         self._hold: tuple[float, str] | None = None  # stall hold: (level it stalled at, detail)
         self._held: deque[tuple[float, float]] = deque()  # (t, ||e_c||) while held: the release test
@@ -137,8 +135,6 @@ class OutcomeMonitor:
         self._detail = ""
         self.floor: float | None = None
         self.plateau_level: float | None = None  # ||e_c|| of the last plateau judged (settled or stalled)
-        self.spread = np.zeros((4, 2))  # RMS of c_n about its mean over the last window, per edge
-        self.floor_spread: float | None = None  # the floor with that spread for the random part
         self._sigma: np.ndarray | None = None  # (4, 2) the fit spread behind it
         self._sigma_t: np.ndarray | None = None  # (4, 2) the random part
         self._floor_t = -math.inf  # when it was computed [s]
@@ -225,16 +221,13 @@ class OutcomeMonitor:
             d = np.full((4, 2), np.nan) if self._prev is None else np.where(
                 out.used, ((n_c - self._prev) ** 2).sum(axis=-1), np.nan)
             self._prev = n_c.copy()
-            self._nc.append(np.where(np.asarray(out.used)[..., None], n_c, np.nan))
         else:
             d = np.full((4, 2), np.nan)
-            self._nc.append(np.full((4, 2, 3), np.nan))
         self._dsq.append(d)
         while self._t and self._t[0] < t - 2.0 * cfg.window - 1e-9:
             self._t.popleft()
             self._e.popleft()
             self._dsq.popleft()
-            self._nc.popleft()
         if t < self._next_check:  # the medians are taken 20 times per window: cheap cycles between
             return out if self._state == ServoState.SERVOING else self._renamed(out, self._state)
         self._next_check = t + 0.05 * cfg.window
@@ -283,10 +276,6 @@ class OutcomeMonitor:
             self._sigma, self._sigma_t, self._floor_t = sigma, sigma_t, t
             self.floor = expected_error_floor(sigma_t, np.zeros((4, 2)) if sigma is None else sigma, out.used,
                                               self.goal_measured, cfg.bias_share)
-            self.spread = _spread(np.array(self._nc)[-max(2, int(0.5 * len(self._nc))):])
-            self.floor_spread = expected_error_floor(np.maximum(sigma_t, self.spread),
-                                                     np.zeros((4, 2)) if sigma is None else sigma, out.used,
-                                                     self.goal_measured, cfg.bias_share)
         if level <= cfg.noise_factor * self.floor:
             self._state, self._detail = ServoState.SETTLED, (
                 f"{level:.3e} (< {100 * cfg.min_decrease:g} % decrease over {cfg.window:g} s), floor "
@@ -318,15 +307,6 @@ class OutcomeMonitor:
         reason = Reason.SETTLED if state == ServoState.SETTLED else Reason.STALLED
         detail = f"||e_c|| {self._detail}" if self._detail else ""
         return replace(out, state=state, reasons=(*out.reasons, reason), detail=_join(out.detail, detail))
-
-
-def _spread(n_c: np.ndarray) -> np.ndarray:
-    """(T, 4, 2, 3) c_n over a window (NaN: not used) -> (4, 2) RMS distance from their mean."""
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # edges never used: 0
-        mean = np.nanmean(n_c, axis=0)
-        dev = ((n_c - mean) ** 2).sum(axis=-1)
-        return np.sqrt(np.nan_to_num(np.nanmean(np.where(np.isnan(n_c[..., 0]), np.nan, dev), axis=0)))
 
 
 def _join(a: str, b: str) -> str:
