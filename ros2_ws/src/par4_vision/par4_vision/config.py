@@ -46,7 +46,8 @@ class TrackerConfig:
     is invalid and re-initialised; one whose leg direction misses the ball joint by more than
     ``max_closure_error`` m (|A + L u - B|) and by more than ``closure_sigmas`` times what its
     edges' fit spread explains (:func:`par4_vision.consistency.closure_sigma`; 0: the fixed limit
-    alone) is invalid and kept tracked (its edges are at the leg).
+    alone), or by more than twice ``max_closure_error`` whatever the spread, is invalid and kept
+    tracked (its edges are at the leg).
     The defaults are for a calibrated model: with sigma 8 noise the arm end is within 1.4 mm and the
     closure median 5 mm (99th percentile 25 mm), the twin leg of a parallelogram H = 100 mm away.
     A model that is not calibrated to the robot needs them wider: on the true edges of 20 worlds

@@ -444,7 +444,9 @@ class Tracker:
         if off_closure.any() and cfg.closure_sigmas > 0.0:  # beyond the fixed limit: noise of this frame?
             sigma = closure_sigma(res.lines.reshape(4, 2, 3), res.segments.reshape(4, 2, 2, 2),
                                   res.residual.reshape(4, 2), res.count.reshape(4, 2), self.K, ends)
-            off_closure &= ~(closure <= cfg.closure_sigmas * sigma)
+            # at most twice the fixed limit: edges too poor to bound the direction are not a licence
+            allowed = np.minimum(cfg.closure_sigmas * sigma, 2.0 * cfg.max_closure_error)
+            off_closure &= ~(closure <= allowed)
         return off_arm, off_closure
 
     def _anchor(self, lines: np.ndarray, feet: np.ndarray, pred: _Predicted | None) -> np.ndarray:

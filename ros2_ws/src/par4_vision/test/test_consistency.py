@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from par4_description.lines import leg_direction_from_edges
-from par4_vision.consistency import camera_normals, closure_sigma
+from par4_vision.consistency import camera_normals, closure_sigma, joint_consistency
 from par4_vision.edges import EdgeStatus
 from par4_vision.prediction import predict_from_joints
 from par4_vision.tracker import Tracker
@@ -99,14 +99,34 @@ def test_a_closure_the_noise_explains_is_kept(params, scene):
     es = probe.track(f.res.image, pred)
     sigma = closure_sigma(es.normal_pixel, es.segments, es.residual, es.num_samples, params.camera.K, pred.axis_ends)
     i = int(np.argmax(sigma))
-    cfg = TrackerConfig(max_closure_error=0.5 * sigma[i], closure_sigmas=6.0)
-    assert cfg.max_closure_error < 3.0 * sigma[i] < cfg.closure_sigmas * sigma[i]
     ends = pred.axis_ends.copy()
     across = np.cross(ends[i, 1] - ends[i, 0], ends[i, 0])
     ends[i, 1] += 3.0 * sigma[i] * across / np.linalg.norm(across)  # 3 sigma off: the noise explains it
     moved = dataclasses.replace(pred, axis_ends=ends)
+    _, closure = joint_consistency(camera_normals(es.normal_pixel, params.camera.K), ends, pred.radius)
+    cfg = TrackerConfig(max_closure_error=0.7 * closure[i], closure_sigmas=6.0)  # beyond the fixed limit
+    assert cfg.max_closure_error < closure[i] < min(cfg.closure_sigmas * sigma[i], 2.0 * cfg.max_closure_error)
     kept = Tracker(params.camera.K, params.camera.width, params.camera.height, cfg).track(f.res.image, moved)
     assert kept.valid[i].all(), kept.status
     fixed = dataclasses.replace(cfg, closure_sigmas=0.0)
     refused = Tracker(params.camera.K, params.camera.width, params.camera.height, fixed).track(f.res.image, moved)
     assert (refused.status[i] == int(EdgeStatus.JOINTS_DISAGREE)).all(), refused.status
+
+
+def test_the_noise_allowance_is_at_most_twice_the_fixed_limit(params, scene):
+    """Edges whose spread would explain any closure (a huge residual) still cannot pass a ball joint
+    more than 2 max_closure_error off: the allowance is capped."""
+    from par4_vision.config import TrackerConfig
+
+    f = scene.frame(params.start_pose)
+    pred = predict_from_joints(params, f.q)
+    ends = pred.axis_ends.copy()
+    across = np.cross(ends[2, 1] - ends[2, 0], ends[2, 0])
+    ends[2, 1] += 0.07 * across / np.linalg.norm(across)  # 70 mm: beyond 2 x 28 mm
+    moved = dataclasses.replace(pred, axis_ends=ends)
+    cfg = TrackerConfig(closure_sigmas=1e6)  # any spread explains it
+    es = Tracker(params.camera.K, params.camera.width, params.camera.height, cfg).track(f.res.image, moved)
+    assert (es.status[2] == int(EdgeStatus.JOINTS_DISAGREE)).all(), es.status
+    cfg = TrackerConfig(closure_sigmas=1e6, max_closure_error=0.05)  # 100 mm allowed: kept
+    es = Tracker(params.camera.K, params.camera.width, params.camera.height, cfg).track(f.res.image, moved)
+    assert es.valid[2].all(), es.status
