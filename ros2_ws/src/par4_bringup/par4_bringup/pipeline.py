@@ -47,7 +47,10 @@ __all__ = ["NACELLE_LEGS", "PipelineConfig", "PipelineRun", "Pipeline", "taught_
            "run_pipeline"]
 
 TEACH_SEED = 12345  # noise seed of the first goal image (the demo's teach_goal uses the same)
-TEACH_FRAMES = 16  # goal images averaged with image noise
+# Goal images averaged with image noise: s*'s noise is not averaged by the loop as s's is, and
+# sets the final pose error (sigma 8, pair 2 of the convergence benchmark: 0.8-0.9 mm from the goal
+# for 8 s after settling with 16 images, 0.1-0.2 mm with 128; docs/results.md)
+TEACH_FRAMES = 128
 
 
 @dataclass
