@@ -98,7 +98,7 @@ def test_a_closure_the_noise_explains_is_kept(params, scene):
     probe = Tracker(params.camera.K, params.camera.width, params.camera.height)
     es = probe.track(f.res.image, pred)
     sigma = closure_sigma(es.normal_pixel, es.segments, es.residual, es.num_samples, params.camera.K, pred.axis_ends)
-    i = int(np.argmax(sigma))
+    i = (0, 3)[int(np.argmax(sigma[[0, 3]]))]  # leg 1 or 4: the allowance is theirs
     ends = pred.axis_ends.copy()
     across = np.cross(ends[i, 1] - ends[i, 0], ends[i, 0])
     ends[i, 1] += 3.0 * sigma[i] * across / np.linalg.norm(across)  # 3 sigma off: the noise explains it
@@ -113,6 +113,24 @@ def test_a_closure_the_noise_explains_is_kept(params, scene):
     assert (refused.status[i] == int(EdgeStatus.JOINTS_DISAGREE)).all(), refused.status
 
 
+def test_legs_2_and_3_keep_the_fixed_limit(params, scene):
+    """Leg 2 or 3 beyond max_closure_error is refused whatever the spread: the servo goes on with the
+    other six edges, while it would refuse the whole frame for that direction; legs 1 and 4 get the
+    allowance (without either the servo holds)."""
+    from par4_vision.config import TrackerConfig
+
+    f = scene.frame(params.start_pose)
+    pred = predict_from_joints(params, f.q)
+    ends = pred.axis_ends.copy()
+    for i in (0, 2):
+        across = np.cross(ends[i, 1] - ends[i, 0], ends[i, 0])
+        ends[i, 1] += 0.04 * across / np.linalg.norm(across)  # 40 mm: beyond 28, within 56
+    cfg = TrackerConfig(closure_sigmas=1e6)
+    es = Tracker(params.camera.K, params.camera.width, params.camera.height, cfg).track(
+        f.res.image, dataclasses.replace(pred, axis_ends=ends))
+    assert es.valid[0].all() and (es.status[2] == int(EdgeStatus.JOINTS_DISAGREE)).all(), es.status
+
+
 def test_the_noise_allowance_is_at_most_twice_the_fixed_limit(params, scene):
     """Edges whose spread would explain any closure (a huge residual) still cannot pass a ball joint
     more than 2 max_closure_error off: the allowance is capped."""
@@ -121,12 +139,12 @@ def test_the_noise_allowance_is_at_most_twice_the_fixed_limit(params, scene):
     f = scene.frame(params.start_pose)
     pred = predict_from_joints(params, f.q)
     ends = pred.axis_ends.copy()
-    across = np.cross(ends[2, 1] - ends[2, 0], ends[2, 0])
-    ends[2, 1] += 0.07 * across / np.linalg.norm(across)  # 70 mm: beyond 2 x 28 mm
+    across = np.cross(ends[3, 1] - ends[3, 0], ends[3, 0])
+    ends[3, 1] += 0.07 * across / np.linalg.norm(across)  # leg 4, 70 mm: beyond 2 x 28 mm
     moved = dataclasses.replace(pred, axis_ends=ends)
     cfg = TrackerConfig(closure_sigmas=1e6)  # any spread explains it
     es = Tracker(params.camera.K, params.camera.width, params.camera.height, cfg).track(f.res.image, moved)
-    assert (es.status[2] == int(EdgeStatus.JOINTS_DISAGREE)).all(), es.status
+    assert (es.status[3] == int(EdgeStatus.JOINTS_DISAGREE)).all(), es.status
     cfg = TrackerConfig(closure_sigmas=1e6, max_closure_error=0.05)  # 100 mm allowed: kept
     es = Tracker(params.camera.K, params.camera.width, params.camera.height, cfg).track(f.res.image, moved)
-    assert es.valid[2].all(), es.status
+    assert es.valid[3].all(), es.status
