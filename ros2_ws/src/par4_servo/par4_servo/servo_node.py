@@ -4,7 +4,10 @@ Lockstep protocol (docs/architecture.md): every LegEdges message is answered wit
 one ``servo/commands`` and one ``servo/status`` whose stamp is the edges' stamp and whose
 joint_velocities are the command. The joint state used is the one whose stamp is the closest not
 after the edges' stamp. A watchdog timer (node steady clock) commands zero with status HOLDING when
-the edges or the joint states stop arriving. The algorithm is :class:`par4_servo.control.Controller`.
+the edges or the joint states stop arriving, or when the newest edges' stamp is older than the
+watchdog time on the ``edge_clock``: the zero goes out within ``watchdog_timeout`` of the last
+frame's stamp if the timer runs on time (in realtime the servo's SCHED_FIFO priority is above the
+sim's and the vision's for that). The algorithm is :class:`par4_servo.control.Controller`.
 
 One module of about 400 lines: one node class whose callbacks (goal, parameters, joint states,
 edges, watchdog) share its state; the control law, the checks and the schema are in the core.
@@ -33,7 +36,7 @@ from par4_runtime.joint_states import NON_FINITE, JointStateCdr, JointStateCdrEr
 from par4_runtime.node_params import declare_model_parameters
 from par4_runtime.param_guard import LOCK_PARAMETER, unset_or_locked
 from par4_runtime.ros_main import declare_realtime_priority, run_node
-from par4_runtime.ros_spin import take_queued
+from par4_runtime.ros_spin import take_on_demand, take_queued
 from par4_runtime.sequence import SequenceGaps
 from par4_runtime.stamps import StampedBuffer, stamp_ns
 
@@ -88,6 +91,7 @@ class ServoNode(Node):
         # stamp -> (q or None, why refused): a refused joint state is the pairing's answer too (HOLDING)
         self.joints = StampedBuffer(capacity=self.values["joint_history"])
         self.last_publish_ns: int | None = None
+        self.last_publish_moving = False  # the last command published was not zero
         self.answered = 0  # edges messages answered (one command and one status each)
         self.edges_lost = SequenceGaps()  # edges messages the middleware never handed over
         self.edges_skipped = 0  # edges messages skipped for newer ones (queue_policy newest)
@@ -124,6 +128,8 @@ class ServoNode(Node):
         self.create_subscription(LegEdges, names.SERVO_GOAL_EDGES, self._on_goal_edges, qos)
         self.create_subscription(PoseStamped, names.SERVO_GOAL_POSE, self._on_goal_pose, qos)
         self.create_service(Trigger, names.CAPTURE_GOAL, self._on_capture)
+        self._joints_on_demand = False
+        self._take_joints_on_demand(self.values["queue_policy"] == "newest")
         self.create_timer(1.0 / self.values["watchdog_rate"], self._on_watchdog)
         self.create_timer(1.0, self._republish_desired)
         self.create_timer(1.0, self._count_edges_publishers)
@@ -243,11 +249,24 @@ class ServoNode(Node):
         self.controller.set_config(config)
         self.outcome.reset(config=outcome_config(new))
         self.watchdog = _rearmed(self.watchdog, new["watchdog_timeout"], 1.0 / new["watchdog_rate"])
+        self._take_joints_on_demand(new["queue_policy"] == "newest")
         if goal is not None:
             self._set_goal(goal)
         return SetParametersResult(successful=True)
 
     # --- inputs ---------------------------------------------------------------------------------
+    def _take_joints_on_demand(self, on: bool) -> None:
+        """queue_policy newest: the joint states wait in their queue and are taken when edges come
+        and at each watchdog tick, not each by a wake-up of its own (they come at twice the camera
+        rate or more, and a wake-up costs more than reading one); while edges wait for the joint
+        state of their frame (joint_sync_timeout) its arrival wakes the node."""
+        self._joints_on_demand = on
+        take_on_demand(self.sub_joints, on and self._pending is None)
+
+    def _take_joints(self) -> None:
+        for js, _ in take_queued(self.sub_joints):
+            self._on_joints_cdr(js)
+
     def _on_joints_cdr(self, data: bytes) -> None:
         try:
             t, q, why = read_joint_state(self._joint_reader, data)
@@ -285,8 +304,7 @@ class ServoNode(Node):
                 self.edges_skipped += replaced
                 self.get_logger().warning(f"skipping {replaced} edges messages for newer ones: the servo is behind "
                                           f"the vision ({self.edges_skipped} in all)", throttle_duration_sec=1.0)
-            for js, _ in take_queued(self.sub_joints):
-                self._on_joints_cdr(js)
+            self._take_joints()
         try:
             edges = received_edges_from_cdr(data)
         except Exception as exc:  # bytes that are no LegEdges at all: not from a ROS publisher
@@ -305,7 +323,7 @@ class ServoNode(Node):
     def _on_edges(self, msg: ReceivedEdges, info: dict | None) -> None:
         now = self.steady.now().nanoseconds
         self._count_lost(info)
-        self.watchdog.edges_received(now)
+        self.watchdog.edges_received(now, stamp_ns(msg.header.stamp))
         if self._pending is not None:  # newer edges: answer the waiting ones first, with what is there
             self._answer_pending()
         # Edges newer than every joint state: the joint state of their frame may still be on its way
@@ -313,6 +331,8 @@ class ServoNode(Node):
         t_edges, newest = stamp_ns(msg.header.stamp), self._newest_joints_ns
         if self.values["joint_sync_timeout"] > 0.0 and newest is not None and newest < t_edges:
             self._pending = (msg, t_edges, now)
+            if self._joints_on_demand:  # the frame's joint state wakes the node
+                take_on_demand(self.sub_joints, False)
             return
         self._answer(msg, now)
 
@@ -320,6 +340,8 @@ class ServoNode(Node):
         assert self._pending is not None
         msg = self._pending[0]
         self._pending = None
+        if self._joints_on_demand:
+            take_on_demand(self.sub_joints, True)
         self._answer(msg, self.steady.now().nanoseconds)
 
     def _answer(self, msg: ReceivedEdges, now: int) -> None:
@@ -331,9 +353,22 @@ class ServoNode(Node):
             out = self.outcome.observe(t_edges, out, self.controller, msg.residual, msg.num_samples)
         else:
             out = self.outcome.update(t_edges, out)
+        out = self._sent_fresh(out, stamp_ns(msg.header.stamp))
         compute = time.perf_counter() - t0
         self.answered += 1
         self._publish(out, msg.header.stamp, compute, now)
+
+    def _sent_fresh(self, out: ServoOutput, t_edges: int) -> ServoOutput:
+        """A motion is sent only while its edges are younger than watchdog_timeout by their stamp:
+        checked again right before the publish, since the process may have been stopped after the
+        check in :meth:`_compute` (a host stall, the kernel's limits on realtime tasks)."""
+        if not out.qdot.any():
+            return out
+        age = edges_age(t_edges, self._edge_clock_ns())
+        if age <= self.values["watchdog_timeout"]:
+            return out
+        return self.controller.output(ServoState.HOLDING, [Reason.STALE_EDGES],
+                                      f"edges {age * 1e3:.1f} ms old by their stamp when the command was ready")
 
     def _compute(self, msg: ReceivedEdges, now: int) -> ServoOutput:
         c = self.controller
@@ -371,6 +406,7 @@ class ServoNode(Node):
         self.pub_cmd.publish(command_cdr(qdot))  # CDR bytes: the messages of command_msg and status_msg
         self.pub_status.publish(status_cdr(out, stamp, self.config.feature_space, compute))
         self.last_publish_ns = now
+        self.last_publish_moving = bool(qdot.any())
         key = (out.state, out.reason)
         if key != self.last_state:
             log = self.get_logger()
@@ -382,14 +418,18 @@ class ServoNode(Node):
             self.last_state = key
 
     def _on_watchdog(self) -> None:
+        if self._joints_on_demand:  # the joint states' own staleness, and the buffer, kept current
+            self._take_joints()
         now = self.steady.now().nanoseconds
         if self._pending is not None and now - self._pending[2] >= self.values["joint_sync_timeout"] * 1e9:
             self._answer_pending()  # its joint state did not come: the closest before it is used
-        edges_stale, joints_stale = self.watchdog.edges_stale(now), self.watchdog.joints_stale(now)
+        edges_stale = self.watchdog.edges_stale(now, self._edge_clock_ns())
+        joints_stale = self.watchdog.joints_stale(now)
         if not (edges_stale or joints_stale):
             return
-        if self.last_publish_ns is not None and now - self.last_publish_ns < self.watchdog.limit_ns:
-            return  # edges still answered (with zero, joints being stale): nothing to add
+        if (not self.last_publish_moving and self.last_publish_ns is not None
+                and now - self.last_publish_ns < self.watchdog.limit_ns):
+            return  # a zero went out within the limit (edges still answered, with zero): nothing to add
         reasons = ([Reason.STALE_EDGES] if edges_stale else []) + ([Reason.STALE_JOINTS] if joints_stale else [])
         out = self.controller.output(ServoState.HOLDING, reasons)
         self._publish(out, self.get_clock().now().to_msg(), 0.0, now)
@@ -398,6 +438,7 @@ class ServoNode(Node):
 def _rearmed(old: Watchdog, timeout: float, margin: float) -> Watchdog:
     new = Watchdog(timeout, margin)
     new.last_edges_ns, new.last_joints_ns = old.last_edges_ns, old.last_joints_ns
+    new.newest_edges_stamp_ns = old.newest_edges_stamp_ns
     return new
 
 
