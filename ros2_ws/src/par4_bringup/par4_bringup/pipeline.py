@@ -47,6 +47,10 @@ __all__ = ["NACELLE_LEGS", "PipelineConfig", "PipelineRun", "Pipeline", "taught_
            "run_pipeline"]
 
 TEACH_SEED = 12345  # noise seed of the first goal image (the demo's teach_goal uses the same)
+# Goal images averaged with image noise: s*'s noise is not averaged by the loop as s's is, and
+# sets the final pose error (sigma 8, pair 2 of the convergence benchmark: 0.8-0.9 mm from the goal
+# for 8 s after settling with 16 images, 0.1-0.2 mm with 128; docs/results.md)
+TEACH_FRAMES = 128
 
 
 @dataclass
@@ -83,7 +87,10 @@ class PipelineRun:
     (the ``stop`` hook), "timeout" or "failed: <why>"; X_final: the true pose after the last
     integration; reason: the servo's reason behind the outcome; sim_status (n,): the simulated
     robot's SimStatus after each frame's integration (joint limit, FGM failure); cond (n,) cond(N);
-    q_final: true joints at the end; edges_final: the vision's last EdgeSet.
+    q_final: true joints at the end; edges_final: the vision's last EdgeSet; outcome_stats: the
+    servo's outcome monitor at the end (the level of the last plateau judged, the floor) and the
+    median pose correction the law asked for over the last second (|V| / lambda:
+    ``step_mm``, ``step_deg``; what the remaining error is worth as a pose).
     """
 
     t: np.ndarray
@@ -103,6 +110,7 @@ class PipelineRun:
     cond: np.ndarray | None = None
     q_final: np.ndarray | None = None
     edges_final: Any = None
+    outcome_stats: dict[str, float | None] = field(default_factory=dict)
 
     def pose_error(self, X_goal: np.ndarray) -> tuple[float, float]:
         """(|C4 - C4*| [m], |theta - theta*| [rad]) of the final true pose."""
@@ -130,7 +138,7 @@ NACELLE_LEGS = (0, 3)  # legs 1 and 4: x_e is measured from them (seed eqs. 19-2
 
 
 def taught_edges(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: float = 0.0,
-                 tracker: Mapping[str, Any] | None = None
+                 tracker: Mapping[str, Any] | None = None, frames: int = TEACH_FRAMES
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Teach by showing in the world: the robot stands at ``X_goal`` in the world and the vision (on
     the model) finds the edges in the world's image. -> (n_c, n_p (4, 2, 3), q*: the joints as the
@@ -139,28 +147,36 @@ def taught_edges(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise
 
     A leg the vision does not find at the goal (seen end-on, out of the image) is left out of s*:
     the servo works with the other legs' edges, but it needs legs 1 and 4 (x_e, seed eqs. 19-22).
-    With image noise the normals of 16 images are averaged (a leg is kept when it is found in every
-    one). Raises ValueError when leg 1 or 4 is not found.
+    With image noise the normals of ``frames`` images are averaged over the images where the leg is
+    found (it is kept when found in at least 3/4 of them: a leg refused on a single noisy image is
+    still taught).
+    Raises ValueError when leg 1 or 4 is not kept.
     """
     X_goal = np.asarray(X_goal, dtype=float)
     sim = Simulation(world, X_goal, SimConfig())
     q_meas = model.joints_from_encoders(sim.measured_q())  # as the nodes read them
     prediction = PosePredictor(model).predict(q_meas)
-    frames = 1 if noise == 0.0 else 16
+    frames = 1 if noise == 0.0 else int(frames)
+    need = 1 if noise == 0.0 else int(math.ceil(0.75 * frames))
     n_c = np.zeros((4, 2, 3))
-    valid = np.ones((4, 2), dtype=bool)
+    found = np.zeros((4, 2), dtype=int)
+    why: dict[int, str] = {}
     for k in range(frames):
         image = Renderer(world, RenderOptions(noise_sigma=noise, seed=TEACH_SEED + k)).render(sim.q, sim.X).image
         trk = make_tracker(model, tracker)
         for _ in range(3):  # initialise, then track the same image to the tracker's fixed point
             edges = trk.track(image, prediction)
-        valid &= edges.valid
-        missing = [i + 1 for i in NACELLE_LEGS if not valid[i].all()]
+        found += edges.valid
+        for i in np.flatnonzero(~edges.valid.all(axis=1)):
+            why.setdefault(int(i) + 1, EdgeStatus(int(edges.status[i].max())).text)
+        missing = [i + 1 for i in NACELLE_LEGS if found[i].min() + (frames - 1 - k) < need]
         if missing:
-            why = "; ".join(f"leg {i}: {EdgeStatus(int(edges.status[i - 1].max())).text}" for i in missing)
-            raise ValueError(f"teach by showing: leg {' and '.join(map(str, missing))} not found in the goal image "
-                             f"({why}); x_e needs legs 1 and 4 (seed eqs. 19-22)")
+            text = "; ".join(f"leg {i}: {why[i]}" for i in missing)
+            seen = "" if frames == 1 else f" (in fewer than {need} of {frames} images)"
+            raise ValueError(f"teach by showing: leg {' and '.join(map(str, missing))} not found in the goal "
+                             f"image{seen} ({text}); x_e needs legs 1 and 4 (seed eqs. 19-22)")
         n_c += np.where(edges.valid[..., None], edges.normal_camera, 0.0)
+    valid = found >= need
     n_c = np.where(valid[..., None], n_c, 0.0)
     norm = np.linalg.norm(n_c, axis=-1, keepdims=True)
     n_c = np.where(valid[..., None], n_c / np.where(norm > 0.0, norm, 1.0), 0.0)
@@ -170,9 +186,10 @@ def taught_edges(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise
 
 
 def teach_goal(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: float = 0.0,
-               tracker: Mapping[str, Any] | None = None, unit_tolerance: float | None = None) -> Goal:
+               tracker: Mapping[str, Any] | None = None, unit_tolerance: float | None = None,
+               frames: int = TEACH_FRAMES) -> Goal:
     """The servo's goal from :func:`taught_edges`."""
-    n_c, n_p, q, valid = taught_edges(world, model, X_goal, noise, tracker)
+    n_c, n_p, q, valid = taught_edges(world, model, X_goal, noise, tracker, frames)
     kw = {} if unit_tolerance is None else {"unit_tolerance": unit_tolerance}
     return goal_from_edges(model, n_c, n_p, valid, q=q, source="taught in the world", **kw)
 
@@ -245,6 +262,7 @@ def run_pipeline(model: Par4Params, X_start: np.ndarray, goal: Goal, world: Par4
     reasons: list[str] = []
     outcome, reason = "timeout", ""
     watch = OutcomeWatch(c.settle, c.hold_limit)
+    steps: list[tuple[float, float]] = []  # |V_xyz| / lambda [m], |omega| / lambda [rad] of SERVOING frames
     edges = None
     n = int(math.ceil(c.duration * c.camera_rate)) + 1
     for _ in range(n):
@@ -265,9 +283,11 @@ def run_pipeline(model: Par4Params, X_start: np.ndarray, goal: Goal, world: Par4
         rows["valid"].append(np.asarray(edges.valid, dtype=bool).reshape(8))
         rows["used"].append(np.asarray(out.used, dtype=bool).reshape(8))
         rows["cond"].append(out.cond)
+        if out.gain > 0.0:
+            steps.append((float(np.linalg.norm(out.twist[:3])) / out.gain, abs(float(out.twist[3])) / out.gain))
         if out.reason and (not reasons or reasons[-1] != out.reason):
             reasons.append(out.reason)
-        decided = watch.update(t + 1e-9, int(out.state), out.reason)
+        decided = watch.update(t + 1e-9, int(out.state), out.reason, out.reasons)
         if decided is not None:
             rows["sim"].append(int(p.sim.status))
             outcome, reason = decided
@@ -290,7 +310,12 @@ def run_pipeline(model: Par4Params, X_start: np.ndarray, goal: Goal, world: Par4
         a = np.array(rows[key], dtype=float)
         return a.reshape(-1, width) if width > 1 else a.reshape(-1)
 
+    mon = p.outcome
+    last = np.array(steps[-int(c.camera_rate):]) if steps else np.full((1, 2), np.nan)
+    stats = {"level": mon.plateau_level, "floor": mon.floor, "step_mm": float(np.median(last[:, 0])) * 1e3,
+             "step_deg": math.degrees(float(np.median(last[:, 1])))}
     return PipelineRun(
+        outcome_stats=stats,
         t=arr("t", 1), X=arr("X", 4), q=arr("q", 4), q_meas=arr("qm", 4), qdot=arr("qdot", 4),
         error_norm=arr("en", 1), state=np.array(rows["state"], dtype=int),
         valid=np.array(rows["valid"], dtype=bool).reshape(-1, 8),
