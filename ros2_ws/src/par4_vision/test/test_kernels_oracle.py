@@ -717,7 +717,7 @@ def test_shaded_legs_match_the_numpy_tracker(params, scene, diff, shaded):
     for X in scene.poses(6, seed=51):
         q = igm(params.robot, X)
         pred = predict_from_joints(params, q)
-        trackers = _pair(params)
+        trackers = _pair(params, config=TrackerConfig(rim_slope=True))
         flat.reset()
         for _ in range(3):
             image = renderer.render(q, X).image
