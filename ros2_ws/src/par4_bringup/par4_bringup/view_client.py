@@ -61,6 +61,16 @@ class ClientQueries:
     _subs: dict[int, str]
     log_times: dict[str, list]
 
+    def _subscribe_all(self, channels: list[dict]) -> str:
+        """Record advertised ``channels`` and return the subscribe message for all of them."""
+        subs = []
+        for c in channels:
+            sid = len(self._subs) + 1
+            self.channels[c["id"]] = c
+            self._subs[sid] = c["topic"]
+            subs.append({"id": sid, "channelId": c["id"]})
+        return json.dumps({"op": "subscribe", "subscriptions": subs})
+
     def channels_by_topic(self) -> dict[str, dict]:
         """The advertised channels (topic, encoding, schemaName, schema, ...) by topic."""
         return {c["topic"]: c for c in self.channels.values()}
@@ -110,13 +120,7 @@ class Client(ClientQueries):
             if isinstance(m, str):
                 d = json.loads(m)
                 if d["op"] == "advertise":
-                    subs = []
-                    for c in d["channels"]:
-                        sid = len(self._subs) + 1
-                        self.channels[c["id"]] = c
-                        self._subs[sid] = c["topic"]
-                        subs.append({"id": sid, "channelId": c["id"]})
-                    self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                    self.ws.send(self._subscribe_all(d["channels"]))
             elif m[0] == 1:  # message data: opcode, subscription id, log time, payload
                 _op, sid, t = struct.unpack_from("<BIQ", m)
                 now = time.time_ns()

@@ -164,13 +164,7 @@ class SocketClient(ClientQueries):
     def _text(self, d: dict) -> None:
         if d.get("op") != "advertise":
             return
-        subs = []
-        for c in d["channels"]:
-            sid = len(self._subs) + 1
-            self.channels[c["id"]] = c
-            self._subs[sid] = c["topic"]
-            subs.append({"id": sid, "channelId": c["id"]})
-        self._send(_TEXT, json.dumps({"op": "subscribe", "subscriptions": subs}).encode())
+        self._send(_TEXT, self._subscribe_all(d["channels"]).encode())
 
     def close(self) -> None:
         self._closing = True
