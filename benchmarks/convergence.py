@@ -1,7 +1,8 @@
 """Convergence domain through images: random (start, goal) pairs in lockstep, each run classified.
 
     .venv/bin/python benchmarks/convergence.py [--pairs 200] [--seed 1] [--noise 0 8] [--workers 2]
-        [--label before] [--check-nodes 3] [--ideal]
+        [--label before] [--check-nodes 3] [--ideal] [--indices K ...] [--tracker KEY=VALUE ...]
+        [--servo KEY=VALUE ...]
 
 Each pair: the goal is taught by showing (:func:`par4_bringup.pipeline.teach_goal`), the loop runs
 in one process (:func:`par4_bringup.pipeline.run_pipeline`: the nodes' cores and defaults, the
@@ -167,7 +168,8 @@ def run_pair(task: dict[str, Any]) -> dict[str, Any]:
                        flags=["goal not taught"], position_error_mm=None, theta_error_deg=None)
             return row
         run = run_pipeline(params, X0, goal, config=PipelineConfig(noise=noise, duration=task["duration"],
-                                                                   tracker=dict(task.get("tracker") or {})))
+                                                                   tracker=dict(task.get("tracker") or {}),
+                                                                   servo=dict(task.get("servo") or {})))
     except _WallTimeoutError:
         row.update(outcome="timeout", reason=f"wall-clock limit {task['wall_timeout']} s", cls="timeout",
                    flags=["timeout"], position_error_mm=None, theta_error_deg=None,
@@ -240,7 +242,10 @@ def check_nodes(rows: list[dict[str, Any]], n: int, noise: float) -> list[dict[s
 def machine() -> dict[str, Any]:
     lscpu = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
     model = next((ln.split(":", 1)[1].strip() for ln in lscpu.splitlines() if ln.startswith("Model name")), "?")
-    mhz = next((ln.split(":", 1)[1].strip() for ln in lscpu.splitlines() if "MHz" in ln), "?")
+    mhz = next((ln.split(":", 1)[1].strip() for ln in lscpu.splitlines() if "MHz" in ln), None)
+    if mhz is None:  # lscpu of a virtual machine may report no clock: the kernel's
+        cpuinfo = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
+        mhz = next((ln.split(":", 1)[1].strip() for ln in cpuinfo.splitlines() if ln.startswith("cpu MHz")), "?")
     commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True).stdout.strip()
     return {"cpu_model": model, "cpu_mhz": mhz, "cpus": os.cpu_count(), "load_average": list(os.getloadavg()),
@@ -323,6 +328,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="run only these pairs (indices among the --pairs pairs)")
     ap.add_argument("--tracker", nargs="+", default=[], metavar="KEY=VALUE",
                     help="tracker settings for the vision (e.g. refine=true), the node's tracker.<KEY>")
+    ap.add_argument("--servo", nargs="+", default=[], metavar="KEY=VALUE",
+                    help="servo node parameters (e.g. edge_weighting=true)")
     ap.add_argument("--noise", type=float, nargs="+", default=[0.0])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--duration", type=float, default=30.0, help="longest run [s of simulated time]")
@@ -344,17 +351,19 @@ def main(argv: list[str] | None = None) -> int:
     pairs = random_pairs(params, args.pairs, args.seed)[: args.first]
     indices = list(range(len(pairs))) if args.indices is None else [k for k in args.indices if k < len(pairs)]
     tracker = dict(_setting(kv) for kv in args.tracker)
+    servo = dict(_setting(kv) for kv in args.servo)
     results: dict[str, Any] = json.loads(args.output.read_text()) if args.output.exists() else {}
     entry = results.setdefault(args.label, {})
     entry["machine"] = machine()
     entry["settings"] = {"pairs": args.pairs, "first": args.first, "seed": args.seed, "duration_s": args.duration,
                          "wall_timeout_s": args.wall_timeout, "workers": args.workers, "camera_rate_hz": 250.0,
-                         "wrong_lock_px": WRONG_LOCK_PX, "indices": args.indices, "tracker": tracker}
+                         "wrong_lock_px": WRONG_LOCK_PX, "indices": args.indices, "tracker": tracker,
+                         "servo": servo}
     print(f"# Convergence through images ({len(pairs)} of {args.pairs} pairs, seed {args.seed}, "
           f"{entry['machine']['cpu_model']}, commit {entry['machine']['commit']})\n")
     for noise in args.noise:
         tasks = [{"index": k, "start": s.tolist(), "goal": g.tolist(), "noise": noise, "duration": args.duration,
-                  "wall_timeout": args.wall_timeout, "tracker": tracker}
+                  "wall_timeout": args.wall_timeout, "tracker": tracker, "servo": servo}
                  for k, (s, g) in enumerate(pairs) if k in indices]
         t0 = time.perf_counter()
         rows: list[dict[str, Any]] = []

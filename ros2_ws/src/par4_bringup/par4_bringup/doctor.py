@@ -172,7 +172,7 @@ def measure_stage_costs(params: Par4Params | None = None, noise: float = 0.0, fr
         wire = edges_to_cdr(edges, msg.header)
         t4 = time.thread_time()
         em = received_edges_from_cdr(wire)
-        out = pipe.controller.step(*em.arrays, q)
+        out = pipe.controller.step(*em.arrays, q, em.residual, em.num_samples)
         if out.state == ServoState.SERVOING:
             out = pipe.outcome.observe(t, out, pipe.controller, em.residual, em.num_samples)
         command_cdr(out.qdot)

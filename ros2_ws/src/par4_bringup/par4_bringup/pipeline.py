@@ -231,7 +231,8 @@ class Pipeline:
             self.predictor.last_pose = None
             prediction = None
         edges = self.tracker.track(image, prediction)
-        out = self.controller.step(edges.normal_camera, edges.normal_pixel, edges.valid, q_meas)
+        out = self.controller.step(edges.normal_camera, edges.normal_pixel, edges.valid, q_meas, edges.residual,
+                                   edges.num_samples)
         out = self.outcome.observe(t, out, self.controller, edges.residual, edges.num_samples)  # as the node
         return q_meas, edges, out
 

@@ -147,10 +147,10 @@ class ControllerStage:
         if joints is None:
             out = c.output(ServoState.HOLDING, [Reason.NO_JOINT_STATE])
         else:
-            out = c.step(edges.normal_camera.reshape(4, 2, 3), edges.normal_pixel.reshape(4, 2, 3),
-                         edges.valid.reshape(4, 2), c.params.joints_from_encoders(joints))  # as the nodes
             quality = (None, None) if edges.residual is None else (edges.residual.reshape(4, 2),
                                                                     edges.num_samples.reshape(4, 2))
+            out = c.step(edges.normal_camera.reshape(4, 2, 3), edges.normal_pixel.reshape(4, 2, 3),
+                         edges.valid.reshape(4, 2), c.params.joints_from_encoders(joints), *quality)  # as the nodes
             out = self.outcome.observe(stamp_ns * 1e-9, out, c, *quality)  # SETTLED / STALLED, as the node
         return ServoResult(np.asarray(out.qdot, dtype=float), float(out.error_norm), int(out.state))
 

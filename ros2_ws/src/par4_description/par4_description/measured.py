@@ -8,7 +8,10 @@ tests hold them equal to, are:
   :func:`par4_description.geometry.arm_ends` (A_i1 = A_i - (H_i/2) z_pi, taken to F_c);
 - :func:`measured_legs`: :func:`par4_description.lines.leg_direction_from_edges` for u_i,
   :func:`par4_description.interaction.x_e_from_measurements` for x_e, C4, C1, and
-  :func:`par4_description.geometry.leg_ends` at the measured nacelle for the closure of each chain.
+  :func:`par4_description.geometry.leg_ends` at the measured nacelle for the closure of each chain;
+- :func:`closure_vectors`: the same closures as vectors, for many sets of normals at once (the
+  closure's noise, :func:`par4_description.fit_noise.closure_sigma`), held equal to
+  :func:`measured_legs`' magnitudes by the tests.
 
 Vectors named ``*_b`` are in F_b, ``*_c`` in F_c. Nothing here checks its inputs' shapes: the callers
 (the servo's checks) have.
@@ -27,7 +30,7 @@ from ._arrays import skew_of
 if TYPE_CHECKING:
     from .params import Par4Params
 
-__all__ = ["ArmTerms", "MeasuredLegs", "arm_terms", "measured_legs"]
+__all__ = ["ArmTerms", "MeasuredLegs", "arm_terms", "measured_legs", "closure_vectors"]
 
 _ONES3 = np.ones(3)
 # Placeholder unit normals for a leg without both edges (u = -z): its direction is replaced below.
@@ -145,3 +148,31 @@ def measured_legs(params: Par4Params, arms: ArmTerms, n_c: np.ndarray, measured:
     c0, c1, c2, c3 = closure
     worst = max(c0, c1, c2, c3) if c0 == c0 and c1 == c1 and c2 == c2 and c3 == c3 else math.nan  # NaN: c != c
     return MeasuredLegs(u_c, u_b, np.array([ex, ey, 0.0]), B_arr[3], B_arr[0], ok, tuple(closure), worst)
+
+
+def closure_vectors(params: Par4Params, arms: ArmTerms, n_c: np.ndarray, measured: np.ndarray | None = None
+                    ) -> np.ndarray:
+    """The closure of each chain as a vector [m], for normals n_c (..., 4, 2, 3) -> (..., 4, 3).
+
+    A measured leg: C4 + eps_i h y_e - (P_i + l_i x_pi + L_i u_i - b_i) (:func:`measured_legs`);
+    one not ``measured`` (None: all four; legs 1 and 4 must be): (|D| - L_i) D / |D| with
+    D = C4 + eps_i h y_e - (P_i + l_i x_pi - b_i), the length mismatch along the chain it implies.
+    Their magnitudes are :func:`measured_legs`' ``closure``; NaN where those are.
+    """
+    _, _, fore, P_minus_b, eps_h = _constants(params)
+    ok = np.ones(4, dtype=bool) if measured is None else np.asarray(measured, dtype=bool)
+    n = np.where(ok[:, None, None], np.asarray(n_c, dtype=float), _SAFE_PAIR)
+    m = np.cross(n[..., 1, :], n[..., 0, :])  # n^2 x n^1 = -(n^1 x n^2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u_b = (m / np.sqrt((m * m).sum(axis=-1, keepdims=True))) @ params.camera.cRb
+        base = P_minus_b + arms.l_x_b  # P_i + l_i x_pi - b_i
+        B = base + fore * u_b  # (..., 4, 3)
+        d = B[..., 0, :2] - B[..., 3, :2]  # C1 - C4 in the base plane
+        h = np.sqrt((d * d).sum(axis=-1))
+        ex, ey = d[..., 1] / h, -d[..., 0] / h
+        y_e = np.stack((-ey, ex, np.zeros_like(ex)), axis=-1)  # (..., 3)
+        joint = B[..., 3:4, :] + np.asarray(eps_h)[:, None] * y_e[..., None, :]  # C4 + eps_i h y_e (..., 4, 3)
+        D = joint - base
+        length = np.sqrt((D * D).sum(axis=-1, keepdims=True))
+        implied = (length - fore) * D / length
+    return np.where(ok[:, None], joint - B, implied)

@@ -16,6 +16,15 @@ at most (R / n) |dA| with n ~ 2.3 m (R / n ~ 0.004). So a leg with both edges pa
 margin of R / 2 that an error of A up to n / 2 (a metre) cannot use up. A lone valid edge (its twin
 lost) has no such partner: it passes when ``|A . n + R| <= R`` (on the interior side, within the
 cylinder's diameter), which errors of A below R keep.
+
+Leg directions against the joints (the closure, seed eq. 6): the servo refuses a cycle whose
+measured directions leave a ball joint more than ``max_closure_error`` from where the chain closes
+(:func:`par4_description.measured.measured_legs`). A direction from two nearly parallel edge planes
+is noisy (0.1 px on one edge of a leg 1.6 m away: about 14 mm at the ball joint), so beyond that
+limit a leg passes when its closure is also within ``closure_sigmas`` times the spread its edges'
+fits explain (:func:`closure_spread`, the statistic of :func:`par4_description.fit_noise.closure_sigma`
+the vision's leg check uses too), and never beyond twice the limit nor the robot file's
+``hardware_limits.max_closure_error`` (:func:`closure_problem`).
 """
 
 from __future__ import annotations
@@ -26,12 +35,15 @@ from typing import Any
 
 import numpy as np
 
+from par4_description import fit_noise
 from par4_description.geometry import UnreachablePoseError, arm_ends, igm, in_workspace
 from par4_description.hardware_limits import bound_problem
+from par4_description.measured import ArmTerms, closure_vectors
 from par4_description.params import Par4Params, ParamError
 
-__all__ = ["axis_points_camera", "edges_off_side", "off_side_pairs", "edges_age", "goal_pose_problem",
-           "goal_joints_problem", "EDGE_CLOCKS", "SAFETY_BOUNDED", "check_hardware_bounds"]
+__all__ = ["axis_points_camera", "edges_off_side", "off_side_pairs", "closure_spread", "closure_problem",
+           "edges_age", "goal_pose_problem", "goal_joints_problem", "EDGE_CLOCKS", "SAFETY_BOUNDED",
+           "check_hardware_bounds"]
 
 EDGE_CLOCKS = ("joints", "ros")
 # servo parameters bounded by the robot file's hardware_limits (par4_description.hardware_limits)
@@ -67,6 +79,60 @@ def off_side_pairs(A_c: np.ndarray, n_c: np.ndarray, valid: list, R: float) -> l
         else:
             bad.append((v1 and not abs(d1) <= R, v2 and not abs(d2) <= R))
     return bad
+
+
+def closure_spread(params: Par4Params, arms: ArmTerms, u_c: np.ndarray, n_c: np.ndarray, n_p: np.ndarray,
+                   measured: np.ndarray, residual: np.ndarray, num_samples: np.ndarray,
+                   span: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each chain's closure and the part of it the edges' fits explain: -> (closure (4,), sigma (4,)) [m].
+
+    arms at the joints; u_c (4, 3) the leg directions (measured, or implied for a leg not
+    ``measured``); n_c, n_p (4, 2, 3) the edge normals; measured (4,) bool legs with both edges;
+    residual (4, 2) RMS fit residual [px], num_samples (4, 2) samples kept; span: the fraction of
+    a leg's image (between the projections of A_i1 and A_i1 + L_i u_i) the vision spreads an
+    edge's samples over. The closure of leg 2 or 3 moves with the edges of legs 1 and 4 too (they
+    give the nacelle it is measured against): sigma counts every measured edge it depends on.
+    A leg partly outside the image or occluded has samples over less than that span: its spread is
+    then underestimated (the check errs towards refusing). sigma is inf when the legs' ends are not
+    in front of the camera or an edge's residual is unknown.
+    """
+    closure = np.sqrt((closure_vectors(params, arms, n_c, measured) ** 2).sum(axis=-1))
+    K = params.camera.K
+    ends = np.stack((arms.A_c, arms.A_c + params.robot.forearm_lengths[:, None] * u_c), axis=1)  # (4, 2, 3)
+    if not (ends[..., 2] > 0.0).all():
+        return closure, np.full(4, np.inf)
+    pix = ends @ K.T
+    pix = pix[..., :2] / pix[..., 2:3]  # (4, 2 ends, 2) [px]
+    length = span * np.sqrt(((pix[:, 1] - pix[:, 0]) ** 2).sum(axis=-1))  # (4,)
+    centre = np.repeat(pix.mean(axis=1)[:, None], 2, axis=1)  # (4, 2 edges, 2)
+    used = np.repeat(np.asarray(measured, dtype=bool)[:, None], 2, axis=1)
+    sigma = fit_noise.closure_sigma(lambda c: closure_vectors(params, arms, c, measured), n_p, centre,
+                                    np.repeat(length[:, None], 2, axis=1), residual, num_samples, K, used)
+    return closure, sigma
+
+
+def closure_problem(closure: np.ndarray, sigma: np.ndarray | None, max_closure: float, sigmas: float,
+                    ceiling: float = math.inf) -> str | None:
+    """Why the leg directions disagree with the joints, or None (module docstring): closure (4,) [m]
+    per chain, sigma (4,) [m] its spread from the fits (None: unknown, the fixed limit alone),
+    max_closure [m], sigmas: how many spreads a closure beyond max_closure may be (0: none);
+    ceiling [m]: no allowance beyond it (the robot file's hardware_limits.max_closure_error).
+    A NaN closure is refused."""
+    cap = max(max_closure, min(2.0 * max_closure, ceiling))
+    known = np.zeros(4, dtype=bool) if sigma is None or sigmas <= 0.0 else np.isfinite(sigma)
+    with np.errstate(invalid="ignore"):
+        allowed = np.where(known, np.maximum(max_closure, np.minimum(sigmas * np.where(known, sigma, 0.0), cap)),
+                           max_closure)
+    bad = [i for i in range(4) if not closure[i] <= allowed[i]]  # NaN refused too
+    if not bad:
+        return None
+    i = max(bad, key=lambda k: closure[k] if closure[k] == closure[k] else math.inf)
+    text = f"leg {i + 1}: {closure[i] * 1e3:.1f} mm > {max_closure * 1e3:.1f} mm"
+    if not known[i]:
+        return text
+    if not sigmas * sigma[i] < cap:
+        return f"{text} and > {cap * 1e3:.1f} mm (the noise allowance's cap)"
+    return f"{text} and > {sigmas:g} x {sigma[i] * 1e3:.1f} mm the edges' fits explain"
 
 
 def edges_age(t_edges_ns: int, now_ns: int | None) -> float:

@@ -12,10 +12,13 @@ import numpy as np
 
 from par4_description.params import ParamError
 
-__all__ = ["FEATURE_SPACES", "INTERACTIONS", "ServoConfig", "adaptive_gain"]
+__all__ = ["FEATURE_SPACES", "INTERACTIONS", "WEIGHT_RATIO", "ServoConfig", "adaptive_gain"]
 
 FEATURE_SPACES = ("camera", "pixel")
 INTERACTIONS = ("current", "desired", "mean")
+# edge_weighting: no edge weighs more than this many times the median one (an edge whose fit
+# explains next to nothing does not take the law over)
+WEIGHT_RATIO = 10.0
 
 
 def adaptive_gain(x: float, gain_zero: float, gain_inf: float, gain_slope: float) -> float:
@@ -37,6 +40,10 @@ class ServoConfig:
     feature_space: "camera" (normalised normals c_n, cL) or "pixel" (p_n, pL, as printed in the seed).
     interaction: where N is evaluated: "current" features, "desired" features (constant per goal),
     or "mean" ((L + L*) / 2, as ViSP's MEAN).
+    edge_weighting: the rows of N and e of each edge weighted by the inverse of the spread its fit
+    residuals explain (:func:`par4_servo.edge_noise.normal_sigma`), V = -lambda (W N)+ W e: a weighted
+    least-squares twist that trusts short or poorly fitted edges less; the weights within a ratio of
+    ``WEIGHT_RATIO``; unweighted when the residuals are not given or explain nothing.
     gain: constant lambda, used when adaptive is False.
     adaptive: use :func:`adaptive_gain` on ||e_c|| (the camera-space error, whatever the feature space).
     convergence_threshold: ||e_c|| below which the servo declares converged and holds; it resumes
@@ -47,12 +54,18 @@ class ServoConfig:
     cond_slowdown, cond_halt: cond(N) where the command starts to be scaled down / is zero.
     yu_slowdown, yu_halt: min_i |y_pi . u_i| (D_inv's denominator / l) where the same happens.
     max_closure_error: a cycle is refused when the measured leg directions disagree with the joints
-    by more than this [m]: max_i |A_i1 B_i1(q, X_meas) - L u_i|, the mismatch of a ball joint.
+    by more than this [m]: max_i |A_i1 B_i1(q, X_meas) - L u_i|, the mismatch of a ball joint;
+    closure_sigmas: beyond it, a leg passes when its closure is within this many times what its
+    edges' fit residuals explain, never beyond twice max_closure_error nor the robot file's
+    hardware_limits.max_closure_error (0: the fixed limit alone;
+    without residuals too; :func:`par4_servo.checks.closure_problem`); edge_sample_span: the
+    fraction of a leg's image the vision spreads an edge's samples over (that spread's extent).
     unit_tolerance: |1 - |n|| allowed for a valid normal; spaces_tolerance: allowed |c_n - K^T p_n / |K^T p_n||.
     """
 
     feature_space: str = "camera"
     interaction: str = "mean"
+    edge_weighting: bool = False
     gain: float = 1.0
     adaptive: bool = True
     gain_zero: float = 4.0
@@ -68,6 +81,8 @@ class ServoConfig:
     yu_slowdown: float = 0.1
     yu_halt: float = 0.02
     max_closure_error: float = 0.03
+    closure_sigmas: float = 6.0
+    edge_sample_span: float = 0.8
     unit_tolerance: float = 1e-6
     spaces_tolerance: float = 1e-6
 
@@ -88,6 +103,10 @@ class ServoConfig:
             raise ParamError("gain_zero", f"must be >= gain_inf ({self.gain_inf}), got {self.gain_zero}")
         if not self.gain_slope >= 0.0:
             raise ParamError("gain_slope", f"must be >= 0, got {self.gain_slope}")
+        if not self.closure_sigmas >= 0.0:
+            raise ParamError("closure_sigmas", f"must be >= 0, got {self.closure_sigmas!r}")
+        if not 0.0 < self.edge_sample_span <= 1.0:
+            raise ParamError("edge_sample_span", f"must be in (0, 1], got {self.edge_sample_span!r}")
         if not self.resume_factor >= 1.0:
             raise ParamError("resume_factor", f"must be >= 1, got {self.resume_factor}")
         if not 1.0 <= self.cond_slowdown < self.cond_halt:

@@ -35,8 +35,9 @@ from par4_description.interaction import D_inv, skew
 from par4_description.measured import ArmTerms, arm_terms
 from par4_description.params import Par4Params
 
-from .checks import off_side_pairs
-from .config import ServoConfig
+from .checks import closure_problem, closure_spread, off_side_pairs
+from .config import WEIGHT_RATIO, ServoConfig
+from .edge_noise import normal_sigma
 from .features import EdgeInput, LegGeometry, check_edges, check_joints, interaction, leg_geometry
 from .goal import Goal
 from .safety import joint_limit_scale, ramp_scale, saturation_scale
@@ -147,18 +148,23 @@ class Controller:
         base.update(kw)
         return ServoOutput(state=state, reasons=tuple(reasons), detail=detail, **base)
 
-    def step(self, n_c: object, n_p: object, valid: object, q: object) -> ServoOutput:
+    def step(self, n_c: object, n_p: object, valid: object, q: object, residual: object = None,
+             num_samples: object = None) -> ServoOutput:
         """One control cycle (seed eqs. 43-48) with the safety filters; see the module docstring.
+
+        residual [px], num_samples (4, 2): the edges' fit residuals and sample counts (LegEdges), for
+        the closure check's noise allowance (:func:`par4_servo.checks.closure_problem`); without
+        them the fixed limit alone.
 
         One pipeline of named stages, each a function of the stage before; a stage that refuses ends
         the cycle with zero velocity and its reason (:class:`_Stop`).
         """
         try:
-            meas = self._check(n_c, n_p, valid, q)  # edges, joints, edges against the joints
+            meas = self._check(n_c, n_p, valid, q, residual, num_samples)  # edges, joints, against the joints
             geom = self._geometry(meas)  # leg geometry from the measurements (seed eqs. 19-22)
             prep = self._goal_terms()  # s*, L*, N* of the goal in use
             law = self._interaction(meas, geom, prep)  # L (eqs. 31, 42) and D_inv (eq. 13)
-            err = self._error(meas, law, prep)  # e = s x s*, N = -[s*]x L (eqs. 43-46)
+            err = self._error(meas, geom, law, prep)  # e = s x s*, N = -[s*]x L (eqs. 43-46)
             return self._filters(meas, law, err, self._solve(err))  # V = -lambda N+ e (eq. 47), safety
         except _Stop as stop:
             return stop.output
@@ -167,7 +173,8 @@ class Controller:
     def _stop(self, state: ServoState, reasons, detail: str = "", **kw) -> _Stop:
         return _Stop(self.output(state, reasons, detail, **kw))
 
-    def _check(self, n_c: object, n_p: object, valid: object, q: object) -> _Measurement:
+    def _check(self, n_c: object, n_p: object, valid: object, q: object, residual: object = None,
+               num_samples: object = None) -> _Measurement:
         """The inputs refused or accepted (:func:`check_edges`, :func:`check_joints`); edges on the
         wrong side of their leg given the joints (:func:`edges_off_side`) dropped, with their reason."""
         cfg, params = self.config, self.params
@@ -181,11 +188,13 @@ class Controller:
         valid_pairs = edges.valid.tolist()
         bad = off_side_pairs(arms.A_c, edges.n_c, valid_pairs, params.robot.leg_radius)
         if not any(b1 or b2 for b1, b2 in bad):
-            return _Measurement(edges, qa, arms, all(v1 and v2 for v1, v2 in valid_pairs), [], "")
+            return _Measurement(edges, qa, arms, all(v1 and v2 for v1, v2 in valid_pairs), [], "", residual,
+                                num_samples)
         which = ", ".join(f"leg {i + 1} edge {j + 1}" for i, (b1, b2) in enumerate(bad) for j, b in enumerate((b1, b2))
                           if b)
         kept = EdgeInput(edges.n_c, edges.n_p, edges.valid & ~np.array(bad, dtype=bool))
-        return _Measurement(kept, qa, arms, False, [Reason.EDGES_OFF_SIDE], f"off side: {which}")
+        return _Measurement(kept, qa, arms, False, [Reason.EDGES_OFF_SIDE], f"off side: {which}", residual,
+                            num_samples)
 
     def _geometry(self, meas: _Measurement) -> LegGeometry:
         """:func:`leg_geometry` and its closure check; the accepted measurement is kept (goal capture)."""
@@ -195,10 +204,29 @@ class Controller:
         if geom is None:
             raise self._stop(ServoState.HOLDING, [*meas.reasons, reason], _joined(meas.detail, detail))
         if not geom.closure_error <= cfg.max_closure_error:  # NaN refused too
-            raise self._stop(ServoState.HOLDING, [*meas.reasons, Reason.INCONSISTENT_EDGES],
-                             f"{geom.closure_error * 1e3:.1f} mm > {cfg.max_closure_error * 1e3:.1f} mm")
+            why = self._closure_refusal(meas, geom)
+            if why is not None:
+                raise self._stop(ServoState.HOLDING, [*meas.reasons, Reason.INCONSISTENT_EDGES], why)
         self.last, self.last_q = edges, meas.q
         return geom
+
+    def _closure_refusal(self, meas: _Measurement, geom: LegGeometry) -> str | None:
+        """A closure beyond max_closure_error: why the cycle is refused, or None when the edges' fit
+        spread explains it on every leg beyond the limit (:func:`closure_problem`)."""
+        cfg = self.config
+        fixed = f"{geom.closure_error * 1e3:.1f} mm > {cfg.max_closure_error * 1e3:.1f} mm"
+        if meas.residual is None or meas.num_samples is None or cfg.closure_sigmas <= 0.0:
+            return fixed
+        try:
+            residual = np.asarray(meas.residual, dtype=float).reshape(4, 2)
+            count = np.asarray(meas.num_samples, dtype=float).reshape(4, 2)
+        except (TypeError, ValueError):  # residuals that do not fit the edges: nothing known
+            return fixed
+        edges = meas.edges
+        closure, sigma = closure_spread(self.params, meas.arms, geom.u_c, edges.n_c, edges.n_p, geom.measured,
+                                        residual, count, cfg.edge_sample_span)
+        return closure_problem(closure, sigma, cfg.max_closure_error, cfg.closure_sigmas,
+                               self.params.hardware_limits.max_closure_error)
 
     def _goal_terms(self) -> _GoalTerms:
         """The goal's constants for the configuration (cached per goal and configuration objects);
@@ -236,9 +264,10 @@ class Controller:
             L = 0.5 * (L + prep.L_star)
         return _Law(L, Dinv, used, all_used)
 
-    def _error(self, meas: _Measurement, law: _Law, prep: _GoalTerms) -> _ErrorTerms:
+    def _error(self, meas: _Measurement, geom: LegGeometry, law: _Law, prep: _GoalTerms) -> _ErrorTerms:
         """e_ij = s_ij x s*_ij = -[s*]x s (seed eq. 43) and N_ij = -[s*]x L_ij (eq. 46), stacked over the
-        edges used: N (3m, 4), e (3m,); ||e|| and ||e_c|| (camera space, whatever the feature space)."""
+        edges used: N (3m, 4), e (3m,); ||e|| and ||e_c|| (camera space, whatever the feature space);
+        with ``edge_weighting`` the rows' weights (:meth:`_row_weights`)."""
         edges = meas.edges
         s = edges.n_p if prep.pixel else edges.n_c
         e = (prep.minus_skew @ s[..., None])[..., 0]
@@ -257,14 +286,41 @@ class Controller:
         else:
             e_c_norm = e_norm
         reasons = list(meas.reasons) if law.all_used else [*meas.reasons, Reason.EDGES_DROPPED]
-        return _ErrorTerms(e, Ns, es, e_norm, e_c_norm, reasons)
+        w = self._row_weights(meas, geom, used) if self.config.edge_weighting else None
+        return _ErrorTerms(e, Ns, es, e_norm, e_c_norm, reasons, w)
+
+    def _row_weights(self, meas: _Measurement, geom: LegGeometry, used: np.ndarray) -> np.ndarray | None:
+        """(3m,) the weight of each row of N and e: 1 / the spread of its edge's normal from the fit
+        (:func:`normal_sigma`), at most WEIGHT_RATIO times the median edge's and at least 1 / WEIGHT_RATIO
+        of it; None (unweighted) without residuals or when they explain nothing."""
+        if meas.residual is None or meas.num_samples is None:
+            return None
+        try:
+            residual = np.asarray(meas.residual, dtype=float).reshape(4, 2)
+            count = np.asarray(meas.num_samples, dtype=float).reshape(4, 2)
+        except (TypeError, ValueError):
+            return None
+        sigma = normal_sigma(self.params, geom.A_c, geom.u_c, meas.edges.n_p, used, residual, count,
+                             self.config.edge_sample_span)
+        if sigma is None:
+            return None
+        s = sigma[used]
+        ref = float(np.median(s))
+        if not (ref > 0.0 and math.isfinite(ref)):
+            return None
+        s = np.clip(np.where(s > 0.0, s, ref), ref / WEIGHT_RATIO, ref * WEIGHT_RATIO)  # 0: nothing known
+        return np.repeat(ref / s, 3)
 
     def _solve(self, err: _ErrorTerms) -> _Twist:
         """V = -lambda N+ e and cond(N) (seed eq. 47), lambda from ||e_c|| (adaptive gain)."""
         lam = self.config.lambda_of(err.e_c_norm)
         if err.N.shape[0] < 4:
             return _Twist(None, 0.0, lam)
-        V, cond = solve_twist(err.N, err.e, lam)
+        if err.w is None:
+            V, cond = solve_twist(err.N, err.e, lam)
+        else:  # the weighted twist; cond(N) stays the unweighted one's (the singularity filters' measure)
+            V, _ = solve_twist(err.w[:, None] * err.N, err.w * err.e, lam)
+            _, cond = solve_twist(err.N, err.e, lam)
         return _Twist(V, cond, lam)
 
     def _filters(self, meas: _Measurement, law: _Law, err: _ErrorTerms, sol: _Twist) -> ServoOutput:
@@ -336,7 +392,8 @@ class _Stop(Exception):  # noqa: N818 (a stage's refusal, not an error)
 
 class _Measurement(NamedTuple):
     """Stage "check": the accepted edges (off-side ones marked invalid), the joints q (4,), the arms at
-    q, whether all 8 edges are valid, and the reasons and detail so far."""
+    q, whether all 8 edges are valid, the reasons and detail so far, and the edges' fit
+    residuals and sample counts (None: not given)."""
 
     edges: EdgeInput
     q: np.ndarray
@@ -344,6 +401,8 @@ class _Measurement(NamedTuple):
     all_valid: bool
     reasons: list
     detail: str
+    residual: object = None
+    num_samples: object = None
 
 
 class _Law(NamedTuple):
@@ -358,7 +417,7 @@ class _Law(NamedTuple):
 
 class _ErrorTerms(NamedTuple):
     """Stage "N and e": e_full (4, 2, 3) (0 for edges not used), N (3m, 4), e (3m,), ||e||, ||e_c||,
-    the reasons so far."""
+    the reasons so far, the rows' weights (3m,) (None: unweighted)."""
 
     e_full: np.ndarray
     N: np.ndarray
@@ -366,6 +425,7 @@ class _ErrorTerms(NamedTuple):
     e_norm: float
     e_c_norm: float
     reasons: list
+    w: np.ndarray | None = None
 
 
 class _Twist(NamedTuple):

@@ -1,18 +1,10 @@
 """How much of ||e|| the image noise explains: the spread of each measured edge normal (no ROS).
 
-Noise model (stated once). The vision fits each edge as a line through n sample points spread
-evenly over a fraction ``span`` of the leg's image (between the projections of A_i1 and
-B_i1 = A_i1 + L u_i, seed eqs. 5-6), each point off the true line by an independent error of
-standard deviation sigma. The fit's RMS residual r estimates sigma^2 = n r^2 / (n - 2) (two line
-parameters). For a least-squares line through points with spread S^2 = sum (s_k - s_bar)^2 =
-n l^2 / 12 along it (l = span x image length [px]), the angle phi and the offset d at the
-samples' centre m are uncorrelated, with
-
-    var(phi) = sigma^2 / S^2 = 12 r^2 / ((n - 2) l^2),      var(d) = sigma^2 / n = r^2 / (n - 2).
-
-The pixel line p = (cos phi, sin phi, -(cos phi, sin phi) . m) moves by dp/dphi = (t, -t . m)
-(t = (-sin phi, cos phi): a rotation about m) and dp/dd = (0, 0, -1); the camera normal
-c_n = K^T p / |K^T p| (seed eq. 2) by dc_n = (I - c_n c_n^T) K^T dp / |K^T p|, so
+Noise model: :mod:`par4_description.fit_noise` (the closure checks use it too), each edge's n
+samples spread evenly over a fraction ``span`` of the leg's image (between the projections of
+A_i1 and B_i1 = A_i1 + L u_i, seed eqs. 5-6): var(phi) about the samples' centre and var(d) from
+the fit's RMS residual, the pixel line moving by dp/dphi and dp/dd. The camera normal
+c_n = K^T p / |K^T p| (seed eq. 2) moves by dc_n = (I - c_n c_n^T) K^T dp / |K^T p|, so
 
     E |dc_n|^2 = var(phi) |dc_n/dphi|^2 + var(d) |dc_n/dd|^2.
 
@@ -46,11 +38,12 @@ import math
 
 import numpy as np
 
+from par4_description.fit_noise import fit_variances, line_steps, unit_lines
 from par4_description.params import Par4Params
 
 from .features import leg_geometry
 
-__all__ = ["edge_normal_sigma", "expected_error_floor"]
+__all__ = ["edge_normal_sigma", "normal_sigma", "expected_error_floor"]
 
 
 def edge_normal_sigma(params: Par4Params, q: np.ndarray, n_c: np.ndarray, n_p: np.ndarray, valid: np.ndarray,
@@ -65,36 +58,38 @@ def edge_normal_sigma(params: Par4Params, q: np.ndarray, n_c: np.ndarray, n_p: n
     geom, _, _ = leg_geometry(params, q, n_c, valid)
     if geom is None:
         return None
-    cam = params.camera
-    K = cam.K
+    return normal_sigma(params, geom.A_c, geom.u_c, n_p, valid, residual, num_samples, span)
+
+
+def normal_sigma(params: Par4Params, A_c: np.ndarray, u_c: np.ndarray, n_p: np.ndarray, valid: np.ndarray,
+                 residual: np.ndarray, num_samples: np.ndarray, span: float = 0.8) -> np.ndarray | None:
+    """:func:`edge_normal_sigma` at a known leg geometry: A_c (4, 3) the axis points A_i1, u_c (4, 3)
+    the leg directions in F_c. None when a leg's ends are not in front of the camera."""
+    K = params.camera.K
     L = params.robot.forearm_length
-    ends = np.stack((geom.A_c, geom.A_c + L * geom.u_c), axis=1)  # (4, 2 ends, 3) in F_c
+    ends = np.stack((A_c, A_c + L * u_c), axis=1)  # (4, 2 ends, 3) in F_c
     if not (ends[..., 2] > 0.0).all():
         return None
     pix = ends @ K.T
     pix = pix[..., :2] / pix[..., 2:3]  # (4, 2, 2) [px]
     length = span * np.linalg.norm(pix[:, 1] - pix[:, 0], axis=1)  # (4,)
     centre = pix.mean(axis=1)  # (4, 2)
-    out = np.zeros((4, 2))
-    for i in range(4):
-        for j in range(2):
-            n = int(num_samples[i, j])
-            r = float(residual[i, j])
-            if not valid[i, j] or n < 3 or not math.isfinite(r) or length[i] <= 0.0:
-                continue
-            p = np.asarray(n_p[i, j], dtype=float)
-            p = p / math.hypot(p[0], p[1])
-            t = np.array([-p[1], p[0]])
-            dp_phi = np.array([t[0], t[1], -float(t @ centre[i])])
-            dp_d = np.array([0.0, 0.0, -1.0])
-            kp = K.T @ p
-            c = kp / np.linalg.norm(kp)
-            proj = (np.eye(3) - np.outer(c, c)) @ K.T / np.linalg.norm(kp)
-            var_phi = 12.0 * r * r / ((n - 2) * length[i] ** 2)
-            var_d = r * r / (n - 2)
-            out[i, j] = math.sqrt(var_phi * float(np.sum((proj @ dp_phi) ** 2))
-                                  + var_d * float(np.sum((proj @ dp_d) ** 2)))
-    return out
+    n = np.asarray(num_samples, dtype=float)
+    r = np.asarray(residual, dtype=float)
+    ok = np.asarray(valid, dtype=bool) & (n >= 3) & np.isfinite(r) & (length[:, None] > 0.0)
+    var_phi, var_d = fit_variances(np.where(ok, r, 0.0), np.where(ok, n, 3.0), np.where(ok, length[:, None], 1.0))
+    p = unit_lines(n_p)
+    d_phi, d_off = line_steps(p, np.repeat(centre[:, None], 2, axis=1))
+    kp = p @ K  # K^T p
+    norm = np.sqrt((kp * kp).sum(axis=-1, keepdims=True))
+    c = kp / norm
+
+    def moved(dp: np.ndarray) -> np.ndarray:  # |dc_n|^2 = |(I - c c^T) K^T dp|^2 / |K^T p|^2
+        v = dp @ K
+        v = (v - c * (c * v).sum(axis=-1, keepdims=True)) / norm
+        return (v * v).sum(axis=-1)
+
+    return np.where(ok, np.sqrt(var_phi * moved(d_phi) + var_d * moved(d_off)), 0.0)
 
 
 def expected_error_floor(sigma_t: np.ndarray, sigma: np.ndarray, used: np.ndarray, goal_measured: bool,

@@ -43,6 +43,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "(p_n, pL as printed in the seed)", one_of(FEATURE_SPACES), group="law"),
     ParamSpec("interaction", "mean", "where N is evaluated: 'current' features (the seed's law), "
               "'desired' features, or 'mean' ((L + L*)/2, ViSP MEAN)", one_of(INTERACTIONS), group="law"),
+    ParamSpec("edge_weighting", False, "weight each edge's rows of N and e by the inverse of the spread its "
+              "fit residuals explain (weighted least squares, V = -lambda (W N)+ W e; weights within "
+              "a ratio of 10; unweighted without residuals)", group="law"),
     # --- gain ---
     ParamSpec("gain", 1.0, "constant gain lambda [1/s] (adaptive_gain false)", positive, group="gain"),
     ParamSpec("adaptive_gain", True, "use ViSP's adaptive gain lambda(x) = (l0 - linf) exp(-l0' x / "
@@ -77,6 +80,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("max_closure_error", 0.03, "refuse edges whose leg directions disagree with the joints by "
               "more than this [m] (max_i |A_i1 B_i1(q, X_meas) - L u_i|: ball-joint mismatch)", positive,
               group="safety"),
+    ParamSpec("closure_sigmas", 6.0, "a leg beyond max_closure_error passes when its closure is also within "
+              "this many times what its edges' fit residuals explain, never beyond twice max_closure_error "
+              "nor hardware_limits.max_closure_error (0: the fixed limit alone) [-]", non_negative, group="safety"),
     ParamSpec("unit_tolerance", 1e-6, "allowed | |n| - 1 | of a valid edge normal", positive, group="safety"),
     ParamSpec("spaces_tolerance", 1e-6, "allowed |c_n - K^T p_n / |K^T p_n|| between the two normals "
               "of an edge", positive, group="safety"),
@@ -146,6 +152,8 @@ def servo_config(values: Mapping[str, Any], params: Par4Params) -> ServoConfig:
         joint_limits=(float(params.joint_limits[0]), float(params.joint_limits[1])),
         joint_limit_horizon=v["joint_limit_horizon"], cond_slowdown=v["cond_slowdown"], cond_halt=v["cond_halt"],
         yu_slowdown=v["yu_slowdown"], yu_halt=v["yu_halt"], max_closure_error=v["max_closure_error"],
+        closure_sigmas=v["closure_sigmas"], edge_sample_span=v["edge_sample_span"],
+        edge_weighting=v["edge_weighting"],
         unit_tolerance=v["unit_tolerance"], spaces_tolerance=v["spaces_tolerance"],
     )
 

@@ -392,7 +392,7 @@ class ServoNode(Node):
         if js[1] is None:
             why = Reason.NON_FINITE_INPUT if js[2].startswith(NON_FINITE) else Reason.MALFORMED_JOINTS
             return c.output(ServoState.HOLDING, [why], js[2])
-        return c.step(*arrays, js[1])
+        return c.step(*arrays, js[1], msg.residual, msg.num_samples)
 
     def _edge_clock_ns(self) -> int | None:
         """Now on the clock the edges' age is read on (``edge_clock``); None before any joint state."""

@@ -51,9 +51,8 @@ class TrackerConfig:
     Against the joints (a prediction from joints, :mod:`par4_vision.consistency`): a leg whose edges
     pass farther than ``max_arm_error`` m from the arm end A_i1 (|A . c_n + R|: on another feature)
     is invalid and re-initialised; one whose leg direction misses the ball joint by more than
-    ``max_closure_error`` m (|A + L u - B|) is invalid and kept tracked (its edges are at the leg);
-    for legs 1 and 4 (without either the servo cannot measure x_e) only when it also misses by
-    more than ``closure_sigmas`` times what its edges' fit spread explains
+    ``max_closure_error`` m (|A + L u - B|) is invalid and kept tracked (its edges are at the leg)
+    when it also misses by more than ``closure_sigmas`` times what its edges' fit spread explains
     (:func:`par4_vision.consistency.closure_sigma`; 0: the fixed limit alone) or by more than
     twice ``max_closure_error``.
     The defaults are for a calibrated model: with sigma 8 noise the arm end is within 1.4 mm and the

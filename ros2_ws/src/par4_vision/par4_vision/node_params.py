@@ -116,8 +116,9 @@ _TRACKER_DOC = {
     "max_prediction_gap": "a tracked edge farther than this from its prediction is re-initialised [px]",
     "max_arm_error": "a leg whose edges pass farther than this from the arm end the joints give is invalid [m]",
     "max_closure_error": "a leg whose direction from its edges misses the predicted ball joint by more is invalid [m]",
-    "closure_sigmas": "legs 1 and 4 only when also by more than this many times what their edges' fit spread "
-                      "explains, or by more than twice max_closure_error (0: the fixed limit alone) [-]",
+    "closure_sigmas": "a leg beyond max_closure_error is invalid only when also by more than this many times "
+                      "what its edges' fit spread explains, or by more than twice max_closure_error (0: the "
+                      "fixed limit alone) [-]",
 }
 
 

@@ -128,7 +128,6 @@ class _Predicted:
     in_image: np.ndarray  # (4,) bool: in front and mostly inside the image
 
 
-_NACELLE_LEGS = np.array([True, False, False, True])  # legs 1 and 4: x_e is measured from them (seed eqs. 19-22)
 
 
 @dataclass
@@ -445,17 +444,17 @@ class Tracker:
         cfg = self.config
         off_arm = legs & ~(arm <= cfg.max_arm_error)  # NaN fails
         off_closure = legs & ~(closure <= cfg.max_closure_error) & ~off_arm
-        # Beyond the fixed limit, legs 1 and 4 only: the noise of this frame may explain it. Without
-        # leg 1 or 4 the servo cannot measure x_e and holds; without leg 2 or 3 it goes on with the
-        # other six edges, which beats passing it a direction the servo's own closure check refuses
-        # with the whole frame (its max_closure_error).
-        nacelle = off_closure & _NACELLE_LEGS
-        if nacelle.any() and cfg.closure_sigmas > 0.0:
+        # Beyond the fixed limit, the noise of this frame may explain it: the servo's closure check
+        # allows the same statistic (par4_description.fit_noise), so a direction kept here is not
+        # one the servo refuses with the whole frame.
+        if off_closure.any() and cfg.closure_sigmas > 0.0:
             sigma = closure_sigma(res.lines.reshape(4, 2, 3), res.segments.reshape(4, 2, 2, 2),
                                   res.residual.reshape(4, 2), res.count.reshape(4, 2), self.K, ends)
             # at most twice the fixed limit: edges too poor to bound the direction are not a licence
-            allowed = np.minimum(cfg.closure_sigmas * sigma, 2.0 * cfg.max_closure_error)
-            off_closure &= ~(nacelle & (closure <= allowed))
+            # nor is a spread nothing is known of (inf: the fixed limit alone)
+            allowed = np.where(np.isfinite(sigma), np.minimum(cfg.closure_sigmas * sigma, 2.0 * cfg.max_closure_error),
+                               0.0)
+            off_closure &= ~(closure <= allowed)
         return off_arm, off_closure
 
     def _anchor(self, lines: np.ndarray, feet: np.ndarray, pred: _Predicted | None) -> np.ndarray:

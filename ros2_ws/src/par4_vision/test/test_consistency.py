@@ -1,5 +1,6 @@
-"""The closure's spread from the edges' fit spread (par4_vision.consistency.closure_sigma), and the
-tracker's closure check that uses it: noise-explained closures kept, biased directions refused."""
+"""The closure's spread from the edges' fit spread (par4_vision.consistency.closure_sigma, on
+par4_description.fit_noise), and the tracker's closure check that uses it: noise-explained
+closures kept, biased directions refused."""
 
 from __future__ import annotations
 
@@ -98,7 +99,7 @@ def test_a_closure_the_noise_explains_is_kept(params, scene):
     probe = Tracker(params.camera.K, params.camera.width, params.camera.height)
     es = probe.track(f.res.image, pred)
     sigma = closure_sigma(es.normal_pixel, es.segments, es.residual, es.num_samples, params.camera.K, pred.axis_ends)
-    i = (0, 3)[int(np.argmax(sigma[[0, 3]]))]  # leg 1 or 4: the allowance is theirs
+    i = int(np.argmax(sigma))
     ends = pred.axis_ends.copy()
     across = np.cross(ends[i, 1] - ends[i, 0], ends[i, 0])
     ends[i, 1] += 3.0 * sigma[i] * across / np.linalg.norm(across)  # 3 sigma off: the noise explains it
@@ -113,10 +114,10 @@ def test_a_closure_the_noise_explains_is_kept(params, scene):
     assert (refused.status[i] == int(EdgeStatus.JOINTS_DISAGREE)).all(), refused.status
 
 
-def test_legs_2_and_3_keep_the_fixed_limit(params, scene):
-    """Leg 2 or 3 beyond max_closure_error is refused whatever the spread: the servo goes on with the
-    other six edges, while it would refuse the whole frame for that direction; legs 1 and 4 get the
-    allowance (without either the servo holds)."""
+@pytest.mark.parametrize("sigmas", [0.0, 1e6])
+def test_every_leg_gets_the_allowance(params, scene, sigmas):
+    """Legs 1 and 3 40 mm off (beyond 28, within 56): both kept when the spread explains it (the
+    servo's closure check allows the same statistic), both refused by the fixed limit alone."""
     from par4_vision.config import TrackerConfig
 
     f = scene.frame(params.start_pose)
@@ -124,11 +125,14 @@ def test_legs_2_and_3_keep_the_fixed_limit(params, scene):
     ends = pred.axis_ends.copy()
     for i in (0, 2):
         across = np.cross(ends[i, 1] - ends[i, 0], ends[i, 0])
-        ends[i, 1] += 0.04 * across / np.linalg.norm(across)  # 40 mm: beyond 28, within 56
-    cfg = TrackerConfig(closure_sigmas=1e6)
+        ends[i, 1] += 0.04 * across / np.linalg.norm(across)
+    cfg = TrackerConfig(closure_sigmas=sigmas)
     es = Tracker(params.camera.K, params.camera.width, params.camera.height, cfg).track(
         f.res.image, dataclasses.replace(pred, axis_ends=ends))
-    assert es.valid[0].all() and (es.status[2] == int(EdgeStatus.JOINTS_DISAGREE)).all(), es.status
+    if sigmas:
+        assert es.valid.all(), es.status
+    else:
+        assert (es.status[[0, 2]] == int(EdgeStatus.JOINTS_DISAGREE)).all() and es.valid[[1, 3]].all(), es.status
 
 
 def test_the_noise_allowance_is_at_most_twice_the_fixed_limit(params, scene):

@@ -1,0 +1,207 @@
+"""The servo's closure check against the image noise (par4_servo.checks.closure_spread /
+closure_problem, the statistic of par4_description.fit_noise): a closure its edges' fits explain
+is not refused, a direction off by more than that, or beyond twice the limit, still is."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from par4_description import load_params, model_edges
+from par4_description.fit_noise import camera_normals, line_steps, unit_lines
+from par4_description.measured import arm_terms, closure_vectors, measured_legs
+from par4_servo.checks import closure_problem, closure_spread
+from par4_servo.config import ServoConfig
+from par4_servo.control import Controller
+from par4_servo.features import leg_geometry
+from par4_servo.goal import goal_from_pose
+from par4_servo.status import Reason, ServoState
+
+PARAMS = load_params()
+ME = model_edges(PARAMS, None, PARAMS.start_pose)
+ALL = np.ones((4, 2), dtype=bool)
+SPAN = 0.8
+N = 48
+
+
+def _unit3(p: np.ndarray) -> np.ndarray:
+    return p / np.linalg.norm(p, axis=-1, keepdims=True)
+
+
+def _spread(n_c, n_p, valid, residual, count):
+    arms = arm_terms(PARAMS, ME.q)
+    geom, _, _ = leg_geometry(PARAMS, ME.q, n_c, valid, arms)
+    return closure_spread(PARAMS, arms, geom.u_c, n_c, n_p, geom.measured, residual, count, SPAN)
+
+
+def _extent(n_p: np.ndarray):
+    """The samples' centre (4, 2) and length (4,) [px] the servo assumes (closure_spread)."""
+    arms = arm_terms(PARAMS, ME.q)
+    geom, _, _ = leg_geometry(PARAMS, ME.q, ME.n_c, ALL, arms)
+    K = PARAMS.camera.K
+    ends = np.stack((arms.A_c, arms.A_c + PARAMS.robot.forearm_lengths[:, None] * geom.u_c), axis=1) @ K.T
+    pix = ends[..., :2] / ends[..., 2:3]
+    return pix.mean(axis=1), SPAN * np.linalg.norm(pix[:, 1] - pix[:, 0], axis=1)
+
+
+def test_closure_vectors_are_the_measured_closures():
+    """closure_vectors' magnitudes are measured_legs' closures, all legs measured or leg 2 not,
+    for normals of the model and of another pose (closures of tens of mm)."""
+    arms = arm_terms(PARAMS, ME.q)
+    other = model_edges(PARAMS, None, PARAMS.start_pose + np.array([0.01, -0.02, 0.03, 0.1])).n_c
+    for n_c in (ME.n_c, other):
+        for measured in (None, np.array([True, False, True, True])):
+            want = measured_legs(PARAMS, arms, n_c, measured).closure
+            got = np.linalg.norm(closure_vectors(PARAMS, arms, n_c, measured), axis=-1)
+            np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+    assert max(measured_legs(PARAMS, arms, other).closure) > 0.01
+    batch = closure_vectors(PARAMS, arms, np.stack((ME.n_c, other)))  # leading dimensions
+    np.testing.assert_allclose(batch[1], closure_vectors(PARAMS, arms, other), atol=1e-15)
+
+
+def test_closure_spread_matches_monte_carlo_line_fits():
+    """Samples spread evenly over each edge's assumed extent with Gaussian offsets, fitted by least
+    squares: the RMS change of every chain's closure (legs 2 and 3 against the nacelle legs 1 and 4
+    give, so moved by all of their edges) is what closure_spread predicts, within 12 %."""
+    p = unit_lines(ME.n_p)
+    centre, length = _extent(ME.n_p)
+    r = 0.2
+    arms = arm_terms(PARAMS, ME.q)
+    base = closure_vectors(PARAMS, arms, camera_normals(p, PARAMS.camera.K))
+    rng = np.random.default_rng(5)
+    s = np.linspace(-0.5, 0.5, N)[:, None]
+    dev = []
+    for _ in range(300):
+        fitted = np.empty_like(p)
+        for i in range(4):
+            for j in range(2):
+                a = p[i, j, :2]
+                foot = centre[i] - (a @ centre[i] + p[i, j, 2]) * a  # the centre moved onto the line
+                pts = foot + s * length[i] * np.array([-a[1], a[0]]) + rng.normal(scale=r, size=(N, 1)) * a
+                m = pts.mean(axis=0)
+                nrm = np.linalg.svd(pts - m)[2][1]
+                fit = np.array([nrm[0], nrm[1], -(nrm @ m)])
+                fitted[i, j] = fit if fit[:2] @ a > 0 else -fit
+        dev.append(((closure_vectors(PARAMS, arms, camera_normals(fitted, PARAMS.camera.K)) - base) ** 2).sum(-1))
+    rms = np.sqrt(np.mean(dev, axis=0))
+    residual = np.full((4, 2), r * math.sqrt((N - 2) / N))  # a fit's RMS residual: n - 2 degrees of freedom
+    _, sigma = _spread(ME.n_c, ME.n_p, ALL, residual, np.full((4, 2), N))
+    # leg 4 is the nacelle's reference (its ball joint is C4): its closure is 0 by construction
+    assert np.all(rms[:3] > 1e-3) and rms[3] < 1e-9 and sigma[3] < 1e-9, (rms, sigma)
+    np.testing.assert_allclose(sigma[:3], rms[:3], rtol=0.12)
+
+
+def _turned_leg2(closure_mm: float):
+    """The model's edges with edge (2, 1) turned about its samples' centre until leg 2's closure is
+    ``closure_mm``: (n_c, n_p) consistent with each other."""
+    centre, _ = _extent(ME.n_p)
+    arms = arm_terms(PARAMS, ME.q)
+    d_phi, _ = line_steps(unit_lines(ME.n_p), np.repeat(centre[:, None], 2, axis=1))
+
+    def edges(phi: float):
+        n_p = ME.n_p.copy()
+        n_p[1, 0] = _unit3(unit_lines(ME.n_p)[1, 0] + phi * d_phi[1, 0])
+        return camera_normals(n_p, PARAMS.camera.K), n_p
+
+    def closure(phi: float) -> float:
+        return measured_legs(PARAMS, arms, edges(phi)[0]).closure[1]
+
+    lo, hi = 0.0, 1e-3
+    while closure(hi) < closure_mm * 1e-3:
+        hi *= 2.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if closure(mid) < closure_mm * 1e-3 else (lo, mid)
+    return edges(hi)
+
+
+def _ctl(**cfg) -> Controller:
+    return Controller(PARAMS, ServoConfig(max_joint_velocity=100.0, **cfg), goal_from_pose(PARAMS,
+                                                                                          PARAMS.scenarios["general"]))
+
+
+def test_a_closure_the_fits_explain_is_not_refused():
+    """Leg 2 at 40 mm (beyond the 30 mm limit): servoing when 6 spreads of its edges' fits are
+    twice that, refused when they are half of it, and refused without residuals (the fixed limit)."""
+    n_c, n_p = _turned_leg2(40.0)
+    count = np.full((4, 2), N)
+    closure, unit_sigma = _spread(n_c, n_p, ALL, np.ones((4, 2)), count)  # sigma is linear in the residual
+    assert closure[1] == pytest.approx(0.040, abs=1e-6) and closure[[0, 2, 3]].max() < 0.03
+    c = _ctl()
+    explained = np.full((4, 2), 2.0 * 0.040 / (6.0 * unit_sigma[1]))
+    out = c.step(n_c, n_p, ALL, ME.q, explained, count)
+    assert out.state == ServoState.SERVOING, out.reason
+    assert Reason.INCONSISTENT_EDGES not in out.reasons and np.abs(out.qdot).max() > 0.0
+    small = np.full((4, 2), 0.5 * 0.040 / (6.0 * unit_sigma[1]))
+    out = c.step(n_c, n_p, ALL, ME.q, small, count)
+    assert out.state == ServoState.HOLDING and Reason.INCONSISTENT_EDGES in out.reasons, out.reason
+    assert "leg 2: 40.0 mm > 30.0 mm" in out.reason and "fits explain" in out.reason, out.reason
+    assert not out.qdot.any()
+    out = c.step(n_c, n_p, ALL, ME.q)
+    assert out.state == ServoState.HOLDING and Reason.INCONSISTENT_EDGES in out.reasons, out.reason
+    out = _ctl(closure_sigmas=0.0).step(n_c, n_p, ALL, ME.q, explained, count)
+    assert Reason.INCONSISTENT_EDGES in out.reasons, out.reason
+
+
+def test_a_wrong_lock_is_still_refused():
+    """Leg 3's direction 52 mm off at the ball joint (its arm read 10 deg away) with the residuals of
+    clean fits (0.05 px over 48 samples: a biased line, not a noisy one; 6 spreads are 28 mm) is
+    refused; 70 mm is refused whatever the residuals (beyond twice the limit); an unknown residual
+    gives the fixed limit alone."""
+    c = _ctl()
+    count = np.full((4, 2), N)
+    q = ME.q.copy()
+    q[2] += math.radians(10.0)
+    out = c.step(ME.n_c, ME.n_p, ALL, q, np.full((4, 2), 0.05), count)
+    assert out.state == ServoState.HOLDING and Reason.INCONSISTENT_EDGES in out.reasons, out.reason
+    assert "leg 3" in out.reason
+    n_c, n_p = _turned_leg2(70.0)
+    out = c.step(n_c, n_p, ALL, ME.q, np.full((4, 2), 50.0), count)
+    assert Reason.INCONSISTENT_EDGES in out.reasons and "allowance's cap" in out.reason, out.reason
+    n_c, n_p = _turned_leg2(40.0)
+    residual = np.full((4, 2), 50.0)
+    assert c.step(n_c, n_p, ALL, ME.q, residual, count).state == ServoState.SERVOING
+    residual[1, 0] = np.nan  # nothing known of the turned edge: the fixed limit decides
+    out = c.step(n_c, n_p, ALL, ME.q, residual, count)
+    assert Reason.INCONSISTENT_EDGES in out.reasons and "fits explain" not in out.reason, out.reason
+    out = c.step(n_c, n_p, ALL, ME.q, np.full(3, 50.0), count)  # residuals of another shape: fixed limit
+    assert Reason.INCONSISTENT_EDGES in out.reasons, out.reason
+
+
+def test_closure_problem_rule():
+    """The rule itself: within the limit always passes, beyond it within k sigma and twice the limit
+    (and the hardware ceiling) passes, NaN never does; an infinite sigma is no licence."""
+    lim = 0.03
+    assert closure_problem(np.array([0.0, 0.029, 0.0, 0.0]), None, lim, 6.0) is None
+    assert closure_problem(np.array([0.0, 0.04, 0.0, 0.0]), None, lim, 6.0) is not None
+    sig = np.full(4, 0.01)
+    assert closure_problem(np.array([0.0, 0.059, 0.0, 0.0]), sig, lim, 6.0) is None
+    assert "cap" in closure_problem(np.array([0.0, 0.061, 0.0, 0.0]), sig, lim, 6.0)
+    assert closure_problem(np.array([0.0, 0.045, 0.0, 0.0]), sig, lim, 6.0, ceiling=0.04) is not None  # hardware
+    assert closure_problem(np.array([0.0, 0.04, 0.0, 0.0]), np.full(4, 0.006), lim, 6.0) is not None
+    assert closure_problem(np.array([0.0, 0.04, 0.0, 0.0]), np.full(4, np.inf), lim, 6.0) is not None
+    assert closure_problem(np.array([0.0, np.nan, 0.0, 0.0]), sig, lim, 6.0) is not None
+    assert closure_problem(np.array([0.0, 0.04, 0.0, 0.0]), sig, lim, 0.0) is not None
+
+
+# --- edge_weighting: the law trusts an edge by its fit --------------------------------------------
+def test_edge_weighting_trusts_a_poorly_fitted_edge_less():
+    """At the goal but for a bias on edge (2, 1): with edge_weighting and that edge's residual 10
+    times the others' the servo moves less than half as fast as unweighted; without residuals the
+    weighted law is the unweighted one; at the goal's own edges it commands nothing."""
+    n_c, n_p = _turned_leg2(5.0)  # a few mm at the ball joint: well inside the closure check
+    count = np.full((4, 2), N)
+    residual = np.full((4, 2), 0.05)
+    residual[1, 0] = 0.5
+    goal = goal_from_pose(PARAMS, PARAMS.start_pose)
+    plain = Controller(PARAMS, ServoConfig(max_joint_velocity=100.0), goal)
+    weighted = Controller(PARAMS, ServoConfig(max_joint_velocity=100.0, edge_weighting=True), goal)
+    v_plain = plain.step(n_c, n_p, ALL, ME.q, residual, count).twist
+    v_weighted = weighted.step(n_c, n_p, ALL, ME.q, residual, count).twist
+    assert np.linalg.norm(v_plain) > 0.0
+    assert np.linalg.norm(v_weighted) < 0.5 * np.linalg.norm(v_plain), (v_weighted, v_plain)
+    np.testing.assert_array_equal(weighted.step(n_c, n_p, ALL, ME.q).twist, plain.step(n_c, n_p, ALL, ME.q).twist)
+    out = weighted.step(ME.n_c, ME.n_p, ALL, ME.q, residual, count)
+    assert out.state == ServoState.CONVERGED and not out.qdot.any(), out.reason
