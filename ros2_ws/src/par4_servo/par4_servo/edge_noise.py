@@ -82,6 +82,7 @@ def normal_sigma(params: Par4Params, A_c: np.ndarray, u_c: np.ndarray, n_p: np.n
     d_phi, d_off = line_steps(p, np.repeat(centre[:, None], 2, axis=1))
     kp = p @ K  # K^T p
     norm = np.sqrt((kp * kp).sum(axis=-1, keepdims=True))
+    norm = np.where(ok[..., None], norm, 1.0)  # an edge not valid may have a zero normal
     c = kp / norm
 
     def moved(dp: np.ndarray) -> np.ndarray:  # |dc_n|^2 = |(I - c c^T) K^T dp|^2 / |K^T p|^2
