@@ -24,7 +24,11 @@ is noisy (0.1 px on one edge of a leg 1.6 m away: about 14 mm at the ball joint)
 limit a leg passes when its closure is also within ``closure_sigmas`` times the spread its edges'
 fits explain (:func:`closure_spread`, the statistic of :func:`par4_description.fit_noise.closure_sigma`
 the vision's leg check uses too), and never beyond twice the limit nor the robot file's
-``hardware_limits.max_closure_error`` (:func:`closure_problem`).
+``hardware_limits.max_closure_error`` (:func:`closure_problem`). Legs 1 and 4 give the nacelle
+(seed eqs. 19-22): one of them refused refuses the cycle. Leg 2 or 3 refused is dropped instead
+(the controller then gives it the direction its ball joint implies, as for a lost leg), so that
+a leg the law can do without does not stop the servo; the cycle is refused when the chains still
+do not close without it.
 """
 
 from __future__ import annotations
@@ -112,12 +116,13 @@ def closure_spread(params: Par4Params, arms: ArmTerms, u_c: np.ndarray, n_c: np.
 
 
 def closure_problem(closure: np.ndarray, sigma: np.ndarray | None, max_closure: float, sigmas: float,
-                    ceiling: float = math.inf) -> str | None:
-    """Why the leg directions disagree with the joints, or None (module docstring): closure (4,) [m]
-    per chain, sigma (4,) [m] its spread from the fits (None: unknown, the fixed limit alone),
-    max_closure [m], sigmas: how many spreads a closure beyond max_closure may be (0: none);
-    ceiling [m]: no allowance beyond it (the robot file's hardware_limits.max_closure_error).
-    A NaN closure is refused."""
+                    ceiling: float = math.inf) -> tuple[list[int], str | None]:
+    """The chains whose leg directions disagree with the joints and why, or ([], None) (module
+    docstring): closure (4,) [m] per chain, sigma (4,) [m] its spread from the fits (None: unknown,
+    the fixed limit alone), max_closure [m], sigmas: how many spreads a closure beyond max_closure
+    may be (0: none); ceiling [m]: no allowance beyond it (the robot file's
+    hardware_limits.max_closure_error). -> (the legs refused, 0-based; the worst one's text). A NaN
+    closure is refused."""
     cap = max(max_closure, min(2.0 * max_closure, ceiling))
     known = np.zeros(4, dtype=bool) if sigma is None or sigmas <= 0.0 else np.isfinite(sigma)
     with np.errstate(invalid="ignore"):
@@ -125,14 +130,14 @@ def closure_problem(closure: np.ndarray, sigma: np.ndarray | None, max_closure: 
                            max_closure)
     bad = [i for i in range(4) if not closure[i] <= allowed[i]]  # NaN refused too
     if not bad:
-        return None
+        return [], None
     i = max(bad, key=lambda k: closure[k] if closure[k] == closure[k] else math.inf)
     text = f"leg {i + 1}: {closure[i] * 1e3:.1f} mm > {max_closure * 1e3:.1f} mm"
     if not known[i]:
-        return text
+        return bad, text
     if not sigmas * sigma[i] < cap:
-        return f"{text} and > {cap * 1e3:.1f} mm (the noise allowance's cap)"
-    return f"{text} and > {sigmas:g} x {sigma[i] * 1e3:.1f} mm the edges' fits explain"
+        return bad, f"{text} and > {cap * 1e3:.1f} mm (the noise allowance's cap)"
+    return bad, f"{text} and > {sigmas:g} x {sigma[i] * 1e3:.1f} mm the edges' fits explain"
 
 
 def edges_age(t_edges_ns: int, now_ns: int | None) -> float:

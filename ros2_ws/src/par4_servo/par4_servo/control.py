@@ -32,7 +32,7 @@ from typing import NamedTuple
 import numpy as np
 
 from par4_description.interaction import D_inv, skew
-from par4_description.measured import ArmTerms, arm_terms
+from par4_description.measured import ArmTerms, arm_terms, closure_vectors
 from par4_description.params import Par4Params
 
 from .checks import closure_problem, closure_spread, off_side_pairs
@@ -161,7 +161,7 @@ class Controller:
         """
         try:
             meas = self._check(n_c, n_p, valid, q, residual, num_samples)  # edges, joints, against the joints
-            geom = self._geometry(meas)  # leg geometry from the measurements (seed eqs. 19-22)
+            meas, geom = self._geometry(meas)  # leg geometry from the measurements (seed eqs. 19-22)
             prep = self._goal_terms()  # s*, L*, N* of the goal in use
             law = self._interaction(meas, geom, prep)  # L (eqs. 31, 42) and D_inv (eq. 13)
             err = self._error(meas, geom, law, prep)  # e = s x s*, N = -[s*]x L (eqs. 43-46)
@@ -196,33 +196,52 @@ class Controller:
         return _Measurement(kept, qa, arms, False, [Reason.EDGES_OFF_SIDE], f"off side: {which}", residual,
                             num_samples)
 
-    def _geometry(self, meas: _Measurement) -> LegGeometry:
-        """:func:`leg_geometry` and its closure check; the accepted measurement is kept (goal capture)."""
-        cfg = self.config
+    def _geometry(self, meas: _Measurement) -> tuple[_Measurement, LegGeometry]:
+        """:func:`leg_geometry` and its closure check (:mod:`par4_servo.checks`: leg 2 or 3 beyond it
+        dropped, leg 1 or 4 refused); the accepted measurement is kept (goal capture)."""
+        geom = self._leg_geometry(meas)
+        if not geom.closure_error <= self.config.max_closure_error:  # NaN refused too
+            bad, why = self._closure_refusal(meas, geom)
+            if why is not None and bad and not (0 in bad or 3 in bad):  # legs 2, 3: dropped
+                edges = meas.edges
+                valid = edges.valid.copy()
+                valid[bad] = False
+                which = ", ".join(str(i + 1) for i in bad)
+                meas = meas._replace(edges=EdgeInput(edges.n_c, edges.n_p, valid), all_valid=False,
+                                     reasons=[*meas.reasons, Reason.INCONSISTENT_EDGES],
+                                     detail=_joined(meas.detail, f"{why}; leg {which} not used"))
+                geom = self._leg_geometry(meas)
+                bad, why = ([], None) if geom.closure_error <= self.config.max_closure_error else \
+                    self._closure_refusal(meas, geom)
+            if why is not None:
+                reasons = [r for r in meas.reasons if r != Reason.INCONSISTENT_EDGES]
+                raise self._stop(ServoState.HOLDING, [*reasons, Reason.INCONSISTENT_EDGES], _joined(meas.detail, why))
+        self.last, self.last_q = meas.edges, meas.q
+        return meas, geom
+
+    def _leg_geometry(self, meas: _Measurement) -> LegGeometry:
         edges = meas.edges
         geom, reason, detail = leg_geometry(self.params, meas.q, edges.n_c, edges.valid, meas.arms, meas.all_valid)
         if geom is None:
             raise self._stop(ServoState.HOLDING, [*meas.reasons, reason], _joined(meas.detail, detail))
-        if not geom.closure_error <= cfg.max_closure_error:  # NaN refused too
-            why = self._closure_refusal(meas, geom)
-            if why is not None:
-                raise self._stop(ServoState.HOLDING, [*meas.reasons, Reason.INCONSISTENT_EDGES], why)
-        self.last, self.last_q = edges, meas.q
         return geom
 
-    def _closure_refusal(self, meas: _Measurement, geom: LegGeometry) -> str | None:
-        """A closure beyond max_closure_error: why the cycle is refused, or None when the edges' fit
-        spread explains it on every leg beyond the limit (:func:`closure_problem`)."""
+    def _closure_refusal(self, meas: _Measurement, geom: LegGeometry) -> tuple[list[int], str | None]:
+        """A closure beyond max_closure_error: the legs refused and why, or ([], None) when the
+        edges' fit spread explains it on every leg beyond the limit (:func:`closure_problem`; without
+        residuals, or closure_sigmas 0, the fixed limit alone)."""
         cfg = self.config
-        fixed = f"{geom.closure_error * 1e3:.1f} mm > {cfg.max_closure_error * 1e3:.1f} mm"
-        if meas.residual is None or meas.num_samples is None or cfg.closure_sigmas <= 0.0:
-            return fixed
-        try:
-            residual = np.asarray(meas.residual, dtype=float).reshape(4, 2)
-            count = np.asarray(meas.num_samples, dtype=float).reshape(4, 2)
-        except (TypeError, ValueError):  # residuals that do not fit the edges: nothing known
-            return fixed
         edges = meas.edges
+        residual = count = None
+        if meas.residual is not None and meas.num_samples is not None and cfg.closure_sigmas > 0.0:
+            try:
+                residual = np.asarray(meas.residual, dtype=float).reshape(4, 2)
+                count = np.asarray(meas.num_samples, dtype=float).reshape(4, 2)
+            except (TypeError, ValueError):  # residuals that do not fit the edges: nothing known
+                residual = count = None
+        if residual is None:
+            closure = np.sqrt((closure_vectors(self.params, meas.arms, edges.n_c, geom.measured) ** 2).sum(axis=-1))
+            return closure_problem(closure, None, cfg.max_closure_error, 0.0)
         closure, sigma = closure_spread(self.params, meas.arms, geom.u_c, edges.n_c, edges.n_p, geom.measured,
                                         residual, count, cfg.edge_sample_span)
         return closure_problem(closure, sigma, cfg.max_closure_error, cfg.closure_sigmas,
@@ -345,7 +364,7 @@ class Controller:
         if not self.converged and e_c_norm < cfg.convergence_threshold:
             self.converged = True
         if self.converged:
-            return self.output(ServoState.CONVERGED, [*reasons, Reason.CONVERGED], **info)
+            return self.output(ServoState.CONVERGED, [*reasons, Reason.CONVERGED], meas.detail, **info)
         qdot = Dinv @ V
         if not math.isfinite(sum(qdot.tolist())):
             return self.output(ServoState.HOLDING, [*reasons, Reason.MODEL_ERROR], "qdot not finite", **info)
@@ -375,8 +394,8 @@ class Controller:
             reasons.append(Reason.DECELERATE_FOR_JOINT_BOUND)
             scale *= s_lim
             qdot, V = qdot * s_lim, V * s_lim
-        return ServoOutput(ServoState.SERVOING, tuple(reasons), "", qdot, V, e, used, e_norm, e_c_norm, info["cond"],
-                           lam, scale)
+        return ServoOutput(ServoState.SERVOING, tuple(reasons), meas.detail, qdot, V, e, used, e_norm, e_c_norm,
+                           info["cond"], lam, scale)
 
 
 def _joined(*details: str) -> str:

@@ -93,20 +93,20 @@ def test_closure_spread_matches_monte_carlo_line_fits():
     np.testing.assert_allclose(sigma[:3], rms[:3], rtol=0.12)
 
 
-def _turned_leg2(closure_mm: float):
-    """The model's edges with edge (2, 1) turned about its samples' centre until leg 2's closure is
-    ``closure_mm``: (n_c, n_p) consistent with each other."""
+def _turned(leg: int, closure_mm: float):
+    """The model's edges with edge 1 of ``leg`` (0-based) turned about its samples' centre until that
+    chain's closure is ``closure_mm``: (n_c, n_p) consistent with each other."""
     centre, _ = _extent(ME.n_p)
     arms = arm_terms(PARAMS, ME.q)
     d_phi, _ = line_steps(unit_lines(ME.n_p), np.repeat(centre[:, None], 2, axis=1))
 
     def edges(phi: float):
         n_p = ME.n_p.copy()
-        n_p[1, 0] = _unit3(unit_lines(ME.n_p)[1, 0] + phi * d_phi[1, 0])
+        n_p[leg, 0] = _unit3(unit_lines(ME.n_p)[leg, 0] + phi * d_phi[leg, 0])
         return camera_normals(n_p, PARAMS.camera.K), n_p
 
     def closure(phi: float) -> float:
-        return measured_legs(PARAMS, arms, edges(phi)[0]).closure[1]
+        return measured_legs(PARAMS, arms, edges(phi)[0]).closure[leg]
 
     lo, hi = 0.0, 1e-3
     while closure(hi) < closure_mm * 1e-3:
@@ -117,73 +117,97 @@ def _turned_leg2(closure_mm: float):
     return edges(hi)
 
 
+def _turned_leg2(closure_mm: float):
+    return _turned(1, closure_mm)
+
+
 def _ctl(**cfg) -> Controller:
     return Controller(PARAMS, ServoConfig(max_joint_velocity=100.0, **cfg), goal_from_pose(PARAMS,
                                                                                           PARAMS.scenarios["general"]))
 
 
-def test_a_closure_the_fits_explain_is_not_refused():
-    """Leg 2 at 40 mm (beyond the 30 mm limit): servoing when 6 spreads of its edges' fits are
-    twice that, refused when they are half of it, and refused without residuals (the fixed limit)."""
+def _residual_for(n_c, n_p, leg: int, times: float) -> np.ndarray:
+    """Uniform residuals whose 6 spreads on ``leg``'s chain are ``times`` its closure (sigma is linear
+    in the residual)."""
+    closure, unit_sigma = _spread(n_c, n_p, ALL, np.ones((4, 2)), np.full((4, 2), N))
+    return np.full((4, 2), times * closure[leg] / (6.0 * unit_sigma[leg]))
+
+
+def test_leg_2_with_a_closure_the_fits_explain_is_used_else_dropped():
+    """Leg 2 at 40 mm (beyond the 30 mm limit): used when 6 spreads of the fits are twice that; when
+    they are half of it, or without residuals, or with closure_sigmas 0, its edges are not used and
+    the servo goes on with the other six (its direction implied by the nacelle, as for a lost leg)."""
     n_c, n_p = _turned_leg2(40.0)
     count = np.full((4, 2), N)
-    closure, unit_sigma = _spread(n_c, n_p, ALL, np.ones((4, 2)), count)  # sigma is linear in the residual
+    closure, _ = _spread(n_c, n_p, ALL, np.ones((4, 2)), count)
     assert closure[1] == pytest.approx(0.040, abs=1e-6) and closure[[0, 2, 3]].max() < 0.03
     c = _ctl()
-    explained = np.full((4, 2), 2.0 * 0.040 / (6.0 * unit_sigma[1]))
-    out = c.step(n_c, n_p, ALL, ME.q, explained, count)
-    assert out.state == ServoState.SERVOING, out.reason
+    out = c.step(n_c, n_p, ALL, ME.q, _residual_for(n_c, n_p, 1, 2.0), count)
+    assert out.state == ServoState.SERVOING and out.used.all(), out.reason
     assert Reason.INCONSISTENT_EDGES not in out.reasons and np.abs(out.qdot).max() > 0.0
-    small = np.full((4, 2), 0.5 * 0.040 / (6.0 * unit_sigma[1]))
-    out = c.step(n_c, n_p, ALL, ME.q, small, count)
-    assert out.state == ServoState.HOLDING and Reason.INCONSISTENT_EDGES in out.reasons, out.reason
-    assert "leg 2: 40.0 mm > 30.0 mm" in out.reason and "fits explain" in out.reason, out.reason
-    assert not out.qdot.any()
-    out = c.step(n_c, n_p, ALL, ME.q)
-    assert out.state == ServoState.HOLDING and Reason.INCONSISTENT_EDGES in out.reasons, out.reason
-    out = _ctl(closure_sigmas=0.0).step(n_c, n_p, ALL, ME.q, explained, count)
-    assert Reason.INCONSISTENT_EDGES in out.reasons, out.reason
+    for o in (c.step(n_c, n_p, ALL, ME.q, _residual_for(n_c, n_p, 1, 0.5), count), c.step(n_c, n_p, ALL, ME.q),
+              _ctl(closure_sigmas=0.0).step(n_c, n_p, ALL, ME.q, _residual_for(n_c, n_p, 1, 2.0), count)):
+        assert o.state == ServoState.SERVOING and Reason.INCONSISTENT_EDGES in o.reasons, o.reason
+        assert not o.used[1].any() and o.used[[0, 2, 3]].all() and np.abs(o.qdot).max() > 0.0
+        assert "leg 2: 40.0 mm > 30.0 mm" in o.reason and "leg 2 not used" in o.reason, o.reason
+    assert "fits explain" in c.step(n_c, n_p, ALL, ME.q, _residual_for(n_c, n_p, 1, 0.5), count).reason
+
+
+def test_leg_1_with_a_closure_the_fits_explain_is_not_refused():
+    """Leg 1 (it gives the nacelle) at 40 mm: servoing with every edge when 6 spreads are twice that,
+    the cycle refused (zero velocity) when they are half of it or without residuals."""
+    n_c, n_p = _turned(0, 40.0)
+    count = np.full((4, 2), N)
+    c = _ctl()
+    out = c.step(n_c, n_p, ALL, ME.q, _residual_for(n_c, n_p, 0, 2.0), count)
+    assert out.state == ServoState.SERVOING and out.used.all(), out.reason
+    for o in (c.step(n_c, n_p, ALL, ME.q, _residual_for(n_c, n_p, 0, 0.5), count), c.step(n_c, n_p, ALL, ME.q)):
+        assert o.state == ServoState.HOLDING and Reason.INCONSISTENT_EDGES in o.reasons, o.reason
+        assert "leg 1: 40.0 mm > 30.0 mm" in o.reason and not o.qdot.any(), o.reason
 
 
 def test_a_wrong_lock_is_still_refused():
-    """Leg 3's direction 52 mm off at the ball joint (its arm read 10 deg away) with the residuals of
-    clean fits (0.05 px over 48 samples: a biased line, not a noisy one; 6 spreads are 28 mm) is
-    refused; 70 mm is refused whatever the residuals (beyond twice the limit); an unknown residual
-    gives the fixed limit alone."""
+    """Leg 1's arm read 10 deg away (its closure 44 mm) with the residuals of clean fits (0.05 px over
+    48 samples: 6 spreads are 19 mm) is refused; leg 2's (52 mm) too: dropped, its arm then does not
+    reach the nacelle; 70 mm on leg 1 is refused whatever the residuals (the allowance's cap); an
+    unknown residual gives the fixed limit alone."""
     c = _ctl()
     count = np.full((4, 2), N)
-    q = ME.q.copy()
-    q[2] += math.radians(10.0)
-    out = c.step(ME.n_c, ME.n_p, ALL, q, np.full((4, 2), 0.05), count)
-    assert out.state == ServoState.HOLDING and Reason.INCONSISTENT_EDGES in out.reasons, out.reason
-    assert "leg 3" in out.reason
-    n_c, n_p = _turned_leg2(70.0)
+    clean = np.full((4, 2), 0.05)
+    for leg in (0, 1):
+        q = ME.q.copy()
+        q[leg] += math.radians(10.0)
+        out = c.step(ME.n_c, ME.n_p, ALL, q, clean, count)
+        assert out.state == ServoState.HOLDING and Reason.INCONSISTENT_EDGES in out.reasons, out.reason
+        assert f"leg {leg + 1}" in out.reason and not out.qdot.any(), out.reason
+    n_c, n_p = _turned(0, 70.0)
     out = c.step(n_c, n_p, ALL, ME.q, np.full((4, 2), 50.0), count)
-    assert Reason.INCONSISTENT_EDGES in out.reasons and "allowance's cap" in out.reason, out.reason
-    n_c, n_p = _turned_leg2(40.0)
-    residual = np.full((4, 2), 50.0)
+    assert out.state == ServoState.HOLDING and "allowance's cap" in out.reason, out.reason
+    n_c, n_p = _turned(0, 40.0)
+    residual = _residual_for(n_c, n_p, 0, 2.0)
     assert c.step(n_c, n_p, ALL, ME.q, residual, count).state == ServoState.SERVOING
-    residual[1, 0] = np.nan  # nothing known of the turned edge: the fixed limit decides
+    residual[0, 0] = np.nan  # nothing known of the turned edge: the fixed limit decides
     out = c.step(n_c, n_p, ALL, ME.q, residual, count)
-    assert Reason.INCONSISTENT_EDGES in out.reasons and "fits explain" not in out.reason, out.reason
+    assert out.state == ServoState.HOLDING and "fits explain" not in out.reason, out.reason
     out = c.step(n_c, n_p, ALL, ME.q, np.full(3, 50.0), count)  # residuals of another shape: fixed limit
-    assert Reason.INCONSISTENT_EDGES in out.reasons, out.reason
+    assert out.state == ServoState.HOLDING, out.reason
 
 
 def test_closure_problem_rule():
     """The rule itself: within the limit always passes, beyond it within k sigma and twice the limit
     (and the hardware ceiling) passes, NaN never does; an infinite sigma is no licence."""
     lim = 0.03
-    assert closure_problem(np.array([0.0, 0.029, 0.0, 0.0]), None, lim, 6.0) is None
-    assert closure_problem(np.array([0.0, 0.04, 0.0, 0.0]), None, lim, 6.0) is not None
+
+    def legs(c, sigma, sigmas=6.0, **kw):
+        return closure_problem(np.array([0.0, c, 0.0, 0.0]), sigma, lim, sigmas, **kw)[0]
+
     sig = np.full(4, 0.01)
-    assert closure_problem(np.array([0.0, 0.059, 0.0, 0.0]), sig, lim, 6.0) is None
-    assert "cap" in closure_problem(np.array([0.0, 0.061, 0.0, 0.0]), sig, lim, 6.0)
-    assert closure_problem(np.array([0.0, 0.045, 0.0, 0.0]), sig, lim, 6.0, ceiling=0.04) is not None  # hardware
-    assert closure_problem(np.array([0.0, 0.04, 0.0, 0.0]), np.full(4, 0.006), lim, 6.0) is not None
-    assert closure_problem(np.array([0.0, 0.04, 0.0, 0.0]), np.full(4, np.inf), lim, 6.0) is not None
-    assert closure_problem(np.array([0.0, np.nan, 0.0, 0.0]), sig, lim, 6.0) is not None
-    assert closure_problem(np.array([0.0, 0.04, 0.0, 0.0]), sig, lim, 0.0) is not None
+    assert legs(0.029, None) == [] and legs(0.04, None) == [1]
+    assert legs(0.059, sig) == [] and legs(0.061, sig) == [1]
+    assert "cap" in closure_problem(np.array([0.0, 0.061, 0.0, 0.0]), sig, lim, 6.0)[1]
+    assert legs(0.045, sig, ceiling=0.04) == [1]  # the robot file's bound
+    assert legs(0.04, np.full(4, 0.006)) == [1] and legs(0.04, np.full(4, np.inf)) == [1]
+    assert legs(np.nan, sig) == [1] and legs(0.04, sig, sigmas=0.0) == [1]
 
 
 # --- edge_weighting: the law trusts an edge by its fit --------------------------------------------

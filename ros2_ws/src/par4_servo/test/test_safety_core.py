@@ -101,11 +101,18 @@ def test_edges_inconsistent_with_the_joints_are_refused():
     out = _step(c, q=q)
     _holds(out, Reason.INCONSISTENT_EDGES)
     assert "mm" in out.reason
-    # Swapped edge labels of leg 3: u_3 from the edges flips sign.
+    # Swapped edge labels of leg 1: u_1 from the edges flips sign (the nacelle cannot be measured).
+    n_c, n_p = ME.n_c.copy(), ME.n_p.copy()
+    n_c[0] = n_c[0, ::-1]
+    n_p[0] = n_p[0, ::-1]
+    _holds(_step(c, n_c=n_c, n_p=n_p), Reason.INCONSISTENT_EDGES)
+    # The same on leg 3: its edges are not used, the servo goes on with the other six.
     n_c, n_p = ME.n_c.copy(), ME.n_p.copy()
     n_c[2] = n_c[2, ::-1]
     n_p[2] = n_p[2, ::-1]
-    _holds(_step(c, n_c=n_c, n_p=n_p), Reason.INCONSISTENT_EDGES)
+    out = _step(c, n_c=n_c, n_p=n_p)
+    assert out.state == ServoState.SERVOING and Reason.INCONSISTENT_EDGES in out.reasons, out.reason
+    assert not out.used[2].any() and out.used[[0, 1, 3]].all() and "leg 3 not used" in out.reason
     # Edges of another pose (C4 6 cm higher) with the start joints.
     other = model_edges(PARAMS, None, PARAMS.start_pose + np.array([0.0, 0.0, 0.06, 0.0]))
     _holds(_step(c, n_c=other.n_c, n_p=other.n_p), Reason.INCONSISTENT_EDGES)
