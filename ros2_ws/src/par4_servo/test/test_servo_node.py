@@ -278,11 +278,16 @@ def test_nan_and_malformed_inputs_are_refused(fresh):
     assert fresh.spin_until(lambda: any(x.header.stamp == stamp for x in fresh.statuses))
     s = next(x for x in fresh.statuses if x.header.stamp == stamp)
     assert s.state == S.STATE_HOLDING and "malformed" in s.reason and _zero(s)
-    # Edges inconsistent with the joints (swapped labels of leg 2).
+    # Edges inconsistent with the joints (swapped labels of leg 1, which gives the nacelle): refused.
+    n_c, n_p = START.n_c.copy(), START.n_p.copy()
+    n_c[0], n_p[0] = n_c[0, ::-1].copy(), n_p[0, ::-1].copy()
+    s = fresh.cycle(n_c=n_c, n_p=n_p)
+    assert s.state == S.STATE_HOLDING and "inconsistent" in s.reason and _zero(s)
+    # The same on leg 2: its edges not used, the others servoed.
     n_c, n_p = START.n_c.copy(), START.n_p.copy()
     n_c[1], n_p[1] = n_c[1, ::-1].copy(), n_p[1, ::-1].copy()
     s = fresh.cycle(n_c=n_c, n_p=n_p)
-    assert s.state == S.STATE_HOLDING and "inconsistent" in s.reason and _zero(s)
+    assert s.state == S.STATE_SERVOING and "leg 2 not used" in s.reason and not _zero(s), s.reason
 
 
 def test_lost_leg(fresh):
