@@ -71,6 +71,7 @@ from par4_bag.reader import open_bag
 from par4_bag.report_load import STATE_SERVOING, TOPICS, TYPES, find_topic
 from par4_bag.report_stats import frame_gaps
 from par4_bringup.demo import LOOP_RT_PRIORITY, DemoConfig, run_demo
+from par4_bringup.demo_nodes import view_niceness
 from par4_bringup.doctor import machine_info
 from par4_bringup.foxglove_view import TOPICS as VIEW_TOPICS
 from par4_bringup.foxglove_view import VIEW_NICENESS
@@ -267,7 +268,7 @@ class ViewWatcher:
     def _connect(self) -> None:
         from par4_bringup.view_socket_client import SocketClient as Client
 
-        # the client below the recorder as the view is (VIEW_NICENESS): a viewer must not cost the
+        # the client at the view's nice value (par4 demo's rule): a viewer must not cost the
         # bag; its threads (this one's children) inherit the nice value
         os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), self.niceness)
         while not self._stop.is_set() and self.client is None:
@@ -306,7 +307,9 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
     load = os.getloadavg()
     t0 = time.monotonic()
     view_params = view_params or {}
-    watcher = ViewWatcher(int(view_params.get("niceness", VIEW_NICENESS))) if view else None
+    # the client at the view's nice value: par4 demo's rule unless the run sets one
+    nice = int(view_params.get("niceness", view_niceness(DemoConfig(mode=mode, rt_priority=rt_priority))))
+    watcher = ViewWatcher(nice) if view else None
     # hold: the loop runs, holding at the goal once there, until the timeout
     cfg = DemoConfig(scenario=scenario, mode=mode, noise=noise, camera_rate=rate, timeout=timeout,
                      output=str(out), quiet=True, rt_priority=rt_priority, stop_at_goal=not hold,

@@ -74,6 +74,10 @@ class DemoConfig:
     # the loop on 2 cores), each side / view_image_scale
     view_image_every: int | None = None
     view_image_scale: int = 1
+    # The view's nice value. None: 0 in realtime with SCHED_FIFO, where the loop preempts the view
+    # whatever its nice and a niced view loses images to the recorder; else VIEW_NICENESS (10), so
+    # that with normal scheduling the view yields the CPU to the loop.
+    view_niceness: int | None = None
     # The world (robot and camera simulated, the sim's world_file): a parameter file, or a draw of
     # `par4 world` with this seed written into the run folder; neither: the world is the model.
     world_file: str = ""
@@ -148,10 +152,11 @@ def check_demo_config(config: DemoConfig, params: Par4Params, start: np.ndarray,
         raise ValueError(f"goal source must be 'model' or 'image', got '{config.goal_source}'")
     if not 0 <= config.rt_priority <= 99:
         raise ValueError(f"rt priority must be in [0, 99], got {config.rt_priority}")
-    for option, value, high in (("--view-image-every", config.view_image_every, 1000),
-                                ("--view-image-scale", config.view_image_scale, 16)):
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= high):
-            raise ValueError(f"{option} must be an integer in [1, {high}], got {value!r}")
+    for option, value, low, high in (("--view-image-every", config.view_image_every, 1, 1000),
+                                     ("--view-image-scale", config.view_image_scale, 1, 16),
+                                     ("--view-niceness", config.view_niceness, -20, 19)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high):
+            raise ValueError(f"{option} must be an integer in [{low}, {high}], got {value!r}")
     for what, X in (("goal", goal), ("start", start)):
         why = goal_pose_problem(params, X)
         if why is not None:

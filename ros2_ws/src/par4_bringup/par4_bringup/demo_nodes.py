@@ -13,6 +13,7 @@ import numpy as np
 from par4_bag.recorder_params import par4_topics
 from par4_bringup.demo_args import DemoConfig, pose_deg, servo_rt_priority
 from par4_bringup.demo_summary import STATE_NAMES
+from par4_bringup.foxglove_view import VIEW_NICENESS
 from par4_bringup.node_config import load_node_parameters
 from par4_bringup.outcome_watch import OutcomeWatch
 from par4_description import names
@@ -62,7 +63,7 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
     )
     if config.view_port is not None:
         nodes["view"] = {"port": config.view_port, "image_every": view_image_every(config),
-                         "image_scale": config.view_image_scale}
+                         "image_scale": config.view_image_scale, "niceness": view_niceness(config)}
         if config.mode == "lockstep":  # the simulator's /clock, as the files give the other nodes
             nodes["view"]["use_sim_time"] = True
     if config.mode == "realtime" and config.rt_priority:
@@ -81,6 +82,13 @@ def view_image_every(config: DemoConfig) -> int:
     if config.mode != "realtime":
         return 1
     return max(1, math.ceil(config.camera_rate / VIEW_FULL_RATE - 1e-9))
+
+
+def view_niceness(config: DemoConfig) -> int:
+    """The view node's nice value (:attr:`DemoConfig.view_niceness`)."""
+    if config.view_niceness is not None:
+        return config.view_niceness
+    return 0 if config.mode == "realtime" and config.rt_priority > 0 else VIEW_NICENESS
 
 
 VIEW_FULL_RATE = 100.0  # Hz: realtime camera rates up to this send every image to the view by default

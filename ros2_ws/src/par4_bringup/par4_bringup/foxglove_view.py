@@ -31,10 +31,12 @@ from __future__ import annotations
 import json
 import struct
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from par4_bringup.view_cdr import leg_edge_lines, scaled_image_cdr, servo_status_fields
+from par4_bringup.view_cdr import ServoCdrError, leg_edge_lines, scaled_image_cdr, servo_status_fields
+from par4_runtime.edges_cdr import EdgesCdrError
 from par4_runtime.image_cdr import decode_image
 from par4_runtime.stamps import NS_PER_S, stamp_ns
 
@@ -245,6 +247,14 @@ class LoopView:
         sec, nanosec, lines = leg_edge_lines(data)
         self.edge_lines(lines, sec * NS_PER_S + nanosec, desired)
 
+    def edges_any(self, data: bytes, decode: Callable[[bytes], Any], desired: bool = False) -> None:
+        """A LegEdges message as its CDR bytes: read in place (:meth:`edges_cdr`), or, when it is not
+        the vision's 8 edges leg-major, any valid LegEdges all the same, decoded by ``decode``."""
+        try:
+            self.edges_cdr(data, desired)
+        except EdgesCdrError:
+            self.edges(decode(data), desired)
+
     def edge_lines(self, lines: list[list[float]], t: int, desired: bool = False) -> None:
         """Edge lines (a, b, c: a u + b v + c = 0 in pixels) of a LegEdges stamped ``t`` [ns]."""
         if desired:
@@ -275,6 +285,13 @@ class LoopView:
         whose ServoCdrError says it is none)."""
         sec, nanosec, state, reason, error_norm, twist, qdot = servo_status_fields(data)
         self._status(sec * NS_PER_S + nanosec, state, reason, error_norm, twist, qdot)
+
+    def status_any(self, data: bytes, decode: Callable[[bytes], Any]) -> None:
+        """A ServoStatus as its CDR bytes: read in place (:meth:`status_cdr`), else decoded by ``decode``."""
+        try:
+            self.status_cdr(data)
+        except ServoCdrError:
+            self.status(decode(data))
 
     def _status(self, t: int, state: int, reason: str, error_norm: float, twist: Any, qdot: Any) -> None:
         watched = self.servo_ch.has_sinks()

@@ -13,15 +13,16 @@ from par4_description import names
 
 
 def handlers(view: LoopView) -> dict[str, Callable[[str, bytes], None]]:
-    """Bag topic -> what to do with a message of it (type name, CDR bytes)."""
-    def decoded(fn: Callable) -> Callable[[str, bytes], None]:
-        return lambda type_name, data: fn(deserialize(type_name, data))
+    """Bag topic -> what to do with a message of it (type name, CDR bytes): read in place as the
+    view node reads its topics, decoded only when a message is not of the shape it reads."""
+    def decoder(type_name: str) -> Callable[[bytes], object]:
+        return lambda data: deserialize(type_name, data)
 
     return {
         "/" + names.IMAGE: lambda _t, data: view.image_cdr(data),
-        "/" + names.LEG_EDGES: decoded(view.edges),
-        "/" + names.SERVO_DESIRED_EDGES: decoded(lambda m: view.edges(m, desired=True)),
-        "/" + names.SERVO_STATUS: decoded(view.status),
+        "/" + names.LEG_EDGES: lambda t, data: view.edges_any(data, decoder(t)),
+        "/" + names.SERVO_DESIRED_EDGES: lambda t, data: view.edges_any(data, decoder(t), desired=True),
+        "/" + names.SERVO_STATUS: lambda t, data: view.status_any(data, decoder(t)),
         "/" + names.ROBOT_MARKERS: lambda _t, data: view.markers_cdr(data),
         names.TF: lambda _t, data: view.tf_cdr(data),
         names.TF_STATIC: lambda _t, data: view.tf_cdr(data, static=True),

@@ -33,10 +33,8 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from par4_bringup.foxglove_view import BATCH_PERIOD, IMAGE_QUEUE, MESSAGE_BACKLOG, VIEW_NICENESS, ImagePolicy, LoopView
-from par4_bringup.view_cdr import ServoCdrError
 from par4_description import names
 from par4_interfaces.msg import LegEdges, ServoStatus
-from par4_runtime.edges_cdr import EdgesCdrError
 from par4_runtime.ros_main import declare_realtime_priority, run_node
 from par4_runtime.ros_spin import take_on_demand, take_queued
 from par4_runtime.sequence import SequenceGaps
@@ -138,16 +136,10 @@ class ViewNode(Node):
                     fn(data)
 
     def _edges(self, data: bytes, desired: bool = False) -> None:
-        try:
-            self.view.edges_cdr(data, desired)
-        except EdgesCdrError:  # not the vision's 8 edges leg-major: any valid LegEdges all the same
-            self.view.edges(deserialize_message(data, LegEdges), desired)
+        self.view.edges_any(data, lambda d: deserialize_message(d, LegEdges), desired)
 
     def _status(self, data: bytes) -> None:
-        try:
-            self.view.status_cdr(data)
-        except ServoCdrError:
-            self.view.status(deserialize_message(data, ServoStatus))
+        self.view.status_any(data, lambda d: deserialize_message(d, ServoStatus))
 
     def _guard(self, fn: Callable[[Any], None]) -> Callable[[Any], None]:
         def call(msg: Any) -> None:

@@ -38,7 +38,8 @@ def test_reprocess_gives_the_same_comparison(bags):
 
 
 class View:
-    """Stands in for LoopView: keeps what view_bag's player hands it."""
+    """Stands in for LoopView: keeps what view_bag's player hands it, each message decoded as the
+    player says (so a message handed in an older layout shows)."""
 
     def __init__(self):
         self.got = {"edges": [], "desired": [], "status": []}
@@ -51,6 +52,12 @@ class View:
 
     def status(self, msg):
         self.got["status"].append(msg)
+
+    def edges_any(self, data, decode, desired=False):
+        self.edges(decode(data), desired)
+
+    def status_any(self, data, decode):
+        self.status(decode(data))
 
     def markers(self, msg):
         pass

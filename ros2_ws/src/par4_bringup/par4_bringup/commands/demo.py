@@ -48,6 +48,9 @@ def add_parser(subparsers) -> None:
                         "100 Hz in realtime, ceil(rate / 100) above); the small messages always at the full rate")
     p.add_argument("--view-image-scale", type=int, default=1, metavar="N",
                    help="--view divides each side of the images it sends by N (default 1: full size)")
+    p.add_argument("--view-niceness", type=int, default=None, metavar="N",
+                   help="nice value of the --view node (default: 0 in realtime with --rt-priority > 0, "
+                        "which puts the loop above it anyway; 10 otherwise)")
     p.set_defaults(func=run)
 
 
@@ -69,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
     if args.view:
         config.view_port = args.view_port
         config.view_image_every, config.view_image_scale = args.view_image_every, args.view_image_scale
+        config.view_niceness = args.view_niceness
     try:
         result = run_demo(config)
     except (ParamError, ValueError, FileNotFoundError) as exc:
