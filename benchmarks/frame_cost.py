@@ -14,7 +14,10 @@ thread's CPU clock (``time.thread_time_ns``: time the process was preempted is n
 - servo: ``decode`` (LegEdges CDR -> arrays: in place where the tree has ``received_edges_from_cdr``,
   else through rclpy's message and ``edges_to_arrays``), ``step`` (``Controller.step``, plus the
   outcome monitor where there is one), ``encode`` (ServoStatus and the command: CDR bytes where the
-  tree writes them, else built and serialised).
+  tree writes them, else built and serialised);
+- recorder: ``annotate`` (``par4_bag.annotations.EdgeAnnotator`` on the frame's camera_info and
+  LegEdges: the edge annotations the recorder derives and writes; 0 where the tree has none). The
+  bag's writes and compression are ``benchmarks/recorder.py``'s.
 
 Serialising with ``rclpy.serialization.serialize_message`` stands for the conversion ``publish``
 does (Python message -> C -> CDR); the DDS write itself is not in these numbers.
@@ -49,6 +52,7 @@ STAGES = {
     "sim": ("simulate", "render", "joint states", "frame msgs"),
     "vision": ("decode", "predict", "track", "encode"),
     "servo": ("decode", "step", "encode"),
+    "recorder": ("annotate",),
 }
 
 
@@ -142,6 +146,14 @@ class Frames:
             self.msgs = FrameMessages(self.info, p.robot, self.q[0], self.X[0])
         except ImportError:
             self.msgs = None
+        self.annotator = None
+        try:
+            from par4_bag.annotations import EdgeAnnotator
+
+            self.annotator = EdgeAnnotator(cam.width, cam.height)
+            self.info_cdr = self.ser(self.info)
+        except ImportError:
+            pass
         self.rewire = False
         try:
             self.deser(vmsg.edges_to_cdr(self.tracker.track(self.pixels), self._header()), LegEdges)
@@ -220,6 +232,8 @@ class Frames:
             t7 = now()
             if self.rewire:  # a tree whose LegEdges lacks fields of this build's: the same message re-encoded
                 wire = self.ser(vm.edges_to_msg(edges, msg.header))
+            if self.annotator is not None and not self.annotator.desired.size:  # s*, drawn on every frame
+                self.annotator("/servo/desired_edges", wire)
             # --- servo ---
             t7b = now()
             if hasattr(sm, "received_edges_from_cdr"):  # the node's raw subscription
@@ -245,8 +259,13 @@ class Frames:
                 self.ser(sm.command_msg(res.qdot))
                 self.ser(sm.status_msg(res, header.stamp, self.feature_space, 1e-4))
             t10 = now()
+            if self.annotator is not None:
+                self.annotator("/camera/camera_info", self.info_cdr)
+                self.annotator("/leg_edges", wire)
+            t11 = now()
             self.status_ok[res.state.name] = self.status_ok.get(res.state.name, 0) + 1
-            ts = (ts0, t0, t1, t2, t3, t4, t5, t6, t7, t8 - (t7b - t7), t9 - (t7b - t7), t10 - (t7b - t7))
+            ts = (ts0, t0, t1, t2, t3, t4, t5, t6, t7, t8 - (t7b - t7), t9 - (t7b - t7), t10 - (t7b - t7),
+                  t11 - (t7b - t7))
             keys = list(out)
             for i, key in enumerate(keys):
                 out[key].append(ts[i + 1] - ts[i])

@@ -14,12 +14,14 @@ description, checked in the tests against rosbags' computation from the same tex
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Sequence
 
 import numpy as np
 
 from par4_bag.msgdefs import SEPARATOR, MessageDefinition
 from par4_runtime.cdr import CdrWriter
+from par4_runtime.edges_cdr import EdgesCdrError, leg_edge_lines
 from par4_runtime.stamps import stamp_ns
 
 TYPE_NAME = "foxglove_msgs/msg/ImageAnnotations"
@@ -55,18 +57,31 @@ def definition() -> MessageDefinition:
     return MessageDefinition(TYPE_NAME, "ros2msg", TEXT, TYPE_HASH)
 
 
-def clip_line(p: Sequence[float], width: int, height: int) -> tuple[tuple[float, float], tuple[float, float]] | None:
-    """End points of the pixel line p . (u, v, 1) = 0 inside the image rectangle, or None."""
-    a, b, c = (float(v) for v in p[:3])
+Segment = tuple[tuple[float, float], tuple[float, float]]
+
+
+def clip_segment(a: float, b: float, c: float, width: float, height: float) -> Segment | None:
+    """The ends of the pixel line a u + b v + c = 0 inside the image rectangle [0, width] x
+    [0, height], ordered along the line's direction (-b, a), or None when it misses the image. The
+    recorder and the live view clip 8 lines a frame: plain float arithmetic, no numpy."""
     pts = []
     if abs(b) > 1e-12:
-        pts += [(u, -(a * u + c) / b) for u in (0.0, float(width)) if 0.0 <= -(a * u + c) / b <= height]
+        v0, v1 = -c / b, -(a * width + c) / b
+        if 0.0 <= v0 <= height:
+            pts.append((0.0, v0))
+        if 0.0 <= v1 <= height:
+            pts.append((width, v1))
     if abs(a) > 1e-12:
-        pts += [(-(b * v + c) / a, v) for v in (0.0, float(height)) if 0.0 <= -(b * v + c) / a <= width]
+        u0, u1 = -c / a, -(b * height + c) / a
+        if 0.0 <= u0 <= width:
+            pts.append((u0, 0.0))
+        if 0.0 <= u1 <= width:
+            pts.append((u1, height))
     if len(pts) < 2:
         return None
-    return max(((p0, p1) for p0 in pts for p1 in pts),
-               key=lambda e: (e[0][0] - e[1][0]) ** 2 + (e[0][1] - e[1][1]) ** 2)
+    # the points lie on the line: its farthest two are the extremes along its direction (-b, a)
+    s = [a * v - b * u for u, v in pts]
+    return pts[s.index(min(s))], pts[s.index(max(s))]
 
 
 def image_annotations_cdr(stamp_ns: int, lines: Sequence[tuple[np.ndarray, tuple[float, float, float, float]]],
@@ -78,7 +93,9 @@ def image_annotations_cdr(stamp_ns: int, lines: Sequence[tuple[np.ndarray, tuple
     w.put("I", 0)  # circles
     groups = []
     for p_lines, color in lines:
-        ends = [seg for p in np.asarray(p_lines, dtype=float).reshape(-1, 3) if (seg := clip_line(p, width, height))]
+        w_, h_ = float(width), float(height)
+        ends = [seg for a, b, c in np.asarray(p_lines, dtype=float).reshape(-1, 3).tolist()
+                if (seg := clip_segment(a, b, c, w_, h_))]
         if ends:
             groups.append((ends, color))
     w.put("I", len(groups))
@@ -86,9 +103,7 @@ def image_annotations_cdr(stamp_ns: int, lines: Sequence[tuple[np.ndarray, tuple
         w.put("iI", sec, nsec)
         w.put("B", LINE_LIST)
         w.put("I", 2 * len(ends))
-        for seg in ends:
-            for u, v in seg:
-                w.put("dd", u, v)
+        w.put("dd" * 2 * len(ends), *(x for seg in ends for point in seg for x in point))
         w.put("dddd", *color)  # outline_color
         w.put("I", 0)  # outline_colors
         w.put("dddd", 0.0, 0.0, 0.0, 0.0)  # fill_color
@@ -97,6 +112,24 @@ def image_annotations_cdr(stamp_ns: int, lines: Sequence[tuple[np.ndarray, tuple
     w.put("I", 0)  # texts
     w.put("I", 0)  # metadata
     return w.bytes()
+
+
+def camera_info_size(data: bytes) -> tuple[int, int]:
+    """(height, width) of a sensor_msgs/CameraInfo from its CDR bytes: the two uint32 after the
+    header (stamp, frame_id), read in place; rclpy's decoding of the whole message (its D, K, R, P)
+    for these two would cost the recorder as much as the rest of a frame's annotation."""
+    if len(data) >= 16 and data[:2] == b"\x00\x01":
+        (length,) = struct.unpack_from("<I", data, 12)
+        at = 16 + length
+        at += -(at - 4) % 4
+        if at + 8 <= len(data):
+            height, width = struct.unpack_from("<II", data, at)
+            return int(height), int(width)
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import CameraInfo
+
+    info = deserialize_message(data, CameraInfo)
+    return int(info.height), int(info.width)
 
 
 class EdgeAnnotator:
@@ -109,6 +142,13 @@ class EdgeAnnotator:
 
     @staticmethod
     def _lines(data: bytes) -> tuple[int, np.ndarray]:
+        """(stamp [ns], valid edges' pixel lines (n, 3)) of a LegEdges: read from the bytes when it is
+        the vision's 8 edges leg-major (:func:`par4_runtime.edges_cdr.leg_edge_lines`), else decoded."""
+        try:
+            sec, nanosec, lines = leg_edge_lines(data)
+            return sec * 1_000_000_000 + nanosec, np.array(lines, dtype=float).reshape(-1, 3)
+        except EdgesCdrError:
+            pass
         from rclpy.serialization import deserialize_message
 
         from par4_interfaces.msg import LegEdges
@@ -122,11 +162,8 @@ class EdgeAnnotator:
         from par4_description import names
 
         if topic.endswith("/" + names.CAMERA_INFO):
-            from rclpy.serialization import deserialize_message
-            from sensor_msgs.msg import CameraInfo
-
-            info = deserialize_message(data, CameraInfo)
-            self.width, self.height = int(info.width) or self.width, int(info.height) or self.height
+            height, width = camera_info_size(data)
+            self.width, self.height = width or self.width, height or self.height
         elif topic.endswith("/" + names.SERVO_DESIRED_EDGES):
             self.desired = self._lines(data)[1]
         elif topic.endswith("/" + names.LEG_EDGES):

@@ -25,7 +25,7 @@ def test_cdr_and_hash_match_rosbags():
     msg = store.deserialize_cdr(data, ann_mod.TYPE_NAME)
     assert (msg.timestamp.sec, msg.timestamp.nanosec) == (1_700_000_000, 123_456_789)
     assert [p.type for p in msg.points] == [ann_mod.LINE_LIST, ann_mod.LINE_LIST] and len(msg.points[0].points) == 4
-    assert [(p.x, p.y) for p in msg.points[1].points] == [(320.0, 0.0), (320.0, 480.0)]
+    assert sorted((p.x, p.y) for p in msg.points[1].points) == [(320.0, 0.0), (320.0, 480.0)]
     assert store.serialize_cdr(msg, ann_mod.TYPE_NAME) == data
     jazzy = get_typestore(Stores.ROS2_JAZZY)
     jazzy.register(get_types_from_msg(ann_mod.TEXT, ann_mod.TYPE_NAME))
@@ -46,5 +46,27 @@ def test_the_annotator_draws_detected_and_desired_edges_on_the_image():
     msg = store_from_text().deserialize_cdr(data, ann_mod.TYPE_NAME)
     assert msg.timestamp.sec == 7
     desired_pts, detected_pts = ([(p.x, p.y) for p in g.points] for g in msg.points)
-    assert desired_pts == [(0.0, 100.0), (320.0, 100.0)]  # v = 100 across the image
-    assert detected_pts == [(50.0, 0.0), (50.0, 240.0)]  # the valid edge only: u = 50
+    assert sorted(desired_pts) == [(0.0, 100.0), (320.0, 100.0)]  # v = 100 across the image
+    assert sorted(detected_pts) == [(50.0, 0.0), (50.0, 240.0)]  # the valid edge only: u = 50
+
+
+def test_the_vision_s_edges_read_from_their_bytes_draw_what_decoded_ones_draw():
+    rng = np.random.default_rng(3)
+    n_p = np.column_stack([rng.normal(size=(8, 2)), rng.uniform(-300, -100, 8)])
+    valid = [True, False, True, True, False, True, True, True]
+    msg = LegEdges(edges=[LegEdge(leg=1 + k // 2, edge=1 + k % 2, normal_pixel=n_p[k].tolist(), valid=valid[k])
+                          for k in range(8)])
+    msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id = 12, 345, "camera_optical_frame"
+    data = serialize_message(msg)  # 8 edges leg-major: read in place
+    stamp, lines = ann_mod.EdgeAnnotator._lines(data)
+    assert stamp == 12 * 10**9 + 345 and np.array_equal(lines, n_p[valid])
+    msg.edges = msg.edges[::-1]  # another order: decoded by rclpy, the same lines
+    stamp_r, lines_r = ann_mod.EdgeAnnotator._lines(serialize_message(msg))
+    assert stamp_r == stamp and np.array_equal(lines_r, n_p[valid][::-1])
+
+
+def test_the_camera_info_size_read_from_its_bytes_is_rclpy_s():
+    for frame_id in ("", "c", "camera_optical_frame", "x" * 7):
+        info = CameraInfo(width=641 + len(frame_id), height=479 - len(frame_id))
+        info.header.frame_id = frame_id
+        assert ann_mod.camera_info_size(serialize_message(info)) == (info.height, info.width)

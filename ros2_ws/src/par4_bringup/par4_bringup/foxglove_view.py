@@ -35,8 +35,9 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from par4_bringup.view_cdr import ServoCdrError, leg_edge_lines, scaled_image_cdr, servo_status_fields
-from par4_runtime.edges_cdr import EdgesCdrError
+from par4_bag.annotations import Segment, clip_segment
+from par4_bringup.view_cdr import ServoCdrError, scaled_image_cdr, servo_status_fields
+from par4_runtime.edges_cdr import EdgesCdrError, leg_edge_lines
 from par4_runtime.image_cdr import decode_image
 from par4_runtime.stamps import NS_PER_S, stamp_ns
 
@@ -122,7 +123,6 @@ def _bytes_field(number: int, value: bytes) -> bytes:
 _LINE_LIST = 4  # foxglove.PointsAnnotationType.LINE_LIST
 _POINT2 = struct.Struct("<BBBdBd")  # PointsAnnotation.points (3): a Point2 of 18 bytes, x (1), y (2)
 _COLOR = struct.Struct("<BBBdBdBdBd")  # PointsAnnotation.outline_color (4): r, g, b, a (1-4)
-Segment = tuple[tuple[float, float], tuple[float, float]]
 
 
 def annotations_payload(t_ns: int, groups: list[tuple[list[Segment], tuple[float, float, float, float]]],
@@ -242,7 +242,7 @@ class LoopView:
 
     def edges_cdr(self, data: bytes, desired: bool = False) -> None:
         """A LegEdges message as its CDR bytes, 8 edges leg-major as the vision publishes it
-        (:func:`par4_bringup.view_cdr.leg_edge_lines`; EdgesCdrError for any other: then decode
+        (:func:`par4_runtime.edges_cdr.leg_edge_lines`; EdgesCdrError for any other: then decode
         the message and call :meth:`edges`)."""
         sec, nanosec, lines = leg_edge_lines(data)
         self.edge_lines(lines, sec * NS_PER_S + nanosec, desired)
@@ -331,30 +331,6 @@ class LoopView:
 def _clip(lines: list[Any], size: tuple[int, int]) -> list[Segment]:
     w, h = float(size[0]), float(size[1])
     return [seg for a, b, c in lines if (seg := clip_segment(a, b, c, w, h)) is not None]
-
-
-def clip_segment(a: float, b: float, c: float, width: float, height: float) -> Segment | None:
-    """The ends of the pixel line a u + b v + c = 0 inside the image rectangle, or None: the
-    segment :func:`par4_bag.annotations.clip_line` gives, in a quarter of its time (the view clips
-    8 lines a frame)."""
-    pts = []
-    if abs(b) > 1e-12:
-        v0, v1 = -c / b, -(a * width + c) / b
-        if 0.0 <= v0 <= height:
-            pts.append((0.0, v0))
-        if 0.0 <= v1 <= height:
-            pts.append((width, v1))
-    if abs(a) > 1e-12:
-        u0, u1 = -c / a, -(b * height + c) / a
-        if 0.0 <= u0 <= width:
-            pts.append((u0, 0.0))
-        if 0.0 <= u1 <= width:
-            pts.append((u1, height))
-    if len(pts) < 2:
-        return None
-    # the points lie on the line: its farthest two are the extremes along its direction (-b, a)
-    s = [a * v - b * u for u, v in pts]
-    return pts[s.index(min(s))], pts[s.index(max(s))]
 
 
 def first_stamp_cdr(data: bytes) -> int | None:

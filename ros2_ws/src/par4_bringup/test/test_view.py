@@ -220,16 +220,29 @@ def test_a_malformed_servo_status_is_refused():
             servo_status_fields(bad)
 
 
-def test_clip_segment_gives_the_segment_clip_line_gives():
-    from par4_bag.annotations import clip_line
-    from par4_bringup.foxglove_view import clip_segment
+def brute_force_clip(p, width, height):
+    """The farthest two of the line's crossings with the image's four sides (the oracle)."""
+    a, b, c = (float(v) for v in p[:3])
+    pts = []
+    if abs(b) > 1e-12:
+        pts += [(u, -(a * u + c) / b) for u in (0.0, float(width)) if 0.0 <= -(a * u + c) / b <= height]
+    if abs(a) > 1e-12:
+        pts += [(-(b * v + c) / a, v) for v in (0.0, float(height)) if 0.0 <= -(b * v + c) / a <= width]
+    if len(pts) < 2:
+        return None
+    return max(((p0, p1) for p0 in pts for p1 in pts),
+               key=lambda e: (e[0][0] - e[1][0]) ** 2 + (e[0][1] - e[1][1]) ** 2)
+
+
+def test_clip_segment_gives_the_farthest_crossings_of_the_image_sides():
+    from par4_bag.annotations import clip_segment
 
     rng = np.random.default_rng(7)
     lines = [(*n, -(n @ rng.uniform([-50, -50], [690, 530]))) for n in rng.normal(size=(500, 2))]
     lines += [(1.0, 0.0, -320.0), (0.0, 1.0, -240.0), (1.0, -1.0, 0.0), (1.0, 1.0, 10.0), (0.0, 1.0, 0.0)]
     clipped = 0
     for a, b, c in lines:
-        mine, ref = clip_segment(a, b, c, 640.0, 480.0), clip_line((a, b, c), 640, 480)
+        mine, ref = clip_segment(a, b, c, 640.0, 480.0), brute_force_clip((a, b, c), 640, 480)
         assert (mine is None) == (ref is None), (a, b, c)
         if ref is not None:
             clipped += 1
@@ -241,9 +254,8 @@ def test_clip_segment_gives_the_segment_clip_line_gives():
 def test_leg_edge_lines_reads_what_rclpy_wrote_padded_or_not(frame_id):
     from rclpy.serialization import serialize_message
 
-    from par4_bringup.view_cdr import leg_edge_lines
     from par4_interfaces.msg import LegEdge, LegEdges
-    from par4_runtime.edges_cdr import EdgesCdrError
+    from par4_runtime.edges_cdr import EdgesCdrError, leg_edge_lines
 
     rng = np.random.default_rng(len(frame_id))
     normals = rng.normal(size=(8, 3))

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["encode_leg_edges"]
+__all__ = ["EdgesCdrError", "decode_leg_edges", "encode_leg_edges", "leg_edge_lines"]
 
 _LEGS = (1, 1, 2, 2, 3, 3, 4, 4)
 _EDGE_NUMBERS = (1, 2, 1, 2, 1, 2, 1, 2)
@@ -116,3 +116,32 @@ def decode_leg_edges(data: bytes) -> tuple[int, int, str, np.ndarray]:
                                             and np.array_equal(edges["next_edge"][:7], _EDGES_ARR[1:])):
         raise EdgesCdrError("edges not in leg-major order")
     return sec, nanosec, frame_id, edges
+
+
+# LegEdges, 8 edges, from the first edge's normal_pixel on (64 bytes an edge): normal_pixel, then
+# normal_camera, residual, num_samples skipped, valid, status skipped, the next edge's leg and edge
+_EDGES = struct.Struct("<" + "3d32x4x?xBB" * 7 + "3d32x4x?x")
+_LEG_MAJOR = (1, 2, 2, 1, 2, 2, 3, 1, 3, 2, 4, 1, 4, 2)  # (leg, edge) of edges 2..8
+
+
+def leg_edge_lines(data: bytes) -> tuple[int, int, list[tuple[float, float, float]]]:
+    """CDR bytes of a LegEdges of 8 edges leg-major, as the vision publishes it -> (sec, nanosec,
+    normal_pixel of each valid edge); EdgesCdrError for any other (then decode it the general way).
+    One ``struct`` call: :func:`par4_runtime.edges_cdr.decode_leg_edges`' numpy arrays cost 5 times
+    as much on a loaded machine, and the view and the recorder's annotations need only these. Up
+    to 3 bytes of padding at the end are accepted: Fast DDS pads a message object it serialises to
+    a multiple of 4 bytes."""
+    n = len(data)
+    if n < 16 or data[:2] != b"\x00\x01":
+        raise EdgesCdrError("not little-endian CDR")
+    sec, nanosec, length = struct.unpack_from("<iII", data, 4)
+    at = 16 + length  # after header.frame_id
+    at += -(at - 4) % 4
+    first = at + 6  # the edge count, the first edge's leg and edge numbers
+    first += -(first - 4) % 8
+    if not first + _EDGES.size <= n <= first + _EDGES.size + 3 or data[at:at + 6] != b"\x08\x00\x00\x00\x01\x01":
+        raise EdgesCdrError(f"not 8 edges leg-major ({n} bytes)")
+    v = _EDGES.unpack_from(data, first)
+    if v[4:-4:6] + v[5:-4:6] != _LEG_MAJOR[0::2] + _LEG_MAJOR[1::2]:
+        raise EdgesCdrError("edges not in leg-major order")
+    return sec, nanosec, [v[k:k + 3] for k in range(0, len(v), 6) if v[k + 3]]
