@@ -37,7 +37,9 @@ a status, and frames lost (the answered frames a 1/rate stream would have betwee
 last answered stamp, minus those there are). A run has no drop when the nodes count none and the bag
 shows none, unless the recorder missed messages of those topics (then the bag's holes are the
 recorder's). Late frames (published by the sim more than one period after their stamp: the process
-did not run in time, the frame is still answered) are counted apart; they are not drops.
+did not run in time, the frame is still answered) are counted apart; they are not drops. Nor are
+skipped frames (a node behind answers the newest frame and counts the ones it passed over): they
+are not answered either, so the summary prints them beside the drops, by rate.
 
 (c) ``--view``: the realtime runs again with the live view served (``par4 demo --view``) to a
 Foxglove WebSocket client (``par4_bringup.view_client``) subscribed to every channel: the loop's
@@ -386,7 +388,10 @@ def realtime_row(r: dict[str, Any]) -> dict[str, Any]:
     measured = coverage >= MIN_LATENCY_COVERAGE
     lat_ok = bool(lat) and measured and lat["median_ms"] <= TARGETS["realtime"]["median_ms"] \
         and lat["p99_ms"] <= TARGETS["realtime"]["p99_ms"]
-    return {"no_drop": no_drop, "latency_pass": lat_ok, "latency_coverage": coverage, "latency_measured": measured}
+    # skipped frames (the newest answered instead) are not lost, but not answered either
+    skipped = loop_skipped(r.get("node_logs", {}))
+    return {"no_drop": no_drop, "skipped": skipped, "every_frame_answered": no_drop and skipped == 0,
+            "latency_pass": lat_ok, "latency_coverage": coverage, "latency_measured": measured}
 
 
 def latency_cell(ev: dict[str, Any]) -> str:
@@ -554,8 +559,13 @@ def main(argv: list[str] | None = None) -> int:
     highest = max(sustained) if sustained else None
     all_below = highest is not None and all(all(ok) for rate, ok in by_rate.items() if rate <= highest)
     no_drop_runs = {f"{rate:g}": f"{sum(ok)} of {len(ok)}" for rate, ok in by_rate.items()}
+    answered: dict[float, list[int]] = {}
+    for r in rt:
+        answered.setdefault(r["camera_rate_hz"], []).append(r["eval"].get("skipped", 0))
     print("runs without a dropped frame, by camera rate [Hz]: "
-          + ", ".join(f"{k}: {v}" for k, v in no_drop_runs.items()))
+          + ", ".join(f"{k}: {v}" for k, v in no_drop_runs.items())
+          + "; frames skipped for a newer one (not dropped, not answered), by rate: "
+          + ", ".join(f"{rate:g}: {'/'.join(str(n) for n in ns)}" for rate, ns in answered.items()))
     table = markdown(rows)
     print("\n" + table)
     if rt:
