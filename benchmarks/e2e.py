@@ -37,7 +37,9 @@ a status, and frames lost (the answered frames a 1/rate stream would have betwee
 last answered stamp, minus those there are). A run has no drop when the nodes count none and the bag
 shows none, unless the recorder missed messages of those topics (then the bag's holes are the
 recorder's). Late frames (published by the sim more than one period after their stamp: the process
-did not run in time, the frame is still answered) are counted apart; they are not drops.
+did not run in time, the frame is still answered) are counted apart; they are not drops. Nor are
+skipped frames (a node behind answers the newest frame and counts the ones it passed over): they
+are not answered either, so the summary prints them beside the drops, by rate.
 
 (c) ``--view``: the realtime runs again with the live view served (``par4 demo --view``) to a
 Foxglove WebSocket client (``par4_bringup.view_client``) subscribed to every channel: the loop's
@@ -71,6 +73,7 @@ from par4_bag.reader import open_bag
 from par4_bag.report_load import STATE_SERVOING, TOPICS, TYPES, find_topic
 from par4_bag.report_stats import frame_gaps
 from par4_bringup.demo import LOOP_RT_PRIORITY, DemoConfig, run_demo
+from par4_bringup.demo_nodes import view_niceness
 from par4_bringup.doctor import machine_info
 from par4_bringup.foxglove_view import TOPICS as VIEW_TOPICS
 from par4_bringup.foxglove_view import VIEW_NICENESS
@@ -267,7 +270,7 @@ class ViewWatcher:
     def _connect(self) -> None:
         from par4_bringup.view_socket_client import SocketClient as Client
 
-        # the client below the recorder as the view is (VIEW_NICENESS): a viewer must not cost the
+        # the client at the view's nice value (par4 demo's rule): a viewer must not cost the
         # bag; its threads (this one's children) inherit the nice value
         os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), self.niceness)
         while not self._stop.is_set() and self.client is None:
@@ -306,7 +309,9 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
     load = os.getloadavg()
     t0 = time.monotonic()
     view_params = view_params or {}
-    watcher = ViewWatcher(int(view_params.get("niceness", VIEW_NICENESS))) if view else None
+    # the client at the view's nice value: par4 demo's rule unless the run sets one
+    nice = int(view_params.get("niceness", view_niceness(DemoConfig(mode=mode, rt_priority=rt_priority))))
+    watcher = ViewWatcher(nice) if view else None
     # hold: the loop runs, holding at the goal once there, until the timeout
     cfg = DemoConfig(scenario=scenario, mode=mode, noise=noise, camera_rate=rate, timeout=timeout,
                      output=str(out), quiet=True, rt_priority=rt_priority, stop_at_goal=not hold,
@@ -383,7 +388,10 @@ def realtime_row(r: dict[str, Any]) -> dict[str, Any]:
     measured = coverage >= MIN_LATENCY_COVERAGE
     lat_ok = bool(lat) and measured and lat["median_ms"] <= TARGETS["realtime"]["median_ms"] \
         and lat["p99_ms"] <= TARGETS["realtime"]["p99_ms"]
-    return {"no_drop": no_drop, "latency_pass": lat_ok, "latency_coverage": coverage, "latency_measured": measured}
+    # skipped frames (the newest answered instead) are not lost, but not answered either
+    skipped = loop_skipped(r.get("node_logs", {}))
+    return {"no_drop": no_drop, "skipped": skipped, "every_frame_answered": no_drop and skipped == 0,
+            "latency_pass": lat_ok, "latency_coverage": coverage, "latency_measured": measured}
 
 
 def latency_cell(ev: dict[str, Any]) -> str:
@@ -551,8 +559,13 @@ def main(argv: list[str] | None = None) -> int:
     highest = max(sustained) if sustained else None
     all_below = highest is not None and all(all(ok) for rate, ok in by_rate.items() if rate <= highest)
     no_drop_runs = {f"{rate:g}": f"{sum(ok)} of {len(ok)}" for rate, ok in by_rate.items()}
+    answered: dict[float, list[int]] = {}
+    for r in rt:
+        answered.setdefault(r["camera_rate_hz"], []).append(r["eval"].get("skipped", 0))
     print("runs without a dropped frame, by camera rate [Hz]: "
-          + ", ".join(f"{k}: {v}" for k, v in no_drop_runs.items()))
+          + ", ".join(f"{k}: {v}" for k, v in no_drop_runs.items())
+          + "; frames skipped for a newer one (not dropped, not answered), by rate: "
+          + ", ".join(f"{rate:g}: {'/'.join(str(n) for n in ns)}" for rate, ns in answered.items()))
     table = markdown(rows)
     print("\n" + table)
     if rt:
