@@ -29,7 +29,11 @@ domain; once the robot moves, one fault; then:
 ``--restarts N``: the servo and vision kills N times each; resumed = a status of the law again
 (SERVOING or its outcomes) from the restarted node, with the time to it and to its first log line.
 ``--watchdog-tries N``: N vision kills (no restart) at ``--watchdog-rate`` without and with the busy
-loops. Full disk: :func:`full_disk_runs`. Recorder kills under load: :func:`recorder_kill_tries`.
+loops; the bag also gives the stamped commands the sim executes (``servo/commands_stamped``): those
+sent already older than the sim's ``max_command_age``, and joint states of the robot moving on a
+stale command (target 0), and the sim's log its count of refused stale commands; ``--keep-logs DIR``
+keeps every node's log and the bags of those tries there. Full disk: :func:`full_disk_runs`.
+Recorder kills under load: :func:`recorder_kill_tries`.
 
 Prints Markdown tables and writes benchmarks/results/faults*.json (``-o``) with the CPU model, the
 load and the commit, after each part.
@@ -264,10 +268,11 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
         "servo": {"goal_pose": GOAL, "watchdog_timeout": WATCHDOG},
         # as `par4 demo --mode realtime` runs it: images too old to command with are skipped
         "vision": {"max_image_age": load_node_parameters("realtime")["vision"]["max_image_age"]},
-        "sim": {"mode": "realtime", "camera_rate": camera_rate},
+        "sim": {"mode": "realtime", "camera_rate": camera_rate, "max_command_age": WATCHDOG},
         "recorder": {"output_dir": str(bag), "stats_period": 0.0, "include_regex":
-                     "^/(servo/status|servo/commands|leg_edges|joint_states)$" if watchdog_only else
-                     "^/(camera/image_raw|servo/status|servo/commands|leg_edges|joint_states)$"},
+                     "^/(servo/status|servo/commands|servo/commands_stamped|leg_edges|joint_states)$"
+                     if watchdog_only else
+                     "^/(camera/image_raw|servo/status|servo/commands|servo/commands_stamped|leg_edges|joint_states)$"},
     }
     exe = {"sim": "sim_node", "vision": "vision_node", "servo": "servo_node", "recorder": "recorder_node"}
     if rt:  # as `par4 demo --mode realtime` does: the loop nodes at SCHED_FIFO, the recorder not
@@ -357,13 +362,15 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
             # the nodes' own stamps in the bag (watchdog_bag): the recorder finishes it first
             rec = next(p for p in group.nodes if p.name == "recorder")
             row["recorder_exit"] = rec.stop(timeout=15.0)
-            bag_row = watchdog_from_bag(bag, int(t_fault * 1e9), WATCHDOG)
+            bag_row = watchdog_from_bag(bag, int(t_fault * 1e9), WATCHDOG, WATCHDOG)
             row["bag"] = bag_row
             row["watchdog_ms"] = bag_row.get("watchdog_ms")
             row["robot_stopped_ms"] = bag_row.get("robot_stopped_ms")
             # the stale check over the whole run in the nodes' times: non-zero commands sent more than
             # the watchdog time after their frame's stamp
             row["stale_commands_bag"] = bag_row.get("stale_commands")
+            row["late_stamped_sent"] = bag_row.get("late_stamped_sent")
+            row["stale_motion"] = bag_row.get("stale_motion")
         if target in ("servo", "vision") and fault in ("kill", "stop"):
             zero_v = [t for t, v in joints if t > t_fault and v.size and not v.any()]
             row["robot_held"] = bool(zero_v) or row.get("robot_stopped_ms") is not None
@@ -384,6 +391,14 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
         return row
     finally:
         group.stop(timeout=8.0)
+        sim = next((p for p in group.nodes if p.name == "sim"), None)
+        if sim is not None:  # its exit line: the stamped commands it refused as too old
+            m = re.search(r"refused (\d+) commands stamped more than max_command_age", sim.log_text())
+            row["sim_refused_stale"] = int(m.group(1)) if m else 0
+        servo = next((p for p in group.nodes if p.name == "servo"), None)
+        if servo is not None:  # its exit line: how often its watchdog timer did not run on time
+            m = re.search(r"watchdog timer late (\d+) times .* the longest gap ([\d.]+) ms", servo.log_text())
+            row["servo_timer_late"] = [int(m.group(1)), float(m.group(2))] if m else [0, 0.0]
         listener.close()
         for b in burners:
             b.kill()
@@ -437,22 +452,27 @@ def recorder_kill_tries(n: int, tmp: Path, flush_period: float = 0.2, rt: int = 
     return losses
 
 
-def watchdog_tries(n: int, rt: int, camera_rate: float, servo_rt: int = 0, loads: tuple[bool, ...] = (False, True)
-                   ) -> dict[str, Any]:
+def watchdog_tries(n: int, rt: int, camera_rate: float, servo_rt: int = 0, loads: tuple[bool, ...] = (False, True),
+                   keep: Path | None = None) -> dict[str, Any]:
     """``n`` vision SIGKILLs without and ``n`` with two busy loops (no restart), measured from the
     bag (``watchdog_only``): last frame answered -> first zero command, -> robot stopped, per try;
-    what the servo said when the robot never moved."""
+    the stamped commands' checks; what the servo said when the robot never moved. ``keep``: the
+    logs and bags go there (one folder per try) instead of a temporary folder."""
     from par4_bringup.demo_args import servo_rt_priority
 
     out: dict[str, Any] = {"camera_rate_hz": camera_rate, "rt_priority": rt,
                            "servo_rt_priority": servo_rt or servo_rt_priority(rt)}
     for load in loads:
         rows = []
-        with tempfile.TemporaryDirectory() as tmp:
+        with contextlib.ExitStack() as stack:
+            tmp = keep or Path(stack.enter_context(tempfile.TemporaryDirectory()))
             for k in range(n):
-                row = run_fault(f"watchdog-{'load' if load else 'quiet'}-{k}", "kill", "vision", load, Path(tmp), rt,
-                                camera_rate, restart=False, move_timeout=60.0, servo_rt=servo_rt, watchdog_only=True)
+                name = f"watchdog-{camera_rate:g}hz-{'load' if load else 'quiet'}-{k}"
+                row = run_fault(name, "kill", "vision", load, tmp, rt, camera_rate, restart=False, move_timeout=60.0,
+                                servo_rt=servo_rt, watchdog_only=True)
                 row["load_avg_after"] = list(os.getloadavg())
+                if keep is not None:
+                    row["logs"] = str(tmp / name)
                 print(json.dumps(row), flush=True)
                 rows.append(row)
         ok = [r for r in rows if r.get("watchdog_ms") is not None]
@@ -463,7 +483,10 @@ def watchdog_tries(n: int, rt: int, camera_rate: float, servo_rt: int = 0, loads
             "robot_stopped_within_ms": {str(b): sum((r.get("robot_stopped_ms") or math.inf) <= b for r in ok)
                                         for b in (50, 60, 100)},
             "status_holes": sum(bool(r["bag"].get("status_hole")) for r in ok),
-            "stale_commands": sum(r.get("stale_commands_bag") or 0 for r in rows), "rows": rows}
+            "stale_commands": sum(r.get("stale_commands_bag") or 0 for r in rows),
+            "late_stamped_sent": sum(r.get("late_stamped_sent") or 0 for r in rows),
+            "sim_refused_stale": sum(r.get("sim_refused_stale") or 0 for r in rows),
+            "stale_motion": sum(r.get("stale_motion") or 0 for r in rows), "rows": rows}
     return out
 
 
@@ -580,6 +603,7 @@ def main() -> None:
     ap.add_argument("--recorder-kills", type=int, default=10, help="recorder SIGKILL tries under load (0: none)")
     ap.add_argument("--recorder-rt", type=int, default=0, help="the recorder's SCHED_FIFO priority in those tries")
     ap.add_argument("--no-full-disk", action="store_true", help="skip the full-disk runs")
+    ap.add_argument("--keep-logs", default="", help="keep the watchdog tries' node logs and bags in this folder")
     ap.add_argument("-o", "--output", default="", help="results file (default benchmarks/results/faults*.json)")
     args = ap.parse_args()
     global LISTENER_RT
@@ -618,8 +642,11 @@ def main() -> None:
                     save()
     if args.watchdog_tries and not args.skip_runs:
         loads = tuple(x == "load" for x in args.watchdog_loads.split(","))
+        keep = Path(args.keep_logs) if args.keep_logs else None
+        if keep is not None:
+            keep.mkdir(parents=True, exist_ok=True)
         result["watchdog"] = watchdog_tries(args.watchdog_tries, args.rt_priority, args.watchdog_rate,
-                                            args.servo_rt, loads)
+                                            args.servo_rt, loads, keep)
         save()
     if not args.skip_runs and not args.no_full_disk and (not args.only or args.only in "full-disk"):
         with tempfile.TemporaryDirectory() as tmp:

@@ -23,6 +23,19 @@ older than the servo's real last one (the watchdog is then overstated, never und
 ``stale_commands``: non-zero statuses published more than the watchdog time after their frame's
 stamp (DDS source time - stamp), over the whole bag; the status is sent right after its command,
 so this counts a command late by at most the time between the two publishes.
+
+The stamped commands (``servo/commands_stamped``, the ones the sim executes) and what the robot did
+with them, over the whole bag, the sim's ``max_command_age`` being ``--max-age``:
+
+- ``late_stamped_sent``: non-zero stamped commands sent (DDS source time) more than ``max_age``
+  after their stamp: the sim receives them later still, so it must refuse every one;
+- ``stale_motion``: joint states of the sim at time t (their stamp) with a non-zero velocity while
+  the newest non-zero stamped command sent before t is older than ``max_age`` plus the time the
+  sim takes to stop from the run's top speed at its acceleration limit (``--accel``) plus two
+  joint-state periods: the robot moving on a command it should have refused or dropped (target 0;
+  a command already sent but not yet received only makes the check more lenient, never stricter);
+  ``stale_motion_ms`` the worst such t - (stamp + max_age);
+- ``robot_stopped_ms`` (above) against ``max_age``: the sim drops a command at its stamp + max_age.
 """
 
 from __future__ import annotations
@@ -38,26 +51,59 @@ from par4_bag.decode import deserialize, header_stamp_ns
 from par4_bag.reader import open_bag
 
 LAW_STATES = (1, 2, 5, 6)  # ServoStatus SERVOING, CONVERGED, SETTLED, STALLED: the control law answers
-TOPICS = ("/servo/status", "/servo/commands", "/leg_edges", "/joint_states")
+TOPICS = ("/servo/status", "/servo/commands", "/servo/commands_stamped", "/leg_edges", "/joint_states")
 
 
 def _ms(ns: int | None) -> float | None:
     return None if ns is None else round(ns * 1e-6, 2)
 
 
-def watchdog_from_bag(bag: Path | str, after_ns: int = 0, watchdog_s: float = 0.05) -> dict[str, Any]:
+def stale_motion(stamped: list[tuple[int, int, bool]], joints: list[tuple[int, float]], max_age_s: float,
+                 accel: float) -> dict[str, Any]:
+    """The robot moving on stale commands (module docstring): ``stamped`` (source time, stamp,
+    non-zero) of the stamped commands, ``joints`` (stamp, largest |qdot|) of the sim's joint states."""
+    if not stamped or not joints:
+        return {"stale_motion": None}
+    top = max(v for _, v in joints)
+    period = float(np.median(np.diff(sorted(t for t, _ in joints)))) if len(joints) > 1 else 0.0
+    allowance = int((max_age_s + top / accel) * 1e9 + 2 * period)
+    moving_cmds = sorted((sent, st) for sent, st, moving in stamped if moving)
+    sent_at = np.array([c[0] for c in moving_cmds], dtype=np.int64)
+    newest = np.maximum.accumulate(np.array([c[1] for c in moving_cmds], dtype=np.int64)) if moving_cmds else None
+    bad, worst = 0, 0
+    for t, v in joints:
+        if v == 0.0 or newest is None:
+            continue
+        k = int(np.searchsorted(sent_at, t, side="right")) - 1  # the newest stamp sent before t
+        if k < 0:
+            continue
+        late = t - int(newest[k]) - allowance
+        if late > 0:
+            bad += 1
+            worst = max(worst, t - int(newest[k]) - int(max_age_s * 1e9))
+    return {"stale_motion": bad, "stale_motion_ms": _ms(worst) if bad else 0.0,
+            "stale_motion_allowance_ms": _ms(allowance)}
+
+
+def watchdog_from_bag(bag: Path | str, after_ns: int = 0, watchdog_s: float = 0.05, max_age_s: float = 0.05,
+                      accel: float = 50.0) -> dict[str, Any]:
     """The watchdog's times in ``bag`` for the first hold sent after ``after_ns`` (wall clock [ns],
-    the fault's time; 0: anywhere); see the module docstring. Missing pieces: ``error`` says which."""
+    the fault's time; 0: anywhere), and the stamped commands' checks (the sim's ``max_age_s``,
+    ``acceleration_limit`` ``accel``); see the module docstring. Missing pieces: ``error`` says which."""
     b = open_bag(bag)
     status, commands, edges, joints = [], [], [], []
+    stamped: list[tuple[int, int, bool]] = []
     for m in b.messages():
         if m.topic == "/servo/status":
             s = deserialize("par4_interfaces/msg/ServoStatus", m.data, m.definition)
             status.append((m.publish_time, m.sequence, header_stamp_ns(m.data), int(s.state),
-                           bool(np.any(np.asarray(s.joint_velocities))), list(s.reasons)))
+                           bool(np.any(np.asarray(s.joint_velocities))), list(s.reasons), str(s.reason)))
         elif m.topic == "/servo/commands":
             c = deserialize("std_msgs/msg/Float64MultiArray", m.data, m.definition)
             commands.append((m.publish_time, bool(np.any(np.asarray(c.data)))))
+        elif m.topic == "/servo/commands_stamped":
+            c = deserialize("sensor_msgs/msg/JointState", m.data, m.definition)
+            stamped.append((m.publish_time, header_stamp_ns(m.data), bool(np.any(np.asarray(c.velocity)))))
         elif m.topic == "/leg_edges":
             edges.append((header_stamp_ns(m.data), m.publish_time))
         elif m.topic == "/joint_states":
@@ -65,10 +111,22 @@ def watchdog_from_bag(bag: Path | str, after_ns: int = 0, watchdog_s: float = 0.
     out: dict[str, Any] = {"statuses": len(status), "commands": len(commands), "edges": len(edges),
                            "joint_states": len(joints), "bag_complete": b.complete}
     status.sort()
-    stale = [(pub - st) for pub, _, st, _, moving, _ in status if moving and st is not None
+    stale = [(pub - st) for pub, _, st, _, moving, *_ in status if moving and st is not None
              and pub - st > watchdog_s * 1e9]
     out["stale_commands"] = len(stale)
     out["worst_stale_ms"] = _ms(max(stale)) if stale else 0.0
+    late = [sent - st for sent, st, moving in stamped if moving and st is not None and sent - st > max_age_s * 1e9]
+    out["stamped_commands"] = len(stamped)
+    out["late_stamped_sent"] = len(late)
+    out["late_stamped_sent_ms"] = sorted(_ms(x) for x in late)
+    speeds = []
+    for m in joints:
+        st = header_stamp_ns(m.data)
+        js = deserialize("sensor_msgs/msg/JointState", m.data, m.definition)
+        if st is not None and len(js.velocity):
+            speeds.append((st, float(np.max(np.abs(np.asarray(js.velocity))))))
+    speeds.sort()
+    out.update(stale_motion([c for c in stamped if c[1] is not None], speeds, max_age_s, accel))
     # the first hold (zero velocity, not the law) sent after the fault, and the law's last before it
     k = next((k for k, s in enumerate(status) if s[0] >= after_ns and s[3] not in LAW_STATES), None)
     if k is None:
@@ -83,6 +141,7 @@ def watchdog_from_bag(bag: Path | str, after_ns: int = 0, watchdog_s: float = 0.
     out["last_good_stamp_ns"] = t0
     out["last_good_published_ms"] = _ms(last_good[0] - t0)  # its own latency: frame -> command sent
     out["first_zero_reasons"] = zero[5]
+    out["first_zero_reason"] = zero[6]  # the watchdog's says which rule fired (age by stamp, since received)
     out["watchdog_ms"] = _ms(zero[0] - t0)
     out["first_zero_stamp_ms"] = _ms(zero[2] - t0)
     out["status_hole"] = zero[1] - last_good[1] != 1
@@ -96,16 +155,16 @@ def watchdog_from_bag(bag: Path | str, after_ns: int = 0, watchdog_s: float = 0.
         out["last_edges_stamp_ms"] = _ms(last_edges[0] - t0)  # > 0: the servo never answered these
         out["last_edges_sent_ms"] = _ms(last_edges[1] - t0)
         out["watchdog_from_last_edges_sent_ms"] = _ms(zero[0] - last_edges[1])
-    stopped = None
-    for m in sorted(joints, key=lambda m: header_stamp_ns(m.data) or 0):
-        st = header_stamp_ns(m.data)
-        if st is None or st <= t0:
-            continue
-        js = deserialize("sensor_msgs/msg/JointState", m.data, m.definition)
-        if len(js.velocity) and not np.any(np.asarray(js.velocity)):
-            stopped = st
-            break
+    stopped = next((st for st, v in speeds if st > t0 and v == 0.0), None)
     out["robot_stopped_ms"] = _ms(None if stopped is None else stopped - t0)
+    # what the servo and the vision sent around the stop, relative to t0 [ms]: statuses (sent, stamp,
+    # state, reason) and edges (sent, stamp), from 30 ms before t0 to the first zero
+    window = (t0 - 30_000_000, zero[0])
+    out["timeline"] = {
+        "status": [(_ms(x[0] - t0), _ms(x[2] - t0), x[3], x[6][:90]) for x in status
+                   if window[0] <= x[0] <= window[1] and x[2] is not None],
+        "edges": [(_ms(sent - t0), _ms(st - t0)) for st, sent in sorted(edges, key=lambda e: e[1])
+                  if st is not None and window[0] <= sent <= window[1]]}
     return out
 
 
@@ -114,8 +173,11 @@ def main() -> None:
     ap.add_argument("bag")
     ap.add_argument("--after", type=float, default=0.0, help="the fault's time [s since the epoch]")
     ap.add_argument("--watchdog", type=float, default=0.05, help="the servo's watchdog_timeout [s]")
+    ap.add_argument("--max-age", type=float, default=0.05, help="the sim's max_command_age [s]")
+    ap.add_argument("--accel", type=float, default=50.0, help="the sim's acceleration_limit [rad/s^2]")
     args = ap.parse_args()
-    print(json.dumps(watchdog_from_bag(Path(args.bag), int(args.after * 1e9), args.watchdog), indent=1))
+    print(json.dumps(watchdog_from_bag(Path(args.bag), int(args.after * 1e9), args.watchdog, args.max_age,
+                                       args.accel), indent=1))
 
 
 if __name__ == "__main__":

@@ -26,8 +26,13 @@ TOPICS = [
     (names.ROBOT_MARKERS, "visualization_msgs/MarkerArray", "sim", "Foxglove, RViz", "arms, 8 legs, nacelle, camera"),
     (names.LEG_EDGES, "par4_interfaces/LegEdges", "vision", "servo", "8 edges, stamped with their image"),
     (names.VISION_DEBUG_IMAGE, "sensor_msgs/Image", "vision", "you", "bgr8, edges drawn (debug_image:=true)"),
-    (names.SERVO_COMMANDS, "std_msgs/Float64MultiArray", "servo", "sim (or a driver)",
-     "data = qdot of q1..q4 [rad/s], one per leg_edges; stop the motors when they stop (par4_servo README)"),
+    (names.SERVO_COMMANDS_STAMPED, "sensor_msgs/JointState", "servo", "sim (realtime), a driver",
+     "the command stamped with the image it answers: name q1..q4, velocity [rad/s]; refuse it when the stamp "
+     "is older than the bound (sim: max_command_age), stop when commands stop (par4_servo README, "
+     "\"Command contract\")"),
+    (names.SERVO_COMMANDS, "std_msgs/Float64MultiArray", "servo", "a ros2_control driver",
+     "the same command unstamped: data = qdot of q1..q4 [rad/s], one per leg_edges; stop the motors when "
+     "they stop (par4_servo README)"),
     (names.SERVO_STATUS, "par4_interfaces/ServoStatus", "servo", "sim (lockstep), demo", "state, reason, e, V, qdot"),
     (names.SERVO_GOAL_EDGES, "par4_interfaces/LegEdges", "you", "servo", "new desired edges s*"),
     (names.SERVO_GOAL_POSE, "geometry_msgs/PoseStamped", "you", "servo", "new desired pose (s* from the model)"),

@@ -111,6 +111,7 @@ def par4_topics(namespace: str = "") -> str:
         names.GROUND_TRUTH_POSE: "geometry_msgs/msg/PoseStamped",
         names.LEG_EDGES: "par4_interfaces/msg/LegEdges",
         names.SERVO_COMMANDS: "std_msgs/msg/Float64MultiArray",
+        names.SERVO_COMMANDS_STAMPED: "sensor_msgs/msg/JointState",
         names.SERVO_STATUS: "par4_interfaces/msg/ServoStatus",
         names.SERVO_GOAL_EDGES: "par4_interfaces/msg/LegEdges",
         names.SERVO_GOAL_POSE: "geometry_msgs/msg/PoseStamped",

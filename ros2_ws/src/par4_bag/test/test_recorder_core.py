@@ -84,7 +84,8 @@ def test_par4_preset_topics_parse():
     # TF and the clock keep their absolute names under a namespace (tf2 and rclpy look there)
     assert topics["/tf"] == topics["/tf_static"] == "tf2_msgs/msg/TFMessage"
     assert topics["/clock"] == "rosgraph_msgs/msg/Clock"
-    assert len(topics) == 15
+    assert topics["/robot1/servo/commands_stamped"] == "sensor_msgs/msg/JointState"
+    assert len(topics) == 16
     assert validate({"topics": par4_topics()})["topics"] == par4_topics()
 
 

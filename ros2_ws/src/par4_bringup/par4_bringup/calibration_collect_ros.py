@@ -1,12 +1,13 @@
 """Calibration collection over ROS topics: drive the robot through the configurations, record each still.
 
 `par4 calibrate collect --ros` calls :func:`collect_over_ros`. A client node in this process talks
-to whatever publishes ``joint_states`` and ``camera/image_raw`` and takes ``servo/commands``
-(par4_description.names): the simulator started here with ``--world``, or a real robot's driver
+to whatever publishes ``joint_states`` and ``camera/image_raw`` and takes ``servo/commands_stamped``
+or ``servo/commands`` (par4_description.names): the simulator started here with ``--world``, or a real robot's driver
 and camera. For each configuration k of M, the target is the encoder readings the model gives it
 (q_read = q - dq_model, as :func:`par4_bringup.calibration_collect.collect_in_process` does); on
 every joint state the :class:`~par4_bringup.calibration_collect_mover.JointMover` gives the
-bounded velocity command, published on ``servo/commands``. Once the robot has held still for the
+bounded velocity command, published on both, as the servo does (stamped with the joint state it
+comes from). Once the robot has held still for the
 settle time, the first image stamped after the hold began is taken with the joint readings of that
 moment (they must still be within the hold's spread, else the hold starts again) and tracked by
 the vision's tracker on the model (:class:`~par4_bringup.calibration_collect.ObservationRecorder`,
@@ -76,6 +77,7 @@ class _Driver:
         from sensor_msgs.msg import Image, JointState
         from std_msgs.msg import Float64MultiArray
 
+        from par4_runtime.joint_command import JointCommandCdr
         from par4_runtime.joint_states import joints_from_msg
         from par4_runtime.stamps import stamp_ns
         from par4_vision.messages import image_from_msg
@@ -87,8 +89,11 @@ class _Driver:
         rclpy.init(context=self.context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         self.node = rclpy.create_node("par4_calibrate_collect", context=self.context)
         sensor = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.pub = self.node.create_publisher(Float64MultiArray, names.SERVO_COMMANDS,
-                                              QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.pub = self.node.create_publisher(Float64MultiArray, names.SERVO_COMMANDS, reliable)
+        self.pub_stamped = self.node.create_publisher(JointState, names.SERVO_COMMANDS_STAMPED, reliable)
+        self._command_stamped = JointCommandCdr()
+        self._data_stamp_ns = 0  # stamp of the newest joint state (the data a command comes from)
         self.joint: tuple[float, np.ndarray] | None = None  # (stamp [s], readings), the newest not yet used
         self.last_joint_wall: float | None = None
         self.refused = ""
@@ -115,6 +120,7 @@ class _Driver:
             return
         self.joint = (self._stamp(msg.header), q)
         self.last_joint_wall = time.monotonic()
+        self._data_stamp_ns = self._stamp_ns(msg.header.stamp) or self.node.get_clock().now().nanoseconds
 
     def _on_image(self, msg) -> None:
         img, why = self._image_from_msg(msg)
@@ -131,6 +137,8 @@ class _Driver:
         self.executor.spin_once(timeout_sec=timeout)
 
     def command(self, qdot: np.ndarray) -> None:
+        stamp = self._data_stamp_ns or self.node.get_clock().now().nanoseconds
+        self.pub_stamped.publish(self._command_stamped.encode(stamp, qdot))
         self.pub.publish(self.Float64MultiArray(data=[float(v) for v in qdot]))
         self.commands_sent += 1
 

@@ -28,7 +28,7 @@ class HardwareLimits:
     """Bounds of the safety parameters, in file units.
 
     max_joint_velocity [rad/s]: servo ``max_joint_velocity``, sim ``velocity_limit``;
-    max_command_timeout [s]: servo ``watchdog_timeout``, sim ``command_timeout``;
+    max_command_timeout [s]: servo ``watchdog_timeout``, sim ``command_timeout`` and ``max_command_age``;
     max_unit_tolerance: servo ``unit_tolerance`` (and ``spaces_tolerance``);
     max_closure_error [m]: servo ``max_closure_error``.
     """
@@ -50,6 +50,7 @@ _BOUNDED = {
     "velocity_limit": "max_joint_velocity",
     "watchdog_timeout": "max_command_timeout",
     "command_timeout": "max_command_timeout",
+    "max_command_age": "max_command_timeout",
     "unit_tolerance": "max_unit_tolerance",
     "spaces_tolerance": "max_unit_tolerance",
     "max_closure_error": "max_closure_error",

@@ -10,8 +10,12 @@ LEG_EDGES = "leg_edges"  # par4_interfaces/LegEdges, par4_vision
 EDGE_ANNOTATIONS = "vision/edge_annotations"  # foxglove_msgs/ImageAnnotations, derived by the recorder (bags)
 VISION_DEBUG_IMAGE = "vision/debug_image"  # sensor_msgs/Image bgr8, par4_vision (optional)
 # std_msgs/Float64MultiArray: data = (qdot_1..qdot_4) [rad/s] in JOINT_NAMES order, one per leg_edges
-# message; a driver stops the motors when commands stop (par4_servo README, "Command contract")
+# message (a ros2_control JointGroupVelocityController's input); a driver stops the motors when
+# commands stop (par4_servo README, "Command contract")
 SERVO_COMMANDS = "servo/commands"
+# sensor_msgs/JointState: the same command stamped with the image it answers (header.stamp), name =
+# JOINT_NAMES, velocity [rad/s]; a driver refuses one older than its bound (the sim: max_command_age)
+SERVO_COMMANDS_STAMPED = "servo/commands_stamped"
 SERVO_STATUS = "servo/status"  # par4_interfaces/ServoStatus, par4_servo
 SERVO_GOAL_EDGES = "servo/goal_edges"  # par4_interfaces/LegEdges: desired edges s*
 SERVO_GOAL_POSE = "servo/goal_pose"  # geometry_msgs/PoseStamped: desired pose, edges by the model

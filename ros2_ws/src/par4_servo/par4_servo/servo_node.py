@@ -1,8 +1,9 @@
 """The servo node (thin): LegEdges + JointState in, joint velocities and ServoStatus out.
 
 Lockstep protocol (docs/architecture.md): every LegEdges message is answered with exactly
-one ``servo/commands`` and one ``servo/status`` whose stamp is the edges' stamp and whose
-joint_velocities are the command. The joint state used is the one whose stamp is the closest not
+one command, on ``servo/commands_stamped`` (stamped with the edges' stamp: a driver refuses it once
+that is too old) and ``servo/commands`` (ros2_control's unstamped form), and one ``servo/status``
+of the same stamp whose joint_velocities are the command. The joint state used is the one whose stamp is the closest not
 after the edges' stamp. A watchdog timer (node steady clock) commands zero with status HOLDING when
 the edges or the joint states stop arriving, or when the newest edges' stamp is older than the
 watchdog time on the ``edge_clock``: the zero goes out within ``watchdog_timeout`` of the last
@@ -32,6 +33,7 @@ from std_srvs.srv import Trigger
 from par4_description import names
 from par4_description.params import ParamError
 from par4_interfaces.msg import LegEdges, ServoStatus
+from par4_runtime.joint_command import JointCommandCdr
 from par4_runtime.joint_states import NON_FINITE, JointStateCdr, JointStateCdrError, read_joint_state
 from par4_runtime.node_params import declare_model_parameters
 from par4_runtime.param_guard import LOCK_PARAMETER, unset_or_locked
@@ -95,6 +97,9 @@ class ServoNode(Node):
         self.answered = 0  # edges messages answered (one command and one status each)
         self.edges_lost = SequenceGaps()  # edges messages the middleware never handed over
         self.edges_skipped = 0  # edges messages skipped for newer ones (queue_policy newest)
+        self._last_tick_ns: int | None = None  # the watchdog timer's last run (steady clock)
+        self.late_ticks = 0  # watchdog runs more than two periods after the one before
+        self.worst_tick_gap_ns = 0
         self._joint_reader = JointStateCdr()
         self._newest_joints_ns: int | None = None  # newest joint-state stamp received
         self._pending: tuple[ReceivedEdges, int, int] | None = None  # edges, their stamp, steady receive time
@@ -113,6 +118,8 @@ class ServoNode(Node):
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
         qos_joints = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50)
         # --- publishers, subscriptions, service, timer ---
+        self.pub_cmd_stamped = self.create_publisher(JointState, names.SERVO_COMMANDS_STAMPED, qos)
+        self._cmd_stamped = JointCommandCdr()
         self.pub_cmd = self.create_publisher(Float64MultiArray, names.SERVO_COMMANDS, qos)
         self.pub_status = self.create_publisher(ServoStatus, names.SERVO_STATUS, qos)
         # raw: stamp and positions read in place (rclpy's JointState conversion, at twice the camera
@@ -403,7 +410,10 @@ class ServoNode(Node):
     # --- outputs --------------------------------------------------------------------------------
     def _publish(self, out: ServoOutput, stamp, compute: float, now: int) -> None:
         qdot = out.qdot if np.isfinite(out.qdot).all() else _ZERO4  # never publish a NaN
-        self.pub_cmd.publish(command_cdr(qdot))  # CDR bytes: the messages of command_msg and status_msg
+        # CDR bytes: the messages of command_msg and status_msg; the stamped command first (what the
+        # sim, or a driver that checks the age, acts on)
+        self.pub_cmd_stamped.publish(self._cmd_stamped.encode(stamp_ns(stamp), qdot))
+        self.pub_cmd.publish(command_cdr(qdot))
         self.pub_status.publish(status_cdr(out, stamp, self.config.feature_space, compute))
         self.last_publish_ns = now
         self.last_publish_moving = bool(qdot.any())
@@ -418,6 +428,7 @@ class ServoNode(Node):
             self.last_state = key
 
     def _on_watchdog(self) -> None:
+        self._tick_late(self.steady.now().nanoseconds)
         if self._joints_on_demand:  # the joint states' own staleness, and the buffer, kept current
             self._take_joints()
         now = self.steady.now().nanoseconds
@@ -431,8 +442,31 @@ class ServoNode(Node):
                 and now - self.last_publish_ns < self.watchdog.limit_ns):
             return  # a zero went out within the limit (edges still answered, with zero): nothing to add
         reasons = ([Reason.STALE_EDGES] if edges_stale else []) + ([Reason.STALE_JOINTS] if joints_stale else [])
-        out = self.controller.output(ServoState.HOLDING, reasons)
+        out = self.controller.output(ServoState.HOLDING, reasons, self._staleness(now) if edges_stale else "")
         self._publish(out, self.get_clock().now().to_msg(), 0.0, now)
+
+
+    def _tick_late(self, now: int) -> None:
+        """The watchdog's guarantee holds only while its timer runs on time: a run more than two
+        periods after the previous one (the process not scheduled) is counted and warned about."""
+        last, self._last_tick_ns = self._last_tick_ns, now
+        if last is None:
+            return
+        gap, period = now - last, 1e9 / self.values["watchdog_rate"]
+        if gap > 2 * period:
+            self.late_ticks += 1
+            self.worst_tick_gap_ns = max(self.worst_tick_gap_ns, gap)
+            self.get_logger().warning(f"watchdog timer ran {gap * 1e-6:.1f} ms after its previous run (period "
+                                      f"{period * 1e-6:g} ms): the process was not scheduled",
+                                      throttle_duration_sec=1.0)
+
+    def _staleness(self, now: int) -> str:
+        """Which rule found the edges stale: their age by stamp (edge_clock) and since they came."""
+        w, clock = self.watchdog, self._edge_clock_ns()
+        by_stamp = ("?" if clock is None or w.newest_edges_stamp_ns is None
+                    else f"{(clock - w.newest_edges_stamp_ns) * 1e-6:.1f}")
+        since = "?" if w.last_edges_ns is None else f"{(now - w.last_edges_ns) * 1e-6:.1f}"
+        return f"newest edges {by_stamp} ms old by their stamp, received {since} ms ago"
 
 
 def _rearmed(old: Watchdog, timeout: float, margin: float) -> Watchdog:
@@ -446,6 +480,9 @@ def _print_counts(node: ServoNode) -> None:
     if node.answered or node.edges_lost.lost:
         print(f"[par4_servo] answered {node.answered} edges messages, {node.edges_lost.lost} lost before the "
               f"servo (sequence gaps), {node.edges_skipped} skipped for newer edges", file=sys.stderr)
+    if node.late_ticks:
+        print(f"[par4_servo] watchdog timer late {node.late_ticks} times (more than two periods between runs), "
+              f"the longest gap {node.worst_tick_gap_ns * 1e-6:.1f} ms", file=sys.stderr)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -49,6 +49,8 @@ class Harness:
         self.node.create_subscription(ServoStatus, names.SERVO_STATUS, self.statuses.append, qos)
         self.node.create_subscription(Float64MultiArray, names.SERVO_COMMANDS,
                                       lambda m: self.commands.append(list(m.data)), qos)
+        self.stamped: list[JointState] = []  # servo/commands_stamped
+        self.node.create_subscription(JointState, names.SERVO_COMMANDS_STAMPED, self.stamped.append, qos)
         ns = namespace.rstrip("/")
         self.capture = self.node.create_client(Trigger, f"{ns}/servo_node/capture_goal")
         self.set_params_client = self.node.create_client(SetParametersAtomically,
@@ -75,7 +77,9 @@ class Harness:
                                and self.pub_goal_edges.get_subscription_count() > 0
                                and self.pub_goal_pose.get_subscription_count() > 0
                                and self.node.count_publishers(names.SERVO_STATUS) > 0
-                               and self.node.count_publishers(names.SERVO_COMMANDS) > 0, 20.0) and self._warm_up()
+                               and self.node.count_publishers(names.SERVO_COMMANDS) > 0
+                               and self.node.count_publishers(names.SERVO_COMMANDS_STAMPED) > 0, 20.0
+                               ) and self._warm_up()
 
     def _warm_up(self) -> bool:
         """Frames until the servo has a joint state: a reader that has not matched our writer yet
@@ -115,11 +119,17 @@ class Harness:
         self.pub_edges.publish(self.edges_msg(me, valid, self.t, n_c, n_p))
         stamp = self.stamp(self.t)
         found = self.spin_until(lambda: any(s.header.stamp == stamp for s in self.statuses)
-                                and len(self.commands) > n_before)
+                                and len(self.commands) > n_before
+                                and any(c.header.stamp == stamp for c in self.stamped))
         assert found, "no answer to the edges"
         status = [s for s in self.statuses if s.header.stamp == stamp]
         assert len(status) == 1, "exactly one status per edges message"
         assert list(status[0].joint_velocities) in self.commands[n_before:], "status carries the command"
+        # the same command stamped with the edges' (the image's) stamp, joints named in order
+        stamped = [c for c in self.stamped if c.header.stamp == stamp]
+        assert len(stamped) == 1, "exactly one stamped command per edges message"
+        assert list(stamped[0].name) == list(names.JOINT_NAMES) and not stamped[0].position
+        assert list(stamped[0].velocity) == list(status[0].joint_velocities)
         return status[0]
 
     def set_params(self, **kw):
@@ -227,7 +237,7 @@ def test_watchdog_commands_zero_when_edges_stop(fresh):
     assert fresh.set_params(watchdog_timeout=0.2).successful
     fresh.cycle()
     t_last = time.monotonic()
-    n, m = len(fresh.statuses), len(fresh.commands)
+    n, m, k = len(fresh.statuses), len(fresh.commands), len(fresh.stamped)
 
     def holding() -> bool:
         fresh.t += 10_000_000
@@ -239,7 +249,12 @@ def test_watchdog_commands_zero_when_edges_stop(fresh):
     waited = time.monotonic() - t_last
     s = next(s for s in fresh.statuses[n:] if s.state == S.STATE_HOLDING)
     assert "edges stale" in s.reason and _zero(s)
+    assert "ms old by their stamp, received" in s.reason  # which rule fired: both ages given
     assert fresh.spin_until(lambda: [0.0] * 4 in fresh.commands[m:], 5.0)
+    # the watchdog's zero goes on the stamped topic too, stamped with the servo's clock at its publish
+    assert fresh.spin_until(lambda: any(not any(c.velocity) for c in fresh.stamped[k:]), 5.0)
+    zero = next(c for c in fresh.stamped[k:] if not any(c.velocity))
+    assert zero.header.stamp == s.header.stamp
     assert waited > 0.15  # not before the watchdog timeout (0.2 s)
 
 

@@ -83,7 +83,8 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec(
         "mode",
         "realtime",
-        "realtime (wall clock, latest servo/commands) or lockstep (one servo/status per frame, deterministic)",
+        "realtime (wall clock, latest servo/commands_stamped) or lockstep (one servo/status per frame, "
+        "deterministic)",
         _mode,
     ),
     ParamSpec(
@@ -129,6 +130,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("acceleration_limit", 50.0, "largest |qddot_i| [rad/s^2]; velocity changes are scaled to it", positive),
     ParamSpec("command_timeout", 0.1, "realtime: zero velocity when no command came for this long [s] (at most "
               "hardware_limits.max_command_timeout)", positive),
+    ParamSpec("max_command_age", 0.05, "realtime: a servo/commands_stamped command stamped more than this before "
+              "the sim's clock (or after it) is refused (zero velocity, counted), and one accepted acts at most "
+              "until its stamp + this, so the robot never moves on an image older than this [s] (the servo's "
+              "watchdog_timeout; at most hardware_limits.max_command_timeout)", positive),
     ParamSpec(
         "lockstep_timeout",
         2.0,
@@ -140,7 +145,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
         "encoder_noise", 0.0, "standard deviation of the noise on the published joint positions [rad]", non_negative
     ),
     ParamSpec(LOCK_PARAMETER, False, LOCK_DESCRIPTION + " (velocity_limit, acceleration_limit, command_timeout, "
-              "lockstep_timeout)", _bool),
+              "max_command_age, lockstep_timeout)", _bool),
     # Image
     ParamSpec("noise_sigma", 0.0, "Gaussian image noise [grey levels]", non_negative),
     ParamSpec("blur_sigma", 0.0, "Gaussian image blur [px] (0: none)", non_negative),
@@ -227,6 +232,7 @@ RUNTIME = frozenset(
         "velocity_limit",
         "acceleration_limit",
         "command_timeout",
+        "max_command_age",
         "lockstep_timeout",
     }
     | IMAGE_NAMES
@@ -259,6 +265,7 @@ class SimNodeConfig:
     velocity_limit: float
     acceleration_limit: float
     command_timeout: float
+    max_command_age: float
     lockstep_timeout: float
     command_latency: float
     encoder_noise: float
@@ -304,7 +311,7 @@ def sim_config_from(values: Mapping[str, Any]) -> SimNodeConfig:
 
 
 # Safety parameters: bounded by the robot file's hardware_limits, read-only with lock_safety_parameters.
-SAFETY = ("velocity_limit", "acceleration_limit", "command_timeout", "lockstep_timeout")
+SAFETY = ("velocity_limit", "acceleration_limit", "command_timeout", "max_command_age", "lockstep_timeout")
 
 
 def sim_config(c: SimNodeConfig) -> SimConfig:
@@ -328,7 +335,8 @@ def render_options(c: SimNodeConfig) -> RenderOptions:
 
 
 def hardware_problem(config: SimNodeConfig, params: Par4Params) -> str | None:
-    """Why ``config`` goes beyond the robot file's hardware_limits (velocity_limit, command_timeout), or None."""
+    """Why ``config`` goes beyond the robot file's hardware_limits (velocity_limit, command_timeout,
+    max_command_age), or None."""
     for name in SAFETY:
         why = bound_problem(params.hardware_limits, name, getattr(config, name))
         if why is not None:

@@ -1,8 +1,9 @@
 """The simulator node: ROS glue around :mod:`par4_sim.simulation` and :mod:`par4_sim.render`.
 
 Publishes joint_states, camera/image_raw + camera/camera_info (same stamp), ground_truth/pose and
-robot_markers; takes servo/commands (realtime) or servo/status (lockstep, see
-docs/architecture.md). Parameters: :mod:`par4_sim.node_params` and the model file keys.
+robot_markers; takes servo/commands_stamped (realtime: a command is refused when its stamp, the
+image it answers, is older than ``max_command_age``, and acts at most until then) or servo/status
+(lockstep, see docs/architecture.md). Parameters: :mod:`par4_sim.node_params` and the model file keys.
 The robot and camera simulated are the world (``world_file``, default the model): the images, the
 joint states (encoder readings q - dq, :meth:`par4_description.params.Par4Params.encoders_from_joints`)
 and the ground truth are the world's; camera_info (K and plumb_bob D) is the model's camera, the
@@ -28,10 +29,11 @@ import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64MultiArray
+from sensor_msgs.msg import JointState
 
 from par4_description import names
 from par4_interfaces.msg import ServoStatus
+from par4_runtime.joint_command import velocities_from_msg
 from par4_runtime.node_params import declare_model_parameters
 from par4_runtime.ros_main import declare_realtime_priority, run_node
 from par4_runtime.stamps import stamp_ns
@@ -87,7 +89,7 @@ class SimNode(Node):
         if self.lockstep_mode:
             self.create_subscription(ServoStatus, names.SERVO_STATUS, self._on_status, QoSProfile(depth=100))
         else:
-            self.create_subscription(Float64MultiArray, names.SERVO_COMMANDS, self._on_command,
+            self.create_subscription(JointState, names.SERVO_COMMANDS_STAMPED, self._on_command,
                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.t0_ns = self.get_clock().now().nanoseconds
         self.started_at = time.monotonic()  # reset when it starts publishing (main)
@@ -152,18 +154,32 @@ class SimNode(Node):
                 self._throttled("limit", "warning", self.sim.reason)
             elif s == SimStatus.HOLD_NO_COMMAND and self._last_status == SimStatus.MOVING:
                 self._throttled("timeout", "warning", "command stream stopped: holding (zero velocity)")
+            elif s == SimStatus.HOLD_STALE_COMMAND and self._last_status == SimStatus.MOVING:
+                self._throttled("expired", "warning", f"no command stamped within max_command_age "
+                                f"({self.cfg.max_command_age * 1e3:g} ms): holding (zero velocity)")
         self._last_status = s
 
     # -- inputs -------------------------------------------------------------------------------
-    def _on_command(self, msg: Float64MultiArray) -> None:
+    def _on_command(self, msg: JointState) -> None:
         if self.lockstep_mode:
             return
-        values = list(msg.data)
+        values, why = velocities_from_msg(msg)
         with self._lock:
-            t = (self.get_clock().now().nanoseconds - self.t0_ns) * 1e-9
-            ok, reason = self.sim.command(values, max(t, self.sim.t))  # acts from t (advance_to splits)
-        if not ok:
-            self._throttled("bad", "warning", f"refused servo/commands ({reason}): holding (zero velocity)")
+            now_ns = self.get_clock().now().nanoseconds
+            t = max((now_ns - self.t0_ns) * 1e-9, self.sim.t)  # acts from t (advance_to splits)
+            stale = self.sim.refused_stale
+            # the stamp on the same time axis: the sim's clock is the one its images are stamped on
+            stamp = t - (now_ns - stamp_ns(msg.header.stamp)) * 1e-9
+            ok, reason = self.sim.command_stamped(values, t, stamp, self.cfg.max_command_age)
+            stale = self.sim.refused_stale > stale
+        if ok:
+            return
+        if stale:
+            self._throttled("stale", "warning", f"refused servo/commands_stamped ({reason}; "
+                            f"{self.sim.refused_stale} in all): holding (zero velocity)")
+        else:
+            self._throttled("bad", "warning", f"refused servo/commands_stamped ({why or reason}): holding "
+                            "(zero velocity)")
 
     def _on_status(self, msg: ServoStatus) -> None:
         if not self.lockstep_mode or self.lockstep is None:
@@ -368,6 +384,9 @@ def _finish(node: SimNode) -> None:
     if node.sim.refused:
         print(f"[par4_sim] refused {node.sim.refused} commands (NaN, wrong size or beyond velocity_limit): "
               "zero velocity each time", flush=True)
+    if node.sim.refused_stale:
+        print(f"[par4_sim] refused {node.sim.refused_stale} commands stamped more than max_command_age "
+              f"({node.cfg.max_command_age * 1e3:g} ms) from the sim's clock: zero velocity each time", flush=True)
 
 
 def main(args: list[str] | None = None) -> int:

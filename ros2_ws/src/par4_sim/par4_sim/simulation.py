@@ -2,9 +2,11 @@
 
 :class:`Simulation` holds the true state (q, qdot, X) and advances it: the active joint-velocity
 command (after an optional latency, dropped after a timeout; one beyond the velocity limit is
-refused, not scaled: zero velocity, counted) is kept within the velocity limit (lowered at run
-time), the change of velocity to the acceleration limit (both by a common factor, so the direction of
-the joint motion is kept), q is integrated (``q += qdot dt``), clamped to the joint limits (the
+refused, not scaled: zero velocity, counted; a stamped one older than its bound is refused the same
+way, and one accepted acts only until its stamp plus that bound, :meth:`Simulation.command_stamped`)
+is kept within the velocity limit (lowered at run time), the change of velocity to the
+acceleration limit (both by a common factor, so the direction of the joint motion is kept), q is
+integrated (``q += qdot dt``), clamped to the joint limits (the
 joint stops there), and the pose follows from the FGM warm-started at the previous pose. A q the
 FGM cannot solve is refused: the robot stops at the last valid state (status FGM_FAILED).
 
@@ -39,6 +41,7 @@ class SimStatus(IntEnum):
     HOLD_BAD_COMMAND = 2  # the last command was refused (wrong length, NaN, inf)
     JOINT_LIMIT = 3  # a joint reached its limit and stopped there
     FGM_FAILED = 4  # the commanded q has no forward-geometric solution: stopped at the last valid state
+    HOLD_STALE_COMMAND = 5  # the last command's stamp (its image) is older than the command age bound
 
 
 STATUS_TEXT = {
@@ -47,6 +50,7 @@ STATUS_TEXT = {
     SimStatus.HOLD_BAD_COMMAND: "holding: last command refused",
     SimStatus.JOINT_LIMIT: "a joint is at its limit",
     SimStatus.FGM_FAILED: "stopped: the FGM has no solution for the commanded joints",
+    SimStatus.HOLD_STALE_COMMAND: "holding: the last command's stamp is older than max_command_age",
 }
 
 
@@ -144,9 +148,10 @@ class Simulation:
         self.X = X0.copy()
         self.status = SimStatus.HOLD_NO_COMMAND
         self.reason = STATUS_TEXT[self.status]
-        # Commands as (t_effective, qdot, status): MOVING for a valid command, else the hold reason.
-        self._queue: deque[tuple[float, np.ndarray, SimStatus]] = deque()
-        self._active: tuple[float, np.ndarray, SimStatus] | None = None
+        # Commands as (t_effective, qdot, status, t_until): MOVING for a valid command, else the hold
+        # reason; t_until: when its stamp gets too old (inf for a command without a stamp).
+        self._queue: deque[tuple[float, np.ndarray, SimStatus, float]] = deque()
+        self._active: tuple[float, np.ndarray, SimStatus, float] | None = None
         self._rng = np.random.default_rng(self.config.seed)
         r = self.robot
         self._P = motor_points(r)
@@ -157,28 +162,53 @@ class Simulation:
         self._L, self._L2, self._inv_2L = r.forearm_lengths, r.forearm_lengths**2, 0.5 / r.forearm_lengths
         self.steps = 0
         self.refused = 0
+        self.refused_stale = 0  # stamped commands refused as too old (or stamped ahead of the clock)
         self._fgm(q0)  # loads (or compiles) the kernel now, not at the first step
 
     # -- commands -----------------------------------------------------------------------------
-    def command(self, values: Sequence[float] | np.ndarray, t: float | None = None) -> tuple[bool, str]:
-        """Receive a joint-velocity command at time t (default: now). -> (accepted, reason).
+    def command(self, values: Sequence[float] | np.ndarray | None, t: float | None = None,
+                until: float = math.inf) -> tuple[bool, str]:
+        """Receive a joint-velocity command at time t (default: now), to act at most until ``until``.
+        -> (accepted, reason).
 
-        A refused command (wrong length, NaN, inf, beyond velocity_limit) replaces the active command
-        by zero velocity at once (the robot holds until a valid command arrives); ``refused`` counts them.
+        A refused command (None, wrong length, NaN, inf, beyond velocity_limit) replaces the active
+        command by zero velocity at once (the robot holds until a valid command arrives); ``refused``
+        counts them.
         """
         t = self.t if t is None else float(t)
-        v, reason = validate_command(values, self.config.velocity_limit)
+        v, reason = (None, "malformed") if values is None else validate_command(values, self.config.velocity_limit)
         if v is None:
             self.refused += 1
             self.hold(t, SimStatus.HOLD_BAD_COMMAND)
             return False, reason
-        self._queue.append((t + self.config.command_latency, v, SimStatus.MOVING))
+        self._queue.append((t + self.config.command_latency, v, SimStatus.MOVING, float(until)))
         return True, ""
+
+    def command_stamped(self, values: Sequence[float] | np.ndarray | None, t: float, stamp: float,
+                        max_age: float) -> tuple[bool, str]:
+        """A command received at time t whose data is of time ``stamp`` (the image it answers; same
+        clock) -> (accepted, reason). It is refused (zero velocity at once, counted in
+        ``refused_stale``) when ``stamp`` is more than ``max_age`` before t, or more than that after
+        it (clocks that disagree); accepted, it acts at most until ``stamp + max_age``, so the robot
+        never moves on data older than ``max_age``."""
+        age = float(t) - float(stamp)
+        if not abs(age) <= max_age:
+            self.refused_stale += 1
+            self.hold(t, SimStatus.HOLD_STALE_COMMAND)
+            what = "old" if age > 0.0 else "ahead of the clock"
+            return False, f"stamp {abs(age) * 1e3:.1f} ms {what} (max_command_age {max_age * 1e3:g} ms)"
+        return self.command(values, t, until=float(stamp) + max_age)
 
     def hold(self, t: float | None = None, why: SimStatus = SimStatus.HOLD_NO_COMMAND) -> None:
         """Replace the active and pending commands by zero velocity from time t (default: now)."""
         self._queue.clear()
-        self._active = (self.t if t is None else float(t), np.zeros(4), why)
+        self._active = (self.t if t is None else float(t), np.zeros(4), why, math.inf)
+
+    def _expiry(self) -> float:
+        """When the active valid command stops acting: command_timeout after it took effect, or
+        earlier when its stamp gets too old."""
+        assert self._active is not None
+        return min(self._active[0] + self.config.command_timeout, self._active[3])
 
     def _command_at(self, t: float) -> tuple[np.ndarray, SimStatus]:
         """The command acting at time t and the hold status if it is not a fresh valid one."""
@@ -186,9 +216,11 @@ class Simulation:
             self._active = self._queue.popleft()
         if self._active is None:
             return np.zeros(4), SimStatus.HOLD_NO_COMMAND
-        t_eff, v, status = self._active
+        t_eff, v, status, until = self._active
         if status != SimStatus.MOVING:
             return v, status
+        if t >= until - 1e-12 and until < t_eff + self.config.command_timeout:
+            return np.zeros(4), SimStatus.HOLD_STALE_COMMAND
         if t - t_eff >= self.config.command_timeout:
             return np.zeros(4), SimStatus.HOLD_NO_COMMAND
         return v, SimStatus.MOVING
@@ -283,7 +315,7 @@ class Simulation:
             if self._queue:
                 end = min(end, max(self._queue[0][0], tc + 1e-9))
             if self._active is not None and self._active[2] == SimStatus.MOVING:
-                expiry = self._active[0] + self.config.command_timeout
+                expiry = self._expiry()
                 if expiry > tc + 1e-9:
                     end = min(end, expiry)
             q, qdot, status, c = self._integrate(q, qdot, tc, end - tc)

@@ -70,8 +70,10 @@ class Probe:
             n.create_subscription(PoseStamped, names.GROUND_TRUTH_POSE, lambda m: self._keep(self.poses, m), qos)
             n.create_subscription(MarkerArray, names.ROBOT_MARKERS, lambda m: self.markers.append(len(m.markers)), 10)
         self.commands = n.create_publisher(Float64MultiArray, names.SERVO_COMMANDS, qos)
+        self.commands_stamped = n.create_publisher(JointState, names.SERVO_COMMANDS_STAMPED, qos)
         self.status = n.create_publisher(ServoStatus, names.SERVO_STATUS, qos)
-        self.Float64MultiArray, self.ServoStatus = Float64MultiArray, ServoStatus
+        self.Float64MultiArray, self.JointState, self.ServoStatus = Float64MultiArray, JointState, ServoStatus
+        self.joint_names = list(names.JOINT_NAMES)
         if light:
             from rclpy.experimental import EventsExecutor
 
@@ -123,7 +125,14 @@ class Probe:
         if self.on_joint is not None:
             self.on_joint(t, msg)
 
-    def send_command(self, values) -> None:
+    def send_command(self, values, stamp_ns: int | None = None) -> None:
+        """As the servo commands: ``servo/commands_stamped`` (stamped ``stamp_ns``, default this
+        node's clock now; named when 4 values) and ``servo/commands``."""
+        msg = self.JointState(velocity=[float(v) for v in values])
+        if len(msg.velocity) == len(self.joint_names):
+            msg.name = self.joint_names
+        set_stamp(msg.header.stamp, self.node.get_clock().now().nanoseconds if stamp_ns is None else stamp_ns)
+        self.commands_stamped.publish(msg)
         self.commands.publish(self.Float64MultiArray(data=[float(v) for v in values]))
 
     def send_status(self, stamp_ns: int, velocities) -> None:

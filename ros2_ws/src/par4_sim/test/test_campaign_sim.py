@@ -50,5 +50,6 @@ def test_random_sim_parameters_are_refused_or_within_the_hardware_limits(data):
         return
     beyond = node_params.hardware_problem(cfg, PARAMS)
     hw = PARAMS.hardware_limits
-    ok = cfg.velocity_limit <= hw.max_joint_velocity and cfg.command_timeout <= hw.max_command_timeout
-    assert (beyond is None) == ok, (beyond, cfg.velocity_limit, cfg.command_timeout)
+    ok = (cfg.velocity_limit <= hw.max_joint_velocity and cfg.command_timeout <= hw.max_command_timeout
+          and cfg.max_command_age <= hw.max_command_timeout)
+    assert (beyond is None) == ok, (beyond, cfg.velocity_limit, cfg.command_timeout, cfg.max_command_age)

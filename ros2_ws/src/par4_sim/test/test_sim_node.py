@@ -61,7 +61,9 @@ def _stream(probe, values, seconds, period=0.02):
 
 
 def test_commands_limits_bad_input_and_timeout(tmp_path, probe):
-    sim = start_sim(tmp_path, velocity_limit=0.5, acceleration_limit=20.0, command_timeout=0.1, camera_rate=50.0)
+    # max_command_age above command_timeout: the stream's end is the timeout's (the stamp's bound: below)
+    sim = start_sim(tmp_path, velocity_limit=0.5, acceleration_limit=20.0, command_timeout=0.1, camera_rate=50.0,
+                    max_command_age=0.3)
     try:
         assert wait_images(probe, 3, 30.0, sim), sim.log_text()
         now = lambda: probe.node.get_clock().now().nanoseconds  # noqa: E731
@@ -110,6 +112,62 @@ def test_commands_limits_bad_input_and_timeout(tmp_path, probe):
         assert wait_for(lambda: "command stream stopped" in sim.log_text(), 5.0), sim.log_text()
     finally:
         assert sim.stop() == 0, sim.log_text()
+
+
+def test_late_stamped_commands_are_not_applied_fresh_ones_are(tmp_path, probe):
+    """servo/commands_stamped: a command whose stamp (its image) is older than max_command_age is
+    refused (zero velocity, counted, logged); a fresh one is followed, and only until its stamp +
+    max_command_age, not command_timeout after it came."""
+    age = 0.1  # above the delivery delays of a loaded machine, below command_timeout
+    sim = start_sim(tmp_path, velocity_limit=0.5, acceleration_limit=20.0, command_timeout=0.5, camera_rate=50.0,
+                    max_command_age=age)
+    try:
+        assert wait_images(probe, 3, 30.0, sim), sim.log_text()
+        now = lambda: probe.node.get_clock().now().nanoseconds  # noqa: E731
+        v = [0.3, 0.3, 0.3, 0.3]
+
+        # 1. Late: stamped 0.2 s before the clock (an image answered long after it was taken).
+        t0 = now()
+        t_end = time.monotonic() + 0.6
+        while time.monotonic() < t_end:
+            probe.send_command(v, now() - 200_000_000)
+            time.sleep(0.02)
+        late = _joints_between(probe, t0, now())
+        assert len(late) > 50 and all(np.all(j[2] == 0.0) for j in late)
+        assert np.ptp(np.array([j[1] for j in late]), axis=0).max() == 0.0  # not moved at all
+        refused = "ms old (max_command_age 100 ms"
+        assert wait_for(lambda: refused in sim.log_text(), 5.0), sim.log_text()
+
+        # 2. Fresh: stamped now, followed.
+        t_end = time.monotonic() + 0.5
+        last = now()
+        while time.monotonic() < t_end:
+            last = now()
+            probe.send_command(v, last)
+            time.sleep(0.01)
+        moving = _joints_between(probe, last - 300_000_000, last)
+        # followed (a gap of more than max_command_age in the stream, this process not scheduled on a
+        # loaded machine, stops it meanwhile: the stamp rule again)
+        assert any(np.allclose(j[2], v) for j in moving), [((j[0] - last) * 1e-6, j[2][0]) for j in moving]
+
+        # 3. The stream stops: the robot stops by the last stamp + max_command_age (+ the deceleration,
+        # 0.3 / 20 = 15 ms, + one joint state), long before command_timeout (0.5 s) after it came.
+        stop_by = last + int((age + 0.015 + 0.004) * 1e9)
+        time.sleep(0.3)
+        after = _joints_between(probe, stop_by, last + 250_000_000)
+        assert after and all(np.all(j[2] == 0.0) for j in after), [(j[0] - last, j[2]) for j in after[:3]]
+        assert wait_for(lambda: "no command stamped within max_command_age" in sim.log_text(), 5.0), sim.log_text()
+    finally:
+        assert sim.stop() == 0, sim.log_text()
+    assert "commands stamped more than max_command_age" in sim.log_text()
+
+
+def test_stamped_command_bound_is_a_bounded_safety_parameter(tmp_path):
+    sim = start_sim(tmp_path, max_command_age=1e9)  # beyond hardware_limits.max_command_timeout
+    assert wait_for(lambda: not sim.alive(), 30.0)
+    assert sim.stop() == 2
+    log = sim.log_text()
+    assert "max_command_age" in log and "hardware_limits" in log and "Traceback" not in log, log
 
 
 @pytest.mark.parametrize(

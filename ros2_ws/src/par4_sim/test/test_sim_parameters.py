@@ -42,13 +42,18 @@ def test_refusals_name_the_parameter_and_change_nothing():
         ([P("noise_sigma", -1.0)], "noise_sigma"),  # out of its range (the whole request is refused)
         ([P("gain", 2.0), P("noise_sigma", float("nan"))], "noise_sigma"),
         ([P("velocity_limit", 1e6)], "velocity_limit"),  # beyond the file's hardware_limits
+        ([P("max_command_age", 1e9)], "max_command_age"),  # the stale-command bound cannot be switched off
+        ([P("max_command_age", 0.0)], "max_command_age"),
         ([P("noise_sigma", 0.0, type_=0)], "noise_sigma"),  # NOT_SET
     ]
     for request, name in cases:
         new, why = changed_config(cfg, request, PARAMS, ())
         assert new is None and why is not None and name in why, (request, why)
-    new, why = changed_config(cfg, [P("velocity_limit", 1.0)], PARAMS, node_params.SAFETY)
-    assert new is None and "locked" in why
+    for name in ("velocity_limit", "max_command_age"):
+        new, why = changed_config(cfg, [P(name, 0.04)], PARAMS, node_params.SAFETY)
+        assert new is None and "locked" in why
+    new, why = changed_config(cfg, [P("max_command_age", 0.08)], PARAMS, ())
+    assert why is None and new.max_command_age == 0.08
 
 
 def test_apply_puts_the_change_into_the_renderer_and_the_simulation():

@@ -123,6 +123,46 @@ def test_command_stream_that_stops_times_out():
     assert s.status == SimStatus.HOLD_NO_COMMAND and np.all(s.qdot == 0.0)
 
 
+def test_stamped_command_older_than_its_bound_is_refused_and_the_robot_holds():
+    s = sim(acceleration_limit=math.inf, command_timeout=0.5)
+    v = [0.2, 0.2, 0.2, 0.2]
+    assert s.command_stamped(v, 0.0, -0.02, 0.05)[0]  # 20 ms old: moves
+    s.advance_to(0.01)
+    assert s.status == SimStatus.MOVING and np.all(s.qdot == 0.2)
+    q = s.q.copy()
+    ok, why = s.command_stamped(v, 0.01, 0.01 - 0.0501, 0.05)  # 50.1 ms old: refused, zero at once
+    assert not ok and "50.1 ms old" in why and s.refused_stale == 1 and s.refused == 0
+    s.advance_to(0.02)
+    assert s.status == SimStatus.HOLD_STALE_COMMAND and not s.qdot.any()
+    np.testing.assert_array_equal(s.q, q)
+    ok, why = s.command_stamped(v, 0.02, 0.02 + 0.06, 0.05)  # ahead of the clock: the clocks disagree
+    assert not ok and "ahead of the clock" in why and s.refused_stale == 2
+    assert s.command_stamped(v, 0.02, 0.02 - 0.049, 0.05)[0]  # within the bound: accepted
+    ok, why = s.command_stamped([math.nan, 0.0, 0.0, 0.0], 0.02, 0.02, 0.05)  # fresh but bad: the usual refusal
+    assert not ok and s.refused == 1 and s.refused_stale == 2
+
+
+def test_accepted_stamped_command_acts_only_until_its_stamp_plus_the_bound():
+    """Not until command_timeout after its arrival: a command from an image 30 ms old acts 20 ms."""
+    s = sim(acceleration_limit=math.inf, command_timeout=0.5, max_step=0.01)
+    q0 = s.q.copy()
+    v = np.array([0.2, -0.1, 0.2, 0.1])
+    assert s.command_stamped(v, 0.01, -0.02, 0.05)[0]
+    s.advance_to(0.029)
+    assert s.status == SimStatus.MOVING
+    s.advance_to(0.2)
+    np.testing.assert_allclose(s.q, q0 + v * (0.03 - 0.01), atol=1e-12)  # from its arrival to stamp + 50 ms
+    assert s.status == SimStatus.HOLD_STALE_COMMAND and not s.qdot.any()
+    # a newer command takes over before the old one expires, and acts until its own bound
+    assert s.command_stamped(v, 0.2, 0.19, 0.05)[0]
+    assert s.command_stamped(2 * v, 0.21, 0.21, 0.05)[0]
+    s.advance_to(0.25)
+    np.testing.assert_allclose(s.qdot, 2 * v)
+    s.advance_to(0.3)
+    np.testing.assert_allclose(s.q, q0 + v * 0.02 + v * 0.01 + 2 * v * 0.05, atol=1e-12)
+    assert s.status == SimStatus.HOLD_STALE_COMMAND
+
+
 def test_latency_delays_the_command():
     s = sim(acceleration_limit=math.inf, command_latency=0.05)
     q0 = s.q.copy()

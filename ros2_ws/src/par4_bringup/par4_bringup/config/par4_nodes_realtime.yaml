@@ -3,6 +3,9 @@
 sim_node:
   ros__parameters:
     mode: realtime
+    # a command whose image is older than the servo's watchdog_timeout is refused, and one accepted
+    # acts at most until then (par4_servo README, "Command contract")
+    max_command_age: 0.05
 vision_node:
   ros__parameters:
     # Skip images older than this, so a vision behind the camera answers the newest frames. Below
