@@ -316,6 +316,7 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
         with listener.lock:
             row["e_at_fault"] = round(listener.status[-1][1].error_norm, 4) if listener.status else None
         t_fault = time.time()
+        row["t_fault_ns"] = int(t_fault * 1e9)
         if fault == "kill":
             victim.send(signal.SIGKILL)
         elif fault == "stop":
@@ -486,7 +487,8 @@ def watchdog_tries(n: int, rt: int, camera_rate: float, servo_rt: int = 0, loads
             "stale_commands": sum(r.get("stale_commands_bag") or 0 for r in rows),
             "late_stamped_sent": sum(r.get("late_stamped_sent") or 0 for r in rows),
             "sim_refused_stale": sum(r.get("sim_refused_stale") or 0 for r in rows),
-            "stale_motion": sum(r.get("stale_motion") or 0 for r in rows), "rows": rows}
+            "stale_motion": sum(r.get("stale_motion") or 0 for r in rows),
+            "stale_motion_judged": sum(r["bag"].get("stale_motion_judged") or 0 for r in ok), "rows": rows}
     return out
 
 

@@ -11,7 +11,8 @@ timer must then publish a zero command. From the bag, with the stamps the nodes 
   joint velocities; the watchdog's has the servo's clock at its publish as stamp), and the first
   zero ``servo/commands`` after the last non-zero one (its DDS source time: when the servo sent it);
 - ``robot_stopped``: the first ``joint_states`` of the sim with zero velocity after the last good
-  frame (stamped with its due time);
+  frame (stamped with its due time) after which the robot does not move again (``robot_first_zero``:
+  the first one, the robot may move again after it when the sim held it between late commands);
 - ``last_edges``: the newest ``leg_edges`` stamp and when the vision sent it.
 
 Every time is relative to the last good frame's stamp, the servo's guarantee being stated against
@@ -34,7 +35,8 @@ with them, over the whole bag, the sim's ``max_command_age`` being ``--max-age``
   sim takes to stop from the run's top speed at its acceleration limit (``--accel``) plus two
   joint-state periods: the robot moving on a command it should have refused or dropped (target 0;
   a command already sent but not yet received only makes the check more lenient, never stricter);
-  ``stale_motion_ms`` the worst such t - (stamp + max_age);
+  judged only where the bag holds every command sent around t (``stale_motion_judged``: the
+  recorder, below the loop, misses some); ``stale_motion_ms`` the worst such t - (stamp + max_age);
 - ``robot_stopped_ms`` (above) against ``max_age``: the sim drops a command at its stamp + max_age.
 """
 
@@ -58,30 +60,41 @@ def _ms(ns: int | None) -> float | None:
     return None if ns is None else round(ns * 1e-6, 2)
 
 
-def stale_motion(stamped: list[tuple[int, int, bool]], joints: list[tuple[int, float]], max_age_s: float,
+def stale_motion(stamped: list[tuple[int, int, bool, int]], joints: list[tuple[int, float]], max_age_s: float,
                  accel: float) -> dict[str, Any]:
     """The robot moving on stale commands (module docstring): ``stamped`` (source time, stamp,
-    non-zero) of the stamped commands, ``joints`` (stamp, largest |qdot|) of the sim's joint states."""
+    non-zero, publisher sequence number) of the stamped commands, ``joints`` (stamp, largest |qdot|)
+    of the sim's joint states. A joint state is judged only when the bag holds every command the
+    servo sent from the last non-zero one before it to the first one after it (no hole in their
+    sequence numbers: the recorder, below the loop, misses some): ``stale_motion_judged``."""
     if not stamped or not joints:
         return {"stale_motion": None}
     top = max(v for _, v in joints)
     period = float(np.median(np.diff(sorted(t for t, _ in joints)))) if len(joints) > 1 else 0.0
     allowance = int((max_age_s + top / accel) * 1e9 + 2 * period)
-    moving_cmds = sorted((sent, st) for sent, st, moving in stamped if moving)
-    sent_at = np.array([c[0] for c in moving_cmds], dtype=np.int64)
-    newest = np.maximum.accumulate(np.array([c[1] for c in moving_cmds], dtype=np.int64)) if moving_cmds else None
-    bad, worst = 0, 0
+    cmds = sorted(stamped, key=lambda c: c[3])
+    sent = np.array([c[0] for c in cmds], dtype=np.int64)
+    seq = np.array([c[3] for c in cmds], dtype=np.int64)
+    last_moving = np.full(len(cmds), -1)
+    newest = np.zeros(len(cmds), dtype=np.int64)  # the newest non-zero stamp up to each command
+    for k, (_, st, moving, _) in enumerate(cmds):
+        last_moving[k] = k if moving else (last_moving[k - 1] if k else -1)
+        newest[k] = max(st if moving else 0, newest[k - 1] if k else 0)
+    bad = judged = worst = 0
     for t, v in joints:
-        if v == 0.0 or newest is None:
+        if v == 0.0:
             continue
-        k = int(np.searchsorted(sent_at, t, side="right")) - 1  # the newest stamp sent before t
-        if k < 0:
+        j = int(np.searchsorted(sent, t, side="right")) - 1  # the last command sent before t
+        if j < 0 or j + 1 >= len(cmds) or last_moving[j] < 0:
             continue
-        late = t - int(newest[k]) - allowance
-        if late > 0:
+        i = int(last_moving[j])
+        if seq[j + 1] - seq[i] != j + 1 - i:  # a command the bag lacks was sent in between
+            continue
+        judged += 1
+        if t - int(newest[i]) > allowance:
             bad += 1
-            worst = max(worst, t - int(newest[k]) - int(max_age_s * 1e9))
-    return {"stale_motion": bad, "stale_motion_ms": _ms(worst) if bad else 0.0,
+            worst = max(worst, t - int(newest[i]) - int(max_age_s * 1e9))
+    return {"stale_motion": bad, "stale_motion_judged": judged, "stale_motion_ms": _ms(worst) if bad else 0.0,
             "stale_motion_allowance_ms": _ms(allowance)}
 
 
@@ -92,7 +105,7 @@ def watchdog_from_bag(bag: Path | str, after_ns: int = 0, watchdog_s: float = 0.
     ``acceleration_limit`` ``accel``); see the module docstring. Missing pieces: ``error`` says which."""
     b = open_bag(bag)
     status, commands, edges, joints = [], [], [], []
-    stamped: list[tuple[int, int, bool]] = []
+    stamped: list[tuple[int, int, bool, int]] = []
     for m in b.messages():
         if m.topic == "/servo/status":
             s = deserialize("par4_interfaces/msg/ServoStatus", m.data, m.definition)
@@ -103,7 +116,8 @@ def watchdog_from_bag(bag: Path | str, after_ns: int = 0, watchdog_s: float = 0.
             commands.append((m.publish_time, bool(np.any(np.asarray(c.data)))))
         elif m.topic == "/servo/commands_stamped":
             c = deserialize("sensor_msgs/msg/JointState", m.data, m.definition)
-            stamped.append((m.publish_time, header_stamp_ns(m.data), bool(np.any(np.asarray(c.velocity)))))
+            stamped.append((m.publish_time, header_stamp_ns(m.data), bool(np.any(np.asarray(c.velocity))),
+                            m.sequence))
         elif m.topic == "/leg_edges":
             edges.append((header_stamp_ns(m.data), m.publish_time))
         elif m.topic == "/joint_states":
@@ -115,7 +129,7 @@ def watchdog_from_bag(bag: Path | str, after_ns: int = 0, watchdog_s: float = 0.
              and pub - st > watchdog_s * 1e9]
     out["stale_commands"] = len(stale)
     out["worst_stale_ms"] = _ms(max(stale)) if stale else 0.0
-    late = [sent - st for sent, st, moving in stamped if moving and st is not None and sent - st > max_age_s * 1e9]
+    late = [sent - st for sent, st, moving, _ in stamped if moving and st is not None and sent - st > max_age_s * 1e9]
     out["stamped_commands"] = len(stamped)
     out["late_stamped_sent"] = len(late)
     out["late_stamped_sent_ms"] = sorted(_ms(x) for x in late)
@@ -155,7 +169,12 @@ def watchdog_from_bag(bag: Path | str, after_ns: int = 0, watchdog_s: float = 0.
         out["last_edges_stamp_ms"] = _ms(last_edges[0] - t0)  # > 0: the servo never answered these
         out["last_edges_sent_ms"] = _ms(last_edges[1] - t0)
         out["watchdog_from_last_edges_sent_ms"] = _ms(zero[0] - last_edges[1])
-    stopped = next((st for st, v in speeds if st > t0 and v == 0.0), None)
+    # the robot at rest after t0, and for good (at 250 Hz the sim also holds between late commands)
+    first_zero = next((st for st, v in speeds if st > t0 and v == 0.0), None)
+    moving_after = [st for st, v in speeds if st > t0 and v != 0.0]
+    stopped = next((st for st, v in speeds if st > t0 and v == 0.0 and (not moving_after or st > moving_after[-1])),
+                   None)
+    out["robot_first_zero_ms"] = _ms(None if first_zero is None else first_zero - t0)
     out["robot_stopped_ms"] = _ms(None if stopped is None else stopped - t0)
     # what the servo and the vision sent around the stop, relative to t0 [ms]: statuses (sent, stamp,
     # state, reason) and edges (sent, stamp), from 30 ms before t0 to the first zero
