@@ -304,7 +304,7 @@ class ViewWatcher:
 def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, timeout: float,
             idle: tuple[float, float] | None = None, rt_priority: int = LOOP_RT_PRIORITY,
             stalls: bool = False, hold: bool = False, view: bool = False,
-            view_params: dict[str, Any] | None = None) -> dict[str, Any]:
+            view_params: dict[str, Any] | None = None, recorder_rt: int | None = None) -> dict[str, Any]:
     busy, waited = wait_idle(*idle) if idle else (cpu_busy(), 0.0)
     load = os.getloadavg()
     t0 = time.monotonic()
@@ -316,6 +316,8 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
     cfg = DemoConfig(scenario=scenario, mode=mode, noise=noise, camera_rate=rate, timeout=timeout,
                      output=str(out), quiet=True, rt_priority=rt_priority, stop_at_goal=not hold,
                      view_port=watcher.port if watcher else None, extra={"view": view_params} if view_params else {})
+    if recorder_rt:  # else par4 demo's: normal scheduling
+        cfg.extra["recorder"] = {"realtime_priority": recorder_rt}
     sampler = StallSampler().start() if stalls else None  # the host's own stalls during the run
     cpu = NodeCpu(warmup=2.0).start() if mode == "realtime" else None  # what each node's process takes
     try:
@@ -335,7 +337,8 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
                            "rt_priority_asked": rt_priority, "scheduling": sched, "loop_sched": loop_sched,
                            "load_avg_1_5_15_at_start": list(load), "cpu_busy_before": busy,
                            "waited_for_idle_s": waited, "bench_wall_s": time.monotonic() - t0,
-                           "result": asdict(res), "view": view, "view_params": view_params}
+                           "result": asdict(res), "view": view, "view_params": view_params,
+                           "recorder_rt_priority": recorder_rt or 0}
     if seen is not None:
         row["view_client"] = seen
     if host is not None:
@@ -515,6 +518,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--view-param", action="append", default=[], metavar="NAME=VALUE",
                     help="a view_node parameter for the --view runs (e.g. niceness=0; the client takes the same nice)")
     ap.add_argument("--view-only", action="store_true", help="with --view: only the runs with the view")
+    ap.add_argument("--recorder-rt", type=int, default=None, metavar="N",
+                    help="the recorder's SCHED_FIFO priority in the realtime runs (default 0: normal scheduling, "
+                         "as par4 demo runs it)")
     ap.add_argument("--skip-lockstep", action="store_true")
     ap.add_argument("--skip-realtime", action="store_true")
     ap.add_argument("--output", default=str(RESULTS))
@@ -540,12 +546,12 @@ def main(argv: list[str] | None = None) -> int:
         runs += [(rate, 0, False) for rate in ([] if a.quick else a.normal_rates)]
         for rate, prio, view in runs:
             r = one_run(out, "realtime", "general", 0.0, rate, a.timeout, (a.idle, a.max_wait), prio,
-                        stalls=not a.no_host_stalls, view=view, view_params=view_params)
+                        stalls=not a.no_host_stalls, view=view, view_params=view_params, recorder_rt=a.recorder_rt)
             r["eval"] = realtime_row(r)
             rows.append(r)
         if a.hold_seconds > 0 and not a.quick:
             r = one_run(out, "realtime", "general", 0.0, 250.0, a.hold_seconds, (a.idle, a.max_wait),
-                        a.rt_priority, stalls=not a.no_host_stalls, hold=True)
+                        a.rt_priority, stalls=not a.no_host_stalls, hold=True, recorder_rt=a.recorder_rt)
             r["eval"] = realtime_row(r)
             rows.append(r)
     # the highest rate is the default configuration's (loop nodes at SCHED_FIFO when permitted)

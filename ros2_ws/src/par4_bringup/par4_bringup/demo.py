@@ -133,7 +133,7 @@ def _run_nodes(config: DemoConfig, nodes: dict, env: dict[str, str], run_dir: Pa
     group = ProcessGroup()
     t0 = time.monotonic()
     try:
-        start_nodes(config, nodes, env, logs, group)
+        start_nodes(config, nodes, env, logs, group, loop_ready=monitor.loop_ready)
         outcome, reason = watch_run(config, group, monitor, watch, interrupted, t0, say)
     finally:
         codes = stop_nodes(group)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -126,6 +127,10 @@ class DemoMonitor:
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
 
+    def loop_ready(self) -> bool:
+        """The servo and the vision are up: their status and edges publishers are on the graph."""
+        return self.node.count_publishers(names.SERVO_STATUS) > 0 and self.node.count_publishers(names.LEG_EDGES) > 0
+
     def _spin(self) -> None:
         try:
             self.spinner.spin()  # until the context shuts down (close)
@@ -155,13 +160,19 @@ class DemoMonitor:
             self.spinner.destroy()
 
 
-def start_nodes(config: DemoConfig, nodes: dict, env: dict[str, str], logs: Path, group: ProcessGroup) -> None:
+def start_nodes(config: DemoConfig, nodes: dict, env: dict[str, str], logs: Path, group: ProcessGroup,
+                loop_ready: Callable[[], bool] | None = None) -> None:
     """Start the run's nodes into ``group`` (which the caller stops, whatever happens here): the view
     first, then the recorder (given 1 s to subscribe before the data starts), the servo, the vision
-    and the simulator last."""
+    and the simulator last. In realtime the simulator starts once ``loop_ready()`` says the servo and
+    the vision are up (:func:`wait_for_loop`): a camera that starts before them would only fill the
+    bag with frames no one answers, and on a loaded machine the vision's start-up can take longer
+    than the demo's hold limit."""
     order = ["recorder", "servo", "vision", "sim"] if config.record else ["servo", "vision", "sim"]
     order = (["view"] if "view" in nodes else []) + order
     for node_name in order:
+        if node_name == "sim" and config.mode == "realtime" and loop_ready is not None:
+            wait_for_loop(loop_ready, group)
         argv = [find_executable(EXECUTABLES[node_name]), *ros_args(nodes[node_name])]
         nice = 0
         if node_name == "recorder":
@@ -170,6 +181,23 @@ def start_nodes(config: DemoConfig, nodes: dict, env: dict[str, str], logs: Path
         group.add(NodeProcess(node_name, argv, env, logs, niceness=nice))
         if node_name == "recorder":
             time.sleep(1.0)  # let it subscribe before the data starts
+
+
+LOOP_START_TIMEOUT = 60.0  # s: the longest wait for the servo and the vision before the sim starts
+
+
+def wait_for_loop(ready: Callable[[], bool], group: ProcessGroup, timeout: float = LOOP_START_TIMEOUT,
+                  period: float = 0.1) -> bool:
+    """Wait until ``ready()`` (the servo and the vision are up), a started node has died (the run
+    then ends on it) or ``timeout`` s have passed (the run starts all the same) -> ready."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if ready():
+            return True
+        if group.dead():
+            return False
+        time.sleep(period)
+    return bool(ready())
 
 
 def stop_nodes(group: ProcessGroup) -> dict[str, int | None]:

@@ -70,3 +70,24 @@ def test_demo_asks_sched_fifo_for_the_loop_nodes_in_realtime_only():
     off = node_parameters(DemoConfig(mode="realtime", rt_priority=0), params, pose, pose, Path("bag"))
     lock = node_parameters(DemoConfig(mode="lockstep"), params, pose, pose, Path("bag"))
     assert not any(REALTIME_PRIORITY in p for cfg in (off, lock) for p in cfg.values())
+
+
+def test_the_realtime_demo_starts_the_camera_once_the_loop_is_up_or_a_node_died():
+    from par4_bringup.demo_nodes import wait_for_loop
+
+    class Group:
+        def __init__(self, dead):
+            self._dead = dead
+
+        def dead(self):
+            return self._dead
+
+    calls = []
+
+    def ready_on_third():
+        calls.append(1)
+        return len(calls) >= 3
+
+    assert wait_for_loop(ready_on_third, Group([]), timeout=5.0, period=0.01) and len(calls) == 3
+    assert not wait_for_loop(lambda: False, Group(["vision"]), timeout=5.0, period=0.01)  # a dead node: no wait
+    assert not wait_for_loop(lambda: False, Group([]), timeout=0.05, period=0.01)  # the timeout: started anyway
