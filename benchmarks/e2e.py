@@ -37,7 +37,9 @@ a status, and frames lost (the answered frames a 1/rate stream would have betwee
 last answered stamp, minus those there are). A run has no drop when the nodes count none and the bag
 shows none, unless the recorder missed messages of those topics (then the bag's holes are the
 recorder's). Late frames (published by the sim more than one period after their stamp: the process
-did not run in time, the frame is still answered) are counted apart; they are not drops.
+did not run in time, the frame is still answered) are counted apart; they are not drops. Nor are
+skipped frames (a node behind answers the newest frame and counts the ones it passed over): they
+are not answered either, so the summary prints them beside the drops, by rate.
 
 (c) ``--view``: the realtime runs again with the live view served (``par4 demo --view``) to a
 Foxglove WebSocket client (``par4_bringup.view_client``) subscribed to every channel: the loop's
@@ -71,6 +73,7 @@ from par4_bag.reader import open_bag
 from par4_bag.report_load import STATE_SERVOING, TOPICS, TYPES, find_topic
 from par4_bag.report_stats import frame_gaps
 from par4_bringup.demo import LOOP_RT_PRIORITY, DemoConfig, run_demo
+from par4_bringup.demo_nodes import view_niceness
 from par4_bringup.doctor import machine_info
 from par4_bringup.foxglove_view import TOPICS as VIEW_TOPICS
 from par4_bringup.foxglove_view import VIEW_NICENESS
@@ -267,7 +270,7 @@ class ViewWatcher:
     def _connect(self) -> None:
         from par4_bringup.view_socket_client import SocketClient as Client
 
-        # the client below the recorder as the view is (VIEW_NICENESS): a viewer must not cost the
+        # the client at the view's nice value (par4 demo's rule): a viewer must not cost the
         # bag; its threads (this one's children) inherit the nice value
         os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), self.niceness)
         while not self._stop.is_set() and self.client is None:
@@ -301,16 +304,20 @@ class ViewWatcher:
 def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, timeout: float,
             idle: tuple[float, float] | None = None, rt_priority: int = LOOP_RT_PRIORITY,
             stalls: bool = False, hold: bool = False, view: bool = False,
-            view_params: dict[str, Any] | None = None) -> dict[str, Any]:
+            view_params: dict[str, Any] | None = None, recorder_rt: int | None = None) -> dict[str, Any]:
     busy, waited = wait_idle(*idle) if idle else (cpu_busy(), 0.0)
     load = os.getloadavg()
     t0 = time.monotonic()
     view_params = view_params or {}
-    watcher = ViewWatcher(int(view_params.get("niceness", VIEW_NICENESS))) if view else None
+    # the client at the view's nice value: par4 demo's rule unless the run sets one
+    nice = int(view_params.get("niceness", view_niceness(DemoConfig(mode=mode, rt_priority=rt_priority))))
+    watcher = ViewWatcher(nice) if view else None
     # hold: the loop runs, holding at the goal once there, until the timeout
     cfg = DemoConfig(scenario=scenario, mode=mode, noise=noise, camera_rate=rate, timeout=timeout,
                      output=str(out), quiet=True, rt_priority=rt_priority, stop_at_goal=not hold,
                      view_port=watcher.port if watcher else None, extra={"view": view_params} if view_params else {})
+    if recorder_rt:  # else par4 demo's: normal scheduling
+        cfg.extra["recorder"] = {"realtime_priority": recorder_rt}
     sampler = StallSampler().start() if stalls else None  # the host's own stalls during the run
     cpu = NodeCpu(warmup=2.0).start() if mode == "realtime" else None  # what each node's process takes
     try:
@@ -330,7 +337,8 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
                            "rt_priority_asked": rt_priority, "scheduling": sched, "loop_sched": loop_sched,
                            "load_avg_1_5_15_at_start": list(load), "cpu_busy_before": busy,
                            "waited_for_idle_s": waited, "bench_wall_s": time.monotonic() - t0,
-                           "result": asdict(res), "view": view, "view_params": view_params}
+                           "result": asdict(res), "view": view, "view_params": view_params,
+                           "recorder_rt_priority": recorder_rt or 0}
     if seen is not None:
         row["view_client"] = seen
     if host is not None:
@@ -383,7 +391,10 @@ def realtime_row(r: dict[str, Any]) -> dict[str, Any]:
     measured = coverage >= MIN_LATENCY_COVERAGE
     lat_ok = bool(lat) and measured and lat["median_ms"] <= TARGETS["realtime"]["median_ms"] \
         and lat["p99_ms"] <= TARGETS["realtime"]["p99_ms"]
-    return {"no_drop": no_drop, "latency_pass": lat_ok, "latency_coverage": coverage, "latency_measured": measured}
+    # skipped frames (the newest answered instead) are not lost, but not answered either
+    skipped = loop_skipped(r.get("node_logs", {}))
+    return {"no_drop": no_drop, "skipped": skipped, "every_frame_answered": no_drop and skipped == 0,
+            "latency_pass": lat_ok, "latency_coverage": coverage, "latency_measured": measured}
 
 
 def latency_cell(ev: dict[str, Any]) -> str:
@@ -507,6 +518,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--view-param", action="append", default=[], metavar="NAME=VALUE",
                     help="a view_node parameter for the --view runs (e.g. niceness=0; the client takes the same nice)")
     ap.add_argument("--view-only", action="store_true", help="with --view: only the runs with the view")
+    ap.add_argument("--recorder-rt", type=int, default=None, metavar="N",
+                    help="the recorder's SCHED_FIFO priority in the realtime runs (default 0: normal scheduling, "
+                         "as par4 demo runs it)")
     ap.add_argument("--skip-lockstep", action="store_true")
     ap.add_argument("--skip-realtime", action="store_true")
     ap.add_argument("--output", default=str(RESULTS))
@@ -532,12 +546,12 @@ def main(argv: list[str] | None = None) -> int:
         runs += [(rate, 0, False) for rate in ([] if a.quick else a.normal_rates)]
         for rate, prio, view in runs:
             r = one_run(out, "realtime", "general", 0.0, rate, a.timeout, (a.idle, a.max_wait), prio,
-                        stalls=not a.no_host_stalls, view=view, view_params=view_params)
+                        stalls=not a.no_host_stalls, view=view, view_params=view_params, recorder_rt=a.recorder_rt)
             r["eval"] = realtime_row(r)
             rows.append(r)
         if a.hold_seconds > 0 and not a.quick:
             r = one_run(out, "realtime", "general", 0.0, 250.0, a.hold_seconds, (a.idle, a.max_wait),
-                        a.rt_priority, stalls=not a.no_host_stalls, hold=True)
+                        a.rt_priority, stalls=not a.no_host_stalls, hold=True, recorder_rt=a.recorder_rt)
             r["eval"] = realtime_row(r)
             rows.append(r)
     # the highest rate is the default configuration's (loop nodes at SCHED_FIFO when permitted)
@@ -551,8 +565,13 @@ def main(argv: list[str] | None = None) -> int:
     highest = max(sustained) if sustained else None
     all_below = highest is not None and all(all(ok) for rate, ok in by_rate.items() if rate <= highest)
     no_drop_runs = {f"{rate:g}": f"{sum(ok)} of {len(ok)}" for rate, ok in by_rate.items()}
+    answered: dict[float, list[int]] = {}
+    for r in rt:
+        answered.setdefault(r["camera_rate_hz"], []).append(r["eval"].get("skipped", 0))
     print("runs without a dropped frame, by camera rate [Hz]: "
-          + ", ".join(f"{k}: {v}" for k, v in no_drop_runs.items()))
+          + ", ".join(f"{k}: {v}" for k, v in no_drop_runs.items())
+          + "; frames skipped for a newer one (not dropped, not answered), by rate: "
+          + ", ".join(f"{rate:g}: {'/'.join(str(n) for n in ns)}" for rate, ns in answered.items()))
     table = markdown(rows)
     print("\n" + table)
     if rt:
