@@ -31,6 +31,8 @@ disagree with the model's joints by more than 30 mm) and the robot holds; the id
 "servo defaults" count how often. Two worker processes. The renderer draws each world's lens
 (``camera.distortion``), so the k1 +-0.05 and k1 = 0 worlds give different images.
 
+``--seeds`` and ``--cases`` run a part of the study (e.g. only (b) through images on some worlds).
+
 Writes benchmarks/results/robustness.json (every run, the CPU, clock and load; rewritten after each
 run with ``"complete": false`` until the end) and prints tables.
 """
@@ -182,7 +184,7 @@ def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
 
 
 def task(args: tuple) -> dict:
-    seed, k1, goal_index, goal, duration, servo, params_file = args
+    seed, k1, goal_index, goal, duration, servo, params_file, cases = args
     model = load_params(params_file)  # what the vision and the servo believe (--params)
     world = draw_world(load_params(), seed, WorldMagnitudes(k1=k1))  # drawn around the packaged model
     row = {"world_seed": seed, "k1_magnitude": k1, "k1": world.camera.distortion[0], "goal_index": goal_index,
@@ -197,6 +199,8 @@ def task(args: tuple) -> dict:
         "c_images": lambda: image_run(world, model, goal, False, duration, servo),
     }
     for key, run in runs.items():
+        if key not in cases:
+            continue
         try:
             row[key] = run()
         except Exception as exc:  # e.g. a goal the servo refuses (GoalError): recorded, the study goes on
@@ -220,6 +224,7 @@ def _cpu() -> dict:
 
 
 def summarise(rows: list[dict], key: str) -> dict:
+    rows = [r for r in rows if key in r]
     ok = [r[key] for r in rows if "error_mm" in r[key]]
     if not ok:
         return {"runs": len(rows), "measured": 0}
@@ -248,6 +253,8 @@ def table(variants: dict) -> str:
     for name, v in variants.items():
         for key, label in CASES:
             s = v["summary"][key]
+            if not s["runs"]:
+                continue
             if not s.get("measured"):
                 lines.append(f"| {name} | {label} | {s['runs']} | none measured | | | |")
                 continue
@@ -257,9 +264,34 @@ def table(variants: dict) -> str:
     return "\n".join(lines)
 
 
+def _cell(run: dict | None) -> str:
+    if run is None:
+        return "-"
+    if "error_mm" not in run:
+        return run["outcome"][:120]
+    held = f" (held {run['frames_holding']} frames)" if run.get("frames_holding") else ""
+    tag = "" if run["outcome"].split(":")[0] in ("converged", "stopped", "exact") else f" ({run['outcome'][:40]})"
+    return f"{run['error_mm']:.4g} / {run['error_deg']:.4g}{tag}{held}"
+
+
+def world_table(variant: dict) -> str:
+    """Per world and goal: each case's error [mm / deg] or why it has none."""
+    keys = ("a_joint_space", "b_ideal", "b_images", "c_ideal", "c_images")
+    lines = ["| world | goal | (a) joint space [mm / deg] | (b) ideal | (b) images | (c) ideal | (c) images |",
+             "|---|---|---|---|---|---|---|"]
+    for r in sorted(variant["rows"], key=lambda r: (r["world_seed"], r["goal_index"])):
+        goal = "general" if r["goal_index"] == 0 else "random " + str([round(v, 3) for v in r["goal"]])
+        lines.append(f"| {r['world_seed']} | {goal} | " + " | ".join(_cell(r.get(k)) for k in keys) + " |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--worlds", type=int, default=20, help="worlds drawn (seeds 1..N)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=None, metavar="N",
+                    help="only these world seeds (instead of 1..--worlds)")
+    ap.add_argument("--cases", nargs="+", default=[k for k, _ in CASES], choices=[k for k, _ in CASES],
+                    metavar="CASE", help="only these cases (default: all; e.g. a_joint_space b_ideal b_images)")
     ap.add_argument("--goals", type=int, default=2, help="random goals per world, besides the general scenario")
     ap.add_argument("--k1", type=float, nargs="+", default=[0.05, 0.0], help="k1 magnitudes to run (one set each)")
     ap.add_argument("--duration", type=float, default=10.0, help="longest run [s of simulated time]")
@@ -276,9 +308,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="only print the tables of a results file (also a partial one)")
     args = ap.parse_args(argv)
     if args.table is not None:
-        print(table(json.loads(args.table.read_text())["variants"]))
+        variants = json.loads(args.table.read_text())["variants"]
+        print(table(variants))
+        for name, v in variants.items():
+            print(f"\n{name}:\n" + world_table(v))
         return 0
     model = load_params(args.params)
+    seeds = list(args.seeds) if args.seeds else list(range(1, args.worlds + 1))
     load0, t0 = os.getloadavg(), time.time()
     variants: dict = {}
 
@@ -290,6 +326,7 @@ def main(argv: list[str] | None = None) -> int:
             "load_avg_1_5_15_at_start": list(load0), "load_avg_1_5_15_now": list(os.getloadavg()),
             "wall_s": time.time() - t0,
             "config": {"worlds": args.worlds, "model": args.params or "packaged",
+                       "seeds": seeds, "cases": list(args.cases),
                        "random_goals_per_world": args.goals, "duration_s": args.duration,
                        "servo_overrides": {"max_closure_error": args.max_closure_error},
                        "vision_overrides": VISION_CHECKS,
@@ -303,10 +340,10 @@ def main(argv: list[str] | None = None) -> int:
     done: dict = json.loads(args.output.read_text())["variants"] if args.resume and args.output.exists() else {}
     for k1 in args.k1:
         servo = {"max_closure_error": args.max_closure_error}
-        goals = {seed: goals_for(model, seed, args.goals) for seed in range(1, args.worlds + 1)}
+        goals = {seed: goals_for(model, seed, args.goals) for seed in seeds}
         # every world's general scenario first, then the random goals (a partial run still covers every world)
-        tasks = [(seed, k1, gi, goals[seed][gi], args.duration, servo, args.params)
-                 for gi in range(args.goals + 1) for seed in range(1, args.worlds + 1)]
+        tasks = [(seed, k1, gi, goals[seed][gi], args.duration, servo, args.params, tuple(args.cases))
+                 for gi in range(args.goals + 1) for seed in seeds]
         started = time.time()
         name = f"k1 +-{k1:g}" if k1 else "k1 = 0"
         rows = list(done.get(name, {}).get("rows", []))
@@ -318,11 +355,11 @@ def main(argv: list[str] | None = None) -> int:
                 variants[name] = {"k1_magnitude": k1, "wall_s": time.time() - started, "rows": rows,
                                   "summary": {key: summarise(rows, key) for key, _ in CASES}}
                 args.output.write_text(json.dumps(result(False), indent=1))  # partial results as they come
-                b, c = row["b_images"], row["c_images"]
+                a, b, c = (row.get(k, {}) for k in ("a_joint_space", "b_images", "c_images"))
                 print(f"k1 +-{k1:g} world {row['world_seed']:2d} goal {row['goal_index']}: "
-                      f"(a) {row['a_joint_space'].get('error_mm', float('nan')):.3f} mm  "
+                      f"(a) {a.get('error_mm', float('nan')):.3f} mm  "
                       f"(b) {b.get('error_mm', float('nan')):.4f} mm {b.get('error_deg', float('nan')):.4f} deg "
-                      f"{b['outcome'][:30]}  (c) {c.get('error_mm', float('nan')):.2f} mm "
+                      f"{b.get('outcome', 'not run')[:60]}  (c) {c.get('error_mm', float('nan')):.2f} mm "
                       f"{c.get('error_deg', float('nan')):.3f} deg", flush=True)
         rows.sort(key=lambda r: (r["world_seed"], r["goal_index"]))
     res = result(True)

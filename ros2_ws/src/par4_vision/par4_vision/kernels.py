@@ -218,6 +218,7 @@ def search_sites(flat, width, height, lines, sites, rim, rim_f32, settings):
     g3 = np.empty((M, 3), dtype=np.float32)  # the differences at the peak and beside it, >= 0
     has_in = np.empty(M, dtype=np.bool_)  # the centroid window took the inner difference
     buf_q = np.empty(M)
+    buf_k = np.empty((4, M))  # the shallow and the deep sites' rises and depths (_shading_slope)
     buf_s = np.empty(M)
     buf_c = np.empty(M)
     buf_d = np.empty(M)
@@ -323,7 +324,7 @@ def search_sites(flat, width, height, lines, sites, rim, rim_f32, settings):
             o_m[m] = o
             j_in_m[m] = ji
         beta, gamma, dbar = _shading_slope(found[e], contrast[e], vals[:, 0], inner, inner2, cen, j_in_m, reach, a,
-                                           buf_s, buf_c, buf_d, buf_q) if settings.rim_slope else (0.0, 0.0, 0.0)
+                                           buf_s, buf_c, buf_d, buf_q, buf_k) if settings.rim_slope else (0.0, 0.0, 0.0)
         if beta > 0.0:
             # Sharpness with the shading's rise inside the peak taken out (it is no blur).
             rise = np.float32(beta * a)
@@ -385,18 +386,33 @@ def search_sites(flat, width, height, lines, sites, rim, rim_f32, settings):
 
 # Shading slope (grey levels per px along the normal, over the edge's contrast) from which the rim
 # level follows it, in full from twice that: the renderer's plain legs rise by about 0.1 of the
-# contrast over the pixel after their 1 px flat rim (a flat rim, no correction: their lines are
-# unchanged), shaded cylinders without a flat rim by 0.3-0.6.
+# contrast over the pixel after their 1 px flat rim, shaded cylinders without a flat rim by 0.3-0.6.
 SLOPE_ONSET = 0.15
+# A rise that starts inside the leg, after a flat rim, is no rise from the silhouette: there the rise
+# measured from the first whole-leg sample grows with that sample's depth (the shallower ones still
+# take in part of the flat rim), where a shading from the silhouette is concave. Measured as the
+# growth of the median rise from the shallower to the deeper half of the sites, per px of their
+# median depths, over the rise (16 random poses, sigma 2): the renderer's plain legs +0.11 (10th
+# percentile) to +0.5 (median), the legs shaded without a flat rim -0.24 and the Lambertian shading
+# -0.63 (medians, at most 0.0). Plain legs with a brighter part behind them have a low edge contrast
+# (72-87 grey levels against 120-135), so their rise after the flat rim exceeds SLOPE_ONSET of it:
+# without this test the slope moved such edges outwards by up to 0.04 px. The slope follows the rise
+# in full up to no growth, not at all from KINK_ONSET per px; at sigma 8 the growth is noisy (-0.5 to
+# +0.9, 10th to 90th percentile, on the shaded legs), and the slope then acts on fewer shaded edges.
+KINK_ONSET = 0.2
+KINK_SPREAD = 0.1  # [px] the shallow and the deep sites' median depths at least this far apart, else no slope
 
 
 @njit(**_JIT)
-def _shading_slope(found, contrast, rim_value, inner, inner2, cen, j_in, reach, a, buf_s, buf_c, buf_d, buf_q):
+def _shading_slope(found, contrast, rim_value, inner, inner2, cen, j_in, reach, a, buf_s, buf_c, buf_d, buf_q,
+                   buf_k):  # fmt: skip
     """Per edge, the leg's grey level towards its axis near the silhouette, G(d) = level + beta (d - dbar)
     + gamma (d - dbar)^2 / 2 at depth d [px along the normal], from the medians over the found sites
     of the first and second differences of the first whole-leg sample and the two inside it; dbar the
     median depth of that first sample below the centroids. -> (beta, gamma, dbar), each scaled by
-    the onset factor (SLOPE_ONSET), all zero for a flat rim; gamma <= 0 (a concave or straight rise)."""
+    the onset factor (SLOPE_ONSET) and by the rise's start (KINK_ONSET: the sites at most dbar deep
+    against the deeper ones, medians of their rises and depths), all zero for a flat rim; gamma <= 0
+    (a concave or straight rise). buf_k (4, M): work space."""
     n = 0
     for m in range(found.shape[0]):
         if found[m]:
@@ -407,13 +423,32 @@ def _shading_slope(found, contrast, rim_value, inner, inner2, cen, j_in, reach, 
             n += 1
     if n < 4:
         return 0.0, 0.0, 0.0
+    for i in range(n):
+        buf_k[0, i] = buf_d[i]
+    dbar = _kth(buf_k[0], n, (n - 1) // 2)
+    ns, nd = 0, 0
+    for i in range(n):  # in site order: rise and depth still paired
+        if buf_d[i] <= dbar:
+            buf_k[0, ns] = buf_s[i]
+            buf_k[1, ns] = buf_d[i]
+            ns += 1
+        else:
+            buf_k[2, nd] = buf_s[i]
+            buf_k[3, nd] = buf_d[i]
+            nd += 1
     b = _kth(buf_s, n, (n - 1) // 2)
     cm = _kth(buf_c, n, (n - 1) // 2)
     f = min(max((b / max(cm, 1.0) - SLOPE_ONSET) / SLOPE_ONSET, 0.0), 1.0)
+    if f == 0.0 or ns < 2 or nd < 2:
+        return 0.0, 0.0, 0.0
+    spread = _kth(buf_k[3], nd, (nd - 1) // 2) - _kth(buf_k[1], ns, (ns - 1) // 2)
+    if not spread >= KINK_SPREAD:
+        return 0.0, 0.0, 0.0
+    growth = (_kth(buf_k[2], nd, (nd - 1) // 2) - _kth(buf_k[0], ns, (ns - 1) // 2)) / spread / b
+    f *= min(max((KINK_ONSET - growth) / KINK_ONSET, 0.0), 1.0)
     if f == 0.0:
         return 0.0, 0.0, 0.0
     q = min(_kth(buf_q, n, (n - 1) // 2), 0.0)  # concave (or straight) towards the axis
-    dbar = _kth(buf_d, n, (n - 1) // 2)
     # b is the slope half a sample inside dbar: at dbar it is b - q a / 2
     return f * (b - 0.5 * q * a), f * q, dbar
 

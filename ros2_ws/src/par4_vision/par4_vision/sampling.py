@@ -43,7 +43,10 @@ pixel was shaded with, and the area estimate sits inwards (-0.2 px on such rende
 rise is measured from the first whole-leg sample and the two inside it (medians over the sites of
 the first and second differences: G(d) = L + beta (d - d0) + gamma (d - d0)^2 / 2 at depth d along
 the normal, d0 the median depth of that sample); where beta exceeds 0.15 of the edge's contrast
-(fully from 0.3; the default renders rise by about 0.1 after their 1 px flat rim and are unchanged)
+(fully from 0.3; the default renders rise by about 0.1 after their 1 px flat rim) and where the
+rise starts at the silhouette (a rise after a flat rim grows with the first sample's depth, a
+shading from the silhouette does not: ``kernels.KINK_ONSET``; plain legs with a brighter part behind
+them exceed the contrast onset, and are unchanged by this test)
 each ramp sample's coverage is taken against G at its centre's depth (the renderer shades an
 anti-aliased pixel by the level there), two fixed-point iterations per site, d0 itself from the
 refined edges (twice); the sharpness discounts the rise inside the peak. A fit of G to the leg's

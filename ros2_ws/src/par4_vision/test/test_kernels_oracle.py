@@ -99,6 +99,20 @@ class _NpSiteSearch:
             b = float(np.sort(rise)[lower])
             cm = float(np.sort(total[e][f_e].astype(np.float64))[lower])
             frac = min(max((b / max(cm, 1.0) - 0.15) / 0.15, 0.0), 1.0)
+            depth = (cen[e][f_e] - (j_in[e][f_e] - reach)) * ae
+            shallow = depth <= float(np.sort(depth)[lower])
+            ns, nd = int(shallow.sum()), int((~shallow).sum())
+            if frac == 0.0 or ns < 2 or nd < 2:
+                continue
+
+            def med(x: np.ndarray) -> float:
+                return float(np.sort(x)[(x.size - 1) // 2])
+
+            spread = med(depth[~shallow]) - med(depth[shallow])
+            if not spread >= 0.1:
+                continue
+            growth = (med(rise[~shallow]) - med(rise[shallow])) / spread / b
+            frac *= min(max((0.2 - growth) / 0.2, 0.0), 1.0)
             if frac == 0.0:
                 continue
             q = min(float(np.sort(curv / max(ae * ae, 1e-6))[lower]), 0.0)
