@@ -93,7 +93,7 @@ _TRACKER_DOC = {
     "window_inner": "extent of the sub-pixel centroid window towards the leg [px]",
     "window_outer": "extent of the sub-pixel centroid window away from the leg [px]",
     "rim_refine": "refine each site with the leg's grey level at its silhouette, measured on the leg [bool]",
-    "rim_slope": "that grey level follows the leg's shading towards its silhouette where it rises steeply [bool]",
+    "rim_slope": "that grey level follows the leg's shading where it rises steeply from the silhouette [bool]",
     "refine": "refine each line by coverage integration along pixel rows or columns after the sites' fit [bool]",
     "search_prior": "sigma of the preference for the edge nearest the origin along the normal (0: none) [px]",
     "end_margin": "part of the edge left out at each end [fraction of its length]",
