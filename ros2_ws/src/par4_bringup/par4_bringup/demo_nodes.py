@@ -28,9 +28,13 @@ __all__ = ["DemoMonitor", "EXECUTABLES", "WORLD_CHECKS", "node_parameters", "sta
 # A world unlike the model: the model is not calibrated to it, so the checks of the edges against
 # the joints must allow its errors (at `par4 world`'s default magnitudes the true edges are up to
 # 62 mm from the predicted arm end and the leg directions up to 45 mm from closing; the defaults are
-# for a calibrated model, par4_vision.config.TrackerConfig).
+# for a calibrated model, par4_vision.config.TrackerConfig), and so must the tracker's distance from
+# its prediction before it re-initialises a leg: the true edges of 20 drawn worlds (k1 = 0) at the
+# general goal and 60 random poses are up to 34.3 px from the model's predicted lines at the axis
+# ends (99th percentile 30.3 px, median 12.1 px; the default 15 px re-initialises such legs at every
+# frame, and a re-initialisation searches only +-20 px).
 WORLD_CHECKS: dict[str, dict[str, object]] = {
-    "vision": {"tracker.max_arm_error": 0.075, "tracker.max_closure_error": 0.07},
+    "vision": {"tracker.max_arm_error": 0.075, "tracker.max_closure_error": 0.07, "tracker.max_prediction_gap": 40.0},
     "servo": {"max_closure_error": 0.07},
 }
 def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, goal: np.ndarray, bag: Path,
