@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ import numpy as np
 from par4_bag.recorder_params import par4_topics
 from par4_bringup.demo_args import DemoConfig, pose_deg, servo_rt_priority
 from par4_bringup.demo_summary import STATE_NAMES
+from par4_bringup.foxglove_view import VIEW_NICENESS
 from par4_bringup.node_config import load_node_parameters
 from par4_bringup.outcome_watch import OutcomeWatch
 from par4_description import names
@@ -66,7 +68,7 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
     )
     if config.view_port is not None:
         nodes["view"] = {"port": config.view_port, "image_every": view_image_every(config),
-                         "image_scale": config.view_image_scale}
+                         "image_scale": config.view_image_scale, "niceness": view_niceness(config)}
         if config.mode == "lockstep":  # the simulator's /clock, as the files give the other nodes
             nodes["view"]["use_sim_time"] = True
     if config.mode == "realtime" and config.rt_priority:
@@ -85,6 +87,13 @@ def view_image_every(config: DemoConfig) -> int:
     if config.mode != "realtime":
         return 1
     return max(1, math.ceil(config.camera_rate / VIEW_FULL_RATE - 1e-9))
+
+
+def view_niceness(config: DemoConfig) -> int:
+    """The view node's nice value (:attr:`DemoConfig.view_niceness`)."""
+    if config.view_niceness is not None:
+        return config.view_niceness
+    return 0 if config.mode == "realtime" and config.rt_priority > 0 else VIEW_NICENESS
 
 
 VIEW_FULL_RATE = 100.0  # Hz: realtime camera rates up to this send every image to the view by default
@@ -122,6 +131,10 @@ class DemoMonitor:
         self.thread = threading.Thread(target=self._spin, daemon=True)
         self.thread.start()
 
+    def loop_ready(self) -> bool:
+        """The servo and the vision are up: their status and edges publishers are on the graph."""
+        return self.node.count_publishers(names.SERVO_STATUS) > 0 and self.node.count_publishers(names.LEG_EDGES) > 0
+
     def _spin(self) -> None:
         try:
             self.spinner.spin()  # until the context shuts down (close)
@@ -151,13 +164,19 @@ class DemoMonitor:
             self.spinner.destroy()
 
 
-def start_nodes(config: DemoConfig, nodes: dict, env: dict[str, str], logs: Path, group: ProcessGroup) -> None:
+def start_nodes(config: DemoConfig, nodes: dict, env: dict[str, str], logs: Path, group: ProcessGroup,
+                loop_ready: Callable[[], bool] | None = None) -> None:
     """Start the run's nodes into ``group`` (which the caller stops, whatever happens here): the view
     first, then the recorder (given 1 s to subscribe before the data starts), the servo, the vision
-    and the simulator last."""
+    and the simulator last. In realtime the simulator starts once ``loop_ready()`` says the servo and
+    the vision are up (:func:`wait_for_loop`): a camera that starts before them would only fill the
+    bag with frames no one answers, and on a loaded machine the vision's start-up can take longer
+    than the demo's hold limit."""
     order = ["recorder", "servo", "vision", "sim"] if config.record else ["servo", "vision", "sim"]
     order = (["view"] if "view" in nodes else []) + order
     for node_name in order:
+        if node_name == "sim" and config.mode == "realtime" and loop_ready is not None:
+            wait_for_loop(loop_ready, group)
         argv = [find_executable(EXECUTABLES[node_name]), *ros_args(nodes[node_name])]
         nice = 0
         if node_name == "recorder":
@@ -166,6 +185,23 @@ def start_nodes(config: DemoConfig, nodes: dict, env: dict[str, str], logs: Path
         group.add(NodeProcess(node_name, argv, env, logs, niceness=nice))
         if node_name == "recorder":
             time.sleep(1.0)  # let it subscribe before the data starts
+
+
+LOOP_START_TIMEOUT = 60.0  # s: the longest wait for the servo and the vision before the sim starts
+
+
+def wait_for_loop(ready: Callable[[], bool], group: ProcessGroup, timeout: float = LOOP_START_TIMEOUT,
+                  period: float = 0.1) -> bool:
+    """Wait until ``ready()`` (the servo and the vision are up), a started node has died (the run
+    then ends on it) or ``timeout`` s have passed (the run starts all the same) -> ready."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if ready():
+            return True
+        if group.dead():
+            return False
+        time.sleep(period)
+    return bool(ready())
 
 
 def stop_nodes(group: ProcessGroup) -> dict[str, int | None]:
