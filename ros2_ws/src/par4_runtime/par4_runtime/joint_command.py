@@ -12,7 +12,6 @@ their command topic. (trajectory_msgs/JointTrajectory's stamp means "start execu
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -21,6 +20,7 @@ import numpy as np
 from par4_description import names
 
 from .cdr import CdrWriter, StampedCdr, float64_block
+from .joint_states import named_joint_values
 
 __all__ = ["JointCommandCdr", "velocities_from_msg"]
 
@@ -59,20 +59,4 @@ def velocities_from_msg(msg: Any) -> tuple[np.ndarray | None, str]:
     other joints ignored). Unnamed: exactly 4 velocities. A NaN or inf is refused here; the limits
     are the receiver's.
     """
-    vel, given = list(msg.velocity), list(msg.name)
-    if given:
-        if len(vel) != len(given):
-            return None, f"{len(given)} names but {len(vel)} velocities"
-        index = {n: k for k, n in enumerate(given)}
-        missing = [n for n in names.JOINT_NAMES if n not in index]
-        if missing:
-            return None, f"missing joints {missing}"
-        values = [float(vel[index[n]]) for n in names.JOINT_NAMES]
-    elif len(vel) == len(names.JOINT_NAMES):
-        values = [float(v) for v in vel]
-    else:
-        return None, f"no names and {len(vel)} velocities (needs {len(names.JOINT_NAMES)})"
-    bad = [n for n, v in zip(names.JOINT_NAMES, values, strict=True) if not math.isfinite(v)]
-    if bad:
-        return None, f"non-finite joint velocity of {bad}"
-    return np.array(values), ""
+    return named_joint_values(list(msg.name), list(msg.velocity), "velocity", "velocities")

@@ -17,7 +17,8 @@ from par4_description import names
 
 from .stamps import stamp_ns
 
-__all__ = ["NON_FINITE", "JointStateCdr", "JointStateCdrError", "joints_from_msg", "read_joint_state"]
+__all__ = ["NON_FINITE", "JointStateCdr", "JointStateCdrError", "joints_from_msg", "named_joint_values",
+           "read_joint_state"]
 
 NON_FINITE = "NaN or infinite position"  # how a refusal for a non-finite value starts
 
@@ -28,23 +29,30 @@ def joints_from_msg(msg: Any) -> tuple[np.ndarray | None, str]:
     Named: one position per name and every one of JOINT_NAMES present (reordered to that order).
     Unnamed: exactly 4 positions. Refused: any other size, a missing joint, NaN or inf.
     """
-    pos, given = list(msg.position), list(msg.name)
+    return named_joint_values(list(msg.name), list(msg.position), "position", "positions")
+
+
+def named_joint_values(given: list[str], values: list[Any], field: str,
+                       plural: str) -> tuple[np.ndarray | None, str]:
+    """One field of a JointState (``field``: its name in the refusals, ``plural`` that of several)
+    by joint -> (values (4,) in JOINT_NAMES order, "") or (None, why): the rules of
+    :func:`joints_from_msg`; a non-finite value is refused with a reason starting "NaN or infinite"."""
     if given:
-        if len(pos) != len(given):
-            return None, f"{len(given)} names but {len(pos)} positions"
+        if len(values) != len(given):
+            return None, f"{len(given)} names but {len(values)} {plural}"
         index = {n: k for k, n in enumerate(given)}
         missing = [n for n in names.JOINT_NAMES if n not in index]
         if missing:
             return None, f"missing joints {missing}"
-        values = [float(pos[index[n]]) for n in names.JOINT_NAMES]
-    elif len(pos) == len(names.JOINT_NAMES):
-        values = [float(v) for v in pos]
+        ordered = [float(values[index[n]]) for n in names.JOINT_NAMES]
+    elif len(values) == len(names.JOINT_NAMES):
+        ordered = [float(v) for v in values]
     else:
-        return None, f"no names and {len(pos)} positions (needs {len(names.JOINT_NAMES)})"
-    bad = [n for n, v in zip(names.JOINT_NAMES, values, strict=True) if not math.isfinite(v)]
+        return None, f"no names and {len(values)} {plural} (needs {len(names.JOINT_NAMES)})"
+    bad = [n for n, v in zip(names.JOINT_NAMES, ordered, strict=True) if not math.isfinite(v)]
     if bad:
-        return None, f"{NON_FINITE} of {bad}"
-    return np.array(values), ""
+        return None, f"NaN or infinite {field} of {bad}"
+    return np.array(ordered), ""
 
 
 class JointStateCdrError(ValueError):

@@ -39,7 +39,7 @@ def test_malformed_commands_are_refused_with_a_reason():
         (JointState(name=["q1", "q2", "q3", "q4"], velocity=[0.1, 0.2, 0.3]), "names but"),
         (JointState(name=["q1", "q2", "q3", "q5"], velocity=[0.1, 0.2, 0.3, 0.4]), "missing joints ['q4']"),
         (JointState(velocity=[0.1, 0.2, 0.3]), "no names and 3"),
-        (JointState(name=list(names.JOINT_NAMES), velocity=[0.1, math.nan, 0.3, 0.4]), "non-finite"),
+        (JointState(name=list(names.JOINT_NAMES), velocity=[0.1, math.nan, 0.3, 0.4]), "NaN or infinite velocity"),
         (JointState(name=list(names.JOINT_NAMES), velocity=[0.1, 0.2, math.inf, 0.4]), "['q3']"),
         (JointState(name=list(names.JOINT_NAMES), position=[0.0] * 4), "names but 0 velocities"),
     ]
