@@ -10,7 +10,7 @@ watchdog time on the ``edge_clock``: the zero goes out within ``watchdog_timeout
 frame's stamp if the timer runs on time (in realtime the servo's SCHED_FIFO priority is above the
 sim's and the vision's for that). The algorithm is :class:`par4_servo.control.Controller`.
 
-One module of about 400 lines: one node class whose callbacks (goal, parameters, joint states,
+One module of about 500 lines: one node class whose callbacks (goal, parameters, joint states,
 edges, watchdog) share its state; the control law, the checks and the schema are in the core.
 """
 
