@@ -70,6 +70,14 @@ class _Listener:
         self.thread.join(timeout=2.0)
 
 
+def _last_servoing_error(listener: _Listener, since: float) -> float:
+    """||e|| of the newest SERVOING status received after ``since`` (a held cycle reports 0, which says
+    nothing of the goal); inf if there is none."""
+    with listener.lock:
+        servoing = [s.error_norm for t, s in listener.status if t > since and s.state == ServoStatus.STATE_SERVOING]
+    return servoing[-1] if servoing else float("inf")
+
+
 def _node(name: str, params: dict, log_dir: Path) -> NodeProcess:
     exe = {"sim": "sim_node", "vision": "vision_node", "servo": "servo_node"}[name]
     return NodeProcess(name, [find_executable(exe), *ros_args(params)], ros_env(), log_dir)
@@ -88,8 +96,7 @@ def test_a_restarted_servo_takes_the_loop_back(tmp_path):
         servo.proc.wait(timeout=5.0)
         t_kill = time.monotonic()
         subprocess.run([find_executable("fastdds"), "shm", "clean"], capture_output=True, timeout=30)
-        with listener.lock:
-            e_at_kill = listener.status[-1][1].error_norm
+        e_at_kill = _last_servoing_error(listener, 0.0)
 
         def held() -> bool:  # no servo: the sim's command timeout stops the robot
             with listener.lock:
@@ -104,7 +111,7 @@ def test_a_restarted_servo_takes_the_loop_back(tmp_path):
             after = [s for t, s in listener.status if t > t_restart]
         assert any(s.state == ServoStatus.STATE_SERVOING for s in after)
         assert e_at_kill > 1e-3  # the restarted servo had work to do, and it does it:
-        assert wait_for(lambda: listener.status[-1][1].error_norm < 0.5 * e_at_kill, timeout=60.0)
+        assert wait_for(lambda: _last_servoing_error(listener, t_restart) < 0.5 * e_at_kill, timeout=60.0)
     finally:
         group.stop(timeout=8.0)
         listener.close()
