@@ -44,7 +44,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from robustness import joint_space, pose_error  # noqa: E402  (the same measures as the robustness benchmark)
+from robustness import code_commit, joint_space, pose_error  # noqa: E402  (the robustness benchmark's measures)
 
 from par4_bringup.calibration_collect import candidate_configurations, collect_in_process, select_configurations  # noqa: E402
 from par4_bringup.doctor import machine_info  # noqa: E402
@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def result(complete: bool) -> dict:
         return {"benchmark": "calibration from leg edges (issue 15)", "complete": complete,
-                "machine": machine_info(), "load_avg_1_5_15_at_start": list(load0),
+                "machine": machine_info(), "commit": code_commit(), "load_avg_1_5_15_at_start": list(load0),
                 "load_avg_1_5_15_now": list(os.getloadavg()), "wall_s": time.time() - t0,
                 "config": {"worlds": args.worlds, "noise": args.noise, "configurations": args.configs,
                            "held_out": args.held_out, "selection": "greedy D-optimal of 300 candidates, seed 0",

@@ -24,7 +24,10 @@ model, the nodes' defaults, lockstep at 250 Hz) until the servo says converged f
 ||e||, as ``par4 demo``), or ``--duration`` s. The same with ideal features (the world's edges at
 the true state, no image: the reference of model.md) is given beside them. The vision's checks of
 the edges against the joints are those of ``par4 demo --world`` (``WORLD_CHECKS``: arm end 0.075 m,
-closure 0.07 m; the defaults are for a calibrated model). The servo runs with its
+closure 0.07 m, prediction gap and initial search 40 px; the defaults are for a calibrated model).
+A taught goal's closure check allows the model's error at the goal
+(:func:`par4_bringup.teach_checks.taught_closure_limit`: hypot(30 mm, 3 x its RMS at `par4 world`'s
+magnitudes), at most the hardware limit of 0.1 m). The servo runs with its
 node defaults but ``max_closure_error`` (``--max-closure-error``, 0.1 m): its default 0.03 m
 refuses the edges of some drawn worlds all the way (the leg directions seen by a camera 1 deg off
 disagree with the model's joints by more than 30 mm) and the robot holds; the ideal-feature rows
@@ -52,7 +55,8 @@ from pathlib import Path
 import numpy as np
 
 from par4_bringup.demo_nodes import WORLD_CHECKS
-from par4_bringup.pipeline import PipelineConfig, model_goal, run_pipeline, teach_goal
+from par4_bringup.pipeline import PipelineConfig, model_goal, run_pipeline, taught_edges
+from par4_bringup.teach_checks import taught_closure_limit
 from par4_description.camera import CameraModel
 from par4_description.geometry import FGMNotConvergedError, fgm, igm, random_poses, wrap_angle
 from par4_description.lines import model_edges
@@ -128,7 +132,8 @@ def ideal_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
     if taught:
         qg = igm(world.robot, goal)
         n_c, n_p = features(qg, goal)
-        g = goal_from_edges(model, n_c, n_p, valid, q=model_q(qg), source="taught (ideal)")
+        g = goal_from_edges(model, n_c, n_p, valid, q=model_q(qg), source="taught (ideal)",
+                            max_closure=taught_closure_limit(model, goal).limit)
     else:
         g = model_goal(model, goal)
     values = {p.name: p.default for p in SERVO_SCHEMA}  # the node's defaults
@@ -170,17 +175,24 @@ def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
     """(b) or (c) through rendered images and the vision (par4_bringup.pipeline)."""
     t0 = time.perf_counter()
     tracker = dict(VISION_CHECKS if tracker is None else tracker)
+    limit = None
     try:
-        g = teach_goal(world, model, goal, tracker=tracker) if taught else model_goal(model, goal)
+        if taught:  # par4_bringup.pipeline.teach_goal with the goal check's allowance for the model's error
+            n_c, n_p, q, valid = taught_edges(world, model, goal, tracker=tracker)
+            limit = taught_closure_limit(model, goal)
+            g = goal_from_edges(model, n_c, n_p, valid, q=q, source="taught in the world", max_closure=limit.limit)
+        else:
+            g = model_goal(model, goal)
     except ValueError as exc:
-        return {"outcome": f"failed: {exc}"}
+        return {"outcome": f"failed: {exc}", **({"goal_check": limit.text()} if limit is not None else {})}
     cfg = PipelineConfig(camera_rate=CAMERA_RATE, duration=duration, servo=dict(servo or {}), tracker=tracker)
     run = run_pipeline(model, model.start_pose, g, world=world, config=cfg, stop=Settled())
     mm, deg = pose_error(run.X_final, goal)
     held = int(np.sum(run.state == int(ServoState.HOLDING)))
     return {"outcome": run.outcome, "error_mm": mm, "error_deg": deg, "time_s": float(run.t[-1]) if len(run.t) else 0.0,
             "frames": len(run.t), "frames_holding": held, "final_error_norm": float(run.error_norm[-1]),
-            "reasons": run.reasons[-4:], "wall_s": time.perf_counter() - t0}
+            "reasons": run.reasons[-4:], "wall_s": time.perf_counter() - t0,
+            **({"goal_check": limit.text()} if limit is not None else {})}
 
 
 def task(args: tuple) -> dict:
@@ -221,6 +233,14 @@ def _cpu() -> dict:
            if line.startswith("cpu MHz")]
     return {"model": info.get("Model name"), "cpus": os.cpu_count(), "mhz": mhz,
             "python": platform.python_version(), "platform": platform.platform()}
+
+
+def code_commit() -> str:
+    """The code measured: git's HEAD, "+changes" when the work tree differs from it."""
+    def git(*a: str) -> str:
+        return subprocess.run(["git", *a], capture_output=True, text=True, cwd=Path(__file__).parent).stdout.strip()
+    return git("rev-parse", "--short", "HEAD") + (" +changes" if git("status", "--porcelain", "--untracked-files=no")
+                                                  else "")
 
 
 def summarise(rows: list[dict], key: str) -> dict:
@@ -323,6 +343,7 @@ def main(argv: list[str] | None = None) -> int:
             "benchmark": "robustness to calibration errors (issue 13)",
             "complete": complete,
             "machine": _cpu(),
+            "commit": code_commit(),
             "load_avg_1_5_15_at_start": list(load0), "load_avg_1_5_15_now": list(os.getloadavg()),
             "wall_s": time.time() - t0,
             "config": {"worlds": args.worlds, "model": args.params or "packaged",

@@ -34,9 +34,12 @@ __all__ = ["DemoMonitor", "EXECUTABLES", "WORLD_CHECKS", "node_parameters", "sta
 # its prediction before it re-initialises a leg: the true edges of 20 drawn worlds (k1 = 0) at the
 # general goal and 60 random poses are up to 34.3 px from the model's predicted lines at the axis
 # ends (99th percentile 30.3 px, median 12.1 px; the default 15 px re-initialises such legs at every
-# frame, and a re-initialisation searches only +-20 px).
+# frame). A re-initialisation must then search as far (the default +-20 px misses such a leg): with
+# the twin bar of the parallelogram 40-60 px away, the search tells the two apart by the pair
+# (par4_vision.init_search), not by which is nearer the prediction.
 WORLD_CHECKS: dict[str, dict[str, object]] = {
-    "vision": {"tracker.max_arm_error": 0.075, "tracker.max_closure_error": 0.07, "tracker.max_prediction_gap": 40.0},
+    "vision": {"tracker.max_arm_error": 0.075, "tracker.max_closure_error": 0.07, "tracker.max_prediction_gap": 40.0,
+               "tracker.init_search_range": 40.0},
     "servo": {"max_closure_error": 0.07},
 }
 def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, goal: np.ndarray, bag: Path,

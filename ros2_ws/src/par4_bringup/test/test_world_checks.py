@@ -7,7 +7,10 @@ import numpy as np
 import pytest
 
 from par4_bringup.demo_nodes import WORLD_CHECKS
-from par4_bringup.pipeline import PipelineConfig, run_pipeline, teach_goal
+from par4_bringup.pipeline import PipelineConfig, run_pipeline, taught_edges, teach_goal
+from par4_description.camera import CameraModel
+from par4_description.geometry import igm
+from par4_description.lines import model_edges
 from par4_description.params import load_params
 from par4_description.world import WorldMagnitudes, draw_world
 
@@ -17,17 +20,40 @@ VISION = {k.removeprefix("tracker."): v for k, v in WORLD_CHECKS["vision"].items
 @pytest.mark.slow
 def test_a_leg_predicted_far_off_stays_tracked():
     """World 2 of the robustness study (k1 = 0): the model predicts leg 1 about 27 px from its true
-    edges. With the tracker's max_prediction_gap (15 px) it is re-initialised at every frame, which
-    searches +-20 px, until it misses at frame 93 and the servo holds (x_e needs leg 1); with
-    WORLD_CHECKS' 40 px it is tracked (docs/results.md, "Robustness to calibration errors")."""
+    edges. With WORLD_CHECKS' 40 px gap it is tracked; with the tracker's defaults (gap 15 px, initial
+    search +-20 px) it is re-initialised at every frame, and the initialisation, which tells the bar
+    from its twin by the pair (par4_vision.init_search), finds it each time (with the search of the
+    band alone the lock went onto another structure at frame 93, and the servo held: x_e needs leg 1;
+    docs/results.md, "Robustness to calibration errors")."""
     model = load_params()
     world = draw_world(load_params(), 2, WorldMagnitudes(k1=0.0))
     goal = teach_goal(world, model, model.scenarios["general"], tracker=VISION)
-    runs = {}
-    for name, tracker in (("world", VISION), ("defaults", {**VISION, "max_prediction_gap": 15.0})):
+    for tracker in (VISION, {**VISION, "max_prediction_gap": 15.0, "init_search_range": 20.0}):
         cfg = PipelineConfig(duration=110 / 250.0, servo={"max_closure_error": 0.1}, tracker=tracker)
-        runs[name] = run_pipeline(model, model.start_pose, goal, world=world, config=cfg)
-    assert len(runs["world"].t) >= 100
-    assert runs["world"].valid[:, :2].all()  # leg 1's two edges in every frame
-    assert not runs["defaults"].valid[:, :2].all()  # the setting is what keeps it
-    assert np.all(runs["world"].error_norm[-10:] < runs["world"].error_norm[0])
+        run = run_pipeline(model, model.start_pose, goal, world=world, config=cfg)
+        assert len(run.t) >= 100
+        assert run.valid[:, :2].all()  # leg 1's two edges in every frame
+        assert np.all(run.error_norm[-10:] < run.error_norm[0])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [5, 16])
+def test_a_leg_predicted_half_way_to_its_twin_is_taught_on_its_own_bar(seed):
+    """Worlds 5 and 16 of the robustness study (k1 = 0): at the general goal the model predicts leg 4
+    24-27 px from its true edges, beyond the default initial search (+-20 px), and its twin bar is
+    ~50 px beyond them; WORLD_CHECKS' 40 px search reaches both bars and the pair tells them apart
+    (par4_vision.init_search): leg 4 is taught on its own edges, within 0.3 px at both ends."""
+    model = load_params()
+    world = draw_world(load_params(), seed, WorldMagnitudes(k1=0.0))
+    X = np.asarray(model.scenarios["general"], dtype=float)
+    n_c, n_p, q, valid = taught_edges(world, model, X, tracker=VISION)
+    assert valid.all()
+    true = model_edges(world, igm(world.robot, X), X, CameraModel(world.camera))
+    for i in range(4):
+        for j in range(2):
+            t = true.n_p[i, j] / np.linalg.norm(true.n_p[i, j, :2])
+            ends = true.end_pixels[i] - ((true.end_pixels[i] @ t[:2]) + t[2])[:, None] * t[:2]  # on the true edge
+            p = n_p[i, j] / np.linalg.norm(n_p[i, j, :2])
+            assert np.abs(ends @ p[:2] + p[2]).max() < 0.3, (i, j)
+    with pytest.raises(ValueError, match="leg 4 not found"):  # the default search does not reach leg 4
+        taught_edges(world, model, X, tracker={**VISION, "init_search_range": 20.0})

@@ -10,10 +10,29 @@ site m is the weaker of the two edge contrasts (3-px differences, inside minus o
 
 so a wide bright region (arm, nacelle) or a single edge scores low while a light band of the
 leg's width scores high. A candidate line (shift c, slope k) scores the mean over the sites of
-r_m(c + k tau_m); the best one within +-init_search_range px and +-init_angle_range_deg is kept,
-weighted mildly towards the prediction so that the twin leg (0.1 m away, about 40-60 px in the
-nominal images) is not taken for the leg. The predicted edges and ends are then moved by that
-shift and rotation; the moving-edges passes refine them.
+r_m(c + k tau_m).
+
+The other bar of the parallelogram (leg i2, the "twin", H_i z_pi from the observed bar i1: the same
+width and direction in the image, 40-60 px away in the nominal images) is as good a band as the leg
+itself; where the model's prediction is off by half that distance (an uncalibrated model, a camera a
+degree off), it is the nearer one. What tells them apart is the pair: the twin lies on a known side
+of the observed bar, at an image offset the joints predict well (it depends on H_i and z_pi, and
+hardly on the camera's pose or the arm's errors, which move both bars alike). Given the twin's
+predicted edges, each candidate also scores the twin's band where the pair predicts it, at the same
+shift (its response taken as the best within +-``_TWIN_SLACK`` px, for H_i's error), over the sites
+where the two bands do not overlap and the twin's probes are in the image and within its extent:
+
+    S(c, k) = mean_m r_m(c + k tau_m),  S'(c, k) = mean_m' r'_m'(c + k tau_m'),
+    score(c, k) = S + min(S', S),
+
+so the observed bar (both bands present) scores about twice a lock on the twin (whose own twin band,
+one offset further, is background), and a candidate earns the pair's credit only as far as its own
+band is there (a lock beside the bar, whose twin band would fall on the bar, earns none). Without
+the twin (none given, or fewer than a third of the sites usable: the bars overlap in the image, or
+the twin is out of it) the score is S alone. The best candidate within +-init_search_range px and +-init_angle_range_deg is
+kept, weighted mildly towards the prediction; it is found when its own band (the first term)
+reaches ``min_contrast``. The predicted edges and ends are then moved by that shift and rotation;
+the moving-edges passes refine them.
 """
 
 from __future__ import annotations
@@ -24,9 +43,59 @@ from .config import TrackerConfig
 from .edges import foot, line_through
 from .sampling import gather_profiles, in_bounds
 
-__all__ = ["init_search"]
+__all__ = ["init_search", "twin_prediction"]
 
 _STEP = 0.5  # [px] grid of the candidate shifts
+_TWIN_SLACK = 2.0  # [px] error allowed on the twin's offset (H_i +-5 mm of 0.1 m: 2.5-3 px at 50-60 px)
+_TWIN_GAP = 3.0  # [px] least distance between the two bands for the twin's probes to count
+
+
+def twin_prediction(ends_c: np.ndarray, radius: float, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The twin bars' image from their axis ends (A_i2, B_i2) ends_c (L, 2, 3) in F_c [m], radius R [m]
+    and the camera matrix K -> (lines (L, 2, 3) unit-normal pixel lines, ends (L, 2, 2) [px]), the
+    ``twin`` of :func:`init_search` (model.md "Edges of a leg": n^1, n^2 from n_vec = A x u; the labels
+    do not matter here). NaN for a bar not in front of the camera or seen through its own axis."""
+    ends_c = np.asarray(ends_c, dtype=float)
+    A, B = ends_c[:, 0], ends_c[:, 1]
+    d = B - A
+    u = d / np.linalg.norm(d, axis=1, keepdims=True)
+    n_vec = np.cross(A, u)
+    n = np.linalg.norm(n_vec, axis=1)
+    ok = (A[:, 2] > 0.0) & (B[:, 2] > 0.0) & (n > radius)
+    n = np.where(ok, n, 1.0)
+    n_hat = n_vec / n[:, None]
+    sin = np.where(ok, radius / n, 0.0)
+    cos = np.sqrt(1.0 - sin * sin)
+    w = np.cross(u, n_hat)
+    c = np.stack((cos[:, None] * n_hat - sin[:, None] * w, -cos[:, None] * n_hat - sin[:, None] * w), axis=1)
+    p = c @ np.linalg.inv(K)  # K^-T c per row
+    p = p / np.linalg.norm(p[..., :2], axis=-1, keepdims=True)
+    z = np.where(ok[:, None], ends_c[..., 2], 1.0)
+    px = (ends_c @ np.asarray(K, dtype=float).T)[..., :2] / z[..., None]
+    return np.where(ok[:, None, None], p, np.nan), np.where(ok[:, None, None], px, np.nan)
+
+
+def _along(lines: np.ndarray, sites: np.ndarray, m_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where lines (L, 2, 3) cross the normals through the sites (L, Mi, 2) along m (L, 2): -> the
+    positions s^+ and s^- (L, Mi) [px] of the edge whose normal is +m and of the one whose normal is -m."""
+    dot_m = np.einsum("ljk,lk->lj", lines[..., :2], m_hat)  # (L, 2)
+    dist = np.einsum("ljk,lmk->ljm", lines[..., :2], sites) + lines[..., 2:3]  # (L, 2, Mi)
+    safe = np.where(np.abs(dot_m) > 1e-6, dot_m, 1e-6)
+    s_edge = -dist / safe[..., None]
+    plus_first = dot_m[:, 0] > 0.0
+    return (np.where(plus_first[:, None], s_edge[:, 0], s_edge[:, 1]),
+            np.where(plus_first[:, None], s_edge[:, 1], s_edge[:, 0]))
+
+
+def _band_response(prof: np.ndarray, s_plus: np.ndarray, s_minus: np.ndarray, x_grid: np.ndarray,
+                   origin: float) -> np.ndarray:
+    """r_m(x) of the module docstring for every shift x of x_grid: prof (N, K) profiles starting at
+    offset ``origin``, s_plus, s_minus (N,) -> (N, X), >= 0."""
+    sp = s_plus.reshape(-1, 1) + x_grid[None, :] - origin  # (N, X) fractional profile indices
+    sm = s_minus.reshape(-1, 1) + x_grid[None, :] - origin
+    probes = np.stack((sp - 1.5, sp + 1.5, sm + 1.5, sm - 1.5), axis=1)  # (N, 4, X)
+    v = _interp_rows(prof, probes)
+    return np.maximum(np.minimum(v[:, 0] - v[:, 1], v[:, 2] - v[:, 3]), 0.0)
 
 
 def _interp_rows(prof: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -41,10 +110,13 @@ def _interp_rows(prof: np.ndarray, idx: np.ndarray) -> np.ndarray:
 
 
 def init_search(
-    img: np.ndarray, p_lines: np.ndarray, p_ends: np.ndarray, cfg: TrackerConfig
+    img: np.ndarray, p_lines: np.ndarray, p_ends: np.ndarray, cfg: TrackerConfig,
+    twin: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Lock onto L legs: p_lines (L, 2, 3) unit-2D-normal pixel lines, p_ends (L, 2, 2) -> (lines, ends, found).
 
+    twin: the predicted twin bars, (lines (L, 2, 3) unit-normal pixel lines, NaN for none; ends
+    (L, 2, 2) [px], the projections of A_i2, B_i2), or None (module docstring).
     lines (L, 2, 3) and ends (L, 2, 2) are the prediction moved onto the best candidate; found (L,)
     is False when no candidate reaches ``cfg.min_contrast`` on enough sites (occluded, off-image,
     no contrast).
@@ -61,13 +133,7 @@ def init_search(
     sites = a[:, None, :] + t[None, :, None] * ab[:, None, :]  # (L, Mi, 2)
     tau = (t[None, :] - 0.5) * length[:, None]  # (L, Mi)
     # Predicted edge positions along m from each site: s = -(l . (C, 1)) / (l_xy . m).
-    dot_m = np.einsum("ljk,lk->lj", p_lines[..., :2], m_hat)  # (L, 2)
-    dist = np.einsum("ljk,lmk->ljm", p_lines[..., :2], sites) + p_lines[..., 2:3]  # (L, 2, Mi)
-    safe = np.where(np.abs(dot_m) > 1e-6, dot_m, 1e-6)
-    s_edge = -dist / safe[..., None]
-    plus_first = dot_m[:, 0] > 0.0
-    s_plus = np.where(plus_first[:, None], s_edge[:, 0], s_edge[:, 1])
-    s_minus = np.where(plus_first[:, None], s_edge[:, 1], s_edge[:, 0])
+    s_plus, s_minus = _along(p_lines, sites, m_hat)
     D = float(cfg.init_search_range)
     k_max = np.tan(np.radians(cfg.init_angle_range_deg))
     slopes = np.linspace(-k_max, k_max, int(cfg.init_angle_steps)) if cfg.init_angle_steps > 1 else np.zeros(1)
@@ -75,28 +141,36 @@ def init_search(
     x_grid = np.arange(-x_lim, x_lim + 1e-9, _STEP)  # (X,)
     reach = float(np.max(np.abs(np.concatenate((s_plus, s_minus), axis=None)), initial=0.0)) + x_lim + 3.0
     reach = int(np.ceil(min(reach, 4.0 * D + 60.0)))
-    offsets = np.arange(-reach, reach + 1, dtype=float)
+    t_use, t_plus, t_minus, t_reach = _twin_sites(twin, sites, m_hat, s_plus, s_minus, x_lim, width, height, cfg)
+    full = max(reach, t_reach)
+    offsets = np.arange(-full, full + 1, dtype=float)
     prof = gather_profiles(img, sites.reshape(-1, 2), np.repeat(m_hat, Mi, axis=0), offsets)  # (L*Mi, K)
-    inside = in_bounds(sites + offsets[0] * m_hat[:, None], width, height, 0.0) & in_bounds(
-        sites + offsets[-1] * m_hat[:, None], width, height, 0.0
+    inside = in_bounds(sites - reach * m_hat[:, None], width, height, 0.0) & in_bounds(
+        sites + reach * m_hat[:, None], width, height, 0.0
     )
-    # Fractional profile indices of the four probes, for every shift on the grid.
-    sp = s_plus.reshape(-1, 1) + x_grid[None, :] - offsets[0]  # (L*Mi, X)
-    sm = s_minus.reshape(-1, 1) + x_grid[None, :] - offsets[0]
-    probes = np.stack((sp - 1.5, sp + 1.5, sm + 1.5, sm - 1.5), axis=1)  # (L*Mi, 4, X)
-    v = _interp_rows(prof, probes)
-    resp = np.minimum(v[:, 0] - v[:, 1], v[:, 2] - v[:, 3])  # (L*Mi, X)
-    resp = np.maximum(resp, 0.0).reshape(L, Mi, -1)
-    # Score of every (shift c, slope k): mean over the sites of resp at x = c + k tau.
+    resp = _band_response(prof, s_plus.reshape(-1), s_minus.reshape(-1), x_grid, offsets[0]).reshape(L, Mi, -1)
     c_grid = np.arange(-D, D + 1e-9, _STEP)
     x = c_grid[None, :, None, None] + slopes[None, None, :, None] * tau[:, None, None, :]  # (L, C, A, Mi)
     xi = np.clip(np.rint((x - x_grid[0]) / _STEP).astype(np.int64), 0, x_grid.size - 1)
-    r = np.take_along_axis(resp[:, None, None, :, :], xi[..., None], axis=-1)[..., 0]  # (L, C, A, Mi)
-    w = inside[:, None, None, :].astype(float)
+
+    def mean_at(r_sites: np.ndarray, use: np.ndarray) -> np.ndarray:
+        """Score of every (shift c, slope k): mean over the sites ``use`` of r_sites at x = c + k tau."""
+        r = np.take_along_axis(r_sites[:, None, None, :, :], xi[..., None], axis=-1)[..., 0]  # (L, C, A, Mi)
+        return (r * use[:, None, None, :]).sum(axis=-1) / np.maximum(use.sum(axis=1), 1)[:, None, None]
+
+    score = mean_at(resp, inside.astype(float))  # (L, C, A)
     n_in = inside.sum(axis=1)
-    score = (r * w).sum(axis=-1) / np.maximum(n_in, 1)[:, None, None]  # (L, C, A)
+    total = score
+    if t_use is not None:
+        t_resp = _band_response(prof, t_plus.reshape(-1), t_minus.reshape(-1), x_grid, offsets[0])
+        slack = int(round(_TWIN_SLACK / _STEP))  # best within +-slack grid steps
+        padded = np.pad(t_resp, ((0, 0), (slack, slack)), mode="edge")
+        t_resp = np.max(np.stack([padded[:, j : j + x_grid.size] for j in range(2 * slack + 1)]), axis=0)
+        counted = t_use.sum(axis=1) >= max(3, Mi // 3)
+        pair = np.minimum(mean_at(t_resp.reshape(L, Mi, -1), t_use.astype(float)), score)
+        total = score + np.where(counted[:, None, None], pair, 0.0)
     prior = 1.0 - 0.25 * (c_grid / D) ** 2
-    flat = (score * prior[None, :, None]).reshape(L, -1)
+    flat = (total * prior[None, :, None]).reshape(L, -1)
     best = np.argmax(flat, axis=1)
     ci, ai = np.unravel_index(best, score.shape[1:])
     c = c_grid[ci]
@@ -119,3 +193,37 @@ def init_search(
     ref = np.einsum("lij,lej->lei", R, p_lines[..., :2])
     new_lines = line_through(moved[:, :, 0], moved[:, :, 1], ref)
     return new_lines, new_ends, found
+
+
+def _twin_sites(twin, sites, m_hat, s_plus, s_minus, x_lim, width, height, cfg):
+    """Where the twin's band is probed: -> (use (L, Mi) bool or None, t_plus, t_minus (L, Mi) [px] along
+    m, the profile reach it needs [px]). A site counts when the twin's edges cross its normal within
+    the twin's extent (its axis ends, ``end_margin`` in from each), the two bands are at least
+    ``_TWIN_GAP`` px apart there, and every probe of every shift is inside the image."""
+    if twin is None:
+        return None, None, None, 0
+    t_lines, t_ends = (np.asarray(v, dtype=float) for v in twin)
+    finite = np.isfinite(t_lines).all(axis=(1, 2)) & np.isfinite(t_ends).all(axis=(1, 2))
+    if not finite.any():
+        return None, None, None, 0
+    t_lines = np.where(finite[:, None, None], t_lines, np.array([1.0, 0.0, 0.0]))
+    t_ends = np.where(finite[:, None, None], t_ends, 0.0)
+    t_plus, t_minus = _along(t_lines, sites, m_hat)
+    lo, hi = np.minimum(t_plus, t_minus), np.maximum(t_plus, t_minus)
+    apart = (lo >= np.maximum(s_plus, s_minus) + _TWIN_GAP) | (hi <= np.minimum(s_plus, s_minus) - _TWIN_GAP)
+    mid = sites + (0.5 * (lo + hi))[..., None] * m_hat[:, None]  # the twin's axis at each site
+    ta, tb = t_ends[:, 0], t_ends[:, 1]
+    tab = tb - ta
+    frac = np.einsum("lmk,lk->lm", mid - ta[:, None], tab) / np.maximum((tab * tab).sum(axis=1), 1e-9)[:, None]
+    within = (frac >= cfg.end_margin) & (frac <= 1.0 - cfg.end_margin)
+    near = np.ceil(lo - x_lim - 3.0 - _TWIN_SLACK)
+    far = np.ceil(hi + x_lim + 3.0 + _TWIN_SLACK)
+    limit = 4.0 * cfg.init_search_range + 120.0  # the twin is 40-60 px off in the nominal images
+    fits = (np.abs(near) <= limit) & (np.abs(far) <= limit)
+    use = finite[:, None] & apart & within & fits & np.isfinite(lo) & np.isfinite(hi)
+    use &= in_bounds(sites + np.where(use, near, 0.0)[..., None] * m_hat[:, None], width, height, 0.0)
+    use &= in_bounds(sites + np.where(use, far, 0.0)[..., None] * m_hat[:, None], width, height, 0.0)
+    if not use.any():
+        return None, None, None, 0
+    reach = int(np.max(np.maximum(np.abs(near), np.abs(far))[use]))
+    return use, np.where(use, t_plus, 0.0), np.where(use, t_minus, 0.0), reach

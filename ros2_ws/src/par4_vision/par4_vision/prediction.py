@@ -34,7 +34,9 @@ class Prediction:
     in_front: (4,) both axis ends in front of the camera; X: (4,) pose used (x, y, z [m], theta [rad])
     or None; q: (4,) joints used [rad] or None; axis_ends: (4, 2, 3) (A_i1, B_i1) in F_c [m] and
     radius: the leg radius R [m], for the tracker's check of the edges against the joints
-    (:mod:`par4_vision.consistency`; None: not checked).
+    (:mod:`par4_vision.consistency`; None: not checked); twin_ends: (4, 2, 3) (A_i2, B_i2) in F_c
+    [m], the other bar of each parallelogram, for the initialisation to tell the observed bar from
+    it (:mod:`par4_vision.init_search`; None: not used).
     """
 
     n_pixel: np.ndarray
@@ -44,6 +46,7 @@ class Prediction:
     q: np.ndarray | None = None
     axis_ends: np.ndarray | None = None
     radius: float = 0.0
+    twin_ends: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if np.shape(self.n_pixel) != (4, 2, 3) or np.shape(self.ends) != (4, 2, 2) or np.shape(self.in_front) != (4,):
@@ -61,8 +64,16 @@ def predict_from_pose(
     ends_c = np.stack((m.A_c, m.B_c), axis=1)
     in_front = np.all(ends_c[..., 2] > 0.0, axis=1)
     ends = np.where(np.isfinite(m.end_pixels), m.end_pixels, 0.0)
+    cRb = (camera if camera is not None else CameraModel(params.camera)).cRb
+    twin = ends_c + (_bar_offsets(params) @ np.asarray(cRb, dtype=float).T)[:, None]
     return Prediction(n_pixel=m.n_p, ends=ends, in_front=in_front, X=m.X.copy(), q=m.q.copy(), axis_ends=ends_c,
-                      radius=float(params.robot.leg_radius))
+                      radius=float(params.robot.leg_radius), twin_ends=twin)
+
+
+def _bar_offsets(params: Par4Params) -> np.ndarray:
+    """A_i2 - A_i1 = B_i2 - B_i1 = H_i z_pi in F_b (model.md): -> (4, 3) [m]."""
+    r = params.robot
+    return np.asarray(r.parallelogram_widths, dtype=float)[:, None] * np.asarray(r.z_p, dtype=float)
 
 
 def predict_from_joints(
@@ -109,6 +120,7 @@ class PosePredictor:
         self._ez = r.arm_lengths[:, None] * cRb[:, 2]
         self._B0 = (r.b - half) @ cRb.T + cam.ctb  # B_i1 in F_c at X = 0: + cRb (x, y, z) + eps_i h cRb y_e
         self._radius = float(r.leg_radius)
+        self._twin = (_bar_offsets(params) @ cRb.T)[:, None]  # A_i2 - A_i1 in F_c
         self._KT = np.asarray(cam.K, dtype=float).T.copy()
         self._K_inv = np.asarray(cam.K_inv, dtype=float)
         self._size = (float(cam.width), float(cam.height))
@@ -168,4 +180,5 @@ class PosePredictor:
                                                self._radius, self._K_inv, self._KT)
         if not ok:
             return predict_from_pose(self.params, X, q, self.camera)  # raises the degenerate-edge error
-        return Prediction(n_pixel=p, ends=px, in_front=front, X=X, q=q.copy(), axis_ends=ends, radius=self._radius)
+        return Prediction(n_pixel=p, ends=px, in_front=front, X=X, q=q.copy(), axis_ends=ends, radius=self._radius,
+                          twin_ends=ends + self._twin)

@@ -41,7 +41,7 @@ from par4_description.distortion import distort, undistort
 from .config import TrackerConfig
 from .consistency import closure_sigma
 from .edges import EdgeSet, EdgeStatus
-from .init_search import init_search
+from .init_search import init_search, twin_prediction
 from .kernels import (
     FitSettings,
     PassSettings,
@@ -287,8 +287,10 @@ class Tracker:
         for attempt in range(2):
             if init.any() and pred is not None:
                 idx = np.flatnonzero(init)
+                twin = None if prediction.twin_ends is None else twin_prediction(
+                    prediction.twin_ends[idx], prediction.radius, self.K)  # the bar not observed (init_search)
                 o_lines, o_ends, found = init_search(
-                    img.astype(np.float32, copy=False), pred.lines[idx], pred.ends[idx], cfg
+                    img.astype(np.float32, copy=False), pred.lines[idx], pred.ends[idx], cfg, twin
                 )
                 status[idx[~found]] = int(EdgeStatus.NOT_FOUND)
                 ok_idx = idx[found]
