@@ -29,9 +29,9 @@ so the observed bar (both bands present) scores about twice a lock on the twin (
 one offset further, is background), and a candidate earns the pair's credit only as far as its own
 band is there (a lock beside the bar, whose twin band would fall on the bar, earns none). Without
 the twin (none given, or fewer than a third of the sites usable: the bars overlap in the image, or
-the twin is out of it) the score is S alone. The best candidate within +-init_search_range px and +-init_angle_range_deg is
-kept, weighted mildly towards the prediction; it is found when its own band (the first term)
-reaches ``min_contrast``. The predicted edges and ends are then moved by that shift and rotation;
+the twin is out of it) the score is S alone. The best candidate within +-init_search_range px and
++-init_angle_range_deg is kept, weighted mildly towards the prediction; it is found when its own
+band (S) reaches ``min_contrast``. The predicted edges and ends are then moved by that shift and rotation;
 the moving-edges passes refine them.
 """
 
