@@ -19,20 +19,21 @@ degree off), it is the nearer one. What tells them apart is the pair: the twin l
 of the observed bar, at an image offset the joints predict well (it depends on H_i and z_pi, and
 hardly on the camera's pose or the arm's errors, which move both bars alike). Given the twin's
 predicted edges, each candidate also scores the twin's band where the pair predicts it, at the same
-shift (its response taken as the best within +-``_TWIN_SLACK`` px, for H_i's error), over the sites
-where the two bands do not overlap and the twin's probes are in the image and within its extent:
+shift, and the band one offset the other way (where a lock on the twin finds the observed bar),
+each response taken as the best within +-``_TWIN_SLACK`` px (for the model's error on H_i and z_pi),
+over the sites where the two bands do not overlap and the probes are in the image (and, for the
+twin, within its extent):
 
-    S(c, k) = mean_m r_m(c + k tau_m),  S'(c, k) = mean_m' r'_m'(c + k tau_m'),
-    score(c, k) = S + min(S', S),
+    S = mean_m r_m(c + k tau_m),  S' and S'' the same of the twin's band and of the band beyond,
+    score(c, k) = S + min(S', S) - min(S'', S),
 
-so the observed bar (both bands present) scores about twice a lock on the twin (whose own twin band,
-one offset further, is background), and a candidate earns the pair's credit only as far as its own
-band is there (a lock beside the bar, whose twin band would fall on the bar, earns none). Without
-the twin (none given, or fewer than a third of the sites usable: the bars overlap in the image, or
-the twin is out of it) the score is S alone. The best candidate within +-init_search_range px and
-+-init_angle_range_deg is kept, weighted mildly towards the prediction; it is found when its own
-band (S) reaches ``min_contrast``. The predicted edges and ends are then moved by that shift and rotation;
-the moving-edges passes refine them.
+so the observed bar (its twin there, nothing beyond) scores about 2 S, a lock on the twin (no twin
+of its own, the observed bar beyond it) about 0, and a candidate earns the pair's credit only as far
+as its own band is there. Without the twin (none given, or fewer than a third of the sites usable:
+the bars overlap in the image, or are out of it) the score is S alone. The best candidate within
++-init_search_range px and +-init_angle_range_deg is kept, weighted mildly towards the prediction;
+it is found when its own band (S) reaches ``min_contrast``. The predicted edges and ends are then
+moved by that shift and rotation; the moving-edges passes refine them.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ from .sampling import gather_profiles, in_bounds
 __all__ = ["init_search", "twin_prediction"]
 
 _STEP = 0.5  # [px] grid of the candidate shifts
-_TWIN_SLACK = 2.0  # [px] error allowed on the twin's offset (H_i +-5 mm of 0.1 m: 2.5-3 px at 50-60 px)
+_TWIN_SLACK = 4.0  # [px] error allowed on the twin's offset (measured up to 2.7 px in drawn worlds)
 _TWIN_GAP = 3.0  # [px] least distance between the two bands for the twin's probes to count
 
 
@@ -141,7 +142,8 @@ def init_search(
     x_grid = np.arange(-x_lim, x_lim + 1e-9, _STEP)  # (X,)
     reach = float(np.max(np.abs(np.concatenate((s_plus, s_minus), axis=None)), initial=0.0)) + x_lim + 3.0
     reach = int(np.ceil(min(reach, 4.0 * D + 60.0)))
-    t_use, t_plus, t_minus, t_reach = _twin_sites(twin, sites, m_hat, s_plus, s_minus, x_lim, width, height, cfg)
+    t_use, t_plus, t_minus, a_use, t_reach = _twin_sites(twin, sites, m_hat, s_plus, s_minus, x_lim, width, height,
+                                                         cfg)
     full = max(reach, t_reach)
     offsets = np.arange(-full, full + 1, dtype=float)
     prof = gather_profiles(img, sites.reshape(-1, 2), np.repeat(m_hat, Mi, axis=0), offsets)  # (L*Mi, K)
@@ -162,13 +164,20 @@ def init_search(
     n_in = inside.sum(axis=1)
     total = score
     if t_use is not None:
-        t_resp = _band_response(prof, t_plus.reshape(-1), t_minus.reshape(-1), x_grid, offsets[0])
         slack = int(round(_TWIN_SLACK / _STEP))  # best within +-slack grid steps
-        padded = np.pad(t_resp, ((0, 0), (slack, slack)), mode="edge")
-        t_resp = np.max(np.stack([padded[:, j : j + x_grid.size] for j in range(2 * slack + 1)]), axis=0)
-        counted = t_use.sum(axis=1) >= max(3, Mi // 3)
-        pair = np.minimum(mean_at(t_resp.reshape(L, Mi, -1), t_use.astype(float)), score)
-        total = score + np.where(counted[:, None, None], pair, 0.0)
+
+        def other_bar(plus: np.ndarray, minus: np.ndarray, use: np.ndarray) -> np.ndarray:
+            """min(S_other, S): the band at (plus, minus) (L, Mi), over the sites ``use``, 0 for a leg
+            with too few of them."""
+            r = _band_response(prof, plus.reshape(-1), minus.reshape(-1), x_grid, offsets[0])
+            padded = np.pad(r, ((0, 0), (slack, slack)), mode="edge")
+            r = np.max(np.stack([padded[:, j : j + x_grid.size] for j in range(2 * slack + 1)]), axis=0)
+            counted = use.sum(axis=1) >= max(3, Mi // 3)
+            return np.where(counted[:, None, None], np.minimum(mean_at(r.reshape(L, Mi, -1), use.astype(float)),
+                                                               score), 0.0)
+
+        shift = 0.5 * (t_plus + t_minus) - 0.5 * (s_plus + s_minus)  # the twin's offset along m at each site
+        total = score + other_bar(t_plus, t_minus, t_use) - other_bar(t_plus - 2 * shift, t_minus - 2 * shift, a_use)
     prior = 1.0 - 0.25 * (c_grid / D) ** 2
     flat = (total * prior[None, :, None]).reshape(L, -1)
     best = np.argmax(flat, axis=1)
@@ -201,11 +210,11 @@ def _twin_sites(twin, sites, m_hat, s_plus, s_minus, x_lim, width, height, cfg):
     the twin's extent (its axis ends, ``end_margin`` in from each), the two bands are at least
     ``_TWIN_GAP`` px apart there, and every probe of every shift is inside the image."""
     if twin is None:
-        return None, None, None, 0
+        return None, None, None, None, 0
     t_lines, t_ends = (np.asarray(v, dtype=float) for v in twin)
     finite = np.isfinite(t_lines).all(axis=(1, 2)) & np.isfinite(t_ends).all(axis=(1, 2))
     if not finite.any():
-        return None, None, None, 0
+        return None, None, None, None, 0
     t_lines = np.where(finite[:, None, None], t_lines, np.array([1.0, 0.0, 0.0]))
     t_ends = np.where(finite[:, None, None], t_ends, 0.0)
     t_plus, t_minus = _along(t_lines, sites, m_hat)
@@ -219,11 +228,19 @@ def _twin_sites(twin, sites, m_hat, s_plus, s_minus, x_lim, width, height, cfg):
     near = np.ceil(lo - x_lim - 3.0 - _TWIN_SLACK)
     far = np.ceil(hi + x_lim + 3.0 + _TWIN_SLACK)
     limit = 4.0 * cfg.init_search_range + 120.0  # the twin is 40-60 px off in the nominal images
-    fits = (np.abs(near) <= limit) & (np.abs(far) <= limit)
-    use = finite[:, None] & apart & within & fits & np.isfinite(lo) & np.isfinite(hi)
-    use &= in_bounds(sites + np.where(use, near, 0.0)[..., None] * m_hat[:, None], width, height, 0.0)
-    use &= in_bounds(sites + np.where(use, far, 0.0)[..., None] * m_hat[:, None], width, height, 0.0)
-    if not use.any():
-        return None, None, None, 0
-    reach = int(np.max(np.maximum(np.abs(near), np.abs(far))[use]))
-    return use, np.where(use, t_plus, 0.0), np.where(use, t_minus, 0.0), reach
+    shift = 0.5 * (lo + hi) - 0.5 * (s_plus + s_minus)
+    a_near, a_far = near - 2.0 * shift, far - 2.0 * shift  # the band one offset the other way
+    base = finite[:, None] & apart & within & np.isfinite(lo) & np.isfinite(hi)
+
+    def probed(n: np.ndarray, f: np.ndarray) -> np.ndarray:
+        ok = base & (np.abs(n) <= limit) & (np.abs(f) <= limit)
+        ok &= in_bounds(sites + np.where(ok, n, 0.0)[..., None] * m_hat[:, None], width, height, 0.0)
+        return ok & in_bounds(sites + np.where(ok, f, 0.0)[..., None] * m_hat[:, None], width, height, 0.0)
+
+    use, a_use = probed(near, far), probed(a_near, a_far)
+    if not (use.any() or a_use.any()):
+        return None, None, None, None, 0
+    reach = int(np.max(np.concatenate((np.maximum(np.abs(near), np.abs(far))[use],
+                                       np.maximum(np.abs(a_near), np.abs(a_far))[a_use]))))
+    keep = use | a_use
+    return use, np.where(keep, t_plus, 0.0), np.where(keep, t_minus, 0.0), a_use, reach

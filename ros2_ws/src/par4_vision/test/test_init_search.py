@@ -34,16 +34,17 @@ def _locked_at(lines: np.ndarray) -> float:
     return float(-(n[1] * 240.0 + n[2]) / n[0])
 
 
-@pytest.mark.parametrize("error", [22.0, 18.0, -15.0])
-def test_the_twin_is_not_taken_for_the_bar(error):
+@pytest.mark.parametrize("error, offset", [(22.0, OFFSET), (18.0, OFFSET), (-15.0, OFFSET), (11.0, OFFSET - 3.0)])
+def test_the_twin_is_not_taken_for_the_bar(error, offset):
     """The prediction ``error`` px off (towards the twin when > 0); the twin is the brighter band and,
-    for error > 0, the nearer one: the search of the band alone takes it; with the pair (the twin
-    predicted OFFSET px beyond the bar) the observed bar is found."""
+    for error > 0, within the search (+-40 px, WORLD_CHECKS'), where the search of the band alone
+    takes it; with the pair (the twin predicted ``offset`` px beyond the bar: 3 px short of the truth
+    in the last case, as the model's H_i and z_pi can be) the observed bar is found."""
     img = _image()
-    cfg = TrackerConfig(init_search_range=35.0)
+    cfg = TrackerConfig(init_search_range=40.0)
     pred = _band_lines(LEFT + error, RIGHT + error)[None]
     ends = np.array([[[300.0 + error, 80.0], [300.0 + error, 400.0]]])
-    twin = (_band_lines(LEFT + error + OFFSET, RIGHT + error + OFFSET)[None], ends + [OFFSET, 0.0])
+    twin = (_band_lines(LEFT + error + offset, RIGHT + error + offset)[None], ends + [offset, 0.0])
     lines, _, found = init_search(img, pred, ends, cfg, twin)
     assert found.all()
     assert _locked_at(lines) == pytest.approx(LEFT, abs=1.0)
