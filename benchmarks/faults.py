@@ -255,7 +255,8 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
     from par4_bag.reader import open_bag
     from par4_bringup.demo_args import servo_rt_priority
     from par4_bringup.node_config import load_node_parameters
-    from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
+    from par4_description import names
+    from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, prepare_restart, ros_args, wait_for
     from par4_runtime.ros_env import free_domain_id, ros_env
 
     domain = free_domain_id()
@@ -326,9 +327,8 @@ def run_fault(name: str, fault: str, target: str, load: bool, tmp: Path, rt: int
         time.sleep(1.5)
         if fault == "kill" and target != "recorder" and restart:  # restart it: the loop must resume
             victim.proc.wait(timeout=5.0)
-            # a SIGKILLed participant leaves its shared-memory port files: without this a restarted
-            # node can fail to open its port and stay unheard (seen once in 5); only dead ones go
-            subprocess.run([find_executable("fastdds"), "shm", "clean"], capture_output=True, timeout=60)
+            topic = names.SERVO_STATUS if target == "servo" else names.LEG_EDGES
+            row["dropped_before_restart"] = prepare_restart(lambda: listener.node.count_publishers(topic) == 0)
             t_restart = time.time()
             group.add(node(target))
             # resumed: the law commands again (SERVOING or one of its outcomes), and the robot moves

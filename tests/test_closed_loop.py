@@ -28,7 +28,7 @@ from par4_bag.reader import open_bag
 from par4_bringup.demo import DemoConfig, run_demo
 from par4_description import names
 from par4_interfaces.msg import LegEdges, ServoStatus
-from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
+from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, prepare_restart, ros_args, wait_for
 from par4_runtime.ros_env import ros_env
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -167,8 +167,6 @@ def test_killed_vision_halts_the_robot_and_a_restarted_one_resumes(tmp_path):
         t_kill = time.monotonic()
         vision.send(signal.SIGKILL)
         vision.proc.wait(timeout=5.0)
-        # The killed process leaves its shared-memory segments: remove them (only dead ones go).
-        subprocess.run([find_executable("fastdds"), "shm", "clean"], capture_output=True, timeout=30)
         time.sleep(1.0)
         with listener.lock:
             # The last edges this listener saw (the kill time if its subscription has not matched yet).
@@ -187,6 +185,7 @@ def test_killed_vision_halts_the_robot_and_a_restarted_one_resumes(tmp_path):
             return len(later) >= 10 and all(np.abs(v).max() < 1e-9 for v in later[-10:])
 
         assert wait_for(joints_still, timeout=10.0), "joints still moving (or no joint_states)"
+        assert prepare_restart(lambda: listener.node.count_publishers(names.LEG_EDGES) == 0)
         group.add(_node("vision", {}, tmp_path))
 
         def settled() -> bool:

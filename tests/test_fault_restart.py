@@ -6,7 +6,6 @@ running sim and vision. Separate processes, real topics."""
 from __future__ import annotations
 
 import signal
-import subprocess
 import threading
 import time
 from pathlib import Path
@@ -20,7 +19,7 @@ from std_msgs.msg import Float64MultiArray
 
 from par4_description import names
 from par4_interfaces.msg import ServoStatus
-from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
+from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, prepare_restart, ros_args, wait_for
 from par4_runtime.ros_env import ros_env
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -95,7 +94,6 @@ def test_a_restarted_servo_takes_the_loop_back(tmp_path):
         servo.send(signal.SIGKILL)  # soon after the start: the goal is still far
         servo.proc.wait(timeout=5.0)
         t_kill = time.monotonic()
-        subprocess.run([find_executable("fastdds"), "shm", "clean"], capture_output=True, timeout=30)
         e_at_kill = _last_servoing_error(listener, 0.0)
 
         def held() -> bool:  # no servo: the sim's command timeout stops the robot
@@ -104,6 +102,8 @@ def test_a_restarted_servo_takes_the_loop_back(tmp_path):
             return len(later) >= 10 and all(np.abs(v).max() < 1e-9 for v in later[-10:])
 
         assert wait_for(held, timeout=10.0), "the robot kept moving without a servo"
+        # dropped by the others within the profile's 3 s lease (Fast DDS's default would take 20 s)
+        assert prepare_restart(lambda: listener.node.count_publishers(names.SERVO_STATUS) == 0, timeout=10.0)
         t_restart = time.monotonic()
         group.add(_node("servo", SERVO, tmp_path))
         assert wait_for(lambda: listener.moving_since(t_restart), timeout=90.0), group.nodes[-1].log_text()[-3000:]

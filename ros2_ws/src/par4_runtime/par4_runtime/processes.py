@@ -13,7 +13,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import IO
 
@@ -164,3 +164,15 @@ def wait_for(predicate, timeout: float, period: float = 0.05) -> bool:
             return True
         time.sleep(period)
     return bool(predicate())
+
+
+def prepare_restart(departed: Callable[[], bool], timeout: float = 30.0) -> bool:
+    """Before a SIGKILLed node is started again: wait until the running participants have dropped it
+    (``departed()``, e.g. its topic's publisher count at 0; the project's Fast DDS profile drops a
+    participant not heard for 3 s), then remove the dead processes' shared-memory files
+    (`fastdds shm clean`). Until the others drop it they go on writing to its port and testing it
+    for a zombie, which takes the port's lock: a node restarted on that port meanwhile can fail to
+    open it (``open_and_lock_file failed``) and is never heard. -> whether it was dropped in time."""
+    dropped = wait_for(departed, timeout)
+    subprocess.run([find_executable("fastdds"), "shm", "clean"], capture_output=True, timeout=60)
+    return dropped

@@ -34,6 +34,11 @@
                  while the others run is matched within about 0.5 s, so a realtime bag holds a
                  late node's topics from its first half second. -->
             <leaseAnnouncement><sec>0</sec><nanosec>500000000</nanosec></leaseAnnouncement>
+            <!-- A participant not heard for 3 s (Fast DDS: 20 s) is dropped. Until then the others
+                 keep writing to a killed process's shared-memory port and test it for a zombie,
+                 which takes its lock: a node restarted on that port within that time can fail to
+                 open it and is never heard. Any message from a participant renews its lease. -->
+            <leaseDuration><sec>3</sec><nanosec>0</nanosec></leaseDuration>
           </discovery_config>
         </builtin>
       </rtps>
