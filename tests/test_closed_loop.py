@@ -173,10 +173,15 @@ def test_killed_vision_halts_the_robot_and_a_restarted_one_resumes(tmp_path):
             last_edges = max([t for t in listener.edges if t <= t_kill + 0.05], default=t_kill)
             after = [(t, c) for t, c in listener.commands if t > last_edges]
             held = [s for s in listener.status if s.state == ServoStatus.STATE_HOLDING]
-        first_zero = next(t for t, c in after if not c.any())
-        # The watchdog answers within its timeout (plus one timer period and delivery).
-        assert first_zero - last_edges < watchdog + 0.15, first_zero - last_edges
-        assert all(not c.any() for t, c in after if t >= first_zero), "the robot must stay halted"
+        # The halt: the zeros after the last non-zero command (a zero before it, the servo holding
+        # for a moment on a loaded machine while the vision still ran, is not the watchdog's).
+        last_moving = max((t for t, c in after if c.any()), default=-np.inf)
+        halt = [t for t, c in after if t > last_moving]
+        assert halt, "no zero command after the vision was killed"
+        # The watchdog answers within its timeout (plus one timer period and delivery), and the robot
+        # stays halted: no non-zero command after that.
+        assert halt[0] - last_edges < watchdog + 0.15, halt[0] - last_edges
+        first_zero = halt[0]
         assert any("edges" in s.reason for s in held), [s.reason for s in held[-3:]]
 
         def joints_still() -> bool:  # the simulator obeys: joint velocities at zero

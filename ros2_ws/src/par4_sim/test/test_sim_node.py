@@ -148,7 +148,8 @@ def test_late_stamped_commands_are_not_applied_fresh_ones_are(tmp_path, probe):
         moving = _joints_between(probe, last - 300_000_000, last)
         # followed (a gap of more than max_command_age in the stream, this process not scheduled on a
         # loaded machine, stops it meanwhile: the stamp rule again)
-        assert any(np.allclose(j[2], v) for j in moving), [((j[0] - last) * 1e-6, j[2][0]) for j in moving]
+        newest = [round((j[0] - last) * 1e-6, 1) for j in probe.snapshot()[1][-5:]]  # [ms] from the last command
+        assert any(np.allclose(j[2], v) for j in moving), ([((j[0] - last) * 1e-6, j[2][0]) for j in moving], newest)
 
         # 3. The stream stops: the robot stops by the last stamp + max_command_age (+ the deceleration,
         # 0.3 / 20 = 15 ms, + one joint state), long before command_timeout (0.5 s) after it came.
