@@ -87,9 +87,10 @@ def test_node_starts_the_way_ros2_run_finds_it(colcon_install, monkeypatch, tmp_
     node = NodeProcess(package, [str(exe), *args], built_env(colcon_install), tmp_path).start()
     try:
         # Up when it logs (after its constructor: in a fresh install the numba kernels of the sim and
-        # the vision compile first, 15-20 s); a node that fails at start exits instead.
-        wait_for(lambda: "[INFO]" in node.log_text() or not node.alive(), timeout=120.0)
-        assert node.alive(), node.log_text()
+        # the vision compile first, 15-20 s on an idle machine, more than 120 s at load 10); a node
+        # that fails at start exits instead.
+        up = wait_for(lambda: "[INFO]" in node.log_text() or not node.alive(), timeout=400.0)
+        assert up and node.alive(), node.log_text()
     finally:
         node.send(signal.SIGINT)
         code = node.stop(timeout=10.0)
