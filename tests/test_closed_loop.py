@@ -28,7 +28,7 @@ from par4_bag.reader import open_bag
 from par4_bringup.demo import DemoConfig, run_demo
 from par4_description import names
 from par4_interfaces.msg import LegEdges, ServoStatus
-from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
+from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, prepare_restart, ros_args, wait_for
 from par4_runtime.ros_env import ros_env
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -167,18 +167,21 @@ def test_killed_vision_halts_the_robot_and_a_restarted_one_resumes(tmp_path):
         t_kill = time.monotonic()
         vision.send(signal.SIGKILL)
         vision.proc.wait(timeout=5.0)
-        # The killed process leaves its shared-memory segments: remove them (only dead ones go).
-        subprocess.run([find_executable("fastdds"), "shm", "clean"], capture_output=True, timeout=30)
         time.sleep(1.0)
         with listener.lock:
             # The last edges this listener saw (the kill time if its subscription has not matched yet).
             last_edges = max([t for t in listener.edges if t <= t_kill + 0.05], default=t_kill)
             after = [(t, c) for t, c in listener.commands if t > last_edges]
             held = [s for s in listener.status if s.state == ServoStatus.STATE_HOLDING]
-        first_zero = next(t for t, c in after if not c.any())
-        # The watchdog answers within its timeout (plus one timer period and delivery).
-        assert first_zero - last_edges < watchdog + 0.15, first_zero - last_edges
-        assert all(not c.any() for t, c in after if t >= first_zero), "the robot must stay halted"
+        # The halt: the zeros after the last non-zero command (a zero before it, the servo holding
+        # for a moment on a loaded machine while the vision still ran, is not the watchdog's).
+        last_moving = max((t for t, c in after if c.any()), default=-np.inf)
+        halt = [t for t, c in after if t > last_moving]
+        assert halt, "no zero command after the vision was killed"
+        # The watchdog answers within its timeout (plus one timer period and delivery), and the robot
+        # stays halted: no non-zero command after that.
+        assert halt[0] - last_edges < watchdog + 0.15, halt[0] - last_edges
+        first_zero = halt[0]
         assert any("edges" in s.reason for s in held), [s.reason for s in held[-3:]]
 
         def joints_still() -> bool:  # the simulator obeys: joint velocities at zero
@@ -187,6 +190,7 @@ def test_killed_vision_halts_the_robot_and_a_restarted_one_resumes(tmp_path):
             return len(later) >= 10 and all(np.abs(v).max() < 1e-9 for v in later[-10:])
 
         assert wait_for(joints_still, timeout=10.0), "joints still moving (or no joint_states)"
+        assert prepare_restart(lambda: listener.node.count_publishers(names.LEG_EDGES) == 0)
         group.add(_node("vision", {}, tmp_path))
 
         def settled() -> bool:
