@@ -59,6 +59,11 @@ class TrackerConfig:
     A model that is not calibrated to the robot needs them wider: on the true edges of 20 worlds
     drawn at `par4 world`'s default magnitudes (100 poses) the arm end was up to 62 mm and the
     closure up to 45 mm off (``par4 demo --world`` sets 0.075 and 0.07 m, WORLD_CHECKS).
+    Sites near the robot's other parts (:mod:`par4_vision.occluders`; a prediction from joints): with
+    ``part_ramp`` > 0, a site's weight in its edge's fit is 0 on and within ``part_margin``
+    px of the predicted outline of another part (an arm, a crossbar, the twin leg, another forearm,
+    the nacelle) and rises smoothly to 1 over ``part_ramp`` px beyond; ``part_radius_default`` m is
+    the radius assumed for the parts whose size the model does not give (all but the legs).
     """
 
     samples_per_edge: int = 64
@@ -90,6 +95,9 @@ class TrackerConfig:
     max_arm_error: float = 0.04  # [m]
     max_closure_error: float = 0.028  # [m]
     closure_sigmas: float = 6.0  # [-] (0: the fixed limit alone)
+    part_ramp: float = 0.0  # [px] (0: sites not weighted by the parts near them)
+    part_margin: float = 2.0  # [px]
+    part_radius_default: float = 0.015  # [m]
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -135,6 +143,9 @@ class TrackerConfig:
                 raise ValueError(f"tracker.{name}: must be in [0, 1], got {getattr(self, name)!r}")
         if self.closure_sigmas < 0.0:
             raise ValueError(f"tracker.closure_sigmas: must be >= 0, got {self.closure_sigmas!r}")
+        for name in ("part_ramp", "part_margin", "part_radius_default"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"tracker.{name}: must be >= 0, got {getattr(self, name)!r}")
         if self.search_prior < 0.0:
             raise ValueError(f"tracker.search_prior: must be >= 0, got {self.search_prior!r}")
         if self.init_angle_range_deg < 0.0:

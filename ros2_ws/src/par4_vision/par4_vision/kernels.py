@@ -602,10 +602,12 @@ def _tls(x, y, t):
 
 @njit(**_JIT)
 def fit_edges(
-    points, mask, reference, has_ref, iterations, scale_floor, initial, has_init, use_cons, cons_above, cons_tol
+    points, mask, reference, has_ref, iterations, scale_floor, initial, has_init, use_cons, cons_above, cons_tol,
+    prior,
 ):
     """Robust TLS lines of E edges (linefit.fit_lines); reference, initial: (E, >=2), (E, 3), used
-    when has_ref / has_init; use_cons: consensus_above given (value cons_above).
+    when has_ref / has_init; use_cons: consensus_above given (value cons_above); prior (E, M): each
+    sample's weight in the fit, times its Tukey weight (ones: the plain fit).
 
     -> lines (E, 3), inliers (E, M) bool, residual (E,), count (E,) int64, scale (E,).
     """
@@ -640,7 +642,7 @@ def fit_edges(
             x[m] = pe[m, 0] - ox
             y[m] = pe[m, 1] - oy
             inl[m] = me[m]
-            t[m] = 1.0 if me[m] else 0.0
+            t[m] = prior[e, m] if me[m] else 0.0
         med_first = -1.0
         if not has_init and not use_cons:
             n0, n1, off = _tls(x, y, t)
@@ -677,7 +679,7 @@ def fit_edges(
                 if ok:
                     n_in += 1
                     w = 1.0 - z * z
-                    t[m] = w * w
+                    t[m] = (w * w) * prior[e, m]
                 else:
                     t[m] = 0.0
             n0, n1, off = _tls(x, y, t)
@@ -712,11 +714,13 @@ def finish_pass(
     t_ends,
     from_origin,
     settings,
+    prior,
 ):
     """The rest of a moving-edges pass after the site search (moving_edges; also called on its own
     with the points undistorted, Tracker._moving_edges with lens distortion): contrast threshold,
     robust fit, new feet, sample states, rim level. pts (E, M, 2) and the search's outputs, ln (E, 3)
-    unit origin lines, feet (E, 2, 2), settings: :class:`FitSettings` -> the outputs of moving_edges."""
+    unit origin lines, feet (E, 2, 2), settings: :class:`FitSettings`, prior (E, M) each site's weight
+    in the fit (a site of weight 0 is not kept) -> the outputs of moving_edges."""
     min_contrast, relative_contrast = settings.min_contrast, settings.relative_contrast
     min_rim = settings.min_rim_samples
     E, M = usable.shape
@@ -734,10 +738,10 @@ def finish_pass(
         med = _kth(buf, nu, nu - 1 - nu // 2) if nu > 0 else _F0
         thr = max(mc, rc * med)
         for m in range(M):
-            keep[e, m] = usable[e, m] and contrast[e, m] >= thr
+            keep[e, m] = usable[e, m] and contrast[e, m] >= thr and prior[e, m] > 0.0
     fl, inl, residual, count, _scale = fit_edges(
         pts, keep, ln, True, settings.irls_iterations, settings.scale_floor, ln, from_origin, True,
-        settings.consensus_trigger, settings.consensus_tolerance,
+        settings.consensus_trigger, settings.consensus_tolerance, prior,
     )
     new = np.empty((E, 3))
     new_feet = np.empty((E, 2, 2))
@@ -793,11 +797,13 @@ def moving_edges(
     rim_f32,
     from_origin,
     settings,
+    prior,
 ):
     """One moving-edges pass over E edges (Tracker._moving_edges): lines (E, 3), feet (E, 2, 2),
     t (M,) site fractions, t_ends (2,), rim (E,) (NaN: none), from_origin: the first robust weights
     from the sites' distances to the search origin (else from the consensus line, a function of the
-    sites alone) and the settings (:class:`PassSettings`).
+    sites alone), the settings (:class:`PassSettings`) and prior (E, M) the sites' weights in the fit
+    (:func:`finish_pass`).
 
     -> lines (E, 3), feet (E, 2, 2), residual (E,), count (E,), points (E, M, 2), state (E, M),
     segments (E, 2, 2), rim level (E,) f32 (NaN: not measured).
@@ -817,7 +823,8 @@ def moving_edges(
     pts, contrast, usable, inside, rim_value, rim_ok, _sh = search_sites(
         flat, width, height, ln, sites, rim, rim_f32, settings.search
     )
-    return finish_pass(pts, contrast, usable, inside, rim_value, rim_ok, ln, feet, t_ends, from_origin, settings.fit)
+    return finish_pass(pts, contrast, usable, inside, rim_value, rim_ok, ln, feet, t_ends, from_origin, settings.fit,
+                       prior)
 
 
 @njit(**_JIT)

@@ -99,5 +99,6 @@ def fit_lines(
         consensus_above is not None,
         float(np.inf if consensus_above is None else consensus_above),
         float(consensus_tol),
+        np.ones((E, M)),
     )
     return LineFit(lines=lines, inliers=inliers, residual=residual, count=count, scale=scale)

@@ -119,6 +119,12 @@ _TRACKER_DOC = {
     "closure_sigmas": "a leg beyond max_closure_error is invalid only when also by more than this many times "
                       "what its edges' fit spread explains, or by more than twice max_closure_error (0: the "
                       "fixed limit alone) [-]",
+    "part_ramp": "a site's weight in its edge's fit rises from 0 to 1 over this distance beyond part_margin "
+                 "from the predicted outline of another part of the robot (0: sites not weighted so) [px]",
+    "part_margin": "a site this near the predicted outline of another part of the robot, or on it, has weight "
+                   "0 (with part_ramp > 0) [px]",
+    "part_radius_default": "radius assumed for the parts whose size the model does not give (arms, crossbars, "
+                           "nacelle) in those outlines [m]",
 }
 
 

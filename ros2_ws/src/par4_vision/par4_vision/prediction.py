@@ -21,6 +21,7 @@ from par4_description.geometry import FGMNotConvergedError, fgm, igm
 from par4_description.lines import model_edges
 from par4_description.params import Par4Params
 
+from .occluders import part_segments
 from .predict_kernels import edges_at_pose, fgm_newton
 
 __all__ = ["Prediction", "predict_from_pose", "predict_from_joints", "PosePredictor"]
@@ -34,7 +35,9 @@ class Prediction:
     in_front: (4,) both axis ends in front of the camera; X: (4,) pose used (x, y, z [m], theta [rad])
     or None; q: (4,) joints used [rad] or None; axis_ends: (4, 2, 3) (A_i1, B_i1) in F_c [m] and
     radius: the leg radius R [m], for the tracker's check of the edges against the joints
-    (:mod:`par4_vision.consistency`; None: not checked).
+    (:mod:`par4_vision.consistency`; None: not checked); parts: (N, 2, 3) the ends of the robot's
+    other parts in F_c [m] and part_radius (N,) their radii [m] (NaN: not in the model), for the
+    sites' weights near them (:mod:`par4_vision.occluders`; None: not known).
     """
 
     n_pixel: np.ndarray
@@ -44,6 +47,8 @@ class Prediction:
     q: np.ndarray | None = None
     axis_ends: np.ndarray | None = None
     radius: float = 0.0
+    parts: np.ndarray | None = None
+    part_radius: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if np.shape(self.n_pixel) != (4, 2, 3) or np.shape(self.ends) != (4, 2, 2) or np.shape(self.in_front) != (4,):
@@ -61,8 +66,10 @@ def predict_from_pose(
     ends_c = np.stack((m.A_c, m.B_c), axis=1)
     in_front = np.all(ends_c[..., 2] > 0.0, axis=1)
     ends = np.where(np.isfinite(m.end_pixels), m.end_pixels, 0.0)
+    cam = camera if camera is not None else CameraModel(params.camera)
+    parts, part_radius = part_segments(params.robot, m.q, m.X, cam.cRb, cam.ctb)
     return Prediction(n_pixel=m.n_p, ends=ends, in_front=in_front, X=m.X.copy(), q=m.q.copy(), axis_ends=ends_c,
-                      radius=float(params.robot.leg_radius))
+                      radius=float(params.robot.leg_radius), parts=parts, part_radius=part_radius)
 
 
 def predict_from_joints(
@@ -168,4 +175,6 @@ class PosePredictor:
                                                self._radius, self._K_inv, self._KT)
         if not ok:
             return predict_from_pose(self.params, X, q, self.camera)  # raises the degenerate-edge error
-        return Prediction(n_pixel=p, ends=px, in_front=front, X=X, q=q.copy(), axis_ends=ends, radius=self._radius)
+        parts, part_radius = part_segments(self.params.robot, q, X, self._cRb, self.camera.ctb)
+        return Prediction(n_pixel=p, ends=px, in_front=front, X=X, q=q.copy(), axis_ends=ends, radius=self._radius,
+                          parts=parts, part_radius=part_radius)

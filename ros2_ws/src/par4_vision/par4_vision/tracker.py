@@ -54,6 +54,7 @@ from .kernels import (
     predicted_geometry,
     search_sites,
 )
+from .occluders import projected_parts, site_weights
 from .predict_kernels import joint_errors
 from .prediction import Prediction
 from .refine import DEFAULT_REFINE, refine_lines
@@ -63,6 +64,7 @@ __all__ = ["Tracker", "TrackerConfig", "prepare_image", "SampleState"]
 
 
 _WARM = [False]  # the kernels have been compiled or loaded in this process
+_LEG_OF_EDGE = np.repeat(np.arange(4, dtype=np.int64), 2)  # edge e = 2 i + j belongs to leg i
 
 
 class SampleState:
@@ -126,6 +128,7 @@ class _Predicted:
     angle: np.ndarray  # (4,) [rad]
     usable: np.ndarray  # (4,) bool: in front, mostly inside the image, not seen end-on
     in_image: np.ndarray  # (4,) bool: in front and mostly inside the image
+    occluders: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # occluders.projected_parts, or None
 
 
 
@@ -186,6 +189,8 @@ class Tracker:
             res = self._moving_edges(flat, lines, feet, np.full(8, 100.0))
             refine_lines(flat, self.width, self.height, res.lines, res.segments, np.ones(8, dtype=bool), DEFAULT_REFINE)
         self._check_legs(res, np.ones(4), np.zeros(4), labels=True)
+        site_weights(feet.reshape(8, 2, 2), self._t, _LEG_OF_EDGE, np.zeros((1, 2, 2)), np.zeros((1, 2)),
+                     np.ones(1, dtype=bool), 1.0, 1.0)  # fmt: skip
         geo = predicted_geometry(lines, np.zeros((4, 2, 2)))
         follow(lines, feet, geo[0], geo[2], feet, True)
         anchor_feet(lines, feet)
@@ -214,6 +219,8 @@ class Tracker:
         )
         self._pred_memo: tuple[Prediction, _Predicted] | None = None
         self._box: tuple[np.ndarray, np.ndarray] | None = None  # (lo, hi) [px] of the profiles' room in the image
+        self._no_prior = np.ones((8, M))
+        self._occluders: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # of the frame being tracked
 
     def set_camera(self, K: np.ndarray, width: int, height: int, distortion: np.ndarray | None = None) -> None:
         """Change the camera matrix, image size or lens distortion (``plumb_bob`` k1 k2 p1 p2 k3, the
@@ -281,6 +288,7 @@ class Tracker:
             status[~pred.usable] = int(EdgeStatus.DEGENERATE)
             status[~pred.in_image] = int(EdgeStatus.OUT_OF_IMAGE)
         self._prev = pred
+        self._occluders = None if pred is None else pred.occluders
         initialised = np.zeros(4, dtype=bool)
         unpublished = np.zeros(4, dtype=bool)  # tracked legs reported invalid (closure check)
         res: _Pass | None = None
@@ -403,6 +411,12 @@ class Tracker:
             inside = ((pts >= lo) & (pts <= hi)).all(axis=-1).mean(axis=1)
             in_image &= inside >= cfg.min_in_image
         elongated = (width > 1.0) & (length > cfg.min_elongation * width)
+        occluders = None
+        if cfg.part_ramp > 0.0 and prediction.parts is not None and prediction.axis_ends is not None:
+            part_radius = prediction.part_radius if prediction.part_radius is not None \
+                else np.full(len(prediction.parts), np.nan)
+            occluders = projected_parts(self.K, prediction.axis_ends, prediction.radius, prediction.parts, part_radius,
+                                        cfg.part_radius_default)
         return _Predicted(
             lines=lines,
             ends=ends,
@@ -411,6 +425,7 @@ class Tracker:
             angle=angle,
             usable=in_image & elongated,
             in_image=in_image,
+            occluders=occluders,
         )
 
     def _prediction_geometry(self, prediction: Prediction) -> tuple:
@@ -486,8 +501,9 @@ class Tracker:
         """One pass over the 4 legs: lines (4, 2, 3), feet (4, 2, 2, 2), rim (8,) levels or None,
         from_origin: first robust weights from the search origin (else from a consensus) -> E = 8 edges."""
         rim_f, rim_f32 = rim_args(rim, 8)
+        prior = self._site_prior(feet)
         if self.distortion is not None:
-            return self._moving_edges_distorted(flat, lines, feet, rim_f, rim_f32, from_origin)
+            return self._moving_edges_distorted(flat, lines, feet, rim_f, rim_f32, from_origin, prior)
         new, new_feet, residual, count, pts, state, seg, rim_level = moving_edges(
             flat,
             self.width,
@@ -500,8 +516,19 @@ class Tracker:
             rim_f32,
             bool(from_origin),
             self._settings,
+            prior,
         )
         return self._pass(new, new_feet, residual, count, pts, state, seg, rim_level)
+
+    def _site_prior(self, feet: np.ndarray) -> np.ndarray:
+        """(8, M) weights of the sites spread between ``feet`` (4, 2, 2, 2) in their edges' fits: from
+        the occluders predicted for this frame (:func:`par4_vision.occluders.site_weights`), else ones."""
+        occ = self._occluders
+        if occ is None:
+            return self._no_prior
+        cfg = self.config
+        return site_weights(np.ascontiguousarray(feet.reshape(8, 2, 2), dtype=np.float64), self._t, _LEG_OF_EDGE,
+                            occ[0], occ[1], occ[2], float(cfg.part_margin), float(cfg.part_ramp))
 
     def _pass(self, lines, feet, residual, count, pts, state, segments, rim) -> _Pass:
         """A pass's outputs (the sample points and states kept for diagnostics only)."""
@@ -510,7 +537,8 @@ class Tracker:
                      segments=segments, rim=rim)
 
     def _moving_edges_distorted(
-        self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray, rim: np.ndarray, rim_f32: bool, from_origin: bool
+        self, flat: np.ndarray, lines: np.ndarray, feet: np.ndarray, rim: np.ndarray, rim_f32: bool, from_origin: bool,
+        prior: np.ndarray,
     ) -> _Pass:
         """A pass through a distorting lens: the lines and feet are in undistorted pixels (where a
         cylinder's silhouette is straight), the sites are searched in the image at their distorted
@@ -530,7 +558,7 @@ class Tracker:
         pts = np.where(ok[..., None], pts, sites)
         new, new_feet, residual, count, pts, state, seg, rim_level = finish_pass(
             np.ascontiguousarray(pts), contrast, found & ok, inside, rim_value, rim_ok & ok, ln, ft, self._t_ends,
-            bool(from_origin), self._settings.fit,
+            bool(from_origin), self._settings.fit, prior,
         )
         return self._pass(new, new_feet, residual, count, pts, state, seg, rim_level)
 

@@ -1,0 +1,111 @@
+"""The robot's other parts predicted in the image, and the sites' weights near them (par4_vision.occluders)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from par4_description.camera import CameraModel
+from par4_description.geometry import arm_ends, ball_joint_centres, igm, leg_ends, motor_points
+from par4_vision.occluders import part_segments, projected_parts, site_weights
+from par4_vision.prediction import PosePredictor, predict_from_pose
+
+_LEGS = np.repeat(np.arange(4, dtype=np.int64), 2)
+
+
+def _vertical_sites(x: float, y0: float, y1: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """One edge's feet (1, 2, 2) from (x, y0) to (x, y1) and n site fractions."""
+    return np.array([[[x, y0], [x, y1]]]), np.linspace(0.0, 1.0, n)
+
+
+def _weights(feet, t, ends, half, own=-1, margin=2.0, ramp=4.0) -> np.ndarray:
+    return site_weights(feet, t, np.array([own], dtype=np.int64), ends, half, np.ones(len(ends), dtype=bool),
+                        margin, ramp)[0]  # fmt: skip
+
+
+def test_weight_is_zero_on_a_part_one_beyond_the_ramp_and_smooth_between() -> None:
+    feet, t = _vertical_sites(100.0, 60.0, 140.0, 321)  # sites every 0.25 px across a horizontal part at v = 100
+    y = 60.0 + 80.0 * t
+    ends, half = np.array([[[0.0, 100.0], [200.0, 100.0]]]), np.array([[3.0, 3.0]])
+    w = _weights(feet, t, ends, half)
+    d = np.abs(y - 100.0) - 3.0  # from the part's outline
+    assert np.all(w[d <= 2.0] == 0.0)  # on the part, and within the margin
+    assert np.all(w[d >= 6.0] == 1.0)
+    between = (d > 2.0) & (d < 6.0)
+    assert np.all((w[between] > 0.0) & (w[between] < 1.0))
+    x = (d[between] - 2.0) / 4.0
+    np.testing.assert_allclose(w[between], x * x * (3.0 - 2.0 * x), atol=1e-12)
+    assert np.max(np.abs(np.diff(w))) <= 1.5 * 0.25 / 4.0 + 1e-12  # the smoothstep's largest slope, 1.5 / ramp
+
+
+def test_a_leg_is_not_its_own_occluder_and_the_half_width_follows_the_axis() -> None:
+    feet, t = _vertical_sites(100.0, 60.0, 140.0, 81)
+    ends = np.array([[[0.0, 100.0], [200.0, 100.0]]])
+    assert np.all(_weights(feet, t, ends, np.array([[3.0, 3.0]]), own=0) == 1.0)
+    # the half-width 0 at u = 0, 10 px at u = 200: 5 px where the sites cross (u = 100)
+    w = _weights(feet, t, ends, np.array([[0.0, 10.0]]), margin=0.0, ramp=1.0)
+    y = 60.0 + 80.0 * t
+    assert np.all(w[np.abs(y - 100.0) <= 5.0] == 0.0) and np.all(w[np.abs(y - 100.0) >= 6.0] == 1.0)
+
+
+def test_parts_are_the_models_axes_in_the_camera_frame(params) -> None:
+    robot, cam = params.robot, CameraModel(params.camera)
+    X = np.array([0.05, -0.08, -0.85, np.radians(17.0)])
+    q = igm(robot, X)
+    parts, radius = part_segments(robot, q, X, cam.cRb, cam.ctb)
+    A, B = leg_ends(robot, q, X)
+    to_c = cam.to_camera
+    np.testing.assert_allclose(parts[:4], to_c(np.stack((A[:, 1], B[:, 1]), axis=1)), atol=1e-12)  # twin legs
+    np.testing.assert_allclose(parts[4:8], to_c(np.stack((motor_points(robot), arm_ends(robot, q)), axis=1)),
+                               atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(parts[8:12], to_c(np.stack((A[:, 0], A[:, 1]), axis=1)), atol=1e-12)  # crossbars
+    joints = set(map(tuple, np.round(to_c(B.reshape(8, 3)), 12)))
+    assert all(tuple(p) in joints for p in np.round(parts[12:24].reshape(-1, 3), 12))  # nacelle: ball joints
+    B_c = ball_joint_centres(robot, X)
+    np.testing.assert_allclose(parts[24], to_c(np.stack((X[:3], B_c[0] - robot.b[0]))), atol=1e-12)  # rod C4 C1
+    assert np.all(radius[:4] == robot.leg_radius) and np.all(np.isnan(radius[4:]))
+    # the predictor's prediction carries the same parts as predict_from_pose
+    p, ref = PosePredictor(params).predict(q), predict_from_pose(params, X, q)
+    np.testing.assert_allclose(p.parts, ref.parts, atol=1e-9)
+    ends, half, ok = projected_parts(cam.K, ref.axis_ends, ref.radius, ref.parts, ref.part_radius, 0.015)
+    assert ok.all()
+    np.testing.assert_allclose(ends[:4], ref.ends, atol=1e-9)  # the observed legs first, at their axis ends
+    fx = params.camera.fx
+    np.testing.assert_allclose(half[4], fx * robot.leg_radius / ref.parts[0, :, 2], rtol=1e-12)  # a twin leg: R
+    np.testing.assert_allclose(half[8], fx * 0.015 / ref.parts[4, :, 2], rtol=1e-12)  # an arm: the size assumed
+
+
+# Goal pose of pair 0 of benchmarks/convergence.py: leg 2 runs over its own arm, leg 3 crosses another arm.
+_CROSSED = np.array([-0.14706453621166235, -0.00807332754628354, -0.832165245208116, 0.40631128191287114])
+
+
+def _outline_distance(points: np.ndarray, occluders, legs: np.ndarray) -> np.ndarray:
+    """Distance [px] of points (E, M, 2) to the nearest outline of a part other than each edge's own
+    leg (numpy: the distance to the axis segment less the half-width there)."""
+    ends, half, ok = occluders
+    a, ab = ends[:, 0], ends[:, 1] - ends[:, 0]  # (N, 2)
+    p = points[:, :, None, :] - a  # (E, M, N, 2)
+    t = np.clip((p * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-300), 0.0, 1.0)
+    d = np.linalg.norm(p - t[..., None] * ab, axis=-1) - (half[:, 0] + t * (half[:, 1] - half[:, 0]))
+    skip = ~ok[None, :] | (np.arange(len(ends))[None, :] == legs[:, None])  # (E, N)
+    return np.where(skip[:, None, :], np.inf, d).min(axis=-1)
+
+
+def test_sites_on_and_near_other_parts_are_left_out_of_the_fit(params, scene) -> None:
+    from par4_vision.tracker import SampleState, Tracker, TrackerConfig
+
+    cam = params.camera
+    frame = scene.frame(_CROSSED)
+    prediction = PosePredictor(params).predict(frame.q)
+    occ = projected_parts(cam.K, prediction.axis_ends, prediction.radius, prediction.parts, prediction.part_radius,
+                          0.015)  # fmt: skip
+    kept = {}
+    for ramp in (0.0, 4.0):
+        trk = Tracker(cam.K, cam.width, cam.height, TrackerConfig(part_ramp=ramp, part_margin=2.0),
+                      diagnostics=True)  # fmt: skip
+        edges = trk.track(frame.res.image, prediction)
+        assert edges.valid.all()
+        pts = edges.samples.reshape(8, -1, 2)
+        d = _outline_distance(pts, occ, _LEGS)
+        kept[ramp] = d[edges.sample_state.reshape(8, -1) == SampleState.KEPT]
+    assert np.sum(kept[0.0] < 0.0) >= 20  # unweighted, sites on the parts behind the legs are fitted
+    assert kept[4.0].min() > 2.0 - 0.2  # weighted, none within the margin (a site is within 0.2 px of its edge)
