@@ -93,9 +93,13 @@ def site_weights(feet, t, leg_of_edge, ends, half, usable, margin, ramp):
     sites = np.empty((M, 2))
     inv_ramp = 1.0 / ramp
     for e in range(E):
+        lo0 = lo1 = math.inf
+        hi0 = hi1 = -math.inf
         for m in range(M):
             for i in range(2):
                 sites[m, i] = feet[e, 0, i] + t[m] * (feet[e, 1, i] - feet[e, 0, i])
+            lo0, hi0 = min(lo0, sites[m, 0]), max(hi0, sites[m, 0])
+            lo1, hi1 = min(lo1, sites[m, 1]), max(hi1, sites[m, 1])
         own = leg_of_edge[e]
         for k in range(N):
             if k == own or not usable[k]:
@@ -104,6 +108,10 @@ def site_weights(feet, t, leg_of_edge, ends, half, usable, margin, ramp):
             dx, dy = ends[k, 1, 0] - ax, ends[k, 1, 1] - ay
             dd = dx * dx + dy * dy
             h0, h1 = half[k, 0], half[k, 1]
+            reach = max(h0, h1) + margin + ramp  # beyond it from every site's box: weight 1, skipped
+            if (min(ax, ax + dx) > hi0 + reach or max(ax, ax + dx) < lo0 - reach
+                    or min(ay, ay + dy) > hi1 + reach or max(ay, ay + dy) < lo1 - reach):
+                continue
             for m in range(M):
                 px, py = sites[m, 0] - ax, sites[m, 1] - ay
                 a = (px * dx + py * dy) / dd if dd > 0.0 else 0.0
