@@ -6,6 +6,7 @@ import numpy as np
 
 from par4_description.camera import CameraModel
 from par4_description.geometry import arm_ends, ball_joint_centres, igm, leg_ends, motor_points
+from par4_vision.evaluation import score_edges
 from par4_vision.occluders import part_segments, projected_parts, site_weights
 from par4_vision.prediction import PosePredictor, predict_from_pose
 
@@ -98,7 +99,7 @@ def test_sites_on_and_near_other_parts_are_left_out_of_the_fit(params, scene) ->
     prediction = PosePredictor(params).predict(frame.q)
     occ = projected_parts(cam.K, prediction.axis_ends, prediction.radius, prediction.parts, prediction.part_radius,
                           0.015)  # fmt: skip
-    kept = {}
+    kept, error = {}, {}
     for ramp in (0.0, 4.0):
         trk = Tracker(cam.K, cam.width, cam.height, TrackerConfig(part_ramp=ramp, part_margin=2.0),
                       diagnostics=True)  # fmt: skip
@@ -107,5 +108,9 @@ def test_sites_on_and_near_other_parts_are_left_out_of_the_fit(params, scene) ->
         pts = edges.samples.reshape(8, -1, 2)
         d = _outline_distance(pts, occ, _LEGS)
         kept[ramp] = d[edges.sample_state.reshape(8, -1) == SampleState.KEPT]
+        r = frame.res
+        error[ramp] = score_edges(edges, r.edges_pixel, r.segments, r.visible, frame.all_edges).max  # (4, 2) [px]
     assert np.sum(kept[0.0] < 0.0) >= 20  # unweighted, sites on the parts behind the legs are fitted
     assert kept[4.0].min() > 2.0 - 0.2  # weighted, none within the margin (a site is within 0.2 px of its edge)
+    # leg 2's edges, biased by the arm behind them without the weights, are then as good as the others
+    assert error[0.0][1].max() > 0.05 and error[4.0].max() < 0.02
