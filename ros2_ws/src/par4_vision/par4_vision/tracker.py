@@ -527,8 +527,14 @@ class Tracker:
         if occ is None:
             return self._no_prior
         cfg = self.config
-        return site_weights(np.ascontiguousarray(feet.reshape(8, 2, 2), dtype=np.float64), self._t, _LEG_OF_EDGE,
-                            occ[0], occ[1], occ[2], float(cfg.part_margin), float(cfg.part_ramp))
+        w = site_weights(np.ascontiguousarray(feet.reshape(8, 2, 2), dtype=np.float64), self._t, _LEG_OF_EDGE,
+                         occ[0], occ[1], occ[2], float(cfg.part_margin), float(cfg.part_ramp))
+        # An edge mostly over or near other parts (a leg seen along its own arm) would keep too few
+        # sites to be valid: as the weights' sum falls from 1.5 to 0.75 times min_samples, they blend
+        # linearly into the plain fit's (continuous in the pose, as the weights themselves).
+        n = float(cfg.min_samples)
+        blend = np.clip((1.5 * n - w.sum(axis=1)) / (0.75 * n), 0.0, 1.0)[:, None]
+        return w + blend * (1.0 - w)
 
     def _pass(self, lines, feet, residual, count, pts, state, segments, rim) -> _Pass:
         """A pass's outputs (the sample points and states kept for diagnostics only)."""

@@ -75,7 +75,7 @@ def test_parts_are_the_models_axes_in_the_camera_frame(params) -> None:
     np.testing.assert_allclose(half[8], fx * 0.015 / ref.parts[4, :, 2], rtol=1e-12)  # an arm: the size assumed
 
 
-# Goal pose of pair 0 of benchmarks/convergence.py: leg 2 runs over its own arm, leg 3 crosses another arm.
+# Goal pose of pair 0 of benchmarks/convergence.py: leg 2 runs along its own arm, leg 1 crosses it.
 _CROSSED = np.array([-0.14706453621166235, -0.00807332754628354, -0.832165245208116, 0.40631128191287114])
 
 
@@ -92,6 +92,8 @@ def _outline_distance(points: np.ndarray, occluders, legs: np.ndarray) -> np.nda
 
 
 def test_sites_on_and_near_other_parts_are_left_out_of_the_fit(params, scene) -> None:
+    """Edges 1, 2 of leg 1 and edge 1 of leg 2 keep enough sites away from the parts to be weighted;
+    edge 2 of leg 2, along its own arm, would keep too few: its weights blend into the plain fit's."""
     from par4_vision.tracker import SampleState, Tracker, TrackerConfig
 
     cam = params.camera
@@ -99,18 +101,21 @@ def test_sites_on_and_near_other_parts_are_left_out_of_the_fit(params, scene) ->
     prediction = PosePredictor(params).predict(frame.q)
     occ = projected_parts(cam.K, prediction.axis_ends, prediction.radius, prediction.parts, prediction.part_radius,
                           0.015)  # fmt: skip
-    kept, error = {}, {}
+    kept, error, lines = {}, {}, {}
     for ramp in (0.0, 4.0):
         trk = Tracker(cam.K, cam.width, cam.height, TrackerConfig(part_ramp=ramp, part_margin=2.0),
                       diagnostics=True)  # fmt: skip
         edges = trk.track(frame.res.image, prediction)
         assert edges.valid.all()
-        pts = edges.samples.reshape(8, -1, 2)
-        d = _outline_distance(pts, occ, _LEGS)
-        kept[ramp] = d[edges.sample_state.reshape(8, -1) == SampleState.KEPT]
+        d = _outline_distance(edges.samples.reshape(8, -1, 2), occ, _LEGS)
+        kept[ramp] = [d[e][edges.sample_state.reshape(8, -1)[e] == SampleState.KEPT] for e in range(8)]
         r = frame.res
-        error[ramp] = score_edges(edges, r.edges_pixel, r.segments, r.visible, frame.all_edges).max  # (4, 2) [px]
-    assert np.sum(kept[0.0] < 0.0) >= 20  # unweighted, sites on the parts behind the legs are fitted
-    assert kept[4.0].min() > 2.0 - 0.2  # weighted, none within the margin (a site is within 0.2 px of its edge)
-    # leg 2's edges, biased by the arm behind them without the weights, are then as good as the others
-    assert error[0.0][1].max() > 0.05 and error[4.0].max() < 0.02
+        error[ramp] = score_edges(edges, r.edges_pixel, r.segments, r.visible, frame.all_edges).max.ravel()  # [px]
+        lines[ramp] = edges.normal_pixel.reshape(8, 3)
+    weighted = [0, 1, 2]
+    assert sum(np.sum(kept[0.0][e] < 0.0) for e in weighted) >= 12  # unweighted, sites on parts are fitted
+    assert min(kept[4.0][e].min() for e in weighted) > 2.0 - 0.2  # none within the margin (sites 0.2 px from the edge)
+    # edge 1 of leg 2, pulled by the arm behind it without the weights, is then as good as the others
+    assert error[0.0][2] > 0.05 and error[4.0][2] < 0.01
+    assert np.all(error[4.0][weighted] <= error[0.0][weighted] + 0.002)
+    np.testing.assert_allclose(lines[4.0][3], lines[0.0][3], atol=1e-9)  # blended into the plain fit
