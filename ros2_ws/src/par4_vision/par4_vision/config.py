@@ -63,7 +63,11 @@ class TrackerConfig:
     ``part_ramp`` > 0, a site's weight in its edge's fit is 0 on and within ``part_margin``
     px of the predicted outline of another part (an arm, a crossbar, the twin leg, another forearm,
     the nacelle) and rises smoothly to 1 over ``part_ramp`` px beyond; ``part_radius_default`` m is
-    the radius assumed for the parts whose size the model does not give (all but the legs).
+    the radius assumed for the parts whose size the model does not give (all but the legs). Where
+    the weights' sum on an edge falls from 1.5 to 0.75 ``min_samples`` they blend into the plain
+    fit's. Off by default: on the first 100 pairs of the convergence benchmark it brings 82 poses
+    within the tolerance (78 without) but 73 runs are called reached (75): the residuals, and with
+    them the servo's settle floor, fall (docs/results.md, "Sites weighted by their distance").
     """
 
     samples_per_edge: int = 64
