@@ -12,6 +12,7 @@ FGM), falling back to the start pose, and the edges from :func:`par4_description
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,9 +36,8 @@ class Prediction:
     in_front: (4,) both axis ends in front of the camera; X: (4,) pose used (x, y, z [m], theta [rad])
     or None; q: (4,) joints used [rad] or None; axis_ends: (4, 2, 3) (A_i1, B_i1) in F_c [m] and
     radius: the leg radius R [m], for the tracker's check of the edges against the joints
-    (:mod:`par4_vision.consistency`; None: not checked); parts: (N, 2, 3) the ends of the robot's
-    other parts in F_c [m] and part_radius (N,) their radii [m] (NaN: not in the model), for the
-    sites' weights near them (:mod:`par4_vision.occluders`; None: not known).
+    (:mod:`par4_vision.consistency`; None: not checked); parts_of: computes the robot's other
+    parts at this prediction's joints and pose (:meth:`parts`; None: not known).
     """
 
     n_pixel: np.ndarray
@@ -47,12 +47,22 @@ class Prediction:
     q: np.ndarray | None = None
     axis_ends: np.ndarray | None = None
     radius: float = 0.0
-    parts: np.ndarray | None = None
-    part_radius: np.ndarray | None = None
+    parts_of: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
 
     def __post_init__(self) -> None:
         if np.shape(self.n_pixel) != (4, 2, 3) or np.shape(self.ends) != (4, 2, 2) or np.shape(self.in_front) != (4,):
             raise ValueError("Prediction: expected n_pixel (4, 2, 3), ends (4, 2, 2), in_front (4,)")
+
+    def parts(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The ends of the robot's other parts in F_c (N, 2, 3) [m] and their radii (N,) [m] (NaN: not
+        in the model), for the sites' weights near them (:func:`par4_vision.occluders.part_segments`),
+        computed at the first call (a few hundred microseconds: only a tracker that weights its sites
+        asks); None when not known."""
+        cached = self.__dict__.get("_parts")
+        if cached is None and self.parts_of is not None:
+            cached = self.parts_of()
+            object.__setattr__(self, "_parts", cached)
+        return cached
 
 
 def predict_from_pose(
@@ -67,9 +77,10 @@ def predict_from_pose(
     in_front = np.all(ends_c[..., 2] > 0.0, axis=1)
     ends = np.where(np.isfinite(m.end_pixels), m.end_pixels, 0.0)
     cam = camera if camera is not None else CameraModel(params.camera)
-    parts, part_radius = part_segments(params.robot, m.q, m.X, cam.cRb, cam.ctb)
-    return Prediction(n_pixel=m.n_p, ends=ends, in_front=in_front, X=m.X.copy(), q=m.q.copy(), axis_ends=ends_c,
-                      radius=float(params.robot.leg_radius), parts=parts, part_radius=part_radius)
+    q, X = m.q.copy(), m.X.copy()
+    return Prediction(n_pixel=m.n_p, ends=ends, in_front=in_front, X=X, q=q, axis_ends=ends_c,
+                      radius=float(params.robot.leg_radius),
+                      parts_of=lambda: part_segments(params.robot, q, X, cam.cRb, cam.ctb))
 
 
 def predict_from_joints(
@@ -175,6 +186,7 @@ class PosePredictor:
                                                self._radius, self._K_inv, self._KT)
         if not ok:
             return predict_from_pose(self.params, X, q, self.camera)  # raises the degenerate-edge error
-        parts, part_radius = part_segments(self.params.robot, q, X, self._cRb, self.camera.ctb)
-        return Prediction(n_pixel=p, ends=px, in_front=front, X=X, q=q.copy(), axis_ends=ends, radius=self._radius,
-                          parts=parts, part_radius=part_radius)
+        q = q.copy()
+        robot, cRb, ctb = self.params.robot, self._cRb, self.camera.ctb
+        return Prediction(n_pixel=p, ends=px, in_front=front, X=X, q=q, axis_ends=ends, radius=self._radius,
+                          parts_of=lambda: part_segments(robot, q, X, cRb, ctb))

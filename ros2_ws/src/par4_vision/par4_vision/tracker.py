@@ -412,10 +412,9 @@ class Tracker:
             in_image &= inside >= cfg.min_in_image
         elongated = (width > 1.0) & (length > cfg.min_elongation * width)
         occluders = None
-        if cfg.part_ramp > 0.0 and prediction.parts is not None and prediction.axis_ends is not None:
-            part_radius = prediction.part_radius if prediction.part_radius is not None \
-                else np.full(len(prediction.parts), np.nan)
-            occluders = projected_parts(self.K, prediction.axis_ends, prediction.radius, prediction.parts, part_radius,
+        parts = prediction.parts() if cfg.part_ramp > 0.0 and prediction.axis_ends is not None else None
+        if parts is not None:
+            occluders = projected_parts(self.K, prediction.axis_ends, prediction.radius, parts[0], parts[1],
                                         cfg.part_radius_default)
         return _Predicted(
             lines=lines,
