@@ -12,6 +12,7 @@ FGM), falling back to the start pose, and the edges from :func:`par4_description
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,7 @@ from par4_description.geometry import FGMNotConvergedError, fgm, igm
 from par4_description.lines import model_edges
 from par4_description.params import Par4Params
 
+from .occluders import part_segments
 from .predict_kernels import edges_at_pose, fgm_newton
 
 __all__ = ["Prediction", "predict_from_pose", "predict_from_joints", "PosePredictor"]
@@ -34,9 +36,10 @@ class Prediction:
     in_front: (4,) both axis ends in front of the camera; X: (4,) pose used (x, y, z [m], theta [rad])
     or None; q: (4,) joints used [rad] or None; axis_ends: (4, 2, 3) (A_i1, B_i1) in F_c [m] and
     radius: the leg radius R [m], for the tracker's check of the edges against the joints
-    (:mod:`par4_vision.consistency`; None: not checked); twin_ends: (4, 2, 3) (A_i2, B_i2) in F_c
-    [m], the other bar of each parallelogram, for the initialisation to tell the observed bar from
-    it (:mod:`par4_vision.init_search`; None: not used).
+    (:mod:`par4_vision.consistency`; None: not checked); parts_of: computes the robot's other
+    parts at this prediction's joints and pose (:meth:`parts`; None: not known); twin_ends: (4, 2, 3)
+    (A_i2, B_i2) in F_c [m], the other bar of each parallelogram, for the initialisation to tell the
+    observed bar from it (:mod:`par4_vision.init_search`; None: not used).
     """
 
     n_pixel: np.ndarray
@@ -46,11 +49,23 @@ class Prediction:
     q: np.ndarray | None = None
     axis_ends: np.ndarray | None = None
     radius: float = 0.0
+    parts_of: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
     twin_ends: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if np.shape(self.n_pixel) != (4, 2, 3) or np.shape(self.ends) != (4, 2, 2) or np.shape(self.in_front) != (4,):
             raise ValueError("Prediction: expected n_pixel (4, 2, 3), ends (4, 2, 2), in_front (4,)")
+
+    def parts(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The ends of the robot's other parts in F_c (N, 2, 3) [m] and their radii (N,) [m] (NaN: not
+        in the model), for the sites' weights near them (:func:`par4_vision.occluders.part_segments`),
+        computed at the first call (a few hundred microseconds: only a tracker that weights its sites
+        asks); None when not known."""
+        cached = self.__dict__.get("_parts")
+        if cached is None and self.parts_of is not None:
+            cached = self.parts_of()
+            object.__setattr__(self, "_parts", cached)
+        return cached
 
 
 def predict_from_pose(
@@ -64,10 +79,12 @@ def predict_from_pose(
     ends_c = np.stack((m.A_c, m.B_c), axis=1)
     in_front = np.all(ends_c[..., 2] > 0.0, axis=1)
     ends = np.where(np.isfinite(m.end_pixels), m.end_pixels, 0.0)
-    cRb = (camera if camera is not None else CameraModel(params.camera)).cRb
-    twin = ends_c + (_bar_offsets(params) @ np.asarray(cRb, dtype=float).T)[:, None]
-    return Prediction(n_pixel=m.n_p, ends=ends, in_front=in_front, X=m.X.copy(), q=m.q.copy(), axis_ends=ends_c,
-                      radius=float(params.robot.leg_radius), twin_ends=twin)
+    cam = camera if camera is not None else CameraModel(params.camera)
+    q, X = m.q.copy(), m.X.copy()
+    twin = ends_c + (_bar_offsets(params) @ np.asarray(cam.cRb, dtype=float).T)[:, None]
+    return Prediction(n_pixel=m.n_p, ends=ends, in_front=in_front, X=X, q=q, axis_ends=ends_c,
+                      radius=float(params.robot.leg_radius),
+                      parts_of=lambda: part_segments(params.robot, q, X, cam.cRb, cam.ctb), twin_ends=twin)
 
 
 def _bar_offsets(params: Par4Params) -> np.ndarray:
@@ -180,5 +197,7 @@ class PosePredictor:
                                                self._radius, self._K_inv, self._KT)
         if not ok:
             return predict_from_pose(self.params, X, q, self.camera)  # raises the degenerate-edge error
-        return Prediction(n_pixel=p, ends=px, in_front=front, X=X, q=q.copy(), axis_ends=ends, radius=self._radius,
-                          twin_ends=ends + self._twin)
+        q = q.copy()
+        robot, cRb, ctb = self.params.robot, self._cRb, self.camera.ctb
+        return Prediction(n_pixel=p, ends=px, in_front=front, X=X, q=q, axis_ends=ends, radius=self._radius,
+                          parts_of=lambda: part_segments(robot, q, X, cRb, ctb), twin_ends=ends + self._twin)
