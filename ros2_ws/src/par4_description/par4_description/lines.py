@@ -30,6 +30,7 @@ if TYPE_CHECKING:
 __all__ = [
     "leg_axes",
     "edge_normals",
+    "cylinder_edge_normals",
     "leg_direction_from_edges",
     "ModelEdges",
     "model_edges",
@@ -73,6 +74,39 @@ def edge_normals(A_c: np.ndarray, u_c: np.ndarray, radius: float) -> np.ndarray:
     cn = c[:, None] * n_hat
     sw = s[:, None] * w
     return np.stack((cn - sw, -cn - sw), axis=1)
+
+
+def cylinder_edge_normals(A_c: np.ndarray, u_c: np.ndarray, radius: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Edge normals of N cylinders (model.md "Edges of a leg", seed eq. 3 corrected): the form of
+    :func:`edge_normals` for any N that marks, rather than refuses, an axis seen through.
+
+    A_c (N, 3) axis points, u_c (N, 3) unit directions, radius (N,) -> (n (N, 2, 3), valid (N,)).
+    ``n[:, 0]`` is n^1 (n^1 . n_hat > 0), ``n[:, 1]`` is n^2; A . n^j = -R. ``valid`` is False
+    where the axis passes within R of the camera centre (no edges; n is then NaN-free garbage).
+    """
+    n_vec = _rows_cross(A_c, u_c)
+    n = np.linalg.norm(n_vec, axis=1)
+    valid = n > radius * (1.0 + 1e-9)
+    n_safe = np.where(valid, n, 1.0)
+    n_hat = n_vec / n_safe[:, None]
+    w = _rows_cross(u_c, n_hat)
+    s = np.where(valid, radius / n_safe, 0.0)
+    c = np.sqrt(np.maximum(1.0 - s * s, 0.0))
+    cn, sw = c[:, None] * n_hat, s[:, None] * w
+    out = np.empty((len(cn), 2, 3))
+    np.subtract(cn, sw, out=out[:, 0])
+    np.subtract(-cn, sw, out=out[:, 1])
+    return out, valid
+
+
+def _rows_cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product (N, 3) x (N, 3) (np.cross has a large per-call overhead; kept apart from
+    _arrays.cross so that the renderer's edges stay bit for bit what they are)."""
+    out = np.empty((len(a), 3))
+    np.subtract(a[:, 1] * b[:, 2], a[:, 2] * b[:, 1], out=out[:, 0])
+    np.subtract(a[:, 2] * b[:, 0], a[:, 0] * b[:, 2], out=out[:, 1])
+    np.subtract(a[:, 0] * b[:, 1], a[:, 1] * b[:, 0], out=out[:, 2])
+    return out
 
 
 def leg_direction_from_edges(n: np.ndarray) -> np.ndarray:

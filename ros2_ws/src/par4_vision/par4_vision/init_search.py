@@ -40,6 +40,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from par4_description.lines import cylinder_edge_normals
+
 from .config import TrackerConfig
 from .edges import foot, line_through
 from .sampling import gather_profiles, in_bounds
@@ -59,16 +61,8 @@ def twin_prediction(ends_c: np.ndarray, radius: float, K: np.ndarray) -> tuple[n
     ends_c = np.asarray(ends_c, dtype=float)
     A, B = ends_c[:, 0], ends_c[:, 1]
     d = B - A
-    u = d / np.linalg.norm(d, axis=1, keepdims=True)
-    n_vec = np.cross(A, u)
-    n = np.linalg.norm(n_vec, axis=1)
-    ok = (A[:, 2] > 0.0) & (B[:, 2] > 0.0) & (n > radius)
-    n = np.where(ok, n, 1.0)
-    n_hat = n_vec / n[:, None]
-    sin = np.where(ok, radius / n, 0.0)
-    cos = np.sqrt(1.0 - sin * sin)
-    w = np.cross(u, n_hat)
-    c = np.stack((cos[:, None] * n_hat - sin[:, None] * w, -cos[:, None] * n_hat - sin[:, None] * w), axis=1)
+    c, seen = cylinder_edge_normals(A, d / np.linalg.norm(d, axis=1, keepdims=True), np.full(len(A), float(radius)))
+    ok = (A[:, 2] > 0.0) & (B[:, 2] > 0.0) & seen
     p = c @ np.linalg.inv(K)  # K^-T c per row
     p = p / np.linalg.norm(p[..., :2], axis=-1, keepdims=True)
     z = np.where(ok[:, None], ends_c[..., 2], 1.0)

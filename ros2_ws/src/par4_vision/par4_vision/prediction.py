@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -37,7 +38,7 @@ class Prediction:
     or None; q: (4,) joints used [rad] or None; axis_ends: (4, 2, 3) (A_i1, B_i1) in F_c [m] and
     radius: the leg radius R [m], for the tracker's check of the edges against the joints
     (:mod:`par4_vision.consistency`; None: not checked); parts_of: computes the robot's other
-    parts at this prediction's joints and pose (:meth:`parts`; None: not known); twin_ends: (4, 2, 3)
+    parts at this prediction's joints and pose (:attr:`parts`; None: not known); twin_ends: (4, 2, 3)
     (A_i2, B_i2) in F_c [m], the other bar of each parallelogram, for the initialisation to tell the
     observed bar from it (:mod:`par4_vision.init_search`; None: not used).
     """
@@ -56,16 +57,13 @@ class Prediction:
         if np.shape(self.n_pixel) != (4, 2, 3) or np.shape(self.ends) != (4, 2, 2) or np.shape(self.in_front) != (4,):
             raise ValueError("Prediction: expected n_pixel (4, 2, 3), ends (4, 2, 2), in_front (4,)")
 
+    @cached_property
     def parts(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The ends of the robot's other parts in F_c (N, 2, 3) [m] and their radii (N,) [m] (NaN: not
         in the model), for the sites' weights near them (:func:`par4_vision.occluders.part_segments`),
-        computed at the first call (a few hundred microseconds: only a tracker that weights its sites
+        computed when first asked (a few hundred microseconds: only a tracker that weights its sites
         asks); None when not known."""
-        cached = self.__dict__.get("_parts")
-        if cached is None and self.parts_of is not None:
-            cached = self.parts_of()
-            object.__setattr__(self, "_parts", cached)
-        return cached
+        return None if self.parts_of is None else self.parts_of()
 
 
 def predict_from_pose(

@@ -131,8 +131,6 @@ class _Predicted:
     occluders: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # occluders.projected_parts, or None
 
 
-
-
 @dataclass
 class _Pass:
     """One moving-edges pass over E = 2L edges."""
@@ -414,7 +412,7 @@ class Tracker:
             in_image &= inside >= cfg.min_in_image
         elongated = (width > 1.0) & (length > cfg.min_elongation * width)
         occluders = None
-        parts = prediction.parts() if cfg.part_ramp > 0.0 and prediction.axis_ends is not None else None
+        parts = prediction.parts if cfg.part_ramp > 0.0 and prediction.axis_ends is not None else None
         if parts is not None:
             occluders = projected_parts(self.K, prediction.axis_ends, prediction.radius, parts[0], parts[1],
                                         cfg.part_radius_default)

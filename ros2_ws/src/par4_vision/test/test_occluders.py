@@ -66,9 +66,9 @@ def test_parts_are_the_models_axes_in_the_camera_frame(params) -> None:
     assert np.all(radius[:4] == robot.leg_radius) and np.all(np.isnan(radius[4:]))
     # the predictor's prediction carries the same parts as predict_from_pose
     p, ref = PosePredictor(params).predict(q), predict_from_pose(params, X, q)
-    np.testing.assert_allclose(p.parts()[0], ref.parts()[0], atol=1e-9)
-    np.testing.assert_allclose(p.parts()[0], parts, atol=1e-9)
-    ends, half, ok = projected_parts(cam.K, ref.axis_ends, ref.radius, *ref.parts(), 0.015)
+    np.testing.assert_allclose(p.parts[0], ref.parts[0], atol=1e-9)
+    np.testing.assert_allclose(p.parts[0], parts, atol=1e-9)
+    ends, half, ok = projected_parts(cam.K, ref.axis_ends, ref.radius, *ref.parts, 0.015)
     assert ok.all()
     np.testing.assert_allclose(ends[:4], ref.ends, atol=1e-9)  # the observed legs first, at their axis ends
     fx = params.camera.fx
@@ -100,7 +100,7 @@ def test_sites_on_and_near_other_parts_are_left_out_of_the_fit(params, scene) ->
     cam = params.camera
     frame = scene.frame(_CROSSED)
     prediction = PosePredictor(params).predict(frame.q)
-    occ = projected_parts(cam.K, prediction.axis_ends, prediction.radius, *prediction.parts(), 0.015)
+    occ = projected_parts(cam.K, prediction.axis_ends, prediction.radius, *prediction.parts, 0.015)
     kept, error, lines = {}, {}, {}
     for ramp in (0.0, 4.0):
         trk = Tracker(cam.K, cam.width, cam.height, TrackerConfig(part_ramp=ramp, part_margin=2.0),
