@@ -30,6 +30,18 @@ times. For a small dc_n orthogonal to c_n,
 over the edges used, g = 1 when s* was measured in an image (counted with the same spread: an
 upper bound when it was averaged over several frames), g = 0 and bias_share 1 when it came from
 the model (nothing cancels).
+
+A third part is the tracker's roughness: noise-free, the lines are not a smooth function of the
+pose at the 1e-5 rad level (sites crossing contrast and Tukey thresholds, site rows following the
+prediction), so r = c_n - (the smooth function of the pose) differs between the pose where the
+servo stops and the goal by about the spread of r over nearby poses, and it does not cancel
+between s and s*. The monitor measures it online (:func:`roughness`): per edge, the RMS of the
+part of c_n that is not affine in the joints q over the last two windows (an affine fit of the
+24 components on [1, q]; the motion, a smooth model error and a constant bias are absorbed by
+it), less the random part sigma_t^2 that the same residual contains. With rho_ij that RMS times
+``roughness_share``,
+
+    floor^2 = sum_ij (1 + g) (sigma_t,ij^2 + (bias_share sigma_ij)^2 + rho_ij^2).
 """
 
 from __future__ import annotations
@@ -43,7 +55,7 @@ from par4_description.params import Par4Params
 
 from .features import leg_geometry
 
-__all__ = ["edge_normal_sigma", "normal_sigma", "expected_error_floor"]
+__all__ = ["edge_normal_sigma", "normal_sigma", "expected_error_floor", "roughness"]
 
 
 def edge_normal_sigma(params: Par4Params, q: np.ndarray, n_c: np.ndarray, n_p: np.ndarray, valid: np.ndarray,
@@ -94,9 +106,58 @@ def normal_sigma(params: Par4Params, A_c: np.ndarray, u_c: np.ndarray, n_p: np.n
 
 
 def expected_error_floor(sigma_t: np.ndarray, sigma: np.ndarray, used: np.ndarray, goal_measured: bool,
-                         bias_share: float) -> float:
+                         bias_share: float, rough: np.ndarray | None = None) -> float:
     """The ||e_c|| the image explains near the goal (module docstring): sigma_t (4, 2) random part,
-    sigma (4, 2) fit spread (:func:`edge_normal_sigma`), used (4, 2)."""
+    sigma (4, 2) fit spread (:func:`edge_normal_sigma`), used (4, 2), rough (4, 2) the tracker's
+    roughness rho (:func:`roughness`, already times its share; None: 0)."""
     share = bias_share if goal_measured else 1.0
-    var = np.where(used, sigma_t * sigma_t + (share * sigma) ** 2, 0.0)
+    var = sigma_t * sigma_t + (share * sigma) ** 2
+    if rough is not None:
+        var = var + rough * rough
+    var = np.where(used, var, 0.0)
     return math.sqrt(float(np.nansum(var)) * (2.0 if goal_measured else 1.0))
+
+
+def roughness(q: np.ndarray, n_c: np.ndarray, sigma_t: np.ndarray | None = None, min_dof: int = 10,
+              q_resolution: float = 1e-9) -> np.ndarray:
+    """Per edge, the RMS part of the measured normals that is not affine in the joints (module
+    docstring): -> (4, 2) rho [unit normal, ~rad], 0 where unknown.
+
+    q (n, 4) [rad] and n_c (n, 4, 2, 3) over the samples (NaN: an edge not measured on a sample,
+    a row with q not finite is left out). Per edge, c_n is fitted on [1, q] by least squares over
+    the samples where it is measured (joint directions that moved by less than ``q_resolution``
+    RMS [rad] are left out of the fit); rho^2 = sum of squared residuals / (samples - parameters),
+    less sigma_t^2 (4, 2) (the frame-to-frame part, counted apart in the floor), never below 0.
+    Edges with fewer than ``min_dof`` residual degrees of freedom get 0.
+    """
+    q = np.asarray(q, dtype=float)
+    n_c = np.asarray(n_c, dtype=float)
+    rho2 = np.zeros((4, 2))
+    rows = np.isfinite(q).all(axis=1)
+    q, n_c = q[rows], n_c[rows]
+    ok = np.isfinite(n_c).all(axis=-1)  # (n, 4, 2)
+    cache: dict[bytes, tuple[np.ndarray, int]] = {}
+    for i in range(4):
+        for j in range(2):
+            m = ok[:, i, j]
+            n = int(m.sum())
+            if n < min_dof + 1:
+                continue
+            key = m.tobytes()
+            if key not in cache:
+                qm = q[m]
+                dq = qm - qm.mean(axis=0)
+                u, s, _ = np.linalg.svd(dq, full_matrices=False)
+                moved = u[:, s > q_resolution * math.sqrt(n)]  # the joint directions that moved (centred)
+                basis = np.hstack((np.full((n, 1), 1.0 / math.sqrt(n)), moved))  # orthonormal: [1, q]
+                cache[key] = (basis, basis.shape[1])
+            basis, p = cache[key]
+            if n - p < min_dof:
+                continue
+            y = n_c[m, i, j]
+            y = y - y[0]  # exactly 0 for lines that did not change
+            y = y - basis @ (basis.T @ y)
+            rho2[i, j] = float((y * y).sum()) / (n - p)
+    if sigma_t is not None:
+        rho2 = rho2 - np.nan_to_num(np.asarray(sigma_t, dtype=float)) ** 2
+    return np.sqrt(np.maximum(rho2, 0.0))

@@ -123,6 +123,11 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("settle_bias_share", 0.025, "share of the tracker's deterministic line error (of the size its "
               "fit residuals give) that does not cancel between s and s* taken from an image",
               lambda v: None if 0.0 <= v <= 1.0 else "must be in [0, 1]", group="outcome"),
+    ParamSpec("settle_roughness_share", 1.0, "share of the tracker's roughness counted in the settle floor: "
+              "the RMS part of each edge normal that is not affine in the joints over the last 2 "
+              "outcome_window (the lines' non-smooth dependence on the pose, which does not cancel between s "
+              "and s*); 0: not counted", lambda v: None if 0.0 <= v <= 1.0 else "must be in [0, 1]",
+              group="outcome"),
     ParamSpec("edge_sample_span", 0.8, "fraction of a leg's image length the vision spreads an edge's "
               "samples over (the vision's 1 - 2 end_margin)", lambda v: None if 0.0 < v <= 1.0 else
               "must be in (0, 1]", group="outcome"),
@@ -163,7 +168,8 @@ def outcome_config(values: Mapping[str, Any]) -> OutcomeConfig:
     return OutcomeConfig(window=values["outcome_window"], min_decrease=values["outcome_min_decrease"],
                          noise_factor=values["settle_noise_factor"], bias_share=values["settle_bias_share"],
                          span=values["edge_sample_span"], stall_hold=values["stall_hold_time"],
-                         max_refused=values["outcome_max_refused"])
+                         max_refused=values["outcome_max_refused"],
+                         roughness_share=values["settle_roughness_share"])
 
 
 def goal_pose_from_param(value: Any) -> list[float] | None:

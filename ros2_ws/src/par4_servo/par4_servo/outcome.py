@@ -5,8 +5,10 @@ measured edges are noisy, so ||e_c|| falls to a floor. :class:`OutcomeMonitor` w
 SERVOING cycles and tells the two ways ||e_c|| stops falling apart:
 
 - SETTLED: ||e_c|| stopped falling at a level no higher than ``noise_factor`` times the floor the
-  image noise explains (:mod:`par4_servo.edge_noise`, from the edges' fit residuals and sample
-  counts): the goal is reached as well as the images allow;
+  image explains (:mod:`par4_servo.edge_noise`: the edges' frame-to-frame noise, their fit
+  residuals and sample counts, and the tracker's roughness, the part of each edge normal that is
+  not affine in the joints over the last two windows): the goal is reached as well as the images
+  allow;
 - STALLED: ||e_c|| stopped falling above it (a local minimum, a feature tracked on the wrong line,
   a bias): the goal is not being reached. The reason gives the level, the floor and the edges
   furthest above their own noise.
@@ -41,7 +43,7 @@ import numpy as np
 from par4_description.params import Par4Params
 
 from .control import Controller, ServoOutput
-from .edge_noise import edge_normal_sigma, expected_error_floor
+from .edge_noise import edge_normal_sigma, expected_error_floor, roughness
 from .status import Reason, ServoState
 
 __all__ = ["STALL_RELEASE", "OutcomeConfig", "OutcomeMonitor", "plateau"]
@@ -56,7 +58,8 @@ class OutcomeConfig:
     not cancel between s and s* taken from an image; span (0, 1]: fraction of a leg's image length
     the vision's samples cover (:mod:`par4_servo.edge_noise`); stall_hold >= 0 [s]: STALLED for this
     long holds the robot; max_refused >= 0: consecutive refused (HOLDING) cycles that do not end
-    the watch (module docstring)."""
+    the watch (module docstring); roughness_share [0, 1]: share of the measured roughness of the
+    tracker (:func:`par4_servo.edge_noise.roughness`) counted in the floor, 0: none."""
 
     window: float = 1.0
     min_decrease: float = 0.05
@@ -65,6 +68,7 @@ class OutcomeConfig:
     span: float = 0.8
     stall_hold: float = 2.0
     max_refused: int = 2
+    roughness_share: float = 1.0
 
     def __post_init__(self) -> None:
         if not (self.window > 0.0 and math.isfinite(self.window)):
@@ -79,6 +83,8 @@ class OutcomeConfig:
             raise ValueError(f"outcome span must be in (0, 1], got {self.span!r}")
         if not (self.stall_hold >= 0.0 and math.isfinite(self.stall_hold)):
             raise ValueError(f"outcome stall_hold must be finite and >= 0, got {self.stall_hold!r}")
+        if not 0.0 <= self.roughness_share <= 1.0:
+            raise ValueError(f"outcome roughness_share must be in [0, 1], got {self.roughness_share!r}")
         if isinstance(self.max_refused, bool) or int(self.max_refused) != self.max_refused or self.max_refused < 0:
             raise ValueError(f"outcome max_refused must be an integer >= 0, got {self.max_refused!r}")
 
@@ -113,6 +119,7 @@ class OutcomeMonitor:
         self._t: deque[float] = deque()
         self._e: deque[float] = deque()
         self._dsq: deque[np.ndarray] = deque()  # (4, 2) squared change of c_n since the cycle before
+        self._qn: deque[tuple[np.ndarray, np.ndarray]] = deque()  # (q (4,), c_n (4, 2, 3), NaN: not used)
         self._prev: np.ndarray | None = None
         self.reset()
 
@@ -125,6 +132,7 @@ class OutcomeMonitor:
         self._t.clear()
         self._e.clear()
         self._dsq.clear()
+        self._qn.clear()
         self._prev = None
         self._hold: tuple[float, str] | None = None  # stall hold: (level it stalled at, detail)
         self._held: deque[tuple[float, float]] = deque()  # (t, ||e_c||) while held: the release test
@@ -137,6 +145,7 @@ class OutcomeMonitor:
         self.plateau_level: float | None = None  # ||e_c|| of the last plateau judged (settled or stalled)
         self._sigma: np.ndarray | None = None  # (4, 2) the fit spread behind it
         self._sigma_t: np.ndarray | None = None  # (4, 2) the random part
+        self.rough: np.ndarray | None = None  # (4, 2) the tracker's roughness counted (times its share)
         self._floor_t = -math.inf  # when it was computed [s]
         self._next_check = -math.inf  # next cycle that takes the medians [s]
 
@@ -224,10 +233,16 @@ class OutcomeMonitor:
         else:
             d = np.full((4, 2), np.nan)
         self._dsq.append(d)
+        if cfg.roughness_share > 0.0:
+            qa = np.full(4, np.nan) if q is None else np.asarray(q, dtype=float).reshape(4)
+            na = np.full((4, 2, 3), np.nan) if n_c is None else np.where(out.used[..., None], n_c, np.nan)
+            self._qn.append((qa.copy(), na))
         while self._t and self._t[0] < t - 2.0 * cfg.window - 1e-9:
             self._t.popleft()
             self._e.popleft()
             self._dsq.popleft()
+            if self._qn:
+                self._qn.popleft()
         if t < self._next_check:  # the medians are taken 20 times per window: cheap cycles between
             return out if self._state == ServoState.SERVOING else self._renamed(out, self._state)
         self._next_check = t + 0.05 * cfg.window
@@ -273,22 +288,27 @@ class OutcomeMonitor:
             with np.errstate(invalid="ignore"), warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN edges: unknown, 0
                 sigma_t = np.sqrt(np.nan_to_num(np.nanmedian(recent, axis=0)) / (2.0 * math.log(2.0)))
-            self._sigma, self._sigma_t, self._floor_t = sigma, sigma_t, t
+            rough = None
+            if cfg.roughness_share > 0.0 and len(self._qn) == len(self._t):
+                qs = np.array([a for a, _ in self._qn])
+                ns = np.array([b for _, b in self._qn])
+                rough = cfg.roughness_share * roughness(qs, ns, sigma_t)
+            self._sigma, self._sigma_t, self.rough, self._floor_t = sigma, sigma_t, rough, t
             self.floor = expected_error_floor(sigma_t, np.zeros((4, 2)) if sigma is None else sigma, out.used,
-                                              self.goal_measured, cfg.bias_share)
+                                              self.goal_measured, cfg.bias_share, rough)
         if level <= cfg.noise_factor * self.floor:
             self._state, self._detail = ServoState.SETTLED, (
                 f"{level:.3e} (< {100 * cfg.min_decrease:g} % decrease over {cfg.window:g} s), floor "
-                f"{self.floor:.3e} expected from the edges' frame-to-frame noise and fit residuals "
-                f"(limit {cfg.noise_factor:g} x)")
+                f"{self.floor:.3e} expected from the edges' frame-to-frame noise, fit residuals and the "
+                f"tracker's roughness (limit {cfg.noise_factor:g} x)")
             return True
         return False
 
     def _stall_text(self, level: float, out: ServoOutput) -> str:
         cfg = self.config
         head = (f"{level:.3e} (< {100 * cfg.min_decrease:g} % decrease over {cfg.window:g} s), above "
-                f"{cfg.noise_factor:g} x the floor {self.floor:.3e} expected from the edges' frame-to-frame noise "
-                "and fit residuals")
+                f"{cfg.noise_factor:g} x the floor {self.floor:.3e} expected from the edges' frame-to-frame noise, "
+                "fit residuals and the tracker's roughness")
         if self._sigma is None:
             head += " (no fit residuals)"
         if out.error_norm != out.error_norm_camera:  # pixel feature space: per-edge e_c not at hand
@@ -297,7 +317,8 @@ class OutcomeMonitor:
         sig_t = self._sigma_t if self._sigma_t is not None else np.zeros((4, 2))
         sig = self._sigma if self._sigma is not None else np.zeros((4, 2))
         share = cfg.bias_share if self.goal_measured else 1.0
-        expect = np.sqrt((2.0 if self.goal_measured else 1.0) * (sig_t ** 2 + (share * sig) ** 2))
+        rough = self.rough if self.rough is not None else np.zeros((4, 2))
+        expect = np.sqrt((2.0 if self.goal_measured else 1.0) * (sig_t ** 2 + (share * sig) ** 2 + rough ** 2))
         excess = np.where(out.used, e_c / np.maximum(expect, 1e-300), 0.0)
         worst = [k for k in np.argsort(-excess, axis=None)[:3] if out.used.flat[k]]
         parts = [f"({k // 2 + 1},{k % 2 + 1}) {e_c.flat[k]:.2g} vs {expect.flat[k]:.2g}" for k in worst]

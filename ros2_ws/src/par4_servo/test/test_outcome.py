@@ -10,7 +10,7 @@ import pytest
 from par4_description import load_params, model_edges
 from par4_description.lines import leg_axes
 from par4_servo.control import Controller
-from par4_servo.edge_noise import edge_normal_sigma, expected_error_floor
+from par4_servo.edge_noise import edge_normal_sigma, expected_error_floor, roughness
 from par4_servo.outcome import STALL_RELEASE, OutcomeConfig, OutcomeMonitor, plateau
 from par4_servo.status import Reason, ServoState
 
@@ -240,3 +240,88 @@ def test_single_refused_frames_do_not_restart_the_watch():
     for k in range(3):
         mon.update(t[-1] + (k + 4) * DT, _out(1e-3, ServoState.HOLDING))
     assert _stall_then(mon, t[-1] + 7 * DT, [1e-3])[0].state == ServoState.SERVOING  # the watch starts again
+
+
+def _tangent(n_c: np.ndarray, d: np.ndarray) -> np.ndarray:
+    d = d - (d * n_c).sum(axis=-1, keepdims=True) * n_c
+    m = n_c + d
+    return m / np.linalg.norm(m, axis=-1, keepdims=True)
+
+
+def _rough_run(monitor: OutcomeMonitor, errors, rho: float, drift: float = 1e-3, hold: int = 25, seed: int = 3):
+    """The robot drifts at ``drift`` rad/s on every joint; c_n is affine in q (0.5 per rad, tangent)
+    plus the tracker's roughness: tangent offsets of RMS ``rho`` per edge that jump to a new value
+    every ``hold`` frames (sparse jumps: most frame-to-frame changes are the motion alone)."""
+    rng = np.random.default_rng(seed)
+    J = rng.normal(scale=0.5, size=(4, 2, 3, 4))
+    outs, r = [], np.zeros((4, 2, 3))
+    for k, e in enumerate(errors):
+        t = k * DT
+        q = ME.q + drift * t
+        if k % hold == 0:
+            r = rng.normal(scale=rho / math.sqrt(2.0), size=(4, 2, 3))
+        n_c = _tangent(ME.n_c, J @ (q - ME.q) + r)
+        outs.append(monitor.update(t, _out(e), q=q, n_c=n_c, n_p=ME.n_p, residual=np.zeros((4, 2)),
+                                   num_samples=np.full((4, 2), 64)))
+    return outs
+
+
+def test_roughness_is_what_is_not_affine_in_the_joints():
+    rng = np.random.default_rng(5)
+    n = 400
+    q = ME.q + rng.normal(scale=1e-3, size=(n, 4))
+    J = rng.normal(size=(4, 2, 3, 4))
+    smooth = ME.n_c + np.einsum("ijkl,nl->nijk", J, q - ME.q)
+    assert np.abs(roughness(q, smooth)).max() < 1e-12  # motion, however large, is not roughness
+    rough = rng.normal(scale=2e-5 / math.sqrt(3.0), size=(n, 4, 2, 3))
+    rho = roughness(q, smooth + rough)
+    assert rho == pytest.approx(np.full((4, 2), 2e-5), rel=0.15)
+    # the frame-to-frame part is counted apart; an edge not measured on some samples uses the others
+    assert roughness(q, smooth + rough, np.full((4, 2), 1e-5)) == pytest.approx(np.sqrt(rho ** 2 - 1e-10))
+    gaps = smooth + rough
+    gaps[::2, 1, 0] = np.nan
+    assert roughness(q, gaps)[1, 0] == pytest.approx(2e-5, rel=0.2)
+    assert roughness(q[:8], smooth[:8] + rough[:8]).max() == 0.0  # too few samples: unknown
+
+
+def test_a_plateau_at_the_trackers_roughness_is_settled():
+    # Noise-free, zero residuals: the frame-to-frame floor is ~0 and the fit floor 0, but the lines jump
+    # by rho = 2e-5 between poses: s and s* each carry it, floor sqrt(2 x 8) rho = 8e-5.
+    rho = 2e-5
+    floor = 4.0 * rho
+    t = np.arange(0.0, 6.0, DT)
+    mon = OutcomeMonitor(PARAMS, OutcomeConfig(stall_hold=10.0))
+    outs = _rough_run(mon, floor + 0.5 * np.exp(-4.0 * t), rho, drift=2.5e-4)
+    states = [o.state for o in outs]
+    assert ServoState.STALLED not in states and outs[-1].state == ServoState.SETTLED
+    assert mon.floor == pytest.approx(floor, rel=0.25)
+    assert "tracker's roughness" in outs[-1].reason
+    # the same trace without the roughness term stalls: it is what explains the level
+    mon0 = OutcomeMonitor(PARAMS, OutcomeConfig(stall_hold=10.0, roughness_share=0.0))
+    assert _rough_run(mon0, floor + 0.5 * np.exp(-4.0 * t), rho, drift=2.5e-4)[-1].state == ServoState.STALLED
+    assert mon0.floor < 0.15 * floor  # the frame-to-frame part: the slow motion
+
+
+def test_a_plateau_five_times_above_the_roughness_is_stalled():
+    rho = 2e-5
+    t = np.arange(0.0, 6.0, DT)
+    mon = OutcomeMonitor(PARAMS, OutcomeConfig(stall_hold=10.0))
+    outs = _rough_run(mon, 5.0 * 4.0 * rho + 0.5 * np.exp(-4.0 * t), rho, drift=2.5e-4)
+    assert outs[-1].state == ServoState.STALLED
+    assert mon.floor == pytest.approx(4.0 * rho, rel=0.25)
+    assert "edges furthest above their noise" in outs[-1].reason
+
+
+def test_motion_alone_is_not_roughness():
+    # Smooth lines moving by ~2e-3 over the two windows (a spread of c_n far above the 1e-5 per edge that
+    # would explain the level): a plateau at 8e-5 stalls.
+    t = np.arange(0.0, 6.0, DT)
+    mon = OutcomeMonitor(PARAMS, OutcomeConfig(stall_hold=10.0))
+    outs = _rough_run(mon, 8e-5 + 0.5 * np.exp(-4.0 * t), 0.0, drift=1e-3)
+    assert outs[-1].state == ServoState.STALLED
+    assert mon.rough is not None and mon.rough.max() < 1e-6
+
+
+def test_roughness_share_must_be_in_unit_interval():
+    with pytest.raises(ValueError, match="roughness_share"):
+        OutcomeConfig(roughness_share=1.5)
