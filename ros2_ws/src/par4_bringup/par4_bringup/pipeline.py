@@ -315,8 +315,8 @@ def run_pipeline(model: Par4Params, X_start: np.ndarray, goal: Goal, world: Par4
     mon = p.outcome
     last = np.array(steps[-int(c.camera_rate):]) if steps else np.full((1, 2), np.nan)
     rough = None if mon.rough is None else float(np.sqrt((mon.rough * mon.rough).sum()))
-    stats = {"level": mon.plateau_level, "floor": mon.floor, "rough": rough, "step_mm": float(np.median(last[:, 0])) * 1e3,
-             "step_deg": math.degrees(float(np.median(last[:, 1])))}
+    stats = {"level": mon.plateau_level, "floor": mon.floor, "rough": rough,
+             "step_mm": float(np.median(last[:, 0])) * 1e3, "step_deg": math.degrees(float(np.median(last[:, 1])))}
     return PipelineRun(
         outcome_stats=stats,
         t=arr("t", 1), X=arr("X", 4), q=arr("q", 4), q_meas=arr("qm", 4), qdot=arr("qdot", 4),
