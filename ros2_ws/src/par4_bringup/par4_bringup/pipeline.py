@@ -89,7 +89,7 @@ class PipelineRun:
     robot's SimStatus after each frame's integration (joint limit, FGM failure); cond (n,) cond(N);
     q_final: true joints at the end; edges_final: the vision's last EdgeSet; outcome_stats: the
     servo's outcome monitor at the end (the level of the last plateau judged, the floor, the
-    root-sum-square of the tracker's roughness in it) and the
+    root-sum-square of the tracker's roughness in it, its weight ``still``) and the
     median pose correction the law asked for over the last second (|V| / lambda:
     ``step_mm``, ``step_deg``; what the remaining error is worth as a pose).
     """
@@ -315,7 +315,7 @@ def run_pipeline(model: Par4Params, X_start: np.ndarray, goal: Goal, world: Par4
     mon = p.outcome
     last = np.array(steps[-int(c.camera_rate):]) if steps else np.full((1, 2), np.nan)
     rough = None if mon.rough is None else float(np.sqrt((mon.rough * mon.rough).sum()))
-    stats = {"level": mon.plateau_level, "floor": mon.floor, "rough": rough,
+    stats = {"level": mon.plateau_level, "floor": mon.floor, "rough": rough, "still": mon.still,
              "step_mm": float(np.median(last[:, 0])) * 1e3, "step_deg": math.degrees(float(np.median(last[:, 1])))}
     return PipelineRun(
         outcome_stats=stats,

@@ -128,6 +128,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "outcome_window (the lines' non-smooth dependence on the pose, which does not cancel between s "
               "and s*); 0: not counted", lambda v: None if 0.0 <= v <= 1.0 else "must be in [0, 1]",
               group="outcome"),
+    ParamSpec("settle_still_step", 1e-5, "the roughness counts in the settle floor while the law's pose "
+              "correction |V_xyz| / lambda (median over outcome_window) is below this, not beyond twice it, "
+              "linear between: a robot the lines' jumps move back and forth dithers, it is not at a floor [m]",
+              lambda v: None if 0.0 < v < math.inf else "must be finite and > 0", group="outcome"),
     ParamSpec("edge_sample_span", 0.8, "fraction of a leg's image length the vision spreads an edge's "
               "samples over (the vision's 1 - 2 end_margin)", lambda v: None if 0.0 < v <= 1.0 else
               "must be in (0, 1]", group="outcome"),
@@ -169,7 +173,8 @@ def outcome_config(values: Mapping[str, Any]) -> OutcomeConfig:
                          noise_factor=values["settle_noise_factor"], bias_share=values["settle_bias_share"],
                          span=values["edge_sample_span"], stall_hold=values["stall_hold_time"],
                          max_refused=values["outcome_max_refused"],
-                         roughness_share=values["settle_roughness_share"])
+                         roughness_share=values["settle_roughness_share"],
+                         still_step=values["settle_still_step"])
 
 
 def goal_pose_from_param(value: Any) -> list[float] | None:

@@ -7,8 +7,9 @@ SERVOING cycles and tells the two ways ||e_c|| stops falling apart:
 - SETTLED: ||e_c|| stopped falling at a level no higher than ``noise_factor`` times the floor the
   image explains (:mod:`par4_servo.edge_noise`: the edges' frame-to-frame noise, their fit
   residuals and sample counts, and the tracker's roughness, the part of each edge normal that is
-  not affine in the joints over the last two windows): the goal is reached as well as the images
-  allow;
+  not affine in the joints over the last two windows, counted only while the robot is still: the
+  law's pose correction |V_xyz| / lambda, median over the last window, below ``still_step``, none
+  beyond twice it, linear between): the goal is reached as well as the images allow;
 - STALLED: ||e_c|| stopped falling above it (a local minimum, a feature tracked on the wrong line,
   a bias): the goal is not being reached. The reason gives the level, the floor and the edges
   furthest above their own noise.
@@ -59,7 +60,10 @@ class OutcomeConfig:
     the vision's samples cover (:mod:`par4_servo.edge_noise`); stall_hold >= 0 [s]: STALLED for this
     long holds the robot; max_refused >= 0: consecutive refused (HOLDING) cycles that do not end
     the watch (module docstring); roughness_share [0, 1]: share of the measured roughness of the
-    tracker (:func:`par4_servo.edge_noise.roughness`) counted in the floor, 0: none."""
+    tracker (:func:`par4_servo.edge_noise.roughness`) counted in the floor, 0: none; still_step > 0
+    [m]: the roughness counts fully while the law's median pose correction |V_xyz| / lambda over the
+    last window is below this, not at all beyond twice it (a robot the lines' jumps move back and
+    forth is not at a floor: it dithers)."""
 
     window: float = 1.0
     min_decrease: float = 0.05
@@ -69,6 +73,7 @@ class OutcomeConfig:
     stall_hold: float = 2.0
     max_refused: int = 2
     roughness_share: float = 1.0
+    still_step: float = 1e-5
 
     def __post_init__(self) -> None:
         if not (self.window > 0.0 and math.isfinite(self.window)):
@@ -85,6 +90,8 @@ class OutcomeConfig:
             raise ValueError(f"outcome stall_hold must be finite and >= 0, got {self.stall_hold!r}")
         if not 0.0 <= self.roughness_share <= 1.0:
             raise ValueError(f"outcome roughness_share must be in [0, 1], got {self.roughness_share!r}")
+        if not (self.still_step > 0.0 and math.isfinite(self.still_step)):
+            raise ValueError(f"outcome still_step must be finite and > 0, got {self.still_step!r}")
         if isinstance(self.max_refused, bool) or int(self.max_refused) != self.max_refused or self.max_refused < 0:
             raise ValueError(f"outcome max_refused must be an integer >= 0, got {self.max_refused!r}")
 
@@ -120,6 +127,7 @@ class OutcomeMonitor:
         self._e: deque[float] = deque()
         self._dsq: deque[np.ndarray] = deque()  # (4, 2) squared change of c_n since the cycle before
         self._qn: deque[tuple[np.ndarray, np.ndarray]] = deque()  # (q (4,), c_n (4, 2, 3), NaN: not used)
+        self._step: deque[float] = deque()  # the law's pose correction |V_xyz| / lambda [m]
         self._prev: np.ndarray | None = None
         self.reset()
 
@@ -133,6 +141,7 @@ class OutcomeMonitor:
         self._e.clear()
         self._dsq.clear()
         self._qn.clear()
+        self._step.clear()
         self._prev = None
         self._hold: tuple[float, str] | None = None  # stall hold: (level it stalled at, detail)
         self._held: deque[tuple[float, float]] = deque()  # (t, ||e_c||) while held: the release test
@@ -146,6 +155,7 @@ class OutcomeMonitor:
         self._sigma: np.ndarray | None = None  # (4, 2) the fit spread behind it
         self._sigma_t: np.ndarray | None = None  # (4, 2) the random part
         self.rough: np.ndarray | None = None  # (4, 2) the tracker's roughness counted (times its share)
+        self.still: float | None = None  # the weight of the roughness from the law's pose correction [0, 1]
         self._floor_t = -math.inf  # when it was computed [s]
         self._next_check = -math.inf  # next cycle that takes the medians [s]
 
@@ -237,12 +247,16 @@ class OutcomeMonitor:
             qa = np.full(4, np.nan) if q is None else np.asarray(q, dtype=float).reshape(4)
             na = np.full((4, 2, 3), np.nan) if n_c is None else np.where(out.used[..., None], n_c, np.nan)
             self._qn.append((qa.copy(), na))
+            v = out.twist[:3]
+            v2 = float(v @ v)
+            self._step.append(math.sqrt(v2) / out.gain if out.gain > 0.0 else (0.0 if v2 == 0.0 else math.inf))
         while self._t and self._t[0] < t - 2.0 * cfg.window - 1e-9:
             self._t.popleft()
             self._e.popleft()
             self._dsq.popleft()
             if self._qn:
                 self._qn.popleft()
+                self._step.popleft()
         if t < self._next_check:  # the medians are taken 20 times per window: cheap cycles between
             return out if self._state == ServoState.SERVOING else self._renamed(out, self._state)
         self._next_check = t + 0.05 * cfg.window
@@ -292,7 +306,10 @@ class OutcomeMonitor:
             if cfg.roughness_share > 0.0 and len(self._qn) == len(self._t):
                 qs = np.array([a for a, _ in self._qn])
                 ns = np.array([b for _, b in self._qn])
-                rough = cfg.roughness_share * roughness(qs, ns, sigma_t)
+                times = np.fromiter(self._t, float)
+                step = float(np.median(np.fromiter(self._step, float)[times > t - cfg.window]))
+                self.still = min(1.0, max(0.0, 2.0 - step / cfg.still_step))  # 1 still, 0 dithering
+                rough = cfg.roughness_share * self.still * roughness(qs, ns, sigma_t)
             self._sigma, self._sigma_t, self.rough, self._floor_t = sigma, sigma_t, rough, t
             self.floor = expected_error_floor(sigma_t, np.zeros((4, 2)) if sigma is None else sigma, out.used,
                                               self.goal_measured, cfg.bias_share, rough)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -248,10 +249,14 @@ def _tangent(n_c: np.ndarray, d: np.ndarray) -> np.ndarray:
     return m / np.linalg.norm(m, axis=-1, keepdims=True)
 
 
-def _rough_run(monitor: OutcomeMonitor, errors, rho: float, drift: float = 1e-3, hold: int = 25, seed: int = 3):
+def _rough_run(monitor: OutcomeMonitor, errors, rho: float, drift: float = 1e-3, hold: int = 25, seed: int = 3,
+               step: float = 1e-6):
     """The robot drifts at ``drift`` rad/s on every joint; c_n is affine in q (0.5 per rad, tangent)
     plus the tracker's roughness: tangent offsets of RMS ``rho`` per edge that jump to a new value
-    every ``hold`` frames (sparse jumps: most frame-to-frame changes are the motion alone)."""
+    every ``hold`` frames (sparse jumps: most frame-to-frame changes are the motion alone). The law
+    asks for a pose correction |V_xyz| / lambda of ``step`` [m] (lambda 4 /s)."""
+    lam = 4.0
+    twist = np.array([step * lam, 0.0, 0.0, 0.0])
     rng = np.random.default_rng(seed)
     J = rng.normal(scale=0.5, size=(4, 2, 3, 4))
     outs, r = [], np.zeros((4, 2, 3))
@@ -261,7 +266,8 @@ def _rough_run(monitor: OutcomeMonitor, errors, rho: float, drift: float = 1e-3,
         if k % hold == 0:
             r = rng.normal(scale=rho / math.sqrt(2.0), size=(4, 2, 3))
         n_c = _tangent(ME.n_c, J @ (q - ME.q) + r)
-        outs.append(monitor.update(t, _out(e), q=q, n_c=n_c, n_p=ME.n_p, residual=np.zeros((4, 2)),
+        out = replace(_out(e), twist=twist, gain=lam)
+        outs.append(monitor.update(t, out, q=q, n_c=n_c, n_p=ME.n_p, residual=np.zeros((4, 2)),
                                    num_samples=np.full((4, 2), 64)))
     return outs
 
@@ -320,6 +326,21 @@ def test_motion_alone_is_not_roughness():
     outs = _rough_run(mon, 8e-5 + 0.5 * np.exp(-4.0 * t), 0.0, drift=1e-3)
     assert outs[-1].state == ServoState.STALLED
     assert mon.rough is not None and mon.rough.max() < 1e-6
+
+
+def test_roughness_does_not_explain_a_dithering_robot():
+    # The same plateau at the roughness floor, but the law still asks for 0.03 mm of correction (3 x
+    # still_step 1e-5 m): the lines' jumps move the robot, it is not still at a floor: stalled. At
+    # 1.5 x still_step the roughness counts half.
+    rho, t = 2e-5, np.arange(0.0, 6.0, DT)
+    errors = 4.0 * rho + 0.5 * np.exp(-4.0 * t)
+    mon = OutcomeMonitor(PARAMS, OutcomeConfig(stall_hold=10.0))
+    assert _rough_run(mon, errors, rho, drift=2.5e-4, step=3e-5)[-1].state == ServoState.STALLED
+    assert mon.still == 0.0 and mon.rough is not None and mon.rough.max() == 0.0
+    half = OutcomeMonitor(PARAMS, OutcomeConfig(stall_hold=10.0))
+    _rough_run(half, errors, rho, drift=2.5e-4, step=1.5e-5)
+    assert half.still == pytest.approx(0.5)
+    assert half.floor == pytest.approx(0.5 * 4.0 * rho, rel=0.3)
 
 
 def test_roughness_share_must_be_in_unit_interval():
