@@ -56,6 +56,7 @@ from par4_bringup.demo_summary import (
 )
 from par4_bringup.node_logs import loop_lost, node_log_counts
 from par4_bringup.outcome_watch import REACHED, OutcomeWatch
+from par4_bringup.teach_checks import TaughtClosure, taught_closure_limit
 from par4_description.params import Par4Params, load_params
 from par4_runtime.processes import ProcessGroup
 from par4_runtime.ros_env import free_domain_id, ros_env
@@ -63,6 +64,7 @@ from par4_runtime.ros_env import free_domain_id, ros_env
 __all__ = ["LOOP_RT_PRIORITY", "SERVO_RT_ABOVE_LOOP", "DemoConfig", "DemoResult", "check_rate", "main_exit_code",
            "node_parameters", "resolve_goal", "run_demo", "teach_goal"]
 
+GOAL_CLOSURE_PARAMETER = "goal_max_closure_error"  # the servo's allowance for a goal's closure (par4_servo.node_params)
 _ENV_KEYS = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_DEFAULT_PROFILES_FILE",
              "FASTRTPS_DEFAULT_PROFILES_FILE")
 
@@ -83,12 +85,14 @@ def run_demo(config: DemoConfig) -> DemoResult:
     domain = config.domain_id if config.domain_id is not None else free_domain_id()
     env = ros_env(domain_id=domain)
     os.environ.update({k: env[k] for k in _ENV_KEYS})
-    goal_file, world_goal = _goal_file(config, params, goal, teach, world_path, run_dir, env, say)
+    goal_file, world_goal, goal_check = _goal_file(config, params, goal, teach, world_path, run_dir, env, say)
     nodes = node_parameters(config, params, start, goal, run_dir / "bag", goal_file)
     if world_path is not None:
         nodes["sim"]["world_file"] = str(world_path)
         for node_name, values in WORLD_CHECKS.items():
             nodes[node_name] = {**values, **nodes[node_name]}  # explicit extra parameters still win
+    if goal_check is not None:  # the servo reads the taught goal's file under the same allowance
+        nodes["servo"] = {GOAL_CLOSURE_PARAMETER: goal_check.limit, **nodes["servo"]}
     run_info = {
         "scenario": name,
         "start_pose": pose_deg(start),
@@ -99,7 +103,8 @@ def run_demo(config: DemoConfig) -> DemoResult:
         "world": {"world_file": None if world_path is None else str(world_path),
                   "world_drawn_from_seed": config.world_seed, "world_given": config.world_file or None,
                   "model_file": str(params.source), "teach": teach if config.goal_source == "image" else None,
-                  "world_goal_pose": pose_deg(world_goal)},
+                  "world_goal_pose": pose_deg(world_goal),
+                  "goal_check": None if goal_check is None else goal_check.text()},
     }
     if rate_check is not None:
         run_info["rate_check"] = rate_check
@@ -159,17 +164,23 @@ def _run_nodes(config: DemoConfig, nodes: dict, env: dict[str, str], run_dir: Pa
 
 
 def _goal_file(config: DemoConfig, params: Par4Params, goal: np.ndarray, teach: str | None, world_path: Path | None,
-               run_dir: Path, env: dict[str, str], say) -> tuple[Path | None, np.ndarray]:  # fmt: skip
-    """The servo's goal edges file (None: the goal pose, --goal-source model) and the pose the final
-    error is against (where the robot stood when taught, in the world)."""
+               run_dir: Path, env: dict[str, str], say) -> tuple[Path | None, np.ndarray, TaughtClosure | None]:  # fmt: skip
+    """The servo's goal edges file (None: the goal pose, --goal-source model), the pose the final
+    error is against (where the robot stood when taught, in the world) and, taught in the world, the
+    closure the goal may show (the servo's goal_max_closure_error when teaching and in the run)."""
     if config.goal_source != "image":
-        return None, goal
+        return None, goal, None
     try:
         if teach is None:
-            return teach_goal(params, goal, config.noise, run_dir / "goal_edges.yaml"), goal
-        say(f"teaching in the world ({teach}): the world robot at the goal, the servo's capture_goal...")
-        taught = teach_through_nodes(config, params, world_path, goal, teach, run_dir, env, say)
-        return taught.goal_file, taught.pose
+            return teach_goal(params, goal, config.noise, run_dir / "goal_edges.yaml"), goal, None
+        # the model is not calibrated to the world: the goal check allows its error at the goal, as
+        # benchmarks/robustness.py's does (with --teach joint the world robot stands where the model's
+        # IGM of the goal puts it, which the model reads as the goal)
+        check = taught_closure_limit(params, goal)
+        say(f"teaching in the world ({teach}): the world robot at the goal, the servo's capture_goal, "
+            f"{check.text()}...")
+        taught = teach_through_nodes(config, params, world_path, goal, teach, run_dir, env, say, check.limit)
+        return taught.goal_file, taught.pose, check
     except ValueError:
         shutil.rmtree(run_dir, ignore_errors=True)  # the run did not start: leave nothing behind
         raise
@@ -227,8 +238,9 @@ def _world_into(config: DemoConfig, model: Par4Params, run_dir: Path) -> Path | 
 
 
 def teach_through_nodes(config: DemoConfig, model: Par4Params, world_path: Path | None, goal: np.ndarray,
-                        teach: str, run_dir: Path, env: dict[str, str], say):
-    """Teach by showing in the world with the sim, vision and servo nodes (par4_bringup.world_teach)."""
+                        teach: str, run_dir: Path, env: dict[str, str], say, goal_closure: float):
+    """Teach by showing in the world with the sim, vision and servo nodes (par4_bringup.world_teach);
+    goal_closure [m]: the servo's goal_max_closure_error (teach_checks.taught_closure_limit)."""
     from par4_bringup.world_teach import TeachError, teach_in_world
     from par4_description.geometry import fgm, igm
 
@@ -243,7 +255,8 @@ def teach_through_nodes(config: DemoConfig, model: Par4Params, world_path: Path 
         expected = fgm(world.robot, world.joints_from_encoders(q_read), world.start_pose)  # as the sim does
     sim = {**common, **({"world_file": str(world_path)} if world_path is not None else {}), "mode": "realtime",
            "camera_rate": 50.0, "noise_sigma": config.noise, "publish_markers": False, **where}
-    nodes = {"sim": sim, "vision": {**common, **WORLD_CHECKS["vision"]}, "servo": {**common, **WORLD_CHECKS["servo"]}}
+    servo = {**common, **WORLD_CHECKS["servo"], GOAL_CLOSURE_PARAMETER: goal_closure}
+    nodes = {"sim": sim, "vision": {**common, **WORLD_CHECKS["vision"]}, "servo": servo}
     try:
         return teach_in_world(model, nodes, env, run_dir / "logs", run_dir / "goal_edges.yaml", config.noise, say,
                               expected_pose=expected)

@@ -28,6 +28,9 @@ from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, r
 __all__ = ["TaughtGoal", "TeachError", "teach_in_world", "write_goal_file"]
 
 SERVO_NODE = "servo_node"  # the servo's node name: its capture service is /servo_node/capture_goal
+# The goal check refusing the captured edges this many times in a row (each on a new frame) ends the
+# teaching: with noise a single frame near the allowance may be refused and the next accepted.
+MAX_GOAL_REFUSALS = 3
 
 
 class TeachError(RuntimeError):
@@ -168,17 +171,23 @@ def teach_in_world(model: Par4Params, nodes: dict[str, dict[str, object]], env: 
         n_c = np.zeros((4, 2, 3))
         q = None
         end = time.monotonic() + timeout
-        captured = 0
+        captured = refused = 0
+        message = ""
         while captured < frames:
             if time.monotonic() > end:
-                raise TeachError(f"capture_goal: {captured} of {frames} captures within {timeout:g} s")
+                raise TeachError(f"capture_goal: {captured} of {frames} captures within {timeout:g} s"
+                                 f"{' (last answer: ' + message + ')' if message else ''}")
             seen = teacher.edges_seen
             teacher.spin_until(lambda s=seen: teacher.edges_seen >= s + 2, 5.0, alive)  # a new frame
             asked = time.monotonic()
             ok, message = teacher.capture(5.0, alive)
             if not ok:
+                refused = refused + 1 if message.startswith(names.CAPTURE_REFUSED) else 0
+                if refused >= MAX_GOAL_REFUSALS:
+                    raise TeachError(f"capture_goal: {message} ({refused} frames in a row)")
                 say(f"  capture_goal: {message}; trying again")
                 continue
+            refused = 0
             if not teacher.spin_until(lambda a=asked: teacher.desired and teacher.desired[-1][0] >= a, 5.0, alive):
                 raise TeachError("capture_goal succeeded but no servo/desired_edges came")
             msg = teacher.desired[-1][1]

@@ -30,7 +30,7 @@ class HardwareLimits:
     max_joint_velocity [rad/s]: servo ``max_joint_velocity``, sim ``velocity_limit``;
     max_command_timeout [s]: servo ``watchdog_timeout``, sim ``command_timeout`` and ``max_command_age``;
     max_unit_tolerance: servo ``unit_tolerance`` (and ``spaces_tolerance``);
-    max_closure_error [m]: servo ``max_closure_error``.
+    max_closure_error [m]: servo ``max_closure_error`` and ``goal_max_closure_error``.
     """
 
     max_joint_velocity: float = DEFAULTS["max_joint_velocity"]
@@ -54,6 +54,7 @@ _BOUNDED = {
     "unit_tolerance": "max_unit_tolerance",
     "spaces_tolerance": "max_unit_tolerance",
     "max_closure_error": "max_closure_error",
+    "goal_max_closure_error": "max_closure_error",
 }
 
 

@@ -24,6 +24,7 @@ SERVO_DESIRED_JOINTS = "servo/desired_joints"  # sensor_msgs/JointState: its q*,
 
 # Services.
 CAPTURE_GOAL = "~/capture_goal"  # std_srvs/Trigger on the servo node: current edges become s*
+CAPTURE_REFUSED = "goal refused: "  # how a capture_goal answer starts when the goal check refused the edges
 
 # Joints and frames. Frame names follow REP 103/105: lowercase, a ``par4_`` prefix, the camera's
 # optical frame (z forward along the optical axis, x right, y down in the image: the model's F_c)

@@ -51,7 +51,8 @@ __all__ = ["axis_points_camera", "edges_off_side", "off_side_pairs", "closure_sp
 
 EDGE_CLOCKS = ("joints", "ros")
 # servo parameters bounded by the robot file's hardware_limits (par4_description.hardware_limits)
-SAFETY_BOUNDED = ("max_joint_velocity", "watchdog_timeout", "unit_tolerance", "spaces_tolerance", "max_closure_error")
+SAFETY_BOUNDED = ("max_joint_velocity", "watchdog_timeout", "unit_tolerance", "spaces_tolerance", "max_closure_error",
+                  "goal_max_closure_error")
 
 
 def axis_points_camera(params: Par4Params, q: np.ndarray) -> np.ndarray:

@@ -60,6 +60,8 @@ class ServoConfig:
     hardware_limits.max_closure_error (0: the fixed limit alone;
     without residuals too; :func:`par4_servo.checks.closure_problem`); edge_sample_span: the
     fraction of a leg's image the vision spreads an edge's samples over (that spread's extent).
+    goal_max_closure_error: a goal's edges (captured, from a file or a topic) may disagree with its
+    joints by this much [m]; 0: max_closure_error (:attr:`goal_closure`).
     unit_tolerance: |1 - |n|| allowed for a valid normal; spaces_tolerance: allowed |c_n - K^T p_n / |K^T p_n||.
     """
 
@@ -82,6 +84,7 @@ class ServoConfig:
     yu_halt: float = 0.02
     max_closure_error: float = 0.03
     closure_sigmas: float = 6.0
+    goal_max_closure_error: float = 0.0
     edge_sample_span: float = 0.8
     unit_tolerance: float = 1e-6
     spaces_tolerance: float = 1e-6
@@ -105,6 +108,8 @@ class ServoConfig:
             raise ParamError("gain_slope", f"must be >= 0, got {self.gain_slope}")
         if not self.closure_sigmas >= 0.0:
             raise ParamError("closure_sigmas", f"must be >= 0, got {self.closure_sigmas!r}")
+        if not self.goal_max_closure_error >= 0.0:
+            raise ParamError("goal_max_closure_error", f"must be >= 0, got {self.goal_max_closure_error!r}")
         if not 0.0 < self.edge_sample_span <= 1.0:
             raise ParamError("edge_sample_span", f"must be in (0, 1], got {self.edge_sample_span!r}")
         if not self.resume_factor >= 1.0:
@@ -129,6 +134,11 @@ class ServoConfig:
     def with_(self, **changes: object) -> ServoConfig:
         """A validated copy with some fields changed."""
         return replace(self, **changes)
+
+    @property
+    def goal_closure(self) -> float:
+        """The closure a goal's edges may show against its joints [m] (goal_from_edges' ``max_closure``)."""
+        return self.goal_max_closure_error if self.goal_max_closure_error > 0.0 else self.max_closure_error
 
     @property
     def limits_array(self) -> np.ndarray:

@@ -83,6 +83,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("closure_sigmas", 6.0, "a leg beyond max_closure_error passes when its closure is also within "
               "this many times what its edges' fit residuals explain, never beyond twice max_closure_error "
               "nor hardware_limits.max_closure_error (0: the fixed limit alone) [-]", non_negative, group="safety"),
+    ParamSpec("goal_max_closure_error", 0.0, "a goal's edges (~/capture_goal, goal_edges_file, servo/goal_edges) "
+              "may disagree with its joints by this much [m] (as max_closure_error); 0: max_closure_error "
+              "(`par4 demo --world` sets the allowance for the model's error at the goal, "
+              "par4_bringup.teach_checks.taught_closure_limit)", non_negative, group="safety"),
     ParamSpec("unit_tolerance", 1e-6, "allowed | |n| - 1 | of a valid edge normal", positive, group="safety"),
     ParamSpec("spaces_tolerance", 1e-6, "allowed |c_n - K^T p_n / |K^T p_n|| between the two normals "
               "of an edge", positive, group="safety"),
@@ -152,7 +156,8 @@ def servo_config(values: Mapping[str, Any], params: Par4Params) -> ServoConfig:
         joint_limits=(float(params.joint_limits[0]), float(params.joint_limits[1])),
         joint_limit_horizon=v["joint_limit_horizon"], cond_slowdown=v["cond_slowdown"], cond_halt=v["cond_halt"],
         yu_slowdown=v["yu_slowdown"], yu_halt=v["yu_halt"], max_closure_error=v["max_closure_error"],
-        closure_sigmas=v["closure_sigmas"], edge_sample_span=v["edge_sample_span"],
+        closure_sigmas=v["closure_sigmas"], goal_max_closure_error=v["goal_max_closure_error"],
+        edge_sample_span=v["edge_sample_span"],
         edge_weighting=v["edge_weighting"],
         unit_tolerance=v["unit_tolerance"], spaces_tolerance=v["spaces_tolerance"],
     )

@@ -163,7 +163,7 @@ class ServoNode(Node):
             raise GoalError(Reason.INVALID_GOAL, f"goal file {what}: {detail}")
         return goal_from_edges(self.model, *arrays, q=q, source=what, unit_tolerance=self.config.unit_tolerance,
                                spaces_tolerance=self.config.spaces_tolerance,
-                               max_closure=self.config.max_closure_error)
+                               max_closure=self.config.goal_closure)
 
     def _set_goal(self, goal) -> None:
         self.controller.set_goal(goal)
@@ -194,7 +194,8 @@ class ServoNode(Node):
                 raise GoalError(Reason.INVALID_GOAL, f"goal edges malformed: {detail}")
             self._set_goal(goal_from_edges(self.model, *arrays, source=names.SERVO_GOAL_EDGES,
                                            unit_tolerance=self.config.unit_tolerance,
-                                           spaces_tolerance=self.config.spaces_tolerance))
+                                           spaces_tolerance=self.config.spaces_tolerance,
+                                           max_closure=self.config.goal_closure))
         except GoalError as exc:
             self._reject(str(exc))
 
@@ -215,11 +216,11 @@ class ServoNode(Node):
         else:
             try:
                 self._set_goal(goal_from_edges(self.model, edges.n_c, edges.n_p, edges.valid, q=q, source="capture",
-                                               max_closure=self.config.max_closure_error))
+                                               max_closure=self.config.goal_closure))
                 response.success = True
                 response.message = f"goal captured ({int(edges.valid.sum())} edges)"
-            except GoalError as exc:
-                response.success, response.message = False, str(exc)
+            except GoalError as exc:  # the edges themselves refused, not a transient want of input
+                response.success, response.message = False, f"{names.CAPTURE_REFUSED}{exc}"
         return response
 
     # --- parameters -----------------------------------------------------------------------------

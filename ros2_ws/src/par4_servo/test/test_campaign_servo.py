@@ -122,7 +122,7 @@ def test_random_parameter_values_are_refused_or_within_the_hardware_limits(data)
     assert config.max_joint_velocity <= hw.max_joint_velocity
     assert vals["watchdog_timeout"] <= hw.max_command_timeout
     assert config.unit_tolerance <= hw.max_unit_tolerance and config.spaces_tolerance <= hw.max_unit_tolerance
-    assert config.max_closure_error <= hw.max_closure_error
+    assert config.max_closure_error <= hw.max_closure_error and config.goal_closure <= hw.max_closure_error
     assert all(math.isfinite(getattr(config, f)) for f in ("gain", "max_joint_velocity", "joint_limit_horizon"))
 
 
