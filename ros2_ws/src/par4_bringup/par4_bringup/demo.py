@@ -164,7 +164,8 @@ def _run_nodes(config: DemoConfig, nodes: dict, env: dict[str, str], run_dir: Pa
 
 
 def _goal_file(config: DemoConfig, params: Par4Params, goal: np.ndarray, teach: str | None, world_path: Path | None,
-               run_dir: Path, env: dict[str, str], say) -> tuple[Path | None, np.ndarray, TaughtClosure | None]:  # fmt: skip
+               run_dir: Path, env: dict[str, str],
+               say) -> tuple[Path | None, np.ndarray, TaughtClosure | None]:  # fmt: skip
     """The servo's goal edges file (None: the goal pose, --goal-source model), the pose the final
     error is against (where the robot stood when taught, in the world) and, taught in the world, the
     closure the goal may show (the servo's goal_max_closure_error when teaching and in the run)."""

@@ -21,7 +21,7 @@ from par4_servo.node_params import SCHEMA, servo_config
 MODEL = load_params()
 
 
-class _Started(Exception):
+class _StartedError(Exception):
     """The run's nodes would start here."""
 
 
@@ -36,11 +36,11 @@ def _run(tmp_path: Path, monkeypatch, **options) -> tuple[dict, dict]:
                                       q=np.zeros(4), captures=1)
 
     def run_nodes(*args, **kwargs):
-        raise _Started
+        raise _StartedError
 
     monkeypatch.setattr(world_teach, "teach_in_world", teach_in_world)
     monkeypatch.setattr(demo, "_run_nodes", run_nodes)
-    with pytest.raises(_Started):
+    with pytest.raises(_StartedError):
         run_demo(DemoConfig(mode="lockstep", output=str(tmp_path / "runs"), quiet=True, report=False, **options))
     (run_json,) = (tmp_path / "runs").glob("*/run.json")
     return taught, json.loads(run_json.read_text())
