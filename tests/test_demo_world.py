@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from par4_bringup.demo import DemoConfig, run_demo
+from par4_bringup.teach_checks import taught_closure_limit
 from par4_description.params import default_params_path, load_params
 from par4_description.world import WorldMagnitudes, draw_world, world_header, write_world
 
@@ -42,6 +43,10 @@ def test_lockstep_demo_in_a_perturbed_world_reaches_the_goal_taught_in_it(tmp_pa
     # the goal the servo used is the one captured in the world (a goal file with the servo's q*)
     assert info["nodes"]["servo"]["goal_edges_file"].endswith("goal_edges.yaml")
     assert "teach_servo" in {p.name.split(".")[0] for p in (Path(r.run_dir) / "logs").iterdir()}
+    # taught and run under the goal check of the in-process studies: the model's error at the goal
+    limit = taught_closure_limit(model, np.asarray(goal, dtype=float))
+    assert info["nodes"]["servo"]["goal_max_closure_error"] == pytest.approx(limit.limit, rel=1e-12)
+    assert w["goal_check"] == limit.text()
 
 
 def test_conflicting_world_options_are_refused(tmp_path):
