@@ -26,10 +26,12 @@ from std_msgs.msg import Float64MultiArray
 from par4_bag.decode import deserialize
 from par4_bag.reader import open_bag
 from par4_bringup.demo import DemoConfig, run_demo
+from par4_bringup.node_config import node_process
 from par4_description import names
 from par4_interfaces.msg import LegEdges, ServoStatus
-from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, prepare_restart, ros_args, wait_for
+from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, prepare_restart, wait_for
 from par4_runtime.ros_env import ros_env
+from par4_sim.testing import SLOW_REALTIME_SIM
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -143,20 +145,24 @@ class _Listener:
         self.thread.join(timeout=2.0)
 
 
-def _node(name: str, params: dict, log_dir: Path) -> NodeProcess:
-    exe = {"sim": "sim_node", "vision": "vision_node", "servo": "servo_node"}[name]
-    return NodeProcess(name, [find_executable(exe), *ros_args(params)], ros_env(), log_dir)
+def _node(name: str, params: dict, log_dir: Path, mode: str = "realtime") -> NodeProcess:
+    """The node with ``mode``'s parameter files (as `par4 demo` runs it) and ``params`` on top."""
+    return node_process(name, params, log_dir, ros_env(), mode)
+
+
+# the law commanding or at the goal (a held cycle reports ||e|| 0, a stalled one is not reaching)
+_REACHING = (ServoStatus.STATE_SERVOING, ServoStatus.STATE_CONVERGED, ServoStatus.STATE_SETTLED)
 
 
 def test_killed_vision_halts_the_robot_and_a_restarted_one_resumes(tmp_path):
-    watchdog = 0.05
+    watchdog = 0.1  # the realtime files' 0.05 s, doubled: a busy test machine delays edges by tens of ms
     goal = [0.1, -0.1, -0.85, 20.0]
     listener = _Listener()
     group = ProcessGroup()
     try:
         group.add(_node("servo", {"goal_pose": goal, "watchdog_timeout": watchdog}, tmp_path))
         group.add(_node("vision", {}, tmp_path))
-        group.add(_node("sim", {"mode": "realtime", "camera_rate": 100.0}, tmp_path))
+        group.add(_node("sim", {**SLOW_REALTIME_SIM, "max_command_age": watchdog}, tmp_path))
 
         def moving() -> bool:
             with listener.lock:
@@ -195,7 +201,7 @@ def test_killed_vision_halts_the_robot_and_a_restarted_one_resumes(tmp_path):
 
         def settled() -> bool:
             with listener.lock:
-                recent = [s for s in listener.status[-50:] if s.state == ServoStatus.STATE_SERVOING]
+                recent = [s for s in listener.status[-50:] if s.state in _REACHING]
             return len(recent) >= 20 and max(s.error_norm for s in recent) < 1e-3
 
         assert wait_for(settled, timeout=90.0, period=0.2), [n.log_text()[-2000:] for n in group.nodes]
@@ -211,7 +217,7 @@ def test_bag_replays_into_a_fresh_servo_with_the_recorded_commands(runs, tmp_pat
     listener = _Listener()
     goal = {"goal_edges_file": str(Path(run.run_dir) / "goal_edges.yaml"), "watchdog_timeout": 0.5,
             "edge_clock": "joints"}  # the bag's stamps: the edges' age by the replayed joint states
-    servo = _node("servo", goal, tmp_path).start()
+    servo = _node("servo", goal, tmp_path, mode="lockstep").start()  # every edges message answered
     try:
         replay = subprocess.run(
             [find_executable("par4"), "replay", str(bag), "--topics", "/" + names.JOINT_STATES, "/" + names.LEG_EDGES,

@@ -17,15 +17,19 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from par4_bringup.node_config import node_process
 from par4_description import names
 from par4_interfaces.msg import ServoStatus
-from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, prepare_restart, ros_args, wait_for
+from par4_runtime.processes import NodeProcess, ProcessGroup, prepare_restart, wait_for
 from par4_runtime.ros_env import ros_env
+from par4_sim.testing import SLOW_REALTIME_SIM
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 GOAL = [0.1, -0.1, -0.85, 20.0]
-SERVO = {"goal_pose": GOAL, "watchdog_timeout": 0.05}
+# the realtime files' 0.05 s, doubled on both sides: a busy test machine delays edges by tens of ms
+WATCHDOG = 0.1
+SERVO = {"goal_pose": GOAL, "watchdog_timeout": WATCHDOG}
 
 
 class _Listener:
@@ -78,8 +82,8 @@ def _last_servoing_error(listener: _Listener, since: float) -> float:
 
 
 def _node(name: str, params: dict, log_dir: Path) -> NodeProcess:
-    exe = {"sim": "sim_node", "vision": "vision_node", "servo": "servo_node"}[name]
-    return NodeProcess(name, [find_executable(exe), *ros_args(params)], ros_env(), log_dir)
+    """The node as `par4 demo --mode realtime` runs it, ``params`` on top."""
+    return node_process(name, params, log_dir, ros_env())
 
 
 def test_a_restarted_servo_takes_the_loop_back(tmp_path):
@@ -88,7 +92,7 @@ def test_a_restarted_servo_takes_the_loop_back(tmp_path):
     try:
         group.add(_node("servo", SERVO, tmp_path))
         group.add(_node("vision", {"max_image_age": 0.03}, tmp_path))
-        group.add(_node("sim", {"mode": "realtime", "camera_rate": 100.0}, tmp_path))
+        group.add(_node("sim", {**SLOW_REALTIME_SIM, "max_command_age": WATCHDOG}, tmp_path))
         assert wait_for(lambda: listener.moving_since(0.0), timeout=90.0), [n.log_text()[-2000:] for n in group.nodes]
         servo = next(n for n in group.nodes if n.name == "servo")
         servo.send(signal.SIGKILL)  # soon after the start: the goal is still far

@@ -17,6 +17,7 @@ from par4_description import names
 from par4_interfaces.msg import ServoStatus
 from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, ros_args, wait_for
 from par4_runtime.ros_env import ros_env
+from par4_sim.testing import SLOW_REALTIME_SIM
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -69,7 +70,7 @@ def test_vision_stopped_300_ms_gives_no_command_from_old_frames(tmp_path):
     try:
         group.add(_node("servo", {"goal_pose": [0.1, -0.1, -0.85, 20.0], "watchdog_timeout": watchdog}, tmp_path))
         group.add(_node("vision", {}, tmp_path))
-        group.add(_node("sim", {"mode": "realtime", "camera_rate": 100.0}, tmp_path))
+        group.add(_node("sim", {"mode": "realtime", **SLOW_REALTIME_SIM}, tmp_path))
 
         def moving() -> bool:
             with listener.lock:

@@ -8,11 +8,14 @@ explicit overrides (:func:`par4_bringup.demo.node_parameters`).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 import yaml
 
-__all__ = ["CONFIG_DIR", "MODES", "NODE_NAMES", "nodes_files", "load_node_parameters"]
+from par4_runtime.processes import NodeProcess, find_executable, ros_args
+
+__all__ = ["CONFIG_DIR", "MODES", "NODE_NAMES", "nodes_files", "load_node_parameters", "node_process"]
 
 CONFIG_DIR = Path(__file__).resolve().parent / "config"
 MODES = ("lockstep", "realtime")
@@ -36,3 +39,18 @@ def load_node_parameters(mode: str) -> dict[str, dict[str, object]]:
         for short, node in NODE_NAMES.items():
             out[short].update((data.get(node) or {}).get("ros__parameters") or {})
     return out
+
+
+def node_process(
+    short: str,
+    overrides: Mapping[str, object],
+    log_dir: str | Path | None,
+    env: Mapping[str, str] | None = None,
+    mode: str = "realtime",
+) -> NodeProcess:
+    """A node of the loop ('sim' | 'vision' | 'servo' | 'recorder') as a process, not yet started, with
+    the parameters of ``mode``'s files and ``overrides`` on top: a test or a benchmark then runs the
+    node as `par4 demo` and the launch file do (a realtime vision that answers the newest image, a
+    realtime servo the newest edges), not with the nodes' lockstep defaults."""
+    params = {**load_node_parameters(mode)[short], **overrides}
+    return NodeProcess(short, [find_executable(NODE_NAMES[short]), *ros_args(params)], env, log_dir)

@@ -18,6 +18,11 @@ from par4_runtime.processes import NodeProcess, find_executable, ros_args, wait_
 from par4_runtime.ros_env import ros_env
 from par4_runtime.stamps import NS_PER_S, set_stamp, stamp_ns
 
+# Camera and encoder rates a slow or busy 2-core machine serves, for realtime tests of faults (kills,
+# restarts, stops) whose behaviour does not depend on the rate: half the nodes' CPU of 100 / 500 Hz.
+# A loop that falls behind the camera refuses its stale frames and never moves.
+SLOW_REALTIME_SIM = {"camera_rate": 50.0, "joint_state_rate": 250.0}
+
 
 class Probe:
     """A node of its own context, spun in a thread, recording what the simulator publishes.
