@@ -579,8 +579,9 @@ def _machine() -> dict[str, Any]:
     with contextlib.suppress(StopIteration, OSError):
         model = next(line.split(":", 1)[1].strip() for line in subprocess.run(
             ["lscpu"], capture_output=True, text=True).stdout.splitlines() if line.startswith("Model name"))
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip()
+    from par4_bringup.doctor import source_commit
+
+    commit = source_commit(ROOT)
     return {"cpu": model or platform.processor(), "cpus": os.cpu_count(), "load_avg": list(os.getloadavg()),
             "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "commit": commit}
 

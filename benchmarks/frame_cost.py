@@ -325,12 +325,11 @@ def main() -> int:
     if a.worker:
         worker(a.frames, a.profile)
         return 0
-    from par4_bringup.doctor import machine_info
+    from par4_bringup.doctor import machine_info, source_commit
 
     trees: dict[str, Path | None] = {"this tree": None}
     for t in a.tree:
-        sha = subprocess.run(["git", "-C", str(t), "rev-parse", "--short", "HEAD"], capture_output=True,
-                             text=True).stdout.strip()
+        sha = source_commit(t)
         trees[f"{t} ({sha})"] = t.resolve()
     procs = {}
     for name, tree in trees.items():

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import threading
 import time
@@ -116,14 +115,6 @@ class NodeCpu:
         return {"window_s": t1 - t0, "cpu_share": share, "total_cores": sum(share.values())}
 
 
-def _commit(path: Path) -> str | None:
-    try:
-        return subprocess.run(["git", "-C", str(path), "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rates", type=float, nargs="+", default=[100.0, 250.0])
@@ -134,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     import par4_bringup
     from par4_bringup.demo import DemoConfig, run_demo
-    from par4_bringup.doctor import machine_info
+    from par4_bringup.doctor import machine_info, source_commit
     from par4_bringup.node_logs import node_log_counts
 
     tree = Path(par4_bringup.__file__).resolve().parents[4]
@@ -142,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     m = machine_info()
     print(f"node_cpu: {m['cpu_model']} ({m['cpu_mhz']} MHz, {m['cores']} cores), load {m['load_average']}, "
-          f"tree {tree} at {_commit(tree)}", flush=True)
+          f"tree {tree} at {source_commit(tree)}", flush=True)
     rows = []
     for rate in a.rates:
         for _ in range(a.repeat):
@@ -165,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{cpu.get('total_cores', 0):.2f} cores), load {load[0]:.2f}; {res.outcome}", flush=True)
     doc = {"benchmark": "node_cpu", "issue": 18, "date": time.strftime("%Y-%m-%d %H:%M:%S %z"),
            "machine": {**machine_info(), "load_avg_at_end": list(os.getloadavg())},
-           "tree": str(tree), "commit": _commit(tree), "runs": rows}
+           "tree": str(tree), "commit": source_commit(tree), "runs": rows}
     Path(a.output).parent.mkdir(parents=True, exist_ok=True)
     Path(a.output).write_text(json.dumps(doc, indent=1, default=float))
     print(f"wrote {a.output}")

@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import time
 from pathlib import Path
 
@@ -39,7 +38,7 @@ def main() -> None:
     from std_msgs.msg import Float64MultiArray
 
     import par4_servo.servo_node as servo_module
-    from par4_bringup.doctor import machine_info
+    from par4_bringup.doctor import machine_info, source_commit
     from par4_description import load_params, model_edges, names
     from par4_interfaces.msg import LegEdges
     from par4_runtime.processes import NodeProcess, find_executable, ros_args
@@ -110,8 +109,7 @@ def main() -> None:
         node.destroy_node()
         rclpy.try_shutdown()
         proc.stop()
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip()
+    commit = source_commit(ROOT)
     result = {"benchmark": "servo_cpu", "machine": machine_info(), "commit": commit,
               "servo_module": servo_module.__file__, "edges_rate_hz": args.edges_rate,
               "joints_rate_hz": args.joints_rate, "window_s": round(window, 2),

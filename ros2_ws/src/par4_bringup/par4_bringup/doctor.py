@@ -32,6 +32,7 @@ import math
 import os
 import platform
 import struct
+import subprocess
 import time
 from dataclasses import asdict, dataclass
 
@@ -39,7 +40,8 @@ import numpy as np
 
 from par4_description.params import Par4Params
 
-__all__ = ["StageCost", "Assessment", "machine_info", "measure_stage_costs", "process_costs", "run_costs", "assess"]
+__all__ = ["StageCost", "Assessment", "machine_info", "source_commit", "measure_stage_costs", "process_costs",
+           "run_costs", "assess"]
 
 PROCESS_SHARE = 0.85  # largest share of one core one process may take as it runs
 MACHINE_SHARE = 0.85  # largest share of all cores the four processes together may take as they run
@@ -98,6 +100,20 @@ def machine_info() -> dict[str, object]:
         load = None
     return {"cpu_model": model, "cpu_mhz": mhz, "cores": os.cpu_count(), "load_average": load,
             "python": platform.python_version(), "platform": platform.platform()}
+
+
+def source_commit(tree: str | os.PathLike[str]) -> str | None:
+    """The code a result was measured on: the short hash of ``tree``'s git HEAD, with " +changes" when
+    its tracked files differ from it; None outside a git checkout."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(tree), *args], capture_output=True, text=True,
+                              check=True).stdout.strip()
+
+    try:
+        head = git("rev-parse", "--short", "HEAD")
+        return head + (" +changes" if git("status", "--porcelain", "--untracked-files=no") else "")
+    except (OSError, subprocess.CalledProcessError):
+        return None
 
 
 def _cost(name: str, ms: np.ndarray) -> StageCost:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
 
 import pytest
 
@@ -19,6 +20,7 @@ from par4_bringup.doctor import (
     measure_stage_costs,
     process_costs,
     run_costs,
+    source_commit,
 )
 
 
@@ -117,3 +119,21 @@ def test_the_realtime_demo_without_a_rate_takes_the_highest_that_fits():
     assert "the highest this machine holds" in lines[0] and (out["fits"] or config.camera_rate == 10.0)
     config = DemoConfig(mode="realtime", camera_rate=20.0, auto_rate=True)  # never above the rate given
     assert check_rate(config, load_params(), lines.append)["rate"] <= 20.0
+
+
+def test_source_commit_names_head_and_says_when_the_tree_differs(tmp_path):
+    assert source_commit(tmp_path) is None  # not a git checkout
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t", *args],
+                              capture_output=True, text=True, check=True).stdout.strip()
+
+    git("init", "-q")
+    (tmp_path / "a.txt").write_text("1\n")
+    git("add", "a.txt")
+    git("commit", "-q", "-m", "one")
+    head = git("rev-parse", "--short", "HEAD")
+    (tmp_path / "untracked.txt").write_text("not part of the code\n")
+    assert source_commit(tmp_path) == head
+    (tmp_path / "a.txt").write_text("2\n")
+    assert source_commit(tmp_path) == head + " +changes"
