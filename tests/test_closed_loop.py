@@ -29,7 +29,7 @@ from par4_bringup.demo import DemoConfig, run_demo
 from par4_bringup.node_config import node_process
 from par4_description import names
 from par4_interfaces.msg import LegEdges, ServoStatus
-from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, prepare_restart, wait_for
+from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, prepare_restart, ros_args, wait_for
 from par4_runtime.ros_env import ros_env
 from par4_sim.testing import SLOW_REALTIME_SIM
 
@@ -145,9 +145,9 @@ class _Listener:
         self.thread.join(timeout=2.0)
 
 
-def _node(name: str, params: dict, log_dir: Path, mode: str = "realtime") -> NodeProcess:
-    """The node with ``mode``'s parameter files (as `par4 demo` runs it) and ``params`` on top."""
-    return node_process(name, params, log_dir, ros_env(), mode)
+def _node(name: str, params: dict, log_dir: Path) -> NodeProcess:
+    """The node as `par4 demo --mode realtime` runs it, ``params`` on top."""
+    return node_process(name, params, log_dir, ros_env())
 
 
 # the law commanding or at the goal (a held cycle reports ||e|| 0, a stalled one is not reaching)
@@ -217,7 +217,8 @@ def test_bag_replays_into_a_fresh_servo_with_the_recorded_commands(runs, tmp_pat
     listener = _Listener()
     goal = {"goal_edges_file": str(Path(run.run_dir) / "goal_edges.yaml"), "watchdog_timeout": 0.5,
             "edge_clock": "joints"}  # the bag's stamps: the edges' age by the replayed joint states
-    servo = _node("servo", goal, tmp_path, mode="lockstep").start()  # every edges message answered
+    # the node's defaults and the run's goal file: each edges message answered, as the recording servo did
+    servo = NodeProcess("servo", [find_executable("servo_node"), *ros_args(goal)], ros_env(), tmp_path).start()
     try:
         replay = subprocess.run(
             [find_executable("par4"), "replay", str(bag), "--topics", "/" + names.JOINT_STATES, "/" + names.LEG_EDGES,
