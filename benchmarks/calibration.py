@@ -44,10 +44,10 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from robustness import code_commit, joint_space, pose_error  # noqa: E402  (the robustness benchmark's measures)
+from robustness import joint_space, pose_error  # noqa: E402  (the robustness benchmark's measures)
 
 from par4_bringup.calibration_collect import candidate_configurations, collect_in_process, select_configurations  # noqa: E402
-from par4_bringup.doctor import machine_info  # noqa: E402
+from par4_bringup.doctor import machine_info, source_commit  # noqa: E402
 from par4_bringup.pipeline import PipelineConfig, model_goal, run_pipeline  # noqa: E402
 from par4_description import calibration as cal  # noqa: E402
 from par4_description.params import Par4Params, load_params  # noqa: E402
@@ -196,7 +196,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def result(complete: bool) -> dict:
         return {"benchmark": "calibration from leg edges (issue 15)", "complete": complete,
-                "machine": machine_info(), "commit": code_commit(), "load_avg_1_5_15_at_start": list(load0),
+                "machine": machine_info(), "commit": source_commit(Path(__file__).parent),
+                "load_avg_1_5_15_at_start": list(load0),
                 "load_avg_1_5_15_now": list(os.getloadavg()), "wall_s": time.time() - t0,
                 "config": {"worlds": args.worlds, "noise": args.noise, "configurations": args.configs,
                            "held_out": args.held_out, "selection": "greedy D-optimal of 300 candidates, seed 0",

@@ -246,8 +246,9 @@ def machine() -> dict[str, Any]:
     if mhz is None:  # lscpu of a virtual machine may report no clock: the kernel's
         cpuinfo = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
         mhz = next((ln.split(":", 1)[1].strip() for ln in cpuinfo.splitlines() if ln.startswith("cpu MHz")), "?")
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip()
+    from par4_bringup.doctor import source_commit
+
+    commit = source_commit(ROOT)
     return {"cpu_model": model, "cpu_mhz": mhz, "cpus": os.cpu_count(), "load_average": list(os.getloadavg()),
             "commit": commit}
 

@@ -55,6 +55,7 @@ from pathlib import Path
 import numpy as np
 
 from par4_bringup.demo_nodes import WORLD_CHECKS
+from par4_bringup.doctor import source_commit
 from par4_bringup.pipeline import PipelineConfig, model_goal, run_pipeline, taught_edges
 from par4_bringup.teach_checks import taught_closure_limit
 from par4_description.camera import CameraModel
@@ -235,14 +236,6 @@ def _cpu() -> dict:
             "python": platform.python_version(), "platform": platform.platform()}
 
 
-def code_commit() -> str:
-    """The code measured: git's HEAD, "+changes" when the work tree differs from it."""
-    def git(*a: str) -> str:
-        return subprocess.run(["git", *a], capture_output=True, text=True, cwd=Path(__file__).parent).stdout.strip()
-    return git("rev-parse", "--short", "HEAD") + (" +changes" if git("status", "--porcelain", "--untracked-files=no")
-                                                  else "")
-
-
 def summarise(rows: list[dict], key: str) -> dict:
     rows = [r for r in rows if key in r]
     ok = [r[key] for r in rows if "error_mm" in r[key]]
@@ -343,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
             "benchmark": "robustness to calibration errors (issue 13)",
             "complete": complete,
             "machine": _cpu(),
-            "commit": code_commit(),
+            "commit": source_commit(Path(__file__).parent),
             "load_avg_1_5_15_at_start": list(load0), "load_avg_1_5_15_now": list(os.getloadavg()),
             "wall_s": time.time() - t0,
             "config": {"worlds": args.worlds, "model": args.params or "packaged",
