@@ -309,7 +309,9 @@ class OutcomeMonitor:
                 times = np.fromiter(self._t, float)
                 step = float(np.median(np.fromiter(self._step, float)[times > t - cfg.window]))
                 self.still = min(1.0, max(0.0, 2.0 - step / cfg.still_step))  # 1 still, 0 dithering
-                rough = cfg.roughness_share * self.still * roughness(qs, ns, sigma_t)
+                # dithering: none counted, and the fit over the two windows is not worth its cost
+                rough = (cfg.roughness_share * self.still * roughness(qs, ns, sigma_t) if self.still > 0.0
+                         else np.zeros((4, 2)))
             self._sigma, self._sigma_t, self.rough, self._floor_t = sigma, sigma_t, rough, t
             self.floor = expected_error_floor(sigma_t, np.zeros((4, 2)) if sigma is None else sigma, out.used,
                                               self.goal_measured, cfg.bias_share, rough)
