@@ -22,7 +22,10 @@ stalled at (or settles). Any other state (CONVERGED, HOLDING, ...) passes throug
 watch again, except up to ``max_refused`` consecutive HOLDING cycles (frames the servo refused:
 a leg invalid on one noisy image), which pass through without ending the watch. The command is
 the law's in both states: the monitor only names what the servo is doing, until STALLED has
-lasted ``stall_hold`` s.
+lasted ``stall_hold`` s. A plateau is not named STALLED while the robot does not follow the law:
+the joints measured over the last window moved less than ``MIN_FOLLOWING`` of the joint path the
+commands asked for (the robot refusing late commands, edges arriving too sparsely for the
+commands to act): ||e_c|| then stops falling because nothing moved, not because the law is stuck.
 
 Stall hold: then the servo holds (HOLDING, reason STALLED, zero velocity; the detail gives the level
 and how long it stalled), since commanding on would only dither where ||e_c|| does not fall. The
@@ -47,9 +50,10 @@ from .control import Controller, ServoOutput
 from .edge_noise import edge_normal_sigma, expected_error_floor, roughness
 from .status import Reason, ServoState
 
-__all__ = ["STALL_RELEASE", "OutcomeConfig", "OutcomeMonitor", "plateau"]
+__all__ = ["MIN_FOLLOWING", "STALL_RELEASE", "OutcomeConfig", "OutcomeMonitor", "following", "plateau"]
 
 STALL_RELEASE = 2.0  # ||e_c|| over the stall level that releases a stall hold (window median)
+MIN_FOLLOWING = 0.5  # measured / commanded joint path over a window below which no stall is named
 
 
 @dataclass(frozen=True)
@@ -96,6 +100,18 @@ class OutcomeConfig:
             raise ValueError(f"outcome max_refused must be an integer >= 0, got {self.max_refused!r}")
 
 
+def following(times: np.ndarray, q: list[np.ndarray | None], qdot_sum: np.ndarray) -> float:
+    """How much of the commanded joint path the joints measured moved: sum_k |q_k+1 - q_k| over
+    sum_k sum_j |qdot_kj| (t_k+1 - t_k) (1-norms over the joints, consecutive cycles). 1 when the
+    joints are unknown or the commands asked for (almost) nothing (1e-9 rad)."""
+    if len(times) < 2 or any(v is None for v in q):
+        return 1.0
+    qs = np.array(q)
+    measured = float(np.abs(np.diff(qs, axis=0)).sum())
+    commanded = float((qdot_sum[:-1] * np.diff(times)).sum())
+    return 1.0 if commanded < 1e-9 else measured / commanded
+
+
 def plateau(times: np.ndarray, values: np.ndarray, window: float, min_decrease: float) -> float | None:
     """Median of the last ``window`` of ``values`` if it fell by less than ``min_decrease`` from
     the median of the window before (the series must cover 2 windows), else None."""
@@ -128,6 +144,7 @@ class OutcomeMonitor:
         self._dsq: deque[np.ndarray] = deque()  # (4, 2) squared change of c_n since the cycle before
         self._qn: deque[tuple[np.ndarray, np.ndarray]] = deque()  # (q (4,), c_n (4, 2, 3), NaN: not used)
         self._step: deque[float] = deque()  # the law's pose correction |V_xyz| / lambda [m]
+        self._move: deque[tuple[np.ndarray | None, float]] = deque()  # (q measured, sum |qdot| commanded)
         self._prev: np.ndarray | None = None
         self.reset()
 
@@ -142,6 +159,7 @@ class OutcomeMonitor:
         self._dsq.clear()
         self._qn.clear()
         self._step.clear()
+        self._move.clear()
         self._prev = None
         self._hold: tuple[float, str] | None = None  # stall hold: (level it stalled at, detail)
         self._held: deque[tuple[float, float]] = deque()  # (t, ||e_c||) while held: the release test
@@ -151,6 +169,7 @@ class OutcomeMonitor:
         self._level = math.inf  # ||e_c|| where it stalled
         self._detail = ""
         self.floor: float | None = None
+        self.following: float | None = None  # measured / commanded joint path, last plateau judged
         self.plateau_level: float | None = None  # ||e_c|| of the last plateau judged (settled or stalled)
         self._sigma: np.ndarray | None = None  # (4, 2) the fit spread behind it
         self._sigma_t: np.ndarray | None = None  # (4, 2) the random part
@@ -235,6 +254,8 @@ class OutcomeMonitor:
             self.reset()
         self._t.append(t)
         self._e.append(out.error_norm_camera)
+        self._move.append((None if q is None else np.array(q, dtype=float).reshape(4),
+                           float(np.abs(out.qdot).sum())))
         if n_c is not None:
             n_c = np.asarray(n_c, dtype=float)
             d = np.full((4, 2), np.nan) if self._prev is None else np.where(
@@ -253,6 +274,7 @@ class OutcomeMonitor:
         while self._t and self._t[0] < t - 2.0 * cfg.window - 1e-9:
             self._t.popleft()
             self._e.popleft()
+            self._move.popleft()
             self._dsq.popleft()
             if self._qn:
                 self._qn.popleft()
@@ -276,6 +298,11 @@ class OutcomeMonitor:
             return out
         if self._settles(t, level, out, meas):
             return self._renamed(out, ServoState.SETTLED)
+        recent = times > t - cfg.window
+        moves = [m for m, keep in zip(self._move, recent, strict=True) if keep]
+        self.following = following(times[recent], [m[0] for m in moves], np.array([m[1] for m in moves]))
+        if self.following < MIN_FOLLOWING:
+            return out  # nothing moved as commanded: not the law's plateau (module docstring)
         self._state, self._level = ServoState.STALLED, level
         self._detail = self._stall_text(level, out)
         return self._renamed(out, ServoState.STALLED)

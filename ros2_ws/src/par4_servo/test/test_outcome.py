@@ -12,7 +12,7 @@ from par4_description import load_params, model_edges
 from par4_description.lines import leg_axes
 from par4_servo.control import Controller
 from par4_servo.edge_noise import edge_normal_sigma, expected_error_floor, roughness
-from par4_servo.outcome import STALL_RELEASE, OutcomeConfig, OutcomeMonitor, plateau
+from par4_servo.outcome import MIN_FOLLOWING, STALL_RELEASE, OutcomeConfig, OutcomeMonitor, following, plateau
 from par4_servo.status import Reason, ServoState
 
 PARAMS = load_params()
@@ -37,12 +37,17 @@ def _tangent_noise(rng: np.random.Generator, n_c: np.ndarray, sigma: float) -> n
     return m / np.linalg.norm(m, axis=-1, keepdims=True)
 
 
+def _dithered(k: int) -> np.ndarray:
+    """The joints of a robot following _out's command (0.1 rad/s on each joint) back and forth."""
+    return ME.q + 0.1 * DT * (k % 2)
+
+
 def _run(monitor: OutcomeMonitor, errors, noise: float = 0.0, seed: int = 0):
     rng = np.random.default_rng(seed)
     states = []
     for k, e in enumerate(errors):
         n_c = _tangent_noise(rng, ME.n_c, noise) if noise else ME.n_c
-        out = monitor.update(k * DT, _out(e), q=ME.q, n_c=n_c, n_p=ME.n_p, residual=np.zeros((4, 2)),
+        out = monitor.update(k * DT, _out(e), q=_dithered(k), n_c=n_c, n_p=ME.n_p, residual=np.zeros((4, 2)),
                              num_samples=np.full((4, 2), 64))
         states.append(out)
     return states
@@ -169,7 +174,7 @@ def test_expected_floor_counts_a_measured_goal_twice():
 def _stall_then(mon: OutcomeMonitor, t0: float, errors, state: ServoState = ServoState.SERVOING):
     outs = []
     for k, e in enumerate(errors):
-        outs.append(mon.update(t0 + k * DT, _out(e, state), q=ME.q, n_c=ME.n_c, n_p=ME.n_p,
+        outs.append(mon.update(t0 + k * DT, _out(e, state), q=_dithered(k), n_c=ME.n_c, n_p=ME.n_p,
                                residual=np.zeros((4, 2)), num_samples=np.full((4, 2), 64)))
     return outs
 
@@ -266,7 +271,7 @@ def _rough_run(monitor: OutcomeMonitor, errors, rho: float, drift: float = 1e-3,
         if k % hold == 0:
             r = rng.normal(scale=rho / math.sqrt(2.0), size=(4, 2, 3))
         n_c = _tangent(ME.n_c, J @ (q - ME.q) + r)
-        out = replace(_out(e), twist=twist, gain=lam)
+        out = replace(_out(e), twist=twist, gain=lam, qdot=np.full(4, drift))  # the robot follows the law
         outs.append(monitor.update(t, out, q=q, n_c=n_c, n_p=ME.n_p, residual=np.zeros((4, 2)),
                                    num_samples=np.full((4, 2), 64)))
     return outs
@@ -346,3 +351,31 @@ def test_roughness_does_not_explain_a_dithering_robot():
 def test_roughness_share_must_be_in_unit_interval():
     with pytest.raises(ValueError, match="roughness_share"):
         OutcomeConfig(roughness_share=1.5)
+
+
+def test_a_robot_that_does_not_follow_the_law_is_not_called_stalled():
+    # The same plateau as a stall, but the joints do not move while the law asks for 0.1 rad/s (the
+    # robot refusing late commands): ||e_c|| is flat because nothing moved, not a stall of the law.
+    t = np.arange(0.0, 5.0, DT)
+    mon = OutcomeMonitor(PARAMS, OutcomeConfig(stall_hold=0.5))
+    outs = [mon.update(tk, _out(1e-3), q=ME.q, n_c=ME.n_c, n_p=ME.n_p, residual=np.zeros((4, 2)),
+                       num_samples=np.full((4, 2), 64)) for tk in t]
+    assert {o.state for o in outs} == {ServoState.SERVOING} and not mon.holding
+    assert mon.following == 0.0
+    # once it follows again the plateau is the law's: stalled, then held
+    again = _stall_then(mon, t[-1] + DT, [1e-3] * 1000)
+    assert ServoState.STALLED in {o.state for o in again} and mon.holding
+    assert mon.following >= MIN_FOLLOWING  # named once the last window is mostly the robot following
+
+
+def test_following_is_the_measured_over_the_commanded_joint_path():
+    times = np.array([0.0, 0.1, 0.2, 0.3])
+    qdot_sum = np.full(4, 0.4)  # 0.1 rad/s on each of 4 joints
+    moved = [ME.q + 0.1 * tk for tk in times]
+    assert following(times, moved, qdot_sum) == pytest.approx(1.0)
+    # commands acting 20 ms of each 100 ms between sparse edges (a robot refusing stale commands)
+    part = [ME.q + 0.002 * k for k in range(4)]
+    assert following(times, part, qdot_sum) == pytest.approx(0.2)
+    assert following(times, part, qdot_sum) < MIN_FOLLOWING
+    assert following(times, [ME.q] * 4, np.zeros(4)) == 1.0  # nothing asked: nothing to follow
+    assert following(times, [None] * 4, qdot_sum) == 1.0  # joints unknown

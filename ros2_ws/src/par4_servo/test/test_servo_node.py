@@ -56,6 +56,8 @@ class Harness:
         self.set_params_client = self.node.create_client(SetParametersAtomically,
                                                          f"{ns}/servo_node/set_parameters_atomically")
         self.t = 1_000_000_000 * 1_700_000_000  # stamps of the fake run [ns]
+        self.frame = 0  # frames of cycle(), for follow
+        self.follow, self.last_command = False, np.zeros(4)
 
     def spin(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -110,8 +112,14 @@ class Harness:
                                self.stamp(self.t if t_ns is None else t_ns))
 
     def cycle(self, me=START, valid=ALL, q=None, n_c=None, n_p=None, joints: bool = True) -> ServoStatus:
-        """One lockstep frame: joint state (t - 1 ms) then edges (t); wait for the status stamped t."""
+        """One lockstep frame: joint state (t - 1 ms) then edges (t); wait for the status stamped t.
+
+        With ``follow`` set, the joints move by the last command over the frame and back on the next,
+        a robot that follows the law (the outcome monitor names no stall for one that does not)."""
         self.t += 10_000_000
+        self.frame += 1
+        if q is None and self.follow:
+            q = me.q + (self.frame % 2) * 0.01 * self.last_command
         if joints:
             self.joints(me.q if q is None else q, self.t - 1_000_000)
             self.spin(0.03)  # two topics have no mutual order: let the joint state arrive first
@@ -130,6 +138,7 @@ class Harness:
         assert len(stamped) == 1, "exactly one stamped command per edges message"
         assert list(stamped[0].name) == list(names.JOINT_NAMES) and not stamped[0].position
         assert list(stamped[0].velocity) == list(status[0].joint_velocities)
+        self.last_command = np.array(status[0].joint_velocities)
         return status[0]
 
     def set_params(self, **kw):
@@ -177,6 +186,7 @@ def fresh(servo):
     assert servo.set_params(max_joint_velocity=1.0, cond_slowdown=1e3, cond_halt=1e4, watchdog_timeout=1.0,
                             outcome_window=1.0, stall_hold_time=2.0, goal_pose=[0.0, 0.0, -0.8, 0.0]).successful
     assert servo.set_params(goal_pose=GOAL_DEG).successful
+    servo.follow, servo.last_command = False, np.zeros(4)
     return servo
 
 
@@ -426,6 +436,7 @@ def test_stalled_far_from_the_goal_and_settled_at_the_noise_floor(fresh):
     (floor 0): STALLED, the law still commanding. Edges jittering by 1e-4 per frame around the goal
     (s* from the model): ||e|| ~ sqrt(8) 1e-4 is what that noise explains: SETTLED."""
     assert fresh.set_params(outcome_window=0.1).successful
+    fresh.follow = True
     statuses = [fresh.cycle() for _ in range(30)]
     states = [s.state for s in statuses]
     assert states[0] == S.STATE_SERVOING and states[-1] == S.STATE_STALLED, states
@@ -452,6 +463,7 @@ def test_a_stall_holds_the_robot_until_a_new_goal(fresh):
     """STALLED for stall_hold_time: zero velocity, HOLDING with reason STALLED (its level and how long
     in the reason); a refused frame in between does not release it, a new goal does."""
     assert fresh.set_params(outcome_window=0.1, stall_hold_time=0.05).successful
+    fresh.follow = True
     statuses = [fresh.cycle() for _ in range(40)]
     states = [s.state for s in statuses]
     k = states.index(S.STATE_STALLED)

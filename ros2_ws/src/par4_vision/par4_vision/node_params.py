@@ -71,8 +71,10 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         "max_image_age_periods",
         0.0,
-        "realtime: also skip (counted) an image older than this many camera periods (the period measured "
-        "from the image stamps), the smaller bound of the two applying; 0: off [periods]",
+        "realtime: also skip (counted) an image older than the freshest images' age (the least over the "
+        "last 64 taken: exposure to publish and transport, which skipping cannot shorten) plus this many "
+        "camera periods (measured from the image stamps), the smaller bound of the two applying; 0: off "
+        "[periods]",
         non_negative,
     ),
     ParamSpec("log_throttle", 2.0, "minimum period between two repeated warnings [s]", positive),

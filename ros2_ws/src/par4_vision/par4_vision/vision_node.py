@@ -30,6 +30,7 @@ from par4_description import names
 from par4_description.geometry import FGMNotConvergedError
 from par4_description.params import ParamError
 from par4_interfaces.msg import LegEdges
+from par4_runtime.age_gate import AgeGate
 from par4_runtime.image_cdr import ImageCdrError
 from par4_runtime.joint_states import JointStateCdr, JointStateCdrError, read_joint_state
 from par4_runtime.node_params import declare_model_parameters
@@ -98,6 +99,7 @@ class VisionNode(Node):
         self._camera_info_key: bytes | None = None  # camera_info bytes after the stamp, last decoded
         self._camera_info_why = ""  # why that one was refused ("" accepted)
         self._taken: tuple[int | None, int] = (None, 0)  # stamp of the last image taken, the last period [ns]
+        self._age_gate = AgeGate()  # its bounds are read from the parameters at each image
         self.track_time = 0.0
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # --- QoS: reliable on the loop topics (lockstep protocol); images: image_queue_depth of them
@@ -298,19 +300,20 @@ class VisionNode(Node):
             )
 
     def _too_old(self, msg: Image | CdrImageMsg) -> bool:
-        """Realtime: whether the image is older than ``max_image_age`` (then skipped and counted)."""
-        limit = float(self.values["max_image_age"])
-        periods, period = float(self.values["max_image_age_periods"]), self._taken[1]
-        if periods > 0.0 and period > 0:
-            limit = min(limit, periods * period * 1e-9) if limit > 0.0 else periods * period * 1e-9
-        if limit <= 0.0:
+        """Realtime: whether the image is older than its bound (par4_runtime.age_gate; then skipped and counted)."""
+        gate = self._age_gate
+        gate.max_age = float(self.values["max_image_age"])
+        gate.max_periods = float(self.values["max_image_age_periods"])
+        if gate.max_age <= 0.0 and gate.max_periods <= 0.0:
             return False
         age = (self.get_clock().now().nanoseconds - stamp_ns(msg.header.stamp)) * 1e-9
-        if age <= limit:
+        if not gate.too_old(age, self._taken[1] * 1e-9):
             return False
         self.images_skipped += 1
-        self._warn("image_age", f"skipping images older than max_image_age ({1e3 * limit:.1f} ms; this one "
-                                f"{1e3 * age:.1f} ms): the vision is behind the camera ({self.images_skipped} in all)")
+        self._warn("image_age", f"skipping images older than their bound ({1e3 * gate.limit:.1f} ms: max_image_age, "
+                                f"or max_image_age_periods beyond the freshest images' {1e3 * gate.floor:.1f} ms; "
+                                f"this one {1e3 * age:.1f} ms): the vision is behind the camera "
+                                f"({self.images_skipped} in all)")
         return True
 
     def _on_image(self, msg: Image | CdrImageMsg) -> None:

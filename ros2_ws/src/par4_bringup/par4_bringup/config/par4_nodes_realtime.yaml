@@ -14,8 +14,9 @@ vision_node:
     # transport and control.
     max_image_age: 0.03
     # A vision behind the camera answers the newest image waiting (the others counted as skipped),
-    # and skips one older than 2 camera periods: its answers stay within about 3 periods of the
-    # camera (tracking and control take the third) whatever the backlog.
+    # and skips one more than 2 camera periods older than the freshest images it gets: its answers
+    # stay within about 3 periods of the best the camera and transport allow (tracking and control
+    # take the third) whatever the backlog.
     queue_policy: newest
     max_image_age_periods: 2.0
 servo_node:
