@@ -241,7 +241,8 @@ class SimNode(Node):
             self.frames_skipped += 1
             self._throttled(
                 "pace", "warning",
-                f"a frame takes {1e3 * (self.pacer.cost or 0.0):.2f} ms to render and publish, over {100 * self.pacer.budget:.0f} % "
+                f"a frame takes {1e3 * (self.pacer.cost or 0.0):.2f} ms to render and publish, over "
+                f"{100 * self.pacer.budget:.0f} % "
                 f"of the camera period ({1e-6 * self._cam_period_ns:.2f} ms): rendering 1 frame in "
                 f"{self.pacer.every}, the others skipped ({self.frames_skipped} in all)",
             )
