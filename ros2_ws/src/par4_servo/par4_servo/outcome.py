@@ -168,6 +168,7 @@ class OutcomeMonitor:
         self._state = ServoState.SERVOING
         self._level = math.inf  # ||e_c|| where it stalled
         self._detail = ""
+        self._idle = ""  # why a plateau was not named STALLED (the robot not following), until the next check
         self.floor: float | None = None
         self.following: float | None = None  # measured / commanded joint path, last plateau judged
         self.plateau_level: float | None = None  # ||e_c|| of the last plateau judged (settled or stalled)
@@ -280,8 +281,11 @@ class OutcomeMonitor:
                 self._qn.popleft()
                 self._step.popleft()
         if t < self._next_check:  # the medians are taken 20 times per window: cheap cycles between
-            return out if self._state == ServoState.SERVOING else self._renamed(out, self._state)
+            if self._state != ServoState.SERVOING:
+                return self._renamed(out, self._state)
+            return replace(out, detail=_join(out.detail, self._idle)) if self._idle else out
         self._next_check = t + 0.05 * cfg.window
+        self._idle = ""
         times, values = np.fromiter(self._t, float), np.fromiter(self._e, float)
         meas = (q, n_c, n_p, residual, num_samples)
         if self._state != ServoState.SERVOING:
@@ -301,8 +305,10 @@ class OutcomeMonitor:
         recent = times > t - cfg.window
         moves = [m for m, keep in zip(self._move, recent, strict=True) if keep]
         self.following = following(times[recent], [m[0] for m in moves], np.array([m[1] for m in moves]))
-        if self.following < MIN_FOLLOWING:
-            return out  # nothing moved as commanded: not the law's plateau (module docstring)
+        if self.following < MIN_FOLLOWING:  # nothing moved as commanded: not the law's plateau (module docstring)
+            self._idle = (f"||e_c|| stopped falling at {level:.3e}, but the joints moved {100 * self.following:.0f} % "
+                          f"of the path the commands asked for over {cfg.window:g} s: the robot does not follow them")
+            return replace(out, detail=_join(out.detail, self._idle))
         self._state, self._level = ServoState.STALLED, level
         self._detail = self._stall_text(level, out)
         return self._renamed(out, ServoState.STALLED)

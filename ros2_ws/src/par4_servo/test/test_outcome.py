@@ -362,6 +362,7 @@ def test_a_robot_that_does_not_follow_the_law_is_not_called_stalled():
                        num_samples=np.full((4, 2), 64)) for tk in t]
     assert {o.state for o in outs} == {ServoState.SERVOING} and not mon.holding
     assert mon.following == 0.0
+    assert "the joints moved 0 % of the path the commands asked for" in outs[-1].reason, outs[-1].reason
     # once it follows again the plateau is the law's: stalled, then held
     again = _stall_then(mon, t[-1] + DT, [1e-3] * 1000)
     assert ServoState.STALLED in {o.state for o in again} and mon.holding
