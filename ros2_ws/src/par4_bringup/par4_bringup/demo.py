@@ -60,11 +60,12 @@ from par4_bringup.teach_checks import TaughtClosure, taught_closure_limit
 from par4_description.params import Par4Params, load_params
 from par4_runtime.processes import ProcessGroup
 from par4_runtime.ros_env import free_domain_id, ros_env
+from par4_servo.node_params import GOAL_MAX_CLOSURE_ERROR
 
 __all__ = ["LOOP_RT_PRIORITY", "SERVO_RT_ABOVE_LOOP", "DemoConfig", "DemoResult", "check_rate", "main_exit_code",
            "node_parameters", "resolve_goal", "run_demo", "teach_goal"]
 
-GOAL_CLOSURE_PARAMETER = "goal_max_closure_error"  # the servo's allowance for a goal's closure (par4_servo.node_params)
+GOAL_CLOSURE_PARAMETER = GOAL_MAX_CLOSURE_ERROR  # the servo's allowance for a goal's closure
 _ENV_KEYS = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_DEFAULT_PROFILES_FILE",
              "FASTRTPS_DEFAULT_PROFILES_FILE")
 

@@ -23,8 +23,10 @@ from .config import FEATURE_SPACES, INTERACTIONS, ServoConfig
 from .outcome import OutcomeConfig
 
 QUEUE_POLICIES = ("every", "newest")
+GOAL_MAX_CLOSURE_ERROR = "goal_max_closure_error"  # par4 demo --world sets it (the model's error at the goal)
 
-__all__ = ["QUEUE_POLICIES", "SCHEMA", "SCHEMA_BY_NAME", "servo_config", "goal_pose_from_param", "outcome_config"]
+__all__ = ["GOAL_MAX_CLOSURE_ERROR", "QUEUE_POLICIES", "SCHEMA", "SCHEMA_BY_NAME", "servo_config",
+           "goal_pose_from_param", "outcome_config"]
 
 
 def _pose(v: Any) -> str | None:
@@ -83,7 +85,7 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("closure_sigmas", 6.0, "a leg beyond max_closure_error passes when its closure is also within "
               "this many times what its edges' fit residuals explain, never beyond twice max_closure_error "
               "nor hardware_limits.max_closure_error (0: the fixed limit alone) [-]", non_negative, group="safety"),
-    ParamSpec("goal_max_closure_error", 0.0, "a goal's edges (~/capture_goal, goal_edges_file, servo/goal_edges) "
+    ParamSpec(GOAL_MAX_CLOSURE_ERROR, 0.0, "a goal's edges (~/capture_goal, goal_edges_file, servo/goal_edges) "
               "may disagree with its joints by this much [m] (as max_closure_error); 0: max_closure_error "
               "(`par4 demo --world` sets the allowance for the model's error at the goal, "
               "par4_bringup.teach_checks.taught_closure_limit)", non_negative, group="safety"),
@@ -165,7 +167,7 @@ def servo_config(values: Mapping[str, Any], params: Par4Params) -> ServoConfig:
         joint_limits=(float(params.joint_limits[0]), float(params.joint_limits[1])),
         joint_limit_horizon=v["joint_limit_horizon"], cond_slowdown=v["cond_slowdown"], cond_halt=v["cond_halt"],
         yu_slowdown=v["yu_slowdown"], yu_halt=v["yu_halt"], max_closure_error=v["max_closure_error"],
-        closure_sigmas=v["closure_sigmas"], goal_max_closure_error=v["goal_max_closure_error"],
+        closure_sigmas=v["closure_sigmas"], goal_max_closure_error=v[GOAL_MAX_CLOSURE_ERROR],
         edge_sample_span=v["edge_sample_span"],
         edge_weighting=v["edge_weighting"],
         unit_tolerance=v["unit_tolerance"], spaces_tolerance=v["spaces_tolerance"],
