@@ -7,7 +7,7 @@ from dataclasses import dataclass, fields
 
 __all__ = ["TrackerConfig"]
 
-_FLAGS = ("rim_refine", "rim_slope", "refine")
+_FLAGS = ("rim_refine", "rim_slope", "refine", "row_blend")
 
 
 @dataclass(frozen=True)
@@ -78,6 +78,7 @@ class TrackerConfig:
     rim_refine: bool = True
     rim_slope: bool = True
     refine: bool = False  # coverage refinement of each line after the passes (par4_vision.refine)
+    row_blend: bool = False  # each site interpolated between the two rows (columns) bracketing it
     end_margin: float = 0.1  # [fraction of the edge length]
     min_contrast: float = 20.0  # [grey levels]
     relative_contrast: float = 0.5  # [-]

@@ -828,6 +828,76 @@ def moving_edges(
 
 
 @njit(**_JIT)
+def moving_edges_blended(
+    flat,
+    width,
+    height,
+    lines,
+    feet,
+    t,
+    t_ends,
+    rim,
+    rim_f32,
+    from_origin,
+    settings,
+    prior,
+):
+    """:func:`moving_edges` with every site searched on the two whole rows (columns, for an edge
+    searched along columns) that bracket it, the edge point, contrast and rim value interpolated
+    linearly between them by the site's fractional row f: (1 - f) x the lower row's + f x the upper
+    one's (``tracker.row_blend``). A site found on one row only is not found. The sites stay at
+    fractions of the predicted extent, but their points move continuously as the prediction
+    moves: a site crossing a row boundary no longer jumps to another sub-pixel phase. Same outputs."""
+    E = lines.shape[0]
+    M = t.shape[0]
+    ln = np.empty((E, 3))
+    sites = np.empty((E, 2 * M, 2))
+    frac = np.empty((E, M))
+    for e in range(E):
+        nn = np.sqrt(lines[e, 0] * lines[e, 0] + lines[e, 1] * lines[e, 1])
+        d = nn if nn > 0.0 else 1.0
+        for i in range(3):
+            ln[e, i] = lines[e, i] / d
+        horiz = abs(ln[e, 0]) >= abs(ln[e, 1])
+        na = ln[e, 0] if horiz else ln[e, 1]
+        no = ln[e, 1] if horiz else ln[e, 0]
+        slope = no / (na if abs(na) > 0.0 else 1.0)  # along the origin line, d(along) = -slope d(other)
+        for m in range(M):
+            pu = feet[e, 0, 0] + t[m] * (feet[e, 1, 0] - feet[e, 0, 0])
+            pv = feet[e, 0, 1] + t[m] * (feet[e, 1, 1] - feet[e, 0, 1])
+            sa = pu if horiz else pv
+            so = pv if horiz else pu
+            o0 = math.floor(so)
+            frac[e, m] = so - o0
+            for k in range(2):
+                o = o0 + k
+                a = sa - slope * (o - so)
+                sites[e, 2 * m + k, 0] = a if horiz else o
+                sites[e, 2 * m + k, 1] = o if horiz else a
+    pts2, c2, fnd2, ins2, rv2, rok2, _sh = search_sites(flat, width, height, ln, sites, rim, rim_f32, settings.search)
+    pts = np.empty((E, M, 2))
+    contrast = np.empty((E, M), dtype=np.float32)
+    usable = np.empty((E, M), dtype=np.bool_)
+    inside = np.empty((E, M), dtype=np.bool_)
+    rim_value = np.empty((E, M), dtype=np.float32)
+    rim_ok = np.empty((E, M), dtype=np.bool_)
+    for e in range(E):
+        for m in range(M):
+            f = frac[e, m]
+            i0, i1 = 2 * m, 2 * m + 1
+            for i in range(2):
+                pts[e, m, i] = (1.0 - f) * pts2[e, i0, i] + f * pts2[e, i1, i]
+            f32 = np.float32(f)
+            contrast[e, m] = (_F1 - f32) * c2[e, i0] + f32 * c2[e, i1]
+            usable[e, m] = fnd2[e, i0] and fnd2[e, i1]
+            inside[e, m] = ins2[e, i0] and ins2[e, i1]
+            rim_value[e, m] = (_F1 - f32) * rv2[e, i0] + f32 * rv2[e, i1]
+            rim_ok[e, m] = rok2[e, i0] and rok2[e, i1]
+    return finish_pass(pts, contrast, usable, inside, rim_value, rim_ok, ln, feet, t_ends, from_origin, settings.fit,
+                       prior)
+
+
+@njit(**_JIT)
 def _width_leg(lines, feet, i):
     """Leg i's (width, enclosed) [px] (tracker._width): each edge's line at the other's middle."""
     d0 = d1 = 0.0

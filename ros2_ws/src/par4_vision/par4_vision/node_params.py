@@ -96,6 +96,8 @@ _TRACKER_DOC = {
     "rim_slope": "that grey level follows the leg's shading where it rises steeply from the silhouette [bool]",
     "refine": "refine each line by coverage integration along pixel rows or columns after the sites' fit [bool]",
     "search_prior": "sigma of the preference for the edge nearest the origin along the normal (0: none) [px]",
+    "row_blend": "each site's edge point is interpolated between the two whole rows (columns) that bracket it, "
+                 "so that it moves continuously with the prediction (no lens distortion only) [bool]",
     "end_margin": "part of the edge left out at each end [fraction of its length]",
     "min_contrast": "minimum edge contrast of a site and of the initial search [grey levels]",
     "relative_contrast": "a site needs this fraction of its edge's median contrast [-]",

@@ -50,6 +50,7 @@ from .kernels import (
     finish_pass,
     follow,
     moving_edges,
+    moving_edges_blended,
     outputs,
     predicted_geometry,
     search_sites,
@@ -503,7 +504,8 @@ class Tracker:
         prior = self._site_prior(feet)
         if self.distortion is not None:
             return self._moving_edges_distorted(flat, lines, feet, rim_f, rim_f32, from_origin, prior)
-        new, new_feet, residual, count, pts, state, seg, rim_level = moving_edges(
+        kernel = moving_edges_blended if self.config.row_blend else moving_edges
+        new, new_feet, residual, count, pts, state, seg, rim_level = kernel(
             flat,
             self.width,
             self.height,
