@@ -845,7 +845,8 @@ def moving_edges_blended(
     """:func:`moving_edges` with every site searched on the two whole rows (columns, for an edge
     searched along columns) that bracket it, the edge point, contrast and rim value interpolated
     linearly between them by the site's fractional row f: (1 - f) x the lower row's + f x the upper
-    one's (``tracker.row_blend``). A site found on one row only is not found. The sites stay at
+    one's (``tracker.row_blend``). A site found on one row only is not found; its rim sample is either
+    row's. The sites stay at
     fractions of the predicted extent, but their points move continuously as the prediction
     moves: a site crossing a row boundary no longer jumps to another sub-pixel phase. Same outputs."""
     E = lines.shape[0]
@@ -891,8 +892,13 @@ def moving_edges_blended(
             contrast[e, m] = (_F1 - f32) * c2[e, i0] + f32 * c2[e, i1]
             usable[e, m] = fnd2[e, i0] and fnd2[e, i1]
             inside[e, m] = ins2[e, i0] and ins2[e, i1]
-            rim_value[e, m] = (_F1 - f32) * rv2[e, i0] + f32 * rv2[e, i1]
-            rim_ok[e, m] = rok2[e, i0] and rok2[e, i1]
+            # The rim level is a median over the sites of whole-pixel samples (not a position):
+            # either row's sample measures it.
+            if rok2[e, i0] and rok2[e, i1]:
+                rim_value[e, m] = (_F1 - f32) * rv2[e, i0] + f32 * rv2[e, i1]
+            else:
+                rim_value[e, m] = rv2[e, i0] if rok2[e, i0] else rv2[e, i1]
+            rim_ok[e, m] = rok2[e, i0] or rok2[e, i1]
     return finish_pass(pts, contrast, usable, inside, rim_value, rim_ok, ln, feet, t_ends, from_origin, settings.fit,
                        prior)
 

@@ -325,14 +325,16 @@ def _line_gap(a, b, segments) -> np.ndarray:
     return out
 
 
-@pytest.mark.parametrize("noise, tol, refine", [(0.0, 0.01, False), (8.0, 0.05, False), (0.0, 0.01, True)])
-def test_lines_do_not_depend_on_the_approach(params, scene, noise, tol, refine):
+@pytest.mark.parametrize("noise, tol, refine, blend", [(0.0, 0.01, False, False), (8.0, 0.05, False, False),
+                                                     (0.0, 0.01, True, False), (0.0, 0.01, False, True)])
+def test_lines_do_not_depend_on_the_approach(params, scene, noise, tol, refine, blend):
     """Issue 19: after any approach, the lines found in an image are those of a fresh
     initialisation on the same image, within 0.01 px without noise (a goal taught from a fresh
     start is then the goal reached). Random goals, each approached from a random start over 40
     frames. With sigma 8 noise a site can still pick another peak from another search origin: 1 edge
-    in 252 measured beyond 0.01 px (0.015 px). The same with the coverage refinement (``refine``)."""
-    config = TrackerConfig(refine=refine)
+    in 252 measured beyond 0.01 px (0.015 px). The same with the coverage refinement (``refine``)
+    and with the sites interpolated between rows (``row_blend``)."""
+    config = TrackerConfig(refine=refine, row_blend=blend)
     rng = np.random.default_rng(19)
     renderer = Renderer(params, RenderOptions(noise_sigma=noise, seed=19))
     predictor = PosePredictor(params)
@@ -353,6 +355,35 @@ def test_lines_do_not_depend_on_the_approach(params, scene, noise, tol, refine):
         gap = _line_gap(tracked.normal_pixel, fresh.normal_pixel, fresh.segments)[fresh.valid]
         worst = max(worst, float(gap.max(initial=0.0)))
     assert worst <= tol, worst
+
+
+def test_row_blend_lines_move_continuously_with_the_prediction(params, scene):
+    """``row_blend``: on one image, a prediction moved in steps of a twentieth of a pixel moves the
+    sites across row boundaries; the lines then move by less than 0.002 px per step (without the
+    blend a site jumping to another row turns its line: measured 0.01-0.05 px on these poses), and
+    they are as accurate against the truth as the plain sites' (0.1 px RMS, the accuracy test's)."""
+    worst = {False: 0.0, True: 0.0}
+    for X in scene.poses(4, seed=3):
+        f = scene.frame(X)
+        pred0 = predict_from_joints(params, f.q)
+        for blend in (False, True):
+            tr = _tracker(params, config=TrackerConfig(row_blend=blend))
+            prev = None
+            for k in range(12):
+                pred = _shifted(pred0, (0.0, 0.05 * k))
+                for _ in range(2):
+                    es = tr.track(f.res.image, pred)
+                if blend:
+                    sc = _score(es, f)
+                    assert not sc.wrong.any()
+                    assert float(np.sqrt(np.mean(np.square(sc.rms[sc.scored])))) <= 0.1
+                if prev is not None:
+                    both = es.valid & prev.valid
+                    gap = _line_gap(es.normal_pixel, prev.normal_pixel, es.segments)[both]
+                    worst[blend] = max(worst[blend], float(gap.max(initial=0.0)))
+                prev = es
+    assert worst[True] <= 0.002, worst
+    assert worst[False] > 5.0 * worst[True], worst
 
 
 def test_edges_on_the_leg_fit_the_joints(params, scene):
