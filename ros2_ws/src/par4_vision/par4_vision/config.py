@@ -20,7 +20,12 @@ class TrackerConfig:
     centroid spans ``window_inner`` px towards the leg and ``window_outer`` px away from it (whole
     pixels); the peak is weighted by a Gaussian of ``search_prior`` px around the line (nearest
     edge preferred). A site is kept when its contrast (grey levels) is at least
-    max(``min_contrast``, ``relative_contrast`` x the median contrast of its edge).
+    max(``min_contrast``, ``relative_contrast`` x the median contrast of its edge); with
+    ``contrast_ramp`` > 0 its weight in the fit rises as a smoothstep from 0 at that threshold to
+    1 at (1 + ``contrast_ramp``) x it, so that a site crossing the threshold does not turn its line
+    by a step. With ``row_blend`` each site is searched on the two whole rows (columns) bracketing
+    it and its point interpolated between them (:func:`par4_vision.kernels.moving_edges_blended`;
+    not on the lens-distortion path): the sites then move continuously as the prediction moves.
     Robust fit: the first weights from a line by consensus (the candidate through two sites with
     the most sites within ``consensus_tolerance`` px; ``consensus_trigger`` px: the robust scale
     about the search origin above which a fit started from the origin switches to the consensus,
@@ -82,6 +87,7 @@ class TrackerConfig:
     end_margin: float = 0.1  # [fraction of the edge length]
     min_contrast: float = 20.0  # [grey levels]
     relative_contrast: float = 0.5  # [-]
+    contrast_ramp: float = 0.0  # [-] (0: a site at or above the threshold has its full weight)
     irls_iterations: int = 5
     consensus_tolerance: float = 0.5  # [px]
     consensus_trigger: float = 0.3  # [px]
@@ -146,6 +152,8 @@ class TrackerConfig:
         for name in ("relative_contrast", "min_in_image"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"tracker.{name}: must be in [0, 1], got {getattr(self, name)!r}")
+        if not self.contrast_ramp >= 0.0:
+            raise ValueError(f"tracker.contrast_ramp: must be >= 0, got {self.contrast_ramp!r}")
         if self.closure_sigmas < 0.0:
             raise ValueError(f"tracker.closure_sigmas: must be >= 0, got {self.closure_sigmas!r}")
         for name in ("part_ramp", "part_margin", "part_radius_default"):

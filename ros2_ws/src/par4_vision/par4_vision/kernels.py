@@ -82,6 +82,7 @@ class FitSettings(NamedTuple):
     consensus_trigger: float  # robust scale of the origin line above which the consensus line starts the fit [px]
     consensus_tolerance: float  # [px]
     min_rim_samples: int  # kept sites needed to measure the rim level (max(4, min_samples // 2))
+    contrast_ramp: float  # a site's fit weight rises from 0 at the threshold to 1 at (1 + this) x it (0: none)
 
 
 class PassSettings(NamedTuple):
@@ -726,6 +727,8 @@ def finish_pass(
     E, M = usable.shape
     # Contrast threshold: the larger of min_contrast and relative_contrast x the median usable contrast.
     keep = np.empty((E, M), dtype=np.bool_)
+    ramp = settings.contrast_ramp
+    weight = np.empty((E, M))
     buf = np.empty(M, dtype=np.float32)
     mc = np.float32(min_contrast)
     rc = np.float32(relative_contrast)
@@ -739,9 +742,16 @@ def finish_pass(
         thr = max(mc, rc * med)
         for m in range(M):
             keep[e, m] = usable[e, m] and contrast[e, m] >= thr and prior[e, m] > 0.0
+        span = ramp * float(thr)
+        for m in range(M):
+            if span > 0.0:  # a site crossing the threshold enters with weight 0 (continuous in the image)
+                x = min(max((float(contrast[e, m]) - float(thr)) / span, 0.0), 1.0)
+                weight[e, m] = prior[e, m] * (x * x * (3.0 - 2.0 * x))
+            else:
+                weight[e, m] = prior[e, m]
     fl, inl, residual, count, _scale = fit_edges(
         pts, keep, ln, True, settings.irls_iterations, settings.scale_floor, ln, from_origin, True,
-        settings.consensus_trigger, settings.consensus_tolerance, prior,
+        settings.consensus_trigger, settings.consensus_tolerance, weight,
     )
     new = np.empty((E, 3))
     new_feet = np.empty((E, 2, 2))

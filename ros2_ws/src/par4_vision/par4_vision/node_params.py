@@ -101,6 +101,8 @@ _TRACKER_DOC = {
     "end_margin": "part of the edge left out at each end [fraction of its length]",
     "min_contrast": "minimum edge contrast of a site and of the initial search [grey levels]",
     "relative_contrast": "a site needs this fraction of its edge's median contrast [-]",
+    "contrast_ramp": "a site's fit weight rises smoothly from 0 at its contrast threshold to 1 at (1 + this) "
+                     "times it (0: full weight at the threshold) [-]",
     "irls_iterations": "Tukey IRLS iterations of the line fit [count]",
     "scale_floor": "smallest robust scale of the fit residuals [px]",
     "consensus_tolerance": "inlier distance of the consensus start of the line fit [px]",

@@ -214,6 +214,7 @@ class Tracker:
                 consensus_trigger=float(config.consensus_trigger),
                 consensus_tolerance=float(config.consensus_tolerance),
                 min_rim_samples=max(4, int(config.min_samples) // 2),
+                contrast_ramp=float(config.contrast_ramp),
             ),
         )
         self._pred_memo: tuple[Prediction, _Predicted] | None = None
