@@ -26,6 +26,8 @@ class TrackerConfig:
     by a step. With ``row_blend`` each site is searched on the two whole rows (columns) bracketing
     it and its point interpolated between them (:func:`par4_vision.kernels.moving_edges_blended`;
     not on the lens-distortion path): the sites then move continuously as the prediction moves.
+    Both on by default: on the first 100 pairs of the convergence benchmark through images,
+    noise-free, 83 reached against 75 without (docs/results.md, "Sites interpolated between rows").
     Robust fit: the first weights from a line by consensus (the candidate through two sites with
     the most sites within ``consensus_tolerance`` px; ``consensus_trigger`` px: the robust scale
     about the search origin above which a fit started from the origin switches to the consensus,
@@ -83,11 +85,11 @@ class TrackerConfig:
     rim_refine: bool = True
     rim_slope: bool = True
     refine: bool = False  # coverage refinement of each line after the passes (par4_vision.refine)
-    row_blend: bool = False  # each site interpolated between the two rows (columns) bracketing it
+    row_blend: bool = True  # each site interpolated between the two rows (columns) bracketing it
     end_margin: float = 0.1  # [fraction of the edge length]
     min_contrast: float = 20.0  # [grey levels]
     relative_contrast: float = 0.5  # [-]
-    contrast_ramp: float = 0.0  # [-] (0: a site at or above the threshold has its full weight)
+    contrast_ramp: float = 0.3  # [-] (0: a site at or above the threshold has its full weight)
     irls_iterations: int = 5
     consensus_tolerance: float = 0.5  # [px]
     consensus_trigger: float = 0.3  # [px]
