@@ -9,7 +9,9 @@ method replaced by its numpy version, built from the library's plain helpers (``
 ``_width``, ``_pair_angle``, ``line_through``). Checked: the same statuses, valid flags, sample
 counts and sample states, lines and residuals equal to rounding (the kernels sum float64 moments
 in another order than BLAS), over rendered frames at random poses, along the seed trajectories,
-with noise, blur, occlusion, a shifted prediction, a uint16 image and a black frame.
+with noise, blur, occlusion, a shifted prediction, a uint16 image and a black frame. The oracle
+is of the plain site search and fit (``PLAIN``: ``row_blend`` and ``contrast_ramp`` off); the
+blended sites and the contrast ramp are held by test_tracker.py (continuity, accuracy, approach).
 """
 
 from __future__ import annotations
@@ -650,7 +652,11 @@ def diff():
     print(f"\nkernels vs numpy over {d.frames} frames, max |difference|:", {k: f"{v:.2e}" for k, v in d.max.items()})
 
 
+PLAIN = {"row_blend": False, "contrast_ramp": 0.0}  # the steps the numpy oracle implements
+
+
 def _pair(params, diagnostics=True, config=None):
+    config = dataclasses.replace(config if config is not None else TrackerConfig(), **PLAIN)
     K, w, h = params.camera.K, params.camera.width, params.camera.height
     return (
         Tracker(K, w, h, config=config, diagnostics=diagnostics),
@@ -726,7 +732,7 @@ def test_shaded_legs_match_the_numpy_tracker(params, scene, diff, shaded):
     appearance = Appearance(rim=0.0, leg_edge=120.0, leg_amp=100.0) if shaded == "no flat rim" else None
     image_options = ImageOptions(shading=0.6) if shaded == "lambert" else None
     renderer = Renderer(params, RenderOptions(noise_sigma=2.0, seed=8), appearance, image_options)
-    flat = Tracker(params.camera.K, params.camera.width, params.camera.height, TrackerConfig(rim_slope=False))
+    flat = Tracker(params.camera.K, params.camera.width, params.camera.height, TrackerConfig(rim_slope=False, **PLAIN))
     moved = 0.0
     for X in scene.poses(6, seed=51):
         q = igm(params.robot, X)

@@ -94,7 +94,8 @@ def _outline_distance(points: np.ndarray, occluders, legs: np.ndarray) -> np.nda
 
 def test_sites_on_and_near_other_parts_are_left_out_of_the_fit(params, scene) -> None:
     """Edges 1, 2 of leg 1 and edge 1 of leg 2 keep enough sites away from the parts to be weighted;
-    edge 2 of leg 2, along its own arm, would keep too few: its weights blend into the plain fit's."""
+    edge 2 of leg 2, along its own arm, would keep too few: its weights blend into the plain fit's.
+    On the plain sites (``row_blend``, ``contrast_ramp`` off), where the weights were measured."""
     from par4_vision.tracker import SampleState, Tracker, TrackerConfig
 
     cam = params.camera
@@ -103,7 +104,8 @@ def test_sites_on_and_near_other_parts_are_left_out_of_the_fit(params, scene) ->
     occ = projected_parts(cam.K, prediction.axis_ends, prediction.radius, *prediction.parts, 0.015)
     kept, error, lines = {}, {}, {}
     for ramp in (0.0, 4.0):
-        trk = Tracker(cam.K, cam.width, cam.height, TrackerConfig(part_ramp=ramp, part_margin=2.0),
+        trk = Tracker(cam.K, cam.width, cam.height, TrackerConfig(part_ramp=ramp, part_margin=2.0, row_blend=False,
+                                                                contrast_ramp=0.0),
                       diagnostics=True)  # fmt: skip
         edges = trk.track(frame.res.image, prediction)
         assert edges.valid.all()
