@@ -8,9 +8,11 @@ Pipeline per frame (ViSP moving edges in spirit, no rclpy; steps 2-3 are one com
    ``max_prediction_gap`` px from its prediction, is (re)initialised: :func:`init_search` looks
    for the leg's light band near the predicted axis.
 2. Moving edges: sites along each edge, an intensity profile along the pixel row or column
-   through each, the sub-pixel edge of the right polarity nearest the origin, refined with the
-   leg's grey level at its silhouette measured on the previous pass (:mod:`par4_vision.sampling`),
-   contrast thresholds.
+   through each (with ``row_blend``, the two whole rows bracketing the site, its point
+   interpolated between them), the sub-pixel edge of the right polarity nearest the origin, refined
+   with the leg's grey level at its silhouette measured on the previous pass
+   (:mod:`par4_vision.sampling`), contrast thresholds (with ``contrast_ramp``, a weight rising from
+   0 at the threshold): the lines then move continuously with the prediction and the image.
 3. Robust TLS line fit per edge, Tukey IRLS, first weights from the origin line or, where that is
    poor, from a deterministic consensus line (:mod:`par4_vision.linefit`).
 4. Leg check: both edges valid and enclosing the leg (each one's middle on the other's negative
