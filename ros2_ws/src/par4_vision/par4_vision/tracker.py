@@ -12,7 +12,8 @@ Pipeline per frame (ViSP moving edges in spirit, no rclpy; steps 2-3 are one com
    interpolated between them), the sub-pixel edge of the right polarity nearest the origin, refined
    with the leg's grey level at its silhouette measured on the previous pass
    (:mod:`par4_vision.sampling`), contrast thresholds (with ``contrast_ramp``, a weight rising from
-   0 at the threshold): the lines then move continuously with the prediction and the image.
+   0 at the threshold): neither a site's row nor its threshold makes the lines step as the
+   prediction and the image move (the search's window and peak choice still can).
 3. Robust TLS line fit per edge, Tukey IRLS, first weights from the origin line or, where that is
    poor, from a deterministic consensus line (:mod:`par4_vision.linefit`).
 4. Leg check: both edges valid and enclosing the leg (each one's middle on the other's negative
