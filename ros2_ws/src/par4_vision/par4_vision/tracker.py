@@ -8,9 +8,12 @@ Pipeline per frame (ViSP moving edges in spirit, no rclpy; steps 2-3 are one com
    ``max_prediction_gap`` px from its prediction, is (re)initialised: :func:`init_search` looks
    for the leg's light band near the predicted axis.
 2. Moving edges: sites along each edge, an intensity profile along the pixel row or column
-   through each, the sub-pixel edge of the right polarity nearest the origin, refined with the
-   leg's grey level at its silhouette measured on the previous pass (:mod:`par4_vision.sampling`),
-   contrast thresholds.
+   through each (with ``row_blend``, the two whole rows bracketing the site, its point
+   interpolated between them), the sub-pixel edge of the right polarity nearest the origin, refined
+   with the leg's grey level at its silhouette measured on the previous pass
+   (:mod:`par4_vision.sampling`), contrast thresholds (with ``contrast_ramp``, a weight rising from
+   0 at the threshold): neither a site's row nor its threshold makes the lines step as the
+   prediction and the image move (the search's window and peak choice still can).
 3. Robust TLS line fit per edge, Tukey IRLS, first weights from the origin line or, where that is
    poor, from a deterministic consensus line (:mod:`par4_vision.linefit`).
 4. Leg check: both edges valid and enclosing the leg (each one's middle on the other's negative
@@ -50,6 +53,7 @@ from .kernels import (
     finish_pass,
     follow,
     moving_edges,
+    moving_edges_blended,
     outputs,
     predicted_geometry,
     search_sites,
@@ -213,6 +217,7 @@ class Tracker:
                 consensus_trigger=float(config.consensus_trigger),
                 consensus_tolerance=float(config.consensus_tolerance),
                 min_rim_samples=max(4, int(config.min_samples) // 2),
+                contrast_ramp=float(config.contrast_ramp),
             ),
         )
         self._pred_memo: tuple[Prediction, _Predicted] | None = None
@@ -503,7 +508,8 @@ class Tracker:
         prior = self._site_prior(feet)
         if self.distortion is not None:
             return self._moving_edges_distorted(flat, lines, feet, rim_f, rim_f32, from_origin, prior)
-        new, new_feet, residual, count, pts, state, seg, rim_level = moving_edges(
+        kernel = moving_edges_blended if self.config.row_blend else moving_edges
+        new, new_feet, residual, count, pts, state, seg, rim_level = kernel(
             flat,
             self.width,
             self.height,
