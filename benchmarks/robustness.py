@@ -56,7 +56,7 @@ import numpy as np
 
 from par4_bringup.demo_nodes import WORLD_CHECKS
 from par4_bringup.doctor import source_commit
-from par4_bringup.pipeline import PipelineConfig, model_goal, run_pipeline, taught_edges
+from par4_bringup.pipeline import PipelineConfig, model_goal, run_pipeline, taught_edge_fits
 from par4_bringup.teach_checks import taught_closure_limit
 from par4_description.camera import CameraModel
 from par4_description.geometry import FGMNotConvergedError, fgm, igm, random_poses, wrap_angle
@@ -169,6 +169,9 @@ def ideal_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
 # The vision's checks of the edges against the joints as `par4 demo --world` sets them: the defaults
 # are for a calibrated model and refuse the true edges of some drawn worlds.
 VISION_CHECKS = {k.removeprefix("tracker."): v for k, v in WORLD_CHECKS["vision"].items()}
+# A taught goal's leg 2 or 3 with a rough edge fit is left out of s*, as the servo's capture_goal
+# does under `par4 demo --world` (par4_servo.goal.rough_legs).
+GOAL_SPREAD_RATIO = float(WORLD_CHECKS["servo"]["goal_max_spread_ratio"])  # type: ignore[arg-type]
 
 
 def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bool, duration: float,
@@ -178,10 +181,12 @@ def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
     tracker = dict(VISION_CHECKS if tracker is None else tracker)
     limit = None
     try:
-        if taught:  # par4_bringup.pipeline.teach_goal with the goal check's allowance for the model's error
-            n_c, n_p, q, valid = taught_edges(world, model, goal, tracker=tracker)
+        if taught:  # as the servo's capture_goal under `par4 demo --world`: its goal checks (goal_max_spread_ratio)
+            t = taught_edge_fits(world, model, goal, tracker=tracker)
             limit = taught_closure_limit(model, goal)
-            g = goal_from_edges(model, n_c, n_p, valid, q=q, source="taught in the world", max_closure=limit.limit)
+            g = goal_from_edges(model, t.n_c, t.n_p, t.valid, q=t.q, source="taught in the world",
+                                max_closure=limit.limit, residual=t.residual, num_samples=t.num_samples,
+                                max_spread_ratio=GOAL_SPREAD_RATIO)
         else:
             g = model_goal(model, goal)
     except ValueError as exc:
@@ -190,7 +195,9 @@ def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
     run = run_pipeline(model, model.start_pose, g, world=world, config=cfg, stop=Settled())
     mm, deg = pose_error(run.X_final, goal)
     held = int(np.sum(run.state == int(ServoState.HOLDING)))
-    return {"outcome": run.outcome, "error_mm": mm, "error_deg": deg, "time_s": float(run.t[-1]) if len(run.t) else 0.0,
+    left = {"left_out": g.left_out} if g.left_out else {}
+    return {**left, "outcome": run.outcome, "error_mm": mm, "error_deg": deg,
+            "time_s": float(run.t[-1]) if len(run.t) else 0.0,
             "frames": len(run.t), "frames_holding": held, "final_error_norm": float(run.error_norm[-1]),
             "reasons": run.reasons[-4:], "wall_s": time.perf_counter() - t0,
             **({"goal_check": limit.text()} if limit is not None else {})}

@@ -36,11 +36,15 @@ __all__ = ["DemoMonitor", "EXECUTABLES", "WORLD_CHECKS", "node_parameters", "sta
 # ends (99th percentile 30.3 px, median 12.1 px; the default 15 px re-initialises such legs at every
 # frame). A re-initialisation must then search as far (the default +-20 px misses such a leg): with
 # the twin bar of the parallelogram 40-60 px away, the search tells the two apart by the pair
-# (par4_vision.init_search), not by which is nearer the prediction.
+# (par4_vision.init_search), not by which is nearer the prediction. The goal captured there leaves out
+# a leg 2 or 3 whose edge fit is far rougher than the image's other edges (goal_max_spread_ratio,
+# par4_servo.goal.rough_legs): over 946 edges taught at 119 goals in 20 drawn worlds (k1 = 0) the
+# ratio to the goal's median edge is 11.4 at the 99.5th percentile, legs 2 and 3 at most 10.2 but one
+# (50.5: a leg 39 px long, tracked with a path-dependent 0.07-0.51 px error, the servo settling 1.48 mm off).
 WORLD_CHECKS: dict[str, dict[str, object]] = {
     "vision": {"tracker.max_arm_error": 0.075, "tracker.max_closure_error": 0.07, "tracker.max_prediction_gap": 40.0,
                "tracker.init_search_range": 40.0},
-    "servo": {"max_closure_error": 0.07},
+    "servo": {"max_closure_error": 0.07, "goal_max_spread_ratio": 20.0},
 }
 def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, goal: np.ndarray, bag: Path,
                     goal_file: Path | None = None):

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -43,7 +43,8 @@ from par4_vision.tracker import Tracker
 
 from .outcome_watch import OutcomeWatch
 
-__all__ = ["NACELLE_LEGS", "PipelineConfig", "PipelineRun", "Pipeline", "taught_edges", "teach_goal", "model_goal",
+__all__ = ["NACELLE_LEGS", "PipelineConfig", "PipelineRun", "Pipeline", "TaughtEdges", "taught_edges",
+           "taught_edge_fits", "teach_goal", "model_goal",
            "run_pipeline"]
 
 TEACH_SEED = 12345  # noise seed of the first goal image (the demo's teach_goal uses the same)
@@ -138,12 +139,30 @@ def make_tracker(model: Par4Params, settings: Mapping[str, Any] | None = None) -
 NACELLE_LEGS = (0, 3)  # legs 1 and 4: x_e is measured from them (seed eqs. 19-22), a goal needs both
 
 
+class TaughtEdges(NamedTuple):
+    """s* seen in an image: n_c, n_p (4, 2, 3), q* (4,) the joints as the model reads the encoders
+    there, valid (4, 2), and the edges' fit residual [px] (RMS over the images) and samples kept
+    (mean over the images) (4, 2), as LegEdges carries them."""
+
+    n_c: np.ndarray
+    n_p: np.ndarray
+    q: np.ndarray
+    valid: np.ndarray
+    residual: np.ndarray
+    num_samples: np.ndarray
+
+
 def taught_edges(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: float = 0.0,
                  tracker: Mapping[str, Any] | None = None, frames: int = TEACH_FRAMES
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(n_c, n_p, q*, valid) of :func:`taught_edge_fits`."""
+    return taught_edge_fits(world, model, X_goal, noise, tracker, frames)[:4]
+
+
+def taught_edge_fits(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: float = 0.0,
+                     tracker: Mapping[str, Any] | None = None, frames: int = TEACH_FRAMES) -> TaughtEdges:
     """Teach by showing in the world: the robot stands at ``X_goal`` in the world and the vision (on
-    the model) finds the edges in the world's image. -> (n_c, n_p (4, 2, 3), q*: the joints as the
-    model reads the encoders there, valid (4, 2)). The tracker's sub-pixel bias is then the same in
+    the model) finds the edges in the world's image. The tracker's sub-pixel bias is then the same in
     s and s*.
 
     A leg the vision does not find at the goal (seen end-on, out of the image) is left out of s*:
@@ -161,6 +180,7 @@ def taught_edges(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise
     need = 1 if noise == 0.0 else int(math.ceil(0.75 * frames))
     n_c = np.zeros((4, 2, 3))
     found = np.zeros((4, 2), dtype=int)
+    res2, count = np.zeros((4, 2)), np.zeros((4, 2))
     why: dict[int, str] = {}
     for k in range(frames):
         image = Renderer(world, RenderOptions(noise_sigma=noise, seed=TEACH_SEED + k)).render(sim.q, sim.X).image
@@ -177,13 +197,17 @@ def taught_edges(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise
             raise ValueError(f"teach by showing: leg {' and '.join(map(str, missing))} not found in the goal "
                              f"image{seen} ({text}); x_e needs legs 1 and 4 (seed eqs. 19-22)")
         n_c += np.where(edges.valid[..., None], edges.normal_camera, 0.0)
+        res2 += np.where(edges.valid, np.asarray(edges.residual, dtype=float) ** 2, 0.0)
+        count += np.where(edges.valid, np.asarray(edges.num_samples, dtype=float), 0.0)
     valid = found >= need
+    seen = np.maximum(found, 1)
     n_c = np.where(valid[..., None], n_c, 0.0)
     norm = np.linalg.norm(n_c, axis=-1, keepdims=True)
     n_c = np.where(valid[..., None], n_c / np.where(norm > 0.0, norm, 1.0), 0.0)
     n_p = np.where(valid[..., None], CameraModel(model.camera).pixel_line_from_camera(
         np.where(valid[..., None], n_c, np.array([0.0, 0.0, 1.0]))), 0.0)  # the same lines, exactly
-    return n_c, n_p, q_meas, valid
+    return TaughtEdges(n_c, n_p, q_meas, valid, np.where(valid, np.sqrt(res2 / seen), 0.0),
+                       np.where(valid, count / seen, 0.0))
 
 
 def teach_goal(world: Par4Params, model: Par4Params, X_goal: np.ndarray, noise: float = 0.0,

@@ -169,6 +169,7 @@ def teach_in_world(model: Par4Params, nodes: dict[str, dict[str, object]], env: 
             raise TeachError(f"the vision found no 8 valid edges in the world's image at the goal"
                              f"{' (' + dead + ')' if dead else ''}")
         n_c = np.zeros((4, 2, 3))
+        valid = np.ones((4, 2), dtype=bool)  # an edge the servo left out of any capture stays out
         q = None
         end = time.monotonic() + timeout
         captured = refused = 0
@@ -192,10 +193,13 @@ def teach_in_world(model: Par4Params, nodes: dict[str, dict[str, object]], env: 
                 raise TeachError("capture_goal succeeded but no servo/desired_edges came")
             msg = teacher.desired[-1][1]
             n_c += np.array([list(e.normal_camera) for e in msg.edges]).reshape(4, 2, 3)
+            valid &= np.array([bool(e.valid) for e in msg.edges]).reshape(4, 2)
             q = teacher.desired_q
             captured += 1
-        n_c /= np.linalg.norm(n_c, axis=-1, keepdims=True)
-        n_p = CameraModel(model.camera).pixel_line_from_camera(n_c)  # the model's K, as the servo does
+        norm = np.linalg.norm(n_c, axis=-1, keepdims=True)
+        n_c = np.where(valid[..., None], n_c / np.where(norm > 0.0, norm, 1.0), 0.0)
+        n_p = np.where(valid[..., None], CameraModel(model.camera).pixel_line_from_camera(
+            np.where(valid[..., None], n_c, np.array([0.0, 0.0, 1.0]))), 0.0)  # the model's K, as the servo does
         pose = teacher.pose.copy()
         off = np.abs(pose - np.asarray(expected_pose, dtype=float))
         if not (off[:3].max() < 1e-6 and off[3] < 1e-6):
@@ -205,5 +209,5 @@ def teach_in_world(model: Par4Params, nodes: dict[str, dict[str, object]], env: 
     finally:
         teacher.close()
         group.stop(timeout=8.0)
-    write_goal_file(goal_file, n_c, n_p, q)
+    write_goal_file(goal_file, n_c, n_p, q, valid)
     return TaughtGoal(goal_file=goal_file, pose=pose, q=np.zeros(4) if q is None else q, captures=frames)

@@ -62,6 +62,8 @@ class ServoConfig:
     fraction of a leg's image the vision spreads an edge's samples over (that spread's extent).
     goal_max_closure_error: a goal's edges (captured, from a file or a topic) may disagree with its
     joints by this much [m]; 0: max_closure_error (:attr:`goal_closure`).
+    goal_max_spread_ratio: a captured goal's leg 2 or 3 with an edge whose fit explains over this many
+    times the median edge's normal error is left out of s* (:func:`par4_servo.goal.rough_legs`); 0: never.
     unit_tolerance: |1 - |n|| allowed for a valid normal; spaces_tolerance: allowed |c_n - K^T p_n / |K^T p_n||.
     """
 
@@ -85,6 +87,7 @@ class ServoConfig:
     max_closure_error: float = 0.03
     closure_sigmas: float = 6.0
     goal_max_closure_error: float = 0.0
+    goal_max_spread_ratio: float = 0.0
     edge_sample_span: float = 0.8
     unit_tolerance: float = 1e-6
     spaces_tolerance: float = 1e-6
@@ -110,6 +113,8 @@ class ServoConfig:
             raise ParamError("closure_sigmas", f"must be >= 0, got {self.closure_sigmas!r}")
         if not self.goal_max_closure_error >= 0.0:
             raise ParamError("goal_max_closure_error", f"must be >= 0, got {self.goal_max_closure_error!r}")
+        if not self.goal_max_spread_ratio >= 0.0:
+            raise ParamError("goal_max_spread_ratio", f"must be >= 0, got {self.goal_max_spread_ratio!r}")
         if not 0.0 < self.edge_sample_span <= 1.0:
             raise ParamError("edge_sample_span", f"must be in (0, 1], got {self.edge_sample_span!r}")
         if not self.resume_factor >= 1.0:

@@ -119,6 +119,7 @@ class Controller:
         self.converged = False
         self.last: EdgeInput | None = None  # last accepted edges (for goal capture)
         self.last_q: np.ndarray | None = None
+        self.last_fit: tuple[object, object] = (None, None)  # their fit residuals and sample counts
         self._prep: _GoalTerms | None = None  # per (goal, config)
         self._prep_key: tuple | None = None
 
@@ -216,7 +217,7 @@ class Controller:
             if why is not None:
                 reasons = [r for r in meas.reasons if r != Reason.INCONSISTENT_EDGES]
                 raise self._stop(ServoState.HOLDING, [*reasons, Reason.INCONSISTENT_EDGES], _joined(meas.detail, why))
-        self.last, self.last_q = meas.edges, meas.q
+        self.last, self.last_q, self.last_fit = meas.edges, meas.q, (meas.residual, meas.num_samples)
         return meas, geom
 
     def _leg_geometry(self, meas: _Measurement) -> LegGeometry:

@@ -18,10 +18,11 @@ from par4_description.lines import leg_axes, model_edges
 from par4_description.params import Par4Params
 
 from .checks import axis_points_camera, edges_off_side, goal_joints_problem, goal_pose_problem
+from .edge_noise import edge_normal_sigma
 from .features import EdgeInput, LegGeometry, check_edges, check_joints, interaction_matrices, leg_geometry
 from .status import Reason
 
-__all__ = ["Goal", "GoalError", "goal_from_pose", "goal_from_edges", "joints_from_edges"]
+__all__ = ["Goal", "GoalError", "goal_from_pose", "goal_from_edges", "joints_from_edges", "rough_legs"]
 
 
 class GoalError(ValueError):
@@ -48,6 +49,7 @@ class Goal:
     L_camera: np.ndarray | None
     L_pixel: np.ndarray | None
     source: str
+    left_out: str = ""
 
     def s_star(self, space: str) -> np.ndarray:
         return self.edges.normals(space)
@@ -102,12 +104,20 @@ def goal_from_edges(
     unit_tolerance: float = 1e-6,
     spaces_tolerance: float = 1e-6,
     max_closure: float = 0.03,
+    residual: object | None = None,
+    num_samples: object | None = None,
+    max_spread_ratio: float = 0.0,
+    span: float = 0.8,
 ) -> Goal:
     """Goal from recorded or captured edges ("teach by showing"), with the joints of that
     configuration when known (q None: estimated by :func:`joints_from_edges`, which needs all 8
     edges; without q* the desired interaction is unknown). Raises GoalError for edges that fail the
     checks of :func:`par4_servo.features.check_edges`, with fewer than 2 valid edges, or whose leg
-    directions do not close the chains with the given joints (closure error > ``max_closure`` [m])."""
+    directions do not close the chains with the given joints (closure error > ``max_closure`` [m]).
+
+    With the edges' fit residuals and sample counts (LegEdges) and ``max_spread_ratio`` > 0, a leg 2
+    or 3 with an edge whose fit explains a normal error over ``max_spread_ratio`` times the median
+    edge's is left out of s* (:func:`rough_legs`; ``span`` as the servo's ``edge_sample_span``)."""
     edges, reason, detail = check_edges(params, n_c, n_p, valid, unit_tolerance, spaces_tolerance)
     if edges is None:
         raise GoalError(Reason.INVALID_GOAL, f"goal edges refused ({reason.name}): {detail}")
@@ -123,6 +133,13 @@ def goal_from_edges(
     geom = Lc = Lp = None
     if qa is not None and (why := goal_joints_problem(params, qa)) is not None:
         raise GoalError(Reason.INVALID_GOAL, f"goal joints: {why}")
+    left_out = ""
+    if max_spread_ratio > 0.0 and residual is not None and num_samples is not None and qa is not None:
+        drop, left_out = rough_legs(params, edges, qa, residual, num_samples, max_spread_ratio, span)
+        if drop.any():
+            keep = edges.valid & ~drop[:, None]
+            edges = EdgeInput(np.where(keep[..., None], edges.n_c, 0.0), np.where(keep[..., None], edges.n_p, 0.0),
+                              keep)
     if qa is not None:
         off = edges_off_side(axis_points_camera(params, qa), edges.n_c, edges.valid, params.robot.leg_radius)
         if off.any():
@@ -133,7 +150,45 @@ def goal_from_edges(
         if geom is not None and geom.closure_error > max_closure:
             raise GoalError(Reason.INVALID_GOAL, f"goal edges inconsistent with the goal joints (closure error "
                             f"{geom.closure_error * 1e3:.1f} mm > {max_closure * 1e3:.1f} mm)")
-    return Goal(edges, qa, estimated and qa is not None, None, geom, Lc, Lp, source)
+    return Goal(edges, qa, estimated and qa is not None, None, geom, Lc, Lp, source, left_out)
+
+
+# Legs that may be left out of s*: x_e needs legs 1 and 4 (seed eqs. 19-22), whose direction then
+# implies the others'.
+OPTIONAL_LEGS = (1, 2)  # 0-based: legs 2 and 3
+
+
+def rough_legs(params: Par4Params, edges: EdgeInput, q: np.ndarray, residual: object, num_samples: object,
+               max_ratio: float, span: float = 0.8) -> tuple[np.ndarray, str]:
+    """Legs 2 and 3 whose goal edges are not reliable: -> ((4,) bool, why).
+
+    The tracker's line of a leg seen short or nearly end-on can be off by a sub-pixel amount that
+    depends on how the tracker came there (a bias that does not cancel between s and s*: the servo
+    then balances e away from the goal). Such an edge shows it in its own fit: the normal error its
+    residuals and extent explain (:func:`par4_servo.edge_noise.edge_normal_sigma`) is far above the
+    other edges' of the same image. A leg 2 or 3 with an edge over ``max_ratio`` times the median of
+    the valid edges is flagged (both edges: a lone edge is not checked against its leg's side).
+    Nothing is flagged when the residuals are unknown or the leg geometry cannot be computed.
+    """
+    drop = np.zeros(4, dtype=bool)
+    try:
+        r = np.asarray(residual, dtype=float).reshape(4, 2)
+        n = np.asarray(num_samples, dtype=float).reshape(4, 2)
+    except (TypeError, ValueError):
+        return drop, ""
+    sigma = edge_normal_sigma(params, q, edges.n_c, edges.n_p, edges.valid, r, n, span)
+    if sigma is None:
+        return drop, ""
+    known = edges.valid & (sigma > 0.0)
+    if known.sum() < 3:
+        return drop, ""
+    ratio = sigma / float(np.median(sigma[known]))
+    why = []
+    for i in OPTIONAL_LEGS:
+        if known[i].any() and float(ratio[i][known[i]].max()) > max_ratio:
+            drop[i] = True
+            why.append(f"leg {i + 1} (edge fit {float(ratio[i][known[i]].max()):.0f} x the median edge's)")
+    return drop, "; ".join(why)
 
 
 def joints_from_edges(params: Par4Params, edges: EdgeInput, max_closure: float = 1e-3) -> np.ndarray | None:

@@ -87,6 +87,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "may disagree with its joints by this much [m] (as max_closure_error); 0: max_closure_error "
               "(`par4 demo --world` sets the allowance for the model's error at the goal, "
               "par4_bringup.teach_checks.taught_closure_limit)", non_negative, group="safety"),
+    ParamSpec("goal_max_spread_ratio", 0.0, "a captured goal (~/capture_goal) leaves out of s* a leg 2 or 3 "
+              "with an edge whose fit residuals explain a normal error over this many times the median "
+              "edge's (a leg seen short, tracked with a path-dependent bias; par4_servo.goal.rough_legs); "
+              "0: never (`par4 demo --world` sets 20)", non_negative, group="safety"),
     ParamSpec("unit_tolerance", 1e-6, "allowed | |n| - 1 | of a valid edge normal", positive, group="safety"),
     ParamSpec("spaces_tolerance", 1e-6, "allowed |c_n - K^T p_n / |K^T p_n|| between the two normals "
               "of an edge", positive, group="safety"),
@@ -166,6 +170,7 @@ def servo_config(values: Mapping[str, Any], params: Par4Params) -> ServoConfig:
         joint_limit_horizon=v["joint_limit_horizon"], cond_slowdown=v["cond_slowdown"], cond_halt=v["cond_halt"],
         yu_slowdown=v["yu_slowdown"], yu_halt=v["yu_halt"], max_closure_error=v["max_closure_error"],
         closure_sigmas=v["closure_sigmas"], goal_max_closure_error=v["goal_max_closure_error"],
+        goal_max_spread_ratio=v["goal_max_spread_ratio"],
         edge_sample_span=v["edge_sample_span"],
         edge_weighting=v["edge_weighting"],
         unit_tolerance=v["unit_tolerance"], spaces_tolerance=v["spaces_tolerance"],

@@ -215,10 +215,15 @@ class ServoNode(Node):
             response.success, response.message = False, "edges or joint states are stale"
         else:
             try:
-                self._set_goal(goal_from_edges(self.model, edges.n_c, edges.n_p, edges.valid, q=q, source="capture",
-                                               max_closure=self.config.goal_closure))
+                residual, num_samples = self.controller.last_fit
+                goal = goal_from_edges(self.model, edges.n_c, edges.n_p, edges.valid, q=q, source="capture",
+                                       max_closure=self.config.goal_closure, residual=residual,
+                                       num_samples=num_samples, max_spread_ratio=self.config.goal_max_spread_ratio,
+                                       span=self.config.edge_sample_span)
+                self._set_goal(goal)
                 response.success = True
-                response.message = f"goal captured ({int(edges.valid.sum())} edges)"
+                left = f"; left out: {goal.left_out}" if goal.left_out else ""
+                response.message = f"goal captured ({int(goal.edges.valid.sum())} edges{left})"
             except GoalError as exc:  # the edges themselves refused, not a transient want of input
                 response.success, response.message = False, f"{names.CAPTURE_REFUSED}{exc}"
         return response
