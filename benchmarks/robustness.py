@@ -203,6 +203,11 @@ def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
             **({"goal_check": limit.text()} if limit is not None else {})}
 
 
+def run_servo(max_closure_error: float) -> dict:
+    """The servo's settings for the runs: `par4 demo --world`'s (WORLD_CHECKS) but max_closure_error."""
+    return {**WORLD_CHECKS["servo"], "max_closure_error": max_closure_error}
+
+
 def task(args: tuple) -> dict:
     seed, k1, goal_index, goal, duration, servo, params_file, cases = args
     model = load_params(params_file)  # what the vision and the servo believe (--params)
@@ -349,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
             "config": {"worlds": args.worlds, "model": args.params or "packaged",
                        "seeds": seeds, "cases": list(args.cases),
                        "random_goals_per_world": args.goals, "duration_s": args.duration,
-                       "servo_overrides": {"max_closure_error": args.max_closure_error},
+                       "servo_overrides": run_servo(args.max_closure_error),
                        "vision_overrides": VISION_CHECKS,
                        "camera_rate_hz": CAMERA_RATE, "workers": args.workers,
                        "magnitudes": {k: v for k, v in WorldMagnitudes().__dict__.items() if k != "k1"},
@@ -360,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
     args.output.parent.mkdir(parents=True, exist_ok=True)
     done: dict = json.loads(args.output.read_text())["variants"] if args.resume and args.output.exists() else {}
     for k1 in args.k1:
-        servo = {"max_closure_error": args.max_closure_error}
+        servo = run_servo(args.max_closure_error)
         goals = {seed: goals_for(model, seed, args.goals) for seed in seeds}
         # every world's general scenario first, then the random goals (a partial run still covers every world)
         tasks = [(seed, k1, gi, goals[seed][gi], args.duration, servo, args.params, tuple(args.cases))

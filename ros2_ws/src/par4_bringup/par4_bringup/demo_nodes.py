@@ -44,7 +44,7 @@ __all__ = ["DemoMonitor", "EXECUTABLES", "WORLD_CHECKS", "node_parameters", "sta
 WORLD_CHECKS: dict[str, dict[str, object]] = {
     "vision": {"tracker.max_arm_error": 0.075, "tracker.max_closure_error": 0.07, "tracker.max_prediction_gap": 40.0,
                "tracker.init_search_range": 40.0},
-    "servo": {"max_closure_error": 0.07, "goal_max_spread_ratio": 20.0},
+    "servo": {"max_closure_error": 0.07, "goal_max_spread_ratio": 20.0, "rough_edge_ratio": 2.0},
 }
 def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, goal: np.ndarray, bag: Path,
                     goal_file: Path | None = None):

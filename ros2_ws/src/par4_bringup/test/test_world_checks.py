@@ -57,3 +57,28 @@ def test_a_leg_predicted_half_way_to_its_twin_is_taught_on_its_own_bar(seed):
             assert np.abs(ends @ p[:2] + p[2]).max() < 0.3, (i, j)
     with pytest.raises(ValueError, match="leg 4 not found"):  # the default search does not reach leg 4
         taught_edges(world, model, X, tracker={**VISION, "init_search_range": 20.0})
+
+
+def test_a_rough_short_leg_is_left_out_of_the_taught_goal():
+    """World 8's random goal of the robustness study (k1 = 0): leg 2 is 39 px long there and the
+    tracker's line of its edge 2 is 0.5 px off the world's, with a fit far rougher than the others'
+    (the servo then settled 1.48 mm off: that edge's error depends on how the tracker came there).
+    Under WORLD_CHECKS' goal_max_spread_ratio leg 2 is left out of s* (legs 1, 3, 4: N keeps rank 4);
+    at the general goal of the same world nothing is."""
+    from par4_bringup.pipeline import taught_edge_fits
+    from par4_description.geometry import random_poses
+    from par4_servo.goal import goal_from_edges
+
+    model = load_params()
+    world = draw_world(load_params(), 8, WorldMagnitudes(k1=0.0))
+    ratio = WORLD_CHECKS["servo"]["goal_max_spread_ratio"]
+    general = np.asarray(model.scenarios["general"], dtype=float)
+    rng = np.random.default_rng(1000 + 8)  # benchmarks/robustness.py's first random goal of world 8
+    random_goal = random_poses(model, 1, rng, min_axis_distance=10 * model.robot.leg_radius)[0]
+    for X, left in ((random_goal, [1]), (general, [])):
+        t = taught_edge_fits(world, model, X, tracker=VISION)
+        assert t.valid.all()
+        g = goal_from_edges(model, t.n_c, t.n_p, t.valid, q=t.q, max_closure=0.1, residual=t.residual,
+                            num_samples=t.num_samples, max_spread_ratio=ratio)
+        assert np.flatnonzero(~g.edges.valid.all(axis=1)).tolist() == left
+        assert g.L_camera is not None

@@ -40,6 +40,8 @@ class ServoConfig:
     feature_space: "camera" (normalised normals c_n, cL) or "pixel" (p_n, pL, as printed in the seed).
     interaction: where N is evaluated: "current" features, "desired" features (constant per goal),
     or "mean" ((L + L*) / 2, as ViSP's MEAN).
+    rough_edge_ratio: only an edge whose fit explains over this many times the median edge's normal
+    error is weighted down, by that ratio (at most WEIGHT_RATIO); the others weigh 1 (0: off).
     edge_weighting: the rows of N and e of each edge weighted by the inverse of the spread its fit
     residuals explain (:func:`par4_servo.edge_noise.normal_sigma`), V = -lambda (W N)+ W e: a weighted
     least-squares twist that trusts short or poorly fitted edges less; the weights within a ratio of
@@ -70,6 +72,7 @@ class ServoConfig:
     feature_space: str = "camera"
     interaction: str = "mean"
     edge_weighting: bool = False
+    rough_edge_ratio: float = 0.0
     gain: float = 1.0
     adaptive: bool = True
     gain_zero: float = 4.0
@@ -113,6 +116,8 @@ class ServoConfig:
             raise ParamError("closure_sigmas", f"must be >= 0, got {self.closure_sigmas!r}")
         if not self.goal_max_closure_error >= 0.0:
             raise ParamError("goal_max_closure_error", f"must be >= 0, got {self.goal_max_closure_error!r}")
+        if not (self.rough_edge_ratio == 0.0 or self.rough_edge_ratio >= 1.0):
+            raise ParamError("rough_edge_ratio", f"must be 0 or >= 1, got {self.rough_edge_ratio!r}")
         if not self.goal_max_spread_ratio >= 0.0:
             raise ParamError("goal_max_spread_ratio", f"must be >= 0, got {self.goal_max_spread_ratio!r}")
         if not 0.0 < self.edge_sample_span <= 1.0:

@@ -306,13 +306,15 @@ class Controller:
         else:
             e_c_norm = e_norm
         reasons = list(meas.reasons) if law.all_used else [*meas.reasons, Reason.EDGES_DROPPED]
-        w = self._row_weights(meas, geom, used) if self.config.edge_weighting else None
+        weighted = self.config.edge_weighting or self.config.rough_edge_ratio > 0.0
+        w = self._row_weights(meas, geom, used) if weighted else None
         return _ErrorTerms(e, Ns, es, e_norm, e_c_norm, reasons, w)
 
     def _row_weights(self, meas: _Measurement, geom: LegGeometry, used: np.ndarray) -> np.ndarray | None:
         """(3m,) the weight of each row of N and e: 1 / the spread of its edge's normal from the fit
         (:func:`normal_sigma`), at most WEIGHT_RATIO times the median edge's and at least 1 / WEIGHT_RATIO
-        of it; None (unweighted) without residuals or when they explain nothing."""
+        of it (``rough_edge_ratio`` alone: 1, but k / its ratio to the median edge's above k, at least
+        1 / WEIGHT_RATIO); None (unweighted) without residuals or when they explain nothing."""
         if meas.residual is None or meas.num_samples is None:
             return None
         try:
@@ -328,7 +330,11 @@ class Controller:
         ref = float(np.median(s))
         if not (ref > 0.0 and math.isfinite(ref)):
             return None
-        s = np.clip(np.where(s > 0.0, s, ref), ref / WEIGHT_RATIO, ref * WEIGHT_RATIO)  # 0: nothing known
+        s = np.where(s > 0.0, s, ref)  # 0: nothing known
+        if not self.config.edge_weighting:  # rough_edge_ratio: only the rough edges lose weight
+            k = self.config.rough_edge_ratio
+            return np.repeat(k * ref / np.clip(s, k * ref, k * ref * WEIGHT_RATIO), 3)
+        s = np.clip(s, ref / WEIGHT_RATIO, ref * WEIGHT_RATIO)
         return np.repeat(ref / s, 3)
 
     def _solve(self, err: _ErrorTerms) -> _Twist:

@@ -46,6 +46,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("edge_weighting", False, "weight each edge's rows of N and e by the inverse of the spread its "
               "fit residuals explain (weighted least squares, V = -lambda (W N)+ W e; weights within "
               "a ratio of 10; unweighted without residuals)", group="law"),
+    ParamSpec("rough_edge_ratio", 0.0, "weight down only the rows of an edge whose fit residuals explain over "
+              "this many times the median edge's normal error, by that ratio (at most 10), the others 1; "
+              "0: off (edge_weighting, when on, weighs every edge)",
+              lambda v: None if v == 0.0 or v >= 1.0 else "must be 0 or >= 1", group="law"),
     # --- gain ---
     ParamSpec("gain", 1.0, "constant gain lambda [1/s] (adaptive_gain false)", positive, group="gain"),
     ParamSpec("adaptive_gain", True, "use ViSP's adaptive gain lambda(x) = (l0 - linf) exp(-l0' x / "
@@ -172,7 +176,7 @@ def servo_config(values: Mapping[str, Any], params: Par4Params) -> ServoConfig:
         closure_sigmas=v["closure_sigmas"], goal_max_closure_error=v["goal_max_closure_error"],
         goal_max_spread_ratio=v["goal_max_spread_ratio"],
         edge_sample_span=v["edge_sample_span"],
-        edge_weighting=v["edge_weighting"],
+        edge_weighting=v["edge_weighting"], rough_edge_ratio=v["rough_edge_ratio"],
         unit_tolerance=v["unit_tolerance"], spaces_tolerance=v["spaces_tolerance"],
     )
 

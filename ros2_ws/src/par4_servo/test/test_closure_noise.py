@@ -229,3 +229,25 @@ def test_edge_weighting_trusts_a_poorly_fitted_edge_less():
     np.testing.assert_array_equal(weighted.step(n_c, n_p, ALL, ME.q).twist, plain.step(n_c, n_p, ALL, ME.q).twist)
     out = weighted.step(ME.n_c, ME.n_p, ALL, ME.q, residual, count)
     assert out.state == ServoState.CONVERGED and not out.qdot.any(), out.reason
+
+
+def test_rough_edge_ratio_weighs_down_only_the_rough_edge():
+    """rough_edge_ratio k: an edge whose fit spread is over k times the median edge's weighs k / its
+    ratio, every other edge 1 (edge_weighting would weigh every edge by 1 / its spread): with all
+    residuals equal, or the rough one within k, the law is the unweighted one; with edge (2, 1) 10
+    times rougher than the others the twist is less than half the unweighted one."""
+    n_c, n_p = _turned_leg2(5.0)
+    count = np.full((4, 2), N)
+    goal = goal_from_pose(PARAMS, PARAMS.start_pose)
+    plain = Controller(PARAMS, ServoConfig(max_joint_velocity=100.0), goal)
+    rough = Controller(PARAMS, ServoConfig(max_joint_velocity=100.0, rough_edge_ratio=3.0), goal)
+    residual = np.full((4, 2), 0.05)
+    v_plain = plain.step(n_c, n_p, ALL, ME.q, residual, count).twist
+    np.testing.assert_allclose(rough.step(n_c, n_p, ALL, ME.q, residual, count).twist, v_plain, rtol=1e-12)
+    residual[1, 0] = 0.5
+    v_rough = rough.step(n_c, n_p, ALL, ME.q, residual, count).twist
+    assert np.linalg.norm(v_rough) < 0.5 * np.linalg.norm(v_plain), (v_rough, v_plain)
+    residual[1, 0] = 0.08  # within 3 times the others' (the edges' geometry differs a little)
+    np.testing.assert_allclose(rough.step(n_c, n_p, ALL, ME.q, residual, count).twist, v_plain, rtol=1e-12)
+    with pytest.raises(ValueError, match="rough_edge_ratio"):
+        ServoConfig(rough_edge_ratio=0.5)
