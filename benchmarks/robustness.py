@@ -27,8 +27,11 @@ the edges against the joints are those of ``par4 demo --world`` (``WORLD_CHECKS`
 closure 0.07 m, prediction gap and initial search 40 px; the defaults are for a calibrated model).
 A taught goal's closure check allows the model's error at the goal
 (:func:`par4_bringup.teach_checks.taught_closure_limit`: the larger of 30 mm and 3 x its RMS at
-`par4 world`'s magnitudes, at most the hardware limit of 0.1 m). The servo runs with its
-node defaults but ``max_closure_error`` (``--max-closure-error``, 0.1 m): its default 0.03 m
+`par4 world`'s magnitudes, at most the hardware limit of 0.1 m), and it leaves out a leg 2 or 3
+whose edge fit is far rougher than the others' (``goal_max_spread_ratio``), as the servo's
+``~/capture_goal`` does under ``par4 demo --world``. The servo runs with its node defaults and
+``WORLD_CHECKS["servo"]`` (``rough_edge_ratio``: rough edges weighed down in the law) but
+``max_closure_error`` (``--max-closure-error``, 0.1 m; the demo's 0.07 m): its default 0.03 m
 refuses the edges of some drawn worlds all the way (the leg directions seen by a camera 1 deg off
 disagree with the model's joints by more than 30 mm) and the robot holds; the ideal-feature rows
 "servo defaults" count how often. Two worker processes. The renderer draws each world's lens

@@ -167,7 +167,8 @@ def rough_legs(params: Par4Params, edges: EdgeInput, q: np.ndarray, residual: ob
     then balances e away from the goal). Such an edge shows it in its own fit: the normal error its
     residuals and extent explain (:func:`par4_servo.edge_noise.edge_normal_sigma`) is far above the
     other edges' of the same image. A leg 2 or 3 with an edge over ``max_ratio`` times the median of
-    the valid edges is flagged (both edges: a lone edge is not checked against its leg's side).
+    the valid edges is flagged, both edges (a lone edge's side check allows R, not R / 2, and refuses
+    the lone edge of a leg the model predicts a few mm off).
     Nothing is flagged when the residuals are unknown or the leg geometry cannot be computed.
     """
     drop = np.zeros(4, dtype=bool)
