@@ -27,8 +27,11 @@ the edges against the joints are those of ``par4 demo --world`` (``WORLD_CHECKS`
 closure 0.07 m, prediction gap and initial search 40 px; the defaults are for a calibrated model).
 A taught goal's closure check allows the model's error at the goal
 (:func:`par4_bringup.teach_checks.taught_closure_limit`: the larger of 30 mm and 3 x its RMS at
-`par4 world`'s magnitudes, at most the hardware limit of 0.1 m). The servo runs with its
-node defaults but ``max_closure_error`` (``--max-closure-error``, 0.1 m): its default 0.03 m
+`par4 world`'s magnitudes, at most the hardware limit of 0.1 m), and it leaves out a leg 2 or 3
+whose edge fit is far rougher than the others' (``goal_max_spread_ratio``), as the servo's
+``~/capture_goal`` does under ``par4 demo --world``. The servo runs with its node defaults and
+``WORLD_CHECKS["servo"]`` (``rough_edge_ratio``: rough edges weighed down in the law) but
+``max_closure_error`` (``--max-closure-error``, 0.1 m; the demo's 0.07 m): its default 0.03 m
 refuses the edges of some drawn worlds all the way (the leg directions seen by a camera 1 deg off
 disagree with the model's joints by more than 30 mm) and the robot holds; the ideal-feature rows
 "servo defaults" count how often. Two worker processes. The renderer draws each world's lens
@@ -56,7 +59,7 @@ import numpy as np
 
 from par4_bringup.demo_nodes import WORLD_CHECKS
 from par4_bringup.doctor import source_commit
-from par4_bringup.pipeline import PipelineConfig, model_goal, run_pipeline, taught_edges
+from par4_bringup.pipeline import PipelineConfig, model_goal, run_pipeline, taught_edge_fits
 from par4_bringup.teach_checks import taught_closure_limit
 from par4_description.camera import CameraModel
 from par4_description.geometry import FGMNotConvergedError, fgm, igm, random_poses, wrap_angle
@@ -169,6 +172,9 @@ def ideal_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
 # The vision's checks of the edges against the joints as `par4 demo --world` sets them: the defaults
 # are for a calibrated model and refuse the true edges of some drawn worlds.
 VISION_CHECKS = {k.removeprefix("tracker."): v for k, v in WORLD_CHECKS["vision"].items()}
+# A taught goal's leg 2 or 3 with a rough edge fit is left out of s*, as the servo's capture_goal
+# does under `par4 demo --world` (par4_servo.goal.rough_legs).
+GOAL_SPREAD_RATIO = float(WORLD_CHECKS["servo"]["goal_max_spread_ratio"])  # type: ignore[arg-type]
 
 
 def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bool, duration: float,
@@ -178,10 +184,12 @@ def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
     tracker = dict(VISION_CHECKS if tracker is None else tracker)
     limit = None
     try:
-        if taught:  # par4_bringup.pipeline.teach_goal with the goal check's allowance for the model's error
-            n_c, n_p, q, valid = taught_edges(world, model, goal, tracker=tracker)
+        if taught:  # as the servo's capture_goal under `par4 demo --world`: its goal checks (goal_max_spread_ratio)
+            t = taught_edge_fits(world, model, goal, tracker=tracker)
             limit = taught_closure_limit(model, goal)
-            g = goal_from_edges(model, n_c, n_p, valid, q=q, source="taught in the world", max_closure=limit.limit)
+            g = goal_from_edges(model, t.n_c, t.n_p, t.valid, q=t.q, source="taught in the world",
+                                max_closure=limit.limit, residual=t.residual, num_samples=t.num_samples,
+                                max_spread_ratio=GOAL_SPREAD_RATIO)
         else:
             g = model_goal(model, goal)
     except ValueError as exc:
@@ -190,10 +198,17 @@ def image_run(world: Par4Params, model: Par4Params, goal: np.ndarray, taught: bo
     run = run_pipeline(model, model.start_pose, g, world=world, config=cfg, stop=Settled())
     mm, deg = pose_error(run.X_final, goal)
     held = int(np.sum(run.state == int(ServoState.HOLDING)))
-    return {"outcome": run.outcome, "error_mm": mm, "error_deg": deg, "time_s": float(run.t[-1]) if len(run.t) else 0.0,
+    left = {"left_out": g.left_out} if g.left_out else {}
+    return {**left, "outcome": run.outcome, "error_mm": mm, "error_deg": deg,
+            "time_s": float(run.t[-1]) if len(run.t) else 0.0,
             "frames": len(run.t), "frames_holding": held, "final_error_norm": float(run.error_norm[-1]),
             "reasons": run.reasons[-4:], "wall_s": time.perf_counter() - t0,
             **({"goal_check": limit.text()} if limit is not None else {})}
+
+
+def run_servo(max_closure_error: float) -> dict:
+    """The servo's settings for the runs: `par4 demo --world`'s (WORLD_CHECKS) but max_closure_error."""
+    return {**WORLD_CHECKS["servo"], "max_closure_error": max_closure_error}
 
 
 def task(args: tuple) -> dict:
@@ -342,7 +357,7 @@ def main(argv: list[str] | None = None) -> int:
             "config": {"worlds": args.worlds, "model": args.params or "packaged",
                        "seeds": seeds, "cases": list(args.cases),
                        "random_goals_per_world": args.goals, "duration_s": args.duration,
-                       "servo_overrides": {"max_closure_error": args.max_closure_error},
+                       "servo_overrides": run_servo(args.max_closure_error),
                        "vision_overrides": VISION_CHECKS,
                        "camera_rate_hz": CAMERA_RATE, "workers": args.workers,
                        "magnitudes": {k: v for k, v in WorldMagnitudes().__dict__.items() if k != "k1"},
@@ -353,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
     args.output.parent.mkdir(parents=True, exist_ok=True)
     done: dict = json.loads(args.output.read_text())["variants"] if args.resume and args.output.exists() else {}
     for k1 in args.k1:
-        servo = {"max_closure_error": args.max_closure_error}
+        servo = run_servo(args.max_closure_error)
         goals = {seed: goals_for(model, seed, args.goals) for seed in seeds}
         # every world's general scenario first, then the random goals (a partial run still covers every world)
         tasks = [(seed, k1, gi, goals[seed][gi], args.duration, servo, args.params, tuple(args.cases))

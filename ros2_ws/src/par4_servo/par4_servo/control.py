@@ -119,6 +119,7 @@ class Controller:
         self.converged = False
         self.last: EdgeInput | None = None  # last accepted edges (for goal capture)
         self.last_q: np.ndarray | None = None
+        self.last_fit: tuple[object, object] = (None, None)  # their fit residuals and sample counts
         self._prep: _GoalTerms | None = None  # per (goal, config)
         self._prep_key: tuple | None = None
 
@@ -216,7 +217,7 @@ class Controller:
             if why is not None:
                 reasons = [r for r in meas.reasons if r != Reason.INCONSISTENT_EDGES]
                 raise self._stop(ServoState.HOLDING, [*reasons, Reason.INCONSISTENT_EDGES], _joined(meas.detail, why))
-        self.last, self.last_q = meas.edges, meas.q
+        self.last, self.last_q, self.last_fit = meas.edges, meas.q, (meas.residual, meas.num_samples)
         return meas, geom
 
     def _leg_geometry(self, meas: _Measurement) -> LegGeometry:
@@ -305,13 +306,15 @@ class Controller:
         else:
             e_c_norm = e_norm
         reasons = list(meas.reasons) if law.all_used else [*meas.reasons, Reason.EDGES_DROPPED]
-        w = self._row_weights(meas, geom, used) if self.config.edge_weighting else None
+        weighted = self.config.edge_weighting or self.config.rough_edge_ratio > 0.0
+        w = self._row_weights(meas, geom, used) if weighted else None
         return _ErrorTerms(e, Ns, es, e_norm, e_c_norm, reasons, w)
 
     def _row_weights(self, meas: _Measurement, geom: LegGeometry, used: np.ndarray) -> np.ndarray | None:
         """(3m,) the weight of each row of N and e: 1 / the spread of its edge's normal from the fit
         (:func:`normal_sigma`), at most WEIGHT_RATIO times the median edge's and at least 1 / WEIGHT_RATIO
-        of it; None (unweighted) without residuals or when they explain nothing."""
+        of it (``rough_edge_ratio`` alone: 1, but k / its ratio to the median edge's above k, at least
+        1 / WEIGHT_RATIO); None (unweighted) without residuals or when they explain nothing."""
         if meas.residual is None or meas.num_samples is None:
             return None
         try:
@@ -327,7 +330,11 @@ class Controller:
         ref = float(np.median(s))
         if not (ref > 0.0 and math.isfinite(ref)):
             return None
-        s = np.clip(np.where(s > 0.0, s, ref), ref / WEIGHT_RATIO, ref * WEIGHT_RATIO)  # 0: nothing known
+        s = np.where(s > 0.0, s, ref)  # 0: nothing known
+        if not self.config.edge_weighting:  # rough_edge_ratio: only the rough edges lose weight
+            k = self.config.rough_edge_ratio
+            return np.repeat(k * ref / np.clip(s, k * ref, k * ref * WEIGHT_RATIO), 3)
+        s = np.clip(s, ref / WEIGHT_RATIO, ref * WEIGHT_RATIO)
         return np.repeat(ref / s, 3)
 
     def _solve(self, err: _ErrorTerms) -> _Twist:

@@ -48,6 +48,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("edge_weighting", False, "weight each edge's rows of N and e by the inverse of the spread its "
               "fit residuals explain (weighted least squares, V = -lambda (W N)+ W e; weights within "
               "a ratio of 10; unweighted without residuals)", group="law"),
+    ParamSpec("rough_edge_ratio", 0.0, "weight down only the rows of an edge whose fit residuals explain over "
+              "this many times the median edge's normal error, by that ratio (at most 10), the others 1; "
+              "0: off (edge_weighting, when on, weighs every edge)",
+              lambda v: None if v == 0.0 or v >= 1.0 else "must be 0 or >= 1", group="law"),
     # --- gain ---
     ParamSpec("gain", 1.0, "constant gain lambda [1/s] (adaptive_gain false)", positive, group="gain"),
     ParamSpec("adaptive_gain", True, "use ViSP's adaptive gain lambda(x) = (l0 - linf) exp(-l0' x / "
@@ -89,6 +93,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
               "may disagree with its joints by this much [m] (as max_closure_error); 0: max_closure_error "
               "(`par4 demo --world` sets the allowance for the model's error at the goal, "
               "par4_bringup.teach_checks.taught_closure_limit)", non_negative, group="safety"),
+    ParamSpec("goal_max_spread_ratio", 0.0, "a captured goal (~/capture_goal) leaves out of s* a leg 2 or 3 "
+              "with an edge whose fit residuals explain a normal error over this many times the median "
+              "edge's (a leg seen short, tracked with a path-dependent bias; par4_servo.goal.rough_legs); "
+              "0: never (`par4 demo --world` sets 20)", non_negative, group="safety"),
     ParamSpec("unit_tolerance", 1e-6, "allowed | |n| - 1 | of a valid edge normal", positive, group="safety"),
     ParamSpec("spaces_tolerance", 1e-6, "allowed |c_n - K^T p_n / |K^T p_n|| between the two normals "
               "of an edge", positive, group="safety"),
@@ -168,8 +176,9 @@ def servo_config(values: Mapping[str, Any], params: Par4Params) -> ServoConfig:
         joint_limit_horizon=v["joint_limit_horizon"], cond_slowdown=v["cond_slowdown"], cond_halt=v["cond_halt"],
         yu_slowdown=v["yu_slowdown"], yu_halt=v["yu_halt"], max_closure_error=v["max_closure_error"],
         closure_sigmas=v["closure_sigmas"], goal_max_closure_error=v[GOAL_MAX_CLOSURE_ERROR],
+        goal_max_spread_ratio=v["goal_max_spread_ratio"],
         edge_sample_span=v["edge_sample_span"],
-        edge_weighting=v["edge_weighting"],
+        edge_weighting=v["edge_weighting"], rough_edge_ratio=v["rough_edge_ratio"],
         unit_tolerance=v["unit_tolerance"], spaces_tolerance=v["spaces_tolerance"],
     )
 
