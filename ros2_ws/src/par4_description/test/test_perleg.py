@@ -44,8 +44,10 @@ def _model_values(p, X):
 
 
 def test_symmetric_file_gives_the_scalar_models_numbers(params):
-    """Values recorded with the scalar-geometry library (test/data/symmetric_reference.json):
-    identical bits, but for the fused interaction matrices (sums in another order: 1e-15)."""
+    """Values recorded with the scalar-geometry library (test/data/symmetric_reference.json), to the
+    last bits: numpy's kernels round differently from one CPU to another (the same code gives
+    0.10000000000000005 for 0.1 on an Intel Xeon where the reference machine gave 0.1; the largest
+    difference there is 3e-15 of an entry's scale), so to 1e-14 of the scale, not identical bits."""
     ref = json.loads(REFERENCE.read_text())["poses"]
     assert params.robot.symmetric and np.array_equal(params.joint_offsets, np.zeros(4))
     for r in ref:
@@ -53,10 +55,9 @@ def test_symmetric_file_gives_the_scalar_models_numbers(params):
         for key, want in r.items():
             if key == "X":
                 continue
-            if key in ("cL", "pL", "D_inv"):
-                assert np.allclose(got[key], want, rtol=0.0, atol=1e-14), key
-            else:
-                assert np.array_equal(got[key], np.array(want)), key
+            want = np.array(want)
+            scale = max(1.0, float(np.abs(want).max()))  # pL's entries reach ~126
+            assert np.allclose(got[key], want, rtol=0.0, atol=1e-14 * scale), key
 
 
 def test_per_leg_arrays_hold_each_legs_values(params):
