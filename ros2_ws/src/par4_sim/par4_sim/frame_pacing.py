@@ -4,8 +4,7 @@ A hardware camera exposes every frame whatever the host does; the simulator has 
 and at a camera rate whose period is shorter than its own render time it falls steadily behind its
 schedule (frames hundreds of ms late, of no use to a controller) until the catch-up limit throws
 half a second away at once. :class:`FramePacer` keeps it on schedule instead: from the measured
-time a frame takes to render and publish (exponential average; wall time, so a sim starved of CPU
-counts what it gets) it renders one frame in ``k`` on the camera's grid,
+CPU time a frame takes to render and publish (exponential average) it renders one frame in ``k`` on the camera's grid,
 ``k`` the least that leaves ``budget`` of the period per rendered frame, and the others are skipped
 and counted. A sim whose frames fit (``k`` 1) is unchanged: after a host stall it still delivers
 every frame due, in order (the catch-up of a camera's frame buffer).
@@ -27,7 +26,7 @@ class FramePacer:
             raise ValueError(f"FramePacer: period {period!r} > 0, budget {budget!r} and smoothing {smoothing!r} "
                              "in (0, 1]")
         self.period, self.budget, self.smoothing = float(period), float(budget), float(smoothing)
-        self.cost: float | None = None  # average time a rendered frame takes [s]
+        self.cost: float | None = None  # average CPU time a rendered frame takes [s]
 
     @property
     def every(self) -> int:
@@ -41,6 +40,6 @@ class FramePacer:
         return index % self.every == 0
 
     def record(self, cost: float) -> None:
-        """The time a rendered frame took [s]."""
+        """The CPU time a rendered frame took [s]."""
         if math.isfinite(cost) and cost >= 0.0:
             self.cost = cost if self.cost is None else self.cost + self.smoothing * (cost - self.cost)

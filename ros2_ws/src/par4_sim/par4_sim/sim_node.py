@@ -241,17 +241,18 @@ class SimNode(Node):
             self.frames_skipped += 1
             self._throttled(
                 "pace", "warning",
-                f"a frame takes {1e3 * (self.pacer.cost or 0.0):.2f} ms to render and publish, over "
+                f"a frame takes {1e3 * (self.pacer.cost or 0.0):.2f} ms of CPU to render and publish, over "
                 f"{100 * self.pacer.budget:.0f} % "
                 f"of the camera period ({1e-6 * self._cam_period_ns:.2f} ms): rendering 1 frame in "
                 f"{self.pacer.every}, the others skipped ({self.frames_skipped} in all)",
             )
             return
-        # wall time, not the thread's CPU: a sim starved by the loop beside it renders no more frames
-        # than one whose frames cost that much
-        t0 = time.perf_counter()
+        # the thread's CPU time: wall time also counts the GIL and the cores the loop beside it takes
+        # (3-10 ms a frame at 250 Hz on a quiet 2-core machine that renders in 1.5-2), and paced a
+        # rate the machine holds
+        t0 = time.thread_time()
         self._publish_frame(due)
-        self.pacer.record(time.perf_counter() - t0)
+        self.pacer.record(time.thread_time() - t0)
 
     def _skip_to(self, now_ns: int) -> None:
         """Give up the events due before ``now_ns`` (more than :data:`CATCH_UP_LIMIT` behind): the
