@@ -38,7 +38,6 @@ from par4_runtime.node_params import declare_model_parameters
 from par4_runtime.ros_main import declare_realtime_priority, run_node
 from par4_runtime.stamps import stamp_ns
 from par4_sim import node_params
-from par4_sim.frame_pacing import FramePacer
 from par4_sim.render import Renderer, RenderOptions
 from par4_sim.sim_outputs import SimOutputs
 from par4_sim.sim_parameters import apply_config, changed_config, declare_sim_parameters
@@ -106,8 +105,6 @@ class SimNode(Node):
             # timer whose callback overruns its period skips whole periods)
             self._js_period_ns = round(1e9 / self.cfg.joint_state_rate)
             self._cam_period_ns = round(1e9 / self.cfg.camera_rate)
-            self.pacer = FramePacer(self._cam_period_ns * 1e-9)  # frames rendered when they cost over the period
-            self._cam_index = 0  # camera frames due since the schedule (re)started
             self._next_js_ns = self.t0_ns
             self._next_cam_ns = self.t0_ns
         self.create_timer(1.0 / self.cfg.marker_rate, self._publish_markers)
@@ -229,30 +226,9 @@ class SimNode(Node):
             if self._next_js_ns <= due:
                 self._next_js_ns += self._js_period_ns
             if self._next_cam_ns <= due:
-                self._camera_frame(due)
+                self._publish_frame(due)
                 self._next_cam_ns += self._cam_period_ns
             return True
-
-    def _camera_frame(self, due: int) -> None:
-        """Render and publish the frame due, or skip it (counted) when frames cost more than the
-        camera period allows (:class:`par4_sim.frame_pacing.FramePacer`)."""
-        index, self._cam_index = self._cam_index, self._cam_index + 1
-        if not self.pacer.keep(index):
-            self.frames_skipped += 1
-            self._throttled(
-                "pace", "warning",
-                f"a frame takes {1e3 * (self.pacer.cost or 0.0):.2f} ms of CPU to render and publish, over "
-                f"{100 * self.pacer.budget:.0f} % "
-                f"of the camera period ({1e-6 * self._cam_period_ns:.2f} ms): rendering 1 frame in "
-                f"{self.pacer.every}, the others skipped ({self.frames_skipped} in all)",
-            )
-            return
-        # the thread's CPU time: wall time also counts the GIL and the cores the loop beside it takes
-        # (3-10 ms a frame at 250 Hz on a quiet 2-core machine that renders in 1.5-2), and paced a
-        # rate the machine holds
-        t0 = time.thread_time()
-        self._publish_frame(due)
-        self.pacer.record(time.thread_time() - t0)
 
     def _skip_to(self, now_ns: int) -> None:
         """Give up the events due before ``now_ns`` (more than :data:`CATCH_UP_LIMIT` behind): the
@@ -267,7 +243,6 @@ class SimNode(Node):
             f"skipped ({self.frames_skipped} in all)",
         )
         self._next_cam_ns = self._next_js_ns = now_ns
-        self._cam_index = 0
 
     def start_realtime(self) -> None:
         """Realtime mode: start the thread that calls :meth:`service` at the due times."""
