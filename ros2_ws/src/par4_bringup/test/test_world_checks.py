@@ -64,7 +64,9 @@ def test_a_rough_short_leg_is_left_out_of_the_taught_goal():
     tracker's line of its edge 2 is 0.5 px off the world's, with a fit far rougher than the others'
     (the servo then settled 1.48 mm off: that edge's error depends on how the tracker came there).
     Under WORLD_CHECKS' goal_max_spread_ratio leg 2 is left out of s* (legs 1, 3, 4: N keeps rank 4);
-    at the general goal of the same world nothing is."""
+    at the general goal of the same world nothing is. Measured with the sites on single rows
+    (``row_blend`` and ``contrast_ramp`` off, the tracker of that study): the default tracker's
+    interpolated sites fit that edge without the roughness, and the rule has nothing to act on."""
     from par4_bringup.pipeline import taught_edge_fits
     from par4_description.geometry import random_poses
     from par4_servo.goal import goal_from_edges
@@ -76,7 +78,7 @@ def test_a_rough_short_leg_is_left_out_of_the_taught_goal():
     rng = np.random.default_rng(1000 + 8)  # benchmarks/robustness.py's first random goal of world 8
     random_goal = random_poses(model, 1, rng, min_axis_distance=10 * model.robot.leg_radius)[0]
     for X, left in ((random_goal, [1]), (general, [])):
-        t = taught_edge_fits(world, model, X, tracker=VISION)
+        t = taught_edge_fits(world, model, X, tracker={**VISION, "row_blend": False, "contrast_ramp": 0.0})
         assert t.valid.all()
         g = goal_from_edges(model, t.n_c, t.n_p, t.valid, q=t.q, max_closure=0.1, residual=t.residual,
                             num_samples=t.num_samples, max_spread_ratio=ratio)

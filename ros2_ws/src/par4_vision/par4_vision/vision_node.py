@@ -310,9 +310,9 @@ class VisionNode(Node):
         if not gate.too_old(age, self._taken[1] * 1e-9):
             return False
         self.images_skipped += 1
-        self._warn("image_age", f"skipping images older than their bound ({1e3 * gate.limit:.1f} ms: max_image_age, "
-                                f"or max_image_age_periods beyond the freshest images' {1e3 * gate.floor:.1f} ms; "
-                                f"this one {1e3 * age:.1f} ms): the vision is behind the camera "
+        self._warn("image_age", f"skipping images older than max_image_age, or max_image_age_periods beyond the "
+                                f"freshest images ({1e3 * gate.limit:.1f} ms; the freshest {1e3 * gate.floor:.1f} "
+                                f"ms, this one {1e3 * age:.1f} ms): the vision is behind the camera "
                                 f"({self.images_skipped} in all)")
         return True
 
