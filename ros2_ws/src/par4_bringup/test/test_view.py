@@ -481,10 +481,22 @@ def test_a_stopped_view_holds_no_publisher_back_and_counts_what_it_lost(tmp_path
                 publish(k)
         finally:
             proc.send(signal.SIGCONT)
-        publish(400)
-        assert until(lambda: t0 + 400 in client.log_times.get(TOPICS["servo"], ()), 60), proc.log_text()
+        # A stop longer than the profile's 3 s lease (a loaded host publishing slowly) drops the
+        # view's participant: the writer matches it again only after its next announcement, and what
+        # it wrote before that is lost to the view by design (what reached its shared-memory port before
+        # the drop still arrives). So publish until one written after SIGCONT arrives, then once more.
+        last = 400
+        publish(last)
+        end = time.monotonic() + 60
+        while time.monotonic() < end and max(client.log_times.get(TOPICS["servo"], [0])) < t0 + 400:
+            time.sleep(0.1)
+            last += 1
+            publish(last)
+        last += 1
+        publish(last)
+        assert until(lambda: t0 + last in client.log_times.get(TOPICS["servo"], ()), 30), proc.log_text()
         assert until(lambda: (st := (client.view_stats or {}).get("status", {})).get("received", 0)
-                     + st.get("lost", 0) == 401, 10), client.view_stats
+                     + st.get("lost", 0) == last + 1, 10), client.view_stats
     finally:
         if client is not None:
             client.close()
@@ -493,9 +505,9 @@ def test_a_stopped_view_holds_no_publisher_back_and_counts_what_it_lost(tmp_path
     st = client.view_stats["status"]
     print(f"view status counts: {st}")
     # the queue kept the newest, the rest was lost before the view and counted
-    assert 0 < st["lost"] < 400 and st["received"] == st["sent"] == client.count(TOPICS["servo"])
+    assert 0 < st["lost"] < last and st["received"] == st["sent"] == client.count(TOPICS["servo"])
     times = client.log_times[TOPICS["servo"]]
-    assert times == sorted(times) and times[0] == t0 and times[-1] == t0 + 400
+    assert times == sorted(times) and times[0] == t0 and times[-1] == t0 + last
 
 
 def test_the_par4_view_command_serves_a_bag(tmp_path):
