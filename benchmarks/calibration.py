@@ -73,7 +73,7 @@ def servo(world: Par4Params, model: Par4Params, goal: np.ndarray, duration: floa
 
 
 def one_world(seed: int, model: Par4Params, q_sel: np.ndarray, q_held: np.ndarray, noises: list[float],
-              do_servo: bool, duration: float, log) -> dict:
+              do_servo: bool, duration: float, log, passes: int = 1) -> dict:
     world = cal.gauge_params(draw_world(model, seed), model)
     vw, v0 = cal.vector_from_params(world), cal.vector_from_params(model)
     row: dict = {"world_seed": seed, "k1": world.camera.distortion[0], "noise": {}}
@@ -84,6 +84,11 @@ def one_world(seed: int, model: Par4Params, q_sel: np.ndarray, q_held: np.ndarra
         held = collect_in_process(world, model, q_held, noise=noise, seed=seed * 100 + 50)
         t_collect = time.perf_counter() - t0
         sol = cal.solve(obs, model, estimate_k1=True)
+        for _ in range(passes - 1):
+            # the same configurations tracked again with the calibrated model's prediction, solved
+            # from it (what `par4 calibrate collect --params calibrated.yaml` and `solve --params` do)
+            obs = collect_in_process(world, sol.params, q_sel, noise=noise, seed=seed * 100)
+            sol = cal.solve(obs, sol.params, estimate_k1=True)
         # held-out edges the tracker took on the wrong bar (over 1 px under the calibrated model, the
         # solve's rule) are left out of before and after alike, and counted
         out = cal.outlier_edges(held, sol.params)
@@ -176,6 +181,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--configs", type=int, default=30)
     ap.add_argument("--held-out", type=int, default=10)
     ap.add_argument("--no-servo", action="store_true")
+    ap.add_argument("--passes", type=int, default=1,
+                    help="collections: 2 tracks the configurations again with the first solve's model "
+                         "and solves from it")
     ap.add_argument("--duration", type=float, default=10.0, help="longest servo run [s simulated]")
     ap.add_argument("--output", type=Path, default=RESULTS)
     ap.add_argument("--table", type=Path, default=None, help="only print the tables of a results file")
@@ -200,13 +208,15 @@ def main(argv: list[str] | None = None) -> int:
                 "load_avg_1_5_15_at_start": list(load0),
                 "load_avg_1_5_15_now": list(os.getloadavg()), "wall_s": time.time() - t0,
                 "config": {"worlds": args.worlds, "noise": args.noise, "configurations": args.configs,
-                           "held_out": args.held_out, "selection": "greedy D-optimal of 300 candidates, seed 0",
+                           "held_out": args.held_out, "passes": args.passes,
+                           "selection": "greedy D-optimal of 300 candidates, seed 0",
                            "select_s": t_select, "targets": TARGETS},
                 "worlds": rows}
 
     args.output.parent.mkdir(parents=True, exist_ok=True)
     for seed in range(1, args.worlds + 1):
-        rows.append(one_world(seed, model, q_sel, q_held, args.noise, not args.no_servo, args.duration, log))
+        rows.append(one_world(seed, model, q_sel, q_held, args.noise, not args.no_servo, args.duration, log,
+                              args.passes))
         args.output.write_text(json.dumps(result(False), indent=1, default=float))
     args.output.write_text(json.dumps(result(True), indent=1, default=float))
     print(tables(result(True)))

@@ -216,3 +216,32 @@ def test_sigterm_mid_move_sends_zero_velocity_and_writes_nothing(tmp_path):
     lines = [ln for ln in err.strip().splitlines() if ln.startswith("par4 calibrate")]
     assert lines == ["par4 calibrate: error: interrupted: the robot was sent zero velocity, nothing written"], err
     assert not any(listener.commands[-1]) and not out.exists()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_that_surfaces_as_another_error_is_still_an_interruption(sig, monkeypatch, capsys, tmp_path):
+    """A SIGTERM or SIGINT that arrives while rclpy's C++ calls back into Python comes out of the
+    collection as pybind11's conversion error, not as KeyboardInterrupt: still `interrupted`, exit 2."""
+    import argparse
+
+    import par4_bringup.calibration_collect_ros as ros_collect
+    from par4_bringup.commands import calibrate as cmd
+
+    def collect(*_a, **_k):
+        try:
+            os.kill(os.getpid(), sig)
+            for _ in range(1000):  # the handler runs at the next bytecode
+                pass
+        except KeyboardInterrupt:
+            raise RuntimeError("Unable to convert call argument '0' to Python object") from None
+
+    monkeypatch.setattr(ros_collect, "collect_over_ros", collect)
+    parser = argparse.ArgumentParser(prog="par4")
+    cmd.add_parser(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["calibrate", "collect", "--ros", "--selection", "random", "--configs", "2",
+                              "-o", str(tmp_path / "obs.npz")])
+    before = signal.getsignal(sig)
+    assert args.func(args) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == \
+        "par4 calibrate: error: interrupted: the robot was sent zero velocity, nothing written"
+    assert signal.getsignal(sig) is before and not (tmp_path / "obs.npz").exists()

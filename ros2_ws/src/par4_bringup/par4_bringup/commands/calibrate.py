@@ -167,16 +167,26 @@ def _collect_ros(args: argparse.Namespace, model: Any, q: Any, progress: Any) ->
     print(f"driving {where} through {len(q)} configurations (at most {args.max_velocity:g} rad/s, "
           f"held {args.settle:g} s) ...", flush=True)
 
-    def on_term(*_: Any) -> None:
-        raise KeyboardInterrupt  # as Ctrl-C: the driver sends zero velocity on the way out
-
     import signal
 
-    previous = signal.signal(signal.SIGTERM, on_term)
+    signalled: list[int] = []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        signalled.append(signum)
+        raise KeyboardInterrupt  # the driver sends zero velocity on the way out
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         return collect_over_ros(model, q, config, progress=progress, images=args.images)
+    except Exception as exc:
+        # Raised while rclpy's C++ calls back into Python, the KeyboardInterrupt comes out as
+        # pybind11's "Unable to convert call argument" error instead.
+        if signalled:
+            raise KeyboardInterrupt from exc
+        raise
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _figure(path: str, sol: Any, obs: Any) -> None:
