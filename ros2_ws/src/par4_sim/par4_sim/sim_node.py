@@ -48,6 +48,14 @@ CATCH_UP_LIMIT = 0.5
 frame buffer); events due longer ago are skipped. Well above the 10-150 ms host stalls of this
 project's virtual machines (benchmarks/host_stalls.py)."""
 
+OVERLOAD_FRAMES = 3
+"""Realtime: frames in a row whose lag behind the schedule grew, beyond 2 camera periods, after
+which the sim drops the frames due (a camera whose frames cannot all be delivered loses some, it
+does not deliver them later and later). A catch-up after a stall shrinks the lag frame after frame
+and is not cut short; a render slower than the camera period grows it at every frame, which
+without this rule became a standing lag of up to CATCH_UP_LIMIT (docs/results.md, "250 and 500 Hz
+on the final code")."""
+
 
 class SimNode(Node):
     """Par4 simulator (see the module docstring)."""
@@ -95,6 +103,8 @@ class SimNode(Node):
         self.started_at = time.monotonic()  # reset when it starts publishing (main)
         self.ticks = 0
         self.frames_skipped = 0
+        self._cam_lag_ns = 0  # the last frame's lag behind its due time (realtime)
+        self._lag_growth = 0  # frames in a row whose lag grew beyond 2 periods
         self._last_status = self.sim.status
         self._last_log: dict[str, float] = {}
         if self.lockstep_mode:
@@ -207,7 +217,8 @@ class SimNode(Node):
         the robot at ``t``, stamped ``t``, whenever the process gets to it. After a stall (the host
         not running the process for a while) the due ones come out in a burst, in order, each one
         simulated at its own time, as a camera's frame buffer delivers them; only beyond
-        :data:`CATCH_UP_LIMIT` behind are they skipped (counted in ``frames_skipped``, warned).
+        :data:`CATCH_UP_LIMIT` behind are they skipped (counted in ``frames_skipped``, warned), and
+        when frames cost more than the camera period (:data:`OVERLOAD_FRAMES`).
         """
         if self.lockstep_mode:
             return False
@@ -217,7 +228,11 @@ class SimNode(Node):
             if due > now_ns:
                 return False
             if now_ns - due > CATCH_UP_LIMIT * 1e9:
-                self._skip_to(now_ns)
+                self._skip_to(now_ns, f"over {CATCH_UP_LIMIT:g} s")
+                due = now_ns
+            elif self._next_cam_ns <= due and self._falling_behind(now_ns - self._next_cam_ns):
+                self._skip_to(now_ns, f"the lag grew {OVERLOAD_FRAMES} frames in a row: frames cost more than the "
+                                      f"camera period")
                 due = now_ns
             self.ticks += 1
             self.sim.advance_to((due - self.t0_ns) * 1e-9)
@@ -230,8 +245,19 @@ class SimNode(Node):
                 self._next_cam_ns += self._cam_period_ns
             return True
 
-    def _skip_to(self, now_ns: int) -> None:
-        """Give up the events due before ``now_ns`` (more than :data:`CATCH_UP_LIMIT` behind): the
+    def _falling_behind(self, lag_ns: int) -> bool:
+        """Whether the camera frame due ``lag_ns`` ago ends :data:`OVERLOAD_FRAMES` frames in a row
+        whose lag grew beyond 2 camera periods (then the count starts again)."""
+        growing = lag_ns > 2 * self._cam_period_ns and lag_ns > self._cam_lag_ns
+        self._cam_lag_ns = lag_ns
+        self._lag_growth = self._lag_growth + 1 if growing else 0
+        if self._lag_growth < OVERLOAD_FRAMES:
+            return False
+        self._lag_growth = 0
+        return True
+
+    def _skip_to(self, now_ns: int, why: str) -> None:
+        """Give up the events due before ``now_ns`` (``why``: the rule that gave them up): the
         schedule restarts at ``now_ns``."""
         late_ms = (now_ns - min(self._next_js_ns, self._next_cam_ns)) * 1e-6
         skipped = max((now_ns - self._next_cam_ns) // self._cam_period_ns, 0)
@@ -239,10 +265,11 @@ class SimNode(Node):
         self._throttled(
             "skip",
             "warning",
-            f"{late_ms:.0f} ms behind the camera schedule (over {CATCH_UP_LIMIT:g} s): {skipped} frames "
+            f"{late_ms:.0f} ms behind the camera schedule ({why}): {skipped} frames "
             f"skipped ({self.frames_skipped} in all)",
         )
         self._next_cam_ns = self._next_js_ns = now_ns
+        self._cam_lag_ns, self._lag_growth = 0, 0
 
     def start_realtime(self) -> None:
         """Realtime mode: start the thread that calls :meth:`service` at the due times."""

@@ -261,3 +261,27 @@ def test_a_stalled_sim_delivers_every_frame_due_stamped_on_its_schedule(tmp_path
     gaps = np.diff(np.array([i[0] for i in after]))
     assert gaps.max() > CATCH_UP_LIMIT * 1e9 and np.sum(gaps != period) == 1
     assert "frames skipped" in sim.log_text()
+
+
+def test_a_sim_slower_than_its_camera_drops_frames_instead_of_falling_behind(tmp_path):
+    """A camera rate the renderer cannot hold (2000 Hz): the frames it cannot deliver in time are
+    dropped and said so, instead of coming later and later until CATCH_UP_LIMIT (half a second of
+    stale frames, then a jump)."""
+    from par4_sim.sim_node import CATCH_UP_LIMIT
+    from par4_sim.testing import Probe
+
+    probe = Probe(hash_images=False)
+    sim = start_sim(tmp_path, camera_rate=2000.0, joint_state_rate=2000.0, publish_markers=False)
+    try:
+        assert wait_images(probe, 20, 30.0, sim), sim.log_text()
+        time.sleep(2.0)
+        images, _ = probe.snapshot()
+    finally:
+        assert sim.stop() == 0, sim.log_text()
+        probe.close()
+    stamps = np.array([i[0] for i in images])
+    gaps = np.diff(stamps)
+    assert len(stamps) > 50 and np.all(gaps > 0)
+    assert np.sum(gaps > 500_000) > len(gaps) // 4  # frames of the 0.5 ms grid dropped all along
+    assert gaps.max() < 0.8 * CATCH_UP_LIMIT * 1e9, gaps.max()  # never half a second of frames late, then a jump
+    assert "frames cost more than the camera period" in sim.log_text()
