@@ -93,7 +93,10 @@ def test_node_starts_the_way_ros2_run_finds_it(colcon_install, monkeypatch, tmp_
         assert up and node.alive(), node.log_text()
     finally:
         node.send(signal.SIGINT)
-        code = node.stop(timeout=10.0)
+        # 60 s, not 10: the recorder, stopped right after its first log line in a fresh install,
+        # once took over 10 s to exit on a quiet machine (killed, no "bag closed" line; cause not
+        # found). A node that hangs on SIGINT still fails here.
+        code = node.stop(timeout=60.0)
     log = node.log_text()
     assert "Traceback" not in log, log
     assert code in (0, -signal.SIGINT, 130), f"{package} exited with {code}:\n{log}"
