@@ -36,7 +36,8 @@ def test_every_yaml_parameter_is_declared_by_its_node(name):
 
 # What `par4 demo` sets on top of the files, from its options (par4_bringup.demo.node_parameters).
 DEMO_OPTIONS = {
-    "sim": {"camera_rate", "initial_pose", "noise_sigma", "min_status_subscribers", REALTIME_PRIORITY},
+    "sim": {"camera_rate", "initial_pose", "noise_sigma", "min_status_subscribers", "joint_state_rate",
+            REALTIME_PRIORITY},
     "vision": {REALTIME_PRIORITY},
     "servo": {"goal_pose", "goal_edges_file", "feature_space", REALTIME_PRIORITY},
     "recorder": {"output_dir", "topics", "custom_data"},
@@ -66,6 +67,9 @@ def test_the_demo_starts_from_the_launch_files_parameters(mode):
     assert demo["sim"]["mode"] == mode
     if mode == "lockstep":  # the demo's monitor is one more servo/status subscriber
         assert demo["sim"]["min_status_subscribers"] == files["sim"]["min_status_subscribers"] + 1
+        assert "joint_state_rate" not in demo["sim"]  # the node's 500 Hz per simulated second
+    else:
+        assert demo["sim"]["joint_state_rate"] == sim_params.realtime_joint_state_rate(demo["sim"]["camera_rate"])
     taught = node_parameters(DemoConfig(mode=mode), params, pose, pose, Path("bag"), goal_file=Path("g.yaml"))
     assert "goal_pose" not in taught["servo"] and taught["servo"]["goal_edges_file"] == "g.yaml"
 

@@ -3,7 +3,9 @@
 The same set as `par4 demo`, without its progress display and report. Arguments: mode
 (lockstep|realtime), camera_rate [Hz], noise [grey levels], bag (output folder), rt_priority
 (SCHED_FIFO priority of sim and vision, 0 = normal scheduling; the servo runs 10 above them, at
-most 99, as `par4 demo --mode realtime` runs it: its watchdog timer preempts them). Node parameters,
+most 99, as `par4 demo --mode realtime` runs it: its watchdog timer preempts them). In realtime the
+sim publishes joint states at par4_sim.node_params.realtime_joint_state_rate(camera_rate), as
+`par4 demo` does. Node parameters,
 among them the goal (`servo_node.goal_pose`, the seed's general scenario): config/par4_nodes.yaml,
 then config/par4_nodes_<mode>.yaml, the two files `par4 demo` starts from too
 (par4_bringup.node_config); robot and camera: par4_description's par4.yaml. Not run in this
@@ -14,10 +16,23 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
+
+from par4_sim.node_params import realtime_joint_state_rate
+
+
+def _sim_node(context, files, loop_rt):
+    """The sim with the mode, rate and noise asked; in realtime its joint states at the rate for that camera rate."""
+    mode = LaunchConfiguration("mode").perform(context)
+    rate = float(LaunchConfiguration("camera_rate").perform(context))
+    run = {"mode": mode, "camera_rate": rate, "noise_sigma": float(LaunchConfiguration("noise").perform(context))}
+    if mode == "realtime":
+        run["joint_state_rate"] = realtime_joint_state_rate(rate)
+    return [Node(package="par4_sim", executable="sim_node", name="sim_node", output="screen",
+                 parameters=[*files, loop_rt, run])]
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -48,7 +63,5 @@ def generate_launch_description() -> LaunchDescription:
              parameters=[*files, servo_rt]),
         Node(package="par4_vision", executable="vision_node", name="vision_node", output="screen",
              parameters=[*files, loop_rt]),
-        Node(package="par4_sim", executable="sim_node", name="sim_node", output="screen",
-             parameters=[*files, loop_rt, {"mode": mode, "camera_rate": LaunchConfiguration("camera_rate"),
-                                               "noise_sigma": LaunchConfiguration("noise")}]),
+        OpaqueFunction(function=_sim_node, args=[files, loop_rt]),
     ])  # fmt: skip

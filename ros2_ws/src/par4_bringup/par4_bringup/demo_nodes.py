@@ -23,6 +23,7 @@ from par4_runtime.processes import NodeProcess, ProcessGroup, find_executable, r
 from par4_runtime.ros_main import REALTIME_PRIORITY
 from par4_runtime.ros_spin import DirectSpinner
 from par4_runtime.stamps import stamp_ns
+from par4_sim.node_params import realtime_joint_state_rate
 
 __all__ = ["DemoMonitor", "EXECUTABLES", "WORLD_CHECKS", "node_parameters", "start_nodes", "stop_nodes",
            "view_image_every", "watch_run"]
@@ -56,6 +57,8 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
     for values in nodes.values():
         values.update(common)
     nodes["sim"].update(camera_rate=config.camera_rate, initial_pose=pose_deg(start), noise_sigma=config.noise)
+    if config.mode == "realtime":
+        nodes["sim"]["joint_state_rate"] = realtime_joint_state_rate(config.camera_rate)
     if config.mode == "lockstep":
         if config.record:  # servo/status: the files' subscribers and this process's monitor
             nodes["sim"]["min_status_subscribers"] = int(nodes["sim"].get("min_status_subscribers", 1)) + 1

@@ -25,9 +25,30 @@ from .render import RenderOptions
 from .simulation import SimConfig
 
 __all__ = ["SCHEMA", "RUNTIME", "SimNodeConfig", "check_value", "sim_config_from", "initial_pose",
-           "load_world", "SAFETY", "hardware_problem", "sim_config", "render_options"]
+           "load_world", "SAFETY", "hardware_problem", "sim_config", "render_options", "realtime_joint_state_rate"]
 
 MODES = ("realtime", "lockstep")
+JOINT_STATE_RATE = 500.0  # [Hz] the node's default joint_states rate
+MIN_REALTIME_JOINT_STATE_RATE = 100.0
+"""[Hz] The fewest joint states a second :func:`realtime_joint_state_rate` gives: ten per period of
+the servo's 50 ms watchdog (``watchdog_timeout``)."""
+
+
+def realtime_joint_state_rate(camera_rate: float) -> float:
+    """The joint-state rate ``par4 demo`` and the launch file give a realtime sim at ``camera_rate``:
+    the smallest whole multiple of it, at least twice it, that reaches
+    :data:`MIN_REALTIME_JOINT_STATE_RATE` (250 Hz -> 500, 50 -> 100, 40 -> 120), but never above the
+    node's default (:data:`JOINT_STATE_RATE`) unless the camera is faster (300 -> 300). Each frame has a
+    joint state with its stamp whatever the rate (the sim publishes one with every frame), so the
+    pairing of edges with joints does not need more; every joint state costs each subscriber's
+    process a wake-up of its middleware, which at the node's 500 Hz default was most of the loop's
+    CPU at low camera rates (docs/results.md, "Joint states at twice the camera rate")."""
+    if not (camera_rate > 0.0 and math.isfinite(camera_rate)):
+        raise ValueError(f"camera rate must be a positive number of Hz, got {camera_rate!r}")
+    n = max(2, math.ceil(MIN_REALTIME_JOINT_STATE_RATE / camera_rate - 1e-9))
+    if n * camera_rate > JOINT_STATE_RATE:
+        n = max(1, math.floor(JOINT_STATE_RATE / camera_rate + 1e-9))
+    return n * float(camera_rate)
 
 
 def _rate(limit: float) -> Callable[[Any], str | None]:
@@ -89,8 +110,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ),
     ParamSpec(
         "joint_state_rate",
-        500.0,
-        "joint_states publication rate [Hz] (in lockstep: per simulated second)",
+        JOINT_STATE_RATE,
+        "joint_states publication rate [Hz] (in lockstep: per simulated second; par4 demo and the launch file "
+        "in realtime: twice the camera rate, at least 100 Hz, a multiple of it)",
         _rate(5000.0),
     ),
     ParamSpec(

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from par4_description import load_params
+from par4_sim import node_params
 from par4_sim.node_params import RUNTIME, SCHEMA, check_value, initial_pose, sim_config_from
 
 PARAMS = load_params()
@@ -63,3 +64,21 @@ def test_unknown_scenario_lists_the_known_ones():
 def test_check_value_accepts_integers_for_doubles():
     assert check_value("camera_rate", 250) is None
     assert "camera_rate" in check_value("camera_rate", -250)
+
+
+@pytest.mark.parametrize("camera", [1.0, 10.0, 33.3, 40.0, 50.0, 70.0, 100.0, 250.0, 300.0, 500.0, 2000.0])
+def test_realtime_joint_state_rate_is_a_multiple_of_the_camera_rate_within_its_bounds(camera):
+    rate = node_params.realtime_joint_state_rate(camera)
+    n = rate / camera
+    assert n == pytest.approx(round(n)) and round(n) >= 1
+    if camera <= node_params.JOINT_STATE_RATE / 2:  # twice the camera rate at least, ten per watchdog period
+        assert round(n) >= 2 and rate >= node_params.MIN_REALTIME_JOINT_STATE_RATE - 1e-9
+        assert rate - camera < max(2 * camera, node_params.MIN_REALTIME_JOINT_STATE_RATE)  # the smallest such
+    if camera <= node_params.JOINT_STATE_RATE:  # never above the node's default unless the camera is
+        assert rate <= node_params.JOINT_STATE_RATE + 1e-9
+
+
+@pytest.mark.parametrize("bad", [0.0, -50.0, float("nan"), float("inf")])
+def test_realtime_joint_state_rate_refuses_a_bad_camera_rate(bad):
+    with pytest.raises(ValueError, match="camera rate"):
+        node_params.realtime_joint_state_rate(bad)
