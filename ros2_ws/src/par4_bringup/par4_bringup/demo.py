@@ -205,10 +205,11 @@ def check_rate(config: DemoConfig, params: Par4Params, say) -> dict:
     """Realtime: time the loop's stages here (``par4 doctor``) and say, before any node starts,
     whether the camera rate fits this machine; a rate that does not is said loudly (frames will be
     skipped) but run as asked. ``config.auto_rate``: ``config.camera_rate`` becomes the highest
-    rate that fits (10 Hz steps, 10 Hz at least, at most the rate it was)."""
+    rate that fits (10 Hz steps, 10 Hz at least, at most the rate it was). With the live view
+    (``config.view_port``) its process is in the budget too."""
     from par4_bringup.doctor import assess, measure_stage_costs, report
 
-    costs = measure_stage_costs(params, noise=config.noise, frames=100)
+    costs = measure_stage_costs(params, noise=config.noise, frames=100, view=config.view_port is not None)
     if config.auto_rate:
         highest = assess(costs, config.camera_rate).highest_rate
         config.camera_rate = float(min(config.camera_rate, max(10.0, 10 * math.floor(highest / 10))))

@@ -26,6 +26,17 @@ LOOP_RT_PRIORITY = 10  # SCHED_FIFO priority of the loop nodes in realtime (ros2
 SERVO_RT_ABOVE_LOOP = 10  # the servo's SCHED_FIFO priority above the sim's and the vision's
 
 
+VIEW_RT_PRIORITY = 1  # the live view's SCHED_FIFO priority beside a SCHED_FIFO loop (DemoConfig.view_rt_priority)
+
+
+def view_rt_priority(config: DemoConfig) -> int:
+    """The view node's SCHED_FIFO priority (:attr:`DemoConfig.view_rt_priority`; 0: normal scheduling),
+    below the loop's."""
+    if config.view_rt_priority is not None:
+        return config.view_rt_priority
+    return min(VIEW_RT_PRIORITY, config.rt_priority) if config.mode == "realtime" and config.rt_priority > 0 else 0
+
+
 def servo_rt_priority(loop: int) -> int:
     """The servo's SCHED_FIFO priority when the sim and the vision run at ``loop`` (0: normal
     scheduling for all): above them, so that its watchdog timer, the safety path, runs when they
@@ -78,6 +89,11 @@ class DemoConfig:
     # whatever its nice and a niced view loses images to the recorder; else VIEW_NICENESS (10), so
     # that with normal scheduling the view yields the CPU to the loop.
     view_niceness: int | None = None
+    # The view's SCHED_FIFO priority. None: VIEW_RT_PRIORITY (1) in realtime with a SCHED_FIFO loop,
+    # below the loop, above the recorder and the rest: at nice 0 its 3-image queue overflowed while it
+    # waited for a core behind them (92-100 % of the images at 50 Hz on a 2-core Intel Xeon, 100 % at
+    # FIFO 1: docs/results.md, "The live view in the budget"); else 0 (normal scheduling).
+    view_rt_priority: int | None = None
     # The world (robot and camera simulated, the sim's world_file): a parameter file, or a draw of
     # `par4 world` with this seed written into the run folder; neither: the world is the model.
     world_file: str = ""
@@ -154,7 +170,8 @@ def check_demo_config(config: DemoConfig, params: Par4Params, start: np.ndarray,
         raise ValueError(f"rt priority must be in [0, 99], got {config.rt_priority}")
     for option, value, low, high in (("--view-image-every", config.view_image_every, 1, 1000),
                                      ("--view-image-scale", config.view_image_scale, 1, 16),
-                                     ("--view-niceness", config.view_niceness, -20, 19)):
+                                     ("--view-niceness", config.view_niceness, -20, 19),
+                                     ("--view-rt-priority", config.view_rt_priority, 0, 99)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high):
             raise ValueError(f"{option} must be an integer in [{low}, {high}], got {value!r}")
     for what, X in (("goal", goal), ("start", start)):

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from par4_bag.recorder_params import par4_topics
-from par4_bringup.demo_args import DemoConfig, pose_deg, servo_rt_priority
+from par4_bringup.demo_args import DemoConfig, pose_deg, servo_rt_priority, view_rt_priority
 from par4_bringup.demo_summary import STATE_NAMES
 from par4_bringup.foxglove_view import VIEW_NICENESS
 from par4_bringup.node_config import load_node_parameters
@@ -79,6 +79,8 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
     if config.view_port is not None:
         nodes["view"] = {"port": config.view_port, "image_every": view_image_every(config),
                          "image_scale": config.view_image_scale, "niceness": view_niceness(config)}
+        if view_rt_priority(config):
+            nodes["view"][REALTIME_PRIORITY] = view_rt_priority(config)
         if config.mode == "lockstep":  # the simulator's /clock, as the files give the other nodes
             nodes["view"]["use_sim_time"] = True
     if config.mode == "realtime" and config.rt_priority:

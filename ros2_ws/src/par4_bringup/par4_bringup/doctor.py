@@ -23,6 +23,7 @@ shares give the runs of ``benchmarks/e2e.py`` on that machine their verdicts: 10
 four processes took 1.67 of the 2 cores), fits; 150 Hz and above, where the vision skipped frames,
 do not. Thread CPU time grows when the host is busy (other
 guests on the cores, cache pressure): measured on a loaded machine the verdict errs on the safe side.
+With the live view (``view=True``, ``par4 demo --view``) its process is a fifth one in the budget.
 """
 
 from __future__ import annotations
@@ -43,13 +44,20 @@ from par4_description.params import Par4Params
 __all__ = ["StageCost", "Assessment", "machine_info", "source_commit", "measure_stage_costs", "process_costs",
            "run_costs", "assess"]
 
+# The live view's process (par4 demo --view, a client subscribed to everything) as it runs, over its
+# piece timed here: on the 2-core Intel Xeon (2.0 GHz) at 50-70 Hz it took 12-17 % of a core, 1.7-3.4
+# ms per frame (median 2.5), against 0.33-0.40 ms for the piece timed by par4 doctor on the same host
+# within minutes (docs/results.md, "The live view in the budget"); most of it is the rclpy take of
+# the image and the copies into and out of the SDK's server, which scale with the machine as the piece does.
+VIEW_RUN_FACTOR = 7.0
 PROCESS_SHARE = 0.85  # largest share of one core one process may take as it runs
 MACHINE_SHARE = 0.85  # largest share of all cores the four processes together may take as they run
 # CPU per frame of each process as it runs, over its pieces' (the module docstring)
-RUN_FACTOR = {"sim": 3.6, "vision": 3.0, "servo": 4.6, "recorder": 5.3}
+RUN_FACTOR = {"sim": 3.6, "vision": 3.0, "servo": 4.6, "recorder": 5.3, "view": VIEW_RUN_FACTOR}
 STAGES = ("simulate", "render", "publish", "track", "control", "record")
 PROCESS_OF = {"simulate": "sim", "render": "sim", "publish": "sim", "track": "vision", "control": "servo",
-              "record": "recorder"}
+              "record": "recorder", "view": "view"}
+VIEW_STAGE = "view"  # timed with view=True: the live view's process (par4 demo --view) in the budget too
 
 
 @dataclass(frozen=True)
@@ -121,19 +129,23 @@ def _cost(name: str, ms: np.ndarray) -> StageCost:
 
 
 def measure_stage_costs(params: Par4Params | None = None, noise: float = 0.0, frames: int = 150,
-                        compression: str = "zstd") -> dict[str, StageCost]:
+                        compression: str = "zstd", view: bool = False) -> dict[str, StageCost]:
     """Time each process's per-frame path on ``frames`` frames of the general scenario's approach,
     taught goal, image noise ``noise`` (the numba kernels compile first if their cache is empty; that
     is not timed): simulate (the joint states of a period), render, publish (the sim's frame
     messages: image bytes, camera_info, pose, /tf, two joint states), track (image decode, prediction,
     tracking, edges encode), control (edges decode, the controller and outcome, status and command
-    encode), record (the bag's share of a frame)."""
+    encode), record (the bag's share of a frame); with ``view``, also the live view's (the image's
+    copy out of its message and its check, the edges as image annotations, the servo state as JSON)."""
     from sensor_msgs.msg import CameraInfo
 
     from par4_bag.mcap_writer import McapFile
+    from par4_bringup.foxglove_view import clip_lines, edge_annotations, servo_json
     from par4_bringup.pipeline import Pipeline, PipelineConfig, teach_goal
+    from par4_bringup.view_cdr import servo_status_fields
     from par4_description.params import load_params
-    from par4_runtime.image_cdr import STAMP_OFFSET, encode_image_prefix
+    from par4_runtime.edges_cdr import leg_edge_lines
+    from par4_runtime.image_cdr import STAMP_OFFSET, decode_image, encode_image_prefix
     from par4_servo.messages import command_cdr, received_edges_from_cdr, status_cdr
     from par4_servo.status import ServoState
     from par4_sim.frame_messages import FrameMessages
@@ -155,7 +167,9 @@ def measure_stage_costs(params: Par4Params | None = None, noise: float = 0.0, fr
     schema = mcap.register_schema("sensor_msgs/msg/Image", "ros2msg", b"")
     channel = mcap.register_channel("camera/image_raw", "cdr", schema, {})
     small = mcap.register_channel("joint_states", "cdr", 0, {})
-    times = {s: np.empty(frames) for s in STAGES}
+    stages = (*STAGES, VIEW_STAGE) if view else STAGES
+    times = {s: np.empty(frames) for s in stages}
+    desired: list = []
     sim, c = pipe.sim, pipe.config
     out = None
     for k in range(-5, frames):  # 5 frames to warm (kernels loaded, tracker initialised)
@@ -192,7 +206,7 @@ def measure_stage_costs(params: Par4Params | None = None, noise: float = 0.0, fr
         if out.state == ServoState.SERVOING:
             out = pipe.outcome.observe(t, out, pipe.controller, em.residual, em.num_samples)
         command_cdr(out.qdot)
-        status_cdr(out, em.header.stamp, pipe.controller.config.feature_space, 1e-4)
+        status = status_cdr(out, em.header.stamp, pipe.controller.config.feature_space, 1e-4)
         t5 = time.thread_time()
         mcap.add_message(channel, k + 5, data, stamp_ns)
         for _ in range(5):  # joint states (2), edges, status, command: small next to the image
@@ -200,10 +214,20 @@ def measure_stage_costs(params: Par4Params | None = None, noise: float = 0.0, fr
         if k % 12 == 11:  # a 4 MB chunk holds about 13 images
             mcap.flush_chunk()
         t6 = time.thread_time()
+        if view:  # par4_bringup.foxglove_view.LoopView's work on a frame, the server's copy aside
+            img = decode_image(bytes(data))  # the take copies the message out of the middleware
+            size = (img.width, img.height)
+            sec, nanosec, lines = leg_edge_lines(wire)
+            desired = desired or clip_lines(lines, size)  # the desired edges: clipped once
+            edge_annotations(sec * 1_000_000_000 + nanosec, lines, desired, size)
+            _, _, state, reason, error_norm, twist, qdot = servo_status_fields(status)
+            servo_json(state, reason, error_norm, twist, qdot)
+        t7 = time.thread_time()
         if k >= 0:
-            for name, dt in zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5), strict=True):
+            for name, dt in zip(stages, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t7 - t6),
+                                strict=False):
                 times[name][k] = dt * 1e3
-    return {s: _cost(s, times[s]) for s in STAGES}
+    return {s: _cost(s, times[s]) for s in stages}
 
 
 def process_costs(costs: dict[str, StageCost]) -> dict[str, float]:

@@ -270,10 +270,8 @@ class LoopView:
 
     def _annotate(self, t: int) -> None:
         if self._desired_clipped[0] != self.size:  # the desired edges change rarely: clipped once
-            self._desired_clipped = (self.size, _clip(self._desired, self.size))
-        groups = [(ends, color) for ends, color in ((self._desired_clipped[1], DESIRED_COLOR),
-                                                    (_clip(self._detected, self.size), DETECTED_COLOR)) if ends]
-        self.annotations_ch.log(annotations_payload(t, groups), log_time=t)
+            self._desired_clipped = (self.size, clip_lines(self._desired, self.size))
+        self.annotations_ch.log(edge_annotations(t, self._detected, self._desired_clipped[1], self.size), log_time=t)
 
     def status(self, msg: Any) -> None:
         """A ServoStatus message (object)."""
@@ -296,13 +294,7 @@ class LoopView:
     def _status(self, t: int, state: int, reason: str, error_norm: float, twist: Any, qdot: Any) -> None:
         watched = self.servo_ch.has_sinks()
         if watched:
-            self.servo_ch.log(json.dumps({
-                "state": STATE_NAMES.get(state, str(state)),
-                "reason": reason,
-                "error_norm": float(error_norm),
-                "joint_velocities": [float(v) for v in qdot],
-                "twist": [float(v) for v in twist],
-            }), log_time=t)
+            self.servo_ch.log(servo_json(state, reason, error_norm, twist, qdot), log_time=t)
         self._count("status", watched, t)
 
     def markers_cdr(self, data: bytes) -> None:
@@ -328,7 +320,26 @@ class LoopView:
             self.tf_ch.log(self._static_tf, log_time=first_stamp_cdr(self._static_tf))
 
 
-def _clip(lines: list[Any], size: tuple[int, int]) -> list[Segment]:
+def edge_annotations(t_ns: int, detected: list[Any], desired_segments: list[Segment], size: tuple[int, int]) -> bytes:
+    """The /camera/edge_annotations payload: the desired edges' segments (clipped once, they change
+    rarely) in orange and the detected edge lines, clipped to the image, in green."""
+    groups = [(ends, color) for ends, color in ((desired_segments, DESIRED_COLOR),
+                                                (clip_lines(detected, size), DETECTED_COLOR)) if ends]
+    return annotations_payload(t_ns, groups)
+
+
+def servo_json(state: int, reason: str, error_norm: float, twist: Any, qdot: Any) -> str:
+    """The /par4/servo message (JSON ``par4.ServoState``)."""
+    return json.dumps({
+        "state": STATE_NAMES.get(state, str(state)),
+        "reason": reason,
+        "error_norm": float(error_norm),
+        "joint_velocities": [float(v) for v in qdot],
+        "twist": [float(v) for v in twist],
+    })
+
+
+def clip_lines(lines: list[Any], size: tuple[int, int]) -> list[Segment]:
     w, h = float(size[0]), float(size[1])
     return [seg for a, b, c in lines if (seg := clip_segment(a, b, c, w, h)) is not None]
 

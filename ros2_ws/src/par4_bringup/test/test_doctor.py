@@ -14,6 +14,7 @@ from par4_bringup.doctor import (
     PROCESS_SHARE,
     RUN_FACTOR,
     STAGES,
+    VIEW_STAGE,
     StageCost,
     assess,
     machine_info,
@@ -84,6 +85,15 @@ def test_stage_costs_are_measured_on_the_loop():
     assert info["cores"] >= 1 and info["cpu_model"]
 
 
+def test_the_live_view_is_timed_and_budgeted_when_asked():
+    c = measure_stage_costs(frames=20, view=True)
+    assert set(c) == {*STAGES, VIEW_STAGE} and c[VIEW_STAGE].mean_ms > 0.0
+    assert run_costs(c)["view"] == pytest.approx(c[VIEW_STAGE].mean_ms * RUN_FACTOR["view"])
+    without = {k: v for k, v in c.items() if k != VIEW_STAGE}
+    assert "view" not in run_costs(without)
+    assert assess(c, 50.0, cores=2).highest_rate < assess(without, 50.0, cores=2).highest_rate
+
+
 def test_cli_writes_json_and_exits_by_the_verdict(tmp_path, capsys):
     out = tmp_path / "doctor.json"
     rc = main(["doctor", "--frames", "20", "--rate", "1e6", "--json", str(out)])
@@ -92,6 +102,8 @@ def test_cli_writes_json_and_exits_by_the_verdict(tmp_path, capsys):
     assert d["fits"] is False and d["rate"] == 1e6 and set(d["stages"]) == set(STAGES)
     assert "highest rate that fits" in capsys.readouterr().out
     assert main(["doctor", "--rate", "0"]) == 2
+    assert main(["doctor", "--frames", "20", "--rate", "1", "--view", "--json", str(out)]) == 0
+    assert set(json.loads(out.read_text())["run_costs_ms"]) == {"sim", "vision", "servo", "recorder", "view"}
 
 
 def test_the_realtime_demo_says_before_starting_when_its_rate_does_not_fit():
@@ -119,6 +131,8 @@ def test_the_realtime_demo_without_a_rate_takes_the_highest_that_fits():
     assert "the highest this machine holds" in lines[0] and (out["fits"] or config.camera_rate == 10.0)
     config = DemoConfig(mode="realtime", camera_rate=20.0, auto_rate=True)  # never above the rate given
     assert check_rate(config, load_params(), lines.append)["rate"] <= 20.0
+    viewed = DemoConfig(mode="realtime", camera_rate=1e6, auto_rate=True, view_port=0)  # the view budgeted too
+    assert "view" in check_rate(viewed, load_params(), lines.append)["run_costs_ms"]
 
 
 def test_source_commit_names_head_and_says_when_the_tree_differs(tmp_path):

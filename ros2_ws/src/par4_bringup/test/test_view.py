@@ -552,7 +552,7 @@ def test_the_demo_view_sends_every_image_up_to_100_hz_and_one_in_n_above_in_real
     lockstep = node_parameters(DemoConfig(mode="lockstep", view_port=0), params, pose, pose, Path("b"))["view"]
     assert lockstep["image_every"] == 1  # lockstep runs at the pace it can: every image
     assert view(camera_rate=250.0, view_image_every=1, view_image_scale=2, view_niceness=5) | {"port": 0} == {
-        "port": 0, "image_every": 1, "image_scale": 2, "niceness": 5}
+        "port": 0, "image_every": 1, "image_scale": 2, "niceness": 5, "realtime_priority": 1}
     for bad in ({"view_image_every": 0}, {"view_image_scale": 17}, {"view_image_scale": 1.5}):
         with pytest.raises(ValueError, match="--view-image-"):
             check_demo_config(DemoConfig(**bad), params, pose, pose)
@@ -573,3 +573,23 @@ def test_the_demo_view_runs_at_nice_0_beside_a_fifo_loop_and_below_a_normal_one(
     assert nice(mode="realtime", rt_priority=10) == 0  # the loop preempts the view whatever its nice
     assert nice(mode="realtime", rt_priority=0) == VIEW_NICENESS == 10  # the view yields to the loop
     assert nice(mode="lockstep", rt_priority=10) == VIEW_NICENESS
+
+
+def test_the_demo_view_runs_at_fifo_below_a_fifo_loop_and_normal_otherwise(params):
+    from par4_bringup.demo import DemoConfig, node_parameters
+    from par4_bringup.demo_args import VIEW_RT_PRIORITY, check_demo_config
+    from par4_runtime.ros_main import REALTIME_PRIORITY
+
+    pose = np.asarray(params.start_pose, dtype=float)
+
+    def rt(**kw):
+        return node_parameters(DemoConfig(view_port=0, **kw), params, pose, pose, Path("b"))["view"].get(
+            REALTIME_PRIORITY, 0)
+
+    assert rt(mode="realtime", rt_priority=10) == VIEW_RT_PRIORITY == 1  # below the loop, above the recorder
+    assert rt(mode="realtime", rt_priority=0) == 0 and rt(mode="lockstep", rt_priority=10) == 0
+    assert rt(mode="realtime", rt_priority=10, view_rt_priority=0) == 0  # asked: normal scheduling
+    assert rt(mode="realtime", rt_priority=10, view_rt_priority=5) == 5
+    for bad in (-1, 100, 1.5, True):
+        with pytest.raises(ValueError, match="--view-rt-priority"):
+            check_demo_config(DemoConfig(view_rt_priority=bad), params, pose, pose)

@@ -19,7 +19,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     p.add_argument("--camera-rate", type=float, default=None,
                    help="camera rate [Hz] (default: 250 in lockstep; in realtime the highest rate this machine "
-                        "holds by par4 doctor's budget, at most 250)")
+                        "holds by par4 doctor's budget, with --view the view's process in it, at most 250)")
     p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="image noise sigma [grey levels]")
     p.add_argument("--feature-space", choices=("camera", "pixel"), default="camera")
     p.add_argument("--goal-source", choices=("model", "image"), default="image",
@@ -51,6 +51,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--view-niceness", type=int, default=None, metavar="N",
                    help="nice value of the --view node (default: 0 in realtime with --rt-priority > 0, "
                         "which puts the loop above it anyway; 10 otherwise)")
+    p.add_argument("--view-rt-priority", type=int, default=None, metavar="N",
+                   help="SCHED_FIFO priority of the --view node (default: 1 in realtime with --rt-priority > 0, "
+                        "below the loop and above the recorder; 0: normal scheduling at --view-niceness)")
     p.set_defaults(func=run)
 
 
@@ -72,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     if args.view:
         config.view_port = args.view_port
         config.view_image_every, config.view_image_scale = args.view_image_every, args.view_image_scale
-        config.view_niceness = args.view_niceness
+        config.view_niceness, config.view_rt_priority = args.view_niceness, args.view_rt_priority
     try:
         result = run_demo(config)
     except (ParamError, ValueError, FileNotFoundError) as exc:

@@ -20,6 +20,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--noise", type=float, default=0.0, metavar="SIGMA", help="image noise sigma [grey levels]")
     p.add_argument("--frames", type=int, default=200, help="frames timed (default 200)")
     p.add_argument("--params", default="", help="robot/camera parameter file (default: the packaged one)")
+    p.add_argument("--view", action="store_true",
+                   help="budget the live view too (par4 demo --view): its per-frame path timed and counted")
     p.add_argument("--json", default="", metavar="FILE", help="also write the measurements as JSON")
     p.set_defaults(func=run)
 
@@ -51,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     load = m["load_average"]
     print(f"par4 doctor: {m['cpu_model']}, {m['cpu_mhz'] or '?'} MHz, {m['cores']} cores, "
           f"load {load[0]:.2f} (1 min)" if load else "")
-    costs = measure_stage_costs(params, noise=args.noise, frames=args.frames)
+    costs = measure_stage_costs(params, noise=args.noise, frames=args.frames, view=args.view)
     print(f"  {'stage':<8} {'process':<9} {'mean':>8} {'median':>8} {'p90':>8}   [ms of CPU per frame]")
     for c in costs.values():
         print(f"  {c.name:<8} {PROCESS_OF[c.name]:<9} {c.mean_ms:8.3f} {c.median_ms:8.3f} {c.p90_ms:8.3f}")
