@@ -15,7 +15,9 @@ the same code as the in-process collection). The observations hold the readings 
 the targets: where the robot actually stopped is what is calibrated.
 
 Safety: zero velocity is published when the joint states go stale (none for ``stale_after``),
-when a reading is refused, on any error, on Ctrl-C and on exit; stale for ``give_up_after``, or a
+when a reading is refused, on any error, on a stop asked (``stop``: set by the command's SIGINT and
+SIGTERM handler, checked between the driver's spins, so that nothing is raised inside rclpy's
+callbacks) and on exit; stale for ``give_up_after``, or a
 configuration not reached within ``config_timeout``, ends the collection with a CollectError
 naming why. The sensor subscriptions are best effort (they match a camera driver's sensor-data QoS
 and a reliable publisher alike); the commands are reliable, as the simulator and the servo use.
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -38,10 +41,15 @@ from par4_description import names
 from par4_description.calibration import Observations
 from par4_description.params import Par4Params
 
-__all__ = ["CollectError", "RosCollectConfig", "collect_over_ros"]
+__all__ = ["CollectError", "CollectionInterruptedError", "RosCollectConfig", "collect_over_ros"]
+
 
 class CollectError(RuntimeError):
     """The ROS collection stopped (one sentence: which configuration and why)."""
+
+
+class CollectionInterruptedError(Exception):
+    """A stop was asked (``collect_over_ros``'s ``stop`` set): the robot is sent zero velocity on the way out."""
 
 
 @dataclass
@@ -69,7 +77,7 @@ class RosCollectConfig:
 class _Driver:
     """The client node: latest joint state, image and ground truth; publishes the commands."""
 
-    def __init__(self) -> None:
+    def __init__(self, stop: threading.Event | None = None) -> None:
         import rclpy
         from geometry_msgs.msg import PoseStamped
         from rclpy.executors import SingleThreadedExecutor
@@ -106,6 +114,7 @@ class _Driver:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.commands_sent = 0
+        self.stop = stop
 
     def _stamp(self, header) -> float:
         """The message's stamp [s]; an unstamped message (0) gets its receive time, on the host's
@@ -134,6 +143,9 @@ class _Driver:
         self.pose = (self._stamp(msg.header), np.array([p.x, p.y, p.z, 2.0 * math.atan2(o.z, o.w)]))
 
     def spin(self, timeout: float = 0.01) -> None:
+        """Take what came for up to ``timeout`` s; CollectionInterruptedError once a stop was asked."""
+        if self.stop is not None and self.stop.is_set():
+            raise CollectionInterruptedError("stop asked")
         self.executor.spin_once(timeout_sec=timeout)
 
     def command(self, qdot: np.ndarray) -> None:
@@ -151,7 +163,7 @@ class _Driver:
             self.zero(3)
             end = time.monotonic() + 0.2  # let the zeros go out before the node goes
             while time.monotonic() < end:
-                self.spin(0.02)
+                self.executor.spin_once(timeout_sec=0.02)
         finally:
             self.executor.shutdown(timeout_sec=1.0)
             self.node.destroy_node()
@@ -179,11 +191,12 @@ def _start_sim(config: RosCollectConfig, log_dir: Path):
 def collect_over_ros(model: Par4Params, q_model: np.ndarray, config: RosCollectConfig | None = None,
                      tracker: dict | None = None, progress: Callable[[int, int, str], None] | None = None,
                      on_command: Callable[[np.ndarray], None] | None = None,
-                     images: str | Path | None = None) -> Observations:
+                     images: str | Path | None = None, stop: threading.Event | None = None) -> Observations:
     """Drive through the model's joint configurations q_model (M, 4) [rad] and track each still
     image (module docstring) -> Observations (X_true when a ground truth pose is published).
     on_command: called with every command published; images: also write the still images there
-    (:meth:`~par4_bringup.calibration_collect.ObservationRecorder.save_images`). Raises CollectError."""
+    (:meth:`~par4_bringup.calibration_collect.ObservationRecorder.save_images`); stop: once set,
+    the collection ends at the driver's next spin. Raises CollectError, CollectionInterruptedError."""
     config = config or RosCollectConfig()
     q_model = np.asarray(q_model, dtype=float)
     lo, hi = model.joint_limits
@@ -200,7 +213,7 @@ def collect_over_ros(model: Par4Params, q_model: np.ndarray, config: RosCollectC
         log_dir = Path(config.log_dir) if config.log_dir else Path(os.getcwd()) / "calibrate_logs"
         group = _start_sim(config, log_dir)
     try:
-        driver = _Driver()
+        driver = _Driver(stop)
     except BaseException:
         if group is not None:
             group.stop(timeout=8.0)

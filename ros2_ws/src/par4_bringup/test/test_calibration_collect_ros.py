@@ -218,22 +218,32 @@ def test_sigterm_mid_move_sends_zero_velocity_and_writes_nothing(tmp_path):
     assert not any(listener.commands[-1]) and not out.exists()
 
 
+@pytest.mark.parametrize("ending", ["stop seen", "another error"])
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
-def test_a_signal_that_surfaces_as_another_error_is_still_an_interruption(sig, monkeypatch, capsys, tmp_path):
-    """A SIGTERM or SIGINT that arrives while rclpy's C++ calls back into Python comes out of the
-    collection as pybind11's conversion error, not as KeyboardInterrupt: still `interrupted`, exit 2."""
+def test_a_signal_asks_the_collection_to_stop_and_is_reported_as_an_interruption(sig, ending, monkeypatch, capsys,
+                                                                                 tmp_path):
+    """A SIGTERM or SIGINT sets the collection's stop flag and raises nothing into it (where rclpy's
+    C++ may be calling back into Python); the collection ending on it, or on any error after it, is
+    `interrupted`, exit 2, and the handlers are restored."""
     import argparse
 
     import par4_bringup.calibration_collect_ros as ros_collect
     from par4_bringup.commands import calibrate as cmd
 
-    def collect(*_a, **_k):
+    raised_inside: list[bool] = []
+
+    def collect(*_a, stop=None, **_k):
         try:
             os.kill(os.getpid(), sig)
-            for _ in range(1000):  # the handler runs at the next bytecode
+            for _ in range(1000):  # the handler runs at the next bytecode, and raises nothing here
                 pass
         except KeyboardInterrupt:
-            raise RuntimeError("Unable to convert call argument '0' to Python object") from None
+            raised_inside.append(True)
+            raise
+        assert stop is not None and stop.is_set()
+        if ending == "stop seen":
+            raise ros_collect.CollectionInterruptedError("stop asked")
+        raise RuntimeError("Unable to convert call argument '0' to Python object")
 
     monkeypatch.setattr(ros_collect, "collect_over_ros", collect)
     parser = argparse.ArgumentParser(prog="par4")
@@ -245,3 +255,4 @@ def test_a_signal_that_surfaces_as_another_error_is_still_an_interruption(sig, m
     assert capsys.readouterr().err.strip().splitlines()[-1] == \
         "par4 calibrate: error: interrupted: the robot was sent zero velocity, nothing written"
     assert signal.getsignal(sig) is before and not (tmp_path / "obs.npz").exists()
+    assert not raised_inside, "the signal handler raised into the collection"

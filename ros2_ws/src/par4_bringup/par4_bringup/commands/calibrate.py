@@ -168,20 +168,27 @@ def _collect_ros(args: argparse.Namespace, model: Any, q: Any, progress: Any) ->
           f"held {args.settle:g} s) ...", flush=True)
 
     import signal
+    import threading
 
-    signalled: list[int] = []
+    from par4_bringup.calibration_collect_ros import CollectionInterruptedError
+
+    stop = threading.Event()
 
     def on_signal(signum: int, _frame: Any) -> None:
-        signalled.append(signum)
-        raise KeyboardInterrupt  # the driver sends zero velocity on the way out
+        # The first signal only asks: the driver checks between its spins and sends zero velocity
+        # on the way out. Raised from here, a KeyboardInterrupt could land inside rclpy's C++ calling
+        # back into Python (pybind11 then turns it into another error). A second signal raises.
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        return collect_over_ros(model, q, config, progress=progress, images=args.images)
+        return collect_over_ros(model, q, config, progress=progress, images=args.images, stop=stop)
+    except CollectionInterruptedError:
+        raise KeyboardInterrupt from None
     except Exception as exc:
-        # Raised while rclpy's C++ calls back into Python, the KeyboardInterrupt comes out as
-        # pybind11's "Unable to convert call argument" error instead.
-        if signalled:
+        if stop.is_set():  # whatever ended it after a stop was asked: the stop
             raise KeyboardInterrupt from exc
         raise
     finally:
