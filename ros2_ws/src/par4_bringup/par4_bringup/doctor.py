@@ -17,7 +17,7 @@ sim 50 %, vision 42 %, servo 40 %, recorder 35 % of a core, against pieces of 1.
 0.66 ms timed here at the same load; the sim then published 5 joint states per frame, where
 ``par4 demo`` now gives it 2, par4_sim.node_params.realtime_joint_state_rate); those costs scale
 with the machine as the pieces do, so the ratio carries over to first order. On the 2-core Intel
-Xeon (2.0 GHz) at 50-70 Hz with 2 joint states per frame, the four took 1.30-1.64 cores and 70 Hz
+Xeon (2.0 GHz) at 50-70 Hz with 2 joint states per frame, the four took 1.30-1.60 cores and 70 Hz
 held (docs/results.md, "Joint states at twice the camera rate"), where this budget said 57-72 Hz. At
 rate f, a process may take at most ``PROCESS_SHARE`` of a core, and all of them together at most
 ``MACHINE_SHARE`` of the machine's cores (SCHED_FIFO tasks are throttled by the kernel at 95 % of
