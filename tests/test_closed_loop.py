@@ -215,8 +215,11 @@ def test_bag_replays_into_a_fresh_servo_with_the_recorded_commands(runs, tmp_pat
     bag = Path(run.run_dir) / "bag"
     recorded = {(s.header.stamp.sec, s.header.stamp.nanosec): np.array(s.joint_velocities) for s in statuses(bag)}
     listener = _Listener()
+    # the bag's stamps: the edges' age by the replayed joint states; the frame's joint state waited
+    # for up to 0.1 s (at the node's 5 ms, a replay delayed that long between the two topics paired 30
+    # of 1415 frames with the joint state before them, in one CI run)
     goal = {"goal_edges_file": str(Path(run.run_dir) / "goal_edges.yaml"), "watchdog_timeout": 0.5,
-            "edge_clock": "joints"}  # the bag's stamps: the edges' age by the replayed joint states
+            "edge_clock": "joints", "joint_sync_timeout": 0.1}
     # the node's defaults and the run's goal file: each edges message answered, as the recording servo did
     servo = NodeProcess("servo", [find_executable("servo_node"), *ros_args(goal)], ros_env(), tmp_path).start()
     try:

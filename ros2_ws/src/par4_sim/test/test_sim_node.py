@@ -282,6 +282,10 @@ def test_a_sim_slower_than_its_camera_drops_frames_instead_of_falling_behind(tmp
     stamps = np.array([i[0] for i in images])
     gaps = np.diff(stamps)
     assert len(stamps) > 50 and np.all(gaps > 0)
-    assert np.sum(gaps > 500_000) > len(gaps) // 4  # frames of the 0.5 ms grid dropped all along
+    # frames of the 0.5 ms grid dropped all along: a drop once the lag grew OVERLOAD_FRAMES frames in
+    # a row beyond 2 periods, so a few on-grid frames between drops (more the closer the render is to
+    # the period), never the long runs of a sim falling behind
+    on_grid = np.diff(np.flatnonzero(np.r_[True, gaps != 500_000, True])) - 1
+    assert np.sum(gaps > 500_000) >= len(gaps) // 20 and on_grid.max() <= 40, on_grid.max()
     assert gaps.max() < 0.8 * CATCH_UP_LIMIT * 1e9, gaps.max()  # never half a second of frames late, then a jump
     assert "frames cost more than the camera period" in sim.log_text()
