@@ -79,8 +79,8 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
     if config.view_port is not None:
         nodes["view"] = {"port": config.view_port, "image_every": view_image_every(config),
                          "image_scale": config.view_image_scale, "niceness": view_niceness(config)}
-        if view_rt_priority(config):
-            nodes["view"][REALTIME_PRIORITY] = view_rt_priority(config)
+        if rt := view_rt_priority(config):
+            nodes["view"][REALTIME_PRIORITY] = rt
         if config.mode == "lockstep":  # the simulator's /clock, as the files give the other nodes
             nodes["view"]["use_sim_time"] = True
     if config.mode == "realtime" and config.rt_priority:

@@ -227,8 +227,8 @@ def measure_stage_costs(params: Par4Params | None = None, noise: float = 0.0, fr
             servo_json(state, reason, error_norm, twist, qdot)
         t7 = time.thread_time()
         if k >= 0:
-            for name, dt in zip(stages, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t7 - t6),
-                                strict=False):
+            dts = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t7 - t6)[:len(stages)]
+            for name, dt in zip(stages, dts, strict=True):
                 times[name][k] = dt * 1e3
     return {s: _cost(s, times[s]) for s in stages}
 
