@@ -62,6 +62,10 @@ VIEW_NICENESS = 10  # the view node's nice value: below the recorder (0) and the
 BATCH_PERIOD = 0.01  # [s] the view node takes and sends what came this often (one wake-up of the server per burst)
 IMAGE_QUEUE = 3  # images the view node's queue holds (best effort, KEEP_LAST): a view behind sends the newest
 MESSAGE_BACKLOG = 64  # messages queued per client by the SDK (its default 1024 is ~300 MB of images)
+STOP_DRAIN_S = 0.5
+"""[s] How long :meth:`LoopView.stop` keeps the server up for a subscribed client to take what the SDK
+still queues for it (its stop drops that; the SDK says nothing of a client's queue, so a time: at
+most MESSAGE_BACKLOG messages, about 60 MB of images, go out on localhost in well under this)."""
 
 
 @dataclass(frozen=True)
@@ -189,8 +193,13 @@ class LoopView:
     def port(self) -> int:
         return self.server.port
 
-    def stop(self) -> None:
+    def stop(self, drain_s: float = STOP_DRAIN_S) -> None:
+        """Stop the server, ``drain_s`` after the last message when a client subscribes to any channel,
+        so the messages still queued for it are not dropped (the end of a played bag, for one)."""
         self.publish_stats()
+        channels = (self.image_ch, self.annotations_ch, self.servo_ch, self.markers_ch, self.tf_ch, self.stats_ch)
+        if drain_s > 0 and any(ch.has_sinks() for ch in channels):
+            time.sleep(drain_s)
         self.server.stop()
 
     def publish_stats(self) -> None:

@@ -1,4 +1,5 @@
-"""Marker descriptions of the robot for Foxglove / RViz (numpy only; the node turns them into messages).
+"""Marker descriptions of the robot for Foxglove / RViz, and their visualization_msgs/MarkerArray as
+CDR bytes (numpy and :mod:`par4_runtime.cdr` only, no rclpy).
 
 Everything is in the base frame F_b. Cylinders (arms, legs, crossbars, rod) are markers whose z
 axis runs along the solid; the nacelle plates are triangle lists; the camera is a small box with
@@ -13,12 +14,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from par4_description.params import Par4Params
+from par4_runtime.cdr import CdrWriter
 
 from .scene import Appearance, RobotSolids
 
-__all__ = ["MarkerSpec", "robot_marker_specs", "quaternion_z_to", "quaternion_about_z"]
+__all__ = ["MarkerSpec", "robot_marker_specs", "marker_array_cdr", "quaternion_z_to", "quaternion_about_z"]
 
 CYLINDER, CUBE, ARROW, TRIANGLE_LIST = "cylinder", "cube", "arrow", "triangle_list"
+MARKER_TYPES = {ARROW: 0, CUBE: 1, CYLINDER: 3, TRIANGLE_LIST: 11}
+"""visualization_msgs/Marker's type constants of each kind."""
+MARKER_ADD = 0
 
 
 @dataclass
@@ -171,3 +176,39 @@ def robot_marker_specs(
         )
     )
     return out
+
+
+def marker_array_cdr(stamp_ns: int, frame_id: str, specs: list[MarkerSpec]) -> bytes:
+    """CDR bytes of the visualization_msgs/MarkerArray of ``specs`` (action ADD, every marker stamped
+    ``stamp_ns`` in ``frame_id``; no lifetime, colors, texture, text or mesh).
+
+    Written in Python, this takes the GIL in short pieces; rclpy's conversion of the same message
+    objects holds it for ~1.3 ms of C at once, which held back the sim's camera thread."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    w = CdrWriter()
+    w.put("I", len(specs))
+    for m in specs:
+        w.put("iI", sec, nsec)
+        w.string(frame_id)
+        w.string(m.ns)
+        w.put("iii", m.id, MARKER_TYPES[m.kind], MARKER_ADD)
+        w.put("10d", *m.position, *m.orientation, *m.scale)
+        w.put("4f", *m.color)
+        w.put("iI", 0, 0)  # lifetime 0: forever
+        w.put("?", False)  # frame_locked
+        w.put("I", len(m.points))
+        for point in m.points:
+            w.put("3d", *point)
+        w.put("I", 0)  # colors
+        w.string("")  # texture_resource
+        w.put("iI", 0, 0)  # texture: sensor_msgs/CompressedImage, empty
+        w.string("")
+        w.string("")
+        w.put("I", 0)
+        w.put("I", 0)  # uv_coordinates
+        w.string("")  # text
+        w.string("")  # mesh_resource
+        w.string("")  # mesh_file: filename, data
+        w.put("I", 0)
+        w.put("?", False)  # mesh_use_embedded_materials
+    return w.bytes()

@@ -49,12 +49,14 @@ frame buffer); events due longer ago are skipped. Well above the 10-150 ms host 
 project's virtual machines (benchmarks/host_stalls.py)."""
 
 OVERLOAD_FRAMES = 3
-"""Realtime: frames in a row whose lag behind the schedule grew, beyond 2 camera periods, after
-which the sim drops the frames due (a camera whose frames cannot all be delivered loses some, it
-does not deliver them later and later). A catch-up after a stall shrinks the lag frame after frame
-and is not cut short; a render slower than the camera period grows it at every frame, which
-without this rule became a standing lag of up to CATCH_UP_LIMIT (docs/results.md, "250 and 500 Hz
-on the final code")."""
+"""Realtime: frames in a row whose lag behind the schedule grew, beyond 2 camera periods, while
+their own cost (the sim thread's CPU time over the period) was above half the period, after which
+the sim drops the frames due (a camera whose frames cannot all be delivered loses some, it does
+not deliver them later and later). Without this rule a render slower than the camera period
+became a standing lag of up to CATCH_UP_LIMIT (docs/results.md, "250 and 500 Hz on the final
+code"). The cost condition keeps a catch-up after a stall, and a hold of a few tens of ms by
+another thread or process (the lag grows then while the frames cost 2-5 ms of 10 at 100 Hz), from
+being cut short."""
 
 
 class SimNode(Node):
@@ -104,7 +106,8 @@ class SimNode(Node):
         self.ticks = 0
         self.frames_skipped = 0
         self._cam_lag_ns = 0  # the last frame's lag behind its due time (realtime)
-        self._lag_growth = 0  # frames in a row whose lag grew beyond 2 periods
+        self._cam_cpu_ns = 0  # the sim thread's CPU time at the last frame (realtime)
+        self._lag_growth = 0  # frames in a row whose lag grew beyond 2 periods at a cost above half of one
         self._last_status = self.sim.status
         self._last_log: dict[str, float] = {}
         if self.lockstep_mode:
@@ -229,11 +232,10 @@ class SimNode(Node):
                 return False
             if now_ns - due > CATCH_UP_LIMIT * 1e9:
                 self._skip_to(now_ns, f"over {CATCH_UP_LIMIT:g} s")
-                due = now_ns
             elif self._next_cam_ns <= due and self._falling_behind(now_ns - self._next_cam_ns):
                 self._skip_to(now_ns, f"the lag grew {OVERLOAD_FRAMES} frames in a row: frames cost more than the "
                                       f"camera period")
-                due = now_ns
+            due = min(self._next_js_ns, self._next_cam_ns)
             self.ticks += 1
             self.sim.advance_to((due - self.t0_ns) * 1e-9)
             self._report()
@@ -247,9 +249,12 @@ class SimNode(Node):
 
     def _falling_behind(self, lag_ns: int) -> bool:
         """Whether the camera frame due ``lag_ns`` ago ends :data:`OVERLOAD_FRAMES` frames in a row
-        whose lag grew beyond 2 camera periods (then the count starts again)."""
-        growing = lag_ns > 2 * self._cam_period_ns and lag_ns > self._cam_lag_ns
-        self._cam_lag_ns = lag_ns
+        whose lag grew beyond 2 camera periods at a cost above half a period (then the count starts
+        again)."""
+        cpu_ns = time.thread_time_ns()
+        costly = cpu_ns - self._cam_cpu_ns > self._cam_period_ns // 2
+        growing = costly and lag_ns > 2 * self._cam_period_ns and lag_ns > self._cam_lag_ns
+        self._cam_lag_ns, self._cam_cpu_ns = lag_ns, cpu_ns
         self._lag_growth = self._lag_growth + 1 if growing else 0
         if self._lag_growth < OVERLOAD_FRAMES:
             return False
@@ -257,8 +262,9 @@ class SimNode(Node):
         return True
 
     def _skip_to(self, now_ns: int, why: str) -> None:
-        """Give up the events due before ``now_ns`` (``why``: the rule that gave them up): the
-        schedule restarts at ``now_ns``."""
+        """Give up the events due before ``now_ns`` (``why``: the rule that gave them up) but the
+        last of each schedule: the schedules go on from there, on their grids (a camera that drops
+        frames keeps its frame clock)."""
         late_ms = (now_ns - min(self._next_js_ns, self._next_cam_ns)) * 1e-6
         skipped = max((now_ns - self._next_cam_ns) // self._cam_period_ns, 0)
         self.frames_skipped += skipped
@@ -268,7 +274,8 @@ class SimNode(Node):
             f"{late_ms:.0f} ms behind the camera schedule ({why}): {skipped} frames "
             f"skipped ({self.frames_skipped} in all)",
         )
-        self._next_cam_ns = self._next_js_ns = now_ns
+        self._next_cam_ns += skipped * self._cam_period_ns
+        self._next_js_ns += max((now_ns - self._next_js_ns) // self._js_period_ns, 0) * self._js_period_ns
         self._cam_lag_ns, self._lag_growth = 0, 0
 
     def start_realtime(self) -> None:

@@ -15,14 +15,13 @@ import math
 import struct
 
 import numpy as np
-from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, PoseStamped, TransformStamped
+from geometry_msgs.msg import PoseStamped, TransformStamped
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from tf2_msgs.msg import TFMessage
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from par4_description import names
 from par4_description.params import CameraParams, Par4Params
@@ -30,13 +29,11 @@ from par4_description.tf import Transform, camera_transform
 from par4_runtime.image_cdr import STAMP_OFFSET, encode_image_prefix
 from par4_runtime.stamps import NS_PER_S, set_stamp
 from par4_sim.frame_messages import FrameMessages
-from par4_sim.markers import ARROW, CUBE, CYLINDER, TRIANGLE_LIST, robot_marker_specs
+from par4_sim.markers import marker_array_cdr, robot_marker_specs
 from par4_sim.render import Renderer
 from par4_sim.scene import robot_solids
 
 __all__ = ["SimOutputs", "camera_info_msg"]
-
-_MARKER_TYPES = {CYLINDER: Marker.CYLINDER, CUBE: Marker.CUBE, ARROW: Marker.ARROW, TRIANGLE_LIST: Marker.TRIANGLE_LIST}
 
 
 def camera_info_msg(cam: CameraParams) -> CameraInfo:
@@ -93,7 +90,6 @@ class SimOutputs:
         self.frames = 0
         self.joint_states = 0
         self.last_js_ns = -1  # the stamp of the last joint state
-        self._markers: MarkerArray | None = None
 
     # -- per joint state and per frame ----------------------------------------------------------
     def joint_state(self, stamp_ns: int, q_measured: np.ndarray, qdot: np.ndarray) -> None:
@@ -131,24 +127,8 @@ class SimOutputs:
         """The robot's markers at (q, X), stamped with the state the simulation is in."""
         appearance = self.renderer.appearance
         solids = robot_solids(self.world, q, X, appearance)
-        stamp = self._state_stamp()
         specs = robot_marker_specs(self.world, solids, appearance)
-        if self._markers is None:  # built once (Marker() is slow), then updated in place
-            self._markers = MarkerArray()
-            for spec in specs:
-                m = Marker(ns=spec.ns, id=spec.id, type=_MARKER_TYPES[spec.kind], action=Marker.ADD)
-                m.header.frame_id = names.BASE_FRAME
-                m.color.r, m.color.g, m.color.b, m.color.a = spec.color
-                self._markers.markers.append(m)
-        for m, spec in zip(self._markers.markers, specs, strict=True):
-            m.header.stamp = stamp
-            m.pose.position.x, m.pose.position.y, m.pose.position.z = spec.position
-            o = m.pose.orientation
-            o.x, o.y, o.z, o.w = spec.orientation
-            m.scale.x, m.scale.y, m.scale.z = spec.scale
-            if spec.points:
-                m.points = [Point(x=p[0], y=p[1], z=p[2]) for p in spec.points]
-        self.pub_markers.publish(self._markers)
+        self.pub_markers.publish(marker_array_cdr(self._state_stamp_ns(), names.BASE_FRAME, specs))
 
     # -- TF and /clock ------------------------------------------------------------------------
     def _init_tf_and_clock(self, lockstep: bool) -> None:
@@ -172,13 +152,11 @@ class SimOutputs:
         set_stamp(self._clock_msg.clock, stamp_ns)
         self.pub_clock.publish(self._clock_msg)
 
-    def _state_stamp(self) -> Time:
+    def _state_stamp_ns(self) -> int:
         """The stamp of the state the simulation is in (its last joint state), else the last /clock,
         else now."""
         ns = self.last_js_ns if self.last_js_ns >= 0 else self._clock_ns
-        stamp = Time()
-        set_stamp(stamp, ns if ns >= 0 else self.node.get_clock().now().nanoseconds)
-        return stamp
+        return ns if ns >= 0 else self.node.get_clock().now().nanoseconds
 
 
 def _transform_msg(t: Transform) -> TransformStamped:

@@ -68,3 +68,34 @@ def test_quaternions():
     np.testing.assert_allclose(rotate(quaternion_z_to(np.array([0, 0, -1.0])), np.array([0, 0, 1.0])), [0, 0, -1])
     np.testing.assert_allclose(rotate(quaternion_about_z(np.pi / 2), np.array([1.0, 0, 0])), [0, 1, 0], atol=1e-12)
     assert Appearance().leg_edge > Appearance().background + 100
+
+
+def test_the_marker_array_bytes_are_rclpys_serialisation_of_the_same_markers():
+    """Equal once read back (colours are float32 there), and as long (rmw leaves its alignment
+    padding unset: not compared)."""
+    from geometry_msgs.msg import Point
+    from rclpy.serialization import deserialize_message, serialize_message
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from par4_sim.markers import MARKER_TYPES, marker_array_cdr
+
+    assert MARKER_TYPES == {"arrow": Marker.ARROW, "cube": Marker.CUBE, "cylinder": Marker.CYLINDER,
+                            "triangle_list": Marker.TRIANGLE_LIST}
+    specs = robot_marker_specs(PARAMS, robot_solids(PARAMS, igm(PARAMS.robot, X), X))
+    stamp_ns = 1_700_000_123_456_789_012
+    expected = MarkerArray()
+    for spec in specs:
+        m = Marker(ns=spec.ns, id=spec.id, type=MARKER_TYPES[spec.kind], action=Marker.ADD)
+        m.header.frame_id = "par4_base"
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = spec.position
+        m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = spec.orientation
+        m.scale.x, m.scale.y, m.scale.z = spec.scale
+        m.color.r, m.color.g, m.color.b, m.color.a = spec.color
+        m.points = [Point(x=p[0], y=p[1], z=p[2]) for p in spec.points]
+        expected.markers.append(m)
+    assert any(spec.points for spec in specs) and len({spec.kind for spec in specs}) == 4
+    data = marker_array_cdr(stamp_ns, "par4_base", specs)
+    reference = serialize_message(expected)
+    assert deserialize_message(data, MarkerArray) == deserialize_message(reference, MarkerArray)
+    assert len(data) == len(reference)

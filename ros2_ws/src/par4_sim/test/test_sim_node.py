@@ -103,9 +103,10 @@ def test_commands_limits_bad_input_and_timeout(tmp_path, probe):
 
         # 3. A valid stream that stops: zero velocity after the 0.1 s timeout.
         _stream(probe, [0.3, 0.3, 0.3, 0.3], 0.5)
-        moving = _joints_between(probe, now() - 200_000_000, now())
-        assert moving and moving[-1][2][2] == pytest.approx(0.3)
         t4 = now()
+        # at the commanded velocity while it streamed (a late joint state may already be the timeout's)
+        moving = _joints_between(probe, t4 - 300_000_000, t4)
+        assert moving and any(j[2][2] == pytest.approx(0.3) for j in moving), [j[2][2] for j in moving]
         time.sleep(0.5)
         after = _joints_between(probe, t4 + 200_000_000, now())  # 0.1 s timeout + 15 ms of deceleration
         assert after and all(np.all(j[2] == 0.0) for j in after)
@@ -257,9 +258,10 @@ def test_a_stalled_sim_delivers_every_frame_due_stamped_on_its_schedule(tmp_path
     # the frames taken during the stall came after it, together
     during = [(s, r) for s, r in images if short[0] + 0.02 < s * 1e-9 < short[1] - 0.02]
     assert len(during) >= 10 and all(r >= short[2] - 0.01 for _, r in during)
-    # the long stall: frames due more than CATCH_UP_LIMIT before the process ran again are skipped
+    # the long stall: frames due more than CATCH_UP_LIMIT before the process ran again are skipped,
+    # the frame clock kept (the frames after it on the same grid)
     gaps = np.diff(np.array([i[0] for i in after]))
-    assert gaps.max() > CATCH_UP_LIMIT * 1e9 and np.sum(gaps != period) == 1
+    assert gaps.max() > CATCH_UP_LIMIT * 1e9 and np.sum(gaps != period) == 1 and np.all(gaps % period == 0)
     assert "frames skipped" in sim.log_text()
 
 
@@ -287,5 +289,6 @@ def test_a_sim_slower_than_its_camera_drops_frames_instead_of_falling_behind(tmp
     # the period), never the long runs of a sim falling behind
     on_grid = np.diff(np.flatnonzero(np.r_[True, gaps != 500_000, True])) - 1
     assert np.sum(gaps > 500_000) >= len(gaps) // 20 and on_grid.max() <= 40, on_grid.max()
+    assert np.all(gaps % 500_000 == 0)  # frames dropped, the frame clock kept
     assert gaps.max() < 0.8 * CATCH_UP_LIMIT * 1e9, gaps.max()  # never half a second of frames late, then a jump
     assert "frames cost more than the camera period" in sim.log_text()
