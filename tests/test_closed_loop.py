@@ -240,8 +240,11 @@ def test_bag_replays_into_a_fresh_servo_with_the_recorded_commands(runs, tmp_pat
     # replay runs at a quarter speed: two topics have no mutual order in DDS, and at full speed a
     # joint state sometimes reached the fresh servo after the edges it belongs to.
     # 95 %, not all: in clean-clone CI runs on this project's 2-core hosts 96.5-97.9 % were equal (1364
-    # of 1413, 1385 of 1415), also with the frame's joint state waited for 0.1 s; which frames differ
-    # and why was not found.
+    # of 1413, 1385 of 1415), 99.9-100 % on a quiet one. The frames that differ were answered with an
+    # older joint state (2-10 ms, in runs of consecutive frames): the replayed joint states stopped
+    # reaching the servo for a while as the edges went on, and each frame's wait
+    # (joint_sync_timeout) ran out. The recording itself pairs every frame with its own joint state
+    # (the next test: reprocessing it gives the recorded commands).
     assert len(same) >= 0.95 * len(common), (len(same), len(common))
     moving = [k for k in same if np.abs(recorded[k]).max() > 1e-3]
     assert len(moving) > 100
