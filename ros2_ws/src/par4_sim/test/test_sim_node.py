@@ -261,7 +261,8 @@ def test_a_stalled_sim_delivers_every_frame_due_stamped_on_its_schedule(tmp_path
     # the long stall: frames due more than CATCH_UP_LIMIT before the process ran again are skipped,
     # the frame clock kept (the frames after it on the same grid)
     gaps = np.diff(np.array([i[0] for i in after]))
-    assert gaps.max() > CATCH_UP_LIMIT * 1e9 and np.sum(gaps != period) == 1 and np.all(gaps % period == 0)
+    assert gaps.max() > CATCH_UP_LIMIT * 1e9 and np.sum(gaps != period) == 1 and np.all(gaps % period == 0), (
+        gaps[gaps != period].tolist(), sim.log_text()[-2000:])
     assert "frames skipped" in sim.log_text()
 
 
