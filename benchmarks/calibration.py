@@ -13,7 +13,10 @@ model's; the same robot, the same images and readings): goals and errors are in 
 Per world and noise level: the 30 configurations of ``select_configurations`` (greedy D-optimal on
 the nominal model, the same for every world) are rendered in the world and tracked by the vision on
 the nominal model (``collect_in_process``); ``solve`` estimates camera pose, per-leg geometry,
-encoder offsets and k1 from the nominal model. Held out: 10 other configurations (uniform random),
+encoder offsets and k1 from the nominal model. With ``--passes N`` the same configurations are
+tracked again with the last solve's model and solved from it, N - 1 more times; in those passes the
+sites within ``--part-clearance`` px (default ``PART_CLEARANCE``) of another part's outline as that
+model predicts it are left out. Held out: 10 other configurations (uniform random),
 collected the same way; their edge residuals under the nominal and the calibrated model: point RMS
 (every tracked edge point to its predicted line) and line RMS (the line through an edge's points
 against the predicted line, RMS over the segment). Parameter errors against the world in the
@@ -46,7 +49,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from robustness import joint_space, pose_error  # noqa: E402  (the robustness benchmark's measures)
 
-from par4_bringup.calibration_collect import candidate_configurations, collect_in_process, select_configurations  # noqa: E402
+from par4_bringup.calibration_collect import (  # noqa: E402
+    PART_CLEARANCE,
+    candidate_configurations,
+    collect_in_process,
+    select_configurations,
+)
 from par4_bringup.doctor import machine_info, source_commit  # noqa: E402
 from par4_bringup.pipeline import PipelineConfig, model_goal, run_pipeline  # noqa: E402
 from par4_description import calibration as cal  # noqa: E402
@@ -73,7 +81,7 @@ def servo(world: Par4Params, model: Par4Params, goal: np.ndarray, duration: floa
 
 
 def one_world(seed: int, model: Par4Params, q_sel: np.ndarray, q_held: np.ndarray, noises: list[float],
-              do_servo: bool, duration: float, log, passes: int = 1) -> dict:
+              do_servo: bool, duration: float, log, passes: int = 1, part_clearance: float = PART_CLEARANCE) -> dict:
     world = cal.gauge_params(draw_world(model, seed), model)
     vw, v0 = cal.vector_from_params(world), cal.vector_from_params(model)
     row: dict = {"world_seed": seed, "k1": world.camera.distortion[0], "noise": {}}
@@ -87,7 +95,8 @@ def one_world(seed: int, model: Par4Params, q_sel: np.ndarray, q_held: np.ndarra
         for _ in range(passes - 1):
             # the same configurations tracked again with the calibrated model's prediction, solved
             # from it (what `par4 calibrate collect --params calibrated.yaml` and `solve --params` do)
-            obs = collect_in_process(world, sol.params, q_sel, noise=noise, seed=seed * 100)
+            obs = collect_in_process(world, sol.params, q_sel, noise=noise, seed=seed * 100,
+                                     part_clearance=part_clearance)
             sol = cal.solve(obs, sol.params, estimate_k1=True)
         # held-out edges the tracker took on the wrong bar (over 1 px under the calibrated model, the
         # solve's rule) are left out of before and after alike, and counted
@@ -184,6 +193,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--passes", type=int, default=1,
                     help="collections: 2 tracks the configurations again with the first solve's model "
                          "and solves from it")
+    ap.add_argument("--part-clearance", type=float, default=PART_CLEARANCE, metavar="PX",
+                    help="in the passes after the first, leave out the edge sites within PX px of another "
+                         "part's outline as the calibrated model predicts it (an arm, a crossbar, the twin "
+                         f"leg, the nacelle); 0: every kept site (default {PART_CLEARANCE:g})")
     ap.add_argument("--duration", type=float, default=10.0, help="longest servo run [s simulated]")
     ap.add_argument("--output", type=Path, default=RESULTS)
     ap.add_argument("--table", type=Path, default=None, help="only print the tables of a results file")
@@ -208,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
                 "load_avg_1_5_15_at_start": list(load0),
                 "load_avg_1_5_15_now": list(os.getloadavg()), "wall_s": time.time() - t0,
                 "config": {"worlds": args.worlds, "noise": args.noise, "configurations": args.configs,
-                           "held_out": args.held_out, "passes": args.passes,
+                           "held_out": args.held_out, "passes": args.passes, "part_clearance": args.part_clearance,
                            "selection": "greedy D-optimal of 300 candidates, seed 0",
                            "select_s": t_select, "targets": TARGETS},
                 "worlds": rows}
@@ -216,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     args.output.parent.mkdir(parents=True, exist_ok=True)
     for seed in range(1, args.worlds + 1):
         rows.append(one_world(seed, model, q_sel, q_held, args.noise, not args.no_servo, args.duration, log,
-                              args.passes))
+                              args.passes, args.part_clearance))
         args.output.write_text(json.dumps(result(False), indent=1, default=float))
     args.output.write_text(json.dumps(result(True), indent=1, default=float))
     print(tables(result(True)))

@@ -13,7 +13,10 @@ readings as the model reads them (q_read = q - dq_model); the world robot then s
 FGM_world(q_read + dq_world); its image is rendered in the world (par4_sim.render) and tracked by
 the vision's tracker on the model (par4_vision.tracker, the node's settings, the prediction from the
 joints), three times on the still image as the demo's teaching does; the kept edge sites of the
-valid edges are recorded in raw image pixels. The tracker's check of the edges against the joints
+valid edges are recorded in raw image pixels; with a part clearance (:data:`PART_CLEARANCE`, for a
+second pass) but for the sites that near another part's outline as the model predicts it there (an
+arm, a crossbar, the twin leg, another forearm, the nacelle: :mod:`par4_vision.occluders`). The
+tracker's check of the edges against the joints
 (``max_arm_error``, ``max_closure_error``) is opened to 1 m (:data:`COLLECT_TRACKER`): it judges the
 edges by the model, which is what is being calibrated (at the default magnitudes it refused a
 quarter of the legs of world 1).
@@ -21,6 +24,7 @@ quarter of the legs of world 1).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -33,10 +37,20 @@ from par4_description.geometry import UnreachablePoseError, igm, random_poses
 from par4_description.lines import model_edges
 from par4_description.params import Par4Params
 
-__all__ = ["COLLECT_TRACKER", "ObservationRecorder", "candidate_configurations", "select_configurations",
-           "collect_in_process"]
+__all__ = ["COLLECT_TRACKER", "PART_CLEARANCE", "ObservationRecorder", "candidate_configurations",
+           "select_configurations", "collect_in_process"]
 
 COLLECT_TRACKER = {"max_arm_error": 1.0, "max_closure_error": 1.0}  # tracker settings over the node's defaults
+PART_CLEARANCE = 4.0
+"""[px] For a collection tracked with a calibrated model's prediction (a second pass): edge sites
+nearer another part's predicted outline than this are left out of the observations. There a part
+behind or beside the leg (its arm, most often) moves the located edge by 0.1-0.6 px, a bias the
+solve puts into the lengths and the camera's depth. On 10 drawn worlds, noise-free, with every kept
+site in the first pass and this clearance in the second, the lengths' and points' error was 0.15 /
+0.35 mm against 0.48 / 0.70 mm without it (median / worst; 2 px: 0.35 / 0.37 mm and 8 px: 0.18 /
+0.21 mm on 3 worlds). Not for a first pass: the uncalibrated model's prediction is pixels off, and
+leaving sites out by it made the camera position and the encoder offsets worse (3 worlds: 1.33
+against 0.70 mm, 0.038 against 0.018 deg; docs/results.md, "Sites near other parts left out")."""
 
 
 def candidate_configurations(model: Par4Params, n: int, seed: int = 0, min_edge_px: float = 60.0) -> np.ndarray:
@@ -97,7 +111,8 @@ class ObservationRecorder:
     from the encoder readings, three passes on the still image, the kept sites of the valid edges
     in raw image pixels (module docstring)."""
 
-    def __init__(self, model: Par4Params, tracker: Mapping[str, Any] | None = None, keep_images: bool = False) -> None:
+    def __init__(self, model: Par4Params, tracker: Mapping[str, Any] | None = None, keep_images: bool = False,
+                 part_clearance: float = 0.0) -> None:
         from par4_vision.node_params import tracker_config
         from par4_vision.prediction import PosePredictor
 
@@ -107,6 +122,9 @@ class ObservationRecorder:
         settings = {**COLLECT_TRACKER, **dict(tracker or {})}
         self._config = tracker_config({f"tracker.{k}": v for k, v in settings.items()})
         self._predictor = PosePredictor(model)
+        if not (math.isfinite(part_clearance) and part_clearance >= 0.0):
+            raise ValueError(f"part clearance must be a finite number of px >= 0, got {part_clearance!r}")
+        self.part_clearance = float(part_clearance)
         self._qs: list[np.ndarray] = []
         self._Xs: list[np.ndarray | None] = []
         self._pts: list[np.ndarray] = []
@@ -140,6 +158,8 @@ class ObservationRecorder:
                     continue
                 keep = e.sample_state[i, j] == SampleState.KEPT
                 uv = e.samples[i, j][keep]
+                if self.part_clearance > 0.0 and prediction is not None:
+                    uv = uv[self._clear_of_parts(prediction, uv, i)]
                 if D is not None:  # the tracker's points are undistorted with the model's lens: back to raw
                     xy = uv @ K_inv[:2, :2].T + K_inv[:2, 2]
                     uv = distort(xy, D) @ K[:2, :2].T + K[:2, 2]
@@ -153,6 +173,21 @@ class ObservationRecorder:
             self._images.append(np.array(image))
         self._Xs.append(None if X_true is None else np.array(X_true, dtype=float))
         return n_valid
+
+    def _clear_of_parts(self, prediction: Any, uv: np.ndarray, leg: int) -> np.ndarray:
+        """(n,) bool: the points uv (n, 2) [undistorted px] of leg ``leg`` farther than ``part_clearance``
+        px from the predicted outline of every other part (:mod:`par4_vision.occluders`)."""
+        from par4_vision.occluders import projected_parts, site_weights
+
+        parts = prediction.parts
+        if parts is None or prediction.axis_ends is None or len(uv) == 0:
+            return np.ones(len(uv), dtype=bool)
+        ends, half, usable = projected_parts(self.model.camera.K, prediction.axis_ends, prediction.radius,
+                                             parts[0], parts[1], self._config.part_radius_default)
+        feet = np.ascontiguousarray(np.stack((uv, uv), axis=1), dtype=np.float64)
+        w = site_weights(feet, np.zeros(1), np.full(len(uv), leg, dtype=np.int64), ends, half, usable,
+                         self.part_clearance, 1e-6)
+        return w[:, 0] > 0.5
 
     def save_images(self, path: str | Path) -> Path:
         """Write the still images tracked (made with ``keep_images``) as .npz: images (M, H, W) grey,
@@ -180,14 +215,16 @@ class ObservationRecorder:
 def collect_in_process(world: Par4Params, model: Par4Params, q_model: np.ndarray, noise: float = 0.0,
                        seed: int = 0, tracker: Mapping[str, Any] | None = None,
                        progress: Callable[[int, int, str], None] | None = None,
-                       images: str | Path | None = None) -> Observations:
+                       images: str | Path | None = None, part_clearance: float = 0.0) -> Observations:
     """Render and track each configuration (module docstring): -> Observations with the true poses.
-    images: also write the still images there (:meth:`ObservationRecorder.save_images`)."""
+    images: also write the still images there (:meth:`ObservationRecorder.save_images`);
+    part_clearance [px]: sites this near another part are left out (0: every kept site; see
+    :data:`PART_CLEARANCE`)."""
     from par4_description.geometry import fgm
     from par4_sim.render import Renderer, RenderOptions
     from par4_sim.simulation import SimConfig, Simulation
 
-    recorder = ObservationRecorder(model, tracker, keep_images=images is not None)
+    recorder = ObservationRecorder(model, tracker, keep_images=images is not None, part_clearance=part_clearance)
     X = world.start_pose
     M = len(q_model)
     for k, qm in enumerate(np.asarray(q_model, dtype=float)):

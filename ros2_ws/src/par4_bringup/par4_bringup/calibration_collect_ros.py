@@ -58,7 +58,8 @@ class RosCollectConfig:
     this long; give_up_after [s]: stale this long ends the collection; config_timeout [s]: to reach
     and hold one configuration; start_timeout [s]: for the first joint state and image; world_file:
     start the simulator on this world (None: a robot already publishes the topics); sim: extra sim
-    node parameters; camera_rate, joint_state_rate [Hz] of that simulator; log_dir: its log."""
+    node parameters; camera_rate, joint_state_rate [Hz] of that simulator; log_dir: its log;
+    part_clearance [px]: edge sites this near another part are left out (0: none; :data:`PART_CLEARANCE`)."""
 
     mover: MoverSettings = field(default_factory=MoverSettings)
     stale_after: float = 0.3
@@ -72,6 +73,7 @@ class RosCollectConfig:
     joint_state_rate: float = 100.0
     log_dir: str | None = None
     domain_id: int | None = None  # with world_file: None draws a free domain; without: the environment's
+    part_clearance: float = 0.0  # [px] ObservationRecorder's (PART_CLEARANCE for a second pass)
 
 
 class _Driver:
@@ -207,7 +209,8 @@ def collect_over_ros(model: Par4Params, q_model: np.ndarray, config: RosCollectC
     if config.mover.max_velocity > limit:
         raise CollectError(f"max velocity {config.mover.max_velocity:g} rad/s is over the robot's "
                            f"hardware_limits.max_joint_velocity {limit:g} rad/s")
-    recorder = ObservationRecorder(model, tracker, keep_images=images is not None)  # bad settings: before any process
+    recorder = ObservationRecorder(model, tracker, keep_images=images is not None,  # bad settings: before any process
+                                   part_clearance=config.part_clearance)
     group = None
     if config.world_file:
         log_dir = Path(config.log_dir) if config.log_dir else Path(os.getcwd()) / "calibrate_logs"

@@ -52,6 +52,10 @@ def add_parser(subparsers: Any) -> None:
     c.add_argument("--k1", action="store_true", help="choose the configurations for estimating k1 as well")
     c.add_argument("--images", metavar="FILE", default=None,
                    help="also write the still images tracked, with their joint readings (.npz: images, q_read)")
+    c.add_argument("--part-clearance", type=float, default=0.0, metavar="PX",
+                   help="leave out the edge sites within PX px of another part's outline as the model predicts "
+                        "it (an arm, a crossbar, the twin leg, the nacelle: they bias the located edge); for a "
+                        "second pass with --params calibrated.yaml, 4 px (default 0: every site)")
     c.add_argument("--ros", action="store_true",
                    help="collect over ROS topics: drive the robot by servo/commands, take joint_states and "
                         "camera/image_raw (par4_bringup.calibration_collect_ros)")
@@ -112,6 +116,9 @@ def run_collect(args: argparse.Namespace) -> int:
     try:
         if args.world is None and not args.ros:
             raise ValueError("--world FILE is needed (or --ros, to drive the robot publishing the topics)")
+        clearance = args.part_clearance
+        if not (math.isfinite(clearance) and clearance >= 0.0):
+            raise ValueError(f"--part-clearance must be a finite number of px >= 0, got {clearance:g}")
         model = _load(args.params)
         world = _load(args.world) if args.world else None
         if args.configs < 1:
@@ -134,11 +141,12 @@ def run_collect(args: argparse.Namespace) -> int:
             print(f"configuration {k} of {m}: {what}", flush=True)
 
         if args.ros:
-            obs = _collect_ros(args, model, q, progress)
+            obs = _collect_ros(args, model, q, progress, clearance)
         else:
             obs = collect_in_process(world, model, q, noise=args.noise, seed=args.seed, progress=progress,
-                                     images=args.images)
+                                     images=args.images, part_clearance=clearance)
         obs.meta.update({"world": str(args.world), "model": str(args.params or "packaged par4.yaml"),
+                         "part_clearance_px": clearance,
                          "selection": "file" if args.configs_file else args.selection})
         if len(obs.points) == 0:
             raise CalibrationError("no edge was found in any configuration")
@@ -155,13 +163,14 @@ def run_collect(args: argparse.Namespace) -> int:
     return 0
 
 
-def _collect_ros(args: argparse.Namespace, model: Any, q: Any, progress: Any) -> Any:
+def _collect_ros(args: argparse.Namespace, model: Any, q: Any, progress: Any, clearance: float) -> Any:
     from par4_bringup.calibration_collect_mover import MoverSettings
     from par4_bringup.calibration_collect_ros import RosCollectConfig, collect_over_ros
 
     mover = MoverSettings(max_velocity=args.max_velocity, settle_time=args.settle)
     config = RosCollectConfig(mover=mover, world_file=args.world, params_file=args.params,
                               camera_rate=args.camera_rate, config_timeout=args.config_timeout,
+                              part_clearance=clearance,
                               sim={"noise_sigma": args.noise, "seed": args.seed} if args.world else {})
     where = f"the simulator on {args.world}" if args.world else "the robot on the ROS topics"
     print(f"driving {where} through {len(q)} configurations (at most {args.max_velocity:g} rad/s, "
