@@ -306,6 +306,23 @@ def markdown(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def add_pair_arguments(ap: argparse.ArgumentParser) -> None:
+    """--pairs, --seed, --first, --indices: which of :func:`par4_servo.ideal_loop.random_pairs` to run
+    (the benchmarks that go through the same pairs share them)."""
+    ap.add_argument("--pairs", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--first", type=int, default=None, metavar="N",
+                    help="run only the first N of the --pairs pairs (the same pairs as a full run)")
+    ap.add_argument("--indices", type=int, nargs="+", default=None, metavar="K",
+                    help="run only these pairs (indices among the --pairs pairs)")
+
+
+def pair_indices(args: argparse.Namespace) -> list[int]:
+    """The indices :func:`add_pair_arguments`'s options select."""
+    n = min(args.first, args.pairs) if args.first is not None else args.pairs
+    return list(range(n)) if args.indices is None else [k for k in args.indices if k < n]
+
+
 def _setting(kv: str) -> tuple[str, Any]:
     """'key=value' -> (key, value as JSON: true, 3.5, ...; else the string)."""
     key, _, value = kv.partition("=")
@@ -321,12 +338,7 @@ def _num(v: Any) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--pairs", type=int, default=200)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--first", type=int, default=None, metavar="N",
-                    help="run only the first N of the --pairs pairs (the same pairs as a full run)")
-    ap.add_argument("--indices", type=int, nargs="+", default=None, metavar="K",
-                    help="run only these pairs (indices among the --pairs pairs)")
+    add_pair_arguments(ap)
     ap.add_argument("--tracker", nargs="+", default=[], metavar="KEY=VALUE",
                     help="tracker settings for the vision (e.g. refine=true), the node's tracker.<KEY>")
     ap.add_argument("--servo", nargs="+", default=[], metavar="KEY=VALUE",
@@ -350,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
 
     params = load_params()
     pairs = random_pairs(params, args.pairs, args.seed)[: args.first]
-    indices = list(range(len(pairs))) if args.indices is None else [k for k in args.indices if k < len(pairs)]
+    indices = pair_indices(args)
     tracker = dict(_setting(kv) for kv in args.tracker)
     servo = dict(_setting(kv) for kv in args.servo)
     results: dict[str, Any] = json.loads(args.output.read_text()) if args.output.exists() else {}

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from convergence import machine  # noqa: E402
+from convergence import add_pair_arguments, machine, pair_indices  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "goal_noise.json"
 
@@ -104,17 +104,14 @@ def table(rows: list[dict[str, Any]], reached: dict[int, bool]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--pairs", type=int, default=200)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--first", type=int, default=None, metavar="N")
-    ap.add_argument("--indices", type=int, nargs="+", default=None, metavar="K")
+    add_pair_arguments(ap)
     ap.add_argument("--noise", type=float, default=8.0)
     ap.add_argument("--frames", type=int, default=500)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--against", default=None, help="a benchmarks/convergence.py results file of the same pairs")
     ap.add_argument("--output", default=str(RESULTS))
     args = ap.parse_args(argv)
-    indices = args.indices if args.indices is not None else list(range(args.first or args.pairs))
+    indices = pair_indices(args)
     tasks = [{"index": k, "pairs": args.pairs, "seed": args.seed, "noise": args.noise, "frames": args.frames}
              for k in indices]
     with mp.get_context("spawn").Pool(args.workers) as pool:

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from convergence import TOLERANCE, _setting, machine  # noqa: E402
+from convergence import TOLERANCE, _setting, add_pair_arguments, machine, pair_indices  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "goal_response.json"
 COORDS = ("x", "y", "z", "theta")
@@ -181,10 +181,7 @@ def table(rows: list[dict[str, Any]], classes: dict[int, str], value: Callable[[
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--pairs", type=int, default=200)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--first", type=int, default=None, metavar="N")
-    ap.add_argument("--indices", type=int, nargs="+", default=None, metavar="K")
+    add_pair_arguments(ap)
     ap.add_argument("--scales", type=float, nargs="+", default=[1.0, 5.0],
                     help="offsets in tolerance units (0.1 mm, 0.01 deg); the table uses the smallest")
     ap.add_argument("--workers", type=int, default=2)
@@ -195,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="servo parameters (e.g. edge_weighting=true), the servo node's names")
     ap.add_argument("--output", default=str(RESULTS))
     args = ap.parse_args(argv)
-    indices = args.indices if args.indices is not None else list(range(args.first or args.pairs))
+    indices = pair_indices(args)
     tracker = dict(_setting(kv) for kv in args.tracker)
     tasks = [{"index": k, "pairs": args.pairs, "seed": args.seed, "scales": sorted(args.scales), "tracker": tracker,
               "servo": dict(_setting(kv) for kv in args.servo)} for k in indices]
