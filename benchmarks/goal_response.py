@@ -3,7 +3,8 @@ known pose offset, through images, noise-free.
 
     .venv/bin/python benchmarks/goal_response.py [--pairs 200] [--seed 1] [--indices K ...] [--first N]
         [--scales 1 5] [--workers 2] [--tracker KEY=VALUE ...]
-        [--servo KEY=VALUE ...] [--against benchmarks/results/convergence_....json ...]
+        [--servo KEY=VALUE ...] [--world-seed N [--k1 K]] [--goal X Y Z THETA_DEG ...]
+        [--against benchmarks/results/convergence_....json ...]
 
 Near its goal the law V = -lambda N+ e (seed eq. 47) is one Gauss-Newton step: V / lambda is the
 pose correction it asks for, and with ideal features it is minus the pose's offset from the goal
@@ -24,8 +25,10 @@ A goal whose rotation response at the tolerance is far from 1 cannot be held wit
 tracked lines there are not a smooth function of the pose at that scale (docs/results.md, "Why the
 runs through images stop short"). With ``--against`` (convergence results files of the same pairs,
 noise-free) each goal gets its run's class, and the table groups the goals by their worst rotation
-response. Writes ``benchmarks/results/goal_response.json`` (or ``--output``) with the CPU, load and
-commit.
+response. ``--world-seed`` draws the robot and camera as ``par4 world`` does (the goals are taught in
+that world, the offsets are the world's, the vision and the servo stay on the model), and ``--goal``
+gives the goals instead of the pairs'. Writes ``benchmarks/results/goal_response.json`` (or
+``--output``) with the CPU, load and commit.
 """
 
 from __future__ import annotations
@@ -91,16 +94,23 @@ def measure_goal(task: dict[str, Any]) -> dict[str, Any]:
 
     params = load_params()
     k = task["index"]
-    _start, X_goal = random_pairs(params, task["pairs"], task["seed"])[k]
-    X_goal = np.asarray(X_goal, dtype=float)
+    if task.get("goal") is not None:
+        X_goal = np.array([*task["goal"][:3], math.radians(task["goal"][3])])
+    else:
+        X_goal = np.asarray(random_pairs(params, task["pairs"], task["seed"])[k][1], dtype=float)
+    world = params
+    if task.get("world_seed") is not None:
+        from par4_description.world import WorldMagnitudes, draw_world
+
+        world = draw_world(params, task["world_seed"], WorldMagnitudes(k1=task["k1"]))
     row: dict[str, Any] = {"index": k, "goal": [*map(float, X_goal[:3]), math.degrees(float(X_goal[3]))]}
     try:
-        goal = teach_goal(params, params, X_goal, 0.0, tracker=task["tracker"])
+        goal = teach_goal(world, params, X_goal, 0.0, tracker=task["tracker"])
     except ValueError as exc:
         row["error"] = str(exc)[:200]
         return row
     unit = tolerance_units()
-    row["image_motion_px"] = {COORDS[c]: edge_end_motion_px(params, X_goal, np.eye(4)[c] * unit[c]) for c in range(4)}
+    row["image_motion_px"] = {COORDS[c]: edge_end_motion_px(world, X_goal, np.eye(4)[c] * unit[c]) for c in range(4)}
     offsets = []
     for scale in task["scales"]:
         for c in range(4):
@@ -108,7 +118,7 @@ def measure_goal(task: dict[str, Any]) -> dict[str, Any]:
                 dX = np.zeros(4)
                 dX[c] = sign * scale * unit[c]
                 try:
-                    V = asked_correction(Pipeline(params, X_goal + dX, goal,
+                    V = asked_correction(Pipeline(params, X_goal + dX, goal, world=world,
                                                    config=PipelineConfig(tracker=dict(task["tracker"]),
                                                                          servo=dict(task["servo"]))))
                 except ValueError as exc:  # a pose the renderer refuses
@@ -190,12 +200,19 @@ def main(argv: list[str] | None = None) -> int:
                     help="tracker settings for the vision (e.g. part_ramp=4), the node's tracker.<KEY>")
     ap.add_argument("--servo", nargs="+", default=[], metavar="KEY=VALUE",
                     help="servo parameters (e.g. edge_weighting=true), the servo node's names")
+    ap.add_argument("--world-seed", type=int, default=None, metavar="N",
+                    help="the robot and camera drawn as `par4 world --seed N` does (the goals taught in that "
+                         "world, the vision and the servo on the model), as benchmarks/robustness.py's worlds")
+    ap.add_argument("--k1", type=float, default=0.05, help="with --world-seed: the k1 magnitude (0: no lens)")
+    ap.add_argument("--goal", type=float, nargs=4, action="append", default=None, metavar=("X", "Y", "Z", "THETA"),
+                    help="a goal [m, m, m, deg] instead of the pairs' goals (repeatable; index = its place)")
     ap.add_argument("--output", default=str(RESULTS))
     args = ap.parse_args(argv)
-    indices = pair_indices(args)
+    indices = pair_indices(args) if args.goal is None else list(range(len(args.goal)))
     tracker = dict(_setting(kv) for kv in args.tracker)
     tasks = [{"index": k, "pairs": args.pairs, "seed": args.seed, "scales": sorted(args.scales), "tracker": tracker,
-              "servo": dict(_setting(kv) for kv in args.servo)} for k in indices]
+              "servo": dict(_setting(kv) for kv in args.servo), "goal": None if args.goal is None else args.goal[k],
+              "world_seed": args.world_seed, "k1": args.k1} for k in indices]
     with mp.get_context("spawn").Pool(args.workers) as pool:
         rows = sorted(pool.imap_unordered(measure_goal, tasks), key=lambda r: r["index"])
     classes = run_classes(args.against)

@@ -60,3 +60,18 @@ def test_the_tables_group_goals_by_response_and_name_the_runs():
     text = goal_response.table(rows, classes, lambda r: r.get("image_motion_px", {}).get("theta"), "motion",
                                goal_response.MOTION_BANDS)
     assert "| below 0.003 | 1 | 0 of 1 | 1 | 0 | 0 |" in text and "| 0.006 and more | 1 | 1 of 1 |" in text
+
+
+def test_a_goal_is_taught_and_offset_in_a_drawn_world():
+    """World 17's random goal of benchmarks/robustness.py (missed there by 0.26 mm / 0.10 deg) against
+    its general goal (reached): measured worst rotation responses -2.8 / 3.3 and 0.99 / 1.2 with k1
+    0.05, 0.0020 against 0.0088 px of edge motion for 0.01 deg."""
+    base = {**_task(0), "world_seed": 17, "k1": 0.05}
+    general = goal_response.measure_goal({**base, "goal": [0.1, -0.1, -0.85, 20.0]})
+    weak = goal_response.measure_goal({**base, "index": 1, "goal": [0.125506, 0.0964, -0.755484, 5.9773]})
+    assert general["goal"][3] == 20.0 and abs(weak["goal"][1] - 0.0964) < 1e-12
+    assert 0.4 <= general["theta_response_worst"] <= 2.0
+    assert not 0.4 <= weak["theta_response_worst"] <= 2.0
+    assert weak["image_motion_px"]["theta"] < 0.5 * general["image_motion_px"]["theta"]
+    nominal = goal_response.measure_goal({**_task(0), "goal": [0.1, -0.1, -0.85, 20.0]})
+    assert nominal["image_motion_px"]["x"] != general["image_motion_px"]["x"]  # the world's geometry, not the model's
