@@ -13,10 +13,10 @@ readings as the model reads them (q_read = q - dq_model); the world robot then s
 FGM_world(q_read + dq_world); its image is rendered in the world (par4_sim.render) and tracked by
 the vision's tracker on the model (par4_vision.tracker, the node's settings, the prediction from the
 joints), three times on the still image as the demo's teaching does; the kept edge sites of the
-valid edges are recorded in raw image pixels; with a part clearance (:data:`PART_CLEARANCE`, for a
-second pass) but for the sites that near another part's outline as the model predicts it there (an
-arm, a crossbar, the twin leg, another forearm, the nacelle: :mod:`par4_vision.occluders`). The
-tracker's check of the edges against the joints
+valid edges are recorded in raw image pixels, except, with a part clearance (:data:`PART_CLEARANCE`,
+for a second pass), the sites within that distance of another part's outline as the model predicts
+it (an arm, a crossbar, the twin leg, another forearm, the nacelle: :mod:`par4_vision.occluders`).
+The tracker's check of the edges against the joints
 (``max_arm_error``, ``max_closure_error``) is opened to 1 m (:data:`COLLECT_TRACKER`): it judges the
 edges by the model, which is what is being calibrated (at the default magnitudes it refused a
 quarter of the legs of world 1).
