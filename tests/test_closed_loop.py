@@ -238,14 +238,11 @@ def test_bag_replays_into_a_fresh_servo_with_the_recorded_commands(runs, tmp_pat
     # Each command depends only on the edges and the joint state paired with them: replayed with
     # the same pairing, the fresh servo must answer (almost) every frame exactly as recorded. The
     # replay runs at a quarter speed: two topics have no mutual order in DDS, and at full speed a
-    # joint state sometimes reached the fresh servo after the edges it belongs to.
-    # 95 %, not all: in clean-clone CI runs on this project's 2-core hosts 96.5-97.9 % were equal (1364
-    # of 1413, 1385 of 1415), 99.9-100 % on a quiet one. The frames that differ were answered with an
-    # older joint state (2-10 ms, in runs of consecutive frames): the replayed joint states stopped
-    # reaching the servo for a while as the edges went on, and each frame's wait
-    # (joint_sync_timeout) ran out. The recording itself pairs every frame with its own joint state
-    # (the next test: reprocessing it gives the recorded commands).
-    assert len(same) >= 0.95 * len(common), (len(same), len(common))
+    # joint state sometimes reached the fresh servo after the edges it belongs to (each frame waits
+    # joint_sync_timeout for it). A servo behind the replay (a loaded host) must take every joint
+    # state waiting before it pairs: beside four busy processes, 1414 of 1414 frames as recorded,
+    # against 1321 when it takes one joint state per wake-up (80-96 % in clean-clone CI runs).
+    assert len(same) >= 0.99 * len(common), (len(same), len(common))
     moving = [k for k in same if np.abs(recorded[k]).max() > 1e-3]
     assert len(moving) > 100
     assert math.isfinite(float(np.abs(np.array([answers[k] for k in common])).max()))

@@ -160,12 +160,11 @@ def test_lockstep_stamps_and_log_times_are_on_the_clock(msgs):
             stamps = np.array([stamp_ns(m.header) for _t, m in rows])
         assert set(stamps.tolist()) <= on_clock, topic  # every stamp is a time the clock showed
         lag = np.array([t for t, _m in rows]) - stamps  # the recorder's sim-time log time - stamp
-        # The recorder may take a message before the /clock tick it follows (-1 frame), or after a
-        # backlog (measured: median 0, p99 27 frames = 0.1 s of sim time at a load of 16 on 2 cores);
-        # on the wall clock it grew with the run (12 s in a 22 s bag). It must not grow here.
+        # The log time is the /clock tick under which the message was received, however late the
+        # recorder took it (par4_bag.recorder.ReceptionClock): 0 for every message of a run beside six
+        # busy processes, where the clock at the callback put markers up to 10 frames late. A
+        # message may still be received before the tick it follows (-1 frame).
         assert lag.min() >= -period - 1, (topic, lag.min())
-        assert np.median(lag) <= period and lag.max() <= 0.5e9, (topic, np.median(lag), lag.max())
+        assert np.percentile(lag, 99) <= period and lag.max() <= 10 * period, (topic, np.median(lag), lag.max())
         print(f"{topic}: log time - stamp median {np.median(lag) / period:.1f}, p99 "
               f"{np.percentile(lag, 99) / period:.1f}, max {lag.max() / period:.1f} frames")
-        tail = lag[len(lag) * 4 // 5:]
-        assert np.median(tail) <= 2 * period, (topic, np.median(tail) / period)

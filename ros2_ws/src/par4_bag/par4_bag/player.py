@@ -28,8 +28,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from par4_bag.decode import DecodeError, message_class, same_layout, transcode
 from par4_bag.reader import Bag, BagMessage
 from par4_bag.schedule import JitterStats, ReplayClock, qos_settings, select_topics
-
-CLOCK_TOPIC = "/clock"
+from par4_description.names import CLOCK
 
 
 @dataclass
@@ -115,9 +114,9 @@ class Player:
         self.toggle_requested = False
         self.stop_requested = False
         names = select_topics(bag.topics, options.topics, options.include, options.exclude)
-        if options.clock_hz > 0 and CLOCK_TOPIC in names:
-            names.remove(CLOCK_TOPIC)
-            self.result.skipped[CLOCK_TOPIC] = "recorded /clock replaced by --clock"
+        if options.clock_hz > 0 and CLOCK in names:
+            names.remove(CLOCK)
+            self.result.skipped[CLOCK] = "recorded /clock replaced by --clock"
         self.publishers: dict[str, Any] = {}
         self.transcoded: set[str] = set()  # topics re-encoded in the installed layout
         for name in names:
@@ -135,7 +134,7 @@ class Player:
         if options.clock_hz > 0:
             from rosgraph_msgs.msg import Clock
 
-            self.clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, QoSProfile(depth=10))
+            self.clock_pub = node.create_publisher(Clock, CLOCK, QoSProfile(depth=10))
 
     def all_subscribed(self) -> bool:
         return all(p.get_subscription_count() > 0 for p in self.publishers.values())

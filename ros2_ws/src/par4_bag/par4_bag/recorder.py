@@ -16,10 +16,12 @@ what the middleware had not handed over yet. Drops it can see, per topic:
 
 from __future__ import annotations
 
+import bisect
 import json
 import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -75,9 +77,38 @@ class TopicSink:
             pub_time = info.get("source_timestamp") or log_time
             seq = info.get("publication_sequence_number") or 0
             c.seq_gaps += self._gaps.update_info(info)
-        if self._rec.clock is not None:  # use_sim_time: the ROS clock (0 until the first /clock)
-            log_time = self._rec.clock() or log_time
+        if self._rec.clock is not None:  # use_sim_time: the ROS clock at the reception (see ReceptionClock)
+            log_time = self._rec.clock(log_time) or log_time
         self._rec._enqueue(self, data, log_time, pub_time, seq)
+
+
+class ReceptionClock:
+    """The ROS clock (/clock) as it stood when a message was received, for sim-time log times.
+
+    The log time of a message recorded with ``use_sim_time`` is the /clock value last received
+    before it, both by their reception times in the middleware (the message info's
+    ``received_timestamp``). Reading the node's clock when the callback runs instead stamps a
+    message that waited in its queue with a later tick (the callbacks take one message per
+    subscription and wake-up): beside six busy processes, robot markers up to 10 frames late, and
+    a replay's timing is the bag's.
+    """
+
+    def __init__(self, keep: int = 4096) -> None:
+        self._received: deque[int] = deque(maxlen=keep)
+        self._clock: deque[int] = deque(maxlen=keep)
+
+    def add(self, received_ns: int, clock_ns: int) -> None:
+        """A /clock message showing ``clock_ns``, received at ``received_ns`` (in reception order)."""
+        if self._received and received_ns < self._received[-1]:  # the system clock stepped back
+            self._received.clear()
+            self._clock.clear()
+        self._received.append(int(received_ns))
+        self._clock.append(int(clock_ns))
+
+    def at(self, received_ns: int) -> int | None:
+        """The clock shown by the last /clock received at or before ``received_ns``; None if none was."""
+        i = bisect.bisect_right(self._received, received_ns)
+        return self._clock[i - 1] if i else None
 
 
 class Recorder:
@@ -94,7 +125,8 @@ class Recorder:
         self.flush_period = float(flush_period)
         self.max_queue_bytes = int(max_queue_bytes)
         self.sinks: dict[str, TopicSink] = {}
-        self.clock: Callable[[], int] | None = None  # log time source [ns]; None: the receive time
+        # receive time [ns, system clock] -> log time [ns]; None or a None result: the receive time
+        self.clock: Callable[[int], int | None] | None = None
         # topic, CDR -> [(topic, definition, CDR)] written after it, same times (bag annotations)
         self.derive: Callable[[str, bytes], list[tuple[str, MessageDefinition, bytes]]] | None = None
         self.error: BaseException | None = None

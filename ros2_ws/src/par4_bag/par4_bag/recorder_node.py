@@ -36,11 +36,12 @@ from rclpy.qos import (
 from par4_bag import msgdefs
 from par4_bag.decode import message_class
 from par4_bag.mcap_writer import BagWriteError, BagWriter
-from par4_bag.recorder import Recorder, TopicSink
+from par4_bag.recorder import ReceptionClock, Recorder, TopicSink
 from par4_bag.recorder_params import SCHEMA, parse_custom_data, parse_topics, validate
+from par4_description.names import CLOCK
 from par4_runtime.param_guard import install_parameter_guard
 from par4_runtime.ros_main import declare_realtime_priority, run_node, stop_requested
-from par4_runtime.ros_spin import DirectSpinner
+from par4_runtime.ros_spin import DirectSpinner, take_on_demand, take_queued
 
 
 def _policy(enum: Any, value: Any) -> str:
@@ -163,11 +164,28 @@ class RecorderNode(Node):
 
     def _use_sim_time(self) -> None:
         """With ``use_sim_time`` (lockstep runs) each message's log time is the ROS clock when it
-        was received, as ``ros2 bag record --use-sim-time`` does; before the first /clock, the
-        receive time."""
-        if self.get_parameter("use_sim_time").value:
-            clock = self.get_clock()
-            self.recorder.clock = lambda: clock.now().nanoseconds
+        was received (:class:`par4_bag.recorder.ReceptionClock`); before the first /clock, the
+        receive time. ``ros2 bag record --use-sim-time`` reads the clock when its callback runs,
+        which on a loaded host is a backlog later.
+
+        The /clock messages wait in their own subscription's queue and are taken each time a
+        recorded message needs its log time: every /clock received before that message is then in
+        hand, whatever order the callbacks ran in."""
+        if not self.get_parameter("use_sim_time").value:
+            return
+        from rosgraph_msgs.msg import Clock
+
+        shown = ReceptionClock()
+        sub = self.create_subscription(Clock, CLOCK, lambda _msg: None,
+                                       QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        take_on_demand(sub)
+
+        def log_time(received_ns: int) -> int | None:
+            for msg, info in take_queued(sub):
+                shown.add(info["received_timestamp"], msg.clock.sec * 1_000_000_000 + msg.clock.nanosec)
+            return shown.at(received_ns)
+
+        self.recorder.clock = log_time
 
     def _model_custom_data(self) -> dict[str, str]:
         """The robot/camera model in use, so reports and re-processing use the same one."""

@@ -7,7 +7,7 @@ import pytest
 from par4_bag.mcap_writer import BagWriteError, BagWriter
 from par4_bag.msgdefs import definition
 from par4_bag.reader import open_bag
-from par4_bag.recorder import Recorder
+from par4_bag.recorder import ReceptionClock, Recorder
 from par4_bag.recorder_params import parse_custom_data, validate
 from par4_description.params import ParamError
 from par4_runtime.processes import wait_for
@@ -37,6 +37,29 @@ def test_counts_gaps_and_times(tmp_path):
     assert [m.sequence for m in msgs] == [1, 2, 3, 7, 8, 1, 9]
     assert all(m.log_time - m.publish_time == 1000 for m in msgs)
     assert "| /chatter | 7 | 7 |" in rec.table(1.0)
+
+
+def test_sim_time_log_times_are_the_clock_at_reception_not_at_the_callback(tmp_path):
+    """A message taken late (behind a backlog) keeps the /clock tick it was received under."""
+    shown = ReceptionClock()
+    assert shown.at(T0) is None  # no /clock yet: the receive time is used
+    for k in range(5):  # /clock ticks every 4 ms of sim time, received 1 ms apart here
+        shown.add(T0 + k * 1_000_000, 1_000_000_000 + k * 4_000_000)
+    assert shown.at(T0 - 1) is None
+    assert shown.at(T0) == 1_000_000_000  # received with the tick: that tick
+    assert shown.at(T0 + 2_500_000) == 1_008_000_000
+    assert shown.at(T0 + 99_000_000) == 1_016_000_000
+    rec = Recorder(BagWriter(tmp_path / "b"), flush_period=0.05)
+    rec.clock = shown.at
+    sink = rec.add_topic("/chatter", definition("std_msgs/msg/String"))
+    # taken now, in this order, though received under ticks 3, 1 and before the first
+    for seq, received in ((1, T0 + 3_200_000), (2, T0 + 1_000_000), (3, T0 - 5)):
+        sink(b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00", info(seq, received))
+    rec.stop()
+    times = [m.log_time for m in open_bag(tmp_path / "b").messages()]
+    assert sorted(times) == sorted([1_012_000_000, 1_004_000_000, T0 - 5])
+    shown.add(T0 - 10, 5)  # the system clock stepped back: the history restarts
+    assert shown.at(T0) == 5 and shown.at(T0 - 11) is None
 
 
 def test_backlog_overflow_is_counted_not_stored(tmp_path):

@@ -307,8 +307,7 @@ class ServoNode(Node):
 
     def _on_edges_cdr(self, data: bytes, info: dict | None) -> None:  # no default: rclpy passes the info
         if self.values["queue_policy"] == "newest":
-            # Realtime: the newest edges waiting are answered, those they replace counted; then the
-            # joint states waiting, so that the pairing has the one of the edges' stamp.
+            # Realtime: the newest edges waiting are answered, those they replace counted.
             replaced = 0
             for newer, newer_info in take_queued(self.sub_edges):
                 self._count_lost(info)
@@ -317,7 +316,11 @@ class ServoNode(Node):
                 self.edges_skipped += replaced
                 self.get_logger().warning(f"skipping {replaced} edges messages for newer ones: the servo is behind "
                                           f"the vision ({self.edges_skipped} in all)", throttle_duration_sec=1.0)
-            self._take_joints()
+        # Then every joint state waiting, so that the pairing has the one of the edges' stamp. Under
+        # 'every' too: the spinner takes one message per subscription and wake-up, so behind a
+        # backlog the joint states (twice the camera rate) fall behind the edges, and each frame was
+        # answered with an older joint state (a replay into a loaded servo: up to a fifth of them).
+        self._take_joints()
         try:
             edges = received_edges_from_cdr(data)
         except Exception as exc:  # bytes that are no LegEdges at all: not from a ROS publisher

@@ -1,5 +1,6 @@
-"""A servo that falls behind the vision (realtime, ``queue_policy newest``): stopped with SIGSTOP
-while edges keep coming, it answers the newest edges when it runs again and counts the others."""
+"""A servo that falls behind the vision: stopped with SIGSTOP while edges keep coming, it answers
+the newest edges when it runs again and counts the others (realtime, ``queue_policy newest``), or
+answers every one with its own frame's joint state (``every``)."""
 
 from __future__ import annotations
 
@@ -93,3 +94,41 @@ def test_newest_pairs_each_edges_with_their_frames_joint_state_and_tells_which_i
         h.node.destroy_node()
         rclpy.try_shutdown()
         assert proc.stop() == 0, proc.log_text()
+
+
+def test_every_pairs_each_edges_of_a_backlog_with_their_frames_joint_state(tmp_path):
+    """Behind a backlog of frames, each with a joint state that does not fit the edges and 2 ms
+    later the frame's own, ``queue_policy every`` answers each edges message with its own frame's:
+    the joint states waiting are taken before the pairing, not one per wake-up."""
+    rclpy.init()
+    proc = start_servo(tmp_path, queue_policy="every", watchdog_timeout=1.0,
+                       **{"hardware_limits.max_command_timeout": 1.0})
+    h = Harness()
+    try:
+        assert h.ready(), proc.log_text()
+        h.cycle()
+        before = len(h.statuses)
+        proc.send(signal.SIGSTOP)
+        try:
+            stalled = []
+            for _ in range(STALLED):
+                h.t += 4_000_000
+                h.joints(START.q + 0.2, h.t - 2_000_000)  # the joint state between two frames
+                h.joints(START.q, h.t)
+                h.pub_edges.publish(h.edges_msg(t_ns=h.t))
+                stalled.append(h.t)
+            h.spin(0.2)
+        finally:
+            proc.send(signal.SIGCONT)
+        assert h.spin_until(lambda: any(stamp_ns(s.header.stamp) == stalled[-1] for s in h.statuses), 60.0), \
+            proc.log_text()
+        h.spin(0.3)
+        answers = {stamp_ns(s.header.stamp): s for s in h.statuses[before:]}
+    finally:
+        h.node.destroy_node()
+        rclpy.try_shutdown()
+        code = proc.stop()
+    assert code == 0, proc.log_text()
+    assert sorted(answers.keys() & set(stalled)) == stalled, (sorted(answers), stalled)
+    wrong = [(t, answers[t].reason) for t in stalled if answers[t].state != answers[t].STATE_SERVOING]
+    assert not wrong, wrong

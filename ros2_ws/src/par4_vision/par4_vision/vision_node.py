@@ -254,7 +254,7 @@ class VisionNode(Node):
         self._count_lost(info)
         if self.values["queue_policy"] == "newest":
             # Realtime: the newest image waiting is answered, those it replaces are counted; then the
-            # joint states waiting, so that the prediction has the one of the image's stamp.
+            # camera info waiting.
             replaced = 0
             for newer, newer_info in take_queued(self.sub_image):
                 self._count_lost(newer_info)
@@ -266,8 +266,11 @@ class VisionNode(Node):
                                           f"camera ({self.images_superseded} in all)")
             for info_bytes, _ in take_queued(self.sub_camera_info):
                 self._on_camera_info_cdr(info_bytes)
-            for js, _ in take_queued(self.sub_joints):
-                self._on_joints_cdr(js)
+        # Every joint state waiting, so that the prediction has the one of the image's stamp (under
+        # 'every' too: the spinner takes one message per subscription and wake-up, and behind a
+        # backlog the faster joint states fall behind the images).
+        for js, _ in take_queued(self.sub_joints):
+            self._on_joints_cdr(js)
         self._note_period(data)
         try:
             msg: Image | CdrImageMsg = image_msg_from_cdr(data)
