@@ -105,6 +105,13 @@ def select_configurations(model: Par4Params, m: int = 30, candidates: int = 300,
     return cand[chosen]
 
 
+def checked_part_clearance(px: float) -> float:
+    """``px`` as a part clearance [px]; ValueError unless it is a finite number >= 0."""
+    if not (isinstance(px, int | float) and math.isfinite(px) and px >= 0.0):
+        raise ValueError(f"the part clearance must be a finite number of px >= 0, got {px!r}")
+    return float(px)
+
+
 class ObservationRecorder:
     """Tracks still images of the configurations and gathers the :class:`Observations` (one rule
     for the in-process and the ROS collection): the vision's tracker on the model, the prediction
@@ -122,9 +129,7 @@ class ObservationRecorder:
         settings = {**COLLECT_TRACKER, **dict(tracker or {})}
         self._config = tracker_config({f"tracker.{k}": v for k, v in settings.items()})
         self._predictor = PosePredictor(model)
-        if not (math.isfinite(part_clearance) and part_clearance >= 0.0):
-            raise ValueError(f"part clearance must be a finite number of px >= 0, got {part_clearance!r}")
-        self.part_clearance = float(part_clearance)
+        self.part_clearance = checked_part_clearance(part_clearance)
         self._qs: list[np.ndarray] = []
         self._Xs: list[np.ndarray | None] = []
         self._pts: list[np.ndarray] = []

@@ -109,16 +109,22 @@ def _load(path: str | None):
 def run_collect(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from par4_bringup.calibration_collect import candidate_configurations, collect_in_process, select_configurations
+    from par4_bringup.calibration_collect import (
+        candidate_configurations,
+        checked_part_clearance,
+        collect_in_process,
+        select_configurations,
+    )
     from par4_description.calibration import CalibrationError
     from par4_description.params import ParamError
 
     try:
         if args.world is None and not args.ros:
             raise ValueError("--world FILE is needed (or --ros, to drive the robot publishing the topics)")
-        clearance = args.part_clearance
-        if not (math.isfinite(clearance) and clearance >= 0.0):
-            raise ValueError(f"--part-clearance must be a finite number of px >= 0, got {clearance:g}")
+        try:  # before the selection, which takes a while
+            clearance = checked_part_clearance(args.part_clearance)
+        except ValueError as exc:
+            raise ValueError(f"--part-clearance: {exc}") from None
         model = _load(args.params)
         world = _load(args.world) if args.world else None
         if args.configs < 1:
