@@ -55,6 +55,7 @@ from par4_bringup.calibration_collect import (  # noqa: E402
     collect_in_process,
     select_configurations,
 )
+from par4_bringup.commands.calibrate import CONFIGURATIONS  # noqa: E402
 from par4_bringup.doctor import machine_info, source_commit  # noqa: E402
 from par4_bringup.pipeline import PipelineConfig, model_goal, run_pipeline  # noqa: E402
 from par4_description import calibration as cal  # noqa: E402
@@ -187,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--worlds", type=int, default=10, help="worlds drawn (seeds 1..N)")
     ap.add_argument("--noise", type=float, nargs="+", default=[0.0, 8.0], help="image noise sigmas")
-    ap.add_argument("--configs", type=int, default=30)
+    ap.add_argument("--configs", type=int, default=CONFIGURATIONS)
     ap.add_argument("--held-out", type=int, default=10)
     ap.add_argument("--no-servo", action="store_true")
     ap.add_argument("--passes", type=int, default=1,

@@ -26,6 +26,13 @@ import math
 import sys
 from typing import Any
 
+CONFIGURATIONS = 60
+"""Configurations ``collect`` chooses by default (D-optimal). On 10 drawn worlds, two passes,
+noise-free, with 60: leg-edge servoing to a goal computed by the calibrated model within 0.5 mm /
+0.05 deg in 10 of 10 worlds (30: 9 of 10), camera position within 0.34 mm (0.53), encoder offsets
+within 0.0081 deg (0.0105); collecting takes twice as long (docs/results.md, "Calibration from leg
+edges")."""
+
 
 def add_parser(subparsers: Any) -> None:
     p = subparsers.add_parser(
@@ -41,7 +48,8 @@ def add_parser(subparsers: Any) -> None:
                         "simulator is started on it, without it the robot publishing the topics is driven)")
     c.add_argument("--params", metavar="FILE", default=None, help="the model (default: the packaged par4.yaml)")
     c.add_argument("--output", "-o", metavar="FILE", required=True, help="observation file to write (.npz)")
-    c.add_argument("--configs", type=int, default=30, metavar="M", help="number of configurations (default 30)")
+    c.add_argument("--configs", type=int, default=CONFIGURATIONS, metavar="M",
+                   help=f"number of configurations (default {CONFIGURATIONS})")
     c.add_argument("--configs-file", metavar="FILE", default=None,
                    help="joint configurations to use instead, one per line: q1 q2 q3 q4 [deg] (the model's angles)")
     c.add_argument("--selection", choices=("dopt", "random"), default="dopt",
