@@ -93,9 +93,10 @@ def closure_sigma(closure_vectors: Callable[[np.ndarray], np.ndarray], lines: np
     for k, (i, j) in enumerate(edges):
         variants[1 + 2 * k, i, j] += _H_PHI * d_phi[i, j]
         variants[2 + 2 * k, i, j] += _H_OFF * d_off[i, j]
-    vec = np.asarray(closure_vectors(camera_normals(variants, K)), dtype=float)  # (V, 4, 3)
     total = np.zeros(4)
-    with np.errstate(invalid="ignore", over="ignore"):
+    # a leg whose edges give no direction (n^1 x n^2 = 0) has a NaN closure vector: inf below
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        vec = np.asarray(closure_vectors(camera_normals(variants, K)), dtype=float)  # (V, 4, 3)
         for k, (i, j) in enumerate(edges):
             for row, var, h in ((1 + 2 * k, var_phi[i, j], _H_PHI), (2 + 2 * k, var_d[i, j], _H_OFF)):
                 jac2 = (((vec[row] - vec[0]) / h) ** 2).sum(axis=-1)  # (4,): this parameter, every leg
