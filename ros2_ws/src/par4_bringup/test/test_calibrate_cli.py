@@ -71,6 +71,25 @@ def test_calibrated_file_loads_everywhere(calibrated, capsys):
     assert edges.valid.all() and np.isfinite(out.qdot).all()
 
 
+@pytest.mark.slow
+def test_a_second_pass_tracks_the_first_passs_readings(calibrated):
+    """``--configs-from`` with the calibrated model: the same encoder readings (the same robot
+    poses), though that model's encoder offsets differ from the nominal one's."""
+    from par4_description.calibration import Observations
+
+    d = calibrated
+    assert run(cmd, "calibrate", "collect", "--world", str(d / "world.yaml"), "--params", str(d / "cal.yaml"),
+               "--configs-from", str(d / "held.npz"), "--part-clearance", "4", "-o", str(d / "held2.npz")) == 0
+    first, second = Observations.load(d / "held.npz"), Observations.load(d / "held2.npz")
+    assert np.allclose(second.q_read, first.q_read, rtol=0.0, atol=1e-12)
+    offsets = load_params(d / "cal.yaml").joint_offsets - load_params().joint_offsets
+    assert np.abs(offsets).max() > 1e-5  # the readings differ from the same joint angles in that model
+    assert second.meta["selection"] == f"from {d / 'held.npz'}"
+    with pytest.raises(SystemExit):
+        run(cmd, "calibrate", "collect", "--world", "w.yaml", "--configs-file", "q.txt", "--configs-from",
+            str(d / "held.npz"), "-o", str(d / "x.npz"))
+
+
 def test_bad_data_one_line_exit_2(tmp_path, capsys):
     (tmp_path / "junk.npz").write_bytes(b"\x00" * 64)
     assert run(cmd, "calibrate", "solve", str(tmp_path / "junk.npz"), "-o", str(tmp_path / "c.yaml")) == 2

@@ -50,8 +50,12 @@ def add_parser(subparsers: Any) -> None:
     c.add_argument("--output", "-o", metavar="FILE", required=True, help="observation file to write (.npz)")
     c.add_argument("--configs", type=int, default=CONFIGURATIONS, metavar="M",
                    help=f"number of configurations (default {CONFIGURATIONS})")
-    c.add_argument("--configs-file", metavar="FILE", default=None,
-                   help="joint configurations to use instead, one per line: q1 q2 q3 q4 [deg] (the model's angles)")
+    given = c.add_mutually_exclusive_group()
+    given.add_argument("--configs-file", metavar="FILE", default=None,
+                       help="joint configurations to use instead, one per line: q1 q2 q3 q4 [deg] (the model's angles)")
+    given.add_argument("--configs-from", metavar="OBS", default=None,
+                       help="the configurations of an earlier collection (its .npz): the same encoder readings, so "
+                            "that a second pass with --params calibrated.yaml tracks the very same robot poses")
     c.add_argument("--selection", choices=("dopt", "random"), default="dopt",
                    help="dopt: greedy D-optimal from random candidates (default); random: the candidates as drawn")
     c.add_argument("--candidates", type=int, default=300, help="candidate configurations for dopt (default 300)")
@@ -123,7 +127,7 @@ def run_collect(args: argparse.Namespace) -> int:
         collect_in_process,
         select_configurations,
     )
-    from par4_description.calibration import CalibrationError
+    from par4_description.calibration import CalibrationError, Observations
     from par4_description.params import ParamError
 
     try:
@@ -144,6 +148,10 @@ def run_collect(args: argparse.Namespace) -> int:
                 raise ValueError(f"{args.configs_file}: cannot read configurations ({exc})") from None
             if q.shape[1:] != (4,) or not np.isfinite(q).all():
                 raise ValueError(f"{args.configs_file}: expected rows of 4 joint angles [deg], got shape {q.shape}")
+        elif args.configs_from:
+            # the recorded readings, in this model's joint angles: its encoder offsets differ from the
+            # first pass's model, the poses must not
+            q = model.joints_from_encoders(Observations.load(args.configs_from).q_read)
         elif args.selection == "random":
             q = candidate_configurations(model, args.configs, args.seed)
         else:
@@ -161,7 +169,8 @@ def run_collect(args: argparse.Namespace) -> int:
                                      images=args.images, part_clearance=clearance)
         obs.meta.update({"world": str(args.world), "model": str(args.params or "packaged par4.yaml"),
                          "part_clearance_px": clearance,
-                         "selection": "file" if args.configs_file else args.selection})
+                         "selection": ("file" if args.configs_file else
+                                       f"from {args.configs_from}" if args.configs_from else args.selection)})
         if len(obs.points) == 0:
             raise CalibrationError("no edge was found in any configuration")
         tmp = args.output + ".tmp"
