@@ -93,11 +93,13 @@ def one_world(seed: int, model: Par4Params, q_sel: np.ndarray, q_held: np.ndarra
         held = collect_in_process(world, model, q_held, noise=noise, seed=seed * 100 + 50)
         t_collect = time.perf_counter() - t0
         sol = cal.solve(obs, model, estimate_k1=True)
+        readings = obs.q_read
         for _ in range(passes - 1):
-            # the same configurations tracked again with the calibrated model's prediction, solved
-            # from it (what `par4 calibrate collect --params calibrated.yaml` and `solve --params` do)
-            obs = collect_in_process(world, sol.params, q_sel, noise=noise, seed=seed * 100,
-                                     part_clearance=part_clearance)
+            # the same configurations (the same readings) tracked again with the calibrated model's
+            # prediction, solved from it (what `par4 calibrate collect --params calibrated.yaml
+            # --configs-from obs.npz` and `solve --params` do)
+            obs = collect_in_process(world, sol.params, sol.params.joints_from_encoders(readings), noise=noise,
+                                     seed=seed * 100, part_clearance=part_clearance)
             sol = cal.solve(obs, sol.params, estimate_k1=True)
         # held-out edges the tracker took on the wrong bar (over 1 px under the calibrated model, the
         # solve's rule) are left out of before and after alike, and counted

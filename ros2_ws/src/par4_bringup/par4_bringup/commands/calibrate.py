@@ -29,9 +29,8 @@ from typing import Any
 CONFIGURATIONS = 60
 """Configurations ``collect`` chooses by default (D-optimal). On 10 drawn worlds, two passes,
 noise-free, with 60: leg-edge servoing to a goal computed by the calibrated model within 0.5 mm /
-0.05 deg in 10 of 10 worlds (30: 9 of 10), camera position within 0.34 mm (0.53), encoder offsets
-within 0.0081 deg (0.0105); collecting takes twice as long (docs/results.md, "Calibration from leg
-edges")."""
+0.05 deg in 10 of 10 worlds (30: 9 of 10), the camera within 0.0061 deg; collecting takes twice as
+long (docs/results.md, "Calibration from leg edges")."""
 
 
 def add_parser(subparsers: Any) -> None:
