@@ -1,11 +1,13 @@
 """`par4 calibrate`: calibrate the robot and the camera from leg edges (collect, solve, check).
 
-    par4 calibrate collect --world world7.yaml -o obs.npz          (30 configurations, D-optimal)
+    par4 calibrate collect --world world7.yaml -o obs.npz          (60 configurations, D-optimal)
     par4 calibrate collect --world world7.yaml --selection random --configs 10 --seed 1 -o held.npz
     par4 calibrate collect --ros --world world7.yaml -o obs.npz    (the simulator driven over ROS)
     par4 calibrate collect --ros --params robot.yaml -o obs.npz    (the robot publishing the topics)
     par4 calibrate solve obs.npz -o calibrated.yaml [--k1] [--figure residuals.png] [--report r.json]
     par4 calibrate check held.npz --params calibrated.yaml [--world world7.yaml]
+    par4 calibrate collect --world world7.yaml --params calibrated.yaml --configs-from obs.npz \
+        --part-clearance 4 -o obs2.npz                         (a second pass: the same readings)
 
 collect renders the world and tracks it with the model's vision in this process (the sim's
 renderer and the vision's tracker, par4_bringup.calibration_collect), configuration k of M, and
