@@ -318,8 +318,8 @@ class ServoNode(Node):
                                           f"the vision ({self.edges_skipped} in all)", throttle_duration_sec=1.0)
         # Then every joint state waiting, so that the pairing has the one of the edges' stamp. Under
         # 'every' too: the spinner takes one message per subscription and wake-up, so behind a
-        # backlog the joint states (twice the camera rate) fall behind the edges, and each frame was
-        # answered with an older joint state (a replay into a loaded servo: up to a fifth of them).
+        # backlog the joint states (twice the camera rate) would fall behind the edges and each
+        # frame be paired with an older joint state.
         self._take_joints()
         try:
             edges = received_edges_from_cdr(data)

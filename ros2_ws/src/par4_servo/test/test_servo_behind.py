@@ -18,9 +18,12 @@ pytestmark = pytest.mark.ros
 STALLED = 8  # edges messages published while the servo is stopped
 
 
-def test_a_servo_behind_answers_the_newest_edges_and_counts_the_skipped(tmp_path):
+def _behind(tmp_path, queue_policy: str, frame_joints) -> tuple[list, list[int], int, str]:
+    """Start a servo, stop it (SIGSTOP) while STALLED frames are published (``frame_joints(h, t)``
+    publishes a frame's joint states, then its edges go out), let it run again; -> (its statuses
+    after the stop, the frames' stamps, its exit code, its log)."""
     rclpy.init()
-    proc = start_servo(tmp_path, queue_policy="newest", watchdog_timeout=1.0,
+    proc = start_servo(tmp_path, queue_policy=queue_policy, watchdog_timeout=1.0,
                        **{"hardware_limits.max_command_timeout": 1.0})
     h = Harness()
     try:
@@ -32,7 +35,7 @@ def test_a_servo_behind_answers_the_newest_edges_and_counts_the_skipped(tmp_path
             stalled = []
             for _ in range(STALLED):
                 h.t += 4_000_000
-                h.joints(START.q, h.t - 1_000_000)
+                frame_joints(h, h.t)
                 h.pub_edges.publish(h.edges_msg(t_ns=h.t))
                 stalled.append(h.t)
             h.spin(0.2)
@@ -41,12 +44,17 @@ def test_a_servo_behind_answers_the_newest_edges_and_counts_the_skipped(tmp_path
         assert h.spin_until(lambda: any(stamp_ns(s.header.stamp) == stalled[-1] for s in h.statuses), 60.0), \
             proc.log_text()
         h.spin(0.3)
-        after = [stamp_ns(s.header.stamp) for s in h.statuses[before:] if stamp_ns(s.header.stamp) in stalled]
+        statuses = h.statuses[before:]
     finally:
         h.node.destroy_node()
         rclpy.try_shutdown()
         code = proc.stop()
-    log = proc.log_text()
+    return statuses, stalled, code, proc.log_text()
+
+
+def test_a_servo_behind_answers_the_newest_edges_and_counts_the_skipped(tmp_path):
+    statuses, stalled, code, log = _behind(tmp_path, "newest", lambda h, t: h.joints(START.q, t - 1_000_000))
+    after = [stamp_ns(s.header.stamp) for s in statuses if stamp_ns(s.header.stamp) in stalled]
     assert code == 0, log
     m = re.search(r"answered (\d+) edges messages, (\d+) lost before the servo .*, (\d+) skipped for newer edges", log)
     assert m, log
@@ -100,35 +108,14 @@ def test_every_pairs_each_edges_of_a_backlog_with_their_frames_joint_state(tmp_p
     """Behind a backlog of frames, each with a joint state that does not fit the edges and 2 ms
     later the frame's own, ``queue_policy every`` answers each edges message with its own frame's:
     the joint states waiting are taken before the pairing, not one per wake-up."""
-    rclpy.init()
-    proc = start_servo(tmp_path, queue_policy="every", watchdog_timeout=1.0,
-                       **{"hardware_limits.max_command_timeout": 1.0})
-    h = Harness()
-    try:
-        assert h.ready(), proc.log_text()
-        h.cycle()
-        before = len(h.statuses)
-        proc.send(signal.SIGSTOP)
-        try:
-            stalled = []
-            for _ in range(STALLED):
-                h.t += 4_000_000
-                h.joints(START.q + 0.2, h.t - 2_000_000)  # the joint state between two frames
-                h.joints(START.q, h.t)
-                h.pub_edges.publish(h.edges_msg(t_ns=h.t))
-                stalled.append(h.t)
-            h.spin(0.2)
-        finally:
-            proc.send(signal.SIGCONT)
-        assert h.spin_until(lambda: any(stamp_ns(s.header.stamp) == stalled[-1] for s in h.statuses), 60.0), \
-            proc.log_text()
-        h.spin(0.3)
-        answers = {stamp_ns(s.header.stamp): s for s in h.statuses[before:]}
-    finally:
-        h.node.destroy_node()
-        rclpy.try_shutdown()
-        code = proc.stop()
-    assert code == 0, proc.log_text()
+
+    def frame_joints(h, t):
+        h.joints(START.q + 0.2, t - 2_000_000)  # the joint state between two frames
+        h.joints(START.q, t)
+
+    statuses, stalled, code, log = _behind(tmp_path, "every", frame_joints)
+    answers = {stamp_ns(s.header.stamp): s for s in statuses}
+    assert code == 0, log
     assert sorted(answers.keys() & set(stalled)) == stalled, (sorted(answers), stalled)
     wrong = [(t, answers[t].reason) for t in stalled if answers[t].state != answers[t].STATE_SERVOING]
     assert not wrong, wrong
