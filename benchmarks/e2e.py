@@ -304,7 +304,8 @@ class ViewWatcher:
 def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, timeout: float,
             idle: tuple[float, float] | None = None, rt_priority: int = LOOP_RT_PRIORITY,
             stalls: bool = False, hold: bool = False, view: bool = False,
-            view_params: dict[str, Any] | None = None, recorder_rt: int | None = None) -> dict[str, Any]:
+            view_params: dict[str, Any] | None = None, recorder_rt: int | None = None,
+            recorder_params: dict[str, Any] | None = None) -> dict[str, Any]:
     busy, waited = wait_idle(*idle) if idle else (cpu_busy(), 0.0)
     load = os.getloadavg()
     t0 = time.monotonic()
@@ -316,8 +317,11 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
     cfg = DemoConfig(scenario=scenario, mode=mode, noise=noise, camera_rate=rate, timeout=timeout,
                      output=str(out), quiet=True, rt_priority=rt_priority, stop_at_goal=not hold,
                      view_port=watcher.port if watcher else None, extra={"view": view_params} if view_params else {})
+    recorder_params = dict(recorder_params or {})
     if recorder_rt:  # else par4 demo's: normal scheduling
-        cfg.extra["recorder"] = {"realtime_priority": recorder_rt}
+        recorder_params["realtime_priority"] = recorder_rt
+    if recorder_params:
+        cfg.extra["recorder"] = recorder_params
     sampler = StallSampler().start() if stalls else None  # the host's own stalls during the run
     cpu = NodeCpu(warmup=2.0).start() if mode == "realtime" else None  # what each node's process takes
     try:
@@ -338,7 +342,7 @@ def one_run(out: Path, mode: str, scenario: str, noise: float, rate: float, time
                            "load_avg_1_5_15_at_start": list(load), "cpu_busy_before": busy,
                            "waited_for_idle_s": waited, "bench_wall_s": time.monotonic() - t0,
                            "result": asdict(res), "view": view, "view_params": view_params,
-                           "recorder_rt_priority": recorder_rt or 0}
+                           "recorder_rt_priority": recorder_rt or 0, "recorder_params": recorder_params}
     if seen is not None:
         row["view_client"] = seen
     if host is not None:
@@ -517,6 +521,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="the realtime runs at SCHED_FIFO again with the live view served to a client")
     ap.add_argument("--view-param", action="append", default=[], metavar="NAME=VALUE",
                     help="a view_node parameter for the --view runs (e.g. niceness=0; the client takes the same nice)")
+    ap.add_argument("--recorder-param", action="append", default=[], metavar="NAME=VALUE",
+                    help="a recorder_node parameter for every run (JSON value), e.g. image_every=4")
     ap.add_argument("--view-only", action="store_true", help="with --view: only the runs with the view")
     ap.add_argument("--recorder-rt", type=int, default=None, metavar="N",
                     help="the recorder's SCHED_FIFO priority in the realtime runs (default 0: normal scheduling, "
@@ -540,18 +546,21 @@ def main(argv: list[str] | None = None) -> int:
             r["eval"] = lockstep_row(r)
             rows.append(r)
     view_params = {k: json.loads(v) for k, _, v in (p.partition("=") for p in a.view_param)}
+    recorder_params = {k: json.loads(v) for k, _, v in (p.partition("=") for p in a.recorder_param)}
     if not a.skip_realtime:
         runs = [] if a.view_only else [(rate, a.rt_priority, False) for rate in rates for _ in range(a.repeat)]
         runs += [(rate, a.rt_priority, True) for rate in (rates if a.view else []) for _ in range(a.repeat)]
         runs += [(rate, 0, False) for rate in ([] if a.quick else a.normal_rates)]
         for rate, prio, view in runs:
             r = one_run(out, "realtime", "general", 0.0, rate, a.timeout, (a.idle, a.max_wait), prio,
-                        stalls=not a.no_host_stalls, view=view, view_params=view_params, recorder_rt=a.recorder_rt)
+                        stalls=not a.no_host_stalls, view=view, view_params=view_params, recorder_rt=a.recorder_rt,
+                        recorder_params=recorder_params)
             r["eval"] = realtime_row(r)
             rows.append(r)
         if a.hold_seconds > 0 and not a.quick:
             r = one_run(out, "realtime", "general", 0.0, 250.0, a.hold_seconds, (a.idle, a.max_wait),
-                        a.rt_priority, stalls=not a.no_host_stalls, hold=True, recorder_rt=a.recorder_rt)
+                        a.rt_priority, stalls=not a.no_host_stalls, hold=True, recorder_rt=a.recorder_rt,
+                        recorder_params=recorder_params)
             r["eval"] = realtime_row(r)
             rows.append(r)
     # the highest rate is the default configuration's (loop nodes at SCHED_FIFO when permitted)

@@ -12,6 +12,10 @@ what the middleware had not handed over yet. Drops it can see, per topic:
 - ``seq_gaps``: holes in the publisher's sequence numbers (only while the topic has one publisher;
   these are messages the middleware never delivered);
 - ``overflow``: messages refused because the writer's backlog exceeded ``max_queue_bytes``.
+
+Not a drop: ``skipped``, the messages a topic's ``every`` (the node's ``image_every``) leaves out on
+purpose, kept when ``(sequence number - 1) % every == 0`` so that a lost message does not shift
+which are kept.
 """
 
 from __future__ import annotations
@@ -40,16 +44,18 @@ class TopicCounts:
     bytes: int = 0
     seq_gaps: int = 0
     overflow: int = 0
+    skipped: int = 0  # left out by ``TopicSink.every`` (not a drop)
 
 
 class TopicSink:
     """The callable a raw subscription calls with (CDR bytes, message info dict)."""
 
-    __slots__ = ("name", "counts", "_gaps", "_rec", "_deferred")
+    __slots__ = ("name", "counts", "every", "_gaps", "_rec", "_deferred")
 
-    def __init__(self, name: str, recorder: Recorder) -> None:
+    def __init__(self, name: str, recorder: Recorder, every: int = 1) -> None:
         self.name = name
         self.counts = TopicCounts()
+        self.every = every  # record one message in this many (by sequence number)
         self._gaps = SequenceGaps()
         self._rec = recorder
         self._deferred: tuple[MessageDefinition, Callable[[], Sequence[Mapping[str, Any]]]] | None = None
@@ -77,6 +83,9 @@ class TopicSink:
             pub_time = info.get("source_timestamp") or log_time
             seq = info.get("publication_sequence_number") or 0
             c.seq_gaps += self._gaps.update_info(info)
+        if self.every > 1 and ((seq or c.received) - 1) % self.every:
+            c.skipped += 1
+            return
         if self._rec.clock is not None:  # use_sim_time: the ROS clock at the reception (see ReceptionClock)
             log_time = self._rec.clock(log_time) or log_time
         self._rec._enqueue(self, data, log_time, pub_time, seq)
@@ -151,15 +160,17 @@ class Recorder:
         name: str,
         definition: MessageDefinition,
         qos_profiles: Sequence[Mapping[str, Any]] | Callable[[], Sequence[Mapping[str, Any]]] = (),
+        every: int = 1,
     ) -> TopicSink:
-        """Declare a topic (its channel is registered by the writer thread); return its sink.
+        """Declare a topic (its channel is registered by the writer thread); return its sink, which
+        records one message in ``every``.
 
         ``qos_profiles`` may be a function: the channel is then registered when the first message
         arrives, with the offers the function returns then (a topic subscribed before it had a
         publisher has no offered QoS to record yet; a topic without messages gets no channel)."""
         if name in self.sinks:
             return self.sinks[name]
-        sink = TopicSink(name, self)
+        sink = TopicSink(name, self, every)
         self.sinks[name] = sink
         if callable(qos_profiles):
             sink._deferred = (definition, qos_profiles)
@@ -267,9 +278,12 @@ class Recorder:
     def table(self, elapsed: float | None = None) -> str:
         """Per-topic counts as a Markdown table (received, written, rate, drops)."""
         elapsed = time.monotonic() - self._started if elapsed is None else elapsed
-        rows = ["| topic | received | written | rate [Hz] | seq gaps | overflow |", "|---|---:|---:|---:|---:|---:|"]
+        rows = ["| topic | received | written | rate [Hz] | seq gaps | overflow | skipped (1 in N kept) |",
+                "|---|---:|---:|---:|---:|---:|---:|"]
         for name, s in sorted(self.sinks.items()):
             c = s.counts
             rate = c.received / elapsed if elapsed > 0 else 0.0
-            rows.append(f"| {name} | {c.received} | {c.written} | {rate:.1f} | {c.seq_gaps} | {c.overflow} |")
+            kept = f" (N = {s.every})" if s.every > 1 else ""
+            rows.append(f"| {name} | {c.received} | {c.written} | {rate:.1f} | {c.seq_gaps} | {c.overflow} | "
+                        f"{c.skipped}{kept} |")
         return "\n".join(rows)

@@ -37,7 +37,14 @@ from par4_bag import msgdefs
 from par4_bag.decode import message_class
 from par4_bag.mcap_writer import BagWriteError, BagWriter
 from par4_bag.recorder import ReceptionClock, Recorder, TopicSink
-from par4_bag.recorder_params import SCHEMA, parse_custom_data, parse_topics, validate
+from par4_bag.recorder_params import (
+    IMAGE_EVERY_KEY,
+    IMAGE_TYPE,
+    SCHEMA,
+    parse_custom_data,
+    parse_topics,
+    validate,
+)
 from par4_description.names import CLOCK
 from par4_runtime.param_guard import install_parameter_guard
 from par4_runtime.ros_main import declare_realtime_priority, run_node, stop_requested
@@ -112,6 +119,7 @@ class RecorderNode(Node):
         self.cfg = validate({s.name: self.get_parameter(s.name).value for s in SCHEMA})
         custom = parse_custom_data(self.cfg["custom_data"])
         custom.update(self._model_custom_data())
+        custom[IMAGE_EVERY_KEY] = str(self.cfg["image_every"])
         self._include = re.compile(self.cfg["include_regex"]) if self.cfg["include_regex"] else None
         self._exclude = re.compile(self.cfg["exclude_regex"]) if self.cfg["exclude_regex"] else None
 
@@ -130,8 +138,10 @@ class RecorderNode(Node):
         self._types: dict[str, str] = {}  # preset topics whose publishers were not seen yet
         self._skipped: set[str] = set()
         self._t0 = time.monotonic()
+        every = self.cfg["image_every"]
         self.get_logger().info(
-            f"recording to {writer.path} (compression {self.cfg['compression']}, chunk {self.cfg['chunk_size']} B)"
+            f"recording to {writer.path} (compression {self.cfg['compression']}, chunk {self.cfg['chunk_size']} B"
+            + (f", one image in {every}" if every > 1 else "") + ")"
         )
         # --- timers -----------------------------------------------------------------------------
         self.create_timer(self.cfg["discovery_period"], self.discover)
@@ -243,12 +253,13 @@ class RecorderNode(Node):
         if not definition.encoding:
             self.get_logger().warning(f"{topic}: no .msg text found for {type_name}; recorded without a schema text")
         sink: TopicSink
+        every = self.cfg["image_every"] if type_name == IMAGE_TYPE else 1
         if pubs is None:
             offers: Any = lambda: [qos_dict(p.qos_profile) for p in self.get_publishers_info_by_topic(topic)]  # noqa: E731
             # /tf_static is latched by convention: a volatile subscriber would miss what was sent before
             durability = "transient_local" if topic == "/tf_static" else "volatile"
             qos = request_qos([{"reliability": "reliable", "durability": durability}], self.cfg["queue_depth"])
-            sink = self.recorder.add_topic(topic, definition, offers)
+            sink = self.recorder.add_topic(topic, definition, offers, every)
             self._types[topic] = type_name
         else:
             if not definition.type_hash and pubs[0].topic_type_hash:
@@ -256,11 +267,12 @@ class RecorderNode(Node):
                     definition.type_name, definition.encoding, definition.text, str(pubs[0].topic_type_hash)
                 )
             offers = [qos_dict(p.qos_profile) for p in pubs]
-            sink = self.recorder.add_topic(topic, definition, offers)
+            sink = self.recorder.add_topic(topic, definition, offers, every)
             sink.publishers = _writers(topic, len(pubs))
             qos = request_qos(offers, self.cfg["queue_depth"])
         self._subs[topic] = self.create_subscription(cls, topic, sink, qos, raw=True)
-        self.get_logger().info(f"subscribed to {topic} [{type_name}] ({qos.reliability.name.lower()})")
+        kept = f", one message in {every} recorded" if every > 1 else ""
+        self.get_logger().info(f"subscribed to {topic} [{type_name}] ({qos.reliability.name.lower()}{kept})")
 
     def _log_counts(self) -> None:
         c = self.recorder.counts()

@@ -13,6 +13,9 @@ from typing import Any
 from par4_bag.mcap_writer import COMPRESSIONS
 from par4_runtime.param_spec import ParamSpec, positive, validate_all
 
+IMAGE_TYPE = "sensor_msgs/msg/Image"  # the topics ``image_every`` divides
+IMAGE_EVERY_KEY = "par4_image_every"  # bag custom_data: the ``image_every`` the bag was recorded with
+
 
 def _regex(value: Any) -> str | None:
     try:
@@ -67,6 +70,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
               positive),
     ParamSpec("stats_period", 5.0, "period of the per-topic count log [s]; 0 = only at the end",
               lambda v: None if v >= 0 else "must be >= 0"),
+    ParamSpec("image_every", 1, "record one message in N of each sensor_msgs/msg/Image topic (the camera's, the "
+              "debug image), by the publisher's sequence number: 1, 1 + N, ...; the others are counted as "
+              f"skipped, not lost; N is in the bag metadata ({IMAGE_EVERY_KEY}) [>= 1]",
+              lambda v: None if v >= 1 else "must be >= 1"),
     ParamSpec("edge_annotations", True, "also write vision/edge_annotations (foxglove_msgs/ImageAnnotations: the "
               "detected and desired edges, one per leg_edges message) for Foxglove's image panel"),
 )

@@ -39,6 +39,20 @@ def test_counts_gaps_and_times(tmp_path):
     assert "| /chatter | 7 | 7 |" in rec.table(1.0)
 
 
+def test_one_message_in_every_is_recorded_by_sequence_number_and_the_rest_counted_as_skipped(tmp_path):
+    """A lost message does not shift which are kept: 1, 4, 7, 10 of every 3, whatever arrived."""
+    rec = Recorder(BagWriter(tmp_path / "b"), flush_period=0.05)
+    sink = rec.add_topic("/camera/image_raw", definition("std_msgs/msg/String"), every=3)
+    for seq in (1, 2, 3, 5, 6, 7, 8, 10, 11):  # 4 and 9 never arrived
+        sink(b"\x00\x01\x00\x00\x02\x00\x00\x00a\x00", info(seq, T0 + seq))
+    rec.stop()
+    c = rec.counts()["/camera/image_raw"]
+    assert (c["received"], c["written"], c["skipped"], c["seq_gaps"]) == (9, 3, 6, 2)
+    assert rec.drops() == 2  # the skipped ones are not drops
+    assert [m.sequence for m in open_bag(tmp_path / "b").messages()] == [1, 7, 10]
+    assert "| 6 (N = 3) |" in rec.table(1.0)
+
+
 def test_sim_time_log_times_are_the_clock_at_reception_not_at_the_callback(tmp_path):
     """A message taken late (behind a backlog) keeps the /clock tick it was received under."""
     shown = ReceptionClock()
@@ -86,7 +100,7 @@ def test_parameter_schema_validation():
     cfg = validate({"compression": "lz4", "chunk_size": 2048, "flush_period": 1})
     assert cfg["flush_period"] == 1.0 and cfg["include_regex"] == "" and cfg["compression_level"] == 1
     for bad in ({"compression": "bz2"}, {"chunk_size": 10}, {"include_regex": "("}, {"flush_period": 0.0},
-                {"queue_depth": "10"}, {"custom_data": "novalue"}):
+                {"queue_depth": "10"}, {"custom_data": "novalue"}, {"image_every": 0}, {"image_every": 2.5}):
         try:
             validate(bad)
         except ParamError as exc:

@@ -74,6 +74,7 @@ class DemoConfig:
     # niced recorder would then also yield to the monitor and lose messages at the start. Not in
     # lockstep either, where the loop waits for itself.
     recorder_niceness: int | None = None  # None: 10 in realtime with rt_priority 0, else 0
+    record_image_every: int = 1  # the bag holds one camera image in this many (the recorder's image_every)
     # Realtime: sim, vision and servo put their processes at SCHED_FIFO with this priority once
     # started (0: normal scheduling), so that on 2 cores they do not wait for a core behind the
     # recorder and the monitor.
@@ -168,7 +169,8 @@ def check_demo_config(config: DemoConfig, params: Par4Params, start: np.ndarray,
         raise ValueError(f"goal source must be 'model' or 'image', got '{config.goal_source}'")
     if not 0 <= config.rt_priority <= 99:
         raise ValueError(f"rt priority must be in [0, 99], got {config.rt_priority}")
-    for option, value, low, high in (("--view-image-every", config.view_image_every, 1, 1000),
+    for option, value, low, high in (("--record-image-every", config.record_image_every, 1, 1000),
+                                     ("--view-image-every", config.view_image_every, 1, 1000),
                                      ("--view-image-scale", config.view_image_scale, 1, 16),
                                      ("--view-niceness", config.view_niceness, -20, 19),
                                      ("--view-rt-priority", config.view_rt_priority, 0, 99)):

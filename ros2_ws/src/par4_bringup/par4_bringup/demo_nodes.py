@@ -75,6 +75,7 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
         output_dir=str(bag),
         topics=par4_topics(),  # subscribe before the other nodes start: the bag holds the run from frame 0
         custom_data="goal=" + " ".join(f"{v:.9g}" for v in pose_deg(goal)),
+        image_every=config.record_image_every,
     )
     if config.view_port is not None:
         nodes["view"] = {"port": config.view_port, "image_every": view_image_every(config),

@@ -72,6 +72,27 @@ def test_demo_asks_sched_fifo_for_the_loop_nodes_in_realtime_only():
     assert not any(REALTIME_PRIORITY in p for cfg in (off, lock) for p in cfg.values())
 
 
+def test_the_demo_records_one_image_in_n_and_a_deep_queue_in_realtime():
+    import numpy as np
+    import pytest
+
+    from par4_bringup.demo import DemoConfig, node_parameters
+    from par4_bringup.demo_args import check_demo_config
+    from par4_description.params import load_params
+
+    params, pose = load_params(), np.array([0.0, 0.0, -0.9, 0.0])
+
+    def recorder(**kw):
+        return node_parameters(DemoConfig(**kw), params, pose, pose, Path("bag"))["recorder"]
+
+    assert recorder(mode="realtime")["image_every"] == 1 and recorder(mode="realtime")["queue_depth"] == 1000
+    assert recorder(mode="realtime", record_image_every=4)["image_every"] == 4
+    assert "queue_depth" not in recorder(mode="lockstep")  # the node's default, 100
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="--record-image-every"):
+            check_demo_config(DemoConfig(record_image_every=bad), params, pose, pose)
+
+
 def test_the_realtime_demo_starts_the_camera_once_the_loop_is_up_or_a_node_died():
     from par4_bringup.demo_nodes import wait_for_loop
 

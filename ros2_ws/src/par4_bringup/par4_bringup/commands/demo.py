@@ -40,6 +40,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--output", default="runs", help="folder for run folders (default: ./runs)")
     p.add_argument("--no-report", action="store_true", help="do not write the report")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--record-image-every", type=int, default=1, metavar="N",
+                   help="the bag holds one camera image in N (default 1: all; the bag metadata says N); "
+                        "every other topic at its full rate")
     p.add_argument("--view", action="store_true",
                    help="serve the loop to Foxglove (WebSocket on 127.0.0.1, see --view-port) while it runs")
     p.add_argument("--view-port", type=int, default=8765, help="port of the --view server (default 8765)")
@@ -71,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
         output=args.output, report=not args.no_report, quiet=args.quiet,
         rt_priority=LOOP_RT_PRIORITY if args.rt_priority is None else args.rt_priority,
         world_file=args.world, world_seed=args.world_seed, teach=args.teach,
+        record_image_every=args.record_image_every,
     )  # fmt: skip
     if args.view:
         config.view_port = args.view_port
