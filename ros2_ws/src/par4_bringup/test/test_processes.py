@@ -72,7 +72,7 @@ def test_demo_asks_sched_fifo_for_the_loop_nodes_in_realtime_only():
     assert not any(REALTIME_PRIORITY in p for cfg in (off, lock) for p in cfg.values())
 
 
-def test_the_demo_records_one_image_in_n_and_a_deep_queue_in_realtime():
+def test_the_demo_records_one_camera_image_in_n():
     import numpy as np
     import pytest
 
@@ -85,9 +85,8 @@ def test_the_demo_records_one_image_in_n_and_a_deep_queue_in_realtime():
     def recorder(**kw):
         return node_parameters(DemoConfig(**kw), params, pose, pose, Path("bag"))["recorder"]
 
-    assert recorder(mode="realtime")["image_every"] == 1 and recorder(mode="realtime")["queue_depth"] == 1000
+    assert recorder(mode="realtime")["image_every"] == 1 and recorder(mode="lockstep")["image_every"] == 1
     assert recorder(mode="realtime", record_image_every=4)["image_every"] == 4
-    assert "queue_depth" not in recorder(mode="lockstep")  # the node's default, 100
     for bad in (0, 1.5, True):
         with pytest.raises(ValueError, match="--record-image-every"):
             check_demo_config(DemoConfig(record_image_every=bad), params, pose, pose)

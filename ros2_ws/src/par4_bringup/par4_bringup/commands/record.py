@@ -21,8 +21,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--custom-data", default="", metavar="K=V;K=V", help="stored in the bag metadata")
     p.add_argument("--image-every", type=int, default=1, metavar="N",
                    help="record one message in N of each sensor_msgs/msg/Image topic (default 1: all)")
-    p.add_argument("--queue-depth", type=int, default=100, metavar="N",
-                   help="messages per topic the middleware holds while the recorder is behind (default 100)")
+    p.add_argument("--queue-depth", type=int, default=1000, metavar="N",
+                   help="messages per topic the middleware holds while the recorder is behind (default 1000)")
     p.add_argument("--domain", type=int, default=None, help="ROS domain id (default: ROS_DOMAIN_ID)")
     p.set_defaults(func=run)
 

@@ -25,11 +25,4 @@ servo_node:
     watchdog_timeout: 0.05
     edge_clock: ros
 recorder_node:
-  ros__parameters:
-    # The recorder runs at normal scheduling beside a SCHED_FIFO loop and is starved for 1-3 s at a
-    # time when the loop fills both cores: 1000 messages (5 s of joint states at 200 Hz, 10 s of
-    # images at 100 Hz) wait for it in the middleware instead of 100. At 100 Hz on a 2-core Xeon
-    # this and one image in 4 (par4 demo --record-image-every 4) kept every message in 3 of 3 runs,
-    # against 0 of 3 with 100 (docs/results.md, "The recorder beside a loop that fills the cores").
-    # Up to 1000 images (300 MB) are held only while the recorder is that far behind.
-    queue_depth: 1000
+  ros__parameters: {}
