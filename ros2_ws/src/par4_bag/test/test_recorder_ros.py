@@ -131,10 +131,12 @@ def test_sigterm_and_sighup_finish_the_bag_and_regexes_select(tmp_path, sig):
     assert {t.name: t.count for t in b.topics.values()} == {"/joint_states": 40, "/leg_edges": 40}
 
 
-def test_preset_topics_are_recorded_from_their_first_message(tmp_path):
+def record_image_and_status(tmp_path, **params):
+    """30 frames of the synthetic run at 50 Hz recorded through the preset subscriptions of the
+    image and servo/status alone -> (the bag, the recorder's log)."""
     bag = tmp_path / "bag"
     presets = "/camera/image_raw=sensor_msgs/msg/Image; servo/status=par4_interfaces/msg/ServoStatus"
-    rec = recorder(tmp_path, bag, topics=presets, include_regex="^$")  # nothing else is discovered
+    rec = recorder(tmp_path, bag, topics=presets, include_regex="^$", **params)  # nothing else is discovered
     try:
         assert wait_for(lambda: rec.log_text().count("subscribed to") == 2, 20), rec.log_text()
         # nothing is discovered, so the publisher's wait for a match is met only by the preset subscriptions
@@ -143,24 +145,18 @@ def test_preset_topics_are_recorded_from_their_first_message(tmp_path):
         assert finish(rec, signal.SIGINT) == 0, rec.log_text()
     finally:
         rec.stop()
-    b = open_bag(bag)
+    return open_bag(bag), rec.log_text()
+
+
+def test_preset_topics_are_recorded_from_their_first_message(tmp_path):
+    b, _ = record_image_and_status(tmp_path)
     assert {t.name: t.count for t in b.topics.values()} == {"/camera/image_raw": 30, "/servo/status": 30}
     qos = yaml.safe_load(b.topics["/camera/image_raw"].qos)  # offers seen when the first message came
     assert qos and qos[0]["reliability"] == "reliable"
 
 
 def test_image_every_records_one_camera_image_in_n_and_the_bag_says_so(tmp_path):
-    bag = tmp_path / "bag"
-    presets = "/camera/image_raw=sensor_msgs/msg/Image; servo/status=par4_interfaces/msg/ServoStatus"
-    rec = recorder(tmp_path, bag, topics=presets, include_regex="^$", image_every=4)
-    try:
-        assert wait_for(lambda: rec.log_text().count("subscribed to") == 2, 20), rec.log_text()
-        pub = publisher(tmp_path, "--frames", "30", "--rate", "50", "--wait-for", "image,status")
-        assert wait_for(lambda: not pub.alive(), 30) and pub.returncode() == 0, pub.log_text()
-        assert finish(rec, signal.SIGINT) == 0, rec.log_text()
-    finally:
-        rec.stop()
-    b = open_bag(bag)
+    b, log = record_image_and_status(tmp_path, image_every=4)
     # frames 1, 5, ..., 29 of the camera; every status (not an image)
     assert {t.name: t.count for t in b.topics.values()} == {"/camera/image_raw": 8, "/servo/status": 30}
     assert b.custom_data["par4_image_every"] == "4"
@@ -168,7 +164,7 @@ def test_image_every_records_one_camera_image_in_n_and_the_bag_says_so(tmp_path)
     assert counts["/camera/image_raw"]["skipped"] == 22 and counts["/servo/status"]["skipped"] == 0
     stamps = [header_stamp_ns(m.data) for m in b.messages(topics=["/camera/image_raw"])]
     assert {t1 - t0 for t0, t1 in zip(stamps, stamps[1:], strict=False)} == {80_000_000}  # 4 frames at 50 Hz
-    assert "one message in 4 recorded" in rec.log_text()
+    assert "one message in 4 recorded" in log
 
 
 def test_par4_record_command(tmp_path):
