@@ -40,7 +40,7 @@ DEMO_OPTIONS = {
             REALTIME_PRIORITY},
     "vision": {REALTIME_PRIORITY},
     "servo": {"goal_pose", "goal_edges_file", "feature_space", REALTIME_PRIORITY},
-    "recorder": {"output_dir", "topics", "custom_data"},
+    "recorder": {"output_dir", "topics", "custom_data", "image_every"},
 }
 
 

@@ -191,7 +191,7 @@ def write_figures(run: RunData, out_dir: Path) -> dict[str, str]:
             label = f"image -> {key} (median {np.median(values):.3g} ms)"
             ax.plot(np.arange(values.size), values, ".", ms=2, label=label)
         ax.set_xlabel("cycle")
-        ax.set_ylabel("latency [ms] (receive times in the bag)")
+        ax.set_ylabel("latency [ms] (publish times in the bag)")
         ax.set_title("Latency from image receive")
         ax.legend(fontsize=8)
         ax.grid(True, alpha=0.3)

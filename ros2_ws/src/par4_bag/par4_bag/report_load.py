@@ -124,11 +124,13 @@ def find_topic(bag: Bag, relative: str, type_name: str) -> TopicInfo | None:
 # --- data extraction ------------------------------------------------------------------------------
 @dataclass
 class Series:
-    """One topic's decoded fields as arrays; ``log`` and ``stamp`` in ns since epoch."""
+    """One topic's decoded fields as arrays; ``log``, ``stamp`` and ``pub`` (the publish time the
+    bag holds, else the log time) in ns since epoch."""
 
     log: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     stamp: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     values: dict[str, np.ndarray] = field(default_factory=dict)
+    pub: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def __len__(self) -> int:
         return int(self.log.size)
@@ -144,6 +146,7 @@ class RunData:
     pose: Series = field(default_factory=Series)
     image_log: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     image_stamp: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    image_pub: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     edges_by_stamp: dict[int, np.ndarray] = field(default_factory=dict)  # stamp -> (8, 4): p_n (3), valid
     goal_edges: np.ndarray | None = None  # (8, 4)
     goal_edges_stamp: int | None = None
@@ -233,7 +236,7 @@ def load_run(bag: Bag, goal: Sequence[float] | None = None, params_file: str | N
             run.notes.append(f"no {rel} ({TYPES[key]}) in the bag")
     by_name = {t.name: k for k, t in found.items() if t is not None}
     cols: dict[str, dict[str, list[Any]]] = {k: {} for k in ("status", "edges", "commands", "joints", "pose")}
-    image_raw: list[tuple[int, int]] = []
+    image_raw: list[tuple[int, int, int]] = []
     goal_pose = None
     goal_msgs: dict[str, tuple[Any, str]] = {}
     image_topic = run.topics.get("image")
@@ -243,16 +246,19 @@ def load_run(bag: Bag, goal: Sequence[float] | None = None, params_file: str | N
 
     for m in bag.messages(topics=list(by_name)):
         key = by_name[m.topic]
+        pub = m.publish_time or m.log_time  # 0: a recorder that did not store it
         if m.topic == image_topic:
             stamp = header_stamp_ns(m.data)
             if stamp is not None:
-                image_raw.append((m.log_time, stamp))
+                image_raw.append((m.log_time, stamp, pub))
             continue
         try:
             msg = decode(m)
         except DecodeError:
             run.decode_errors[m.topic] = run.decode_errors.get(m.topic, 0) + 1
             continue
+        if key in cols:
+            add(key, "pub", pub)
         if key == "status":
             add(key, "log", m.log_time)
             add(key, "stamp", stamp_ns(msg.header.stamp))
@@ -292,6 +298,7 @@ def load_run(bag: Bag, goal: Sequence[float] | None = None, params_file: str | N
         if not c:
             continue
         s = Series(np.asarray(c.pop("log"), dtype=np.int64), np.asarray(c.pop("stamp"), dtype=np.int64))
+        s.pub = np.asarray(c.pop("pub"), dtype=np.int64)
         s.values = {k: np.asarray(v) for k, v in c.items()}
         setattr(run, key, s)
     # s*: what the servo published as its goal in use, else a goal published to it
@@ -303,7 +310,7 @@ def load_run(bag: Bag, goal: Sequence[float] | None = None, params_file: str | N
             break
     if image_raw:
         arr = np.asarray(image_raw, dtype=np.int64)
-        run.image_log, run.image_stamp = arr[:, 0], arr[:, 1]
+        run.image_log, run.image_stamp, run.image_pub = arr[:, 0], arr[:, 1], arr[:, 2]
     for topic, n in run.decode_errors.items():
         run.notes.append(f"{n} messages of {topic} could not be decoded")
 

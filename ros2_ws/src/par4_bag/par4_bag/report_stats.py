@@ -70,24 +70,27 @@ def _stats_ms(x: np.ndarray) -> dict[str, float]:
 
 
 def latencies(run: RunData) -> dict[str, np.ndarray]:
-    """Receive-to-receive latencies [ms] from an image to its edges, status and command."""
+    """Publish-to-publish latencies [ms] from an image to its edges, status and command: the
+    publishers' DDS source times the bag holds (a recorder's receive times are late by its own
+    backlog when it falls behind the loop, as on a 2-core machine at 100 Hz: seconds); for a
+    command, the edges published last before it."""
     out: dict[str, np.ndarray] = {}
     if run.image_stamp.size == 0:
         return out
-    image_rx = dict(zip(run.image_stamp.tolist(), run.image_log.tolist(), strict=True))
+    image_tx = dict(zip(run.image_stamp.tolist(), run.image_pub.tolist(), strict=True))
     for key in ("edges", "status"):
         s: Series = getattr(run, key)
-        pairs = [(lg - image_rx[st]) / 1e6 for lg, st in zip(s.log.tolist(), s.stamp.tolist(), strict=True)
-                 if st in image_rx]
+        pairs = [(tx - image_tx[st]) / 1e6 for tx, st in zip(s.pub.tolist(), s.stamp.tolist(), strict=True)
+                 if st in image_tx]
         if pairs:
             out[key] = np.asarray(pairs)
     if len(run.commands) and len(run.edges):
-        order = np.argsort(run.edges.log)
-        e_log, e_stamp = run.edges.log[order], run.edges.stamp[order]
-        idx = np.searchsorted(e_log, run.commands.log, side="right") - 1
-        vals = [(c - image_rx[int(e_stamp[i])]) / 1e6 for c, i in zip(run.commands.log.tolist(), idx.tolist(),
+        order = np.argsort(run.edges.pub)
+        e_pub, e_stamp = run.edges.pub[order], run.edges.stamp[order]
+        idx = np.searchsorted(e_pub, run.commands.pub, side="right") - 1
+        vals = [(c - image_tx[int(e_stamp[i])]) / 1e6 for c, i in zip(run.commands.pub.tolist(), idx.tolist(),
                                                                        strict=True)
-                if i >= 0 and int(e_stamp[i]) in image_rx]
+                if i >= 0 and int(e_stamp[i]) in image_tx]
         if vals:
             out["commands"] = np.asarray(vals)
     return out

@@ -135,12 +135,14 @@ def desired_edges_msg() -> Any:
 
 
 def write_bag(path: str | Path, frames: int = 60, rate: float = 50.0, t0_ns: int = 1_700_000_000_000_000_000,
-              old_layout: bool = False) -> Path:
-    """The run written directly into a bag (log time = stamp + 1 ms per message in the frame).
+              old_layout: bool = False, recorder_behind: float = 0.0) -> Path:
+    """The run written directly into a bag (publish and log time = stamp + 1 ms per message in the frame).
 
     ``old_layout``: LegEdges and ServoStatus with the schema and CDR of the interfaces before
     ``LegEdge.status`` and ``ServoStatus.reasons`` (:mod:`par4_bag.old_layout`), as a bag recorded
-    then holds them."""
+    then holds them. ``recorder_behind`` [s] > 0: log times as a recorder that far behind gives
+    them, each frame's messages taken together with the next four frames', that long after the
+    last of them was published (the publish times stay the true ones)."""
     from rclpy.serialization import serialize_message
 
     from par4_bag.mcap_writer import BagWriter
@@ -163,8 +165,11 @@ def write_bag(path: str | Path, frames: int = 60, rate: float = 50.0, t0_ns: int
     w.write(desired, encode[desired](desired_edges_msg()), t0_ns)
     for k in range(frames):
         ns = t0_ns + int(round(k / rate * 1e9))
+        batch_end = t0_ns + int(round((k // 5 * 5 + 5) / rate * 1e9))  # the frame that ends its batch of 5
         for i, (key, msg) in enumerate(frame(k, rate, t0_ns)):
-            w.write(TOPICS[key][0], encode[TOPICS[key][0]](msg), ns + (i + 1) * 1_000_000)
+            pub = ns + (i + 1) * 1_000_000
+            log = batch_end + int(recorder_behind * 1e9) + i if recorder_behind > 0 else pub
+            w.write(TOPICS[key][0], encode[TOPICS[key][0]](msg), log, publish_time=pub)
     w.close()
     return Path(path)
 

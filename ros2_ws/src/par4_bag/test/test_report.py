@@ -23,6 +23,17 @@ def run_bag(tmp_path_factory):
     return synthetic.write_bag(tmp_path_factory.mktemp("run") / "bag", frames=60, rate=50.0)
 
 
+def test_latencies_are_the_publishers_not_a_recorder_behind_the_loop(tmp_path):
+    """A recorder 2 s behind takes each frame's messages in batches: the latencies stay 1/2/3 ms."""
+    late = synthetic.write_bag(tmp_path / "late", frames=60, rate=50.0, recorder_behind=2.0)
+    m = next(iter(open_bag(late).messages(topics=["/leg_edges"])))
+    assert m.log_time - m.publish_time > 2e9  # the bag's receive times are late
+    lat = make_report(open_bag(late), tmp_path / "rep").summary["latency"]
+    assert {k: (v["median_ms"], v["max_ms"]) for k, v in lat.items()} == {
+        "edges": (pytest.approx(1.0), pytest.approx(1.0)), "status": (pytest.approx(2.0), pytest.approx(2.0)),
+        "commands": (pytest.approx(3.0), pytest.approx(3.0))}
+
+
 def test_every_figure_and_both_tables(run_bag, tmp_path):
     result = make_report(open_bag(run_bag), tmp_path / "rep")
     for name in FIGURES:

@@ -7,10 +7,10 @@
   100 images) filled while the recorder caught up at start-up, stopping the simulator for 0.1-0.35 s
   in 3 of 4 realtime runs (0 of 5 with 128 MB). The pages are only used as needed.
   UDPv4 stays enabled for tools in other containers or hosts.
-  A listening port of 4096 messages (Fast DDS: 512): a starved process's port holds 2-3 s of a
-  100 Hz loop's messages (about 1500 a second reach the recorder) where 512 overflowed in 1/3 s and
-  the writers' histories could not resend them all; its queue of 1000 per topic then holds them
-  (recorder_params.queue_depth).
+  A listening port of 4096 messages (Fast DDS: 512): a starved process's port holds 3-4 s of a
+  100 Hz loop's messages (about 1000 a second reach the recorder) where 512 overflowed in half a
+  second and the writers' histories could not resend them all; the recorder's queue of 1000 per
+  topic then holds them (recorder_params.queue_depth).
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
