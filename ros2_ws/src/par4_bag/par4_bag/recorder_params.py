@@ -66,9 +66,10 @@ SCHEMA: tuple[ParamSpec, ...] = (
     # --- subscriptions and backlog -------------------------------------------------------------
     # 1000: a recorder at normal scheduling beside a SCHED_FIFO loop that fills the cores is starved
     # for 1-3 s at a time; the middleware holds what comes meanwhile (with the profile's 4096-message
-    # shared-memory port) instead of dropping it: 0 drops in 6 of 6 realtime runs at 100 Hz on a
-    # 2-core Xeon, against drops in 9 of 9 with 100 (docs/results.md, "The recorder beside a loop
-    # that fills the cores"). Images are held only while it is that far behind (300 MB for 1000).
+    # shared-memory port) instead of dropping it: every message kept in 8 of 9 realtime runs at
+    # 100 Hz on a 2-core Xeon, against drops in 9 of 9 with 100 (docs/results.md, "The recorder
+    # beside a loop that fills the cores"). Images are held only while it is that far behind
+    # (300 MB for 1000).
     ParamSpec("queue_depth", 1000, "history depth of each subscription [messages], >= 1: what waits in the "
               "middleware while the recorder is behind", lambda v: None if v >= 1 else "must be >= 1"),
     ParamSpec("max_queue_mb", 512.0, "writer backlog above which new messages are dropped and counted [MB]",
