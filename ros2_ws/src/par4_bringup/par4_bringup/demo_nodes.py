@@ -56,7 +56,8 @@ def node_parameters(config: DemoConfig, params: Par4Params, start: np.ndarray, g
     common: dict[str, object] = {"params_file": config.params_file} if config.params_file else {}
     for values in nodes.values():
         values.update(common)
-    nodes["sim"].update(camera_rate=config.camera_rate, initial_pose=pose_deg(start), noise_sigma=config.noise)
+    nodes["sim"].update(camera_rate=float(config.camera_rate), initial_pose=pose_deg(start),
+                        noise_sigma=float(config.noise))  # rclpy refuses an int for a double
     if config.mode == "realtime":
         nodes["sim"]["joint_state_rate"] = realtime_joint_state_rate(config.camera_rate)
     if config.mode == "lockstep":

@@ -92,6 +92,18 @@ def test_the_demo_records_one_camera_image_in_n():
             check_demo_config(DemoConfig(record_image_every=bad), params, pose, pose)
 
 
+def test_a_demo_config_of_whole_numbers_gives_the_sim_doubles():
+    """rclpy refuses an INTEGER for a DOUBLE parameter: the sim would exit 2 on camera_rate=100."""
+    import numpy as np
+
+    from par4_bringup.demo import DemoConfig, node_parameters
+    from par4_description.params import load_params
+
+    pose = np.array([0.0, 0.0, -0.9, 0.0])
+    sim = node_parameters(DemoConfig(camera_rate=100, noise=8), load_params(), pose, pose, Path("bag"))["sim"]
+    assert type(sim["camera_rate"]) is float and type(sim["noise_sigma"]) is float
+
+
 def test_the_realtime_demo_starts_the_camera_once_the_loop_is_up_or_a_node_died():
     from par4_bringup.demo_nodes import wait_for_loop
 
