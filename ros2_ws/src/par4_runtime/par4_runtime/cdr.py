@@ -27,6 +27,11 @@ class CdrWriter:
         self._align(struct.calcsize(fmt[-1]))
         self.buf += struct.pack("<" + fmt, *values)
 
+    def aligned_end(self, n: int) -> int:
+        """Pad to a multiple of ``n`` and return the position the next value is written at."""
+        self._align(n)
+        return len(self.buf)
+
     def string(self, text: str) -> None:
         data = text.encode("utf-8") + b"\x00"
         self.put("I", len(data))

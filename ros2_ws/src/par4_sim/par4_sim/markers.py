@@ -9,6 +9,8 @@ an arrow along its optical axis z_c; the end effector is a flat box turned by be
 from __future__ import annotations
 
 import math
+import struct
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -184,10 +186,43 @@ def marker_array_cdr(stamp_ns: int, frame_id: str, specs: list[MarkerSpec]) -> b
 
     Written in Python, this takes the GIL in short pieces; rclpy's conversion of the same message
     objects holds it for ~1.3 ms of C at once, which held back the sim's camera thread."""
+    return _marker_array(stamp_ns, frame_id, specs)[0]
+
+
+class MarkerArrayCdr:
+    """The robot's MarkerArray bytes at a pose, kept for the next ones: a robot at rest gets the same
+    markers restamped (about 0.01 ms) instead of its solids, specs and CDR again (5.6 ms on the
+    2-core Xeon, 10 times a second at the sim's default marker_rate)."""
+
+    def __init__(self) -> None:
+        self._key: object = None
+        self._data = bytearray()
+        self._stamps: list[int] = []
+
+    def __call__(self, stamp_ns: int, key: object, build: Callable[[], tuple[str, list[MarkerSpec]]]) -> bytes:
+        """The bytes stamped ``stamp_ns``; ``build()`` -> (frame_id, specs) runs only when ``key``
+        (what the markers are a function of) differs from the last call's."""
+        if key != self._key:
+            data, self._stamps = _marker_array(stamp_ns, *build())
+            self._data, self._key = bytearray(data), key
+            return data
+        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+        for at in self._stamps:
+            _STAMP.pack_into(self._data, at, sec, nsec)
+        return bytes(self._data)
+
+
+_STAMP = struct.Struct("<iI")
+
+
+def _marker_array(stamp_ns: int, frame_id: str, specs: list[MarkerSpec]) -> tuple[bytes, list[int]]:
+    """(:func:`marker_array_cdr`'s bytes, the offset of each marker's header stamp in them)."""
     sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
     w = CdrWriter()
     w.put("I", len(specs))
+    stamps = []
     for m in specs:
+        stamps.append(w.aligned_end(4))
         w.put("iI", sec, nsec)
         w.string(frame_id)
         w.string(m.ns)
@@ -211,4 +246,4 @@ def marker_array_cdr(stamp_ns: int, frame_id: str, specs: list[MarkerSpec]) -> b
         w.string("")  # mesh_file: filename, data
         w.put("I", 0)
         w.put("?", False)  # mesh_use_embedded_materials
-    return w.bytes()
+    return w.bytes(), stamps

@@ -29,7 +29,7 @@ from par4_description.tf import Transform, camera_transform
 from par4_runtime.image_cdr import STAMP_OFFSET, encode_image_prefix
 from par4_runtime.stamps import NS_PER_S, set_stamp
 from par4_sim.frame_messages import FrameMessages
-from par4_sim.markers import marker_array_cdr, robot_marker_specs
+from par4_sim.markers import MarkerArrayCdr, robot_marker_specs
 from par4_sim.render import Renderer
 from par4_sim.scene import robot_solids
 
@@ -72,6 +72,7 @@ class SimOutputs:
         self.pixels = np.frombuffer(self._image_cdr, dtype=np.uint8, offset=len(prefix)).reshape(cam.height, cam.width)
         # camera_info, joint states, pose and /tf as CDR bytes (serialised once, patched per publish)
         self._msgs = FrameMessages(self.camera_info, world.robot, q, X)
+        self._markers = MarkerArrayCdr()  # the last markers, restamped while the robot is at rest
         self._info_bytes = self._js_bytes = self._pose_bytes = b""
 
         # QoS: reliable (lockstep needs every message), a history that holds the burst published
@@ -125,10 +126,14 @@ class SimOutputs:
 
     def markers(self, q: np.ndarray, X: np.ndarray) -> None:
         """The robot's markers at (q, X), stamped with the state the simulation is in."""
-        appearance = self.renderer.appearance
-        solids = robot_solids(self.world, q, X, appearance)
-        specs = robot_marker_specs(self.world, solids, appearance)
-        self.pub_markers.publish(marker_array_cdr(self._state_stamp_ns(), names.BASE_FRAME, specs))
+        appearance = self.renderer.appearance  # frozen: a new one when the sim's options change
+
+        def build() -> tuple[str, list]:
+            return names.BASE_FRAME, robot_marker_specs(self.world, robot_solids(self.world, q, X, appearance),
+                                                        appearance)
+
+        key = (np.asarray(q, dtype=float).tobytes(), np.asarray(X, dtype=float).tobytes(), appearance)
+        self.pub_markers.publish(self._markers(self._state_stamp_ns(), key, build))
 
     # -- TF and /clock ------------------------------------------------------------------------
     def _init_tf_and_clock(self, lockstep: bool) -> None:

@@ -99,3 +99,25 @@ def test_the_marker_array_bytes_are_rclpys_serialisation_of_the_same_markers():
     reference = serialize_message(expected)
     assert deserialize_message(data, MarkerArray) == deserialize_message(reference, MarkerArray)
     assert len(data) == len(reference)
+
+
+def test_markers_of_a_robot_at_rest_are_the_same_bytes_restamped_and_a_new_pose_rebuilds_them():
+    from par4_sim.markers import MarkerArrayCdr, marker_array_cdr
+
+    q = igm(PARAMS.robot, X)
+    specs = robot_marker_specs(PARAMS, robot_solids(PARAMS, q, X))
+    builds = []
+
+    def build(specs=specs):
+        builds.append(1)
+        return "par4_base", specs
+
+    markers = MarkerArrayCdr()
+    first = markers(1_700_000_000_100_000_000, "at rest", build)
+    again = markers(1_700_000_001_250_000_007, "at rest", build)
+    assert len(builds) == 1 and first == marker_array_cdr(1_700_000_000_100_000_000, "par4_base", specs)
+    assert again == marker_array_cdr(1_700_000_001_250_000_007, "par4_base", specs)  # every marker's stamp
+    X2 = X + np.array([0.01, 0.0, 0.0, 0.0])
+    specs2 = robot_marker_specs(PARAMS, robot_solids(PARAMS, igm(PARAMS.robot, X2), X2))
+    moved = markers(1_700_000_001_260_000_000, "moved", lambda: build(specs2))
+    assert len(builds) == 2 and moved == marker_array_cdr(1_700_000_001_260_000_000, "par4_base", specs2)
