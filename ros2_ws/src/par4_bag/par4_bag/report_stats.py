@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from par4_bag.reader import Bag
+from par4_bag.recorder_params import IMAGE_EVERY_KEY
 from par4_bag.report_load import STATE_SERVOING, RunData, Series
 
 __all__ = ["decay_window", "fit_decay", "frame_gaps", "late_frames", "latencies", "pose_errors", "summarize",
@@ -166,6 +167,9 @@ def summarize(run: RunData, bag: Bag) -> dict[str, Any]:
         "edges_without_status": int(sum(1 for s in run.edges.stamp.tolist() if s not in status_stamps))
         if len(run.status) else None,
     }
+    every = bag.custom_data.get(IMAGE_EVERY_KEY, "")
+    if every.isdigit() and int(every) > 1:  # the period above is then N camera periods
+        out["frames"]["image_every"] = int(every)
     return out
 
 
@@ -203,6 +207,8 @@ def markdown(summary: dict[str, Any]) -> str:
             rows.append((f"latency image -> {key} median / p99 / max [ms]",
                          f"{st['median_ms']:.3g} / {st['p99_ms']:.3g} / {st['max_ms']:.3g}"))
     f = summary["frames"]
+    if f.get("image_every"):
+        rows.append(("images recorded", f"one in {f['image_every']} (the recorder's image_every)"))
     rows += [("images", f["images"]), ("missing frames (count)", f["missing_frames"]),
              ("late frames (stamp gap > 1.5 periods)", f.get("late_frames")),
              ("images without edges", f["images_without_edges"]), ("edges without status", f["edges_without_status"])]

@@ -165,6 +165,10 @@ def test_image_every_records_one_camera_image_in_n_and_the_bag_says_so(tmp_path)
     stamps = [header_stamp_ns(m.data) for m in b.messages(topics=["/camera/image_raw"])]
     assert {t1 - t0 for t0, t1 in zip(stamps, stamps[1:], strict=False)} == {80_000_000}  # 4 frames at 50 Hz
     assert "one message in 4 recorded" in log
+    frames = make_report(b, tmp_path / "rep").summary["frames"]
+    assert (frames["image_every"], frames["images"], frames["missing_frames"]) == (4, 8, 0)
+    summary_md = (tmp_path / "rep" / "summary.md").read_text()
+    assert "| images recorded | one in 4 (the recorder's image_every) |" in summary_md
 
 
 def test_par4_record_command(tmp_path):
