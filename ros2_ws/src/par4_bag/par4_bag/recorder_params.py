@@ -65,11 +65,9 @@ SCHEMA: tuple[ParamSpec, ...] = (
     ParamSpec("discovery_period", 0.5, "period of the topic discovery that subscribes to new topics [s]", positive),
     # --- subscriptions and backlog -------------------------------------------------------------
     # 1000: a recorder at normal scheduling beside a SCHED_FIFO loop that fills the cores is starved
-    # for 1-3 s at a time; the middleware holds what comes meanwhile (with the profile's 4096-message
-    # shared-memory port) instead of dropping it: every message kept in 8 of 9 realtime runs at
-    # 100 Hz on a 2-core Xeon, against drops in 9 of 9 with 100 (docs/results.md, "The recorder
-    # beside a loop that fills the cores"). Images are held only while it is that far behind
-    # (300 MB for 1000).
+    # for seconds at a time; the middleware then holds what comes meanwhile (with the profile's
+    # 4096-message shared-memory port) instead of dropping it (docs/results.md, "The recorder beside
+    # a loop that fills the cores"). Images are held only while it is that far behind.
     ParamSpec("queue_depth", 1000, "history depth of each subscription [messages], >= 1: what waits in the "
               "middleware while the recorder is behind", lambda v: None if v >= 1 else "must be >= 1"),
     ParamSpec("max_queue_mb", 512.0, "writer backlog above which new messages are dropped and counted [MB]",

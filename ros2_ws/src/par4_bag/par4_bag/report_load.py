@@ -144,7 +144,6 @@ class RunData:
     commands: Series = field(default_factory=Series)
     joints: Series = field(default_factory=Series)
     pose: Series = field(default_factory=Series)
-    image_log: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     image_stamp: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     image_pub: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     edges_by_stamp: dict[int, np.ndarray] = field(default_factory=dict)  # stamp -> (8, 4): p_n (3), valid
@@ -236,7 +235,7 @@ def load_run(bag: Bag, goal: Sequence[float] | None = None, params_file: str | N
             run.notes.append(f"no {rel} ({TYPES[key]}) in the bag")
     by_name = {t.name: k for k, t in found.items() if t is not None}
     cols: dict[str, dict[str, list[Any]]] = {k: {} for k in ("status", "edges", "commands", "joints", "pose")}
-    image_raw: list[tuple[int, int, int]] = []
+    image_raw: list[tuple[int, int]] = []
     goal_pose = None
     goal_msgs: dict[str, tuple[Any, str]] = {}
     image_topic = run.topics.get("image")
@@ -250,7 +249,7 @@ def load_run(bag: Bag, goal: Sequence[float] | None = None, params_file: str | N
         if m.topic == image_topic:
             stamp = header_stamp_ns(m.data)
             if stamp is not None:
-                image_raw.append((m.log_time, stamp, pub))
+                image_raw.append((stamp, pub))
             continue
         try:
             msg = decode(m)
@@ -310,7 +309,7 @@ def load_run(bag: Bag, goal: Sequence[float] | None = None, params_file: str | N
             break
     if image_raw:
         arr = np.asarray(image_raw, dtype=np.int64)
-        run.image_log, run.image_stamp, run.image_pub = arr[:, 0], arr[:, 1], arr[:, 2]
+        run.image_stamp, run.image_pub = arr[:, 0], arr[:, 1]
     for topic, n in run.decode_errors.items():
         run.notes.append(f"{n} messages of {topic} could not be decoded")
 
